@@ -1,0 +1,43 @@
+"""The exception hierarchy: one root, specific subclasses that carry the offending values."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class MobipulatorError(Exception):
+    """Root of every error mobipulator raises on purpose."""
+
+
+class InvalidValueError(MobipulatorError, ValueError):
+    """A value given by the user is outside what is accepted.
+
+    Attributes:
+        field: dotted name of the offending field (``robot.half_length``).
+        value: the value that was given.
+        accepted: human-readable description of what is accepted.
+    """
+
+    def __init__(self, field: str, value: Any, accepted: str, source: str | None = None) -> None:
+        self.field = field
+        self.value = value
+        self.accepted = accepted
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{field} = {value!r}: expected {accepted}")
+
+
+class ScenarioError(InvalidValueError):
+    """A scenario file is malformed or describes an impossible start or goal."""
+
+
+class PlanFormatError(InvalidValueError):
+    """A plan file is malformed."""
+
+
+class ProtocolError(MobipulatorError):
+    """A serial frame could not be decoded or was refused by the robot."""
+
+
+class HardwareError(MobipulatorError):
+    """The robot or its serial link did not behave as required."""
