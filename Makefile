@@ -1,0 +1,45 @@
+# Two commands do all the set-up on a fresh clone (see README):
+#   make demo   -- create .venv, install mobipulator, run the main job on the embedded default scenario
+#   make test   -- install the system packages the tests need, create .venv, lint, type-check, run pytest
+VENV    ?= .venv
+PYTHON  ?= python3
+BIN     := $(VENV)/bin
+OUT     ?= out/demo
+# Firmware toolchain + AVR simulator (TOOLCHAIN-NOTES.md) and the browser for the replay tests.
+APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev libsimavr2 \
+                chromium chromium-driver
+
+.PHONY: demo test lint typecheck pytest system-deps venv clean
+
+$(BIN)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[dev]'
+	touch $@
+
+venv: $(BIN)/.installed
+
+demo: $(BIN)/.installed
+	$(BIN)/mobipulator demo --output $(OUT)
+
+system-deps:
+	@missing=$$(for p in $(APT_PACKAGES); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:" $$missing; \
+	  apt-get update -qq && apt-get install -y -qq --no-install-recommends $$missing >/dev/null; \
+	fi
+
+lint: $(BIN)/.installed
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+typecheck: $(BIN)/.installed
+	$(BIN)/mypy
+
+pytest: $(BIN)/.installed
+	$(BIN)/pytest -q
+
+test: system-deps lint typecheck pytest
+
+clean:
+	rm -rf $(VENV) out build firmware/build
