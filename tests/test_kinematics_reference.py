@@ -30,10 +30,26 @@ TABLE = [
     (1, 0.0, (0, 0), (0, 0, 1, 1), (0.5, 0, 0), (0.5, 0), (0.5, 0, 0), (0.5, 0)),
     (2, 0.0, (1, -2), (0, 1, 0, 1), (0.25, 0.5, 0.25), (0, 1), (0, 1, 0), (0, 1)),
     (3, math.pi / 2, (3, 1), (1, 0, 1, 0), (0.25, -0.5, -0.25), (0, -1), (0, -1, 0), (1, 0)),
-    (4, 0.0, (1.5, 0.5), (1, 0, 0, 0), (0, 0, 0), (-0.25, -0.5), (-0.375, -0.125, 0.25),
-     (-0.375, -0.125)),
-    (5, 0.5, (-1, 2), (0, 0, 0, 1), (0.25, 0.5, 0.25), (0.25, 0.5), (-0.25, 0.25, 0.25),
-     (-0.339252, 0.0995393)),
+    (
+        4,
+        0.0,
+        (1.5, 0.5),
+        (1, 0, 0, 0),
+        (0, 0, 0),
+        (-0.25, -0.5),
+        (-0.375, -0.125, 0.25),
+        (-0.375, -0.125),
+    ),
+    (
+        5,
+        0.5,
+        (-1, 2),
+        (0, 0, 0, 1),
+        (0.25, 0.5, 0.25),
+        (0.25, 0.5),
+        (-0.25, 0.25, 0.25),
+        (-0.339252, 0.0995393),
+    ),
     (6, 1.0, (0.7, -0.3), (1, 1, 1, 1), (0.5, 0, 0), (0, 0), (0, 0, 0), (0, 0)),
     (7, 0.0, (2, 1), (0, 1, 0, 0), (0, 0, 0), (-0.25, 0.5), (0, 0, -0.25), (0, 0)),
 ]
@@ -49,9 +65,7 @@ def test_reference_vector(row: tuple) -> None:
     np.testing.assert_allclose(sheet_twist_at_origin(R, w, r_RP), fform, atol=1e-9)
     np.testing.assert_allclose(f_matrix(R, np.array(r_RP, float)) @ w, fform, atol=1e-9)
     # The table prints P in U to six significant digits.
-    np.testing.assert_allclose(
-        sheet_velocity_in_desk(R, w, T_desk_robot, r_RP)[:2], p_U, atol=1e-6
-    )
+    np.testing.assert_allclose(sheet_velocity_in_desk(R, w, T_desk_robot, r_RP)[:2], p_U, atol=1e-6)
 
 
 def test_vector5_desk_velocity_full_precision() -> None:

@@ -1,4 +1,4 @@
-"""mobipulator: model, plan, simulate, see and drive a robot that moves a sheet of paper on a desk."""
+"""mobipulator: model, plan, simulate, see and drive a robot that moves a sheet of paper."""
 
 from mobipulator.errors import (
     InvalidValueError,

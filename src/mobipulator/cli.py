@@ -51,6 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MobipulatorError as exc:
         print(f"mobipulator {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # output piped into a pager that quit early
+        return EXIT_OK
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

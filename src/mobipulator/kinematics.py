@@ -42,7 +42,9 @@ def robot_twist(robot: Robot, w: ArrayLike) -> FloatArray:
     W = _w(w)
     a, b, c = robot.a, robot.b, robot.c
     diff = W[..., 3] - W[..., 2]
-    return np.stack([0.5 * c * (W[..., 2] + W[..., 3]), a * c / (2 * b) * diff, c / (2 * b) * diff], -1)
+    return np.stack(
+        [0.5 * c * (W[..., 2] + W[..., 3]), a * c / (2 * b) * diff, c / (2 * b) * diff], -1
+    )
 
 
 def robot_twist_relative_to_sheet(robot: Robot, w: ArrayLike) -> FloatArray:
@@ -71,7 +73,9 @@ def shift_twist(xi_at_R: ArrayLike, r_RP: ArrayLike) -> FloatArray:
     X = np.asarray(xi_at_R, dtype=float)
     r = np.asarray(r_RP, dtype=float)
     om = X[..., 2]
-    return np.stack(np.broadcast_arrays(X[..., 0] - om * r[..., 1], X[..., 1] + om * r[..., 0], om), -1)
+    return np.stack(
+        np.broadcast_arrays(X[..., 0] - om * r[..., 1], X[..., 1] + om * r[..., 0], om), -1
+    )
 
 
 def sheet_twist_at_origin(robot: Robot, w: ArrayLike, r_RP: ArrayLike) -> FloatArray:
@@ -98,19 +102,21 @@ def f_matrix(robot: Robot, r_RP: ArrayLike) -> FloatArray:
 
 
 def r_RP_of(T_sheet_robot: ArrayLike) -> FloatArray:
-    """Position of the sheet origin relative to R in robot axes, from the shape ``T_sheet_robot``."""
+    """Position of the sheet origin relative to R, robot axes, from the shape ``T_sheet_robot``."""
     return se2.inverse(T_sheet_robot)[..., :2]
 
 
 def sheet_velocity_in_desk(
     robot: Robot, w: ArrayLike, T_desk_robot: ArrayLike, r_RP: ArrayLike
 ) -> FloatArray:
-    """Velocity of the sheet origin in desk axes and the sheet's rate: ``(vx, vy, Om_P)`` (eq 10)."""
+    """Velocity of the sheet origin in desk axes and the sheet's rate ``(vx, vy, Om_P)`` (eq 10)."""
     xi = sheet_twist_at_origin(robot, w, r_RP)
     T = se2.as_pose(T_desk_robot)
     c, s = np.cos(T[..., 2]), np.sin(T[..., 2])
     return np.stack(
-        np.broadcast_arrays(c * xi[..., 0] - s * xi[..., 1], s * xi[..., 0] + c * xi[..., 1], xi[..., 2]),
+        np.broadcast_arrays(
+            c * xi[..., 0] - s * xi[..., 1], s * xi[..., 0] + c * xi[..., 1], xi[..., 2]
+        ),
         -1,
     )
 
@@ -183,7 +189,7 @@ def wheel_speeds_for_sheet_velocity(
     sheet_velocity_desk: ArrayLike,
     lam: ArrayLike = 0.0,
 ) -> FloatArray:
-    """Four-wheel least-norm solution for a desired sheet velocity in desk axes (plus null space)."""
+    """Least-norm four-wheel solution for a sheet velocity in desk axes, plus the null space."""
     xi_R = sheet_twist_request(T_desk_robot, r_RP, sheet_velocity_desk)
     return least_norm_wheel_speeds(robot, xi_R, lam)
 
@@ -300,7 +306,9 @@ def three_pattern_decomposition(
         if abs(np.linalg.det(A)) < 1e-12 * max(1.0, float(np.abs(A).max()) ** 3):
             continue
         alpha = np.linalg.solve(A, xi_R)
-        effort = float(sum(abs(al) * np.abs(PATTERNS[n]).sum() for al, n in zip(alpha, triple, strict=True)))
+        effort = float(
+            sum(abs(al) * np.abs(PATTERNS[n]).sum() for al, n in zip(alpha, triple, strict=True))
+        )
         if best is None or effort < best[0]:
             best = (effort, [(n, al * PATTERNS[n]) for al, n in zip(alpha, triple, strict=True)])
     assert best is not None  # W spans the sheet's velocity space whenever a > 0
@@ -312,7 +320,7 @@ def three_pattern_decomposition(
 
 
 def side_drag_a(robot: Robot, w: ArrayLike, tol: float = 1e-12) -> tuple[FloatArray, FloatArray]:
-    """Side-drag mode, reading A (physically faithful): left wheels 1, 3 on the desk, 2, 4 on the sheet.
+    """Side-drag mode, reading A (the physical one): wheels 1, 3 on the desk, 2, 4 on the sheet.
 
     Rolling without slip needs ``w1 = w3`` and ``w2 = w4``. Returns the robot twist over the desk
     and the sheet twist (both robot axes, valid at every point since neither rotates):
@@ -321,7 +329,9 @@ def side_drag_a(robot: Robot, w: ArrayLike, tol: float = 1e-12) -> tuple[FloatAr
     W = _w(w)
     if np.any(np.abs(W[..., 0] - W[..., 2]) > tol) or np.any(np.abs(W[..., 1] - W[..., 3]) > tol):
         raise InvalidValueError(
-            "wheel_speeds", W.tolist(), "w1 = w3 and w2 = w4 (side drag rolls without slip only then)"
+            "wheel_speeds",
+            W.tolist(),
+            "w1 = w3 and w2 = w4 (side drag rolls without slip only then)",
         )
     c = robot.c
     zero = np.zeros_like(W[..., 0])

@@ -22,7 +22,12 @@ from mobipulator.se2 import FloatArray
 HANDS = (1, 2)
 FEET = (3, 4)
 WHEELS = (1, 2, 3, 4)
-WHEEL_NAMES = {1: "front-left hand", 2: "front-right hand", 3: "rear-left foot", 4: "rear-right foot"}
+WHEEL_NAMES = {
+    1: "front-left hand",
+    2: "front-right hand",
+    3: "rear-left foot",
+    4: "rear-right foot",
+}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,189 @@
+"""The plan as data: segments of four wheel speeds held for a duration (docs/plan-format.md).
+
+One plan format joins the layers: planners emit it, the simulators and the robot link consume it,
+the viewer shows it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator.errors import PlanFormatError
+from mobipulator.robot import Robot
+from mobipulator.se2 import FloatArray
+
+PLAN_FORMAT = "mobipulator-plan"
+PLAN_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Wheel speeds w1..w4 [rad/s] held constant for ``duration`` [s]."""
+
+    wheel_speeds: FloatArray
+    duration: float
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        w = np.array(self.wheel_speeds, dtype=float).reshape(-1)
+        if w.shape != (4,) or not np.all(np.isfinite(w)):
+            raise PlanFormatError("wheel_speeds", self.wheel_speeds, "four finite numbers [rad/s]")
+        w.setflags(write=False)
+        object.__setattr__(self, "wheel_speeds", w)
+        d = self.duration
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+            raise PlanFormatError("duration", d, "a finite number of seconds >= 0")
+        object.__setattr__(self, "duration", float(d))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "wheel_speeds": [float(x) for x in self.wheel_speeds],
+            "duration": self.duration,
+            "label": self.label,
+        }
+
+
+def segment(wheel_speeds: ArrayLike, duration: float, label: str = "") -> Segment:
+    """Shorthand constructor."""
+    return Segment(np.asarray(wheel_speeds, dtype=float), float(duration), label)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A schedule of segments for a robot, plus free-form metadata (planner, status, ...)."""
+
+    robot: Robot
+    segments: tuple[Segment, ...]
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        """Total duration [s]."""
+        return float(sum(s.duration for s in self.segments))
+
+    def wheel_speed_array(self) -> FloatArray:
+        """(N, 4) wheel speeds [rad/s]."""
+        if not self.segments:
+            return np.zeros((0, 4))
+        return np.stack([s.wheel_speeds for s in self.segments])
+
+    def durations(self) -> FloatArray:
+        return np.array([s.duration for s in self.segments], dtype=float)
+
+    def check_speed_limit(self) -> None:
+        """Raise PlanFormatError when a wheel speed exceeds the robot's ``max_wheel_speed``."""
+        limit = self.robot.max_wheel_speed
+        for i, s in enumerate(self.segments):
+            peak = float(np.abs(s.wheel_speeds).max())
+            if peak > limit * (1 + 1e-9):
+                raise PlanFormatError(
+                    f"segments[{i}].wheel_speeds",
+                    [float(x) for x in s.wheel_speeds],
+                    f"|w| <= robot.max_wheel_speed = {limit} rad/s",
+                )
+
+    def to_dict(self) -> dict[str, Any]:
+        robot = self.robot.to_dict()
+        out: dict[str, Any] = {
+            "format": PLAN_FORMAT,
+            "version": PLAN_VERSION,
+            "robot": robot,
+            "segments": [s.to_dict() for s in self.segments],
+        }
+        if self.metadata:
+            out["metadata"] = dict(self.metadata)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str | None = None) -> Plan:
+        """Parse and validate a plan dictionary; errors name the key, the value and what fits."""
+
+        def err(key: str, value: Any, accepted: str) -> PlanFormatError:
+            return PlanFormatError(key, value, accepted, source)
+
+        if not isinstance(data, Mapping):
+            raise err("(top level)", type(data).__name__, "a JSON object")
+        if data.get("format") != PLAN_FORMAT:
+            raise err("format", data.get("format"), f'"{PLAN_FORMAT}"')
+        if data.get("version") != PLAN_VERSION:
+            raise err("version", data.get("version"), str(PLAN_VERSION))
+        robot_data = data.get("robot")
+        if not isinstance(robot_data, Mapping):
+            raise err("robot", robot_data, "an object with half_length, half_width, wheel_radius")
+        for key in ("half_length", "half_width", "wheel_radius"):
+            if key not in robot_data:
+                raise err(f"robot.{key}", None, "a number > 0 [m] (required)")
+        try:
+            robot = Robot.from_dict(dict(robot_data))
+        except Exception as exc:
+            field_ = getattr(exc, "field", "robot")
+            raise err(
+                field_, getattr(exc, "value", None), getattr(exc, "accepted", str(exc))
+            ) from None
+        segs = data.get("segments")
+        if not isinstance(segs, list):
+            raise err("segments", segs, "a list of segment objects")
+        out: list[Segment] = []
+        for i, s in enumerate(segs):
+            key = f"segments[{i}]"
+            if not isinstance(s, Mapping):
+                raise err(key, s, "an object with wheel_speeds, duration, label")
+            w = s.get("wheel_speeds")
+            if (
+                not isinstance(w, list)
+                or len(w) != 4
+                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)
+                or not all(math.isfinite(x) for x in w)
+            ):
+                raise err(f"{key}.wheel_speeds", w, "a list of four finite numbers [rad/s]")
+            d = s.get("duration")
+            if (
+                isinstance(d, bool)
+                or not isinstance(d, (int, float))
+                or not math.isfinite(d)
+                or d < 0
+            ):
+                raise err(f"{key}.duration", d, "a finite number of seconds >= 0")
+            label = s.get("label", "")
+            if not isinstance(label, str):
+                raise err(f"{key}.label", label, "a string")
+            out.append(Segment(np.array(w, dtype=float), float(d), label))
+        meta = data.get("metadata", {})
+        if not isinstance(meta, Mapping):
+            raise err("metadata", meta, "an object")
+        return cls(robot, tuple(out), dict(meta))
+
+    def with_segments(self, segments: Iterable[Segment]) -> Plan:
+        return Plan(self.robot, tuple(segments), self.metadata)
+
+
+def load_plan(path: str | Path) -> Plan:
+    """Read a plan JSON file. Raises PlanFormatError naming the file and key on bad input."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise PlanFormatError("(file)", str(p), f"a readable plan file ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise PlanFormatError(
+            f"(line {exc.lineno}, column {exc.colno})", exc.msg, "valid JSON", str(p)
+        ) from None
+    return Plan.from_dict(data, source=str(p))
+
+
+def save_plan(plan: Plan, path: str | Path) -> Path:
+    """Write a plan as JSON (creating parent folders)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(plan.to_dict(), indent=2) + "\n", encoding="utf-8")
+    return p

@@ -1,0 +1,343 @@
+"""The exact simulator for the ideal no-slip model.
+
+Each segment is moved with the SE(2) exponential (no integration error). Constraint events are
+found exactly: every clearance is 1-Lipschitz in the positions of the points it measures, so its
+rate is bounded by the fastest point speed ``V`` of the segment. Clearances are evaluated on a
+grid where ``V * dt`` is a few millimetres; a sign change is bracketed and bisected to 1e-9 s,
+and an interval whose end values are too small to rule out a dip below zero in between
+(``c0 + c1 < V dt``) is subdivided until the dip is ruled out or found. Nothing can be missed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix
+from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
+from mobipulator.robot import Robot
+from mobipulator.schedule import Plan, Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.sim.result import Event, SimResult, State, Trajectory
+from mobipulator.world import World
+
+#: Grid resolution of the event search: the largest distance [m] a point moves between checks.
+CHECK_DISTANCE = 0.004
+#: Events are located to this time [s].
+TIME_TOLERANCE = 1e-9
+
+
+class KinematicPhysics:
+    """The ideal no-slip model behind the small Physics interface (reset, advance, state, time).
+
+    The friction simulator and the real robot link implement the same interface, so an executor
+    can drive any of them.
+    """
+
+    def __init__(self, robot: Robot, state: State) -> None:
+        self.robot = robot
+        self._state = state
+        self._time = 0.0
+
+    def reset(self, state: State) -> None:
+        self._state = state
+        self._time = 0.0
+
+    @property
+    def state(self) -> State:
+        return self._state
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    def advance(self, seg: Segment) -> State:
+        """Run one segment exactly and return the new state."""
+        T, S = _step_scalar(
+            self.robot,
+            self._state.T_desk_robot,
+            self._state.T_sheet_robot,
+            seg.wheel_speeds,
+            seg.duration,
+        )
+        self._state = State(T, S)
+        self._time += seg.duration
+        return self._state
+
+
+def _step_scalar(
+    robot: Robot, T: FloatArray, S: FloatArray, w: FloatArray, t: float
+) -> tuple[FloatArray, FloatArray]:
+    xi = robot_twist(robot, w) * t
+    xr = robot_twist_relative_to_sheet(robot, w) * t
+    return se2.compose(T, se2.exp(xi)), se2.compose(S, se2.exp(xr))
+
+
+@dataclass(frozen=True)
+class _Segments:
+    """Per-segment data of a plan, vectorised: start times and states, twists, speed bounds."""
+
+    t0: FloatArray  # (n,) start time of each segment
+    dur: FloatArray  # (n,)
+    xi: FloatArray  # (n, 3) robot twist over the desk
+    xr: FloatArray  # (n, 3) robot twist over the sheet
+    T0: FloatArray  # (n + 1, 3) T_desk_robot at each segment start (and the end)
+    S0: FloatArray  # (n + 1, 3) T_sheet_robot at each segment start (and the end)
+    speed: FloatArray  # (n,) bound on any clearance's rate [m/s]
+
+
+def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
+    """Poses X0 * incr[0] * incr[1] * ..., all prefixes, vectorised: (n + 1, 3)."""
+    th = X0[2] + np.concatenate([[0.0], np.cumsum(incr[:, 2])])
+    c, s = np.cos(th[:-1]), np.sin(th[:-1])
+    dx = c * incr[:, 0] - s * incr[:, 1]
+    dy = s * incr[:, 0] + c * incr[:, 1]
+    x = X0[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = X0[1] + np.concatenate([[0.0], np.cumsum(dy)])
+    return np.stack([x, y, th], -1)
+
+
+def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
+    W = plan.wheel_speed_array()
+    dur = plan.durations()
+    xi = robot_twist(robot, W)
+    xr = robot_twist_relative_to_sheet(robot, W)
+    T0 = _chain(np.asarray(start.T_desk_robot, float), se2.exp(xi * dur[:, None]))
+    S0 = _chain(np.asarray(start.T_sheet_robot, float), se2.exp(xr * dur[:, None]))
+    # Radii of the points the clearances measure, about R.
+    wheel_r = math.hypot(robot.a, robot.b)
+    fp = robot.footprint()
+    foot_r = float(np.hypot(fp[:, 0], fp[:, 1]).max())
+    sheet_r = wheel_r + float(np.hypot(*world.sheet_size)) + robot.wheel_width
+    lin = np.hypot(xi[:, 0], xi[:, 1])
+    lin_r = np.hypot(xr[:, 0], xr[:, 1])
+    om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
+    speed = np.maximum.reduce(
+        [
+            lin_r + om_r * wheel_r,  # wheels relative to the sheet
+            lin + om * max(wheel_r, foot_r),  # wheels and footprint over the desk
+            lin + om * sheet_r + lin_r + om_r * sheet_r,  # sheet points over the desk
+        ]
+    )
+    t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
+    return _Segments(t0, dur, xi, xr, T0, S0, speed)
+
+
+def _states_at(seg: _Segments, k: np.ndarray, tau: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    T = se2.compose(seg.T0[k], se2.exp(seg.xi[k] * tau[:, None]))
+    S = se2.compose(seg.S0[k], se2.exp(seg.xr[k] * tau[:, None]))
+    return T, S
+
+
+def _clear(world: World, robot: Robot, seg: _Segments, k: int, tau: float) -> FloatArray:
+    T, S = _states_at(seg, np.array([k]), np.array([tau]))
+    return clearance_matrix(world, robot, T, S)[0]
+
+
+def _first_crossing(
+    world: World,
+    robot: Robot,
+    seg: _Segments,
+    k: int,
+    ta: float,
+    tb: float,
+    mask: np.ndarray,
+    ca: FloatArray,
+    cb: FloatArray,
+) -> tuple[float, int] | None:
+    """Earliest time in [ta, tb] of segment k where a clearance in ``mask`` goes below zero.
+
+    ``ca``, ``cb`` are the clearances at the ends (those in ``mask`` are >= 0 at ``ta``).
+    Intervals are split earliest first; one is dropped only when no crossing can hide in it
+    (``c0 + c1 >= V dt`` for every constraint). Returns (tau, constraint index) with tau at
+    most TIME_TOLERANCE after the crossing.
+    """
+    v = float(seg.speed[k])
+
+    def at(t: float) -> FloatArray:
+        return np.where(mask, _clear(world, robot, seg, k, t), np.inf)
+
+    stack = [(ta, tb, np.where(mask, ca, np.inf), np.where(mask, cb, np.inf))]
+    while stack:
+        a, b, c0, c1 = stack.pop()
+        crossing = bool((c1 < 0).any())
+        if b - a <= TIME_TOLERANCE:
+            if crossing:
+                return b, int(np.argmin(c1))
+            continue
+        if not crossing and bool(np.all(c0 + c1 >= v * (b - a))):
+            continue
+        mid = 0.5 * (a + b)
+        cm = at(mid)
+        # The later half goes on the stack first so that the earlier half is searched first; it
+        # is not needed at all once the earlier half holds a crossing.
+        if not (cm < 0).any():
+            stack.append((mid, b, cm, c1))
+        stack.append((a, mid, c0, cm))
+    return None
+
+
+def _check_grid(seg: _Segments, n_seg: int) -> tuple[np.ndarray, FloatArray]:
+    """Segment index and local time of every grid point, segment ends included."""
+    counts = np.maximum(1, np.ceil(seg.speed * seg.dur / CHECK_DISTANCE)).astype(int)
+    counts[seg.dur <= 0] = 0
+    k = np.repeat(np.arange(n_seg), counts + 1)
+    offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
+    idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
+    denom = np.maximum(np.repeat(counts, counts + 1), 1)
+    tau = idx / denom * seg.dur[k]
+    return k, tau
+
+
+def simulate(
+    scenario: object,
+    plan: Plan,
+    *,
+    sample_step: float = 0.02,
+    check_constraints: bool = True,
+    stop_on_violation: bool = True,
+    start: State | None = None,
+) -> SimResult:
+    """Run ``plan`` from the scenario's start (or ``start``) with the exact no-slip model.
+
+    Args:
+        scenario: a :class:`mobipulator.scenario.Scenario` (world, robot start, goal).
+        plan: the schedule; its robot dimensions are used for the motion.
+        sample_step: spacing [s] of the sampled trajectory (segment ends and events are added).
+        check_constraints: False runs the kinematics alone (``--ignore-constraints``).
+        stop_on_violation: stop at the first event (default) or record every entry into a
+            violation and run to the end.
+        start: start state instead of the scenario's.
+
+    Returns:
+        A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit.
+    """
+    from mobipulator.scenario import Scenario
+
+    if not isinstance(scenario, Scenario):
+        raise TypeError("scenario must be a mobipulator.scenario.Scenario")
+    if not (math.isfinite(sample_step) and sample_step > 0):
+        from mobipulator.errors import InvalidValueError
+
+        raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    robot = plan.robot
+    world = scenario.world
+    st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+    n = len(plan.segments)
+    seg = _prepare(robot, world, plan, st)
+    events: list[Event] = []
+    end_time = float(seg.t0[-1] + seg.dur[-1]) if n else 0.0
+    end_k, end_tau = (n - 1, float(seg.dur[-1])) if n else (0, 0.0)
+
+    if check_constraints:
+        c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
+        if c_start.min() < 0:
+            i = int(np.argmin(c_start))
+            events.append(_event(0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+        if n and (not events or not stop_on_violation):
+            k_grid, tau_grid = _check_grid(seg, n)
+            T_g, S_g = _states_at(seg, k_grid, tau_grid)
+            C = clearance_matrix(world, robot, T_g, S_g)
+            found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
+            for k, tau, ci in found:
+                T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
+                events.append(_event(float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0]))
+            if events and stop_on_violation:
+                end_time = events[0].time
+                end_k = events[0].segment
+                end_tau = end_time - float(seg.t0[end_k])
+
+    traj = _sample(world, robot, seg, n, st, sample_step, end_time, check_constraints)
+    if n:
+        T_end, S_end = _states_at(seg, np.array([end_k]), np.array([end_tau]))
+        final = State(T_end[0], S_end[0])
+    else:
+        final = st
+    min_clearance: dict[str, tuple[float, float]] = {}
+    if check_constraints and traj.clearances.size:
+        for i, name in enumerate(CONSTRAINT_NAMES):
+            j = int(np.argmin(traj.clearances[:, i]))
+            min_clearance[name] = (float(traj.clearances[j, i]), float(traj.times[j]))
+    status = "violated" if events else "ok"
+    return SimResult(
+        status,
+        tuple(events),
+        traj,
+        final,
+        min_clearance,
+        end_time,
+        check_constraints,
+        scenario,
+        plan,
+    )
+
+
+def _event(t: float, k: int, ci: int, T: FloatArray, S: FloatArray) -> Event:
+    info = CONSTRAINTS[ci]
+    return Event(
+        t, k, info.name, info.wheel, info.description, np.asarray(T, float), desk_sheet(T, S)
+    )
+
+
+def _scan(
+    world: World,
+    robot: Robot,
+    seg: _Segments,
+    k_grid: np.ndarray,
+    tau_grid: FloatArray,
+    C: FloatArray,
+    stop_first: bool,
+) -> list[tuple[int, float, int]]:
+    """Events on the grid: sign changes and possible dips between grid points, in time order."""
+    same = k_grid[1:] == k_grid[:-1]
+    c0, c1 = C[:-1], C[1:]
+    dt = tau_grid[1:] - tau_grid[:-1]
+    slack = seg.speed[k_grid[:-1]] * dt
+    # An interval needs a look when something goes from >= 0 to < 0, or could dip in between.
+    enter = (c0 >= 0) & (c1 < 0)
+    dip = (c0 >= 0) & (c1 >= 0) & (c0 + c1 < slack[:, None])
+    look = same & (enter | dip).any(-1)
+    out: list[tuple[int, float, int]] = []
+    for i in np.flatnonzero(look):
+        k = int(k_grid[i])
+        mask = c0[i] >= 0  # constraints already violated stay violated until they recover
+        if not mask.any():
+            continue
+        hit = _first_crossing(
+            world, robot, seg, k, float(tau_grid[i]), float(tau_grid[i + 1]), mask, c0[i], c1[i]
+        )
+        if hit is not None:
+            out.append((k, hit[0], hit[1]))
+            if stop_first:
+                break
+    return out
+
+
+def _sample(
+    world: World,
+    robot: Robot,
+    seg: _Segments,
+    n: int,
+    st: State,
+    step: float,
+    end_time: float,
+    check: bool,
+) -> Trajectory:
+    if n == 0:
+        T = np.asarray(st.T_desk_robot, float)[None]
+        S = np.asarray(st.T_sheet_robot, float)[None]
+        C = clearance_matrix(world, robot, T, S) if check else np.zeros((1, 0))
+        return Trajectory(np.zeros(1), T, S, desk_sheet(T, S), np.zeros(1, int), C)
+    times = np.arange(0.0, end_time, step)
+    bounds = seg.t0[seg.t0 <= end_time]
+    times = np.unique(np.concatenate([times, bounds, [end_time]]))
+    k = np.clip(np.searchsorted(seg.t0, times, side="right") - 1, 0, n - 1)
+    # Zero-length segments never own a sample; a boundary time belongs to the segment starting there
+    # except at the very end.
+    tau = np.minimum(times - seg.t0[k], seg.dur[k])
+    T, S = _states_at(seg, k, tau)
+    C = clearance_matrix(world, robot, T, S) if check else np.zeros((times.size, 0))
+    return Trajectory(times, T, S, desk_sheet(T, S), k, C)

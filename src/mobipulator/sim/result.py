@@ -1,0 +1,133 @@
+"""Result objects of a simulation: what happened, sampled, with the constraint events."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.kinematics import desk_sheet
+from mobipulator.se2 import FloatArray
+
+
+@dataclass(frozen=True)
+class State:
+    """The robot's pose on the desk and its pose on the sheet (the shape)."""
+
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+
+    @property
+    def T_desk_sheet(self) -> FloatArray:
+        return desk_sheet(self.T_desk_robot, self.T_sheet_robot)
+
+
+@dataclass(frozen=True)
+class Event:
+    """A constraint's clearance crossed zero (it became violated).
+
+    Attributes:
+        time: [s] from the start of the plan, located to 1e-9 s.
+        segment: index of the segment in the plan.
+        constraint: name from mobipulator.constraints.CONSTRAINT_NAMES.
+        wheel: the wheel concerned, or None.
+        description: what the constraint asks for.
+        T_desk_robot, T_desk_sheet: poses at the event.
+    """
+
+    time: float
+    segment: int
+    constraint: str
+    wheel: int | None
+    description: str
+    T_desk_robot: FloatArray
+    T_desk_sheet: FloatArray
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": "violation",
+            "time": self.time,
+            "segment": self.segment,
+            "constraint": self.constraint,
+            "wheel": self.wheel,
+            "description": self.description,
+            "robot": se2.wrap_pose(self.T_desk_robot).tolist(),
+            "sheet": se2.wrap_pose(self.T_desk_sheet).tolist(),
+        }
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Samples of the motion. Angles are continuous (not wrapped) so they can be plotted.
+
+    Attributes:
+        times: (N,) [s].
+        T_desk_robot, T_sheet_robot, T_desk_sheet: (N, 3).
+        segment: (N,) index of the segment each sample lies in.
+        clearances: (N, K) [m] in the order of constraints.CONSTRAINT_NAMES (empty (N, 0) when the
+            simulation ran without constraints).
+    """
+
+    times: FloatArray
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+    T_desk_sheet: FloatArray
+    segment: np.ndarray
+    clearances: FloatArray
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """What a simulation of a plan from a scenario's start produced.
+
+    Attributes:
+        status: "ok" (every clearance stayed >= 0, or constraints were not checked) or "violated".
+        events: violations in time order (at most one when the simulation stops at the first).
+        trajectory: sampled motion.
+        final: state at the end (the event time when stopped there).
+        min_clearance: per constraint, (minimum clearance [m], time [s]) over what was simulated.
+        end_time: [s] simulated time.
+        checked: whether constraints were checked.
+        scenario, plan: the inputs, kept so that viewers need nothing else.
+    """
+
+    status: str
+    events: tuple[Event, ...]
+    trajectory: Trajectory
+    final: State
+    min_clearance: dict[str, tuple[float, float]]
+    end_time: float
+    checked: bool
+    scenario: Any = field(repr=False)
+    plan: Any = field(repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    def goal_error(self) -> tuple[float, float]:
+        """Final sheet error: (position [m], |angle| [rad]) to the scenario's sheet goal."""
+        dpos, dth = se2.distance(self.final.T_desk_sheet, self.scenario.sheet_goal)
+        return float(dpos), float(dth)
+
+    def to_dict(self) -> dict[str, Any]:
+        dpos, dth = self.goal_error()
+        return {
+            "status": self.status,
+            "final": {
+                "robot": se2.wrap_pose(self.final.T_desk_robot).tolist(),
+                "sheet": se2.wrap_pose(self.final.T_desk_sheet).tolist(),
+                "shape": se2.wrap_pose(self.final.T_sheet_robot).tolist(),
+            },
+            "events": [e.to_dict() for e in self.events],
+            "end_time": self.end_time,
+            "plan_duration": float(self.plan.duration),
+            "constraints_checked": self.checked,
+            "min_clearance": {
+                k: {"clearance": (v if np.isfinite(v) else None), "time": t}
+                for k, (v, t) in self.min_clearance.items()
+            },
+            "goal_error": {"position_m": dpos, "angle_rad": dth},
+        }
