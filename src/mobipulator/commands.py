@@ -37,6 +37,49 @@ def positive_float(text: str) -> float:
     return v
 
 
+#: File types the trajectory plot can be written as (matplotlib back-ends without extras).
+PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+def plot_path(text: str) -> Path:
+    """A ``--plot`` file name: refuse, as an argument error, a suffix matplotlib cannot write."""
+    p = Path(text)
+    if p.suffix.lower() not in PLOT_SUFFIXES:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a file name ending in {', '.join(PLOT_SUFFIXES)}"
+        )
+    return p
+
+
+def save_plot(result: Any, path: Path) -> Path:
+    """Write the trajectory plot; an unwritable path is bad input, not a crash."""
+    from mobipulator.viz.plot import save_trajectory_plot
+
+    try:
+        return save_trajectory_plot(result, path)
+    except OSError as exc:
+        raise InvalidValueError(
+            "--plot", str(path), f"a writable file path ({exc.strerror or exc})"
+        ) from None
+
+
+def check_same_robot(sc: Scenario, plan: Plan, plan_source: str) -> None:
+    """Refuse a plan made for a robot of other dimensions than the scenario's.
+
+    Wheel speeds only mean a motion for the robot they were computed for, and the scenario's start
+    was checked with the scenario's robot.
+    """
+    for name in ("half_length", "half_width", "wheel_radius"):
+        a, b = getattr(sc.robot, name), getattr(plan.robot, name)
+        if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+            raise InvalidValueError(
+                f"robot.{name}",
+                b,
+                f"the scenario's robot.{name} = {a} m (plan made for another robot)",
+                plan_source,
+            )
+
+
 def _fmt_pose(T: np.ndarray) -> str:
     T = se2.wrap_pose(T)
     return f"({T[0]:.4f} m, {T[1]:.4f} m, {math.degrees(T[2]):.2f} deg)"
@@ -68,6 +111,7 @@ def run_simulation(sc: Scenario, plan: Plan, args: argparse.Namespace) -> Any:
     from mobipulator.sim import simulate
 
     plan.check_speed_limit()
+    check_same_robot(sc, plan, str(getattr(args, "plan", None) or "plan"))
     return simulate(
         sc,
         plan,
@@ -109,9 +153,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     else:
         print_result(result)
     if args.plot:
-        from mobipulator.viz.plot import save_trajectory_plot
-
-        p = save_trajectory_plot(result, args.plot)
+        p = save_plot(result, args.plot)
         if not args.json:
             print(f"plot: {p}")
     return EXIT_OK if result.ok else EXIT_PROBLEM
@@ -155,10 +197,13 @@ def builtin_plan_path(name: str) -> Path:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from mobipulator.viz.plot import save_trajectory_plot
-
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InvalidValueError(
+            "--output", str(out), f"a folder that can be created ({exc.strerror or exc})"
+        ) from None
     sc = default_scenario()
     plan = load_plan(builtin_plan_path("parallel-park"))
     args.ignore_constraints = False
@@ -168,7 +213,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     plan_path = save_plan(plan, out / "plan.json")
     (out / "result.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-    png = save_trajectory_plot(result, out / "trajectory.png")
+    png = save_plot(result, out / "trajectory.png")
     print_result(result)
     print(f"plan: {plan_path}\nresult: {out / 'result.json'}\nplot: {png}")
     return EXIT_OK if result.ok else EXIT_PROBLEM
@@ -204,7 +249,12 @@ def register(sub: Any) -> None:
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument("plan", help="plan JSON file")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write a trajectory plot")
+    p.add_argument(
+        "--plot",
+        type=plot_path,
+        metavar="FILE.png",
+        help="write a trajectory plot (.png, .svg or .pdf)",
+    )
     p.add_argument(
         "--ignore-constraints",
         action="store_true",

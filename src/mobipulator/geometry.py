@@ -109,12 +109,44 @@ def _segments_cross(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArr
     return np.asarray((((o1 * o2) < 0) & ((o3 * o4) < 0)).any(axis=(-1, -2)), dtype=bool)
 
 
+def _crossing_depth(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray) -> FloatArray:
+    """How deep edges of A (..., Ka, 2) cross edges of B (Kb, 2) [m], shape (...).
+
+    For every proper crossing: the distance from the crossing point to the nearer end of the edge
+    of A, or of the edge of B, whichever is smaller; the largest such value. It is 0 when no edges
+    cross and tends to 0 as a crossing appears or vanishes (the crossing point then reaches an
+    edge's end), so it is continuous.
+    """
+
+    def orient(p: FloatArray, q: FloatArray, r: FloatArray) -> FloatArray:
+        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+            r[..., 0] - p[..., 0]
+        )
+
+    A0, A1 = a0[..., :, None, :], a1[..., :, None, :]
+    o1 = orient(A0, A1, b0)
+    o2 = orient(A0, A1, b1)
+    o3 = orient(b0, b1, A0)
+    o4 = orient(b0, b1, A1)
+    cross = ((o1 * o2) < 0) & ((o3 * o4) < 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, o3 / (o3 - o4), 0.0)  # crossing point along the edge of A
+        u = np.where(cross, o1 / (o1 - o2), 0.0)  # and along the edge of B
+    len_a = np.hypot(*np.moveaxis(A1 - A0, -1, 0))
+    len_b = np.hypot(*np.moveaxis(b1 - b0, -1, 0))
+    d = np.minimum(np.minimum(t, 1.0 - t) * len_a, np.minimum(u, 1.0 - u) * len_b)
+    return np.asarray(np.where(cross, d, 0.0).max(axis=(-1, -2)), dtype=float)
+
+
 def polygon_clearance(A: ArrayLike, B: ArrayLike) -> FloatArray:
     """Signed clearance [m] between polygons A (..., Ka, 2) and a fixed polygon B (Kb, 2).
 
     Positive: the Euclidean distance between disjoint polygons (attained between a vertex of one
-    and an edge of the other). Negative: they overlap, and the magnitude is the deepest vertex of
-    either polygon inside the other -- a penetration depth that is continuous through contact.
+    and an edge of the other). Negative: they overlap, and the magnitude is a penetration depth
+    that is continuous through contact: the deepest vertex of either polygon inside the other, or,
+    when edges cross with no vertex inside (a thin polygon through another), how far the deepest
+    edge crossing lies from the ends of its edges (:func:`_crossing_depth`). Degenerate contact
+    along collinear edges (two equal squares shifted along a shared edge line) reads as touching.
     """
     PA = np.asarray(A, dtype=float)
     PB = np.asarray(B, dtype=float)
@@ -127,9 +159,9 @@ def polygon_clearance(A: ArrayLike, B: ArrayLike) -> FloatArray:
     depth = np.maximum(
         np.where(sd_a_in_b > 0, sd_a_in_b, 0.0).max(-1), np.where(inB, dB, 0.0).max(-1)
     )
+    depth = np.maximum(depth, _crossing_depth(a0, a1, b0, b1))
     gap = np.minimum(np.abs(sd_a_in_b).min(-1), dB.min(-1))
-    overlapping = (depth > 0) | _segments_cross(a0, a1, b0, b1)
-    return np.where(overlapping, -depth, gap)
+    return np.where(depth > 0, -depth, gap)
 
 
 def _pt_to_batched_segments(points: FloatArray, a0: FloatArray, a1: FloatArray) -> FloatArray:

@@ -280,9 +280,13 @@ def check_scenario(s: Scenario) -> None:
     worst = int(np.argmin(M))
     if M[worst] < 0:
         c = CONSTRAINTS[worst]
+        # Name the key the constraint depends on: the sheet's own constraints are fixed by moving
+        # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
+        on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
+        key, value = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
         raise ScenarioError(
-            "robot.start",
-            s.robot_start.tolist(),
+            key,
+            value.tolist(),
             f"a start where {c.description} (clearance {M[worst]:+.4f} m, constraint {c.name})",
             src,
         )

@@ -111,10 +111,13 @@ class Plan:
 
         if not isinstance(data, Mapping):
             raise err("(top level)", type(data).__name__, "a JSON object")
-        if data.get("format") != PLAN_FORMAT:
-            raise err("format", data.get("format"), f'"{PLAN_FORMAT}"')
-        if data.get("version") != PLAN_VERSION:
-            raise err("version", data.get("version"), str(PLAN_VERSION))
+        fmt = data.get("format")
+        if not isinstance(fmt, str) or fmt != PLAN_FORMAT:
+            raise err("format", fmt, f'"{PLAN_FORMAT}"')
+        version = data.get("version")
+        # true == 1 and 1.0 == 1 in Python: insist on the JSON integer.
+        if type(version) is not int or version != PLAN_VERSION:
+            raise err("version", version, f"the integer {PLAN_VERSION}")
         robot_data = data.get("robot")
         if not isinstance(robot_data, Mapping):
             raise err("robot", robot_data, "an object with half_length, half_width, wheel_radius")

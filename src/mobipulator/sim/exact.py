@@ -111,10 +111,17 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     wheel_r = math.hypot(robot.a, robot.b)
     fp = robot.footprint()
     foot_r = float(np.hypot(fp[:, 0], fp[:, 1]).max())
-    sheet_r = wheel_r + float(np.hypot(*world.sheet_size)) + robot.wheel_width
     lin = np.hypot(xi[:, 0], xi[:, 1])
     lin_r = np.hypot(xr[:, 0], xr[:, 1])
     om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
+    # Sheet corners lie within half the diagonal of the sheet centre, which is |S[:2]| from R at
+    # the segment start; R moves over the sheet at lin_r on an arc, so that distance grows by at
+    # most min(lin_r dur, 2 lin_r / om_r) within the segment. Valid when the hands are off the
+    # sheet too (--keep-going after a violation, or a start given by the caller).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        arc = np.where(om_r > 0, 2.0 * lin_r / om_r, np.inf)
+    drift = np.minimum(lin_r * dur, arc)
+    sheet_r = np.hypot(S0[:-1, 0], S0[:-1, 1]) + drift + 0.5 * float(np.hypot(*world.sheet_size))
     speed = np.maximum.reduce(
         [
             lin_r + om_r * wheel_r,  # wheels relative to the sheet
@@ -245,10 +252,10 @@ def simulate(
             for k, tau, ci in found:
                 T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
                 events.append(_event(float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0]))
-            if events and stop_on_violation:
-                end_time = events[0].time
-                end_k = events[0].segment
-                end_tau = end_time - float(seg.t0[end_k])
+        if events and stop_on_violation:
+            end_time = events[0].time
+            end_k = events[0].segment
+            end_tau = end_time - float(seg.t0[end_k]) if n else 0.0
 
     traj = _sample(world, robot, seg, n, st, sample_step, end_time, check_constraints)
     if n:
@@ -304,15 +311,21 @@ def _scan(
     for i in np.flatnonzero(look):
         k = int(k_grid[i])
         mask = c0[i] >= 0  # constraints already violated stay violated until they recover
-        if not mask.any():
-            continue
-        hit = _first_crossing(
-            world, robot, seg, k, float(tau_grid[i]), float(tau_grid[i + 1]), mask, c0[i], c1[i]
-        )
-        if hit is not None:
-            out.append((k, hit[0], hit[1]))
-            if stop_first:
+        found: list[tuple[int, float, int]] = []
+        # When running on, every constraint that enters a violation in this interval is reported,
+        # not only the earliest: search again without the ones already found.
+        while mask.any():
+            hit = _first_crossing(
+                world, robot, seg, k, float(tau_grid[i]), float(tau_grid[i + 1]), mask, c0[i], c1[i]
+            )
+            if hit is None:
                 break
+            found.append((k, hit[0], hit[1]))
+            if stop_first:
+                return found
+            mask = mask.copy()
+            mask[hit[1]] = False
+        out.extend(sorted(found, key=lambda h: h[1]))
     return out
 
 
