@@ -96,7 +96,9 @@ def _v_coefficients(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
     safe = np.where(small, 1.0, theta)
     t2 = theta * theta
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, (1.0 - np.cos(safe)) / safe)
+    # 1 - cos(t) = 2 sin^2(t/2) without the cancellation that costs 1 - cos(t) half its digits
+    # for small t (relative error 1e-4 at t = 1e-6).
+    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, 2.0 * np.sin(0.5 * safe) ** 2 / safe)
     return a, b
 
 
