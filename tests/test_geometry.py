@@ -51,8 +51,9 @@ def segments_intersect(p1, p2, q1, q2) -> bool:  # type: ignore[no-untyped-def]
 def seg_seg(p1, p2, q1, q2) -> float:  # type: ignore[no-untyped-def]
     if segments_intersect(p1, p2, q1, q2):
         return 0.0
-    return min(seg_point(p1, q1, q2), seg_point(p2, q1, q2), seg_point(q1, p1, p2),
-               seg_point(q2, p1, p2))  # fmt: skip
+    return min(
+        seg_point(p1, q1, q2), seg_point(p2, q1, q2), seg_point(q1, p1, p2), seg_point(q2, p1, p2)
+    )
 
 
 def exact_gap(A: np.ndarray, B: np.ndarray) -> float:
@@ -70,6 +71,7 @@ def sampled_overlap(A: np.ndarray, B: np.ndarray, n: int = 120) -> bool:
     ys = np.linspace(lo[1], hi[1], n)
     X, Y = np.meshgrid(xs, ys)
     P = np.column_stack([X.ravel(), Y.ravel()])
+
     # Vectorised winding number for speed, still independent of geometry.py.
     def winding(poly: np.ndarray) -> np.ndarray:
         total = np.zeros(len(P))
@@ -91,6 +93,7 @@ def random_rectangle(rng: np.random.Generator, scale: float = 1.0) -> np.ndarray
 def random_star(rng: np.random.Generator, k: int | None = None) -> np.ndarray:
     """A simple (star-shaped, often non-convex) polygon, counter-clockwise."""
     k = k or int(rng.integers(4, 9))
+
     def gaps(a: np.ndarray) -> np.ndarray:
         return np.diff(np.concatenate([a, [a[0] + 2 * math.pi]]))
 

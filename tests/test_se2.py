@@ -138,9 +138,7 @@ def test_batched_equals_scalar() -> None:
         for name, value in scalar.items():
             assert np.array_equal(batched[name][i], value), name
     # Broadcasting: one pose against many, many points against one pose.
-    np.testing.assert_array_equal(
-        se2.compose(A[0], B), np.stack([se2.compose(A[0], b) for b in B])
-    )
+    np.testing.assert_array_equal(se2.compose(A[0], B), np.stack([se2.compose(A[0], b) for b in B]))
     np.testing.assert_array_equal(se2.apply(A[0], P), np.stack([se2.apply(A[0], p) for p in P]))
     dpos, dth = se2.distance(A, B)
     for i in range(64):
