@@ -2,10 +2,12 @@
 
 Each segment is moved with the SE(2) exponential (no integration error). Constraint events are
 found exactly: every clearance is 1-Lipschitz in the positions of the points it measures, so its
-rate is bounded by the fastest point speed ``V`` of the segment. Clearances are evaluated on a
-grid where ``V * dt`` is a few millimetres; a sign change is bracketed and bisected to 1e-9 s,
-and an interval whose end values are too small to rule out a dip below zero in between
-(``c0 + c1 < V dt``) is subdivided until the dip is ruled out or found. Nothing can be missed.
+rate is bounded by the speed ``V`` of those points in the segment (exact for wheels and the
+robot's footprint, whose points move at constant speeds under a constant body twist; a bound
+for the sheet's corners). Clearances are evaluated on a grid where ``V * dt`` is a few
+millimetres; a sign change is bracketed and refined to 1e-9 s, and an interval whose end values
+are too small to rule out a dip below zero in between (``c0 + c1 < V dt``) is subdivided until
+the dip is ruled out or found. Nothing can be missed.
 """
 
 from __future__ import annotations
@@ -86,7 +88,7 @@ class _Segments:
     xr: FloatArray  # (n, 3) robot twist over the sheet
     T0: FloatArray  # (n + 1, 3) T_desk_robot at each segment start (and the end)
     S0: FloatArray  # (n + 1, 3) T_sheet_robot at each segment start (and the end)
-    speed: FloatArray  # (n,) bound on any clearance's rate [m/s]
+    speed: FloatArray  # (n, len(CONSTRAINTS)) bound on each clearance's rate [m/s]
 
 
 def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
@@ -107,10 +109,19 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     xr = robot_twist_relative_to_sheet(robot, W)
     T0 = _chain(np.asarray(start.T_desk_robot, float), se2.exp(xi * dur[:, None]))
     S0 = _chain(np.asarray(start.T_sheet_robot, float), se2.exp(xr * dur[:, None]))
-    # Radii of the points the clearances measure, about R.
-    wheel_r = math.hypot(robot.a, robot.b)
-    fp = robot.footprint()
-    foot_r = float(np.hypot(fp[:, 0], fp[:, 1]).max())
+
+    # A rigid body moving with a constant body twist moves each of its points at a constant
+    # speed |(vx - om y, vy + om x)|: exact rate bounds for the wheel and footprint clearances.
+    def point_speeds(xi_: FloatArray, pts: FloatArray) -> FloatArray:
+        vx = xi_[:, None, 0] - xi_[:, None, 2] * pts[None, :, 1]
+        vy = xi_[:, None, 1] + xi_[:, None, 2] * pts[None, :, 0]
+        return np.asarray(np.hypot(vx, vy), dtype=float)
+
+    wheels = robot.wheel_positions()
+    over_sheet = point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
+    over_desk = point_speeds(xi, wheels)  # (n, 4) wheels over the desk
+    # The footprint is convex and point speed is convex in position: the fastest is a corner.
+    footprint = point_speeds(xi, robot.footprint()).max(-1)
     lin = np.hypot(xi[:, 0], xi[:, 1])
     lin_r = np.hypot(xr[:, 0], xr[:, 1])
     om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
@@ -122,13 +133,9 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
         arc = np.where(om_r > 0, 2.0 * lin_r / om_r, np.inf)
     drift = np.minimum(lin_r * dur, arc)
     sheet_r = np.hypot(S0[:-1, 0], S0[:-1, 1]) + drift + 0.5 * float(np.hypot(*world.sheet_size))
-    speed = np.maximum.reduce(
-        [
-            lin_r + om_r * wheel_r,  # wheels relative to the sheet
-            lin + om * max(wheel_r, foot_r),  # wheels and footprint over the desk
-            lin + om * sheet_r + lin_r + om_r * sheet_r,  # sheet points over the desk
-        ]
-    )
+    sheet = lin + om * sheet_r + lin_r + om_r * sheet_r  # sheet points over the desk
+    # One bound per constraint, in the order of CONSTRAINTS.
+    speed = np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
     t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
     return _Segments(t0, dur, xi, xr, T0, S0, speed)
 
@@ -139,9 +146,16 @@ def _states_at(seg: _Segments, k: np.ndarray, tau: np.ndarray) -> tuple[FloatArr
     return T, S
 
 
-def _clear(world: World, robot: Robot, seg: _Segments, k: int, tau: float) -> FloatArray:
-    T, S = _states_at(seg, np.array([k]), np.array([tau]))
-    return clearance_matrix(world, robot, T, S)[0]
+#: Each refinement step of the event search splits an interval into this many pieces, evaluated
+#: in one batched call (fewer Python round trips than halving one midpoint at a time).
+SPLIT = 16
+
+
+def _clear_batch(
+    world: World, robot: Robot, seg: _Segments, k: int, taus: FloatArray
+) -> FloatArray:
+    T, S = _states_at(seg, np.full(taus.shape, k), taus)
+    return clearance_matrix(world, robot, T, S)
 
 
 def _first_crossing(
@@ -158,15 +172,12 @@ def _first_crossing(
     """Earliest time in [ta, tb] of segment k where a clearance in ``mask`` goes below zero.
 
     ``ca``, ``cb`` are the clearances at the ends (those in ``mask`` are >= 0 at ``ta``).
-    Intervals are split earliest first; one is dropped only when no crossing can hide in it
-    (``c0 + c1 >= V dt`` for every constraint). Returns (tau, constraint index) with tau at
-    most TIME_TOLERANCE after the crossing.
+    Intervals are searched earliest first; one is dropped only when no crossing can hide in it
+    (``c0 + c1 >= V dt`` for every constraint, V the segment's rate bound), otherwise it is split
+    into SPLIT pieces. Returns (tau, constraint index) with tau at most TIME_TOLERANCE after the
+    crossing.
     """
-    v = float(seg.speed[k])
-
-    def at(t: float) -> FloatArray:
-        return np.where(mask, _clear(world, robot, seg, k, t), np.inf)
-
+    v = seg.speed[k]
     stack = [(ta, tb, np.where(mask, ca, np.inf), np.where(mask, cb, np.inf))]
     while stack:
         a, b, c0, c1 = stack.pop()
@@ -177,19 +188,21 @@ def _first_crossing(
             continue
         if not crossing and bool(np.all(c0 + c1 >= v * (b - a))):
             continue
-        mid = 0.5 * (a + b)
-        cm = at(mid)
-        # The later half goes on the stack first so that the earlier half is searched first; it
-        # is not needed at all once the earlier half holds a crossing.
-        if not (cm < 0).any():
-            stack.append((mid, b, cm, c1))
-        stack.append((a, mid, c0, cm))
+        ts = np.linspace(a, b, SPLIT + 1)
+        inner = np.where(mask, _clear_batch(world, robot, seg, k, ts[1:-1]), np.inf)
+        C = np.concatenate([c0[None], inner, c1[None]])
+        # Pieces after the first one that ends below zero cannot hold the earliest crossing.
+        below = np.flatnonzero((C[1:] < 0).any(-1))
+        last = int(below[0]) if below.size else SPLIT - 1
+        # Pushed latest first so that the earliest piece is searched first.
+        for j in range(last, -1, -1):
+            stack.append((float(ts[j]), float(ts[j + 1]), C[j], C[j + 1]))
     return None
 
 
 def _check_grid(seg: _Segments, n_seg: int) -> tuple[np.ndarray, FloatArray]:
     """Segment index and local time of every grid point, segment ends included."""
-    counts = np.maximum(1, np.ceil(seg.speed * seg.dur / CHECK_DISTANCE)).astype(int)
+    counts = np.maximum(1, np.ceil(seg.speed.max(-1) * seg.dur / CHECK_DISTANCE)).astype(int)
     counts[seg.dur <= 0] = 0
     k = np.repeat(np.arange(n_seg), counts + 1)
     offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
@@ -302,10 +315,10 @@ def _scan(
     same = k_grid[1:] == k_grid[:-1]
     c0, c1 = C[:-1], C[1:]
     dt = tau_grid[1:] - tau_grid[:-1]
-    slack = seg.speed[k_grid[:-1]] * dt
+    slack = seg.speed[k_grid[:-1]] * dt[:, None]
     # An interval needs a look when something goes from >= 0 to < 0, or could dip in between.
     enter = (c0 >= 0) & (c1 < 0)
-    dip = (c0 >= 0) & (c1 >= 0) & (c0 + c1 < slack[:, None])
+    dip = (c0 >= 0) & (c1 >= 0) & (c0 + c1 < slack)
     look = same & (enter | dip).any(-1)
     out: list[tuple[int, float, int]] = []
     for i in np.flatnonzero(look):
