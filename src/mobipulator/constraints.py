@@ -70,9 +70,16 @@ def clearance_matrix(
     corners = geometry.rectangle_corners(T_desk_sheet, world.sheet_size)
     sheet_on = geometry.inside_desk(corners, world.desk_size).min(-1) - m.sheet
     if world.obstacles:
-        foot = se2.apply(T[..., None, :], robot.footprint())
-        robot_obs = np.min([geometry.polygon_clearance(foot, ob) for ob in world.obstacles], 0)
-        sheet_obs = np.min([geometry.polygon_clearance(corners, ob) for ob in world.obstacles], 0)
+        fp = robot.footprint()  # a rectangle centred on R: 2 hx x 2 hy
+        fp_size = 2.0 * fp[0]
+        sheet_size = world.sheet_size
+        robot_obs = np.min(
+            [geometry.rectangle_clearance(T, fp_size, ob) for ob in world.obstacles], 0
+        )
+        sheet_obs = np.min(
+            [geometry.rectangle_clearance(T_desk_sheet, sheet_size, ob) for ob in world.obstacles],
+            0,
+        )
         robot_obs = robot_obs - m.obstacles
         sheet_obs = sheet_obs - m.obstacles
     else:

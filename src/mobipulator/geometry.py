@@ -150,33 +150,81 @@ def polygon_clearance(A: ArrayLike, B: ArrayLike) -> FloatArray:
     """
     PA = np.asarray(A, dtype=float)
     PB = np.asarray(B, dtype=float)
+    batch = PA.shape[:-2]
+    PA = PA.reshape(-1, *PA.shape[-2:])  # (M, Ka, 2)
     a0, a1 = PA, np.roll(PA, -1, axis=-2)
     b0, b1 = PB, np.roll(PB, -1, axis=0)
-    sd_a_in_b = inside_polygon(PA, PB)  # (..., Ka)
-    # Distances from B's vertices to A's edges, and whether they lie inside A.
-    dB = np.hypot(*np.moveaxis(_pt_to_batched_segments(PB, a0, a1), -1, 0))  # (..., Kb)
-    inB = _points_in_batched_polygon(PB, PA)  # (..., Kb)
-    depth = np.maximum(
-        np.where(sd_a_in_b > 0, sd_a_in_b, 0.0).max(-1), np.where(inB, dB, 0.0).max(-1)
-    )
-    depth = np.maximum(depth, _crossing_depth(a0, a1, b0, b1))
-    gap = np.minimum(np.abs(sd_a_in_b).min(-1), dB.min(-1))
-    return np.where(depth > 0, -depth, gap)
+    dA = _min_distance_to_segments(PA, b0, b1)  # (M, Ka): A's vertices to B's edges
+    dB = _min_distance_to_segments(PB, a0, a1)  # (M, Kb): B's vertices to A's edges
+    gap = np.minimum(dA.min(-1), dB.min(-1))
+    # Only polygons whose bounding circles meet can overlap: the (costlier) depth terms are
+    # computed for those alone.
+    cA = PA.mean(-2)
+    rA = np.sqrt(((PA - cA[:, None, :]) ** 2).sum(-1).max(-1))
+    cB = PB.mean(0)
+    rB = float(np.sqrt(((PB - cB) ** 2).sum(-1).max()))
+    near = np.flatnonzero(np.hypot(*(cA - cB).T) <= rA + rB)
+    depth = np.zeros(PA.shape[0])
+    if near.size:
+        inA = point_in_polygon(PA[near], PB)  # (m, Ka)
+        inB = _points_in_batched_polygon(PB, PA[near])  # (m, Kb)
+        depth[near] = np.maximum.reduce(
+            [
+                np.where(inA, dA[near], 0.0).max(-1),
+                np.where(inB, dB[near], 0.0).max(-1),
+                _crossing_depth(a0[near], a1[near], b0, b1),
+            ]
+        )
+    return np.where(depth > 0, -depth, gap).reshape(batch)
 
 
-def _pt_to_batched_segments(points: FloatArray, a0: FloatArray, a1: FloatArray) -> FloatArray:
-    """Vector from the nearest point of the batched polygon edges to fixed points.
+def rectangle_clearance(T: ArrayLike, size: ArrayLike, B: ArrayLike) -> FloatArray:
+    """:func:`polygon_clearance` of the rectangle of ``size`` at poses ``T`` (..., 3) and B (Kb, 2).
 
-    points (Kb, 2); a0, a1 (..., Ka, 2). Returns (..., Kb, 2) for the nearest edge of each batch.
+    The same values, faster: in the rectangle's own frame the distance of B's vertices to its
+    boundary, and whether they lie inside, is the box's signed distance (:func:`inside_box`).
     """
-    ab = a1 - a0  # (..., Ka, 2)
-    ap = points[:, None, :] - a0[..., None, :, :]  # (..., Kb, Ka, 2)
-    denom = np.maximum((ab * ab).sum(-1), 1e-300)[..., None, :]
-    t = np.clip((ap * ab[..., None, :, :]).sum(-1) / denom, 0.0, 1.0)
-    d = ap - t[..., None] * ab[..., None, :, :]
-    n = np.hypot(d[..., 0], d[..., 1])  # (..., Kb, Ka)
-    idx = n.argmin(-1)
-    return np.take_along_axis(d, idx[..., None, None], axis=-2)[..., 0, :]
+    Tp = se2.as_pose(T)
+    batch = Tp.shape[:-1]
+    Tp = Tp.reshape(-1, 3)
+    PB = np.asarray(B, dtype=float)
+    h = 0.5 * np.asarray(size, dtype=float)
+    PA = rectangle_corners(Tp, size)  # (M, 4, 2)
+    b0, b1 = PB, np.roll(PB, -1, axis=0)
+    dA = _min_distance_to_segments(PA, b0, b1)  # (M, 4)
+    sdB = inside_box(se2.apply_inverse(Tp[:, None, :], PB), h)  # (M, Kb), positive inside A
+    gap = np.minimum(dA.min(-1), np.abs(sdB).min(-1))
+    cB = PB.mean(0)
+    rB = float(np.sqrt(((PB - cB) ** 2).sum(-1).max()))
+    near = np.flatnonzero(np.hypot(*(Tp[:, :2] - cB).T) <= float(np.hypot(*h)) + rB)
+    depth = np.zeros(Tp.shape[0])
+    if near.size:
+        a0 = PA[near]
+        inA = point_in_polygon(a0, PB)
+        depth[near] = np.maximum.reduce(
+            [
+                np.where(inA, dA[near], 0.0).max(-1),
+                np.maximum(sdB[near], 0.0).max(-1),
+                _crossing_depth(a0, np.roll(a0, -1, axis=-2), b0, b1),
+            ]
+        )
+    return np.where(depth > 0, -depth, gap).reshape(batch)
+
+
+def _min_distance_to_segments(points: FloatArray, s0: FloatArray, s1: FloatArray) -> FloatArray:
+    """Distance from each point (..., Kp, 2) to the nearest segment s0[k]-s1[k] (..., Ks, 2).
+
+    Leading dimensions broadcast (a fixed polygon against a batch, or the other way round).
+    """
+    # Components kept apart: numpy reduces a length-2 last axis slowly.
+    px, py = points[..., :, None, 0], points[..., :, None, 1]  # (..., Kp, 1)
+    ax, ay = s0[..., None, :, 0], s0[..., None, :, 1]  # (..., 1, Ks)
+    abx, aby = s1[..., None, :, 0] - ax, s1[..., None, :, 1] - ay
+    apx, apy = px - ax, py - ay
+    denom = np.maximum(abx * abx + aby * aby, 1e-300)
+    t = np.minimum(np.maximum((apx * abx + apy * aby) / denom, 0.0), 1.0)
+    dx, dy = apx - t * abx, apy - t * aby
+    return np.asarray(np.sqrt((dx * dx + dy * dy).min(-1)), dtype=float)
 
 
 def _points_in_batched_polygon(points: FloatArray, polys: FloatArray) -> np.ndarray:
