@@ -247,3 +247,17 @@ def test_polygon_area_sign() -> None:
     sq = np.array([[0, 0], [2, 0], [2, 1], [0, 1]], float)
     assert geometry.polygon_area(sq) == pytest.approx(2.0)
     assert geometry.polygon_area(sq[::-1]) == pytest.approx(-2.0)
+
+
+def test_rectangle_clearance_equals_polygon_clearance() -> None:
+    rng = np.random.default_rng(SEED + 6)
+    T = np.column_stack([rng.uniform(-1.5, 1.5, (400, 2)), rng.uniform(-4, 4, 400)])
+    for size in ([0.5, 0.2], [2.0, 0.05], [0.05, 0.05]):
+        B = random_star(rng)
+        fast = geometry.rectangle_clearance(T, size, B)
+        slow = geometry.polygon_clearance(geometry.rectangle_corners(T, size), B)
+        np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-14)
+        assert np.array_equal(fast < 0, slow < 0)
+        assert (fast < 0).any() and (fast > 0).any()
+    assert geometry.rectangle_clearance(T[0], [0.5, 0.2], B).shape == ()
+    assert geometry.rectangle_clearance(T.reshape(20, 20, 3), [0.5, 0.2], B).shape == (20, 20)

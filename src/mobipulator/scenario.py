@@ -287,7 +287,8 @@ def check_scenario(s: Scenario) -> None:
         raise ScenarioError(
             key,
             value.tolist(),
-            f"a start where {c.description} (clearance {M[worst]:+.4f} m, constraint {c.name})",
+            f"a start that satisfies {c.name} ({c.description}); its clearance is "
+            f"{M[worst]:+.4f} m",
             src,
         )
     corners = geometry.rectangle_corners(s.sheet_goal, s.world.sheet_size)
@@ -319,8 +320,8 @@ def check_scenario(s: Scenario) -> None:
             raise ScenarioError(
                 "robot.goal",
                 s.robot_goal.tolist(),
-                f"a final robot pose where {c.description} with the sheet at its goal "
-                f"(clearance {M[worst]:+.4f} m)",
+                f"a final robot pose that satisfies {c.name} ({c.description}) with the sheet "
+                f"at its goal; its clearance is {M[worst]:+.4f} m",
                 src,
             )
 
