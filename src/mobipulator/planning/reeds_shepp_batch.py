@@ -115,7 +115,9 @@ class _Work:
         self.beta = np.empty((_N_ROWS, n))  # added to th to give t
         self.voff = np.empty((2, _N_ROWS, n))  # added to +-t to give v
         self.ulen = np.empty((_N_ROWS, n))  # what u and the fixed arcs add to the length
-        self.dom = np.empty((_N_ROWS, n))  # domain and u-sign margin, >= -TOL if the word exists
+        # Domain and u-sign margins, >= -TOL if the word exists; strict domain tests (no
+        # tolerance, as in the scalar kernel) are stored minus TOL.
+        self.dom = np.empty((_N_ROWS, n))
         self.u = np.empty((_N_ROWS, n))
         self.hp = np.empty((_N_ROWS, n))
         shape = (2, _BLOCK_ROWS, n)
@@ -208,6 +210,7 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
     voff[rw] = u
     np.negative(u, out=ulen[rw])
     np.subtract(4.0, rhom, out=dom[rw])
+    dom[rw] -= TOL
     # 8.1 L+S+L+: t = th, u = rho, v = heading - t.
     rw = _ROWS["8.1"]
     beta[rw] = 0.0
@@ -250,11 +253,13 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
     np.multiply(u, -2.0, out=voff[rw])
     np.multiply(u, 2.0, out=ulen[rw])
     np.subtract(1.0, rho_, out=dom[rw])
+    dom[rw] -= TOL
     # 8.2 L+S+R+.
     rw = _ROWS["8.2"]
     u = uu[rw]
-    np.subtract(r2p, 4.0, out=dom[rw])
-    np.maximum(dom[rw], 0.0, out=u)
+    np.subtract(r2p, 4.0, out=u)
+    np.subtract(u, TOL, out=dom[rw])
+    np.maximum(u, 0.0, out=u)
     np.sqrt(u, out=u)
     np.arctan2(2.0, u, out=beta[rw])
     voff[rw] = 0.0
@@ -270,6 +275,7 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
     voff[rw] = 0.0
     np.multiply(u, -2.0, out=ulen[rw])
     np.minimum(rho_, 1.0 - rho_, out=dom[rw])
+    dom[rw] -= TOL
     # 8.11 L+R-(pi/2)S-L-(pi/2)R+; u <= TOL implies the domain test r2 >= 4.
     rw = _ROWS["8.11"]
     u = uu[rw]

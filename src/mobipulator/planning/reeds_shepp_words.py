@@ -14,12 +14,15 @@ for the CCC and CCSC families, on the "backwards" pose (the goal seen from the s
 give 44 generators. Because the last arc of CCC may reverse or not, they cover all 48 words of
 Reeds and Shepp's table (12 CCC, 8 CSC, 4 CCu|CuC, 4 C|CuCu|C, 16 CCSC, 4 CCSCC).
 
-Acceptance tolerance: a parameter that must be >= 0 is accepted down to ``-TOL`` and domain
-tests (``rho >= 2`` and the like) are widened by ``TOL`` with the argument clamped. Rounding
-leaves exactly-zero parameters at about -1e-14; OMPL accepts only >= -10 eps (2.2e-15), rejects
-the shortest word for a fraction of short straight moves and returns a path up to 2.4x too
-long. ``TOL = 1e-10`` is five orders above rounding noise and moves the end pose by at most
-about ``TOL * r``.
+Acceptance tolerance: a segment parameter that must be >= 0 (or <= 0) is accepted down to
+``-TOL`` (up to ``TOL``). Rounding leaves exactly-zero parameters at about -1e-14; OMPL accepts
+only >= -10 eps (2.2e-15), rejects the shortest word for a fraction of short straight moves and
+returns a path up to 2.4x too long. ``TOL = 1e-10`` is four orders above that rounding noise.
+An accepted parameter keeps its value, so the path stays exact (it may hold a reversing piece of
+length <= TOL * r). Domain tests (``u1 >= 4`` and the like) are not widened: widening them and
+clamping the argument would return paths that miss the goal by about TOL * r, which for goals
+closer than that is a false answer; at each domain boundary the neighbouring word takes over
+with the same path.
 """
 
 from __future__ import annotations
@@ -87,8 +90,8 @@ def lp_sp_rp(x: float, y: float, phi: float, s: float, c: float) -> Params | Non
     xi = x + s
     eta = y - 1.0 - c
     u1 = xi * xi + eta * eta
-    if u1 >= 4.0 - TOL:
-        u = math.sqrt(max(u1 - 4.0, 0.0))
+    if u1 >= 4.0:
+        u = math.sqrt(u1 - 4.0)
         t = mod2pi(math.atan2(eta, xi) + math.atan2(2.0, u))
         v = mod2pi(t - phi)
         if t >= -TOL and v >= -TOL:
@@ -101,7 +104,7 @@ def lp_rm_l(x: float, y: float, phi: float, s: float, c: float) -> Params | None
     xi = x - s
     eta = y - 1.0 + c
     u1 = math.sqrt(xi * xi + eta * eta)
-    if u1 <= 4.0 + TOL:
+    if u1 <= 4.0:
         u = -2.0 * math.asin(min(0.25 * u1, 1.0))
         t = mod2pi(math.atan2(eta, xi) + 0.5 * u + _PI)
         if t >= -TOL and u <= TOL:
@@ -114,8 +117,8 @@ def lp_rup_lum_rm(x: float, y: float, phi: float, s: float, c: float) -> Params 
     xi = x + s
     eta = y - 1.0 - c
     rho = 0.25 * (2.0 + math.sqrt(xi * xi + eta * eta))
-    if rho <= 1.0 + TOL:
-        u = math.acos(min(rho, 1.0))
+    if rho <= 1.0:
+        u = math.acos(rho)
         t, v = _tau_omega(u, -u, xi, eta, phi)
         if t >= -TOL and v <= TOL:
             return t, u, v
@@ -127,8 +130,8 @@ def lp_rum_lum_rp(x: float, y: float, phi: float, s: float, c: float) -> Params 
     xi = x + s
     eta = y - 1.0 - c
     rho = (20.0 - xi * xi - eta * eta) / 16.0
-    if -TOL <= rho <= 1.0 + TOL:
-        u = -math.acos(min(max(rho, 0.0), 1.0))
+    if 0.0 <= rho <= 1.0:
+        u = -math.acos(rho)
         if u >= -_HALF_PI - TOL:
             t, v = _tau_omega(u, u, xi, eta, phi)
             if t >= -TOL and v >= -TOL:
@@ -420,8 +423,8 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
         i += 1
     # 8.2 L+S+R+, generators 4-7.
     for th, r2, ph in p4:
-        if r2 >= 4.0 - TOL:
-            u = _sqrt(r2 - 4.0) if r2 > 4.0 else 0.0
+        if r2 >= 4.0:
+            u = _sqrt(r2 - 4.0)
             if u < best:
                 r = _lsr(th, u, _atan2(2.0, u), ph)
                 if r is not None:
@@ -440,7 +443,7 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
     )
     for pts in (m4, mb4):
         for th, rho, ph in pts:
-            if rho <= 4.0 + TOL:
+            if rho <= 4.0:
                 u = -2.0 * _asin(0.25 * rho if rho < 4.0 else 1.0)
                 if -u < best:
                     r = _lrl(th, u, ph)
@@ -452,8 +455,8 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
     # 8.7 L+R+u L-u R-, generators 16-19.
     for th, r2, ph in p4:
         rho_ = 0.25 * (2.0 + _sqrt(r2))
-        if rho_ <= 1.0 + TOL:
-            cu = rho_ if rho_ < 1.0 else 1.0
+        if rho_ <= 1.0:
+            cu = rho_
             u = _acos(cu)
             if 2.0 * u < best:
                 su = _sqrt(1.0 - cu * cu)
@@ -472,8 +475,8 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
     # 8.8 L+R-u L-u R+, generators 20-23.
     for th, r2, ph in p4:
         rho_ = (20.0 - r2) / 16.0
-        if -TOL <= rho_ <= 1.0 + TOL:
-            cu = 0.0 if rho_ < 0.0 else (rho_ if rho_ < 1.0 else 1.0)
+        if 0.0 <= rho_ <= 1.0:
+            cu = rho_
             u = -_acos(cu)
             if -2.0 * u < best:
                 su = -_sqrt(1.0 - cu * cu)
