@@ -135,8 +135,9 @@ def choose(
 
     Preference: those that leave every trigger at least ``room`` [m] from firing, best aligned
     (sweeps) and then shortest first; then those that clear every trigger, with the most room
-    first; then those that improve the smallest trigger clearance, best first. ``is_valid`` runs the exact constraint check;
-    ``budget_left`` stops the search when the planner's time is up.
+    first; then those that improve the smallest trigger clearance, best first. ``is_valid``
+    runs the exact constraint check; ``budget_left`` stops the search when the planner's time is
+    up.
     """
     roomy = sorted(
         (c for c in candidates if c.trigger_clearance >= room),
