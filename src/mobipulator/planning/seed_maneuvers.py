@@ -83,14 +83,25 @@ def misalignment(T_sheet_robot: np.ndarray) -> float:
 
 
 def parallel_park_candidates(
-    world: World, robot: Robot, state: State, slow: float, fast: float, thr: float
+    world: World,
+    robot: Robot,
+    state: State,
+    slow: float,
+    fast: float,
+    thr: float,
+    budget_left: Callable[[], bool] = lambda: True,
 ) -> list[Candidate]:
-    """Parallel parks (KINEMATICS.md §6) in both directions, pivots slow, centring fast."""
-    out = []
+    """Parallel parks (KINEMATICS.md §6) in both directions, pivots slow, centring fast.
+
+    Generation stops early (fewer candidates) when ``budget_left`` turns False.
+    """
+    out: list[Candidate] = []
     for phi in PARK_ANGLES:
         T = phi * 2 * robot.b / (robot.c * slow)
         for sign in (1.0, -1.0):
             for d in CENTRE_DISTANCES:
+                if not budget_left():
+                    return out
                 segs = maneuvers.parallel_park(robot, sign * slow, T, d=d, centre_speed=fast)
                 end = run_segments(robot, state, segs)
                 tc = min_trigger_clearance(world, robot, end.T_sheet_robot, thr)
@@ -100,20 +111,29 @@ def parallel_park_candidates(
 
 
 def sweep_candidates(
-    world: World, robot: Robot, state: State, slow: float, fast: float, thr: float
+    world: World,
+    robot: Robot,
+    state: State,
+    slow: float,
+    fast: float,
+    thr: float,
+    budget_left: Callable[[], bool] = lambda: True,
 ) -> list[Candidate]:
     """Sweeps (KINEMATICS.md §6) that turn the robot towards the sheet's nearest axis.
 
     The sweep turns the robot relative to the sheet by ``-psi`` ((w,0,0,0) then (0,0,w,0)), or by
-    ``+psi`` mirrored; the misalignment is the shape's heading modulo 90 degrees.
+    ``+psi`` mirrored; the misalignment is the shape's heading modulo 90 degrees. Generation
+    stops early when ``budget_left`` turns False.
     """
     rel = misalignment(state.T_sheet_robot)
     angles = {abs(rel) * f for f in SWEEP_FRACTIONS if abs(rel) * f > 1e-3}
-    out = []
+    out: list[Candidate] = []
     for psi in sorted(angles | set(SWEEP_ANGLES)):
         T1 = psi * 2 * robot.b / (robot.c * slow)
         for mirrored in (False, True):
             for d in CENTRE_DISTANCES:
+                if not budget_left():
+                    return out
                 segs = maneuvers.sweep(robot, slow, T1, d=d, centre_speed=fast, mirrored=mirrored)
                 end = run_segments(robot, state, segs)
                 tc = min_trigger_clearance(world, robot, end.T_sheet_robot, thr)

@@ -163,15 +163,29 @@ class _Run:
         self.triggers: list[dict[str, Any]] = []
         self.first_path: PathPoints | None = None
         self.last_attempt_shape: np.ndarray | None = None
+        # Longest exact check so far [s] (a typical one to begin with), to stop before the deadline.
+        self.check_cost = 0.002
 
     # -- checks --------------------------------------------------------------------------
 
     def time_left(self) -> bool:
-        return time.perf_counter() < self.deadline
+        """True while the longest check seen so far still fits before the deadline."""
+        return time.perf_counter() + self.check_cost < self.deadline
+
+    def check_time(self) -> None:
+        if not self.time_left():
+            raise _Stop(
+                PlanningStatus.TIMEOUT,
+                f"time budget used up after {self.steps} steps with the sheet at "
+                f"{_pose_text(self.sheet())}",
+            )
 
     def simulate(self, segs: tuple[Segment, ...]) -> SimResult:
+        t = time.perf_counter()
         plan = Plan(self.robot, segs)
-        return simulate(self.scenario, plan, sample_step=1e9, start=self.state)
+        res = simulate(self.scenario, plan, sample_step=1e9, start=self.state)
+        self.check_cost = max(self.check_cost, time.perf_counter() - t)
+        return res
 
     def valid(self, segs: tuple[Segment, ...]) -> bool:
         res = self.simulate(segs)
@@ -226,7 +240,7 @@ class _Run:
         kind = maneuver_for(trig)
         thr = self.opts.trigger_threshold
         make = parallel_park_candidates if kind == "parallel_park" else sweep_candidates
-        cands = make(self.world, self.robot, self.state, self.slow, self.fast, thr)
+        cands = make(self.world, self.robot, self.state, self.slow, self.fast, thr, self.time_left)
         current = min_trigger_clearance(self.world, self.robot, S, thr)
         chosen: Candidate | None = choose(cands, current, thr, self.valid, self.time_left)
         record: dict[str, Any] = {
@@ -294,12 +308,7 @@ class _Run:
         path: PathPoints | None = None
         k = 0
         while True:
-            if not self.time_left():
-                raise _Stop(
-                    PlanningStatus.TIMEOUT,
-                    f"time budget used up after {self.steps} steps with the sheet at "
-                    f"{_pose_text(self.sheet())}",
-                )
+            self.check_time()
             path_done = path is not None and k >= len(path.sheet_poses)
             if (path is None or path_done) and self.in_tolerance():
                 return
@@ -314,6 +323,7 @@ class _Run:
                     dpos > 2 * self.scenario.tolerance[0] or dth > 2 * self.scenario.tolerance[1]
                 )
                 if path is None or (large and self.replans < o.max_replans):
+                    self.check_time()
                     if path is not None:
                         self.replans += 1
                     path = self.plan_path()
@@ -340,6 +350,7 @@ class _Run:
             if seg is None:
                 k += 1
                 continue
+            self.check_time()
             if not self.valid((seg,)):
                 raise self.stuck(seg, fired)
             self.append((seg,))
