@@ -55,14 +55,19 @@ class PathPoints:
     word: str
 
 
+#: Segments shorter than this [m] are dropped: the Reeds-Shepp words keep zero-length segments,
+#: and rounding leaves some at 1e-15 m, which would otherwise become steps of no length.
+MIN_SEGMENT_LENGTH = 1e-9
+
+
 def segment_parts(segments: Sequence[Any]) -> list[tuple[str, float]]:
-    """``(kind, signed length [m])`` of each path segment, zero-length ones dropped."""
+    """``(kind, signed length [m])`` of each path segment, (near) zero-length ones dropped."""
     out = []
     for s in segments:
         kind, length = str(s.kind), float(s.length)
         if kind not in ("L", "S", "R"):
             raise ValueError(f"unknown Reeds-Shepp segment kind {kind!r}")
-        if length != 0.0:
+        if abs(length) >= MIN_SEGMENT_LENGTH:
             out.append((kind, length))
     return out
 
