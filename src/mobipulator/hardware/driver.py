@@ -1,0 +1,360 @@
+"""Drive the robot through a plan: wheel speeds to pulse widths, a window of queued segments.
+
+``run_plan`` is the host sequence of docs/PROTOCOL.md:
+
+1. Convert every segment's wheel speeds (rad/s) to pulse widths (us) with the servo calibration,
+   and the durations to whole milliseconds from the rounded cumulative times (so rounding never
+   accumulates); a speed beyond the calibrated range is refused before anything moves.
+2. ``STOP`` (a known state), ``SET_STOP_PULSES`` from the calibration, ``SET_WATCHDOG``.
+3. Queue up to ``window`` segments, ``START``; then every ``status_interval_s`` ask ``STATUS`` (which
+   also feeds the board's link watchdog), report progress, and top the queue up. A ``NACK
+   QUEUE_FULL`` (busy) just waits for the next status.
+4. When the last segment has run, or on Ctrl-C, or on any error: ``STOP`` and confirm it with
+   ``STATUS`` (idle, every output at its stop pulse). If even that fails, the board's link watchdog
+   stops the servos ``watchdog_ms`` after the last frame it received.
+
+The segments are timed by the board, not by this loop: the host only has to keep the queue from
+running dry, which a window of a few segments does with seconds to spare.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator.errors import HardwareError, InvalidValueError, MobipulatorError, PlanFormatError
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.calibration import Calibration, wheel_speeds_to_pulses
+from mobipulator.hardware.link import Link
+from mobipulator.schedule import Plan
+
+SEQ_MODULUS = 0xFFFF  # seq runs 0..0xFFFE: 0xFFFF (NO_SEQ) means "no segment ran yet"
+
+
+@dataclass(frozen=True)
+class WireSegment:
+    """One ``QUEUE_SEGMENT`` as sent: ``index`` is the plan segment it comes from.
+
+    Attributes:
+        index: index of the plan segment (a long plan segment may become several wire segments).
+        start_ms: commanded start, ms after ``START`` (cumulative, rounded once).
+        duration_ms: duration in whole ms (1..600000).
+        pulse_us: the four pulse widths, us.
+        label: the plan segment's label.
+    """
+
+    index: int
+    start_ms: int
+    duration_ms: int
+    pulse_us: tuple[int, int, int, int]
+    label: str
+
+
+def plan_to_wire_segments(plan: Plan, calibration: Calibration) -> list[WireSegment]:
+    """The wire segments of ``plan``; zero-length segments (after rounding) are left out.
+
+    Raises:
+        PlanFormatError: a wheel speed exceeds the calibrated range (names segment and wheel).
+    """
+    speeds = plan.wheel_speed_array()
+    if speeds.shape[0] == 0:
+        return []
+    try:
+        pulses = wheel_speeds_to_pulses(calibration, speeds)
+    except InvalidValueError as exc:
+        raise PlanFormatError(
+            exc.field.replace("wheel_speeds[", "segments[", 1).replace("][", "].wheel_speeds[", 1),
+            exc.value,
+            exc.accepted + " (calibration: " + (calibration.source or "given") + ")",
+        ) from exc
+    bounds = np.round(1000.0 * np.concatenate([[0.0], np.cumsum(plan.durations())])).astype(int)
+    out = []
+    for i, seg in enumerate(plan.segments):
+        start, end = int(bounds[i]), int(bounds[i + 1])
+        pulse = tuple(int(x) for x in pulses[i])
+        while end - start > 0:
+            d = min(end - start, p.DURATION_MAX_MS)
+            out.append(WireSegment(i, start, d, pulse, seg.label))  # type: ignore[arg-type]
+            start += d
+    return out
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How the plan is streamed.
+
+    Attributes:
+        window: segments kept queued on the board ahead of the running one (<= its capacity).
+        status_interval_s: period of STATUS requests (also the heartbeat; <= 0.1 s by protocol).
+        watchdog_ms: link watchdog timeout set on the board.
+        stop_confirm_timeout_s: how long to wait for STATUS to show the stop after STOP.
+        end_margin_s: how long past the plan's duration the run may take before it is an error.
+    """
+
+    window: int = 8
+    status_interval_s: float = 0.05
+    watchdog_ms: int = 250
+    stop_confirm_timeout_s: float = 1.0
+    end_margin_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.window <= 255:
+            raise InvalidValueError("window", self.window, "1..255 segments")
+        if not 0.005 <= self.status_interval_s <= 0.1:
+            raise InvalidValueError("status_interval_s", self.status_interval_s, "0.005..0.1 s")
+        if not p.WATCHDOG_MIN_MS <= self.watchdog_ms <= p.WATCHDOG_MAX_MS:
+            raise InvalidValueError(
+                "watchdog_ms", self.watchdog_ms, f"{p.WATCHDOG_MIN_MS}..{p.WATCHDOG_MAX_MS} ms"
+            )
+
+
+@dataclass(frozen=True)
+class RunProgress:
+    """Where the run is: passed to the progress callback after every status.
+
+    Attributes:
+        fraction: 0..1 of the plan's duration done (board time).
+        segment: index of the running plan segment (-1 before the first starts).
+        segments: number of plan segments.
+        label: label of the running segment.
+        elapsed_s, total_s: board time into the plan and the plan's duration, s.
+    """
+
+    fraction: float
+    segment: int
+    segments: int
+    label: str
+    elapsed_s: float
+    total_s: float
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Outcome of ``run_plan``.
+
+    Attributes:
+        status: "completed" (every segment ran) or "interrupted" (Ctrl-C; stopped and confirmed).
+        wire_segments: how many QUEUE_SEGMENTs the plan needed.
+        started: how many of them the board started.
+        final_status: the STATUS_REPLY that confirmed the stop.
+        firmware_version: as reported by HELLO.
+    """
+
+    status: str
+    wire_segments: int
+    started: int
+    final_status: p.Status
+    firmware_version: str
+
+
+def stop_and_confirm(
+    link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0
+) -> p.Status:
+    """Send STOP, then ask STATUS until the board is idle with every output at its stop pulse.
+
+    Raises:
+        HardwareError: STOP not acknowledged, or not visible in STATUS within ``timeout_s``.
+    """
+    link.ack(p.Stop())
+    want = tuple(int(x) for x in stop_pulses_us)
+    deadline = time.monotonic() + timeout_s
+    while True:
+        st = link.status()
+        if st.state == p.State.IDLE and tuple(st.pulse_us) == want:
+            return st
+        if time.monotonic() > deadline:
+            raise HardwareError(
+                f"STOP acknowledged but STATUS shows state {st.state} and pulses {st.pulse_us} "
+                f"after {timeout_s:g} s; expected idle at {want}"
+            )
+        time.sleep(0.01)
+
+
+class _Stream:
+    """State of one run: what was queued, what the board has started."""
+
+    def __init__(self, link: Link, segments: list[WireSegment], base_seq: int) -> None:
+        self.link = link
+        self.segments = segments
+        self.base = base_seq
+        self.queued = 0  # wire segments the board accepted
+        self.started = 0  # wire segments the board started (the running one included)
+        self.first_seen_ms: dict[int, int] = {}
+
+    def seq(self, k: int) -> int:
+        return (self.base + k) % SEQ_MODULUS
+
+    def started_from(self, st: p.Status) -> int:
+        """Number of our wire segments the board has started, from a status."""
+        if st.seq == p.NO_SEQ or self.queued == 0:
+            return 0
+        hint = self.queued - 1
+        idx = hint - (self.seq(hint) - st.seq) % SEQ_MODULUS
+        return max(idx + 1, 0)
+
+    def queue_next(self) -> bool:
+        """Send the next segment; False if the board is busy (queue full)."""
+        k = self.queued
+        seg = self.segments[k]
+
+        def verify() -> p.Status | None:
+            st = self.link.status()
+            board_has = self.started_from(st) + st.queue_depth
+            return st if board_has >= k + 1 else None
+
+        # started_from must count the segment being verified as possibly queued.
+        self.queued = k + 1
+        reply = self.link.ack(
+            p.QueueSegment(self.seq(k), seg.duration_ms, seg.pulse_us),
+            verify=verify,
+            allow_nack=frozenset({p.ErrorCode.QUEUE_FULL}),
+        )
+        if isinstance(reply, p.Nack):
+            self.queued = k
+            return False
+        return True
+
+    def top_up(self, window: int) -> None:
+        while self.queued < len(self.segments) and self.queued - self.started < window:
+            if not self.queue_next():
+                return
+
+
+def run_plan(
+    link: Link,
+    plan: Plan,
+    calibration: Calibration,
+    *,
+    settings: RunSettings = RunSettings(),
+    progress: Callable[[RunProgress], None] | None = None,
+) -> RunResult:
+    """Run ``plan`` on the robot behind ``link`` (already connected) and stop it at the end.
+
+    Raises:
+        PlanFormatError: a wheel speed is beyond the calibration (nothing was sent).
+        HardwareError: the link failed, the board refused a command, its watchdog fired, or the
+            run overran; STOP was sent and the message says whether it was confirmed.
+    """
+    segments = plan_to_wire_segments(plan, calibration)
+    stop_pulses = [int(x) for x in calibration.stop_pulses_us]
+    hello = link.hello or link.query_hello()
+    window = max(1, min(settings.window, hello.queue_capacity))
+    total_ms = segments[-1].start_ms + segments[-1].duration_ms if segments else 0
+    outcome = "completed"
+    failure: BaseException | None = None
+    stream: _Stream | None = None
+    try:
+        link.ack(p.Stop())
+        link.ack(p.SetStopPulses(tuple(stop_pulses)))  # type: ignore[arg-type]
+        link.ack(p.SetWatchdog(settings.watchdog_ms))
+        st = link.status()
+        stream = _Stream(link, segments, 0 if st.seq == p.NO_SEQ else (st.seq + 1) % SEQ_MODULUS)
+        if segments:
+            _stream_segments(link, stream, plan, window, total_ms, settings, progress)
+    except KeyboardInterrupt:
+        outcome = "interrupted"
+    except MobipulatorError as exc:
+        failure = exc
+    except Exception as exc:  # a crash in the loop must still stop the robot
+        failure = exc
+    try:
+        final = stop_and_confirm(link, stop_pulses, settings.stop_confirm_timeout_s)
+    except (MobipulatorError, OSError) as stop_exc:
+        what = f"{failure}; " if failure is not None else ("interrupted; " if outcome != "completed"
+                                                           else "")
+        raise HardwareError(
+            f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
+            f"every servo {settings.watchdog_ms} ms after the last frame it received"
+        ) from (failure or stop_exc)
+    if failure is not None:
+        raise HardwareError(f"{failure}; STOP sent and confirmed") from failure
+    started = stream.started if stream is not None else 0
+    if outcome == "completed" and started < len(segments):
+        raise HardwareError(f"run ended after {started} of {len(segments)} segments")
+    return RunResult(outcome, len(segments), started, final, hello.firmware_version)
+
+
+def _stream_segments(
+    link: Link,
+    stream: _Stream,
+    plan: Plan,
+    window: int,
+    total_ms: int,
+    settings: RunSettings,
+    progress: Callable[[RunProgress], None] | None,
+) -> None:
+    segments = stream.segments
+    stream.top_up(window)
+    link.ack(p.Start())
+    t_start = time.monotonic()
+    deadline = t_start + total_ms / 1000.0 + settings.end_margin_s
+    while True:
+        st = link.status()
+        started = stream.started_from(st)
+        stream.started = started
+        if st.watchdog_tripped:
+            raise HardwareError(
+                f"the board's link watchdog stopped the servos during segment {started - 1}"
+            )
+        running = started - 1
+        if running >= 0:
+            stream.first_seen_ms.setdefault(running, st.time_ms)
+        done = started == len(segments) and st.queue_depth == 0 and st.state == p.State.IDLE
+        if st.state == p.State.IDLE and not done and started > 0:
+            raise HardwareError(
+                f"the board went idle after {started} of {len(segments)} segments "
+                f"(queue ran empty: the host fell behind)"
+            )
+        if progress is not None:
+            progress(_progress(stream, plan, running, st, total_ms, done))
+        if done:
+            return
+        if time.monotonic() > deadline:
+            raise HardwareError(
+                f"the plan ({total_ms / 1000:g} s) has not finished after "
+                f"{time.monotonic() - t_start:.1f} s: segment {running + 1} of {len(segments)}"
+            )
+        stream.top_up(window)
+        time.sleep(settings.status_interval_s)
+
+
+def _progress(
+    stream: _Stream, plan: Plan, running: int, st: p.Status, total_ms: int, done: bool
+) -> RunProgress:
+    segs = stream.segments
+    if done:
+        elapsed = total_ms
+    elif running < 0:
+        elapsed = 0
+    else:
+        seg = segs[running]
+        into = st.time_ms - stream.first_seen_ms[running]
+        elapsed = seg.start_ms + min(max(into, 0), seg.duration_ms)
+    index = segs[max(running, 0)].index
+    return RunProgress(
+        fraction=elapsed / total_ms if total_ms else 1.0,
+        segment=index if running >= 0 else -1,
+        segments=len(plan.segments),
+        label=segs[max(running, 0)].label,
+        elapsed_s=elapsed / 1000.0,
+        total_s=total_ms / 1000.0,
+    )
+
+
+class LinkPulseOutput:
+    """``PulseOutput`` for the calibration dialog: SET_PULSES over the link.
+
+    Use inside ``link.keepalive()`` so that the board's watchdog does not stop the wheel while the
+    person is watching it; ``check`` (the keepalive's) is called before every command.
+    """
+
+    def __init__(self, link: Link, check: Callable[[], None] = lambda: None) -> None:
+        self.link = link
+        self.check = check
+
+    def set_pulses(self, pulse_us: Sequence[int]) -> None:
+        self.check()
+        self.link.ack(p.SetPulses(tuple(int(x) for x in pulse_us)))  # type: ignore[arg-type]

@@ -1,0 +1,390 @@
+"""The serial link to the firmware: request/reply with tags, bounded retries, a frame log.
+
+``Link`` speaks docs/PROTOCOL.md over any byte port with pyserial's interface (``read(n)`` that
+returns within its timeout, ``write``, ``close``; ``serial.Serial`` or a pty opened with pyserial).
+Every frame sent and received is written to an optional ``FrameLog`` (JSON lines, flushed line by
+line). Nothing blocks without a deadline: every read has a timeout and every request a bounded
+number of attempts.
+
+Retries: a request whose reply does not come within ``reply_timeout_s``, or that is answered by a
+framing ``NACK`` (the firmware saw a damaged frame: BAD_COBS, TOO_SHORT, BAD_CRC, OVERSIZE), is sent
+again, up to ``attempts`` times. ``QUEUE_SEGMENT`` is the one request that is not idempotent: before
+it is re-sent, the caller's ``verify`` hook (see ``driver``) asks the board whether it already took
+the segment.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+from mobipulator.errors import HardwareError, ProtocolError
+from mobipulator.hardware import protocol as p
+
+BAUD_RATE = 115_200
+FRAMING_ERRORS = frozenset(
+    {p.ErrorCode.BAD_COBS, p.ErrorCode.TOO_SHORT, p.ErrorCode.BAD_CRC, p.ErrorCode.OVERSIZE}
+)
+
+
+class BytePort(Protocol):
+    """The part of pyserial's ``Serial`` the link uses."""
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+    def close(self) -> None: ...
+
+
+def open_serial_port(port: str, read_timeout_s: float = 0.01) -> BytePort:
+    """Open ``port`` (a device path such as /dev/ttyACM0, a pty, or a pyserial URL) at 115200 8N1.
+
+    Raises:
+        HardwareError: pyserial is missing or the port cannot be opened.
+    """
+    try:
+        import serial
+    except ImportError as exc:  # pragma: no cover - depends on the installation
+        raise HardwareError(
+            "pyserial is needed to talk to the robot: pip install 'mobipulator[hardware]'"
+        ) from exc
+    try:
+        port_obj: BytePort = serial.serial_for_url(
+            port, baudrate=BAUD_RATE, timeout=read_timeout_s, write_timeout=1.0
+        )
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise HardwareError(f"cannot open serial port {port!r}: {exc}") from exc
+    return port_obj
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    return value
+
+
+class FrameLog:
+    """Time-stamped JSON-lines log of the link, one object per line, flushed as it is written.
+
+    Each line has ``t`` (Unix time, s), ``dt`` (s since the log was opened, monotonic clock) and
+    ``dir``: "tx" / "rx" for a frame (with ``raw``: the bytes on the wire in hex, ``type``, ``tag``,
+    ``fields``), "rx" with ``error`` for bytes that did not decode, or "note" with ``text``.
+    """
+
+    def __init__(self, stream: IO[str], *, close: bool = False) -> None:
+        self._stream = stream
+        self._close = close
+        self._t0 = time.monotonic()
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, path: str | Path) -> FrameLog:
+        """Append to the file at ``path`` (created if missing)."""
+        return cls(Path(path).open("a", encoding="utf-8"), close=True)
+
+    def write(self, record: dict[str, Any]) -> None:
+        line = {"t": round(time.time(), 6), "dt": round(time.monotonic() - self._t0, 6), **record}
+        with self._lock:
+            self._stream.write(json.dumps(_jsonable(line)) + "\n")
+            self._stream.flush()
+
+    def frame(self, direction: str, raw: bytes, received: p.Received | None) -> None:
+        record: dict[str, Any] = {"dir": direction, "raw": raw.hex()}
+        if received is not None:
+            msg = received.message
+            record["type"] = msg.TYPE.name
+            record["tag"] = received.tag
+            record["fields"] = asdict(msg)
+        self.write(record)
+
+    def error(self, raw: bytes, error: Exception) -> None:
+        self.write({"dir": "rx", "raw": raw.hex(), "error": str(error)})
+
+    def note(self, text: str) -> None:
+        self.write({"dir": "note", "text": text})
+
+    def close(self) -> None:
+        if self._close:
+            self._stream.close()
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Timeouts and retry bounds of the link (seconds, counts).
+
+    Attributes:
+        ready_timeout_s: how long to wait for the READY banner after opening (a real Uno resets
+            on open and its bootloader takes 0.5-2 s).
+        reply_timeout_s: how long to wait for the reply to one request.
+        attempts: how many times a request is sent before the link gives up.
+    """
+
+    ready_timeout_s: float = 3.0
+    reply_timeout_s: float = 0.25
+    attempts: int = 4
+
+
+class Link:
+    """Requests and replies over a ``BytePort``; thread-safe (one request at a time).
+
+    Unsolicited ``EVENT`` and ``READY`` messages are kept in ``events`` (and given to ``on_event``).
+    """
+
+    def __init__(
+        self,
+        port: BytePort,
+        *,
+        settings: LinkSettings = LinkSettings(),
+        log: FrameLog | None = None,
+        on_event: Callable[[p.Received], None] | None = None,
+    ) -> None:
+        self.port = port
+        self.settings = settings
+        self.log = log
+        self.on_event = on_event
+        self.events: list[p.Received] = []
+        self.hello: p.HelloReply | None = None
+        self._decoder = p.MessageDecoder()
+        self._raw = bytearray()
+        self._tag = 0
+        self._lock = threading.RLock()
+        self.framing_errors = 0
+
+    # -- bytes --------------------------------------------------------------------------------
+
+    def _read_messages(self) -> list[p.Received]:
+        """Read what the port has (waiting at most its read timeout) and decode it."""
+        try:
+            data = self.port.read(256)
+        except OSError as exc:
+            raise HardwareError(f"serial port read failed: {exc}") from exc
+        except Exception as exc:  # pyserial raises SerialException (an OSError subclass or not)
+            raise HardwareError(f"serial port read failed: {exc}") from exc
+        out: list[p.Received] = []
+        for byte in data:
+            self._raw.append(byte)
+            try:
+                msg = self._decoder.feed(byte)
+            except ProtocolError as exc:
+                self.framing_errors += 1
+                if self.log:
+                    self.log.error(bytes(self._raw), exc)
+                self._raw.clear()
+                continue
+            if byte == p.DELIMITER:
+                raw = bytes(self._raw)
+                self._raw.clear()
+                if msg is not None:
+                    if self.log:
+                        self.log.frame("rx", raw, msg)
+                    out.append(msg)
+        return out
+
+    def _write(self, data: bytes, received: p.Received | None) -> None:
+        if self.log:
+            self.log.frame("tx", data, received)
+        try:
+            self.port.write(data)
+        except Exception as exc:
+            raise HardwareError(f"serial port write failed: {exc}") from exc
+
+    def _dispatch(self, messages: list[p.Received]) -> list[p.Received]:
+        """Take unsolicited messages out of ``messages``; return the rest."""
+        rest = []
+        for m in messages:
+            if isinstance(m.message, p.Event | p.Ready):
+                self.events.append(m)
+                if self.on_event is not None:
+                    self.on_event(m)
+            else:
+                rest.append(m)
+        return rest
+
+    def poll(self) -> None:
+        """Read and dispatch whatever has arrived (for events while nothing is requested)."""
+        with self._lock:
+            # Replies to requests that already gave up are of no use: only events are kept.
+            self._dispatch(self._read_messages())
+
+    def next_tag(self) -> int:
+        self._tag = self._tag % 255 + 1
+        return self._tag
+
+    # -- requests -----------------------------------------------------------------------------
+
+    def request(
+        self,
+        message: p.Message,
+        *,
+        verify: Callable[[], p.Status | None] | None = None,
+        allow_nack: frozenset[p.ErrorCode] = frozenset(),
+    ) -> p.Ack | p.Nack | p.HelloReply | p.Status:
+        """Send ``message`` and return its reply (``ACK``, ``HELLO_REPLY`` or ``STATUS_REPLY``).
+
+        Args:
+            message: a host-to-device message.
+            verify: called before a re-send; if it returns a ``Status`` the request already
+                reached the board (its reply was lost) and that status is returned instead.
+            allow_nack: NACK codes returned to the caller instead of raised (QUEUE_FULL: busy).
+
+        Raises:
+            ProtocolError: the board refused the request with a NACK not in ``allow_nack``.
+            HardwareError: no reply after ``settings.attempts`` attempts, or the port failed.
+        """
+        with self._lock:
+            last_problem = "no reply"
+            for attempt in range(self.settings.attempts):
+                if attempt > 0 and verify is not None:
+                    done = verify()
+                    if done is not None:
+                        if self.log:
+                            self.log.note(f"{message.TYPE.name} had reached the board")
+                        return done
+                tag = self.next_tag()
+                self._write(p.encode_message(message, tag), p.Received(tag, message))
+                framing_nacks = 0
+                deadline = time.monotonic() + self.settings.reply_timeout_s
+                while time.monotonic() < deadline:
+                    for m in self._dispatch(self._read_messages()):
+                        reply = m.message
+                        if isinstance(reply, p.Nack) and m.tag == 0:
+                            code = reply.error_code
+                            if code in FRAMING_ERRORS:
+                                framing_nacks += 1
+                                last_problem = f"framing NACK {code.name if code else reply.error}"
+                                # Wait a little for our own reply (the NACK may be for noise),
+                                # then re-send.
+                                deadline = min(deadline, time.monotonic() + 0.05)
+                            continue
+                        if m.tag != tag:
+                            continue  # a late reply to an earlier attempt
+                        if isinstance(reply, p.Nack):
+                            code = reply.error_code
+                            if code in allow_nack:
+                                return reply
+                            raise ProtocolError(
+                                f"{message.TYPE.name} refused: NACK "
+                                f"{code.name if code else reply.error} (detail {reply.detail})"
+                            )
+                        if isinstance(reply, p.Ack | p.HelloReply | p.Status):
+                            return reply
+                if self.log:
+                    self.log.note(
+                        f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
+                        f"{'retrying' if attempt + 1 < self.settings.attempts else 'giving up'}"
+                    )
+            raise HardwareError(
+                f"{message.TYPE.name}: {last_problem} after {self.settings.attempts} attempts "
+                f"({self.settings.reply_timeout_s:g} s each)"
+            )
+
+    def ack(self, message: p.Message, **kw: Any) -> p.Ack | p.Nack | p.Status:
+        """Send a request answered by ``ACK`` (or a NACK in ``allow_nack``, or a verify status)."""
+        reply = self.request(message, **kw)
+        if not isinstance(reply, p.Ack | p.Nack | p.Status):
+            raise ProtocolError(f"{message.TYPE.name}: expected ACK, got {reply.TYPE.name}")
+        return reply
+
+    def status(self) -> p.Status:
+        """Ask for ``STATUS_REPLY``."""
+        reply = self.request(p.StatusRequest())
+        if not isinstance(reply, p.Status):
+            raise ProtocolError(f"STATUS: expected STATUS_REPLY, got {reply.TYPE.name}")
+        return reply
+
+    def query_hello(self) -> p.HelloReply:
+        """Ask for the protocol and firmware versions."""
+        reply = self.request(p.Hello())
+        if not isinstance(reply, p.HelloReply):
+            raise ProtocolError(f"HELLO: expected HELLO_REPLY, got {reply.TYPE.name}")
+        return reply
+
+    # -- start-up -----------------------------------------------------------------------------
+
+    def connect(self) -> p.HelloReply:
+        """Wait for the READY banner, then check the versions with HELLO.
+
+        A board that did not reset on open (a pty, an Uno with auto-reset disabled) sends no
+        banner: after ``ready_timeout_s`` the link asks HELLO anyway.
+
+        Raises:
+            HardwareError: no banner and no HELLO reply, or a protocol version other than 1.
+        """
+        deadline = time.monotonic() + self.settings.ready_timeout_s
+        banner = None
+        while banner is None and time.monotonic() < deadline:
+            for m in self._read_messages():
+                if isinstance(m.message, p.Ready):
+                    banner = m.message
+                    self.events.append(m)
+                elif isinstance(m.message, p.Event):
+                    self.events.append(m)
+        if self.log:
+            self.log.note("READY banner received" if banner else
+                          f"no READY banner within {self.settings.ready_timeout_s:g} s; "
+                          "asking HELLO")
+        # A lone delimiter flushes whatever partial frame the firmware's parser holds.
+        self._write(b"\x00", None)
+        try:
+            hello = self.query_hello()
+        except HardwareError as exc:
+            raise HardwareError(
+                f"the robot did not answer: {'no READY banner and ' if banner is None else ''}"
+                f"{exc}. Is the mobipulator firmware flashed (mobipulator firmware flash)?"
+            ) from exc
+        if hello.protocol_version != p.PROTOCOL_VERSION:
+            raise HardwareError(
+                f"firmware speaks protocol version {hello.protocol_version} (firmware "
+                f"{hello.firmware_version}); this host speaks version {p.PROTOCOL_VERSION}: "
+                "flash the firmware of this release (mobipulator firmware flash)"
+            )
+        if hello.channels != p.CHANNELS:
+            raise HardwareError(f"firmware drives {hello.channels} servos; 4 are needed")
+        self.hello = hello
+        return hello
+
+    def close(self) -> None:
+        try:
+            self.port.close()
+        finally:
+            if self.log:
+                self.log.note("port closed")
+
+    @contextmanager
+    def keepalive(self, interval_s: float = 0.1) -> Iterator[Callable[[], None]]:
+        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block.
+
+        Yields a function that raises the heartbeat thread's error, if it had one (call it from
+        the main thread to notice a dead link).
+        """
+        stop = threading.Event()
+        failure: list[BaseException] = []
+
+        def beat() -> None:
+            while not stop.wait(interval_s):
+                try:
+                    self.ack(p.Heartbeat())
+                except Exception as exc:
+                    failure.append(exc)
+                    return
+
+        def check() -> None:
+            if failure:
+                raise HardwareError(f"heartbeat failed: {failure[0]}") from failure[0]
+
+        thread = threading.Thread(target=beat, name="mobipulator-heartbeat", daemon=True)
+        thread.start()
+        try:
+            yield check
+        finally:
+            stop.set()
+            thread.join(timeout=2.0 + self.settings.reply_timeout_s * self.settings.attempts)
