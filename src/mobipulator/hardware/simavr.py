@@ -1,0 +1,465 @@
+"""The real firmware ELF running in libsimavr, for tests: lock-step simulated time or a pty.
+
+:class:`SimulatedUno` wraps the C harness ``firmware/sim/mpsim.c`` (built by ``make simlib``)
+through ctypes. Time advances only in :meth:`SimulatedUno.run_until` and friends, cycle-exact and
+deterministic; UART bytes go in respecting the simulated UART's XON/XOFF, UART output and the
+edges of the four servo pins (D8-D11) come back stamped with their cycle.
+
+:class:`PtyBridge` runs a :class:`SimulatedUno` in a background thread, paced to the wall clock,
+and connects its UART to a pseudo-terminal so that pyserial (the host driver) can talk to the
+simulated firmware as to a real Uno. See docs/SIMULATION.md.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import os
+import threading
+import time
+import tty
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+from mobipulator.errors import HardwareError
+from mobipulator.hardware import protocol
+
+F_CPU_HZ = 16_000_000
+SERVO_CHANNELS = 4
+#: Uno pins of the servo channels (wheel 1..4).
+SERVO_PINS = ("D8", "D9", "D10", "D11")
+#: One UART byte at 115200 baud, 8N1: 10 bits.
+BYTE_TIME_S = 10 / 115200
+
+_CPU_DONE = 6
+_CPU_CRASHED = 7
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A level change of servo channel ``channel`` (0..3) at ``cycle``."""
+
+    cycle: int
+    channel: int
+    level: int
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """A high pulse of servo ``channel``: rising and falling edge cycles, width in us."""
+
+    channel: int
+    rise_cycle: int
+    fall_cycle: int
+
+    @property
+    def width_us(self) -> float:
+        return (self.fall_cycle - self.rise_cycle) * 1e6 / F_CPU_HZ
+
+    @property
+    def rise_s(self) -> float:
+        return self.rise_cycle / F_CPU_HZ
+
+
+@dataclass(frozen=True)
+class OutputByte:
+    cycle: int
+    value: int
+
+
+def _load_library(path: Path) -> ctypes.CDLL:
+    lib = ctypes.CDLL(str(path))
+    vp = ctypes.c_void_p
+    u64 = ctypes.c_uint64
+    size = ctypes.c_size_t
+    u8p = ctypes.POINTER(ctypes.c_uint8)
+    u64p = ctypes.POINTER(ctypes.c_uint64)
+    lib.mpsim_create.argtypes = [ctypes.c_char_p, ctypes.c_char_p, size]
+    lib.mpsim_create.restype = vp
+    lib.mpsim_destroy.argtypes = [vp]
+    lib.mpsim_destroy.restype = None
+    for name, restype in (
+        ("mpsim_cycle", u64),
+        ("mpsim_frequency", ctypes.c_uint32),
+        ("mpsim_pc", ctypes.c_uint32),
+        ("mpsim_resets", ctypes.c_uint32),
+        ("mpsim_state", ctypes.c_int),
+        ("mpsim_uart_pending", size),
+        ("mpsim_uart_last_input_cycle", u64),
+        ("mpsim_lost", u64),
+    ):
+        fn = getattr(lib, name)
+        fn.argtypes = [vp]
+        fn.restype = restype
+    lib.mpsim_run_until.argtypes = [vp, u64]
+    lib.mpsim_run_until.restype = ctypes.c_int
+    lib.mpsim_reset.argtypes = [vp]
+    lib.mpsim_reset.restype = None
+    lib.mpsim_uart_drop_pending.argtypes = [vp]
+    lib.mpsim_uart_drop_pending.restype = None
+    lib.mpsim_uart_write.argtypes = [vp, ctypes.c_char_p, size]
+    lib.mpsim_uart_write.restype = size
+    lib.mpsim_uart_read.argtypes = [vp, u8p, u64p, size]
+    lib.mpsim_uart_read.restype = size
+    lib.mpsim_edges.argtypes = [vp, u64p, u8p, u8p, size]
+    lib.mpsim_edges.restype = size
+    return lib
+
+
+class SimulatedUno:
+    """The firmware in libsimavr, stepped in simulated time.
+
+    Args:
+        elf_path: the firmware ELF (``BuildResult.elf_path``).
+        library_path: ``libmpsim.so`` (``build_simulator_library()``).
+
+    Everything received is kept: :attr:`output` (UART bytes with cycles), :attr:`edges` (servo
+    pin edges); :meth:`pulses` pairs the edges into pulses. All methods are thread-safe (one lock),
+    so a :class:`PtyBridge` thread and a test can share an instance.
+    """
+
+    _BUF = 4096
+
+    def __init__(self, elf_path: Path | str, library_path: Path | str) -> None:
+        self._lib = _load_library(Path(library_path))
+        err = ctypes.create_string_buffer(256)
+        handle = self._lib.mpsim_create(str(elf_path).encode(), err, len(err))
+        if not handle:
+            raise HardwareError(f"simulator: {err.value.decode(errors='replace')}")
+        self._sim: int | None = handle
+        self._lock = threading.RLock()
+        self.output: list[OutputByte] = []
+        self.edges: list[Edge] = []
+        self._levels = [0] * SERVO_CHANNELS
+        self._decoded_upto = 0
+        self._decoder = protocol.MessageDecoder()
+        self.messages: list[tuple[int, protocol.Received]] = []
+        self.decode_errors: list[tuple[int, protocol.ProtocolError]] = []
+        self._out_bytes = (ctypes.c_uint8 * self._BUF)()
+        self._out_cycles = (ctypes.c_uint64 * self._BUF)()
+        self._edge_cycles = (ctypes.c_uint64 * self._BUF)()
+        self._edge_pins = (ctypes.c_uint8 * self._BUF)()
+        self._edge_levels = (ctypes.c_uint8 * self._BUF)()
+
+    # --- life cycle ---------------------------------------------------------------------------
+
+    def close(self) -> None:
+        with self._lock:
+            if self._sim is not None:
+                self._lib.mpsim_destroy(self._sim)
+                self._sim = None
+
+    def __enter__(self) -> SimulatedUno:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def _handle(self) -> int:
+        if self._sim is None:
+            raise HardwareError("simulator already closed")
+        return self._sim
+
+    # --- time ---------------------------------------------------------------------------------
+
+    @property
+    def cycle(self) -> int:
+        with self._lock:
+            return int(self._lib.mpsim_cycle(self._handle()))
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time since power-on, s."""
+        return self.cycle / F_CPU_HZ
+
+    def run_until(self, cycle: int) -> None:
+        """Advance simulated time to ``cycle``; collects output and edges on the way.
+
+        Raises:
+            HardwareError: the simulated core stopped or crashed.
+        """
+        with self._lock:
+            state = self._lib.mpsim_run_until(self._handle(), int(cycle))
+            self._drain()
+        if state in (_CPU_DONE, _CPU_CRASHED):
+            raise HardwareError(f"simulated AVR stopped (state {state}) at PC 0x{self.pc:04X}")
+
+    def run_for(self, seconds: float) -> None:
+        """Advance simulated time by ``seconds``."""
+        self.run_until(self.cycle + round(seconds * F_CPU_HZ))
+
+    def run_until_message(
+        self,
+        predicate: Callable[[protocol.Received], bool],
+        timeout_s: float = 0.5,
+        step_s: float = 0.0005,
+    ) -> protocol.Received:
+        """Run until a decoded message satisfying ``predicate`` arrives (from now on).
+
+        Raises:
+            HardwareError: none within ``timeout_s`` of simulated time.
+        """
+        start = len(self.messages)
+        deadline = self.cycle + round(timeout_s * F_CPU_HZ)
+        while True:
+            for _, received in self.messages[start:]:
+                if predicate(received):
+                    return received
+            start = len(self.messages)
+            if self.cycle >= deadline:
+                raise HardwareError(f"no matching message within {timeout_s} s simulated")
+            self.run_until(min(deadline, self.cycle + round(step_s * F_CPU_HZ)))
+
+    def reset(self) -> None:
+        """External reset, as the Uno's DTR line does when a port opens."""
+        with self._lock:
+            self._lib.mpsim_reset(self._handle())
+
+    # --- UART ---------------------------------------------------------------------------------
+
+    def write(self, data: bytes) -> None:
+        """Queue bytes for the firmware's UART; they enter as the simulated UART allows."""
+        with self._lock:
+            n = self._lib.mpsim_uart_write(self._handle(), bytes(data), len(data))
+        if n != len(data):
+            raise HardwareError(f"simulator input queue full: {len(data) - n} bytes refused")
+
+    def send(self, message: protocol.Message, tag: int) -> None:
+        """Encode and queue one message."""
+        self.write(protocol.encode_message(message, tag))
+
+    def request(
+        self, message: protocol.Message, tag: int, timeout_s: float = 0.05
+    ) -> protocol.Message:
+        """Send ``message`` and run until the reply with ``tag`` arrives; returns the reply."""
+        self.send(message, tag)
+        return self.run_until_message(lambda r: r.tag == tag, timeout_s).message
+
+    @property
+    def pending_input(self) -> int:
+        """Bytes written but not yet taken by the simulated UART."""
+        with self._lock:
+            return int(self._lib.mpsim_uart_pending(self._handle()))
+
+    @property
+    def last_input_cycle(self) -> int:
+        """Cycle at which the last written byte entered the simulated UART."""
+        with self._lock:
+            return int(self._lib.mpsim_uart_last_input_cycle(self._handle()))
+
+    def drop_pending_input(self) -> None:
+        with self._lock:
+            self._lib.mpsim_uart_drop_pending(self._handle())
+
+    @property
+    def resets(self) -> int:
+        """Core resets since power-on (an external reset or a watchdog reset adds one)."""
+        with self._lock:
+            return int(self._lib.mpsim_resets(self._handle()))
+
+    @property
+    def pc(self) -> int:
+        with self._lock:
+            return int(self._lib.mpsim_pc(self._handle()))
+
+    def take_output(self, start: int = 0) -> bytes:
+        """UART output bytes from index ``start`` of :attr:`output`."""
+        with self._lock:
+            return bytes(b.value for b in self.output[start:])
+
+    # --- pins ---------------------------------------------------------------------------------
+
+    def pulses(self, channel: int | None = None, since_cycle: int = 0) -> list[Pulse]:
+        """Complete pulses (rise and fall seen) whose rising edge is at or after ``since_cycle``."""
+        with self._lock:
+            edges = list(self.edges)
+        rise: dict[int, int] = {}
+        out: list[Pulse] = []
+        for e in edges:
+            if channel is not None and e.channel != channel:
+                continue
+            if e.level:
+                rise[e.channel] = e.cycle
+            elif e.channel in rise:
+                start = rise.pop(e.channel)
+                if start >= since_cycle:
+                    out.append(Pulse(e.channel, start, e.cycle))
+        return out
+
+    def levels(self) -> tuple[int, ...]:
+        """Current level of each servo pin."""
+        with self._lock:
+            return tuple(self._levels)
+
+    def _drain(self) -> None:
+        h = self._handle()
+        while True:
+            n = self._lib.mpsim_uart_read(h, self._out_bytes, self._out_cycles, self._BUF)
+            for i in range(n):
+                cyc = int(self._out_cycles[i])
+                value = int(self._out_bytes[i])
+                self.output.append(OutputByte(cyc, value))
+                try:
+                    msg = self._decoder.feed(value)
+                except protocol.ProtocolError as exc:
+                    self.decode_errors.append((cyc, exc))
+                    continue
+                if msg is not None:
+                    self.messages.append((cyc, msg))
+            if n < self._BUF:
+                break
+        while True:
+            n = self._lib.mpsim_edges(
+                h, self._edge_cycles, self._edge_pins, self._edge_levels, self._BUF
+            )
+            for i in range(n):
+                e = Edge(int(self._edge_cycles[i]), int(self._edge_pins[i]), self._edge_levels[i])
+                self._levels[e.channel] = e.level
+                self.edges.append(e)
+            if n < self._BUF:
+                break
+        if self._lib.mpsim_lost(h):
+            raise HardwareError("simulator trace buffers overflowed: run in shorter steps")
+
+
+class PtyBridge:
+    """Connect a :class:`SimulatedUno` to a pseudo-terminal, in (approximately) real time.
+
+    ``port`` is the slave device name to open with pyserial. A background thread advances the
+    simulation in ``step_s`` slices paced to the wall clock (``speed`` = simulated seconds per
+    wall-clock second, capped by what the machine manages), forwards bytes both ways and keeps
+    recording pin edges in the shared :class:`SimulatedUno`.
+
+    With ``reset_on_open`` the simulated Uno is reset each time a client opens the port (after
+    ``boot_delay_s`` of wall-clock time, like the bootloader), as a real Uno is by DTR, so a
+    host that waits for the ``READY`` banner sees one. :meth:`cut_link` stops all traffic both
+    ways (a pulled cable) while the firmware keeps running.
+    """
+
+    def __init__(
+        self,
+        sim: SimulatedUno,
+        *,
+        reset_on_open: bool = True,
+        boot_delay_s: float = 0.05,
+        speed: float = 1.0,
+        step_s: float = 0.002,
+    ) -> None:
+        self.sim = sim
+        self.reset_on_open = reset_on_open
+        self.boot_delay_s = boot_delay_s
+        self.speed = speed
+        self.step_s = step_s
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self.port = os.ttyname(slave)
+        # Closing our slave end lets the master see EIO until a client opens the port.
+        os.close(slave)
+        os.set_blocking(master, False)
+        self._master = master
+        self._stop = threading.Event()
+        self._link_up = threading.Event()
+        self._link_up.set()
+        self._thread: threading.Thread | None = None
+        self.connected = False
+        self.opens = 0
+        self.error: BaseException | None = None
+        self._sent = len(sim.output)
+
+    def __enter__(self) -> PtyBridge:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="PtyBridge", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the thread and close the pty (the simulator stays usable)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+            self._thread = None
+        if self._master >= 0:
+            os.close(self._master)
+            self._master = -1
+
+    def cut_link(self) -> None:
+        """Drop every byte in both directions from now on (the cable is pulled)."""
+        self._link_up.clear()
+
+    def restore_link(self) -> None:
+        self._link_up.set()
+
+    def _read_master(self) -> bytes | None:
+        """Bytes from the client; None while no client has the port open."""
+        try:
+            return os.read(self._master, 4096)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            if exc.errno == errno.EIO:
+                return None
+            raise
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # reported to the test through .error
+            self.error = exc
+
+    def _loop(self) -> None:
+        sim = self.sim
+        wall0 = time.monotonic()
+        sim0 = sim.time_s
+        reset_at: float | None = None
+        while not self._stop.is_set():
+            data = self._read_master()
+            if data is None:
+                if self.connected:
+                    self.connected = False
+                    sim.drop_pending_input()
+            else:
+                if not self.connected:
+                    self.connected = True
+                    self.opens += 1
+                    if self.reset_on_open:
+                        reset_at = time.monotonic() + self.boot_delay_s
+                if data and self._link_up.is_set() and reset_at is None:
+                    sim.write(data)
+            if reset_at is not None and time.monotonic() >= reset_at:
+                sim.reset()
+                reset_at = None
+                with sim._lock:
+                    self._sent = len(sim.output)
+            # Pace simulated time to the wall clock; never run more than one step at once.
+            target_s = sim0 + (time.monotonic() - wall0) * self.speed
+            now_s = sim.time_s
+            if now_s < target_s:
+                sim.run_for(min(self.step_s, target_s - now_s))
+            else:
+                time.sleep(min(self.step_s, (now_s - target_s) / self.speed))
+            out = sim.take_output(self._sent)
+            self._sent += len(out)
+            if out and self.connected and self._link_up.is_set() and reset_at is None:
+                try:
+                    os.write(self._master, out)
+                except OSError as exc:
+                    if exc.errno != errno.EIO:
+                        raise
