@@ -6,8 +6,8 @@
    and the durations to whole milliseconds from the rounded cumulative times (so rounding never
    accumulates); a speed beyond the calibrated range is refused before anything moves.
 2. ``STOP`` (a known state), ``SET_STOP_PULSES`` from the calibration, ``SET_WATCHDOG``.
-3. Queue up to ``window`` segments, ``START``; then every ``status_interval_s`` ask ``STATUS`` (which
-   also feeds the board's link watchdog), report progress, and top the queue up. A ``NACK
+3. Queue up to ``window`` segments, ``START``; then every ``status_interval_s`` ask ``STATUS``
+   (which also feeds the board's link watchdog), report progress, and top the queue up. A ``NACK
    QUEUE_FULL`` (busy) just waits for the next status.
 4. When the last segment has run, or on Ctrl-C, or on any error: ``STOP`` and confirm it with
    ``STATUS`` (idle, every output at its stop pulse). If even that fails, the board's link watchdog
@@ -150,9 +150,7 @@ class RunResult:
     firmware_version: str
 
 
-def stop_and_confirm(
-    link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0
-) -> p.Status:
+def stop_and_confirm(link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0) -> p.Status:
     """Send STOP, then ask STATUS until the board is idle with every output at its stop pulse.
 
     Raises:
@@ -263,8 +261,11 @@ def run_plan(
     try:
         final = stop_and_confirm(link, stop_pulses, settings.stop_confirm_timeout_s)
     except (MobipulatorError, OSError) as stop_exc:
-        what = f"{failure}; " if failure is not None else ("interrupted; " if outcome != "completed"
-                                                           else "")
+        what = (
+            f"{failure}; "
+            if failure is not None
+            else ("interrupted; " if outcome != "completed" else "")
+        )
         raise HardwareError(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
             f"every servo {settings.watchdog_ms} ms after the last frame it received"

@@ -329,9 +329,11 @@ class Link:
                 elif isinstance(m.message, p.Event):
                     self.events.append(m)
         if self.log:
-            self.log.note("READY banner received" if banner else
-                          f"no READY banner within {self.settings.ready_timeout_s:g} s; "
-                          "asking HELLO")
+            self.log.note(
+                "READY banner received"
+                if banner
+                else f"no READY banner within {self.settings.ready_timeout_s:g} s; asking HELLO"
+            )
         # A lone delimiter flushes whatever partial frame the firmware's parser holds.
         self._write(b"\x00", None)
         try:

@@ -1,0 +1,395 @@
+"""Sub-commands that talk to the robot: ``calibrate`` and ``robot run|stop|status``.
+
+Exit status: 0 success; 1 the robot or link failed (the message says whether STOP was confirmed);
+2 bad input (a malformed file, a flag out of range); 130 interrupted (after STOP was confirmed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from typing import IO, Any
+
+from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.calibration import (
+    WHEELS,
+    Calibration,
+    load_calibration,
+    nominal_calibration,
+    save_calibration,
+)
+from mobipulator.hardware.calibration_fit import (
+    CalibrationFit,
+    fit_calibration,
+    read_measurements_csv,
+    write_measurements_csv,
+)
+from mobipulator.hardware.calibration_procedure import (
+    CalibrationAborted,
+    ProcedureSettings,
+    run_calibration_procedure,
+)
+from mobipulator.hardware.driver import (
+    LinkPulseOutput,
+    RunProgress,
+    RunSettings,
+    run_plan,
+    stop_and_confirm,
+)
+from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
+
+EXIT_OK = 0
+EXIT_PROBLEM = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class TextProgressBar:
+    """One-line progress bar on a stream: ``[#####.....]  52% segment 3/7 carry  1.2/2.4 s``."""
+
+    def __init__(self, stream: IO[str] = sys.stderr, width: int = 30) -> None:
+        self.stream = stream
+        self.width = width
+        self._last = ""
+
+    def __call__(self, pr: RunProgress) -> None:
+        filled = round(self.width * min(max(pr.fraction, 0.0), 1.0))
+        seg = f"{pr.segment + 1}/{pr.segments}" if pr.segment >= 0 else f"0/{pr.segments}"
+        line = (
+            f"[{'#' * filled}{'.' * (self.width - filled)}] {100 * pr.fraction:3.0f}% "
+            f"segment {seg} {pr.label[:16]:16s} {pr.elapsed_s:6.1f}/{pr.total_s:.1f} s"
+        )
+        if line != self._last:
+            self.stream.write("\r" + line)
+            self.stream.flush()
+            self._last = line
+
+    def close(self) -> None:
+        if self._last:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _int_list(text: str, name: str, count: int | None = None) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise InvalidValueError(name, text, "comma-separated integers") from None
+    if count is not None and len(values) != count:
+        raise InvalidValueError(name, text, f"{count} comma-separated integers")
+    return values
+
+
+def _float_list(text: str, name: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InvalidValueError(name, text, "comma-separated numbers") from None
+
+
+def _mounting(text: str) -> dict[int, int]:
+    signs = _int_list(text, "--mounting", 4)
+    if any(s not in (1, -1) for s in signs):
+        raise InvalidValueError("--mounting", text, "four signs 1 or -1, wheels 1..4")
+    return dict(zip(WHEELS, signs, strict=True))
+
+
+@contextmanager
+def _connected(args: argparse.Namespace) -> Iterator[Link]:
+    log = FrameLog.open(args.log) if getattr(args, "log", None) else None
+    port = open_serial_port(args.port)
+    link = Link(port, settings=LinkSettings(ready_timeout_s=args.ready_timeout), log=log)
+    try:
+        hello = link.connect()
+        print(
+            f"connected to {args.port}: protocol {hello.protocol_version}, firmware "
+            f"{hello.firmware_version}, queue {hello.queue_capacity} segments",
+            file=sys.stderr,
+        )
+        yield link
+    finally:
+        link.close()
+        if log is not None:
+            log.close()
+
+
+def _problem(command: str, exc: Exception) -> int:
+    print(f"mobipulator {command}: error: {exc}", file=sys.stderr)
+    return EXIT_PROBLEM
+
+
+def _print_fit(fit: CalibrationFit, out: Callable[[str], None]) -> None:
+    out(fit.report())
+    worst = max(fit.rms_rad_s().values())
+    out(f"largest RMS residual: {worst:.4f} rad/s (measured minus fitted wheel speed)")
+
+
+# --------------------------------------------------------------------------- calibrate
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    mounting = _mounting(args.mounting)
+    if args.from_csv:
+        measurements = read_measurements_csv(args.from_csv)
+        fit = fit_calibration(
+            measurements, mounting_signs=mounting, source=f"fit of {args.from_csv}"
+        )
+    else:
+        low, high = _int_list(args.search_range_us, "--search-range-us", 2)
+        settings = ProcedureSettings(
+            wheels=tuple(_int_list(args.wheels, "--wheels")),
+            search_low_us=low,
+            search_high_us=high,
+            offsets_us=_float_list(args.offsets_us, "--offsets-us"),
+            angles_deg=_float_list(args.angles_deg, "--angles-deg"),
+            repeats=args.repeats,
+        )
+        if sorted(settings.wheels) != list(WHEELS):
+            raise InvalidValueError("--wheels", args.wheels, "all four wheels 1,2,3,4")
+        print(
+            "Lift the robot so that no wheel touches anything. Put a mark on each wheel and a "
+            "pointer on the chassis.\nAnswer s (still), f (forward: the top of the wheel moves "
+            "towards the robot's front) or b (backward); q quits.",
+            file=sys.stderr,
+        )
+        try:
+            with _connected(args) as link, link.keepalive() as check:
+                link.ack(p.SetWatchdog(args.watchdog_ms))
+                result = run_calibration_procedure(
+                    LinkPulseOutput(link, check),
+                    settings,
+                    ask=input,
+                    clock=time.monotonic,
+                    say=lambda m: print(m, file=sys.stderr),
+                )
+                stop_and_confirm(link, [1500] * 4)
+        except CalibrationAborted as exc:
+            print(f"mobipulator calibrate: {exc}; servos stopped", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        except (HardwareError, ProtocolError) as exc:
+            return _problem("calibrate", exc)
+        if args.save_measurements:
+            write_measurements_csv(result.measurements, args.save_measurements)
+            print(f"measurements written to {args.save_measurements}", file=sys.stderr)
+        if result.fit is None:  # pragma: no cover - all four wheels are required above
+            return EXIT_PROBLEM
+        fit = result.fit
+    _print_fit(fit, print)
+    save_calibration(fit.calibration, args.output)
+    print(f"calibration written to {args.output}")
+    if args.plot:
+        from mobipulator.viz.calibration_plot import plot_calibration
+
+        measured = read_measurements_csv(args.from_csv) if args.from_csv else result.measurements
+        plot_calibration(fit.calibration, measured, args.plot)
+        print(f"curves plotted to {args.plot}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- robot
+
+
+def _calibration(args: argparse.Namespace) -> Calibration:
+    if args.calibration:
+        return load_calibration(args.calibration)
+    print(
+        "no --calibration given: using the nominal Futaba S3004 calibration "
+        "(docs/calibration.md); wheel speeds will be approximate",
+        file=sys.stderr,
+    )
+    return nominal_calibration()
+
+
+def cmd_robot_run(args: argparse.Namespace) -> int:
+    from mobipulator.hardware.driver import plan_to_wire_segments
+    from mobipulator.schedule import load_plan
+
+    plan = load_plan(args.plan)
+    calibration = _calibration(args)
+    settings = RunSettings(window=args.window, watchdog_ms=args.watchdog_ms)
+    # Refuse an out-of-range plan before opening the port (opening resets a real Uno).
+    plan_to_wire_segments(plan, calibration)
+    bar = TextProgressBar() if not args.no_progress else None
+    try:
+        with _connected(args) as link:
+            try:
+                result = run_plan(link, plan, calibration, settings=settings, progress=bar)
+            finally:
+                if bar is not None:
+                    bar.close()
+    except (HardwareError, ProtocolError) as exc:
+        return _problem("robot run", exc)
+    st = result.final_status
+    print(
+        f"{result.status}: {result.started} of {result.wire_segments} segments run; stopped "
+        f"(pulses {', '.join(str(x) for x in st.pulse_us)} us; link frames ok {st.frames_ok}, "
+        f"bad {st.frames_bad})"
+    )
+    if args.log:
+        print(f"frame log: {args.log}")
+    return EXIT_OK if result.status == "completed" else EXIT_INTERRUPTED
+
+
+def cmd_robot_stop(args: argparse.Namespace) -> int:
+    calibration = _calibration(args) if args.calibration else nominal_calibration()
+    stops = [int(x) for x in calibration.stop_pulses_us]
+    try:
+        with _connected(args) as link:
+            link.ack(p.SetStopPulses(tuple(stops)))  # type: ignore[arg-type]
+            st = stop_and_confirm(link, stops)
+    except (HardwareError, ProtocolError) as exc:
+        return _problem("robot stop", exc)
+    print(f"stopped: every servo at its stop pulse ({', '.join(map(str, st.pulse_us))} us)")
+    return EXIT_OK
+
+
+def format_status(hello: p.HelloReply | None, st: p.Status) -> str:
+    """Human-readable STATUS_REPLY (and HELLO) for ``robot status``."""
+    state = {0: "idle", 1: "running", 2: "start pending"}.get(st.state, str(st.state))
+    flags = [
+        name
+        for bit, name in (
+            (p.FLAG_WATCHDOG_TRIPPED, "watchdog tripped"),
+            (p.FLAG_QUEUE_UNDERRUN, "queue ran empty"),
+            (p.FLAG_WATCHDOG_ARMED, "watchdog armed"),
+        )
+        if st.flags & bit
+    ]
+    lines = []
+    if hello is not None:
+        lines.append(
+            f"protocol {hello.protocol_version}, firmware {hello.firmware_version}, "
+            f"{hello.channels} channels, queue capacity {hello.queue_capacity}, reset cause "
+            f"0x{hello.reset_cause:02X}"
+        )
+    lines += [
+        f"state: {state}; flags: {', '.join(flags) or 'none'}",
+        f"queue: {st.queue_depth} waiting, {st.queue_free} free; segment seq "
+        f"{'none' if st.seq == p.NO_SEQ else st.seq}",
+        f"pulses: {', '.join(map(str, st.pulse_us))} us (wheels 1..4)",
+        f"firmware time: {st.time_ms / 1000:.3f} s; watchdog {st.watchdog_ms} ms",
+        f"frames: {st.frames_ok} ok, {st.frames_bad} bad, {st.tx_dropped} replies dropped",
+    ]
+    return "\n".join(lines)
+
+
+def cmd_robot_status(args: argparse.Namespace) -> int:
+    try:
+        with _connected(args) as link:
+            st = link.status()
+            print(format_status(link.hello, st))
+    except (HardwareError, ProtocolError) as exc:
+        return _problem("robot status", exc)
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- registration
+
+
+def _add_port(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    parser.add_argument("--port", required=required, help="serial port, e.g. /dev/ttyACM0")
+    parser.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="seconds to wait for the firmware's READY banner after opening (default 3)",
+    )
+
+
+def register(sub: Any) -> None:
+    c = sub.add_parser(
+        "calibrate",
+        help="calibrate the four servos (interactive with --port, or fit --from-csv)",
+        description="Find each servo's stop pulse and fit its speed curves. Interactive: "
+        "prompts while the robot drives one wheel at a time (--port). Offline: fit timed "
+        "rotations from a CSV (--from-csv). Format of both files: docs/calibration.md.",
+    )
+    src = c.add_mutually_exclusive_group(required=True)
+    src.add_argument("--port", help="serial port of the robot (interactive calibration)")
+    src.add_argument("--from-csv", metavar="CSV", help="fit measurements from this CSV")
+    c.add_argument("-o", "--output", required=True, help="calibration TOML to write")
+    c.add_argument("--plot", metavar="PNG", help="plot the fitted curves and measurements")
+    c.add_argument(
+        "--mounting",
+        default="1,-1,1,-1",
+        help="mounting signs of wheels 1..4 for --from-csv "
+        "(default 1,-1,1,-1: right side mirrored); the dialog measures them",
+    )
+    c.add_argument(
+        "--ready-timeout",
+        type=float,
+        default=3.0,
+        metavar="S",
+        help="seconds to wait for the READY banner (default 3)",
+    )
+    c.add_argument("--wheels", default="1,2,3,4", help=argparse.SUPPRESS)
+    c.add_argument(
+        "--search-range-us",
+        default="1300,1700",
+        help="pulse range in which to seek the stop pulse (default 1300,1700)",
+    )
+    c.add_argument(
+        "--offsets-us",
+        default="15,30,50,80,120,200",
+        help="offsets from the stop pulse to time, us (default 15,30,50,80,120,200)",
+    )
+    c.add_argument(
+        "--angles-deg",
+        default="360",
+        help="rotation angles to time at each offset (default 360; e.g. 90,180,360 "
+        "with a protractor disc)",
+    )
+    c.add_argument("--repeats", type=int, default=2, help="timings per offset and angle")
+    c.add_argument(
+        "--watchdog-ms",
+        type=int,
+        default=500,
+        help="link watchdog during the dialog, ms (default 500)",
+    )
+    c.add_argument(
+        "--save-measurements",
+        metavar="CSV",
+        help="also write the dialog's raw measurements to this CSV",
+    )
+    c.add_argument("--log", metavar="JSONL", help="write every frame to this JSON-lines log")
+    c.set_defaults(handler=cmd_calibrate)
+
+    r = sub.add_parser("robot", help="drive the real robot over its serial link")
+    rs = r.add_subparsers(dest="robot_command", metavar="ACTION")
+    rs.required = True
+    run = rs.add_parser(
+        "run",
+        help="run a plan JSON on the robot",
+        description="Stream a plan to the robot; Ctrl-C stops it.",
+    )
+    run.add_argument("plan", help="plan JSON (format: docs/plan-format.md)")
+    _add_port(run)
+    run.add_argument(
+        "--calibration", metavar="TOML", help="servo calibration (default: the nominal one)"
+    )
+    run.add_argument("--log", metavar="JSONL", help="write every frame to this JSON-lines log")
+    run.add_argument("--window", type=int, default=8, help="segments queued ahead (default 8)")
+    run.add_argument(
+        "--watchdog-ms",
+        type=int,
+        default=250,
+        help="link watchdog timeout on the board, ms (default 250)",
+    )
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.set_defaults(handler=cmd_robot_run)
+
+    stop = rs.add_parser("stop", help="stop every servo and confirm it")
+    _add_port(stop)
+    stop.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
+    stop.add_argument("--log", metavar="JSONL", help="write every frame to this log")
+    stop.set_defaults(handler=cmd_robot_stop)
+
+    status = rs.add_parser("status", help="print the firmware version and the board's status")
+    _add_port(status)
+    status.add_argument("--log", metavar="JSONL", help="write every frame to this log")
+    status.set_defaults(handler=cmd_robot_status)
