@@ -481,3 +481,30 @@ def test_dialog_rejects_a_search_range_that_does_not_bracket_the_stop() -> None:
             clock=clock,
             say=lambda _m: None,
         )
+
+
+def test_calibrate_command_fits_the_example_csv(tmp_path: Path, capsys) -> None:
+    from mobipulator.cli import main
+
+    example = Path(__file__).parents[2] / "examples" / "servo-measurements.csv"
+    out_toml, png = tmp_path / "servos.toml", tmp_path / "curves.png"
+    assert (
+        main(["calibrate", "--from-csv", str(example), "-o", str(out_toml), "--plot", str(png)])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "rms_rad_s" in out and f"calibration written to {out_toml}" in out
+    cal = load_calibration(out_toml)
+    assert (
+        cal
+        == fit_calibration(read_measurements_csv(example), source=f"fit of {example}").calibration
+    )
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    bad = tmp_path / "bad.csv"
+    bad.write_text("wheel,pulse_us,direction,angle_deg,time_s\n1,1600,forward,90,-1\n")
+    assert main(["calibrate", "--from-csv", str(bad), "-o", str(out_toml)]) == 2
+    assert "time_s = -1.0" in capsys.readouterr().err
+    assert (
+        main(["calibrate", "--from-csv", str(example), "-o", str(out_toml), "--mounting", "1,1,1"])
+        == 2
+    )

@@ -372,3 +372,38 @@ def test_the_keepalive_holds_off_the_watchdog_while_nothing_else_is_sent(rig) ->
     assert not threading.current_thread().daemon
     st = link.status()
     assert st.watchdog_tripped and tuple(st.pulse_us) == (1500,) * 4
+
+
+def test_robot_commands_against_the_simulated_uno(
+    firmware_build, simulator_library, calibration, tmp_path, capsys
+) -> None:
+    from mobipulator.cli import main
+    from mobipulator.hardware.calibration import save_calibration
+
+    cal_path = tmp_path / "servos.toml"
+    save_calibration(calibration, cal_path)
+    plan_path = tmp_path / "plan.json"
+    write_plan(plan_path, [([1.0, 1.0, 1.0, 1.0], 0.2, "a"), ([-1.0, 1.0, 0.0, 0.0], 0.2, "b")])
+    uno = SimulatedUno(firmware_build.elf_path, simulator_library)
+    with PtyBridge(uno) as bridge:
+        log = tmp_path / "run.jsonl"
+        argv = ["robot", "run", str(plan_path), "--port", bridge.port]
+        assert main([*argv, "--calibration", str(cal_path), "--log", str(log)]) == 0
+        out, err = capsys.readouterr()
+        assert "completed: 2 of 2 segments run" in out
+        assert "100%" in err and "firmware 1.0.0" in err
+        assert any(r.get("type") == "QUEUE_SEGMENT" for r in log_records(log))
+        assert main(["robot", "status", "--port", bridge.port]) == 0
+        out, _ = capsys.readouterr()
+        assert "protocol 1, firmware 1.0.0" in out and "state: idle" in out
+        assert main(["robot", "stop", "--port", bridge.port, "--calibration", str(cal_path)]) == 0
+        out, _ = capsys.readouterr()
+        stops = ", ".join(str(x) for x in calibration.stop_pulses_us)
+        assert f"stopped: every servo at its stop pulse ({stops} us)" in out
+        # A plan faster than the servos: refused (exit 2) before the port is opened.
+        write_plan(plan_path, [([9.0, 1.0, 1.0, 1.0], 0.2, "too fast")])
+        opens = bridge.opens
+        assert main([*argv, "--calibration", str(cal_path)]) == 2
+        assert "segments[0].wheel_speeds[0] (wheel 1)" in capsys.readouterr().err
+        assert bridge.opens == opens
+    uno.close()

@@ -133,7 +133,8 @@ class CalibrationFit:
         """A table of stop pulses, top speeds and RMS residuals per servo and side."""
         rms = self.rms_rad_s()
         lines = [
-            "wheel  stop_us  side        dead_us  max_off_us  max_rad_s  n   rms_rad_s  rms_%max",
+            "wheel  stop_us  side        dead_us  max_off_us  max_rad_s  n   rms_rad_s  rms_%max"
+            "  med_abs_rad_s",
         ]
         for servo in self.calibration.servos:
             for branch in ("above_stop", "below_stop"):
@@ -144,11 +145,17 @@ class CalibrationFit:
                     if x.measurement.wheel == servo.wheel and x.branch == branch
                 )
                 r = rms.get((servo.wheel, branch), float("nan"))
+                res = [
+                    abs(x.residual_rad_s)
+                    for x in self.residuals
+                    if x.measurement.wheel == servo.wheel and x.branch == branch
+                ]
+                med = float(np.median(res)) if res else float("nan")
                 lines.append(
                     f"{servo.wheel:5d}  {servo.stop_pulse_us:7.1f}  {branch:10s}  "
                     f"{curve.deadband_us:7.1f}  {curve.max_offset_us:10.1f}  "
                     f"{curve.max_speed_rad_s:9.3f}  {n:2d}  {r:9.4f}  "
-                    f"{100.0 * r / curve.max_speed_rad_s:8.2f}"
+                    f"{100.0 * r / curve.max_speed_rad_s:8.2f}  {med:13.4f}"
                 )
         return "\n".join(lines)
 

@@ -51,8 +51,8 @@ EXIT_INTERRUPTED = 130
 class TextProgressBar:
     """One-line progress bar on a stream: ``[#####.....]  52% segment 3/7 carry  1.2/2.4 s``."""
 
-    def __init__(self, stream: IO[str] = sys.stderr, width: int = 30) -> None:
-        self.stream = stream
+    def __init__(self, stream: IO[str] | None = None, width: int = 30) -> None:
+        self.stream = stream if stream is not None else sys.stderr
         self.width = width
         self._last = ""
 
