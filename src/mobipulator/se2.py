@@ -91,12 +91,17 @@ def apply_inverse(T_a_b: ArrayLike, points_a: ArrayLike) -> FloatArray:
 
 
 def _v_coefficients(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(sin(t)/t, (1 - cos(t))/t), with their Taylor series near 0."""
+    """(sin(t)/t, (1 - cos(t))/t), with their Taylor series near 0.
+
+    ``1 - cos t`` is evaluated as ``2 sin^2(t/2)``: the direct difference cancels for small t and
+    loses up to five digits just above the series threshold.
+    """
     small = np.abs(theta) < _SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
     t2 = theta * theta
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, (1.0 - np.cos(safe)) / safe)
+    half_sin = np.sin(0.5 * safe)
+    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, 2.0 * half_sin * half_sin / safe)
     return a, b
 
 
