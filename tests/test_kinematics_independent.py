@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from mobipulator import kinematics as kin
-from mobipulator import se2
+from mobipulator import maneuvers, se2
 from mobipulator.errors import InvalidValueError
 from mobipulator.robot import Robot
 
@@ -761,3 +761,80 @@ def test_printed_eq9_worst_velocity_error_on_the_default_robot() -> None:
     expected_turn = (2 * np.abs(r_RP[:, 0]) / np.linalg.norm(r_RP - q1, axis=-1)).max()
     assert worst["sheet-turn-right"] == pytest.approx(expected_turn, rel=1e-9)
     assert min(worst.values()) > 0.45
+
+
+# ------------------------------------------------------------------------------------------
+# The maneuvers' closed forms (KINEMATICS.md §6) against the contact ODE
+
+
+def _run_independent(
+    robots: Sequence[Robot], schedules: Sequence[Sequence], sheet_start: Array, n: int
+) -> Array:
+    """Integrate the contact ODE through one schedule per case (all of the same length), each
+    from the robot at the origin, heading 0: returns (cases, 6) final robot and sheet poses."""
+    a = np.array([r.a for r in robots])
+    b = np.array([r.b for r in robots])
+    c = np.array([r.c for r in robots])
+    y = np.column_stack([np.zeros((len(robots), 3)), sheet_start])
+    for k in range(len(schedules[0])):
+        w = np.array([sched[k].wheel_speeds for sched in schedules], dtype=float)
+        t = np.array([sched[k].duration for sched in schedules])
+        y = integrate_rk4(a, b, c, y, w, t, n)
+    return y
+
+
+def _maneuver_cases(seed: int, count: int) -> tuple[list[Robot], Array, Array, Array, Array]:
+    """Robots, pivot speeds w, pivot durations T (each pivot turns <= 1 rad), centring distances d
+    (never 0, so every schedule has the same segments) and sheet start poses."""
+    rng = np.random.default_rng(seed)
+    robots = [Robot()] + [
+        Robot(
+            half_length=float(rng.uniform(0.03, 0.2)),
+            half_width=float(rng.uniform(0.03, 0.2)),
+            wheel_radius=float(rng.uniform(0.005, 0.05)),
+        )
+        for _ in range(count - 1)
+    ]
+    w = rng.choice([-1.0, 1.0], count) * rng.uniform(0.5, 5, count)
+    T = rng.uniform(0.1, 1.0, count) * np.array([2 * r.b / r.c for r in robots]) / np.abs(w)
+    d = rng.choice([-1.0, 1.0], count) * rng.uniform(0.01, 0.1, count)
+    sheet = np.column_stack([rng.uniform(-0.3, 0.3, (count, 2)), rng.uniform(-3, 3, count)])
+    return robots, w, T, d, sheet
+
+
+def _check_net(got: Array, robot_net: Array, sheet_start: Array, sheet_shift: Array) -> None:
+    """Nets in the robot's starting axes, which are the desk axes here (robot at the origin)."""
+    np.testing.assert_allclose(got[:, :3], robot_net, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got[:, 3:] - sheet_start, sheet_shift, rtol=0, atol=1e-9)
+
+
+def test_parallel_park_closed_form_matches_contact_ode() -> None:
+    robots, w, T, d, sheet = _maneuver_cases(41, 200)
+    for d2 in (None, 0.013):
+        args = list(zip(robots, w, T, d, strict=True))
+        schedules = [maneuvers.parallel_park(r, *x, d2=d2) for r, *x in args]
+        nets = [maneuvers.parallel_park_net(r, *x, d2=d2) for r, *x in args]
+        got = _run_independent(robots, schedules, sheet, 100)
+        _check_net(got, np.array([n[0] for n in nets]), sheet, np.array([n[1] for n in nets]))
+        if d2 is None:  # the default d2 makes the shift purely sideways
+            np.testing.assert_allclose(got[:, 0], 0.0, atol=1e-9)
+
+
+def test_sweep_closed_form_matches_contact_ode() -> None:
+    robots, w, T, d, sheet = _maneuver_cases(42, 200)
+    for mirrored in (False, True):
+        args = list(zip(robots, w, T, d, strict=True))
+        schedules = [maneuvers.sweep(r, *x, mirrored=mirrored) for r, *x in args]
+        nets = [maneuvers.sweep_net(r, *x, mirrored=mirrored) for r, *x in args]
+        got = _run_independent(robots, schedules, sheet, 100)
+        _check_net(got, np.array([n[0] for n in nets]), sheet, np.array([n[1] for n in nets]))
+
+
+def test_sheet_parallel_park_closed_form_matches_contact_ode() -> None:
+    robots, w, _, d, sheet = _maneuver_cases(43, 200)
+    for psi in (0.4, -0.3):
+        args = list(zip(robots, np.abs(w), 2 * d, strict=True))
+        schedules = [maneuvers.sheet_parallel_park(r, ww, psi, s) for r, ww, s in args]
+        shift = np.array([maneuvers.sheet_parallel_park_net(r, psi, s) for r, _, s in args])
+        got = _run_independent(robots, schedules, sheet, 100)
+        _check_net(got, np.zeros((len(robots), 3)), sheet, shift)
