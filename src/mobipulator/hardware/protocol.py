@@ -684,6 +684,37 @@ def encode_set_watchdog(tag: int, timeout_ms: int) -> bytes:
     return encode_message(SetWatchdog(timeout_ms), tag)
 
 
+HOST_TYPES = frozenset(t for t in MsgType if t < 0x80)
+#: ``NACK.detail`` of BAD_VALUE for the non-pulse fields (pulse fields give their channel 0-3).
+DETAIL_DURATION = 4
+DETAIL_TIMEOUT = 5
+
+
+def request_error(frame: Frame) -> tuple[ErrorCode, int] | None:
+    """How the firmware's request check answers a good-CRC frame: None (accepted) or the
+    ``(error, detail)`` of its NACK. State errors (QUEUE_FULL, BAD_STATE) are not decided here.
+    """
+    if frame.type not in HOST_TYPES:
+        return ErrorCode.UNKNOWN_TYPE, 0
+    cls = MESSAGE_CLASSES[frame.type]
+    if len(frame.payload) != struct.calcsize(cls.FORMAT):
+        return ErrorCode.BAD_LENGTH, 0
+    values = struct.unpack(cls.FORMAT, frame.payload)
+    pulses: tuple[int, ...] = ()
+    if cls in (SetPulses, SetStopPulses):
+        pulses = values
+    elif cls is QueueSegment:
+        if not DURATION_MIN_MS <= values[1] <= DURATION_MAX_MS:
+            return ErrorCode.BAD_VALUE, DETAIL_DURATION
+        pulses = values[2:]
+    elif cls is SetWatchdog and not WATCHDOG_MIN_MS <= values[0] <= WATCHDOG_MAX_MS:
+        return ErrorCode.BAD_VALUE, DETAIL_TIMEOUT
+    for channel, pulse in enumerate(pulses):
+        if not PULSE_MIN_US <= pulse <= PULSE_MAX_US:
+            return ErrorCode.BAD_VALUE, channel
+    return None
+
+
 class MessageDecoder:
     """Byte stream to typed messages: a :class:`FrameDecoder` plus :func:`decode_message`."""
 
