@@ -25,7 +25,10 @@ OBJCOPY := avr-objcopy
 SIZE    := avr-size
 HOSTCC  ?= gcc
 
-DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10819 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR
+# EXTRA_DEFS: e.g. -DSERVO_LEAD_TICKS=0 builds the edges-at-ISR-entry variant for the benchmark.
+EXTRA_DEFS ?=
+DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10819 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
+            $(EXTRA_DEFS)
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT) -Isrc
 OPT      := -Os -ffunction-sections -fdata-sections -flto
 WARN     := -Wall -Wextra

@@ -17,7 +17,9 @@
 
 #define SERVO_TICKS_PER_US 2
 #define SERVO_FRAME_TICKS 40000U /* 20 ms */
-#define SERVO_LEAD_TICKS 40U     /* 20 us: longer than any other ISR plus cli section */
+#ifndef SERVO_LEAD_TICKS
+#define SERVO_LEAD_TICKS 40U /* 20 us: longer than any other ISR plus cli section */
+#endif
 #define SERVO_TICKS_PER_MS 2000UL
 
 typedef struct {
