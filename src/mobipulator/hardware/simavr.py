@@ -143,6 +143,14 @@ class SimulatedUno:
         self._edge_pins = (ctypes.c_uint8 * self._BUF)()
         self._edge_levels = (ctypes.c_uint8 * self._BUF)()
 
+    @classmethod
+    def from_sources(cls, output_dir: Path | str) -> SimulatedUno:
+        """Build the firmware and the harness into ``output_dir`` and power on a simulated Uno."""
+        from mobipulator.hardware import firmware
+
+        result = firmware.build(output_dir)
+        return cls(result.elf_path, firmware.build_simulator_library(output_dir))
+
     # --- life cycle ---------------------------------------------------------------------------
 
     def close(self) -> None:
