@@ -141,15 +141,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     else:
         low, high = _int_list(args.search_range_us, "--search-range-us", 2)
         settings = ProcedureSettings(
-            wheels=tuple(_int_list(args.wheels, "--wheels")),
             search_low_us=low,
             search_high_us=high,
             offsets_us=_float_list(args.offsets_us, "--offsets-us"),
             angles_deg=_float_list(args.angles_deg, "--angles-deg"),
             repeats=args.repeats,
         )
-        if sorted(settings.wheels) != list(WHEELS):
-            raise InvalidValueError("--wheels", args.wheels, "all four wheels 1,2,3,4")
         print(
             "Lift the robot so that no wheel touches anything. Put a mark on each wheel and a "
             "pointer on the chassis.\nAnswer s (still), f (forward: the top of the wheel moves "
@@ -327,7 +324,6 @@ def register(sub: Any) -> None:
         metavar="S",
         help="seconds to wait for the READY banner (default 3)",
     )
-    c.add_argument("--wheels", default="1,2,3,4", help=argparse.SUPPRESS)
     c.add_argument(
         "--search-range-us",
         default="1300,1700",
