@@ -4,8 +4,10 @@ The default is the seed paper's build: an "I"-shaped chassis about 4 x 6 inch ca
 S3004 servos with 1 inch wheels. We read the 6 inch dimension as the overall length and place the
 axles 12 cm apart (a = 6 cm, leaving ~1.6 cm of chassis beyond each axle for the servo bodies); the
 4 inch width gives a 9 cm track (b = 4.5 cm) between wheel mid-planes once the 8 mm wheel rims are
-counted. A 1 inch wheel has radius c = 0.0127 m. A modified S3004 runs at about 50-60 rpm unloaded
-at 6 V, i.e. about 6 rad/s: that is ``max_wheel_speed``.
+counted. A 1 inch wheel has radius c = 0.0127 m. The S3004 datasheet gives 0.23 s per 60 degrees at
+4.8 V, i.e. 4.55 rad/s for a servo modified for continuous rotation on the Uno's 5 V supply;
+``max_wheel_speed`` is 4.5 rad/s so that every plan stays inside the nominal calibration
+(mobipulator.hardware.calibration.nominal_calibration).
 """
 
 from __future__ import annotations
@@ -47,7 +49,7 @@ class Robot:
     half_width: float = 0.045
     wheel_radius: float = 0.0127
     wheel_width: float = 0.008
-    max_wheel_speed: float = 6.0
+    max_wheel_speed: float = 4.5
 
     def __post_init__(self) -> None:
         for f in fields(self):
