@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -50,7 +51,10 @@ def check_plan(scenario: Scenario, result: PlanningResult) -> None:
     assert within == (result.status is PlanningStatus.EXACT)
 
 
-def run_segments(robot: Robot, T: np.ndarray, S: np.ndarray, segs: list[Segment]):  # type: ignore[no-untyped-def]
+def run_segments(
+    robot: Robot, T: np.ndarray, S: np.ndarray, segs: list[Segment]
+) -> tuple[np.ndarray, np.ndarray]:
+    """State after the segments with the exact model (T_desk_robot, T_sheet_robot)."""
     for seg in segs:
         T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
     return T, S
@@ -185,7 +189,9 @@ def test_stuck_when_the_robot_would_have_to_leave_the_desk() -> None:
     ],
     ids=["goal-off-desk", "sheet-too-narrow", "obstacle-on-goal"],
 )
-def test_infeasible_tasks_are_reported_without_searching(change: dict, words: str) -> None:  # type: ignore[type-arg]
+def test_infeasible_tasks_are_reported_without_searching(
+    change: dict[str, Any], words: str
+) -> None:
     s = default_scenario()
     if "sheet_goal" in change:
         s = dataclasses.replace(s, **change)
@@ -201,8 +207,9 @@ def test_infeasible_tasks_are_reported_without_searching(change: dict, words: st
 
 def test_time_budget_is_respected() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig7-sweep.toml")
+    # Points every 0.5 mm: about 300 exact checks, far more than either budget allows.
     for budget in (0.02, 0.1):
-        result = SeedPolicy().plan(s, time_budget=budget)
+        result = SeedPolicy(step_length=0.0005).plan(s, time_budget=budget)
         assert result.status is PlanningStatus.TIMEOUT
         assert result.planning_time <= 1.1 * budget
         assert "time budget" in result.reason
