@@ -21,6 +21,8 @@ EXIT_BAD_INPUT = 2
 # takes the parsed arguments and returns an exit status.
 COMMAND_MODULES = [
     "mobipulator.commands",
+    "mobipulator.hardware.firmware_cli",
+    "mobipulator.hardware.hardware_cli",
 ]
 
 
@@ -51,6 +53,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MobipulatorError as exc:
         print(f"mobipulator {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except BrokenPipeError:  # output piped into a pager that quit early
+        return EXIT_OK
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
