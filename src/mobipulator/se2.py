@@ -91,14 +91,17 @@ def apply_inverse(T_a_b: ArrayLike, points_a: ArrayLike) -> FloatArray:
 
 
 def _v_coefficients(theta: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(sin(t)/t, (1 - cos(t))/t), with their Taylor series near 0."""
+    """(sin(t)/t, (1 - cos(t))/t), with their Taylor series near 0.
+
+    ``1 - cos t`` is evaluated as ``2 sin^2(t/2)``: the direct difference cancels for small t and
+    loses up to five digits just above the series threshold.
+    """
     small = np.abs(theta) < _SMALL_ANGLE
     safe = np.where(small, 1.0, theta)
     t2 = theta * theta
     a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
-    # 1 - cos(t) = 2 sin^2(t/2) without the cancellation that costs 1 - cos(t) half its digits
-    # for small t (relative error 1e-4 at t = 1e-6).
-    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, 2.0 * np.sin(0.5 * safe) ** 2 / safe)
+    half_sin = np.sin(0.5 * safe)
+    b = np.where(small, theta / 2.0 - theta * t2 / 24.0, 2.0 * half_sin * half_sin / safe)
     return a, b
 
 
