@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     # Event location: a straight carry until the sheet's x+ edge reaches the desk's edge, at a
     # time known in closed form.
     sc = default_scenario()
-    w = 5.0
+    w = 4.0
     carry = Plan(DEFAULT_ROBOT, (Segment(np.array([0.0, 0.0, w, w]), 12.0, "carry"),))
     hx = 0.5 * float(sc.world.sheet_size[0])
     t_star = (float(sc.world.desk_size[0]) - sc.world.margins.sheet - sc.sheet_start[0] - hx) / (

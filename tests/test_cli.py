@@ -31,7 +31,7 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
 
 def off_the_desk_plan(tmp_path: Path) -> str:
     """A long carry: the sheet leaves the desk, later the hands."""
-    plan = Plan(DEFAULT_ROBOT, (Segment(np.array([0.0, 0.0, 5.0, 5.0]), 12.0, "carry"),))
+    plan = Plan(DEFAULT_ROBOT, (Segment(np.array([0.0, 0.0, 4.0, 4.0]), 15.0, "carry"),))
     return str(save_plan(plan, tmp_path / "off.json"))
 
 
@@ -99,18 +99,18 @@ def test_simulate_violation_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture
     e = d["events"][0]
     assert e["constraint"] == "sheet_on_desk" and e["segment"] == 0 and e["wheel"] is None
     # The sheet's x+ edge (0.30 + 0.1485) reaches the desk's edge at 0.80 at c w t.
-    t = (0.80 - 0.30 - 0.1485) / (DEFAULT_ROBOT.c * 5.0)
+    t = (0.80 - 0.30 - 0.1485) / (DEFAULT_ROBOT.c * 4.0)
     assert abs(e["time"] - t) < 2e-9
     assert d["final"]["robot"] == pytest.approx(e["robot"]) and d["end_time"] == e["time"]
     code, out, _ = run(capsys, "simulate", SCENARIO, plan, "--keep-going", "--json")
     d = json.loads(out)
     assert code == 1 and [x["constraint"] for x in d["events"]][:1] == ["sheet_on_desk"]
-    assert len(d["events"]) >= 3 and d["end_time"] == pytest.approx(12.0)
+    assert len(d["events"]) >= 3 and d["end_time"] == pytest.approx(15.0)
     code, out, _ = run(capsys, "simulate", SCENARIO, plan, "--ignore-constraints", "--json")
     d = json.loads(out)
     assert code == 0 and d["status"] == "ok" and d["events"] == []
     assert d["constraints_checked"] is False
-    assert d["final"]["robot"][0] == pytest.approx(0.15 + DEFAULT_ROBOT.c * 5.0 * 12.0)
+    assert d["final"]["robot"][0] == pytest.approx(0.15 + DEFAULT_ROBOT.c * 4.0 * 15.0)
     code, out, _ = run(capsys, "simulate", SCENARIO, plan)
     assert code == 1 and "event at" in out and "sheet_on_desk" in out
 

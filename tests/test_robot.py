@@ -17,7 +17,7 @@ BAD_VALUES = [0, 0.0, -0.01, -1, math.nan, math.inf, -math.inf, True, False, "0.
 def test_defaults_are_the_seed_build() -> None:
     r = DEFAULT_ROBOT
     assert (r.a, r.b, r.c) == (0.06, 0.045, 0.0127)
-    assert r.wheel_width == 0.008 and r.max_wheel_speed == 6.0
+    assert r.wheel_width == 0.008 and r.max_wheel_speed == 4.5  # S3004 on 5 V
     # 1 inch wheel diameter, axles 12 cm apart, track 9 cm.
     assert 2 * r.c == pytest.approx(0.0254)
 

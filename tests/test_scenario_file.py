@@ -12,6 +12,7 @@ import pytest
 
 from mobipulator import se2
 from mobipulator.errors import ScenarioError
+from mobipulator.robot import Robot
 from mobipulator.scenario import default_scenario, default_scenario_text, load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -96,7 +97,7 @@ goal = [0.50, 0.30, 0.0]
 """
     sc = load_scenario(write(tmp_path, text, "plain.toml"))
     assert sc.name == "plain"  # from the file name
-    assert sc.robot.half_length == 0.06 and sc.robot.max_wheel_speed == 6.0
+    assert sc.robot.half_length == 0.06 and sc.robot.max_wheel_speed == Robot().max_wheel_speed
     np.testing.assert_array_equal(sc.world.sheet_size, [0.297, 0.210])
     assert sc.tolerance == (0.005, pytest.approx(math.radians(2.0)))
     assert sc.world.obstacles == () and sc.robot_goal is None and sc.planner == {}
