@@ -1,0 +1,324 @@
+"""Where the robot can stand on the sheet (grasps) and hands-only motions between them.
+
+A *grasp* is a shape ``T_sheet_robot`` that keeps the hands inside the sheet and the feet outside:
+the robot straddles one of the sheet's edges, facing inwards. In the frame of an edge (origin at
+its midpoint, x along the inward normal, y along the edge) a shape is given by the front-axle
+midpoint ``H`` at ``(depth, lateral)`` and the robot's ``tilt`` from the inward normal.
+
+The regrasp graph has, per edge, a grasp at the middle and one at each end; an end grasp has its
+``H`` at the same depth from both edges that meet at the corner, so a hand pivot of 90 degrees
+about ``H`` turns it into the end grasp of the neighbouring edge (the robot walks round the
+corner). Grasps of one edge are joined by a sideways *zigzag* of hand pivots and hand slides:
+pivot by ``beta``, slide ``delta``, pivot by ``-2 beta``, slide back ``delta``, pivot by ``beta``
+shifts ``H`` by ``2 delta sin(beta)`` along the edge. These motions are hands-only: the robot
+stays put on the desk and the sheet moves under it. Their validity for the hands and feet
+depends on the shape alone, so the graph is checked once per robot, sheet size and margins.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator import se2
+from mobipulator.geometry import EDGE_NAMES
+from mobipulator.planning.motion_check import Candidate, MotionChecker
+from mobipulator.planning.primitives import hand_pivot, hand_slide, reverse
+from mobipulator.robot import Robot
+from mobipulator.schedule import Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.world import Margins, World
+
+#: A move of the hands: ("pivot", angle [rad]) or ("slide", distance [m]).
+Move = tuple[str, float]
+
+_BETAS = tuple(math.radians(d) for d in (15.0, 22.0, 30.0))
+_MAX_CYCLES = 5
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A named shape of the regrasp graph.
+
+    Attributes:
+        name: ``"<edge>:<where>"`` with where ``mid``, ``lo`` or ``hi`` (the end at negative or
+            positive lateral offset).
+        edge: name from geometry.EDGE_NAMES.
+        T_sheet_robot: the shape (robot pose in the sheet frame) [m, m, rad].
+    """
+
+    name: str
+    edge: str
+    T_sheet_robot: FloatArray
+
+
+def edge_frame(edge: str, half_extent: ArrayLike) -> tuple[FloatArray, float, float]:
+    """(midpoint (2,) in the sheet frame [m], inward heading [rad], half length [m]) of an edge."""
+    hx, hy = (float(v) for v in np.asarray(half_extent, float))
+    table = {
+        "x+": ((hx, 0.0), math.pi, hy),
+        "y+": ((0.0, hy), -0.5 * math.pi, hx),
+        "x-": ((-hx, 0.0), 0.0, hy),
+        "y-": ((0.0, -hy), 0.5 * math.pi, hx),
+    }
+    mid, psi, half = table[edge]
+    return np.array(mid), psi, half
+
+
+def shape_on_edge(
+    robot: Robot, edge: str, half_extent: ArrayLike, depth: float, lateral: float, tilt: float
+) -> FloatArray:
+    """The shape with ``H`` at ``depth`` inside ``edge``, ``lateral`` along it, tilted ``tilt``."""
+    mid, psi, _ = edge_frame(edge, half_extent)
+    n = np.array([math.cos(psi), math.sin(psi)])
+    t = np.array([-n[1], n[0]])
+    H = mid + depth * n + lateral * t
+    heading = psi + tilt
+    R = H - robot.a * np.array([math.cos(heading), math.sin(heading)])
+    return np.array([R[0], R[1], heading])
+
+
+def edge_coordinates(
+    robot: Robot, edge: str, half_extent: ArrayLike, T_sheet_robot: ArrayLike
+) -> tuple[float, float, float]:
+    """(depth [m], lateral [m], tilt [rad]) of a shape in the frame of ``edge``."""
+    mid, psi, _ = edge_frame(edge, half_extent)
+    S = np.asarray(T_sheet_robot, float)
+    H = se2.apply(S, np.array([robot.a, 0.0]))
+    n = np.array([math.cos(psi), math.sin(psi)])
+    t = np.array([-n[1], n[0]])
+    d = H - mid
+    return float(d @ n), float(d @ t), float(se2.wrap_angle(S[2] - psi))
+
+
+def moves_to_segments(
+    robot: Robot, moves: Sequence[Move], wheel_speed: float
+) -> tuple[Segment, ...]:
+    """Hands-only segments for a list of moves; adjacent moves of one kind are merged."""
+    merged: list[tuple[str, float]] = []
+    for kind, value in moves:
+        if abs(value) < 1e-12:
+            continue
+        if merged and merged[-1][0] == kind:
+            merged[-1] = (kind, merged[-1][1] + value)
+        else:
+            merged.append((kind, value))
+    out: list[Segment] = []
+    for kind, v in merged:
+        if abs(v) < 1e-12:
+            continue
+        if kind == "pivot":
+            out.append(hand_pivot(robot, v, wheel_speed))
+        else:
+            out.append(hand_slide(robot, v, wheel_speed))
+    return tuple(out)
+
+
+def zigzag_options(lateral: float) -> list[list[Move]]:
+    """Candidate zigzags that shift ``H`` by ``lateral`` [m] along the edge, depth unchanged."""
+    if abs(lateral) < 1e-9:
+        return [[]]
+    sigma = math.copysign(1.0, lateral)
+    out: list[list[Move]] = []
+    for beta in _BETAS:
+        for n in range(1, _MAX_CYCLES + 1):
+            delta = abs(lateral) / (2 * n * math.sin(beta))
+            for first in (1.0, -1.0):  # deeper first, or shallower first
+                b = first * sigma * beta
+                cycle: list[Move] = [
+                    ("pivot", b),
+                    ("slide", first * delta),
+                    ("pivot", -2 * b),
+                    ("slide", -first * delta),
+                    ("pivot", b),
+                ]
+                out.append(cycle * n)
+    return out
+
+
+def _shape_world(world_sheet_size: ArrayLike, margins: Margins) -> tuple[World, FloatArray]:
+    """A world where only the hand and foot constraints can bind, and the robot pose used in it."""
+    desk = 1000.0
+    world = World(
+        desk_size=np.array([desk, desk]),
+        sheet_size=np.asarray(world_sheet_size, float),
+        margins=margins,
+    )
+    return world, np.array([0.5 * desk, 0.5 * desk, 0.0])
+
+
+class ShapeChecker:
+    """Validity of hands-only motions for the hand and foot constraints alone."""
+
+    def __init__(self, robot: Robot, sheet_size: ArrayLike, margins: Margins) -> None:
+        self.robot = robot
+        world, self._T = _shape_world(sheet_size, margins)
+        self.half_extent = world.sheet_half_extent
+        self._checker = MotionChecker(world, robot, resolution=0.004, shape_only=True)
+
+    def valid(self, start: FloatArray, motions: Sequence[tuple[Segment, ...]]) -> np.ndarray:
+        cands = [Candidate(self._T, np.asarray(start, float), tuple(m)) for m in motions]
+        return self._checker.check(cands)
+
+    def best(
+        self, start: FloatArray, options: Sequence[list[Move]], wheel_speed: float
+    ) -> tuple[Segment, ...] | None:
+        """The quickest valid option from ``start``, as segments; None when none is valid."""
+        segs = [moves_to_segments(self.robot, o, wheel_speed) for o in options]
+        ok = self.valid(start, segs)
+        best: tuple[Segment, ...] | None = None
+        best_t = math.inf
+        for s, good in zip(segs, ok, strict=True):
+            t = sum(x.duration for x in s)
+            if good and t < best_t:
+                best, best_t = s, t
+        return best
+
+
+def connector_options(
+    robot: Robot, half_extent: ArrayLike, start: FloatArray, edge: str, depth: float, lateral: float
+) -> list[list[Move]]:
+    """Candidate hands-only moves from the shape ``start`` to the untilted grasp at
+    (``depth``, ``lateral``) of ``edge``: turn square and slide to depth (in either order), then
+    zigzag sideways."""
+    d0, s0, tilt = edge_coordinates(robot, edge, half_extent, start)
+    if abs(tilt) > math.radians(80.0):
+        return []
+    out: list[list[Move]] = []
+    head: list[Move] = [("pivot", -tilt), ("slide", depth - d0)]
+    out += [head + z for z in zigzag_options(lateral - s0)]
+    dist = (depth - d0) / math.cos(tilt)
+    head2: list[Move] = [("slide", dist), ("pivot", -tilt)]
+    out += [head2 + z for z in zigzag_options(lateral - (s0 + dist * math.sin(tilt)))]
+    return out
+
+
+@dataclass(frozen=True)
+class GraspGraph:
+    """Grasps and the hands-only motions that join them (both directions stored).
+
+    Attributes:
+        grasps: the nodes.
+        links: ``(i, j) -> segments`` taking grasp i to grasp j.
+        depth: [m] of ``H`` inside the edge at every grasp.
+    """
+
+    grasps: tuple[Grasp, ...]
+    links: dict[tuple[int, int], tuple[Segment, ...]]
+    depth: float
+
+
+def _build(
+    robot: Robot, sheet_size: tuple[float, float], margins: Margins, wheel_speed: float
+) -> GraspGraph:
+    checker = ShapeChecker(robot, sheet_size, margins)
+    half = checker.half_extent
+    hand_in = 0.5 * robot.wheel_width + margins.hands
+    foot_in = 0.5 * robot.wheel_width + margins.feet
+    d_lo = robot.b + hand_in
+    d_hi = 2 * robot.a - foot_in
+    best: GraspGraph | None = None
+    for f in (0.3, 0.45, 0.15, 0.6):
+        depth = d_lo + f * (d_hi - d_lo)
+        g = _build_at(robot, checker, half, depth, wheel_speed)
+        if best is None or len(g.links) > len(best.links):
+            best = g
+        if _complete(g):
+            break
+    assert best is not None
+    return best
+
+
+def _complete(g: GraspGraph) -> bool:
+    """Every edge's grasps are joined and every corner pivot is possible."""
+    per_edge = {e: sum(1 for x in g.grasps if x.edge == e) for e in EDGE_NAMES}
+    need = sum(2 * (n - 1) for n in per_edge.values()) + 2 * 4
+    return len(g.grasps) >= 8 and len(g.links) >= need
+
+
+def _build_at(
+    robot: Robot, checker: ShapeChecker, half: FloatArray, depth: float, wheel_speed: float
+) -> GraspGraph:
+    grasps: list[Grasp] = []
+    for edge in EDGE_NAMES:
+        _, _, L = edge_frame(edge, half)
+        end = L - depth
+        places = [("mid", 0.0)]
+        if end >= 0.0:
+            places = [("lo", -end), ("hi", end)] + ([("mid", 0.0)] if end >= 0.01 else [])
+        for where, lateral in places:
+            S = shape_on_edge(robot, edge, half, depth, lateral, 0.0)
+            if checker.valid(S, [()])[0]:
+                grasps.append(Grasp(f"{edge}:{where}", edge, S))
+    links: dict[tuple[int, int], tuple[Segment, ...]] = {}
+
+    def add(i: int, j: int, segs: tuple[Segment, ...]) -> None:
+        links[(i, j)] = segs
+        links[(j, i)] = reverse(segs)
+
+    order = {"lo": 0, "mid": 1, "hi": 2}
+    for edge in EDGE_NAMES:
+        idx = sorted(
+            (i for i, g in enumerate(grasps) if g.edge == edge),
+            key=lambda i: order[grasps[i].name.split(":")[1]],
+        )
+        for i, j in itertools.pairwise(idx):
+            _, si, _ = edge_coordinates(robot, edge, half, grasps[i].T_sheet_robot)
+            _, sj, _ = edge_coordinates(robot, edge, half, grasps[j].T_sheet_robot)
+            segs = checker.best(grasps[i].T_sheet_robot, zigzag_options(sj - si), wheel_speed)
+            if segs is not None:
+                add(i, j, segs)
+    # Corner pivots: end grasps of neighbouring edges that share H.
+    for i, gi in enumerate(grasps):
+        for j, gj in enumerate(grasps):
+            if j <= i or gi.edge == gj.edge:
+                continue
+            Hi = se2.apply(gi.T_sheet_robot, np.array([robot.a, 0.0]))
+            Hj = se2.apply(gj.T_sheet_robot, np.array([robot.a, 0.0]))
+            if np.hypot(*(Hi - Hj)) > 1e-9:
+                continue
+            turn = float(se2.wrap_angle(gj.T_sheet_robot[2] - gi.T_sheet_robot[2]))
+            segs = moves_to_segments(robot, [("pivot", turn)], wheel_speed)
+            if checker.valid(gi.T_sheet_robot, [segs])[0]:
+                add(i, j, segs)
+    return GraspGraph(tuple(grasps), links, depth)
+
+
+@functools.lru_cache(maxsize=32)
+def _cached(
+    robot: Robot, sheet_size: tuple[float, float], margins: Margins, wheel_speed: float
+) -> GraspGraph:
+    return _build(robot, sheet_size, margins, wheel_speed)
+
+
+def grasp_graph(robot: Robot, world: World, wheel_speed: float) -> GraspGraph:
+    """The regrasp graph for this robot, sheet size and margins (cached)."""
+    size = (float(world.sheet_size[0]), float(world.sheet_size[1]))
+    return _cached(robot, size, world.margins, float(wheel_speed))
+
+
+def connect(
+    robot: Robot, world: World, shape: FloatArray, graph: GraspGraph, wheel_speed: float
+) -> dict[int, tuple[Segment, ...]]:
+    """Hands-only motions from ``shape`` to each grasp it can reach directly (by index)."""
+    checker = ShapeChecker(robot, world.sheet_size, world.margins)
+    half = checker.half_extent
+    out: dict[int, tuple[Segment, ...]] = {}
+    for i, g in enumerate(graph.grasps):
+        if np.allclose(g.T_sheet_robot, shape, atol=1e-12):
+            out[i] = ()
+            continue
+        _, s_t, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
+        opts = connector_options(robot, half, shape, g.edge, graph.depth, s_t)
+        if not opts:
+            continue
+        segs = checker.best(shape, opts, wheel_speed)
+        if segs is not None:
+            out[i] = segs
+    return out

@@ -1,0 +1,202 @@
+"""What a plan costs: duration, control switches, reversals and slip-prone motion, and the weights.
+
+The counts are computed from the wheel speeds alone, so they mean the same for every planner:
+
+- a segment's *mode* says what moves over the desk: the robot only (null-space slide), the sheet
+  only (the hands move it under a still robot), or both (carrying, the lateral patterns);
+- a *control switch* is a change of mode between consecutive moving segments;
+- a *reversal* is a change of sign of the robot's forward speed over the desk (``u``), or over
+  the sheet (``u'``), between consecutive segments that have one;
+- *rotation* is the angle [rad] the robot turns on the desk (the paper saw most slip then);
+- *together* is the time [s] robot and sheet both move over the desk (slip-prone as well).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.errors import InvalidValueError
+from mobipulator.kinematics import (
+    desk_sheet,
+    robot_twist,
+    robot_twist_relative_to_sheet,
+    sheet_twist_at_robot,
+)
+from mobipulator.robot import Robot
+from mobipulator.schedule import Plan, Segment
+from mobipulator.se2 import FloatArray
+
+_TINY = 1e-12
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the search planner's cost; the cost is in seconds-equivalent.
+
+    Attributes:
+        time: per second of plan duration.
+        reversal: per reversal of the direction of travel.
+        switch: per control switch.
+        rotation: per radian the robot turns on the desk.
+        together: per second robot and sheet move together over the desk.
+    """
+
+    time: float = 1.0
+    reversal: float = 1.0
+    switch: float = 1.0
+    rotation: float = 0.5
+    together: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not np.isfinite(v)
+                or v < 0
+            ):
+                raise InvalidValueError(f"weights.{f.name}", v, "a finite number >= 0")
+            object.__setattr__(self, f.name, float(v))
+
+    @classmethod
+    def parse(cls, text: str) -> CostWeights:
+        """``"time=1,switch=0.5"`` -> weights (others keep their defaults)."""
+        names = [f.name for f in fields(cls)]
+        values: dict[str, float] = {}
+        for item in filter(None, (p.strip() for p in text.split(","))):
+            key, sep, raw = item.partition("=")
+            key = key.strip()
+            if not sep or key not in names:
+                raise InvalidValueError(
+                    "weights", item, f"NAME=VALUE pairs with NAME one of {names}"
+                )
+            try:
+                values[key] = float(raw)
+            except ValueError:
+                raise InvalidValueError(f"weights.{key}", raw, "a finite number >= 0") from None
+        return cls(**values)
+
+    def to_dict(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class PlanMetrics:
+    """Counts and totals of a plan (see the module docstring for the definitions).
+
+    Attributes:
+        duration: [s].
+        switches, reversals: counts.
+        rotation: [rad] turned by the robot on the desk.
+        together: [s] with robot and sheet moving over the desk.
+        sheet_path_length: [m] travelled by the sheet's centre over the desk.
+        robot_path_length: [m] travelled by the robot's centre over the desk.
+    """
+
+    duration: float
+    switches: int
+    reversals: int
+    rotation: float
+    together: float
+    sheet_path_length: float
+    robot_path_length: float
+
+    def cost(self, weights: CostWeights) -> float:
+        return (
+            weights.time * self.duration
+            + weights.reversal * self.reversals
+            + weights.switch * self.switches
+            + weights.rotation * self.rotation
+            + weights.together * self.together
+        )
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _modes(robot: Robot, W: FloatArray) -> tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]:
+    xi = robot_twist(robot, W)
+    xs = sheet_twist_at_robot(robot, W)
+    robot_moves = np.abs(xi).max(-1) > _TINY
+    sheet_moves = np.abs(xs).max(-1) > _TINY
+    return robot_moves, sheet_moves, xi, robot_twist_relative_to_sheet(robot, W)
+
+
+def _sign_changes(values: FloatArray) -> int:
+    s = np.sign(values[np.abs(values) > _TINY])
+    return int(np.count_nonzero(s[1:] != s[:-1]))
+
+
+def segment_counts(robot: Robot, segments: tuple[Segment, ...] | list[Segment]) -> dict[str, float]:
+    """Duration, switches, reversals, rotation and together time of segments (no path lengths).
+
+    Cheap: used by the search to cost candidate motions.
+    """
+    if not segments:
+        return {"duration": 0.0, "switches": 0, "reversals": 0, "rotation": 0.0, "together": 0.0}
+    W = np.stack([s.wheel_speeds for s in segments])
+    dur = np.array([s.duration for s in segments])
+    moving = dur > 0
+    W, dur = W[moving], dur[moving]
+    r_mov, s_mov, xi, xr = _modes(robot, W)
+    mode = r_mov.astype(int) + 2 * s_mov.astype(int)
+    active = mode > 0
+    m = mode[active]
+    return {
+        "duration": float(dur.sum()),
+        "switches": int(np.count_nonzero(m[1:] != m[:-1])),
+        "reversals": _sign_changes(xi[:, 0]) + _sign_changes(xr[:, 0]),
+        "rotation": float(np.sum(np.abs(xi[:, 2]) * dur)),
+        "together": float(np.sum(dur[r_mov & s_mov])),
+    }
+
+
+def cost_of(robot: Robot, segments: tuple[Segment, ...] | list[Segment], w: CostWeights) -> float:
+    """Weighted cost of a sequence of segments (see :class:`CostWeights`)."""
+    c = segment_counts(robot, segments)
+    return (
+        w.time * c["duration"]
+        + w.reversal * c["reversals"]
+        + w.switch * c["switches"]
+        + w.rotation * c["rotation"]
+        + w.together * c["together"]
+    )
+
+
+def plan_metrics(
+    plan: Plan, T_desk_robot: FloatArray, T_sheet_robot: FloatArray, samples: int = 16
+) -> PlanMetrics:
+    """Metrics of ``plan`` run from the state ``(T_desk_robot, T_sheet_robot)``.
+
+    Path lengths are polylines through ``samples`` points per segment (exact for straight moves,
+    within 0.1 % for the arcs of a segment).
+    """
+    c = segment_counts(plan.robot, list(plan.segments))
+    robot = plan.robot
+    T = np.asarray(T_desk_robot, float)
+    S = np.asarray(T_sheet_robot, float)
+    sheet_len = 0.0
+    robot_len = 0.0
+    tau = np.linspace(0.0, 1.0, samples + 1)[:, None]
+    for s in plan.segments:
+        xi = robot_twist(robot, s.wheel_speeds) * s.duration
+        xr = robot_twist_relative_to_sheet(robot, s.wheel_speeds) * s.duration
+        Ts = se2.compose(T, se2.exp(tau * xi))
+        Ss = se2.compose(S, se2.exp(tau * xr))
+        P = desk_sheet(Ts, Ss)
+        sheet_len += float(np.hypot(*np.diff(P[:, :2], axis=0).T).sum())
+        robot_len += float(np.hypot(*np.diff(Ts[:, :2], axis=0).T).sum())
+        T, S = Ts[-1], Ss[-1]
+    return PlanMetrics(
+        duration=float(c["duration"]),
+        switches=int(c["switches"]),
+        reversals=int(c["reversals"]),
+        rotation=float(c["rotation"]),
+        together=float(c["together"]),
+        sheet_path_length=sheet_len,
+        robot_path_length=robot_len,
+    )

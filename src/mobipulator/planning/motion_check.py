@@ -1,0 +1,209 @@
+"""Certified validity of candidate motions, batched (the search planner's motion validator).
+
+A motion is a sequence of constant-wheel-speed segments from a start state. Every clearance of
+mobipulator.constraints is 1-Lipschitz in the positions of the points it measures, and within a
+segment no such point moves faster than a bound ``V`` (the same bound the exact simulator uses).
+Between two samples ``dt`` apart the clearance therefore stays above ``(c0 + c1 - V dt) / 2``: a
+motion is accepted when every interval has ``c0, c1 >= 0`` and ``c0 + c1 >= V dt``; intervals that
+miss the second test are bisected a few times before the motion is refused. An accepted motion
+cannot break a constraint anywhere, so the exact simulator finds no event in it.
+
+All candidates given to :meth:`MotionChecker.check` are sampled together and their clearances
+computed in one call of :func:`~mobipulator.constraints.clearance_matrix`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.constraints import clearance_matrix
+from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet
+from mobipulator.robot import Robot
+from mobipulator.schedule import Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.world import World
+
+#: Slack [m] on the interval test, above rounding between this code and the simulator.
+_EPS = 1e-9
+#: Bisection levels tried on an interval before the motion is refused.
+_REFINE_LEVELS = 8
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A motion to check: start state and segments."""
+
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+    segments: tuple[Segment, ...]
+
+
+class MotionChecker:
+    """Checks batches of candidate motions in one world.
+
+    Args:
+        world, robot: what the constraints are evaluated in.
+        resolution: [m] the bound ``V dt`` between samples; smaller is slower and refuses fewer
+            motions that pass close to a constraint.
+    """
+
+    def __init__(
+        self, world: World, robot: Robot, resolution: float = 0.008, shape_only: bool = False
+    ) -> None:
+        self.world = world
+        self.robot = robot
+        self.resolution = float(resolution)
+        # Only the hand and foot constraints (the first four) for hands-only motions, whose
+        # clearances move with the wheels over the sheet alone.
+        self.shape_only = shape_only
+        self._wheel_r = math.hypot(robot.a, robot.b)
+        fp = robot.footprint()
+        self._foot_r = float(np.hypot(fp[:, 0], fp[:, 1]).max())
+        self._sheet_r = self._wheel_r + float(np.hypot(*world.sheet_size)) + robot.wheel_width
+        self.states_checked = 0
+
+    def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
+        lin = np.hypot(xi[:, 0], xi[:, 1])
+        lin_r = np.hypot(xr[:, 0], xr[:, 1])
+        om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
+        if self.shape_only:
+            return np.asarray(lin_r + om_r * self._wheel_r)
+        return np.asarray(
+            np.maximum.reduce(
+                [
+                    lin_r + om_r * self._wheel_r,
+                    lin + om * max(self._wheel_r, self._foot_r),
+                    lin + om * self._sheet_r + lin_r + om_r * self._sheet_r,
+                ]
+            )
+        )
+
+    def _clear(self, T: FloatArray, S: FloatArray) -> FloatArray:
+        C = clearance_matrix(self.world, self.robot, T, S)
+        return C[..., :4] if self.shape_only else C
+
+    def check(self, candidates: Sequence[Candidate]) -> np.ndarray:
+        """Validity (bool per candidate) of every candidate over its whole motion."""
+        ok = np.ones(len(candidates), dtype=bool)
+        if not candidates:
+            return ok
+        robot = self.robot
+        W_l: list[FloatArray] = []
+        dur_l: list[FloatArray] = []
+        T0_l: list[FloatArray] = []
+        S0_l: list[FloatArray] = []
+        owner_l: list[np.ndarray] = []
+        starts_T: list[FloatArray] = []
+        starts_S: list[FloatArray] = []
+        for i, cand in enumerate(candidates):
+            starts_T.append(np.asarray(cand.T_desk_robot, float))
+            starts_S.append(np.asarray(cand.T_sheet_robot, float))
+            if not cand.segments:
+                continue
+            W = np.stack([s.wheel_speeds for s in cand.segments])
+            dur = np.array([s.duration for s in cand.segments])
+            xi = robot_twist(robot, W) * dur[:, None]
+            xr = robot_twist_relative_to_sheet(robot, W) * dur[:, None]
+            T0_l.append(_chain(starts_T[-1], se2.exp(xi))[:-1])
+            S0_l.append(_chain(starts_S[-1], se2.exp(xr))[:-1])
+            W_l.append(W)
+            dur_l.append(dur)
+            owner_l.append(np.full(len(dur), i))
+        # Start states (a motion without segments is checked at its start only).
+        C_start = self._clear(np.stack(starts_T), np.stack(starts_S))
+        ok &= C_start.min(-1) >= 0.0
+        if not W_l:
+            return ok
+        W = np.concatenate(W_l)
+        dur = np.concatenate(dur_l)
+        T0 = np.concatenate(T0_l)
+        S0 = np.concatenate(S0_l)
+        owner = np.concatenate(owner_l)
+        xi = robot_twist(robot, W)
+        xr = robot_twist_relative_to_sheet(robot, W)
+        V = self._speed_bound(xi, xr)
+        counts = np.maximum(1, np.ceil(V * dur / self.resolution)).astype(int)
+        k = np.repeat(np.arange(len(dur)), counts + 1)
+        offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
+        idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
+        tau = idx / np.repeat(counts, counts + 1) * dur[k]
+        T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
+        S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
+        C = self._clear(T, S)
+        self.states_checked += len(k) + len(candidates)
+        bad_sample = C.min(-1) < 0.0
+        np.logical_and.at(ok, owner[k], ~bad_sample)
+        same = k[1:] == k[:-1]
+        dt = tau[1:] - tau[:-1]
+        c0, c1 = C[:-1], C[1:]
+        dip = same & ((c0 + c1) < (V[k[:-1]] * dt + _EPS)[:, None]).any(-1)
+        dip &= ok[owner[k[:-1]]]
+        if dip.any():
+            j = np.flatnonzero(dip)
+            good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V)
+            np.logical_and.at(ok, owner[k[j]], good)
+        return ok
+
+    def _refine(
+        self,
+        k: np.ndarray,
+        ta: FloatArray,
+        tb: FloatArray,
+        ca: FloatArray,
+        cb: FloatArray,
+        T0: FloatArray,
+        S0: FloatArray,
+        xi: FloatArray,
+        xr: FloatArray,
+        V: FloatArray,
+    ) -> np.ndarray:
+        """Bisect doubtful intervals; True where an interval is proved clear."""
+        good = np.ones(len(k), dtype=bool)
+        # Pending sub-intervals, each tagged with the interval it came from.
+        tag = np.arange(len(k))
+        kk, a, b, c0, c1 = k, ta, tb, ca, cb
+        for _ in range(_REFINE_LEVELS):
+            mid = 0.5 * (a + b)
+            Tm = se2.compose(T0[kk], se2.exp(xi[kk] * mid[:, None]))
+            Sm = se2.compose(S0[kk], se2.exp(xr[kk] * mid[:, None]))
+            cm = self._clear(Tm, Sm)
+            self.states_checked += len(kk)
+            neg = cm.min(-1) < 0.0
+            np.logical_and.at(good, tag, ~neg)
+            half = 0.5 * (b - a)
+            lim = (V[kk] * half + _EPS)[:, None]
+            left_bad = ((c0 + cm) < lim).any(-1) & ~neg
+            right_bad = ((cm + c1) < lim).any(-1) & ~neg
+            alive = good[tag]
+            left_bad &= alive
+            right_bad &= alive
+            if not (left_bad.any() or right_bad.any()):
+                return good
+            tag = np.concatenate([tag[left_bad], tag[right_bad]])
+            kk = np.concatenate([kk[left_bad], kk[right_bad]])
+            a, b = (
+                np.concatenate([a[left_bad], mid[right_bad]]),
+                np.concatenate([mid[left_bad], b[right_bad]]),
+            )
+            c0, c1 = (
+                np.concatenate([c0[left_bad], cm[right_bad]]),
+                np.concatenate([cm[left_bad], c1[right_bad]]),
+            )
+        good[tag] = False
+        return good
+
+
+def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
+    """Poses ``X0 * incr[0] * incr[1] * ...``, every prefix: (n + 1, 3)."""
+    th = X0[2] + np.concatenate([[0.0], np.cumsum(incr[:, 2])])
+    c, s = np.cos(th[:-1]), np.sin(th[:-1])
+    dx = c * incr[:, 0] - s * incr[:, 1]
+    dy = s * incr[:, 0] + c * incr[:, 1]
+    x = X0[0] + np.concatenate([[0.0], np.cumsum(dx)])
+    y = X0[1] + np.concatenate([[0.0], np.cumsum(dy)])
+    return np.stack([x, y, th], -1)

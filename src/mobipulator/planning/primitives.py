@@ -1,0 +1,118 @@
+"""Motion primitives of the search planner: constant-wheel-speed segments with a known effect.
+
+The robot is two differential drives (ARCHITECTURE.md): the feet drive its rear-axle midpoint
+``Q = T_desk_robot * (-a, 0, 0)`` over the desk like a unicycle, and the hands drive its front-axle
+midpoint ``H = T_sheet_robot * (+a, 0, 0)`` over the sheet like a unicycle. So
+
+- a *carry* (hands still) moves robot and sheet rigidly: ``Q`` follows an arc of radius ``r``
+  (or a straight line), exactly a Reeds-Shepp segment;
+- a *hand pivot* (``w1 = -w2``, feet still) turns the robot about ``H`` relative to the sheet: the
+  robot stays put on the desk and the sheet turns about the hands' midpoint;
+- a *hand slide* (``w1 = w2``, feet still) moves the robot along its axis over the sheet: the sheet
+  slides under the robot;
+- a *null-space slide* (all four wheels equal) moves the robot along its axis over desk and sheet
+  alike: the sheet stays still.
+
+Every builder returns one :class:`~mobipulator.schedule.Segment` whose largest wheel speed is the
+``wheel_speed`` it is given [rad/s], so the plan respects ``robot.max_wheel_speed`` by construction.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator import se2
+from mobipulator.errors import InvalidValueError
+from mobipulator.kinematics import step
+from mobipulator.robot import Robot
+from mobipulator.schedule import Segment
+from mobipulator.se2 import FloatArray
+
+#: Reeds-Shepp segment kinds: left arc, straight, right arc.
+KINDS = ("L", "S", "R")
+
+
+def rear_axle_pose(robot: Robot, T_desk_robot: ArrayLike) -> FloatArray:
+    """Pose of the rear-axle midpoint ``Q`` (the feet's unicycle point) on the desk."""
+    return se2.compose(T_desk_robot, np.array([-robot.a, 0.0, 0.0]))
+
+
+def robot_pose_from_rear(robot: Robot, Q: ArrayLike) -> FloatArray:
+    """Inverse of :func:`rear_axle_pose`: ``T_desk_robot`` from ``Q``."""
+    return se2.compose(Q, np.array([robot.a, 0.0, 0.0]))
+
+
+def carry_speed(robot: Robot, kind: str, radius: float, wheel_speed: float) -> float:
+    """Largest speed [m/s] of ``Q`` on a carry segment with no wheel above ``wheel_speed``.
+
+    On an arc of radius ``r`` the outer foot runs ``(1 + b/r)`` times faster than ``Q``.
+    """
+    if kind == "S":
+        return robot.c * wheel_speed
+    return robot.c * wheel_speed / (1.0 + robot.b / radius)
+
+
+def carry(robot: Robot, kind: str, length: float, radius: float, wheel_speed: float) -> Segment:
+    """A rigid carry: ``Q`` moves ``length`` [m] (< 0 backwards) along a Reeds-Shepp segment.
+
+    ``kind`` 'L' turns left (heading +length/r), 'R' right, 'S' straight. Hands are still.
+    Feet: ``w3 = (u - b Om)/c``, ``w4 = (u + b Om)/c`` for the twist ``(u, 0, Om)`` at ``Q``.
+    """
+    if kind not in KINDS:
+        raise InvalidValueError("kind", kind, f"one of {KINDS}")
+    v = carry_speed(robot, kind, radius, wheel_speed)
+    u = math.copysign(v, length)
+    om = {"L": u / radius, "S": 0.0, "R": -u / radius}[kind]
+    b, c = robot.b, robot.c
+    w = np.array([0.0, 0.0, (u - b * om) / c, (u + b * om) / c])
+    sign = "+" if length >= 0 else "-"
+    return Segment(w, abs(length) / v, f"carry {kind}{sign}")
+
+
+def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "regrasp") -> Segment:
+    """Turn the robot by ``angle`` [rad] relative to the sheet about ``H``; the robot stays put.
+
+    ``w1 = -w, w2 = +w`` gives ``Om' = c w / b`` with ``H`` still on the sheet.
+    """
+    w = math.copysign(wheel_speed, angle)
+    rate = robot.c * wheel_speed / robot.b
+    return Segment(np.array([-w, w, 0.0, 0.0]), abs(angle) / rate, f"{label}: hand pivot")
+
+
+def hand_slide(
+    robot: Robot, distance: float, wheel_speed: float, label: str = "regrasp"
+) -> Segment:
+    """Move the robot ``distance`` [m] forward over the sheet; the sheet slides under it."""
+    w = math.copysign(wheel_speed, distance)
+    return Segment(
+        np.array([w, w, 0.0, 0.0]), abs(distance) / (robot.c * wheel_speed), f"{label}: hand slide"
+    )
+
+
+def null_slide(robot: Robot, distance: float, wheel_speed: float, label: str = "centre") -> Segment:
+    """Move the robot ``distance`` [m] along its axis over desk and sheet; the sheet stays still."""
+    w = math.copysign(wheel_speed, distance)
+    return Segment(w * np.ones(4), abs(distance) / (robot.c * wheel_speed), label)
+
+
+def reverse(segments: Sequence[Segment]) -> tuple[Segment, ...]:
+    """The motion run backwards: segments in reverse order with negated wheel speeds.
+
+    It visits the same states in reverse order, so it is valid exactly when the original is.
+    """
+    return tuple(Segment(-s.wheel_speeds, s.duration, s.label) for s in reversed(segments))
+
+
+def run(
+    robot: Robot, T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike, segments: Iterable[Segment]
+) -> tuple[FloatArray, FloatArray]:
+    """State after ``segments``, stepped one by one with the exact model (kinematics.step)."""
+    T = np.asarray(T_desk_robot, dtype=float)
+    S = np.asarray(T_sheet_robot, dtype=float)
+    for s in segments:
+        T, S = step(robot, T, S, s.wheel_speeds, s.duration)
+    return T, S

@@ -1,0 +1,543 @@
+"""The search planner (default): Hybrid A* over carries and regrasps, with Reeds-Shepp expansion.
+
+The state is the pair ``(T_desk_robot, shape)``. Carrying the sheet with the hands still is a plain
+car motion of the rigid robot+sheet (its rear-axle midpoint ``Q`` follows Reeds-Shepp segments);
+changing the shape (where the robot stands on the sheet) is a *regrasp*: hands-only motions along
+the regrasp graph of :mod:`mobipulator.planning.grasps`, during which the robot stays put and the
+sheet moves under it. The planner
+
+1. rejects tasks that are infeasible at once (:func:`~mobipulator.planning.feasibility.check_task`);
+2. picks the *goal grasps*: shapes that put the robot on the desk and clear of obstacles when the
+   sheet is at its goal (near a desk edge or in a corner only the grasps on the inner side do), or
+   the one shape fixed by ``scenario.robot_goal``;
+3. runs Hybrid A* (Dolgov, Thrun, Montemerlo, Diebel 2008) over (robot pose, grasp): children are
+   carry arcs (left, straight, right; forwards and backwards) and regrasps along the graph; at
+   every expanded node it tries the *analytic expansion* — regrasp to a goal grasp where the robot
+   stands, then the Reeds-Shepp carry of the robot+sheet straight to the goal — and the heuristic
+   is the batched Reeds-Shepp length to the goal grasps' robot poses plus the regrasp cost;
+4. keeps expanding a little after the first solution and returns the cheapest one found.
+
+Every candidate motion is checked with the certified validator
+(:class:`~mobipulator.planning.motion_check.MotionChecker`), so the exact simulator reports no
+violation; every segment runs at constant wheel speeds with no wheel above
+``speed_fraction * robot.max_wheel_speed``; the predicted final state is the exact model stepped
+over the emitted segments.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.constraints import clearance_matrix
+from mobipulator.errors import InvalidValueError
+from mobipulator.planning import reeds_shepp
+from mobipulator.planning.base import PlanningResult, PlanningStatus
+from mobipulator.planning.feasibility import check_task
+from mobipulator.planning.grasps import GraspGraph, connect, grasp_graph
+from mobipulator.planning.metrics import CostWeights, cost_of, plan_metrics
+from mobipulator.planning.motion_check import Candidate, MotionChecker
+from mobipulator.planning.primitives import (
+    KINDS,
+    carry,
+    carry_speed,
+    rear_axle_pose,
+    reverse,
+    run,
+)
+from mobipulator.scenario import Scenario
+from mobipulator.schedule import Plan, Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.sim.result import State
+
+#: Fraction of the time budget the search may use; the rest covers assembling the result.
+_SEARCH_SHARE = 0.85
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """Options of :class:`SearchPlanner` (all SI).
+
+    Attributes:
+        weights: cost weights (:class:`~mobipulator.planning.metrics.CostWeights`).
+        turning_radius: [m] of the carry arcs and Reeds-Shepp paths, at the rear-axle midpoint.
+        step_length: [m] travelled by the rear-axle midpoint in one carry primitive.
+        speed_fraction: wheels run at this fraction of ``robot.max_wheel_speed``, in (0, 1].
+        xy_resolution: [m] cell size of the closed set.
+        heading_resolution: [rad] of the closed set.
+        check_resolution: [m] sampling bound of the motion validator.
+        expansion_candidates: goal grasps tried by the analytic expansion at each node.
+        extra_expansions: nodes expanded after the first solution, looking for a cheaper one.
+        verify: run the exact simulator on the result before returning it.
+    """
+
+    weights: CostWeights = field(default_factory=CostWeights)
+    turning_radius: float = 0.10
+    step_length: float = 0.06
+    speed_fraction: float = 1.0
+    xy_resolution: float = 0.02
+    heading_resolution: float = math.radians(15.0)
+    check_resolution: float = 0.008
+    expansion_candidates: int = 3
+    extra_expansions: int = 12
+    verify: bool = True
+
+    def __post_init__(self) -> None:
+        positive = (
+            "turning_radius",
+            "step_length",
+            "xy_resolution",
+            "heading_resolution",
+            "check_resolution",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+            if v <= 0:
+                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+        f = self.speed_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0 < f <= 1):
+            raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
+        for name in ("expansion_candidates", "extra_expansions"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InvalidValueError(name, v, "an integer >= 0")
+        if self.expansion_candidates < 1:
+            raise InvalidValueError("expansion_candidates", self.expansion_candidates, ">= 1")
+
+
+@dataclass
+class _Node:
+    T: FloatArray  # robot pose on the desk
+    k: int  # shape node index
+    g: float
+    segs: tuple[Segment, ...]  # from the parent
+    parent: _Node | None
+
+
+@dataclass(frozen=True)
+class _GoalGrasp:
+    k: int
+    T: FloatArray  # robot pose with the sheet at its goal
+    Q: FloatArray  # its rear-axle midpoint
+
+
+class _Roadmap:
+    """Shape nodes (the graph's grasps, the start shape, the goal shape) and regrasp paths."""
+
+    def __init__(
+        self,
+        graph: GraspGraph,
+        start_links: Mapping[int, tuple[Segment, ...]],
+        goal_links: Mapping[int, tuple[Segment, ...]] | None,
+        start_shape: FloatArray,
+        goal_shape: FloatArray | None,
+        robot: Any,
+        weights: CostWeights,
+    ) -> None:
+        n_g = len(graph.grasps)
+        self.start = n_g
+        self.goal = n_g + 1 if goal_shape is not None else None
+        shapes = [g.T_sheet_robot for g in graph.grasps] + [start_shape]
+        names = [g.name for g in graph.grasps] + ["start"]
+        if goal_shape is not None:
+            shapes.append(goal_shape)
+            names.append("goal")
+        self.shapes = shapes
+        self.names = names
+        links: dict[tuple[int, int], tuple[Segment, ...]] = dict(graph.links)
+        for i, segs in start_links.items():
+            links[(self.start, i)] = segs
+            links[(i, self.start)] = reverse(segs)
+        if goal_links is not None and self.goal is not None:
+            for i, segs in goal_links.items():  # goal shape -> grasp i
+                links[(i, self.goal)] = reverse(segs)
+                links[(self.goal, i)] = segs
+        if goal_shape is not None and self.goal is not None:
+            if np.allclose(goal_shape, start_shape, atol=1e-12):
+                links[(self.start, self.goal)] = ()
+                links[(self.goal, self.start)] = ()
+        self.links = links
+        n = len(shapes)
+        self.neighbours: list[list[int]] = [[] for _ in range(n)]
+        for i, j in links:
+            self.neighbours[i].append(j)
+        # All-pairs cheapest regrasp paths (Floyd-Warshall on a graph of a dozen nodes).
+        cost = np.full((n, n), np.inf)
+        nxt = -np.ones((n, n), dtype=int)
+        for i in range(n):
+            cost[i, i] = 0.0
+            nxt[i, i] = i
+        for (i, j), segs in links.items():
+            c = cost_of(robot, segs, weights) + weights.switch * (1 if segs else 0)
+            if c < cost[i, j]:
+                cost[i, j] = c
+                nxt[i, j] = j
+        for m in range(n):
+            via = cost[:, m : m + 1] + cost[m : m + 1, :]
+            better = via < cost
+            cost = np.where(better, via, cost)
+            nxt = np.where(better, nxt[:, m : m + 1], nxt)
+        self.cost = cost
+        self._next = nxt
+
+    def path(self, i: int, j: int) -> tuple[Segment, ...]:
+        """Segments of the cheapest regrasp from shape node i to j (empty when i == j)."""
+        out: list[Segment] = []
+        while i != j:
+            n = int(self._next[i, j])
+            out.extend(self.links[(i, n)])
+            i = n
+        return tuple(out)
+
+
+def _weights(value: Any) -> CostWeights:
+    if value is None:
+        return CostWeights()
+    if isinstance(value, CostWeights):
+        return value
+    if isinstance(value, str):
+        return CostWeights.parse(value)
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(CostWeights().to_dict()))
+        if unknown:
+            raise InvalidValueError(
+                f"weights.{unknown[0]}",
+                value[unknown[0]],
+                f"one of {list(CostWeights().to_dict())}",
+            )
+        return CostWeights(**dict(value))
+    raise InvalidValueError("weights", value, "CostWeights, a mapping or 'name=value,...'")
+
+
+class SearchPlanner:
+    """Hybrid A* over carries and regrasps (see the module docstring).
+
+    Keyword options are the fields of :class:`SearchOptions`; ``weights`` may also be a mapping
+    or a ``"time=1,switch=0.5"`` string.
+    """
+
+    name = "search"
+
+    def __init__(self, **options: Any) -> None:
+        known = set(SearchOptions.__dataclass_fields__)
+        unknown = sorted(set(options) - known)
+        if unknown:
+            raise InvalidValueError(
+                f"planner option {unknown[0]}", options[unknown[0]], f"one of {sorted(known)}"
+            )
+        opts = dict(options)
+        opts["weights"] = _weights(opts.get("weights"))
+        self.options = SearchOptions(**opts)
+
+    # ------------------------------------------------------------------------------------
+    def plan(self, scenario: Scenario, time_budget: float = 5.0) -> PlanningResult:
+        """Plan for ``scenario`` within ``time_budget`` [s] of wall-clock time."""
+        if isinstance(time_budget, bool) or not isinstance(time_budget, (int, float)):
+            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+        if not (math.isfinite(time_budget) and time_budget > 0):
+            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+        t0 = time.perf_counter()
+        run_ = _Run(self.options, scenario, float(time_budget), t0)
+        return run_.solve()
+
+
+class _Run:
+    """One planning run (keeps the per-scenario tables)."""
+
+    def __init__(self, opts: SearchOptions, sc: Scenario, budget: float, t0: float) -> None:
+        self.o = opts
+        self.sc = sc
+        self.robot = sc.robot
+        self.budget = budget
+        self.t0 = t0
+        self.deadline = t0 + _SEARCH_SHARE * budget
+        self.wheel = opts.speed_fraction * sc.robot.max_wheel_speed
+        self.r = opts.turning_radius
+        self.checker = MotionChecker(sc.world, sc.robot, opts.check_resolution)
+        self.start = State(np.asarray(sc.robot_start, float), sc.shape_start)
+        self.expansions = 0
+        w = opts.weights
+        v_arc = carry_speed(self.robot, "L", self.r, self.wheel)
+        # Cost per metre of carrying (time and moving together), the heuristic's scale.
+        self.carry_cost_per_m = (w.time + w.together) / v_arc
+        v_s = carry_speed(self.robot, "S", self.r, self.wheel)
+        self.cusp_cost_m = min(10.0, w.reversal * v_s / max(w.time + w.together, 1e-9))
+
+    # ------------------------------------------------------------------------------------
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+    def result(
+        self,
+        status: PlanningStatus,
+        reason: str,
+        segs: Sequence[Segment],
+        stats: dict[str, Any] | None = None,
+    ) -> PlanningResult:
+        segs = tuple(s for s in segs if s.duration > 0)
+        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
+        meta = {"planner": "search", "scenario": self.sc.name, "status": status.value}
+        plan = Plan(self.robot, segs, meta)
+        st: dict[str, Any] = {"expansions": self.expansions}
+        st["states_checked"] = self.checker.states_checked
+        st.update(stats or {})
+        m = plan_metrics(plan, self.start.T_desk_robot, self.start.T_sheet_robot)
+        st["metrics"] = m.to_dict()
+        st["cost"] = m.cost(self.o.weights)
+        st["weights"] = self.o.weights.to_dict()
+        return PlanningResult(status, reason, plan, State(T, S), self.elapsed(), st)
+
+    def goal_error(self, T: FloatArray, S: FloatArray) -> tuple[float, float]:
+        dpos, dth = se2.distance(se2.compose(T, se2.inverse(S)), self.sc.sheet_goal)
+        return float(dpos), float(dth)
+
+    # ------------------------------------------------------------------------------------
+    def solve(self) -> PlanningResult:
+        sc = self.sc
+        reason = check_task(sc)
+        if reason is not None:
+            return self.result(PlanningStatus.INFEASIBLE, reason, ())
+        graph = grasp_graph(self.robot, sc.world, self.wheel)
+        start_links = connect(self.robot, sc.world, sc.shape_start, graph, self.wheel)
+        goal_shape: FloatArray | None = None
+        goal_links = None
+        if sc.robot_goal is not None:
+            goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
+            goal_links = connect(self.robot, sc.world, goal_shape, graph, self.wheel)
+        self.roadmap = rm = _Roadmap(
+            graph,
+            start_links,
+            goal_links,
+            sc.shape_start,
+            goal_shape,
+            self.robot,
+            self.o.weights,
+        )
+        goals = self.goal_grasps()
+        if not goals:
+            what = (
+                "the final robot pose cannot be reached by any regrasp"
+                if sc.robot_goal is not None
+                else "no grasp of the sheet puts the robot on the desk and clear of obstacles "
+                f"with the sheet at its goal ({len(rm.shapes)} grasps tried)"
+            )
+            return self.result(PlanningStatus.INFEASIBLE, what, ())
+        self.goals = goals
+        return self.search()
+
+    def goal_grasps(self) -> list[_GoalGrasp]:
+        rm = self.roadmap
+        cand = [rm.goal] if rm.goal is not None else list(range(len(rm.shapes)))
+        ks = [k for k in cand if k is not None and np.isfinite(rm.cost[rm.start, k])]
+        if not ks:
+            return []
+        S = np.stack([rm.shapes[k] for k in ks])
+        T = se2.compose(self.sc.sheet_goal, S)
+        C = clearance_matrix(self.sc.world, self.robot, T, S)
+        ok = C.min(-1) >= 0.0
+        out = []
+        for k, Tk, good in zip(ks, T, ok, strict=True):
+            if good:
+                out.append(_GoalGrasp(k, Tk, rear_axle_pose(self.robot, Tk)))
+        return out
+
+    # ------------------------------------------------------------------------------------
+    def heuristic(self, Ts: FloatArray, ks: Sequence[int]) -> tuple[FloatArray, np.ndarray]:
+        """Cost-to-go estimates (n,) and the best goal grasp index per state."""
+        rm = self.roadmap
+        n, m = len(ks), len(self.goals)
+        Q = rear_axle_pose(self.robot, Ts)
+        Qg = np.stack([g.Q for g in self.goals])
+        L = reeds_shepp.path_lengths(np.repeat(Q, m, axis=0), np.tile(Qg, (n, 1)), self.r).reshape(
+            n, m
+        )
+        R = rm.cost[np.asarray(ks)][:, [g.k for g in self.goals]]
+        H = R + self.carry_cost_per_m * L
+        return H.min(-1), H.argsort(-1)
+
+    def carry_to(
+        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
+    ) -> tuple[Segment, ...] | None:
+        """The Reeds-Shepp carry from ``T`` to the rear-axle pose ``Q_goal`` (None if it misses)."""
+        path = reeds_shepp.shortest_path(
+            rear_axle_pose(self.robot, T), Q_goal, self.r, cusp_cost=self.cusp_cost_m
+        )
+        out = []
+        for seg in path.segments:
+            kind, length = _kind_length(seg)
+            if abs(length) > 1e-12:
+                out.append(carry(self.robot, kind, length, self.r, self.wheel))
+        T1, _ = run(self.robot, T, S, out)
+        dpos, dth = se2.distance(rear_axle_pose(self.robot, T1), Q_goal)
+        if dpos > 1e-7 or dth > 1e-7:
+            return None
+        return tuple(out)
+
+    def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
+        o = self.o
+        n_h = max(1, round(2 * math.pi / o.heading_resolution))
+        h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
+        return (round(T[0] / o.xy_resolution), round(T[1] / o.xy_resolution), h, k)
+
+    def chain(self, node: _Node) -> list[Segment]:
+        parts: list[tuple[Segment, ...]] = []
+        n: _Node | None = node
+        while n is not None:
+            parts.append(n.segs)
+            n = n.parent
+        return [s for p in reversed(parts) for s in p]
+
+    def search(self) -> PlanningResult:
+        o, rm, robot = self.o, self.roadmap, self.robot
+        w = o.weights
+        counter = itertools.count()
+        T0 = self.start.T_desk_robot
+        root = _Node(T0, rm.start, 0.0, (), None)
+        h0, order0 = self.heuristic(T0[None], [rm.start])
+        open_: list[tuple[float, int, _Node, np.ndarray]] = [
+            (float(h0[0]), next(counter), root, order0[0])
+        ]
+        closed: set[tuple[int, int, int, int]] = set()
+        best: tuple[float, list[Segment], str] | None = None
+        best_partial: tuple[float, _Node] = (float(h0[0]), root)
+        after_first = 0
+        timed_out = False
+        carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
+        carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
+        while open_:
+            if time.perf_counter() > self.deadline:
+                timed_out = True
+                break
+            f, _, node, order = heapq.heappop(open_)
+            if best is not None and (f >= best[0] or after_first >= o.extra_expansions):
+                break
+            key = self.key(node.T, node.k)
+            if key in closed:
+                continue
+            closed.add(key)
+            self.expansions += 1
+            if best is not None:
+                after_first += 1
+            # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
+            prefix = self.chain(node)
+            tries = [self.goals[int(i)] for i in order[: o.expansion_candidates]]
+            motions = []
+            for gg in tries:
+                if not np.isfinite(rm.cost[node.k, gg.k]):
+                    continue
+                tail = self.carry_to(node.T, rm.shapes[gg.k], gg.Q)
+                if tail is not None:
+                    motions.append((gg, rm.path(node.k, gg.k) + tail))
+            ok = self.checker.check(
+                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions]
+            )
+            for (gg, segs), good in zip(motions, ok, strict=True):
+                if not good:
+                    continue
+                full = prefix + list(segs)
+                c = cost_of(robot, full, w)
+                if best is None or c < best[0]:
+                    best = (c, full, rm.names[gg.k])
+            # Children: carry arcs and regrasps.
+            kids: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
+            S_here = rm.shapes[node.k]
+            for seg in carry_segs:
+                T1, _ = run(robot, node.T, S_here, (seg,))
+                kids.append((T1, node.k, (seg,)))
+            for j in rm.neighbours[node.k]:
+                kids.append((node.T, j, rm.links[(node.k, j)]))
+            kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
+            if not kids:
+                continue
+            ok = self.checker.check([Candidate(node.T, S_here, segs) for _, _, segs in kids])
+            kids = [kd for kd, good in zip(kids, ok, strict=True) if good]
+            if not kids:
+                continue
+            H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
+            for (T1, k1, segs), h, od in zip(kids, H, orders, strict=True):
+                step_cost = cost_of(robot, list(node.segs[-1:]) + list(segs), w) - cost_of(
+                    robot, list(node.segs[-1:]), w
+                )
+                child = _Node(T1, k1, node.g + step_cost, segs, node)
+                if not np.isfinite(h):
+                    continue
+                heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
+                if h < best_partial[0]:
+                    best_partial = (float(h), child)
+        stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
+        if best is not None:
+            return self.finish(best[1], best[2], stats)
+        partial = self.chain(best_partial[1])
+        if timed_out:
+            return self.result(
+                PlanningStatus.TIMEOUT,
+                f"the time budget of {self.budget:.3g} s ran out after {self.expansions} "
+                "expansions without reaching the goal; the plan ends at the explored state "
+                "closest to it",
+                partial,
+                stats,
+            )
+        return self.result(
+            PlanningStatus.APPROXIMATE,
+            f"the search ran out of states to expand after {self.expansions} expansions; the "
+            "plan ends at the explored state closest to the goal",
+            partial,
+            stats,
+        )
+
+    def finish(self, segs: list[Segment], goal_name: str, stats: dict[str, Any]) -> PlanningResult:
+        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
+        dpos, dth = self.goal_error(T, S)
+        tol_p, tol_a = self.sc.tolerance
+        stats["goal_grasp"] = goal_name
+        exact = dpos <= tol_p and dth <= tol_a
+        if self.sc.robot_goal is not None:
+            rp, ra = se2.distance(T, self.sc.robot_goal)
+            exact = exact and float(rp) <= tol_p and float(ra) <= tol_a
+        if self.o.verify:
+            from mobipulator.sim import simulate
+
+            plan = Plan(self.robot, tuple(s for s in segs if s.duration > 0))
+            sim = simulate(self.sc, plan, sample_step=max(plan.duration, 1.0))
+            if not sim.ok:
+                ev = sim.events[0]
+                return self.result(
+                    PlanningStatus.APPROXIMATE,
+                    f"the exact simulator found {ev.constraint} violated at {ev.time:.3f} s; "
+                    "the plan is returned for inspection",
+                    segs,
+                    stats,
+                )
+        if exact:
+            return self.result(
+                PlanningStatus.EXACT,
+                f"reached the goal (error {dpos * 1000:.3f} mm, {math.degrees(dth):.3f} deg) "
+                f"with the robot at grasp {goal_name}",
+                segs,
+                stats,
+            )
+        return self.result(
+            PlanningStatus.APPROXIMATE,
+            f"the plan ends {dpos * 1000:.1f} mm, {math.degrees(dth):.2f} deg from the goal, "
+            "outside the tolerance",
+            segs,
+            stats,
+        )
+
+
+def _kind_length(seg: Any) -> tuple[str, float]:
+    """(kind, signed length [m]) of a Reeds-Shepp segment (an object or a pair)."""
+    if hasattr(seg, "kind"):
+        return str(seg.kind), float(seg.length)
+    kind, length = seg
+    return str(kind), float(length)
