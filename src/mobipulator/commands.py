@@ -160,10 +160,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     sc = default_scenario()
-    plan = load_plan(builtin_plan_path("parallel-park"))
+    from mobipulator.planning.planning_cli import format_rows, run_planner, summary_rows
+
+    planning = run_planner(sc, "search", args.time_budget)
+    plan = planning.plan
     args.ignore_constraints = False
     args.keep_going = False
     result = run_simulation(sc, plan, args)
+    print(f"planned {sc.name!r} with the search planner: {planning.reason}")
+    print(format_rows(summary_rows(planning, sc, result)))
     from mobipulator.schedule import save_plan
 
     plan_path = save_plan(plan, out / "plan.json")
@@ -225,10 +230,17 @@ def register(sub: Any) -> None:
     p = sub.add_parser(
         "demo",
         help="the main job on the embedded default scenario",
-        description="Simulate the built-in parallel-park plan on the embedded "
-        "default scenario and write plan, result and plot into --output.",
+        description="Plan the embedded default scenario with the search planner, "
+        "simulate the plan and write plan, result and pictures into --output.",
     )
     p.add_argument("--output", "-o", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument(
+        "--time-budget",
+        type=positive_float,
+        default=5.0,
+        metavar="S",
+        help="planning budget [s] (default 5)",
+    )
     _add_sim_options(p)
     p.set_defaults(handler=cmd_demo)
 

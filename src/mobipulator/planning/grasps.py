@@ -17,9 +17,9 @@ depends on the shape alone, so the graph is checked once per robot, sheet size a
 
 from __future__ import annotations
 
-import functools
 import itertools
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -120,14 +120,19 @@ def moves_to_segments(
     return tuple(out)
 
 
-def zigzag_options(lateral: float) -> list[list[Move]]:
-    """Candidate zigzags that shift ``H`` by ``lateral`` [m] along the edge, depth unchanged."""
+def zigzag_options(lateral: float) -> list[list[list[Move]]]:
+    """Candidate zigzags that shift ``H`` by ``lateral`` [m] along the edge, depth unchanged.
+
+    Grouped by the number of cycles (fewest first): the planner takes the quickest valid option
+    of the first group that has one.
+    """
     if abs(lateral) < 1e-9:
-        return [[]]
+        return [[[]]]
     sigma = math.copysign(1.0, lateral)
-    out: list[list[Move]] = []
-    for beta in _BETAS:
-        for n in range(1, _MAX_CYCLES + 1):
+    groups: list[list[list[Move]]] = []
+    for n in range(1, _MAX_CYCLES + 1):
+        group: list[list[Move]] = []
+        for beta in _BETAS:
             delta = abs(lateral) / (2 * n * math.sin(beta))
             for first in (1.0, -1.0):  # deeper first, or shallower first
                 b = first * sigma * beta
@@ -138,8 +143,18 @@ def zigzag_options(lateral: float) -> list[list[Move]]:
                     ("slide", -first * delta),
                     ("pivot", b),
                 ]
-                out.append(cycle * n)
-    return out
+                group.append(cycle * n)
+        groups.append(group)
+    return groups
+
+
+class BudgetExceeded(Exception):
+    """Raised inside the regrasp code when the caller's deadline has passed."""
+
+
+def _check_deadline(deadline: float | None) -> None:
+    if deadline is not None and time.perf_counter() > deadline:
+        raise BudgetExceeded
 
 
 def _shape_world(world_sheet_size: ArrayLike, margins: Margins) -> tuple[World, FloatArray]:
@@ -167,36 +182,48 @@ class ShapeChecker:
         return self._checker.check(cands)
 
     def best(
-        self, start: FloatArray, options: Sequence[list[Move]], wheel_speed: float
+        self,
+        start: FloatArray,
+        groups: Sequence[list[list[Move]]],
+        wheel_speed: float,
+        deadline: float | None = None,
     ) -> tuple[Segment, ...] | None:
-        """The quickest valid option from ``start``, as segments; None when none is valid."""
-        segs = [moves_to_segments(self.robot, o, wheel_speed) for o in options]
-        ok = self.valid(start, segs)
-        best: tuple[Segment, ...] | None = None
-        best_t = math.inf
-        for s, good in zip(segs, ok, strict=True):
-            t = sum(x.duration for x in s)
-            if good and t < best_t:
-                best, best_t = s, t
-        return best
+        """The quickest valid option of the first group that has one; None when none does."""
+        for options in groups:
+            _check_deadline(deadline)
+            segs = [moves_to_segments(self.robot, o, wheel_speed) for o in options]
+            ok = self.valid(start, segs)
+            best: tuple[Segment, ...] | None = None
+            best_t = math.inf
+            for s, good in zip(segs, ok, strict=True):
+                t = sum(x.duration for x in s)
+                if good and t < best_t:
+                    best, best_t = s, t
+            if best is not None:
+                return best
+        return None
 
 
 def connector_options(
     robot: Robot, half_extent: ArrayLike, start: FloatArray, edge: str, depth: float, lateral: float
-) -> list[list[Move]]:
+) -> list[list[list[Move]]]:
     """Candidate hands-only moves from the shape ``start`` to the untilted grasp at
-    (``depth``, ``lateral``) of ``edge``: turn square and slide to depth (in either order), then
-    zigzag sideways."""
+    (``depth``, ``lateral``) of ``edge``, grouped as :func:`zigzag_options`: turn square and slide
+    to the depth (in either order), then zigzag sideways."""
     d0, s0, tilt = edge_coordinates(robot, edge, half_extent, start)
     if abs(tilt) > math.radians(80.0):
         return []
-    out: list[list[Move]] = []
     head: list[Move] = [("pivot", -tilt), ("slide", depth - d0)]
-    out += [head + z for z in zigzag_options(lateral - s0)]
     dist = (depth - d0) / math.cos(tilt)
     head2: list[Move] = [("slide", dist), ("pivot", -tilt)]
-    out += [head2 + z for z in zigzag_options(lateral - (s0 + dist * math.sin(tilt)))]
-    return out
+    first = zigzag_options(lateral - s0)
+    second = zigzag_options(lateral - (s0 + dist * math.sin(tilt)))
+    groups: list[list[list[Move]]] = []
+    for i in range(max(len(first), len(second))):
+        group = [head + z for z in (first[i] if i < len(first) else [])]
+        group += [head2 + z for z in (second[i] if i < len(second) else [])]
+        groups.append(group)
+    return groups
 
 
 @dataclass(frozen=True)
@@ -215,7 +242,11 @@ class GraspGraph:
 
 
 def _build(
-    robot: Robot, sheet_size: tuple[float, float], margins: Margins, wheel_speed: float
+    robot: Robot,
+    sheet_size: tuple[float, float],
+    margins: Margins,
+    wheel_speed: float,
+    deadline: float | None,
 ) -> GraspGraph:
     checker = ShapeChecker(robot, sheet_size, margins)
     half = checker.half_extent
@@ -226,7 +257,7 @@ def _build(
     best: GraspGraph | None = None
     for f in (0.3, 0.45, 0.15, 0.6):
         depth = d_lo + f * (d_hi - d_lo)
-        g = _build_at(robot, checker, half, depth, wheel_speed)
+        g = _build_at(robot, checker, half, depth, wheel_speed, deadline)
         if best is None or len(g.links) > len(best.links):
             best = g
         if _complete(g):
@@ -243,7 +274,12 @@ def _complete(g: GraspGraph) -> bool:
 
 
 def _build_at(
-    robot: Robot, checker: ShapeChecker, half: FloatArray, depth: float, wheel_speed: float
+    robot: Robot,
+    checker: ShapeChecker,
+    half: FloatArray,
+    depth: float,
+    wheel_speed: float,
+    deadline: float | None,
 ) -> GraspGraph:
     grasps: list[Grasp] = []
     for edge in EDGE_NAMES:
@@ -271,7 +307,9 @@ def _build_at(
         for i, j in itertools.pairwise(idx):
             _, si, _ = edge_coordinates(robot, edge, half, grasps[i].T_sheet_robot)
             _, sj, _ = edge_coordinates(robot, edge, half, grasps[j].T_sheet_robot)
-            segs = checker.best(grasps[i].T_sheet_robot, zigzag_options(sj - si), wheel_speed)
+            segs = checker.best(
+                grasps[i].T_sheet_robot, zigzag_options(sj - si), wheel_speed, deadline
+            )
             if segs is not None:
                 add(i, j, segs)
     # Corner pivots: end grasps of neighbouring edges that share H.
@@ -290,21 +328,35 @@ def _build_at(
     return GraspGraph(tuple(grasps), links, depth)
 
 
-@functools.lru_cache(maxsize=32)
-def _cached(
-    robot: Robot, sheet_size: tuple[float, float], margins: Margins, wheel_speed: float
+_CACHE: dict[tuple[Robot, tuple[float, float], Margins, float], GraspGraph] = {}
+
+
+def grasp_graph(
+    robot: Robot, world: World, wheel_speed: float, deadline: float | None = None
 ) -> GraspGraph:
-    return _build(robot, sheet_size, margins, wheel_speed)
+    """The regrasp graph for this robot, sheet size and margins (cached per process).
 
-
-def grasp_graph(robot: Robot, world: World, wheel_speed: float) -> GraspGraph:
-    """The regrasp graph for this robot, sheet size and margins (cached)."""
-    size = (float(world.sheet_size[0]), float(world.sheet_size[1]))
-    return _cached(robot, size, world.margins, float(wheel_speed))
+    Raises :class:`BudgetExceeded` when ``deadline`` (a ``time.perf_counter()`` value) passes
+    while the graph is built; nothing is cached then.
+    """
+    key = (
+        robot,
+        (float(world.sheet_size[0]), float(world.sheet_size[1])),
+        world.margins,
+        float(wheel_speed),
+    )
+    if key not in _CACHE:
+        _CACHE[key] = _build(robot, key[1], world.margins, key[3], deadline)
+    return _CACHE[key]
 
 
 def connect(
-    robot: Robot, world: World, shape: FloatArray, graph: GraspGraph, wheel_speed: float
+    robot: Robot,
+    world: World,
+    shape: FloatArray,
+    graph: GraspGraph,
+    wheel_speed: float,
+    deadline: float | None = None,
 ) -> dict[int, tuple[Segment, ...]]:
     """Hands-only motions from ``shape`` to each grasp it can reach directly (by index)."""
     checker = ShapeChecker(robot, world.sheet_size, world.margins)
@@ -318,7 +370,7 @@ def connect(
         opts = connector_options(robot, half, shape, g.edge, graph.depth, s_t)
         if not opts:
             continue
-        segs = checker.best(shape, opts, wheel_speed)
+        segs = checker.best(shape, opts, wheel_speed, deadline)
         if segs is not None:
             out[i] = segs
     return out

@@ -42,7 +42,7 @@ from mobipulator.errors import InvalidValueError
 from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import PlanningResult, PlanningStatus
 from mobipulator.planning.feasibility import check_task
-from mobipulator.planning.grasps import GraspGraph, connect, grasp_graph
+from mobipulator.planning.grasps import BudgetExceeded, GraspGraph, connect, grasp_graph
 from mobipulator.planning.metrics import CostWeights, cost_of, plan_metrics
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import (
@@ -59,7 +59,7 @@ from mobipulator.se2 import FloatArray
 from mobipulator.sim.result import State
 
 #: Fraction of the time budget the search may use; the rest covers assembling the result.
-_SEARCH_SHARE = 0.85
+_SEARCH_SHARE = 0.8
 
 
 @dataclass(frozen=True)
@@ -75,8 +75,12 @@ class SearchOptions:
         heading_resolution: [rad] of the closed set.
         check_resolution: [m] sampling bound of the motion validator.
         expansion_candidates: goal grasps tried by the analytic expansion at each node.
-        extra_expansions: nodes expanded after the first solution, looking for a cheaper one.
-        verify: run the exact simulator on the result before returning it.
+        extra_expansions: nodes expanded at least after the first solution, looking for a
+            cheaper one.
+        improve_time: after the first solution the search goes on looking for a cheaper one
+            for this multiple of the time the first one took (within the budget).
+        verify: run the exact simulator on the result before returning it (when at least 10 %
+            of the budget is left).
     """
 
     weights: CostWeights = field(default_factory=CostWeights)
@@ -88,6 +92,7 @@ class SearchOptions:
     check_resolution: float = 0.008
     expansion_candidates: int = 3
     extra_expansions: int = 12
+    improve_time: float = 1.0
     verify: bool = True
 
     def __post_init__(self) -> None:
@@ -98,6 +103,8 @@ class SearchOptions:
             "heading_resolution",
             "check_resolution",
         )
+        if not (math.isfinite(self.improve_time) and self.improve_time >= 0):
+            raise InvalidValueError("improve_time", self.improve_time, "a finite number >= 0")
         for name in positive:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -307,13 +314,23 @@ class _Run:
         reason = check_task(sc)
         if reason is not None:
             return self.result(PlanningStatus.INFEASIBLE, reason, ())
-        graph = grasp_graph(self.robot, sc.world, self.wheel)
-        start_links = connect(self.robot, sc.world, sc.shape_start, graph, self.wheel)
+        try:
+            graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+        except BudgetExceeded:
+            return self.timeout("building the regrasp graph")
         goal_shape: FloatArray | None = None
         goal_links = None
-        if sc.robot_goal is not None:
-            goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
-            goal_links = connect(self.robot, sc.world, goal_shape, graph, self.wheel)
+        try:
+            start_links = connect(
+                self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
+            )
+            if sc.robot_goal is not None:
+                goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
+                goal_links = connect(
+                    self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+                )
+        except BudgetExceeded:
+            return self.timeout("connecting the start to the regrasp graph")
         self.roadmap = rm = _Roadmap(
             graph,
             start_links,
@@ -334,6 +351,13 @@ class _Run:
             return self.result(PlanningStatus.INFEASIBLE, what, ())
         self.goals = goals
         return self.search()
+
+    def timeout(self, during: str) -> PlanningResult:
+        return self.result(
+            PlanningStatus.TIMEOUT,
+            f"the time budget of {self.budget:.3g} s ran out while {during}, before any search",
+            (),
+        )
 
     def goal_grasps(self) -> list[_GoalGrasp]:
         rm = self.roadmap
@@ -365,23 +389,33 @@ class _Run:
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
 
-    def carry_to(
+    def carry_options(
         self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
-    ) -> tuple[Segment, ...] | None:
-        """The Reeds-Shepp carry from ``T`` to the rear-axle pose ``Q_goal`` (None if it misses)."""
-        path = reeds_shepp.shortest_path(
-            rear_axle_pose(self.robot, T), Q_goal, self.r, cusp_cost=self.cusp_cost_m
-        )
-        out = []
-        for seg in path.segments:
-            kind, length = _kind_length(seg)
-            if abs(length) > 1e-12:
-                out.append(carry(self.robot, kind, length, self.r, self.wheel))
-        T1, _ = run(self.robot, T, S, out)
-        dpos, dth = se2.distance(rear_axle_pose(self.robot, T1), Q_goal)
-        if dpos > 1e-7 or dth > 1e-7:
-            return None
-        return tuple(out)
+    ) -> list[tuple[Segment, ...]]:
+        """Reeds-Shepp carries from ``T`` to the rear-axle pose ``Q_goal``: the shortest, and
+        the cheapest under the reversal weight when that is another path (it may collide where
+        the shortest does not, or the other way round). Paths that miss the goal are dropped."""
+        Q0 = rear_axle_pose(self.robot, T)
+        paths = [reeds_shepp.shortest_path(Q0, Q_goal, self.r)]
+        if self.cusp_cost_m > 0:
+            paths.append(reeds_shepp.shortest_path(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m))
+        out: list[tuple[Segment, ...]] = []
+        words: set[tuple[tuple[str, float], ...]] = set()
+        for path in paths:
+            parts = tuple(_kind_length(seg) for seg in path.segments)
+            if parts in words:
+                continue
+            words.add(parts)
+            segs = tuple(
+                carry(self.robot, kind, length, self.r, self.wheel)
+                for kind, length in parts
+                if abs(length) > 1e-12
+            )
+            T1, _ = run(self.robot, T, S, segs)
+            dpos, dth = se2.distance(rear_axle_pose(self.robot, T1), Q_goal)
+            if dpos <= 1e-7 and dth <= 1e-7:
+                out.append(segs)
+        return out
 
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
         o = self.o
@@ -414,12 +448,17 @@ class _Run:
         timed_out = False
         carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
         carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
+        improve_until = math.inf
+        exp_time = 0.0  # longest expansion so far [s]: the next one must fit before the deadline
         while open_:
-            if time.perf_counter() > self.deadline:
+            t_exp = time.perf_counter()
+            if t_exp + exp_time > self.deadline:
                 timed_out = True
                 break
             f, _, node, order = heapq.heappop(open_)
-            if best is not None and (f >= best[0] or after_first >= o.extra_expansions):
+            if best is not None and (
+                f >= best[0] or (after_first >= o.extra_expansions and t_exp > improve_until)
+            ):
                 break
             key = self.key(node.T, node.k)
             if key in closed:
@@ -435,9 +474,9 @@ class _Run:
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
-                tail = self.carry_to(node.T, rm.shapes[gg.k], gg.Q)
-                if tail is not None:
-                    motions.append((gg, rm.path(node.k, gg.k) + tail))
+                head = rm.path(node.k, gg.k)
+                for tail in self.carry_options(node.T, rm.shapes[gg.k], gg.Q):
+                    motions.append((gg, head + tail))
             ok = self.checker.check(
                 [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions]
             )
@@ -446,8 +485,13 @@ class _Run:
                     continue
                 full = prefix + list(segs)
                 c = cost_of(robot, full, w)
+                if best is None:
+                    improve_until = t_exp + o.improve_time * (t_exp - self.t0)
                 if best is None or c < best[0]:
                     best = (c, full, rm.names[gg.k])
+            if time.perf_counter() > self.deadline:
+                timed_out = best is None
+                break
             # Children: carry arcs and regrasps.
             kids: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
             S_here = rm.shapes[node.k]
@@ -474,6 +518,7 @@ class _Run:
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
                 if h < best_partial[0]:
                     best_partial = (float(h), child)
+            exp_time = max(exp_time, time.perf_counter() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
             return self.finish(best[1], best[2], stats)
@@ -504,8 +549,13 @@ class _Run:
         if self.sc.robot_goal is not None:
             rp, ra = se2.distance(T, self.sc.robot_goal)
             exact = exact and float(rp) <= tol_p and float(ra) <= tol_a
-        if self.o.verify:
+        # The validator is certified; the simulator double-checks when the budget leaves room.
+        spare = self.t0 + self.budget - time.perf_counter()
+        stats["verified_by_simulator"] = False
+        if self.o.verify and spare > 0.1 * self.budget:
             from mobipulator.sim import simulate
+
+            stats["verified_by_simulator"] = True
 
             plan = Plan(self.robot, tuple(s for s in segs if s.duration > 0))
             sim = simulate(self.sc, plan, sample_step=max(plan.duration, 1.0))

@@ -1,0 +1,342 @@
+"""The search planner: statuses and reasons, the budget, the weights, the robot goal, its parts.
+
+Plans are checked against the exact simulator (an independent run of the whole schedule) in
+tests/planning/test_plans_checked.py; here every plan that is used is checked the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobipulator import se2
+from mobipulator.cli import main
+from mobipulator.constraints import clearance_matrix
+from mobipulator.errors import InvalidValueError
+from mobipulator.planning.base import PlanningResult, PlanningStatus, make_planner
+from mobipulator.planning.grasps import edge_coordinates, grasp_graph
+from mobipulator.planning.metrics import CostWeights, plan_metrics, segment_counts
+from mobipulator.planning.motion_check import Candidate, MotionChecker
+from mobipulator.planning.primitives import carry, hand_pivot, hand_slide, null_slide, run
+from mobipulator.planning.search import SearchPlanner
+from mobipulator.robot import DEFAULT_ROBOT
+from mobipulator.scenario import Scenario, default_scenario, load_scenario
+from mobipulator.schedule import Plan, Segment, load_plan
+from mobipulator.sim import simulate
+from mobipulator.world import World
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def corner() -> Scenario:
+    return load_scenario(ROOT / "scenarios" / "a4-corner.toml")
+
+
+@pytest.fixture(scope="module")
+def corner_result(corner: Scenario) -> PlanningResult:
+    return SearchPlanner().plan(corner, time_budget=10.0)
+
+
+def assert_valid(sc: Scenario, res: PlanningResult) -> None:
+    res.plan.check_speed_limit()
+    sim = simulate(sc, res.plan)
+    assert sim.ok, sim.events
+    np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
+    np.testing.assert_allclose(
+        sim.final.T_sheet_robot, res.predicted_final.T_sheet_robot, atol=1e-6
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Primitives: each does what its docstring says, checked with the exact model.
+
+
+def test_carry_segment_is_a_reeds_shepp_arc_of_the_rear_axle() -> None:
+    r, L = 0.1, 0.05
+    seg = carry(DEFAULT_ROBOT, "L", L, r, 6.0)
+    assert abs(seg.wheel_speeds).max() == pytest.approx(6.0)
+    T, S = run(DEFAULT_ROBOT, np.zeros(3), np.array([-0.2, 0.0, 0.0]), [seg])
+    Q = se2.compose(T, np.array([-DEFAULT_ROBOT.a, 0.0, 0.0]))
+    Q0 = np.array([-DEFAULT_ROBOT.a, 0.0, 0.0])
+    phi = L / r  # left arc about the centre (Q0x, r)
+    expect = np.array([Q0[0] + r * math.sin(phi), r - r * math.cos(phi), phi])
+    np.testing.assert_allclose(Q, expect, atol=1e-12)
+    np.testing.assert_allclose(S, [-0.2, 0.0, 0.0], atol=1e-15)  # hands still: shape unchanged
+
+
+def test_hand_pivot_turns_about_the_front_axle_and_leaves_the_robot_still() -> None:
+    S0 = np.array([-0.15, 0.01, 0.2])
+    T, S = run(DEFAULT_ROBOT, np.array([0.3, 0.3, 0.1]), S0, [hand_pivot(DEFAULT_ROBOT, 0.4, 6.0)])
+    np.testing.assert_allclose(T, [0.3, 0.3, 0.1], atol=1e-15)
+    H0 = se2.apply(S0, [DEFAULT_ROBOT.a, 0.0])
+    np.testing.assert_allclose(se2.apply(S, [DEFAULT_ROBOT.a, 0.0]), H0, atol=1e-12)
+    assert S[2] - S0[2] == pytest.approx(0.4)
+
+
+def test_slides_hand_moves_the_sheet_null_space_moves_the_robot() -> None:
+    T0, S0 = np.array([0.3, 0.3, 0.5]), np.array([-0.15, 0.0, 0.0])
+    P0 = se2.compose(T0, se2.inverse(S0))
+    T, S = run(DEFAULT_ROBOT, T0, S0, [null_slide(DEFAULT_ROBOT, 0.02, 6.0)])
+    np.testing.assert_allclose(se2.compose(T, se2.inverse(S)), P0, atol=1e-12)  # sheet still
+    np.testing.assert_allclose(S, [-0.13, 0.0, 0.0], atol=1e-12)
+    T, S = run(DEFAULT_ROBOT, T0, S0, [hand_slide(DEFAULT_ROBOT, 0.02, 6.0)])
+    np.testing.assert_allclose(T, T0, atol=1e-15)  # robot still
+    np.testing.assert_allclose(S, [-0.13, 0.0, 0.0], atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# The motion validator against the exact simulator.
+
+
+def test_validator_never_accepts_what_the_simulator_refuses() -> None:
+    sc = default_scenario()
+    checker = MotionChecker(sc.world, sc.robot)
+    rng = np.random.default_rng(7)
+    T0 = np.asarray(sc.robot_start, float)
+    cands = []
+    for _ in range(60):
+        segs = tuple(
+            carry(sc.robot, str(rng.choice(["L", "S", "R"])), rng.uniform(-0.05, 0.2), 0.1, 6.0)
+            for _ in range(3)
+        )
+        cands.append(Candidate(T0, sc.shape_start, segs))
+    ok = checker.check(cands)
+    sims = [simulate(sc, Plan(sc.robot, c.segments)).ok for c in cands]
+    assert not np.any(ok & ~np.array(sims))  # accepted => the simulator agrees
+    sim_ok = np.array(sims)
+    assert ok.sum() >= 10 and (~sim_ok).sum() >= 10  # both outcomes occur
+    assert ok.sum() >= 0.8 * sim_ok.sum()  # and the validator is not much stricter
+
+
+# ---------------------------------------------------------------------------------------------
+# The regrasp graph.
+
+
+@pytest.mark.parametrize("size", [(0.297, 0.210), (0.210, 0.148), (0.2794, 0.2159)])
+def test_grasp_graph_walks_round_every_corner(size: tuple[float, float]) -> None:
+    world = World(np.array([1.0, 1.0]), np.array(size))
+    g = grasp_graph(DEFAULT_ROBOT, world, 6.0)
+    assert len(g.grasps) >= 8
+    names = [x.name for x in g.grasps]
+    pivots = [(i, j) for (i, j) in g.links if g.grasps[i].edge != g.grasps[j].edge]
+    assert len(pivots) == 8  # four corners, both directions
+    for (i, j), segs in g.links.items():
+        _, S = run(DEFAULT_ROBOT, np.zeros(3), g.grasps[i].T_sheet_robot, segs)
+        d = se2.relative(S, g.grasps[j].T_sheet_robot)
+        np.testing.assert_allclose(se2.wrap_pose(d), 0.0, atol=1e-9, err_msg=f"{names[i]}")
+        assert all(s.wheel_speeds[2:].max() == 0 == s.wheel_speeds[2:].min() for s in segs)
+    for x in g.grasps:
+        depth, _, tilt = edge_coordinates(
+            DEFAULT_ROBOT, x.edge, world.sheet_half_extent, x.T_sheet_robot
+        )
+        assert depth == pytest.approx(g.depth) and tilt == pytest.approx(0.0, abs=1e-12)
+
+
+# ---------------------------------------------------------------------------------------------
+# Statuses and reasons.
+
+
+def test_corner_needs_a_regrasp_to_the_inner_side(
+    corner: Scenario, corner_result: PlanningResult
+) -> None:
+    res = corner_result
+    assert res.status is PlanningStatus.EXACT, res.reason
+    assert_valid(corner, res)
+    # The start grasp (x- edge) would put the feet off the desk at the goal.
+    T_bad = se2.compose(corner.sheet_goal, corner.shape_start)
+    assert clearance_matrix(corner.world, corner.robot, T_bad, corner.shape_start).min() < 0
+    assert res.stats["goal_grasp"] != "start"
+    assert any("regrasp" in s.label for s in res.plan.segments)
+
+
+def test_infeasible_inputs_are_reported_without_search() -> None:
+    sc = default_scenario()
+    planner = SearchPlanner()
+    off = planner.plan(sc.with_goal([0.9, 0.3, 0.0]))
+    assert off.status is PlanningStatus.INFEASIBLE and "off the desk" in off.reason
+    assert off.stats["expansions"] == 0 and not off.plan.segments
+    tiny = dataclasses.replace(
+        sc, world=dataclasses.replace(sc.world, sheet_size=np.array([0.06, 0.06]))
+    )
+    res = planner.plan(tiny)
+    assert res.status is PlanningStatus.INFEASIBLE and "too small for the hands" in res.reason
+    box = np.array([[0.45, 0.30], [0.55, 0.30], [0.55, 0.38], [0.45, 0.38]])
+    blocked = dataclasses.replace(sc, world=dataclasses.replace(sc.world, obstacles=(box,)))
+    res = planner.plan(blocked)
+    assert res.status is PlanningStatus.INFEASIBLE and "obstacle" in res.reason
+    assert res.stats["expansions"] == 0
+
+
+FENCED = """
+name = "fenced"
+[robot]
+start = [0.10, 0.30, 0.0]
+[desk]
+size = [1.0, 0.6]
+[sheet]
+preset = "A4"
+start = [0.25, 0.30, 0.0]
+goal = [0.65, 0.30, 0.0]
+# Bars 2 cm from every edge of the sheet at its goal: the sheet fits, the robot does not.
+[[obstacles]]
+polygon = [[0.4715, 0.15], [0.4815, 0.15], [0.4815, 0.45], [0.4715, 0.45]]
+[[obstacles]]
+polygon = [[0.8185, 0.15], [0.8285, 0.15], [0.8285, 0.45], [0.8185, 0.45]]
+[[obstacles]]
+polygon = [[0.50, 0.415], [0.80, 0.415], [0.80, 0.425], [0.50, 0.425]]
+[[obstacles]]
+polygon = [[0.50, 0.175], [0.80, 0.175], [0.80, 0.185], [0.50, 0.185]]
+"""
+
+
+def test_goal_where_no_grasp_fits_is_infeasible(tmp_path: Path) -> None:
+    path = tmp_path / "fenced.toml"
+    path.write_text(FENCED)
+    res = SearchPlanner().plan(load_scenario(path))
+    assert res.status is PlanningStatus.INFEASIBLE
+    assert "no grasp" in res.reason and res.stats["expansions"] == 0
+    assert main(["plan", str(path)]) == 1  # a planning result, not bad input
+
+
+def test_budget_is_respected_and_timeout_reported(corner: Scenario) -> None:
+    for budget in (0.05, 0.3):
+        res = SearchPlanner(extra_expansions=10**6).plan(corner, time_budget=budget)
+        assert res.planning_time <= 1.1 * budget
+        assert res.status in (PlanningStatus.TIMEOUT, PlanningStatus.EXACT)
+        if res.status is PlanningStatus.TIMEOUT:
+            assert "time budget" in res.reason
+            if res.plan.segments:
+                assert_valid(corner, res)
+
+
+def test_bad_options_and_budget_are_refused() -> None:
+    with pytest.raises(InvalidValueError, match="turning_radius"):
+        SearchPlanner(turning_radius=-1.0)
+    with pytest.raises(InvalidValueError, match="speed_fraction"):
+        SearchPlanner(speed_fraction=1.5)
+    with pytest.raises(InvalidValueError, match="planner option"):
+        SearchPlanner(colour="red")
+    with pytest.raises(InvalidValueError, match="time_budget"):
+        SearchPlanner().plan(default_scenario(), time_budget=0.0)
+    with pytest.raises(InvalidValueError, match=r"weights\.switch"):
+        CostWeights.parse("switch=-2")
+    assert CostWeights.parse("time=2, switch=0.5") == CostWeights(time=2.0, switch=0.5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Weights, speed limit, final robot pose.
+
+
+def test_high_reversal_weight_gives_no_more_reversals(
+    corner: Scenario, corner_result: PlanningResult
+) -> None:
+    base = plan_metrics(corner_result.plan, corner.robot_start, corner.shape_start)
+    res = SearchPlanner(weights={"reversal": 50.0}).plan(corner, time_budget=10.0)
+    assert res.status is PlanningStatus.EXACT
+    assert_valid(corner, res)
+    m = plan_metrics(res.plan, corner.robot_start, corner.shape_start)
+    assert base.reversals > 0
+    assert m.reversals < base.reversals
+
+
+def test_high_time_weight_gives_no_longer_plan(corner: Scenario) -> None:
+    slow = SearchPlanner(weights="time=0.1,reversal=5,switch=5").plan(corner, time_budget=10.0)
+    fast = SearchPlanner(weights="time=20,reversal=0,switch=0,rotation=0").plan(corner, 10.0)
+    assert slow.succeeded and fast.succeeded
+    assert fast.plan.duration <= slow.plan.duration + 1e-9
+
+
+def test_wheel_speeds_stay_within_the_limit(corner: Scenario) -> None:
+    res = SearchPlanner(speed_fraction=0.5).plan(corner, time_budget=10.0)
+    assert res.status is PlanningStatus.EXACT
+    peak = max(float(np.abs(s.wheel_speeds).max()) for s in res.plan.segments)
+    assert peak == pytest.approx(0.5 * corner.robot.max_wheel_speed)
+    assert_valid(corner, res)
+
+
+def test_final_robot_pose_is_reached(corner: Scenario, corner_result: PlanningResult) -> None:
+    # Ask for the robot on the y+ edge of the sheet (the grasp the free search picked) but 2 cm
+    # further along it: the planner must regrasp to exactly that shape.
+    T_goal = se2.compose(corner_result.predicted_final.T_desk_robot, np.array([0.0, 0.02, 0.0]))
+    S_goal = se2.relative(corner.sheet_goal, T_goal)
+    assert clearance_matrix(corner.world, corner.robot, T_goal, S_goal).min() > 0
+    sc = dataclasses.replace(corner, robot_goal=T_goal)
+    res = SearchPlanner().plan(sc, time_budget=10.0)
+    assert res.status is PlanningStatus.EXACT, res.reason
+    assert_valid(sc, res)
+    dpos, dth = se2.distance(res.predicted_final.T_desk_robot, T_goal)
+    assert dpos < 1e-6 and dth < 1e-6
+
+
+def test_deterministic(corner: Scenario, corner_result: PlanningResult) -> None:
+    again = SearchPlanner().plan(corner, time_budget=10.0)
+    assert again.plan.to_dict() == corner_result.plan.to_dict()
+
+
+# ---------------------------------------------------------------------------------------------
+# Metrics.
+
+
+def test_metrics_count_switches_and_reversals_from_wheel_speeds() -> None:
+    r = DEFAULT_ROBOT
+    segs = [
+        carry(r, "S", 0.05, 0.1, 6.0),
+        carry(r, "L", -0.05, 0.1, 6.0),  # reversal (u changes sign), same mode
+        hand_pivot(r, 0.2, 6.0),  # switch: sheet only
+        hand_slide(r, 0.01, 6.0),
+        hand_slide(r, -0.01, 6.0),  # reversal over the sheet
+        null_slide(r, 0.01, 6.0),  # switch: robot only
+    ]
+    c = segment_counts(r, segs)
+    assert c["switches"] == 2
+    assert c["reversals"] == 2
+    assert c["rotation"] == pytest.approx(0.05 / 0.1)
+    assert c["together"] == pytest.approx(segs[0].duration + segs[1].duration)
+    m = plan_metrics(Plan(r, tuple(segs)), np.array([0.3, 0.3, 0.0]), np.array([-0.15, 0.0, 0.0]))
+    assert m.robot_path_length == pytest.approx(0.05 + 0.05 + 0.01, rel=1e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# Command line.
+
+
+def test_plan_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "plan.json"
+    assert main(["plan", str(ROOT / "scenarios" / "a5-edge.toml"), "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "status             exact" in text and "control switches" in text
+    plan = load_plan(out)
+    sim = simulate(load_scenario(ROOT / "scenarios" / "a5-edge.toml"), plan)
+    assert sim.ok and sim.goal_error()[0] < 1e-6
+    assert main(["plan", "default", "--json", "--weights", "time=2"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["status"] == "exact" and data["metrics"]["reversals"] == 0
+    assert main(["plan", "default", "--weights", "speed=1"]) == 2
+    assert "weights" in capsys.readouterr().err
+    assert main(["plan", "default", "--planner", "seed", "--weights", "time=1"]) == 2
+    assert main(["plan", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_demo_plans_and_writes(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["demo", "-o", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    for row in ("status", "final sheet error", "plan duration", "control switches", "reversals"):
+        assert row in text
+    assert "planning time" in text
+    plan = load_plan(tmp_path / "plan.json")
+    assert plan.segments and (tmp_path / "trajectory.png").stat().st_size > 1000
+    sim = simulate(default_scenario(), plan)
+    assert sim.ok and sim.goal_error()[0] < 1e-6
+
+
+def test_registered_as_search() -> None:
+    p = make_planner("search", weights="switch=3")
+    assert isinstance(p, SearchPlanner) and p.options.weights.switch == 3.0
+    assert p.name == "search"
+    assert Segment  # the plan's segment type is what the planner emits
