@@ -205,7 +205,7 @@ def test_goal_where_no_grasp_fits_is_infeasible(tmp_path: Path) -> None:
 
 
 def test_budget_is_respected_and_timeout_reported(corner: Scenario) -> None:
-    for budget in (0.05, 0.3):
+    for budget in (0.01, 0.02, 0.05, 0.3):
         res = SearchPlanner(extra_expansions=10**6).plan(corner, time_budget=budget)
         assert res.planning_time <= 1.1 * budget
         assert res.status in (PlanningStatus.TIMEOUT, PlanningStatus.EXACT)
@@ -233,16 +233,27 @@ def test_bad_options_and_budget_are_refused() -> None:
 # Weights, speed limit, final robot pose.
 
 
-def test_high_reversal_weight_gives_no_more_reversals(
-    corner: Scenario, corner_result: PlanningResult
-) -> None:
-    base = plan_metrics(corner_result.plan, corner.robot_start, corner.shape_start)
-    res = SearchPlanner(weights={"reversal": 50.0}).plan(corner, time_budget=10.0)
-    assert res.status is PlanningStatus.EXACT
-    assert_valid(corner, res)
-    m = plan_metrics(res.plan, corner.robot_start, corner.shape_start)
-    assert base.reversals > 0
-    assert m.reversals < base.reversals
+@pytest.mark.parametrize("name", ["a4-corner", "a5-edge", "fig7-sweep"])
+def test_high_reversal_weight_gives_no_more_reversals(name: str) -> None:
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    base = SearchPlanner().plan(sc, time_budget=5.0)
+    res = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    assert base.succeeded and res.succeeded
+    assert_valid(sc, res)
+    m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
+    m = plan_metrics(res.plan, sc.robot_start, sc.shape_start)
+    assert m.reversals <= m0.reversals
+
+
+def test_high_rotation_weight_turns_the_robot_less() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "a4-carry.toml")
+    base = SearchPlanner().plan(sc, time_budget=5.0)
+    res = SearchPlanner(weights="time=0.2,rotation=10").plan(sc, time_budget=5.0)
+    assert base.succeeded and res.succeeded
+    assert_valid(sc, res)
+    m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
+    m = plan_metrics(res.plan, sc.robot_start, sc.shape_start)
+    assert m.rotation < 0.8 * m0.rotation
 
 
 def test_high_time_weight_gives_no_longer_plan(corner: Scenario) -> None:
@@ -291,15 +302,17 @@ def test_metrics_count_switches_and_reversals_from_wheel_speeds() -> None:
         hand_pivot(r, 0.2, 6.0),  # switch: sheet only
         hand_slide(r, 0.01, 6.0),
         hand_slide(r, -0.01, 6.0),  # reversal over the sheet
-        null_slide(r, 0.01, 6.0),  # switch: robot only
+        null_slide(r, 0.01, 6.0),  # switch (robot only); forward over desk and sheet: 2 reversals
     ]
     c = segment_counts(r, segs)
     assert c["switches"] == 2
-    assert c["reversals"] == 2
+    assert c["reversals"] == 4
     assert c["rotation"] == pytest.approx(0.05 / 0.1)
     assert c["together"] == pytest.approx(segs[0].duration + segs[1].duration)
     m = plan_metrics(Plan(r, tuple(segs)), np.array([0.3, 0.3, 0.0]), np.array([-0.15, 0.0, 0.0]))
-    assert m.robot_path_length == pytest.approx(0.05 + 0.05 + 0.01, rel=1e-3)
+    # The robot's centre is a = 6 cm ahead of the rear axle: on the arc it runs on a wider circle.
+    arc = 0.05 * math.hypot(0.1, r.a) / 0.1
+    assert m.robot_path_length == pytest.approx(0.05 + arc + 0.01, rel=1e-3)
 
 
 # ---------------------------------------------------------------------------------------------

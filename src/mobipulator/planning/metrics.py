@@ -118,6 +118,14 @@ class PlanMetrics:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
+    """Poses ``X0 * incr[0] * incr[1] * ...``, every prefix: (n + 1, 3)."""
+    out = [X0]
+    for d in incr:
+        out.append(se2.compose(out[-1], d))
+    return np.stack(out)
+
+
 def _modes(robot: Robot, W: FloatArray) -> tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]:
     xi = robot_twist(robot, W)
     xs = sheet_twist_at_robot(robot, W)
@@ -177,20 +185,20 @@ def plan_metrics(
     """
     c = segment_counts(plan.robot, list(plan.segments))
     robot = plan.robot
-    T = np.asarray(T_desk_robot, float)
-    S = np.asarray(T_sheet_robot, float)
-    sheet_len = 0.0
-    robot_len = 0.0
-    tau = np.linspace(0.0, 1.0, samples + 1)[:, None]
-    for s in plan.segments:
-        xi = robot_twist(robot, s.wheel_speeds) * s.duration
-        xr = robot_twist_relative_to_sheet(robot, s.wheel_speeds) * s.duration
-        Ts = se2.compose(T, se2.exp(tau * xi))
-        Ss = se2.compose(S, se2.exp(tau * xr))
+    sheet_len = robot_len = 0.0
+    if plan.segments:
+        W = plan.wheel_speed_array()
+        dur = plan.durations()
+        xi = robot_twist(robot, W) * dur[:, None]
+        xr = robot_twist_relative_to_sheet(robot, W) * dur[:, None]
+        T0 = _chain(np.asarray(T_desk_robot, float), se2.exp(xi))[:-1]
+        S0 = _chain(np.asarray(T_sheet_robot, float), se2.exp(xr))[:-1]
+        tau = np.linspace(0.0, 1.0, samples + 1)[None, :, None]
+        Ts = se2.compose(T0[:, None, :], se2.exp(tau * xi[:, None, :]))  # (n, samples + 1, 3)
+        Ss = se2.compose(S0[:, None, :], se2.exp(tau * xr[:, None, :]))
         P = desk_sheet(Ts, Ss)
-        sheet_len += float(np.hypot(*np.diff(P[:, :2], axis=0).T).sum())
-        robot_len += float(np.hypot(*np.diff(Ts[:, :2], axis=0).T).sum())
-        T, S = Ts[-1], Ss[-1]
+        sheet_len = float(np.hypot(*np.moveaxis(np.diff(P[..., :2], axis=1), -1, 0)).sum())
+        robot_len = float(np.hypot(*np.moveaxis(np.diff(Ts[..., :2], axis=1), -1, 0)).sum())
     return PlanMetrics(
         duration=float(c["duration"]),
         switches=int(c["switches"]),

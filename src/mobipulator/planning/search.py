@@ -59,7 +59,7 @@ from mobipulator.se2 import FloatArray
 from mobipulator.sim.result import State
 
 #: Fraction of the time budget the search may use; the rest covers assembling the result.
-_SEARCH_SHARE = 0.8
+_SEARCH_SHARE = 0.75
 
 
 @dataclass(frozen=True)
@@ -91,7 +91,7 @@ class SearchOptions:
     heading_resolution: float = math.radians(15.0)
     check_resolution: float = 0.008
     expansion_candidates: int = 3
-    extra_expansions: int = 12
+    extra_expansions: int = 40
     improve_time: float = 1.0
     verify: bool = True
 
@@ -449,7 +449,9 @@ class _Run:
         carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
         carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
         improve_until = math.inf
-        exp_time = 0.0  # longest expansion so far [s]: the next one must fit before the deadline
+        # Longest expansion so far [s]: the next one must fit before the deadline. The first
+        # (with the analytic expansion to every goal grasp) takes about this long.
+        exp_time = 0.01
         while open_:
             t_exp = time.perf_counter()
             if t_exp + exp_time > self.deadline:
