@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobipulator import se2
+from mobipulator import geometry, se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet
+from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -30,6 +30,8 @@ from mobipulator.world import World
 
 #: Slack [m] on the interval test, above rounding between this code and the simulator.
 _EPS = 1e-9
+#: [m] beyond this bounding-circle gap obstacle clearances are not computed exactly.
+_FAR = 0.03
 #: Bisection levels tried on an interval before the motion is refused.
 _REFINE_LEVELS = 8
 
@@ -65,6 +67,13 @@ class MotionChecker:
         fp = robot.footprint()
         self._foot_r = float(np.hypot(fp[:, 0], fp[:, 1]).max())
         self._sheet_r = self._wheel_r + float(np.hypot(*world.sheet_size)) + robot.wheel_width
+        self._sheet_half_diag = 0.5 * float(np.hypot(*world.sheet_size))
+        self._free_world = World(world.desk_size, world.sheet_size, (), world.margins)
+        self._obs_c = [np.asarray(ob, float).mean(0) for ob in world.obstacles]
+        self._obs_r = [
+            float(np.hypot(*(np.asarray(ob, float) - c).T).max())
+            for ob, c in zip(world.obstacles, self._obs_c, strict=True)
+        ]
         self.states_checked = 0
 
     def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
@@ -84,8 +93,41 @@ class MotionChecker:
         )
 
     def _clear(self, T: FloatArray, S: FloatArray) -> FloatArray:
-        C = clearance_matrix(self.world, self.robot, T, S)
-        return C[..., :4] if self.shape_only else C
+        """Clearances as clearance_matrix, or lower bounds of them where they are large.
+
+        Obstacle clearances are costly (polygon distances); where bounding circles already
+        keep a state more than :data:`_FAR` from an obstacle, the circle gap (a lower bound of
+        the true clearance) stands in for it. A lower bound only makes the test stricter.
+        """
+        if self.shape_only:
+            return clearance_matrix(self._free_world, self.robot, T, S)[..., :4]
+        if not self.world.obstacles:
+            return clearance_matrix(self.world, self.robot, T, S)
+        C = clearance_matrix(self._free_world, self.robot, T, S)
+        P = desk_sheet(T, S)
+        m = self.world.margins.obstacles
+        for col, centre, radius in (
+            (-2, T[..., :2], self._foot_r),
+            (-1, P[..., :2], self._sheet_half_diag),
+        ):
+            lb = np.full(T.shape[:-1], np.inf)
+            for oc, orad in zip(self._obs_c, self._obs_r, strict=True):
+                lb = np.minimum(lb, np.hypot(*(centre - oc).T) - radius - orad)
+            near = lb < _FAR
+            out = lb - m
+            if near.any():
+                Tn, Pn = T[near], P[near]
+                pts = (
+                    se2.apply(Tn[:, None, :], self.robot.footprint())
+                    if col == -2
+                    else geometry.rectangle_corners(Pn, self.world.sheet_size)
+                )
+                exact = np.min(
+                    [geometry.polygon_clearance(pts, ob) for ob in self.world.obstacles], 0
+                )
+                out[near] = exact - m
+            C[..., col] = out
+        return C
 
     def check(self, candidates: Sequence[Candidate]) -> np.ndarray:
         """Validity (bool per candidate) of every candidate over its whole motion."""
@@ -93,37 +135,22 @@ class MotionChecker:
         if not candidates:
             return ok
         robot = self.robot
-        W_l: list[FloatArray] = []
-        dur_l: list[FloatArray] = []
-        T0_l: list[FloatArray] = []
-        S0_l: list[FloatArray] = []
-        owner_l: list[np.ndarray] = []
-        starts_T: list[FloatArray] = []
-        starts_S: list[FloatArray] = []
-        for i, cand in enumerate(candidates):
-            starts_T.append(np.asarray(cand.T_desk_robot, float))
-            starts_S.append(np.asarray(cand.T_sheet_robot, float))
-            if not cand.segments:
-                continue
-            W = np.stack([s.wheel_speeds for s in cand.segments])
-            dur = np.array([s.duration for s in cand.segments])
-            xi = robot_twist(robot, W) * dur[:, None]
-            xr = robot_twist_relative_to_sheet(robot, W) * dur[:, None]
-            T0_l.append(_chain(starts_T[-1], se2.exp(xi))[:-1])
-            S0_l.append(_chain(starts_S[-1], se2.exp(xr))[:-1])
-            W_l.append(W)
-            dur_l.append(dur)
-            owner_l.append(np.full(len(dur), i))
+        starts_T = np.stack([np.asarray(c.T_desk_robot, float) for c in candidates])
+        starts_S = np.stack([np.asarray(c.T_sheet_robot, float) for c in candidates])
         # Start states (a motion without segments is checked at its start only).
-        C_start = self._clear(np.stack(starts_T), np.stack(starts_S))
+        C_start = self._clear(starts_T, starts_S)
         ok &= C_start.min(-1) >= 0.0
-        if not W_l:
+        segs = [s for c in candidates for s in c.segments]
+        if not segs:
             return ok
-        W = np.concatenate(W_l)
-        dur = np.concatenate(dur_l)
-        T0 = np.concatenate(T0_l)
-        S0 = np.concatenate(S0_l)
-        owner = np.concatenate(owner_l)
+        owner = np.repeat(np.arange(len(candidates)), [len(c.segments) for c in candidates])
+        W = np.array([s.wheel_speeds for s in segs])
+        dur = np.array([s.duration for s in segs])
+        first = np.searchsorted(owner, owner)  # index of each segment's first sibling
+        T0 = _segmented_chain(starts_T, owner, first, se2.exp(robot_twist(robot, W) * dur[:, None]))
+        S0 = _segmented_chain(
+            starts_S, owner, first, se2.exp(robot_twist_relative_to_sheet(robot, W) * dur[:, None])
+        )
         xi = robot_twist(robot, W)
         xr = robot_twist_relative_to_sheet(robot, W)
         V = self._speed_bound(xi, xr)
@@ -198,12 +225,19 @@ class MotionChecker:
         return good
 
 
-def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
-    """Poses ``X0 * incr[0] * incr[1] * ...``, every prefix: (n + 1, 3)."""
-    th = X0[2] + np.concatenate([[0.0], np.cumsum(incr[:, 2])])
-    c, s = np.cos(th[:-1]), np.sin(th[:-1])
-    dx = c * incr[:, 0] - s * incr[:, 1]
-    dy = s * incr[:, 0] + c * incr[:, 1]
-    x = X0[0] + np.concatenate([[0.0], np.cumsum(dx)])
-    y = X0[1] + np.concatenate([[0.0], np.cumsum(dy)])
-    return np.stack([x, y, th], -1)
+def _exclusive_cumsum(v: FloatArray, first: np.ndarray) -> FloatArray:
+    """Sum of the earlier entries of each entry's group (groups contiguous, ``first`` = start)."""
+    c = np.cumsum(v, axis=0) - v
+    return np.asarray(c - c[first])
+
+
+def _segmented_chain(
+    X0: FloatArray, owner: np.ndarray, first: np.ndarray, incr: FloatArray
+) -> FloatArray:
+    """Pose before each increment: ``X0[g] * incr[first] * ... * incr[j - 1]`` for the group
+    ``g = owner[j]`` of increment ``j`` (body-frame increments, groups contiguous): (n, 3)."""
+    th = X0[owner, 2] + _exclusive_cumsum(incr[:, 2], first)
+    c, s = np.cos(th), np.sin(th)
+    d = np.stack([c * incr[:, 0] - s * incr[:, 1], s * incr[:, 0] + c * incr[:, 1]], -1)
+    xy = X0[owner, :2] + _exclusive_cumsum(d, first)
+    return np.concatenate([xy, th[:, None]], -1)

@@ -273,6 +273,7 @@ class _Run:
         self.checker = MotionChecker(sc.world, sc.robot, opts.check_resolution)
         self.start = State(np.asarray(sc.robot_start, float), sc.shape_start)
         self.expansions = 0
+        self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
         w = opts.weights
         v_arc = carry_speed(self.robot, "L", self.r, self.wheel)
         # Cost per metre of carrying (time and moving together), the heuristic's scale.
@@ -417,6 +418,20 @@ class _Run:
                 out.append(segs)
         return out
 
+    def step_cost(self, before: tuple[Segment, ...], segs: tuple[Segment, ...]) -> float:
+        """Cost of ``segs`` run after ``before`` (its last segment sets switches and reversals).
+
+        Cached by identity: the primitives and regrasp paths are shared objects.
+        """
+        key = (id(before[-1]) if before else 0, id(segs))
+        hit = self._step_cache.get(key)
+        if hit is not None:
+            return hit[0]
+        w = self.o.weights
+        c = cost_of(self.robot, list(before) + list(segs), w) - cost_of(self.robot, before, w)
+        self._step_cache[key] = (c, before, segs)  # keeps the keyed objects alive
+        return c
+
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
         o = self.o
         n_h = max(1, round(2 * math.pi / o.heading_resolution))
@@ -448,6 +463,10 @@ class _Run:
         timed_out = False
         carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
         carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
+        # The robot's pose change over each carry primitive, in its own frame at the start.
+        carry_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
+        )
         improve_until = math.inf
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
@@ -497,8 +516,8 @@ class _Run:
             # Children: carry arcs and regrasps.
             kids: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
             S_here = rm.shapes[node.k]
-            for seg in carry_segs:
-                T1, _ = run(robot, node.T, S_here, (seg,))
+            T_carry = se2.compose(node.T, carry_moves)
+            for seg, T1 in zip(carry_segs, T_carry, strict=True):
                 kids.append((T1, node.k, (seg,)))
             for j in rm.neighbours[node.k]:
                 kids.append((node.T, j, rm.links[(node.k, j)]))
@@ -511,9 +530,7 @@ class _Run:
                 continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
             for (T1, k1, segs), h, od in zip(kids, H, orders, strict=True):
-                step_cost = cost_of(robot, list(node.segs[-1:]) + list(segs), w) - cost_of(
-                    robot, list(node.segs[-1:]), w
-                )
+                step_cost = self.step_cost(node.segs[-1:], segs)
                 child = _Node(T1, k1, node.g + step_cost, segs, node)
                 if not np.isfinite(h):
                     continue
