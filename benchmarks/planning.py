@@ -98,11 +98,7 @@ def summarise(rows: list[dict[str, Any]]) -> str:
     lines = [head, "|" + "---|" * 10]
     for planner in PLANNERS:
         for key, value in groups:
-            sel = [
-                r
-                for r in rows
-                if r["planner"] == planner and (key == "all" or r[key] == value)
-            ]
+            sel = [r for r in rows if r["planner"] == planner and (key == "all" or r[key] == value)]
             if not sel:
                 continue
             times = [r["time"] for r in sel]

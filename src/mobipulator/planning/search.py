@@ -342,6 +342,14 @@ class _Run:
             self.o.weights,
         )
         goals = self.goal_grasps()
+        if not goals and not start_links:
+            return self.result(
+                PlanningStatus.INFEASIBLE,
+                "the robot's start on the sheet cannot be joined to the regrasp graph (it must "
+                "face a sheet edge within 80 degrees, hands inside and feet outside), and that "
+                "start grasp does not fit at the goal",
+                (),
+            )
         if not goals:
             what = (
                 "the final robot pose cannot be reached by any regrasp"
