@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -50,7 +51,10 @@ def check_plan(scenario: Scenario, result: PlanningResult) -> None:
     assert within == (result.status is PlanningStatus.EXACT)
 
 
-def run_segments(robot: Robot, T: np.ndarray, S: np.ndarray, segs: list[Segment]):  # type: ignore[no-untyped-def]
+def run_segments(
+    robot: Robot, T: np.ndarray, S: np.ndarray, segs: list[Segment]
+) -> tuple[np.ndarray, np.ndarray]:
+    """State after the segments with the exact model (T_desk_robot, T_sheet_robot)."""
     for seg in segs:
         T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
     return T, S
@@ -185,7 +189,9 @@ def test_stuck_when_the_robot_would_have_to_leave_the_desk() -> None:
     ],
     ids=["goal-off-desk", "sheet-too-narrow", "obstacle-on-goal"],
 )
-def test_infeasible_tasks_are_reported_without_searching(change: dict, words: str) -> None:  # type: ignore[type-arg]
+def test_infeasible_tasks_are_reported_without_searching(
+    change: dict[str, Any], words: str
+) -> None:
     s = default_scenario()
     if "sheet_goal" in change:
         s = dataclasses.replace(s, **change)
@@ -201,8 +207,11 @@ def test_infeasible_tasks_are_reported_without_searching(change: dict, words: st
 
 def test_time_budget_is_respected() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig7-sweep.toml")
-    for budget in (0.02, 0.1):
-        result = SeedPolicy().plan(s, time_budget=budget)
+    # Points every 0.1 mm: unbudgeted this takes about 2.8 s here, far more than either budget.
+    # Budgets of a few tenths of a second keep the 10 % allowance above scheduler noise on a
+    # loaded 2-core CI machine.
+    for budget in (0.25, 0.6):
+        result = SeedPolicy(step_length=0.0001).plan(s, time_budget=budget)
         assert result.status is PlanningStatus.TIMEOUT
         assert result.planning_time <= 1.1 * budget
         assert "time budget" in result.reason
