@@ -77,8 +77,9 @@ class SearchOptions:
         expansion_candidates: goal grasps tried by the analytic expansion at each node.
         extra_expansions: nodes expanded at least after the first solution, looking for a
             cheaper one.
-        improve_time: after the first solution the search goes on looking for a cheaper one
-            for this multiple of the time the first one took (within the budget).
+        improve_ratio: after the first solution the search goes on looking for a cheaper one
+            for this multiple of the expansions the first one took (within the budget). Counted
+            in expansions, not seconds, so that a run's result does not depend on the machine.
         verify: run the exact simulator on the result before returning it (when at least 10 %
             of the budget is left).
     """
@@ -92,7 +93,7 @@ class SearchOptions:
     check_resolution: float = 0.008
     expansion_candidates: int = 3
     extra_expansions: int = 40
-    improve_time: float = 1.0
+    improve_ratio: float = 1.0
     verify: bool = True
 
     def __post_init__(self) -> None:
@@ -103,8 +104,9 @@ class SearchOptions:
             "heading_resolution",
             "check_resolution",
         )
-        if not (math.isfinite(self.improve_time) and self.improve_time >= 0):
-            raise InvalidValueError("improve_time", self.improve_time, "a finite number >= 0")
+        r = self.improve_ratio
+        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (0 <= r < math.inf):
+            raise InvalidValueError("improve_ratio", r, "a finite number >= 0")
         for name in positive:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
@@ -475,7 +477,7 @@ class _Run:
         carry_moves = np.stack(
             [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
         )
-        improve_until = math.inf
+        improve_after = 0  # expansions after the first solution the search goes on for
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
         exp_time = 0.01
@@ -485,9 +487,7 @@ class _Run:
                 timed_out = True
                 break
             f, _, node, order = heapq.heappop(open_)
-            if best is not None and (
-                f >= best[0] or (after_first >= o.extra_expansions and t_exp > improve_until)
-            ):
+            if best is not None and (f >= best[0] or after_first >= improve_after):
                 break
             key = self.key(node.T, node.k)
             if key in closed:
@@ -515,7 +515,9 @@ class _Run:
                 full = prefix + list(segs)
                 c = cost_of(robot, full, w)
                 if best is None:
-                    improve_until = t_exp + o.improve_time * (t_exp - self.t0)
+                    improve_after = max(
+                        o.extra_expansions, math.ceil(o.improve_ratio * self.expansions)
+                    )
                 if best is None or c < best[0]:
                     best = (c, full, rm.names[gg.k])
             if time.perf_counter() > self.deadline:
