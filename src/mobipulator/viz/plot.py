@@ -1,4 +1,9 @@
-"""Trajectory plot of a simulation result (matplotlib); takes results, computes no physics."""
+"""Trajectory plot of a simulation result (matplotlib); takes results, computes no physics.
+
+Every plot function of :mod:`mobipulator.viz` follows one template (as python-control's do):
+``plot_x(result, ax=None, *, option=...) -> Axes``. It draws into ``ax`` (a new figure when None),
+takes only keyword options, raises TypeError on an unknown one, and returns the Axes it drew in.
+"""
 
 from __future__ import annotations
 
@@ -6,12 +11,26 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from mobipulator import geometry, se2
+from mobipulator import se2
+from mobipulator.errors import InvalidValueError
+from mobipulator.robot import Robot
 from mobipulator.sim.result import SimResult
+from mobipulator.viz import scene
+from mobipulator.viz.scene import (
+    DESK_FACE,
+    EVENT_COLOUR,
+    FOOT_COLOUR,
+    GOAL_COLOUR,
+    HAND_COLOUR,
+    OBSTACLE_FACE,
+    ROBOT_COLOUR,
+    SHEET_EDGE,
+    SHEET_FACE,
+)
 
-HAND_COLOUR = "tab:orange"
-FOOT_COLOUR = "tab:blue"
+VIEWS = ("desk", "motion")
 
 
 def _matplotlib() -> Any:
@@ -23,144 +42,272 @@ def _matplotlib() -> Any:
     return plt
 
 
-def _draw_rect(ax: Any, T: np.ndarray, size: np.ndarray, **kw: Any) -> None:
-    from matplotlib.patches import Polygon
+def new_axes(ax: Any, figsize: tuple[float, float]) -> Any:
+    """``ax``, or the Axes of a new figure of ``figsize`` [inch] when ``ax`` is None."""
+    if ax is not None:
+        return ax
+    plt = _matplotlib()
+    _, ax = plt.subplots(figsize=figsize, layout="constrained")
+    return ax
 
-    ax.add_patch(Polygon(geometry.rectangle_corners(T, size), closed=True, **kw))
+
+class RobotArtists:
+    """The matplotlib artists of one drawn robot, movable without re-creating them."""
+
+    def __init__(
+        self, ax: Any, robot: Robot, T_desk_robot: ArrayLike, *, alpha: float = 1.0, label: bool
+    ) -> None:
+        from matplotlib.patches import Polygon
+
+        self.robot = robot
+        o = scene.robot_outline(robot, T_desk_robot)
+        self.footprint = Polygon(
+            o.footprint, closed=True, fc="white", ec=ROBOT_COLOUR, lw=1.0, alpha=0.6 * alpha
+        )
+        self.footprint.set_fill(alpha >= 1.0)
+        ax.add_patch(self.footprint)
+        self.wheels = []
+        for k in range(4):
+            hand = k < 2
+            lab = None
+            if label and k in (0, 2):
+                lab = "hands (wheels 1, 2)" if hand else "feet (wheels 3, 4)"
+            patch = Polygon(
+                o.wheels[k],
+                closed=True,
+                fc=HAND_COLOUR if hand else FOOT_COLOUR,
+                ec="black",
+                lw=0.4,
+                alpha=alpha,
+                zorder=5,
+                label=lab,
+            )
+            ax.add_patch(patch)
+            self.wheels.append(patch)
+        (self.nose,) = ax.plot(
+            o.nose[:, 0], o.nose[:, 1], color=ROBOT_COLOUR, lw=1.2, alpha=alpha, zorder=5
+        )
+
+    @property
+    def artists(self) -> list[Any]:
+        return [self.footprint, *self.wheels, self.nose]
+
+    def move(self, T_desk_robot: ArrayLike) -> None:
+        o = scene.robot_outline(self.robot, T_desk_robot)
+        self.footprint.set_xy(o.footprint)
+        for k, patch in enumerate(self.wheels):
+            patch.set_xy(o.wheels[k])
+        self.nose.set_data(o.nose[:, 0], o.nose[:, 1])
+
+
+class SheetArtists:
+    """The sheet as a filled rectangle with a mark along its +x axis, movable."""
+
+    def __init__(self, ax: Any, sheet_size: ArrayLike, T_desk_sheet: ArrayLike, **kw: Any) -> None:
+        from matplotlib.patches import Polygon
+
+        self.size = np.asarray(sheet_size, dtype=float)
+        style = {"fc": SHEET_FACE, "ec": SHEET_EDGE, "lw": 1.2, "alpha": 0.55, **kw}
+        self.patch = Polygon(scene.sheet_outline(self.size, T_desk_sheet), closed=True, **style)
+        ax.add_patch(self.patch)
+        self.mark = Polygon(
+            scene.sheet_axis_mark(self.size, T_desk_sheet),
+            closed=True,
+            fc=style["ec"],
+            ec="none",
+            alpha=0.45,
+        )
+        ax.add_patch(self.mark)
+
+    @property
+    def artists(self) -> list[Any]:
+        return [self.patch, self.mark]
+
+    def move(self, T_desk_sheet: ArrayLike) -> None:
+        self.patch.set_xy(scene.sheet_outline(self.size, T_desk_sheet))
+        self.mark.set_xy(scene.sheet_axis_mark(self.size, T_desk_sheet))
 
 
 def draw_robot(
     ax: Any, result: SimResult, T_desk_robot: np.ndarray, alpha: float = 1.0, label: bool = False
-) -> None:
-    """Robot footprint with its hands (orange) and feet (blue) marked."""
-    from matplotlib.patches import Polygon
-
-    robot = result.plan.robot
-    foot = se2.apply(T_desk_robot, robot.footprint())
-    ax.add_patch(Polygon(foot, closed=True, fill=False, ec="0.2", lw=1.0, alpha=alpha))
-    wheels = se2.apply(T_desk_robot, robot.wheel_positions())
-    ax.scatter(
-        wheels[:2, 0],
-        wheels[:2, 1],
-        s=18,
-        c=HAND_COLOUR,
-        zorder=5,
-        alpha=alpha,
-        label="hands (wheels 1, 2)" if label else None,
-    )
-    ax.scatter(
-        wheels[2:, 0],
-        wheels[2:, 1],
-        s=18,
-        c=FOOT_COLOUR,
-        zorder=5,
-        alpha=alpha,
-        label="feet (wheels 3, 4)" if label else None,
-    )
-    nose = se2.apply(T_desk_robot, np.array([[0.0, 0.0], [robot.a + robot.c, 0.0]]))
-    ax.plot(nose[:, 0], nose[:, 1], color="0.2", lw=1.0, alpha=alpha)
+) -> RobotArtists:
+    """Robot footprint with its hands (orange) and feet (blue) marked; returns its artists."""
+    return RobotArtists(ax, result.plan.robot, T_desk_robot, alpha=alpha, label=label)
 
 
-def plot_trajectory(
-    result: SimResult, ax: Any = None, footprints: int = 6, title: str | None = None
-) -> Any:
-    """Desk, sheet at start/goal/end, robot footprints, traces and constraint events.
+def draw_world(ax: Any, result: SimResult, *, ghosts: bool = True) -> None:
+    """The static part of a scene: desk, obstacles and (with ``ghosts``) the sheet's start and
+    goal and the robot's start."""
+    from matplotlib.patches import Polygon, Rectangle
 
-    Returns the matplotlib Axes.
-    """
-    plt = _matplotlib()
-    if ax is None:
-        _, ax = plt.subplots(figsize=(8, 6.5), constrained_layout=True)
     sc = result.scenario
     world = sc.world
     W, D = world.desk_size
-    ax.add_patch(plt.Rectangle((0, 0), W, D, fc="0.96", ec="0.3", lw=1.5, label="desk"))
-    for ob in world.obstacles:
-        from matplotlib.patches import Polygon
+    ax.add_patch(Rectangle((0, 0), W, D, fc=DESK_FACE, ec="0.3", lw=1.5, label="desk", zorder=0))
+    for i, ob in enumerate(world.obstacles):
+        ax.add_patch(
+            Polygon(
+                ob,
+                closed=True,
+                fc=OBSTACLE_FACE,
+                ec="0.2",
+                hatch="//",
+                alpha=0.8,
+                label="obstacle" if i == 0 else None,
+            )
+        )
+    if not ghosts:
+        return
+    ax.add_patch(
+        Polygon(
+            scene.sheet_outline(world.sheet_size, sc.sheet_start),
+            closed=True,
+            fill=False,
+            ec="0.45",
+            ls="--",
+            lw=1.0,
+            label="sheet start",
+        )
+    )
+    ax.add_patch(
+        Polygon(
+            scene.sheet_outline(world.sheet_size, sc.sheet_goal),
+            closed=True,
+            fc=GOAL_COLOUR,
+            alpha=0.15,
+            ec=GOAL_COLOUR,
+            lw=1.2,
+            label="sheet goal",
+        )
+    )
+    start = scene.robot_outline(result.plan.robot, sc.robot_start)
+    ax.add_patch(Polygon(start.footprint, closed=True, fill=False, ec="0.45", ls=":", lw=1.0))
 
-        ax.add_patch(Polygon(ob, closed=True, fc="0.55", ec="0.2", hatch="//", alpha=0.8))
+
+def set_view(ax: Any, result: SimResult, view: str) -> None:
+    """Limits of a scene's axes: the whole desk, or the region the motion covers."""
+    if view not in VIEWS:
+        raise InvalidValueError("view", view, f"one of {list(VIEWS)}")
+    W, D = (float(v) for v in result.scenario.world.desk_size)
+    if view == "desk":
+        box = np.array([-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D])
+    else:
+        box = scene.motion_bounds(
+            _covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
+        )
+    ax.set_aspect("equal")
+    ax.set_xlim(box[0], box[1])
+    ax.set_ylim(box[2], box[3])
+    ax.set_xlabel("desk x [m]")
+    ax.set_ylabel("desk y [m]")
+
+
+def _covered_points(result: SimResult) -> np.ndarray:
+    """Every sheet corner and footprint corner at the samples, the start and the goal [m]."""
+    sc = result.scenario
     traj = result.trajectory
-    _draw_rect(
-        ax,
-        sc.sheet_start,
-        world.sheet_size,
-        fill=False,
-        ec="0.5",
-        ls="--",
-        lw=1.0,
-        label="sheet start",
-    )
-    _draw_rect(
-        ax,
-        sc.sheet_goal,
-        world.sheet_size,
-        fc="tab:green",
-        alpha=0.12,
-        ec="tab:green",
-        lw=1.2,
-        label="sheet goal",
-    )
-    _draw_rect(
-        ax,
-        result.final.T_desk_sheet,
-        world.sheet_size,
-        fc="khaki",
-        alpha=0.45,
-        ec="olive",
-        lw=1.2,
-        label="sheet end",
-    )
+    size = sc.world.sheet_size
+    sheets = scene.sheet_outline(size, np.vstack([traj.T_desk_sheet, sc.sheet_goal]))
+    foot = se2.apply(traj.T_desk_robot[:, None, :], result.plan.robot.footprint())
+    return np.concatenate([sheets.reshape(-1, 2), foot.reshape(-1, 2)])
+
+
+def plot_trajectory(
+    result: SimResult,
+    ax: Any = None,
+    footprints: int = 6,
+    title: str | None = None,
+    *,
+    view: str = "desk",
+    legend: bool = True,
+) -> Any:
+    """Desk, sheet at start/goal/end, robot footprints, traces and constraint events.
+
+    Args:
+        result: the simulation to show.
+        ax: matplotlib Axes to draw in; None makes a new figure.
+        footprints: how many robot footprints to draw, evenly spaced in time (>= 2: the start
+            and the end are always drawn).
+        title: the Axes title; None gives the scenario, the status and the final sheet error.
+        view: "desk" shows the whole desk, "motion" the region robot and sheet cover.
+        legend: draw a legend to the right of the Axes.
+
+    Returns:
+        The matplotlib Axes.
+    """
+    if isinstance(footprints, bool) or not isinstance(footprints, int) or footprints < 2:
+        raise InvalidValueError("footprints", footprints, "an integer >= 2")
+    ax = new_axes(ax, (10, 6))
+    sc = result.scenario
+    world = sc.world
+    traj = result.trajectory
+    draw_world(ax, result)
+    SheetArtists(ax, world.sheet_size, result.final.T_desk_sheet, label="sheet end")
     ax.plot(
         traj.T_desk_sheet[:, 0],
         traj.T_desk_sheet[:, 1],
-        color="olive",
+        color=SHEET_EDGE,
         lw=1.2,
         label="sheet centre trace",
     )
     ax.plot(
         traj.T_desk_robot[:, 0],
         traj.T_desk_robot[:, 1],
-        color="0.2",
+        color=ROBOT_COLOUR,
         lw=1.0,
+        ls="-.",
         label="robot centre trace",
     )
     n = len(traj.times)
-    for j, i in enumerate(np.unique(np.linspace(0, n - 1, max(2, footprints)).astype(int))):
-        draw_robot(
-            ax, result, traj.T_desk_robot[i], alpha=0.35 + 0.65 * (i == n - 1), label=(j == 0)
-        )
+    picks = np.unique(np.linspace(0, n - 1, footprints).round().astype(int))
+    for i in picks:
+        last = i == n - 1
+        draw_robot(ax, result, traj.T_desk_robot[i], alpha=1.0 if last else 0.35, label=last)
     for e in result.events:
         ax.scatter(
             [e.T_desk_robot[0]],
             [e.T_desk_robot[1]],
-            marker="x",
-            s=80,
-            c="red",
-            zorder=6,
+            marker="X",
+            s=90,
+            c=EVENT_COLOUR,
+            ec="white",
+            zorder=7,
             label=f"event: {e.constraint} at {e.time:.3f} s",
         )
-    ax.set_aspect("equal")
-    ax.set_xlim(-0.02 * W, 1.02 * W)
-    ax.set_ylim(-0.02 * D, 1.02 * D)
-    ax.set_xlabel("desk x [m]")
-    ax.set_ylabel("desk y [m]")
+    set_view(ax, result, view)
     dpos, dth = result.goal_error()
     ax.set_title(
         title
         or f"{sc.name}: {result.status}, sheet error {dpos * 1000:.1f} mm, "
         f"{np.degrees(dth):.1f} deg, {result.end_time:.2f} s"
     )
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    if legend:
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     return ax
 
 
-def save_trajectory_plot(result: SimResult, path: str | Path, **kw: Any) -> Path:
-    """Write the trajectory plot to ``path`` (PNG, SVG or PDF by extension)."""
+def save_figure(fig: Any, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` (PNG, SVG or PDF by extension), creating folders, and close it."""
     plt = _matplotlib()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(10, 6), constrained_layout=True)
-    plot_trajectory(result, ax=ax, **kw)
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    try:
+        fig.savefig(p, dpi=dpi)
+    finally:
+        plt.close(fig)
     return p
+
+
+def save_trajectory_plot(result: SimResult, path: str | Path, **kw: Any) -> Path:
+    """Write the trajectory plot to ``path`` (PNG, SVG or PDF by extension).
+
+    Keyword arguments go to :func:`plot_trajectory`.
+    """
+    plt = _matplotlib()
+    fig, ax = plt.subplots(figsize=(10, 6), layout="constrained")
+    try:
+        plot_trajectory(result, ax=ax, **kw)
+    except BaseException:
+        plt.close(fig)
+        raise
+    return save_figure(fig, path)

@@ -1,0 +1,85 @@
+"""A plain-text progress bar on stderr for long renders (no third-party dependency)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from types import TracebackType
+from typing import TextIO
+
+
+class ProgressBar:
+    """``label [#######.......]  45%  90/200 frames  1.2 s`` redrawn in place with ``\\r``.
+
+    Redraws at most every ``interval`` seconds (and always at the end) so that a fast loop is not
+    slowed by its own bar; when ``stream`` is not a terminal, only the final line is written, so
+    that logs get one line instead of hundreds. Use it as a context manager or call
+    :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        label: str,
+        *,
+        unit: str = "frames",
+        stream: TextIO | None = None,
+        enabled: bool = True,
+        width: int = 30,
+        interval: float = 0.1,
+    ) -> None:
+        self.total = max(int(total), 0)
+        self.label = label
+        self.unit = unit
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self.width = width
+        self.interval = interval
+        self.count = 0
+        self._start = time.perf_counter()
+        self._last_draw = -1.0
+        self._closed = False
+        isatty = getattr(self.stream, "isatty", None)
+        self._live = bool(isatty and isatty())
+
+    def line(self) -> str:
+        """The bar as it stands now."""
+        frac = self.count / self.total if self.total else 1.0
+        filled = round(frac * self.width)
+        bar = "#" * filled + "." * (self.width - filled)
+        elapsed = time.perf_counter() - self._start
+        return (
+            f"{self.label} [{bar}] {frac * 100:3.0f}%  {self.count}/{self.total} {self.unit}  "
+            f"{elapsed:.1f} s"
+        )
+
+    def update(self, n: int = 1) -> None:
+        """Count ``n`` more items done."""
+        self.count = min(self.count + n, self.total)
+        if not (self.enabled and self._live):
+            return
+        now = time.perf_counter()
+        if now - self._last_draw >= self.interval or self.count == self.total:
+            self._last_draw = now
+            self.stream.write("\r" + self.line())
+            self.stream.flush()
+
+    def close(self) -> None:
+        """Write the final state and end the line."""
+        if self._closed:
+            return
+        self._closed = True
+        if self.enabled:
+            self.stream.write(("\r" if self._live else "") + self.line() + "\n")
+            self.stream.flush()
+
+    def __enter__(self) -> ProgressBar:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
