@@ -21,6 +21,7 @@ EXIT_BAD_INPUT = 2
 # takes the parsed arguments and returns an exit status.
 COMMAND_MODULES = [
     "mobipulator.commands",
+    "mobipulator.viz.view_cli",
 ]
 
 

@@ -155,7 +155,7 @@ def builtin_plan_path(name: str) -> Path:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from mobipulator.viz.plot import save_trajectory_plot
+    from mobipulator.viz.outputs import format_visuals, write_visuals
 
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
@@ -168,9 +168,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     plan_path = save_plan(plan, out / "plan.json")
     (out / "result.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
-    png = save_trajectory_plot(result, out / "trajectory.png")
+    visuals = write_visuals(result, out)
     print_result(result)
-    print(f"plan: {plan_path}\nresult: {out / 'result.json'}\nplot: {png}")
+    print(f"plan: {plan_path}\nresult: {out / 'result.json'}\n{format_visuals(visuals)}")
     return EXIT_OK if result.ok else EXIT_PROBLEM
 
 

@@ -1,0 +1,172 @@
+"""Interactive replay: one self-contained HTML file (canvas drawing, controls, inline data).
+
+The page needs no network: its script and style are inline (package files ``replay.html`` and
+``replay.js``), the result is inline JSON, and a Content-Security-Policy forbids every fetch.
+It draws the poses the simulator sampled and, between samples, moves along SE(2) geodesics
+exactly as :func:`mobipulator.viz.scene.interpolate_state` does (the JS is a twin of it).
+
+``window.mobipulatorReplay`` on the page gives ``setTime(t)``, ``time()``, ``play()``,
+``pause()``, ``setSpeed(x)``, ``state()`` (the drawn robot, shape and sheet poses, outlines,
+segment, wheel speeds and clearances), ``view()``, ``toScreen([x, y])`` and ``toWorld([px, py])``.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import math
+import re
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mobipulator import __version__, se2
+from mobipulator.constraints import CONSTRAINTS
+from mobipulator.sim.result import SimResult
+from mobipulator.viz import scene
+from mobipulator.viz.plot import _covered_points
+from mobipulator.viz.timeline import segment_bands, segment_starts
+
+REPLAY_FORMAT = "mobipulator-replay"
+REPLAY_VERSION = 1
+_MARKER = re.compile(r"__(?:TITLE|VERSION|SCRIPT|DATA)__")
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def _poses(P: np.ndarray) -> list[list[float]]:
+    return [[float(x) for x in row] for row in np.asarray(P, dtype=float)]
+
+
+def replay_data(result: SimResult) -> dict[str, Any]:
+    """Everything the page draws, as JSON-ready values (SI units; +inf clearances as None).
+
+    Angles of the samples are kept continuous (as the simulator gives them), so the page can
+    interpolate between neighbours without unwrapping.
+    """
+    sc = result.scenario
+    world = sc.world
+    traj = result.trajectory
+    robot = result.plan.robot
+    starts = segment_starts(result)
+    W, D = (float(v) for v in world.desk_size)
+    box = scene.motion_bounds(
+        _covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
+    )
+    dpos, dth = result.goal_error()
+    return {
+        "format": REPLAY_FORMAT,
+        "version": REPLAY_VERSION,
+        "generator": f"mobipulator {__version__}",
+        "scenario": {"name": sc.name, "description": sc.description},
+        "status": result.status,
+        "end_time": float(result.end_time),
+        "plan_duration": float(result.plan.duration),
+        "checked": bool(result.checked),
+        "desk": [W, D],
+        "sheet_size": [float(v) for v in world.sheet_size],
+        "obstacles": [_poses(ob) for ob in world.obstacles],
+        "view_box": [float(v) for v in box],
+        "robot": {
+            "half_length": robot.a,
+            "half_width": robot.b,
+            "wheel_radius": robot.c,
+            "wheel_width": robot.wheel_width,
+            "footprint": _poses(robot.footprint()),
+            "wheels": _poses(robot.wheel_positions()),
+        },
+        "start": {
+            "robot": [float(v) for v in sc.robot_start],
+            "sheet": [float(v) for v in sc.sheet_start],
+        },
+        "goal": {
+            "sheet": [float(v) for v in sc.sheet_goal],
+            "robot": None if sc.robot_goal is None else [float(v) for v in sc.robot_goal],
+        },
+        "samples": {
+            "t": [float(v) for v in traj.times],
+            "robot": _poses(traj.T_desk_robot),
+            "shape": _poses(traj.T_sheet_robot),
+            "sheet": _poses(traj.T_desk_sheet),
+            "segment": [int(k) for k in traj.segment],
+            "clearances": [[_finite_or_none(v) for v in row] for row in traj.clearances],
+        },
+        "constraints": [
+            {"name": c.name, "wheel": c.wheel, "description": c.description}
+            for c in CONSTRAINTS[: traj.clearances.shape[1]]
+        ],
+        "segments": [
+            {
+                "start": float(starts[i]),
+                "duration": s.duration,
+                "label": s.label,
+                "wheel_speeds": [float(v) for v in s.wheel_speeds],
+            }
+            for i, s in enumerate(result.plan.segments)
+        ],
+        "bands": [
+            {"start": b.start, "end": b.end, "label": b.label, "first": b.first, "last": b.last}
+            for b in segment_bands(result)
+        ],
+        "events": [
+            {
+                "time": e.time,
+                "segment": e.segment,
+                "constraint": e.constraint,
+                "wheel": e.wheel,
+                "description": e.description,
+                "robot": [float(v) for v in e.T_desk_robot],
+                "sheet": [float(v) for v in se2.as_pose(e.T_desk_sheet)],
+            }
+            for e in result.events
+        ],
+        "goal_error": {"position_m": dpos, "angle_rad": dth},
+        "colours": {
+            "hand": scene.HAND_COLOUR,
+            "foot": scene.FOOT_COLOUR,
+            "robot": scene.ROBOT_COLOUR,
+            "sheet_edge": scene.SHEET_EDGE,
+            "goal": scene.GOAL_COLOUR,
+            "event": scene.EVENT_COLOUR,
+            "desk": scene.DESK_FACE,
+            "obstacle": scene.OBSTACLE_FACE,
+        },
+    }
+
+
+def _package_text(name: str) -> str:
+    return resources.files("mobipulator.viz").joinpath(name).read_text(encoding="utf-8")
+
+
+def _inline_json(data: Any) -> str:
+    """JSON safe inside a <script> element: "</" and "<!--" cannot end or confuse it."""
+    text = json.dumps(data, allow_nan=False, separators=(",", ":"))
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def replay_html(result: SimResult, *, title: str | None = None) -> str:
+    """The replay page for ``result`` as one HTML string (no external resources)."""
+    page = _package_text("replay.html")
+    script = _package_text("replay.js")
+    name = title or f"mobipulator replay: {result.scenario.name}"
+    parts = {
+        "__TITLE__": html.escape(name),
+        "__VERSION__": html.escape(__version__),
+        "__SCRIPT__": script,
+        "__DATA__": _inline_json(replay_data(result)),
+    }
+    # One pass, so that a marker's text inside a substituted part (a title, a label in the
+    # data) is left alone.
+    return _MARKER.sub(lambda m: parts[m.group(0)], page)
+
+
+def save_replay(result: SimResult, path: str | Path, *, title: str | None = None) -> Path:
+    """Write the replay page for ``result`` to ``path`` (creating folders)."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(replay_html(result, title=title), encoding="utf-8")
+    return p

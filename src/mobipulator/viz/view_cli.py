@@ -1,0 +1,163 @@
+"""``mobipulator view SCENARIO PLAN -o DIR``: simulate a plan and write every picture of it."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
+from mobipulator.commands import positive_float
+
+
+def _fps(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and 0 < v <= 60):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected frames per second in (0, 60]")
+    return v
+
+
+def _length(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a playback length > 0 [s]")
+    return v
+
+
+def _frames(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 2:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected at least 2 frames")
+    return v
+
+
+def _size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    try:
+        w, h = (int(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected WIDTHxHEIGHT in pixels, e.g. 640x480"
+        ) from None
+    if not (64 <= w <= 4096 and 64 <= h <= 4096):
+        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be 64..4096 pixels")
+    return w, h
+
+
+def add_visual_options(p: argparse.ArgumentParser) -> None:
+    """The animation and output options shared by commands that write visuals."""
+    g = p.add_argument_group("pictures")
+    g.add_argument("--no-animation", action="store_true", help="do not write the animation")
+    g.add_argument("--no-html", action="store_true", help="do not write the replay page")
+    g.add_argument(
+        "--animation-format",
+        choices=("gif", "mp4", "auto"),
+        default="gif",
+        help="gif (default), mp4 (needs ffmpeg on PATH) or auto (mp4 when ffmpeg is found)",
+    )
+    g.add_argument(
+        "--fps", type=_fps, default=15.0, metavar="N", help="animation frame rate (default 15)"
+    )
+    length = g.add_mutually_exclusive_group()
+    length.add_argument(
+        "--length",
+        type=_length,
+        metavar="S",
+        help="animation length [s] (default: real time, at most 20 s)",
+    )
+    length.add_argument(
+        "--max-frames", type=_frames, metavar="N", help="at most N frames (shortens the animation)"
+    )
+    g.add_argument(
+        "--size",
+        type=_size,
+        default=(640, 480),
+        metavar="WxH",
+        help="animation size in pixels (default 640x480)",
+    )
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def write_from_args(result: Any, out: str, args: argparse.Namespace) -> dict[str, Any]:
+    from mobipulator.viz.outputs import write_visuals
+
+    return write_visuals(
+        result,
+        out,
+        gif=not args.no_animation,
+        html=not args.no_html,
+        progress=not args.quiet,
+        animation_format=args.animation_format,
+        fps=args.fps,
+        length=args.length,
+        max_frames=args.max_frames,
+        size=args.size,
+    )
+
+
+def cmd_view(args: argparse.Namespace) -> int:
+    from mobipulator.commands import print_result, run_simulation, scenario_arg
+    from mobipulator.schedule import load_plan
+    from mobipulator.viz.outputs import animation_suffix, format_visuals
+
+    # Bad options are refused before the simulation runs.
+    animation_suffix(args.animation_format)
+    if args.animation_format == "mp4" and not args.no_animation:
+        from mobipulator.viz.animation import ffmpeg_path
+
+        if ffmpeg_path() is None:
+            from mobipulator.errors import InvalidValueError
+
+            raise InvalidValueError(
+                "--animation-format", "mp4", "gif or auto (ffmpeg is not on PATH)"
+            )
+    sc = scenario_arg(args.scenario)
+    plan = load_plan(args.plan)
+    result = run_simulation(sc, plan, args)
+    files = write_from_args(result, args.output, args)
+    print_result(result)
+    print(format_visuals(files))
+    return EXIT_OK if result.ok else EXIT_PROBLEM
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "view",
+        help="simulate a plan and write its plots, animation and replay page",
+        description="Simulate a plan from a scenario's start (exact no-slip model) and write "
+        "trajectory.png, timeline.png, animation.gif (or .mp4) and replay.html (one "
+        "self-contained page: open it in any browser, no network needed) into --output. "
+        "Exit 1 when the simulation hits a constraint violation (the pictures are written "
+        "all the same), 2 on bad input.",
+    )
+    p.add_argument("scenario", help="scenario TOML file, or 'default' for the embedded one")
+    p.add_argument("plan", help="plan JSON file")
+    p.add_argument("--output", "-o", default="out/view", help="output folder (default out/view)")
+    p.add_argument(
+        "--sample-step",
+        type=positive_float,
+        default=0.02,
+        metavar="S",
+        help="spacing of the sampled trajectory [s] (default 0.02)",
+    )
+    p.add_argument(
+        "--ignore-constraints",
+        action="store_true",
+        help="run the kinematics alone, without checking constraints",
+    )
+    p.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="do not stop at the first violation; show every one",
+    )
+    add_visual_options(p)
+    p.set_defaults(handler=cmd_view)
