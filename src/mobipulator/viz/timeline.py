@@ -59,36 +59,63 @@ def segment_bands(result: SimResult) -> list[Band]:
     return bands
 
 
-def _fit_label(text: str, width_px: float, char_px: float = 5.6) -> str:
-    """``text`` shortened with an ellipsis to fit ``width_px``; empty when not even 3 fit."""
-    room = int(width_px // char_px)
-    if room >= len(text):
-        return text
-    if room < 4:
-        return ""
-    return text[: room - 1] + "…"
-
-
-def _mark_events(ax: Any, result: SimResult, label: bool) -> None:
-    for j, e in enumerate(result.events):
-        ax.axvline(
-            e.time,
-            color=EVENT_COLOUR,
-            ls=":",
-            lw=1.3,
-            label=f"event: {e.constraint} at {e.time:.3f} s" if label else None,
-            zorder=1,
+def _write_band_labels(ax: Any, bands: list[Band], y: float) -> None:
+    """Each band's label centred in it, shortened with an ellipsis until it fits (measured)."""
+    fig = ax.figure
+    fig.draw_without_rendering()  # the final layout, so that widths in pixels are right
+    renderer = fig.canvas.get_renderer()
+    for band in bands:
+        x = ax.transData.transform([[band.start, 0.0], [band.end, 0.0]])[:, 0]
+        room = (x[1] - x[0]) - 4.0
+        text = band.label
+        art = ax.text(
+            0.5 * (band.start + band.end),
+            y,
+            text,
+            ha="center",
+            va="center",
+            fontsize=7.5,
+            color="0.25",
+            clip_on=True,
         )
-        if label and j == 0 and result.end_time < result.plan.duration:
-            ax.axvspan(
-                result.end_time,
-                result.plan.duration,
-                color="0.85",
-                alpha=0.6,
-                lw=0,
-                label="not run (stopped at the event)",
-                zorder=0,
-            )
+        while text and art.get_window_extent(renderer).width > room:
+            text = text[:-1]
+            art.set_text(text.rstrip() + "…" if len(text) >= 3 else "")
+            if len(text) < 3:
+                text = ""
+        if not art.get_text():
+            art.remove()
+
+
+#: Events named one by one in a legend; beyond this many the rest are counted.
+MAX_EVENT_LABELS = 5
+
+
+def _mark_events(ax: Any, result: SimResult, label: bool, *, each: bool = True) -> None:
+    """Dotted lines at the events; ``each`` names them in the legend (up to MAX_EVENT_LABELS),
+    else one entry stands for all."""
+    n = len(result.events)
+    for j, e in enumerate(result.events):
+        text = None
+        if label and each and j < MAX_EVENT_LABELS:
+            text = f"event: {e.constraint} at {e.time:.3f} s"
+        elif label and not each and j == 0:
+            text = "constraint event" + ("s" if n > 1 else "")
+        ax.axvline(e.time, color=EVENT_COLOUR, ls=":", lw=1.3, label=text, zorder=1)
+    if label and each and n > MAX_EVENT_LABELS:
+        ax.plot(
+            [], [], color=EVENT_COLOUR, ls=":", lw=1.3, label=f"... {n - MAX_EVENT_LABELS} more"
+        )
+    if label and n and result.end_time < result.plan.duration:
+        ax.axvspan(
+            result.end_time,
+            result.plan.duration,
+            color="0.85",
+            alpha=0.6,
+            lw=0,
+            label="not run (stopped at the event)",
+            zorder=0,
+        )
 
 
 def plot_wheel_speeds(
@@ -132,28 +159,14 @@ def plot_wheel_speeds(
     span = max(float(edges[-1]), 1e-9)
     ax.set_xlim(0.0, span)
     if events:
-        _mark_events(ax, result, legend)
-    if labels and bands:
-        fig = ax.figure
-        width_px = fig.get_figwidth() * fig.dpi * ax.get_position().width
-        for band in bands:
-            text = _fit_label(band.label, width_px * (band.end - band.start) / span)
-            if text:
-                ax.text(
-                    0.5 * (band.start + band.end),
-                    1.22 * peak,
-                    text,
-                    ha="center",
-                    va="center",
-                    fontsize=7.5,
-                    color="0.25",
-                    clip_on=True,
-                )
+        _mark_events(ax, result, legend, each=False)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("wheel speed [rad/s]")
     ax.set_title(f"wheel speeds: {len(plan.segments)} segments, {plan.duration:.2f} s")
     if legend:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    if labels and bands:  # last: their room depends on the final layout
+        _write_band_labels(ax, bands, 1.22 * peak)
     return ax
 
 
@@ -250,10 +263,12 @@ def plot_clearances(
     worst = min(result.min_clearance.items(), key=lambda kv: kv[1][0], default=None)
     if worst is not None:
         name, (value, when) = worst
-        ax.set_title(f"clearances: smallest {name} {value * 1000:.1f} mm at {when:.2f} s")
+        # Rounded before printing, so that -5e-11 m shows as 0.0 mm rather than -0.0 mm.
+        shown_mm = round(value * 1000, 1) + 0.0
+        ax.set_title(f"clearances: smallest {name} {shown_mm:.1f} mm at {when:.2f} s")
     else:
         ax.set_title("clearances")
-    if legend:
+    if legend and ax.get_legend_handles_labels()[1]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, frameon=False)
     return ax
 
@@ -275,8 +290,9 @@ def plot_timeline(result: SimResult, ax: Any = None, *, yscale: str = "symlog") 
     axes = np.asarray(ax, dtype=object).reshape(-1)
     if axes.size != 2:
         raise InvalidValueError("ax", ax, "None or a pair of matplotlib Axes")
-    plot_wheel_speeds(result, axes[0])
+    # Clearances first: the wheel-speed labels are fitted to the final layout, legends included.
     plot_clearances(result, axes[1], yscale=yscale)
+    plot_wheel_speeds(result, axes[0])
     axes[0].set_xlabel("")
     return axes
 
