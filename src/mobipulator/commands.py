@@ -169,7 +169,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     plan_path = save_plan(plan, out / "plan.json")
     (out / "result.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
     visuals = write_visuals(result, out)
-    print_result(result)
+    print_result(result, sys.stdout)
     print(f"plan: {plan_path}\nresult: {out / 'result.json'}\n{format_visuals(visuals)}")
     return EXIT_OK if result.ok else EXIT_PROBLEM
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from typing import Any
 
 from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
@@ -124,7 +125,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     plan = load_plan(args.plan)
     result = run_simulation(sc, plan, args)
     files = write_from_args(result, args.output, args)
-    print_result(result)
+    print_result(result, sys.stdout)
     print(format_visuals(files))
     return EXIT_OK if result.ok else EXIT_PROBLEM
 
