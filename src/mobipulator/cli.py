@@ -21,6 +21,8 @@ EXIT_BAD_INPUT = 2
 # takes the parsed arguments and returns an exit status.
 COMMAND_MODULES = [
     "mobipulator.commands",
+    "mobipulator.hardware.firmware_cli",
+    "mobipulator.hardware.hardware_cli",
     "mobipulator.viz.view_cli",
 ]
 
