@@ -1,65 +1,13 @@
-"""Shared results for the viewer tests, and the rule for tests that need a browser."""
+"""Shared results for the viewer tests (session-scoped: each is simulated once)."""
 
 from __future__ import annotations
 
-import os
-import shutil
-import tomllib
-from pathlib import Path
-
-import numpy as np
 import pytest
+from viz_support import PLANS, obstacle_scenario
 
-from mobipulator.scenario import Scenario, default_scenario, scenario_from_dict
-from mobipulator.schedule import Plan, Segment, load_plan
+from mobipulator.scenario import default_scenario
+from mobipulator.schedule import Segment, load_plan
 from mobipulator.sim import SimResult, simulate
-
-ROOT = Path(__file__).resolve().parents[2]
-PLANS = ROOT / "plans"
-CHROMIUM = "/usr/bin/chromium"
-
-
-def require_tool(ok: bool, what: str) -> None:
-    """Fail when CI is set and a tool the project installs is missing; skip otherwise."""
-    if ok:
-        return
-    if os.environ.get("CI"):
-        pytest.fail(f"{what} is required in CI (make system-deps / pip install -e '.[test]')")
-    pytest.skip(f"{what} not available")
-
-
-def chromium_path() -> str | None:
-    if Path(CHROMIUM).exists():
-        return CHROMIUM
-    return shutil.which("chromium")
-
-
-def obstacle_scenario() -> Scenario:
-    """The default task with a box in the way of the carry-and-turn plan's sheet."""
-    data = tomllib.loads((ROOT / "scenarios" / "a4-carry.toml").read_text())
-    data["obstacles"] = [
-        {"name": "box", "polygon": [[0.40, 0.50], [0.46, 0.50], [0.46, 0.56], [0.40, 0.56]]}
-    ]
-    return scenario_from_dict(data, "obstacle-test")
-
-
-def state_at(result: SimResult, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The simulator's own state at time ``t``: the plan cut at ``t``, simulated again.
-
-    Independent of the viewers' interpolation; returns (T_desk_robot, T_sheet_robot,
-    T_desk_sheet).
-    """
-    segs: list[Segment] = []
-    left = t
-    for s in result.plan.segments:
-        if left <= 0:
-            break
-        d = min(s.duration, left)
-        segs.append(Segment(s.wheel_speeds, d, s.label))
-        left -= d
-    plan = Plan(result.plan.robot, tuple(segs))
-    r = simulate(result.scenario, plan, check_constraints=False)
-    return r.final.T_desk_robot, r.final.T_sheet_robot, r.final.T_desk_sheet
 
 
 @pytest.fixture(scope="session")

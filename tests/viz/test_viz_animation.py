@@ -11,8 +11,8 @@ import subprocess
 import matplotlib
 import numpy as np
 import pytest
-from conftest import state_at
 from PIL import Image
+from viz_support import state_at
 
 from mobipulator.errors import InvalidValueError
 from mobipulator.viz import scene

@@ -7,8 +7,8 @@ import re
 
 import numpy as np
 import pytest
-from conftest import PLANS, ROOT
 from PIL import Image
+from viz_support import PLANS, ROOT
 
 from mobipulator.cli import main
 from mobipulator.errors import InvalidValueError

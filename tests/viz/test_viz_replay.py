@@ -10,7 +10,7 @@ from dataclasses import replace
 import matplotlib
 import numpy as np
 import pytest
-from conftest import chromium_path, require_tool, state_at
+from viz_support import chromium_path, require_tool, state_at
 
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.schedule import Segment

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import state_at
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from viz_support import state_at
 
 from mobipulator import geometry, se2
 from mobipulator.robot import Robot
