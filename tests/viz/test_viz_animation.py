@@ -45,6 +45,22 @@ def test_gif_has_fps_times_length_frames(tmp_path, carry_result, fps, length):
     assert total == pytest.approx(1000 * length, abs=10)
 
 
+@pytest.mark.parametrize("still", [True, False])
+def test_frame_count_holds_when_nothing_moves_between_frames(tmp_path, carry_result, still):
+    """Pillow merges identical consecutive frames; the playback bar and clock prevent that."""
+    from mobipulator.schedule import Segment
+    from mobipulator.sim import simulate
+
+    if still:  # no segment at all: the robot stands at its start for the whole animation
+        plan = carry_result.plan.with_segments([])
+    else:  # 0.2 s of motion in slow motion: 90 frames, 2.2 ms apart
+        plan = carry_result.plan.with_segments([Segment(np.array([0.0, 0.0, 0.1, 0.1]), 0.2)])
+    r = simulate(carry_result.scenario, plan)
+    p = save_animation(r, tmp_path / "s.gif", fps=30, length=3.0, size=(128, 96), progress=False)
+    with Image.open(p) as im:
+        assert im.n_frames == 90
+
+
 def test_max_frames_caps_the_length(tmp_path, carry_result):
     spec = animation_spec(carry_result, fps=10, max_frames=7)
     assert spec.frames == 7 and spec.length == pytest.approx(0.7)

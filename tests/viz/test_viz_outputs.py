@@ -46,6 +46,17 @@ def test_write_visuals_leaves_out_what_is_not_asked(tmp_path, carry_result):
         write_visuals(carry_result, tmp_path, animation_format="avi")
 
 
+def test_a_plan_without_segments_still_gives_every_file(tmp_path, carry_result, recwarn):
+    from mobipulator.sim import simulate
+
+    r = simulate(carry_result.scenario, carry_result.plan.with_segments([]))
+    files = write_visuals(r, tmp_path, fps=4, length=1.0, progress=False)
+    assert set(files) == {"trajectory", "timeline", "animation", "replay"}
+    with Image.open(files["animation"]) as im:
+        assert im.n_frames == 4
+    assert not [w for w in recwarn if "legend" in str(w.message)]
+
+
 def test_auto_format_follows_ffmpeg(monkeypatch, tmp_path):
     monkeypatch.setenv("PATH", str(tmp_path))
     assert animation_suffix("auto") == ".gif"

@@ -154,11 +154,17 @@ class Page:
 
 
 @pytest.fixture(scope="module")
-def pages(browser, tmp_path_factory, long_result, obstacle_result):
+def empty_result(carry_result):
+    return simulate(carry_result.scenario, carry_result.plan.with_segments([]))
+
+
+@pytest.fixture(scope="module")
+def pages(browser, tmp_path_factory, long_result, obstacle_result, empty_result):
     d = tmp_path_factory.mktemp("replay")
     opened = {
         "long": Page(browser, save_replay(long_result, d / "long.html")),
         "obstacle": Page(browser, save_replay(obstacle_result, d / "obstacle.html")),
+        "empty": Page(browser, save_replay(empty_result, d / "empty.html")),
     }
     yield opened
     for p in opened.values():
@@ -214,6 +220,16 @@ def test_set_time_draws_the_simulated_poses(pages, long_result):
         # the panel says the same in words
         label = p.page.inner_text("#segment-label")
         assert label == (long_result.plan.segments[k].label or "(no label)")
+    assert p.problems == []
+
+
+def test_a_plan_without_segments_shows_the_start(pages, empty_result):
+    p = pages["empty"]
+    assert p.js("window.mobipulatorReplay.setTime(1.0)") == 0.0
+    st = p.state()
+    _check_state(st, empty_result, 0.0)
+    assert st["segment"] is None and st["label"] is None
+    assert p.page.inner_text("#segment-label") == "no segments"
     assert p.problems == []
 
 

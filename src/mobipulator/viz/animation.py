@@ -201,6 +201,10 @@ class FrameRenderer:
         self.font = _font("DejaVu Sans", self.caption_px)
         self.mono = _font("DejaVu Sans Mono", self.caption_px - 2)
         self.title = f"{sc.name}: {result.status}"
+        # Enough decimals on the clock that consecutive frames never print the same time: pillow
+        # merges identical consecutive GIF frames, which would change the frame count.
+        step = float(traj.times[-1]) / max(spec.frames - 1, 1)
+        self.decimals = 2 if step <= 0 else min(6, max(2, math.ceil(-math.log10(step))))
 
     def close(self) -> None:
         _matplotlib().close(self.fig)
@@ -209,7 +213,8 @@ class FrameRenderer:
         """(clock, segment, wheel speeds, smallest clearance) lines shown at time ``t`` [s]."""
         traj = self.result.trajectory
         segs = self.result.plan.segments
-        clock = f"t = {t:6.2f} s / {float(traj.times[-1]):.2f} s"
+        d = self.decimals
+        clock = f"t = {t:.{d}f} s / {float(traj.times[-1]):.2f} s"
         if segs:
             k = scene.segment_at(self.starts, t)
             seg_text = f"segment {k + 1}/{len(segs)}: {segs[k].label}"
@@ -226,8 +231,12 @@ class FrameRenderer:
             clear = f"smallest clearance {now[i] * 1000:+7.1f} mm  {CONSTRAINT_NAMES[i]}"
         return clock, seg_text, wheels, clear
 
-    def render(self, t: float) -> Any:
-        """The frame at simulated time ``t`` [s] as an RGB pillow image."""
+    def render(self, t: float, played: float | None = None) -> Any:
+        """The frame at simulated time ``t`` [s] as an RGB pillow image.
+
+        ``played`` (0..1, default ``t`` over the end time) sets the playback bar along the
+        bottom edge; it also keeps frames of a robot standing still distinct.
+        """
         from PIL import Image, ImageDraw
 
         result = self.result
@@ -264,6 +273,13 @@ class FrameRenderer:
         draw.text((x0, h - int(3.9 * px)), seg_text, font=self.font, fill=ink)
         draw.text((x0, h - int(2.5 * px)), wheels, font=self.mono, fill=ink)
         draw.text((x0, h - int(1.3 * px)), clear, font=self.mono, fill=ink)
+        end = float(traj.times[-1])
+        if played is None:
+            played = t / end if end > 0 else 1.0
+        draw.rectangle((0, h - 4, w - 1, h - 1), fill=(225, 225, 225))
+        filled = round(w * min(max(played, 0.0), 1.0))
+        if filled > 0:
+            draw.rectangle((0, h - 4, filled - 1, h - 1), fill=(90, 90, 90))
         return img
 
 
@@ -274,8 +290,9 @@ def iter_frames(
     renderer = FrameRenderer(result, spec)
     try:
         with ProgressBar(spec.frames, "rendering", stream=stream, enabled=progress) as bar:
-            for t in frame_times(result, spec.frames):
-                yield np.asarray(renderer.render(float(t)))
+            times = frame_times(result, spec.frames)
+            for i, t in enumerate(times):
+                yield np.asarray(renderer.render(float(t), i / (len(times) - 1)))
                 bar.update()
     finally:
         renderer.close()
@@ -299,12 +316,15 @@ def write_gif(
     renderer = FrameRenderer(result, spec)
     try:
         times = frame_times(result, spec.frames)
-        ends = [np.asarray(renderer.render(float(times[i]))) for i in (0, -1)]
+        ends = [
+            np.asarray(renderer.render(float(times[0]), 0.0)),
+            np.asarray(renderer.render(float(times[-1]), 1.0)),
+        ]
         pal = _palette(ends)
         images = []
         with ProgressBar(spec.frames, "rendering GIF", stream=stream, enabled=progress) as bar:
-            for t in times:
-                img = renderer.render(float(t))
+            for i, t in enumerate(times):
+                img = renderer.render(float(t), i / (len(times) - 1))
                 images.append(img.quantize(palette=pal, dither=Image.Dither.NONE))
                 bar.update()
     finally:

@@ -163,7 +163,7 @@ def plot_wheel_speeds(
     ax.set_xlabel("time [s]")
     ax.set_ylabel("wheel speed [rad/s]")
     ax.set_title(f"wheel speeds: {len(plan.segments)} segments, {plan.duration:.2f} s")
-    if legend:
+    if legend and ax.get_legend_handles_labels()[1]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     if labels and bands:  # last: their room depends on the final layout
         _write_band_labels(ax, bands, 1.22 * peak)
