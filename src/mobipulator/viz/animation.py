@@ -160,7 +160,7 @@ class FrameRenderer:
         self.canvas = FigureCanvasAgg(self.fig)
         self.caption_px = max(12, min(16, h // 36))
         top = 1.0 - 1.9 * self.caption_px / h
-        bottom = 4.4 * self.caption_px / h + 0.06
+        bottom = (4.6 * self.caption_px + 5) / h + 0.06
         ax = self.fig.add_axes((0.1, bottom, 0.86, top - bottom))
         self.ax = ax
         sc = result.scenario
@@ -270,9 +270,9 @@ class FrameRenderer:
             (int(0.96 * w), int(0.5 * px)), clock, font=self.font, fill=(0, 0, 0), anchor="ra"
         )
         ink = (40, 40, 40)
-        draw.text((x0, h - int(3.9 * px)), seg_text, font=self.font, fill=ink)
-        draw.text((x0, h - int(2.5 * px)), wheels, font=self.mono, fill=ink)
-        draw.text((x0, h - int(1.3 * px)), clear, font=self.mono, fill=ink)
+        draw.text((x0, h - int(4.1 * px) - 5), seg_text, font=self.font, fill=ink)
+        draw.text((x0, h - int(2.7 * px) - 5), wheels, font=self.mono, fill=ink)
+        draw.text((x0, h - int(1.5 * px) - 5), clear, font=self.mono, fill=ink)
         end = float(traj.times[-1])
         if played is None:
             played = t / end if end > 0 else 1.0
