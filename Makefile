@@ -5,9 +5,10 @@ VENV    ?= .venv
 PYTHON  ?= python3
 BIN     := $(VENV)/bin
 OUT     ?= out/demo
-# Firmware toolchain + AVR simulator (TOOLCHAIN-NOTES.md) and the browser for the replay tests.
+# Firmware toolchain + AVR simulator (TOOLCHAIN-NOTES.md), the browser for the replay tests, and
+# ffmpeg for the MP4 animation test (optional for users: GIF needs only pillow).
 APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev libsimavr2 \
-                chromium chromium-driver
+                chromium chromium-driver ffmpeg
 
 .PHONY: demo test lint typecheck pytest system-deps venv clean
 

@@ -77,7 +77,8 @@ def run_simulation(sc: Scenario, plan: Plan, args: argparse.Namespace) -> Any:
     )
 
 
-def print_result(result: Any, out: Any = sys.stdout) -> None:
+def print_result(result: Any, out: Any = None) -> None:
+    out = sys.stdout if out is None else out
     dpos, dth = result.goal_error()
     print(f"status: {result.status}", file=out)
     print(

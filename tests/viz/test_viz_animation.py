@@ -12,7 +12,7 @@ import matplotlib
 import numpy as np
 import pytest
 from PIL import Image
-from viz_support import state_at
+from viz_support import require_tool, state_at
 
 from mobipulator.errors import InvalidValueError
 from mobipulator.viz import scene
@@ -181,8 +181,11 @@ def test_progress_bar_redraws_in_place_on_a_terminal():
 
 
 def test_mp4_through_ffmpeg(tmp_path, carry_result):
-    if shutil.which("ffmpeg") is None or shutil.which("ffprobe") is None:
-        pytest.skip("ffmpeg is optional and not on PATH")
+    # ffmpeg is optional for users; the test set-up (make test) installs it.
+    require_tool(
+        shutil.which("ffmpeg") is not None and shutil.which("ffprobe") is not None,
+        "ffmpeg and ffprobe (Debian package ffmpeg)",
+    )
     p = save_animation(
         carry_result, tmp_path / "a.mp4", fps=10, length=1.5, size=(161, 121), progress=False
     )
