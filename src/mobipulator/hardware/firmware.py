@@ -3,7 +3,8 @@
 The firmware sources live in the repository's ``firmware/`` folder. They are found, in order,
 from the environment variable ``MOBIPULATOR_FIRMWARE_DIR``, the ``firmware/`` folder of the source
 tree this package runs from (a clone, or an editable install), and package data under
-``mobipulator/data/firmware`` (for a wheel that ships them).
+``mobipulator/data/firmware``, and ``<sys.prefix>/share/mobipulator/firmware`` (where a wheel
+installs them).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -59,6 +61,8 @@ def firmware_source_dir() -> Path:
     # src/mobipulator/hardware/firmware.py -> the repository root is three folders up.
     candidates.append(Path(__file__).resolve().parents[3] / "firmware")
     candidates.append(Path(str(resources.files("mobipulator"))) / "data" / "firmware")
+    # A wheel installs the sources as data files under the environment's prefix.
+    candidates.append(Path(sys.prefix) / "share" / "mobipulator" / "firmware")
     for path in candidates:
         if _is_firmware_dir(path):
             return path
