@@ -23,6 +23,8 @@ COMMAND_MODULES = [
     "mobipulator.commands",
     "mobipulator.hardware.firmware_cli",
     "mobipulator.hardware.hardware_cli",
+    "mobipulator.viz.view_cli",
+    "mobipulator.planning.planning_cli",
 ]
 
 
