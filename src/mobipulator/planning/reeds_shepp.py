@@ -335,8 +335,7 @@ def _batch_local(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> tuple[FloatArra
         )
     dx = b[:, 0] - a[:, 0]
     dy = b[:, 1] - a[:, 1]
-    c = np.cos(a[:, 2])
-    s = np.sin(a[:, 2])
+    c, s = _batch.cos_sin(a[:, 2])
     x = (c * dx + s * dy) / r
     y = (c * dy - s * dx) / r
     phi = np.remainder(b[:, 2] - a[:, 2] + np.pi, _TWO_PI) - np.pi

@@ -6,13 +6,16 @@ generators are evaluated as stacked arrays: the eight formula points (the "m" an
 the pose, of its reflection, and of the backwards pose and its reflection) get one ``atan2`` and
 one ``sqrt`` call on an (8, N) array; the time flip of a point only negates xi, so its polar
 angle is pi - th; what depends on a point's radius only is computed once per point and
-broadcast over the point and its flip. Validity is a mask; an invalid word has length inf.
+broadcast over the point and its flip.
 
-Queries are processed in chunks so that the temporaries stay in cache.
+Inside the kernel angles are in turns (1 turn = 2 pi rad), so wrapping to [-1/2, 1/2] is
+``a - rint(a)``: two array passes instead of four. Queries are processed in chunks so that the
+temporaries stay in cache.
 """
 
 from __future__ import annotations
 
+import itertools
 import threading
 from collections.abc import Callable
 
@@ -22,86 +25,131 @@ from numpy.typing import NDArray
 from mobipulator.planning.reeds_shepp_words import GENERATORS, TOL, expand
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
-_PI = np.pi
-_HALF_PI = 0.5 * np.pi
 _TWO_PI = 2.0 * np.pi
+_Q = 1.0 / _TWO_PI  # turns per radian
+_TOL_T = TOL * _Q  # the acceptance tolerance in turns
 _CHUNK = 2048
 
 N_GENERATORS = len(GENERATORS)
 
-
-_INV_TWO_PI = 1.0 / _TWO_PI
 # A word that does not exist gets the length BIG * (how far out of range it is), which is above
-# 1e180 for anything beyond the tolerance. Arithmetic instead of np.where or a boolean mask:
-# a data-dependent select or a bool-to-float cast costs several adds here.
+# 1e170 for anything beyond the tolerance. Arithmetic instead of np.where or a boolean mask:
+# a data-dependent select costs several adds here.
 BIG = 1e200
 INVALID = 1e100
 """Lengths at or above this mark words that do not exist (units of r)."""
 
 
-def _wrap(a: FloatArray, scratch: FloatArray) -> None:
-    """Wrap angles to [-pi, pi] in place (rad); +-pi stay as they are, as in the scalar kernel."""
-    np.multiply(a, _INV_TWO_PI, out=scratch)
-    np.rint(scratch, out=scratch)
-    scratch *= _TWO_PI
-    a -= scratch
-
-
-# Layout of the stacked evaluation. A "row" is one base formula at one formula point; each row
-# is evaluated twice, for the point and for its time flip (axis 0 of the (2, 22, n) arrays).
-# Formula points: 0-3 are the "m" points (xi = X - sin, eta = Y - 1 + cos) of the pose, its
-# reflection, the backwards pose and its reflection; 4-7 the "p" points (xi = X + sin,
-# eta = Y - 1 - cos) of the same four. Rows are grouped so that what differs between formulas
-# (the sign of t - heading in v, the sign v must have) is constant over contiguous blocks:
-# broadcasting a per-row column costs as much as two whole passes.
-_FORMULAS: list[tuple[str, int, list[int]]] = [
-    # (formula, index of its first generator in GENERATORS, formula points)
-    ("8.3", 8, [0, 1, 2, 3]),  # L+R-L, v free; v = heading - t + u
-    ("8.1", 0, [0, 1]),  # L+S+L+, v >= 0; v = heading - t
-    ("8.9", 24, [0, 1, 2, 3]),  # L+R-(pi/2)S-L-, v <= 0; v = heading - t - pi/2
-    ("8.10", 32, [4, 5, 6, 7]),  # L+R-(pi/2)S-R-, v <= 0; v = t - heading + pi/2
-    ("8.7", 16, [4, 5]),  # L+R+u L-u R-, v <= 0; v = t - heading - 2u
-    ("8.2", 4, [4, 5]),  # L+S+R+, v >= 0; v = t - heading
-    ("8.8", 20, [4, 5]),  # L+R-u L-u R+, v >= 0; v = t - heading
-    ("8.11", 40, [4, 5]),  # L+R-(pi/2)S-L-(pi/2)R+, v >= 0; v = t - heading
+# Layout. A "row" is one base formula at one formula point; each row is evaluated twice, for the
+# point and for its time flip (axis 0 of the (2, 22, n) arrays). Formula points: 0-3 are the "m"
+# points (xi = X - sin, eta = Y - 1 + cos) of the pose, its reflection, the backwards pose and
+# its reflection; 4-7 the "p" points (xi = X + sin, eta = Y - 1 - cos) of the same four.
+#
+# Every evaluation has one shape: t = wrap(th + beta) must be >= 0; w = wrap(sigma * (t - h) +
+# c0), the formula's v or -v, must be >= 0 (except for 8.3, whose v is free); a margin (domain
+# or sign of u) must be >= 0 (except for 8.1); length = |t| + |w| + ulen. h is the evaluation's
+# heading: +phi for an unreflected point, -phi for a reflected one, negated by the time flip.
+# Since t = th + beta up to whole turns, w = wrap(sigma * (th - h) + sigma * beta + c0): the
+# first term depends on the point only (psi), the second on the row only (gamma).
+_FORMULAS: list[tuple[str, int, list[int], float]] = [
+    # (formula, index of its first generator in GENERATORS, formula points, sign of v in w)
+    ("8.3", 8, [0, 1, 2, 3], 1.0),  # L+R-L, v free: w = v = u + h - t
+    ("8.1", 0, [0, 1], 1.0),  # L+S+L+, v >= 0: w = v = h - t; no margin
+    ("8.7", 16, [4, 5], -1.0),  # L+R+u L-u R-, v <= 0: w = -v = h + 2u - t
+    ("8.10", 32, [4, 5, 6, 7], -1.0),  # L+R-(pi/2)S-R-, v <= 0: w = -v = h - pi/2 - t
+    ("8.9", 24, [0, 1, 2, 3], -1.0),  # L+R-(pi/2)S-L-, v <= 0: w = -v = t - h + pi/2
+    ("8.2", 4, [4, 5], 1.0),  # L+S+R+, v >= 0: w = v = t - h
+    ("8.8", 20, [4, 5], 1.0),  # L+R-u L-u R+, v >= 0: w = v = t - h
+    ("8.11", 40, [4, 5], 1.0),  # L+R-(pi/2)S-L-(pi/2)R+, v >= 0: w = v = t - h
 ]
 _ROWS: dict[str, slice] = {}
-_POINT_OF_ROW_LIST: list[int] = []
-for _name, _g0, _points in _FORMULAS:
-    _ROWS[_name] = slice(len(_POINT_OF_ROW_LIST), len(_POINT_OF_ROW_LIST) + len(_points))
-    _POINT_OF_ROW_LIST += _points
-_N_ROWS = len(_POINT_OF_ROW_LIST)
-_POINT_OF_ROW = np.array(_POINT_OF_ROW_LIST, dtype=np.intp)
-_M_ROWS = slice(0, 10)  # v = heading - t + offset
-_P_ROWS = slice(10, _N_ROWS)  # v = t - heading + offset
-_V_FREE = slice(0, 4)
-_V_NONNEG = (slice(4, 6), slice(16, 22))
-_V_NONPOS = slice(6, 16)
-# Heading of each evaluation: +phi for a point of an unreflected pose, -phi for a reflected one
-# (points 1, 3, 5, 7); the time flip negates it again. _G is that sign times the sign of
-# heading in v, for the unflipped evaluation.
-_H_SIGN = np.where(_POINT_OF_ROW % 2 == 0, 1.0, -1.0)
-_G = np.where(np.arange(_N_ROWS) < _M_ROWS.stop, 1.0, -1.0) * _H_SIGN
-# Row of the (16, n) angle table (point angles, then their flips) for evaluation (flip, row).
-_TH_INDEX = np.stack([_POINT_OF_ROW, _POINT_OF_ROW + 8])
+_POINTS: dict[str, slice] = {}
+_row = 0
+for _name, _g0, _points, _vs in _FORMULAS:
+    _ROWS[_name] = slice(_row, _row + len(_points))
+    _POINTS[_name] = slice(_points[0], _points[-1] + 1)
+    _row += len(_points)
+_N_ROWS = _row
+_SPLIT = _ROWS["8.9"].start  # sigma = -1 before (w = gamma - psi), +1 from here (gamma + psi)
+V_SIGN = np.concatenate([np.full(len(p), vs) for _n, _g, p, vs in _FORMULAS])
+"""v = V_SIGN * w, per row."""
 # Generator index (GENERATORS order) of evaluation (flip, row).
 GENERATOR_OF = np.empty((2, _N_ROWS), dtype=np.intp)
-for _name, _g0, _points in _FORMULAS:
-    for _k, _row in enumerate(range(_ROWS[_name].start, _ROWS[_name].stop)):
-        GENERATOR_OF[0, _row] = _g0 + 2 * _k
-        GENERATOR_OF[1, _row] = _g0 + 2 * _k + 1
+for _name, _g0, _points, _vs in _FORMULAS:
+    for _k, _r in enumerate(range(_ROWS[_name].start, _ROWS[_name].stop)):
+        GENERATOR_OF[0, _r] = _g0 + 2 * _k
+        GENERATOR_OF[1, _r] = _g0 + 2 * _k + 1
+# The (8.3) rows have no test on w, the (8.1) rows no margin: both lie in the first block.
+_NO_W = _ROWS["8.3"]
+_NO_MARGIN = _ROWS["8.1"]
+_BLOCK_STARTS = [0, 6, 12, 18, _N_ROWS]
 
 
-# Blocks of rows for the final pass, small enough that its five (2, rows, n) arrays stay in
-# cache at the chunk size: (rows, sign of t in v, [(rows, sign v must have)]).
-_BLOCKS: list[tuple[slice, float, list[tuple[slice, float]]]] = [
-    (slice(0, 6), -1.0, [(slice(0, 4), 0.0), (slice(4, 6), 1.0)]),
-    (slice(6, 10), -1.0, [(slice(6, 10), -1.0)]),
-    (slice(10, 16), 1.0, [(slice(10, 16), -1.0)]),
-    (slice(16, 22), 1.0, [(slice(16, 22), 1.0)]),
-]
-_BLOCK_ROWS = max(b[0].stop - b[0].start for b in _BLOCKS)
+class _Block:
+    """One pass over (2, rows, n) arrays: which rows, and where their angles come from."""
+
+    def __init__(self, rows: slice) -> None:
+        self.rows = rows
+        self.n = rows.stop - rows.start
+        self.sigma = -1.0 if rows.stop <= _SPLIT else 1.0
+        if rows.start < _SPLIT < rows.stop:
+            raise RuntimeError("reeds_shepp_batch: a block straddles the sign change")
+        # (formula points, rows, block-relative rows), runs merged where both are contiguous.
+        parts: list[list[int]] = []
+        for name, sl in _ROWS.items():
+            lo, hi = max(sl.start, rows.start), min(sl.stop, rows.stop)
+            if lo >= hi:
+                continue
+            p0 = _POINTS[name].start + lo - sl.start
+            if parts and parts[-1][1] == p0 and parts[-1][3] == lo:
+                parts[-1][1] += hi - lo
+                parts[-1][3] = hi
+            else:
+                parts.append([p0, p0 + hi - lo, lo, hi])
+        self.parts = [
+            (slice(a, b), slice(c, d), slice(c - rows.start, d - rows.start))
+            for a, b, c, d in parts
+        ]
+
+        # Block-relative rows: tested on w only, on the margin only, on both.
+        def rel(sl: slice) -> slice:
+            lo, hi = max(sl.start, rows.start), min(sl.stop, rows.stop)
+            return slice(lo - rows.start, max(lo, hi) - rows.start)
+
+        self.no_w = rel(_NO_W)
+        self.no_margin = rel(_NO_MARGIN)
+        self.both = slice(max(self.no_w.stop, self.no_margin.stop), self.n)
+        covered = np.zeros(self.n, dtype=int)
+        for sl in (self.no_w, self.no_margin, self.both):
+            covered[sl] += 1
+        if not np.all(covered == 1):
+            raise RuntimeError("reeds_shepp_batch: rows without w or margin tests misplaced")
+
+
+_BLOCKS = [_Block(slice(a, b)) for a, b in itertools.pairwise(_BLOCK_STARTS)]
+_BLOCK_ROWS = max(b.n for b in _BLOCKS)
+
+
+def cos_sin(angle: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """cos and sin of angles in rad, from tan(angle / 2).
+
+    numpy's float64 ``sin`` and ``cos`` are scalar libm calls (about 20 ns an element here);
+    its ``tan`` is vectorised (about 3 ns). With t = tan(a / 2): cos a = (1 - t)(1 + t) /
+    (1 + t^2) (factored, so cos keeps its relative precision near pi/2), sin a = 2 t / (1 + t^2).
+    |t| stays below about 1e19 for finite doubles, so nothing overflows.
+    """
+    t = np.tan(0.5 * angle)
+    d = t * t
+    d += 1.0
+    np.divide(1.0, d, out=d)
+    c = 1.0 - t
+    c *= 1.0 + t
+    c *= d
+    t *= d
+    t *= 2.0
+    return c, t
 
 
 class _Work:
@@ -111,21 +159,33 @@ class _Work:
         self.n = n
         self.xi = np.empty((8, n))
         self.eta = np.empty((8, n))
-        self.th2 = np.empty((2, 8, n))
-        self.beta = np.empty((_N_ROWS, n))  # added to th to give t
-        self.voff = np.empty((2, _N_ROWS, n))  # added to +-t to give v
-        self.ulen = np.empty((_N_ROWS, n))  # what u and the fixed arcs add to the length
-        # Domain and u-sign margins, >= -TOL if the word exists; strict domain tests (no
-        # tolerance, as in the scalar kernel) are stored minus TOL.
-        self.dom = np.empty((_N_ROWS, n))
-        self.u = np.empty((_N_ROWS, n))
-        self.hp = np.empty((_N_ROWS, n))
+        self.th = np.empty((2, 8, n))  # polar angle of each point and of its flip, turns
+        self.psi = np.empty((2, 8, n))  # th - h, turns
+        self.beta = np.empty((_N_ROWS, n))  # t = wrap(th + beta), turns
+        self.c0 = np.empty((_N_ROWS, n))  # the offset in w, turns
+        self.gamma = np.empty((_N_ROWS, n))  # sigma * beta + c0, turns
+        self.ulen = np.empty((_N_ROWS, n))  # what u and the fixed arcs add to the length, turns
+        # Domain and u-sign margins, >= -_TOL_T if the word exists (turns for u-sign tests;
+        # a strict test x >= 0 is stored as x - _TOL_T).
+        self.margin = np.empty((_N_ROWS, n))
+        self.u = np.empty((_N_ROWS, n))  # the base parameter u, units of r
+        self.cu = np.empty((4, n))  # cos u of 8.7 and 8.8
+        self.su = np.empty((4, n))
+        self.r6 = np.empty((6, n))
+        self.ph = np.empty(n)  # phi in turns
+        # Constants of the layout, never overwritten.
+        self.beta[_ROWS["8.1"]] = 0.0
+        self.beta[_ROWS["8.10"]] = 0.25
+        for name, value in (("8.1", 0.0), ("8.10", -0.25), ("8.9", 0.25)):
+            self.c0[_ROWS[name]] = value
+        for name in ("8.2", "8.8", "8.11"):
+            self.c0[_ROWS[name]] = 0.0
         shape = (2, _BLOCK_ROWS, n)
         self.t = np.empty(shape)
-        self.v = np.empty(shape)
         self.w = np.empty(shape)
         self.k = np.empty(shape)
         self.length = np.empty(shape)
+        self.best = np.empty(n)
 
 
 _local = threading.local()
@@ -143,25 +203,26 @@ def _work(n: int) -> _Work:
     return ws
 
 
+# sink(rows, t, w, length): (2, len(rows), n) views in turns.
 Sink = Callable[[slice, FloatArray, FloatArray, FloatArray], None]
+
+_BETA_89_82 = np.array([0.5, 0.5, 0.5, 0.5, 0.25, 0.25])[:, None]
 
 
 def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink) -> None:
     """Evaluate all 44 generators for n queries, handing each block of rows to ``sink``.
 
-    ``sink(rows, t, v, length)`` gets (2, len(rows), n) views: the base parameters t and v and
-    the lengths in units of r, >= INVALID where the word does not exist (u is in ``ws.u``);
-    ``GENERATOR_OF`` maps (flip, row) to the generator index. The views are reused.
+    ``sink(rows, t, w, length)`` gets (2, len(rows), n) views in turns: the base parameter t,
+    w (= V_SIGN * v) and the length (units of r divided by 2 pi), >= INVALID / (2 pi) where the
+    word does not exist; u is in ``ws.u`` (units of r). ``GENERATOR_OF`` maps (flip, row) to
+    the generator index. The views are reused.
 
-    All 44 evaluations share one shape, t = wrap(th + beta), v = wrap(+-(t - heading) + offset),
-    t >= 0, a sign on v, a domain test and a length |t| + |v| + (what u contributes). The
-    per-formula work fills beta, the offset, the domain margin and the u term for its rows
-    (functions of the point's radius only, shared by a point and its time flip), then one pass
-    over (2, 22, n) arrays does the rest, in place: at these sizes numpy's per-call overhead and
+    The per-formula work fills beta, c0, the margins and the u term for its rows (functions of
+    the point's radius only, shared by a point and its time flip); then a few in-place passes
+    over (2, rows, n) blocks do the rest: at these sizes numpy's per-call overhead and
     temporaries cost more than the arithmetic.
     """
-    s = np.sin(phi)
-    c = np.cos(phi)
+    c, s = cos_sin(phi)
     xb = x * c + y * s
     yb = x * s - y * c
     xi, eta = ws.xi, ws.eta
@@ -183,143 +244,154 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
     np.add(yb, cp1, out=eta[6])
     xi[7] = xi[2]
     np.subtract(cp1, yb, out=eta[7])
-    # Polar angle of each point and of its time flip (xi negated): pi - th or -pi - th.
-    th1 = ws.th2[0]
-    np.arctan2(eta, xi, out=th1)
-    np.copysign(_PI, th1, out=ws.th2[1])
-    ws.th2[1] -= th1
+    # Polar angle of each point and of its time flip (xi negated): 1/2 - th, wrapped later.
+    th = ws.th
+    np.arctan2(eta, xi, out=th[0])
+    th[0] *= _Q
+    np.subtract(0.5, th[0], out=th[1])
+    # psi = th - h: h = +phi for even points (unreflected), -phi for odd ones, negated by the
+    # time flip.
+    ph, psi = ws.ph, ws.psi
+    np.multiply(phi, _Q, out=ph)
+    np.subtract(th[0, 0::2], ph, out=psi[0, 0::2])
+    np.add(th[0, 1::2], ph, out=psi[0, 1::2])
+    np.add(th[1, 0::2], ph, out=psi[1, 0::2])
+    np.subtract(th[1, 1::2], ph, out=psi[1, 1::2])
     xi *= xi
     eta *= eta
     r2 = xi
     r2 += eta
     rho = np.sqrt(r2)
 
-    beta, ulen, dom, uu = ws.beta, ws.ulen, ws.dom, ws.u
-    voff = ws.voff[0]
-    r2p = r2[4:6]
-    rhom = rho[0:4]
-    # 8.3 L+R-L, forward and backwards; v is free.
+    beta, c0, ulen, margin, uu = ws.beta, ws.c0, ws.ulen, ws.margin, ws.u
+    # 8.3 L+R-L, forward and backwards; rho <= 4 (strict).
     rw = _ROWS["8.3"]
-    u = uu[rw]
-    np.multiply(rhom, 0.25, out=u)
-    np.minimum(u, 1.0, out=u)
-    np.arcsin(u, out=u)
-    u *= -2.0
-    np.multiply(u, 0.5, out=beta[rw])
-    beta[rw] += _PI
-    voff[rw] = u
-    np.negative(u, out=ulen[rw])
-    np.subtract(4.0, rhom, out=dom[rw])
-    dom[rw] -= TOL
-    # 8.1 L+S+L+: t = th, u = rho, v = heading - t.
+    a = np.multiply(rho[0:4], 0.25)
+    m = margin[rw]
+    np.subtract(1.0, a, out=m)
+    m -= _TOL_T
+    np.minimum(a, 1.0, out=a)
+    np.arcsin(a, out=a)
+    np.multiply(a, -2.0, out=uu[rw])
+    np.multiply(a, -_Q, out=beta[rw])
+    beta[rw] += 0.5
+    np.multiply(a, 2.0 * _Q, out=ulen[rw])
+    np.negative(ulen[rw], out=c0[rw])
+    # 8.1 L+S+L+: t = th, u = rho.
     rw = _ROWS["8.1"]
-    beta[rw] = 0.0
-    voff[rw] = 0.0
-    ulen[rw] = rho[0:2]
-    dom[rw] = _PI
     uu[rw] = rho[0:2]
-    # 8.9 L+R-(pi/2)S-L-, forward and backwards.
-    rw = _ROWS["8.9"]
-    r_ = np.maximum(r2[0:4] - 4.0, 0.0)
-    np.sqrt(r_, out=r_)
-    u = uu[rw]
-    np.subtract(2.0, r_, out=u)
-    np.arctan2(r_, -2.0, out=beta[rw])
-    voff[rw] = -_HALF_PI
-    np.abs(u, out=ulen[rw])
-    ulen[rw] += _HALF_PI
-    # u <= 0 implies the domain test rho >= 2.
-    np.negative(u, out=dom[rw])
-    # 8.10 L+R-(pi/2)S-R-, forward and backwards; t is the angle of (-eta, xi).
+    np.multiply(rho[0:2], _Q, out=ulen[rw])
+    # 8.7 L+R+u L-u R- and 8.8 L+R-u L-u R+ share acos and sin of their cos u (rows 0-1, 2-3).
+    cu, su = ws.cu, ws.su
+    r7, r8 = _ROWS["8.7"], _ROWS["8.8"]
+    np.add(rho[4:6], 2.0, out=cu[0:2])
+    cu[0:2] *= 0.25
+    np.subtract(1.0, cu[0:2], out=margin[r7])  # cos u <= 1 (strict)
+    margin[r7] -= _TOL_T
+    np.subtract(20.0, r2[4:6], out=cu[2:4])
+    cu[2:4] *= 1.0 / 16.0
+    m = margin[r8]
+    np.subtract(1.0, cu[2:4], out=m)  # 0 <= cos u <= 1 (strict)
+    np.minimum(m, cu[2:4], out=m)
+    m -= _TOL_T
+    np.clip(cu, 0.0, 1.0, out=cu)
+    np.arccos(cu[0:2], out=uu[r7])
+    np.arccos(cu[2:4], out=uu[r8])
+    np.multiply(cu, cu, out=su)
+    np.subtract(1.0, su, out=su)
+    np.sqrt(su, out=su)
+    # 8.7: the atan2 of (8.5) is th + alpha(u).
+    cu7, su7 = cu[0:2], su[0:2]
+    c2u = 2.0 * cu7 * cu7 - 1.0
+    alpha = beta[r7]
+    np.arctan2(1.0 + c2u - cu7, su7 - 2.0 * su7 * cu7, out=alpha)
+    alpha *= _Q
+    alpha += (2.0 * (c2u - 2.0 * cu7) + 3.0 < 0.0) * 0.5
+    np.multiply(uu[r7], 2.0 * _Q, out=c0[r7])
+    ulen[r7] = c0[r7]
+    # 8.8
+    b = beta[r8]
+    np.arctan2(2.0 - cu[2:4], np.negative(su[2:4]), out=b)
+    b *= _Q
+    np.multiply(uu[r8], 2.0 * _Q, out=ulen[r8])
+    np.negative(uu[r8], out=uu[r8])
+    # 8.10 L+R-(pi/2)S-R-, forward and backwards; t is the angle of (-eta, xi); u <= 0.
     rw = _ROWS["8.10"]
     u = uu[rw]
     np.subtract(2.0, rho[4:8], out=u)
-    beta[rw] = _HALF_PI
-    voff[rw] = _HALF_PI
-    np.abs(u, out=ulen[rw])
-    ulen[rw] += _HALF_PI
-    np.negative(u, out=dom[rw])
-    # 8.7 L+R+u L-u R-: with cos u = rho_, the atan2 of (8.5) is th + alpha(u).
-    rw = _ROWS["8.7"]
-    rho_ = 0.25 * (2.0 + rho[4:6])
-    cu = np.minimum(rho_, 1.0)
-    u = uu[rw]
-    np.arccos(cu, out=u)
-    su = np.sqrt(1.0 - cu * cu)
-    c2u = 2.0 * cu * cu - 1.0
-    alpha = beta[rw]
-    np.arctan2(1.0 + c2u - cu, su - 2.0 * su * cu, out=alpha)
-    alpha += (2.0 * (c2u - 2.0 * cu) + 3.0 < 0.0) * _PI
-    np.multiply(u, -2.0, out=voff[rw])
-    np.multiply(u, 2.0, out=ulen[rw])
-    np.subtract(1.0, rho_, out=dom[rw])
-    dom[rw] -= TOL
-    # 8.2 L+S+R+.
-    rw = _ROWS["8.2"]
-    u = uu[rw]
-    np.subtract(r2p, 4.0, out=u)
-    np.subtract(u, TOL, out=dom[rw])
-    np.maximum(u, 0.0, out=u)
-    np.sqrt(u, out=u)
-    np.arctan2(2.0, u, out=beta[rw])
-    voff[rw] = 0.0
-    ulen[rw] = u
-    # 8.8 L+R-u L-u R+.
-    rw = _ROWS["8.8"]
-    rho_ = (20.0 - r2p) * (1.0 / 16.0)
-    cu = np.clip(rho_, 0.0, 1.0)
-    u = uu[rw]
-    np.arccos(cu, out=u)
-    np.negative(u, out=u)
-    np.arctan2(2.0 - cu, -np.sqrt(1.0 - cu * cu), out=beta[rw])
-    voff[rw] = 0.0
-    np.multiply(u, -2.0, out=ulen[rw])
-    np.minimum(rho_, 1.0 - rho_, out=dom[rw])
-    dom[rw] -= TOL
-    # 8.11 L+R-(pi/2)S-L-(pi/2)R+; u <= TOL implies the domain test r2 >= 4.
+    m = margin[rw]
+    np.multiply(u, -_Q, out=m)
+    np.abs(m, out=ulen[rw])
+    ulen[rw] += 0.25
+    # 8.9 L+R-(pi/2)S-L- (points 0-3) and 8.2 L+S+R+ (points 4-5) share sqrt(r2 - 4) and its
+    # atan2: atan2(r, -2) = pi - atan2(r, 2) and atan2(2, r) = pi/2 - atan2(r, 2) for r >= 0.
+    r9, r2_ = _ROWS["8.9"], _ROWS["8.2"]
+    r6 = ws.r6
+    np.subtract(r2[0:6], 4.0, out=r6)
+    np.subtract(r6[4:6], _TOL_T, out=margin[r2_])  # r2 >= 4 (strict)
+    np.maximum(r6, 0.0, out=r6)
+    np.sqrt(r6, out=r6)
+    b = beta[r9.start : r2_.stop]
+    np.arctan2(r6, 2.0, out=b)
+    b *= -_Q
+    b += _BETA_89_82
+    u = uu[r9]
+    np.subtract(2.0, r6[0:4], out=u)
+    m = margin[r9]  # u <= 0
+    np.multiply(u, -_Q, out=m)
+    np.abs(m, out=ulen[r9])
+    ulen[r9] += 0.25
+    uu[r2_] = r6[4:6]
+    np.multiply(r6[4:6], _Q, out=ulen[r2_])
+    # 8.11 L+R-(pi/2)S-L-(pi/2)R+; u <= 0 (which implies r2 >= 4). 4 - u is the straight of
+    # 8.2, so atan2(4 - u, -2) = that formula's beta + pi/2.
     rw = _ROWS["8.11"]
     u = uu[rw]
-    # 4 - u is the straight of 8.2, so atan2(4 - u, -2) = that formula's beta + pi/2.
-    np.subtract(4.0, uu[_ROWS["8.2"]], out=u)
-    np.add(beta[_ROWS["8.2"]], _HALF_PI, out=beta[rw])
-    voff[rw] = 0.0
-    np.abs(u, out=ulen[rw])
-    ulen[rw] += _PI
-    np.negative(u, out=dom[rw])
+    np.subtract(4.0, r6[4:6], out=u)
+    np.add(beta[r2_], 0.25, out=beta[rw])
+    m = margin[rw]
+    np.multiply(u, -_Q, out=m)
+    np.abs(m, out=ulen[rw])
+    ulen[rw] += 0.5
 
-    th16 = ws.th2.reshape(16, -1)
-    hp = np.multiply.outer(_G, phi, out=ws.hp)
-    np.subtract(voff, hp, out=ws.voff[1])
-    voff += hp
-    for rows, t_sign, reqs in _BLOCKS:
-        m = rows.stop - rows.start
-        t, v, w, k, length = (a[:, :m] for a in (ws.t, ws.v, ws.w, ws.k, ws.length))
-        np.take(th16, _TH_INDEX[:, rows], axis=0, out=t)
-        t += beta[rows]
-        _wrap(t, k)
-        # v = offset +- t; the offsets carry the heading, +-phi per row, negated by the flip.
-        if t_sign > 0.0:
-            np.add(ws.voff[:, rows], t, out=v)
-        else:
-            np.subtract(ws.voff[:, rows], t, out=v)
-        _wrap(v, k)
-        # The smallest margin of t >= 0, the sign of v and the domain: >= -TOL when valid.
-        np.minimum(t, dom[rows], out=w)
-        for sub, req in reqs:
-            part = slice(sub.start - rows.start, sub.stop - rows.start)
-            if req > 0.0:
-                np.minimum(w[:, part], v[:, part], out=w[:, part])
-            elif req < 0.0:
-                np.negative(v[:, part], out=k[:, part])
-                np.minimum(w[:, part], k[:, part], out=w[:, part])
+    gamma = ws.gamma
+    np.subtract(c0[:_SPLIT], beta[:_SPLIT], out=gamma[:_SPLIT])
+    np.add(c0[_SPLIT:], beta[_SPLIT:], out=gamma[_SPLIT:])
+
+    for blk in _BLOCKS:
+        rows, nr = blk.rows, blk.n
+        t, w, k, length = (a[:, :nr] for a in (ws.t, ws.w, ws.k, ws.length))
+        for pts, rs_, rel in blk.parts:
+            np.add(th[:, pts], beta[rs_], out=t[:, rel])
+            if blk.sigma > 0.0:
+                np.add(gamma[rs_], psi[:, pts], out=w[:, rel])
+            else:
+                np.subtract(gamma[rs_], psi[:, pts], out=w[:, rel])
+        np.rint(t, out=k)
+        t -= k
+        np.rint(w, out=k)
+        w -= k
+        # The word exists if t, w (where tested) and the margin (where tested) are >= -TOL.
+        mg = margin[rows]
+        if blk.no_w.stop > blk.no_w.start:
+            sl = blk.no_w
+            np.minimum(t[:, sl], mg[sl], out=k[:, sl])
+        if blk.no_margin.stop > blk.no_margin.start:
+            sl = blk.no_margin
+            np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
+        if blk.both.stop > blk.both.start:
+            sl = blk.both
+            np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
+            np.minimum(k[:, sl], mg[sl], out=k[:, sl])
         np.abs(t, out=length)
         length += ulen[rows]
-        length += np.abs(v, out=k)
         # A word out of range by m gets a length of about BIG * m.
-        w += TOL
-        w *= -BIG
-        np.maximum(length, w, out=length)
-        sink(rows, t, v, length)
+        k += _TOL_T
+        k *= -BIG
+        np.maximum(length, k, out=length)
+        np.abs(w, out=k)
+        length += k
+        sink(rows, t, w, length)
 
 
 def _chunks(n: int) -> list[slice]:
@@ -327,9 +399,9 @@ def _chunks(n: int) -> list[slice]:
 
 
 def _min_sink(best: FloatArray, scratch: FloatArray) -> Sink:
-    """A sink that folds each block's smallest length into ``best``."""
+    """A sink that folds each block's smallest valid length into ``best``."""
 
-    def sink(rows: slice, t: FloatArray, v: FloatArray, length: FloatArray) -> None:
+    def sink(rows: slice, t: FloatArray, w: FloatArray, length: FloatArray) -> None:
         np.minimum.reduce(length, axis=(0, 1), out=scratch)
         np.minimum(best, scratch, out=best)
 
@@ -348,33 +420,38 @@ def lengths(x: FloatArray, y: FloatArray, phi: FloatArray) -> FloatArray:
         ws = _work(m)
         best = out[sl]
         best[:] = np.inf
-        _kernel(x[sl], y[sl], phi[sl], ws, _min_sink(best, ws.hp[0]))
+        _kernel(x[sl], y[sl], phi[sl], ws, _min_sink(best, ws.best))
+    out *= _TWO_PI
     return out
 
 
 def candidates(
     x: FloatArray, y: FloatArray, phi: FloatArray
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Every generator for N queries: lengths (44, N), base parameters (3, 44, N), validity.
 
-    Rows in :data:`GENERATORS` order; units of r. Lengths of words that do not exist are
-    >= INVALID (1e100).
+    Rows in :data:`GENERATORS` order; units of r. Lengths of words that do not exist are inf
+    (>= INVALID) and their parameters zero.
     """
     n = x.shape[0]
     ws = _Work(n)
     lens = np.empty((N_GENERATORS, n))
     params = np.empty((3, N_GENERATORS, n))
+    valid = np.empty((N_GENERATORS, n), dtype=bool)
 
-    def sink(rows: slice, t: FloatArray, v: FloatArray, length: FloatArray) -> None:
+    def sink(rows: slice, t: FloatArray, w: FloatArray, length: FloatArray) -> None:
+        vs = V_SIGN[rows, None] * _TWO_PI
         for j in (0, 1):
             g = GENERATOR_OF[j, rows]
-            lens[g] = length[j]
-            params[0, g] = t[j]
-            params[1, g] = ws.u[rows]
-            params[2, g] = v[j]
+            ok = length[j] < INVALID * _Q
+            valid[g] = ok
+            lens[g] = np.where(ok, length[j] * _TWO_PI, np.inf)
+            params[0, g] = np.where(ok, t[j] * _TWO_PI, 0.0)
+            params[1, g] = np.where(ok, ws.u[rows], 0.0)
+            params[2, g] = np.where(ok, w[j] * vs, 0.0)
 
     _kernel(x, y, phi, ws, sink)
-    return lens, params, lens < INVALID
+    return lens, params, valid
 
 
 def segments_of(params: FloatArray) -> FloatArray:
