@@ -153,38 +153,39 @@ def cos_sin(angle: FloatArray) -> tuple[FloatArray, FloatArray]:
 
 
 class _Work:
-    """Scratch arrays for one chunk size, reused across chunks."""
+    """Scratch arrays for one chunk size, reused across chunks.
 
-    def __init__(self, n: int) -> None:
+    Formula-major: each block's per-row terms are computed just before its evaluation into one
+    small scratch, so the whole working set of a chunk stays in the L2 cache.
+    """
+
+    def __init__(self, n: int, u: FloatArray | None = None) -> None:
         self.n = n
         self.xi = np.empty((8, n))
         self.eta = np.empty((8, n))
         self.th = np.empty((2, 8, n))  # polar angle of each point and of its flip, turns
         self.psi = np.empty((2, 8, n))  # th - h, turns
-        self.beta = np.empty((_N_ROWS, n))  # t = wrap(th + beta), turns
-        self.c0 = np.empty((_N_ROWS, n))  # the offset in w, turns
-        self.gamma = np.empty((_N_ROWS, n))  # sigma * beta + c0, turns
-        self.ulen = np.empty((_N_ROWS, n))  # what u and the fixed arcs add to the length, turns
-        # Domain and u-sign margins, >= -_TOL_T if the word exists (turns for u-sign tests;
-        # a strict test x >= 0 is stored as x - _TOL_T).
-        self.margin = np.empty((_N_ROWS, n))
-        self.u = np.empty((_N_ROWS, n))  # the base parameter u, units of r
-        self.cu = np.empty((4, n))  # cos u of 8.7 and 8.8
-        self.su = np.empty((4, n))
-        self.r6 = np.empty((6, n))
+        self.rho = np.empty((8, n))
         self.ph = np.empty(n)  # phi in turns
-        # Constants of the layout, never overwritten.
-        self.beta[_ROWS["8.1"]] = 0.0
-        self.beta[_ROWS["8.10"]] = 0.25
-        for name, value in (("8.1", 0.0), ("8.10", -0.25), ("8.9", 0.25)):
-            self.c0[_ROWS[name]] = value
-        for name in ("8.2", "8.8", "8.11"):
-            self.c0[_ROWS[name]] = 0.0
+        # Per block: beta (t = wrap(th + beta)), gamma (w = wrap(gamma -+ psi)), ulen (what u
+        # and the fixed arcs add to the length), margin (>= -_TOL_T if the word's domain and
+        # u-sign tests pass; a strict test x >= 0 is stored as x - _TOL_T). Turns.
+        self.terms = np.empty((4, _BLOCK_ROWS, n))
+        self.a = np.empty((4, n))
+        self.cu = np.empty((4, n))  # cos u of 8.7 and 8.8, then kept for 8.8
+        self.su = np.empty((4, n))
+        self.uc = np.empty((4, n))  # acos of cu
+        self.r6 = np.empty((6, n))
+        self.m8 = np.empty((2, n))
+        self.b82 = np.empty((2, n))
+        # The base parameter u in units of r (22, n), filled for candidates() only.
+        self.u = u
         shape = (2, _BLOCK_ROWS, n)
         self.t = np.empty(shape)
         self.w = np.empty(shape)
         self.k = np.empty(shape)
-        self.length = np.empty(shape)
+        # Without u (lengths only) t and w are not needed after the length, which reuses t.
+        self.length = self.t if u is None else np.empty(shape)
         self.best = np.empty(n)
 
 
@@ -203,10 +204,12 @@ def _work(n: int) -> _Work:
     return ws
 
 
-# sink(rows, t, w, length): (2, len(rows), n) views in turns.
+# sink(rows, t, w, length): (2, len(rows), n) views in turns; t and w are only valid when the
+# work keeps u (candidates), otherwise t holds the length.
 Sink = Callable[[slice, FloatArray, FloatArray, FloatArray], None]
 
 _BETA_89_82 = np.array([0.5, 0.5, 0.5, 0.5, 0.25, 0.25])[:, None]
+_GAMMA_89_82 = np.array([0.25, 0.25, 0.25, 0.25, 0.0, 0.0])[:, None]
 
 
 def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink) -> None:
@@ -214,13 +217,13 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
 
     ``sink(rows, t, w, length)`` gets (2, len(rows), n) views in turns: the base parameter t,
     w (= V_SIGN * v) and the length (units of r divided by 2 pi), >= INVALID / (2 pi) where the
-    word does not exist; u is in ``ws.u`` (units of r). ``GENERATOR_OF`` maps (flip, row) to
-    the generator index. The views are reused.
+    word does not exist; u is in ``ws.u`` (units of r) if the work keeps it. ``GENERATOR_OF``
+    maps (flip, row) to the generator index. The views are reused.
 
-    The per-formula work fills beta, c0, the margins and the u term for its rows (functions of
-    the point's radius only, shared by a point and its time flip); then a few in-place passes
-    over (2, rows, n) blocks do the rest: at these sizes numpy's per-call overhead and
-    temporaries cost more than the arithmetic.
+    The per-formula work fills beta, gamma, the margins and the u term for a block's rows
+    (functions of the point's radius only, shared by a point and its time flip); then a few
+    in-place passes over (2, rows, n) arrays do the rest: at these sizes numpy's per-call
+    overhead and temporaries cost more than the arithmetic.
     """
     c, s = cos_sin(phi)
     xb = x * c + y * s
@@ -261,137 +264,165 @@ def _kernel(x: FloatArray, y: FloatArray, phi: FloatArray, ws: _Work, sink: Sink
     eta *= eta
     r2 = xi
     r2 += eta
-    rho = np.sqrt(r2)
+    rho = np.sqrt(r2, out=ws.rho)
+    uo = ws.u
+    blocks = iter(_BLOCKS)
 
-    beta, c0, ulen, margin, uu = ws.beta, ws.c0, ws.ulen, ws.margin, ws.u
-    # 8.3 L+R-L, forward and backwards; rho <= 4 (strict).
-    rw = _ROWS["8.3"]
-    a = np.multiply(rho[0:4], 0.25)
-    m = margin[rw]
-    np.subtract(1.0, a, out=m)
+    # Block 1: 8.3 L+R-L, forward and backwards (rows 0-3), 8.1 L+S+L+ (rows 4-5).
+    beta, gamma, ulen, margin = ws.terms[:, :6]
+    a = ws.a
+    np.multiply(rho[0:4], 0.25, out=a)
+    m = margin[0:4]
+    np.subtract(1.0, a, out=m)  # rho <= 4 (strict)
     m -= _TOL_T
     np.minimum(a, 1.0, out=a)
     np.arcsin(a, out=a)
-    np.multiply(a, -2.0, out=uu[rw])
-    np.multiply(a, -_Q, out=beta[rw])
-    beta[rw] += 0.5
-    np.multiply(a, 2.0 * _Q, out=ulen[rw])
-    np.negative(ulen[rw], out=c0[rw])
-    # 8.1 L+S+L+: t = th, u = rho.
-    rw = _ROWS["8.1"]
-    uu[rw] = rho[0:2]
-    np.multiply(rho[0:2], _Q, out=ulen[rw])
-    # 8.7 L+R+u L-u R- and 8.8 L+R-u L-u R+ share acos and sin of their cos u (rows 0-1, 2-3).
-    cu, su = ws.cu, ws.su
-    r7, r8 = _ROWS["8.7"], _ROWS["8.8"]
+    b = beta[0:4]
+    np.multiply(a, -_Q, out=b)
+    b += 0.5
+    np.multiply(a, 2.0 * _Q, out=ulen[0:4])
+    # gamma = c0 - beta with c0 = u = -ulen; w only matters modulo whole turns.
+    np.subtract(b, 1.0, out=gamma[0:4])
+    beta[4:6] = 0.0
+    gamma[4:6] = 0.0
+    np.multiply(rho[0:2], _Q, out=ulen[4:6])
+    if uo is not None:
+        np.multiply(a, -2.0, out=uo[_ROWS["8.3"]])
+        uo[_ROWS["8.1"]] = rho[0:2]
+    _final(next(blocks), th, psi, beta, gamma, ulen, margin, ws, sink)
+
+    # Block 2: 8.7 L+R+u L-u R- (rows 0-1), 8.10 L+R-(pi/2)S-R- (rows 2-5). 8.7 and 8.8 share
+    # the acos and sin of their cos u (rows 0-1 and 2-3 of cu).
+    cu, su, uc = ws.cu, ws.su, ws.uc
     np.add(rho[4:6], 2.0, out=cu[0:2])
     cu[0:2] *= 0.25
-    np.subtract(1.0, cu[0:2], out=margin[r7])  # cos u <= 1 (strict)
-    margin[r7] -= _TOL_T
+    m = margin[0:2]
+    np.subtract(1.0, cu[0:2], out=m)  # cos u <= 1 (strict)
+    m -= _TOL_T
     np.subtract(20.0, r2[4:6], out=cu[2:4])
     cu[2:4] *= 1.0 / 16.0
-    m = margin[r8]
-    np.subtract(1.0, cu[2:4], out=m)  # 0 <= cos u <= 1 (strict)
-    np.minimum(m, cu[2:4], out=m)
-    m -= _TOL_T
+    m8 = ws.m8
+    np.subtract(1.0, cu[2:4], out=m8)  # 0 <= cos u <= 1 (strict)
+    np.minimum(m8, cu[2:4], out=m8)
+    m8 -= _TOL_T
     np.clip(cu, 0.0, 1.0, out=cu)
-    np.arccos(cu[0:2], out=uu[r7])
-    np.arccos(cu[2:4], out=uu[r8])
+    np.arccos(cu, out=uc)
     np.multiply(cu, cu, out=su)
     np.subtract(1.0, su, out=su)
     np.sqrt(su, out=su)
     # 8.7: the atan2 of (8.5) is th + alpha(u).
     cu7, su7 = cu[0:2], su[0:2]
     c2u = 2.0 * cu7 * cu7 - 1.0
-    alpha = beta[r7]
+    alpha = beta[0:2]
     np.arctan2(1.0 + c2u - cu7, su7 - 2.0 * su7 * cu7, out=alpha)
     alpha *= _Q
     alpha += (2.0 * (c2u - 2.0 * cu7) + 3.0 < 0.0) * 0.5
-    np.multiply(uu[r7], 2.0 * _Q, out=c0[r7])
-    ulen[r7] = c0[r7]
-    # 8.8
-    b = beta[r8]
-    np.arctan2(2.0 - cu[2:4], np.negative(su[2:4]), out=b)
-    b *= _Q
-    np.multiply(uu[r8], 2.0 * _Q, out=ulen[r8])
-    np.negative(uu[r8], out=uu[r8])
-    # 8.10 L+R-(pi/2)S-R-, forward and backwards; t is the angle of (-eta, xi); u <= 0.
-    rw = _ROWS["8.10"]
-    u = uu[rw]
-    np.subtract(2.0, rho[4:8], out=u)
-    m = margin[rw]
-    np.multiply(u, -_Q, out=m)
-    np.abs(m, out=ulen[rw])
-    ulen[rw] += 0.25
-    # 8.9 L+R-(pi/2)S-L- (points 0-3) and 8.2 L+S+R+ (points 4-5) share sqrt(r2 - 4) and its
-    # atan2: atan2(r, -2) = pi - atan2(r, 2) and atan2(2, r) = pi/2 - atan2(r, 2) for r >= 0.
-    r9, r2_ = _ROWS["8.9"], _ROWS["8.2"]
+    np.multiply(uc[0:2], 2.0 * _Q, out=ulen[0:2])
+    np.subtract(ulen[0:2], alpha, out=gamma[0:2])  # c0 = 2u
+    # 8.10: t is the angle of (-eta, xi); u = 2 - rho <= 0.
+    beta[2:6] = 0.25
+    gamma[2:6] = -0.5  # c0 = -pi/2
+    m = margin[2:6]
+    np.subtract(rho[4:8], 2.0, out=m)
+    m *= _Q
+    np.abs(m, out=ulen[2:6])
+    ulen[2:6] += 0.25
+    if uo is not None:
+        uo[_ROWS["8.7"]] = uc[0:2]
+        np.subtract(2.0, rho[4:8], out=uo[_ROWS["8.10"]])
+    _final(next(blocks), th, psi, beta, gamma, ulen, margin, ws, sink)
+
+    # Block 3: 8.9 L+R-(pi/2)S-L- (points 0-3) and 8.2 L+S+R+ (points 4-5) share sqrt(r2 - 4)
+    # and its atan2: atan2(r, -2) = pi - atan2(r, 2), atan2(2, r) = pi/2 - atan2(r, 2), r >= 0.
     r6 = ws.r6
     np.subtract(r2[0:6], 4.0, out=r6)
-    np.subtract(r6[4:6], _TOL_T, out=margin[r2_])  # r2 >= 4 (strict)
+    np.subtract(r6[4:6], _TOL_T, out=margin[4:6])  # r2 >= 4 (strict)
     np.maximum(r6, 0.0, out=r6)
     np.sqrt(r6, out=r6)
-    b = beta[r9.start : r2_.stop]
-    np.arctan2(r6, 2.0, out=b)
-    b *= -_Q
-    b += _BETA_89_82
-    u = uu[r9]
-    np.subtract(2.0, r6[0:4], out=u)
-    m = margin[r9]  # u <= 0
-    np.multiply(u, -_Q, out=m)
-    np.abs(m, out=ulen[r9])
-    ulen[r9] += 0.25
-    uu[r2_] = r6[4:6]
-    np.multiply(r6[4:6], _Q, out=ulen[r2_])
-    # 8.11 L+R-(pi/2)S-L-(pi/2)R+; u <= 0 (which implies r2 >= 4). 4 - u is the straight of
-    # 8.2, so atan2(4 - u, -2) = that formula's beta + pi/2.
-    rw = _ROWS["8.11"]
-    u = uu[rw]
-    np.subtract(4.0, r6[4:6], out=u)
-    np.add(beta[r2_], 0.25, out=beta[rw])
-    m = margin[rw]
-    np.multiply(u, -_Q, out=m)
-    np.abs(m, out=ulen[rw])
-    ulen[rw] += 0.5
+    np.arctan2(r6, 2.0, out=beta)
+    beta *= -_Q
+    beta += _BETA_89_82
+    np.add(beta, _GAMMA_89_82, out=gamma)  # c0 = pi/2 for 8.9, 0 for 8.2
+    ws.b82[...] = beta[4:6]
+    m = margin[0:4]  # u = 2 - r <= 0
+    np.subtract(r6[0:4], 2.0, out=m)
+    m *= _Q
+    np.abs(m, out=ulen[0:4])
+    ulen[0:4] += 0.25
+    np.multiply(r6[4:6], _Q, out=ulen[4:6])
+    if uo is not None:
+        np.subtract(2.0, r6[0:4], out=uo[_ROWS["8.9"]])
+        uo[_ROWS["8.2"]] = r6[4:6]
+    _final(next(blocks), th, psi, beta, gamma, ulen, margin, ws, sink)
 
-    gamma = ws.gamma
-    np.subtract(c0[:_SPLIT], beta[:_SPLIT], out=gamma[:_SPLIT])
-    np.add(c0[_SPLIT:], beta[_SPLIT:], out=gamma[_SPLIT:])
+    # Block 4: 8.8 L+R-u L-u R+ (rows 0-1), 8.11 L+R-(pi/2)S-L-(pi/2)R+ (rows 2-3); c0 = 0,
+    # so gamma = beta.
+    beta, ulen, margin = beta[0:4], ulen[0:4], margin[0:4]
+    b = beta[0:2]
+    np.arctan2(2.0 - cu[2:4], np.negative(su[2:4]), out=b)
+    b *= _Q
+    np.multiply(uc[2:4], 2.0 * _Q, out=ulen[0:2])
+    margin[0:2] = m8
+    # u = 4 - (the straight of 8.2) <= 0, so atan2(4 - u, -2) = that formula's beta + pi/2.
+    np.add(ws.b82, 0.25, out=beta[2:4])
+    m = margin[2:4]
+    np.subtract(r6[4:6], 4.0, out=m)
+    m *= _Q
+    np.abs(m, out=ulen[2:4])
+    ulen[2:4] += 0.5
+    if uo is not None:
+        np.negative(uc[2:4], out=uo[_ROWS["8.8"]])
+        np.subtract(4.0, r6[4:6], out=uo[_ROWS["8.11"]])
+    _final(next(blocks), th, psi, beta, beta, ulen, margin, ws, sink)
 
-    for blk in _BLOCKS:
-        rows, nr = blk.rows, blk.n
-        t, w, k, length = (a[:, :nr] for a in (ws.t, ws.w, ws.k, ws.length))
-        for pts, rs_, rel in blk.parts:
-            np.add(th[:, pts], beta[rs_], out=t[:, rel])
-            if blk.sigma > 0.0:
-                np.add(gamma[rs_], psi[:, pts], out=w[:, rel])
-            else:
-                np.subtract(gamma[rs_], psi[:, pts], out=w[:, rel])
-        np.rint(t, out=k)
-        t -= k
-        np.rint(w, out=k)
-        w -= k
-        # The word exists if t, w (where tested) and the margin (where tested) are >= -TOL.
-        mg = margin[rows]
-        if blk.no_w.stop > blk.no_w.start:
-            sl = blk.no_w
-            np.minimum(t[:, sl], mg[sl], out=k[:, sl])
-        if blk.no_margin.stop > blk.no_margin.start:
-            sl = blk.no_margin
-            np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
-        if blk.both.stop > blk.both.start:
-            sl = blk.both
-            np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
-            np.minimum(k[:, sl], mg[sl], out=k[:, sl])
-        np.abs(t, out=length)
-        length += ulen[rows]
-        # A word out of range by m gets a length of about BIG * m.
-        k += _TOL_T
-        k *= -BIG
-        np.maximum(length, k, out=length)
-        np.abs(w, out=k)
-        length += k
-        sink(rows, t, w, length)
+
+def _final(
+    blk: _Block,
+    th: FloatArray,
+    psi: FloatArray,
+    beta: FloatArray,
+    gamma: FloatArray,
+    ulen: FloatArray,
+    margin: FloatArray,
+    ws: _Work,
+    sink: Sink,
+) -> None:
+    """Evaluate one block: t, w, the validity margin and the length of its (2, rows, n) words.
+
+    beta, gamma, ulen and margin are (rows, n), indexed relative to the block.
+    """
+    nr = blk.n
+    t, w, k, length = (a[:, :nr] for a in (ws.t, ws.w, ws.k, ws.length))
+    for pts, _rows, rel in blk.parts:
+        np.add(th[:, pts], beta[rel], out=t[:, rel])
+        if blk.sigma > 0.0:
+            np.add(gamma[rel], psi[:, pts], out=w[:, rel])
+        else:
+            np.subtract(gamma[rel], psi[:, pts], out=w[:, rel])
+    np.rint(t, out=k)
+    t -= k
+    np.rint(w, out=k)
+    w -= k
+    # The word exists if t, w (where tested) and the margin (where tested) are >= -TOL.
+    if blk.no_w.stop > blk.no_w.start:
+        sl = blk.no_w
+        np.minimum(t[:, sl], margin[sl], out=k[:, sl])
+    if blk.no_margin.stop > blk.no_margin.start:
+        sl = blk.no_margin
+        np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
+    if blk.both.stop > blk.both.start:
+        sl = blk.both
+        np.minimum(t[:, sl], w[:, sl], out=k[:, sl])
+        np.minimum(k[:, sl], margin[sl], out=k[:, sl])
+    # A word out of range by m gets a length of about BIG * m.
+    k += _TOL_T
+    k *= -BIG
+    np.abs(t, out=length)
+    length += ulen
+    np.maximum(length, k, out=length)
+    np.abs(w, out=k)
+    length += k
+    sink(blk.rows, t, w, length)
 
 
 def _chunks(n: int) -> list[slice]:
@@ -434,7 +465,8 @@ def candidates(
     (>= INVALID) and their parameters zero.
     """
     n = x.shape[0]
-    ws = _Work(n)
+    u = np.empty((_N_ROWS, n))
+    ws = _Work(n, u)
     lens = np.empty((N_GENERATORS, n))
     params = np.empty((3, N_GENERATORS, n))
     valid = np.empty((N_GENERATORS, n), dtype=bool)
@@ -447,7 +479,7 @@ def candidates(
             valid[g] = ok
             lens[g] = np.where(ok, length[j] * _TWO_PI, np.inf)
             params[0, g] = np.where(ok, t[j] * _TWO_PI, 0.0)
-            params[1, g] = np.where(ok, ws.u[rows], 0.0)
+            params[1, g] = np.where(ok, u[rows], 0.0)
             params[2, g] = np.where(ok, w[j] * vs, 0.0)
 
     _kernel(x, y, phi, ws, sink)
