@@ -186,9 +186,8 @@ def _check_poses(q: ArrayLike, name: str) -> FloatArray:
         a = a[None, :]
     if a.ndim != 2 or a.shape[1] != 3:
         raise InvalidValueError(name, f"array of shape {a.shape}", accepted)
-    bad = ~np.isfinite(a).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
+    if not np.isfinite(a).all():
+        i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
         raise InvalidValueError(f"{name}[{i}]", a[i].tolist(), accepted)
     return a
 

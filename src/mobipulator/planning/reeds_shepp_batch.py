@@ -461,29 +461,27 @@ def candidates(
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Every generator for N queries: lengths (44, N), base parameters (3, 44, N), validity.
 
-    Rows in :data:`GENERATORS` order; units of r. Lengths of words that do not exist are inf
-    (>= INVALID) and their parameters zero.
+    Rows in :data:`GENERATORS` order; units of r. Lengths of words that do not exist are
+    >= INVALID (1e100); their parameters are finite but meaningless.
     """
     n = x.shape[0]
     u = np.empty((_N_ROWS, n))
     ws = _Work(n, u)
     lens = np.empty((N_GENERATORS, n))
     params = np.empty((3, N_GENERATORS, n))
-    valid = np.empty((N_GENERATORS, n), dtype=bool)
 
     def sink(rows: slice, t: FloatArray, w: FloatArray, length: FloatArray) -> None:
         vs = V_SIGN[rows, None] * _TWO_PI
         for j in (0, 1):
             g = GENERATOR_OF[j, rows]
-            ok = length[j] < INVALID * _Q
-            valid[g] = ok
-            lens[g] = np.where(ok, length[j] * _TWO_PI, np.inf)
-            params[0, g] = np.where(ok, t[j] * _TWO_PI, 0.0)
-            params[1, g] = np.where(ok, u[rows], 0.0)
-            params[2, g] = np.where(ok, w[j] * vs, 0.0)
+            # g is an index array, so these are copies into place, not views.
+            lens[g] = length[j] * _TWO_PI
+            params[0, g] = t[j] * _TWO_PI
+            params[1, g] = u[rows]
+            params[2, g] = w[j] * vs
 
     _kernel(x, y, phi, ws, sink)
-    return lens, params, valid
+    return lens, params, lens < INVALID
 
 
 def segments_of(params: FloatArray) -> FloatArray:
