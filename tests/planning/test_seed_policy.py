@@ -19,12 +19,12 @@ from mobipulator.constraints import switch_triggers
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import step
 from mobipulator.planning.base import PlanningResult, PlanningStatus, make_planner
+from mobipulator.planning.metrics import segment_counts
 from mobipulator.planning.seed_maneuvers import misalignment
 from mobipulator.planning.seed_path import cut_path
 from mobipulator.planning.seed_policy import (
     SeedPolicy,
-    count_reversals,
-    count_switches,
+    count_pattern_changes,
 )
 from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario, default_scenario, load_scenario
@@ -258,18 +258,28 @@ def test_registry_builds_the_seed_policy() -> None:
     assert planner.options.step_length == 0.01
 
 
-def test_switch_and_reversal_counts() -> None:
+def test_pattern_change_counts() -> None:
     segs = [
         Segment(np.array([0.0, 0.0, 1.0, 1.0]), 1.0),
-        Segment(np.array([0.0, 0.0, 2.0, 2.0]), 1.0),  # same pattern, faster: no switch
-        Segment(np.array([0.0, 0.0, 0.0, 0.1]), 1.0),  # switch
-        Segment(np.array([1.0, 1.0, 0.0, 0.0]), 1.0),  # switch; feet still: no sign
+        Segment(np.array([0.0, 0.0, 2.0, 2.0]), 1.0),  # same pattern, faster: no change
+        Segment(np.array([0.0, 0.0, 0.0, 0.1]), 1.0),  # change
+        Segment(np.array([1.0, 1.0, 0.0, 0.0]), 1.0),  # change
         Segment(np.array([0.0, 0.0, 0.0, 0.0]), 0.0),  # zero duration: ignored
-        Segment(np.array([0.0, 0.0, -0.1, 0.0]), 1.0),  # switch, reversal
-        Segment(np.array([0.0, 0.0, 1.0, 1.0]), 1.0),  # switch, reversal
+        Segment(np.array([0.0, 0.0, -0.1, 0.0]), 1.0),  # change
+        Segment(np.array([0.0, 0.0, 1.0, 1.0]), 1.0),  # change
     ]
-    assert count_switches(segs) == 4
-    assert count_reversals(segs) == 2
+    assert count_pattern_changes(segs) == 4
+
+
+def test_stats_use_the_shared_switch_and_reversal_definitions() -> None:
+    s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig5-parallel-park.toml")
+    result = SeedPolicy().plan(s, time_budget=20.0)
+    counts = segment_counts(s.robot, result.plan.segments)
+    assert result.stats["switches"] == counts["switches"]
+    assert result.stats["reversals"] == counts["reversals"]
+    assert result.stats["pattern_changes"] == count_pattern_changes(result.plan.segments)
+    # The parallel park mixes robot-only centring with carrying moves: switches happen.
+    assert result.stats["switches"] >= 2
 
 
 def test_cut_path_points_are_exact_and_close() -> None:

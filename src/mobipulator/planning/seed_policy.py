@@ -38,6 +38,7 @@ from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import r_RP_of, step, translation_mode_step
 from mobipulator.planning.base import PlanningResult, PlanningStatus
 from mobipulator.planning.feasibility import check_task
+from mobipulator.planning.metrics import segment_counts
 from mobipulator.planning.seed_maneuvers import (
     Candidate,
     choose,
@@ -366,20 +367,13 @@ def _pattern_key(w: np.ndarray) -> tuple[float, ...]:
     return tuple(round(float(x) / peak, 9) for x in w)
 
 
-def count_switches(segments: tuple[Segment, ...] | list[Segment]) -> int:
-    """Changes of wheel pattern (wheel speeds up to a positive scale) between segments."""
+def count_pattern_changes(segments: tuple[Segment, ...] | list[Segment]) -> int:
+    """Changes of wheel pattern (wheel speeds up to a positive scale) between moving segments.
+
+    Finer than a control switch (mobipulator.planning.metrics): every new pattern of W counts.
+    """
     keys = [_pattern_key(s.wheel_speeds) for s in segments if s.duration > 0]
     return sum(1 for a, b in itertools.pairwise(keys) if a != b)
-
-
-def count_reversals(segments: tuple[Segment, ...] | list[Segment]) -> int:
-    """Changes of the sign of the robot's forward speed ``u = c/2 (w3 + w4)`` over the desk."""
-    signs = [
-        1 if s.wheel_speeds[2] + s.wheel_speeds[3] > 0 else -1
-        for s in segments
-        if s.duration > 0 and abs(s.wheel_speeds[2] + s.wheel_speeds[3]) > 1e-12
-    ]
-    return sum(1 for a, b in itertools.pairwise(signs) if a != b)
 
 
 class SeedPolicy:
@@ -426,11 +420,14 @@ class SeedPolicy:
             except _Stop as stop:
                 status, reason = stop.status, stop.reason
         segs = tuple(run.segments)
+        counts = segment_counts(scenario.robot, segs)
         dpos, dth = run.goal_error()
         stats: dict[str, Any] = {
             "steps": run.steps,
-            "switches": count_switches(segs),
-            "reversals": count_reversals(segs),
+            # One definition of switches and reversals for every planner (planning.metrics).
+            "switches": counts["switches"],
+            "reversals": counts["reversals"],
+            "pattern_changes": count_pattern_changes(segs),
             "maneuvers": {
                 "parallel_park": run.maneuvers["parallel_park"],
                 "sweep": run.maneuvers["sweep"],
