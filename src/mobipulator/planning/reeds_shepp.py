@@ -186,9 +186,8 @@ def _check_poses(q: ArrayLike, name: str) -> FloatArray:
         a = a[None, :]
     if a.ndim != 2 or a.shape[1] != 3:
         raise InvalidValueError(name, f"array of shape {a.shape}", accepted)
-    bad = ~np.isfinite(a).all(axis=1)
-    if bad.any():
-        i = int(np.flatnonzero(bad)[0])
+    if not np.isfinite(a).all():
+        i = int(np.flatnonzero(~np.isfinite(a).all(axis=1))[0])
         raise InvalidValueError(f"{name}[{i}]", a[i].tolist(), accepted)
     return a
 
@@ -335,8 +334,7 @@ def _batch_local(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> tuple[FloatArra
         )
     dx = b[:, 0] - a[:, 0]
     dy = b[:, 1] - a[:, 1]
-    c = np.cos(a[:, 2])
-    s = np.sin(a[:, 2])
+    c, s = _batch.cos_sin(a[:, 2])
     x = (c * dx + s * dy) / r
     y = (c * dy - s * dx) / r
     phi = np.remainder(b[:, 2] - a[:, 2] + np.pi, _TWO_PI) - np.pi
