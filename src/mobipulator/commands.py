@@ -244,6 +244,21 @@ def _add_sim_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_simulation_options(p: argparse.ArgumentParser) -> None:
+    """--sample-step, --ignore-constraints and --keep-going (see :func:`run_simulation`)."""
+    p.add_argument(
+        "--ignore-constraints",
+        action="store_true",
+        help="run the kinematics alone, without checking constraints",
+    )
+    p.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="do not stop at the first violation; report every one",
+    )
+    _add_sim_options(p)
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "validate",
@@ -270,17 +285,7 @@ def register(sub: Any) -> None:
         metavar="FILE.png",
         help="write a trajectory plot (.png, .svg or .pdf)",
     )
-    p.add_argument(
-        "--ignore-constraints",
-        action="store_true",
-        help="run the kinematics alone, without checking constraints",
-    )
-    p.add_argument(
-        "--keep-going",
-        action="store_true",
-        help="do not stop at the first violation; report every one",
-    )
-    _add_sim_options(p)
+    add_simulation_options(p)
     p.set_defaults(handler=cmd_simulate)
 
     p = sub.add_parser("info", help="robot, wheel patterns and start clearances of a scenario")

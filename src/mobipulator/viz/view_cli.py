@@ -8,7 +8,7 @@ import sys
 from typing import Any
 
 from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
-from mobipulator.commands import positive_float
+from mobipulator.commands import add_simulation_options
 
 
 def _fps(text: str) -> float:
@@ -143,22 +143,6 @@ def register(sub: Any) -> None:
     p.add_argument("scenario", help="scenario TOML file, or 'default' for the embedded one")
     p.add_argument("plan", help="plan JSON file")
     p.add_argument("--output", "-o", default="out/view", help="output folder (default out/view)")
-    p.add_argument(
-        "--sample-step",
-        type=positive_float,
-        default=0.02,
-        metavar="S",
-        help="spacing of the sampled trajectory [s] (default 0.02)",
-    )
-    p.add_argument(
-        "--ignore-constraints",
-        action="store_true",
-        help="run the kinematics alone, without checking constraints",
-    )
-    p.add_argument(
-        "--keep-going",
-        action="store_true",
-        help="do not stop at the first violation; show every one",
-    )
+    add_simulation_options(p)
     add_visual_options(p)
     p.set_defaults(handler=cmd_view)
