@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -27,14 +28,22 @@ def scenario_arg(value: str | None) -> Scenario:
     return load_scenario(str(value))
 
 
-def positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number > 0")
-    return v
+def number_arg(accepted: str, low: float = 0.0, high: float = math.inf) -> Callable[[str], float]:
+    """An argparse type: a finite number in (low, high], refused with ``expected <accepted>``."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(v) and low < v <= high):
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {accepted}")
+        return v
+
+    return parse
+
+
+positive_float = number_arg("a finite number > 0")
 
 
 #: File types the trajectory plot can be written as (matplotlib back-ends without extras).

@@ -16,6 +16,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
+from mobipulator.commands import number_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
 from mobipulator.planning.metrics import CostWeights, plan_metrics
@@ -69,16 +70,6 @@ def summary_rows(
 def format_rows(rows: list[tuple[str, str]]) -> str:
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a finite number of seconds > 0")
-    return v
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
@@ -137,7 +128,7 @@ def register(sub: Any) -> None:
     )
     p.add_argument(
         "--time-budget",
-        type=_positive_float,
+        type=number_arg("a finite number of seconds > 0"),
         default=DEFAULT_TIME_BUDGET,
         metavar="S",
         help=f"wall-clock budget [s] (default {DEFAULT_TIME_BUDGET:g})",

@@ -3,32 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from typing import Any
 
 from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
-from mobipulator.commands import add_simulation_options
-
-
-def _fps(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and 0 < v <= 60):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected frames per second in (0, 60]")
-    return v
-
-
-def _length(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a playback length > 0 [s]")
-    return v
+from mobipulator.commands import add_simulation_options, number_arg
 
 
 def _frames(text: str) -> int:
@@ -66,12 +45,16 @@ def add_visual_options(p: argparse.ArgumentParser) -> None:
         help="gif (default), mp4 (needs ffmpeg on PATH) or auto (mp4 when ffmpeg is found)",
     )
     g.add_argument(
-        "--fps", type=_fps, default=15.0, metavar="N", help="animation frame rate (default 15)"
+        "--fps",
+        type=number_arg("frames per second in (0, 60]", high=60.0),
+        default=15.0,
+        metavar="N",
+        help="animation frame rate (default 15)",
     )
     length = g.add_mutually_exclusive_group()
     length.add_argument(
         "--length",
-        type=_length,
+        type=number_arg("a playback length > 0 [s]"),
         metavar="S",
         help="animation length [s] (default: real time, at most 20 s)",
     )
