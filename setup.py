@@ -1,0 +1,22 @@
+"""Build of the optional C kernel; all project metadata lives in pyproject.toml.
+
+pyproject.toml cannot declare C extensions, so this file adds exactly one. It is optional: where
+no C compiler or Python headers are present, ``pip install`` still succeeds without it and
+``mobipulator.planning.reeds_shepp.path_lengths`` uses its numpy kernel.
+
+-ffp-contract=off: no fused multiply-adds (GCC contracts by default where the target has them,
+e.g. aarch64), so the C kernel rounds exactly like the Python scalar kernel it ports.
+"""
+
+from setuptools import Extension, setup
+
+setup(
+    ext_modules=[
+        Extension(
+            "mobipulator.planning._rs_kernel",
+            ["src/mobipulator/planning/_rs_kernel.c"],
+            optional=True,
+            extra_compile_args=["-O3", "-ffp-contract=off"],
+        )
+    ]
+)
