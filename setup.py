@@ -4,8 +4,11 @@ pyproject.toml cannot declare C extensions, so this file adds exactly one. It is
 no C compiler or Python headers are present, ``pip install`` still succeeds without it and
 ``mobipulator.planning.reeds_shepp.path_lengths`` uses its numpy kernel.
 
--ffp-contract=off: no fused multiply-adds (GCC contracts by default where the target has them,
-e.g. aarch64), so the C kernel rounds exactly like the Python scalar kernel it ports.
+Flags: -ffp-contract=off, no fused multiply-adds (GCC contracts by default where the target has
+them, e.g. aarch64), so the kernel rounds the way its source says; -fno-math-errno and
+-fno-trapping-math let the compiler turn the kernel's selects into vector blends and sqrt into
+one instruction (the kernel never takes the square root of a negative number and reads no
+floating-point flags). None of them lets the compiler reorder or contract arithmetic.
 """
 
 from setuptools import Extension, setup
@@ -16,7 +19,12 @@ setup(
             "mobipulator.planning._rs_kernel",
             ["src/mobipulator/planning/_rs_kernel.c"],
             optional=True,
-            extra_compile_args=["-O3", "-ffp-contract=off"],
+            extra_compile_args=[
+                "-O3",
+                "-ffp-contract=off",
+                "-fno-math-errno",
+                "-fno-trapping-math",
+            ],
         )
     ]
 )

@@ -31,12 +31,19 @@
 
 #define TOL 1e-10
 
+/* The helpers must be inlined into the query loop for it to vectorise. */
+#if defined(__GNUC__) || defined(__clang__)
+#define INLINE static inline __attribute__((always_inline))
+#else
+#define INLINE static inline
+#endif
+
 static const double PI = 3.141592653589793;      /* math.pi */
 static const double HALF_PI = 0.5 * 3.141592653589793;
 static const double TWO_PI = 2.0 * 3.141592653589793;
 
 /* Wrap an angle known to lie in [-3 pi, 3 pi] to [-pi, pi] with one add (rad). */
-static inline double wrap(double a)
+INLINE double wrap(double a)
 {
     if (a > PI) {
         return a - TWO_PI;
@@ -48,343 +55,297 @@ static inline double wrap(double a)
 }
 
 /* atan2(eta, -xi) from th = atan2(eta, xi): the time-flipped point's polar angle. */
-static inline double flip(double th)
+INLINE double flip(double th)
 {
     return th >= 0.0 ? PI - th : -PI - th;
 }
 
-/* A formula point: polar angle, radius and squared radius of (xi, eta). */
-typedef struct {
-    double th, rho, r2;
-} point;
+/*
+ * atan2 with an error of about 2 ulp, branch-free so that the query loop vectorises (the C
+ * library's atan2 is a call the compiler cannot vectorise and costs about 20 ns here).
+ * Reduce to z = min(|x|, |y|) / max(|x|, |y|) in [0, 1]; above tan(pi/8), atan z = pi/4 +
+ * atan((z - 1) / (z + 1)), with the ratio formed before the one division. On |w| <= tan(pi/8),
+ * atan w = w + w s P(s), s = w^2, P a degree-10 Chebyshev fit (mpmath, relative error 3e-17
+ * of P, 5e-18 of the result). Then the octant and quadrant, with pi/4, pi/2 and pi in two
+ * parts, and the C library's signed-zero rules (atan2(+-0, -0) = +-pi, atan2(+-0, +0) = +-0).
+ */
+static const double ATAN_P[11] = {
+    -1.9176887119062259e-2, 3.9231658295587191e-2, -5.0854497379402599e-2,
+    5.8581489128022099e-2,  -6.664511447381948e-2, 7.6921831908260866e-2,
+    -9.0909045781239019e-2, 1.1111111015256362e-1, -1.4285714284666543e-1,
+    1.9999999999995521e-1,  -3.333333333333333e-1,
+};
+#define TAN_PI_8 0.41421356237309503
+#define PI_4_HI 0.7853981633974483
+#define PI_4_LO 3.061616997868383e-17
+#define PI_2_HI 1.5707963267948966
+#define PI_2_LO 6.123233995736766e-17
+#define PI_HI 3.141592653589793
+#define PI_LO 1.2246467991473532e-16
 
-static inline point make_point(double xi, double eta)
+INLINE double atan2_(double y, double x)
 {
-    point p;
-    p.r2 = xi * xi + eta * eta;
-    p.th = atan2(eta, xi);
-    p.rho = sqrt(p.r2);
-    return p;
+    double ax = fabs(x), ay = fabs(y);
+    int swap = ay > ax;
+    double mx = swap ? ay : ax;
+    double mn = swap ? ax : ay;
+    int big = mn > TAN_PI_8 * mx;
+    double num = big ? mn - mx : mn;
+    double den = big ? mn + mx : mx;
+    double w, s, p, a;
+    den = den > 0.0 ? den : 1.0; /* (0, 0): w = 0 */
+    w = num / den;
+    s = w * w;
+    p = ATAN_P[0];
+    p = p * s + ATAN_P[1];
+    p = p * s + ATAN_P[2];
+    p = p * s + ATAN_P[3];
+    p = p * s + ATAN_P[4];
+    p = p * s + ATAN_P[5];
+    p = p * s + ATAN_P[6];
+    p = p * s + ATAN_P[7];
+    p = p * s + ATAN_P[8];
+    p = p * s + ATAN_P[9];
+    p = p * s + ATAN_P[10];
+    a = w + w * (s * p);
+    a = big ? PI_4_HI + (a + PI_4_LO) : a;
+    a = swap ? (PI_2_HI - a) + PI_2_LO : a;
+    a = copysign(1.0, x) < 0.0 ? (PI_HI - a) + PI_LO : a;
+    return copysign(a, y);
 }
 
-/* 8.1 L+S+L+ at angle th, radius rho, heading ph. */
-static inline void lsl(double th, double rho, double ph, double *best)
+/* sqrt(1 - z^2) for 0 <= z <= 1, accurate near z = 1. */
+INLINE double cosine_of(double z)
 {
-    if (th >= -TOL) {
-        double v = wrap(ph - th);
-        if (v >= -TOL) {
-            double length = fabs(th) + rho + fabs(v);
-            if (length < *best) {
-                *best = length;
-            }
-        }
-    }
+    return sqrt((1.0 - z) * (1.0 + z));
 }
 
-/* 8.2 L+S+R+ (and 8.11 with its own beta and u): t = th + beta, v = t - ph. */
-static inline int lsr_ok(double th, double beta, double ph, double *t, double *v)
+INLINE double min2(double a, double b)
 {
-    *t = wrap(th + beta);
-    if (*t >= -TOL) {
-        *v = wrap(*t - ph);
-        return *v >= -TOL;
-    }
-    return 0;
+    return b < a ? b : a;
 }
 
-/* 8.3 L+R-L. */
-static inline void lrl(double th, double u, double ph, double *best)
+/* Length if t >= -TOL and v passes its test (v >= -TOL if vpos, v <= TOL otherwise), else
+ * infinity. Selects, not branches, so that the query loop vectorises. */
+INLINE double word(double length, double t, double v, int vpos)
 {
-    double t = wrap(th + 0.5 * u + PI);
-    if (t >= -TOL) {
-        double v = wrap(ph - t + u);
-        double length = fabs(t) - u + fabs(v);
-        if (length < *best) {
-            *best = length;
-        }
+    length = t >= -TOL ? length : INFINITY;
+    if (vpos) {
+        return v >= -TOL ? length : INFINITY;
     }
-}
-
-/* 8.7 L+R+u L-u R-. */
-static inline void lrlr_a(double th, double u, double alpha, double ph, double *best)
-{
-    double t = wrap(th + alpha);
-    if (t >= -TOL) {
-        double v = wrap(t - 2.0 * u - ph);
-        if (v <= TOL) {
-            double length = fabs(t) + 2.0 * u + fabs(v);
-            if (length < *best) {
-                *best = length;
-            }
-        }
-    }
-}
-
-/* 8.8 L+R-u L-u R+. */
-static inline void lrlr_b(double th, double u, double beta, double ph, double *best)
-{
-    double t = wrap(th + beta);
-    if (t >= -TOL) {
-        double v = wrap(t - ph);
-        if (v >= -TOL) {
-            double length = fabs(t) - 2.0 * u + fabs(v);
-            if (length < *best) {
-                *best = length;
-            }
-        }
-    }
-}
-
-/* 8.9 L+R-(pi/2)S-L-. */
-static inline void lrsl(double th, double u, double beta, double ph, double *best)
-{
-    double t = wrap(th + beta);
-    if (t >= -TOL) {
-        double v = wrap(ph - HALF_PI - t);
-        if (v <= TOL) {
-            double length = fabs(t) + fabs(u) + fabs(v) + HALF_PI;
-            if (length < *best) {
-                *best = length;
-            }
-        }
-    }
-}
-
-/* 8.10 L+R-(pi/2)S-R-. */
-static inline void lrsr(double th, double u, double ph, double *best)
-{
-    double t = wrap(th + HALF_PI);
-    if (t >= -TOL) {
-        double v = wrap(t + HALF_PI - ph);
-        if (v <= TOL) {
-            double length = fabs(t) + fabs(u) + fabs(v) + HALF_PI;
-            if (length < *best) {
-                *best = length;
-            }
-        }
-    }
+    return v <= TOL ? length : INFINITY;
 }
 
 /*
- * The evaluations below visit each formula point twice, as the scalar kernel does: first the
- * point itself with heading ph, then its time flip (angle flip(th)) with heading -ph. An
- * unreflected point has ph = phi, a reflected one ph = -phi. The order of points and of the
- * two visits is the scalar kernel's, so the running best, and with it every pruning decision,
- * is the same.
+ * The words, each evaluated at a formula point (angle th, heading h) and at its time flip
+ * (angle flip(th), heading -h); each returns the shorter of the two lengths (units of r) or
+ * infinity. Tests, tolerances and length sums as in reeds_shepp_words.best_candidate; the
+ * callers apply the domain tests.
  */
 
-/* 8.1 at one point and its flip. */
-static inline void f81(const point *p, double ph, double *best)
+/* 8.1 L+S+L+. */
+INLINE double w81(double th, double rho, double h)
 {
-    if (p->rho < *best) {
-        lsl(p->th, p->rho, ph, best);
-    }
-    if (p->rho < *best) {
-        lsl(flip(p->th), p->rho, -ph, best);
+    double tf = flip(th);
+    double v0 = wrap(h - th), v1 = wrap(-h - tf);
+    return min2(word(fabs(th) + rho + fabs(v0), th, v0, 1),
+                word(fabs(tf) + rho + fabs(v1), tf, v1, 1));
+}
+
+/* 8.2 L+S+R+ (u = sqrt(r2 - 4), beta = atan2(2, u), ulen = u) and 8.11 L+R-(pi/2)S-L-(pi/2)R+
+ * (u = 4 - sqrt(r2 - 4), beta = atan2(4 - u, -2), ulen = -u; the caller adds pi). */
+INLINE double w82(double th, double beta, double h, double ulen)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(t0 - h), v1 = wrap(t1 + h);
+    return min2(word(fabs(t0) + ulen + fabs(v0), t0, v0, 1),
+                word(fabs(t1) + ulen + fabs(v1), t1, v1, 1));
+}
+
+/* 8.3 L+R-L (u = -2 asin(rho / 4)); v is free. */
+INLINE double w83(double th, double u, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + 0.5 * u + PI), t1 = wrap(tf + 0.5 * u + PI);
+    double v0 = wrap(h - t0 + u), v1 = wrap(-h - t1 + u);
+    return min2(word(fabs(t0) - u + fabs(v0), t0, 0.0, 1),
+                word(fabs(t1) - u + fabs(v1), t1, 0.0, 1));
+}
+
+/* 8.7 L+R+u L-u R- (u = acos(cos u), alpha: the angle of (8.5)). */
+INLINE double w87(double th, double u, double alpha, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + alpha), t1 = wrap(tf + alpha);
+    double v0 = wrap(t0 - 2.0 * u - h), v1 = wrap(t1 - 2.0 * u + h);
+    return min2(word(fabs(t0) + 2.0 * u + fabs(v0), t0, v0, 0),
+                word(fabs(t1) + 2.0 * u + fabs(v1), t1, v1, 0));
+}
+
+/* 8.8 L+R-u L-u R+ (u = -acos(cos u)). */
+INLINE double w88(double th, double u, double beta, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(t0 - h), v1 = wrap(t1 + h);
+    return min2(word(fabs(t0) - 2.0 * u + fabs(v0), t0, v0, 1),
+                word(fabs(t1) - 2.0 * u + fabs(v1), t1, v1, 1));
+}
+
+/* 8.9 L+R-(pi/2)S-L- (u = 2 - sqrt(rho^2 - 4), beta = atan2(sqrt(rho^2 - 4), -2)). */
+INLINE double w89(double th, double u, double beta, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(h - HALF_PI - t0), v1 = wrap(-h - HALF_PI - t1);
+    return min2(word(fabs(t0) + fabs(u) + fabs(v0) + HALF_PI, t0, v0, 0),
+                word(fabs(t1) + fabs(u) + fabs(v1) + HALF_PI, t1, v1, 0));
+}
+
+/* 8.10 L+R-(pi/2)S-R- (u = 2 - rho). */
+INLINE double w810(double th, double u, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + HALF_PI), t1 = wrap(tf + HALF_PI);
+    double v0 = wrap(t0 + HALF_PI - h), v1 = wrap(t1 + HALF_PI + h);
+    return min2(word(fabs(t0) + fabs(u) + fabs(v0) + HALF_PI, t0, v0, 0),
+                word(fabs(t1) + fabs(u) + fabs(v1) + HALF_PI, t1, v1, 0));
+}
+
+/* 8.10 with its domain test rho >= 2 - TOL. */
+INLINE double w810_at(double th, double rho, double h)
+{
+    return rho >= 2.0 - TOL ? w810(th, 2.0 - rho, h) : INFINITY;
+}
+
+/* The "p" formulas at one point: 8.2, 8.7, 8.8, 8.10; 8.11 into *w811. */
+INLINE double p_words(double th, double r2, double rho, double h, double *w811)
+{
+    double best, cu, cc, su, u, c2u, a, b, alpha;
+    /* 8.2 and 8.11 share q = sqrt(r2 - 4) and its angle: 8.2's atan2(2, q) = pi/2 -
+     * atan2(q, 2), 8.11's atan2(4 - u, -2) = atan2(q, -2) = pi - atan2(q, 2). */
+    double q = sqrt(r2 >= 4.0 ? r2 - 4.0 : 0.0);
+    double aq = atan2_(q, 2.0);
+    double u11 = 4.0 - q;
+    best = r2 >= 4.0 ? w82(th, HALF_PI - aq, h, q) : INFINITY;
+    *w811 = r2 >= 4.0 && u11 <= TOL ? w82(th, PI - aq, h, -u11) + PI : INFINITY;
+    /* 8.7: cos u = (2 + rho) / 4 <= 1. */
+    cu = 0.25 * (2.0 + rho);
+    cc = cu <= 1.0 ? cu : 1.0;
+    su = cosine_of(cc);
+    u = atan2_(su, cc);
+    c2u = 2.0 * cc * cc - 1.0;
+    a = su - 2.0 * su * cc;
+    b = cc - c2u - 1.0;
+    alpha = atan2_(-b, a) + (2.0 * (c2u - 2.0 * cc) + 3.0 < 0.0 ? PI : 0.0);
+    best = min2(best, cu <= 1.0 ? w87(th, u, alpha, h) : INFINITY);
+    /* 8.8: cos u = (20 - r2) / 16 in [0, 1], u <= 0. */
+    cu = (20.0 - r2) / 16.0;
+    cc = cu >= 0.0 && cu <= 1.0 ? cu : 1.0;
+    su = -cosine_of(cc);
+    u = -atan2_(-su, cc);
+    best = min2(best, cu >= 0.0 && cu <= 1.0 ? w88(th, u, atan2_(2.0 - cc, su), h) : INFINITY);
+    return min2(best, w810_at(th, rho, h));
+}
+
+/* The "m" formulas at one point: 8.1 (unless no81), 8.3 and 8.9. */
+INLINE double m_words(double th, double rho, double h, int no81)
+{
+    double best = no81 ? INFINITY : w81(th, rho, h);
+    /* 8.3: rho <= 4, u = -2 asin(rho / 4). */
+    double z = rho <= 4.0 ? 0.25 * rho : 1.0;
+    double u3 = -2.0 * atan2_(z, cosine_of(z));
+    /* 8.9: rho >= 2 - TOL, r = sqrt(rho^2 - 4), atan2(r, -2) = pi - atan2(r, 2). */
+    double r = sqrt(rho * rho - 4.0 > 0.0 ? rho * rho - 4.0 : 0.0);
+    best = min2(best, rho <= 4.0 ? w83(th, u3, h) : INFINITY);
+    return min2(best, rho >= 2.0 - TOL ? w89(th, 2.0 - r, PI - atan2_(r, 2.0), h) : INFINITY);
+}
+
+/* The shortest length (units of r) for n goals (x, y, phi) in the start frame in units of r,
+ * phi in [-pi, pi], with s = sin phi and c = cos phi: reeds_shepp_words.best_candidate. */
+/* One copy of the query loop per vector width, chosen when the module loads (GCC's function
+ * multi-versioning; 8, 4 or 2 queries per instruction with AVX-512, AVX2 or the SSE2 every
+ * x86-64 has). The copies run the same operations in the same order, so they return the same
+ * bits. */
+#ifndef VECTOR_CLONES
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define VECTOR_CLONES
+#endif
+#endif
+
+VECTOR_CLONES
+static void best_lengths(const double *restrict X, const double *restrict Y,
+                         const double *restrict PHI, const double *restrict S,
+                         const double *restrict C, double *restrict out, Py_ssize_t n)
+{
+    Py_ssize_t j;
+    for (j = 0; j < n; j++) {
+        double x = X[j], y = Y[j], phi = PHI[j], s = S[j], c = C[j];
+        double xb = x * c + y * s;
+        double yb = x * s - y * c;
+        double best, w11a, w11b, xi, eta, r2;
+        /* "m" points: xi = x - sin, eta = y - 1 + cos (8.1, 8.3, 8.9); "p" points: xi = x +
+         * sin, eta = y - 1 - cos (8.2, 8.7, 8.8, 8.10, 8.11); reflected points (heading -phi)
+         * and the backwards pose xb, yb (8.3, 8.9, 8.10 only). */
+#define POINT(XI, ETA)                                                                         \
+    xi = (XI);                                                                                 \
+    eta = (ETA);                                                                               \
+    r2 = xi * xi + eta * eta
+        POINT(x - s, y - 1.0 + c);
+        best = m_words(atan2_(eta, xi), sqrt(r2), phi, 0);
+        POINT(x + s, -y - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), -phi, 0));
+        POINT(xb - s, yb - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), phi, 1));
+        POINT(xb + s, -yb - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), -phi, 1));
+        POINT(x + s, y - 1.0 - c);
+        best = min2(best, p_words(atan2_(eta, xi), r2, sqrt(r2), phi, &w11a));
+        POINT(x - s, -y - 1.0 - c);
+        best = min2(best, p_words(atan2_(eta, xi), r2, sqrt(r2), -phi, &w11b));
+        POINT(xb + s, yb - 1.0 - c);
+        best = min2(best, w810_at(atan2_(eta, xi), sqrt(r2), phi));
+        POINT(xb - s, -yb - 1.0 - c);
+        best = min2(best, w810_at(atan2_(eta, xi), sqrt(r2), -phi));
+#undef POINT
+        /* CCSCC only where every other word is longer than pi: the scalar kernel's rule (a
+         * CCSCC word may be up to TOL shorter than pi, so it is a rule, not a bound). */
+        out[j] = best > PI ? min2(best, min2(w11a, w11b)) : best;
     }
 }
 
-/* 8.2 at one point and its flip. */
-static inline void f82(const point *p, double ph, double *best)
+#define BLOCK 256
+
+/* Lengths in m from q0[i * s0] to q1[i * s1] (poses x, y, theta; s0, s1 = 3 or 0), i < n. The
+ * frame change is reeds_shepp._local_goal's, with the C library's cos, sin and remainder. */
+static void path_lengths(const double *q0, Py_ssize_t s0, const double *q1, Py_ssize_t s1,
+                         double r, double *out, Py_ssize_t n)
 {
-    double t, v;
-    if (p->r2 >= 4.0) {
-        double u = sqrt(p->r2 - 4.0);
-        if (u < *best) {
-            double beta = atan2(2.0, u);
-            if (lsr_ok(p->th, beta, ph, &t, &v)) {
-                double length = fabs(t) + u + fabs(v);
-                if (length < *best) {
-                    *best = length;
-                }
-            }
-            /* Inside: u >= best at the first visit implies it at the second. */
-            if (u < *best && lsr_ok(flip(p->th), beta, -ph, &t, &v)) {
-                double length = fabs(t) + u + fabs(v);
-                if (length < *best) {
-                    *best = length;
-                }
-            }
+    double x[BLOCK], y[BLOCK], phi[BLOCK], sp[BLOCK], cp[BLOCK];
+    Py_ssize_t i0, j, m;
+    for (i0 = 0; i0 < n; i0 += BLOCK) {
+        m = n - i0 < BLOCK ? n - i0 : BLOCK;
+        for (j = 0; j < m; j++) {
+            const double *a = q0 + (i0 + j) * s0;
+            const double *b = q1 + (i0 + j) * s1;
+            double dx = b[0] - a[0];
+            double dy = b[1] - a[1];
+            double c = cos(a[2]);
+            double s = sin(a[2]);
+            x[j] = (c * dx + s * dy) / r;
+            y[j] = (c * dy - s * dx) / r;
+            phi[j] = remainder(b[2] - a[2], TWO_PI);
+            sp[j] = sin(phi[j]);
+            cp[j] = cos(phi[j]);
+        }
+        best_lengths(x, y, phi, sp, cp, out + i0, m);
+        for (j = 0; j < m; j++) {
+            out[i0 + j] *= r;
         }
     }
-}
-
-/* 8.3 at one point and its flip. */
-static inline void f83(const point *p, double ph, double *best)
-{
-    double rho = p->rho;
-    if (rho <= 4.0) {
-        double u = -2.0 * asin(rho < 4.0 ? 0.25 * rho : 1.0);
-        if (-u < *best) {
-            lrl(p->th, u, ph, best);
-        }
-        if (-u < *best) {
-            lrl(flip(p->th), u, -ph, best);
-        }
-    }
-}
-
-/* 8.7 at one point and its flip. */
-static inline void f87(const point *p, double ph, double *best)
-{
-    double cu = 0.25 * (2.0 + sqrt(p->r2));
-    if (cu <= 1.0) {
-        double u = acos(cu);
-        if (2.0 * u < *best) {
-            double su = sqrt(1.0 - cu * cu);
-            double c2u = 2.0 * cu * cu - 1.0;
-            double a = su - 2.0 * su * cu;
-            double b = cu - c2u - 1.0;
-            double alpha = atan2(-b, a);
-            if (2.0 * (c2u - 2.0 * cu) + 3.0 < 0.0) {
-                alpha += PI;
-            }
-            lrlr_a(p->th, u, alpha, ph, best);
-            if (2.0 * u < *best) {
-                lrlr_a(flip(p->th), u, alpha, -ph, best);
-            }
-        }
-    }
-}
-
-/* 8.8 at one point and its flip. */
-static inline void f88(const point *p, double ph, double *best)
-{
-    double cu = (20.0 - p->r2) / 16.0;
-    if (0.0 <= cu && cu <= 1.0) {
-        double u = -acos(cu);
-        if (-2.0 * u < *best) {
-            double su = -sqrt(1.0 - cu * cu);
-            double beta = atan2(2.0 - cu, su);
-            lrlr_b(p->th, u, beta, ph, best);
-            if (-2.0 * u < *best) {
-                lrlr_b(flip(p->th), u, beta, -ph, best);
-            }
-        }
-    }
-}
-
-/* 8.9 at one point and its flip. */
-static inline void f89(const point *p, double ph, double *best)
-{
-    double rho = p->rho;
-    if (rho >= 2.0 - TOL) {
-        double r = rho > 2.0 ? sqrt(rho * rho - 4.0) : 0.0;
-        double u = 2.0 - r;
-        if (HALF_PI - u < *best) {
-            double beta = atan2(r, -2.0);
-            lrsl(p->th, u, beta, ph, best);
-            if (HALF_PI - u < *best) {
-                lrsl(flip(p->th), u, beta, -ph, best);
-            }
-        }
-    }
-}
-
-/* 8.10 at one point and its flip. */
-static inline void f810(const point *p, double ph, double *best)
-{
-    double rho = p->rho;
-    if (rho >= 2.0 - TOL) {
-        double u = 2.0 - rho;
-        if (HALF_PI - u < *best) {
-            lrsr(p->th, u, ph, best);
-        }
-        if (HALF_PI - u < *best) {
-            lrsr(flip(p->th), u, -ph, best);
-        }
-    }
-}
-
-/* 8.11 at one point and its flip. */
-static inline void f811(const point *p, double ph, double *best)
-{
-    double t, v;
-    if (p->r2 >= 4.0) {
-        double u = 4.0 - sqrt(p->r2 - 4.0);
-        if (u <= TOL && PI - u < *best) {
-            double beta = atan2(4.0 - u, -2.0);
-            if (lsr_ok(p->th, beta, ph, &t, &v)) {
-                double length = fabs(t) - u + fabs(v) + PI;
-                if (length < *best) {
-                    *best = length;
-                }
-            }
-            if (PI - u < *best && lsr_ok(flip(p->th), beta, -ph, &t, &v)) {
-                double length = fabs(t) - u + fabs(v) + PI;
-                if (length < *best) {
-                    *best = length;
-                }
-            }
-        }
-    }
-}
-
-/* The shortest length (units of r) to the goal (x, y, phi) in the start frame in units of r,
- * phi in [-pi, pi]: reeds_shepp_words.best_candidate()[0]. */
-static double best_length(double x, double y, double phi)
-{
-    double s = sin(phi);
-    double c = cos(phi);
-    double xb = x * c + y * s;
-    double yb = x * s - y * c;
-    double nph = -phi;
-    double best = INFINITY;
-    /* "m" points: xi = x - sin, eta = y - 1 + cos (8.1, 8.3, 8.9); "p" points: xi = x + sin,
-     * eta = y - 1 - cos (8.2, 8.7, 8.8, 8.10, 8.11); r = reflected pose, b = backwards pose. */
-    point m = make_point(x - s, y - 1.0 + c);
-    point mr = make_point(x + s, -y - 1.0 + c);
-    point p = make_point(x + s, y - 1.0 - c);
-    point pr = make_point(x - s, -y - 1.0 - c);
-    point mb, mbr;
-
-    f81(&m, phi, &best);
-    f81(&mr, nph, &best);
-    f82(&p, phi, &best);
-    f82(&pr, nph, &best);
-    mb = make_point(xb - s, yb - 1.0 + c);
-    mbr = make_point(xb + s, -yb - 1.0 + c);
-    f83(&m, phi, &best);
-    f83(&mr, nph, &best);
-    f83(&mb, phi, &best);
-    f83(&mbr, nph, &best);
-    f87(&p, phi, &best);
-    f87(&pr, nph, &best);
-    f88(&p, phi, &best);
-    f88(&pr, nph, &best);
-    /* CCSC: a fixed quarter arc, so nothing shorter than pi/2 can come from here. */
-    if (best > HALF_PI) {
-        point pb, pbr;
-        f89(&m, phi, &best);
-        f89(&mr, nph, &best);
-        f89(&mb, phi, &best);
-        f89(&mbr, nph, &best);
-        pb = make_point(xb + s, yb - 1.0 - c);
-        pbr = make_point(xb - s, -yb - 1.0 - c);
-        f810(&p, phi, &best);
-        f810(&pr, nph, &best);
-        f810(&pb, phi, &best);
-        f810(&pbr, nph, &best);
-    }
-    /* CCSCC: two fixed quarter arcs. */
-    if (best > PI) {
-        f811(&p, phi, &best);
-        f811(&pr, nph, &best);
-    }
-    return best;
-}
-
-/* Shortest length in m from pose a to pose b: reeds_shepp.distance(a, b, r). */
-static inline double pose_length(const double *a, const double *b, double r)
-{
-    double dx = b[0] - a[0];
-    double dy = b[1] - a[1];
-    double c = cos(a[2]);
-    double s = sin(a[2]);
-    double x = (c * dx + s * dy) / r;
-    double y = (c * dy - s * dx) / r;
-    double phi = remainder(b[2] - a[2], TWO_PI);
-    return best_length(x, y, phi) * r;
 }
 
 /* A C-contiguous buffer of doubles; its length in doubles in *n. */
@@ -417,7 +378,7 @@ static PyObject *py_path_lengths(PyObject *self, PyObject *args)
     PyObject *o0, *o1, *oout;
     double r;
     Py_buffer b0, b1, bout;
-    Py_ssize_t n0, n1, n, i;
+    Py_ssize_t n0, n1, n;
     (void)self;
     if (!PyArg_ParseTuple(args, "OOdO:path_lengths", &o0, &o1, &r, &oout)) {
         return NULL;
@@ -445,18 +406,10 @@ static PyObject *py_path_lengths(PyObject *self, PyObject *args)
         PyBuffer_Release(&bout);
         return NULL;
     }
-    {
-        const double *q0 = (const double *)b0.buf;
-        const double *q1 = (const double *)b1.buf;
-        double *out = (double *)bout.buf;
-        Py_ssize_t s0 = n0 == 3 ? 0 : 3;
-        Py_ssize_t s1 = n1 == 3 ? 0 : 3;
-        Py_BEGIN_ALLOW_THREADS
-        for (i = 0; i < n; i++) {
-            out[i] = pose_length(q0 + i * s0, q1 + i * s1, r);
-        }
-        Py_END_ALLOW_THREADS
-    }
+    Py_BEGIN_ALLOW_THREADS
+    path_lengths((const double *)b0.buf, n0 == 3 ? 0 : 3, (const double *)b1.buf,
+                 n1 == 3 ? 0 : 3, r, (double *)bout.buf, n);
+    Py_END_ALLOW_THREADS
     PyBuffer_Release(&b0);
     PyBuffer_Release(&b1);
     PyBuffer_Release(&bout);
