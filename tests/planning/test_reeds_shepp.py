@@ -9,6 +9,9 @@ still reach the goal: TOOLCHAIN-NOTES.md explains OMPL's -10 eps acceptance test
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -267,19 +270,25 @@ def test_pure_reversal_is_one_reversing_straight() -> None:
 # --- metric properties ---------------------------------------------------------------------
 
 
-def test_metric_axioms() -> None:
+def test_metric_axioms(backend) -> None:
     rng = np.random.default_rng(SEED + 1)
     n = 3000
     pts = np.column_stack([rng.uniform(-3, 3, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
     a, b, c = pts[: n // 3], pts[n // 3 : 2 * n // 3], pts[2 * n // 3 :]
     r = 0.7
-    # d(q, q) = 0, also with theta differing by 2 pi.
-    same = rs.path_lengths(a, a + np.array([0.0, 0.0, 2 * np.pi]), r)
-    assert np.all(same == 0.0)
+    # d(q, q) = 0; with theta + 2 pi, (theta + 2 pi) - theta is 2 pi only to an ulp, so the
+    # length is of the order of that ulp times r (the scalar distance gives the same).
+    assert np.all(rs.path_lengths(a, a.copy(), r, backend=backend) == 0.0)
+    same = rs.path_lengths(a, a + np.array([0.0, 0.0, 2 * np.pi]), r, backend=backend)
+    assert np.all(same <= 2e-15 * r)
     # Symmetry.
-    np.testing.assert_allclose(rs.path_lengths(a, b, r), rs.path_lengths(b, a, r), rtol=1e-12)
+    np.testing.assert_allclose(
+        rs.path_lengths(a, b, r, backend=backend),
+        rs.path_lengths(b, a, r, backend=backend),
+        rtol=1e-12,
+    )
     # Triangle inequality.
-    ab, bc, ac = rs.path_lengths(a, b, r), rs.path_lengths(b, c, r), rs.path_lengths(a, c, r)
+    ab, bc, ac = (rs.path_lengths(p, q, r, backend=backend) for p, q in ((a, b), (b, c), (a, c)))
     assert np.all(ac <= ab + bc + 1e-12)
     # Positive off the diagonal, and at least the Euclidean distance.
     assert np.all(ab > 0)
@@ -287,7 +296,9 @@ def test_metric_axioms() -> None:
     # Scaling with the radius: scale positions and radius together, the length scales.
     for k in (1e-3, 0.37, 12.0):
         sa, sb = a * [k, k, 1.0], b * [k, k, 1.0]
-        np.testing.assert_allclose(rs.path_lengths(sa, sb, k * r), k * ab, rtol=1e-11)
+        np.testing.assert_allclose(
+            rs.path_lengths(sa, sb, k * r, backend=backend), k * ab, rtol=1e-11
+        )
 
 
 def test_length_is_invariant_to_the_frame() -> None:
@@ -334,6 +345,157 @@ def test_batch_equals_scalar(queries) -> None:
         rtol=1e-12,
         atol=1e-14,
     )
+
+
+# --- batch backends: the C kernel and the numpy kernel ---------------------------------------
+
+
+@pytest.fixture(params=["c", "numpy"])
+def backend(request) -> str:
+    """Each batch backend; the C kernel must be built under CI (make test builds it)."""
+    if request.param == "c":
+        require_module("mobipulator.planning._rs_kernel")
+        assert "c" in rs.BATCH_BACKENDS, "the C kernel was built with another tolerance"
+    return request.param
+
+
+@pytest.fixture
+def c_kernel():
+    """The C kernel module; must be built under CI."""
+    module = require_module("mobipulator.planning._rs_kernel")
+    assert "c" in rs.BATCH_BACKENDS, "the C kernel was built with another tolerance"
+    return module
+
+
+@pytest.fixture(scope="module")
+def scalar_distances(queries) -> np.ndarray:
+    q0, q1, radius, _, _ = queries
+    return np.array([rs.distance(a, b, r) for a, b, r in zip(q0, q1, radius, strict=True)])
+
+
+def batch_by_radius(q0, q1, radius, backend: str) -> np.ndarray:
+    out = np.empty(len(q0))
+    for r in np.unique(radius):
+        m = radius == r
+        out[m] = rs.path_lengths(q0[m], q1[m], r, backend=backend)
+    return out
+
+
+def test_backends_equal_scalar_distance(queries, scalar_distances, backend) -> None:
+    """Both kernels against the scalar `distance` on the 10,000 queries: 1e-12 relative, with
+    an absolute floor of 1e-12 r for the goals within a few 1e-3 r of the start, where the
+    length is ill-conditioned (measured: C 8e-14 r, numpy 7e-13 r)."""
+    q0, q1, radius, _, _ = queries
+    batch = batch_by_radius(q0, q1, radius, backend)
+    err = np.abs(batch - scalar_distances)
+    assert np.all(err <= 1e-12 * scalar_distances + 1e-12 * radius), np.max(err / radius)
+    far = scalar_distances >= 0.1 * radius
+    assert far.sum() > 7000
+    assert np.max(err[far] / scalar_distances[far]) <= 1e-12
+
+
+def test_c_kernel_equals_numpy_kernel(queries, c_kernel) -> None:
+    q0, q1, radius, _, _ = queries
+    c = batch_by_radius(q0, q1, radius, "c")
+    npy = batch_by_radius(q0, q1, radius, "numpy")
+    assert np.all(np.abs(c - npy) <= 1e-12 * npy + 1e-12 * radius)
+    # Start and goal swapped: the metric is symmetric, the two kernels see different inputs.
+    np.testing.assert_allclose(
+        batch_by_radius(q1, q0, radius, "c"), c, rtol=1e-12, atol=1e-12 * radius.max()
+    )
+
+
+@pytest.mark.parametrize(("name", "q0", "q1", "r", "expected"), degenerate_queries())
+def test_backends_on_degenerate_queries(name, q0, q1, r, expected, backend) -> None:
+    got = rs.path_lengths(q0, q1, r, backend=backend)[0]
+    # Tiny moves are ill-conditioned (the length goes as the square root of the offset).
+    assert got == pytest.approx(rs.distance(q0, q1, r), rel=1e-12, abs=1e-9 * r)
+    if expected is not None:
+        assert got == pytest.approx(expected, rel=1e-9, abs=1e-15)
+
+
+def test_backends_broadcast_and_layouts(queries, scalar_distances, backend) -> None:
+    q0, q1, radius, _, _ = queries
+    m = radius == 1.0
+    a, b, d = q0[m][:300], q1[m][:300], scalar_distances[m][:300]
+    exact = rs.path_lengths(a, b, 1.0, backend=backend)
+    np.testing.assert_allclose(exact, d, rtol=1e-12, atol=1e-12)
+    # Non-contiguous, Fortran-ordered, list and integer inputs give the same numbers.
+    np.testing.assert_array_equal(
+        rs.path_lengths(np.asfortranarray(a), b[:, :], 1.0, backend=backend), exact
+    )
+    both = np.concatenate([a, b], axis=1)
+    np.testing.assert_array_equal(
+        rs.path_lengths(both[:, :3], both[:, 3:], 1.0, backend=backend), exact
+    )
+    np.testing.assert_array_equal(
+        rs.path_lengths(a.tolist(), b.tolist(), 1, backend=backend), exact
+    )
+    np.testing.assert_allclose(
+        rs.path_lengths([[0, 0, 0]], [[5, 0, 0]], 1, backend=backend), [5.0], rtol=1e-15
+    )
+    # One start against many goals and many starts against one goal.
+    np.testing.assert_allclose(
+        rs.path_lengths(a[0], b, 1.0, backend=backend),
+        [rs.distance(a[0], g, 1.0) for g in b],
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    np.testing.assert_allclose(
+        rs.path_lengths(a, b[0], 1.0, backend=backend),
+        [rs.distance(s, b[0], 1.0) for s in a],
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    assert rs.path_lengths(np.zeros((0, 3)), np.zeros((0, 3)), 1.0, backend=backend).shape == (0,)
+    assert rs.path_lengths(a[0], a[0], 1.0, backend=backend).shape == (1,)
+
+
+def test_backend_selection() -> None:
+    assert rs.BATCH_BACKEND in rs.BATCH_BACKENDS
+    assert rs.BATCH_BACKENDS[-1] == "numpy"
+    if os.environ.get(rs.BACKEND_ENV, "") == "":
+        assert rs.BATCH_BACKEND == rs.BATCH_BACKENDS[0]
+    with pytest.raises(InvalidValueError) as info:
+        rs.path_lengths([(0, 0, 0)], [(1, 1, 0)], 1.0, backend="fortran")
+    assert info.value.field == "backend"
+    assert "numpy" in str(info.value)
+
+
+def _backend_in_subprocess(value: str) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ, **{rs.BACKEND_ENV: value})
+    code = "from mobipulator.planning import reeds_shepp as rs; print(rs.BATCH_BACKEND)"
+    return subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_backend_environment_variable(backend) -> None:
+    if backend == "c":
+        # The default where the kernel is built, and asked for by name.
+        assert _backend_in_subprocess("").stdout.strip() == "c"
+        assert _backend_in_subprocess("c").stdout.strip() == "c"
+    else:
+        assert _backend_in_subprocess("numpy").stdout.strip() == "numpy"
+        bad = _backend_in_subprocess("fortran")
+        assert bad.returncode != 0
+        assert "MOBIPULATOR_RS_BACKEND = 'fortran'" in bad.stderr
+
+
+def test_c_kernel_checks_its_buffers(c_kernel) -> None:
+    _rs_kernel = c_kernel
+    q = np.zeros((4, 3))
+    out = np.empty(4)
+    _rs_kernel.path_lengths(q, q + np.array([1.0, 0.0, 0.0]), 1.0, out)
+    np.testing.assert_allclose(out, 1.0, rtol=1e-15)
+    with pytest.raises(TypeError, match="float64"):
+        _rs_kernel.path_lengths(q.astype(np.float32), q, 1.0, out)
+    with pytest.raises(ValueError, match="n or 1 poses"):
+        _rs_kernel.path_lengths(q[:3], q, 1.0, out)
+    with pytest.raises(ValueError, match="radius"):
+        _rs_kernel.path_lengths(q, q, 0.0, out)
+    with pytest.raises((BufferError, ValueError), match="contiguous"):
+        _rs_kernel.path_lengths(q[:, :2], q, 1.0, out)
 
 
 @pytest.mark.parametrize(("w_rev", "w_cusp"), [(0.0, 0.0), (2.0, 0.0), (0.0, 0.5), (1.0, 3.0)])

@@ -21,7 +21,9 @@ Entry points: :func:`shortest_path`, :func:`all_paths`, :func:`distance`,
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
+from types import ModuleType
 from typing import Any, Literal
 
 import numpy as np
@@ -32,6 +34,8 @@ from mobipulator.planning import reeds_shepp_batch as _batch
 from mobipulator.planning.reeds_shepp_words import GENERATORS, TOL, all_candidates, best_candidate
 
 __all__ = [
+    "BATCH_BACKEND",
+    "BATCH_BACKENDS",
     "TOL",
     "ReedsSheppPath",
     "Segment",
@@ -46,6 +50,40 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 SegmentKind = Literal["L", "S", "R"]
+
+# Batch backends, registered by try-import: the C kernel is built by `pip install` where a C
+# compiler is present (setup.py, optional) and is dropped if it was built with another
+# acceptance tolerance (a stale build).
+_c_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _rs_kernel as _c_kernel
+except ImportError:
+    _c_kernel = None
+if _c_kernel is not None and _c_kernel.TOL != TOL:
+    _c_kernel = None
+
+BATCH_BACKENDS: tuple[str, ...] = ("c", "numpy") if _c_kernel is not None else ("numpy",)
+"""Backends of :func:`path_lengths` in this installation, fastest first."""
+
+BACKEND_ENV = "MOBIPULATOR_RS_BACKEND"
+"""Environment variable that picks the default batch backend ("c" or "numpy"), read at import."""
+
+
+def _default_backend() -> str:
+    wanted = os.environ.get(BACKEND_ENV, "")
+    if not wanted:
+        return BATCH_BACKENDS[0]
+    if wanted not in BATCH_BACKENDS:
+        hint = "" if _c_kernel is not None else " (the C kernel is not built: reinstall with gcc)"
+        raise InvalidValueError(
+            BACKEND_ENV, wanted, f"one of {', '.join(BATCH_BACKENDS)}, or unset{hint}"
+        )
+    return wanted
+
+
+BATCH_BACKEND: str = _default_backend()
+"""The backend :func:`path_lengths` uses by default: "c" if the C kernel is built, else
+"numpy"; the environment variable MOBIPULATOR_RS_BACKEND=numpy forces the numpy kernel."""
 
 _TWO_PI = 2.0 * math.pi
 GEAR_TOL = 10.0 * TOL
@@ -324,7 +362,9 @@ def distance(q0: ArrayLike, q1: ArrayLike, radius: float) -> float:
 # --- batch API ---------------------------------------------------------------------------
 
 
-def _batch_local(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> tuple[FloatArray, ...]:
+def _batch_poses(
+    Q0: ArrayLike, Q1: ArrayLike, radius: float
+) -> tuple[FloatArray, FloatArray, float]:
     a = _check_poses(Q0, "Q0")
     b = _check_poses(Q1, "Q1")
     r = _check_radius(radius)
@@ -332,6 +372,11 @@ def _batch_local(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> tuple[FloatArra
         raise InvalidValueError(
             "Q1", f"{b.shape[0]} poses", f"as many poses as Q0 ({a.shape[0]}), or one"
         )
+    return a, b, r
+
+
+def _batch_local(a: FloatArray, b: FloatArray, r: float) -> tuple[FloatArray, ...]:
+    """Goals in the start frames divided by r, headings wrapped to [-pi, pi]: (N,) x, y, phi."""
     dx = b[:, 0] - a[:, 0]
     dy = b[:, 1] - a[:, 1]
     c, s = _batch.cos_sin(a[:, 2])
@@ -342,23 +387,38 @@ def _batch_local(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> tuple[FloatArra
     return tuple(np.ascontiguousarray(np.broadcast_to(v, (n,))) for v in (x, y, phi))
 
 
-def path_lengths(Q0: ArrayLike, Q1: ArrayLike, radius: float) -> FloatArray:
+def path_lengths(
+    Q0: ArrayLike, Q1: ArrayLike, radius: float, *, backend: str | None = None
+) -> FloatArray:
     """Shortest Reeds-Shepp length in m from each Q0[i] to Q1[i], vectorised.
 
     Args:
         Q0: start poses, (N, 3) in m, m, rad; or one pose (3,) used for every goal.
         Q1: goal poses, (N, 3); or one pose (3,) used for every start.
         radius: turning radius in m, > 0.
+        backend: "c" (the compiled kernel, when built), "numpy", or None for
+            :data:`BATCH_BACKEND`. Both evaluate the same 48 words with the same tolerance.
 
     Returns:
-        (N,) lengths in m; equal to :func:`distance` on each pair up to rounding (about 1e-15
-        relative).
+        (N,) lengths in m; equal to :func:`distance` on each pair up to rounding (1e-12
+        relative or better; goals within about 1e-7 r of the start are ill-conditioned and
+        agree to about 1e-9 r).
 
     Raises:
-        InvalidValueError: as for :func:`shortest_path`, naming the first bad row.
+        InvalidValueError: as for :func:`shortest_path`, naming the first bad row; an unknown
+            or unavailable backend.
     """
-    x, y, phi = _batch_local(Q0, Q1, radius)
-    return _batch.lengths(x, y, phi) * float(radius)
+    name = BATCH_BACKEND if backend is None else backend
+    if name not in BATCH_BACKENDS:
+        raise InvalidValueError("backend", backend, f"one of {', '.join(BATCH_BACKENDS)}, or None")
+    a, b, r = _batch_poses(Q0, Q1, radius)
+    if name == "c" and _c_kernel is not None:
+        n = np.broadcast_shapes((a.shape[0],), (b.shape[0],))[0]
+        out = np.empty(n)
+        _c_kernel.path_lengths(np.ascontiguousarray(a), np.ascontiguousarray(b), r, out)
+        return out
+    x, y, phi = _batch_local(a, b, r)
+    return _batch.lengths(x, y, phi) * r
 
 
 def path_costs(
@@ -377,7 +437,7 @@ def path_costs(
     r = _check_radius(radius)
     w_rev = _check_weight(reverse_cost_per_m, "reverse_cost_per_m")
     w_cusp = _check_weight(cusp_cost, "cusp_cost")
-    x, y, phi = _batch_local(Q0, Q1, r)
+    x, y, phi = _batch_local(*_batch_poses(Q0, Q1, r))
     return _batch.costs(x, y, phi, w_rev, w_cusp / r, GEAR_TOL) * r
 
 
