@@ -110,7 +110,16 @@ def main(argv: list[str] | None = None) -> int:
     ompl_name = "OMPL 2.0.1 distance() (Python binding)"
     rsplan_name = "rsplan 1.0.10 path(length_tolerance=0)"
     runs: dict[str, tuple[Callable[[], object], Callable[[], object], int]] = {
-        "mobipulator path_lengths (batch)": (lambda: rs.path_lengths(q0, q1, r), ompl_all, n),
+        "mobipulator path_lengths (batch, C kernel)": (
+            lambda: rs.path_lengths(q0, q1, r, backend="c"),
+            ompl_all,
+            n,
+        ),
+        "mobipulator path_lengths (batch, numpy kernel)": (
+            lambda: rs.path_lengths(q0, q1, r, backend="numpy"),
+            ompl_all,
+            n,
+        ),
         "mobipulator path_costs (batch, weighted)": (
             lambda: rs.path_costs(q0, q1, r, reverse_cost_per_m=1.0, cusp_cost=0.5),
             ompl_all,
@@ -128,6 +137,9 @@ def main(argv: list[str] | None = None) -> int:
         ),
         rsplan_name: (run_rsplan, ompl_rsplan_share, nr),
     }
+    if "c" not in rs.BATCH_BACKENDS:
+        print("the C kernel is not built (pip install -e . with gcc); its row is left out")
+        del runs["mobipulator path_lengths (batch, C kernel)"]
     rsplan_repeats = max(1, args.repeats // 3)
 
     ompl_wall: list[float] = []
@@ -136,7 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     ratio_cpu: dict[str, list[float]] = {k: [] for k in runs}
     results: dict[str, object] = {}
     ompl_all()  # warm up both sides once
-    rs.path_lengths(q0, q1, r)
+    for backend in rs.BATCH_BACKENDS:
+        rs.path_lengths(q0, q1, r, backend=backend)
     for rep in range(args.repeats):
         wo, _, res = timed(ompl_all)
         ompl_wall.append(wo / n)
@@ -152,7 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{n} queries (rsplan: first {nr}, {rsplan_repeats} repeats), r = {r} m, seed "
         f"{args.seed}, {args.repeats} repeats, each implementation paired with OMPL; "
-        f"Python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}"
+        f"Python {platform.python_version()}, numpy {np.__version__}, {platform.machine()}; "
+        f"default batch backend: {rs.BATCH_BACKEND}"
     )
     print()
     print(
@@ -171,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
 
     ompl_len = np.array(results[ompl_name])
     ours = np.array(results["mobipulator shortest_path (scalar)"])
-    batch = np.asarray(results["mobipulator path_lengths (batch)"])
+    batches = {k: np.asarray(v) for k, v in results.items() if "path_lengths" in k}
     theirs_rsplan = np.array(results[rsplan_name])
     print()
     shorter = ours < ompl_len - 1e-9 * (1 + ompl_len)
@@ -180,7 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         f"ours shorter than OMPL on {shorter.sum()} queries, longer on {longer.sum()}; "
         f"largest OMPL/ours ratio {np.max(ompl_len / np.maximum(ours, 1e-300)):.4f}"
     )
-    print(f"batch vs scalar: max |difference| {np.max(np.abs(batch - ours)):.3g} m")
+    for name, batch in batches.items():
+        print(f"{name} vs scalar: max |difference| {np.max(np.abs(batch - ours)):.3g} m")
     d = theirs_rsplan - ours[:nr]
     print(
         f"rsplan longer than ours on {(d > 1e-9).sum()} of {nr} queries "
