@@ -280,10 +280,15 @@ def check_scenario(s: Scenario) -> None:
     worst = int(np.argmin(M))
     if M[worst] < 0:
         c = CONSTRAINTS[worst]
+        # Name the key the constraint depends on: the sheet's own constraints are fixed by moving
+        # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
+        on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
+        key, value = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
         raise ScenarioError(
-            "robot.start",
-            s.robot_start.tolist(),
-            f"a start where {c.description} (clearance {M[worst]:+.4f} m, constraint {c.name})",
+            key,
+            value.tolist(),
+            f"a start that satisfies {c.name} ({c.description}); its clearance is "
+            f"{M[worst]:+.4f} m",
             src,
         )
     corners = geometry.rectangle_corners(s.sheet_goal, s.world.sheet_size)
@@ -315,8 +320,8 @@ def check_scenario(s: Scenario) -> None:
             raise ScenarioError(
                 "robot.goal",
                 s.robot_goal.tolist(),
-                f"a final robot pose where {c.description} with the sheet at its goal "
-                f"(clearance {M[worst]:+.4f} m)",
+                f"a final robot pose that satisfies {c.name} ({c.description}) with the sheet "
+                f"at its goal; its clearance is {M[worst]:+.4f} m",
                 src,
             )
 
