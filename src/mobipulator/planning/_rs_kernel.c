@@ -1,19 +1,20 @@
 /*
  * Reeds-Shepp shortest-path lengths for a batch of queries, in C.
  *
- * The optional compiled backend of mobipulator.planning.reeds_shepp.path_lengths. It is a
- * line-by-line port of the scalar kernel reeds_shepp_words.best_candidate (lengths only) and
- * of the frame change of reeds_shepp._local_goal: the same 44 formula evaluations, the same
- * order of floating-point operations, the same acceptance tolerance TOL = 1e-10 (units of r)
- * on segment parameters, the same strict domain tests and the same pruning of families that
- * cannot beat the best length so far. Built without FMA contraction (-ffp-contract=off) and
- * without -ffast-math, it returns what the scalar `distance` returns, bit for bit where the C
- * library's sin, cos, atan2, asin and acos are the ones Python's math module calls.
+ * The optional compiled backend of mobipulator.planning.reeds_shepp.path_lengths: the scalar
+ * kernel reeds_shepp_words.best_candidate (lengths only) and the frame change of
+ * reeds_shepp._local_goal, for many queries. The same 44 formula evaluations (all 48 words),
+ * the same acceptance tolerance TOL = 1e-10 (units of r) on segment parameters, the same strict
+ * domain tests, the same length sums, and the scalar kernel's one order-dependent rule (CCSCC
+ * words count only where every other word is longer than pi).
  *
- * Only the transcendental calls that depend on a formula point's radius (the asin of 8.3, the
- * acos and atan2 of 8.7 and 8.8, the atan2 of 8.2, 8.9 and 8.11) are shared between the point
- * and its time flip, which has the same radius; the values are the ones the scalar kernel
- * computes twice.
+ * Unlike the scalar kernel it evaluates every word for every query, without branches (a word
+ * that does not exist gets length infinity through a select), and uses its own branch-free
+ * atan2, so that the compiler vectorises the loop over queries; see docs/reeds-shepp.md,
+ * "Batch backends". The frame change uses the C library's cos, sin and remainder, as Python's
+ * math module does. Lengths agree with the scalar `distance` to about 1e-15 relative (the
+ * atan2 here is within about 2 ulp of the C library's); goals within about 1e-3 r of the start
+ * are ill-conditioned and agree to about 1e-13 r.
  *
  * Python interface (no numpy C API: plain buffers of C doubles):
  *     path_lengths(q0, q1, radius, out) -> None
