@@ -1,0 +1,450 @@
+/*
+ * Reeds-Shepp shortest-path lengths for a batch of queries, in C.
+ *
+ * The optional compiled backend of mobipulator.planning.reeds_shepp.path_lengths: the scalar
+ * kernel reeds_shepp_words.best_candidate (lengths only) and the frame change of
+ * reeds_shepp._local_goal, for many queries. The same 44 formula evaluations (all 48 words),
+ * the same acceptance tolerance TOL = 1e-10 (units of r) on segment parameters, the same strict
+ * domain tests, the same length sums, and the scalar kernel's one order-dependent rule (CCSCC
+ * words count only where every other word is longer than pi).
+ *
+ * Unlike the scalar kernel it evaluates every word for every query, without branches (a word
+ * that does not exist gets length infinity through a select), and uses its own branch-free
+ * atan2, so that the compiler vectorises the loop over queries; see docs/reeds-shepp.md,
+ * "Batch backends". The frame change uses the C library's cos, sin and remainder, as Python's
+ * math module does. Lengths agree with the scalar `distance` to about 1e-15 relative (the
+ * atan2 here is within about 2 ulp of the C library's); goals within about 1e-3 r of the start
+ * are ill-conditioned and agree to about 1e-13 r.
+ *
+ * Python interface (no numpy C API: plain buffers of C doubles):
+ *     path_lengths(q0, q1, radius, out) -> None
+ * q0 and q1 hold n0 and n1 poses (x, y, theta) in m, m, rad as 3 * n0 and 3 * n1 contiguous
+ * doubles; out is a writable buffer of n doubles; n0 and n1 are each n or 1 (one pose used for
+ * every query). out[i] is the shortest length in m from pose i of q0 to pose i of q1. The
+ * caller checks that poses are finite and radius is finite and > 0. The GIL is released while
+ * the loop runs.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <string.h>
+
+#define TOL 1e-10
+
+/* The helpers must be inlined into the query loop for it to vectorise. */
+#if defined(__GNUC__) || defined(__clang__)
+#define INLINE static inline __attribute__((always_inline))
+#else
+#define INLINE static inline
+#endif
+
+static const double PI = 3.141592653589793;      /* math.pi */
+static const double HALF_PI = 0.5 * 3.141592653589793;
+static const double TWO_PI = 2.0 * 3.141592653589793;
+
+/* Wrap an angle known to lie in [-3 pi, 3 pi] to [-pi, pi] with one add (rad). */
+INLINE double wrap(double a)
+{
+    if (a > PI) {
+        return a - TWO_PI;
+    }
+    if (a < -PI) {
+        return a + TWO_PI;
+    }
+    return a;
+}
+
+/* atan2(eta, -xi) from th = atan2(eta, xi): the time-flipped point's polar angle. */
+INLINE double flip(double th)
+{
+    return th >= 0.0 ? PI - th : -PI - th;
+}
+
+/*
+ * atan2 with an error of about 2 ulp, branch-free so that the query loop vectorises (the C
+ * library's atan2 is a call the compiler cannot vectorise and costs about 20 ns here).
+ * Reduce to z = min(|x|, |y|) / max(|x|, |y|) in [0, 1]; above tan(pi/8), atan z = pi/4 +
+ * atan((z - 1) / (z + 1)), with the ratio formed before the one division. On |w| <= tan(pi/8),
+ * atan w = w + w s P(s), s = w^2, P a degree-10 Chebyshev fit (mpmath, relative error 3e-17
+ * of P, 5e-18 of the result). Then the octant and quadrant, with pi/4, pi/2 and pi in two
+ * parts, and the C library's signed-zero rules (atan2(+-0, -0) = +-pi, atan2(+-0, +0) = +-0).
+ */
+static const double ATAN_P[11] = {
+    -1.9176887119062259e-2, 3.9231658295587191e-2, -5.0854497379402599e-2,
+    5.8581489128022099e-2,  -6.664511447381948e-2, 7.6921831908260866e-2,
+    -9.0909045781239019e-2, 1.1111111015256362e-1, -1.4285714284666543e-1,
+    1.9999999999995521e-1,  -3.333333333333333e-1,
+};
+#define TAN_PI_8 0.41421356237309503
+#define PI_4_HI 0.7853981633974483
+#define PI_4_LO 3.061616997868383e-17
+#define PI_2_HI 1.5707963267948966
+#define PI_2_LO 6.123233995736766e-17
+#define PI_HI 3.141592653589793
+#define PI_LO 1.2246467991473532e-16
+
+INLINE double atan2_(double y, double x)
+{
+    double ax = fabs(x), ay = fabs(y);
+    int swap = ay > ax;
+    double mx = swap ? ay : ax;
+    double mn = swap ? ax : ay;
+    int big = mn > TAN_PI_8 * mx;
+    double num = big ? mn - mx : mn;
+    double den = big ? mn + mx : mx;
+    double w, s, p, a;
+    den = den > 0.0 ? den : 1.0; /* (0, 0): w = 0 */
+    w = num / den;
+    s = w * w;
+    p = ATAN_P[0];
+    p = p * s + ATAN_P[1];
+    p = p * s + ATAN_P[2];
+    p = p * s + ATAN_P[3];
+    p = p * s + ATAN_P[4];
+    p = p * s + ATAN_P[5];
+    p = p * s + ATAN_P[6];
+    p = p * s + ATAN_P[7];
+    p = p * s + ATAN_P[8];
+    p = p * s + ATAN_P[9];
+    p = p * s + ATAN_P[10];
+    a = w + w * (s * p);
+    a = big ? PI_4_HI + (a + PI_4_LO) : a;
+    a = swap ? (PI_2_HI - a) + PI_2_LO : a;
+    a = copysign(1.0, x) < 0.0 ? (PI_HI - a) + PI_LO : a;
+    return copysign(a, y);
+}
+
+/* sqrt(1 - z^2) for 0 <= z <= 1, accurate near z = 1. */
+INLINE double cosine_of(double z)
+{
+    return sqrt((1.0 - z) * (1.0 + z));
+}
+
+INLINE double min2(double a, double b)
+{
+    return b < a ? b : a;
+}
+
+/* Length if t >= -TOL and v passes its test (v >= -TOL if vpos, v <= TOL otherwise), else
+ * infinity. Selects, not branches, so that the query loop vectorises. */
+INLINE double word(double length, double t, double v, int vpos)
+{
+    length = t >= -TOL ? length : INFINITY;
+    if (vpos) {
+        return v >= -TOL ? length : INFINITY;
+    }
+    return v <= TOL ? length : INFINITY;
+}
+
+/*
+ * The words, each evaluated at a formula point (angle th, heading h) and at its time flip
+ * (angle flip(th), heading -h); each returns the shorter of the two lengths (units of r) or
+ * infinity. Tests, tolerances and length sums as in reeds_shepp_words.best_candidate; the
+ * callers apply the domain tests.
+ */
+
+/* 8.1 L+S+L+. */
+INLINE double w81(double th, double rho, double h)
+{
+    double tf = flip(th);
+    double v0 = wrap(h - th), v1 = wrap(-h - tf);
+    return min2(word(fabs(th) + rho + fabs(v0), th, v0, 1),
+                word(fabs(tf) + rho + fabs(v1), tf, v1, 1));
+}
+
+/* 8.2 L+S+R+ (u = sqrt(r2 - 4), beta = atan2(2, u), ulen = u) and 8.11 L+R-(pi/2)S-L-(pi/2)R+
+ * (u = 4 - sqrt(r2 - 4), beta = atan2(4 - u, -2), ulen = -u; the caller adds pi). */
+INLINE double w82(double th, double beta, double h, double ulen)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(t0 - h), v1 = wrap(t1 + h);
+    return min2(word(fabs(t0) + ulen + fabs(v0), t0, v0, 1),
+                word(fabs(t1) + ulen + fabs(v1), t1, v1, 1));
+}
+
+/* 8.3 L+R-L (u = -2 asin(rho / 4)); v is free. */
+INLINE double w83(double th, double u, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + 0.5 * u + PI), t1 = wrap(tf + 0.5 * u + PI);
+    double v0 = wrap(h - t0 + u), v1 = wrap(-h - t1 + u);
+    return min2(word(fabs(t0) - u + fabs(v0), t0, 0.0, 1),
+                word(fabs(t1) - u + fabs(v1), t1, 0.0, 1));
+}
+
+/* 8.7 L+R+u L-u R- (u = acos(cos u), alpha: the angle of (8.5)). */
+INLINE double w87(double th, double u, double alpha, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + alpha), t1 = wrap(tf + alpha);
+    double v0 = wrap(t0 - 2.0 * u - h), v1 = wrap(t1 - 2.0 * u + h);
+    return min2(word(fabs(t0) + 2.0 * u + fabs(v0), t0, v0, 0),
+                word(fabs(t1) + 2.0 * u + fabs(v1), t1, v1, 0));
+}
+
+/* 8.8 L+R-u L-u R+ (u = -acos(cos u)). */
+INLINE double w88(double th, double u, double beta, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(t0 - h), v1 = wrap(t1 + h);
+    return min2(word(fabs(t0) - 2.0 * u + fabs(v0), t0, v0, 1),
+                word(fabs(t1) - 2.0 * u + fabs(v1), t1, v1, 1));
+}
+
+/* 8.9 L+R-(pi/2)S-L- (u = 2 - sqrt(rho^2 - 4), beta = atan2(sqrt(rho^2 - 4), -2)). */
+INLINE double w89(double th, double u, double beta, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + beta), t1 = wrap(tf + beta);
+    double v0 = wrap(h - HALF_PI - t0), v1 = wrap(-h - HALF_PI - t1);
+    return min2(word(fabs(t0) + fabs(u) + fabs(v0) + HALF_PI, t0, v0, 0),
+                word(fabs(t1) + fabs(u) + fabs(v1) + HALF_PI, t1, v1, 0));
+}
+
+/* 8.10 L+R-(pi/2)S-R- (u = 2 - rho). */
+INLINE double w810(double th, double u, double h)
+{
+    double tf = flip(th);
+    double t0 = wrap(th + HALF_PI), t1 = wrap(tf + HALF_PI);
+    double v0 = wrap(t0 + HALF_PI - h), v1 = wrap(t1 + HALF_PI + h);
+    return min2(word(fabs(t0) + fabs(u) + fabs(v0) + HALF_PI, t0, v0, 0),
+                word(fabs(t1) + fabs(u) + fabs(v1) + HALF_PI, t1, v1, 0));
+}
+
+/* 8.10 with its domain test rho >= 2 - TOL. */
+INLINE double w810_at(double th, double rho, double h)
+{
+    return rho >= 2.0 - TOL ? w810(th, 2.0 - rho, h) : INFINITY;
+}
+
+/* The "p" formulas at one point: 8.2, 8.7, 8.8, 8.10; 8.11 into *w811. */
+INLINE double p_words(double th, double r2, double rho, double h, double *w811)
+{
+    double best, cu, cc, su, u, c2u, a, b, alpha;
+    /* 8.2 and 8.11 share q = sqrt(r2 - 4) and its angle: 8.2's atan2(2, q) = pi/2 -
+     * atan2(q, 2), 8.11's atan2(4 - u, -2) = atan2(q, -2) = pi - atan2(q, 2). */
+    double q = sqrt(r2 >= 4.0 ? r2 - 4.0 : 0.0);
+    double aq = atan2_(q, 2.0);
+    double u11 = 4.0 - q;
+    best = r2 >= 4.0 ? w82(th, HALF_PI - aq, h, q) : INFINITY;
+    *w811 = r2 >= 4.0 && u11 <= TOL ? w82(th, PI - aq, h, -u11) + PI : INFINITY;
+    /* 8.7: cos u = (2 + rho) / 4 <= 1. */
+    cu = 0.25 * (2.0 + rho);
+    cc = cu <= 1.0 ? cu : 1.0;
+    su = cosine_of(cc);
+    u = atan2_(su, cc);
+    c2u = 2.0 * cc * cc - 1.0;
+    a = su - 2.0 * su * cc;
+    b = cc - c2u - 1.0;
+    alpha = atan2_(-b, a) + (2.0 * (c2u - 2.0 * cc) + 3.0 < 0.0 ? PI : 0.0);
+    best = min2(best, cu <= 1.0 ? w87(th, u, alpha, h) : INFINITY);
+    /* 8.8: cos u = (20 - r2) / 16 in [0, 1], u <= 0. */
+    cu = (20.0 - r2) / 16.0;
+    cc = cu >= 0.0 && cu <= 1.0 ? cu : 1.0;
+    su = -cosine_of(cc);
+    u = -atan2_(-su, cc);
+    best = min2(best, cu >= 0.0 && cu <= 1.0 ? w88(th, u, atan2_(2.0 - cc, su), h) : INFINITY);
+    return min2(best, w810_at(th, rho, h));
+}
+
+/* The "m" formulas at one point: 8.1 (unless no81), 8.3 and 8.9. */
+INLINE double m_words(double th, double rho, double h, int no81)
+{
+    double best = no81 ? INFINITY : w81(th, rho, h);
+    /* 8.3: rho <= 4, u = -2 asin(rho / 4). */
+    double z = rho <= 4.0 ? 0.25 * rho : 1.0;
+    double u3 = -2.0 * atan2_(z, cosine_of(z));
+    /* 8.9: rho >= 2 - TOL, r = sqrt(rho^2 - 4), atan2(r, -2) = pi - atan2(r, 2). */
+    double r = sqrt(rho * rho - 4.0 > 0.0 ? rho * rho - 4.0 : 0.0);
+    best = min2(best, rho <= 4.0 ? w83(th, u3, h) : INFINITY);
+    return min2(best, rho >= 2.0 - TOL ? w89(th, 2.0 - r, PI - atan2_(r, 2.0), h) : INFINITY);
+}
+
+/* The shortest length (units of r) for n goals (x, y, phi) in the start frame in units of r,
+ * phi in [-pi, pi], with s = sin phi and c = cos phi: reeds_shepp_words.best_candidate. */
+/* One copy of the query loop per vector width, chosen when the module loads (GCC's function
+ * multi-versioning; 8, 4 or 2 queries per instruction with AVX-512, AVX2 or the SSE2 every
+ * x86-64 has). The copies run the same operations in the same order, so they return the same
+ * bits. */
+#ifndef VECTOR_CLONES
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
+#define VECTOR_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
+#else
+#define VECTOR_CLONES
+#endif
+#endif
+
+VECTOR_CLONES
+static void best_lengths(const double *restrict X, const double *restrict Y,
+                         const double *restrict PHI, const double *restrict S,
+                         const double *restrict C, double *restrict out, Py_ssize_t n)
+{
+    Py_ssize_t j;
+    for (j = 0; j < n; j++) {
+        double x = X[j], y = Y[j], phi = PHI[j], s = S[j], c = C[j];
+        double xb = x * c + y * s;
+        double yb = x * s - y * c;
+        double best, w11a, w11b, xi, eta, r2;
+        /* "m" points: xi = x - sin, eta = y - 1 + cos (8.1, 8.3, 8.9); "p" points: xi = x +
+         * sin, eta = y - 1 - cos (8.2, 8.7, 8.8, 8.10, 8.11); reflected points (heading -phi)
+         * and the backwards pose xb, yb (8.3, 8.9, 8.10 only). */
+#define POINT(XI, ETA)                                                                         \
+    xi = (XI);                                                                                 \
+    eta = (ETA);                                                                               \
+    r2 = xi * xi + eta * eta
+        POINT(x - s, y - 1.0 + c);
+        best = m_words(atan2_(eta, xi), sqrt(r2), phi, 0);
+        POINT(x + s, -y - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), -phi, 0));
+        POINT(xb - s, yb - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), phi, 1));
+        POINT(xb + s, -yb - 1.0 + c);
+        best = min2(best, m_words(atan2_(eta, xi), sqrt(r2), -phi, 1));
+        POINT(x + s, y - 1.0 - c);
+        best = min2(best, p_words(atan2_(eta, xi), r2, sqrt(r2), phi, &w11a));
+        POINT(x - s, -y - 1.0 - c);
+        best = min2(best, p_words(atan2_(eta, xi), r2, sqrt(r2), -phi, &w11b));
+        POINT(xb + s, yb - 1.0 - c);
+        best = min2(best, w810_at(atan2_(eta, xi), sqrt(r2), phi));
+        POINT(xb - s, -yb - 1.0 - c);
+        best = min2(best, w810_at(atan2_(eta, xi), sqrt(r2), -phi));
+#undef POINT
+        /* CCSCC only where every other word is longer than pi: the scalar kernel's rule (a
+         * CCSCC word may be up to TOL shorter than pi, so it is a rule, not a bound). */
+        out[j] = best > PI ? min2(best, min2(w11a, w11b)) : best;
+    }
+}
+
+#define BLOCK 256
+
+/* Lengths in m from q0[i * s0] to q1[i * s1] (poses x, y, theta; s0, s1 = 3 or 0), i < n. The
+ * frame change is reeds_shepp._local_goal's, with the C library's cos, sin and remainder. */
+static void path_lengths(const double *q0, Py_ssize_t s0, const double *q1, Py_ssize_t s1,
+                         double r, double *out, Py_ssize_t n)
+{
+    double x[BLOCK], y[BLOCK], phi[BLOCK], sp[BLOCK], cp[BLOCK];
+    Py_ssize_t i0, j, m;
+    for (i0 = 0; i0 < n; i0 += BLOCK) {
+        m = n - i0 < BLOCK ? n - i0 : BLOCK;
+        for (j = 0; j < m; j++) {
+            const double *a = q0 + (i0 + j) * s0;
+            const double *b = q1 + (i0 + j) * s1;
+            double dx = b[0] - a[0];
+            double dy = b[1] - a[1];
+            double c = cos(a[2]);
+            double s = sin(a[2]);
+            x[j] = (c * dx + s * dy) / r;
+            y[j] = (c * dy - s * dx) / r;
+            phi[j] = remainder(b[2] - a[2], TWO_PI);
+            sp[j] = sin(phi[j]);
+            cp[j] = cos(phi[j]);
+        }
+        best_lengths(x, y, phi, sp, cp, out + i0, m);
+        for (j = 0; j < m; j++) {
+            out[i0 + j] *= r;
+        }
+    }
+}
+
+/* A C-contiguous buffer of doubles; its length in doubles in *n. */
+static int get_doubles(PyObject *obj, Py_buffer *view, int writable, const char *name,
+                       Py_ssize_t *n)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        return -1;
+    }
+    /* numpy exports float64 as "<d" (little-endian machines); struct-style "d", "@d", "=d"
+     * are native too. */
+    const char *f = view->format != NULL ? view->format : "B";
+    const char *native = PY_LITTLE_ENDIAN ? "<d" : ">d";
+    if (view->itemsize != (Py_ssize_t)sizeof(double) ||
+        !(strcmp(f, "d") == 0 || strcmp(f, "@d") == 0 || strcmp(f, "=d") == 0 ||
+          strcmp(f, native) == 0)) {
+        PyErr_Format(PyExc_TypeError,
+                     "%s: expected a contiguous buffer of native float64, got format '%s' "
+                     "with item size %zd", name, f, view->itemsize);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / (Py_ssize_t)sizeof(double);
+    return 0;
+}
+
+static PyObject *py_path_lengths(PyObject *self, PyObject *args)
+{
+    PyObject *o0, *o1, *oout;
+    double r;
+    Py_buffer b0, b1, bout;
+    Py_ssize_t n0, n1, n;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOdO:path_lengths", &o0, &o1, &r, &oout)) {
+        return NULL;
+    }
+    if (get_doubles(o0, &b0, 0, "q0", &n0) != 0) {
+        return NULL;
+    }
+    if (get_doubles(o1, &b1, 0, "q1", &n1) != 0) {
+        PyBuffer_Release(&b0);
+        return NULL;
+    }
+    if (get_doubles(oout, &bout, 1, "out", &n) != 0) {
+        PyBuffer_Release(&b0);
+        PyBuffer_Release(&b1);
+        return NULL;
+    }
+    if (n0 % 3 != 0 || n1 % 3 != 0 || !(n0 / 3 == n || n0 == 3) || !(n1 / 3 == n || n1 == 3) ||
+        !(r > 0.0)) {
+        PyErr_Format(PyExc_ValueError,
+                     "path_lengths: q0 and q1 must hold n or 1 poses of 3 doubles for out of n = "
+                     "%zd doubles, and radius must be > 0 (got %zd and %zd doubles, radius %g)",
+                     n, n0, n1, r);
+        PyBuffer_Release(&b0);
+        PyBuffer_Release(&b1);
+        PyBuffer_Release(&bout);
+        return NULL;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    path_lengths((const double *)b0.buf, n0 == 3 ? 0 : 3, (const double *)b1.buf,
+                 n1 == 3 ? 0 : 3, r, (double *)bout.buf, n);
+    Py_END_ALLOW_THREADS
+    PyBuffer_Release(&b0);
+    PyBuffer_Release(&b1);
+    PyBuffer_Release(&bout);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef methods[] = {
+    {"path_lengths", py_path_lengths, METH_VARARGS,
+     "path_lengths(q0, q1, radius, out) -> None\n\n"
+     "Shortest Reeds-Shepp lengths in m from the poses in q0 to those in q1 (buffers of 3 * n\n"
+     "or 3 float64: x, y, theta in m, m, rad; one pose is used for every query), written into\n"
+     "out (a writable buffer of n float64). Poses must be finite and radius (m) > 0."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_rs_kernel",
+    "Reeds-Shepp batch lengths in C: the compiled backend of reeds_shepp.path_lengths.", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__rs_kernel(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL) {
+        return NULL;
+    }
+    /* The acceptance tolerance, so the Python side can check it matches its own. */
+    PyObject *tol = PyFloat_FromDouble(TOL);
+    if (tol == NULL || PyModule_AddObjectRef(m, "TOL", tol) != 0) {
+        Py_XDECREF(tol);
+        Py_DECREF(m);
+        return NULL;
+    }
+    Py_DECREF(tol);
+    return m;
+}
