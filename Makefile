@@ -12,7 +12,7 @@ APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev lib
 
 .PHONY: demo test lint typecheck pytest system-deps venv clean
 
-$(BIN)/.installed: pyproject.toml
+$(BIN)/.installed: pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[dev]'
