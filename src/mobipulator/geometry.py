@@ -93,19 +93,24 @@ def inside_polygon(points: ArrayLike, polygon: ArrayLike) -> FloatArray:
     return np.where(point_in_polygon(P, V), dist, -dist)
 
 
+def _orient(p: FloatArray, q: FloatArray, r: FloatArray) -> FloatArray:
+    """Twice the signed area of the triangle p, q, r (positive counter-clockwise)."""
+    return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+        r[..., 0] - p[..., 0]
+    )
+
+
+def _orientations(
+    a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Orientations of every edge pair of a (..., Ka, 2) and b (Kb, 2): four (..., Ka, Kb)."""
+    A0, A1 = a0[..., :, None, :], a1[..., :, None, :]
+    return _orient(A0, A1, b0), _orient(A0, A1, b1), _orient(b0, b1, A0), _orient(b0, b1, A1)
+
+
 def _segments_cross(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArray) -> np.ndarray:
     """Proper crossing of segments a (..., Ka, 2) with b (Kb, 2): any crossing, shape (...)."""
-
-    def orient(p: FloatArray, q: FloatArray, r: FloatArray) -> FloatArray:
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
-            r[..., 0] - p[..., 0]
-        )
-
-    A0, A1 = a0[..., :, None, :], a1[..., :, None, :]
-    o1 = orient(A0, A1, b0)
-    o2 = orient(A0, A1, b1)
-    o3 = orient(b0, b1, A0)
-    o4 = orient(b0, b1, A1)
+    o1, o2, o3, o4 = _orientations(a0, a1, b0, b1)
     return np.asarray((((o1 * o2) < 0) & ((o3 * o4) < 0)).any(axis=(-1, -2)), dtype=bool)
 
 
@@ -118,21 +123,12 @@ def _crossing_depth(a0: FloatArray, a1: FloatArray, b0: FloatArray, b1: FloatArr
     edge's end), so it is continuous.
     """
 
-    def orient(p: FloatArray, q: FloatArray, r: FloatArray) -> FloatArray:
-        return (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
-            r[..., 0] - p[..., 0]
-        )
-
-    A0, A1 = a0[..., :, None, :], a1[..., :, None, :]
-    o1 = orient(A0, A1, b0)
-    o2 = orient(A0, A1, b1)
-    o3 = orient(b0, b1, A0)
-    o4 = orient(b0, b1, A1)
+    o1, o2, o3, o4 = _orientations(a0, a1, b0, b1)
     cross = ((o1 * o2) < 0) & ((o3 * o4) < 0)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(cross, o3 / (o3 - o4), 0.0)  # crossing point along the edge of A
         u = np.where(cross, o1 / (o1 - o2), 0.0)  # and along the edge of B
-    len_a = np.hypot(*np.moveaxis(A1 - A0, -1, 0))
+    len_a = np.hypot(*np.moveaxis(a1 - a0, -1, 0))[..., :, None]
     len_b = np.hypot(*np.moveaxis(b1 - b0, -1, 0))
     d = np.minimum(np.minimum(t, 1.0 - t) * len_a, np.minimum(u, 1.0 - u) * len_b)
     return np.asarray(np.where(cross, d, 0.0).max(axis=(-1, -2)), dtype=float)
