@@ -1,4 +1,4 @@
-"""Write the example plans in plans/ (and the built-in copy in the package) from the generators.
+"""Write the example plans in plans/ from the generators.
 
 Run: .venv/bin/python examples/make_plans.py   (tests/test_examples.py checks they are current)
 """
@@ -47,8 +47,6 @@ def example_plans() -> dict[str, Plan]:
 def main() -> int:
     for name, plan in example_plans().items():
         save_plan(plan, ROOT / "plans" / f"{name}.json")
-        if name == "parallel-park":
-            save_plan(plan, ROOT / "src/mobipulator/data/plans" / f"{name}.json")
     return 0
 
 

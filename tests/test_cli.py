@@ -205,6 +205,16 @@ def test_demo_writes_its_outputs(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert json.loads((tmp_path / "demo" / "result.json").read_text())["status"] == "ok"
 
 
+def test_demo_that_does_not_reach_the_goal_exits_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # A 1 ms budget runs out before the search starts: the (empty) plan is valid, the goal missed.
+    code, out, _ = run(capsys, "demo", "--output", str(tmp_path / "demo"), "--time-budget", "0.001")
+    assert code == 1
+    assert "timeout" in out
+    assert json.loads((tmp_path / "demo" / "result.json").read_text())["status"] == "ok"
+
+
 def test_subprocess_entry_point_never_shows_a_traceback(tmp_path: Path) -> None:
     exe = [sys.executable, "-m", "mobipulator.cli"]
     bad = tmp_path / "bad.toml"

@@ -24,7 +24,7 @@ def headless_env() -> dict[str, str]:
 @pytest.mark.parametrize("script", SCRIPTS, ids=lambda p: p.name)
 def test_example_runs_headless(script: Path, tmp_path: Path) -> None:
     if script.name == "make_plans.py":
-        # It writes next to itself (plans/, src/.../data/plans): run a copy in a scratch tree.
+        # It writes next to itself (plans/): run a copy in a scratch tree.
         (tmp_path / "examples").mkdir()
         script = Path(shutil.copy(script, tmp_path / "examples" / script.name))
     p = subprocess.run(
@@ -62,8 +62,6 @@ def test_plans_are_what_make_plans_generates(tmp_path: Path) -> None:
     assert [p.name for p in generated] == sorted(p.name for p in (ROOT / "plans").glob("*.json"))
     for p in generated:
         assert p.read_bytes() == (ROOT / "plans" / p.name).read_bytes(), p.name
-    for p in sorted((tmp_path / "src/mobipulator/data/plans").glob("*.json")):
-        assert p.read_bytes() == (ROOT / "src/mobipulator/data/plans" / p.name).read_bytes()
 
 
 def test_default_scenario_is_byte_identical() -> None:

@@ -199,15 +199,6 @@ def cmd_info(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def builtin_plan_path(name: str) -> Path:
-    from importlib import resources
-
-    p = Path(str(resources.files("mobipulator").joinpath(f"data/plans/{name}.json")))
-    if not p.exists():
-        raise InvalidValueError("plan", name, "the name of a built-in plan")
-    return p
-
-
 def cmd_demo(args: argparse.Namespace) -> int:
     from mobipulator.viz.outputs import format_visuals, write_visuals
 
@@ -240,7 +231,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ) from None
     print_result(result, sys.stdout)
     print(f"plan: {plan_path}\nresult: {out / 'result.json'}\n{format_visuals(visuals)}")
-    return EXIT_OK if result.ok else EXIT_PROBLEM
+    # A plan that does not reach the goal is a problem even when it breaks no constraint.
+    return EXIT_OK if result.ok and planning.succeeded else EXIT_PROBLEM
 
 
 def _add_sim_options(p: argparse.ArgumentParser) -> None:
