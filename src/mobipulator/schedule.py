@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator.errors import PlanFormatError
+from mobipulator.errors import InvalidValueError, PlanFormatError
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 
@@ -126,11 +126,8 @@ class Plan:
                 raise err(f"robot.{key}", None, "a number > 0 [m] (required)")
         try:
             robot = Robot.from_dict(dict(robot_data))
-        except Exception as exc:
-            field_ = getattr(exc, "field", "robot")
-            raise err(
-                field_, getattr(exc, "value", None), getattr(exc, "accepted", str(exc))
-            ) from None
+        except InvalidValueError as exc:
+            raise err(exc.field, exc.value, exc.accepted) from None
         segs = data.get("segments")
         if not isinstance(segs, list):
             raise err("segments", segs, "a list of segment objects")
