@@ -8,7 +8,7 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import PATTERNS, sheet_twist_at_robot
 from mobipulator.scenario import DEFAULT_SCENARIO_NAME, Scenario, default_scenario, load_scenario
 from mobipulator.schedule import Plan, load_plan
+
+if TYPE_CHECKING:
+    from mobipulator.sim.result import Event
 
 
 def scenario_arg(value: str | None) -> Scenario:
@@ -151,9 +154,19 @@ def print_result(result: Any, out: Any = None) -> None:
         wheel = f" (wheel {e.wheel})" if e.wheel else ""
         print(
             f"event at {e.time:.9f} s in segment {e.segment}: {e.constraint}{wheel} — "
-            f"{e.description} no longer holds",
+            f"{e.description} no longer holds{_where(e)}",
             file=out,
         )
+
+
+def _where(e: Event) -> str:
+    """Where an event happened, for the text report: its witness point and obstacle."""
+    if e.point_desk is None:
+        return ""
+    obstacle = "" if e.obstacle is None else f", obstacle {e.obstacle}"
+    corner = "" if e.corner is None else f", sheet corner {e.corner}"
+    x, y = e.point_desk
+    return f" (at desk x={x:.4f} m, y={y:.4f} m{corner}{obstacle})"
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

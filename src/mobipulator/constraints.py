@@ -114,6 +114,112 @@ def is_valid(
 
 
 # --------------------------------------------------------------------------------------------
+# Where a clearance is attained
+
+
+@dataclass(frozen=True)
+class Witness:
+    """Where one constraint's clearance is attained, at a state or a batch of states (...).
+
+    Attributes:
+        constraint: index into :data:`CONSTRAINTS`.
+        clearance: (...) [m], the constraint's clearance, as :func:`clearance_matrix` gives it.
+        point_desk: (..., 2) [m], desk frame: the point the clearance is measured at. Hands,
+            feet and wheels on the desk: the wheel's contact point. Sheet on the desk: the sheet
+            corner nearest to (or furthest past) the desk's edge. Obstacles: the point of the
+            robot footprint or of the sheet nearest to the obstacle when clear of it, the
+            deepest point of the overlap when not. NaN when there are no obstacles.
+        boundary_desk: (..., 2) [m], desk frame: the nearest point of the boundary the
+            clearance is measured to (the sheet's edge, the desk's edge, the obstacle's
+            boundary; for an overlap with an obstacle's vertex inside the body, the body's own
+            boundary). ``|point_desk - boundary_desk|`` is the distance before half the wheel
+            width and the margin are taken off.
+        obstacle: (...) index into ``world.obstacles`` of the nearest (or deepest) obstacle;
+            -1 for the other constraints and when there are no obstacles.
+        corner: (...) index into :data:`mobipulator.geometry.CORNER_NAMES` of the sheet corner
+            (sheet_on_desk); -1 for the other constraints.
+    """
+
+    constraint: int
+    clearance: FloatArray
+    point_desk: FloatArray
+    boundary_desk: FloatArray
+    obstacle: np.ndarray
+    corner: np.ndarray
+
+
+def witness(
+    world: World,
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    constraint_index: int,
+) -> Witness:
+    """Where constraint ``constraint_index`` (of :data:`CONSTRAINTS`) is attained; see
+    :class:`Witness`. Broadcasts over states (..., 3) like :func:`clearance_matrix`.
+
+    Costlier than the clearance alone (the obstacle terms keep the points of every vertex-edge
+    pair and every edge crossing): meant for events, not for every state of a search.
+    """
+    if not (0 <= constraint_index < len(CONSTRAINTS)):
+        from mobipulator.errors import InvalidValueError
+
+        raise InvalidValueError(
+            "constraint_index", constraint_index, f"an integer in [0, {len(CONSTRAINTS) - 1}]"
+        )
+    T = se2.as_pose(T_desk_robot)
+    S = se2.as_pose(T_sheet_robot)
+    T, S = np.broadcast_arrays(T, S)
+    batch = T.shape[:-1]
+    m = world.margins
+    half_w = 0.5 * robot.wheel_width
+    none = np.full(batch, -1)
+    info = CONSTRAINTS[constraint_index]
+    if info.wheel is not None:
+        p_R = robot.wheel_positions()[info.wheel - 1]
+        p_U = se2.apply(T, p_R)
+        if info.name.startswith("wheel_on_desk"):
+            c = geometry.inside_desk(p_U, world.desk_size) - half_w - m.desk
+            b_U = geometry.nearest_on_desk_boundary(p_U, world.desk_size)
+        else:
+            h = world.sheet_half_extent
+            p_P = se2.apply(S, p_R)
+            inside = geometry.inside_box(p_P, h)
+            if info.name.startswith("hand"):
+                c = inside - half_w - m.hands
+            else:
+                c = -inside - half_w - m.feet
+            # The sheet's frame in the desk's, so that the sheet's edge point maps to the desk.
+            b_U = se2.apply(desk_sheet(T, S), geometry.nearest_on_box_boundary(p_P, h))
+        return Witness(constraint_index, c, p_U, b_U, none, none)
+    T_desk_sheet = desk_sheet(T, S)
+    if info.name == "sheet_on_desk":
+        corners = geometry.rectangle_corners(T_desk_sheet, world.sheet_size)  # (..., 4, 2)
+        sd = geometry.inside_desk(corners, world.desk_size)
+        k = np.argmin(sd, -1)
+        p_U = np.take_along_axis(corners, k[..., None, None], -2)[..., 0, :]
+        c = np.take_along_axis(sd, k[..., None], -1)[..., 0] - m.sheet
+        b_U = geometry.nearest_on_desk_boundary(p_U, world.desk_size)
+        return Witness(constraint_index, c, p_U, b_U, none, k)
+    if not world.obstacles:
+        nan = np.full((*batch, 2), np.nan)
+        return Witness(constraint_index, np.full(batch, np.inf), nan, nan.copy(), none, none)
+    if info.name == "robot_clear_of_obstacles":
+        body = se2.apply(T[..., None, :], robot.footprint())
+    else:
+        body = geometry.rectangle_corners(T_desk_sheet, world.sheet_size)
+    found = [geometry.polygon_witness(body, ob) for ob in world.obstacles]
+    C = np.stack([f[0] for f in found], -1)  # (..., n_obstacles)
+    j = np.argmin(C, -1)
+    P = np.stack([f[1] for f in found], -2)
+    Q = np.stack([f[2] for f in found], -2)
+    c = np.take_along_axis(C, j[..., None], -1)[..., 0] - m.obstacles
+    p_U = np.take_along_axis(P, j[..., None, None], -2)[..., 0, :]
+    b_U = np.take_along_axis(Q, j[..., None, None], -2)[..., 0, :]
+    return Witness(constraint_index, c, p_U, b_U, j, none)
+
+
+# --------------------------------------------------------------------------------------------
 # The seed paper's two control-switch triggers (Figs. 3 and 6)
 
 

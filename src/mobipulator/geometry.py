@@ -52,6 +52,30 @@ def inside_desk(points: ArrayLike, desk_size: ArrayLike) -> FloatArray:
     return inside_box(np.asarray(points, dtype=float) - 0.5 * size, 0.5 * size)
 
 
+def nearest_on_box_boundary(points: ArrayLike, half_extent: ArrayLike) -> FloatArray:
+    """The point (..., 2) of the boundary of the box |x|<=hx, |y|<=hy nearest to local points.
+
+    Its distance to the point is ``abs(inside_box(points, half_extent))``: outside the box the
+    point clamped to it, inside the foot of the perpendicular on the nearest edge.
+    """
+    P = np.asarray(points, dtype=float)
+    hx, hy = np.asarray(half_extent, dtype=float)
+    x, y = P[..., 0], P[..., 1]
+    gx, gy = hx - np.abs(x), hy - np.abs(y)  # room to the x and the y edge lines
+    inside = (gx >= 0) & (gy >= 0)
+    to_x = inside & (gx <= gy)
+    to_y = inside & ~to_x
+    bx = np.where(to_x, np.copysign(hx, x), np.clip(x, -hx, hx))
+    by = np.where(to_y, np.copysign(hy, y), np.clip(y, -hy, hy))
+    return np.stack([bx, by], -1)
+
+
+def nearest_on_desk_boundary(points: ArrayLike, desk_size: ArrayLike) -> FloatArray:
+    """The point (..., 2) of the desk's edge [0, W] x [0, D] nearest to desk points (..., 2)."""
+    half = 0.5 * np.asarray(desk_size, dtype=float)
+    return nearest_on_box_boundary(np.asarray(points, dtype=float) - half, half) + half
+
+
 def edge_distances(points: ArrayLike, half_extent: ArrayLike) -> FloatArray:
     """Signed distances (..., 4) of local points to the lines of the box's edges (EDGE_NAMES).
 
@@ -172,6 +196,104 @@ def polygon_clearance(A: ArrayLike, B: ArrayLike) -> FloatArray:
             ]
         )
     return np.where(depth > 0, -depth, gap).reshape(batch)
+
+
+def _nearest_on_segments(
+    points: FloatArray, s0: FloatArray, s1: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Distance (..., Kp) from each point (..., Kp, 2) to the nearest segment s0[k]-s1[k]
+    (..., Ks, 2), and that segment's nearest point (..., Kp, 2).
+
+    The distances are computed as :func:`_min_distance_to_segments` computes them.
+    """
+    px, py = points[..., :, None, 0], points[..., :, None, 1]
+    ax, ay = s0[..., None, :, 0], s0[..., None, :, 1]
+    abx, aby = s1[..., None, :, 0] - ax, s1[..., None, :, 1] - ay
+    apx, apy = px - ax, py - ay
+    denom = np.maximum(abx * abx + aby * aby, 1e-300)
+    t = np.minimum(np.maximum((apx * abx + apy * aby) / denom, 0.0), 1.0)
+    dx, dy = apx - t * abx, apy - t * aby
+    d2 = dx * dx + dy * dy  # (..., Kp, Ks)
+    k = np.argmin(d2, axis=-1)[..., None]
+    qx = np.take_along_axis(np.broadcast_to(ax + t * abx, d2.shape), k, -1)[..., 0]
+    qy = np.take_along_axis(np.broadcast_to(ay + t * aby, d2.shape), k, -1)[..., 0]
+    return np.sqrt(d2.min(-1)), np.stack([qx, qy], -1)
+
+
+def _pick(values: FloatArray, points: FloatArray, k: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """values[..., k] (...) and points[..., k, :] (..., 2) for indices k (...)."""
+    v = np.take_along_axis(values, k[..., None], -1)[..., 0]
+    p = np.take_along_axis(points, k[..., None, None], -2)[..., 0, :]
+    return v, p
+
+
+def polygon_witness(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Where :func:`polygon_clearance` of polygons A (..., Ka, 2) and B (Kb, 2) is attained.
+
+    Returns ``(clearance, point, other)``: the clearance (...) [m] and two points (..., 2) with
+    ``|point - other| = |clearance|``. Disjoint polygons: ``point`` is the point of A nearest
+    to B and ``other`` the point of B nearest to it. Overlapping polygons: ``point`` is the
+    deepest point of the overlap that sets the depth (a vertex of A inside B, a vertex of B
+    inside A, or an edge crossing) and ``other`` the nearest point of the boundary it is deep
+    behind (of B, of A, or the nearer end of the crossing edges).
+    """
+    PA = np.asarray(A, dtype=float)
+    PB = np.asarray(B, dtype=float)
+    batch = PA.shape[:-2]
+    PA = PA.reshape(-1, *PA.shape[-2:])  # (M, Ka, 2)
+    M, Ka = PA.shape[:2]
+    Kb = PB.shape[0]
+    a0, a1 = PA, np.roll(PA, -1, axis=-2)
+    b0, b1 = PB, np.roll(PB, -1, axis=0)
+    dA, nA = _nearest_on_segments(PA, b0, b1)  # A's vertices, their nearest points on B
+    dB, nB = _nearest_on_segments(np.broadcast_to(PB, (M, Kb, 2)), a0, a1)
+    vB = np.broadcast_to(PB, (M, Kb, 2))
+    # Clear: the smallest vertex-to-edge distance, either way round.
+    gap_d = np.concatenate([dA, dB], -1)
+    gap_p = np.concatenate([PA, nB], -2)
+    gap_o = np.concatenate([nA, vB], -2)
+    g = np.argmin(gap_d, -1)
+    gap, g_p = _pick(gap_d, gap_p, g)
+    _, g_o = _pick(gap_d, gap_o, g)
+    # Overlap: the deepest of the depth terms of polygon_clearance, with their points.
+    inA = point_in_polygon(PA, PB)
+    inB = _points_in_batched_polygon(PB, PA)
+    o1, o2, o3, o4 = _orientations(a0, a1, b0, b1)  # (M, Ka, Kb)
+    cross = ((o1 * o2) < 0) & ((o3 * o4) < 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(cross, o3 / (o3 - o4), 0.0)
+        u = np.where(cross, o1 / (o1 - o2), 0.0)
+    ea = (a1 - a0)[:, :, None, :]  # (M, Ka, 1, 2)
+    eb = (b1 - b0)[None, None]  # (1, 1, Kb, 2)
+    len_a = np.hypot(ea[..., 0], ea[..., 1])
+    len_b = np.hypot(eb[..., 0], eb[..., 1])
+    at = a0[:, :, None, :] + t[..., None] * ea  # crossing points (M, Ka, Kb, 2)
+    ends = np.stack(
+        [
+            np.broadcast_to(a0[:, :, None, :], at.shape),
+            np.broadcast_to(a1[:, :, None, :], at.shape),
+            np.broadcast_to(b0[None, None, :, :], at.shape),
+            np.broadcast_to(b1[None, None, :, :], at.shape),
+        ],
+        -2,
+    )  # (M, Ka, Kb, 4, 2)
+    to_end = np.stack([t * len_a, (1.0 - t) * len_a, u * len_b, (1.0 - u) * len_b], -1)
+    e = np.argmin(to_end, -1)
+    cd, c_o = _pick(to_end, ends, e)
+    cd = np.where(cross, cd, 0.0)
+    deep_d = np.concatenate(
+        [np.where(inA, dA, 0.0), np.where(inB, dB, 0.0), cd.reshape(M, Ka * Kb)], -1
+    )
+    deep_p = np.concatenate([PA, vB, at.reshape(M, Ka * Kb, 2)], -2)
+    deep_o = np.concatenate([nA, nB, c_o.reshape(M, Ka * Kb, 2)], -2)
+    j = np.argmax(deep_d, -1)
+    depth, d_p = _pick(deep_d, deep_p, j)
+    _, d_o = _pick(deep_d, deep_o, j)
+    over = depth > 0
+    clearance = np.where(over, -depth, gap)
+    point = np.where(over[:, None], d_p, g_p)
+    other = np.where(over[:, None], d_o, g_o)
+    return clearance.reshape(batch), point.reshape(*batch, 2), other.reshape(*batch, 2)
 
 
 def rectangle_clearance(T: ArrayLike, size: ArrayLike, B: ArrayLike) -> FloatArray:

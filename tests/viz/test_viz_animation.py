@@ -131,6 +131,17 @@ def test_frames_show_the_robot_where_the_simulation_says(long_result):
         r.close()
 
 
+def test_event_crosses_stand_at_the_witness_points(long_result):
+    spec = animation_spec(long_result, fps=5, length=1.0, size=(320, 240))
+    r = FrameRenderer(long_result, spec)
+    try:
+        assert len(r.events) == len(long_result.events) >= 2
+        for e, art in zip(long_result.events, r.events, strict=True):
+            np.testing.assert_array_equal(np.asarray(art.get_offsets()), [e.point_desk])
+    finally:
+        r.close()
+
+
 def test_frames_differ_and_captions_follow_the_plan(long_result):
     spec = animation_spec(long_result, fps=5, length=1.0, size=(320, 240))
     r = FrameRenderer(long_result, spec)

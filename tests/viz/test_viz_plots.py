@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import inspect
 import re
+from dataclasses import replace
 
 import matplotlib
 
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from mobipulator import geometry
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.errors import InvalidValueError
 from mobipulator.viz import (
@@ -114,9 +116,22 @@ def test_trajectory_plot_draws_the_result(obstacle_result):
     np.testing.assert_allclose(
         lines["robot centre trace"].get_xydata(), r.trajectory.T_desk_robot[:, :2]
     )
+    # the event's cross stands at its witness (the point of the sheet in the obstacle), which
+    # is far from the robot centre
     ev = r.events[0]
-    offsets = np.concatenate([c.get_offsets() for c in ax.collections])
-    assert np.isclose(offsets, ev.T_desk_robot[:2]).all(axis=1).any()
+    crosses = [c for c in ax.collections if c.get_label().startswith("event: ")]
+    assert len(crosses) == len(r.events) == 1
+    np.testing.assert_array_equal(np.asarray(crosses[0].get_offsets()), [ev.point_desk])
+    assert np.hypot(*(ev.point_desk - ev.T_desk_robot[:2])) > 0.05
+    ob = r.scenario.world.obstacles[ev.obstacle]
+    assert abs(float(geometry.inside_polygon(ev.point_desk, ob))) <= world.margins.obstacles + 1e-6
+
+
+def test_event_without_a_witness_is_drawn_at_the_robot(obstacle_result):
+    bare = replace(obstacle_result.events[0], point_desk=None, boundary_desk=None)
+    ax = plot_trajectory(replace(obstacle_result, events=(bare,)))
+    crosses = [c for c in ax.collections if c.get_label().startswith("event: ")]
+    np.testing.assert_array_equal(np.asarray(crosses[0].get_offsets()), [bare.T_desk_robot[:2]])
 
 
 def test_trajectory_views(carry_result):

@@ -73,6 +73,10 @@ def test_inline_data_is_the_result(obstacle_result):
     )
     assert [c["name"] for c in data["constraints"]] == list(CONSTRAINT_NAMES)
     assert data["events"][0]["time"] == obstacle_result.events[0].time
+    ev = obstacle_result.events[0]
+    assert data["events"][0]["point_desk"] == ev.point_desk.tolist()
+    assert data["events"][0]["boundary_desk"] == ev.boundary_desk.tolist()
+    assert data["events"][0]["obstacle"] == ev.obstacle is not None
     assert data["status"] == "violated"
 
 
@@ -271,6 +275,10 @@ def test_event_markers_on_the_slider(pages, long_result, obstacle_result):
     # the run stopped at the event: bands cover what was simulated only
     assert q.page.locator("#bands .band").count() == 2
     assert "sheet_clear_of_obstacles" in q.page.inner_text("#events")
+    # the crosses on the canvas stand at the events' witness points
+    for page, result in ((p, long_result), (q, obstacle_result)):
+        drawn = page.state()["event_markers"]
+        np.testing.assert_array_equal(drawn, [e.point_desk for e in result.events])
 
 
 def test_play_pause_and_speed(pages, long_result):

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobipulator import se2
-from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix
+from mobipulator import geometry, se2
+from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix, witness
 from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan, Segment
@@ -256,7 +256,7 @@ def simulate(
         c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
         if c_start.min() < 0:
             i = int(np.argmin(c_start))
-            events.append(_event(0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+            events.append(_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
         if n and (not events or not stop_on_violation):
             k_grid, tau_grid = _check_grid(seg, n)
             T_g, S_g = _states_at(seg, k_grid, tau_grid)
@@ -264,7 +264,7 @@ def simulate(
             found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
             for k, tau, ci in found:
                 T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
-                events.append(_event(float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0]))
+                events.append(_event(world, robot, float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0]))
         if events and stop_on_violation:
             end_time = events[0].time
             end_k = events[0].segment
@@ -295,10 +295,25 @@ def simulate(
     )
 
 
-def _event(t: float, k: int, ci: int, T: FloatArray, S: FloatArray) -> Event:
+def _event(
+    world: World, robot: Robot, t: float, k: int, ci: int, T: FloatArray, S: FloatArray
+) -> Event:
     info = CONSTRAINTS[ci]
+    # The witness is computed here, for events only: it costs more than the clearance itself.
+    w = witness(world, robot, T, S, ci)
     return Event(
-        t, k, info.name, info.wheel, info.description, np.asarray(T, float), desk_sheet(T, S)
+        t,
+        k,
+        info.name,
+        info.wheel,
+        info.description,
+        np.asarray(T, float),
+        desk_sheet(T, S),
+        clearance=float(w.clearance),
+        point_desk=np.asarray(w.point_desk, float),
+        boundary_desk=np.asarray(w.boundary_desk, float),
+        obstacle=int(w.obstacle) if w.obstacle >= 0 else None,
+        corner=geometry.CORNER_NAMES[int(w.corner)] if w.corner >= 0 else None,
     )
 
 

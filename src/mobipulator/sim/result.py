@@ -35,6 +35,16 @@ class Event:
         wheel: the wheel concerned, or None.
         description: what the constraint asks for.
         T_desk_robot, T_desk_sheet: poses at the event.
+        clearance: [m] the constraint's clearance at ``time`` (<= 0, about zero: the event is
+            located just after the crossing).
+        point_desk: (2,) [m] desk frame, the witness: where the clearance is attained (the
+            wheel's contact point, the sheet corner, or the point of the robot footprint or
+            sheet deepest in the obstacle); see :class:`mobipulator.constraints.Witness`.
+        boundary_desk: (2,) [m] desk frame, the nearest point of the boundary that was crossed.
+        obstacle: index into the scenario's obstacles for obstacle constraints, else None.
+        corner: the sheet corner (:data:`mobipulator.geometry.CORNER_NAMES`) for
+            sheet_on_desk, else None.
+        The witness fields are None when the producer of the event gave none.
     """
 
     time: float
@@ -44,6 +54,11 @@ class Event:
     description: str
     T_desk_robot: FloatArray
     T_desk_sheet: FloatArray
+    clearance: float | None = None
+    point_desk: FloatArray | None = None
+    boundary_desk: FloatArray | None = None
+    obstacle: int | None = None
+    corner: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -55,7 +70,16 @@ class Event:
             "description": self.description,
             "robot": se2.wrap_pose(self.T_desk_robot).tolist(),
             "sheet": se2.wrap_pose(self.T_desk_sheet).tolist(),
+            "clearance": self.clearance,
+            "point_desk": _point_or_none(self.point_desk),
+            "boundary_desk": _point_or_none(self.boundary_desk),
+            "obstacle": self.obstacle,
+            "corner": self.corner,
         }
+
+
+def _point_or_none(p: FloatArray | None) -> list[float] | None:
+    return None if p is None else [float(v) for v in p]
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from mobipulator.viz.plot import (
     SheetArtists,
     _matplotlib,
     draw_world,
+    event_point,
     set_view,
 )
 from mobipulator.viz.progress import ProgressBar
@@ -180,18 +181,22 @@ class FrameRenderer:
         (self.sheet_trace,) = ax.plot([], [], color=SHEET_EDGE, lw=1.3)
         (self.robot_trace,) = ax.plot([], [], color=ROBOT_COLOUR, lw=1.0, ls="-.")
         self.robot = RobotArtists(ax, result.plan.robot, traj.T_desk_robot[0], label=False)
+        # Crosses at the events' witness points, drawn over the robot's (translucent) body but
+        # under its wheels: a witness is often a wheel's contact point, and the wheel standing
+        # there stays visible.
         self.events = [
-            ax.scatter(
-                [e.T_desk_robot[0]], [e.T_desk_robot[1]], marker="X", s=90, c=EVENT_COLOUR, zorder=7
-            )
+            ax.scatter(*([v] for v in event_point(e)), marker="X", s=90, c=EVENT_COLOUR, zorder=4.5)
             for e in result.events
         ]
+        # Drawn in this order (draw_artist ignores zorder).
         self.dynamic = [
             *self.sheet.artists,
             self.sheet_trace,
             self.robot_trace,
-            *self.robot.artists,
+            self.robot.footprint,
             *self.events,
+            *self.robot.wheels,
+            self.robot.nose,
         ]
         for a in self.dynamic:
             a.set_animated(True)

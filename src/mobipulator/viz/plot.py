@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
 from mobipulator.robot import Robot
-from mobipulator.sim.result import SimResult
+from mobipulator.sim.result import Event, SimResult
 from mobipulator.viz import scene
 from mobipulator.viz.scene import (
     DESK_FACE,
@@ -212,6 +212,13 @@ def _covered_points(result: SimResult) -> np.ndarray:
     return np.concatenate([sheets.reshape(-1, 2), foot.reshape(-1, 2)])
 
 
+def event_point(event: Event) -> tuple[float, float]:
+    """Where an event is drawn [m], desk frame: its witness point (the wheel contact, the sheet
+    corner, the point in the obstacle), or the robot centre for an event that carries none."""
+    p = event.T_desk_robot[:2] if event.point_desk is None else event.point_desk
+    return float(p[0]), float(p[1])
+
+
 def plot_trajectory(
     result: SimResult,
     ax: Any = None,
@@ -264,9 +271,10 @@ def plot_trajectory(
         last = i == n - 1
         draw_robot(ax, result, traj.T_desk_robot[i], alpha=1.0 if last else 0.35, label=last)
     for e in result.events:
+        x, y = event_point(e)
         ax.scatter(
-            [e.T_desk_robot[0]],
-            [e.T_desk_robot[1]],
+            [x],
+            [y],
             marker="X",
             s=90,
             c=EVENT_COLOUR,

@@ -250,7 +250,7 @@
     drawRobot(outline, 1, false);
     data.events.forEach((e) => {
       ctx.globalAlpha = st.time >= e.time - 1e-12 ? 1 : 0.25;
-      cross(e.robot, 7, COL.event);
+      cross(e.point_desk, 7, COL.event);
       ctx.globalAlpha = 1;
     });
     scaleBar();
@@ -262,6 +262,8 @@
       robot_footprint: outline.footprint,
       wheels: outline.wheels,
       sheet_corners: sheetCorners,
+      // event crosses at their witness points [m], in the order of data.events
+      event_markers: data.events.map((e) => e.point_desk.slice()),
     };
   }
 

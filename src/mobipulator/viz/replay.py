@@ -26,7 +26,7 @@ from mobipulator import __version__, se2
 from mobipulator.constraints import CONSTRAINTS
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
-from mobipulator.viz.plot import _covered_points
+from mobipulator.viz.plot import _covered_points, event_point
 from mobipulator.viz.timeline import segment_bands, segment_starts
 
 REPLAY_FORMAT = "mobipulator-replay"
@@ -121,6 +121,13 @@ def replay_data(result: SimResult) -> dict[str, Any]:
                 "description": e.description,
                 "robot": [float(v) for v in e.T_desk_robot],
                 "sheet": [float(v) for v in se2.as_pose(e.T_desk_sheet)],
+                "point_desk": list(event_point(e)),
+                "boundary_desk": None
+                if e.boundary_desk is None
+                else [float(v) for v in e.boundary_desk],
+                "obstacle": e.obstacle,
+                "corner": e.corner,
+                "clearance": e.clearance,
             }
             for e in result.events
         ],
