@@ -101,6 +101,11 @@ def test_simulate_violation_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture
     # The sheet's x+ edge (0.30 + 0.1485) reaches the desk's edge at 0.80 at c w t.
     t = (0.80 - 0.30 - 0.1485) / (DEFAULT_ROBOT.c * 4.0)
     assert abs(e["time"] - t) < 2e-9
+    # Where: a leading corner of the sheet, on the desk's edge (not the robot's centre).
+    assert e["corner"] in ("x+y+", "x+y-") and e["obstacle"] is None
+    assert e["point_desk"][0] == pytest.approx(0.80, abs=1e-9)
+    assert abs(e["point_desk"][1] - e["sheet"][1]) == pytest.approx(0.105, abs=1e-12)
+    assert -1e-9 <= e["clearance"] <= 0.0
     assert d["final"]["robot"] == pytest.approx(e["robot"]) and d["end_time"] == e["time"]
     code, out, _ = run(capsys, "simulate", SCENARIO, plan, "--keep-going", "--json")
     d = json.loads(out)
@@ -113,6 +118,7 @@ def test_simulate_violation_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture
     assert d["final"]["robot"][0] == pytest.approx(0.15 + DEFAULT_ROBOT.c * 4.0 * 15.0)
     code, out, _ = run(capsys, "simulate", SCENARIO, plan)
     assert code == 1 and "event at" in out and "sheet_on_desk" in out
+    assert "(at desk x=0.8000 m, y=" in out and "sheet corner x+y" in out
 
 
 def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
