@@ -205,17 +205,20 @@ def witness(
         nan = np.full((*batch, 2), np.nan)
         return Witness(constraint_index, np.full(batch, np.inf), nan, nan.copy(), none, none)
     if info.name == "robot_clear_of_obstacles":
-        body = se2.apply(T[..., None, :], robot.footprint())
+        pose, size = T, 2.0 * robot.footprint()[0]
     else:
-        body = geometry.rectangle_corners(T_desk_sheet, world.sheet_size)
-    found = [geometry.polygon_witness(body, ob) for ob in world.obstacles]
-    C = np.stack([f[0] for f in found], -1)  # (..., n_obstacles)
+        pose, size = T_desk_sheet, np.asarray(world.sheet_size, dtype=float)
+    # The nearest obstacle by the (cheaper) clearance itself; the points for that one alone.
+    C = np.stack([geometry.rectangle_clearance(pose, size, ob) for ob in world.obstacles], -1)
     j = np.argmin(C, -1)
-    P = np.stack([f[1] for f in found], -2)
-    Q = np.stack([f[2] for f in found], -2)
-    c = np.take_along_axis(C, j[..., None], -1)[..., 0] - m.obstacles
-    p_U = np.take_along_axis(P, j[..., None, None], -2)[..., 0, :]
-    b_U = np.take_along_axis(Q, j[..., None, None], -2)[..., 0, :]
+    body = geometry.rectangle_corners(pose, size)  # (..., 4, 2)
+    c = np.empty(batch)
+    p_U = np.empty((*batch, 2))
+    b_U = np.empty((*batch, 2))
+    for k in np.unique(j):
+        sel = j == k
+        c[sel], p_U[sel], b_U[sel] = geometry.polygon_witness(body[sel], world.obstacles[k])
+    c = c - m.obstacles
     return Witness(constraint_index, c, p_U, b_U, j, none)
 
 

@@ -201,8 +201,8 @@ def polygon_clearance(A: ArrayLike, B: ArrayLike) -> FloatArray:
 def _nearest_on_segments(
     points: FloatArray, s0: FloatArray, s1: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Distance (..., Kp) from each point (..., Kp, 2) to the nearest segment s0[k]-s1[k]
-    (..., Ks, 2), and that segment's nearest point (..., Kp, 2).
+    """Distance (M, Kp) from each point (M, Kp, 2) to the nearest segment s0[k]-s1[k]
+    (M or 1, Ks, 2), and that segment's nearest point (M, Kp, 2).
 
     The distances are computed as :func:`_min_distance_to_segments` computes them.
     """
@@ -213,18 +213,12 @@ def _nearest_on_segments(
     denom = np.maximum(abx * abx + aby * aby, 1e-300)
     t = np.minimum(np.maximum((apx * abx + apy * aby) / denom, 0.0), 1.0)
     dx, dy = apx - t * abx, apy - t * aby
-    d2 = dx * dx + dy * dy  # (..., Kp, Ks)
-    k = np.argmin(d2, axis=-1)[..., None]
-    qx = np.take_along_axis(np.broadcast_to(ax + t * abx, d2.shape), k, -1)[..., 0]
-    qy = np.take_along_axis(np.broadcast_to(ay + t * aby, d2.shape), k, -1)[..., 0]
-    return np.sqrt(d2.min(-1)), np.stack([qx, qy], -1)
-
-
-def _pick(values: FloatArray, points: FloatArray, k: np.ndarray) -> tuple[FloatArray, FloatArray]:
-    """values[..., k] (...) and points[..., k, :] (..., 2) for indices k (...)."""
-    v = np.take_along_axis(values, k[..., None], -1)[..., 0]
-    p = np.take_along_axis(points, k[..., None, None], -2)[..., 0, :]
-    return v, p
+    d2 = dx * dx + dy * dy  # (M, Kp, Ks)
+    M, Kp = d2.shape[:2]
+    mi, pi = np.arange(M)[:, None], np.arange(Kp)[None, :]
+    k = np.argmin(d2, axis=-1)
+    q = np.stack([(px - dx)[mi, pi, k], (py - dy)[mi, pi, k]], -1)
+    return np.sqrt(d2[mi, pi, k]), q
 
 
 def polygon_witness(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -243,18 +237,18 @@ def polygon_witness(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray,
     PA = PA.reshape(-1, *PA.shape[-2:])  # (M, Ka, 2)
     M, Ka = PA.shape[:2]
     Kb = PB.shape[0]
+    mi = np.arange(M)
     a0, a1 = PA, np.roll(PA, -1, axis=-2)
     b0, b1 = PB, np.roll(PB, -1, axis=0)
-    dA, nA = _nearest_on_segments(PA, b0, b1)  # A's vertices, their nearest points on B
-    dB, nB = _nearest_on_segments(np.broadcast_to(PB, (M, Kb, 2)), a0, a1)
     vB = np.broadcast_to(PB, (M, Kb, 2))
+    dA, nA = _nearest_on_segments(PA, b0[None], b1[None])  # A's vertices, nearest on B
+    dB, nB = _nearest_on_segments(vB, a0, a1)  # B's vertices, nearest on A
     # Clear: the smallest vertex-to-edge distance, either way round.
     gap_d = np.concatenate([dA, dB], -1)
-    gap_p = np.concatenate([PA, nB], -2)
-    gap_o = np.concatenate([nA, vB], -2)
     g = np.argmin(gap_d, -1)
-    gap, g_p = _pick(gap_d, gap_p, g)
-    _, g_o = _pick(gap_d, gap_o, g)
+    gap = gap_d[mi, g]
+    g_p = np.concatenate([PA, nB], -2)[mi, g]
+    g_o = np.concatenate([nA, vB], -2)[mi, g]
     # Overlap: the deepest of the depth terms of polygon_clearance, with their points.
     inA = point_in_polygon(PA, PB)
     inB = _points_in_batched_polygon(PB, PA)
@@ -264,31 +258,29 @@ def polygon_witness(A: ArrayLike, B: ArrayLike) -> tuple[FloatArray, FloatArray,
         t = np.where(cross, o3 / (o3 - o4), 0.0)
         u = np.where(cross, o1 / (o1 - o2), 0.0)
     ea = (a1 - a0)[:, :, None, :]  # (M, Ka, 1, 2)
-    eb = (b1 - b0)[None, None]  # (1, 1, Kb, 2)
     len_a = np.hypot(ea[..., 0], ea[..., 1])
-    len_b = np.hypot(eb[..., 0], eb[..., 1])
+    len_b = np.hypot(*(b1 - b0).T)  # (Kb,)
     at = a0[:, :, None, :] + t[..., None] * ea  # crossing points (M, Ka, Kb, 2)
-    ends = np.stack(
-        [
-            np.broadcast_to(a0[:, :, None, :], at.shape),
-            np.broadcast_to(a1[:, :, None, :], at.shape),
-            np.broadcast_to(b0[None, None, :, :], at.shape),
-            np.broadcast_to(b1[None, None, :, :], at.shape),
-        ],
-        -2,
-    )  # (M, Ka, Kb, 4, 2)
     to_end = np.stack([t * len_a, (1.0 - t) * len_a, u * len_b, (1.0 - u) * len_b], -1)
-    e = np.argmin(to_end, -1)
-    cd, c_o = _pick(to_end, ends, e)
-    cd = np.where(cross, cd, 0.0)
+    e = np.argmin(to_end, -1)[..., None]  # which end is nearest: a0, a1, b0, b1
+    shape = (M, Ka, Kb, 2)
+    end = np.where(
+        e == 0,
+        np.broadcast_to(a0[:, :, None, :], shape),
+        np.where(
+            e == 1,
+            np.broadcast_to(a1[:, :, None, :], shape),
+            np.where(e == 2, np.broadcast_to(b0, shape), np.broadcast_to(b1, shape)),
+        ),
+    )
+    cd = np.where(cross, to_end.min(-1), 0.0)
     deep_d = np.concatenate(
         [np.where(inA, dA, 0.0), np.where(inB, dB, 0.0), cd.reshape(M, Ka * Kb)], -1
     )
-    deep_p = np.concatenate([PA, vB, at.reshape(M, Ka * Kb, 2)], -2)
-    deep_o = np.concatenate([nA, nB, c_o.reshape(M, Ka * Kb, 2)], -2)
     j = np.argmax(deep_d, -1)
-    depth, d_p = _pick(deep_d, deep_p, j)
-    _, d_o = _pick(deep_d, deep_o, j)
+    depth = deep_d[mi, j]
+    d_p = np.concatenate([PA, vB, at.reshape(M, Ka * Kb, 2)], -2)[mi, j]
+    d_o = np.concatenate([nA, nB, end.reshape(M, Ka * Kb, 2)], -2)[mi, j]
     over = depth > 0
     clearance = np.where(over, -depth, gap)
     point = np.where(over[:, None], d_p, g_p)
