@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mobipulator.hardware.calibration import Calibration
 from mobipulator.hardware.calibration_fit import Measurement
 
 
@@ -49,6 +50,25 @@ ANGLES_DEG = (30.0, 45.0, 60.0, 90.0, 180.0, 360.0)
 # A person's keystroke lags the mark by ~0.2 s with a spread of a few hundredths of a second.
 REACTION_MEAN_S = 0.2
 REACTION_SD_S = 0.03
+
+# Curves fitted to timings with that keystroke noise must match the true wheel speed over the whole
+# calibrated pulse range to these tolerances (rad/s; top speeds are about 4.5 rad/s), and the stop
+# pulse to STOP_TOL_US.
+NOISY_MAX_ERR_RAD_S = 0.4
+NOISY_RMS_ERR_RAD_S = 0.13
+STOP_TOL_US = 1.0
+
+
+def curve_errors(cal: Calibration, truth: tuple[TrueServo, ...]) -> list[tuple[float, float]]:
+    """Largest and RMS error (rad/s) of each fitted wheel speed over the calibrated range."""
+    out = []
+    for s in truth:
+        servo = cal.servo(s.wheel)
+        lo, hi = servo.pulse_range_us
+        p = np.linspace(lo, hi, 2001)
+        e = servo.wheel_speed(p) - s.wheel_speed(p)
+        out.append((float(np.max(np.abs(e))), float(np.sqrt(np.mean(e**2)))))
+    return out
 
 
 def synthetic_measurements(

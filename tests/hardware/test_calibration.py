@@ -11,7 +11,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from synthetic_servos import TRUE_SERVOS, TrueServo, synthetic_measurements
+from synthetic_servos import (
+    NOISY_MAX_ERR_RAD_S,
+    NOISY_RMS_ERR_RAD_S,
+    STOP_TOL_US,
+    TRUE_SERVOS,
+    TrueServo,
+    curve_errors,
+    synthetic_measurements,
+)
 
 from mobipulator.errors import InvalidValueError
 from mobipulator.hardware.calibration import (
@@ -44,26 +52,9 @@ from mobipulator.hardware.calibration_procedure import (
     run_calibration_procedure,
 )
 
-# Curves fitted to the synthetic timings (keystroke noise sd 0.03 s per press) must match the true
-# wheel speed over the whole calibrated pulse range to these tolerances (rad/s); top speeds are
-# about 4.5 rad/s.
-NOISY_MAX_ERR_RAD_S = 0.4
-NOISY_RMS_ERR_RAD_S = 0.13
-# Without noise, only the interpolation between the measured pulse widths is left.
+# Without noise, only the interpolation between the measured pulse widths is left (rad/s).
 EXACT_MAX_ERR_RAD_S = 0.1
 EXACT_RMS_ERR_RAD_S = 0.02
-STOP_TOL_US = 1.0
-
-
-def curve_errors(cal: Calibration, truth: tuple[TrueServo, ...]) -> list[tuple[float, float]]:
-    out = []
-    for s in truth:
-        servo = cal.servo(s.wheel)
-        lo, hi = servo.pulse_range_us
-        p = np.linspace(lo, hi, 2001)
-        e = servo.wheel_speed(p) - s.wheel_speed(p)
-        out.append((float(np.max(np.abs(e))), float(np.sqrt(np.mean(e**2)))))
-    return out
 
 
 # --------------------------------------------------------------------------- PCHIP, isotonic
@@ -373,11 +364,16 @@ class SimulatedServos:
     def __init__(self, truth: tuple[TrueServo, ...]) -> None:
         self.truth = truth
         self.pulses = [1500, 1500, 1500, 1500]
+        self.stop_pulses = [1500, 1500, 1500, 1500]
         self.history: list[list[int]] = []
 
     def set_pulses(self, pulse_us) -> None:
         self.pulses = [int(p) for p in pulse_us]
         self.history.append(list(self.pulses))
+
+    def stop(self, stop_pulse_us) -> None:
+        self.stop_pulses = [int(p) for p in stop_pulse_us]
+        self.set_pulses(self.stop_pulses)
 
 
 class FakeClock:
@@ -404,11 +400,13 @@ class FakeOperator:
         self.reaction = 0.0
         self.mark_t = 0.0
         self.quit_after = quit_after
+        self.observed: list[list[int]] = []  # the four pulses at each prompt
 
     def __call__(self, prompt: str) -> str:
         self.prompts.append(prompt)
         if self.quit_after is not None and len(self.prompts) > self.quit_after:
             return "q"
+        self.observed.append(list(self.servos.pulses))
         wheel = int(re.search(r"wheel (\d)", prompt).group(1))
         true = self.servos.truth[wheel - 1]
         w = float(true.wheel_speed(self.servos.pulses[wheel - 1]))
@@ -450,8 +448,16 @@ def test_interactive_dialog_recovers_stop_pulses_and_curves() -> None:
     for max_err, rms_err in curve_errors(result.fit.calibration, TRUE_SERVOS):
         assert max_err < NOISY_MAX_ERR_RAD_S
         assert rms_err < NOISY_RMS_ERR_RAD_S
-    # Ends with every servo at its stop pulse; each wheel was calibrated while the others rested.
-    assert sim.pulses == [round(s.stop_pulse_us) for s in result.stops]
+    # Ends with every servo at its stop pulse, which is also the output's own stop pulse.
+    assert sim.pulses == sim.stop_pulses == [round(s.stop_pulse_us) for s in result.stops]
+    # Every rotation was timed with the three other wheels at their (found) stop pulses.
+    stops = [round(s.stop_pulse_us) for s in result.stops]
+    for prompt, pulses in zip(operator.prompts, operator.observed, strict=True):
+        if "press Enter" in prompt:
+            wheel = int(prompt.split()[1].rstrip(":"))
+            assert [q for i, q in enumerate(pulses) if i != wheel - 1] == [
+                q for i, q in enumerate(stops) if i != wheel - 1
+            ]
     assert len(operator.prompts) < 4 * (2 + 3 * 8 + 7 * 2 * 2 * 2 * 2)
 
 
@@ -463,10 +469,32 @@ def test_dialog_quit_stops_the_servos() -> None:
         run_calibration_procedure(
             sim, ProcedureSettings(), ask=operator, clock=clock, say=lambda _m: None
         )
-    # Wheel 1 had its stop pulse found and its timing begun; whatever it was doing, it ends at
-    # its stop pulse (the found one), the others at the nominal one.
-    assert sim.pulses[1:] == [1500, 1500, 1500]
-    assert abs(sim.pulses[0] - TRUE_SERVOS[0].stop_pulse_us) <= 1
+    # Quit during the stop search of a later wheel: the wheels before it end at their found stop
+    # pulses, the others at the nominal one; the output falls back to the same.
+    current = int(re.search(r"wheel (\d)", operator.prompts[-2]).group(1))
+    assert current >= 2
+    for s, pulse in zip(TRUE_SERVOS, sim.pulses, strict=True):
+        if s.wheel < current:
+            assert abs(pulse - s.stop_pulse_us) <= 1
+        else:
+            assert pulse == 1500
+    assert sim.stop_pulses == sim.pulses
+
+
+def test_quit_at_the_second_timing_prompt_ends_the_dialog() -> None:
+    sim = SimulatedServos(TRUE_SERVOS)
+    clock = FakeClock()
+    operator = FakeOperator(sim, clock, np.random.default_rng(0))
+
+    def ask(prompt: str) -> str:
+        answer = operator(prompt)
+        return "q" if "has turned" in prompt else answer
+
+    with pytest.raises(CalibrationAborted):
+        run_calibration_procedure(sim, ProcedureSettings(), ask=ask, clock=clock, say=print)
+    assert "has turned" in operator.prompts[-1]
+    assert sim.pulses == sim.stop_pulses
+    assert all(abs(p - s.stop_pulse_us) <= 1 for p, s in zip(sim.pulses, TRUE_SERVOS, strict=True))
 
 
 def test_dialog_rejects_a_search_range_that_does_not_bracket_the_stop() -> None:

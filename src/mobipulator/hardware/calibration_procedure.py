@@ -7,13 +7,15 @@ injected: ``ask`` (the prompt/answer function, ``input`` for a person), ``clock`
 monotonic; ``time.monotonic`` for a person) and ``say`` (messages). Keystroke timing is the clock
 read the moment ``ask`` returns.
 
-1. Stop pulse, by bisection: the wheel is driven at both ends of the search range (this also reveals
-   the mounting sign: the way a pulse above the stop turns the wheel), then the range is halved on
-   each answer "forward"/"backward" until the wheel is "still"; from that still pulse two more
-   bisections find the edges of the dead band. The stop pulse is the centre of the band.
-2. Speed curve: at each offset from the stop pulse, both sides, the person presses Enter when the
-   mark passes the pointer and again when it has turned the stated angle (30..360 degrees, as in the
-   seed paper's Section V), ``repeats`` times.
+1. Stop pulses, wheel by wheel, by bisection: the wheel is driven at both ends of the search range
+   (this also reveals the mounting sign: the way a pulse above the stop turns the wheel), then the
+   range is halved on each answer "forward"/"backward" until the wheel is "still"; from that still
+   pulse two more bisections find the edges of the dead band. The stop pulse is the centre of the
+   band. Each one found becomes the output's stop pulse (``PulseOutput.stop``).
+2. Speed curves, wheel by wheel, once every stop pulse is known (so the other three wheels stand
+   still meanwhile): at each offset from the stop pulse, both sides, the person presses Enter when
+   the mark passes the pointer and again when it has turned the stated angle (30..360 degrees, as
+   in the seed paper's Section V), ``repeats`` times.
 3. The measurements are fitted by ``calibration_fit.fit_calibration``.
 """
 
@@ -44,6 +46,10 @@ class PulseOutput(Protocol):
 
     def set_pulses(self, pulse_us: Sequence[int]) -> None:
         """Drive wheels 1..4 at ``pulse_us`` (four ints, us) from now on."""
+
+    def stop(self, stop_pulse_us: Sequence[int]) -> None:
+        """Hold wheels 1..4 still at ``stop_pulse_us`` (four ints, us) and make these the pulses
+        the output itself falls back to (the board's STOP and link watchdog); return once done."""
 
 
 @dataclass(frozen=True)
@@ -181,8 +187,9 @@ class _Dialog:
             else:
                 hi = mid
         if still is None:
-            self.drive(wheel, lo)
+            # No pulse width is still (a dead band under 1 us): rest at the nearer of the two.
             centre = 0.5 * (lo + hi)
+            self.drive(wheel, round(centre))
             return StopSearch(wheel, centre, centre, centre, mounting)
         # Edges of the dead band: lowest still pulse in (lo, still], highest in [still, hi).
         low_still, a = still, lo
@@ -237,8 +244,12 @@ class _Dialog:
             return False
         t0 = self.clock()
         turns = f" ({angle / 360.0:g} turn{'s' if angle != 360.0 else ''})" if angle >= 360 else ""
-        self.ask(f"wheel {wheel}: press Enter when the mark has turned {angle:g} degrees{turns} ")
+        answer = self.ask(
+            f"wheel {wheel}: press Enter when the mark has turned {angle:g} degrees{turns} "
+        )
         t1 = self.clock()
+        if answer.strip().lower() in ("q", "quit"):
+            raise CalibrationAborted("calibration ended by the operator")
         if t1 - t0 <= 0.0:
             self.say("no time elapsed between the two presses; this timing is discarded")
             return True
@@ -256,8 +267,10 @@ def run_calibration_procedure(
 ) -> ProcedureResult:
     """Run the dialog for ``settings.wheels`` and fit the result (see the module docstring).
 
-    All wheels rest at the nominal stop pulse until their own stop pulse is found; every wheel is
-    driven at its stop pulse when the procedure ends, also when it ends by an error.
+    All wheels rest at the nominal stop pulse until their own stop pulse is found, and at the found
+    one from then on; the rotations are timed once every stop pulse is known. The procedure ends
+    with ``output.stop`` at the stop pulses found (nominal for wheels not reached), also when it
+    ends by an error or an interrupt.
 
     Raises:
         CalibrationAborted: the operator answered 'q'.
@@ -271,9 +284,13 @@ def run_calibration_procedure(
             stop = dialog.find_stop(wheel, settings)
             stops.append(stop)
             rest[wheel - 1] = round(stop.stop_pulse_us)
+            output.stop(rest)
+        dialog.pulses = list(rest)
+        say("stop pulses found; now the speed curves (the other wheels stand still meanwhile)")
+        for stop in stops:
             dialog.time_rotations(stop, settings)
     finally:
-        output.set_pulses(rest)
+        output.stop(rest)
     fit = None
     if sorted(s.wheel for s in stops) == list(WHEELS):
         signs = {s.wheel: s.mounting_sign for s in stops}

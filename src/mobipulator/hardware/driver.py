@@ -346,16 +346,36 @@ def _progress(
 
 
 class LinkPulseOutput:
-    """``PulseOutput`` for the calibration dialog: SET_PULSES over the link.
+    """``PulseOutput`` for the calibration dialog: SET_PULSES, SET_STOP_PULSES, STOP on the link.
 
     Use inside ``link.keepalive()`` so that the board's watchdog does not stop the wheel while the
-    person is watching it; ``check`` (the keepalive's) is called before every command.
+    person is watching it; ``check`` (the keepalive's) is called before every SET_PULSES.
+
+    Attributes:
+        driven: whether any SET_PULSES was sent.
+        confirmed: the STATUS that confirmed the last ``stop``; None if a SET_PULSES came after
+            it, or no ``stop`` was confirmed yet.
     """
 
     def __init__(self, link: Link, check: Callable[[], None] = lambda: None) -> None:
         self.link = link
         self.check = check
+        self.driven = False
+        self.confirmed: p.Status | None = None
 
     def set_pulses(self, pulse_us: Sequence[int]) -> None:
         self.check()
+        self.driven = True
+        self.confirmed = None
         self.link.ack(p.SetPulses(tuple(int(x) for x in pulse_us)))  # type: ignore[arg-type]
+
+    def stop(self, stop_pulse_us: Sequence[int]) -> None:
+        """Make ``stop_pulse_us`` the board's stop pulses (its STOP and watchdog use them), send
+        STOP and confirm it by STATUS (``stop_and_confirm``).
+
+        Raises:
+            HardwareError: the board did not confirm.
+        """
+        stops = tuple(int(x) for x in stop_pulse_us)
+        self.link.ack(p.SetStopPulses(stops))  # type: ignore[arg-type]
+        self.confirmed = stop_and_confirm(self.link, stops)

@@ -131,7 +131,34 @@ def _print_fit(fit: CalibrationFit, out: Callable[[str], None]) -> None:
 # --------------------------------------------------------------------------- calibrate
 
 
-def cmd_calibrate(args: argparse.Namespace) -> int:
+def _say(message: str) -> None:
+    print(message, file=sys.stderr)
+
+
+def _stop_state(output: LinkPulseOutput | None, watchdog_ms: int) -> str:
+    """What the calibration dialog left the servos doing, for its last message."""
+    if output is None or not output.driven:
+        return "no servo was driven"
+    if output.confirmed is not None:
+        return "every servo at its stop pulse (STOP confirmed)"
+    return (
+        f"STOP not confirmed: the board's link watchdog stops every servo within {watchdog_ms} ms"
+    )
+
+
+def cmd_calibrate(
+    args: argparse.Namespace,
+    *,
+    ask: Callable[[str], str] = input,
+    clock: Callable[[], float] = time.monotonic,
+    say: Callable[[str], None] = _say,
+) -> int:
+    """``mobipulator calibrate``: the interactive dialog (``--port``) or a fit of ``--from-csv``.
+
+    ``ask``, ``clock`` and ``say`` are the person's side of the dialog (see
+    ``calibration_procedure``): the terminal and the monotonic clock by default; a test gives a
+    simulated operator and the simulator's clock.
+    """
     mounting = _mounting(args.mounting)
     if args.from_csv:
         measurements = read_measurements_csv(args.from_csv)
@@ -147,27 +174,27 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             angles_deg=_float_list(args.angles_deg, "--angles-deg"),
             repeats=args.repeats,
         )
-        print(
+        say(
             "Lift the robot so that no wheel touches anything. Put a mark on each wheel and a "
             "pointer on the chassis.\nAnswer s (still), f (forward: the top of the wheel moves "
-            "towards the robot's front) or b (backward); q quits.",
-            file=sys.stderr,
+            "towards the robot's front) or b (backward); q quits."
         )
+        output: LinkPulseOutput | None = None
         try:
             with _connected(args) as link, link.keepalive() as check:
                 link.ack(p.SetWatchdog(args.watchdog_ms))
-                result = run_calibration_procedure(
-                    LinkPulseOutput(link, check),
-                    settings,
-                    ask=input,
-                    clock=time.monotonic,
-                    say=lambda m: print(m, file=sys.stderr),
-                )
-                stop_and_confirm(link, [1500] * 4)
-        except CalibrationAborted as exc:
-            print(f"mobipulator calibrate: {exc}; servos stopped", file=sys.stderr)
+                output = LinkPulseOutput(link, check)
+                # Ends with every servo at its stop pulse, STOP confirmed, however it ends.
+                result = run_calibration_procedure(output, settings, ask=ask, clock=clock, say=say)
+        except (CalibrationAborted, KeyboardInterrupt) as exc:
+            why = str(exc) if isinstance(exc, CalibrationAborted) else "interrupted"
+            say(
+                f"mobipulator calibrate: {why}; {_stop_state(output, args.watchdog_ms)}; "
+                "nothing written"
+            )
             return EXIT_INTERRUPTED
         except (HardwareError, ProtocolError) as exc:
+            say(f"mobipulator calibrate: {_stop_state(output, args.watchdog_ms)}")
             return _problem("calibrate", exc)
         if args.save_measurements:
             write_measurements_csv(result.measurements, args.save_measurements)

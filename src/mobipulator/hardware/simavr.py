@@ -130,6 +130,9 @@ class SimulatedUno:
             raise HardwareError(f"simulator: {err.value.decode(errors='replace')}")
         self._sim: int | None = handle
         self._lock = threading.RLock()
+        # The cycle count changes only in run_until() and reset(); kept here so that reading the
+        # clock never waits for the lock (a PtyBridge thread holds it for most of every step).
+        self._cycle = int(self._lib.mpsim_cycle(handle))
         self.output: list[OutputByte] = []
         self.edges: list[Edge] = []
         self._levels = [0] * SERVO_CHANNELS
@@ -179,13 +182,17 @@ class SimulatedUno:
 
     @property
     def cycle(self) -> int:
-        with self._lock:
-            return int(self._lib.mpsim_cycle(self._handle()))
+        """Simulated cycles since power-on, as of the last completed step.
+
+        Read without the lock: a thread watching a running :class:`PtyBridge` gets the time of
+        the bridge's last step at once instead of waiting for the step in progress.
+        """
+        return self._cycle
 
     @property
     def time_s(self) -> float:
-        """Simulated time since power-on, s."""
-        return self.cycle / F_CPU_HZ
+        """Simulated time since power-on, s (as of the last completed step; see ``cycle``)."""
+        return self._cycle / F_CPU_HZ
 
     def run_until(self, cycle: int) -> None:
         """Advance simulated time to ``cycle``; collects output and edges on the way.
@@ -194,7 +201,9 @@ class SimulatedUno:
             HardwareError: the simulated core stopped or crashed.
         """
         with self._lock:
-            state = self._lib.mpsim_run_until(self._handle(), int(cycle))
+            handle = self._handle()
+            state = self._lib.mpsim_run_until(handle, int(cycle))
+            self._cycle = int(self._lib.mpsim_cycle(handle))
             self._drain()
         if state in (_CPU_DONE, _CPU_CRASHED):
             raise HardwareError(f"simulated AVR stopped (state {state}) at PC 0x{self.pc:04X}")
@@ -228,7 +237,9 @@ class SimulatedUno:
     def reset(self) -> None:
         """External reset, as the Uno's DTR line does when a port opens."""
         with self._lock:
-            self._lib.mpsim_reset(self._handle())
+            handle = self._handle()
+            self._lib.mpsim_reset(handle)
+            self._cycle = int(self._lib.mpsim_cycle(handle))
 
     # --- UART ---------------------------------------------------------------------------------
 
