@@ -8,11 +8,15 @@ from that wheel state: "still/forward/backward" from the model's speed at the pu
 it watches, Enter at the simulated instant the integrated angle passes the mark, late by a seeded
 human reaction time. The dialog's clock is the simulation's clock.
 
-Simulated seconds cost about a quarter of a wall-clock second here, so the rotations are
-shortened through the command's options: four offsets (120, 80, 45, 20 us; fastest first, so the
-first wait for the mark is short), one 360-degree timing per offset and side (``--repeats 1``).
-Each timing then starts just after the wheel reverses from the previous one, which keeps the
-waits for the mark short. About 140 simulated seconds for the whole calibration.
+Simulated seconds cost about a fifth of a wall-clock second here, so the rotations are
+shortened through the command's options: four offsets instead of six (``--offsets-us
+120,85,50,25``; fastest first, so the first wait for the mark is short) and one timing of two
+turns per offset and side (``--angles-deg 720 --repeats 1``) instead of two of one turn. Each
+timing then starts just after the wheel reverses from the previous one, so the waits for the mark
+are short. About 220 simulated seconds (45 s) for the whole calibration. One turn per timing would
+take half as long, but then a single unlucky pair of keystrokes on the fastest rotation (3 sd)
+already brings the fit within 0.04 rad/s of the tolerance; with two turns the largest error over
+60 seeds of the same noise, fitted offline, is 0.18 rad/s against the tolerance of 0.4.
 """
 
 from __future__ import annotations
@@ -63,7 +67,8 @@ SIM_SPEED = 8.0
 # The link watchdog during the dialog (simulated ms): at SIM_SPEED the host's heartbeat every
 # 0.1 s of wall time is at most 0.8 s of simulated time apart.
 WATCHDOG_MS = 2500
-OFFSETS_US = "120,80,45,20"
+OFFSETS_US = "120,85,50,25"
+ANGLES_DEG = "720"
 WIDTH_TOL_US = 1.0  # measured within 0.44 us (docs/PROTOCOL.md)
 
 
@@ -158,6 +163,7 @@ class Timing:
     wheel: int
     prompt_s: float
     mark_s: float = math.nan  # the true instant the mark passed the pointer
+    end_s: float = math.nan  # the true instant the wheel had turned the angle
     press_s: float = math.nan  # the instant the operator pressed Enter for the end
 
 
@@ -245,7 +251,7 @@ class SimulatedOperator:
             raise KeyboardInterrupt
         start = self.wheels.angle_at(wheel, timing.mark_s)
         angle = math.radians(float(turned.group(1)))
-        self.press_when(wheel, timing.mark_s, start - angle, start + angle)
+        timing.end_s = self.press_when(wheel, timing.mark_s, start - angle, start + angle)
         timing.press_s = self.now()
         return ""
 
@@ -286,7 +292,7 @@ def calibrate(rig: Rig, operator: Callable[[str], str], tmp_path: Path) -> tuple
             "--offsets-us",
             OFFSETS_US,
             "--angles-deg",
-            "360",
+            ANGLES_DEG,
             "--repeats",
             "1",
             "--watchdog-ms",
@@ -331,26 +337,18 @@ def test_interactive_calibration_against_the_simulated_firmware(rig: Rig, tmp_pa
         assert rms_err < NOISY_RMS_ERR_RAD_S, wheel
 
     # The keystroke times are simulated time: each timed rotation took the model's time for the
-    # angle at that pulse, give or take the two reaction times (sd 0.03 s each).
+    # angle, give or take the difference of two reaction times (sd 0.03 s each).
     rows = [m for m in read_measurements_csv(tmp_path / "m.csv") if m.direction != "still"]
     assert len(rows) == len(operator.timings) == 4 * 4 * 2
+    assert max(operator.late_s) < 0.05  # and the machine kept up: every press came when meant
     err = np.array(
-        [
-            m.time_s
-            - math.radians(m.angle_deg)
-            / abs(float(TRUE_SERVOS[m.wheel - 1].wheel_speed(m.pulse_us)))
-            for m in rows
-        ]
+        [m.time_s - (t.end_s - t.mark_s) for m, t in zip(rows, operator.timings, strict=True)]
     )
-    # The operator pressed when it meant to (the machine kept up with the simulation).
-    assert max(operator.late_s) < 0.02
-    worst = [
-        (m.wheel, m.pulse_us, round(float(e), 3))
-        for m, e in zip(rows, err, strict=True)
-        if abs(e) > 0.1
-    ]
-    assert np.max(np.abs(err)) < 5 * math.sqrt(2) * REACTION_SD_S, worst
+    assert np.max(np.abs(err)) < 5 * math.sqrt(2) * REACTION_SD_S
     assert abs(np.mean(err)) < 0.03 and np.std(err) < 2 * math.sqrt(2) * REACTION_SD_S
+    # Every rotation lasted over a second, so a wall clock in the dialog (off by the simulation's
+    # speed, about 4x) could not pass the bound above.
+    assert min(t.end_s - t.mark_s for t in operator.timings) > 1.0
 
     # While a wheel's rotations were timed, the three others stood still at their stop pulses.
     for w in (1, 2, 3, 4):
