@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
+import math
+from typing import Any, TypeGuard
 
 
 class MobipulatorError(Exception):
     """Root of every error mobipulator raises on purpose."""
+
+
+def is_finite_number(value: Any) -> TypeGuard[int | float]:
+    """True for a finite int or float (not a bool, which Python counts as an int)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 class InvalidValueError(MobipulatorError, ValueError):

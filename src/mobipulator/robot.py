@@ -12,13 +12,12 @@ counted. A 1 inch wheel has radius c = 0.0127 m. The S3004 datasheet gives 0.23 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
 
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.se2 import FloatArray
 
 HANDS = (1, 2)
@@ -54,8 +53,7 @@ class Robot:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if not ok or not math.isfinite(float(value)) or float(value) <= 0.0:
+            if not is_finite_number(value) or value <= 0.0:
                 raise InvalidValueError(
                     f"robot.{f.name}", value, "a finite number > 0 (metres, or rad/s for speeds)"
                 )

@@ -18,7 +18,7 @@ import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
-from mobipulator.errors import InvalidValueError, ScenarioError
+from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.world import Margins, World
@@ -119,7 +119,7 @@ class _Reader:
             raise self.error(key, None, "a number (missing)")
         v = data[name]
         rule = "a finite number" + (" > 0" if positive else " >= 0" if nonneg else "")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not is_finite_number(v):
             raise self.error(key, v, rule)
         if (positive and v <= 0) or (nonneg and v < 0):
             raise self.error(key, v, rule)
@@ -142,8 +142,7 @@ class _Reader:
         ok = (
             isinstance(v, list)
             and len(v) == n
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-            and all(math.isfinite(x) for x in v)
+            and all(is_finite_number(x) for x in v)
             and (not positive or all(x > 0 for x in v))
         )
         if not ok:
@@ -236,11 +235,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
             isinstance(poly, list)
             and len(poly) >= 3
             and all(isinstance(p, list) and len(p) == 2 for p in poly)
-            and all(
-                isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
-                for p in poly
-                for x in p
-            )
+            and all(is_finite_number(x) for p in poly for x in p)
         )
         if not ok:
             raise r.error(f"{key}.polygon", poly, "a list of at least 3 [x, y] points (m)")

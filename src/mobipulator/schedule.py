@@ -7,7 +7,6 @@ the viewer shows it.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator.errors import InvalidValueError, PlanFormatError
+from mobipulator.errors import InvalidValueError, PlanFormatError, is_finite_number
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 
@@ -39,7 +38,7 @@ class Segment:
         w.setflags(write=False)
         object.__setattr__(self, "wheel_speeds", w)
         d = self.duration
-        if isinstance(d, bool) or not isinstance(d, (int, float)) or not math.isfinite(d) or d < 0:
+        if not is_finite_number(d) or d < 0:
             raise PlanFormatError("duration", d, "a finite number of seconds >= 0")
         object.__setattr__(self, "duration", float(d))
 
@@ -137,20 +136,10 @@ class Plan:
             if not isinstance(s, Mapping):
                 raise err(key, s, "an object with wheel_speeds, duration, label")
             w = s.get("wheel_speeds")
-            if (
-                not isinstance(w, list)
-                or len(w) != 4
-                or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in w)
-                or not all(math.isfinite(x) for x in w)
-            ):
+            if not isinstance(w, list) or len(w) != 4 or not all(is_finite_number(x) for x in w):
                 raise err(f"{key}.wheel_speeds", w, "a list of four finite numbers [rad/s]")
             d = s.get("duration")
-            if (
-                isinstance(d, bool)
-                or not isinstance(d, (int, float))
-                or not math.isfinite(d)
-                or d < 0
-            ):
+            if not is_finite_number(d) or d < 0:
                 raise err(f"{key}.duration", d, "a finite number of seconds >= 0")
             label = s.get("label", "")
             if not isinstance(label, str):

@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.kinematics import (
     desk_sheet,
     robot_twist,
@@ -53,12 +53,7 @@ class CostWeights:
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float))
-                or not np.isfinite(v)
-                or v < 0
-            ):
+            if not is_finite_number(v) or v < 0:
                 raise InvalidValueError(f"weights.{f.name}", v, "a finite number >= 0")
             object.__setattr__(self, f.name, float(v))
 

@@ -38,7 +38,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import PlanningResult, PlanningStatus
 from mobipulator.planning.feasibility import check_task
@@ -105,13 +105,11 @@ class SearchOptions:
             "check_resolution",
         )
         r = self.improve_ratio
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not (0 <= r < math.inf):
+        if not is_finite_number(r) or r < 0:
             raise InvalidValueError("improve_ratio", r, "a finite number >= 0")
         for name in positive:
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-            if v <= 0:
+            if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
         f = self.speed_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0 < f <= 1):

@@ -34,7 +34,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import Trigger, switch_triggers
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.kinematics import r_RP_of, step, translation_mode_step
 from mobipulator.planning.base import PlanningResult, PlanningStatus
 from mobipulator.planning.feasibility import check_task
@@ -116,8 +116,7 @@ class SeedPolicyOptions:
 
 
 def _check_number(name: str, value: Any, accepted: str, ok: Any) -> None:
-    good = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not good or not math.isfinite(float(value)) or not ok(float(value)):
+    if not is_finite_number(value) or not ok(float(value)):
         raise InvalidValueError(f"seed.{name}", value, accepted)
 
 
