@@ -323,7 +323,7 @@ def test_final_state_equals_step_composition(seed: int) -> None:
     # KinematicPhysics agrees segment by segment.
     phys = KinematicPhysics(R, State(np.asarray(sc.robot_start, float), sc.shape_start))
     for s in plan.segments:
-        phys.advance(s)
+        phys.step(s.wheel_speeds, s.duration)
     np.testing.assert_allclose(phys.state.T_desk_robot, T, atol=1e-12)
     assert phys.time == pytest.approx(plan.duration)
 

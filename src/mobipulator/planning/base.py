@@ -15,7 +15,7 @@ from typing import Any, Protocol
 from mobipulator.errors import InvalidValueError
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
-from mobipulator.sim.result import State
+from mobipulator.state import State
 
 
 class PlanningStatus(enum.Enum):

@@ -56,7 +56,7 @@ from mobipulator.planning.primitives import (
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.result import State
+from mobipulator.state import State
 
 #: Fraction of the time budget the search may use; the rest covers assembling the result.
 _SEARCH_SHARE = 0.75

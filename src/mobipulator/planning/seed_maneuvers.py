@@ -22,7 +22,7 @@ from mobipulator.constraints import Trigger, switch_triggers
 from mobipulator.kinematics import step
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
-from mobipulator.sim.result import State
+from mobipulator.state import State
 from mobipulator.world import World
 
 #: Pivot angles [rad] tried for the parallel park (the paper's "n iterations").

@@ -52,7 +52,8 @@ from mobipulator.robot import WHEEL_NAMES
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.sim.exact import simulate
-from mobipulator.sim.result import SimResult, State
+from mobipulator.sim.result import SimResult
+from mobipulator.state import State
 
 #: The paper's wheel speeds [rad/s]: slow while the robot turns (wheel slip), fast otherwise.
 PAPER_SLOW_SPEED = 0.1

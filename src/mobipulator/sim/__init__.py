@@ -1,6 +1,8 @@
-"""Simulators: the exact kinematic one (ideal no-slip) behind a small Physics interface."""
+"""Simulators: the exact kinematic one (ideal no-slip), behind the Physics interface."""
 
-from mobipulator.sim.exact import KinematicPhysics, simulate
-from mobipulator.sim.result import Event, SimResult, State, Trajectory
+from mobipulator.sim.exact import simulate
+from mobipulator.sim.kinematic_physics import KinematicPhysics
+from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.state import State
 
 __all__ = ["Event", "KinematicPhysics", "SimResult", "State", "Trajectory", "simulate"]

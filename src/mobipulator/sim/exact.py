@@ -21,61 +21,16 @@ from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix, witness
 from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
 from mobipulator.robot import Robot
-from mobipulator.schedule import Plan, Segment
+from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.result import Event, SimResult, State, Trajectory
+from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.state import State
 from mobipulator.world import World
 
 #: Grid resolution of the event search: the largest distance [m] a point moves between checks.
 CHECK_DISTANCE = 0.004
 #: Events are located to this time [s].
 TIME_TOLERANCE = 1e-9
-
-
-class KinematicPhysics:
-    """The ideal no-slip model behind the small Physics interface (reset, advance, state, time).
-
-    The friction simulator and the real robot link implement the same interface, so an executor
-    can drive any of them.
-    """
-
-    def __init__(self, robot: Robot, state: State) -> None:
-        self.robot = robot
-        self._state = state
-        self._time = 0.0
-
-    def reset(self, state: State) -> None:
-        self._state = state
-        self._time = 0.0
-
-    @property
-    def state(self) -> State:
-        return self._state
-
-    @property
-    def time(self) -> float:
-        return self._time
-
-    def advance(self, seg: Segment) -> State:
-        """Run one segment exactly and return the new state."""
-        T, S = _step_scalar(
-            self.robot,
-            self._state.T_desk_robot,
-            self._state.T_sheet_robot,
-            seg.wheel_speeds,
-            seg.duration,
-        )
-        self._state = State(T, S)
-        self._time += seg.duration
-        return self._state
-
-
-def _step_scalar(
-    robot: Robot, T: FloatArray, S: FloatArray, w: FloatArray, t: float
-) -> tuple[FloatArray, FloatArray]:
-    xi = robot_twist(robot, w) * t
-    xr = robot_twist_relative_to_sheet(robot, w) * t
-    return se2.compose(T, se2.exp(xi)), se2.compose(S, se2.exp(xr))
 
 
 @dataclass(frozen=True)

@@ -8,20 +8,8 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.kinematics import desk_sheet
 from mobipulator.se2 import FloatArray
-
-
-@dataclass(frozen=True)
-class State:
-    """The robot's pose on the desk and its pose on the sheet (the shape)."""
-
-    T_desk_robot: FloatArray
-    T_sheet_robot: FloatArray
-
-    @property
-    def T_desk_sheet(self) -> FloatArray:
-        return desk_sheet(self.T_desk_robot, self.T_sheet_robot)
+from mobipulator.state import State
 
 
 @dataclass(frozen=True)
