@@ -21,6 +21,7 @@ from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
+from mobipulator.sensing import SensingConfig, sensing_from_table
 from mobipulator.world import Margins, World
 
 DEFAULT_SCENARIO_NAME = "a4-carry"
@@ -36,7 +37,17 @@ _ROBOT_KEYS = {
 }
 _DESK_KEYS = {"size"}
 _SHEET_KEYS = {"size", "preset", "start", "goal", "tolerance"}
-_TOP_KEYS = {"name", "description", "robot", "desk", "sheet", "margins", "obstacles", "planner"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "robot",
+    "desk",
+    "sheet",
+    "margins",
+    "obstacles",
+    "planner",
+    "sensing",
+}
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,7 @@ class Scenario:
         tolerance: (position [m], angle [rad]) for reaching the goal.
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
+        sensing: the simulated camera of the closed loop (the file's [sensing] table).
         description: free text.
         source: the file it came from, if any.
     """
@@ -65,6 +77,7 @@ class Scenario:
     tolerance: tuple[float, float] = (0.005, math.radians(2.0))
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     description: str = ""
     source: str | None = None
 
@@ -248,6 +261,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not isinstance(planner, Mapping):
         raise r.error("planner", planner, "a [planner] table")
 
+    sensing_table = data.get("sensing", {})
+    if not isinstance(sensing_table, Mapping):
+        raise r.error("sensing", sensing_table, "a [sensing] table")
+    try:
+        sensing = sensing_from_table(sensing_table)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
+
     world = World(
         desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
     )
@@ -261,6 +282,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         tolerance=tolerance,
         robot_goal=robot_goal,
         planner=dict(planner),
+        sensing=sensing,
         description=description,
         source=source,
     )

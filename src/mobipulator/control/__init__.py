@@ -1,0 +1,11 @@
+"""The executor: open or closed loop over any Physics and Sensor, and the pose estimator.
+
+- :mod:`~mobipulator.control.sensor`: the Sensor interface (``poll() -> [Measurement]``) and the
+  simulated pose camera of the scenario's ``[sensing]`` table;
+- :mod:`~mobipulator.control.estimator`: an EKF on SE(2) x SE(2) (robot and sheet on the desk,
+  optionally the wheels' speed gains) with latency compensation, outlier gating and camera loss;
+- :mod:`~mobipulator.control.tracking`: the plan as a reference and the feedback law of the two
+  differential drives;
+- :mod:`~mobipulator.control.executor`: :func:`run_closed_loop` and :func:`run_open_loop`,
+  returning a :class:`~mobipulator.control.result.RunResult`.
+"""

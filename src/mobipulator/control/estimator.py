@@ -1,0 +1,429 @@
+"""Pose estimator: an extended Kalman filter on SE(2) x SE(2) with late camera frames.
+
+State ``x`` (all SI, desk frame): the robot's pose ``T_desk_robot`` (x, y, theta), the sheet's
+pose ``T_desk_sheet`` (x, y, theta) and, with ``estimate_servo_errors``, each wheel's speed
+gain ``g`` and offset ``o`` [rad/s]: a wheel commanded ``w`` turns at ``g w + o``, the servo
+mismatch of the seed paper (the friction model's servo model, mobipulator.sim).
+
+Prediction is the exact kinematics of KINEMATICS.md §2 at the wheels' effective speeds
+``u = g w + o``: the feet move the robot over the desk, ``T' = T Exp(dt xi_R(u))``; the hands move
+it over the sheet, ``S' = S Exp(dt xi_rel(u))`` with ``S = T_sheet_robot = inverse(P) T``; and
+the sheet follows, ``P' = T' inverse(S')``. The Jacobians in the poses and in ``u`` are taken by
+finite differences (the map is smooth and cheap); those in ``g`` and ``o`` follow by the chain
+rule. Process noise is wheel-speed noise pushed through the same map: each wheel is off by
+``rel |w| + abs`` with correlation time ``tau`` (slip is not white: it lasts), so over a step the
+variance of wheel ``i`` is ``sigma_i^2 tau / dt``; plus a small floor on every pose.
+
+A camera frame arrives ``latency`` after it was taken. The filter keeps the steps of the last
+``history_s`` seconds (start time, wheel speeds, duration, state and covariance before the step);
+a frame is fused at the time it was taken (the step it falls in is split there) and the steps
+after it are predicted again up to now. Frames older than the history, or older than a frame
+already fused, are dropped (counted).
+
+Each of the two poses in a frame is gated on its own: the Mahalanobis distance of the innovation
+(3 degrees of freedom) must stay below ``gate_chi2``; a pose rejected ``reacquire_after`` times in
+a row is taken as the truth (the estimate was lost, e.g. after a large slip), its covariance reset
+to the initial one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator.control.sensor import Measurement
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.robot import Robot
+from mobipulator.se2 import FloatArray, wrap_angle
+from mobipulator.state import State
+
+#: Indices of the two poses in the state vector.
+ROBOT = slice(0, 3)
+SHEET = slice(3, 6)
+GAINS = slice(6, 10)
+OFFSETS = slice(10, 14)
+N_WITH_SERVO = 14
+_ANGLES = (2, 5)
+_TIME_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class EstimatorOptions:
+    """Options of :class:`PoseEstimator` (SI units).
+
+    Attributes:
+        wheel_speed_noise_rel: a wheel's speed error as a fraction of its commanded speed.
+        wheel_speed_noise_abs: [rad/s] every wheel's speed error on top of that (moving or
+            not: the offsets that are not estimated, slip).
+        noise_correlation_s: [s] correlation time of the wheel-speed error (slip and servo
+            mismatch are not white: they last).
+        pose_noise_floor_m: [m/sqrt(s)] random walk of every position, moving or not.
+        angle_noise_floor_rad: [rad/sqrt(s)] random walk of every heading.
+        estimate_servo_errors: add the four wheels' speed gains and offsets to the state.
+        gain_prior_std: standard deviation of each gain at the start (1 is the mean).
+        offset_prior_std: [rad/s] standard deviation of each offset at the start (0 the mean).
+        gain_random_walk: [1/sqrt(s)] drift of each gain.
+        offset_random_walk: [rad/s/sqrt(s)] drift of each offset.
+        gate_chi2: Mahalanobis gate of each measured pose (3 dof; 16.27 is 99.9 %).
+        reacquire_after: a pose rejected this many times in a row is taken as it is measured.
+        history_s: [s] of steps kept to fuse late frames.
+        initial_position_std_m, initial_angle_std_rad: uncertainty of the starting poses.
+    """
+
+    wheel_speed_noise_rel: float = 0.05
+    wheel_speed_noise_abs: float = 0.05
+    noise_correlation_s: float = 0.5
+    pose_noise_floor_m: float = 2e-4
+    angle_noise_floor_rad: float = 1e-3
+    estimate_servo_errors: bool = True
+    gain_prior_std: float = 0.1
+    offset_prior_std: float = 0.2
+    gain_random_walk: float = 0.005
+    offset_random_walk: float = 0.01
+    gate_chi2: float = 16.27
+    reacquire_after: int = 5
+    history_s: float = 1.0
+    initial_position_std_m: float = 0.01
+    initial_angle_std_rad: float = 0.05
+
+    def __post_init__(self) -> None:
+        for name in (
+            "wheel_speed_noise_rel",
+            "wheel_speed_noise_abs",
+            "pose_noise_floor_m",
+            "angle_noise_floor_rad",
+            "gain_prior_std",
+            "offset_prior_std",
+            "gain_random_walk",
+            "offset_random_walk",
+        ):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v < 0:
+                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        for name in (
+            "noise_correlation_s",
+            "gate_chi2",
+            "history_s",
+            "initial_position_std_m",
+            "initial_angle_std_rad",
+        ):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v <= 0:
+                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+        r = self.reacquire_after
+        if isinstance(r, bool) or not isinstance(r, int) or r < 1:
+            raise InvalidValueError("reacquire_after", r, "an integer >= 1")
+
+
+@dataclass(frozen=True)
+class FusionOutcome:
+    """What happened to one measurement.
+
+    Attributes:
+        time: [s] the frame's time.
+        accepted: the parts fused ("robot", "sheet").
+        rejected: the parts the gate refused, with their Mahalanobis distance squared.
+        reacquired: the parts taken as measured after too many rejections.
+        dropped: why the whole frame was not used ("" when it was).
+    """
+
+    time: float
+    accepted: tuple[str, ...] = ()
+    rejected: tuple[tuple[str, float], ...] = ()
+    reacquired: tuple[str, ...] = ()
+    dropped: str = ""
+
+
+@dataclass
+class _Step:
+    t0: float
+    w: FloatArray
+    dt: float
+    x0: FloatArray
+    P0: FloatArray
+
+
+# --------------------------------------------------------------------------------------------
+# The process model on plain floats (called ~20 times per control step)
+
+
+def _compose(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2])
+
+
+def _inverse(a: tuple[float, ...]) -> tuple[float, float, float]:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2])
+
+
+def _exp(vx: float, vy: float, th: float) -> tuple[float, float, float]:
+    if abs(th) < 1e-6:
+        t2 = th * th
+        a = 1.0 - t2 / 6.0
+        b = th / 2.0 - th * t2 / 24.0
+    else:
+        a = math.sin(th) / th
+        h = math.sin(0.5 * th)
+        b = 2.0 * h * h / th
+    return (a * vx - b * vy, b * vx + a * vy, th)
+
+
+def effective_speeds(x: FloatArray, w: FloatArray) -> FloatArray:
+    """(4,) [rad/s] the wheels' speeds ``g w + o`` under the state's servo errors (if any)."""
+    if x.shape[0] >= N_WITH_SERVO:
+        return np.asarray(x[GAINS] * w + x[OFFSETS], dtype=float)
+    return np.asarray(w, dtype=float)
+
+
+def predict_poses(robot: Robot, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
+    """The state after the wheels turned at speeds ``u`` (4,) [rad/s] for ``dt`` [s].
+
+    Only the two poses change; servo errors (if in ``x``) are carried unchanged.
+    """
+    a, b, c = robot.a, robot.b, robot.c
+    w1, w2, w3, w4 = (float(v) for v in u)
+    T = (float(x[0]), float(x[1]), float(x[2]))
+    P = (float(x[3]), float(x[4]), float(x[5]))
+    S = _compose(_inverse(P), T)
+    om = c / (2 * b) * (w4 - w3)
+    T1 = _compose(T, _exp(0.5 * c * (w3 + w4) * dt, a * om * dt, om * dt))
+    om_rel = c / (2 * b) * (w2 - w1)
+    S1 = _compose(S, _exp(0.5 * c * (w1 + w2) * dt, -a * om_rel * dt, om_rel * dt))
+    P1 = _compose(T1, _inverse(S1))
+    out = x.copy()
+    out[0:3] = T1
+    out[3:6] = P1
+    return out
+
+
+def predict_mean(robot: Robot, x: FloatArray, w: FloatArray, dt: float) -> FloatArray:
+    """The state after holding the commanded wheel speeds ``w`` (4,) [rad/s] for ``dt`` [s]."""
+    return predict_poses(robot, x, effective_speeds(x, w), dt)
+
+
+def _jacobians(
+    robot: Robot, x: FloatArray, w: FloatArray, dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean after the step, d(mean)/dx and d(mean)/du (u the effective speeds)."""
+    u = effective_speeds(x, w)
+    f0 = predict_poses(robot, x, u, dt)
+    n = x.shape[0]
+    F = np.eye(n)
+    h = 1e-7
+    for j in range(6):
+        xp = x.copy()
+        xp[j] += h
+        F[:6, j] = (predict_poses(robot, xp, u, dt)[:6] - f0[:6]) / h
+    G = np.zeros((n, 4))
+    hw = 1e-6
+    for j in range(4):
+        up = u.copy()
+        up[j] += hw
+        G[:6, j] = (predict_poses(robot, x, up, dt)[:6] - f0[:6]) / hw
+    if n >= N_WITH_SERVO:
+        F[:6, GAINS] = G[:6] * w  # du_j/dg_j = w_j
+        F[:6, OFFSETS] = G[:6]  # du_j/do_j = 1
+    return f0, F, G
+
+
+class PoseEstimator:
+    """The EKF of the module docstring. ``time`` [s] is the world-clock time of the estimate."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        start: State,
+        options: EstimatorOptions | None = None,
+        time: float = 0.0,
+    ) -> None:
+        self.robot = robot
+        self.options = o = options or EstimatorOptions()
+        n = N_WITH_SERVO if o.estimate_servo_errors else 6
+        x = np.zeros(n)
+        x[ROBOT] = np.asarray(start.T_desk_robot, dtype=float)
+        x[SHEET] = np.asarray(start.T_desk_sheet, dtype=float)
+        if n == N_WITH_SERVO:
+            x[GAINS] = 1.0
+        self.x = x
+        self.P = self._initial_cov()
+        self.time = float(time)
+        self.history: list[_Step] = []
+        self.last_fused_time = -math.inf
+        self.last_accepted_time = -math.inf
+        self._rejections = {"robot": 0, "sheet": 0}
+        self.frames_dropped = 0
+
+    def _initial_cov(self) -> FloatArray:
+        o = self.options
+        p2, a2 = o.initial_position_std_m**2, o.initial_angle_std_rad**2
+        d = [p2, p2, a2, p2, p2, a2]
+        if o.estimate_servo_errors:
+            d += [o.gain_prior_std**2] * 4 + [o.offset_prior_std**2] * 4
+        return np.diag(d)
+
+    # ------------------------------------------------------------------------------------
+    @property
+    def state(self) -> State:
+        """The estimated state (robot on the desk, robot on the sheet)."""
+        T = self.x[ROBOT].copy()
+        P = self.x[SHEET]
+        S = np.array(_compose(_inverse(tuple(P)), tuple(T)))
+        return State(T, S)
+
+    @property
+    def gains(self) -> FloatArray:
+        """(4,) the estimated wheel speed gains (ones when they are not estimated)."""
+        return self.x[GAINS].copy() if self.x.shape[0] >= N_WITH_SERVO else np.ones(4)
+
+    @property
+    def offsets(self) -> FloatArray:
+        """(4,) [rad/s] the estimated wheel speed offsets (zeros when not estimated)."""
+        return self.x[OFFSETS].copy() if self.x.shape[0] >= N_WITH_SERVO else np.zeros(4)
+
+    def command_for(self, u: ArrayLike) -> FloatArray:
+        """(4,) [rad/s] the command that turns the wheels at ``u`` under the estimated servo
+        errors: ``(u - o) / g`` (gains clipped to [0.5, 2] against a wild estimate)."""
+        return (np.asarray(u, dtype=float) - self.offsets) / np.clip(self.gains, 0.5, 2.0)
+
+    def position_std(self, part: slice) -> float:
+        """[m] the largest standard deviation of the part's position (robot or sheet)."""
+        B = self.P[part, part][:2, :2]
+        return float(math.sqrt(max(np.linalg.eigvalsh(B)[-1], 0.0)))
+
+    def angle_std(self, part: slice) -> float:
+        """[rad] standard deviation of the part's heading."""
+        i = part.start + 2
+        return float(math.sqrt(max(self.P[i, i], 0.0)))
+
+    # ------------------------------------------------------------------------------------
+    def _propagate(
+        self, x: FloatArray, P: FloatArray, w: FloatArray, dt: float
+    ) -> tuple[FloatArray, FloatArray]:
+        if dt <= 0:
+            return x, P
+        o = self.options
+        x1, F, G = _jacobians(self.robot, x, w, dt)
+        u = effective_speeds(x, w)
+        sigma = o.wheel_speed_noise_rel * np.abs(u) + o.wheel_speed_noise_abs
+        Qw = np.diag(sigma**2 * (o.noise_correlation_s / dt))
+        Q = G @ Qw @ G.T
+        fp, fa = o.pose_noise_floor_m**2 * dt, o.angle_noise_floor_rad**2 * dt
+        Q[np.diag_indices(6)] += [fp, fp, fa, fp, fp, fa]
+        if x.shape[0] >= N_WITH_SERVO:
+            Q[np.arange(6, 10), np.arange(6, 10)] += o.gain_random_walk**2 * dt
+            Q[np.arange(10, 14), np.arange(10, 14)] += o.offset_random_walk**2 * dt
+        P1 = F @ P @ F.T + Q
+        return x1, 0.5 * (P1 + P1.T)
+
+    def predict(self, wheel_speeds: ArrayLike, dt: float) -> None:
+        """Advance the estimate by holding the commanded ``wheel_speeds`` (4,) for ``dt`` [s]."""
+        w = np.asarray(wheel_speeds, dtype=float)
+        if dt <= 0:
+            return
+        self.history.append(_Step(self.time, w.copy(), dt, self.x.copy(), self.P.copy()))
+        self.x, self.P = self._propagate(self.x, self.P, w, dt)
+        self.time += dt
+        horizon = self.time - self.options.history_s
+        while self.history and self.history[0].t0 + self.history[0].dt < horizon:
+            self.history.pop(0)
+
+    # ------------------------------------------------------------------------------------
+    def fuse(self, m: Measurement) -> FusionOutcome:
+        """Fuse a frame at the time it was taken and predict again up to now."""
+        tm = float(m.time)
+        if tm < self.last_fused_time - _TIME_EPS:
+            self.frames_dropped += 1
+            return FusionOutcome(tm, dropped="older than a frame already fused")
+        tm = min(tm, self.time)
+        if tm < self.time - _TIME_EPS:
+            j = next(
+                (
+                    k
+                    for k in range(len(self.history) - 1, -1, -1)
+                    if self.history[k].t0 <= tm + _TIME_EPS
+                ),
+                None,
+            )
+            if j is None:
+                self.frames_dropped += 1
+                return FusionOutcome(tm, dropped="older than the filter's history")
+            step = self.history[j]
+            head = tm - step.t0
+            x, P = self._propagate(step.x0, step.P0, step.w, head)
+            x, P, outcome = self._update(x, P, m)
+            tail = step.t0 + step.dt - tm
+            if head > _TIME_EPS:
+                step.dt = head
+                self.history.insert(j + 1, _Step(tm, step.w, tail, x.copy(), P.copy()))
+                rest = self.history[j + 1 :]
+            else:
+                step.x0, step.P0 = x.copy(), P.copy()
+                rest = self.history[j:]
+            x, P = self._propagate(x, P, rest[0].w, rest[0].dt)
+            for s in rest[1:]:
+                s.x0, s.P0 = x.copy(), P.copy()
+                x, P = self._propagate(x, P, s.w, s.dt)
+            self.x, self.P = x, P
+        else:
+            self.x, self.P, outcome = self._update(self.x, self.P, m)
+        self.last_fused_time = tm
+        if outcome.accepted or outcome.reacquired:
+            self.last_accepted_time = max(self.last_accepted_time, tm)
+        return outcome
+
+    def _update(
+        self, x: FloatArray, P: FloatArray, m: Measurement
+    ) -> tuple[FloatArray, FloatArray, FusionOutcome]:
+        o = self.options
+        accepted: list[str] = []
+        rejected: list[tuple[str, float]] = []
+        reacquired: list[str] = []
+        R = np.diag([m.position_std_m**2, m.position_std_m**2, m.angle_std_rad**2])
+        for name, part, z in (("robot", ROBOT, m.robot), ("sheet", SHEET, m.sheet)):
+            if z is None:
+                continue
+            zz = np.asarray(z, dtype=float)
+            y = zz - x[part]
+            y[2] = float(wrap_angle(y[2]))
+            S = P[part, part] + R
+            d2 = float(y @ np.linalg.solve(S, y))
+            if d2 > o.gate_chi2:
+                self._rejections[name] += 1
+                if self._rejections[name] < o.reacquire_after:
+                    rejected.append((name, d2))
+                    continue
+                # Lost: take the pose as measured, forget its correlations.
+                x = x.copy()
+                x[part] = x[part] + y
+                P = P.copy()
+                P[part, :] = 0.0
+                P[:, part] = 0.0
+                P[part, part] = self._initial_cov()[part, part]
+                self._rejections[name] = 0
+                reacquired.append(name)
+                continue
+            self._rejections[name] = 0
+            K = np.linalg.solve(S, P[part, :]).T  # P H^T S^-1, H selects the part
+            x = x + K @ y
+            IKH = np.eye(P.shape[0])
+            IKH[:, part] -= K
+            P = IKH @ P @ IKH.T + K @ R @ K.T
+            P = 0.5 * (P + P.T)
+            accepted.append(name)
+        return x, P, FusionOutcome(m.time, tuple(accepted), tuple(rejected), tuple(reacquired))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The estimate as plain lists (robot, sheet, gains, covariance diagonal)."""
+        return {
+            "time": self.time,
+            "robot": [float(v) for v in self.x[ROBOT]],
+            "sheet": [float(v) for v in self.x[SHEET]],
+            "gains": [float(v) for v in self.gains],
+            "offsets": [float(v) for v in self.offsets],
+            "std": [float(math.sqrt(max(v, 0.0))) for v in np.diag(self.P)],
+        }

@@ -1,0 +1,677 @@
+"""The executor: run a task on any Physics, open loop or closed through a Sensor.
+
+One loop serves every world. It runs on the world's clock (``physics.time``): a simulator
+advances in simulated time and nothing sleeps; the robot link advances in wall time. Each control
+step of ``control_step_s`` it
+
+1. computes the command: the plan's wheel speeds corrected by the feedback law of
+   :mod:`~mobipulator.control.tracking` from the estimate (closed loop), or the plan's speeds
+   alone (open loop);
+2. refuses a command the constraints forbid at the estimate plus its uncertainty: every
+   clearance predicted after the step must exceed ``safety_sigmas`` standard deviations of the
+   estimate, or at least not shrink (a plan may graze a boundary; it must not go deeper into the
+   band the estimate cannot resolve);
+3. steps the Physics, predicts the estimate, polls the Sensor and fuses what arrived
+   (:class:`~mobipulator.control.estimator.PoseEstimator` compensates the latency);
+4. watches the camera: no pose fused for ``camera_timeout_s`` is reported (predicting only) and
+   the run stops once the estimate's uncertainty passes ``uncertainty_bound_m`` /
+   ``uncertainty_bound_rad``; a world time past ``max_time_s`` stops it too.
+
+Closed loop, the task is: settle (the estimate takes the first frames), plan from the estimate
+with the search planner, track the plan; when the estimate leaves the tube around the plan
+(``tube_position_m``, ``tube_angle_rad``, robot or sheet) or a command is refused, stop and plan
+again from the estimate under ``replan_budget_s``. At the end of the plan, the fine corrective
+phase: stand still for ``settle_s``, compare the estimated sheet with its goal; within the finish
+tolerance (the scenario's, tightened to ``finish_tolerance``) the run is done; otherwise one
+small move from the inverse kinematics (KINEMATICS.md §8: the least-norm four-wheel solution for
+the remaining sheet error, plus the null-space slide that keeps the hands and feet furthest from
+their limits), then settle and judge again, at most ``max_corrections`` times. An error beyond
+``correction_radius_m`` / ``correction_angle_rad`` is planned for instead.
+
+The planner runs while the robot stands still; its wall-clock time is reported apart from the
+world time. The result's status is judged on the TRUE final state of the world
+(:class:`~mobipulator.control.result.RunStatus`).
+"""
+
+from __future__ import annotations
+
+import math
+import time as wallclock
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.constraints import CONSTRAINTS, clearance_matrix
+from mobipulator.control.estimator import (
+    N_WITH_SERVO,
+    ROBOT,
+    SHEET,
+    EstimatorOptions,
+    PoseEstimator,
+    predict_mean,
+)
+from mobipulator.control.result import (
+    RunEvent,
+    RunResult,
+    RunStatus,
+    RunTrace,
+    sheet_goal_error,
+)
+from mobipulator.control.sensor import Measurement, Sensor
+from mobipulator.control.tracking import (
+    PlanReference,
+    TrackingGains,
+    limit_speeds,
+    tracking_wheel_speeds,
+)
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.kinematics import NULL_SPACE, r_RP_of, wheel_speeds_for_sheet_velocity
+from mobipulator.physics import Physics
+from mobipulator.planning.base import PlanningStatus
+from mobipulator.planning.search import SearchPlanner
+from mobipulator.scenario import Scenario
+from mobipulator.schedule import Plan
+from mobipulator.se2 import FloatArray
+from mobipulator.state import State
+
+
+@dataclass(frozen=True)
+class ExecutorOptions:
+    """Options of :func:`run_closed_loop` and :func:`run_open_loop` (SI units).
+
+    Attributes:
+        control_step_s: [s] one control step.
+        plan_budget_s, replan_budget_s: [s] wall-clock budget of the first plan and of a replan.
+        max_replans: replans allowed before the run stops.
+        speed_fraction: the plans run the wheels at this fraction of ``max_wheel_speed``,
+            leaving the feedback room to catch up.
+        plan_margin_m: [m] added to the scenario's margins for planning closed loop, so the plan
+            keeps away from the boundaries the estimate cannot resolve.
+        tube_position_m, tube_angle_rad: how far the estimate (robot or sheet) may leave the
+            plan before the executor plans again.
+        safety_sigmas: a predicted clearance must exceed this many standard deviations of the
+            estimate (or not shrink).
+        uncertainty_bound_m, uncertainty_bound_rad: the run stops when the estimate's standard
+            deviation passes them (the camera is lost).
+        camera_timeout_s: [s] without a fused pose before "predicting only" is reported.
+        settle_s: [s] standing still before the estimate is judged (start, after each move).
+        finish_tolerance: (position [m], angle [rad]) the corrective phase aims for; the
+            scenario's tolerance when that is tighter.
+        max_corrections: corrective moves allowed.
+        correction_radius_m, correction_angle_rad: an error beyond these is planned for.
+        correction_speed: [rad/s] peak wheel speed of a corrective move.
+        min_move_s: [s] shortest corrective move.
+        max_time_s: [s] world-time limit; None: 3 times the first plan plus 30 s.
+        tracking: the feedback gains.
+        estimator: the estimator's options.
+        planner: extra options of the search planner (its ``SearchOptions`` fields).
+    """
+
+    control_step_s: float = 0.02
+    plan_budget_s: float = 10.0
+    replan_budget_s: float = 3.0
+    max_replans: int = 8
+    speed_fraction: float = 0.8
+    plan_margin_m: float = 0.003
+    tube_position_m: float = 0.01
+    tube_angle_rad: float = math.radians(5.0)
+    safety_sigmas: float = 2.0
+    uncertainty_bound_m: float = 0.02
+    uncertainty_bound_rad: float = math.radians(10.0)
+    camera_timeout_s: float = 0.5
+    settle_s: float = 0.4
+    finish_tolerance: tuple[float, float] = (0.001, math.radians(0.5))
+    max_corrections: int = 10
+    correction_radius_m: float = 0.03
+    correction_angle_rad: float = math.radians(15.0)
+    correction_speed: float = 1.5
+    min_move_s: float = 0.2
+    max_time_s: float | None = None
+    tracking: TrackingGains = field(default_factory=TrackingGains)
+    estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
+    planner: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "control_step_s",
+            "plan_budget_s",
+            "replan_budget_s",
+            "tube_position_m",
+            "tube_angle_rad",
+            "uncertainty_bound_m",
+            "uncertainty_bound_rad",
+            "camera_timeout_s",
+            "correction_radius_m",
+            "correction_angle_rad",
+            "correction_speed",
+            "min_move_s",
+        )
+        for name in positive:
+            v = getattr(self, name)
+            if not is_finite_number(v) or v <= 0:
+                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+        for name in ("plan_margin_m", "safety_sigmas", "settle_s"):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v < 0:
+                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        f = self.speed_fraction
+        if not is_finite_number(f) or not (0 < f <= 1):
+            raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
+        for name in ("max_replans", "max_corrections"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise InvalidValueError(name, v, "an integer >= 0")
+        ft = self.finish_tolerance
+        if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
+            raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
+        mt = self.max_time_s
+        if mt is not None and (not is_finite_number(mt) or mt <= 0):
+            raise InvalidValueError("max_time_s", mt, "None or a finite number of seconds > 0")
+
+
+class _Stop(Exception):
+    """The run must stop now; the message is the reason."""
+
+
+class _Recorder:
+    """The trace and events of a run."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.true_robot: list[FloatArray] = []
+        self.true_sheet: list[FloatArray] = []
+        self.est_robot: list[FloatArray] = []
+        self.est_sheet: list[FloatArray] = []
+        self.cov_robot: list[FloatArray] = []
+        self.cov_sheet: list[FloatArray] = []
+        self.commands: list[FloatArray] = []
+        self.measurements: list[list[float]] = []
+        self.events: list[RunEvent] = []
+        self.plans: list[tuple[float, Plan]] = []
+
+    def sample(
+        self, t: float, true: State, est_x: FloatArray, est_P: FloatArray, w: FloatArray
+    ) -> None:
+        self.times.append(t)
+        self.true_robot.append(np.asarray(true.T_desk_robot, dtype=float))
+        self.true_sheet.append(np.asarray(true.T_desk_sheet, dtype=float))
+        self.est_robot.append(est_x[ROBOT].copy())
+        self.est_sheet.append(est_x[SHEET].copy())
+        self.cov_robot.append(est_P[0:2, 0:2].copy())
+        self.cov_sheet.append(est_P[3:5, 3:5].copy())
+        self.commands.append(np.asarray(w, dtype=float).copy())
+
+    def measurement(self, m: Measurement) -> None:
+        nan3 = [math.nan] * 3
+        r = nan3 if m.robot is None else [float(v) for v in m.robot]
+        s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
+        self.measurements.append([m.time, *r, *s])
+
+    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, kind, detail, data))
+
+    def trace(self) -> RunTrace:
+        def arr(xs: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
+            return np.stack(xs) if xs else np.zeros((0, *shape))
+
+        meas = np.array(self.measurements, dtype=float).reshape(-1, 7)
+        return RunTrace(
+            np.array(self.times, dtype=float),
+            arr(self.true_robot, (3,)),
+            arr(self.true_sheet, (3,)),
+            arr(self.est_robot, (3,)),
+            arr(self.est_sheet, (3,)),
+            arr(self.cov_robot, (2, 2)),
+            arr(self.cov_sheet, (2, 2)),
+            arr(self.commands, (4,)),
+            meas,
+        )
+
+
+def _plan(
+    scenario: Scenario, start: State, options: ExecutorOptions, budget: float, margin: float
+) -> tuple[Plan | None, str, float]:
+    """Plan from ``start`` (robot, shape): the plan (None when none), the reason, wall time."""
+    m = scenario.world.margins
+    world = replace(
+        scenario.world,
+        margins=replace(m, hands=m.hands + margin, feet=m.feet + margin, desk=m.desk + margin),
+    )
+    sc = replace(
+        scenario,
+        world=world,
+        robot_start=np.asarray(start.T_desk_robot, dtype=float),
+        sheet_start=np.asarray(start.T_desk_sheet, dtype=float),
+    )
+    opts = {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+    t0 = wallclock.perf_counter()
+    result = SearchPlanner(**opts).plan(sc, time_budget=budget)
+    spent = wallclock.perf_counter() - t0
+    usable = result.status in (
+        PlanningStatus.EXACT,
+        PlanningStatus.APPROXIMATE,
+        PlanningStatus.TIMEOUT,
+    )
+    plan = result.plan if usable and result.plan.segments else None
+    return plan, f"{result.status.value}: {result.reason}", spent
+
+
+def _tolerance(scenario: Scenario, options: ExecutorOptions) -> tuple[float, float]:
+    tp, ta = scenario.tolerance
+    fp, fa = options.finish_tolerance
+    return min(tp, fp), min(ta, fa)
+
+
+class _ClosedLoop:
+    """One closed-loop run (see the module docstring)."""
+
+    def __init__(
+        self, scenario: Scenario, physics: Physics, sensor: Sensor, options: ExecutorOptions
+    ) -> None:
+        self.sc = scenario
+        self.robot = scenario.robot
+        self.physics = physics
+        self.sensor = sensor
+        self.o = options
+        self.dt = options.control_step_s
+        start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+        self.est = PoseEstimator(self.robot, start, options.estimator, time=physics.time)
+        self.rec = _Recorder()
+        self.replans = 0
+        self.corrections = 0
+        self.planning_time = 0.0
+        self.deadline = math.inf
+        self.t_begin = physics.time
+        self.lost_reported = False
+        self.seen = {"robot": False, "sheet": False}
+
+    # ------------------------------------------------------------------------------------
+    # One control step
+
+    def margins(self) -> FloatArray:
+        """(C,) [m] what the estimate cannot resolve of each clearance: ``safety_sigmas``
+        standard deviations, by linearising the clearance in the estimated poses."""
+        x = self.est.x[:6]
+        h = 1e-6
+        X = np.repeat(x[None], 7, axis=0)
+        X[1:] += h * np.eye(6)
+        T = X[:, 0:3]
+        S = se2.compose(se2.inverse(X[:, 3:6]), T)
+        M = clearance_matrix(self.sc.world, self.robot, T, S)
+        M = np.where(np.isfinite(M), M, 0.0)  # no obstacles: +inf clearances, no uncertainty
+        J = ((M[1:] - M[0]) / h).T  # (C, 6)
+        var = np.einsum("ci,ij,cj->c", J, self.est.P[:6, :6], J)
+        return self.o.safety_sigmas * np.sqrt(np.maximum(var, 0.0))
+
+    def clearances_along(self, w: FloatArray, duration: float) -> tuple[FloatArray, FloatArray]:
+        """Clearances now (C,) and their minimum (C,) over states predicted from the estimate
+        under ``w`` held for ``duration``, sampled at most every control step."""
+        x = self.est.x
+        n = max(1, math.ceil(duration / self.dt - 1e-9))
+        xs = [x]
+        for _ in range(n):
+            x = predict_mean(self.robot, x, w, duration / n)
+            xs.append(x)
+        X = np.stack(xs)
+        T = X[:, 0:3]
+        S = se2.compose(se2.inverse(X[:, 3:6]), T)
+        M = clearance_matrix(self.sc.world, self.robot, T, S)
+        return M[0], M[1:].min(0)
+
+    def forbidden(self, w: FloatArray, duration: float) -> str | None:
+        """The constraint a command would break at the estimate plus its uncertainty, or None."""
+        now, ahead = self.clearances_along(w, duration)
+        bad = (ahead < self.margins()) & (ahead < now - 1e-9)
+        if not bad.any():
+            return None
+        i = int(np.argmin(np.where(bad, ahead, np.inf)))
+        return CONSTRAINTS[i].name
+
+    def tick(self, w: FloatArray) -> None:
+        if self.physics.time >= self.deadline:
+            raise _Stop(f"the world-time limit of {self.deadline - self.t_begin:.1f} s was reached")
+        w = np.asarray(w, dtype=float)
+        self.rec.sample(self.physics.time, self.physics.state, self.est.x, self.est.P, w)
+        self.physics.step(w, self.dt)
+        self.est.predict(w, self.dt)
+        # The estimator's clock follows the world's (they may differ by rounding).
+        self.est.time = self.physics.time
+        for m in self.sensor.poll():
+            self.rec.measurement(m)
+            out = self.est.fuse(m)
+            for name in out.accepted + out.reacquired:
+                self.seen[name] = True
+            for name, d2 in out.rejected:
+                self.rec.event(m.time, "outlier", f"{name} pose rejected by the gate", d2=d2)
+            for name in out.reacquired:
+                self.rec.event(m.time, "reacquired", f"{name} estimate reset to the camera's pose")
+            if out.dropped:
+                self.rec.event(m.time, "frame-dropped", out.dropped)
+        self.watch_camera()
+
+    def watch_camera(self) -> None:
+        now = self.physics.time
+        silent = now - max(self.est.last_accepted_time, self.t_begin)
+        if silent > self.o.camera_timeout_s:
+            if not self.lost_reported:
+                self.rec.event(
+                    now, "camera-lost", f"no pose fused for {silent:.2f} s: predicting only"
+                )
+                self.lost_reported = True
+        elif self.lost_reported:
+            self.rec.event(now, "camera-back", "poses fused again")
+            self.lost_reported = False
+        e = self.est
+        sp = max(e.position_std(ROBOT), e.position_std(SHEET))
+        sa = max(e.angle_std(ROBOT), e.angle_std(SHEET))
+        if sp > self.o.uncertainty_bound_m or sa > self.o.uncertainty_bound_rad:
+            raise _Stop(
+                f"the estimate's uncertainty ({sp * 1000:.1f} mm, {math.degrees(sa):.1f} deg) "
+                f"passed its bound ({self.o.uncertainty_bound_m * 1000:.1f} mm, "
+                f"{math.degrees(self.o.uncertainty_bound_rad):.1f} deg)"
+                + (": the camera stopped delivering frames" if self.lost_reported else "")
+            )
+
+    def command(self, u: FloatArray) -> FloatArray:
+        """The command that turns the wheels at ``u`` under the estimated servo errors."""
+        return limit_speeds(self.est.command_for(u), self.robot.max_wheel_speed)
+
+    def stand_still(self, duration: float) -> None:
+        """Hold the estimated pose for ``duration`` [s]: the servos' offsets make a wheel
+        commanded 0 creep, so the feedback law holds robot and shape where they are."""
+        hold = self.est.state
+        for _ in range(max(1, round(duration / self.dt))):
+            u = tracking_wheel_speeds(
+                self.robot, self.est.state, hold, np.zeros(4), self.o.tracking
+            )
+            w = self.command(u)
+            if self.forbidden(w, self.dt) is not None:
+                w = np.zeros(4)
+            self.tick(w)
+
+    # ------------------------------------------------------------------------------------
+    # Phases
+
+    def plan(self, budget: float, why: str) -> PlanReference | None:
+        start = self.est.state
+        plan, reason, spent = _plan(self.sc, start, self.o, budget, self.o.plan_margin_m)
+        if plan is None and self.o.plan_margin_m > 0:
+            plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0)
+            spent += spent2
+        self.planning_time += spent
+        now = self.physics.time
+        if plan is None:
+            self.rec.event(now, "plan-failed", f"{why}: {reason}")
+            return None
+        self.rec.plans.append((now, plan))
+        self.rec.event(
+            now,
+            "plan" if not self.rec.plans[:-1] else "replan",
+            why,
+            duration_s=plan.duration,
+            segments=len(plan.segments),
+            planning_time_s=spent,
+        )
+        return PlanReference(plan, start)
+
+    def replan(self, why: str) -> PlanReference | None:
+        if self.replans >= self.o.max_replans:
+            raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
+        self.replans += 1
+        self.stand_still(self.o.settle_s)
+        return self.plan(self.o.replan_budget_s, why)
+
+    def deviation(self, ref: State) -> str | None:
+        o, e = self.o, self.est.state
+        for name, a, b in (
+            ("robot", e.T_desk_robot, ref.T_desk_robot),
+            ("sheet", e.T_desk_sheet, ref.T_desk_sheet),
+        ):
+            dp, da = se2.distance(a, b)
+            if dp > o.tube_position_m or da > o.tube_angle_rad:
+                return (
+                    f"the {name} left the tube around the plan "
+                    f"({float(dp) * 1000:.1f} mm, {math.degrees(float(da)):.1f} deg)"
+                )
+        return None
+
+    def track(self, ref: PlanReference) -> str | None:
+        """Follow the plan to its end; the reason to replan, or None when it ended."""
+        t0 = self.physics.time
+        while True:
+            tau = self.physics.time - t0
+            if tau >= ref.duration - 1e-9:
+                return None
+            ref_state, w_ff = ref.at(tau + self.dt)  # aim at where the plan is after the step
+            why = self.deviation(ref.at(tau)[0])
+            if why is not None:
+                return why
+            w = self.command(
+                tracking_wheel_speeds(self.robot, self.est.state, ref_state, w_ff, self.o.tracking)
+            )
+            bad = self.forbidden(w, self.dt)
+            if bad is not None:
+                return f"the next step would break {bad} at the estimate"
+            self.tick(w)
+
+    def estimated_error(self) -> tuple[FloatArray, float, float]:
+        P = self.est.x[SHEET]
+        d = np.asarray(self.sc.sheet_goal, dtype=float) - P
+        d[2] = float(se2.wrap_angle(d[2]))
+        return d, float(np.hypot(d[0], d[1])), abs(float(d[2]))
+
+    def corrective_move(self, delta: FloatArray) -> tuple[FloatArray, float] | None:
+        """Wheel speeds and duration of the safest small move that removes ``delta``."""
+        e = self.est.state
+        r_RP = r_RP_of(e.T_sheet_robot)
+        base = wheel_speeds_for_sheet_velocity(self.robot, e.T_desk_robot, r_RP, delta)
+        c = self.robot.c
+        best: tuple[float, float, FloatArray, float] | None = None
+        for slide in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):
+            turns = base + (slide / c) * NULL_SPACE  # [rad] each wheel turns over the move
+            peak = float(np.abs(turns).max())
+            if peak <= 0:
+                continue
+            duration = max(peak / self.o.correction_speed, self.o.min_move_s)
+            duration = math.ceil(duration / self.dt - 1e-9) * self.dt
+            w = self.command(turns / duration)
+            if self.forbidden(w, duration) is not None:
+                continue
+            _, ahead = self.clearances_along(w, duration)
+            score = float(ahead[:4].min())  # room of hands and feet on the sheet
+            if best is None or score > best[0] + 1e-4:
+                best = (score, abs(slide), w, duration)
+        return None if best is None else (best[2], best[3])
+
+    def correct(self) -> str | None:
+        """The fine corrective phase; the reason to replan, or None when it is over."""
+        tol_p, tol_a = _tolerance(self.sc, self.o)
+        while True:
+            self.stand_still(self.o.settle_s)
+            delta, ep, ea = self.estimated_error()
+            now = self.physics.time
+            if ep <= tol_p and ea <= tol_a:
+                self.rec.event(
+                    now,
+                    "done",
+                    "the estimated sheet is within the finish tolerance",
+                    position_m=ep,
+                    angle_rad=ea,
+                )
+                return None
+            if ep > self.o.correction_radius_m or ea > self.o.correction_angle_rad:
+                return (
+                    f"the sheet is {ep * 1000:.1f} mm, {math.degrees(ea):.1f} deg from its goal: "
+                    "too far for a corrective move"
+                )
+            if self.corrections >= self.o.max_corrections:
+                self.rec.event(
+                    now,
+                    "corrections-spent",
+                    f"{self.o.max_corrections} corrective moves made",
+                    position_m=ep,
+                    angle_rad=ea,
+                )
+                return None
+            move = self.corrective_move(delta)
+            if move is None:
+                return "no corrective move is safe at the estimate"
+            w, duration = move
+            self.corrections += 1
+            self.rec.event(
+                now,
+                "correction",
+                f"corrective move {self.corrections}",
+                position_m=ep,
+                angle_rad=ea,
+                duration_s=duration,
+            )
+            for _ in range(round(duration / self.dt)):
+                if self.forbidden(w, self.dt) is not None:
+                    break
+                self.tick(w)
+
+    def run(self) -> RunResult:
+        stopped: str | None = None
+        reason = ""
+        try:
+            self.stand_still(self.o.settle_s)
+            unseen = [k for k, v in self.seen.items() if not v]
+            if unseen:
+                raise _Stop(
+                    f"the camera never saw the {' and the '.join(unseen)} "
+                    f"in the first {self.o.settle_s:.2f} s"
+                )
+            ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+            if ref is None:
+                raise _Stop("no plan from the estimated start")
+            limit = self.o.max_time_s
+            self.deadline = self.physics.time + (
+                limit if limit is not None else 3.0 * ref.duration + 30.0
+            )
+            while True:
+                why = self.track(ref)
+                if why is None:
+                    why = self.correct()
+                    if why is None:
+                        reason = "the corrective phase ended"
+                        break
+                new = self.replan(why)
+                if new is None:
+                    raise _Stop(f"{why}; the planner found no plan from the estimate")
+                ref = new
+        except _Stop as exc:
+            stopped = str(exc)
+            self.rec.event(self.physics.time, "stop", stopped)
+        # Every exit path leaves the wheels still.
+        self.physics.step(np.zeros(4), 0.0)
+        return self.result(stopped, reason)
+
+    def result(self, stopped: str | None, reason: str) -> RunResult:
+        final = self.physics.state
+        err = sheet_goal_error(final, self.sc.sheet_goal)
+        tol = self.sc.tolerance
+        within = err[0] <= tol[0] and err[1] <= tol[1]
+        if within:
+            status = RunStatus.EXACT
+        elif stopped is not None:
+            status = RunStatus.FAILED
+        else:
+            status = RunStatus.APPROXIMATE
+        summary = (
+            f"the sheet ends {err[0] * 1000:.2f} mm, {math.degrees(err[1]):.2f} deg from its goal"
+        )
+        text = f"{stopped}; {summary}" if stopped else f"{reason}; {summary}"
+        return RunResult(
+            status=status,
+            reason=text,
+            mode="closed",
+            final=final,
+            estimate=self.est.state,
+            goal_error=err,
+            tolerance=tol,
+            replans=self.replans,
+            corrections=self.corrections,
+            time_s=self.physics.time - self.t_begin,
+            planning_time_s=self.planning_time,
+            events=tuple(self.rec.events),
+            plans=tuple(self.rec.plans),
+            trace=self.rec.trace(),
+        )
+
+
+def run_closed_loop(
+    scenario: Scenario,
+    physics: Physics,
+    sensor: Sensor,
+    options: ExecutorOptions | None = None,
+) -> RunResult:
+    """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
+
+    ``physics`` must hold the scenario's start (its state is the truth the result reports);
+    see the module docstring for the procedure.
+    """
+    return _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions()).run()
+
+
+def run_open_loop(
+    scenario: Scenario,
+    physics: Physics,
+    options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
+) -> RunResult:
+    """Plan from the scenario's start (or take ``plan``) and stream it without feedback."""
+    o = options or ExecutorOptions()
+    rec = _Recorder()
+    start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+    spent = 0.0
+    t_begin = physics.time
+    if plan is None:
+        plan, why, spent = _plan(scenario, start, o, o.plan_budget_s, 0.0)
+    stopped: str | None = None
+    if plan is None:
+        stopped = f"no plan from the start ({why})"
+        rec.event(physics.time, "stop", stopped)
+        ref = None
+    else:
+        rec.plans.append((physics.time, plan))
+        rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
+        ref = PlanReference(plan, start)
+        n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6
+        P0 = np.zeros((n_state, n_state))
+        for seg in ref.segments:
+            left = seg.duration
+            while left > 1e-12:
+                dt = min(o.control_step_s, left)
+                pred, _ = ref.at(physics.time - t_begin)
+                x = np.zeros(n_state)
+                x[ROBOT], x[SHEET] = pred.T_desk_robot, pred.T_desk_sheet
+                rec.sample(physics.time, physics.state, x, P0, seg.wheel_speeds)
+                physics.step(seg.wheel_speeds, dt)
+                left -= dt
+    physics.step(np.zeros(4), 0.0)
+    final = physics.state
+    err = sheet_goal_error(final, scenario.sheet_goal)
+    tol = scenario.tolerance
+    within = err[0] <= tol[0] and err[1] <= tol[1]
+    status = RunStatus.EXACT if within else RunStatus.FAILED if stopped else RunStatus.APPROXIMATE
+    summary = f"the sheet ends {err[0] * 1000:.2f} mm, {math.degrees(err[1]):.2f} deg from its goal"
+    return RunResult(
+        status=status,
+        reason=f"{stopped or 'the plan was streamed open loop'}; {summary}",
+        mode="open",
+        final=final,
+        estimate=ref.final if ref is not None else start,
+        goal_error=err,
+        tolerance=tol,
+        replans=0,
+        corrections=0,
+        time_s=physics.time - t_begin,
+        planning_time_s=spent,
+        events=tuple(rec.events),
+        plans=tuple(rec.plans),
+        trace=rec.trace(),
+    )

@@ -1,0 +1,145 @@
+"""The result of one run of the executor: status, the true final state, what happened."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.schedule import Plan
+from mobipulator.se2 import FloatArray
+from mobipulator.state import State
+
+
+class RunStatus(enum.Enum):
+    """How a run ended, judged on the TRUE final sheet pose.
+
+    EXACT: the sheet is within the scenario's tolerance of its goal.
+    APPROXIMATE: the run went to its end (plan done, corrections spent) outside the tolerance.
+    FAILED: the run stopped early for a reason (no plan, camera lost, uncertainty past its
+        bound, no safe motion, time limit) and the sheet is outside the tolerance.
+    """
+
+    EXACT = "exact"
+    APPROXIMATE = "approximate"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class RunEvent:
+    """Something the executor did or noticed, at world time ``time`` [s]."""
+
+    time: float
+    kind: str
+    detail: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"time": self.time, "kind": self.kind, "detail": self.detail}
+        out.update(self.data)
+        return out
+
+
+@dataclass(frozen=True)
+class RunTrace:
+    """Samples of one run, one per control step (angles continuous, not wrapped).
+
+    Attributes:
+        times: (N,) [s] world time.
+        true_robot, true_sheet: (N, 3) the world's state (the last measurement on the robot).
+        est_robot, est_sheet: (N, 3) the estimate (equal to the plan's prediction open loop).
+        est_cov_robot, est_cov_sheet: (N, 2, 2) [m^2] covariance of the estimated positions.
+        commands: (N, 4) [rad/s] the wheel speeds commanded over the step that starts there.
+        measurements: (M, 7) time [s], robot (x, y, theta), sheet (x, y, theta); NaN where a
+            pose was not seen.
+    """
+
+    times: FloatArray
+    true_robot: FloatArray
+    true_sheet: FloatArray
+    est_robot: FloatArray
+    est_sheet: FloatArray
+    est_cov_robot: FloatArray
+    est_cov_sheet: FloatArray
+    commands: FloatArray
+    measurements: FloatArray
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """Outcome of :func:`~mobipulator.control.executor.run_closed_loop` or ``run_open_loop``.
+
+    Attributes:
+        status: see :class:`RunStatus`.
+        reason: one sentence.
+        mode: "closed" or "open".
+        final: the TRUE final state of the world.
+        estimate: the final estimate (the plan's prediction open loop).
+        goal_error: (position [m], angle [rad]) of the true sheet from its goal.
+        tolerance: the scenario's (position [m], angle [rad]).
+        replans: how many times the executor planned again.
+        corrections: fine corrective moves made at the end.
+        time_s: [s] world time the run took.
+        planning_time_s: [s] wall-clock time spent planning (not in ``time_s``: the robot
+            stands still while it plans).
+        events: what happened, in order.
+        plans: (world time the plan started, the plan) of the first plan and every replan.
+        trace: the samples.
+    """
+
+    status: RunStatus
+    reason: str
+    mode: str
+    final: State
+    estimate: State
+    goal_error: tuple[float, float]
+    tolerance: tuple[float, float]
+    replans: int
+    corrections: int
+    time_s: float
+    planning_time_s: float
+    events: tuple[RunEvent, ...]
+    plans: tuple[tuple[float, Plan], ...]
+    trace: RunTrace
+
+    @property
+    def reached(self) -> bool:
+        return self.status is RunStatus.EXACT
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``--json`` document of ``mobipulator run``."""
+        return {
+            "status": self.status.value,
+            "reason": self.reason,
+            "mode": self.mode,
+            "final": _state_dict(self.final),
+            "estimate": _state_dict(self.estimate),
+            "goal_error": {
+                "position_m": self.goal_error[0],
+                "angle_rad": self.goal_error[1],
+                "angle_deg": math.degrees(self.goal_error[1]),
+            },
+            "tolerance": {"position_m": self.tolerance[0], "angle_rad": self.tolerance[1]},
+            "replans": self.replans,
+            "corrections": self.corrections,
+            "time_s": self.time_s,
+            "planning_time_s": self.planning_time_s,
+            "events": [e.to_dict() for e in self.events],
+        }
+
+
+def _state_dict(s: State) -> dict[str, list[float]]:
+    return {
+        "robot": [float(v) for v in se2.wrap_pose(s.T_desk_robot)],
+        "sheet": [float(v) for v in se2.wrap_pose(s.T_desk_sheet)],
+    }
+
+
+def sheet_goal_error(state: State, goal: Any) -> tuple[float, float]:
+    """(position [m], angle [rad]) of the sheet of ``state`` from the pose ``goal``."""
+    dp, da = se2.distance(state.T_desk_sheet, np.asarray(goal, dtype=float))
+    return float(dp), float(da)

@@ -1,0 +1,135 @@
+"""The plan as a reference in time, and the feedback law that keeps the robot on it.
+
+The robot is two differential drives (ARCHITECTURE.md): the feet drive the rear-axle midpoint
+``Q = T_desk_robot (-a, 0, 0)`` over the desk, the hands drive the front-axle midpoint
+``H = T_sheet_robot (+a, 0, 0)`` over the sheet, each like a unicycle (speed ``c (wl + wr) / 2``,
+rate ``c (wr - wl) / 2b``). Each is tracked with Kanayama's law (Kanayama, Kimura, Miyazaki,
+Noguchi, ICRA 1990): with the reference in the point's own frame ``e = inverse(X) X_ref =
+(ex, ey, eth)``,
+
+    v  = v_r cos(eth) + kx ex
+    om = om_r + v_r ky ey + |v_r| kth sin(eth) + k_hold sin(eth)
+
+(``|v_r|`` so that reversing segments still turn the heading error out; ``k_hold`` corrects the
+heading of a drive that stands still). The result is the wheel speeds the wheels should turn
+at; the executor turns them into commands through the estimated servo errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator import se2
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.kinematics import step
+from mobipulator.robot import Robot
+from mobipulator.schedule import Plan
+from mobipulator.se2 import FloatArray
+from mobipulator.state import State
+
+
+@dataclass(frozen=True)
+class TrackingGains:
+    """Gains of the feedback law of the module docstring.
+
+    Attributes:
+        kx: [1/s] along-track error to speed.
+        ky: [1/m^2] lateral error to turn rate (times the speed).
+        kth: [1/m] heading error to turn rate (times the speed).
+        k_hold: [1/s] heading error to turn rate, moving or not.
+    """
+
+    kx: float = 1.5
+    ky: float = 1000.0
+    kth: float = 45.0
+    k_hold: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("kx", "ky", "kth", "k_hold"):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v < 0:
+                raise InvalidValueError(f"tracking.{name}", v, "a finite number >= 0")
+
+
+class PlanReference:
+    """Where the plan says the robot should be, ``tau`` seconds after it started at ``start``."""
+
+    def __init__(self, plan: Plan, start: State) -> None:
+        self.plan = plan
+        self.robot = plan.robot
+        self.segments = tuple(s for s in plan.segments if s.duration > 0)
+        n = len(self.segments)
+        self.t_start = np.zeros(n + 1)
+        self.T = np.zeros((n + 1, 3))
+        self.S = np.zeros((n + 1, 3))
+        T = np.asarray(start.T_desk_robot, dtype=float)
+        S = np.asarray(start.T_sheet_robot, dtype=float)
+        self.T[0], self.S[0] = T, S
+        for i, seg in enumerate(self.segments):
+            T, S = step(self.robot, T, S, seg.wheel_speeds, seg.duration)
+            self.t_start[i + 1] = self.t_start[i] + seg.duration
+            self.T[i + 1], self.S[i + 1] = T, S
+
+    @property
+    def duration(self) -> float:
+        return float(self.t_start[-1])
+
+    @property
+    def final(self) -> State:
+        return State(self.T[-1].copy(), self.S[-1].copy())
+
+    def at(self, tau: float) -> tuple[State, FloatArray]:
+        """The reference state at ``tau`` [s] and the plan's wheel speeds there (zero after)."""
+        n = len(self.segments)
+        if n == 0 or tau >= self.duration:
+            return self.final, np.zeros(4)
+        i = int(np.searchsorted(self.t_start, max(tau, 0.0), side="right") - 1)
+        i = min(max(i, 0), n - 1)
+        seg = self.segments[i]
+        T, S = step(self.robot, self.T[i], self.S[i], seg.wheel_speeds, tau - self.t_start[i])
+        return State(T, S), np.asarray(seg.wheel_speeds, dtype=float)
+
+
+def _unicycle_law(
+    X: FloatArray, X_ref: FloatArray, v_r: float, om_r: float, k: TrackingGains
+) -> tuple[float, float]:
+    ex, ey, eth = se2.relative(X, X_ref)
+    eth = float(se2.wrap_angle(eth))
+    v = v_r * math.cos(eth) + k.kx * float(ex)
+    om = om_r + v_r * k.ky * float(ey) + (abs(v_r) * k.kth + k.k_hold) * math.sin(eth)
+    return v, om
+
+
+def tracking_wheel_speeds(
+    robot: Robot,
+    estimate: State,
+    reference: State,
+    plan_wheel_speeds: ArrayLike,
+    gains: TrackingGains,
+) -> FloatArray:
+    """Wheel speeds (4,) [rad/s] that make the estimate follow the reference.
+
+    ``plan_wheel_speeds`` are the plan's (feed-forward) speeds at this instant.
+    """
+    a, b, c = robot.a, robot.b, robot.c
+    w = np.asarray(plan_wheel_speeds, dtype=float)
+    rear = np.array([-a, 0.0, 0.0])
+    front = np.array([a, 0.0, 0.0])
+    Q = se2.compose(estimate.T_desk_robot, rear)
+    Q_ref = se2.compose(reference.T_desk_robot, rear)
+    vf, omf = _unicycle_law(Q, Q_ref, 0.5 * c * (w[2] + w[3]), c / (2 * b) * (w[3] - w[2]), gains)
+    H = se2.compose(estimate.T_sheet_robot, front)
+    H_ref = se2.compose(reference.T_sheet_robot, front)
+    vh, omh = _unicycle_law(H, H_ref, 0.5 * c * (w[0] + w[1]), c / (2 * b) * (w[1] - w[0]), gains)
+    return np.array([vh - b * omh, vh + b * omh, vf - b * omf, vf + b * omf]) / c
+
+
+def limit_speeds(w: ArrayLike, limit: float) -> FloatArray:
+    """Scale all four speeds together so that none exceeds ``limit`` [rad/s] in magnitude."""
+    arr = np.asarray(w, dtype=float)
+    peak = float(np.abs(arr).max())
+    return arr * (limit / peak) if peak > limit else arr
