@@ -29,7 +29,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-from mobipulator.commands import builtin_plan_path
+
 from mobipulator.scenario import default_scenario
 from mobipulator.schedule import Plan, load_plan
 from mobipulator.sim import SimResult, simulate
@@ -171,11 +171,8 @@ def main() -> int:
         rows.append(
             ("demo", "`mobipulator demo` (subprocess, whole)", t_demo, "target < 30 s on 2 cores")
         )
-        demo_plan = (
-            load_plan(tmp / "demo" / "plan.json")
-            if (tmp / "demo" / "plan.json").exists()
-            else load_plan(builtin_plan_path("parallel-park"))
-        )
+        # The demo writes its plan even when it exits 1; a demo that wrote none is a failure.
+        demo_plan = load_plan(tmp / "demo" / "plan.json")
         parts("demo plan", demo_plan, tmp, args.repeats, rows)
         parts("22 s plan", long_plan(), tmp, args.repeats, rows)
     print(

@@ -42,12 +42,12 @@ from synthetic_servos import (
 )
 
 from mobipulator.cli import build_parser
+from mobipulator.cli.robot import EXIT_INTERRUPTED, EXIT_OK, cmd_calibrate
 from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import load_calibration
 from mobipulator.hardware.calibration_fit import read_measurements_csv
 from mobipulator.hardware.calibration_procedure import MOTION_PROMPT_SUFFIX
-from mobipulator.hardware.hardware_cli import EXIT_INTERRUPTED, EXIT_OK, cmd_calibrate
 from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
 
 FRAME_S = 0.020

@@ -15,8 +15,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
-from mobipulator.commands import number_arg
+from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg, scenario_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
 from mobipulator.planning.metrics import CostWeights, plan_metrics
@@ -73,7 +72,6 @@ def format_rows(rows: list[tuple[str, str]]) -> str:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from mobipulator.commands import scenario_arg
     from mobipulator.schedule import save_plan
 
     sc = scenario_arg(args.scenario)

@@ -13,6 +13,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import IO, Any
 
+from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import (
@@ -41,11 +42,6 @@ from mobipulator.hardware.driver import (
     stop_and_confirm,
 )
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
-
-EXIT_OK = 0
-EXIT_PROBLEM = 1
-EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
 
 
 class TextProgressBar:

@@ -11,20 +11,19 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
 
-EXIT_OK = 0
-EXIT_PROBLEM = 1
-EXIT_BAD_INPUT = 2
+__all__ = ["EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_PROBLEM", "build_parser", "main"]
 
 # Each module defines ``register(subparsers)`` adding its sub-commands; a sub-command's handler
 # takes the parsed arguments and returns an exit status.
 COMMAND_MODULES = [
-    "mobipulator.commands",
-    "mobipulator.hardware.firmware_cli",
-    "mobipulator.hardware.hardware_cli",
-    "mobipulator.viz.view_cli",
-    "mobipulator.planning.planning_cli",
+    "mobipulator.cli.core",
+    "mobipulator.cli.firmware",
+    "mobipulator.cli.robot",
+    "mobipulator.cli.view",
+    "mobipulator.cli.plan",
 ]
 
 
@@ -59,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -6,8 +6,15 @@ import argparse
 import sys
 from typing import Any
 
-from mobipulator.cli import EXIT_OK, EXIT_PROBLEM
-from mobipulator.commands import add_simulation_options, number_arg
+from mobipulator.cli.common import (
+    EXIT_OK,
+    EXIT_PROBLEM,
+    add_simulation_options,
+    number_arg,
+    print_result,
+    run_simulation,
+    scenario_arg,
+)
 
 
 def _frames(text: str) -> int:
@@ -89,7 +96,6 @@ def write_from_args(result: Any, out: str, args: argparse.Namespace) -> dict[str
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from mobipulator.commands import print_result, run_simulation, scenario_arg
     from mobipulator.schedule import load_plan
     from mobipulator.viz.outputs import animation_suffix, format_visuals
 

@@ -8,12 +8,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import HardwareError, InvalidValueError
 from mobipulator.hardware import firmware
-
-EXIT_OK = 0
-EXIT_PROBLEM = 1
-EXIT_BAD_INPUT = 2
 
 
 def register(subparsers: Any) -> None:

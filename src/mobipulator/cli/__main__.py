@@ -1,0 +1,7 @@
+"""``python -m mobipulator.cli``: the same as the ``mobipulator`` command."""
+
+import sys
+
+from mobipulator.cli import main
+
+sys.exit(main())
