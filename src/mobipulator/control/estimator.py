@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mobipulator.control import pose_math as pm
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.robot import Robot
@@ -148,29 +149,7 @@ class _Step:
 
 
 # --------------------------------------------------------------------------------------------
-# The process model on plain floats (called ~20 times per control step)
-
-
-def _compose(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2])
-
-
-def _inverse(a: tuple[float, ...]) -> tuple[float, float, float]:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return (-(c * a[0] + s * a[1]), -(-s * a[0] + c * a[1]), -a[2])
-
-
-def _exp(vx: float, vy: float, th: float) -> tuple[float, float, float]:
-    if abs(th) < 1e-6:
-        t2 = th * th
-        a = 1.0 - t2 / 6.0
-        b = th / 2.0 - th * t2 / 24.0
-    else:
-        a = math.sin(th) / th
-        h = math.sin(0.5 * th)
-        b = 2.0 * h * h / th
-    return (a * vx - b * vy, b * vx + a * vy, th)
+# The process model on plain floats (called ~12 times per control step)
 
 
 def effective_speeds(x: FloatArray, w: FloatArray) -> FloatArray:
@@ -185,16 +164,12 @@ def predict_poses(robot: Robot, x: FloatArray, u: FloatArray, dt: float) -> Floa
 
     Only the two poses change; servo errors (if in ``x``) are carried unchanged.
     """
-    a, b, c = robot.a, robot.b, robot.c
-    w1, w2, w3, w4 = (float(v) for v in u)
     T = (float(x[0]), float(x[1]), float(x[2]))
     P = (float(x[3]), float(x[4]), float(x[5]))
-    S = _compose(_inverse(P), T)
-    om = c / (2 * b) * (w4 - w3)
-    T1 = _compose(T, _exp(0.5 * c * (w3 + w4) * dt, a * om * dt, om * dt))
-    om_rel = c / (2 * b) * (w2 - w1)
-    S1 = _compose(S, _exp(0.5 * c * (w1 + w2) * dt, -a * om_rel * dt, om_rel * dt))
-    P1 = _compose(T1, _inverse(S1))
+    S = pm.compose(pm.inverse(P), T)
+    ws = (float(u[0]), float(u[1]), float(u[2]), float(u[3]))
+    T1, S1 = pm.step(robot.a, robot.b, robot.c, T, S, ws, dt)
+    P1 = pm.compose(T1, pm.inverse(S1))
     out = x.copy()
     out[0:3] = T1
     out[3:6] = P1
@@ -272,7 +247,7 @@ class PoseEstimator:
         """The estimated state (robot on the desk, robot on the sheet)."""
         T = self.x[ROBOT].copy()
         P = self.x[SHEET]
-        S = np.array(_compose(_inverse(tuple(P)), tuple(T)))
+        S = np.array(pm.compose(pm.inverse((P[0], P[1], P[2])), (T[0], T[1], T[2])))
         return State(T, S)
 
     @property

@@ -291,40 +291,36 @@ class _ClosedLoop:
     # ------------------------------------------------------------------------------------
     # One control step
 
-    def margins(self) -> FloatArray:
-        """(C,) [m] what the estimate cannot resolve of each clearance: ``safety_sigmas``
-        standard deviations, by linearising the clearance in the estimated poses."""
-        x = self.est.x[:6]
-        h = 1e-6
-        X = np.repeat(x[None], 7, axis=0)
-        X[1:] += h * np.eye(6)
-        T = X[:, 0:3]
-        S = se2.compose(se2.inverse(X[:, 3:6]), T)
-        M = clearance_matrix(self.sc.world, self.robot, T, S)
-        M = np.where(np.isfinite(M), M, 0.0)  # no obstacles: +inf clearances, no uncertainty
-        J = ((M[1:] - M[0]) / h).T  # (C, 6)
-        var = np.einsum("ci,ij,cj->c", J, self.est.P[:6, :6], J)
-        return self.o.safety_sigmas * np.sqrt(np.maximum(var, 0.0))
-
-    def clearances_along(self, w: FloatArray, duration: float) -> tuple[FloatArray, FloatArray]:
-        """Clearances now (C,) and their minimum (C,) over states predicted from the estimate
-        under ``w`` held for ``duration``, sampled at most every control step."""
+    def clearances(
+        self, w: FloatArray, duration: float
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Clearances at the estimate (C,), their minimum (C,) over the states predicted from it
+        under ``w`` held for ``duration`` (sampled at most every control step), and (C,) [m]
+        what the estimate cannot resolve of each: ``safety_sigmas`` standard deviations, by
+        linearising the clearance in the estimated poses. One batched evaluation."""
         x = self.est.x
         n = max(1, math.ceil(duration / self.dt - 1e-9))
-        xs = [x]
+        h = 1e-6
+        xs = [x[:6] + h * e for e in np.eye(6)]
+        xi = x
         for _ in range(n):
-            x = predict_mean(self.robot, x, w, duration / n)
-            xs.append(x)
-        X = np.stack(xs)
+            xi = predict_mean(self.robot, xi, w, duration / n)
+            xs.append(xi[:6])
+        X = np.vstack([x[None, :6], np.stack(xs)])
         T = X[:, 0:3]
         S = se2.compose(se2.inverse(X[:, 3:6]), T)
         M = clearance_matrix(self.sc.world, self.robot, T, S)
-        return M[0], M[1:].min(0)
+        now = M[0]
+        finite = np.where(np.isfinite(M[:7]), M[:7], 0.0)  # no obstacles: +inf, no uncertainty
+        J = ((finite[1:7] - finite[0]) / h).T  # (C, 6)
+        var = np.einsum("ci,ij,cj->c", J, self.est.P[:6, :6], J)
+        margin = self.o.safety_sigmas * np.sqrt(np.maximum(var, 0.0))
+        return now, M[7:].min(0), margin
 
     def forbidden(self, w: FloatArray, duration: float) -> str | None:
         """The constraint a command would break at the estimate plus its uncertainty, or None."""
-        now, ahead = self.clearances_along(w, duration)
-        bad = (ahead < self.margins()) & (ahead < now - 1e-9)
+        now, ahead, margin = self.clearances(w, duration)
+        bad = (ahead < margin) & (ahead < now - 1e-9)
         if not bad.any():
             return None
         i = int(np.argmin(np.where(bad, ahead, np.inf)))
@@ -480,7 +476,7 @@ class _ClosedLoop:
             w = self.command(turns / duration)
             if self.forbidden(w, duration) is not None:
                 continue
-            _, ahead = self.clearances_along(w, duration)
+            _, ahead, _ = self.clearances(w, duration)
             score = float(ahead[:4].min())  # room of hands and feet on the sheet
             if best is None or score > best[0] + 1e-4:
                 best = (score, abs(slide), w, duration)

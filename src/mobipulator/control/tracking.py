@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator import se2
+from mobipulator.control import pose_math as pm
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.kinematics import step
 from mobipulator.robot import Robot
@@ -90,17 +90,31 @@ class PlanReference:
         i = int(np.searchsorted(self.t_start, max(tau, 0.0), side="right") - 1)
         i = min(max(i, 0), n - 1)
         seg = self.segments[i]
-        T, S = step(self.robot, self.T[i], self.S[i], seg.wheel_speeds, tau - self.t_start[i])
-        return State(T, S), np.asarray(seg.wheel_speeds, dtype=float)
+        w = seg.wheel_speeds
+        T, S = pm.step(
+            self.robot.a,
+            self.robot.b,
+            self.robot.c,
+            _pose(self.T[i]),
+            _pose(self.S[i]),
+            (float(w[0]), float(w[1]), float(w[2]), float(w[3])),
+            tau - float(self.t_start[i]),
+        )
+        return State(np.array(T), np.array(S)), np.asarray(w, dtype=float)
+
+
+def _pose(T: ArrayLike) -> pm.Pose:
+    arr = np.asarray(T, dtype=float)
+    return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
 def _unicycle_law(
-    X: FloatArray, X_ref: FloatArray, v_r: float, om_r: float, k: TrackingGains
+    X: pm.Pose, X_ref: pm.Pose, v_r: float, om_r: float, k: TrackingGains
 ) -> tuple[float, float]:
-    ex, ey, eth = se2.relative(X, X_ref)
-    eth = float(se2.wrap_angle(eth))
-    v = v_r * math.cos(eth) + k.kx * float(ex)
-    om = om_r + v_r * k.ky * float(ey) + (abs(v_r) * k.kth + k.k_hold) * math.sin(eth)
+    ex, ey, eth = pm.compose(pm.inverse(X), X_ref)
+    eth = pm.wrap(eth)
+    v = v_r * math.cos(eth) + k.kx * ex
+    om = om_r + v_r * k.ky * ey + (abs(v_r) * k.kth + k.k_hold) * math.sin(eth)
     return v, om
 
 
@@ -117,13 +131,13 @@ def tracking_wheel_speeds(
     """
     a, b, c = robot.a, robot.b, robot.c
     w = np.asarray(plan_wheel_speeds, dtype=float)
-    rear = np.array([-a, 0.0, 0.0])
-    front = np.array([a, 0.0, 0.0])
-    Q = se2.compose(estimate.T_desk_robot, rear)
-    Q_ref = se2.compose(reference.T_desk_robot, rear)
+    rear: pm.Pose = (-a, 0.0, 0.0)
+    front: pm.Pose = (a, 0.0, 0.0)
+    Q = pm.compose(_pose(estimate.T_desk_robot), rear)
+    Q_ref = pm.compose(_pose(reference.T_desk_robot), rear)
     vf, omf = _unicycle_law(Q, Q_ref, 0.5 * c * (w[2] + w[3]), c / (2 * b) * (w[3] - w[2]), gains)
-    H = se2.compose(estimate.T_sheet_robot, front)
-    H_ref = se2.compose(reference.T_sheet_robot, front)
+    H = pm.compose(_pose(estimate.T_sheet_robot), front)
+    H_ref = pm.compose(_pose(reference.T_sheet_robot), front)
     vh, omh = _unicycle_law(H, H_ref, 0.5 * c * (w[0] + w[1]), c / (2 * b) * (w[1] - w[0]), gains)
     return np.array([vh - b * omh, vh + b * omh, vf - b * omf, vf + b * omf]) / c
 

@@ -1,0 +1,113 @@
+"""``mobipulator run``: bring the sheet to its goal in a simulated world, open or closed loop."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
+from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
+from mobipulator.control.result import RunResult, RunStatus
+from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.errors import InvalidValueError
+from mobipulator.physics import Physics
+from mobipulator.scenario import Scenario
+from mobipulator.sim import KinematicPhysics
+from mobipulator.state import State
+
+PHYSICS_CHOICES = ("ideal",)
+CAMERA_CHOICES = ("sim",)
+
+
+def make_physics(scenario: Scenario, model: str) -> Physics:
+    """The simulated world at the scenario's start."""
+    start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+    if model == "ideal":
+        return KinematicPhysics(scenario.robot, start)
+    raise InvalidValueError("--physics", model, f"one of {list(PHYSICS_CHOICES)}")
+
+
+def print_run(result: RunResult, out: Any = None) -> None:
+    out = out or sys.stdout
+    ep, ea = result.goal_error
+    tp, ta = result.tolerance
+    print(f"status: {result.status.value} ({result.mode} loop) — {result.reason}", file=out)
+    print(f"  true final robot {fmt_pose(result.final.T_desk_robot)}", file=out)
+    print(f"  true final sheet {fmt_pose(result.final.T_desk_sheet)}", file=out)
+    print(
+        f"  goal error {ep * 1000:.2f} mm, {math.degrees(ea):.2f} deg "
+        f"(tolerance {tp * 1000:.1f} mm, {math.degrees(ta):.1f} deg)",
+        file=out,
+    )
+    print(
+        f"  {result.replans} replan(s), {result.corrections} corrective move(s), "
+        f"{result.time_s:.2f} s world time, {result.planning_time_s:.2f} s planning",
+        file=out,
+    )
+    for e in result.events:
+        print(f"  {e.time:8.2f} s  {e.kind:14s} {e.detail}", file=out)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    sc = scenario_arg(args.scenario)
+    physics = make_physics(sc, args.physics)
+    options = ExecutorOptions()
+    if args.open_loop:
+        result = run_open_loop(sc, physics, options)
+    else:
+        sensor = SimulatedCamera(physics, sc.sensing)
+        result = run_closed_loop(sc, physics, sensor, options)
+    if args.plot is not None:
+        from mobipulator.viz.run_plot import save_run_plot
+
+        try:
+            save_run_plot(result, sc, args.plot)
+        except OSError as exc:
+            raise InvalidValueError(
+                "--plot", str(args.plot), f"a writable file path ({exc.strerror or exc})"
+            ) from None
+    if args.json:
+        doc = result.to_dict()
+        doc["scenario"] = sc.name
+        doc["physics"] = args.physics
+        doc["camera"] = None if args.open_loop else args.camera
+        print(json.dumps(doc, indent=2))
+    else:
+        print_run(result)
+    return EXIT_OK if result.status is RunStatus.EXACT else EXIT_PROBLEM
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser(
+        "run",
+        help="bring the sheet to its goal in a simulated world, closed loop through a camera",
+        description="Plan and run a scenario in a simulated world. Closed loop (the default) "
+        "the executor estimates robot and sheet from the simulated camera of the scenario's "
+        "[sensing] table, re-plans when it leaves the plan and finishes with small corrective "
+        "moves. Exit 0 when the TRUE sheet ends within the scenario's tolerance, 1 otherwise, "
+        "2 bad input.",
+    )
+    p.add_argument("scenario", help="scenario TOML file, or 'default'")
+    p.add_argument(
+        "--physics", choices=PHYSICS_CHOICES, default="ideal", help="the simulated world"
+    )
+    p.add_argument(
+        "--camera",
+        choices=CAMERA_CHOICES,
+        default="sim",
+        help="sim: poses with the [sensing] table's noise, latency and dropout",
+    )
+    p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument(
+        "--plot",
+        type=plot_path,
+        metavar="FILE.png",
+        help="picture of the run: true path, estimate with uncertainty ellipses, replans",
+    )
+    p.set_defaults(handler=cmd_run)

@@ -1,0 +1,117 @@
+"""The EKF: late frames equal frames on time, gating, reacquisition, servo errors, camera loss."""
+
+from __future__ import annotations
+
+import numpy as np
+from control_support import GAIN, OFFSET, mismatched_world, scenario, start_of
+
+from mobipulator.control.estimator import ROBOT, SHEET, EstimatorOptions, PoseEstimator
+from mobipulator.control.sensor import Measurement, SimulatedCamera
+from mobipulator.sensing import SensingConfig
+from mobipulator.sim import KinematicPhysics
+
+W = np.array([0.8, 1.1, 1.5, 1.2])
+
+
+def _meas(t: float, robot: np.ndarray, sheet: np.ndarray) -> Measurement:
+    return Measurement(t, robot, sheet, 0.0005, 0.005)
+
+
+def test_a_late_frame_is_fused_at_its_time() -> None:
+    """Fusing a frame stamped in the past (after predicting past it) gives the estimate a
+    filter gets that fused the same frame at that time and then predicted on."""
+    sc = scenario()
+    truth = KinematicPhysics(sc.robot, start_of(sc))
+    on_time = PoseEstimator(sc.robot, start_of(sc))
+    late = PoseEstimator(sc.robot, start_of(sc))
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(60):
+        truth.step(W, 0.02)
+        for est in (on_time, late):
+            est.predict(W, 0.02)
+        if k % 5 == 2:
+            s = truth.state
+            m = _meas(
+                truth.time,
+                s.T_desk_robot + rng.normal(0, 5e-4, 3),
+                s.T_desk_sheet + rng.normal(0, 5e-4, 3),
+            )
+            on_time.fuse(m)
+            frames.append((k + 4, m))  # arrives four steps later
+        for _due, m in [f for f in frames if f[0] == k]:
+            late.fuse(m)
+    for est in (on_time, late):
+        for _ in range(4):
+            est.predict(W, 0.02)
+    for due, m in frames:
+        if due >= 60:
+            late.fuse(m)
+    # The last frames were fused by `on_time` before its final predictions too.
+    np.testing.assert_allclose(late.x, on_time.x, atol=1e-9)
+    np.testing.assert_allclose(late.P, on_time.P, atol=1e-12)
+
+
+def test_a_frame_inside_a_step_splits_it() -> None:
+    """A frame taken in the middle of a step: the step is split there."""
+    sc = scenario()
+    at_01 = PoseEstimator(sc.robot, start_of(sc))
+    at_01.predict(W, 0.1)
+    m = _meas(0.1, at_01.x[ROBOT] + 0.001, at_01.x[SHEET] - 0.001)
+    a = PoseEstimator(sc.robot, start_of(sc))
+    a.predict(W, 0.1)
+    a.fuse(m)
+    a.predict(W, 0.1)
+    b = PoseEstimator(sc.robot, start_of(sc))
+    b.predict(W, 0.2)
+    b.fuse(m)
+    np.testing.assert_allclose(b.x, a.x, atol=1e-7)
+    np.testing.assert_allclose(b.P, a.P, atol=1e-10)
+    assert [s.t0 for s in b.history] == [0.0, 0.1]
+
+
+def test_outliers_are_gated_then_reacquired() -> None:
+    sc = scenario()
+    opts = EstimatorOptions(reacquire_after=3)
+    est = PoseEstimator(sc.robot, start_of(sc), opts)
+    s = start_of(sc)
+    for _k in range(10):  # settle on good frames
+        est.predict(np.zeros(4), 0.1)
+        est.fuse(_meas(est.time, s.T_desk_robot, s.T_desk_sheet))
+    before = est.x.copy()
+    jumped = s.T_desk_sheet + np.array([0.05, 0.0, 0.0])
+    est.predict(np.zeros(4), 0.1)
+    out = est.fuse(_meas(est.time, s.T_desk_robot, jumped))
+    assert out.accepted == ("robot",)
+    assert out.rejected[0][0] == "sheet" and out.rejected[0][1] > opts.gate_chi2
+    assert abs(est.x[3] - before[3]) < 1e-3
+    est.predict(np.zeros(4), 0.1)
+    est.fuse(_meas(est.time, s.T_desk_robot, jumped))
+    est.predict(np.zeros(4), 0.1)
+    out = est.fuse(_meas(est.time, s.T_desk_robot, jumped))
+    assert out.reacquired == ("sheet",)
+    np.testing.assert_allclose(est.x[SHEET], jumped, atol=1e-9)
+
+
+def test_servo_errors_are_learned_and_loss_grows_the_uncertainty() -> None:
+    sc = scenario()
+    world = mismatched_world(sc, GAIN, OFFSET)
+    cam = SimulatedCamera(world, SensingConfig(seed=2))
+    est = PoseEstimator(sc.robot, start_of(sc))
+    rng = np.random.default_rng(1)
+    w = np.zeros(4)
+    for k in range(1500):  # 30 s of varied wheel speeds, back and forth
+        if k % 50 == 0:
+            w = rng.uniform(-2.0, 2.0, 4)
+        world.step(w, 0.02)
+        est.predict(w, 0.02)
+        for m in cam.poll():
+            est.fuse(m)
+    effective = np.array(GAIN) * 1.0 + np.array(OFFSET)
+    learned = est.gains * 1.0 + est.offsets
+    np.testing.assert_allclose(learned, effective, atol=0.03)
+    assert est.position_std(SHEET) < 0.001
+    sigma = est.position_std(ROBOT)
+    for _ in range(100):  # 2 s, camera gone: predict only
+        est.predict(w, 0.02)
+    assert est.position_std(ROBOT) > 2 * sigma
