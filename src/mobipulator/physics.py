@@ -12,12 +12,13 @@ Randomness (slip noise) comes only from a ``numpy.random.Generator`` given to th
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
@@ -35,13 +36,22 @@ class StepSlip:
         wheel_surface: (4,) what each wheel touched: "desk" or "sheet".
         sheet_slip_speed: [m/s] the largest slip speed of the sheet against the desk over its area.
         distance: [m] slip distance of each kind in :data:`SLIP_KINDS` during the step
-            (speed integrated over the step; for the sheet, the area-weighted mean).
+            (speed integrated over the step; for the sheet, the area-weighted mean). A wheel
+            counts by its role: a foot that strayed onto the sheet still counts as a foot.
+        wheel_force: (4, 2) [N] friction force of the surface on each wheel, robot axes
+            (None for a model without forces).
+        wheel_friction_use: (4,) |force| / (mu N) of each wheel: 1 when it slides, < 1 when it
+            sticks (None for a model without forces).
+        sheet_slip_mean: [m/s] the sheet's slip speed against the desk, weight-averaged.
     """
 
     wheel_slip_speed: FloatArray
     wheel_surface: tuple[str, str, str, str]
     sheet_slip_speed: float
     distance: dict[str, float] = field(default_factory=dict)
+    wheel_force: FloatArray | None = None
+    wheel_friction_use: FloatArray | None = None
+    sheet_slip_mean: float = 0.0
 
 
 def no_slip(
@@ -75,3 +85,155 @@ class Physics(Protocol):
     def slip(self) -> StepSlip:
         """What slipped during the last step (no slip before the first)."""
         ...
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters of the friction model (the scenario's [physics] table, docs/physics.md)
+
+#: The models a scenario's ``physics.model`` may name.
+PHYSICS_MODELS = ("ideal", "friction")
+#: The solvers of the friction model: the warm-started smoothed Newton method (pure numpy, the
+#: default) and clarabel's interior-point SOCP (the reference; needs the ``[physics]`` extra).
+FRICTION_SOLVERS = ("newton", "clarabel")
+#: [m/s^2] standard gravity.
+GRAVITY = 9.80665
+
+
+def _check_number(name: str, value: object, *, positive: bool = False) -> float:
+    rule = "a finite number" + (" > 0" if positive else " >= 0")
+    if not is_finite_number(value) or value < 0 or (positive and value == 0):
+        raise InvalidValueError(f"physics.{name}", value, rule)
+    return float(value)
+
+
+def _check_vector(
+    name: str, value: object, what: str, *, positive: bool = False
+) -> tuple[float, ...]:
+    items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
+    ok = (
+        items is not None
+        and len(items) == 4
+        and all(is_finite_number(x) for x in items)
+        and (not positive or all(x > 0 for x in items))
+    )
+    if not ok or items is None:
+        raise InvalidValueError(f"physics.{name}", value, what)
+    return tuple(float(x) for x in items)
+
+
+@dataclass(frozen=True)
+class PhysicsParams:
+    """The world's physics: which model runs a plan and the friction model's parameters.
+
+    SI units. The defaults and their sources are in docs/physics.md.
+
+    Attributes:
+        model: "ideal" (no slip, exact) or "friction" (quasi-static Coulomb friction).
+        mu_wheel_desk: friction coefficient of a rubber wheel on the desk.
+        mu_wheel_sheet: of a rubber wheel on paper.
+        mu_sheet_desk: of paper on the desk.
+        robot_mass: [kg] robot with battery and electronics.
+        robot_com: (x, y) [m] centre of mass in the robot frame; it must lie inside the
+            diamond ``|x|/a + |y|/b < 1`` so that every wheel carries a positive load.
+        sheet_mass: [kg] (an A4 sheet of 80 g/m^2 weighs 5 g).
+        wheel_speed_gain: per wheel (1..4), actual speed = gain * commanded + offset.
+        wheel_speed_offset: per wheel [rad/s].
+        wheel_radius: per wheel effective rolling radius [m]; None = the robot's.
+        stall_torque: [N m] of the linear torque-speed curve: a wheel that delivers torque
+            ``tau`` turns ``max_wheel_speed * tau / stall_torque`` slower (using the torque of the
+            previous step); 0 turns the effect off.
+        slip_noise: relative standard deviation of each wheel's speed, drawn every step from the
+            seeded generator; 0 = none.
+        sheet_grid: points per side of the grid that spreads the sheet's weight (n x n).
+        step: [s] fixed time step of the stepped simulation.
+        seed: seed of the noise generator.
+        solver: "newton" or "clarabel" (see :data:`FRICTION_SOLVERS`).
+    """
+
+    model: str = "ideal"
+    mu_wheel_desk: float = 0.7
+    mu_wheel_sheet: float = 0.9
+    mu_sheet_desk: float = 0.3
+    robot_mass: float = 0.35
+    robot_com: tuple[float, float] = (0.0, 0.0)
+    sheet_mass: float = 0.005
+    wheel_speed_gain: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    wheel_speed_offset: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    wheel_radius: tuple[float, ...] | None = None
+    stall_torque: float = 0.0
+    slip_noise: float = 0.0
+    sheet_grid: int = 10
+    step: float = 0.005
+    seed: int = 0
+    solver: str = "newton"
+
+    def __post_init__(self) -> None:
+        if self.model not in PHYSICS_MODELS:
+            raise InvalidValueError("physics.model", self.model, f"one of {list(PHYSICS_MODELS)}")
+        if self.solver not in FRICTION_SOLVERS:
+            raise InvalidValueError(
+                "physics.solver", self.solver, f"one of {list(FRICTION_SOLVERS)}"
+            )
+        for name in ("mu_wheel_desk", "mu_wheel_sheet", "mu_sheet_desk"):
+            object.__setattr__(self, name, _check_number(name, getattr(self, name)))
+        for name in ("robot_mass", "sheet_mass", "step"):
+            object.__setattr__(self, name, _check_number(name, getattr(self, name), positive=True))
+        for name in ("stall_torque", "slip_noise"):
+            object.__setattr__(self, name, _check_number(name, getattr(self, name)))
+        com = self.robot_com
+        items = list(com) if isinstance(com, (list, tuple, np.ndarray)) else None
+        if items is None or len(items) != 2 or not all(is_finite_number(x) for x in items):
+            raise InvalidValueError("physics.robot_com", com, "[x, y] with finite numbers (m)")
+        object.__setattr__(self, "robot_com", (float(items[0]), float(items[1])))
+        gains = _check_vector(
+            "wheel_speed_gain",
+            self.wheel_speed_gain,
+            "4 finite numbers > 0 (wheels 1..4)",
+            positive=True,
+        )
+        object.__setattr__(self, "wheel_speed_gain", gains)
+        offsets = _check_vector(
+            "wheel_speed_offset", self.wheel_speed_offset, "4 finite numbers (rad/s, wheels 1..4)"
+        )
+        object.__setattr__(self, "wheel_speed_offset", offsets)
+        if self.wheel_radius is not None:
+            radii = _check_vector(
+                "wheel_radius",
+                self.wheel_radius,
+                "4 finite numbers > 0 (m, wheels 1..4)",
+                positive=True,
+            )
+            object.__setattr__(self, "wheel_radius", radii)
+        grid = self.sheet_grid
+        if isinstance(grid, bool) or not isinstance(grid, int) or not 2 <= grid <= 40:
+            raise InvalidValueError("physics.sheet_grid", grid, "an integer in [2, 40]")
+        if self.step > 0.1:
+            raise InvalidValueError("physics.step", self.step, "a finite number > 0 and <= 0.1 (s)")
+        seed = self.seed
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise InvalidValueError("physics.seed", seed, "an integer >= 0")
+
+    def with_model(self, model: str) -> PhysicsParams:
+        """The same parameters with another model (what ``--physics`` does)."""
+        return replace(self, model=model)
+
+    def check_robot(self, a: float, b: float) -> None:
+        """Refuse a centre of mass that leaves a wheel unloaded (``a``, ``b`` [m] of the robot)."""
+        x, y = self.robot_com
+        if abs(x) / a + abs(y) / b >= 1.0:
+            raise InvalidValueError(
+                "physics.robot_com",
+                list(self.robot_com),
+                f"a point with |x|/{a} + |y|/{b} < 1 (every wheel loaded)",
+            )
+
+    def to_dict(self) -> dict[str, object]:
+        out: dict[str, object] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+
+#: The keys of the [physics] table.
+PHYSICS_KEYS = frozenset(f.name for f in fields(PhysicsParams))

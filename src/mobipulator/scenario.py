@@ -19,6 +19,7 @@ import numpy as np
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
+from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.world import Margins, World
@@ -36,7 +37,17 @@ _ROBOT_KEYS = {
 }
 _DESK_KEYS = {"size"}
 _SHEET_KEYS = {"size", "preset", "start", "goal", "tolerance"}
-_TOP_KEYS = {"name", "description", "robot", "desk", "sheet", "margins", "obstacles", "planner"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "robot",
+    "desk",
+    "sheet",
+    "margins",
+    "obstacles",
+    "planner",
+    "physics",
+}
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,7 @@ class Scenario:
         tolerance: (position [m], angle [rad]) for reaching the goal.
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
+        physics: the [physics] table: which model simulates a plan, friction parameters.
         description: free text.
         source: the file it came from, if any.
     """
@@ -65,6 +77,7 @@ class Scenario:
     tolerance: tuple[float, float] = (0.005, math.radians(2.0))
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
     description: str = ""
     source: str | None = None
 
@@ -248,6 +261,8 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not isinstance(planner, Mapping):
         raise r.error("planner", planner, "a [planner] table")
 
+    physics = _physics(r, data, robot)
+
     world = World(
         desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
     )
@@ -261,11 +276,25 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         tolerance=tolerance,
         robot_goal=robot_goal,
         planner=dict(planner),
+        physics=physics,
         description=description,
         source=source,
     )
     check_scenario(scenario)
     return scenario
+
+
+def _physics(r: _Reader, data: Mapping[str, Any], robot: Robot) -> PhysicsParams:
+    """The [physics] table (docs/physics.md); every key optional."""
+    table = r.table(data, "physics", set(PHYSICS_KEYS), required=False)
+    try:
+        params = PhysicsParams(**dict(table))
+        params.check_robot(robot.half_length, robot.half_width)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
+    except TypeError as exc:  # pragma: no cover - unknown keys are refused above
+        raise r.error("physics", dict(table), str(exc)) from None
+    return params
 
 
 def check_scenario(s: Scenario) -> None:

@@ -19,7 +19,9 @@ import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix, witness
+from mobipulator.errors import is_finite_number
 from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
+from mobipulator.physics import Physics
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
@@ -175,8 +177,17 @@ def simulate(
     check_constraints: bool = True,
     stop_on_violation: bool = True,
     start: State | None = None,
+    physics: Physics | None = None,
+    step: float | None = None,
 ) -> SimResult:
-    """Run ``plan`` from the scenario's start (or ``start``) with the exact no-slip model.
+    """Run ``plan`` from the scenario's start (or ``start``) with the exact no-slip model, or
+    with ``physics`` at a fixed step.
+
+    Without ``physics`` the motion is exact and every event is found (module docstring). With
+    one (:class:`~mobipulator.sim.FrictionPhysics`, :class:`~mobipulator.sim.KinematicPhysics`,
+    any :class:`~mobipulator.physics.Physics`), the plan is run step by step
+    (:func:`mobipulator.sim.stepped.simulate_stepped`) with the same constraint checks, events
+    located to the step and refined by bisection within it, and the same :class:`SimResult`.
 
     Args:
         scenario: a :class:`mobipulator.scenario.Scenario` (world, robot start, goal).
@@ -186,18 +197,37 @@ def simulate(
         stop_on_violation: stop at the first event (default) or record every entry into a
             violation and run to the end.
         start: start state instead of the scenario's.
+        physics: run this Physics at a fixed step instead of the exact ideal model (it is
+            reset to the start first).
+        step: [s] the fixed step with ``physics``; default the scenario's ``physics.step``.
 
     Returns:
-        A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit.
+        A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit
+        (with ``physics``, given the same seed).
     """
+    from mobipulator.errors import InvalidValueError
     from mobipulator.scenario import Scenario
 
     if not isinstance(scenario, Scenario):
         raise TypeError("scenario must be a mobipulator.scenario.Scenario")
     if not (math.isfinite(sample_step) and sample_step > 0):
-        from mobipulator.errors import InvalidValueError
-
         raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    if physics is not None:
+        from mobipulator.sim.stepped import simulate_stepped
+
+        h = scenario.physics.step if step is None else step
+        if not (is_finite_number(h) and 0 < h <= 0.1):
+            raise InvalidValueError("step", step, "a finite time step > 0 and <= 0.1 [s]")
+        return simulate_stepped(
+            scenario,
+            plan,
+            physics,
+            step=float(h),
+            sample_step=sample_step,
+            check_constraints=check_constraints,
+            stop_on_violation=stop_on_violation,
+            start=start,
+        )
     robot = plan.robot
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)

@@ -23,6 +23,8 @@ from mobipulator.state import State
 class KinematicPhysics:
     """The ideal model: every wheel rolls without slipping on the surface it is meant to touch."""
 
+    model = "ideal"
+
     def __init__(self, robot: Robot, state: State) -> None:
         self.robot = robot
         self._state = state

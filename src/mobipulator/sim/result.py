@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.physics import SLIP_KINDS
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
@@ -80,6 +81,9 @@ class Trajectory:
         segment: (N,) index of the segment each sample lies in.
         clearances: (N, K) [m] in the order of constraints.CONSTRAINT_NAMES (empty (N, 0) when the
             simulation ran without constraints).
+        slip_speed: (N, 5) [m/s] for a stepped run: each wheel's slip speed (wheels 1..4) and the
+            sheet's largest slip speed on the desk, over the step that ended at each sample;
+            None for the exact ideal simulator (nothing slips).
     """
 
     times: FloatArray
@@ -88,6 +92,7 @@ class Trajectory:
     T_desk_sheet: FloatArray
     segment: np.ndarray
     clearances: FloatArray
+    slip_speed: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -103,6 +108,8 @@ class SimResult:
         end_time: [s] simulated time.
         checked: whether constraints were checked.
         scenario, plan: the inputs, kept so that viewers need nothing else.
+        physics: the model that ran: "ideal" or "friction" (or another Physics' ``model``).
+        slip: [m] total slip distance of each kind in mobipulator.physics.SLIP_KINDS.
     """
 
     status: str
@@ -114,6 +121,8 @@ class SimResult:
     checked: bool
     scenario: Any = field(repr=False)
     plan: Any = field(repr=False)
+    physics: str = "ideal"
+    slip: dict[str, float] = field(default_factory=lambda: dict.fromkeys(SLIP_KINDS, 0.0))
 
     @property
     def ok(self) -> bool:
@@ -142,4 +151,6 @@ class SimResult:
                 for k, (v, t) in self.min_clearance.items()
             },
             "goal_error": {"position_m": dpos, "angle_rad": dth},
+            "physics": self.physics,
+            "slip": {k: float(self.slip.get(k, 0.0)) for k in SLIP_KINDS},
         }
