@@ -168,9 +168,7 @@ def test_warm_start_gives_the_cold_solution() -> None:
     nudged = cold.z + rng.normal(0, 1e-4, 6)
     slip = contacts.slip(cold.z)
     stuck = np.hypot(*slip.T) < 1e-5
-    warm = solve_newton(
-        contacts, nudged, ideal_unknowns(sc.robot, roll), stuck=stuck, target=slip
-    )
+    warm = solve_newton(contacts, nudged, ideal_unknowns(sc.robot, roll), stuck=stuck, target=slip)
     np.testing.assert_allclose(warm.z, cold.z, atol=1e-7)
     assert warm.iterations < cold.iterations
 

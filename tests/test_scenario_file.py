@@ -281,3 +281,69 @@ def test_example_scenarios_load_and_document_themselves(path: Path) -> None:
     text = path.read_text()
     assert text.startswith("#"), "each example scenario starts with a comment header"
     assert sc.name == tomllib.loads(text).get("name", path.stem)
+
+
+PHYSICS = """
+[physics]
+model = "friction"
+mu_wheel_desk = 0.6
+mu_wheel_sheet = 0.85
+mu_sheet_desk = 0.25
+robot_mass = 0.4
+robot_com = [0.01, -0.005]
+sheet_mass = 0.0045
+wheel_speed_gain = [1.0, 0.98, 1.01, 1.0]
+wheel_speed_offset = [0.0, 0.01, 0.0, -0.02]
+wheel_radius = [0.0127, 0.0127, 0.0126, 0.0128]
+stall_torque = 0.31
+slip_noise = 0.01
+sheet_grid = 8
+step = 0.004
+seed = 11
+solver = "clarabel"
+"""
+
+
+def test_physics_table_every_key(tmp_path: Path) -> None:
+    sc = load_scenario(write(tmp_path, BASE + PHYSICS))
+    p = sc.physics
+    assert (p.model, p.solver, p.sheet_grid, p.seed) == ("friction", "clarabel", 8, 11)
+    assert (p.mu_wheel_desk, p.mu_wheel_sheet, p.mu_sheet_desk) == (0.6, 0.85, 0.25)
+    assert (p.robot_mass, p.robot_com, p.sheet_mass) == (0.4, (0.01, -0.005), 0.0045)
+    assert p.wheel_speed_gain == (1.0, 0.98, 1.01, 1.0)
+    assert p.wheel_speed_offset == (0.0, 0.01, 0.0, -0.02)
+    assert p.wheel_radius == (0.0127, 0.0127, 0.0126, 0.0128)
+    assert (p.stall_torque, p.slip_noise, p.step) == (0.31, 0.01, 0.004)
+    assert default_scenario().physics.model == "ideal"
+
+
+PHYSICS_MALFORMED = [
+    ("model", '"mujoco"'),
+    ("mu_wheel_desk", "-0.1"),
+    ("mu_sheet_desk", "nan"),
+    ("mu_wheel_sheet", '"high"'),
+    ("robot_mass", "0"),
+    ("sheet_mass", "-0.005"),
+    ("robot_com", "[0.0]"),
+    ("robot_com", "[0.05, 0.03]"),
+    ("wheel_speed_gain", "[1.0, 1.0, 1.0]"),
+    ("wheel_speed_gain", "[1.0, 1.0, 0.0, 1.0]"),
+    ("wheel_speed_offset", "[0.0, 0.0, 0.0, inf]"),
+    ("wheel_radius", "[0.01, 0.01, 0.01, -0.01]"),
+    ("stall_torque", "-1"),
+    ("slip_noise", "inf"),
+    ("sheet_grid", "1"),
+    ("sheet_grid", "5.0"),
+    ("step", "0"),
+    ("step", "1.0"),
+    ("seed", "-1"),
+    ("solver", '"ipopt"'),
+    ("friction", "0.5"),
+]
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), PHYSICS_MALFORMED, ids=[f"{k}={v}" for k, v in PHYSICS_MALFORMED]
+)
+def test_physics_table_malformed(tmp_path: Path, key: str, value: str) -> None:
+    check_error(tmp_path, BASE + f"\n[physics]\n{key} = {value}\n", f"physics.{key}")

@@ -17,6 +17,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
+from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import DEFAULT_SCENARIO_NAME, Scenario, default_scenario, load_scenario
 from mobipulator.schedule import Plan
 
@@ -107,12 +108,21 @@ def run_simulation(sc: Scenario, plan: Plan, args: argparse.Namespace) -> Any:
 
     plan.check_speed_limit()
     check_same_robot(sc, plan, str(getattr(args, "plan", None) or "plan"))
+    # --physics overrides the scenario's [physics] model; the ideal model runs on the exact
+    # event-finding simulator, any other on its Physics at the scenario's fixed step.
+    model = getattr(args, "physics", None) or sc.physics.model
+    physics = None
+    if model != "ideal":
+        from mobipulator.sim import physics_for
+
+        physics = physics_for(sc, model, robot=plan.robot)
     return simulate(
         sc,
         plan,
         sample_step=args.sample_step,
         check_constraints=not args.ignore_constraints,
         stop_on_violation=not args.keep_going,
+        physics=physics,
     )
 
 
@@ -133,6 +143,9 @@ def print_result(result: Any, out: Any = None) -> None:
         f"{dpos * 1000:.1f} mm, {math.degrees(dth):.2f} deg",
         file=out,
     )
+    if result.physics != "ideal":
+        slip = ", ".join(f"{k} {v * 1000:.1f} mm" for k, v in result.slip.items())
+        print(f"physics: {result.physics}; slip: {slip}", file=out)
     for e in result.events:
         wheel = f" (wheel {e.wheel})" if e.wheel else ""
         print(
@@ -163,7 +176,15 @@ def add_sample_step_option(p: argparse.ArgumentParser) -> None:
 
 
 def add_simulation_options(p: argparse.ArgumentParser) -> None:
-    """--sample-step, --ignore-constraints and --keep-going (see :func:`run_simulation`)."""
+    """--physics, --sample-step, --ignore-constraints and --keep-going (see
+    :func:`run_simulation`)."""
+    p.add_argument(
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the model: ideal (exact, no slip) or friction (Coulomb friction, slip); "
+        "default the scenario's [physics] model",
+    )
     p.add_argument(
         "--ignore-constraints",
         action="store_true",

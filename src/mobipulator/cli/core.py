@@ -144,9 +144,10 @@ def register(sub: Any) -> None:
 
     p = sub.add_parser(
         "simulate",
-        help="run a plan in the exact simulator",
-        description="Run a plan from a scenario's start with the exact no-slip "
-        "model; stop at the first constraint violation (exit 1).",
+        help="run a plan in the exact simulator or the friction simulator",
+        description="Run a plan from a scenario's start with the exact no-slip model "
+        "(or, with --physics friction, the friction model at the scenario's fixed step); "
+        "stop at the first constraint violation (exit 1).",
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument("plan", help="plan JSON file")

@@ -11,7 +11,8 @@ robot axes (KINEMATICS.md §2; the velocity of a point p of a body with twist (v
 is ``(vx - om p_y, vy + om p_x)``). The contacts (``r_k = A[k] @ z + b[k]``, robot axes [m/s]):
 
 - wheel i (at p_i, heading r1, rolling radius c_i, speed w_i) on the desk:
-  ``r = v_robot(p_i) - c_i w_i e_x``; on the sheet: ``r = v_robot(p_i) - v_sheet(p_i) - c_i w_i e_x``
+  ``r = v_robot(p_i) - c_i w_i e_x``; on the sheet:
+  ``r = v_robot(p_i) - v_sheet(p_i) - c_i w_i e_x``
   (slip along and across the wheel alike: isotropic Coulomb friction);
 - the sheet against the desk at the points of an n x n grid carrying its weight, and under each
   wheel that stands on the sheet, carrying that wheel's load (paper is limp: what presses the

@@ -32,7 +32,6 @@ from mobipulator.sim.friction_solvers import Solution, solve_clarabel, solve_new
 from mobipulator.sim.kinematic_physics import check_step_args
 from mobipulator.state import State
 
-
 #: [m/s] a contact slipping slower than this counts as stuck (for the next step's warm start).
 STICK_SPEED = 1e-5
 

@@ -83,13 +83,10 @@ def solve_clarabel(contacts: Contacts, tol: float = 1e-10) -> Solution:
     c_idx = np.tile(np.arange(6), 2 * K)
     vals = WA.ravel()
     keep = vals != 0.0
-    A = sparse.csc_matrix(
-        (
-            np.concatenate([np.full(K, -1.0), vals[keep]]),
-            (np.concatenate([rows_t, r_idx[keep]]), np.concatenate([6 + np.arange(K), c_idx[keep]])),
-        ),
-        shape=(3 * K, n),
-    )
+    data = np.concatenate([np.full(K, -1.0), vals[keep]])
+    rows = np.concatenate([rows_t, r_idx[keep]])
+    cols = np.concatenate([6 + np.arange(K), c_idx[keep]])
+    A = sparse.csc_matrix((data, (rows, cols)), shape=(3 * K, n))
     bvec = np.zeros(3 * K)
     bvec[rows_r] = (w[:, None] * contacts.b).ravel()
     q = np.concatenate([np.zeros(6), np.ones(K)])
@@ -164,9 +161,10 @@ def _newton(
             dz = -np.linalg.solve(H, g)
         except np.linalg.LinAlgError:
             return z, it, False
-        if max(abs(dz[0]), abs(dz[1]), abs(dz[3]), abs(dz[4])) < tol and max(
-            abs(dz[2]), abs(dz[5])
-        ) * _LENGTH < tol:
+        if (
+            max(abs(dz[0]), abs(dz[1]), abs(dz[3]), abs(dz[4])) < tol
+            and max(abs(dz[2]), abs(dz[5])) * _LENGTH < tol
+        ):
             return z + dz, it, True
         slope = float(g @ dz)
         if -slope <= 1e-15 * f:

@@ -147,14 +147,14 @@ def simulate_stepped(
         C = clearance_matrix(world, robot, np.array(Ts[checked - 1 :]), np.array(Ss[checked - 1 :]))
         C_all.append(C[1:])
         entered = (C[:-1] >= 0) & (C[1:] < 0)
-        for row in np.flatnonzero(entered.any(-1)):
-            i = checked + int(row)  # the step that ended at index i
-            found = []
-            for ci in np.flatnonzero(entered[row]):
+        for row in np.flatnonzero(entered.any(-1)).tolist():
+            i = checked + row  # the step that ended at index i
+            found: list[tuple[float, int, FloatArray, FloatArray]] = []
+            for ci in np.flatnonzero(entered[row]).tolist():
                 tau, T_e, S_e = _crossing(
-                    world, robot, Ts[i - 1], Ss[i - 1], Ts[i], Ss[i], dts[i], int(ci)
+                    world, robot, Ts[i - 1], Ss[i - 1], Ts[i], Ss[i], dts[i], ci
                 )
-                found.append((tau, int(ci), T_e, S_e))
+                found.append((tau, ci, T_e, S_e))
             found.sort(key=lambda h: h[0])
             for tau, ci, T_e, S_e in found:
                 t_e = times[i - 1] + tau
