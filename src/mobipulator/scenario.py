@@ -22,6 +22,7 @@ from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_numbe
 from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
+from mobipulator.sensing import SensingConfig, sensing_from_table
 from mobipulator.world import Margins, World
 
 DEFAULT_SCENARIO_NAME = "a4-carry"
@@ -47,6 +48,7 @@ _TOP_KEYS = {
     "obstacles",
     "planner",
     "physics",
+    "sensing",
 }
 
 
@@ -64,6 +66,7 @@ class Scenario:
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
         physics: the [physics] table: which model simulates a plan, friction parameters.
+        sensing: the simulated camera of the closed loop (the file's [sensing] table).
         description: free text.
         source: the file it came from, if any.
     """
@@ -78,6 +81,7 @@ class Scenario:
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
     physics: PhysicsParams = field(default_factory=PhysicsParams)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     description: str = ""
     source: str | None = None
 
@@ -262,6 +266,13 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         raise r.error("planner", planner, "a [planner] table")
 
     physics = _physics(r, data, robot)
+    sensing_table = data.get("sensing", {})
+    if not isinstance(sensing_table, Mapping):
+        raise r.error("sensing", sensing_table, "a [sensing] table")
+    try:
+        sensing = sensing_from_table(sensing_table)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
 
     world = World(
         desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
@@ -277,6 +288,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         robot_goal=robot_goal,
         planner=dict(planner),
         physics=physics,
+        sensing=sensing,
         description=description,
         source=source,
     )
