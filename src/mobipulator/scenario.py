@@ -19,6 +19,7 @@ import numpy as np
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
+from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.sensing import SensingConfig, sensing_from_table
@@ -46,6 +47,7 @@ _TOP_KEYS = {
     "margins",
     "obstacles",
     "planner",
+    "physics",
     "sensing",
 }
 
@@ -63,6 +65,7 @@ class Scenario:
         tolerance: (position [m], angle [rad]) for reaching the goal.
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
+        physics: the [physics] table: which model simulates a plan, friction parameters.
         sensing: the simulated camera of the closed loop (the file's [sensing] table).
         description: free text.
         source: the file it came from, if any.
@@ -77,6 +80,7 @@ class Scenario:
     tolerance: tuple[float, float] = (0.005, math.radians(2.0))
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     description: str = ""
     source: str | None = None
@@ -261,6 +265,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     if not isinstance(planner, Mapping):
         raise r.error("planner", planner, "a [planner] table")
 
+    physics = _physics(r, data, robot)
     sensing_table = data.get("sensing", {})
     if not isinstance(sensing_table, Mapping):
         raise r.error("sensing", sensing_table, "a [sensing] table")
@@ -282,12 +287,26 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         tolerance=tolerance,
         robot_goal=robot_goal,
         planner=dict(planner),
+        physics=physics,
         sensing=sensing,
         description=description,
         source=source,
     )
     check_scenario(scenario)
     return scenario
+
+
+def _physics(r: _Reader, data: Mapping[str, Any], robot: Robot) -> PhysicsParams:
+    """The [physics] table (docs/physics.md); every key optional."""
+    table = r.table(data, "physics", set(PHYSICS_KEYS), required=False)
+    try:
+        params = PhysicsParams(**dict(table))
+        params.check_robot(robot.half_length, robot.half_width)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
+    except TypeError as exc:  # pragma: no cover - unknown keys are refused above
+        raise r.error("physics", dict(table), str(exc)) from None
+    return params
 
 
 def check_scenario(s: Scenario) -> None:
