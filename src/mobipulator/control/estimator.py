@@ -3,16 +3,20 @@
 State ``x`` (all SI, desk frame): the robot's pose ``T_desk_robot`` (x, y, theta), the sheet's
 pose ``T_desk_sheet`` (x, y, theta) and, with ``estimate_servo_errors``, each wheel's speed
 gain ``g`` and offset ``o`` [rad/s]: a wheel commanded ``w`` turns at ``g w + o``, the servo
-mismatch of the seed paper (the friction model's servo model, mobipulator.sim).
+mismatch of the seed paper (the friction model's servo model, mobipulator.sim); and each
+drive's *turn efficiency* ``eta`` (hands, feet): a skid-steered pair turns at ``eta`` times the
+rate its wheels' difference gives without slip, as if its track were ``b / eta`` wide (the
+"effective track width"; the seed paper's robot slipped most when it turned).
 
 Prediction is the exact kinematics of KINEMATICS.md §2 at the wheels' effective speeds
-``u = g w + o``: the feet move the robot over the desk, ``T' = T Exp(dt xi_R(u))``; the hands move
-it over the sheet, ``S' = S Exp(dt xi_rel(u))`` with ``S = T_sheet_robot = inverse(P) T``; and
-the sheet follows, ``P' = T' inverse(S')``. The Jacobians in the poses and in ``u`` are taken by
-finite differences (the map is smooth and cheap); those in ``g`` and ``o`` follow by the chain
-rule. Process noise is wheel-speed noise pushed through the same map: each wheel is off by
-``rel |w| + abs`` with correlation time ``tau`` (slip is not white: it lasts), so over a step the
-variance of wheel ``i`` is ``sigma_i^2 tau / dt``; plus a small floor on every pose.
+``u = g w + o``, each drive's rate times its ``eta``: the feet move the robot over the desk,
+``T' = T Exp(dt xi_R(u))``; the hands move it over the sheet, ``S' = S Exp(dt xi_rel(u))`` with
+``S = T_sheet_robot = inverse(P) T``; and the sheet follows, ``P' = T' inverse(S')``. The
+Jacobians in the poses, ``eta`` and ``u`` are taken by finite differences (the map is smooth and
+cheap); those in ``g`` and ``o`` follow by the chain rule. Process noise is wheel-speed noise
+pushed through the same map: each wheel is off by ``rel |w| + abs`` with correlation time
+``tau`` (slip is not white: it lasts), so over a step the variance of wheel ``i`` is
+``sigma_i^2 tau / dt``; plus a small floor on every pose.
 
 A camera frame arrives ``latency`` after it was taken. The filter keeps the steps of the last
 ``history_s`` seconds (start time, wheel speeds, duration, state and covariance before the step);
@@ -47,7 +51,9 @@ ROBOT = slice(0, 3)
 SHEET = slice(3, 6)
 GAINS = slice(6, 10)
 OFFSETS = slice(10, 14)
-N_WITH_SERVO = 14
+TURN = slice(14, 16)  # turn efficiency of the hands' drive, of the feet's drive
+N_WITH_SERVO = 16
+_ETA_RANGE = (0.1, 1.5)
 _ANGLES = (2, 5)
 _TIME_EPS = 1e-9
 
@@ -64,11 +70,19 @@ class EstimatorOptions:
             mismatch are not white: they last).
         pose_noise_floor_m: [m/sqrt(s)] random walk of every position, moving or not.
         angle_noise_floor_rad: [rad/sqrt(s)] random walk of every heading.
-        estimate_servo_errors: add the four wheels' speed gains and offsets to the state.
+        estimate_servo_errors: add the four wheels' speed gains and offsets and the two drives'
+            turn efficiencies to the state.
         gain_prior_std: standard deviation of each gain at the start (1 is the mean).
         offset_prior_std: [rad/s] standard deviation of each offset at the start (0 the mean).
         gain_random_walk: [1/sqrt(s)] drift of each gain.
         offset_random_walk: [rad/s/sqrt(s)] drift of each offset.
+        estimate_turn_efficiency: let the turn efficiencies move from 1 (off by default: the
+            friction model's slip has a threshold in the curvature, not a constant ratio, and a
+            learnt ratio makes the feedback ask for tighter turns that slip more).
+        turn_prior_std: standard deviation of each drive's turn efficiency at the start (1 is
+            the mean: no slip).
+        turn_random_walk: [1/sqrt(s)] drift of each turn efficiency (slip changes with where
+            the wheels stand).
         gate_chi2: Mahalanobis gate of each measured pose (3 dof; 16.27 is 99.9 %).
         reacquire_after: a pose rejected this many times in a row is taken as it is measured.
         history_s: [s] of steps kept to fuse late frames.
@@ -85,6 +99,9 @@ class EstimatorOptions:
     offset_prior_std: float = 0.2
     gain_random_walk: float = 0.005
     offset_random_walk: float = 0.01
+    estimate_turn_efficiency: bool = False
+    turn_prior_std: float = 0.3
+    turn_random_walk: float = 0.05
     gate_chi2: float = 16.27
     reacquire_after: int = 5
     history_s: float = 1.0
@@ -101,6 +118,8 @@ class EstimatorOptions:
             "offset_prior_std",
             "gain_random_walk",
             "offset_random_walk",
+            "turn_prior_std",
+            "turn_random_walk",
         ):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
@@ -159,16 +178,29 @@ def effective_speeds(x: FloatArray, w: FloatArray) -> FloatArray:
     return np.asarray(w, dtype=float)
 
 
+def turn_efficiency(x: FloatArray) -> tuple[float, float]:
+    """(hands, feet) turn efficiencies of the state, clipped to a sane range (1, 1 without)."""
+    if x.shape[0] >= N_WITH_SERVO:
+        lo, hi = _ETA_RANGE
+        return (min(max(float(x[14]), lo), hi), min(max(float(x[15]), lo), hi))
+    return (1.0, 1.0)
+
+
 def predict_poses(robot: Robot, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
     """The state after the wheels turned at speeds ``u`` (4,) [rad/s] for ``dt`` [s].
 
     Only the two poses change; servo errors (if in ``x``) are carried unchanged.
     """
+    a, b, c = robot.a, robot.b, robot.c
+    eta_h, eta_f = turn_efficiency(x)
+    w1, w2, w3, w4 = (float(v) for v in u)
     T = (float(x[0]), float(x[1]), float(x[2]))
     P = (float(x[3]), float(x[4]), float(x[5]))
     S = pm.compose(pm.inverse(P), T)
-    ws = (float(u[0]), float(u[1]), float(u[2]), float(u[3]))
-    T1, S1 = pm.step(robot.a, robot.b, robot.c, T, S, ws, dt)
+    om = eta_f * c / (2 * b) * (w4 - w3)
+    T1 = pm.compose(T, pm.exp(0.5 * c * (w3 + w4) * dt, a * om * dt, om * dt))
+    om_rel = eta_h * c / (2 * b) * (w2 - w1)
+    S1 = pm.compose(S, pm.exp(0.5 * c * (w1 + w2) * dt, -a * om_rel * dt, om_rel * dt))
     P1 = pm.compose(T1, pm.inverse(S1))
     out = x.copy()
     out[0:3] = T1
@@ -190,7 +222,7 @@ def _jacobians(
     n = x.shape[0]
     F = np.eye(n)
     h = 1e-7
-    for j in range(6):
+    for j in range(6) if n < N_WITH_SERVO else (0, 1, 2, 3, 4, 5, 14, 15):
         xp = x.copy()
         xp[j] += h
         F[:6, j] = (predict_poses(robot, xp, u, dt)[:6] - f0[:6]) / h
@@ -224,6 +256,7 @@ class PoseEstimator:
         x[SHEET] = np.asarray(start.T_desk_sheet, dtype=float)
         if n == N_WITH_SERVO:
             x[GAINS] = 1.0
+            x[TURN] = 1.0
         self.x = x
         self.P = self._initial_cov()
         self.time = float(time)
@@ -239,6 +272,7 @@ class PoseEstimator:
         d = [p2, p2, a2, p2, p2, a2]
         if o.estimate_servo_errors:
             d += [o.gain_prior_std**2] * 4 + [o.offset_prior_std**2] * 4
+            d += [o.turn_prior_std**2 if o.estimate_turn_efficiency else 0.0] * 2
         return np.diag(d)
 
     # ------------------------------------------------------------------------------------
@@ -260,10 +294,20 @@ class PoseEstimator:
         """(4,) [rad/s] the estimated wheel speed offsets (zeros when not estimated)."""
         return self.x[OFFSETS].copy() if self.x.shape[0] >= N_WITH_SERVO else np.zeros(4)
 
+    @property
+    def turn(self) -> tuple[float, float]:
+        """(hands, feet) the estimated turn efficiencies (1, 1 when not estimated)."""
+        return turn_efficiency(self.x)
+
     def command_for(self, u: ArrayLike) -> FloatArray:
-        """(4,) [rad/s] the command that turns the wheels at ``u`` under the estimated servo
-        errors: ``(u - o) / g`` (gains clipped to [0.5, 2] against a wild estimate)."""
-        return (np.asarray(u, dtype=float) - self.offsets) / np.clip(self.gains, 0.5, 2.0)
+        """(4,) [rad/s] the command that makes the drives move as wheel speeds ``u`` would
+        without slip: each pair's difference divided by its turn efficiency, then through the
+        servo errors, ``(u' - o) / g`` (gains clipped to [0.5, 2] against a wild estimate)."""
+        uu = np.asarray(u, dtype=float).copy()
+        for (i, j), eta in zip(((0, 1), (2, 3)), self.turn, strict=True):
+            mean, half = 0.5 * (uu[i] + uu[j]), 0.5 * (uu[j] - uu[i]) / eta
+            uu[i], uu[j] = mean - half, mean + half
+        return (uu - self.offsets) / np.clip(self.gains, 0.5, 2.0)
 
     def position_std(self, part: slice) -> float:
         """[m] the largest standard deviation of the part's position (robot or sheet)."""
@@ -292,6 +336,8 @@ class PoseEstimator:
         if x.shape[0] >= N_WITH_SERVO:
             Q[np.arange(6, 10), np.arange(6, 10)] += o.gain_random_walk**2 * dt
             Q[np.arange(10, 14), np.arange(10, 14)] += o.offset_random_walk**2 * dt
+            if o.estimate_turn_efficiency:
+                Q[np.arange(14, 16), np.arange(14, 16)] += o.turn_random_walk**2 * dt
         P1 = F @ P @ F.T + Q
         return x1, 0.5 * (P1 + P1.T)
 
@@ -400,5 +446,6 @@ class PoseEstimator:
             "sheet": [float(v) for v in self.x[SHEET]],
             "gains": [float(v) for v in self.gains],
             "offsets": [float(v) for v in self.offsets],
+            "turn_efficiency": list(self.turn),
             "std": [float(math.sqrt(max(v, 0.0))) for v in np.diag(self.P)],
         }

@@ -104,10 +104,11 @@ class ExecutorOptions:
         correction_radius_m, correction_angle_rad: an error beyond these is planned for.
         correction_speed: [rad/s] peak wheel speed of a corrective move.
         min_move_s: [s] shortest corrective move.
-        max_time_s: [s] world-time limit; None: 3 times the first plan plus 30 s.
+        max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
         tracking: the feedback gains.
         estimator: the estimator's options.
-        planner: extra options of the search planner (its ``SearchOptions`` fields).
+        planner: options of the search planner (its ``SearchOptions`` fields); by default
+            carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
     """
 
     control_step_s: float = 0.02
@@ -116,8 +117,8 @@ class ExecutorOptions:
     max_replans: int = 8
     speed_fraction: float = 0.8
     plan_margin_m: float = 0.003
-    tube_position_m: float = 0.01
-    tube_angle_rad: float = math.radians(5.0)
+    tube_position_m: float = 0.02
+    tube_angle_rad: float = math.radians(10.0)
     safety_sigmas: float = 2.0
     uncertainty_bound_m: float = 0.02
     uncertainty_bound_rad: float = math.radians(10.0)
@@ -125,14 +126,14 @@ class ExecutorOptions:
     settle_s: float = 0.4
     finish_tolerance: tuple[float, float] = (0.001, math.radians(0.5))
     max_corrections: int = 10
-    correction_radius_m: float = 0.03
-    correction_angle_rad: float = math.radians(15.0)
+    correction_radius_m: float = 0.05
+    correction_angle_rad: float = math.radians(20.0)
     correction_speed: float = 1.5
     min_move_s: float = 0.2
     max_time_s: float | None = None
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
-    planner: Mapping[str, Any] = field(default_factory=dict)
+    planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
 
     def __post_init__(self) -> None:
         positive = (
@@ -170,6 +171,12 @@ class ExecutorOptions:
         mt = self.max_time_s
         if mt is not None and (not is_finite_number(mt) or mt <= 0):
             raise InvalidValueError("max_time_s", mt, "None or a finite number of seconds > 0")
+
+
+#: Carry arcs of 0.25 m radius at the rear axle instead of the planner's 0.10 m: in the friction
+#: model a carry that turns tighter than about 0.2 m skids its feet (the robot turns at a third
+#: of the commanded rate at 0.1 m), and no feedback recovers a turn the wheels cannot make.
+DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 
 
 class _Stop(Exception):
@@ -435,23 +442,28 @@ class _ClosedLoop:
         return None
 
     def track(self, ref: PlanReference) -> str | None:
-        """Follow the plan to its end; the reason to replan, or None when it ended."""
-        t0 = self.physics.time
-        while True:
-            tau = self.physics.time - t0
-            if tau >= ref.duration - 1e-9:
-                return None
-            ref_state, w_ff = ref.at(tau + self.dt)  # aim at where the plan is after the step
+        """Follow the plan to its end; the reason to replan, or None when it ended.
+
+        The plan's clock ``tau`` advances with the world's, slowed by the factor the command was
+        scaled down by to respect the servos' limit (time-scaling: a drive that slips needs a
+        larger command, and the plan waits for it rather than running ahead)."""
+        tau = 0.0
+        limit = self.robot.max_wheel_speed
+        while tau < ref.duration - 1e-9:
             why = self.deviation(ref.at(tau)[0])
             if why is not None:
                 return why
-            w = self.command(
-                tracking_wheel_speeds(self.robot, self.est.state, ref_state, w_ff, self.o.tracking)
-            )
+            ref_state, w_ff = ref.at(tau + self.dt)  # where the plan is after the step
+            u = tracking_wheel_speeds(self.robot, self.est.state, ref_state, w_ff, self.o.tracking)
+            raw = self.est.command_for(u)
+            peak = float(np.abs(raw).max())
+            scale = min(1.0, limit / peak) if peak > 0 else 1.0
+            w = raw * scale
             bad = self.forbidden(w, self.dt)
             if bad is not None:
                 return f"the next step would break {bad} at the estimate"
             self.tick(w)
+            tau += self.dt * scale
 
     def estimated_error(self) -> tuple[FloatArray, float, float]:
         P = self.est.x[SHEET]
@@ -546,7 +558,7 @@ class _ClosedLoop:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
             self.deadline = self.physics.time + (
-                limit if limit is not None else 3.0 * ref.duration + 30.0
+                limit if limit is not None else 5.0 * ref.duration + 30.0
             )
             while True:
                 why = self.track(ref)
