@@ -207,7 +207,7 @@ def plot(rows: list[dict[str, Any]], folder: Path, physics: str) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=110)
-    ap.add_argument("--physics", choices=("friction", "mismatch"), default="mismatch")
+    ap.add_argument("--physics", choices=("friction", "mismatch"), default="friction")
     ap.add_argument("--scenarios", nargs="*", default=SCENARIOS)
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--write", type=Path, help="write the tables to this Markdown file")

@@ -23,7 +23,18 @@ def test_tiny_benchmark(tmp_path: Path) -> None:
     out = tmp_path / "r.md"
     assert (
         mod.main(
-            ["--runs", "1", "--scenarios", "a5-open", "--write", str(out), "--plots", str(tmp_path)]
+            [
+                "--runs",
+                "1",
+                "--physics",
+                "mismatch",
+                "--scenarios",
+                "a5-open",
+                "--write",
+                str(out),
+                "--plots",
+                str(tmp_path),
+            ]
         )
         == 0
     )

@@ -464,6 +464,7 @@ class _ClosedLoop:
                 return f"the next step would break {bad} at the estimate"
             self.tick(w)
             tau += self.dt * scale
+        return None
 
     def estimated_error(self) -> tuple[FloatArray, float, float]:
         P = self.est.x[SHEET]
