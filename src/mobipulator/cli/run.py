@@ -8,28 +8,15 @@ import math
 import sys
 from typing import Any
 
-import numpy as np
-
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
 from mobipulator.control.sensor import SimulatedCamera
 from mobipulator.errors import InvalidValueError
-from mobipulator.physics import Physics
-from mobipulator.scenario import Scenario
-from mobipulator.sim import KinematicPhysics
-from mobipulator.state import State
+from mobipulator.physics import PHYSICS_MODELS
+from mobipulator.sim import physics_for
 
-PHYSICS_CHOICES = ("ideal",)
 CAMERA_CHOICES = ("sim",)
-
-
-def make_physics(scenario: Scenario, model: str) -> Physics:
-    """The simulated world at the scenario's start."""
-    start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-    if model == "ideal":
-        return KinematicPhysics(scenario.robot, start)
-    raise InvalidValueError("--physics", model, f"one of {list(PHYSICS_CHOICES)}")
 
 
 def print_run(result: RunResult, out: Any = None) -> None:
@@ -55,7 +42,8 @@ def print_run(result: RunResult, out: Any = None) -> None:
 
 def cmd_run(args: argparse.Namespace) -> int:
     sc = scenario_arg(args.scenario)
-    physics = make_physics(sc, args.physics)
+    model = args.physics or sc.physics.model
+    physics = physics_for(sc, model)
     options = ExecutorOptions()
     if args.open_loop:
         result = run_open_loop(sc, physics, options)
@@ -74,7 +62,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         doc = result.to_dict()
         doc["scenario"] = sc.name
-        doc["physics"] = args.physics
+        doc["physics"] = model
         doc["camera"] = None if args.open_loop else args.camera
         print(json.dumps(doc, indent=2))
     else:
@@ -94,7 +82,11 @@ def register(sub: Any) -> None:
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument(
-        "--physics", choices=PHYSICS_CHOICES, default="ideal", help="the simulated world"
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the simulated world (default the scenario's [physics] model): ideal (no slip) or "
+        "friction (slip, servo gains and offsets of the [physics] table)",
     )
     p.add_argument(
         "--camera",
