@@ -13,96 +13,204 @@ length between its start and goal poses (turning radius 0.1 m; a rigid carry can
 sideways patterns can). Tasks run in a process pool, one task per job, both planners in the job.
 
     python benchmarks/planning.py --per-category 40 --workers 2 --out benchmarks/results-planning.md
+
+``--suite hard`` runs the categories of :mod:`mobipulator.planning.hard_tasks` instead (made the
+hard way: corners 1-2 cm from two edges, 3-6 obstacles, 0.5 x 0.4 m desks, long turning carries,
+and small-desk tasks proven feasible by a backward random walk of a wider move set).
+``--baseline-src DIR`` also runs the search planner of another checkout (its ``src`` folder, for
+example a git worktree of the commit before a change) on the same tasks, in subprocesses that
+import only that checkout; its plans are simulated here like the others, labelled ``search@base``.
+
+    python benchmarks/planning.py --suite hard --per-category 20 --workers 2 \
+        --baseline-src ../wt-base/src --out benchmarks/results-planning-hard.md
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import platform
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mobipulator.planning import reeds_shepp
-from mobipulator.planning.base import PlanningStatus, make_planner
-from mobipulator.planning.metrics import plan_metrics
-from mobipulator.planning.search_tasks import CATEGORIES, random_task
-from mobipulator.sim import simulate
-
 PLANNERS = ("search", "seed")
+BASELINE = "search@base"
 RADIUS = 0.10
+SUITES = ("easy", "hard")
+
+
+def categories(suite: str) -> tuple[str, ...]:
+    if suite == "easy":
+        from mobipulator.planning.search_tasks import CATEGORIES
+
+        return CATEGORIES
+    from mobipulator.planning.hard_tasks import HARD_CATEGORIES
+
+    return HARD_CATEGORIES
+
+
+def make_task(category: str, seed: int) -> tuple[Any, str]:
+    """(scenario, sheet preset name) of a generated task of either suite."""
+    from mobipulator.planning.search_tasks import CATEGORIES, random_task
+
+    if category in CATEGORIES:
+        t = random_task(seed, category)
+        return t.scenario, t.sheet
+    from mobipulator.planning.hard_tasks import hard_task
+
+    h = hard_task(seed, category)
+    return h.scenario, h.sheet
+
+
+def evaluate(
+    sc: Any, planner: str, status: str, segments: list[Any], predicted: Any, wall: float
+) -> dict[str, Any]:
+    """Simulate a plan exactly and score it (one row of the table)."""
+    from mobipulator.planning import reeds_shepp
+    from mobipulator.planning.metrics import plan_metrics
+    from mobipulator.schedule import Plan
+    from mobipulator.sim import simulate
+
+    plan = Plan(sc.robot, tuple(segments))
+    lower = reeds_shepp.shortest_path(sc.sheet_start, sc.sheet_goal, RADIUS).length
+    sim = simulate(sc, plan)
+    dpos, dth = sim.goal_error()
+    match = bool(
+        np.abs(sim.final.T_desk_robot - predicted[0]).max() < 1e-6
+        and np.abs(sim.final.T_sheet_robot - predicted[1]).max() < 1e-6
+    )
+    ok = (
+        status == "exact"
+        and sim.ok
+        and match
+        and dpos <= sc.tolerance[0]
+        and dth <= sc.tolerance[1]
+    )
+    m = plan_metrics(plan, np.asarray(sc.robot_start, float), sc.shape_start)
+    return {
+        "planner": planner,
+        "status": status,
+        "success": ok,
+        "sim_ok": sim.ok,
+        "prediction_matches": match,
+        "time": wall,
+        "duration": m.duration,
+        "switches": m.switches,
+        "reversals": m.reversals,
+        "ratio": m.sheet_path_length / lower if lower > 1e-9 else float("nan"),
+    }
+
+
+def _plan(planner: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float]:
+    from mobipulator.planning.base import make_planner
+
+    t0 = time.perf_counter()
+    res = make_planner(planner).plan(sc, time_budget=budget)
+    wall = time.perf_counter() - t0
+    pred = (res.predicted_final.T_desk_robot, res.predicted_final.T_sheet_robot)
+    return res.status.value, list(res.plan.segments), pred, wall
 
 
 def run_job(job: tuple[str, int, float]) -> list[dict[str, Any]]:
     category, seed, budget = job
-    task = random_task(seed, category)
-    sc = task.scenario
-    lower = reeds_shepp.shortest_path(sc.sheet_start, sc.sheet_goal, RADIUS).length
+    sc, sheet = make_task(category, seed)
     rows = []
     for name in PLANNERS:
-        planner = make_planner(name)
-        t0 = time.perf_counter()
-        res = planner.plan(sc, time_budget=budget)
-        wall = time.perf_counter() - t0
-        sim = simulate(sc, res.plan)
-        dpos, dth = sim.goal_error()
-        match = bool(
-            np.abs(sim.final.T_desk_robot - res.predicted_final.T_desk_robot).max() < 1e-6
-            and np.abs(sim.final.T_sheet_robot - res.predicted_final.T_sheet_robot).max() < 1e-6
-        )
-        ok = (
-            res.status is PlanningStatus.EXACT
-            and sim.ok
-            and match
-            and dpos <= sc.tolerance[0]
-            and dth <= sc.tolerance[1]
-        )
-        m = plan_metrics(res.plan, np.asarray(sc.robot_start, float), sc.shape_start)
-        rows.append(
-            {
-                "planner": name,
-                "category": category,
-                "sheet": task.sheet,
-                "seed": seed,
-                "status": res.status.value,
-                "success": ok,
-                "sim_ok": sim.ok,
-                "prediction_matches": match,
-                "time": wall,
-                "duration": m.duration,
-                "switches": m.switches,
-                "reversals": m.reversals,
-                "ratio": m.sheet_path_length / lower if lower > 1e-9 else float("nan"),
-            }
-        )
+        row = evaluate(sc, name, *_plan(name, sc, budget))
+        row.update({"category": category, "sheet": sheet, "seed": seed})
+        rows.append(row)
     return rows
+
+
+def evaluate_job(job: tuple[str, int, str, Any]) -> dict[str, Any]:
+    """Score a baseline result (status, segments as dicts, prediction, wall) on its task."""
+    from mobipulator.schedule import Segment
+
+    category, seed, sheet, (status, segs, pred, wall) = job
+    sc, _ = make_task(category, seed)
+    segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
+    row = evaluate(sc, BASELINE, status, segments, pred, wall)
+    row.update({"category": category, "sheet": sheet, "seed": seed})
+    return row
+
+
+def baseline_worker(tasks_file: str, out_file: str, budget: float) -> None:
+    """Plan pickled scenarios with whatever ``mobipulator`` this process imports (the baseline
+    checkout, put first on PYTHONPATH by the caller); write plain results."""
+    import mobipulator
+
+    with open(tasks_file, "rb") as f:
+        scenarios = pickle.load(f)
+    out = []
+    for sc in scenarios:
+        status, segs, pred, wall = _plan("search", sc, budget)
+        plain = [(s.wheel_speeds.tolist(), float(s.duration), s.label) for s in segs]
+        out.append((status, plain, pred, wall))
+    with open(out_file, "wb") as f:
+        pickle.dump({"module": mobipulator.__file__, "results": out}, f)
+
+
+def run_baseline(
+    rows: list[dict[str, Any]], src: str, budget: float, workers: int
+) -> tuple[list[dict[str, Any]], str]:
+    """The baseline checkout's search planner on the tasks of ``rows``, ``workers`` subprocesses."""
+    tasks = sorted({(r["category"], r["seed"], r["sheet"]) for r in rows})
+    chunks = [tasks[i::workers] for i in range(workers)]
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
+    with tempfile.TemporaryDirectory() as tmp:
+        procs = []
+        for i, chunk in enumerate(chunks):
+            if not chunk:
+                continue
+            tf, of = Path(tmp, f"tasks{i}.pkl"), Path(tmp, f"out{i}.pkl")
+            with open(tf, "wb") as f:
+                pickle.dump([make_task(c, s)[0] for c, s, _ in chunk], f)
+            cmd = [sys.executable, __file__, "--baseline-worker", str(tf), str(of)]
+            cmd += ["--budget", repr(budget)]
+            procs.append((chunk, of, subprocess.Popen(cmd, env=env)))
+        jobs = []
+        module = ""
+        for chunk, of, proc in procs:
+            if proc.wait() != 0:
+                raise RuntimeError(f"baseline worker failed with exit status {proc.returncode}")
+            with open(of, "rb") as f:
+                data = pickle.load(f)
+            module = data["module"]
+            jobs += [(c, s, sh, r) for (c, s, sh), r in zip(chunk, data["results"], strict=True)]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(evaluate_job, jobs, chunksize=1)), module
 
 
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def summarise(rows: list[dict[str, Any]]) -> str:
-    groups: list[tuple[str, str]] = [("category", c) for c in CATEGORIES]
+def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[str]) -> str:
+    groups: list[tuple[str, str]] = [("category", c) for c in cats]
     groups += [("sheet", s) for s in ("A4", "A5", "Letter")]
     groups.append(("all", "all"))
     head = (
-        "| planner | group | n | success | median time [s] | p95 time [s] | median duration [s] "
-        "| median switches | median reversals | median length / RS |"
+        "| planner | group | n | success | proven infeasible | median time [s] | p95 time [s] "
+        "| median duration [s] | median switches | median reversals | median length / RS |"
     )
-    lines = [head, "|" + "---|" * 10]
-    for planner in PLANNERS:
+    lines = [head, "|" + "---|" * 11]
+    for planner in planners:
         for key, value in groups:
             sel = [r for r in rows if r["planner"] == planner and (key == "all" or r[key] == value)]
             if not sel:
                 continue
             times = [r["time"] for r in sel]
             good = [r for r in sel if r["success"]]
+            infeasible = sum(1 for r in sel if r["status"] == "infeasible")
 
             def med(field: str, rs: list[dict[str, Any]] = good) -> str:
                 vals = [float(r[field]) for r in rs if np.isfinite(r[field])]
@@ -110,25 +218,39 @@ def summarise(rows: list[dict[str, Any]]) -> str:
 
             lines.append(
                 f"| {planner} | {value} | {len(sel)} | {100 * len(good) / len(sel):.1f} % "
-                f"| {statistics.median(times):.3f} | {_pct(times, 95):.3f} | {med('duration')} "
-                f"| {med('switches')} | {med('reversals')} | {med('ratio')} |"
+                f"| {infeasible} | {statistics.median(times):.3f} | {_pct(times, 95):.3f} "
+                f"| {med('duration')} | {med('switches')} | {med('reversals')} | {med('ratio')} |"
             )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--per-category", type=int, default=40, help="tasks per category (40)")
     ap.add_argument("--workers", type=int, default=2, help="processes (2)")
     ap.add_argument("--budget", type=float, default=5.0, help="time budget per plan [s] (5)")
+    ap.add_argument("--suite", choices=SUITES, default="easy", help="task suite (easy)")
+    ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
     ap.add_argument("--out", help="write the results as markdown here")
+    ap.add_argument("--baseline-worker", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    jobs = [(c, s, args.budget) for c in CATEGORIES for s in range(args.per_category)]
+    if args.baseline_worker:
+        baseline_worker(*args.baseline_worker, args.budget)
+        return 0
+    cats = categories(args.suite)
+    jobs = [(c, s, args.budget) for c in cats for s in range(args.per_category)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
+    planners = list(PLANNERS)
+    base_note = ""
+    if args.baseline_src:
+        base_rows, module = run_baseline(rows, args.baseline_src, args.budget, args.workers)
+        rows += base_rows
+        planners.insert(1, BASELINE)
+        base_note = f" `{BASELINE}`: the search planner imported from `{module}`."
     total = time.perf_counter() - t0
-    table = summarise(rows)
+    table = summarise(rows, cats, planners)
     failures = [
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")
@@ -136,28 +258,42 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows
         if not r["success"] and r["planner"] == "search"
     ]
+    solved = {
+        p: {(r["category"], r["seed"]) for r in rows if r["planner"] == p and r["success"]}
+        for p in planners
+    }
+    lost = sorted(solved.get(BASELINE, set()) - solved["search"])
+    seed_only = sorted(solved["seed"] - solved["search"])
     invalid = sum(1 for r in rows if not (r["sim_ok"] and r["prediction_matches"]))
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
     text = "\n".join(
         [
-            "# Planning benchmark: search planner vs the seed paper's policy",
+            f"# Planning benchmark ({args.suite} suite): search planner vs the seed paper's policy",
             "",
             f"Command: `{cmd.strip()}`",
             "",
             f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}, "
             f"{args.workers} worker processes, time budget {args.budget:g} s per plan; "
-            f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s.",
+            f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s."
+            + base_note,
             "",
             "Success: status EXACT, no violation in the exact simulator, sheet within the "
             "tolerance, simulated final state equal to the prediction to 1e-6. Times are wall "
             "clock per plan inside a worker; durations, switches, reversals and length ratios "
             "are medians over the successful plans. Length / RS: the sheet centre's path over the "
-            f"Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose.",
+            f"Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose. Proven "
+            "infeasible: status INFEASIBLE (a proof, not a failure to find a plan).",
             "",
             table,
             "",
-            f"Plans (either planner) with a violation or a prediction off by more than 1e-6: "
-            f"{invalid}.",
+            f"Plans (any planner) with a violation or a prediction off by more than 1e-6: "
+            f"{invalid}. Tasks the seed policy solved and the search planner did not: "
+            f"{len(seed_only)}."
+            + (
+                f" Tasks the baseline solved and the search planner did not: {len(lost)}."
+                if args.baseline_src
+                else ""
+            ),
             "",
             "Search planner failures: " + ("; ".join(failures) if failures else "none") + ".",
             "",
