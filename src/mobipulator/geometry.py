@@ -321,6 +321,39 @@ def rectangle_clearance(T: ArrayLike, size: ArrayLike, B: ArrayLike) -> FloatArr
     return np.where(depth > 0, -depth, gap).reshape(batch)
 
 
+def rectangle_clearance_pairs(T: ArrayLike, size: ArrayLike, B: ArrayLike) -> FloatArray:
+    """:func:`rectangle_clearance` row by row: rectangle ``i`` at pose ``T[i]`` (N, 3) against
+    its own polygon ``B[i]`` (N, K, 2); result (N,) [m].
+
+    For checking many (state, obstacle) pairs in one call: obstacles with fewer vertices are
+    padded by repeating their last vertex (a zero-length edge changes no term of the clearance).
+    """
+    Tp = np.asarray(T, dtype=float).reshape(-1, 3)
+    PB = np.asarray(B, dtype=float).reshape(Tp.shape[0], -1, 2)
+    h = 0.5 * np.asarray(size, dtype=float)
+    PA = rectangle_corners(Tp, size)  # (N, 4, 2)
+    b0, b1 = PB, np.roll(PB, -1, axis=-2)
+    # Corner-to-edge distances (N, 4) and B's vertices in the rectangle's frame (N, K).
+    dA = _min_distance_to_segments(PA, b0, b1)
+    sdB = inside_box(se2.apply_inverse(Tp[:, None, :], PB), h)
+    gap = np.minimum(dA.min(-1), np.abs(sdB).min(-1))
+    # Even-odd test of the rectangle's corners against each row's polygon: (N, 4).
+    ay, by = b0[:, None, :, 1], b1[:, None, :, 1]
+    px, py = PA[..., None, 0], PA[..., None, 1]
+    crosses = (ay > py) != (by > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_at = b0[:, None, :, 0] + (py - ay) * (b1[:, None, :, 0] - b0[:, None, :, 0]) / (by - ay)
+    inA = (crosses & (px < x_at)).sum(-1) % 2 == 1
+    depth = np.maximum.reduce(
+        [
+            np.where(inA, dA, 0.0).max(-1),
+            np.maximum(sdB, 0.0).max(-1),
+            _crossing_depth(PA, np.roll(PA, -1, axis=-2), b0[:, None], b1[:, None]),
+        ]
+    )
+    return np.asarray(np.where(depth > 0, -depth, gap), dtype=float)
+
+
 def _min_distance_to_segments(points: FloatArray, s0: FloatArray, s1: FloatArray) -> FloatArray:
     """Distance from each point (..., Kp, 2) to the nearest segment s0[k]-s1[k] (..., Ks, 2).
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.geometry import SHEET_PRESETS, rectangle_corners, rectangle_clearance
+from mobipulator.geometry import SHEET_PRESETS, rectangle_clearance, rectangle_corners
 from mobipulator.kinematics import desk_sheet
 from mobipulator.planning.grasps import shape_on_edge
 from mobipulator.planning.motion_check import Candidate, MotionChecker
@@ -61,7 +61,7 @@ def sheet_pose(
     rng: np.random.Generator, desk: FloatArray, size: FloatArray, theta: float | None = None
 ) -> FloatArray:
     """A sheet pose with the whole sheet on the desk (uniform position, given or uniform angle)."""
-    th = rng.uniform(-math.pi, math.pi) if theta is None else theta
+    th = float(rng.uniform(-math.pi, math.pi)) if theta is None else float(se2.wrap_angle(theta))
     c = rectangle_corners(np.array([0.0, 0.0, th]), size)
     lo, hi = -c.min(0), c.max(0)
     x = rng.uniform(lo[0], desk[0] - hi[0]) if desk[0] > lo[0] + hi[0] else 0.5 * desk[0]
@@ -216,17 +216,18 @@ def hard_task(seed: int, category: str, robot: Robot = DEFAULT_ROBOT) -> HardTas
             P_goal = sheet_pose(rng, desk, size)
         P_start = sheet_pose(rng, desk, size)
         if category == "long":
-            dth = float(rng.uniform(0.5 * math.pi, math.pi)) * float(rng.choice([-1.0, 1.0]))
-            P_goal = sheet_pose(rng, desk, size, float(se2.wrap_angle(P_start[2] + dth)))
+            turn = float(rng.uniform(0.5 * math.pi, math.pi)) * float(rng.choice([-1.0, 1.0]))
+            P_goal = sheet_pose(rng, desk, size, float(P_start[2]) + turn)
             if np.hypot(*(P_goal[:2] - P_start[:2])) < 0.4:
                 continue
         start = valid_standing(rng, robot, world, P_start)
         if start is None or valid_standing(rng, robot, world, P_goal) is None:
             continue
         if category == "clutter":
-            world = _clutter(rng, robot, world, start, P_goal, int(rng.integers(3, 7)))
-            if world is None:
+            cluttered = _clutter(rng, robot, world, start, P_goal, int(rng.integers(3, 7)))
+            if cluttered is None:
                 continue
+            world = cluttered
         return HardTask(_scenario(name, robot, world, start, P_goal, desc), category, sheet, None)
     raise RuntimeError(f"no {category} task found for seed {seed}")
 

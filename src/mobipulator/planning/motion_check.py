@@ -32,6 +32,8 @@ from mobipulator.world import World
 _EPS = 1e-9
 #: [m] beyond this bounding-circle gap obstacle clearances are not computed exactly.
 _FAR = 0.03
+#: The coarse pass of MotionChecker.check samples this many times more sparsely.
+_COARSE = 4.0
 #: Bisection levels tried on an interval before the motion is refused.
 _REFINE_LEVELS = 8
 
@@ -69,11 +71,18 @@ class MotionChecker:
         self._sheet_r = self._wheel_r + float(np.hypot(*world.sheet_size)) + robot.wheel_width
         self._sheet_half_diag = 0.5 * float(np.hypot(*world.sheet_size))
         self._free_world = World(world.desk_size, world.sheet_size, (), world.margins)
-        self._obs_c = [np.asarray(ob, float).mean(0) for ob in world.obstacles]
-        self._obs_r = [
-            float(np.hypot(*(np.asarray(ob, float) - c).T).max())
-            for ob, c in zip(world.obstacles, self._obs_c, strict=True)
-        ]
+        obs = [np.asarray(ob, float) for ob in world.obstacles]
+        self._obs_c = np.array([ob.mean(0) for ob in obs]).reshape(-1, 2)
+        self._obs_r = np.array(
+            [float(np.hypot(*(ob - c).T).max()) for ob, c in zip(obs, self._obs_c, strict=True)]
+        )
+        # Obstacles padded to one vertex count by repeating the last vertex, for batched pairs.
+        k_max = max((len(ob) for ob in obs), default=0)
+        self._obs_pad = np.array(
+            [np.concatenate([ob, np.repeat(ob[-1:], k_max - len(ob), 0)]) for ob in obs]
+        ).reshape(len(obs), k_max, 2)
+        self._fp_size = 2.0 * robot.footprint()[0]
+        self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
 
     def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
@@ -92,45 +101,64 @@ class MotionChecker:
             )
         )
 
-    def _clear(self, T: FloatArray, S: FloatArray) -> FloatArray:
+    def _clear(self, T: FloatArray, S: FloatArray, need: np.ndarray | None = None) -> FloatArray:
         """Clearances as clearance_matrix, or lower bounds of them where they are large.
 
-        Obstacle clearances are costly (polygon distances); where bounding circles already
-        keep a state more than :data:`_FAR` from an obstacle, the circle gap (a lower bound of
-        the true clearance) stands in for it. A lower bound only makes the test stricter.
+        Obstacle clearances are costly (polygon distances). A broad phase bounds every
+        (state, obstacle) pair at once from below: the gap between the rectangle (footprint or
+        sheet) and the obstacle's bounding circle, ``-inside_box(centre) - radius`` in the
+        rectangle's frame. Only pairs within :data:`_FAR` of touching get the exact clearance,
+        all in one batched call (:func:`~mobipulator.geometry.rectangle_clearance_pairs`). A
+        lower bound only makes the test stricter. Rows outside ``need`` (states of motions
+        already refused) get -1 in the obstacle columns instead.
         """
         if self.shape_only:
             return clearance_matrix(self._free_world, self.robot, T, S)[..., :4]
-        if not self.world.obstacles:
-            return clearance_matrix(self.world, self.robot, T, S)
         C = clearance_matrix(self._free_world, self.robot, T, S)
-        P = desk_sheet(T, S)
-        m = self.world.margins.obstacles
-        for col, centre, radius in (
-            (-2, T[..., :2], self._foot_r),
-            (-1, P[..., :2], self._sheet_half_diag),
-        ):
-            lb = np.full(T.shape[:-1], np.inf)
-            for oc, orad in zip(self._obs_c, self._obs_r, strict=True):
-                lb = np.minimum(lb, np.hypot(*(centre - oc).T) - radius - orad)
-            near = lb < _FAR
-            out = lb - m
-            if near.any():
-                Tn, Pn = T[near], P[near]
-                pts = (
-                    se2.apply(Tn[:, None, :], self.robot.footprint())
-                    if col == -2
-                    else geometry.rectangle_corners(Pn, self.world.sheet_size)
-                )
-                exact = np.min(
-                    [geometry.polygon_clearance(pts, ob) for ob in self.world.obstacles], 0
-                )
-                out[near] = exact - m
-            C[..., col] = out
+        if not self.world.obstacles:
+            return C
+        return self._clear_obstacles(T, S, C, need)
+
+    def _clear_obstacles(
+        self, T: FloatArray, S: FloatArray, C: FloatArray, need: np.ndarray | None
+    ) -> FloatArray:
+        """Fill the two obstacle columns of ``C`` (clearances in the obstacle-free world)."""
+        rows = np.arange(len(T)) if need is None else np.flatnonzero(need)
+        if need is not None:
+            C[~need, -2:] = -1.0
+        if rows.size == 0:
+            return C
+        Tn = T[rows]
+        C[rows, -2] = self._obstacle_clearance(Tn, self._fp_size)
+        C[rows, -1] = self._obstacle_clearance(desk_sheet(Tn, S[rows]), self._sheet_size)
         return C
 
+    def _obstacle_clearance(self, poses: FloatArray, size: FloatArray) -> FloatArray:
+        """Lower bound (exact within :data:`_FAR`) of the clearance of rectangles of ``size`` at
+        ``poses`` (n, 3) to the nearest obstacle, minus the obstacle margin: (n,) [m]."""
+        local = se2.apply_inverse(poses[:, None, :], self._obs_c)  # (n, K, 2)
+        out = -geometry.inside_box(local, 0.5 * size) - self._obs_r
+        i, j = np.nonzero(out < _FAR)
+        if i.size:
+            out[i, j] = geometry.rectangle_clearance_pairs(poses[i], size, self._obs_pad[j])
+        return np.asarray(out.min(-1) - self.world.margins.obstacles)
+
     def check(self, candidates: Sequence[Candidate]) -> np.ndarray:
-        """Validity (bool per candidate) of every candidate over its whole motion."""
+        """Validity (bool per candidate) of every candidate over its whole motion.
+
+        A coarse pass first (samples :data:`_COARSE` times further apart, no certification)
+        refutes most invalid motions at a fraction of the cost: a sample that breaks a
+        constraint is a proof. The certified pass runs on the survivors only.
+        """
+        ok = self._check(candidates, _COARSE * self.resolution, certify=False)
+        keep = np.flatnonzero(ok)
+        if keep.size:
+            ok[keep] = self._check([candidates[int(i)] for i in keep], self.resolution, True)
+        return ok
+
+    def _check(
+        self, candidates: Sequence[Candidate], resolution: float, certify: bool
+    ) -> np.ndarray:
         ok = np.ones(len(candidates), dtype=bool)
         if not candidates:
             return ok
@@ -154,17 +182,28 @@ class MotionChecker:
         xi = robot_twist(robot, W)
         xr = robot_twist_relative_to_sheet(robot, W)
         V = self._speed_bound(xi, xr)
-        counts = np.maximum(1, np.ceil(V * dur / self.resolution)).astype(int)
+        counts = np.maximum(1, np.ceil(V * dur / resolution)).astype(int)
         k = np.repeat(np.arange(len(dur)), counts + 1)
         offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
         idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
         tau = idx / np.repeat(counts, counts + 1) * dur[k]
         T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
         S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
-        C = self._clear(T, S)
+        # The cheap constraints first: obstacle clearances only for motions they leave valid.
+        C_free = clearance_matrix(self._free_world, robot, T, S)
+        if self.shape_only:
+            C = C_free[..., :4]
+        elif self.world.obstacles:
+            alive = ok.copy()
+            np.logical_and.at(alive, owner[k], C_free.min(-1) >= 0.0)
+            C = self._clear_obstacles(T, S, C_free, alive[owner[k]])
+        else:
+            C = C_free
         self.states_checked += len(k) + len(candidates)
         bad_sample = C.min(-1) < 0.0
         np.logical_and.at(ok, owner[k], ~bad_sample)
+        if not certify:
+            return ok
         same = k[1:] == k[:-1]
         dt = tau[1:] - tau[:-1]
         c0, c1 = C[:-1], C[1:]

@@ -10,6 +10,8 @@ midpoint ``H = T_sheet_robot * (+a, 0, 0)`` over the sheet like a unicycle. So
   robot stays put on the desk and the sheet turns about the hands' midpoint;
 - a *hand slide* (``w1 = w2``, feet still) moves the robot along its axis over the sheet: the sheet
   slides under the robot;
+- a *turn in place* (``w3 = -w4``, hands still) turns robot and sheet rigidly about ``Q``; a
+  carry arc of radius ``b`` keeps one foot still (a single-wheel sweep);
 - a *null-space slide* (all four wheels equal) moves the robot along its axis over desk and sheet
   alike: the sheet stays still.
 
@@ -71,6 +73,19 @@ def carry(robot: Robot, kind: str, length: float, radius: float, wheel_speed: fl
     w = np.array([0.0, 0.0, (u - b * om) / c, (u + b * om) / c])
     sign = "+" if length >= 0 else "-"
     return Segment(w, abs(length) / v, f"carry {kind}{sign}")
+
+
+def turn_in_place(
+    robot: Robot, angle: float, wheel_speed: float, label: str = "carry turn in place"
+) -> Segment:
+    """Turn robot and sheet rigidly by ``angle`` [rad] about ``Q``; the hands are still.
+
+    Feet opposite, ``w3 = -w, w4 = +w``: ``u = 0`` and ``Om = c w / b`` at ``Q`` (a carry arc of
+    radius 0, the limit the Reeds-Shepp segments cannot reach).
+    """
+    w = math.copysign(wheel_speed, angle)
+    rate = robot.c * wheel_speed / robot.b
+    return Segment(np.array([0.0, 0.0, -w, w]), abs(angle) / rate, label)
 
 
 def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "regrasp") -> Segment:

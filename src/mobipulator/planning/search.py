@@ -26,6 +26,7 @@ over the emitted segments.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import math
@@ -52,6 +53,7 @@ from mobipulator.planning.primitives import (
     rear_axle_pose,
     reverse,
     run,
+    turn_in_place,
 )
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -120,6 +122,32 @@ class SearchOptions:
                 raise InvalidValueError(name, v, "an integer >= 0")
         if self.expansion_candidates < 1:
             raise InvalidValueError("expansion_candidates", self.expansion_candidates, ">= 1")
+
+
+@dataclass(frozen=True)
+class _Level:
+    """One resolution of the search: carry step and radius [m], closed-set cells [m], [rad]."""
+
+    step: float
+    radius: float
+    xy: float
+    heading: float
+
+
+def _levels(o: SearchOptions, b: float) -> list[_Level]:
+    """The options' resolution, then two finer ones for the restarts (shorter steps, tighter
+    arcs down to the single-wheel sweep radius ``b``, smaller cells)."""
+    r = o.turning_radius
+    return [
+        _Level(o.step_length, r, o.xy_resolution, o.heading_resolution),
+        _Level(0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution),
+        _Level(
+            0.25 * o.step_length,
+            max(b, 0.45 * r),
+            0.25 * o.xy_resolution,
+            0.5 * o.heading_resolution,
+        ),
+    ]
 
 
 @dataclass
@@ -269,12 +297,17 @@ class _Run:
         self.t0 = t0
         self.deadline = t0 + _SEARCH_SHARE * budget
         self.wheel = opts.speed_fraction * sc.robot.max_wheel_speed
-        self.r = opts.turning_radius
         self.checker = MotionChecker(sc.world, sc.robot, opts.check_resolution)
         self.start = State(np.asarray(sc.robot_start, float), sc.shape_start)
         self.expansions = 0
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
-        w = opts.weights
+        self.set_level(_levels(opts, sc.robot.b)[0])
+
+    def set_level(self, level: _Level) -> None:
+        """Use the carry step and radius and the closed-set cells of ``level``."""
+        self.level = level
+        self.r = level.radius
+        w = self.o.weights
         v_arc = carry_speed(self.robot, "L", self.r, self.wheel)
         # Cost per metre of carrying (time and moving together), the heuristic's scale.
         self.carry_cost_per_m = (w.time + w.together) / v_arc
@@ -359,7 +392,25 @@ class _Run:
             )
             return self.result(PlanningStatus.INFEASIBLE, what, ())
         self.goals = goals
-        return self.search()
+        return self.search_levels()
+
+    def search_levels(self) -> PlanningResult:
+        """Search at the options' resolution; when that runs out of states (APPROXIMATE) with
+        budget left, restart at the finer levels of :func:`_levels` rather than give up."""
+        levels = _levels(self.o, self.robot.b)
+        res: PlanningResult | None = None
+        for i, level in enumerate(levels):
+            self.set_level(level)
+            res = self.search()
+            res.stats["resolution_level"] = i
+            if res.status is not PlanningStatus.APPROXIMATE:
+                return res
+            if time.perf_counter() + 0.01 > self.deadline:
+                break
+        assert res is not None
+        n = res.stats["resolution_level"] + 1
+        why = f"{res.reason} ({n} of {len(levels)} search resolutions tried)"
+        return dataclasses.replace(res, reason=why)
 
     def timeout(self, during: str) -> PlanningResult:
         return self.result(
@@ -441,10 +492,10 @@ class _Run:
         return c
 
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
-        o = self.o
-        n_h = max(1, round(2 * math.pi / o.heading_resolution))
+        lv = self.level
+        n_h = max(1, round(2 * math.pi / lv.heading))
         h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
-        return (round(T[0] / o.xy_resolution), round(T[1] / o.xy_resolution), h, k)
+        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k)
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -453,6 +504,27 @@ class _Run:
             parts.append(n.segs)
             n = n.parent
         return [s for p in reversed(parts) for s in p]
+
+    def carry_primitives(self) -> tuple[list[Segment], list[Segment | None]]:
+        """The carries of this level and their half-length versions (None: no half version).
+
+        Arcs of the level's radius and straight lines, forwards and backwards; single-wheel
+        sweeps (arcs of radius ``b``, one foot still) and turns in place by the heading cell.
+        """
+        lv, robot, wheel = self.level, self.robot, self.wheel
+        full: list[Segment] = []
+        half: list[Segment | None] = []
+        for sgn in (1.0, -1.0):
+            for kd in KINDS:
+                full.append(carry(robot, kd, sgn * lv.step, lv.radius, wheel))
+                half.append(carry(robot, kd, 0.5 * sgn * lv.step, lv.radius, wheel))
+            if lv.radius > robot.b + 1e-9:
+                for kd in ("L", "R"):
+                    full.append(carry(robot, kd, sgn * lv.step, robot.b, wheel))
+                    half.append(carry(robot, kd, 0.5 * sgn * lv.step, robot.b, wheel))
+            full.append(turn_in_place(robot, sgn * lv.heading, wheel))
+            half.append(None)
+        return full, half
 
     def search(self) -> PlanningResult:
         o, rm, robot = self.o, self.roadmap, self.robot
@@ -469,12 +541,15 @@ class _Run:
         best_partial: tuple[float, _Node] = (float(h0[0]), root)
         after_first = 0
         timed_out = False
-        carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
-        carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
+        carry_segs, half_segs = self.carry_primitives()
         # The robot's pose change over each carry primitive, in its own frame at the start.
         carry_moves = np.stack(
             [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
         )
+        half_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in half_segs if sg is not None]
+        )
+        half_index = np.cumsum([sg is not None for sg in half_segs]) - 1
         improve_after = 0  # expansions after the first solution the search goes on for
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
@@ -533,7 +608,23 @@ class _Run:
             if not kids:
                 continue
             ok = self.checker.check([Candidate(node.T, S_here, segs) for _, _, segs in kids])
+            # Multi-resolution: a carry refused at full length is tried at half length (near
+            # desk edges and obstacles, where the full step does not fit).
+            halves: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
+            for kd, good in zip(kids, ok, strict=True):
+                if good or kd[1] != node.k or len(kd[2]) != 1:
+                    continue
+                i = next((n for n, sg in enumerate(carry_segs) if sg is kd[2][0]), None)
+                half = None if i is None else half_segs[i]
+                if i is None or half is None:
+                    continue
+                T1 = se2.compose(node.T, half_moves[half_index[i]])
+                if self.key(T1, node.k) not in closed:
+                    halves.append((T1, node.k, (half,)))
             kids = [kd for kd, good in zip(kids, ok, strict=True) if good]
+            if halves:
+                ok = self.checker.check([Candidate(node.T, S_here, sg) for _, _, sg in halves])
+                kids += [kd for kd, good in zip(halves, ok, strict=True) if good]
             if not kids:
                 continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
