@@ -72,7 +72,13 @@ def make_task(category: str, seed: int) -> tuple[Any, str]:
 
 
 def evaluate(
-    sc: Any, planner: str, status: str, segments: list[Any], predicted: Any, wall: float
+    sc: Any,
+    planner: str,
+    status: str,
+    segments: list[Any],
+    predicted: Any,
+    wall: float,
+    expansions: int,
 ) -> dict[str, Any]:
     """Simulate a plan exactly and score it (one row of the table)."""
     from mobipulator.planning import reeds_shepp
@@ -103,6 +109,7 @@ def evaluate(
         "sim_ok": sim.ok,
         "prediction_matches": match,
         "time": wall,
+        "expansions": expansions,
         "duration": m.duration,
         "switches": m.switches,
         "reversals": m.reversals,
@@ -110,14 +117,20 @@ def evaluate(
     }
 
 
-def _plan(planner: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float]:
+def _plan(planner: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float, int]:
     from mobipulator.planning.base import make_planner
 
     t0 = time.perf_counter()
     res = make_planner(planner).plan(sc, time_budget=budget)
     wall = time.perf_counter() - t0
     pred = (res.predicted_final.T_desk_robot, res.predicted_final.T_sheet_robot)
-    return res.status.value, list(res.plan.segments), pred, wall
+    return (
+        res.status.value,
+        list(res.plan.segments),
+        pred,
+        wall,
+        int(res.stats.get("expansions", 0)),
+    )
 
 
 def run_job(job: tuple[str, int, float]) -> list[dict[str, Any]]:
@@ -135,10 +148,10 @@ def evaluate_job(job: tuple[str, int, str, Any]) -> dict[str, Any]:
     """Score a baseline result (status, segments as dicts, prediction, wall) on its task."""
     from mobipulator.schedule import Segment
 
-    category, seed, sheet, (status, segs, pred, wall) = job
+    category, seed, sheet, (status, segs, pred, wall, n_exp) = job
     sc, _ = make_task(category, seed)
     segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
-    row = evaluate(sc, BASELINE, status, segments, pred, wall)
+    row = evaluate(sc, BASELINE, status, segments, pred, wall, n_exp)
     row.update({"category": category, "sheet": sheet, "seed": seed})
     return row
 
@@ -152,9 +165,9 @@ def baseline_worker(tasks_file: str, out_file: str, budget: float) -> None:
         scenarios = pickle.load(f)
     out = []
     for sc in scenarios:
-        status, segs, pred, wall = _plan("search", sc, budget)
+        status, segs, pred, wall, n_exp = _plan("search", sc, budget)
         plain = [(s.wheel_speeds.tolist(), float(s.duration), s.label) for s in segs]
-        out.append((status, plain, pred, wall))
+        out.append((status, plain, pred, wall, n_exp))
     with open(out_file, "wb") as f:
         pickle.dump({"module": mobipulator.__file__, "results": out}, f)
 
@@ -200,9 +213,10 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
     groups.append(("all", "all"))
     head = (
         "| planner | group | n | success | proven infeasible | median time [s] | p95 time [s] "
-        "| median duration [s] | median switches | median reversals | median length / RS |"
+        "| ms / expansion | median duration [s] | median switches | median reversals "
+        "| median length / RS |"
     )
-    lines = [head, "|" + "---|" * 11]
+    lines = [head, "|" + "---|" * 12]
     for planner in planners:
         for key, value in groups:
             sel = [r for r in rows if r["planner"] == planner and (key == "all" or r[key] == value)]
@@ -211,6 +225,8 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
             times = [r["time"] for r in sel]
             good = [r for r in sel if r["success"]]
             infeasible = sum(1 for r in sel if r["status"] == "infeasible")
+            n_exp = sum(r["expansions"] for r in sel)
+            per_exp = f"{1000 * sum(times) / n_exp:.1f}" if n_exp else "-"
 
             def med(field: str, rs: list[dict[str, Any]] = good) -> str:
                 vals = [float(r[field]) for r in rs if np.isfinite(r[field])]
@@ -219,7 +235,8 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
             lines.append(
                 f"| {planner} | {value} | {len(sel)} | {100 * len(good) / len(sel):.1f} % "
                 f"| {infeasible} | {statistics.median(times):.3f} | {_pct(times, 95):.3f} "
-                f"| {med('duration')} | {med('switches')} | {med('reversals')} | {med('ratio')} |"
+                f"| {per_exp} | {med('duration')} | {med('switches')} | {med('reversals')} "
+                f"| {med('ratio')} |"
             )
     return "\n".join(lines)
 
@@ -230,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes (2)")
     ap.add_argument("--budget", type=float, default=5.0, help="time budget per plan [s] (5)")
     ap.add_argument("--suite", choices=SUITES, default="easy", help="task suite (easy)")
+    ap.add_argument("--categories", help="comma-separated subset of the suite's categories")
     ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
     ap.add_argument("--out", help="write the results as markdown here")
     ap.add_argument("--baseline-worker", nargs=2, help=argparse.SUPPRESS)
@@ -238,6 +256,11 @@ def main(argv: list[str] | None = None) -> int:
         baseline_worker(*args.baseline_worker, args.budget)
         return 0
     cats = categories(args.suite)
+    if args.categories:
+        unknown = sorted(set(args.categories.split(",")) - set(cats))
+        if unknown:
+            ap.error(f"--categories: {unknown[0]!r} is not one of {', '.join(cats)}")
+        cats = tuple(c for c in cats if c in args.categories.split(","))
     jobs = [(c, s, args.budget) for c in cats for s in range(args.per_category)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
@@ -280,9 +303,10 @@ def main(argv: list[str] | None = None) -> int:
             "Success: status EXACT, no violation in the exact simulator, sheet within the "
             "tolerance, simulated final state equal to the prediction to 1e-6. Times are wall "
             "clock per plan inside a worker; durations, switches, reversals and length ratios "
-            "are medians over the successful plans. Length / RS: the sheet centre's path over the "
-            f"Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose. Proven "
-            "infeasible: status INFEASIBLE (a proof, not a failure to find a plan).",
+            "are medians over the successful plans; ms / expansion is the total planning time "
+            "over the total expansions (search planners). Length / RS: the sheet centre's path "
+            f"over the Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose. "
+            "Proven infeasible: status INFEASIBLE (a proof, not a failure to find a plan).",
             "",
             table,
             "",

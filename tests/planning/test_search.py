@@ -200,7 +200,8 @@ def test_goal_where_no_grasp_fits_is_infeasible(tmp_path: Path) -> None:
     path.write_text(FENCED)
     res = SearchPlanner().plan(load_scenario(path))
     assert res.status is PlanningStatus.INFEASIBLE
-    assert "no grasp" in res.reason and res.stats["expansions"] == 0
+    # The fence also keeps the sheet out of the pen: the reachability proof comes first.
+    assert "another free region" in res.reason and res.stats["expansions"] == 0
     assert main(["plan", str(path)]) == 1  # a planning result, not bad input
 
 

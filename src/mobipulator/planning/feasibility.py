@@ -18,6 +18,7 @@ import numpy as np
 
 from mobipulator import geometry
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
+from mobipulator.planning.reachability import separated
 from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import relative
@@ -37,13 +38,15 @@ def hands_fit(world: World, robot: Robot) -> bool:
     return bool(hx >= 0.0 and hy >= 0.0 and math.hypot(hx, hy) >= robot.b)
 
 
-def check_task(scenario: Scenario) -> str | None:
+def check_task(scenario: Scenario, deadline: float | None = None) -> str | None:
     """Why the task cannot be done, or None when no certain reason was found.
 
     Checked, in this order: the sheet is too small for the hands (:func:`hands_fit`); the start
     breaks a constraint; the sheet at its goal is not entirely on the desk; the sheet at its goal
     overlaps an obstacle (within the obstacle margin); the optional final robot pose breaks a
-    constraint with the sheet at its goal. The reason is one sentence naming the quantity, its
+    constraint with the sheet at its goal; obstacles separate the sheet's goal from its start
+    (:func:`mobipulator.planning.reachability.separated`, given up when ``deadline``, a
+    ``time.perf_counter()`` value, passes). The reason is one sentence naming the quantity, its
     value and what is needed.
     """
     world, robot = scenario.world, scenario.robot
@@ -97,4 +100,4 @@ def check_task(scenario: Scenario) -> str | None:
                 f"the final robot pose breaks a constraint with the sheet at its goal: "
                 f"{c.description} fails by {-M[worst]:.4f} m (constraint {c.name})"
             )
-    return None
+    return separated(world, scenario.sheet_start, goal, deadline)

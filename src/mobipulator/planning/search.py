@@ -132,20 +132,26 @@ class _Level:
     radius: float
     xy: float
     heading: float
+    #: also half-length carries where full ones fail, single-wheel sweeps and turns in place
+    rich: bool
 
 
 def _levels(o: SearchOptions, b: float) -> list[_Level]:
     """The options' resolution, then two finer ones for the restarts (shorter steps, tighter
-    arcs down to the single-wheel sweep radius ``b``, smaller cells)."""
+    arcs down to the single-wheel sweep radius ``b``, smaller cells, and the single-wheel sweeps
+    and turns in place as extra children)."""
     r = o.turning_radius
     return [
-        _Level(o.step_length, r, o.xy_resolution, o.heading_resolution),
-        _Level(0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution),
+        _Level(o.step_length, r, o.xy_resolution, o.heading_resolution, False),
+        _Level(
+            0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution, True
+        ),
         _Level(
             0.25 * o.step_length,
             max(b, 0.45 * r),
             0.25 * o.xy_resolution,
             0.5 * o.heading_resolution,
+            True,
         ),
     ]
 
@@ -345,7 +351,7 @@ class _Run:
     # ------------------------------------------------------------------------------------
     def solve(self) -> PlanningResult:
         sc = self.sc
-        reason = check_task(sc)
+        reason = check_task(sc, self.deadline)
         if reason is not None:
             return self.result(PlanningStatus.INFEASIBLE, reason, ())
         try:
@@ -518,6 +524,8 @@ class _Run:
             for kd in KINDS:
                 full.append(carry(robot, kd, sgn * lv.step, lv.radius, wheel))
                 half.append(carry(robot, kd, 0.5 * sgn * lv.step, lv.radius, wheel))
+            if not lv.rich:
+                continue
             if lv.radius > robot.b + 1e-9:
                 for kd in ("L", "R"):
                     full.append(carry(robot, kd, sgn * lv.step, robot.b, wheel))
@@ -612,7 +620,7 @@ class _Run:
             # desk edges and obstacles, where the full step does not fit).
             halves: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
             for kd, good in zip(kids, ok, strict=True):
-                if good or kd[1] != node.k or len(kd[2]) != 1:
+                if good or not self.level.rich or kd[1] != node.k or len(kd[2]) != 1:
                     continue
                 i = next((n for n, sg in enumerate(carry_segs) if sg is kd[2][0]), None)
                 half = None if i is None else half_segs[i]
