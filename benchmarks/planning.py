@@ -18,8 +18,10 @@ sideways patterns can). Tasks run in a process pool, one task per job, both plan
 hard way: corners 1-2 cm from two edges, 3-6 obstacles, 0.5 x 0.4 m desks, long turning carries,
 and small-desk tasks proven feasible by a backward random walk of a wider move set).
 ``--baseline-src DIR`` also runs the search planner of another checkout (its ``src`` folder, for
-example a git worktree of the commit before a change) on the same tasks, in subprocesses that
-import only that checkout; its plans are simulated here like the others, labelled ``search@base``.
+example a git worktree of the commit before a change) on the same tasks, labelled ``search@base``:
+each pool worker keeps a server process that imports only that checkout, and runs it on each task
+right after the current search planner (so both see the same machine load); its plans are
+simulated here like the others.
 
     python benchmarks/planning.py --suite hard --per-category 20 --workers 2 \
         --baseline-src ../wt-base/src --out benchmarks/results-planning-hard.md
@@ -34,10 +36,8 @@ import platform
 import statistics
 import subprocess
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -133,74 +133,63 @@ def _plan(planner: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, fl
     )
 
 
-def run_job(job: tuple[str, int, float]) -> list[dict[str, Any]]:
-    category, seed, budget = job
-    sc, sheet = make_task(category, seed)
-    rows = []
-    for name in PLANNERS:
-        row = evaluate(sc, name, *_plan(name, sc, budget))
-        row.update({"category": category, "sheet": sheet, "seed": seed})
-        rows.append(row)
-    return rows
+#: Per pool worker: the baseline planner's server process (started on first use).
+_SERVER: subprocess.Popen[bytes] | None = None
 
 
-def evaluate_job(job: tuple[str, int, str, Any]) -> dict[str, Any]:
-    """Score a baseline result (status, segments as dicts, prediction, wall) on its task."""
+def _baseline_plan(src: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float, int]:
+    """Plan with the baseline checkout's search planner, in this worker's server process."""
     from mobipulator.schedule import Segment
 
-    category, seed, sheet, (status, segs, pred, wall, n_exp) = job
-    sc, _ = make_task(category, seed)
+    global _SERVER
+    if _SERVER is None:
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
+        cmd = [sys.executable, __file__, "--baseline-server"]
+        _SERVER = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    assert _SERVER.stdin is not None and _SERVER.stdout is not None
+    pickle.dump((sc, budget), _SERVER.stdin)
+    _SERVER.stdin.flush()
+    status, segs, pred, wall, n_exp, module = pickle.load(_SERVER.stdout)
+    _baseline_plan.module = module  # type: ignore[attr-defined]
     segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
-    row = evaluate(sc, BASELINE, status, segments, pred, wall, n_exp)
-    row.update({"category": category, "sheet": sheet, "seed": seed})
-    return row
+    return status, segments, pred, wall, n_exp
 
 
-def baseline_worker(tasks_file: str, out_file: str, budget: float) -> None:
-    """Plan pickled scenarios with whatever ``mobipulator`` this process imports (the baseline
-    checkout, put first on PYTHONPATH by the caller); write plain results."""
+def baseline_server() -> None:
+    """Plan pickled (scenario, budget) pairs from stdin with whatever ``mobipulator`` this
+    process imports (the baseline checkout, first on PYTHONPATH); plain results to stdout."""
     import mobipulator
 
-    with open(tasks_file, "rb") as f:
-        scenarios = pickle.load(f)
-    out = []
-    for sc in scenarios:
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        try:
+            sc, budget = pickle.load(inp)
+        except EOFError:
+            return
         status, segs, pred, wall, n_exp = _plan("search", sc, budget)
-        plain = [(s.wheel_speeds.tolist(), float(s.duration), s.label) for s in segs]
-        out.append((status, plain, pred, wall, n_exp))
-    with open(out_file, "wb") as f:
-        pickle.dump({"module": mobipulator.__file__, "results": out}, f)
+        plain = [(sg.wheel_speeds.tolist(), float(sg.duration), sg.label) for sg in segs]
+        pickle.dump((status, plain, pred, wall, n_exp, mobipulator.__file__), out)
+        out.flush()
 
 
-def run_baseline(
-    rows: list[dict[str, Any]], src: str, budget: float, workers: int
-) -> tuple[list[dict[str, Any]], str]:
-    """The baseline checkout's search planner on the tasks of ``rows``, ``workers`` subprocesses."""
-    tasks = sorted({(r["category"], r["seed"], r["sheet"]) for r in rows})
-    chunks = [tasks[i::workers] for i in range(workers)]
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
-    with tempfile.TemporaryDirectory() as tmp:
-        procs = []
-        for i, chunk in enumerate(chunks):
-            if not chunk:
-                continue
-            tf, of = Path(tmp, f"tasks{i}.pkl"), Path(tmp, f"out{i}.pkl")
-            with open(tf, "wb") as f:
-                pickle.dump([make_task(c, s)[0] for c, s, _ in chunk], f)
-            cmd = [sys.executable, __file__, "--baseline-worker", str(tf), str(of)]
-            cmd += ["--budget", repr(budget)]
-            procs.append((chunk, of, subprocess.Popen(cmd, env=env)))
-        jobs = []
-        module = ""
-        for chunk, of, proc in procs:
-            if proc.wait() != 0:
-                raise RuntimeError(f"baseline worker failed with exit status {proc.returncode}")
-            with open(of, "rb") as f:
-                data = pickle.load(f)
-            module = data["module"]
-            jobs += [(c, s, sh, r) for (c, s, sh), r in zip(chunk, data["results"], strict=True)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(evaluate_job, jobs, chunksize=1)), module
+def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
+    """All planners on one task, back to back in one worker (so they share its load)."""
+    category, seed, budget, baseline_src = job
+    sc, sheet = make_task(category, seed)
+    rows = []
+    names = [PLANNERS[0]] + ([BASELINE] if baseline_src else []) + list(PLANNERS[1:])
+    for name in names:
+        if name == BASELINE:
+            assert baseline_src is not None
+            result = _baseline_plan(baseline_src, sc, budget)
+        else:
+            result = _plan(name, sc, budget)
+        row = evaluate(sc, name, *result)
+        row.update({"category": category, "sheet": sheet, "seed": seed})
+        if name == BASELINE:
+            row["module"] = _baseline_plan.module  # type: ignore[attr-defined]
+        rows.append(row)
+    return rows
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -250,10 +239,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--categories", help="comma-separated subset of the suite's categories")
     ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
     ap.add_argument("--out", help="write the results as markdown here")
-    ap.add_argument("--baseline-worker", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--baseline-server", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    if args.baseline_worker:
-        baseline_worker(*args.baseline_worker, args.budget)
+    if args.baseline_server:
+        baseline_server()
         return 0
     cats = categories(args.suite)
     if args.categories:
@@ -261,17 +250,16 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             ap.error(f"--categories: {unknown[0]!r} is not one of {', '.join(cats)}")
         cats = tuple(c for c in cats if c in args.categories.split(","))
-    jobs = [(c, s, args.budget) for c in cats for s in range(args.per_category)]
+    jobs = [(c, s, args.budget, args.baseline_src) for c in cats for s in range(args.per_category)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
     planners = list(PLANNERS)
     base_note = ""
     if args.baseline_src:
-        base_rows, module = run_baseline(rows, args.baseline_src, args.budget, args.workers)
-        rows += base_rows
         planners.insert(1, BASELINE)
-        base_note = f" `{BASELINE}`: the search planner imported from `{module}`."
+        modules = sorted({r["module"] for r in rows if r["planner"] == BASELINE})
+        base_note = f" `{BASELINE}`: the search planner imported from `{', '.join(modules)}`."
     total = time.perf_counter() - t0
     table = summarise(rows, cats, planners)
     failures = [
