@@ -29,13 +29,20 @@ from numpy.typing import ArrayLike
 from mobipulator import se2
 from mobipulator.geometry import EDGE_NAMES
 from mobipulator.planning.motion_check import Candidate, MotionChecker
-from mobipulator.planning.primitives import hand_pivot, hand_slide, reverse
+from mobipulator.planning.primitives import (
+    hand_pivot,
+    hand_slide,
+    reverse,
+    run,
+    single_hand_pivot,
+)
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.world import Margins, World
 
-#: A move of the hands: ("pivot", angle [rad]) or ("slide", distance [m]).
+#: A move of the hands: ("pivot", angle [rad]) about their midpoint, ("pivot1" / "pivot2",
+#: angle [rad]) about hand 1 / hand 2 (the other hand alone turns), or ("slide", distance [m]).
 Move = tuple[str, float]
 
 _BETAS = tuple(math.radians(d) for d in (15.0, 22.0, 30.0))
@@ -115,6 +122,8 @@ def moves_to_segments(
             continue
         if kind == "pivot":
             out.append(hand_pivot(robot, v, wheel_speed))
+        elif kind in ("pivot1", "pivot2"):
+            out.append(single_hand_pivot(robot, int(kind[-1]), v, wheel_speed))
         else:
             out.append(hand_slide(robot, v, wheel_speed))
     return tuple(out)
@@ -360,11 +369,63 @@ def connect(
 ) -> dict[int, tuple[Segment, ...]]:
     """Hands-only motions from ``shape`` to each grasp it can reach directly (by index)."""
     checker = ShapeChecker(robot, world.sheet_size, world.margins)
+    out = _connect_from(robot, checker, shape, graph, wheel_speed, deadline, ())
+    # A start across a corner or near an edge may need to move along its own axis first
+    # (turning square there would sweep a foot over the sheet or a hand off it).
+    if out:
+        return out
+    firsts = [moves_to_segments(robot, pre, wheel_speed) for pre in _PRE_MOVES]
+    ok = checker.valid(shape, firsts)
+    for first, good in zip(firsts, ok, strict=True):
+        if not good:
+            continue
+        _check_deadline(deadline)
+        moved = _shape_after(robot, shape, first)
+        out = _connect_from(robot, checker, moved, graph, wheel_speed, deadline, first)
+        if out:
+            break
+    return out
+
+
+#: Hands-only moves tried before connecting a start that cannot connect as it is: slides along
+#: the robot's axis [m], then a slide and a pivot [rad], then a pivot alone.
+_PRE_MOVES: tuple[list[Move], ...] = (
+    *([("slide", d)] for d in (-0.015, 0.015, -0.03, 0.03, -0.05, 0.05)),
+    *(
+        [("slide", d), ("pivot", p)]
+        for d in (0.02, -0.02, 0.04, -0.04)
+        for p in (0.3, -0.3, 0.6, -0.6)
+    ),
+    *([("pivot", p)] for p in (0.2, -0.2, 0.4, -0.4)),
+    *([(k, p)] for k in ("pivot1", "pivot2") for p in (0.2, -0.2, 0.4, -0.4, 0.6, -0.6)),
+    *(
+        [(k, p), ("slide", d)]
+        for k in ("pivot1", "pivot2")
+        for p in (0.3, -0.3)
+        for d in (0.02, -0.02)
+    ),
+)
+
+
+def _shape_after(robot: Robot, shape: FloatArray, segs: tuple[Segment, ...]) -> FloatArray:
+    """The shape after hands-only segments (the robot kept still at the origin)."""
+    return run(robot, np.zeros(3), shape, segs)[1]
+
+
+def _connect_from(
+    robot: Robot,
+    checker: ShapeChecker,
+    shape: FloatArray,
+    graph: GraspGraph,
+    wheel_speed: float,
+    deadline: float | None,
+    prefix: tuple[Segment, ...],
+) -> dict[int, tuple[Segment, ...]]:
     half = checker.half_extent
     out: dict[int, tuple[Segment, ...]] = {}
     for i, g in enumerate(graph.grasps):
         if np.allclose(g.T_sheet_robot, shape, atol=1e-12):
-            out[i] = ()
+            out[i] = prefix
             continue
         _, s_t, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
         opts = connector_options(robot, half, shape, g.edge, graph.depth, s_t)
@@ -372,5 +433,57 @@ def connect(
             continue
         segs = checker.best(shape, opts, wheel_speed, deadline)
         if segs is not None:
-            out[i] = segs
+            out[i] = prefix + segs
     return out
+
+
+def random_standings(
+    rng: np.random.Generator, robot: Robot, half_extent: ArrayLike, n: int, margins: Margins
+) -> FloatArray:
+    """``n`` random shapes ``T_sheet_robot`` (n, 3) across the sheet's edges: any edge, the
+    front axle's depth between half the hands' track and the feet's limit, any lateral offset
+    along the edge, tilt up to 45 degrees. Most satisfy the hand and foot constraints; the
+    caller checks them."""
+    half = np.asarray(half_extent, float)
+    d_lo = 0.5 * robot.b
+    d_hi = 2 * robot.a - 0.5 * robot.wheel_width - margins.feet
+    out = np.empty((n, 3))
+    for i in range(n):
+        e = EDGE_NAMES[int(rng.integers(4))]
+        L = half[1] if e in ("x+", "x-") else half[0]
+        out[i] = shape_on_edge(
+            robot,
+            e,
+            half,
+            float(rng.uniform(d_lo, d_hi)),
+            float(rng.uniform(-L, L)),
+            float(rng.uniform(-math.pi / 4, math.pi / 4)),
+        )
+    return out
+
+
+def with_extra_grasps(
+    robot: Robot,
+    world: World,
+    graph: GraspGraph,
+    shapes: Sequence[FloatArray],
+    wheel_speed: float,
+    deadline: float | None = None,
+) -> GraspGraph:
+    """``graph`` with the shapes added as grasps (``"extra:<i>"``), each joined to the graph's
+    grasps it reaches by hands-only motions (:func:`connect`); shapes joined to none are left
+    out. The graph's own grasps keep their indices."""
+    grasps = list(graph.grasps)
+    links = dict(graph.links)
+    for i, S in enumerate(shapes):
+        _check_deadline(deadline)
+        found = connect(robot, world, np.asarray(S, float), graph, wheel_speed, deadline)
+        found = {j: segs for j, segs in found.items() if j < len(graph.grasps)}
+        if not found:
+            continue
+        k = len(grasps)
+        grasps.append(Grasp(f"extra:{i}", "", np.asarray(S, float)))
+        for j, segs in found.items():
+            links[(k, j)] = segs
+            links[(j, k)] = reverse(segs)
+    return GraspGraph(tuple(grasps), links, graph.depth)

@@ -33,7 +33,7 @@ from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
 from mobipulator.geometry import SHEET_PRESETS, rectangle_clearance, rectangle_corners
 from mobipulator.kinematics import desk_sheet
-from mobipulator.planning.grasps import shape_on_edge
+from mobipulator.planning.grasps import random_standings
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import carry, hand_pivot, hand_slide, null_slide, reverse, run
 from mobipulator.robot import DEFAULT_ROBOT, Robot
@@ -69,35 +69,11 @@ def sheet_pose(
     return np.array([x, y, th])
 
 
-def random_shapes(rng: np.random.Generator, robot: Robot, world: World, n: int) -> FloatArray:
-    """``n`` random standings ``T_sheet_robot`` across the sheet's edges: any edge, depth of the
-    front axle between the hands' and the feet's limits, lateral offset along the edge, tilt
-    up to 45 degrees (most of them satisfy the hand and foot constraints)."""
-    half = world.sheet_half_extent
-    m = world.margins
-    d_lo = robot.b * 0.5
-    d_hi = 2 * robot.a - 0.5 * robot.wheel_width - m.feet
-    out = np.empty((n, 3))
-    edges = ("x+", "y+", "x-", "y-")
-    for i in range(n):
-        e = edges[int(rng.integers(4))]
-        L = half[1] if e in ("x+", "x-") else half[0]
-        out[i] = shape_on_edge(
-            robot,
-            e,
-            half,
-            float(rng.uniform(d_lo, d_hi)),
-            float(rng.uniform(-L, L)),
-            float(rng.uniform(-math.pi / 4, math.pi / 4)),
-        )
-    return out
-
-
 def valid_standing(
     rng: np.random.Generator, robot: Robot, world: World, P: FloatArray, tries: int = 400
 ) -> tuple[FloatArray, FloatArray] | None:
     """A random valid state ``(T_desk_robot, T_sheet_robot)`` with the sheet at ``P``, or None."""
-    S = random_shapes(rng, robot, world, tries)
+    S = random_standings(rng, robot, world.sheet_half_extent, tries, world.margins)
     T = se2.compose(P, S)
     ok = np.flatnonzero(clearance_matrix(world, robot, T, S).min(-1) >= 0.0)
     if ok.size == 0:

@@ -98,6 +98,23 @@ def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "reg
     return Segment(np.array([-w, w, 0.0, 0.0]), abs(angle) / rate, f"{label}: hand pivot")
 
 
+def single_hand_pivot(
+    robot: Robot, hand: int, angle: float, wheel_speed: float, label: str = "regrasp"
+) -> Segment:
+    """Turn the robot by ``angle`` [rad] relative to the sheet about hand ``hand`` (1 or 2),
+    which stays still on the sheet; the other hand alone turns and the robot stays put.
+
+    ``(0, w, 0, 0)`` gives ``Om' = c w / 2b`` about hand 1; ``(w, 0, 0, 0)`` gives
+    ``Om' = -c w / 2b`` about hand 2 (KINEMATICS.md §2, §4).
+    """
+    if hand not in (1, 2):
+        raise InvalidValueError("hand", hand, "1 or 2")
+    rate = robot.c * wheel_speed / (2 * robot.b)
+    w = np.zeros(4)
+    w[2 - hand] = math.copysign(wheel_speed, angle) * (1.0 if hand == 1 else -1.0)
+    return Segment(w, abs(angle) / rate, f"{label}: pivot about hand {hand}")
+
+
 def hand_slide(
     robot: Robot, distance: float, wheel_speed: float, label: str = "regrasp"
 ) -> Segment:

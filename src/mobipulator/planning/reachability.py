@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+
 import numpy as np
 from numpy.typing import ArrayLike
 

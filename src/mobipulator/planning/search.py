@@ -43,7 +43,14 @@ from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import PlanningResult, PlanningStatus
 from mobipulator.planning.feasibility import check_task
-from mobipulator.planning.grasps import BudgetExceeded, GraspGraph, connect, grasp_graph
+from mobipulator.planning.grasps import (
+    BudgetExceeded,
+    GraspGraph,
+    connect,
+    grasp_graph,
+    random_standings,
+    with_extra_grasps,
+)
 from mobipulator.planning.metrics import CostWeights, cost_of, plan_metrics
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import (
@@ -381,12 +388,24 @@ class _Run:
             self.o.weights,
         )
         goals = self.goal_grasps()
+        if not goals and start_links and sc.robot_goal is None:
+            # No grasp of the graph fits at the goal (a tight corner, clutter): add standings
+            # at any depth, lateral offset and tilt that fit there, joined to the graph.
+            try:
+                graph = self.goal_standings(graph)
+            except BudgetExceeded:
+                return self.timeout("looking for grasps that fit at the goal")
+            self.roadmap = rm = _Roadmap(
+                graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
+            )
+            goals = self.goal_grasps()
         if not goals and not start_links:
+            # Not a proof (the joining moves are a finite set): no INFEASIBLE claim.
             return self.result(
-                PlanningStatus.INFEASIBLE,
-                "the robot's start on the sheet cannot be joined to the regrasp graph (it must "
-                "face a sheet edge within 80 degrees, hands inside and feet outside), and that "
-                "start grasp does not fit at the goal",
+                PlanningStatus.APPROXIMATE,
+                "the robot's start on the sheet could not be joined to the regrasp graph by "
+                "the hand moves tried (turning square, sliding, pivots about either hand), and "
+                "that standing does not fit at the goal; no plan was searched for",
                 (),
             )
         if not goals:
@@ -417,6 +436,27 @@ class _Run:
         n = res.stats["resolution_level"] + 1
         why = f"{res.reason} ({n} of {len(levels)} search resolutions tried)"
         return dataclasses.replace(res, reason=why)
+
+    def goal_standings(self, graph: GraspGraph, count: int = 4) -> GraspGraph:
+        """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
+        drawn at random (seeded: the same task gives the same grasps), best clearance first."""
+        sc, robot = self.sc, self.robot
+        rng = np.random.default_rng(13)
+        S = random_standings(rng, robot, sc.world.sheet_half_extent, 400, sc.world.margins)
+        C = clearance_matrix(sc.world, robot, se2.compose(sc.sheet_goal, S), S).min(-1)
+        order = [int(i) for i in np.argsort(-C) if C[i] >= 0.0]
+        picked: list[FloatArray] = []
+        for i in order:
+            if len(picked) >= count:
+                break
+            # Spread out: at least 2 cm (front axle) or 20 degrees from those already picked.
+            if all(
+                np.hypot(*(S[i, :2] - p[:2])) > 0.02
+                or abs(float(se2.wrap_angle(S[i, 2] - p[2]))) > 0.35
+                for p in picked
+            ):
+                picked.append(S[i])
+        return with_extra_grasps(robot, sc.world, graph, picked, self.wheel, self.deadline)
 
     def timeout(self, during: str) -> PlanningResult:
         return self.result(
