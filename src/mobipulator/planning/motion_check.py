@@ -143,13 +143,17 @@ class MotionChecker:
             out[i, j] = geometry.rectangle_clearance_pairs(poses[i], size, self._obs_pad[j])
         return np.asarray(out.min(-1) - self.world.margins.obstacles)
 
-    def check(self, candidates: Sequence[Candidate]) -> np.ndarray:
+    def check(self, candidates: Sequence[Candidate], refute_first: bool = False) -> np.ndarray:
         """Validity (bool per candidate) of every candidate over its whole motion.
 
-        A coarse pass first (samples :data:`_COARSE` times further apart, no certification)
-        refutes most invalid motions at a fraction of the cost: a sample that breaks a
-        constraint is a proof. The certified pass runs on the survivors only.
+        With ``refute_first`` (for long motions that mostly fail, such as the search's
+        analytic expansions) a coarse pass runs first (samples :data:`_COARSE` times further
+        apart, no certification): a sample that breaks a constraint is a proof, so it refutes
+        most invalid motions at a fraction of the cost. The certified pass runs on the
+        survivors only.
         """
+        if not refute_first:
+            return self._check(candidates, self.resolution, certify=True)
         ok = self._check(candidates, _COARSE * self.resolution, certify=False)
         keep = np.flatnonzero(ok)
         if keep.size:

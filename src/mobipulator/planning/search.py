@@ -170,6 +170,9 @@ class _Node:
     g: float
     segs: tuple[Segment, ...]  # from the parent
     parent: _Node | None
+    h: float = 0.0  # heuristic cost-to-go
+    # A half-length carry to try instead when this (full-length) carry turns out invalid.
+    alt: tuple[FloatArray, Segment] | None = None
 
 
 @dataclass(frozen=True)
@@ -313,6 +316,7 @@ class _Run:
         self.checker = MotionChecker(sc.world, sc.robot, opts.check_resolution)
         self.start = State(np.asarray(sc.robot_start, float), sc.shape_start)
         self.expansions = 0
+        self.rejected = 0  # popped nodes whose motion from the parent was invalid
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
         self.set_level(_levels(opts, sc.robot.b)[0])
 
@@ -342,7 +346,7 @@ class _Run:
         T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
         meta = {"planner": "search", "scenario": self.sc.name, "status": status.value}
         plan = Plan(self.robot, segs, meta)
-        st: dict[str, Any] = {"expansions": self.expansions}
+        st: dict[str, Any] = {"expansions": self.expansions, "rejected": self.rejected}
         st["states_checked"] = self.checker.states_checked
         st.update(stats or {})
         m = plan_metrics(plan, self.start.T_desk_robot, self.start.T_sheet_robot)
@@ -503,7 +507,13 @@ class _Run:
         the shortest does not, or the other way round). Paths that miss the goal are dropped."""
         Q0 = rear_axle_pose(self.robot, T)
         paths = [reeds_shepp.shortest_path(Q0, Q_goal, self.r)]
-        if self.cusp_cost_m > 0:
+        # A path without cusps is also the cheapest under any cusp cost.
+        cusps = sum(
+            1
+            for p, q in itertools.pairwise(paths[0].segments)
+            if _kind_length(p)[1] * _kind_length(q)[1] < 0
+        )
+        if self.cusp_cost_m > 0 and cusps:
             paths.append(reeds_shepp.shortest_path(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m))
         out: list[tuple[Segment, ...]] = []
         words: set[tuple[tuple[str, float], ...]] = set()
@@ -517,9 +527,12 @@ class _Run:
                 for kind, length in parts
                 if abs(length) > 1e-12
             )
-            T1, _ = run(self.robot, T, S, segs)
-            dpos, dth = se2.distance(rear_axle_pose(self.robot, T1), Q_goal)
-            if dpos <= 1e-7 and dth <= 1e-7:
+            x, y, th = _carry_end(self.robot, T, segs)
+            a = self.robot.a
+            dx = x - a * math.cos(th) - float(Q_goal[0])
+            dy = y - a * math.sin(th) - float(Q_goal[1])
+            dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
+            if math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7:
                 out.append(segs)
         return out
 
@@ -579,8 +592,8 @@ class _Run:
         w = o.weights
         counter = itertools.count()
         T0 = self.start.T_desk_robot
-        root = _Node(T0, rm.start, 0.0, (), None)
         h0, order0 = self.heuristic(T0[None], [rm.start])
+        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
         open_: list[tuple[float, int, _Node, np.ndarray]] = [
             (float(h0[0]), next(counter), root, order0[0])
         ]
@@ -613,8 +626,25 @@ class _Run:
             key = self.key(node.T, node.k)
             if key in closed:
                 continue
+            # Lazy validation: a child's motion is checked when it is popped, not when it is
+            # made; most children are never popped before the search ends.
+            parent = node.parent
+            if parent is not None:
+                cand = Candidate(parent.T, rm.shapes[parent.k], node.segs)
+                if not self.checker.check([cand])[0]:
+                    self.rejected += 1
+                    if node.alt is not None and self.key(node.alt[0], node.k) not in closed:
+                        T1, half = node.alt
+                        h1, od1 = self.heuristic(T1[None], [node.k])
+                        if np.isfinite(h1[0]):
+                            g1 = parent.g + self.step_cost(parent.segs[-1:], (half,))
+                            short = _Node(T1, node.k, g1, (half,), parent, float(h1[0]))
+                            heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
+                    continue
             closed.add(key)
             self.expansions += 1
+            if node.h < best_partial[0]:
+                best_partial = (node.h, node)
             if best is not None:
                 after_first += 1
             # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
@@ -628,7 +658,8 @@ class _Run:
                 for tail in self.carry_options(node.T, rm.shapes[gg.k], gg.Q):
                     motions.append((gg, head + tail))
             ok = self.checker.check(
-                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions]
+                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions],
+                refute_first=True,
             )
             for (gg, segs), good in zip(motions, ok, strict=True):
                 if not good:
@@ -644,46 +675,28 @@ class _Run:
             if time.perf_counter() > self.deadline:
                 timed_out = best is None
                 break
-            # Children: carry arcs and regrasps.
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
-            S_here = rm.shapes[node.k]
+            # Children: carry arcs and regrasps (validated when popped).
+            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
             T_carry = se2.compose(node.T, carry_moves)
-            for seg, T1 in zip(carry_segs, T_carry, strict=True):
-                kids.append((T1, node.k, (seg,)))
+            T_half = se2.compose(node.T, half_moves) if self.level.rich else None
+            for i, (seg, T1) in enumerate(zip(carry_segs, T_carry, strict=True)):
+                half_seg = half_segs[i]
+                alt = None
+                if T_half is not None and half_seg is not None:
+                    alt = (T_half[half_index[i]], half_seg)
+                kids.append((T1, node.k, (seg,), alt))
             for j in rm.neighbours[node.k]:
-                kids.append((node.T, j, rm.links[(node.k, j)]))
+                kids.append((node.T, j, rm.links[(node.k, j)], None))
             kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
             if not kids:
                 continue
-            ok = self.checker.check([Candidate(node.T, S_here, segs) for _, _, segs in kids])
-            # Multi-resolution: a carry refused at full length is tried at half length (near
-            # desk edges and obstacles, where the full step does not fit).
-            halves: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
-            for kd, good in zip(kids, ok, strict=True):
-                if good or not self.level.rich or kd[1] != node.k or len(kd[2]) != 1:
-                    continue
-                i = next((n for n, sg in enumerate(carry_segs) if sg is kd[2][0]), None)
-                half = None if i is None else half_segs[i]
-                if i is None or half is None:
-                    continue
-                T1 = se2.compose(node.T, half_moves[half_index[i]])
-                if self.key(T1, node.k) not in closed:
-                    halves.append((T1, node.k, (half,)))
-            kids = [kd for kd, good in zip(kids, ok, strict=True) if good]
-            if halves:
-                ok = self.checker.check([Candidate(node.T, S_here, sg) for _, _, sg in halves])
-                kids += [kd for kd, good in zip(halves, ok, strict=True) if good]
-            if not kids:
-                continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs), h, od in zip(kids, H, orders, strict=True):
-                step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node)
+            for (T1, k1, segs, alt), h, od in zip(kids, H, orders, strict=True):
                 if not np.isfinite(h):
                     continue
+                step_cost = self.step_cost(node.segs[-1:], segs)
+                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt)
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
-                if h < best_partial[0]:
-                    best_partial = (float(h), child)
             exp_time = max(exp_time, time.perf_counter() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
@@ -749,6 +762,28 @@ class _Run:
             segs,
             stats,
         )
+
+
+def _carry_end(robot: Any, T: FloatArray, segs: Sequence[Segment]) -> tuple[float, float, float]:
+    """Robot pose after carry segments (hands still), in scalar arithmetic: the same exact
+    motion as :func:`~mobipulator.kinematics.step` (SE(2) exponential of the feet's twist),
+    without numpy's per-call overhead on single poses."""
+    a, b, c = robot.a, robot.b, robot.c
+    x, y, th = (float(v) for v in T)
+    for sg in segs:
+        w3, w4 = float(sg.wheel_speeds[2]), float(sg.wheel_speeds[3])
+        t = sg.duration
+        u, om = 0.5 * c * (w3 + w4) * t, c / (2 * b) * (w4 - w3) * t
+        v = a * om
+        if abs(om) < 1e-6:
+            p, q = 1.0 - om * om / 6.0, om / 2.0 - om**3 / 24.0
+        else:
+            h = math.sin(0.5 * om)
+            p, q = math.sin(om) / om, 2.0 * h * h / om
+        dx, dy = p * u - q * v, q * u + p * v
+        cs, sn = math.cos(th), math.sin(th)
+        x, y, th = x + cs * dx - sn * dy, y + sn * dx + cs * dy, th + om
+    return x, y, th
 
 
 def _kind_length(seg: Any) -> tuple[str, float]:
