@@ -17,7 +17,7 @@ from mobipulator.constraints import clearance_matrix
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.hard_tasks import HARD_CATEGORIES, hard_task
 from mobipulator.planning.motion_check import _FAR, MotionChecker
-from mobipulator.planning.primitives import rear_axle_pose, run, turn_in_place
+from mobipulator.planning.primitives import rear_axle_pose, run, single_hand_pivot, turn_in_place
 from mobipulator.planning.reachability import separated
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.robot import DEFAULT_ROBOT
@@ -66,6 +66,19 @@ def test_turn_in_place_turns_robot_and_sheet_about_the_rear_axle() -> None:
     Q0, Q1 = rear_axle_pose(DEFAULT_ROBOT, T0), rear_axle_pose(DEFAULT_ROBOT, T1)
     np.testing.assert_allclose(Q1[:2], Q0[:2], atol=1e-12)
     assert math.isclose(float(se2.wrap_angle(Q1[2] - Q0[2])), -0.5, abs_tol=1e-12)
+
+
+@pytest.mark.parametrize("hand", [1, 2])
+def test_single_hand_pivot_keeps_that_hand_still_on_the_sheet(hand: int) -> None:
+    T0 = np.array([0.3, 0.2, 0.4])
+    S0 = np.array([-0.1, 0.02, 0.1])
+    seg = single_hand_pivot(DEFAULT_ROBOT, hand, 0.3, 4.0)
+    T1, S1 = run(DEFAULT_ROBOT, T0, S0, (seg,))
+    np.testing.assert_allclose(T1, T0, atol=1e-12)  # feet still: the robot stays put
+    p = DEFAULT_ROBOT.wheel_positions()[hand - 1]
+    np.testing.assert_allclose(se2.apply(S1, p), se2.apply(S0, p), atol=1e-12)
+    assert math.isclose(float(S1[2] - S0[2]), 0.3, abs_tol=1e-12)
+    assert np.abs(seg.wheel_speeds).max() == 4.0
 
 
 @pytest.mark.parametrize("category", HARD_CATEGORIES)
@@ -129,5 +142,5 @@ def test_planning_benchmark_runs(tmp_path: Path) -> None:
     text = out.read_text()
     for planner in ("search", "search@base", "seed"):
         assert f"| {planner} | small-witness | 1 |" in text
-    bad = subprocess.run(cmd[:4] + ["--categories", "nope"], capture_output=True, text=True)
+    bad = subprocess.run([*cmd[:4], "--categories", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "nope" in bad.stderr

@@ -392,11 +392,12 @@ class _Run:
             self.o.weights,
         )
         goals = self.goal_grasps()
+        fitting = 0  # sampled standings that fit at the goal
         if not goals and start_links and sc.robot_goal is None:
             # No grasp of the graph fits at the goal (a tight corner, clutter): add standings
             # at any depth, lateral offset and tilt that fit there, joined to the graph.
             try:
-                graph = self.goal_standings(graph)
+                graph, fitting = self.goal_standings(graph)
             except BudgetExceeded:
                 return self.timeout("looking for grasps that fit at the goal")
             self.roadmap = rm = _Roadmap(
@@ -412,14 +413,28 @@ class _Run:
                 "that standing does not fit at the goal; no plan was searched for",
                 (),
             )
-        if not goals:
-            what = (
-                "the final robot pose cannot be reached by any regrasp"
-                if sc.robot_goal is not None
-                else "no grasp of the sheet puts the robot on the desk and clear of obstacles "
-                f"with the sheet at its goal ({len(rm.shapes)} grasps tried)"
+        if not goals and sc.robot_goal is not None:
+            return self.result(
+                PlanningStatus.APPROXIMATE,
+                "the final robot pose could not be joined to the regrasp graph by the hand "
+                "moves tried; no plan was searched for",
+                (),
             )
-            return self.result(PlanningStatus.INFEASIBLE, what, ())
+        if not goals and fitting:
+            return self.result(
+                PlanningStatus.APPROXIMATE,
+                f"{fitting} sampled standings of the robot fit with the sheet at its goal, but "
+                "none could be joined to the regrasp graph by the hand moves tried",
+                (),
+            )
+        if not goals:
+            return self.result(
+                PlanningStatus.INFEASIBLE,
+                "no grasp of the sheet puts the robot on the desk and clear of obstacles with "
+                f"the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
+                "tried)",
+                (),
+            )
         self.goals = goals
         return self.search_levels()
 
@@ -441,9 +456,10 @@ class _Run:
         why = f"{res.reason} ({n} of {len(levels)} search resolutions tried)"
         return dataclasses.replace(res, reason=why)
 
-    def goal_standings(self, graph: GraspGraph, count: int = 4) -> GraspGraph:
+    def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
-        drawn at random (seeded: the same task gives the same grasps), best clearance first."""
+        drawn at random (seeded: the same task gives the same grasps), best clearance first;
+        and how many of the sampled standings fit."""
         sc, robot = self.sc, self.robot
         rng = np.random.default_rng(13)
         S = random_standings(rng, robot, sc.world.sheet_half_extent, 400, sc.world.margins)
@@ -460,7 +476,8 @@ class _Run:
                 for p in picked
             ):
                 picked.append(S[i])
-        return with_extra_grasps(robot, sc.world, graph, picked, self.wheel, self.deadline)
+        extended = with_extra_grasps(robot, sc.world, graph, picked, self.wheel, self.deadline)
+        return extended, len(order)
 
     def timeout(self, during: str) -> PlanningResult:
         return self.result(
