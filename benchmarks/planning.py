@@ -78,7 +78,7 @@ def evaluate(
     segments: list[Any],
     predicted: Any,
     wall: float,
-    expansions: int,
+    work: tuple[int, float],
 ) -> dict[str, Any]:
     """Simulate a plan exactly and score it (one row of the table)."""
     from mobipulator.planning import reeds_shepp
@@ -109,7 +109,8 @@ def evaluate(
         "sim_ok": sim.ok,
         "prediction_matches": match,
         "time": wall,
-        "expansions": expansions,
+        "expansions": work[0],
+        "cpu": work[1],
         "duration": m.duration,
         "switches": m.switches,
         "reversals": m.reversals,
@@ -117,27 +118,26 @@ def evaluate(
     }
 
 
-def _plan(planner: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float, int]:
+def _plan(
+    planner: str, sc: Any, budget: float
+) -> tuple[str, list[Any], Any, float, tuple[int, float]]:
     from mobipulator.planning.base import make_planner
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = make_planner(planner).plan(sc, time_budget=budget)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     pred = (res.predicted_final.T_desk_robot, res.predicted_final.T_sheet_robot)
-    return (
-        res.status.value,
-        list(res.plan.segments),
-        pred,
-        wall,
-        int(res.stats.get("expansions", 0)),
-    )
+    work = (int(res.stats.get("expansions", 0)), cpu)
+    return res.status.value, list(res.plan.segments), pred, wall, work
 
 
 #: Per pool worker: the baseline planner's server process (started on first use).
 _SERVER: subprocess.Popen[bytes] | None = None
 
 
-def _baseline_plan(src: str, sc: Any, budget: float) -> tuple[str, list[Any], Any, float, int]:
+def _baseline_plan(
+    src: str, sc: Any, budget: float
+) -> tuple[str, list[Any], Any, float, tuple[int, float]]:
     """Plan with the baseline checkout's search planner, in this worker's server process."""
     from mobipulator.schedule import Segment
 
@@ -202,7 +202,7 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
     groups.append(("all", "all"))
     head = (
         "| planner | group | n | success | proven infeasible | median time [s] | p95 time [s] "
-        "| ms / expansion | median duration [s] | median switches | median reversals "
+        "| CPU ms / expansion | median duration [s] | median switches | median reversals "
         "| median length / RS |"
     )
     lines = [head, "|" + "---|" * 12]
@@ -215,7 +215,7 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
             good = [r for r in sel if r["success"]]
             infeasible = sum(1 for r in sel if r["status"] == "infeasible")
             n_exp = sum(r["expansions"] for r in sel)
-            per_exp = f"{1000 * sum(times) / n_exp:.1f}" if n_exp else "-"
+            per_exp = f"{1000 * sum(r['cpu'] for r in sel) / n_exp:.1f}" if n_exp else "-"
 
             def med(field: str, rs: list[dict[str, Any]] = good) -> str:
                 vals = [float(r[field]) for r in rs if np.isfinite(r[field])]
@@ -291,8 +291,9 @@ def main(argv: list[str] | None = None) -> int:
             "Success: status EXACT, no violation in the exact simulator, sheet within the "
             "tolerance, simulated final state equal to the prediction to 1e-6. Times are wall "
             "clock per plan inside a worker; durations, switches, reversals and length ratios "
-            "are medians over the successful plans; ms / expansion is the total planning time "
-            "over the total expansions (search planners). Length / RS: the sheet centre's path "
+            "are medians over the successful plans; CPU ms / expansion is the planning processes' "
+            "CPU time over the expansions (search planners; less sensitive to the machine's load "
+            "than wall time). Length / RS: the sheet centre's path "
             f"over the Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose. "
             "Proven infeasible: status INFEASIBLE (a proof, not a failure to find a plan).",
             "",

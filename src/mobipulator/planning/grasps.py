@@ -381,7 +381,7 @@ def connect(
             continue
         _check_deadline(deadline)
         moved = _shape_after(robot, shape, first)
-        out = _connect_from(robot, checker, moved, graph, wheel_speed, deadline, first)
+        out = _connect_from(robot, checker, moved, graph, wheel_speed, deadline, first, 2)
         if out:
             break
     return out
@@ -420,20 +420,43 @@ def _connect_from(
     wheel_speed: float,
     deadline: float | None,
     prefix: tuple[Segment, ...],
+    max_groups: int | None = None,
 ) -> dict[int, tuple[Segment, ...]]:
+    """Connector motions from ``shape`` to every grasp it reaches (prefixed by ``prefix``): per
+    grasp the quickest valid option of the first group that has one (as
+    :meth:`ShapeChecker.best`), the options of one group for all grasps checked in one call."""
     half = checker.half_extent
     out: dict[int, tuple[Segment, ...]] = {}
+    pending: dict[int, list[list[list[Move]]]] = {}
     for i, g in enumerate(graph.grasps):
         if np.allclose(g.T_sheet_robot, shape, atol=1e-12):
             out[i] = prefix
             continue
         _, s_t, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
         opts = connector_options(robot, half, shape, g.edge, graph.depth, s_t)
-        if not opts:
-            continue
-        segs = checker.best(shape, opts, wheel_speed, deadline)
-        if segs is not None:
-            out[i] = prefix + segs
+        if opts:
+            pending[i] = opts
+    n_groups = max((len(o) for o in pending.values()), default=0)
+    if max_groups is not None:
+        n_groups = min(n_groups, max_groups)
+    for gi in range(n_groups):
+        _check_deadline(deadline)
+        owners, motions = [], []
+        for i, groups in pending.items():
+            if i in out or gi >= len(groups):
+                continue
+            for option in groups[gi]:
+                owners.append(i)
+                motions.append(moves_to_segments(robot, option, wheel_speed))
+        if not motions:
+            break
+        ok = checker.valid(shape, motions)
+        best_t: dict[int, float] = {}
+        for i, segs, good in zip(owners, motions, ok, strict=True):
+            t = sum(x.duration for x in segs)
+            if good and t < best_t.get(i, math.inf):
+                best_t[i] = t
+                out[i] = prefix + segs
     return out
 
 
