@@ -10,6 +10,8 @@ midpoint ``H = T_sheet_robot * (+a, 0, 0)`` over the sheet like a unicycle. So
   robot stays put on the desk and the sheet turns about the hands' midpoint;
 - a *hand slide* (``w1 = w2``, feet still) moves the robot along its axis over the sheet: the sheet
   slides under the robot;
+- a *turn in place* (``w3 = -w4``, hands still) turns robot and sheet rigidly about ``Q``; a
+  carry arc of radius ``b`` keeps one foot still (a single-wheel sweep);
 - a *null-space slide* (all four wheels equal) moves the robot along its axis over desk and sheet
   alike: the sheet stays still.
 
@@ -73,6 +75,19 @@ def carry(robot: Robot, kind: str, length: float, radius: float, wheel_speed: fl
     return Segment(w, abs(length) / v, f"carry {kind}{sign}")
 
 
+def turn_in_place(
+    robot: Robot, angle: float, wheel_speed: float, label: str = "carry turn in place"
+) -> Segment:
+    """Turn robot and sheet rigidly by ``angle`` [rad] about ``Q``; the hands are still.
+
+    Feet opposite, ``w3 = -w, w4 = +w``: ``u = 0`` and ``Om = c w / b`` at ``Q`` (a carry arc of
+    radius 0, the limit the Reeds-Shepp segments cannot reach).
+    """
+    w = math.copysign(wheel_speed, angle)
+    rate = robot.c * wheel_speed / robot.b
+    return Segment(np.array([0.0, 0.0, -w, w]), abs(angle) / rate, label)
+
+
 def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "regrasp") -> Segment:
     """Turn the robot by ``angle`` [rad] relative to the sheet about ``H``; the robot stays put.
 
@@ -81,6 +96,23 @@ def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "reg
     w = math.copysign(wheel_speed, angle)
     rate = robot.c * wheel_speed / robot.b
     return Segment(np.array([-w, w, 0.0, 0.0]), abs(angle) / rate, f"{label}: hand pivot")
+
+
+def single_hand_pivot(
+    robot: Robot, hand: int, angle: float, wheel_speed: float, label: str = "regrasp"
+) -> Segment:
+    """Turn the robot by ``angle`` [rad] relative to the sheet about hand ``hand`` (1 or 2),
+    which stays still on the sheet; the other hand alone turns and the robot stays put.
+
+    ``(0, w, 0, 0)`` gives ``Om' = c w / 2b`` about hand 1; ``(w, 0, 0, 0)`` gives
+    ``Om' = -c w / 2b`` about hand 2 (KINEMATICS.md §2, §4).
+    """
+    if hand not in (1, 2):
+        raise InvalidValueError("hand", hand, "1 or 2")
+    rate = robot.c * wheel_speed / (2 * robot.b)
+    w = np.zeros(4)
+    w[2 - hand] = math.copysign(wheel_speed, angle) * (1.0 if hand == 1 else -1.0)
+    return Segment(w, abs(angle) / rate, f"{label}: pivot about hand {hand}")
 
 
 def hand_slide(
