@@ -45,13 +45,17 @@ def _with(tmp_path: Path, extra: str) -> str:
     return str(p)
 
 
-def test_out_of_tolerance_exits_1(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    text = Path(A5).read_text().replace("tolerance = [0.003, 0.035]", "tolerance = [1e-6, 1e-5]")
-    p = tmp_path / "tight.toml"
-    p.write_text(text)
-    code, out, _ = _run(capsys, "run", str(p), "--json")
+def test_friction_open_loop_misses_and_exits_1(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    servos = "[physics]\nwheel_speed_gain = [1.06, 0.95, 1.04, 0.93]\n"
+    code, out, _ = _run(
+        capsys, "run", _with(tmp_path, servos), "--physics", "friction", "--open-loop", "--json"
+    )
     assert code == 1
-    assert json.loads(out)["status"] == "approximate"
+    doc = json.loads(out)
+    assert doc["physics"] == "friction" and doc["status"] == "approximate"
+    assert doc["goal_error"]["position_m"] > 0.01
 
 
 def test_bad_sensing_value_exits_2(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:

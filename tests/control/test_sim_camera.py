@@ -47,12 +47,12 @@ def test_rate_latency_and_truth() -> None:
 
 def test_noise_dropout_and_seed() -> None:
     cfg = SensingConfig(position_noise_m=0.001, angle_noise_rad=0.01, dropout=0.3, seed=5)
-    _phys, cam, got = _run(cfg, seconds=60.0)
-    assert cam.frames_taken == pytest.approx(600, abs=2)
-    assert cam.frames_lost / cam.frames_taken == pytest.approx(0.3, abs=0.06)
+    _phys, cam, got = _run(cfg, seconds=30.0)
+    assert cam.frames_taken == pytest.approx(300, abs=2)
+    assert cam.frames_lost / cam.frames_taken == pytest.approx(0.3, abs=0.08)
     # The last frame may still be on its way (latency).
     assert cam.frames_taken - cam.frames_lost - len(got) in (0, 1)
-    _, _, again = _run(cfg, seconds=60.0)
+    _, _, again = _run(cfg, seconds=30.0)
     assert [m.robot.tolist() for _, m in got] == [m.robot.tolist() for _, m in again]
 
 

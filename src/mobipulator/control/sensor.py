@@ -19,6 +19,7 @@ import numpy as np
 from mobipulator.physics import Physics
 from mobipulator.se2 import FloatArray
 from mobipulator.sensing import SensingConfig
+from mobipulator.state import State
 
 # Frames due within this of a poll are taken at it (clock rounding of repeated dt additions).
 _CLOCK_EPS = 1e-9
@@ -58,7 +59,9 @@ class SimulatedCamera:
     Frames are taken at ``k / rate_hz`` on the world's clock (at the first poll at or after that
     instant: the executor polls after every control step), lost with probability ``dropout``,
     and delivered ``latency_s`` after they were taken. ``blackout`` = (start, end) [s] loses
-    every frame taken in that interval (a camera that stops delivering, for tests).
+    every frame taken in that interval (a camera that stops delivering, for tests). The poses
+    are the true ones plus Gaussian noise; :class:`~mobipulator.control.rendered_camera.
+    RenderedCamera` overrides :meth:`measure` to render the frame and track it.
     """
 
     def __init__(
@@ -94,22 +97,26 @@ class SimulatedCamera:
         self.frames_taken += 1
         # Draw every number of the frame, lost or not, so the noise does not depend on dropout.
         lost = self.rng.random() < cfg.dropout
-        noise = self.rng.standard_normal(6) * np.array(
-            [cfg.position_noise_m] * 2
-            + [cfg.angle_noise_rad]
-            + [cfg.position_noise_m] * 2
-            + [cfg.angle_noise_rad]
-        )
+        noise = self.rng.standard_normal(6)
         b = self.blackout
         if lost or (b is not None and b[0] <= now < b[1]):
             self.frames_lost += 1
             return
-        state = self.physics.state
-        m = Measurement(
+        m = self.measure(now, self.physics.state, noise)
+        if m is None:
+            self.frames_lost += 1
+            return
+        self._pending.append((now + cfg.latency_s, m))
+
+    def measure(self, now: float, state: State, noise: FloatArray) -> Measurement | None:
+        """The frame taken at ``now`` of the world in ``state``; ``noise`` (6,) standard normal
+        numbers drawn for it. None when nothing could be measured."""
+        cfg = self.config
+        scale = np.array([cfg.position_noise_m] * 2 + [cfg.angle_noise_rad])
+        return Measurement(
             time=now,
-            robot=np.asarray(state.T_desk_robot, dtype=float) + noise[:3],
-            sheet=np.asarray(state.T_desk_sheet, dtype=float) + noise[3:],
+            robot=np.asarray(state.T_desk_robot, dtype=float) + noise[:3] * scale,
+            sheet=np.asarray(state.T_desk_sheet, dtype=float) + noise[3:] * scale,
             position_std_m=max(cfg.position_noise_m, 1e-5),
             angle_std_rad=max(cfg.angle_noise_rad, 1e-4),
         )
-        self._pending.append((now + cfg.latency_s, m))
