@@ -47,3 +47,7 @@ class ProtocolError(MobipulatorError):
 
 class HardwareError(MobipulatorError):
     """The robot or its serial link did not behave as required."""
+
+
+class MissingDependencyError(MobipulatorError):
+    """An optional extra a feature needs is not installed (``pip install 'mobipulator[X]'``)."""

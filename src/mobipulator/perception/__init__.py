@@ -1,0 +1,46 @@
+"""Perception: the overhead camera sees the desk's, the robot's and the sheet's tags.
+
+Layers: it uses the state, geometry and robot modules below it and nothing above (control
+consumes its poses). OpenCV and pupil-apriltags are the optional ``[camera]`` extra: importing
+this package never imports them; the first function that needs one does, and raises
+:class:`mobipulator.errors.MissingDependencyError` when it is missing.
+
+- :mod:`.layout`: the layout file (tags, optional intrinsics), docs/camera.md.
+- :mod:`.camera`: pinhole + distortion model, camera placement.
+- :mod:`.detect`: tag detection (OpenCV ArucoDetector, pupil-apriltags), one corner order.
+- :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
+- :mod:`.tracker`: an image to a :class:`TrackResult`.
+- :mod:`.render`: the synthetic camera.
+"""
+
+from mobipulator.perception.camera import Camera, CameraPose, look_at, overhead_camera
+from mobipulator.perception.layout import (
+    CameraIntrinsics,
+    Layout,
+    SceneSize,
+    TagSpec,
+    layout_from_dict,
+    load_layout,
+)
+from mobipulator.perception.render import RenderOptions, SyntheticCamera, render
+from mobipulator.perception.tracker import Tracker, TrackOptions, TrackResult, track
+
+__all__ = [
+    "Camera",
+    "CameraIntrinsics",
+    "CameraPose",
+    "Layout",
+    "RenderOptions",
+    "SceneSize",
+    "SyntheticCamera",
+    "TagSpec",
+    "TrackOptions",
+    "TrackResult",
+    "Tracker",
+    "layout_from_dict",
+    "load_layout",
+    "look_at",
+    "overhead_camera",
+    "render",
+    "track",
+]

@@ -1,0 +1,426 @@
+"""The camera layout file: camera intrinsics and where every fiducial tag sits (docs/camera.md).
+
+A tag's frame has its origin at the tag's centre, x toward the right of the printed tag and y
+toward its top; the detector's corners top-left, top-right, bottom-right, bottom-left sit at
+``(-s/2, s/2), (s/2, s/2), (s/2, -s/2), (-s/2, -s/2)`` for a tag of side ``s`` (the outer black
+square). ``theta`` turns the tag frame in its host frame (desk, robot or sheet). Lengths in
+metres, angles in radians, image sizes in pixels.
+
+This module reads and checks the file; it needs neither OpenCV nor an image.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mobipulator import geometry
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.robot import DEFAULT_ROBOT
+from mobipulator.se2 import FloatArray, rotation
+
+
+@dataclass(frozen=True)
+class Family:
+    """A tag family: its OpenCV dictionary, how many ids it has, the cells across its black square.
+
+    Attributes:
+        name: the name used in layout files (``tag36h11``, ``DICT_4X4_50``).
+        opencv_name: the ``cv2.aruco`` dictionary constant.
+        count: number of ids (0 .. count - 1).
+        cells: cells across the outer black square (data bits plus a one-cell black border).
+        apriltag_name: the family's name in the AprilTag libraries, or None for ArUco families.
+    """
+
+    name: str
+    opencv_name: str
+    count: int
+    cells: int
+    apriltag_name: str | None = None
+
+
+def _aruco_families() -> list[Family]:
+    out = []
+    for bits in (4, 5, 6, 7):
+        for n in (50, 100, 250, 1000):
+            name = f"DICT_{bits}X{bits}_{n}"
+            out.append(Family(name, name, n, bits + 2))
+    out.append(Family("DICT_ARUCO_ORIGINAL", "DICT_ARUCO_ORIGINAL", 1024, 7))
+    return out
+
+
+FAMILIES: dict[str, Family] = {
+    f.name: f
+    for f in [
+        Family("tag16h5", "DICT_APRILTAG_16h5", 30, 6, "tag16h5"),
+        Family("tag25h9", "DICT_APRILTAG_25h9", 35, 7, "tag25h9"),
+        Family("tag36h10", "DICT_APRILTAG_36h10", 2320, 8, "tag36h10"),
+        Family("tag36h11", "DICT_APRILTAG_36h11", 587, 8, "tag36h11"),
+        *_aruco_families(),
+    ]
+}
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """A pinhole camera with OpenCV's lens distortion.
+
+    Attributes:
+        size: (width, height) of the image [px].
+        matrix: (3, 3) camera matrix ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]`` [px].
+        distortion: (5,) OpenCV coefficients k1 k2 p1 p2 k3 (dimensionless).
+    """
+
+    size: tuple[int, int]
+    matrix: FloatArray
+    distortion: FloatArray = field(default_factory=lambda: np.zeros(5))
+
+    @property
+    def focal_px(self) -> float:
+        """Mean of fx and fy [px]."""
+        return 0.5 * float(self.matrix[0, 0] + self.matrix[1, 1])
+
+    @classmethod
+    def ideal(cls, size: tuple[int, int], focal_px: float) -> CameraIntrinsics:
+        """Square pixels, principal point at the image centre, no distortion."""
+        w, h = size
+        matrix = np.array([[focal_px, 0.0, w / 2.0], [0.0, focal_px, h / 2.0], [0.0, 0.0, 1.0]])
+        return cls((int(w), int(h)), matrix, np.zeros(5))
+
+
+@dataclass(frozen=True)
+class TagSpec:
+    """One tag of the layout.
+
+    Attributes:
+        id: the tag's id in its family.
+        center: (2,) [m] the tag's centre in its host frame (desk, robot or sheet).
+        size: [m] side of the tag's outer black square.
+        theta: [rad] the tag frame's angle in the host frame.
+        height: [m] above the desk plane (the robot's tag; 0 for desk and sheet tags).
+    """
+
+    id: int
+    center: FloatArray
+    size: float
+    theta: float = 0.0
+    height: float = 0.0
+
+    def corners_host(self) -> FloatArray:
+        """(4, 2) [m] corners TL, TR, BR, BL in the host frame (the detector's order)."""
+        h = 0.5 * self.size
+        local = np.array([[-h, h], [h, h], [h, -h], [-h, -h]])
+        return np.asarray(self.center) + local @ rotation(self.theta).T
+
+
+@dataclass(frozen=True)
+class SceneSize:
+    """Sizes the tracker does not need but the overlay and the synthetic camera draw.
+
+    Attributes:
+        desk_size: (width, depth) [m], or None to draw no desk outline.
+        sheet_size: (length_x, length_y) [m] of the sheet (A4 unless given).
+        robot_size: (length, width) [m] of the robot's top plate, centred on the robot frame.
+    """
+
+    desk_size: FloatArray | None = None
+    sheet_size: FloatArray = field(
+        default_factory=lambda: np.array(geometry.SHEET_PRESETS["A4"], dtype=float)
+    )
+    robot_size: FloatArray = field(
+        default_factory=lambda: 2.0 * np.abs(DEFAULT_ROBOT.footprint()[0])
+    )
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A camera layout: the optional intrinsics and every tag.
+
+    Attributes:
+        family: the tag family, a key of :data:`FAMILIES`.
+        desk: the desk's tags (at least 4), on the desk plane, desk frame.
+        robot: the robot's tag, robot frame, at ``robot.height`` above the desk.
+        sheet: the sheet's tags (at least 1), sheet frame, on the desk plane.
+        camera: the intrinsics, or None to estimate the focal length from the desk tags.
+        scene: sizes used for drawing.
+    """
+
+    family: str
+    desk: tuple[TagSpec, ...]
+    robot: TagSpec
+    sheet: tuple[TagSpec, ...]
+    camera: CameraIntrinsics | None = None
+    scene: SceneSize = field(default_factory=SceneSize)
+
+    @property
+    def family_info(self) -> Family:
+        return FAMILIES[self.family]
+
+    def all_tags(self) -> tuple[TagSpec, ...]:
+        return (*self.desk, self.robot, *self.sheet)
+
+    def role_of(self, tag_id: int) -> str | None:
+        """``"desk"``, ``"robot"``, ``"sheet"`` or None for an id the layout does not know."""
+        if tag_id == self.robot.id:
+            return "robot"
+        if any(t.id == tag_id for t in self.desk):
+            return "desk"
+        if any(t.id == tag_id for t in self.sheet):
+            return "sheet"
+        return None
+
+    def with_camera(self, camera: CameraIntrinsics | None) -> Layout:
+        return Layout(self.family, self.desk, self.robot, self.sheet, camera, self.scene)
+
+
+# --- reading ------------------------------------------------------------------------------------
+
+_TOP_KEYS = {"camera", "markers", "scene"}
+_CAMERA_KEYS = {"size", "matrix", "distortion"}
+_MARKERS_KEYS = {"family", "desk", "robot", "sheet"}
+_TAG_KEYS = {"id", "center", "size", "theta"}
+_ROBOT_TAG_KEYS = _TAG_KEYS | {"height"}
+_SCENE_KEYS = {"desk_size", "sheet_size", "robot_size"}
+
+
+class _Reader:
+    def __init__(self, source: str | None) -> None:
+        self.source = source
+
+    def error(self, key: str, value: Any, accepted: str) -> InvalidValueError:
+        return InvalidValueError(key, value, accepted, self.source)
+
+    def table(self, data: Any, key: str, keys: set[str]) -> Mapping[str, Any]:
+        if not isinstance(data, Mapping):
+            raise self.error(key, data, "a table")
+        unknown = sorted(set(data) - keys)
+        if unknown:
+            raise self.error(f"{key}.{unknown[0]}", data[unknown[0]], f"one of {sorted(keys)}")
+        return data
+
+    def number(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        name: str,
+        accepted: str,
+        lo: float,
+        lo_open: bool = False,
+        default: float | None = None,
+    ) -> float:
+        if name not in data:
+            if default is None:
+                raise self.error(f"{key}.{name}", None, f"{accepted} (required)")
+            return default
+        v = data[name]
+        if not is_finite_number(v) or v < lo or (lo_open and v == lo):
+            raise self.error(f"{key}.{name}", v, accepted)
+        return float(v)
+
+    def vector(
+        self,
+        value: Any,
+        key: str,
+        n: int,
+        accepted: str,
+        positive: bool = False,
+    ) -> FloatArray:
+        ok = (
+            isinstance(value, list)
+            and len(value) == n
+            and all(is_finite_number(x) and (not positive or x > 0) for x in value)
+        )
+        if not ok:
+            raise self.error(key, value, accepted)
+        return np.array(value, dtype=float)
+
+    def tag(self, data: Any, key: str, family: Family, robot: bool) -> TagSpec:
+        t = self.table(data, key, _ROBOT_TAG_KEYS if robot else _TAG_KEYS)
+        tag_id = t.get("id")
+        if (
+            not isinstance(tag_id, int)
+            or isinstance(tag_id, bool)
+            or not (0 <= tag_id < family.count)
+        ):
+            raise self.error(
+                f"{key}.id", tag_id, f"an integer 0..{family.count - 1} (family {family.name})"
+            )
+        if "center" not in t:
+            raise self.error(f"{key}.center", None, "[x, y] in metres (required)")
+        center = self.vector(t["center"], f"{key}.center", 2, "[x, y] with finite numbers (m)")
+        size = self.number(t, key, "size", "a finite number > 0 (m)", 0.0, lo_open=True)
+        theta = t.get("theta", 0.0)
+        if not is_finite_number(theta):
+            raise self.error(f"{key}.theta", theta, "a finite number (rad)")
+        height = 0.0
+        if robot:
+            height = self.number(t, key, "height", "a finite number >= 0 (m)", 0.0)
+        return TagSpec(tag_id, center, size, float(theta), height)
+
+    def camera(self, data: Any) -> CameraIntrinsics | None:
+        c = self.table(data, "camera", _CAMERA_KEYS)
+        if "matrix" not in c:
+            if "distortion" in c:
+                raise self.error(
+                    "camera.distortion", c["distortion"], "no distortion without camera.matrix"
+                )
+            return None
+        size = c.get("size")
+        if not (
+            isinstance(size, list)
+            and len(size) == 2
+            and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)
+        ):
+            raise self.error("camera.size", size, "[width, height] in pixels, integers > 0")
+        m = c["matrix"]
+        rows_ok = (
+            isinstance(m, list)
+            and len(m) == 3
+            and all(
+                isinstance(r, list) and len(r) == 3 and all(is_finite_number(x) for x in r)
+                for r in m
+            )
+        )
+        accepted = "[[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (px)"
+        if not rows_ok:
+            raise self.error("camera.matrix", m, accepted)
+        matrix = np.array(m, dtype=float)
+        if not (
+            matrix[0, 0] > 0
+            and matrix[1, 1] > 0
+            and matrix[1, 0] == 0
+            and np.array_equal(matrix[2], [0.0, 0.0, 1.0])
+        ):
+            raise self.error("camera.matrix", m, accepted)
+        dist = np.zeros(5)
+        if "distortion" in c:
+            dist = self.vector(
+                c["distortion"], "camera.distortion", 5, "[k1, k2, p1, p2, k3], finite numbers"
+            )
+        return CameraIntrinsics((size[0], size[1]), matrix, dist)
+
+    def scene(self, data: Any) -> SceneSize:
+        s = self.table(data, "scene", _SCENE_KEYS)
+        out = SceneSize()
+        accepted = "[x, y] with finite numbers > 0 (m)"
+        desk = out.desk_size
+        if "desk_size" in s:
+            desk = self.vector(s["desk_size"], "scene.desk_size", 2, accepted, positive=True)
+        sheet = out.sheet_size
+        if "sheet_size" in s:
+            sheet = self.vector(s["sheet_size"], "scene.sheet_size", 2, accepted, positive=True)
+        robot = out.robot_size
+        if "robot_size" in s:
+            robot = self.vector(s["robot_size"], "scene.robot_size", 2, accepted, positive=True)
+        return SceneSize(desk, sheet, robot)
+
+
+def layout_from_dict(data: Mapping[str, Any], source: str | None = None) -> Layout:
+    """Check a parsed layout file and build the :class:`Layout`.
+
+    Raises:
+        InvalidValueError: naming the key, the value and what is accepted.
+    """
+    r = _Reader(source)
+    top = r.table(data, "layout", _TOP_KEYS)
+    camera = r.camera(top["camera"]) if "camera" in top else None
+    if "markers" not in top:
+        raise r.error("markers", None, "a [markers] table (required)")
+    m = r.table(top["markers"], "markers", _MARKERS_KEYS)
+    fam_name = m.get("family", "tag36h11")
+    if fam_name not in FAMILIES:
+        raise r.error("markers.family", fam_name, f"one of {sorted(FAMILIES)}")
+    family = FAMILIES[fam_name]
+
+    desk_list = m.get("desk")
+    if not isinstance(desk_list, list) or len(desk_list) < 4:
+        raise r.error("markers.desk", desk_list, "a list of at least 4 [[markers.desk]] tags")
+    desk = tuple(r.tag(d, f"markers.desk[{i}]", family, False) for i, d in enumerate(desk_list))
+    if "robot" not in m or isinstance(m["robot"], list):
+        raise r.error("markers.robot", m.get("robot"), "one [markers.robot] table (required)")
+    robot = r.tag(m["robot"], "markers.robot", family, True)
+    sheet_list = m.get("sheet")
+    if not isinstance(sheet_list, list) or len(sheet_list) < 1:
+        raise r.error("markers.sheet", sheet_list, "a list of at least 1 [[markers.sheet]] tag")
+    sheet = tuple(r.tag(d, f"markers.sheet[{i}]", family, False) for i, d in enumerate(sheet_list))
+
+    seen: dict[int, str] = {}
+    named = [(f"markers.desk[{i}]", t) for i, t in enumerate(desk)]
+    named += [("markers.robot", robot)]
+    named += [(f"markers.sheet[{i}]", t) for i, t in enumerate(sheet)]
+    for key, t in named:
+        if t.id in seen:
+            raise r.error(f"{key}.id", t.id, f"an id not already used (by {seen[t.id]})")
+        seen[t.id] = key
+    _check_desk_spread(r, desk)
+    scene = r.scene(top["scene"]) if "scene" in top else SceneSize()
+    return Layout(fam_name, desk, robot, sheet, camera, scene)
+
+
+def _check_desk_spread(r: _Reader, desk: tuple[TagSpec, ...]) -> None:
+    """The desk tags must span an area: tags on one line leave the camera's tilt unknown."""
+    centers = np.array([t.center for t in desk])
+    spread = centers - centers.mean(axis=0)
+    s = np.linalg.svd(spread, compute_uv=False)
+    largest_tag = max(t.size for t in desk)
+    if s[-1] / math.sqrt(len(desk)) < largest_tag:
+        raise r.error(
+            "markers.desk",
+            [t.center.tolist() for t in desk],
+            "desk tag centres that span an area, not a line (e.g. near the desk's corners)",
+        )
+
+
+def load_layout(path: str | Path) -> Layout:
+    """Read a layout file (TOML).
+
+    Raises:
+        InvalidValueError: the file is missing, not TOML, or a key is out of range.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidValueError("layout", str(p), f"a readable TOML file ({exc})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InvalidValueError("layout", str(p), f"valid TOML ({exc})") from None
+    return layout_from_dict(data, str(p))
+
+
+# --- writing ------------------------------------------------------------------------------------
+
+
+def camera_toml(camera: CameraIntrinsics) -> str:
+    """The ``[camera]`` table for ``camera`` (what ``camera calibrate`` writes)."""
+    m = camera.matrix
+    rows = ", ".join("[" + ", ".join(f"{x:.6f}" for x in row) + "]" for row in m)
+    dist = ", ".join(f"{x:.8f}" for x in camera.distortion)
+    return (
+        "[camera]\n"
+        f"size = [{camera.size[0]}, {camera.size[1]}]\n"
+        f"matrix = [{rows}]\n"
+        f"distortion = [{dist}]                  # k1 k2 p1 p2 k3\n"
+    )
+
+
+def replace_camera_section(text: str, camera: CameraIntrinsics) -> str:
+    """``text`` (a layout file) with its ``[camera]`` table replaced by, or preceded by, ours."""
+    lines = text.splitlines(keepends=True)
+    out: list[str] = []
+    skipping = False
+    for line in lines:
+        stripped = line.strip()
+        if stripped.startswith("["):
+            skipping = stripped.split("#")[0].strip() == "[camera]"
+        if not skipping:
+            out.append(line)
+    rest = "".join(out).lstrip("\n")
+    return camera_toml(camera) + ("\n" + rest if rest else "")

@@ -1,0 +1,369 @@
+"""The synthetic camera: what the overhead camera sees for a given State, so tests know the truth.
+
+Each image pixel's ray (through the lens distortion, undone exactly) meets three planar layers,
+painted back to front: the desk (grey, with its tags on white quiet zones, a darker floor around
+it), the sheet (white, with its tags) on the desk plane, and the robot's top plate (dark, with its
+tag) at the robot tag's height. A layer is a texture in its host frame (desk, sheet or robot) at
+``texture_px_per_m``, pre-filtered to the image's scale so that sampling it does not alias; the
+image samples it through the ray-plane intersection. Then, in order: lighting gradient, optional
+motion blur, Gaussian blur (the lens), Gaussian noise from the given Generator, rounding to uint8.
+
+Nothing here is fitted to the tracker: the geometry is the camera model of
+:mod:`mobipulator.perception.camera` and the layout's tag frames.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.perception import _cv
+from mobipulator.perception.camera import Camera
+from mobipulator.perception.layout import Layout, TagSpec
+from mobipulator.perception.poses import undistort
+from mobipulator.se2 import FloatArray
+from mobipulator.state import State
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    """How the synthetic image is degraded and painted.
+
+    Attributes:
+        blur_sigma_px: [px] Gaussian blur of the lens (0: none).
+        noise_sigma: [grey levels of 255] standard deviation of additive Gaussian noise.
+        gradient: relative brightness change across the image width (0.3: from 0.85 to 1.15).
+        gradient_angle: [rad] direction of the brightness gradient in the image.
+        motion_blur_px: [px] length of a straight motion-blur streak (0: none).
+        motion_blur_angle: [rad] direction of the streak in the image.
+        texture_px_per_m: resolution of the painted textures [px/m].
+        desk_gray, floor_gray, sheet_gray, plate_gray: grey levels (0..255) of the surfaces.
+    """
+
+    blur_sigma_px: float = 1.0
+    noise_sigma: float = 4.0
+    gradient: float = 0.3
+    gradient_angle: float = 0.4
+    motion_blur_px: float = 0.0
+    motion_blur_angle: float = 0.0
+    texture_px_per_m: float = 2500.0
+    desk_gray: float = 150.0
+    floor_gray: float = 70.0
+    sheet_gray: float = 240.0
+    plate_gray: float = 90.0
+
+    def __post_init__(self) -> None:
+        for name in ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px"):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v < 0:
+                raise InvalidValueError(f"render.{name}", v, "a finite number >= 0")
+        if not is_finite_number(self.texture_px_per_m) or self.texture_px_per_m <= 0:
+            raise InvalidValueError(
+                "render.texture_px_per_m", self.texture_px_per_m, "a finite number > 0"
+            )
+
+
+@dataclass
+class _Layer:
+    """A texture (grey and alpha) and its placement: texel (col, row) of host point (x, y) is
+    ``((x - x0) * ppm - 0.5, (y1 - y) * ppm - 0.5)`` (OpenCV pixel centres are integers)."""
+
+    texture: np.ndarray  # (H, W, 2) float32: grey, alpha
+    x0: float
+    y1: float
+    ppm: float
+
+
+class SyntheticCamera:
+    """Renders frames of one layout seen by one camera; textures and rays are computed once.
+
+    Args:
+        layout: the tags, and ``layout.scene`` for the desk, sheet and plate sizes.
+        camera: intrinsics and pose.
+        options: see :class:`RenderOptions`.
+    """
+
+    def __init__(self, layout: Layout, camera: Camera, options: RenderOptions | None = None):
+        self._cv2 = _cv.cv2()
+        self.layout = layout
+        self.camera = camera
+        self.options = options or RenderOptions()
+        w, h = camera.intrinsics.size
+        self.size = (w, h)
+        self._rays = self._pixel_rays()
+        center = camera.pose.center_desk
+        # pre-filter width: texels per image pixel at the desk plane below the image centre
+        dist = float(np.linalg.norm(center - self._hit(0.0, h // 2, w // 2)))
+        ratio = self.options.texture_px_per_m * dist / camera.intrinsics.focal_px
+        self._prefilter = max(0.0, 0.5 * ratio)
+        self._desk_layer = self._make_desk_layer()
+        self._sheet_layer = self._make_rect_layer(
+            layout.scene.sheet_size, self.options.sheet_gray, layout.sheet, quiet_zone=False
+        )
+        self._plate_layer = self._make_rect_layer(
+            layout.scene.robot_size, self.options.plate_gray, (layout.robot,), quiet_zone=True
+        )
+        xy0 = self._plane_points(0.0)
+        self._desk_xy = xy0
+        self._robot_xy = self._plane_points(layout.robot.height)
+        self._background = self._sample(self._desk_layer, xy0[..., 0], xy0[..., 1])[..., 0]
+        self._background[~self._in_front(0.0)] = self.options.floor_gray
+        self._shading = self._lighting()
+
+    # --- geometry ---------------------------------------------------------------------------
+
+    def _pixel_rays(self) -> FloatArray:
+        """(H, W, 3) ray directions in the desk frame through every pixel centre."""
+        w, h = self.size
+        u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+        pts = np.stack([u.ravel(), v.ravel()], axis=-1)
+        xy = undistort(self.camera.intrinsics, pts).reshape(h, w, 2)
+        dirs_cam = np.concatenate([xy, np.ones((h, w, 1))], axis=-1)
+        rays: FloatArray = dirs_cam @ self.camera.pose.R_cam_desk  # R^T d, row-wise
+        return rays
+
+    def _in_front(self, height: float) -> np.ndarray:
+        cz = self.camera.pose.center_desk[2]
+        dz = self._rays[..., 2]
+        return (height - cz) * dz > 0  # the plane is ahead of the camera along the ray
+
+    def _plane_points(self, height: float) -> FloatArray:
+        """(H, W, 2) [m] desk x, y where each pixel's ray meets the plane z = height."""
+        c = self.camera.pose.center_desk
+        dz = self._rays[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = (height - c[2]) / dz
+        s = np.where(s > 0, s, np.nan)
+        return np.stack([c[0] + s * self._rays[..., 0], c[1] + s * self._rays[..., 1]], axis=-1)
+
+    def _hit(self, height: float, row: int, col: int) -> FloatArray:
+        c = self.camera.pose.center_desk
+        d = self._rays[row, col]
+        s = (height - c[2]) / d[2]
+        return c + s * d
+
+    # --- textures ---------------------------------------------------------------------------
+
+    def _make_desk_layer(self) -> _Layer:
+        scene = self.layout.scene
+        centers = np.array([t.center for t in self.layout.desk])
+        reach = max(t.size for t in self.layout.desk)
+        if scene.desk_size is not None:
+            lo = np.zeros(2)
+            hi = np.asarray(scene.desk_size, dtype=float)
+        else:
+            lo = centers.min(axis=0) - 2 * reach
+            hi = centers.max(axis=0) + 2 * reach
+        ppm = self.options.texture_px_per_m
+        cols = math.ceil((hi[0] - lo[0]) * ppm)
+        rows = math.ceil((hi[1] - lo[1]) * ppm)
+        tex = np.full((rows, cols), self.options.desk_gray, dtype=np.float32)
+        layer = _Layer(np.empty(0), float(lo[0]), float(hi[1]), ppm)
+        for tag in self.layout.desk:
+            self._paint_tag(tex, layer, tag, quiet_zone=True)
+        return self._finish(tex, np.ones_like(tex), layer)
+
+    def _make_rect_layer(
+        self, size: FloatArray, gray: float, tags: tuple[TagSpec, ...], quiet_zone: bool
+    ) -> _Layer:
+        """A rectangle of ``size`` [m] centred on its host frame's origin, with its tags."""
+        ppm = self.options.texture_px_per_m
+        pad = 4.0 / ppm
+        hx, hy = 0.5 * float(size[0]), 0.5 * float(size[1])
+        cols = math.ceil((2 * hx + 2 * pad) * ppm)
+        rows = math.ceil((2 * hy + 2 * pad) * ppm)
+        layer = _Layer(np.empty(0), -hx - pad, hy + pad, ppm)
+        tex = np.full((rows, cols), gray, dtype=np.float32)
+        alpha = np.zeros((rows, cols), dtype=np.float32)
+        # the rectangle itself: texel centres inside it
+        xs = layer.x0 + (np.arange(cols) + 0.5) / ppm
+        ys = layer.y1 - (np.arange(rows) + 0.5) / ppm
+        alpha[np.ix_(np.abs(ys) <= hy, np.abs(xs) <= hx)] = 1.0
+        for tag in tags:
+            self._paint_tag(tex, layer, tag, quiet_zone=quiet_zone)
+        return self._finish(tex, alpha, layer)
+
+    def _paint_tag(self, tex: np.ndarray, layer: _Layer, tag: TagSpec, quiet_zone: bool) -> None:
+        """Paint a tag's cells (nearest texel: exact cell edges) into a texture."""
+        cv2 = self._cv2
+        info = self.layout.family_info
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, info.opencv_name))
+        cells = info.cells
+        bits = cv2.aruco.generateImageMarker(dictionary, tag.id, cells, borderBits=1)
+        n = cells + 2 if quiet_zone else cells
+        img = np.full((n, n), 255.0, dtype=np.float32)
+        k = (n - cells) // 2
+        img[k : k + cells, k : k + cells] = bits
+        cell = tag.size / cells
+        c, s = math.cos(tag.theta), math.sin(tag.theta)
+        # continuous cell coords (a, b) -> tag frame (x, y) -> host -> continuous texel coords
+        # x = (a - n/2) cell, y = (n/2 - b) cell; host = centre + R (x, y);
+        # col = (hx - x0) ppm, row = (y1 - hy) ppm
+        p = layer.ppm
+        A = np.array(
+            [
+                [c * cell * p, s * cell * p, 0.0],
+                [-s * cell * p, c * cell * p, 0.0],
+            ]
+        )
+        # translation: the point a = b = n/2 (tag centre) goes to the tag centre's texel
+        cx = (tag.center[0] - layer.x0) * p
+        cy = (layer.y1 - tag.center[1]) * p
+        A[0, 2] = cx - (A[0, 0] + A[0, 1]) * n / 2
+        A[1, 2] = cy - (A[1, 0] + A[1, 1]) * n / 2
+        # OpenCV maps pixel centres: centre coords = continuous - 0.5 on both sides
+        A[:, 2] += A[:, :2] @ np.array([0.5, 0.5]) - 0.5
+        rows, cols = tex.shape
+        painted = cv2.warpAffine(
+            img,
+            A,
+            (cols, rows),
+            flags=cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=-1.0,
+        )
+        mask = painted >= 0
+        tex[mask] = painted[mask]
+
+    def _finish(self, tex: np.ndarray, alpha: np.ndarray, layer: _Layer) -> _Layer:
+        cv2 = self._cv2
+        both = np.stack([tex, alpha], axis=-1).astype(np.float32)
+        if self._prefilter > 0.3:
+            both = cv2.GaussianBlur(both, (0, 0), self._prefilter)
+        layer.texture = both
+        return layer
+
+    def _sample(self, layer: _Layer, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(…, 2) grey and alpha of ``layer`` at host points (x, y) [m] (alpha 0 outside)."""
+        cv2 = self._cv2
+        map_x = ((x - layer.x0) * layer.ppm - 0.5).astype(np.float32)
+        map_y = ((layer.y1 - y) * layer.ppm - 0.5).astype(np.float32)
+        bad = ~np.isfinite(map_x) | ~np.isfinite(map_y)
+        map_x[bad] = -1e6
+        map_y[bad] = -1e6
+        out: np.ndarray = cv2.remap(
+            layer.texture,
+            map_x,
+            map_y,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(self.options.floor_gray, 0.0),
+        )
+        return out
+
+    def _lighting(self) -> np.ndarray:
+        w, h = self.size
+        g = self.options.gradient
+        if g == 0:
+            return np.ones((h, w), dtype=np.float32)
+        a = self.options.gradient_angle
+        u, v = np.meshgrid(np.arange(w) - w / 2, np.arange(h) - h / 2)
+        ramp = (u * math.cos(a) + v * math.sin(a)) / w
+        return (1.0 + g * ramp).astype(np.float32)
+
+    # --- frames -----------------------------------------------------------------------------
+
+    def _composite(
+        self,
+        img: np.ndarray,
+        layer: _Layer,
+        T_desk_host: FloatArray,
+        xy: np.ndarray,
+        size: FloatArray,
+    ) -> None:
+        """Paint a moving rectangle layer over ``img`` where its host rectangle projects."""
+        hx, hy = 0.5 * float(size[0]), 0.5 * float(size[1])
+        x, y, th = (float(v) for v in T_desk_host)
+        c, s = math.cos(th), math.sin(th)
+        # rows/cols of the image whose plane points can fall in the rectangle
+        r = math.hypot(hx, hy) + 4.0 / layer.ppm
+        near = (np.abs(xy[..., 0] - x) <= r) & (np.abs(xy[..., 1] - y) <= r)
+        rows = np.flatnonzero(near.any(axis=1))
+        cols = np.flatnonzero(near.any(axis=0))
+        if rows.size == 0 or cols.size == 0:
+            return
+        sl = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        dx = xy[sl][..., 0] - x
+        dy = xy[sl][..., 1] - y
+        lx = c * dx + s * dy
+        ly = -s * dx + c * dy
+        ga = self._sample(layer, lx, ly)
+        alpha = ga[..., 1]
+        img[sl] = img[sl] * (1.0 - alpha) + ga[..., 0] * alpha
+
+    def render(self, state: State, rng: np.random.Generator) -> np.ndarray:
+        """The (H, W) uint8 grey image of ``state`` (robot pose, sheet pose; desk frame)."""
+        cv2 = self._cv2
+        opts = self.options
+        img = self._background.copy()
+        scene = self.layout.scene
+        self._composite(
+            img, self._sheet_layer, np.asarray(state.T_desk_sheet), self._desk_xy, scene.sheet_size
+        )
+        self._composite(
+            img, self._plate_layer, np.asarray(state.T_desk_robot), self._robot_xy, scene.robot_size
+        )
+        img *= self._shading
+        if opts.motion_blur_px > 0:
+            img = cv2.filter2D(img, -1, _streak(opts.motion_blur_px, opts.motion_blur_angle))
+        if opts.blur_sigma_px > 0:
+            img = cv2.GaussianBlur(img, (0, 0), opts.blur_sigma_px)
+        if opts.noise_sigma > 0:
+            img += opts.noise_sigma * rng.standard_normal(img.shape, dtype=np.float32)
+        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+def _streak(length_px: float, angle: float) -> np.ndarray:
+    """A normalised line kernel ``length_px`` long in direction ``angle`` (anti-aliased ends)."""
+    half = math.ceil(length_px / 2) + 1
+    n = 2 * half + 1
+    k = np.zeros((n, n), dtype=np.float32)
+    steps = max(2, math.ceil(length_px * 4))
+    for t in np.linspace(-length_px / 2, length_px / 2, steps):
+        u = half + t * math.cos(angle)
+        v = half + t * math.sin(angle)
+        i0, j0 = math.floor(v), math.floor(u)
+        fv, fu = v - i0, u - j0
+        k[i0, j0] += (1 - fv) * (1 - fu)
+        k[i0, j0 + 1] += (1 - fv) * fu
+        k[i0 + 1, j0] += fv * (1 - fu)
+        k[i0 + 1, j0 + 1] += fv * fu
+    return k / k.sum()
+
+
+def random_state(rng: np.random.Generator, desk_size: FloatArray, sheet_size: FloatArray) -> State:
+    """A plausible State: the sheet anywhere on the desk (fully on it, any angle), the robot
+    behind it with its hands on the sheet, turned a little against it."""
+    w, d = (float(v) for v in desk_size)
+    half_diag = 0.5 * math.hypot(float(sheet_size[0]), float(sheet_size[1]))
+    reach = half_diag + 0.12
+    T_desk_sheet = np.array(
+        [
+            rng.uniform(reach, w - reach),
+            rng.uniform(reach, d - reach),
+            rng.uniform(-math.pi, math.pi),
+        ]
+    )
+    T_sheet_robot = np.array(
+        [
+            -0.5 * float(sheet_size[0]) + rng.uniform(0.0, 0.03),
+            rng.uniform(-0.04, 0.04),
+            rng.uniform(-0.3, 0.3),
+        ]
+    )
+    return State(se2.compose(T_desk_sheet, T_sheet_robot), T_sheet_robot)
+
+
+def render(
+    state: State,
+    layout: Layout,
+    camera: Camera,
+    rng: np.random.Generator,
+    options: RenderOptions | None = None,
+) -> np.ndarray:
+    """One synthetic frame; for many frames of one set-up keep a :class:`SyntheticCamera`."""
+    return SyntheticCamera(layout, camera, options).render(state, rng)
