@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from types import ModuleType
 
 from mobipulator.errors import MissingDependencyError
@@ -10,7 +11,14 @@ _INSTALL = "pip install 'mobipulator[camera]'"
 
 
 def cv2() -> ModuleType:
-    """The ``cv2`` module, or a MissingDependencyError saying how to install it."""
+    """The ``cv2`` module, or a MissingDependencyError saying how to install it.
+
+    OpenCV's and FFmpeg's own console logging is turned down to errors-never: a missing device
+    or a broken video is reported once, by our error, as one line.
+    """
+    os.environ.setdefault("OPENCV_LOG_LEVEL", "SILENT")
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+    os.environ.setdefault("OPENCV_VIDEOIO_DEBUG", "0")
     try:
         import cv2 as module
     except ImportError as exc:

@@ -14,6 +14,7 @@ Nothing here is fitted to the tracker: the geometry is the camera model of
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -94,7 +95,7 @@ class SyntheticCamera:
         self.options = options or RenderOptions()
         w, h = camera.intrinsics.size
         self.size = (w, h)
-        self._rays = self._pixel_rays()
+        self._rays = pixel_rays(camera)
         center = camera.pose.center_desk
         # pre-filter width: texels per image pixel at the desk plane below the image centre
         dist = float(np.linalg.norm(center - self._hit(0.0, h // 2, w // 2)))
@@ -107,38 +108,13 @@ class SyntheticCamera:
         self._plate_layer = self._make_rect_layer(
             layout.scene.robot_size, self.options.plate_gray, (layout.robot,), quiet_zone=True
         )
-        xy0 = self._plane_points(0.0)
+        xy0 = plane_points(camera, self._rays, 0.0)
         self._desk_xy = xy0
-        self._robot_xy = self._plane_points(layout.robot.height)
+        self._robot_xy = plane_points(camera, self._rays, layout.robot.height)
         self._background = self._sample(self._desk_layer, xy0[..., 0], xy0[..., 1])[..., 0]
-        self._background[~self._in_front(0.0)] = self.options.floor_gray
-        self._shading = self._lighting()
+        self._background[~np.isfinite(xy0[..., 0])] = self.options.floor_gray
 
     # --- geometry ---------------------------------------------------------------------------
-
-    def _pixel_rays(self) -> FloatArray:
-        """(H, W, 3) ray directions in the desk frame through every pixel centre."""
-        w, h = self.size
-        u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
-        pts = np.stack([u.ravel(), v.ravel()], axis=-1)
-        xy = undistort(self.camera.intrinsics, pts).reshape(h, w, 2)
-        dirs_cam = np.concatenate([xy, np.ones((h, w, 1))], axis=-1)
-        rays: FloatArray = dirs_cam @ self.camera.pose.R_cam_desk  # R^T d, row-wise
-        return rays
-
-    def _in_front(self, height: float) -> np.ndarray:
-        cz = self.camera.pose.center_desk[2]
-        dz = self._rays[..., 2]
-        return (height - cz) * dz > 0  # the plane is ahead of the camera along the ray
-
-    def _plane_points(self, height: float) -> FloatArray:
-        """(H, W, 2) [m] desk x, y where each pixel's ray meets the plane z = height."""
-        c = self.camera.pose.center_desk
-        dz = self._rays[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            s = (height - c[2]) / dz
-        s = np.where(s > 0, s, np.nan)
-        return np.stack([c[0] + s * self._rays[..., 0], c[1] + s * self._rays[..., 1]], axis=-1)
 
     def _hit(self, height: float, row: int, col: int) -> FloatArray:
         c = self.camera.pose.center_desk
@@ -255,16 +231,6 @@ class SyntheticCamera:
         )
         return out
 
-    def _lighting(self) -> np.ndarray:
-        w, h = self.size
-        g = self.options.gradient
-        if g == 0:
-            return np.ones((h, w), dtype=np.float32)
-        a = self.options.gradient_angle
-        u, v = np.meshgrid(np.arange(w) - w / 2, np.arange(h) - h / 2)
-        ramp = (u * math.cos(a) + v * math.sin(a)) / w
-        return (1.0 + g * ramp).astype(np.float32)
-
     # --- frames -----------------------------------------------------------------------------
 
     def _composite(
@@ -297,8 +263,6 @@ class SyntheticCamera:
 
     def render(self, state: State, rng: np.random.Generator) -> np.ndarray:
         """The (H, W) uint8 grey image of ``state`` (robot pose, sheet pose; desk frame)."""
-        cv2 = self._cv2
-        opts = self.options
         img = self._background.copy()
         scene = self.layout.scene
         self._composite(
@@ -307,14 +271,93 @@ class SyntheticCamera:
         self._composite(
             img, self._plate_layer, np.asarray(state.T_desk_robot), self._robot_xy, scene.robot_size
         )
-        img *= self._shading
-        if opts.motion_blur_px > 0:
-            img = cv2.filter2D(img, -1, _streak(opts.motion_blur_px, opts.motion_blur_angle))
-        if opts.blur_sigma_px > 0:
-            img = cv2.GaussianBlur(img, (0, 0), opts.blur_sigma_px)
-        if opts.noise_sigma > 0:
-            img += opts.noise_sigma * rng.standard_normal(img.shape, dtype=np.float32)
-        return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+        return _degrade(img, self.options, rng)
+
+
+def pixel_rays(camera: Camera) -> FloatArray:
+    """(H, W, 3) ray directions in the desk frame through every pixel centre (the distortion
+    undone exactly)."""
+    w, h = camera.intrinsics.size
+    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    pts = np.stack([u.ravel(), v.ravel()], axis=-1)
+    xy = undistort(camera.intrinsics, pts).reshape(h, w, 2)
+    dirs_cam = np.concatenate([xy, np.ones((h, w, 1))], axis=-1)
+    rays: FloatArray = dirs_cam @ camera.pose.R_cam_desk  # R^T d, row-wise
+    return rays
+
+
+def plane_points(camera: Camera, rays: FloatArray, height: float) -> FloatArray:
+    """(H, W, 2) [m] desk x, y where each ray meets the plane z = height (NaN where it does not,
+    in front of the camera)."""
+    c = camera.pose.center_desk
+    dz = rays[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (height - c[2]) / dz
+    s = np.where(s > 0, s, np.nan)
+    return np.stack([c[0] + s * rays[..., 0], c[1] + s * rays[..., 1]], axis=-1)
+
+
+def render_plane(
+    texture: np.ndarray,
+    size_m: tuple[float, float],
+    camera: Camera,
+    rng: np.random.Generator,
+    options: RenderOptions | None = None,
+    background: float = 60.0,
+) -> np.ndarray:
+    """A flat picture (grey uint8 ``texture`` covering [0, w] x [0, h] m of the plane z = 0,
+    its top row at y = h) seen by ``camera``, degraded like :meth:`SyntheticCamera.render`.
+    The calibration tests photograph a ChArUco board with it."""
+    cv2 = _cv.cv2()
+    opts = options or RenderOptions()
+    xy = plane_points(camera, pixel_rays(camera), 0.0)
+    cols = texture.shape[1]
+    ppm = cols / float(size_m[0])
+    centre = np.array([size_m[0] / 2, size_m[1] / 2, 0.0])
+    dist = float(np.linalg.norm(camera.pose.center_desk - centre))
+    ratio = ppm * dist / camera.intrinsics.focal_px  # texels per pixel at the centre
+    tex = texture.astype(np.float32)
+    if ratio > 0.6:
+        tex = cv2.GaussianBlur(tex, (0, 0), 0.5 * ratio)
+    map_x = (xy[..., 0] * ppm - 0.5).astype(np.float32)
+    map_y = ((float(size_m[1]) - xy[..., 1]) * ppm - 0.5).astype(np.float32)
+    bad = ~np.isfinite(map_x) | ~np.isfinite(map_y)
+    map_x[bad] = -1e6
+    map_y[bad] = -1e6
+    img = cv2.remap(
+        tex,
+        map_x,
+        map_y,
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=background,
+    )
+    return _degrade(img, opts, rng)
+
+
+def _degrade(img: np.ndarray, opts: RenderOptions, rng: np.random.Generator) -> np.ndarray:
+    """Lighting gradient, motion blur, lens blur, noise; rounded to uint8."""
+    cv2 = _cv.cv2()
+    h, w = img.shape[:2]
+    if opts.gradient > 0:
+        img = img * _lighting((w, h), opts.gradient, opts.gradient_angle)
+    if opts.motion_blur_px > 0:
+        img = cv2.filter2D(img, -1, _streak(opts.motion_blur_px, opts.motion_blur_angle))
+    if opts.blur_sigma_px > 0:
+        img = cv2.GaussianBlur(img, (0, 0), opts.blur_sigma_px)
+    if opts.noise_sigma > 0:
+        img = img + opts.noise_sigma * rng.standard_normal(img.shape, dtype=np.float32)
+    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=4)
+def _lighting(size: tuple[int, int], gradient: float, angle: float) -> np.ndarray:
+    """Brightness factor: ``1 + gradient`` times the position across the image along
+    ``angle``, from -1/2 to 1/2 of the width."""
+    w, h = size
+    u, v = np.meshgrid(np.arange(w) - w / 2, np.arange(h) - h / 2)
+    ramp = (u * math.cos(angle) + v * math.sin(angle)) / w
+    return (1.0 + gradient * ramp).astype(np.float32)
 
 
 def _streak(length_px: float, angle: float) -> np.ndarray:
