@@ -55,9 +55,8 @@ def test_corners_in_the_layout_order(
         role = layout.role_of(m.id)
         assert role is not None
         truth = straight.camera.project(tag_corners_desk(layout, tags[m.id], hosts[role]))
-        # a corner out of order would be off by a tag's side (tens of pixels); OpenCV's contour
-        # refinement puts corners up to ~1 px inside the black square
-        assert np.max(np.linalg.norm(m.corners_px - truth, axis=1)) < 1.5, (m.id, detector)
+        # a corner out of order would be off by a tag's side (tens of pixels)
+        assert np.max(np.linalg.norm(m.corners_px - truth, axis=1)) < 0.6, (m.id, detector)
 
 
 @pytest.mark.parametrize(("height", "tilt"), [(1.0, 0.0), (1.0, 0.3), (1.2, 0.15), (0.9, 0.35)])
@@ -73,8 +72,7 @@ def test_pose_accuracy_over_seeded_frames(layout: Layout, height: float, tilt: f
         state = random_state(rng, DESK, layout.scene.sheet_size)
         r = tracker.track(synth.render(state, rng))
         assert r.robot is not None and r.sheet is not None, r.reason
-        # contour corners sit ~0.7 px inside the tags: the desk corners fit to about 1 px
-        assert r.reprojection_px is not None and r.reprojection_px < 1.5
+        assert r.reprojection_px is not None and r.reprojection_px < 0.5
         robot.append(pose_errors(r.robot, state.T_desk_robot))
         sheet.append(pose_errors(r.sheet, state.T_desk_sheet))
     robot_p95 = np.percentile(robot, 95, axis=0)

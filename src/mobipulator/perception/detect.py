@@ -57,19 +57,24 @@ class OpenCVDetector:
 
     Args:
         family: tag family (a key of :data:`FAMILIES`).
-        refinement: ``"subpix"``, ``"contour"``, ``"apriltag"`` or ``"none"``.
+        refinement: ``"edges"`` (the default: OpenCV's contour refinement, then every side
+            refitted by :func:`refine_edges`), or one of OpenCV's own: ``"subpix"``,
+            ``"contour"``, ``"apriltag"``, ``"none"``.
     """
 
-    REFINEMENTS = ("subpix", "contour", "apriltag", "none")
+    REFINEMENTS = ("edges", "subpix", "contour", "apriltag", "none")
 
-    def __init__(self, family: str, refinement: str = "contour") -> None:
+    def __init__(self, family: str, refinement: str = "edges") -> None:
         cv2 = _cv.cv2()
         if refinement not in self.REFINEMENTS:
             raise InvalidValueError("refinement", refinement, f"one of {list(self.REFINEMENTS)}")
         info = _family(family)
         dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, info.opencv_name))
         params = cv2.aruco.DetectorParameters()
+        self._edges = refinement == "edges"
+        self._cells = info.cells
         params.cornerRefinementMethod = {
+            "edges": cv2.aruco.CORNER_REFINE_CONTOUR,
             "subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
             "contour": cv2.aruco.CORNER_REFINE_CONTOUR,
             "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG,
@@ -85,10 +90,13 @@ class OpenCVDetector:
         corners, ids, _rejected = self._detector.detectMarkers(gray)
         if ids is None:
             return []
-        return [
+        found = [
             Detection(int(i), np.asarray(c, dtype=float).reshape(4, 2))
             for c, i in zip(corners, ids.ravel(), strict=True)
         ]
+        if self._edges:
+            found = [refine_edges(gray, d, self._cells) for d in found]
+        return found
 
 
 class AprilTagDetector:
@@ -159,3 +167,71 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     if img.dtype != np.uint8:
         img = np.clip(img, 0, 255).astype(np.uint8)
     return img
+
+
+def refine_edges(
+    gray: np.ndarray, detection: Detection, cells: int, samples: int = 12
+) -> Detection:
+    """The tag's corners as the intersections of its four outer edges, each edge a straight line
+    fitted to where intensity profiles across it pass half-way between dark and light.
+
+    Why: OpenCV's contour corners lie on the thresholded black pixels, up to ~1 px inside the
+    square, so every tag looks smaller than it is and the desk's corners misfit by ~1 px. The
+    half-way point of a blurred step is the step's true position whatever the blur (for a
+    symmetric blur) and the threshold. Profiles (bicubic, 0.25 px steps) run across each side
+    at ``samples`` places between 20 % and 80 % of its length, reaching half a cell either way
+    (the white quiet zone outside, the black border cell inside; the data cells stay out). A
+    side with fewer than 4 clear profiles (contrast < 20 grey levels), or corners that move by
+    more than 3 px, keeps the detector's corners.
+    """
+    cv2 = _cv.cv2()
+    c = detection.corners_px
+    side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
+    reach = float(np.clip(0.5 * side / cells, 1.5, 5.0))
+    step = 0.25
+    offsets = np.arange(-reach, reach + 1e-9, step)
+    t = np.linspace(0.2, 0.8, samples)
+    ends = np.roll(c, -1, axis=0)
+    d = (ends - c) / np.linalg.norm(ends - c, axis=1, keepdims=True)  # (4, 2) along each side
+    n = np.column_stack([-d[:, 1], d[:, 0]])  # (4, 2) across it
+    base = c[:, None, :] + t[None, :, None] * (ends - c)[:, None, :]  # (4, S, 2)
+    pts = base[:, :, None, :] + offsets[None, None, :, None] * n[:, None, None, :]  # (4, S, K, 2)
+    flat = pts.reshape(4 * samples, len(offsets), 2).astype(np.float32)
+    prof = cv2.remap(
+        np.asarray(gray, dtype=np.float32),
+        np.ascontiguousarray(flat[..., 0]),
+        np.ascontiguousarray(flat[..., 1]),
+        cv2.INTER_CUBIC,
+        borderMode=cv2.BORDER_REPLICATE,
+    ).astype(float)
+    lo, hi = prof.min(axis=1), prof.max(axis=1)
+    mid = 0.5 * (lo + hi)
+    # dark (the tag) on one end, light (the quiet zone) on the other: first crossing of mid
+    rising = np.sign(prof[:, -1] - prof[:, 0])
+    above = (prof - mid[:, None]) * rising[:, None] > 0
+    k = np.clip(np.argmax(above, axis=1), 1, len(offsets) - 1)
+    rows = np.arange(len(prof))
+    p0, p1 = prof[rows, k - 1], prof[rows, k]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(p1 != p0, (mid - p0) / (p1 - p0), 0.5)
+    off = offsets[k - 1] + step * np.clip(frac, 0.0, 1.0)
+    ok = (np.argmax(above, axis=1) > 0) & (hi - lo > 20.0) & (rising != 0)
+    off, ok = off.reshape(4, samples), ok.reshape(4, samples)
+    lines = []
+    for i in range(4):
+        if ok[i].sum() < 4:
+            return detection
+        p = base[i][ok[i]] + off[i][ok[i], None] * n[i]
+        centre = p.mean(axis=0)
+        _, _, vt = np.linalg.svd(p - centre)
+        lines.append((centre, vt[0]))
+    corners = np.empty((4, 2))
+    for i in range(4):
+        (p, u), (q, v) = lines[(i - 1) % 4], lines[i]
+        m = np.array([[u[0], -v[0]], [u[1], -v[1]]])
+        if abs(np.linalg.det(m)) < 1e-6:
+            return detection
+        corners[i] = p + np.linalg.solve(m, q - p)[0] * u
+    if np.max(np.linalg.norm(corners - c, axis=1)) > 3.0:
+        return detection
+    return Detection(detection.id, corners)
