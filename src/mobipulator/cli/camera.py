@@ -191,6 +191,11 @@ def _summary(data: dict[str, Any]) -> str:
         f"sheet {data['seen'].get('sheet', [])}; "
         f"reprojection {'-' if reproj is None else f'{reproj:.2f} px'}",
     ]
+    if "focal_px_estimated" in data:
+        lines.append(
+            f"focal length estimated from the desk tags: {data['focal_px_estimated']:.1f} px "
+            "(the layout has no [camera] matrix)"
+        )
     if data["reason"]:
         lines.append(f"note: {data['reason']}")
     return "\n".join(lines)
