@@ -11,12 +11,12 @@ from typing import Any
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
-from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.control.sensor import Sensor, SimulatedCamera
 from mobipulator.errors import InvalidValueError
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.sim import physics_for
 
-CAMERA_CHOICES = ("sim",)
+CAMERA_CHOICES = ("sim", "render")
 
 
 def print_run(result: RunResult, out: Any = None) -> None:
@@ -48,7 +48,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.open_loop:
         result = run_open_loop(sc, physics, options)
     else:
-        sensor = SimulatedCamera(physics, sc.sensing)
+        sensor: Sensor
+        if args.camera == "render":
+            from mobipulator.control.rendered_camera import (
+                RenderedCamera,
+                scenario_camera,
+                scenario_layout,
+            )
+
+            sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+        else:
+            sensor = SimulatedCamera(physics, sc.sensing)
         result = run_closed_loop(sc, physics, sensor, options)
     if args.plot is not None:
         from mobipulator.viz.run_plot import save_run_plot
@@ -92,7 +102,9 @@ def register(sub: Any) -> None:
         "--camera",
         choices=CAMERA_CHOICES,
         default="sim",
-        help="sim: poses with the [sensing] table's noise, latency and dropout",
+        help="sim: true poses with the [sensing] table's noise, latency and dropout; render: "
+        "frames rendered from the true state and tracked by the real tracker (the camera extra, "
+        "slower: the whole chain), with the [sensing] table's rate, latency and dropout",
     )
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
