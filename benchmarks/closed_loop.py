@@ -3,6 +3,8 @@
 Run: .venv/bin/python benchmarks/closed_loop.py [--runs 110] [--physics friction|mismatch]
      [--workers 2] [--write benchmarks/results-closed-loop.md] [--plots docs/images]
 
+``--plots`` also draws one run (the one that replanned most among those that reached the goal).
+
 Each run takes one of the project's scenarios (in turn) and draws, from its seed, each wheel's
 speed gain in [0.9, 1.1] and offset in [-0.2, 0.2] rad/s, and (friction) the friction
 coefficients within +-25 % of the scenario's. The same world is run twice: the plan streamed open
@@ -74,11 +76,25 @@ def make_world(sc: Scenario, physics: str, params: dict[str, Any], seed: int) ->
     return physics_for(replace(sc, physics=p), rng=np.random.default_rng(seed))  # type: ignore[call-arg]
 
 
+def run_scenario(name: str, seed: int) -> Scenario:
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
+    return replace(sc, sensing=replace(sc.sensing, seed=seed))
+
+
+def picture(row: dict[str, Any], physics: str, path: Path) -> Path:
+    """Run the row's closed loop again and draw it (true path, estimate, replans)."""
+    from mobipulator.viz.run_plot import save_run_plot
+
+    sc = run_scenario(row["scenario"], row["seed"])
+    world = make_world(sc, physics, draw(row["seed"]), row["seed"])
+    result = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing))
+    return save_run_plot(result, sc, path)
+
+
 def one_run(job: tuple[str, int, str]) -> dict[str, Any]:
     """Open and closed loop of one scenario and seed; a row of plain numbers."""
     name, seed, physics = job
-    sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    sc = replace(sc, sensing=replace(sc.sensing, seed=seed))
+    sc = run_scenario(name, seed)
     params = draw(seed)
     row: dict[str, Any] = {"scenario": name, "seed": seed}
     t = time.perf_counter()
@@ -215,11 +231,24 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     jobs = [(args.scenarios[i % len(args.scenarios)], i, args.physics) for i in range(args.runs)]
     t0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+
+    def done(row: dict[str, Any]) -> None:
+        rows.append(row)
+        print(
+            f"[{len(rows)}/{len(jobs)}] {row['scenario']} seed {row['seed']}: open "
+            f"{row['open_mm']:.1f} mm, closed {row['closed_mm']:.2f} mm {row['closed_status']}",
+            file=sys.stderr,
+            flush=True,
+        )
+
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers) as pool:
-            rows = list(pool.map(one_run, jobs))
+            for row in pool.map(one_run, jobs):
+                done(row)
     else:
-        rows = [one_run(j) for j in jobs]
+        for j in jobs:
+            done(one_run(j))
     wall = time.perf_counter() - t0
     lines = [
         f"# Closed loop against open loop ({args.physics})",
@@ -249,6 +278,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.plots:
         for p in plot(rows, args.plots, args.physics):
             print(f"wrote {p}")
+        # The picture: the run that replanned most among those that reached the goal.
+        good = [r for r in rows if r["closed_status"] == "exact"] or rows
+        row = max(good, key=lambda r: (r["replans"], r["corrections"], -r["seed"]))
+        p = picture(row, args.physics, args.plots / f"closed-loop-run-{args.physics}.png")
+        print(f"wrote {p} ({row['scenario']} seed {row['seed']})")
     return 0
 
 

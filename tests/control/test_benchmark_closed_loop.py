@@ -41,6 +41,7 @@ def test_tiny_benchmark(tmp_path: Path) -> None:
     text = out.read_text()
     assert "| runs within 2 mm and 1 deg | 0 / 1 (0.0 %) | 1 / 1 (100.0 %) |" in text
     assert (tmp_path / "closed-loop-errors-mismatch.png").stat().st_size > 1000
+    assert (tmp_path / "closed-loop-run-mismatch.png").stat().st_size > 1000
 
 
 def test_draws_are_seeded_and_in_range() -> None:
