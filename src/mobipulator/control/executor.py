@@ -179,6 +179,9 @@ class ExecutorOptions:
 DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 
 
+_BLOCKED = "the next step would break"
+
+
 class _Stop(Exception):
     """The run must stop now; the message is the reason."""
 
@@ -245,7 +248,14 @@ def _plan(
     m = scenario.world.margins
     world = replace(
         scenario.world,
-        margins=replace(m, hands=m.hands + margin, feet=m.feet + margin, desk=m.desk + margin),
+        margins=replace(
+            m,
+            hands=m.hands + margin,
+            feet=m.feet + margin,
+            desk=m.desk + margin,
+            sheet=m.sheet + margin,
+            obstacles=m.obstacles + margin,
+        ),
     )
     sc = replace(
         scenario,
@@ -294,6 +304,7 @@ class _ClosedLoop:
         self.t_begin = physics.time
         self.lost_reported = False
         self.seen = {"robot": False, "sheet": False}
+        self.blocked_in_a_row = 0
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -399,9 +410,14 @@ class _ClosedLoop:
     # Phases
 
     def plan(self, budget: float, why: str) -> PlanReference | None:
+        """Plan from the estimate with the margins widened by ``plan_margin_m`` (times one more
+        for every replan in a row caused by a refused command, up to 4: the plan that led to a
+        boundary once will not be tried at the same distance again), or, failing that, with the
+        scenario's margins."""
         start = self.est.state
-        plan, reason, spent = _plan(self.sc, start, self.o, budget, self.o.plan_margin_m)
-        if plan is None and self.o.plan_margin_m > 0:
+        margin = self.o.plan_margin_m * (1 + min(self.blocked_in_a_row, 3))
+        plan, reason, spent = _plan(self.sc, start, self.o, budget, margin)
+        if plan is None and margin > 0:
             plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0)
             spent += spent2
         self.planning_time += spent
@@ -424,6 +440,7 @@ class _ClosedLoop:
         if self.replans >= self.o.max_replans:
             raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
         self.replans += 1
+        self.blocked_in_a_row = self.blocked_in_a_row + 1 if why.startswith(_BLOCKED) else 0
         self.stand_still(self.o.settle_s)
         return self.plan(self.o.replan_budget_s, why)
 
@@ -461,7 +478,7 @@ class _ClosedLoop:
             w = raw * scale
             bad = self.forbidden(w, self.dt)
             if bad is not None:
-                return f"the next step would break {bad} at the estimate"
+                return f"{_BLOCKED} {bad} at the estimate"
             self.tick(w)
             tau += self.dt * scale
         return None
