@@ -189,7 +189,9 @@ def test_wrong_arguments_get_argparse_messages(
         main(list(argv))
     assert info.value.code == 2
     err = capsys.readouterr().err
-    assert "usage: mobipulator" in err and words in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("mobipulator") and "usage:" not in err, err
+    assert words in err and "--help" in err
 
 
 def test_info_and_help(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,8 +11,65 @@ class MobipulatorError(Exception):
 
 
 def is_finite_number(value: Any) -> TypeGuard[int | float]:
-    """True for a finite int or float (not a bool, which Python counts as an int)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    """True for a finite int or float (not a bool, which Python counts as an int).
+
+    An integer too large for a float (a 400-digit TOML integer) is not finite here: every
+    number read is used as a float.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+#: Longest shown value in an error message; longer ones are cut with "...".
+MAX_SHOWN = 120
+
+
+def format_value(value: Any) -> str:
+    """A value for an error message, short: floats to 6 significant digits (repr when shorter),
+    huge integers by their size, long strings and lists cut at :data:`MAX_SHOWN` characters."""
+    text = _format(value, depth=0)
+    return text if len(text) <= MAX_SHOWN else text[: MAX_SHOWN - 3] + "..."
+
+
+def _format(value: Any, depth: int) -> str:
+    if isinstance(value, bool) or value is None:
+        return repr(value)
+    if isinstance(value, int):
+        digits = len(str(abs(value))) if value.bit_length() < 4000 else None
+        if digits is not None and digits <= 15:
+            return repr(value)
+        if digits is None:
+            return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+        return f"{float(value):.6g}" if value.bit_length() <= 1024 else f"a {digits}-digit integer"
+    if isinstance(value, float):
+        r = repr(value)
+        return r if len(r) <= 12 else f"{value:.6g}"
+    if isinstance(value, str):
+        return repr(value if len(value) <= MAX_SHOWN else value[:MAX_SHOWN] + "...")
+    if isinstance(value, (list, tuple)):
+        if depth >= 3:
+            return "[...]"
+        parts = []
+        size = 0
+        for x in value:
+            parts.append(_format(x, depth + 1))
+            size += len(parts[-1]) + 2
+            if size > MAX_SHOWN:
+                parts.append("...")
+                break
+        return "[" + ", ".join(parts) + "]"
+    if isinstance(value, dict):
+        return "{...}" if depth >= 1 else _format_dict(value)
+    return repr(value)[:MAX_SHOWN]
+
+
+def _format_dict(value: dict[Any, Any]) -> str:
+    text = "{" + ", ".join(f"{k!r}: {_format(v, 1)}" for k, v in list(value.items())[:8]) + "}"
+    return text
 
 
 class InvalidValueError(MobipulatorError, ValueError):
@@ -30,7 +87,7 @@ class InvalidValueError(MobipulatorError, ValueError):
         self.accepted = accepted
         self.source = source
         where = f"{source}: " if source else ""
-        super().__init__(f"{where}{field} = {value!r}: expected {accepted}")
+        super().__init__(f"{where}{field} = {format_value(value)}: expected {accepted}")
 
 
 class ScenarioError(InvalidValueError):

@@ -19,11 +19,14 @@ import numpy as np
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
+from mobipulator.inputs import load_toml
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.world import Margins, World
 
 DEFAULT_SCENARIO_NAME = "a4-carry"
+#: What a scenario file is, for error messages.
+SCENARIO_FILE = "a UTF-8 TOML scenario (docs/scenario-format.md)"
 
 _ROBOT_KEYS = {
     "half_length",
@@ -323,18 +326,8 @@ def check_scenario(s: Scenario) -> None:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise ScenarioError(
-            "(file)", str(p), f"a readable scenario file ({exc.strerror})"
-        ) from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise ScenarioError("(syntax)", str(exc), "valid TOML", str(p)) from None
-    return scenario_from_dict(data, source=str(p))
+    data = load_toml(path, SCENARIO_FILE, ScenarioError)
+    return scenario_from_dict(data, source=str(path))
 
 
 def default_scenario_text() -> str:
@@ -350,10 +343,6 @@ def default_scenario() -> Scenario:
     """The embedded default scenario (same as scenarios/a4-carry.toml in the repository)."""
     data = tomllib.loads(default_scenario_text())
     return scenario_from_dict(data, source=f"<embedded {DEFAULT_SCENARIO_NAME}.toml>")
-
-
-def scenario_or_default(path: str | Path | None) -> Scenario:
-    return default_scenario() if path is None else load_scenario(path)
 
 
 __all__ = [

@@ -15,12 +15,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mobipulator.atomic import atomic_write_text
 from mobipulator.errors import InvalidValueError, PlanFormatError, is_finite_number
+from mobipulator.inputs import load_json
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 
 PLAN_FORMAT = "mobipulator-plan"
 PLAN_VERSION = 1
+#: What a plan file is, for error messages.
+PLAN_FILE = "a UTF-8 JSON plan (docs/plan-format.md)"
 
 
 @dataclass(frozen=True)
@@ -156,23 +160,10 @@ class Plan:
 
 def load_plan(path: str | Path) -> Plan:
     """Read a plan JSON file. Raises PlanFormatError naming the file and key on bad input."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise PlanFormatError("(file)", str(p), f"a readable plan file ({exc.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise PlanFormatError(
-            f"(line {exc.lineno}, column {exc.colno})", exc.msg, "valid JSON", str(p)
-        ) from None
-    return Plan.from_dict(data, source=str(p))
+    data = load_json(path, PLAN_FILE, PlanFormatError)
+    return Plan.from_dict(data, source=str(path))
 
 
 def save_plan(plan: Plan, path: str | Path) -> Path:
-    """Write a plan as JSON (creating parent folders)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(plan.to_dict(), indent=2) + "\n", encoding="utf-8")
-    return p
+    """Write a plan as JSON (creating parent folders), atomically: all of it or nothing."""
+    return atomic_write_text(path, json.dumps(plan.to_dict(), indent=2) + "\n")

@@ -262,7 +262,7 @@ def test_unreadable_toml_is_an_invalid_value(tmp_path: Path) -> None:
     path.write_text("format = \n")
     with pytest.raises(InvalidValueError, match="valid TOML"):
         load_calibration(path)
-    with pytest.raises(InvalidValueError, match="readable file"):
+    with pytest.raises(InvalidValueError, match="readable calibration file"):
         load_calibration(tmp_path / "missing.toml")
 
 

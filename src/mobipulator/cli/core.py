@@ -5,11 +5,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import (
+    atomic_directory,
+    atomic_write_text,
+    check_output_dir,
+    check_output_file,
+)
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
@@ -53,6 +58,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    if args.plot:
+        check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
     plan = load_plan(args.plan)
     result = run_simulation(sc, plan, args)
@@ -98,13 +105,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from mobipulator.viz.outputs import format_visuals, write_visuals
 
-    out = Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidValueError(
-            "--output", str(out), f"a folder that can be created ({exc.strerror or exc})"
-        ) from None
+    out = check_output_dir(args.output, "--output")
     sc = default_scenario()
     from mobipulator.cli.plan import format_rows, run_planner, summary_rows
 
@@ -117,14 +118,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_rows(summary_rows(planning, sc, result)))
     from mobipulator.schedule import save_plan
 
-    plan_path = save_plan(plan, out / "plan.json")
-    (out / "result.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    # Plan, result and pictures are rendered apart and moved in together: an interrupted demo
+    # leaves the previous run's files as they were.
     try:
-        visuals = write_visuals(result, out)
+        with atomic_directory(out) as stage:
+            save_plan(plan, stage / "plan.json")
+            atomic_write_text(stage / "result.json", json.dumps(result.to_dict(), indent=2) + "\n")
+            staged = write_visuals(result, stage)
     except OSError as exc:
         raise InvalidValueError(
             "--output", str(out), f"a writable folder ({exc.strerror or exc})"
         ) from None
+    plan_path = out / "plan.json"
+    visuals = {kind: out / p.name for kind, p in staged.items()}
     print_result(result, sys.stdout)
     print(f"plan: {plan_path}\nresult: {out / 'result.json'}\n{format_visuals(visuals)}")
     # A plan that does not reach the goal is a problem even when it breaks no constraint.

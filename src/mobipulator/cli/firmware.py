@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from mobipulator.atomic import check_output_dir
 from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import HardwareError, InvalidValueError
 from mobipulator.hardware import firmware
@@ -60,6 +61,8 @@ def _print_build(result: firmware.BuildResult) -> None:
 
 
 def _build(args: argparse.Namespace) -> int:
+    if args.output_dir is not None:
+        check_output_dir(args.output_dir, "--output-dir")
     try:
         result = firmware.build(args.output_dir)
     except HardwareError as exc:

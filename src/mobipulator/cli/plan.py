@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg, scenario_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
@@ -74,10 +75,13 @@ def format_rows(rows: list[tuple[str, str]]) -> str:
 def cmd_plan(args: argparse.Namespace) -> int:
     from mobipulator.schedule import save_plan
 
+    if args.output:
+        check_output_file(args.output, "--output")
     sc = scenario_arg(args.scenario)
     result = run_planner(sc, args.planner, args.time_budget, args.weights)
     written = None
-    if args.output and result.plan.segments:
+    # An empty plan is written when it is the answer (the sheet already at its goal).
+    if args.output and (result.plan.segments or result.succeeded):
         written = save_plan(result.plan, args.output)
     if args.json:
         out = {

@@ -13,7 +13,8 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import IO, Any
 
-from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
+from mobipulator.atomic import check_output_file
+from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg, plot_path
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import (
@@ -42,6 +43,9 @@ from mobipulator.hardware.driver import (
     stop_and_confirm,
 )
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
+
+#: --ready-timeout: an Uno's bootloader takes about 2 s; a minute covers any USB adapter.
+READY_TIMEOUT = number_arg("seconds in (0, 60]", high=60.0)
 
 
 class TextProgressBar:
@@ -94,8 +98,15 @@ def _mounting(text: str) -> dict[int, int]:
     return dict(zip(WHEELS, signs, strict=True))
 
 
+def _check_log(args: argparse.Namespace) -> None:
+    """Refuse an unwritable ``--log`` before the port is opened (opening resets an Uno)."""
+    if getattr(args, "log", None):
+        check_output_file(args.log, "--log")
+
+
 @contextmanager
 def _connected(args: argparse.Namespace) -> Iterator[Link]:
+    _check_log(args)
     log = FrameLog.open(args.log) if getattr(args, "log", None) else None
     port = open_serial_port(args.port)
     link = Link(port, settings=LinkSettings(ready_timeout_s=args.ready_timeout), log=log)
@@ -156,6 +167,13 @@ def cmd_calibrate(
     simulated operator and the simulator's clock.
     """
     mounting = _mounting(args.mounting)
+    # Every output is checked before the dialog starts or the fit runs.
+    check_output_file(args.output, "--output")
+    if args.plot:
+        check_output_file(args.plot, "--plot")
+    if args.save_measurements:
+        check_output_file(args.save_measurements, "--save-measurements")
+    _check_log(args)
     if args.from_csv:
         measurements = read_measurements_csv(args.from_csv)
         fit = fit_calibration(
@@ -314,7 +332,7 @@ def _add_port(parser: argparse.ArgumentParser, required: bool = True) -> None:
     parser.add_argument("--port", required=required, help="serial port, e.g. /dev/ttyACM0")
     parser.add_argument(
         "--ready-timeout",
-        type=float,
+        type=READY_TIMEOUT,
         default=3.0,
         metavar="S",
         help="seconds to wait for the firmware's READY banner after opening (default 3)",
@@ -333,7 +351,12 @@ def register(sub: Any) -> None:
     src.add_argument("--port", help="serial port of the robot (interactive calibration)")
     src.add_argument("--from-csv", metavar="CSV", help="fit measurements from this CSV")
     c.add_argument("-o", "--output", required=True, help="calibration TOML to write")
-    c.add_argument("--plot", metavar="PNG", help="plot the fitted curves and measurements")
+    c.add_argument(
+        "--plot",
+        type=plot_path,
+        metavar="PNG",
+        help="plot the fitted curves and measurements (.png, .svg or .pdf)",
+    )
     c.add_argument(
         "--mounting",
         default="1,-1,1,-1",
@@ -342,7 +365,7 @@ def register(sub: Any) -> None:
     )
     c.add_argument(
         "--ready-timeout",
-        type=float,
+        type=READY_TIMEOUT,
         default=3.0,
         metavar="S",
         help="seconds to wait for the READY banner (default 3)",

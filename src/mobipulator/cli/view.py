@@ -6,6 +6,7 @@ import argparse
 import sys
 from typing import Any
 
+from mobipulator.atomic import check_output_dir
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
@@ -100,6 +101,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     from mobipulator.viz.outputs import animation_suffix, format_visuals
 
     # Bad options are refused before the simulation runs.
+    check_output_dir(args.output, "--output")
     animation_suffix(args.animation_format)
     if args.animation_format == "mp4" and not args.no_animation:
         from mobipulator.viz.animation import ffmpeg_path

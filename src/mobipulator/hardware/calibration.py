@@ -31,7 +31,6 @@ import functools
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +39,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mobipulator.atomic import atomic_write_text
 from mobipulator.errors import InvalidValueError
+from mobipulator.inputs import load_toml
 
 FORMAT_NAME = "mobipulator-servo-calibration"
 FORMAT_VERSION = 1
@@ -483,8 +484,8 @@ def calibration_to_toml(calibration: Calibration) -> str:
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> None:
-    """Write ``calibration`` as TOML to ``path``."""
-    Path(path).write_text(calibration_to_toml(calibration), encoding="utf-8")
+    """Write ``calibration`` as TOML to ``path``, atomically (creating parent folders)."""
+    atomic_write_text(path, calibration_to_toml(calibration))
 
 
 def _number(table: Mapping[str, Any], key: str, where: str) -> float:
@@ -581,11 +582,7 @@ def load_calibration(path: str | Path) -> Calibration:
         InvalidValueError: the file is not valid TOML or a value is outside what is accepted; the
             error names the file, the key, the value and what is accepted.
     """
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidValueError("calibration file", str(p), f"a readable file ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InvalidValueError("calibration file", str(p), f"valid TOML ({exc})") from exc
-    return calibration_from_dict(data, source=str(p))
+    data = load_toml(
+        path, "a UTF-8 TOML calibration (docs/calibration.md)", kind="calibration file"
+    )
+    return calibration_from_dict(data, source=str(path))

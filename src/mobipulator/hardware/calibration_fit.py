@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mobipulator.atomic import atomic_path
 from mobipulator.errors import InvalidValueError
 from mobipulator.hardware.calibration import (
     DEFAULT_MOUNTING_SIGNS,
@@ -39,6 +40,7 @@ from mobipulator.hardware.calibration import (
     ServoCalibration,
     SpeedCurve,
 )
+from mobipulator.inputs import read_text
 
 DIRECTIONS = ("forward", "backward", "still")
 CSV_COLUMNS = ("wheel", "pulse_us", "direction", "angle_deg", "time_s")
@@ -169,10 +171,9 @@ def read_measurements_csv(path: str | Path) -> list[Measurement]:
     Lines starting with ``#`` are comments. Raises InvalidValueError naming file, line and column.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InvalidValueError("measurements file", str(p), f"a readable file ({exc})") from exc
+    text = read_text(
+        p, f"a UTF-8 CSV with the header {','.join(CSV_COLUMNS)}", kind="measurements file"
+    )
     rows = [
         (i, line)
         for i, line in enumerate(text.splitlines(), start=1)
@@ -213,7 +214,7 @@ def read_measurements_csv(path: str | Path) -> list[Measurement]:
 
 def write_measurements_csv(measurements: Iterable[Measurement], path: str | Path) -> None:
     """Write measurements in the CSV format ``read_measurements_csv`` reads."""
-    with Path(path).open("w", encoding="utf-8", newline="") as fh:
+    with atomic_path(path) as tmp, tmp.open("w", encoding="utf-8", newline="") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(CSV_COLUMNS)
         for m in measurements:

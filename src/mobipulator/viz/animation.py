@@ -18,6 +18,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
+from mobipulator.atomic import atomic_path
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.errors import InvalidValueError
 from mobipulator.sim.result import SimResult
@@ -435,7 +436,10 @@ def save_animation(
     spec = animation_spec(
         result, fps=fps, length=length, max_frames=max_frames, size=size, view=view
     )
-    p.parent.mkdir(parents=True, exist_ok=True)
-    if fmt == "gif":
-        return write_gif(result, p, spec, progress=progress, stream=stream)
-    return write_mp4(result, p, spec, progress=progress, stream=stream)
+    # Rendered to a temporary file and renamed: Ctrl-C while rendering leaves no torn file.
+    with atomic_path(p) as tmp:
+        if fmt == "gif":
+            write_gif(result, tmp, spec, progress=progress, stream=stream)
+        else:
+            write_mp4(result, tmp, spec, progress=progress, stream=stream)
+    return p

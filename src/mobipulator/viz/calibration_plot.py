@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import atomic_path
 from mobipulator.hardware.calibration import Calibration
 from mobipulator.hardware.calibration_fit import Measurement
 
@@ -77,6 +78,9 @@ def plot_calibration(
     axes[0, 0].legend(fontsize=8, loc="upper left")
     fig.suptitle(f"servo calibration: {calibration.source}", fontsize=10)
     if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        try:
+            with atomic_path(path) as tmp:
+                fig.savefig(tmp, dpi=110)
+        finally:
+            plt.close(fig)
     return fig

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TextIO
 
+from mobipulator.atomic import atomic_directory
 from mobipulator.errors import InvalidValueError
 from mobipulator.sim.result import SimResult
 from mobipulator.viz.animation import (
@@ -47,7 +48,8 @@ def write_visuals(
 
     Args:
         result: the simulation to show.
-        out_dir: folder to write into (created when missing).
+        out_dir: folder to write into (created when missing). The files are rendered in a
+            staging folder and moved in once all are complete (:func:`atomic_directory`).
         gif: write the animation.
         html: write the interactive replay page.
         progress: show a progress bar on ``stream`` (stderr) while the animation renders.
@@ -61,8 +63,27 @@ def write_visuals(
         The written files by kind: "trajectory", "timeline", "animation", "replay".
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     suffix = animation_suffix(animation_format)
+    with atomic_directory(out) as stage:
+        staged = _render(
+            result, stage, suffix, gif, html, progress, fps, length, max_frames, size, stream
+        )
+    return {kind: out / p.name for kind, p in staged.items()}
+
+
+def _render(
+    result: SimResult,
+    out: Path,
+    suffix: str,
+    gif: bool,
+    html: bool,
+    progress: bool,
+    fps: float,
+    length: float | None,
+    max_frames: int | None,
+    size: tuple[int, int],
+    stream: TextIO | None,
+) -> dict[str, Path]:
     files: dict[str, Path] = {
         "trajectory": save_trajectory_plot(result, out / "trajectory.png"),
         "timeline": save_timeline_plot(result, out / "timeline.png"),

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator import se2
+from mobipulator.atomic import atomic_path
 from mobipulator.errors import InvalidValueError
 from mobipulator.robot import Robot
 from mobipulator.sim.result import Event, SimResult
@@ -298,9 +299,9 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` to ``path`` (PNG, SVG or PDF by extension), creating folders, and close it."""
     plt = _matplotlib()
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fig.savefig(p, dpi=dpi)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
         plt.close(fig)
     return p

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from types import TracebackType
@@ -31,16 +32,20 @@ class ProgressBar:
         self.total = max(int(total), 0)
         self.label = label
         self.unit = unit
-        self.stream = stream if stream is not None else sys.stderr
-        self.enabled = enabled
+        chosen = stream if stream is not None else sys.stderr
+        # sys.stderr is None when the process started with it closed (``2>&-``).
+        self.stream: TextIO = chosen if chosen is not None else open(os.devnull, "w")
+        self.enabled = enabled and chosen is not None
         self.width = width
         self.interval = interval
         self.count = 0
         self._start = time.perf_counter()
         self._last_draw = -1.0
         self._closed = False
-        isatty = getattr(self.stream, "isatty", None)
-        self._live = bool(isatty and isatty())
+        try:
+            self._live = bool(self.stream.isatty())
+        except (OSError, ValueError, AttributeError):
+            self._live = False
 
     def line(self) -> str:
         """The bar as it stands now."""
@@ -61,8 +66,7 @@ class ProgressBar:
         now = time.perf_counter()
         if now - self._last_draw >= self.interval or self.count == self.total:
             self._last_draw = now
-            self.stream.write("\r" + self.line())
-            self.stream.flush()
+            self._write("\r" + self.line())
 
     def close(self) -> None:
         """Write the final state and end the line."""
@@ -70,8 +74,15 @@ class ProgressBar:
             return
         self._closed = True
         if self.enabled:
-            self.stream.write(("\r" if self._live else "") + self.line() + "\n")
+            self._write(("\r" if self._live else "") + self.line() + "\n")
+
+    def _write(self, text: str) -> None:
+        """Draw; a stream that cannot be written (closed, a full disk) turns the bar off."""
+        try:
+            self.stream.write(text)
             self.stream.flush()
+        except (OSError, ValueError, AttributeError):
+            self.enabled = False
 
     def __enter__(self) -> ProgressBar:
         return self

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import __version__, se2
+from mobipulator.atomic import atomic_write_text
 from mobipulator.constraints import CONSTRAINTS
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
@@ -173,7 +174,4 @@ def replay_html(result: SimResult, *, title: str | None = None) -> str:
 
 def save_replay(result: SimResult, path: str | Path, *, title: str | None = None) -> Path:
     """Write the replay page for ``result`` to ``path`` (creating folders)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(replay_html(result, title=title), encoding="utf-8")
-    return p
+    return atomic_write_text(path, replay_html(result, title=title))

@@ -1,0 +1,197 @@
+"""Outputs that are either wholly new or not there at all, and output paths checked up front.
+
+Every file mobipulator writes goes through :func:`atomic_path`: the content is written to a
+temporary file in the destination's own folder, flushed to disk (``fsync``) and renamed over the
+destination with :func:`os.replace`, which POSIX makes atomic within one file system. A write
+that fails half-way (disk full, ``ulimit -f``, Ctrl-C) leaves the old file intact and no
+temporary behind. A set of files (the pictures of ``view`` and ``demo``) is rendered in a
+staging folder and moved in by :func:`atomic_directory` once every file is complete: a failed
+or interrupted render leaves the old files as they were.
+
+:func:`check_output_file` and :func:`check_output_dir` refuse, before any work starts, a path
+that cannot be written (an existing folder given as a file, a device such as ``/dev/full``, a
+name too long for the file system, a folder under ``/proc``), so that a long run does not end
+in a traceback.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+from mobipulator.errors import InvalidValueError
+
+__all__ = [
+    "atomic_directory",
+    "atomic_path",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_output_dir",
+    "check_output_file",
+]
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (best effort: not every file system allows it)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path next to ``path``; on success rename it over ``path``.
+
+    The temporary file keeps ``path``'s suffix (matplotlib and pillow pick the format from it).
+    Parent folders are created. On an exception the temporary file is removed, ``path`` is left
+    as it was and the exception propagates.
+    """
+    target = Path(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(
+        prefix=f".{target.name[:40]}.", suffix=f".tmp{target.suffix}", dir=target.parent
+    )
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        # mkstemp makes the file 0600; an output file gets the usual permissions.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, target)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    _fsync_dir(target.parent)
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically; returns ``path``."""
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return target
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns ``path``."""
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        tmp.write_bytes(data)
+    return target
+
+
+@contextlib.contextmanager
+def atomic_directory(path: str | Path) -> Iterator[Path]:
+    """Yield a staging folder to fill; on success its files replace their namesakes in ``path``.
+
+    The staging folder is a hidden folder inside ``path`` (same file system, so the moves are
+    renames); everything is rendered there first, then moved in with :func:`os.replace`, a few
+    microseconds for all files. An exception while filling (a failed render, Ctrl-C) removes the
+    staging folder and leaves ``path`` as it was. Other files in ``path`` are never touched, so
+    ``-o .`` is safe.
+    """
+    target = Path(path)
+    target.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".mobipulator-staging.", dir=target))
+    try:
+        yield stage
+        for f in sorted(stage.iterdir()):
+            with open(f, "rb+") as fh:
+                os.fsync(fh.fileno())
+        for f in sorted(stage.iterdir()):
+            os.replace(f, target / f.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    _fsync_dir(target)
+
+
+def _nearest_existing(p: Path) -> Path:
+    q = p
+    while not q.exists() and q != q.parent:
+        q = q.parent
+    return q
+
+
+def _probe(folder: Path) -> None:
+    """Create and remove a file in ``folder``: the one test every file system answers truly."""
+    fd, name = tempfile.mkstemp(prefix=".mobipulator-probe.", dir=folder)
+    os.close(fd)
+    os.unlink(name)
+
+
+def _refuse(field: str, p: Path, what: str, why: str) -> InvalidValueError:
+    return InvalidValueError(field, str(p), f"{what} ({why})")
+
+
+def _check_name(field: str, p: Path, what: str) -> None:
+    for part in p.parts:
+        if len(os.fsencode(part)) > 255:
+            raise _refuse(field, p, what, os.strerror(errno.ENAMETOOLONG))
+    if len(os.fsencode(str(p.absolute()))) > 4095:
+        raise _refuse(field, p, what, os.strerror(errno.ENAMETOOLONG))
+
+
+def _check_parent(field: str, p: Path, what: str) -> None:
+    base = _nearest_existing(p.absolute().parent)
+    if not base.is_dir():
+        raise _refuse(field, p, what, f"{base} is not a folder")
+    try:
+        _probe(base)
+    except OSError as exc:
+        raise _refuse(field, p, what, f"cannot create files in {base}: {exc.strerror}") from None
+
+
+def check_output_file(path: str | Path, field: str) -> Path:
+    """Refuse, as bad input naming ``field``, a file path that cannot be written atomically.
+
+    Accepted: a regular file (replaced) or a new name in a folder that exists or can be created.
+    Refused: an existing folder, a device, pipe or socket (``/dev/full``: an atomic rename would
+    replace the device node), a name longer than the file system allows, a place where no file
+    can be created.
+    """
+    p = Path(path)
+    what = "a writable file path"
+    if str(path) == "" or p.name in ("", ".", ".."):
+        raise _refuse(field, p, what, "no file name")
+    _check_name(field, p, what)
+    if p.is_dir():
+        raise _refuse(field, p, what, "it is an existing folder")
+    if p.exists() and not p.is_file():
+        raise _refuse(field, p, what, "it exists and is not a regular file")
+    _check_parent(field, p, what)
+    return p
+
+
+def check_output_dir(path: str | Path, field: str) -> Path:
+    """Refuse, as bad input naming ``field``, a folder path that cannot be written into."""
+    p = Path(path)
+    what = "a folder that can be written"
+    if str(path) == "":
+        raise _refuse(field, p, what, "no folder name")
+    _check_name(field, p, what)
+    if p.exists() and not p.is_dir():
+        raise _refuse(field, p, what, "it exists and is not a folder")
+    if p.is_dir():
+        try:
+            _probe(p)
+        except OSError as exc:
+            raise _refuse(field, p, what, f"cannot create files in it: {exc.strerror}") from None
+    _check_parent(field, p, what)
+    return p
