@@ -73,11 +73,15 @@ def test_validate_plan_over_the_speed_limit(
 
 
 def test_simulate_ok_and_json(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = run(capsys, "simulate", SCENARIO, PARK)
+    code, out, err = run(capsys, "simulate", SCENARIO, PARK, "--no-goal")
     assert code == 0 and "status: ok" in out and err == ""
-    code, out, _ = run(capsys, "simulate", SCENARIO, PARK, "--json")
+    # The parallel park breaks no constraint but leaves the sheet short of the goal: exit 1.
+    code, out, _ = run(capsys, "simulate", SCENARIO, PARK)
+    assert code == 1 and "status: ok" in out and "outside the goal's tolerance" in out
+    code, out, _ = run(capsys, "simulate", SCENARIO, PARK, "--json", "--no-goal")
     assert code == 0
     d = json.loads(out)
+    assert d["goal_reached"] is False
     assert {"status", "final", "events"} <= set(d)
     assert {"robot", "sheet"} <= set(d["final"])
     expected = simulate(load_scenario(SCENARIO), load_plan(PARK))
@@ -111,7 +115,9 @@ def test_simulate_violation_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture
     d = json.loads(out)
     assert code == 1 and [x["constraint"] for x in d["events"]][:1] == ["sheet_on_desk"]
     assert len(d["events"]) >= 3 and d["end_time"] == pytest.approx(15.0)
-    code, out, _ = run(capsys, "simulate", SCENARIO, plan, "--ignore-constraints", "--json")
+    code, out, _ = run(
+        capsys, "simulate", SCENARIO, plan, "--ignore-constraints", "--json", "--no-goal"
+    )
     d = json.loads(out)
     assert code == 0 and d["status"] == "ok" and d["events"] == []
     assert d["constraints_checked"] is False
@@ -123,7 +129,7 @@ def test_simulate_violation_exit_1(tmp_path: Path, capsys: pytest.CaptureFixture
 
 def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     png = tmp_path / "nested" / "trajectory.png"
-    code, out, _ = run(capsys, "simulate", SCENARIO, PARK, "--plot", str(png))
+    code, out, _ = run(capsys, "simulate", SCENARIO, PARK, "--plot", str(png), "--no-goal")
     assert code == 0 and str(png) in out
     img = Image.open(png)
     assert img.format == "PNG" and img.size == (1200, 720)  # 10 x 6 in at 120 dpi
@@ -140,7 +146,7 @@ def test_plot_writes_a_png(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
     code, out, _ = run(
         capsys, "simulate", SCENARIO, PARK, "--plot", str(tmp_path / "t.png"), "--json"
     )
-    assert code == 0 and json.loads(out)["status"] == "ok"
+    assert code == 1 and json.loads(out)["status"] == "ok"
 
 
 def test_bad_input_is_one_line_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -229,7 +235,8 @@ def test_subprocess_entry_point_never_shows_a_traceback(tmp_path: Path) -> None:
     bad.write_text("name = [\n")
     for argv, status in (
         (["validate", SCENARIO], 0),
-        (["simulate", SCENARIO, PARK, "--json"], 0),
+        (["simulate", SCENARIO, PARK, "--json", "--no-goal"], 0),
+        (["simulate", SCENARIO, PARK, "--json"], 1),
         (["simulate", SCENARIO, off_the_desk_plan(tmp_path)], 1),
         (["validate", str(bad)], 2),
         (["simulate", SCENARIO, PARK, "--plot", "x.jpeg2"], 2),
@@ -239,6 +246,9 @@ def test_subprocess_entry_point_never_shows_a_traceback(tmp_path: Path) -> None:
         assert p.returncode == status, (argv, p.stderr)
         assert "Traceback" not in p.stderr
     p = subprocess.run(
-        [*exe, "simulate", SCENARIO, PARK, "--json"], capture_output=True, text=True, check=True
+        [*exe, "simulate", SCENARIO, PARK, "--json", "--no-goal"],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     assert json.loads(p.stdout)["status"] == "ok"

@@ -46,7 +46,8 @@ sheet = 0.001
 obstacles = 0.007
 
 [planner]
-name = "hybrid-astar"
+name = "seed"
+time_budget = 2.5
 
 [[obstacles]]
 name = "mug"
@@ -77,7 +78,7 @@ def test_every_key_is_read(tmp_path: Path) -> None:
     assert sc.tolerance == (0.004, 0.03)
     m = sc.world.margins
     assert (m.hands, m.feet, m.desk, m.sheet, m.obstacles) == (0.004, 0.006, 0.012, 0.001, 0.007)
-    assert sc.planner == {"name": "hybrid-astar"}
+    assert sc.planner == {"name": "seed", "time_budget": 2.5}
     assert len(sc.world.obstacles) == 2
     np.testing.assert_array_equal(sc.world.obstacles[1], [[0.05, 0.05], [0.15, 0.05], [0.10, 0.12]])
     np.testing.assert_allclose(sc.shape_start, se2.relative(sc.sheet_start, sc.robot_start))

@@ -213,7 +213,9 @@ def test_no_missed_dip_between_grid_points() -> None:
     def grid_of(sc: Scenario, plan: Plan) -> tuple[Any, np.ndarray, np.ndarray]:
         start = State(np.asarray(sc.robot_start, float), sc.shape_start)
         seg = sim_exact._prepare(plan.robot, sc.world, plan, start)
-        k, tau = sim_exact._check_grid(seg, 1)
+        chunks = list(sim_exact._check_grid_chunks(seg, sim_exact._grid_counts(seg)))
+        assert len(chunks) == 1
+        k, tau = chunks[0]
         return seg, k, tau
 
     for _ in range(3):  # the grid depends a little on the start, which depends on eps

@@ -90,6 +90,14 @@ class InvalidValueError(MobipulatorError, ValueError):
         super().__init__(f"{where}{field} = {format_value(value)}: expected {accepted}")
 
 
+class InvalidTypeError(InvalidValueError, TypeError):
+    """An argument of a public function has the wrong type (``simulate(scenario, None)``).
+
+    A TypeError as Python's own, and an InvalidValueError naming the argument and what is
+    accepted, so that the command line answers it like any bad input.
+    """
+
+
 class ScenarioError(InvalidValueError):
     """A scenario file is malformed or describes an impossible start or goal."""
 

@@ -357,18 +357,25 @@ def polygon_area(polygon: ArrayLike) -> float:
 
 
 def is_simple_polygon(polygon: ArrayLike) -> bool:
-    """True when no two non-adjacent edges of the polygon cross and it has area."""
+    """True when no two non-adjacent edges of the polygon cross and it has area.
+
+    Every pair of edges is tested, vectorised in blocks of rows so that memory stays at about a
+    million pairs: 1,000 vertices take milliseconds (scenario files allow 4,096).
+    """
     V = np.asarray(polygon, dtype=float)
     n = len(V)
     if n < 3 or abs(polygon_area(V)) < 1e-12:
         return False
     a0, a1 = V, np.roll(V, -1, axis=0)
-    for i in range(n):
-        for j in range(i + 2, n):
-            if i == 0 and j == n - 1:
-                continue
-            if _segments_cross(
-                a0[None, i : i + 1], a1[None, i : i + 1], a0[j : j + 1], a1[j : j + 1]
-            )[0]:
-                return False
+    cols = np.arange(n)
+    block = max(1, 1_000_000 // n)
+    for i0 in range(0, n, block):
+        rows = np.arange(i0, min(n, i0 + block))
+        o1, o2, o3, o4 = _orientations(a0[rows], a1[rows], a0, a1)
+        cross = ((o1 * o2) < 0) & ((o3 * o4) < 0)
+        # Each pair once (j > i), neighbours excluded: j = i + 1, and the first with the last.
+        pair = cols[None, :] >= rows[:, None] + 2
+        pair &= ~((rows[:, None] == 0) & (cols[None, :] == n - 1))
+        if bool((cross & pair).any()):
+            return False
     return True

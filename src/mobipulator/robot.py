@@ -20,8 +20,6 @@ import numpy as np
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.se2 import FloatArray
 
-HANDS = (1, 2)
-FEET = (3, 4)
 WHEELS = (1, 2, 3, 4)
 WHEEL_NAMES = {
     1: "front-left hand",
@@ -29,6 +27,23 @@ WHEEL_NAMES = {
     3: "rear-left foot",
     4: "rear-right foot",
 }
+
+
+#: Accepted range (low, high) of each dimension, in its unit: wide enough for any tabletop robot
+#: and for the reference values of KINEMATICS.md section 9 (a = 2, b = 1, c = 0.5), narrow
+#: enough that a typo (1e308, 5e-324) is refused rather than overflowing the planner.
+RANGES: dict[str, tuple[float, float, str]] = {
+    "half_length": (1e-4, 10.0, "m"),
+    "half_width": (1e-4, 10.0, "m"),
+    "wheel_radius": (1e-4, 10.0, "m"),
+    "wheel_width": (1e-4, 10.0, "m"),
+    "max_wheel_speed": (1e-3, 1e4, "rad/s"),
+}
+
+
+def range_text(low: float, high: float, unit: str) -> str:
+    """ "a finite number > 0 in [low, high] unit", the accepted text of a ranged quantity."""
+    return f"a finite number > 0 in [{low:g}, {high:g}] {unit}"
 
 
 @dataclass(frozen=True)
@@ -53,10 +68,9 @@ class Robot:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not is_finite_number(value) or value <= 0.0:
-                raise InvalidValueError(
-                    f"robot.{f.name}", value, "a finite number > 0 (metres, or rad/s for speeds)"
-                )
+            low, high, unit = RANGES[f.name]
+            if not is_finite_number(value) or not low <= value <= high:
+                raise InvalidValueError(f"robot.{f.name}", value, range_text(low, high, unit))
             object.__setattr__(self, f.name, float(value))
 
     @property
@@ -91,6 +105,9 @@ class Robot:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str | None = None) -> Robot:
+        """A robot from a mapping of its fields; unknown keys and bad values are refused."""
+        if not isinstance(data, dict):
+            raise InvalidValueError("robot", data, "a mapping of robot dimensions", source)
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from importlib import resources
 from pathlib import Path
@@ -20,7 +20,8 @@ from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.inputs import load_toml
-from mobipulator.robot import Robot
+from mobipulator.robot import RANGES as ROBOT_RANGES
+from mobipulator.robot import Robot, range_text
 from mobipulator.se2 import FloatArray
 from mobipulator.world import Margins, World
 
@@ -40,6 +41,24 @@ _ROBOT_KEYS = {
 _DESK_KEYS = {"size"}
 _SHEET_KEYS = {"size", "preset", "start", "goal", "tolerance"}
 _TOP_KEYS = {"name", "description", "robot", "desk", "sheet", "margins", "obstacles", "planner"}
+_PLANNER_KEYS = {"name", "time_budget"}
+
+# Accepted ranges of the physical quantities (docs/scenario-format.md): a desk of 1e308 m is a
+# typo, and a number that large would overflow the planner's arithmetic.
+#: Desk width and depth [m].
+DESK_SIZE_RANGE = (0.05, 100.0)
+#: Sheet side lengths [m].
+SHEET_SIZE_RANGE = (0.01, 10.0)
+#: |x|, |y| of poses and obstacle points [m], |theta| of poses [rad].
+COORDINATE_LIMIT = 1000.0
+#: Goal tolerance: position [m], angle [rad].
+TOLERANCE_RANGES = ((1e-6, 1.0), (1e-6, math.pi))
+#: Each clearance margin [m].
+MARGIN_RANGE = (0.0, 1.0)
+#: Vertices of one obstacle polygon.
+MAX_POLYGON_VERTICES = 4096
+#: [planner] time_budget [s].
+TIME_BUDGET_RANGE = (1e-3, 3600.0)
 
 
 @dataclass(frozen=True)
@@ -110,21 +129,20 @@ class _Reader:
         self,
         data: Mapping[str, Any],
         key: str,
+        low: float,
+        high: float,
+        rule: str,
         *,
-        positive: bool = False,
-        nonneg: bool = False,
         default: float | None = None,
     ) -> float:
+        """The number at ``key``, finite and in [low, high]; ``rule`` says so to the user."""
         name = key.split(".")[-1]
         if name not in data:
             if default is not None:
                 return default
-            raise self.error(key, None, "a number (missing)")
+            raise self.error(key, None, f"{rule} (missing)")
         v = data[name]
-        rule = "a finite number" + (" > 0" if positive else " >= 0" if nonneg else "")
-        if not is_finite_number(v):
-            raise self.error(key, v, rule)
-        if (positive and v <= 0) or (nonneg and v < 0):
+        if not is_finite_number(v) or not low <= v <= high:
             raise self.error(key, v, rule)
         return float(v)
 
@@ -134,10 +152,10 @@ class _Reader:
         key: str,
         n: int,
         what: str,
-        *,
-        positive: bool = False,
+        ranges: Sequence[tuple[float, float]],
     ) -> FloatArray | None:
-        """The list of ``n`` finite numbers at ``key``, or None when the key is absent."""
+        """The list of ``n`` finite numbers at ``key`` (element i in ``ranges[i]``), or None when
+        the key is absent."""
         name = key.split(".")[-1]
         if name not in data:
             return None
@@ -146,17 +164,22 @@ class _Reader:
             isinstance(v, list)
             and len(v) == n
             and all(is_finite_number(x) for x in v)
-            and (not positive or all(x > 0 for x in v))
+            and all(lo <= x <= hi for x, (lo, hi) in zip(v, ranges, strict=True))
         )
         if not ok:
             raise self.error(key, v, what)
         return np.array(v, dtype=float)
 
     def vector(
-        self, data: Mapping[str, Any], key: str, n: int, what: str, *, positive: bool = False
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        n: int,
+        what: str,
+        ranges: Sequence[tuple[float, float]],
     ) -> FloatArray:
         """Like :meth:`maybe_vector` for a required key."""
-        v = self.maybe_vector(data, key, n, what, positive=positive)
+        v = self.maybe_vector(data, key, n, what, ranges)
         if v is None:
             raise self.error(key, None, f"{what} (missing)")
         return v
@@ -165,6 +188,8 @@ class _Reader:
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
     """Build and validate a scenario from parsed TOML."""
     r = _Reader(source)
+    if not isinstance(data, Mapping):
+        raise r.error("(top level)", type(data).__name__, "a table of scenario keys")
     unknown = sorted(set(data) - _TOP_KEYS)
     if unknown:
         raise r.error(
@@ -180,47 +205,72 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     rt = r.table(data, "robot", _ROBOT_KEYS)
     defaults = Robot()
     robot_args = {
-        f.name: r.number(rt, f"robot.{f.name}", positive=True, default=getattr(defaults, f.name))
+        f.name: r.number(
+            rt,
+            f"robot.{f.name}",
+            ROBOT_RANGES[f.name][0],
+            ROBOT_RANGES[f.name][1],
+            range_text(*ROBOT_RANGES[f.name]),
+            default=getattr(defaults, f.name),
+        )
         for f in fields(Robot)
     }
     robot = Robot(**robot_args)
-    pose = "[x, y, theta] with finite numbers (m, m, rad)"
-    robot_start = r.vector(rt, "robot.start", 3, pose)
-    robot_goal = r.maybe_vector(rt, "robot.goal", 3, pose)
+    lim = COORDINATE_LIMIT
+    pose = f"[x, y, theta] with finite numbers (m, m, rad), each within +/-{lim:g}"
+    pose_ranges = [(-lim, lim)] * 3
+    robot_start = r.vector(rt, "robot.start", 3, pose, pose_ranges)
+    robot_goal = r.maybe_vector(rt, "robot.goal", 3, pose, pose_ranges)
 
     dt = r.table(data, "desk", _DESK_KEYS)
+    lo, hi = DESK_SIZE_RANGE
     desk_size = r.vector(
-        dt, "desk.size", 2, "[width, depth] with finite numbers > 0 (m)", positive=True
+        dt, "desk.size", 2, f"[width, depth] with numbers in [{lo:g}, {hi:g}] m", [(lo, hi)] * 2
     )
 
     st = r.table(data, "sheet", _SHEET_KEYS)
     if "preset" in st:
         preset = st["preset"]
-        if preset not in geometry.SHEET_PRESETS:
+        if not isinstance(preset, str) or preset not in geometry.SHEET_PRESETS:
             raise r.error("sheet.preset", preset, f"one of {sorted(geometry.SHEET_PRESETS)}")
         if "size" in st:
             raise r.error("sheet.size", st["size"], "either sheet.size or sheet.preset, not both")
         sheet_size = np.array(geometry.SHEET_PRESETS[preset], dtype=float)
     else:
+        lo, hi = SHEET_SIZE_RANGE
         sheet_size = r.vector(
             st,
             "sheet.size",
             2,
-            "[length_x, length_y] with finite numbers > 0 (m), or sheet.preset",
-            positive=True,
+            f"[length_x, length_y] with numbers in [{lo:g}, {hi:g}] m, or sheet.preset",
+            [(lo, hi)] * 2,
         )
-    sheet_start = r.vector(st, "sheet.start", 3, pose)
-    sheet_goal = r.vector(st, "sheet.goal", 3, pose)
+    sheet_start = r.vector(st, "sheet.start", 3, pose, pose_ranges)
+    sheet_goal = r.vector(st, "sheet.goal", 3, pose, pose_ranges)
+    (p_lo, p_hi), (a_lo, a_hi) = TOLERANCE_RANGES
     tol = r.maybe_vector(
-        st, "sheet.tolerance", 2, "[position_m, angle_rad] with finite numbers > 0", positive=True
+        st,
+        "sheet.tolerance",
+        2,
+        f"[position, angle] with position in [{p_lo:g}, {p_hi:g}] m and angle in "
+        f"[{a_lo:g}, {a_hi:.4f}] rad",
+        TOLERANCE_RANGES,
     )
     tolerance = (0.005, math.radians(2.0)) if tol is None else (float(tol[0]), float(tol[1]))
 
     mt = r.table(data, "margins", {f.name for f in fields(Margins)}, required=False)
     md = Margins()
+    m_lo, m_hi = MARGIN_RANGE
     margins = Margins(
         **{
-            f.name: r.number(mt, f"margins.{f.name}", nonneg=True, default=getattr(md, f.name))
+            f.name: r.number(
+                mt,
+                f"margins.{f.name}",
+                m_lo,
+                m_hi,
+                f"a finite number >= 0, at most {m_hi:g} m",
+                default=getattr(md, f.name),
+            )
             for f in fields(Margins)
         }
     )
@@ -233,23 +283,27 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         key = f"obstacles[{i}]"
         if not isinstance(ob, Mapping) or set(ob) - {"polygon", "name"}:
             raise r.error(key, ob, "a table with polygon = [[x, y], ...] (and an optional name)")
+        if not isinstance(ob.get("name", ""), str):
+            raise r.error(f"{key}.name", ob["name"], "a string")
         poly = ob.get("polygon")
         ok = (
             isinstance(poly, list)
-            and len(poly) >= 3
+            and 3 <= len(poly) <= MAX_POLYGON_VERTICES
             and all(isinstance(p, list) and len(p) == 2 for p in poly)
-            and all(is_finite_number(x) for p in poly for x in p)
+            and all(is_finite_number(x) and abs(x) <= lim for p in poly for x in p)
         )
         if not ok:
-            raise r.error(f"{key}.polygon", poly, "a list of at least 3 [x, y] points (m)")
+            raise r.error(
+                f"{key}.polygon",
+                poly,
+                f"a list of 3 to {MAX_POLYGON_VERTICES} [x, y] points (m, each within +/-{lim:g})",
+            )
         arr = np.array(poly, dtype=float)
         if not geometry.is_simple_polygon(arr):
             raise r.error(f"{key}.polygon", poly, "a simple polygon (no crossing edges, area > 0)")
         obstacles.append(arr)
 
-    planner = data.get("planner", {})
-    if not isinstance(planner, Mapping):
-        raise r.error("planner", planner, "a [planner] table")
+    planner = _planner_table(r, data)
 
     world = World(
         desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
@@ -269,6 +323,26 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     )
     check_scenario(scenario)
     return scenario
+
+
+def _planner_table(r: _Reader, data: Mapping[str, Any]) -> dict[str, Any]:
+    """The [planner] table: ``name`` (a registered planner) and ``time_budget`` [s], the
+    defaults of ``mobipulator plan`` for this scenario."""
+    pt = r.table(data, "planner", _PLANNER_KEYS, required=False)
+    out: dict[str, Any] = {}
+    if "name" in pt:
+        from mobipulator.planning.base import PLANNERS
+
+        name = pt["name"]
+        if not isinstance(name, str) or name not in PLANNERS:
+            raise r.error("planner.name", name, f"one of {sorted(PLANNERS)}")
+        out["name"] = name
+    if "time_budget" in pt:
+        lo, hi = TIME_BUDGET_RANGE
+        out["time_budget"] = r.number(
+            pt, "planner.time_budget", lo, hi, f"a number of seconds in [{lo:g}, {hi:g}]"
+        )
+    return out
 
 
 def check_scenario(s: Scenario) -> None:
@@ -324,6 +398,30 @@ def check_scenario(s: Scenario) -> None:
             )
 
 
+#: The robot's dimensions a plan must share with the scenario it runs in: wheel speeds mean a
+#: motion only for the robot they were computed for, and the margins use the wheel width.
+GEOMETRY_FIELDS = ("half_length", "half_width", "wheel_radius", "wheel_width")
+
+
+def check_plan_robot(scenario: Scenario, plan_robot: Robot, plan_source: str | None = None) -> None:
+    """Refuse a plan made for a robot of other dimensions than the scenario's.
+
+    The scenario's robot is the one simulated, checked and driven; a plan records the robot it
+    was made for, and one made for other dimensions is refused naming both files and the field.
+    (``max_wheel_speed`` may differ: the scenario's limit is the one applied.)
+    """
+    for name in GEOMETRY_FIELDS:
+        a, b = getattr(scenario.robot, name), getattr(plan_robot, name)
+        if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+            raise InvalidValueError(
+                f"robot.{name}",
+                b,
+                f"robot.{name} = {a:g} m of the scenario {scenario.source or scenario.name} "
+                "(the plan was made for another robot)",
+                plan_source or "plan",
+            )
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
     data = load_toml(path, SCENARIO_FILE, ScenarioError)
@@ -349,6 +447,7 @@ __all__ = [
     "DEFAULT_SCENARIO_NAME",
     "InvalidValueError",
     "Scenario",
+    "check_plan_robot",
     "check_scenario",
     "default_scenario",
     "load_scenario",

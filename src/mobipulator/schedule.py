@@ -21,10 +21,23 @@ from mobipulator.inputs import load_json
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 
+
+class PlanTypeError(PlanFormatError, TypeError):
+    """A Plan or Segment built in Python with an argument of the wrong type."""
+
+
 PLAN_FORMAT = "mobipulator-plan"
 PLAN_VERSION = 1
 #: What a plan file is, for error messages.
 PLAN_FILE = "a UTF-8 JSON plan (docs/plan-format.md)"
+#: Longest segment [s] and longest plan [s]: an hour and a day. A sheet crosses a desk in
+#: seconds; a plan of 1e6 s is a typo that would take the simulator minutes and gigabytes.
+MAX_SEGMENT_DURATION = 3600.0
+MAX_PLAN_DURATION = 86400.0
+#: Most segments in one plan.
+MAX_SEGMENTS = 1_000_000
+#: Largest |wheel speed| a segment may hold [rad/s] (the robot's own limit is checked apart).
+MAX_WHEEL_SPEED = 1e4
 
 
 @dataclass(frozen=True)
@@ -36,15 +49,22 @@ class Segment:
     label: str = ""
 
     def __post_init__(self) -> None:
-        w = np.array(self.wheel_speeds, dtype=float).reshape(-1)
-        if w.shape != (4,) or not np.all(np.isfinite(w)):
-            raise PlanFormatError("wheel_speeds", self.wheel_speeds, "four finite numbers [rad/s]")
+        try:
+            w = np.array(self.wheel_speeds, dtype=float).reshape(-1)
+        except (TypeError, ValueError, OverflowError):
+            w = np.full(1, np.nan)
+        if w.shape != (4,) or not np.all(np.abs(w) <= MAX_WHEEL_SPEED):
+            raise PlanFormatError("wheel_speeds", self.wheel_speeds, WHEEL_SPEEDS_TEXT)
         w.setflags(write=False)
         object.__setattr__(self, "wheel_speeds", w)
         d = self.duration
-        if not is_finite_number(d) or d < 0:
-            raise PlanFormatError("duration", d, "a finite number of seconds >= 0")
+        if not is_finite_number(d) or not 0 <= d <= MAX_SEGMENT_DURATION:
+            raise PlanFormatError("duration", d, DURATION_TEXT)
         object.__setattr__(self, "duration", float(d))
+        if self.label is None:  # a planner that set no label
+            object.__setattr__(self, "label", "")
+        if not isinstance(self.label, str):
+            raise PlanFormatError("label", self.label, "a string")
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -52,6 +72,10 @@ class Segment:
             "duration": self.duration,
             "label": self.label,
         }
+
+
+WHEEL_SPEEDS_TEXT = f"four finite numbers with |w| <= {MAX_WHEEL_SPEED:g} rad/s"
+DURATION_TEXT = f"a finite number of seconds in [0, {MAX_SEGMENT_DURATION:g}]"
 
 
 def segment(wheel_speeds: ArrayLike, duration: float, label: str = "") -> Segment:
@@ -67,6 +91,26 @@ class Plan:
     segments: tuple[Segment, ...]
     metadata: Mapping[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.robot, Robot):
+            raise PlanTypeError("robot", self.robot, "a mobipulator.robot.Robot")
+        if isinstance(self.segments, (str, bytes)) or not isinstance(self.segments, Iterable):
+            raise PlanTypeError("segments", self.segments, "a sequence of Segment")
+        segs = tuple(self.segments)
+        for i, s in enumerate(segs):
+            if not isinstance(s, Segment):
+                raise PlanTypeError(f"segments[{i}]", s, "a mobipulator.schedule.Segment")
+        if len(segs) > MAX_SEGMENTS:
+            raise PlanFormatError("segments", f"{len(segs)} segments", f"at most {MAX_SEGMENTS}")
+        total = sum(s.duration for s in segs)
+        if total > MAX_PLAN_DURATION:
+            raise PlanFormatError(
+                "duration", total, f"a plan of at most {MAX_PLAN_DURATION:g} s in total"
+            )
+        object.__setattr__(self, "segments", segs)
+        if not isinstance(self.metadata, Mapping):
+            raise PlanTypeError("metadata", self.metadata, "a mapping")
+
     @property
     def duration(self) -> float:
         """Total duration [s]."""
@@ -81,16 +125,27 @@ class Plan:
     def durations(self) -> FloatArray:
         return np.array([s.duration for s in self.segments], dtype=float)
 
-    def check_speed_limit(self) -> None:
-        """Raise PlanFormatError when a wheel speed exceeds the robot's ``max_wheel_speed``."""
-        limit = self.robot.max_wheel_speed
+    def check_speed_limit(
+        self, robot: Robot | None = None, source: str | None = None, limit_source: str = ""
+    ) -> None:
+        """Raise PlanFormatError when a wheel speed exceeds ``max_wheel_speed``.
+
+        Args:
+            robot: whose limit applies: the scenario's robot (the one simulated and driven);
+                the plan's own by default.
+            source: the plan file, named in the error.
+            limit_source: where the limit comes from ("the scenario a4.toml"), for the error.
+        """
+        limit = (robot or self.robot).max_wheel_speed
+        where = f" of {limit_source}" if limit_source else ""
         for i, s in enumerate(self.segments):
             peak = float(np.abs(s.wheel_speeds).max())
             if peak > limit * (1 + 1e-9):
                 raise PlanFormatError(
                     f"segments[{i}].wheel_speeds",
                     [float(x) for x in s.wheel_speeds],
-                    f"|w| <= robot.max_wheel_speed = {limit} rad/s",
+                    f"|w| <= robot.max_wheel_speed{where} = {limit:g} rad/s",
+                    source,
                 )
 
     def to_dict(self) -> dict[str, Any]:
@@ -134,17 +189,23 @@ class Plan:
         segs = data.get("segments")
         if not isinstance(segs, list):
             raise err("segments", segs, "a list of segment objects")
+        if len(segs) > MAX_SEGMENTS:
+            raise err("segments", f"{len(segs)} segments", f"at most {MAX_SEGMENTS}")
         out: list[Segment] = []
         for i, s in enumerate(segs):
             key = f"segments[{i}]"
             if not isinstance(s, Mapping):
                 raise err(key, s, "an object with wheel_speeds, duration, label")
             w = s.get("wheel_speeds")
-            if not isinstance(w, list) or len(w) != 4 or not all(is_finite_number(x) for x in w):
-                raise err(f"{key}.wheel_speeds", w, "a list of four finite numbers [rad/s]")
+            if (
+                not isinstance(w, list)
+                or len(w) != 4
+                or not all(is_finite_number(x) and abs(x) <= MAX_WHEEL_SPEED for x in w)
+            ):
+                raise err(f"{key}.wheel_speeds", w, f"a list of {WHEEL_SPEEDS_TEXT}")
             d = s.get("duration")
-            if not is_finite_number(d) or d < 0:
-                raise err(f"{key}.duration", d, "a finite number of seconds >= 0")
+            if not is_finite_number(d) or not 0 <= d <= MAX_SEGMENT_DURATION:
+                raise err(f"{key}.duration", d, DURATION_TEXT)
             label = s.get("label", "")
             if not isinstance(label, str):
                 raise err(f"{key}.label", label, "a string")
@@ -152,7 +213,10 @@ class Plan:
         meta = data.get("metadata", {})
         if not isinstance(meta, Mapping):
             raise err("metadata", meta, "an object")
-        return cls(robot, tuple(out), dict(meta))
+        try:
+            return cls(robot, tuple(out), dict(meta))
+        except PlanFormatError as exc:
+            raise err(exc.field, exc.value, exc.accepted) from None
 
     def with_segments(self, segments: Iterable[Segment]) -> Plan:
         return Plan(self.robot, tuple(segments), self.metadata)

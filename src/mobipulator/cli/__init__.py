@@ -7,6 +7,7 @@ Exit status: 0 success, 1 the run found a problem (a constraint violation, a pla
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
@@ -87,24 +88,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except OSError as exc:
-        # Writing standard output failed (``> /dev/full``); files are checked before the work.
-        if exc.errno is None or sys.stdout is None or not _stdout_broken():
+        # An output that filled up while being written (``> /dev/full``, a quota, ``ulimit -f``):
+        # files are checked before the work and written atomically, so nothing is torn.
+        if exc.errno not in _OUTPUT_ERRNOS:
             raise
         _silence_stdout()
         print(
-            f"mobipulator {name}: error: cannot write standard output: {exc.strerror}",
-            file=sys.stderr,
+            f"mobipulator {name}: error: cannot write the output: {exc.strerror}", file=sys.stderr
         )
         return EXIT_BAD_INPUT
 
 
-def _stdout_broken() -> bool:
-    try:
-        sys.stdout.flush()
-    except OSError:
-        return True
-    return False
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+_OUTPUT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO}

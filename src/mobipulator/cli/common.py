@@ -17,7 +17,13 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
-from mobipulator.scenario import DEFAULT_SCENARIO_NAME, Scenario, default_scenario, load_scenario
+from mobipulator.scenario import (
+    DEFAULT_SCENARIO_NAME,
+    Scenario,
+    check_plan_robot,
+    default_scenario,
+    load_scenario,
+)
 from mobipulator.schedule import Plan
 
 if TYPE_CHECKING:
@@ -52,6 +58,9 @@ def number_arg(accepted: str, low: float = 0.0, high: float = math.inf) -> Calla
 
 
 positive_float = number_arg("a finite number > 0")
+#: --sample-step [s]: below 0.1 ms a sample shows nothing new; the simulator also caps the
+#: samples kept (mobipulator.sim.exact.MAX_SAMPLES).
+SAMPLE_STEP = number_arg("a step in [0.0001, 3600] s", low=1e-4 * (1 - 1e-12), high=3600.0)
 
 
 #: File types the trajectory plot can be written as (matplotlib back-ends without extras).
@@ -80,21 +89,11 @@ def save_plot(result: Any, path: Path) -> Path:
         ) from None
 
 
-def check_same_robot(sc: Scenario, plan: Plan, plan_source: str) -> None:
-    """Refuse a plan made for a robot of other dimensions than the scenario's.
-
-    Wheel speeds only mean a motion for the robot they were computed for, and the scenario's start
-    was checked with the scenario's robot.
-    """
-    for name in ("half_length", "half_width", "wheel_radius"):
-        a, b = getattr(sc.robot, name), getattr(plan.robot, name)
-        if not math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
-            raise InvalidValueError(
-                f"robot.{name}",
-                b,
-                f"the scenario's robot.{name} = {a} m (plan made for another robot)",
-                plan_source,
-            )
+def check_plan_for_scenario(sc: Scenario, plan: Plan, plan_source: str | None) -> None:
+    """What every command that runs a plan in a scenario checks first, with the same messages:
+    the plan was made for the scenario's robot, and keeps within the scenario's speed limit."""
+    check_plan_robot(sc, plan.robot, plan_source)
+    plan.check_speed_limit(sc.robot, plan_source, f"the scenario {sc.source or sc.name}")
 
 
 def fmt_pose(T: np.ndarray) -> str:
@@ -105,8 +104,7 @@ def fmt_pose(T: np.ndarray) -> str:
 def run_simulation(sc: Scenario, plan: Plan, args: argparse.Namespace) -> Any:
     from mobipulator.sim import simulate
 
-    plan.check_speed_limit()
-    check_same_robot(sc, plan, str(getattr(args, "plan", None) or "plan"))
+    check_plan_for_scenario(sc, plan, getattr(args, "plan", None))
     return simulate(
         sc,
         plan,
@@ -130,7 +128,8 @@ def print_result(result: Any, out: Any = None) -> None:
     print(f"final robot {fmt_pose(result.final.T_desk_robot)}", file=out)
     print(
         f"final sheet {fmt_pose(result.final.T_desk_sheet)}; goal error "
-        f"{dpos * 1000:.1f} mm, {math.degrees(dth):.2f} deg",
+        f"{dpos * 1000:.1f} mm, {math.degrees(dth):.2f} deg "
+        f"({'within' if result.goal_reached else 'outside'} the goal's tolerance)",
         file=out,
     )
     for e in result.events:
@@ -155,10 +154,10 @@ def _where(e: Event) -> str:
 def add_sample_step_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--sample-step",
-        type=positive_float,
+        type=SAMPLE_STEP,
         default=0.02,
         metavar="S",
-        help="spacing of the sampled trajectory [s] (default 0.02)",
+        help="spacing of the sampled trajectory [s] in [0.0001, 3600] (default 0.02)",
     )
 
 

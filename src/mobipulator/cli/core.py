@@ -20,14 +20,15 @@ from mobipulator.cli.common import (
     EXIT_PROBLEM,
     add_sample_step_option,
     add_simulation_options,
+    check_plan_for_scenario,
     fmt_pose,
     plot_path,
-    positive_float,
     print_result,
     run_simulation,
     save_plot,
     scenario_arg,
 )
+from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import PATTERNS, sheet_twist_at_robot
@@ -52,7 +53,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"  smallest start clearance: {CONSTRAINTS[worst].name} {M[worst] * 1000:.1f} mm")
     if args.plan:
         plan = load_plan(args.plan)
-        plan.check_speed_limit()
+        check_plan_for_scenario(sc, plan, args.plan)
         print(f"{args.plan}: ok — {len(plan.segments)} segments, {plan.duration:.3f} s")
     return EXIT_OK
 
@@ -71,7 +72,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         p = save_plot(result, args.plot)
         if not args.json:
             print(f"plot: {p}")
-    return EXIT_OK if result.ok else EXIT_PROBLEM
+    if not result.ok:
+        return EXIT_PROBLEM
+    return EXIT_OK if args.no_goal or result.goal_reached else EXIT_PROBLEM
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -152,11 +155,18 @@ def register(sub: Any) -> None:
         "simulate",
         help="run a plan in the exact simulator",
         description="Run a plan from a scenario's start with the exact no-slip "
-        "model; stop at the first constraint violation (exit 1).",
+        "model; stop at the first constraint violation (exit 1). A plan that leaves the sheet "
+        "outside the goal's tolerance exits 1 as well (see --no-goal).",
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument("plan", help="plan JSON file")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument(
+        "--no-goal",
+        action="store_true",
+        help="exit 0 when no constraint is violated, wherever the sheet ends (a maneuver, not a "
+        "task); by default a plan that leaves the sheet outside the goal's tolerance exits 1",
+    )
     p.add_argument(
         "--plot",
         type=plot_path,
@@ -179,7 +189,7 @@ def register(sub: Any) -> None:
     p.add_argument("--output", "-o", default="out/demo", help="output folder (default out/demo)")
     p.add_argument(
         "--time-budget",
-        type=positive_float,
+        type=TIME_BUDGET,
         default=5.0,
         metavar="S",
         help="planning budget [s] (default 5)",

@@ -20,9 +20,15 @@ from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg, scenario_a
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
 from mobipulator.planning.metrics import CostWeights, plan_metrics
-from mobipulator.scenario import Scenario
+from mobipulator.scenario import TIME_BUDGET_RANGE, Scenario
 
 DEFAULT_TIME_BUDGET = 5.0
+#: --time-budget: bounded like the scenario's planner.time_budget.
+TIME_BUDGET = number_arg(
+    f"seconds in [{TIME_BUDGET_RANGE[0]:g}, {TIME_BUDGET_RANGE[1]:g}]",
+    low=TIME_BUDGET_RANGE[0] * (1 - 1e-12),
+    high=TIME_BUDGET_RANGE[1],
+)
 
 
 def run_planner(
@@ -78,7 +84,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if args.output:
         check_output_file(args.output, "--output")
     sc = scenario_arg(args.scenario)
-    result = run_planner(sc, args.planner, args.time_budget, args.weights)
+    # The flags win; the scenario's [planner] table gives the defaults.
+    planner = args.planner or sc.planner.get("name", "search")
+    budget = args.time_budget or sc.planner.get("time_budget", DEFAULT_TIME_BUDGET)
+    args.planner = planner
+    result = run_planner(sc, planner, budget, args.weights)
     written = None
     # An empty plan is written when it is the answer (the sheet already at its goal).
     if args.output and (result.plan.segments or result.succeeded):
@@ -125,15 +135,17 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--planner",
         choices=sorted(PLANNERS),
-        default="search",
-        help="search (default): Hybrid A* over carries and regrasps; seed: the seed paper's policy",
+        default=None,
+        help="search (default, or the scenario's planner.name): Hybrid A* over carries and "
+        "regrasps; seed: the seed paper's policy",
     )
     p.add_argument(
         "--time-budget",
-        type=number_arg("a finite number of seconds > 0"),
-        default=DEFAULT_TIME_BUDGET,
+        type=TIME_BUDGET,
+        default=None,
         metavar="S",
-        help=f"wall-clock budget [s] (default {DEFAULT_TIME_BUDGET:g})",
+        help=f"wall-clock budget [s] (default: the scenario's planner.time_budget, else "
+        f"{DEFAULT_TIME_BUDGET:g})",
     )
     names = ",".join(f"{k}={v:g}" for k, v in CostWeights().to_dict().items())
     p.add_argument(

@@ -246,6 +246,7 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
     from mobipulator.hardware.driver import plan_to_wire_segments
     from mobipulator.schedule import load_plan
 
+    _check_log(args)
     plan = load_plan(args.plan)
     calibration = _calibration(args)
     settings = RunSettings(window=args.window, watchdog_ms=args.watchdog_ms)

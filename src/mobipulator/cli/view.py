@@ -16,6 +16,7 @@ from mobipulator.cli.common import (
     run_simulation,
     scenario_arg,
 )
+from mobipulator.viz.animation import FPS_RANGE, MAX_LENGTH
 
 
 def _frames(text: str) -> int:
@@ -54,7 +55,11 @@ def add_visual_options(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--fps",
-        type=number_arg("frames per second in (0, 60]", high=60.0),
+        type=number_arg(
+            f"frames per second in [{FPS_RANGE[0]:g}, {FPS_RANGE[1]:g}]",
+            low=FPS_RANGE[0] * (1 - 1e-12),
+            high=FPS_RANGE[1],
+        ),
         default=15.0,
         metavar="N",
         help="animation frame rate (default 15)",
@@ -62,7 +67,7 @@ def add_visual_options(p: argparse.ArgumentParser) -> None:
     length = g.add_mutually_exclusive_group()
     length.add_argument(
         "--length",
-        type=number_arg("a playback length > 0 [s]"),
+        type=number_arg(f"a playback length in (0, {MAX_LENGTH:g}] s", high=MAX_LENGTH),
         metavar="S",
         help="animation length [s] (default: real time, at most 20 s)",
     )

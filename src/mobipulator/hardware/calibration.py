@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mobipulator.atomic import atomic_write_text
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.inputs import load_toml
 
 FORMAT_NAME = "mobipulator-servo-calibration"
@@ -429,7 +429,7 @@ def _check_curve(offsets: Sequence[float], speeds: Sequence[float], where: str) 
             list(offsets),
             f"at least 2 knots and as many as {where}.speed_rad_s ({len(speeds)})",
         )
-    if not all(math.isfinite(v) for v in [*offsets, *speeds]):
+    if not all(is_finite_number(v) for v in [*offsets, *speeds]):
         raise InvalidValueError(f"{where}", list(offsets), "finite numbers")
     if offsets[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(offsets)):
         raise InvalidValueError(
@@ -492,7 +492,7 @@ def _number(table: Mapping[str, Any], key: str, where: str) -> float:
     if key not in table:
         raise InvalidValueError(f"{where}.{key}", None, "a number (the key is missing)")
     value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise InvalidValueError(f"{where}.{key}", value, "a finite number")
     return float(value)
 
@@ -533,8 +533,9 @@ def _calibration_from_dict(data: Mapping[str, Any]) -> Calibration:
     _unknown_keys(data, {"format", "version", "source", "wheel"}, "")
     if data.get("format") != FORMAT_NAME:
         raise InvalidValueError("format", data.get("format"), repr(FORMAT_NAME))
-    if data.get("version") != FORMAT_VERSION:
-        raise InvalidValueError("version", data.get("version"), str(FORMAT_VERSION))
+    # true == 1 in Python: insist on the TOML integer.
+    if type(data.get("version")) is not int or data.get("version") != FORMAT_VERSION:
+        raise InvalidValueError("version", data.get("version"), f"the integer {FORMAT_VERSION}")
     text = data.get("source", "")
     if not isinstance(text, str):
         raise InvalidValueError("source", text, "a string")

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import enum
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -76,9 +77,37 @@ PLANNERS: dict[str, str] = {
 }
 
 
+class UnknownOptionError(InvalidValueError, TypeError):
+    """A planner was given an option it does not have (the same error for every planner)."""
+
+
+def check_options(planner: str, options: Mapping[str, Any], known: set[str]) -> None:
+    """Refuse an option ``planner`` does not know with :class:`UnknownOptionError`."""
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise UnknownOptionError(
+            f"{planner} planner option {unknown[0]}",
+            options[unknown[0]],
+            f"one of {sorted(known)} (unknown option {unknown[0]!r})",
+        )
+
+
+def check_planning_arguments(scenario: Any, time_budget: Any) -> float:
+    """The arguments of every ``Planner.plan``: a Scenario and a budget [s]; returns the budget.
+
+    Raises InvalidTypeError for a scenario that is not one (``plan("sc")``) and
+    InvalidValueError for a budget that is not a finite number of seconds > 0 (``True`` is not).
+    """
+    if not isinstance(scenario, Scenario):
+        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
+    if not is_finite_number(time_budget) or time_budget <= 0:
+        raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+    return float(time_budget)
+
+
 def make_planner(name: str, **options: Any) -> Planner:
     """Instantiate a registered planner by name with its options."""
-    if name not in PLANNERS:
+    if not isinstance(name, str) or name not in PLANNERS:
         raise InvalidValueError("planner", name, f"one of {sorted(PLANNERS)}")
     module, attr = PLANNERS[name].split(":")
     cls = getattr(importlib.import_module(module), attr)

@@ -40,7 +40,12 @@ from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.planning import reeds_shepp
-from mobipulator.planning.base import PlanningResult, PlanningStatus
+from mobipulator.planning.base import (
+    PlanningResult,
+    PlanningStatus,
+    check_options,
+    check_planning_arguments,
+)
 from mobipulator.planning.feasibility import check_task
 from mobipulator.planning.grasps import BudgetExceeded, GraspGraph, connect, grasp_graph
 from mobipulator.planning.metrics import CostWeights, cost_of, plan_metrics
@@ -236,12 +241,7 @@ class SearchPlanner:
     name = "search"
 
     def __init__(self, **options: Any) -> None:
-        known = set(SearchOptions.__dataclass_fields__)
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise InvalidValueError(
-                f"planner option {unknown[0]}", options[unknown[0]], f"one of {sorted(known)}"
-            )
+        check_options(self.name, options, set(SearchOptions.__dataclass_fields__))
         opts = dict(options)
         opts["weights"] = _weights(opts.get("weights"))
         self.options = SearchOptions(**opts)
@@ -249,12 +249,9 @@ class SearchPlanner:
     # ------------------------------------------------------------------------------------
     def plan(self, scenario: Scenario, time_budget: float = 5.0) -> PlanningResult:
         """Plan for ``scenario`` within ``time_budget`` [s] of wall-clock time."""
-        if isinstance(time_budget, bool) or not isinstance(time_budget, (int, float)):
-            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
-        if not (math.isfinite(time_budget) and time_budget > 0):
-            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+        time_budget = check_planning_arguments(scenario, time_budget)
         t0 = time.perf_counter()
-        run_ = _Run(self.options, scenario, float(time_budget), t0)
+        run_ = _Run(self.options, scenario, time_budget, t0)
         return run_.solve()
 
 

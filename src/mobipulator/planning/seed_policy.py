@@ -36,7 +36,12 @@ from mobipulator import se2
 from mobipulator.constraints import Trigger, switch_triggers
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.kinematics import r_RP_of, step, translation_mode_step
-from mobipulator.planning.base import PlanningResult, PlanningStatus
+from mobipulator.planning.base import (
+    PlanningResult,
+    PlanningStatus,
+    check_options,
+    check_planning_arguments,
+)
 from mobipulator.planning.feasibility import check_task
 from mobipulator.planning.metrics import segment_counts
 from mobipulator.planning.seed_maneuvers import (
@@ -376,19 +381,33 @@ def count_pattern_changes(segments: tuple[Segment, ...] | list[Segment]) -> int:
     return sum(1 for a, b in itertools.pairwise(keys) if a != b)
 
 
+def _robot_goal_check(
+    scenario: Scenario, final: State, status: PlanningStatus, reason: str
+) -> tuple[PlanningStatus, str]:
+    """The policy steers the sheet only: with a ``robot.goal`` it is EXACT only by chance."""
+    if scenario.robot_goal is None:
+        return status, reason
+    rp, ra = se2.distance(final.T_desk_robot, scenario.robot_goal)
+    tol_p, tol_a = scenario.tolerance
+    if float(rp) <= tol_p and float(ra) <= tol_a:
+        return status, reason
+    return PlanningStatus.APPROXIMATE, (
+        f"{reason}; the seed policy does not steer the robot to robot.goal: it ends "
+        f"{float(rp) * 1000:.1f} mm and {math.degrees(float(ra)):.1f} deg from it"
+    )
+
+
 class SeedPolicy:
     """The seed paper's policy as a planner: ``SeedPolicy(**options).plan(scenario, budget)``.
 
-    Options are the fields of :class:`SeedPolicyOptions`; an unknown one raises TypeError.
+    Options are the fields of :class:`SeedPolicyOptions`; an unknown one raises
+    :class:`~mobipulator.planning.base.UnknownOptionError` (a TypeError), as every planner does.
     """
 
     name = "seed"
 
     def __init__(self, **options: Any) -> None:
-        known = {f.name for f in fields(SeedPolicyOptions)}
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise TypeError(f"SeedPolicy got unknown option {unknown[0]!r}; known: {sorted(known)}")
+        check_options(self.name, options, {f.name for f in fields(SeedPolicyOptions)})
         self.options = SeedPolicyOptions(**options)
 
     def plan(self, scenario: Scenario, time_budget: float = 10.0) -> PlanningResult:
@@ -398,10 +417,7 @@ class SeedPolicy:
         STUCK (the next step would break a constraint and no maneuver applies), TIMEOUT or
         INFEASIBLE (:func:`mobipulator.planning.feasibility.check_task`, before any search).
         """
-        if not (isinstance(time_budget, (int, float)) and math.isfinite(time_budget)) or (
-            time_budget <= 0
-        ):
-            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+        time_budget = check_planning_arguments(scenario, time_budget)
         t0 = time.perf_counter()
         # Leave room for assembling the result inside the budget.
         run = _Run(scenario, self.options, t0 + 0.97 * time_budget)
@@ -417,6 +433,7 @@ class SeedPolicy:
                     f"the sheet is {dpos * 1000:.2f} mm and {math.degrees(dth):.2f} deg from the "
                     f"goal after {run.steps} steps and {sum(run.maneuvers.values())} maneuvers"
                 )
+                status, reason = _robot_goal_check(scenario, run.state, status, reason)
             except _Stop as stop:
                 status, reason = stop.status, stop.reason
         segs = tuple(run.segments)

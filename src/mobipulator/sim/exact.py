@@ -12,13 +12,14 @@ the dip is ruled out or found. Nothing can be missed.
 
 from __future__ import annotations
 
-import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix, witness
+from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
@@ -155,16 +156,49 @@ def _first_crossing(
     return None
 
 
-def _check_grid(seg: _Segments, n_seg: int) -> tuple[np.ndarray, FloatArray]:
-    """Segment index and local time of every grid point, segment ends included."""
-    counts = np.maximum(1, np.ceil(seg.speed.max(-1) * seg.dur / CHECK_DISTANCE)).astype(int)
+#: Grid points evaluated at once by the event search: memory stays bounded (a few tens of MB)
+#: however long the plan, and a search that stops at the first event does not touch the rest.
+GRID_CHUNK = 65536
+#: Most grid points the event search evaluates in one simulation; beyond, the plan is refused.
+MAX_GRID_POINTS = 50_000_000
+#: Most samples kept in a trajectory (about 200 MB with the clearances).
+MAX_SAMPLES = 2_000_000
+
+
+def _grid_counts(seg: _Segments) -> np.ndarray:
+    """Grid intervals per segment (0 for a segment of zero duration)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        raw = np.ceil(seg.speed.max(-1) * seg.dur / CHECK_DISTANCE)
+    raw = np.where(np.isfinite(raw), raw, float(MAX_GRID_POINTS) + 1.0)
+    counts = np.maximum(1, np.minimum(raw, float(MAX_GRID_POINTS) + 1.0)).astype(np.int64)
     counts[seg.dur <= 0] = 0
-    k = np.repeat(np.arange(n_seg), counts + 1)
-    offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
-    idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
-    denom = np.maximum(np.repeat(counts, counts + 1), 1)
-    tau = idx / denom * seg.dur[k]
-    return k, tau
+    return counts
+
+
+def _check_grid_chunks(
+    seg: _Segments, counts: np.ndarray
+) -> Iterator[tuple[np.ndarray, FloatArray]]:
+    """Segment index and local time of the grid points, segment ends included, in time order,
+    at most about GRID_CHUNK at a time. Consecutive chunks share their boundary point, so every
+    interval between neighbouring grid points of a segment lies in exactly one chunk."""
+    ks: list[np.ndarray] = []
+    taus: list[FloatArray] = []
+    size = 0
+    for k in np.flatnonzero(counts > 0):
+        m = int(counts[k])
+        start = 0
+        while start < m:
+            stop = min(m, start + GRID_CHUNK)
+            idx = np.arange(start, stop + 1)
+            ks.append(np.full(idx.size, k))
+            taus.append(idx / m * seg.dur[k])
+            size += idx.size
+            start = stop
+            if size >= GRID_CHUNK:
+                yield np.concatenate(ks), np.concatenate(taus)
+                ks, taus, size = [], [], 0
+    if ks:
+        yield np.concatenate(ks), np.concatenate(taus)
 
 
 def simulate(
@@ -180,7 +214,8 @@ def simulate(
 
     Args:
         scenario: a :class:`mobipulator.scenario.Scenario` (world, robot start, goal).
-        plan: the schedule; its robot dimensions are used for the motion.
+        plan: the schedule, made for the scenario's robot (same dimensions, see
+            :func:`mobipulator.scenario.check_plan_robot`); the scenario's robot is simulated.
         sample_step: spacing [s] of the sampled trajectory (segment ends and events are added).
         check_constraints: False runs the kinematics alone (``--ignore-constraints``).
         stop_on_violation: stop at the first event (default) or record every entry into a
@@ -190,15 +225,19 @@ def simulate(
     Returns:
         A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit.
     """
-    from mobipulator.scenario import Scenario
+    from mobipulator.scenario import Scenario, check_plan_robot
 
     if not isinstance(scenario, Scenario):
-        raise TypeError("scenario must be a mobipulator.scenario.Scenario")
-    if not (math.isfinite(sample_step) and sample_step > 0):
-        from mobipulator.errors import InvalidValueError
-
+        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
+    if not isinstance(plan, Plan):
+        raise InvalidTypeError("plan", plan, "a mobipulator.schedule.Plan")
+    if not (is_finite_number(sample_step) and sample_step > 0):
         raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
-    robot = plan.robot
+    sample_step = float(sample_step)
+    if start is not None and not isinstance(start, State):
+        raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
+    check_plan_robot(scenario, plan.robot)
+    robot = scenario.robot
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     n = len(plan.segments)
@@ -213,13 +252,25 @@ def simulate(
             i = int(np.argmin(c_start))
             events.append(_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
         if n and (not events or not stop_on_violation):
-            k_grid, tau_grid = _check_grid(seg, n)
-            T_g, S_g = _states_at(seg, k_grid, tau_grid)
-            C = clearance_matrix(world, robot, T_g, S_g)
-            found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
-            for k, tau, ci in found:
-                T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
-                events.append(_event(world, robot, float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0]))
+            counts = _grid_counts(seg)
+            if int(counts.sum()) > MAX_GRID_POINTS:
+                raise InvalidValueError(
+                    "plan",
+                    f"{end_time:g} s",
+                    f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
+                    f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
+                )
+            for k_grid, tau_grid in _check_grid_chunks(seg, counts):
+                T_g, S_g = _states_at(seg, k_grid, tau_grid)
+                C = clearance_matrix(world, robot, T_g, S_g)
+                found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
+                for k, tau, ci in found:
+                    T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
+                    events.append(
+                        _event(world, robot, float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0])
+                    )
+                if found and stop_on_violation:
+                    break
         if events and stop_on_violation:
             end_time = events[0].time
             end_k = events[0].segment
@@ -327,6 +378,13 @@ def _sample(
         S = np.asarray(st.T_sheet_robot, float)[None]
         C = clearance_matrix(world, robot, T, S) if check else np.zeros((1, 0))
         return Trajectory(np.zeros(1), T, S, desk_sheet(T, S), np.zeros(1, int), C)
+    if end_time / step + n > MAX_SAMPLES:
+        raise InvalidValueError(
+            "sample_step",
+            step,
+            f"a step >= {end_time / max(MAX_SAMPLES - n, 1):.3g} s for this {end_time:g} s plan "
+            f"of {n} segments (at most {MAX_SAMPLES:.0e} samples are kept)",
+        )
     times = np.arange(0.0, end_time, step)
     bounds = seg.t0[seg.t0 <= end_time]
     times = np.unique(np.concatenate([times, bounds, [end_time]]))

@@ -119,6 +119,20 @@ class SimResult:
     def ok(self) -> bool:
         return self.status == "ok"
 
+    @property
+    def goal_reached(self) -> bool:
+        """The sheet ends within the scenario's tolerance of its goal (and the robot of its
+        ``robot_goal``, when the scenario has one)."""
+        tol_p, tol_a = self.scenario.tolerance
+        dpos, dth = self.goal_error()
+        if dpos > tol_p or dth > tol_a:
+            return False
+        robot_goal = getattr(self.scenario, "robot_goal", None)
+        if robot_goal is None:
+            return True
+        rp, ra = se2.distance(self.final.T_desk_robot, robot_goal)
+        return float(rp) <= tol_p and float(ra) <= tol_a
+
     def goal_error(self) -> tuple[float, float]:
         """Final sheet error: (position [m], |angle| [rad]) to the scenario's sheet goal."""
         dpos, dth = se2.distance(self.final.T_desk_sheet, self.scenario.sheet_goal)
@@ -142,4 +156,5 @@ class SimResult:
                 for k, (v, t) in self.min_clearance.items()
             },
             "goal_error": {"position_m": dpos, "angle_rad": dth},
+            "goal_reached": self.goal_reached,
         }

@@ -20,7 +20,7 @@ import numpy as np
 
 from mobipulator.atomic import atomic_path
 from mobipulator.constraints import CONSTRAINT_NAMES
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
 from mobipulator.viz.plot import (
@@ -39,6 +39,14 @@ FORMATS = ("gif", "mp4")
 DEFAULT_MAX_LENGTH = 20.0
 DEFAULT_FPS = 15.0
 DEFAULT_SIZE = (640, 480)
+#: Frame rates accepted [1/s]: a GIF frame cannot show longer than 655 s, and below 1 frame
+#: per second an animation is a slide show.
+FPS_RANGE = (1.0, 60.0)
+#: Longest playback [s] of an animation.
+MAX_LENGTH = 600.0
+#: Most pixels over all frames: the GIF writer keeps every frame (one byte a pixel) until it
+#: writes the file, so this bounds its memory to about 550 MB (1,800 frames of 640 x 480).
+MAX_TOTAL_PIXELS = 640 * 480 * 1800
 
 
 @dataclass(frozen=True)
@@ -76,25 +84,24 @@ def animation_spec(
 
     Args:
         result: the simulation to animate.
-        fps: frames per second (0 < fps <= 60).
-        length: playback length [s]; None plays the simulation in real time, but at most
-            DEFAULT_MAX_LENGTH seconds (a longer one is played faster).
+        fps: frames per second, in FPS_RANGE.
+        length: playback length [s], at most MAX_LENGTH; None plays the simulation in real
+            time, but at most DEFAULT_MAX_LENGTH seconds (a longer one is played faster).
         max_frames: upper bound on the number of frames (>= 2); the length shrinks to fit.
         size: (width, height) [pixels], each 64..4096.
         view: "motion" or "desk".
 
     Returns:
         The spec with ``frames = round(fps * length)`` (at least 2, at most ``max_frames``).
+
+    Raises:
+        InvalidValueError: an option out of range, or more frames than MAX_TOTAL_PIXELS allows.
     """
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not 0 < fps <= 60:
-        raise InvalidValueError("fps", fps, "a number of frames per second in (0, 60]")
-    if length is not None and (
-        isinstance(length, bool)
-        or not isinstance(length, (int, float))
-        or not math.isfinite(length)
-        or length <= 0
-    ):
-        raise InvalidValueError("length", length, "a playback length > 0 [s]")
+    lo, hi = FPS_RANGE
+    if not is_finite_number(fps) or not lo <= fps <= hi:
+        raise InvalidValueError("fps", fps, f"a number of frames per second in [{lo:g}, {hi:g}]")
+    if length is not None and (not is_finite_number(length) or not 0 < length <= MAX_LENGTH):
+        raise InvalidValueError("length", length, f"a playback length in (0, {MAX_LENGTH:g}] s")
     if max_frames is not None and (
         isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 2
     ):
@@ -113,6 +120,14 @@ def animation_spec(
     frames = max(2, round(fps * length))
     if max_frames is not None:
         frames = min(frames, max_frames)
+    most = MAX_TOTAL_PIXELS // (int(size[0]) * int(size[1]))
+    if frames > most:
+        raise InvalidValueError(
+            "frames",
+            frames,
+            f"at most {most} frames of {size[0]}x{size[1]} pixels (lower the length, the frame "
+            "rate or the size, or give max_frames)",
+        )
     return AnimationSpec(float(fps), frames, (int(size[0]), int(size[1])), view)
 
 
