@@ -18,6 +18,7 @@ on at least 2,000 of them.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 
@@ -536,6 +537,42 @@ def test_three_pattern_decomposition_sums_to_the_request() -> None:
                     "sheet_desk"
                 ]
             np.testing.assert_allclose(total, v, rtol=0, atol=1e-10 * np.abs(v).max())
+
+
+def test_three_pattern_decomposition_takes_the_smallest_effort() -> None:
+    """The promise: of every triple of W that can produce the request, the least L1 effort.
+
+    Each pattern's sheet velocity comes from the independent contact model; the effort of the
+    returned decomposition must equal the brute-force minimum and, on these requests, be
+    strictly below the largest, so that a reversed comparison fails.
+    """
+    rng = np.random.default_rng(21)
+    names = list(kin.PATTERNS)
+    strictly_smaller = 0
+    for robot, case in CASES[:6]:
+        for i in range(6):
+            pose_R, r_RP = case["pose_R"][i], case["r_RP"][i]
+            v = rng.normal(size=3) * np.array([robot.c, robot.c, robot.c / robot.b])
+            G = {
+                n: independent_twists(robot.a, robot.b, robot.c, pose_R, r_RP, kin.PATTERNS[n])[
+                    "sheet_desk"
+                ]
+                for n in names
+            }
+            efforts = []
+            for triple in itertools.combinations(names, 3):
+                A = np.stack([G[n] for n in triple], axis=1)
+                if abs(np.linalg.det(A)) < 1e-9 * float(np.abs(A).max()) ** 3:
+                    continue
+                alpha = np.linalg.solve(A, v)
+                efforts.append(
+                    sum(abs(a) * np.abs(kin.PATTERNS[n]).sum() for a, n in zip(alpha, triple))
+                )
+            parts = kin.three_pattern_decomposition(robot, pose_R, r_RP, v)
+            got = sum(float(np.abs(w).sum()) for _, w in parts)
+            assert got == pytest.approx(min(efforts), rel=1e-9)
+            strictly_smaller += got < max(efforts) * (1 - 1e-6)
+    assert strictly_smaller == 36
 
 
 def test_translation_mode_is_exact_only_along_signed_pattern_directions() -> None:

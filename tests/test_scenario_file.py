@@ -272,7 +272,7 @@ def test_syntax_and_file_errors(tmp_path: Path) -> None:
         load_scenario(tmp_path / "missing.toml")
     p = tmp_path / "latin1.toml"
     p.write_bytes(b'name = "caf\xe9"\n')
-    with pytest.raises(ScenarioError, match="UTF-8 TOML scenario .* is not UTF-8"):
+    with pytest.raises(ScenarioError, match=r"UTF-8 TOML scenario .* is not UTF-8"):
         load_scenario(p)
 
 
