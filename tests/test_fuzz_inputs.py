@@ -30,6 +30,7 @@ SCENARIO["obstacles"] = [
     {"name": "mug", "polygon": [[0.62, 0.05], [0.70, 0.05], [0.70, 0.12], [0.62, 0.12]]}
 ]
 SCENARIO["planner"] = {"name": "seed", "time_budget": 2.0}
+SCENARIO["sensing"] = {"rate_hz": 10.0, "latency_s": 0.08, "dropout": 0.1, "seed": 3}
 PLAN: dict[str, Any] = json.loads((ROOT / "plans" / "parallel-park.json").read_text())
 
 HOSTILE: list[Any] = [

@@ -565,9 +565,8 @@ def test_three_pattern_decomposition_takes_the_smallest_effort() -> None:
                 if abs(np.linalg.det(A)) < 1e-9 * float(np.abs(A).max()) ** 3:
                     continue
                 alpha = np.linalg.solve(A, v)
-                efforts.append(
-                    sum(abs(a) * np.abs(kin.PATTERNS[n]).sum() for a, n in zip(alpha, triple))
-                )
+                pairs = zip(alpha, triple, strict=True)
+                efforts.append(sum(abs(a) * np.abs(kin.PATTERNS[n]).sum() for a, n in pairs))
             parts = kin.three_pattern_decomposition(robot, pose_R, r_RP, v)
             got = sum(float(np.abs(w).sum()) for _, w in parts)
             assert got == pytest.approx(min(efforts), rel=1e-9)

@@ -23,6 +23,7 @@ from mobipulator.inputs import load_toml
 from mobipulator.robot import RANGES as ROBOT_RANGES
 from mobipulator.robot import Robot, range_text
 from mobipulator.se2 import FloatArray
+from mobipulator.sensing import SensingConfig, sensing_from_table
 from mobipulator.world import Margins, World
 
 DEFAULT_SCENARIO_NAME = "a4-carry"
@@ -40,7 +41,17 @@ _ROBOT_KEYS = {
 }
 _DESK_KEYS = {"size"}
 _SHEET_KEYS = {"size", "preset", "start", "goal", "tolerance"}
-_TOP_KEYS = {"name", "description", "robot", "desk", "sheet", "margins", "obstacles", "planner"}
+_TOP_KEYS = {
+    "name",
+    "description",
+    "robot",
+    "desk",
+    "sheet",
+    "margins",
+    "obstacles",
+    "planner",
+    "sensing",
+}
 _PLANNER_KEYS = {"name", "time_budget"}
 
 # Accepted ranges of the physical quantities (docs/scenario-format.md): a desk of 1e308 m is a
@@ -74,6 +85,7 @@ class Scenario:
         tolerance: (position [m], angle [rad]) for reaching the goal.
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
+        sensing: the simulated camera of the closed loop (the file's [sensing] table).
         description: free text.
         source: the file it came from, if any.
     """
@@ -87,6 +99,7 @@ class Scenario:
     tolerance: tuple[float, float] = (0.005, math.radians(2.0))
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     description: str = ""
     source: str | None = None
 
@@ -305,6 +318,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
 
     planner = _planner_table(r, data)
 
+    sensing_table = data.get("sensing", {})
+    if not isinstance(sensing_table, Mapping):
+        raise r.error("sensing", sensing_table, "a [sensing] table")
+    try:
+        sensing = sensing_from_table(sensing_table)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
+
     world = World(
         desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
     )
@@ -318,6 +339,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         tolerance=tolerance,
         robot_goal=robot_goal,
         planner=dict(planner),
+        sensing=sensing,
         description=description,
         source=source,
     )
