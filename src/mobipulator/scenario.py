@@ -20,6 +20,7 @@ from mobipulator import geometry, se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.inputs import load_toml
+from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
 from mobipulator.robot import RANGES as ROBOT_RANGES
 from mobipulator.robot import Robot, range_text
 from mobipulator.se2 import FloatArray
@@ -50,6 +51,7 @@ _TOP_KEYS = {
     "margins",
     "obstacles",
     "planner",
+    "physics",
     "sensing",
 }
 _PLANNER_KEYS = {"name", "time_budget"}
@@ -85,6 +87,7 @@ class Scenario:
         tolerance: (position [m], angle [rad]) for reaching the goal.
         robot_goal: optional final pose of the robot on the desk.
         planner: free-form planner options from the file's [planner] table.
+        physics: the [physics] table: which model simulates a plan, friction parameters.
         sensing: the simulated camera of the closed loop (the file's [sensing] table).
         description: free text.
         source: the file it came from, if any.
@@ -99,6 +102,7 @@ class Scenario:
     tolerance: tuple[float, float] = (0.005, math.radians(2.0))
     robot_goal: FloatArray | None = None
     planner: Mapping[str, Any] = field(default_factory=dict)
+    physics: PhysicsParams = field(default_factory=PhysicsParams)
     sensing: SensingConfig = field(default_factory=SensingConfig)
     description: str = ""
     source: str | None = None
@@ -318,6 +322,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
 
     planner = _planner_table(r, data)
 
+    physics = _physics(r, data, robot)
     sensing_table = data.get("sensing", {})
     if not isinstance(sensing_table, Mapping):
         raise r.error("sensing", sensing_table, "a [sensing] table")
@@ -339,6 +344,7 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         tolerance=tolerance,
         robot_goal=robot_goal,
         planner=dict(planner),
+        physics=physics,
         sensing=sensing,
         description=description,
         source=source,
@@ -365,6 +371,19 @@ def _planner_table(r: _Reader, data: Mapping[str, Any]) -> dict[str, Any]:
             pt, "planner.time_budget", lo, hi, f"a number of seconds in [{lo:g}, {hi:g}]"
         )
     return out
+
+
+def _physics(r: _Reader, data: Mapping[str, Any], robot: Robot) -> PhysicsParams:
+    """The [physics] table (docs/physics.md); every key optional."""
+    table = r.table(data, "physics", set(PHYSICS_KEYS), required=False)
+    try:
+        params = PhysicsParams(**dict(table))
+        params.check_robot(robot.half_length, robot.half_width)
+    except InvalidValueError as exc:
+        raise r.error(exc.field, exc.value, exc.accepted) from None
+    except TypeError as exc:  # pragma: no cover - unknown keys are refused above
+        raise r.error("physics", dict(table), str(exc)) from None
+    return params
 
 
 def check_scenario(s: Scenario) -> None:

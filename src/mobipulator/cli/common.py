@@ -17,6 +17,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
+from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
     Scenario,
@@ -105,12 +106,21 @@ def run_simulation(sc: Scenario, plan: Plan, args: argparse.Namespace) -> Any:
     from mobipulator.sim import simulate
 
     check_plan_for_scenario(sc, plan, getattr(args, "plan", None))
+    # --physics overrides the scenario's [physics] model; the ideal model runs on the exact
+    # event-finding simulator, any other on its Physics at the scenario's fixed step.
+    model = getattr(args, "physics", None) or sc.physics.model
+    physics = None
+    if model != "ideal":
+        from mobipulator.sim import physics_for
+
+        physics = physics_for(sc, model, robot=sc.robot)
     return simulate(
         sc,
         plan,
         sample_step=args.sample_step,
         check_constraints=not args.ignore_constraints,
         stop_on_violation=not args.keep_going,
+        physics=physics,
     )
 
 
@@ -132,6 +142,9 @@ def print_result(result: Any, out: Any = None) -> None:
         f"({'within' if result.goal_reached else 'outside'} the goal's tolerance)",
         file=out,
     )
+    if result.physics != "ideal":
+        slip = ", ".join(f"{k} {v * 1000:.1f} mm" for k, v in result.slip.items())
+        print(f"physics: {result.physics}; slip: {slip}", file=out)
     for e in result.events:
         wheel = f" (wheel {e.wheel})" if e.wheel else ""
         print(
@@ -162,7 +175,15 @@ def add_sample_step_option(p: argparse.ArgumentParser) -> None:
 
 
 def add_simulation_options(p: argparse.ArgumentParser) -> None:
-    """--sample-step, --ignore-constraints and --keep-going (see :func:`run_simulation`)."""
+    """--physics, --sample-step, --ignore-constraints and --keep-going (see
+    :func:`run_simulation`)."""
+    p.add_argument(
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the model: ideal (exact, no slip) or friction (Coulomb friction, slip); "
+        "default the scenario's [physics] model",
+    )
     p.add_argument(
         "--ignore-constraints",
         action="store_true",
