@@ -21,7 +21,8 @@ def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
 
 
 def test_simulate_friction_json_has_physics_and_slip(capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = run(capsys, "simulate", SCENARIO, PARK, "--json")
+    # The park is a maneuver, not a task: --no-goal (it leaves the sheet short of the goal).
+    code, out, err = run(capsys, "simulate", SCENARIO, PARK, "--json", "--no-goal")
     ideal = json.loads(out)
     assert code == 0 and ideal["physics"] == "ideal"
     assert ideal["slip"] == {"feet_on_desk": 0.0, "hands_on_sheet": 0.0, "sheet_on_desk": 0.0}
