@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.view",
     "mobipulator.cli.plan",
     "mobipulator.cli.run",
+    "mobipulator.cli.camera",
 ]
 
 
