@@ -8,6 +8,7 @@ import math
 import sys
 from typing import Any
 
+from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
@@ -41,6 +42,8 @@ def print_run(result: RunResult, out: Any = None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.plot is not None:
+        check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
     model = args.physics or sc.physics.model
     physics = physics_for(sc, model)

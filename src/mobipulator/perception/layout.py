@@ -12,7 +12,6 @@ This module reads and checks the file; it needs neither OpenCV nor an image.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +21,7 @@ import numpy as np
 
 from mobipulator import geometry
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.inputs import load_toml
 from mobipulator.robot import DEFAULT_ROBOT
 from mobipulator.se2 import FloatArray, rotation
 
@@ -384,14 +384,7 @@ def load_layout(path: str | Path) -> Layout:
         InvalidValueError: the file is missing, not TOML, or a key is out of range.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidValueError("layout", str(p), f"a readable TOML file ({exc})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InvalidValueError("layout", str(p), f"valid TOML ({exc})") from None
+    data = load_toml(p, "a UTF-8 TOML marker layout", kind="layout file")
     return layout_from_dict(data, str(p))
 
 
