@@ -213,7 +213,10 @@ def plot(rows: list[dict[str, Any]], folder: Path, physics: str) -> list[Path]:
         ax.set_ylabel("fraction of runs")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"{len(rows)} seeded runs ({physics}): servo gains +-10 %, offsets +-0.2 rad/s")
+    mu = ", mu +-25 %" if physics == "friction" else ""
+    fig.suptitle(
+        f"{len(rows)} seeded runs ({physics}): servo gains +-10 %, offsets +-0.2 rad/s{mu}"
+    )
     path = folder / f"closed-loop-errors-{physics}.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
