@@ -6,11 +6,13 @@ Seeded synthetic frames (mobipulator.perception.render) of examples/camera.toml:
 1.2 x 0.8 m desk, f = 800 px with k1 = -0.05, the robot (50 mm tag, 5 cm up) standing on an A4
 sheet (four 40 mm tags) anywhere on the desk. Set-ups: the camera 1 m up looking straight down,
 and 1 m up tilted by 0.3 rad; "moderate" is blur sigma 1 px, noise 4 grey levels, a 30 %
-lighting gradient; "heavy" adds blur sigma 2 px and a 4 px motion streak. Every detector tracks
+lighting gradient; "heavy" is blur sigma 1.5 px and a 3 px motion streak. Every detector tracks
 the same frames in the same run, on one core (OpenCV and the AprilTag library limited to one
-thread). Errors are against the rendered truth: 95th percentile of position [mm] and angle
-[deg] over the frames where the pose was reported; time is the median of track() per frame
-(detection and geometry, not rendering).
+thread), one tracker per detector and set-up as for a fixed camera's video. Errors are against
+the rendered truth: 95th percentile of position [mm] and angle [deg] over the frames where the
+pose was reported. Time is the median of track() per frame (detection and geometry, not
+rendering): CPU time of this process (what one core costs, whatever else the machine runs) and
+wall time; frames/s is from the CPU time.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -54,11 +57,13 @@ CONDITIONS = [
 ]
 
 
-def detectors(family: str) -> list[tuple[str, Detector]]:
+def detectors() -> list[tuple[str, Callable[[str], Detector]]]:
+    """Name and maker (a fresh detector per set-up: the OpenCV ones adapt to the tag size)."""
     return [
-        ("OpenCV aruco, contour (default)", OpenCVDetector(family, "contour")),
-        ("OpenCV aruco, subpix", OpenCVDetector(family, "subpix")),
-        ("pupil-apriltags, decimate 2", AprilTagDetector(family, decimate=2.0, threads=1)),
+        ("OpenCV aruco + edge refit (default)", lambda f: OpenCVDetector(f, "edges")),
+        ("OpenCV aruco, contour", lambda f: OpenCVDetector(f, "contour")),
+        ("OpenCV aruco, subpix", lambda f: OpenCVDetector(f, "subpix")),
+        ("pupil-apriltags, decimate 2", lambda f: AprilTagDetector(f, decimate=2.0, threads=1)),
     ]
 
 
@@ -85,7 +90,6 @@ def main() -> int:
     cv2.setNumThreads(1)
     layout = load_layout(LAYOUT)
     assert layout.camera is not None
-    dets = detectors(layout.family)
     lines = ["# Benchmark: overhead-camera tracking, OpenCV against pupil-apriltags", ""]
     lines.append(
         f"Command: `python benchmarks/camera.py --frames {args.frames} "
@@ -97,8 +101,9 @@ def main() -> int:
         ">= 15 frames/s on one core.",
         "",
         "| set-up | images | detector | robot found | sheet found | robot p95 mm | "
-        "robot p95 deg | sheet p95 mm | sheet p95 deg | ms/frame | frames/s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "robot p95 deg | sheet p95 mm | sheet p95 deg | CPU ms/frame | wall ms/frame | "
+        "frames/s (CPU) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     render_times = []
     for s, (setup, height, tilt) in enumerate(SETUPS):
@@ -112,13 +117,14 @@ def main() -> int:
                 t = time.perf_counter()
                 frames.append((state, synth.render(state, rng)))
                 render_times.append(time.perf_counter() - t)
-            for name, det in dets:
+            for name, make in detectors():
                 tracker = Tracker(layout)
-                tracker.detector = det
-                robot, sheet, times = [], [], []
+                tracker.detector = make(layout.family)
+                robot, sheet, times, cpu = [], [], [], []
                 for state, img in frames:
-                    t = time.perf_counter()
+                    t, c0 = time.perf_counter(), time.process_time()
                     r = tracker.track(img)
+                    cpu.append(time.process_time() - c0)
                     times.append(time.perf_counter() - t)
                     er = errors(r.robot, state.T_desk_robot)
                     es = errors(r.sheet, state.T_desk_sheet)
@@ -127,11 +133,12 @@ def main() -> int:
                     if es is not None:
                         sheet.append(es)
                 ms = 1000.0 * statistics.median(times)
+                cpu_ms = 1000.0 * statistics.median(cpu)
                 n = len(frames)
                 lines.append(
                     f"| {setup} | {cond} | {name} | {len(robot)}/{n} | {len(sheet)}/{n} | "
                     f"{p95(robot, 0)} | {p95(robot, 1)} | {p95(sheet, 0)} | {p95(sheet, 1)} | "
-                    f"{ms:.1f} | {1000.0 / ms:.1f} |"
+                    f"{cpu_ms:.1f} | {ms:.1f} | {1000.0 / max(cpu_ms, 1e-3):.1f} |"
                 )
                 print(lines[-1], file=sys.stderr, flush=True)
     lines += [

@@ -53,18 +53,26 @@ class Detector(Protocol):
 
 
 class OpenCVDetector:
-    """``cv2.aruco.ArucoDetector`` with corner refinement.
+    """``cv2.aruco.ArucoDetector`` with corner refinement, adapting to the tags' size.
+
+    OpenCV thresholds the image adaptively once per window size (3, 13, 23 px by default),
+    which is most of its time. After a frame, the detector keeps one window, about 2.5 cells of
+    the tags it saw (an odd number of pixels in 5..45), and uses only that on the next frame; a
+    frame where it finds fewer tags than the frame before is detected again with every window.
+    A fixed camera therefore costs one thresholding pass a frame; set ``adapt=False`` for
+    images that have nothing to do with each other.
 
     Args:
         family: tag family (a key of :data:`FAMILIES`).
         refinement: ``"edges"`` (the default: OpenCV's contour refinement, then every side
             refitted by :func:`refine_edges`), or one of OpenCV's own: ``"subpix"``,
             ``"contour"``, ``"apriltag"``, ``"none"``.
+        adapt: keep one threshold window from frame to frame (see above).
     """
 
     REFINEMENTS = ("edges", "subpix", "contour", "apriltag", "none")
 
-    def __init__(self, family: str, refinement: str = "edges") -> None:
+    def __init__(self, family: str, refinement: str = "edges", adapt: bool = True) -> None:
         cv2 = _cv.cv2()
         if refinement not in self.REFINEMENTS:
             raise InvalidValueError("refinement", refinement, f"one of {list(self.REFINEMENTS)}")
@@ -84,19 +92,50 @@ class OpenCVDetector:
             params.cornerRefinementWinSize = 3
             params.cornerRefinementMaxIterations = 50
             params.cornerRefinementMinAccuracy = 0.01
+        self._params = params
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        self._fast = cv2.aruco.ArucoDetector(dictionary, params) if adapt else None
+        self._adapt = adapt
+        self.window_px: int | None = None  # the kept threshold window, once one is known
+        self._last_count = 0
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
-        corners, ids, _rejected = self._detector.detectMarkers(gray)
+        found: list[Detection] | None = None
+        if self._fast is not None and self.window_px is not None:
+            found = self._run(self._fast, gray)
+            if len(found) < self._last_count:
+                found = None  # lost a tag: look again with every window
+        if found is None:
+            found = self._run(self._detector, gray)
+        self._last_count = len(found)
+        if self._adapt and found:
+            self._keep_window(found)
+        if self._edges:
+            found = refine_edges(gray, found, self._cells)
+        return found
+
+    def _run(self, detector: Any, gray: np.ndarray) -> list[Detection]:
+        corners, ids, _rejected = detector.detectMarkers(gray)
         if ids is None:
             return []
-        found = [
+        return [
             Detection(int(i), np.asarray(c, dtype=float).reshape(4, 2))
             for c, i in zip(corners, ids.ravel(), strict=True)
         ]
-        if self._edges:
-            found = [refine_edges(gray, d, self._cells) for d in found]
-        return found
+
+    def _keep_window(self, found: list[Detection]) -> None:
+        sides = [
+            float(np.mean(np.linalg.norm(d.corners_px - np.roll(d.corners_px, -1, 0), axis=1)))
+            for d in found
+        ]
+        cell = float(np.median(sides)) / self._cells
+        window = int(np.clip(round(2.5 * cell), 5, 45)) | 1
+        if window != self.window_px and self._fast is not None:
+            p = self._params
+            p.adaptiveThreshWinSizeMin = window
+            p.adaptiveThreshWinSizeMax = window
+            self._fast.setDetectorParameters(p)
+            self.window_px = window
 
 
 class AprilTagDetector:
@@ -170,33 +209,39 @@ def to_gray(image: np.ndarray) -> np.ndarray:
 
 
 def refine_edges(
-    gray: np.ndarray, detection: Detection, cells: int, samples: int = 12
-) -> Detection:
-    """The tag's corners as the intersections of its four outer edges, each edge a straight line
-    fitted to where intensity profiles across it pass half-way between dark and light.
+    gray: np.ndarray, detections: list[Detection], cells: int, samples: int = 12
+) -> list[Detection]:
+    """Each tag's corners as the intersections of its four outer edges, each edge a straight
+    line fitted to where intensity profiles across it pass half-way between dark and light.
 
     Why: OpenCV's contour corners lie on the thresholded black pixels, up to ~1 px inside the
     square, so every tag looks smaller than it is and the desk's corners misfit by ~1 px. The
     half-way point of a blurred step is the step's true position whatever the blur (for a
     symmetric blur) and the threshold. Profiles (bicubic, 0.25 px steps) run across each side
     at ``samples`` places between 20 % and 80 % of its length, reaching half a cell either way
-    (the white quiet zone outside, the black border cell inside; the data cells stay out). A
-    side with fewer than 4 clear profiles (contrast < 20 grey levels), or corners that move by
-    more than 3 px, keeps the detector's corners.
+    (the white quiet zone outside, the black border cell inside; the data cells stay out). A tag
+    with a side of fewer than 4 clear profiles (contrast < 20 grey levels), or whose corners
+    would move by more than 3 px, keeps the detector's corners. All tags are done at once.
     """
+    if not detections:
+        return []
     cv2 = _cv.cv2()
-    c = detection.corners_px
-    side = float(np.mean(np.linalg.norm(c - np.roll(c, -1, axis=0), axis=1)))
-    reach = float(np.clip(0.5 * side / cells, 1.5, 5.0))
     step = 0.25
-    offsets = np.arange(-reach, reach + 1e-9, step)
+    c = np.stack([d.corners_px for d in detections])  # (T, 4, 2)
+    ends = np.roll(c, -1, axis=1)
+    side = np.linalg.norm(ends - c, axis=2)  # (T, 4)
+    d = (ends - c) / side[..., None]
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)  # across each side
+    reach = np.clip(0.5 * side.mean(axis=1) / cells, 1.5, 5.0)  # (T,)
+    k_max = int(np.ceil(5.0 / step))
+    unit = np.arange(-k_max, k_max + 1) * step  # offsets, scaled per tag below
+    scale = reach / 5.0
+    offsets = unit[None, :] * scale[:, None]  # (T, K)
     t = np.linspace(0.2, 0.8, samples)
-    ends = np.roll(c, -1, axis=0)
-    d = (ends - c) / np.linalg.norm(ends - c, axis=1, keepdims=True)  # (4, 2) along each side
-    n = np.column_stack([-d[:, 1], d[:, 0]])  # (4, 2) across it
-    base = c[:, None, :] + t[None, :, None] * (ends - c)[:, None, :]  # (4, S, 2)
-    pts = base[:, :, None, :] + offsets[None, None, :, None] * n[:, None, None, :]  # (4, S, K, 2)
-    flat = pts.reshape(4 * samples, len(offsets), 2).astype(np.float32)
+    base = c[:, :, None, :] + t[None, None, :, None] * (ends - c)[:, :, None, :]  # (T, 4, S, 2)
+    pts = base[:, :, :, None, :] + offsets[:, None, None, :, None] * n[:, :, None, None, :]
+    T = len(detections)
+    flat = pts.reshape(T * 4 * samples, len(unit), 2).astype(np.float32)
     prof = cv2.remap(
         np.asarray(gray, dtype=np.float32),
         np.ascontiguousarray(flat[..., 0]),
@@ -206,32 +251,42 @@ def refine_edges(
     ).astype(float)
     lo, hi = prof.min(axis=1), prof.max(axis=1)
     mid = 0.5 * (lo + hi)
-    # dark (the tag) on one end, light (the quiet zone) on the other: first crossing of mid
+    # dark (the tag) at one end, light (the quiet zone) at the other: first crossing of mid
     rising = np.sign(prof[:, -1] - prof[:, 0])
     above = (prof - mid[:, None]) * rising[:, None] > 0
-    k = np.clip(np.argmax(above, axis=1), 1, len(offsets) - 1)
+    first = np.argmax(above, axis=1)
+    k = np.clip(first, 1, len(unit) - 1)
     rows = np.arange(len(prof))
     p0, p1 = prof[rows, k - 1], prof[rows, k]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(p1 != p0, (mid - p0) / (p1 - p0), 0.5)
-    off = offsets[k - 1] + step * np.clip(frac, 0.0, 1.0)
-    ok = (np.argmax(above, axis=1) > 0) & (hi - lo > 20.0) & (rising != 0)
-    off, ok = off.reshape(4, samples), ok.reshape(4, samples)
-    lines = []
-    for i in range(4):
-        if ok[i].sum() < 4:
-            return detection
-        p = base[i][ok[i]] + off[i][ok[i], None] * n[i]
-        centre = p.mean(axis=0)
-        _, _, vt = np.linalg.svd(p - centre)
-        lines.append((centre, vt[0]))
-    corners = np.empty((4, 2))
-    for i in range(4):
-        (p, u), (q, v) = lines[(i - 1) % 4], lines[i]
-        m = np.array([[u[0], -v[0]], [u[1], -v[1]]])
-        if abs(np.linalg.det(m)) < 1e-6:
-            return detection
-        corners[i] = p + np.linalg.solve(m, q - p)[0] * u
-    if np.max(np.linalg.norm(corners - c, axis=1)) > 3.0:
-        return detection
-    return Detection(detection.id, corners)
+    step_t = np.repeat(step * scale, 4 * samples)
+    off = unit[k - 1] * np.repeat(scale, 4 * samples) + step_t * np.clip(frac, 0.0, 1.0)
+    ok = (first > 0) & (hi - lo > 20.0) & (rising != 0)
+    off, ok = off.reshape(T, 4, samples), ok.reshape(T, 4, samples)
+    # edge points and a total-least-squares line per side (weights: the clear profiles)
+    p = base + off[..., None] * n[:, :, None, :]  # (T, 4, S, 2)
+    w = ok.astype(float)
+    count = w.sum(axis=2)  # (T, 4)
+    centre = (p * w[..., None]).sum(axis=2) / np.maximum(count, 1.0)[..., None]
+    q = (p - centre[:, :, None, :]) * np.sqrt(w)[..., None]
+    cov = np.einsum("tesi,tesj->teij", q, q)
+    _, vecs = np.linalg.eigh(cov)
+    u = vecs[..., :, 1]  # (T, 4, 2) direction of each side (largest eigenvalue)
+    # corner i: side i-1 meets side i
+    p_prev, u_prev = np.roll(centre, 1, axis=1), np.roll(u, 1, axis=1)
+    det = u_prev[..., 0] * (-u[..., 1]) - (-u[..., 0]) * u_prev[..., 1]
+    rhs = centre - p_prev
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_prev = (rhs[..., 0] * (-u[..., 1]) - (-u[..., 0]) * rhs[..., 1]) / det
+    corners = p_prev + s_prev[..., None] * u_prev
+    out = []
+    for i, det_i in enumerate(detections):
+        good = (
+            np.all(count[i] >= 4)
+            and np.all(np.abs(det[i]) > 1e-6)
+            and np.all(np.isfinite(corners[i]))
+            and np.max(np.linalg.norm(corners[i] - c[i], axis=1)) <= 3.0
+        )
+        out.append(Detection(det_i.id, corners[i]) if good else det_i)
+    return out
