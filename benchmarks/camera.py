@@ -6,7 +6,8 @@ Seeded synthetic frames (mobipulator.perception.render) of examples/camera.toml:
 1.2 x 0.8 m desk, f = 800 px with k1 = -0.05, the robot (50 mm tag, 5 cm up) standing on an A4
 sheet (four 40 mm tags) anywhere on the desk. Set-ups: the camera 1 m up looking straight down,
 and 1 m up tilted by 0.3 rad; "moderate" is blur sigma 1 px, noise 4 grey levels, a 30 %
-lighting gradient; "heavy" is blur sigma 1.5 px and a 3 px motion streak. Every detector tracks
+lighting gradient; "heavy" is blur sigma 1.5 px and a 3 px motion streak, "very heavy" blur
+sigma 2 px and a 4 px streak (where the sheet's 40 mm tags stop being read). Every detector tracks
 the same frames in the same run, on one core (OpenCV and the AprilTag library limited to one
 thread), one tracker per detector and set-up as for a fixed camera's video. Errors are against
 the rendered truth: 95th percentile of position [mm] and angle [deg] over the frames where the
@@ -46,6 +47,16 @@ CONDITIONS = [
     ("moderate", RenderOptions(blur_sigma_px=1.0, noise_sigma=4.0, gradient=0.3)),
     (
         "heavy",
+        RenderOptions(
+            blur_sigma_px=1.5,
+            noise_sigma=4.0,
+            gradient=0.3,
+            motion_blur_px=3.0,
+            motion_blur_angle=0.7,
+        ),
+    ),
+    (
+        "very heavy",
         RenderOptions(
             blur_sigma_px=2.0,
             noise_sigma=4.0,

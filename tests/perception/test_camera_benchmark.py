@@ -27,8 +27,8 @@ def test_camera_benchmark_runs_tiny(tmp_path) -> None:
     )
     assert p.returncode == 0, p.stderr
     text = out.read_text()
-    assert "| 1 m, tilted 0.3 rad | heavy | pupil-apriltags" in text
-    assert text.count("OpenCV aruco + edge refit (default)") == 4
+    assert "| 1 m, tilted 0.3 rad | very heavy | pupil-apriltags" in text
+    assert text.count("OpenCV aruco + edge refit (default)") == 6
     # every row reports a frame rate
     rows = [line for line in text.splitlines() if line.startswith("| 1 m")]
-    assert len(rows) == 16 and all(float(r.rstrip(" |").split("|")[-1]) > 0 for r in rows)
+    assert len(rows) == 24 and all(float(r.rstrip(" |").split("|")[-1]) > 0 for r in rows)
