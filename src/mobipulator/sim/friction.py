@@ -31,6 +31,7 @@ The sheet's weight is spread uniformly over the grid cells.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,7 +97,7 @@ class Contacts:
 
     def slip(self, z: FloatArray) -> FloatArray:
         """(K, 2) slip velocities at the unknowns z (6,)."""
-        return np.asarray(self.A @ z + self.b)
+        return np.asarray((self.A.reshape(-1, 6) @ z).reshape(-1, 2) + self.b)
 
     def power(self, z: FloatArray) -> float:
         """[W] total frictional power at z."""
@@ -135,14 +136,60 @@ def wheels_on_sheet(geo: Geometry, T_sheet_robot: FloatArray) -> np.ndarray:
     return np.asarray(np.all(np.abs(P) < geo.half_extent, axis=-1))
 
 
+class ContactBuilder:
+    """Builds the contacts of each step, fast: everything but the grid's rows is cached per
+    pattern of wheels on the sheet (at most 16), and the grid's rows differ only in their two
+    moment-arm entries. Gives the same contacts as :func:`build_contacts`."""
+
+    def __init__(self, geo: Geometry, params: PhysicsParams) -> None:
+        self.geo = geo
+        self.params = params
+        self._cache: dict[tuple[bool, ...], Contacts] = {}
+        self._gx, self._gy = geo.grid[:, 0].copy(), geo.grid[:, 1].copy()
+
+    def _template(self, on_sheet: np.ndarray) -> Contacts:
+        key = tuple(bool(v) for v in on_sheet)
+        t = self._cache.get(key)
+        if t is None:
+            t = build_contacts(self.geo, self.params, np.zeros(3), np.zeros(4), on_sheet)
+            self._cache[key] = t
+        return t
+
+    def build(self, T_sheet_robot: FloatArray, rolling_speed: FloatArray) -> Contacts:
+        x, y, th = (float(v) for v in T_sheet_robot)
+        c, s = math.cos(th), math.sin(th)
+        h = self.geo.half_extent
+        wheels = self.geo.wheels
+        on = np.empty(4, dtype=bool)
+        for i in range(4):
+            px = x + c * wheels[i, 0] - s * wheels[i, 1]
+            py = y + s * wheels[i, 0] + c * wheels[i, 1]
+            on[i] = abs(px) < h[0] and abs(py) < h[1]
+        t = self._template(on)
+        A = t.A.copy()
+        b = np.zeros_like(t.b)
+        b[:4, 0] = -rolling_speed
+        # Grid points in the robot frame: q_R = Rot(-th) (q_P - (x, y)).
+        dx, dy = self._gx - x, self._gy - y
+        qx = c * dx + s * dy
+        qy = -s * dx + c * dy
+        g = slice(4, 4 + t.n_grid)
+        A[g, 0, 5] = -qy
+        A[g, 1, 5] = qx
+        return Contacts(A, b, t.weight, t.mu, t.load, t.kind, t.on_sheet, t.n_grid)
+
+
 def build_contacts(
     geo: Geometry,
     params: PhysicsParams,
     T_sheet_robot: FloatArray,
     rolling_speed: FloatArray,
+    on_sheet: np.ndarray | None = None,
 ) -> Contacts:
-    """The contacts at the shape ``T_sheet_robot`` with wheel rolling speeds ``c_i w_i`` [m/s]."""
-    on_sheet = wheels_on_sheet(geo, T_sheet_robot)
+    """The contacts at the shape ``T_sheet_robot`` with wheel rolling speeds ``c_i w_i`` [m/s]
+    (``on_sheet`` overrides which wheels stand on the sheet)."""
+    if on_sheet is None:
+        on_sheet = wheels_on_sheet(geo, T_sheet_robot)
     grid_R = se2.apply(se2.inverse(T_sheet_robot), geo.grid)  # grid points in the robot frame
     n_g = len(grid_R)
     idx = np.flatnonzero(on_sheet)
@@ -160,7 +207,7 @@ def build_contacts(
     load = np.concatenate([geo.wheel_load, geo.grid_load, geo.wheel_load[idx]])
     kind = np.full(K, SHEET)
     kind[:4] = [HAND, HAND, FOOT, FOOT]
-    return Contacts(A, b, mu * load, mu, load, kind, on_sheet, n_g)
+    return Contacts(A, b, mu * load, mu, load, kind, np.asarray(on_sheet, dtype=bool), n_g)
 
 
 def ideal_unknowns(robot: Robot, rolling_speed: FloatArray) -> FloatArray:

@@ -11,21 +11,21 @@ geometry's change within it is the (first-order) discretisation error.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator import se2
 from mobipulator.physics import SLIP_KINDS, PhysicsParams, StepSlip, no_slip
 from mobipulator.robot import Robot
-from mobipulator.se2 import FloatArray
+from mobipulator.se2 import _SMALL_ANGLE, FloatArray
 from mobipulator.sim.friction import (
     FOOT,
     HAND,
+    ContactBuilder,
     Contacts,
     Geometry,
-    build_contacts,
     ideal_unknowns,
 )
 from mobipulator.sim.friction_solvers import Solution, solve_clarabel, solve_newton
@@ -70,6 +70,7 @@ class FrictionPhysics:
         self.params = params or PhysicsParams(model="friction")
         self.params.check_robot(robot.half_length, robot.half_width)
         self.geometry = Geometry.of(robot, np.asarray(sheet_size, float), self.params)
+        self._builder = ContactBuilder(self.geometry, self.params)
         self.rng = rng if rng is not None else np.random.default_rng(self.params.seed)
         p = self.params
         self._radius = np.asarray(
@@ -109,11 +110,11 @@ class FrictionPhysics:
         w_cmd = check_step_args(wheel_speeds, dt)
         w = self.actual_wheel_speeds(w_cmd)
         roll = self._radius * w
-        contacts = build_contacts(self.geometry, self.params, self._state.T_sheet_robot, roll)
+        contacts = self._builder.build(self._state.T_sheet_robot, roll)
         sol = self.solve(contacts, roll)
         z = sol.z
-        T = se2.compose(self._state.T_desk_robot, se2.exp(z[:3] * dt))
-        S = se2.compose(self._state.T_sheet_robot, se2.exp((z[:3] - z[3:]) * dt))
+        T = _move(self._state.T_desk_robot, z[0], z[1], z[2], dt)
+        S = _move(self._state.T_sheet_robot, z[0] - z[3], z[1] - z[4], z[2] - z[5], dt)
         self._state = State(T, S)
         self._time += dt
         self._z = z
@@ -121,13 +122,13 @@ class FrictionPhysics:
         self._torque = self._radius * sol.force[:4, 0]
         self._slip = _step_slip(contacts, sol, dt)
         # Which wheels and wheel load points stuck (slip below STICK_SPEED): the next warm start.
-        r = contacts.slip(z)
+        r = sol.slip if sol.slip is not None else contacts.slip(z)
         prev = np.zeros((8, 2))
         prev[:4] = r[:4]
         prev[4:][contacts.on_sheet] = r[4 + contacts.n_grid :]
         self._prev_slip = prev
         self._stuck = np.hypot(prev[:, 0], prev[:, 1]) < STICK_SPEED
-        self._stuck[4:] &= np.concatenate([contacts.on_sheet])
+        self._stuck[4:] &= contacts.on_sheet
         self.last_contacts, self.last_solution, self.last_wheel_speeds = contacts, sol, w
         return self._state
 
@@ -168,7 +169,7 @@ class FrictionPhysics:
             sol = solve_newton(
                 contacts,
                 self._z,
-                ideal_unknowns(self.robot, rolling_speed),
+                lambda: ideal_unknowns(self.robot, rolling_speed),
                 stuck=stuck,
                 target=target,
             )
@@ -177,9 +178,24 @@ class FrictionPhysics:
         return sol
 
 
+def _move(T: FloatArray, vx: float, vy: float, om: float, dt: float) -> FloatArray:
+    """``T * Exp((vx, vy, om) dt)`` for one pose, in scalar arithmetic (as se2.exp does)."""
+    x, y, th = float(T[0]), float(T[1]), float(T[2])
+    ux, uy, t = vx * dt, vy * dt, om * dt
+    if abs(t) < _SMALL_ANGLE:
+        t2 = t * t
+        a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, t / 2.0 - t * t2 / 24.0
+    else:
+        h = math.sin(0.5 * t)
+        a, b = math.sin(t) / t, 2.0 * h * h / t
+    dx, dy = a * ux - b * uy, b * ux + a * uy
+    c, s = math.cos(th), math.sin(th)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, th + t])
+
+
 def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:
-    r = contacts.slip(sol.z)
-    speed = np.hypot(r[:, 0], r[:, 1])
+    r = sol.slip if sol.slip is not None else contacts.slip(sol.z)
+    speed = np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1])
     wheel = speed[:4]
     g = slice(4, 4 + contacts.n_grid)
     grid_speed = speed[g]

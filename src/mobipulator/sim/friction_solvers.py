@@ -22,6 +22,7 @@ one step); the previous minimiser is within Newton's quadratic basin.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,7 @@ class Solution:
         iterations: Newton or interior-point iterations.
         solver: "newton" or "clarabel".
         cold: the Newton solver fell back to its continuation (no usable warm start).
+        slip: (K, 2) [m/s] the contacts' slip velocities at z.
     """
 
     z: FloatArray
@@ -56,6 +58,7 @@ class Solution:
     iterations: int
     solver: str
     cold: bool = False
+    slip: FloatArray | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -105,7 +108,9 @@ def solve_clarabel(contacts: Contacts, tol: float = 1e-10) -> Solution:
     y = np.asarray(sol.z).reshape(K, 3)
     z = x[:6]
     force = w[:, None] * y[:, 1:]
-    return Solution(z, force, contacts.power(z), int(sol.iterations), "clarabel")
+    r = contacts.slip(z)
+    power = float(w @ np.hypot(r[:, 0], r[:, 1]))
+    return Solution(z, force, power, int(sol.iterations), "clarabel", slip=r)
 
 
 # --------------------------------------------------------------------------------------------
@@ -154,7 +159,7 @@ def _newton(
         s = w / nrm  # (K,)
         s2 = np.repeat(s, 2)
         g = At @ (s2 * r)
-        G = np.einsum("kai,ka->ki", A, r.reshape(-1, 2))  # A_k^T r_k
+        G = A[:, 0, :] * r[0::2, None] + A[:, 1, :] * r[1::2, None]  # A_k^T r_k
         H = (At * s2) @ A2 - (G.T * (s / (nrm * nrm))) @ G
         H.flat[::7] += reg
         try:
@@ -202,6 +207,8 @@ def predict(
         return z_prev
     A_S = contacts.A[stuck].reshape(-1, 6)
     miss = target[stuck].ravel() - (A_S @ z_prev + contacts.b[stuck].ravel())
+    if float(np.abs(miss).max()) < 1e-13:
+        return z_prev  # same wheel speeds: the previous solution is the best start
     dz = np.linalg.lstsq(A_S, miss, rcond=1e-10)[0]
     return np.asarray(z_prev + dz)
 
@@ -209,7 +216,7 @@ def predict(
 def solve_newton(
     contacts: Contacts,
     z_warm: FloatArray | None,
-    z_cold: FloatArray,
+    z_cold: FloatArray | Callable[[], FloatArray],
     *,
     stuck: np.ndarray | None = None,
     target: FloatArray | None = None,
@@ -221,7 +228,8 @@ def solve_newton(
     Args:
         contacts: the step's contacts.
         z_warm: the previous step's solution, or None.
-        z_cold: a start for the continuation (the no-slip solution).
+        z_cold: a start for the continuation (the no-slip solution), or a function that
+            gives it (called only when the warm start fails).
         stuck: (K,) the contacts that stuck at the previous step and ``target`` (K, 2) their
             slip then (see :func:`predict`); both or neither.
         eps: [m/s] final smoothing.
@@ -239,7 +247,7 @@ def solve_newton(
         total += it
         if ok:
             return _solution(contacts, z, eps, total, cold=False)
-    z = np.asarray(z_cold, float)
+    z = np.asarray(z_cold() if callable(z_cold) else z_cold, float)
     level = max(EPS_START, eps)
     n_levels = max(1, round(math.log10(level / eps)) + 1)
     for i, level_eps in enumerate(np.geomspace(level, eps, n_levels)):
@@ -255,6 +263,7 @@ def _solution(
     contacts: Contacts, z: FloatArray, eps: float, iterations: int, cold: bool
 ) -> Solution:
     r = contacts.slip(z)
-    nrm = np.sqrt((r**2).sum(-1) + eps * eps)
-    force = -(contacts.weight / nrm)[:, None] * r
-    return Solution(z, force, contacts.power(z), iterations, "newton", cold)
+    rr = r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1]
+    w = contacts.weight
+    force = -(w / np.sqrt(rr + eps * eps))[:, None] * r
+    return Solution(z, force, float(w @ np.sqrt(rr)), iterations, "newton", cold, slip=r)
