@@ -40,3 +40,13 @@ def obstacle_result() -> SimResult:
 @pytest.fixture(scope="session")
 def unchecked_result() -> SimResult:
     return simulate(default_scenario(), load_plan(PLANS / "sweep.json"), check_constraints=False)
+
+
+@pytest.fixture(scope="session")
+def friction_result() -> SimResult:
+    """The carry-and-turn plan on the friction model: the turns slip, the ideal ghost differs."""
+    from mobipulator.sim import physics_for
+
+    sc = default_scenario()
+    plan = load_plan(PLANS / "carry-and-turn.json")
+    return simulate(sc, plan, physics=physics_for(sc, "friction", robot=plan.robot))

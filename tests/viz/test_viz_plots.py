@@ -254,3 +254,26 @@ def test_saved_pngs_are_pictures(tmp_path, obstacle_result):
     _not_blank(save_timeline_plot(obstacle_result, tmp_path / "tl.png"), (1200, 780))
     _not_blank(save_result_plot(obstacle_result, tmp_path / "all.png"), (1920, 840))
     assert not plt.get_fignums()  # the save functions close their figures
+
+
+def test_friction_run_plot_shows_the_ideal_ghost_and_slip_marks(friction_result):
+    from mobipulator.viz import scene
+
+    ax = plot_trajectory(friction_result)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    ideal = friction_result.ideal
+    assert ideal is not None
+    np.testing.assert_array_equal(
+        lines["ideal model: sheet centre"].get_xydata(), ideal.T_desk_sheet[:, :2]
+    )
+    marks = scene.slip_marks(
+        friction_result.plan.robot,
+        friction_result.trajectory.T_desk_robot,
+        friction_result.trajectory.slip_speed,
+    )
+    assert len(marks) > 10  # the turns slip at the default coefficients
+    scat = [c for c in ax.collections if c.get_label().startswith("wheel slip")]
+    assert len(scat) == 1
+    np.testing.assert_allclose(scat[0].get_offsets(), marks[:, :2])
+    np.testing.assert_allclose(scat[0].get_array(), 1000 * marks[:, 2])
+    plt.close(ax.figure)

@@ -163,12 +163,13 @@ def empty_result(carry_result):
 
 
 @pytest.fixture(scope="module")
-def pages(browser, tmp_path_factory, long_result, obstacle_result, empty_result):
+def pages(browser, tmp_path_factory, long_result, obstacle_result, empty_result, friction_result):
     d = tmp_path_factory.mktemp("replay")
     opened = {
         "long": Page(browser, save_replay(long_result, d / "long.html")),
         "obstacle": Page(browser, save_replay(obstacle_result, d / "obstacle.html")),
         "empty": Page(browser, save_replay(empty_result, d / "empty.html")),
+        "friction": Page(browser, save_replay(friction_result, d / "friction.html")),
     }
     yield opened
     for p in opened.values():
@@ -367,3 +368,30 @@ def test_screenshot_shows_the_scene(pages, long_result, obstacle_result, tmp_pat
     x, y = p.js("q => window.mobipulatorReplay.toScreen(q)", ob)
     want = np.array(matplotlib.colors.to_rgb(scene.OBSTACLE_FACE)) * 255
     assert np.abs(img[int(y), int(x)] - want).max() < 30
+
+
+def test_friction_run_shows_the_ideal_ghost_and_the_slip(pages, friction_result):
+    p = pages["friction"]
+    ideal = friction_result.ideal
+    traj = friction_result.trajectory
+    assert ideal is not None and traj.slip_speed is not None
+    for t in (0.0, 1.3, 3.9, float(traj.times[-1])):
+        p.js("t => window.mobipulatorReplay.setTime(t)", t)
+        st = p.state()
+        real = scene.interpolate_poses(traj.times, traj.T_desk_robot, t)
+        np.testing.assert_allclose(st["robot"], real, atol=TOL)
+        ghost_robot = scene.interpolate_poses(ideal.times, ideal.T_desk_robot, t)
+        ghost_sheet = scene.interpolate_poses(ideal.times, ideal.T_desk_sheet, t)
+        np.testing.assert_allclose(st["ideal"]["robot"], ghost_robot, atol=TOL)
+        np.testing.assert_allclose(st["ideal"]["sheet"], ghost_sheet, atol=TOL)
+        # the slip of the step that ends at the next sample
+        k = min(int(np.searchsorted(traj.times, t - 1e-12)), len(traj.times) - 1)
+        np.testing.assert_allclose(st["wheel_slip"], traj.slip_speed[k, :4], atol=1e-12)
+    # the ghost and the real sheet part ways: the turn while holding slips
+    assert np.linalg.norm(np.array(st["ideal"]["sheet"][:2]) - st["sheet"][:2]) > 0.01
+    assert p.problems == []
+
+
+def test_ideal_runs_carry_no_ghost_or_slip(carry_result):
+    d = replay_data(carry_result)
+    assert d["physics"] == "ideal" and d["ideal"] is None and d["slip"] is None

@@ -110,6 +110,8 @@ class SimResult:
         scenario, plan: the inputs, kept so that viewers need nothing else.
         physics: the model that ran: "ideal" or "friction" (or another Physics' ``model``).
         slip: [m] total slip distance of each kind in mobipulator.physics.SLIP_KINDS.
+        ideal: for a run of another model, the ideal model's motion of the same plan over the
+            same time (the ghost the viewers draw beside the real motion); None otherwise.
     """
 
     status: str
@@ -123,6 +125,7 @@ class SimResult:
     plan: Any = field(repr=False)
     physics: str = "ideal"
     slip: dict[str, float] = field(default_factory=lambda: dict.fromkeys(SLIP_KINDS, 0.0))
+    ideal: Trajectory | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:

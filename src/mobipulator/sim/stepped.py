@@ -24,6 +24,7 @@ from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
 from mobipulator.kinematics import desk_sheet
 from mobipulator.physics import SLIP_KINDS, Physics
 from mobipulator.robot import Robot
+from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
 from mobipulator.sim.exact import TIME_TOLERANCE, _event
@@ -90,7 +91,7 @@ def _crossing(
 
 
 def simulate_stepped(
-    scenario: object,
+    scenario: Scenario,
     plan: Plan,
     physics: Physics,
     *,
@@ -106,8 +107,6 @@ def simulate_stepped(
     after every multiple of ``sample_step``, every segment end and the end; ``slip_speed`` holds
     the slip of the step that ended at each sample.
     """
-    from mobipulator.scenario import Scenario
-
     if not isinstance(scenario, Scenario):
         raise TypeError("scenario must be a mobipulator.scenario.Scenario")
     robot = plan.robot
@@ -236,6 +235,9 @@ def simulate_stepped(
         C_full[keep],
         slip_speed=slip_a[keep],
     )
+    ideal = None
+    if model != "ideal":
+        ideal = _ideal_ghost(scenario, plan, st, sample_step, end_time)
     return SimResult(
         "violated" if events else "ok",
         tuple(events),
@@ -248,6 +250,26 @@ def simulate_stepped(
         plan,
         physics=model,
         slip=slip_total,
+        ideal=ideal,
+    )
+
+
+def _ideal_ghost(
+    scenario: Scenario, plan: Plan, start: State, sample_step: float, end_time: float
+) -> Trajectory:
+    """The exact ideal motion of ``plan`` from ``start`` up to ``end_time``, unchecked."""
+    from mobipulator.sim.exact import simulate
+
+    traj = simulate(scenario, plan, sample_step=sample_step, check_constraints=False, start=start)
+    tr = traj.trajectory
+    keep = tr.times <= end_time + 1e-12
+    return Trajectory(
+        tr.times[keep],
+        tr.T_desk_robot[keep],
+        tr.T_sheet_robot[keep],
+        tr.T_desk_sheet[keep],
+        tr.segment[keep],
+        tr.clearances[keep],
     )
 
 

@@ -265,6 +265,7 @@ def plot_trajectory(
         ls="-.",
         label="robot centre trace",
     )
+    _draw_ideal_and_slip(ax, result)
     n = len(traj.times)
     picks = np.unique(np.linspace(0, n - 1, footprints).round().astype(int))
     for i in picks:
@@ -292,6 +293,58 @@ def plot_trajectory(
     if legend:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     return ax
+
+
+def _draw_ideal_and_slip(ax: Any, result: SimResult) -> None:
+    """For a run of a model other than the ideal one: the ideal model's traces and final sheet
+    (the ghost) and the wheels' slip marks coloured by slip speed."""
+    from matplotlib.patches import Polygon
+
+    ideal = result.ideal
+    if ideal is not None and len(ideal.times):
+        ax.plot(
+            ideal.T_desk_sheet[:, 0],
+            ideal.T_desk_sheet[:, 1],
+            color=scene.IDEAL_GHOST_COLOUR,
+            lw=1.0,
+            ls="--",
+            label="ideal model: sheet centre",
+        )
+        ax.plot(
+            ideal.T_desk_robot[:, 0],
+            ideal.T_desk_robot[:, 1],
+            color=scene.IDEAL_GHOST_COLOUR,
+            lw=0.8,
+            ls=":",
+            label="ideal model: robot centre",
+        )
+        ax.add_patch(
+            Polygon(
+                scene.sheet_outline(result.scenario.world.sheet_size, ideal.T_desk_sheet[-1]),
+                closed=True,
+                fill=False,
+                ec=scene.IDEAL_GHOST_COLOUR,
+                ls="--",
+                lw=1.2,
+                label="ideal model: sheet end",
+            )
+        )
+    marks = scene.slip_marks(
+        result.plan.robot, result.trajectory.T_desk_robot, result.trajectory.slip_speed
+    )
+    if len(marks):
+        sc = ax.scatter(
+            marks[:, 0],
+            marks[:, 1],
+            c=1000 * marks[:, 2],
+            s=10,
+            cmap="plasma",
+            vmin=0.0,
+            vmax=1000 * scene.SLIP_MARK_MAX,
+            zorder=6,
+            label=f"wheel slip > {1000 * scene.SLIP_MARK_MIN:g} mm/s",
+        )
+        ax.figure.colorbar(sc, ax=ax, shrink=0.6, pad=0.01, label="wheel slip speed [mm/s]")
 
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 120) -> Path:

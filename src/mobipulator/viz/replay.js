@@ -101,6 +101,35 @@
     return { time: t, robot: robot, shape: shape, sheet: sheet };
   }
 
+  // The ideal model's ghost of a friction run: its pose at t on its own samples.
+  function interpOn(times, poses, t) {
+    const n = times.length;
+    if (n < 2) return poses[0].slice();
+    if (t >= times[n - 1]) return poses[n - 1].slice();
+    let lo = 0, hi = n;
+    while (lo < hi) {
+      const mid = (lo + hi) >> 1;
+      if (times[mid] <= t) lo = mid + 1; else hi = mid;
+    }
+    const i = Math.min(Math.max(lo - 1, 0), n - 2);
+    const span = times[i + 1] - times[i];
+    const s = span > 0 ? Math.min(Math.max((t - times[i]) / span, 0), 1) : 0;
+    const xi = logSE2(compose(inverse(poses[i]), poses[i + 1]));
+    return compose(poses[i], expSE2([xi[0] * s, xi[1] * s, xi[2] * s]));
+  }
+  // Slip colour: dark blue (no slip) to yellow (data.slip.max and faster), as matplotlib's plasma.
+  function slipColour(v) {
+    const x = Math.min(Math.max(v / data.slip.max, 0), 1);
+    const stops = [[13, 8, 135], [126, 3, 168], [204, 71, 120], [248, 149, 64], [240, 249, 33]];
+    const f = x * (stops.length - 1), k = Math.min(Math.floor(f), stops.length - 2), u = f - k;
+    const c = stops[k].map((a, j) => Math.round(a + u * (stops[k + 1][j] - a)));
+    return `rgb(${c[0]},${c[1]},${c[2]})`;
+  }
+  function slipAt(t) {
+    if (!data.slip) return null;
+    return data.slip.speed[Math.min(sampleIndex(t) + (N > 1 && t > S.t[sampleIndex(t)] ? 1 : 0), N - 1)];
+  }
+
   // ---------------------------------------------------------------- geometry of what is drawn
   const R = data.robot;
   function rect(T, lx, ly) {
@@ -246,8 +275,30 @@
     const sheetCorners = rect(st.sheet, SHEET[0], SHEET[1]);
     poly(sheetCorners, "rgba(240,230,140,0.6)", COL.sheet_edge, 1.3);
     poly(sheetMark(st.sheet), "rgba(128,128,0,0.45)", null);
+    let ghost = null;
+    if (data.ideal) {
+      ghost = { robot: interpOn(data.ideal.t, data.ideal.robot, st.time) };
+      ghost.sheet = interpOn(data.ideal.t, data.ideal.sheet, st.time);
+      line(data.ideal.sheet, COL.ideal, 1, [5, 4]);
+      poly(rect(ghost.sheet, SHEET[0], SHEET[1]), null, COL.ideal, 1.3, [5, 4]);
+      poly(robotOutline(ghost.robot).footprint, null, COL.ideal, 1.2, [2, 3]);
+    }
+    let slipNow = null;
+    if (data.slip) {
+      data.slip.marks.forEach((m, j) => {
+        if (data.slip.times[j] > st.time) return;
+        const q = toScreen([m[0], m[1]]);
+        ctx.fillStyle = slipColour(m[2]);
+        ctx.beginPath(); ctx.arc(q[0], q[1], 2.5, 0, TWO_PI); ctx.fill();
+      });
+      slipNow = slipAt(st.time);
+    }
     const outline = robotOutline(st.robot);
     drawRobot(outline, 1, false);
+    if (slipNow) {
+      // each wheel ringed in its slip colour at this instant
+      outline.wheels.forEach((w, k) => poly(w, null, slipColour(slipNow[k]), 2.5));
+    }
     data.events.forEach((e) => {
       ctx.globalAlpha = st.time >= e.time - 1e-12 ? 1 : 0.25;
       cross(e.point_desk, 7, COL.event);
@@ -264,6 +315,9 @@
       sheet_corners: sheetCorners,
       // event crosses at their witness points [m], in the order of data.events
       event_markers: data.events.map((e) => e.point_desk.slice()),
+      // a friction run: the ideal ghost's poses and the wheels' slip speeds [m/s] now
+      ideal: ghost,
+      wheel_slip: slipNow ? slipNow.slice(0, 4) : null,
     };
   }
 

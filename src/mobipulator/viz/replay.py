@@ -132,6 +132,27 @@ def replay_data(result: SimResult) -> dict[str, Any]:
             for e in result.events
         ],
         "goal_error": {"position_m": dpos, "angle_rad": dth},
+        # A run of another model than the ideal one: the ideal ghost and the wheels' slip.
+        "physics": result.physics,
+        "ideal": None
+        if result.ideal is None
+        else {
+            "t": [float(v) for v in result.ideal.times],
+            "robot": _poses(result.ideal.T_desk_robot),
+            "sheet": _poses(result.ideal.T_desk_sheet),
+        },
+        "slip": None
+        if traj.slip_speed is None
+        else {
+            "speed": _poses(traj.slip_speed),
+            "marks": _poses(scene.slip_marks(robot, traj.T_desk_robot, traj.slip_speed)),
+            # the time of each mark (row-major over samples and wheels, as slip_marks)
+            "times": [
+                float(traj.times[i])
+                for i in np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]
+            ],
+            "max": scene.SLIP_MARK_MAX,
+        },
         "colours": {
             "hand": scene.HAND_COLOUR,
             "foot": scene.FOOT_COLOUR,
@@ -141,6 +162,7 @@ def replay_data(result: SimResult) -> dict[str, Any]:
             "event": scene.EVENT_COLOUR,
             "desk": scene.DESK_FACE,
             "obstacle": scene.OBSTACLE_FACE,
+            "ideal": scene.IDEAL_GHOST_COLOUR,
         },
     }
 

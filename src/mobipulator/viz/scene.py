@@ -152,3 +152,30 @@ def interpolate_state(
     T = interpolate_poses(times, T_desk_robot, t)
     S = interpolate_poses(times, T_sheet_robot, t)
     return T, S, se2.compose(T, se2.inverse(S))
+
+
+#: [m/s] slip slower than this is not marked (rounding-level creep of sticking contacts).
+SLIP_MARK_MIN = 5e-4
+#: [m/s] slip speed at the top of the slip colour scale.
+SLIP_MARK_MAX = 0.02
+#: Colour of the ideal model's ghost beside a friction run.
+IDEAL_GHOST_COLOUR = "#9467bd"
+
+
+def slip_marks(
+    robot: Robot, T_desk_robot: ArrayLike, slip_speed: ArrayLike | None, threshold: float = 0.0
+) -> FloatArray:
+    """Where wheels slipped: rows ``(x, y, speed, wheel)`` [m, m, m/s, 1..4], desk frame.
+
+    ``slip_speed`` is a trajectory's (N, 5) slip speeds (wheels 1..4, then the sheet); a mark is
+    the wheel's contact point at each sample where its slip speed exceeds ``threshold``
+    (default :data:`SLIP_MARK_MIN`). Empty (0, 4) for a run without slip data.
+    """
+    if slip_speed is None:
+        return np.zeros((0, 4))
+    th = SLIP_MARK_MIN if threshold <= 0 else threshold
+    T = se2.as_pose(T_desk_robot)
+    V = np.asarray(slip_speed, dtype=float)[:, :4]
+    P = se2.apply(T[:, None, :], robot.wheel_positions())  # (N, 4, 2)
+    i, k = np.nonzero(V > th)
+    return np.column_stack([P[i, k, 0], P[i, k, 1], V[i, k], k + 1.0])
