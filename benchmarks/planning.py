@@ -13,14 +13,28 @@ length between its start and goal poses (turning radius 0.1 m; a rigid carry can
 sideways patterns can). Tasks run in a process pool, one task per job, both planners in the job.
 
     python benchmarks/planning.py --per-category 40 --workers 2 --out benchmarks/results-planning.md
+
+``--suite hard`` runs the categories of :mod:`mobipulator.planning.hard_tasks` instead (made the
+hard way: corners 1-2 cm from two edges, 3-6 obstacles, 0.5 x 0.4 m desks, long turning carries,
+and small-desk tasks proven feasible by a backward random walk of a wider move set).
+``--baseline-src DIR`` also runs the search planner of another checkout (its ``src`` folder, for
+example a git worktree of the commit before a change) on the same tasks, labelled ``search@base``:
+each pool worker keeps a server process that imports only that checkout, and runs it on each task
+right after the current search planner (so both see the same machine load); its plans are
+simulated here like the others.
+
+    python benchmarks/planning.py --suite hard --per-category 20 --workers 2 \
+        --baseline-src ../wt-base/src --out benchmarks/results-planning-hard.md
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import pickle
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -28,58 +42,153 @@ from typing import Any
 
 import numpy as np
 
-from mobipulator.planning import reeds_shepp
-from mobipulator.planning.base import PlanningStatus, make_planner
-from mobipulator.planning.metrics import plan_metrics
-from mobipulator.planning.search_tasks import CATEGORIES, random_task
-from mobipulator.sim import simulate
-
 PLANNERS = ("search", "seed")
+BASELINE = "search@base"
 RADIUS = 0.10
+SUITES = ("easy", "hard")
 
 
-def run_job(job: tuple[str, int, float]) -> list[dict[str, Any]]:
-    category, seed, budget = job
-    task = random_task(seed, category)
-    sc = task.scenario
+def categories(suite: str) -> tuple[str, ...]:
+    if suite == "easy":
+        from mobipulator.planning.search_tasks import CATEGORIES
+
+        return CATEGORIES
+    from mobipulator.planning.hard_tasks import HARD_CATEGORIES
+
+    return HARD_CATEGORIES
+
+
+def make_task(category: str, seed: int) -> tuple[Any, str]:
+    """(scenario, sheet preset name) of a generated task of either suite."""
+    from mobipulator.planning.search_tasks import CATEGORIES, random_task
+
+    if category in CATEGORIES:
+        t = random_task(seed, category)
+        return t.scenario, t.sheet
+    from mobipulator.planning.hard_tasks import hard_task
+
+    h = hard_task(seed, category)
+    return h.scenario, h.sheet
+
+
+def evaluate(
+    sc: Any,
+    planner: str,
+    status: str,
+    segments: list[Any],
+    predicted: Any,
+    wall: float,
+    work: tuple[int, float],
+) -> dict[str, Any]:
+    """Simulate a plan exactly and score it (one row of the table)."""
+    from mobipulator.planning import reeds_shepp
+    from mobipulator.planning.metrics import plan_metrics
+    from mobipulator.schedule import Plan
+    from mobipulator.sim import simulate
+
+    plan = Plan(sc.robot, tuple(segments))
     lower = reeds_shepp.shortest_path(sc.sheet_start, sc.sheet_goal, RADIUS).length
+    sim = simulate(sc, plan)
+    dpos, dth = sim.goal_error()
+    match = bool(
+        np.abs(sim.final.T_desk_robot - predicted[0]).max() < 1e-6
+        and np.abs(sim.final.T_sheet_robot - predicted[1]).max() < 1e-6
+    )
+    ok = (
+        status == "exact"
+        and sim.ok
+        and match
+        and dpos <= sc.tolerance[0]
+        and dth <= sc.tolerance[1]
+    )
+    m = plan_metrics(plan, np.asarray(sc.robot_start, float), sc.shape_start)
+    return {
+        "planner": planner,
+        "status": status,
+        "success": ok,
+        "sim_ok": sim.ok,
+        "prediction_matches": match,
+        "time": wall,
+        "expansions": work[0],
+        "cpu": work[1],
+        "duration": m.duration,
+        "switches": m.switches,
+        "reversals": m.reversals,
+        "ratio": m.sheet_path_length / lower if lower > 1e-9 else float("nan"),
+    }
+
+
+def _plan(
+    planner: str, sc: Any, budget: float
+) -> tuple[str, list[Any], Any, float, tuple[int, float]]:
+    from mobipulator.planning.base import make_planner
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = make_planner(planner).plan(sc, time_budget=budget)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    pred = (res.predicted_final.T_desk_robot, res.predicted_final.T_sheet_robot)
+    work = (int(res.stats.get("expansions", 0)), cpu)
+    return res.status.value, list(res.plan.segments), pred, wall, work
+
+
+#: Per pool worker: the baseline planner's server process (started on first use).
+_SERVER: subprocess.Popen[bytes] | None = None
+
+
+def _baseline_plan(
+    src: str, sc: Any, budget: float
+) -> tuple[str, list[Any], Any, float, tuple[int, float]]:
+    """Plan with the baseline checkout's search planner, in this worker's server process."""
+    from mobipulator.schedule import Segment
+
+    global _SERVER
+    if _SERVER is None:
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
+        cmd = [sys.executable, __file__, "--baseline-server"]
+        _SERVER = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    assert _SERVER.stdin is not None and _SERVER.stdout is not None
+    pickle.dump((sc, budget), _SERVER.stdin)
+    _SERVER.stdin.flush()
+    status, segs, pred, wall, n_exp, module = pickle.load(_SERVER.stdout)
+    _baseline_plan.module = module  # type: ignore[attr-defined]
+    segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
+    return status, segments, pred, wall, n_exp
+
+
+def baseline_server() -> None:
+    """Plan pickled (scenario, budget) pairs from stdin with whatever ``mobipulator`` this
+    process imports (the baseline checkout, first on PYTHONPATH); plain results to stdout."""
+    import mobipulator
+
+    inp, out = sys.stdin.buffer, sys.stdout.buffer
+    while True:
+        try:
+            sc, budget = pickle.load(inp)
+        except EOFError:
+            return
+        status, segs, pred, wall, n_exp = _plan("search", sc, budget)
+        plain = [(sg.wheel_speeds.tolist(), float(sg.duration), sg.label) for sg in segs]
+        pickle.dump((status, plain, pred, wall, n_exp, mobipulator.__file__), out)
+        out.flush()
+
+
+def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
+    """All planners on one task, back to back in one worker (so they share its load)."""
+    category, seed, budget, baseline_src = job
+    sc, sheet = make_task(category, seed)
     rows = []
-    for name in PLANNERS:
-        planner = make_planner(name)
-        t0 = time.perf_counter()
-        res = planner.plan(sc, time_budget=budget)
-        wall = time.perf_counter() - t0
-        sim = simulate(sc, res.plan)
-        dpos, dth = sim.goal_error()
-        match = bool(
-            np.abs(sim.final.T_desk_robot - res.predicted_final.T_desk_robot).max() < 1e-6
-            and np.abs(sim.final.T_sheet_robot - res.predicted_final.T_sheet_robot).max() < 1e-6
-        )
-        ok = (
-            res.status is PlanningStatus.EXACT
-            and sim.ok
-            and match
-            and dpos <= sc.tolerance[0]
-            and dth <= sc.tolerance[1]
-        )
-        m = plan_metrics(res.plan, np.asarray(sc.robot_start, float), sc.shape_start)
-        rows.append(
-            {
-                "planner": name,
-                "category": category,
-                "sheet": task.sheet,
-                "seed": seed,
-                "status": res.status.value,
-                "success": ok,
-                "sim_ok": sim.ok,
-                "prediction_matches": match,
-                "time": wall,
-                "duration": m.duration,
-                "switches": m.switches,
-                "reversals": m.reversals,
-                "ratio": m.sheet_path_length / lower if lower > 1e-9 else float("nan"),
-            }
-        )
+    names = [PLANNERS[0]] + ([BASELINE] if baseline_src else []) + list(PLANNERS[1:])
+    for name in names:
+        if name == BASELINE:
+            assert baseline_src is not None
+            result = _baseline_plan(baseline_src, sc, budget)
+        else:
+            result = _plan(name, sc, budget)
+        row = evaluate(sc, name, *result)
+        row.update({"category": category, "sheet": sheet, "seed": seed})
+        if name == BASELINE:
+            row["module"] = _baseline_plan.module  # type: ignore[attr-defined]
+        rows.append(row)
     return rows
 
 
@@ -87,22 +196,26 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def summarise(rows: list[dict[str, Any]]) -> str:
-    groups: list[tuple[str, str]] = [("category", c) for c in CATEGORIES]
+def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[str]) -> str:
+    groups: list[tuple[str, str]] = [("category", c) for c in cats]
     groups += [("sheet", s) for s in ("A4", "A5", "Letter")]
     groups.append(("all", "all"))
     head = (
-        "| planner | group | n | success | median time [s] | p95 time [s] | median duration [s] "
-        "| median switches | median reversals | median length / RS |"
+        "| planner | group | n | success | proven infeasible | median time [s] | p95 time [s] "
+        "| CPU ms / expansion | median duration [s] | median switches | median reversals "
+        "| median length / RS |"
     )
-    lines = [head, "|" + "---|" * 10]
-    for planner in PLANNERS:
+    lines = [head, "|" + "---|" * 12]
+    for planner in planners:
         for key, value in groups:
             sel = [r for r in rows if r["planner"] == planner and (key == "all" or r[key] == value)]
             if not sel:
                 continue
             times = [r["time"] for r in sel]
             good = [r for r in sel if r["success"]]
+            infeasible = sum(1 for r in sel if r["status"] == "infeasible")
+            n_exp = sum(r["expansions"] for r in sel)
+            per_exp = f"{1000 * sum(r['cpu'] for r in sel) / n_exp:.1f}" if n_exp else "-"
 
             def med(field: str, rs: list[dict[str, Any]] = good) -> str:
                 vals = [float(r[field]) for r in rs if np.isfinite(r[field])]
@@ -110,25 +223,45 @@ def summarise(rows: list[dict[str, Any]]) -> str:
 
             lines.append(
                 f"| {planner} | {value} | {len(sel)} | {100 * len(good) / len(sel):.1f} % "
-                f"| {statistics.median(times):.3f} | {_pct(times, 95):.3f} | {med('duration')} "
-                f"| {med('switches')} | {med('reversals')} | {med('ratio')} |"
+                f"| {infeasible} | {statistics.median(times):.3f} | {_pct(times, 95):.3f} "
+                f"| {per_exp} | {med('duration')} | {med('switches')} | {med('reversals')} "
+                f"| {med('ratio')} |"
             )
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--per-category", type=int, default=40, help="tasks per category (40)")
     ap.add_argument("--workers", type=int, default=2, help="processes (2)")
     ap.add_argument("--budget", type=float, default=5.0, help="time budget per plan [s] (5)")
+    ap.add_argument("--suite", choices=SUITES, default="easy", help="task suite (easy)")
+    ap.add_argument("--categories", help="comma-separated subset of the suite's categories")
+    ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
     ap.add_argument("--out", help="write the results as markdown here")
+    ap.add_argument("--baseline-server", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    jobs = [(c, s, args.budget) for c in CATEGORIES for s in range(args.per_category)]
+    if args.baseline_server:
+        baseline_server()
+        return 0
+    cats = categories(args.suite)
+    if args.categories:
+        unknown = sorted(set(args.categories.split(",")) - set(cats))
+        if unknown:
+            ap.error(f"--categories: {unknown[0]!r} is not one of {', '.join(cats)}")
+        cats = tuple(c for c in cats if c in args.categories.split(","))
+    jobs = [(c, s, args.budget, args.baseline_src) for c in cats for s in range(args.per_category)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
+    planners = list(PLANNERS)
+    base_note = ""
+    if args.baseline_src:
+        planners.insert(1, BASELINE)
+        modules = sorted({r["module"] for r in rows if r["planner"] == BASELINE})
+        base_note = f" `{BASELINE}`: the search planner imported from `{', '.join(modules)}`."
     total = time.perf_counter() - t0
-    table = summarise(rows)
+    table = summarise(rows, cats, planners)
     failures = [
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")
@@ -136,28 +269,44 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows
         if not r["success"] and r["planner"] == "search"
     ]
+    solved = {
+        p: {(r["category"], r["seed"]) for r in rows if r["planner"] == p and r["success"]}
+        for p in planners
+    }
+    lost = sorted(solved.get(BASELINE, set()) - solved["search"])
+    seed_only = sorted(solved["seed"] - solved["search"])
     invalid = sum(1 for r in rows if not (r["sim_ok"] and r["prediction_matches"]))
     cmd = "python benchmarks/planning.py " + " ".join(argv if argv is not None else sys.argv[1:])
     text = "\n".join(
         [
-            "# Planning benchmark: search planner vs the seed paper's policy",
+            f"# Planning benchmark ({args.suite} suite): search planner vs the seed paper's policy",
             "",
             f"Command: `{cmd.strip()}`",
             "",
             f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}, "
             f"{args.workers} worker processes, time budget {args.budget:g} s per plan; "
-            f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s.",
+            f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s."
+            + base_note,
             "",
             "Success: status EXACT, no violation in the exact simulator, sheet within the "
             "tolerance, simulated final state equal to the prediction to 1e-6. Times are wall "
             "clock per plan inside a worker; durations, switches, reversals and length ratios "
-            "are medians over the successful plans. Length / RS: the sheet centre's path over the "
-            f"Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose.",
+            "are medians over the successful plans; CPU ms / expansion is the planning processes' "
+            "CPU time over the expansions (search planners; less sensitive to the machine's load "
+            "than wall time). Length / RS: the sheet centre's path "
+            f"over the Reeds-Shepp length (radius {RADIUS} m) from its start to its goal pose. "
+            "Proven infeasible: status INFEASIBLE (a proof, not a failure to find a plan).",
             "",
             table,
             "",
-            f"Plans (either planner) with a violation or a prediction off by more than 1e-6: "
-            f"{invalid}.",
+            f"Plans (any planner) with a violation or a prediction off by more than 1e-6: "
+            f"{invalid}. Tasks the seed policy solved and the search planner did not: "
+            f"{len(seed_only)}."
+            + (
+                f" Tasks the baseline solved and the search planner did not: {len(lost)}."
+                if args.baseline_src
+                else ""
+            ),
             "",
             "Search planner failures: " + ("; ".join(failures) if failures else "none") + ".",
             "",
