@@ -257,3 +257,19 @@ def test_segment_ends_are_kept_exactly() -> None:
     for t in ends:
         assert np.min(np.abs(res.trajectory.times - t)) < 1e-12
     assert se2.distance(res.final.T_desk_robot, res.trajectory.T_desk_robot[-1])[0] == 0.0
+
+
+def test_equilibrium_holds_at_every_step_of_a_run_and_feet_may_cross_onto_the_sheet() -> None:
+    sc = _scenario()
+    phys = physics_for(sc)
+    assert isinstance(phys, FrictionPhysics)
+    surfaces = set()
+    # Slide the sheet back under the robot until the feet stand on it (constraints ignored).
+    for w, n in (([0, 0, -1.5, 1.5], 20), ([2.0, 2.0, 0, 0], 200)):
+        for _ in range(n):
+            phys.step(w, 0.02)
+            assert phys.last_contacts is not None and phys.last_solution is not None
+            _check_equilibrium(phys.last_contacts, phys.last_solution, 1e-8)
+            surfaces.add(phys.slip().wheel_surface)
+    assert ("sheet", "sheet", "desk", "desk") in surfaces
+    assert any(s[2] == "sheet" for s in surfaces)  # a foot pressed the sheet
