@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
@@ -54,6 +55,8 @@ def print_run(result: RunResult, out: Any = None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    if args.plot is not None:
+        check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
     physics = make_physics(sc, args.physics)
     options = ExecutorOptions()
