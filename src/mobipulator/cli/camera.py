@@ -20,6 +20,7 @@ from contextlib import ExitStack
 from pathlib import Path
 from typing import IO, Any
 
+from mobipulator.atomic import atomic_write_text, check_output_file
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg
 from mobipulator.errors import InvalidValueError
 
@@ -239,8 +240,12 @@ def _open_text(path: Path, flag: str) -> IO[str]:
 
 
 def _write_text(path: Path, text: str, flag: str) -> None:
-    with _open_text(path, flag) as f:
-        f.write(text)
+    """Write a whole file atomically (mobipulator.atomic): all of it or the old one intact."""
+    check_output_file(path, flag)
+    try:
+        atomic_write_text(path, text)
+    except OSError as exc:
+        raise InvalidValueError(flag, str(path), f"a writable file path ({exc.strerror})") from None
 
 
 def _write_overlay_image(path: Path, image: Any, result: Any, layout: Any) -> None:
