@@ -44,6 +44,8 @@ import numpy as np
 
 PLANNERS = ("search", "seed")
 BASELINE = "search@base"
+#: The search planner with the long reference budget (``--reference-budget``).
+REFERENCE = "search@ref"
 RADIUS = 0.10
 SUITES = ("easy", "hard")
 
@@ -172,16 +174,20 @@ def baseline_server() -> None:
         out.flush()
 
 
-def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
+def run_job(job: tuple[str, int, float, str | None, float | None]) -> list[dict[str, Any]]:
     """All planners on one task, back to back in one worker (so they share its load)."""
-    category, seed, budget, baseline_src = job
+    category, seed, budget, baseline_src, reference_budget = job
     sc, sheet = make_task(category, seed)
     rows = []
     names = [PLANNERS[0]] + ([BASELINE] if baseline_src else []) + list(PLANNERS[1:])
+    names += [REFERENCE] if reference_budget else []
     for name in names:
         if name == BASELINE:
             assert baseline_src is not None
             result = _baseline_plan(baseline_src, sc, budget)
+        elif name == REFERENCE:
+            assert reference_budget is not None
+            result = _plan("search", sc, reference_budget)
         else:
             result = _plan(name, sc, budget)
         row = evaluate(sc, name, *result)
@@ -190,6 +196,31 @@ def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
             row["module"] = _baseline_plan.module  # type: ignore[attr-defined]
         rows.append(row)
     return rows
+
+
+def duration_ratios(rows: list[dict[str, Any]], cats: tuple[str, ...], ref_budget: float) -> str:
+    """Per category: the median over tasks both runs solved of the plan duration at the
+    benchmark's budget over the duration of the plan found with the reference budget."""
+    out = [
+        f"Plan duration at the budget over the duration found with {ref_budget:g} s "
+        "(tasks both solved):",
+        "",
+        "| category | n | median ratio | max ratio |",
+        "|---|---|---|---|",
+    ]
+    for c in cats:
+        ref = {r["seed"]: r for r in rows if r["planner"] == REFERENCE and r["category"] == c}
+        ratios = [
+            r["duration"] / ref[r["seed"]]["duration"]
+            for r in rows
+            if r["planner"] == "search" and r["category"] == c and r["success"]
+            if r["seed"] in ref and ref[r["seed"]]["success"] and ref[r["seed"]]["duration"] > 0
+        ]
+        if ratios:
+            out.append(
+                f"| {c} | {len(ratios)} | {statistics.median(ratios):.2f} | {max(ratios):.2f} |"
+            )
+    return "\n".join(out)
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -238,6 +269,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite", choices=SUITES, default="easy", help="task suite (easy)")
     ap.add_argument("--categories", help="comma-separated subset of the suite's categories")
     ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
+    ap.add_argument(
+        "--reference-budget",
+        type=float,
+        help="also run the search planner with this budget [s] and compare plan durations",
+    )
     ap.add_argument("--out", help="write the results as markdown here")
     ap.add_argument("--baseline-server", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -250,7 +286,11 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             ap.error(f"--categories: {unknown[0]!r} is not one of {', '.join(cats)}")
         cats = tuple(c for c in cats if c in args.categories.split(","))
-    jobs = [(c, s, args.budget, args.baseline_src) for c in cats for s in range(args.per_category)]
+    jobs = [
+        (c, s, args.budget, args.baseline_src, args.reference_budget)
+        for c in cats
+        for s in range(args.per_category)
+    ]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=args.workers) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
@@ -260,8 +300,12 @@ def main(argv: list[str] | None = None) -> int:
         planners.insert(1, BASELINE)
         modules = sorted({r["module"] for r in rows if r["planner"] == BASELINE})
         base_note = f" `{BASELINE}`: the search planner imported from `{', '.join(modules)}`."
+    ref_note = ""
+    if args.reference_budget:
+        planners.append(REFERENCE)
+        ref_note = "\n\n" + duration_ratios(rows, cats, args.reference_budget)
     total = time.perf_counter() - t0
-    table = summarise(rows, cats, planners)
+    table = summarise(rows, cats, planners) + ref_note
     failures = [
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")

@@ -138,9 +138,10 @@ def test_planning_benchmark_runs(tmp_path: Path) -> None:
     cmd = [sys.executable, str(ROOT / "benchmarks" / "planning.py"), "--suite", "hard"]
     cmd += ["--categories", "small-witness", "--per-category", "1", "--workers", "1"]
     cmd += ["--budget", "0.5", "--out", str(out), "--baseline-src", str(ROOT / "src")]
-    subprocess.run(cmd, check=True, capture_output=True, timeout=300)
+    subprocess.run([*cmd, "--reference-budget", "1"], check=True, capture_output=True, timeout=300)
     text = out.read_text()
-    for planner in ("search", "search@base", "seed"):
+    for planner in ("search", "search@base", "seed", "search@ref"):
         assert f"| {planner} | small-witness | 1 |" in text
+    assert "Plan duration at the budget over the duration found with 1 s" in text
     bad = subprocess.run([*cmd[:4], "--categories", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "nope" in bad.stderr

@@ -169,9 +169,11 @@ class MotionChecker:
         robot = self.robot
         starts_T = np.stack([np.asarray(c.T_desk_robot, float) for c in candidates])
         starts_S = np.stack([np.asarray(c.T_sheet_robot, float) for c in candidates])
-        # Start states (a motion without segments is checked at its start only).
-        C_start = self._clear(starts_T, starts_S)
-        ok &= C_start.min(-1) >= 0.0
+        # A motion without segments is checked at its start only; the others' first sample is
+        # their start.
+        still = np.flatnonzero([not c.segments for c in candidates])
+        if still.size:
+            ok[still] = self._clear(starts_T[still], starts_S[still]).min(-1) >= 0.0
         segs = [s for c in candidates for s in c.segments]
         if not segs:
             return ok
@@ -203,7 +205,7 @@ class MotionChecker:
             C = self._clear_obstacles(T, S, C_free, alive[owner[k]])
         else:
             C = C_free
-        self.states_checked += len(k) + len(candidates)
+        self.states_checked += len(k) + len(still)
         bad_sample = C.min(-1) < 0.0
         np.logical_and.at(ok, owner[k], ~bad_sample)
         if not certify:
