@@ -149,12 +149,62 @@ def _baseline_plan(
         cmd = [sys.executable, __file__, "--baseline-server"]
         _SERVER = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     assert _SERVER.stdin is not None and _SERVER.stdout is not None
-    pickle.dump((sc, budget), _SERVER.stdin)
+    pickle.dump((plain_scenario(sc), budget), _SERVER.stdin)
     _SERVER.stdin.flush()
     status, segs, pred, wall, n_exp, module = pickle.load(_SERVER.stdout)
     _baseline_plan.module = module  # type: ignore[attr-defined]
     segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
     return status, segments, pred, wall, n_exp
+
+
+def plain_scenario(sc: Any) -> dict[str, Any]:
+    """The task as plain numbers and lists, readable by another checkout whatever its classes
+    look like (pickles of the classes themselves break when modules move)."""
+    m = sc.world.margins
+    return {
+        "name": sc.name,
+        "robot": {
+            k: float(getattr(sc.robot, k))
+            for k in ("half_length", "half_width", "wheel_radius", "wheel_width", "max_wheel_speed")
+        },
+        "desk": [float(v) for v in sc.world.desk_size],
+        "sheet": [float(v) for v in sc.world.sheet_size],
+        "obstacles": [np.asarray(ob, float).tolist() for ob in sc.world.obstacles],
+        "margins": {
+            k: float(getattr(m, k)) for k in ("hands", "feet", "desk", "sheet", "obstacles")
+        },
+        "robot_start": np.asarray(sc.robot_start, float).tolist(),
+        "sheet_start": np.asarray(sc.sheet_start, float).tolist(),
+        "sheet_goal": np.asarray(sc.sheet_goal, float).tolist(),
+        "tolerance": [float(v) for v in sc.tolerance],
+        "robot_goal": None if sc.robot_goal is None else np.asarray(sc.robot_goal).tolist(),
+    }
+
+
+def scenario_from_plain(d: dict[str, Any]) -> Any:
+    """The :class:`~mobipulator.scenario.Scenario` of :func:`plain_scenario`'s output, built
+    with the classes of the checkout this process imports."""
+    from mobipulator.robot import Robot
+    from mobipulator.scenario import Scenario
+    from mobipulator.world import Margins, World
+
+    world = World(
+        np.array(d["desk"]),
+        np.array(d["sheet"]),
+        tuple(np.array(ob) for ob in d["obstacles"]),
+        Margins(**d["margins"]),
+    )
+    goal = d["robot_goal"]
+    return Scenario(
+        name=d["name"],
+        robot=Robot(**d["robot"]),
+        world=world,
+        robot_start=np.array(d["robot_start"]),
+        sheet_start=np.array(d["sheet_start"]),
+        sheet_goal=np.array(d["sheet_goal"]),
+        tolerance=tuple(d["tolerance"]),
+        robot_goal=None if goal is None else np.array(goal),
+    )
 
 
 def baseline_server() -> None:
@@ -165,9 +215,10 @@ def baseline_server() -> None:
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     while True:
         try:
-            sc, budget = pickle.load(inp)
+            plain, budget = pickle.load(inp)
         except EOFError:
             return
+        sc = scenario_from_plain(plain)
         status, segs, pred, wall, n_exp = _plan("search", sc, budget)
         plain = [(sg.wheel_speeds.tolist(), float(sg.duration), sg.label) for sg in segs]
         pickle.dump((status, plain, pred, wall, n_exp, mobipulator.__file__), out)
