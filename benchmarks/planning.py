@@ -147,6 +147,8 @@ def _baseline_plan(
     if _SERVER is None:
         env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
         cmd = [sys.executable, __file__, "--baseline-server"]
+        if time.perf_counter is time.process_time:
+            cmd.append("--cpu-clock")
         _SERVER = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     assert _SERVER.stdin is not None and _SERVER.stdout is not None
     pickle.dump((plain_scenario(sc), budget), _SERVER.stdin)
@@ -205,6 +207,11 @@ def scenario_from_plain(d: dict[str, Any]) -> Any:
         tolerance=tuple(d["tolerance"]),
         robot_goal=None if goal is None else np.array(goal),
     )
+
+
+def use_cpu_clock() -> None:
+    """Make this process's ``time.perf_counter`` (the planners' clock) count its CPU time."""
+    time.perf_counter = time.process_time
 
 
 def baseline_server() -> None:
@@ -325,10 +332,18 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         help="also run the search planner with this budget [s] and compare plan durations",
     )
+    ap.add_argument(
+        "--cpu-clock",
+        action="store_true",
+        help="budgets in CPU seconds of each planning process (factors out a shared machine's "
+        "load; the planners' clock is time.process_time in the workers)",
+    )
     ap.add_argument("--out", help="write the results as markdown here")
     ap.add_argument("--baseline-server", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.baseline_server:
+        if args.cpu_clock:
+            use_cpu_clock()
         baseline_server()
         return 0
     cats = categories(args.suite)
@@ -343,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
         for s in range(args.per_category)
     ]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    init = use_cpu_clock if args.cpu_clock else None
+    with ProcessPoolExecutor(max_workers=args.workers, initializer=init) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
     planners = list(PLANNERS)
     base_note = ""
@@ -381,6 +397,11 @@ def main(argv: list[str] | None = None) -> int:
             f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}, "
             f"{args.workers} worker processes, time budget {args.budget:g} s per plan; "
             f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s."
+            + (
+                " Budgets and times in CPU seconds of each planning process (--cpu-clock)."
+                if args.cpu_clock
+                else ""
+            )
             + base_note,
             "",
             "Success: status EXACT, no violation in the exact simulator, sheet within the "

@@ -138,10 +138,28 @@ def test_planning_benchmark_runs(tmp_path: Path) -> None:
     cmd = [sys.executable, str(ROOT / "benchmarks" / "planning.py"), "--suite", "hard"]
     cmd += ["--categories", "small-witness", "--per-category", "1", "--workers", "1"]
     cmd += ["--budget", "0.5", "--out", str(out), "--baseline-src", str(ROOT / "src")]
-    subprocess.run([*cmd, "--reference-budget", "1"], check=True, capture_output=True, timeout=300)
+    done = subprocess.run(
+        [*cmd, "--reference-budget", "1"], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[:3000]
     text = out.read_text()
     for planner in ("search", "search@base", "seed", "search@ref"):
         assert f"| {planner} | small-witness | 1 |" in text
     assert "Plan duration at the budget over the duration found with 1 s" in text
     bad = subprocess.run([*cmd[:4], "--categories", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "nope" in bad.stderr
+
+
+def test_backward_search_plan_reversed_is_valid_from_the_start() -> None:
+    from mobipulator.planning.search import SearchOptions, _levels, _Run
+
+    sc = hard_task(17, "corner2").scenario  # goal 1-2 cm from two desk edges
+    t0 = time.perf_counter()
+    run_ = _Run(SearchOptions(), sc, 60.0, t0)
+    assert run_.prepare() is None
+    res = run_.backward(_levels(run_.o, sc.robot.b)[0])
+    assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
+    sim = simulate(sc, res.plan)  # the forward task, from its own start
+    assert sim.ok
+    assert sim.goal_error()[0] <= 1e-6
+    np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)

@@ -182,6 +182,17 @@ class _GoalGrasp:
     Q: FloatArray  # its rear-axle midpoint
 
 
+#: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
+#: time). Forward at the options' resolution first, then backward from the goal, then finer.
+_STAGES: tuple[tuple[str, int, float], ...] = (
+    ("forward", 0, 0.45),
+    ("backward", 0, 0.75),
+    ("forward", 1, 0.88),
+    ("backward", 1, 0.95),
+    ("forward", 2, 1.0),
+)
+
+
 class _Roadmap:
     """Shape nodes (the graph's grasps, the start shape, the goal shape) and regrasp paths."""
 
@@ -361,6 +372,11 @@ class _Run:
 
     # ------------------------------------------------------------------------------------
     def solve(self) -> PlanningResult:
+        early = self.prepare()
+        return early if early is not None else self.search_stages()
+
+    def prepare(self) -> PlanningResult | None:
+        """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here."""
         sc = self.sc
         reason = check_task(sc, self.deadline)
         if reason is not None:
@@ -436,25 +452,79 @@ class _Run:
                 (),
             )
         self.goals = goals
-        return self.search_levels()
+        return None
 
-    def search_levels(self) -> PlanningResult:
-        """Search at the options' resolution; when that runs out of states (APPROXIMATE) with
-        budget left, restart at the finer levels of :func:`_levels` rather than give up."""
+    def search_stages(self) -> PlanningResult:
+        """Use the whole budget before giving up: the stages of :data:`_STAGES` in turn, each
+        until its share of the search time (a stage that runs out of states early passes its
+        time on). Forward stages search from the start; a backward stage searches from the
+        goal state of the most promising goal grasp to the start state and returns its plan
+        reversed (a motion run backwards visits the same states, so it is as valid): tight
+        goals (corners, clutter) are easier to leave than to enter."""
         levels = _levels(self.o, self.robot.b)
-        res: PlanningResult | None = None
-        for i, level in enumerate(levels):
-            self.set_level(level)
-            res = self.search()
-            res.stats["resolution_level"] = i
-            if res.status is not PlanningStatus.APPROXIMATE:
+        final = self.deadline
+        begin = time.perf_counter()
+        last: PlanningResult | None = None
+        timed_out = False
+        tried: list[str] = []
+        for direction, li, share in _STAGES:
+            stage_end = begin + share * (final - begin)
+            if stage_end <= time.perf_counter() + 0.01 and last is not None:
+                continue  # the first forward stage always runs (it reports its own timeout)
+            self.deadline = stage_end
+            tried.append(f"{direction} {li}")
+            if direction == "forward":
+                self.set_level(levels[li])
+                res: PlanningResult | None = self.search()
+                assert res is not None
+                last = res
+            else:
+                res = self.backward(levels[li])
+            self.deadline = final
+            if res is not None and res.status is PlanningStatus.EXACT:
+                res.stats["resolution_level"] = li
+                res.stats["direction"] = direction
                 return res
-            if time.perf_counter() + 0.01 > self.deadline:
-                break
-        assert res is not None
-        n = res.stats["resolution_level"] + 1
-        why = f"{res.reason} ({n} of {len(levels)} search resolutions tried)"
-        return dataclasses.replace(res, reason=why)
+            if res is not None and res.status is PlanningStatus.TIMEOUT:
+                timed_out = True
+        assert last is not None
+        why = (
+            f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
+            "search's closest approach)"
+        )
+        status = PlanningStatus.TIMEOUT if timed_out else PlanningStatus.APPROXIMATE
+        if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
+            why = f"the time budget of {self.budget:.3g} s ran out; {why}"
+        return dataclasses.replace(last, status=status, reason=why)
+
+    def backward(self, level: _Level) -> PlanningResult | None:
+        """Search from the goal state of the most promising goal grasp back to the start state
+        (the scenario reversed, with the start as the final robot pose), until the deadline;
+        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
+        sc, rm = self.sc, self.roadmap
+        _, order = self.heuristic(self.start.T_desk_robot[None], [rm.start])
+        gg = self.goals[int(order[0][0])]
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (reversed)",
+            robot_start=gg.T,
+            sheet_start=np.asarray(sc.sheet_goal, float),
+            sheet_goal=np.asarray(sc.sheet_start, float),
+            robot_goal=np.asarray(sc.robot_start, float),
+        )
+        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub.deadline = self.deadline
+        early = sub.prepare()
+        if early is None:
+            sub.set_level(level)
+            res = sub.search()
+        else:
+            res = early
+        self.expansions += sub.expansions
+        self.rejected += sub.rejected
+        if res.status is not PlanningStatus.EXACT:
+            return res if res.status is PlanningStatus.TIMEOUT else None
+        return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
