@@ -110,7 +110,7 @@ def simulate_stepped(
 
     if not isinstance(scenario, Scenario):
         raise TypeError("scenario must be a mobipulator.scenario.Scenario")
-    robot = plan.robot
+    robot = scenario.robot  # the scenario's robot is simulated (plans are checked to match)
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     physics.reset(st)
