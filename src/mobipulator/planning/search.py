@@ -187,6 +187,12 @@ class _GoalGrasp:
     Q: FloatArray  # its rear-axle midpoint
 
 
+#: What :meth:`_Run.prepare` may be given: the regrasp graph, the links from the start shape
+#: and from the goal shape (or None) to its grasps.
+_Prepared = tuple[
+    GraspGraph, Mapping[int, tuple[Segment, ...]], Mapping[int, tuple[Segment, ...]] | None
+]
+
 #: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
 #: time). Forward at the options' resolution first, then backward from the goal, then finer.
 _STAGES: tuple[tuple[str, int, float], ...] = (
@@ -372,29 +378,40 @@ class _Run:
         early = self.prepare()
         return early if early is not None else self.search_stages()
 
-    def prepare(self) -> PlanningResult | None:
-        """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here."""
+    def prepare(self, given: _Prepared | None = None) -> PlanningResult | None:
+        """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here.
+
+        ``given`` (the backward search of :meth:`backward`): the graph and the links to the
+        start and goal shapes are already known, and the task was checked in the other
+        direction (the same conditions), so they are not computed again.
+        """
         sc = self.sc
-        reason = check_task(sc, self.deadline)
-        if reason is not None:
-            return self.result(PlanningStatus.INFEASIBLE, reason, ())
-        try:
-            graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
-        except BudgetExceeded:
-            return self.timeout("building the regrasp graph")
         goal_shape: FloatArray | None = None
         goal_links = None
-        try:
-            start_links = connect(
-                self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
-            )
+        if given is not None:
+            graph, start_links, goal_links = given
             if sc.robot_goal is not None:
                 goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
-                goal_links = connect(
-                    self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+        else:
+            reason = check_task(sc, self.deadline)
+            if reason is not None:
+                return self.result(PlanningStatus.INFEASIBLE, reason, ())
+            try:
+                graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+            except BudgetExceeded:
+                return self.timeout("building the regrasp graph")
+            try:
+                start_links = connect(
+                    self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
                 )
-        except BudgetExceeded:
-            return self.timeout("connecting the start to the regrasp graph")
+                if sc.robot_goal is not None:
+                    goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
+                    goal_links = connect(
+                        self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+                    )
+            except BudgetExceeded:
+                return self.timeout("connecting the start to the regrasp graph")
+        self.graph, self.start_links, self.goal_links = graph, start_links, goal_links
         self.roadmap = rm = _Roadmap(
             graph,
             start_links,
@@ -413,6 +430,7 @@ class _Run:
                 graph, fitting = self.goal_standings(graph)
             except BudgetExceeded:
                 return self.timeout("looking for grasps that fit at the goal")
+            self.graph = graph
             self.roadmap = rm = _Roadmap(
                 graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
             )
@@ -511,7 +529,13 @@ class _Run:
         )
         sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
         sub.deadline = self.deadline
-        early = sub.prepare()
+        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
+        # (its goal links are this run's start links, both from that shape to the grasps).
+        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
+        if gg.k < len(self.graph.grasps):
+            early = sub.prepare((self.graph, {gg.k: ()}, self.start_links))
+        else:
+            early = sub.prepare()
         if early is None:
             sub.set_level(level)
             res = sub.search()
@@ -687,6 +711,9 @@ class _Run:
         after_first = 0
         timed_out = False
         carry_segs, half_segs = self.carry_primitives()
+        # One tuple per primitive, shared by every child: step_cost caches by identity.
+        carry_tuples = [(sg,) for sg in carry_segs]
+        half_tuples = {id(sg): (sg,) for sg in half_segs if sg is not None}
         # The robot's pose change over each carry primitive, in its own frame at the start.
         carry_moves = np.stack(
             [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
@@ -721,8 +748,9 @@ class _Run:
                         T1, half = node.alt
                         h1, od1 = self.heuristic(T1[None], [node.k])
                         if np.isfinite(h1[0]):
-                            g1 = parent.g + self.step_cost(parent.segs[-1:], (half,))
-                            short = _Node(T1, node.k, g1, (half,), parent, float(h1[0]))
+                            one = half_tuples[id(half)]
+                            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
+                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]))
                             heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
                     continue
             closed.add(key)
@@ -763,12 +791,12 @@ class _Run:
             kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
-            for i, (seg, T1) in enumerate(zip(carry_segs, T_carry, strict=True)):
+            for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
                 half_seg = half_segs[i]
                 alt = None
                 if T_half is not None and half_seg is not None:
                     alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, (seg,), alt))
+                kids.append((T1, node.k, one, alt))
             for j in rm.neighbours[node.k]:
                 kids.append((node.T, j, rm.links[(node.k, j)], None))
             kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
