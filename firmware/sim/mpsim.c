@@ -11,6 +11,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <avr_eeprom.h>
 #include <avr_ioport.h>
 #include <avr_uart.h>
 #include <sim_avr.h>
@@ -240,6 +241,25 @@ int mpsim_run_until(mpsim_t *s, uint64_t target) {
 void mpsim_reset(mpsim_t *s) {
   avr_reset(s->avr);
   s->xon = 0;
+}
+
+/* A reset whose cause the firmware reads from MCUSR: bit 0 power-on, 1 external, 2 brown-out,
+ * 3 watchdog (avr_reset clears the I/O registers, MCUSR included). */
+void mpsim_reset_with_cause(mpsim_t *s, uint8_t cause) {
+  mpsim_reset(s);
+  if (cause & 0x01) avr_regbit_set(s->avr, s->avr->reset_flags.porf);
+  if (cause & 0x02) avr_regbit_set(s->avr, s->avr->reset_flags.extrf);
+  if (cause & 0x04) avr_regbit_set(s->avr, s->avr->reset_flags.borf);
+  if (cause & 0x08) avr_regbit_set(s->avr, s->avr->reset_flags.wdrf);
+}
+
+/* Read or write EEPROM bytes (they survive resets, as on the chip). Returns 0 on success. */
+int mpsim_eeprom(mpsim_t *s, uint32_t offset, uint8_t *data, uint32_t size, int write) {
+  avr_eeprom_desc_t d;
+  d.ee = data;
+  d.offset = offset;
+  d.size = size;
+  return avr_ioctl(s->avr, write ? AVR_IOCTL_EEPROM_SET : AVR_IOCTL_EEPROM_GET, &d);
 }
 
 size_t mpsim_uart_write(mpsim_t *s, const uint8_t *data, size_t n) {

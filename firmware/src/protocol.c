@@ -110,6 +110,16 @@ static uint8_t check_pulses(const uint8_t *p, uint16_t *out, uint8_t *detail) {
   return 0;
 }
 
+uint8_t mp_check_stop_pulses(const uint16_t *pulse_us, uint8_t *detail) {
+  for (uint8_t i = 0; i < MP_CHANNELS; ++i) {
+    if (pulse_us[i] < MP_STOP_MIN_US || pulse_us[i] > MP_STOP_MAX_US) {
+      *detail = i;
+      return MP_ERR_BAD_VALUE;
+    }
+  }
+  return 0;
+}
+
 static uint8_t expected_length(uint8_t type) {
   switch (type) {
     case MP_HELLO:
@@ -121,6 +131,7 @@ static uint8_t expected_length(uint8_t type) {
       return 0;
     case MP_SET_PULSES:
     case MP_SET_STOP_PULSES:
+    case MP_STORE_STOP_PULSES:
       return MP_LEN_PULSES;
     case MP_QUEUE_SEGMENT:
       return MP_LEN_QUEUE_SEGMENT;
@@ -145,8 +156,15 @@ uint8_t mp_decode_request(const mp_frame_t *frame, mp_request_t *req, uint8_t *d
   req->tag = frame->tag;
   switch (frame->type) {
     case MP_SET_PULSES:
-    case MP_SET_STOP_PULSES:
       return check_pulses(p, req->pulse_us, detail);
+    case MP_SET_STOP_PULSES:
+    case MP_STORE_STOP_PULSES: {
+      const uint8_t err = check_pulses(p, req->pulse_us, detail);
+      if (err != 0) {
+        return err;
+      }
+      return mp_check_stop_pulses(req->pulse_us, detail);
+    }
     case MP_QUEUE_SEGMENT: {
       req->seq = mp_get_u16(p);
       req->duration_ms = mp_get_u32(p + 2);

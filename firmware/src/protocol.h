@@ -61,6 +61,10 @@ typedef struct {
  * MP_ERR_* code (UNKNOWN_TYPE, BAD_LENGTH, BAD_VALUE) with *detail = offending field index. */
 uint8_t mp_decode_request(const mp_frame_t *frame, mp_request_t *req, uint8_t *detail);
 
+/* 0 if every stop pulse lies in MP_STOP_MIN_US..MP_STOP_MAX_US, else MP_ERR_BAD_VALUE with
+ * *detail = the first channel outside. */
+uint8_t mp_check_stop_pulses(const uint16_t *pulse_us, uint8_t *detail);
+
 /* Encode one frame with its trailing delimiter into out (room for MP_MAX_ENCODED + 1 bytes).
  * Returns the number of bytes, or 0 if payload_len > MP_MAX_PAYLOAD. */
 size_t mp_encode_frame(uint8_t type, uint8_t tag, const uint8_t *payload, uint8_t payload_len,

@@ -1,4 +1,4 @@
-/* Byte codes and limits of the mobipulator serial protocol, version 1 (docs/PROTOCOL.md).
+/* Byte codes and limits of the mobipulator serial protocol, version 2 (docs/PROTOCOL.md).
  *
  * The single C definition of every code; src/mobipulator/hardware/protocol.py mirrors it and a
  * test compares the two. Plain C: included by the firmware and by native host test programs.
@@ -6,8 +6,8 @@
 #ifndef MOBIPULATOR_PROTOCOL_CONSTANTS_H
 #define MOBIPULATOR_PROTOCOL_CONSTANTS_H
 
-#define MP_PROTOCOL_VERSION 1 /* bumped on any incompatible change of this file's meaning */
-#define MP_FW_MAJOR 1         /* firmware version, reported apart from the protocol version */
+#define MP_PROTOCOL_VERSION 2 /* bumped on any incompatible change of this file's meaning */
+#define MP_FW_MAJOR 2         /* firmware version, reported apart from the protocol version */
 #define MP_FW_MINOR 0
 #define MP_FW_PATCH 0
 
@@ -28,12 +28,14 @@
 #define MP_STATUS 0x07          /* no payload; answered by MP_STATUS_REPLY */
 #define MP_HEARTBEAT 0x08       /* no payload; only feeds the link watchdog */
 #define MP_SET_WATCHDOG 0x09    /* u16 timeout_ms */
-#define MP_SET_STOP_PULSES 0x0A /* u16 pulse_us[4]: each servo's stop (neutral) pulse */
+#define MP_SET_STOP_PULSES 0x0A /* u16 pulse_us[4]: each servo's stop (neutral) pulse; outputs on */
+#define MP_STORE_STOP_PULSES 0x0B /* u16 pulse_us[4]: as SET_STOP_PULSES, and kept in EEPROM */
 
 /* Message types, device to host (0x80-0xFF) */
 #define MP_ACK 0x80          /* u8 request_type, u8 queue_depth, u8 queue_free */
 #define MP_NACK 0x81         /* u8 request_type, u8 error, u8 detail */
-#define MP_HELLO_REPLY 0x82  /* u8 protocol, fw major, minor, patch, channels, queue cap, max payload, reset cause */
+#define MP_HELLO_REPLY 0x82  /* u8 protocol, fw major, minor, patch, channels, queue cap, max payload,
+                                reset cause; u32 time_ms; u16 stop_min_us, stop_max_us */
 #define MP_READY 0x83        /* same payload as MP_HELLO_REPLY; unsolicited once after boot */
 #define MP_STATUS_REPLY 0x84 /* 26 bytes, see docs/PROTOCOL.md */
 #define MP_EVENT 0x85        /* u8 event, u16 seq, u32 time_ms; unsolicited */
@@ -44,7 +46,7 @@
 #define MP_LEN_SET_WATCHDOG 2
 #define MP_LEN_ACK 3
 #define MP_LEN_NACK 3
-#define MP_LEN_HELLO_REPLY 8
+#define MP_LEN_HELLO_REPLY 16
 #define MP_LEN_STATUS_REPLY 26
 #define MP_LEN_EVENT 7
 
@@ -58,6 +60,7 @@
 #define MP_ERR_BAD_VALUE 0x07    /* a field out of range; detail = field index */
 #define MP_ERR_QUEUE_FULL 0x08   /* queue full (busy); nothing queued is lost */
 #define MP_ERR_BAD_STATE 0x09    /* command does not fit the state */
+#define MP_ERR_EEPROM 0x0A       /* the EEPROM did not read back what was written */
 
 /* NACK detail for MP_ERR_BAD_VALUE: 0-3 = the pulse channel, else: */
 #define MP_DETAIL_DURATION 4 /* duration_ms of MP_QUEUE_SEGMENT */
@@ -75,19 +78,37 @@
 /* STATUS_REPLY.flags bits */
 #define MP_FLAG_WATCHDOG_TRIPPED 0x01
 #define MP_FLAG_QUEUE_UNDERRUN 0x02
-#define MP_FLAG_WATCHDOG_ARMED 0x04
+#define MP_FLAG_WATCHDOG_ARMED 0x04  /* an output is not at its stop pulse, or the queue runs */
+#define MP_FLAG_OUTPUTS_OFF 0x08     /* no pulses at all: no stop pulses known since the reset */
+#define MP_FLAG_STOPS_FROM_EEPROM 0x10 /* the stop pulses in use are the ones kept in EEPROM */
 
 /* Limits */
 #define MP_CHANNELS 4
 #define MP_QUEUE_CAPACITY 16
 #define MP_PULSE_MIN_US 500
 #define MP_PULSE_MAX_US 2500
-#define MP_PULSE_STOP_DEFAULT_US 1500
+/* Stop pulses outside this band are refused (BAD_VALUE, detail = channel) and never read from
+ * the EEPROM: a stop pulse far from every real servo's neutral spins a wheel. Build with
+ * EXTRA_DEFS="-DMP_STOP_MIN_US=... -DMP_STOP_MAX_US=..." for servos centred elsewhere. */
+#ifndef MP_STOP_MIN_US
+#define MP_STOP_MIN_US 1300
+#endif
+#ifndef MP_STOP_MAX_US
+#define MP_STOP_MAX_US 1700
+#endif
 #define MP_DURATION_MIN_MS 1UL
 #define MP_DURATION_MAX_MS 600000UL
 #define MP_WATCHDOG_MIN_MS 20
 #define MP_WATCHDOG_MAX_MS 10000
 #define MP_WATCHDOG_DEFAULT_MS 250
 #define MP_NO_SEQ 0xFFFF
+
+/* EEPROM record of the stop pulses, at address 0: u8 magic, u8 layout version, u16 pulse_us[4],
+ * u16 CRC-16/CCITT-FALSE of the 10 bytes before it. Anything else (a blank 0xFF chip) is no
+ * record: the outputs then stay off after a reset until the host sets the stop pulses. */
+#define MP_EEPROM_MAGIC 0x4D
+#define MP_EEPROM_LAYOUT 1
+#define MP_EEPROM_ADDRESS 0
+#define MP_EEPROM_BYTES 12
 
 #endif

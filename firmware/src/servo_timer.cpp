@@ -29,6 +29,10 @@ static volatile uint8_t state = MP_STATE_IDLE;
 static volatile uint32_t seg_end; /* 32-bit tick at which the running segment ends */
 static volatile uint16_t cur_seq = MP_NO_SEQ;
 static volatile uint8_t done_pending;
+/* 0 after a reset until stop pulses are known: the pins stay low, no pulse at all. */
+static volatile uint8_t outputs_on;
+/* outputs_on as of the current frame's start: pulses begin with a whole frame, never mid-frame. */
+static volatile uint8_t frame_on;
 
 static void frame_start(uint32_t t0) {
   if (state == MP_STATE_START_PENDING) {
@@ -57,7 +61,8 @@ static void frame_start(uint32_t t0) {
 ISR(TIMER1_COMPA_vect) {
   const uint16_t t = edge_tick;
   const uint8_t idx = edge_index;
-  const uint8_t bits = (idx < MP_CHANNELS) ? (uint8_t)(1u << idx) : 0;
+  if (idx == 0) frame_on = outputs_on;
+  const uint8_t bits = (idx < MP_CHANNELS && frame_on) ? (uint8_t)(1u << idx) : 0;
   /* Wait for the exact tick: the entry latency is absorbed here, not added to the edge. */
   while ((int16_t)(TCNT1 - t) < 0) {
   }
@@ -80,9 +85,12 @@ ISR(TIMER1_COMPA_vect) {
   OCR1A = next - SERVO_LEAD_TICKS;
 }
 
-void servo_begin(void) {
+void servo_begin(const uint16_t *stop_us) {
+  outputs_on = stop_us != 0;
+  frame_on = outputs_on;
   for (uint8_t i = 0; i < MP_CHANNELS; ++i) {
-    stop_ticks[i] = MP_PULSE_STOP_DEFAULT_US * SERVO_TICKS_PER_US;
+    /* With the outputs off the widths only time the (silent) frame; 1500 us keeps it regular. */
+    stop_ticks[i] = (stop_us ? stop_us[i] : 1500U) * SERVO_TICKS_PER_US;
     out_ticks[i] = stop_ticks[i];
     frame_ticks[i] = stop_ticks[i];
   }
@@ -136,7 +144,7 @@ uint32_t servo_now_ms(void) {
 uint8_t servo_set_pulses(const uint16_t *pulse_us) {
   uint8_t ok = 0;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    if (state == MP_STATE_IDLE) {
+    if (state == MP_STATE_IDLE && outputs_on) {
       for (uint8_t i = 0; i < MP_CHANNELS; ++i) out_ticks[i] = pulse_us[i] * SERVO_TICKS_PER_US;
       ok = 1;
     }
@@ -146,13 +154,30 @@ uint8_t servo_set_pulses(const uint16_t *pulse_us) {
 
 void servo_set_stop_pulses(const uint16_t *pulse_us) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    /* Outputs that were off start at the stop pulses: the first pulses after a reset. */
     uint8_t at_stop = state == MP_STATE_IDLE;
     for (uint8_t i = 0; i < MP_CHANNELS; ++i) at_stop = at_stop && out_ticks[i] == stop_ticks[i];
+    at_stop = at_stop || !outputs_on;
     for (uint8_t i = 0; i < MP_CHANNELS; ++i) {
       stop_ticks[i] = pulse_us[i] * SERVO_TICKS_PER_US;
       if (at_stop) out_ticks[i] = stop_ticks[i];
     }
+    outputs_on = 1;
   }
+}
+
+uint8_t servo_outputs_on(void) { return outputs_on; }
+
+uint8_t servo_moving(void) {
+  uint8_t moving = 0;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    moving = state != MP_STATE_IDLE;
+    for (uint8_t i = 0; i < MP_CHANNELS; ++i) {
+      moving = moving || out_ticks[i] != stop_ticks[i];
+    }
+    moving = moving && outputs_on;
+  }
+  return moving;
 }
 
 void servo_stop(void) {
@@ -185,7 +210,7 @@ uint8_t servo_start(void) {
   uint8_t ok = 1;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     if (state == MP_STATE_IDLE) {
-      if (q_head == q_tail) {
+      if (q_head == q_tail || !outputs_on) {
         ok = 0;
       } else {
         state = MP_STATE_START_PENDING;
@@ -207,7 +232,9 @@ uint16_t servo_seq(void) {
 
 void servo_current_pulses(uint16_t *pulse_us) {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    for (uint8_t i = 0; i < MP_CHANNELS; ++i) pulse_us[i] = frame_ticks[i] / SERVO_TICKS_PER_US;
+    for (uint8_t i = 0; i < MP_CHANNELS; ++i) {
+      pulse_us[i] = frame_on ? frame_ticks[i] / SERVO_TICKS_PER_US : 0;
+    }
   }
 }
 

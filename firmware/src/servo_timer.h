@@ -28,25 +28,33 @@ typedef struct {
   uint16_t seq;
 } servo_segment_t;
 
-/* Take over Timer1 and PB0-PB3; the first frame starts about 1 ms later with the stop pulses. */
-void servo_begin(void);
+/* Take over Timer1 and PB0-PB3 (driven low); the first frame starts about 1 ms later. With
+ * stop_us (four stop pulses, us) the frames carry those from the first one; with a null pointer
+ * the outputs stay off (no pulses) until servo_set_stop_pulses. */
+void servo_begin(const uint16_t *stop_us);
 
 /* Firmware time in Timer1 ticks (wraps every 35.8 minutes: compare differences only). */
 uint32_t servo_now_ticks(void);
 /* Firmware time in ms since the first servo frame (wraps after 49 days). */
 uint32_t servo_now_ms(void);
 
-/* Outputs from the next frame on; ignored (returns 0) while the queue runs or a start is pending. */
+/* Outputs from the next frame on; ignored (returns 0) while the queue runs or a start is pending,
+ * or while the outputs are off. */
 uint8_t servo_set_pulses(const uint16_t *pulse_us);
-/* Stop pulses; applied at once to the outputs when nothing runs. */
+/* Stop pulses; applied at once to the outputs when nothing runs; turns the outputs on. */
 void servo_set_stop_pulses(const uint16_t *pulse_us);
+/* 1 once stop pulses are known (from servo_begin or servo_set_stop_pulses). */
+uint8_t servo_outputs_on(void);
+/* 1 while a wheel may turn: the queue runs, or an output (from the next frame on) is not at its
+ * stop pulse. The link watchdog covers exactly these states. */
+uint8_t servo_moving(void);
 /* All outputs to the stop pulses from the next frame; queue and running segment dropped. */
 void servo_stop(void);
 /* Drop the queued segments that have not started. */
 void servo_clear(void);
 /* Append a segment; returns 0 if the queue is full. */
 uint8_t servo_queue(uint16_t seq, uint32_t duration_ms, const uint16_t *pulse_us);
-/* Run the queue from the next frame; returns 0 if there is nothing to run. */
+/* Run the queue from the next frame; returns 0 if there is nothing to run or the outputs are off. */
 uint8_t servo_start(void);
 
 uint8_t servo_queue_depth(void);

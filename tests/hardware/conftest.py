@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from mobipulator.hardware import firmware
+from mobipulator.hardware import protocol as p
 from mobipulator.hardware.simavr import SimulatedUno
 
 AVR_TOOLS = ("avr-gcc", "avr-g++", "avr-size", "make")
@@ -56,9 +57,20 @@ def native_parser(build_dir: Path) -> Path:
 
 
 @pytest.fixture
-def uno(firmware_build: firmware.BuildResult, simulator_library: Path) -> Iterator[SimulatedUno]:
-    """A freshly powered simulated Uno, run until its READY banner arrived."""
+def fresh_uno(
+    firmware_build: firmware.BuildResult, simulator_library: Path
+) -> Iterator[SimulatedUno]:
+    """A freshly powered simulated Uno (blank EEPROM), run until its READY banner arrived: its
+    outputs are off until stop pulses are set."""
     sim = SimulatedUno(firmware_build.elf_path, simulator_library)
     sim.run_until_message(lambda r: r.tag == 0, timeout_s=0.05)
     yield sim
     sim.close()
+
+
+@pytest.fixture
+def uno(fresh_uno: SimulatedUno) -> SimulatedUno:
+    """A simulated Uno after READY with stop pulses of 1500 us set (outputs on, all stopped)."""
+    reply = fresh_uno.request(p.SetStopPulses((1500, 1500, 1500, 1500)), 250)
+    assert isinstance(reply, p.Ack)
+    return fresh_uno

@@ -144,11 +144,18 @@ def test_plan_runs_and_the_pulse_trains_match_it(
         np.testing.assert_allclose(speeds, plan.segments[k].wheel_speeds, atol=0.05)
     after = [w for t, w in observed if t >= t0 + bounds[-1]]
     assert after and all(matches(w, stops) for w in after)
-    # Between the reset on open (the last READY; the frame a reset cuts short does not count)
-    # and the plan, the servos were at their stop pulses: 1500 us, then the calibration's.
-    ready_s = max(c / F_CPU_HZ for c, m in uno.messages if isinstance(m.message, p.Ready))
-    before = [w for t, w in observed if ready_s < t < t0]
-    assert before and all(matches(w, stops) or matches(w, np.full(4, 1500)) for w in before)
+    # Between the reset on open (the last READY) and the plan: no pulse at all until the host set
+    # the stop pulses (a blank EEPROM), then the calibration's stop pulses.
+    ready_cycle = max(c for c, m in uno.messages if isinstance(m.message, p.Ready))
+    first_pulse = min(q.rise_cycle for q in uno.pulses(since_cycle=ready_cycle))
+    set_stop = next(
+        c
+        for c, m in uno.messages
+        if c > ready_cycle and isinstance(m.message, p.Ack) and m.message.request_type == 0x0A
+    )
+    assert set_stop < first_pulse < set_stop + FRAME_S * F_CPU_HZ
+    before = [w for t, w in observed if ready_cycle / F_CPU_HZ < t < t0]
+    assert before and all(matches(w, stops) for w in before)
 
     assert progress[-1].fraction == 1.0
     assert [pr.segment for pr in progress] == sorted(pr.segment for pr in progress)
@@ -361,6 +368,7 @@ def test_a_silent_port_gives_a_clear_error_within_the_timeouts() -> None:
 def test_the_keepalive_holds_off_the_watchdog_while_nothing_else_is_sent(rig) -> None:
     _uno, _bridge, link, _log_path = rig
     link.connect()
+    link.ack(p.SetStopPulses((1500, 1500, 1500, 1500)))
     pulses = (1600, 1400, 1550, 1450)
     with link.keepalive(0.08) as check:
         link.ack(p.SetPulses(pulses))
@@ -391,11 +399,11 @@ def test_robot_commands_against_the_simulated_uno(
         assert main([*argv, "--calibration", str(cal_path), "--log", str(log)]) == 0
         out, err = capsys.readouterr()
         assert "completed: 2 of 2 segments run" in out
-        assert "100%" in err and "firmware 1.0.0" in err
+        assert "100%" in err and "firmware 2.0.0" in err
         assert any(r.get("type") == "QUEUE_SEGMENT" for r in log_records(log))
         assert main(["robot", "status", "--port", bridge.port]) == 0
         out, _ = capsys.readouterr()
-        assert "protocol 1, firmware 1.0.0" in out and "state: idle" in out
+        assert "protocol 2, firmware 2.0.0" in out and "state: idle" in out
         assert main(["robot", "stop", "--port", bridge.port, "--calibration", str(cal_path)]) == 0
         out, _ = capsys.readouterr()
         stops = ", ".join(str(x) for x in calibration.stop_pulses_us)

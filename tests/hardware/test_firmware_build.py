@@ -113,8 +113,11 @@ def test_pty_bridge_serves_pyserial_and_survives_a_pulled_link(
             raise AssertionError("no reply through the pty")
 
         ready = wait_for(lambda r: isinstance(r.message, p.Ready))
-        assert ready.message.protocol_version == 1
-        assert uno.resets == 1  # the open reset it, as DTR does
+        assert ready.message.protocol_version == p.PROTOCOL_VERSION
+        assert ready.message.reset_cause == 0x02  # external: the open reset it, as DTR does
+        assert uno.resets == 1
+        port.write(p.encode_set_stop_pulses(2, (1500, 1500, 1500, 1500)))
+        assert wait_for(lambda r: r.tag == 2).message == p.Ack(0x0A, 0, 16)
         port.write(p.encode_set_pulses(3, (1800, 1200, 1800, 1200)))
         assert wait_for(lambda r: r.tag == 3).message == p.Ack(0x02, 0, 16)
         time.sleep(0.1)

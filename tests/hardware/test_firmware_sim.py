@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from mobipulator.hardware import protocol as p
-from mobipulator.hardware.simavr import BYTE_TIME_S, F_CPU_HZ, SimulatedUno
+from mobipulator.hardware.simavr import (
+    BYTE_TIME_S,
+    F_CPU_HZ,
+    RESET_BROWN_OUT,
+    RESET_EXTERNAL,
+    RESET_POWER_ON,
+    SimulatedUno,
+)
 
 FRAME_CYCLES = 320_000
 CYCLES_PER_US = 16
@@ -54,21 +61,118 @@ def status(uno: SimulatedUno, tag: int = 200) -> p.Status:
     return reply
 
 
-def test_boot_banner_versions_and_stop_pulses(uno: SimulatedUno) -> None:
+def test_boot_banner_versions_and_no_pulse_until_stop_pulses_are_set(
+    fresh_uno: SimulatedUno,
+) -> None:
+    uno = fresh_uno
     ready = [m.message for _, m in uno.messages]
     assert len(ready) == 1 and isinstance(ready[0], p.Ready)
     assert ready[0].protocol_version == p.PROTOCOL_VERSION
+    assert ready[0].reset_cause == RESET_POWER_ON
     hello = uno.request(p.Hello(), 1)
     assert isinstance(hello, p.HelloReply)
     assert (hello.channels, hello.queue_capacity, hello.max_payload) == (4, 16, p.MAX_PAYLOAD)
-    assert hello.firmware_version == "1.0.0"
-    uno.run_for(0.06)
-    # Every pulse since power-on, the very first frame included, is the stop pulse.
-    errors = width_errors(uno, 0, STOP)
-    assert len(errors) >= 3
-    assert np.abs(errors).max() <= 1.0
+    assert hello.firmware_version == "2.0.0"
+    assert (hello.stop_min_us, hello.stop_max_us) == (p.STOP_MIN_US, p.STOP_MAX_US)
+    assert abs(hello.time_ms / 1000 - uno.time_s) < 0.005
+    # A blank EEPROM: no pulse at all, whatever the host asks, until it sets stop pulses.
     s = status(uno)
-    assert (s.state, s.pulse_us, s.watchdog_ms, s.seq) == (p.State.IDLE, STOP, 250, p.NO_SEQ)
+    assert s.outputs_off and not s.watchdog_armed and s.pulse_us == (0, 0, 0, 0)
+    nack = uno.request(p.SetPulses((1600, 1600, 1600, 1600)), 2)
+    assert isinstance(nack, p.Nack) and nack.error_code is p.ErrorCode.BAD_STATE
+    uno.request(p.QueueSegment(0, 500, (1600, 1600, 1600, 1600)), 3)
+    nack = uno.request(p.Start(), 4)
+    assert isinstance(nack, p.Nack) and nack.error_code is p.ErrorCode.BAD_STATE
+    uno.request(p.Clear(), 5)
+    uno.run_for(0.1)
+    assert uno.edges == [] and uno.levels() == (0, 0, 0, 0)
+    stops = (1480, 1520, 1495, 1510)
+    assert isinstance(uno.request(p.SetStopPulses(stops), 6), p.Ack)
+    since = uno.cycle
+    uno.run_for(0.06)
+    # The first pulses are the stop pulses; nothing moves, so the watchdog has nothing to cover.
+    errors = width_errors(uno, since, stops)
+    assert len(errors) >= 2 and np.abs(errors).max() <= 1.0
+    s = status(uno)
+    assert (s.state, s.pulse_us, s.watchdog_ms, s.seq) == (p.State.IDLE, stops, 250, p.NO_SEQ)
+    assert not s.outputs_off and not s.watchdog_armed and not s.stops_from_eeprom
+
+
+def test_stop_pulses_outside_the_band_are_refused(uno: SimulatedUno) -> None:
+    for channel, bad in ((0, p.STOP_MIN_US - 1), (3, p.STOP_MAX_US + 1), (1, 2500)):
+        pulses = [1500, 1500, 1500, 1500]
+        pulses[channel] = bad
+        for tag, msg in (
+            (10, p.SetStopPulses(tuple(pulses))),
+            (11, p.StoreStopPulses(tuple(pulses))),
+        ):
+            nack = uno.request(msg, tag)
+            assert nack == p.Nack(msg.TYPE, p.ErrorCode.BAD_VALUE, channel)
+    edge = (p.STOP_MIN_US, p.STOP_MAX_US, 1500, 1500)
+    assert isinstance(uno.request(p.SetStopPulses(edge), 12), p.Ack)
+    assert uno.eeprom(0, 12) == b"\xff" * 12  # a refused STORE wrote nothing
+
+
+def test_the_watchdog_covers_every_output_off_its_stop_pulse(uno: SimulatedUno) -> None:
+    # New stop pulses while a wheel is driven: the output stays where it was, and the watchdog
+    # still stops it (at the new stop pulses).
+    command = (1600, 1500, 1500, 1500)
+    new_stops = (1510, 1490, 1505, 1495)
+    assert isinstance(uno.request(p.SetPulses(command), 1), p.Ack)
+    assert isinstance(uno.request(p.SetStopPulses(new_stops), 2), p.Ack)
+    uno.run_for(0.021)
+    s = status(uno, 3)
+    assert s.watchdog_armed and s.pulse_us == command
+    _silence_until_stop(uno, command, 250, new_stops)
+    s = status(uno, 4)
+    assert s.watchdog_tripped and not s.watchdog_armed and s.pulse_us == new_stops
+    # SET_PULSES at exactly the stop pulses moves nothing: not armed, no trip however long.
+    events_before = sum(isinstance(m.message, p.Event) for _, m in uno.messages)
+    assert isinstance(uno.request(p.SetPulses(new_stops), 5), p.Ack)
+    uno.run_for(0.6)
+    s = status(uno, 6)
+    assert not s.watchdog_armed and s.pulse_us == new_stops
+    assert sum(isinstance(m.message, p.Event) for _, m in uno.messages) == events_before
+
+
+def test_stored_stop_pulses_survive_a_reset_and_a_bad_record_is_ignored(
+    uno: SimulatedUno,
+) -> None:
+    stops = (1487, 1513, 1500, 1495)
+    assert isinstance(uno.request(p.StoreStopPulses(stops), 1), p.Ack)
+    record = uno.eeprom(0, 12)
+    assert record[:2] == bytes([0x4D, 1])
+    assert struct.unpack("<4H", record[2:10]) == stops
+    assert struct.unpack("<H", record[10:12])[0] == p.crc16_ccitt_false(record[:10])
+    assert status(uno).stops_from_eeprom
+    for cause in (RESET_BROWN_OUT, RESET_EXTERNAL):
+        uno.reset(cause)
+        reset_cycle = uno.cycle
+        ready = uno.run_until_message(lambda r: isinstance(r.message, p.Ready), 0.05)
+        assert isinstance(ready.message, p.Ready) and ready.message.reset_cause == cause
+        uno.run_for(0.05)
+        # From the first frame after the reset: the stored stop pulses.
+        errors = width_errors(uno, reset_cycle, stops)
+        assert len(errors) >= 2 and np.abs(errors).max() <= 1.0
+        s = status(uno, 2)
+        assert s.stops_from_eeprom and not s.outputs_off and s.pulse_us == stops
+    # One flipped bit (CRC fails), or a stored value outside the band: no pulses after a reset.
+    for damaged in (
+        record[:3] + bytes([record[3] ^ 0x01]) + record[4:],
+        _record((1200, 1500, 1500, 1500)),
+    ):
+        uno.write_eeprom(damaged)
+        uno.reset()
+        reset_cycle = uno.cycle
+        uno.run_for(0.08)
+        assert uno.pulses(since_cycle=reset_cycle) == []
+        s = status(uno, 3)
+        assert s.outputs_off and not s.stops_from_eeprom
+
+
+def _record(pulses: tuple[int, ...]) -> bytes:
+    body = bytes([0x4D, 1]) + struct.pack("<4H", *pulses)
+    return body + struct.pack("<H", p.crc16_ccitt_false(body))
 
 
 @pytest.mark.parametrize(
@@ -197,7 +301,12 @@ def test_segments_switch_on_time_without_drift(uno: SimulatedUno) -> None:
     assert 0 <= stop_frames[0] - end < FRAME_CYCLES
 
 
-def _silence_until_stop(uno: SimulatedUno, command: tuple[int, ...], timeout_ms: int) -> None:
+def _silence_until_stop(
+    uno: SimulatedUno,
+    command: tuple[int, ...],
+    timeout_ms: int,
+    stops: tuple[int, ...] = STOP,
+) -> None:
     ack = uno.request(p.Heartbeat(), 77)
     assert isinstance(ack, p.Ack)
     last_input = uno.last_input_cycle
@@ -206,7 +315,9 @@ def _silence_until_stop(uno: SimulatedUno, command: tuple[int, ...], timeout_ms:
     assert ack_first_byte <= ack_cycle
     uno.run_for(timeout_ms / 1000 + 0.06)
     fs = frames(uno, last_input)
-    first_stop = next(c for c, w in fs if max(abs(x - 1500) for x in w) <= 2)
+    first_stop = next(
+        c for c, w in fs if max(abs(a - b) for a, b in zip(w, stops, strict=True)) <= 2
+    )
     # Until the trip every frame still carries the command: the watchdog is not early.
     assert all(
         max(abs(a - b) for a, b in zip(w, command, strict=True)) <= 2
@@ -330,6 +441,11 @@ def _bad_frames() -> list[tuple[str, bytes, tuple[int, int, int, int]]]:
             "stop pulse out of range",
             p.encode_frame(0x0A, 15, struct.pack("<4H", 400, 1500, 1500, 1500)),
             (15, 0x0A, E.BAD_VALUE, 0),
+        ),
+        (
+            "stop pulse outside the band",
+            p.encode_frame(0x0B, 16, struct.pack("<4H", 1500, 1500, 1701, 1500)),
+            (16, 0x0B, E.BAD_VALUE, 2),
         ),
     ]
 

@@ -9,9 +9,16 @@
 3. Queue up to ``window`` segments, ``START``; then every ``status_interval_s`` ask ``STATUS``
    (which also feeds the board's link watchdog), report progress, and top the queue up. A ``NACK
    QUEUE_FULL`` (busy) just waits for the next status.
-4. When the last segment has run, or on Ctrl-C, or on any error: ``STOP`` and confirm it with
-   ``STATUS`` (idle, every output at its stop pulse). If even that fails, the board's link watchdog
-   stops the servos ``watchdog_ms`` after the last frame it received.
+4. When the last segment has run, or on Ctrl-C, or on any error: ``SET_STOP_PULSES`` (again: a
+   board that reset has forgotten them), ``STOP``, and confirm with ``STATUS`` (idle, every output
+   at its stop pulse). If even that fails, the board's link watchdog stops the servos
+   ``watchdog_ms`` after the last frame it received.
+
+A reset of the board during the run (``READY``, board time going back: see ``link``) ends the run
+at the request that notices it, naming the reset, its cause and how many segments had started.
+
+Stop pulses outside the stop-pulse band (``RunSettings.stop_band_us``, default 1300..1700 us, and
+the band the firmware reports in ``HELLO_REPLY``) are refused before anything is sent.
 
 The segments are timed by the board, not by this loop: the host only has to keep the queue from
 running dry, which a window of a few segments does with seconds to spare.
@@ -19,6 +26,7 @@ running dry, which a window of a few segments does with seconds to spare.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -28,10 +36,59 @@ import numpy as np
 from mobipulator.errors import HardwareError, InvalidValueError, MobipulatorError, PlanFormatError
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import Calibration, wheel_speeds_to_pulses
-from mobipulator.hardware.link import Link
+from mobipulator.hardware.link import BoardResetError, Link
 from mobipulator.schedule import Plan
 
 SEQ_MODULUS = 0xFFFF  # seq runs 0..0xFFFE: 0xFFFF (NO_SEQ) means "no segment ran yet"
+DEFAULT_STOP_BAND_US = (p.STOP_MIN_US, p.STOP_MAX_US)
+
+
+def check_stop_band(band: Sequence[int], field: str = "stop_band_us") -> tuple[int, int]:
+    """A stop-pulse band (lowest, highest) us within the protocol's pulse range."""
+    values = tuple(band)
+    if (
+        len(values) != 2
+        or not all(isinstance(v, int) and not isinstance(v, bool) for v in values)
+        or not p.PULSE_MIN_US <= values[0] < values[1] <= p.PULSE_MAX_US
+    ):
+        raise InvalidValueError(
+            field,
+            band,
+            f"two integers LOW,HIGH with {p.PULSE_MIN_US} <= LOW < HIGH <= {p.PULSE_MAX_US} us",
+        )
+    return values[0], values[1]
+
+
+def check_stop_pulses(
+    stop_pulses_us: Sequence[int],
+    band: Sequence[int] = DEFAULT_STOP_BAND_US,
+    hello: p.HelloReply | None = None,
+    source: str | None = None,
+) -> tuple[int, int, int, int]:
+    """The four stop pulses, if each lies in ``band`` and in the board's band (``hello``).
+
+    Raises:
+        InvalidValueError: names the wheel (``wheel.N.stop_pulse_us``), its value and the band.
+    """
+    lo, hi = check_stop_band(band)
+    what = "the stop-pulse band"
+    if hello is not None and (hello.stop_min_us > lo or hello.stop_max_us < hi):
+        lo, hi = max(lo, hello.stop_min_us), min(hi, hello.stop_max_us)
+        what = (
+            f"the stop-pulse band, narrowed by the board's {hello.stop_min_us}..{hello.stop_max_us}"
+        )
+    values = tuple(int(x) for x in stop_pulses_us)
+    if len(values) != p.CHANNELS:
+        raise InvalidValueError("stop_pulses_us", values, "four pulse widths, wheels 1..4")
+    for wheel, value in enumerate(values, start=1):
+        if not lo <= value <= hi:
+            raise InvalidValueError(
+                f"wheel.{wheel}.stop_pulse_us",
+                value,
+                f"{lo}..{hi} us ({what}; a stop pulse outside it would spin the wheel)",
+                source,
+            )
+    return values  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)
@@ -92,6 +149,7 @@ class RunSettings:
         watchdog_ms: link watchdog timeout set on the board.
         stop_confirm_timeout_s: how long to wait for STATUS to show the stop after STOP.
         end_margin_s: how long past the plan's duration the run may take before it is an error.
+        stop_band_us: stop pulses accepted (lowest, highest), us.
     """
 
     window: int = 8
@@ -99,6 +157,7 @@ class RunSettings:
     watchdog_ms: int = 250
     stop_confirm_timeout_s: float = 1.0
     end_margin_s: float = 3.0
+    stop_band_us: tuple[int, int] = DEFAULT_STOP_BAND_US
 
     def __post_init__(self) -> None:
         if not 1 <= self.window <= 255:
@@ -109,6 +168,7 @@ class RunSettings:
             raise InvalidValueError(
                 "watchdog_ms", self.watchdog_ms, f"{p.WATCHDOG_MIN_MS}..{p.WATCHDOG_MAX_MS} ms"
             )
+        check_stop_band(self.stop_band_us)
 
 
 @dataclass(frozen=True)
@@ -151,13 +211,16 @@ class RunResult:
 
 
 def stop_and_confirm(link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0) -> p.Status:
-    """Send STOP, then ask STATUS until the board is idle with every output at its stop pulse.
+    """Send SET_STOP_PULSES and STOP, then ask STATUS until the board is idle with every output
+    at its stop pulse. The stop pulses go first because a board that reset has forgotten them
+    (its outputs are then off, or at the stop pulses in its EEPROM).
 
     Raises:
         HardwareError: STOP not acknowledged, or not visible in STATUS within ``timeout_s``.
     """
-    link.ack(p.Stop())
     want = tuple(int(x) for x in stop_pulses_us)
+    link.ack(p.SetStopPulses(want))  # type: ignore[arg-type]
+    link.ack(p.Stop())
     deadline = time.monotonic() + timeout_s
     while True:
         st = link.status()
@@ -237,8 +300,16 @@ def run_plan(
             run overran; STOP was sent and the message says whether it was confirmed.
     """
     segments = plan_to_wire_segments(plan, calibration)
-    stop_pulses = [int(x) for x in calibration.stop_pulses_us]
     hello = link.hello or link.query_hello()
+    stop_pulses = list(
+        check_stop_pulses(
+            [int(x) for x in calibration.stop_pulses_us],
+            settings.stop_band_us,
+            hello,
+            calibration.source or None,
+        )
+    )
+    resets_before = len(link.resets)
     window = max(1, min(settings.window, hello.queue_capacity))
     total_ms = segments[-1].start_ms + segments[-1].duration_ms if segments else 0
     outcome = "completed"
@@ -254,6 +325,19 @@ def run_plan(
             _stream_segments(link, stream, plan, window, total_ms, settings, progress)
     except KeyboardInterrupt:
         outcome = "interrupted"
+    except BoardResetError as exc:
+        started = stream.started if stream is not None else 0
+        reset = exc.reset
+        if reset.reset_cause is None:  # noticed from the board time: ask the board why
+            try:
+                reset = dataclasses.replace(reset, reset_cause=link.query_hello().reset_cause)
+            except MobipulatorError:
+                pass
+        failure = HardwareError(
+            f"{reset.describe()} during the run: {started} of {len(segments)} segments had "
+            "started (the last one cut short)"
+        )
+        failure.__cause__ = exc
     except MobipulatorError as exc:
         failure = exc
     except Exception as exc:  # a crash in the loop must still stop the robot
@@ -270,8 +354,10 @@ def run_plan(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
             f"every servo {settings.watchdog_ms} ms after the last frame it received"
         ) from (failure or stop_exc)
+    if failure is None and len(link.resets) > resets_before:
+        failure = HardwareError(f"{link.resets[-1].describe()} during the run")
     if failure is not None:
-        raise HardwareError(f"{failure}; STOP sent and confirmed") from failure
+        raise HardwareError(f"{failure}; stop pulses re-sent, STOP confirmed") from failure
     started = stream.started if stream is not None else 0
     if outcome == "completed" and started < len(segments):
         raise HardwareError(f"run ended after {started} of {len(segments)} segments")
@@ -292,8 +378,11 @@ def _stream_segments(
     link.ack(p.Start())
     t_start = time.monotonic()
     deadline = t_start + total_ms / 1000.0 + settings.end_margin_s
+    resets = len(link.resets)
     while True:
         st = link.status()
+        if len(link.resets) > resets:  # noticed outside a request (Link.poll)
+            raise BoardResetError(link.resets[-1], "STATUS")
         started = stream.started_from(st)
         stream.started = started
         if st.watchdog_tripped:
@@ -345,6 +434,25 @@ def _progress(
     )
 
 
+def store_stop_pulses(
+    link: Link,
+    stop_pulses_us: Sequence[int],
+    band: Sequence[int] = DEFAULT_STOP_BAND_US,
+    source: str | None = None,
+) -> p.Status:
+    """Make ``stop_pulses_us`` the board's stop pulses and keep them in its EEPROM, so that after
+    any reset it outputs them from its first servo frame; then STOP and confirm.
+
+    Raises:
+        InvalidValueError: a stop pulse outside ``band`` or the board's band (nothing sent).
+        HardwareError, ProtocolError: the board refused (it refuses while a plan runs) or the
+            EEPROM did not read back.
+    """
+    stops = check_stop_pulses(stop_pulses_us, band, link.hello, source)
+    link.ack(p.StoreStopPulses(stops))
+    return stop_and_confirm(link, stops)
+
+
 class LinkPulseOutput:
     """``PulseOutput`` for the calibration dialog: SET_PULSES, SET_STOP_PULSES, STOP on the link.
 
@@ -365,6 +473,12 @@ class LinkPulseOutput:
 
     def set_pulses(self, pulse_us: Sequence[int]) -> None:
         self.check()
+        if not self.driven:
+            # A board that knows no stop pulses outputs nothing and refuses SET_PULSES: start it
+            # at provisional ones (the middle of its band) until the dialog has found the real.
+            hello = self.link.hello
+            mid = (hello.stop_min_us + hello.stop_max_us) // 2 if hello else 1500
+            self.link.ack(p.SetStopPulses((mid, mid, mid, mid)))
         self.driven = True
         self.confirmed = None
         self.link.ack(p.SetPulses(tuple(int(x) for x in pulse_us)))  # type: ignore[arg-type]
@@ -376,6 +490,4 @@ class LinkPulseOutput:
         Raises:
             HardwareError: the board did not confirm.
         """
-        stops = tuple(int(x) for x in stop_pulse_us)
-        self.link.ack(p.SetStopPulses(stops))  # type: ignore[arg-type]
-        self.confirmed = stop_and_confirm(self.link, stops)
+        self.confirmed = stop_and_confirm(self.link, [int(x) for x in stop_pulse_us])

@@ -6,6 +6,12 @@ Every frame sent and received is written to an optional ``FrameLog`` (JSON lines
 line). Nothing blocks without a deadline: every read has a timeout and every request a bounded
 number of attempts.
 
+Resets: after ``connect`` the link watches for the board resetting under it (a brown-out, the
+reset button, a watchdog reset, a second program opening the port): a ``READY`` banner, a
+``HELLO_REPLY``/``STATUS_REPLY``/``EVENT`` whose board time is earlier than the last one seen. The
+request in progress then raises
+``BoardResetError`` at once, without waiting for its reply or retrying.
+
 Retries: a request whose reply does not come within ``reply_timeout_s``, or that is answered by a
 framing ``NACK`` (the firmware saw a damaged frame: BAD_COBS, TOO_SHORT, BAD_CRC, OVERSIZE), is sent
 again, up to ``attempts`` times. ``QUEUE_SEGMENT`` is the one request that is not idempotent: before
@@ -15,7 +21,9 @@ the segment.
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -33,6 +41,37 @@ FRAMING_ERRORS = frozenset(
 )
 
 
+@dataclass(frozen=True)
+class BoardReset:
+    """A reset of the board noticed by the link.
+
+    Attributes:
+        evidence: what showed it ("READY banner", "board time went back from 1234 to 3 ms", ...).
+        reset_cause: MCUSR bits from the READY or HELLO_REPLY (None if neither was seen).
+        noticed_at: ``time.monotonic()`` when the link noticed it.
+    """
+
+    evidence: str
+    reset_cause: int | None
+    noticed_at: float
+
+    def describe(self) -> str:
+        cause = (
+            "cause not reported yet"
+            if self.reset_cause is None
+            else p.reset_cause_text(self.reset_cause)
+        )
+        return f"the board reset ({cause}; seen as {self.evidence})"
+
+
+class BoardResetError(HardwareError):
+    """The board reset while a request was in progress; ``reset`` says how it was noticed."""
+
+    def __init__(self, reset: BoardReset, during: str) -> None:
+        self.reset = reset
+        super().__init__(f"{reset.describe()} during {during}")
+
+
 class BytePort(Protocol):
     """The part of pyserial's ``Serial`` the link uses."""
 
@@ -43,11 +82,56 @@ class BytePort(Protocol):
     def close(self) -> None: ...
 
 
+def port_holders(port: str) -> list[tuple[int, str]]:
+    """Processes that have ``port`` open, as (pid, command line), if the OS tells (Linux /proc;
+    only the processes this user may inspect). Empty when nothing is known."""
+    try:
+        target = os.path.realpath(port)
+    except OSError:
+        return []
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return []
+    out: list[tuple[int, str]] = []
+    me = os.getpid()
+    for entry in proc.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == me:
+            continue
+        try:
+            fds = list((entry / "fd").iterdir())
+        except OSError:
+            continue
+        for fd in fds:
+            try:
+                if os.readlink(fd) == target:
+                    raw = (entry / "cmdline").read_bytes()
+                    cmd = raw.replace(b"\0", b" ").decode(errors="replace").strip()
+                    out.append((int(entry.name), cmd or "?"))
+                    break
+            except OSError:
+                continue
+    return sorted(out)
+
+
+def _busy_message(port: str) -> str:
+    holders = port_holders(port)
+    if not holders:
+        return (
+            f"serial port {port!r} is in use by another program (the OS does not say which): "
+            "close it (another mobipulator command, a serial monitor, ModemManager) and retry"
+        )
+    who = "; ".join(f"pid {pid}: {cmd[:80]}" for pid, cmd in holders[:3])
+    return f"serial port {port!r} is in use by {who}: close that program and retry"
+
+
 def open_serial_port(port: str, read_timeout_s: float = 0.01) -> BytePort:
-    """Open ``port`` (a device path such as /dev/ttyACM0, a pty, or a pyserial URL) at 115200 8N1.
+    """Open ``port`` (a device path such as /dev/ttyACM0, a pty, or a pyserial URL) at 115200 8N1,
+    exclusively: a second program opening it (with pyserial's ``exclusive``, i.e. ``flock``) is
+    refused instead of stealing bytes from a run.
 
     Raises:
-        HardwareError: pyserial is missing or the port cannot be opened.
+        HardwareError: pyserial is missing, the port is busy (naming the process holding it when
+            the OS tells) or cannot be opened.
     """
     try:
         import serial
@@ -57,9 +141,12 @@ def open_serial_port(port: str, read_timeout_s: float = 0.01) -> BytePort:
         ) from exc
     try:
         port_obj: BytePort = serial.serial_for_url(
-            port, baudrate=BAUD_RATE, timeout=read_timeout_s, write_timeout=1.0
+            port, baudrate=BAUD_RATE, timeout=read_timeout_s, write_timeout=1.0, exclusive=True
         )
     except (serial.SerialException, OSError, ValueError) as exc:
+        code = getattr(exc, "errno", None)
+        if code in (errno.EAGAIN, errno.EBUSY) or "exclusively lock" in str(exc):
+            raise HardwareError(_busy_message(port)) from exc
         raise HardwareError(f"cannot open serial port {port!r}: {exc}") from exc
     return port_obj
 
@@ -158,6 +245,11 @@ class Link:
         self._tag = 0
         self._lock = threading.RLock()
         self.framing_errors = 0
+        #: Resets noticed since ``connect`` (oldest first).
+        self.resets: list[BoardReset] = []
+        #: The latest board time seen (ms since its boot), from any reply or event.
+        self.board_time_ms: int | None = None
+        self._watch_resets = False
 
     # -- bytes --------------------------------------------------------------------------------
 
@@ -197,10 +289,36 @@ class Link:
         except Exception as exc:
             raise HardwareError(f"serial port write failed: {exc}") from exc
 
+    def _note_reset(self, evidence: str, cause: int | None) -> None:
+        reset = BoardReset(evidence, cause, time.monotonic())
+        self.resets.append(reset)
+        if self.log:
+            self.log.note(reset.describe())
+
+    def _watch(self, m: p.Received) -> None:
+        """Notice a reset from one received message (in arrival order)."""
+        msg = m.message
+        if isinstance(msg, p.Ready):
+            if self._watch_resets:
+                self._note_reset("a READY banner", msg.reset_cause)
+            self.board_time_ms = msg.time_ms
+            return
+        now: int | None = None
+        if isinstance(msg, p.HelloReply | p.Status | p.Event):
+            now = msg.time_ms
+        if now is None:
+            return
+        last = self.board_time_ms
+        if self._watch_resets and last is not None and now < last:
+            cause = msg.reset_cause if isinstance(msg, p.HelloReply) else None
+            self._note_reset(f"board time going back from {last} to {now} ms", cause)
+        self.board_time_ms = now
+
     def _dispatch(self, messages: list[p.Received]) -> list[p.Received]:
         """Take unsolicited messages out of ``messages``; return the rest."""
         rest = []
         for m in messages:
+            self._watch(m)
             if isinstance(m.message, p.Event | p.Ready):
                 self.events.append(m)
                 if self.on_event is not None:
@@ -241,6 +359,7 @@ class Link:
             HardwareError: no reply after ``settings.attempts`` attempts, or the port failed.
         """
         with self._lock:
+            resets_before = len(self.resets)
             last_problem = "no reply"
             for attempt in range(self.settings.attempts):
                 if attempt > 0 and verify is not None:
@@ -254,7 +373,10 @@ class Link:
                 framing_nacks = 0
                 deadline = time.monotonic() + self.settings.reply_timeout_s
                 while time.monotonic() < deadline:
-                    for m in self._dispatch(self._read_messages()):
+                    got = self._dispatch(self._read_messages())
+                    if len(self.resets) > resets_before:
+                        raise BoardResetError(self.resets[-1], message.TYPE.name)
+                    for m in got:
                         reply = m.message
                         if isinstance(reply, p.Nack) and m.tag == 0:
                             code = reply.error_code
@@ -321,8 +443,10 @@ class Link:
         """
         deadline = time.monotonic() + self.settings.ready_timeout_s
         banner = None
+        self._watch_resets = False
         while banner is None and time.monotonic() < deadline:
             for m in self._read_messages():
+                self._watch(m)
                 if isinstance(m.message, p.Ready):
                     banner = m.message
                     self.events.append(m)
@@ -352,7 +476,16 @@ class Link:
         if hello.channels != p.CHANNELS:
             raise HardwareError(f"firmware drives {hello.channels} servos; 4 are needed")
         self.hello = hello
+        self.resets.clear()
+        self._watch_resets = True
         return hello
+
+    def take_resets(self) -> list[BoardReset]:
+        """The resets noticed so far (then forgotten)."""
+        with self._lock:
+            out = list(self.resets)
+            self.resets.clear()
+            return out
 
     def close(self) -> None:
         try:

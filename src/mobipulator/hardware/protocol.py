@@ -17,7 +17,7 @@ from typing import ClassVar
 
 from mobipulator.errors import ProtocolError
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 DELIMITER = 0x00
 MAX_PAYLOAD = 32
 #: type + tag + payload + CRC.
@@ -33,6 +33,17 @@ DURATION_MAX_MS = 600_000
 WATCHDOG_MIN_MS = 20
 WATCHDOG_MAX_MS = 10_000
 NO_SEQ = 0xFFFF
+#: The stop-pulse band the firmware is built with by default (MP_STOP_MIN_US, MP_STOP_MAX_US):
+#: stop pulses outside it are refused. HELLO_REPLY reports the band of the firmware in use.
+STOP_MIN_US = 1300
+STOP_MAX_US = 1700
+#: MCUSR bits of HELLO_REPLY.reset_cause.
+RESET_CAUSES = (
+    (0x01, "power-on"),
+    (0x02, "external reset (DTR or button)"),
+    (0x04, "brown-out"),
+    (0x08, "watchdog"),
+)
 
 
 class MsgType(enum.IntEnum):
@@ -48,6 +59,7 @@ class MsgType(enum.IntEnum):
     HEARTBEAT = 0x08
     SET_WATCHDOG = 0x09
     SET_STOP_PULSES = 0x0A
+    STORE_STOP_PULSES = 0x0B
     ACK = 0x80
     NACK = 0x81
     HELLO_REPLY = 0x82
@@ -68,6 +80,7 @@ class ErrorCode(enum.IntEnum):
     BAD_VALUE = 0x07
     QUEUE_FULL = 0x08
     BAD_STATE = 0x09
+    EEPROM = 0x0A
 
 
 class EventCode(enum.IntEnum):
@@ -88,6 +101,16 @@ class State(enum.IntEnum):
 FLAG_WATCHDOG_TRIPPED = 0x01
 FLAG_QUEUE_UNDERRUN = 0x02
 FLAG_WATCHDOG_ARMED = 0x04
+FLAG_OUTPUTS_OFF = 0x08
+FLAG_STOPS_FROM_EEPROM = 0x10
+
+
+def reset_cause_text(cause: int) -> str:
+    """What the MCUSR bits of ``HELLO_REPLY.reset_cause`` say, in words."""
+    names = [name for bit, name in RESET_CAUSES if cause & bit]
+    if not names:
+        return "cause unknown (the bootloader cleared it)"
+    return " and ".join(names)
 
 
 class FrameError(ProtocolError):
@@ -351,9 +374,16 @@ class SetPulses(Message):
 
 @dataclass(frozen=True)
 class SetStopPulses(SetPulses):
-    """Set the four stop pulses (the calibration's neutral widths)."""
+    """Set the four stop pulses (the calibration's neutral widths); turns the outputs on."""
 
     TYPE: ClassVar[MsgType] = MsgType.SET_STOP_PULSES
+
+
+@dataclass(frozen=True)
+class StoreStopPulses(SetPulses):
+    """Set the four stop pulses and keep them in the board's EEPROM (used after every reset)."""
+
+    TYPE: ClassVar[MsgType] = MsgType.STORE_STOP_PULSES
 
 
 @dataclass(frozen=True)
@@ -483,7 +513,7 @@ class HelloReply(Message):
     """Protocol and firmware versions and the firmware's capacities."""
 
     TYPE: ClassVar[MsgType] = MsgType.HELLO_REPLY
-    FORMAT: ClassVar[str] = "<8B"
+    FORMAT: ClassVar[str] = "<8BIHH"
     protocol_version: int
     fw_major: int
     fw_minor: int
@@ -492,6 +522,9 @@ class HelloReply(Message):
     queue_capacity: int
     max_payload: int
     reset_cause: int
+    time_ms: int = 0
+    stop_min_us: int = STOP_MIN_US
+    stop_max_us: int = STOP_MAX_US
 
     @property
     def firmware_version(self) -> str:
@@ -508,6 +541,9 @@ class HelloReply(Message):
             self.queue_capacity,
             self.max_payload,
             self.reset_cause,
+            self.time_ms,
+            self.stop_min_us,
+            self.stop_max_us,
         )
 
     @classmethod
@@ -552,6 +588,15 @@ class Status(Message):
     @property
     def watchdog_armed(self) -> bool:
         return bool(self.flags & FLAG_WATCHDOG_ARMED)
+
+    @property
+    def outputs_off(self) -> bool:
+        """No pulses at all: the board has known no stop pulses since its reset."""
+        return bool(self.flags & FLAG_OUTPUTS_OFF)
+
+    @property
+    def stops_from_eeprom(self) -> bool:
+        return bool(self.flags & FLAG_STOPS_FROM_EEPROM)
 
     def payload(self) -> bytes:
         return struct.pack(
@@ -608,6 +653,7 @@ MESSAGE_CLASSES: dict[int, type[Message]] = {
         Heartbeat,
         SetWatchdog,
         SetStopPulses,
+        StoreStopPulses,
         Ack,
         Nack,
         HelloReply,
@@ -701,7 +747,7 @@ def request_error(frame: Frame) -> tuple[ErrorCode, int] | None:
         return ErrorCode.BAD_LENGTH, 0
     values = struct.unpack(cls.FORMAT, frame.payload)
     pulses: tuple[int, ...] = ()
-    if cls in (SetPulses, SetStopPulses):
+    if cls in (SetPulses, SetStopPulses, StoreStopPulses):
         pulses = values
     elif cls is QueueSegment:
         if not DURATION_MIN_MS <= values[1] <= DURATION_MAX_MS:
@@ -712,6 +758,10 @@ def request_error(frame: Frame) -> tuple[ErrorCode, int] | None:
     for channel, pulse in enumerate(pulses):
         if not PULSE_MIN_US <= pulse <= PULSE_MAX_US:
             return ErrorCode.BAD_VALUE, channel
+    if cls in (SetStopPulses, StoreStopPulses):
+        for channel, pulse in enumerate(pulses):
+            if not STOP_MIN_US <= pulse <= STOP_MAX_US:
+                return ErrorCode.BAD_VALUE, channel
     return None
 
 

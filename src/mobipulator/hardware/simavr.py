@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import math
 import os
 import threading
 import time
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
-from mobipulator.errors import HardwareError
+from mobipulator.errors import HardwareError, InvalidValueError
 from mobipulator.hardware import protocol
 
 F_CPU_HZ = 16_000_000
@@ -32,6 +33,12 @@ SERVO_CHANNELS = 4
 SERVO_PINS = ("D8", "D9", "D10", "D11")
 #: One UART byte at 115200 baud, 8N1: 10 bits.
 BYTE_TIME_S = 10 / 115200
+
+#: MCUSR reset-cause bits (protocol.RESET_CAUSES).
+RESET_POWER_ON = 0x01
+RESET_EXTERNAL = 0x02
+RESET_BROWN_OUT = 0x04
+RESET_WATCHDOG = 0x08
 
 _CPU_DONE = 6
 _CPU_CRASHED = 7
@@ -69,6 +76,14 @@ class OutputByte:
     value: int
 
 
+EEPROM_BYTES = 1024
+
+
+def _check_eeprom_range(offset: int, size: int) -> None:
+    if not (0 <= offset and 0 < size and offset + size <= EEPROM_BYTES):
+        raise HardwareError(f"EEPROM range {offset}..{offset + size} outside 0..{EEPROM_BYTES}")
+
+
 def _load_library(path: Path) -> ctypes.CDLL:
     lib = ctypes.CDLL(str(path))
     vp = ctypes.c_void_p
@@ -97,6 +112,10 @@ def _load_library(path: Path) -> ctypes.CDLL:
     lib.mpsim_run_until.restype = ctypes.c_int
     lib.mpsim_reset.argtypes = [vp]
     lib.mpsim_reset.restype = None
+    lib.mpsim_reset_with_cause.argtypes = [vp, ctypes.c_uint8]
+    lib.mpsim_reset_with_cause.restype = None
+    lib.mpsim_eeprom.argtypes = [vp, ctypes.c_uint32, u8p, ctypes.c_uint32, ctypes.c_int]
+    lib.mpsim_eeprom.restype = ctypes.c_int
     lib.mpsim_uart_drop_pending.argtypes = [vp]
     lib.mpsim_uart_drop_pending.restype = None
     lib.mpsim_uart_write.argtypes = [vp, ctypes.c_char_p, size]
@@ -234,12 +253,29 @@ class SimulatedUno:
                 raise HardwareError(f"no matching message within {timeout_s} s simulated")
             self.run_until(min(deadline, self.cycle + round(step_s * F_CPU_HZ)))
 
-    def reset(self) -> None:
-        """External reset, as the Uno's DTR line does when a port opens."""
+    def reset(self, cause: int = RESET_EXTERNAL) -> None:
+        """Reset the core; ``cause`` is what the firmware finds in MCUSR (default: external, as
+        the Uno's DTR line does when a port opens; ``RESET_BROWN_OUT`` for a sagging supply)."""
         with self._lock:
             handle = self._handle()
-            self._lib.mpsim_reset(handle)
+            self._lib.mpsim_reset_with_cause(handle, cause)
             self._cycle = int(self._lib.mpsim_cycle(handle))
+
+    def eeprom(self, offset: int = 0, size: int = 1024) -> bytes:
+        """The EEPROM bytes ``offset .. offset + size`` (0xFF where never written)."""
+        _check_eeprom_range(offset, size)
+        buf = (ctypes.c_uint8 * size)()
+        with self._lock:
+            # (simavr 1.6 returns -1 from a successful read: the range is checked above instead)
+            self._lib.mpsim_eeprom(self._handle(), offset, buf, size, 0)
+        return bytes(buf)
+
+    def write_eeprom(self, data: bytes, offset: int = 0) -> None:
+        """Set EEPROM bytes directly (a chip programmed beforehand; survives resets)."""
+        _check_eeprom_range(offset, len(data))
+        buf = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
+        with self._lock:
+            self._lib.mpsim_eeprom(self._handle(), offset, buf, len(data), 1)
 
     # --- UART ---------------------------------------------------------------------------------
 
@@ -348,6 +384,18 @@ class SimulatedUno:
             raise HardwareError("simulator trace buffers overflowed: run in shorter steps")
 
 
+FAULT_KINDS = ("reset", "brownout", "cut-link")
+
+
+@dataclass(frozen=True)
+class FaultRecord:
+    """A fault the bridge injected: kind, simulated time (s) and ``time.monotonic()`` then."""
+
+    kind: str
+    sim_time_s: float
+    wall_time: float
+
+
 class PtyBridge:
     """Connect a :class:`SimulatedUno` to a pseudo-terminal, in (approximately) real time.
 
@@ -391,6 +439,17 @@ class PtyBridge:
         self.opens = 0
         self.error: BaseException | None = None
         self._sent = len(sim.output)
+        #: Called in the bridge thread after every step (a servo model reading the edges).
+        self.on_step: Callable[[], None] | None = None
+        #: Called with a line of text for each client open/close and fault.
+        self.on_report: Callable[[str], None] | None = None
+        #: Drop output bytes once forwarded and all but the latest decoded messages (a long run).
+        self.trim_history = False
+        self.faults_fired: list[FaultRecord] = []
+        self._faults: list[tuple[str, float]] = []
+        self._fired: set[int] = set()
+        self._motion_at: float | None = None
+        self._decoder_in = protocol.MessageDecoder()
 
     def __enter__(self) -> PtyBridge:
         self.start()
@@ -454,19 +513,23 @@ class PtyBridge:
                 if self.connected:
                     self.connected = False
                     sim.drop_pending_input()
+                    self._session_closed()
             else:
                 if not self.connected:
                     self.connected = True
                     self.opens += 1
+                    self._session_opened()
                     if self.reset_on_open:
                         reset_at = time.monotonic() + self.boot_delay_s
                 if data and self._link_up.is_set() and reset_at is None:
+                    self._sniff(data)
                     sim.write(data)
             if reset_at is not None and time.monotonic() >= reset_at:
                 sim.reset()
                 reset_at = None
                 with sim._lock:
                     self._sent = len(sim.output)
+            self._fire_faults()
             # Pace simulated time to the wall clock; never run more than one step at once.
             target_s = sim0 + (time.monotonic() - wall0) * self.speed
             now_s = sim.time_s
@@ -482,3 +545,69 @@ class PtyBridge:
                 except OSError as exc:
                     if exc.errno != errno.EIO:
                         raise
+            if self.on_step is not None:
+                self.on_step()
+            if self.trim_history:
+                with sim._lock:
+                    del sim.output[: self._sent]
+                    self._sent = 0
+                    del sim.messages[:-64]
+
+    # --- fault injection ------------------------------------------------------------------------
+
+    def schedule_fault(self, kind: str, after_s: float) -> None:
+        """Inject a fault ``after_s`` simulated seconds after the client first tells a wheel to
+        move (the first START or SET_PULSES since it opened the port); once per opening.
+
+        ``kind``: "reset" (the reset button: MCUSR external), "brownout" (the supply sagged:
+        MCUSR brown-out), "cut-link" (the cable pulled until the client closes the port).
+        """
+        if kind not in FAULT_KINDS:
+            raise InvalidValueError("fault", kind, ", ".join(FAULT_KINDS))
+        if not (isinstance(after_s, int | float) and math.isfinite(after_s) and after_s >= 0):
+            raise InvalidValueError(f"{kind} after", after_s, "a time >= 0 s")
+        self._faults.append((kind, float(after_s)))
+
+    def _session_opened(self) -> None:
+        self._decoder_in = protocol.MessageDecoder()
+        self._motion_at = None
+        self._fired = set()
+        self._link_up.set()
+        self._report(f"client opened {self.port}")
+
+    def _session_closed(self) -> None:
+        self._report(f"client closed {self.port}")
+
+    def _sniff(self, data: bytes) -> None:
+        """Watch the client's frames for the first command that moves a wheel."""
+        if self._motion_at is not None or not self._faults:
+            return
+        for byte in data:
+            try:
+                msg = self._decoder_in.feed(byte)
+            except protocol.ProtocolError:
+                continue
+            if msg is not None and isinstance(msg.message, protocol.Start | protocol.SetPulses):
+                if not isinstance(msg.message, protocol.SetStopPulses | protocol.StoreStopPulses):
+                    self._motion_at = self.sim.time_s
+                    return
+
+    def _fire_faults(self) -> None:
+        if self._motion_at is None:
+            return
+        now = self.sim.time_s
+        for index, (kind, after_s) in enumerate(self._faults):
+            if index in self._fired or now < self._motion_at + after_s:
+                continue
+            self._fired.add(index)
+            if kind == "cut-link":
+                self.cut_link()
+            else:
+                self.sim.reset(RESET_BROWN_OUT if kind == "brownout" else RESET_EXTERNAL)
+            record = FaultRecord(kind, now, time.monotonic())
+            self.faults_fired.append(record)
+            self._report(f"fault: {kind} at {now - self._motion_at:.3f} s after the first motion")
+
+    def _report(self, text: str) -> None:
+        if self.on_report is not None:
+            self.on_report(text)
