@@ -1,4 +1,5 @@
-"""Sub-commands that talk to the robot: ``calibrate`` and ``robot run|stop|status``.
+"""Sub-commands that talk to the robot: ``calibrate`` and ``robot run|stop|status|jog|set-stop``,
+and ``robot sim``, the virtual robot to run them against.
 
 Exit status: 0 success; 1 the robot or link failed (the message says whether STOP was confirmed);
 2 bad input (a malformed file, a flag out of range); 130 interrupted (after STOP was confirmed).
@@ -11,6 +12,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from pathlib import Path
 from typing import IO, Any
 
 from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
@@ -35,11 +37,17 @@ from mobipulator.hardware.calibration_procedure import (
     run_calibration_procedure,
 )
 from mobipulator.hardware.driver import (
+    DEFAULT_STOP_BAND_US,
+    JOG_MAX_S,
     LinkPulseOutput,
     RunProgress,
     RunSettings,
+    check_stop_band,
+    check_stop_pulses,
+    jog_wheel,
     run_plan,
     stop_and_confirm,
+    store_stop_pulses,
 )
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
 
@@ -182,6 +190,13 @@ def cmd_calibrate(
                 output = LinkPulseOutput(link, check)
                 # Ends with every servo at its stop pulse, STOP confirmed, however it ends.
                 result = run_calibration_procedure(output, settings, ask=ask, clock=clock, say=say)
+                if result.fit is not None and not args.no_store:
+                    stops = [int(x) for x in result.fit.calibration.stop_pulses_us]
+                    store_stop_pulses(link, stops, _band(args))
+                    say(
+                        f"stop pulses {', '.join(map(str, stops))} us kept in the board's EEPROM: "
+                        "it outputs them from its first servo frame after any reset"
+                    )
         except (CalibrationAborted, KeyboardInterrupt) as exc:
             why = str(exc) if isinstance(exc, CalibrationAborted) else "interrupted"
             say(
@@ -224,15 +239,28 @@ def _calibration(args: argparse.Namespace) -> Calibration:
     return nominal_calibration()
 
 
+def _band(args: argparse.Namespace) -> tuple[int, int]:
+    return check_stop_band(args.stop_band, "--stop-band")
+
+
+def _stops(args: argparse.Namespace, calibration: Calibration) -> list[int]:
+    """The calibration's stop pulses, refused (exit 2) outside --stop-band before any port opens."""
+    stops = [int(x) for x in calibration.stop_pulses_us]
+    return list(check_stop_pulses(stops, _band(args), source=calibration.source or None))
+
+
 def cmd_robot_run(args: argparse.Namespace) -> int:
     from mobipulator.hardware.driver import plan_to_wire_segments
     from mobipulator.schedule import load_plan
 
     plan = load_plan(args.plan)
     calibration = _calibration(args)
-    settings = RunSettings(window=args.window, watchdog_ms=args.watchdog_ms)
-    # Refuse an out-of-range plan before opening the port (opening resets a real Uno).
+    settings = RunSettings(
+        window=args.window, watchdog_ms=args.watchdog_ms, stop_band_us=_band(args)
+    )
+    # Refuse an out-of-range plan or stop pulse before opening the port (it resets a real Uno).
     plan_to_wire_segments(plan, calibration)
+    _stops(args, calibration)
     bar = TextProgressBar() if not args.no_progress else None
     try:
         with _connected(args) as link:
@@ -256,10 +284,9 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
 
 def cmd_robot_stop(args: argparse.Namespace) -> int:
     calibration = _calibration(args) if args.calibration else nominal_calibration()
-    stops = [int(x) for x in calibration.stop_pulses_us]
+    stops = _stops(args, calibration)
     try:
         with _connected(args) as link:
-            link.ack(p.SetStopPulses(tuple(stops)))  # type: ignore[arg-type]
             st = stop_and_confirm(link, stops)
     except (HardwareError, ProtocolError) as exc:
         return _problem("robot stop", exc)
@@ -279,18 +306,25 @@ def format_status(hello: p.HelloReply | None, st: p.Status) -> str:
         )
         if st.flags & bit
     ]
+    if st.outputs_off:
+        flags.append("outputs off (no stop pulses since the reset)")
+    if st.stops_from_eeprom:
+        flags.append("stop pulses from EEPROM")
     lines = []
     if hello is not None:
         lines.append(
             f"protocol {hello.protocol_version}, firmware {hello.firmware_version}, "
             f"{hello.channels} channels, queue capacity {hello.queue_capacity}, reset cause "
-            f"0x{hello.reset_cause:02X}"
+            f"0x{hello.reset_cause:02X} ({p.reset_cause_text(hello.reset_cause)}), stop-pulse "
+            f"band {hello.stop_min_us}..{hello.stop_max_us} us"
         )
     lines += [
         f"state: {state}; flags: {', '.join(flags) or 'none'}",
         f"queue: {st.queue_depth} waiting, {st.queue_free} free; segment seq "
         f"{'none' if st.seq == p.NO_SEQ else st.seq}",
-        f"pulses: {', '.join(map(str, st.pulse_us))} us (wheels 1..4)",
+        "pulses: none (outputs off until stop pulses are set)"
+        if st.outputs_off
+        else f"pulses: {', '.join(map(str, st.pulse_us))} us (wheels 1..4)",
         f"firmware time: {st.time_ms / 1000:.3f} s; watchdog {st.watchdog_ms} ms",
         f"frames: {st.frames_ok} ok, {st.frames_bad} bad, {st.tx_dropped} replies dropped",
     ]
@@ -307,7 +341,145 @@ def cmd_robot_status(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_robot_jog(args: argparse.Namespace) -> int:
+    from mobipulator.hardware.calibration import wheel_speeds_to_pulses
+
+    calibration = _calibration(args) if args.calibration or args.speed is not None else None
+    stops = _stops(args, calibration or nominal_calibration())
+    if args.wheel not in WHEELS:
+        raise InvalidValueError("--wheel", args.wheel, "1, 2, 3 or 4")
+    if args.pulse_us is not None:
+        pulse = args.pulse_us
+        what = f"{pulse} us"
+    else:
+        speeds = [0.0, 0.0, 0.0, 0.0]
+        speeds[args.wheel - 1] = args.speed
+        assert calibration is not None
+        pulse = int(wheel_speeds_to_pulses(calibration, [speeds])[0][args.wheel - 1])
+        what = f"{args.speed:g} rad/s ({pulse} us)"
+    if not 0 < args.duration <= JOG_MAX_S:
+        raise InvalidValueError("--for", args.duration, f"a time in (0, {JOG_MAX_S:g}] s")
+    names = {1: "front-left", 2: "front-right", 3: "rear-left", 4: "rear-right"}
+    try:
+        with _connected(args) as link:
+            print(
+                f"wheel {args.wheel} ({names[args.wheel]}) at {what} for {args.duration:g} s; "
+                "the others at their stop pulses",
+                file=sys.stderr,
+            )
+            result = jog_wheel(link, args.wheel, pulse, args.duration, stops, band=_band(args))
+    except (HardwareError, ProtocolError) as exc:
+        return _problem("robot jog", exc)
+    st = result.final_status
+    print(
+        f"{'interrupted' if result.interrupted else 'done'}: wheel {args.wheel} at {what}; "
+        f"stopped (pulses {', '.join(map(str, st.pulse_us))} us)"
+    )
+    return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def cmd_robot_set_stop(args: argparse.Namespace) -> int:
+    if args.pulses is not None:
+        stops = _int_list(args.pulses, "--pulses", 4)
+        source = "--pulses"
+    else:
+        calibration = load_calibration(args.calibration)
+        stops = [int(x) for x in calibration.stop_pulses_us]
+        source = str(args.calibration)
+    stops = list(check_stop_pulses(stops, _band(args), source=source))
+    try:
+        with _connected(args) as link:
+            st = store_stop_pulses(link, stops, _band(args), source)
+    except (HardwareError, ProtocolError) as exc:
+        return _problem("robot set-stop", exc)
+    print(
+        f"stop pulses {', '.join(map(str, st.pulse_us))} us set and kept in the board's EEPROM "
+        "(used from the first servo frame after every reset)"
+    )
+    return EXIT_OK
+
+
+def cmd_robot_sim(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from mobipulator.hardware.virtual_robot import (
+        ServoModelSettings,
+        VirtualRobotOptions,
+        fault_list,
+        parse_four,
+        run_virtual_robot,
+    )
+
+    servos = ServoModelSettings(
+        gains=parse_four(args.servo_gains, "--servo-gains"),
+        stops_us=parse_four(args.servo_stops, "--servo-stops"),
+    )
+    options = VirtualRobotOptions(
+        build_dir=args.build_dir,
+        faults=fault_list(
+            [
+                ("reset", args.reset_after),
+                ("cut-link", args.cut_link_after),
+                ("brownout", args.brownout_after),
+            ]
+        ),
+        servos=servos,
+        eeprom_path=args.eeprom,
+    )
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        run_virtual_robot(options, sys.stdout, stop)
+    except HardwareError as exc:
+        return _problem("robot sim", exc)
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    print("virtual robot stopped", file=sys.stderr)
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- registration
+
+
+def _band_arg(text: str) -> tuple[int, int]:
+    try:
+        low, high = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected LOW,HIGH in us") from None
+    try:
+        return check_stop_band((low, high), "--stop-band")
+    except InvalidValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _add_band(parser: argparse.ArgumentParser) -> None:
+    lo, hi = DEFAULT_STOP_BAND_US
+    parser.add_argument(
+        "--stop-band",
+        type=_band_arg,
+        default=DEFAULT_STOP_BAND_US,
+        metavar="LOW,HIGH",
+        help=f"stop pulses accepted, us (default {lo},{hi}; the board also refuses any outside "
+        "the band it was built with)",
+    )
+
+
+def _seconds(text: str) -> float:
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a time >= 0 s")
+    return v
 
 
 def _add_port(parser: argparse.ArgumentParser, required: bool = True) -> None:
@@ -376,6 +548,12 @@ def register(sub: Any) -> None:
         help="also write the dialog's raw measurements to this CSV",
     )
     c.add_argument("--log", metavar="JSONL", help="write every frame to this JSON-lines log")
+    c.add_argument(
+        "--no-store",
+        action="store_true",
+        help="do not keep the found stop pulses in the board's EEPROM (kept by default)",
+    )
+    _add_band(c)
     c.set_defaults(handler=cmd_calibrate)
 
     r = sub.add_parser("robot", help="drive the real robot over its serial link")
@@ -400,15 +578,106 @@ def register(sub: Any) -> None:
         help="link watchdog timeout on the board, ms (default 250)",
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_band(run)
     run.set_defaults(handler=cmd_robot_run)
 
     stop = rs.add_parser("stop", help="stop every servo and confirm it")
     _add_port(stop)
     stop.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
     stop.add_argument("--log", metavar="JSONL", help="write every frame to this log")
+    _add_band(stop)
     stop.set_defaults(handler=cmd_robot_stop)
 
     status = rs.add_parser("status", help="print the firmware version and the board's status")
     _add_port(status)
     status.add_argument("--log", metavar="JSONL", help="write every frame to this log")
     status.set_defaults(handler=cmd_robot_status)
+
+    jog = rs.add_parser(
+        "jog",
+        help="turn one wheel for a few seconds (check wiring and direction)",
+        description="Turn one wheel at a wheel speed (through the calibration) or a raw pulse "
+        "width, the others at their stop pulses; then STOP, confirmed. Lift the robot first.",
+    )
+    _add_port(jog)
+    jog.add_argument("--wheel", type=int, required=True, help="wheel 1..4 (KINEMATICS.md)")
+    how = jog.add_mutually_exclusive_group(required=True)
+    how.add_argument("--speed", type=float, metavar="W", help="wheel speed, rad/s (forward > 0)")
+    how.add_argument("--pulse-us", type=int, metavar="P", help="raw pulse width, us")
+    jog.add_argument(
+        "--for",
+        dest="duration",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help=f"seconds (default 2, at most {JOG_MAX_S:g})",
+    )
+    jog.add_argument(
+        "--calibration", metavar="TOML", help="servo calibration (default: the nominal one)"
+    )
+    jog.add_argument("--log", metavar="JSONL", help="write every frame to this log")
+    _add_band(jog)
+    jog.set_defaults(handler=cmd_robot_jog)
+
+    ss = rs.add_parser(
+        "set-stop",
+        help="keep stop pulses in the board's EEPROM (used after every reset)",
+        description="Set the four stop pulses and keep them in the board's EEPROM (with a CRC "
+        "and a layout version), so that after any reset (power-on, port open, brown-out) the "
+        "board outputs them from its first servo frame. Without a record it outputs no pulse "
+        "until the host sends stop pulses.",
+    )
+    _add_port(ss)
+    src2 = ss.add_mutually_exclusive_group(required=True)
+    src2.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
+    src2.add_argument("--pulses", metavar="P1,P2,P3,P4", help="the four stop pulses, us")
+    ss.add_argument("--log", metavar="JSONL", help="write every frame to this log")
+    _add_band(ss)
+    ss.set_defaults(handler=cmd_robot_set_stop)
+
+    from mobipulator.hardware.virtual_robot import DEFAULT_GAINS, DEFAULT_STOPS
+
+    sim = rs.add_parser(
+        "sim",
+        help="a virtual robot: the firmware in a simulator behind a pseudo-terminal",
+        description="Run the real firmware in libsimavr behind a pseudo-terminal until "
+        "interrupted; prints 'port: PATH' first, then the model wheels' speeds and turns. "
+        "Every robot command and calibrate --port work against PATH. Fault times count from "
+        "the client's first START or SET_PULSES after it opened the port, once per opening.",
+    )
+    sim.add_argument(
+        "--reset-after", type=_seconds, metavar="S", help="reset the board (reset button)"
+    )
+    sim.add_argument(
+        "--cut-link-after",
+        type=_seconds,
+        metavar="S",
+        help="cut the serial link (both ways) until the client closes the port",
+    )
+    sim.add_argument(
+        "--brownout-after", type=_seconds, metavar="S", help="reset by a brown-out (MCUSR BORF)"
+    )
+    sim.add_argument(
+        "--servo-gains",
+        default=",".join(f"{g:g}" for g in DEFAULT_GAINS),
+        metavar="G1,G2,G3,G4",
+        help="model servo gains, rad/s per us past the dead band; negative = mirrored "
+        f"(default {','.join(f'{g:g}' for g in DEFAULT_GAINS)})",
+    )
+    sim.add_argument(
+        "--servo-stops",
+        default=",".join(f"{s:g}" for s in DEFAULT_STOPS),
+        metavar="S1,S2,S3,S4",
+        help="the model servos' true stop pulses, us "
+        f"(default {','.join(f'{s:g}' for s in DEFAULT_STOPS)})",
+    )
+    sim.add_argument(
+        "--eeprom", type=Path, metavar="FILE", help="keep the board's EEPROM in this file"
+    )
+    sim.add_argument(
+        "--build-dir",
+        type=Path,
+        default=None,
+        help="where to build the firmware and simulator (default ~/.cache/mobipulator/robot-sim)",
+    )
+    sim.set_defaults(handler=cmd_robot_sim)

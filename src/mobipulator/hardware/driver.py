@@ -491,3 +491,71 @@ class LinkPulseOutput:
             HardwareError: the board did not confirm.
         """
         self.confirmed = stop_and_confirm(self.link, [int(x) for x in stop_pulse_us])
+
+
+#: Longest jog: a wiring check, not a way to drive the robot.
+JOG_MAX_S = 60.0
+
+
+@dataclass(frozen=True)
+class JogResult:
+    """Outcome of ``jog_wheel``: the pulses sent and the STATUS that confirmed the stop."""
+
+    wheel: int
+    pulse_us: tuple[int, int, int, int]
+    stop_pulses_us: tuple[int, int, int, int]
+    interrupted: bool
+    final_status: p.Status
+
+
+def jog_wheel(
+    link: Link,
+    wheel: int,
+    pulse_us: int,
+    duration_s: float,
+    stop_pulses_us: Sequence[int],
+    *,
+    band: Sequence[int] = DEFAULT_STOP_BAND_US,
+    sleep: Callable[[float], None] = time.sleep,
+) -> JogResult:
+    """Turn one wheel (1..4) at ``pulse_us`` for ``duration_s``, the others at their stop pulses,
+    then STOP and confirm it (also on Ctrl-C or any error). The link's heartbeat keeps the board's
+    watchdog fed meanwhile; a board reset ends the jog at once.
+
+    Raises:
+        InvalidValueError: wheel, pulse, duration or stop pulses out of range (nothing sent).
+        HardwareError: the link failed or the board reset (STOP re-sent and confirmed).
+    """
+    if wheel not in (1, 2, 3, 4):
+        raise InvalidValueError("--wheel", wheel, "1, 2, 3 or 4")
+    if not (isinstance(pulse_us, int) and p.PULSE_MIN_US <= pulse_us <= p.PULSE_MAX_US):
+        raise InvalidValueError("--pulse-us", pulse_us, f"{p.PULSE_MIN_US}..{p.PULSE_MAX_US} us")
+    if not (isinstance(duration_s, int | float) and 0 < duration_s <= JOG_MAX_S):
+        raise InvalidValueError("--for", duration_s, f"a time in (0, {JOG_MAX_S:g}] s")
+    stops = check_stop_pulses(stop_pulses_us, band, link.hello)
+    pulses = list(stops)
+    pulses[wheel - 1] = pulse_us
+    interrupted = False
+    failure: BaseException | None = None
+    try:
+        link.ack(p.SetStopPulses(stops))
+        with link.keepalive() as check:
+            link.ack(p.SetPulses(tuple(pulses)))  # type: ignore[arg-type]
+            end = time.monotonic() + duration_s
+            while (left := end - time.monotonic()) > 0:
+                sleep(min(left, 0.05))
+                check()
+    except KeyboardInterrupt:
+        interrupted = True
+    except MobipulatorError as exc:
+        failure = exc
+    try:
+        final = stop_and_confirm(link, stops)
+    except MobipulatorError as stop_exc:
+        raise HardwareError(
+            f"{failure or 'jog'}; STOP could not be confirmed ({stop_exc}); the board's link "
+            "watchdog stops every servo within its timeout"
+        ) from (failure or stop_exc)
+    if failure is not None:
+        raise HardwareError(f"{failure}; stop pulses re-sent, STOP confirmed") from failure
+    return JogResult(wheel, tuple(pulses), stops, interrupted, final)  # type: ignore[arg-type]

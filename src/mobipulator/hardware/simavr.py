@@ -576,6 +576,7 @@ class PtyBridge:
         self._report(f"client opened {self.port}")
 
     def _session_closed(self) -> None:
+        self._motion_at = None  # faults not yet fired are for the next opening
         self._report(f"client closed {self.port}")
 
     def _sniff(self, data: bytes) -> None:
