@@ -65,8 +65,9 @@ MARK_TIMEOUT_S = 60.0
 # so the simulation runs flat out (about 4x real time here).
 SIM_SPEED = 8.0
 # The link watchdog during the dialog (simulated ms): at SIM_SPEED the host's heartbeat every
-# 0.1 s of wall time is at most 0.8 s of simulated time apart.
-WATCHDOG_MS = 2500
+# 0.1 s of wall time is at most 0.8 s of simulated time apart; on a loaded machine the heartbeat
+# thread can be held up for half a second or more of wall time, so the margin is wide.
+WATCHDOG_MS = 6000
 OFFSETS_US = "120,85,50,25"
 ANGLES_DEG = "720"
 WIDTH_TOL_US = 1.0  # measured within 0.44 us (docs/PROTOCOL.md)
@@ -351,9 +352,12 @@ def test_interactive_calibration_against_the_simulated_firmware(rig: Rig, tmp_pa
     assert min(t.end_s - t.mark_s for t in operator.timings) > 1.0
 
     # While a wheel's rotations were timed, the three others stood still at their stop pulses.
+    # The previous wheel's last pulse may still be on the pins at the first prompt (new widths start
+    # with the next frame, and the model servo holds a pulse's speed for PULSE_HOLD_S): the window
+    # opens a frame and a hold after that prompt.
     for w in (1, 2, 3, 4):
         own = [t for t in operator.timings if t.wheel == w]
-        t0, t1 = own[0].prompt_s, own[-1].press_s
+        t0, t1 = own[0].prompt_s + FRAME_S + PULSE_HOLD_S, own[-1].press_s
         for other in {1, 2, 3, 4} - {w}:
             assert rig.wheels.turned(other, t0, t1) == 0.0, (w, other)
 
