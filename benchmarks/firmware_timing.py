@@ -47,6 +47,7 @@ def traffic(n_bytes: int, seed: int) -> bytes:
 def width_errors(elf: Path, lib: Path, seconds: float, busy: bool) -> np.ndarray:
     with SimulatedUno(elf, lib) as uno:
         uno.run_for(0.01)
+        uno.request(p.SetStopPulses((1500, 1500, 1500, 1500)), 250)  # outputs on (protocol 2)
         uno.request(p.SetPulses(COMMAND), 1)
         uno.run_for(0.021)
         since = uno.cycle
@@ -67,6 +68,7 @@ def segment_lag(elf: Path, lib: Path) -> np.ndarray:
     durations = np.random.default_rng(11).integers(20, 71, 100)
     with SimulatedUno(elf, lib) as uno:
         uno.run_for(0.01)
+        uno.request(p.SetStopPulses((1500, 1500, 1500, 1500)), 250)  # outputs on (protocol 2)
         k = 0
         for _ in range(16):
             uno.request(p.QueueSegment(k, int(durations[k]), (1000 + 11 * k, 1500, 1500, 1500)), 1)
@@ -96,6 +98,7 @@ def watchdog_latency(elf: Path, lib: Path, trials: int) -> np.ndarray:
     rng = np.random.default_rng(1)
     with SimulatedUno(elf, lib) as uno:
         uno.run_for(0.01)
+        uno.request(p.SetStopPulses((1500, 1500, 1500, 1500)), 250)  # outputs on (protocol 2)
         for _ in range(trials):
             uno.request(p.SetPulses((1700, 1300, 1700, 1300)), 1)
             uno.run_for(float(rng.uniform(0.0, 0.02)))  # random phase against the servo frame

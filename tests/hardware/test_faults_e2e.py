@@ -8,6 +8,7 @@ say how many segments had started, re-send the stop pulses and confirm STOP.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -204,3 +205,15 @@ def test_a_second_program_on_the_port_is_refused_and_named(bench) -> None:
         holder.kill()
         holder.wait()
     open_serial_port(bridge.port).close()  # free again
+
+
+def test_the_reset_detection_benchmark_runs(build_dir, firmware_build, simulator_library, capsys):
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        import reset_detection
+    finally:
+        sys.path.pop(0)
+    assert reset_detection.main(["--resets", "1", "--build-dir", str(build_dir)]) == 0
+    out = capsys.readouterr().out
+    assert re.search(r"\| READY \| reset \| 1 \| [\d.]+ ms \| [\d.]+ ms \| 1/1 \|", out), out
+    assert re.search(r"\| board time \| brownout \| 1 \| [\d.]+ ms \| [\d.]+ ms \| 1/1 \|", out)
