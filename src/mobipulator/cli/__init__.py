@@ -7,9 +7,12 @@ Exit status: 0 success, 1 the run found a problem (a constraint violation, a pla
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
+import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
@@ -25,11 +28,20 @@ COMMAND_MODULES = [
     "mobipulator.cli.view",
     "mobipulator.cli.plan",
     "mobipulator.cli.run",
+    "mobipulator.cli.camera",
 ]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (argparse prints the usage first)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    """The parser of every sub-command (sub-parsers are :class:`OneLineParser` too)."""
+    parser = OneLineParser(
         prog="mobipulator",
         description="Model, plan, simulate, see and drive a robot that moves a sheet of paper.",
     )
@@ -47,20 +59,46 @@ def _version() -> str:
     return f"mobipulator {__version__}"
 
 
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so that the interpreter's final flush cannot fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one command; returns the exit status (see the module docstring)."""
+    if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
+        sys.stderr = open(os.devnull, "w")
     parser = build_parser()
     args = parser.parse_args(argv)
+    name = str(args.command)
     try:
-        return int(args.handler(args))
+        code = int(args.handler(args))
+        sys.stdout.flush()  # a full disk behind ``> file`` shows here, not at exit
+        return code
     except MobipulatorError as exc:
-        print(f"mobipulator {args.command}: error: {exc}", file=sys.stderr)
+        print(f"mobipulator {name}: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except BrokenPipeError:  # output piped into a pager that quit early
+        _silence_stdout()
         return EXIT_OK
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except OSError as exc:
+        # An output that filled up while being written (``> /dev/full``, a quota, ``ulimit -f``):
+        # files are checked before the work and written atomically, so nothing is torn.
+        if exc.errno not in _OUTPUT_ERRNOS:
+            raise
+        _silence_stdout()
+        print(
+            f"mobipulator {name}: error: cannot write the output: {exc.strerror}", file=sys.stderr
+        )
+        return EXIT_BAD_INPUT
 
 
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+_OUTPUT_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EIO}

@@ -5,24 +5,30 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import (
+    atomic_directory,
+    atomic_write_text,
+    check_output_dir,
+    check_output_file,
+)
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
     add_sample_step_option,
     add_simulation_options,
+    check_plan_for_scenario,
     fmt_pose,
     plot_path,
-    positive_float,
     print_result,
     run_simulation,
     save_plot,
     scenario_arg,
 )
+from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import PATTERNS, sheet_twist_at_robot
@@ -47,12 +53,14 @@ def cmd_validate(args: argparse.Namespace) -> int:
     print(f"  smallest start clearance: {CONSTRAINTS[worst].name} {M[worst] * 1000:.1f} mm")
     if args.plan:
         plan = load_plan(args.plan)
-        plan.check_speed_limit()
+        check_plan_for_scenario(sc, plan, args.plan)
         print(f"{args.plan}: ok — {len(plan.segments)} segments, {plan.duration:.3f} s")
     return EXIT_OK
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
+    if args.plot:
+        check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
     plan = load_plan(args.plan)
     result = run_simulation(sc, plan, args)
@@ -64,7 +72,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         p = save_plot(result, args.plot)
         if not args.json:
             print(f"plot: {p}")
-    return EXIT_OK if result.ok else EXIT_PROBLEM
+    if not result.ok:
+        return EXIT_PROBLEM
+    return EXIT_OK if args.no_goal or result.goal_reached else EXIT_PROBLEM
 
 
 def cmd_info(args: argparse.Namespace) -> int:
@@ -98,13 +108,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from mobipulator.viz.outputs import format_visuals, write_visuals
 
-    out = Path(args.output)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidValueError(
-            "--output", str(out), f"a folder that can be created ({exc.strerror or exc})"
-        ) from None
+    out = check_output_dir(args.output, "--output")
     sc = default_scenario()
     from mobipulator.cli.plan import format_rows, run_planner, summary_rows
 
@@ -117,14 +121,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(format_rows(summary_rows(planning, sc, result)))
     from mobipulator.schedule import save_plan
 
-    plan_path = save_plan(plan, out / "plan.json")
-    (out / "result.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n")
+    # Plan, result and pictures are rendered apart and moved in together: an interrupted demo
+    # leaves the previous run's files as they were.
     try:
-        visuals = write_visuals(result, out)
+        with atomic_directory(out) as stage:
+            save_plan(plan, stage / "plan.json")
+            atomic_write_text(stage / "result.json", json.dumps(result.to_dict(), indent=2) + "\n")
+            staged = write_visuals(result, stage)
     except OSError as exc:
         raise InvalidValueError(
             "--output", str(out), f"a writable folder ({exc.strerror or exc})"
         ) from None
+    plan_path = out / "plan.json"
+    visuals = {kind: out / p.name for kind, p in staged.items()}
     print_result(result, sys.stdout)
     print(f"plan: {plan_path}\nresult: {out / 'result.json'}\n{format_visuals(visuals)}")
     # A plan that does not reach the goal is a problem even when it breaks no constraint.
@@ -147,11 +156,18 @@ def register(sub: Any) -> None:
         help="run a plan in the exact simulator or the friction simulator",
         description="Run a plan from a scenario's start with the exact no-slip model "
         "(or, with --physics friction, the friction model at the scenario's fixed step); "
-        "stop at the first constraint violation (exit 1).",
+        "stop at the first constraint violation (exit 1). A plan that leaves the sheet "
+        "outside the goal's tolerance exits 1 as well (see --no-goal).",
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument("plan", help="plan JSON file")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument(
+        "--no-goal",
+        action="store_true",
+        help="exit 0 when no constraint is violated, wherever the sheet ends (a maneuver, not a "
+        "task); by default a plan that leaves the sheet outside the goal's tolerance exits 1",
+    )
     p.add_argument(
         "--plot",
         type=plot_path,
@@ -174,7 +190,7 @@ def register(sub: Any) -> None:
     p.add_argument("--output", "-o", default="out/demo", help="output folder (default out/demo)")
     p.add_argument(
         "--time-budget",
-        type=positive_float,
+        type=TIME_BUDGET,
         default=5.0,
         metavar="S",
         help="planning budget [s] (default 5)",

@@ -31,7 +31,6 @@ import functools
 import itertools
 import json
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,7 +39,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mobipulator.errors import InvalidValueError
+from mobipulator.atomic import atomic_write_text
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.inputs import load_toml
 
 FORMAT_NAME = "mobipulator-servo-calibration"
 FORMAT_VERSION = 1
@@ -428,7 +429,7 @@ def _check_curve(offsets: Sequence[float], speeds: Sequence[float], where: str) 
             list(offsets),
             f"at least 2 knots and as many as {where}.speed_rad_s ({len(speeds)})",
         )
-    if not all(math.isfinite(v) for v in [*offsets, *speeds]):
+    if not all(is_finite_number(v) for v in [*offsets, *speeds]):
         raise InvalidValueError(f"{where}", list(offsets), "finite numbers")
     if offsets[0] != 0.0 or any(b <= a for a, b in itertools.pairwise(offsets)):
         raise InvalidValueError(
@@ -483,15 +484,15 @@ def calibration_to_toml(calibration: Calibration) -> str:
 
 
 def save_calibration(calibration: Calibration, path: str | Path) -> None:
-    """Write ``calibration`` as TOML to ``path``."""
-    Path(path).write_text(calibration_to_toml(calibration), encoding="utf-8")
+    """Write ``calibration`` as TOML to ``path``, atomically (creating parent folders)."""
+    atomic_write_text(path, calibration_to_toml(calibration))
 
 
 def _number(table: Mapping[str, Any], key: str, where: str) -> float:
     if key not in table:
         raise InvalidValueError(f"{where}.{key}", None, "a number (the key is missing)")
     value = table[key]
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+    if not is_finite_number(value):
         raise InvalidValueError(f"{where}.{key}", value, "a finite number")
     return float(value)
 
@@ -532,8 +533,9 @@ def _calibration_from_dict(data: Mapping[str, Any]) -> Calibration:
     _unknown_keys(data, {"format", "version", "source", "wheel"}, "")
     if data.get("format") != FORMAT_NAME:
         raise InvalidValueError("format", data.get("format"), repr(FORMAT_NAME))
-    if data.get("version") != FORMAT_VERSION:
-        raise InvalidValueError("version", data.get("version"), str(FORMAT_VERSION))
+    # true == 1 in Python: insist on the TOML integer.
+    if type(data.get("version")) is not int or data.get("version") != FORMAT_VERSION:
+        raise InvalidValueError("version", data.get("version"), f"the integer {FORMAT_VERSION}")
     text = data.get("source", "")
     if not isinstance(text, str):
         raise InvalidValueError("source", text, "a string")
@@ -581,11 +583,7 @@ def load_calibration(path: str | Path) -> Calibration:
         InvalidValueError: the file is not valid TOML or a value is outside what is accepted; the
             error names the file, the key, the value and what is accepted.
     """
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InvalidValueError("calibration file", str(p), f"a readable file ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise InvalidValueError("calibration file", str(p), f"valid TOML ({exc})") from exc
-    return calibration_from_dict(data, source=str(p))
+    data = load_toml(
+        path, "a UTF-8 TOML calibration (docs/calibration.md)", kind="calibration file"
+    )
+    return calibration_from_dict(data, source=str(path))

@@ -26,6 +26,7 @@ over the emitted segments.
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import math
@@ -40,9 +41,21 @@ from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.planning import reeds_shepp
-from mobipulator.planning.base import PlanningResult, PlanningStatus
+from mobipulator.planning.base import (
+    PlanningResult,
+    PlanningStatus,
+    check_options,
+    check_planning_arguments,
+)
 from mobipulator.planning.feasibility import check_task
-from mobipulator.planning.grasps import BudgetExceeded, GraspGraph, connect, grasp_graph
+from mobipulator.planning.grasps import (
+    BudgetExceeded,
+    GraspGraph,
+    connect,
+    grasp_graph,
+    random_standings,
+    with_extra_grasps,
+)
 from mobipulator.planning.metrics import CostWeights, cost_of, plan_metrics
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import (
@@ -52,6 +65,7 @@ from mobipulator.planning.primitives import (
     rear_axle_pose,
     reverse,
     run,
+    turn_in_place,
 )
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -122,6 +136,38 @@ class SearchOptions:
             raise InvalidValueError("expansion_candidates", self.expansion_candidates, ">= 1")
 
 
+@dataclass(frozen=True)
+class _Level:
+    """One resolution of the search: carry step and radius [m], closed-set cells [m], [rad]."""
+
+    step: float
+    radius: float
+    xy: float
+    heading: float
+    #: also half-length carries where full ones fail, single-wheel sweeps and turns in place
+    rich: bool
+
+
+def _levels(o: SearchOptions, b: float) -> list[_Level]:
+    """The options' resolution, then two finer ones for the restarts (shorter steps, tighter
+    arcs down to the single-wheel sweep radius ``b``, smaller cells, and the single-wheel sweeps
+    and turns in place as extra children)."""
+    r = o.turning_radius
+    return [
+        _Level(o.step_length, r, o.xy_resolution, o.heading_resolution, False),
+        _Level(
+            0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution, True
+        ),
+        _Level(
+            0.25 * o.step_length,
+            max(b, 0.45 * r),
+            0.25 * o.xy_resolution,
+            0.5 * o.heading_resolution,
+            True,
+        ),
+    ]
+
+
 @dataclass
 class _Node:
     T: FloatArray  # robot pose on the desk
@@ -129,6 +175,9 @@ class _Node:
     g: float
     segs: tuple[Segment, ...]  # from the parent
     parent: _Node | None
+    h: float = 0.0  # heuristic cost-to-go
+    # A half-length carry to try instead when this (full-length) carry turns out invalid.
+    alt: tuple[FloatArray, Segment] | None = None
 
 
 @dataclass(frozen=True)
@@ -136,6 +185,17 @@ class _GoalGrasp:
     k: int
     T: FloatArray  # robot pose with the sheet at its goal
     Q: FloatArray  # its rear-axle midpoint
+
+
+#: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
+#: time). Forward at the options' resolution first, then backward from the goal, then finer.
+_STAGES: tuple[tuple[str, int, float], ...] = (
+    ("forward", 0, 0.45),
+    ("backward", 0, 0.75),
+    ("forward", 1, 0.88),
+    ("backward", 1, 0.95),
+    ("forward", 2, 1.0),
+)
 
 
 class _Roadmap:
@@ -236,12 +296,7 @@ class SearchPlanner:
     name = "search"
 
     def __init__(self, **options: Any) -> None:
-        known = set(SearchOptions.__dataclass_fields__)
-        unknown = sorted(set(options) - known)
-        if unknown:
-            raise InvalidValueError(
-                f"planner option {unknown[0]}", options[unknown[0]], f"one of {sorted(known)}"
-            )
+        check_options(self.name, options, set(SearchOptions.__dataclass_fields__))
         opts = dict(options)
         opts["weights"] = _weights(opts.get("weights"))
         self.options = SearchOptions(**opts)
@@ -249,12 +304,9 @@ class SearchPlanner:
     # ------------------------------------------------------------------------------------
     def plan(self, scenario: Scenario, time_budget: float = 5.0) -> PlanningResult:
         """Plan for ``scenario`` within ``time_budget`` [s] of wall-clock time."""
-        if isinstance(time_budget, bool) or not isinstance(time_budget, (int, float)):
-            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
-        if not (math.isfinite(time_budget) and time_budget > 0):
-            raise InvalidValueError("time_budget", time_budget, "a finite number of seconds > 0")
+        time_budget = check_planning_arguments(scenario, time_budget)
         t0 = time.perf_counter()
-        run_ = _Run(self.options, scenario, float(time_budget), t0)
+        run_ = _Run(self.options, scenario, time_budget, t0)
         return run_.solve()
 
 
@@ -269,12 +321,18 @@ class _Run:
         self.t0 = t0
         self.deadline = t0 + _SEARCH_SHARE * budget
         self.wheel = opts.speed_fraction * sc.robot.max_wheel_speed
-        self.r = opts.turning_radius
         self.checker = MotionChecker(sc.world, sc.robot, opts.check_resolution)
         self.start = State(np.asarray(sc.robot_start, float), sc.shape_start)
         self.expansions = 0
+        self.rejected = 0  # popped nodes whose motion from the parent was invalid
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
-        w = opts.weights
+        self.set_level(_levels(opts, sc.robot.b)[0])
+
+    def set_level(self, level: _Level) -> None:
+        """Use the carry step and radius and the closed-set cells of ``level``."""
+        self.level = level
+        self.r = level.radius
+        w = self.o.weights
         v_arc = carry_speed(self.robot, "L", self.r, self.wheel)
         # Cost per metre of carrying (time and moving together), the heuristic's scale.
         self.carry_cost_per_m = (w.time + w.together) / v_arc
@@ -296,7 +354,7 @@ class _Run:
         T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
         meta = {"planner": "search", "scenario": self.sc.name, "status": status.value}
         plan = Plan(self.robot, segs, meta)
-        st: dict[str, Any] = {"expansions": self.expansions}
+        st: dict[str, Any] = {"expansions": self.expansions, "rejected": self.rejected}
         st["states_checked"] = self.checker.states_checked
         st.update(stats or {})
         m = plan_metrics(plan, self.start.T_desk_robot, self.start.T_sheet_robot)
@@ -311,8 +369,13 @@ class _Run:
 
     # ------------------------------------------------------------------------------------
     def solve(self) -> PlanningResult:
+        early = self.prepare()
+        return early if early is not None else self.search_stages()
+
+    def prepare(self) -> PlanningResult | None:
+        """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here."""
         sc = self.sc
-        reason = check_task(sc)
+        reason = check_task(sc, self.deadline)
         if reason is not None:
             return self.result(PlanningStatus.INFEASIBLE, reason, ())
         try:
@@ -342,24 +405,146 @@ class _Run:
             self.o.weights,
         )
         goals = self.goal_grasps()
+        fitting = 0  # sampled standings that fit at the goal
+        if not goals and start_links and sc.robot_goal is None:
+            # No grasp of the graph fits at the goal (a tight corner, clutter): add standings
+            # at any depth, lateral offset and tilt that fit there, joined to the graph.
+            try:
+                graph, fitting = self.goal_standings(graph)
+            except BudgetExceeded:
+                return self.timeout("looking for grasps that fit at the goal")
+            self.roadmap = rm = _Roadmap(
+                graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
+            )
+            goals = self.goal_grasps()
         if not goals and not start_links:
+            # Not a proof (the joining moves are a finite set): no INFEASIBLE claim.
             return self.result(
-                PlanningStatus.INFEASIBLE,
-                "the robot's start on the sheet cannot be joined to the regrasp graph (it must "
-                "face a sheet edge within 80 degrees, hands inside and feet outside), and that "
-                "start grasp does not fit at the goal",
+                PlanningStatus.APPROXIMATE,
+                "the robot's start on the sheet could not be joined to the regrasp graph by "
+                "the hand moves tried (turning square, sliding, pivots about either hand), and "
+                "that standing does not fit at the goal; no plan was searched for",
+                (),
+            )
+        if not goals and sc.robot_goal is not None:
+            return self.result(
+                PlanningStatus.APPROXIMATE,
+                "the final robot pose could not be joined to the regrasp graph by the hand "
+                "moves tried; no plan was searched for",
+                (),
+            )
+        if not goals and fitting:
+            return self.result(
+                PlanningStatus.APPROXIMATE,
+                f"{fitting} sampled standings of the robot fit with the sheet at its goal, but "
+                "none could be joined to the regrasp graph by the hand moves tried",
                 (),
             )
         if not goals:
-            what = (
-                "the final robot pose cannot be reached by any regrasp"
-                if sc.robot_goal is not None
-                else "no grasp of the sheet puts the robot on the desk and clear of obstacles "
-                f"with the sheet at its goal ({len(rm.shapes)} grasps tried)"
+            return self.result(
+                PlanningStatus.INFEASIBLE,
+                "no grasp of the sheet puts the robot on the desk and clear of obstacles with "
+                f"the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
+                "tried)",
+                (),
             )
-            return self.result(PlanningStatus.INFEASIBLE, what, ())
         self.goals = goals
-        return self.search()
+        return None
+
+    def search_stages(self) -> PlanningResult:
+        """Use the whole budget before giving up: the stages of :data:`_STAGES` in turn, each
+        until its share of the search time (a stage that runs out of states early passes its
+        time on). Forward stages search from the start; a backward stage searches from the
+        goal state of the most promising goal grasp to the start state and returns its plan
+        reversed (a motion run backwards visits the same states, so it is as valid): tight
+        goals (corners, clutter) are easier to leave than to enter."""
+        levels = _levels(self.o, self.robot.b)
+        final = self.deadline
+        begin = time.perf_counter()
+        last: PlanningResult | None = None
+        timed_out = False
+        tried: list[str] = []
+        for direction, li, share in _STAGES:
+            stage_end = begin + share * (final - begin)
+            if stage_end <= time.perf_counter() + 0.01 and last is not None:
+                continue  # the first forward stage always runs (it reports its own timeout)
+            self.deadline = stage_end
+            tried.append(f"{direction} {li}")
+            if direction == "forward":
+                self.set_level(levels[li])
+                res: PlanningResult | None = self.search()
+                assert res is not None
+                last = res
+            else:
+                res = self.backward(levels[li])
+            self.deadline = final
+            if res is not None and res.status is PlanningStatus.EXACT:
+                res.stats["resolution_level"] = li
+                res.stats["direction"] = direction
+                return res
+            if res is not None and res.status is PlanningStatus.TIMEOUT:
+                timed_out = True
+        assert last is not None
+        why = (
+            f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
+            "search's closest approach)"
+        )
+        status = PlanningStatus.TIMEOUT if timed_out else PlanningStatus.APPROXIMATE
+        if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
+            why = f"the time budget of {self.budget:.3g} s ran out; {why}"
+        return dataclasses.replace(last, status=status, reason=why)
+
+    def backward(self, level: _Level) -> PlanningResult | None:
+        """Search from the goal state of the most promising goal grasp back to the start state
+        (the scenario reversed, with the start as the final robot pose), until the deadline;
+        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
+        sc, rm = self.sc, self.roadmap
+        _, order = self.heuristic(self.start.T_desk_robot[None], [rm.start])
+        gg = self.goals[int(order[0][0])]
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (reversed)",
+            robot_start=gg.T,
+            sheet_start=np.asarray(sc.sheet_goal, float),
+            sheet_goal=np.asarray(sc.sheet_start, float),
+            robot_goal=np.asarray(sc.robot_start, float),
+        )
+        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub.deadline = self.deadline
+        early = sub.prepare()
+        if early is None:
+            sub.set_level(level)
+            res = sub.search()
+        else:
+            res = early
+        self.expansions += sub.expansions
+        self.rejected += sub.rejected
+        if res.status is not PlanningStatus.EXACT:
+            return res if res.status is PlanningStatus.TIMEOUT else None
+        return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
+
+    def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
+        """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
+        drawn at random (seeded: the same task gives the same grasps), best clearance first;
+        and how many of the sampled standings fit."""
+        sc, robot = self.sc, self.robot
+        rng = np.random.default_rng(13)
+        S = random_standings(rng, robot, sc.world.sheet_half_extent, 400, sc.world.margins)
+        C = clearance_matrix(sc.world, robot, se2.compose(sc.sheet_goal, S), S).min(-1)
+        order = [int(i) for i in np.argsort(-C) if C[i] >= 0.0]
+        picked: list[FloatArray] = []
+        for i in order:
+            if len(picked) >= count:
+                break
+            # Spread out: at least 2 cm (front axle) or 20 degrees from those already picked.
+            if all(
+                np.hypot(*(S[i, :2] - p[:2])) > 0.02
+                or abs(float(se2.wrap_angle(S[i, 2] - p[2]))) > 0.35
+                for p in picked
+            ):
+                picked.append(S[i])
+        extended = with_extra_grasps(robot, sc.world, graph, picked, self.wheel, self.deadline)
+        return extended, len(order)
 
     def timeout(self, during: str) -> PlanningResult:
         return self.result(
@@ -406,7 +591,13 @@ class _Run:
         the shortest does not, or the other way round). Paths that miss the goal are dropped."""
         Q0 = rear_axle_pose(self.robot, T)
         paths = [reeds_shepp.shortest_path(Q0, Q_goal, self.r)]
-        if self.cusp_cost_m > 0:
+        # A path without cusps is also the cheapest under any cusp cost.
+        cusps = sum(
+            1
+            for p, q in itertools.pairwise(paths[0].segments)
+            if _kind_length(p)[1] * _kind_length(q)[1] < 0
+        )
+        if self.cusp_cost_m > 0 and cusps:
             paths.append(reeds_shepp.shortest_path(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m))
         out: list[tuple[Segment, ...]] = []
         words: set[tuple[tuple[str, float], ...]] = set()
@@ -420,9 +611,12 @@ class _Run:
                 for kind, length in parts
                 if abs(length) > 1e-12
             )
-            T1, _ = run(self.robot, T, S, segs)
-            dpos, dth = se2.distance(rear_axle_pose(self.robot, T1), Q_goal)
-            if dpos <= 1e-7 and dth <= 1e-7:
+            x, y, th = _carry_end(self.robot, T, segs)
+            a = self.robot.a
+            dx = x - a * math.cos(th) - float(Q_goal[0])
+            dy = y - a * math.sin(th) - float(Q_goal[1])
+            dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
+            if math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7:
                 out.append(segs)
         return out
 
@@ -441,10 +635,10 @@ class _Run:
         return c
 
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
-        o = self.o
-        n_h = max(1, round(2 * math.pi / o.heading_resolution))
+        lv = self.level
+        n_h = max(1, round(2 * math.pi / lv.heading))
         h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
-        return (round(T[0] / o.xy_resolution), round(T[1] / o.xy_resolution), h, k)
+        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k)
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -454,13 +648,36 @@ class _Run:
             n = n.parent
         return [s for p in reversed(parts) for s in p]
 
+    def carry_primitives(self) -> tuple[list[Segment], list[Segment | None]]:
+        """The carries of this level and their half-length versions (None: no half version).
+
+        Arcs of the level's radius and straight lines, forwards and backwards; single-wheel
+        sweeps (arcs of radius ``b``, one foot still) and turns in place by the heading cell.
+        """
+        lv, robot, wheel = self.level, self.robot, self.wheel
+        full: list[Segment] = []
+        half: list[Segment | None] = []
+        for sgn in (1.0, -1.0):
+            for kd in KINDS:
+                full.append(carry(robot, kd, sgn * lv.step, lv.radius, wheel))
+                half.append(carry(robot, kd, 0.5 * sgn * lv.step, lv.radius, wheel))
+            if not lv.rich:
+                continue
+            if lv.radius > robot.b + 1e-9:
+                for kd in ("L", "R"):
+                    full.append(carry(robot, kd, sgn * lv.step, robot.b, wheel))
+                    half.append(carry(robot, kd, 0.5 * sgn * lv.step, robot.b, wheel))
+            full.append(turn_in_place(robot, sgn * lv.heading, wheel))
+            half.append(None)
+        return full, half
+
     def search(self) -> PlanningResult:
         o, rm, robot = self.o, self.roadmap, self.robot
         w = o.weights
         counter = itertools.count()
         T0 = self.start.T_desk_robot
-        root = _Node(T0, rm.start, 0.0, (), None)
         h0, order0 = self.heuristic(T0[None], [rm.start])
+        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
         open_: list[tuple[float, int, _Node, np.ndarray]] = [
             (float(h0[0]), next(counter), root, order0[0])
         ]
@@ -469,12 +686,15 @@ class _Run:
         best_partial: tuple[float, _Node] = (float(h0[0]), root)
         after_first = 0
         timed_out = False
-        carries = [(kd, sgn * o.step_length) for kd in KINDS for sgn in (1.0, -1.0)]
-        carry_segs = [carry(robot, kd, ln, self.r, self.wheel) for kd, ln in carries]
+        carry_segs, half_segs = self.carry_primitives()
         # The robot's pose change over each carry primitive, in its own frame at the start.
         carry_moves = np.stack(
             [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
         )
+        half_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in half_segs if sg is not None]
+        )
+        half_index = np.cumsum([sg is not None for sg in half_segs]) - 1
         improve_after = 0  # expansions after the first solution the search goes on for
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
@@ -490,8 +710,25 @@ class _Run:
             key = self.key(node.T, node.k)
             if key in closed:
                 continue
+            # Lazy validation: a child's motion is checked when it is popped, not when it is
+            # made; most children are never popped before the search ends.
+            parent = node.parent
+            if parent is not None:
+                cand = Candidate(parent.T, rm.shapes[parent.k], node.segs)
+                if not self.checker.check([cand])[0]:
+                    self.rejected += 1
+                    if node.alt is not None and self.key(node.alt[0], node.k) not in closed:
+                        T1, half = node.alt
+                        h1, od1 = self.heuristic(T1[None], [node.k])
+                        if np.isfinite(h1[0]):
+                            g1 = parent.g + self.step_cost(parent.segs[-1:], (half,))
+                            short = _Node(T1, node.k, g1, (half,), parent, float(h1[0]))
+                            heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
+                    continue
             closed.add(key)
             self.expansions += 1
+            if node.h < best_partial[0]:
+                best_partial = (node.h, node)
             if best is not None:
                 after_first += 1
             # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
@@ -505,7 +742,8 @@ class _Run:
                 for tail in self.carry_options(node.T, rm.shapes[gg.k], gg.Q):
                     motions.append((gg, head + tail))
             ok = self.checker.check(
-                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions]
+                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions],
+                refute_first=True,
             )
             for (gg, segs), good in zip(motions, ok, strict=True):
                 if not good:
@@ -521,30 +759,28 @@ class _Run:
             if time.perf_counter() > self.deadline:
                 timed_out = best is None
                 break
-            # Children: carry arcs and regrasps.
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...]]] = []
-            S_here = rm.shapes[node.k]
+            # Children: carry arcs and regrasps (validated when popped).
+            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
             T_carry = se2.compose(node.T, carry_moves)
-            for seg, T1 in zip(carry_segs, T_carry, strict=True):
-                kids.append((T1, node.k, (seg,)))
+            T_half = se2.compose(node.T, half_moves) if self.level.rich else None
+            for i, (seg, T1) in enumerate(zip(carry_segs, T_carry, strict=True)):
+                half_seg = half_segs[i]
+                alt = None
+                if T_half is not None and half_seg is not None:
+                    alt = (T_half[half_index[i]], half_seg)
+                kids.append((T1, node.k, (seg,), alt))
             for j in rm.neighbours[node.k]:
-                kids.append((node.T, j, rm.links[(node.k, j)]))
+                kids.append((node.T, j, rm.links[(node.k, j)], None))
             kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
             if not kids:
                 continue
-            ok = self.checker.check([Candidate(node.T, S_here, segs) for _, _, segs in kids])
-            kids = [kd for kd, good in zip(kids, ok, strict=True) if good]
-            if not kids:
-                continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs), h, od in zip(kids, H, orders, strict=True):
-                step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node)
+            for (T1, k1, segs, alt), h, od in zip(kids, H, orders, strict=True):
                 if not np.isfinite(h):
                     continue
+                step_cost = self.step_cost(node.segs[-1:], segs)
+                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt)
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
-                if h < best_partial[0]:
-                    best_partial = (float(h), child)
             exp_time = max(exp_time, time.perf_counter() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
@@ -610,6 +846,28 @@ class _Run:
             segs,
             stats,
         )
+
+
+def _carry_end(robot: Any, T: FloatArray, segs: Sequence[Segment]) -> tuple[float, float, float]:
+    """Robot pose after carry segments (hands still), in scalar arithmetic: the same exact
+    motion as :func:`~mobipulator.kinematics.step` (SE(2) exponential of the feet's twist),
+    without numpy's per-call overhead on single poses."""
+    a, b, c = robot.a, robot.b, robot.c
+    x, y, th = (float(v) for v in T)
+    for sg in segs:
+        w3, w4 = float(sg.wheel_speeds[2]), float(sg.wheel_speeds[3])
+        t = sg.duration
+        u, om = 0.5 * c * (w3 + w4) * t, c / (2 * b) * (w4 - w3) * t
+        v = a * om
+        if abs(om) < 1e-6:
+            p, q = 1.0 - om * om / 6.0, om / 2.0 - om**3 / 24.0
+        else:
+            h = math.sin(0.5 * om)
+            p, q = math.sin(om) / om, 2.0 * h * h / om
+        dx, dy = p * u - q * v, q * u + p * v
+        cs, sn = math.cos(th), math.sin(th)
+        x, y, th = x + cs * dx - sn * dy, y + sn * dx + cs * dy, th + om
+    return x, y, th
 
 
 def _kind_length(seg: Any) -> tuple[str, float]:

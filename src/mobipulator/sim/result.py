@@ -110,6 +110,8 @@ class SimResult:
         scenario, plan: the inputs, kept so that viewers need nothing else.
         physics: the model that ran: "ideal" or "friction" (or another Physics' ``model``).
         slip: [m] total slip distance of each kind in mobipulator.physics.SLIP_KINDS.
+        ideal: for a run of another model, the ideal model's motion of the same plan over the
+            same time (the ghost the viewers draw beside the real motion); None otherwise.
     """
 
     status: str
@@ -123,10 +125,25 @@ class SimResult:
     plan: Any = field(repr=False)
     physics: str = "ideal"
     slip: dict[str, float] = field(default_factory=lambda: dict.fromkeys(SLIP_KINDS, 0.0))
+    ideal: Trajectory | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         return self.status == "ok"
+
+    @property
+    def goal_reached(self) -> bool:
+        """The sheet ends within the scenario's tolerance of its goal (and the robot of its
+        ``robot_goal``, when the scenario has one)."""
+        tol_p, tol_a = self.scenario.tolerance
+        dpos, dth = self.goal_error()
+        if dpos > tol_p or dth > tol_a:
+            return False
+        robot_goal = getattr(self.scenario, "robot_goal", None)
+        if robot_goal is None:
+            return True
+        rp, ra = se2.distance(self.final.T_desk_robot, robot_goal)
+        return float(rp) <= tol_p and float(ra) <= tol_a
 
     def goal_error(self) -> tuple[float, float]:
         """Final sheet error: (position [m], |angle| [rad]) to the scenario's sheet goal."""
@@ -151,6 +168,7 @@ class SimResult:
                 for k, (v, t) in self.min_clearance.items()
             },
             "goal_error": {"position_m": dpos, "angle_rad": dth},
+            "goal_reached": self.goal_reached,
             "physics": self.physics,
             "slip": {k: float(self.slip.get(k, 0.0)) for k in SLIP_KINDS},
         }

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator import se2
+from mobipulator.atomic import atomic_path
 from mobipulator.errors import InvalidValueError
 from mobipulator.robot import Robot
 from mobipulator.sim.result import Event, SimResult
@@ -265,6 +266,7 @@ def plot_trajectory(
         ls="-.",
         label="robot centre trace",
     )
+    _draw_ideal_and_slip(ax, result)
     n = len(traj.times)
     picks = np.unique(np.linspace(0, n - 1, footprints).round().astype(int))
     for i in picks:
@@ -294,13 +296,65 @@ def plot_trajectory(
     return ax
 
 
+def _draw_ideal_and_slip(ax: Any, result: SimResult) -> None:
+    """For a run of a model other than the ideal one: the ideal model's traces and final sheet
+    (the ghost) and the wheels' slip marks coloured by slip speed."""
+    from matplotlib.patches import Polygon
+
+    ideal = result.ideal
+    if ideal is not None and len(ideal.times):
+        ax.plot(
+            ideal.T_desk_sheet[:, 0],
+            ideal.T_desk_sheet[:, 1],
+            color=scene.IDEAL_GHOST_COLOUR,
+            lw=1.0,
+            ls="--",
+            label="ideal model: sheet centre",
+        )
+        ax.plot(
+            ideal.T_desk_robot[:, 0],
+            ideal.T_desk_robot[:, 1],
+            color=scene.IDEAL_GHOST_COLOUR,
+            lw=0.8,
+            ls=":",
+            label="ideal model: robot centre",
+        )
+        ax.add_patch(
+            Polygon(
+                scene.sheet_outline(result.scenario.world.sheet_size, ideal.T_desk_sheet[-1]),
+                closed=True,
+                fill=False,
+                ec=scene.IDEAL_GHOST_COLOUR,
+                ls="--",
+                lw=1.2,
+                label="ideal model: sheet end",
+            )
+        )
+    marks = scene.slip_marks(
+        result.plan.robot, result.trajectory.T_desk_robot, result.trajectory.slip_speed
+    )
+    if len(marks):
+        sc = ax.scatter(
+            marks[:, 0],
+            marks[:, 1],
+            c=1000 * marks[:, 2],
+            s=10,
+            cmap="plasma",
+            vmin=0.0,
+            vmax=1000 * scene.SLIP_MARK_MAX,
+            zorder=6,
+            label=f"wheel slip > {1000 * scene.SLIP_MARK_MIN:g} mm/s",
+        )
+        ax.figure.colorbar(sc, ax=ax, shrink=0.6, pad=0.01, label="wheel slip speed [mm/s]")
+
+
 def save_figure(fig: Any, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` to ``path`` (PNG, SVG or PDF by extension), creating folders, and close it."""
     plt = _matplotlib()
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     try:
-        fig.savefig(p, dpi=dpi)
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=dpi)
     finally:
         plt.close(fig)
     return p

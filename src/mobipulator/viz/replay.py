@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import __version__, se2
+from mobipulator.atomic import atomic_write_text
 from mobipulator.constraints import CONSTRAINTS
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
@@ -132,6 +133,27 @@ def replay_data(result: SimResult) -> dict[str, Any]:
             for e in result.events
         ],
         "goal_error": {"position_m": dpos, "angle_rad": dth},
+        # A run of another model than the ideal one: the ideal ghost and the wheels' slip.
+        "physics": result.physics,
+        "ideal": None
+        if result.ideal is None
+        else {
+            "t": [float(v) for v in result.ideal.times],
+            "robot": _poses(result.ideal.T_desk_robot),
+            "sheet": _poses(result.ideal.T_desk_sheet),
+        },
+        "slip": None
+        if traj.slip_speed is None
+        else {
+            "speed": _poses(traj.slip_speed),
+            "marks": _poses(scene.slip_marks(robot, traj.T_desk_robot, traj.slip_speed)),
+            # the time of each mark (row-major over samples and wheels, as slip_marks)
+            "times": [
+                float(traj.times[i])
+                for i in np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]
+            ],
+            "max": scene.SLIP_MARK_MAX,
+        },
         "colours": {
             "hand": scene.HAND_COLOUR,
             "foot": scene.FOOT_COLOUR,
@@ -141,6 +163,7 @@ def replay_data(result: SimResult) -> dict[str, Any]:
             "event": scene.EVENT_COLOUR,
             "desk": scene.DESK_FACE,
             "obstacle": scene.OBSTACLE_FACE,
+            "ideal": scene.IDEAL_GHOST_COLOUR,
         },
     }
 
@@ -173,7 +196,4 @@ def replay_html(result: SimResult, *, title: str | None = None) -> str:
 
 def save_replay(result: SimResult, path: str | Path, *, title: str | None = None) -> Path:
     """Write the replay page for ``result`` to ``path`` (creating folders)."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(replay_html(result, title=title), encoding="utf-8")
-    return p
+    return atomic_write_text(path, replay_html(result, title=title))
