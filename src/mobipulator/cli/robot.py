@@ -8,6 +8,7 @@ Exit status: 0 success; 1 the robot or link failed (the message says whether STO
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -490,8 +491,6 @@ def _add_band(parser: argparse.ArgumentParser) -> None:
 
 
 def _seconds(text: str) -> float:
-    import math
-
     try:
         v = float(text)
     except ValueError:
@@ -626,12 +625,17 @@ def register(sub: Any) -> None:
     _add_port(jog)
     jog.add_argument("--wheel", type=int, required=True, help="wheel 1..4 (KINEMATICS.md)")
     how = jog.add_mutually_exclusive_group(required=True)
-    how.add_argument("--speed", type=float, metavar="W", help="wheel speed, rad/s (forward > 0)")
+    how.add_argument(
+        "--speed",
+        type=number_arg("a finite wheel speed in rad/s", low=-math.inf),
+        metavar="W",
+        help="wheel speed, rad/s (forward > 0)",
+    )
     how.add_argument("--pulse-us", type=int, metavar="P", help="raw pulse width, us")
     jog.add_argument(
         "--for",
         dest="duration",
-        type=float,
+        type=number_arg(f"seconds in (0, {JOG_MAX_S:g}]", high=JOG_MAX_S),
         default=2.0,
         metavar="S",
         help=f"seconds (default 2, at most {JOG_MAX_S:g})",
