@@ -2,7 +2,8 @@
 band, a second program on the port.
 
 The board is reset 1 s into plans/carry-and-turn.json by the bridge's fault injection (counted
-from the START the host sends); the host must notice within 100 ms, name the reset and its cause,
+from the START the host sends); the host must notice within 100 ms of the board's time, name the
+reset and its cause,
 say how many segments had started, re-send the stop pulses and confirm STOP.
 """
 
@@ -108,6 +109,16 @@ def test_a_reset_during_a_run_is_noticed_and_the_robot_stopped(
         settings=LinkSettings(ready_timeout_s=0.5 if lose_ready else 2.0, reply_timeout_s=0.15),
     )
     link.connect()
+    # The simulated board's clock when the host notices: the latency the robot experiences (on a
+    # loaded machine the host and the simulation, threads of one process, are held up together).
+    noticed_sim_s: list[float] = []
+    note_reset = link._note_reset
+
+    def note(evidence: str, cause: int | None) -> None:
+        noticed_sim_s.append(uno.time_s)
+        note_reset(evidence, cause)
+
+    link._note_reset = note  # type: ignore[method-assign]
     with pytest.raises(HardwareError) as info:
         run_plan(link, plan, calibration)
     message = str(info.value)
@@ -119,8 +130,7 @@ def test_a_reset_during_a_run_is_noticed_and_the_robot_stopped(
     assert message.endswith("stop pulses re-sent, STOP confirmed")
     # Segment 0 (2 s) was running 1 s in: one segment had started.
     assert f": 1 of {len(wire)} segments" in message
-    noticed = link.resets[0]
-    assert noticed.noticed_at - fired.wall_time <= DETECT_S
+    assert len(link.resets) == 1 and noticed_sim_s[0] - fired.sim_time_s <= DETECT_S
     # After the reset: no pulse (blank EEPROM) until the host re-sent the stop pulses, then only
     # the calibration's stop pulses.
     reset_cycle = round(fired.sim_time_s * F_CPU_HZ)
