@@ -1,0 +1,267 @@
+"""Where runs execute: in this process, on a process pool, or on a Dask cluster.
+
+A backend maps the pure run function over tasks and hands each task's rows to a callback as
+soon as they arrive, in whatever order they finish. The table does not depend on that order,
+nor on the number of workers (every run is seeded by its own indices).
+
+A worker that dies (killed, out of memory, a crash in native code) loses only the runs it had
+started; they are started again, at most ``retries`` more times each, then recorded as error
+rows. On the process pool the executor breaks as a whole when one of its processes dies: every
+run then in flight is charged one attempt and the pool is started afresh. On Dask the scheduler
+itself reschedules the tasks of a dead worker, up to its ``distributed.scheduler.allowed-failures``
+(set to ``retries`` for ``--dask local``; a remote scheduler's own setting, default 3, applies).
+
+Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
+a pool or a local cluster, and re-raises so that the caller writes the rows it has.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections import deque
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from mobipulator.campaign.run import RunTask, error_rows, run_task
+from mobipulator.errors import InvalidValueError
+
+Rows = list[dict[str, Any]]
+OnRows = Callable[[RunTask, Rows], None]
+RunFunction = Callable[[RunTask], Rows]
+
+
+class Backend(Protocol):
+    """Runs tasks; calls ``on_rows(task, rows)`` in the calling thread as each one finishes."""
+
+    name: str
+
+    def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None: ...
+
+
+def default_workers() -> int:
+    """The number of CPUs this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _died_message(attempts: int) -> str:
+    return f"worker died while running it ({attempts} attempt{'s' if attempts > 1 else ''})"
+
+
+@dataclass
+class SerialBackend:
+    """Every run in this process, one after the other (no retries: nothing can die alone)."""
+
+    function: RunFunction = run_task
+    name: str = "serial"
+
+    def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
+        for t in tasks:
+            on_rows(t, self.function(t))
+
+
+def _ignore_sigint() -> None:
+    # Ctrl-C in a terminal reaches the whole process group: the workers leave it to the parent,
+    # which stops them, so that the pool does not break before the parent writes its rows.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@dataclass
+class PoolBackend:
+    """A ``concurrent.futures.ProcessPoolExecutor`` of ``workers`` processes.
+
+    At most ``2 * workers`` tasks are submitted at a time, so that a broken pool or Ctrl-C
+    loses little queued work.
+    """
+
+    workers: int
+    retries: int = 2
+    function: RunFunction = run_task
+    name: str = "pool"
+
+    def __post_init__(self) -> None:
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise InvalidValueError("--workers", self.workers, "an integer >= 1")
+
+    def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
+        pending = deque(tasks)
+        attempts: dict[tuple[int, int], int] = {}
+        while pending:
+            self._run_pool(pending, attempts, on_rows)
+
+    def _run_pool(
+        self, pending: deque[RunTask], attempts: dict[tuple[int, int], int], on_rows: OnRows
+    ) -> None:
+        """Run tasks from ``pending`` until it is empty or the pool breaks."""
+        ex = ProcessPoolExecutor(max_workers=self.workers, initializer=_ignore_sigint)
+        in_flight: dict[Future[Rows], RunTask] = {}
+        broken = False
+        try:
+            while (pending or in_flight) and not broken:
+                while pending and len(in_flight) < 2 * self.workers:
+                    t = pending.popleft()
+                    in_flight[ex.submit(self.function, t)] = t
+                done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
+                for f in done:
+                    t = in_flight.pop(f)
+                    try:
+                        rows = f.result()
+                    except BrokenProcessPool:
+                        broken = True
+                        self._charge(t, attempts, pending, on_rows)
+                    else:
+                        on_rows(t, rows)
+            if broken:
+                for f, t in list(in_flight.items()):
+                    if f.done() and f.exception() is None:
+                        on_rows(t, f.result())
+                    else:
+                        self._charge(t, attempts, pending, on_rows)
+                in_flight.clear()
+        except BaseException:
+            _stop_pool(ex)
+            raise
+        ex.shutdown(wait=True, cancel_futures=True)
+
+    def _charge(
+        self,
+        t: RunTask,
+        attempts: dict[tuple[int, int], int],
+        pending: deque[RunTask],
+        on_rows: OnRows,
+    ) -> None:
+        n = attempts.get(t.key, 0) + 1
+        attempts[t.key] = n
+        if n > self.retries:
+            on_rows(t, error_rows(t, _died_message(n)))
+        else:
+            pending.appendleft(t)
+
+
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Cancel queued work and end the worker processes at once (Ctrl-C, an error)."""
+    # The executor has no public way to end running work; its processes are in _processes.
+    procs = list(getattr(ex, "_processes", {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    for p in procs:
+        p.join(timeout=5)
+
+
+@dataclass
+class DaskBackend:
+    """Dask distributed: ``address`` is a scheduler (``tcp://host:8786``) or ``local``.
+
+    ``local`` starts a ``distributed.LocalCluster`` of ``workers`` single-threaded worker
+    processes on this machine (about 1.2 s to start) and closes it at the end. The workers of a
+    remote cluster must have the same mobipulator installed: the run function travels by
+    reference, its inputs (scenario text, parameters, seed) by value.
+    """
+
+    address: str
+    workers: int | None = None
+    retries: int = 2
+    function: RunFunction = run_task
+    name: str = "dask"
+
+    def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
+        distributed = _distributed()
+        cluster = None
+        if self.address == "local":
+            import dask
+
+            with dask.config.set({"distributed.scheduler.allowed-failures": self.retries}):
+                cluster = distributed.LocalCluster(
+                    n_workers=self.workers or default_workers(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+            client = distributed.Client(cluster)
+        else:
+            try:
+                client = distributed.Client(self.address, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise InvalidValueError(
+                    "--dask", self.address, f"the address of a running Dask scheduler ({exc})"
+                ) from None
+        try:
+            self._run_client(client, distributed, tasks, on_rows)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+    def _run_client(
+        self, client: Any, distributed: Any, tasks: Sequence[RunTask], on_rows: OnRows
+    ) -> None:
+        import uuid
+
+        KilledWorker = distributed.KilledWorker
+        tag = uuid.uuid4().hex[:8]
+        window = 4 * max(1, len(client.scheduler_info().get("workers", {})) or 1)
+        pending = deque(tasks)
+        futures: dict[Any, RunTask] = {}
+        completed = distributed.as_completed()
+
+        def submit() -> None:
+            while pending and len(futures) < window:
+                t = pending.popleft()
+                key = f"mobipulator-run-{t.key[0]}-{t.key[1]}-{tag}"
+                f = client.submit(self.function, t, key=key, pure=False)
+                futures[f] = t
+                completed.add(f)
+
+        try:
+            submit()
+            for f in completed:
+                t = futures.pop(f)
+                if f.status == "finished":
+                    on_rows(t, f.result())
+                else:
+                    exc = f.exception()
+                    if isinstance(exc, KilledWorker):
+                        message = _died_message(self.retries + 1)
+                    else:
+                        message = f"{type(exc).__name__}: {exc}"
+                    on_rows(t, error_rows(t, message))
+                f.release()
+                submit()
+        except BaseException:
+            client.cancel(list(futures))
+            raise
+
+
+def _distributed() -> Any:
+    try:
+        import distributed
+    except ImportError:
+        from mobipulator.campaign.table import MissingDependencyError
+
+        raise MissingDependencyError(
+            "--dask needs Dask distributed: pip install 'mobipulator[cluster]'"
+        ) from None
+    return distributed
+
+
+def make_backend(
+    workers: int | None = None, dask: str | None = None, retries: int = 2, serial: bool = False
+) -> Backend:
+    """The backend the command line asks for: Dask when ``dask`` is given, else a pool of
+    ``workers`` processes (default: the CPU count); ``serial`` or ``workers == 0`` runs in this
+    process."""
+    if dask is not None:
+        if not dask:
+            raise InvalidValueError("--dask", dask, "a scheduler address (tcp://host:8786) or local")
+        return DaskBackend(dask, workers, retries)
+    if serial or workers == 0:
+        return SerialBackend()
+    return PoolBackend(workers or default_workers(), retries)

@@ -1,0 +1,196 @@
+"""The results table: one row per (scenario, run, mode), Parquet or CSV, written atomically.
+
+The whole table is rewritten into a temporary file next to the output and renamed over it
+(``os.replace``, atomic on POSIX), at most every ``flush_interval`` seconds while runs finish and
+once at the end: a campaign killed at any moment leaves the previous complete table, never a
+torn one. Rows are kept sorted by (scenario index, run, mode), so the file does not depend on the
+order runs finished in. Every row carries the spec's fingerprint (``spec_hash``): re-running a
+campaign on its own output resumes it, and a file written for another spec is refused.
+
+pyarrow is an optional dependency (``pip install 'mobipulator[campaign]'``).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from mobipulator.campaign.run import (
+    KEY_COLUMNS,
+    RESULT_COLUMNS,
+    parameter_columns,
+    parameter_is_text,
+)
+from mobipulator.campaign.spec import MODES, CampaignSpec
+from mobipulator.errors import InvalidValueError, MobipulatorError
+
+SUFFIXES = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv"}
+
+
+class MissingDependencyError(MobipulatorError):
+    """An optional dependency is not installed."""
+
+
+def _pa() -> Any:
+    try:
+        import pyarrow
+    except ImportError:
+        raise MissingDependencyError(
+            "the results table needs pyarrow: pip install 'mobipulator[campaign]'"
+        ) from None
+    return pyarrow
+
+
+def table_format(path: str | Path, field: str = "-o") -> str:
+    """``parquet`` or ``csv`` from the file name's suffix; anything else is refused."""
+    fmt = SUFFIXES.get(Path(path).suffix.lower())
+    if fmt is None:
+        raise InvalidValueError(field, str(path), f"a file name ending in {', '.join(SUFFIXES)}")
+    return fmt
+
+
+def schema(spec: CampaignSpec) -> Any:
+    """The table's pyarrow schema: key columns, parameter columns, result columns, spec_hash."""
+    pa = _pa()
+    kinds = {"text": pa.string(), "int": pa.int64(), "float": pa.float64()}
+    fields = [pa.field(n, kinds[k]) for n, k in KEY_COLUMNS]
+    for d in spec.vary:
+        t = pa.string() if parameter_is_text(d) else pa.float64()
+        fields += [pa.field(c, t) for c in parameter_columns(d)]
+    fields += [pa.field(n, kinds[k]) for n, k in RESULT_COLUMNS]
+    fields.append(pa.field("spec_hash", pa.string()))
+    return pa.schema(fields, metadata={"campaign": spec.name, "spec_hash": spec.fingerprint()})
+
+
+def load(path: str | Path) -> Any:
+    """Read a results table (Parquet or CSV by suffix) as a ``pyarrow.Table``.
+
+    ``.to_pandas()`` on the result gives a DataFrame when pandas is installed.
+    """
+    p = Path(path)
+    fmt = table_format(p, "path")
+    pa = _pa()
+    if not p.exists():
+        raise InvalidValueError("path", str(p), "an existing results file")
+    try:
+        if fmt == "parquet":
+            import pyarrow.parquet as pq
+
+            return pq.read_table(p)
+        import pyarrow.csv as pcsv
+
+        # Text columns are read as text, never guessed as numbers or nulls; numbers are
+        # inferred (a float column that is all null reads as null: cast by the caller).
+        header = p.read_text(encoding="utf-8").split("\n", 1)[0].split(",")
+        text = {n for n, k in (*KEY_COLUMNS, *RESULT_COLUMNS) if k == "text"} | {"spec_hash"}
+        types = {n.strip('"'): pa.string() for n in header if n.strip('"') in text}
+        opts = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False)
+        return pcsv.read_csv(p, convert_options=opts)
+    except (OSError, pa.ArrowInvalid) as exc:
+        raise InvalidValueError("path", str(p), f"a readable results table ({exc})") from None
+
+
+class ResultsWriter:
+    """Keeps the campaign's rows and writes the table atomically.
+
+    Args:
+        path: the output file (.parquet, .pq or .csv).
+        spec: the campaign; its fingerprint is checked against an existing file's.
+        force: start over when the existing file was written for another spec.
+        flush_interval: [s] the shortest time between two writes while runs finish.
+    """
+
+    def __init__(
+        self, path: str | Path, spec: CampaignSpec, *, force: bool = False, flush_interval=1.0
+    ) -> None:
+        self.path = Path(path)
+        self.format = table_format(self.path)
+        self.spec = spec
+        self.schema = schema(spec)
+        self.flush_interval = float(flush_interval)
+        self.rows: dict[tuple[int, int, str], dict[str, Any]] = {}
+        self.resumed = 0
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        if self.path.exists():
+            self._resume(force)
+        elif not self.path.parent.exists():
+            raise InvalidValueError("-o", str(self.path), "a file in an existing folder")
+
+    def _resume(self, force: bool) -> None:
+        old = load(self.path)
+        want = self.spec.fingerprint()
+        hashes = set(old.column("spec_hash").to_pylist()) if "spec_hash" in old.schema.names else {}
+        if hashes != {want} and old.num_rows:
+            if force:
+                return
+            got = ", ".join(sorted(str(h) for h in hashes)) or "none"
+            raise InvalidValueError(
+                "-o",
+                str(self.path),
+                f"the results of this same spec to resume (the file has spec_hash {got}, this "
+                f"spec is {want}); give --force to discard them and start over, or another -o",
+            )
+        if old.schema.names != self.schema.names:
+            if force:
+                return
+            raise InvalidValueError(
+                "-o", str(self.path), "a results table with this spec's columns (use --force)"
+            )
+        table = old.cast(self.schema)
+        for row in table.to_pylist():
+            self.rows[(row["scenario_index"], row["run"], row["mode"])] = row
+        self.resumed = len(self.rows)
+
+    def done(self, scenario_index: int, run: int, mode: str) -> bool:
+        return (scenario_index, run, mode) in self.rows
+
+    def add(self, rows: Iterable[dict[str, Any]]) -> None:
+        """Record finished rows; write the table if ``flush_interval`` has passed."""
+        h = self.spec.fingerprint()
+        for row in rows:
+            r = dict(row)
+            r["spec_hash"] = h
+            self.rows[(r["scenario_index"], r["run"], r["mode"])] = r
+            self._dirty = True
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def table(self) -> Any:
+        """The rows as a ``pyarrow.Table`` in (scenario index, run, mode) order."""
+        pa = _pa()
+        order = {m: i for i, m in enumerate(MODES)}
+        keys = sorted(self.rows, key=lambda k: (k[0], k[1], order.get(k[2], len(order))))
+        names = self.schema.names
+        cols = {n: [self.rows[k].get(n) for k in keys] for n in names}
+        return pa.table(cols, schema=self.schema)
+
+    def flush(self) -> None:
+        """Write the table atomically (temporary file in the same folder, then rename)."""
+        self._last_flush = time.monotonic()
+        if not self._dirty and self.path.exists():
+            return
+        table = self.table()
+        folder = self.path.parent
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=folder)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                if self.format == "parquet":
+                    import pyarrow.parquet as pq
+
+                    pq.write_table(table, f)
+                else:
+                    import pyarrow.csv as pcsv
+
+                    pcsv.write_csv(table, f)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, self.path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        self._dirty = False
