@@ -6,8 +6,9 @@ nor on the number of workers (every run is seeded by its own indices).
 
 A worker that dies (killed, out of memory, a crash in native code) loses only the runs it had
 started; they are started again, at most ``retries`` more times each, then recorded as error
-rows. On the process pool the executor breaks as a whole when one of its processes dies: every
-run then in flight is charged one attempt and the pool is started afresh. On Dask the scheduler
+rows. On the process pool the executor breaks as a whole when one of its processes dies, so
+every run then in flight is a suspect: each is re-run alone in a fresh process (where a death
+is its own) up to ``retries`` times, then the pool starts afresh with the rest. On Dask the scheduler
 itself reschedules the tasks of a dead worker, up to its ``distributed.scheduler.allowed-failures``
 (set to ``retries`` for ``--dask local``; a remote scheduler's own setting, default 3, applies).
 
@@ -91,19 +92,19 @@ class PoolBackend:
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         pending = deque(tasks)
-        attempts: dict[tuple[int, int], int] = {}
         while pending:
-            self._run_pool(pending, attempts, on_rows)
+            suspects = self._run_pool(pending, on_rows)
+            for t in suspects:
+                self._run_alone(t, on_rows)
 
-    def _run_pool(
-        self, pending: deque[RunTask], attempts: dict[tuple[int, int], int], on_rows: OnRows
-    ) -> None:
-        """Run tasks from ``pending`` until it is empty or the pool breaks."""
-        ex = ProcessPoolExecutor(max_workers=self.workers, initializer=_ignore_sigint)
+    def _run_pool(self, pending: deque[RunTask], on_rows: OnRows) -> list[RunTask]:
+        """Run tasks from ``pending`` until it is empty or the pool breaks; return the tasks
+        that were in flight when it broke (one of them may have killed its worker)."""
+        ex = self._executor(self.workers)
         in_flight: dict[Future[Rows], RunTask] = {}
-        broken = False
+        suspects: list[RunTask] = []
         try:
-            while (pending or in_flight) and not broken:
+            while (pending or in_flight) and not suspects:
                 while pending and len(in_flight) < 2 * self.workers:
                     t = pending.popleft()
                     in_flight[ex.submit(self.function, t)] = t
@@ -113,35 +114,43 @@ class PoolBackend:
                     try:
                         rows = f.result()
                     except BrokenProcessPool:
-                        broken = True
-                        self._charge(t, attempts, pending, on_rows)
+                        suspects.append(t)
                     else:
                         on_rows(t, rows)
-            if broken:
-                for f, t in list(in_flight.items()):
-                    if f.done() and f.exception() is None:
-                        on_rows(t, f.result())
-                    else:
-                        self._charge(t, attempts, pending, on_rows)
-                in_flight.clear()
+            for f, t in in_flight.items():
+                if f.done() and f.exception() is None:
+                    on_rows(t, f.result())
+                else:
+                    suspects.append(t)
         except BaseException:
             _stop_pool(ex)
             raise
         ex.shutdown(wait=True, cancel_futures=True)
+        return sorted(suspects, key=lambda t: t.key)
 
-    def _charge(
-        self,
-        t: RunTask,
-        attempts: dict[tuple[int, int], int],
-        pending: deque[RunTask],
-        on_rows: OnRows,
-    ) -> None:
-        n = attempts.get(t.key, 0) + 1
-        attempts[t.key] = n
-        if n > self.retries:
-            on_rows(t, error_rows(t, _died_message(n)))
-        else:
-            pending.appendleft(t)
+    def _run_alone(self, t: RunTask, on_rows: OnRows) -> None:
+        """Re-run a suspect alone in a fresh process, up to ``retries`` times: a death now is
+        its own. It has died once already, with the pool."""
+        deaths = 1
+        while deaths <= self.retries:
+            ex = self._executor(1)
+            try:
+                rows = ex.submit(self.function, t).result()
+            except BrokenProcessPool:
+                deaths += 1
+                continue
+            except BaseException:
+                _stop_pool(ex)
+                raise
+            finally:
+                ex.shutdown(wait=True, cancel_futures=True)
+            on_rows(t, rows)
+            return
+        on_rows(t, error_rows(t, _died_message(deaths)))
+
+    @staticmethod
+    def _executor(workers: int) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
 
 
 def _stop_pool(ex: ProcessPoolExecutor) -> None:

@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.robot",
     "mobipulator.cli.view",
     "mobipulator.cli.plan",
+    "mobipulator.cli.campaign",
 ]
 
 

@@ -1,0 +1,59 @@
+"""Helpers of the campaign tests: a small spec, the dependency rule, table comparison."""
+
+from __future__ import annotations
+
+import importlib
+import os
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import pytest
+
+from mobipulator.campaign import WALL_TIME_COLUMNS
+from mobipulator.campaign.run import RunTask, run_task
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: Two scenarios x 4 runs x 2 modes; the start jitter makes every run plan anew.
+SMALL_SPEC = """
+name = "small"
+scenarios = ["{root}/scenarios/a4-carry.toml", "{root}/scenarios/a5-open.toml"]
+runs = {runs}
+seed = 11
+planner = "search"
+mode = ["ideal", "open-loop"]
+
+[vary]
+"robot.start" = {{ jitter = [0.002, 0.002, 0.01] }}
+"margins.desk" = {{ uniform = [0.005, 0.015] }}
+"""
+
+
+def write_spec(folder: Path, runs: int = 4, name: str = "spec.toml", extra: str = "") -> Path:
+    p = folder / name
+    p.write_text(SMALL_SPEC.format(root=ROOT, runs=runs) + extra)
+    return p
+
+
+def require_module(name: str) -> ModuleType:
+    """Import a module the test extra installs; fail under CI, skip elsewhere."""
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        message = f"{name} is not importable ({exc}); pip install -e '.[test]'"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+def comparable(table: Any) -> Any:
+    """A results table without its wall-clock columns (the only ones that may differ)."""
+    return table.drop_columns(list(WALL_TIME_COLUMNS))
+
+
+def poison_run(task: RunTask) -> list[dict[str, Any]]:
+    """The run function, except that run 1 of every scenario kills its worker process."""
+    if task.run_index == 1:
+        os._exit(17)
+    return run_task(task)

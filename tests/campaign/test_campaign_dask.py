@@ -1,0 +1,73 @@
+"""Dask distributed: a LocalCluster (started once for this module) gives the serial table bit
+for bit, also when one of its workers is killed in the middle of the campaign."""
+
+from __future__ import annotations
+
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from campaign_support import comparable, require_module
+
+from mobipulator.campaign import CampaignSpec, DaskBackend, load, run_campaign
+from mobipulator.campaign.backends import OnRows
+from mobipulator.campaign.run import RunTask
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[Any]:
+    distributed = require_module("distributed")
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as c:
+        yield c
+
+
+def test_dask_table_equals_serial(
+    cluster: Any, small_spec: tuple[Path, CampaignSpec], serial_table: Any, tmp_path: Path
+) -> None:
+    out = tmp_path / "dask.parquet"
+    summary = run_campaign(
+        small_spec[1], out, DaskBackend(cluster.scheduler_address), progress=False
+    )
+    assert summary.complete and summary.errors == 0
+    table = load(out)
+    assert table.schema == serial_table.schema
+    assert comparable(table).equals(comparable(serial_table))
+
+
+class KillOneWorker(DaskBackend):
+    """Kills one worker process (SIGKILL) as soon as the first run has finished."""
+
+    killed: int | None = None
+
+    def run(self, tasks: Any, on_rows: OnRows) -> None:
+        distributed = require_module("distributed")
+        with distributed.Client(self.address) as c:
+            pids = sorted(c.run(os.getpid).values())
+
+        def kill_then(task: RunTask, rows: list[dict[str, Any]]) -> None:
+            if self.killed is None:
+                self.killed = pids[0]
+                os.kill(pids[0], signal.SIGKILL)
+            on_rows(task, rows)
+
+        super().run(tasks, kill_then)
+
+
+def test_worker_killed_mid_run(
+    cluster: Any, small_spec: tuple[Path, CampaignSpec], serial_table: Any, tmp_path: Path
+) -> None:
+    distributed = require_module("distributed")
+    out = tmp_path / "killed.parquet"
+    backend = KillOneWorker(cluster.scheduler_address)
+    summary = run_campaign(small_spec[1], out, backend, progress=False)
+    assert backend.killed is not None
+    assert summary.complete and summary.errors == 0
+    assert comparable(load(out)).equals(comparable(serial_table))
+    with distributed.Client(cluster.scheduler_address) as c:
+        c.wait_for_workers(2, timeout=30)  # the nanny started a new worker in its place
+        assert backend.killed not in c.run(os.getpid).values()

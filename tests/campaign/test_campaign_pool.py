@@ -1,0 +1,62 @@
+"""The process pool gives the serial table bit for bit; a worker that dies costs only its runs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from campaign_support import comparable, poison_run, write_spec
+
+from mobipulator.campaign import CampaignSpec, PoolBackend, load, load_spec, run_campaign
+
+
+def test_pool_table_equals_serial(
+    small_spec: tuple[Path, CampaignSpec], serial_table: Any, tmp_path: Path
+) -> None:
+    out = tmp_path / "pool.parquet"
+    summary = run_campaign(small_spec[1], out, PoolBackend(2), progress=False)
+    assert summary.complete and summary.executed == 16 and summary.errors == 0
+    table = load(out)
+    assert table.schema == serial_table.schema
+    assert comparable(table).equals(comparable(serial_table))
+    # Not a table of identical rows: runs differ, and the ideal model reaches every goal.
+    rows = table.to_pylist()
+    assert len({r["jitter(robot.start)[0]"] for r in rows}) == 8
+    assert {r["status"] for r in rows if r["mode"] == "ideal"} == {"reached"}
+
+
+def test_serial_table_content(serial_table: Any) -> None:
+    rows = serial_table.to_pylist()
+    assert [(r["scenario_index"], r["run"], r["mode"]) for r in rows] == [
+        (i, j, m) for i in range(2) for j in range(4) for m in ("ideal", "open-loop")
+    ]
+    for r in rows:
+        assert r["error"] == "" and r["planning_status"] == "exact"
+        assert r["position_error_m"] < 1e-9 and r["angle_error_rad"] < 1e-9
+        assert r["plan_duration_s"] > 0 and r["segments"] >= 1
+        assert r["wall_time_s"] > 0 and r["planning_time_s"] > 0
+        assert r["slip_feet_on_desk_m"] == 0.0  # the ideal model never slips
+
+
+def test_worker_death_is_retried_then_recorded(serial_table: Any, tmp_path: Path) -> None:
+    """Run 1 of each scenario kills its worker every time: after the retries it is an error
+    row; run 0 is the same as in the serial table (same seed, same indices)."""
+    spec = load_spec(write_spec(tmp_path, runs=2))
+    out = tmp_path / "poison.parquet"
+    backend = PoolBackend(2, retries=1, function=poison_run)
+    summary = run_campaign(spec, out, backend, progress=False)
+    assert summary.complete and summary.errors == 4
+    rows = load(out).to_pylist()
+    dead = [r for r in rows if r["run"] == 1]
+    assert len(dead) == 4
+    for r in dead:
+        assert r["status"] == "error"
+        assert r["error"] == "worker died while running it (2 attempts)"
+        assert r["position_error_m"] is None
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
+    alive = [r for r in comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()]
+    alive = [r for r in alive if r["run"] == 0]
+    assert len(alive) == 4
+    for r in alive:
+        assert r == ref_rows[(r["scenario_index"], r["run"], r["mode"])]
