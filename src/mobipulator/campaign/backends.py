@@ -8,9 +8,10 @@ A worker that dies (killed, out of memory, a crash in native code) loses only th
 started; they are started again, at most ``retries`` more times each, then recorded as error
 rows. On the process pool the executor breaks as a whole when one of its processes dies, so
 every run then in flight is a suspect: each is re-run alone in a fresh process (where a death
-is its own) up to ``retries`` times, then the pool starts afresh with the rest. On Dask the scheduler
-itself reschedules the tasks of a dead worker, up to its ``distributed.scheduler.allowed-failures``
-(set to ``retries`` for ``--dask local``; a remote scheduler's own setting, default 3, applies).
+is its own) up to ``retries`` times, then the pool starts afresh with the rest. On Dask the
+scheduler itself reschedules the tasks of a dead worker, up to its
+``distributed.scheduler.allowed-failures`` (set to ``retries`` for ``--dask local``; a remote
+scheduler's own setting, default 3, applies).
 
 Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
 a pool or a local cluster, and re-raises so that the caller writes the rows it has.
@@ -27,7 +28,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mobipulator.campaign.run import RunTask, error_rows, run_task
+from mobipulator.campaign.run import RunTask, clear_plan_cache, error_rows, run_task
 from mobipulator.errors import InvalidValueError
 
 Rows = list[dict[str, Any]]
@@ -67,10 +68,12 @@ class SerialBackend:
             on_rows(t, self.function(t))
 
 
-def _ignore_sigint() -> None:
+def _worker_init() -> None:
     # Ctrl-C in a terminal reaches the whole process group: the workers leave it to the parent,
     # which stops them, so that the pool does not break before the parent writes its rows.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A forked worker would inherit the parent's plans; it plans for itself, as a remote one.
+    clear_plan_cache()
 
 
 @dataclass
@@ -150,7 +153,7 @@ class PoolBackend:
 
     @staticmethod
     def _executor(workers: int) -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint)
+        return ProcessPoolExecutor(max_workers=workers, initializer=_worker_init)
 
 
 def _stop_pool(ex: ProcessPoolExecutor) -> None:
@@ -269,7 +272,9 @@ def make_backend(
     process."""
     if dask is not None:
         if not dask:
-            raise InvalidValueError("--dask", dask, "a scheduler address (tcp://host:8786) or local")
+            raise InvalidValueError(
+                "--dask", dask, "a scheduler address (tcp://host:8786) or local"
+            )
         return DaskBackend(dask, workers, retries)
     if serial or workers == 0:
         return SerialBackend()

@@ -133,9 +133,7 @@ def run_campaign(
     backend = backend or SerialBackend()
     t0 = time.monotonic()
     writer = ResultsWriter(output, spec, force=force, flush_interval=flush_interval)
-    todo = [
-        t for t in all_tasks(spec) if not all(writer.done(*t.key, m) for m in spec.modes)
-    ]
+    todo = [t for t in all_tasks(spec) if not all(writer.done(*t.key, m) for m in spec.modes)]
     bar = Progress(spec.name, spec.total_runs, writer.resumed, stream=stream, enabled=progress)
     executed = 0
 

@@ -211,7 +211,10 @@ def summary_markdown(table: Any, figures: Sequence[str] = ()) -> str:
     for s in _scenarios(cols):
         for mode in _modes(cols):
             sel = np.array(
-                [sc == s and m == mode for sc, m in zip(cols["scenario"], cols["mode"], strict=True)]
+                [
+                    sc == s and m == mode
+                    for sc, m in zip(cols["scenario"], cols["mode"], strict=True)
+                ]
             )
             if not sel.any():
                 continue

@@ -305,6 +305,11 @@ def _at_goal(scenario: Scenario, state: State) -> tuple[bool, float, float]:
     return bool(dpos <= tol_pos and dth <= tol_ang), float(dpos), float(dth)
 
 
+def clear_plan_cache() -> None:
+    """Forget the plans of this process (a forked worker starts cold, as a remote one does)."""
+    _plan_cache.clear()
+
+
 def _plan(task: RunTask, data: dict[str, Any], scenario: Scenario) -> Any:
     from mobipulator.planning.base import make_planner
 

@@ -335,7 +335,9 @@ def _scenarios(r: _Reader, raw: Any, folder: Path) -> tuple[ScenarioSource, ...]
                 text = p.read_text(encoding="utf-8")
             except (OSError, UnicodeDecodeError) as exc:
                 why = getattr(exc, "strerror", None) or exc
-                raise r.error(f"scenarios[{i}]", entry, f"a readable scenario file ({why})") from None
+                raise r.error(
+                    f"scenarios[{i}]", entry, f"a readable scenario file ({why})"
+                ) from None
             seen.add(label)
             found.append(ScenarioSource(label, text))
     return tuple(found)
@@ -437,7 +439,9 @@ def _try_nominal(spec: CampaignSpec) -> None:
             varied = [
                 d.key
                 for d in spec.vary
-                if f == d.key or d.key.startswith(f + ".") or f.startswith((d.key + ".", d.key + "["))
+                if f == d.key
+                or d.key.startswith(f + ".")
+                or f.startswith((d.key + ".", d.key + "["))
             ]
             prefix = f"vary.{_quote(varied[0])} -> " if varied else ""
             raise CampaignSpecError(f"{prefix}{f}", exc.value, exc.accepted, where) from None

@@ -105,7 +105,12 @@ class ResultsWriter:
     """
 
     def __init__(
-        self, path: str | Path, spec: CampaignSpec, *, force: bool = False, flush_interval=1.0
+        self,
+        path: str | Path,
+        spec: CampaignSpec,
+        *,
+        force: bool = False,
+        flush_interval: float = 1.0,
     ) -> None:
         self.path = Path(path)
         self.format = table_format(self.path)
@@ -116,6 +121,9 @@ class ResultsWriter:
         self.resumed = 0
         self._dirty = False
         self._last_flush = time.monotonic()
+        # A temporary file left by a campaign killed while it wrote the table is garbage.
+        for stale in self.path.parent.glob(f".{self.path.name}.*.tmp"):
+            stale.unlink(missing_ok=True)
         if self.path.exists():
             self._resume(force)
         elif not self.path.parent.exists():

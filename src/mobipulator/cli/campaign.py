@@ -47,7 +47,9 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise InvalidValueError("--serial", True, "either --serial or --dask, not both")
     backend = make_backend(args.workers, args.dask, spec.retries, serial=args.serial)
     try:
-        summary = run_campaign(spec, args.output, backend, force=args.force, progress=not args.quiet)
+        summary = run_campaign(
+            spec, args.output, backend, force=args.force, progress=not args.quiet
+        )
     except KeyboardInterrupt:
         from mobipulator.campaign import load
 
