@@ -72,6 +72,7 @@ class Progress:
         self.interval = interval if self.live else log_interval
         self.start = time.monotonic()
         self._last = self.start
+        self._written = -1
 
     def line(self) -> str:
         done = self.already + self.count
@@ -93,6 +94,7 @@ class Progress:
         if self.enabled and now - self._last >= self.interval:
             self._last = now
             self._write()
+            self._written = self.count
 
     def _write(self, end: str = "") -> None:
         text = ("\r" + self.line() + "\x1b[K") if self.live else self.line() + "\n"
@@ -100,8 +102,12 @@ class Progress:
         self.stream.flush()
 
     def close(self) -> None:
-        if self.enabled:
-            self._write("\n" if self.live else "")
+        if not self.enabled:
+            return
+        if self.live:
+            self._write("\n")
+        elif self._written != self.count or not self.count:
+            self._write()
 
 
 def _duration(seconds: float) -> str:

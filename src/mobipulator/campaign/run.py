@@ -8,15 +8,18 @@ bad run never ends a campaign. Its rows depend only on its inputs (apart from th
 ``planning_time_s`` and ``wall_time_s``): the same task gives the same rows on any worker.
 
 Plans are cached per process, keyed by the scenario data the planner sees (everything but the
-``[physics]`` table), the planner and its budget: runs that vary only the physics re-use one plan.
-Planning is deterministic when it finishes within its budget, so the cache changes no result.
+``[physics]`` and ``[sensing]`` tables), the planner and its budget: runs that vary only the
+physics or the camera re-use one plan. Planning is deterministic when it finishes within its
+budget, so the cache changes no result.
+
+The run's own seed (``RunTask.seed``) seeds the Physics' slip noise and the simulated camera,
+unless the spec varies ``physics.seed`` or ``sensing.seed`` itself.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 import tomllib
 import traceback
@@ -44,9 +47,6 @@ from mobipulator.state import State
 #:   invalid: the sampled parameters made the scenario invalid (start off the sheet, mu < 0);
 #:   error: the run raised, or its worker died more often than the retries allow.
 STATUSES = ("reached", "missed", "violated", "plan-failed", "invalid", "error")
-
-#: Step [s] of the open-loop run through a Physics when the scenario's [physics] gives none.
-DEFAULT_PHYSICS_STEP = 0.005
 
 
 @dataclass(frozen=True)
@@ -177,6 +177,8 @@ RESULT_COLUMNS: tuple[tuple[str, str], ...] = (
     ("segments", "int"),
     ("switches", "int"),
     ("reversals", "int"),
+    ("replans", "int"),
+    ("corrections", "int"),
     *((f"slip_{k}_m", "float") for k in SLIP_KINDS),
     ("wall_time_s", "float"),
     ("error", "text"),
@@ -261,7 +263,6 @@ def _error_result(exc: BaseException) -> dict[str, Any]:
 
 def _run_modes(task: RunTask) -> list[dict[str, Any]]:
     from mobipulator.errors import InvalidValueError
-    from mobipulator.planning.metrics import plan_metrics
 
     data = tomllib.loads(task.scenario_text)
     try:
@@ -272,31 +273,58 @@ def _run_modes(task: RunTask) -> list[dict[str, Any]]:
         res.update(status="invalid", error=f"{exc.field} = {exc.value!r}: expected {exc.accepted}")
         return [dict(res) for _ in task.modes]
 
-    planning = _plan(task, data, scenario)
-    common = _empty_result()
-    common.update(
-        planning_status=planning.status.value,
-        planning_time_s=planning.planning_time,
-        segments=len(planning.plan.segments),
-    )
-    plan = planning.plan
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-    m = plan_metrics(plan, start.T_desk_robot, start.T_sheet_robot)
-    common.update(plan_duration_s=float(m.duration), switches=m.switches, reversals=m.reversals)
-    if not plan.segments and not _at_goal(scenario, start)[0]:
-        common.update(status="plan-failed", error=planning.reason)
-        return [dict(common) for _ in task.modes]
-
+    varied = {key for key, _, _ in task.parameters}
+    planned: tuple[dict[str, Any], Plan | None] | None = None
     out = []
     for mode in task.modes:
+        if mode == "closed-loop":
+            out.append(_closed_loop(task, scenario, start, varied))
+            continue
+        if planned is None:  # one plan for the ideal and the open-loop rows
+            planned = _planned(task, data, scenario, start)
+        common, plan = planned
         res = dict(common)
-        final, violation, slip = _execute(mode, task, data, scenario, plan, start)
-        reached, dpos, dth = _at_goal(scenario, final)
-        res.update(position_error_m=dpos, angle_error_rad=dth, violation=violation or "")
-        res.update({f"slip_{k}_m": slip.get(k, 0.0) for k in SLIP_KINDS})
-        res["status"] = "violated" if violation else "reached" if reached else "missed"
+        if plan is not None:
+            final, violation, slip = _execute(mode, task, scenario, plan, varied)
+            reached, dpos, dth = _at_goal(scenario, final)
+            res.update(position_error_m=dpos, angle_error_rad=dth, violation=violation or "")
+            res.update({f"slip_{k}_m": slip.get(k, 0.0) for k in SLIP_KINDS})
+            res["status"] = "violated" if violation else "reached" if reached else "missed"
         out.append(res)
     return out
+
+
+def _planned(
+    task: RunTask, data: dict[str, Any], scenario: Scenario, start: State
+) -> tuple[dict[str, Any], Plan | None]:
+    """The campaign's plan of this run and the row cells that describe it (None: no plan)."""
+    planning = _plan(task, data, scenario)
+    common = _empty_result()
+    common.update(planning_status=planning.status.value, planning_time_s=planning.planning_time)
+    common.update(_plan_cells(planning.plan, start))
+    if not planning.plan.segments and not _at_goal(scenario, start)[0]:
+        common.update(status="plan-failed", error=planning.reason)
+        return common, None
+    return common, planning.plan
+
+
+def _plan_cells(plan: Plan, start: State) -> dict[str, Any]:
+    from mobipulator.planning.metrics import plan_metrics
+
+    m = plan_metrics(plan, start.T_desk_robot, start.T_sheet_robot)
+    return {
+        "segments": len(plan.segments),
+        "plan_duration_s": float(m.duration),
+        "switches": m.switches,
+        "reversals": m.reversals,
+    }
+
+
+def _physics_rng(task: RunTask, varied: set[str]) -> np.random.Generator | None:
+    """The slip-noise generator: the run's own seed, unless the spec varies physics.seed (then
+    None: the Physics seeds itself from the scenario's physics.seed)."""
+    return None if "physics.seed" in varied else np.random.default_rng([task.seed, 0])
 
 
 def _at_goal(scenario: Scenario, state: State) -> tuple[bool, float, float]:
@@ -313,7 +341,7 @@ def clear_plan_cache() -> None:
 def _plan(task: RunTask, data: dict[str, Any], scenario: Scenario) -> Any:
     from mobipulator.planning.base import make_planner
 
-    seen = {k: v for k, v in data.items() if k != "physics"}
+    seen = {k: v for k, v in data.items() if k not in ("physics", "sensing")}
     blob = json.dumps([seen, task.planner, task.time_budget], sort_keys=True, default=str)
     key = hashlib.sha256(blob.encode()).hexdigest()
     hit = _plan_cache.get(key)
@@ -328,62 +356,96 @@ def _plan(task: RunTask, data: dict[str, Any], scenario: Scenario) -> Any:
 
 
 def _execute(
-    mode: str, task: RunTask, data: dict[str, Any], scenario: Scenario, plan: Plan, start: State
+    mode: str, task: RunTask, scenario: Scenario, plan: Plan, varied: set[str]
 ) -> tuple[State, str | None, dict[str, float]]:
     """Run ``plan`` in ``mode``: (final state, first violated constraint or None, slip [m])."""
+    from mobipulator.sim import physics_for, simulate
+
     if mode == "ideal":
-        from mobipulator.sim import simulate
-
         sim = simulate(scenario, plan, sample_step=max(plan.duration, 1e-3))
-        violation = sim.events[0].constraint if sim.events else None
-        return sim.final, violation, dict.fromkeys(SLIP_KINDS, 0.0)
-    if mode == "open-loop":
-        physics, step = _physics(data, scenario, start, task.seed)
-        return run_open_loop(physics, scenario, plan, step)
-    raise MobipulatorError(f"mode {mode!r} is not available in this version")
+    elif mode == "open-loop":
+        physics = physics_for(scenario, robot=plan.robot, rng=_physics_rng(task, varied))
+        sim = simulate(scenario, plan, sample_step=max(plan.duration, 1e-3), physics=physics)
+    else:
+        raise MobipulatorError(f"mode {mode!r} is not run from the campaign's plan")
+    violation = sim.events[0].constraint if sim.events else None
+    slip = {k: float(sim.slip.get(k, 0.0)) for k in SLIP_KINDS}
+    return sim.final, violation, slip
 
 
-def _physics(
-    data: dict[str, Any], scenario: Scenario, start: State, seed: int
-) -> tuple[Physics, float]:
-    """The scenario's Physics, started at ``start``, and its step [s]."""
-    from mobipulator.sim import KinematicPhysics
+def _closed_loop(
+    task: RunTask, scenario: Scenario, start: State, varied: set[str]
+) -> dict[str, Any]:
+    """One closed-loop row: the executor plans for itself and corrects from the simulated
+    camera; the truth (the Physics' state) is judged, and checked against every constraint
+    at every control step."""
+    from dataclasses import replace
 
-    table = data.get("physics", {})
-    step = table.get("step", DEFAULT_PHYSICS_STEP) if isinstance(table, dict) else None
-    step = float(step) if isinstance(step, (int, float)) and step > 0 else DEFAULT_PHYSICS_STEP
-    del seed  # the ideal model has no noise
-    return KinematicPhysics(scenario.robot, start), step
+    from mobipulator.control.executor import ExecutorOptions, run_closed_loop
+    from mobipulator.control.sensor import SimulatedCamera
+    from mobipulator.sim import physics_for
+
+    physics = _SlipTotals(physics_for(scenario, rng=_physics_rng(task, varied)))
+    sensing = scenario.sensing
+    if "sensing.seed" not in varied:
+        sensing = replace(sensing, seed=task.seed)
+    result = run_closed_loop(
+        scenario, physics, SimulatedCamera(physics, sensing), ExecutorOptions()
+    )
+    res = _empty_result()
+    res["planning_time_s"] = result.planning_time_s
+    res.update({f"slip_{k}_m": v for k, v in physics.totals.items()})
+    res["replans"] = result.replans
+    res["corrections"] = result.corrections
+    if not result.plans:
+        res.update(status="plan-failed", error=result.reason)
+        return res
+    res.update(_plan_cells(result.plans[0][1], start))
+    tr = result.trace
+    violation = _first_violation(scenario, tr.true_robot, tr.true_sheet)
+    reached, dpos, dth = _at_goal(scenario, result.final)
+    res.update(position_error_m=dpos, angle_error_rad=dth, violation=violation or "")
+    res["status"] = "violated" if violation else "reached" if reached else "missed"
+    if res["status"] != "reached":
+        res["error"] = result.reason
+    return res
 
 
-def run_open_loop(
-    physics: Physics, scenario: Scenario, plan: Plan, step: float
-) -> tuple[State, str | None, dict[str, float]]:
-    """Hold each segment's wheel speeds on ``physics`` for its duration, in steps of ``step``.
+def _first_violation(
+    scenario: Scenario, T_desk_robot: np.ndarray, T_desk_sheet: np.ndarray
+) -> str | None:
+    """The first constraint broken along true desk poses of robot and sheet, or None."""
+    if not len(T_desk_robot):
+        return None
+    T_sheet_robot = se2.relative(T_desk_sheet, T_desk_robot)
+    C = clearance_matrix(scenario.world, scenario.robot, T_desk_robot, T_sheet_robot)
+    bad = np.nonzero(C.min(axis=-1) < 0)[0]
+    return CONSTRAINTS[int(np.argmin(C[int(bad[0])]))].name if bad.size else None
 
-    The constraints are checked after every step; the run stops at the first step that breaks
-    one (the violation is located to the step). Returns the final state, the name of the
-    constraint that broke (or None) and the total slip distance [m] of each kind.
-    """
-    slip = dict.fromkeys(SLIP_KINDS, 0.0)
-    world, robot = scenario.world, scenario.robot
-    for seg in plan.segments:
-        n = max(1, math.ceil(seg.duration / step - 1e-9))
-        dt = seg.duration / n
-        T = np.empty((n, 3))
-        S = np.empty((n, 3))
-        D = np.zeros((n, len(SLIP_KINDS)))
-        for i in range(n):
-            st = physics.step(seg.wheel_speeds, dt)
-            T[i], S[i] = st.T_desk_robot, st.T_sheet_robot
-            d = physics.slip().distance
-            D[i] = [float(d.get(k, 0.0)) for k in SLIP_KINDS]
-        C = clearance_matrix(world, robot, T, S)
-        bad = np.nonzero(C.min(axis=-1) < 0)[0]
-        last = int(bad[0]) if bad.size else n - 1
-        for k, total in zip(SLIP_KINDS, D[: last + 1].sum(axis=0), strict=True):
-            slip[k] += float(total)
-        if bad.size:
-            ci = int(np.argmin(C[last]))
-            return State(T[last].copy(), S[last].copy()), CONSTRAINTS[ci].name, slip
-    return physics.state, None, slip
+
+class _SlipTotals:
+    """A Physics that passes everything to ``inner`` and adds up its slip distances [m]."""
+
+    def __init__(self, inner: Physics) -> None:
+        self.inner = inner
+        self.totals = dict.fromkeys(SLIP_KINDS, 0.0)
+
+    @property
+    def state(self) -> State:
+        return self.inner.state
+
+    @property
+    def time(self) -> float:
+        return self.inner.time
+
+    def reset(self, state: State) -> None:
+        self.inner.reset(state)
+
+    def step(self, wheel_speeds: Any, dt: float) -> State:
+        state = self.inner.step(wheel_speeds, dt)
+        for k, v in self.inner.slip().distance.items():
+            self.totals[k] = self.totals.get(k, 0.0) + float(v)
+        return state
+
+    def slip(self) -> Any:
+        return self.inner.slip()

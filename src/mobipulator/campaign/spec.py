@@ -31,10 +31,9 @@ from mobipulator.scenario import DEFAULT_SCENARIO_NAME, default_scenario_text, s
 #: The ways a plan can be run, in the order the results table lists them.
 #:   ideal: the exact no-slip simulator (what the planner predicts);
 #:   open-loop: the plan's wheel commands through the scenario's Physics (``[physics]`` table);
-#:   closed-loop: the executor correcting from measurements (not available yet).
+#:   closed-loop: the executor (mobipulator.control) planning for itself and correcting from
+#:   the simulated camera of the scenario's [sensing] table, on the scenario's Physics.
 MODES = ("ideal", "open-loop", "closed-loop")
-#: Modes this version can run.
-AVAILABLE_MODES = ("ideal", "open-loop")
 
 DISTRIBUTIONS = ("uniform", "normal", "jitter", "choice")
 _TOP_KEYS = {
@@ -384,12 +383,6 @@ def spec_from_dict(
     for m in raw_modes:
         if m not in MODES:
             raise r.error("mode", m, f"one of {list(MODES)}")
-        if m not in AVAILABLE_MODES:
-            raise r.error(
-                "mode",
-                m,
-                f"one of {list(AVAILABLE_MODES)}: the closed loop is not part of this version yet",
-            )
     if len(set(raw_modes)) != len(raw_modes):
         raise r.error("mode", raw_modes, "each mode at most once")
     modes = tuple(m for m in MODES if m in raw_modes)
@@ -464,7 +457,6 @@ def load_spec(path: str | Path) -> CampaignSpec:
 
 
 __all__ = [
-    "AVAILABLE_MODES",
     "DISTRIBUTIONS",
     "MODES",
     "CampaignSpec",
