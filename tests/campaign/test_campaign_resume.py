@@ -100,12 +100,18 @@ def test_changed_spec_is_refused_unless_forced(
     assert load(out).num_rows == 8
 
 
-def test_ctrl_c_keeps_finished_rows(small_spec: tuple[Path, CampaignSpec], tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("sig", "flags"), [(signal.SIGINT, ("--workers", "2")), (signal.SIGTERM, ("--serial",))]
+)
+def test_ctrl_c_keeps_finished_rows(
+    sig: int, flags: tuple[str, ...], small_spec: tuple[Path, CampaignSpec], tmp_path: Path
+) -> None:
+    """Ctrl-C (SIGINT), or a batch system's SIGTERM: exit 130, finished rows written."""
     spec_path, spec = small_spec
     out = tmp_path / "interrupted.parquet"
-    proc = _start(spec_path, out, "--workers", "2")
+    proc = _start(spec_path, out, *flags)
     _wait_for_partial(proc, out, spec.total_runs)
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130, err
     kept = load(out).num_rows

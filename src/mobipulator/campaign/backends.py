@@ -206,6 +206,7 @@ class DaskBackend:
                     "--dask", self.address, f"the address of a running Dask scheduler ({exc})"
                 ) from None
         try:
+            _check_versions(client, self.address)
             self._run_client(client, distributed, tasks, on_rows)
         finally:
             client.close()
@@ -250,6 +251,27 @@ class DaskBackend:
         except BaseException:
             client.cancel(list(futures))
             raise
+
+
+def _worker_version() -> str:
+    from mobipulator import __version__
+
+    return __version__
+
+
+def _check_versions(client: Any, address: str) -> None:
+    """Refuse workers that run another mobipulator version than this one (other results)."""
+    from mobipulator import __version__
+
+    found = client.run(_worker_version)
+    other = {w: v for w, v in found.items() if v != __version__}
+    if other:
+        w, v = sorted(other.items())[0]
+        raise InvalidValueError(
+            "--dask",
+            address,
+            f"workers that run mobipulator {__version__} like this client ({w} runs {v})",
+        )
 
 
 def _distributed() -> Any:

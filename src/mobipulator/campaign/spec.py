@@ -17,6 +17,7 @@ import copy
 import glob
 import hashlib
 import json
+import os
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -327,7 +328,7 @@ def _scenarios(r: _Reader, raw: Any, folder: Path) -> tuple[ScenarioSource, ...]
             raise r.error(f"scenarios[{i}]", entry, "a glob that matches at least one file")
         for m in matches:
             p = Path(m)
-            label = _label(p, folder)
+            label = m if Path(entry).is_absolute() else os.path.relpath(m, folder)
             if label in seen:
                 continue
             try:
@@ -340,13 +341,6 @@ def _scenarios(r: _Reader, raw: Any, folder: Path) -> tuple[ScenarioSource, ...]
             seen.add(label)
             found.append(ScenarioSource(label, text))
     return tuple(found)
-
-
-def _label(p: Path, folder: Path) -> str:
-    try:
-        return str(p.resolve().relative_to(folder.resolve()))
-    except ValueError:
-        return str(p)
 
 
 def spec_from_dict(

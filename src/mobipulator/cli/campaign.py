@@ -12,6 +12,7 @@ the same command resumes).
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from typing import Any
 
@@ -46,6 +47,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     if args.dask is not None and args.serial:
         raise InvalidValueError("--serial", True, "either --serial or --dask, not both")
     backend = make_backend(args.workers, args.dask, spec.retries, serial=args.serial)
+    # A batch system stops a job with SIGTERM: treat it as Ctrl-C, so the rows are written.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         summary = run_campaign(
             spec, args.output, backend, force=args.force, progress=not args.quiet
@@ -60,12 +63,18 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(
         f"{summary.path}: {summary.resumed + summary.executed}/{summary.total} rows "
         f"({summary.resumed} kept, {summary.executed} run in {summary.elapsed:.1f} s on "
         f"{backend.name}); reached {summary.reached}, errors {summary.errors}"
     )
     return EXIT_PROBLEM if summary.errors else EXIT_OK
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
 
 
 def _exists(path: str) -> bool:
