@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import atomic_path, atomic_write_text, check_output_dir
 from mobipulator.campaign.run import KEY_COLUMNS, RESULT_COLUMNS, STATUSES
 from mobipulator.campaign.spec import MODES
 from mobipulator.errors import InvalidValueError
@@ -79,13 +80,7 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
 def write_report(table: Any, folder: str | Path) -> Report:
     """Write the plots and ``summary.md`` of a results ``table`` (``pyarrow.Table``) in
     ``folder`` (created if needed)."""
-    out = Path(folder)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InvalidValueError(
-            "-o", str(out), f"a folder that can be created ({exc.strerror or exc})"
-        ) from None
+    out = check_output_dir(folder, "-o")
     cols = _columns(table)
     if not table.num_rows:
         raise InvalidValueError("results", 0, "a results table with at least one row")
@@ -97,7 +92,7 @@ def write_report(table: Any, folder: str | Path) -> Report:
     if params:
         files.append(_parameter_plot(cols, params, out / "error_vs_parameters.png"))
     summary = out / "summary.md"
-    summary.write_text(summary_markdown(table, [f.name for f in files]), encoding="utf-8")
+    atomic_write_text(summary, summary_markdown(table, [f.name for f in files]))
     files.append(summary)
     return Report(out, tuple(files))
 
@@ -116,6 +111,11 @@ def _scenarios(cols: dict[str, list[Any]]) -> list[str]:
     for s, i in zip(cols["scenario"], cols["scenario_index"], strict=True):
         by_index.setdefault(s, i)
     return sorted(by_index, key=lambda s: by_index[s])
+
+
+def _save(fig: Any, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp)
 
 
 def _figure(width: float, height: float) -> Any:
@@ -145,7 +145,7 @@ def _success_plot(cols: dict[str, list[Any]], path: Path) -> Path:
     ax.set_ylabel("runs that reached the goal")
     ax.set_title("Success rate per scenario and mode")
     ax.legend()
-    fig.savefig(path)
+    _save(fig, path)
     return path
 
 
@@ -166,7 +166,7 @@ def _cdf_plot(cols: dict[str, list[Any]], path: Path) -> Path:
     ax.set_ylim(0, 1.02)
     ax.set_title("Final error, cumulative (runs without a final state never reach 1)")
     ax.legend()
-    fig.savefig(path)
+    _save(fig, path)
     return path
 
 
@@ -192,7 +192,7 @@ def _parameter_plot(cols: dict[str, list[Any]], params: list[str], path: Path) -
         if i == 0:
             ax.legend(fontsize=7)
     fig.suptitle("Final sheet error against each varied parameter")
-    fig.savefig(path)
+    _save(fig, path)
     return path
 
 

@@ -18,7 +18,6 @@ import glob
 import hashlib
 import json
 import os
-import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,7 +26,13 @@ from typing import Any
 import numpy as np
 
 from mobipulator.errors import InvalidValueError, is_finite_number
-from mobipulator.scenario import DEFAULT_SCENARIO_NAME, default_scenario_text, scenario_from_dict
+from mobipulator.inputs import load_toml, parse_toml, read_text
+from mobipulator.scenario import (
+    DEFAULT_SCENARIO_NAME,
+    SCENARIO_FILE,
+    default_scenario_text,
+    scenario_from_dict,
+)
 
 #: The ways a plan can be run, in the order the results table lists them.
 #:   ideal: the exact no-slip simulator (what the planner predicts);
@@ -50,6 +55,8 @@ _TOP_KEYS = {
     "vary",
 }
 DEFAULT_TIME_BUDGET = 10.0
+#: What a spec file is, for error messages.
+SPEC_FILE = "a UTF-8 TOML campaign spec (docs/campaigns.md)"
 DEFAULT_RETRIES = 2
 
 
@@ -332,12 +339,9 @@ def _scenarios(r: _Reader, raw: Any, folder: Path) -> tuple[ScenarioSource, ...]
             if label in seen:
                 continue
             try:
-                text = p.read_text(encoding="utf-8")
-            except (OSError, UnicodeDecodeError) as exc:
-                why = getattr(exc, "strerror", None) or exc
-                raise r.error(
-                    f"scenarios[{i}]", entry, f"a readable scenario file ({why})"
-                ) from None
+                text = read_text(p, SCENARIO_FILE)
+            except InvalidValueError as exc:
+                raise r.error(f"scenarios[{i}]", entry, exc.accepted) from None
             seen.add(label)
             found.append(ScenarioSource(label, text))
     return tuple(found)
@@ -411,12 +415,9 @@ def _try_nominal(spec: CampaignSpec) -> None:
     """
     for sc in spec.scenarios:
         label = sc.label
-        try:
-            data = tomllib.loads(sc.text)
-        except tomllib.TOMLDecodeError as exc:
-            raise CampaignSpecError(
-                "scenarios", label, f"a valid scenario TOML file ({exc})", spec.source
-            ) from None
+        data = parse_toml(
+            sc.text, f"{spec.source}: scenario {label}", SCENARIO_FILE, CampaignSpecError
+        )
         params = [(d.key, d.kind, d.nominal()) for d in spec.vary]
         where = f"{spec.source}: scenario {label}"
         try:
@@ -436,18 +437,8 @@ def _try_nominal(spec: CampaignSpec) -> None:
 
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and check a campaign spec file."""
-    p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise CampaignSpecError(
-            "(file)", str(p), f"a readable campaign spec ({exc.strerror})"
-        ) from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise CampaignSpecError("(syntax)", str(exc), "valid TOML", str(p)) from None
-    return spec_from_dict(data, source=str(p), folder=p.parent)
+    data = load_toml(path, SPEC_FILE, CampaignSpecError)
+    return spec_from_dict(data, source=str(path), folder=Path(path).parent)
 
 
 __all__ = [

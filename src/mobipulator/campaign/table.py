@@ -1,24 +1,25 @@
 """The results table: one row per (scenario, run, mode), Parquet or CSV, written atomically.
 
 The whole table is rewritten into a temporary file next to the output and renamed over it
-(``os.replace``, atomic on POSIX), at most every ``flush_interval`` seconds while runs finish and
-once at the end: a campaign killed at any moment leaves the previous complete table, never a
-torn one. Rows are kept sorted by (scenario index, run, mode), so the file does not depend on the
-order runs finished in. Every row carries the spec's fingerprint (``spec_hash``): re-running a
-campaign on its own output resumes it, and a file written for another spec is refused.
+(:func:`mobipulator.atomic.atomic_path`: fsync, then ``os.replace``, atomic on POSIX), at most
+every ``flush_interval`` seconds while runs finish and once at the end: a campaign killed at any
+moment leaves the previous complete table, never a torn one. Rows are kept sorted by (scenario
+index, run, mode), so the file does not depend on the order runs finished in. Every row carries
+the spec's fingerprint (``spec_hash``): re-running a campaign on its own output resumes it, and
+a file written for another spec is refused.
 
 pyarrow is an optional dependency (``pip install 'mobipulator[campaign]'``).
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import glob
 import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from mobipulator.atomic import atomic_path, check_output_file
 from mobipulator.campaign.run import (
     KEY_COLUMNS,
     RESULT_COLUMNS,
@@ -121,13 +122,13 @@ class ResultsWriter:
         self.resumed = 0
         self._dirty = False
         self._last_flush = time.monotonic()
-        # A temporary file left by a campaign killed while it wrote the table is garbage.
-        for stale in self.path.parent.glob(f".{self.path.name}.*.tmp"):
+        check_output_file(self.path, "-o")
+        # A temporary file left by a campaign killed (kill -9) while it wrote the table.
+        name, suffix = self.path.name[:40], self.path.suffix
+        for stale in self.path.parent.glob(f".{glob.escape(name)}.*.tmp{suffix}"):
             stale.unlink(missing_ok=True)
         if self.path.exists():
             self._resume(force)
-        elif not self.path.parent.exists():
-            raise InvalidValueError("-o", str(self.path), "a file in an existing folder")
 
     def _resume(self, force: bool) -> None:
         old = load(self.path)
@@ -183,22 +184,13 @@ class ResultsWriter:
         if not self._dirty and self.path.exists():
             return
         table = self.table()
-        folder = self.path.parent
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=folder)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                if self.format == "parquet":
-                    import pyarrow.parquet as pq
+        with atomic_path(self.path) as tmp:
+            if self.format == "parquet":
+                import pyarrow.parquet as pq
 
-                    pq.write_table(table, f)
-                else:
-                    import pyarrow.csv as pcsv
+                pq.write_table(table, tmp)
+            else:
+                import pyarrow.csv as pcsv
 
-                    pcsv.write_csv(table, f)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+                pcsv.write_csv(table, tmp)
         self._dirty = False
