@@ -60,3 +60,24 @@ def test_worker_death_is_retried_then_recorded(serial_table: Any, tmp_path: Path
     assert len(alive) == 4
     for r in alive:
         assert r == ref_rows[(r["scenario_index"], r["run"], r["mode"])]
+
+
+def test_a_run_that_raises_or_is_invalid_is_a_row(tmp_path: Path) -> None:
+    """A run whose scenario the sampled values break is ``invalid``; one that raises is an
+    ``error`` row with the exception's text; neither raises out of run_task."""
+    from dataclasses import replace
+
+    from mobipulator.campaign import run_task
+    from mobipulator.campaign.run import make_task
+
+    spec = load_spec(write_spec(tmp_path, runs=1))
+    task = make_task(spec, 0, 0)
+    off = replace(task, parameters=(("robot.start", "jitter", [0.5, 0.0, 0.0]),))
+    rows = run_task(off)
+    assert [r["status"] for r in rows] == ["invalid", "invalid"]
+    assert rows[0]["error"].startswith("robot.start = [0.65, 0.3, 0.0]: expected a start that")
+    broken = replace(task, planner="nope")
+    rows = run_task(broken)
+    assert [r["status"] for r in rows] == ["error", "error"]
+    assert rows[0]["error"].startswith("InvalidValueError: planner = 'nope'")
+    assert rows[0]["wall_time_s"] > 0
