@@ -44,6 +44,8 @@ import numpy as np
 
 PLANNERS = ("search", "seed")
 BASELINE = "search@base"
+#: The search planner with the long reference budget (``--reference-budget``).
+REFERENCE = "search@ref"
 RADIUS = 0.10
 SUITES = ("easy", "hard")
 
@@ -145,14 +147,71 @@ def _baseline_plan(
     if _SERVER is None:
         env = dict(os.environ, PYTHONPATH=os.path.abspath(src))
         cmd = [sys.executable, __file__, "--baseline-server"]
+        if time.perf_counter is time.process_time:
+            cmd.append("--cpu-clock")
         _SERVER = subprocess.Popen(cmd, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
     assert _SERVER.stdin is not None and _SERVER.stdout is not None
-    pickle.dump((sc, budget), _SERVER.stdin)
+    pickle.dump((plain_scenario(sc), budget), _SERVER.stdin)
     _SERVER.stdin.flush()
     status, segs, pred, wall, n_exp, module = pickle.load(_SERVER.stdout)
     _baseline_plan.module = module  # type: ignore[attr-defined]
     segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
     return status, segments, pred, wall, n_exp
+
+
+def plain_scenario(sc: Any) -> dict[str, Any]:
+    """The task as plain numbers and lists, readable by another checkout whatever its classes
+    look like (pickles of the classes themselves break when modules move)."""
+    m = sc.world.margins
+    return {
+        "name": sc.name,
+        "robot": {
+            k: float(getattr(sc.robot, k))
+            for k in ("half_length", "half_width", "wheel_radius", "wheel_width", "max_wheel_speed")
+        },
+        "desk": [float(v) for v in sc.world.desk_size],
+        "sheet": [float(v) for v in sc.world.sheet_size],
+        "obstacles": [np.asarray(ob, float).tolist() for ob in sc.world.obstacles],
+        "margins": {
+            k: float(getattr(m, k)) for k in ("hands", "feet", "desk", "sheet", "obstacles")
+        },
+        "robot_start": np.asarray(sc.robot_start, float).tolist(),
+        "sheet_start": np.asarray(sc.sheet_start, float).tolist(),
+        "sheet_goal": np.asarray(sc.sheet_goal, float).tolist(),
+        "tolerance": [float(v) for v in sc.tolerance],
+        "robot_goal": None if sc.robot_goal is None else np.asarray(sc.robot_goal).tolist(),
+    }
+
+
+def scenario_from_plain(d: dict[str, Any]) -> Any:
+    """The :class:`~mobipulator.scenario.Scenario` of :func:`plain_scenario`'s output, built
+    with the classes of the checkout this process imports."""
+    from mobipulator.robot import Robot
+    from mobipulator.scenario import Scenario
+    from mobipulator.world import Margins, World
+
+    world = World(
+        np.array(d["desk"]),
+        np.array(d["sheet"]),
+        tuple(np.array(ob) for ob in d["obstacles"]),
+        Margins(**d["margins"]),
+    )
+    goal = d["robot_goal"]
+    return Scenario(
+        name=d["name"],
+        robot=Robot(**d["robot"]),
+        world=world,
+        robot_start=np.array(d["robot_start"]),
+        sheet_start=np.array(d["sheet_start"]),
+        sheet_goal=np.array(d["sheet_goal"]),
+        tolerance=tuple(d["tolerance"]),
+        robot_goal=None if goal is None else np.array(goal),
+    )
+
+
+def use_cpu_clock() -> None:
+    """Make this process's ``time.perf_counter`` (the planners' clock) count its CPU time."""
+    time.perf_counter = time.process_time
 
 
 def baseline_server() -> None:
@@ -163,25 +222,30 @@ def baseline_server() -> None:
     inp, out = sys.stdin.buffer, sys.stdout.buffer
     while True:
         try:
-            sc, budget = pickle.load(inp)
+            plain, budget = pickle.load(inp)
         except EOFError:
             return
+        sc = scenario_from_plain(plain)
         status, segs, pred, wall, n_exp = _plan("search", sc, budget)
         plain = [(sg.wheel_speeds.tolist(), float(sg.duration), sg.label) for sg in segs]
         pickle.dump((status, plain, pred, wall, n_exp, mobipulator.__file__), out)
         out.flush()
 
 
-def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
+def run_job(job: tuple[str, int, float, str | None, float | None]) -> list[dict[str, Any]]:
     """All planners on one task, back to back in one worker (so they share its load)."""
-    category, seed, budget, baseline_src = job
+    category, seed, budget, baseline_src, reference_budget = job
     sc, sheet = make_task(category, seed)
     rows = []
     names = [PLANNERS[0]] + ([BASELINE] if baseline_src else []) + list(PLANNERS[1:])
+    names += [REFERENCE] if reference_budget else []
     for name in names:
         if name == BASELINE:
             assert baseline_src is not None
             result = _baseline_plan(baseline_src, sc, budget)
+        elif name == REFERENCE:
+            assert reference_budget is not None
+            result = _plan("search", sc, reference_budget)
         else:
             result = _plan(name, sc, budget)
         row = evaluate(sc, name, *result)
@@ -190,6 +254,31 @@ def run_job(job: tuple[str, int, float, str | None]) -> list[dict[str, Any]]:
             row["module"] = _baseline_plan.module  # type: ignore[attr-defined]
         rows.append(row)
     return rows
+
+
+def duration_ratios(rows: list[dict[str, Any]], cats: tuple[str, ...], ref_budget: float) -> str:
+    """Per category: the median over tasks both runs solved of the plan duration at the
+    benchmark's budget over the duration of the plan found with the reference budget."""
+    out = [
+        f"Plan duration at the budget over the duration found with {ref_budget:g} s "
+        "(tasks both solved):",
+        "",
+        "| category | n | median ratio | max ratio |",
+        "|---|---|---|---|",
+    ]
+    for c in cats:
+        ref = {r["seed"]: r for r in rows if r["planner"] == REFERENCE and r["category"] == c}
+        ratios = [
+            r["duration"] / ref[r["seed"]]["duration"]
+            for r in rows
+            if r["planner"] == "search" and r["category"] == c and r["success"]
+            if r["seed"] in ref and ref[r["seed"]]["success"] and ref[r["seed"]]["duration"] > 0
+        ]
+        if ratios:
+            out.append(
+                f"| {c} | {len(ratios)} | {statistics.median(ratios):.2f} | {max(ratios):.2f} |"
+            )
+    return "\n".join(out)
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -238,10 +327,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--suite", choices=SUITES, default="easy", help="task suite (easy)")
     ap.add_argument("--categories", help="comma-separated subset of the suite's categories")
     ap.add_argument("--baseline-src", help="also run the search planner of this src folder")
+    ap.add_argument(
+        "--reference-budget",
+        type=float,
+        help="also run the search planner with this budget [s] and compare plan durations",
+    )
+    ap.add_argument(
+        "--cpu-clock",
+        action="store_true",
+        help="budgets in CPU seconds of each planning process (factors out a shared machine's "
+        "load; the planners' clock is time.process_time in the workers)",
+    )
     ap.add_argument("--out", help="write the results as markdown here")
     ap.add_argument("--baseline-server", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.baseline_server:
+        if args.cpu_clock:
+            use_cpu_clock()
         baseline_server()
         return 0
     cats = categories(args.suite)
@@ -250,9 +352,14 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             ap.error(f"--categories: {unknown[0]!r} is not one of {', '.join(cats)}")
         cats = tuple(c for c in cats if c in args.categories.split(","))
-    jobs = [(c, s, args.budget, args.baseline_src) for c in cats for s in range(args.per_category)]
+    jobs = [
+        (c, s, args.budget, args.baseline_src, args.reference_budget)
+        for c in cats
+        for s in range(args.per_category)
+    ]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=args.workers) as pool:
+    init = use_cpu_clock if args.cpu_clock else None
+    with ProcessPoolExecutor(max_workers=args.workers, initializer=init) as pool:
         rows = [r for part in pool.map(run_job, jobs, chunksize=1) for r in part]
     planners = list(PLANNERS)
     base_note = ""
@@ -260,8 +367,12 @@ def main(argv: list[str] | None = None) -> int:
         planners.insert(1, BASELINE)
         modules = sorted({r["module"] for r in rows if r["planner"] == BASELINE})
         base_note = f" `{BASELINE}`: the search planner imported from `{', '.join(modules)}`."
+    ref_note = ""
+    if args.reference_budget:
+        planners.append(REFERENCE)
+        ref_note = "\n\n" + duration_ratios(rows, cats, args.reference_budget)
     total = time.perf_counter() - t0
-    table = summarise(rows, cats, planners)
+    table = summarise(rows, cats, planners) + ref_note
     failures = [
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")
@@ -286,6 +397,11 @@ def main(argv: list[str] | None = None) -> int:
             f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}, "
             f"{args.workers} worker processes, time budget {args.budget:g} s per plan; "
             f"{len(jobs)} tasks ({args.per_category} per category), wall time {total:.0f} s."
+            + (
+                " Budgets and times in CPU seconds of each planning process (--cpu-clock)."
+                if args.cpu_clock
+                else ""
+            )
             + base_note,
             "",
             "Success: status EXACT, no violation in the exact simulator, sheet within the "

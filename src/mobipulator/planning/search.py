@@ -187,6 +187,23 @@ class _GoalGrasp:
     Q: FloatArray  # its rear-axle midpoint
 
 
+#: What :meth:`_Run.prepare` may be given: the regrasp graph, the links from the start shape
+#: and from the goal shape (or None) to its grasps.
+_Prepared = tuple[
+    GraspGraph, Mapping[int, tuple[Segment, ...]], Mapping[int, tuple[Segment, ...]] | None
+]
+
+#: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
+#: time). Forward at the options' resolution first, then backward from the goal, then finer.
+_STAGES: tuple[tuple[str, int, float], ...] = (
+    ("forward", 0, 0.45),
+    ("backward", 0, 0.75),
+    ("forward", 1, 0.88),
+    ("backward", 1, 0.95),
+    ("forward", 2, 1.0),
+)
+
+
 class _Roadmap:
     """Shape nodes (the graph's grasps, the start shape, the goal shape) and regrasp paths."""
 
@@ -358,27 +375,43 @@ class _Run:
 
     # ------------------------------------------------------------------------------------
     def solve(self) -> PlanningResult:
+        early = self.prepare()
+        return early if early is not None else self.search_stages()
+
+    def prepare(self, given: _Prepared | None = None) -> PlanningResult | None:
+        """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here.
+
+        ``given`` (the backward search of :meth:`backward`): the graph and the links to the
+        start and goal shapes are already known, and the task was checked in the other
+        direction (the same conditions), so they are not computed again.
+        """
         sc = self.sc
-        reason = check_task(sc, self.deadline)
-        if reason is not None:
-            return self.result(PlanningStatus.INFEASIBLE, reason, ())
-        try:
-            graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
-        except BudgetExceeded:
-            return self.timeout("building the regrasp graph")
         goal_shape: FloatArray | None = None
         goal_links = None
-        try:
-            start_links = connect(
-                self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
-            )
+        if given is not None:
+            graph, start_links, goal_links = given
             if sc.robot_goal is not None:
                 goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
-                goal_links = connect(
-                    self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+        else:
+            reason = check_task(sc, self.deadline)
+            if reason is not None:
+                return self.result(PlanningStatus.INFEASIBLE, reason, ())
+            try:
+                graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+            except BudgetExceeded:
+                return self.timeout("building the regrasp graph")
+            try:
+                start_links = connect(
+                    self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
                 )
-        except BudgetExceeded:
-            return self.timeout("connecting the start to the regrasp graph")
+                if sc.robot_goal is not None:
+                    goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
+                    goal_links = connect(
+                        self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+                    )
+            except BudgetExceeded:
+                return self.timeout("connecting the start to the regrasp graph")
+        self.graph, self.start_links, self.goal_links = graph, start_links, goal_links
         self.roadmap = rm = _Roadmap(
             graph,
             start_links,
@@ -397,6 +430,7 @@ class _Run:
                 graph, fitting = self.goal_standings(graph)
             except BudgetExceeded:
                 return self.timeout("looking for grasps that fit at the goal")
+            self.graph = graph
             self.roadmap = rm = _Roadmap(
                 graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
             )
@@ -433,25 +467,85 @@ class _Run:
                 (),
             )
         self.goals = goals
-        return self.search_levels()
+        return None
 
-    def search_levels(self) -> PlanningResult:
-        """Search at the options' resolution; when that runs out of states (APPROXIMATE) with
-        budget left, restart at the finer levels of :func:`_levels` rather than give up."""
+    def search_stages(self) -> PlanningResult:
+        """Use the whole budget before giving up: the stages of :data:`_STAGES` in turn, each
+        until its share of the search time (a stage that runs out of states early passes its
+        time on). Forward stages search from the start; a backward stage searches from the
+        goal state of the most promising goal grasp to the start state and returns its plan
+        reversed (a motion run backwards visits the same states, so it is as valid): tight
+        goals (corners, clutter) are easier to leave than to enter."""
         levels = _levels(self.o, self.robot.b)
-        res: PlanningResult | None = None
-        for i, level in enumerate(levels):
-            self.set_level(level)
-            res = self.search()
-            res.stats["resolution_level"] = i
-            if res.status is not PlanningStatus.APPROXIMATE:
+        final = self.deadline
+        begin = time.perf_counter()
+        last: PlanningResult | None = None
+        timed_out = False
+        tried: list[str] = []
+        for direction, li, share in _STAGES:
+            stage_end = begin + share * (final - begin)
+            if stage_end <= time.perf_counter() + 0.01 and last is not None:
+                continue  # the first forward stage always runs (it reports its own timeout)
+            self.deadline = stage_end
+            tried.append(f"{direction} {li}")
+            if direction == "forward":
+                self.set_level(levels[li])
+                res: PlanningResult | None = self.search()
+                assert res is not None
+                last = res
+            else:
+                res = self.backward(levels[li])
+            self.deadline = final
+            if res is not None and res.status is PlanningStatus.EXACT:
+                res.stats["resolution_level"] = li
+                res.stats["direction"] = direction
                 return res
-            if time.perf_counter() + 0.01 > self.deadline:
-                break
-        assert res is not None
-        n = res.stats["resolution_level"] + 1
-        why = f"{res.reason} ({n} of {len(levels)} search resolutions tried)"
-        return dataclasses.replace(res, reason=why)
+            if res is not None and res.status is PlanningStatus.TIMEOUT:
+                timed_out = True
+        assert last is not None
+        why = (
+            f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
+            "search's closest approach)"
+        )
+        status = PlanningStatus.TIMEOUT if timed_out else PlanningStatus.APPROXIMATE
+        if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
+            why = f"the time budget of {self.budget:.3g} s ran out; {why}"
+        return dataclasses.replace(last, status=status, reason=why)
+
+    def backward(self, level: _Level) -> PlanningResult | None:
+        """Search from the goal state of the most promising goal grasp back to the start state
+        (the scenario reversed, with the start as the final robot pose), until the deadline;
+        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
+        sc, rm = self.sc, self.roadmap
+        _, order = self.heuristic(self.start.T_desk_robot[None], [rm.start])
+        gg = self.goals[int(order[0][0])]
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (reversed)",
+            robot_start=gg.T,
+            sheet_start=np.asarray(sc.sheet_goal, float),
+            sheet_goal=np.asarray(sc.sheet_start, float),
+            robot_goal=np.asarray(sc.robot_start, float),
+        )
+        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub.deadline = self.deadline
+        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
+        # (its goal links are this run's start links, both from that shape to the grasps).
+        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
+        if gg.k < len(self.graph.grasps):
+            early = sub.prepare((self.graph, {gg.k: ()}, self.start_links))
+        else:
+            early = sub.prepare()
+        if early is None:
+            sub.set_level(level)
+            res = sub.search()
+        else:
+            res = early
+        self.expansions += sub.expansions
+        self.rejected += sub.rejected
+        if res.status is not PlanningStatus.EXACT:
+            return res if res.status is PlanningStatus.TIMEOUT else None
+        return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
@@ -617,6 +711,9 @@ class _Run:
         after_first = 0
         timed_out = False
         carry_segs, half_segs = self.carry_primitives()
+        # One tuple per primitive, shared by every child: step_cost caches by identity.
+        carry_tuples = [(sg,) for sg in carry_segs]
+        half_tuples = {id(sg): (sg,) for sg in half_segs if sg is not None}
         # The robot's pose change over each carry primitive, in its own frame at the start.
         carry_moves = np.stack(
             [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
@@ -651,8 +748,9 @@ class _Run:
                         T1, half = node.alt
                         h1, od1 = self.heuristic(T1[None], [node.k])
                         if np.isfinite(h1[0]):
-                            g1 = parent.g + self.step_cost(parent.segs[-1:], (half,))
-                            short = _Node(T1, node.k, g1, (half,), parent, float(h1[0]))
+                            one = half_tuples[id(half)]
+                            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
+                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]))
                             heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
                     continue
             closed.add(key)
@@ -693,12 +791,12 @@ class _Run:
             kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
-            for i, (seg, T1) in enumerate(zip(carry_segs, T_carry, strict=True)):
+            for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
                 half_seg = half_segs[i]
                 alt = None
                 if T_half is not None and half_seg is not None:
                     alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, (seg,), alt))
+                kids.append((T1, node.k, one, alt))
             for j in rm.neighbours[node.k]:
                 kids.append((node.T, j, rm.links[(node.k, j)], None))
             kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
