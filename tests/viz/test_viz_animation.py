@@ -226,3 +226,27 @@ def test_mp4_without_ffmpeg_is_refused(tmp_path, carry_result, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
     with pytest.raises(InvalidValueError, match="ffmpeg"):
         save_animation(carry_result, tmp_path / "a.mp4", progress=False)
+
+
+def test_friction_run_animates_the_ideal_ghost_and_the_slip_marks(friction_result):
+    from mobipulator.viz import scene
+    from mobipulator.viz.animation import AnimationSpec, FrameRenderer
+
+    spec = AnimationSpec(frames=3, fps=10.0, size=(320, 240), view="motion")
+    r = FrameRenderer(friction_result, spec)
+    try:
+        ideal = friction_result.ideal
+        assert ideal is not None and len(r.ghost) == 2
+        t = float(friction_result.trajectory.times[-1])
+        r.render(t)
+        G = scene.interpolate_poses(ideal.times, ideal.T_desk_sheet, t)
+        np.testing.assert_allclose(
+            r.ghost[0].get_xy()[:4],
+            scene.sheet_outline(friction_result.scenario.world.sheet_size, G),
+            atol=1e-12,
+        )
+        assert len(r.slip_art.get_offsets()) == len(r.marks) > 0
+        r.render(0.0)
+        assert len(r.slip_art.get_offsets()) == 0
+    finally:
+        r.close()

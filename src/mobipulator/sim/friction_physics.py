@@ -11,7 +11,6 @@ geometry's change within it is the (first-order) discretisation error.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +18,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator.physics import SLIP_KINDS, PhysicsParams, StepSlip, no_slip
 from mobipulator.robot import Robot
-from mobipulator.se2 import _SMALL_ANGLE, FloatArray
+from mobipulator.se2 import FloatArray
 from mobipulator.sim.friction import (
     FOOT,
     HAND,
@@ -29,7 +28,7 @@ from mobipulator.sim.friction import (
     ideal_unknowns,
 )
 from mobipulator.sim.friction_solvers import Solution, solve_clarabel, solve_newton
-from mobipulator.sim.kinematic_physics import check_step_args
+from mobipulator.sim.kinematic_physics import check_step_args, move_pose
 from mobipulator.state import State
 
 #: [m/s] a contact slipping slower than this counts as stuck (for the next step's warm start).
@@ -113,8 +112,8 @@ class FrictionPhysics:
         contacts = self._builder.build(self._state.T_sheet_robot, roll)
         sol = self.solve(contacts, roll)
         z = sol.z
-        T = _move(self._state.T_desk_robot, z[0], z[1], z[2], dt)
-        S = _move(self._state.T_sheet_robot, z[0] - z[3], z[1] - z[4], z[2] - z[5], dt)
+        T = move_pose(self._state.T_desk_robot, z[0], z[1], z[2], dt)
+        S = move_pose(self._state.T_sheet_robot, z[0] - z[3], z[1] - z[4], z[2] - z[5], dt)
         self._state = State(T, S)
         self._time += dt
         self._z = z
@@ -176,21 +175,6 @@ class FrictionPhysics:
             self.stats.cold_starts += int(sol.cold)
         self.stats.iterations += sol.iterations
         return sol
-
-
-def _move(T: FloatArray, vx: float, vy: float, om: float, dt: float) -> FloatArray:
-    """``T * Exp((vx, vy, om) dt)`` for one pose, in scalar arithmetic (as se2.exp does)."""
-    x, y, th = float(T[0]), float(T[1]), float(T[2])
-    ux, uy, t = vx * dt, vy * dt, om * dt
-    if abs(t) < _SMALL_ANGLE:
-        t2 = t * t
-        a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, t / 2.0 - t * t2 / 24.0
-    else:
-        h = math.sin(0.5 * t)
-        a, b = math.sin(t) / t, 2.0 * h * h / t
-    dx, dy = a * ux - b * uy, b * ux + a * uy
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, th + t])
 
 
 def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:

@@ -17,6 +17,7 @@ from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet
 from mobipulator.physics import StepSlip, no_slip
 from mobipulator.robot import Robot
+from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
 
@@ -45,16 +46,33 @@ class KinematicPhysics:
     def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
         """Hold ``wheel_speeds`` (4,) [rad/s] for ``dt`` [s] >= 0, exactly."""
         w = check_step_args(wheel_speeds, dt)
-        T = se2.compose(self._state.T_desk_robot, se2.exp(robot_twist(self.robot, w) * dt))
-        S = se2.compose(
-            self._state.T_sheet_robot, se2.exp(robot_twist_relative_to_sheet(self.robot, w) * dt)
-        )
+        xi = robot_twist(self.robot, w)
+        xr = robot_twist_relative_to_sheet(self.robot, w)
+        T = move_pose(self._state.T_desk_robot, float(xi[0]), float(xi[1]), float(xi[2]), dt)
+        S = move_pose(self._state.T_sheet_robot, float(xr[0]), float(xr[1]), float(xr[2]), dt)
         self._state = State(T, S)
         self._time += dt
         return self._state
 
     def slip(self) -> StepSlip:
         return no_slip()
+
+
+def move_pose(T: FloatArray, vx: float, vy: float, om: float, dt: float) -> FloatArray:
+    """``T * Exp((vx, vy, om) dt)`` for one pose in scalar arithmetic: the same formula as
+    :func:`mobipulator.se2.exp` and :func:`mobipulator.se2.compose` (their batched numpy costs
+    more than the arithmetic for a single pose)."""
+    x, y, th = float(T[0]), float(T[1]), float(T[2])
+    ux, uy, t = vx * dt, vy * dt, om * dt
+    if abs(t) < se2._SMALL_ANGLE:
+        t2 = t * t
+        a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, t / 2.0 - t * t2 / 24.0
+    else:
+        h = math.sin(0.5 * t)
+        a, b = math.sin(t) / t, 2.0 * h * h / t
+    dx, dy = a * ux - b * uy, b * ux + a * uy
+    c, s = math.cos(th), math.sin(th)
+    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, th + t])
 
 
 def check_step_args(wheel_speeds: ArrayLike, dt: float) -> np.ndarray:

@@ -204,11 +204,56 @@ class FrameRenderer:
             ax.scatter(*([v] for v in event_point(e)), marker="X", s=90, c=EVENT_COLOUR, zorder=4.5)
             for e in result.events
         ]
+        # A run of another model than the ideal one: the ideal ghost (sheet and footprint) and
+        # the wheels' slip marks so far, coloured by slip speed.
+        self.ghost: list[Any] = []
+        ideal = result.ideal
+        if ideal is not None and len(ideal.times):
+            from matplotlib.patches import Polygon
+
+            ax.plot(
+                ideal.T_desk_sheet[:, 0],
+                ideal.T_desk_sheet[:, 1],
+                color=scene.IDEAL_GHOST_COLOUR,
+                lw=0.8,
+                ls="--",
+                alpha=0.6,
+            )
+            size = sc.world.sheet_size
+            outline = scene.sheet_outline(size, ideal.T_desk_sheet[0])
+            footprint = scene.robot_outline(result.plan.robot, ideal.T_desk_robot[0]).footprint
+            ghost_colour = scene.IDEAL_GHOST_COLOUR
+            self.ghost = [
+                ax.add_patch(
+                    Polygon(outline, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls="--")
+                ),
+                ax.add_patch(
+                    Polygon(footprint, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls=":")
+                ),
+            ]
+        self.marks = scene.slip_marks(result.plan.robot, traj.T_desk_robot, traj.slip_speed)
+        self.mark_times = (
+            traj.times[np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]]
+            if traj.slip_speed is not None
+            else np.zeros(0)
+        )
+        self.slip_art = ax.scatter(
+            self.marks[:, 0],
+            self.marks[:, 1],
+            c=self.marks[:, 2],
+            s=8,
+            cmap="plasma",
+            vmin=0.0,
+            vmax=scene.SLIP_MARK_MAX,
+            zorder=4.4,
+        )
         # Drawn in this order (draw_artist ignores zorder).
         self.dynamic = [
             *self.sheet.artists,
+            *self.ghost,
             self.sheet_trace,
             self.robot_trace,
+            self.slip_art,
             self.robot.footprint,
             *self.events,
             *self.robot.wheels,
@@ -276,6 +321,16 @@ class FrameRenderer:
         )
         for e, art in zip(result.events, self.events, strict=True):
             art.set_visible(t >= e.time - 1e-12)
+        if self.ghost:
+            ideal = result.ideal
+            assert ideal is not None
+            G_sheet = scene.interpolate_poses(ideal.times, ideal.T_desk_sheet, t)
+            G_robot = scene.interpolate_poses(ideal.times, ideal.T_desk_robot, t)
+            self.ghost[0].set_xy(scene.sheet_outline(result.scenario.world.sheet_size, G_sheet))
+            self.ghost[1].set_xy(scene.robot_outline(result.plan.robot, G_robot).footprint)
+        shown = self.mark_times <= t + 1e-12
+        self.slip_art.set_offsets(self.marks[shown, :2] if shown.any() else np.zeros((0, 2)))
+        self.slip_art.set_array(self.marks[shown, 2])
         self.canvas.restore_region(self.background)
         for a in self.dynamic:
             self.fig.draw_artist(a)

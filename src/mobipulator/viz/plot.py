@@ -204,11 +204,15 @@ def set_view(ax: Any, result: SimResult, view: str) -> None:
 
 
 def _covered_points(result: SimResult) -> np.ndarray:
-    """Every sheet corner and footprint corner at the samples, the start and the goal [m]."""
+    """Every sheet corner and footprint corner at the samples, the start and the goal (and the
+    ideal ghost's sheet) [m]."""
     sc = result.scenario
     traj = result.trajectory
     size = sc.world.sheet_size
-    sheets = scene.sheet_outline(size, np.vstack([traj.T_desk_sheet, sc.sheet_goal]))
+    poses = [traj.T_desk_sheet, sc.sheet_goal[None]]
+    if result.ideal is not None:
+        poses.append(result.ideal.T_desk_sheet)  # the ideal ghost stays in view too
+    sheets = scene.sheet_outline(size, np.vstack(poses))
     foot = se2.apply(traj.T_desk_robot[:, None, :], result.plan.robot.footprint())
     return np.concatenate([sheets.reshape(-1, 2), foot.reshape(-1, 2)])
 
