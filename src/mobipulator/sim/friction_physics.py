@@ -16,12 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator.physics import SLIP_KINDS, PhysicsParams, StepSlip, no_slip
+from mobipulator.physics import PhysicsParams, StepSlip, no_slip
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.sim.friction import (
-    FOOT,
-    HAND,
     ContactBuilder,
     Contacts,
     Geometry,
@@ -181,19 +179,19 @@ def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:
     r = sol.slip if sol.slip is not None else contacts.slip(sol.z)
     speed = np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1])
     wheel = speed[:4]
-    g = slice(4, 4 + contacts.n_grid)
-    grid_speed = speed[g]
-    load = contacts.load[g]
-    mean = float(load @ grid_speed / load.sum())
-    kind = contacts.kind[:4]
+    grid_speed = speed[4 : 4 + contacts.n_grid]
+    # The grid's cells carry equal loads: the weight-averaged slip is the plain mean.
+    mean = float(grid_speed.mean())
     fw = sol.force[:4]
     cap = contacts.weight[:4]
     use = np.divide(np.hypot(fw[:, 0], fw[:, 1]), cap, out=np.zeros(4), where=cap > 0)
     surface = tuple("sheet" if s else "desk" for s in contacts.on_sheet)
-    distance = dict.fromkeys(SLIP_KINDS, 0.0)
-    distance["feet_on_desk"] = float(wheel[kind == FOOT].sum() * dt)
-    distance["hands_on_sheet"] = float(wheel[kind == HAND].sum() * dt)
-    distance["sheet_on_desk"] = mean * dt
+    # Rows 0..3 are wheels 1..4: two hands, then two feet (kinds HAND, HAND, FOOT, FOOT).
+    distance = {
+        "feet_on_desk": float(wheel[2] + wheel[3]) * dt,
+        "hands_on_sheet": float(wheel[0] + wheel[1]) * dt,
+        "sheet_on_desk": mean * dt,
+    }
     return StepSlip(
         wheel_slip_speed=wheel,
         wheel_surface=surface,  # type: ignore[arg-type]
