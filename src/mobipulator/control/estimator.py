@@ -353,6 +353,19 @@ class PoseEstimator:
         while self.history and self.history[0].t0 + self.history[0].dt < horizon:
             self.history.pop(0)
 
+    def inflate(self, position_std_m: float, angle_std_rad: float) -> None:
+        """Add the variance of an unmodelled motion to both poses: ``position_std_m`` [m] on
+        each coordinate and ``angle_std_rad`` [rad] on each angle, now and in the buffered
+        steps (a late frame predicts again from them), so the next frames pull the estimate
+        where the camera sees it (after a move that may have skidded, for example)."""
+        p, a = float(position_std_m) ** 2, float(angle_std_rad) ** 2
+        add = np.array([p, p, a, p, p, a])
+        idx = np.diag_indices(6)
+        self.P[idx] += add
+        for step in self.history:
+            step.P0 = step.P0.copy()
+            step.P0[idx] += add
+
     # ------------------------------------------------------------------------------------
     def fuse(self, m: Measurement) -> FusionOutcome:
         """Fuse a frame at the time it was taken and predict again up to now."""

@@ -68,7 +68,12 @@ from mobipulator.control.tracking import (
     tracking_wheel_speeds,
 )
 from mobipulator.errors import InvalidValueError, is_finite_number
-from mobipulator.kinematics import NULL_SPACE, r_RP_of, wheel_speeds_for_sheet_velocity
+from mobipulator.kinematics import (
+    NULL_SPACE,
+    r_RP_of,
+    sheet_twist_request,
+    wheel_speeds_for_sheet_velocity,
+)
 from mobipulator.physics import Physics
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.search import SearchPlanner
@@ -104,6 +109,21 @@ class ExecutorOptions:
         correction_radius_m, correction_angle_rad: an error beyond these is planned for.
         correction_speed: [rad/s] peak wheel speed of a corrective move.
         min_move_s: [s] shortest corrective move.
+        correction_moves: "four-wheel" (the inverse kinematics) or "hands" (moves by the hands
+            alone, feet still, with a parallel park of the sheet for a sideways error; falls
+            back on four wheels; measured worse on some runs, see docs/closed-loop.md).
+        hand_side_tolerance: (hands) a sideways error below this share of the finish
+            tolerance takes one hand move, no parallel park.
+        hand_max_slide_m: [m] (hands) longest slide of a parallel park.
+        correction_room_m: [m] (hands) room the hands and feet keep from the sheet's edge; the
+            fallback four-wheel move then takes the smallest null-space slide that leaves it.
+        skid_std_fraction: after a four-wheel corrective move the estimate's poses get a
+            standard deviation of this fraction of the error the move removes (at most a
+            quarter of the uncertainty bounds): the feet may have skidded, so the next frames,
+            not the prediction, say where the sheet is. 0: trust the prediction.
+        correction_gain_max: a four-wheel corrective move asks for ``1 / share`` times the
+            error, ``share`` the part of the last one the sheet made, at most this (>= 1;
+            1: no gain).
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
         tracking: the feedback gains.
         estimator: the estimator's options.
@@ -130,6 +150,12 @@ class ExecutorOptions:
     correction_angle_rad: float = math.radians(20.0)
     correction_speed: float = 1.5
     min_move_s: float = 0.2
+    correction_moves: str = "four-wheel"
+    hand_side_tolerance: float = 0.3
+    hand_max_slide_m: float = 0.03
+    correction_room_m: float = 0.01
+    skid_std_fraction: float = 1.0
+    correction_gain_max: float = 3.0
     max_time_s: float | None = None
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
@@ -149,12 +175,15 @@ class ExecutorOptions:
             "correction_angle_rad",
             "correction_speed",
             "min_move_s",
+            "hand_side_tolerance",
+            "hand_max_slide_m",
+            "correction_room_m",
         )
         for name in positive:
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in ("plan_margin_m", "safety_sigmas", "settle_s"):
+        for name in ("plan_margin_m", "safety_sigmas", "settle_s", "skid_std_fraction"):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
                 raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
@@ -168,6 +197,13 @@ class ExecutorOptions:
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
+        g = self.correction_gain_max
+        if not is_finite_number(g) or g < 1:
+            raise InvalidValueError("correction_gain_max", g, "a finite number >= 1")
+        if self.correction_moves not in CORRECTION_MOVES:
+            raise InvalidValueError(
+                "correction_moves", self.correction_moves, " or ".join(CORRECTION_MOVES)
+            )
         mt = self.max_time_s
         if mt is not None and (not is_finite_number(mt) or mt <= 0):
             raise InvalidValueError("max_time_s", mt, "None or a finite number of seconds > 0")
@@ -178,6 +214,10 @@ class ExecutorOptions:
 #: of the commanded rate at 0.1 m), and no feedback recovers a turn the wheels cannot make.
 DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 
+
+#: How the corrective phase moves: by the hands alone (the feet stand still), falling back on
+#: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
+CORRECTION_MOVES = ("hands", "four-wheel")
 
 _BLOCKED = "the next step would break"
 
@@ -305,18 +345,21 @@ class _ClosedLoop:
         self.lost_reported = False
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
+        self.hands_slip = False
 
     # ------------------------------------------------------------------------------------
     # One control step
 
     def clearances(
-        self, w: FloatArray, duration: float
+        self, w: FloatArray, duration: float, start: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Clearances at the estimate (C,), their minimum (C,) over the states predicted from it
         under ``w`` held for ``duration`` (sampled at most every control step), and (C,) [m]
         what the estimate cannot resolve of each: ``safety_sigmas`` standard deviations, by
-        linearising the clearance in the estimated poses. One batched evaluation."""
-        x = self.est.x
+        linearising the clearance in the estimated poses. One batched evaluation. ``start``:
+        a state predicted from the estimate to start from instead (its uncertainty is taken as
+        the estimate's)."""
+        x = self.est.x if start is None else start
         n = max(1, math.ceil(duration / self.dt - 1e-9))
         h = 1e-6
         xs = [x[:6] + h * e for e in np.eye(6)]
@@ -335,9 +378,11 @@ class _ClosedLoop:
         margin = self.o.safety_sigmas * np.sqrt(np.maximum(var, 0.0))
         return now, M[7:].min(0), margin
 
-    def forbidden(self, w: FloatArray, duration: float) -> str | None:
+    def forbidden(
+        self, w: FloatArray, duration: float, start: FloatArray | None = None
+    ) -> str | None:
         """The constraint a command would break at the estimate plus its uncertainty, or None."""
-        now, ahead, margin = self.clearances(w, duration)
+        now, ahead, margin = self.clearances(w, duration, start)
         bad = (ahead < margin) & (ahead < now - 1e-9)
         if not bad.any():
             return None
@@ -489,36 +534,127 @@ class _ClosedLoop:
         d[2] = float(se2.wrap_angle(d[2]))
         return d, float(np.hypot(d[0], d[1])), abs(float(d[2]))
 
+    def timed(self, turns: FloatArray) -> tuple[FloatArray, float]:
+        """The command and duration that turn the wheels by ``turns`` [rad] at no more than
+        ``correction_speed``, in whole control steps of at least ``min_move_s``."""
+        peak = float(np.abs(turns).max())
+        duration = max(peak / self.o.correction_speed, self.o.min_move_s)
+        duration = math.ceil(duration / self.dt - 1e-9) * self.dt
+        return self.command(turns / duration), duration
+
     def corrective_move(self, delta: FloatArray) -> tuple[FloatArray, float] | None:
-        """Wheel speeds and duration of the safest small move that removes ``delta``."""
+        """Wheel speeds and duration of the safest small four-wheel move that removes ``delta``."""
         e = self.est.state
         r_RP = r_RP_of(e.T_sheet_robot)
         base = wheel_speeds_for_sheet_velocity(self.robot, e.T_desk_robot, r_RP, delta)
         c = self.robot.c
-        best: tuple[float, float, FloatArray, float] | None = None
+        best: tuple[float, FloatArray, float] | None = None
         for slide in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):
             turns = base + (slide / c) * NULL_SPACE  # [rad] each wheel turns over the move
-            peak = float(np.abs(turns).max())
-            if peak <= 0:
+            if float(np.abs(turns).max()) <= 0:
                 continue
-            duration = max(peak / self.o.correction_speed, self.o.min_move_s)
-            duration = math.ceil(duration / self.dt - 1e-9) * self.dt
-            w = self.command(turns / duration)
+            w, duration = self.timed(turns)
             if self.forbidden(w, duration) is not None:
                 continue
             _, ahead, _ = self.clearances(w, duration)
             score = float(ahead[:4].min())  # room of hands and feet on the sheet
+            if self.o.correction_moves == "hands" and score >= self.o.correction_room_m:
+                # The smallest slide that leaves room: a slide of the robot over the sheet
+                # drags the sheet when a foot skids, so the move is no longer than it must be.
+                return w, duration
             if best is None or score > best[0] + 1e-4:
-                best = (score, abs(slide), w, duration)
-        return None if best is None else (best[2], best[3])
+                best = (score, w, duration)
+        return None if best is None else (best[1], best[2])
+
+    def hand_turns(self, forward: float, turn: float) -> FloatArray:
+        """Wheel turns [rad] of a move by the hands alone (feet still): the sheet moves by
+        ``forward`` [m] along the robot's axis and turns by ``turn`` [rad] about H, the centre
+        of the hands' axle (the only sheet motions the hands make: nothing sideways at H)."""
+        c, k = self.robot.c, self.robot.c / (2 * self.robot.b)
+        total, diff = -2.0 * forward / c, -turn / k  # w1 + w2, w2 - w1
+        return np.array([(total - diff) / 2, (total + diff) / 2, 0.0, 0.0])
+
+    def safe_sequence(self, moves: list[tuple[FloatArray, float]], room: float) -> bool:
+        """No move of the sequence is refused at the state predicted from the estimate, and
+        the hands keep ``room`` [m] inside the sheet and the feet outside it (a foot near the
+        sheet's edge pins the sheet where the hands must turn it)."""
+        x = self.est.x
+        for w, duration in moves:
+            if self.forbidden(w, duration, start=x) is not None:
+                return False
+            _, ahead, _ = self.clearances(w, duration, start=x)
+            if float(ahead[:4].min()) < room:
+                return False
+            n = max(1, round(duration / self.dt))
+            for _ in range(n):
+                x = predict_mean(self.robot, x, w, duration / n)
+        return True
+
+    def hand_moves(self, delta: FloatArray) -> list[tuple[FloatArray, float]] | None:
+        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
+        ``delta``, or None when none is safe.
+
+        In robot axes at H the error is (forward, sideways, turn). Forward and turn take one
+        hand move. Sideways takes a parallel park of the sheet under the standing robot: turn it
+        by ``theta`` about H, slide it by ``s`` along the robot's axis, turn it back: every point
+        moves by ``(s cos theta, -s sin theta)``; the last move also takes forward and turn."""
+        e = self.est.state
+        xi = sheet_twist_request(e.T_desk_robot, r_RP_of(e.T_sheet_robot), delta)
+        forward, turn = float(xi[0]), float(xi[2])
+        side = float(xi[1] + self.robot.a * xi[2])
+        tol_p, _ = _tolerance(self.sc, self.o)
+        candidates: list[list[FloatArray]] = []
+        if abs(side) <= self.o.hand_side_tolerance * tol_p:
+            candidates.append([self.hand_turns(forward, turn)])
+        else:
+            theta0 = min(max(math.sqrt(abs(side) / 0.2), 0.03), 0.15)
+            for scale in (1.0, 0.6, 1.6):
+                for sign in (1.0, -1.0):
+                    theta = sign * theta0 * scale
+                    slide = -side / math.sin(theta)
+                    if abs(slide) > self.o.hand_max_slide_m:
+                        continue
+                    candidates.append(
+                        [
+                            self.hand_turns(0.0, theta),
+                            self.hand_turns(slide, 0.0),
+                            self.hand_turns(0.0, -theta),
+                            self.hand_turns(forward - slide * math.cos(theta), turn),
+                        ]
+                    )
+        for turns_list in candidates:
+            moves = [self.timed(t) for t in turns_list if float(np.abs(t).max()) > 1e-9]
+            if moves and self.safe_sequence(moves, self.o.correction_room_m):
+                return moves
+        return None
 
     def correct(self) -> str | None:
         """The fine corrective phase; the reason to replan, or None when it is over."""
         tol_p, tol_a = _tolerance(self.sc, self.o)
+        last: tuple[str, float] | None = None  # the last move's kind and the error before it
+        asked: tuple[FloatArray, FloatArray] | None = None  # last four-wheel move: before, asked
+        gain = 1.0
+        weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
         while True:
             self.stand_still(self.o.settle_s)
             delta, ep, ea = self.estimated_error()
             now = self.physics.time
+            size = ep / tol_p + ea / tol_a
+            if asked is not None:
+                # The share of the last four-wheel move the sheet made (the feet skid): ask the
+                # next one for that much more, up to correction_gain_max times the error.
+                before, req = asked
+                got = (before - delta) * weight
+                want = req * weight
+                share = float(got @ want) / max(float(want @ want), 1e-18)
+                gmax = self.o.correction_gain_max
+                gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
+                asked = None
+            if last is not None and last[0] == "hands" and size > 0.5 * last[1]:
+                # The hands slipped (they cannot turn the sheet when its friction's moment
+                # about H is too large): four wheels for the rest of the run.
+                self.hands_slip = True
+                self.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
             if ep <= tol_p and ea <= tol_a:
                 self.rec.event(
                     now,
@@ -542,23 +678,43 @@ class _ClosedLoop:
                     angle_rad=ea,
                 )
                 return None
-            move = self.corrective_move(delta)
-            if move is None:
-                return "no corrective move is safe at the estimate"
-            w, duration = move
+            hands = self.o.correction_moves == "hands" and not self.hands_slip
+            moves = self.hand_moves(delta) if hands else None
+            kind = "hands"
+            if moves is None:
+                move = self.corrective_move(gain * delta)
+                if move is None and gain > 1.0:
+                    gain = 1.0
+                    move = self.corrective_move(delta)
+                if move is None:
+                    return "no corrective move is safe at the estimate"
+                moves, kind = [move], "four-wheel"
+                asked = (delta.copy(), gain * delta)
+            last = (kind, size)
             self.corrections += 1
             self.rec.event(
                 now,
                 "correction",
-                f"corrective move {self.corrections}",
+                f"corrective move {self.corrections} ({kind})",
                 position_m=ep,
                 angle_rad=ea,
-                duration_s=duration,
+                duration_s=sum(d for _, d in moves),
+                moves=len(moves),
             )
-            for _ in range(round(duration / self.dt)):
-                if self.forbidden(w, self.dt) is not None:
-                    break
-                self.tick(w)
+            for w, duration in moves:
+                for _ in range(round(duration / self.dt)):
+                    if self.forbidden(w, self.dt) is not None:
+                        break
+                    self.tick(w)
+            if kind == "four-wheel" and self.o.skid_std_fraction > 0:
+                # A four-wheel move may have skidded by as much as it was meant to move: let
+                # the camera, not the prediction, say where the sheet went.
+                # At most a quarter of the uncertainty bound, which stops the run.
+                k = self.o.skid_std_fraction
+                self.est.inflate(
+                    min(k * max(ep, tol_p), 0.25 * self.o.uncertainty_bound_m),
+                    min(k * max(ea, tol_a), 0.25 * self.o.uncertainty_bound_rad),
+                )
 
     def run(self) -> RunResult:
         stopped: str | None = None

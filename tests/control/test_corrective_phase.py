@@ -1,0 +1,80 @@
+"""The corrective phase under friction: skidded moves are seen, and asked for more."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from control_support import scenario
+
+from mobipulator import se2
+from mobipulator.control.executor import ExecutorOptions, _ClosedLoop
+from mobipulator.control.result import sheet_goal_error
+from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.errors import InvalidValueError
+from mobipulator.sim.factory import physics_for
+
+#: Where the plan left robot and shape (the robot in the sheet's frame) in seeded friction runs
+#: of benchmarks/closed_loop.py, with that seed's servo errors and friction.
+CASES = {
+    ("a4-long-desk", 2): ([1.15373, 0.19, 0.813129], [-0.137739, 0.034016, -0.003466]),
+    ("a4-rotate", 15): ([0.586493, 0.304919, 1.073179], [-0.069091, 0.095984, -1.685864]),
+    ("letter-shift", 10): ([0.225917, 0.240684, -0.276333], [0.001823, 0.137996, -1.601337]),
+}
+
+
+def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, float]:
+    """The TRUE sheet error after the corrective phase alone from the case's state."""
+    robot, shape = (np.array(v) for v in CASES[(name, seed)])
+    sc = scenario(name)
+    rng = np.random.default_rng(seed)  # the benchmark's draw
+    gain, offset = rng.uniform(0.9, 1.1, 4), rng.uniform(-0.2, 0.2, 4)
+    mu = rng.uniform(0.75, 1.25, 3)
+    p = sc.physics.with_model("friction")
+    p = replace(
+        p,
+        mu_wheel_desk=p.mu_wheel_desk * mu[0],
+        mu_wheel_sheet=p.mu_wheel_sheet * mu[1],
+        mu_sheet_desk=p.mu_sheet_desk * mu[2],
+        wheel_speed_gain=tuple(float(v) for v in gain),
+        wheel_speed_offset=tuple(float(v) for v in offset),
+        seed=seed,
+    )
+    sc = replace(
+        sc, robot_start=robot, sheet_start=se2.compose(robot, se2.inverse(shape)), physics=p
+    )
+    world = physics_for(sc, rng=np.random.default_rng(seed))
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), options)
+    loop.stand_still(0.4)
+    loop.correct()
+    err = sheet_goal_error(world.state, sc.sheet_goal)
+    return float(err[0]), float(err[1])
+
+
+#: The corrective phase before: the estimate trusted after a skid, no move asked for more.
+OLD = ExecutorOptions(skid_std_fraction=0.0, correction_gain_max=1.0)
+
+
+def test_a_skidding_correction_now_reaches_the_goal() -> None:
+    ep, ea = corrected("a4-long-desk", 2, ExecutorOptions())
+    assert ep < 0.002 and math.degrees(ea) < 1.0
+    ep_old, _ = corrected("a4-long-desk", 2, OLD)
+    assert ep_old > 0.005  # what the corrective phase left before
+
+
+@pytest.mark.parametrize("case", [("a4-rotate", 15), ("letter-shift", 10)])
+def test_the_corrective_phase_ends_closer_than_before(case: tuple[str, int]) -> None:
+    ep, _ = corrected(*case, ExecutorOptions())
+    ep_old, _ = corrected(*case, OLD)
+    assert ep < 0.7 * ep_old
+
+
+def test_bad_corrective_options_are_refused() -> None:
+    with pytest.raises(InvalidValueError, match="correction_moves"):
+        ExecutorOptions(correction_moves="feet")
+    with pytest.raises(InvalidValueError, match="correction_gain_max"):
+        ExecutorOptions(correction_gain_max=0.0)
+    with pytest.raises(InvalidValueError, match="skid_std_fraction"):
+        ExecutorOptions(skid_std_fraction=-1.0)
