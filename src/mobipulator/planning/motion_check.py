@@ -38,6 +38,11 @@ _COARSE = 4.0
 _REFINE_LEVELS = 8
 
 
+#: One segment's twists over desk and sheet, speed bound, sample times and sample poses relative
+#: to its start (over the desk, over the sheet).
+_SegmentSamples = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+
+
 @dataclass(frozen=True)
 class Candidate:
     """A motion to check: start state and segments."""
@@ -84,6 +89,7 @@ class MotionChecker:
         self._fp_size = 2.0 * robot.footprint()[0]
         self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
+        self._seg_cache: dict[tuple[int, float], tuple[Segment, _SegmentSamples]] = {}
 
     def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
         lin = np.hypot(xi[:, 0], xi[:, 1])
@@ -177,24 +183,18 @@ class MotionChecker:
         segs = [s for c in candidates for s in c.segments]
         if not segs:
             return ok
-        owner = np.repeat(np.arange(len(candidates)), [len(c.segments) for c in candidates])
-        W = np.array([s.wheel_speeds for s in segs])
-        dur = np.array([s.duration for s in segs])
-        first = np.searchsorted(owner, owner)  # index of each segment's first sibling
-        T0 = _segmented_chain(starts_T, owner, first, se2.exp(robot_twist(robot, W) * dur[:, None]))
-        S0 = _segmented_chain(
-            starts_S, owner, first, se2.exp(robot_twist_relative_to_sheet(robot, W) * dur[:, None])
-        )
-        xi = robot_twist(robot, W)
-        xr = robot_twist_relative_to_sheet(robot, W)
-        V = self._speed_bound(xi, xr)
-        counts = np.maximum(1, np.ceil(V * dur / resolution)).astype(int)
-        k = np.repeat(np.arange(len(dur)), counts + 1)
-        offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
-        idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
-        tau = idx / np.repeat(counts, counts + 1) * dur[k]
-        T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
-        S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
+        if len(segs) == 1:
+            # One segment (the search's children): its samples relative to its start are cached.
+            owner = np.zeros(1, dtype=int)
+            T0, S0 = starts_T, starts_S
+            xi, xr, V, tau, rel_T, rel_S = self._one_segment(segs[0], resolution)
+            k = np.zeros(len(tau), dtype=int)
+            T = se2.compose(T0[0], rel_T)
+            S = se2.compose(S0[0], rel_S)
+        else:
+            owner, k, tau, T, S, T0, S0, xi, xr, V = self._sample(
+                candidates, segs, starts_T, starts_S, resolution
+            )
         # The cheap constraints first: obstacle clearances only for motions they leave valid.
         C_free = clearance_matrix(self._free_world, robot, T, S)
         if self.shape_only:
@@ -220,6 +220,64 @@ class MotionChecker:
             good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V)
             np.logical_and.at(ok, owner[k[j]], good)
         return ok
+
+    def _one_segment(self, seg: Segment, resolution: float) -> _SegmentSamples:
+        """(xi, xr, V as 1-arrays, sample times, sample poses relative to the segment's start
+        over the desk and over the sheet) of one segment, cached by identity (the key object is
+        kept alive in the cache, so its id is not reused)."""
+        key = (id(seg), resolution)
+        hit = self._seg_cache.get(key)
+        if hit is not None:
+            return hit[1]
+        W = seg.wheel_speeds[None, :]
+        xi = robot_twist(self.robot, W)
+        xr = robot_twist_relative_to_sheet(self.robot, W)
+        V = self._speed_bound(xi, xr)
+        n = max(1, math.ceil(float(V[0]) * seg.duration / resolution))
+        tau = np.arange(n + 1) / n * seg.duration
+        out: _SegmentSamples = (
+            xi,
+            xr,
+            V,
+            tau,
+            se2.exp(xi * tau[:, None]),
+            se2.exp(xr * tau[:, None]),
+        )
+        if len(self._seg_cache) < 4096:
+            self._seg_cache[key] = (seg, out)
+        return out
+
+    def _sample(
+        self,
+        candidates: Sequence[Candidate],
+        segs: Sequence[Segment],
+        starts_T: FloatArray,
+        starts_S: FloatArray,
+        resolution: float,
+    ) -> tuple[np.ndarray, ...]:
+        """Sample every segment of every candidate ``V dt <= resolution`` apart: (owner per
+        segment, segment per sample, sample times, desk and sheet poses of the samples, segment
+        starts over desk and sheet, twists over desk and sheet and speed bound per segment)."""
+        robot = self.robot
+        owner = np.repeat(np.arange(len(candidates)), [len(c.segments) for c in candidates])
+        W = np.array([s.wheel_speeds for s in segs])
+        dur = np.array([s.duration for s in segs])
+        first = np.searchsorted(owner, owner)  # index of each segment's first sibling
+        T0 = _segmented_chain(starts_T, owner, first, se2.exp(robot_twist(robot, W) * dur[:, None]))
+        S0 = _segmented_chain(
+            starts_S, owner, first, se2.exp(robot_twist_relative_to_sheet(robot, W) * dur[:, None])
+        )
+        xi = robot_twist(robot, W)
+        xr = robot_twist_relative_to_sheet(robot, W)
+        V = self._speed_bound(xi, xr)
+        counts = np.maximum(1, np.ceil(V * dur / resolution)).astype(int)
+        k = np.repeat(np.arange(len(dur)), counts + 1)
+        offsets = np.concatenate([[0], np.cumsum(counts + 1)])[:-1]
+        idx = np.arange(k.size) - np.repeat(offsets, counts + 1)
+        tau = idx / np.repeat(counts, counts + 1) * dur[k]
+        T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
+        S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
+        return owner, k, tau, T, S, T0, S0, xi, xr, V
 
     def _refine(
         self,

@@ -196,10 +196,10 @@ _Prepared = tuple[
 #: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
 #: time). Forward at the options' resolution first, then backward from the goal, then finer.
 _STAGES: tuple[tuple[str, int, float], ...] = (
-    ("forward", 0, 0.45),
-    ("backward", 0, 0.75),
-    ("forward", 1, 0.88),
-    ("backward", 1, 0.95),
+    ("forward", 0, 0.55),
+    ("backward", 0, 0.8),
+    ("forward", 1, 0.9),
+    ("backward", 1, 0.96),
     ("forward", 2, 1.0),
 )
 
