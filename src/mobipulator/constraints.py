@@ -47,6 +47,20 @@ CONSTRAINT_NAMES: tuple[str, ...] = tuple(c.name for c in CONSTRAINTS)
 CONSTRAINT_INDEX = {c.name: i for i, c in enumerate(CONSTRAINTS)}
 
 
+def worst_constraint(clearances: ArrayLike) -> tuple[ConstraintInfo, float]:
+    """The constraint with the smallest clearance in one state's row of
+    :func:`clearance_matrix`, and that clearance [m]."""
+    row = np.asarray(clearances, dtype=float).reshape(-1)
+    i = int(np.argmin(row))
+    return CONSTRAINTS[i], float(row[i])
+
+
+def violation_text(info: ConstraintInfo, clearance: float) -> str:
+    """One wording for a broken constraint in every report: ``hand 1 (front-left) inside the
+    sheet fails by 0.0123 m (constraint hand_on_sheet_1)``."""
+    return f"{info.description} fails by {-clearance:.4f} m (constraint {info.name})"
+
+
 def clearance_matrix(
     world: World, robot: Robot, T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike
 ) -> FloatArray:

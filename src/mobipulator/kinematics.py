@@ -208,12 +208,6 @@ PATTERNS: dict[str, FloatArray] = {
     "sheet-turn-right": np.array([0.0, 1.0, 0.0, 0.0]),
 }
 
-#: Patterns outside W that the maneuvers use.
-EXTRA_PATTERNS: dict[str, FloatArray] = {
-    "centre": NULL_SPACE.copy(),
-    "slide-back": np.array([1.0, 1.0, 0.0, 0.0]),
-}
-
 
 def pattern_rotates_robot(pattern: ArrayLike) -> bool:
     """True when the pattern turns the robot on the desk (``w3 != w4``): the slip-prone case."""

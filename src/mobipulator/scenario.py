@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import geometry, se2
-from mobipulator.constraints import CONSTRAINTS, clearance_matrix
+from mobipulator.constraints import clearance_matrix, violation_text, worst_constraint
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.inputs import load_toml
 from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
@@ -386,57 +386,80 @@ def _physics(r: _Reader, data: Mapping[str, Any], robot: Robot) -> PhysicsParams
     return params
 
 
-def check_scenario(s: Scenario) -> None:
-    """Refuse a start that breaks a constraint and a goal the sheet cannot occupy."""
-    src = s.source
-    M = clearance_matrix(s.world, s.robot, s.robot_start, s.shape_start)
-    worst = int(np.argmin(M))
-    if M[worst] < 0:
-        c = CONSTRAINTS[worst]
+@dataclass(frozen=True)
+class TaskProblem:
+    """Why a task cannot be done: the scenario key to change, its value, and one sentence."""
+
+    key: str
+    value: list[float]
+    reason: str
+
+
+def task_problem(s: Scenario) -> TaskProblem | None:
+    """The first certain reason the task cannot be done, or None.
+
+    The one copy of the task checks, used by :func:`check_scenario` (a file is refused) and by
+    :func:`mobipulator.planning.feasibility.check_task` (a planner answers INFEASIBLE at once).
+    Checked in this order: the start breaks a constraint; the sheet at its goal is not wholly on
+    the desk (with ``margins.sheet``); it is within ``margins.obstacles`` of an obstacle; the
+    optional final robot pose breaks a constraint with the sheet at its goal.
+    """
+    world = s.world
+    m = world.margins
+    M = clearance_matrix(world, s.robot, s.robot_start, s.shape_start)
+    c, v = worst_constraint(M)
+    if v < 0:
         # Name the key the constraint depends on: the sheet's own constraints are fixed by moving
         # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
         on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
-        key, value = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
-        raise ScenarioError(
-            key,
-            value.tolist(),
-            f"a start that satisfies {c.name} ({c.description}); its clearance is "
-            f"{M[worst]:+.4f} m",
-            src,
+        key, pose = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
+        return TaskProblem(
+            key, pose.tolist(), f"the start breaks a constraint: {violation_text(c, v)}"
         )
-    corners = geometry.rectangle_corners(s.sheet_goal, s.world.sheet_size)
-    on_desk = geometry.inside_desk(corners, s.world.desk_size).min() - s.world.margins.sheet
-    if on_desk < 0:
-        raise ScenarioError(
+    goal = np.asarray(s.sheet_goal, dtype=float)
+    corners = geometry.rectangle_corners(goal, world.sheet_size)
+    on_desk = geometry.inside_desk(corners, world.desk_size) - m.sheet
+    k = int(np.argmin(on_desk))
+    if on_desk[k] < 0:
+        cx, cy = (float(x) for x in corners[k])
+        W, D = (float(x) for x in world.desk_size)
+        return TaskProblem(
             "sheet.goal",
-            s.sheet_goal.tolist(),
-            f"a goal with the whole sheet on the {s.world.desk_size.tolist()} m desk "
-            f"(a corner is {-on_desk:.4f} m off it)",
-            src,
+            goal.tolist(),
+            f"the goal puts the sheet off the desk: corner {geometry.CORNER_NAMES[k]} at "
+            f"({cx:.3f}, {cy:.3f}) m is {-on_desk[k]:.4f} m outside the {W:.2f} x {D:.2f} m desk "
+            f"(sheet margin {m.sheet:.3f} m)",
         )
-    for i, ob in enumerate(s.world.obstacles):
+    for i, ob in enumerate(world.obstacles):
         gap = float(geometry.polygon_clearance(corners, ob))
-        if gap < s.world.margins.obstacles:
-            raise ScenarioError(
+        if gap < m.obstacles:
+            return TaskProblem(
                 "sheet.goal",
-                s.sheet_goal.tolist(),
-                f"a goal with the sheet clear of obstacles[{i}] (clearance {gap:+.4f} m, "
-                f"margin {s.world.margins.obstacles} m)",
-                src,
+                goal.tolist(),
+                f"an obstacle is on the goal: the sheet at its goal is {gap:+.4f} m from "
+                f"obstacles[{i}] (at least the obstacle margin {m.obstacles:.3f} m is needed)",
             )
     if s.robot_goal is not None:
-        S_goal = se2.relative(s.sheet_goal, s.robot_goal)
-        M = clearance_matrix(s.world, s.robot, s.robot_goal, S_goal)
-        worst = int(np.argmin(M))
-        if M[worst] < 0:
-            c = CONSTRAINTS[worst]
-            raise ScenarioError(
+        S_goal = se2.relative(goal, s.robot_goal)
+        c, v = worst_constraint(clearance_matrix(world, s.robot, s.robot_goal, S_goal))
+        if v < 0:
+            return TaskProblem(
                 "robot.goal",
                 s.robot_goal.tolist(),
-                f"a final robot pose that satisfies {c.name} ({c.description}) with the sheet "
-                f"at its goal; its clearance is {M[worst]:+.4f} m",
-                src,
+                "the final robot pose breaks a constraint with the sheet at its goal: "
+                + violation_text(c, v),
             )
+    return None
+
+
+def check_scenario(s: Scenario) -> None:
+    """Refuse a start that breaks a constraint and a goal the sheet cannot occupy
+    (:func:`task_problem`), naming the key to change."""
+    problem = task_problem(s)
+    if problem is not None:
+        raise ScenarioError(
+            problem.key, problem.value, f"a possible task, but {problem.reason}", s.source
+        )
 
 
 #: The robot's dimensions a plan must share with the scenario it runs in: wheel speeds mean a
@@ -493,4 +516,5 @@ __all__ = [
     "default_scenario",
     "load_scenario",
     "scenario_from_dict",
+    "task_problem",
 ]

@@ -36,6 +36,7 @@ from mobipulator.hardware.calibration_procedure import (
     run_calibration_procedure,
 )
 from mobipulator.hardware.driver import (
+    DriveStatus,
     LinkPulseOutput,
     RunProgress,
     RunSettings,
@@ -270,7 +271,7 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
     )
     if args.log:
         print(f"frame log: {args.log}")
-    return EXIT_OK if result.status == "completed" else EXIT_INTERRUPTED
+    return EXIT_OK if result.status is DriveStatus.COMPLETED else EXIT_INTERRUPTED
 
 
 def cmd_robot_stop(args: argparse.Namespace) -> int:

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 from mobipulator.atomic import atomic_write_text
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.inputs import load_toml
+from mobipulator.se2 import FloatArray
 
 FORMAT_NAME = "mobipulator-servo-calibration"
 FORMAT_VERSION = 1
@@ -56,7 +57,6 @@ PULSE_MAX_US = 2500.0
 
 BRANCHES = ("above_stop", "below_stop")
 
-FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 

@@ -19,6 +19,7 @@ running dry, which a window of a few segments does with seconds to spare.
 
 from __future__ import annotations
 
+import enum
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -131,23 +132,34 @@ class RunProgress:
     total_s: float
 
 
+class DriveStatus(enum.StrEnum):
+    """How ``run_plan`` ended (a StrEnum: ``DriveStatus.COMPLETED == "completed"``)."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"
+
+
 @dataclass(frozen=True)
 class RunResult:
     """Outcome of ``run_plan``.
 
     Attributes:
-        status: "completed" (every segment ran) or "interrupted" (Ctrl-C; stopped and confirmed).
+        status: :class:`DriveStatus`: COMPLETED (every segment ran) or INTERRUPTED (Ctrl-C;
+            stopped and confirmed); a string "completed"/"interrupted" given here is converted.
         wire_segments: how many QUEUE_SEGMENTs the plan needed.
         started: how many of them the board started.
         final_status: the STATUS_REPLY that confirmed the stop.
         firmware_version: as reported by HELLO.
     """
 
-    status: str
+    status: DriveStatus
     wire_segments: int
     started: int
     final_status: p.Status
     firmware_version: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", DriveStatus(self.status))
 
 
 def stop_and_confirm(link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0) -> p.Status:
@@ -241,7 +253,7 @@ def run_plan(
     hello = link.hello or link.query_hello()
     window = max(1, min(settings.window, hello.queue_capacity))
     total_ms = segments[-1].start_ms + segments[-1].duration_ms if segments else 0
-    outcome = "completed"
+    outcome = DriveStatus.COMPLETED
     failure: BaseException | None = None
     stream: _Stream | None = None
     try:
@@ -253,7 +265,7 @@ def run_plan(
         if segments:
             _stream_segments(link, stream, plan, window, total_ms, settings, progress)
     except KeyboardInterrupt:
-        outcome = "interrupted"
+        outcome = DriveStatus.INTERRUPTED
     except MobipulatorError as exc:
         failure = exc
     except Exception as exc:  # a crash in the loop must still stop the robot

@@ -644,10 +644,6 @@ def decode_message(frame: Frame) -> Received:
     return Received(tag=frame.tag, message=cls.from_payload(frame.payload))
 
 
-def encode_hello(tag: int) -> bytes:
-    return encode_message(Hello(), tag)
-
-
 def encode_set_pulses(tag: int, pulse_us: Sequence[int]) -> bytes:
     return encode_message(SetPulses(tuple(pulse_us)), tag)  # type: ignore[arg-type]
 
@@ -660,28 +656,12 @@ def encode_queue_segment(tag: int, seq: int, duration_ms: int, pulse_us: Sequenc
     return encode_message(QueueSegment(seq, duration_ms, tuple(pulse_us)), tag)  # type: ignore[arg-type]
 
 
-def encode_start(tag: int) -> bytes:
-    return encode_message(Start(), tag)
-
-
-def encode_stop(tag: int) -> bytes:
-    return encode_message(Stop(), tag)
-
-
-def encode_clear(tag: int) -> bytes:
-    return encode_message(Clear(), tag)
-
-
 def encode_status(tag: int) -> bytes:
     return encode_message(StatusRequest(), tag)
 
 
 def encode_heartbeat(tag: int) -> bytes:
     return encode_message(Heartbeat(), tag)
-
-
-def encode_set_watchdog(tag: int, timeout_ms: int) -> bytes:
-    return encode_message(SetWatchdog(timeout_ms), tag)
 
 
 HOST_TYPES = frozenset(t for t in MsgType if t < 0x80)

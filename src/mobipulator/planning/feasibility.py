@@ -5,9 +5,10 @@ reason, no plan can exist, so a planner may return ``PlanningStatus.INFEASIBLE``
 A task that passes is not thereby proven feasible (the goal may still be unreachable, for example
 when no robot pose near the goal keeps every wheel on the desk): that is for the search to find.
 
-Scenario files already refuse some of these (mobipulator.scenario.check_scenario), but planners
-also receive scenarios built in code (benchmarks, ``Scenario.with_goal``), so the checks are
-repeated here in the words a planning result needs.
+Scenario files refuse the same tasks (mobipulator.scenario.check_scenario), but planners also
+receive scenarios built in code (benchmarks, ``Scenario.with_goal``): both use the one copy of the
+checks, :func:`mobipulator.scenario.task_problem`; :func:`hands_fit` and the reachability proof
+are added here.
 """
 
 from __future__ import annotations
@@ -16,12 +17,9 @@ import math
 
 import numpy as np
 
-from mobipulator import geometry
-from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.planning.reachability import separated
 from mobipulator.robot import Robot
-from mobipulator.scenario import Scenario
-from mobipulator.se2 import relative
+from mobipulator.scenario import Scenario, task_problem
 from mobipulator.world import World
 
 
@@ -60,44 +58,8 @@ def check_task(scenario: Scenario, deadline: float | None = None) -> str | None:
             f"hand margins 2 x {m.hands:.3f} m needs a side (or diagonal) of {need:.3f} m"
         )
 
-    M = clearance_matrix(world, robot, scenario.robot_start, scenario.shape_start)
-    worst = int(np.argmin(M))
-    if M[worst] < 0:
-        c = CONSTRAINTS[worst]
-        return (
-            f"the start breaks a constraint: {c.description} fails by {-M[worst]:.4f} m "
-            f"(constraint {c.name})"
-        )
-
+    problem = task_problem(scenario)
+    if problem is not None:
+        return problem.reason
     goal = np.asarray(scenario.sheet_goal, dtype=float)
-    corners = geometry.rectangle_corners(goal, world.sheet_size)
-    on_desk = geometry.inside_desk(corners, world.desk_size) - m.sheet
-    k = int(np.argmin(on_desk))
-    if on_desk[k] < 0:
-        cx, cy = (float(v) for v in corners[k])
-        W, D = (float(v) for v in world.desk_size)
-        return (
-            f"the goal puts the sheet off the desk: corner {geometry.CORNER_NAMES[k]} at "
-            f"({cx:.3f}, {cy:.3f}) m is {-on_desk[k]:.4f} m outside the {W:.2f} x {D:.2f} m desk "
-            f"(sheet margin {m.sheet:.3f} m)"
-        )
-
-    for i, ob in enumerate(world.obstacles):
-        gap = float(geometry.polygon_clearance(corners, ob))
-        if gap < m.obstacles:
-            return (
-                f"an obstacle is on the goal: the sheet at its goal is {gap:+.4f} m from "
-                f"obstacles[{i}] (at least the obstacle margin {m.obstacles:.3f} m is needed)"
-            )
-
-    if scenario.robot_goal is not None:
-        S_goal = relative(goal, scenario.robot_goal)
-        M = clearance_matrix(world, robot, scenario.robot_goal, S_goal)
-        worst = int(np.argmin(M))
-        if M[worst] < 0:
-            c = CONSTRAINTS[worst]
-            return (
-                f"the final robot pose breaks a constraint with the sheet at its goal: "
-                f"{c.description} fails by {-M[worst]:.4f} m (constraint {c.name})"
-            )
     return separated(world, scenario.sheet_start, goal, deadline)

@@ -43,11 +43,6 @@ def rear_axle_pose(robot: Robot, T_desk_robot: ArrayLike) -> FloatArray:
     return se2.compose(T_desk_robot, np.array([-robot.a, 0.0, 0.0]))
 
 
-def robot_pose_from_rear(robot: Robot, Q: ArrayLike) -> FloatArray:
-    """Inverse of :func:`rear_axle_pose`: ``T_desk_robot`` from ``Q``."""
-    return se2.compose(Q, np.array([robot.a, 0.0, 0.0]))
-
-
 def carry_speed(robot: Robot, kind: str, radius: float, wheel_speed: float) -> float:
     """Largest speed [m/s] of ``Q`` on a carry segment with no wheel above ``wheel_speed``.
 

@@ -27,11 +27,12 @@ from types import ModuleType
 from typing import Any, Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning import reeds_shepp_batch as _batch
 from mobipulator.planning.reeds_shepp_words import GENERATORS, TOL, all_candidates, best_candidate
+from mobipulator.se2 import FloatArray
 
 __all__ = [
     "BATCH_BACKEND",
@@ -48,7 +49,6 @@ __all__ = [
     "shortest_path",
 ]
 
-FloatArray = NDArray[np.float64]
 SegmentKind = Literal["L", "S", "R"]
 
 # Batch backends, registered by try-import: the C kernel is built by `pip install` where a C

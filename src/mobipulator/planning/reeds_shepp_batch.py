@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mobipulator.planning.reeds_shepp_words import GENERATORS, TOL, expand
+from mobipulator.se2 import FloatArray
 
-FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 _TWO_PI = 2.0 * np.pi

@@ -5,7 +5,7 @@ from mobipulator.sim.exact import simulate
 from mobipulator.sim.factory import physics_for
 from mobipulator.sim.friction_physics import FrictionPhysics
 from mobipulator.sim.kinematic_physics import KinematicPhysics
-from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 
 __all__ = [
@@ -13,6 +13,7 @@ __all__ = [
     "FrictionPhysics",
     "KinematicPhysics",
     "SimResult",
+    "SimStatus",
     "State",
     "Trajectory",
     "physics_for",

@@ -25,7 +25,7 @@ from mobipulator.physics import Physics
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
 
@@ -317,7 +317,7 @@ def simulate(
         for i, name in enumerate(CONSTRAINT_NAMES):
             j = int(np.argmin(traj.clearances[:, i]))
             min_clearance[name] = (float(traj.clearances[j, i]), float(traj.times[j]))
-    status = "violated" if events else "ok"
+    status = SimStatus.VIOLATED if events else SimStatus.OK
     return SimResult(
         status,
         tuple(events),

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.errors import InvalidValueError
 from mobipulator.physics import SLIP_KINDS
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
@@ -95,12 +97,23 @@ class Trajectory:
     slip_speed: FloatArray | None = None
 
 
+class SimStatus(enum.StrEnum):
+    """How a simulation ended. A StrEnum: ``SimStatus.OK == "ok"`` and JSON shows "ok".
+
+    OK: every clearance stayed >= 0 (or constraints were not checked).
+    VIOLATED: a constraint was violated (see ``SimResult.events``).
+    """
+
+    OK = "ok"
+    VIOLATED = "violated"
+
+
 @dataclass(frozen=True)
 class SimResult:
     """What a simulation of a plan from a scenario's start produced.
 
     Attributes:
-        status: "ok" (every clearance stayed >= 0, or constraints were not checked) or "violated".
+        status: :class:`SimStatus` (a string "ok" or "violated" given here is converted).
         events: violations in time order (at most one when the simulation stops at the first).
         trajectory: sampled motion.
         final: state at the end (the event time when stopped there).
@@ -112,7 +125,7 @@ class SimResult:
         slip: [m] total slip distance of each kind in mobipulator.physics.SLIP_KINDS.
     """
 
-    status: str
+    status: SimStatus
     events: tuple[Event, ...]
     trajectory: Trajectory
     final: State
@@ -124,9 +137,18 @@ class SimResult:
     physics: str = "ideal"
     slip: dict[str, float] = field(default_factory=lambda: dict.fromkeys(SLIP_KINDS, 0.0))
 
+    def __post_init__(self) -> None:
+        try:
+            object.__setattr__(self, "status", SimStatus(self.status))
+        except ValueError:
+            raise InvalidValueError(
+                "status", self.status, f"one of {[s.value for s in SimStatus]}"
+            ) from None
+
     @property
     def ok(self) -> bool:
-        return self.status == "ok"
+        """No constraint was violated."""
+        return self.status is SimStatus.OK
 
     @property
     def goal_reached(self) -> bool:

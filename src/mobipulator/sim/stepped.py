@@ -27,7 +27,7 @@ from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
 from mobipulator.sim.exact import TIME_TOLERANCE, _event
-from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
 
@@ -237,7 +237,7 @@ def simulate_stepped(
         slip_speed=slip_a[keep],
     )
     return SimResult(
-        "violated" if events else "ok",
+        SimStatus.VIOLATED if events else SimStatus.OK,
         tuple(events),
         traj,
         final,
