@@ -12,7 +12,9 @@ the sheet's pose follows as ``T_desk_sheet = T_desk_robot * inverse(T_sheet_robo
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -134,6 +136,48 @@ def step(
     T1 = se2.compose(T_desk_robot, se2.exp(tt * robot_twist(robot, w)))
     S1 = se2.compose(T_sheet_robot, se2.exp(tt * robot_twist_relative_to_sheet(robot, w)))
     return T1, S1
+
+
+class HeldWheelSpeeds(Protocol):
+    """Anything with wheel speeds [rad/s] held for a duration [s]: a plan's Segment."""
+
+    @property
+    def wheel_speeds(self) -> ArrayLike: ...
+
+    @property
+    def duration(self) -> float: ...
+
+
+def segment_states(
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    segments: Iterable[HeldWheelSpeeds],
+) -> tuple[FloatArray, FloatArray]:
+    """The state at the start of every segment and at the end, exactly (:func:`step`).
+
+    The one copy of "run the segments exactly" that planners, policies, the executor and the
+    simulators' callers share. Returns ``(T_desk_robot, T_sheet_robot)``, each (n + 1, 3).
+    """
+    T = np.asarray(T_desk_robot, dtype=float)
+    S = np.asarray(T_sheet_robot, dtype=float)
+    Ts, Ss = [T], [S]
+    for seg in segments:
+        T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
+        Ts.append(T)
+        Ss.append(S)
+    return np.stack(Ts), np.stack(Ss)
+
+
+def run_segments(
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    segments: Iterable[HeldWheelSpeeds],
+) -> tuple[FloatArray, FloatArray]:
+    """The state after ``segments``, run one after the other exactly (:func:`step`)."""
+    T, S = segment_states(robot, T_desk_robot, T_sheet_robot, segments)
+    return T[-1], S[-1]
 
 
 def desk_sheet(T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike) -> FloatArray:

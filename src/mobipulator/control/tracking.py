@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator.control import pose_math as pm
 from mobipulator.errors import InvalidValueError, is_finite_number
-from mobipulator.kinematics import step
+from mobipulator.kinematics import segment_states
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
@@ -63,16 +63,11 @@ class PlanReference:
         self.robot = plan.robot
         self.segments = tuple(s for s in plan.segments if s.duration > 0)
         n = len(self.segments)
-        self.t_start = np.zeros(n + 1)
-        self.T = np.zeros((n + 1, 3))
-        self.S = np.zeros((n + 1, 3))
-        T = np.asarray(start.T_desk_robot, dtype=float)
-        S = np.asarray(start.T_sheet_robot, dtype=float)
-        self.T[0], self.S[0] = T, S
-        for i, seg in enumerate(self.segments):
-            T, S = step(self.robot, T, S, seg.wheel_speeds, seg.duration)
-            self.t_start[i + 1] = self.t_start[i] + seg.duration
-            self.T[i + 1], self.S[i + 1] = T, S
+        self.t_start = np.concatenate([[0.0], np.cumsum([s.duration for s in self.segments])])
+        self.T, self.S = segment_states(
+            self.robot, start.T_desk_robot, start.T_sheet_robot, self.segments
+        )
+        assert self.T.shape == (n + 1, 3)
 
     @property
     def duration(self) -> float:

@@ -22,14 +22,14 @@ Every builder returns one :class:`~mobipulator.schedule.Segment` whose largest w
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
-from mobipulator.kinematics import step
+from mobipulator.kinematics import run_segments
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -134,12 +134,5 @@ def reverse(segments: Sequence[Segment]) -> tuple[Segment, ...]:
     return tuple(Segment(-s.wheel_speeds, s.duration, s.label) for s in reversed(segments))
 
 
-def run(
-    robot: Robot, T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike, segments: Iterable[Segment]
-) -> tuple[FloatArray, FloatArray]:
-    """State after ``segments``, stepped one by one with the exact model (kinematics.step)."""
-    T = np.asarray(T_desk_robot, dtype=float)
-    S = np.asarray(T_sheet_robot, dtype=float)
-    for s in segments:
-        T, S = step(robot, T, S, s.wheel_speeds, s.duration)
-    return T, S
+#: State after ``segments`` (the one copy of the exact run: kinematics.run_segments).
+run = run_segments

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobipulator import maneuvers, se2
+from mobipulator import kinematics, maneuvers, se2
 from mobipulator.constraints import Trigger, switch_triggers
-from mobipulator.kinematics import step
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.state import State
@@ -62,10 +61,7 @@ class Candidate:
 
 def run_segments(robot: Robot, state: State, segments: tuple[Segment, ...]) -> State:
     """State after the segments, with the exact model."""
-    T, S = np.asarray(state.T_desk_robot, float), np.asarray(state.T_sheet_robot, float)
-    for seg in segments:
-        T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
-    return State(T, S)
+    return State(*kinematics.run_segments(robot, state.T_desk_robot, state.T_sheet_robot, segments))
 
 
 def min_trigger_clearance(

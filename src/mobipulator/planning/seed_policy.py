@@ -35,7 +35,7 @@ import numpy as np
 from mobipulator import se2
 from mobipulator.constraints import Trigger, switch_triggers
 from mobipulator.errors import InvalidValueError, is_finite_number
-from mobipulator.kinematics import r_RP_of, step, translation_mode_step
+from mobipulator.kinematics import r_RP_of, run_segments, translation_mode_step
 from mobipulator.planning.base import (
     PlanningResult,
     PlanningStatus,
@@ -200,9 +200,7 @@ class _Run:
         return all(v >= CHECK_SAFETY for v, _ in res.min_clearance.values())
 
     def append(self, segs: tuple[Segment, ...]) -> None:
-        T, S = self.state.T_desk_robot, self.state.T_sheet_robot
-        for seg in segs:
-            T, S = step(self.robot, T, S, seg.wheel_speeds, seg.duration)
+        T, S = run_segments(self.robot, self.state.T_desk_robot, self.state.T_sheet_robot, segs)
         self.state = State(T, S)
         self.segments.extend(segs)
 
