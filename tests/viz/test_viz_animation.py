@@ -15,6 +15,7 @@ from PIL import Image
 from viz_support import require_tool, state_at
 
 from mobipulator.errors import InvalidValueError
+from mobipulator.progress import ProgressBar
 from mobipulator.viz import scene
 from mobipulator.viz.animation import (
     FrameRenderer,
@@ -23,7 +24,6 @@ from mobipulator.viz.animation import (
     gif_durations_ms,
     save_animation,
 )
-from mobipulator.viz.progress import ProgressBar
 
 
 def _rgb(hex_colour):

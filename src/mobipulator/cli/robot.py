@@ -11,7 +11,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import IO, Any
+from typing import Any, TextIO
 
 from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg, plot_path
@@ -44,35 +44,28 @@ from mobipulator.hardware.driver import (
     stop_and_confirm,
 )
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
+from mobipulator.progress import ProgressBar
 
 #: --ready-timeout: an Uno's bootloader takes about 2 s; a minute covers any USB adapter.
 READY_TIMEOUT = number_arg("seconds in (0, 60]", high=60.0)
 
 
 class TextProgressBar:
-    """One-line progress bar on a stream: ``[#####.....]  52% segment 3/7 carry  1.2/2.4 s``."""
+    """A run's progress on the shared bar (mobipulator.progress):
+    ``robot [#####.....]  52% segment 3/7 carry  1.2/2.4 s``."""
 
-    def __init__(self, stream: IO[str] | None = None, width: int = 30) -> None:
-        self.stream = stream if stream is not None else sys.stderr
-        self.width = width
-        self._last = ""
+    def __init__(self, stream: TextIO | None = None, width: int = 30) -> None:
+        self.bar = ProgressBar(1, "robot", stream=stream, width=width, interval=0.0)
 
     def __call__(self, pr: RunProgress) -> None:
-        filled = round(self.width * min(max(pr.fraction, 0.0), 1.0))
         seg = f"{pr.segment + 1}/{pr.segments}" if pr.segment >= 0 else f"0/{pr.segments}"
-        line = (
-            f"[{'#' * filled}{'.' * (self.width - filled)}] {100 * pr.fraction:3.0f}% "
-            f"segment {seg} {pr.label[:16]:16s} {pr.elapsed_s:6.1f}/{pr.total_s:.1f} s"
+        self.bar.show(
+            pr.fraction,
+            f"segment {seg} {pr.label[:16]:16s} {pr.elapsed_s:6.1f}/{pr.total_s:.1f} s",
         )
-        if line != self._last:
-            self.stream.write("\r" + line)
-            self.stream.flush()
-            self._last = line
 
     def close(self) -> None:
-        if self._last:
-            self.stream.write("\n")
-            self.stream.flush()
+        self.bar.close()
 
 
 def _int_list(text: str, name: str, count: int | None = None) -> list[int]:

@@ -21,6 +21,7 @@ import numpy as np
 from mobipulator.atomic import atomic_path
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.progress import ProgressBar
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
 from mobipulator.viz.plot import (
@@ -31,7 +32,6 @@ from mobipulator.viz.plot import (
     event_point,
     set_view,
 )
-from mobipulator.viz.progress import ProgressBar
 from mobipulator.viz.scene import EVENT_COLOUR, ROBOT_COLOUR, SHEET_EDGE
 
 FORMATS = ("gif", "mp4")

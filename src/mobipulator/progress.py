@@ -1,4 +1,8 @@
-"""A plain-text progress bar on stderr for long renders (no third-party dependency)."""
+"""The one plain-text progress bar on stderr (no third-party dependency).
+
+Animation renders count frames with :meth:`ProgressBar.update`; a robot run shows its fraction
+with :meth:`ProgressBar.show`.
+"""
 
 from __future__ import annotations
 
@@ -42,6 +46,7 @@ class ProgressBar:
         self._start = time.perf_counter()
         self._last_draw = -1.0
         self._closed = False
+        self._shown = ""  # the last line drawn by show()
         try:
             self._live = bool(self.stream.isatty())
         except (OSError, ValueError, AttributeError):
@@ -58,6 +63,16 @@ class ProgressBar:
             f"{elapsed:.1f} s"
         )
 
+    def show(self, fraction: float, detail: str) -> None:
+        """Draw ``fraction`` (0..1) done with ``detail`` after the bar, in place (any stream)."""
+        frac = min(max(float(fraction), 0.0), 1.0)
+        filled = round(frac * self.width)
+        bar = "#" * filled + "." * (self.width - filled)
+        line = f"{self.label} [{bar}] {frac * 100:3.0f}% {detail}"
+        if self.enabled and line != self._shown:
+            self._write("\r" + line)
+            self._shown = line
+
     def update(self, n: int = 1) -> None:
         """Count ``n`` more items done."""
         self.count = min(self.count + n, self.total)
@@ -73,6 +88,10 @@ class ProgressBar:
         if self._closed:
             return
         self._closed = True
+        if self._shown:  # a bar driven by show(): end its line
+            if self.enabled:
+                self._write("\n")
+            return
         if self.enabled:
             self._write(("\r" if self._live else "") + self.line() + "\n")
 
