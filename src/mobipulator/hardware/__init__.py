@@ -1,0 +1,1 @@
+"""The real robot: serial protocol, link, driver, servo calibration, firmware build."""

@@ -326,6 +326,8 @@ def _expect_length(cls: type[Message], payload: bytes) -> None:
 
 @dataclass(frozen=True)
 class Hello(Message):
+    """HELLO: ask the board for its versions and limits (answered by HELLO_REPLY)."""
+
     TYPE: ClassVar[MsgType] = MsgType.HELLO
 
 
@@ -383,26 +385,36 @@ class QueueSegment(Message):
 
 @dataclass(frozen=True)
 class Start(Message):
+    """START: run the queued segments."""
+
     TYPE: ClassVar[MsgType] = MsgType.START
 
 
 @dataclass(frozen=True)
 class Stop(Message):
+    """STOP: every servo to its stop pulse at once; the queue is cleared."""
+
     TYPE: ClassVar[MsgType] = MsgType.STOP
 
 
 @dataclass(frozen=True)
 class Clear(Message):
+    """CLEAR: drop the queued segments that have not started."""
+
     TYPE: ClassVar[MsgType] = MsgType.CLEAR
 
 
 @dataclass(frozen=True)
 class StatusRequest(Message):
+    """STATUS: ask for a STATUS_REPLY."""
+
     TYPE: ClassVar[MsgType] = MsgType.STATUS
 
 
 @dataclass(frozen=True)
 class Heartbeat(Message):
+    """HEARTBEAT: keeps the board's link watchdog from stopping the servos."""
+
     TYPE: ClassVar[MsgType] = MsgType.HEARTBEAT
 
 
@@ -645,22 +657,27 @@ def decode_message(frame: Frame) -> Received:
 
 
 def encode_set_pulses(tag: int, pulse_us: Sequence[int]) -> bytes:
+    """One SET_PULSES frame [us, wheels 1..4], COBS-framed."""
     return encode_message(SetPulses(tuple(pulse_us)), tag)  # type: ignore[arg-type]
 
 
 def encode_set_stop_pulses(tag: int, pulse_us: Sequence[int]) -> bytes:
+    """One SET_STOP_PULSES frame [us, wheels 1..4], COBS-framed."""
     return encode_message(SetStopPulses(tuple(pulse_us)), tag)  # type: ignore[arg-type]
 
 
 def encode_queue_segment(tag: int, seq: int, duration_ms: int, pulse_us: Sequence[int]) -> bytes:
+    """One QUEUE_SEGMENT frame (sequence number, duration [ms], pulses [us])."""
     return encode_message(QueueSegment(seq, duration_ms, tuple(pulse_us)), tag)  # type: ignore[arg-type]
 
 
 def encode_status(tag: int) -> bytes:
+    """One STATUS request frame."""
     return encode_message(StatusRequest(), tag)
 
 
 def encode_heartbeat(tag: int) -> bytes:
+    """One HEARTBEAT frame."""
     return encode_message(Heartbeat(), tag)
 
 

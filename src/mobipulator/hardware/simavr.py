@@ -65,6 +65,8 @@ class Pulse:
 
 @dataclass(frozen=True)
 class OutputByte:
+    """A byte the simulated UART sent, at the CPU cycle it was sent."""
+
     cycle: int
     value: int
 

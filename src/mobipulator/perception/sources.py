@@ -46,6 +46,8 @@ class FrameSource:
 
 
 class ImageSource(FrameSource):
+    """One still image as a source of a single frame."""
+
     is_stream = False
 
     def __init__(self, path: str | Path) -> None:

@@ -330,6 +330,7 @@ def _palette(frames: list[np.ndarray]) -> Any:
 def write_gif(
     result: SimResult, path: Path, spec: AnimationSpec, *, progress: bool, stream: TextIO | None
 ) -> Path:
+    """Render the frames of ``spec`` and write them to ``path`` as a GIF (one palette)."""
     from PIL import Image
 
     # The palette comes from the first and last frames (every artist visible by then, the
@@ -370,6 +371,7 @@ def ffmpeg_path() -> str | None:
 def write_mp4(
     result: SimResult, path: Path, spec: AnimationSpec, *, progress: bool, stream: TextIO | None
 ) -> Path:
+    """Render the frames of ``spec`` and pipe them to ffmpeg, which writes ``path`` (H.264)."""
     exe = ffmpeg_path()
     if exe is None:
         raise InvalidValueError("format", "mp4", "'gif' (ffmpeg is not on PATH, needed for MP4)")
