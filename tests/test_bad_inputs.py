@@ -15,8 +15,8 @@ from typing import Any
 
 import pytest
 
-from mobipulator.cli import main
 from mobipulator.hardware.calibration import calibration_to_toml, nominal_calibration
+from support import run_cli
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO_TEXT = (ROOT / "scenarios" / "a4-carry.toml").read_text()
@@ -223,20 +223,12 @@ def write(tmp_path: Path, name: str, content: str | bytes) -> str:
 
 
 def one_line_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], command: str) -> str:
-    code = _run(argv)
-    err = capsys.readouterr().err
+    code, _, err = run_cli(capsys, *argv)
     lines = err.strip().splitlines()
     assert code == 2, (argv, err)
     assert len(lines) == 1 and lines[0].startswith(f"mobipulator {command}"), err
     assert "Traceback" not in err and len(lines[0]) < 800, err
     return lines[0]
-
-
-def _run(argv: list[str]) -> int:
-    try:
-        return main(argv)
-    except SystemExit as exc:  # argparse
-        return int(exc.code or 0)
 
 
 @pytest.mark.parametrize(("case", "content"), SCENARIO_CASES, ids=[c for c, _ in SCENARIO_CASES])
@@ -360,8 +352,7 @@ def test_bad_arguments(
 ) -> None:
     monkeypatch.chdir(tmp_path)
     for argv, prefix in argument_cases():
-        code = _run(argv)
-        err = capsys.readouterr().err
+        code, _, err = run_cli(capsys, *argv)
         lines = err.strip().splitlines()
         assert code == 2, (argv, err)
         assert len(lines) == 1 and lines[0].startswith(prefix) and "Traceback" not in err, err

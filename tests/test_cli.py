@@ -17,30 +17,18 @@ from mobipulator.robot import DEFAULT_ROBOT, Robot
 from mobipulator.scenario import load_scenario
 from mobipulator.schedule import Plan, Segment, load_plan, save_plan
 from mobipulator.sim import simulate
+from support import one_error_line
+from support import run_cli as run
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = str(ROOT / "scenarios" / "a4-carry.toml")
 PARK = str(ROOT / "plans" / "parallel-park.json")
 
 
-def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def off_the_desk_plan(tmp_path: Path) -> str:
     """A long carry: the sheet leaves the desk, later the hands."""
     plan = Plan(DEFAULT_ROBOT, (Segment(np.array([0.0, 0.0, 4.0, 4.0]), 15.0, "carry"),))
     return str(save_plan(plan, tmp_path / "off.json"))
-
-
-def one_error_line(err: str, command: str) -> str:
-    lines = err.strip().splitlines()
-    assert len(lines) == 1, err
-    assert lines[0].startswith(f"mobipulator {command}: error: ")
-    assert "Traceback" not in err
-    return lines[0]
 
 
 def test_validate(capsys: pytest.CaptureFixture[str]) -> None:

@@ -7,17 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from mobipulator.cli import main
+from support import run_cli as run
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = str(ROOT / "scenarios" / "a4-carry.toml")
 PARK = str(ROOT / "plans" / "parallel-park.json")
-
-
-def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
-    code = main(list(argv))
-    out, err = capsys.readouterr()
-    return code, out, err
 
 
 def test_simulate_friction_json_has_physics_and_slip(capsys: pytest.CaptureFixture[str]) -> None:

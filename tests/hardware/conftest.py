@@ -6,7 +6,6 @@ own set-up (`make system-deps`): without it these tests skip, or fail when CI is
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -15,6 +14,7 @@ import pytest
 
 from mobipulator.hardware import firmware
 from mobipulator.hardware.simavr import SimulatedUno
+from support import skip_or_fail
 
 AVR_TOOLS = ("avr-gcc", "avr-g++", "avr-size", "make")
 SIM_HEADER = Path("/usr/include/simavr/sim_avr.h")
@@ -26,10 +26,7 @@ def require_tool(*names: str, paths: tuple[Path, ...] = ()) -> None:
     missing = [n for n in names if shutil.which(n) is None]
     missing += [str(p) for p in paths if not p.exists()]
     if missing:
-        message = f"missing {', '.join(missing)} (install with `make system-deps`)"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        skip_or_fail(f"missing {', '.join(missing)} (install with `make system-deps`)")
 
 
 @pytest.fixture(scope="session")

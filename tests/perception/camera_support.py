@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mobipulator import se2
 from mobipulator.perception.layout import Layout, TagSpec, load_layout
+from support import skip_or_fail
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE_LAYOUT = ROOT / "examples" / "camera.toml"
@@ -22,10 +21,7 @@ def require_camera_stack() -> None:
     installs both)."""
     missing = [m for m in ("cv2", "pupil_apriltags") if importlib.util.find_spec(m) is None]
     if missing:
-        message = f"missing {', '.join(missing)} (pip install -e '.[test]')"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        skip_or_fail(f"missing {', '.join(missing)} (pip install -e '.[test]')")
 
 
 def example_layout() -> Layout:

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import importlib
-import os
 from types import ModuleType
 
-import pytest
+from support import skip_or_fail
 
 
 def require_module(name: str) -> ModuleType:
@@ -17,6 +16,4 @@ def require_module(name: str) -> ModuleType:
         message = (
             f"{name} is not importable ({exc}); install the test extra: pip install -e '.[test]'"
         )
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        skip_or_fail(message)

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import tomllib
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mobipulator.scenario import Scenario, scenario_from_dict
 from mobipulator.schedule import Plan, Segment
 from mobipulator.sim import SimResult, simulate
+from support import skip_or_fail
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "plans"
@@ -21,11 +20,8 @@ CHROMIUM = "/usr/bin/chromium"
 
 def require_tool(ok: bool, what: str) -> None:
     """Fail when CI is set and a tool the project installs is missing; skip otherwise."""
-    if ok:
-        return
-    if os.environ.get("CI"):
-        pytest.fail(f"{what} is required in CI (make system-deps / pip install -e '.[test]')")
-    pytest.skip(f"{what} not available")
+    if not ok:
+        skip_or_fail(f"{what} not available (make system-deps / pip install -e '.[test]')")
 
 
 def chromium_path() -> str | None:

@@ -1,0 +1,44 @@
+"""Helpers every test directory shares (tests/conftest.py puts this folder on ``sys.path``).
+
+One copy of: where the repository is, "skip without an installed tool, but fail under CI", and
+running the command line in-process with its exit status, stdout and stderr.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import NoReturn
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def skip_or_fail(message: str) -> NoReturn:
+    """Skip the test for a missing tool or package; fail instead when CI is set, because the
+    project's set-up (`make system-deps`, the test extra) installs everything the tests use."""
+    if os.environ.get("CI"):
+        pytest.fail(message)
+    pytest.skip(message)
+
+
+def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    """``mobipulator ARGV`` in this process: (exit status, stdout, stderr)."""
+    from mobipulator.cli import main
+
+    try:
+        code = main(list(argv))
+    except SystemExit as exc:  # argparse errors
+        code = int(exc.code or 0)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def one_error_line(err: str, command: str) -> str:
+    """The single ``mobipulator COMMAND: error: ...`` line of ``err`` (asserted to be one)."""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"mobipulator {command}: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
