@@ -238,7 +238,7 @@ def test_impossible_starts_and_goals(tmp_path: Path) -> None:
     err = check_error(
         tmp_path, replace_line(BASE, "goal", "[0.75, 0.34, 0.3]", "sheet"), "sheet.goal"
     )
-    assert "off the desk" in str(err)
+    assert "on the desk (corner" in str(err)
     # An obstacle on the goal.
     err = check_error(
         tmp_path,

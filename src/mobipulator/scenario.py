@@ -388,10 +388,17 @@ def _physics(r: _Reader, data: Mapping[str, Any], robot: Robot) -> PhysicsParams
 
 @dataclass(frozen=True)
 class TaskProblem:
-    """Why a task cannot be done: the scenario key to change, its value, and one sentence."""
+    """Why a task cannot be done.
+
+    Attributes:
+        key, value: the scenario key to change and its value.
+        accepted: what that key would need, for a scenario file's error.
+        reason: one sentence for a planning result.
+    """
 
     key: str
     value: list[float]
+    accepted: str
     reason: str
 
 
@@ -413,8 +420,12 @@ def task_problem(s: Scenario) -> TaskProblem | None:
         # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
         on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
         key, pose = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
+        why = violation_text(c, v)
         return TaskProblem(
-            key, pose.tolist(), f"the start breaks a constraint: {violation_text(c, v)}"
+            key,
+            pose.tolist(),
+            f"a start that satisfies every constraint ({why})",
+            f"the start breaks a constraint: {why}",
         )
     goal = np.asarray(s.sheet_goal, dtype=float)
     corners = geometry.rectangle_corners(goal, world.sheet_size)
@@ -423,12 +434,15 @@ def task_problem(s: Scenario) -> TaskProblem | None:
     if on_desk[k] < 0:
         cx, cy = (float(x) for x in corners[k])
         W, D = (float(x) for x in world.desk_size)
+        where = (
+            f"corner {geometry.CORNER_NAMES[k]} at ({cx:.3f}, {cy:.3f}) m is {-on_desk[k]:.4f} m "
+            f"outside the {W:.2f} x {D:.2f} m desk (sheet margin {m.sheet:.3f} m)"
+        )
         return TaskProblem(
             "sheet.goal",
             goal.tolist(),
-            f"the goal puts the sheet off the desk: corner {geometry.CORNER_NAMES[k]} at "
-            f"({cx:.3f}, {cy:.3f}) m is {-on_desk[k]:.4f} m outside the {W:.2f} x {D:.2f} m desk "
-            f"(sheet margin {m.sheet:.3f} m)",
+            f"a goal with the whole sheet on the desk ({where})",
+            f"the goal puts the sheet off the desk: {where}",
         )
     for i, ob in enumerate(world.obstacles):
         gap = float(geometry.polygon_clearance(corners, ob))
@@ -436,6 +450,8 @@ def task_problem(s: Scenario) -> TaskProblem | None:
             return TaskProblem(
                 "sheet.goal",
                 goal.tolist(),
+                f"a goal with the sheet clear of obstacles[{i}] (clearance {gap:+.4f} m, "
+                f"margin {m.obstacles:.3f} m)",
                 f"an obstacle is on the goal: the sheet at its goal is {gap:+.4f} m from "
                 f"obstacles[{i}] (at least the obstacle margin {m.obstacles:.3f} m is needed)",
             )
@@ -443,11 +459,13 @@ def task_problem(s: Scenario) -> TaskProblem | None:
         S_goal = se2.relative(goal, s.robot_goal)
         c, v = worst_constraint(clearance_matrix(world, s.robot, s.robot_goal, S_goal))
         if v < 0:
+            why = violation_text(c, v)
             return TaskProblem(
                 "robot.goal",
                 s.robot_goal.tolist(),
-                "the final robot pose breaks a constraint with the sheet at its goal: "
-                + violation_text(c, v),
+                f"a final robot pose that satisfies every constraint with the sheet at its goal "
+                f"({why})",
+                f"the final robot pose breaks a constraint with the sheet at its goal: {why}",
             )
     return None
 
@@ -457,9 +475,7 @@ def check_scenario(s: Scenario) -> None:
     (:func:`task_problem`), naming the key to change."""
     problem = task_problem(s)
     if problem is not None:
-        raise ScenarioError(
-            problem.key, problem.value, f"a possible task, but {problem.reason}", s.source
-        )
+        raise ScenarioError(problem.key, problem.value, problem.accepted, s.source)
 
 
 #: The robot's dimensions a plan must share with the scenario it runs in: wheel speeds mean a
