@@ -8,29 +8,16 @@ import math
 import sys
 from typing import Any
 
-import numpy as np
-
 from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
-from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.control.sensor import Sensor, SimulatedCamera
 from mobipulator.errors import InvalidValueError
-from mobipulator.physics import Physics
-from mobipulator.scenario import Scenario
-from mobipulator.sim import KinematicPhysics
-from mobipulator.state import State
+from mobipulator.physics import PHYSICS_MODELS
+from mobipulator.sim import physics_for
 
-PHYSICS_CHOICES = ("ideal",)
-CAMERA_CHOICES = ("sim",)
-
-
-def make_physics(scenario: Scenario, model: str) -> Physics:
-    """The simulated world at the scenario's start."""
-    start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-    if model == "ideal":
-        return KinematicPhysics(scenario.robot, start)
-    raise InvalidValueError("--physics", model, f"one of {list(PHYSICS_CHOICES)}")
+CAMERA_CHOICES = ("sim", "render")
 
 
 def print_run(result: RunResult, out: Any = None) -> None:
@@ -58,12 +45,23 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
-    physics = make_physics(sc, args.physics)
+    model = args.physics or sc.physics.model
+    physics = physics_for(sc, model)
     options = ExecutorOptions()
     if args.open_loop:
         result = run_open_loop(sc, physics, options)
     else:
-        sensor = SimulatedCamera(physics, sc.sensing)
+        sensor: Sensor
+        if args.camera == "render":
+            from mobipulator.control.rendered_camera import (
+                RenderedCamera,
+                scenario_camera,
+                scenario_layout,
+            )
+
+            sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+        else:
+            sensor = SimulatedCamera(physics, sc.sensing)
         result = run_closed_loop(sc, physics, sensor, options)
     if args.plot is not None:
         from mobipulator.viz.run_plot import save_run_plot
@@ -77,7 +75,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.json:
         doc = result.to_dict()
         doc["scenario"] = sc.name
-        doc["physics"] = args.physics
+        doc["physics"] = model
         doc["camera"] = None if args.open_loop else args.camera
         print(json.dumps(doc, indent=2))
     else:
@@ -97,13 +95,19 @@ def register(sub: Any) -> None:
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
     p.add_argument(
-        "--physics", choices=PHYSICS_CHOICES, default="ideal", help="the simulated world"
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the simulated world (default the scenario's [physics] model): ideal (no slip) or "
+        "friction (slip, servo gains and offsets of the [physics] table)",
     )
     p.add_argument(
         "--camera",
         choices=CAMERA_CHOICES,
         default="sim",
-        help="sim: poses with the [sensing] table's noise, latency and dropout",
+        help="sim: true poses with the [sensing] table's noise, latency and dropout; render: "
+        "frames rendered from the true state and tracked by the real tracker (the camera extra, "
+        "slower: the whole chain), with the [sensing] table's rate, latency and dropout",
     )
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
