@@ -42,7 +42,6 @@ from mobipulator.hardware.driver import (
     DEFAULT_STOP_BAND_US,
     JOG_MAX_S,
     DriveStatus,
-    LinkPulseOutput,
     RunProgress,
     RunSettings,
     check_stop_band,
@@ -53,6 +52,7 @@ from mobipulator.hardware.driver import (
     store_stop_pulses,
 )
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
+from mobipulator.hardware.link_pulse_output import LinkPulseOutput
 from mobipulator.progress import ProgressBar
 
 #: --ready-timeout: an Uno's bootloader takes about 2 s; a minute covers any USB adapter.

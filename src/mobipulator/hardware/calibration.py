@@ -41,19 +41,21 @@ from numpy.typing import ArrayLike, NDArray
 
 from mobipulator.atomic import atomic_write_text
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.hardware import protocol
 from mobipulator.inputs import load_toml
+from mobipulator.robot import WHEELS
 from mobipulator.se2 import FloatArray
 
 FORMAT_NAME = "mobipulator-servo-calibration"
 FORMAT_VERSION = 1
 
-WHEELS = (1, 2, 3, 4)
 # Left side (wheels 1, 3) direct, right side (2, 4) mirrored: the servos face outwards both sides.
 DEFAULT_MOUNTING_SIGNS: Mapping[int, int] = {1: 1, 2: -1, 3: 1, 4: -1}
 
-# Pulse widths a hobby servo (and the firmware) accepts; calibrations outside them are refused.
-PULSE_MIN_US = 500.0
-PULSE_MAX_US = 2500.0
+# Pulse widths a hobby servo (and the firmware) accepts, from the protocol's one definition;
+# calibrations outside them are refused.
+PULSE_MIN_US = float(protocol.PULSE_MIN_US)
+PULSE_MAX_US = float(protocol.PULSE_MAX_US)
 
 BRANCHES = ("above_stop", "below_stop")
 
