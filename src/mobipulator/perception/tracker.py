@@ -65,6 +65,7 @@ class TrackResult:
         intrinsics: the intrinsics used (the layout's, or estimated), or None.
         focal_estimated: True when the focal length was estimated from this image.
         time: [s] the frame's time, when known.
+        seen: the layout's tag ids detected, by role (``desk``, ``robot``, ``sheet``).
     """
 
     robot: FloatArray | None
