@@ -27,6 +27,7 @@ running dry, which a window of a few segments does with seconds to spare.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -191,23 +192,34 @@ class RunProgress:
     total_s: float
 
 
+class DriveStatus(enum.StrEnum):
+    """How ``run_plan`` ended (a StrEnum: ``DriveStatus.COMPLETED == "completed"``)."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"
+
+
 @dataclass(frozen=True)
 class RunResult:
     """Outcome of ``run_plan``.
 
     Attributes:
-        status: "completed" (every segment ran) or "interrupted" (Ctrl-C; stopped and confirmed).
+        status: :class:`DriveStatus`: COMPLETED (every segment ran) or INTERRUPTED (Ctrl-C;
+            stopped and confirmed); a string "completed"/"interrupted" given here is converted.
         wire_segments: how many QUEUE_SEGMENTs the plan needed.
         started: how many of them the board started.
         final_status: the STATUS_REPLY that confirmed the stop.
         firmware_version: as reported by HELLO.
     """
 
-    status: str
+    status: DriveStatus
     wire_segments: int
     started: int
     final_status: p.Status
     firmware_version: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", DriveStatus(self.status))
 
 
 def stop_and_confirm(link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0) -> p.Status:
@@ -312,7 +324,7 @@ def run_plan(
     resets_before = len(link.resets)
     window = max(1, min(settings.window, hello.queue_capacity))
     total_ms = segments[-1].start_ms + segments[-1].duration_ms if segments else 0
-    outcome = "completed"
+    outcome = DriveStatus.COMPLETED
     failure: BaseException | None = None
     stream: _Stream | None = None
     try:
@@ -324,7 +336,7 @@ def run_plan(
         if segments:
             _stream_segments(link, stream, plan, window, total_ms, settings, progress)
     except KeyboardInterrupt:
-        outcome = "interrupted"
+        outcome = DriveStatus.INTERRUPTED
     except BoardResetError as exc:
         started = stream.started if stream is not None else 0
         reset = exc.reset
@@ -348,7 +360,7 @@ def run_plan(
         what = (
             f"{failure}; "
             if failure is not None
-            else ("interrupted; " if outcome != "completed" else "")
+            else ("interrupted; " if outcome is not DriveStatus.COMPLETED else "")
         )
         raise HardwareError(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
@@ -359,7 +371,7 @@ def run_plan(
     if failure is not None:
         raise HardwareError(f"{failure}; stop pulses re-sent, STOP confirmed") from failure
     started = stream.started if stream is not None else 0
-    if outcome == "completed" and started < len(segments):
+    if outcome is DriveStatus.COMPLETED and started < len(segments):
         raise HardwareError(f"run ended after {started} of {len(segments)} segments")
     return RunResult(outcome, len(segments), started, final, hello.firmware_version)
 
