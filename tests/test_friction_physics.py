@@ -212,6 +212,13 @@ def test_slip_report_per_wheel() -> None:
     assert s.distance["feet_on_desk"] == pytest.approx(
         (s.wheel_slip_speed[2] + s.wheel_slip_speed[3]) * 0.01
     )
+    # every contact: 4 wheels, the 10 x 10 grid, the two hands' load points
+    assert s.contact_slip is not None and s.contact_friction_use is not None
+    assert s.contact_slip.shape == (106, 2) and s.contact_friction_use.shape == (106,)
+    np.testing.assert_allclose(np.hypot(*s.contact_slip[:4].T), s.wheel_slip_speed)
+    assert np.all((s.contact_friction_use >= 0) & (s.contact_friction_use <= 1))
+    sliding = np.hypot(*s.contact_slip.T) > 1e-4
+    np.testing.assert_allclose(s.contact_friction_use[sliding], 1.0, atol=1e-6)
 
 
 # ---------------------------------------------------------------------------------------------

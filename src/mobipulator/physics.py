@@ -43,6 +43,10 @@ class StepSlip:
         wheel_friction_use: (4,) |force| / (mu N) of each wheel: 1 when it slides, < 1 when it
             sticks (None for a model without forces).
         sheet_slip_mean: [m/s] the sheet's slip speed against the desk, weight-averaged.
+        contact_slip: (K, 2) [m/s] every contact's slip velocity, robot axes: rows 0..3 the
+            wheels 1..4, then the sheet's grid points, then the load points under the wheels
+            that stand on the sheet (None for a model without contacts).
+        contact_friction_use: (K,) every contact's |force| / (mu N) (0 where mu N = 0).
     """
 
     wheel_slip_speed: FloatArray
@@ -52,6 +56,8 @@ class StepSlip:
     wheel_force: FloatArray | None = None
     wheel_friction_use: FloatArray | None = None
     sheet_slip_mean: float = 0.0
+    contact_slip: FloatArray | None = None
+    contact_friction_use: FloatArray | None = None
 
 
 def no_slip(

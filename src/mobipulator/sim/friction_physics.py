@@ -182,9 +182,10 @@ def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:
     grid_speed = speed[4 : 4 + contacts.n_grid]
     # The grid's cells carry equal loads: the weight-averaged slip is the plain mean.
     mean = float(grid_speed.mean())
-    fw = sol.force[:4]
-    cap = contacts.weight[:4]
-    use = np.divide(np.hypot(fw[:, 0], fw[:, 1]), cap, out=np.zeros(4), where=cap > 0)
+    f = sol.force
+    cap = contacts.weight
+    use = np.divide(np.hypot(f[:, 0], f[:, 1]), cap, out=np.zeros(len(cap)), where=cap > 0)
+    use = np.minimum(use, 1.0)
     surface = tuple("sheet" if s else "desk" for s in contacts.on_sheet)
     # Rows 0..3 are wheels 1..4: two hands, then two feet (kinds HAND, HAND, FOOT, FOOT).
     distance = {
@@ -197,7 +198,9 @@ def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:
         wheel_surface=surface,  # type: ignore[arg-type]
         sheet_slip_speed=float(grid_speed.max()),
         distance=distance,
-        wheel_force=fw,
-        wheel_friction_use=np.minimum(use, 1.0),
+        wheel_force=f[:4],
+        wheel_friction_use=use[:4],
         sheet_slip_mean=mean,
+        contact_slip=r,
+        contact_friction_use=use,
     )
