@@ -21,6 +21,7 @@ import numpy as np
 from mobipulator.atomic import atomic_path
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.progress import ProgressBar
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
 from mobipulator.viz.plot import (
@@ -31,7 +32,6 @@ from mobipulator.viz.plot import (
     event_point,
     set_view,
 )
-from mobipulator.viz.progress import ProgressBar
 from mobipulator.viz.scene import EVENT_COLOUR, ROBOT_COLOUR, SHEET_EDGE
 
 FORMATS = ("gif", "mp4")
@@ -385,6 +385,7 @@ def _palette(frames: list[np.ndarray]) -> Any:
 def write_gif(
     result: SimResult, path: Path, spec: AnimationSpec, *, progress: bool, stream: TextIO | None
 ) -> Path:
+    """Render the frames of ``spec`` and write them to ``path`` as a GIF (one palette)."""
     from PIL import Image
 
     # The palette comes from the first and last frames (every artist visible by then, the
@@ -425,6 +426,7 @@ def ffmpeg_path() -> str | None:
 def write_mp4(
     result: SimResult, path: Path, spec: AnimationSpec, *, progress: bool, stream: TextIO | None
 ) -> Path:
+    """Render the frames of ``spec`` and pipe them to ffmpeg, which writes ``path`` (H.264)."""
     exe = ffmpeg_path()
     if exe is None:
         raise InvalidValueError("format", "mp4", "'gif' (ffmpeg is not on PATH, needed for MP4)")
