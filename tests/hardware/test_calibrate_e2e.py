@@ -70,7 +70,7 @@ SIM_SPEED = 8.0
 WATCHDOG_MS = 6000
 OFFSETS_US = "120,85,50,25"
 ANGLES_DEG = "720"
-WIDTH_TOL_US = 1.0  # measured within 0.44 us (docs/PROTOCOL.md)
+WIDTH_TOL_US = 1.0  # measured within 0.50 us (docs/PROTOCOL.md)
 
 
 class WheelModels:

@@ -32,7 +32,7 @@ from mobipulator.hardware.driver import (
     run_plan,
     store_stop_pulses,
 )
-from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.link import BoardResetError, Link, LinkSettings, open_serial_port
 from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
 from mobipulator.schedule import load_plan
 
@@ -227,3 +227,53 @@ def test_the_reset_detection_benchmark_runs(build_dir, firmware_build, simulator
     out = capsys.readouterr().out
     assert re.search(r"\| READY \| reset \| 1 \| [\d.]+ ms \| [\d.]+ ms \| 1/1 \|", out), out
     assert re.search(r"\| board time \| brownout \| 1 \| [\d.]+ ms \| [\d.]+ ms \| 1/1 \|", out)
+
+
+class ScriptedBoard:
+    """A fake port that answers each request with the next scripted reply (tag echoed)."""
+
+    def __init__(self, replies: list[p.Message]) -> None:
+        self.replies = list(replies)
+        self.out = bytearray()
+
+    def write(self, data: bytes) -> int:
+        frames, _ = p.FrameDecoder().feed_bytes(data)
+        for frame in frames:
+            if self.replies:
+                self.out += p.encode_message(self.replies.pop(0), frame.tag)
+        return len(data)
+
+    def read(self, size: int = 1) -> bytes:
+        data, self.out = bytes(self.out[:size]), self.out[size:]
+        if not data:
+            time.sleep(0.001)
+        return data
+
+    def close(self) -> None:
+        pass
+
+
+def _status(time_ms: int) -> p.Status:
+    return p.Status(0, 0, 0, 16, p.NO_SEQ, time_ms, (1500,) * 4, 1, 0, 0, 250)
+
+
+@pytest.mark.parametrize(
+    ("late", "evidence"),
+    [
+        (p.HelloReply(2, 2, 0, 0, 4, 16, 32, 0x04, 12), "board time going back from 5000 to 12 ms"),
+        (_status(40), "board time going back from 5000 to 40 ms"),
+    ],
+)
+def test_a_hello_reply_or_status_of_a_new_boot_ends_the_request(late, evidence) -> None:
+    hello = p.HelloReply(2, 2, 0, 0, 4, 16, 32, 0x02, 4000)
+    board = ScriptedBoard([hello, _status(5000), late])
+    link = Link(board, settings=LinkSettings(ready_timeout_s=0.01, reply_timeout_s=0.05))
+    link.connect()
+    assert link.status().time_ms == 5000 and link.resets == []
+    t = time.monotonic()
+    with pytest.raises(BoardResetError) as info:
+        link.request(p.Hello() if isinstance(late, p.HelloReply) else p.StatusRequest())
+    assert time.monotonic() - t < 0.05  # at once, no retry
+    assert info.value.reset.evidence == evidence
+    cause = "brown-out" if isinstance(late, p.HelloReply) else "cause not reported yet"
+    assert str(info.value).startswith(f"the board reset ({cause}; seen as {evidence})")
