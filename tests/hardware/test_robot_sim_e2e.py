@@ -149,15 +149,29 @@ def test_every_robot_command_against_the_virtual_robot_and_a_reset(
     )
     done = re.search(r"done: wheel 3 at 2 rad/s \((\d+) us\)", capsys.readouterr().out)
     assert done
-    line = sim.wait_for(r"wheels rad/s \+0\.00 \+0\.00 \+\d\.\d\d \+0\.00")
+    line = sim.wait_for(r"wheels rad/s \+0\.00 \+0\.00 \+(?!0\.00)\d\.\d\d \+0\.00")
     speed = float(line.split("rad/s")[1].split()[2])
     # The model servo: 0.03 rad/s per us past its 4 us dead band around its stop (1500 us).
     assert speed == pytest.approx(0.03 * (int(done.group(1)) - 1500 - 4), abs=0.011)
 
-    # The run: reset 1 s after START, noticed, named, stopped.
+    # The run: reset 1 s after START, noticed, named, stopped. Half a second in, `robot status`
+    # tries the port: refused, naming the holder; the run is not disturbed.
+    busy: list[int] = []
+    before_run = len(sim.lines)
+
+    def status_during_the_run() -> None:
+        sim.wait_for(r"^client opened", start=before_run)
+        time.sleep(0.5)
+        busy.append(main(["robot", "status", *port]))
+
     t = time.monotonic()
+    intruder = threading.Thread(target=status_during_the_run)
+    intruder.start()
     rc = main(["robot", "run", str(PLAN), *port, "--calibration", str(cal), "--no-progress"])
+    intruder.join()
     err = capsys.readouterr().err
+    assert busy == [1]
+    assert f"serial port '{sim.port}' is in use by pid {os.getpid()}: this process" in err
     assert rc == 1
     assert time.monotonic() - t < 4.0  # the plan is 6.4 s long
     assert (

@@ -153,7 +153,7 @@ class RunSettings:
     """
 
     window: int = 8
-    status_interval_s: float = 0.05
+    status_interval_s: float = 0.03
     watchdog_ms: int = 250
     stop_confirm_timeout_s: float = 1.0
     end_margin_s: float = 3.0

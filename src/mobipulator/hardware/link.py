@@ -95,7 +95,7 @@ def port_holders(port: str) -> list[tuple[int, str]]:
     out: list[tuple[int, str]] = []
     me = os.getpid()
     for entry in proc.iterdir():
-        if not entry.name.isdigit() or int(entry.name) == me:
+        if not entry.name.isdigit():
             continue
         try:
             fds = list((entry / "fd").iterdir())
@@ -106,6 +106,8 @@ def port_holders(port: str) -> list[tuple[int, str]]:
                 if os.readlink(fd) == target:
                     raw = (entry / "cmdline").read_bytes()
                     cmd = raw.replace(b"\0", b" ").decode(errors="replace").strip()
+                    if int(entry.name) == me:
+                        cmd = f"this process ({cmd})"
                     out.append((int(entry.name), cmd or "?"))
                     break
             except OSError:
