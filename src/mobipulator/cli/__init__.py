@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.robot",
     "mobipulator.cli.view",
     "mobipulator.cli.plan",
+    "mobipulator.cli.campaign",
     "mobipulator.cli.run",
     "mobipulator.cli.camera",
 ]
