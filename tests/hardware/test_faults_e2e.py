@@ -130,7 +130,13 @@ def test_a_reset_during_a_run_is_noticed_and_the_robot_stopped(
     assert message.endswith("stop pulses re-sent, STOP confirmed")
     # Segment 0 (2 s) was running 1 s in: one segment had started.
     assert f": 1 of {len(wire)} segments" in message
-    assert len(link.resets) == 1 and noticed_sim_s[0] - fired.sim_time_s <= DETECT_S
+    # READY: read at once (during a request, or at the next 30 ms status poll). Without it the
+    # board time shows the reset in the next reply; a request in flight at the reset is lost
+    # with the reset and re-sent after the reply timeout (0.15 s here), so that path is bounded by
+    # the reply timeout, not by 100 ms.
+    bound = DETECT_S if not lose_ready else 0.15 + RunSettings().status_interval_s + 0.05
+    assert len(link.resets) == 1
+    assert noticed_sim_s[0] - fired.sim_time_s <= bound, (noticed_sim_s, fired)
     # After the reset: no pulse (blank EEPROM) until the host re-sent the stop pulses, then only
     # the calibration's stop pulses.
     reset_cycle = round(fired.sim_time_s * F_CPU_HZ)
