@@ -12,7 +12,9 @@ the sheet's pose follows as ``T_desk_sheet = T_desk_robot * inverse(T_sheet_robo
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -136,6 +138,48 @@ def step(
     return T1, S1
 
 
+class HeldWheelSpeeds(Protocol):
+    """Anything with wheel speeds [rad/s] held for a duration [s]: a plan's Segment."""
+
+    @property
+    def wheel_speeds(self) -> ArrayLike: ...
+
+    @property
+    def duration(self) -> float: ...
+
+
+def segment_states(
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    segments: Iterable[HeldWheelSpeeds],
+) -> tuple[FloatArray, FloatArray]:
+    """The state at the start of every segment and at the end, exactly (:func:`step`).
+
+    The one copy of "run the segments exactly" that planners, policies, the executor and the
+    simulators' callers share. Returns ``(T_desk_robot, T_sheet_robot)``, each (n + 1, 3).
+    """
+    T = np.asarray(T_desk_robot, dtype=float)
+    S = np.asarray(T_sheet_robot, dtype=float)
+    Ts, Ss = [T], [S]
+    for seg in segments:
+        T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
+        Ts.append(T)
+        Ss.append(S)
+    return np.stack(Ts), np.stack(Ss)
+
+
+def run_segments(
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    segments: Iterable[HeldWheelSpeeds],
+) -> tuple[FloatArray, FloatArray]:
+    """The state after ``segments``, run one after the other exactly (:func:`step`)."""
+    T, S = segment_states(robot, T_desk_robot, T_sheet_robot, segments)
+    return T[-1], S[-1]
+
+
 def desk_sheet(T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike) -> FloatArray:
     """Pose of the sheet on the desk from the robot's pose and the shape."""
     return se2.compose(T_desk_robot, se2.inverse(T_sheet_robot))
@@ -206,12 +250,6 @@ PATTERNS: dict[str, FloatArray] = {
     "carry-turn-right": np.array([0.0, 0.0, 1.0, 0.0]),
     "sheet-turn-left": np.array([1.0, 0.0, 0.0, 0.0]),
     "sheet-turn-right": np.array([0.0, 1.0, 0.0, 0.0]),
-}
-
-#: Patterns outside W that the maneuvers use.
-EXTRA_PATTERNS: dict[str, FloatArray] = {
-    "centre": NULL_SPACE.copy(),
-    "slide-back": np.array([1.0, 1.0, 0.0, 0.0]),
 }
 
 

@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 from xml.sax.saxutils import escape
 
+from mobipulator.atomic import atomic_write_text
+
 #: (wheel, position, Uno pin), as firmware/README.md and docs/hardware.md.
 SERVOS = (
     (1, "front-left (hand)", "D8"),
@@ -180,10 +182,10 @@ def wiring_svg() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Write the wiring diagram to ARGV[0] (default wiring.svg), atomically."""
     args = sys.argv[1:] if argv is None else argv
     out = Path(args[0]) if args else Path("wiring.svg")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(wiring_svg(), encoding="utf-8")
+    atomic_write_text(out, wiring_svg())
     print(f"wiring diagram written to {out}")
     return 0
 

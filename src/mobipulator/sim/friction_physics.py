@@ -11,25 +11,22 @@ geometry's change within it is the (first-order) discretisation error.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator.physics import SLIP_KINDS, PhysicsParams, StepSlip, no_slip
+from mobipulator.physics import PhysicsParams, StepSlip, no_slip
 from mobipulator.robot import Robot
-from mobipulator.se2 import _SMALL_ANGLE, FloatArray
+from mobipulator.se2 import FloatArray
 from mobipulator.sim.friction import (
-    FOOT,
-    HAND,
     ContactBuilder,
     Contacts,
     Geometry,
     ideal_unknowns,
 )
 from mobipulator.sim.friction_solvers import Solution, solve_clarabel, solve_newton
-from mobipulator.sim.kinematic_physics import check_step_args
+from mobipulator.sim.kinematic_physics import check_step_args, move_pose
 from mobipulator.state import State
 
 #: [m/s] a contact slipping slower than this counts as stuck (for the next step's warm start).
@@ -113,8 +110,8 @@ class FrictionPhysics:
         contacts = self._builder.build(self._state.T_sheet_robot, roll)
         sol = self.solve(contacts, roll)
         z = sol.z
-        T = _move(self._state.T_desk_robot, z[0], z[1], z[2], dt)
-        S = _move(self._state.T_sheet_robot, z[0] - z[3], z[1] - z[4], z[2] - z[5], dt)
+        T = move_pose(self._state.T_desk_robot, z[0], z[1], z[2], dt)
+        S = move_pose(self._state.T_sheet_robot, z[0] - z[3], z[1] - z[4], z[2] - z[5], dt)
         self._state = State(T, S)
         self._time += dt
         self._z = z
@@ -178,38 +175,23 @@ class FrictionPhysics:
         return sol
 
 
-def _move(T: FloatArray, vx: float, vy: float, om: float, dt: float) -> FloatArray:
-    """``T * Exp((vx, vy, om) dt)`` for one pose, in scalar arithmetic (as se2.exp does)."""
-    x, y, th = float(T[0]), float(T[1]), float(T[2])
-    ux, uy, t = vx * dt, vy * dt, om * dt
-    if abs(t) < _SMALL_ANGLE:
-        t2 = t * t
-        a, b = 1.0 - t2 / 6.0 + t2 * t2 / 120.0, t / 2.0 - t * t2 / 24.0
-    else:
-        h = math.sin(0.5 * t)
-        a, b = math.sin(t) / t, 2.0 * h * h / t
-    dx, dy = a * ux - b * uy, b * ux + a * uy
-    c, s = math.cos(th), math.sin(th)
-    return np.array([x + c * dx - s * dy, y + s * dx + c * dy, th + t])
-
-
 def _step_slip(contacts: Contacts, sol: Solution, dt: float) -> StepSlip:
     r = sol.slip if sol.slip is not None else contacts.slip(sol.z)
     speed = np.sqrt(r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1])
     wheel = speed[:4]
-    g = slice(4, 4 + contacts.n_grid)
-    grid_speed = speed[g]
-    load = contacts.load[g]
-    mean = float(load @ grid_speed / load.sum())
-    kind = contacts.kind[:4]
+    grid_speed = speed[4 : 4 + contacts.n_grid]
+    # The grid's cells carry equal loads: the weight-averaged slip is the plain mean.
+    mean = float(grid_speed.mean())
     fw = sol.force[:4]
     cap = contacts.weight[:4]
     use = np.divide(np.hypot(fw[:, 0], fw[:, 1]), cap, out=np.zeros(4), where=cap > 0)
     surface = tuple("sheet" if s else "desk" for s in contacts.on_sheet)
-    distance = dict.fromkeys(SLIP_KINDS, 0.0)
-    distance["feet_on_desk"] = float(wheel[kind == FOOT].sum() * dt)
-    distance["hands_on_sheet"] = float(wheel[kind == HAND].sum() * dt)
-    distance["sheet_on_desk"] = mean * dt
+    # Rows 0..3 are wheels 1..4: two hands, then two feet (kinds HAND, HAND, FOOT, FOOT).
+    distance = {
+        "feet_on_desk": float(wheel[2] + wheel[3]) * dt,
+        "hands_on_sheet": float(wheel[0] + wheel[1]) * dt,
+        "sheet_on_desk": mean * dt,
+    }
     return StepSlip(
         wheel_slip_speed=wheel,
         wheel_surface=surface,  # type: ignore[arg-type]
