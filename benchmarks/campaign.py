@@ -7,8 +7,9 @@ Measures, in one run, on the same spec (the default and the a5-open scenarios, `
 each, modes ideal and open-loop, the robot's start jittered so that every run plans anew):
 
 1. real runs: rows per second of ``run_campaign`` with the serial backend, a pool of W
-   processes and a Dask LocalCluster of W single-threaded workers (its start-up counted, and
-   shown apart), and every table checked equal to the serial one apart from wall times;
+   processes, a running Dask LocalCluster of W single-threaded workers, and ``--dask local``
+   (the backend starts and closes its own cluster: timed as a whole); every table is checked
+   equal to the serial one apart from wall times;
 2. the peer of the serial backend: a bare loop calling the run function, no table, no progress:
    what the campaign machinery costs a run in this process;
 3. dispatch overhead per run: the same backends mapping a run function that does nothing
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import platform
+import resource
 import sys
 import tempfile
 import time
@@ -61,20 +63,38 @@ def noop_run(task: RunTask) -> list[dict[str, Any]]:
     return error_rows(task, "noop")
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (pool workers, a closed cluster's
+    nannies and workers) [s]."""
+    me = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+#: CPU seconds of the last timed_campaign call.
+last_cpu = 0.0
+
+
 def timed_campaign(spec: Any, backend: Any, folder: Path, name: str) -> tuple[float, Any]:
+    global last_cpu
     out = folder / f"{name}.parquet"
     clear_plan_cache()
+    c = cpu_seconds()
     t = time.perf_counter()
     run_campaign(spec, out, backend, force=True, progress=False)
-    return time.perf_counter() - t, load(out)
+    wall = time.perf_counter() - t
+    last_cpu = cpu_seconds() - c
+    return wall, load(out)
 
 
-def bare_loop(spec: Any) -> float:
+def bare_loop(spec: Any) -> tuple[float, float]:
+    """(wall, CPU) seconds of calling the run function on every task in this process."""
     clear_plan_cache()
+    c = cpu_seconds()
     t = time.perf_counter()
     for task in all_tasks(spec):
         run_task(task)
-    return time.perf_counter() - t
+    return time.perf_counter() - t, cpu_seconds() - c
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -97,16 +117,21 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Real runs: {rows} rows ({len(spec.scenarios)} scenarios x {args.runs} runs x 2 modes).",
         "",
-        "| backend | wall s | rows/s | vs serial | same table as serial |",
-        "|---|---|---|---|---|",
+        "| backend | wall s | rows/s | vs serial | CPU s | rows per CPU s | same table as serial |",
+        "|---|---|---|---|---|---|---|",
     ]
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         run_task(all_tasks(spec)[0])  # warm-up: imports
-        t_bare = bare_loop(spec)
+        t_bare, cpu_bare = bare_loop(spec)
         t_serial, ref = timed_campaign(spec, SerialBackend(), folder, "serial")
+        cpu_serial = last_cpu
         ref = ref.drop_columns(list(WALL_TIME_COLUMNS))
         t_pool, pool = timed_campaign(spec, PoolBackend(w), folder, "pool")
+        cpu_pool = last_cpu
+        # What `--dask local` does: start a LocalCluster, run, close it.
+        t_local, local = timed_campaign(spec, DaskBackend("local", w), folder, "local")
+        cpu_local = last_cpu
         t = time.perf_counter()
         cluster = distributed.LocalCluster(
             n_workers=w, threads_per_worker=1, processes=True, dashboard_address=None
@@ -128,19 +153,27 @@ def main(argv: list[str] | None = None) -> int:
         def same(t: Any) -> str:
             return "yes" if t.drop_columns(list(WALL_TIME_COLUMNS)).equals(ref) else "NO"
 
-        for name, secs, table in (
-            ("bare loop over run_task (peer)", t_bare, None),
-            ("serial", t_serial, ref),
-            (f"pool ({w} processes)", t_pool, pool),
-            (f"Dask LocalCluster ({w} workers)", t_dask, dask),
-            (f"Dask LocalCluster incl. its start-up ({t_start:.2f} s)", t_dask + t_start, dask),
+        for name, secs, cpu, table in (
+            ("bare loop over run_task (peer)", t_bare, cpu_bare, None),
+            ("serial", t_serial, cpu_serial, ref),
+            (f"pool ({w} processes)", t_pool, cpu_pool, pool),
+            (f"Dask LocalCluster ({w} workers)", t_dask, None, dask),
+            (f"`--dask local` ({w} workers): start-up, run, close", t_local, cpu_local, local),
         ):
             check = "-" if table is None else "yes" if table is ref else same(table)
+            cpu_cells = "- | -" if cpu is None else f"{cpu:.2f} | {rows / cpu:.1f}"
             lines.append(
-                f"| {name} | {secs:.2f} | {rows / secs:.1f} | {t_serial / secs:.2f}x | {check} |"
+                f"| {name} | {secs:.2f} | {rows / secs:.1f} | {t_serial / secs:.2f}x | "
+                f"{cpu_cells} | {check} |"
             )
         per_run_ms = (t_serial - t_bare) / (rows / 2) * 1000
         lines += [
+            "",
+            "CPU s: this process and its finished child processes (pool workers; the cluster "
+            "of `--dask local`, closed at its end; a running cluster's workers are not counted). "
+            f"On a machine with {w} idle cores, rows/s approaches {w} x rows per CPU s.",
+            "",
+            f"A LocalCluster of {w} workers took {t_start:.2f} s to start.",
             "",
             f"Campaign machinery in this process (serial minus the bare loop): "
             f"{per_run_ms:.2f} ms per run ({rows // 2} runs of 2 rows).",

@@ -28,5 +28,6 @@ def test_campaign_benchmark_tiny() -> None:
     out = proc.stdout
     for backend in ("| serial |", "| pool (2 processes) |", "| Dask LocalCluster (2 workers) |"):
         assert backend in out, out
+    assert "| `--dask local` (2 workers): start-up, run, close |" in out, out
     assert "| NO |" not in out and out.count("| yes |") == 4, out
     assert "ms per run" in out

@@ -10,19 +10,28 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from campaign_support import comparable, require_module
+from campaign_support import comparable, poison_run, require_module, write_spec
 
-from mobipulator.campaign import CampaignSpec, DaskBackend, load, run_campaign
+from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
 from mobipulator.campaign.backends import OnRows
 from mobipulator.campaign.run import RunTask
+
+#: Deaths of a worker running a task before the scheduler gives up on the task (the
+#: ``retries`` of ``--dask local``); small, so that the poison test restarts few workers.
+ALLOWED_FAILURES = 1
 
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[Any]:
     distributed = require_module("distributed")
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as c:
+    import dask
+
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}),
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as c,
+    ):
         yield c
 
 
@@ -71,3 +80,35 @@ def test_worker_killed_mid_run(
     with distributed.Client(cluster.scheduler_address) as c:
         c.wait_for_workers(2, timeout=30)  # the nanny started a new worker in its place
         assert backend.killed not in c.run(os.getpid).values()
+
+
+def test_a_run_that_kills_every_worker_is_an_error_row(
+    cluster: Any, serial_table: Any, tmp_path: Path
+) -> None:
+    """The scheduler retries a task whose worker died, then gives up (KilledWorker): an error
+    row; the campaign goes on and the other runs are the serial table's."""
+    import campaign_support
+    import cloudpickle
+
+    # The workers do not have the tests on their path: send the function by value.
+    cloudpickle.register_pickle_by_value(campaign_support)
+    try:
+        spec = load_spec(write_spec(tmp_path, runs=2))
+        out = tmp_path / "poison.parquet"
+        backend = DaskBackend(
+            cluster.scheduler_address, retries=ALLOWED_FAILURES, function=poison_run
+        )
+        summary = run_campaign(spec, out, backend, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(campaign_support)
+    assert summary.complete and summary.errors == 4
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    for r in rows:
+        if r["run"] == 1:
+            assert r["status"] == "error"
+            assert r["error"] == "worker died while running it (2 attempts)"
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
+    alive = [r for r in rows if r["run"] == 0]
+    assert len(alive) == 4
+    assert all(r == ref_rows[(r["scenario_index"], 0, r["mode"])] for r in alive)
