@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"| {name} | {secs:.2f} | {rows / secs:.1f} | {t_serial / secs:.2f}x | "
                 f"{cpu_cells} | {check} |"
             )
-        per_run_ms = (t_serial - t_bare) / (rows / 2) * 1000
+        per_run_ms = (cpu_serial - cpu_bare) / (rows / 2) * 1000
         lines += [
             "",
             "CPU s: this process and its finished child processes (pool workers; the cluster "
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             "",
             f"A LocalCluster of {w} workers took {t_start:.2f} s to start.",
             "",
-            f"Campaign machinery in this process (serial minus the bare loop): "
+            f"Campaign machinery in this process (serial minus the bare loop, CPU time): "
             f"{per_run_ms:.2f} ms per run ({rows // 2} runs of 2 rows).",
             "",
             f"Dispatch overhead: {noop_spec.total_runs // 2} runs that do nothing.",
