@@ -135,19 +135,17 @@ def test_bad_output_suffix_and_missing_output(
     assert "-o = None" in capsys.readouterr().err
 
 
-def test_the_spec_in_the_docs_loads() -> None:
+def test_the_spec_in_the_docs_loads(tmp_path: Path) -> None:
     """docs/campaigns.md's example spec is valid (its scenario glob is relative to docs/)."""
     import re
 
     text = (ROOT / "docs" / "campaigns.md").read_text()
     block = re.search(r"```toml\n(.*?)```", text, flags=re.S)
     assert block is not None
-    spec = ROOT / "docs" / "example-spec.toml"
-    try:
-        spec.write_text(block.group(1))
-        loaded = load_spec(spec)
-    finally:
-        spec.unlink(missing_ok=True)
+    assert '"../scenarios/a4-*.toml"' in block.group(1)
+    spec = tmp_path / "example-spec.toml"
+    spec.write_text(block.group(1).replace("../scenarios/", f"{ROOT}/scenarios/"))
+    loaded = load_spec(spec)
     assert loaded.modes == ("ideal", "open-loop", "closed-loop")
     assert "default" in [s.label for s in loaded.scenarios]
     assert len(loaded.scenarios) >= 3
