@@ -15,8 +15,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import require_module
 
+from conftest import require_module
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning import reeds_shepp as rs
 
