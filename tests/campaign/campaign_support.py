@@ -8,12 +8,9 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-import pytest
-
 from mobipulator.campaign import WALL_TIME_COLUMNS
 from mobipulator.campaign.run import RunTask, run_task
-
-ROOT = Path(__file__).resolve().parents[2]
+from support import ROOT, skip_or_fail
 
 #: Two scenarios x 4 runs x 2 modes; the start jitter makes every run plan anew.
 SMALL_SPEC = """
@@ -41,10 +38,7 @@ def require_module(name: str) -> ModuleType:
     try:
         return importlib.import_module(name)
     except ImportError as exc:
-        message = f"{name} is not importable ({exc}); pip install -e '.[test]'"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
+        skip_or_fail(f"{name} is not importable ({exc}); pip install -e '.[test]'")
 
 
 def comparable(table: Any) -> Any:

@@ -12,6 +12,7 @@ from mobipulator.campaign import CampaignSpecError, all_tasks, load_spec, spec_f
 from mobipulator.campaign.run import make_task
 from mobipulator.campaign.spec import apply_parameters
 from mobipulator.cli import main
+from support import one_error_line, run_cli
 
 
 def test_small_spec_parses(tmp_path: Path) -> None:
@@ -109,11 +110,9 @@ def test_malformed_spec_exit_2_naming_the_key(
 ) -> None:
     spec = tmp_path / "bad.toml"
     spec.write_text(_spec_text(body))
-    code = main(["campaign", str(spec), "-o", str(tmp_path / "out.parquet")])
-    err = capsys.readouterr().err.strip()
+    code, _, err = run_cli(capsys, "campaign", str(spec), "-o", str(tmp_path / "out.parquet"))
     assert code == 2, err
-    assert len(err.splitlines()) == 1, err
-    assert err.startswith("mobipulator campaign: error: "), err
+    err = one_error_line(err, "campaign")
     assert f"{key} = " in err or f"{key} -> " in err or f": {key}" in err, err
     assert not (tmp_path / "out.parquet").exists()
 
