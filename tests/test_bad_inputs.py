@@ -305,6 +305,7 @@ def output_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
         (["robot", "status", "--port", "/nonexistent", "--log", "/proc/x.jsonl"], "robot"),
         (["robot", "run", PARK, "--port", "/nonexistent", "--log", str(folder)], "robot"),
         (["firmware", "build", "--output-dir", str(a_file)], "firmware"),
+        (["firmware", "flash", "--port", "/x", "--output-dir", str(a_file)], "firmware"),
     ]
 
 

@@ -73,6 +73,8 @@ def _build(args: argparse.Namespace) -> int:
 
 
 def _flash(args: argparse.Namespace) -> int:
+    if args.hex is None and args.output_dir is not None:
+        check_output_dir(args.output_dir, "--output-dir")
     try:
         hex_path = args.hex
         if hex_path is None:
