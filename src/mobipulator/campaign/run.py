@@ -124,6 +124,7 @@ def parameter_columns(d: Distribution) -> list[str]:
 
 
 def parameter_is_text(d: Distribution) -> bool:
+    """True for a choice among non-numbers (a column of text in the campaign table)."""
     return d.kind == "choice" and _width(d) is None and not all(_is_num(v) for v in d.args)
 
 

@@ -27,6 +27,7 @@ running dry, which a window of a few segments does with seconds to spare.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -153,7 +154,7 @@ class RunSettings:
     """
 
     window: int = 8
-    status_interval_s: float = 0.05
+    status_interval_s: float = 0.03
     watchdog_ms: int = 250
     stop_confirm_timeout_s: float = 1.0
     end_margin_s: float = 3.0
@@ -191,23 +192,34 @@ class RunProgress:
     total_s: float
 
 
+class DriveStatus(enum.StrEnum):
+    """How ``run_plan`` ended (a StrEnum: ``DriveStatus.COMPLETED == "completed"``)."""
+
+    COMPLETED = "completed"
+    INTERRUPTED = "interrupted"
+
+
 @dataclass(frozen=True)
 class RunResult:
     """Outcome of ``run_plan``.
 
     Attributes:
-        status: "completed" (every segment ran) or "interrupted" (Ctrl-C; stopped and confirmed).
+        status: :class:`DriveStatus`: COMPLETED (every segment ran) or INTERRUPTED (Ctrl-C;
+            stopped and confirmed); a string "completed"/"interrupted" given here is converted.
         wire_segments: how many QUEUE_SEGMENTs the plan needed.
         started: how many of them the board started.
         final_status: the STATUS_REPLY that confirmed the stop.
         firmware_version: as reported by HELLO.
     """
 
-    status: str
+    status: DriveStatus
     wire_segments: int
     started: int
     final_status: p.Status
     firmware_version: str
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", DriveStatus(self.status))
 
 
 def stop_and_confirm(link: Link, stop_pulses_us: Sequence[int], timeout_s: float = 1.0) -> p.Status:
@@ -312,7 +324,7 @@ def run_plan(
     resets_before = len(link.resets)
     window = max(1, min(settings.window, hello.queue_capacity))
     total_ms = segments[-1].start_ms + segments[-1].duration_ms if segments else 0
-    outcome = "completed"
+    outcome = DriveStatus.COMPLETED
     failure: BaseException | None = None
     stream: _Stream | None = None
     try:
@@ -324,7 +336,7 @@ def run_plan(
         if segments:
             _stream_segments(link, stream, plan, window, total_ms, settings, progress)
     except KeyboardInterrupt:
-        outcome = "interrupted"
+        outcome = DriveStatus.INTERRUPTED
     except BoardResetError as exc:
         started = stream.started if stream is not None else 0
         reset = exc.reset
@@ -348,7 +360,7 @@ def run_plan(
         what = (
             f"{failure}; "
             if failure is not None
-            else ("interrupted; " if outcome != "completed" else "")
+            else ("interrupted; " if outcome is not DriveStatus.COMPLETED else "")
         )
         raise HardwareError(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
@@ -359,7 +371,7 @@ def run_plan(
     if failure is not None:
         raise HardwareError(f"{failure}; stop pulses re-sent, STOP confirmed") from failure
     started = stream.started if stream is not None else 0
-    if outcome == "completed" and started < len(segments):
+    if outcome is DriveStatus.COMPLETED and started < len(segments):
         raise HardwareError(f"run ended after {started} of {len(segments)} segments")
     return RunResult(outcome, len(segments), started, final, hello.firmware_version)
 
@@ -451,46 +463,6 @@ def store_stop_pulses(
     stops = check_stop_pulses(stop_pulses_us, band, link.hello, source)
     link.ack(p.StoreStopPulses(stops))
     return stop_and_confirm(link, stops)
-
-
-class LinkPulseOutput:
-    """``PulseOutput`` for the calibration dialog: SET_PULSES, SET_STOP_PULSES, STOP on the link.
-
-    Use inside ``link.keepalive()`` so that the board's watchdog does not stop the wheel while the
-    person is watching it; ``check`` (the keepalive's) is called before every SET_PULSES.
-
-    Attributes:
-        driven: whether any SET_PULSES was sent.
-        confirmed: the STATUS that confirmed the last ``stop``; None if a SET_PULSES came after
-            it, or no ``stop`` was confirmed yet.
-    """
-
-    def __init__(self, link: Link, check: Callable[[], None] = lambda: None) -> None:
-        self.link = link
-        self.check = check
-        self.driven = False
-        self.confirmed: p.Status | None = None
-
-    def set_pulses(self, pulse_us: Sequence[int]) -> None:
-        self.check()
-        if not self.driven:
-            # A board that knows no stop pulses outputs nothing and refuses SET_PULSES: start it
-            # at provisional ones (the middle of its band) until the dialog has found the real.
-            hello = self.link.hello
-            mid = (hello.stop_min_us + hello.stop_max_us) // 2 if hello else 1500
-            self.link.ack(p.SetStopPulses((mid, mid, mid, mid)))
-        self.driven = True
-        self.confirmed = None
-        self.link.ack(p.SetPulses(tuple(int(x) for x in pulse_us)))  # type: ignore[arg-type]
-
-    def stop(self, stop_pulse_us: Sequence[int]) -> None:
-        """Make ``stop_pulse_us`` the board's stop pulses (its STOP and watchdog use them), send
-        STOP and confirm it by STATUS (``stop_and_confirm``).
-
-        Raises:
-            HardwareError: the board did not confirm.
-        """
-        self.confirmed = stop_and_confirm(self.link, [int(x) for x in stop_pulse_us])
 
 
 #: Longest jog: a wiring check, not a way to drive the robot.
