@@ -28,7 +28,7 @@ from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
 from mobipulator.sim.exact import TIME_TOLERANCE, _event
-from mobipulator.sim.result import Event, SimResult, Trajectory
+from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
 
@@ -239,7 +239,7 @@ def simulate_stepped(
     if model != "ideal":
         ideal = _ideal_ghost(scenario, plan, st, sample_step, end_time)
     return SimResult(
-        "violated" if events else "ok",
+        SimStatus.VIOLATED if events else SimStatus.OK,
         tuple(events),
         traj,
         final,
