@@ -18,7 +18,8 @@ from mobipulator.campaign import CampaignSpec, SerialBackend, load, run_campaign
 from mobipulator.campaign.run import RunTask
 from mobipulator.cli import main
 
-CLI = [sys.executable, "-m", "mobipulator.cli", "campaign"]
+# The CLI with a fixed extra time per run, so that a partial table exists long enough to kill.
+CLI = [sys.executable, str(Path(__file__).with_name("slow_campaign_cli.py"))]
 
 
 def _start(spec: Path, out: Path, *flags: str) -> subprocess.Popen[str]:
