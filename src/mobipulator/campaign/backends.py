@@ -11,7 +11,9 @@ every run then in flight is a suspect: each is re-run alone in a fresh process (
 is its own) up to ``retries`` times, then the pool starts afresh with the rest. On Dask the
 scheduler itself reschedules the tasks of a dead worker, up to its
 ``distributed.scheduler.allowed-failures`` (set to ``retries`` for ``--dask local``; a remote
-scheduler's own setting, default 3, applies).
+scheduler's own setting, default 3, applies). The scheduler counts a death against every task it
+had sent to the dead worker, so ``--dask local`` sets ``worker-saturation`` to 1.0 (a worker holds
+only the run it executes); set the same on a remote scheduler.
 
 Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
 a pool or a local cluster, and re-raises so that the caller writes the rows it has.
@@ -190,7 +192,15 @@ class DaskBackend:
         if self.address == "local":
             import dask
 
-            with dask.config.set({"distributed.scheduler.allowed-failures": self.retries}):
+            # worker-saturation 1.0: a single-threaded worker holds only the run it executes, so
+            # its death makes only that run a suspect (the scheduler counts a failure against
+            # every task it had sent to the dead worker, queued ones included).
+            with dask.config.set(
+                {
+                    "distributed.scheduler.allowed-failures": self.retries,
+                    "distributed.scheduler.worker-saturation": 1.0,
+                }
+            ):
                 cluster = distributed.LocalCluster(
                     n_workers=self.workers or default_workers(),
                     threads_per_worker=1,
