@@ -8,6 +8,7 @@ InvalidValueError that names the path.
 
 from __future__ import annotations
 
+import abc
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -31,17 +32,18 @@ class Frame:
     image: np.ndarray
 
 
-class FrameSource:
+class FrameSource(abc.ABC):
     """An iterable of :class:`Frame`; ``is_stream`` is False for a single image."""
 
     is_stream = True
     fps: float = 30.0
     size: tuple[int, int] = (0, 0)
 
+    @abc.abstractmethod
     def __iter__(self) -> Iterator[Frame]:
-        raise NotImplementedError
+        """The frames in time order."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - a still image holds nothing to release
         """Release the file or device."""
 
 
