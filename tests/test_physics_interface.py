@@ -58,3 +58,17 @@ def test_bad_step_arguments_name_the_field(w: list[float], dt: float, field: str
     phys = KinematicPhysics(Robot(), _start())
     with pytest.raises(InvalidValueError, match=field):
         phys.step(w, dt)
+
+
+def test_a_wrapper_is_the_inner_world_seen_through_one_door() -> None:
+    from mobipulator.physics import PhysicsWrapper
+
+    inner = KinematicPhysics(Robot(), _start())
+    outer = PhysicsWrapper(inner)
+    assert isinstance(outer, Physics)
+    outer.step([1.0, 0.5, 2.0, 1.0], 0.3)
+    assert outer.time == inner.time == pytest.approx(0.3)
+    assert outer.state is inner.state
+    assert outer.slip().distance == inner.slip().distance
+    outer.reset(_start())
+    assert inner.time == 0.0

@@ -243,3 +243,31 @@ class PhysicsParams:
 
 #: The keys of the [physics] table.
 PHYSICS_KEYS = frozenset(f.name for f in fields(PhysicsParams))
+
+
+class PhysicsWrapper:
+    """A Physics that passes everything to ``inner``; subclasses change what they need.
+
+    The servo-mismatch model changes the wheel speeds on the way in, a campaign's slip counter
+    reads the slip on the way out; state, clock and reset stay the inner world's.
+    """
+
+    def __init__(self, inner: Physics) -> None:
+        self.inner = inner
+
+    @property
+    def state(self) -> State:
+        return self.inner.state
+
+    @property
+    def time(self) -> float:
+        return self.inner.time
+
+    def reset(self, state: State) -> None:
+        self.inner.reset(state)
+
+    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
+        return self.inner.step(wheel_speeds, dt)
+
+    def slip(self) -> StepSlip:
+        return self.inner.slip()

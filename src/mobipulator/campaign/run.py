@@ -34,7 +34,7 @@ from mobipulator import se2
 from mobipulator.campaign.spec import CampaignSpec, Distribution, apply_parameters
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import MobipulatorError
-from mobipulator.physics import SLIP_KINDS, Physics
+from mobipulator.physics import SLIP_KINDS, Physics, PhysicsWrapper
 from mobipulator.scenario import Scenario, scenario_from_dict
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -424,29 +424,15 @@ def _first_violation(
     return CONSTRAINTS[int(np.argmin(C[int(bad[0])]))].name if bad.size else None
 
 
-class _SlipTotals:
+class _SlipTotals(PhysicsWrapper):
     """A Physics that passes everything to ``inner`` and adds up its slip distances [m]."""
 
     def __init__(self, inner: Physics) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.totals = dict.fromkeys(SLIP_KINDS, 0.0)
-
-    @property
-    def state(self) -> State:
-        return self.inner.state
-
-    @property
-    def time(self) -> float:
-        return self.inner.time
-
-    def reset(self, state: State) -> None:
-        self.inner.reset(state)
 
     def step(self, wheel_speeds: Any, dt: float) -> State:
         state = self.inner.step(wheel_speeds, dt)
         for k, v in self.inner.slip().distance.items():
             self.totals[k] = self.totals.get(k, 0.0) + float(v)
         return state
-
-    def slip(self) -> Any:
-        return self.inner.slip()

@@ -14,12 +14,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator.errors import InvalidValueError
-from mobipulator.physics import Physics, StepSlip
+from mobipulator.physics import Physics, PhysicsWrapper
 from mobipulator.sim.kinematic_physics import check_step_args
 from mobipulator.state import State
 
 
-class ServoMismatchPhysics:
+class ServoMismatchPhysics(PhysicsWrapper):
     """``inner`` driven with each wheel's actual speed ``gain * w + offset``.
 
     Args:
@@ -35,20 +35,9 @@ class ServoMismatchPhysics:
         o = np.asarray(offset, dtype=float)
         if o.shape != (4,) or not np.all(np.isfinite(o)):
             raise InvalidValueError("offset", offset, "4 finite numbers [rad/s]")
-        self.inner = inner
+        super().__init__(inner)
         self.gain = g
         self.offset = o
-
-    @property
-    def state(self) -> State:
-        return self.inner.state
-
-    @property
-    def time(self) -> float:
-        return self.inner.time
-
-    def reset(self, state: State) -> None:
-        self.inner.reset(state)
 
     def actual_speeds(self, wheel_speeds: ArrayLike) -> np.ndarray:
         """(4,) [rad/s] the speeds the wheels turn at when commanded ``wheel_speeds``."""
@@ -58,6 +47,3 @@ class ServoMismatchPhysics:
     def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
         w = check_step_args(wheel_speeds, dt)
         return self.inner.step(self.actual_speeds(w), dt)
-
-    def slip(self) -> StepSlip:
-        return self.inner.slip()
