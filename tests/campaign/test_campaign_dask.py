@@ -107,14 +107,18 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
         summary = run_campaign(spec, out, backend, progress=False)
     finally:
         cloudpickle.unregister_pickle_by_value(campaign_support)
-    assert summary.complete and summary.errors == 4
+    # Every poisoned run is an error row. Dask charges a worker's death to every task the
+    # scheduler had placed on it, so a healthy run placed beside a poisoned one twice may be an
+    # error row too (with the same message); every other row is the serial table's.
+    assert summary.complete and summary.errors >= 4
     rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
-    for r in rows:
-        if r["run"] == 1:
-            assert r["status"] == "error"
-            assert r["error"] == "worker died while running it (2 attempts)"
+    assert len(rows) == 8
     ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
     ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
-    alive = [r for r in rows if r["run"] == 0]
-    assert len(alive) == 4
-    assert all(r == ref_rows[(r["scenario_index"], 0, r["mode"])] for r in alive)
+    for r in rows:
+        if r["run"] == 1 or r["status"] == "error":
+            assert r["status"] == "error"
+            assert r["error"] == "worker died while running it (2 attempts)"
+        else:
+            assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
+    assert summary.errors == sum(r["status"] == "error" for r in rows)
