@@ -12,8 +12,7 @@ is its own) up to ``retries`` times, then the pool starts afresh with the rest. 
 scheduler itself reschedules the tasks of a dead worker, up to its
 ``distributed.scheduler.allowed-failures`` (set to ``retries`` for ``--dask local``; a remote
 scheduler's own setting, default 3, applies). The scheduler counts a death against every task it
-had sent to the dead worker, so ``--dask local`` sets ``worker-saturation`` to 1.0 (a worker holds
-only the run it executes); set the same on a remote scheduler.
+had placed on the dead worker, so a healthy run beside a crashing one may become an error row.
 
 Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
 a pool or a local cluster, and re-raises so that the caller writes the rows it has.
@@ -192,9 +191,8 @@ class DaskBackend:
         if self.address == "local":
             import dask
 
-            # worker-saturation 1.0: a single-threaded worker holds only the run it executes, so
-            # its death makes only that run a suspect (the scheduler counts a failure against
-            # every task it had sent to the dead worker, queued ones included).
+            # worker-saturation 1.0: fewer runs wait on each worker (the scheduler counts a death
+            # against every task it had placed on the dead worker, not only the executing one).
             with dask.config.set(
                 {
                     "distributed.scheduler.allowed-failures": self.retries,
