@@ -1,4 +1,5 @@
-"""The corrective phase under friction: skidded moves are seen, and asked for more."""
+"""The corrective phase under friction: hand moves checked against the friction model and
+followed with feedback; skidded four-wheel moves are seen, and asked for more."""
 
 from __future__ import annotations
 
@@ -22,6 +23,8 @@ CASES = {
     ("a4-long-desk", 2): ([1.15373, 0.19, 0.813129], [-0.137739, 0.034016, -0.003466]),
     ("a4-rotate", 15): ([0.586493, 0.304919, 1.073179], [-0.069091, 0.095984, -1.685864]),
     ("letter-shift", 10): ([0.225917, 0.240684, -0.276333], [0.001823, 0.137996, -1.601337]),
+    ("fig7-sweep", 8): ([0.420212, 0.260555, 0.142475], [-0.136239, 0.033185, -0.010154]),
+    ("letter-obstacles", 9): ([0.556747, 0.343854, 0.400393], [-0.141159, -0.000471, 0.00773]),
 }
 
 
@@ -53,12 +56,17 @@ def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, fl
     return float(err[0]), float(err[1])
 
 
-#: The corrective phase before: the estimate trusted after a skid, no move asked for more.
-OLD = ExecutorOptions(skid_std_fraction=0.0, correction_gain_max=1.0)
+#: The four-wheel corrective phase before: the estimate trusted after a skid, no move asked
+#: for more.
+OLD = ExecutorOptions(
+    skid_std_fraction=0.0, correction_gain_max=1.0, correction_moves="four-wheel"
+)
+#: The four-wheel corrective phase with the skid measures (the default before the hand moves).
+FOUR_WHEEL = ExecutorOptions(correction_moves="four-wheel")
 
 
 def test_a_skidding_correction_now_reaches_the_goal() -> None:
-    ep, ea = corrected("a4-long-desk", 2, ExecutorOptions())
+    ep, ea = corrected("a4-long-desk", 2, FOUR_WHEEL)
     assert ep < 0.002 and math.degrees(ea) < 1.0
     ep_old, _ = corrected("a4-long-desk", 2, OLD)
     assert ep_old > 0.005  # what the corrective phase left before
@@ -66,9 +74,17 @@ def test_a_skidding_correction_now_reaches_the_goal() -> None:
 
 @pytest.mark.parametrize("case", [("a4-rotate", 15), ("letter-shift", 10)])
 def test_the_corrective_phase_ends_closer_than_before(case: tuple[str, int]) -> None:
-    ep, _ = corrected(*case, ExecutorOptions())
+    ep, _ = corrected(*case, FOUR_WHEEL)
     ep_old, _ = corrected(*case, OLD)
     assert ep < 0.7 * ep_old
+
+
+@pytest.mark.parametrize("case", [("fig7-sweep", 8), ("letter-obstacles", 9)])
+def test_hand_moves_reach_the_goal_where_four_wheel_moves_skid(case: tuple[str, int]) -> None:
+    ep, ea = corrected(*case, ExecutorOptions())
+    assert ep < 0.002 and math.degrees(ea) < 1.0
+    ep4, ea4 = corrected(*case, FOUR_WHEEL)
+    assert ep4 > 0.002 or math.degrees(ea4) > 1.0  # the skidding four-wheel moves miss
 
 
 def test_bad_corrective_options_are_refused() -> None:

@@ -115,3 +115,53 @@ def test_servo_errors_are_learned_and_loss_grows_the_uncertainty() -> None:
     for _ in range(100):  # 2 s, camera gone: predict only
         est.predict(w, 0.02)
     assert est.position_std(ROBOT) > 2 * sigma
+
+
+def _skid_world(mu_scale: tuple[float, float, float]) -> tuple[object, object]:
+    """A grasp near the sheet's end (where a seeded friction run's plan ended) in a friction
+    world with the scenario's coefficients scaled by ``mu_scale``."""
+    from dataclasses import replace
+
+    from mobipulator.sim.friction_physics import FrictionPhysics
+    from mobipulator.state import State
+
+    sc = scenario("a4-obstacle-course")
+    start = State(np.array([0.570094, 0.343655, 0.145961]), np.array([-0.150123, -0.0004, 0.007]))
+    p = sc.physics
+    p = replace(
+        p,
+        mu_wheel_desk=p.mu_wheel_desk * mu_scale[0],
+        mu_wheel_sheet=p.mu_wheel_sheet * mu_scale[1],
+        mu_sheet_desk=p.mu_sheet_desk * mu_scale[2],
+    )
+    return sc, (start, FrictionPhysics(sc.robot, sc.world.sheet_size, start, p))
+
+
+def test_the_slip_model_predicts_a_skidding_turn_and_keeps_the_camera() -> None:
+    """A held turn (carry arc of 0.1 m) skids its feet: the filter with the friction model's
+    slip predicts most of the skid, and a frame of the truth after it passes the gate; the
+    no-slip filter is centimetres off and gates the frame out."""
+    from mobipulator.control.slip import SlipPredictor
+
+    sc, (start, world) = _skid_world((0.9, 1.0, 1.2))
+    slip = SlipPredictor(sc.robot, sc.world.sheet_size, sc.physics)
+    with_slip = PoseEstimator(
+        sc.robot,
+        start,
+        EstimatorOptions(estimate_servo_errors=False),
+        slip_model=lambda s, u: slip.twist_offsets(s.T_sheet_robot, u),
+    )
+    without = PoseEstimator(sc.robot, start, EstimatorOptions(estimate_servo_errors=False))
+    b, c, r, v = sc.robot.b, sc.robot.c, 0.1, 0.012
+    w = np.array([0.0, 0.0, (v - b * v / r) / c, (v + b * v / r) / c])
+    for _ in range(100):
+        world.step(w, 0.02)
+        with_slip.predict(w, 0.02)
+        without.predict(w, 0.02)
+    truth = world.state.T_desk_sheet
+    err_slip = np.hypot(*(with_slip.x[SHEET] - truth)[:2])
+    err_none = np.hypot(*(without.x[SHEET] - truth)[:2])
+    assert err_none > 0.03 and err_slip < 0.4 * err_none  # measured 46 mm and 9.5 mm
+    m = _meas(with_slip.time, world.state.T_desk_robot, truth)
+    assert with_slip.fuse(m).accepted == ("robot", "sheet")
+    assert "sheet" in [name for name, _ in without.fuse(m).rejected]

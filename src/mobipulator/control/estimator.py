@@ -33,6 +33,7 @@ to the initial one.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -158,6 +159,14 @@ class FusionOutcome:
     dropped: str = ""
 
 
+#: What slip adds to a step's twists: (6,) offsets of the robot's twist over the desk and of
+#: its twist over the sheet (at R, robot axes) and (6,) their standard deviations.
+Slip = tuple[FloatArray, FloatArray]
+
+#: A slip model: (the estimated state, the wheels' effective speeds (4,)) -> Slip.
+SlipModel = Callable[[State, FloatArray], Slip]
+
+
 @dataclass
 class _Step:
     t0: float
@@ -165,6 +174,7 @@ class _Step:
     dt: float
     x0: FloatArray
     P0: FloatArray
+    slip: Slip | None = None
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,10 +196,13 @@ def turn_efficiency(x: FloatArray) -> tuple[float, float]:
     return (1.0, 1.0)
 
 
-def predict_poses(robot: Robot, x: FloatArray, u: FloatArray, dt: float) -> FloatArray:
+def predict_poses(
+    robot: Robot, x: FloatArray, u: FloatArray, dt: float, offset: FloatArray | None = None
+) -> FloatArray:
     """The state after the wheels turned at speeds ``u`` (4,) [rad/s] for ``dt`` [s].
 
-    Only the two poses change; servo errors (if in ``x``) are carried unchanged.
+    Only the two poses change; servo errors (if in ``x``) are carried unchanged. ``offset``
+    (6,): added to the robot's twist over the desk and over the sheet (a slip model's).
     """
     a, b, c = robot.a, robot.b, robot.c
     eta_h, eta_f = turn_efficiency(x)
@@ -198,9 +211,15 @@ def predict_poses(robot: Robot, x: FloatArray, u: FloatArray, dt: float) -> Floa
     P = (float(x[3]), float(x[4]), float(x[5]))
     S = pm.compose(pm.inverse(P), T)
     om = eta_f * c / (2 * b) * (w4 - w3)
-    T1 = pm.compose(T, pm.exp(0.5 * c * (w3 + w4) * dt, a * om * dt, om * dt))
     om_rel = eta_h * c / (2 * b) * (w2 - w1)
-    S1 = pm.compose(S, pm.exp(0.5 * c * (w1 + w2) * dt, -a * om_rel * dt, om_rel * dt))
+    xi_t = [0.5 * c * (w3 + w4), a * om, om]
+    xi_s = [0.5 * c * (w1 + w2), -a * om_rel, om_rel]
+    if offset is not None:
+        for i in range(3):
+            xi_t[i] += float(offset[i])
+            xi_s[i] += float(offset[3 + i])
+    T1 = pm.compose(T, pm.exp(xi_t[0] * dt, xi_t[1] * dt, xi_t[2] * dt))
+    S1 = pm.compose(S, pm.exp(xi_s[0] * dt, xi_s[1] * dt, xi_s[2] * dt))
     P1 = pm.compose(T1, pm.inverse(S1))
     out = x.copy()
     out[0:3] = T1
@@ -214,24 +233,24 @@ def predict_mean(robot: Robot, x: FloatArray, w: FloatArray, dt: float) -> Float
 
 
 def _jacobians(
-    robot: Robot, x: FloatArray, w: FloatArray, dt: float
+    robot: Robot, x: FloatArray, w: FloatArray, dt: float, offset: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Mean after the step, d(mean)/dx and d(mean)/du (u the effective speeds)."""
     u = effective_speeds(x, w)
-    f0 = predict_poses(robot, x, u, dt)
+    f0 = predict_poses(robot, x, u, dt, offset)
     n = x.shape[0]
     F = np.eye(n)
     h = 1e-7
     for j in range(6) if n < N_WITH_SERVO else (0, 1, 2, 3, 4, 5, 14, 15):
         xp = x.copy()
         xp[j] += h
-        F[:6, j] = (predict_poses(robot, xp, u, dt)[:6] - f0[:6]) / h
+        F[:6, j] = (predict_poses(robot, xp, u, dt, offset)[:6] - f0[:6]) / h
     G = np.zeros((n, 4))
     hw = 1e-6
     for j in range(4):
         up = u.copy()
         up[j] += hw
-        G[:6, j] = (predict_poses(robot, x, up, dt)[:6] - f0[:6]) / hw
+        G[:6, j] = (predict_poses(robot, x, up, dt, offset)[:6] - f0[:6]) / hw
     if n >= N_WITH_SERVO:
         F[:6, GAINS] = G[:6] * w  # du_j/dg_j = w_j
         F[:6, OFFSETS] = G[:6]  # du_j/do_j = 1
@@ -247,8 +266,10 @@ class PoseEstimator:
         start: State,
         options: EstimatorOptions | None = None,
         time: float = 0.0,
+        slip_model: SlipModel | None = None,
     ) -> None:
         self.robot = robot
+        self.slip_model = slip_model
         self.options = o = options or EstimatorOptions()
         n = N_WITH_SERVO if o.estimate_servo_errors else 6
         x = np.zeros(n)
@@ -321,16 +342,27 @@ class PoseEstimator:
 
     # ------------------------------------------------------------------------------------
     def _propagate(
-        self, x: FloatArray, P: FloatArray, w: FloatArray, dt: float
+        self, x: FloatArray, P: FloatArray, w: FloatArray, dt: float, slip: Slip | None = None
     ) -> tuple[FloatArray, FloatArray]:
         if dt <= 0:
             return x, P
         o = self.options
-        x1, F, G = _jacobians(self.robot, x, w, dt)
+        offset = None if slip is None else slip[0]
+        x1, F, G = _jacobians(self.robot, x, w, dt, offset)
         u = effective_speeds(x, w)
         sigma = o.wheel_speed_noise_rel * np.abs(u) + o.wheel_speed_noise_abs
         Qw = np.diag(sigma**2 * (o.noise_correlation_s / dt))
         Q = G @ Qw @ G.T
+        if slip is not None and float(np.abs(slip[1]).max()) > 0:
+            # The slip model's uncertainty, a twist error as correlated as the wheels'.
+            base = np.zeros(6) if offset is None else np.asarray(offset, dtype=float)
+            Gd = np.zeros((6, 6))
+            for j in range(6):
+                dp = base.copy()
+                dp[j] += 1e-6
+                Gd[:, j] = (predict_poses(self.robot, x, u, dt, dp)[:6] - x1[:6]) / 1e-6
+            Qd = np.diag(np.asarray(slip[1], dtype=float) ** 2 * (o.noise_correlation_s / dt))
+            Q[:6, :6] += Gd @ Qd @ Gd.T
         fp, fa = o.pose_noise_floor_m**2 * dt, o.angle_noise_floor_rad**2 * dt
         Q[np.diag_indices(6)] += [fp, fp, fa, fp, fp, fa]
         if x.shape[0] >= N_WITH_SERVO:
@@ -346,8 +378,11 @@ class PoseEstimator:
         w = np.asarray(wheel_speeds, dtype=float)
         if dt <= 0:
             return
-        self.history.append(_Step(self.time, w.copy(), dt, self.x.copy(), self.P.copy()))
-        self.x, self.P = self._propagate(self.x, self.P, w, dt)
+        slip = None
+        if self.slip_model is not None:
+            slip = self.slip_model(self.state, effective_speeds(self.x, w))
+        self.history.append(_Step(self.time, w.copy(), dt, self.x.copy(), self.P.copy(), slip))
+        self.x, self.P = self._propagate(self.x, self.P, w, dt, slip)
         self.time += dt
         horizon = self.time - self.options.history_s
         while self.history and self.history[0].t0 + self.history[0].dt < horizon:
@@ -388,20 +423,20 @@ class PoseEstimator:
                 return FusionOutcome(tm, dropped="older than the filter's history")
             step = self.history[j]
             head = tm - step.t0
-            x, P = self._propagate(step.x0, step.P0, step.w, head)
+            x, P = self._propagate(step.x0, step.P0, step.w, head, step.slip)
             x, P, outcome = self._update(x, P, m)
             tail = step.t0 + step.dt - tm
             if head > _TIME_EPS:
                 step.dt = head
-                self.history.insert(j + 1, _Step(tm, step.w, tail, x.copy(), P.copy()))
+                self.history.insert(j + 1, _Step(tm, step.w, tail, x.copy(), P.copy(), step.slip))
                 rest = self.history[j + 1 :]
             else:
                 step.x0, step.P0 = x.copy(), P.copy()
                 rest = self.history[j:]
-            x, P = self._propagate(x, P, rest[0].w, rest[0].dt)
+            x, P = self._propagate(x, P, rest[0].w, rest[0].dt, rest[0].slip)
             for s in rest[1:]:
                 s.x0, s.P0 = x.copy(), P.copy()
-                x, P = self._propagate(x, P, s.w, s.dt)
+                x, P = self._propagate(x, P, s.w, s.dt, s.slip)
             self.x, self.P = x, P
         else:
             self.x, self.P, outcome = self._update(self.x, self.P, m)

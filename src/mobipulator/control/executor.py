@@ -61,6 +61,7 @@ from mobipulator.control.result import (
     sheet_goal_error,
 )
 from mobipulator.control.sensor import Measurement, Sensor
+from mobipulator.control.slip import SlipPredictor
 from mobipulator.control.tracking import (
     PlanReference,
     TrackingGains,
@@ -78,7 +79,7 @@ from mobipulator.physics import Physics
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import Scenario
-from mobipulator.schedule import Plan
+from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
@@ -109,12 +110,23 @@ class ExecutorOptions:
         correction_radius_m, correction_angle_rad: an error beyond these is planned for.
         correction_speed: [rad/s] peak wheel speed of a corrective move.
         min_move_s: [s] shortest corrective move.
-        correction_moves: "four-wheel" (the inverse kinematics) or "hands" (moves by the hands
-            alone, feet still, with a parallel park of the sheet for a sideways error; falls
-            back on four wheels; measured worse on some runs, see docs/closed-loop.md).
+        correction_moves: "hands" (moves by the hands alone, feet still, with a parallel park
+            of the sheet for a sideways error, followed with the tracking feedback; falls back
+            on four wheels when no hand sequence is safe and reliable) or "four-wheel" (the
+            inverse kinematics only).
+        slip_check: run each hand sequence through the nominal friction model first
+            (:class:`~mobipulator.control.slip.SlipPredictor`) and drop one that slips.
+        predict_slip: the estimator predicts with the slip of the nominal friction model
+            (:meth:`~mobipulator.control.slip.SlipPredictor.twist_offsets`: a held turn that
+            skids turns less) and takes the spread between friction worlds as process noise,
+            so the camera is not gated out while the feet skid.
+        slip_tolerance: a hand sequence slips when a friction world ends its sheet further
+            than this share of the finish tolerance from the ideal kinematics' sheet.
         hand_side_tolerance: (hands) a sideways error below this share of the finish
             tolerance takes one hand move, no parallel park.
         hand_max_slide_m: [m] (hands) longest slide of a parallel park.
+        hand_max_turn_rad: [rad] (hands) steepest turn of a parallel park; a sideways error
+            that needs more takes a partial park (the next move does the rest).
         correction_room_m: [m] (hands) room the hands and feet keep from the sheet's edge; the
             fallback four-wheel move then takes the smallest null-space slide that leaves it.
         skid_std_fraction: after a four-wheel corrective move the estimate's poses get a
@@ -150,9 +162,13 @@ class ExecutorOptions:
     correction_angle_rad: float = math.radians(20.0)
     correction_speed: float = 1.5
     min_move_s: float = 0.2
-    correction_moves: str = "four-wheel"
+    correction_moves: str = "hands"
+    slip_check: bool = True
+    predict_slip: bool = True
+    slip_tolerance: float = 0.3
     hand_side_tolerance: float = 0.3
-    hand_max_slide_m: float = 0.03
+    hand_max_slide_m: float = 0.05
+    hand_max_turn_rad: float = 0.3
     correction_room_m: float = 0.01
     skid_std_fraction: float = 1.0
     correction_gain_max: float = 3.0
@@ -177,7 +193,9 @@ class ExecutorOptions:
             "min_move_s",
             "hand_side_tolerance",
             "hand_max_slide_m",
+            "hand_max_turn_rad",
             "correction_room_m",
+            "slip_tolerance",
         )
         for name in positive:
             v = getattr(self, name)
@@ -335,7 +353,21 @@ class _ClosedLoop:
         self.o = options
         self.dt = options.control_step_s
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-        self.est = PoseEstimator(self.robot, start, options.estimator, time=physics.time)
+        self.slip = (
+            SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
+            if options.slip_check or options.predict_slip
+            else None
+        )
+        slip = self.slip
+        model = None
+        if slip is not None and options.predict_slip:
+
+            def model(state: State, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+                return slip.twist_offsets(state.T_sheet_robot, u)
+
+        self.est = PoseEstimator(
+            self.robot, start, options.estimator, time=physics.time, slip_model=model
+        )
         self.rec = _Recorder()
         self.replans = 0
         self.corrections = 0
@@ -487,7 +519,12 @@ class _ClosedLoop:
         self.replans += 1
         self.blocked_in_a_row = self.blocked_in_a_row + 1 if why.startswith(_BLOCKED) else 0
         self.stand_still(self.o.settle_s)
-        return self.plan(self.o.replan_budget_s, why)
+        ref = self.plan(self.o.replan_budget_s, why)
+        if ref is None and self.o.plan_budget_s > self.o.replan_budget_s:
+            # The short budget ran out (a loaded machine expands few nodes in it): the robot
+            # stands still, so try once more with the first plan's budget.
+            ref = self.plan(self.o.plan_budget_s, f"{why} (again, with {self.o.plan_budget_s:g} s)")
+        return ref
 
     def deviation(self, ref: State) -> str | None:
         o, e = self.o, self.est.state
@@ -590,9 +627,8 @@ class _ClosedLoop:
                 x = predict_mean(self.robot, x, w, duration / n)
         return True
 
-    def hand_moves(self, delta: FloatArray) -> list[tuple[FloatArray, float]] | None:
-        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
-        ``delta``, or None when none is safe.
+    def hand_candidates(self, delta: FloatArray) -> list[list[FloatArray]]:
+        """Sequences of wheel turns [rad] of hand-only moves that remove ``delta``, best first.
 
         In robot axes at H the error is (forward, sideways, turn). Forward and turn take one
         hand move. Sideways takes a parallel park of the sheet under the standing robot: turn it
@@ -607,26 +643,96 @@ class _ClosedLoop:
         if abs(side) <= self.o.hand_side_tolerance * tol_p:
             candidates.append([self.hand_turns(forward, turn)])
         else:
-            theta0 = min(max(math.sqrt(abs(side) / 0.2), 0.03), 0.15)
-            for scale in (1.0, 0.6, 1.6):
+            # Parks of turns up to hand_max_turn_rad and slides up to hand_max_slide_m, those
+            # that leave the least sideways error first, the gentlest turn among equals (a
+            # partial park: the next move does the rest); then no park (forward and turn).
+            smax = self.o.hand_max_slide_m
+            parks: list[tuple[float, float, float]] = []
+            for mag in (0.05, 0.1, 0.15, 0.2, 0.3):
+                theta_abs = min(mag, self.o.hand_max_turn_rad)
                 for sign in (1.0, -1.0):
-                    theta = sign * theta0 * scale
-                    slide = -side / math.sin(theta)
-                    if abs(slide) > self.o.hand_max_slide_m:
-                        continue
-                    candidates.append(
-                        [
-                            self.hand_turns(0.0, theta),
-                            self.hand_turns(slide, 0.0),
-                            self.hand_turns(0.0, -theta),
-                            self.hand_turns(forward - slide * math.cos(theta), turn),
-                        ]
+                    theta = sign * theta_abs
+                    full = -side / math.sin(theta)
+                    top = math.copysign(min(abs(full), smax), full)
+                    for frac in (1.0, 0.5, 0.25):
+                        slide = frac * top
+                        left = abs(side + slide * math.sin(theta))
+                        parks.append((round(left / 2e-4), theta, slide))
+            parks.sort(key=lambda p: (p[0], abs(p[1]), abs(p[2])))
+            seen: set[tuple[float, float]] = set()
+            for _, theta, slide in parks:
+                key = (round(theta, 6), round(slide, 6))
+                if key in seen:
+                    continue
+                seen.add(key)
+                candidates.append(
+                    [
+                        self.hand_turns(0.0, theta),
+                        self.hand_turns(slide, 0.0),
+                        self.hand_turns(0.0, -theta),
+                        self.hand_turns(forward - slide * math.cos(theta), turn),
+                    ]
+                )
+            candidates.append([self.hand_turns(forward, turn)])
+        return [[t for t in c if float(np.abs(t).max()) > 1e-9] for c in candidates]
+
+    def paced(self, turns: FloatArray) -> tuple[FloatArray, float]:
+        """The wheel speeds [rad/s] (what the wheels should turn at, not a command) and the
+        duration that turn the wheels by ``turns`` at no more than ``correction_speed``."""
+        peak = float(np.abs(turns).max())
+        duration = max(peak / self.o.correction_speed, self.o.min_move_s)
+        duration = math.ceil(duration / self.dt - 1e-9) * self.dt
+        return turns / duration, duration
+
+    def hand_moves(self, delta: FloatArray) -> list[tuple[FloatArray, float]] | None:
+        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
+        ``delta`` as (wheel speeds, duration), or None when none is safe (and, with
+        ``slip_check``, reliable in the nominal friction model).
+
+        Safe: no move of the sequence is refused at the state predicted from the estimate,
+        and the hands keep ``correction_room_m`` inside the sheet and the feet outside it.
+        Reliable: in each friction world of :class:`~mobipulator.control.slip.SlipPredictor`
+        the sheet ends within ``slip_tolerance`` of the finish tolerance of where the ideal
+        kinematics puts it (a hand turn can slip, e.g. with a foot on the sheet's edge)."""
+        tol_p, tol_a = _tolerance(self.sc, self.o)
+        k = self.o.slip_tolerance
+        unsafe = 0
+        for turns_list in self.hand_candidates(delta):
+            moves = [self.paced(t) for t in turns_list]
+            if not moves:
+                continue
+            commands = [(self.command(u), d) for u, d in moves]
+            if not self.safe_sequence(commands, self.o.correction_room_m):
+                unsafe += 1
+                continue
+            if self.slip is not None and self.o.slip_check:
+                mp, ma = self.slip.miss(self.est.state, moves)
+                if mp > k * tol_p or ma > k * tol_a:
+                    self.rec.event(
+                        self.physics.time,
+                        "slip-predicted",
+                        "a hand sequence would slip in the friction model: not used",
+                        position_m=mp,
+                        angle_rad=ma,
                     )
-        for turns_list in candidates:
-            moves = [self.timed(t) for t in turns_list if float(np.abs(t).max()) > 1e-9]
-            if moves and self.safe_sequence(moves, self.o.correction_room_m):
-                return moves
+                    continue
+            return moves
+        self.rec.event(
+            self.physics.time,
+            "no-hand-move",
+            f"no hand sequence is safe and reliable ({unsafe} unsafe)",
+        )
         return None
+
+    def run_moves(self, moves: list[tuple[FloatArray, float]]) -> None:
+        """Follow ``moves`` (wheel speeds, duration) as a small plan, with the tracking
+        feedback (the servos' errors, the feet held where they stand); a refused command or a
+        tube exit ends it early."""
+        segments = [Segment(u, d, "corrective hand move") for u, d in moves]
+        ref = PlanReference(Plan(self.robot, tuple(segments)), self.est.state)
+        why = self.track(ref)
+        if why is not None:
+            self.rec.event(self.physics.time, "correction-cut", why)
 
     def correct(self) -> str | None:
         """The fine corrective phase; the reason to replan, or None when it is over."""
@@ -650,9 +756,12 @@ class _ClosedLoop:
                 gmax = self.o.correction_gain_max
                 gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
                 asked = None
-            if last is not None and last[0] == "hands" and size > 0.5 * last[1]:
+            missed = last is not None and last[0] == "hands" and size > 0.5 * last[1]
+            if missed and not self.o.slip_check:
                 # The hands slipped (they cannot turn the sheet when its friction's moment
-                # about H is too large): four wheels for the rest of the run.
+                # about H is too large): four wheels for the rest of the run. With the slip
+                # check the friction model has already dropped the sequences that slip; a
+                # miss there is the servos' or the camera's, and the feedback takes it.
                 self.hands_slip = True
                 self.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
             if ep <= tol_p and ea <= tol_a:
@@ -701,11 +810,14 @@ class _ClosedLoop:
                 duration_s=sum(d for _, d in moves),
                 moves=len(moves),
             )
-            for w, duration in moves:
-                for _ in range(round(duration / self.dt)):
-                    if self.forbidden(w, self.dt) is not None:
-                        break
-                    self.tick(w)
+            if kind == "hands":
+                self.run_moves(moves)
+            else:
+                for w, duration in moves:
+                    for _ in range(round(duration / self.dt)):
+                        if self.forbidden(w, self.dt) is not None:
+                            break
+                        self.tick(w)
             if kind == "four-wheel" and self.o.skid_std_fraction > 0:
                 # A four-wheel move may have skidded by as much as it was meant to move: let
                 # the camera, not the prediction, say where the sheet went.
