@@ -3,7 +3,10 @@
 Run: .venv/bin/python benchmarks/closed_loop.py [--runs 110] [--physics friction|mismatch]
      [--workers 2] [--write benchmarks/results-closed-loop.md] [--plots docs/images]
 
-``--plots`` also draws one run (the one that replanned most among those that reached the goal).
+``--plots`` also draws one run (the one that replanned most among those that reached the goal,
+or ``--picture SCENARIO:SEED``; ``--replay FILE.html`` writes its replay page too). The picture
+of docs/closed-loop.md: ``--runs 0 --physics friction --picture a4-corner:1 --picture-file
+docs/images/closed-loop-run.png``.
 
 Each run takes one of the project's scenarios (in turn) and draws, from its seed, each wheel's
 speed gain in [0.9, 1.1] and offset in [-0.2, 0.2] rad/s, and (friction) the friction
@@ -81,14 +84,27 @@ def run_scenario(name: str, seed: int) -> Scenario:
     return replace(sc, sensing=replace(sc.sensing, seed=seed))
 
 
-def picture(row: dict[str, Any], physics: str, path: Path) -> Path:
-    """Run the row's closed loop again and draw it (true path, estimate, replans)."""
+def picture(row: dict[str, Any], physics: str, path: Path, replay: Path | None = None) -> Path:
+    """Run the row's closed loop again and draw it (true path, estimate, replans); with
+    ``replay``, write its replay page there too."""
     from mobipulator.viz.run_plot import save_run_plot
 
     sc = run_scenario(row["scenario"], row["seed"])
     world = make_world(sc, physics, draw(row["seed"]), row["seed"])
     result = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing))
+    if replay is not None:
+        from mobipulator.viz.run_replay import save_run_replay
+
+        save_run_replay(result, sc, replay)
     return save_run_plot(result, sc, path)
+
+
+def picture_arg(text: str) -> dict[str, Any]:
+    """``SCENARIO:SEED`` of --picture."""
+    name, _, seed = text.rpartition(":")
+    if name not in SCENARIOS or not seed.isdigit():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SCENARIO:SEED, e.g. a4-corner:1")
+    return {"scenario": name, "seed": int(seed)}
 
 
 def one_run(job: tuple[str, int, str]) -> dict[str, Any]:
@@ -231,7 +247,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--write", type=Path, help="write the tables to this Markdown file")
     ap.add_argument("--plots", type=Path, help="write the error-distribution plot here")
+    ap.add_argument(
+        "--picture",
+        type=picture_arg,
+        metavar="SCENARIO:SEED",
+        help="draw this run (instead of the one that replanned most); with --runs 0 only this",
+    )
+    ap.add_argument("--picture-file", type=Path, help="the run's picture (default in --plots)")
+    ap.add_argument("--replay", type=Path, help="also write the drawn run's replay page here")
     args = ap.parse_args(argv)
+    if args.runs == 0:
+        if args.picture is None or args.picture_file is None:
+            ap.error("--runs 0 needs --picture and --picture-file")
+        p = picture(args.picture, args.physics, args.picture_file, args.replay)
+        print(f"wrote {p}")
+        return 0
     jobs = [(args.scenarios[i % len(args.scenarios)], i, args.physics) for i in range(args.runs)]
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
@@ -283,8 +313,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"wrote {p}")
         # The picture: the run that replanned most among those that reached the goal.
         good = [r for r in rows if r["closed_status"] == "exact"] or rows
-        row = max(good, key=lambda r: (r["replans"], r["corrections"], -r["seed"]))
-        p = picture(row, args.physics, args.plots / f"closed-loop-run-{args.physics}.png")
+        row = args.picture or max(good, key=lambda r: (r["replans"], r["corrections"], -r["seed"]))
+        where = args.picture_file or args.plots / f"closed-loop-run-{args.physics}.png"
+        p = picture(row, args.physics, where, args.replay)
         print(f"wrote {p} ({row['scenario']} seed {row['seed']})")
     return 0
 

@@ -51,3 +51,12 @@ def test_draws_are_seeded_and_in_range() -> None:
     for s in range(50):
         d = mod.draw(s)
         assert (abs(d["gain"] - 1) <= 0.1).all() and (abs(d["offset"]) <= 0.2).all()
+
+
+def test_picture_of_one_seeded_run(tmp_path: Path) -> None:
+    mod = _load()
+    png, page = tmp_path / "run.png", tmp_path / "run.html"
+    argv = ["--runs", "0", "--physics", "mismatch", "--picture", "a5-open:0"]
+    assert mod.main([*argv, "--picture-file", str(png), "--replay", str(page)]) == 0
+    assert png.stat().st_size > 1000
+    assert '"mode":"closed"' in page.read_text()

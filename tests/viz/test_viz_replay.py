@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import json
 import re
-import time
 from dataclasses import replace
 
 import matplotlib
 import numpy as np
 import pytest
-from viz_support import chromium_path, require_tool, state_at
+from viz_support import Page, state_at
 
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.schedule import Segment
@@ -18,16 +17,6 @@ from mobipulator.sim import simulate
 from mobipulator.viz import scene
 from mobipulator.viz.replay import replay_data, replay_html, save_replay
 
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 TOL = 1e-9  # [m], [rad]: the page interpolates exactly what the simulator computes
 
 
@@ -105,56 +94,6 @@ def test_text_from_files_cannot_break_out_of_the_page(carry_result):
 
 
 # ------------------------------------------------------------------ in Chromium
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path = chromium_path()
-    require_tool(path is not None, "chromium (Debian package)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        require_tool(False, "the playwright Python package")
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
-
-
-class Page:
-    """A loaded replay page with everything it logged and requested."""
-
-    def __init__(self, browser, path):
-        self.page = browser.new_page(viewport={"width": 1200, "height": 760})
-        self.problems: list[str] = []
-        self.requests: list[str] = []
-        self.page.on("console", self._console)
-        self.page.on("pageerror", lambda e: self.problems.append(f"pageerror: {e}"))
-        self.page.on("request", lambda q: self.requests.append(q.url))
-        self.url = path.resolve().as_uri()
-        self.page.goto(self.url)
-        self.wait_until("!!(window.mobipulatorReplay && window.mobipulatorReplay.ready)")
-
-    def _console(self, msg):
-        if msg.type in ("error", "warning"):
-            self.problems.append(f"{msg.type}: {msg.text}")
-
-    def wait_until(self, expr, timeout=5.0):
-        """Poll ``expr`` from here: the page's CSP forbids the eval that wait_for_function uses."""
-        end = time.monotonic() + timeout
-        while not self.page.evaluate(expr):
-            if time.monotonic() > end:
-                raise AssertionError(f"timed out waiting for {expr}")
-            time.sleep(0.02)
-
-    def js(self, expr, arg=None):
-        return self.page.evaluate(expr, arg)
-
-    def state(self):
-        return self.js("window.mobipulatorReplay.state()")
-
-    def close(self):
-        self.page.close()
 
 
 @pytest.fixture(scope="module")

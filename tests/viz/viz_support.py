@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+import time
 import tomllib
 from pathlib import Path
 
@@ -16,6 +17,16 @@ from support import skip_or_fail
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "plans"
 CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def require_tool(ok: bool, what: str) -> None:
@@ -56,3 +67,39 @@ def state_at(result: SimResult, t: float) -> tuple[np.ndarray, np.ndarray, np.nd
     plan = Plan(result.plan.robot, tuple(segs))
     r = simulate(result.scenario, plan, check_constraints=False)
     return r.final.T_desk_robot, r.final.T_sheet_robot, r.final.T_desk_sheet
+
+
+class Page:
+    """A loaded replay page with everything it logged and requested."""
+
+    def __init__(self, browser, path):
+        self.page = browser.new_page(viewport={"width": 1200, "height": 760})
+        self.problems: list[str] = []
+        self.requests: list[str] = []
+        self.page.on("console", self._console)
+        self.page.on("pageerror", lambda e: self.problems.append(f"pageerror: {e}"))
+        self.page.on("request", lambda q: self.requests.append(q.url))
+        self.url = path.resolve().as_uri()
+        self.page.goto(self.url)
+        self.wait_until("!!(window.mobipulatorReplay && window.mobipulatorReplay.ready)")
+
+    def _console(self, msg):
+        if msg.type in ("error", "warning"):
+            self.problems.append(f"{msg.type}: {msg.text}")
+
+    def wait_until(self, expr, timeout=5.0):
+        """Poll ``expr`` from here: the page's CSP forbids the eval that wait_for_function uses."""
+        end = time.monotonic() + timeout
+        while not self.page.evaluate(expr):
+            if time.monotonic() > end:
+                raise AssertionError(f"timed out waiting for {expr}")
+            time.sleep(0.02)
+
+    def js(self, expr, arg=None):
+        return self.page.evaluate(expr, arg)
+
+    def state(self):
+        return self.js("window.mobipulatorReplay.state()")
+
+    def close(self) -> None:
+        self.page.close()

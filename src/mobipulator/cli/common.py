@@ -78,6 +78,14 @@ def plot_path(text: str) -> Path:
     return p
 
 
+def html_path(text: str) -> Path:
+    """An ``--html`` file name (a replay page): refuse, as an argument error, another suffix."""
+    p = Path(text)
+    if p.suffix.lower() not in (".html", ".htm"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a file name ending in .html")
+    return p
+
+
 def save_plot(result: Any, path: Path) -> Path:
     """Write the trajectory plot; an unwritable path is bad input, not a crash."""
     from mobipulator.viz.plot import save_trajectory_plot

@@ -9,7 +9,14 @@ import sys
 from typing import Any
 
 from mobipulator.atomic import check_output_file
-from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, fmt_pose, plot_path, scenario_arg
+from mobipulator.cli.common import (
+    EXIT_OK,
+    EXIT_PROBLEM,
+    fmt_pose,
+    html_path,
+    plot_path,
+    scenario_arg,
+)
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
 from mobipulator.control.sensor import Sensor, SimulatedCamera
@@ -44,6 +51,8 @@ def print_run(result: RunResult, out: Any = None) -> None:
 def cmd_run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         check_output_file(args.plot, "--plot")
+    if args.html is not None:
+        check_output_file(args.html, "--html")
     sc = scenario_arg(args.scenario)
     model = args.physics or sc.physics.model
     physics = physics_for(sc, model)
@@ -71,6 +80,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise InvalidValueError(
                 "--plot", str(args.plot), f"a writable file path ({exc.strerror or exc})"
+            ) from None
+    if args.html is not None:
+        from mobipulator.viz.run_replay import save_run_replay
+
+        try:
+            save_run_replay(result, sc, args.html)
+        except OSError as exc:
+            raise InvalidValueError(
+                "--html", str(args.html), f"a writable file path ({exc.strerror or exc})"
             ) from None
     if args.json:
         doc = result.to_dict()
@@ -116,5 +134,13 @@ def register(sub: Any) -> None:
         type=plot_path,
         metavar="FILE.png",
         help="picture of the run: true path, estimate with uncertainty ellipses, replans",
+    )
+    p.add_argument(
+        "--html",
+        type=html_path,
+        metavar="FILE.html",
+        help="replay page of the run (one self-contained file, open it in a browser): the true "
+        "and the estimated robot and sheet with uncertainty ellipses, the camera's measurements, "
+        "the plans and the replans, each layer switchable",
     )
     p.set_defaults(handler=cmd_run)

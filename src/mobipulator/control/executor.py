@@ -50,10 +50,12 @@ from mobipulator.control.estimator import (
     ROBOT,
     SHEET,
     EstimatorOptions,
+    FusionOutcome,
     PoseEstimator,
     predict_mean,
 )
 from mobipulator.control.result import (
+    MEASUREMENT_FATES,
     RunEvent,
     RunResult,
     RunStatus,
@@ -220,6 +222,7 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 CORRECTION_MOVES = ("hands", "four-wheel")
 
 _BLOCKED = "the next step would break"
+_FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
 class _Stop(Exception):
@@ -239,8 +242,10 @@ class _Recorder:
         self.cov_sheet: list[FloatArray] = []
         self.commands: list[FloatArray] = []
         self.measurements: list[list[float]] = []
+        self.fates: list[tuple[int, int]] = []
         self.events: list[RunEvent] = []
         self.plans: list[tuple[float, Plan]] = []
+        self.plan_starts: list[State] = []
 
     def sample(
         self, t: float, true: State, est_x: FloatArray, est_P: FloatArray, w: FloatArray
@@ -254,16 +259,30 @@ class _Recorder:
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def measurement(self, m: Measurement) -> None:
+    def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
         r = nan3 if m.robot is None else [float(v) for v in m.robot]
         s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
         self.measurements.append([m.time, *r, *s])
+        gated = {name for name, _ in out.rejected}
+
+        def fate(name: str, pose: FloatArray | None) -> int:
+            if pose is None:
+                return _FATE["unseen"]
+            if out.dropped:
+                return _FATE["late"]
+            if name in out.reacquired:
+                return _FATE["reacquired"]
+            return _FATE["gated"] if name in gated else _FATE["fused"]
+
+        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
 
     def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
         self.events.append(RunEvent(t, kind, detail, data))
 
-    def trace(self) -> RunTrace:
+    def trace(self, sensor: object = None) -> RunTrace:
+        """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
+
         def arr(xs: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
             return np.stack(xs) if xs else np.zeros((0, *shape))
 
@@ -278,6 +297,8 @@ class _Recorder:
             arr(self.cov_sheet, (2, 2)),
             arr(self.commands, (4,)),
             meas,
+            np.array(self.fates, dtype=int).reshape(-1, 2),
+            np.array(getattr(sensor, "lost_frame_times", ()), dtype=float),
         )
 
 
@@ -399,8 +420,8 @@ class _ClosedLoop:
         # The estimator's clock follows the world's (they may differ by rounding).
         self.est.time = self.physics.time
         for m in self.sensor.poll():
-            self.rec.measurement(m)
             out = self.est.fuse(m)
+            self.rec.measurement(m, out)
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -468,9 +489,10 @@ class _ClosedLoop:
         self.planning_time += spent
         now = self.physics.time
         if plan is None:
-            self.rec.event(now, "plan-failed", f"{why}: {reason}")
+            self.rec.event(now, "plan-failed", f"{why}: {reason}", replan=bool(self.rec.plans))
             return None
         self.rec.plans.append((now, plan))
+        self.rec.plan_starts.append(start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -781,7 +803,8 @@ class _ClosedLoop:
             planning_time_s=self.planning_time,
             events=tuple(self.rec.events),
             plans=tuple(self.rec.plans),
-            trace=self.rec.trace(),
+            trace=self.rec.trace(self.sensor),
+            plan_starts=tuple(self.rec.plan_starts),
         )
 
 
@@ -820,6 +843,7 @@ def run_open_loop(
         ref = None
     else:
         rec.plans.append((physics.time, plan))
+        rec.plan_starts.append(start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6
@@ -856,4 +880,5 @@ def run_open_loop(
         events=tuple(rec.events),
         plans=tuple(rec.plans),
         trace=rec.trace(),
+        plan_starts=tuple(rec.plan_starts),
     )

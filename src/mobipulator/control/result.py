@@ -56,6 +56,10 @@ class RunTrace:
         commands: (N, 4) [rad/s] the wheel speeds commanded over the step that starts there.
         measurements: (M, 7) time [s], robot (x, y, theta), sheet (x, y, theta); NaN where a
             pose was not seen.
+        measurement_fates: (M, 2) int, what the estimator did with the robot's and the sheet's
+            pose of each measurement: an index into :data:`MEASUREMENT_FATES`.
+        lost_frames: (L,) [s] times of the frames the camera took and never delivered (its
+            dropout), when the sensor reports them (the simulated cameras do).
     """
 
     times: FloatArray
@@ -67,6 +71,14 @@ class RunTrace:
     est_cov_sheet: FloatArray
     commands: FloatArray
     measurements: FloatArray
+    measurement_fates: Any = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
+    lost_frames: FloatArray = field(default_factory=lambda: np.zeros(0))
+
+
+#: What became of a pose in a measurement (RunTrace.measurement_fates): not in the frame; fused;
+#: refused by the estimator's gate (an outlier); taken as measured after repeated refusals;
+#: dropped with its whole frame (older than a frame already fused or than the filter's history).
+MEASUREMENT_FATES = ("unseen", "fused", "gated", "reacquired", "late")
 
 
 @dataclass(frozen=True)
@@ -89,6 +101,8 @@ class RunResult:
         events: what happened, in order.
         plans: (world time the plan started, the plan) of the first plan and every replan.
         trace: the samples.
+        plan_starts: the estimated state each plan of ``plans`` starts from (its planned path
+            is the plan's kinematics from there).
     """
 
     status: RunStatus
@@ -105,6 +119,7 @@ class RunResult:
     events: tuple[RunEvent, ...]
     plans: tuple[tuple[float, Plan], ...]
     trace: RunTrace
+    plan_starts: tuple[State, ...] = ()
 
     @property
     def reached(self) -> bool:

@@ -78,6 +78,8 @@ class SimulatedCamera:
         self._pending: deque[tuple[float, Measurement]] = deque()
         self.frames_taken = 0
         self.frames_lost = 0
+        #: [s] when each lost frame was taken (the executor's trace keeps them).
+        self.lost_frame_times: list[float] = []
 
     def poll(self) -> list[Measurement]:
         now = self.physics.time
@@ -101,10 +103,12 @@ class SimulatedCamera:
         b = self.blackout
         if lost or (b is not None and b[0] <= now < b[1]):
             self.frames_lost += 1
+            self.lost_frame_times.append(now)
             return
         m = self.measure(now, self.physics.state, noise)
         if m is None:
             self.frames_lost += 1
+            self.lost_frame_times.append(now)
             return
         self._pending.append((now + cfg.latency_s, m))
 

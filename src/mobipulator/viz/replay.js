@@ -11,6 +11,8 @@
   const PI = Math.PI;
   const TWO_PI = 2 * Math.PI;
   const SMALL_ANGLE = 1e-6;
+  // A closed-loop run (mobipulator run --html): the estimate, the camera, the plans, the replans.
+  const RUN = data.run || null;
 
   // ---------------------------------------------------------------- SE(2) on [x, y, theta]
   function compose(a, b) {
@@ -128,6 +130,57 @@
   function slipAt(t) {
     if (!data.slip) return null;
     return data.slip.speed[Math.min(sampleIndex(t) + (N > 1 && t > S.t[sampleIndex(t)] ? 1 : 0), N - 1)];
+  }
+
+  // The last sample at or before t (the command of the step that starts there).
+  function sampleAtOrBefore(t) {
+    let lo = 0, hi = N;
+    while (lo < hi) {
+      const mid = (lo + hi) >> 1;
+      if (S.t[mid] <= t) lo = mid + 1; else hi = mid;
+    }
+    return Math.max(lo - 1, 0);
+  }
+  // Position covariance (xx, xy, yy) at t, linear between samples.
+  function interpCov(rows, t) {
+    if (N < 2) return rows[0].slice();
+    const i = sampleIndex(t), s = fraction(i, t);
+    return rows[i].map((a, k) => a + s * (rows[i + 1][k] - a));
+  }
+  // The ellipse of a 2-D Gaussian: semi-axes at `sigmas` standard deviations and the angle of
+  // the first axis [rad].
+  function ellipseOf(cov, sigmas) {
+    const [xx, xy, yy] = cov;
+    const m = (xx + yy) / 2, d = Math.sqrt(((xx - yy) / 2) ** 2 + xy * xy);
+    const l1 = Math.max(m + d, 0), l2 = Math.max(m - d, 0);
+    return { axes: [sigmas * Math.sqrt(l1), sigmas * Math.sqrt(l2)], angle: 0.5 * Math.atan2(2 * xy, xx - yy) };
+  }
+  function ellipsePoints(c, e, scale) {
+    const ca = Math.cos(e.angle), sa = Math.sin(e.angle), pts = [];
+    for (let k = 0; k < 48; k++) {
+      const u = (TWO_PI * k) / 48;
+      const a = scale * e.axes[0] * Math.cos(u), b = scale * e.axes[1] * Math.sin(u);
+      pts.push([c[0] + ca * a - sa * b, c[1] + sa * a + ca * b]);
+    }
+    return pts;
+  }
+  const LAYERS = RUN ? [
+    ["true", "true robot and sheet", COLOURS_OR("robot")],
+    ["estimate", "estimated robot and sheet", COLOURS_OR("estimate")],
+    ["ellipses", "uncertainty ellipses", COLOURS_OR("estimate")],
+    ["camera", "camera measurements", COLOURS_OR("event")],
+    ["plan", "planned path", COLOURS_OR("plan")],
+    ["replans", "replans", COLOURS_OR("replan")],
+  ] : [];
+  function COLOURS_OR(name) { return data.colours[name] || "#888"; }
+  const layerOn = {};
+  LAYERS.forEach((l) => { layerOn[l[0]] = true; });
+  function shown(name) { return !RUN || layerOn[name]; }
+  let ellipseScale = RUN ? RUN.ellipse_scale : 1;
+  function activePlan(t) {
+    let k = null;
+    RUN.plans.forEach((p, j) => { if (p.time <= t + 1e-12) k = j; });
+    return k;
   }
 
   // ---------------------------------------------------------------- geometry of what is drawn
@@ -261,20 +314,24 @@
     poly(rect(data.start.sheet, SHEET[0], SHEET[1]), null, "#777", 1, [6, 4]);
     drawRobot(robotOutline(data.start.robot), 1, true);
     if (data.goal.robot) drawRobot(robotOutline(data.goal.robot), 1, true);
-    // full traces, faint; the travelled part, bold
-    ctx.globalAlpha = 0.3;
-    line(S.sheet, COL.sheet_edge, 1);
-    line(S.robot, COL.robot, 1);
-    ctx.globalAlpha = 1;
     const st = current;
+    const runDrawn = RUN ? drawRunUnder(st) : null;
+    const showTrue = shown("true");
+    // full traces, faint; the travelled part, bold
     const upto = S.t.findIndex((x) => x > st.time);
     const k = upto < 0 ? N : upto;
-    line(S.sheet.slice(0, k).concat([st.sheet]), COL.sheet_edge, 1.6);
-    line(S.robot.slice(0, k).concat([st.robot]), COL.robot, 1.2, [6, 3, 2, 3]);
-    // the sheet, then the robot on it
     const sheetCorners = rect(st.sheet, SHEET[0], SHEET[1]);
-    poly(sheetCorners, "rgba(240,230,140,0.6)", COL.sheet_edge, 1.3);
-    poly(sheetMark(st.sheet), "rgba(128,128,0,0.45)", null);
+    if (showTrue) {
+      ctx.globalAlpha = 0.3;
+      line(S.sheet, COL.sheet_edge, 1);
+      line(S.robot, COL.robot, 1);
+      ctx.globalAlpha = 1;
+      line(S.sheet.slice(0, k).concat([st.sheet]), COL.sheet_edge, 1.6);
+      line(S.robot.slice(0, k).concat([st.robot]), COL.robot, 1.2, [6, 3, 2, 3]);
+      // the sheet, then the robot on it
+      poly(sheetCorners, "rgba(240,230,140,0.6)", COL.sheet_edge, 1.3);
+      poly(sheetMark(st.sheet), "rgba(128,128,0,0.45)", null);
+    }
     let ghost = null;
     if (data.ideal) {
       ghost = { robot: interpOn(data.ideal.t, data.ideal.robot, st.time) };
@@ -294,7 +351,8 @@
       slipNow = slipAt(st.time);
     }
     const outline = robotOutline(st.robot);
-    drawRobot(outline, 1, false);
+    if (showTrue) drawRobot(outline, 1, false);
+    if (RUN) drawRunOver(st, runDrawn);
     if (slipNow) {
       // each wheel ringed in its slip colour at this instant
       outline.wheels.forEach((w, k) => poly(w, null, slipColour(slipNow[k]), 2.5));
@@ -318,7 +376,111 @@
       // a friction run: the ideal ghost's poses and the wheels' slip speeds [m/s] now
       ideal: ghost,
       wheel_slip: slipNow ? slipNow.slice(0, 4) : null,
+      // a closed-loop run: what its layers drew (see drawRunOver)
+      run: runDrawn,
     };
+  }
+
+  // The run's layers under the true robot and sheet: the plans, the camera's dots.
+  function drawRunUnder(st) {
+    const t = st.time;
+    const out = {
+      layers: Object.assign({}, layerOn),
+      true_drawn: layerOn["true"],
+      plan: null,
+      plan_drawn: false,
+      measurements: { fused: 0, gated: 0, reacquired: 0, late: 0 },
+      estimate: null,
+      ellipses: null,
+      replan_markers: [],
+      ellipse_scale: ellipseScale,
+    };
+    const ap = activePlan(t);
+    out.plan = ap;
+    if (layerOn.plan && ap !== null) {
+      RUN.plans.forEach((p, j) => {
+        if (j === ap) return;
+        ctx.globalAlpha = j < ap ? 0.25 : 0.12;
+        line(p.sheet, COL.plan, 1, [3, 3]);
+        ctx.globalAlpha = 1;
+      });
+      const p = RUN.plans[ap];
+      line(p.robot, COL.plan, 1.2, [6, 3]);
+      line(p.sheet, COL.plan, 2);
+      poly(rect(p.sheet[p.sheet.length - 1], SHEET[0], SHEET[1]), null, COL.plan, 1, [4, 4]);
+      out.plan_drawn = true;
+    }
+    if (layerOn.camera) {
+      const M = RUN.measurements;
+      for (let j = 0; j < M.t.length; j++) {
+        if (M.t[j] > t + 1e-12) break;
+        const recent = t - M.t[j] <= 1.0;
+        [["robot", M.fate_robot[j]], ["sheet", M.fate_sheet[j]]].forEach(([part, fate]) => {
+          const pose = M[part][j];
+          if (!pose || fate === "unseen") return;
+          out.measurements[fate] += 1;
+          const q = toScreen(pose);
+          const c = COL.fates[fate];
+          ctx.globalAlpha = recent ? 1 : 0.35;
+          ctx.strokeStyle = c; ctx.fillStyle = c; ctx.lineWidth = 1.5;
+          ctx.beginPath();
+          if (fate === "fused") {
+            ctx.arc(q[0], q[1], 1.8, 0, TWO_PI); ctx.fill();
+          } else if (fate === "gated") {
+            ctx.moveTo(q[0] - 4, q[1] - 4); ctx.lineTo(q[0] + 4, q[1] + 4);
+            ctx.moveTo(q[0] - 4, q[1] + 4); ctx.lineTo(q[0] + 4, q[1] - 4); ctx.stroke();
+          } else {
+            ctx.arc(q[0], q[1], 4, 0, TWO_PI); ctx.stroke();
+          }
+          ctx.globalAlpha = 1;
+        });
+      }
+    }
+    return out;
+  }
+
+  // The run's layers over the true robot: the estimate, its ellipses, the replan markers.
+  function drawRunOver(st, out) {
+    const t = st.time;
+    const E = RUN.estimate;
+    const robot = interpPose(E.robot, t), sheet = interpPose(E.sheet, t);
+    const covR = interpCov(E.cov_robot, t), covS = interpCov(E.cov_sheet, t);
+    if (layerOn.estimate) {
+      poly(rect(sheet, SHEET[0], SHEET[1]), null, COL.estimate, 1.6, [7, 4]);
+      const o = robotOutline(robot);
+      poly(o.footprint, null, COL.estimate, 1.4, [4, 3]);
+      line(o.nose, COL.estimate, 1.4);
+      out.estimate = {
+        robot: robot, sheet: sheet, cov_robot: covR, cov_sheet: covS,
+        sheet_corners: rect(sheet, SHEET[0], SHEET[1]), robot_footprint: o.footprint,
+      };
+    }
+    if (layerOn.ellipses) {
+      const er = ellipseOf(covR, RUN.sigmas), es = ellipseOf(covS, RUN.sigmas);
+      [[robot, er], [sheet, es]].forEach(([c, e]) => {
+        poly(ellipsePoints(c, e, ellipseScale), "rgba(148,103,189,0.18)", COL.estimate, 1.2);
+      });
+      out.ellipses = {
+        robot: { centre: [robot[0], robot[1]], axes: er.axes, angle: er.angle },
+        sheet: { centre: [sheet[0], sheet[1]], axes: es.axes, angle: es.angle },
+        scale: ellipseScale,
+      };
+    }
+    if (layerOn.replans) {
+      RUN.replan_list.forEach((r, j) => {
+        const q = toScreen(r.sheet);
+        ctx.globalAlpha = r.time <= t + 1e-12 ? 1 : 0.3;
+        ctx.fillStyle = COL.replan; ctx.strokeStyle = "#fff"; ctx.lineWidth = 1;
+        ctx.beginPath();
+        ctx.moveTo(q[0], q[1] - 8); ctx.lineTo(q[0] + 7, q[1]); ctx.lineTo(q[0], q[1] + 8); ctx.lineTo(q[0] - 7, q[1]);
+        ctx.closePath(); ctx.fill(); ctx.stroke();
+        ctx.fillStyle = "#fff"; ctx.font = "bold 9px sans-serif"; ctx.textAlign = "center";
+        ctx.fillText(String(j + 1), q[0], q[1] + 3);
+        ctx.textAlign = "start";
+        ctx.globalAlpha = 1;
+        out.replan_markers.push([r.sheet[0], r.sheet[1]]);
+      });
+    }
   }
 
   // ---------------------------------------------------------------- panel and controls
@@ -346,7 +508,8 @@
       $("segment-index").textContent = `${k + 1}/${data.segments.length}:`;
       $("segment-label").textContent = g.label || "(no label)";
       const names = ["w1 front-left hand", "w2 front-right hand", "w3 rear-left foot", "w4 rear-right foot"];
-      $("wheels").innerHTML = g.wheel_speeds.map((v, j) =>
+      const speeds = RUN ? RUN.commands[sampleAtOrBefore(st.time)] : g.wheel_speeds;
+      $("wheels").innerHTML = speeds.map((v, j) =>
         `<tr><td><span class="swatch" style="background:${j < 2 ? COL.hand : COL.foot}"></span>${names[j]}</td>` +
         `<td class="num">${fmt(v, 3)} rad/s</td></tr>`).join("");
       if (k !== currentSeg) {
@@ -361,10 +524,12 @@
       $("segment-label").textContent = "no segments";
       $("wheels").innerHTML = "";
     }
+    const tag = RUN ? " (true)" : "";
     $("poses").innerHTML =
-      `<tr><td>robot on desk</td>${poseCells(st.robot)}</tr>` +
-      `<tr><td>sheet on desk</td>${poseCells(st.sheet)}</tr>` +
-      `<tr><td>robot on sheet</td>${poseCells(st.shape)}</tr>`;
+      `<tr><td>robot on desk${tag}</td>${poseCells(st.robot)}</tr>` +
+      `<tr><td>sheet on desk${tag}</td>${poseCells(st.sheet)}</tr>` +
+      `<tr><td>robot on sheet${tag}</td>${poseCells(st.shape)}</tr>`;
+    if (RUN) updateRunPanel(st);
     clearNow = interpClearances(st.time);
     if (!clearNow.length) {
       $("clearances").innerHTML = `<tr class="inf"><td>constraints were not checked</td></tr>`;
@@ -376,6 +541,31 @@
           `<td class="num">${fmt(v * 1000, 1)} mm</td></tr>`;
       }).join("");
     }
+  }
+  function updateRunPanel(st) {
+    const t = st.time, E = RUN.estimate;
+    const er = interpPose(E.robot, t), es = interpPose(E.sheet, t);
+    const cr = interpCov(E.cov_robot, t), cs = interpCov(E.cov_sheet, t);
+    const std = (c) => Math.sqrt(Math.max((c[0] + c[2]) / 2 + Math.sqrt(((c[0] - c[2]) / 2) ** 2 + c[1] * c[1]), 0));
+    const off = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]);
+    $("estimate").innerHTML =
+      `<tr><td>robot</td>${poseCells(er)}</tr>` +
+      `<tr><td>sheet</td>${poseCells(es)}</tr>` +
+      `<tr><td>robot off by</td><td class="num">${fmt(off(er, st.robot) * 1000, 2)} mm</td><td>std</td><td class="num">${fmt(std(cr) * 1000, 2)} mm</td></tr>` +
+      `<tr><td>sheet off by</td><td class="num">${fmt(off(es, st.sheet) * 1000, 2)} mm</td><td>std</td><td class="num">${fmt(std(cs) * 1000, 2)} mm</td></tr>`;
+    const M = RUN.measurements, n = { fused: 0, gated: 0, reacquired: 0, late: 0 };
+    let last = null;
+    for (let j = 0; j < M.t.length && M.t[j] <= t + 1e-12; j++) {
+      last = M.t[j];
+      [M.fate_robot[j], M.fate_sheet[j]].forEach((f) => { if (f !== "unseen") n[f] += 1; });
+    }
+    const lost = RUN.lost_frames.filter((x) => x <= t + 1e-12).length;
+    $("camera").textContent = `poses so far: ${n.fused} fused, ${n.gated} refused by the gate, ` +
+      `${n.reacquired} reacquired, ${n.late} dropped as late; ${lost} frame(s) lost` +
+      (last === null ? "" : `; last frame taken at ${fmt(last, 2)} s`);
+    document.querySelectorAll("#events li.run-event").forEach((li) => {
+      li.classList.toggle("past", Number(li.dataset.time) <= t + 1e-12);
+    });
   }
   function setTime(t) {
     current = stateAt(t);
@@ -421,7 +611,7 @@
   slider.addEventListener("input", () => { pause(); setTime(Number(slider.value)); });
   $("fit").addEventListener("click", fitNext);
   document.addEventListener("keydown", (ev) => {
-    if (ev.target && ev.target.tagName === "SELECT") return;
+    if (ev.target && (ev.target.tagName === "SELECT" || ev.target.type === "checkbox")) return;
     const step = ev.shiftKey ? 1 : 0.1;
     if (ev.key === " ") { ev.preventDefault(); playing ? pause() : play(); }
     else if (ev.key === "ArrowRight" && ev.target !== slider) { pause(); setTime(current.time + step); }
@@ -456,9 +646,58 @@
     d.addEventListener("click", () => { pause(); setTime(b.start); });
     bands.appendChild(d);
   });
+  if (RUN) {
+    RUN.replan_list.forEach((r, j) => {
+      const m = document.createElement("div");
+      m.className = "mark replan-mark";
+      m.style.left = `${(100 * r.time) / Math.max(T_END, 1e-12)}%`;
+      m.title = `replan ${j + 1} at ${fmt(r.time, 2)} s: ${r.reason}`;
+      m.addEventListener("click", () => { pause(); setTime(r.time); });
+      marks.appendChild(m);
+    });
+    RUN.lost_frames.forEach((x) => {
+      const m = document.createElement("div");
+      m.className = "lost-mark";
+      m.style.left = `${(100 * x) / Math.max(T_END, 1e-12)}%`;
+      m.title = `frame taken at ${fmt(x, 2)} s lost`;
+      marks.appendChild(m);
+    });
+    $("run-panel").hidden = false;
+    $("run-layers").hidden = false;
+    const box = $("layers");
+    LAYERS.forEach(([name, label, colour]) => {
+      const l = document.createElement("label");
+      l.innerHTML = `<input type="checkbox" data-layer="${name}" checked> <span class="swatch" style="background:${colour}"></span>${label}`;
+      l.querySelector("input").addEventListener("change", (ev) => {
+        layerOn[name] = ev.target.checked;
+        draw();
+      });
+      box.appendChild(l);
+    });
+    const es = $("ellipse-scale");
+    es.value = String(ellipseScale);
+    es.addEventListener("change", () => { ellipseScale = Number(es.value); draw(); });
+    const rl = $("replans");
+    if (!RUN.replan_list.length) rl.innerHTML = "<li style='color:#666;list-style:none;margin-left:-22px'>none</li>";
+    RUN.replan_list.forEach((r) => {
+      const li = document.createElement("li");
+      li.textContent = `${fmt(r.time, 2)} s: ${r.reason}` + (r.planned ? "" : " (no plan)");
+      li.addEventListener("click", () => { pause(); setTime(r.time); });
+      rl.appendChild(li);
+    });
+  }
   const evList = $("events");
-  if (!data.events.length) evList.innerHTML = "<li style='color:#666;list-style:none;margin-left:-18px'>none</li>";
-  data.events.forEach((e) => {
+  if (RUN) {
+    RUN.events.forEach((e) => {
+      const li = document.createElement("li");
+      li.className = "run-event";
+      li.dataset.time = String(e.time);
+      li.textContent = `${fmt(e.time, 2)} s ${e.kind}: ${e.detail}`;
+      li.addEventListener("click", () => { pause(); setTime(e.time); });
+      evList.appendChild(li);
+    });
+  } else if (!data.events.length) evList.innerHTML = "<li style='color:#666;list-style:none;margin-left:-18px'>none</li>";
+  if (!RUN) data.events.forEach((e) => {
     const li = document.createElement("li");
     li.textContent = `${fmt(e.time, 4)} s, segment ${e.segment + 1}: ${e.constraint} (${e.description})`;
     li.addEventListener("click", () => { pause(); setTime(e.time); });
@@ -501,12 +740,14 @@
 
   // header
   $("title").textContent = `${data.scenario.name}`;
-  document.title = `mobipulator replay: ${data.scenario.name}`;
+  document.title = `mobipulator ${RUN ? "run " : ""}replay: ${data.scenario.name}`;
   const status = $("status");
   status.textContent = data.status;
   status.className = `status-${data.status}`;
   const ge = data.goal_error;
-  $("summary").textContent = `${data.segments.length} segments, ${fmt(T_END, 2)} s simulated; ` +
+  $("summary").textContent = (RUN
+    ? `${RUN.mode} loop, ${RUN.replans} replan(s), ${RUN.corrections} corrective move(s), ${fmt(T_END, 2)} s world time; `
+    : `${data.segments.length} segments, ${fmt(T_END, 2)} s simulated; `) +
     `final sheet error ${fmt(ge.position_m * 1000, 1)} mm, ${fmt((ge.angle_rad * 180) / PI, 2)}\u00b0` +
     (data.scenario.description ? ` \u2014 ${data.scenario.description}` : "");
 
@@ -528,12 +769,23 @@
     state: () => Object.assign({}, drawn, {
       segment: data.segments.length ? segmentAt(current.time) : null,
       label: data.segments.length ? data.segments[segmentAt(current.time)].label : null,
-      wheel_speeds: data.segments.length ? data.segments[segmentAt(current.time)].wheel_speeds.slice() : null,
+      wheel_speeds: RUN ? RUN.commands[sampleAtOrBefore(current.time)].slice()
+        : data.segments.length ? data.segments[segmentAt(current.time)].wheel_speeds.slice() : null,
       clearances: Object.fromEntries(data.constraints.map((c, j) => [c.name, clearNow.length ? clearNow[j] : null])),
       playing: playing,
       speed: speed,
     }),
     view: () => ({ scale: view.scale, cx: view.cx, cy: view.cy }),
+    // A run's layers: setLayer("estimate", false) hides one; setEllipseScale(x).
+    setLayer: (name, on) => {
+      if (!(name in layerOn)) throw new RangeError("no layer " + name);
+      layerOn[name] = !!on;
+      const box = document.querySelector(`#layers input[data-layer="${name}"]`);
+      if (box) box.checked = !!on;
+      draw();
+      return layerOn[name];
+    },
+    setEllipseScale: (x) => { ellipseScale = Number(x); draw(); return ellipseScale; },
     toScreen: toScreen,
     toWorld: toWorld,
     ready: true,

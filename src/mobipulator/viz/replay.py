@@ -178,20 +178,24 @@ def _inline_json(data: Any) -> str:
     return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
 
 
-def replay_html(result: SimResult, *, title: str | None = None) -> str:
-    """The replay page for ``result`` as one HTML string (no external resources)."""
+def page_html(data: dict[str, Any], title: str) -> str:
+    """The page around ``data`` (:func:`replay_data` or a run's) as one HTML string."""
     page = _package_text("replay.html")
     script = _package_text("replay.js")
-    name = title or f"mobipulator replay: {result.scenario.name}"
     parts = {
-        "__TITLE__": html.escape(name),
+        "__TITLE__": html.escape(title),
         "__VERSION__": html.escape(__version__),
         "__SCRIPT__": script,
-        "__DATA__": _inline_json(replay_data(result)),
+        "__DATA__": _inline_json(data),
     }
     # One pass, so that a marker's text inside a substituted part (a title, a label in the
     # data) is left alone.
     return _MARKER.sub(lambda m: parts[m.group(0)], page)
+
+
+def replay_html(result: SimResult, *, title: str | None = None) -> str:
+    """The replay page for ``result`` as one HTML string (no external resources)."""
+    return page_html(replay_data(result), title or f"mobipulator replay: {result.scenario.name}")
 
 
 def save_replay(result: SimResult, path: str | Path, *, title: str | None = None) -> Path:

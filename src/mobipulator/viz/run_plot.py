@@ -1,10 +1,13 @@
 """Picture of one executor run: true path, estimate with its uncertainty ellipses, replans.
 
 Takes a :class:`~mobipulator.control.result.RunResult` (and its scenario for the desk); computes
-no physics. Two panels: the desk with the sheet's and the robot's true paths, the estimated
-sheet path with 2-sigma ellipses of its position, the camera's sheet measurements, the start,
-goal and final sheet outlines and a mark at every replan; and the true sheet error from its goal
-over time (log scale) with the replans and corrective moves marked.
+no physics. Two panels: the desk with the sheet's and the robot's true paths, their estimated
+paths with 2-sigma ellipses of the estimated positions (enlarged by a round factor the legend
+states: a millimetre does not show on a desk), the camera's sheet measurements (the poses the
+estimator's gate refused, and those it took after repeated refusals, marked), the start, goal
+and final sheet outlines and a numbered star at every replan (at the estimated sheet it planned
+from); and the true sheet error from its goal over time (log scale) with the estimate's error
+and standard deviation, the numbered replans, the corrective moves and the lost camera frames.
 """
 
 from __future__ import annotations
@@ -16,10 +19,11 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.control.result import RunResult
+from mobipulator.control.result import MEASUREMENT_FATES, RunResult
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray
 from mobipulator.viz.plot import _matplotlib, save_figure
+from mobipulator.viz.run_replay import replans_of
 from mobipulator.viz.scene import sheet_outline
 
 
@@ -32,10 +36,32 @@ def ellipse_points(mean: FloatArray, cov: FloatArray, sigmas: float = 2.0, n: in
     return mean + circle @ vecs.T
 
 
+def ellipse_scale(result: RunResult, span: float, target: float = 0.05) -> float:
+    """A round factor (1, 2, 5, 10, ...) that draws the median 2-sigma sheet ellipse about
+    ``target`` of ``span`` [m] wide: a camera's millimetre is invisible on a desk."""
+    cov = np.asarray(result.trace.est_cov_sheet)
+    if not len(cov):
+        return 1.0
+    major = 2.0 * np.sqrt(np.maximum(np.linalg.eigvalsh(cov)[:, -1], 0.0))
+    med = float(np.median(major))
+    if med <= 0:
+        return 1.0
+    want = target * span / med
+    steps = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0]
+    return max([v for v in steps if v <= want] or [1.0])
+
+
 def plot_run(
-    result: RunResult, scenario: Scenario, axes: Any = None, ellipse_every_s: float = 1.0
+    result: RunResult,
+    scenario: Scenario,
+    axes: Any = None,
+    ellipse_every_s: float = 1.0,
+    ellipse_factor: float | None = None,
 ) -> Any:
-    """Draw the two panels on ``axes`` (a pair) or a new figure; returns the figure."""
+    """Draw the two panels on ``axes`` (a pair) or a new figure; returns the figure.
+
+    The ellipses are drawn ``ellipse_factor`` times their size (None: :func:`ellipse_scale`),
+    said in the legend."""
     plt = _matplotlib()
     if axes is None:
         fig, axes = plt.subplots(
@@ -57,6 +83,7 @@ def plot_run(
     ):
         c = sheet_outline(size, pose)
         ax.plot(*np.vstack([c, c[:1]]).T, lw=1.2, label=label, **style)
+    replans = replans_of(result)
     if len(tr.times):
         ax.plot(
             tr.true_sheet[:, 0],
@@ -80,21 +107,69 @@ def plot_run(
             ls="--",
             label="sheet centre, estimate",
         )
+        ax.plot(
+            tr.est_robot[:, 0],
+            tr.est_robot[:, 1],
+            color="tab:brown",
+            lw=0.7,
+            ls="--",
+            label="robot centre, estimate",
+        )
+        pts = np.concatenate([tr.true_sheet[:, :2], tr.true_robot[:, :2]])
+        span = float(max(np.ptp(pts[:, 0]), np.ptp(pts[:, 1]), 0.05))
+        k_scale = ellipse_factor if ellipse_factor is not None else ellipse_scale(result, span)
         step = max(1, round(ellipse_every_s / max(float(np.median(np.diff(tr.times))), 1e-6)))
-        for k in range(0, len(tr.times), step):
-            e = ellipse_points(tr.est_sheet[k, :2], tr.est_cov_sheet[k], 2.0)
-            ax.plot(e[:, 0], e[:, 1], color="tab:purple", lw=0.6, alpha=0.8)
+        # From the first plan on: the settling before it starts from the prior (centimetres).
+        first = next((e.time for e in result.events if e.kind == "plan"), float(tr.times[0]))
+        k0 = min(int(np.searchsorted(tr.times, first - 1e-12)), len(tr.times) - 1)
+        for j, k in enumerate(range(k0, len(tr.times), step)):
+            for mean, cov, colour, what in (
+                (tr.est_sheet[k, :2], tr.est_cov_sheet[k], "tab:purple", "sheet"),
+                (tr.est_robot[k, :2], tr.est_cov_robot[k], "tab:brown", "robot"),
+            ):
+                e = ellipse_points(mean, cov * k_scale**2, 2.0)
+                name: str | None = None
+                if j == 0:
+                    times = "" if k_scale == 1 else f", drawn x{k_scale:g}"
+                    name = f"{what} estimate's 2-sigma ellipse{times}"
+                ax.plot(e[:, 0], e[:, 1], color=colour, lw=0.6, alpha=0.8, label=name)
     m = tr.measurements
     if len(m):
-        ax.plot(m[:, 4], m[:, 5], ".", ms=2, color="tab:red", alpha=0.5, label="camera (sheet)")
-    replans = [e for e in result.events if e.kind == "replan"]
-    for i, e in enumerate(replans):
-        k = int(np.searchsorted(tr.times, e.time)) if len(tr.times) else 0
-        k = min(k, len(tr.times) - 1)
-        if k >= 0 and len(tr.times):
-            ax.plot(
-                *tr.true_sheet[k, :2], "*", ms=11, color="black", label="replan" if i == 0 else None
-            )
+        fates = np.asarray(tr.measurement_fates, dtype=int).reshape(-1, 2)
+        if len(fates) != len(m):
+            fates = np.ones((len(m), 2), dtype=int)
+        sheet_fate = fates[:, 1]
+        fused = sheet_fate == MEASUREMENT_FATES.index("fused")
+        ax.plot(
+            m[fused, 4], m[fused, 5], ".", ms=2, color="tab:red", alpha=0.5, label="camera (sheet)"
+        )
+        for fate, marker, colour in (("gated", "x", "black"), ("reacquired", "o", "tab:orange")):
+            sel = (fates == MEASUREMENT_FATES.index(fate)).any(axis=1)
+            if sel.any():
+                robot_sel = fates[:, 0] == MEASUREMENT_FATES.index(fate)
+                xs = np.concatenate([m[sel & ~robot_sel, 4], m[robot_sel, 1]])
+                ys = np.concatenate([m[sel & ~robot_sel, 5], m[robot_sel, 2]])
+                ax.plot(
+                    xs,
+                    ys,
+                    marker,
+                    ms=5,
+                    mfc="none",
+                    color=colour,
+                    label=f"camera pose {'refused by the gate' if fate == 'gated' else fate}",
+                )
+    for i, r in enumerate(replans):
+        if r["plan"] is not None and r["plan"] < len(result.plan_starts):
+            xy = np.asarray(result.plan_starts[r["plan"]].T_desk_sheet[:2], dtype=float)
+        elif len(tr.times):
+            k = min(int(np.searchsorted(tr.times, r["time"] - 1e-12)), len(tr.times) - 1)
+            xy = tr.est_sheet[k, :2]
+        else:
+            continue
+        ax.plot(*xy, "*", ms=12, color="black", label="replan (number)" if i == 0 else None)
+        ax.annotate(
+            str(i + 1), xy, xytext=(5, 4), textcoords="offset points", fontsize=8, weight="bold"
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("desk x [m]")
     ax.set_ylabel("desk y [m]")
@@ -104,7 +179,7 @@ def plot_run(
         f"{ep * 1000:.2f} mm / {math.degrees(ea):.2f} deg, {result.replans} replan(s)",
         fontsize=10,
     )
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=6.5, loc="best")
     if len(tr.times):
         goal = np.asarray(scenario.sheet_goal, dtype=float)
         dp, da = se2.distance(tr.true_sheet, goal)
@@ -114,13 +189,36 @@ def plot_run(
         ax_err.semilogy(
             tr.times, np.maximum(edp, 1e-5) * 1000, lw=0.7, label="estimate's position error [mm]"
         )
+        std = 1000 * np.sqrt(np.maximum(np.linalg.eigvalsh(tr.est_cov_sheet)[:, -1], 1e-16))
+        ax_err.semilogy(tr.times, std, lw=0.7, ls="--", label="estimate's position std [mm]")
         for e in result.events:
-            if e.kind in ("replan", "correction"):
-                ax_err.axvline(e.time, color="black" if e.kind == "replan" else "0.7", lw=0.6)
+            if e.kind == "correction":
+                ax_err.axvline(e.time, color="0.7", lw=0.6)
+        for i, r in enumerate(replans):
+            ax_err.axvline(r["time"], color="black", lw=0.6)
+            ax_err.annotate(
+                str(i + 1),
+                (r["time"], 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(2, -10),
+                textcoords="offset points",
+                fontsize=8,
+                weight="bold",
+            )
+        lost = np.asarray(tr.lost_frames, dtype=float)
+        if len(lost):
+            ax_err.plot(
+                lost,
+                np.full(len(lost), 1.5e-4),
+                "|",
+                color="0.4",
+                ms=6,
+                label=f"camera frame lost ({len(lost)})",
+            )
         tp, ta = result.tolerance
         ax_err.axhline(tp * 1000, color="tab:blue", ls=":", lw=0.8)
         ax_err.axhline(math.degrees(ta), color="tab:orange", ls=":", lw=0.8)
-    ax_err.set_xlabel("world time [s] (black: replan, grey: corrective move)")
+    ax_err.set_xlabel("world time [s] (black: replan n, grey: corrective move)")
     ax_err.set_title("sheet error from its goal (dotted: tolerance)", fontsize=10)
     ax_err.legend(fontsize=7)
     return fig
