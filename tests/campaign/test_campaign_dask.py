@@ -107,17 +107,18 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
         summary = run_campaign(spec, out, backend, progress=False)
     finally:
         cloudpickle.unregister_pickle_by_value(campaign_support)
-    # Every poisoned run is an error row. Dask charges a worker's death to every task the
-    # scheduler had placed on it, so a healthy run placed beside a poisoned one twice may be an
-    # error row too (with the same message); every other row is the serial table's.
-    assert summary.complete and summary.errors >= 4
+    # Exactly the poisoned runs are error rows. Dask charges a worker's death to every task the
+    # scheduler had placed on it; the backend runs each such run again alone, so a healthy run
+    # placed beside a poisoned one is not charged with its death.
+    assert summary.complete and summary.errors == 4
     rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
     assert len(rows) == 8
     ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
     ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
     for r in rows:
-        if r["run"] == 1 or r["status"] == "error":
-            assert r["status"] == "error" and r["error"]
+        if r["run"] == 1:
+            assert r["status"] == "error"
+            assert r["error"] == f"worker died while running it ({ALLOWED_FAILURES + 1} attempts)"
         else:
             assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
     assert summary.errors == sum(r["status"] == "error" for r in rows)

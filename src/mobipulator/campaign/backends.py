@@ -226,12 +226,33 @@ class DaskBackend:
     ) -> None:
         import uuid
 
-        KilledWorker = distributed.KilledWorker
         tag = uuid.uuid4().hex[:8]
         window = 4 * max(1, len(client.scheduler_info().get("workers", {})) or 1)
+        # The scheduler charges a worker's death to every task it had placed on that worker, so
+        # a healthy run queued beside a crashing one can come back as killed too. Such runs are
+        # suspects: each is run again ALONE at the end (nothing else in flight), where a death
+        # is its own.
+        suspects = self._run_window(client, distributed, tasks, on_rows, window, tag)
+        for n, t in enumerate(suspects):
+            lost = self._run_window(client, distributed, [t], on_rows, 1, f"{tag}-alone{n}")
+            for t_lost in lost:
+                on_rows(t_lost, error_rows(t_lost, _died_message(self.retries + 1)))
+
+    def _run_window(
+        self,
+        client: Any,
+        distributed: Any,
+        tasks: Sequence[RunTask],
+        on_rows: OnRows,
+        window: int,
+        tag: str,
+    ) -> list[RunTask]:
+        """Run ``tasks`` with at most ``window`` in flight; the runs whose worker died (or that
+        the scheduler lost) are returned, the others' rows go to ``on_rows``."""
         pending = deque(tasks)
         futures: dict[Any, RunTask] = {}
         completed = distributed.as_completed()
+        lost: list[RunTask] = []
 
         def submit() -> None:
             while pending and len(futures) < window:
@@ -248,17 +269,17 @@ class DaskBackend:
                 if f.status == "finished":
                     on_rows(t, f.result())
                 else:
-                    exc = f.exception()
-                    if isinstance(exc, KilledWorker):
-                        message = _died_message(self.retries + 1)
+                    exc = f.exception() if f.status == "error" else None
+                    if exc is None or isinstance(exc, distributed.KilledWorker):
+                        lost.append(t)  # killed, cancelled or lost by the scheduler
                     else:
-                        message = f"{type(exc).__name__}: {exc}"
-                    on_rows(t, error_rows(t, message))
+                        on_rows(t, error_rows(t, f"{type(exc).__name__}: {exc}"))
                 f.release()
                 submit()
         except BaseException:
             client.cancel(list(futures))
             raise
+        return lost
 
 
 def _worker_version() -> str:
