@@ -58,9 +58,7 @@ def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, fl
 
 #: The four-wheel corrective phase before: the estimate trusted after a skid, no move asked
 #: for more.
-OLD = ExecutorOptions(
-    skid_std_fraction=0.0, correction_gain_max=1.0, correction_moves="four-wheel"
-)
+OLD = ExecutorOptions(skid_std_fraction=0.0, correction_gain_max=1.0, correction_moves="four-wheel")
 #: The four-wheel corrective phase with the skid measures (the default before the hand moves).
 FOUR_WHEEL = ExecutorOptions(correction_moves="four-wheel")
 
