@@ -58,9 +58,14 @@ def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, fl
 
 #: The four-wheel corrective phase before: the estimate trusted after a skid, no move asked
 #: for more.
-OLD = ExecutorOptions(skid_std_fraction=0.0, correction_gain_max=1.0, correction_moves="four-wheel")
+OLD = ExecutorOptions(
+    skid_std_fraction=0.0,
+    correction_gain_max=1.0,
+    correction_moves="four-wheel",
+    predict_slip="none",
+)
 #: The four-wheel corrective phase with the skid measures (the default before the hand moves).
-FOUR_WHEEL = ExecutorOptions(correction_moves="four-wheel")
+FOUR_WHEEL = ExecutorOptions(correction_moves="four-wheel", predict_slip="none")
 
 
 def test_a_skidding_correction_now_reaches_the_goal() -> None:
@@ -90,5 +95,7 @@ def test_bad_corrective_options_are_refused() -> None:
         ExecutorOptions(correction_moves="feet")
     with pytest.raises(InvalidValueError, match="correction_gain_max"):
         ExecutorOptions(correction_gain_max=0.0)
+    with pytest.raises(InvalidValueError, match="predict_slip"):
+        ExecutorOptions(predict_slip="always")
     with pytest.raises(InvalidValueError, match="skid_std_fraction"):
         ExecutorOptions(skid_std_fraction=-1.0)

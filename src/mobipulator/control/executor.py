@@ -118,10 +118,13 @@ class ExecutorOptions:
             inverse kinematics only).
         slip_check: run each hand sequence through the nominal friction model first
             (:class:`~mobipulator.control.slip.SlipPredictor`) and drop one that slips.
-        predict_slip: the estimator predicts with the slip of the nominal friction model
-            (:meth:`~mobipulator.control.slip.SlipPredictor.twist_offsets`: a held turn that
-            skids turns less) and takes the spread between friction worlds as process noise,
-            so the camera is not gated out while the feet skid.
+        predict_slip: "friction": the estimator predicts with the slip of the nominal friction
+            model (:meth:`~mobipulator.control.slip.SlipPredictor.twist_offsets`: a held turn
+            that skids turns less) and takes the spread between friction worlds as process
+            noise, so the camera is not gated out while the feet skid; "none": the ideal
+            kinematics; "auto" (default): "friction" when the world says it is the friction
+            model (its ``model`` attribute, as the simulators have) or the scenario's
+            [physics] table does, else "none".
         slip_tolerance: a hand sequence slips when a friction world ends its sheet further
             than this share of the finish tolerance from the ideal kinematics' sheet.
         hand_side_tolerance: (hands) a sideways error below this share of the finish
@@ -166,7 +169,7 @@ class ExecutorOptions:
     min_move_s: float = 0.2
     correction_moves: str = "hands"
     slip_check: bool = True
-    predict_slip: bool = True
+    predict_slip: str = "auto"
     slip_tolerance: float = 0.3
     hand_side_tolerance: float = 0.3
     hand_max_slide_m: float = 0.05
@@ -220,6 +223,8 @@ class ExecutorOptions:
         g = self.correction_gain_max
         if not is_finite_number(g) or g < 1:
             raise InvalidValueError("correction_gain_max", g, "a finite number >= 1")
+        if self.predict_slip not in SLIP_MODELS:
+            raise InvalidValueError("predict_slip", self.predict_slip, " or ".join(SLIP_MODELS))
         if self.correction_moves not in CORRECTION_MOVES:
             raise InvalidValueError(
                 "correction_moves", self.correction_moves, " or ".join(CORRECTION_MOVES)
@@ -239,8 +244,21 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 #: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
 CORRECTION_MOVES = ("hands", "four-wheel")
 
+#: How the estimator predicts slip (ExecutorOptions.predict_slip).
+SLIP_MODELS = ("auto", "friction", "none")
+
 _BLOCKED = "the next step would break"
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
+
+
+def _world_model(physics: object) -> str | None:
+    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
+    for _ in range(8):
+        model = getattr(physics, "model", None)
+        if model is not None or not hasattr(physics, "inner"):
+            return model if isinstance(model, str) else None
+        physics = physics.inner
+    return None
 
 
 class _Stop(Exception):
@@ -374,14 +392,18 @@ class _ClosedLoop:
         self.o = options
         self.dt = options.control_step_s
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+        mode = options.predict_slip
+        if mode == "auto":
+            told = (_world_model(physics), scenario.physics.model)
+            mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
-            if options.slip_check or options.predict_slip
+            if options.slip_check or mode == "friction"
             else None
         )
         slip = self.slip
         model = None
-        if slip is not None and options.predict_slip:
+        if slip is not None and mode == "friction":
 
             def model(state: State, u: FloatArray) -> tuple[FloatArray, FloatArray]:
                 return slip.twist_offsets(state.T_sheet_robot, u)
