@@ -222,8 +222,16 @@ CORRECTION_MOVES = ("hands", "four-wheel")
 _BLOCKED = "the next step would break"
 
 
-class _Stop(Exception):
-    """The run must stop now; the message is the reason."""
+class RunStopped(Exception):
+    """The run must stop now; the message is the reason.
+
+    The executor raises it itself (camera lost, no plan, time limit); a Physics or a Sensor may
+    raise it too (the robot link when the board resets or the link fails, a camera that is
+    gone): the run then ends like any other safe stop, with a FAILED result that names it.
+    """
+
+
+_Stop = RunStopped
 
 
 class _Recorder:
@@ -346,6 +354,7 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        self.given: Plan | None = None
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -727,7 +736,21 @@ class _ClosedLoop:
                     f"the camera never saw the {' and the '.join(unseen)} "
                     f"in the first {self.o.settle_s:.2f} s"
                 )
-            ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+            ref: PlanReference | None
+            if self.given is not None:
+                now = self.physics.time
+                self.rec.plans.append((now, self.given))
+                self.rec.event(
+                    now,
+                    "plan",
+                    "the given plan, from the estimate",
+                    duration_s=self.given.duration,
+                    segments=len(self.given.segments),
+                    planning_time_s=0.0,
+                )
+                ref = PlanReference(self.given, self.est.state)
+            else:
+                ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
             if ref is None:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
@@ -790,13 +813,18 @@ def run_closed_loop(
     physics: Physics,
     sensor: Sensor,
     options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
-    see the module docstring for the procedure.
+    see the module docstring for the procedure. ``plan``: track this plan first (from the
+    estimate after the first settle) instead of planning; replans and the corrective phase
+    are as usual.
     """
-    return _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions()).run()
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop.given = plan
+    return loop.run()
 
 
 def run_open_loop(

@@ -30,6 +30,8 @@ from pathlib import Path
 from typing import IO
 
 from mobipulator.errors import HardwareError, InvalidValueError, is_finite_number
+from mobipulator.hardware import protocol
+from mobipulator.hardware.calibration import WHEELS, Calibration, ServoCalibration, SpeedCurve
 from mobipulator.hardware.simavr import (
     EEPROM_BYTES,
     F_CPU_HZ,
@@ -87,6 +89,38 @@ class ServoModelSettings:
         gain = self.gains[wheel]
         speed = min(abs(gain) * over, self.max_speed_rad_s)
         return math.copysign(speed, d) * math.copysign(1.0, gain)
+
+
+def model_servo_calibration(settings: ServoModelSettings, source: str = "") -> Calibration:
+    """The calibration that describes the model servos of ``settings`` exactly: their stop
+    pulses and linear speed curves past the dead band (knots every 10 us, and half a
+    microsecond past the dead band so the monotone cubic does not round its corner), up to
+    the largest offset a pulse may take or to the speed cap.
+
+    What ``calibrate`` would find on a perfect measurement; a test gives the virtual robot other
+    servos than the calibration says to make a servo mismatch."""
+    servos = []
+    for i, wheel in enumerate(WHEELS):
+        g = abs(settings.gains[i])
+        stop = settings.stops_us[i]
+        db = settings.deadband_us
+        room = min(stop - protocol.PULSE_MIN_US, protocol.PULSE_MAX_US - stop)
+        full = min(db + settings.max_speed_rad_s / g, room)
+        offsets = [0.0, db, db + 0.5] if db > 0 else [0.0]
+        k = 1
+        while db + 10.0 * k < full:
+            offsets.append(db + 10.0 * k)
+            k += 1
+        if full > offsets[-1]:
+            offsets.append(full)
+        speeds = [min(g * max(d - db, 0.0), settings.max_speed_rad_s) for d in offsets]
+        curve = SpeedCurve(tuple(offsets), tuple(speeds))
+        sign = 1 if settings.gains[i] > 0 else -1
+        servos.append(ServoCalibration(wheel, stop, sign, curve, curve))
+    return Calibration(
+        tuple(servos),  # type: ignore[arg-type]
+        source or "the virtual robot's model servos (exact)",
+    )
 
 
 class ServoModels:

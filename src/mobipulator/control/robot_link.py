@@ -1,0 +1,697 @@
+"""The robot as a Physics: wheel speeds go out over the serial link in short timed windows.
+
+:class:`RobotLinkPhysics` is the executor's world when it drives the real robot (or the simulated
+Uno). The executor's loop is the same as in simulation; only its clock is the wall clock:
+
+- ``step(w, dt)`` converts ``w`` to pulse widths with the servo calibration (the inverse of
+  its speed curves, as :func:`~mobipulator.hardware.calibration.wheel_speeds_to_pulses`, by
+  table) and queues ONE segment of ``dt`` (a *window*; the executor's control step, 0.1 s by
+  default here) behind the running one; it returns when the board STARTS it (``STATUS`` shows its
+  ``seq``). The executor then computes the next command while that window runs, from the estimate
+  predicted to the window's end, which is when the next command takes effect: a correction acts
+  within one window, and the windows follow each other without a gap, timed by the board
+  (docs/PROTOCOL.md). Nothing more is queued, so if the host does not come back in time (it was
+  planning, or the machine stalled) the queue runs empty and the board puts every output at its
+  stop pulse by itself: the pulses of a command last one window, which is also the safety bound.
+  The next step then starts the queue again (``START``).
+- ``time`` is the *world clock*: it advances by ``dt`` at each step, never while the host is away
+  (planning), so the estimator predicts exactly the windows the wheels turned for.
+  :class:`WorldClock` maps the monotonic time of a camera frame into it: a frame taken during a
+  window maps into that window, one taken between windows (the wheels stood) to the end of the
+  previous one.
+- ``state`` is the best truth there is: on the real robot the camera's last poses (a callable
+  given by the caller); with the simulated Uno, the simulated world's true state.
+- Every request checks for a board reset (the link's detection: ``READY`` or the board time going
+  back) and ``STATUS`` (one per window) for the link watchdog having stopped the servos. Either,
+  and any link failure, raises :class:`~mobipulator.control.executor.RunStopped`: the executor
+  ends the run with that reason. ``step(w, 0)`` (the executor's "leave the wheels still")
+  sends ``STOP`` at once.
+
+:func:`run_robot_closed_loop` runs the executor over it and confirms ``STOP``
+(:func:`~mobipulator.hardware.driver.stop_and_confirm`) on every exit path: the end of the run, a
+safe stop, an error, Ctrl-C. The link's heartbeat (``Link.keepalive``) runs meanwhile, so a reset
+while the host plans is noticed too.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator.control.executor import ExecutorOptions, RunStopped, run_closed_loop
+from mobipulator.control.result import RunResult
+from mobipulator.control.sensor import Measurement
+from mobipulator.errors import HardwareError, InvalidValueError, MobipulatorError, is_finite_number
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.calibration import (
+    Calibration,
+    saturated_wheels,
+)
+from mobipulator.hardware.driver import (
+    DEFAULT_STOP_BAND_US,
+    SEQ_MODULUS,
+    check_stop_pulses,
+    stop_and_confirm,
+)
+from mobipulator.hardware.link import BoardResetError, Link
+from mobipulator.physics import StepSlip, no_slip
+from mobipulator.scenario import Scenario
+from mobipulator.schedule import Plan
+from mobipulator.se2 import FloatArray
+from mobipulator.sim.kinematic_physics import check_step_args
+from mobipulator.state import State
+
+#: One servo frame of the firmware [s]: START begins at the next one.
+SERVO_FRAME_S = 0.020
+#: [s] a STATUS_REPLY on the wire (34 bytes at 115200 baud): the board made it this much before
+#: it was read.
+STATUS_WIRE_S = 0.003
+
+
+@dataclass(frozen=True)
+class WindowOptions:
+    """How the robot link streams the executor's commands (SI units).
+
+    Attributes:
+        control_step_s: [s] one window: the executor's control step on the robot, the length of
+            every queued segment (a whole number of ms, at least one servo frame).
+        poll_s: [s] period of STATUS near the end of a window (the host watches the board
+            start the next window; the board, not the host, times the windows).
+        watchdog_ms: the board's link watchdog timeout.
+        stop_confirm_timeout_s: [s] how long to wait for STATUS to show the stop.
+        stop_band_us: stop pulses accepted (lowest, highest), us.
+        heartbeat_s: [s] period of the link's heartbeat thread.
+    """
+
+    control_step_s: float = 0.1
+    poll_s: float = 0.01
+    watchdog_ms: int = 250
+    stop_confirm_timeout_s: float = 1.0
+    stop_band_us: tuple[int, int] = DEFAULT_STOP_BAND_US
+    heartbeat_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        s = self.control_step_s
+        if not is_finite_number(s) or not SERVO_FRAME_S <= s <= 1.0:
+            raise InvalidValueError("control_step_s", s, f"{SERVO_FRAME_S:g}..1 s")
+        poll = self.poll_s
+        if not is_finite_number(poll) or not 0.002 <= poll <= s / 4:
+            raise InvalidValueError("poll_s", poll, f"0.002 s .. a quarter window ({s / 4:g} s)")
+        if not p.WATCHDOG_MIN_MS <= self.watchdog_ms <= p.WATCHDOG_MAX_MS:
+            raise InvalidValueError(
+                "watchdog_ms", self.watchdog_ms, f"{p.WATCHDOG_MIN_MS}..{p.WATCHDOG_MAX_MS} ms"
+            )
+        if self.watchdog_ms / 1000.0 <= s:
+            raise InvalidValueError(
+                "watchdog_ms",
+                self.watchdog_ms,
+                f"more than one window ({s * 1000:.0f} ms): one frame per window feeds it",
+            )
+        h = self.heartbeat_s
+        if not is_finite_number(h) or not 0.01 <= h <= 0.1:
+            raise InvalidValueError("heartbeat_s", h, "0.01..0.1 s")
+
+
+class WorldClock:
+    """The world clock of the robot link and the monotonic time of each window.
+
+    Window ``k`` ran on the board from monotonic time ``wall[k]`` for ``length[k]`` s and is world
+    time ``world[k]`` .. ``world[k] + length[k]``. Windows of the last ``keep_s`` are kept.
+    """
+
+    def __init__(self, origin: float, keep_s: float = 10.0) -> None:
+        self.origin = origin
+        self.keep_s = keep_s
+        self._wall: list[float] = []
+        self._world: list[float] = []
+        self._length: list[float] = []
+        self._lock = threading.Lock()
+
+    def add(self, wall: float, world: float, length: float) -> None:
+        with self._lock:
+            self._wall.append(wall)
+            self._world.append(world)
+            self._length.append(length)
+            while len(self._wall) > 2 and self._wall[0] < wall - self.keep_s:
+                del self._wall[0], self._world[0], self._length[0]
+
+    def world_of(self, wall: float) -> float:
+        """World time of the monotonic time ``wall``: inside a window, its point; between
+        windows (the wheels stood), the end of the one before; before the first, 0."""
+        with self._lock:
+            k = bisect.bisect_right(self._wall, wall) - 1
+            if k < 0:
+                return self._world[0] if self._world else 0.0
+            return self._world[k] + min(wall - self._wall[k], self._length[k])
+
+
+class RunLog:
+    """A JSON-lines log of a run (``--log``): one object per line, flushed as written.
+
+    Every line has ``kind`` and ``t`` (world time [s]); ``wall`` [s] since the log opened.
+    Kinds: ``command`` (wheel speeds [rad/s], pulses [us], the window's start), ``measurement``
+    (camera poses), ``estimate``, ``event``, ``plan``, ``result``, ``note``.
+    """
+
+    def __init__(self, stream: IO[str], close: bool = False) -> None:
+        self._stream = stream
+        self._close = close
+        self._t0 = time.monotonic()
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, path: str | Path) -> RunLog:
+        return cls(Path(path).open("w", encoding="utf-8"), close=True)
+
+    def write(self, kind: str, t: float, **fields: Any) -> None:
+        line = {
+            "kind": kind,
+            "t": round(float(t), 6),
+            "wall": round(time.monotonic() - self._t0, 6),
+        }
+        line.update(fields)
+        text = json.dumps(line, default=_jsonable)
+        with self._lock:
+            self._stream.write(text + "\n")
+            self._stream.flush()
+
+    def close(self) -> None:
+        if self._close:
+            self._stream.close()
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return [float(v) for v in value.ravel()]
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"not JSON: {type(value).__name__}")
+
+
+def _pose(v: Any) -> list[float] | None:
+    return None if v is None else [round(float(x), 6) for x in v]
+
+
+class PulseTable:
+    """:func:`~mobipulator.hardware.calibration.wheel_speeds_to_pulses` by table lookup, for a
+    command every window: every integer pulse width of each servo's calibrated range with its
+    wheel speed; a speed takes the pulse whose speed is nearest (the one nearest the stop pulse
+    among equals, as the calibration's own inverse does). Speeds beyond the range take its end.
+    """
+
+    def __init__(self, calibration: Calibration) -> None:
+        self._pulses: list[np.ndarray] = []
+        self._speeds: list[np.ndarray] = []
+        self._dist: list[np.ndarray] = []
+        for servo in calibration.servos:
+            lo, hi = servo.pulse_range_us
+            pulses = np.arange(lo, hi + 1)
+            self._pulses.append(pulses)
+            self._speeds.append(np.asarray(servo.wheel_speed(pulses), dtype=float))
+            self._dist.append(np.abs(pulses - servo.stop_pulse_us))
+
+    def pulses(self, w: ArrayLike) -> tuple[int, int, int, int]:
+        """The four integer pulse widths [us] of wheel speeds ``w`` (4,) [rad/s]."""
+        out = []
+        for i, wi in enumerate(np.asarray(w, dtype=float)):
+            err = np.abs(self._speeds[i] - wi)
+            best = np.flatnonzero(err <= err.min() + 1e-12)
+            out.append(int(self._pulses[i][best[np.argmin(self._dist[i][best])]]))
+        return out[0], out[1], out[2], out[3]
+
+
+class RobotLinkPhysics:
+    """The robot behind ``link`` as a :class:`~mobipulator.physics.Physics` (module docstring).
+
+    Args:
+        link: connected (``Link.connect``).
+        calibration: the servo calibration (wheel speeds to pulse widths).
+        start: the state assumed at the start (the camera's first poses).
+        options: see :class:`WindowOptions`.
+        truth: the true state when it is known (a simulated world); default: the last poses
+            :meth:`observe` was given, else ``start``.
+        log: the run log (commands are written to it).
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        calibration: Calibration,
+        start: State,
+        options: WindowOptions | None = None,
+        truth: Callable[[], State] | None = None,
+        log: RunLog | None = None,
+    ) -> None:
+        self.link = link
+        self.calibration = calibration
+        self.table = PulseTable(calibration)
+        self.o = options or WindowOptions()
+        self.truth = truth
+        self.log = log
+        self._seen = start
+        self._world = 0.0
+        self.clock = WorldClock(time.monotonic())
+        self._running_until: float | None = None  # monotonic end of the last window sent
+        self._seq = 0
+        self._resets = 0
+        self.stop_pulses: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
+        #: Windows the host queued too late (the queue had run empty: the wheels stood between).
+        self.restarts = 0
+        #: Windows whose speeds the calibration could not give (scaled down to its range).
+        self.saturated = 0
+        self.windows = 0
+        self.heartbeat_check: Callable[[], None] = lambda: None
+
+    # -- the Physics protocol -----------------------------------------------------------------
+
+    @property
+    def state(self) -> State:
+        return self.truth() if self.truth is not None else self._seen
+
+    @property
+    def time(self) -> float:
+        return self._world
+
+    def reset(self, state: State) -> None:
+        """Take ``state`` as the robot's (software cannot move it) and set the clock to 0."""
+        self._seen = state
+        self._world = 0.0
+        self.clock = WorldClock(time.monotonic())
+
+    def slip(self) -> StepSlip:
+        return no_slip()
+
+    def observe(self, robot: FloatArray | None, sheet: FloatArray | None) -> None:
+        """The camera's latest poses: the state reported without a ``truth``."""
+        T = self._seen.T_desk_robot if robot is None else np.asarray(robot, dtype=float)
+        P = self._seen.T_desk_sheet if sheet is None else np.asarray(sheet, dtype=float)
+        from mobipulator import se2
+
+        self._seen = State(T, se2.relative(P, T))
+
+    # -- start and stop -----------------------------------------------------------------------
+
+    def begin(self) -> None:
+        """STOP (a known state), the calibration's stop pulses, the watchdog; reset the clock.
+
+        Raises:
+            InvalidValueError: a stop pulse outside the stop band (nothing sent).
+            HardwareError, ProtocolError: the board did not answer or refused.
+        """
+        hello = self.link.hello or self.link.query_hello()
+        self.stop_pulses = check_stop_pulses(
+            [int(x) for x in self.calibration.stop_pulses_us],
+            self.o.stop_band_us,
+            hello,
+            self.calibration.source or None,
+        )
+        self._resets = len(self.link.resets)
+        self.link.ack(p.Stop())
+        self.link.ack(p.SetStopPulses(self.stop_pulses))
+        self.link.ack(p.SetWatchdog(self.o.watchdog_ms))
+        st = self.link.status()
+        self._seq = 0 if st.seq == p.NO_SEQ else (st.seq + 1) % SEQ_MODULUS
+        self._running_until = None
+        self._world = 0.0
+        self.clock = WorldClock(time.monotonic())
+
+    def halt(self) -> None:
+        """STOP now (errors are left to the caller's confirmation)."""
+        self._running_until = None
+        try:
+            self.link.ack(p.Stop())
+        except (MobipulatorError, OSError):
+            pass
+
+    def confirm_stop(self) -> p.Status:
+        """SET_STOP_PULSES, STOP and STATUS until the board shows the stop."""
+        self._running_until = None
+        return stop_and_confirm(self.link, self.stop_pulses, self.o.stop_confirm_timeout_s)
+
+    # -- one window ---------------------------------------------------------------------------
+
+    def _fail(self, exc: BaseException) -> RunStopped:
+        if isinstance(exc, BoardResetError):
+            reset = exc.reset
+            return RunStopped(f"{reset.describe()} during the run, after {self.windows} windows")
+        return RunStopped(f"the robot link failed: {exc}")
+
+    def _check(self) -> None:
+        if len(self.link.resets) > self._resets:
+            reset = self.link.resets[-1]
+            raise RunStopped(f"{reset.describe()} during the run, after {self.windows} windows")
+        try:
+            self.heartbeat_check()
+        except HardwareError as exc:
+            raise self._fail(exc) from exc
+
+    def pulses_for(self, w: FloatArray) -> tuple[FloatArray, tuple[int, int, int, int]]:
+        """The speeds sent (all four scaled down together into the calibration's range, so the
+        motion keeps its direction) and their pulse widths."""
+        if np.any(saturated_wheels(self.calibration, w)):
+            vmax = self.calibration.max_wheel_speeds_rad_s()
+            limit = np.where(w >= 0, vmax[0], vmax[1])
+            ratio = np.where(np.abs(w) > 0, limit / np.maximum(np.abs(w), 1e-12), 1.0)
+            w = w * min(float(np.min(ratio)), 1.0)
+            self.saturated += 1
+        return w, self.table.pulses(w)
+
+    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
+        w = check_step_args(wheel_speeds, dt)
+        if dt == 0:
+            if not np.any(w):
+                self.halt()
+            return self.state
+        ms = round(dt * 1000.0)
+        if ms < 1:
+            raise InvalidValueError("dt", dt, "at least 1 ms on the robot")
+        self._check()
+        sent, pulses = self.pulses_for(w)
+        seq = self._seq
+        self._seq = (seq + 1) % SEQ_MODULUS
+        try:
+            start = self._send(seq, ms, pulses)
+        except RunStopped:
+            raise
+        except (MobipulatorError, OSError) as exc:
+            raise self._fail(exc) from exc
+        length = ms / 1000.0
+        self.clock.add(start, self._world, length)
+        if self.log is not None:
+            self.log.write(
+                "command",
+                self._world,
+                wheel_speeds=[float(v) for v in w],
+                sent=[float(v) for v in sent],
+                pulse_us=list(pulses),
+                window_s=length,
+            )
+        self._world += length
+        self.windows += 1
+        self._running_until = start + length
+        return self.state
+
+    def _status(self) -> tuple[p.Status, float]:
+        """STATUS, checked for a reset and the watchdog; with the monotonic time the board
+        made it (its reply takes about 3 ms on the wire)."""
+        st = self.link.status()
+        made = time.monotonic() - STATUS_WIRE_S
+        self._check()
+        if st.watchdog_tripped:
+            raise RunStopped(
+                f"the board's link watchdog stopped the servos (window {self.windows})"
+            )
+        return st, made
+
+    def _send(self, seq: int, ms: int, pulses: tuple[int, int, int, int]) -> float:
+        """Queue the window ``seq`` behind the running one (or START it when nothing runs) and
+        wait until the board starts it; the monotonic time it started."""
+        link = self.link
+        link.ack(p.QueueSegment(seq, ms, pulses))
+        st, before = self._status()
+        if st.state == p.State.IDLE and st.seq != seq:
+            # Nothing runs: the first window, or the host came back after the queue ran empty
+            # (it was planning, or late): the board stood meanwhile.
+            link.ack(p.Start())
+            before = time.monotonic() - STATUS_WIRE_S
+            if self._running_until is not None:
+                self.restarts += 1
+        elif self._running_until is not None:
+            # Sleep through most of the running window, then watch for ours to start.
+            wake = self._running_until - 2.0 * self.o.poll_s
+            while (left := wake - time.monotonic()) > 0:
+                time.sleep(min(left, 0.05))
+        deadline = time.monotonic() + ms / 1000.0 + 1.0
+        while True:
+            st, made = self._status()
+            if st.seq == seq:
+                return 0.5 * (before + made)
+            if st.state == p.State.IDLE and st.queue_depth == 0:
+                raise RunStopped(
+                    f"the board dropped window {self.windows} (idle, nothing queued, seq {st.seq})"
+                )
+            if st.state == p.State.IDLE:
+                link.ack(p.Start())  # the queue ran empty between our QUEUE and its STATUS
+                self.restarts += 1
+            before = made
+            if made > deadline:
+                raise RunStopped(f"the board did not start window {self.windows} within 1 s")
+            time.sleep(self.o.poll_s)
+
+
+class ClockedSensor:
+    """Camera poses stamped with monotonic times, delivered on the robot link's world clock.
+
+    A producer (the tracker's thread, the simulated world) calls :meth:`push` with the
+    monotonic time the frame was taken and the time it became available; :meth:`poll` returns
+    the frames available now with their times mapped through ``clock`` (or 0 before there is
+    one). :meth:`fail` makes the next poll raise :class:`RunStopped` (the camera is gone).
+    """
+
+    def __init__(self, position_std_m: float, angle_std_rad: float) -> None:
+        self.position_std_m = max(float(position_std_m), 1e-5)
+        self.angle_std_rad = max(float(angle_std_rad), 1e-4)
+        self.clock: WorldClock | None = None
+        self._lock = threading.Lock()
+        self._pending: list[tuple[float, float, FloatArray | None, FloatArray | None]] = []
+        self._failure: str | None = None
+        self.log: RunLog | None = None
+        self.on_pose: Callable[[FloatArray | None, FloatArray | None], None] | None = None
+        self.frames = 0
+        self.last_reason: str | None = None
+
+    def push(
+        self,
+        taken: float,
+        available: float,
+        robot: FloatArray | None,
+        sheet: FloatArray | None,
+        reason: str | None = None,
+    ) -> None:
+        with self._lock:
+            self._pending.append((available, taken, robot, sheet))
+            self.frames += 1
+            if reason is not None:
+                self.last_reason = reason
+
+    def fail(self, reason: str) -> None:
+        with self._lock:
+            self._failure = reason
+
+    def take_raw(self) -> list[tuple[float, FloatArray | None, FloatArray | None]]:
+        """(taken, robot, sheet) of the frames available now (before the run: no clock)."""
+        now = time.monotonic()
+        with self._lock:
+            ready = [x for x in self._pending if x[0] <= now]
+            self._pending = [x for x in self._pending if x[0] > now]
+        return [(taken, r, s) for _, taken, r, s in ready]
+
+    def failure(self) -> str | None:
+        """Why the camera is gone, or None."""
+        with self._lock:
+            return self._failure
+
+    def poll(self) -> list[Measurement]:
+        failure = self.failure()
+        if failure is not None:
+            raise RunStopped(failure)
+        out = []
+        for taken, r, s in self.take_raw():
+            if r is None and s is None:
+                continue
+            t = self.clock.world_of(taken) if self.clock is not None else 0.0
+            m = Measurement(t, r, s, self.position_std_m, self.angle_std_rad)
+            out.append(m)
+            if self.on_pose is not None:
+                self.on_pose(r, s)
+            if self.log is not None:
+                self.log.write("measurement", t, robot=_pose(r), sheet=_pose(s))
+        out.sort(key=lambda m: m.time)
+        return out
+
+
+def first_poses(sensor: ClockedSensor, timeout_s: float) -> tuple[FloatArray, FloatArray]:
+    """The robot's and the sheet's poses from the first frame that shows both.
+
+    Raises:
+        HardwareError: none within ``timeout_s`` (names what the camera missed: the tracker's
+            last reason, or that no frame came at all).
+    """
+    deadline = time.monotonic() + timeout_s
+    seen = {"robot": False, "sheet": False}
+    while True:
+        for _, r, s in sensor.take_raw():
+            seen["robot"] |= r is not None
+            seen["sheet"] |= s is not None
+            if r is not None and s is not None:
+                return np.asarray(r, dtype=float), np.asarray(s, dtype=float)
+        failure = sensor.failure()
+        if failure is not None:
+            raise HardwareError(f"the camera failed before the run: {failure}")
+        if time.monotonic() > deadline:
+            if sensor.frames == 0:
+                why = "no frame arrived"
+            else:
+                missing = [k for k, v in seen.items() if not v] or ["robot and the sheet together"]
+                why = f"{sensor.frames} frames never showed the {' or the '.join(missing)}"
+                if sensor.last_reason:
+                    why += f" (tracker: {sensor.last_reason})"
+            raise HardwareError(
+                f"the camera did not see the robot and the sheet within {timeout_s:g} s: {why}; "
+                "the wheels were not moved"
+            )
+        time.sleep(0.01)
+
+
+@dataclass(frozen=True)
+class RobotRunOutcome:
+    """A closed-loop run on the robot: the executor's result and how the robot was stopped.
+
+    Attributes:
+        result: the executor's result (``final``: the world's state as ``RobotLinkPhysics.state``
+            reports it: the camera's last poses on the real robot).
+        stop_status: the STATUS that confirmed the stop.
+        windows: windows sent; restarts: of them, sent after the queue had run empty;
+        saturated: windows scaled into the calibration's range.
+    """
+
+    result: RunResult
+    stop_status: p.Status
+    windows: int
+    restarts: int
+    saturated: int
+
+
+def robot_executor_options(
+    window: WindowOptions, options: ExecutorOptions | None = None
+) -> ExecutorOptions:
+    """The executor's options with its control step set to the window's."""
+    return replace(options or ExecutorOptions(), control_step_s=window.control_step_s)
+
+
+def scenario_for_robot(scenario: Scenario, calibration: Calibration, start: State) -> Scenario:
+    """``scenario`` from ``start`` (where the camera sees the robot and the sheet), its wheel
+    speed limit lowered to what every calibrated servo gives both ways."""
+    vmax = float(calibration.max_wheel_speeds_rad_s().min())
+    robot = scenario.robot
+    if vmax < robot.max_wheel_speed:
+        robot = replace(robot, max_wheel_speed=vmax)
+    return replace(
+        scenario,
+        robot=robot,
+        robot_start=np.asarray(start.T_desk_robot, dtype=float),
+        sheet_start=np.asarray(start.T_desk_sheet, dtype=float),
+    )
+
+
+def run_robot_closed_loop(
+    scenario: Scenario,
+    link: Link,
+    calibration: Calibration,
+    sensor: ClockedSensor,
+    *,
+    window: WindowOptions | None = None,
+    options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
+    truth: Callable[[], State] | None = None,
+    camera_timeout_s: float = 3.0,
+    log: RunLog | None = None,
+) -> RobotRunOutcome:
+    """Run the closed loop on the robot behind ``link`` (connected), seen through ``sensor``.
+
+    The start is where the camera first sees robot and sheet (within ``camera_timeout_s``, or
+    nothing moves); ``scenario`` gives the desk, the goal and the tolerance. ``STOP`` is sent and
+    confirmed however the run ends; Ctrl-C is re-raised after it.
+
+    Raises:
+        HardwareError: the camera never showed both poses (nothing moved), the board refused the
+            set-up, or STOP could not be confirmed (the message says so; the board's watchdog
+            then stops the servos).
+        KeyboardInterrupt: after STOP was confirmed (or could not be: see above).
+    """
+    w_opts = window or WindowOptions()
+    physics = RobotLinkPhysics(
+        link, calibration, State(np.zeros(3), np.zeros(3)), w_opts, truth, log
+    )
+    result: RunResult | None = None
+    failure: BaseException | None = None
+    interrupted: KeyboardInterrupt | None = None
+    try:
+        physics.begin()
+        with link.keepalive(w_opts.heartbeat_s) as check:
+            physics.heartbeat_check = check
+            robot, sheet = first_poses(sensor, camera_timeout_s)
+            from mobipulator import se2
+
+            start = State(robot, se2.relative(sheet, robot))
+            physics.reset(start)
+            sensor.clock = physics.clock
+            sensor.log = log
+            sensor.on_pose = physics.observe
+            sc = scenario_for_robot(scenario, calibration, start)
+            if log is not None:
+                log.write(
+                    "note",
+                    0.0,
+                    text="start from the camera",
+                    robot=_pose(robot),
+                    sheet=_pose(sheet),
+                )
+            result = run_closed_loop(
+                sc, physics, sensor, robot_executor_options(w_opts, options), plan
+            )
+    except KeyboardInterrupt as exc:
+        interrupted = exc
+    except BaseException as exc:  # a crash in the loop must still stop the robot
+        failure = exc
+    try:
+        final = physics.confirm_stop()
+    except (MobipulatorError, OSError) as stop_exc:
+        what = f"{failure}; " if failure is not None else ("interrupted; " if interrupted else "")
+        raise HardwareError(
+            f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
+            f"every servo {w_opts.watchdog_ms} ms after the last frame it received"
+        ) from (failure or stop_exc)
+    if log is not None:
+        log.write("note", physics.time, text="STOP confirmed", pulse_us=list(final.pulse_us))
+    if interrupted is not None:
+        raise interrupted
+    if failure is not None:
+        if isinstance(failure, MobipulatorError):
+            raise HardwareError(f"{failure}; STOP confirmed") from failure
+        raise failure
+    assert result is not None
+    if log is not None:
+        write_result_log(log, result)
+    return RobotRunOutcome(result, final, physics.windows, physics.restarts, physics.saturated)
+
+
+def write_result_log(log: RunLog, result: RunResult) -> None:
+    """The estimates of the trace, the plans, the events and the result, after the run."""
+    tr = result.trace
+    for i, t in enumerate(tr.times):
+        log.write(
+            "estimate",
+            float(t),
+            robot=_pose(tr.est_robot[i]),
+            sheet=_pose(tr.est_sheet[i]),
+            std_m=math.sqrt(max(float(np.trace(tr.est_cov_sheet[i])) / 2.0, 0.0)),
+        )
+    for t, plan in result.plans:
+        log.write("plan", t, duration_s=plan.duration, segments=len(plan.segments))
+    for e in result.events:
+        fields = e.to_dict()
+        del fields["time"]
+        fields["event"] = fields.pop("kind")
+        log.write("event", e.time, **fields)
+    log.write("result", result.time_s, **result.to_dict())

@@ -1,0 +1,89 @@
+"""Pieces of the robot link's Physics that need no board: the pulse table, the world clock,
+the options, the clocked sensor."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from mobipulator.control.executor import RunStopped
+from mobipulator.control.robot_link import ClockedSensor, PulseTable, WindowOptions, WorldClock
+from mobipulator.errors import InvalidValueError
+from mobipulator.hardware.calibration import (
+    nominal_calibration,
+    pulses_to_wheel_speeds,
+    wheel_speeds_to_pulses,
+)
+from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+
+
+@pytest.mark.parametrize(
+    "calibration", [nominal_calibration(), model_servo_calibration(ServoModelSettings())]
+)
+def test_the_pulse_table_gives_the_calibrations_nearest_speed(calibration) -> None:
+    rng = np.random.default_rng(3)
+    table = PulseTable(calibration)
+    speeds = rng.uniform(-4.5, 4.5, (30, 4))
+    speeds[:3] = 0.0
+    speeds[3:12] *= 0.01  # in and around the dead bands
+    # (the calibration's own inverse, the reference, takes some 30 ms a call: few samples)
+    for w in speeds:
+        mine = np.array(table.pulses(w))
+        theirs = wheel_speeds_to_pulses(calibration, w, clamp=True)
+        err_mine = np.abs(pulses_to_wheel_speeds(calibration, mine) - w)
+        err_theirs = np.abs(pulses_to_wheel_speeds(calibration, theirs) - w)
+        np.testing.assert_allclose(err_mine, err_theirs, atol=1e-12)
+        if not np.any(w):
+            np.testing.assert_array_equal(mine, calibration.stop_pulses_us)
+
+
+def test_the_world_clock_maps_windows_and_the_gaps_between() -> None:
+    clock = WorldClock(origin=100.0)
+    assert clock.world_of(99.0) == 0.0
+    clock.add(100.0, 0.0, 0.1)
+    clock.add(100.1, 0.1, 0.1)
+    clock.add(103.0, 0.2, 0.1)  # the host planned for 2.8 s: the world clock stood
+    assert clock.world_of(99.0) == 0.0
+    assert clock.world_of(100.05) == pytest.approx(0.05)
+    assert clock.world_of(100.15) == pytest.approx(0.15)
+    assert clock.world_of(101.5) == pytest.approx(0.2)  # between windows: the wheels stood
+    assert clock.world_of(103.02) == pytest.approx(0.22)
+    assert clock.world_of(200.0) == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    ("kw", "field"),
+    [
+        ({"control_step_s": 0.01}, "control_step_s"),
+        ({"control_step_s": float("nan")}, "control_step_s"),
+        ({"poll_s": 0.05}, "poll_s"),
+        ({"watchdog_ms": 100}, "watchdog_ms"),
+        ({"watchdog_ms": 5}, "watchdog_ms"),
+        ({"heartbeat_s": 0.5}, "heartbeat_s"),
+    ],
+)
+def test_window_options_out_of_range_name_the_field(kw, field) -> None:
+    with pytest.raises(InvalidValueError) as err:
+        WindowOptions(**kw)
+    assert err.value.field == field
+
+
+def test_the_clocked_sensor_delivers_what_arrived_on_the_world_clock() -> None:
+    sensor = ClockedSensor(0.0005, 0.005)
+    now = time.monotonic()
+    clock = WorldClock(now - 1.0)
+    clock.add(now - 1.0, 5.0, 2.0)
+    sensor.clock = clock
+    pose = np.array([0.1, 0.2, 0.3])
+    sensor.push(now - 0.5, now - 0.4, pose, None)
+    sensor.push(now - 0.3, now + 60.0, pose, pose)  # not yet arrived
+    sensor.push(now - 0.2, now - 0.1, None, None)  # nothing seen: not a measurement
+    out = sensor.poll()
+    assert len(out) == 1
+    assert out[0].time == pytest.approx(5.5, abs=1e-6)
+    assert out[0].sheet is None and out[0].position_std_m == 0.0005
+    sensor.fail("the camera is gone")
+    with pytest.raises(RunStopped, match="the camera is gone"):
+        sensor.poll()

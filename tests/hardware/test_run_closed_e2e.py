@@ -1,0 +1,174 @@
+"""The closed loop on the simulated Uno: the firmware's pulses move a simulated desk in wall time.
+
+The virtual world (mobipulator.control.virtual_world) turns its model servos by the pulse widths
+the firmware outputs and moves an ideal-model world with their speeds; a simulated camera watches
+that world. The host calibration is exact for the nominal servos; the world's servos are 10 %
+off it, so an open-loop run misses the goal. Assertions are on the world's TRUE state.
+
+Wall-time tests on a loaded machine: every timing bound is generous.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mobipulator.control.executor import ExecutorOptions
+from mobipulator.control.result import RunStatus, sheet_goal_error
+from mobipulator.control.robot_link import (
+    RobotLinkPhysics,
+    RunLog,
+    WindowOptions,
+    run_robot_closed_loop,
+)
+from mobipulator.control.virtual_world import VirtualWorld
+from mobipulator.hardware import firmware
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.calibration import wheel_speeds_to_pulses
+from mobipulator.hardware.driver import run_plan
+from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.simavr import F_CPU_HZ
+from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+from mobipulator.planning.search import SearchPlanner
+from mobipulator.scenario import Scenario, load_scenario
+from mobipulator.state import State
+
+#: A short carry with a small turn: a plan of about 3.5 s.
+SCENARIO = """
+name = "short-carry"
+description = "Carry an A5 sheet 4 cm forward, 1 cm aside, turning it 0.1 rad"
+
+[robot]
+half_length = 0.06
+half_width = 0.045
+wheel_radius = 0.0127
+wheel_width = 0.008
+max_wheel_speed = 4.0
+start = [0.14, 0.20, 0.0]
+
+[desk]
+size = [0.60, 0.45]
+
+[sheet]
+preset = "A5"
+start = [0.275, 0.20, 0.0]
+goal = [0.315, 0.21, 0.1]
+tolerance = [0.003, 0.035]
+
+[margins]
+hands = 0.004
+feet = 0.004
+desk = 0.01
+"""
+
+NOMINAL = ServoModelSettings()
+#: The world's servos: 10 % faster or slower than the calibration says.
+MISMATCH = ServoModelSettings(
+    gains=tuple(g * f for g, f in zip(NOMINAL.gains, (1.1, 0.9, 1.1, 0.9), strict=True))  # type: ignore[arg-type]
+)
+CALIBRATION = model_servo_calibration(NOMINAL)
+STOPS = tuple(int(x) for x in CALIBRATION.stop_pulses_us)
+
+
+@pytest.fixture(scope="module")
+def scenario(tmp_path_factory: pytest.TempPathFactory) -> Scenario:
+    path = tmp_path_factory.mktemp("scenario") / "short-carry.toml"
+    path.write_text(SCENARIO)
+    return load_scenario(path)
+
+
+@pytest.fixture
+def world(
+    firmware_build: firmware.BuildResult, simulator_library: Path, scenario: Scenario
+) -> Iterator[Callable[..., tuple[VirtualWorld, Link]]]:
+    made: list[tuple[VirtualWorld, Link]] = []
+
+    def make(**kw: object) -> tuple[VirtualWorld, Link]:
+        kw.setdefault("servos", MISMATCH)
+        vw = VirtualWorld(firmware_build.elf_path, simulator_library, scenario, **kw)  # type: ignore[arg-type]
+        vw.start()
+        link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
+        made.append((vw, link))
+        link.connect()
+        return vw, link
+
+    yield make
+    for vw, link in made:
+        link.close()
+        vw.close()
+        assert vw.error is None and vw.bridge.error is None
+
+
+def settled(vw: VirtualWorld) -> np.ndarray:
+    """The model wheels' speeds once the last pulses have had time to arrive."""
+    time.sleep(0.1)
+    return vw.speeds()
+
+
+def test_closed_loop_corrects_a_servo_mismatch_that_open_loop_leaves(
+    world, scenario: Scenario, tmp_path: Path
+) -> None:
+    vw, link = world()
+    log = RunLog.open(tmp_path / "run.jsonl")
+    out = run_robot_closed_loop(scenario, link, CALIBRATION, vw.feed, truth=vw.truth, log=log)
+    log.close()
+    r = out.result
+    true_err = sheet_goal_error(vw.truth(), scenario.sheet_goal)
+    assert r.status is RunStatus.EXACT, r.reason
+    assert true_err[0] < 0.002 and np.degrees(true_err[1]) < 1.0, true_err
+    # What the result reports is the world's truth, not the estimate.
+    assert r.goal_error == pytest.approx(true_err, abs=1e-4)
+    assert out.windows > 20 and out.saturated == 0
+    # The windows followed each other: the queue ran empty only while the host planned.
+    assert out.restarts <= r.replans + r.corrections + 2
+    assert out.stop_status.state == p.State.IDLE and tuple(out.stop_status.pulse_us) == STOPS
+    assert not settled(vw).any()
+    kinds = [line.split('"kind": "')[1].split('"')[0] for line in (tmp_path / "run.jsonl").open()]
+    assert {"command", "measurement", "estimate", "event", "result"} <= set(kinds)
+
+    # Open loop (robot run), the same world and servos, the plan from the start: centimetres off.
+    vw2, link2 = world()
+    plan = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
+        scenario, time_budget=10.0
+    )
+    run_plan(link2, plan.plan, CALIBRATION)
+    open_err = sheet_goal_error(vw2.truth(), scenario.sheet_goal)
+    assert open_err[0] > 0.005 or np.degrees(open_err[1]) > 3.0, open_err
+    assert open_err[0] > 3 * true_err[0]
+
+
+def test_a_new_command_takes_over_within_one_window_and_a_silent_host_stops(
+    world, scenario: Scenario
+) -> None:
+    vw, link = world(servos=NOMINAL, keep_edges=True)
+    start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
+    window = WindowOptions(control_step_s=0.1)
+    phys = RobotLinkPhysics(link, CALIBRATION, start, window)
+    phys.begin()
+    a, b = np.array([1.0, 1.0, 2.0, 2.0]), np.array([-1.0, 0.5, -2.0, 1.0])
+    for _ in range(3):
+        phys.step(a, 0.1)
+    t_call = vw.uno.time_s
+    phys.step(b, 0.1)  # returns when its window started
+    t_back = vw.uno.time_s
+    time.sleep(0.35)  # the host says nothing more: the window runs out
+    pa = wheel_speeds_to_pulses(CALIBRATION, a)
+    pb = wheel_speeds_to_pulses(CALIBRATION, b)
+    rises = [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=0)]
+    first_b = min(t for t, w in rises if t >= t_call - 0.5 and abs(w - pb[0]) <= 3)
+    last_a = max(t for t, w in rises if t < first_b and abs(w - pa[0]) <= 3)
+    first_stop = min(t for t, w in rises if t > first_b and abs(w - STOPS[0]) <= 3)
+    # b took over from a at a window's end: within one window (and a frame) of the call.
+    assert first_b - t_call <= 0.1 + 0.02 + 0.02
+    assert first_b - last_a <= 0.021
+    # The step returned when b's window started (the host learns it by STATUS polls).
+    assert -0.01 <= t_back - first_b <= 0.06
+    # Without another command, b ran one window, then the board stopped every wheel.
+    assert 0.08 <= first_stop - first_b <= 0.1 + 0.021
+    assert not settled(vw).any()
+    assert phys.restarts == 0 and phys.windows == 4
+    phys.confirm_stop()
