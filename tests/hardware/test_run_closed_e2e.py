@@ -26,6 +26,7 @@ from mobipulator.control.robot_link import (
     run_robot_closed_loop,
 )
 from mobipulator.control.virtual_world import VirtualWorld
+from mobipulator.errors import HardwareError
 from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
@@ -172,3 +173,52 @@ def test_a_new_command_takes_over_within_one_window_and_a_silent_host_stops(
     assert not settled(vw).any()
     assert phys.restarts == 0 and phys.windows == 4
     phys.confirm_stop()
+
+
+def stopped_at_the_stop_pulses(vw: VirtualWorld, link: Link) -> None:
+    st = link.status()
+    assert st.state == p.State.IDLE and tuple(st.pulse_us) == STOPS
+    assert not settled(vw).any()
+
+
+def test_a_camera_that_stops_delivering_is_a_safe_stop_with_its_reason(
+    world, scenario: Scenario
+) -> None:
+    # Every frame after 2 s of world time is lost (the plan runs from about 0.5 s to 4 s).
+    vw, link = world(blackout=(2.0, 1e9))
+    out = run_robot_closed_loop(scenario, link, CALIBRATION, vw.feed, truth=vw.truth)
+    r = out.result
+    assert r.status is RunStatus.FAILED
+    assert "camera stopped delivering frames" in r.reason
+    kinds = [e.kind for e in r.events]
+    assert "camera-lost" in kinds and kinds[-1] == "stop"
+    assert tuple(out.stop_status.pulse_us) == STOPS
+    stopped_at_the_stop_pulses(vw, link)
+
+
+def test_a_robot_tag_never_seen_is_a_clear_error_and_nothing_moves(
+    world, scenario: Scenario
+) -> None:
+    vw, link = world(hide_robot=True)
+    with pytest.raises(HardwareError) as err:
+        run_robot_closed_loop(
+            scenario, link, CALIBRATION, vw.feed, truth=vw.truth, camera_timeout_s=1.0
+        )
+    text = str(err.value)
+    assert "did not see the robot" in text and "robot tag not seen" in text
+    assert "the wheels were not moved" in text and "STOP confirmed" in text
+    assert not vw.peak_speeds.any()
+    stopped_at_the_stop_pulses(vw, link)
+
+
+def test_a_board_reset_mid_run_stops_the_run_naming_it(world, scenario: Scenario) -> None:
+    vw, link = world(faults=(("reset", 1.2),))
+    out = run_robot_closed_loop(scenario, link, CALIBRATION, vw.feed, truth=vw.truth)
+    r = out.result
+    assert r.status is RunStatus.FAILED
+    assert "the board reset" in r.reason and "external" in r.reason.lower()
+    assert [e.kind for e in r.events][-1] == "stop"
+    assert vw.peak_speeds.any()  # it had moved
+    # The stop pulses were sent again (the board had forgotten them) and STOP confirmed.
+    assert tuple(out.stop_status.pulse_us) == STOPS
+    stopped_at_the_stop_pulses(vw, link)

@@ -703,3 +703,7 @@ def register(sub: Any) -> None:
         help="where to build the firmware and simulator (default ~/.cache/mobipulator/robot-sim)",
     )
     sim.set_defaults(handler=cmd_robot_sim)
+
+    from mobipulator.cli.robot_closed import register_run_closed
+
+    register_run_closed(rs)

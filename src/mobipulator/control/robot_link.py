@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike
 from mobipulator.control.executor import ExecutorOptions, RunStopped, run_closed_loop
 from mobipulator.control.result import RunResult
 from mobipulator.control.sensor import Measurement
+from mobipulator.control.tracking import PlanReference
 from mobipulator.errors import HardwareError, InvalidValueError, MobipulatorError, is_finite_number
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import (
@@ -171,7 +172,9 @@ class RunLog:
 
     @classmethod
     def open(cls, path: str | Path) -> RunLog:
-        return cls(Path(path).open("w", encoding="utf-8"), close=True)
+        target = Path(path)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        return cls(target.open("w", encoding="utf-8"), close=True)
 
     def write(self, kind: str, t: float, **fields: Any) -> None:
         line = {
@@ -455,12 +458,19 @@ class ClockedSensor:
     A producer (the tracker's thread, the simulated world) calls :meth:`push` with the
     monotonic time the frame was taken and the time it became available; :meth:`poll` returns
     the frames available now with their times mapped through ``clock`` (or 0 before there is
-    one). :meth:`fail` makes the next poll raise :class:`RunStopped` (the camera is gone).
+    one). :meth:`fail` makes the next poll raise :class:`RunStopped` (the camera is gone), and
+    so does a poll ``stall_s`` after the last frame arrived (a camera that stops delivering
+    frames at all; frames in which the tracker misses a pose are the executor's business: it
+    predicts and stops past its uncertainty bound).
     """
 
-    def __init__(self, position_std_m: float, angle_std_rad: float) -> None:
+    def __init__(self, position_std_m: float, angle_std_rad: float, stall_s: float = 1.5) -> None:
         self.position_std_m = max(float(position_std_m), 1e-5)
         self.angle_std_rad = max(float(angle_std_rad), 1e-4)
+        if not is_finite_number(stall_s) or stall_s <= 0:
+            raise InvalidValueError("stall_s", stall_s, "a finite number of seconds > 0")
+        self.stall_s = float(stall_s)
+        self._last_push: float | None = None
         self.clock: WorldClock | None = None
         self._lock = threading.Lock()
         self._pending: list[tuple[float, float, FloatArray | None, FloatArray | None]] = []
@@ -480,6 +490,7 @@ class ClockedSensor:
     ) -> None:
         with self._lock:
             self._pending.append((available, taken, robot, sheet))
+            self._last_push = time.monotonic()
             self.frames += 1
             if reason is not None:
                 self.last_reason = reason
@@ -505,6 +516,14 @@ class ClockedSensor:
         failure = self.failure()
         if failure is not None:
             raise RunStopped(failure)
+        with self._lock:
+            last = self._last_push
+        silent = time.monotonic() - last if last is not None else 0.0
+        if silent > self.stall_s:
+            raise RunStopped(
+                f"the camera stopped delivering frames: none for {silent:.1f} s "
+                f"(more than {self.stall_s:g} s)"
+            )
         out = []
         for taken, r, s in self.take_raw():
             if r is None and s is None:
@@ -606,12 +625,14 @@ def run_robot_closed_loop(
     truth: Callable[[], State] | None = None,
     camera_timeout_s: float = 3.0,
     log: RunLog | None = None,
+    goal_from_plan: bool = False,
 ) -> RobotRunOutcome:
     """Run the closed loop on the robot behind ``link`` (connected), seen through ``sensor``.
 
     The start is where the camera first sees robot and sheet (within ``camera_timeout_s``, or
-    nothing moves); ``scenario`` gives the desk, the goal and the tolerance. ``STOP`` is sent and
-    confirmed however the run ends; Ctrl-C is re-raised after it.
+    nothing moves); ``scenario`` gives the desk, the goal and the tolerance. ``plan``: track it
+    first instead of planning; with ``goal_from_plan`` the goal is where it takes the sheet from
+    that start. ``STOP`` is sent and confirmed however the run ends; Ctrl-C is re-raised after it.
 
     Raises:
         HardwareError: the camera never showed both poses (nothing moved), the board refused the
@@ -639,6 +660,8 @@ def run_robot_closed_loop(
             sensor.log = log
             sensor.on_pose = physics.observe
             sc = scenario_for_robot(scenario, calibration, start)
+            if plan is not None and goal_from_plan:
+                sc = sc.with_goal(PlanReference(plan, start).final.T_desk_sheet)
             if log is not None:
                 log.write(
                     "note",

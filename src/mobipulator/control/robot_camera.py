@@ -1,0 +1,70 @@
+"""The real camera in the closed loop: the tracker on a live stream, in its own thread.
+
+:class:`TrackerCamera` reads frames from a :class:`~mobipulator.perception.sources.FrameSource`
+(a V4L2 device, as ``mobipulator track --device``), tracks each with the layout's
+:class:`~mobipulator.perception.tracker.Tracker` and hands the poses to a
+:class:`~mobipulator.control.robot_link.ClockedSensor`, stamped with the monotonic time the frame
+was read (taken) and the time its poses were ready (available): the executor fuses them at the
+first and sees them at the second, as with the simulated camera's latency.
+
+A stream that ends or fails makes the sensor raise :class:`~mobipulator.control.executor.
+RunStopped` at its next poll (the run stops, naming it); a camera that keeps running but stops
+delivering frames is the executor's own "camera lost" (predict only, stop past the uncertainty
+bound).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from mobipulator.control.robot_link import ClockedSensor
+from mobipulator.perception.sources import FrameSource
+from mobipulator.perception.tracker import Tracker
+
+
+class TrackerCamera:
+    """The tracker over ``source`` in a background thread, feeding ``feed``.
+
+    Args:
+        source: an open frame source (a device).
+        tracker: the layout's tracker.
+        feed: where the poses go.
+        name: how the camera is named in a message ("/dev/video0").
+    """
+
+    def __init__(
+        self, source: FrameSource, tracker: Tracker, feed: ClockedSensor, name: str
+    ) -> None:
+        self.source = source
+        self.tracker = tracker
+        self.feed = feed
+        self.name = name
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> TrackerCamera:
+        self._thread = threading.Thread(target=self._run, name="mobipulator-camera", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        try:
+            for frame in self.source:
+                taken = time.monotonic()
+                if self._stop.is_set():
+                    return
+                result = self.tracker.track(frame.image, frame.time)
+                self.feed.push(taken, time.monotonic(), result.robot, result.sheet, result.reason)
+        except Exception as exc:  # the device went away, a frame of the wrong size, ...
+            if not self._stop.is_set():
+                self.feed.fail(f"the camera {self.name} failed: {exc}")
+            return
+        if not self._stop.is_set():
+            self.feed.fail(f"the camera {self.name} stopped delivering frames (its stream ended)")
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        self.source.close()
