@@ -646,6 +646,10 @@ class _ClosedLoop:
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
         while True:
             self.stand_still(self.o.settle_s)
+            while self.lost_reported:
+                # No pose fused lately: the estimate cannot judge the end; wait for the camera
+                # (the uncertainty bound or the world-time limit ends a wait that lasts).
+                self.stand_still(self.o.settle_s)
             delta, ep, ea = self.estimated_error()
             now = self.physics.time
             size = ep / tol_p + ea / tol_a
