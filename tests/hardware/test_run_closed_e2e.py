@@ -30,7 +30,7 @@ from mobipulator.errors import HardwareError
 from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
-from mobipulator.hardware.driver import run_plan
+from mobipulator.hardware.driver import RunSettings, run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
 from mobipulator.hardware.simavr import F_CPU_HZ
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
@@ -136,7 +136,8 @@ def test_closed_loop_corrects_a_servo_mismatch_that_open_loop_leaves(
     plan = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
         scenario, time_budget=10.0
     )
-    run_plan(link2, plan.plan, CALIBRATION)
+    # (under load the simulated Uno runs slower than the wall clock: a generous end margin)
+    run_plan(link2, plan.plan, CALIBRATION, settings=RunSettings(end_margin_s=60.0))
     open_err = sheet_goal_error(vw2.truth(), scenario.sheet_goal)
     assert open_err[0] > 0.005 or np.degrees(open_err[1]) > 3.0, open_err
     assert open_err[0] > 3 * true_err[0]

@@ -77,6 +77,9 @@ SERVO_FRAME_S = 0.020
 #: [s] a STATUS_REPLY on the wire (34 bytes at 115200 baud): the board made it this much before
 #: it was read.
 STATUS_WIRE_S = 0.003
+#: [s] a window the board has not started this long after the last one should have ended is a
+#: failure of the link (generous: the simulated Uno runs slower than the wall clock under load).
+START_TIMEOUT_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -434,7 +437,7 @@ class RobotLinkPhysics:
             wake = self._running_until - 2.0 * self.o.poll_s
             while (left := wake - time.monotonic()) > 0:
                 time.sleep(min(left, 0.05))
-        deadline = time.monotonic() + ms / 1000.0 + 1.0
+        deadline = time.monotonic() + ms / 1000.0 + START_TIMEOUT_S
         while True:
             st, made = self._status()
             if st.seq == seq:
@@ -448,7 +451,10 @@ class RobotLinkPhysics:
                 self.restarts += 1
             before = made
             if made > deadline:
-                raise RunStopped(f"the board did not start window {self.windows} within 1 s")
+                raise RunStopped(
+                    f"the board did not start window {self.windows} within "
+                    f"{START_TIMEOUT_S:g} s of the last one's end"
+                )
             time.sleep(self.o.poll_s)
 
 
