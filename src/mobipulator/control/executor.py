@@ -261,8 +261,16 @@ def _world_model(physics: object) -> str | None:
     return None
 
 
-class _Stop(Exception):
-    """The run must stop now; the message is the reason."""
+class RunStopped(Exception):
+    """The run must stop now; the message is the reason.
+
+    The executor raises it itself (camera lost, no plan, time limit); a Physics or a Sensor may
+    raise it too (the robot link when the board resets or the link fails, a camera that is
+    gone): the run then ends like any other safe stop, with a FAILED result that names it.
+    """
+
+
+_Stop = RunStopped
 
 
 class _Recorder:
@@ -421,6 +429,7 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        self.given: Plan | None = None
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -787,6 +796,10 @@ class _ClosedLoop:
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
         while True:
             self.stand_still(self.o.settle_s)
+            while self.lost_reported:
+                # No pose fused lately: the estimate cannot judge the end; wait for the camera
+                # (the uncertainty bound or the world-time limit ends a wait that lasts).
+                self.stand_still(self.o.settle_s)
             delta, ep, ea = self.estimated_error()
             now = self.physics.time
             size = ep / tol_p + ea / tol_a
@@ -883,7 +896,22 @@ class _ClosedLoop:
                     f"the camera never saw the {' and the '.join(unseen)} "
                     f"in the first {self.o.settle_s:.2f} s"
                 )
-            ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+            ref: PlanReference | None
+            if self.given is not None:
+                now = self.physics.time
+                self.rec.plans.append((now, self.given))
+                self.rec.plan_starts.append(self.est.state)
+                self.rec.event(
+                    now,
+                    "plan",
+                    "the given plan, from the estimate",
+                    duration_s=self.given.duration,
+                    segments=len(self.given.segments),
+                    planning_time_s=0.0,
+                )
+                ref = PlanReference(self.given, self.est.state)
+            else:
+                ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
             if ref is None:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
@@ -947,13 +975,18 @@ def run_closed_loop(
     physics: Physics,
     sensor: Sensor,
     options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
-    see the module docstring for the procedure.
+    see the module docstring for the procedure. ``plan``: track this plan first (from the
+    estimate after the first settle) instead of planning; replans and the corrective phase
+    are as usual.
     """
-    return _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions()).run()
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop.given = plan
+    return loop.run()
 
 
 def run_open_loop(
