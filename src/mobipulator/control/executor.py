@@ -79,7 +79,7 @@ from mobipulator.kinematics import (
 )
 from mobipulator.physics import Physics
 from mobipulator.planning.base import PlanningStatus
-from mobipulator.planning.search import SearchPlanner
+from mobipulator.planning.search import SearchOptions, SearchPlanner
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
@@ -93,7 +93,15 @@ class ExecutorOptions:
     Attributes:
         control_step_s: [s] one control step.
         plan_budget_s, replan_budget_s: [s] wall-clock budget of the first plan and of a replan.
-        max_replans: replans allowed before the run stops.
+        max_replans: replans allowed before the run stops, not counting those after which
+            the sheet had come ``replan_progress_m`` closer to its goal (position plus 0.1 m
+            per radian) than at the plan before.
+        replan_progress_m: [m] see ``max_replans``.
+        max_total_replans: replans allowed in all, progress or not.
+        radius_growth: after each exit from the tube the planner's turning radius is
+            multiplied by this (a held turn that skids is most likely why the plan was left),
+            up to ``radius_scale_max`` times the configured one; a plan that cannot be found
+            with the wider arcs is made with the configured radius. 1: off.
         speed_fraction: the plans run the wheels at this fraction of ``max_wheel_speed``,
             leaving the feedback room to catch up.
         plan_margin_m: [m] added to the scenario's margins for planning closed loop, so the plan
@@ -152,6 +160,10 @@ class ExecutorOptions:
     plan_budget_s: float = 10.0
     replan_budget_s: float = 3.0
     max_replans: int = 8
+    replan_progress_m: float = 0.02
+    max_total_replans: int = 24
+    radius_growth: float = 1.6
+    radius_scale_max: float = 2.6
     speed_fraction: float = 0.8
     plan_margin_m: float = 0.003
     tube_position_m: float = 0.02
@@ -206,20 +218,30 @@ class ExecutorOptions:
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in ("plan_margin_m", "safety_sigmas", "settle_s", "skid_std_fraction"):
+        for name in (
+            "plan_margin_m",
+            "safety_sigmas",
+            "settle_s",
+            "skid_std_fraction",
+            "replan_progress_m",
+        ):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
                 raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections"):
+        for name in ("max_replans", "max_corrections", "max_total_replans"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise InvalidValueError(name, v, "an integer >= 0")
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
+        for name in ("radius_growth", "radius_scale_max"):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v < 1:
+                raise InvalidValueError(name, v, "a finite number >= 1")
         g = self.correction_gain_max
         if not is_finite_number(g) or g < 1:
             raise InvalidValueError("correction_gain_max", g, "a finite number >= 1")
@@ -248,6 +270,7 @@ CORRECTION_MOVES = ("hands", "four-wheel")
 SLIP_MODELS = ("auto", "friction", "none")
 
 _BLOCKED = "the next step would break"
+_LEFT_TUBE = "left the tube around the plan"
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
@@ -347,9 +370,15 @@ class _Recorder:
 
 
 def _plan(
-    scenario: Scenario, start: State, options: ExecutorOptions, budget: float, margin: float
+    scenario: Scenario,
+    start: State,
+    options: ExecutorOptions,
+    budget: float,
+    margin: float,
+    radius_scale: float = 1.0,
 ) -> tuple[Plan | None, str, float]:
-    """Plan from ``start`` (robot, shape): the plan (None when none), the reason, wall time."""
+    """Plan from ``start`` (robot, shape): the plan (None when none), the reason, wall time.
+    ``radius_scale`` multiplies the planner's turning radius."""
     m = scenario.world.margins
     world = replace(
         scenario.world,
@@ -369,6 +398,9 @@ def _plan(
         sheet_start=np.asarray(start.T_desk_sheet, dtype=float),
     )
     opts = {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+    if radius_scale != 1.0:
+        base = float(opts.get("turning_radius", SearchOptions.turning_radius))
+        opts["turning_radius"] = base * radius_scale
     t0 = wallclock.perf_counter()
     result = SearchPlanner(**opts).plan(sc, time_budget=budget)
     spent = wallclock.perf_counter() - t0
@@ -421,6 +453,9 @@ class _ClosedLoop:
         )
         self.rec = _Recorder()
         self.replans = 0
+        self.counted_replans = 0
+        self.radius_scale = 1.0
+        self.replan_distance = math.inf  # the sheet's distance to its goal at the last plan
         self.corrections = 0
         self.planning_time = 0.0
         self.deadline = math.inf
@@ -545,7 +580,13 @@ class _ClosedLoop:
         scenario's margins."""
         start = self.est.state
         margin = self.o.plan_margin_m * (1 + min(self.blocked_in_a_row, 3))
-        plan, reason, spent = _plan(self.sc, start, self.o, budget, margin)
+        scale = self.radius_scale
+        plan, reason, spent = _plan(self.sc, start, self.o, budget, margin, scale)
+        if plan is None and scale > 1.0:
+            # No plan with the wider carry arcs: the planner's own radius.
+            plan, reason, spent2 = _plan(self.sc, start, self.o, budget, margin)
+            spent += spent2
+            scale = 1.0
         if plan is None and margin > 0:
             plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0)
             spent += spent2
@@ -563,14 +604,32 @@ class _ClosedLoop:
             duration_s=plan.duration,
             segments=len(plan.segments),
             planning_time_s=spent,
+            radius_scale=scale,
         )
         return PlanReference(plan, start)
 
     def replan(self, why: str) -> PlanReference | None:
-        if self.replans >= self.o.max_replans:
-            raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
+        # A replan after which the sheet came replan_progress_m closer to its goal than at the
+        # last one is not counted against max_replans (a plan the skid keeps leaving is still
+        # worth replanning while it brings the sheet on); at most max_total_replans in all.
+        _, ep, ea = self.estimated_error()
+        distance = ep + 0.1 * ea
+        progress = self.replan_distance - distance >= self.o.replan_progress_m
+        if progress and self.replans < self.o.max_total_replans:
+            self.replan_distance = distance
+        else:
+            if self.counted_replans >= self.o.max_replans:
+                raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
+            self.counted_replans += 1
+            self.replan_distance = min(self.replan_distance, distance)
         self.replans += 1
         self.blocked_in_a_row = self.blocked_in_a_row + 1 if why.startswith(_BLOCKED) else 0
+        if _LEFT_TUBE in why:
+            # The plan was not followed, most likely a held turn that skidded: the next plans
+            # carry on wider arcs (a skid sets in above a curvature), up to radius_scale_max.
+            self.radius_scale = min(
+                self.radius_scale * self.o.radius_growth, self.o.radius_scale_max
+            )
         self.stand_still(self.o.settle_s)
         ref = self.plan(self.o.replan_budget_s, why)
         if ref is None and self.o.plan_budget_s > self.o.replan_budget_s:
@@ -588,7 +647,7 @@ class _ClosedLoop:
             dp, da = se2.distance(a, b)
             if dp > o.tube_position_m or da > o.tube_angle_rad:
                 return (
-                    f"the {name} left the tube around the plan "
+                    f"the {name} {_LEFT_TUBE} "
                     f"({float(dp) * 1000:.1f} mm, {math.degrees(float(da)):.1f} deg)"
                 )
         return None
@@ -896,6 +955,8 @@ class _ClosedLoop:
                     f"the camera never saw the {' and the '.join(unseen)} "
                     f"in the first {self.o.settle_s:.2f} s"
                 )
+            _, ep0, ea0 = self.estimated_error()
+            self.replan_distance = ep0 + 0.1 * ea0
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
