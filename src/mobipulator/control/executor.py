@@ -615,7 +615,11 @@ class _ClosedLoop:
         _, ep, ea = self.estimated_error()
         distance = ep + 0.1 * ea
         progress = self.replan_distance - distance >= self.o.replan_progress_m
-        if progress and self.replans < self.o.max_total_replans:
+        if self.replans >= self.o.max_total_replans:
+            raise _Stop(
+                f"{why}, and the {self.o.max_total_replans} replans allowed in all are spent"
+            )
+        if progress:
             self.replan_distance = distance
         else:
             if self.counted_replans >= self.o.max_replans:
