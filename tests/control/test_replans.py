@@ -21,7 +21,7 @@ def loop(**options: object) -> tuple[_ClosedLoop, list[float]]:
     cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions(**options))
     asked: list[float] = []
 
-    def plan(budget: float, why: str) -> object:
+    def plan(budget: float, why: str, retry_budget: float | None = None) -> object:
         asked.append(cl.radius_scale)
         return object()
 
@@ -120,3 +120,32 @@ def test_wider_arcs_after_a_skid_reach_the_goal() -> None:
     assert ep < 0.002 and ea < 1.0
     ep_old, _ = true_error(ExecutorOptions(radius_growth=1.0, max_total_replans=8))
     assert ep_old > 0.02
+
+
+def test_a_partial_plan_is_planned_again_with_the_longer_budget(monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """A replan whose budget ran out (a partial plan, "timeout") is made again with the first
+    plan's budget, and the run keeps the second plan; one replan is recorded."""
+    import mobipulator.control.executor as ex
+    from mobipulator.schedule import Plan, Segment
+
+    sc = scenario()
+    world = mismatched_world(sc, GAIN, OFFSET)
+    cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
+    cl.stand_still = lambda duration: None  # type: ignore[method-assign]
+    short = Plan(sc.robot, (Segment([0.0, 0.0, 1.0, 1.0], 0.5),))
+    full = Plan(sc.robot, (Segment([0.0, 0.0, 1.0, 1.0], 2.0),))
+    budgets: list[float] = []
+
+    def fake(scenario, start, options, budget, margin, radius_scale=1.0):  # type: ignore[no-untyped-def]
+        budgets.append(budget)
+        if budget < 5.0:
+            return short, "timeout: the time budget of 3 s ran out", 0.01
+        return full, "exact: the goal is reached", 0.01
+
+    monkeypatch.setattr(ex, "_plan", fake)
+    cl.replan_distance = 0.0
+    ref = cl.replan(BLOCKED)
+    assert ref is not None and ref.duration == 2.0
+    assert budgets == [3.0, 10.0]
+    replans = [e for e in cl.rec.events if e.kind in ("plan", "replan")]
+    assert len(replans) == 1 and "(again, with 10 s)" in replans[0].detail

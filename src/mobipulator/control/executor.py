@@ -271,6 +271,7 @@ SLIP_MODELS = ("auto", "friction", "none")
 
 _BLOCKED = "the next step would break"
 _LEFT_TUBE = "left the tube around the plan"
+_TIMEOUT = PlanningStatus.TIMEOUT.value
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
@@ -573,23 +574,44 @@ class _ClosedLoop:
     # ------------------------------------------------------------------------------------
     # Phases
 
-    def plan(self, budget: float, why: str) -> PlanReference | None:
-        """Plan from the estimate with the margins widened by ``plan_margin_m`` (times one more
-        for every replan in a row caused by a refused command, up to 4: the plan that led to a
-        boundary once will not be tried at the same distance again), or, failing that, with the
-        scenario's margins."""
-        start = self.est.state
+    def attempt(self, start: State, budget: float) -> tuple[Plan | None, str, float, float, bool]:
+        """One planning attempt from ``start``: with the carry arcs widened by
+        ``radius_scale``, falling back on the planner's own radius when that finds nothing or
+        only a partial plan (timeout), and on the scenario's margins when nothing is found.
+        (plan, reason, wall time, radius scale used, timed out)."""
         margin = self.o.plan_margin_m * (1 + min(self.blocked_in_a_row, 3))
         scale = self.radius_scale
         plan, reason, spent = _plan(self.sc, start, self.o, budget, margin, scale)
-        if plan is None and scale > 1.0:
-            # No plan with the wider carry arcs: the planner's own radius.
-            plan, reason, spent2 = _plan(self.sc, start, self.o, budget, margin)
+        partial = reason.startswith(_TIMEOUT)
+        if scale > 1.0 and (plan is None or partial):
+            plan2, reason2, spent2 = _plan(self.sc, start, self.o, budget, margin)
             spent += spent2
-            scale = 1.0
+            if plan2 is not None and (plan is None or not reason2.startswith(_TIMEOUT)):
+                plan, reason, scale = plan2, reason2, 1.0
+                partial = reason.startswith(_TIMEOUT)
         if plan is None and margin > 0:
             plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0)
             spent += spent2
+            partial = reason.startswith(_TIMEOUT)
+        return plan, reason, spent, scale, partial
+
+    def plan(
+        self, budget: float, why: str, retry_budget: float | None = None
+    ) -> PlanReference | None:
+        """Plan from the estimate with the margins widened by ``plan_margin_m`` (times one more
+        for every replan in a row caused by a refused command, up to 4: the plan that led to a
+        boundary once will not be tried at the same distance again), or, failing that, with the
+        scenario's margins (:meth:`attempt`). With ``retry_budget``, an attempt that found
+        nothing or only a partial plan (the budget ran out: a loaded machine expands few nodes
+        in it) is made again with that budget; the robot stands still meanwhile."""
+        start = self.est.state
+        plan, reason, spent, scale, partial = self.attempt(start, budget)
+        if retry_budget is not None and (plan is None or partial):
+            plan2, reason2, spent2, scale2, _ = self.attempt(start, retry_budget)
+            spent += spent2
+            if plan2 is not None:
+                plan, reason, scale = plan2, reason2, scale2
+            why = f"{why} (again, with {retry_budget:g} s)"
         self.planning_time += spent
         now = self.physics.time
         if plan is None:
@@ -635,12 +657,8 @@ class _ClosedLoop:
                 self.radius_scale * self.o.radius_growth, self.o.radius_scale_max
             )
         self.stand_still(self.o.settle_s)
-        ref = self.plan(self.o.replan_budget_s, why)
-        if ref is None and self.o.plan_budget_s > self.o.replan_budget_s:
-            # The short budget ran out (a loaded machine expands few nodes in it): the robot
-            # stands still, so try once more with the first plan's budget.
-            ref = self.plan(self.o.plan_budget_s, f"{why} (again, with {self.o.plan_budget_s:g} s)")
-        return ref
+        retry = self.o.plan_budget_s if self.o.plan_budget_s > self.o.replan_budget_s else None
+        return self.plan(self.o.replan_budget_s, why, retry)
 
     def deviation(self, ref: State) -> str | None:
         o, e = self.o, self.est.state
@@ -976,7 +994,11 @@ class _ClosedLoop:
                 )
                 ref = PlanReference(self.given, self.est.state)
             else:
-                ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+                ref = self.plan(
+                    self.o.plan_budget_s,
+                    "initial plan from the estimate",
+                    retry_budget=2.0 * self.o.plan_budget_s,
+                )
             if ref is None:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
