@@ -1,10 +1,11 @@
 """`mobipulator robot run-closed`: bad arguments refused before anything opens; a plan tracked
-closed loop against the simulated Uno (the virtual world's simulated camera in place of the
-tracker on a device)."""
+closed loop against the simulated Uno driving the friction model (the virtual world's simulated
+camera in place of the tracker on a device)."""
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,10 +17,12 @@ from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.result import sheet_goal_error
 from mobipulator.control.tracking import PlanReference
 from mobipulator.control.virtual_world import VirtualWorld
+from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import save_calibration
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import load_scenario
 from mobipulator.schedule import Plan, Segment, save_plan
+from mobipulator.sim import physics_for
 from mobipulator.state import State
 
 
@@ -79,7 +82,7 @@ def test_argparse_refuses_a_flag_out_of_range(files, capsys) -> None:
     assert "--camera-wait" in capsys.readouterr().err
 
 
-def test_run_closed_tracks_a_plan_on_the_simulated_uno(
+def test_run_closed_tracks_a_plan_on_the_simulated_uno_with_friction(
     firmware_build, simulator_library, files, tmp_path, capsys, monkeypatch
 ) -> None:
     sc = load_scenario(files["scenario"])
@@ -88,7 +91,11 @@ def test_run_closed_tracks_a_plan_on_the_simulated_uno(
     )
     plan_path = tmp_path / "carry.json"
     save_plan(found.plan, plan_path)
-    with VirtualWorld(firmware_build.elf_path, simulator_library, sc, servos=MISMATCH) as vw:
+    # The world: the friction model (slip) under the mismatched servos.
+    world = physics_for(sc, "friction")
+    with VirtualWorld(
+        firmware_build.elf_path, simulator_library, sc, servos=MISMATCH, physics=world
+    ) as vw:
         monkeypatch.setattr(
             robot_closed, "open_camera", lambda args, scenario: (vw.feed, lambda: None)
         )
@@ -137,3 +144,46 @@ def test_run_closed_tracks_a_plan_on_the_simulated_uno(
     assert all(len(c["pulse_us"]) == 4 and c["window_s"] == 0.1 for c in commands)
     assert any(r["kind"] == "note" and "STOP confirmed" in r["text"] for r in lines)
     assert lines[-1]["kind"] == "result" and lines[-1]["status"] == "exact"
+
+
+def test_ctrl_c_mid_run_confirms_stop_and_exits_130(
+    firmware_build, simulator_library, files, capsys, monkeypatch
+) -> None:
+    sc = load_scenario(files["scenario"])
+    with VirtualWorld(firmware_build.elf_path, simulator_library, sc, servos=MISMATCH) as vw:
+        feed = vw.feed
+        real_poll = feed.poll
+        polls = [0]
+
+        def poll():  # type: ignore[no-untyped-def]
+            polls[0] += 1
+            if polls[0] == 15:  # about 1 s into the plan (0.4 s settle, 0.1 s windows)
+                raise KeyboardInterrupt
+            return real_poll()
+
+        monkeypatch.setattr(feed, "poll", poll)
+        opener = lambda args, scenario: (feed, lambda: None)  # noqa: E731
+        monkeypatch.setattr(robot_closed, "open_camera", opener)
+        code = main(
+            [
+                "robot",
+                "run-closed",
+                files["scenario"],
+                "--port",
+                vw.port,
+                "--calibration",
+                files["cal"],
+                "--layout",
+                files["layout"],
+                "--device",
+                "0",
+            ]
+        )
+        err = capsys.readouterr().err
+        time.sleep(0.1)
+        assert vw.peak_speeds.any()  # it had moved
+        assert not vw.speeds().any()  # and every wheel stands
+        last = vw.uno.messages[-1][1].message
+    assert code == 130
+    assert "interrupted; STOP confirmed" in err
+    assert isinstance(last, p.Status) and tuple(last.pulse_us) == STOPS

@@ -4,7 +4,8 @@
 (:class:`~mobipulator.hardware.simavr.PtyBridge`, paced to the wall clock), turns the four model
 servos (:class:`~mobipulator.hardware.virtual_robot.ServoModels`) by the pulse widths the firmware
 *outputs on its pins*, and drives a :class:`~mobipulator.physics.Physics` world (the ideal model by
-default) with those wheel speeds, in the simulator's time, after every step of the bridge. A
+default, or the friction model) with those wheel speeds, in the simulator's time, every
+``world_step_s`` of it (5 ms). A
 :class:`~mobipulator.control.sensor.SimulatedCamera` (the scenario's ``[sensing]`` table: rate,
 latency, noise, dropout, a blackout) watches that world; its frames are stamped with the
 monotonic time they were taken and handed to a
@@ -52,6 +53,9 @@ class VirtualWorld:
         faults: (kind, seconds after the first motion) as ``PtyBridge.schedule_fault``.
         keep_edges: keep every pin edge in ``uno.edges`` (a test reads the pulse trains);
             otherwise they are dropped once the servo models have read them.
+        world_step_s: [s] the world is stepped when this much simulated time has passed (with
+            the wheel speeds of that moment: the servos change speed at most once a 20 ms servo
+            frame); the friction model costs about 0.03 s of CPU per second at 5 ms.
     """
 
     def __init__(
@@ -67,6 +71,7 @@ class VirtualWorld:
         hide_robot: bool = False,
         faults: tuple[tuple[str, float], ...] = (),
         keep_edges: bool = False,
+        world_step_s: float = 0.005,
     ) -> None:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         self.world: Physics = physics or KinematicPhysics(scenario.robot, start)
@@ -82,6 +87,7 @@ class VirtualWorld:
         self.bridge.on_step = self._on_step
         self._lock = threading.Lock()
         self._last_s: float | None = None
+        self.world_step_s = world_step_s
         #: Largest wheel speed magnitude [rad/s] seen on each wheel (a test's evidence).
         self.peak_speeds = np.zeros(4)
         self.error: BaseException | None = None
@@ -113,7 +119,7 @@ class VirtualWorld:
             self._last_s = now_s
             return
         dt = now_s - self._last_s
-        if dt <= 0:
+        if dt < self.world_step_s:
             return
         w = self.speeds()
         self.peak_speeds = np.maximum(self.peak_speeds, np.abs(w))
