@@ -292,9 +292,7 @@ def test_retries_after_a_damaged_frame_and_a_lost_ack_queue_each_segment_once(
     with PtyBridge(uno) as bridge:
         flaky = FlakyPort(open_serial_port(bridge.port), corrupt_queue_write=2, drop_queue_ack=4)
         log = FrameLog.open(tmp_path / "log.jsonl")
-        link = Link(
-            flaky, settings=LinkSettings(ready_timeout_s=2.0, reply_timeout_s=0.5), log=log
-        )
+        link = Link(flaky, settings=LinkSettings(ready_timeout_s=2.0, reply_timeout_s=0.5), log=log)
         link.connect()
         result = run_plan(link, plan, calibration)
         link.close()
