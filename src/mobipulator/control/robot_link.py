@@ -48,6 +48,7 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from mobipulator import se2
 from mobipulator.control.executor import ExecutorOptions, RunStopped, run_closed_loop
 from mobipulator.control.result import RunResult
 from mobipulator.control.sensor import Measurement
@@ -301,8 +302,6 @@ class RobotLinkPhysics:
         """The camera's latest poses: the state reported without a ``truth``."""
         T = self._seen.T_desk_robot if robot is None else np.asarray(robot, dtype=float)
         P = self._seen.T_desk_sheet if sheet is None else np.asarray(sheet, dtype=float)
-        from mobipulator import se2
-
         self._seen = State(T, se2.relative(P, T))
 
     # -- start and stop -----------------------------------------------------------------------
@@ -658,8 +657,6 @@ def run_robot_closed_loop(
         with link.keepalive(w_opts.heartbeat_s) as check:
             physics.heartbeat_check = check
             robot, sheet = first_poses(sensor, camera_timeout_s)
-            from mobipulator import se2
-
             start = State(robot, se2.relative(sheet, robot))
             physics.reset(start)
             sensor.clock = physics.clock
