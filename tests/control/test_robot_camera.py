@@ -58,12 +58,13 @@ def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> 
     source = RenderedStream(images, error)
     feed = ClockedSensor(0.0005, 0.005)
     before = time.monotonic()
-    cam = TrackerCamera(source, Tracker(layout), feed, "/dev/video7").start()
+    delay = 0.05  # the camera's own exposure-to-frame delay
+    cam = TrackerCamera(source, Tracker(layout), feed, "/dev/video7", delay).start()
     wait_for(feed)
     frames = feed.take_raw()
     assert len(frames) == 2
     for taken, robot, sheet in frames:
-        assert before <= taken <= time.monotonic()
+        assert before - delay <= taken <= time.monotonic() - delay
         assert robot is not None and sheet is not None
         assert float(se2.distance(robot, state.T_desk_robot)[0]) < 0.002
         assert float(se2.distance(sheet, state.T_desk_sheet)[0]) < 0.001
@@ -75,3 +76,11 @@ def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> 
     assert ("device unplugged" in text) if error else ("stream ended" in text)
     cam.close()
     assert source.closed
+
+
+def test_a_camera_delay_out_of_range_is_refused() -> None:
+    from mobipulator.control.robot_camera import TrackerCamera
+    from mobipulator.errors import InvalidValueError
+
+    with pytest.raises(InvalidValueError, match="delay_s"):
+        TrackerCamera(RenderedStream([]), None, ClockedSensor(0.001, 0.01), "x", -0.1)  # type: ignore[arg-type]

@@ -47,7 +47,8 @@ def open_camera(args: argparse.Namespace, scenario: Scenario) -> tuple[Any, Call
     tracker = Tracker(layout, TrackOptions(detector=args.detector))
     source = open_source(device=args.device)
     feed = ClockedSensor(scenario.sensing.position_noise_m, scenario.sensing.angle_noise_rad)
-    camera = TrackerCamera(source, tracker, feed, f"/dev/video{args.device}").start()
+    name = f"/dev/video{args.device}"
+    camera = TrackerCamera(source, tracker, feed, name, args.camera_delay).start()
     return feed, camera.close
 
 
@@ -226,6 +227,14 @@ def register_run_closed(rs: Any) -> None:
         default=3.0,
         metavar="S",
         help="how long to wait for a frame showing the robot and the sheet, s (default 3)",
+    )
+    rc.add_argument(
+        "--camera-delay",
+        type=number_arg("seconds in [0, 1]", low=-1e-12, high=1.0),
+        default=0.0,
+        metavar="S",
+        help="the camera's own delay from exposure to frame, s: frames are stamped that much "
+        "before they are read (default 0; a USB webcam: some tens of ms)",
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     _add_band(rc)

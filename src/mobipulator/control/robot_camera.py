@@ -4,8 +4,9 @@
 (a V4L2 device, as ``mobipulator track --device``), tracks each with the layout's
 :class:`~mobipulator.perception.tracker.Tracker` and hands the poses to a
 :class:`~mobipulator.control.robot_link.ClockedSensor`, stamped with the monotonic time the frame
-was read (taken) and the time its poses were ready (available): the executor fuses them at the
-first and sees them at the second, as with the simulated camera's latency.
+was read less the camera's own delay (taken) and the time its poses were ready (available):
+the executor fuses them at the first and sees them at the second, as with the simulated
+camera's latency.
 
 A stream that ends or fails makes the sensor raise :class:`~mobipulator.control.executor.
 RunStopped` at its next poll (the run stops, naming it); a camera that keeps running but stops
@@ -19,6 +20,7 @@ import threading
 import time
 
 from mobipulator.control.robot_link import ClockedSensor
+from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.perception.sources import FrameSource
 from mobipulator.perception.tracker import Tracker
 
@@ -31,11 +33,21 @@ class TrackerCamera:
         tracker: the layout's tracker.
         feed: where the poses go.
         name: how the camera is named in a message ("/dev/video0").
+        delay_s: [s] from the exposure to the moment the driver hands the frame over (a USB
+            webcam's own latency, tens of ms): subtracted from the time it was read.
     """
 
     def __init__(
-        self, source: FrameSource, tracker: Tracker, feed: ClockedSensor, name: str
+        self,
+        source: FrameSource,
+        tracker: Tracker,
+        feed: ClockedSensor,
+        name: str,
+        delay_s: float = 0.0,
     ) -> None:
+        if not is_finite_number(delay_s) or not 0 <= delay_s <= 1:
+            raise InvalidValueError("delay_s", delay_s, "0..1 s")
+        self.delay_s = float(delay_s)
         self.source = source
         self.tracker = tracker
         self.feed = feed
@@ -51,7 +63,7 @@ class TrackerCamera:
     def _run(self) -> None:
         try:
             for frame in self.source:
-                taken = time.monotonic()
+                taken = time.monotonic() - self.delay_s
                 if self._stop.is_set():
                     return
                 result = self.tracker.track(frame.image, frame.time)
