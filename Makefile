@@ -14,7 +14,8 @@ APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev lib
 
 # pupil-apriltags 1.0.4 (the [camera] extra) builds from source with CMake; CMake 4 accepts its
 # CMakeLists only with CMAKE_POLICY_VERSION_MINIMUM.
-$(BIN)/.installed: pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c
+$(BIN)/.installed: pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c \
+                 src/mobipulator/planning/_motion_kernel.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	CMAKE_POLICY_VERSION_MINIMUM=3.5 $(BIN)/pip install -q -e '.[dev]'

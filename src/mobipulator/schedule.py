@@ -53,7 +53,9 @@ class Segment:
             w = np.array(self.wheel_speeds, dtype=float).reshape(-1)
         except (TypeError, ValueError, OverflowError):
             w = np.full(1, np.nan)
-        if w.shape != (4,) or not np.all(np.abs(w) <= MAX_WHEEL_SPEED):
+        # In Python, not numpy: planners make segments by the ten thousand, and np.all on four
+        # numbers costs several times this (NaN fails the comparison as it does in numpy).
+        if w.shape != (4,) or not all(abs(x) <= MAX_WHEEL_SPEED for x in w.tolist()):
             raise PlanFormatError("wheel_speeds", self.wheel_speeds, WHEEL_SPEEDS_TEXT)
         w.setflags(write=False)
         object.__setattr__(self, "wheel_speeds", w)

@@ -132,7 +132,7 @@ def _walk_moves(rng: np.random.Generator, robot: Robot, wheel: float) -> list[tu
 def _witness_walk(
     rng: np.random.Generator, robot: Robot, world: World, T: FloatArray, S: FloatArray
 ) -> tuple[FloatArray, FloatArray, list[Segment]] | None:
-    checker = MotionChecker(world, robot)
+    checker = MotionChecker(world, robot, backend="numpy")  # the tasks of every version
     wheel = robot.max_wheel_speed
     segs: list[Segment] = []
     for _ in range(60):

@@ -8,20 +8,30 @@ motion is accepted when every interval has ``c0, c1 >= 0`` and ``c0 + c1 >= V dt
 miss the second test are bisected a few times before the motion is refused. An accepted motion
 cannot break a constraint anywhere, so the exact simulator finds no event in it.
 
-All candidates given to :meth:`MotionChecker.check` are sampled together and their clearances
-computed in one call of :func:`~mobipulator.constraints.clearance_matrix`.
+Two backends do the same checks. ``"c"`` (the default where it is built) is the compiled
+kernel ``_motion_kernel.c``: every candidate of a call in one C call, each sample's clearances
+in scalar C with the formulas of :func:`~mobipulator.constraints.clearance_matrix` (obstacle
+clearances exact, an obstacle skipped only when its bounding circle proves it is not the
+nearest), a motion given up at its first refuting sample. ``"numpy"`` samples all candidates
+together and computes their clearances in batched array calls, with an obstacle broad phase
+(a lower bound beyond :data:`_FAR`); it is the fallback where no C compiler was present, and the
+reference the kernel is tested against. Both are certified; the C one is never stricter
+(exact clearances are no smaller than lower bounds), except for rounding at the last digit.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import clearance_matrix
+from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
@@ -36,6 +46,36 @@ _FAR = 0.03
 _COARSE = 4.0
 #: Bisection levels tried on an interval before the motion is refused.
 _REFINE_LEVELS = 8
+
+# The compiled backend, registered by try-import: setup.py builds it where a C compiler is
+# present (optional).
+_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _motion_kernel as _kernel
+except ImportError:
+    _kernel = None
+
+BACKENDS: tuple[str, ...] = ("c", "numpy") if _kernel is not None else ("numpy",)
+"""Backends of :class:`MotionChecker` in this installation, fastest first."""
+
+BACKEND_ENV = "MOBIPULATOR_CHECK_BACKEND"
+"""Environment variable that picks the default backend ("c" or "numpy"), read at import."""
+
+
+def _default_backend() -> str:
+    wanted = os.environ.get(BACKEND_ENV, "")
+    if not wanted:
+        return BACKENDS[0]
+    if wanted not in BACKENDS:
+        hint = "" if _kernel is not None else " (the C kernel is not built: reinstall with gcc)"
+        raise InvalidValueError(
+            BACKEND_ENV, wanted, f"one of {', '.join(BACKENDS)}, or unset{hint}"
+        )
+    return wanted
+
+
+BACKEND: str = _default_backend()
+"""The backend a :class:`MotionChecker` uses unless told: "c" where the kernel is built."""
 
 
 #: One segment's twists over desk and sheet, speed bound, sample times and sample poses relative
@@ -59,11 +99,22 @@ class MotionChecker:
         world, robot: what the constraints are evaluated in.
         resolution: [m] the bound ``V dt`` between samples; smaller is slower and refuses fewer
             motions that pass close to a constraint.
+        shape_only: check the hand and foot constraints only (hands-only motions).
+        backend: "c" or "numpy" (:data:`BACKENDS`); None: :data:`BACKEND`.
     """
 
     def __init__(
-        self, world: World, robot: Robot, resolution: float = 0.008, shape_only: bool = False
+        self,
+        world: World,
+        robot: Robot,
+        resolution: float = 0.008,
+        shape_only: bool = False,
+        backend: str | None = None,
     ) -> None:
+        backend = BACKEND if backend is None else backend
+        if backend not in BACKENDS:
+            raise InvalidValueError("backend", backend, f"one of {', '.join(BACKENDS)}")
+        self.backend = backend
         self.world = world
         self.robot = robot
         self.resolution = float(resolution)
@@ -90,6 +141,50 @@ class MotionChecker:
         self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
         self._seg_cache: dict[tuple[int, float], tuple[Segment, _SegmentSamples]] = {}
+        # The kernel's world parameters (the order of its P_* indices) and obstacle records
+        # (count, then vertex count, bounding centre and radius, vertices).
+        m = world.margins
+        self._c_world = np.array(
+            [
+                *world.desk_size,
+                *world.sheet_half_extent,
+                robot.a,
+                robot.b,
+                robot.c,
+                0.5 * robot.wheel_width,
+                m.hands,
+                m.feet,
+                m.desk,
+                m.sheet,
+                m.obstacles,
+                *(0.5 * self._fp_size),
+                self._wheel_r,
+                max(self._wheel_r, self._foot_r),
+                self._sheet_r,
+                1.0 if shape_only else 0.0,
+            ],
+            dtype=float,
+        )
+        recs: list[float] = [float(len(obs))]
+        for ob, c, r in zip(obs, self._obs_c, self._obs_r, strict=True):
+            recs += [float(len(ob)), float(c[0]), float(c[1]), float(r), *ob.reshape(-1)]
+        self._c_obstacles = np.array(recs, dtype=float)
+
+    def clearances(self, T: FloatArray, S: FloatArray) -> FloatArray:
+        """Clearances (n, 11) of :func:`~mobipulator.constraints.clearance_matrix` at n states
+        (the compiled kernel's where the backend is "c"; shape-only checkers: +inf past the
+        first four columns)."""
+        T = np.ascontiguousarray(T, dtype=float).reshape(-1, 3)
+        S = np.ascontiguousarray(S, dtype=float).reshape(-1, 3)
+        if self.backend == "c":
+            assert _kernel is not None
+            out = np.empty((len(T), 11))
+            _kernel.clearances(self._c_world, self._c_obstacles, T, S, out)
+            return out
+        C = clearance_matrix(self._free_world if self.shape_only else self.world, self.robot, T, S)
+        if self.shape_only:
+            C[:, 4:] = np.inf
+        return C
 
     def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
         lin = np.hypot(xi[:, 0], xi[:, 1])
@@ -158,6 +253,8 @@ class MotionChecker:
         most invalid motions at a fraction of the cost. The certified pass runs on the
         survivors only.
         """
+        if self.backend == "c":
+            return self._check_c(candidates, refute_first)
         if not refute_first:
             return self._check(candidates, self.resolution, certify=True)
         ok = self._check(candidates, _COARSE * self.resolution, certify=False)
@@ -165,6 +262,42 @@ class MotionChecker:
         if keep.size:
             ok[keep] = self._check([candidates[int(i)] for i in keep], self.resolution, True)
         return ok
+
+    def _check_c(self, candidates: Sequence[Candidate], refute_first: bool) -> np.ndarray:
+        """:meth:`check` in the compiled kernel: one call for every candidate."""
+        assert _kernel is not None
+        n = len(candidates)
+        ok = np.ones(n)
+        if n == 0:
+            return ok != 0.0
+        T0 = np.array([c.T_desk_robot for c in candidates], dtype=float).reshape(n, 3)
+        S0 = np.array([c.T_sheet_robot for c in candidates], dtype=float).reshape(n, 3)
+        counts = [len(c.segments) for c in candidates]
+        still = [i for i, k in enumerate(counts) if k == 0]
+        if still:
+            ok[still] = self.clearances(T0[still], S0[still]).min(-1) >= 0.0
+            self.states_checked += len(still)
+        if len(still) < n:
+            segs = [s for c in candidates for s in c.segments]
+            owner = np.repeat(np.arange(n, dtype=float), counts)
+            W = np.array([s.wheel_speeds for s in segs], dtype=float).reshape(len(segs), 4)
+            dur = np.array([s.duration for s in segs], dtype=float)
+            self.states_checked += _kernel.check(
+                self._c_world,
+                self._c_obstacles,
+                owner,
+                T0,
+                S0,
+                W,
+                dur,
+                self.resolution,
+                True,
+                _COARSE if refute_first else 0.0,
+                _REFINE_LEVELS,
+                _EPS,
+                ok,
+            )
+        return ok != 0.0
 
     def _check(
         self, candidates: Sequence[Candidate], resolution: float, certify: bool

@@ -158,7 +158,7 @@ def _add_obstacles(
             ]
         )
         trial = World(world.desk_size, world.sheet_size, (*placed, box), world.margins)
-        if MotionChecker(trial, witness.robot).check(cands)[0]:
+        if MotionChecker(trial, witness.robot, backend="numpy").check(cands)[0]:
             placed.append(box)
     if not placed:
         return None
@@ -188,7 +188,7 @@ def random_task(seed: int, category: str, robot: Robot = DEFAULT_ROBOT) -> Task:
         if not ok.any():
             continue
         k = int(rng.choice(np.flatnonzero(ok)))
-        checker = MotionChecker(world, robot)
+        checker = MotionChecker(world, robot, backend="numpy")  # the tasks of every version
         walk = _random_walk(rng, checker, robot, T_all[k], k, graph.links, shapes, category, wheel)
         if walk is None:
             continue

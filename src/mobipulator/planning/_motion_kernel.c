@@ -1,0 +1,704 @@
+/*
+ * Certified motion checks in C: the compiled backend of
+ * mobipulator.planning.motion_check.MotionChecker.
+ *
+ * The numpy checker spends most of its time in numpy's per-call overhead (a clearance row of a
+ * few dozen numbers is a few hundred small array operations). This kernel does the same work
+ * per sample in scalar C: the clearances of mobipulator.constraints.clearance_matrix, with the
+ * same formulas in the same order (mobipulator.geometry: inside_box, rectangle_corners,
+ * rectangle_clearance with its vertex-edge distances, even-odd test and edge-crossing depth),
+ * and the certified interval test of motion_check (every column c0 + c1 >= V dt + eps between
+ * consecutive samples, else bisection, at most `levels` times). It is exact where the numpy
+ * checker uses a broad-phase lower bound: the obstacle columns are the exact minimum over the
+ * obstacles, an obstacle skipped only when the rectangle is clear of its bounding circle by no
+ * less than the minimum found so far.
+ *
+ * Python interface (no numpy C API: plain buffers of C doubles, as in _rs_kernel.c):
+ *     clearances(world, obstacles, T, S, out) -> None
+ *     check(world, obstacles, owner, T0, S0, W, dur, resolution, certify, coarse,
+ *           levels, eps, ok) -> int (states evaluated)
+ * world: the WORLD_LEN doubles laid out as the P_* indices below. obstacles: [count, then per
+ * obstacle: vertex count K, centre x, centre y, bounding radius, K vertices (x, y)]. T, S: n
+ * poses (x, y, theta) of the robot over the desk and over the sheet; out: n * 11 doubles (the
+ * columns of CONSTRAINTS; shape-only worlds fill the first 4 and set the rest to +inf).
+ * check: segments j = 0..m-1 belong to candidate owner[j] (non-decreasing, as doubles); the
+ * first segment of a candidate starts at T0[owner], S0[owner] (one pose per candidate), each
+ * later one where the previous ends (SE(2) exponential of its twist times its duration). W:
+ * m * 4 wheel speeds [rad/s], dur: m durations [s]. ok: one double per candidate, 1 on entry
+ * for candidates to check; set to 0 where a motion is refused. The GIL is released while the
+ * loops run. coarse > 0: an uncertified pass at coarse * resolution first (a sample that breaks
+ * a constraint is a proof), the main pass on the candidates it leaves.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* Indices into the world parameter buffer. */
+enum {
+    P_DESK_W,
+    P_DESK_D,
+    P_SHEET_HX,
+    P_SHEET_HY,
+    P_A,
+    P_B,
+    P_C,
+    P_HALF_WIDTH,
+    P_M_HANDS,
+    P_M_FEET,
+    P_M_DESK,
+    P_M_SHEET,
+    P_M_OBSTACLES,
+    P_FP_HX,
+    P_FP_HY,
+    P_WHEEL_R,
+    P_FOOT_R,
+    P_SHEET_R,
+    P_SHAPE_ONLY,
+    WORLD_LEN
+};
+
+#define NCOL 11
+#define SMALL_ANGLE 1e-6
+#define MAX_LEVELS 32
+
+typedef struct {
+    double x, y, th;
+} Pose;
+
+typedef struct {
+    const double *p;    /* world parameters */
+    const double *obs;  /* obstacle buffer */
+    Py_ssize_t n_obs;
+    const double **ob;  /* start of each obstacle's record (K, cx, cy, r, vertices) */
+} World;
+
+/* geometry.inside_box of one local point. */
+static double inside_box(double px, double py, double hx, double hy)
+{
+    double qx = fabs(px) - hx;
+    double qy = fabs(py) - hy;
+    double outside = hypot(qx > 0.0 ? qx : 0.0, qy > 0.0 ? qy : 0.0);
+    double m = qx > qy ? qx : qy;
+    double inside = m < 0.0 ? m : 0.0;
+    return -(outside + inside);
+}
+
+/* se2.compose. */
+static Pose compose(Pose a, Pose b)
+{
+    double c = cos(a.th), s = sin(a.th);
+    Pose r;
+    r.x = a.x + c * b.x - s * b.y;
+    r.y = a.y + s * b.x + c * b.y;
+    r.th = a.th + b.th;
+    return r;
+}
+
+/* se2.inverse. */
+static Pose inverse(Pose a)
+{
+    double c = cos(a.th), s = sin(a.th);
+    Pose r;
+    r.x = -(c * a.x + s * a.y);
+    r.y = -(-s * a.x + c * a.y);
+    r.th = -a.th;
+    return r;
+}
+
+/* se2.exp of the twist (vx, vy, om) * t. */
+static Pose se2_exp(const double *xi, double t)
+{
+    double vx = xi[0] * t, vy = xi[1] * t, th = xi[2] * t;
+    double a, b;
+    if (fabs(th) < SMALL_ANGLE) {
+        double t2 = th * th;
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0;
+        b = th / 2.0 - th * t2 / 24.0;
+    } else {
+        double hs = sin(0.5 * th);
+        a = sin(th) / th;
+        b = 2.0 * hs * hs / th;
+    }
+    Pose r;
+    r.x = a * vx - b * vy;
+    r.y = b * vx + a * vy;
+    r.th = th;
+    return r;
+}
+
+/* geometry._orient. */
+static double orient(double px, double py, double qx, double qy, double rx, double ry)
+{
+    return (qx - px) * (ry - py) - (qy - py) * (rx - px);
+}
+
+/*
+ * geometry.rectangle_clearance of the rectangle of half extents (hx, hy) at pose T against
+ * one obstacle record (K, cx, cy, r, vertices).
+ */
+static double rectangle_clearance(Pose T, double hx, double hy, const double *rec)
+{
+    Py_ssize_t K = (Py_ssize_t)rec[0];
+    double cbx = rec[1], cby = rec[2], rb = rec[3];
+    const double *V = rec + 4;
+    double c = cos(T.th), s = sin(T.th);
+    double lx[4] = {hx, -hx, -hx, hx};
+    double ly[4] = {hy, hy, -hy, -hy};
+    double ax[4], ay[4], dA[4];
+    int i;
+    Py_ssize_t k;
+    for (i = 0; i < 4; i++) {
+        ax[i] = T.x + c * lx[i] - s * ly[i];
+        ay[i] = T.y + s * lx[i] + c * ly[i];
+    }
+    /* Corner-to-edge distances (_min_distance_to_segments). */
+    for (i = 0; i < 4; i++) {
+        double best = INFINITY;
+        for (k = 0; k < K; k++) {
+            const double *b0 = V + 2 * k;
+            const double *b1 = V + 2 * ((k + 1) % K);
+            double abx = b1[0] - b0[0], aby = b1[1] - b0[1];
+            double apx = ax[i] - b0[0], apy = ay[i] - b0[1];
+            double denom = abx * abx + aby * aby;
+            if (denom < 1e-300) {
+                denom = 1e-300;
+            }
+            double t = (apx * abx + apy * aby) / denom;
+            t = t > 0.0 ? t : 0.0;
+            t = t < 1.0 ? t : 1.0;
+            double dx = apx - t * abx, dy = apy - t * aby;
+            double d2 = dx * dx + dy * dy;
+            if (d2 < best) {
+                best = d2;
+            }
+        }
+        dA[i] = sqrt(best);
+    }
+    /* The obstacle's vertices in the rectangle's frame. */
+    double gap = INFINITY, sd_max = 0.0;
+    for (i = 0; i < 4; i++) {
+        if (dA[i] < gap) {
+            gap = dA[i];
+        }
+    }
+    for (k = 0; k < K; k++) {
+        double dx = V[2 * k] - T.x, dy = V[2 * k + 1] - T.y;
+        double sd = inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy);
+        if (fabs(sd) < gap) {
+            gap = fabs(sd);
+        }
+        if (sd > sd_max) {
+            sd_max = sd;
+        }
+    }
+    double depth = 0.0;
+    if (hypot(T.x - cbx, T.y - cby) <= hypot(hx, hy) + rb) {
+        /* Corners inside the obstacle (even-odd rule of point_in_polygon). */
+        for (i = 0; i < 4; i++) {
+            int hits = 0;
+            for (k = 0; k < K; k++) {
+                const double *a = V + 2 * k;
+                const double *b = V + 2 * ((k + 1) % K);
+                if ((a[1] > ay[i]) != (b[1] > ay[i])) {
+                    double x_at = a[0] + (ay[i] - a[1]) * (b[0] - a[0]) / (b[1] - a[1]);
+                    if (ax[i] < x_at) {
+                        hits++;
+                    }
+                }
+            }
+            if ((hits & 1) && dA[i] > depth) {
+                depth = dA[i];
+            }
+        }
+        if (sd_max > depth) {
+            depth = sd_max;
+        }
+        /* Edge crossings (_crossing_depth). */
+        for (i = 0; i < 4; i++) {
+            int i1 = (i + 1) & 3;
+            double a0x = ax[i], a0y = ay[i], a1x = ax[i1], a1y = ay[i1];
+            double len_a = hypot(a1x - a0x, a1y - a0y);
+            for (k = 0; k < K; k++) {
+                const double *b0 = V + 2 * k;
+                const double *b1 = V + 2 * ((k + 1) % K);
+                double o1 = orient(a0x, a0y, a1x, a1y, b0[0], b0[1]);
+                double o2 = orient(a0x, a0y, a1x, a1y, b1[0], b1[1]);
+                double o3 = orient(b0[0], b0[1], b1[0], b1[1], a0x, a0y);
+                double o4 = orient(b0[0], b0[1], b1[0], b1[1], a1x, a1y);
+                if ((o1 * o2) < 0 && (o3 * o4) < 0) {
+                    double t = o3 / (o3 - o4);
+                    double u = o1 / (o1 - o2);
+                    double len_b = hypot(b1[0] - b0[0], b1[1] - b0[1]);
+                    double ta = (t < 1.0 - t ? t : 1.0 - t) * len_a;
+                    double ub = (u < 1.0 - u ? u : 1.0 - u) * len_b;
+                    double d = ta < ub ? ta : ub;
+                    if (d > depth) {
+                        depth = d;
+                    }
+                }
+            }
+        }
+    }
+    return depth > 0 ? -depth : gap;
+}
+
+/* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact. */
+static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
+{
+    double best = INFINITY;
+    double c = cos(T.th), s = sin(T.th);
+    Py_ssize_t j;
+    for (j = 0; j < w->n_obs; j++) {
+        const double *rec = w->ob[j];
+        double dx = rec[1] - T.x, dy = rec[2] - T.y;
+        /* The gap between the rectangle and the bounding circle: where it is positive the two
+         * are disjoint and the clearance (their distance) is at least that gap. (Where they
+         * overlap the clearance is a penetration depth that no such bound holds for.) */
+        double lb = -inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy) - rec[3];
+        if (lb > 0.0 && lb >= best) {
+            continue;
+        }
+        double v = rectangle_clearance(T, hx, hy, rec);
+        if (v < best) {
+            best = v;
+        }
+    }
+    return best;
+}
+
+/* One row of clearance_matrix at the robot pose T (desk) and S (sheet); returns its minimum. */
+static double clearance_row(const World *w, Pose T, Pose S, double *out)
+{
+    const double *p = w->p;
+    double a = p[P_A], b = p[P_B], hw = p[P_HALF_WIDTH];
+    double wx[4] = {a, a, -a, -a};
+    double wy[4] = {b, -b, b, -b};
+    double cs = cos(S.th), ss = sin(S.th);
+    double ct = cos(T.th), st = sin(T.th);
+    double hdx = 0.5 * p[P_DESK_W], hdy = 0.5 * p[P_DESK_D];
+    int i;
+    for (i = 0; i < 4; i++) {
+        double px = S.x + cs * wx[i] - ss * wy[i];
+        double py = S.y + ss * wx[i] + cs * wy[i];
+        double sd = inside_box(px, py, p[P_SHEET_HX], p[P_SHEET_HY]);
+        out[i] = i < 2 ? sd - hw - p[P_M_HANDS] : -sd - hw - p[P_M_FEET];
+    }
+    double lo = out[0];
+    for (i = 1; i < 4; i++) {
+        lo = out[i] < lo ? out[i] : lo;
+    }
+    if (p[P_SHAPE_ONLY] != 0.0) {
+        for (i = 4; i < NCOL; i++) {
+            out[i] = INFINITY;
+        }
+        return lo;
+    }
+    for (i = 0; i < 4; i++) {
+        double ux = T.x + ct * wx[i] - st * wy[i];
+        double uy = T.y + st * wx[i] + ct * wy[i];
+        out[4 + i] = inside_box(ux - hdx, uy - hdy, hdx, hdy) - hw - p[P_M_DESK];
+    }
+    Pose D = compose(T, inverse(S));
+    double cd = cos(D.th), sd_ = sin(D.th);
+    double hx = p[P_SHEET_HX], hy = p[P_SHEET_HY];
+    double lx[4] = {hx, -hx, -hx, hx};
+    double ly[4] = {hy, hy, -hy, -hy};
+    double corner_min = INFINITY;
+    for (i = 0; i < 4; i++) {
+        double x = D.x + cd * lx[i] - sd_ * ly[i];
+        double y = D.y + sd_ * lx[i] + cd * ly[i];
+        double v = inside_box(x - hdx, y - hdy, hdx, hdy);
+        corner_min = v < corner_min ? v : corner_min;
+    }
+    out[8] = corner_min - p[P_M_SHEET];
+    if (w->n_obs > 0) {
+        out[9] = obstacles_clearance(w, T, p[P_FP_HX], p[P_FP_HY]) - p[P_M_OBSTACLES];
+        out[10] = obstacles_clearance(w, D, hx, hy) - p[P_M_OBSTACLES];
+    } else {
+        out[9] = INFINITY;
+        out[10] = INFINITY;
+    }
+    for (i = 4; i < NCOL; i++) {
+        lo = out[i] < lo ? out[i] : lo;
+    }
+    return lo;
+}
+
+typedef struct {
+    const World *w;
+    Pose T0, S0;
+    double xi[3], xr[3];
+    double V;
+    double eps;
+    int ncol;
+    int levels;
+    long long states;
+} Segment;
+
+static double row_at(Segment *g, double t, double *row)
+{
+    Pose T = compose(g->T0, se2_exp(g->xi, t));
+    Pose S = compose(g->S0, se2_exp(g->xr, t));
+    g->states++;
+    return clearance_row(g->w, T, S, row);
+}
+
+/* True when some column has c0 + c1 < lim. */
+static int doubtful(const double *c0, const double *c1, int ncol, double lim)
+{
+    int i;
+    for (i = 0; i < ncol; i++) {
+        if (c0[i] + c1[i] < lim) {
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Bisection of the interval [a, b] (clearances c0, c1 at its ends) at `level`; 1 when proved
+ * clear. The same tests as MotionChecker._refine: a midpoint with a negative clearance refuses
+ * the motion, a half still doubtful after the last level refuses it. */
+static int refine(Segment *g, double a, double b, const double *c0, const double *c1, int level)
+{
+    double cm[NCOL];
+    if (level >= g->levels) {
+        return 0;
+    }
+    double mid = 0.5 * (a + b);
+    if (row_at(g, mid, cm) < 0.0) {
+        return 0;
+    }
+    double lim = g->V * (0.5 * (b - a)) + g->eps;
+    if (doubtful(c0, cm, g->ncol, lim) && !refine(g, a, mid, c0, cm, level + 1)) {
+        return 0;
+    }
+    if (doubtful(cm, c1, g->ncol, lim) && !refine(g, mid, b, cm, c1, level + 1)) {
+        return 0;
+    }
+    return 1;
+}
+
+/* Twists over desk and sheet (kinematics.robot_twist, robot_twist_relative_to_sheet) and the
+ * speed bound of MotionChecker._speed_bound, for wheel speeds w. */
+static void twists(const double *p, const double *w, double *xi, double *xr, double *V)
+{
+    double a = p[P_A], b = p[P_B], c = p[P_C];
+    double diff = w[3] - w[2];
+    xi[0] = 0.5 * c * (w[2] + w[3]);
+    xi[1] = a * c / (2 * b) * diff;
+    xi[2] = c / (2 * b) * diff;
+    double diff_r = w[1] - w[0];
+    xr[0] = 0.5 * c * (w[0] + w[1]);
+    xr[1] = -a * c / (2 * b) * diff_r;
+    xr[2] = c / (2 * b) * diff_r;
+    double lin = hypot(xi[0], xi[1]), lin_r = hypot(xr[0], xr[1]);
+    double om = fabs(xi[2]), om_r = fabs(xr[2]);
+    double wr = p[P_WHEEL_R], fr = p[P_FOOT_R], sr = p[P_SHEET_R];
+    double v1 = lin_r + om_r * wr;
+    if (p[P_SHAPE_ONLY] != 0.0) {
+        *V = v1;
+        return;
+    }
+    double v2 = lin + om * (wr > fr ? wr : fr);
+    double v3 = lin + om * sr + lin_r + om_r * sr;
+    double v = v1 > v2 ? v1 : v2;
+    *V = v > v3 ? v : v3;
+}
+
+/* One segment sampled at most `resolution` apart; 1 when valid (certified when `certify`). */
+static int check_segment(Segment *g, double dur, double resolution, int certify)
+{
+    double rows[2][NCOL];
+    double *prev = rows[0], *cur = rows[1];
+    double nd = ceil(g->V * dur / resolution);
+    long long n = nd > 1.0 ? (long long)nd : 1;
+    long long i;
+    double t_prev = 0.0;
+    if (row_at(g, 0.0, prev) < 0.0) {
+        return 0;
+    }
+    for (i = 1; i <= n; i++) {
+        double t = (double)i / (double)n * dur;
+        if (row_at(g, t, cur) < 0.0) {
+            return 0;
+        }
+        if (certify) {
+            double lim = g->V * (t - t_prev) + g->eps;
+            if (doubtful(prev, cur, g->ncol, lim) && !refine(g, t_prev, t, prev, cur, 0)) {
+                return 0;
+            }
+        }
+        double *swap = prev;
+        prev = cur;
+        cur = swap;
+        t_prev = t;
+    }
+    return 1;
+}
+
+/* One pass over all segments of candidates still ok; returns the states evaluated. */
+static long long check_pass(const World *w, const double *owner, const double *T0,
+                            const double *S0, const double *W, const double *dur, Py_ssize_t m,
+                            double resolution, int certify, int levels, double eps, double *ok)
+{
+    Segment g;
+    Py_ssize_t j;
+    Py_ssize_t last = -1;
+    g.w = w;
+    g.eps = eps;
+    g.levels = levels;
+    g.ncol = w->p[P_SHAPE_ONLY] != 0.0 ? 4 : NCOL;
+    g.states = 0;
+    for (j = 0; j < m; j++) {
+        Py_ssize_t o = (Py_ssize_t)owner[j];
+        if (o != last) {
+            g.T0.x = T0[3 * o];
+            g.T0.y = T0[3 * o + 1];
+            g.T0.th = T0[3 * o + 2];
+            g.S0.x = S0[3 * o];
+            g.S0.y = S0[3 * o + 1];
+            g.S0.th = S0[3 * o + 2];
+            last = o;
+        }
+        twists(w->p, W + 4 * j, g.xi, g.xr, &g.V);
+        if (ok[o] != 0.0 && !check_segment(&g, dur[j], resolution, certify)) {
+            ok[o] = 0.0;
+        }
+        /* The next segment of the same candidate starts where this one ends. */
+        g.T0 = compose(g.T0, se2_exp(g.xi, dur[j]));
+        g.S0 = compose(g.S0, se2_exp(g.xr, dur[j]));
+    }
+    return g.states;
+}
+
+/* ----------------------------------------------------------------------------------------- */
+/* Python glue */
+
+/* A C-contiguous buffer of doubles; its length in doubles in *n. */
+static int get_doubles(PyObject *obj, Py_buffer *view, int writable, const char *name,
+                       Py_ssize_t *n)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        return -1;
+    }
+    const char *f = view->format != NULL ? view->format : "B";
+    const char *native = PY_LITTLE_ENDIAN ? "<d" : ">d";
+    if (view->itemsize != (Py_ssize_t)sizeof(double) ||
+        !(strcmp(f, "d") == 0 || strcmp(f, "@d") == 0 || strcmp(f, "=d") == 0 ||
+          strcmp(f, native) == 0)) {
+        PyErr_Format(PyExc_TypeError,
+                     "%s: expected a contiguous buffer of native float64, got format '%s' "
+                     "with item size %zd", name, f, view->itemsize);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / (Py_ssize_t)sizeof(double);
+    return 0;
+}
+
+/* Reads the world and obstacle buffers into *w (w->ob allocated; free with free_world). */
+static int make_world(const double *p, Py_ssize_t np_, const double *obs, Py_ssize_t no,
+                      World *w)
+{
+    Py_ssize_t j, at = 1;
+    w->p = p;
+    w->obs = obs;
+    w->ob = NULL;
+    w->n_obs = 0;
+    if (np_ != WORLD_LEN) {
+        PyErr_Format(PyExc_ValueError, "world: expected %d doubles, got %zd", WORLD_LEN, np_);
+        return -1;
+    }
+    if (no < 1 || !(obs[0] >= 0.0) || obs[0] != floor(obs[0])) {
+        PyErr_SetString(PyExc_ValueError, "obstacles: expected [count, records...]");
+        return -1;
+    }
+    w->n_obs = (Py_ssize_t)obs[0];
+    w->ob = (const double **)malloc(sizeof(double *) * (size_t)(w->n_obs > 0 ? w->n_obs : 1));
+    if (w->ob == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (j = 0; j < w->n_obs; j++) {
+        double k = at < no ? obs[at] : -1.0;
+        if (!(k >= 1.0) || k != floor(k) || at + 4 + 2 * (Py_ssize_t)k > no) {
+            free((void *)w->ob);
+            w->ob = NULL;
+            PyErr_Format(PyExc_ValueError, "obstacles: record %zd is malformed", j);
+            return -1;
+        }
+        w->ob[j] = obs + at;
+        at += 4 + 2 * (Py_ssize_t)k;
+    }
+    if (at != no) {
+        free((void *)w->ob);
+        w->ob = NULL;
+        PyErr_SetString(PyExc_ValueError, "obstacles: trailing doubles after the records");
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *py_clearances(PyObject *self, PyObject *args)
+{
+    PyObject *op, *oo, *oT, *oS, *oout;
+    Py_buffer bp, bo, bT, bS, bout;
+    Py_ssize_t np_, no, nT, nS, nout, i;
+    World w;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOO:clearances", &op, &oo, &oT, &oS, &oout)) {
+        return NULL;
+    }
+    if (get_doubles(op, &bp, 0, "world", &np_) != 0) {
+        return NULL;
+    }
+    if (get_doubles(oo, &bo, 0, "obstacles", &no) != 0) {
+        PyBuffer_Release(&bp);
+        return NULL;
+    }
+    if (get_doubles(oT, &bT, 0, "T", &nT) != 0) {
+        PyBuffer_Release(&bp);
+        PyBuffer_Release(&bo);
+        return NULL;
+    }
+    if (get_doubles(oS, &bS, 0, "S", &nS) != 0) {
+        PyBuffer_Release(&bp);
+        PyBuffer_Release(&bo);
+        PyBuffer_Release(&bT);
+        return NULL;
+    }
+    if (get_doubles(oout, &bout, 1, "out", &nout) != 0) {
+        PyBuffer_Release(&bp);
+        PyBuffer_Release(&bo);
+        PyBuffer_Release(&bT);
+        PyBuffer_Release(&bS);
+        return NULL;
+    }
+    PyObject *result = NULL;
+    if (nT % 3 != 0 || nS != nT || nout != nT / 3 * NCOL) {
+        PyErr_Format(PyExc_ValueError,
+                     "clearances: T and S must hold n poses of 3 doubles and out n * %d doubles "
+                     "(got %zd, %zd and %zd doubles)", NCOL, nT, nS, nout);
+    } else if (make_world((const double *)bp.buf, np_, (const double *)bo.buf, no, &w) == 0) {
+        const double *T = (const double *)bT.buf;
+        const double *S = (const double *)bS.buf;
+        double *out = (double *)bout.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (i = 0; i < nT / 3; i++) {
+            Pose t = {T[3 * i], T[3 * i + 1], T[3 * i + 2]};
+            Pose s = {S[3 * i], S[3 * i + 1], S[3 * i + 2]};
+            clearance_row(&w, t, s, out + NCOL * i);
+        }
+        Py_END_ALLOW_THREADS
+        free((void *)w.ob);
+        Py_INCREF(Py_None);
+        result = Py_None;
+    }
+    PyBuffer_Release(&bp);
+    PyBuffer_Release(&bo);
+    PyBuffer_Release(&bT);
+    PyBuffer_Release(&bS);
+    PyBuffer_Release(&bout);
+    return result;
+}
+
+static PyObject *py_check(PyObject *self, PyObject *args)
+{
+    PyObject *obj[8];
+    const char *names[8] = {"world", "obstacles", "owner", "T0", "S0", "W", "dur", "ok"};
+    Py_buffer buf[8];
+    Py_ssize_t len[8];
+    double resolution, coarse, eps;
+    int certify, levels, i, got = 0;
+    World w;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOdpdidO:check", &obj[0], &obj[1], &obj[2], &obj[3],
+                          &obj[4], &obj[5], &obj[6], &resolution, &certify, &coarse,
+                          &levels, &eps, &obj[7])) {
+        return NULL;
+    }
+    for (i = 0; i < 8; i++) {
+        if (get_doubles(obj[i], &buf[i], i == 7, names[i], &len[i]) != 0) {
+            break;
+        }
+        got++;
+    }
+    PyObject *result = NULL;
+    if (got == 8) {
+        Py_ssize_t m = len[2], n = len[7], j;
+        int bad = len[3] != 3 * n || len[4] != 3 * n || len[5] != 4 * m || len[6] != m ||
+                  !(resolution > 0.0) || !(coarse >= 0.0) || levels < 0 || levels > MAX_LEVELS || !(eps >= 0.0);
+        const double *owner = (const double *)buf[2].buf;
+        for (j = 0; j < m && !bad; j++) {
+            double o = owner[j];
+            bad = !(o >= 0.0) || !(o < (double)n) || o != floor(o) ||
+                  (j > 0 && o < owner[j - 1]);
+        }
+        if (bad) {
+            PyErr_Format(PyExc_ValueError,
+                         "check: expected owner of m non-decreasing candidate indices < n, T0 "
+                         "and S0 of n poses, W of m * 4 and dur of m doubles, ok of n doubles, "
+                         "resolution > 0, coarse >= 0, 0 <= levels <= %d, eps >= 0 (got m = %zd, n = %zd)",
+                         MAX_LEVELS, m, n);
+        } else if (make_world((const double *)buf[0].buf, len[0], (const double *)buf[1].buf,
+                              len[1], &w) == 0) {
+            long long states = 0;
+            const double *T0 = (const double *)buf[3].buf;
+            const double *S0 = (const double *)buf[4].buf;
+            const double *W = (const double *)buf[5].buf;
+            const double *dur = (const double *)buf[6].buf;
+            double *ok = (double *)buf[7].buf;
+            Py_BEGIN_ALLOW_THREADS
+            if (coarse > 0.0) {
+                /* Coarse, uncertified pass first: a bad sample is a proof. */
+                states += check_pass(&w, owner, T0, S0, W, dur, m, coarse * resolution, 0,
+                                     levels, eps, ok);
+            }
+            states += check_pass(&w, owner, T0, S0, W, dur, m, resolution, certify, levels, eps,
+                                 ok);
+            Py_END_ALLOW_THREADS
+            free((void *)w.ob);
+            result = PyLong_FromLongLong(states);
+        }
+    }
+    for (i = 0; i < got; i++) {
+        PyBuffer_Release(&buf[i]);
+    }
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"clearances", py_clearances, METH_VARARGS,
+     "clearances(world, obstacles, T, S, out) -> None\n\n"
+     "Rows of constraints.clearance_matrix (11 columns) at n states into out (n * 11 float64)."},
+    {"check", py_check, METH_VARARGS,
+     "check(world, obstacles, owner, T0, S0, W, dur, resolution, certify, coarse, "
+     "levels, eps, ok) -> int\n\n"
+     "Certified validity of candidate motions (see the module source); clears ok[i] for the\n"
+     "refused ones and returns the number of states evaluated."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_motion_kernel",
+    "Certified motion checks in C: the compiled backend of motion_check.MotionChecker.", -1,
+    methods, NULL, NULL, NULL, NULL,
+};
+
+PyMODINIT_FUNC PyInit__motion_kernel(void)
+{
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL) {
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(m, "WORLD_LEN", WORLD_LEN) != 0 ||
+        PyModule_AddIntConstant(m, "NCOL", NCOL) != 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

@@ -1,0 +1,30 @@
+"""Type stub of the optional C kernel (src/mobipulator/planning/_motion_kernel.c)."""
+
+WORLD_LEN: int
+NCOL: int
+
+def clearances(world: object, obstacles: object, T: object, S: object, out: object, /) -> None:
+    """Rows of constraints.clearance_matrix (NCOL columns) at n states into out.
+
+    world: WORLD_LEN float64 parameters; obstacles: [count, then per obstacle K, centre x,
+    centre y, bounding radius, K vertices]; T, S: n poses each; out: writable n * NCOL float64.
+    """
+
+def check(
+    world: object,
+    obstacles: object,
+    owner: object,
+    T0: object,
+    S0: object,
+    W: object,
+    dur: object,
+    resolution: float,
+    certify: bool,
+    coarse: float,
+    levels: int,
+    eps: float,
+    ok: object,
+    /,
+) -> int:
+    """Certified validity of candidate motions: clears ok[i] for refused candidates and returns
+    the number of states evaluated (see the C source)."""
