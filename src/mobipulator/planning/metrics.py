@@ -23,7 +23,6 @@ from mobipulator.kinematics import (
     desk_sheet,
     robot_twist,
     robot_twist_relative_to_sheet,
-    sheet_twist_at_robot,
 )
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan, Segment
@@ -121,40 +120,56 @@ def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
     return np.stack(out)
 
 
-def _modes(robot: Robot, W: FloatArray) -> tuple[np.ndarray, np.ndarray, FloatArray, FloatArray]:
-    xi = robot_twist(robot, W)
-    xs = sheet_twist_at_robot(robot, W)
-    robot_moves = np.abs(xi).max(-1) > _TINY
-    sheet_moves = np.abs(xs).max(-1) > _TINY
-    return robot_moves, sheet_moves, xi, robot_twist_relative_to_sheet(robot, W)
-
-
-def _sign_changes(values: FloatArray) -> int:
-    s = np.sign(values[np.abs(values) > _TINY])
-    return int(np.count_nonzero(s[1:] != s[:-1]))
-
-
 def segment_counts(robot: Robot, segments: tuple[Segment, ...] | list[Segment]) -> dict[str, float]:
     """Duration, switches, reversals, rotation and together time of segments (no path lengths).
 
-    Cheap: used by the search to cost candidate motions.
+    Cheap: used by the search to cost candidate motions, a few segments at a time, so it is a
+    scalar loop (numpy's per-call overhead cost ten times more on such short lists). Segments
+    of zero duration are skipped. A segment moves the robot (over the desk) when a component of
+    its twist (:func:`~mobipulator.kinematics.robot_twist`) exceeds 1e-12, and the sheet when one
+    of the sheet's twist at R (:func:`~mobipulator.kinematics.sheet_twist_at_robot`) does; its
+    mode is robot (1), sheet (2) or both (3). Switches: changes of mode between consecutive
+    segments that move something. Reversals: sign changes of the robot's forward speed over the
+    desk, and of its forward speed over the sheet, among the segments where it is not zero.
     """
-    if not segments:
-        return {"duration": 0.0, "switches": 0, "reversals": 0, "rotation": 0.0, "together": 0.0}
-    W = np.stack([s.wheel_speeds for s in segments])
-    dur = np.array([s.duration for s in segments])
-    moving = dur > 0
-    W, dur = W[moving], dur[moving]
-    r_mov, s_mov, xi, xr = _modes(robot, W)
-    mode = r_mov.astype(int) + 2 * s_mov.astype(int)
-    active = mode > 0
-    m = mode[active]
+    a, b, c = robot.a, robot.b, robot.c
+    k_v, k_om = a * c / (2 * b), c / (2 * b)
+    k_vr = -a * c / (2 * b)
+    duration = rotation = together = 0.0
+    switches = reversals = 0
+    last_mode = last_u = last_ur = 0
+    for sg in segments:
+        dur = sg.duration
+        if not dur > 0:
+            continue
+        w1, w2, w3, w4 = sg.wheel_speeds.tolist()
+        diff, diff_r = w4 - w3, w2 - w1
+        xi = (0.5 * c * (w3 + w4), k_v * diff, k_om * diff)
+        xr = (0.5 * c * (w1 + w2), k_vr * diff_r, k_om * diff_r)
+        r_mov = max(abs(xi[0]), abs(xi[1]), abs(xi[2])) > _TINY
+        s_mov = max(abs(xi[0] - xr[0]), abs(xi[1] - xr[1]), abs(xi[2] - xr[2])) > _TINY
+        duration += dur
+        rotation += abs(xi[2]) * dur
+        if r_mov and s_mov:
+            together += dur
+        mode = int(r_mov) + 2 * int(s_mov)
+        if mode:
+            switches += last_mode != 0 and mode != last_mode
+            last_mode = mode
+        if abs(xi[0]) > _TINY:
+            sgn = 1 if xi[0] > 0 else -1
+            reversals += last_u != 0 and sgn != last_u
+            last_u = sgn
+        if abs(xr[0]) > _TINY:
+            sgn = 1 if xr[0] > 0 else -1
+            reversals += last_ur != 0 and sgn != last_ur
+            last_ur = sgn
     return {
-        "duration": float(dur.sum()),
-        "switches": int(np.count_nonzero(m[1:] != m[:-1])),
-        "reversals": _sign_changes(xi[:, 0]) + _sign_changes(xr[:, 0]),
-        "rotation": float(np.sum(np.abs(xi[:, 2]) * dur)),
-        "together": float(np.sum(dur[r_mov & s_mov])),
+        "duration": duration,
+        "switches": switches,
+        "reversals": reversals,
+        "rotation": rotation,
+        "together": together,
     }
 
 

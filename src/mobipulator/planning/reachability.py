@@ -75,6 +75,16 @@ def separated(
     (si, sj), (gi, gj) = cells
     if not (free[si, sj] and free[gi, gj]):
         return None  # cannot happen for valid start and goal; no claim then
+    # Most tasks: the straight line from start to goal crosses free cells only. Samples h / 2
+    # apart lie in the same or 8-neighbouring cells, so then the two cells are connected.
+    a = np.asarray(sheet_start, float)[:2]
+    b = np.asarray(sheet_goal, float)[:2]
+    k = max(1, math.ceil(2.0 * float(np.hypot(*(b - a))) / h))
+    line = a + (b - a) * (np.arange(k + 1) / k)[:, None]
+    li = np.clip((line[:, 0] // h).astype(int), 0, nx - 1)
+    lj = np.clip((line[:, 1] // h).astype(int), 0, ny - 1)
+    if bool(free[li, lj].all()):
+        return None
     # Flood fill from the start by repeated 8-neighbour dilation within the free cells.
     seen = np.zeros_like(free)
     seen[si, sj] = True

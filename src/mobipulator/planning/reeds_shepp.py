@@ -310,8 +310,21 @@ def shortest_path(
         return ReedsSheppPath(
             GENERATORS[index].word, tuple(p * r for p in params), r, length * r, a
         )
-    paths = _candidates(a, x, y, phi, r, w_rev, w_cusp)
-    return min(paths, key=lambda p: p.cost)
+    # The first cheapest candidate (the order of all_paths' stable sort), costed as _make_path
+    # costs it; only that one is made into a path.
+    best: tuple[float, str, tuple[float, ...]] | None = None
+    tol = GEAR_TOL * r
+    for g, p in all_candidates(x, y, phi):
+        lengths = tuple(v * r for v in p)
+        cost = math.fsum(abs(v) for v in lengths)
+        if w_rev:
+            cost += w_rev * math.fsum(-v for v in lengths if v < 0.0)
+        if w_cusp:
+            cost += w_cusp * _count_cusps(lengths, tol)
+        if best is None or cost < best[0]:
+            best = (cost, g.word, p)
+    assert best is not None  # some word reaches every goal
+    return _make_path(best[1], best[2], r, a, w_rev, w_cusp)
 
 
 def _candidates(

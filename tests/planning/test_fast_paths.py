@@ -1,0 +1,113 @@
+"""Scalar fast paths of the search against the array implementations they replaced."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet, sheet_twist_at_robot
+from mobipulator.planning import reeds_shepp as rs
+from mobipulator.planning.metrics import segment_counts
+from mobipulator.planning.reachability import separated
+from mobipulator.robot import DEFAULT_ROBOT, Robot
+from mobipulator.schedule import PlanFormatError, Segment
+from mobipulator.world import World
+
+_TINY = 1e-12
+
+
+def _sign_changes(values: np.ndarray) -> int:
+    s = np.sign(values[np.abs(values) > _TINY])
+    return int(np.count_nonzero(s[1:] != s[:-1]))
+
+
+def segment_counts_numpy(robot: Robot, segments: list[Segment]) -> dict[str, float]:
+    """The array implementation segment_counts had before its scalar loop."""
+    if not segments:
+        return {"duration": 0.0, "switches": 0, "reversals": 0, "rotation": 0.0, "together": 0.0}
+    W = np.stack([s.wheel_speeds for s in segments])
+    dur = np.array([s.duration for s in segments])
+    moving = dur > 0
+    W, dur = W[moving], dur[moving]
+    xi = robot_twist(robot, W)
+    xs = sheet_twist_at_robot(robot, W)
+    xr = robot_twist_relative_to_sheet(robot, W)
+    r_mov = np.abs(xi).max(-1) > _TINY
+    s_mov = np.abs(xs).max(-1) > _TINY
+    mode = r_mov.astype(int) + 2 * s_mov.astype(int)
+    m = mode[mode > 0]
+    return {
+        "duration": float(dur.sum()),
+        "switches": int(np.count_nonzero(m[1:] != m[:-1])),
+        "reversals": _sign_changes(xi[:, 0]) + _sign_changes(xr[:, 0]),
+        "rotation": float(np.sum(np.abs(xi[:, 2]) * dur)),
+        "together": float(np.sum(dur[r_mov & s_mov])),
+    }
+
+
+def test_segment_counts_equal_the_array_implementation() -> None:
+    rng = np.random.default_rng(4)
+    # Wheel-speed patterns: carries (feet only), regrasps (hands only), null-space slides (all
+    # equal), still segments, and arbitrary speeds; some of zero duration.
+    patterns = [
+        lambda: np.r_[0.0, 0.0, rng.uniform(-6, 6, 2)],
+        lambda: np.r_[rng.uniform(-6, 6, 2), 0.0, 0.0],
+        lambda: np.full(4, rng.uniform(-6, 6)),
+        lambda: np.zeros(4),
+        lambda: rng.uniform(-6, 6, 4),
+    ]
+    for _ in range(300):
+        n = int(rng.integers(0, 14))
+        segs = [
+            Segment(
+                patterns[int(rng.integers(len(patterns)))](),
+                float(rng.choice([0.0, rng.uniform(0, 2)])),
+            )
+            for _ in range(n)
+        ]
+        got, want = segment_counts(DEFAULT_ROBOT, segs), segment_counts_numpy(DEFAULT_ROBOT, segs)
+        assert got.keys() == want.keys()
+        for key in ("switches", "reversals"):
+            assert got[key] == want[key]
+        for key in ("duration", "rotation", "together"):
+            assert got[key] == pytest.approx(want[key], rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 1e5, -1e5])
+def test_segment_refuses_bad_wheel_speeds(bad: float) -> None:
+    with pytest.raises(PlanFormatError, match="wheel_speeds"):
+        Segment(np.array([0.0, bad, 0.0, 0.0]), 1.0)
+
+
+def test_weighted_shortest_path_is_the_first_cheapest_of_all_paths() -> None:
+    rng = np.random.default_rng(9)
+    for _ in range(150):
+        q0 = rng.uniform(-1, 1, 3)
+        q1 = rng.uniform(-1, 1, 3)
+        # Nonzero weights (with none, shortest_path takes the lengths-only kernel).
+        w_rev, w_cusp = float(rng.choice([0.0, 0.5])), float(rng.choice([0.05, 0.3]))
+        kw = {"reverse_cost_per_m": w_rev, "cusp_cost": w_cusp}
+        got = rs.shortest_path(q0, q1, 0.1, **kw)
+        want = rs.all_paths(q0, q1, 0.1, **kw)[0]
+        assert (got.word, got.lengths, got.cost) == (want.word, want.lengths, want.cost)
+
+
+def test_reachability_straight_line_and_flood_fill_agree() -> None:
+    # A wall across a 1.2 x 0.6 desk with a 0.3 m gap; the sheet (A5: its centre needs 0.148 m)
+    # crosses it from (0.3, y0) to (1.0, y1). Straight through the gap: the line test decides;
+    # from below to above the gap: only the flood fill can tell, and must say connected too.
+    # A gap too narrow: separated either way.
+    size = np.array([0.21, 0.148])
+    for gap, ys, want in (
+        (0.3, (0.3, 0.3), None),
+        (0.3, (0.08, 0.52), None),
+        (0.12, (0.3, 0.3), "another free region"),
+    ):
+        lo, hi = 0.3 - gap / 2, 0.3 + gap / 2
+        walls = (
+            np.array([[0.6, -0.1], [0.62, -0.1], [0.62, lo], [0.6, lo]]),
+            np.array([[0.6, hi], [0.62, hi], [0.62, 0.7], [0.6, 0.7]]),
+        )
+        world = World(np.array([1.2, 0.6]), size, walls)
+        got = separated(world, np.array([0.3, ys[0], 0.0]), np.array([1.0, ys[1], 0.0]))
+        assert (got is None) if want is None else (want in got)
