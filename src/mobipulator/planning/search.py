@@ -459,11 +459,13 @@ class _Run:
                 (),
             )
         if not goals:
+            # check_task found no proof that no standing fits (it would have said INFEASIBLE):
+            # the grasps and samples tried are no proof either.
             return self.result(
-                PlanningStatus.INFEASIBLE,
-                "no grasp of the sheet puts the robot on the desk and clear of obstacles with "
-                f"the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
-                "tried)",
+                PlanningStatus.APPROXIMATE,
+                "no grasp of the sheet tried puts the robot on the desk and clear of obstacles "
+                f"with the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
+                "tried; not a proof that none does); no plan was searched for",
                 (),
             )
         self.goals = goals
