@@ -267,6 +267,33 @@ class MotionChecker:
         """:meth:`check` in the compiled kernel: one call for every candidate."""
         assert _kernel is not None
         n = len(candidates)
+        if n == 1 and candidates[0].segments:
+            # One candidate (the search's lazily checked children): no per-candidate lists.
+            c = candidates[0]
+            segs = c.segments
+            ok = np.ones(1)
+            if len(segs) == 1:
+                W = segs[0].wheel_speeds
+                dur = np.array([segs[0].duration])
+            else:
+                W = np.array([sg.wheel_speeds for sg in segs], dtype=float)
+                dur = np.array([sg.duration for sg in segs], dtype=float)
+            self.states_checked += _kernel.check(
+                self._c_world,
+                self._c_obstacles,
+                np.zeros(len(segs)),
+                np.ascontiguousarray(c.T_desk_robot, dtype=float),
+                np.ascontiguousarray(c.T_sheet_robot, dtype=float),
+                np.ascontiguousarray(W, dtype=float),
+                dur,
+                self.resolution,
+                True,
+                _COARSE if refute_first else 0.0,
+                _REFINE_LEVELS,
+                _EPS,
+                ok,
+            )
+            return ok != 0.0
         ok = np.ones(n)
         if n == 0:
             return ok != 0.0

@@ -663,8 +663,9 @@ class _Run:
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
         lv = self.level
         n_h = max(1, round(2 * math.pi / lv.heading))
-        h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
-        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k)
+        x, y, th = T.tolist()  # scalar arithmetic: numpy's per-call cost on one pose is most of it
+        h = round(math.remainder(th, 2 * math.pi) / (2 * math.pi) * n_h) % n_h
+        return (round(x / lv.xy), round(y / lv.xy), h, k)
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
