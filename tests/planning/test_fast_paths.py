@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from conftest import require_module
 from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet, sheet_twist_at_robot
 from mobipulator.planning import reeds_shepp as rs
 from mobipulator.planning.metrics import segment_counts
@@ -111,3 +112,42 @@ def test_reachability_straight_line_and_flood_fill_agree() -> None:
         world = World(np.array([1.2, 0.6]), size, walls)
         got = separated(world, np.array([0.3, ys[0], 0.0]), np.array([1.0, ys[1], 0.0]))
         assert (got is None) if want is None else (want in got)
+
+
+@pytest.mark.parametrize("backend", ["c", "numpy"])
+def test_shortest_and_cheapest_are_the_shortest_and_the_cheapest(
+    backend: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if backend == "c":
+        require_module("mobipulator.planning._rs_kernel")
+        assert "c" in rs.BATCH_BACKENDS
+    monkeypatch.setattr(rs, "BATCH_BACKEND", backend)
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        q0, q1 = rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.5, 0.5, 3)
+        q1[2] = rng.uniform(-np.pi, np.pi)
+        w_rev, w_cusp = float(rng.choice([0.0, 0.5])), float(rng.choice([0.0, 0.05, 0.3]))
+        short, cheap = rs.shortest_and_cheapest(
+            q0, q1, 0.1, reverse_cost_per_m=w_rev, cusp_cost=w_cusp
+        )
+        assert short.length == pytest.approx(rs.distance(q0, q1, 0.1), rel=1e-9, abs=1e-9)
+        ref = rs.all_paths(q0, q1, 0.1, reverse_cost_per_m=w_rev, cusp_cost=w_cusp)[0]
+        assert cheap.cost == pytest.approx(ref.cost, rel=1e-12, abs=1e-12)
+        for path in (short, cheap):
+            np.testing.assert_allclose(rs.end_pose(path, q0)[:2], q1[:2], atol=1e-9)
+            dth = (rs.end_pose(path, q0)[2] - q1[2] + np.pi) % (2 * np.pi) - np.pi
+            assert abs(dth) < 1e-9
+
+
+def test_shortest_and_cheapest_c_kernel_equals_its_python_twin() -> None:
+    kernel = require_module("mobipulator.planning._rs_kernel")
+    rng = np.random.default_rng(13)
+    for _ in range(2000):
+        x, y = rng.uniform(-8, 8, 2)
+        phi = float(rng.uniform(-np.pi, np.pi))
+        w_rev, w_cusp = float(rng.choice([0.0, 0.5])), float(rng.choice([0.0, 0.5, 3.0]))
+        got = kernel.shortest_and_cheapest(x, y, phi, w_rev, w_cusp, rs.GEAR_TOL)
+        want = rs._shortest_and_cheapest(x, y, phi, w_rev, w_cusp)
+        assert got[0] == want[0] and got[2] == want[2]
+        np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(got[3], want[3], rtol=0, atol=1e-13)

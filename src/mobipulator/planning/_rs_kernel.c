@@ -349,6 +349,343 @@ static void path_lengths(const double *q0, Py_ssize_t s0, const double *q1, Py_s
     }
 }
 
+/*
+ * Scalar candidates: a port of reeds_shepp_words.generator_params (the eight base formulas with
+ * the C library's math, as Python's math module calls it, the time-flip, reflection and
+ * backwards transforms, and expand) for one query, for the search's analytic expansion: the
+ * first shortest candidate and the first cheapest under reversing and cusp weights, with their
+ * parameters. Used through reeds_shepp.shortest_and_cheapest.
+ */
+static double mod2pi(double a)
+{
+    double v = fmod(a, TWO_PI);
+    if (v < -PI) {
+        v += TWO_PI;
+    } else if (v > PI) {
+        v -= TWO_PI;
+    }
+    return v;
+}
+
+static void tau_omega(double u, double v, double xi, double eta, double phi, double *tau,
+                      double *omega)
+{
+    double delta = mod2pi(u - v);
+    double a = sin(u) - sin(delta);
+    double b = cos(u) - cos(delta) - 1.0;
+    double t1 = atan2(eta * a - xi * b, xi * a + eta * b);
+    double t2 = 2.0 * (cos(delta) - cos(v) - cos(u)) + 3.0;
+    *tau = t2 < 0.0 ? mod2pi(t1 + PI) : mod2pi(t1);
+    *omega = mod2pi(*tau - u + v - phi);
+}
+
+/* The base formulas: 1 and (t, u, v) in p when the word exists. */
+static int f81(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x - s, eta = y - 1.0 + c;
+    double t = atan2(eta, xi);
+    if (t >= -TOL) {
+        double v = mod2pi(phi - t);
+        if (v >= -TOL) {
+            p[0] = t;
+            p[1] = sqrt(xi * xi + eta * eta);
+            p[2] = v;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f82(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x + s, eta = y - 1.0 - c;
+    double u1 = xi * xi + eta * eta;
+    if (u1 >= 4.0) {
+        double u = sqrt(u1 - 4.0);
+        double t = mod2pi(atan2(eta, xi) + atan2(2.0, u));
+        double v = mod2pi(t - phi);
+        if (t >= -TOL && v >= -TOL) {
+            p[0] = t;
+            p[1] = u;
+            p[2] = v;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f83(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x - s, eta = y - 1.0 + c;
+    double u1 = sqrt(xi * xi + eta * eta);
+    if (u1 <= 4.0) {
+        double q = 0.25 * u1 < 1.0 ? 0.25 * u1 : 1.0;
+        double u = -2.0 * asin(q);
+        double t = mod2pi(atan2(eta, xi) + 0.5 * u + PI);
+        if (t >= -TOL && u <= TOL) {
+            p[0] = t;
+            p[1] = u;
+            p[2] = mod2pi(phi - t + u);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f87(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x + s, eta = y - 1.0 - c;
+    double rho = 0.25 * (2.0 + sqrt(xi * xi + eta * eta));
+    if (rho <= 1.0) {
+        double u = acos(rho), t, v;
+        tau_omega(u, -u, xi, eta, phi, &t, &v);
+        if (t >= -TOL && v <= TOL) {
+            p[0] = t;
+            p[1] = u;
+            p[2] = v;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f88(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x + s, eta = y - 1.0 - c;
+    double rho = (20.0 - xi * xi - eta * eta) / 16.0;
+    if (0.0 <= rho && rho <= 1.0) {
+        double u = -acos(rho), t, v;
+        if (u >= -HALF_PI - TOL) {
+            tau_omega(u, u, xi, eta, phi, &t, &v);
+            if (t >= -TOL && v >= -TOL) {
+                p[0] = t;
+                p[1] = u;
+                p[2] = v;
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+static int f89(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x - s, eta = y - 1.0 + c;
+    double rho = sqrt(xi * xi + eta * eta);
+    if (rho >= 2.0 - TOL) {
+        double r2 = rho * rho - 4.0;
+        double r = sqrt(r2 > 0.0 ? r2 : 0.0);
+        double u = 2.0 - r;
+        double t = mod2pi(atan2(eta, xi) + atan2(r, -2.0));
+        double v = mod2pi(phi - HALF_PI - t);
+        if (t >= -TOL && u <= TOL && v <= TOL) {
+            p[0] = t;
+            p[1] = u;
+            p[2] = v;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f810(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x + s, eta = y - 1.0 - c;
+    double rho = sqrt(xi * xi + eta * eta);
+    if (rho >= 2.0 - TOL) {
+        double t = atan2(xi, -eta);
+        double u = 2.0 - rho;
+        double v = mod2pi(t + HALF_PI - phi);
+        if (t >= -TOL && u <= TOL && v <= TOL) {
+            p[0] = t;
+            p[1] = u;
+            p[2] = v;
+            return 1;
+        }
+    }
+    return 0;
+}
+
+static int f811(double x, double y, double phi, double s, double c, double *p)
+{
+    double xi = x + s, eta = y - 1.0 - c;
+    double rho2 = xi * xi + eta * eta;
+    if (rho2 >= 4.0) {
+        double u = 4.0 - sqrt(rho2 - 4.0);
+        if (u <= TOL) {
+            double t = mod2pi(atan2((4.0 - u) * xi - 2.0 * eta, -2.0 * xi + (u - 4.0) * eta));
+            double v = mod2pi(t - phi);
+            if (t >= -TOL && v >= -TOL) {
+                p[0] = t;
+                p[1] = u;
+                p[2] = v;
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+typedef int (*base_formula)(double, double, double, double, double, double *);
+
+/* The bases of reeds_shepp_words._build_generators, in order: formula, pattern (0 "tuv",
+ * 1 "tu-uv", 2 "tuuv", 3 "t-h-uv", 4 "t-h-u-h-v"), whether it has a backwards variant. */
+static const struct {
+    base_formula f;
+    int pattern;
+    int backwards;
+} BASES[8] = {
+    {f81, 0, 0}, {f82, 0, 0}, {f83, 0, 1}, {f87, 1, 0},
+    {f88, 2, 0}, {f89, 3, 1}, {f810, 3, 1}, {f811, 4, 0},
+};
+
+#define N_GEN 44
+
+/* Segment parameters (units of r) of every generator in GENERATORS order: n[i] of them in
+ * seg[i] (0 where the word does not exist). */
+static void all_candidates(double x, double y, double phi, double seg[N_GEN][5], int n[N_GEN])
+{
+    int g = 0, k, b, back, refl, tf;
+    for (k = 0; k < 8; k++) {
+        for (back = 0; back <= BASES[k].backwards; back++) {
+            for (refl = 0; refl <= 1; refl++) {
+                for (tf = 0; tf <= 1; tf++) {
+                    double xx = x, yy = y, ph = phi, q[3], t, u, v, h = -HALF_PI;
+                    if (back) {
+                        double c0 = cos(phi), s0 = sin(phi);
+                        xx = x * c0 + y * s0;
+                        yy = x * s0 - y * c0;
+                    }
+                    if (tf) {
+                        xx = -xx;
+                        ph = -ph;
+                    }
+                    if (refl) {
+                        yy = -yy;
+                        ph = -ph;
+                    }
+                    n[g] = 0;
+                    if (BASES[k].f(xx, yy, ph, sin(ph), cos(ph), q)) {
+                        double out[5];
+                        int m;
+                        t = q[0];
+                        u = q[1];
+                        v = q[2];
+                        if (tf) {
+                            t = -t;
+                            u = -u;
+                            v = -v;
+                            h = HALF_PI;
+                        }
+                        switch (BASES[k].pattern) {
+                        case 0:
+                            m = 3;
+                            out[0] = t, out[1] = u, out[2] = v;
+                            break;
+                        case 1:
+                            m = 4;
+                            out[0] = t, out[1] = u, out[2] = -u, out[3] = v;
+                            break;
+                        case 2:
+                            m = 4;
+                            out[0] = t, out[1] = u, out[2] = u, out[3] = v;
+                            break;
+                        case 3:
+                            m = 4;
+                            out[0] = t, out[1] = h, out[2] = u, out[3] = v;
+                            break;
+                        default:
+                            m = 5;
+                            out[0] = t, out[1] = h, out[2] = u, out[3] = h, out[4] = v;
+                        }
+                        for (b = 0; b < m; b++) {
+                            seg[g][b] = back ? out[m - 1 - b] : out[b];
+                        }
+                        n[g] = m;
+                    }
+                    g++;
+                }
+            }
+        }
+    }
+}
+
+static PyObject *params_tuple(const double *p, int m)
+{
+    PyObject *t = PyTuple_New(m);
+    int i;
+    if (t == NULL) {
+        return NULL;
+    }
+    for (i = 0; i < m; i++) {
+        PyObject *v = PyFloat_FromDouble(p[i]);
+        if (v == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, v);
+    }
+    return t;
+}
+
+/* shortest_and_cheapest(x, y, phi, reverse_weight, cusp_weight, gear_tol) -> (i, params, j,
+ * params): the first candidate of least length and the first of least cost (length +
+ * reverse_weight * reversing length + cusp_weight * cusps, a cusp a change of gear between
+ * segments longer than gear_tol), all in units of r. */
+static PyObject *py_shortest_and_cheapest(PyObject *self, PyObject *args)
+{
+    double x, y, phi, w_rev, w_cusp, gear_tol;
+    double seg[N_GEN][5];
+    int n[N_GEN], i, k, best_i = -1, cheap_i = -1;
+    double best = INFINITY, cheap = INFINITY;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "dddddd:shortest_and_cheapest", &x, &y, &phi, &w_rev, &w_cusp,
+                          &gear_tol)) {
+        return NULL;
+    }
+    all_candidates(x, y, phi, seg, n);
+    for (i = 0; i < N_GEN; i++) {
+        double len = 0.0, rev = 0.0, last = 0.0;
+        int cusps = 0;
+        if (n[i] == 0) {
+            continue;
+        }
+        for (k = 0; k < n[i]; k++) {
+            double v = seg[i][k];
+            len += fabs(v);
+            if (v < 0.0) {
+                rev -= v;
+            }
+            if (fabs(v) > gear_tol) {
+                if (last * v < 0.0) {
+                    cusps++;
+                }
+                last = v;
+            }
+        }
+        if (len < best) {
+            best = len;
+            best_i = i;
+        }
+        double cost = len + w_rev * rev + w_cusp * cusps;
+        if (cost < cheap) {
+            cheap = cost;
+            cheap_i = i;
+        }
+    }
+    if (best_i < 0) {
+        PyErr_SetString(PyExc_ValueError, "shortest_and_cheapest: no word reaches the goal");
+        return NULL;
+    }
+    PyObject *a = params_tuple(seg[best_i], n[best_i]);
+    PyObject *b = a == NULL ? NULL : params_tuple(seg[cheap_i], n[cheap_i]);
+    if (b == NULL) {
+        Py_XDECREF(a);
+        return NULL;
+    }
+    return Py_BuildValue("(iNiN)", best_i, a, cheap_i, b);
+}
+
 /* A C-contiguous buffer of doubles; its length in doubles in *n. */
 static int get_doubles(PyObject *obj, Py_buffer *view, int writable, const char *name,
                        Py_ssize_t *n)
@@ -423,6 +760,10 @@ static PyMethodDef methods[] = {
      "Shortest Reeds-Shepp lengths in m from the poses in q0 to those in q1 (buffers of 3 * n\n"
      "or 3 float64: x, y, theta in m, m, rad; one pose is used for every query), written into\n"
      "out (a writable buffer of n float64). Poses must be finite and radius (m) > 0."},
+    {"shortest_and_cheapest", py_shortest_and_cheapest, METH_VARARGS,
+     "shortest_and_cheapest(x, y, phi, reverse_weight, cusp_weight, gear_tol) -> tuple\n\n"
+     "For the goal (x, y, phi) in the start frame in units of r: (index, parameters) of the\n"
+     "first shortest candidate word and of the first cheapest one under the weights."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -305,10 +305,10 @@ class MotionChecker:
             ok[still] = self.clearances(T0[still], S0[still]).min(-1) >= 0.0
             self.states_checked += len(still)
         if len(still) < n:
-            segs = [s for c in candidates for s in c.segments]
+            every = [sg for c in candidates for sg in c.segments]
             owner = np.repeat(np.arange(n, dtype=float), counts)
-            W = np.array([s.wheel_speeds for s in segs], dtype=float).reshape(len(segs), 4)
-            dur = np.array([s.duration for s in segs], dtype=float)
+            W = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
+            dur = np.array([sg.duration for sg in every], dtype=float)
             self.states_checked += _kernel.check(
                 self._c_world,
                 self._c_obstacles,

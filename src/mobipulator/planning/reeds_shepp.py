@@ -46,6 +46,7 @@ __all__ = [
     "path_costs",
     "path_lengths",
     "sample",
+    "shortest_and_cheapest",
     "shortest_path",
 ]
 
@@ -325,6 +326,64 @@ def shortest_path(
             best = (cost, g.word, p)
     assert best is not None  # some word reaches every goal
     return _make_path(best[1], best[2], r, a, w_rev, w_cusp)
+
+
+def shortest_and_cheapest(
+    q0: ArrayLike,
+    q1: ArrayLike,
+    radius: float,
+    *,
+    reverse_cost_per_m: float = 0.0,
+    cusp_cost: float = 0.0,
+) -> tuple[ReedsSheppPath, ReedsSheppPath]:
+    """The shortest candidate path from q0 to q1 and the cheapest under the weights, from one
+    evaluation of every candidate (the search's analytic expansion wants both).
+
+    Both are candidates of :func:`all_paths`, the first of least length and the first of least
+    cost in its order (lengths summed in plain floating point, not ``math.fsum``, so a tie may
+    resolve another way than :func:`shortest_path`, whose lengths-only kernel also rounds
+    differently). Evaluated by the C kernel (a port of ``generator_params``) when the batch
+    backend is "c", else in Python. Arguments and errors as for :func:`shortest_path`.
+    """
+    a = _check_pose(q0, "q0")
+    b = _check_pose(q1, "q1")
+    r = _check_radius(radius)
+    w_rev = _check_weight(reverse_cost_per_m, "reverse_cost_per_m")
+    w_cusp = _check_weight(cusp_cost, "cusp_cost")
+    x, y, phi = _local_goal(a, b, r)
+    if BATCH_BACKEND == "c" and _c_kernel is not None:
+        i, p, j, q = _c_kernel.shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r, GEAR_TOL)
+    else:
+        i, p, j, q = _shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r)
+    return (
+        _make_path(GENERATORS[i].word, p, r, a, w_rev, w_cusp),
+        _make_path(GENERATORS[j].word, q, r, a, w_rev, w_cusp),
+    )
+
+
+def _shortest_and_cheapest(
+    x: float, y: float, phi: float, w_rev: float, w_cusp: float
+) -> tuple[int, tuple[float, ...], int, tuple[float, ...]]:
+    """:func:`shortest_and_cheapest` in units of r, in Python (the C kernel's twin)."""
+    best = cheap = math.inf
+    out: list[Any] = [-1, (), -1, ()]
+    for g, p in all_candidates(x, y, phi):
+        length = rev = last = 0.0
+        cusps = 0
+        for v in p:
+            length += abs(v)
+            if v < 0.0:
+                rev -= v
+            if abs(v) > GEAR_TOL:
+                if last * v < 0.0:
+                    cusps += 1
+                last = v
+        cost = length + w_rev * rev + w_cusp * cusps
+        if length < best:
+            best, out[0], out[1] = length, g.index, p
+        if cost < cheap:
+            cheap, out[2], out[3] = cost, g.index, p
+    return out[0], out[1], out[2], out[3]
 
 
 def _candidates(

@@ -616,15 +616,10 @@ class _Run:
         the cheapest under the reversal weight when that is another path (it may collide where
         the shortest does not, or the other way round). Paths that miss the goal are dropped."""
         Q0 = rear_axle_pose(self.robot, T)
-        paths = [reeds_shepp.shortest_path(Q0, Q_goal, self.r)]
-        # A path without cusps is also the cheapest under any cusp cost.
-        cusps = sum(
-            1
-            for p, q in itertools.pairwise(paths[0].segments)
-            if _kind_length(p)[1] * _kind_length(q)[1] < 0
+        # Both from one evaluation of the candidate words (the C kernel where built).
+        paths = list(
+            reeds_shepp.shortest_and_cheapest(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m)
         )
-        if self.cusp_cost_m > 0 and cusps:
-            paths.append(reeds_shepp.shortest_path(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m))
         out: list[tuple[Segment, ...]] = []
         words: set[tuple[tuple[str, float], ...]] = set()
         for path in paths:
