@@ -15,7 +15,7 @@
  *
  * Python interface (no numpy C API: plain buffers of C doubles, as in _rs_kernel.c):
  *     clearances(world, obstacles, T, S, out) -> None
- *     check(world, obstacles, owner, T0, S0, W, dur, resolution, certify, coarse,
+ *     check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse,
  *           levels, eps, ok) -> int (states evaluated)
  * world: the WORLD_LEN doubles laid out as the P_* indices below. obstacles: [count, then per
  * obstacle: vertex count K, centre x, centre y, bounding radius, K vertices (x, y)]. T, S: n
@@ -24,7 +24,8 @@
  * check: segments j = 0..m-1 belong to candidate owner[j] (non-decreasing, as doubles); the
  * first segment of a candidate starts at T0[owner], S0[owner] (one pose per candidate), each
  * later one where the previous ends (SE(2) exponential of its twist times its duration). W:
- * m * 4 wheel speeds [rad/s], dur: m durations [s]. ok: one double per candidate, 1 on entry
+ * m * 4 wheel speeds [rad/s], dur: m durations [s], modes: m contact-mode codes (0 dual, 1
+ * side-drag, 2 null-space, as mobipulator.kinematics numbers them). ok: one double per candidate, 1 on entry
  * for candidates to check; set to 0 where a motion is refused. The GIL is released while the
  * loops run. coarse > 0: an uncertified pass at coarse * resolution first (a sample that breaks
  * a constraint is a proof), the main pass on the candidates it leaves.
@@ -269,8 +270,11 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
     return best;
 }
 
-/* One row of clearance_matrix at the robot pose T (desk) and S (sheet); returns its minimum. */
-static double clearance_row(const World *w, Pose T, Pose S, double *out)
+/* One row of clearance_matrix at the robot pose T (desk) and S (sheet) in contact mode `mode`
+ * (0 dual, 1 side-drag, 2 null-space: the codes of mobipulator.kinematics); returns its
+ * minimum. The mode sets the first four (contact) columns: dual, hands 1, 2 on the sheet and
+ * feet 3, 4 off it; side drag, wheels 2, 4 on and 1, 3 off; null space, none (+inf). */
+static double clearance_row(const World *w, Pose T, Pose S, int mode, double *out)
 {
     const double *p = w->p;
     double a = p[P_A], b = p[P_B], hw = p[P_HALF_WIDTH];
@@ -280,11 +284,25 @@ static double clearance_row(const World *w, Pose T, Pose S, double *out)
     double ct = cos(T.th), st = sin(T.th);
     double hdx = 0.5 * p[P_DESK_W], hdy = 0.5 * p[P_DESK_D];
     int i;
+    double sd[4];
     for (i = 0; i < 4; i++) {
         double px = S.x + cs * wx[i] - ss * wy[i];
         double py = S.y + ss * wx[i] + cs * wy[i];
-        double sd = inside_box(px, py, p[P_SHEET_HX], p[P_SHEET_HY]);
-        out[i] = i < 2 ? sd - hw - p[P_M_HANDS] : -sd - hw - p[P_M_FEET];
+        sd[i] = inside_box(px, py, p[P_SHEET_HX], p[P_SHEET_HY]);
+    }
+    if (mode == 1) {
+        out[0] = sd[1] - hw - p[P_M_HANDS];
+        out[1] = sd[3] - hw - p[P_M_HANDS];
+        out[2] = -sd[0] - hw - p[P_M_FEET];
+        out[3] = -sd[2] - hw - p[P_M_FEET];
+    } else if (mode == 2) {
+        for (i = 0; i < 4; i++) {
+            out[i] = INFINITY;
+        }
+    } else {
+        for (i = 0; i < 4; i++) {
+            out[i] = i < 2 ? sd[i] - hw - p[P_M_HANDS] : -sd[i] - hw - p[P_M_FEET];
+        }
     }
     double lo = out[0];
     for (i = 1; i < 4; i++) {
@@ -333,6 +351,7 @@ typedef struct {
     double xi[3], xr[3];
     double V;
     double eps;
+    int mode;
     int ncol;
     int levels;
     long long states;
@@ -343,7 +362,7 @@ static double row_at(Segment *g, double t, double *row)
     Pose T = compose(g->T0, se2_exp(g->xi, t));
     Pose S = compose(g->S0, se2_exp(g->xr, t));
     g->states++;
-    return clearance_row(g->w, T, S, row);
+    return clearance_row(g->w, T, S, g->mode, row);
 }
 
 /* True when some column has c0 + c1 < lim. */
@@ -381,11 +400,17 @@ static int refine(Segment *g, double a, double b, const double *c0, const double
     return 1;
 }
 
-/* Twists over desk and sheet (kinematics.robot_twist, robot_twist_relative_to_sheet) and the
- * speed bound of MotionChecker._speed_bound, for wheel speeds w. */
-static void twists(const double *p, const double *w, double *xi, double *xr, double *V)
+/* Twists over desk and sheet (kinematics.mode_twists: robot_twist and
+ * robot_twist_relative_to_sheet of the dual equivalent) and the speed bound of
+ * MotionChecker._speed_bound, for wheel speeds w_in in contact mode `mode`. */
+static void twists(const double *p, const double *w_in, int mode, double *xi, double *xr,
+                   double *V)
 {
     double a = p[P_A], b = p[P_B], c = p[P_C];
+    /* kinematics.dual_equivalent: in side drag the wheels (w1, w2, w3, w4) move the robot as
+     * (w2, w2, w1, w1) do in dual mode. */
+    double side[4] = {w_in[1], w_in[1], w_in[0], w_in[0]};
+    const double *w = mode == 1 ? side : w_in;
     double diff = w[3] - w[2];
     xi[0] = 0.5 * c * (w[2] + w[3]);
     xi[1] = a * c / (2 * b) * diff;
@@ -441,8 +466,9 @@ static int check_segment(Segment *g, double dur, double resolution, int certify)
 
 /* One pass over all segments of candidates still ok; returns the states evaluated. */
 static long long check_pass(const World *w, const double *owner, const double *T0,
-                            const double *S0, const double *W, const double *dur, Py_ssize_t m,
-                            double resolution, int certify, int levels, double eps, double *ok)
+                            const double *S0, const double *W, const double *dur,
+                            const double *modes, Py_ssize_t m, double resolution, int certify,
+                            int levels, double eps, double *ok)
 {
     Segment g;
     Py_ssize_t j;
@@ -463,7 +489,8 @@ static long long check_pass(const World *w, const double *owner, const double *T
             g.S0.th = S0[3 * o + 2];
             last = o;
         }
-        twists(w->p, W + 4 * j, g.xi, g.xr, &g.V);
+        g.mode = (int)modes[j];
+        twists(w->p, W + 4 * j, g.mode, g.xi, g.xr, &g.V);
         if (ok[o] != 0.0 && !check_segment(&g, dur[j], resolution, certify)) {
             ok[o] = 0.0;
         }
@@ -591,7 +618,7 @@ static PyObject *py_clearances(PyObject *self, PyObject *args)
         for (i = 0; i < nT / 3; i++) {
             Pose t = {T[3 * i], T[3 * i + 1], T[3 * i + 2]};
             Pose s = {S[3 * i], S[3 * i + 1], S[3 * i + 2]};
-            clearance_row(&w, t, s, out + NCOL * i);
+            clearance_row(&w, t, s, 0, out + NCOL * i);
         }
         Py_END_ALLOW_THREADS
         free((void *)w.ob);
@@ -608,40 +635,44 @@ static PyObject *py_clearances(PyObject *self, PyObject *args)
 
 static PyObject *py_check(PyObject *self, PyObject *args)
 {
-    PyObject *obj[8];
-    const char *names[8] = {"world", "obstacles", "owner", "T0", "S0", "W", "dur", "ok"};
-    Py_buffer buf[8];
-    Py_ssize_t len[8];
+    PyObject *obj[9];
+    const char *names[9] = {"world", "obstacles", "owner", "T0", "S0", "W", "dur", "modes", "ok"};
+    Py_buffer buf[9];
+    Py_ssize_t len[9];
     double resolution, coarse, eps;
     int certify, levels, i, got = 0;
     World w;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOdpdidO:check", &obj[0], &obj[1], &obj[2], &obj[3],
-                          &obj[4], &obj[5], &obj[6], &resolution, &certify, &coarse,
-                          &levels, &eps, &obj[7])) {
+    if (!PyArg_ParseTuple(args, "OOOOOOOOdpdidO:check", &obj[0], &obj[1], &obj[2], &obj[3],
+                          &obj[4], &obj[5], &obj[6], &obj[7], &resolution, &certify, &coarse,
+                          &levels, &eps, &obj[8])) {
         return NULL;
     }
-    for (i = 0; i < 8; i++) {
-        if (get_doubles(obj[i], &buf[i], i == 7, names[i], &len[i]) != 0) {
+    for (i = 0; i < 9; i++) {
+        if (get_doubles(obj[i], &buf[i], i == 8, names[i], &len[i]) != 0) {
             break;
         }
         got++;
     }
     PyObject *result = NULL;
-    if (got == 8) {
-        Py_ssize_t m = len[2], n = len[7], j;
+    if (got == 9) {
+        Py_ssize_t m = len[2], n = len[8], j;
+        const double *modes = (const double *)buf[7].buf;
         int bad = len[3] != 3 * n || len[4] != 3 * n || len[5] != 4 * m || len[6] != m ||
+                  len[7] != m ||
                   !(resolution > 0.0) || !(coarse >= 0.0) || levels < 0 || levels > MAX_LEVELS || !(eps >= 0.0);
         const double *owner = (const double *)buf[2].buf;
         for (j = 0; j < m && !bad; j++) {
             double o = owner[j];
             bad = !(o >= 0.0) || !(o < (double)n) || o != floor(o) ||
-                  (j > 0 && o < owner[j - 1]);
+                  (j > 0 && o < owner[j - 1]) ||
+                  !(modes[j] == 0.0 || modes[j] == 1.0 || modes[j] == 2.0);
         }
         if (bad) {
             PyErr_Format(PyExc_ValueError,
                          "check: expected owner of m non-decreasing candidate indices < n, T0 "
-                         "and S0 of n poses, W of m * 4 and dur of m doubles, ok of n doubles, "
+                         "and S0 of n poses, W of m * 4, dur of m doubles and modes of m codes "
+                         "0, 1 or 2, ok of n doubles, "
                          "resolution > 0, coarse >= 0, 0 <= levels <= %d, eps >= 0 (got m = %zd, n = %zd)",
                          MAX_LEVELS, m, n);
         } else if (make_world((const double *)buf[0].buf, len[0], (const double *)buf[1].buf,
@@ -651,15 +682,15 @@ static PyObject *py_check(PyObject *self, PyObject *args)
             const double *S0 = (const double *)buf[4].buf;
             const double *W = (const double *)buf[5].buf;
             const double *dur = (const double *)buf[6].buf;
-            double *ok = (double *)buf[7].buf;
+            double *ok = (double *)buf[8].buf;
             Py_BEGIN_ALLOW_THREADS
             if (coarse > 0.0) {
                 /* Coarse, uncertified pass first: a bad sample is a proof. */
-                states += check_pass(&w, owner, T0, S0, W, dur, m, coarse * resolution, 0,
-                                     levels, eps, ok);
+                states += check_pass(&w, owner, T0, S0, W, dur, modes, m,
+                                     coarse * resolution, 0, levels, eps, ok);
             }
-            states += check_pass(&w, owner, T0, S0, W, dur, m, resolution, certify, levels, eps,
-                                 ok);
+            states += check_pass(&w, owner, T0, S0, W, dur, modes, m, resolution, certify,
+                                 levels, eps, ok);
             Py_END_ALLOW_THREADS
             free((void *)w.ob);
             result = PyLong_FromLongLong(states);
@@ -676,7 +707,7 @@ static PyMethodDef methods[] = {
      "clearances(world, obstacles, T, S, out) -> None\n\n"
      "Rows of constraints.clearance_matrix (11 columns) at n states into out (n * 11 float64)."},
     {"check", py_check, METH_VARARGS,
-     "check(world, obstacles, owner, T0, S0, W, dur, resolution, certify, coarse, "
+     "check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse, "
      "levels, eps, ok) -> int\n\n"
      "Certified validity of candidate motions (see the module source); clears ok[i] for the\n"
      "refused ones and returns the number of states evaluated."},

@@ -18,6 +18,7 @@ def check(
     S0: object,
     W: object,
     dur: object,
+    modes: object,
     resolution: float,
     certify: bool,
     coarse: float,

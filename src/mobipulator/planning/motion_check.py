@@ -55,6 +55,10 @@ try:
 except ImportError:
     _kernel = None
 
+#: Contact-mode codes of the kernel, by a segment's ``mode`` (the numbering of
+#: mobipulator.kinematics; a segment without one is dual).
+_MODE_CODES = {"dual": 0.0, "side-drag": 1.0, "null-space": 2.0}
+
 BACKENDS: tuple[str, ...] = ("c", "numpy") if _kernel is not None else ("numpy",)
 """Backends of :class:`MotionChecker` in this installation, fastest first."""
 
@@ -278,6 +282,7 @@ class MotionChecker:
             else:
                 W = np.array([sg.wheel_speeds for sg in segs], dtype=float)
                 dur = np.array([sg.duration for sg in segs], dtype=float)
+            modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in segs])
             self.states_checked += _kernel.check(
                 self._c_world,
                 self._c_obstacles,
@@ -286,6 +291,7 @@ class MotionChecker:
                 np.ascontiguousarray(c.T_sheet_robot, dtype=float),
                 np.ascontiguousarray(W, dtype=float),
                 dur,
+                modes,
                 self.resolution,
                 True,
                 _COARSE if refute_first else 0.0,
@@ -309,6 +315,7 @@ class MotionChecker:
             owner = np.repeat(np.arange(n, dtype=float), counts)
             W = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
             dur = np.array([sg.duration for sg in every], dtype=float)
+            modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
             self.states_checked += _kernel.check(
                 self._c_world,
                 self._c_obstacles,
@@ -317,6 +324,7 @@ class MotionChecker:
                 S0,
                 W,
                 dur,
+                modes,
                 self.resolution,
                 True,
                 _COARSE if refute_first else 0.0,
