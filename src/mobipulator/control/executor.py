@@ -50,10 +50,12 @@ from mobipulator.control.estimator import (
     ROBOT,
     SHEET,
     EstimatorOptions,
+    FusionOutcome,
     PoseEstimator,
     predict_mean,
 )
 from mobipulator.control.result import (
+    MEASUREMENT_FATES,
     RunEvent,
     RunResult,
     RunStatus,
@@ -220,10 +222,19 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 CORRECTION_MOVES = ("hands", "four-wheel")
 
 _BLOCKED = "the next step would break"
+_FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
-class _Stop(Exception):
-    """The run must stop now; the message is the reason."""
+class RunStopped(Exception):
+    """The run must stop now; the message is the reason.
+
+    The executor raises it itself (camera lost, no plan, time limit); a Physics or a Sensor may
+    raise it too (the robot link when the board resets or the link fails, a camera that is
+    gone): the run then ends like any other safe stop, with a FAILED result that names it.
+    """
+
+
+_Stop = RunStopped
 
 
 class _Recorder:
@@ -239,8 +250,10 @@ class _Recorder:
         self.cov_sheet: list[FloatArray] = []
         self.commands: list[FloatArray] = []
         self.measurements: list[list[float]] = []
+        self.fates: list[tuple[int, int]] = []
         self.events: list[RunEvent] = []
         self.plans: list[tuple[float, Plan]] = []
+        self.plan_starts: list[State] = []
 
     def sample(
         self, t: float, true: State, est_x: FloatArray, est_P: FloatArray, w: FloatArray
@@ -254,16 +267,30 @@ class _Recorder:
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def measurement(self, m: Measurement) -> None:
+    def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
         r = nan3 if m.robot is None else [float(v) for v in m.robot]
         s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
         self.measurements.append([m.time, *r, *s])
+        gated = {name for name, _ in out.rejected}
+
+        def fate(name: str, pose: FloatArray | None) -> int:
+            if pose is None:
+                return _FATE["unseen"]
+            if out.dropped:
+                return _FATE["late"]
+            if name in out.reacquired:
+                return _FATE["reacquired"]
+            return _FATE["gated"] if name in gated else _FATE["fused"]
+
+        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
 
     def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
         self.events.append(RunEvent(t, kind, detail, data))
 
-    def trace(self) -> RunTrace:
+    def trace(self, sensor: object = None) -> RunTrace:
+        """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
+
         def arr(xs: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
             return np.stack(xs) if xs else np.zeros((0, *shape))
 
@@ -278,6 +305,8 @@ class _Recorder:
             arr(self.cov_sheet, (2, 2)),
             arr(self.commands, (4,)),
             meas,
+            np.array(self.fates, dtype=int).reshape(-1, 2),
+            np.array(getattr(sensor, "lost_frame_times", ()), dtype=float),
         )
 
 
@@ -346,6 +375,7 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        self.given: Plan | None = None
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -399,8 +429,8 @@ class _ClosedLoop:
         # The estimator's clock follows the world's (they may differ by rounding).
         self.est.time = self.physics.time
         for m in self.sensor.poll():
-            self.rec.measurement(m)
             out = self.est.fuse(m)
+            self.rec.measurement(m, out)
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -468,9 +498,10 @@ class _ClosedLoop:
         self.planning_time += spent
         now = self.physics.time
         if plan is None:
-            self.rec.event(now, "plan-failed", f"{why}: {reason}")
+            self.rec.event(now, "plan-failed", f"{why}: {reason}", replan=bool(self.rec.plans))
             return None
         self.rec.plans.append((now, plan))
+        self.rec.plan_starts.append(start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -637,6 +668,10 @@ class _ClosedLoop:
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
         while True:
             self.stand_still(self.o.settle_s)
+            while self.lost_reported:
+                # No pose fused lately: the estimate cannot judge the end; wait for the camera
+                # (the uncertainty bound or the world-time limit ends a wait that lasts).
+                self.stand_still(self.o.settle_s)
             delta, ep, ea = self.estimated_error()
             now = self.physics.time
             size = ep / tol_p + ea / tol_a
@@ -727,7 +762,22 @@ class _ClosedLoop:
                     f"the camera never saw the {' and the '.join(unseen)} "
                     f"in the first {self.o.settle_s:.2f} s"
                 )
-            ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+            ref: PlanReference | None
+            if self.given is not None:
+                now = self.physics.time
+                self.rec.plans.append((now, self.given))
+                self.rec.plan_starts.append(self.est.state)
+                self.rec.event(
+                    now,
+                    "plan",
+                    "the given plan, from the estimate",
+                    duration_s=self.given.duration,
+                    segments=len(self.given.segments),
+                    planning_time_s=0.0,
+                )
+                ref = PlanReference(self.given, self.est.state)
+            else:
+                ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
             if ref is None:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
@@ -781,7 +831,8 @@ class _ClosedLoop:
             planning_time_s=self.planning_time,
             events=tuple(self.rec.events),
             plans=tuple(self.rec.plans),
-            trace=self.rec.trace(),
+            trace=self.rec.trace(self.sensor),
+            plan_starts=tuple(self.rec.plan_starts),
         )
 
 
@@ -790,13 +841,18 @@ def run_closed_loop(
     physics: Physics,
     sensor: Sensor,
     options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
-    see the module docstring for the procedure.
+    see the module docstring for the procedure. ``plan``: track this plan first (from the
+    estimate after the first settle) instead of planning; replans and the corrective phase
+    are as usual.
     """
-    return _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions()).run()
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop.given = plan
+    return loop.run()
 
 
 def run_open_loop(
@@ -820,6 +876,7 @@ def run_open_loop(
         ref = None
     else:
         rec.plans.append((physics.time, plan))
+        rec.plan_starts.append(start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6
@@ -856,4 +913,5 @@ def run_open_loop(
         events=tuple(rec.events),
         plans=tuple(rec.plans),
         trace=rec.trace(),
+        plan_starts=tuple(rec.plan_starts),
     )
