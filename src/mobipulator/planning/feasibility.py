@@ -33,7 +33,7 @@ from mobipulator.world import World
 #: Standing cells of the first level of :func:`goal_standings` (x, y, heading).
 _FIRST_GRID = (16, 16, 24)
 #: :func:`goal_standings` gives up (no claim) past this many evaluated cells or levels.
-_MAX_CELLS = 300_000
+_MAX_CELLS = 100_000
 _MAX_LEVELS = 12
 
 

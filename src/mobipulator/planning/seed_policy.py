@@ -419,7 +419,8 @@ class SeedPolicy:
         t0 = time.perf_counter()
         # Leave room for assembling the result inside the budget.
         run = _Run(scenario, self.options, t0 + 0.97 * time_budget)
-        reason = check_task(scenario)
+        # The feasibility proofs may use half the budget (they give up, claiming nothing, then).
+        reason = check_task(scenario, t0 + 0.5 * time_budget)
         if reason is not None:
             status = PlanningStatus.INFEASIBLE
         else:
