@@ -459,11 +459,13 @@ class _Run:
                 (),
             )
         if not goals:
+            # check_task found no proof that no standing fits (it would have said INFEASIBLE):
+            # the grasps and samples tried are no proof either.
             return self.result(
-                PlanningStatus.INFEASIBLE,
-                "no grasp of the sheet puts the robot on the desk and clear of obstacles with "
-                f"the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
-                "tried)",
+                PlanningStatus.APPROXIMATE,
+                "no grasp of the sheet tried puts the robot on the desk and clear of obstacles "
+                f"with the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
+                "tried; not a proof that none does); no plan was searched for",
                 (),
             )
         self.goals = goals
@@ -614,15 +616,10 @@ class _Run:
         the cheapest under the reversal weight when that is another path (it may collide where
         the shortest does not, or the other way round). Paths that miss the goal are dropped."""
         Q0 = rear_axle_pose(self.robot, T)
-        paths = [reeds_shepp.shortest_path(Q0, Q_goal, self.r)]
-        # A path without cusps is also the cheapest under any cusp cost.
-        cusps = sum(
-            1
-            for p, q in itertools.pairwise(paths[0].segments)
-            if _kind_length(p)[1] * _kind_length(q)[1] < 0
+        # Both from one evaluation of the candidate words (the C kernel where built).
+        paths = list(
+            reeds_shepp.shortest_and_cheapest(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m)
         )
-        if self.cusp_cost_m > 0 and cusps:
-            paths.append(reeds_shepp.shortest_path(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m))
         out: list[tuple[Segment, ...]] = []
         words: set[tuple[tuple[str, float], ...]] = set()
         for path in paths:
@@ -661,8 +658,9 @@ class _Run:
     def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
         lv = self.level
         n_h = max(1, round(2 * math.pi / lv.heading))
-        h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
-        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k)
+        x, y, th = T.tolist()  # scalar arithmetic: numpy's per-call cost on one pose is most of it
+        h = round(math.remainder(th, 2 * math.pi) / (2 * math.pi) * n_h) % n_h
+        return (round(x / lv.xy), round(y / lv.xy), h, k)
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
