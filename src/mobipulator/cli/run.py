@@ -56,7 +56,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     sc = scenario_arg(args.scenario)
     model = args.physics or sc.physics.model
     physics = physics_for(sc, model)
-    options = ExecutorOptions()
+    options = ExecutorOptions(warm_start=args.warm_replans)
     if args.open_loop:
         result = run_open_loop(sc, physics, options)
     else:
@@ -128,6 +128,12 @@ def register(sub: Any) -> None:
         "slower: the whole chain), with the [sensing] table's rate, latency and dropout",
     )
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
+    p.add_argument(
+        "--warm-replans",
+        action="store_true",
+        help="a replan first tries to rejoin the plan being followed (faster replans; no better "
+        "end result measured at the default budget, docs/closed-loop.md)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument(
         "--plot",

@@ -79,6 +79,7 @@ from mobipulator.kinematics import (
 from mobipulator.physics import Physics
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.search import SearchPlanner
+from mobipulator.planning.warm import PreviousPlan, warm_replan
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
@@ -126,6 +127,12 @@ class ExecutorOptions:
         correction_gain_max: a four-wheel corrective move asks for ``1 / share`` times the
             error, ``share`` the part of the last one the sheet made, at most this (>= 1;
             1: no gain).
+        warm_start: a replan first tries to rejoin the plan being followed a little ahead
+            (a Reeds-Shepp carry onto it, then its rest), checked in the exact simulator,
+            before the search planner plans from scratch (:mod:`mobipulator.planning.warm`).
+        max_rejoins_in_a_row: (warm_start) after this many replans in a row that rejoined,
+            the next one plans from scratch: a carry that skidded once skids again when the
+            robot is brought back onto it.
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
         tracking: the feedback gains.
         estimator: the estimator's options.
@@ -158,6 +165,8 @@ class ExecutorOptions:
     correction_room_m: float = 0.01
     skid_std_fraction: float = 1.0
     correction_gain_max: float = 3.0
+    warm_start: bool = False
+    max_rejoins_in_a_row: int = 1
     max_time_s: float | None = None
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
@@ -192,7 +201,7 @@ class ExecutorOptions:
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections"):
+        for name in ("max_replans", "max_corrections", "max_rejoins_in_a_row"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise InvalidValueError(name, v, "an integer >= 0")
@@ -302,10 +311,9 @@ class _Recorder:
         )
 
 
-def _plan(
-    scenario: Scenario, start: State, options: ExecutorOptions, budget: float, margin: float
-) -> tuple[Plan | None, str, float]:
-    """Plan from ``start`` (robot, shape): the plan (None when none), the reason, wall time."""
+def planning_scenario(scenario: Scenario, start: State, margin: float) -> Scenario:
+    """The task the executor plans: from ``start`` to the scenario's goal, every margin widened
+    by ``margin`` [m]."""
     m = scenario.world.margins
     world = replace(
         scenario.world,
@@ -318,15 +326,36 @@ def _plan(
             obstacles=m.obstacles + margin,
         ),
     )
-    sc = replace(
+    return replace(
         scenario,
         world=world,
         robot_start=np.asarray(start.T_desk_robot, dtype=float),
         sheet_start=np.asarray(start.T_desk_sheet, dtype=float),
     )
-    opts = {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+
+
+def planner_options(options: ExecutorOptions) -> dict[str, Any]:
+    """The search planner's options the executor plans with."""
+    return {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+
+
+def _plan(
+    scenario: Scenario,
+    start: State,
+    options: ExecutorOptions,
+    budget: float,
+    margin: float,
+    previous: PreviousPlan | None = None,
+) -> tuple[Plan | None, str, float]:
+    """Plan from ``start`` (robot, shape): the plan (None when none), the reason, wall time.
+    With ``previous``, warm-started (:func:`~mobipulator.planning.warm.warm_replan`)."""
+    sc = planning_scenario(scenario, start, margin)
+    opts = planner_options(options)
     t0 = wallclock.perf_counter()
-    result = SearchPlanner(**opts).plan(sc, time_budget=budget)
+    if previous is not None:
+        result = warm_replan(sc, previous, budget, opts)
+    else:
+        result = SearchPlanner(**opts).plan(sc, time_budget=budget)
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
@@ -334,7 +363,9 @@ def _plan(
         PlanningStatus.TIMEOUT,
     )
     plan = result.plan if usable and result.plan.segments else None
-    return plan, f"{result.status.value}: {result.reason}", spent
+    how = result.stats.get("warm_start")
+    reason = f"{result.status.value}: {result.reason}"
+    return plan, reason if how is None else f"{how}, {reason}", spent
 
 
 def _tolerance(scenario: Scenario, options: ExecutorOptions) -> tuple[float, float]:
@@ -367,6 +398,9 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        self.ref: PlanReference | None = None  # the plan being followed, and how far
+        self.tau = 0.0
+        self.rejoins_in_a_row = 0
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -475,21 +509,33 @@ class _ClosedLoop:
     # ------------------------------------------------------------------------------------
     # Phases
 
-    def plan(self, budget: float, why: str) -> PlanReference | None:
+    def plan(
+        self, budget: float, why: str, previous: PreviousPlan | None = None
+    ) -> PlanReference | None:
         """Plan from the estimate with the margins widened by ``plan_margin_m`` (times one more
         for every replan in a row caused by a refused command, up to 4: the plan that led to a
         boundary once will not be tried at the same distance again), or, failing that, with the
         scenario's margins."""
         start = self.est.state
         margin = self.o.plan_margin_m * (1 + min(self.blocked_in_a_row, 3))
-        plan, reason, spent = _plan(self.sc, start, self.o, budget, margin)
+        plan, reason, spent = _plan(self.sc, start, self.o, budget, margin, previous)
         if plan is None and margin > 0:
-            plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0)
+            margin = 0.0
+            plan, reason, spent2 = _plan(self.sc, start, self.o, budget, 0.0, previous)
             spent += spent2
         self.planning_time += spent
         now = self.physics.time
         if plan is None:
-            self.rec.event(now, "plan-failed", f"{why}: {reason}", replan=bool(self.rec.plans))
+            self.rec.event(
+                now,
+                "plan-failed",
+                f"{why}: {reason}",
+                replan=bool(self.rec.plans),
+                margin_m=margin,
+                progress_s=self.tau,
+                start_robot=[float(v) for v in start.T_desk_robot],
+                start_sheet=[float(v) for v in start.T_desk_sheet],
+            )
             return None
         self.rec.plans.append((now, plan))
         self.rec.plan_starts.append(start)
@@ -500,6 +546,9 @@ class _ClosedLoop:
             duration_s=plan.duration,
             segments=len(plan.segments),
             planning_time_s=spent,
+            margin_m=margin,
+            warm_start=reason.split(",")[0] if previous is not None else None,
+            progress_s=self.tau if self.rec.plans[:-1] else None,
         )
         return PlanReference(plan, start)
 
@@ -509,7 +558,16 @@ class _ClosedLoop:
         self.replans += 1
         self.blocked_in_a_row = self.blocked_in_a_row + 1 if why.startswith(_BLOCKED) else 0
         self.stand_still(self.o.settle_s)
-        return self.plan(self.o.replan_budget_s, why)
+        previous = None
+        warm = self.o.warm_start and self.rejoins_in_a_row < self.o.max_rejoins_in_a_row
+        if warm and self.ref is not None:
+            r = self.ref
+            previous = PreviousPlan(r.plan, State(r.T[0].copy(), r.S[0].copy()), self.tau)
+        new = self.plan(self.o.replan_budget_s, why, previous)
+        last = self.rec.events[-1]
+        rejoined = last.kind == "replan" and last.data.get("warm_start") == "rejoin"
+        self.rejoins_in_a_row = self.rejoins_in_a_row + 1 if rejoined else 0
+        return new
 
     def deviation(self, ref: State) -> str | None:
         o, e = self.o, self.est.state
@@ -532,6 +590,7 @@ class _ClosedLoop:
         scaled down by to respect the servos' limit (time-scaling: a drive that slips needs a
         larger command, and the plan waits for it rather than running ahead)."""
         tau = 0.0
+        self.ref, self.tau = ref, 0.0
         limit = self.robot.max_wheel_speed
         while tau < ref.duration - 1e-9:
             why = self.deviation(ref.at(tau)[0])
@@ -548,6 +607,7 @@ class _ClosedLoop:
                 return f"{_BLOCKED} {bad} at the estimate"
             self.tick(w)
             tau += self.dt * scale
+            self.tau = tau
         return None
 
     def estimated_error(self) -> tuple[FloatArray, float, float]:

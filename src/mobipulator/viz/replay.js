@@ -681,7 +681,8 @@
     if (!RUN.replan_list.length) rl.innerHTML = "<li style='color:#666;list-style:none;margin-left:-22px'>none</li>";
     RUN.replan_list.forEach((r) => {
       const li = document.createElement("li");
-      li.textContent = `${fmt(r.time, 2)} s: ${r.reason}` + (r.planned ? "" : " (no plan)");
+      li.textContent = `${fmt(r.time, 2)} s: ${r.reason}` +
+        (r.planned ? (r.how === "rejoin" ? " (rejoined the plan)" : "") : " (no plan)");
       li.addEventListener("click", () => { pause(); setTime(r.time); });
       rl.appendChild(li);
     });

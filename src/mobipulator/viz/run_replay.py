@@ -59,14 +59,21 @@ def replans_of(result: RunResult) -> list[dict[str, Any]]:
     for e in result.events:
         if e.kind in ("plan", "replan"):
             if e.kind == "replan":
-                out.append({"time": e.time, "reason": e.detail, "planned": True, "plan": k})
+                how = e.data.get("warm_start")
+                out.append(
+                    {"time": e.time, "reason": e.detail, "planned": True, "plan": k, "how": how}
+                )
             k += 1
         elif e.kind == "plan-failed" and e.data.get("replan"):
-            out.append({"time": e.time, "reason": e.detail, "planned": False, "plan": None})
+            out.append(
+                {"time": e.time, "reason": e.detail, "planned": False, "plan": None, "how": None}
+            )
     stops = [e for e in result.events if e.kind == "stop"]
     if len(out) < result.replans and stops:
         e = stops[-1]
-        out.append({"time": e.time, "reason": e.detail, "planned": False, "plan": None})
+        out.append(
+            {"time": e.time, "reason": e.detail, "planned": False, "plan": None, "how": None}
+        )
     return out
 
 
