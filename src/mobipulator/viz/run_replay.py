@@ -57,6 +57,8 @@ def replans_of(result: RunResult) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     k = 0  # plans seen
     for e in result.events:
+        if e.kind in ("replan", "plan-failed") and e.data.get("retry") and out:
+            out.pop()  # the same replan tried again with a longer budget
         if e.kind in ("plan", "replan"):
             if e.kind == "replan":
                 how = e.data.get("warm_start")
