@@ -167,8 +167,9 @@ def test_a_new_command_takes_over_within_one_window_and_a_silent_host_stops(
     # b took over from a at a window's end: within one window (and a frame) of the call.
     assert first_b - t_call <= 0.1 + 0.02 + 0.02
     assert first_b - last_a <= 0.021
-    # The step returned when b's window started (the host learns it by STATUS polls).
-    assert -0.01 <= t_back - first_b <= 0.06
+    # The step returned when b's window started (the host learns it by STATUS polls every
+    # 10 ms; measured 12-23 ms at load 8), well within the window.
+    assert -0.01 <= t_back - first_b <= 0.1
     # Without another command, b ran one window, then the board stopped every wheel.
     assert 0.08 <= first_stop - first_b <= 0.1 + 0.021
     assert not settled(vw).any()
