@@ -43,6 +43,31 @@ CONSTRAINTS: tuple[ConstraintInfo, ...] = (
     ConstraintInfo("robot_clear_of_obstacles", None, "robot footprint clear of every obstacle"),
     ConstraintInfo("sheet_clear_of_obstacles", None, "sheet clear of every obstacle"),
 )
+#: The first four columns of :func:`clearance_matrix` are the *contact* constraints of the
+#: segment's mode (mobipulator.schedule.MODES): which wheels rest on the sheet and which on the
+#: desk. In dual mode they are the first four of :data:`CONSTRAINTS`; in side-drag mode
+#: (KINEMATICS.md §7, reading A) these, wheels 2, 4 on the sheet and 1, 3 off it; null-space
+#: segments have none (every wheel rolls without slip on either surface).
+SIDE_DRAG_CONTACTS: tuple[ConstraintInfo, ...] = (
+    ConstraintInfo("side_drag_on_sheet_2", 2, "wheel 2 (front-right) inside the sheet (side drag)"),
+    ConstraintInfo("side_drag_on_sheet_4", 4, "wheel 4 (rear-right) inside the sheet (side drag)"),
+    ConstraintInfo(
+        "side_drag_off_sheet_1", 1, "wheel 1 (front-left) outside the sheet (side drag)"
+    ),
+    ConstraintInfo("side_drag_off_sheet_3", 3, "wheel 3 (rear-left) outside the sheet (side drag)"),
+)
+
+
+def constraint_info(index: int, mode: object = 0) -> ConstraintInfo:
+    """What column ``index`` of :func:`clearance_matrix` is for a state in ``mode`` (name or
+    code, mobipulator.kinematics.mode_code)."""
+    from mobipulator.kinematics import SIDE_DRAG_MODE, mode_code
+
+    if mode_code(mode) == SIDE_DRAG_MODE and index < 4:
+        return SIDE_DRAG_CONTACTS[index]
+    return CONSTRAINTS[index]
+
+
 CONSTRAINT_NAMES: tuple[str, ...] = tuple(c.name for c in CONSTRAINTS)
 CONSTRAINT_INDEX = {c.name: i for i, c in enumerate(CONSTRAINTS)}
 
@@ -62,11 +87,17 @@ def violation_text(info: ConstraintInfo, clearance: float) -> str:
 
 
 def clearance_matrix(
-    world: World, robot: Robot, T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike
+    world: World,
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    mode: ArrayLike | None = None,
 ) -> FloatArray:
     """All clearances, shape (..., len(CONSTRAINTS)), in the order of :data:`CONSTRAINTS` [m].
 
-    Obstacle clearances are +inf when there are no obstacles.
+    Obstacle clearances are +inf when there are no obstacles. ``mode`` (mode codes, broadcast
+    over the states; default dual) selects the contact constraints of the first four columns
+    (:data:`SIDE_DRAG_CONTACTS`; +inf for null-space states).
     """
     T = se2.as_pose(T_desk_robot)
     S = se2.as_pose(T_sheet_robot)
@@ -78,6 +109,12 @@ def clearance_matrix(
     inside_sheet = geometry.inside_box(wheels_P, world.sheet_half_extent)
     hands = inside_sheet[..., :2] - half_w - m.hands
     feet = -inside_sheet[..., 2:] - half_w - m.feet
+    if mode is not None and np.any(np.asarray(mode) != 0):
+        codes = np.broadcast_to(np.asarray(mode), T.shape[:-1])[..., None]
+        side_on = inside_sheet[..., [1, 3]] - half_w - m.hands
+        side_off = -inside_sheet[..., [0, 2]] - half_w - m.feet
+        hands = np.where(codes == 1, side_on, np.where(codes == 2, np.inf, hands))
+        feet = np.where(codes == 1, side_off, np.where(codes == 2, np.inf, feet))
     wheels_U = se2.apply(T[..., None, :], wheels_R)
     on_desk = geometry.inside_desk(wheels_U, world.desk_size) - half_w - m.desk
     T_desk_sheet = desk_sheet(T, S)
@@ -168,9 +205,11 @@ def witness(
     T_desk_robot: ArrayLike,
     T_sheet_robot: ArrayLike,
     constraint_index: int,
+    mode: object = 0,
 ) -> Witness:
-    """Where constraint ``constraint_index`` (of :data:`CONSTRAINTS`) is attained; see
-    :class:`Witness`. Broadcasts over states (..., 3) like :func:`clearance_matrix`.
+    """Where constraint ``constraint_index`` (of :data:`CONSTRAINTS`, or of the contact
+    constraints of ``mode``, :func:`constraint_info`) is attained; see :class:`Witness`.
+    Broadcasts over states (..., 3) like :func:`clearance_matrix`.
 
     Costlier than the clearance alone (the obstacle terms keep the points of every vertex-edge
     pair and every edge crossing): meant for events, not for every state of a search.
@@ -188,7 +227,7 @@ def witness(
     m = world.margins
     half_w = 0.5 * robot.wheel_width
     none = np.full(batch, -1)
-    info = CONSTRAINTS[constraint_index]
+    info = constraint_info(constraint_index, mode)
     if info.wheel is not None:
         p_R = robot.wheel_positions()[info.wheel - 1]
         p_U = se2.apply(T, p_R)
@@ -199,7 +238,7 @@ def witness(
             h = world.sheet_half_extent
             p_P = se2.apply(S, p_R)
             inside = geometry.inside_box(p_P, h)
-            if info.name.startswith("hand"):
+            if info.name.startswith(("hand", "side_drag_on")):
                 c = inside - half_w - m.hands
             else:
                 c = -inside - half_w - m.feet

@@ -123,18 +123,66 @@ def sheet_velocity_in_desk(
     )
 
 
+#: Mode codes (index in mobipulator.schedule.MODES; kinematics does not import schedule).
+DUAL_MODE, SIDE_DRAG_MODE, NULL_SPACE_MODE = 0, 1, 2
+_MODE_NAMES = ("dual", "side-drag", "null-space")
+
+
+def mode_code(mode: object) -> int:
+    """Index of a mode name (or code) in ``("dual", "side-drag", "null-space")``."""
+    if isinstance(mode, (int, np.integer)) and 0 <= int(mode) < len(_MODE_NAMES):
+        return int(mode)
+    if mode in _MODE_NAMES:
+        return _MODE_NAMES.index(str(mode))
+    raise InvalidValueError("mode", mode, f"one of {list(_MODE_NAMES)}")
+
+
+def dual_equivalent(w: ArrayLike, mode: ArrayLike = DUAL_MODE) -> FloatArray:
+    """Wheel speeds that give, in the dual-mode formulas, the twists the wheels ``w`` give in
+    ``mode`` (codes, broadcast over the leading dimensions of ``w``).
+
+    Side drag (KINEMATICS.md §7, reading A): the desk side (1, 3) moves the robot by ``c w1``
+    along its axis, the sheet side (2, 4) moves it over the sheet by ``c w2``, neither turns:
+    the dual formulas give the same twists for ``(w2, w2, w1, w1)``. Dual and null-space
+    segments are their own equivalent (four equal speeds give the same motion in any mode).
+    """
+    W = _w(w)
+    m = np.asarray(mode)
+    if not np.any(m == SIDE_DRAG_MODE):
+        return W
+    side = np.stack([W[..., 1], W[..., 1], W[..., 0], W[..., 0]], -1)
+    return np.asarray(np.where((m == SIDE_DRAG_MODE)[..., None], side, W))
+
+
+def mode_twists(
+    robot: Robot, w: ArrayLike, mode: ArrayLike = DUAL_MODE
+) -> tuple[FloatArray, FloatArray]:
+    """Robot twist over the desk and over the sheet (robot axes at R) for wheels ``w`` in
+    ``mode`` (codes): ``(robot_twist, robot_twist_relative_to_sheet)`` of
+    :func:`dual_equivalent`."""
+    W = dual_equivalent(w, mode)
+    return robot_twist(robot, W), robot_twist_relative_to_sheet(robot, W)
+
+
 def step(
-    robot: Robot, T_desk_robot: ArrayLike, T_sheet_robot: ArrayLike, w: ArrayLike, t: ArrayLike
+    robot: Robot,
+    T_desk_robot: ArrayLike,
+    T_sheet_robot: ArrayLike,
+    w: ArrayLike,
+    t: ArrayLike,
+    mode: ArrayLike = DUAL_MODE,
 ) -> tuple[FloatArray, FloatArray]:
     """Exact motion for wheel speeds ``w`` held constant for ``t`` seconds.
 
     ``T_desk_robot(t) = T_desk_robot(0) Exp(t (u, v, Om_R))`` and, because the hands drive the
     robot over the sheet the same way, ``T_sheet_robot(t) = T_sheet_robot(0) Exp(t (u', v', Om'))``.
-    No integration error: the SE(2) exponential is exact for constant body twists.
+    No integration error: the SE(2) exponential is exact for constant body twists. ``mode``
+    (a code, :func:`mode_code`) says which wheels rest on the sheet (:func:`dual_equivalent`).
     """
     tt = np.asarray(t, dtype=float)[..., None]
-    T1 = se2.compose(T_desk_robot, se2.exp(tt * robot_twist(robot, w)))
-    S1 = se2.compose(T_sheet_robot, se2.exp(tt * robot_twist_relative_to_sheet(robot, w)))
+    xi, xr = mode_twists(robot, w, mode)
+    T1 = se2.compose(T_desk_robot, se2.exp(tt * xi))
+    S1 = se2.compose(T_sheet_robot, se2.exp(tt * xr))
     return T1, S1
 
 
@@ -157,13 +205,16 @@ def segment_states(
     """The state at the start of every segment and at the end, exactly (:func:`step`).
 
     The one copy of "run the segments exactly" that planners, policies, the executor and the
-    simulators' callers share. Returns ``(T_desk_robot, T_sheet_robot)``, each (n + 1, 3).
+    simulators' callers share. A segment's ``mode`` (default dual) selects its kinematics.
+    Returns ``(T_desk_robot, T_sheet_robot)``, each (n + 1, 3).
     """
     T = np.asarray(T_desk_robot, dtype=float)
     S = np.asarray(T_sheet_robot, dtype=float)
     Ts, Ss = [T], [S]
     for seg in segments:
-        T, S = step(robot, T, S, seg.wheel_speeds, seg.duration)
+        T, S = step(
+            robot, T, S, seg.wheel_speeds, seg.duration, mode_code(getattr(seg, "mode", "dual"))
+        )
         Ts.append(T)
         Ss.append(S)
     return np.stack(Ts), np.stack(Ss)

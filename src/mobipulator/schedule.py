@@ -40,13 +40,38 @@ MAX_SEGMENTS = 1_000_000
 MAX_WHEEL_SPEED = 1e4
 
 
+#: Contact modes of a segment (KINEMATICS.md §5, §7; docs/plan-format.md): which wheels rest on
+#: the sheet. ``dual``: dual-differential-drive, hands 1, 2 on the sheet, feet 3, 4 on the desk.
+#: ``side-drag``: wheels 1, 3 (left) on the desk, 2, 4 (right) on the sheet; rolling without slip
+#: needs ``w1 = w3`` and ``w2 = w4``. ``null-space``: all four wheels at one speed, so nothing
+#: slips whatever each wheel rests on (the robot moves along its axis, the sheet stays still) and
+#: a wheel may cross an edge of the sheet: the transition between the other two modes.
+MODES = ("dual", "side-drag", "null-space")
+#: Relative tolerance of the wheel-speed equalities of side-drag and null-space segments.
+MODE_TOLERANCE = 1e-9
+
+
+def mode_problem(mode: object, w: FloatArray) -> str | None:
+    """Why wheel speeds ``w`` (4,) cannot run in ``mode``, or None."""
+    if mode not in MODES:
+        return f"one of {list(MODES)}"
+    tol = MODE_TOLERANCE * max(1.0, float(np.abs(w).max()))
+    if mode == "side-drag" and (abs(w[0] - w[2]) > tol or abs(w[1] - w[3]) > tol):
+        return "w1 = w3 and w2 = w4 in side-drag mode (the wheels of a side roll on one surface)"
+    if mode == "null-space" and float(w.max() - w.min()) > tol:
+        return "four equal wheel speeds in null-space mode"
+    return None
+
+
 @dataclass(frozen=True)
 class Segment:
-    """Wheel speeds w1..w4 [rad/s] held constant for ``duration`` [s]."""
+    """Wheel speeds w1..w4 [rad/s] held constant for ``duration`` [s], in contact ``mode``
+    (:data:`MODES`; the wheel speeds are what the servos turn at, in every mode)."""
 
     wheel_speeds: FloatArray
     duration: float
     label: str = ""
+    mode: str = "dual"
 
     def __post_init__(self) -> None:
         try:
@@ -65,13 +90,22 @@ class Segment:
             object.__setattr__(self, "label", "")
         if not isinstance(self.label, str):
             raise PlanFormatError("label", self.label, "a string")
+        if self.mode != "dual":
+            why = mode_problem(self.mode, w)
+            if why is not None:
+                field_ = "mode" if self.mode not in MODES else "wheel_speeds"
+                value = self.mode if self.mode not in MODES else [float(x) for x in w]
+                raise PlanFormatError(field_, value, why)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "wheel_speeds": [float(x) for x in self.wheel_speeds],
             "duration": self.duration,
             "label": self.label,
         }
+        if self.mode != "dual":  # files of dual-mode plans stay as they were
+            out["mode"] = self.mode
+        return out
 
 
 WHEEL_SPEEDS_TEXT = f"four finite numbers with |w| <= {MAX_WHEEL_SPEED:g} rad/s"
@@ -121,6 +155,10 @@ class Plan:
         if not self.segments:
             return np.zeros((0, 4))
         return np.stack([s.wheel_speeds for s in self.segments])
+
+    def mode_codes(self) -> np.ndarray:
+        """(N,) index of each segment's mode in :data:`MODES`."""
+        return np.array([MODES.index(s.mode) for s in self.segments], dtype=int)
 
     def durations(self) -> FloatArray:
         return np.array([s.duration for s in self.segments], dtype=float)
@@ -209,7 +247,15 @@ class Plan:
             label = s.get("label", "")
             if not isinstance(label, str):
                 raise err(f"{key}.label", label, "a string")
-            out.append(Segment(np.array(w, dtype=float), float(d), label))
+            mode = s.get("mode", "dual")
+            why = mode_problem(mode, np.array(w, dtype=float))
+            if why is not None:
+                raise err(
+                    f"{key}.mode" if mode not in MODES else f"{key}.wheel_speeds",
+                    mode if mode not in MODES else w,
+                    why,
+                )
+            out.append(Segment(np.array(w, dtype=float), float(d), label, str(mode)))
         meta = data.get("metadata", {})
         if not isinstance(meta, Mapping):
             raise err("metadata", meta, "an object")

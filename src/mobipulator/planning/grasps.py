@@ -242,12 +242,15 @@ class GraspGraph:
     Attributes:
         grasps: the nodes.
         links: ``(i, j) -> segments`` taking grasp i to grasp j.
-        depth: [m] of ``H`` inside the edge at every grasp.
+        depth: [m] of ``H`` inside the edge at every grasp of the first layer.
+        anchors: the first ``anchors`` grasps are the ones :func:`connect` joins a shape to
+            (the others are reached from them along links); None: all.
     """
 
     grasps: tuple[Grasp, ...]
     links: dict[tuple[int, int], tuple[Segment, ...]]
     depth: float
+    anchors: int | None = None
 
 
 def _build(
@@ -432,8 +435,12 @@ def _connect_from(
         if np.allclose(g.T_sheet_robot, shape, atol=1e-12):
             out[i] = prefix
             continue
-        _, s_t, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
-        opts = connector_options(robot, half, shape, g.edge, graph.depth, s_t)
+        if graph.anchors is not None and i >= graph.anchors:
+            continue
+        if not g.edge:
+            continue  # an extra standing: reached through the graph's own grasps
+        d_t, s_t, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
+        opts = connector_options(robot, half, shape, g.edge, d_t, s_t)
         if opts:
             pending[i] = opts
     n_groups = max((len(o) for o in pending.values()), default=0)
@@ -509,4 +516,108 @@ def with_extra_grasps(
         for j, segs in found.items():
             links[(k, j)] = segs
             links[(j, k)] = reverse(segs)
-    return GraspGraph(tuple(grasps), links, graph.depth)
+    return GraspGraph(tuple(grasps), links, graph.depth, graph.anchors)
+
+
+def deep_grasp_graph(
+    robot: Robot, world: World, wheel_speed: float, deadline: float | None = None
+) -> GraspGraph:
+    """:func:`grasp_graph` with a second layer of grasps as deep as the feet allow.
+
+    A deep grasp (``H`` ``2a - foot limit - 4 mm`` inside its edge) leaves the feet just outside
+    the sheet: the robot sticks out of the sheet least, which is what fits on a small desk or near
+    its edges, and on the long edges of a sheet narrower than ``2 * depth`` its ``H`` is near the
+    sheet's centre, so a hand pivot there turns the sheet about its centre. Each deep grasp
+    (``"<edge>:<where>:deep"``) is joined to the other deep grasps of its edge (zigzags, corner
+    pivots, as the first layer) and to the first layer's grasp of the same edge and place by a
+    hand slide along the robot's axis (the depth change) where both have the same lateral offset.
+    Then every grasp gets its tilted versions (:data:`TILTS`). Cached per process like the first
+    layer; the first layer's grasps keep their indices.
+    """
+    base = grasp_graph(robot, world, wheel_speed, deadline)
+    key = (
+        robot,
+        (float(world.sheet_size[0]), float(world.sheet_size[1])),
+        world.margins,
+        float(wheel_speed),
+    )
+    hit = _DEEP_CACHE.get(key)
+    if hit is not None:
+        return hit
+    checker = ShapeChecker(robot, key[1], world.margins)
+    half = checker.half_extent
+    depth = 2 * robot.a - 0.5 * robot.wheel_width - world.margins.feet - 0.004
+    if depth <= base.depth + 0.01:
+        _DEEP_CACHE[key] = base
+        return base
+    deep = _build_at(robot, checker, half, depth, wheel_speed, deadline)
+    n0 = len(base.grasps)
+    grasps = list(base.grasps) + [
+        Grasp(f"{g.name}:deep", g.edge, g.T_sheet_robot) for g in deep.grasps
+    ]
+    links = dict(base.links)
+    for (i, j), segs in deep.links.items():
+        links[(n0 + i, n0 + j)] = segs
+    by_name = {g.name: i for i, g in enumerate(base.grasps)}
+    for j, g in enumerate(deep.grasps):
+        _check_deadline(deadline)
+        if g.name not in by_name:
+            continue
+        i = by_name[g.name]
+        _, s_deep, _ = edge_coordinates(robot, g.edge, half, g.T_sheet_robot)
+        _, s_base, _ = edge_coordinates(robot, g.edge, half, base.grasps[i].T_sheet_robot)
+        if abs(s_deep - s_base) > 1e-9:
+            continue  # an end grasp (at another lateral offset): reached along its own edge
+        slide = moves_to_segments(robot, [("slide", depth - base.depth)], wheel_speed)
+        if checker.valid(base.grasps[i].T_sheet_robot, [slide])[0]:
+            links[(i, n0 + j)] = slide
+            links[(n0 + j, i)] = reverse(slide)
+    _add_tilts(robot, checker, grasps, links, wheel_speed, deadline)
+    out = GraspGraph(tuple(grasps), links, base.depth, len(base.grasps))
+    _DEEP_CACHE[key] = out
+    return out
+
+
+#: Tilts [rad] of the tilted grasps, each sign in turn (smallest first): every grasp's ``H``
+#: with the robot turned about it.
+TILTS = tuple(math.radians(d) for d in (12.0, 24.0))
+
+
+def _add_tilts(
+    robot: Robot,
+    checker: ShapeChecker,
+    grasps: list[Grasp],
+    links: dict[tuple[int, int], tuple[Segment, ...]],
+    wheel_speed: float,
+    deadline: float | None,
+) -> None:
+    """Add the tilted versions (:data:`TILTS`, both signs) of every grasp in place, each joined
+    to its neighbour in tilt (the untilted grasp first) by a hand pivot about ``H``: the robot
+    stays put and the sheet turns about ``H`` (about the sheet's centre when ``H`` is there). A
+    chain stops at its first tilt whose pivot is not valid."""
+    for i in range(len(grasps)):
+        _check_deadline(deadline)
+        g = grasps[i]
+        for sign in (1.0, -1.0):
+            prev, done = i, 0.0
+            for tilt in TILTS:
+                segs = moves_to_segments(robot, [("pivot", sign * (tilt - done))], wheel_speed)
+                if not checker.valid(grasps[prev].T_sheet_robot, [segs])[0]:
+                    break
+                k = len(grasps)
+                S = _pivoted(robot, g.T_sheet_robot, sign * tilt)
+                grasps.append(Grasp(f"{g.name}:tilt{math.degrees(sign * tilt):+.0f}", g.edge, S))
+                links[(prev, k)] = segs
+                links[(k, prev)] = reverse(segs)
+                prev, done = k, tilt
+
+
+def _pivoted(robot: Robot, shape: FloatArray, angle: float) -> FloatArray:
+    """The shape turned by ``angle`` about its ``H`` (a hand pivot)."""
+    return se2.compose(
+        shape,
+        se2.compose(np.array([robot.a, 0.0, angle]), np.array([-robot.a, 0.0, 0.0])),
+    )
+
+
+_DEEP_CACHE: dict[tuple[Robot, tuple[float, float], Margins, float], GraspGraph] = {}

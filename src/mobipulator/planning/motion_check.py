@@ -22,7 +22,7 @@ import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
+from mobipulator.kinematics import desk_sheet, mode_code, mode_twists
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -39,8 +39,10 @@ _REFINE_LEVELS = 8
 
 
 #: One segment's twists over desk and sheet, speed bound, sample times and sample poses relative
-#: to its start (over the desk, over the sheet).
-_SegmentSamples = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+#: to its start (over the desk, over the sheet), and its mode code.
+_SegmentSamples = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray
+]
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,13 @@ class MotionChecker:
             )
         )
 
-    def _clear(self, T: FloatArray, S: FloatArray, need: np.ndarray | None = None) -> FloatArray:
+    def _clear(
+        self,
+        T: FloatArray,
+        S: FloatArray,
+        need: np.ndarray | None = None,
+        mode: np.ndarray | None = None,
+    ) -> FloatArray:
         """Clearances as clearance_matrix, or lower bounds of them where they are large.
 
         Obstacle clearances are costly (polygon distances). A broad phase bounds every
@@ -116,11 +124,12 @@ class MotionChecker:
         rectangle's frame. Only pairs within :data:`_FAR` of touching get the exact clearance,
         all in one batched call (:func:`~mobipulator.geometry.rectangle_clearance_pairs`). A
         lower bound only makes the test stricter. Rows outside ``need`` (states of motions
-        already refused) get -1 in the obstacle columns instead.
+        already refused) get -1 in the obstacle columns instead. ``mode``: the states' mode
+        codes (default dual).
         """
         if self.shape_only:
-            return clearance_matrix(self._free_world, self.robot, T, S)[..., :4]
-        C = clearance_matrix(self._free_world, self.robot, T, S)
+            return clearance_matrix(self._free_world, self.robot, T, S, mode)[..., :4]
+        C = clearance_matrix(self._free_world, self.robot, T, S, mode)
         if not self.world.obstacles:
             return C
         return self._clear_obstacles(T, S, C, need)
@@ -187,16 +196,17 @@ class MotionChecker:
             # One segment (the search's children): its samples relative to its start are cached.
             owner = np.zeros(1, dtype=int)
             T0, S0 = starts_T, starts_S
-            xi, xr, V, tau, rel_T, rel_S = self._one_segment(segs[0], resolution)
+            xi, xr, V, tau, rel_T, rel_S, modes = self._one_segment(segs[0], resolution)
             k = np.zeros(len(tau), dtype=int)
             T = se2.compose(T0[0], rel_T)
             S = se2.compose(S0[0], rel_S)
         else:
-            owner, k, tau, T, S, T0, S0, xi, xr, V = self._sample(
+            owner, k, tau, T, S, T0, S0, xi, xr, V, modes = self._sample(
                 candidates, segs, starts_T, starts_S, resolution
             )
+        mode_k = modes[k] if modes.any() else None
         # The cheap constraints first: obstacle clearances only for motions they leave valid.
-        C_free = clearance_matrix(self._free_world, robot, T, S)
+        C_free = clearance_matrix(self._free_world, robot, T, S, mode_k)
         if self.shape_only:
             C = C_free[..., :4]
         elif self.world.obstacles:
@@ -217,7 +227,7 @@ class MotionChecker:
         dip &= ok[owner[k[:-1]]]
         if dip.any():
             j = np.flatnonzero(dip)
-            good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V)
+            good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V, modes)
             np.logical_and.at(ok, owner[k[j]], good)
         return ok
 
@@ -230,8 +240,8 @@ class MotionChecker:
         if hit is not None:
             return hit[1]
         W = seg.wheel_speeds[None, :]
-        xi = robot_twist(self.robot, W)
-        xr = robot_twist_relative_to_sheet(self.robot, W)
+        modes = np.array([mode_code(seg.mode)])
+        xi, xr = mode_twists(self.robot, W, modes)
         V = self._speed_bound(xi, xr)
         n = max(1, math.ceil(float(V[0]) * seg.duration / resolution))
         tau = np.arange(n + 1) / n * seg.duration
@@ -242,6 +252,7 @@ class MotionChecker:
             tau,
             se2.exp(xi * tau[:, None]),
             se2.exp(xr * tau[:, None]),
+            modes,
         )
         if len(self._seg_cache) < 4096:
             self._seg_cache[key] = (seg, out)
@@ -257,18 +268,17 @@ class MotionChecker:
     ) -> tuple[np.ndarray, ...]:
         """Sample every segment of every candidate ``V dt <= resolution`` apart: (owner per
         segment, segment per sample, sample times, desk and sheet poses of the samples, segment
-        starts over desk and sheet, twists over desk and sheet and speed bound per segment)."""
+        starts over desk and sheet, twists over desk and sheet and speed bound per segment, mode
+        code per segment)."""
         robot = self.robot
         owner = np.repeat(np.arange(len(candidates)), [len(c.segments) for c in candidates])
         W = np.array([s.wheel_speeds for s in segs])
         dur = np.array([s.duration for s in segs])
+        modes = np.array([0 if s.mode == "dual" else mode_code(s.mode) for s in segs])
+        xi, xr = mode_twists(robot, W, modes)
         first = np.searchsorted(owner, owner)  # index of each segment's first sibling
-        T0 = _segmented_chain(starts_T, owner, first, se2.exp(robot_twist(robot, W) * dur[:, None]))
-        S0 = _segmented_chain(
-            starts_S, owner, first, se2.exp(robot_twist_relative_to_sheet(robot, W) * dur[:, None])
-        )
-        xi = robot_twist(robot, W)
-        xr = robot_twist_relative_to_sheet(robot, W)
+        T0 = _segmented_chain(starts_T, owner, first, se2.exp(xi * dur[:, None]))
+        S0 = _segmented_chain(starts_S, owner, first, se2.exp(xr * dur[:, None]))
         V = self._speed_bound(xi, xr)
         counts = np.maximum(1, np.ceil(V * dur / resolution)).astype(int)
         k = np.repeat(np.arange(len(dur)), counts + 1)
@@ -277,7 +287,7 @@ class MotionChecker:
         tau = idx / np.repeat(counts, counts + 1) * dur[k]
         T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
         S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
-        return owner, k, tau, T, S, T0, S0, xi, xr, V
+        return owner, k, tau, T, S, T0, S0, xi, xr, V, modes
 
     def _refine(
         self,
@@ -291,6 +301,7 @@ class MotionChecker:
         xi: FloatArray,
         xr: FloatArray,
         V: FloatArray,
+        modes: np.ndarray,
     ) -> np.ndarray:
         """Bisect doubtful intervals; True where an interval is proved clear."""
         good = np.ones(len(k), dtype=bool)
@@ -301,7 +312,7 @@ class MotionChecker:
             mid = 0.5 * (a + b)
             Tm = se2.compose(T0[kk], se2.exp(xi[kk] * mid[:, None]))
             Sm = se2.compose(S0[kk], se2.exp(xr[kk] * mid[:, None]))
-            cm = self._clear(Tm, Sm)
+            cm = self._clear(Tm, Sm, mode=modes[kk] if modes.any() else None)
             self.states_checked += len(kk)
             neg = cm.min(-1) < 0.0
             np.logical_and.at(good, tag, ~neg)

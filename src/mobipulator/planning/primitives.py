@@ -13,7 +13,9 @@ midpoint ``H = T_sheet_robot * (+a, 0, 0)`` over the sheet like a unicycle. So
 - a *turn in place* (``w3 = -w4``, hands still) turns robot and sheet rigidly about ``Q``; a
   carry arc of radius ``b`` keeps one foot still (a single-wheel sweep);
 - a *null-space slide* (all four wheels equal) moves the robot along its axis over desk and sheet
-  alike: the sheet stays still.
+  alike: the sheet stays still (labelled ``null-space`` mode, a wheel may cross a sheet edge);
+- a *side drag* (side-drag mode: wheels 1, 3 on the desk, 2, 4 on the sheet) moves robot and
+  sheet along the robot's axis, independently.
 
 Every builder returns one :class:`~mobipulator.schedule.Segment` whose largest wheel speed is the
 ``wheel_speed`` it is given [rad/s], so the plan respects ``robot.max_wheel_speed`` by construction.
@@ -120,10 +122,41 @@ def hand_slide(
     )
 
 
-def null_slide(robot: Robot, distance: float, wheel_speed: float, label: str = "centre") -> Segment:
-    """Move the robot ``distance`` [m] along its axis over desk and sheet; the sheet stays still."""
+def null_slide(
+    robot: Robot, distance: float, wheel_speed: float, label: str = "centre", mode: str = "dual"
+) -> Segment:
+    """Move the robot ``distance`` [m] along its axis over desk and sheet; the sheet stays still.
+
+    ``mode="null-space"`` labels it as the transition between contact modes: with four equal
+    wheel speeds nothing slips whatever each wheel rests on, so a wheel may cross an edge of the
+    sheet during it (mobipulator.schedule.MODES).
+    """
     w = math.copysign(wheel_speed, distance)
-    return Segment(w * np.ones(4), abs(distance) / (robot.c * wheel_speed), label)
+    return Segment(w * np.ones(4), abs(distance) / (robot.c * wheel_speed), label, mode)
+
+
+def side_drag(
+    robot: Robot,
+    robot_distance: float,
+    sheet_distance: float,
+    wheel_speed: float,
+    label: str = "side drag",
+) -> Segment:
+    """Side-drag mode (KINEMATICS.md §7, reading A): wheels 1, 3 on the desk, 2, 4 on the sheet.
+
+    The robot moves ``robot_distance`` [m] along its axis and the sheet ``sheet_distance`` [m]
+    along the same axis, neither turns. Wheel speeds ``(w1, w2, w1, w2)`` with ``c w1`` the
+    robot's speed and ``c (w1 - w2)`` the sheet's; the faster side runs at ``wheel_speed``.
+    """
+    back = robot_distance - sheet_distance  # the sheet side's roll over the sheet [m]
+    longest = max(abs(robot_distance), abs(back))
+    if longest <= 0.0:
+        raise InvalidValueError(
+            "robot_distance", robot_distance, "a side drag that moves the robot or the sheet"
+        )
+    t = longest / (robot.c * wheel_speed)
+    w1, w2 = robot_distance / (robot.c * t), back / (robot.c * t)
+    return Segment(np.array([w1, w2, w1, w2]), t, label, "side-drag")
 
 
 def reverse(segments: Sequence[Segment]) -> tuple[Segment, ...]:
@@ -131,7 +164,7 @@ def reverse(segments: Sequence[Segment]) -> tuple[Segment, ...]:
 
     It visits the same states in reverse order, so it is valid exactly when the original is.
     """
-    return tuple(Segment(-s.wheel_speeds, s.duration, s.label) for s in reversed(segments))
+    return tuple(Segment(-s.wheel_speeds, s.duration, s.label, s.mode) for s in reversed(segments))
 
 
 #: State after ``segments`` (the one copy of the exact run: kinematics.run_segments).

@@ -52,7 +52,7 @@ from mobipulator.planning.grasps import (
     BudgetExceeded,
     GraspGraph,
     connect,
-    grasp_graph,
+    deep_grasp_graph,
     random_standings,
     with_extra_grasps,
 )
@@ -62,6 +62,7 @@ from mobipulator.planning.primitives import (
     KINDS,
     carry,
     carry_speed,
+    null_slide,
     rear_axle_pose,
     reverse,
     run,
@@ -74,6 +75,9 @@ from mobipulator.state import State
 
 #: Fraction of the time budget the search may use; the rest covers assembling the result.
 _SEARCH_SHARE = 0.75
+#: [m] step and reach of the search's robot-only repositioning (null-space slides).
+_NULL_STEP = 0.01
+_NULL_REACH = 0.03
 
 
 @dataclass(frozen=True)
@@ -178,6 +182,9 @@ class _Node:
     h: float = 0.0  # heuristic cost-to-go
     # A half-length carry to try instead when this (full-length) carry turns out invalid.
     alt: tuple[FloatArray, Segment] | None = None
+    # [m] how far the robot stands ahead of shape node k along its own axis, after null-space
+    # slides (robot-only moves: the sheet stays): the shape is shapes[k] * (off, 0, 0).
+    off: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -227,6 +234,9 @@ class _Roadmap:
             names.append("goal")
         self.shapes = shapes
         self.names = names
+        # Grasps of the deep layer and the tilted ones: children only at the finer (rich)
+        # levels, so that the first level explores the small graph it always did.
+        self.rich_only = [":deep" in nm or ":tilt" in nm for nm in names]
         links: dict[tuple[int, int], tuple[Segment, ...]] = dict(graph.links)
         for i, segs in start_links.items():
             links[(self.start, i)] = segs
@@ -240,6 +250,19 @@ class _Roadmap:
                 links[(self.start, self.goal)] = ()
                 links[(self.goal, self.start)] = ()
         self.links = links
+        # The same regrasps with the robot moving instead of the sheet where it can: each hand
+        # slide run as a null-space slide (all wheels equal; the sheet stays), with how far the
+        # robot then moves along its axis on the desk (hand pivots leave it where it is).
+        self.null_links: dict[tuple[int, int], tuple[tuple[Segment, ...], float]] = {}
+        for ij, segs in links.items():
+            if any(_is_hand_slide(sg) for sg in segs):
+                moved = tuple(_as_null_slide(sg) if _is_hand_slide(sg) else sg for sg in segs)
+                advance = sum(
+                    robot.c * float(sg.wheel_speeds[0]) * sg.duration
+                    for sg in moved
+                    if _is_hand_slide(sg, feet_too=True)
+                )
+                self.null_links[ij] = (moved, advance)
         n = len(shapes)
         self.neighbours: list[list[int]] = [[] for _ in range(n)]
         for i, j in links:
@@ -397,7 +420,7 @@ class _Run:
             if reason is not None:
                 return self.result(PlanningStatus.INFEASIBLE, reason, ())
             try:
-                graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+                graph = deep_grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
             except BudgetExceeded:
                 return self.timeout("building the regrasp graph")
             try:
@@ -591,7 +614,10 @@ class _Run:
         for k, Tk, good in zip(ks, T, ok, strict=True):
             if good:
                 out.append(_GoalGrasp(k, Tk, rear_axle_pose(self.robot, Tk)))
-        return out
+        # Tilted grasps only where no untilted one fits: every goal grasp costs the heuristic
+        # a Reeds-Shepp length per state.
+        square = [g for g in out if ":tilt" not in rm.names[g.k]]
+        return square or out
 
     # ------------------------------------------------------------------------------------
     def heuristic(self, Ts: FloatArray, ks: Sequence[int]) -> tuple[FloatArray, np.ndarray]:
@@ -658,11 +684,16 @@ class _Run:
         self._step_cache[key] = (c, before, segs)  # keeps the keyed objects alive
         return c
 
-    def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
+    def key(self, T: FloatArray, k: int, off: float = 0.0) -> tuple[int, int, int, int, int]:
         lv = self.level
         n_h = max(1, round(2 * math.pi / lv.heading))
         h = round(float(se2.wrap_angle(T[2])) / (2 * math.pi) * n_h) % n_h
-        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k)
+        return (round(T[0] / lv.xy), round(T[1] / lv.xy), h, k, round(off / _NULL_STEP))
+
+    def shape(self, k: int, off: float) -> FloatArray:
+        """The shape of node ``k`` with the robot ``off`` [m] further along its axis."""
+        S = self.roadmap.shapes[k]
+        return S if off == 0.0 else se2.compose(S, np.array([off, 0.0, 0.0]))
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -705,7 +736,11 @@ class _Run:
         open_: list[tuple[float, int, _Node, np.ndarray]] = [
             (float(h0[0]), next(counter), root, order0[0])
         ]
-        closed: set[tuple[int, int, int, int]] = set()
+        closed: set[tuple[int, int, int, int, int]] = set()
+        nulls = {
+            d: (null_slide(robot, d, self.wheel, "reposition: null slide"),)
+            for d in (-_NULL_STEP, _NULL_STEP)
+        }
         best: tuple[float, list[Segment], str] | None = None
         best_partial: tuple[float, _Node] = (float(h0[0]), root)
         after_first = 0
@@ -734,23 +769,24 @@ class _Run:
             f, _, node, order = heapq.heappop(open_)
             if best is not None and (f >= best[0] or after_first >= improve_after):
                 break
-            key = self.key(node.T, node.k)
+            key = self.key(node.T, node.k, node.off)
             if key in closed:
                 continue
             # Lazy validation: a child's motion is checked when it is popped, not when it is
             # made; most children are never popped before the search ends.
             parent = node.parent
             if parent is not None:
-                cand = Candidate(parent.T, rm.shapes[parent.k], node.segs)
+                cand = Candidate(parent.T, self.shape(parent.k, parent.off), node.segs)
                 if not self.checker.check([cand])[0]:
                     self.rejected += 1
-                    if node.alt is not None and self.key(node.alt[0], node.k) not in closed:
+                    alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
+                    if node.alt is not None and alt_key not in closed:
                         T1, half = node.alt
                         h1, od1 = self.heuristic(T1[None], [node.k])
                         if np.isfinite(h1[0]):
                             one = half_tuples[id(half)]
                             g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]))
+                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]), None, node.off)
                             heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
                     continue
             closed.add(key)
@@ -763,14 +799,21 @@ class _Run:
             prefix = self.chain(node)
             tries = [self.goals[int(i)] for i in order[: o.expansion_candidates]]
             motions = []
+            # From a repositioned robot: back onto shape node k first (the sheet stays).
+            back: tuple[Segment, ...] = ()
+            T_k = node.T
+            if node.off != 0.0:
+                back = (null_slide(robot, -node.off, self.wheel, "reposition: null slide"),)
+                T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
-                head = rm.path(node.k, gg.k)
-                for tail in self.carry_options(node.T, rm.shapes[gg.k], gg.Q):
+                head = back + rm.path(node.k, gg.k)
+                for tail in self.carry_options(T_k, rm.shapes[gg.k], gg.Q):
                     motions.append((gg, head + tail))
+            node_shape = self.shape(node.k, node.off)
             ok = self.checker.check(
-                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions],
+                [Candidate(node.T, node_shape, segs) for _, segs in motions],
                 refute_first=True,
             )
             for (gg, segs), good in zip(motions, ok, strict=True):
@@ -788,7 +831,7 @@ class _Run:
                 timed_out = best is None
                 break
             # Children: carry arcs and regrasps (validated when popped).
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
+            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any, float]] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
             for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
@@ -796,18 +839,33 @@ class _Run:
                 alt = None
                 if T_half is not None and half_seg is not None:
                     alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, one, alt))
-            for j in rm.neighbours[node.k]:
-                kids.append((node.T, j, rm.links[(node.k, j)], None))
-            kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
+                kids.append((T1, node.k, one, alt, node.off))
+            rich = self.level.rich
+            if node.off == 0.0:
+                for j in rm.neighbours[node.k]:
+                    if rm.rich_only[j] and not rich:
+                        continue
+                    kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
+                    null = rm.null_links.get((node.k, j)) if rich else None
+                    if null is not None:
+                        T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
+                        kids.append((T1, j, null[0], None, 0.0))
+            # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
+            # stays), up to _NULL_REACH from the shape node.
+            for d, one in nulls.items() if rich else ():
+                off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
+                if abs(off1) <= _NULL_REACH + 1e-12:
+                    T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
+                    kids.append((T1, node.k, one, None, off1))
+            kids = [kd for kd in kids if self.key(kd[0], kd[1], kd[4]) not in closed]
             if not kids:
                 continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs, alt), h, od in zip(kids, H, orders, strict=True):
+            for (T1, k1, segs, alt, off1), h, od in zip(kids, H, orders, strict=True):
                 if not np.isfinite(h):
                     continue
                 step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt)
+                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt, off1)
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
             exp_time = max(exp_time, time.perf_counter() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
@@ -904,3 +962,18 @@ def _kind_length(seg: Any) -> tuple[str, float]:
         return str(seg.kind), float(seg.length)
     kind, length = seg
     return str(kind), float(length)
+
+
+def _is_hand_slide(seg: Segment, feet_too: bool = False) -> bool:
+    """True for a hand slide ``(w, w, 0, 0)``, or with ``feet_too`` a null-space slide
+    ``(w, w, w, w)``."""
+    w = seg.wheel_speeds
+    if w[0] == 0.0 or w[0] != w[1]:
+        return False
+    return bool(w[2] == w[3] == (w[0] if feet_too else 0.0))
+
+
+def _as_null_slide(seg: Segment) -> Segment:
+    """The hand slide run with the feet too: same shape change, the sheet stays still."""
+    w = float(seg.wheel_speeds[0])
+    return Segment(np.full(4, w), seg.duration, seg.label.replace("hand slide", "null slide"))

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import geometry, se2
-from mobipulator.constraints import CONSTRAINT_NAMES, CONSTRAINTS, clearance_matrix, witness
+from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix, constraint_info, witness
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
-from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
+from mobipulator.kinematics import SIDE_DRAG_MODE, desk_sheet, mode_twists
 from mobipulator.physics import Physics
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
@@ -46,6 +46,7 @@ class _Segments:
     T0: FloatArray  # (n + 1, 3) T_desk_robot at each segment start (and the end)
     S0: FloatArray  # (n + 1, 3) T_sheet_robot at each segment start (and the end)
     speed: FloatArray  # (n, len(CONSTRAINTS)) bound on each clearance's rate [m/s]
+    mode: np.ndarray  # (n,) mode code of each segment (mobipulator.schedule.MODES)
 
 
 def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
@@ -62,8 +63,8 @@ def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
 def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     W = plan.wheel_speed_array()
     dur = plan.durations()
-    xi = robot_twist(robot, W)
-    xr = robot_twist_relative_to_sheet(robot, W)
+    modes = plan.mode_codes()
+    xi, xr = mode_twists(robot, W, modes)
     T0 = _chain(np.asarray(start.T_desk_robot, float), se2.exp(xi * dur[:, None]))
     S0 = _chain(np.asarray(start.T_sheet_robot, float), se2.exp(xr * dur[:, None]))
 
@@ -76,6 +77,10 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
 
     wheels = robot.wheel_positions()
     over_sheet = point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
+    # The contact columns of a side-drag segment are wheels 2, 4 (on) and 1, 3 (off).
+    over_sheet = np.where(
+        (modes == SIDE_DRAG_MODE)[:, None], over_sheet[:, [1, 3, 0, 2]], over_sheet
+    )
     over_desk = point_speeds(xi, wheels)  # (n, 4) wheels over the desk
     # The footprint is convex and point speed is convex in position: the fastest is a corner.
     footprint = point_speeds(xi, robot.footprint()).max(-1)
@@ -94,7 +99,7 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     # One bound per constraint, in the order of CONSTRAINTS.
     speed = np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
     t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
-    return _Segments(t0, dur, xi, xr, T0, S0, speed)
+    return _Segments(t0, dur, xi, xr, T0, S0, speed, modes)
 
 
 def _states_at(seg: _Segments, k: np.ndarray, tau: np.ndarray) -> tuple[FloatArray, FloatArray]:
@@ -112,7 +117,7 @@ def _clear_batch(
     world: World, robot: Robot, seg: _Segments, k: int, taus: FloatArray
 ) -> FloatArray:
     T, S = _states_at(seg, np.full(taus.shape, k), taus)
-    return clearance_matrix(world, robot, T, S)
+    return clearance_matrix(world, robot, T, S, seg.mode[k])
 
 
 def _first_crossing(
@@ -290,17 +295,49 @@ def simulate(
                     f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
                     f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
                 )
+            # A segment that switches mode starts with the new mode's contact constraints: one
+            # already broken there is an event at its start (the scan below sees sign changes).
+            switch = _mode_switch_events(world, robot, seg, counts)
+            for k, ci in switch:
+                events.append(
+                    _event(
+                        world,
+                        robot,
+                        float(seg.t0[k]),
+                        k,
+                        ci,
+                        seg.T0[k],
+                        seg.S0[k],
+                        int(seg.mode[k]),
+                    )
+                )
+                if stop_on_violation:
+                    break
             for k_grid, tau_grid in _check_grid_chunks(seg, counts):
+                if switch and stop_on_violation and k_grid[0] >= switch[0][0]:
+                    break
                 T_g, S_g = _states_at(seg, k_grid, tau_grid)
-                C = clearance_matrix(world, robot, T_g, S_g)
+                C = clearance_matrix(world, robot, T_g, S_g, seg.mode[k_grid])
                 found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
                 for k, tau, ci in found:
                     T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
                     events.append(
-                        _event(world, robot, float(seg.t0[k] + tau), k, ci, T_e[0], S_e[0])
+                        _event(
+                            world,
+                            robot,
+                            float(seg.t0[k] + tau),
+                            k,
+                            ci,
+                            T_e[0],
+                            S_e[0],
+                            int(seg.mode[k]),
+                        )
                     )
                 if found and stop_on_violation:
                     break
+            events.sort(key=lambda e: e.time)
+            if stop_on_violation:
+                del events[1:]
         if events and stop_on_violation:
             end_time = events[0].time
             end_k = events[0].segment
@@ -331,12 +368,37 @@ def simulate(
     )
 
 
+def _mode_switch_events(
+    world: World, robot: Robot, seg: _Segments, counts: np.ndarray
+) -> list[tuple[int, int]]:
+    """(segment, constraint) for every segment of nonzero duration that starts in another mode
+    than the plan so far (dual at the start) with a contact constraint of its mode broken."""
+    out: list[tuple[int, int]] = []
+    live = np.flatnonzero(counts > 0)
+    prev = 0
+    for k in live:
+        m = int(seg.mode[k])
+        if m != prev:
+            c = clearance_matrix(world, robot, seg.T0[k], seg.S0[k], m)[:4]
+            if c.min() < 0.0:
+                out.append((int(k), int(np.argmin(c))))
+        prev = m
+    return out
+
+
 def _event(
-    world: World, robot: Robot, t: float, k: int, ci: int, T: FloatArray, S: FloatArray
+    world: World,
+    robot: Robot,
+    t: float,
+    k: int,
+    ci: int,
+    T: FloatArray,
+    S: FloatArray,
+    mode: int = 0,
 ) -> Event:
-    info = CONSTRAINTS[ci]
+    info = constraint_info(ci, mode)
     # The witness is computed here, for events only: it costs more than the clearance itself.
-    w = witness(world, robot, T, S, ci)
+    w = witness(world, robot, T, S, ci, mode)
     return Event(
         t,
         k,
@@ -423,5 +485,5 @@ def _sample(
     # except at the very end.
     tau = np.minimum(times - seg.t0[k], seg.dur[k])
     T, S = _states_at(seg, k, tau)
-    C = clearance_matrix(world, robot, T, S) if check else np.zeros((times.size, 0))
+    C = clearance_matrix(world, robot, T, S, seg.mode[k]) if check else np.zeros((times.size, 0))
     return Trajectory(times, T, S, desk_sheet(T, S), k, C)

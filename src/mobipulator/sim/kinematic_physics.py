@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator import se2
 from mobipulator.errors import InvalidValueError
-from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet
+from mobipulator.kinematics import mode_code, mode_twists
 from mobipulator.physics import StepSlip, no_slip
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
@@ -43,11 +43,14 @@ class KinematicPhysics:
     def time(self) -> float:
         return self._time
 
-    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
-        """Hold ``wheel_speeds`` (4,) [rad/s] for ``dt`` [s] >= 0, exactly."""
+    #: :meth:`step` takes the segment's contact mode (the stepped simulator passes it).
+    takes_mode = True
+
+    def step(self, wheel_speeds: ArrayLike, dt: float, mode: str = "dual") -> State:
+        """Hold ``wheel_speeds`` (4,) [rad/s] for ``dt`` [s] >= 0, exactly, in contact ``mode``
+        (mobipulator.schedule.MODES: which wheels rest on the sheet)."""
         w = check_step_args(wheel_speeds, dt)
-        xi = robot_twist(self.robot, w)
-        xr = robot_twist_relative_to_sheet(self.robot, w)
+        xi, xr = mode_twists(self.robot, w, mode_code(mode))
         T = move_pose(self._state.T_desk_robot, float(xi[0]), float(xi[1]), float(xi[2]), dt)
         S = move_pose(self._state.T_sheet_robot, float(xr[0]), float(xr[1]), float(xr[2]), dt)
         self._state = State(T, S)

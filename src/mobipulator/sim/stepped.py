@@ -55,6 +55,7 @@ def _crossing(
     S1: FloatArray,
     dt: float,
     ci: int,
+    mode: int = 0,
 ) -> tuple[float, FloatArray, FloatArray]:
     """Time in (0, dt] where clearance ``ci`` goes below zero on the geodesic T0 -> T1, S0 -> S1.
 
@@ -74,7 +75,7 @@ def _crossing(
         ts = np.linspace(lo, hi, 17)[1:-1]
         T = se2.compose(T0, se2.exp(xi * (ts / dt)[:, None]))
         S = se2.compose(S0, se2.exp(xr * (ts / dt)[:, None]))
-        c = clearance_matrix(world, robot, T, S)[:, ci]
+        c = clearance_matrix(world, robot, T, S, mode)[:, ci]
         below = np.flatnonzero(c < 0)
         j = int(below[0]) if below.size else len(ts)
         lo = float(ts[j - 1]) if j > 0 else lo
@@ -82,7 +83,7 @@ def _crossing(
     while hi - lo > TIME_TOLERANCE:
         mid = 0.5 * (lo + hi)
         T, S = at(mid / dt)
-        if clearance_matrix(world, robot, T, S)[ci] < 0:
+        if clearance_matrix(world, robot, T, S, mode)[ci] < 0:
             hi = mid
         else:
             lo = mid
@@ -114,6 +115,9 @@ def simulate_stepped(
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     physics.reset(st)
     model = str(getattr(physics, "model", type(physics).__name__))
+    # Mode code per segment: a step end is checked with the contact constraints of the segment
+    # the step belongs to (the start with the first segment's).
+    seg_modes = plan.mode_codes() if plan.segments else np.zeros(1, dtype=int)
 
     # Every step end: time, segment, poses, slip speeds (4 wheels, the sheet's largest).
     times = [0.0]
@@ -143,21 +147,28 @@ def simulate_stepped(
         nonlocal checked, stopped_at
         if not check_constraints or checked >= len(times):
             return False
-        C = clearance_matrix(world, robot, np.array(Ts[checked - 1 :]), np.array(Ss[checked - 1 :]))
+        rows = seg_modes[np.array(segs[checked:])]
+        T_w, S_w = np.array(Ts[checked - 1 :]), np.array(Ss[checked - 1 :])
+        C = clearance_matrix(world, robot, T_w, S_w, np.concatenate([rows[:1], rows]))
         C_all.append(C[1:])
-        entered = (C[:-1] >= 0) & (C[1:] < 0)
+        # Each step's interval in its own segment's mode: its start in that mode too.
+        C_prev = clearance_matrix(world, robot, T_w[:-1], S_w[:-1], rows)
+        entered = (C_prev >= 0) & (C[1:] < 0)
+        switched = (C_prev < 0) & (C[:-1] >= 0) & (C[1:] < 0)  # broken at a mode switch
+        entered |= switched
         for row in np.flatnonzero(entered.any(-1)).tolist():
             i = checked + row  # the step that ended at index i
             found: list[tuple[float, int, FloatArray, FloatArray]] = []
             for ci in np.flatnonzero(entered[row]).tolist():
+                m = int(seg_modes[segs[i]])
                 tau, T_e, S_e = _crossing(
-                    world, robot, Ts[i - 1], Ss[i - 1], Ts[i], Ss[i], dts[i], ci
+                    world, robot, Ts[i - 1], Ss[i - 1], Ts[i], Ss[i], dts[i], ci, m
                 )
                 found.append((tau, ci, T_e, S_e))
             found.sort(key=lambda h: h[0])
             for tau, ci, T_e, S_e in found:
                 t_e = times[i - 1] + tau
-                events.append(_event(world, robot, t_e, segs[i], ci, T_e, S_e))
+                events.append(_event(world, robot, t_e, segs[i], ci, T_e, S_e, m))
                 if stop_on_violation:
                     stopped_at = (i, tau, T_e, S_e)
                     return True
@@ -170,8 +181,14 @@ def simulate_stepped(
         if done:
             break
         w = np.asarray(seg.wheel_speeds, float)
+        # A physics that takes the contact mode is told it; one that finds contacts from the
+        # geometry (FrictionPhysics) does not need it.
+        by_mode = seg.mode != "dual" and getattr(physics, "takes_mode", False)
         for dt in step_durations(seg.duration, step):
-            new = physics.step(w, float(dt))
+            if by_mode:
+                new = physics.step(w, float(dt), mode=seg.mode)  # type: ignore[call-arg]
+            else:
+                new = physics.step(w, float(dt))
             t += float(dt)
             s = physics.slip()
             times.append(t)
@@ -217,7 +234,7 @@ def simulate_stepped(
         seg_a = np.append(seg_a, k_e)
         slip_a = np.vstack([slip_a, slip_e])
         if check_constraints:
-            C_full = np.vstack([C_full, clearance_matrix(world, robot, T_e, S_e)])
+            C_full = np.vstack([C_full, clearance_matrix(world, robot, T_e, S_e, seg_modes[k_e])])
     end_time = float(times_a[-1])
     final = State(T_a[-1], S_a[-1])
     keep = _sample_rows(times_a, seg_a, sample_step)

@@ -284,6 +284,8 @@ class FrameRenderer:
         if segs:
             k = scene.segment_at(self.starts, t)
             seg_text = f"segment {k + 1}/{len(segs)}: {segs[k].label}"
+            if segs[k].mode != "dual":
+                seg_text += f" [{segs[k].mode} mode]"
             # Adding 0.0 turns -0.0 into 0.0, which would otherwise print as "-0.00".
             speeds = " ".join(f"{v + 0.0:+5.2f}" for v in segs[k].wheel_speeds)
             wheels = f"wheel speeds w1..w4 [rad/s] {speeds}"

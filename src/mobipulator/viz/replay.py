@@ -106,6 +106,7 @@ def replay_data(result: SimResult) -> dict[str, Any]:
                 "duration": s.duration,
                 "label": s.label,
                 "wheel_speeds": [float(v) for v in s.wheel_speeds],
+                "mode": s.mode,
             }
             for i, s in enumerate(result.plan.segments)
         ],
