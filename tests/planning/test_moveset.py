@@ -14,6 +14,7 @@ from mobipulator.hardware.calibration import nominal_calibration, wheel_speeds_t
 from mobipulator.hardware.driver import plan_to_wire_segments
 from mobipulator.kinematics import desk_sheet, mode_twists, side_drag_a
 from mobipulator.planning.grasps import TILTS, deep_grasp_graph, edge_coordinates
+from mobipulator.planning.metrics import CostWeights
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import null_slide, run, side_drag
 from mobipulator.robot import DEFAULT_ROBOT
@@ -162,3 +163,81 @@ def test_deep_grasps_and_tilts_are_exact_hand_only_links() -> None:
         d = se2.wrap_pose(se2.relative(S, g.grasps[j].T_sheet_robot))
         np.testing.assert_allclose(d, 0.0, atol=1e-9, err_msg=f"{names[i]} -> {names[j]}")
         assert all(s.wheel_speeds[2:].max() == 0 == s.wheel_speeds[2:].min() for s in segs)
+
+
+def test_sheet_still_regrasps_end_in_the_same_shape_and_leave_the_sheet_where_it_was() -> None:
+    from mobipulator.planning.search import _Roadmap
+
+    world = World(np.array([0.5, 0.4]), A4)
+    g = deep_grasp_graph(R, world, 4.5)
+    rm = _Roadmap(g, {}, None, g.grasps[0].T_sheet_robot, None, R, CostWeights())
+    assert len(rm.null_links) >= 8
+    P = np.array([0.25, 0.2, 0.4])
+    for (i, j), (segs, advance) in rm.null_links.items():
+        S0 = rm.shapes[i]
+        T0 = se2.compose(P, S0)
+        T1, S1 = run(R, T0, S0, segs)
+        np.testing.assert_allclose(se2.wrap_pose(se2.relative(S1, rm.shapes[j])), 0.0, atol=1e-9)
+        if (i, j) in rm.links:  # the same shape change as the regrasp it stands for
+            _, S_link = run(R, T0, S0, rm.links[(i, j)])
+            np.testing.assert_allclose(se2.wrap_pose(se2.relative(S1, S_link)), 0.0, atol=1e-9)
+        else:  # a pure null-space slide between shapes one axial offset apart
+            assert len(segs) == 1 and segs[0].wheel_speeds.min() == segs[0].wheel_speeds.max()
+        # Only the hand pivots move the sheet; with no pivot it does not move at all.
+        if not any(s.wheel_speeds[0] == -s.wheel_speeds[1] != 0 for s in segs):
+            np.testing.assert_allclose(desk_sheet(T1, S1), P, atol=1e-12)
+        # The robot moved straight along its heading by the slides' total.
+        np.testing.assert_allclose(T1, se2.compose(T0, np.array([advance, 0.0, 0.0])), atol=1e-12)
+
+
+def test_finest_level_with_the_new_moves_solves_a_small_desk_task_validly() -> None:
+    from mobipulator.planning.hard_tasks import hard_task
+    from mobipulator.planning.search import SearchOptions, _levels, _Run
+
+    sc = hard_task(3, "small-witness").scenario
+    run_ = _Run(SearchOptions(), sc, 60.0, __import__("time").perf_counter())
+    assert run_.prepare() is None
+    level = _levels(run_.o, R.b)[2]
+    assert level.moves
+    run_.set_level(level)
+    res = run_.search()
+    assert res.status.value == "exact", res.reason
+    sim = simulate(sc, res.plan)
+    assert sim.ok and sim.goal_error()[0] <= sc.tolerance[0]
+    np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-9)
+    np.testing.assert_allclose(
+        sim.final.T_sheet_robot, res.predicted_final.T_sheet_robot, atol=1e-9
+    )
+
+
+def test_search_repositions_the_robot_with_the_sheet_still() -> None:
+    from dataclasses import replace
+
+    from mobipulator.planning.grasps import shape_on_edge
+    from mobipulator.planning.search import SearchOptions, _levels, _Run
+
+    world = World(np.array([0.6, 0.5]), A4)
+    P = np.array([0.3, 0.25, 0.0])
+    S0 = shape_on_edge(R, "y-", world.sheet_half_extent, 0.08, 0.0, 0.0)
+    T0 = se2.compose(P, S0)
+    goal_T = se2.compose(T0, np.array([-0.02, 0.0, 0.0]))  # 2 cm back along its axis
+    sc = replace(_scenario(), world=world, robot_start=T0, sheet_start=P, sheet_goal=P)
+    sc = replace(sc, robot_goal=goal_T, tolerance=(0.001, 0.01))
+    run_ = _Run(SearchOptions(), sc, 30.0, __import__("time").perf_counter())
+    assert run_.prepare() is None
+    run_.set_level(_levels(run_.o, R.b)[2])
+    res = run_.search()
+    assert res.status.value == "exact", res.reason
+    # One null-space slide of 2 cm: the start and goal shapes are joined by it in the roadmap.
+    assert [s.label for s in res.plan.segments] == ["reposition: null slide"]
+    seg = res.plan.segments[0]
+    assert np.all(seg.wheel_speeds == seg.wheel_speeds[0]) and seg.wheel_speeds[0] < 0
+    assert R.c * abs(seg.wheel_speeds[0]) * seg.duration == pytest.approx(0.02, abs=1e-12)
+    sim = simulate(sc, Plan(R, res.plan.segments))
+    assert sim.ok
+    np.testing.assert_allclose(sim.final.T_desk_robot, goal_T, atol=1e-12)
+    np.testing.assert_allclose(
+        sim.trajectory.T_desk_sheet,
+        np.broadcast_to(P, sim.trajectory.T_desk_sheet.shape),
+        atol=1e-12,
+    )

@@ -78,6 +78,8 @@ _SEARCH_SHARE = 0.75
 #: [m] step and reach of the search's robot-only repositioning (null-space slides).
 _NULL_STEP = 0.01
 _NULL_REACH = 0.03
+#: [m] longest null-space slide joining two shape nodes of the roadmap.
+_NULL_LINK_REACH = 0.05
 
 
 @dataclass(frozen=True)
@@ -150,23 +152,34 @@ class _Level:
     heading: float
     #: also half-length carries where full ones fail, single-wheel sweeps and turns in place
     rich: bool
+    #: also the deep and tilted grasps, sheet-still regrasps and robot-only repositioning
+    moves: bool = False
 
 
 def _levels(o: SearchOptions, b: float) -> list[_Level]:
     """The options' resolution, then two finer ones for the restarts (shorter steps, tighter
     arcs down to the single-wheel sweep radius ``b``, smaller cells, and the single-wheel sweeps
-    and turns in place as extra children)."""
+    and turns in place as extra children); the finest also with the wider move set (deep and
+    tilted grasps, sheet-still regrasps, robot-only repositioning). Measured on the hard suite's
+    small desks at the 5 s default: the wider set at the middle level too solved fewer tasks
+    (55 % against 65 %: more children per expansion), so it is kept to the finest."""
     r = o.turning_radius
     return [
         _Level(o.step_length, r, o.xy_resolution, o.heading_resolution, False),
         _Level(
-            0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution, True
+            0.5 * o.step_length,
+            max(b, 0.6 * r),
+            0.5 * o.xy_resolution,
+            o.heading_resolution,
+            True,
+            False,
         ),
         _Level(
             0.25 * o.step_length,
             max(b, 0.45 * r),
             0.25 * o.xy_resolution,
             0.5 * o.heading_resolution,
+            True,
             True,
         ),
     ]
@@ -223,8 +236,10 @@ class _Roadmap:
         goal_shape: FloatArray | None,
         robot: Any,
         weights: CostWeights,
+        wheel: float | None = None,
     ) -> None:
         n_g = len(graph.grasps)
+        wheel = robot.max_wheel_speed if wheel is None else wheel
         self.start = n_g
         self.goal = n_g + 1 if goal_shape is not None else None
         shapes = [g.T_sheet_robot for g in graph.grasps] + [start_shape]
@@ -285,6 +300,35 @@ class _Roadmap:
             nxt = np.where(better, nxt[:, m : m + 1], nxt)
         self.cost = cost
         self._next = nxt
+        # Shape nodes one null-space slide apart (the same shape further along the robot's
+        # axis: start and goal shapes, the deep layer): joined by that slide, the robot moving
+        # and the sheet still.
+        Sh = np.stack(shapes)
+        rel = se2.relative(Sh[:, None, :], Sh[None, :, :])  # (n, n, 3)
+        axial = (
+            (np.abs(rel[..., 1]) < 1e-9)
+            & (np.abs(se2.wrap_angle(rel[..., 2])) < 1e-9)
+            & (np.abs(rel[..., 0]) <= _NULL_LINK_REACH)
+            & (np.abs(rel[..., 0]) > 1e-9)
+        )
+        for i, j in zip(*np.nonzero(axial), strict=True):
+            ij = (int(i), int(j))
+            if ij not in self.null_links:
+                step = float(rel[i, j, 0])
+                one = null_slide(robot, step, wheel, "reposition: null slide")
+                self.null_links[ij] = ((one,), step)
+        # Null-space links between nodes that no regrasp joins (children of their own).
+        self.null_only: list[list[int]] = [[] for _ in range(n)]
+        for i, j in self.null_links:
+            if (i, j) not in links:
+                self.null_only[i].append(j)
+        # The heuristic's regrasp costs: through the sheet-still links too.
+        hcost = cost.copy()
+        for (i, j), (segs, _) in self.null_links.items():
+            hcost[i, j] = min(hcost[i, j], cost_of(robot, segs, weights) + weights.switch)
+        for m in range(n):
+            hcost = np.minimum(hcost, hcost[:, m : m + 1] + hcost[m : m + 1, :])
+        self.hcost = hcost
 
     def path(self, i: int, j: int) -> tuple[Segment, ...]:
         """Segments of the cheapest regrasp from shape node i to j (empty when i == j)."""
@@ -367,6 +411,17 @@ class _Run:
         self.carry_cost_per_m = (w.time + w.together) / v_arc
         v_s = carry_speed(self.robot, "S", self.r, self.wheel)
         self.cusp_cost_m = min(10.0, w.reversal * v_s / max(w.time + w.together, 1e-9))
+        if hasattr(self, "all_goals"):
+            self.goals = self.level_goals()
+
+    def level_goals(self) -> list[_GoalGrasp]:
+        """The goal grasps of this level: the deep and tilted grasps only at the finer levels
+        (or when nothing else fits at the goal)."""
+        if self.level.moves:
+            return self.all_goals
+        rm = self.roadmap
+        plain = [g for g in self.all_goals if not rm.rich_only[g.k]]
+        return plain or self.all_goals
 
     # ------------------------------------------------------------------------------------
     def elapsed(self) -> float:
@@ -443,6 +498,7 @@ class _Run:
             goal_shape,
             self.robot,
             self.o.weights,
+            self.wheel,
         )
         goals = self.goal_grasps()
         fitting = 0  # sampled standings that fit at the goal
@@ -455,7 +511,14 @@ class _Run:
                 return self.timeout("looking for grasps that fit at the goal")
             self.graph = graph
             self.roadmap = rm = _Roadmap(
-                graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
+                graph,
+                start_links,
+                None,
+                sc.shape_start,
+                None,
+                self.robot,
+                self.o.weights,
+                self.wheel,
             )
             goals = self.goal_grasps()
         if not goals and not start_links:
@@ -489,7 +552,8 @@ class _Run:
                 "tried)",
                 (),
             )
-        self.goals = goals
+        self.all_goals = goals
+        self.goals = self.level_goals()
         return None
 
     def search_stages(self) -> PlanningResult:
@@ -629,9 +693,21 @@ class _Run:
         L = reeds_shepp.path_lengths(np.repeat(Q, m, axis=0), np.tile(Qg, (n, 1)), self.r).reshape(
             n, m
         )
-        R = rm.cost[np.asarray(ks)][:, [g.k for g in self.goals]]
+        R = rm.hcost[np.asarray(ks)][:, [g.k for g in self.goals]]
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
+
+    def at_goal_shape(self, T: FloatArray, shape: FloatArray) -> float:
+        """Cost-to-go of a repositioned robot that stands at a goal grasp's shape: the carry
+        alone (no regrasp); inf when it stands at none."""
+        here = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+        if not here:
+            return math.inf
+        Q = rear_axle_pose(self.robot, T[None])
+        L = reeds_shepp.path_lengths(
+            np.repeat(Q, len(here), axis=0), np.stack([g.Q for g in here]), self.r
+        )
+        return float(self.carry_cost_per_m * np.min(L))
 
     def carry_options(
         self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
@@ -805,13 +881,19 @@ class _Run:
             if node.off != 0.0:
                 back = (null_slide(robot, -node.off, self.wheel, "reposition: null slide"),)
                 T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
+            node_shape = self.shape(node.k, node.off)
+            here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
+            if node.off != 0.0:
+                here = [gg for gg in self.goals if _same_shape(node_shape, rm.shapes[gg.k])]
+                tries = here + [t for t in tries if all(t is not h for h in here)]
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
-                head = back + rm.path(node.k, gg.k)
-                for tail in self.carry_options(T_k, rm.shapes[gg.k], gg.Q):
+                at = any(gg is h for h in here)
+                head = () if at else back + rm.path(node.k, gg.k)
+                T_from = node.T if at else T_k
+                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q):
                     motions.append((gg, head + tail))
-            node_shape = self.shape(node.k, node.off)
             ok = self.checker.check(
                 [Candidate(node.T, node_shape, segs) for _, segs in motions],
                 refute_first=True,
@@ -840,7 +922,7 @@ class _Run:
                 if T_half is not None and half_seg is not None:
                     alt = (T_half[half_index[i]], half_seg)
                 kids.append((T1, node.k, one, alt, node.off))
-            rich = self.level.rich
+            rich = self.level.moves
             if node.off == 0.0:
                 for j in rm.neighbours[node.k]:
                     if rm.rich_only[j] and not rich:
@@ -850,6 +932,10 @@ class _Run:
                     if null is not None:
                         T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
                         kids.append((T1, j, null[0], None, 0.0))
+                for j in rm.null_only[node.k] if rich else ():
+                    segs_j, advance = rm.null_links[(node.k, j)]
+                    T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
+                    kids.append((T1, j, segs_j, None, 0.0))
             # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
             # stays), up to _NULL_REACH from the shape node.
             for d, one in nulls.items() if rich else ():
@@ -862,6 +948,8 @@ class _Run:
                 continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
             for (T1, k1, segs, alt, off1), h, od in zip(kids, H, orders, strict=True):
+                if off1 != 0.0:
+                    h = min(h, self.at_goal_shape(T1, self.shape(k1, off1)))
                 if not np.isfinite(h):
                     continue
                 step_cost = self.step_cost(node.segs[-1:], segs)
@@ -977,3 +1065,13 @@ def _as_null_slide(seg: Segment) -> Segment:
     """The hand slide run with the feet too: same shape change, the sheet stays still."""
     w = float(seg.wheel_speeds[0])
     return Segment(np.full(4, w), seg.duration, seg.label.replace("hand slide", "null slide"))
+
+
+def _same_shape(a: FloatArray, b: FloatArray) -> bool:
+    """Two shapes equal to rounding."""
+    d = se2.relative(a, b)
+    return (
+        abs(float(d[0])) < 1e-9
+        and abs(float(d[1])) < 1e-9
+        and abs(float(se2.wrap_angle(d[2]))) < 1e-9
+    )
