@@ -50,10 +50,12 @@ from mobipulator.control.estimator import (
     ROBOT,
     SHEET,
     EstimatorOptions,
+    FusionOutcome,
     PoseEstimator,
     predict_mean,
 )
 from mobipulator.control.result import (
+    MEASUREMENT_FATES,
     RunEvent,
     RunResult,
     RunStatus,
@@ -61,6 +63,7 @@ from mobipulator.control.result import (
     sheet_goal_error,
 )
 from mobipulator.control.sensor import Measurement, Sensor
+from mobipulator.control.slip import SlipPredictor
 from mobipulator.control.tracking import (
     PlanReference,
     TrackingGains,
@@ -78,7 +81,7 @@ from mobipulator.physics import Physics
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import Scenario
-from mobipulator.schedule import Plan
+from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
@@ -109,12 +112,26 @@ class ExecutorOptions:
         correction_radius_m, correction_angle_rad: an error beyond these is planned for.
         correction_speed: [rad/s] peak wheel speed of a corrective move.
         min_move_s: [s] shortest corrective move.
-        correction_moves: "four-wheel" (the inverse kinematics) or "hands" (moves by the hands
-            alone, feet still, with a parallel park of the sheet for a sideways error; falls
-            back on four wheels; measured worse on some runs, see docs/closed-loop.md).
+        correction_moves: "hands" (moves by the hands alone, feet still, with a parallel park
+            of the sheet for a sideways error, followed with the tracking feedback; falls back
+            on four wheels when no hand sequence is safe and reliable) or "four-wheel" (the
+            inverse kinematics only).
+        slip_check: run each hand sequence through the nominal friction model first
+            (:class:`~mobipulator.control.slip.SlipPredictor`) and drop one that slips.
+        predict_slip: "friction": the estimator predicts with the slip of the nominal friction
+            model (:meth:`~mobipulator.control.slip.SlipPredictor.twist_offsets`: a held turn
+            that skids turns less) and takes the spread between friction worlds as process
+            noise, so the camera is not gated out while the feet skid; "none": the ideal
+            kinematics; "auto" (default): "friction" when the world says it is the friction
+            model (its ``model`` attribute, as the simulators have) or the scenario's
+            [physics] table does, else "none".
+        slip_tolerance: a hand sequence slips when a friction world ends its sheet further
+            than this share of the finish tolerance from the ideal kinematics' sheet.
         hand_side_tolerance: (hands) a sideways error below this share of the finish
             tolerance takes one hand move, no parallel park.
         hand_max_slide_m: [m] (hands) longest slide of a parallel park.
+        hand_max_turn_rad: [rad] (hands) steepest turn of a parallel park; a sideways error
+            that needs more takes a partial park (the next move does the rest).
         correction_room_m: [m] (hands) room the hands and feet keep from the sheet's edge; the
             fallback four-wheel move then takes the smallest null-space slide that leaves it.
         skid_std_fraction: after a four-wheel corrective move the estimate's poses get a
@@ -150,9 +167,13 @@ class ExecutorOptions:
     correction_angle_rad: float = math.radians(20.0)
     correction_speed: float = 1.5
     min_move_s: float = 0.2
-    correction_moves: str = "four-wheel"
+    correction_moves: str = "hands"
+    slip_check: bool = True
+    predict_slip: str = "auto"
+    slip_tolerance: float = 0.3
     hand_side_tolerance: float = 0.3
-    hand_max_slide_m: float = 0.03
+    hand_max_slide_m: float = 0.05
+    hand_max_turn_rad: float = 0.3
     correction_room_m: float = 0.01
     skid_std_fraction: float = 1.0
     correction_gain_max: float = 3.0
@@ -177,7 +198,9 @@ class ExecutorOptions:
             "min_move_s",
             "hand_side_tolerance",
             "hand_max_slide_m",
+            "hand_max_turn_rad",
             "correction_room_m",
+            "slip_tolerance",
         )
         for name in positive:
             v = getattr(self, name)
@@ -200,6 +223,8 @@ class ExecutorOptions:
         g = self.correction_gain_max
         if not is_finite_number(g) or g < 1:
             raise InvalidValueError("correction_gain_max", g, "a finite number >= 1")
+        if self.predict_slip not in SLIP_MODELS:
+            raise InvalidValueError("predict_slip", self.predict_slip, " or ".join(SLIP_MODELS))
         if self.correction_moves not in CORRECTION_MOVES:
             raise InvalidValueError(
                 "correction_moves", self.correction_moves, " or ".join(CORRECTION_MOVES)
@@ -219,11 +244,33 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 #: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
 CORRECTION_MOVES = ("hands", "four-wheel")
 
+#: How the estimator predicts slip (ExecutorOptions.predict_slip).
+SLIP_MODELS = ("auto", "friction", "none")
+
 _BLOCKED = "the next step would break"
+_FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
-class _Stop(Exception):
-    """The run must stop now; the message is the reason."""
+def _world_model(physics: object) -> str | None:
+    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
+    for _ in range(8):
+        model = getattr(physics, "model", None)
+        if model is not None or not hasattr(physics, "inner"):
+            return model if isinstance(model, str) else None
+        physics = physics.inner
+    return None
+
+
+class RunStopped(Exception):
+    """The run must stop now; the message is the reason.
+
+    The executor raises it itself (camera lost, no plan, time limit); a Physics or a Sensor may
+    raise it too (the robot link when the board resets or the link fails, a camera that is
+    gone): the run then ends like any other safe stop, with a FAILED result that names it.
+    """
+
+
+_Stop = RunStopped
 
 
 class _Recorder:
@@ -239,8 +286,10 @@ class _Recorder:
         self.cov_sheet: list[FloatArray] = []
         self.commands: list[FloatArray] = []
         self.measurements: list[list[float]] = []
+        self.fates: list[tuple[int, int]] = []
         self.events: list[RunEvent] = []
         self.plans: list[tuple[float, Plan]] = []
+        self.plan_starts: list[State] = []
 
     def sample(
         self, t: float, true: State, est_x: FloatArray, est_P: FloatArray, w: FloatArray
@@ -254,16 +303,30 @@ class _Recorder:
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def measurement(self, m: Measurement) -> None:
+    def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
         r = nan3 if m.robot is None else [float(v) for v in m.robot]
         s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
         self.measurements.append([m.time, *r, *s])
+        gated = {name for name, _ in out.rejected}
+
+        def fate(name: str, pose: FloatArray | None) -> int:
+            if pose is None:
+                return _FATE["unseen"]
+            if out.dropped:
+                return _FATE["late"]
+            if name in out.reacquired:
+                return _FATE["reacquired"]
+            return _FATE["gated"] if name in gated else _FATE["fused"]
+
+        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
 
     def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
         self.events.append(RunEvent(t, kind, detail, data))
 
-    def trace(self) -> RunTrace:
+    def trace(self, sensor: object = None) -> RunTrace:
+        """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
+
         def arr(xs: list[FloatArray], shape: tuple[int, ...]) -> FloatArray:
             return np.stack(xs) if xs else np.zeros((0, *shape))
 
@@ -278,6 +341,8 @@ class _Recorder:
             arr(self.cov_sheet, (2, 2)),
             arr(self.commands, (4,)),
             meas,
+            np.array(self.fates, dtype=int).reshape(-1, 2),
+            np.array(getattr(sensor, "lost_frame_times", ()), dtype=float),
         )
 
 
@@ -335,7 +400,25 @@ class _ClosedLoop:
         self.o = options
         self.dt = options.control_step_s
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-        self.est = PoseEstimator(self.robot, start, options.estimator, time=physics.time)
+        mode = options.predict_slip
+        if mode == "auto":
+            told = (_world_model(physics), scenario.physics.model)
+            mode = "friction" if "friction" in told else "none"
+        self.slip = (
+            SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
+            if options.slip_check or mode == "friction"
+            else None
+        )
+        slip = self.slip
+        model = None
+        if slip is not None and mode == "friction":
+
+            def model(state: State, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+                return slip.twist_offsets(state.T_sheet_robot, u)
+
+        self.est = PoseEstimator(
+            self.robot, start, options.estimator, time=physics.time, slip_model=model
+        )
         self.rec = _Recorder()
         self.replans = 0
         self.corrections = 0
@@ -346,6 +429,7 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        self.given: Plan | None = None
 
     # ------------------------------------------------------------------------------------
     # One control step
@@ -399,8 +483,8 @@ class _ClosedLoop:
         # The estimator's clock follows the world's (they may differ by rounding).
         self.est.time = self.physics.time
         for m in self.sensor.poll():
-            self.rec.measurement(m)
             out = self.est.fuse(m)
+            self.rec.measurement(m, out)
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -468,9 +552,10 @@ class _ClosedLoop:
         self.planning_time += spent
         now = self.physics.time
         if plan is None:
-            self.rec.event(now, "plan-failed", f"{why}: {reason}")
+            self.rec.event(now, "plan-failed", f"{why}: {reason}", replan=bool(self.rec.plans))
             return None
         self.rec.plans.append((now, plan))
+        self.rec.plan_starts.append(start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -487,7 +572,12 @@ class _ClosedLoop:
         self.replans += 1
         self.blocked_in_a_row = self.blocked_in_a_row + 1 if why.startswith(_BLOCKED) else 0
         self.stand_still(self.o.settle_s)
-        return self.plan(self.o.replan_budget_s, why)
+        ref = self.plan(self.o.replan_budget_s, why)
+        if ref is None and self.o.plan_budget_s > self.o.replan_budget_s:
+            # The short budget ran out (a loaded machine expands few nodes in it): the robot
+            # stands still, so try once more with the first plan's budget.
+            ref = self.plan(self.o.plan_budget_s, f"{why} (again, with {self.o.plan_budget_s:g} s)")
+        return ref
 
     def deviation(self, ref: State) -> str | None:
         o, e = self.o, self.est.state
@@ -590,9 +680,8 @@ class _ClosedLoop:
                 x = predict_mean(self.robot, x, w, duration / n)
         return True
 
-    def hand_moves(self, delta: FloatArray) -> list[tuple[FloatArray, float]] | None:
-        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
-        ``delta``, or None when none is safe.
+    def hand_candidates(self, delta: FloatArray) -> list[list[FloatArray]]:
+        """Sequences of wheel turns [rad] of hand-only moves that remove ``delta``, best first.
 
         In robot axes at H the error is (forward, sideways, turn). Forward and turn take one
         hand move. Sideways takes a parallel park of the sheet under the standing robot: turn it
@@ -607,26 +696,96 @@ class _ClosedLoop:
         if abs(side) <= self.o.hand_side_tolerance * tol_p:
             candidates.append([self.hand_turns(forward, turn)])
         else:
-            theta0 = min(max(math.sqrt(abs(side) / 0.2), 0.03), 0.15)
-            for scale in (1.0, 0.6, 1.6):
+            # Parks of turns up to hand_max_turn_rad and slides up to hand_max_slide_m, those
+            # that leave the least sideways error first, the gentlest turn among equals (a
+            # partial park: the next move does the rest); then no park (forward and turn).
+            smax = self.o.hand_max_slide_m
+            parks: list[tuple[float, float, float]] = []
+            for mag in (0.05, 0.1, 0.15, 0.2, 0.3):
+                theta_abs = min(mag, self.o.hand_max_turn_rad)
                 for sign in (1.0, -1.0):
-                    theta = sign * theta0 * scale
-                    slide = -side / math.sin(theta)
-                    if abs(slide) > self.o.hand_max_slide_m:
-                        continue
-                    candidates.append(
-                        [
-                            self.hand_turns(0.0, theta),
-                            self.hand_turns(slide, 0.0),
-                            self.hand_turns(0.0, -theta),
-                            self.hand_turns(forward - slide * math.cos(theta), turn),
-                        ]
+                    theta = sign * theta_abs
+                    full = -side / math.sin(theta)
+                    top = math.copysign(min(abs(full), smax), full)
+                    for frac in (1.0, 0.5, 0.25):
+                        slide = frac * top
+                        left = abs(side + slide * math.sin(theta))
+                        parks.append((round(left / 2e-4), theta, slide))
+            parks.sort(key=lambda p: (p[0], abs(p[1]), abs(p[2])))
+            seen: set[tuple[float, float]] = set()
+            for _, theta, slide in parks:
+                key = (round(theta, 6), round(slide, 6))
+                if key in seen:
+                    continue
+                seen.add(key)
+                candidates.append(
+                    [
+                        self.hand_turns(0.0, theta),
+                        self.hand_turns(slide, 0.0),
+                        self.hand_turns(0.0, -theta),
+                        self.hand_turns(forward - slide * math.cos(theta), turn),
+                    ]
+                )
+            candidates.append([self.hand_turns(forward, turn)])
+        return [[t for t in c if float(np.abs(t).max()) > 1e-9] for c in candidates]
+
+    def paced(self, turns: FloatArray) -> tuple[FloatArray, float]:
+        """The wheel speeds [rad/s] (what the wheels should turn at, not a command) and the
+        duration that turn the wheels by ``turns`` at no more than ``correction_speed``."""
+        peak = float(np.abs(turns).max())
+        duration = max(peak / self.o.correction_speed, self.o.min_move_s)
+        duration = math.ceil(duration / self.dt - 1e-9) * self.dt
+        return turns / duration, duration
+
+    def hand_moves(self, delta: FloatArray) -> list[tuple[FloatArray, float]] | None:
+        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
+        ``delta`` as (wheel speeds, duration), or None when none is safe (and, with
+        ``slip_check``, reliable in the nominal friction model).
+
+        Safe: no move of the sequence is refused at the state predicted from the estimate,
+        and the hands keep ``correction_room_m`` inside the sheet and the feet outside it.
+        Reliable: in each friction world of :class:`~mobipulator.control.slip.SlipPredictor`
+        the sheet ends within ``slip_tolerance`` of the finish tolerance of where the ideal
+        kinematics puts it (a hand turn can slip, e.g. with a foot on the sheet's edge)."""
+        tol_p, tol_a = _tolerance(self.sc, self.o)
+        k = self.o.slip_tolerance
+        unsafe = 0
+        for turns_list in self.hand_candidates(delta):
+            moves = [self.paced(t) for t in turns_list]
+            if not moves:
+                continue
+            commands = [(self.command(u), d) for u, d in moves]
+            if not self.safe_sequence(commands, self.o.correction_room_m):
+                unsafe += 1
+                continue
+            if self.slip is not None and self.o.slip_check:
+                mp, ma = self.slip.miss(self.est.state, moves)
+                if mp > k * tol_p or ma > k * tol_a:
+                    self.rec.event(
+                        self.physics.time,
+                        "slip-predicted",
+                        "a hand sequence would slip in the friction model: not used",
+                        position_m=mp,
+                        angle_rad=ma,
                     )
-        for turns_list in candidates:
-            moves = [self.timed(t) for t in turns_list if float(np.abs(t).max()) > 1e-9]
-            if moves and self.safe_sequence(moves, self.o.correction_room_m):
-                return moves
+                    continue
+            return moves
+        self.rec.event(
+            self.physics.time,
+            "no-hand-move",
+            f"no hand sequence is safe and reliable ({unsafe} unsafe)",
+        )
         return None
+
+    def run_moves(self, moves: list[tuple[FloatArray, float]]) -> None:
+        """Follow ``moves`` (wheel speeds, duration) as a small plan, with the tracking
+        feedback (the servos' errors, the feet held where they stand); a refused command or a
+        tube exit ends it early."""
+        segments = [Segment(u, d, "corrective hand move") for u, d in moves]
+        ref = PlanReference(Plan(self.robot, tuple(segments)), self.est.state)
+        why = self.track(ref)
+        if why is not None:
+            self.rec.event(self.physics.time, "correction-cut", why)
 
     def correct(self) -> str | None:
         """The fine corrective phase; the reason to replan, or None when it is over."""
@@ -637,6 +796,10 @@ class _ClosedLoop:
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
         while True:
             self.stand_still(self.o.settle_s)
+            while self.lost_reported:
+                # No pose fused lately: the estimate cannot judge the end; wait for the camera
+                # (the uncertainty bound or the world-time limit ends a wait that lasts).
+                self.stand_still(self.o.settle_s)
             delta, ep, ea = self.estimated_error()
             now = self.physics.time
             size = ep / tol_p + ea / tol_a
@@ -650,9 +813,12 @@ class _ClosedLoop:
                 gmax = self.o.correction_gain_max
                 gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
                 asked = None
-            if last is not None and last[0] == "hands" and size > 0.5 * last[1]:
+            missed = last is not None and last[0] == "hands" and size > 0.5 * last[1]
+            if missed and not self.o.slip_check:
                 # The hands slipped (they cannot turn the sheet when its friction's moment
-                # about H is too large): four wheels for the rest of the run.
+                # about H is too large): four wheels for the rest of the run. With the slip
+                # check the friction model has already dropped the sequences that slip; a
+                # miss there is the servos' or the camera's, and the feedback takes it.
                 self.hands_slip = True
                 self.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
             if ep <= tol_p and ea <= tol_a:
@@ -701,11 +867,14 @@ class _ClosedLoop:
                 duration_s=sum(d for _, d in moves),
                 moves=len(moves),
             )
-            for w, duration in moves:
-                for _ in range(round(duration / self.dt)):
-                    if self.forbidden(w, self.dt) is not None:
-                        break
-                    self.tick(w)
+            if kind == "hands":
+                self.run_moves(moves)
+            else:
+                for w, duration in moves:
+                    for _ in range(round(duration / self.dt)):
+                        if self.forbidden(w, self.dt) is not None:
+                            break
+                        self.tick(w)
             if kind == "four-wheel" and self.o.skid_std_fraction > 0:
                 # A four-wheel move may have skidded by as much as it was meant to move: let
                 # the camera, not the prediction, say where the sheet went.
@@ -727,7 +896,22 @@ class _ClosedLoop:
                     f"the camera never saw the {' and the '.join(unseen)} "
                     f"in the first {self.o.settle_s:.2f} s"
                 )
-            ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
+            ref: PlanReference | None
+            if self.given is not None:
+                now = self.physics.time
+                self.rec.plans.append((now, self.given))
+                self.rec.plan_starts.append(self.est.state)
+                self.rec.event(
+                    now,
+                    "plan",
+                    "the given plan, from the estimate",
+                    duration_s=self.given.duration,
+                    segments=len(self.given.segments),
+                    planning_time_s=0.0,
+                )
+                ref = PlanReference(self.given, self.est.state)
+            else:
+                ref = self.plan(self.o.plan_budget_s, "initial plan from the estimate")
             if ref is None:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
@@ -781,7 +965,8 @@ class _ClosedLoop:
             planning_time_s=self.planning_time,
             events=tuple(self.rec.events),
             plans=tuple(self.rec.plans),
-            trace=self.rec.trace(),
+            trace=self.rec.trace(self.sensor),
+            plan_starts=tuple(self.rec.plan_starts),
         )
 
 
@@ -790,13 +975,18 @@ def run_closed_loop(
     physics: Physics,
     sensor: Sensor,
     options: ExecutorOptions | None = None,
+    plan: Plan | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
-    see the module docstring for the procedure.
+    see the module docstring for the procedure. ``plan``: track this plan first (from the
+    estimate after the first settle) instead of planning; replans and the corrective phase
+    are as usual.
     """
-    return _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions()).run()
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop.given = plan
+    return loop.run()
 
 
 def run_open_loop(
@@ -820,6 +1010,7 @@ def run_open_loop(
         ref = None
     else:
         rec.plans.append((physics.time, plan))
+        rec.plan_starts.append(start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6
@@ -856,4 +1047,5 @@ def run_open_loop(
         events=tuple(rec.events),
         plans=tuple(rec.plans),
         trace=rec.trace(),
+        plan_starts=tuple(rec.plan_starts),
     )
