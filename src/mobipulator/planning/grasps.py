@@ -594,22 +594,36 @@ def _add_tilts(
     """Add the tilted versions (:data:`TILTS`, both signs) of every grasp in place, each joined
     to its neighbour in tilt (the untilted grasp first) by a hand pivot about ``H``: the robot
     stays put and the sheet turns about ``H`` (about the sheet's centre when ``H`` is there). A
-    chain stops at its first tilt whose pivot is not valid."""
-    for i in range(len(grasps)):
-        _check_deadline(deadline)
-        g = grasps[i]
-        for sign in (1.0, -1.0):
-            prev, done = i, 0.0
-            for tilt in TILTS:
-                segs = moves_to_segments(robot, [("pivot", sign * (tilt - done))], wheel_speed)
-                if not checker.valid(grasps[prev].T_sheet_robot, [segs])[0]:
-                    break
+    chain stops at its first tilt whose pivot is not valid. One batched check per tilt and sign.
+    """
+    n = len(grasps)
+    for sign in (1.0, -1.0):
+        heads: list[int | None] = list(range(n))  # each chain's last grasp; None: stopped
+        done = 0.0
+        for tilt in TILTS:
+            _check_deadline(deadline)
+            segs = moves_to_segments(robot, [("pivot", sign * (tilt - done))], wheel_speed)
+            live = [i for i in range(n) if heads[i] is not None]
+            cands = [
+                Candidate(checker._T, grasps[h].T_sheet_robot, segs)
+                for h in (heads[i] for i in live)
+                if h is not None
+            ]
+            ok = checker._checker.check(cands)
+            for i, good in zip(live, ok, strict=True):
+                prev = heads[i]
+                assert prev is not None
+                if not good:
+                    heads[i] = None
+                    continue
+                g = grasps[i]
                 k = len(grasps)
                 S = _pivoted(robot, g.T_sheet_robot, sign * tilt)
                 grasps.append(Grasp(f"{g.name}:tilt{math.degrees(sign * tilt):+.0f}", g.edge, S))
                 links[(prev, k)] = segs
                 links[(k, prev)] = reverse(segs)
-                prev, done = k, tilt
+                heads[i] = k
+            done = tilt
 
 
 def _pivoted(robot: Robot, shape: FloatArray, angle: float) -> FloatArray:

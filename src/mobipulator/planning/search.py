@@ -270,14 +270,9 @@ class _Roadmap:
         # robot then moves along its axis on the desk (hand pivots leave it where it is).
         self.null_links: dict[tuple[int, int], tuple[tuple[Segment, ...], float]] = {}
         for ij, segs in links.items():
-            if any(_is_hand_slide(sg) for sg in segs):
-                moved = tuple(_as_null_slide(sg) if _is_hand_slide(sg) else sg for sg in segs)
-                advance = sum(
-                    robot.c * float(sg.wheel_speeds[0]) * sg.duration
-                    for sg in moved
-                    if _is_hand_slide(sg, feet_too=True)
-                )
-                self.null_links[ij] = (moved, advance)
+            variant = _null_variant(robot, segs)
+            if variant is not None:
+                self.null_links[ij] = variant
         n = len(shapes)
         self.neighbours: list[list[int]] = [[] for _ in range(n)]
         for i, j in links:
@@ -289,7 +284,7 @@ class _Roadmap:
             cost[i, i] = 0.0
             nxt[i, i] = i
         for (i, j), segs in links.items():
-            c = cost_of(robot, segs, weights) + weights.switch * (1 if segs else 0)
+            c = _memo_cost(robot, segs, weights) + weights.switch * (1 if segs else 0)
             if c < cost[i, j]:
                 cost[i, j] = c
                 nxt[i, j] = j
@@ -315,8 +310,7 @@ class _Roadmap:
             ij = (int(i), int(j))
             if ij not in self.null_links:
                 step = float(rel[i, j, 0])
-                one = null_slide(robot, step, wheel, "reposition: null slide")
-                self.null_links[ij] = ((one,), step)
+                self.null_links[ij] = (_memo_slide(robot, step, wheel), step)
         # Null-space links between nodes that no regrasp joins (children of their own).
         self.null_only: list[list[int]] = [[] for _ in range(n)]
         for i, j in self.null_links:
@@ -325,7 +319,7 @@ class _Roadmap:
         # The heuristic's regrasp costs: through the sheet-still links too.
         hcost = cost.copy()
         for (i, j), (segs, _) in self.null_links.items():
-            hcost[i, j] = min(hcost[i, j], cost_of(robot, segs, weights) + weights.switch)
+            hcost[i, j] = min(hcost[i, j], _memo_cost(robot, segs, weights) + weights.switch)
         for m in range(n):
             hcost = np.minimum(hcost, hcost[:, m : m + 1] + hcost[m : m + 1, :])
         self.hcost = hcost
@@ -1075,3 +1069,58 @@ def _same_shape(a: FloatArray, b: FloatArray) -> bool:
         and abs(float(d[1])) < 1e-9
         and abs(float(se2.wrap_angle(d[2]))) < 1e-9
     )
+
+
+# Per-process memos of what every roadmap of one regrasp graph recomputes (the graph and its
+# links are cached objects, so their ids are stable while the memo keeps them alive).
+_MEMO_LIMIT = 50_000
+_COSTS: dict[tuple[int, Any, CostWeights], tuple[float, tuple[Segment, ...]]] = {}
+_VARIANTS: dict[tuple[int, Any], tuple[tuple[tuple[Segment, ...], float] | None, object]] = {}
+_SLIDES: dict[tuple[Any, float, float], tuple[Segment, ...]] = {}
+
+
+def _memo_cost(robot: Any, segs: tuple[Segment, ...], weights: CostWeights) -> float:
+    key = (id(segs), robot, weights)
+    hit = _COSTS.get(key)
+    if hit is not None and hit[1] is segs:
+        return hit[0]
+    c = cost_of(robot, segs, weights)
+    if len(_COSTS) > _MEMO_LIMIT:
+        _COSTS.clear()
+    _COSTS[key] = (c, segs)
+    return c
+
+
+def _null_variant(
+    robot: Any, segs: tuple[Segment, ...]
+) -> tuple[tuple[Segment, ...], float] | None:
+    """``segs`` with every hand slide run as a null-space slide and how far the robot then
+    moves along its axis; None when ``segs`` has no hand slide."""
+    key = (id(segs), robot)
+    hit = _VARIANTS.get(key)
+    if hit is not None and hit[1] is segs:
+        return hit[0]
+    out = None
+    if any(_is_hand_slide(sg) for sg in segs):
+        moved = tuple(_as_null_slide(sg) if _is_hand_slide(sg) else sg for sg in segs)
+        advance = sum(
+            robot.c * float(sg.wheel_speeds[0]) * sg.duration
+            for sg in moved
+            if _is_hand_slide(sg, feet_too=True)
+        )
+        out = (moved, advance)
+    if len(_VARIANTS) > _MEMO_LIMIT:
+        _VARIANTS.clear()
+    _VARIANTS[key] = (out, segs)
+    return out
+
+
+def _memo_slide(robot: Any, step: float, wheel: float) -> tuple[Segment, ...]:
+    key = (robot, round(step, 12), wheel)
+    hit = _SLIDES.get(key)
+    if hit is None:
+        hit = (null_slide(robot, step, wheel, "reposition: null slide"),)
+        if len(_SLIDES) > _MEMO_LIMIT:
+            _SLIDES.clear()
+        _SLIDES[key] = hit
+    return hit
