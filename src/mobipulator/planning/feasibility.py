@@ -82,7 +82,8 @@ def goal_standings(
     clearance is 1-Lipschitz in the points it measures (as the motion validator uses). A cell
     whose centre has a clearance below ``-delta`` holds no valid standing; a centre with every
     clearance >= 0 is a valid standing. The other cells are halved in every direction, level
-    by level. All cells refuted: a proof that no standing fits.
+    by level. All cells refuted: a proof that no standing fits. (The first level is evaluated
+    in four interleaved parts, stopping at the first part with a valid standing.)
     """
     G = np.asarray(sheet_pose, dtype=float)
     hx, hy = (float(v) for v in world.sheet_half_extent)
@@ -99,11 +100,20 @@ def goal_standings(
     checker = MotionChecker(world, robot)
     evaluated = 0
     none = np.zeros((0, 3))
-    for _ in range(_MAX_LEVELS):
+    for level in range(_MAX_LEVELS):
         if deadline is not None and time.perf_counter() > deadline:
             return StandingSearch("unknown", none, evaluated)
-        C = checker.clearances(se2.compose(G, cells), cells).min(-1)
-        evaluated += len(cells)
+        # The first level in four interleaved parts: most goals have a valid standing, found
+        # in the first part.
+        parts = [cells[i::4] for i in range(4)] if level == 0 else [cells]
+        Cs = []
+        for part in parts:
+            Cs.append(checker.clearances(se2.compose(G, part), part).min(-1))
+            evaluated += len(part)
+            if (Cs[-1] >= 0.0).any():
+                break
+        cells = np.concatenate(parts[: len(Cs)])
+        C = np.concatenate(Cs)
         ok = C >= 0.0
         if ok.any():
             order = np.argsort(-C[ok])[:16]

@@ -49,11 +49,26 @@ def separated(
     h = max(MIN_CELL, math.sqrt(W * D / MAX_CELLS))
     nx, ny = max(1, math.ceil(W / h)), max(1, math.ceil(D / h))
     relax = h / math.sqrt(2.0)
+    need = r + m.obstacles - relax
+    # Most tasks: the straight line from start to goal crosses free cells only. Samples h / 2
+    # apart lie in the same or 8-neighbouring cells, so then the start and goal cells are
+    # connected; only the cells on the line are tested (the same test as the grid's below).
+    a = np.asarray(sheet_start, float)[:2]
+    b = np.asarray(sheet_goal, float)[:2]
+    k = max(1, math.ceil(2.0 * float(np.hypot(*(b - a))) / h))
+    line = a + (b - a) * (np.arange(k + 1) / k)[:, None]
+    li = np.clip((line[:, 0] // h).astype(int), 0, nx - 1)
+    lj = np.clip((line[:, 1] // h).astype(int), 0, ny - 1)
+    centres = (np.unique(np.stack([li, lj], -1), axis=0) + 0.5) * h
+    ok = geometry.inside_desk(centres, world.desk_size) >= r + m.sheet - relax
+    for ob in world.obstacles:
+        ok &= -geometry.inside_polygon(centres, np.asarray(ob, float)) >= need
+    if bool(ok.all()):
+        return None
     xs = (np.arange(nx) + 0.5) * h
     ys = (np.arange(ny) + 0.5) * h
     G = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)  # (nx, ny, 2)
     free = geometry.inside_desk(G, world.desk_size) >= r + m.sheet - relax
-    need = r + m.obstacles - relax
     for ob in world.obstacles:
         if deadline is not None and time.perf_counter() > deadline:
             return None
@@ -75,16 +90,6 @@ def separated(
     (si, sj), (gi, gj) = cells
     if not (free[si, sj] and free[gi, gj]):
         return None  # cannot happen for valid start and goal; no claim then
-    # Most tasks: the straight line from start to goal crosses free cells only. Samples h / 2
-    # apart lie in the same or 8-neighbouring cells, so then the two cells are connected.
-    a = np.asarray(sheet_start, float)[:2]
-    b = np.asarray(sheet_goal, float)[:2]
-    k = max(1, math.ceil(2.0 * float(np.hypot(*(b - a))) / h))
-    line = a + (b - a) * (np.arange(k + 1) / k)[:, None]
-    li = np.clip((line[:, 0] // h).astype(int), 0, nx - 1)
-    lj = np.clip((line[:, 1] // h).astype(int), 0, ny - 1)
-    if bool(free[li, lj].all()):
-        return None
     # Flood fill from the start by repeated 8-neighbour dilation within the free cells.
     seen = np.zeros_like(free)
     seen[si, sj] = True
