@@ -211,3 +211,40 @@ def test_kernel_refuses_malformed_buffers(kernel: object) -> None:
             1e-9,
             ok,
         )
+
+
+@pytest.mark.parametrize("with_box", [False, True])
+def test_kernel_checks_contact_modes_as_the_numpy_checker(kernel: object, with_box: bool) -> None:
+    # From the state of test_moveset (the robot straddling a sheet corner, a null-space slide
+    # away from the side-drag contacts): random chains of null-space slides, side drags,
+    # carries and hand pivots, checked by both backends.
+    from test_moveset import WORLD, R, _start
+
+    from mobipulator.planning.primitives import null_slide, side_drag
+
+    box = np.array([[0.5, 0.1], [0.6, 0.1], [0.6, 0.2], [0.5, 0.2]])
+    world = dataclasses.replace(WORLD, obstacles=(box,) if with_box else ())
+    rng = np.random.default_rng(3)
+    T0, S0 = _start()
+    cands = []
+    for _ in range(150):
+        segs: list[Segment] = []
+        for _ in range(int(rng.integers(1, 4))):
+            pick = rng.integers(4)
+            if pick == 0:
+                segs.append(null_slide(R, float(rng.uniform(-0.1, 0.1)), 4.0, "x", "null-space"))
+            elif pick == 1:
+                d = rng.uniform(-0.05, 0.05, 2)
+                segs.append(side_drag(R, float(d[0]), float(d[1]), 4.0))
+            elif pick == 2:
+                segs.append(carry(R, "L", float(rng.uniform(-0.1, 0.1)), 0.1, 4.0))
+            else:
+                segs.append(hand_pivot(R, float(rng.uniform(-0.5, 0.5)), 4.0))
+        cands.append(Candidate(T0, S0, tuple(segs)))
+    a = MotionChecker(world, R, backend="c").check(cands)
+    b = MotionChecker(world, R, backend="numpy").check(cands)
+    assert np.array_equal(a, b)
+    assert a.sum() >= 15 and (~a).sum() >= 15
+    # Some accepted motions use the side-drag contacts.
+    dragged = [any(s.mode == "side-drag" for s in c.segments) for c in cands]
+    assert np.any(a & np.array(dragged))
