@@ -52,7 +52,7 @@ from mobipulator.planning.grasps import (
     BudgetExceeded,
     GraspGraph,
     connect,
-    grasp_graph,
+    deep_grasp_graph,
     random_standings,
     with_extra_grasps,
 )
@@ -62,6 +62,7 @@ from mobipulator.planning.primitives import (
     KINDS,
     carry,
     carry_speed,
+    null_slide,
     rear_axle_pose,
     reverse,
     run,
@@ -74,6 +75,11 @@ from mobipulator.state import State
 
 #: Fraction of the time budget the search may use; the rest covers assembling the result.
 _SEARCH_SHARE = 0.75
+#: [m] step and reach of the search's robot-only repositioning (null-space slides).
+_NULL_STEP = 0.01
+_NULL_REACH = 0.03
+#: [m] longest null-space slide joining two shape nodes of the roadmap.
+_NULL_LINK_REACH = 0.05
 
 
 @dataclass(frozen=True)
@@ -146,23 +152,34 @@ class _Level:
     heading: float
     #: also half-length carries where full ones fail, single-wheel sweeps and turns in place
     rich: bool
+    #: also the deep and tilted grasps, sheet-still regrasps and robot-only repositioning
+    moves: bool = False
 
 
 def _levels(o: SearchOptions, b: float) -> list[_Level]:
     """The options' resolution, then two finer ones for the restarts (shorter steps, tighter
     arcs down to the single-wheel sweep radius ``b``, smaller cells, and the single-wheel sweeps
-    and turns in place as extra children)."""
+    and turns in place as extra children); the finest also with the wider move set (deep and
+    tilted grasps, sheet-still regrasps, robot-only repositioning). Measured on the hard suite's
+    small desks at the 5 s default: the wider set at the middle level too solved fewer tasks
+    (55 % against 65 %: more children per expansion), so it is kept to the finest."""
     r = o.turning_radius
     return [
         _Level(o.step_length, r, o.xy_resolution, o.heading_resolution, False),
         _Level(
-            0.5 * o.step_length, max(b, 0.6 * r), 0.5 * o.xy_resolution, o.heading_resolution, True
+            0.5 * o.step_length,
+            max(b, 0.6 * r),
+            0.5 * o.xy_resolution,
+            o.heading_resolution,
+            True,
+            False,
         ),
         _Level(
             0.25 * o.step_length,
             max(b, 0.45 * r),
             0.25 * o.xy_resolution,
             0.5 * o.heading_resolution,
+            True,
             True,
         ),
     ]
@@ -178,6 +195,9 @@ class _Node:
     h: float = 0.0  # heuristic cost-to-go
     # A half-length carry to try instead when this (full-length) carry turns out invalid.
     alt: tuple[FloatArray, Segment] | None = None
+    # [m] how far the robot stands ahead of shape node k along its own axis, after null-space
+    # slides (robot-only moves: the sheet stays): the shape is shapes[k] * (off, 0, 0).
+    off: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -216,8 +236,10 @@ class _Roadmap:
         goal_shape: FloatArray | None,
         robot: Any,
         weights: CostWeights,
+        wheel: float | None = None,
     ) -> None:
         n_g = len(graph.grasps)
+        wheel = robot.max_wheel_speed if wheel is None else wheel
         self.start = n_g
         self.goal = n_g + 1 if goal_shape is not None else None
         shapes = [g.T_sheet_robot for g in graph.grasps] + [start_shape]
@@ -227,6 +249,9 @@ class _Roadmap:
             names.append("goal")
         self.shapes = shapes
         self.names = names
+        # Grasps of the deep layer and the tilted ones: children only at the finer (rich)
+        # levels, so that the first level explores the small graph it always did.
+        self.rich_only = [":deep" in nm or ":tilt" in nm for nm in names]
         links: dict[tuple[int, int], tuple[Segment, ...]] = dict(graph.links)
         for i, segs in start_links.items():
             links[(self.start, i)] = segs
@@ -240,6 +265,14 @@ class _Roadmap:
                 links[(self.start, self.goal)] = ()
                 links[(self.goal, self.start)] = ()
         self.links = links
+        # The same regrasps with the robot moving instead of the sheet where it can: each hand
+        # slide run as a null-space slide (all wheels equal; the sheet stays), with how far the
+        # robot then moves along its axis on the desk (hand pivots leave it where it is).
+        self.null_links: dict[tuple[int, int], tuple[tuple[Segment, ...], float]] = {}
+        for ij, segs in links.items():
+            variant = _null_variant(robot, segs)
+            if variant is not None:
+                self.null_links[ij] = variant
         n = len(shapes)
         self.neighbours: list[list[int]] = [[] for _ in range(n)]
         for i, j in links:
@@ -251,7 +284,7 @@ class _Roadmap:
             cost[i, i] = 0.0
             nxt[i, i] = i
         for (i, j), segs in links.items():
-            c = cost_of(robot, segs, weights) + weights.switch * (1 if segs else 0)
+            c = _memo_cost(robot, segs, weights) + weights.switch * (1 if segs else 0)
             if c < cost[i, j]:
                 cost[i, j] = c
                 nxt[i, j] = j
@@ -262,6 +295,34 @@ class _Roadmap:
             nxt = np.where(better, nxt[:, m : m + 1], nxt)
         self.cost = cost
         self._next = nxt
+        # Shape nodes one null-space slide apart (the same shape further along the robot's
+        # axis: start and goal shapes, the deep layer): joined by that slide, the robot moving
+        # and the sheet still.
+        Sh = np.stack(shapes)
+        rel = se2.relative(Sh[:, None, :], Sh[None, :, :])  # (n, n, 3)
+        axial = (
+            (np.abs(rel[..., 1]) < 1e-9)
+            & (np.abs(se2.wrap_angle(rel[..., 2])) < 1e-9)
+            & (np.abs(rel[..., 0]) <= _NULL_LINK_REACH)
+            & (np.abs(rel[..., 0]) > 1e-9)
+        )
+        for i, j in zip(*np.nonzero(axial), strict=True):
+            ij = (int(i), int(j))
+            if ij not in self.null_links:
+                step = float(rel[i, j, 0])
+                self.null_links[ij] = (_memo_slide(robot, step, wheel), step)
+        # Null-space links between nodes that no regrasp joins (children of their own).
+        self.null_only: list[list[int]] = [[] for _ in range(n)]
+        for i, j in self.null_links:
+            if (i, j) not in links:
+                self.null_only[i].append(j)
+        # The heuristic's regrasp costs: through the sheet-still links too.
+        hcost = cost.copy()
+        for (i, j), (segs, _) in self.null_links.items():
+            hcost[i, j] = min(hcost[i, j], _memo_cost(robot, segs, weights) + weights.switch)
+        for m in range(n):
+            hcost = np.minimum(hcost, hcost[:, m : m + 1] + hcost[m : m + 1, :])
+        self.hcost = hcost
 
     def path(self, i: int, j: int) -> tuple[Segment, ...]:
         """Segments of the cheapest regrasp from shape node i to j (empty when i == j)."""
@@ -344,6 +405,17 @@ class _Run:
         self.carry_cost_per_m = (w.time + w.together) / v_arc
         v_s = carry_speed(self.robot, "S", self.r, self.wheel)
         self.cusp_cost_m = min(10.0, w.reversal * v_s / max(w.time + w.together, 1e-9))
+        if hasattr(self, "all_goals"):
+            self.goals = self.level_goals()
+
+    def level_goals(self) -> list[_GoalGrasp]:
+        """The goal grasps of this level: the deep and tilted grasps only at the finer levels
+        (or when nothing else fits at the goal)."""
+        if self.level.moves:
+            return self.all_goals
+        rm = self.roadmap
+        plain = [g for g in self.all_goals if not rm.rich_only[g.k]]
+        return plain or self.all_goals
 
     # ------------------------------------------------------------------------------------
     def elapsed(self) -> float:
@@ -397,7 +469,7 @@ class _Run:
             if reason is not None:
                 return self.result(PlanningStatus.INFEASIBLE, reason, ())
             try:
-                graph = grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+                graph = deep_grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
             except BudgetExceeded:
                 return self.timeout("building the regrasp graph")
             try:
@@ -420,6 +492,7 @@ class _Run:
             goal_shape,
             self.robot,
             self.o.weights,
+            self.wheel,
         )
         goals = self.goal_grasps()
         fitting = 0  # sampled standings that fit at the goal
@@ -432,7 +505,14 @@ class _Run:
                 return self.timeout("looking for grasps that fit at the goal")
             self.graph = graph
             self.roadmap = rm = _Roadmap(
-                graph, start_links, None, sc.shape_start, None, self.robot, self.o.weights
+                graph,
+                start_links,
+                None,
+                sc.shape_start,
+                None,
+                self.robot,
+                self.o.weights,
+                self.wheel,
             )
             goals = self.goal_grasps()
         if not goals and not start_links:
@@ -468,7 +548,8 @@ class _Run:
                 "tried; not a proof that none does); no plan was searched for",
                 (),
             )
-        self.goals = goals
+        self.all_goals = goals
+        self.goals = self.level_goals()
         return None
 
     def search_stages(self) -> PlanningResult:
@@ -593,7 +674,10 @@ class _Run:
         for k, Tk, good in zip(ks, T, ok, strict=True):
             if good:
                 out.append(_GoalGrasp(k, Tk, rear_axle_pose(self.robot, Tk)))
-        return out
+        # Tilted grasps only where no untilted one fits: every goal grasp costs the heuristic
+        # a Reeds-Shepp length per state.
+        square = [g for g in out if ":tilt" not in rm.names[g.k]]
+        return square or out
 
     # ------------------------------------------------------------------------------------
     def heuristic(self, Ts: FloatArray, ks: Sequence[int]) -> tuple[FloatArray, np.ndarray]:
@@ -605,9 +689,21 @@ class _Run:
         L = reeds_shepp.path_lengths(np.repeat(Q, m, axis=0), np.tile(Qg, (n, 1)), self.r).reshape(
             n, m
         )
-        R = rm.cost[np.asarray(ks)][:, [g.k for g in self.goals]]
+        R = rm.hcost[np.asarray(ks)][:, [g.k for g in self.goals]]
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
+
+    def at_goal_shape(self, T: FloatArray, shape: FloatArray) -> float:
+        """Cost-to-go of a repositioned robot that stands at a goal grasp's shape: the carry
+        alone (no regrasp); inf when it stands at none."""
+        here = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+        if not here:
+            return math.inf
+        Q = rear_axle_pose(self.robot, T[None])
+        L = reeds_shepp.path_lengths(
+            np.repeat(Q, len(here), axis=0), np.stack([g.Q for g in here]), self.r
+        )
+        return float(self.carry_cost_per_m * np.min(L))
 
     def carry_options(
         self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
@@ -655,12 +751,17 @@ class _Run:
         self._step_cache[key] = (c, before, segs)  # keeps the keyed objects alive
         return c
 
-    def key(self, T: FloatArray, k: int) -> tuple[int, int, int, int]:
+    def key(self, T: FloatArray, k: int, off: float = 0.0) -> tuple[int, int, int, int, int]:
         lv = self.level
         n_h = max(1, round(2 * math.pi / lv.heading))
         x, y, th = T.tolist()  # scalar arithmetic: numpy's per-call cost on one pose is most of it
         h = round(math.remainder(th, 2 * math.pi) / (2 * math.pi) * n_h) % n_h
-        return (round(x / lv.xy), round(y / lv.xy), h, k)
+        return (round(x / lv.xy), round(y / lv.xy), h, k, round(off / _NULL_STEP))
+
+    def shape(self, k: int, off: float) -> FloatArray:
+        """The shape of node ``k`` with the robot ``off`` [m] further along its axis."""
+        S = self.roadmap.shapes[k]
+        return S if off == 0.0 else se2.compose(S, np.array([off, 0.0, 0.0]))
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -703,7 +804,11 @@ class _Run:
         open_: list[tuple[float, int, _Node, np.ndarray]] = [
             (float(h0[0]), next(counter), root, order0[0])
         ]
-        closed: set[tuple[int, int, int, int]] = set()
+        closed: set[tuple[int, int, int, int, int]] = set()
+        nulls = {
+            d: (null_slide(robot, d, self.wheel, "reposition: null slide"),)
+            for d in (-_NULL_STEP, _NULL_STEP)
+        }
         best: tuple[float, list[Segment], str] | None = None
         best_partial: tuple[float, _Node] = (float(h0[0]), root)
         after_first = 0
@@ -732,23 +837,24 @@ class _Run:
             f, _, node, order = heapq.heappop(open_)
             if best is not None and (f >= best[0] or after_first >= improve_after):
                 break
-            key = self.key(node.T, node.k)
+            key = self.key(node.T, node.k, node.off)
             if key in closed:
                 continue
             # Lazy validation: a child's motion is checked when it is popped, not when it is
             # made; most children are never popped before the search ends.
             parent = node.parent
             if parent is not None:
-                cand = Candidate(parent.T, rm.shapes[parent.k], node.segs)
+                cand = Candidate(parent.T, self.shape(parent.k, parent.off), node.segs)
                 if not self.checker.check([cand])[0]:
                     self.rejected += 1
-                    if node.alt is not None and self.key(node.alt[0], node.k) not in closed:
+                    alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
+                    if node.alt is not None and alt_key not in closed:
                         T1, half = node.alt
                         h1, od1 = self.heuristic(T1[None], [node.k])
                         if np.isfinite(h1[0]):
                             one = half_tuples[id(half)]
                             g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]))
+                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]), None, node.off)
                             heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
                     continue
             closed.add(key)
@@ -761,14 +867,27 @@ class _Run:
             prefix = self.chain(node)
             tries = [self.goals[int(i)] for i in order[: o.expansion_candidates]]
             motions = []
+            # From a repositioned robot: back onto shape node k first (the sheet stays).
+            back: tuple[Segment, ...] = ()
+            T_k = node.T
+            if node.off != 0.0:
+                back = (null_slide(robot, -node.off, self.wheel, "reposition: null slide"),)
+                T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
+            node_shape = self.shape(node.k, node.off)
+            here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
+            if node.off != 0.0:
+                here = [gg for gg in self.goals if _same_shape(node_shape, rm.shapes[gg.k])]
+                tries = here + [t for t in tries if all(t is not h for h in here)]
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
-                head = rm.path(node.k, gg.k)
-                for tail in self.carry_options(node.T, rm.shapes[gg.k], gg.Q):
+                at = any(gg is h for h in here)
+                head = () if at else back + rm.path(node.k, gg.k)
+                T_from = node.T if at else T_k
+                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q):
                     motions.append((gg, head + tail))
             ok = self.checker.check(
-                [Candidate(node.T, rm.shapes[node.k], segs) for _, segs in motions],
+                [Candidate(node.T, node_shape, segs) for _, segs in motions],
                 refute_first=True,
             )
             for (gg, segs), good in zip(motions, ok, strict=True):
@@ -786,7 +905,7 @@ class _Run:
                 timed_out = best is None
                 break
             # Children: carry arcs and regrasps (validated when popped).
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any]] = []
+            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any, float]] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
             for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
@@ -794,18 +913,39 @@ class _Run:
                 alt = None
                 if T_half is not None and half_seg is not None:
                     alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, one, alt))
-            for j in rm.neighbours[node.k]:
-                kids.append((node.T, j, rm.links[(node.k, j)], None))
-            kids = [kd for kd in kids if self.key(kd[0], kd[1]) not in closed]
+                kids.append((T1, node.k, one, alt, node.off))
+            rich = self.level.moves
+            if node.off == 0.0:
+                for j in rm.neighbours[node.k]:
+                    if rm.rich_only[j] and not rich:
+                        continue
+                    kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
+                    null = rm.null_links.get((node.k, j)) if rich else None
+                    if null is not None:
+                        T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
+                        kids.append((T1, j, null[0], None, 0.0))
+                for j in rm.null_only[node.k] if rich else ():
+                    segs_j, advance = rm.null_links[(node.k, j)]
+                    T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
+                    kids.append((T1, j, segs_j, None, 0.0))
+            # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
+            # stays), up to _NULL_REACH from the shape node.
+            for d, one in nulls.items() if rich else ():
+                off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
+                if abs(off1) <= _NULL_REACH + 1e-12:
+                    T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
+                    kids.append((T1, node.k, one, None, off1))
+            kids = [kd for kd in kids if self.key(kd[0], kd[1], kd[4]) not in closed]
             if not kids:
                 continue
             H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs, alt), h, od in zip(kids, H, orders, strict=True):
+            for (T1, k1, segs, alt, off1), h, od in zip(kids, H, orders, strict=True):
+                if off1 != 0.0:
+                    h = min(h, self.at_goal_shape(T1, self.shape(k1, off1)))
                 if not np.isfinite(h):
                     continue
                 step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt)
+                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt, off1)
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
             exp_time = max(exp_time, time.perf_counter() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
@@ -902,3 +1042,83 @@ def _kind_length(seg: Any) -> tuple[str, float]:
         return str(seg.kind), float(seg.length)
     kind, length = seg
     return str(kind), float(length)
+
+
+def _is_hand_slide(seg: Segment, feet_too: bool = False) -> bool:
+    """True for a hand slide ``(w, w, 0, 0)``, or with ``feet_too`` a null-space slide
+    ``(w, w, w, w)``."""
+    w = seg.wheel_speeds
+    if w[0] == 0.0 or w[0] != w[1]:
+        return False
+    return bool(w[2] == w[3] == (w[0] if feet_too else 0.0))
+
+
+def _as_null_slide(seg: Segment) -> Segment:
+    """The hand slide run with the feet too: same shape change, the sheet stays still."""
+    w = float(seg.wheel_speeds[0])
+    return Segment(np.full(4, w), seg.duration, seg.label.replace("hand slide", "null slide"))
+
+
+def _same_shape(a: FloatArray, b: FloatArray) -> bool:
+    """Two shapes equal to rounding."""
+    d = se2.relative(a, b)
+    return (
+        abs(float(d[0])) < 1e-9
+        and abs(float(d[1])) < 1e-9
+        and abs(float(se2.wrap_angle(d[2]))) < 1e-9
+    )
+
+
+# Per-process memos of what every roadmap of one regrasp graph recomputes (the graph and its
+# links are cached objects, so their ids are stable while the memo keeps them alive).
+_MEMO_LIMIT = 50_000
+_COSTS: dict[tuple[int, Any, CostWeights], tuple[float, tuple[Segment, ...]]] = {}
+_VARIANTS: dict[tuple[int, Any], tuple[tuple[tuple[Segment, ...], float] | None, object]] = {}
+_SLIDES: dict[tuple[Any, float, float], tuple[Segment, ...]] = {}
+
+
+def _memo_cost(robot: Any, segs: tuple[Segment, ...], weights: CostWeights) -> float:
+    key = (id(segs), robot, weights)
+    hit = _COSTS.get(key)
+    if hit is not None and hit[1] is segs:
+        return hit[0]
+    c = cost_of(robot, segs, weights)
+    if len(_COSTS) > _MEMO_LIMIT:
+        _COSTS.clear()
+    _COSTS[key] = (c, segs)
+    return c
+
+
+def _null_variant(
+    robot: Any, segs: tuple[Segment, ...]
+) -> tuple[tuple[Segment, ...], float] | None:
+    """``segs`` with every hand slide run as a null-space slide and how far the robot then
+    moves along its axis; None when ``segs`` has no hand slide."""
+    key = (id(segs), robot)
+    hit = _VARIANTS.get(key)
+    if hit is not None and hit[1] is segs:
+        return hit[0]
+    out = None
+    if any(_is_hand_slide(sg) for sg in segs):
+        moved = tuple(_as_null_slide(sg) if _is_hand_slide(sg) else sg for sg in segs)
+        advance = sum(
+            robot.c * float(sg.wheel_speeds[0]) * sg.duration
+            for sg in moved
+            if _is_hand_slide(sg, feet_too=True)
+        )
+        out = (moved, advance)
+    if len(_VARIANTS) > _MEMO_LIMIT:
+        _VARIANTS.clear()
+    _VARIANTS[key] = (out, segs)
+    return out
+
+
+def _memo_slide(robot: Any, step: float, wheel: float) -> tuple[Segment, ...]:
+    key = (robot, round(step, 12), wheel)
+    hit = _SLIDES.get(key)
+    if hit is None:
+        hit = (null_slide(robot, step, wheel, "reposition: null slide"),)
+        if len(_SLIDES) > _MEMO_LIMIT:
+            _SLIDES.clear()
+        _SLIDES[key] = hit
+    return hit
