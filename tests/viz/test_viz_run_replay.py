@@ -206,7 +206,10 @@ def test_layers_toggle(page, tmp_path: Path) -> None:  # type: ignore[no-untyped
     page.js("window.mobipulatorReplay.setLayer('true', false)")
     assert page.state()["run"]["true_drawn"] is False
     page.js("window.mobipulatorReplay.setLayer('true', true)")
-    page.js("window.mobipulatorReplay.setEllipseScale(10)")
+    page.js("window.mobipulatorReplay.setEllipseScale(30)")
+    assert page.page.locator("#ellipse-scale").input_value() == "30"
+    page.page.select_option("#ellipse-scale", "10")
+    assert page.state()["run"]["ellipse_scale"] == 10
     assert page.problems == []
 
 

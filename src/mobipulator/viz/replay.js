@@ -786,7 +786,15 @@
       draw();
       return layerOn[name];
     },
-    setEllipseScale: (x) => { ellipseScale = Number(x); draw(); return ellipseScale; },
+    setEllipseScale: (x) => {
+      const v = Number(x);
+      if (!(v > 0 && isFinite(v))) throw new RangeError("ellipse scale must be a finite number > 0, got " + x);
+      ellipseScale = v;
+      const sel = document.getElementById("ellipse-scale");
+      if (sel && Array.from(sel.options).some((o) => Number(o.value) === v)) sel.value = String(v);
+      draw();
+      return ellipseScale;
+    },
     toScreen: toScreen,
     toWorld: toWorld,
     ready: true,
