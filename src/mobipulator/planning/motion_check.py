@@ -8,21 +8,31 @@ motion is accepted when every interval has ``c0, c1 >= 0`` and ``c0 + c1 >= V dt
 miss the second test are bisected a few times before the motion is refused. An accepted motion
 cannot break a constraint anywhere, so the exact simulator finds no event in it.
 
-All candidates given to :meth:`MotionChecker.check` are sampled together and their clearances
-computed in one call of :func:`~mobipulator.constraints.clearance_matrix`.
+Two backends do the same checks. ``"c"`` (the default where it is built) is the compiled
+kernel ``_motion_kernel.c``: every candidate of a call in one C call, each sample's clearances
+in scalar C with the formulas of :func:`~mobipulator.constraints.clearance_matrix` (obstacle
+clearances exact, an obstacle skipped only when its bounding circle proves it is not the
+nearest), a motion given up at its first refuting sample. ``"numpy"`` samples all candidates
+together and computes their clearances in batched array calls, with an obstacle broad phase
+(a lower bound beyond :data:`_FAR`); it is the fallback where no C compiler was present, and the
+reference the kernel is tested against. Both are certified; the C one is never stricter
+(exact clearances are no smaller than lower bounds), except for rounding at the last digit.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
 from mobipulator import geometry, se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.kinematics import desk_sheet, robot_twist, robot_twist_relative_to_sheet
+from mobipulator.errors import InvalidValueError
+from mobipulator.kinematics import desk_sheet, mode_code, mode_twists
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -37,10 +47,46 @@ _COARSE = 4.0
 #: Bisection levels tried on an interval before the motion is refused.
 _REFINE_LEVELS = 8
 
+# The compiled backend, registered by try-import: setup.py builds it where a C compiler is
+# present (optional).
+_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _motion_kernel as _kernel
+except ImportError:
+    _kernel = None
+
+#: Contact-mode codes of the kernel, by a segment's ``mode`` (the numbering of
+#: mobipulator.kinematics; a segment without one is dual).
+_MODE_CODES = {"dual": 0.0, "side-drag": 1.0, "null-space": 2.0}
+
+BACKENDS: tuple[str, ...] = ("c", "numpy") if _kernel is not None else ("numpy",)
+"""Backends of :class:`MotionChecker` in this installation, fastest first."""
+
+BACKEND_ENV = "MOBIPULATOR_CHECK_BACKEND"
+"""Environment variable that picks the default backend ("c" or "numpy"), read at import."""
+
+
+def _default_backend() -> str:
+    wanted = os.environ.get(BACKEND_ENV, "")
+    if not wanted:
+        return BACKENDS[0]
+    if wanted not in BACKENDS:
+        hint = "" if _kernel is not None else " (the C kernel is not built: reinstall with gcc)"
+        raise InvalidValueError(
+            BACKEND_ENV, wanted, f"one of {', '.join(BACKENDS)}, or unset{hint}"
+        )
+    return wanted
+
+
+BACKEND: str = _default_backend()
+"""The backend a :class:`MotionChecker` uses unless told: "c" where the kernel is built."""
+
 
 #: One segment's twists over desk and sheet, speed bound, sample times and sample poses relative
-#: to its start (over the desk, over the sheet).
-_SegmentSamples = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+#: to its start (over the desk, over the sheet), and its mode code.
+_SegmentSamples = tuple[
+    FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray
+]
 
 
 @dataclass(frozen=True)
@@ -59,11 +105,22 @@ class MotionChecker:
         world, robot: what the constraints are evaluated in.
         resolution: [m] the bound ``V dt`` between samples; smaller is slower and refuses fewer
             motions that pass close to a constraint.
+        shape_only: check the hand and foot constraints only (hands-only motions).
+        backend: "c" or "numpy" (:data:`BACKENDS`); None: :data:`BACKEND`.
     """
 
     def __init__(
-        self, world: World, robot: Robot, resolution: float = 0.008, shape_only: bool = False
+        self,
+        world: World,
+        robot: Robot,
+        resolution: float = 0.008,
+        shape_only: bool = False,
+        backend: str | None = None,
     ) -> None:
+        backend = BACKEND if backend is None else backend
+        if backend not in BACKENDS:
+            raise InvalidValueError("backend", backend, f"one of {', '.join(BACKENDS)}")
+        self.backend = backend
         self.world = world
         self.robot = robot
         self.resolution = float(resolution)
@@ -90,6 +147,50 @@ class MotionChecker:
         self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
         self._seg_cache: dict[tuple[int, float], tuple[Segment, _SegmentSamples]] = {}
+        # The kernel's world parameters (the order of its P_* indices) and obstacle records
+        # (count, then vertex count, bounding centre and radius, vertices).
+        m = world.margins
+        self._c_world = np.array(
+            [
+                *world.desk_size,
+                *world.sheet_half_extent,
+                robot.a,
+                robot.b,
+                robot.c,
+                0.5 * robot.wheel_width,
+                m.hands,
+                m.feet,
+                m.desk,
+                m.sheet,
+                m.obstacles,
+                *(0.5 * self._fp_size),
+                self._wheel_r,
+                max(self._wheel_r, self._foot_r),
+                self._sheet_r,
+                1.0 if shape_only else 0.0,
+            ],
+            dtype=float,
+        )
+        recs: list[float] = [float(len(obs))]
+        for ob, c, r in zip(obs, self._obs_c, self._obs_r, strict=True):
+            recs += [float(len(ob)), float(c[0]), float(c[1]), float(r), *ob.reshape(-1)]
+        self._c_obstacles = np.array(recs, dtype=float)
+
+    def clearances(self, T: FloatArray, S: FloatArray) -> FloatArray:
+        """Clearances (n, 11) of :func:`~mobipulator.constraints.clearance_matrix` at n states
+        (the compiled kernel's where the backend is "c"; shape-only checkers: +inf past the
+        first four columns)."""
+        T = np.ascontiguousarray(T, dtype=float).reshape(-1, 3)
+        S = np.ascontiguousarray(S, dtype=float).reshape(-1, 3)
+        if self.backend == "c":
+            assert _kernel is not None
+            out = np.empty((len(T), 11))
+            _kernel.clearances(self._c_world, self._c_obstacles, T, S, out)
+            return out
+        C = clearance_matrix(self._free_world if self.shape_only else self.world, self.robot, T, S)
+        if self.shape_only:
+            C[:, 4:] = np.inf
+        return C
 
     def _speed_bound(self, xi: FloatArray, xr: FloatArray) -> FloatArray:
         lin = np.hypot(xi[:, 0], xi[:, 1])
@@ -107,7 +208,13 @@ class MotionChecker:
             )
         )
 
-    def _clear(self, T: FloatArray, S: FloatArray, need: np.ndarray | None = None) -> FloatArray:
+    def _clear(
+        self,
+        T: FloatArray,
+        S: FloatArray,
+        need: np.ndarray | None = None,
+        mode: np.ndarray | None = None,
+    ) -> FloatArray:
         """Clearances as clearance_matrix, or lower bounds of them where they are large.
 
         Obstacle clearances are costly (polygon distances). A broad phase bounds every
@@ -119,8 +226,8 @@ class MotionChecker:
         already refused) get -1 in the obstacle columns instead.
         """
         if self.shape_only:
-            return clearance_matrix(self._free_world, self.robot, T, S)[..., :4]
-        C = clearance_matrix(self._free_world, self.robot, T, S)
+            return clearance_matrix(self._free_world, self.robot, T, S, mode)[..., :4]
+        C = clearance_matrix(self._free_world, self.robot, T, S, mode)
         if not self.world.obstacles:
             return C
         return self._clear_obstacles(T, S, C, need)
@@ -158,6 +265,8 @@ class MotionChecker:
         most invalid motions at a fraction of the cost. The certified pass runs on the
         survivors only.
         """
+        if self.backend == "c":
+            return self._check_c(candidates, refute_first)
         if not refute_first:
             return self._check(candidates, self.resolution, certify=True)
         ok = self._check(candidates, _COARSE * self.resolution, certify=False)
@@ -165,6 +274,73 @@ class MotionChecker:
         if keep.size:
             ok[keep] = self._check([candidates[int(i)] for i in keep], self.resolution, True)
         return ok
+
+    def _check_c(self, candidates: Sequence[Candidate], refute_first: bool) -> np.ndarray:
+        """:meth:`check` in the compiled kernel: one call for every candidate."""
+        assert _kernel is not None
+        n = len(candidates)
+        if n == 1 and candidates[0].segments:
+            # One candidate (the search's lazily checked children): no per-candidate lists.
+            c = candidates[0]
+            segs = c.segments
+            ok = np.ones(1)
+            if len(segs) == 1:
+                W = segs[0].wheel_speeds
+                dur = np.array([segs[0].duration])
+            else:
+                W = np.array([sg.wheel_speeds for sg in segs], dtype=float)
+                dur = np.array([sg.duration for sg in segs], dtype=float)
+            modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in segs])
+            self.states_checked += _kernel.check(
+                self._c_world,
+                self._c_obstacles,
+                np.zeros(len(segs)),
+                np.ascontiguousarray(c.T_desk_robot, dtype=float),
+                np.ascontiguousarray(c.T_sheet_robot, dtype=float),
+                np.ascontiguousarray(W, dtype=float),
+                dur,
+                modes,
+                self.resolution,
+                True,
+                _COARSE if refute_first else 0.0,
+                _REFINE_LEVELS,
+                _EPS,
+                ok,
+            )
+            return ok != 0.0
+        ok = np.ones(n)
+        if n == 0:
+            return ok != 0.0
+        T0 = np.array([c.T_desk_robot for c in candidates], dtype=float).reshape(n, 3)
+        S0 = np.array([c.T_sheet_robot for c in candidates], dtype=float).reshape(n, 3)
+        counts = [len(c.segments) for c in candidates]
+        still = [i for i, k in enumerate(counts) if k == 0]
+        if still:
+            ok[still] = self.clearances(T0[still], S0[still]).min(-1) >= 0.0
+            self.states_checked += len(still)
+        if len(still) < n:
+            every = [sg for c in candidates for sg in c.segments]
+            owner = np.repeat(np.arange(n, dtype=float), counts)
+            W = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
+            dur = np.array([sg.duration for sg in every], dtype=float)
+            modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
+            self.states_checked += _kernel.check(
+                self._c_world,
+                self._c_obstacles,
+                owner,
+                T0,
+                S0,
+                W,
+                dur,
+                modes,
+                self.resolution,
+                True,
+                _COARSE if refute_first else 0.0,
+                _REFINE_LEVELS,
+                _EPS,
+                ok,
+            )
+        return ok != 0.0
 
     def _check(
         self, candidates: Sequence[Candidate], resolution: float, certify: bool
@@ -187,16 +363,17 @@ class MotionChecker:
             # One segment (the search's children): its samples relative to its start are cached.
             owner = np.zeros(1, dtype=int)
             T0, S0 = starts_T, starts_S
-            xi, xr, V, tau, rel_T, rel_S = self._one_segment(segs[0], resolution)
+            xi, xr, V, tau, rel_T, rel_S, modes = self._one_segment(segs[0], resolution)
             k = np.zeros(len(tau), dtype=int)
             T = se2.compose(T0[0], rel_T)
             S = se2.compose(S0[0], rel_S)
         else:
-            owner, k, tau, T, S, T0, S0, xi, xr, V = self._sample(
+            owner, k, tau, T, S, T0, S0, xi, xr, V, modes = self._sample(
                 candidates, segs, starts_T, starts_S, resolution
             )
+        mode_k = modes[k] if modes.any() else None
         # The cheap constraints first: obstacle clearances only for motions they leave valid.
-        C_free = clearance_matrix(self._free_world, robot, T, S)
+        C_free = clearance_matrix(self._free_world, robot, T, S, mode_k)
         if self.shape_only:
             C = C_free[..., :4]
         elif self.world.obstacles:
@@ -217,7 +394,7 @@ class MotionChecker:
         dip &= ok[owner[k[:-1]]]
         if dip.any():
             j = np.flatnonzero(dip)
-            good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V)
+            good = self._refine(k[j], tau[j], tau[j + 1], c0[j], c1[j], T0, S0, xi, xr, V, modes)
             np.logical_and.at(ok, owner[k[j]], good)
         return ok
 
@@ -230,8 +407,8 @@ class MotionChecker:
         if hit is not None:
             return hit[1]
         W = seg.wheel_speeds[None, :]
-        xi = robot_twist(self.robot, W)
-        xr = robot_twist_relative_to_sheet(self.robot, W)
+        modes = np.array([mode_code(seg.mode)])
+        xi, xr = mode_twists(self.robot, W, modes)
         V = self._speed_bound(xi, xr)
         n = max(1, math.ceil(float(V[0]) * seg.duration / resolution))
         tau = np.arange(n + 1) / n * seg.duration
@@ -242,6 +419,7 @@ class MotionChecker:
             tau,
             se2.exp(xi * tau[:, None]),
             se2.exp(xr * tau[:, None]),
+            modes,
         )
         if len(self._seg_cache) < 4096:
             self._seg_cache[key] = (seg, out)
@@ -263,12 +441,10 @@ class MotionChecker:
         W = np.array([s.wheel_speeds for s in segs])
         dur = np.array([s.duration for s in segs])
         first = np.searchsorted(owner, owner)  # index of each segment's first sibling
-        T0 = _segmented_chain(starts_T, owner, first, se2.exp(robot_twist(robot, W) * dur[:, None]))
-        S0 = _segmented_chain(
-            starts_S, owner, first, se2.exp(robot_twist_relative_to_sheet(robot, W) * dur[:, None])
-        )
-        xi = robot_twist(robot, W)
-        xr = robot_twist_relative_to_sheet(robot, W)
+        modes = np.array([0 if s.mode == "dual" else mode_code(s.mode) for s in segs])
+        xi, xr = mode_twists(robot, W, modes)
+        T0 = _segmented_chain(starts_T, owner, first, se2.exp(xi * dur[:, None]))
+        S0 = _segmented_chain(starts_S, owner, first, se2.exp(xr * dur[:, None]))
         V = self._speed_bound(xi, xr)
         counts = np.maximum(1, np.ceil(V * dur / resolution)).astype(int)
         k = np.repeat(np.arange(len(dur)), counts + 1)
@@ -277,7 +453,7 @@ class MotionChecker:
         tau = idx / np.repeat(counts, counts + 1) * dur[k]
         T = se2.compose(T0[k], se2.exp(xi[k] * tau[:, None]))
         S = se2.compose(S0[k], se2.exp(xr[k] * tau[:, None]))
-        return owner, k, tau, T, S, T0, S0, xi, xr, V
+        return owner, k, tau, T, S, T0, S0, xi, xr, V, modes
 
     def _refine(
         self,
@@ -291,6 +467,7 @@ class MotionChecker:
         xi: FloatArray,
         xr: FloatArray,
         V: FloatArray,
+        modes: np.ndarray,
     ) -> np.ndarray:
         """Bisect doubtful intervals; True where an interval is proved clear."""
         good = np.ones(len(k), dtype=bool)
@@ -301,7 +478,7 @@ class MotionChecker:
             mid = 0.5 * (a + b)
             Tm = se2.compose(T0[kk], se2.exp(xi[kk] * mid[:, None]))
             Sm = se2.compose(S0[kk], se2.exp(xr[kk] * mid[:, None]))
-            cm = self._clear(Tm, Sm)
+            cm = self._clear(Tm, Sm, mode=modes[kk] if modes.any() else None)
             self.states_checked += len(kk)
             neg = cm.min(-1) < 0.0
             np.logical_and.at(good, tag, ~neg)

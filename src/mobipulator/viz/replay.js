@@ -681,7 +681,8 @@
     if (!RUN.replan_list.length) rl.innerHTML = "<li style='color:#666;list-style:none;margin-left:-22px'>none</li>";
     RUN.replan_list.forEach((r) => {
       const li = document.createElement("li");
-      li.textContent = `${fmt(r.time, 2)} s: ${r.reason}` + (r.planned ? "" : " (no plan)");
+      li.textContent = `${fmt(r.time, 2)} s: ${r.reason}` +
+        (r.planned ? (r.how === "rejoin" ? " (rejoined the plan)" : "") : " (no plan)");
       li.addEventListener("click", () => { pause(); setTime(r.time); });
       rl.appendChild(li);
     });
@@ -785,7 +786,15 @@
       draw();
       return layerOn[name];
     },
-    setEllipseScale: (x) => { ellipseScale = Number(x); draw(); return ellipseScale; },
+    setEllipseScale: (x) => {
+      const v = Number(x);
+      if (!(v > 0 && isFinite(v))) throw new RangeError("ellipse scale must be a finite number > 0, got " + x);
+      ellipseScale = v;
+      const sel = document.getElementById("ellipse-scale");
+      if (sel && Array.from(sel.options).some((o) => Number(o.value) === v)) sel.value = String(v);
+      draw();
+      return ellipseScale;
+    },
     toScreen: toScreen,
     toWorld: toWorld,
     ready: true,

@@ -57,16 +57,25 @@ def replans_of(result: RunResult) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     k = 0  # plans seen
     for e in result.events:
+        if e.kind in ("replan", "plan-failed") and e.data.get("retry") and out:
+            out.pop()  # the same replan tried again with a longer budget
         if e.kind in ("plan", "replan"):
             if e.kind == "replan":
-                out.append({"time": e.time, "reason": e.detail, "planned": True, "plan": k})
+                how = e.data.get("warm_start")
+                out.append(
+                    {"time": e.time, "reason": e.detail, "planned": True, "plan": k, "how": how}
+                )
             k += 1
         elif e.kind == "plan-failed" and e.data.get("replan"):
-            out.append({"time": e.time, "reason": e.detail, "planned": False, "plan": None})
+            out.append(
+                {"time": e.time, "reason": e.detail, "planned": False, "plan": None, "how": None}
+            )
     stops = [e for e in result.events if e.kind == "stop"]
     if len(out) < result.replans and stops:
         e = stops[-1]
-        out.append({"time": e.time, "reason": e.detail, "planned": False, "plan": None})
+        out.append(
+            {"time": e.time, "reason": e.detail, "planned": False, "plan": None, "how": None}
+        )
     return out
 
 
