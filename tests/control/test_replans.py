@@ -21,7 +21,7 @@ def loop(**options: object) -> tuple[_ClosedLoop, list[float]]:
     cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions(**options))
     asked: list[float] = []
 
-    def plan(budget: float, why: str, retry_budget: float | None = None) -> object:
+    def plan(budget: float, why: str, *args: object, **kwargs: object) -> object:
         asked.append(cl.radius_scale)
         return object()
 
@@ -136,7 +136,7 @@ def test_a_partial_plan_is_planned_again_with_the_longer_budget(monkeypatch) -> 
     full = Plan(sc.robot, (Segment([0.0, 0.0, 1.0, 1.0], 2.0),))
     budgets: list[float] = []
 
-    def fake(scenario, start, options, budget, margin, radius_scale=1.0):  # type: ignore[no-untyped-def]
+    def fake(scenario, start, options, budget, margin, previous=None, radius_scale=1.0):  # type: ignore[no-untyped-def]
         budgets.append(budget)
         if budget < 5.0:
             return short, "timeout: the time budget of 3 s ran out", 0.01

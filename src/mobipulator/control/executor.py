@@ -727,8 +727,10 @@ class _ClosedLoop:
         # machine expands few nodes in it) is made again with the first plan's budget.
         longer = self.o.plan_budget_s if self.o.plan_budget_s > self.o.replan_budget_s else None
         ref = self.plan(self.o.replan_budget_s, why, previous, retry_budget=longer)
-        last = self.rec.events[-1]
-        rejoined = last.kind == "replan" and last.data.get("warm_start") == "rejoin"
+        last = self.rec.events[-1] if self.rec.events else None
+        rejoined = (
+            last is not None and last.kind == "replan" and last.data.get("warm_start") == "rejoin"
+        )
         self.rejoins_in_a_row = self.rejoins_in_a_row + 1 if rejoined else 0
         return ref
 
