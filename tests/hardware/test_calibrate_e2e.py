@@ -180,6 +180,9 @@ class SimulatedOperator:
     wheels: WheelModels
     rng: np.random.Generator
     interrupt_at_timing: int | None = None
+    # Holds simulated time at each press until the dialog has read its clock (so a thread that
+    # runs late on a loaded machine still presses at the instant it meant).
+    bridge: PtyBridge | None = None
     prompts: list[tuple[float, str, str]] = field(default_factory=list)
     timings: list[Timing] = field(default_factory=list)
     interrupted_s: float | None = None
@@ -190,7 +193,9 @@ class SimulatedOperator:
         return self.uno.time_s
 
     def wait_until(self, t: float) -> None:
-        while self.now() < t:
+        deadline = time.monotonic() + 60.0
+        while self.now() < t - 1e-6:
+            assert time.monotonic() < deadline, f"the simulation did not reach {t} s"
             time.sleep(0.001)
 
     def watch(self, wheel: int, since: float) -> float:
@@ -215,11 +220,15 @@ class SimulatedOperator:
             t, index = self.wheels.first_exit(wheel, t_from, lo, hi, index)
             if t is not None:
                 press = t + self.reaction()
+                if self.bridge is not None:
+                    self.bridge.hold_s = press  # released when the dialog reads its clock
                 self.wait_until(press)
                 self.late_s.append(self.now() - press)
                 return t
             if self.now() > t_from + MARK_TIMEOUT_S:
                 raise AssertionError(f"wheel {wheel} did not pass the mark in {MARK_TIMEOUT_S} s")
+            if self.bridge is not None:  # never more than the shortest reaction past this look
+                self.bridge.hold_s = self.now() + MIN_REACTION_S
             time.sleep(0.001)
 
     def __call__(self, prompt: str) -> str:
@@ -302,7 +311,13 @@ def calibrate(rig: Rig, operator: Callable[[str], str], tmp_path: Path) -> tuple
     )
     assert args.handler is cmd_calibrate
     said: list[str] = []
-    rc = cmd_calibrate(args, ask=operator, clock=lambda: rig.uno.time_s, say=said.append)
+
+    def clock() -> float:
+        t = rig.uno.time_s
+        rig.bridge.hold_s = None  # the operator's press (if held) has been timed
+        return t
+
+    rc = cmd_calibrate(args, ask=operator, clock=clock, say=said.append)
     return rc, said
 
 
@@ -320,7 +335,7 @@ def stopped_frames(rig: Rig, after_s: float, duration_s: float) -> list[np.ndarr
 
 
 def test_interactive_calibration_against_the_simulated_firmware(rig: Rig, tmp_path: Path):
-    operator = SimulatedOperator(rig.uno, rig.wheels, np.random.default_rng(3))
+    operator = SimulatedOperator(rig.uno, rig.wheels, np.random.default_rng(3), bridge=rig.bridge)
     rc, said = calibrate(rig, operator, tmp_path)
     end_s = rig.uno.time_s
     assert rc == EXIT_OK, said[-3:]
@@ -341,7 +356,8 @@ def test_interactive_calibration_against_the_simulated_firmware(rig: Rig, tmp_pa
     # angle, give or take the difference of two reaction times (sd 0.03 s each).
     rows = [m for m in read_measurements_csv(tmp_path / "m.csv") if m.direction != "still"]
     assert len(rows) == len(operator.timings) == 4 * 4 * 2
-    assert max(operator.late_s) < 0.05  # and the machine kept up: every press came when meant
+    # The bridge holds simulated time at each press: every press came when meant.
+    assert max(operator.late_s) < 0.005
     err = np.array(
         [m.time_s - (t.end_s - t.mark_s) for m, t in zip(rows, operator.timings, strict=True)]
     )
@@ -376,7 +392,7 @@ def test_interactive_calibration_against_the_simulated_firmware(rig: Rig, tmp_pa
 
 def test_ctrl_c_mid_calibration_stops_every_servo_and_writes_nothing(rig: Rig, tmp_path: Path):
     operator = SimulatedOperator(
-        rig.uno, rig.wheels, np.random.default_rng(4), interrupt_at_timing=2
+        rig.uno, rig.wheels, np.random.default_rng(4), interrupt_at_timing=2, bridge=rig.bridge
     )
     rc, said = calibrate(rig, operator, tmp_path)
     end_s = rig.uno.time_s

@@ -410,6 +410,11 @@ class PtyBridge:
     ``boot_delay_s`` of wall-clock time, like the bootloader), as a real Uno is by DTR, so a
     host that waits for the ``READY`` banner sees one. :meth:`cut_link` stops all traffic both
     ways (a pulled cable) while the firmware keeps running.
+
+    ``hold_s`` (simulated seconds, None: no hold) stops simulated time at that instant until it is
+    cleared, while bytes keep arriving (they are read by the firmware after the hold): a test's
+    simulated person "presses a key" at an exact simulated instant however late its thread runs.
+    After a hold the pacing starts again from the held instant.
     """
 
     def __init__(
@@ -452,6 +457,8 @@ class PtyBridge:
         self._fired: set[int] = set()
         self._motion_at: float | None = None
         self._decoder_in = protocol.MessageDecoder()
+        #: Do not run simulated time past this instant (s) while set; see the class docstring.
+        self.hold_s: float | None = None
 
     def __enter__(self) -> PtyBridge:
         self.start()
@@ -509,6 +516,7 @@ class PtyBridge:
         wall0 = time.monotonic()
         sim0 = sim.time_s
         reset_at: float | None = None
+        held = False
         while not self._stop.is_set():
             data = self._read_master()
             if data is None:
@@ -535,8 +543,20 @@ class PtyBridge:
             # Pace simulated time to the wall clock; never run more than one step at once.
             target_s = sim0 + (time.monotonic() - wall0) * self.speed
             now_s = sim.time_s
+            hold_s = self.hold_s
+            reached = False
+            if hold_s is not None and hold_s <= target_s:
+                reached = hold_s - now_s < 1.0 / F_CPU_HZ  # to one cycle
+                held = held or reached
+                target_s = now_s if reached else hold_s
+            elif held:  # released: go on at the pacing speed from the held instant
+                held = False
+                wall0, sim0 = time.monotonic(), now_s
+                target_s = now_s
             if now_s < target_s:
                 sim.run_for(min(self.step_s, target_s - now_s))
+            elif reached:
+                time.sleep(self.step_s / self.speed)
             else:
                 time.sleep(min(self.step_s, (now_s - target_s) / self.speed))
             out = sim.take_output(self._sent)
