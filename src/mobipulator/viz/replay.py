@@ -43,6 +43,33 @@ def _poses(P: np.ndarray) -> list[list[float]]:
     return [[float(x) for x in row] for row in np.asarray(P, dtype=float)]
 
 
+def scene_fields(sc: Any, robot: Any, box: Any) -> dict[str, Any]:
+    """The page's still scene: desk, sheet size, obstacles, view box, robot, start and goal."""
+    world = sc.world
+    return {
+        "desk": [float(v) for v in world.desk_size],
+        "sheet_size": [float(v) for v in world.sheet_size],
+        "obstacles": [_poses(ob) for ob in world.obstacles],
+        "view_box": [float(v) for v in box],
+        "robot": {
+            "half_length": robot.a,
+            "half_width": robot.b,
+            "wheel_radius": robot.c,
+            "wheel_width": robot.wheel_width,
+            "footprint": _poses(robot.footprint()),
+            "wheels": _poses(robot.wheel_positions()),
+        },
+        "start": {
+            "robot": [float(v) for v in sc.robot_start],
+            "sheet": [float(v) for v in sc.sheet_start],
+        },
+        "goal": {
+            "sheet": [float(v) for v in sc.sheet_goal],
+            "robot": None if sc.robot_goal is None else [float(v) for v in sc.robot_goal],
+        },
+    }
+
+
 def replay_data(result: SimResult) -> dict[str, Any]:
     """Everything the page draws, as JSON-ready values (SI units; +inf clearances as None).
 
@@ -68,26 +95,7 @@ def replay_data(result: SimResult) -> dict[str, Any]:
         "end_time": float(result.end_time),
         "plan_duration": float(result.plan.duration),
         "checked": bool(result.checked),
-        "desk": [W, D],
-        "sheet_size": [float(v) for v in world.sheet_size],
-        "obstacles": [_poses(ob) for ob in world.obstacles],
-        "view_box": [float(v) for v in box],
-        "robot": {
-            "half_length": robot.a,
-            "half_width": robot.b,
-            "wheel_radius": robot.c,
-            "wheel_width": robot.wheel_width,
-            "footprint": _poses(robot.footprint()),
-            "wheels": _poses(robot.wheel_positions()),
-        },
-        "start": {
-            "robot": [float(v) for v in sc.robot_start],
-            "sheet": [float(v) for v in sc.sheet_start],
-        },
-        "goal": {
-            "sheet": [float(v) for v in sc.sheet_goal],
-            "robot": None if sc.robot_goal is None else [float(v) for v in sc.robot_goal],
-        },
+        **scene_fields(sc, robot, box),
         "samples": {
             "t": [float(v) for v in traj.times],
             "robot": _poses(traj.T_desk_robot),

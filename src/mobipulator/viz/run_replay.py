@@ -26,7 +26,7 @@ from mobipulator.control.result import MEASUREMENT_FATES, RunResult
 from mobipulator.control.tracking import PlanReference
 from mobipulator.scenario import Scenario
 from mobipulator.viz import scene
-from mobipulator.viz.replay import REPLAY_FORMAT, REPLAY_VERSION, page_html
+from mobipulator.viz.replay import REPLAY_FORMAT, REPLAY_VERSION, page_html, scene_fields
 
 #: [s] spacing of the points of a plan's predicted path.
 PLAN_PATH_STEP_S = 0.05
@@ -170,26 +170,7 @@ def run_replay_data(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "end_time": end,
         "plan_duration": float(result.plans[0][1].duration) if result.plans else 0.0,
         "checked": True,
-        "desk": [W, D],
-        "sheet_size": [float(v) for v in size],
-        "obstacles": [_rows(ob) for ob in world.obstacles],
-        "view_box": [float(v) for v in box],
-        "robot": {
-            "half_length": robot.a,
-            "half_width": robot.b,
-            "wheel_radius": robot.c,
-            "wheel_width": robot.wheel_width,
-            "footprint": _rows(robot.footprint()),
-            "wheels": _rows(robot.wheel_positions()),
-        },
-        "start": {
-            "robot": [float(v) for v in sc.robot_start],
-            "sheet": [float(v) for v in sc.sheet_start],
-        },
-        "goal": {
-            "sheet": [float(v) for v in sc.sheet_goal],
-            "robot": None if sc.robot_goal is None else [float(v) for v in sc.robot_goal],
-        },
+        **scene_fields(sc, robot, box),
         "samples": {
             "t": [float(v) for v in times],
             "robot": _rows(T),
