@@ -40,6 +40,7 @@ import numpy as np
 from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.kinematics import desk_sheet
 from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import (
     PlanningResult,
@@ -68,6 +69,7 @@ from mobipulator.planning.primitives import (
     run,
     turn_in_place,
 )
+from mobipulator.planning.sheet_track import track, turn_at_centre
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
@@ -80,6 +82,8 @@ _NULL_STEP = 0.01
 _NULL_REACH = 0.03
 #: [m] longest null-space slide joining two shape nodes of the roadmap.
 _NULL_LINK_REACH = 0.05
+#: Candidate steps per sheet move of the sheet-first stage.
+_TRACK_CANDIDATES = 120
 
 
 @dataclass(frozen=True)
@@ -214,14 +218,20 @@ _Prepared = tuple[
 ]
 
 #: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
-#: time). Forward at the options' resolution first, then backward from the goal, then finer.
+#: time). Forward at the options' resolution first, then backward from the goal, then finer;
+#: "sheet-first" moves the sheet to the desk's centre and turns it there with all four wheels
+#: driving (:mod:`mobipulator.planning.sheet_track`), then searches from where that ended. When
+#: the first stage runs out of states (a cramped desk), the sheet-first stage runs next.
 _STAGES: tuple[tuple[str, int, float], ...] = (
-    ("forward", 0, 0.55),
-    ("backward", 0, 0.8),
-    ("forward", 1, 0.9),
-    ("backward", 1, 0.96),
+    ("forward", 0, 0.45),
+    ("backward", 0, 0.6),
+    ("forward", 1, 0.7),
+    ("backward", 1, 0.76),
+    ("sheet-first", 1, 0.95),
     ("forward", 2, 1.0),
 )
+#: Share of the search time the sheet-first stage may use when it runs second (cramped desks).
+_CRAMPED_SHEET_FIRST = 0.6
 
 
 class _Roadmap:
@@ -394,6 +404,8 @@ class _Run:
         self.rejected = 0  # popped nodes whose motion from the parent was invalid
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
         self.set_level(_levels(opts, sc.robot.b)[0])
+        #: May this run use the sheet-first stage (not inside one).
+        self.sheet_first_allowed = True
 
     def set_level(self, level: _Level) -> None:
         """Use the carry step and radius and the closed-set cells of ``level``."""
@@ -565,17 +577,23 @@ class _Run:
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
-        for direction, li, share in _STAGES:
+        stages = [st for st in _STAGES if self.sheet_first_allowed or st[0] != "sheet-first"]
+        i = 0
+        while i < len(stages):
+            direction, li, share = stages[i]
+            i += 1
             stage_end = begin + share * (final - begin)
             if stage_end <= time.perf_counter() + 0.01 and last is not None:
                 continue  # the first forward stage always runs (it reports its own timeout)
             self.deadline = stage_end
-            tried.append(f"{direction} {li}")
+            tried.append(f"{direction} {li}" if direction != "sheet-first" else direction)
             if direction == "forward":
                 self.set_level(levels[li])
                 res: PlanningResult | None = self.search()
                 assert res is not None
                 last = res
+            elif direction == "sheet-first":
+                res = self.sheet_first(levels[li])
             else:
                 res = self.backward(levels[li])
             self.deadline = final
@@ -585,6 +603,12 @@ class _Run:
                 return res
             if res is not None and res.status is PlanningStatus.TIMEOUT:
                 timed_out = True
+            cramped = i == 1 and res is not None and res.status is PlanningStatus.APPROXIMATE
+            first = [st for st in stages[i:] if st[0] == "sheet-first"]
+            if cramped and first:
+                # The coarse search ran out of states: the desk is cramped; turn the sheet first.
+                stages.remove(first[0])
+                stages.insert(i, ("sheet-first", first[0][1], _CRAMPED_SHEET_FIRST))
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
@@ -629,6 +653,57 @@ class _Run:
         if res.status is not PlanningStatus.EXACT:
             return res if res.status is PlanningStatus.TIMEOUT else None
         return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
+
+    def sheet_first(self, level: _Level) -> PlanningResult | None:
+        """Move the sheet to the desk's centre and turn it there with all four wheels driving
+        (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
+        to the goal; restarted with other seeds until the deadline. The plan of the first
+        attempt that reaches the goal, else None."""
+        sc = self.sc
+        ways = turn_at_centre(sc.world, np.asarray(sc.sheet_start, float), sc.sheet_goal)
+        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
+        seed = 0
+        tol_p, tol_a = sc.tolerance
+        while time.perf_counter() + 0.05 < self.deadline:
+            tr = track(
+                self.robot,
+                sc.world,
+                T0,
+                S0,
+                ways,
+                self.wheel,
+                self.deadline,
+                self.checker,
+                seed=seed,
+                candidates=_TRACK_CANDIDATES,
+            )
+            seed += 1
+            self.expansions += len(tr.segments)
+            if not tr.segments:
+                return None  # not one step from the start: other seeds start the same way
+            dpos, dth = self.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
+            if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
+                return self.finish(
+                    list(tr.segments), "sheet moves", {"sheet_moves": len(tr.segments)}
+                )
+            rsc = dataclasses.replace(
+                sc,
+                name=f"{sc.name} (after sheet moves)",
+                robot_start=se2.wrap_pose(tr.T_desk_robot),
+                sheet_start=se2.wrap_pose(desk_sheet(tr.T_desk_robot, tr.T_sheet_robot)),
+            )
+            sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+            sub.sheet_first_allowed = False
+            now = time.perf_counter()
+            sub.deadline = min(self.deadline, now + 0.3 * (self.deadline - now) + 0.2)
+            res = sub.solve()
+            self.expansions += sub.expansions
+            self.rejected += sub.rejected
+            if res.status is PlanningStatus.EXACT:
+                segs = list(tr.segments) + list(res.plan.segments)
+                stats = {"sheet_moves": len(tr.segments), "sheet_first_attempts": seed}
+                return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
+        return None
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,

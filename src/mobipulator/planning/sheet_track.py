@@ -1,0 +1,180 @@
+"""Sheet-first motion: hands and feet together move the sheet holonomically (a planner stage).
+
+With all four wheels driving, the sheet's twist is any twist (KINEMATICS.md §8: the map from the
+four wheel speeds to the sheet twist has rank 3, its null space is the null-space slide), so the
+sheet can follow *any* path on the desk -- in particular turn about its own centre, which no carry
+can (a carry turns robot and sheet about a point of the rear-axle line, outside the sheet) and
+which a desk barely wider than the sheet's diagonal demands. What the path does not fix is the
+robot: for a sheet twist the wheel speeds form a one-parameter family (the null-space speed
+``lam``), and the robot's standing on the sheet drifts (turning the sheet about a point ``x_p``
+ahead of the robot's centre turns the robot relative to the sheet by ``(a + x_p) / 2a`` times the
+sheet's turn).
+
+:func:`track` follows a list of sheet waypoints with short constant-wheel-speed segments (each
+exact, an SE(2) exponential, and certified by the motion validator): per step it tries the
+null-space speeds on a grid and seeded perturbations of the sheet's step, scores each end state by
+its distance to the waypoint plus a penalty for standing within ``comfort`` [m] of a constraint,
+and keeps the best one the validator certifies. It stops when the last waypoint is reached, when
+no candidate is valid (the standing has run out), or at the deadline; the search planner finishes
+from where it stopped (:mod:`mobipulator.planning.search`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.constraints import clearance_matrix
+from mobipulator.kinematics import (
+    desk_sheet,
+    least_norm_wheel_speeds,
+    r_RP_of,
+    sheet_twist_request,
+    step,
+)
+from mobipulator.planning.motion_check import Candidate, MotionChecker
+from mobipulator.robot import Robot
+from mobipulator.schedule import Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.world import World
+
+#: Label of the segments of this module (dual mode, all four wheels driving).
+LABEL = "sheet move"
+#: Score (in steps) of a reversal of the robot's forward speed over the desk or the sheet.
+_REVERSAL = 0.3
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """What :func:`track` reached: its segments, the end state, the waypoints passed."""
+
+    segments: tuple[Segment, ...]
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+    reached: int  # waypoints passed (len(waypoints) when the last one was reached)
+    why: str
+
+
+def turn_at_centre(
+    world: World, sheet_start: FloatArray, sheet_goal: FloatArray
+) -> list[FloatArray]:
+    """Sheet waypoints: to the desk's centre at the start heading, turn there the shorter way
+    round in steps of 3 degrees, then to the goal pose."""
+    cx, cy = 0.5 * float(world.desk_size[0]), 0.5 * float(world.desk_size[1])
+    th0 = float(sheet_start[2])
+    dth = float(se2.wrap_angle(float(sheet_goal[2]) - th0))
+    n = int(abs(dth) / math.radians(3.0)) + 1
+    out = [np.array([cx, cy, th0])]
+    out += [np.array([cx, cy, th0 + dth * i / n]) for i in range(1, n + 1)]
+    out.append(np.asarray(sheet_goal, float))
+    return out
+
+
+def _distance(P: FloatArray, goal: FloatArray, pos: float, ang: float) -> FloatArray:
+    """Distance of sheet poses ``P`` (n, 3) to ``goal`` in units of a step."""
+    d = se2.relative(P, goal)
+    return np.hypot(d[..., 0], d[..., 1]) / pos + np.abs(se2.wrap_angle(d[..., 2])) / ang
+
+
+def track(
+    robot: Robot,
+    world: World,
+    T: FloatArray,
+    S: FloatArray,
+    waypoints: Sequence[FloatArray],
+    wheel: float,
+    deadline: float,
+    checker: MotionChecker,
+    seed: int = 0,
+    step_pos: float = 0.004,
+    step_ang: float = math.radians(1.5),
+    candidates: int = 32,
+    comfort: float = 0.008,
+    max_steps: int = 2000,
+) -> TrackResult:
+    """Follow ``waypoints`` (sheet poses on the desk) from the state ``(T, S)``.
+
+    ``wheel`` [rad/s] is the fastest wheel of every segment; a waypoint counts as passed within
+    0.6 steps (``step_pos`` [m] and ``step_ang`` [rad] make one step), the last one within 0.3.
+    Seeded (``seed``): the same call gives the same segments.
+    """
+    rng = np.random.default_rng(seed)
+    T = np.asarray(T, float)
+    S = np.asarray(S, float)
+    segs: list[Segment] = []
+    wi = 0
+    n_grid = candidates // 3
+    lam_grid = np.linspace(-2.0 * wheel, 2.0 * wheel, n_grid)
+    why = "reached the last waypoint"
+    last_u = last_ur = 0.0
+    for _ in range(max_steps):
+        if time.perf_counter() > deadline:
+            why = "the time ran out"
+            break
+        P = desk_sheet(T, S)
+        goal = waypoints[wi]
+        d = float(_distance(P, goal, step_pos, step_ang))
+        last = wi == len(waypoints) - 1
+        if last and d < 0.3:
+            wi += 1
+            break
+        if not last and d < 0.6:
+            wi += 1
+            continue
+        dxy = goal[:2] - P[:2]
+        dang = float(se2.wrap_angle(float(goal[2]) - float(P[2])))
+        k = min(
+            1.0,
+            step_pos / max(float(np.hypot(*dxy)), 1e-12),
+            step_ang / max(abs(dang), 1e-12),
+        )
+        V = np.tile(np.array([dxy[0] * k, dxy[1] * k, dang * k]), (candidates, 1))
+        lam = np.empty(candidates)
+        lam[:n_grid] = lam_grid
+        m = candidates - n_grid
+        V[n_grid:] *= rng.uniform(-0.5, 1.0, (m, 1))
+        V[n_grid:, :2] += rng.normal(0.0, 0.6 * step_pos, (m, 2))
+        V[n_grid:, 2] += rng.normal(0.0, 0.5 * step_ang, m)
+        lam[n_grid:] = rng.uniform(-2.0 * wheel, 2.0 * wheel, m)
+        # Wheel speeds for each sheet step done in unit time, then scaled to the fastest wheel.
+        xi = sheet_twist_request(T, r_RP_of(S), V)
+        W = least_norm_wheel_speeds(robot, xi, lam)
+        top = np.abs(W).max(-1)
+        keep = top > 1e-12
+        W, top = W[keep], top[keep]
+        f = wheel / top
+        W = W * f[:, None]
+        dur = 1.0 / f
+        T1, S1 = step(robot, T, S, W, dur)
+        C = clearance_matrix(world, robot, T1, S1).min(-1)
+        score = _distance(desk_sheet(T1, S1), goal, step_pos, step_ang)
+        score = score + 6.0 * np.clip(comfort - C, 0.0, None) / comfort
+        # Keep the robot's forward speed over the desk and over the sheet of one sign where
+        # that costs little: every sign change is a reversal of the plan.
+        u, ur = W[:, 2] + W[:, 3], W[:, 0] + W[:, 1]
+        score = score + _REVERSAL * ((u * last_u < 0) + (ur * last_ur < 0))
+        score[C < 0.0] = np.inf
+        order = [int(i) for i in np.argsort(score)[:10] if np.isfinite(score[i])]
+        if not order:
+            why = "no step keeps the robot's standing valid"
+            break
+        tries = [Segment(W[i], float(dur[i]), LABEL) for i in order]
+        ok = checker.check([Candidate(T, S, (sg,)) for sg in tries])
+        good = np.flatnonzero(ok)
+        if good.size == 0:
+            why = "no step keeps the robot's standing valid"
+            break
+        i = int(good[0])
+        w = tries[i].wheel_speeds
+        last_u = float(np.sign(w[2] + w[3])) or last_u
+        last_ur = float(np.sign(w[0] + w[1])) or last_ur
+        segs.append(tries[i])
+        T, S = T1[order[i]], S1[order[i]]
+    else:
+        why = f"{max_steps} steps were not enough"
+    return TrackResult(tuple(segs), T, S, wi, why)
