@@ -20,7 +20,7 @@ from mobipulator.planning.hard_tasks import SMALL_DESK, hard_task
 from mobipulator.planning.motion_check import MotionChecker
 from mobipulator.planning.primitives import run, turn_in_place
 from mobipulator.planning.search import SearchPlanner
-from mobipulator.planning.sheet_track import LABEL, track, turn_at_centre
+from mobipulator.planning.sheet_track import LABEL, track, turn_at_centre, turning_points
 from mobipulator.schedule import Plan
 from mobipulator.sim import simulate
 
@@ -115,3 +115,38 @@ def test_search_solves_cramped_desk_tasks_with_the_sheet_first_stage() -> None:
     assert sim.ok
     np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
     assert sim.goal_error()[0] <= sc.tolerance[0]
+
+
+def test_turning_points_keep_the_whole_turn_on_the_desk() -> None:
+    sc, _, _ = _start(13)
+    world = sc.world  # type: ignore[attr-defined]
+    pts = turning_points(world, sc.sheet_start, sc.sheet_goal)  # type: ignore[attr-defined]
+    np.testing.assert_allclose(pts[0], [0.25, 0.2])
+    radius = 0.5 * float(np.hypot(*world.sheet_size))
+    for p in pts:  # the sheet's circumcircle inside the desk: it turns whole there
+        assert radius <= min(p[0], p[1], 0.5 - p[0], 0.4 - p[1]) + 1e-12
+    assert len(pts) == len({(round(p[0], 6), round(p[1], 6)) for p in pts}) >= 5
+    # The point nearest the goal's position: the goal itself where the sheet turns whole there.
+    goal = np.asarray(sc.sheet_goal[:2])  # type: ignore[attr-defined]
+    near = pts[1]
+    assert np.hypot(*(near - goal)) <= min(np.hypot(*(p - goal)) for p in pts) + 1e-12
+    # A desk too narrow for a whole turn anywhere: only its centre.
+    from mobipulator.world import World
+
+    tight = World(np.array([0.36, 0.5]), np.array(world.sheet_size))
+    assert [tuple(p) for p in turning_points(tight, sc.sheet_start, sc.sheet_goal)] == [
+        (0.18, 0.25)
+    ]  # type: ignore[attr-defined]
+
+
+def test_track_gives_up_when_no_waypoint_is_passed_for_a_while() -> None:
+    sc, T, S = _start(8)
+    robot, world = sc.robot, sc.world  # type: ignore[attr-defined]
+    P = desk_sheet(T, S)
+    far = [P + np.array([0.0, 0.0, math.pi])]  # half a turn away: many steps to the first
+    checker = MotionChecker(world, robot)
+    res = track(
+        robot, world, T, S, far, robot.max_wheel_speed, time.perf_counter() + 60, checker, stall=5
+    )
+    assert res.why in ("no waypoint passed in 5 steps", "no step keeps the robot's standing valid")
+    assert res.reached == 0 and 0 < len(res.segments) <= 6

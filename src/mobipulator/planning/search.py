@@ -69,7 +69,7 @@ from mobipulator.planning.primitives import (
     run,
     turn_in_place,
 )
-from mobipulator.planning.sheet_track import track, turn_at_centre
+from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
@@ -84,6 +84,10 @@ _NULL_REACH = 0.03
 _NULL_LINK_REACH = 0.05
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
+#: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
+#: sheet's heading is this close to the goal's (the search's carries and regrasps turn it little
+#: on a cramped desk); else it makes a new attempt at once.
+_SEARCH_TURN = math.radians(40.0)
 
 
 @dataclass(frozen=True)
@@ -593,7 +597,7 @@ class _Run:
                 assert res is not None
                 last = res
             elif direction == "sheet-first":
-                res = self.sheet_first(levels[li])
+                res = self.sheet_first()
             else:
                 res = self.backward(levels[li])
             self.deadline = final
@@ -654,17 +658,22 @@ class _Run:
             return res if res.status is PlanningStatus.TIMEOUT else None
         return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
-    def sheet_first(self, level: _Level) -> PlanningResult | None:
+    def sheet_first(self) -> PlanningResult | None:
         """Move the sheet to the desk's centre and turn it there with all four wheels driving
         (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
-        to the goal; restarted with other seeds until the deadline. The plan of the first
-        attempt that reaches the goal, else None."""
+        to the goal; restarted until the deadline, turning the sheet at each of
+        :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
+        round. The plan of the first attempt that reaches the goal, else None."""
         sc = self.sc
-        ways = turn_at_centre(sc.world, np.asarray(sc.sheet_start, float), sc.sheet_goal)
+        P0 = np.asarray(sc.sheet_start, float)
+        points = turning_points(sc.world, P0, sc.sheet_goal)
+        routes = [turn_at_centre(sc.world, P0, sc.sheet_goal, c) for c in points]
         T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
         seed = 0
+        moved = False
         tol_p, tol_a = sc.tolerance
         while time.perf_counter() + 0.05 < self.deadline:
+            ways = routes[seed % len(routes)]
             tr = track(
                 self.robot,
                 sc.world,
@@ -679,31 +688,51 @@ class _Run:
             )
             seed += 1
             self.expansions += len(tr.segments)
+            moved = moved or bool(tr.segments)
             if not tr.segments:
-                return None  # not one step from the start: other seeds start the same way
+                if seed >= len(routes) and not moved:
+                    return None  # not one step from the start towards any turning point
+                continue
             dpos, dth = self.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
             if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
                 return self.finish(
                     list(tr.segments), "sheet moves", {"sheet_moves": len(tr.segments)}
                 )
-            rsc = dataclasses.replace(
-                sc,
-                name=f"{sc.name} (after sheet moves)",
-                robot_start=se2.wrap_pose(tr.T_desk_robot),
-                sheet_start=se2.wrap_pose(desk_sheet(tr.T_desk_robot, tr.T_sheet_robot)),
-            )
-            sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
-            sub.sheet_first_allowed = False
-            now = time.perf_counter()
-            sub.deadline = min(self.deadline, now + 0.3 * (self.deadline - now) + 0.2)
-            res = sub.solve()
-            self.expansions += sub.expansions
-            self.rejected += sub.rejected
-            if res.status is PlanningStatus.EXACT:
-                segs = list(tr.segments) + list(res.plan.segments)
-                stats = {"sheet_moves": len(tr.segments), "sheet_first_attempts": seed}
-                return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
+            if dth > _SEARCH_TURN:
+                continue  # the search would have to turn the sheet on: a new attempt instead
+            # Search on from where the tracking ended, else from where the sheet's turn ended
+            # (the last leg's standing may have run out against an edge).
+            starts = [len(tr.segments)]
+            if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
+                starts.append(tr.passed[len(ways) - 2])
+            for n_segs in starts:
+                head = list(tr.segments[:n_segs])
+                T1, S1 = run(self.robot, T0, S0, head)
+                res = self.search_from(T1, S1)
+                if res is not None:
+                    stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
+                    segs = head + list(res.plan.segments)
+                    return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
         return None
+
+    def search_from(self, T: FloatArray, S: FloatArray) -> PlanningResult | None:
+        """The plan of a search from the state ``(T, S)`` to the goal (at most a share of the
+        time left), or None."""
+        sc = self.sc
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (after sheet moves)",
+            robot_start=se2.wrap_pose(T),
+            sheet_start=se2.wrap_pose(desk_sheet(T, S)),
+        )
+        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub.sheet_first_allowed = False
+        now = time.perf_counter()
+        sub.deadline = min(self.deadline, now + 0.1 * (self.deadline - now) + 0.15)
+        res = sub.solve()
+        self.expansions += sub.expansions
+        self.rejected += sub.rejected
+        return res if res.status is PlanningStatus.EXACT else None
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,

@@ -58,14 +58,51 @@ class TrackResult:
     T_sheet_robot: FloatArray
     reached: int  # waypoints passed (len(waypoints) when the last one was reached)
     why: str
+    #: segments done when each waypoint passed was passed
+    passed: tuple[int, ...] = ()
+
+
+def turning_points(
+    world: World, sheet_start: FloatArray, sheet_goal: FloatArray, share: float = 0.6
+) -> list[FloatArray]:
+    """Where to turn the sheet, best first: the desk's centre; the points nearest the goal's and
+    the start's positions where the sheet can turn whole (its circumcircle on the desk); and
+    points ``share`` of the way from the centre to the edge of that region, along x and y (the
+    robot's standing runs out at different headings at each). Only the centre where the sheet
+    cannot turn whole anywhere on the desk."""
+    desk = np.asarray(world.desk_size, float)
+    centre = 0.5 * desk
+    radius = 0.5 * float(np.hypot(*world.sheet_size))
+    slack = 0.5 * desk - radius
+    out = [centre]
+    if np.any(slack < 0.0):
+        return out  # the sheet turns whole nowhere: the centre is where it comes closest
+    for P in (sheet_goal, sheet_start):
+        out.append(centre + np.clip(np.asarray(P[:2], float) - centre, -slack, slack))
+    for axis in (0, 1):
+        if slack[axis] > 1e-3:
+            for sign in (1.0, -1.0):
+                p = centre.copy()
+                p[axis] += sign * share * slack[axis]
+                out.append(p)
+    # Distinct points only (a start or goal at the centre gives the centre again).
+    distinct: list[FloatArray] = []
+    for p in out:
+        if all(float(np.hypot(*(p - q))) > 1e-3 for q in distinct):
+            distinct.append(p)
+    return distinct
 
 
 def turn_at_centre(
-    world: World, sheet_start: FloatArray, sheet_goal: FloatArray
+    world: World,
+    sheet_start: FloatArray,
+    sheet_goal: FloatArray,
+    centre: FloatArray | None = None,
 ) -> list[FloatArray]:
-    """Sheet waypoints: to the desk's centre at the start heading, turn there the shorter way
-    round in steps of 3 degrees, then to the goal pose."""
-    cx, cy = 0.5 * float(world.desk_size[0]), 0.5 * float(world.desk_size[1])
+    """Sheet waypoints: to ``centre`` (default the desk's) at the start heading, turn there the
+    shorter way round in steps of 3 degrees, then to the goal pose."""
+    c = 0.5 * np.asarray(world.desk_size, float) if centre is None else np.asarray(centre, float)
+    cx, cy = float(c[0]), float(c[1])
     th0 = float(sheet_start[2])
     dth = float(se2.wrap_angle(float(sheet_goal[2]) - th0))
     n = int(abs(dth) / math.radians(3.0)) + 1
@@ -96,35 +133,46 @@ def track(
     candidates: int = 32,
     comfort: float = 0.008,
     max_steps: int = 2000,
+    stall: int = 60,
 ) -> TrackResult:
     """Follow ``waypoints`` (sheet poses on the desk) from the state ``(T, S)``.
 
     ``wheel`` [rad/s] is the fastest wheel of every segment; a waypoint counts as passed within
-    0.6 steps (``step_pos`` [m] and ``step_ang`` [rad] make one step), the last one within 0.3.
+    0.6 steps (``step_pos`` [m] and ``step_ang`` [rad] make one step), the last one within 0.3;
+    it gives up when ``stall`` steps pass no waypoint (the sheet circles one it cannot reach).
     Seeded (``seed``): the same call gives the same segments.
     """
     rng = np.random.default_rng(seed)
     T = np.asarray(T, float)
     S = np.asarray(S, float)
     segs: list[Segment] = []
+    passed: list[int] = []
     wi = 0
     n_grid = candidates // 3
     lam_grid = np.linspace(-2.0 * wheel, 2.0 * wheel, n_grid)
     why = "reached the last waypoint"
     last_u = last_ur = 0.0
+    since = 0  # steps since the last waypoint was passed
     for _ in range(max_steps):
         if time.perf_counter() > deadline:
             why = "the time ran out"
             break
+        if since > stall:
+            why = f"no waypoint passed in {stall} steps"
+            break
+        since += 1
         P = desk_sheet(T, S)
         goal = waypoints[wi]
         d = float(_distance(P, goal, step_pos, step_ang))
         last = wi == len(waypoints) - 1
         if last and d < 0.3:
             wi += 1
+            passed.append(len(segs))
             break
         if not last and d < 0.6:
             wi += 1
+            passed.append(len(segs))
+            since = 0
             continue
         dxy = goal[:2] - P[:2]
         dang = float(se2.wrap_angle(float(goal[2]) - float(P[2])))
@@ -159,22 +207,24 @@ def track(
         u, ur = W[:, 2] + W[:, 3], W[:, 0] + W[:, 1]
         score = score + _REVERSAL * ((u * last_u < 0) + (ur * last_ur < 0))
         score[C < 0.0] = np.inf
-        order = [int(i) for i in np.argsort(score)[:10] if np.isfinite(score[i])]
-        if not order:
-            why = "no step keeps the robot's standing valid"
-            break
-        tries = [Segment(W[i], float(dur[i]), LABEL) for i in order]
-        ok = checker.check([Candidate(T, S, (sg,)) for sg in tries])
+        options: list[tuple[float, tuple[Segment, ...], FloatArray, FloatArray]] = [
+            (float(score[i]), (Segment(W[i], float(dur[i]), LABEL),), T1[i], S1[i])
+            for i in range(len(score))
+            if np.isfinite(score[i])
+        ]
+        options.sort(key=lambda o: o[0])
+        options = options[:10]
+        ok = checker.check([Candidate(T, S, o[1]) for o in options]) if options else []
         good = np.flatnonzero(ok)
         if good.size == 0:
             why = "no step keeps the robot's standing valid"
             break
-        i = int(good[0])
-        w = tries[i].wheel_speeds
-        last_u = float(np.sign(w[2] + w[3])) or last_u
-        last_ur = float(np.sign(w[0] + w[1])) or last_ur
-        segs.append(tries[i])
-        T, S = T1[order[i]], S1[order[i]]
+        _, chosen, T, S = options[int(good[0])]
+        for sg in chosen:
+            w = sg.wheel_speeds
+            last_u = float(np.sign(w[2] + w[3])) or last_u
+            last_ur = float(np.sign(w[0] + w[1])) or last_ur
+        segs.extend(chosen)
     else:
         why = f"{max_steps} steps were not enough"
-    return TrackResult(tuple(segs), T, S, wi, why)
+    return TrackResult(tuple(segs), T, S, wi, why, tuple(passed))
