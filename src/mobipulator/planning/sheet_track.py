@@ -214,8 +214,7 @@ def track(
         ]
         options.sort(key=lambda o: o[0])
         options = options[:10]
-        ok = checker.check([Candidate(T, S, o[1]) for o in options]) if options else []
-        good = np.flatnonzero(ok)
+        good = np.flatnonzero(checker.check([Candidate(T, S, o[1]) for o in options]))
         if good.size == 0:
             why = "no step keeps the robot's standing valid"
             break
