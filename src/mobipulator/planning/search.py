@@ -69,6 +69,7 @@ from mobipulator.planning.primitives import (
     run,
     turn_in_place,
 )
+from mobipulator.planning.sheet_search import sheet_search
 from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -223,19 +224,24 @@ _Prepared = tuple[
 
 #: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
 #: time). Forward at the options' resolution first, then backward from the goal, then finer;
-#: "sheet-first" moves the sheet to the desk's centre and turns it there with all four wheels
-#: driving (:mod:`mobipulator.planning.sheet_track`), then searches from where that ended. When
-#: the first stage runs out of states (a cramped desk), the sheet-first stage runs next.
+#: "sheet-first" moves the sheet to a turning point and turns it there with all four wheels
+#: driving (:mod:`mobipulator.planning.sheet_track`), then searches from where that ended;
+#: "sheet-search" is the best-first search in the sheet's space of
+#: :mod:`mobipulator.planning.sheet_search`. When the first stage runs out of states (a cramped
+#: desk), these two run next, with the shares of :data:`_CRAMPED`.
 _STAGES: tuple[tuple[str, int, float], ...] = (
     ("forward", 0, 0.45),
     ("backward", 0, 0.6),
     ("forward", 1, 0.7),
     ("backward", 1, 0.76),
-    ("sheet-first", 1, 0.95),
+    ("sheet-first", 1, 0.86),
+    ("sheet-search", 1, 0.96),
     ("forward", 2, 1.0),
 )
-#: Share of the search time the sheet-first stage may use when it runs second (cramped desks).
-_CRAMPED_SHEET_FIRST = 0.6
+#: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
+_CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
+#: The stages that move the sheet with all four wheels (not inside one another).
+_SHEET_STAGES = frozenset(_CRAMPED)
 
 
 class _Roadmap:
@@ -581,7 +587,7 @@ class _Run:
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
-        stages = [st for st in _STAGES if self.sheet_first_allowed or st[0] != "sheet-first"]
+        stages = [st for st in _STAGES if self.sheet_first_allowed or st[0] not in _SHEET_STAGES]
         i = 0
         while i < len(stages):
             direction, li, share = stages[i]
@@ -590,7 +596,7 @@ class _Run:
             if stage_end <= time.perf_counter() + 0.01 and last is not None:
                 continue  # the first forward stage always runs (it reports its own timeout)
             self.deadline = stage_end
-            tried.append(f"{direction} {li}" if direction != "sheet-first" else direction)
+            tried.append(f"{direction} {li}" if direction not in _SHEET_STAGES else direction)
             if direction == "forward":
                 self.set_level(levels[li])
                 res: PlanningResult | None = self.search()
@@ -598,6 +604,8 @@ class _Run:
                 last = res
             elif direction == "sheet-first":
                 res = self.sheet_first()
+            elif direction == "sheet-search":
+                res = self.sheet_space_search()
             else:
                 res = self.backward(levels[li])
             self.deadline = final
@@ -608,11 +616,12 @@ class _Run:
             if res is not None and res.status is PlanningStatus.TIMEOUT:
                 timed_out = True
             cramped = i == 1 and res is not None and res.status is PlanningStatus.APPROXIMATE
-            first = [st for st in stages[i:] if st[0] == "sheet-first"]
-            if cramped and first:
-                # The coarse search ran out of states: the desk is cramped; turn the sheet first.
-                stages.remove(first[0])
-                stages.insert(i, ("sheet-first", first[0][1], _CRAMPED_SHEET_FIRST))
+            moved = [st for st in stages[i:] if st[0] in _SHEET_STAGES]
+            if cramped and moved:
+                # The coarse search ran out of states: the desk is cramped; move the sheet first.
+                for st in moved:
+                    stages.remove(st)
+                stages[i:i] = [(d, lv, _CRAMPED[d]) for d, lv, _ in moved]
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
@@ -714,6 +723,36 @@ class _Run:
                     segs = head + list(res.plan.segments)
                     return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
         return None
+
+    def sheet_space_search(self) -> PlanningResult | None:
+        """The best-first search in the sheet's space
+        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline; its plan
+        when it reaches the goal, else the search of :meth:`search_from` from the state it came
+        closest in, else None."""
+        sc = self.sc
+        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
+        res = sheet_search(
+            self.robot,
+            sc.world,
+            T0,
+            S0,
+            np.asarray(sc.sheet_goal, float),
+            sc.tolerance,
+            self.wheel,
+            self.deadline - 0.1 * max(self.deadline - time.perf_counter(), 0.0),
+            self.checker,
+        )
+        self.expansions += res.expansions
+        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": res.expansions}
+        if res.reached and sc.robot_goal is None:
+            return self.finish(list(res.segments), "sheet moves", stats)
+        if not res.segments:
+            return None
+        end = self.search_from(res.T_desk_robot, res.T_sheet_robot)
+        if end is None:
+            return None
+        segs = list(res.segments) + list(end.plan.segments)
+        return self.finish(segs, str(end.stats.get("goal_grasp", "?")), stats)
 
     def search_from(self, T: FloatArray, S: FloatArray) -> PlanningResult | None:
         """The plan of a search from the state ``(T, S)`` to the goal (at most a share of the

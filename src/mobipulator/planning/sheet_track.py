@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.constraints import clearance_matrix
 from mobipulator.kinematics import (
     desk_sheet,
     least_norm_wheel_speeds,
@@ -199,7 +198,7 @@ def track(
         W = W * f[:, None]
         dur = 1.0 / f
         T1, S1 = step(robot, T, S, W, dur)
-        C = clearance_matrix(world, robot, T1, S1).min(-1)
+        C = checker.clearances(T1, S1).min(-1)
         score = _distance(desk_sheet(T1, S1), goal, step_pos, step_ang)
         score = score + 6.0 * np.clip(comfort - C, 0.0, None) / comfort
         # Keep the robot's forward speed over the desk and over the sheet of one sign where

@@ -1,0 +1,259 @@
+"""Best-first search in the sheet's space, over four-wheel sheet moves (a planner stage).
+
+The sheet is holonomic under four driving wheels (:mod:`mobipulator.planning.sheet_track`), so its
+own path problem is a shortest path in its free space (poses ``(x, y, theta)`` with every corner on
+the desk and clear of obstacles). :func:`cost_to_go` solves it once on a grid (1 cm, 5 degrees; a
+Dijkstra from the goal cell over the 26-neighbourhood, 5 degrees costing as much as 1 cm) and is
+the heuristic. :func:`sheet_search` is a weighted A* over the full state ``(T_desk_robot,
+T_sheet_robot)``: children are short sheet moves -- the heuristic's descent direction and the six
+axis directions, each with five null-space speeds (where the robot stands afterwards) -- each a
+constant-wheel-speed segment, exact, checked when popped by the certified motion validator; the
+closed set is a grid over the sheet's pose and the robot's standing on it, so that where one
+standing runs out (the robot walked into a sheet corner, or against the desk's edge) the search
+goes on with others. Where the greedy tracker of :mod:`~mobipulator.planning.sheet_track` gets
+stuck, this backs up.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.geometry import inside_desk, rectangle_clearance, rectangle_corners
+from mobipulator.kinematics import (
+    desk_sheet,
+    least_norm_wheel_speeds,
+    r_RP_of,
+    sheet_twist_request,
+    step,
+)
+from mobipulator.planning.motion_check import Candidate, MotionChecker
+from mobipulator.planning.sheet_track import LABEL
+from mobipulator.robot import Robot
+from mobipulator.schedule import Segment
+from mobipulator.se2 import FloatArray
+from mobipulator.world import World
+
+
+@dataclass(frozen=True)
+class CostToGo:
+    """The sheet's holonomic cost-to-go [m; 5 degrees count as 1 cm] on a grid, to one goal."""
+
+    table: FloatArray  # (nx, ny, nt); inf where the goal cannot be reached or the cell is not free
+    dxy: float
+    dth: float
+    goal: FloatArray
+
+    def __call__(self, P: FloatArray) -> FloatArray:
+        """Cost-to-go of sheet poses ``P`` (n, 3): the grid's value, but no less than the exact
+        distance to the goal (the grid cannot guide within its cell)."""
+        P = np.atleast_2d(P)
+        nx, ny, nt = self.table.shape
+        with np.errstate(invalid="ignore"):
+            i = np.clip(np.rint(P[:, 0] / self.dxy), 0, nx - 1).astype(int)
+            j = np.clip(np.rint(P[:, 1] / self.dxy), 0, ny - 1).astype(int)
+        k = np.rint(np.mod(P[:, 2], 2 * math.pi) / self.dth).astype(int) % nt
+        g = self.goal
+        turn = np.abs(np.mod(P[:, 2] - g[2] + math.pi, 2 * math.pi) - math.pi)
+        exact = np.hypot(P[:, 0] - g[0], P[:, 1] - g[1]) + turn * self.dxy / self.dth
+        return np.maximum(self.table[i, j, k] - 1.5 * self.dxy, exact)
+
+
+def cost_to_go(
+    world: World, goal: FloatArray, dxy: float = 0.01, dth: float = math.radians(5.0)
+) -> CostToGo:
+    """The sheet's cost-to-go to ``goal`` over its free poses on the desk (see the module)."""
+    from scipy.sparse import coo_matrix  # scipy.sparse takes a third of a second to import
+    from scipy.sparse.csgraph import dijkstra
+
+    desk = np.asarray(world.desk_size, float)
+    nx, ny = int(desk[0] / dxy) + 1, int(desk[1] / dxy) + 1
+    nt = round(2 * math.pi / dth)
+    X, Y, TH = np.meshgrid(
+        np.arange(nx) * dxy, np.arange(ny) * dxy, np.arange(nt) * dth, indexing="ij"
+    )
+    P = np.stack([X, Y, TH], -1).reshape(-1, 3)
+    size = np.asarray(world.sheet_size, float)
+    free = inside_desk(rectangle_corners(P, size), desk).min(-1) >= world.margins.sheet
+    for ob in world.obstacles:
+        free &= rectangle_clearance(P, size, ob) >= world.margins.obstacles
+    idx = np.arange(nx * ny * nt).reshape(nx, ny, nt)
+    flat = free.reshape(-1)
+    rows, cols, cost = [], [], []
+    for d in itertools.product((-1, 0, 1), repeat=3):
+        if d == (0, 0, 0):
+            continue
+        # Cells (i, j, k) -> (i + dx, j + dy, k + dt mod nt); x and y do not wrap.
+        xs = slice(max(0, -d[0]), nx - max(0, d[0]))
+        ys = slice(max(0, -d[1]), ny - max(0, d[1]))
+        a = idx[xs, ys, :]
+        b = np.roll(idx, (-d[0], -d[1], -d[2]), axis=(0, 1, 2))[xs, ys, :]
+        a, b = a.ravel(), b.ravel()
+        m = flat[a] & flat[b]
+        rows.append(a[m])
+        cols.append(b[m])
+        cost.append(np.full(int(m.sum()), math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)))
+    n = nx * ny * nt
+    G = coo_matrix((np.concatenate(cost), (np.concatenate(rows), np.concatenate(cols))), (n, n))
+    g = np.asarray(goal, float)
+    gi = (
+        int(np.clip(round(g[0] / dxy), 0, nx - 1)),
+        int(np.clip(round(g[1] / dxy), 0, ny - 1)),
+        round(float(np.mod(g[2], 2 * math.pi)) / dth) % nt,
+    )
+    D = dijkstra(G.tocsr(), indices=int(idx[gi])).reshape(nx, ny, nt) * dxy
+    return CostToGo(D, dxy, dth, g)
+
+
+@dataclass(frozen=True)
+class SheetSearchResult:
+    """What :func:`sheet_search` found: the segments to the goal (``reached``) or to the state
+    closest to it by the cost-to-go, that state, and the expansions made."""
+
+    segments: tuple[Segment, ...]
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+    reached: bool
+    expansions: int
+    why: str
+
+
+def sheet_search(
+    robot: Robot,
+    world: World,
+    T: FloatArray,
+    S: FloatArray,
+    goal: FloatArray,
+    tolerance: tuple[float, float],
+    wheel: float,
+    deadline: float,
+    checker: MotionChecker,
+    ctg: CostToGo | None = None,
+    weight: float = 3.0,
+    step_pos: float = 0.005,
+    step_ang: float = math.radians(2.0),
+    speed: float = 0.02,
+    null_speeds: tuple[float, ...] = (-1.5, -0.5, 0.0, 0.5, 1.5),
+) -> SheetSearchResult:
+    """Search from ``(T, S)`` until the sheet is within ``tolerance`` (m, rad) of ``goal``.
+
+    ``weight`` inflates the heuristic (cost-to-go over ``speed`` [m/s], against the plan's
+    seconds); every segment runs its fastest wheel at ``wheel`` [rad/s] and moves the sheet by at
+    most ``step_pos`` [m] and ``step_ang`` [rad]; ``null_speeds`` (in units of ``wheel``) are the
+    null-space speeds tried with each sheet step. Deterministic.
+    """
+    h = cost_to_go(world, goal) if ctg is None else ctg
+    goal = np.asarray(goal, float)
+    tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
+    axes = np.zeros((6, 3))
+    for ax in range(3):
+        axes[2 * ax, ax] = step_pos if ax < 2 else step_ang
+        axes[2 * ax + 1, ax] = -axes[2 * ax, ax]
+    lams = np.array(null_speeds) * wheel
+    cell = np.array([0.01, 0.01, math.radians(5.0), 0.01, 0.01, math.radians(10.0)])
+
+    def keys(Ts: FloatArray, Ss: FloatArray, Ps: FloatArray) -> list[tuple[int, ...]]:
+        Z = np.concatenate([Ps, Ss], -1)
+        Z[:, 2] = np.mod(Z[:, 2], 2 * math.pi)
+        Z[:, 5] = np.mod(Z[:, 5], 2 * math.pi)
+        return [tuple(r) for r in np.round(Z / cell).astype(np.int64).tolist()]
+
+    T = np.asarray(T, float)
+    S = np.asarray(S, float)
+    P0 = desk_sheet(T, S)
+    h0 = float(h(P0)[0])
+    # Nodes: state, sheet pose, cost-to-go, closed-set key, cost so far, parent, segment.
+    Ts: list[FloatArray] = [T]
+    Ss: list[FloatArray] = [S]
+    Ps: list[FloatArray] = [P0]
+    hs = [h0]
+    ks = keys(T[None], S[None], P0[None])
+    gs = [0.0]
+    parent = [-1]
+    seg: list[Segment | None] = [None]
+    count = itertools.count()
+    open_: list[tuple[float, int, int]] = [(weight * h0 / speed, next(count), 0)]
+    closed: set[tuple[int, ...]] = set()
+    closest = (h0, 0)
+    expansions = 0
+    why = "the time ran out"
+    found = -1
+    while open_:
+        if time.perf_counter() > deadline:
+            break
+        _, _, n = heapq.heappop(open_)
+        if ks[n] in closed:
+            continue
+        T, S, P = Ts[n], Ss[n], Ps[n]
+        sg = seg[n]
+        if (
+            sg is not None
+            and not checker.check([Candidate(Ts[parent[n]], Ss[parent[n]], (sg,))])[0]
+        ):
+            continue  # checked when popped: most children never are
+        closed.add(ks[n])
+        expansions += 1
+        dpos, dth = se2.distance(P, goal)
+        if float(dpos) <= tol_p and float(dth) <= tol_a:
+            found = n
+            why = "reached the goal"
+            break
+        if hs[n] < closest[0]:
+            closest = (hs[n], n)
+        # The heuristic's descent direction, scaled to one step, and the six axis steps.
+        Hn = h(P[None] + axes)
+        desc = -(Hn[0::2] - Hn[1::2])
+        dirs = axes
+        if np.all(np.isfinite(desc)) and np.any(desc != 0):
+            k = min(
+                step_pos / max(float(np.hypot(desc[0], desc[1])), 1e-12),
+                step_ang / max(abs(float(desc[2])), 1e-12),
+            )
+            dirs = np.vstack([desc * k, axes])
+        V = np.repeat(dirs, len(lams), 0)
+        lam = np.tile(lams, len(dirs))
+        W = least_norm_wheel_speeds(robot, sheet_twist_request(T, r_RP_of(S), V), lam)
+        top = np.abs(W).max(-1)
+        keep = top > 1e-12
+        W, top = W[keep], top[keep]
+        f = wheel / top
+        W = W * f[:, None]
+        dur = 1.0 / f
+        T1, S1 = step(robot, T, S, W, dur)
+        ok = np.flatnonzero(checker.clearances(T1, S1).min(-1) >= 0.0)
+        if ok.size == 0:
+            continue
+        T1, S1, W, dur = T1[ok], S1[ok], W[ok], dur[ok]
+        P1 = desk_sheet(T1, S1)
+        H = h(P1)
+        g0 = gs[n]
+        for i, k1 in enumerate(keys(T1, S1, P1)):
+            if k1 in closed or not np.isfinite(H[i]):
+                continue
+            m = len(Ts)
+            Ts.append(T1[i])
+            Ss.append(S1[i])
+            Ps.append(P1[i])
+            hs.append(float(H[i]))
+            ks.append(k1)
+            gs.append(g0 + float(dur[i]))
+            parent.append(n)
+            seg.append(Segment(W[i], float(dur[i]), LABEL))
+            heapq.heappush(open_, (gs[m] + weight * hs[m] / speed, next(count), m))
+    else:
+        why = "ran out of states"
+    end = found if found >= 0 else closest[1]
+    path: list[Segment] = []
+    j = end
+    while parent[j] >= 0:
+        s_j = seg[j]
+        assert s_j is not None
+        path.append(s_j)
+        j = parent[j]
+    return SheetSearchResult(tuple(reversed(path)), Ts[end], Ss[end], found >= 0, expansions, why)
