@@ -2,16 +2,16 @@
 
 The sheet is holonomic under four driving wheels (:mod:`mobipulator.planning.sheet_track`), so its
 own path problem is a shortest path in its free space (poses ``(x, y, theta)`` with every corner on
-the desk and clear of obstacles). :func:`cost_to_go` solves it once on a grid (1 cm, 5 degrees; a
-Dijkstra from the goal cell over the 26-neighbourhood, 5 degrees costing as much as 1 cm) and is
-the heuristic. :func:`sheet_search` is a weighted A* over the full state ``(T_desk_robot,
-T_sheet_robot)``: children are short sheet moves -- the heuristic's descent direction and the six
-axis directions, each with five null-space speeds (where the robot stands afterwards) -- each a
-constant-wheel-speed segment, exact, checked when popped by the certified motion validator; the
-closed set is a grid over the sheet's pose and the robot's standing on it, so that where one
-standing runs out (the robot walked into a sheet corner, or against the desk's edge) the search
-goes on with others. Where the greedy tracker of :mod:`~mobipulator.planning.sheet_track` gets
-stuck, this backs up.
+the desk and clear of obstacles). :func:`cost_to_go` solves it once on a grid (1 cm, 5 degrees on
+desks up to 0.5 x 0.4 m, coarser on larger ones; a Dijkstra from the goal cell over the
+26-neighbourhood, an angular cell costing as much as a positional one) and is the heuristic.
+:func:`sheet_search` is a weighted A* over the full state ``(T_desk_robot, T_sheet_robot)``:
+children are short sheet moves -- the heuristic's descent direction and the six axis directions,
+each with five null-space speeds (where the robot stands afterwards) -- each a constant-wheel-speed
+segment, exact, checked when popped by the certified motion validator; the closed set is a grid
+over the sheet's pose and the robot's standing on it, so that where one standing runs out (the
+robot walked into a sheet corner, or against the desk's edge) the search goes on with others.
+Where the greedy tracker of :mod:`~mobipulator.planning.sheet_track` gets stuck, this backs up.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ from mobipulator.world import World
 
 @dataclass(frozen=True)
 class CostToGo:
-    """The sheet's holonomic cost-to-go [m; 5 degrees count as 1 cm] on a grid, to one goal."""
+    """The sheet's holonomic cost-to-go [m; an angular cell ``dth`` counts as a positional cell
+    ``dxy``] on a grid, to one goal."""
 
     table: FloatArray  # (nx, ny, nt); inf where the goal cannot be reached or the cell is not free
     dxy: float
@@ -66,15 +67,29 @@ class CostToGo:
 
 
 def cost_to_go(
-    world: World, goal: FloatArray, dxy: float = 0.01, dth: float = math.radians(5.0)
+    world: World,
+    goal: FloatArray,
+    dxy: float | None = None,
+    dth: float | None = None,
+    cells: int = 160_000,
 ) -> CostToGo:
-    """The sheet's cost-to-go to ``goal`` over its free poses on the desk (see the module)."""
+    """The sheet's cost-to-go to ``goal`` over its free poses on the desk (see the module).
+
+    The grid is 1 cm x 5 degrees (``dxy`` [m], ``dth`` [rad]) where that makes at most ``cells``
+    cells (a 0.5 x 0.4 m desk); on larger desks both grow by one factor until it does.
+    """
     from scipy.sparse import coo_matrix  # scipy.sparse takes a third of a second to import
     from scipy.sparse.csgraph import dijkstra
 
+    w, d = float(world.desk_size[0]), float(world.desk_size[1])
+    grow = 1.0
+    while (int(w / (0.01 * grow)) + 1) * (int(d / (0.01 * grow)) + 1) * round(72 / grow) > cells:
+        grow *= 1.02
+    dxy = 0.01 * grow if dxy is None else dxy
+    nt = round(2 * math.pi / (math.radians(5.0) * grow if dth is None else dth))
+    dth = 2 * math.pi / nt
     desk = np.asarray(world.desk_size, float)
     nx, ny = int(desk[0] / dxy) + 1, int(desk[1] / dxy) + 1
-    nt = round(2 * math.pi / dth)
     X, Y, TH = np.meshgrid(
         np.arange(nx) * dxy, np.arange(ny) * dxy, np.arange(nt) * dth, indexing="ij"
     )

@@ -1,0 +1,98 @@
+"""Issue 13: best-first search in the sheet's space (planning/sheet_search.py)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.planning.base import PlanningStatus
+from mobipulator.planning.hard_tasks import hard_task
+from mobipulator.planning.motion_check import MotionChecker
+from mobipulator.planning.search import SearchOptions, _Run
+from mobipulator.planning.sheet_search import cost_to_go, sheet_search
+from mobipulator.planning.sheet_track import LABEL
+from mobipulator.schedule import Plan
+from mobipulator.sim import simulate
+from mobipulator.world import World
+
+A5 = np.array([0.148, 0.21])
+
+
+def _cell(ctg, P):  # type: ignore[no-untyped-def]
+    i, j = round(P[0] / ctg.dxy), round(P[1] / ctg.dxy)
+    return float(ctg.table[i, j, round((P[2] % (2 * math.pi)) / ctg.dth) % ctg.table.shape[2]])
+
+
+def test_cost_to_go_is_the_grid_distance_in_free_space_and_infinite_behind_a_wall() -> None:
+    goal = np.array([0.6, 0.45, 0.0])
+    grid = {"dxy": 0.01, "dth": math.radians(5.0)}
+    ctg = cost_to_go(World(np.array([1.2, 0.9]), A5), goal, **grid)
+    assert _cell(ctg, goal) == 0.0
+    # 26-neighbour grid metric: 1 cm per cell along x or y, 5 degrees counting as 1 cm.
+    assert math.isclose(_cell(ctg, goal + np.array([0.10, 0.0, 0.0])), 0.10, abs_tol=1e-9)
+    assert math.isclose(
+        _cell(ctg, goal + np.array([0.0, 0.0, math.radians(10)])), 0.02, abs_tol=1e-9
+    )
+    assert math.isclose(
+        _cell(ctg, goal + np.array([0.05, 0.05, 0.0])), 0.05 * math.sqrt(2), abs_tol=1e-9
+    )
+    # The heuristic is never below the exact distance to the goal (it guides inside a cell).
+    P = goal + np.array([[0.003, -0.002, 0.01], [0.2, 0.1, 1.0]])
+    exact = np.hypot(P[:, 0] - 0.6, P[:, 1] - 0.45) + np.abs(P[:, 2]) * 0.01 / math.radians(5)
+    assert np.all(ctg(P) >= exact - 1e-12)
+    # A wall across the desk: the sheet cannot get round it.
+    wall = np.array([[0.58, -0.1], [0.62, -0.1], [0.62, 1.0], [0.58, 1.0]])
+    walled = cost_to_go(World(np.array([1.2, 0.9]), A5, (wall,)), np.array([0.3, 0.45, 0.0]))
+    assert walled.dxy > 0.01 and walled.table.size <= 160_000  # coarser on a large desk
+    assert np.isfinite(_cell(walled, np.array([0.35, 0.45, 1.0])))
+    assert math.isinf(_cell(walled, np.array([0.9, 0.45, 0.0])))
+    # The default grid on the small desks: 1 cm x 5 degrees.
+    small = cost_to_go(World(np.array([0.5, 0.4]), A5), np.array([0.25, 0.2, 0.0]))
+    assert small.dxy == 0.01 and math.isclose(small.dth, math.radians(5.0))
+
+
+def test_sheet_search_solves_a_task_the_tracker_leaves_against_the_desk_edge() -> None:
+    # small-13: the greedy tracker turns the A4 sheet but leaves the robot on the side the goal
+    # moves towards, 1 cm short; the search backs up and walks the robot elsewhere.
+    sc = hard_task(13, "small").scenario
+    robot = sc.robot
+    T = np.asarray(sc.robot_start, float)
+    S = se2.relative(np.asarray(sc.sheet_start, float), T)
+    checker = MotionChecker(sc.world, robot)
+    wheel = robot.max_wheel_speed
+    goal = np.asarray(sc.sheet_goal, float)
+    deadline = time.perf_counter() + 120.0
+    res = sheet_search(robot, sc.world, T, S, goal, sc.tolerance, wheel, deadline, checker)
+    assert res.reached, res.why
+    assert all(
+        sg.label == LABEL and np.abs(sg.wheel_speeds).max() <= wheel + 1e-9 for sg in res.segments
+    )
+    sim = simulate(sc, Plan(robot, res.segments))
+    assert sim.ok
+    np.testing.assert_allclose(sim.final.T_desk_robot, res.T_desk_robot, atol=1e-6)
+    dpos, dth = sim.goal_error()
+    assert dpos <= sc.tolerance[0] and dth <= sc.tolerance[1]
+    # Deterministic: the same search again expands the same nodes.
+    again = sheet_search(robot, sc.world, T, S, goal, sc.tolerance, wheel, deadline, checker)
+    assert again.expansions == res.expansions and len(again.segments) == len(res.segments)
+    # Out of time at once: nothing expanded, the start returned.
+    late = sheet_search(robot, sc.world, T, S, goal, sc.tolerance, wheel, 0.0, checker)
+    assert not late.reached and late.expansions == 0 and late.segments == ()
+    assert late.why == "the time ran out"
+
+
+def test_planner_stage_returns_a_valid_exact_plan() -> None:
+    sc = hard_task(14, "small").scenario
+    t0 = time.perf_counter()
+    run_ = _Run(SearchOptions(), sc, 200.0, t0)
+    assert run_.prepare() is None
+    run_.deadline = t0 + 120.0
+    res = run_.sheet_space_search()
+    assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
+    sim = simulate(sc, res.plan)
+    assert sim.ok
+    np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
+    assert sim.goal_error()[0] <= sc.tolerance[0]
