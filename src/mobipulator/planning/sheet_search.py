@@ -28,13 +28,9 @@ from mobipulator import se2
 from mobipulator.geometry import inside_desk, rectangle_clearance, rectangle_corners
 from mobipulator.kinematics import (
     desk_sheet,
-    least_norm_wheel_speeds,
-    r_RP_of,
-    sheet_twist_request,
-    step,
 )
 from mobipulator.planning.motion_check import Candidate, MotionChecker
-from mobipulator.planning.sheet_track import LABEL
+from mobipulator.planning.sheet_track import LABEL, sheet_steps
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -81,9 +77,15 @@ def cost_to_go(
     from scipy.sparse import coo_matrix  # scipy.sparse takes a third of a second to import
     from scipy.sparse.csgraph import dijkstra
 
-    w, d = float(world.desk_size[0]), float(world.desk_size[1])
+    width, depth = float(world.desk_size[0]), float(world.desk_size[1])
+
+    def n_cells(grow: float) -> int:  # of the grid 1 cm x 5 degrees times grow
+        return (
+            (int(width / (0.01 * grow)) + 1) * (int(depth / (0.01 * grow)) + 1) * round(72 / grow)
+        )
+
     grow = 1.0
-    while (int(w / (0.01 * grow)) + 1) * (int(d / (0.01 * grow)) + 1) * round(72 / grow) > cells:
+    while n_cells(grow) > cells:
         grow *= 1.02
     dxy = 0.01 * grow if dxy is None else dxy
     nt = round(2 * math.pi / (math.radians(5.0) * grow if dth is None else dth))
@@ -233,14 +235,7 @@ def sheet_search(
             dirs = np.vstack([desc * k, axes])
         V = np.repeat(dirs, len(lams), 0)
         lam = np.tile(lams, len(dirs))
-        W = least_norm_wheel_speeds(robot, sheet_twist_request(T, r_RP_of(S), V), lam)
-        top = np.abs(W).max(-1)
-        keep = top > 1e-12
-        W, top = W[keep], top[keep]
-        f = wheel / top
-        W = W * f[:, None]
-        dur = 1.0 / f
-        T1, S1 = step(robot, T, S, W, dur)
+        W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
         ok = np.flatnonzero(checker.clearances(T1, S1).min(-1) >= 0.0)
         if ok.size == 0:
             continue

@@ -111,6 +111,32 @@ def turn_at_centre(
     return out
 
 
+def sheet_steps(
+    robot: Robot,
+    T: FloatArray,
+    S: FloatArray,
+    V: FloatArray,
+    lam: FloatArray,
+    wheel: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Segments that move the sheet by the desk displacements ``V`` (n, 3) from ``(T, S)``.
+
+    Each is the least-norm wheel speeds for ``V`` done in unit time plus the null-space speed
+    ``lam`` (n,), scaled so that the fastest wheel runs at ``wheel`` [rad/s] (the duration
+    scaled the other way); all-zero rows are dropped. Returns the wheel speeds (m, 4), the
+    durations (m,) and the exact end states (m, 3), (m, 3).
+    """
+    W = least_norm_wheel_speeds(robot, sheet_twist_request(T, r_RP_of(S), V), lam)
+    top = np.abs(W).max(-1)
+    keep = top > 1e-12
+    W, top = W[keep], top[keep]
+    f = wheel / top
+    W = W * f[:, None]
+    dur = 1.0 / f
+    T1, S1 = step(robot, T, S, W, dur)
+    return W, dur, T1, S1
+
+
 def _distance(P: FloatArray, goal: FloatArray, pos: float, ang: float) -> FloatArray:
     """Distance of sheet poses ``P`` (n, 3) to ``goal`` in units of a step."""
     d = se2.relative(P, goal)
@@ -188,16 +214,7 @@ def track(
         V[n_grid:, :2] += rng.normal(0.0, 0.6 * step_pos, (m, 2))
         V[n_grid:, 2] += rng.normal(0.0, 0.5 * step_ang, m)
         lam[n_grid:] = rng.uniform(-2.0 * wheel, 2.0 * wheel, m)
-        # Wheel speeds for each sheet step done in unit time, then scaled to the fastest wheel.
-        xi = sheet_twist_request(T, r_RP_of(S), V)
-        W = least_norm_wheel_speeds(robot, xi, lam)
-        top = np.abs(W).max(-1)
-        keep = top > 1e-12
-        W, top = W[keep], top[keep]
-        f = wheel / top
-        W = W * f[:, None]
-        dur = 1.0 / f
-        T1, S1 = step(robot, T, S, W, dur)
+        W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
         C = checker.clearances(T1, S1).min(-1)
         score = _distance(desk_sheet(T1, S1), goal, step_pos, step_ang)
         score = score + 6.0 * np.clip(comfort - C, 0.0, None) / comfort
