@@ -96,3 +96,15 @@ def test_planner_stage_returns_a_valid_exact_plan() -> None:
     assert sim.ok
     np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
     assert sim.goal_error()[0] <= sc.tolerance[0]
+
+
+def test_cramped_desk_keeps_the_budget() -> None:
+    # The sheet stages run second on this desk; the cost-to-go grid is one uninterruptible
+    # computation, so the stage is skipped when the time left is too short for it.
+    from mobipulator.planning.search import SearchPlanner
+
+    sc = hard_task(13, "small").scenario
+    for budget in (0.3, 1.0):
+        res = SearchPlanner().plan(sc, time_budget=budget)
+        assert res.planning_time <= 1.1 * budget, (budget, res.planning_time)
+        assert res.status in (PlanningStatus.EXACT, PlanningStatus.TIMEOUT), res.reason

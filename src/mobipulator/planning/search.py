@@ -30,6 +30,7 @@ import dataclasses
 import heapq
 import itertools
 import math
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -83,6 +84,11 @@ _NULL_STEP = 0.01
 _NULL_REACH = 0.03
 #: [m] longest null-space slide joining two shape nodes of the roadmap.
 _NULL_LINK_REACH = 0.05
+#: [s] what the sheet-space stage allows for its cost-to-go grid, and for importing scipy's graph
+#: routines the first time (measured: 0.08-0.25 s and 0.3-0.45 s of CPU); it is skipped when its
+#: time is less than twice that.
+_GRID_SECONDS = 0.25
+_SCIPY_IMPORT_SECONDS = 0.45
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
@@ -731,6 +737,13 @@ class _Run:
         closest in, else None."""
         sc = self.sc
         T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
+        # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
+        # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
+        need = _GRID_SECONDS
+        if "scipy.sparse.csgraph" not in sys.modules:
+            need += _SCIPY_IMPORT_SECONDS
+        if self.deadline - time.perf_counter() < 2.0 * need:
+            return None
         res = sheet_search(
             self.robot,
             sc.world,

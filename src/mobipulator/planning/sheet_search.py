@@ -2,9 +2,11 @@
 
 The sheet is holonomic under four driving wheels (:mod:`mobipulator.planning.sheet_track`), so its
 own path problem is a shortest path in its free space (poses ``(x, y, theta)`` with every corner on
-the desk and clear of obstacles). :func:`cost_to_go` solves it once on a grid (1 cm, 5 degrees on
-desks up to 0.5 x 0.4 m, coarser on larger ones; a Dijkstra from the goal cell over the
-26-neighbourhood, an angular cell costing as much as a positional one) and is the heuristic.
+the desk and clear of obstacles; a pose counts as blocked by an obstacle only when the sheet's
+inscribed disk touches it, so that the heuristic stays optimistic and cheap). :func:`cost_to_go`
+solves it once on a grid (1 cm, 5 degrees on desks up to 0.5 x 0.4 m, coarser on larger ones; a
+Dijkstra from the goal cell over the 26-neighbourhood, an angular cell costing as much as a
+positional one) and is the heuristic.
 :func:`sheet_search` is a weighted A* over the full state ``(T_desk_robot, T_sheet_robot)``:
 children are short sheet moves -- the heuristic's descent direction and the six axis directions,
 each with five null-space speeds (where the robot stands afterwards) -- each a constant-wheel-speed
@@ -62,6 +64,22 @@ class CostToGo:
         return np.maximum(self.table[i, j, k] - 1.5 * self.dxy, exact)
 
 
+def grid_growth(world: World, cells: int = 160_000) -> float:
+    """The factor by which :func:`cost_to_go`'s default grid grows from 1 cm x 5 degrees so that
+    it has at most ``cells`` cells (1 up to a 0.5 x 0.4 m desk)."""
+    width, depth = float(world.desk_size[0]), float(world.desk_size[1])
+
+    def n_cells(grow: float) -> int:  # of the grid 1 cm x 5 degrees times grow
+        return (
+            (int(width / (0.01 * grow)) + 1) * (int(depth / (0.01 * grow)) + 1) * round(72 / grow)
+        )
+
+    grow = 1.0
+    while n_cells(grow) > cells:
+        grow *= 1.02
+    return grow
+
+
 def cost_to_go(
     world: World,
     goal: FloatArray,
@@ -77,16 +95,7 @@ def cost_to_go(
     from scipy.sparse import coo_matrix  # scipy.sparse takes a third of a second to import
     from scipy.sparse.csgraph import dijkstra
 
-    width, depth = float(world.desk_size[0]), float(world.desk_size[1])
-
-    def n_cells(grow: float) -> int:  # of the grid 1 cm x 5 degrees times grow
-        return (
-            (int(width / (0.01 * grow)) + 1) * (int(depth / (0.01 * grow)) + 1) * round(72 / grow)
-        )
-
-    grow = 1.0
-    while n_cells(grow) > cells:
-        grow *= 1.02
+    grow = grid_growth(world, cells)
     dxy = 0.01 * grow if dxy is None else dxy
     nt = round(2 * math.pi / (math.radians(5.0) * grow if dth is None else dth))
     dth = 2 * math.pi / nt
@@ -98,8 +107,17 @@ def cost_to_go(
     P = np.stack([X, Y, TH], -1).reshape(-1, 3)
     size = np.asarray(world.sheet_size, float)
     free = inside_desk(rectangle_corners(P, size), desk).min(-1) >= world.margins.sheet
-    for ob in world.obstacles:
-        free &= rectangle_clearance(P, size, ob) >= world.margins.obstacles
+    if world.obstacles:
+        # Obstacles block the cells whose sheet surely touches one at every heading: the centre
+        # nearer than the sheet's inscribed radius. Optimistic elsewhere (the exact test on every
+        # cell costs about a second per obstacle), so the cost-to-go stays a lower bound.
+        XY = np.stack([X[:, :, 0], Y[:, :, 0], np.zeros((nx, ny))], -1).reshape(-1, 3)
+        near = 0.5 * float(size.min()) + world.margins.obstacles
+        point = np.full(2, 1e-9)
+        blocked = np.zeros(nx * ny, bool)
+        for ob in world.obstacles:
+            blocked |= rectangle_clearance(XY, point, ob) < near
+        free &= ~np.repeat(blocked, nt)
     idx = np.arange(nx * ny * nt).reshape(nx, ny, nt)
     flat = free.reshape(-1)
     rows, cols, cost = [], [], []
