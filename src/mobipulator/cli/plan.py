@@ -137,7 +137,8 @@ def register(sub: Any) -> None:
         choices=sorted(PLANNERS),
         default=None,
         help="search (default, or the scenario's planner.name): Hybrid A* over carries and "
-        "regrasps; seed: the seed paper's policy",
+        "regrasps, and four-wheel sheet moves where the desk is cramped; seed: the seed "
+        "paper's policy",
     )
     p.add_argument(
         "--time-budget",

@@ -15,7 +15,12 @@ sheet moves under it. The planner
    every expanded node it tries the *analytic expansion* — regrasp to a goal grasp where the robot
    stands, then the Reeds-Shepp carry of the robot+sheet straight to the goal — and the heuristic
    is the batched Reeds-Shepp length to the goal grasps' robot poses plus the regrasp cost;
-4. keeps expanding a little after the first solution and returns the cheapest one found.
+4. keeps expanding a little after the first solution and returns the cheapest one found;
+5. where that fails -- first of all on a cramped desk, where the coarse search runs out of
+   states -- moves the sheet with all four wheels driving, which turns it about its own centre
+   as no carry can: by tracking sheet waypoints
+   (:mod:`~mobipulator.planning.sheet_track`) and by a best-first search in the sheet's space
+   (:mod:`~mobipulator.planning.sheet_search`), each finished by the search above.
 
 Every candidate motion is checked with the certified validator
 (:class:`~mobipulator.planning.motion_check.MotionChecker`), so the exact simulator reports no
