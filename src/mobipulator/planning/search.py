@@ -249,6 +249,8 @@ _STAGES: tuple[tuple[str, int, float], ...] = (
     ("sheet-search", 1, 0.96),
     ("forward", 2, 1.0),
 )
+#: ``stats["goal_grasp"]`` of a plan that ends with sheet moves (no grasp of the graph).
+_SHEET_END = "where the sheet moves left it"
 #: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
 #: The stages that move the sheet with all four wheels (not inside one another).
@@ -715,9 +717,7 @@ class _Run:
                 continue
             dpos, dth = self.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
             if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
-                return self.finish(
-                    list(tr.segments), "sheet moves", {"sheet_moves": len(tr.segments)}
-                )
+                return self.finish(list(tr.segments), _SHEET_END, {"sheet_moves": len(tr.segments)})
             if dth > _SEARCH_TURN:
                 continue  # the search would have to turn the sheet on: a new attempt instead
             # Search on from where the tracking ended, else from where the sheet's turn ended
@@ -763,7 +763,7 @@ class _Run:
         self.expansions += res.expansions
         stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": res.expansions}
         if res.reached and sc.robot_goal is None:
-            return self.finish(list(res.segments), "sheet moves", stats)
+            return self.finish(list(res.segments), _SHEET_END, stats)
         if not res.segments:
             return None
         end = self.search_from(res.T_desk_robot, res.T_sheet_robot)
@@ -1162,7 +1162,8 @@ class _Run:
             return self.result(
                 PlanningStatus.EXACT,
                 f"reached the goal (error {dpos * 1000:.3f} mm, {math.degrees(dth):.3f} deg) "
-                f"with the robot at grasp {goal_name}",
+                "with the robot "
+                + (goal_name if goal_name == _SHEET_END else f"at grasp {goal_name}"),
                 segs,
                 stats,
             )
