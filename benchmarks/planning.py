@@ -281,6 +281,20 @@ def duration_ratios(rows: list[dict[str, Any]], cats: tuple[str, ...], ref_budge
     return "\n".join(out)
 
 
+#: Certified plans that prove hard tasks feasible (found offline by a long randomized search over
+#: a wide move set), named <category>-<seed>.plan.json; tests/planning/test_witnesses.py checks
+#: them in the exact simulator.
+WITNESSES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "witnesses")
+
+
+def witness_note(category: str, seed: int) -> str:
+    """ ", feasible (witness plan: benchmarks/witnesses/NAME)" when a witness plan exists."""
+    name = f"{category}-{seed}.plan.json"
+    if os.path.exists(os.path.join(WITNESSES, name)):
+        return f", feasible (witness plan: benchmarks/witnesses/{name})"
+    return ""
+
+
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
@@ -377,6 +391,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")
         + ("" if r["prediction_matches"] else ", prediction off")
+        + witness_note(r["category"], r["seed"])
         for r in rows
         if not r["success"] and r["planner"] == "search"
     ]
