@@ -427,7 +427,7 @@ class _Run:
         self.rejected = 0  # popped nodes whose motion from the parent was invalid
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
         self.set_level(_levels(opts, sc.robot.b)[0])
-        #: May this run use the sheet-first stage (not inside one).
+        #: May this run use the sheet stages (not a run inside one of them).
         self.sheet_first_allowed = True
 
     def set_level(self, level: _Level) -> None:
@@ -681,7 +681,7 @@ class _Run:
         return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
     def sheet_first(self) -> PlanningResult | None:
-        """Move the sheet to the desk's centre and turn it there with all four wheels driving
+        """Move the sheet to a turning point and turn it there with all four wheels driving
         (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
         to the goal; restarted until the deadline, turning the sheet at each of
         :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
