@@ -15,8 +15,9 @@ exact, an SE(2) exponential, and certified by the motion validator): per step it
 null-space speeds on a grid and seeded perturbations of the sheet's step, scores each end state by
 its distance to the waypoint plus a penalty for standing within ``comfort`` [m] of a constraint,
 and keeps the best one the validator certifies. It stops when the last waypoint is reached, when
-no candidate is valid (the standing has run out), or at the deadline; the search planner finishes
-from where it stopped (:mod:`mobipulator.planning.search`).
+no candidate is valid (the standing has run out), when no waypoint is passed for a while, or at
+the deadline; the search planner finishes from where it stopped
+(:mod:`mobipulator.planning.search`).
 """
 
 from __future__ import annotations
