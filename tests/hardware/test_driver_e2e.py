@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from board_timing import ack_start_cycle
 from synthetic_servos import synthetic_measurements
 
 from mobipulator.errors import HardwareError, PlanFormatError
@@ -139,20 +140,21 @@ def test_plan_runs_and_the_pulse_trains_match_it(
         assert inside[0][0] - start < FRAME_S
         for t, w in inside:
             assert matches(w, expected[k]), (k, t - t0, w, expected[k])
-        # Through the calibration the widths are the plan's wheel speeds.
-        speeds = pulses_to_wheel_speeds(calibration, np.round(inside[0][1]))
-        np.testing.assert_allclose(speeds, plan.segments[k].wheel_speeds, atol=0.05)
+        # Through the calibration the widths are the plan's wheel speeds: each within a
+        # microsecond of a width that gives them (half a microsecond of integer pulse widths,
+        # half of the measured pulse jitter; 0.05-0.06 rad/s where the speed curve is steepest).
+        width = np.asarray(inside[0][1])
+        ends = [pulses_to_wheel_speeds(calibration, width + d) for d in (-1.0, 1.0)]
+        low, high = np.minimum(*ends), np.maximum(*ends)
+        want = np.asarray(plan.segments[k].wheel_speeds)
+        assert np.all((low <= want + 1e-9) & (want <= high + 1e-9)), (k, width, want, low, high)
     after = [w for t, w in observed if t >= t0 + bounds[-1]]
     assert after and all(matches(w, stops) for w in after)
     # Between the reset on open (the last READY) and the plan: no pulse at all until the host set
     # the stop pulses (a blank EEPROM), then the calibration's stop pulses.
     ready_cycle = max(c for c, m in uno.messages if isinstance(m.message, p.Ready))
     first_pulse = min(q.rise_cycle for q in uno.pulses(since_cycle=ready_cycle))
-    set_stop = next(
-        c
-        for c, m in uno.messages
-        if c > ready_cycle and isinstance(m.message, p.Ack) and m.message.request_type == 0x0A
-    )
+    set_stop = ack_start_cycle(uno, p.MsgType.SET_STOP_PULSES, ready_cycle)
     assert set_stop < first_pulse < set_stop + FRAME_S * F_CPU_HZ
     before = [w for t, w in observed if ready_cycle / F_CPU_HZ < t < t0]
     assert before and all(matches(w, stops) for w in before)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from board_timing import ack_start_cycle
 from synthetic_servos import synthetic_measurements
 
 from mobipulator.errors import HardwareError, InvalidValueError
@@ -33,7 +34,6 @@ from mobipulator.hardware.driver import (
     store_stop_pulses,
 )
 from mobipulator.hardware.link import (
-    BAUD_RATE,
     BoardResetError,
     Link,
     LinkSettings,
@@ -150,18 +150,7 @@ def test_a_reset_during_a_run_is_noticed_and_the_robot_stopped(
     assert after, "no pulse after the stop pulses were re-sent"
     stops = calibration.stop_pulses_us
     assert all(abs(q.width_us - stops[q.channel]) <= 1.0 for q in after)
-    ack_end, ack = next(
-        (c, m)
-        for c, m in uno.messages
-        if c > reset_cycle and isinstance(m.message, p.Ack) and m.message.request_type == 0x0A
-    )
-    # A message is stamped with its last byte's cycle; the board applied the stop pulses before
-    # it wrote the acknowledgement's first byte, so the servo frame may start while the ACK is
-    # still on the wire. Compare with the start of the ACK's first byte.
-    last = next(i for i, b in enumerate(uno.output) if b.cycle == ack_end)
-    first = last - (len(p.encode_message(ack.message, ack.tag)) - 1)
-    byte_cycles = 10 * F_CPU_HZ // BAUD_RATE
-    set_stop = uno.output[first].cycle - byte_cycles
+    set_stop = ack_start_cycle(uno, p.MsgType.SET_STOP_PULSES, reset_cycle)
     assert min(q.rise_cycle for q in after) > set_stop
     # The host saw the reset cause when READY arrived; a lost READY leaves it unknown.
     readies = [
