@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.kinematics import desk_sheet
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.hard_tasks import hard_task
 from mobipulator.planning.motion_check import MotionChecker
@@ -82,6 +83,64 @@ def test_sheet_search_solves_a_task_the_tracker_leaves_against_the_desk_edge() -
     late = sheet_search(robot, sc.world, T, S, goal, sc.tolerance, wheel, 0.0, checker)
     assert not late.reached and late.expansions == 0 and late.segments == ()
     assert late.why == "the time ran out"
+
+
+def _start(sc):  # type: ignore[no-untyped-def]
+    T = np.asarray(sc.robot_start, float)
+    return T, se2.relative(np.asarray(sc.sheet_start, float), T)
+
+
+def test_a_goal_within_one_step_is_reached_with_one_step() -> None:
+    sc = hard_task(12, "small").scenario
+    robot = sc.robot
+    T, S = _start(sc)
+    goal = np.asarray(sc.sheet_start, float) + np.array([0.011, -0.006, math.radians(4.0)])
+    checker = MotionChecker(sc.world, robot)
+    res = sheet_search(
+        robot,
+        sc.world,
+        T,
+        S,
+        goal,
+        sc.tolerance,
+        robot.max_wheel_speed,
+        time.perf_counter() + 60.0,
+        checker,
+        step_pos=0.015,
+        step_ang=math.radians(6.0),
+    )
+    assert res.reached and len(res.segments) == 1 and res.expansions == 2
+    dpos, dth = se2.distance(desk_sheet(res.T_desk_robot, res.T_sheet_robot), goal)
+    assert float(dpos) <= sc.tolerance[0] and float(dth) <= sc.tolerance[1]
+
+
+def test_coarse_steps_turn_the_sheet_on_the_cramped_desk() -> None:
+    # small-3 and small-12: A4 turns of 147 and 127 degrees on a 0.5 x 0.4 m desk, the two the
+    # planner missed at 5 s with 5 mm / 2 degree steps alone; 1.5 cm / 6 degree steps solve each
+    # in a few thousand expansions, and the plans are valid in the exact simulator.
+    for seed in (3, 12):
+        sc = hard_task(seed, "small").scenario
+        robot = sc.robot
+        T, S = _start(sc)
+        res = sheet_search(
+            robot,
+            sc.world,
+            T,
+            S,
+            np.asarray(sc.sheet_goal, float),
+            sc.tolerance,
+            robot.max_wheel_speed,
+            time.perf_counter() + 120.0,
+            MotionChecker(sc.world, robot),
+            step_pos=0.015,
+            step_ang=math.radians(6.0),
+        )
+        assert res.reached and res.expansions < 5000, (seed, res.why, res.expansions)
+        assert res.closest <= 0.05
+        sim = simulate(sc, Plan(robot, res.segments))
+        assert sim.ok, seed
+        dpos, dth = sim.goal_error()
+        assert dpos <= sc.tolerance[0] and dth <= sc.tolerance[1]
 
 
 def test_planner_stage_returns_a_valid_exact_plan() -> None:

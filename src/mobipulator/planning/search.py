@@ -75,7 +75,7 @@ from mobipulator.planning.primitives import (
     run,
     turn_in_place,
 )
-from mobipulator.planning.sheet_search import sheet_search
+from mobipulator.planning.sheet_search import SheetSearchResult, cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -94,6 +94,10 @@ _NULL_LINK_REACH = 0.05
 #: time is less than twice that.
 _GRID_SECONDS = 0.25
 _SCIPY_IMPORT_SECONDS = 0.45
+#: Sheet steps of the sheet-space stage ([m], [rad]), coarse first, and the share of the stage's
+#: time each may use (of what is left when it starts): the coarse steps solve the cramped turns
+#: of the hard suite in a third of the expansions or less, the fine ones the tight rest.
+_SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 0.6), (0.005, math.radians(2.0), 1.0))
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
@@ -737,9 +741,10 @@ class _Run:
 
     def sheet_space_search(self) -> PlanningResult | None:
         """The best-first search in the sheet's space
-        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline; its plan
-        when it reaches the goal, else the search of :meth:`search_from` from the state it came
-        closest in, else None."""
+        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
+        coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
+        cost-to-go grid); its plan when it reaches the goal, else the search of
+        :meth:`search_from` from the state closest to it, else None."""
         sc = self.sc
         T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
         # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
@@ -749,19 +754,37 @@ class _Run:
             need += _SCIPY_IMPORT_SECONDS
         if self.deadline - time.perf_counter() < 2.0 * need:
             return None
-        res = sheet_search(
-            self.robot,
-            sc.world,
-            T0,
-            S0,
-            np.asarray(sc.sheet_goal, float),
-            sc.tolerance,
-            self.wheel,
-            self.deadline - 0.1 * max(self.deadline - time.perf_counter(), 0.0),
-            self.checker,
-        )
-        self.expansions += res.expansions
-        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": res.expansions}
+        goal = np.asarray(sc.sheet_goal, float)
+        ctg = cost_to_go(sc.world, goal)
+        # A tenth of the time is kept for the search on from the closest state.
+        stop = self.deadline - 0.1 * max(self.deadline - time.perf_counter(), 0.0)
+        expansions = 0
+        best: SheetSearchResult | None = None
+        for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
+            now = time.perf_counter()
+            res = sheet_search(
+                self.robot,
+                sc.world,
+                T0,
+                S0,
+                goal,
+                sc.tolerance,
+                self.wheel,
+                now + share * max(stop - now, 0.0),
+                self.checker,
+                ctg=ctg,
+                step_pos=step_pos,
+                step_ang=step_ang,
+            )
+            expansions += res.expansions
+            if best is None or res.reached or res.closest < best.closest:
+                best = res
+            if res.reached:
+                break
+        assert best is not None
+        res = best
+        self.expansions += expansions
+        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": expansions}
         if res.reached and sc.robot_goal is None:
             return self.finish(list(res.segments), _SHEET_END, stats)
         if not res.segments:

@@ -8,8 +8,9 @@ solves it once on a grid (1 cm, 5 degrees on desks up to 0.5 x 0.4 m, coarser on
 Dijkstra from the goal cell over the 26-neighbourhood, an angular cell costing as much as a
 positional one) and is the heuristic.
 :func:`sheet_search` is a weighted A* over the full state ``(T_desk_robot, T_sheet_robot)``:
-children are short sheet moves -- the heuristic's descent direction and the six axis directions,
-each with five null-space speeds (where the robot stands afterwards) -- each a constant-wheel-speed
+children are short sheet moves -- the heuristic's descent direction, the six axis directions and
+the step straight to the goal (the whole of it within one step's reach: the goal region), each
+with five null-space speeds (where the robot stands afterwards) -- each a constant-wheel-speed
 segment, exact, checked when popped by the certified motion validator; the closed set is a grid
 over the sheet's pose and the robot's standing on it, so that where one standing runs out (the
 robot walked into a sheet corner, or against the desk's edge) the search goes on with others.
@@ -157,6 +158,8 @@ class SheetSearchResult:
     reached: bool
     expansions: int
     why: str
+    #: the cost-to-go of the sheet's pose at the end [m]
+    closest: float = math.inf
 
 
 def sheet_search(
@@ -241,16 +244,15 @@ def sheet_search(
             break
         if hs[n] < closest[0]:
             closest = (hs[n], n)
-        # The heuristic's descent direction, scaled to one step, and the six axis steps.
+        # The heuristic's descent direction, scaled to one step, the six axis steps, and the
+        # step straight to the goal (whole when it is within one step: the goal region).
         Hn = h(P[None] + axes)
-        desc = -(Hn[0::2] - Hn[1::2])
-        dirs = axes
+        with np.errstate(invalid="ignore"):
+            desc = -(Hn[0::2] - Hn[1::2])
+        rows = [axes, _scaled(goal - P, step_pos, step_ang, whole=True)[None]]
         if np.all(np.isfinite(desc)) and np.any(desc != 0):
-            k = min(
-                step_pos / max(float(np.hypot(desc[0], desc[1])), 1e-12),
-                step_ang / max(abs(float(desc[2])), 1e-12),
-            )
-            dirs = np.vstack([desc * k, axes])
+            rows.insert(0, _scaled(desc, step_pos, step_ang)[None])
+        dirs = np.vstack(rows)
         V = np.repeat(dirs, len(lams), 0)
         lam = np.tile(lams, len(dirs))
         W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
@@ -284,4 +286,18 @@ def sheet_search(
         assert s_j is not None
         path.append(s_j)
         j = parent[j]
-    return SheetSearchResult(tuple(reversed(path)), Ts[end], Ss[end], found >= 0, expansions, why)
+    return SheetSearchResult(
+        tuple(reversed(path)), Ts[end], Ss[end], found >= 0, expansions, why, hs[end]
+    )
+
+
+def _scaled(d: FloatArray, step_pos: float, step_ang: float, whole: bool = False) -> FloatArray:
+    """The sheet displacement ``d`` (x, y, theta; the turn wrapped) scaled to one step: its
+    larger part, position or turn, as long as the step's; with ``whole``, never lengthened."""
+    d = np.array(d, float)
+    d[2] = se2.wrap_angle(d[2])
+    k = min(
+        step_pos / max(float(np.hypot(d[0], d[1])), 1e-12),
+        step_ang / max(abs(float(d[2])), 1e-12),
+    )
+    return d * (min(k, 1.0) if whole else k)
