@@ -55,6 +55,37 @@ def test_cost_to_go_is_the_grid_distance_in_free_space_and_infinite_behind_a_wal
     assert small.dxy == 0.01 and math.isclose(small.dth, math.radians(5.0))
 
 
+def test_a_passage_narrower_than_a_grid_cell_stays_connected() -> None:
+    # small-34: the A4 sheet's goal, tilted 32 degrees on the 0.5 x 0.4 m desk, just fits; a grid
+    # that keeps only cells whose centre pose is free holds the goal's cell alone (every other
+    # cell infinite, the search stuck at its start). Cells where some pose may be free keep it
+    # connected to the start, and the coarse search then reaches the goal.
+    sc = hard_task(34, "small").scenario
+    goal = np.asarray(sc.sheet_goal, float)
+    ctg = cost_to_go(sc.world, goal)
+    start = np.asarray(sc.sheet_start, float)
+    assert np.isfinite(ctg(start[None])[0])
+    robot = sc.robot
+    T, S = _start(sc)
+    res = sheet_search(
+        robot,
+        sc.world,
+        T,
+        S,
+        goal,
+        sc.tolerance,
+        robot.max_wheel_speed,
+        time.perf_counter() + 120.0,
+        MotionChecker(sc.world, robot),
+        ctg=ctg,
+        step_pos=0.015,
+        step_ang=math.radians(6.0),
+    )
+    assert res.reached and res.expansions < 8000, (res.why, res.expansions)
+    sim = simulate(sc, Plan(robot, res.segments))
+    assert sim.ok and sim.goal_error()[0] <= sc.tolerance[0]
+
+
 def test_sheet_search_solves_a_task_the_tracker_leaves_against_the_desk_edge() -> None:
     # small-13: the greedy tracker turns the A4 sheet but leaves the robot on the side the goal
     # moves towards, 1 cm short; the search backs up and walks the robot elsewhere.

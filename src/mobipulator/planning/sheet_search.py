@@ -2,8 +2,9 @@
 
 The sheet is holonomic under four driving wheels (:mod:`mobipulator.planning.sheet_track`), so its
 own path problem is a shortest path in its free space (poses ``(x, y, theta)`` with every corner on
-the desk and clear of obstacles; a pose counts as blocked by an obstacle only when the sheet's
-inscribed disk touches it, so that the heuristic stays optimistic and cheap). :func:`cost_to_go`
+the desk and clear of obstacles; a grid cell counts as free where some pose inside it may be, and
+as blocked by an obstacle only where the sheet's inscribed disk touches it, so that the heuristic
+stays optimistic, cheap, and connected through passages narrower than a cell). :func:`cost_to_go`
 solves it once on a grid (1 cm, 5 degrees on desks up to 0.5 x 0.4 m, coarser on larger ones; a
 Dijkstra from the goal cell over the 26-neighbourhood, an angular cell costing as much as a
 positional one) and is the heuristic.
@@ -107,7 +108,12 @@ def cost_to_go(
     )
     P = np.stack([X, Y, TH], -1).reshape(-1, 3)
     size = np.asarray(world.sheet_size, float)
-    free = inside_desk(rectangle_corners(P, size), desk).min(-1) >= world.margins.sheet
+    # A cell is free when some pose inside it may be: a pose within half a cell moves a corner by
+    # at most half the cell's diagonal plus the half-diagonal of the sheet times half its turn.
+    # Optimistic, so the cost-to-go stays a lower bound and a free passage narrower than a cell
+    # (a tilted sheet that just fits the desk) stays connected.
+    slack = 0.5 * math.hypot(dxy, dxy) + 0.5 * float(np.hypot(*size)) * 0.5 * dth
+    free = inside_desk(rectangle_corners(P, size), desk).min(-1) >= world.margins.sheet - slack
     if world.obstacles:
         # Obstacles block the cells whose sheet surely touches one at every heading: the centre
         # nearer than the sheet's inscribed radius. Optimistic elsewhere (the exact test on every
