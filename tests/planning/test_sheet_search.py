@@ -6,13 +6,14 @@ import math
 import time
 
 import numpy as np
+import pytest
 
 from mobipulator import se2
 from mobipulator.kinematics import desk_sheet
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.hard_tasks import hard_task
 from mobipulator.planning.motion_check import MotionChecker
-from mobipulator.planning.search import SearchOptions, _Run
+from mobipulator.planning.search import _SHEET_SEARCH_STEPS, SearchOptions, _Run
 from mobipulator.planning.sheet_search import cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import LABEL
 from mobipulator.schedule import Plan
@@ -25,6 +26,28 @@ A5 = np.array([0.148, 0.21])
 def _cell(ctg, P):  # type: ignore[no-untyped-def]
     i, j = round(P[0] / ctg.dxy), round(P[1] / ctg.dxy)
     return float(ctg.table[i, j, round((P[2] % (2 * math.pi)) / ctg.dth) % ctg.table.shape[2]])
+
+
+def _coarse_search(sc, goal=None, ctg=None):  # type: ignore[no-untyped-def]
+    """sheet_search from the task's start with the planner's coarse steps (1.5 cm, 6 degrees)."""
+    step_pos, step_ang, _ = _SHEET_SEARCH_STEPS[0]
+    robot = sc.robot
+    T = np.asarray(sc.robot_start, float)
+    S = se2.relative(np.asarray(sc.sheet_start, float), T)
+    return sheet_search(
+        robot,
+        sc.world,
+        T,
+        S,
+        np.asarray(sc.sheet_goal if goal is None else goal, float),
+        sc.tolerance,
+        robot.max_wheel_speed,
+        time.perf_counter() + 120.0,
+        MotionChecker(sc.world, robot),
+        ctg=ctg,
+        step_pos=step_pos,
+        step_ang=step_ang,
+    )
 
 
 def test_cost_to_go_is_the_grid_distance_in_free_space_and_infinite_behind_a_wall() -> None:
@@ -65,22 +88,8 @@ def test_a_passage_narrower_than_a_grid_cell_stays_connected() -> None:
     ctg = cost_to_go(sc.world, goal)
     start = np.asarray(sc.sheet_start, float)
     assert np.isfinite(ctg(start[None])[0])
+    res = _coarse_search(sc, ctg=ctg)
     robot = sc.robot
-    T, S = _start(sc)
-    res = sheet_search(
-        robot,
-        sc.world,
-        T,
-        S,
-        goal,
-        sc.tolerance,
-        robot.max_wheel_speed,
-        time.perf_counter() + 120.0,
-        MotionChecker(sc.world, robot),
-        ctg=ctg,
-        step_pos=0.015,
-        step_ang=math.radians(6.0),
-    )
     assert res.reached and res.expansions < 8000, (res.why, res.expansions)
     sim = simulate(sc, Plan(robot, res.segments))
     assert sim.ok and sim.goal_error()[0] <= sc.tolerance[0]
@@ -116,30 +125,10 @@ def test_sheet_search_solves_a_task_the_tracker_leaves_against_the_desk_edge() -
     assert late.why == "the time ran out"
 
 
-def _start(sc):  # type: ignore[no-untyped-def]
-    T = np.asarray(sc.robot_start, float)
-    return T, se2.relative(np.asarray(sc.sheet_start, float), T)
-
-
 def test_a_goal_within_one_step_is_reached_with_one_step() -> None:
     sc = hard_task(12, "small").scenario
-    robot = sc.robot
-    T, S = _start(sc)
     goal = np.asarray(sc.sheet_start, float) + np.array([0.011, -0.006, math.radians(4.0)])
-    checker = MotionChecker(sc.world, robot)
-    res = sheet_search(
-        robot,
-        sc.world,
-        T,
-        S,
-        goal,
-        sc.tolerance,
-        robot.max_wheel_speed,
-        time.perf_counter() + 60.0,
-        checker,
-        step_pos=0.015,
-        step_ang=math.radians(6.0),
-    )
+    res = _coarse_search(sc, goal=goal)
     assert res.reached and len(res.segments) == 1 and res.expansions == 2
     dpos, dth = se2.distance(desk_sheet(res.T_desk_robot, res.T_sheet_robot), goal)
     assert float(dpos) <= sc.tolerance[0] and float(dth) <= sc.tolerance[1]
@@ -151,21 +140,8 @@ def test_coarse_steps_turn_the_sheet_on_the_cramped_desk() -> None:
     # in a few thousand expansions, and the plans are valid in the exact simulator.
     for seed in (3, 12):
         sc = hard_task(seed, "small").scenario
+        res = _coarse_search(sc)
         robot = sc.robot
-        T, S = _start(sc)
-        res = sheet_search(
-            robot,
-            sc.world,
-            T,
-            S,
-            np.asarray(sc.sheet_goal, float),
-            sc.tolerance,
-            robot.max_wheel_speed,
-            time.perf_counter() + 120.0,
-            MotionChecker(sc.world, robot),
-            step_pos=0.015,
-            step_ang=math.radians(6.0),
-        )
         assert res.reached and res.expansions < 5000, (seed, res.why, res.expansions)
         assert res.closest <= 0.05
         sim = simulate(sc, Plan(robot, res.segments))
@@ -186,6 +162,39 @@ def test_planner_stage_returns_a_valid_exact_plan() -> None:
     assert sim.ok
     np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
     assert sim.goal_error()[0] <= sc.tolerance[0]
+
+
+def test_planner_stage_goes_on_with_fine_steps_where_the_coarse_ones_run_out(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Coarse steps of 30 cm / 60 degrees: no child fits the small desk, so that search runs out
+    # of states at its start; the stage then searches with the next steps, over the same grid.
+    import mobipulator.planning.search as search_module
+
+    calls: list[tuple[float, int, bool, int]] = []
+
+    def recording(*args, **kwargs):  # type: ignore[no-untyped-def]
+        res = sheet_search(*args, **kwargs)
+        calls.append((kwargs["step_pos"], id(kwargs["ctg"]), res.reached, res.expansions))
+        return res
+
+    monkeypatch.setattr(search_module, "sheet_search", recording)
+    monkeypatch.setattr(
+        search_module,
+        "_SHEET_SEARCH_STEPS",
+        ((0.3, math.radians(60.0), 0.8), (0.015, math.radians(6.0), 1.0)),
+    )
+    sc = hard_task(13, "small").scenario
+    t0 = time.perf_counter()
+    run_ = _Run(SearchOptions(), sc, 200.0, t0)
+    assert run_.prepare() is None
+    run_.deadline = t0 + 120.0
+    res = run_.sheet_space_search()
+    assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
+    assert [(c[0], c[2]) for c in calls] == [(0.3, False), (0.015, True)]
+    assert calls[0][3] == 1 and calls[0][1] == calls[1][1]  # one expansion; one grid
+    assert res.stats["sheet_search_expansions"] == calls[0][3] + calls[1][3]
+    assert simulate(sc, res.plan).ok
 
 
 def test_cramped_desk_keeps_the_budget() -> None:
