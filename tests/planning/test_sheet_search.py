@@ -150,14 +150,21 @@ def test_coarse_steps_turn_the_sheet_on_the_cramped_desk() -> None:
         assert dpos <= sc.tolerance[0] and dth <= sc.tolerance[1]
 
 
-def test_planner_stage_returns_a_valid_exact_plan() -> None:
-    sc = hard_task(14, "small").scenario
+def _stage(seed):  # type: ignore[no-untyped-def]
+    """The planner's sheet-space stage on small-desk task ``seed``, given two minutes; its exact
+    result (asserted)."""
+    sc = hard_task(seed, "small").scenario
     t0 = time.perf_counter()
     run_ = _Run(SearchOptions(), sc, 200.0, t0)
     assert run_.prepare() is None
     run_.deadline = t0 + 120.0
     res = run_.sheet_space_search()
     assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
+    return sc, res
+
+
+def test_planner_stage_returns_a_valid_exact_plan() -> None:
+    sc, res = _stage(14)
     sim = simulate(sc, res.plan)
     assert sim.ok
     np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)
@@ -184,13 +191,7 @@ def test_planner_stage_goes_on_with_fine_steps_where_the_coarse_ones_run_out(
         "_SHEET_SEARCH_STEPS",
         ((0.3, math.radians(60.0), 0.8), (0.015, math.radians(6.0), 1.0)),
     )
-    sc = hard_task(13, "small").scenario
-    t0 = time.perf_counter()
-    run_ = _Run(SearchOptions(), sc, 200.0, t0)
-    assert run_.prepare() is None
-    run_.deadline = t0 + 120.0
-    res = run_.sheet_space_search()
-    assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
+    sc, res = _stage(13)
     assert [(c[0], c[2]) for c in calls] == [(0.3, False), (0.015, True)]
     assert calls[0][3] == 1 and calls[0][1] == calls[1][1]  # one expansion; one grid
     assert res.stats["sheet_search_expansions"] == calls[0][3] + calls[1][3]
