@@ -432,7 +432,7 @@ class _Run:
         self._step_cache: dict[tuple[int, int], tuple[float, Any, Any]] = {}
         self.set_level(_levels(opts, sc.robot.b)[0])
         #: May this run use the sheet stages (not a run inside one of them).
-        self.sheet_first_allowed = True
+        self.sheet_stages_allowed = True
 
     def set_level(self, level: _Level) -> None:
         """Use the carry step and radius and the closed-set cells of ``level``."""
@@ -604,7 +604,7 @@ class _Run:
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
-        stages = [st for st in _STAGES if self.sheet_first_allowed or st[0] not in _SHEET_STAGES]
+        stages = [st for st in _STAGES if self.sheet_stages_allowed or st[0] not in _SHEET_STAGES]
         i = 0
         while i < len(stages):
             direction, li, share = stages[i]
@@ -730,13 +730,10 @@ class _Run:
             if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
                 starts.append(tr.passed[len(ways) - 2])
             for n_segs in starts:
-                head = list(tr.segments[:n_segs])
-                T1, S1 = run(self.robot, T0, S0, head)
-                res = self.search_from(T1, S1)
+                stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
+                res = self.search_on(list(tr.segments[:n_segs]), stats)
                 if res is not None:
-                    stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
-                    segs = head + list(res.plan.segments)
-                    return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
+                    return res
         return None
 
     def sheet_space_search(self) -> PlanningResult | None:
@@ -744,7 +741,7 @@ class _Run:
         (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
         coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
         cost-to-go grid); its plan when it reaches the goal, else the search of
-        :meth:`search_from` from the state closest to it, else None."""
+        :meth:`search_on` from the state closest to it, else None."""
         sc = self.sc
         T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
         # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
@@ -789,16 +786,13 @@ class _Run:
             return self.finish(list(res.segments), _SHEET_END, stats)
         if not res.segments:
             return None
-        end = self.search_from(res.T_desk_robot, res.T_sheet_robot)
-        if end is None:
-            return None
-        segs = list(res.segments) + list(end.plan.segments)
-        return self.finish(segs, str(end.stats.get("goal_grasp", "?")), stats)
+        return self.search_on(list(res.segments), stats)
 
-    def search_from(self, T: FloatArray, S: FloatArray) -> PlanningResult | None:
-        """The plan of a search from the state ``(T, S)`` to the goal (at most a share of the
-        time left), or None."""
+    def search_on(self, head: list[Segment], stats: dict[str, Any]) -> PlanningResult | None:
+        """The plan ``head`` (sheet moves from the start) followed by a search from where it
+        ends to the goal (at most a share of the time left), or None."""
         sc = self.sc
+        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, head)
         rsc = dataclasses.replace(
             sc,
             name=f"{sc.name} (after sheet moves)",
@@ -806,13 +800,16 @@ class _Run:
             sheet_start=se2.wrap_pose(desk_sheet(T, S)),
         )
         sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
-        sub.sheet_first_allowed = False
+        sub.sheet_stages_allowed = False
         now = time.perf_counter()
         sub.deadline = min(self.deadline, now + 0.1 * (self.deadline - now) + 0.15)
         res = sub.solve()
         self.expansions += sub.expansions
         self.rejected += sub.rejected
-        return res if res.status is PlanningStatus.EXACT else None
+        if res.status is not PlanningStatus.EXACT:
+            return None
+        segs = head + list(res.plan.segments)
+        return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,

@@ -34,7 +34,7 @@ from mobipulator.kinematics import (
     desk_sheet,
 )
 from mobipulator.planning.motion_check import Candidate, MotionChecker
-from mobipulator.planning.sheet_track import LABEL, sheet_steps
+from mobipulator.planning.sheet_track import LABEL, scaled_step, sheet_steps
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -255,9 +255,9 @@ def sheet_search(
         Hn = h(P[None] + axes)
         with np.errstate(invalid="ignore"):
             desc = -(Hn[0::2] - Hn[1::2])
-        rows = [axes, _scaled(goal - P, step_pos, step_ang, whole=True)[None]]
+        rows = [axes, scaled_step(goal - P, step_pos, step_ang, whole=True)[None]]
         if np.all(np.isfinite(desc)) and np.any(desc != 0):
-            rows.insert(0, _scaled(desc, step_pos, step_ang)[None])
+            rows.insert(0, scaled_step(desc, step_pos, step_ang)[None])
         dirs = np.vstack(rows)
         V = np.repeat(dirs, len(lams), 0)
         lam = np.tile(lams, len(dirs))
@@ -295,15 +295,3 @@ def sheet_search(
     return SheetSearchResult(
         tuple(reversed(path)), Ts[end], Ss[end], found >= 0, expansions, why, hs[end]
     )
-
-
-def _scaled(d: FloatArray, step_pos: float, step_ang: float, whole: bool = False) -> FloatArray:
-    """The sheet displacement ``d`` (x, y, theta; the turn wrapped) scaled to one step: its
-    larger part, position or turn, as long as the step's; with ``whole``, never lengthened."""
-    d = np.array(d, float)
-    d[2] = se2.wrap_angle(d[2])
-    k = min(
-        step_pos / max(float(np.hypot(d[0], d[1])), 1e-12),
-        step_ang / max(abs(float(d[2])), 1e-12),
-    )
-    return d * (min(k, 1.0) if whole else k)

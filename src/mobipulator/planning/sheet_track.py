@@ -138,6 +138,18 @@ def sheet_steps(
     return W, dur, T1, S1
 
 
+def scaled_step(d: FloatArray, step_pos: float, step_ang: float, whole: bool = False) -> FloatArray:
+    """The sheet displacement ``d`` (x, y, theta; the turn wrapped) scaled to one step: its
+    larger part, position or turn, as long as the step's; with ``whole``, never lengthened."""
+    d = np.array(d, float)
+    d[2] = se2.wrap_angle(d[2])
+    k = min(
+        step_pos / max(float(np.hypot(d[0], d[1])), 1e-12),
+        step_ang / max(abs(float(d[2])), 1e-12),
+    )
+    return d * (min(k, 1.0) if whole else k)
+
+
 def _distance(P: FloatArray, goal: FloatArray, pos: float, ang: float) -> FloatArray:
     """Distance of sheet poses ``P`` (n, 3) to ``goal`` in units of a step."""
     d = se2.relative(P, goal)
@@ -200,14 +212,7 @@ def track(
             passed.append(len(segs))
             since = 0
             continue
-        dxy = goal[:2] - P[:2]
-        dang = float(se2.wrap_angle(float(goal[2]) - float(P[2])))
-        k = min(
-            1.0,
-            step_pos / max(float(np.hypot(*dxy)), 1e-12),
-            step_ang / max(abs(dang), 1e-12),
-        )
-        V = np.tile(np.array([dxy[0] * k, dxy[1] * k, dang * k]), (candidates, 1))
+        V = np.tile(scaled_step(goal - P, step_pos, step_ang, whole=True), (candidates, 1))
         lam = np.empty(candidates)
         lam[:n_grid] = lam_grid
         m = candidates - n_grid
