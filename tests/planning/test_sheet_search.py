@@ -189,7 +189,7 @@ def test_planner_stage_goes_on_with_fine_steps_where_the_coarse_ones_run_out(
     monkeypatch.setattr(
         search_module,
         "_SHEET_SEARCH_STEPS",
-        ((0.3, math.radians(60.0), 0.8), (0.015, math.radians(6.0), 1.0)),
+        ((0.3, math.radians(60.0), 1.0), (0.015, math.radians(6.0), 1.0)),
     )
     sc, res = _stage(13)
     assert [(c[0], c[2]) for c in calls] == [(0.3, False), (0.015, True)]

@@ -96,8 +96,9 @@ _GRID_SECONDS = 0.25
 _SCIPY_IMPORT_SECONDS = 0.45
 #: Sheet steps of the sheet-space stage ([m], [rad]), coarse first, and the share of the stage's
 #: time each may use (of what is left when it starts): the coarse steps solve the cramped turns
-#: of the hard suite in a third of the expansions or less, the fine ones the tight rest.
-_SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 0.8), (0.005, math.radians(2.0), 1.0))
+#: of the hard suite in a third of the expansions or less and may use all of it; the fine ones
+#: search on where the coarse ones run out of states (a fit tighter than a coarse step).
+_SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 1.0), (0.005, math.radians(2.0), 1.0))
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
