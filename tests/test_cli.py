@@ -240,3 +240,52 @@ def test_subprocess_entry_point_never_shows_a_traceback(tmp_path: Path) -> None:
         check=True,
     )
     assert json.loads(p.stdout)["status"] == "ok"
+
+
+def test_ctrl_c_while_the_command_line_starts_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Building the parser imports every command's modules (about half a second); Ctrl-C there
+    # printed a traceback of the import.
+    import mobipulator.cli as cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    try:
+        code = main(["plan", SCENARIO])
+    except KeyboardInterrupt:
+        pytest.fail("Ctrl-C while the parser is built escaped main")
+    assert code == cli.EXIT_INTERRUPTED == 130
+    out, err = capsys.readouterr()
+    assert out == "" and err == "interrupted\n"
+
+
+def test_ctrl_c_half_way_through_planning_leaves_no_plan_file(tmp_path: Path) -> None:
+    # A real SIGINT to the entry point while the planner works on a task it needs more than its
+    # 30 s budget for (hard task small-24: an A4 sheet turned 153 degrees on a 0.5 x 0.4 m desk):
+    # one line, status 130, no plan file.
+    import signal
+    import time
+
+    scenario = tmp_path / "small-24.toml"
+    scenario.write_text(
+        "[robot]\nstart = [0.198689, 0.199625, 0.214097]\n[desk]\nsize = [0.5, 0.4]\n"
+        '[sheet]\npreset = "A4"\nstart = [0.335116, 0.213794, 2.96493]\n'
+        "goal = [0.26949, 0.16504, 0.302441]\n"
+    )
+    out = tmp_path / "plan.json"
+    argv = ["plan", str(scenario), "-o", str(out), "--time-budget", "30"]
+    p = subprocess.Popen(
+        [sys.executable, "-m", "mobipulator.cli", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(4.0)  # the imports take about a second; the planning runs on for 20 s more
+    assert p.poll() is None, p.communicate()
+    p.send_signal(signal.SIGINT)
+    stdout, stderr = p.communicate(timeout=60)
+    assert (p.returncode, stderr, stdout) == (130, "interrupted\n", "")
+    assert not out.exists()

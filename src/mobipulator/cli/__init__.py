@@ -74,8 +74,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; returns the exit status (see the module docstring)."""
     if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
         sys.stderr = open(os.devnull, "w")
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        # Building the parser imports every command's modules (about half a second): Ctrl-C
+        # there is as much an interruption as during the command.
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     name = str(args.command)
     try:
         code = int(args.handler(args))
