@@ -28,6 +28,7 @@ from mobipulator.cli.common import (
     number_arg,
     scenario_arg,
 )
+from mobipulator.cli.log_flags import add_log_flags, log_format, open_recorder
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
@@ -77,8 +78,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     from mobipulator.control.robot_link import RunLog, WindowOptions, run_robot_closed_loop
 
     # Everything is checked before the camera and the port open (opening resets an Uno).
-    if args.log:
-        check_output_file(args.log, "--log")
+    log_kind = log_format(args)
     # The link's frame log is --frame-log here (--log is the run's).
     link_args = argparse.Namespace(**{**vars(args), "log": args.frame_log})
     if args.frame_log:
@@ -102,7 +102,9 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     if not Path(args.layout).is_file():
         raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
     sensor, close_camera = open_camera(args, scenario)
-    log = RunLog.open(args.log) if args.log else None
+    outcome = None
+    log = RunLog.open(args.log) if log_kind == "jsonl" else None
+    recorder = open_recorder(args, scenario, None, mode="closed", physics_name="robot", robot=True)
     try:
         with _connected(link_args) as link:
             outcome = run_robot_closed_loop(
@@ -115,6 +117,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
                 camera_timeout_s=args.camera_wait,
                 log=log,
                 goal_from_plan=plan is not None,
+                observer=recorder,
             )
     except KeyboardInterrupt:
         print("mobipulator robot run-closed: interrupted; STOP confirmed", file=sys.stderr)
@@ -126,7 +129,12 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
         close_camera()
         if log is not None:
             log.close()
+        if recorder is not None and outcome is None:
+            recorder.close()
     result = outcome.result
+    if recorder is not None:
+        recorder.finish(result, result.time_s, {"scenario": scenario.name})
+        recorder.close(result)
     st = outcome.stop_status
     if args.json:
         doc = result.to_dict()
@@ -204,8 +212,9 @@ def register_run_closed(rs: Any) -> None:
     )
     rc.add_argument(
         "--log",
-        metavar="JSONL",
-        help="write the run to this JSON-lines log: commands, measurements, estimates, events",
+        metavar="FILE.mcap|FILE.jsonl",
+        help="record the run: .mcap as it goes, for Foxglove, Rerun and `mobipulator log` "
+        "(docs/logs.md); .jsonl the JSON-lines log of commands, measurements, estimates, events",
     )
     rc.add_argument("--frame-log", dest="frame_log", metavar="JSONL", help="log every link frame")
     rc.add_argument(
@@ -238,4 +247,5 @@ def register_run_closed(rs: Any) -> None:
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     _add_band(rc)
+    add_log_flags(rc, log=False, images=False)
     rc.set_defaults(handler=cmd_robot_run_closed)

@@ -17,6 +17,7 @@ from mobipulator.cli.common import (
     plot_path,
     scenario_arg,
 )
+from mobipulator.cli.log_flags import add_log_flags, log_format, open_recorder, record_images
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
 from mobipulator.control.sensor import Sensor, SimulatedCamera
@@ -53,12 +54,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         check_output_file(args.plot, "--plot")
     if args.html is not None:
         check_output_file(args.html, "--html")
+    log_kind = log_format(args)
+    if args.log_images and (args.open_loop or args.camera != "render"):
+        raise InvalidValueError("--log-images", True, "only with --camera render (closed loop)")
     sc = scenario_arg(args.scenario)
     model = args.physics or sc.physics.model
     physics = physics_for(sc, model)
     options = ExecutorOptions(warm_start=args.warm_replans)
+    mode = "open" if args.open_loop else "closed"
+    recorder = open_recorder(args, sc, physics, mode=mode, physics_name=model)
     if args.open_loop:
-        result = run_open_loop(sc, physics, options)
+        result = run_open_loop(sc, physics, options, observer=recorder)
     else:
         sensor: Sensor
         if args.camera == "render":
@@ -69,9 +75,27 @@ def cmd_run(args: argparse.Namespace) -> int:
             )
 
             sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+            if args.log_images and recorder is not None:
+                record_images(recorder, sensor)
         else:
             sensor = SimulatedCamera(physics, sc.sensing)
-        result = run_closed_loop(sc, physics, sensor, options)
+        result = run_closed_loop(sc, physics, sensor, options, observer=recorder)
+    extra = {
+        "scenario": sc.name,
+        "physics": model,
+        "camera": None if args.open_loop else args.camera,
+    }
+    if recorder is not None:
+        recorder.finish(result, physics.time, extra)
+        recorder.close(result)
+    if log_kind == "jsonl":
+        from mobipulator.control.robot_link import RunLog, write_result_log
+
+        run_log = RunLog.open(args.log)
+        try:
+            write_result_log(run_log, result)
+        finally:
+            run_log.close()
     if args.plot is not None:
         from mobipulator.viz.run_plot import save_run_plot
 
@@ -92,9 +116,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             ) from None
     if args.json:
         doc = result.to_dict()
-        doc["scenario"] = sc.name
-        doc["physics"] = model
-        doc["camera"] = None if args.open_loop else args.camera
+        doc.update(extra)
         print(json.dumps(doc, indent=2))
     else:
         print_run(result)
@@ -149,4 +171,5 @@ def register(sub: Any) -> None:
         "and the estimated robot and sheet with uncertainty ellipses, the camera's measurements, "
         "the plans and the replans, each layer switchable",
     )
+    add_log_flags(p)
     p.set_defaults(handler=cmd_run)

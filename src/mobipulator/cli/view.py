@@ -1,4 +1,5 @@
-"""``mobipulator view SCENARIO PLAN -o DIR``: simulate a plan and write every picture of it."""
+"""``mobipulator view SCENARIO PLAN -o DIR``: simulate a plan and write every picture of it;
+``mobipulator view --log FILE.mcap -o DIR``: the replay page and the picture of a logged run."""
 
 from __future__ import annotations
 
@@ -101,8 +102,51 @@ def write_from_args(result: Any, out: str, args: argparse.Namespace) -> dict[str
     )
 
 
+def cmd_view_log(args: argparse.Namespace) -> int:
+    """The replay page and the run picture of an MCAP run log (``--log``)."""
+    from pathlib import Path
+
+    from mobipulator.cli.run import print_run
+    from mobipulator.control.result import RunStatus
+    from mobipulator.errors import InvalidValueError
+    from mobipulator.logs.reader import read_log, run_from_log
+    from mobipulator.viz.run_plot import save_run_plot
+    from mobipulator.viz.run_replay import save_run_replay
+
+    if args.scenario is not None or args.plan is not None:
+        raise InvalidValueError(
+            "--log", args.log, "either a log or a scenario and a plan, not both"
+        )
+    if Path(args.log).suffix.lower() != ".mcap":
+        raise InvalidValueError("--log", args.log, "an MCAP run log ending in .mcap")
+    contents = read_log(args.log)
+    result, sc = run_from_log(contents)
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "run.png"]
+    save_run_plot(result, sc, written[0])
+    if not args.no_html:
+        written.append(out / "replay.html")
+        save_run_replay(result, sc, written[-1], title=f"{sc.name}: {Path(args.log).name}")
+    if not contents.complete:
+        print(f"note: {args.log} is incomplete ({contents.problem}); shown up to its last chunk")
+    print_run(result)
+    print("wrote " + ", ".join(str(p) for p in written))
+    return EXIT_OK if result.status is RunStatus.EXACT else EXIT_PROBLEM
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from mobipulator.schedule import load_plan
+
+    if args.log is not None:
+        check_output_dir(args.output, "--output")
+        return cmd_view_log(args)
+    if args.scenario is None or args.plan is None:
+        from mobipulator.errors import InvalidValueError
+
+        raise InvalidValueError(
+            "scenario, plan", None, "a scenario and a plan JSON, or --log FILE.mcap"
+        )
     from mobipulator.viz.outputs import animation_suffix, format_visuals
 
     # Bad options are refused before the simulation runs.
@@ -134,10 +178,19 @@ def register(sub: Any) -> None:
         "trajectory.png, timeline.png, animation.gif (or .mp4) and replay.html (one "
         "self-contained page: open it in any browser, no network needed) into --output. "
         "Exit 1 when the simulation hits a constraint violation (the pictures are written "
-        "all the same), 2 on bad input.",
+        "all the same), 2 on bad input. With --log FILE.mcap instead: run.png and replay.html "
+        "of a recorded run (exit 1 when it did not reach its goal).",
     )
-    p.add_argument("scenario", help="scenario TOML file, or 'default' for the embedded one")
-    p.add_argument("plan", help="plan JSON file")
+    p.add_argument(
+        "scenario", nargs="?", help="scenario TOML file, or 'default' for the embedded one"
+    )
+    p.add_argument("plan", nargs="?", help="plan JSON file")
+    p.add_argument(
+        "--log",
+        metavar="FILE.mcap",
+        help="draw a recorded run (`run --log FILE.mcap`; also one cut short) instead of "
+        "simulating a plan: run.png and replay.html",
+    )
     p.add_argument("--output", "-o", default="out/view", help="output folder (default out/view)")
     add_simulation_options(p)
     add_visual_options(p)

@@ -54,6 +54,7 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
     RunEvent,
@@ -315,9 +316,10 @@ _Stop = RunStopped
 
 
 class _Recorder:
-    """The trace and events of a run."""
+    """The trace and events of a run, told to ``observer`` as they are recorded."""
 
-    def __init__(self) -> None:
+    def __init__(self, observer: RunObserver | None = None) -> None:
+        self.observer = observer
         self.times: list[float] = []
         self.true_robot: list[FloatArray] = []
         self.true_sheet: list[FloatArray] = []
@@ -343,6 +345,8 @@ class _Recorder:
         self.cov_robot.append(est_P[0:2, 0:2].copy())
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
+        if self.observer is not None:
+            self.observer.sample(t, true, est_x, est_P, w)
 
     def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
@@ -360,10 +364,21 @@ class _Recorder:
                 return _FATE["reacquired"]
             return _FATE["gated"] if name in gated else _FATE["fused"]
 
-        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
+        fates = (fate("robot", m.robot), fate("sheet", m.sheet))
+        self.fates.append(fates)
+        if self.observer is not None:
+            self.observer.measurement(m, (MEASUREMENT_FATES[fates[0]], MEASUREMENT_FATES[fates[1]]))
 
     def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
         self.events.append(RunEvent(t, kind, detail, data))
+        if self.observer is not None:
+            self.observer.event(self.events[-1])
+
+    def plan(self, t: float, plan: Plan, start: State) -> None:
+        self.plans.append((t, plan))
+        self.plan_starts.append(start)
+        if self.observer is not None:
+            self.observer.plan(t, plan, start)
 
     def trace(self, sensor: object = None) -> RunTrace:
         """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
@@ -459,7 +474,12 @@ class _ClosedLoop:
     """One closed-loop run (see the module docstring)."""
 
     def __init__(
-        self, scenario: Scenario, physics: Physics, sensor: Sensor, options: ExecutorOptions
+        self,
+        scenario: Scenario,
+        physics: Physics,
+        sensor: Sensor,
+        options: ExecutorOptions,
+        observer: RunObserver | None = None,
     ) -> None:
         self.sc = scenario
         self.robot = scenario.robot
@@ -487,7 +507,7 @@ class _ClosedLoop:
         self.est = PoseEstimator(
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
-        self.rec = _Recorder()
+        self.rec = _Recorder(observer)
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -674,8 +694,7 @@ class _ClosedLoop:
                 start_sheet=[float(v) for v in start.T_desk_sheet],
             )
             return None
-        self.rec.plans.append((now, plan))
-        self.rec.plan_starts.append(start)
+        self.rec.plan(now, plan, start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -1058,8 +1077,7 @@ class _ClosedLoop:
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
-                self.rec.plans.append((now, self.given))
-                self.rec.plan_starts.append(self.est.state)
+                self.rec.plan(now, self.given, self.est.state)
                 self.rec.event(
                     now,
                     "plan",
@@ -1139,15 +1157,17 @@ def run_closed_loop(
     sensor: Sensor,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
     see the module docstring for the procedure. ``plan``: track this plan first (from the
     estimate after the first settle) instead of planning; replans and the corrective phase
-    are as usual.
+    are as usual. ``observer`` is told the run as it happens (samples, measurements, events,
+    plans: :class:`~mobipulator.control.observer.RunObserver`).
     """
-    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions(), observer)
     loop.given = plan
     return loop.run()
 
@@ -1157,10 +1177,12 @@ def run_open_loop(
     physics: Physics,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
-    """Plan from the scenario's start (or take ``plan``) and stream it without feedback."""
+    """Plan from the scenario's start (or take ``plan``) and stream it without feedback;
+    ``observer`` as for :func:`run_closed_loop`."""
     o = options or ExecutorOptions()
-    rec = _Recorder()
+    rec = _Recorder(observer)
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     spent = 0.0
     t_begin = physics.time
@@ -1172,8 +1194,7 @@ def run_open_loop(
         rec.event(physics.time, "stop", stopped)
         ref = None
     else:
-        rec.plans.append((physics.time, plan))
-        rec.plan_starts.append(start)
+        rec.plan(physics.time, plan, start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6

@@ -18,6 +18,7 @@ overhead camera 1 m above the desk's centre for any scenario. Needs the ``camera
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -119,9 +120,13 @@ class RenderedCamera(SimulatedCamera):
         self.renderer = SyntheticCamera(layout, camera, render_options)
         self.tracker = Tracker(layout)
         self.refusals: list[str] = []
+        #: Called with (world time [s], the rendered image) of every frame (a log's images).
+        self.on_frame: Callable[[float, Any], None] | None = None
 
     def measure(self, now: float, state: State, noise: FloatArray) -> Measurement | None:
         image = self.renderer.render(state, self.rng)
+        if self.on_frame is not None:
+            self.on_frame(now, image)
         result = self.tracker.track(image, time=now)
         if result.reason:
             self.refusals.append(result.reason)

@@ -50,6 +50,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator import se2
 from mobipulator.control.executor import ExecutorOptions, RunStopped, run_closed_loop
+from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import RunResult
 from mobipulator.control.sensor import Measurement
 from mobipulator.control.tracking import PlanReference
@@ -631,6 +632,7 @@ def run_robot_closed_loop(
     camera_timeout_s: float = 3.0,
     log: RunLog | None = None,
     goal_from_plan: bool = False,
+    observer: RunObserver | None = None,
 ) -> RobotRunOutcome:
     """Run the closed loop on the robot behind ``link`` (connected), seen through ``sensor``.
 
@@ -638,6 +640,7 @@ def run_robot_closed_loop(
     nothing moves); ``scenario`` gives the desk, the goal and the tolerance. ``plan``: track it
     first instead of planning; with ``goal_from_plan`` the goal is where it takes the sheet from
     that start. ``STOP`` is sent and confirmed however the run ends; Ctrl-C is re-raised after it.
+    ``observer`` is told the run as it happens (:mod:`mobipulator.control.observer`).
 
     Raises:
         HardwareError: the camera never showed both poses (nothing moved), the board refused the
@@ -674,7 +677,7 @@ def run_robot_closed_loop(
                     sheet=_pose(sheet),
                 )
             result = run_closed_loop(
-                sc, physics, sensor, robot_executor_options(w_opts, options), plan
+                sc, physics, sensor, robot_executor_options(w_opts, options), plan, observer
             )
     except KeyboardInterrupt as exc:
         interrupted = exc

@@ -1,0 +1,353 @@
+"""Read a run log back: every message decoded with the schema stored in the file.
+
+:func:`read_log` reads the file record by record (the ``mcap`` library's stream reader), so it
+works on a log still being written and on one whose run died: it keeps every complete chunk
+and reports where the file stopped making sense (``LogContents.problem``). Messages are decoded
+by ``mcap_protobuf``'s decoder from the file's own FileDescriptorSets, never from this package's
+classes, so what reads here reads in Foxglove, Rerun or any MCAP tool.
+
+:func:`run_from_log` turns a log into the :class:`~mobipulator.control.result.RunResult` and the
+:class:`~mobipulator.scenario.Scenario` the plots and the replay page take.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from collections import defaultdict
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.control.result import (
+    MEASUREMENT_FATES,
+    RunEvent,
+    RunResult,
+    RunStatus,
+    RunTrace,
+    sheet_goal_error,
+)
+from mobipulator.errors import InvalidValueError
+from mobipulator.logs import messages as msg
+from mobipulator.logs.recorder import RUN_METADATA
+from mobipulator.scenario import Scenario, default_scenario, scenario_from_dict
+from mobipulator.schedule import Plan
+from mobipulator.state import State
+
+ACCEPTED = "an MCAP file written by mobipulator (`mobipulator run --log FILE.mcap`)"
+
+
+@dataclass
+class LogContents:
+    """What :func:`read_log` found.
+
+    Attributes:
+        path: the file.
+        messages: topic -> list of (log time [ns], decoded message), in file order.
+        schemas: topic -> schema name (``foxglove.FrameTransform``, ...).
+        metadata: metadata record name -> its key/value map.
+        complete: the file ends with its footer (the writer finished it).
+        problem: where reading stopped before the footer (a torn chunk), or None.
+    """
+
+    path: Path
+    messages: dict[str, list[tuple[int, Any]]] = field(default_factory=dict)
+    schemas: dict[str, str] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    complete: bool = False
+    problem: str | None = None
+
+    def of(self, topic: str) -> list[Any]:
+        """The decoded messages of ``topic`` (empty when it has none)."""
+        return [m for _, m in self.messages.get(topic, [])]
+
+    @property
+    def run(self) -> dict[str, str]:
+        return self.metadata.get(RUN_METADATA, {})
+
+
+def read_log(path: str | Path) -> LogContents:
+    """Read and decode every message of the log ``path`` (see the module docstring).
+
+    Raises:
+        InvalidValueError: not an MCAP file (its first bytes are not the MCAP magic), or a
+            message that its schema does not decode.
+    """
+    msg.require_logs()
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Footer, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    p = Path(path)
+    out = LogContents(p)
+    factory = DecoderFactory()
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    decoders: dict[int, Any] = {}
+    messages: dict[str, list[tuple[int, Any]]] = defaultdict(list)
+    try:
+        f = p.open("rb")
+    except OSError as exc:
+        raise InvalidValueError("(file)", str(path), f"{ACCEPTED} ({exc.strerror})") from None
+    with f:
+        reader = StreamReader(f, record_size_limit=1 << 30)
+        records = reader.records
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                break
+            except InvalidMagic:
+                raise InvalidValueError(
+                    "(file)", str(path), f"{ACCEPTED} (it does not start with MCAP's magic)"
+                ) from None
+            except (McapError, ValueError, EOFError, OSError, MemoryError) as exc:
+                if not (schemas or channels or out.metadata):
+                    raise InvalidValueError(
+                        "(file)", str(path), f"{ACCEPTED} (its first records do not read)"
+                    ) from None
+                out.problem = f"stopped at byte {f.tell()}: {type(exc).__name__} {exc}".strip()
+                break
+            except Exception as exc:  # zstd and struct raise their own kinds on a torn chunk
+                if not (schemas or channels or out.metadata):
+                    raise InvalidValueError(
+                        "(file)", str(path), f"{ACCEPTED} (its first records do not read)"
+                    ) from None
+                out.problem = f"stopped at byte {f.tell()}: {type(exc).__name__} {exc}".strip()
+                break
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+                schema = schemas.get(rec.schema_id)
+                decoders[rec.id] = factory.decoder_for(rec.message_encoding, schema)
+                if schema is not None:
+                    out.schemas[rec.topic] = schema.name
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                dec = decoders.get(rec.channel_id)
+                if ch is None or dec is None:
+                    raise InvalidValueError(
+                        str(path),
+                        f"a message on channel {rec.channel_id}",
+                        "a message whose channel and protobuf schema come before it",
+                    )
+                try:
+                    decoded = dec(rec.data)
+                except Exception as exc:
+                    raise InvalidValueError(
+                        str(path),
+                        f"a message on {ch.topic}",
+                        f"a message its schema decodes ({type(exc).__name__})",
+                    ) from None
+                messages[ch.topic].append((rec.log_time, decoded))
+            elif isinstance(rec, Metadata):
+                out.metadata[rec.name] = dict(rec.metadata)
+            elif isinstance(rec, Footer):
+                out.complete = True
+    out.messages = dict(messages)
+    return out
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """The summary ``mobipulator log info`` prints.
+
+    Attributes:
+        topics: topic -> (schema name, message count).
+        start_s, end_s: [s] first and last log time (world time for a simulation; UTC seconds
+            for the robot).
+        outcome: the run's result document, or None (the run did not finish).
+        complete, problem: as :class:`LogContents`.
+        run: the ``mobipulator.run`` metadata (scenario, mode, physics, clock).
+    """
+
+    topics: dict[str, tuple[str, int]]
+    start_s: float
+    end_s: float
+    outcome: dict[str, Any] | None
+    complete: bool
+    problem: str | None
+    run: dict[str, str]
+
+    @property
+    def duration_s(self) -> float:
+        return max(0.0, self.end_s - self.start_s)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "topics": {t: {"schema": s, "messages": n} for t, (s, n) in self.topics.items()},
+            "start_s": self.start_s,
+            "end_s": self.end_s,
+            "duration_s": self.duration_s,
+            "complete": self.complete,
+            "problem": self.problem,
+            "outcome": self.outcome,
+            "run": {k: v for k, v in self.run.items() if k != "scenario_toml"},
+        }
+
+
+def log_info(contents: LogContents) -> LogInfo:
+    """Topics, counts, time span and the outcome of a read log."""
+    times = [t for ms in contents.messages.values() for t, _ in ms]
+    outcome = contents.of("/outcome")
+    return LogInfo(
+        topics={
+            t: (contents.schemas.get(t, "?"), len(ms))
+            for t, ms in sorted(contents.messages.items())
+        },
+        start_s=min(times) * 1e-9 if times else 0.0,
+        end_s=max(times) * 1e-9 if times else 0.0,
+        outcome=json.loads(outcome[-1].result_json) if outcome else None,
+        complete=contents.complete,
+        problem=contents.problem,
+        run=contents.run,
+    )
+
+
+def _transforms(contents: LogContents, topic: str) -> dict[str, list[tuple[float, Any]]]:
+    by_child: dict[str, list[tuple[float, Any]]] = defaultdict(list)
+    for m in contents.of(topic):
+        by_child[m.child_frame_id].append((msg.time_of(m), msg.pose_of(m.translation, m.rotation)))
+    return by_child
+
+
+def scenario_of(contents: LogContents) -> Scenario:
+    """The scenario a log was recorded from (its TOML and the start and goal it ran with)."""
+    run = contents.run
+    text = run.get("scenario_toml", "")
+    sc = (
+        scenario_from_dict(tomllib.loads(text), source=f"<{contents.path.name}>")
+        if text
+        else default_scenario()
+    )
+    try:
+        start = np.array(json.loads(run["robot_start"]), float)
+        sheet = np.array(json.loads(run["sheet_start"]), float)
+        goal = np.array(json.loads(run["sheet_goal"]), float)
+    except (KeyError, ValueError, TypeError):
+        return sc
+    return replace(sc, robot_start=start, sheet_start=sheet, sheet_goal=goal)
+
+
+def _unwrap(poses: np.ndarray) -> np.ndarray:
+    if len(poses):
+        poses = poses.copy()
+        poses[:, 2] = np.unwrap(poses[:, 2])
+    return poses
+
+
+def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
+    """The run and its scenario, rebuilt from the log's messages (and its outcome when the run
+    finished; otherwise the last logged true state with status FAILED, "the log ends ...")."""
+    sc = scenario_of(contents)
+    true = _transforms(contents, "/tf/true")
+    robot_t = true.get("robot", [])
+    sheet_t = true.get("sheet", [])
+    n = min(len(robot_t), len(sheet_t))
+    if n == 0:
+        raise InvalidValueError(str(contents.path), "/tf/true", "a log with at least one true pose")
+    odo_r = contents.of("/estimate/robot")
+    odo_s = contents.of("/estimate/sheet")
+    k = min(len(odo_r), len(odo_s))
+    times = np.array([msg.time_of(m) for m in odo_r[:k]], float)
+
+    def odo(ms: list[Any]) -> tuple[np.ndarray, np.ndarray]:
+        poses = np.array([msg.pose_of(m.pose.position, m.pose.orientation) for m in ms[:k]])
+        cov = np.array([np.reshape(list(m.pose_covariance), (6, 6))[:2, :2] for m in ms[:k]])
+        return poses.reshape(-1, 3), cov.reshape(-1, 2, 2)
+
+    def at_times(stamped: list[tuple[float, Any]], width: int) -> np.ndarray:
+        """The latest value at or before each sample time (the first before it begins)."""
+        if not stamped:
+            return np.full((k, width), math.nan)
+        ts = np.array([t for t, _ in stamped], float)
+        values = np.array([v for _, v in stamped], float).reshape(-1, width)
+        idx = np.clip(np.searchsorted(ts, times + 1e-12, side="right") - 1, 0, len(ts) - 1)
+        return values[idx]
+
+    est_r, cov_r = odo(odo_r)
+    est_s, cov_s = odo(odo_s)
+    commands = [
+        (msg.time_of(m), [j.velocity for j in m.joints]) for m in contents.of("/wheels/commanded")
+    ]
+    meas_msgs = contents.of("/camera/measurement")
+    nan3 = [math.nan] * 3
+    meas = np.array(
+        [[msg.time_of(m), *(list(m.robot) or nan3), *(list(m.sheet) or nan3)] for m in meas_msgs],
+        float,
+    ).reshape(-1, 7)
+    fate_index = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
+    fates = np.array(
+        [[fate_index.get(m.robot_fate, 0), fate_index.get(m.sheet_fate, 0)] for m in meas_msgs],
+        int,
+    ).reshape(-1, 2)
+    trace = RunTrace(
+        times=times,
+        true_robot=_unwrap(at_times(robot_t, 3)),
+        true_sheet=_unwrap(at_times(sheet_t, 3)),
+        est_robot=_unwrap(est_r),
+        est_sheet=_unwrap(est_s),
+        est_cov_robot=cov_r,
+        est_cov_sheet=cov_s,
+        commands=np.nan_to_num(at_times(commands, 4)),
+        measurements=meas,
+        measurement_fates=fates,
+    )
+    final_robot = np.array(robot_t[n - 1][1])
+    final_sheet = np.array(sheet_t[n - 1][1])
+    final = State(final_robot, se2.relative(final_sheet, final_robot))
+    est_tf = _transforms(contents, "/tf/estimate")
+    if est_tf.get("robot_estimated") and est_tf.get("sheet_estimated"):
+        er = np.array(est_tf["robot_estimated"][-1][1])
+        es = np.array(est_tf["sheet_estimated"][-1][1])
+        estimate = State(er, se2.relative(es, er))
+    else:
+        estimate = final
+    plans: list[tuple[float, Plan]] = []
+    starts: list[State] = []
+    for m in contents.of("/plans"):
+        plans.append((msg.time_of(m), Plan.from_dict(json.loads(m.plan_json), "log")))
+        starts.append(State(np.array(list(m.start_robot)), np.array(list(m.start_shape))))
+    events = tuple(RunEvent(msg.time_of(m), m.name, m.message) for m in contents.of("/events"))
+    info = log_info(contents)
+    doc = info.outcome
+    t0 = robot_t[0][0]
+    t_end = robot_t[n - 1][0]
+    if doc is not None:
+        status = RunStatus(doc["status"])
+        reason = str(doc["reason"])
+        replans, corrections = int(doc["replans"]), int(doc["corrections"])
+        planning = float(doc["planning_time_s"])
+        mode = str(doc["mode"])
+    else:
+        status = RunStatus.FAILED
+        reason = f"the log ends at {t_end - t0:.2f} s without the run's outcome"
+        replans = max(0, len(plans) - 1)
+        corrections, planning = 0, 0.0
+        mode = contents.run.get("mode", "closed")
+    return (
+        RunResult(
+            status=status,
+            reason=reason,
+            mode=mode,
+            final=final,
+            estimate=estimate,
+            goal_error=sheet_goal_error(final, sc.sheet_goal),
+            tolerance=sc.tolerance,
+            replans=replans,
+            corrections=corrections,
+            time_s=t_end - t0,
+            planning_time_s=planning,
+            events=events,
+            plans=tuple(plans),
+            trace=trace,
+            plan_starts=tuple(starts),
+        ),
+        sc,
+    )
