@@ -98,7 +98,14 @@ def mutate(path: str, value: Any) -> dict[str, Any]:
     return d
 
 
-DELETE = object()
+class _Delete:
+    """Marks a key to delete; its repr is stable so test ids agree between pytest-xdist workers."""
+
+    def __repr__(self) -> str:
+        return "DELETE"
+
+
+DELETE = _Delete()
 
 MALFORMED = [
     # (path, value, key named in the error)
