@@ -206,12 +206,14 @@ def test_goal_where_no_grasp_fits_is_infeasible(tmp_path: Path) -> None:
 
 
 def test_budget_is_respected_and_timeout_reported(corner: Scenario) -> None:
-    for budget in (0.05, 0.3):
-        res = SearchPlanner(extra_expansions=10**6).plan(corner, time_budget=budget)
-        assert res.planning_time <= 1.1 * budget
-        assert res.status in (PlanningStatus.TIMEOUT, PlanningStatus.EXACT)
+    # Work budgets (the same outcome at any load): 20 units run out before the first
+    # expansion; 600 are plenty.
+    for work, want in ((20, PlanningStatus.TIMEOUT), (600, PlanningStatus.EXACT)):
+        res = SearchPlanner(extra_expansions=10**6).plan(corner, time_budget=60.0, work_budget=work)
+        assert res.budget is not None and res.budget.work_used <= 1.1 * work
+        assert res.status is want
         if res.status is PlanningStatus.TIMEOUT:
-            assert "time budget" in res.reason
+            assert f"the work budget of {work} units" in res.reason
             if res.plan.segments:
                 assert_valid(corner, res)
 

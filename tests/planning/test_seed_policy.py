@@ -207,14 +207,13 @@ def test_infeasible_tasks_are_reported_without_searching(
 
 def test_time_budget_is_respected() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig7-sweep.toml")
-    # Points every 0.1 mm: unbudgeted this takes about 2.8 s here, far more than either budget.
-    # Budgets of a few tenths of a second keep the 10 % allowance above scheduler noise on a
-    # loaded 2-core CI machine.
-    for budget in (0.25, 0.6):
-        result = SeedPolicy(step_length=0.0001).plan(s, time_budget=budget)
+    # Points every 0.1 mm: unbudgeted this takes about 2.8 s here, far more than either budget
+    # (work budgets: the same outcome at any load; about 0.25 and 0.6 s of an idle core).
+    for work in (500, 1200):
+        result = SeedPolicy(step_length=0.0001).plan(s, time_budget=60.0, work_budget=work)
         assert result.status is PlanningStatus.TIMEOUT
-        assert result.planning_time <= 1.1 * budget
-        assert "time budget" in result.reason
+        assert result.budget is not None and result.budget.work_used <= 1.1 * work
+        assert f"the work budget of {work} units" in result.reason
         check_plan(s, result)
 
 

@@ -203,8 +203,10 @@ def test_cramped_desk_keeps_the_budget() -> None:
     # computation, so the stage is skipped when the time left is too short for it.
     from mobipulator.planning.search import SearchPlanner
 
+    # (Work budgets, the same outcome at any load: about 0.3 and 1 s of an idle core.)
     sc = hard_task(13, "small").scenario
-    for budget in (0.3, 1.0):
-        res = SearchPlanner().plan(sc, time_budget=budget)
-        assert res.planning_time <= 1.1 * budget, (budget, res.planning_time)
+    for work in (600, 2000):
+        res = SearchPlanner().plan(sc, time_budget=60.0, work_budget=work)
+        assert res.budget is not None
+        assert res.budget.work_used <= 1.1 * work, (work, res.budget.work_used)
         assert res.status in (PlanningStatus.EXACT, PlanningStatus.TIMEOUT), res.reason

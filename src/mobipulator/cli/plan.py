@@ -23,6 +23,11 @@ from mobipulator.planning.metrics import CostWeights, plan_metrics
 from mobipulator.scenario import TIME_BUDGET_RANGE, Scenario
 
 DEFAULT_TIME_BUDGET = 5.0
+#: [s] the wall-clock safety cap of a plan bounded by --work-budget (when --time-budget is not
+#: given): far above what the work takes, so that only a stalled machine reaches it.
+DEFAULT_WORK_WALL_CAP = 600.0
+#: --work-budget: the largest accepted (about 14 hours of an idle core).
+MAX_WORK_BUDGET = 10**8
 #: --time-budget: bounded like the scenario's planner.time_budget.
 TIME_BUDGET = number_arg(
     f"seconds in [{TIME_BUDGET_RANGE[0]:g}, {TIME_BUDGET_RANGE[1]:g}]",
@@ -31,19 +36,36 @@ TIME_BUDGET = number_arg(
 )
 
 
+def work_budget_arg(text: str) -> int:
+    """An argparse type: a whole number of work units in [1, MAX_WORK_BUDGET]."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if not 1 <= v <= MAX_WORK_BUDGET:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected a whole number of work units in [1, {MAX_WORK_BUDGET}]"
+        )
+    return v
+
+
 def run_planner(
     scenario: Scenario,
     planner: str = "search",
     time_budget: float = DEFAULT_TIME_BUDGET,
     weights: str | None = None,
+    work_budget: int | None = None,
 ) -> PlanningResult:
-    """Plan ``scenario`` with a registered planner; ``weights`` only for the search planner."""
+    """Plan ``scenario`` with a registered planner; ``weights`` only for the search planner.
+    With ``work_budget`` the work bounds the plan and ``time_budget`` is the safety cap."""
     options: dict[str, Any] = {}
     if weights is not None:
         if planner != "search":
             raise InvalidValueError("--weights", weights, "cost weights with --planner search only")
         options["weights"] = CostWeights.parse(weights)
-    return make_planner(planner, **options).plan(scenario, time_budget=time_budget)
+    return make_planner(planner, **options).plan(
+        scenario, time_budget=time_budget, work_budget=work_budget
+    )
 
 
 def summary_rows(
@@ -68,6 +90,9 @@ def summary_rows(
         ("reversals", str(m.reversals)),
         ("planning time", f"{result.planning_time:.3f} s"),
     ]
+    if result.budget is not None:
+        b = result.budget
+        rows.append(("work", f"{b.work_used} units, ended by: {b.ended_by.value}"))
     if sim is not None:
         rows.insert(1, ("simulation", sim.status))
     return rows
@@ -86,9 +111,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
     sc = scenario_arg(args.scenario)
     # The flags win; the scenario's [planner] table gives the defaults.
     planner = args.planner or sc.planner.get("name", "search")
-    budget = args.time_budget or sc.planner.get("time_budget", DEFAULT_TIME_BUDGET)
+    if args.work_budget is not None:
+        budget = args.time_budget or DEFAULT_WORK_WALL_CAP
+    else:
+        budget = args.time_budget or sc.planner.get("time_budget", DEFAULT_TIME_BUDGET)
     args.planner = planner
-    result = run_planner(sc, planner, budget, args.weights)
+    result = run_planner(sc, planner, budget, args.weights, args.work_budget)
     written = None
     # An empty plan is written when it is the answer (the sheet already at its goal).
     if args.output and (result.plan.segments or result.succeeded):
@@ -99,6 +127,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             "status": result.status.value,
             "reason": result.reason,
             "planning_time": result.planning_time,
+            "budget": result.budget.to_dict() if result.budget else None,
             "predicted_final": {
                 "robot": se2.wrap_pose(result.predicted_final.T_desk_robot).tolist(),
                 "sheet": se2.wrap_pose(result.predicted_final.T_desk_sheet).tolist(),
@@ -136,9 +165,8 @@ def register(sub: Any) -> None:
         "--planner",
         choices=sorted(PLANNERS),
         default=None,
-        help="search (default, or the scenario's planner.name): Hybrid A* over carries and "
-        "regrasps, and four-wheel sheet moves where the desk is cramped; seed: the seed "
-        "paper's policy",
+        help="the planner (default: the scenario's planner.name, else search): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in PLANNERS.describe()),
     )
     p.add_argument(
         "--time-budget",
@@ -146,7 +174,17 @@ def register(sub: Any) -> None:
         default=None,
         metavar="S",
         help=f"wall-clock budget [s] (default: the scenario's planner.time_budget, else "
-        f"{DEFAULT_TIME_BUDGET:g})",
+        f"{DEFAULT_TIME_BUDGET:g}); with --work-budget the wall-clock safety cap (default "
+        f"{DEFAULT_WORK_WALL_CAP:g})",
+    )
+    p.add_argument(
+        "--work-budget",
+        type=work_budget_arg,
+        default=None,
+        metavar="N",
+        help="bound the plan by N work units instead of seconds (one per budget check of the "
+        "planner's loops, about 0.5 ms of an idle core each): the same plan on any machine at "
+        "any load",
     )
     names = ",".join(f"{k}={v:g}" for k, v in CostWeights().to_dict().items())
     p.add_argument(

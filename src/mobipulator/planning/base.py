@@ -1,19 +1,32 @@
 """What every planner returns, and the registry of planners (OMPL-style roles).
 
-A planner takes a :class:`~mobipulator.scenario.Scenario` and returns a :class:`PlanningResult`:
-a status, the reason, the plan (the schedule file of mobipulator.schedule), the state the planner
-predicts at the end (which the exact simulator must reproduce to 1e-6), and statistics.
+A planner takes a :class:`~mobipulator.scenario.Scenario` and a budget, and returns a
+:class:`PlanningResult`: a status, the reason, the plan (the schedule file of
+mobipulator.schedule), the state the planner predicts at the end (which the exact simulator must
+reproduce to 1e-6), statistics, and how much of its budget it used (:mod:`.budget`).
+
+The budget is wall-clock seconds (``time_budget``) or, with ``work_budget``, a count of work
+units, and then the answer is the same on any machine at any load (``time_budget`` stays as the
+wall-clock safety cap). A planner runs its search inside :func:`budget_clock`'s clock and reads
+the time with :func:`mobipulator.planning.budget.now`; :func:`finish_result` attaches the
+report.
+
+:data:`PLANNERS` is the one registry of planners: the CLI's ``--planner`` choices, scenario
+files' ``[planner] name``, campaigns and the closed loop (``ExecutorOptions.planner_name``) all
+read it. A new planner is one module with a class and one :func:`register_planner` call
+(docs/extending.md).
 """
 
 from __future__ import annotations
 
 import enum
-import importlib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
+from mobipulator.planning.budget import BudgetReport, Clock, check_work_budget
+from mobipulator.registry import Registry
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -24,7 +37,8 @@ class PlanningStatus(enum.Enum):
 
     EXACT: the plan reaches the goal within the scenario's tolerance.
     APPROXIMATE: the plan is valid and gets as close as the planner could, not within tolerance.
-    TIMEOUT: the time budget ran out; the plan (possibly empty) is the best found so far.
+    TIMEOUT: the budget (time or work) ran out; the plan (possibly empty) is the best found so
+        far (``PlanningResult.budget.ended_by`` says which).
     INFEASIBLE: the task cannot be done (goal off the desk, sheet too narrow for the hands, an
         obstacle on the goal, ...), reported at once; or the planner proved no plan exists.
     STUCK: a policy (the seed paper's) stopped where it could make no further progress.
@@ -48,6 +62,8 @@ class PlanningResult:
         predicted_final: the state the planner predicts at the end of ``plan``.
         planning_time: wall-clock seconds spent.
         stats: counts (nodes expanded, switches, reversals, ...), planner-specific.
+        budget: the budget's kind, the work units used and what ended the plan (None from a
+            planner that does not report it).
     """
 
     status: PlanningStatus
@@ -56,6 +72,7 @@ class PlanningResult:
     predicted_final: State
     planning_time: float
     stats: dict[str, Any] = field(default_factory=dict)
+    budget: BudgetReport | None = None
 
     @property
     def succeeded(self) -> bool:
@@ -63,18 +80,36 @@ class PlanningResult:
 
 
 class Planner(Protocol):
-    """A planner: ``plan(scenario, time_budget) -> PlanningResult``."""
+    """A planner: ``plan(scenario, time_budget, work_budget=None) -> PlanningResult``.
+
+    ``time_budget`` [s] bounds the wall-clock time; with ``work_budget`` (work units, see
+    :mod:`mobipulator.planning.budget`) the work bounds the plan and ``time_budget`` is only the
+    safety cap."""
 
     name: str
 
-    def plan(self, scenario: Scenario, time_budget: float = ...) -> PlanningResult: ...
+    def plan(
+        self, scenario: Scenario, time_budget: float = ..., work_budget: int | None = ...
+    ) -> PlanningResult: ...
 
 
-#: name -> "module:attribute" of a class whose constructor takes keyword options.
-PLANNERS: dict[str, str] = {
-    "search": "mobipulator.planning.search:SearchPlanner",
-    "seed": "mobipulator.planning.seed_policy:SeedPolicy",
-}
+#: The planners: name -> a class whose constructor takes keyword options (imported when used).
+PLANNERS: Registry[type[Planner]] = Registry("planner")
+PLANNERS.register(
+    "search",
+    "mobipulator.planning.search:SearchPlanner",
+    "Hybrid A* over carries and regrasps with Reeds-Shepp expansion (default)",
+)
+PLANNERS.register(
+    "seed",
+    "mobipulator.planning.seed_policy:SeedPolicy",
+    "the seed paper's policy: a Reeds-Shepp path followed by the two-hand maneuvers",
+)
+
+
+def register_planner(name: str, target: str | type[Planner], description: str = "") -> None:
+    """Add a planner to :data:`PLANNERS`: ``target`` a class or ``"module:Class"``."""
+    PLANNERS.register(name, target, description)
 
 
 class UnknownOptionError(InvalidValueError, TypeError):
@@ -105,11 +140,21 @@ def check_planning_arguments(scenario: Any, time_budget: Any) -> float:
     return float(time_budget)
 
 
+def budget_clock(scenario: Any, time_budget: Any, work_budget: Any = None) -> Clock:
+    """Check a ``plan``'s arguments (:func:`check_planning_arguments`, and ``work_budget`` a
+    whole number >= 1 or None) and start its clock; run the planner inside ``clock.active()``
+    and build the plan's budget (in the clock's seconds) from ``clock.seconds``."""
+    wall = check_planning_arguments(scenario, time_budget)
+    return Clock(wall, check_work_budget(work_budget))
+
+
+def finish_result(result: PlanningResult, clock: Clock) -> PlanningResult:
+    """``result`` with the wall-clock ``planning_time`` and the clock's :class:`BudgetReport`."""
+    report = clock.report(result.status is PlanningStatus.TIMEOUT)
+    return replace(result, planning_time=report.wall_s, budget=report)
+
+
 def make_planner(name: str, **options: Any) -> Planner:
     """Instantiate a registered planner by name with its options."""
-    if not isinstance(name, str) or name not in PLANNERS:
-        raise InvalidValueError("planner", name, f"one of {sorted(PLANNERS)}")
-    module, attr = PLANNERS[name].split(":")
-    cls = getattr(importlib.import_module(module), attr)
-    planner: Planner = cls(**options)
+    planner: Planner = PLANNERS.load(name)(**options)
     return planner

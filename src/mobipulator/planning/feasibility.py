@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator import se2
+from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import MotionChecker
 from mobipulator.planning.reachability import separated
 from mobipulator.robot import Robot
@@ -101,7 +101,7 @@ def goal_standings(
     evaluated = 0
     none = np.zeros((0, 3))
     for level in range(_MAX_LEVELS):
-        if deadline is not None and time.perf_counter() > deadline:
+        if deadline is not None and now() > deadline:
             return StandingSearch("unknown", none, evaluated)
         # The first level in four interleaved parts: most goals have a valid standing, found
         # in the first part.
@@ -139,9 +139,9 @@ def check_task(scenario: Scenario, deadline: float | None = None) -> str | None:
     (:func:`mobipulator.planning.reachability.separated`); no standing of the robot on the sheet
     satisfies every constraint with the sheet at its goal (:func:`goal_standings`; not checked
     when the final robot pose is given, which the checks before cover). Each check after the
-    first is skipped once ``deadline`` (a ``time.perf_counter()`` value) has passed, and the
-    proofs give up when it passes: None then means only that no reason was found in time. The
-    reason is one sentence naming the quantity, its value and what is needed.
+    first is skipped once ``deadline`` (a :func:`~mobipulator.planning.budget.now` value) has
+    passed, and the proofs give up when it passes: None then means only that no reason was found
+    in time. The reason is one sentence naming the quantity, its value and what is needed.
     """
     world, robot = scenario.world, scenario.robot
     m = world.margins
@@ -155,7 +155,7 @@ def check_task(scenario: Scenario, deadline: float | None = None) -> str | None:
         )
 
     def late() -> bool:
-        return deadline is not None and time.perf_counter() > deadline
+        return deadline is not None and now() > deadline
 
     if late():
         return None

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,6 +27,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator import se2
 from mobipulator.geometry import EDGE_NAMES
+from mobipulator.planning.budget import now, uncounted
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.primitives import (
     hand_pivot,
@@ -162,7 +162,7 @@ class BudgetExceeded(Exception):
 
 
 def _check_deadline(deadline: float | None) -> None:
-    if deadline is not None and time.perf_counter() > deadline:
+    if deadline is not None and now() > deadline:
         raise BudgetExceeded
 
 
@@ -348,8 +348,8 @@ def grasp_graph(
 ) -> GraspGraph:
     """The regrasp graph for this robot, sheet size and margins (cached per process).
 
-    Raises :class:`BudgetExceeded` when ``deadline`` (a ``time.perf_counter()`` value) passes
-    while the graph is built; nothing is cached then.
+    Raises :class:`BudgetExceeded` when ``deadline`` (a :func:`~mobipulator.planning.budget.now`
+    value) passes while the graph is built; nothing is cached then.
     """
     key = (
         robot,
@@ -358,7 +358,9 @@ def grasp_graph(
         float(wheel_speed),
     )
     if key not in _CACHE:
-        _CACHE[key] = _build(robot, key[1], world.margins, key[3], deadline)
+        # Not counted against a work budget: a later plan in this process finds it cached.
+        with uncounted():
+            _CACHE[key] = _build(robot, key[1], world.margins, key[3], deadline)
     return _CACHE[key]
 
 
@@ -532,8 +534,16 @@ def deep_grasp_graph(
     pivots, as the first layer) and to the first layer's grasp of the same edge and place by a
     hand slide along the robot's axis (the depth change) where both have the same lateral offset.
     Then every grasp gets its tilted versions (:data:`TILTS`). Cached per process like the first
-    layer; the first layer's grasps keep their indices.
+    layer (and like it not counted against a work budget); the first layer's grasps keep their
+    indices.
     """
+    with uncounted():
+        return _deep_grasp_graph(robot, world, wheel_speed, deadline)
+
+
+def _deep_grasp_graph(
+    robot: Robot, world: World, wheel_speed: float, deadline: float | None
+) -> GraspGraph:
     base = grasp_graph(robot, world, wheel_speed, deadline)
     key = (
         robot,

@@ -19,12 +19,12 @@ not hold (the robot's own constraints are ignored): a test that passes proves no
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator import geometry
+from mobipulator.planning.budget import now
 from mobipulator.world import World
 
 #: Largest number of grid cells; the cell grows on big desks to stay below it.
@@ -38,8 +38,8 @@ def separated(
 ) -> str | None:
     """Why the sheet's goal is unreachable (start and goal in different free regions), or None.
 
-    None also when ``deadline`` (a ``time.perf_counter()`` value) passes first: the proof is
-    then not attempted further, which is never wrong, only less informative.
+    None also when ``deadline`` (a :func:`~mobipulator.planning.budget.now` value) passes first:
+    the proof is then not attempted further, which is never wrong, only less informative.
     """
     if not world.obstacles:
         return None  # the free set is a rectangle (or empty, which check_task reports)
@@ -70,7 +70,7 @@ def separated(
     G = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)  # (nx, ny, 2)
     free = geometry.inside_desk(G, world.desk_size) >= r + m.sheet - relax
     for ob in world.obstacles:
-        if deadline is not None and time.perf_counter() > deadline:
+        if deadline is not None and now() > deadline:
             return None
         V = np.asarray(ob, float)
         lo = np.floor((V.min(0) - need) / h).astype(int)
@@ -94,7 +94,7 @@ def separated(
     seen = np.zeros_like(free)
     seen[si, sj] = True
     while not seen[gi, gj]:
-        if deadline is not None and time.perf_counter() > deadline:
+        if deadline is not None and now() > deadline:
             return None
         grown = seen.copy()
         grown[1:, :] |= seen[:-1, :]

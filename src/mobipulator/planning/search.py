@@ -36,7 +36,6 @@ import heapq
 import itertools
 import math
 import sys
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,9 +50,11 @@ from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import (
     PlanningResult,
     PlanningStatus,
+    budget_clock,
     check_options,
-    check_planning_arguments,
+    finish_result,
 )
+from mobipulator.planning.budget import counts_work, describe_budget, now
 from mobipulator.planning.feasibility import check_task
 from mobipulator.planning.grasps import (
     BudgetExceeded,
@@ -407,12 +408,16 @@ class SearchPlanner:
         self.options = SearchOptions(**opts)
 
     # ------------------------------------------------------------------------------------
-    def plan(self, scenario: Scenario, time_budget: float = 5.0) -> PlanningResult:
-        """Plan for ``scenario`` within ``time_budget`` [s] of wall-clock time."""
-        time_budget = check_planning_arguments(scenario, time_budget)
-        t0 = time.perf_counter()
-        run_ = _Run(self.options, scenario, time_budget, t0)
-        return run_.solve()
+    def plan(
+        self, scenario: Scenario, time_budget: float = 5.0, work_budget: int | None = None
+    ) -> PlanningResult:
+        """Plan for ``scenario`` within ``time_budget`` [s] of wall-clock time or, with
+        ``work_budget``, within that many work units (:mod:`~mobipulator.planning.budget`;
+        ``time_budget`` is then the wall-clock safety cap)."""
+        clock = budget_clock(scenario, time_budget, work_budget)
+        with clock.active():
+            run_ = _Run(self.options, scenario, clock.seconds, now())
+            return finish_result(run_.solve(), clock)
 
 
 class _Run:
@@ -459,7 +464,7 @@ class _Run:
 
     # ------------------------------------------------------------------------------------
     def elapsed(self) -> float:
-        return time.perf_counter() - self.t0
+        return now() - self.t0
 
     def result(
         self,
@@ -601,7 +606,7 @@ class _Run:
         goals (corners, clutter) are easier to leave than to enter."""
         levels = _levels(self.o, self.robot.b)
         final = self.deadline
-        begin = time.perf_counter()
+        begin = now()
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
@@ -611,7 +616,7 @@ class _Run:
             direction, li, share = stages[i]
             i += 1
             stage_end = begin + share * (final - begin)
-            if stage_end <= time.perf_counter() + 0.01 and last is not None:
+            if stage_end <= now() + 0.01 and last is not None:
                 continue  # the first forward stage always runs (it reports its own timeout)
             self.deadline = stage_end
             tried.append(f"{direction} {li}" if direction not in _SHEET_STAGES else direction)
@@ -647,7 +652,7 @@ class _Run:
         )
         status = PlanningStatus.TIMEOUT if timed_out else PlanningStatus.APPROXIMATE
         if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
-            why = f"the time budget of {self.budget:.3g} s ran out; {why}"
+            why = f"{describe_budget(self.budget)} ran out; {why}"
         return dataclasses.replace(last, status=status, reason=why)
 
     def backward(self, level: _Level) -> PlanningResult | None:
@@ -699,7 +704,7 @@ class _Run:
         seed = 0
         moved = False
         tol_p, tol_a = sc.tolerance
-        while time.perf_counter() + 0.05 < self.deadline:
+        while now() + 0.05 < self.deadline:
             ways = routes[seed % len(routes)]
             tr = track(
                 self.robot,
@@ -748,18 +753,18 @@ class _Run:
         # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
         # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
         need = _GRID_SECONDS
-        if "scipy.sparse.csgraph" not in sys.modules:
+        if not counts_work() and "scipy.sparse.csgraph" not in sys.modules:
             need += _SCIPY_IMPORT_SECONDS
-        if self.deadline - time.perf_counter() < 2.0 * need:
+        if self.deadline - now() < 2.0 * need:
             return None
         goal = np.asarray(sc.sheet_goal, float)
         ctg = cost_to_go(sc.world, goal)
         # A tenth of the time is kept for the search on from the closest state.
-        stop = self.deadline - 0.1 * max(self.deadline - time.perf_counter(), 0.0)
+        stop = self.deadline - 0.1 * max(self.deadline - now(), 0.0)
         expansions = 0
         best: SheetSearchResult | None = None
         for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
-            now = time.perf_counter()
+            t = now()
             res = sheet_search(
                 self.robot,
                 sc.world,
@@ -768,7 +773,7 @@ class _Run:
                 goal,
                 sc.tolerance,
                 self.wheel,
-                now + share * max(stop - now, 0.0),
+                t + share * max(stop - t, 0.0),
                 self.checker,
                 ctg=ctg,
                 step_pos=step_pos,
@@ -802,8 +807,8 @@ class _Run:
         )
         sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
         sub.sheet_stages_allowed = False
-        now = time.perf_counter()
-        sub.deadline = min(self.deadline, now + 0.1 * (self.deadline - now) + 0.15)
+        t = now()
+        sub.deadline = min(self.deadline, t + 0.1 * (self.deadline - t) + 0.15)
         res = sub.solve()
         self.expansions += sub.expansions
         self.rejected += sub.rejected
@@ -838,7 +843,7 @@ class _Run:
     def timeout(self, during: str) -> PlanningResult:
         return self.result(
             PlanningStatus.TIMEOUT,
-            f"the time budget of {self.budget:.3g} s ran out while {during}, before any search",
+            f"{describe_budget(self.budget)} ran out while {during}, before any search",
             (),
         )
 
@@ -1012,7 +1017,7 @@ class _Run:
         # (with the analytic expansion to every goal grasp) takes about this long.
         exp_time = 0.01
         while open_:
-            t_exp = time.perf_counter()
+            t_exp = now()
             if t_exp + exp_time > self.deadline:
                 timed_out = True
                 break
@@ -1083,7 +1088,7 @@ class _Run:
                     )
                 if best is None or c < best[0]:
                     best = (c, full, rm.names[gg.k])
-            if time.perf_counter() > self.deadline:
+            if now() > self.deadline:
                 timed_out = best is None
                 break
             # Children: carry arcs and regrasps (validated when popped).
@@ -1129,7 +1134,7 @@ class _Run:
                 step_cost = self.step_cost(node.segs[-1:], segs)
                 child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt, off1)
                 heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
-            exp_time = max(exp_time, time.perf_counter() - t_exp)
+            exp_time = max(exp_time, now() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
             return self.finish(best[1], best[2], stats)
@@ -1137,7 +1142,7 @@ class _Run:
         if timed_out:
             return self.result(
                 PlanningStatus.TIMEOUT,
-                f"the time budget of {self.budget:.3g} s ran out after {self.expansions} "
+                f"{describe_budget(self.budget)} ran out after {self.expansions} "
                 "expansions without reaching the goal; the plan ends at the explored state "
                 "closest to it",
                 partial,
@@ -1161,7 +1166,7 @@ class _Run:
             rp, ra = se2.distance(T, self.sc.robot_goal)
             exact = exact and float(rp) <= tol_p and float(ra) <= tol_a
         # The validator is certified; the simulator double-checks when the budget leaves room.
-        spare = self.t0 + self.budget - time.perf_counter()
+        spare = self.t0 + self.budget - now()
         stats["verified_by_simulator"] = False
         if self.o.verify and spare > 0.1 * self.budget:
             from mobipulator.sim import simulate

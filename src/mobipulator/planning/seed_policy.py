@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 from collections import Counter
 from dataclasses import dataclass, fields
 from typing import Any
@@ -39,9 +38,11 @@ from mobipulator.kinematics import r_RP_of, run_segments, translation_mode_step
 from mobipulator.planning.base import (
     PlanningResult,
     PlanningStatus,
+    budget_clock,
     check_options,
-    check_planning_arguments,
+    finish_result,
 )
+from mobipulator.planning.budget import describe_budget, now
 from mobipulator.planning.feasibility import check_task
 from mobipulator.planning.metrics import segment_counts
 from mobipulator.planning.seed_maneuvers import (
@@ -176,21 +177,21 @@ class _Run:
 
     def time_left(self) -> bool:
         """True while the longest check seen so far still fits before the deadline."""
-        return time.perf_counter() + self.check_cost < self.deadline
+        return now() + self.check_cost < self.deadline
 
     def check_time(self) -> None:
         if not self.time_left():
             raise _Stop(
                 PlanningStatus.TIMEOUT,
-                f"time budget used up after {self.steps} steps with the sheet at "
+                f"{describe_budget(0.0)} used up after {self.steps} steps with the sheet at "
                 f"{_pose_text(self.sheet())}",
             )
 
     def simulate(self, segs: tuple[Segment, ...]) -> SimResult:
-        t = time.perf_counter()
+        t = now()
         plan = Plan(self.robot, segs)
         res = simulate(self.scenario, plan, sample_step=1e9, start=self.state)
-        self.check_cost = max(self.check_cost, time.perf_counter() - t)
+        self.check_cost = max(self.check_cost, now() - t)
         return res
 
     def valid(self, segs: tuple[Segment, ...]) -> bool:
@@ -408,15 +409,23 @@ class SeedPolicy:
         check_options(self.name, options, {f.name for f in fields(SeedPolicyOptions)})
         self.options = SeedPolicyOptions(**options)
 
-    def plan(self, scenario: Scenario, time_budget: float = 10.0) -> PlanningResult:
-        """Plan with the paper's policy within ``time_budget`` [s] of wall-clock time.
+    def plan(
+        self, scenario: Scenario, time_budget: float = 10.0, work_budget: int | None = None
+    ) -> PlanningResult:
+        """Plan with the paper's policy within ``time_budget`` [s] of wall-clock time or, with
+        ``work_budget``, within that many work units (:mod:`~mobipulator.planning.budget`: one
+        per exact check and per step's budget check; ``time_budget`` is then the safety cap).
 
         Returns EXACT (sheet within the tolerance), APPROXIMATE (valid plan, goal not reached),
         STUCK (the next step would break a constraint and no maneuver applies), TIMEOUT or
         INFEASIBLE (:func:`mobipulator.planning.feasibility.check_task`, before any search).
         """
-        time_budget = check_planning_arguments(scenario, time_budget)
-        t0 = time.perf_counter()
+        clock = budget_clock(scenario, time_budget, work_budget)
+        with clock.active():
+            return finish_result(self._plan(scenario, clock.seconds), clock)
+
+    def _plan(self, scenario: Scenario, time_budget: float) -> PlanningResult:
+        t0 = now()
         # Leave room for assembling the result inside the budget.
         run = _Run(scenario, self.options, t0 + 0.97 * time_budget)
         # The feasibility proofs may use half the budget (they give up, claiming nothing, then).
@@ -467,4 +476,4 @@ class SeedPolicy:
             segs,
             {"planner": self.name, "status": status.value, "scenario": scenario.name},
         )
-        return PlanningResult(status, reason, plan, run.state, time.perf_counter() - t0, stats)
+        return PlanningResult(status, reason, plan, run.state, now() - t0, stats)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +32,7 @@ from mobipulator.geometry import inside_desk, rectangle_clearance, rectangle_cor
 from mobipulator.kinematics import (
     desk_sheet,
 )
+from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.sheet_track import LABEL, scaled_step, sheet_steps
 from mobipulator.robot import Robot
@@ -229,7 +229,7 @@ def sheet_search(
     why = "the time ran out"
     found = -1
     while open_:
-        if time.perf_counter() > deadline:
+        if now() > deadline:
             break
         _, _, n = heapq.heappop(open_)
         if ks[n] in closed:

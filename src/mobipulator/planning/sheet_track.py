@@ -23,7 +23,6 @@ the deadline; the search planner finishes from where it stopped
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -37,6 +36,7 @@ from mobipulator.kinematics import (
     sheet_twist_request,
     step,
 )
+from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
@@ -192,7 +192,7 @@ def track(
     last_u = last_ur = 0.0
     since = 0  # steps since the last waypoint was passed
     for _ in range(max_steps):
-        if time.perf_counter() > deadline:
+        if now() > deadline:
             why = "the time ran out"
             break
         if since > stall:

@@ -16,7 +16,8 @@ once the bridge brings ``T`` exactly onto the plan's, the robot ends where plann
 sheet at ``P_final delta^-1``: off its planned end by ``delta`` alone, not amplified. A
 candidate is kept only when the exact simulator runs the whole plan from the estimated start
 without a constraint violation and ends the sheet within the scenario's tolerance; otherwise
-the search planner plans from scratch (a *cold* replan) with the rest of the budget. The
+the planner (the search planner unless another registered one is named) plans from scratch (a
+*cold* replan) with the rest of the budget. The
 result's ``stats["warm_start"]`` says which it was (``"rejoin"`` or ``"cold"``),
 ``stats["rejoin_at_s"]`` where the plan was rejoined.
 
@@ -25,7 +26,6 @@ The search planner is used as it is (a black box): this module is the separate e
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -35,9 +35,16 @@ import numpy as np
 from mobipulator import se2
 from mobipulator.kinematics import segment_states
 from mobipulator.planning import reeds_shepp
-from mobipulator.planning.base import PlanningResult, PlanningStatus
+from mobipulator.planning.base import (
+    PlanningResult,
+    PlanningStatus,
+    budget_clock,
+    finish_result,
+    make_planner,
+)
+from mobipulator.planning.budget import SECONDS_PER_UNIT, now
 from mobipulator.planning.primitives import carry, rear_axle_pose
-from mobipulator.planning.search import SearchOptions, SearchPlanner
+from mobipulator.planning.search import SearchOptions
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.state import State
@@ -202,48 +209,71 @@ def warm_replan(
     *,
     max_checked: int = 3,
     stats: WarmStats | None = None,
+    planner: str = "search",
+    work_budget: int | None = None,
 ) -> PlanningResult:
     """Plan from ``scenario``'s start, first by rejoining ``previous`` (module docstring), else
-    with the search planner from scratch within what is left of ``time_budget`` [s]."""
-    t0 = time.perf_counter()
+    with the registered ``planner`` (:data:`~mobipulator.planning.base.PLANNERS`, options
+    ``planner_options``) from scratch within what is left of the budget: ``time_budget`` [s]
+    of wall-clock time or, with ``work_budget``, that many work units (``time_budget`` is then
+    the wall-clock safety cap; :mod:`~mobipulator.planning.budget`)."""
     opts = dict(planner_options or {})
-    planner = SearchPlanner(**opts)
+    cold_planner = make_planner(planner, **opts)
+    clock = budget_clock(scenario, time_budget, work_budget)
     st = stats if stats is not None else WarmStats()
-    if previous is not None:
-        cands = rejoin_candidates(scenario, previous, planner.options)
-        for c in cands[:max_checked]:
-            if time.perf_counter() - t0 > 0.5 * time_budget:
-                break
-            st.candidates_checked += 1
-            plan = Plan(
-                scenario.robot,
-                c.segments,
-                {"planner": "search", "warm_start": "rejoin", "scenario": scenario.name},
-            )
-            ok, final = _valid(scenario, plan)
-            if ok:
-                st.rejoined += 1
-                spent = time.perf_counter() - t0
-                return PlanningResult(
-                    PlanningStatus.EXACT,
-                    f"rejoined the previous plan at {c.at:.2f} s by a {c.bridge_m * 1000:.0f} mm "
-                    "carry",
-                    plan,
-                    final,
-                    spent,
-                    {
-                        "warm_start": "rejoin",
-                        "rejoin_at_s": c.at,
-                        "bridge_m": c.bridge_m,
-                        "candidates": len(cands),
-                    },
+    with clock.active():
+        t0 = now()
+        if previous is not None:
+            cands = rejoin_candidates(scenario, previous, _bridge_options(opts))
+            for c in cands[:max_checked]:
+                if now() - t0 > 0.5 * clock.seconds:
+                    break
+                st.candidates_checked += 1
+                plan = Plan(
+                    scenario.robot,
+                    c.segments,
+                    {"planner": planner, "warm_start": "rejoin", "scenario": scenario.name},
                 )
-    st.cold += 1
-    left = max(time_budget - (time.perf_counter() - t0), 0.05 * time_budget)
-    res = planner.plan(scenario, time_budget=left)
+                ok, final = _valid(scenario, plan)
+                if ok:
+                    st.rejoined += 1
+                    found = PlanningResult(
+                        PlanningStatus.EXACT,
+                        f"rejoined the previous plan at {c.at:.2f} s by a "
+                        f"{c.bridge_m * 1000:.0f} mm carry",
+                        plan,
+                        final,
+                        0.0,
+                        {
+                            "warm_start": "rejoin",
+                            "rejoin_at_s": c.at,
+                            "bridge_m": c.bridge_m,
+                            "candidates": len(cands),
+                        },
+                    )
+                    return finish_result(found, clock)
+        st.cold += 1
+        left = max(clock.seconds - (now() - t0), 0.05 * clock.seconds)
+    wall_left = max(time_budget - clock.wall_elapsed(), 0.05 * time_budget)
+    if work_budget is None:
+        res = cold_planner.plan(scenario, time_budget=left)
+    else:
+        units = max(1, round(left / SECONDS_PER_UNIT))
+        res = cold_planner.plan(scenario, time_budget=wall_left, work_budget=units)
     stats_out = dict(res.stats)
     stats_out["warm_start"] = "cold"
-    return replace(res, planning_time=time.perf_counter() - t0, stats=stats_out)
+    return replace(res, planning_time=clock.wall_elapsed(), stats=stats_out)
+
+
+def _bridge_options(planner_options: Mapping[str, Any]) -> SearchOptions:
+    """The bridges' carry speed and radius: the planner's ``speed_fraction`` and
+    ``turning_radius`` when it has them (every planner's plan is rejoined the same way)."""
+    keep = {
+        k: planner_options[k]
+        for k in ("speed_fraction", "turning_radius")
+        if planner_options.get(k) is not None
+    }
+    return SearchOptions(**keep)
 
 
 def plan_is_exact_valid(scenario: Scenario, plan: Plan) -> bool:
