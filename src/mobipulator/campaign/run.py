@@ -9,8 +9,8 @@ bad run never ends a campaign. Its rows depend only on its inputs (apart from th
 
 Plans are cached per process, keyed by the scenario data the planner sees (everything but the
 ``[physics]`` and ``[sensing]`` tables), the planner and its budget: runs that vary only the
-physics or the camera re-use one plan. Planning is deterministic when it finishes within its
-budget, so the cache changes no result.
+physics or the camera re-use one plan. Planning is bounded by work, not by the wall clock
+(:mod:`mobipulator.planning.budget`), so it is deterministic and the cache changes no result.
 
 The run's own seed (``RunTask.seed``) seeds the Physics' slip noise and the simulated camera,
 unless the spec varies ``physics.seed`` or ``sensing.seed`` itself.
@@ -196,6 +196,9 @@ WALL_TIME_COLUMNS = ("planning_time_s", "wall_time_s")
 
 _plan_cache: OrderedDict[str, Any] = OrderedDict()
 _PLAN_CACHE_SIZE = 32
+#: [s] the wall-clock safety cap of a campaign's plan (its budget is work: time_budget's worth
+#: of work units); far above what the work takes, so that only a stalled worker reaches it.
+PLAN_WALL_CAP_S = 600.0
 
 
 def _empty_result() -> dict[str, Any]:
@@ -341,6 +344,7 @@ def clear_plan_cache() -> None:
 
 def _plan(task: RunTask, data: dict[str, Any], scenario: Scenario) -> Any:
     from mobipulator.planning.base import make_planner
+    from mobipulator.planning.budget import SECONDS_PER_UNIT
 
     seen = {k: v for k, v in data.items() if k not in ("physics", "sensing")}
     blob = json.dumps([seen, task.planner, task.time_budget], sort_keys=True, default=str)
@@ -349,7 +353,10 @@ def _plan(task: RunTask, data: dict[str, Any], scenario: Scenario) -> Any:
     if hit is not None:
         _plan_cache.move_to_end(key)
         return hit
-    result = make_planner(task.planner).plan(scenario, time_budget=task.time_budget)
+    # A work budget: the same plan, hence the same row, on any worker at any load.
+    work = max(1, round(task.time_budget / SECONDS_PER_UNIT))
+    cap = max(PLAN_WALL_CAP_S, task.time_budget)
+    result = make_planner(task.planner).plan(scenario, time_budget=cap, work_budget=work)
     _plan_cache[key] = result
     if len(_plan_cache) > _PLAN_CACHE_SIZE:
         _plan_cache.popitem(last=False)

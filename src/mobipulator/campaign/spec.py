@@ -146,8 +146,9 @@ class CampaignSpec:
             ``numpy.random.default_rng([seed, i, j])``.
         planner: a registered planner (``search`` or ``seed``).
         modes: the modes every run is executed in (same sampled parameters for each mode).
-        time_budget: [s] planning budget of each run; planning must finish within it for the
-            results to be the same on every machine, so it is generous.
+        time_budget: [s] planning budget of each run, planned as that many seconds' worth of
+            work units (:mod:`mobipulator.planning.budget`): the same plans, hence the same
+            table, on every machine at any load.
         retries: how many times a run whose worker died is started again before it is
             recorded as an error.
         vary: the varied keys, in sorted key order (the order they are drawn in).

@@ -78,8 +78,9 @@ from mobipulator.kinematics import (
     wheel_speeds_for_sheet_velocity,
 )
 from mobipulator.physics import Physics
-from mobipulator.planning.base import PlanningStatus
-from mobipulator.planning.search import SearchOptions, SearchPlanner
+from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
+from mobipulator.planning.budget import SECONDS_PER_UNIT
+from mobipulator.planning.search import SearchOptions
 from mobipulator.planning.warm import PreviousPlan, warm_replan
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -93,7 +94,16 @@ class ExecutorOptions:
 
     Attributes:
         control_step_s: [s] one control step.
-        plan_budget_s, replan_budget_s: [s] wall-clock budget of the first plan and of a replan.
+        plan_budget_s, replan_budget_s: [s] budget of the first plan and of a replan: with
+            ``budget_kind`` "work" (default) planned as that many seconds' worth of work units
+            (``budget_s / SECONDS_PER_UNIT``, :mod:`mobipulator.planning.budget`), so a seeded
+            run gives the same plans, hence the same result, at any load; with "time" as
+            wall-clock seconds.
+        budget_kind: "work" or "time", see above.
+        wall_cap_s: [s] with work budgets, the wall-clock safety cap of each plan (at least
+            its budget).
+        planner_name: the registered planner (:data:`~mobipulator.planning.base.PLANNERS`)
+            the first plan and the cold replans use.
         max_replans: replans allowed before the run stops, not counting those after which
             the sheet had come ``replan_progress_m`` closer to its goal (position plus 0.1 m
             per radian) than at the plan before.
@@ -159,8 +169,8 @@ class ExecutorOptions:
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
         tracking: the feedback gains.
         estimator: the estimator's options.
-        planner: options of the search planner (its ``SearchOptions`` fields); by default
-            carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
+        planner: options of the planner (the search planner's ``SearchOptions`` fields); by
+            default carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
     """
 
     control_step_s: float = 0.02
@@ -202,12 +212,19 @@ class ExecutorOptions:
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
+    budget_kind: str = "work"
+    wall_cap_s: float = 120.0
+    planner_name: str = "search"
 
     def __post_init__(self) -> None:
+        if self.budget_kind not in BUDGET_KINDS:
+            raise InvalidValueError("budget_kind", self.budget_kind, " or ".join(BUDGET_KINDS))
+        PLANNERS.entry(self.planner_name)  # refuses an unknown planner, naming the choices
         positive = (
             "control_step_s",
             "plan_budget_s",
             "replan_budget_s",
+            "wall_cap_s",
             "tube_position_m",
             "tube_angle_rad",
             "uncertainty_bound_m",
@@ -274,6 +291,9 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 #: How the corrective phase moves: by the hands alone (the feet stand still), falling back on
 #: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
 CORRECTION_MOVES = ("hands", "four-wheel")
+
+#: What bounds the executor's plans (ExecutorOptions.budget_kind).
+BUDGET_KINDS = ("work", "time")
 
 #: How the estimator predicts slip (ExecutorOptions.predict_slip).
 SLIP_MODELS = ("auto", "friction", "none")
@@ -411,8 +431,18 @@ def planning_scenario(scenario: Scenario, start: State, margin: float) -> Scenar
 
 
 def planner_options(options: ExecutorOptions) -> dict[str, Any]:
-    """The search planner's options the executor plans with."""
+    """The planner's options the executor plans with (the search planner's carry speed is
+    ``speed_fraction``; another planner gets ``options.planner`` as it is)."""
+    if options.planner_name != "search":
+        return dict(options.planner)
     return {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+
+
+def plan_budget(options: ExecutorOptions, budget_s: float) -> tuple[float, int | None]:
+    """(wall-clock seconds, work units or None) of a plan with budget ``budget_s`` [s]."""
+    if options.budget_kind == "time":
+        return budget_s, None
+    return max(options.wall_cap_s, budget_s), max(1, round(budget_s / SECONDS_PER_UNIT))
 
 
 def _plan(
@@ -429,14 +459,16 @@ def _plan(
     ``radius_scale`` multiplies the planner's turning radius."""
     sc = planning_scenario(scenario, start, margin)
     opts = planner_options(options)
-    if radius_scale != 1.0:
+    if radius_scale != 1.0 and options.planner_name == "search":
         base = float(opts.get("turning_radius", SearchOptions.turning_radius))
         opts["turning_radius"] = base * radius_scale
     t0 = wallclock.perf_counter()
+    wall, work = plan_budget(options, budget)
+    name = options.planner_name
     if previous is not None:
-        result = warm_replan(sc, previous, budget, opts)
+        result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
     else:
-        result = SearchPlanner(**opts).plan(sc, time_budget=budget)
+        result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
