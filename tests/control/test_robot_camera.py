@@ -13,7 +13,7 @@ from test_rendered_camera import _require_opencv
 
 from mobipulator import se2
 from mobipulator.control.executor import RunStopped
-from mobipulator.control.robot_link import ClockedSensor, WorldClock
+from mobipulator.hardware.robot_link import ClockedSensor, WorldClock
 from mobipulator.perception.sources import Frame, FrameSource
 
 
@@ -45,7 +45,7 @@ def wait_for(feed: ClockedSensor, timeout_s: float = 30.0) -> None:
 def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> None:
     _require_opencv()
     from mobipulator.control.rendered_camera import scenario_camera, scenario_layout
-    from mobipulator.control.robot_camera import TrackerCamera
+    from mobipulator.hardware.robot_camera import TrackerCamera
     from mobipulator.perception.render import SyntheticCamera
     from mobipulator.perception.tracker import Tracker
 
@@ -79,8 +79,8 @@ def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> 
 
 
 def test_a_camera_delay_out_of_range_is_refused() -> None:
-    from mobipulator.control.robot_camera import TrackerCamera
     from mobipulator.errors import InvalidValueError
+    from mobipulator.hardware.robot_camera import TrackerCamera
 
     with pytest.raises(InvalidValueError, match="delay_s"):
         TrackerCamera(RenderedStream([]), None, ClockedSensor(0.001, 0.01), "x", -0.1)  # type: ignore[arg-type]

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from mobipulator.control.executor import RunStopped
-from mobipulator.control.robot_link import ClockedSensor, PulseTable, WindowOptions, WorldClock
 from mobipulator.errors import InvalidValueError
 from mobipulator.hardware.calibration import (
     nominal_calibration,
     pulses_to_wheel_speeds,
     wheel_speeds_to_pulses,
 )
+from mobipulator.hardware.robot_link import ClockedSensor, PulseTable, WindowOptions, WorldClock
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
 
 

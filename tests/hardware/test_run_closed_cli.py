@@ -16,9 +16,9 @@ from mobipulator.cli import main, robot_closed
 from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.result import sheet_goal_error
 from mobipulator.control.tracking import PlanReference
-from mobipulator.control.virtual_world import VirtualWorld
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import save_calibration
+from mobipulator.hardware.virtual_world import VirtualWorld
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import load_scenario
 from mobipulator.schedule import Plan, Segment, save_plan

@@ -1,6 +1,6 @@
 """The closed loop on the simulated Uno: the firmware's pulses move a simulated desk in wall time.
 
-The virtual world (mobipulator.control.virtual_world) turns its model servos by the pulse widths
+The virtual world (mobipulator.hardware.virtual_world) turns its model servos by the pulse widths
 the firmware outputs and moves an ideal-model world with their speeds; a simulated camera watches
 that world. The host calibration is exact for the nominal servos; the world's servos are 10 %
 off it, so an open-loop run misses the goal. Assertions are on the world's TRUE state.
@@ -19,21 +19,21 @@ import pytest
 
 from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.result import RunStatus, sheet_goal_error
-from mobipulator.control.robot_link import (
-    RobotLinkPhysics,
-    RunLog,
-    WindowOptions,
-    run_robot_closed_loop,
-)
-from mobipulator.control.virtual_world import VirtualWorld
 from mobipulator.errors import HardwareError
 from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
 from mobipulator.hardware.driver import RunSettings, run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.robot_link import (
+    RobotLinkPhysics,
+    RunLog,
+    WindowOptions,
+    run_robot_closed_loop,
+)
 from mobipulator.hardware.simavr import F_CPU_HZ
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+from mobipulator.hardware.virtual_world import VirtualWorld
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State

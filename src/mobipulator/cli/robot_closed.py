@@ -1,6 +1,6 @@
 """``mobipulator robot run-closed``: the closed loop on the real robot, through a real camera.
 
-The executor of ``mobipulator run`` over the robot link (mobipulator.control.robot_link): the
+The executor of ``mobipulator run`` over the robot link (mobipulator.hardware.robot_link): the
 camera (``--device``, tracked with ``--layout``) gives the start and every measurement, the
 servo calibration turns the executor's wheel speeds into pulse widths, sent one window at a time.
 
@@ -37,8 +37,8 @@ def open_camera(args: argparse.Namespace, scenario: Scenario) -> tuple[Any, Call
     """The tracker on ``--device`` in its thread, feeding a clocked sensor whose measurement
     noise is the scenario's ``[sensing]`` position and angle noise; and what closes it. (A test
     replaces this function to put the simulated camera of a virtual world in the loop.)"""
-    from mobipulator.control.robot_camera import TrackerCamera
-    from mobipulator.control.robot_link import ClockedSensor
+    from mobipulator.hardware.robot_camera import TrackerCamera
+    from mobipulator.hardware.robot_link import ClockedSensor
     from mobipulator.perception.layout import load_layout
     from mobipulator.perception.sources import open_source
     from mobipulator.perception.tracker import Tracker, TrackOptions
@@ -74,7 +74,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     from mobipulator.cli.robot import _band, _calibration, _connected, _stops
     from mobipulator.cli.run import print_run
     from mobipulator.control.result import RunStatus
-    from mobipulator.control.robot_link import RunLog, WindowOptions, run_robot_closed_loop
+    from mobipulator.hardware.robot_link import RunLog, WindowOptions, run_robot_closed_loop
 
     # Everything is checked before the camera and the port open (opening resets an Uno).
     if args.log:

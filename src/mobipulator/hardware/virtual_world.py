@@ -9,7 +9,7 @@ default, or the friction model) with those wheel speeds, in the simulator's time
 :class:`~mobipulator.control.sensor.SimulatedCamera` (the scenario's ``[sensing]`` table: rate,
 latency, noise, dropout, a blackout) watches that world; its frames are stamped with the
 monotonic time they were taken and handed to a
-:class:`~mobipulator.control.robot_link.ClockedSensor`, as the tracker's thread does with a real
+:class:`~mobipulator.hardware.robot_link.ClockedSensor`, as the tracker's thread does with a real
 camera. So ``robot run-closed`` and ``robot run`` drive it exactly as they drive the robot: over
 the serial port, in wall time; and the world's TRUE state is known to judge them.
 
@@ -26,8 +26,8 @@ from types import TracebackType
 
 import numpy as np
 
-from mobipulator.control.robot_link import ClockedSensor
 from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.hardware.robot_link import ClockedSensor
 from mobipulator.hardware.simavr import PtyBridge, SimulatedUno
 from mobipulator.hardware.virtual_robot import ServoModels, ServoModelSettings
 from mobipulator.physics import Physics

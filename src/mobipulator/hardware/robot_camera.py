@@ -3,7 +3,7 @@
 :class:`TrackerCamera` reads frames from a :class:`~mobipulator.perception.sources.FrameSource`
 (a V4L2 device, as ``mobipulator track --device``), tracks each with the layout's
 :class:`~mobipulator.perception.tracker.Tracker` and hands the poses to a
-:class:`~mobipulator.control.robot_link.ClockedSensor`, stamped with the monotonic time the frame
+:class:`~mobipulator.hardware.robot_link.ClockedSensor`, stamped with the monotonic time the frame
 was read less the camera's own delay (taken) and the time its poses were ready (available):
 the executor fuses them at the first and sees them at the second, as with the simulated
 camera's latency.
@@ -19,8 +19,8 @@ from __future__ import annotations
 import threading
 import time
 
-from mobipulator.control.robot_link import ClockedSensor
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.hardware.robot_link import ClockedSensor
 from mobipulator.perception.sources import FrameSource
 from mobipulator.perception.tracker import Tracker
 
