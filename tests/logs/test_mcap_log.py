@@ -19,8 +19,8 @@ from mobipulator import se2
 from mobipulator.cli import main
 from mobipulator.control.executor import run_closed_loop
 from mobipulator.control.result import RunResult
-from mobipulator.control.robot_link import RunLog, write_result_log
 from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.hardware.robot_link import RunLog, write_result_log
 from mobipulator.logs.reader import LogContents, log_info, read_log, run_from_log
 from mobipulator.logs.recorder import HostTime, RunRecorder, WorldTime, open_run_log
 from mobipulator.scenario import default_scenario

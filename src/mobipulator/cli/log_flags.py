@@ -2,7 +2,7 @@
 
 The suffix of ``--log`` picks the format: ``.mcap`` the MCAP log of :mod:`mobipulator.logs`
 (written as the run goes), ``.jsonl`` the JSON-lines run log of
-:class:`~mobipulator.control.robot_link.RunLog`.
+:class:`~mobipulator.hardware.robot_link.RunLog`.
 """
 
 from __future__ import annotations

@@ -89,7 +89,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         recorder.finish(result, physics.time, extra)
         recorder.close(result)
     if log_kind == "jsonl":
-        from mobipulator.control.robot_link import RunLog, write_result_log
+        from mobipulator.hardware.robot_link import RunLog, write_result_log
 
         run_log = RunLog.open(args.log)
         try:

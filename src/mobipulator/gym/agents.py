@@ -2,7 +2,8 @@
 
 :class:`PlannerAgent` plans once at the start of an episode with a planner of
 :data:`mobipulator.planning.base.PLANNERS` ("search": the default Hybrid A*; "seed": the seed
-paper's policy), from the task the environment drew, and then follows the plan: each step it
+paper's policy), from the task the environment drew (its margins widened as the executor
+widens them), and then follows the plan: each step it
 takes the plan's wheel speeds at that time, corrected by the executor's tracking law
 (:func:`mobipulator.control.tracking.tracking_wheel_speeds`) from the true state the
 observation gives (so slip does not add up), limited to the robot's speed. After the plan, it
@@ -18,15 +19,19 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.control.executor import ExecutorOptions, planner_options
+from mobipulator.control.executor import (
+    ExecutorOptions,
+    plan_budget,
+    planner_options,
+    planning_scenario,
+)
 from mobipulator.control.tracking import (
     PlanReference,
     TrackingGains,
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError
-from mobipulator.planning.base import PLANNERS, make_planner
+from mobipulator.planning.base import make_planner
 from mobipulator.state import State
 
 
@@ -44,23 +49,24 @@ class PlannerAgent:
 
     Args:
         planner: a name of :data:`~mobipulator.planning.base.PLANNERS`.
-        budget_s: [s] the planner's wall-clock budget.
+        budget_s: [s] the planner's budget, as the executor counts it (work units worth that
+            many seconds, under its wall-clock cap: :func:`~mobipulator.control.executor.
+            plan_budget`).
         tracking: correct the plan's speeds from the observation (False: the plan open loop).
-        options: the planner's options; for "search" by default the closed-loop executor's
-            (:func:`~mobipulator.control.executor.planner_options`: wider carry arcs, which
-            skid less, and a speed margin for the feedback).
+        options: the planner's options; by default the closed-loop executor's
+            (:func:`~mobipulator.control.executor.planner_options`; for "search": wider carry
+            arcs, which skid less, and a speed margin for the feedback).
     """
 
     def __init__(
         self, planner: str = "search", budget_s: float = 5.0, tracking: bool = True, **options: Any
     ) -> None:
-        if planner not in PLANNERS:
-            raise InvalidValueError("planner", planner, f"one of {sorted(PLANNERS)}")
+        executor = ExecutorOptions(planner_name=planner)  # refuses an unknown planner
         self.name = planner
-        if planner == "search" and not options:
-            options = planner_options(ExecutorOptions())
-        self.planner = make_planner(planner, **options)
-        self.budget_s = float(budget_s)
+        self.planner = make_planner(planner, **(options or planner_options(executor)))
+        # Planned in work units as the executor plans (the same plan at any load).
+        self.wall_s, self.work = plan_budget(executor, float(budget_s))
+        self.margin_m = executor.plan_margin_m
         self.tracking = tracking
         self.gains = TrackingGains()
         self.ref: PlanReference | None = None
@@ -71,11 +77,16 @@ class PlannerAgent:
         task = env.unwrapped.task
         self.task = task
         self.ref = None
-        result = self.planner.plan(task, self.budget_s)
-        self.planned = result.succeeded
-        if result.succeeded:
-            start = State(np.asarray(task.robot_start, float), task.shape_start)
-            self.ref = PlanReference(result.plan, start)
+        start = State(np.asarray(task.robot_start, float), task.shape_start)
+        # As the executor plans: margins widened by plan_margin_m, so that following the plan
+        # in steps does not graze a boundary; the task's own margins when that finds nothing.
+        for margin in (self.margin_m, 0.0):
+            sc = planning_scenario(task, start, margin)
+            result = self.planner.plan(sc, time_budget=self.wall_s, work_budget=self.work)
+            if result.succeeded:
+                self.ref = PlanReference(result.plan, start)
+                break
+        self.planned = self.ref is not None
         return self.planned
 
     def act(self, obs: np.ndarray, time_s: float) -> np.ndarray:

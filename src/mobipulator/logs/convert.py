@@ -1,6 +1,6 @@
 """Today's JSON-lines run logs (``robot run-closed --log FILE.jsonl``) as MCAP.
 
-Each line of a :class:`~mobipulator.control.robot_link.RunLog` becomes the message of
+Each line of a :class:`~mobipulator.hardware.robot_link.RunLog` becomes the message of
 :mod:`mobipulator.logs.recorder` that carries the same fact, stamped with the line's world time
 ``t``: ``command`` -> ``/wheels/commanded`` (and the speeds the pulses give on
 ``/wheels/sent``); ``measurement`` -> ``/camera/measurement`` and, when both poses were seen,
