@@ -104,6 +104,13 @@ def _mounting(text: str) -> dict[int, int]:
 def _check_log(args: argparse.Namespace) -> None:
     """Refuse an unwritable ``--log`` before the port is opened (opening resets an Uno)."""
     if getattr(args, "log", None):
+        if Path(args.log).suffix.lower() == ".mcap":
+            raise InvalidValueError(
+                "--log",
+                args.log,
+                "a JSON-lines frame log (an MCAP log of a run: "
+                "`robot run-closed --log FILE.mcap`, docs/logs.md)",
+            )
         check_output_file(args.log, "--log")
 
 
