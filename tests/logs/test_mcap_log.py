@@ -222,6 +222,15 @@ def test_log_convert_turns_the_json_lines_log_into_mcap(recorded, tmp_path, caps
     assert not (tmp_path / "bad.mcap").exists()
 
 
+def test_run_log_jsonl_is_the_json_lines_run_log(tmp_path, capsys) -> None:
+    path = tmp_path / "run.jsonl"
+    assert main(["run", "default", "--open-loop", "--log", str(path), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    lines = [json.loads(line) for line in path.read_text().splitlines()]
+    assert {"estimate", "plan", "event", "result"} <= {rec["kind"] for rec in lines}
+    assert lines[-1]["kind"] == "result" and lines[-1]["final"] == doc["final"]
+
+
 @pytest.mark.parametrize(
     ("argv", "named"),
     [

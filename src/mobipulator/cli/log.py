@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 from pathlib import Path
 from typing import Any
 
@@ -39,12 +38,7 @@ def cmd_log_info(args: argparse.Namespace) -> int:
     if out is None:
         print("  outcome: none (the run did not finish while this log was written)")
     else:
-        err = out.get("goal_error", {})
-        print(
-            f"  outcome: {out.get('status')} — {out.get('reason')} "
-            f"({err.get('position_m', math.nan) * 1000:.2f} mm, "
-            f"{err.get('angle_deg', math.nan):.2f} deg)"
-        )
+        print(f"  outcome: {out.get('status')} — {out.get('reason')}")
     return EXIT_OK
 
 
