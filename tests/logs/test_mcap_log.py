@@ -299,3 +299,32 @@ def default_state():  # type: ignore[no-untyped-def]
 
     sc = default_scenario()
     return State(np.asarray(sc.robot_start, float), sc.shape_start)
+
+
+def test_ctrl_c_during_a_run_leaves_a_closed_log_without_an_outcome(tmp_path, monkeypatch, capsys):
+    from mobipulator.cli import run as run_cli
+
+    real = run_cli.run_closed_loop
+
+    class Interrupting:
+        def __init__(self, inner):  # type: ignore[no-untyped-def]
+            self.inner, self.samples = inner, 0
+
+        def __getattr__(self, name):  # type: ignore[no-untyped-def]
+            return getattr(self.inner, name)
+
+        def sample(self, *a):  # type: ignore[no-untyped-def]
+            self.samples += 1
+            if self.samples > 30:
+                raise KeyboardInterrupt
+            self.inner.sample(*a)
+
+    def run(sc, physics, sensor, options, observer):  # type: ignore[no-untyped-def]
+        return real(sc, physics, sensor, options, observer=Interrupting(observer))
+
+    monkeypatch.setattr(run_cli, "run_closed_loop", run)
+    path = tmp_path / "cut.mcap"
+    assert main(["run", "default", "--log", str(path)]) == 130
+    c = read_log(path)
+    assert c.complete and c.of("/outcome") == []  # closed with its summary, no outcome
+    assert len(c.of("/estimate/sheet")) == 30

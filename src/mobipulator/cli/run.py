@@ -49,6 +49,28 @@ def print_run(result: RunResult, out: Any = None) -> None:
         print(f"  {e.time:8.2f} s  {e.kind:14s} {e.detail}", file=out)
 
 
+def _execute(
+    args: argparse.Namespace, sc: Any, physics: Any, options: ExecutorOptions, recorder: Any
+) -> RunResult:
+    """The run of ``mobipulator run``: open loop, or closed through the chosen camera."""
+    if args.open_loop:
+        return run_open_loop(sc, physics, options, observer=recorder)
+    sensor: Sensor
+    if args.camera == "render":
+        from mobipulator.control.rendered_camera import (
+            RenderedCamera,
+            scenario_camera,
+            scenario_layout,
+        )
+
+        sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+        if args.log_images and recorder is not None:
+            record_images(recorder, sensor)
+    else:
+        sensor = SimulatedCamera(physics, sc.sensing)
+    return run_closed_loop(sc, physics, sensor, options, observer=recorder)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     if args.plot is not None:
         check_output_file(args.plot, "--plot")
@@ -63,23 +85,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     options = ExecutorOptions(warm_start=args.warm_replans)
     mode = "open" if args.open_loop else "closed"
     recorder = open_recorder(args, sc, physics, mode=mode, physics_name=model)
-    if args.open_loop:
-        result = run_open_loop(sc, physics, options, observer=recorder)
-    else:
-        sensor: Sensor
-        if args.camera == "render":
-            from mobipulator.control.rendered_camera import (
-                RenderedCamera,
-                scenario_camera,
-                scenario_layout,
-            )
-
-            sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
-            if args.log_images and recorder is not None:
-                record_images(recorder, sensor)
-        else:
-            sensor = SimulatedCamera(physics, sc.sensing)
-        result = run_closed_loop(sc, physics, sensor, options, observer=recorder)
+    try:
+        result = _execute(args, sc, physics, options, recorder)
+    except BaseException:
+        # Ctrl-C or a crash: the log keeps what was recorded, closed (no outcome).
+        if recorder is not None:
+            recorder.close()
+        raise
     extra = {
         "scenario": sc.name,
         "physics": model,
