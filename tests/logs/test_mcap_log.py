@@ -328,3 +328,34 @@ def test_ctrl_c_during_a_run_leaves_a_closed_log_without_an_outcome(tmp_path, mo
     c = read_log(path)
     assert c.complete and c.of("/outcome") == []  # closed with its summary, no outcome
     assert len(c.of("/estimate/sheet")) == 30
+
+
+def test_log_images_records_each_rendered_frame_as_a_jpeg(tmp_path) -> None:
+    import cv2
+
+    from mobipulator.cli.log_flags import record_images
+    from mobipulator.control.rendered_camera import (
+        RenderedCamera,
+        scenario_camera,
+        scenario_layout,
+    )
+
+    sc = default_scenario()
+    physics = physics_for(sc, "ideal")
+    camera = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+    rec = open_run_log(tmp_path / "img.mcap", sc, physics, mode="closed", physics_name="ideal")
+    record_images(rec, camera)
+    frames = []
+    camera.renderer.render = lambda state, rng, _r=camera.renderer.render: (
+        frames.append(_r(state, rng)) or frames[-1]
+    )
+    m = camera.measure(0.25, physics.state, np.zeros(6))
+    rec.close()
+    c = read_log(tmp_path / "img.mcap")
+    (image,) = c.of("/camera/image")
+    assert image.format == "jpeg" and image.timestamp.nanos == 250_000_000
+    decoded = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert decoded.shape[:2] == frames[0].shape[:2]
+    # JPEG at quality 80 of the rendered frame: close, not equal.
+    diff = np.abs(decoded.astype(float) - frames[0].astype(float)).mean()
+    assert diff < 3.0 and m is not None
