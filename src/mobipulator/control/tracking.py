@@ -77,6 +77,13 @@ class PlanReference:
     def final(self) -> State:
         return State(self.T[-1].copy(), self.S[-1].copy())
 
+    def sampled(self, step_s: float) -> list[State]:
+        """The reference at most ``step_s`` [s] apart from the start to the end (both included):
+        the planned path, to draw."""
+        n = max(2, math.ceil(self.duration / step_s) + 1)
+        taus = np.linspace(0.0, self.duration, n)[:-1]
+        return [self.at(float(tau))[0] for tau in taus] + [self.final]
+
     def at(self, tau: float) -> tuple[State, FloatArray]:
         """The reference state at ``tau`` [s] and the plan's wheel speeds there (zero after)."""
         n = len(self.segments)

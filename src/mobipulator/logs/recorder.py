@@ -232,10 +232,7 @@ PLAN_PATH_STEP_S = 0.1
 
 def plan_paths(plan: Plan, start: State) -> tuple[FloatArray, FloatArray]:
     """(robot (N, 2), sheet (N, 2)) [m] centre paths of ``plan`` from ``start``."""
-    ref = PlanReference(plan, start)
-    n = max(2, math.ceil(ref.duration / PLAN_PATH_STEP_S) + 1)
-    states = [ref.at(float(tau))[0] for tau in np.linspace(0.0, ref.duration, n)[:-1]]
-    states.append(ref.final)
+    states = PlanReference(plan, start).sampled(PLAN_PATH_STEP_S)
     robot = np.array([s.T_desk_robot[:2] for s in states])
     sheet = np.array([s.T_desk_sheet[:2] for s in states])
     return robot, sheet

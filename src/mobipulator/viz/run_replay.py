@@ -105,9 +105,7 @@ def _plan_path(result: RunResult, i: int) -> dict[str, Any]:
     t, plan = result.plans[i]
     start = result.plan_starts[i]
     ref = PlanReference(plan, start)
-    n = max(2, math.ceil(ref.duration / PLAN_PATH_STEP_S) + 1)
-    taus = np.linspace(0.0, ref.duration, n)
-    states = [ref.at(float(tau))[0] for tau in taus[:-1]] + [ref.final]
+    states = ref.sampled(PLAN_PATH_STEP_S)
     return {
         "time": float(t),
         "duration": float(ref.duration),
