@@ -170,6 +170,13 @@ def test_a_run_killed_half_way_leaves_a_log_that_reads(tmp_path) -> None:
     assert info.outcome is None and not info.complete
     rebuilt, _ = run_from_log(c)
     assert rebuilt.status.value == "failed" and "without the run's outcome" in rebuilt.reason
+    # `log recover` copies it into a complete file, message for message.
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["log", "recover", str(path), "-o", str(fixed)]) == 0
+    r = read_log(fixed)
+    assert r.complete and r.problem is None and r.metadata == c.metadata
+    assert {t: len(v) for t, v in r.messages.items()} == {t: len(v) for t, v in c.messages.items()}
+    np.testing.assert_array_equal(poses(r, "/tf/true", "sheet"), got)
     # `view --log` draws it: the picture and the replay page of the run up to where it died.
     assert main(["view", "--log", str(path), "-o", str(tmp_path / "v"), "--quiet"]) == 1
     assert (tmp_path / "v" / "run.png").stat().st_size > 10_000

@@ -57,13 +57,26 @@ def cmd_log_convert(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_log_recover(args: argparse.Namespace) -> int:
+    from mobipulator.logs.reader import recover_log
+
+    if Path(args.output).resolve() == Path(args.file).resolve():
+        raise InvalidValueError("--output", str(args.output), "another file than FILE")
+    check_output_file(args.output, "--output")
+    count, problem = recover_log(args.file, args.output)
+    where = f"{args.file} {problem}" if problem else f"{args.file} was complete"
+    print(f"{args.output}: {count} messages, with summary and index ({where})")
+    return EXIT_OK
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "log",
         help="look into an MCAP run log, convert a JSON-lines log to MCAP",
         description="Run logs: `info` summarises an MCAP log (also one still being written or "
         "cut short: it reads up to the last complete chunk); `convert` turns the JSON-lines "
-        "log of `robot run-closed --log FILE.jsonl` into MCAP. docs/logs.md.",
+        "log of `robot run-closed --log FILE.jsonl` into MCAP; `recover` copies what a log cut "
+        "short holds into a complete file (for tools that need its index). docs/logs.md.",
     )
     ls = p.add_subparsers(dest="log_command", metavar="SUBCOMMAND")
     ls.required = True
@@ -84,3 +97,10 @@ def register(sub: Any) -> None:
         "(default: the default scenario)",
     )
     conv.set_defaults(handler=cmd_log_convert)
+    rec = ls.add_parser(
+        "recover",
+        help="copy what a cut-short log holds into a complete MCAP file (summary and index)",
+    )
+    rec.add_argument("file", metavar="FILE.mcap")
+    rec.add_argument("-o", "--output", type=_mcap_path, required=True, metavar="OUT.mcap")
+    rec.set_defaults(handler=cmd_log_recover)

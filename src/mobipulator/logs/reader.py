@@ -16,13 +16,15 @@ import json
 import math
 import tomllib
 from collections import defaultdict
+from collections.abc import Iterator
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from mobipulator import se2
+from mobipulator import __version__, se2
+from mobipulator.atomic import atomic_path
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
     RunEvent,
@@ -70,6 +72,53 @@ class LogContents:
         return self.metadata.get(RUN_METADATA, {})
 
 
+@dataclass
+class _Walk:
+    """Where :func:`_records` stopped: at the footer (``complete``) or at ``problem``."""
+
+    complete: bool = False
+    problem: str | None = None
+
+
+def _records(path: str | Path, walk: _Walk) -> Iterator[Any]:
+    """The records of an MCAP file in order, up to its footer or its torn end (``walk`` says).
+
+    Raises:
+        InvalidValueError: the file cannot be opened, or its first records are not MCAP.
+    """
+    from mcap.exceptions import InvalidMagic
+    from mcap.records import Footer
+    from mcap.stream_reader import StreamReader
+
+    try:
+        f = Path(path).open("rb")
+    except OSError as exc:
+        raise InvalidValueError("(file)", str(path), f"{ACCEPTED} ({exc.strerror})") from None
+    with f:
+        records = StreamReader(f, record_size_limit=1 << 30).records
+        seen = 0
+        while True:
+            try:
+                rec = next(records)
+            except StopIteration:
+                return
+            except InvalidMagic:
+                raise InvalidValueError(
+                    "(file)", str(path), f"{ACCEPTED} (it does not start with MCAP's magic)"
+                ) from None
+            except Exception as exc:  # a torn chunk: mcap, zstd and struct raise their own kinds
+                if seen < 2:  # not even a header and a record after it
+                    raise InvalidValueError(
+                        "(file)", str(path), f"{ACCEPTED} (its first records do not read)"
+                    ) from None
+                walk.problem = f"stopped at byte {f.tell()}: {type(exc).__name__} {exc}".strip()
+                return
+            seen += 1
+            if isinstance(rec, Footer):
+                walk.complete = True
+            yield rec
+
+
 def read_log(path: str | Path) -> LogContents:
     """Read and decode every message of the log ``path`` (see the module docstring).
 
@@ -78,80 +127,89 @@ def read_log(path: str | Path) -> LogContents:
             message that its schema does not decode.
     """
     msg.require_logs()
-    from mcap.exceptions import InvalidMagic, McapError
-    from mcap.records import Channel, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message, Metadata, Schema
     from mcap_protobuf.decoder import DecoderFactory
 
-    p = Path(path)
-    out = LogContents(p)
+    out = LogContents(Path(path))
     factory = DecoderFactory()
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     decoders: dict[int, Any] = {}
     messages: dict[str, list[tuple[int, Any]]] = defaultdict(list)
-    try:
-        f = p.open("rb")
-    except OSError as exc:
-        raise InvalidValueError("(file)", str(path), f"{ACCEPTED} ({exc.strerror})") from None
-    with f:
-        reader = StreamReader(f, record_size_limit=1 << 30)
-        records = reader.records
-        while True:
-            try:
-                rec = next(records)
-            except StopIteration:
-                break
-            except InvalidMagic:
+    walk = _Walk()
+    for rec in _records(path, walk):
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            channels[rec.id] = rec
+            schema = schemas.get(rec.schema_id)
+            decoders[rec.id] = factory.decoder_for(rec.message_encoding, schema)
+            if schema is not None:
+                out.schemas[rec.topic] = schema.name
+        elif isinstance(rec, Message):
+            ch = channels.get(rec.channel_id)
+            dec = decoders.get(rec.channel_id)
+            if ch is None or dec is None:
                 raise InvalidValueError(
-                    "(file)", str(path), f"{ACCEPTED} (it does not start with MCAP's magic)"
+                    str(path),
+                    f"a message on channel {rec.channel_id}",
+                    "a message whose channel and protobuf schema come before it",
+                )
+            try:
+                decoded = dec(rec.data)
+            except Exception as exc:
+                raise InvalidValueError(
+                    str(path),
+                    f"a message on {ch.topic}",
+                    f"a message its schema decodes ({type(exc).__name__})",
                 ) from None
-            except (McapError, ValueError, EOFError, OSError, MemoryError) as exc:
-                if not (schemas or channels or out.metadata):
-                    raise InvalidValueError(
-                        "(file)", str(path), f"{ACCEPTED} (its first records do not read)"
-                    ) from None
-                out.problem = f"stopped at byte {f.tell()}: {type(exc).__name__} {exc}".strip()
-                break
-            except Exception as exc:  # zstd and struct raise their own kinds on a torn chunk
-                if not (schemas or channels or out.metadata):
-                    raise InvalidValueError(
-                        "(file)", str(path), f"{ACCEPTED} (its first records do not read)"
-                    ) from None
-                out.problem = f"stopped at byte {f.tell()}: {type(exc).__name__} {exc}".strip()
-                break
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-                schema = schemas.get(rec.schema_id)
-                decoders[rec.id] = factory.decoder_for(rec.message_encoding, schema)
-                if schema is not None:
-                    out.schemas[rec.topic] = schema.name
-            elif isinstance(rec, Message):
-                ch = channels.get(rec.channel_id)
-                dec = decoders.get(rec.channel_id)
-                if ch is None or dec is None:
-                    raise InvalidValueError(
-                        str(path),
-                        f"a message on channel {rec.channel_id}",
-                        "a message whose channel and protobuf schema come before it",
-                    )
-                try:
-                    decoded = dec(rec.data)
-                except Exception as exc:
-                    raise InvalidValueError(
-                        str(path),
-                        f"a message on {ch.topic}",
-                        f"a message its schema decodes ({type(exc).__name__})",
-                    ) from None
-                messages[ch.topic].append((rec.log_time, decoded))
-            elif isinstance(rec, Metadata):
-                out.metadata[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, Footer):
-                out.complete = True
+            messages[ch.topic].append((rec.log_time, decoded))
+        elif isinstance(rec, Metadata):
+            out.metadata[rec.name] = dict(rec.metadata)
     out.messages = dict(messages)
+    out.complete, out.problem = walk.complete, walk.problem
     return out
+
+
+def recover_log(src: str | Path, dst: str | Path) -> tuple[int, str | None]:
+    """Copy the readable part of a log (a torn one: a run that died) into a complete MCAP file
+    with its summary and index, which tools that need the index (Rerun) open. Messages are
+    copied as they are (no decoding); written atomically. Returns (messages copied, where
+    ``src`` stopped or None when it was complete)."""
+    msg.require_logs()
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.writer import CompressionType, Writer
+
+    walk = _Walk()
+    count = 0
+    with atomic_path(dst) as tmp, tmp.open("wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile="", library=f"mobipulator {__version__} (recovered)")
+        schema_ids: dict[int, int] = {}
+        channel_ids: dict[int, int] = {}
+        for rec in _records(src, walk):
+            if isinstance(rec, Schema) and rec.id not in schema_ids:
+                schema_ids[rec.id] = w.register_schema(rec.name, rec.encoding, rec.data)
+            elif isinstance(rec, Channel) and rec.id not in channel_ids:
+                channel_ids[rec.id] = w.register_channel(
+                    rec.topic,
+                    rec.message_encoding,
+                    schema_ids.get(rec.schema_id, 0),
+                    dict(rec.metadata),
+                )
+            elif isinstance(rec, Message) and rec.channel_id in channel_ids:
+                w.add_message(
+                    channel_ids[rec.channel_id],
+                    rec.log_time,
+                    rec.data,
+                    rec.publish_time,
+                    rec.sequence,
+                )
+                count += 1
+            elif isinstance(rec, Metadata):
+                w.add_metadata(rec.name, dict(rec.metadata))
+        w.finish()
+    return count, None if walk.complete else walk.problem
 
 
 @dataclass(frozen=True)
