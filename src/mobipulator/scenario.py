@@ -21,6 +21,7 @@ from mobipulator.constraints import clearance_matrix, violation_text, worst_cons
 from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
 from mobipulator.inputs import load_toml
 from mobipulator.physics import PHYSICS_KEYS, PhysicsParams
+from mobipulator.planning.registry import PLANNERS
 from mobipulator.robot import RANGES as ROBOT_RANGES
 from mobipulator.robot import Robot, range_text
 from mobipulator.se2 import FloatArray
@@ -359,8 +360,6 @@ def _planner_table(r: _Reader, data: Mapping[str, Any]) -> dict[str, Any]:
     pt = r.table(data, "planner", _PLANNER_KEYS, required=False)
     out: dict[str, Any] = {}
     if "name" in pt:
-        from mobipulator.planning.base import PLANNERS
-
         name = pt["name"]
         if not isinstance(name, str) or name not in PLANNERS:
             raise r.error("planner.name", name, f"one of {sorted(PLANNERS)}")

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from mobipulator.campaign.run import RunTask, clear_plan_cache, error_rows, run_task
-from mobipulator.errors import InvalidValueError
+from mobipulator.errors import InvalidValueError, MissingDependencyError
 
 Rows = list[dict[str, Any]]
 OnRows = Callable[[RunTask, Rows], None]
@@ -307,8 +307,6 @@ def _distributed() -> Any:
     try:
         import distributed
     except ImportError:
-        from mobipulator.campaign.table import MissingDependencyError
-
         raise MissingDependencyError(
             "--dask needs Dask distributed: pip install 'mobipulator[cluster]'"
         ) from None

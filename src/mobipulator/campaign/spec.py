@@ -352,7 +352,7 @@ def spec_from_dict(
     data: Mapping[str, Any], source: str = "<spec>", folder: Path | None = None
 ) -> CampaignSpec:
     """Build and check a spec from parsed TOML; scenario paths are relative to ``folder``."""
-    from mobipulator.planning.base import PLANNERS
+    from mobipulator.planning.registry import PLANNERS
 
     r = _Reader(source)
     folder = Path(".") if folder is None else folder

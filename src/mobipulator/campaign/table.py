@@ -27,13 +27,9 @@ from mobipulator.campaign.run import (
     parameter_is_text,
 )
 from mobipulator.campaign.spec import MODES, CampaignSpec
-from mobipulator.errors import InvalidValueError, MobipulatorError
+from mobipulator.errors import InvalidValueError, MissingDependencyError
 
 SUFFIXES = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv"}
-
-
-class MissingDependencyError(MobipulatorError):
-    """An optional dependency is not installed."""
 
 
 def _pa() -> Any:

@@ -249,10 +249,10 @@ def _write_text(path: Path, text: str, flag: str) -> None:
 
 
 def _write_overlay_image(path: Path, image: Any, result: Any, layout: Any) -> None:
-    from mobipulator.perception import _cv
+    from mobipulator.perception import opencv
     from mobipulator.perception.overlay import draw_overlay
 
-    cv2 = _cv.cv2()
+    cv2 = opencv()
     if path.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise InvalidValueError("--overlay", str(path), "an image path (.png, .jpg) for an image")
     try:
@@ -264,9 +264,9 @@ def _write_overlay_image(path: Path, image: Any, result: Any, layout: Any) -> No
 
 
 def _video_writer(path: Path, fps: float, size: tuple[int, int]) -> Any:
-    from mobipulator.perception import _cv
+    from mobipulator.perception import opencv
 
-    cv2 = _cv.cv2()
+    cv2 = opencv()
     if path.suffix.lower() not in (".mp4", ".avi"):
         raise InvalidValueError("--overlay", str(path), "a video path (.mp4 or .avi) for a video")
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))

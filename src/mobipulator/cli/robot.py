@@ -11,18 +11,25 @@ import argparse
 import math
 import sys
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
 from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg, plot_path
+from mobipulator.cli.robot_common import (
+    READY_TIMEOUT,
+    add_stop_band,
+    calibration_from_args,
+    check_log,
+    connected,
+    stop_band,
+    stop_pulses,
+)
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import (
     WHEELS,
-    Calibration,
     load_calibration,
     nominal_calibration,
     save_calibration,
@@ -39,24 +46,18 @@ from mobipulator.hardware.calibration_procedure import (
     run_calibration_procedure,
 )
 from mobipulator.hardware.driver import (
-    DEFAULT_STOP_BAND_US,
     JOG_MAX_S,
     DriveStatus,
     RunProgress,
     RunSettings,
-    check_stop_band,
     check_stop_pulses,
     jog_wheel,
     run_plan,
     stop_and_confirm,
     store_stop_pulses,
 )
-from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
 from mobipulator.hardware.link_pulse_output import LinkPulseOutput
 from mobipulator.progress import ProgressBar
-
-#: --ready-timeout: an Uno's bootloader takes about 2 s; a minute covers any USB adapter.
-READY_TIMEOUT = number_arg("seconds in (0, 60]", high=60.0)
 
 
 class TextProgressBar:
@@ -99,32 +100,6 @@ def _mounting(text: str) -> dict[int, int]:
     if any(s not in (1, -1) for s in signs):
         raise InvalidValueError("--mounting", text, "four signs 1 or -1, wheels 1..4")
     return dict(zip(WHEELS, signs, strict=True))
-
-
-def _check_log(args: argparse.Namespace) -> None:
-    """Refuse an unwritable ``--log`` before the port is opened (opening resets an Uno)."""
-    if getattr(args, "log", None):
-        check_output_file(args.log, "--log")
-
-
-@contextmanager
-def _connected(args: argparse.Namespace) -> Iterator[Link]:
-    _check_log(args)
-    log = FrameLog.open(args.log) if getattr(args, "log", None) else None
-    port = open_serial_port(args.port)
-    link = Link(port, settings=LinkSettings(ready_timeout_s=args.ready_timeout), log=log)
-    try:
-        hello = link.connect()
-        print(
-            f"connected to {args.port}: protocol {hello.protocol_version}, firmware "
-            f"{hello.firmware_version}, queue {hello.queue_capacity} segments",
-            file=sys.stderr,
-        )
-        yield link
-    finally:
-        link.close()
-        if log is not None:
-            log.close()
 
 
 def _problem(command: str, exc: Exception) -> int:
@@ -176,7 +151,7 @@ def cmd_calibrate(
         check_output_file(args.plot, "--plot")
     if args.save_measurements:
         check_output_file(args.save_measurements, "--save-measurements")
-    _check_log(args)
+    check_log(args)
     if args.from_csv:
         measurements = read_measurements_csv(args.from_csv)
         fit = fit_calibration(
@@ -198,14 +173,14 @@ def cmd_calibrate(
         )
         output: LinkPulseOutput | None = None
         try:
-            with _connected(args) as link, link.keepalive() as check:
+            with connected(args) as link, link.keepalive() as check:
                 link.ack(p.SetWatchdog(args.watchdog_ms))
                 output = LinkPulseOutput(link, check)
                 # Ends with every servo at its stop pulse, STOP confirmed, however it ends.
                 result = run_calibration_procedure(output, settings, ask=ask, clock=clock, say=say)
                 if result.fit is not None and not args.no_store:
                     stops = [int(x) for x in result.fit.calibration.stop_pulses_us]
-                    store_stop_pulses(link, stops, _band(args))
+                    store_stop_pulses(link, stops, stop_band(args))
                     say(
                         f"stop pulses {', '.join(map(str, stops))} us kept in the board's EEPROM: "
                         "it outputs them from its first servo frame after any reset"
@@ -241,43 +216,22 @@ def cmd_calibrate(
 # --------------------------------------------------------------------------- robot
 
 
-def _calibration(args: argparse.Namespace) -> Calibration:
-    if args.calibration:
-        return load_calibration(args.calibration)
-    print(
-        "no --calibration given: using the nominal Futaba S3004 calibration "
-        "(docs/calibration.md); wheel speeds will be approximate",
-        file=sys.stderr,
-    )
-    return nominal_calibration()
-
-
-def _band(args: argparse.Namespace) -> tuple[int, int]:
-    return check_stop_band(args.stop_band, "--stop-band")
-
-
-def _stops(args: argparse.Namespace, calibration: Calibration) -> list[int]:
-    """The calibration's stop pulses, refused (exit 2) outside --stop-band before any port opens."""
-    stops = [int(x) for x in calibration.stop_pulses_us]
-    return list(check_stop_pulses(stops, _band(args), source=calibration.source or None))
-
-
 def cmd_robot_run(args: argparse.Namespace) -> int:
     from mobipulator.hardware.driver import plan_to_wire_segments
     from mobipulator.schedule import load_plan
 
-    _check_log(args)
+    check_log(args)
     plan = load_plan(args.plan)
-    calibration = _calibration(args)
+    calibration = calibration_from_args(args)
     settings = RunSettings(
-        window=args.window, watchdog_ms=args.watchdog_ms, stop_band_us=_band(args)
+        window=args.window, watchdog_ms=args.watchdog_ms, stop_band_us=stop_band(args)
     )
     # Refuse an out-of-range plan or stop pulse before opening the port (it resets a real Uno).
     plan_to_wire_segments(plan, calibration)
-    _stops(args, calibration)
+    stop_pulses(args, calibration)
     bar = TextProgressBar() if not args.no_progress else None
     try:
-        with _connected(args) as link:
+        with connected(args) as link:
             try:
                 result = run_plan(link, plan, calibration, settings=settings, progress=bar)
             finally:
@@ -297,10 +251,10 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
 
 
 def cmd_robot_stop(args: argparse.Namespace) -> int:
-    calibration = _calibration(args) if args.calibration else nominal_calibration()
-    stops = _stops(args, calibration)
+    calibration = calibration_from_args(args) if args.calibration else nominal_calibration()
+    stops = stop_pulses(args, calibration)
     try:
-        with _connected(args) as link:
+        with connected(args) as link:
             st = stop_and_confirm(link, stops)
     except (HardwareError, ProtocolError) as exc:
         return _problem("robot stop", exc)
@@ -347,7 +301,7 @@ def format_status(hello: p.HelloReply | None, st: p.Status) -> str:
 
 def cmd_robot_status(args: argparse.Namespace) -> int:
     try:
-        with _connected(args) as link:
+        with connected(args) as link:
             st = link.status()
             print(format_status(link.hello, st))
     except (HardwareError, ProtocolError) as exc:
@@ -358,8 +312,10 @@ def cmd_robot_status(args: argparse.Namespace) -> int:
 def cmd_robot_jog(args: argparse.Namespace) -> int:
     from mobipulator.hardware.calibration import wheel_speeds_to_pulses
 
-    calibration = _calibration(args) if args.calibration or args.speed is not None else None
-    stops = _stops(args, calibration or nominal_calibration())
+    calibration = (
+        calibration_from_args(args) if args.calibration or args.speed is not None else None
+    )
+    stops = stop_pulses(args, calibration or nominal_calibration())
     if args.wheel not in WHEELS:
         raise InvalidValueError("--wheel", args.wheel, "1, 2, 3 or 4")
     if args.pulse_us is not None:
@@ -375,13 +331,13 @@ def cmd_robot_jog(args: argparse.Namespace) -> int:
         raise InvalidValueError("--for", args.duration, f"a time in (0, {JOG_MAX_S:g}] s")
     names = {1: "front-left", 2: "front-right", 3: "rear-left", 4: "rear-right"}
     try:
-        with _connected(args) as link:
+        with connected(args) as link:
             print(
                 f"wheel {args.wheel} ({names[args.wheel]}) at {what} for {args.duration:g} s; "
                 "the others at their stop pulses",
                 file=sys.stderr,
             )
-            result = jog_wheel(link, args.wheel, pulse, args.duration, stops, band=_band(args))
+            result = jog_wheel(link, args.wheel, pulse, args.duration, stops, band=stop_band(args))
     except (HardwareError, ProtocolError) as exc:
         return _problem("robot jog", exc)
     st = result.final_status
@@ -400,10 +356,10 @@ def cmd_robot_set_stop(args: argparse.Namespace) -> int:
         calibration = load_calibration(args.calibration)
         stops = [int(x) for x in calibration.stop_pulses_us]
         source = str(args.calibration)
-    stops = list(check_stop_pulses(stops, _band(args), source=source))
+    stops = list(check_stop_pulses(stops, stop_band(args), source=source))
     try:
-        with _connected(args) as link:
-            st = store_stop_pulses(link, stops, _band(args), source)
+        with connected(args) as link:
+            st = store_stop_pulses(link, stops, stop_band(args), source)
     except (HardwareError, ProtocolError) as exc:
         return _problem("robot set-stop", exc)
     print(
@@ -459,29 +415,6 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- registration
-
-
-def _band_arg(text: str) -> tuple[int, int]:
-    try:
-        low, high = (int(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected LOW,HIGH in us") from None
-    try:
-        return check_stop_band((low, high), "--stop-band")
-    except InvalidValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _add_band(parser: argparse.ArgumentParser) -> None:
-    lo, hi = DEFAULT_STOP_BAND_US
-    parser.add_argument(
-        "--stop-band",
-        type=_band_arg,
-        default=DEFAULT_STOP_BAND_US,
-        metavar="LOW,HIGH",
-        help=f"stop pulses accepted, us (default {lo},{hi}; the board also refuses any outside "
-        "the band it was built with)",
-    )
 
 
 def _seconds(text: str) -> float:
@@ -570,7 +503,7 @@ def register(sub: Any) -> None:
         action="store_true",
         help="do not keep the found stop pulses in the board's EEPROM (kept by default)",
     )
-    _add_band(c)
+    add_stop_band(c)
     c.set_defaults(handler=cmd_calibrate)
 
     r = sub.add_parser("robot", help="drive the real robot over its serial link")
@@ -595,14 +528,14 @@ def register(sub: Any) -> None:
         help="link watchdog timeout on the board, ms (default 250)",
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    _add_band(run)
+    add_stop_band(run)
     run.set_defaults(handler=cmd_robot_run)
 
     stop = rs.add_parser("stop", help="stop every servo and confirm it")
     _add_port(stop)
     stop.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
     stop.add_argument("--log", metavar="JSONL", help="write every frame to this log")
-    _add_band(stop)
+    add_stop_band(stop)
     stop.set_defaults(handler=cmd_robot_stop)
 
     status = rs.add_parser("status", help="print the firmware version and the board's status")
@@ -638,7 +571,7 @@ def register(sub: Any) -> None:
         "--calibration", metavar="TOML", help="servo calibration (default: the nominal one)"
     )
     jog.add_argument("--log", metavar="JSONL", help="write every frame to this log")
-    _add_band(jog)
+    add_stop_band(jog)
     jog.set_defaults(handler=cmd_robot_jog)
 
     ss = rs.add_parser(
@@ -654,7 +587,7 @@ def register(sub: Any) -> None:
     src2.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
     src2.add_argument("--pulses", metavar="P1,P2,P3,P4", help="the four stop pulses, us")
     ss.add_argument("--log", metavar="JSONL", help="write every frame to this log")
-    _add_band(ss)
+    add_stop_band(ss)
     ss.set_defaults(handler=cmd_robot_set_stop)
 
     from mobipulator.hardware.virtual_robot import DEFAULT_GAINS, DEFAULT_STOPS

@@ -28,6 +28,14 @@ from mobipulator.cli.common import (
     number_arg,
     scenario_arg,
 )
+from mobipulator.cli.robot_common import (
+    READY_TIMEOUT,
+    add_stop_band,
+    calibration_from_args,
+    connected,
+    stop_band,
+    stop_pulses,
+)
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
@@ -71,7 +79,6 @@ def _target(args: argparse.Namespace) -> tuple[Scenario, Plan | None]:
 
 
 def cmd_robot_run_closed(args: argparse.Namespace) -> int:
-    from mobipulator.cli.robot import _band, _calibration, _connected, _stops
     from mobipulator.cli.run import print_run
     from mobipulator.control.result import RunStatus
     from mobipulator.hardware.robot_link import RunLog, WindowOptions, run_robot_closed_loop
@@ -86,11 +93,11 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     if args.device < 0:
         raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
     scenario, plan = _target(args)
-    calibration = _calibration(args)
-    _stops(args, calibration)
+    calibration = calibration_from_args(args)
+    stop_pulses(args, calibration)
     try:
         window = WindowOptions(
-            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=_band(args)
+            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=stop_band(args)
         )
     except InvalidValueError as exc:
         flag = {"control_step_s": "--window-s", "watchdog_ms": "--watchdog-ms"}
@@ -104,7 +111,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     sensor, close_camera = open_camera(args, scenario)
     log = RunLog.open(args.log) if args.log else None
     try:
-        with _connected(link_args) as link:
+        with connected(link_args) as link:
             outcome = run_robot_closed_loop(
                 scenario,
                 link,
@@ -154,8 +161,6 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
 
 def register_run_closed(rs: Any) -> None:
     """Add ``run-closed`` to the ``robot`` sub-commands."""
-    from mobipulator.cli.robot import READY_TIMEOUT, _add_band
-
     rc = rs.add_parser(
         "run-closed",
         help="bring the sheet to its goal on the robot, closed loop through a camera",
@@ -237,5 +242,5 @@ def register_run_closed(rs: Any) -> None:
         "before they are read (default 0; a USB webcam: some tens of ms)",
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
-    _add_band(rc)
+    add_stop_band(rc)
     rc.set_defaults(handler=cmd_robot_run_closed)

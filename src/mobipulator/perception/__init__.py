@@ -11,8 +11,12 @@ this package never imports them; the first function that needs one does, and rai
 - :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
 - :mod:`.tracker`: an image to a :class:`TrackResult`.
 - :mod:`.render`: the synthetic camera.
+
+:func:`opencv` is the ``cv2`` module, imported on first use (a MissingDependencyError without
+the extra).
 """
 
+from mobipulator.perception._cv import cv2 as opencv
 from mobipulator.perception.camera import Camera, CameraPose, look_at, overhead_camera
 from mobipulator.perception.layout import (
     CameraIntrinsics,
@@ -40,6 +44,7 @@ __all__ = [
     "layout_from_dict",
     "load_layout",
     "look_at",
+    "opencv",
     "overhead_camera",
     "render",
     "track",

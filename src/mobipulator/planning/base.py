@@ -13,8 +13,8 @@ report.
 
 :data:`PLANNERS` is the one registry of planners: the CLI's ``--planner`` choices, scenario
 files' ``[planner] name``, campaigns and the closed loop (``ExecutorOptions.planner_name``) all
-read it. A new planner is one module with a class and one :func:`register_planner` call
-(docs/extending.md).
+read it (it lives in :mod:`mobipulator.planning.registry`, which imports no planner). A new
+planner is one module with a class and one :func:`register_planner` call (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.planning.budget import BudgetReport, Clock, check_work_budget
-from mobipulator.registry import Registry
+from mobipulator.planning.registry import PLANNERS
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -91,25 +91,6 @@ class Planner(Protocol):
     def plan(
         self, scenario: Scenario, time_budget: float = ..., work_budget: int | None = ...
     ) -> PlanningResult: ...
-
-
-#: The planners: name -> a class whose constructor takes keyword options (imported when used).
-PLANNERS: Registry[type[Planner]] = Registry("planner")
-PLANNERS.register(
-    "search",
-    "mobipulator.planning.search:SearchPlanner",
-    "Hybrid A* over carries and regrasps with Reeds-Shepp expansion (default)",
-)
-PLANNERS.register(
-    "seed",
-    "mobipulator.planning.seed_policy:SeedPolicy",
-    "the seed paper's policy: a Reeds-Shepp path followed by the two-hand maneuvers",
-)
-
-
-def register_planner(name: str, target: str | type[Planner], description: str = "") -> None:
-    """Add a planner to :data:`PLANNERS`: ``target`` a class or ``"module:Class"``."""
-    PLANNERS.register(name, target, description)
 
 
 class UnknownOptionError(InvalidValueError, TypeError):

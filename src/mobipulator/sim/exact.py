@@ -17,22 +17,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mobipulator import geometry, se2
-from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix, constraint_info, witness
+from mobipulator import se2
+from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.kinematics import SIDE_DRAG_MODE, desk_sheet, mode_twists
 from mobipulator.physics import Physics
 from mobipulator.robot import Robot
+from mobipulator.scenario import Scenario, check_plan_robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
+from mobipulator.sim.events import TIME_TOLERANCE, constraint_event
 from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
 
 #: Grid resolution of the event search: the largest distance [m] a point moves between checks.
 CHECK_DISTANCE = 0.004
-#: Events are located to this time [s].
-TIME_TOLERANCE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -207,6 +207,12 @@ def _check_grid_chunks(
         yield np.concatenate(ks), np.concatenate(taus)
 
 
+def ideal_motion(scenario: Scenario, plan: Plan, start: State, sample_step: float) -> SimResult:
+    """The exact ideal motion of ``plan`` from ``start``, unchecked (the stepped simulator's
+    ghost of a run with slip)."""
+    return simulate(scenario, plan, sample_step=sample_step, check_constraints=False, start=start)
+
+
 def simulate(
     scenario: object,
     plan: Plan,
@@ -244,8 +250,6 @@ def simulate(
         A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit
         (with ``physics``, given the same seed).
     """
-    from mobipulator.scenario import Scenario, check_plan_robot
-
     if not isinstance(scenario, Scenario):
         raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
     if not isinstance(plan, Plan):
@@ -271,6 +275,7 @@ def simulate(
             check_constraints=check_constraints,
             stop_on_violation=stop_on_violation,
             start=start,
+            ideal_motion=ideal_motion,
         )
     robot = scenario.robot
     world = scenario.world
@@ -285,7 +290,9 @@ def simulate(
         c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
         if c_start.min() < 0:
             i = int(np.argmin(c_start))
-            events.append(_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+            events.append(
+                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
+            )
         if n and (not events or not stop_on_violation):
             counts = _grid_counts(seg)
             if int(counts.sum()) > MAX_GRID_POINTS:
@@ -300,7 +307,7 @@ def simulate(
             switch = _mode_switch_events(world, robot, seg, counts)
             for k, ci in switch:
                 events.append(
-                    _event(
+                    constraint_event(
                         world,
                         robot,
                         float(seg.t0[k]),
@@ -322,7 +329,7 @@ def simulate(
                 for k, tau, ci in found:
                     T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
                     events.append(
-                        _event(
+                        constraint_event(
                             world,
                             robot,
                             float(seg.t0[k] + tau),
@@ -384,35 +391,6 @@ def _mode_switch_events(
                 out.append((int(k), int(np.argmin(c))))
         prev = m
     return out
-
-
-def _event(
-    world: World,
-    robot: Robot,
-    t: float,
-    k: int,
-    ci: int,
-    T: FloatArray,
-    S: FloatArray,
-    mode: int = 0,
-) -> Event:
-    info = constraint_info(ci, mode)
-    # The witness is computed here, for events only: it costs more than the clearance itself.
-    w = witness(world, robot, T, S, ci, mode)
-    return Event(
-        t,
-        k,
-        info.name,
-        info.wheel,
-        info.description,
-        np.asarray(T, float),
-        desk_sheet(T, S),
-        clearance=float(w.clearance),
-        point_desk=np.asarray(w.point_desk, float),
-        boundary_desk=np.asarray(w.boundary_desk, float),
-        obstacle=int(w.obstacle) if w.obstacle >= 0 else None,
-        corner=geometry.CORNER_NAMES[int(w.corner)] if w.corner >= 0 else None,
-    )
 
 
 def _scan(

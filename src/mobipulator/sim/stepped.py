@@ -16,6 +16,7 @@ it (at most :data:`CHUNK` steps further); the result ends at the event.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -27,7 +28,7 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.exact import TIME_TOLERANCE, _event
+from mobipulator.sim.events import TIME_TOLERANCE, constraint_event
 from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
@@ -101,8 +102,12 @@ def simulate_stepped(
     check_constraints: bool = True,
     stop_on_violation: bool = True,
     start: State | None = None,
+    ideal_motion: Callable[[Scenario, Plan, State, float], SimResult] | None = None,
 ) -> SimResult:
     """Run ``plan`` on ``physics`` at a fixed ``step`` [s]; see :func:`mobipulator.sim.simulate`.
+
+    ``ideal_motion(scenario, plan, start, sample_step)`` (the exact simulator's, which passes
+    it) gives the ideal ghost of a run with slip; without it there is no ghost.
 
     The physics is reset to the start state first. The trajectory keeps the step ends closest
     after every multiple of ``sample_step``, every segment end and the end; ``slip_speed`` holds
@@ -137,7 +142,9 @@ def simulate_stepped(
         C_all.append(C0[None])
         if C0.min() < 0:
             i = int(np.argmin(C0))
-            events.append(_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+            events.append(
+                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
+            )
             if stop_on_violation:
                 stopped_at = (0, 0.0, Ts[0], Ss[0])
     checked = 1  # step ends [0, checked) have been checked
@@ -168,7 +175,7 @@ def simulate_stepped(
             found.sort(key=lambda h: h[0])
             for tau, ci, T_e, S_e in found:
                 t_e = times[i - 1] + tau
-                events.append(_event(world, robot, t_e, segs[i], ci, T_e, S_e, m))
+                events.append(constraint_event(world, robot, t_e, segs[i], ci, T_e, S_e, m))
                 if stop_on_violation:
                     stopped_at = (i, tau, T_e, S_e)
                     return True
@@ -253,8 +260,8 @@ def simulate_stepped(
         slip_speed=slip_a[keep],
     )
     ideal = None
-    if model != "ideal":
-        ideal = _ideal_ghost(scenario, plan, st, sample_step, end_time)
+    if model != "ideal" and ideal_motion is not None:
+        ideal = _ideal_ghost(ideal_motion(scenario, plan, st, sample_step), end_time)
     return SimResult(
         SimStatus.VIOLATED if events else SimStatus.OK,
         tuple(events),
@@ -271,13 +278,8 @@ def simulate_stepped(
     )
 
 
-def _ideal_ghost(
-    scenario: Scenario, plan: Plan, start: State, sample_step: float, end_time: float
-) -> Trajectory:
-    """The exact ideal motion of ``plan`` from ``start`` up to ``end_time``, unchecked."""
-    from mobipulator.sim.exact import simulate
-
-    traj = simulate(scenario, plan, sample_step=sample_step, check_constraints=False, start=start)
+def _ideal_ghost(traj: SimResult, end_time: float) -> Trajectory:
+    """The ideal motion ``traj`` up to ``end_time`` [s]."""
     tr = traj.trajectory
     keep = tr.times <= end_time + 1e-12
     return Trajectory(

@@ -27,9 +27,9 @@ from mobipulator.viz import scene
 from mobipulator.viz.plot import (
     RobotArtists,
     SheetArtists,
-    _matplotlib,
     draw_world,
     event_point,
+    pyplot,
     set_view,
 )
 from mobipulator.viz.scene import EVENT_COLOUR, ROBOT_COLOUR, SHEET_EDGE
@@ -166,7 +166,7 @@ class FrameRenderer:
     """
 
     def __init__(self, result: SimResult, spec: AnimationSpec) -> None:
-        plt = _matplotlib()
+        plt = pyplot()
         from matplotlib.backends.backend_agg import FigureCanvasAgg
 
         self.result = result
@@ -273,7 +273,7 @@ class FrameRenderer:
         self.decimals = 2 if step <= 0 else min(6, max(2, math.ceil(-math.log10(step))))
 
     def close(self) -> None:
-        _matplotlib().close(self.fig)
+        pyplot().close(self.fig)
 
     def captions(self, t: float) -> tuple[str, str, str, str]:
         """(clock, segment, wheel speeds, smallest clearance) lines shown at time ``t`` [s]."""

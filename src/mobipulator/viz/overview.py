@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Any
 
 from mobipulator.sim.result import SimResult
-from mobipulator.viz.plot import _matplotlib, plot_trajectory, save_figure
+from mobipulator.viz.plot import plot_trajectory, pyplot, save_figure
 from mobipulator.viz.timeline import plot_clearances, plot_wheel_speeds
 
 
@@ -22,7 +22,7 @@ def plot_result(result: SimResult, fig: Any = None, *, view: str = "desk") -> An
         The Figure; its Axes are (trajectory, wheel speeds, clearances).
     """
     if fig is None:
-        fig = _matplotlib().figure(figsize=(16, 7), layout="constrained")
+        fig = pyplot().figure(figsize=(16, 7), layout="constrained")
     grid = fig.add_gridspec(2, 2, width_ratios=(1.15, 1.0))
     ax_traj = fig.add_subplot(grid[:, 0])
     ax_w = fig.add_subplot(grid[0, 1])
@@ -36,10 +36,10 @@ def plot_result(result: SimResult, fig: Any = None, *, view: str = "desk") -> An
 
 def save_result_plot(result: SimResult, path: str | Path, **kw: Any) -> Path:
     """Write :func:`plot_result` to ``path`` (PNG, SVG or PDF by extension)."""
-    fig = _matplotlib().figure(figsize=(16, 7), layout="constrained")
+    fig = pyplot().figure(figsize=(16, 7), layout="constrained")
     try:
         plot_result(result, fig, **kw)
     except BaseException:
-        _matplotlib().close(fig)
+        pyplot().close(fig)
         raise
     return save_figure(fig, path)

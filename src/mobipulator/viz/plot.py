@@ -34,7 +34,8 @@ from mobipulator.viz.scene import (
 VIEWS = ("desk", "motion")
 
 
-def _matplotlib() -> Any:
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` on the Agg backend (imported when first drawn: the viz extra)."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -47,7 +48,7 @@ def new_axes(ax: Any, figsize: tuple[float, float]) -> Any:
     """``ax``, or the Axes of a new figure of ``figsize`` [inch] when ``ax`` is None."""
     if ax is not None:
         return ax
-    plt = _matplotlib()
+    plt = pyplot()
     _, ax = plt.subplots(figsize=figsize, layout="constrained")
     return ax
 
@@ -194,7 +195,7 @@ def set_view(ax: Any, result: SimResult, view: str) -> None:
         box = np.array([-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D])
     else:
         box = scene.motion_bounds(
-            _covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
+            covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
         )
     ax.set_aspect("equal")
     ax.set_xlim(box[0], box[1])
@@ -203,7 +204,7 @@ def set_view(ax: Any, result: SimResult, view: str) -> None:
     ax.set_ylabel("desk y [m]")
 
 
-def _covered_points(result: SimResult) -> np.ndarray:
+def covered_points(result: SimResult) -> np.ndarray:
     """Every sheet corner and footprint corner at the samples, the start and the goal (and the
     ideal ghost's sheet) [m]."""
     sc = result.scenario
@@ -354,7 +355,7 @@ def _draw_ideal_and_slip(ax: Any, result: SimResult) -> None:
 
 def save_figure(fig: Any, path: str | Path, dpi: int = 120) -> Path:
     """Write ``fig`` to ``path`` (PNG, SVG or PDF by extension), creating folders, and close it."""
-    plt = _matplotlib()
+    plt = pyplot()
     p = Path(path)
     try:
         with atomic_path(p) as tmp:
@@ -369,7 +370,7 @@ def save_trajectory_plot(result: SimResult, path: str | Path, **kw: Any) -> Path
 
     Keyword arguments go to :func:`plot_trajectory`.
     """
-    plt = _matplotlib()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(10, 6), layout="constrained")
     try:
         plot_trajectory(result, ax=ax, **kw)

@@ -27,7 +27,7 @@ from mobipulator.atomic import atomic_write_text
 from mobipulator.constraints import CONSTRAINTS
 from mobipulator.sim.result import SimResult
 from mobipulator.viz import scene
-from mobipulator.viz.plot import _covered_points, event_point
+from mobipulator.viz.plot import covered_points, event_point
 from mobipulator.viz.timeline import segment_bands, segment_starts
 
 REPLAY_FORMAT = "mobipulator-replay"
@@ -83,7 +83,7 @@ def replay_data(result: SimResult) -> dict[str, Any]:
     starts = segment_starts(result)
     W, D = (float(v) for v in world.desk_size)
     box = scene.motion_bounds(
-        _covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
+        covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
     )
     dpos, dth = result.goal_error()
     return {

@@ -22,7 +22,7 @@ from mobipulator import se2
 from mobipulator.control.result import MEASUREMENT_FATES, RunResult
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray
-from mobipulator.viz.plot import _matplotlib, save_figure
+from mobipulator.viz.plot import pyplot, save_figure
 from mobipulator.viz.run_replay import replans_of
 from mobipulator.viz.scene import sheet_outline
 
@@ -62,7 +62,7 @@ def plot_run(
 
     The ellipses are drawn ``ellipse_factor`` times their size (None: :func:`ellipse_scale`),
     said in the legend."""
-    plt = _matplotlib()
+    plt = pyplot()
     if axes is None:
         fig, axes = plt.subplots(
             1, 2, figsize=(13, 5.5), layout="constrained", gridspec_kw={"width_ratios": [1.6, 1]}
@@ -226,7 +226,7 @@ def plot_run(
 
 def save_run_plot(result: RunResult, scenario: Scenario, path: str | Path) -> Path:
     """Write :func:`plot_run` to ``path`` (PNG, SVG or PDF by extension)."""
-    plt = _matplotlib()
+    plt = pyplot()
     fig = plot_run(result, scenario)
     try:
         return save_figure(fig, path)

@@ -17,7 +17,7 @@ import numpy as np
 from mobipulator.constraints import CONSTRAINT_NAMES
 from mobipulator.errors import InvalidValueError
 from mobipulator.sim.result import SimResult
-from mobipulator.viz.plot import _matplotlib, new_axes, save_figure
+from mobipulator.viz.plot import new_axes, pyplot, save_figure
 from mobipulator.viz.scene import EVENT_COLOUR, FOOT_COLOUR, HAND_COLOUR
 
 #: Line style of each wheel w1..w4: hands orange, feet blue, left solid, right dashed.
@@ -285,7 +285,7 @@ def plot_timeline(result: SimResult, ax: Any = None, *, yscale: str = "symlog") 
         The pair of Axes (wheel speeds, clearances) as a numpy array.
     """
     if ax is None:
-        plt = _matplotlib()
+        plt = pyplot()
         _, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, layout="constrained")
     axes = np.asarray(ax, dtype=object).reshape(-1)
     if axes.size != 2:
@@ -299,7 +299,7 @@ def plot_timeline(result: SimResult, ax: Any = None, *, yscale: str = "symlog") 
 
 def save_timeline_plot(result: SimResult, path: str | Path, **kw: Any) -> Path:
     """Write :func:`plot_timeline` to ``path`` (PNG, SVG or PDF by extension)."""
-    plt = _matplotlib()
+    plt = pyplot()
     fig, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, layout="constrained")
     try:
         plot_timeline(result, ax, **kw)

@@ -1,0 +1,118 @@
+"""The package's edges: no import cycles (also through imports inside functions), no private name
+imported from another module, one MissingDependencyError, every package names its modules."""
+
+from __future__ import annotations
+
+import ast
+import sys
+from pathlib import Path
+
+import pytest
+
+import mobipulator.campaign.table as table
+from mobipulator.errors import MissingDependencyError
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+def _modules() -> dict[str, Path]:
+    out = {}
+    for p in sorted((SRC / "mobipulator").rglob("*.py")):
+        parts = p.relative_to(SRC).with_suffix("").parts
+        out[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = p
+    return out
+
+
+def _imports(name: str, path: Path) -> list[tuple[str, str]]:
+    """(module, imported name) of every ``from X import Y`` / ``import X`` anywhere in the file."""
+    pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                base = ".".join(up + ([base] if base else []))
+            out += [(base, a.name) for a in node.names]
+        elif isinstance(node, ast.Import):
+            out += [(a.name, "") for a in node.names]
+    return [(m, n) for m, n in out if m.split(".")[0] == "mobipulator"]
+
+
+def _graph() -> dict[str, set[str]]:
+    mods = _modules()
+    graph: dict[str, set[str]] = {m: set() for m in mods}
+    for m, p in mods.items():
+        for base, name in _imports(m, p):
+            target = f"{base}.{name}" if f"{base}.{name}" in mods else base
+            if target in mods and target != m:
+                graph[m].add(target)
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components of more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_the_checker_finds_a_cycle() -> None:
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_no_import_cycles() -> None:
+    graph = _graph()
+    # Imports inside functions count: the executor imports the simulator only when it runs.
+    assert len(graph) > 100 and "mobipulator.planning.base" in graph["mobipulator.cli.plan"]
+    assert _cycles(graph) == []
+
+
+def test_no_private_name_is_imported_from_another_module() -> None:
+    mods = _modules()
+    bad = []
+    for m, p in mods.items():
+        for base, name in _imports(m, p):
+            private = name.startswith("_") and not name.startswith("__")
+            # A private module (perception/_cv.py, the compiled planning/_rs_kernel.*.so) is its
+            # package's own: its package's modules may import it, no other.
+            own = base == m.rpartition(".")[0] and (
+                f"{base}.{name}" in mods or name.endswith("_kernel")
+            )
+            if private and not own:
+                bad.append(f"{m}: from {base} import {name}")
+    assert bad == []
+
+
+def test_one_missing_dependency_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert not hasattr(table, "MissingDependencyError") or (
+        table.MissingDependencyError is MissingDependencyError
+    )
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
+    with pytest.raises(MissingDependencyError, match=r"pip install 'mobipulator\[campaign\]'"):
+        table.load("results.parquet")
