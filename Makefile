@@ -34,6 +34,7 @@ system-deps:
 	fi
 
 lint: $(BIN)/.installed
+	$(BIN)/python tools/no_conflict_markers.py
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
