@@ -13,12 +13,13 @@ Randomness (slip noise) comes only from a ``numpy.random.Generator`` given to th
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.registry import Registry
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
@@ -71,7 +72,11 @@ def no_slip(
 class Physics(Protocol):
     """Anything that advances the world: a simulator or the robot.
 
-    ``time`` [s] counts from the last :meth:`reset`.
+    ``time`` [s] counts from the last :meth:`reset`. A Physics names its model in a ``model``
+    attribute (``"ideal"``, ``"friction"``, a registered name of :data:`PHYSICS_MODELS`, or
+    ``"robot"``): :func:`physics_model` reads it, through wrappers. It is not required, so a
+    Physics written without it still runs: it is an unknown world (:data:`UNKNOWN_MODEL`), and
+    the executor then predicts no slip unless the scenario's [physics] table says friction.
     """
 
     @property
@@ -93,14 +98,59 @@ class Physics(Protocol):
         ...
 
 
+#: The identity of a Physics that does not name its model (a user's own class).
+UNKNOWN_MODEL = "unknown"
+
+
+def physics_model(physics: object) -> str:
+    """The model ``physics`` says it is (its ``model``), through wrappers (their ``inner``);
+    :data:`UNKNOWN_MODEL` when it names none."""
+    for _ in range(16):
+        model = getattr(physics, "model", None)
+        if isinstance(model, str):
+            return model
+        if not hasattr(physics, "inner"):
+            break
+        physics = physics.inner
+    return UNKNOWN_MODEL
+
+
+# --------------------------------------------------------------------------------------------
+# The registries: physics models and friction solvers (a new one: one module, one register call)
+
+#: The models a scenario's ``physics.model`` (and ``--physics``) may name: name -> a factory
+#: ``(scenario, params, robot, start, rng) -> Physics`` (:func:`mobipulator.sim.physics_for`).
+PHYSICS_MODELS: Registry[Any] = Registry("physics model")
+PHYSICS_MODELS.register(
+    "ideal", "mobipulator.sim.factory:ideal_physics", "no slip: every wheel rolls (exact)"
+)
+PHYSICS_MODELS.register(
+    "friction",
+    "mobipulator.sim.factory:friction_physics",
+    "quasi-static Coulomb friction: slip, servo gains and offsets of the [physics] table",
+)
+
+#: The solvers of the friction model: name -> ``solve(contacts, z_warm, z_cold, *, stuck,
+#: target) -> Solution`` (:mod:`mobipulator.sim.friction_solvers`). The warm-started smoothed
+#: Newton method (pure numpy, the default) and clarabel's interior-point SOCP (the reference;
+#: listed as unavailable without the ``[physics]`` extra).
+FRICTION_SOLVERS: Registry[Any] = Registry("friction solver")
+FRICTION_SOLVERS.register(
+    "newton",
+    "mobipulator.sim.friction_solvers:solve_newton",
+    "warm-started smoothed Newton (pure numpy, default)",
+)
+FRICTION_SOLVERS.register(
+    "clarabel",
+    "mobipulator.sim.friction_solvers:solve_clarabel_step",
+    "clarabel's interior-point SOCP (the reference)",
+    requires=("clarabel",),
+    extra="physics",
+)
+
 # --------------------------------------------------------------------------------------------
 # Parameters of the friction model (the scenario's [physics] table, docs/physics.md)
 
-#: The models a scenario's ``physics.model`` may name.
-PHYSICS_MODELS = ("ideal", "friction")
-#: The solvers of the friction model: the warm-started smoothed Newton method (pure numpy, the
-#: default) and clarabel's interior-point SOCP (the reference; needs the ``[physics]`` extra).
-FRICTION_SOLVERS = ("newton", "clarabel")
 #: [m/s^2] standard gravity.
 GRAVITY = 9.80665
 
@@ -271,3 +321,8 @@ class PhysicsWrapper:
 
     def slip(self) -> StepSlip:
         return self.inner.slip()
+
+    @property
+    def model(self) -> str:
+        """The inner world's model (:func:`physics_model`)."""
+        return physics_model(self.inner)

@@ -102,7 +102,26 @@ def cmd_info(args: argparse.Namespace) -> int:
     for c, v in zip(CONSTRAINTS, M, strict=True):
         shown = "inf" if not np.isfinite(v) else f"{v * 1000:.1f} mm"
         print(f"  {c.name:26s} {shown:>10s}   {c.description}")
+    print_registries()
     return EXIT_OK
+
+
+def print_registries() -> None:
+    """The registered planners, physics models, friction solvers and sensors, each with its
+    state: available, or unavailable with the install hint."""
+    from mobipulator.control.sensor import SENSORS
+    from mobipulator.physics import FRICTION_SOLVERS, PHYSICS_MODELS
+    from mobipulator.planning.registry import PLANNERS
+
+    for title, reg in (
+        ("planners", PLANNERS),
+        ("physics models", PHYSICS_MODELS),
+        ("friction solvers", FRICTION_SOLVERS),
+        ("sensors", SENSORS),
+    ):
+        print(f"{title}:")
+        for name, text, state in reg.describe():
+            print(f"  {name:10s} {text} ({state})")
 
 
 def cmd_demo(args: argparse.Namespace) -> int:

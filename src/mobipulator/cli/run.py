@@ -19,12 +19,10 @@ from mobipulator.cli.common import (
 )
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_open_loop
 from mobipulator.control.result import RunResult, RunStatus
-from mobipulator.control.sensor import Sensor, SimulatedCamera
+from mobipulator.control.sensor import SENSORS, Sensor
 from mobipulator.errors import InvalidValueError
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.sim import physics_for
-
-CAMERA_CHOICES = ("sim", "render")
 
 
 def print_run(result: RunResult, out: Any = None) -> None:
@@ -60,17 +58,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if args.open_loop:
         result = run_open_loop(sc, physics, options)
     else:
-        sensor: Sensor
-        if args.camera == "render":
-            from mobipulator.control.rendered_camera import (
-                RenderedCamera,
-                scenario_camera,
-                scenario_layout,
-            )
-
-            sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
-        else:
-            sensor = SimulatedCamera(physics, sc.sensing)
+        sensor: Sensor = SENSORS.load(args.camera)(sc, physics)
         result = run_closed_loop(sc, physics, sensor, options)
     if args.plot is not None:
         from mobipulator.viz.run_plot import save_run_plot
@@ -116,16 +104,15 @@ def register(sub: Any) -> None:
         "--physics",
         choices=PHYSICS_MODELS,
         default=None,
-        help="the simulated world (default the scenario's [physics] model): ideal (no slip) or "
-        "friction (slip, servo gains and offsets of the [physics] table)",
+        help="the simulated world (default the scenario's [physics] model): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
     )
     p.add_argument(
         "--camera",
-        choices=CAMERA_CHOICES,
+        choices=SENSORS,
         default="sim",
-        help="sim: true poses with the [sensing] table's noise, latency and dropout; render: "
-        "frames rendered from the true state and tracked by the real tracker (the camera extra, "
-        "slower: the whole chain), with the [sensing] table's rate, latency and dropout",
+        help="the sensor (default sim): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
     )
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
     p.add_argument(

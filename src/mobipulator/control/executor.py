@@ -77,7 +77,7 @@ from mobipulator.kinematics import (
     sheet_twist_request,
     wheel_speeds_for_sheet_velocity,
 )
-from mobipulator.physics import Physics
+from mobipulator.physics import Physics, physics_model
 from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
 from mobipulator.planning.budget import SECONDS_PER_UNIT
 from mobipulator.planning.search import SearchOptions
@@ -312,16 +312,6 @@ def _timed_out(reason: str) -> bool:
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
-def _world_model(physics: object) -> str | None:
-    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
-    for _ in range(8):
-        model = getattr(physics, "model", None)
-        if model is not None or not hasattr(physics, "inner"):
-            return model if isinstance(model, str) else None
-        physics = physics.inner
-    return None
-
-
 class RunStopped(Exception):
     """The run must stop now; the message is the reason.
 
@@ -502,7 +492,7 @@ class _ClosedLoop:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         mode = options.predict_slip
         if mode == "auto":
-            told = (_world_model(physics), scenario.physics.model)
+            told = (physics_model(physics), scenario.physics.model)
             mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)

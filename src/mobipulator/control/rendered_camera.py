@@ -135,3 +135,11 @@ class RenderedCamera(SimulatedCamera):
             position_std_m=max(cfg.position_noise_m, 1e-4),
             angle_std_rad=max(cfg.angle_noise_rad, 1e-3),
         )
+
+
+def rendered_camera(scenario: Scenario, physics: Physics) -> RenderedCamera:
+    """The ``render`` sensor of :data:`~mobipulator.control.sensor.SENSORS`: the scenario's
+    desk, robot and sheet rendered by an ideal overhead camera and tracked."""
+    return RenderedCamera(
+        physics, scenario.sensing, scenario_layout(scenario), scenario_camera(scenario)
+    )

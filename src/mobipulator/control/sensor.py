@@ -1,4 +1,4 @@
-"""The Sensor interface and the simulated pose camera.
+"""The Sensor interface, the simulated pose camera, and the registry of sensors.
 
 A Sensor is polled by the executor after every control step; it returns the measurements that
 have *arrived* since the last poll, each stamped with the world-clock time the frame was *taken*
@@ -6,17 +6,22 @@ have *arrived* since the last poll, each stamped with the world-clock time the f
 a :class:`~mobipulator.physics.Physics` when a frame is due, adds seeded Gaussian noise, loses
 frames at the configured rate and delivers each ``latency_s`` later: the estimator must fuse it at
 its capture time and re-predict to now.
+
+:data:`SENSORS` names the sensors of a simulated run (``mobipulator run --camera NAME``): each is
+a factory ``(scenario, physics) -> Sensor``. A new one is one module with its class and factory
+and one ``SENSORS.register`` call (docs/extending.md).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from mobipulator.physics import Physics
+from mobipulator.registry import Registry
 from mobipulator.se2 import FloatArray
 from mobipulator.sensing import SensingConfig
 from mobipulator.state import State
@@ -124,3 +129,24 @@ class SimulatedCamera:
             position_std_m=max(cfg.position_noise_m, 1e-5),
             angle_std_rad=max(cfg.angle_noise_rad, 1e-4),
         )
+
+
+def simulated_camera(scenario: Any, physics: Physics) -> SimulatedCamera:
+    """The ``sim`` sensor of :data:`SENSORS`: the scenario's ``[sensing]`` camera over
+    ``physics``."""
+    return SimulatedCamera(physics, scenario.sensing)
+
+
+#: The sensors of a simulated run: name -> ``(scenario, physics) -> Sensor``.
+SENSORS: Registry[Any] = Registry("sensor")
+SENSORS.register(
+    "sim", simulated_camera, "true poses with the [sensing] table's noise, latency and dropout"
+)
+SENSORS.register(
+    "render",
+    "mobipulator.control.rendered_camera:rendered_camera",
+    "frames rendered from the true state and tracked by the real tracker (the whole chain, "
+    "slower), with the [sensing] table's rate, latency and dropout",
+    requires=("cv2",),
+    extra="camera",
+)

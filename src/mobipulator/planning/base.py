@@ -26,7 +26,8 @@ from typing import Any, Protocol
 
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.planning.budget import BudgetReport, Clock, check_work_budget
-from mobipulator.planning.registry import PLANNERS
+from mobipulator.planning.registry import PLANNERS as PLANNERS
+from mobipulator.planning.registry import register_planner as register_planner
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State

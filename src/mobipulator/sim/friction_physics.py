@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
-from mobipulator.physics import PhysicsParams, StepSlip, no_slip
+from mobipulator.physics import FRICTION_SOLVERS, PhysicsParams, StepSlip, no_slip
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
 from mobipulator.sim.friction import (
@@ -25,7 +25,7 @@ from mobipulator.sim.friction import (
     Geometry,
     ideal_unknowns,
 )
-from mobipulator.sim.friction_solvers import Solution, solve_clarabel, solve_newton
+from mobipulator.sim.friction_solvers import Solution
 from mobipulator.sim.kinematic_physics import check_step_args, move_pose
 from mobipulator.state import State
 
@@ -150,27 +150,25 @@ class FrictionPhysics:
     def solve(self, contacts: Contacts, rolling_speed: FloatArray) -> Solution:
         """The minimum-power twists of one step, by the configured solver."""
         self.stats.steps += 1
-        if self.params.solver == "clarabel":
-            sol = solve_clarabel(contacts)
-        else:
-            stuck = target = None
-            if self._stuck is not None:
-                # Wheel rows keep their index; load rows follow the wheels on the sheet.
-                K = len(contacts.weight)
-                stuck = np.zeros(K, dtype=bool)
-                target = np.zeros((K, 2))
-                stuck[:4], target[:4] = self._stuck[:4], self._prev_slip[:4]
-                tail = slice(4 + contacts.n_grid, K)
-                stuck[tail] = self._stuck[4:][contacts.on_sheet]
-                target[tail] = self._prev_slip[4:][contacts.on_sheet]
-            sol = solve_newton(
-                contacts,
-                self._z,
-                lambda: ideal_unknowns(self.robot, rolling_speed),
-                stuck=stuck,
-                target=target,
-            )
-            self.stats.cold_starts += int(sol.cold)
+        stuck = target = None
+        if self._stuck is not None:
+            # Wheel rows keep their index; load rows follow the wheels on the sheet.
+            K = len(contacts.weight)
+            stuck = np.zeros(K, dtype=bool)
+            target = np.zeros((K, 2))
+            stuck[:4], target[:4] = self._stuck[:4], self._prev_slip[:4]
+            tail = slice(4 + contacts.n_grid, K)
+            stuck[tail] = self._stuck[4:][contacts.on_sheet]
+            target[tail] = self._prev_slip[4:][contacts.on_sheet]
+        solver = FRICTION_SOLVERS.load(self.params.solver)
+        sol: Solution = solver(
+            contacts,
+            self._z,
+            lambda: ideal_unknowns(self.robot, rolling_speed),
+            stuck=stuck,
+            target=target,
+        )
+        self.stats.cold_starts += int(sol.cold)
         self.stats.iterations += sol.iterations
         return sol
 

@@ -213,6 +213,19 @@ def predict(
     return np.asarray(z_prev + dz)
 
 
+def solve_clarabel_step(
+    contacts: Contacts,
+    z_warm: FloatArray | None,
+    z_cold: FloatArray | Callable[[], FloatArray],
+    *,
+    stuck: np.ndarray | None = None,
+    target: FloatArray | None = None,
+) -> Solution:
+    """:func:`solve_clarabel` behind the solver interface of
+    :data:`~mobipulator.physics.FRICTION_SOLVERS` (an interior-point method: no warm start)."""
+    return solve_clarabel(contacts)
+
+
 def solve_newton(
     contacts: Contacts,
     z_warm: FloatArray | None,

@@ -23,7 +23,7 @@ import numpy as np
 from mobipulator import se2
 from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
 from mobipulator.kinematics import desk_sheet
-from mobipulator.physics import SLIP_KINDS, Physics
+from mobipulator.physics import SLIP_KINDS, Physics, physics_model
 from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
@@ -119,7 +119,7 @@ def simulate_stepped(
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     physics.reset(st)
-    model = str(getattr(physics, "model", type(physics).__name__))
+    model = physics_model(physics)
     # Mode code per segment: a step end is checked with the contact constraints of the segment
     # the step belongs to (the start with the first segment's).
     seg_modes = plan.mode_codes() if plan.segments else np.zeros(1, dtype=int)
