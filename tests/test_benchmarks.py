@@ -43,6 +43,7 @@ def test_benchmark_imports_and_has_a_main(path: Path) -> None:
 TINY = [
     ("reeds_shepp.py", ["--n", "40", "--n-rsplan", "10", "--repeats", "1"]),
     ("witness.py", ["--repeats", "1"]),
+    ("startup.py", ["--repeats", "1"]),
 ]
 
 

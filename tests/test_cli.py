@@ -249,7 +249,7 @@ def test_ctrl_c_while_the_command_line_starts_is_one_line(
     # printed a traceback of the import.
     import mobipulator.cli as cli
 
-    def interrupted() -> None:
+    def interrupted(*command: str) -> None:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(cli, "build_parser", interrupted)

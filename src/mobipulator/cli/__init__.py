@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
+from mobipulator.cli.status import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_PROBLEM", "build_parser", "main"]
@@ -40,8 +40,53 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The parser of every sub-command (sub-parsers are :class:`OneLineParser` too)."""
+#: Each command's module and one-line help: ``mobipulator --help`` lists them without importing
+#: any, and ``mobipulator NAME ...`` imports only NAME's module (a fast start). A module of
+#: COMMAND_MODULES none of whose commands is here is always imported. The tests check this
+#: table against what the modules register.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "validate": ("mobipulator.cli.core", "check a scenario file (and a plan file)"),
+    "simulate": (
+        "mobipulator.cli.core",
+        "run a plan in the exact simulator or the friction simulator",
+    ),
+    "info": ("mobipulator.cli.core", "robot, wheel patterns and start clearances of a scenario"),
+    "demo": ("mobipulator.cli.core", "the main job on the embedded default scenario"),
+    "firmware": ("mobipulator.cli.firmware", "build the Arduino Uno firmware or flash it"),
+    "calibrate": (
+        "mobipulator.cli.robot",
+        "calibrate the four servos (interactive with --port, or fit --from-csv)",
+    ),
+    "robot": ("mobipulator.cli.robot", "drive the real robot over its serial link"),
+    "view": (
+        "mobipulator.cli.view",
+        "simulate a plan and write its plots, animation and replay page",
+    ),
+    "plan": ("mobipulator.cli.plan", "plan wheel commands that bring the sheet to its goal"),
+    "campaign": (
+        "mobipulator.cli.campaign",
+        "run a seeded Monte Carlo campaign (pool or Dask), or report on one",
+    ),
+    "run": (
+        "mobipulator.cli.run",
+        "bring the sheet to its goal in a simulated world, closed loop through a camera",
+    ),
+    "track": (
+        "mobipulator.cli.camera",
+        "robot and sheet poses from an image, a video or a camera (JSON)",
+    ),
+    "markers": ("mobipulator.cli.camera", "printable tags of a camera layout"),
+    "camera": ("mobipulator.cli.camera", "camera calibration from ChArUco photos"),
+}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser of the sub-commands (sub-parsers are :class:`OneLineParser` too).
+
+    Without ``command`` every command module is imported (the whole parser). With it, only
+    the module of ``command`` (and the modules :data:`COMMANDS` does not list); the other
+    commands are there by name and help, enough for ``mobipulator --help`` and for the error
+    of a mistyped command. ``command`` "" imports none."""
     parser = OneLineParser(
         prog="mobipulator",
         description="Model, plan, simulate, see and drive a robot that moves a sheet of paper.",
@@ -49,9 +94,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
+    tabled = {module for module, _ in COMMANDS.values()}
+    wanted = COMMANDS[command][0] if command in COMMANDS else None
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        if command is None or name == wanted or name not in tabled:
+            importlib.import_module(name).register(sub)
+    for name, (_, text) in COMMANDS.items():
+        if name not in sub.choices:
+            sub.add_parser(name, help=text, add_help=False)
     return parser
+
+
+def _command_of(argv: Sequence[str]) -> str:
+    """The command an argument list names ("" when it names none: ``--help``, ``--version``)."""
+    for arg in argv:
+        return "" if arg.startswith("-") else arg
+    return ""
 
 
 def _version() -> str:
@@ -75,10 +133,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
         sys.stderr = open(os.devnull, "w")
     try:
-        # Building the parser imports every command's modules (about half a second): Ctrl-C
-        # there is as much an interruption as during the command.
-        parser = build_parser()
-        args = parser.parse_args(argv)
+        # Building the parser imports the command's modules (numpy, the planners: a few tenths
+        # of a second): Ctrl-C there is as much an interruption as during the command.
+        args_list = list(sys.argv[1:] if argv is None else argv)
+        parser = build_parser(_command_of(args_list))
+        args = parser.parse_args(args_list)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -20,6 +20,7 @@ from mobipulator.errors import InvalidValueError
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
+    TIME_BUDGET_RANGE,
     Scenario,
     check_plan_robot,
     default_scenario,
@@ -30,10 +31,10 @@ from mobipulator.schedule import Plan
 if TYPE_CHECKING:
     from mobipulator.sim.result import Event
 
-EXIT_OK = 0
-EXIT_PROBLEM = 1
-EXIT_BAD_INPUT = 2
-EXIT_INTERRUPTED = 130
+from mobipulator.cli.status import EXIT_BAD_INPUT as EXIT_BAD_INPUT
+from mobipulator.cli.status import EXIT_INTERRUPTED as EXIT_INTERRUPTED
+from mobipulator.cli.status import EXIT_OK as EXIT_OK
+from mobipulator.cli.status import EXIT_PROBLEM as EXIT_PROBLEM
 
 
 def scenario_arg(value: str | None) -> Scenario:
@@ -66,6 +67,14 @@ SAMPLE_STEP = number_arg("a step in [0.0001, 3600] s", low=1e-4 * (1 - 1e-12), h
 
 #: File types the trajectory plot can be written as (matplotlib back-ends without extras).
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
+
+
+#: --time-budget: bounded like the scenario's planner.time_budget.
+TIME_BUDGET = number_arg(
+    f"seconds in [{TIME_BUDGET_RANGE[0]:g}, {TIME_BUDGET_RANGE[1]:g}]",
+    low=TIME_BUDGET_RANGE[0] * (1 - 1e-12),
+    high=TIME_BUDGET_RANGE[1],
+)
 
 
 def plot_path(text: str) -> Path:

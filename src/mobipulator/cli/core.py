@@ -18,6 +18,7 @@ from mobipulator.atomic import (
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
+    TIME_BUDGET,
     add_sample_step_option,
     add_simulation_options,
     check_plan_for_scenario,
@@ -28,7 +29,6 @@ from mobipulator.cli.common import (
     save_plot,
     scenario_arg,
 )
-from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import PATTERNS, sheet_twist_at_robot

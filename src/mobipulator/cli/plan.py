@@ -16,11 +16,11 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.atomic import check_output_file
-from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg, scenario_arg
+from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, TIME_BUDGET, scenario_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
 from mobipulator.planning.metrics import CostWeights, plan_metrics
-from mobipulator.scenario import TIME_BUDGET_RANGE, Scenario
+from mobipulator.scenario import Scenario
 
 DEFAULT_TIME_BUDGET = 5.0
 #: [s] the wall-clock safety cap of a plan bounded by --work-budget (when --time-budget is not
@@ -28,12 +28,6 @@ DEFAULT_TIME_BUDGET = 5.0
 DEFAULT_WORK_WALL_CAP = 600.0
 #: --work-budget: the largest accepted (about 14 hours of an idle core).
 MAX_WORK_BUDGET = 10**8
-#: --time-budget: bounded like the scenario's planner.time_budget.
-TIME_BUDGET = number_arg(
-    f"seconds in [{TIME_BUDGET_RANGE[0]:g}, {TIME_BUDGET_RANGE[1]:g}]",
-    low=TIME_BUDGET_RANGE[0] * (1 - 1e-12),
-    high=TIME_BUDGET_RANGE[1],
-)
 
 
 def work_budget_arg(text: str) -> int:

@@ -1,0 +1,91 @@
+"""How fast the command line starts: `mobipulator --help` and `mobipulator info` against Python.
+
+Run: .venv/bin/python benchmarks/startup.py [--repeats 15] [--write benchmarks/results-startup.md]
+
+Each command runs ``--repeats`` times as a fresh process, interleaved with its peers (so load
+changes hit all alike); the table gives the median wall time of each and its ratio to the
+bare interpreter (`python -c pass`) and to `python -c "import numpy"` measured in the same run.
+Targets (idle machine): `--help` and `info` under 150 ms. The `--help` path imports no command
+module and no numpy; `info` imports only its own (cli.core: numpy, the scenario, constraints).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: (label, argv after the interpreter): the measured commands and their peers.
+COMMANDS = [
+    ("python -c pass", ["-c", "pass"]),
+    ('python -c "import numpy"', ["-c", "import numpy"]),
+    ("mobipulator --help", ["-m", "mobipulator.cli", "--help"]),
+    ("mobipulator info", ["-m", "mobipulator.cli", "info"]),
+]
+
+
+def time_once(argv: list[str], env: dict[str, str]) -> float:
+    """[s] wall time of one fresh ``python argv`` (its output discarded; it must succeed)."""
+    t0 = time.perf_counter()
+    subprocess.run(
+        [sys.executable, *argv],
+        env=env,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    return time.perf_counter() - t0
+
+
+def measure(repeats: int) -> dict[str, list[float]]:
+    """[s] the wall times of every command, ``repeats`` rounds of one run each."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
+    times: dict[str, list[float]] = {label: [] for label, _ in COMMANDS}
+    if repeats > 1:
+        for _, argv in COMMANDS:
+            time_once(argv, env)  # warm the file cache once
+    for _ in range(repeats):
+        for label, argv in COMMANDS:
+            times[label].append(time_once(argv, env))
+    return times
+
+
+def table(times: dict[str, list[float]]) -> str:
+    """The Markdown table of medians and ratios."""
+    med = {k: statistics.median(v) for k, v in times.items()}
+    bare, numpy = med["python -c pass"], med['python -c "import numpy"']
+    rows = [
+        "| command | median wall [ms] | min [ms] | / python -c pass | / import numpy |",
+        "|---|---|---|---|---|",
+    ]
+    for label, values in times.items():
+        rows.append(
+            f"| `{label}` | {med[label] * 1000:.0f} | {min(values) * 1000:.0f} | "
+            f"{med[label] / bare:.1f} | {med[label] / numpy:.2f} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Measure and print the table (and write it with ``--write``)."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--write", type=Path, default=None, help="also write the table here")
+    args = ap.parse_args(argv)
+    load = os.getloadavg()[0]
+    text = f"{table(measure(args.repeats))}\n\n({args.repeats} rounds; load average {load:.1f})\n"
+    print(text)
+    if args.write is not None:
+        args.write.write_text("# Start-up time of the command line\n\n" + text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
