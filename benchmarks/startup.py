@@ -1,6 +1,7 @@
 """How fast the command line starts: `mobipulator --help` and `mobipulator info` against Python.
 
-Run: .venv/bin/python benchmarks/startup.py [--repeats 15] [--write benchmarks/results-startup.md]
+Run: .venv/bin/python benchmarks/startup.py [--repeats 15] [--before OTHER/src]
+[--write benchmarks/results-startup.md]
 
 Each command runs ``--repeats`` times as a fresh process, interleaved with its peers (so load
 changes hit all alike); the table gives the median wall time of each and its ratio to the
@@ -43,16 +44,24 @@ def time_once(argv: list[str], env: dict[str, str]) -> float:
     return time.perf_counter() - t0
 
 
-def measure(repeats: int) -> dict[str, list[float]]:
-    """[s] the wall times of every command, ``repeats`` rounds of one run each."""
+def measure(repeats: int, before: Path | None = None) -> dict[str, list[float]]:
+    """[s] the wall times of every command, ``repeats`` rounds of one run each; with
+    ``before`` (another source tree's ``src``) its two mobipulator commands too."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT / "src") + os.pathsep + env.get("PYTHONPATH", "")
-    times: dict[str, list[float]] = {label: [] for label, _ in COMMANDS}
+    commands = list(COMMANDS)
+    if before is not None:
+        old = f"import sys; sys.path.insert(0, {str(before)!r}); from mobipulator.cli import main; "
+        commands += [
+            ("before: mobipulator --help", ["-c", old + "main(['--help'])"]),
+            ("before: mobipulator info", ["-c", old + "raise SystemExit(main(['info']))"]),
+        ]
+    times: dict[str, list[float]] = {label: [] for label, _ in commands}
     if repeats > 1:
-        for _, argv in COMMANDS:
+        for _, argv in commands:
             time_once(argv, env)  # warm the file cache once
     for _ in range(repeats):
-        for label, argv in COMMANDS:
+        for label, argv in commands:
             times[label].append(time_once(argv, env))
     return times
 
@@ -78,9 +87,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--write", type=Path, default=None, help="also write the table here")
+    ap.add_argument(
+        "--before", type=Path, default=None, help="another tree's src/ to compare (the peer)"
+    )
     args = ap.parse_args(argv)
     load = os.getloadavg()[0]
-    text = f"{table(measure(args.repeats))}\n\n({args.repeats} rounds; load average {load:.1f})\n"
+    result = table(measure(args.repeats, args.before))
+    text = f"{result}\n\n({args.repeats} rounds; load average {load:.1f})\n"
     print(text)
     if args.write is not None:
         args.write.write_text("# Start-up time of the command line\n\n" + text)
