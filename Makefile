@@ -12,18 +12,28 @@ APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev lib
 
 .PHONY: demo test lint typecheck pytest system-deps venv clean
 
+SOURCES := pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c \
+           src/mobipulator/planning/_motion_kernel.c
+
+# The demo needs the package and its core dependencies only (numpy, matplotlib, scipy): no
+# extras, no pip upgrade, no .pyc precompilation of the dependencies (Python compiles what it
+# imports). The test set-up below installs everything and counts as this one too.
+$(BIN)/.core: $(SOURCES)
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --no-compile --disable-pip-version-check -e .
+	touch $@
+
 # pupil-apriltags 1.0.4 (the [camera] extra) builds from source with CMake; CMake 4 accepts its
 # CMakeLists only with CMAKE_POLICY_VERSION_MINIMUM.
-$(BIN)/.installed: pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c \
-                 src/mobipulator/planning/_motion_kernel.c
+$(BIN)/.installed: $(SOURCES)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	CMAKE_POLICY_VERSION_MINIMUM=3.5 $(BIN)/pip install -q -e '.[dev]'
-	touch $@
+	touch $@ $(BIN)/.core
 
 venv: $(BIN)/.installed
 
-demo: $(BIN)/.installed
+demo: $(BIN)/.core
 	$(BIN)/mobipulator demo --output $(OUT)
 
 system-deps:
