@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Any, TypeGuard
 
 
@@ -22,6 +23,28 @@ def is_finite_number(value: Any) -> TypeGuard[int | float]:
         return math.isfinite(value)
     except OverflowError:
         return False
+
+
+def check_numbers(
+    obj: object, names: Iterable[str], *, positive: bool = False, prefix: str = "", note: str = ""
+) -> None:
+    """The one option validator: each attribute ``names`` of ``obj`` (an options dataclass)
+    must be a finite number ``>= 0`` (``> 0`` with ``positive``). Raises InvalidValueError
+    naming ``prefix + name``, the value and what is accepted (``note`` appended, e.g.
+    ``" (SI units)"``)."""
+    rule = ("a finite number > 0" if positive else "a finite number >= 0") + note
+    for name in names:
+        v = getattr(obj, name)
+        if not is_finite_number(v) or v < 0 or (positive and v == 0):
+            raise InvalidValueError(prefix + name, v, rule)
+
+
+def check_counts(obj: object, names: Iterable[str], *, low: int = 0, prefix: str = "") -> None:
+    """Each attribute ``names`` of ``obj`` must be an integer ``>= low`` (not a bool)."""
+    for name in names:
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise InvalidValueError(prefix + name, v, f"an integer >= {low}")
 
 
 #: Longest shown value in an error message; longer ones are cut with "...".

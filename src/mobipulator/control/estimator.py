@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike
 
 from mobipulator.control import pose_math as pm
 from mobipulator.control.sensor import Measurement
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_numbers
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray, wrap_angle
 from mobipulator.state import State
@@ -110,7 +110,7 @@ class EstimatorOptions:
     initial_angle_std_rad: float = 0.05
 
     def __post_init__(self) -> None:
-        for name in (
+        non_negative = (
             "wheel_speed_noise_rel",
             "wheel_speed_noise_abs",
             "pose_noise_floor_m",
@@ -121,20 +121,16 @@ class EstimatorOptions:
             "offset_random_walk",
             "turn_prior_std",
             "turn_random_walk",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
-        for name in (
+        )
+        check_numbers(self, non_negative, note=" (SI units)")
+        positive = (
             "noise_correlation_s",
             "gate_chi2",
             "history_s",
             "initial_position_std_m",
             "initial_angle_std_rad",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+        )
+        check_numbers(self, positive, positive=True, note=" (SI units)")
         r = self.reacquire_after
         if isinstance(r, bool) or not isinstance(r, int) or r < 1:
             raise InvalidValueError("reacquire_after", r, "an integer >= 1")

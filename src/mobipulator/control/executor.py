@@ -70,7 +70,7 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
@@ -240,27 +240,23 @@ class ExecutorOptions:
             "correction_room_m",
             "slip_tolerance",
         )
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in (
-            "plan_margin_m",
-            "safety_sigmas",
-            "settle_s",
-            "skid_std_fraction",
-            "replan_progress_m",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
+        check_numbers(
+            self,
+            (
+                "plan_margin_m",
+                "safety_sigmas",
+                "settle_s",
+                "skid_std_fraction",
+                "replan_progress_m",
+            ),
+            note=" (SI units)",
+        )
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        counts = ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row")
+        check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")

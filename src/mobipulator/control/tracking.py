@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator.control import pose_math as pm
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import check_numbers
 from mobipulator.kinematics import segment_states
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
@@ -49,10 +49,7 @@ class TrackingGains:
     k_hold: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("kx", "ky", "kth", "k_hold"):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(f"tracking.{name}", v, "a finite number >= 0")
+        check_numbers(self, ("kx", "ky", "kth", "k_hold"), prefix="tracking.")
 
 
 class PlanReference:

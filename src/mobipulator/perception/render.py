@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_numbers, is_finite_number
 from mobipulator.perception import _cv
 from mobipulator.perception.camera import Camera
 from mobipulator.perception.layout import Layout, TagSpec
@@ -58,10 +58,8 @@ class RenderOptions:
     plate_gray: float = 90.0
 
     def __post_init__(self) -> None:
-        for name in ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px"):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(f"render.{name}", v, "a finite number >= 0")
+        blur = ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px")
+        check_numbers(self, blur, prefix="render.")
         if not is_finite_number(self.texture_px_per_m) or self.texture_px_per_m <= 0:
             raise InvalidValueError(
                 "render.texture_px_per_m", self.texture_px_per_m, "a finite number > 0"

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_numbers
 from mobipulator.perception import poses
 from mobipulator.perception.camera import CameraPose
 from mobipulator.perception.detect import Detection, Detector, make_detector, to_gray
@@ -44,10 +44,7 @@ class TrackOptions:
     def __post_init__(self) -> None:
         if not isinstance(self.min_desk_tags, int) or self.min_desk_tags < 1:
             raise InvalidValueError("min_desk_tags", self.min_desk_tags, "an integer >= 1")
-        for name in ("max_reprojection_px", "max_host_residual"):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0")
+        check_numbers(self, ("max_reprojection_px", "max_host_residual"), positive=True)
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_numbers
 from mobipulator.kinematics import (
     desk_sheet,
     robot_twist,
@@ -50,11 +50,9 @@ class CostWeights:
     together: float = 0.1
 
     def __post_init__(self) -> None:
+        check_numbers(self, [f.name for f in fields(self)], prefix="weights.")
         for f in fields(self):
-            v = getattr(self, f.name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(f"weights.{f.name}", v, "a finite number >= 0")
-            object.__setattr__(self, f.name, float(v))
+            object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
     @classmethod
     def parse(cls, text: str) -> CostWeights:

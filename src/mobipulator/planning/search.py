@@ -44,7 +44,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import desk_sheet
 from mobipulator.planning import reeds_shepp
 from mobipulator.planning.base import (
@@ -153,17 +153,11 @@ class SearchOptions:
         r = self.improve_ratio
         if not is_finite_number(r) or r < 0:
             raise InvalidValueError("improve_ratio", r, "a finite number >= 0")
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
         f = self.speed_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("expansion_candidates", "extra_expansions"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        check_counts(self, ("expansion_candidates", "extra_expansions"))
         if self.expansion_candidates < 1:
             raise InvalidValueError("expansion_candidates", self.expansion_candidates, ">= 1")
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import Trigger, switch_triggers
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import r_RP_of, run_segments, translation_mode_step
 from mobipulator.planning.base import (
     PlanningResult,
@@ -107,19 +107,17 @@ class SeedPolicyOptions:
 
     def __post_init__(self) -> None:
         positive = ("step_length", "fast_speed", "slow_speed")
-        for name in positive:
-            _check_number(name, getattr(self, name), "a finite number > 0", lambda v: v > 0)
+        check_numbers(self, positive, positive=True, prefix="seed.")
         for name in ("turning_radius", "length_scale"):
             if getattr(self, name) is not None:
                 _check_number(
                     name, getattr(self, name), "None or a number > 0 [m]", lambda v: v > 0
                 )
-        for name in ("trigger_threshold", "reverse_cost_per_m", "cusp_cost"):
-            _check_number(name, getattr(self, name), "a finite number >= 0", lambda v: v >= 0)
-        for name in ("max_maneuvers", "max_replans", "max_correction_steps", "max_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(f"seed.{name}", v, "an integer >= 0")
+        check_numbers(
+            self, ("trigger_threshold", "reverse_cost_per_m", "cusp_cost"), prefix="seed."
+        )
+        counts = ("max_maneuvers", "max_replans", "max_correction_steps", "max_steps")
+        check_counts(self, counts, prefix="seed.")
 
 
 def _check_number(name: str, value: Any, accepted: str, ok: Any) -> None:
