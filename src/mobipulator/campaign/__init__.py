@@ -20,7 +20,14 @@ from mobipulator.campaign.backends import (
     make_backend,
 )
 from mobipulator.campaign.driver import CampaignSummary, Progress, run_campaign
-from mobipulator.campaign.run import STATUSES, WALL_TIME_COLUMNS, RunTask, all_tasks, run_task
+from mobipulator.campaign.run import (
+    STATUSES,
+    WALL_TIME_COLUMNS,
+    RowStatus,
+    RunTask,
+    all_tasks,
+    run_task,
+)
 from mobipulator.campaign.spec import (
     MODES,
     CampaignSpec,
@@ -40,6 +47,7 @@ __all__ = [
     "DaskBackend",
     "PoolBackend",
     "Progress",
+    "RowStatus",
     "RunTask",
     "SerialBackend",
     "all_tasks",

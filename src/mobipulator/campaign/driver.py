@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TextIO
 
 from mobipulator.campaign.backends import Backend, Rows, SerialBackend
-from mobipulator.campaign.run import RunTask, all_tasks, task_rows
+from mobipulator.campaign.run import RowStatus, RunTask, all_tasks, task_rows
 from mobipulator.campaign.spec import CampaignSpec
 from mobipulator.campaign.table import ResultsWriter
 
@@ -89,7 +89,7 @@ class Progress:
 
     def update(self, rows: Rows) -> None:
         self.count += len(rows)
-        self.errors += sum(1 for r in rows if r.get("status") == "error")
+        self.errors += sum(1 for r in rows if r.get("status") == RowStatus.ERROR)
         now = time.monotonic()
         if self.enabled and now - self._last >= self.interval:
             self._last = now
@@ -161,7 +161,7 @@ def run_campaign(
         total=spec.total_runs,
         resumed=writer.resumed,
         executed=executed,
-        reached=statuses.count("reached"),
-        errors=statuses.count("error"),
+        reached=statuses.count(RowStatus.REACHED),
+        errors=statuses.count(RowStatus.ERROR),
         elapsed=time.monotonic() - t0,
     )

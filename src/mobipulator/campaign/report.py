@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator.atomic import atomic_path, atomic_write_text, check_output_dir
-from mobipulator.campaign.run import KEY_COLUMNS, RESULT_COLUMNS, STATUSES
+from mobipulator.campaign.run import KEY_COLUMNS, RESULT_COLUMNS, STATUSES, RowStatus
 from mobipulator.campaign.spec import MODES
 from mobipulator.errors import InvalidValueError
 
@@ -138,7 +138,7 @@ def _success_plot(cols: dict[str, list[Any]], path: Path) -> Path:
                 for st, sc, m in zip(cols["status"], cols["scenario"], cols["mode"], strict=True)
                 if sc == s and m == mode
             ]
-            rates.append(sel.count("reached") / len(sel) if sel else 0.0)
+            rates.append(sel.count(RowStatus.REACHED) / len(sel) if sel else 0.0)
         ax.bar(x + (k - (len(modes) - 1) / 2) * width, rates, width, label=mode)
     ax.set_xticks(x, [Path(s).stem for s in scenarios], rotation=20, ha="right")
     ax.set_ylim(0, 1.05)
@@ -176,7 +176,7 @@ def _parameter_plot(cols: dict[str, list[Any]], params: list[str], path: Path) -
     nrow = math.ceil(n / ncol)
     fig = _figure(4.0 * ncol, 3.2 * nrow)
     err = np.maximum(_floats(cols["position_error_m"]), ERROR_FLOOR_M) * 1000
-    reached = np.array([s == "reached" for s in cols["status"]])
+    reached = np.array([s == RowStatus.REACHED for s in cols["status"]])
     for i, p in enumerate(params):
         ax = fig.add_subplot(nrow, ncol, i + 1)
         x = _floats(cols[p])

@@ -18,6 +18,7 @@ unless the spec varies ``physics.seed`` or ``sensing.seed`` itself.
 
 from __future__ import annotations
 
+import enum
 import hashlib
 import json
 import time
@@ -39,6 +40,7 @@ from mobipulator.scenario import Scenario, scenario_from_dict
 from mobipulator.schedule import Plan
 from mobipulator.state import State
 
+
 #: The status of a row.
 #:   reached: the sheet ended within the scenario's tolerance of its goal, no constraint broke;
 #:   missed: the run ended without breaking a constraint, away from the goal;
@@ -46,7 +48,18 @@ from mobipulator.state import State
 #:   plan-failed: the planner returned no plan (infeasible, timeout, stuck with nothing);
 #:   invalid: the sampled parameters made the scenario invalid (start off the sheet, mu < 0);
 #:   error: the run raised, or its worker died more often than the retries allow.
-STATUSES = ("reached", "missed", "violated", "plan-failed", "invalid", "error")
+class RowStatus(enum.StrEnum):
+    """The status of a row (see above); stored in the table as its text."""
+
+    REACHED = "reached"
+    MISSED = "missed"
+    VIOLATED = "violated"
+    PLAN_FAILED = "plan-failed"
+    INVALID = "invalid"
+    ERROR = "error"
+
+
+STATUSES = tuple(s.value for s in RowStatus)
 
 
 @dataclass(frozen=True)
@@ -203,7 +216,7 @@ PLAN_WALL_CAP_S = 600.0
 
 def _empty_result() -> dict[str, Any]:
     row: dict[str, Any] = {name: None for name, _ in RESULT_COLUMNS}
-    row.update(status="error", violation="", planning_status="", error="")
+    row.update(status=RowStatus.ERROR.value, violation="", planning_status="", error="")
     return row
 
 
@@ -274,7 +287,10 @@ def _run_modes(task: RunTask) -> list[dict[str, Any]]:
         scenario = scenario_from_dict(data, source=f"{task.scenario} run {task.run_index}")
     except InvalidValueError as exc:
         res = _empty_result()
-        res.update(status="invalid", error=f"{exc.field} = {exc.value!r}: expected {exc.accepted}")
+        res.update(
+            status=RowStatus.INVALID.value,
+            error=f"{exc.field} = {exc.value!r}: expected {exc.accepted}",
+        )
         return [dict(res) for _ in task.modes]
 
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
@@ -294,7 +310,7 @@ def _run_modes(task: RunTask) -> list[dict[str, Any]]:
             reached, dpos, dth = _at_goal(scenario, final)
             res.update(position_error_m=dpos, angle_error_rad=dth, violation=violation or "")
             res.update({f"slip_{k}_m": slip.get(k, 0.0) for k in SLIP_KINDS})
-            res["status"] = "violated" if violation else "reached" if reached else "missed"
+            res["status"] = _judged(violation, reached)
         out.append(res)
     return out
 
@@ -308,7 +324,7 @@ def _planned(
     common.update(planning_status=planning.status.value, planning_time_s=planning.planning_time)
     common.update(_plan_cells(planning.plan, start))
     if not planning.plan.segments and not _at_goal(scenario, start)[0]:
-        common.update(status="plan-failed", error=planning.reason)
+        common.update(status=RowStatus.PLAN_FAILED.value, error=planning.reason)
         return common, None
     return common, planning.plan
 
@@ -329,6 +345,13 @@ def _physics_rng(task: RunTask, varied: set[str]) -> np.random.Generator | None:
     """The slip-noise generator: the run's own seed, unless the spec varies physics.seed (then
     None: the Physics seeds itself from the scenario's physics.seed)."""
     return None if "physics.seed" in varied else np.random.default_rng([task.seed, 0])
+
+
+def _judged(violation: str | None, reached: bool) -> str:
+    """The status of a run that went to its end: violated, reached or missed."""
+    if violation:
+        return RowStatus.VIOLATED.value
+    return (RowStatus.REACHED if reached else RowStatus.MISSED).value
 
 
 def _at_goal(scenario: Scenario, state: State) -> tuple[bool, float, float]:
@@ -406,14 +429,14 @@ def _closed_loop(
     res["replans"] = result.replans
     res["corrections"] = result.corrections
     if not result.plans:
-        res.update(status="plan-failed", error=result.reason)
+        res.update(status=RowStatus.PLAN_FAILED.value, error=result.reason)
         return res
     res.update(_plan_cells(result.plans[0][1], start))
     tr = result.trace
     violation = _first_violation(scenario, tr.true_robot, tr.true_sheet)
     reached, dpos, dth = _at_goal(scenario, result.final)
     res.update(position_error_m=dpos, angle_error_rad=dth, violation=violation or "")
-    res["status"] = "violated" if violation else "reached" if reached else "missed"
+    res["status"] = _judged(violation, reached)
     if res["status"] != "reached":
         res["error"] = result.reason
     return res

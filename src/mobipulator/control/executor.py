@@ -56,6 +56,7 @@ from mobipulator.control.estimator import (
 )
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -368,8 +369,8 @@ class _Recorder:
 
         self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
 
-    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
-        self.events.append(RunEvent(t, kind, detail, data))
+    def event(self, t: float, kind: EventKind | str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, EventKind(kind), detail, data))
 
     def trace(self, sensor: object = None) -> RunTrace:
         """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""

@@ -29,17 +29,51 @@ class RunStatus(enum.Enum):
     FAILED = "failed"
 
 
+class EventKind(enum.StrEnum):
+    """What a :class:`RunEvent` records (a str: ``kind == "replan"`` holds).
+
+    PLAN, REPLAN: a plan was made (first, or again from the estimate); PLAN_FAILED: none was
+    found. OUTLIER: a camera pose refused by the gate; REACQUIRED: the estimate reset to the
+    camera's pose; FRAME_DROPPED: a frame the tracker could not use; CAMERA_LOST, CAMERA_BACK:
+    no pose fused for a while, and fused again. SLIP_PREDICTED: the slip model refused a move;
+    NO_HAND_MOVE: no safe hand-only correction; HANDS_SLIPPED: a hand move missed;
+    CORRECTION, CORRECTION_CUT, CORRECTIONS_SPENT: the corrective phase's moves; DONE: the
+    sheet within the tolerance; STOP: the run stopped for a reason.
+    """
+
+    PLAN = "plan"
+    REPLAN = "replan"
+    PLAN_FAILED = "plan-failed"
+    OUTLIER = "outlier"
+    REACQUIRED = "reacquired"
+    FRAME_DROPPED = "frame-dropped"
+    CAMERA_LOST = "camera-lost"
+    CAMERA_BACK = "camera-back"
+    SLIP_PREDICTED = "slip-predicted"
+    NO_HAND_MOVE = "no-hand-move"
+    HANDS_SLIPPED = "hands-slipped"
+    CORRECTION = "correction"
+    CORRECTION_CUT = "correction-cut"
+    CORRECTIONS_SPENT = "corrections-spent"
+    DONE = "done"
+    STOP = "stop"
+
+
 @dataclass(frozen=True)
 class RunEvent:
-    """Something the executor did or noticed, at world time ``time`` [s]."""
+    """Something the executor did or noticed, at world time ``time`` [s]; ``kind`` one of
+    :class:`EventKind` (a plain string of one is turned into it)."""
 
     time: float
-    kind: str
+    kind: EventKind
     detail: str
     data: dict[str, Any] = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kind", EventKind(self.kind))  # refuses an undeclared kind
+
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"time": self.time, "kind": self.kind, "detail": self.detail}
+        out: dict[str, Any] = {"time": self.time, "kind": self.kind.value, "detail": self.detail}
         out.update(self.data)
         return out
 
