@@ -4,6 +4,7 @@ imported from another module, one MissingDependencyError, every package names it
 from __future__ import annotations
 
 import ast
+import re
 import sys
 from pathlib import Path
 
@@ -116,3 +117,17 @@ def test_one_missing_dependency_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow raises ImportError
     with pytest.raises(MissingDependencyError, match=r"pip install 'mobipulator\[campaign\]'"):
         table.load("results.parquet")
+
+
+def test_every_package_names_its_modules() -> None:
+    mods = _modules()
+    packages = sorted(m for m, p in mods.items() if p.name == "__init__.py")
+    assert len(packages) >= 9
+    missing = []
+    for pkg in packages:
+        doc = ast.get_docstring(ast.parse(mods[pkg].read_text(encoding="utf-8"))) or ""
+        for m in mods:
+            if m.rpartition(".")[0] == pkg:
+                if not re.search(rf"\b{re.escape(m.rpartition('.')[2])}\b", doc):
+                    missing.append(m)
+    assert missing == []

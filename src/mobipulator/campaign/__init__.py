@@ -10,6 +10,11 @@ number of workers.
     spec = load_spec("spec.toml")
     run_campaign(spec, "results.parquet", make_backend(workers=4))
     table = load("results.parquet")          # a pyarrow.Table
+
+Modules: :mod:`.spec` (spec files), :mod:`.run` (one run as a pure function; the row
+statuses), :mod:`.backends` (serial, process pool, Dask), :mod:`.driver` (the runs a table
+lacks, written as they finish), :mod:`.table` (Parquet or CSV), :mod:`.report` (plots and a
+summary).
 """
 
 from mobipulator.campaign.backends import (

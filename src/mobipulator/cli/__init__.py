@@ -2,6 +2,13 @@
 
 Exit status: 0 success, 1 the run found a problem (a constraint violation, a plan that failed),
 2 bad input (a malformed file, a flag out of range).
+
+Modules, one per group of commands (:data:`COMMANDS` maps each command to its module, which is
+imported only when the command runs): :mod:`.core` (validate, simulate, info, demo),
+:mod:`.plan`, :mod:`.run`, :mod:`.view`, :mod:`.campaign`, :mod:`.camera` (track, markers,
+camera), :mod:`.firmware`, :mod:`.robot` (calibrate, robot) with :mod:`.robot_closed` (robot
+run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.common` (what every command
+shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulator.cli``).
 """
 
 from __future__ import annotations

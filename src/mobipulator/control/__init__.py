@@ -1,11 +1,19 @@
 """The executor: open or closed loop over any Physics and Sensor, and the pose estimator.
 
-- :mod:`~mobipulator.control.sensor`: the Sensor interface (``poll() -> [Measurement]``) and the
-  simulated pose camera of the scenario's ``[sensing]`` table;
+- :mod:`~mobipulator.control.sensor`: the Sensor interface (``poll() -> [Measurement]``), the
+  simulated pose camera of the scenario's ``[sensing]`` table, and the sensor registry;
+- :mod:`~mobipulator.control.rendered_camera`: the whole camera chain in the loop (rendered
+  frames, the real tracker);
 - :mod:`~mobipulator.control.estimator`: an EKF on SE(2) x SE(2) (robot and sheet on the desk,
   optionally the wheels' speed gains) with latency compensation, outlier gating and camera loss;
 - :mod:`~mobipulator.control.tracking`: the plan as a reference and the feedback law of the two
   differential drives;
+- :mod:`~mobipulator.control.slip`: slip prediction with the nominal friction model;
+- :mod:`~mobipulator.control.pose_math`: SE(2) on plain floats for the inner loop;
 - :mod:`~mobipulator.control.executor`: :func:`run_closed_loop` and :func:`run_open_loop`,
-  returning a :class:`~mobipulator.control.result.RunResult`.
+  returning a :class:`~mobipulator.control.result.RunResult` (:mod:`.result`: also the event
+  kinds).
+
+The robot link, the live camera and the virtual Uno's world are the hardware side's
+(:mod:`mobipulator.hardware`).
 """

@@ -11,6 +11,9 @@ this package never imports them; the first function that needs one does, and rai
 - :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
 - :mod:`.tracker`: an image to a :class:`TrackResult`.
 - :mod:`.render`: the synthetic camera.
+- :mod:`.calibrate`: intrinsics from ChArUco photos; :mod:`.markers`: printable tags;
+  :mod:`.overlay`: what the tracker found drawn on the frame; :mod:`.sources`: image, video or
+  device frames; :mod:`.io`: image files; :mod:`._cv`: OpenCV imported on first use.
 
 :func:`opencv` is the ``cv2`` module, imported on first use (a MissingDependencyError without
 the extra).

@@ -4,6 +4,11 @@ They take result objects (:class:`mobipulator.sim.SimResult`) and compute no phy
 show between samples is geometry on the poses the simulator recorded
 (:mod:`mobipulator.viz.scene`). Plot functions follow one template,
 ``plot_x(result, ax=None, *, option=...) -> Axes``.
+
+Modules: :mod:`.plot` (trajectory), :mod:`.timeline` (wheel speeds, clearances),
+:mod:`.overview` (both), :mod:`.animation` (GIF, MP4), :mod:`.replay` (the HTML replay),
+:mod:`.scene` (what is drawn, as arrays), :mod:`.outputs` (every picture into a folder),
+:mod:`.run_plot` and :mod:`.run_replay` (an executor run), :mod:`.calibration_plot`.
 """
 
 from mobipulator.viz.animation import save_animation
