@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.campaign",
     "mobipulator.cli.run",
     "mobipulator.cli.camera",
+    "mobipulator.cli.console",
 ]
 
 

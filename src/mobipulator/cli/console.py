@@ -1,0 +1,162 @@
+"""``mobipulator console``: the browser console (see docs/console.md).
+
+Exit status: 0 after Ctrl-C (whatever ran was stopped first); 2 bad input (a malformed
+scenario, a flag out of range, a port in use, a non-loopback host with a bad token).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from mobipulator.cli.common import EXIT_OK, number_arg
+from mobipulator.cli.plan import TIME_BUDGET
+from mobipulator.errors import MissingDependencyError
+from mobipulator.physics import PHYSICS_MODELS
+from mobipulator.scenario import (
+    DEFAULT_SCENARIO_NAME,
+    SCENARIO_FILE,
+    default_scenario_text,
+    scenario_from_dict,
+)
+
+#: --speed: world seconds per wall second in simulation.
+SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
+
+
+def _port_number(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a TCP port in [0, 65535] (0: free)")
+    return v
+
+
+def scenario_table(value: str | None) -> tuple[dict[str, Any], str]:
+    """The scenario table of SCENARIO (a TOML file, or 'default'), read by the scenario reader
+    as `mobipulator validate` reads it; and its source name."""
+    from mobipulator.errors import ScenarioError
+    from mobipulator.inputs import load_toml
+
+    if value in (None, "default", DEFAULT_SCENARIO_NAME) and not (value and Path(value).exists()):
+        source = f"<embedded {DEFAULT_SCENARIO_NAME}.toml>"
+        data = tomllib.loads(default_scenario_text())
+    else:
+        source = str(value)
+        data = load_toml(source, SCENARIO_FILE, ScenarioError)
+    scenario_from_dict(data, source)
+    return data, source
+
+
+def cmd_console(args: argparse.Namespace) -> int:
+    try:
+        import starlette  # noqa: F401
+        import uvicorn  # noqa: F401
+    except ImportError:
+        raise MissingDependencyError(
+            "mobipulator console needs its extra: pip install 'mobipulator[console]'"
+        ) from None
+    from mobipulator.console.server import serve
+    from mobipulator.console.session import Console, ConsoleConfig
+
+    data, source = scenario_table(args.scenario)
+    config = ConsoleConfig(
+        physics=args.physics,
+        speed=math.inf if args.speed is None and args.fast else (args.speed or 1.0),
+        planner=args.planner,
+        time_budget=args.time_budget,
+        open_loop=args.open_loop,
+    )
+    console = Console(data, source, config)
+    try:
+        serve(console, host=args.host, port=args.http_port, token=args.token)
+    except KeyboardInterrupt:
+        # uvicorn shuts down on the first Ctrl-C (the console stops what runs), then raises
+        # it again: the normal end of a server.
+        pass
+    finally:
+        console.shutdown()
+    print("console: stopped", flush=True)
+    return EXIT_OK
+
+
+def register(sub: Any) -> None:
+    from mobipulator.planning.base import PLANNERS
+
+    p = sub.add_parser(
+        "console",
+        help="the browser console: see the desk, drag the goal, plan, Go, Stop",
+        description="Serve the console: a page (and a JSON API) that shows the desk, lets you "
+        "drag the sheet's goal, plans, runs the task in simulation and shows it live, and "
+        "stops it at any time (the Stop button, Space or Escape). The first line printed is "
+        "'console: URL'. It binds 127.0.0.1 unless --host says otherwise; any other address "
+        "needs the access token printed in the URL. Ctrl-C stops what runs, then the server. "
+        "See docs/console.md.",
+    )
+    p.add_argument(
+        "scenario", nargs="?", default=None, help="scenario TOML file (default: the embedded one)"
+    )
+    p.add_argument(
+        "--sim",
+        action="store_true",
+        help="run in simulation (the default): the --physics world seen by the simulated camera",
+    )
+    p.add_argument(
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the simulated world (default the scenario's [physics] model)",
+    )
+    p.add_argument(
+        "--speed",
+        type=SPEED,
+        default=None,
+        metavar="X",
+        help="world seconds per wall-clock second in simulation (default 1: real time)",
+    )
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="run the simulation as fast as it computes (no pacing; instead of --speed)",
+    )
+    p.add_argument(
+        "--planner",
+        choices=sorted(PLANNERS),
+        default=None,
+        help="the planner of the Plan button (default the scenario's planner.name, else search)",
+    )
+    p.add_argument(
+        "--time-budget",
+        type=TIME_BUDGET,
+        default=None,
+        metavar="S",
+        help="planning budget [s] (default the scenario's planner.time_budget, else 5)",
+    )
+    p.add_argument(
+        "--open-loop",
+        action="store_true",
+        help="stream the plan without feedback (default: closed loop through the camera)",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default 127.0.0.1; any other needs the access token)",
+    )
+    p.add_argument(
+        "--http-port",
+        type=_port_number,
+        default=8765,
+        metavar="PORT",
+        help="TCP port (default 8765; 0: a free one, printed in the URL)",
+    )
+    p.add_argument(
+        "--token",
+        default=None,
+        help="the access token (default: generated when --host is not a loopback address)",
+    )
+    p.set_defaults(handler=cmd_console)

@@ -1,0 +1,406 @@
+"""The console's web application: the page, the JSON API (HTTP) and the live state (WebSocket).
+
+A Starlette ASGI app over one :class:`~mobipulator.console.session.Console`; docs/console.md
+documents every route. What it enforces at the door:
+
+- the access token (when the server is not bound to a loopback address): a ``token`` query
+  parameter, an ``Authorization: Bearer`` header or the cookie the page gets on its first
+  authorised request. Anything else: 401, and a WebSocket is closed (code 4401) at once;
+- a WebSocket's ``Origin``, when the browser sends one, must be the server itself (4403);
+  no CORS headers are ever sent, so another site's page cannot read the API;
+- request bodies of at most 1 MB, JSON without NaN, the documented fields only (400, one line
+  naming the field, the value and what is accepted); a client sending more than
+  :data:`RATE_PER_S` requests a second (burst :data:`RATE_BURST`) gets 400 until it slows down;
+- static files come from a fixed list of the package's own files; no path is ever opened.
+
+Long work (validity checks with the planners' proofs, planning, running) never runs on the
+event loop: the checks go to a thread pool, plans and runs to the console's worker thread.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import hmac
+import json
+import re
+import time
+from collections.abc import AsyncIterator
+from importlib import resources
+from typing import Any
+
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.responses import JSONResponse, PlainTextResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from mobipulator.console.document import (
+    MAX_BODY_BYTES,
+    BadRequest,
+    parse_json_body,
+    parse_scenario_text,
+)
+from mobipulator.console.session import Console, ConsoleConflict, ConsoleStatus
+from mobipulator.errors import InvalidValueError, MobipulatorError
+
+#: The package files the server may send: URL name -> (file in mobipulator/console/static,
+#: content type).
+STATIC_FILES = {
+    "console.js": ("console.js", "text/javascript; charset=utf-8"),
+    "console.css": ("console.css", "text/css; charset=utf-8"),
+}
+TOKEN_COOKIE = "mobipulator_console_token"
+CLIENT_HEADER = "x-console-client"
+_CLIENT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+#: Requests a second one client may send, and the burst it may send at once.
+RATE_PER_S = 60.0
+RATE_BURST = 120.0
+#: [s] between two live messages of a socket at most (the page is sent the latest state).
+LIVE_PERIOD_S = 0.025
+#: [s] between two status messages while a plan is computed (its progress).
+PROGRESS_PERIOD_S = 0.25
+#: WebSocket messages a client may send a second before it is told to stop and dropped.
+WS_MESSAGES_PER_S = 50
+SECURITY_HEADERS = {
+    "x-content-type-options": "nosniff",
+    "x-frame-options": "DENY",
+    "referrer-policy": "no-referrer",
+    "cache-control": "no-store",
+    "content-security-policy": "default-src 'self'; img-src 'self' data: blob:; "
+    "connect-src 'self'; style-src 'self'; script-src 'self'; frame-ancestors 'none'",
+}
+
+
+def _error(status: int, message: str) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status, headers=SECURITY_HEADERS)
+
+
+def _ok(doc: Any, status: int = 200) -> JSONResponse:
+    return JSONResponse(doc, status_code=status, headers=SECURITY_HEADERS)
+
+
+class _Buckets:
+    """Token buckets per client (requests a second)."""
+
+    def __init__(self, rate: float, burst: float) -> None:
+        self.rate, self.burst = rate, burst
+        self.state: dict[str, tuple[float, float]] = {}
+
+    def allow(self, key: str) -> bool:
+        now = time.monotonic()
+        level, last = self.state.get(key, (self.burst, now))
+        level = min(self.burst, level + (now - last) * self.rate)
+        if level < 1.0:
+            self.state[key] = (level, now)
+            return False
+        self.state[key] = (level - 1.0, now)
+        if len(self.state) > 10_000:  # forget idle clients (ids are free-form)
+            self.state = {k: v for k, v in self.state.items() if now - v[1] < 60}
+        return True
+
+
+class TokenGate:
+    """ASGI middleware: the access token on every HTTP request and WebSocket (module
+    docstring); ``token`` None lets everything through (a loopback bind)."""
+
+    def __init__(self, app: ASGIApp, token: str | None) -> None:
+        self.app = app
+        self.token = token
+
+    def _given(self, scope: Scope) -> tuple[str | None, bool]:
+        """The token a request carries, and whether it came in the URL."""
+        from urllib.parse import parse_qs
+
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1"))
+        if "token" in query:
+            return query["token"][0], True
+        headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope.get("headers", [])}
+        auth = headers.get("authorization", "")
+        if auth.lower().startswith("bearer "):
+            return auth[7:].strip(), False
+        for part in headers.get("cookie", "").split(";"):
+            name, _, value = part.strip().partition("=")
+            if name == TOKEN_COOKIE:
+                return value, False
+        return None, False
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] not in ("http", "websocket") or self.token is None:
+            await self.app(scope, receive, send)
+            return
+        given, in_url = self._given(scope)
+        ok = given is not None and hmac.compare_digest(given.encode(), self.token.encode())
+        if not ok:
+            if scope["type"] == "websocket":
+                await receive()  # websocket.connect
+                await send({"type": "websocket.accept"})
+                await send({"type": "websocket.close", "code": 4401, "reason": "unauthorized"})
+                return
+            response = _error(401, "unauthorized: this console needs its access token")
+            await response(scope, receive, send)
+            return
+        if not in_url or scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_with_cookie(message: Any) -> None:
+            if message["type"] == "http.response.start":
+                cookie = f"{TOKEN_COOKIE}={self.token}; Path=/; HttpOnly; SameSite=Strict"
+                message = {
+                    **message,
+                    "headers": [*message["headers"], (b"set-cookie", cookie.encode())],
+                }
+            await send(message)
+
+        await self.app(scope, receive, send_with_cookie)
+
+
+def _client(request: Request | WebSocket) -> str:
+    """The client's id (``X-Console-Client`` header or ``client`` query), or "script"."""
+    value = request.headers.get(CLIENT_HEADER) or request.query_params.get("client") or "script"
+    if not _CLIENT_ID.match(value):
+        raise BadRequest("client", value, "1 to 64 letters, digits, '-' or '_'")
+    return value
+
+
+async def _body(request: Request) -> bytes:
+    """The body, refused past :data:`MAX_BODY_BYTES` without reading the rest."""
+    length = request.headers.get("content-length")
+    if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
+        raise BadRequest("(body)", f"{length} bytes", f"at most {MAX_BODY_BYTES} bytes")
+    chunks = []
+    size = 0
+    async for chunk in request.stream():
+        size += len(chunk)
+        if size > MAX_BODY_BYTES:
+            raise BadRequest("(body)", f"more than {MAX_BODY_BYTES} bytes", "at most 1 MB")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+def _package_file(name: str) -> bytes:
+    return resources.files("mobipulator.console").joinpath("static", name).read_bytes()
+
+
+def create_app(console: Console, token: str | None = None) -> ASGIApp:
+    """The ASGI app of ``console``; ``token``: the access token every request must carry
+    (None: none needed, for a loopback bind)."""
+    buckets = _Buckets(RATE_PER_S, RATE_BURST)
+    page = _package_file("index.html")
+    static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
+
+    async def guarded(request: Request, handler: Any) -> Response:
+        try:
+            client = _client(request)
+            if not buckets.allow(client):
+                raise BadRequest(
+                    "(requests)",
+                    f"more than {RATE_PER_S:g} a second from {client}",
+                    "fewer requests (slow down and retry)",
+                )
+            return await handler(request, client)
+        except BadRequest as exc:
+            return _error(400, str(exc))
+        except ConsoleConflict as exc:
+            return _error(409, str(exc))
+        except InvalidValueError as exc:  # a scenario the reader refused, an out-of-range value
+            return _error(400, str(exc))
+        except MobipulatorError as exc:
+            return _error(400, str(exc))
+
+    def route(handler: Any) -> Any:
+        async def endpoint(request: Request) -> Response:
+            return await guarded(request, handler)
+
+        return endpoint
+
+    async def index(request: Request) -> Response:
+        return Response(page, media_type="text/html; charset=utf-8", headers=SECURITY_HEADERS)
+
+    async def static_file(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in static:
+            return _error(404, f"no such file: {name}")
+        body, kind = static[name]
+        return Response(body, media_type=kind, headers=SECURITY_HEADERS)
+
+    async def status(request: Request, client: str) -> Response:
+        return _ok(console.status_dict(client))
+
+    async def get_plan(request: Request, client: str) -> Response:
+        doc = console.plan_doc
+        if doc is None:
+            return _error(404, "no plan: press Plan (POST /api/plan) first")
+        return _ok(doc)
+
+    async def post_plan(request: Request, client: str) -> Response:
+        await _body(request)
+        console.start_plan(client)
+        return _ok(console.status_dict(client), 202)
+
+    async def go(request: Request, client: str) -> Response:
+        await _body(request)
+        console.start_run(client)
+        return _ok(console.status_dict(client), 202)
+
+    async def stop(request: Request, client: str) -> Response:
+        await run_in_threadpool(console.stop, client)
+        return _ok(console.status_dict(client))
+
+    async def check(request: Request, client: str) -> Response:
+        edit = parse_json_body(await _body(request))
+        validity = await run_in_threadpool(console.check_edit, edit)
+        return _ok(validity.to_dict())
+
+    async def edit(request: Request, client: str) -> Response:
+        edit = parse_json_body(await _body(request))
+        await run_in_threadpool(console.edit, client, edit)
+        return _ok(console.status_dict(client))
+
+    async def upload(request: Request, client: str) -> Response:
+        body = await _body(request)
+        name = request.query_params.get("name", "upload.toml")[:100]
+        try:
+            text = body.decode("utf-8")
+        except UnicodeDecodeError:
+            raise BadRequest("(file)", name, "a UTF-8 TOML scenario") from None
+        data = await run_in_threadpool(parse_scenario_text, text, name)
+        await run_in_threadpool(console.load, client, data, name)
+        return _ok(console.status_dict(client))
+
+    async def scenario_toml(request: Request, client: str) -> Response:
+        name = str(console.data.get("name", "scenario"))
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "scenario"
+        return PlainTextResponse(
+            console.scenario_text(),
+            media_type="application/toml; charset=utf-8",
+            headers={
+                **SECURITY_HEADERS,
+                "content-disposition": f'attachment; filename="{safe}.toml"',
+            },
+        )
+
+    async def control(request: Request, client: str) -> Response:
+        doc = parse_json_body(await _body(request))
+        action = doc.get("action") if isinstance(doc, dict) else None
+        if not isinstance(doc, dict) or set(doc) != {"action"} or action not in ("take", "release"):
+            raise BadRequest("action", doc, '{"action": "take"} or {"action": "release"}')
+        if action == "take":
+            console.take_control(client)
+        else:
+            console.release_control(client)
+        return _ok(console.status_dict(client))
+
+    async def run_result(request: Request, client: str) -> Response:
+        result = console.result
+        if result is None:
+            return _error(404, "no run has ended yet")
+        return _ok(result.to_dict())
+
+    async def live(ws: WebSocket) -> None:
+        origin = ws.headers.get("origin")
+        host = ws.headers.get("host", "")
+        if origin is not None and origin.split("://", 1)[-1] != host:
+            await ws.accept()
+            await ws.close(code=4403, reason="origin not allowed")
+            return
+        try:
+            client = _client(ws)
+        except BadRequest:
+            await ws.accept()
+            await ws.close(code=4400, reason="bad client id")
+            return
+        await ws.accept()
+        console.connect(client)
+        sender = asyncio.create_task(_send_live(ws, console, client))
+        try:
+            await _receive(ws)
+        finally:
+            sender.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await sender
+            console.disconnect(client)
+
+    routes = [
+        Route("/", index),
+        Route("/static/{name}", static_file),
+        Route("/api/status", route(status)),
+        Route("/api/plan", route(get_plan), methods=["GET"]),
+        Route("/api/plan", route(post_plan), methods=["POST"]),
+        Route("/api/go", route(go), methods=["POST"]),
+        Route("/api/stop", route(stop), methods=["POST"]),
+        Route("/api/check", route(check), methods=["POST"]),
+        Route("/api/scenario", route(edit), methods=["POST"]),
+        Route("/api/scenario", route(upload), methods=["PUT"]),
+        Route("/api/scenario.toml", route(scenario_toml), methods=["GET"]),
+        Route("/api/control", route(control), methods=["POST"]),
+        Route("/api/run", route(run_result), methods=["GET"]),
+        WebSocketRoute("/api/live", live),
+    ]
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: Starlette) -> AsyncIterator[None]:
+        yield
+        await run_in_threadpool(console.shutdown)
+
+    app = Starlette(routes=routes, lifespan=lifespan)
+    return TokenGate(app, token)
+
+
+async def _send_live(ws: WebSocket, console: Console, client: str) -> None:
+    """Send the status when it changes (and the progress while planning), and the latest live
+    state when it changes, at most every :data:`LIVE_PERIOD_S`."""
+    seen_status = -1
+    seen_live = -1
+    last_progress = 0.0
+    while True:
+        now = time.monotonic()
+        planning = console.status is ConsoleStatus.PLANNING
+        if console.status_version != seen_status or (
+            planning and now - last_progress >= PROGRESS_PERIOD_S
+        ):
+            seen_status = console.status_version
+            last_progress = now
+            await ws.send_text(json.dumps(console.status_dict(client)))
+        if console.live_version != seen_live:
+            doc = console.live_dict()
+            seen_live = doc["version"]
+            await ws.send_text(json.dumps(doc))
+        await asyncio.sleep(LIVE_PERIOD_S)
+
+
+async def _receive(ws: WebSocket) -> None:
+    """Read the client's messages: ``{"type": "ping", "t": ...}`` is answered with a pong
+    carrying the server's time (the page measures its latency with it); anything else is an
+    error message; a flood closes the socket."""
+    window_start = time.monotonic()
+    count = 0
+    while True:
+        try:
+            text = await ws.receive_text()
+        except (WebSocketDisconnect, RuntimeError, KeyError):
+            return
+        now = time.monotonic()
+        if now - window_start >= 1.0:
+            window_start, count = now, 0
+        count += 1
+        if count > WS_MESSAGES_PER_S:
+            await ws.send_text(
+                json.dumps({"type": "error", "error": "too many messages: the socket is closed"})
+            )
+            await ws.close(code=1008, reason="flood")
+            return
+        try:
+            doc = parse_json_body(text.encode("utf-8"), "the message")
+            if not isinstance(doc, dict) or doc.get("type") != "ping":
+                raise BadRequest(
+                    "type", doc, 'a {"type": "ping"} message (commands go to the HTTP API)'
+                )
+            await ws.send_text(
+                json.dumps({"type": "pong", "t": doc.get("t"), "server": time.time()})
+            )
+        except BadRequest as exc:
+            await ws.send_text(json.dumps({"type": "error", "error": str(exc)}))

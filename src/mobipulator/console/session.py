@@ -1,0 +1,722 @@
+"""The console's state: the scenario being edited, its plan, the run, who drives, the live view.
+
+One :class:`Console` serves every page and script. It is the only place that starts work, and
+it starts at most one thing at a time (a plan or a run, in a worker thread, never on the web
+server's event loop), so two pages can never start two runs. Everything it runs is the
+library's: the scenario reader and the planners' checks for validity
+(:mod:`mobipulator.console.document`), the planner registry
+(:func:`mobipulator.planning.base.make_planner`), the exact simulator to draw a plan
+(:func:`mobipulator.sim.simulate`), the executor (:mod:`mobipulator.control.executor`) over the
+world of :func:`mobipulator.sim.physics_for` and the simulated camera, or over the robot link.
+
+Control: any number of clients watch; one (the *controller*) may edit, plan and run. A client
+that asks while nobody holds control gets it; another can take it over (the page asks first).
+Stop is accepted from every client: a safety stop needs no permission. When the controller's
+last page closes, control is free again, and a run under way stops (a page that is gone can no
+longer stop it).
+
+Status (``run-status`` on the page): idle, planning, planned, running, stopping, stopped,
+done (the sheet ended within the scenario's tolerance), failed (anything else, with the reason
+as the message).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
+from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap, wheel_surfaces
+from mobipulator.control.sensor import Measurement
+from mobipulator.errors import MobipulatorError
+from mobipulator.physics import StepSlip
+from mobipulator.scenario import Scenario
+from mobipulator.se2 import FloatArray
+from mobipulator.state import State
+
+#: Default planning budget [s] when neither the console nor the scenario gives one.
+DEFAULT_TIME_BUDGET = 5.0
+#: [s] between two samples of a drawn plan.
+PLAN_SAMPLE_S = 0.05
+#: Most events kept in the console's log.
+MAX_LOG = 500
+
+
+class ConsoleStatus(enum.Enum):
+    """What the console is doing (the page's ``run-status``)."""
+
+    IDLE = "idle"
+    PLANNING = "planning"
+    PLANNED = "planned"
+    RUNNING = "running"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
+    DONE = "done"
+    FAILED = "failed"
+
+
+BUSY = (ConsoleStatus.PLANNING, ConsoleStatus.RUNNING, ConsoleStatus.STOPPING)
+
+
+class ConsoleConflict(MobipulatorError):
+    """A command that cannot be done now: another client drives, or a plan or run is under way
+    (HTTP 409)."""
+
+
+@dataclass(frozen=True)
+class ConsoleConfig:
+    """How the console runs a task.
+
+    Attributes:
+        physics: "ideal" or "friction" (a name of the Physics registry); None: the scenario's.
+        speed: world seconds per wall-clock second in simulation (``inf``: as fast as it goes).
+        planner: a registered planner's name; None: the scenario's [planner] name, else search.
+        time_budget: [s] planning budget; None: the scenario's, else 5 s.
+        open_loop: stream the plan without feedback (closed loop through the camera otherwise).
+        robot: the robot world (:class:`mobipulator.console.robot.RobotWorld`); None:
+            simulation.
+    """
+
+    physics: str | None = None
+    speed: float = 1.0
+    planner: str | None = None
+    time_budget: float | None = None
+    open_loop: bool = False
+    robot: Any = None
+
+
+@dataclass
+class _Live:
+    """The latest state of the world the page shows."""
+
+    time_s: float = 0.0
+    state: State | None = None
+    wheel_speeds: list[float] = field(default_factory=lambda: [0.0] * 4)
+    slip: list[float] | None = None
+    surfaces: list[str] = field(default_factory=list)
+    seen: dict[str, Any] | None = None
+    server_time: float = 0.0
+
+
+def _pose(T: Any) -> list[float]:
+    return [float(v) for v in se2.wrap_pose(np.asarray(T, dtype=float))]
+
+
+def scene_of(sc: Scenario) -> dict[str, Any]:
+    """The still scene a page draws: desk, sheet size, obstacles, the robot's geometry."""
+    r = sc.robot
+    return {
+        "desk": [float(v) for v in sc.world.desk_size],
+        "sheet_size": [float(v) for v in sc.world.sheet_size],
+        "obstacles": [[[float(x), float(y)] for x, y in ob] for ob in sc.world.obstacles],
+        "robot": {
+            "half_length": r.a,
+            "half_width": r.b,
+            "wheel_radius": r.c,
+            "wheel_width": r.wheel_width,
+            "footprint": [[float(x), float(y)] for x, y in r.footprint()],
+            "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
+        },
+        "tolerance": [float(v) for v in sc.tolerance],
+    }
+
+
+def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
+    """What can be drawn of a scenario table the reader refused (desk, sheet size, obstacles)."""
+    from mobipulator.geometry import SHEET_PRESETS
+    from mobipulator.robot import Robot
+
+    try:
+        desk = [float(v) for v in data["desk"]["size"]]
+        sheet = data.get("sheet", {})
+        size = SHEET_PRESETS[sheet["preset"]] if "preset" in sheet else sheet["size"]
+        obstacles = [ob["polygon"] for ob in data.get("obstacles", [])]
+        r = Robot(**{k: v for k, v in data.get("robot", {}).items() if k != "start"})
+    except (KeyError, TypeError, ValueError, MobipulatorError):
+        return None
+    return {
+        "desk": desk,
+        "sheet_size": [float(v) for v in size],
+        "obstacles": obstacles,
+        "robot": {
+            "half_length": r.a,
+            "half_width": r.b,
+            "wheel_radius": r.c,
+            "wheel_width": r.wheel_width,
+            "footprint": [[float(x), float(y)] for x, y in r.footprint()],
+            "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
+        },
+        "tolerance": [0.005, math.radians(2.0)],
+    }
+
+
+def plan_view(sc: Scenario, planning: Any) -> dict[str, Any]:
+    """A plan as the page draws it: the exact simulator's samples of the robot and the sheet
+    from the scenario's start, the segments (label, contact mode, wheel speeds, start time)
+    and the instants of control switches (the moving axle changes) and reversals (the robot's
+    forward speed changes sign)."""
+    from mobipulator.kinematics import robot_twist
+    from mobipulator.sim import simulate
+
+    plan = planning.plan
+    sim = simulate(sc, plan, sample_step=PLAN_SAMPLE_S, check_constraints=False)
+    tr = sim.trajectory
+    segments = []
+    marks = []
+    t = 0.0
+    prev_axles: tuple[bool, bool] | None = None
+    prev_dir = 0.0
+    for i, s in enumerate(plan.segments):
+        w = np.asarray(s.wheel_speeds, dtype=float)
+        axles = (bool(np.any(w[:2] != 0)), bool(np.any(w[2:] != 0)))
+        u = float(robot_twist(plan.robot, w)[0])
+        direction = math.copysign(1.0, u) if abs(u) > 1e-9 else 0.0
+        if prev_axles is not None and any(axles) and axles != prev_axles:
+            marks.append({"time": t, "kind": "switch", "segment": i})
+        if direction and prev_dir and direction != prev_dir:
+            marks.append({"time": t, "kind": "reversal", "segment": i})
+        if any(axles):
+            prev_axles = axles
+        if direction:
+            prev_dir = direction
+        segments.append(
+            {
+                "start": t,
+                "duration": s.duration,
+                "label": s.label,
+                "mode": s.mode,
+                "wheel_speeds": [float(v) for v in w],
+            }
+        )
+        t += s.duration
+    return {
+        "planner": planning.stats.get("planner", None),
+        "status": planning.status.value,
+        "reason": planning.reason,
+        "planning_time_s": planning.planning_time,
+        "duration_s": plan.duration,
+        "samples": {
+            "t": [float(v) for v in tr.times],
+            "robot": [[float(v) for v in row] for row in tr.T_desk_robot],
+            "sheet": [[float(v) for v in row] for row in tr.T_desk_sheet],
+            "segment": [int(k) for k in tr.segment],
+        },
+        "segments": segments,
+        "marks": marks,
+        "plan": plan.to_dict(),
+    }
+
+
+class Console:
+    """The console's one state (module docstring).
+
+    Args:
+        data: the scenario table (parsed TOML) to start from.
+        source: where it came from (shown, and in error messages).
+        config: how tasks are run.
+    """
+
+    def __init__(
+        self, data: Mapping[str, Any], source: str, config: ConsoleConfig | None = None
+    ) -> None:
+        self.config = config or ConsoleConfig()
+        self.lock = threading.RLock()
+        self.data: dict[str, Any] = dict(data)
+        self.source = source
+        self.validity: Validity = check(self.data, source)
+        self.status = ConsoleStatus.IDLE
+        self.message = ""
+        self.planning: Any = None  # the PlanningResult of the last Plan
+        self.plan_doc: dict[str, Any] | None = None
+        self.plan_version = 0
+        self.plan_started: float | None = None
+        self.plan_budget = 0.0
+        self.result: Any = None  # the RunResult of the last run
+        self.result_scenario: Scenario | None = None
+        self.run_version = 0
+        self.goal_error: list[float] | None = None
+        self.stop_event = threading.Event()
+        self.stop_info: dict[str, Any] | None = None
+        self.worker: threading.Thread | None = None
+        self.controller: str | None = None
+        self.sockets: dict[str, int] = {}
+        self.log: list[dict[str, Any]] = []
+        self.status_version = 0
+        self.live = _Live()
+        self.live_version = 0
+        self._reset_live()
+
+    # -- reading ----------------------------------------------------------------------------
+
+    @property
+    def scenario(self) -> Scenario | None:
+        return self.validity.scenario
+
+    def _bump(self) -> None:
+        self.status_version += 1
+
+    def note(self, kind: str, text: str) -> None:
+        """Add a line to the console's event log (shown on the page)."""
+        with self.lock:
+            self.log.append({"time": time.time(), "kind": kind, "text": text})
+            del self.log[:-MAX_LOG]
+            self._bump()
+
+    def _reset_live(self) -> None:
+        sc = self.scenario
+        if sc is None:
+            return
+        state = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
+        self._set_live(0.0, state, np.zeros(4), None)
+
+    def _set_live(
+        self,
+        t: float,
+        state: State,
+        w: FloatArray,
+        slip: StepSlip | None,
+        sc: Scenario | None = None,
+    ) -> None:
+        sc = sc or self.scenario
+        surfaces = (
+            wheel_surfaces(sc.robot, state, sc.world.sheet_size, sc.world.desk_size)
+            if sc is not None
+            else []
+        )
+        with self.lock:
+            lv = self.live
+            lv.time_s, lv.state, lv.server_time = float(t), state, time.time()
+            lv.wheel_speeds = [float(v) for v in w]
+            lv.slip = None if slip is None else [float(v) for v in slip.wheel_slip_speed]
+            lv.surfaces = surfaces
+            self.live_version += 1
+
+    def live_dict(self) -> dict[str, Any]:
+        """The live state message (``type`` "state")."""
+        with self.lock:
+            lv = self.live
+            st = lv.state
+            return {
+                "type": "state",
+                "version": self.live_version,
+                "t_world": lv.time_s,
+                "t_server": lv.server_time,
+                "robot": None if st is None else _pose(st.T_desk_robot),
+                "sheet": None if st is None else _pose(st.T_desk_sheet),
+                "wheel_speeds": lv.wheel_speeds,
+                "slip": lv.slip,
+                "surfaces": lv.surfaces,
+                "seen": lv.seen,
+            }
+
+    def status_dict(self, client: str | None) -> dict[str, Any]:
+        """``GET /api/status``: everything a page shows but the live state and the plan."""
+        with self.lock:
+            sc = self.scenario
+            data = self.data
+            st = self.live.state
+            goal = data.get("sheet", {}).get("goal")
+            progress = None
+            if self.status is ConsoleStatus.PLANNING and self.plan_started is not None:
+                progress = {
+                    "elapsed_s": time.monotonic() - self.plan_started,
+                    "budget_s": self.plan_budget,
+                }
+            return {
+                "type": "status",
+                "version": self.status_version,
+                "status": self.status.value,
+                "message": self.message,
+                "goal": goal,
+                "robot_start": data.get("robot", {}).get("start"),
+                "sheet_start": data.get("sheet", {}).get("start"),
+                "sheet": None if st is None else _pose(st.T_desk_sheet),
+                "robot": None if st is None else _pose(st.T_desk_robot),
+                "goal_error": self.goal_error,
+                "controller": client is not None and client == self.controller,
+                "controlled_by": self.controller,
+                "clients": sum(self.sockets.values()),
+                **self.validity.to_dict(),
+                "scene": scene_of(sc) if sc is not None else _scene_from_data(data),
+                "name": data.get("name", ""),
+                "source": self.source,
+                "world": "robot" if self.config.robot is not None else "sim",
+                "physics": self.physics_name(),
+                "speed": self.config.speed if math.isfinite(self.config.speed) else None,
+                "loop": "open" if self.config.open_loop else "closed",
+                "planner": self.planner_name(),
+                "time_budget": self.time_budget(),
+                "progress": progress,
+                "plan_version": self.plan_version,
+                "has_plan": self.plan_doc is not None,
+                "run_version": self.run_version,
+                "stop": self.stop_info,
+                "log": self.log[-50:],
+                "health": self.config.robot.health() if self.config.robot is not None else None,
+            }
+
+    def planner_name(self) -> str:
+        sc = self.scenario
+        name = self.config.planner or (sc.planner.get("name") if sc is not None else None)
+        return str(name or "search")
+
+    def time_budget(self) -> float:
+        sc = self.scenario
+        b = self.config.time_budget or (sc.planner.get("time_budget") if sc is not None else None)
+        return float(b or DEFAULT_TIME_BUDGET)
+
+    def physics_name(self) -> str:
+        sc = self.scenario
+        if self.config.physics:
+            return self.config.physics
+        return sc.physics.model if sc is not None else "ideal"
+
+    def scenario_text(self) -> str:
+        with self.lock:
+            return scenario_toml(self.data, f"saved by mobipulator console from {self.source}")
+
+    # -- control ------------------------------------------------------------------------------
+
+    def connect(self, client: str) -> None:
+        """A page's live socket opened: it takes control when nobody holds it."""
+        with self.lock:
+            self.sockets[client] = self.sockets.get(client, 0) + 1
+            if self.controller is None:
+                self.controller = client
+            self._bump()
+
+    def disconnect(self, client: str) -> None:
+        """A page's live socket closed: the controller's last page gone frees control and stops
+        a run under way."""
+        with self.lock:
+            n = self.sockets.get(client, 0) - 1
+            if n > 0:
+                self.sockets[client] = n
+            else:
+                self.sockets.pop(client, None)
+                if self.controller == client:
+                    self.controller = None
+                    if self.status in (ConsoleStatus.RUNNING, ConsoleStatus.PLANNING):
+                        self.note("stop", "the controlling page closed: stopping the run")
+                        self._request_stop("the controlling page closed")
+            self._bump()
+
+    def take_control(self, client: str) -> None:
+        with self.lock:
+            if self.controller != client:
+                previous = self.controller
+                self.controller = client
+                self.note(
+                    "control", f"{client} took control" + (f" from {previous}" if previous else "")
+                )
+            self._bump()
+
+    def release_control(self, client: str) -> None:
+        with self.lock:
+            if self.controller == client:
+                self.controller = None
+                self._bump()
+
+    def _require_control(self, client: str, what: str) -> None:
+        if self.controller is None:
+            self.controller = client  # nobody drives: the first to ask does
+            self._bump()
+        elif self.controller != client:
+            raise ConsoleConflict(
+                f"cannot {what}: {self.controller} holds control (take control first)"
+            )
+        if self.status in BUSY:
+            raise ConsoleConflict(f"cannot {what} while {self.status.value}")
+
+    # -- editing ------------------------------------------------------------------------------
+
+    def check_edit(self, edit: Any) -> Validity:
+        """The validity the scenario would have with ``edit`` (nothing changes)."""
+        changes = parse_edit(edit)
+        with self.lock:
+            data = apply_edit(self.data, changes)
+        return check(data, self.source)
+
+    def edit(self, client: str, edit: Any) -> None:
+        """Apply ``edit`` (see :func:`~mobipulator.console.document.parse_edit`); the plan, made
+        for the scenario before, is dropped."""
+        changes = parse_edit(edit)
+        with self.lock:
+            self._require_control(client, "edit the scenario")
+            data = apply_edit(self.data, changes)
+        validity = check(data, self.source)
+        with self.lock:
+            if self.status in BUSY:
+                raise ConsoleConflict(f"cannot edit the scenario while {self.status.value}")
+            self.data, self.validity = data, validity
+            self._forget_plan()
+            self._reset_live()
+            self._bump()
+
+    def load(self, client: str, data: Mapping[str, Any], source: str) -> None:
+        """Replace the scenario by an uploaded one (already read by the scenario reader)."""
+        validity = check(data, source)
+        with self.lock:
+            self._require_control(client, "load a scenario")
+            self.data, self.source, self.validity = dict(data), source, validity
+            self._forget_plan()
+            self._reset_live()
+            self.note("scenario", f"loaded {source}")
+
+    def _forget_plan(self) -> None:
+        self.planning = None
+        self.plan_doc = None
+        self.plan_version += 1
+        self.goal_error = None
+        self.stop_info = None
+        self.status = ConsoleStatus.IDLE
+        self.message = "" if self.validity.ok else self.validity.reason
+
+    # -- planning -----------------------------------------------------------------------------
+
+    def _require_valid(self, what: str) -> Scenario:
+        sc = self.validity.scenario
+        if not self.validity.ok or sc is None:
+            raise ConsoleConflict(f"cannot {what}: {self.validity.reason}")
+        return sc
+
+    def start_plan(self, client: str) -> None:
+        """Plan in a worker thread with the chosen planner and budget."""
+        with self.lock:
+            self._require_control(client, "plan")
+            sc = self._require_valid("plan")
+            self.stop_event.clear()
+            self.status = ConsoleStatus.PLANNING
+            self.message = ""
+            self.plan_started = time.monotonic()
+            self.plan_budget = self.time_budget()
+            self.goal_error = None
+            self.stop_info = None
+            self._bump()
+            self._start(self._plan_worker, sc, self.planner_name(), self.plan_budget)
+
+    def _start(self, target: Callable[..., None], *args: Any) -> None:
+        self.worker = threading.Thread(target=target, args=args, name="console-worker", daemon=True)
+        self.worker.start()
+
+    def _planner(self, sc: Scenario, name: str) -> tuple[Any, Scenario]:
+        """The planner and the task it plans: closed loop, the search planner plans as the
+        executor does (its speed fraction, arcs and widened margins), so that the plan drawn
+        is one the executor can track."""
+        from mobipulator.control.executor import ExecutorOptions, planner_options, planning_scenario
+        from mobipulator.planning.base import make_planner
+
+        if name == "search" and not self.config.open_loop:
+            o = ExecutorOptions()
+            start = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
+            return make_planner(name, **planner_options(o)), planning_scenario(
+                sc, start, o.plan_margin_m
+            )
+        return make_planner(name), sc
+
+    def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
+        try:
+            planner, task = self._planner(sc, name)
+            result = planner.plan(task, time_budget=budget)
+            doc = plan_view(sc, result) if result.plan.segments else None
+            if doc is not None:
+                doc["planner"] = name
+        except Exception as exc:  # a planner failure is a banner, never a dead console
+            with self.lock:
+                self.status = ConsoleStatus.FAILED
+                self.message = f"planning failed: {exc}"
+                self.note("error", self.message)
+            return
+        with self.lock:
+            if self.stop_event.is_set():
+                self.status = ConsoleStatus.STOPPED
+                self.message = "planning stopped; its plan was dropped"
+                self._bump()
+                return
+            usable = result.plan.segments and result.status.value != "infeasible"
+            self.planning = result if usable else None
+            self.plan_doc = doc if usable else None
+            self.plan_version += 1
+            self.status = ConsoleStatus.PLANNED if usable else ConsoleStatus.FAILED
+            self.message = f"{name} planner: {result.status.value}: {result.reason}"
+            self.note("plan", self.message)
+
+    # -- running ------------------------------------------------------------------------------
+
+    def start_run(self, client: str) -> None:
+        """Go: run the plan (or, without one, let the executor plan) in the chosen world."""
+        with self.lock:
+            self._require_control(client, "start a run")
+            sc = self._require_valid("start a run")
+            plan = self.planning.plan if self.planning is not None else None
+            self.stop_event.clear()
+            self.status = ConsoleStatus.RUNNING
+            self.message = "" if plan is not None else "no plan yet: the executor plans first"
+            self.goal_error = None
+            self.stop_info = None
+            self.result = None
+            self._bump()
+            target = self._run_robot if self.config.robot is not None else self._run_sim
+            self._start(target, sc, plan)
+
+    def _publish(self, sc: Scenario) -> Callable[[float, State, FloatArray, StepSlip | None], None]:
+        def publish(t: float, state: State, w: FloatArray, slip: StepSlip | None) -> None:
+            self._set_live(t, state, w, slip, sc)
+
+        return publish
+
+    def _seen(self, m: Measurement) -> None:
+        with self.lock:
+            self.live.seen = {
+                "time": m.time,
+                "robot": None if m.robot is None else _pose(m.robot),
+                "sheet": None if m.sheet is None else _pose(m.sheet),
+            }
+
+    def _run_sim(self, sc: Scenario, plan: Any) -> None:
+        from mobipulator.control.executor import (
+            ExecutorOptions,
+            RunStopped,
+            run_closed_loop,
+            run_open_loop,
+        )
+        from mobipulator.control.result import sheet_goal_error
+        from mobipulator.control.sensor import SimulatedCamera
+        from mobipulator.sim import physics_for
+
+        options = ExecutorOptions()
+        try:
+            inner = physics_for(sc, self.physics_name())
+            world = LivePhysics(
+                inner, speed=self.config.speed, stop=self.stop_event, publish=self._publish(sc)
+            )
+            result = None
+            if self.config.open_loop:
+                try:
+                    result = run_open_loop(sc, world, options, plan)
+                except RunStopped:
+                    pass  # the open loop has no safe-stop path of its own: the world stood
+            else:
+                sensor = SensorTap(SimulatedCamera(world, sc.sensing), self._seen)
+                result = run_closed_loop(sc, world, sensor, options, plan)
+        except Exception as exc:
+            self._finish_failed(f"the run failed: {exc}")
+            return
+        err = (
+            result.goal_error
+            if result is not None
+            else sheet_goal_error(world.state, sc.sheet_goal)
+        )
+        self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
+
+    def _run_robot(self, sc: Scenario, plan: Any) -> None:
+        try:
+            outcome = self.config.robot.run(self, sc, plan)
+        except Exception as exc:
+            self._finish_failed(f"the robot run failed: {exc}")
+            return
+        result = outcome.result
+        self._finish(sc, result, [float(v) for v in result.goal_error], None, float(result.time_s))
+
+    def _finish_failed(self, message: str) -> None:
+        with self.lock:
+            self.status = ConsoleStatus.FAILED
+            self.message = message
+            self.note("error", message)
+
+    def _finish(
+        self,
+        sc: Scenario,
+        result: Any,
+        goal_error: list[float],
+        stopped_at: float | None,
+        end_time: float,
+    ) -> None:
+        from mobipulator.control.result import RunStatus
+
+        with self.lock:
+            self.result = result
+            self.result_scenario = sc
+            self.run_version += 1
+            self.goal_error = goal_error
+            summary = (
+                f"the sheet ends {goal_error[0] * 1000:.2f} mm, "
+                f"{math.degrees(goal_error[1]):.2f} deg from its goal"
+            )
+            if self.stop_event.is_set():
+                self.status = ConsoleStatus.STOPPED
+                info = dict(self.stop_info or {})
+                info.update(stopped_at_s=stopped_at, end_time_s=end_time)
+                self.stop_info = info
+                self.message = f"{STOP_REASON}; {summary}"
+            elif result is not None and result.status is RunStatus.EXACT:
+                self.status = ConsoleStatus.DONE
+                self.message = result.reason
+            else:
+                self.status = ConsoleStatus.FAILED
+                self.message = result.reason if result is not None else summary
+            self.note("run", f"{self.status.value}: {self.message}")
+            if result is not None:
+                for e in result.events:
+                    self.log.append(
+                        {"time": None, "world_time": e.time, "kind": e.kind, "text": e.detail}
+                    )
+                del self.log[:-MAX_LOG]
+            if result is not None:
+                st = result.final
+                self._set_live(end_time, st, np.zeros(4), None, sc)
+
+    # -- stopping -----------------------------------------------------------------------------
+
+    def stop(self, client: str | None) -> None:
+        """Stop what runs (from any client)."""
+        with self.lock:
+            if self.status not in (ConsoleStatus.RUNNING, ConsoleStatus.PLANNING):
+                return
+            self._request_stop(f"Stop from {client or 'a client'}")
+
+    def _request_stop(self, why: str) -> None:
+        world = None
+        with self.lock:
+            self.stop_info = {
+                "why": why,
+                "requested_at_s": self.live.time_s,
+                "requested_wall": time.time(),
+            }
+            self.stop_event.set()
+            was_running = self.status is ConsoleStatus.RUNNING
+            self.status = ConsoleStatus.STOPPING
+            self.message = f"stopping: {why}"
+            self._bump()
+            world = self.config.robot if was_running else None
+        if world is not None:
+            world.stop_now(self)
+
+    def shutdown(self, timeout_s: float = 10.0) -> None:
+        """Stop whatever runs and wait for it (the server is going down)."""
+        with self.lock:
+            busy = self.status in BUSY
+        if busy:
+            self._request_stop("the console is shutting down")
+        w = self.worker
+        if w is not None:
+            w.join(timeout_s)
+
+    def wait_idle(self, timeout_s: float) -> bool:
+        """Wait for the worker (tests and scripts); True when it finished."""
+        w = self.worker
+        if w is not None:
+            w.join(timeout_s)
+            return not w.is_alive()
+        return True
+
+    def with_config(self, **changes: Any) -> None:
+        self.config = replace(self.config, **changes)
