@@ -1,13 +1,41 @@
-"""The console tests share one browser per module (headless Debian Chromium, as the viewer
-tests) and start their servers in the modules."""
+"""The console tests share one server and one browser (headless Debian Chromium, as the
+viewer tests): ``mobipulator console`` on the small task, bound to every address (so it needs
+its access token), in simulation at 20 x real time."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
-from console_support import CHROMIUM_ARGS, chromium_path, require_tool
+from console_support import (
+    CHROMIUM_ARGS,
+    SMALL_SCENARIO,
+    ConsoleServer,
+    chromium_path,
+    require_tool,
+)
+
+#: World seconds per wall second: a run of the small task takes about a second.
+SPEED = "20"
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="package")
+def scenario_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("console") / "short-carry.toml"
+    path.write_text(SMALL_SCENARIO)
+    return path
+
+
+@pytest.fixture(scope="package")
+def server(scenario_file: Path):
+    s = ConsoleServer(str(scenario_file), "--sim", "--speed", SPEED, "--host", "0.0.0.0")
+    yield s
+    code, out, err = s.close()
+    assert code == 0, err
+    assert "console: stopped" in out
+
+
+@pytest.fixture(scope="package")
 def browser():
     path = chromium_path()
     require_tool(path is not None, "chromium (Debian package)")

@@ -70,9 +70,14 @@ class ConsoleServer:
             self.proc.kill()
             raise AssertionError(f"first line {line!r}; stderr {self.proc.stderr.read()!r}")
         self.first_line = line.strip()
-        self.url = line.split(" ", 1)[1].strip()
-        self.base = self.url.split("?", 1)[0]
-        self.token = self.url.split("token=", 1)[1] if "token=" in self.url else None
+        self.printed_url = line.split(" ", 1)[1].strip()
+        # A wildcard bind prints the machine's name; the tests connect over loopback.
+        port = self.printed_url.split("://", 1)[1].split("/", 1)[0].rsplit(":", 1)[1]
+        self.port = int(port)
+        self.base = f"http://127.0.0.1:{port}/"
+        query = self.printed_url.split("?", 1)[1] if "?" in self.printed_url else ""
+        self.url = self.base + (f"?{query}" if query else "")
+        self.token = query.split("token=", 1)[1] if "token=" in query else None
         self.wait_for(lambda: self.status() is not None, timeout_s, "the server to answer")
 
     def request(

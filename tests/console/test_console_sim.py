@@ -6,13 +6,10 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 from console_support import (
-    SMALL_SCENARIO,
-    ConsoleServer,
     polygon_points,
     rect_corners,
     wait_js,
@@ -25,28 +22,10 @@ from mobipulator.schedule import Plan
 from mobipulator.sim import physics_for
 from support import run_cli
 
-#: World seconds per wall second: a run of the small task takes about a second.
-SPEED = "8"
 GOAL = [0.315, 0.21, 0.1]
 TESTIDS = (
     "desk goal-sheet goal-x goal-y goal-theta plan-button go-button stop-button run-status message"
 ).split()
-
-
-@pytest.fixture(scope="module")
-def scenario_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("console") / "short-carry.toml"
-    path.write_text(SMALL_SCENARIO)
-    return path
-
-
-@pytest.fixture(scope="module")
-def server(scenario_file: Path):
-    s = ConsoleServer(str(scenario_file), "--sim", "--speed", SPEED)
-    yield s
-    code, out, err = s.close()
-    assert code == 0, err
-    assert "console: stopped" in out
 
 
 @pytest.fixture(scope="module")

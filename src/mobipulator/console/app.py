@@ -166,18 +166,30 @@ def _client(request: Request | WebSocket) -> str:
     return value
 
 
+#: A body over the limit is still read (and dropped) up to this size, so that the client can
+#: read the 400 (a server that stops reading makes the client's send fail instead).
+DRAIN_BYTES = 16_000_000
+
+
 async def _body(request: Request) -> bytes:
-    """The body, refused past :data:`MAX_BODY_BYTES` without reading the rest."""
+    """The body, refused past :data:`MAX_BODY_BYTES` (the rest read and dropped up to
+    :data:`DRAIN_BYTES`)."""
     length = request.headers.get("content-length")
-    if length is not None and (not length.isdigit() or int(length) > MAX_BODY_BYTES):
-        raise BadRequest("(body)", f"{length} bytes", f"at most {MAX_BODY_BYTES} bytes")
+    if length is not None and not length.isdigit():
+        raise BadRequest("(body)", length, "a Content-Length in bytes")
+    declared = int(length) if length is not None else 0
     chunks = []
     size = 0
     async for chunk in request.stream():
         size += len(chunk)
-        if size > MAX_BODY_BYTES:
-            raise BadRequest("(body)", f"more than {MAX_BODY_BYTES} bytes", "at most 1 MB")
-        chunks.append(chunk)
+        if size <= MAX_BODY_BYTES and declared <= MAX_BODY_BYTES:
+            chunks.append(chunk)
+        elif size > DRAIN_BYTES:
+            break
+    if size > MAX_BODY_BYTES or declared > MAX_BODY_BYTES:
+        raise BadRequest(
+            "(body)", f"{max(size, declared)} bytes", f"at most {MAX_BODY_BYTES} bytes"
+        )
     return b"".join(chunks)
 
 

@@ -1,0 +1,246 @@
+"""The console at its door: the access token off loopback (HTTP 401, WebSocket closed), the
+WebSocket's Origin, no CORS, only the package's files; bad input answered with 400 and one line
+naming the field; floods; one driver among several pages; a closed page stops its run."""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+import urllib.request
+
+import pytest
+from console_support import wait_js
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+GOAL = [0.315, 0.21, 0.1]
+
+
+def ws_url(server, token: str | None, client: str = "ws-test") -> str:
+    url = f"ws://127.0.0.1:{server.port}/api/live?client={client}"
+    return url + (f"&token={token}" if token else "")
+
+
+def close_code(server, token: str | None, origin: str | None) -> int | None:
+    """The close code of a live socket opened with ``token`` and ``origin`` (None: it stayed
+    open and sent a status first)."""
+    headers = {"Origin": origin} if origin else None
+    with connect(ws_url(server, token), additional_headers=headers, open_timeout=10) as ws:
+        try:
+            doc = json.loads(ws.recv(timeout=10))
+        except ConnectionClosed as exc:
+            return exc.rcvd.code if exc.rcvd else None
+        assert doc["type"] == "status"
+        return None
+
+
+def open_page(browser, server):
+    pg = browser.new_page(viewport={"width": 1100, "height": 760})
+    pg.goto(server.url)
+    pg.wait_for_selector(
+        "[data-testid=run-status]:text-is('idle'), "
+        "[data-testid=run-status]:text-is('done'), "
+        "[data-testid=run-status]:text-is('stopped')"
+    )
+    pg.client = pg.evaluate("sessionStorage.getItem('mobipulator-console-client')")
+    return pg
+
+
+@pytest.fixture
+def idle(server):
+    """Nobody in control, the goal at the file's, nothing running."""
+    server.wait_status("idle", "planned", "done", "stopped", "failed")
+    server.ok("POST", "/api/control", {"action": "take"})
+    server.ok("POST", "/api/scenario", {"goal": GOAL})
+    server.ok("POST", "/api/control", {"action": "release"})
+    return server
+
+
+def test_off_loopback_every_request_needs_the_token(idle) -> None:
+    server = idle
+    assert re.fullmatch(r"console: http://\S+:\d+/\?token=[A-Za-z0-9_-]{20,}", server.first_line)
+    for path in ("/", "/api/status", "/static/console.js", "/api/plan", "/api/scenario.toml"):
+        code, doc, _ = server.request("GET", path, token=None)
+        assert code == 401, path
+        assert "token" in doc["error"]
+        assert server.request("GET", path, token="not-the-token")[0] == 401
+    code, doc, _ = server.request("POST", "/api/go", {}, token=None)
+    assert code == 401 and server.status()["status"] == "idle"
+    # The token in the URL (as printed) works, and leaves a cookie for the page's files.
+    with urllib.request.urlopen(server.url, timeout=10) as r:
+        assert r.status == 200
+        cookie = r.headers["set-cookie"]
+    assert "HttpOnly" in cookie and "SameSite=Strict" in cookie
+    req = urllib.request.Request(
+        server.base + "static/console.js", headers={"Cookie": cookie.split(";")[0]}
+    )
+    with urllib.request.urlopen(req, timeout=10) as r:
+        assert r.status == 200 and b"mobipulator console" in r.read()
+
+
+def test_the_websocket_needs_the_token_and_its_own_origin(idle) -> None:
+    server = idle
+    own = f"http://127.0.0.1:{server.port}"
+    assert close_code(server, None, own) == 4401
+    assert close_code(server, "wrong-token", own) == 4401
+    assert close_code(server, server.token, "http://evil.example") == 4403
+    assert close_code(server, server.token, own) is None
+    assert close_code(server, server.token, None) is None  # a script sends no Origin
+
+
+def test_no_cors_and_only_the_package_files(idle) -> None:
+    server = idle
+    code, _, headers = server.request(
+        "GET", "/api/status", headers={"Origin": "http://evil.example"}
+    )
+    assert code == 200
+    assert not any(k.lower().startswith("access-control-") for k in headers)
+    assert "default-src 'self'" in headers["content-security-policy"]
+    for path in (
+        "/static/../app.py",
+        "/static/%2e%2e%2fapp.py",
+        "/static/index.html",
+        "/static/..%2f..%2fscenario.py",
+        "/static/app.py",
+        "/etc/passwd",
+    ):
+        code, _, _ = server.request("GET", path)
+        assert code == 404, path
+
+
+@pytest.mark.parametrize(
+    ("body", "field", "accepted"),
+    [
+        (b"{not json", "the request body", "valid JSON"),
+        (b'{"goal": [NaN, 0.2, 0.1]}', "the request body", "no NaN"),
+        (b'{"goal": [1e999, 0.2, 0.1]}', "goal", "finite"),
+        (b'{"goal": [0.3, 0.2]}', "goal", "[x, y, theta]"),
+        (b'{"goal": [0.3, 0.2, 0.1], "speed": 3}', "speed", "one of the fields"),
+        (b'{"obstacles": [[[0, 0], [1, 1]]]}', "obstacles[0]", "3 to"),
+        (b"[1, 2, 3]", "(body)", "a JSON object"),
+        (b"\xff\xfe", "the request body", "UTF-8"),
+    ],
+)
+def test_malformed_edits_are_400_naming_the_field(idle, body, field, accepted) -> None:
+    server = idle
+    server.ok("POST", "/api/control", {"action": "take"})
+    before = server.status()
+    for path in ("/api/scenario", "/api/check"):
+        code, doc, _ = server.request("POST", path, raw=body)
+        assert code == 400, (path, doc)
+        line = doc["error"]
+        assert "\n" not in line and line.startswith(f"{field} = ") and accepted in line, line
+    after = server.status()
+    assert after["goal"] == before["goal"] and after["status"] == "idle"
+    server.ok("POST", "/api/control", {"action": "release"})
+
+
+def test_uploads_that_are_not_scenarios_or_too_big_are_refused(
+    idle, browser, scenario_file
+) -> None:
+    server = idle
+    server.ok("POST", "/api/control", {"action": "take"})
+    big = b"# " + b"x" * 1_000_100 + b"\n"
+    code, doc, _ = server.request("PUT", "/api/scenario?name=big.toml", raw=big)
+    assert code == 400 and "1000000 bytes" in doc["error"]
+    code, doc, _ = server.request("PUT", "/api/scenario?name=x.toml", raw=b'name = "x"\nfoo = 1\n')
+    assert code == 400 and doc["error"].startswith("x.toml: foo = 1: expected one of the top-level")
+    code, doc, _ = server.request("PUT", "/api/scenario?name=b.toml", raw=b"\x00\x01[[[")
+    assert code == 400 and "b.toml" in doc["error"]
+    assert server.status()["source"] == str(scenario_file)
+    server.ok("POST", "/api/control", {"action": "release"})
+    # The page shows the refusal in its message.
+    pg = open_page(browser, server)
+    try:
+        pg.set_input_files(
+            "[data-testid=upload]",
+            files=[
+                {"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}
+            ],
+        )
+        pg.wait_for_selector("[data-testid=message].error")
+        assert pg.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
+    finally:
+        pg.close()
+    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
+
+
+def test_a_flood_is_refused_and_the_server_stays_up(idle) -> None:
+    server = idle
+    from concurrent.futures import ThreadPoolExecutor
+
+    def hit(_: int) -> tuple[int, str]:
+        code, doc, _ = server.request("GET", "/api/status", client="flooder")
+        return code, doc.get("error", "") if isinstance(doc, dict) else ""
+
+    with ThreadPoolExecutor(8) as pool:
+        answers = list(pool.map(hit, range(500)))
+    refused = [e for c, e in answers if c == 400]
+    assert refused and all(c in (200, 400) for c, _ in answers)
+    assert refused[0].startswith("(requests) = 'more than 60 a second from flooder'")
+    # Other clients are served meanwhile, and the flooder again once it slows down.
+    assert server.request("GET", "/api/status", client="calm")[0] == 200
+    time.sleep(1.0)
+    assert server.request("GET", "/api/status", client="flooder")[0] == 200
+    # A flood of socket messages: told once, then the socket is closed.
+    with connect(ws_url(server, server.token), open_timeout=10) as ws:
+        for _ in range(80):
+            ws.send('{"type": "ping"}')
+        texts = []
+        with pytest.raises(ConnectionClosed) as closed:
+            while True:
+                texts.append(ws.recv(timeout=10))
+    assert closed.value.rcvd is not None and closed.value.rcvd.code == 1008
+    assert any("too many messages" in t for t in texts)
+    assert server.status()["status"] == "idle"
+
+
+def test_one_driver_among_several_pages(idle, browser) -> None:
+    server = idle
+    a = open_page(browser, server)
+    b = open_page(browser, server)
+    try:
+        wait_js(a, "document.querySelector('#control').textContent.startsWith('you')")
+        wait_js(b, "document.querySelector('#control').textContent.startsWith('watching')")
+        assert b.locator("[data-testid=go-button]").is_disabled()
+        assert b.locator("[data-testid=take-control]").is_visible()
+        code, doc, _ = server.request("POST", "/api/go", {}, client=b.client)
+        assert code == 409 and a.client in doc["error"]
+        assert server.status(a.client)["controller"] is True
+        assert server.status(b.client)["controller"] is False
+        # b takes over (the page asks first); then a watches.
+        b.once("dialog", lambda d: d.accept())
+        b.click("[data-testid=take-control]")
+        wait_js(a, "document.querySelector('#control').textContent.startsWith('watching')")
+        assert server.status(b.client)["controller"] is True
+        # Two Go at once from the two clients: one run starts, the other is refused.
+        server.ok("POST", "/api/control", {"action": "take"}, client=a.client)
+        c1, _, _ = server.request("POST", "/api/go", {}, client=a.client)
+        c2, d2, _ = server.request("POST", "/api/go", {}, client=b.client)
+        assert (c1, c2) == (202, 409), d2
+        server.ok("POST", "/api/stop", {}, client=b.client)  # Stop needs no control
+        assert server.wait_status("stopped", "done", "failed")["status"] == "stopped"
+    finally:
+        a.close()
+        b.close()
+    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the pages gone")
+
+
+def test_closing_the_controlling_page_stops_its_run(idle, browser) -> None:
+    server = idle
+    pg = open_page(browser, server)
+    wait_js(pg, "document.querySelector('#control').textContent.startsWith('you')")
+    pg.click("[data-testid=go-button]")
+    server.wait_for(
+        lambda: (s := server.status())["status"] == "running" and s["robot"] != [0.14, 0.2, 0.0],
+        30,
+        "the robot moving",
+    )
+    t0 = time.monotonic()
+    pg.close()
+    st = server.wait_status("stopped", "done", "failed", timeout_s=5)
+    assert time.monotonic() - t0 < 1.0
+    assert st["status"] == "stopped"
+    assert "page closed" in st["stop"]["why"]
+    assert st["controlled_by"] is None
