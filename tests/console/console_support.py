@@ -152,6 +152,42 @@ class ConsoleServer:
         return self.proc.returncode, out, err
 
 
+class InProcessServer(ConsoleServer):
+    """A console served by uvicorn in a thread of the test process (a world the test holds,
+    such as the virtual robot, cannot cross into a subprocess)."""
+
+    def __init__(self, console: Any, token: str | None = None) -> None:
+        import threading
+
+        import uvicorn
+
+        from mobipulator.console.app import create_app
+        from mobipulator.console.server import bind
+
+        sock = bind("127.0.0.1", 0)
+        self.port = sock.getsockname()[1]
+        self.base = f"http://127.0.0.1:{self.port}/"
+        self.url = self.base + (f"?token={token}" if token else "")
+        self.token = token
+        self.console = console
+        config = uvicorn.Config(
+            create_app(console, token),
+            log_level="warning",
+            ws_ping_interval=0.2,
+            ws_ping_timeout=0.3,
+            lifespan="on",
+        )
+        self.server = uvicorn.Server(config)
+        self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]})
+        self.thread.start()
+        self.wait_for(lambda: self.status() is not None, 30, "the server to answer")
+
+    def close(self) -> tuple[int, str, str]:  # type: ignore[override]
+        self.server.should_exit = True
+        self.thread.join(30)
+        return 0, "", ""
+
+
 def wait_js(page: Any, expression: str, timeout_s: float = 10.0) -> Any:
     """Poll a JavaScript expression until it is truthy (``page.wait_for_function`` compiles its
     predicate with eval, which the console's Content-Security-Policy forbids)."""

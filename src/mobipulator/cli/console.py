@@ -9,12 +9,14 @@ from __future__ import annotations
 import argparse
 import math
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
-from mobipulator.errors import MissingDependencyError
+from mobipulator.errors import InvalidValueError, MissingDependencyError
+from mobipulator.hardware.driver import DEFAULT_STOP_BAND_US
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
@@ -25,6 +27,12 @@ from mobipulator.scenario import (
 
 #: --speed: world seconds per wall second in simulation.
 SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
+
+
+def _band_arg(text: str) -> tuple[int, int]:
+    from mobipulator.cli.robot import _band_arg as band
+
+    return band(text)
 
 
 def _port_number(text: str) -> int:
@@ -65,7 +73,9 @@ def cmd_console(args: argparse.Namespace) -> int:
     from mobipulator.console.session import Console, ConsoleConfig
 
     data, source = scenario_table(args.scenario)
+    robot, close_robot = _robot_world(args, data, source)
     config = ConsoleConfig(
+        robot=robot,
         physics=args.physics,
         speed=math.inf if args.speed is None and args.fast else (args.speed or 1.0),
         planner=args.planner,
@@ -81,8 +91,53 @@ def cmd_console(args: argparse.Namespace) -> int:
         pass
     finally:
         console.shutdown()
+        close_robot()
     print("console: stopped", flush=True)
     return EXIT_OK
+
+
+def _robot_world(
+    args: argparse.Namespace, data: dict[str, Any], source: str
+) -> tuple[Any, Callable[[], None]]:
+    """The robot behind ``--port`` with the camera of ``--layout``/``--device`` (everything
+    checked before the port opens, as `robot run-closed` does), or None for simulation."""
+    if args.port is None:
+        for flag in ("calibration", "layout", "device"):
+            if getattr(args, flag) is not None:
+                raise InvalidValueError(f"--{flag}", getattr(args, flag), "only with --port")
+        return None, lambda: None
+    if args.sim:
+        raise InvalidValueError("--sim", True, "either --sim or --port, not both")
+    if args.layout is None or args.device is None:
+        raise InvalidValueError(
+            "--port", args.port, "--layout CAMERA.toml and --device N with it (the camera)"
+        )
+    if args.device < 0:
+        raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
+    if not Path(args.layout).is_file():
+        raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
+    from mobipulator.cli.robot import _calibration, _connected, _stops
+    from mobipulator.cli.robot_closed import open_camera
+    from mobipulator.console.robot import RobotWorld
+
+    calibration = _calibration(args)
+    _stops(args, calibration)
+    scenario = scenario_from_dict(data, source)
+    args.detector, args.camera_delay, args.log = "opencv", 0.0, None
+    sensor, close_camera = open_camera(args, scenario)
+    connection = _connected(args)
+    try:
+        link = connection.__enter__()
+    except BaseException:
+        close_camera()
+        raise
+    world = RobotWorld(link, calibration, sensor, port=args.port)
+
+    def close() -> None:
+        close_camera()
+        connection.__exit__(None, None, None)
+
+    return world, close
 
 
 def register(sub: Any) -> None:
@@ -141,6 +196,29 @@ def register(sub: Any) -> None:
         "--open-loop",
         action="store_true",
         help="stream the plan without feedback (default: closed loop through the camera)",
+    )
+    p.add_argument(
+        "--port",
+        default=None,
+        help="drive the robot on this serial port (closed loop through the camera of --layout "
+        "and --device) instead of simulating",
+    )
+    p.add_argument("--calibration", metavar="TOML", help="servo calibration (with --port)")
+    p.add_argument("--layout", metavar="TOML", help="camera layout (with --port; docs/camera.md)")
+    p.add_argument("--device", type=int, metavar="N", help="camera /dev/videoN (with --port)")
+    p.add_argument(
+        "--ready-timeout",
+        type=number_arg("seconds in (0, 60]", high=60.0),
+        default=3.0,
+        metavar="S",
+        help="with --port: how long to wait for the board's READY banner, s (default 3)",
+    )
+    p.add_argument(
+        "--stop-band",
+        type=_band_arg,
+        default=DEFAULT_STOP_BAND_US,
+        metavar="LOW,HIGH",
+        help="with --port: stop pulses accepted, us (as robot run-closed)",
     )
     p.add_argument(
         "--host",

@@ -275,9 +275,9 @@ class Console:
         if sc is None:
             return
         state = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-        self._set_live(0.0, state, np.zeros(4), None)
+        self.show_state(0.0, state, np.zeros(4), None)
 
-    def _set_live(
+    def show_state(
         self,
         t: float,
         state: State,
@@ -569,11 +569,11 @@ class Console:
 
     def _publish(self, sc: Scenario) -> Callable[[float, State, FloatArray, StepSlip | None], None]:
         def publish(t: float, state: State, w: FloatArray, slip: StepSlip | None) -> None:
-            self._set_live(t, state, w, slip, sc)
+            self.show_state(t, state, w, slip, sc)
 
         return publish
 
-    def _seen(self, m: Measurement) -> None:
+    def show_measurement(self, m: Measurement) -> None:
         with self.lock:
             self.live.seen = {
                 "time": m.time,
@@ -605,7 +605,7 @@ class Console:
                 except RunStopped:
                     pass  # the open loop has no safe-stop path of its own: the world stood
             else:
-                sensor = SensorTap(SimulatedCamera(world, sc.sensing), self._seen)
+                sensor = SensorTap(SimulatedCamera(world, sc.sensing), self.show_measurement)
                 result = run_closed_loop(sc, world, sensor, options, plan)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
@@ -672,7 +672,7 @@ class Console:
                 del self.log[:-MAX_LOG]
             if result is not None:
                 st = result.final
-                self._set_live(end_time, st, np.zeros(4), None, sc)
+                self.show_state(end_time, st, np.zeros(4), None, sc)
 
     # -- stopping -----------------------------------------------------------------------------
 

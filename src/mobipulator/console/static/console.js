@@ -316,8 +316,13 @@
     if (st.progress) {
       pr.hidden = false; pr.value = Math.min(st.progress.elapsed_s / st.progress.budget_s, 1);
     } else pr.hidden = true;
+    const h = st.health;
     $("run-info").textContent = "planner " + st.planner + ", budget " + st.time_budget + " s" +
-      (st.progress ? "; planning " + st.progress.elapsed_s.toFixed(1) + " s" : "");
+      (st.progress ? "; planning " + st.progress.elapsed_s.toFixed(1) + " s" : "") +
+      (h ? "; link " + h.port + (h.resets ? ", " + h.resets + " board reset(s)" : "") +
+        "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames") +
+        (h.camera_age_s != null ? ", last " + (1000 * h.camera_age_s).toFixed(0) + " ms ago" : "") +
+        (h.error ? "; " + h.error : "") : "");
     if (st.goal_error) {
       $("result").textContent = "goal error " + (1000 * st.goal_error[0]).toFixed(2) + " mm, " +
         (st.goal_error[1] * 180 / Math.PI).toFixed(2) + " deg" +

@@ -1,0 +1,206 @@
+"""The robot as the console's world: ``robot run-closed``'s loop, with a Stop that acts at once.
+
+:class:`RobotWorld` runs :func:`~mobipulator.control.robot_link.run_robot_closed_loop` (the
+executor over the robot link, seen through the camera's clocked feed) on a connected
+:class:`~mobipulator.hardware.link.Link`, exactly as ``mobipulator robot run-closed`` does, with
+two additions that a page needs:
+
+- **Stop acts now.** The executor only looks at the world between two windows (0.1 s on the
+  robot), and by then it may have queued the next one. :class:`GuardedLink` sits between the
+  executor and the link: once Stop is asked for it refuses every QUEUE_SEGMENT and START (the
+  executor gets :class:`~mobipulator.control.executor.RunStopped`, its own safe-stop path), and
+  the thread that asked sends STOP itself, then confirms it from STATUS
+  (:func:`~mobipulator.hardware.driver.stop_and_confirm`). The check and the STOP are under one
+  lock, so no window can start after the STOP. The time from the request to the confirmation is
+  shown on the page.
+- **Live poses.** The camera's measurements are shown as the executor receives them.
+
+The link (the board's watchdog stops the servos 250 ms after the last frame) and the run's own
+STOP confirmation on every exit path are the robot link's, unchanged.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, cast
+
+from mobipulator.console.live import STOP_REASON
+from mobipulator.control.executor import RunStopped
+from mobipulator.control.sensor import Measurement
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.driver import stop_and_confirm
+from mobipulator.hardware.link import Link
+
+if TYPE_CHECKING:
+    from mobipulator.console.session import Console
+    from mobipulator.control.robot_link import ClockedSensor, RobotRunOutcome, WindowOptions
+    from mobipulator.hardware.calibration import Calibration
+    from mobipulator.scenario import Scenario
+    from mobipulator.state import State
+
+
+class GuardedLink:
+    """``link``, refusing to start wheels once :meth:`stop` was called (module docstring)."""
+
+    def __init__(self, link: Link) -> None:
+        self._link = link
+        self._lock = threading.Lock()
+        self.stopped = False
+
+    def ack(self, message: p.Message, **kw: Any) -> Any:
+        if isinstance(message, (p.QueueSegment, p.Start)):
+            with self._lock:
+                if self.stopped:
+                    raise RunStopped(STOP_REASON)
+                return self._link.ack(message, **kw)
+        return self._link.ack(message, **kw)
+
+    def stop(self, stop_pulses_us: tuple[int, ...], timeout_s: float) -> p.Status:
+        """Refuse every further window, STOP, and confirm it; the confirming STATUS."""
+        with self._lock:
+            self.stopped = True
+            self._link.ack(p.Stop())
+        return stop_and_confirm(self._link, stop_pulses_us, timeout_s)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._link, name)
+
+
+class _TappedFeed:
+    """The camera feed, each measurement also shown to ``seen``; every other attribute (the
+    clock, the log, ``on_pose`` the robot link sets) is the feed's own."""
+
+    def __init__(self, inner: ClockedSensor, seen: Callable[[Measurement], None]) -> None:
+        object.__setattr__(self, "_inner", inner)
+        object.__setattr__(self, "_seen", seen)
+
+    def poll(self) -> list[Measurement]:
+        out = self._inner.poll()
+        for m in out:
+            self._seen(m)
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        setattr(self._inner, name, value)
+
+
+class RobotWorld:
+    """The robot behind ``link`` (connected), seen through ``sensor``.
+
+    Args:
+        link: the connected link (kept open for the console's life).
+        calibration: the servo calibration.
+        sensor: the camera's clocked feed (the tracker's, or a virtual world's).
+        port: the port's name (shown on the page).
+        window: the robot link's windows.
+        truth: the true state when known (the virtual world); else the camera's last poses.
+        camera_timeout_s: [s] how long to wait for the first frame showing robot and sheet.
+        stop_timeout_s: [s] how long Stop waits for STATUS to show the stop.
+    """
+
+    def __init__(
+        self,
+        link: Link,
+        calibration: Calibration,
+        sensor: ClockedSensor,
+        *,
+        port: str = "",
+        window: WindowOptions | None = None,
+        truth: Callable[[], State] | None = None,
+        camera_timeout_s: float = 3.0,
+        stop_timeout_s: float = 1.0,
+    ) -> None:
+        self.link = link
+        self.calibration = calibration
+        self.sensor = sensor
+        self.port = port
+        self.window = window
+        self.truth = truth
+        self.camera_timeout_s = camera_timeout_s
+        self.stop_timeout_s = stop_timeout_s
+        self.guard: GuardedLink | None = None
+        self._frames: list[float] = []  # monotonic arrival of the last frames
+        self._lock = threading.Lock()
+        self.last_error = ""
+
+    def run(self, console: Console, scenario: Scenario, plan: Any) -> RobotRunOutcome:
+        """One closed-loop run of ``scenario`` (tracking ``plan`` first when given)."""
+        from mobipulator.control.robot_link import run_robot_closed_loop
+
+        guard = GuardedLink(self.link)
+        self.guard = guard
+        feed = _TappedFeed(self.sensor, lambda m: self._show(console, scenario, m))
+        try:
+            return run_robot_closed_loop(
+                scenario,
+                cast(Link, guard),
+                self.calibration,
+                cast("ClockedSensor", feed),
+                window=self.window,
+                plan=plan,
+                truth=self.truth,
+                camera_timeout_s=self.camera_timeout_s,
+            )
+        except Exception as exc:
+            self.last_error = str(exc)
+            raise
+
+    def _show(self, console: Console, scenario: Scenario, m: Measurement) -> None:
+        import numpy as np
+
+        from mobipulator import se2
+        from mobipulator.state import State
+
+        now = time.monotonic()
+        with self._lock:
+            self._frames.append(now)
+            del self._frames[:-20]
+        console.show_measurement(m)
+        if m.robot is not None and m.sheet is not None:
+            robot = np.asarray(m.robot, dtype=float)
+            state = State(robot, se2.relative(np.asarray(m.sheet, dtype=float), robot))
+            console.show_state(m.time, state, np.zeros(4), None, scenario)
+
+    def stop_now(self, console: Console) -> None:
+        """Stop (from the thread that asked): no window starts after this; STOP confirmed."""
+        guard = self.guard
+        if guard is None:
+            return
+        t0 = time.monotonic()
+        stops = tuple(int(x) for x in self.calibration.stop_pulses_us)
+        try:
+            status = guard.stop(stops, self.stop_timeout_s)
+        except Exception as exc:  # the link is gone: the board's watchdog stops the servos
+            with console.lock:
+                console.stop_info = {**(console.stop_info or {}), "confirm_error": str(exc)}
+                console.note("stop", f"STOP could not be confirmed ({exc}); the watchdog stops")
+            return
+        ms = 1000.0 * (time.monotonic() - t0)
+        with console.lock:
+            console.stop_info = {
+                **(console.stop_info or {}),
+                "confirmed_ms": ms,
+                "stop_pulses_us": list(status.pulse_us),
+            }
+            console.note("stop", f"STOP confirmed in {ms:.0f} ms, pulses {list(status.pulse_us)}")
+
+    def health(self) -> dict[str, Any]:
+        """Link and camera health for the page."""
+        with self._lock:
+            frames = list(self._frames)
+        now = time.monotonic()
+        fps = None
+        if len(frames) >= 2 and now - frames[-1] < 2.0:
+            fps = (len(frames) - 1) / max(frames[-1] - frames[0], 1e-6)
+        return {
+            "port": self.port,
+            "resets": len(getattr(self.link, "resets", [])),
+            "camera_fps": fps,
+            "camera_age_s": None if not frames else now - frames[-1],
+            "error": self.last_error,
+        }

@@ -1,0 +1,51 @@
+"""`mobipulator console` refuses bad flags with one line and exit status 2, before it serves."""
+
+from __future__ import annotations
+
+import socket
+
+import pytest
+
+from support import one_error_line, run_cli
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--calibration", "x.toml"], "--calibration = 'x.toml': expected only with --port"),
+        (["--port", "/dev/ttyX"], "--port = '/dev/ttyX': expected --layout CAMERA.toml"),
+        (["--port", "/dev/ttyX", "--sim"], "--sim = True: expected either --sim or --port"),
+        (
+            ["--port", "/dev/ttyX", "--layout", "no.toml", "--device", "0"],
+            "--layout = 'no.toml': expected an existing camera layout TOML",
+        ),
+        (["--host", "0.0.0.0", "--token", "short"], "--token = '(hidden)': expected at least 8"),
+        (
+            ["--host", "no-such-host.invalid"],
+            "--host = 'no-such-host.invalid': expected an address",
+        ),
+        (["missing.toml"], "(file) = 'missing.toml': expected a readable scenario file"),
+    ],
+)
+def test_bad_flags_are_one_line(capsys, args, says) -> None:
+    code, out, err = run_cli(capsys, "console", *args, "--http-port", "0")
+    assert code == 2 and out == ""
+    assert says in one_error_line(err, "console")
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--speed", "0"), ("--http-port", "70000")])
+def test_out_of_range_numbers(capsys, flag, value) -> None:
+    code, _, err = run_cli(capsys, "console", flag, value)
+    assert code == 2 and f"argument {flag}: '{value}': expected" in err
+
+
+def test_a_port_in_use_is_bad_input(capsys) -> None:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        code, out, err = run_cli(capsys, "console", "--http-port", str(port))
+    assert code == 2 and out == ""
+    assert f"--http-port = {port}: expected a free port on 127.0.0.1" in one_error_line(
+        err, "console"
+    )
