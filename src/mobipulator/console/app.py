@@ -312,6 +312,34 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             return _error(404, "no run has ended yet")
         return _ok(result.to_dict())
 
+    async def run_log(request: Request, client: str) -> Response:
+        if console.result is None:
+            return _error(404, "no run has ended yet")
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
+        return PlainTextResponse(
+            console.run_log,
+            media_type="application/x-ndjson; charset=utf-8",
+            headers={
+                **SECURITY_HEADERS,
+                "content-disposition": f'attachment; filename="{name}-run.jsonl"',
+            },
+        )
+
+    async def run_replay(request: Request, client: str) -> Response:
+        html = await run_in_threadpool(console.replay_html)
+        if html is None:
+            return _error(404, "no run has ended yet")
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
+        # The replay page is a download (its own inline script), never served as a page here.
+        return Response(
+            html.encode("utf-8"),
+            media_type="text/html; charset=utf-8",
+            headers={
+                **SECURITY_HEADERS,
+                "content-disposition": f'attachment; filename="{name}-replay.html"',
+            },
+        )
+
     async def live(ws: WebSocket) -> None:
         origin = ws.headers.get("origin")
         host = ws.headers.get("host", "")
@@ -350,6 +378,8 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/scenario.toml", route(scenario_toml), methods=["GET"]),
         Route("/api/control", route(control), methods=["POST"]),
         Route("/api/run", route(run_result), methods=["GET"]),
+        Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
+        Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
         WebSocketRoute("/api/live", live),
     ]
 

@@ -35,7 +35,12 @@ from mobipulator.hardware.link import Link
 
 if TYPE_CHECKING:
     from mobipulator.console.session import Console
-    from mobipulator.control.robot_link import ClockedSensor, RobotRunOutcome, WindowOptions
+    from mobipulator.control.robot_link import (
+        ClockedSensor,
+        RobotRunOutcome,
+        RunLog,
+        WindowOptions,
+    )
     from mobipulator.hardware.calibration import Calibration
     from mobipulator.scenario import Scenario
     from mobipulator.state import State
@@ -128,8 +133,11 @@ class RobotWorld:
         self._lock = threading.Lock()
         self.last_error = ""
 
-    def run(self, console: Console, scenario: Scenario, plan: Any) -> RobotRunOutcome:
-        """One closed-loop run of ``scenario`` (tracking ``plan`` first when given)."""
+    def run(
+        self, console: Console, scenario: Scenario, plan: Any, log: RunLog | None = None
+    ) -> RobotRunOutcome:
+        """One closed-loop run of ``scenario`` (tracking ``plan`` first when given), written
+        to ``log``."""
         from mobipulator.control.robot_link import run_robot_closed_loop
 
         guard = GuardedLink(self.link)
@@ -145,6 +153,7 @@ class RobotWorld:
                 plan=plan,
                 truth=self.truth,
                 camera_timeout_s=self.camera_timeout_s,
+                log=log,
             )
         except Exception as exc:
             self.last_error = str(exc)

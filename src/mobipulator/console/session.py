@@ -23,6 +23,7 @@ as the message).
 from __future__ import annotations
 
 import enum
+import io
 import math
 import threading
 import time
@@ -240,6 +241,7 @@ class Console:
         self.plan_started: float | None = None
         self.plan_budget = 0.0
         self.result: Any = None  # the RunResult of the last run
+        self.run_log = ""  # its JSON-lines log (mobipulator.control.robot_link.RunLog)
         self.result_scenario: Scenario | None = None
         self.run_version = 0
         self.goal_error: list[float] | None = None
@@ -378,6 +380,16 @@ class Console:
         if self.config.physics:
             return self.config.physics
         return sc.physics.model if sc is not None else "ideal"
+
+    def replay_html(self) -> str | None:
+        """The replay page of the last run (mobipulator.viz.run_replay), or None."""
+        from mobipulator.viz.run_replay import run_replay_html
+
+        with self.lock:
+            result, sc = self.result, self.result_scenario
+        if result is None or sc is None:
+            return None
+        return run_replay_html(result, sc, title=f"mobipulator console run: {sc.name}")
 
     def scenario_text(self) -> str:
         with self.lock:
@@ -615,11 +627,22 @@ class Console:
             if result is not None
             else sheet_goal_error(world.state, sc.sheet_goal)
         )
+        if result is not None:
+            from mobipulator.control.robot_link import RunLog, write_result_log
+
+            stream = io.StringIO()
+            log = RunLog(stream)
+            log.write("note", 0.0, text=f"console run of {sc.name} ({self.physics_name()})")
+            write_result_log(log, result)
+            self.run_log = stream.getvalue()
         self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
+        from mobipulator.control.robot_link import RunLog
+
+        stream = io.StringIO()
         try:
-            outcome = self.config.robot.run(self, sc, plan)
+            outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
         except Exception as exc:
             self._finish_failed(f"the robot run failed: {exc}")
             return
