@@ -26,7 +26,7 @@
     drawPending: false,
   };
   // Measurements for the benchmark (benchmarks/console.py reads them).
-  const M = { updates: 0, latencies: [], frames: [], lastFrame: null };
+  const M = { updates: 0, latencies: [], frames: [], lastFrame: null, pings: [] };
   window.__consoleMetrics = M;
 
   // -- the API ------------------------------------------------------------------------------
@@ -380,8 +380,16 @@
           while (h.length > 2 && h[h.length - 1].t - h[0].t > 10) h.shift();
         }
         requestDraw();
+      } else if (doc.type === "pong") {
+        if (typeof doc.t === "number") M.pings.push(performance.now() - doc.t);
       } else if (doc.type === "error") showMessage(doc.error, true);
     };
+    if (metricsOn) { // the socket's round trip, the peer of the update latency
+      const timer = setInterval(() => {
+        if (ws.readyState !== 1) { clearInterval(timer); return; }
+        ws.send(JSON.stringify({ type: "ping", t: performance.now() }));
+      }, 250);
+    }
     ws.onclose = (ev) => {
       if (ev.code === 4401) { showMessage("unauthorized: open the URL with its access token", true); return; }
       if (ev.code === 4403) { showMessage("this page's origin is not allowed", true); return; }
