@@ -13,8 +13,8 @@ update it draws and the WebSocket's round trip). It measures
 - the server's CPU (user + system from /proc) while idle with a page open (target < 5 % of one
   core), against the same server with no page open.
 
-Run: ``nice -n 10 .venv/bin/python benchmarks/console.py`` (about 30 s); a test runs it with
-``--run-s 1 --idle-s 0.5``.
+Run: ``nice -n 10 .venv/bin/python benchmarks/console.py`` (about 30 s; ``--screenshots
+docs/images`` also takes the pictures of docs/console.md); a test runs it at a tiny size.
 """
 
 from __future__ import annotations
@@ -66,6 +66,13 @@ def wait_status(base: str, states: tuple[str, ...], timeout_s: float) -> dict:
     raise SystemExit(f"timed out waiting for {states}")
 
 
+def shoot(page, args: argparse.Namespace, name: str) -> None:
+    """A screenshot of the page for docs/console.md (with --screenshots)."""
+    if args.screenshots is not None:
+        args.screenshots.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(args.screenshots / name))
+
+
 def metrics(page) -> dict:
     return page.evaluate(
         "({updates: window.__consoleMetrics.updates, latencies: window.__consoleMetrics.latencies"
@@ -115,6 +122,7 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
             wait_status(base, ("planned", "failed"), 120)
             plan_frames = metrics(page)["frames"][len(before["frames"]) :]
             plan_s = time.monotonic() - t_plan
+            shoot(page, args, "console-planned.png")
             post(base, "api/scenario", {"goal": [0.50, 0.34, 0.3]}, client)  # the file's
             # A run in real time: updates drawn and their latency.
             post(base, "api/go", {}, client)
@@ -125,8 +133,14 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
             time.sleep(args.run_s)
             after = metrics(page)
             span = time.monotonic() - t0
+            shoot(page, args, "console-running.png")
             post(base, "api/stop", {}, client)
             wait_status(base, ("stopped", "done", "failed"), 30)
+            page.wait_for_selector("[data-testid=run-status]:text-is('stopped')")
+            shoot(page, args, "console-stopped.png")
+            post(base, "api/scenario", {"goal": [0.70, 0.34, 0.3]}, client)  # off the desk
+            page.wait_for_selector("[data-testid=goal-sheet].invalid")
+            shoot(page, args, "console-invalid-goal.png")
             browser.close()
     finally:
         proc.send_signal(signal.SIGINT)
@@ -173,6 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--plan-budget", type=float, default=3.0, help="planning budget [s]")
     parser.add_argument(
         "--settle-s", type=float, default=0.5, help="seconds to wait before each measurement"
+    )
+    parser.add_argument(
+        "--screenshots",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="also save screenshots of the page there (docs/images for docs/console.md)",
     )
     args = parser.parse_args(argv)
     rows = measure(args)

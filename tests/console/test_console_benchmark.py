@@ -8,7 +8,7 @@ import re
 from console_support import ROOT, chromium_path, require_tool
 
 
-def test_the_console_benchmark_prints_its_table(capsys) -> None:
+def test_the_console_benchmark_prints_its_table(capsys, tmp_path) -> None:
     require_tool(chromium_path() is not None, "chromium (Debian package)")
     spec = importlib.util.spec_from_file_location(
         "benchmark_console", ROOT / "benchmarks" / "console.py"
@@ -17,6 +17,7 @@ def test_the_console_benchmark_prints_its_table(capsys) -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     argv = ["--run-s", "0.5", "--idle-s", "0.3", "--plan-budget", "0.3", "--settle-s", "0.1"]
+    argv += ["--screenshots", str(tmp_path)]
     assert module.main(argv) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "---" not in line][1:]
@@ -25,5 +26,12 @@ def test_the_console_benchmark_prints_its_table(capsys) -> None:
     assert names[2].startswith("| longest frame while planning (")
     assert names[2].endswith(" s of a 0.3 s budget)")
     assert names[3] == "| server CPU, idle, one page open"
+    shots = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert shots == [
+        "console-invalid-goal.png",
+        "console-planned.png",
+        "console-running.png",
+        "console-stopped.png",
+    ]
     rate = float(re.search(r"\| ([\d.]+) /s \|", rows[0]).group(1))
     assert rate > 0  # the page drew live updates during the run

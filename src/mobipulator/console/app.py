@@ -58,8 +58,10 @@ _CLIENT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 #: Requests a second one client may send, and the burst it may send at once.
 RATE_PER_S = 60.0
 RATE_BURST = 120.0
-#: [s] between two live messages of a socket at most (the page is sent the latest state).
-LIVE_PERIOD_S = 0.025
+#: [s] between two live messages of a socket at least (the page is sent the latest state).
+LIVE_PERIOD_S = 0.02
+#: [s] how often a socket looks for a changed status when the world is still.
+STATUS_POLL_S = 0.05
 #: [s] between two status messages while a plan is computed (its progress).
 PROGRESS_PERIOD_S = 0.25
 #: WebSocket messages a client may send a second before it is told to stop and dropped.
@@ -394,24 +396,43 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
 
 async def _send_live(ws: WebSocket, console: Console, client: str) -> None:
     """Send the status when it changes (and the progress while planning), and the latest live
-    state when it changes, at most every :data:`LIVE_PERIOD_S`."""
+    state as soon as it changes (the world's thread wakes this task), at most every
+    :data:`LIVE_PERIOD_S`."""
+    loop = asyncio.get_running_loop()
+    changed = asyncio.Event()
+    pending = False
+
+    def wake() -> None:  # from the world's thread: one wake-up in flight at a time
+        nonlocal pending
+        if not pending:
+            pending = True
+            loop.call_soon_threadsafe(changed.set)
+
+    console.watchers.add(wake)
     seen_status = -1
     seen_live = -1
     last_progress = 0.0
-    while True:
-        now = time.monotonic()
-        planning = console.status is ConsoleStatus.PLANNING
-        if console.status_version != seen_status or (
-            planning and now - last_progress >= PROGRESS_PERIOD_S
-        ):
-            seen_status = console.status_version
-            last_progress = now
-            await ws.send_text(json.dumps(console.status_dict(client)))
-        if console.live_version != seen_live:
-            doc = console.live_dict()
-            seen_live = doc["version"]
-            await ws.send_text(json.dumps(doc))
-        await asyncio.sleep(LIVE_PERIOD_S)
+    try:
+        while True:
+            now = time.monotonic()
+            planning = console.status is ConsoleStatus.PLANNING
+            if console.status_version != seen_status or (
+                planning and now - last_progress >= PROGRESS_PERIOD_S
+            ):
+                seen_status = console.status_version
+                last_progress = now
+                await ws.send_text(json.dumps(console.status_dict(client)))
+            if console.live_version != seen_live:
+                doc = console.live_dict()
+                seen_live = doc["version"]
+                await ws.send_text(json.dumps(doc))
+                await asyncio.sleep(LIVE_PERIOD_S)  # at most one state per period
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(changed.wait(), STATUS_POLL_S)
+            pending = False  # before the clear: a wake-up in between sets the event again
+            changed.clear()
+    finally:
+        console.watchers.discard(wake)
 
 
 async def _receive(ws: WebSocket) -> None:

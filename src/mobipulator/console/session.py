@@ -254,6 +254,8 @@ class Console:
         self.status_version = 0
         self.live = _Live()
         self.live_version = 0
+        #: Called (from any thread) after the live state changed: the sockets' wake-ups.
+        self.watchers: set[Callable[[], None]] = set()
         self._reset_live()
 
     # -- reading ----------------------------------------------------------------------------
@@ -300,6 +302,9 @@ class Console:
             lv.slip = None if slip is None else [float(v) for v in slip.wheel_slip_speed]
             lv.surfaces = surfaces
             self.live_version += 1
+            watchers = list(self.watchers)
+        for wake in watchers:
+            wake()
 
     def live_dict(self) -> dict[str, Any]:
         """The live state message (``type`` "state")."""
