@@ -122,8 +122,14 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
             wait_status(base, ("planned", "failed"), 120)
             plan_frames = metrics(page)["frames"][len(before["frames"]) :]
             plan_s = time.monotonic() - t_plan
-            shoot(page, args, "console-planned.png")
             post(base, "api/scenario", {"goal": [0.50, 0.34, 0.3]}, client)  # the file's
+            if args.screenshots is not None:  # the plan the run then follows, scrubbed half-way
+                post(base, "api/plan", {}, client)
+                wait_status(base, ("planned", "failed"), 60)
+                page.wait_for_selector("[data-testid=plan-segment]")
+                duration = float(page.get_attribute("[data-testid=plan-scrub]", "max") or 0)
+                page.locator("[data-testid=plan-scrub]").fill(str(duration / 2))
+                shoot(page, args, "console-planned.png")
             # A run in real time: updates drawn and their latency.
             post(base, "api/go", {}, client)
             wait_status(base, ("running",), 30)
@@ -135,9 +141,9 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
             span = time.monotonic() - t0
             shoot(page, args, "console-running.png")
             post(base, "api/stop", {}, client)
-            wait_status(base, ("stopped", "done", "failed"), 30)
-            page.wait_for_selector("[data-testid=run-status]:text-is('stopped')")
-            shoot(page, args, "console-stopped.png")
+            end = wait_status(base, ("stopped", "done", "failed"), 30)["status"]
+            page.wait_for_selector(f"[data-testid=run-status]:text-is('{end}')")
+            shoot(page, args, f"console-{end}.png")
             post(base, "api/scenario", {"goal": [0.70, 0.34, 0.3]}, client)  # off the desk
             page.wait_for_selector("[data-testid=goal-sheet].invalid")
             shoot(page, args, "console-invalid-goal.png")
@@ -182,7 +188,9 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--run-s", type=float, default=5.0, help="seconds of the run measured")
+    parser.add_argument(
+        "--run-s", type=float, default=4.0, help="seconds of the run measured (then Stop)"
+    )
     parser.add_argument("--idle-s", type=float, default=5.0, help="seconds of each idle window")
     parser.add_argument("--plan-budget", type=float, default=3.0, help="planning budget [s]")
     parser.add_argument(

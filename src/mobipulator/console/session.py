@@ -159,16 +159,23 @@ def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
     }
 
 
-def plan_view(sc: Scenario, planning: Any) -> dict[str, Any]:
+def plan_view(
+    sc: Scenario,
+    plan: Any,
+    *,
+    status: str,
+    reason: str,
+    planning_time_s: float,
+    start: State | None = None,
+) -> dict[str, Any]:
     """A plan as the page draws it: the exact simulator's samples of the robot and the sheet
-    from the scenario's start, the segments (label, contact mode, wheel speeds, start time)
-    and the instants of control switches (the moving axle changes) and reversals (the robot's
-    forward speed changes sign)."""
+    from ``start`` (default the scenario's), the segments (label, contact mode, wheel speeds,
+    start time) and the instants of control switches (the moving axle changes) and reversals
+    (the robot's forward speed changes sign)."""
     from mobipulator.kinematics import robot_twist
     from mobipulator.sim import simulate
 
-    plan = planning.plan
-    sim = simulate(sc, plan, sample_step=PLAN_SAMPLE_S, check_constraints=False)
+    sim = simulate(sc, plan, sample_step=PLAN_SAMPLE_S, check_constraints=False, start=start)
     tr = sim.trajectory
     segments = []
     marks = []
@@ -199,10 +206,10 @@ def plan_view(sc: Scenario, planning: Any) -> dict[str, Any]:
         )
         t += s.duration
     return {
-        "planner": planning.stats.get("planner", None),
-        "status": planning.status.value,
-        "reason": planning.reason,
-        "planning_time_s": planning.planning_time,
+        "planner": None,
+        "status": status,
+        "reason": reason,
+        "planning_time_s": planning_time_s,
         "duration_s": plan.duration,
         "samples": {
             "t": [float(v) for v in tr.times],
@@ -275,11 +282,18 @@ class Console:
             self._bump()
 
     def _reset_live(self) -> None:
+        """The live view back at the start (the table's, when the reader refused it)."""
         sc = self.scenario
-        if sc is None:
-            return
-        state = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-        self.show_state(0.0, state, np.zeros(4), None)
+        if sc is not None:
+            state = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
+        else:
+            try:
+                robot = np.array(self.data["robot"]["start"], dtype=float).reshape(3)
+                sheet = np.array(self.data["sheet"]["start"], dtype=float).reshape(3)
+            except (KeyError, TypeError, ValueError):
+                return
+            state = State(robot, se2.relative(sheet, robot))
+        self.show_state(0.0, state, np.zeros(4), None, sc)
 
     def show_state(
         self,
@@ -543,7 +557,15 @@ class Console:
         try:
             planner, task = self._planner(sc, name)
             result = planner.plan(task, time_budget=budget)
-            doc = plan_view(sc, result) if result.plan.segments else None
+            doc = None
+            if result.plan.segments:
+                doc = plan_view(
+                    sc,
+                    result.plan,
+                    status=result.status.value,
+                    reason=result.reason,
+                    planning_time_s=result.planning_time,
+                )
             if doc is not None:
                 doc["planner"] = name
         except Exception as exc:  # a planner failure is a banner, never a dead console
@@ -701,6 +723,24 @@ class Console:
             if result is not None:
                 st = result.final
                 self.show_state(end_time, st, np.zeros(4), None, sc)
+                if self.plan_doc is None and result.plans:
+                    self._show_executor_plan(sc, result)
+
+    def _show_executor_plan(self, sc: Scenario, result: Any) -> None:
+        """Draw the executor's first plan (it planned itself: Go without Plan)."""
+        try:
+            doc = plan_view(
+                sc,
+                result.plans[0][1],
+                status="executor",
+                reason="the executor's plan from its estimate",
+                planning_time_s=result.planning_time_s,
+                start=result.plan_starts[0],
+            )
+        except MobipulatorError:
+            return
+        self.plan_doc = doc
+        self.plan_version += 1
 
     # -- stopping -----------------------------------------------------------------------------
 

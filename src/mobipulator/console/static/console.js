@@ -348,7 +348,10 @@
       if (st.has_plan) fetchPlan();
       else { S.plan = null; S.scrubT = null; drawPlan(); }
     }
-    if (st.status !== "running") S.history = S.history.slice(-1);
+    if (st.status === "running" && (!prev || prev.status !== "running")) {
+      S.history = []; // a new run: fresh charts, no scrubbed ghost over the live robot
+      S.scrubT = null; S.playing = false; drawScrub();
+    }
   }
 
   async function fetchPlan() {
@@ -386,7 +389,8 @@
     };
     if (metricsOn) { // the socket's round trip, the peer of the update latency
       const timer = setInterval(() => {
-        if (ws.readyState !== 1) { clearInterval(timer); return; }
+        if (ws.readyState > 1) { clearInterval(timer); return; }
+        if (ws.readyState !== 1) return;  // still connecting
         ws.send(JSON.stringify({ type: "ping", t: performance.now() }));
       }, 250);
     }
