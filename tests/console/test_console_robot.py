@@ -26,7 +26,7 @@ CORE_DIR = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
 def robot(tmp_path_factory: pytest.TempPathFactory, scenario_file: Path):
     from mobipulator.console.robot import RobotWorld
     from mobipulator.console.session import Console, ConsoleConfig
-    from mobipulator.control.virtual_world import VirtualWorld
+    from mobipulator.hardware.virtual_world import VirtualWorld
     from mobipulator.hardware import firmware
     from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
     from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration

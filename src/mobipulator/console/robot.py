@@ -1,6 +1,6 @@
 """The robot as the console's world: ``robot run-closed``'s loop, with a Stop that acts at once.
 
-:class:`RobotWorld` runs :func:`~mobipulator.control.robot_link.run_robot_closed_loop` (the
+:class:`RobotWorld` runs :func:`~mobipulator.hardware.robot_link.run_robot_closed_loop` (the
 executor over the robot link, seen through the camera's clocked feed) on a connected
 :class:`~mobipulator.hardware.link.Link`, exactly as ``mobipulator robot run-closed`` does, with
 two additions that a page needs:
@@ -35,13 +35,13 @@ from mobipulator.hardware.link import Link
 
 if TYPE_CHECKING:
     from mobipulator.console.session import Console
-    from mobipulator.control.robot_link import (
+    from mobipulator.hardware.calibration import Calibration
+    from mobipulator.hardware.robot_link import (
         ClockedSensor,
         RobotRunOutcome,
         RunLog,
         WindowOptions,
     )
-    from mobipulator.hardware.calibration import Calibration
     from mobipulator.scenario import Scenario
     from mobipulator.state import State
 
@@ -138,7 +138,7 @@ class RobotWorld:
     ) -> RobotRunOutcome:
         """One closed-loop run of ``scenario`` (tracking ``plan`` first when given), written
         to ``log``."""
-        from mobipulator.control.robot_link import run_robot_closed_loop
+        from mobipulator.hardware.robot_link import run_robot_closed_loop
 
         guard = GuardedLink(self.link)
         self.guard = guard
@@ -150,6 +150,7 @@ class RobotWorld:
                 self.calibration,
                 cast("ClockedSensor", feed),
                 window=self.window,
+                options=console.executor_options(),
                 plan=plan,
                 truth=self.truth,
                 camera_timeout_s=self.camera_timeout_s,

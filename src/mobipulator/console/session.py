@@ -248,7 +248,7 @@ class Console:
         self.plan_started: float | None = None
         self.plan_budget = 0.0
         self.result: Any = None  # the RunResult of the last run
-        self.run_log = ""  # its JSON-lines log (mobipulator.control.robot_link.RunLog)
+        self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
         self.result_scenario: Scenario | None = None
         self.run_version = 0
         self.goal_error: list[float] | None = None
@@ -538,25 +538,32 @@ class Console:
         self.worker = threading.Thread(target=target, args=args, name="console-worker", daemon=True)
         self.worker.start()
 
-    def _planner(self, sc: Scenario, name: str) -> tuple[Any, Scenario]:
-        """The planner and the task it plans: closed loop, the search planner plans as the
-        executor does (its speed fraction, arcs and widened margins), so that the plan drawn
-        is one the executor can track."""
-        from mobipulator.control.executor import ExecutorOptions, planner_options, planning_scenario
+    def executor_options(self) -> Any:
+        """The executor's options of a run: its defaults (those of `mobipulator run`), planning
+        with the console's planner."""
+        from mobipulator.control.executor import ExecutorOptions
+
+        return ExecutorOptions(planner_name=self.planner_name())
+
+    def _plan_once(self, sc: Scenario, name: str, budget: float) -> Any:
+        """One plan, bounded as the executor bounds its plans (a work budget worth ``budget``
+        seconds by default: the same plan at any load). Closed loop, it plans as the executor
+        does (its planner options and widened margins), so that the plan drawn is one the
+        executor can track."""
+        from mobipulator.control.executor import plan_budget, planner_options, planning_scenario
         from mobipulator.planning.base import make_planner
 
-        if name == "search" and not self.config.open_loop:
-            o = ExecutorOptions()
+        o = self.executor_options()
+        wall, work = plan_budget(o, budget)
+        task, opts = sc, {}
+        if not self.config.open_loop:
             start = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-            return make_planner(name, **planner_options(o)), planning_scenario(
-                sc, start, o.plan_margin_m
-            )
-        return make_planner(name), sc
+            task, opts = planning_scenario(sc, start, o.plan_margin_m), planner_options(o)
+        return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
 
     def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
         try:
-            planner, task = self._planner(sc, name)
-            result = planner.plan(task, time_budget=budget)
+            result = self._plan_once(sc, name, budget)
             doc = None
             if result.plan.segments:
                 doc = plan_view(
@@ -621,17 +628,12 @@ class Console:
             }
 
     def _run_sim(self, sc: Scenario, plan: Any) -> None:
-        from mobipulator.control.executor import (
-            ExecutorOptions,
-            RunStopped,
-            run_closed_loop,
-            run_open_loop,
-        )
+        from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
         from mobipulator.control.result import sheet_goal_error
         from mobipulator.control.sensor import SimulatedCamera
         from mobipulator.sim import physics_for
 
-        options = ExecutorOptions()
+        options = self.executor_options()
         try:
             inner = physics_for(sc, self.physics_name())
             world = LivePhysics(
@@ -655,7 +657,7 @@ class Console:
             else sheet_goal_error(world.state, sc.sheet_goal)
         )
         if result is not None:
-            from mobipulator.control.robot_link import RunLog, write_result_log
+            from mobipulator.hardware.robot_link import RunLog, write_result_log
 
             stream = io.StringIO()
             log = RunLog(stream)
@@ -665,7 +667,7 @@ class Console:
         self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
-        from mobipulator.control.robot_link import RunLog
+        from mobipulator.hardware.robot_link import RunLog
 
         stream = io.StringIO()
         try:
