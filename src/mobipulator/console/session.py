@@ -25,6 +25,7 @@ from __future__ import annotations
 import enum
 import io
 import math
+import os
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -221,6 +222,15 @@ def plan_view(
         "marks": marks,
         "plan": plan.to_dict(),
     }
+
+
+def _lower_priority() -> None:
+    """Lower this thread's CPU priority (Linux: per thread): the pages and the server's event
+    loop stay responsive while a plan computes. The plan is the same (its budget is work)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
+    except (AttributeError, OSError):  # another system, or not allowed: plan at normal priority
+        pass
 
 
 class Console:
@@ -562,6 +572,7 @@ class Console:
         return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
 
     def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
+        _lower_priority()
         try:
             result = self._plan_once(sc, name, budget)
             doc = None
