@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from mobipulator.cli import main, robot, robot_closed
+from mobipulator.cli import main, robot_closed
 from mobipulator.control.executor import run_closed_loop
 from mobipulator.control.sensor import SimulatedCamera
 from mobipulator.hardware import robot_link
@@ -34,7 +34,7 @@ def test_run_closed_writes_an_mcap_log_stamped_with_the_host_clock(tmp_path, mon
         return robot_link.RobotRunOutcome(result, SimpleNamespace(pulse_us=(1500,) * 4), 70, 0, 0)
 
     monkeypatch.setattr(robot_link, "run_robot_closed_loop", fake_run)
-    monkeypatch.setattr(robot, "_connected", lambda args: contextlib.nullcontext(None))
+    monkeypatch.setattr(robot_closed, "connected", lambda args: contextlib.nullcontext(None))
     monkeypatch.setattr(robot_closed, "open_camera", lambda args, sc: (None, lambda: None))
     layout = tmp_path / "camera.toml"
     layout.write_text("# not read\n")

@@ -57,6 +57,7 @@ from mobipulator.control.estimator import (
 from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -71,14 +72,14 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
     sheet_twist_request,
     wheel_speeds_for_sheet_velocity,
 )
-from mobipulator.physics import Physics
+from mobipulator.physics import Physics, physics_model
 from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
 from mobipulator.planning.budget import SECONDS_PER_UNIT
 from mobipulator.planning.search import SearchOptions
@@ -241,27 +242,23 @@ class ExecutorOptions:
             "correction_room_m",
             "slip_tolerance",
         )
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in (
-            "plan_margin_m",
-            "safety_sigmas",
-            "settle_s",
-            "skid_std_fraction",
-            "replan_progress_m",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
+        check_numbers(
+            self,
+            (
+                "plan_margin_m",
+                "safety_sigmas",
+                "settle_s",
+                "skid_std_fraction",
+                "replan_progress_m",
+            ),
+            note=" (SI units)",
+        )
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        counts = ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row")
+        check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
@@ -311,16 +308,6 @@ def _timed_out(reason: str) -> bool:
 
 
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
-
-
-def _world_model(physics: object) -> str | None:
-    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
-    for _ in range(8):
-        model = getattr(physics, "model", None)
-        if model is not None or not hasattr(physics, "inner"):
-            return model if isinstance(model, str) else None
-        physics = physics.inner
-    return None
 
 
 class RunStopped(Exception):
@@ -389,8 +376,8 @@ class _Recorder:
         if self.observer is not None:
             self.observer.measurement(m, (MEASUREMENT_FATES[fates[0]], MEASUREMENT_FATES[fates[1]]))
 
-    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
-        self.events.append(RunEvent(t, kind, detail, data))
+    def event(self, t: float, kind: EventKind | str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, EventKind(kind), detail, data))
         if self.observer is not None:
             self.observer.event(self.events[-1])
 
@@ -522,7 +509,7 @@ class _ClosedLoop:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         mode = options.predict_slip
         if mode == "auto":
-            told = (_world_model(physics), scenario.physics.model)
+            told = (physics_model(physics), scenario.physics.model)
             mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)

@@ -27,6 +27,7 @@ from mobipulator import __version__, se2
 from mobipulator.atomic import atomic_path
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -372,7 +373,13 @@ def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
     for m in contents.of("/plans"):
         plans.append((msg.time_of(m), Plan.from_dict(json.loads(m.plan_json), "log")))
         starts.append(State(np.array(list(m.start_robot)), np.array(list(m.start_shape))))
-    events = tuple(RunEvent(msg.time_of(m), m.name, m.message) for m in contents.of("/events"))
+    # The executor's events (a converted log's notes and sent plans are not of its kinds).
+    kinds = {k.value for k in EventKind}
+    events = tuple(
+        RunEvent(msg.time_of(m), EventKind(m.name), m.message)
+        for m in contents.of("/events")
+        if m.name in kinds
+    )
     info = log_info(contents)
     doc = info.outcome
     t0 = robot_t[0][0]

@@ -339,8 +339,9 @@ class RunRecorder:
 
     def event(self, event: RunEvent) -> None:
         k = self.clock.stamp(event.time)
-        level = msg.LOG_LEVELS.get(event.kind, "INFO")
-        self._write("/events", msg.log_message(k, event.kind, event.detail, level), k)
+        kind = str(event.kind)
+        level = msg.LOG_LEVELS.get(kind, "INFO")
+        self._write("/events", msg.log_message(k, kind, event.detail, level), k)
 
     def plan(self, t: float, plan: Plan, start: State) -> None:
         k = self.clock.stamp(t)
