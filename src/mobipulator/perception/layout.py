@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -146,9 +146,12 @@ class Layout:
         family: the tag family, a key of :data:`FAMILIES`.
         desk: the desk's tags (at least 4), on the desk plane, desk frame.
         robot: the robot's tag, robot frame, at ``robot.height`` above the desk.
-        sheet: the sheet's tags (at least 1), sheet frame, on the desk plane.
+        sheet: the sheet's tags, sheet frame, on the desk plane; none: the sheet is tracked
+            by its outline (:mod:`mobipulator.perception.sheet_outline`).
         camera: the intrinsics, or None to estimate the focal length from the desk tags.
-        scene: sizes used for drawing.
+        scene: sizes used for drawing, and the sheet's size for its outline.
+        sheet_outline: track the sheet by its outline too when it has tags (``[scene]
+            sheet_outline = true``); a layout without sheet tags always does.
     """
 
     family: str
@@ -157,6 +160,12 @@ class Layout:
     sheet: tuple[TagSpec, ...]
     camera: CameraIntrinsics | None = None
     scene: SceneSize = field(default_factory=SceneSize)
+    sheet_outline: bool = False
+
+    @property
+    def tracks_outline(self) -> bool:
+        """True when the sheet is tracked by its outline (no sheet tags, or asked for)."""
+        return self.sheet_outline or not self.sheet
 
     @property
     def family_info(self) -> Family:
@@ -176,7 +185,7 @@ class Layout:
         return None
 
     def with_camera(self, camera: CameraIntrinsics | None) -> Layout:
-        return Layout(self.family, self.desk, self.robot, self.sheet, camera, self.scene)
+        return replace(self, camera=camera)
 
 
 # --- reading ------------------------------------------------------------------------------------
@@ -186,7 +195,7 @@ _CAMERA_KEYS = {"size", "matrix", "distortion"}
 _MARKERS_KEYS = {"family", "desk", "robot", "sheet"}
 _TAG_KEYS = {"id", "center", "size", "theta"}
 _ROBOT_TAG_KEYS = _TAG_KEYS | {"height"}
-_SCENE_KEYS = {"desk_size", "sheet_size", "robot_size"}
+_SCENE_KEYS = {"desk_size", "sheet_size", "robot_size", "sheet_outline"}
 
 
 class _Reader:
@@ -345,9 +354,11 @@ def layout_from_dict(data: Mapping[str, Any], source: str | None = None) -> Layo
     if "robot" not in m or isinstance(m["robot"], list):
         raise r.error("markers.robot", m.get("robot"), "one [markers.robot] table (required)")
     robot = r.tag(m["robot"], "markers.robot", family, True)
-    sheet_list = m.get("sheet")
-    if not isinstance(sheet_list, list) or len(sheet_list) < 1:
-        raise r.error("markers.sheet", sheet_list, "a list of at least 1 [[markers.sheet]] tag")
+    sheet_list = m.get("sheet", [])
+    if not isinstance(sheet_list, list):
+        raise r.error(
+            "markers.sheet", sheet_list, "a list of [[markers.sheet]] tags (or none: the outline)"
+        )
     sheet = tuple(r.tag(d, f"markers.sheet[{i}]", family, False) for i, d in enumerate(sheet_list))
 
     seen: dict[int, str] = {}
@@ -359,8 +370,20 @@ def layout_from_dict(data: Mapping[str, Any], source: str | None = None) -> Layo
             raise r.error(f"{key}.id", t.id, f"an id not already used (by {seen[t.id]})")
         seen[t.id] = key
     _check_desk_spread(r, desk)
-    scene = r.scene(top["scene"]) if "scene" in top else SceneSize()
-    return Layout(fam_name, desk, robot, sheet, camera, scene)
+    scene_table = top.get("scene", {})
+    scene = r.scene(scene_table) if "scene" in top else SceneSize()
+    outline = scene_table.get("sheet_outline", False) if isinstance(scene_table, Mapping) else False
+    if not isinstance(outline, bool):
+        raise r.error("scene.sheet_outline", outline, "true or false")
+    if (outline or not sheet) and "sheet_size" not in scene_table:
+        why = "no [[markers.sheet]] tags" if not sheet else "scene.sheet_outline = true"
+        raise r.error(
+            "scene.sheet_size",
+            None,
+            f"[length_x, length_y] of the sheet in metres (required: {why}, the sheet is "
+            "tracked by its outline)",
+        )
+    return Layout(fam_name, desk, robot, sheet, camera, scene, outline)
 
 
 def _check_desk_spread(r: _Reader, desk: tuple[TagSpec, ...]) -> None:

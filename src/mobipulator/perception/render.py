@@ -17,6 +17,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from mobipulator.perception.layout import Layout, TagSpec
 from mobipulator.perception.poses import undistort
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
+
+#: What the synthetic camera can print on the sheet (:attr:`RenderOptions.sheet_print`).
+SHEET_PRINTS = ("none", "text", "drawing")
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,14 @@ class RenderOptions:
         motion_blur_angle: [rad] direction of the streak in the image.
         texture_px_per_m: resolution of the painted textures [px/m].
         desk_gray, floor_gray, sheet_gray, plate_gray: grey levels (0..255) of the surfaces.
+        sheet_print: what is printed on the sheet besides its tags: ``"none"`` (a plain page),
+            ``"text"`` (lines of words parallel to its long edge inside 15 mm margins) or
+            ``"drawing"`` (strokes, circles and a frame, some within 8 mm of the edge).
+        ink_gray: grey level of the print.
+        wood_grain: [grey levels] amplitude of a wood-grain texture on the desk (0: none).
+        desk_objects: light objects (paper scraps, a mug's rim, cards) lying on the desk.
+        texture_seed: seed of the print, the grain and the objects (fixed for a set-up; the
+            frame noise comes from the Generator given to :meth:`SyntheticCamera.render`).
     """
 
     blur_sigma_px: float = 1.0
@@ -56,8 +68,23 @@ class RenderOptions:
     floor_gray: float = 70.0
     sheet_gray: float = 240.0
     plate_gray: float = 90.0
+    sheet_print: str = "none"
+    ink_gray: float = 40.0
+    wood_grain: float = 0.0
+    desk_objects: int = 0
+    texture_seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.sheet_print not in SHEET_PRINTS:
+            raise InvalidValueError(
+                "render.sheet_print", self.sheet_print, f"one of {SHEET_PRINTS}"
+            )
+        if not is_finite_number(self.wood_grain) or self.wood_grain < 0:
+            raise InvalidValueError("render.wood_grain", self.wood_grain, "a finite number >= 0")
+        for name in ("desk_objects", "texture_seed"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise InvalidValueError(f"render.{name}", v, "an integer >= 0")
         for name in ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px"):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
@@ -103,7 +130,11 @@ class SyntheticCamera:
         self._prefilter = max(0.0, 0.5 * ratio)
         self._desk_layer = self._make_desk_layer()
         self._sheet_layer = self._make_rect_layer(
-            layout.scene.sheet_size, self.options.sheet_gray, layout.sheet, quiet_zone=False
+            layout.scene.sheet_size,
+            self.options.sheet_gray,
+            layout.sheet,
+            quiet_zone=False,
+            print_kind=self.options.sheet_print,
         )
         self._plate_layer = self._make_rect_layer(
             layout.scene.robot_size, self.options.plate_gray, (layout.robot,), quiet_zone=True
@@ -139,12 +170,22 @@ class SyntheticCamera:
         rows = math.ceil((hi[1] - lo[1]) * ppm)
         tex = np.full((rows, cols), self.options.desk_gray, dtype=np.float32)
         layer = _Layer(np.empty(0), float(lo[0]), float(hi[1]), ppm)
+        rng = np.random.default_rng(self.options.texture_seed)
+        if self.options.wood_grain > 0:
+            tex += _wood_grain(rows, cols, ppm, self.options.wood_grain, rng)
+        if self.options.desk_objects:
+            _paint_objects(self._cv2, tex, ppm, self.options.desk_objects, rng)
         for tag in self.layout.desk:
             self._paint_tag(tex, layer, tag, quiet_zone=True)
         return self._finish(tex, np.ones_like(tex), layer)
 
     def _make_rect_layer(
-        self, size: FloatArray, gray: float, tags: tuple[TagSpec, ...], quiet_zone: bool
+        self,
+        size: FloatArray,
+        gray: float,
+        tags: tuple[TagSpec, ...],
+        quiet_zone: bool,
+        print_kind: str = "none",
     ) -> _Layer:
         """A rectangle of ``size`` [m] centred on its host frame's origin, with its tags."""
         ppm = self.options.texture_px_per_m
@@ -154,11 +195,16 @@ class SyntheticCamera:
         rows = math.ceil((2 * hy + 2 * pad) * ppm)
         layer = _Layer(np.empty(0), -hx - pad, hy + pad, ppm)
         tex = np.full((rows, cols), gray, dtype=np.float32)
-        alpha = np.zeros((rows, cols), dtype=np.float32)
-        # the rectangle itself: texel centres inside it
+        # the rectangle itself: the part of each texel it covers (so that its edges sit where
+        # they are to a small fraction of a texel, not on the texel grid)
         xs = layer.x0 + (np.arange(cols) + 0.5) / ppm
         ys = layer.y1 - (np.arange(rows) + 0.5) / ppm
-        alpha[np.ix_(np.abs(ys) <= hy, np.abs(xs) <= hx)] = 1.0
+        cover_x = np.clip((hx - np.abs(xs)) * ppm + 0.5, 0.0, 1.0)
+        cover_y = np.clip((hy - np.abs(ys)) * ppm + 0.5, 0.0, 1.0)
+        alpha = np.outer(cover_y, cover_x).astype(np.float32)
+        if print_kind != "none":
+            rng = np.random.default_rng(self.options.texture_seed + 1)
+            _paint_print(self._cv2, tex, layer, (hx, hy), print_kind, self.options.ink_gray, rng)
         for tag in tags:
             self._paint_tag(tex, layer, tag, quiet_zone=quiet_zone)
         return self._finish(tex, alpha, layer)
@@ -376,6 +422,86 @@ def _streak(length_px: float, angle: float) -> np.ndarray:
         k[i0 + 1, j0] += fv * (1 - fu)
         k[i0 + 1, j0 + 1] += fv * fu
     return k / k.sum()
+
+
+def _wood_grain(
+    rows: int, cols: int, ppm: float, amplitude: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Wood grain: streaks along the desk's x axis, their phase wandering slowly (rings cut
+    lengthwise), plus fine fibres; values in about [-amplitude, amplitude]."""
+    y = np.arange(rows, dtype=np.float32)[:, None] / ppm
+    x = np.arange(cols, dtype=np.float32)[None, :] / ppm
+    waves = np.zeros((rows, cols), dtype=np.float32)
+    for _ in range(3):
+        k = rng.uniform(2.0, 6.0)  # wander, 1/m
+        a, p = rng.uniform(0.005, 0.02), rng.uniform(0, 2 * math.pi)
+        waves += (a * np.sin(2 * math.pi * k * x + p)).astype(np.float32)
+    period = rng.uniform(0.006, 0.012)  # m between rings
+    grain = np.sin(2 * math.pi * (y + waves) / period) ** 3
+    fibres = rng.standard_normal((rows, 1)).astype(np.float32) * 0.3
+    return (amplitude * (0.8 * grain + fibres)).astype(np.float32)
+
+
+def _paint_objects(
+    cv2: Any, tex: np.ndarray, ppm: float, count: int, rng: np.random.Generator
+) -> None:
+    """Light objects on the desk: cards, scraps and discs of 3-12 cm, grey 200-250."""
+    rows, cols = tex.shape
+    for _ in range(count):
+        gray = float(rng.uniform(200, 250))
+        c = (float(rng.uniform(0.1, 0.9) * cols), float(rng.uniform(0.1, 0.9) * rows))
+        size = rng.uniform(0.03, 0.12, 2) * ppm
+        if rng.random() < 0.4:
+            cv2.circle(tex, (round(c[0]), round(c[1])), round(size[0] / 2), gray, -1)
+        else:
+            box = ((c[0], c[1]), (float(size[0]), float(size[1])), float(rng.uniform(0, 180)))
+            pts = cv2.boxPoints(box).astype(np.int32)
+            cv2.fillConvexPoly(tex, pts, gray)
+
+
+def _paint_print(
+    cv2: Any,
+    tex: np.ndarray,
+    layer: _Layer,
+    half: tuple[float, float],
+    kind: str,
+    ink: float,
+    rng: np.random.Generator,
+) -> None:
+    """Print on a sheet texture: lines of words (``"text"``) or a drawing (``"drawing"``)."""
+    hx, hy = half
+    p = layer.ppm
+
+    def px(x: float, y: float) -> tuple[int, int]:
+        return round((x - layer.x0) * p), round((layer.y1 - y) * p)
+
+    if kind == "text":
+        margin, pitch, height = 0.015, 0.006, 0.0028
+        y = hy - margin - height
+        while y > -hy + margin:
+            x = -hx + margin
+            end = hx - margin - (rng.uniform(0, 0.1) if rng.random() < 0.2 else 0.0)
+            while x < end:
+                word = min(float(rng.uniform(0.006, 0.03)), end - x)
+                cv2.rectangle(tex, px(x, y + height), px(x + word, y), ink, -1)
+                x += word + 0.0025
+            y -= pitch
+        return
+    # a drawing: a frame 8 mm inside the edge, strokes, circles
+    w = max(1, round(0.0015 * p))
+    cv2.rectangle(tex, px(-hx + 0.008, hy - 0.008), px(hx - 0.008, -hy + 0.008), ink, w)
+    for _ in range(6):
+        pts = np.array(
+            [
+                px(float(rng.uniform(-hx, hx) * 0.9), float(rng.uniform(-hy, hy) * 0.9))
+                for _ in range(5)
+            ],
+            dtype=np.int32,
+        )
+        cv2.polylines(tex, [pts.reshape(-1, 1, 2)], False, ink, round(rng.uniform(1, 4) * w))
+    for _ in range(3):
+        c = px(float(rng.uniform(-0.6, 0.6) * hx), float(rng.uniform(-0.6, 0.6) * hy))
+        cv2.circle(tex, c, round(float(rng.uniform(0.01, 0.05)) * p), ink, 2 * w)
 
 
 def random_state(rng: np.random.Generator, desk_size: FloatArray, sheet_size: FloatArray) -> State:

@@ -4,11 +4,19 @@ Steps: detect the tags; keep those the layout knows (an id seen twice is dropped
 which one is real); camera pose from all desk tags (or focal length and pose together when the
 layout has no camera matrix); refuse everything when fewer than ``min_desk_tags`` desk tags are
 seen or their reprojection error exceeds ``max_reprojection_px`` (the layout does not describe
-this desk); then the robot from its tag at its height and the sheet from all its tags.
+this desk); then the robot from its tag at its height and the sheet from all its tags, and, when
+the layout tracks it by its outline (no sheet tags, or ``[scene] sheet_outline = true``), by
+the rectangle fitted to its edges (:mod:`mobipulator.perception.sheet_outline`), with the
+robot's plate and the desk tags masked. The outline's heading is known only modulo the
+rectangle's symmetry (``sheet_symmetry``); the candidate nearest a prior is reported: the
+sheet's tags when they are seen, else the ``sheet_prior`` given to :meth:`Tracker.track`, else
+the tracker's ``prior_source`` (the executor's estimate), else the previous frame's sheet.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -20,6 +28,7 @@ from mobipulator.perception import poses
 from mobipulator.perception.camera import CameraPose
 from mobipulator.perception.detect import Detection, Detector, make_detector, to_gray
 from mobipulator.perception.layout import CameraIntrinsics, Layout, TagSpec
+from mobipulator.perception.sheet_outline import Occluder, OutlineFit, OutlineFitter, OutlineOptions
 from mobipulator.se2 import FloatArray
 
 
@@ -34,17 +43,29 @@ class TrackOptions:
             desk tags disagree with the layout and no pose is reported.
         max_host_residual: [m] RMS distance between the sheet's (or robot's) seen corners and its
             fitted layout above which that pose is refused (a tag moved, a wrong size).
+        outline: how the sheet's outline is fitted (layouts that track it).
+        max_disagreement_m, max_disagreement_rad: when the sheet's tags and its outline both
+            give a pose and they differ by more, the tags' pose is kept alone (and the reason
+            says so); otherwise the two are averaged by their standard errors.
     """
 
     detector: str = "opencv"
     min_desk_tags: int = 2
     max_reprojection_px: float = 2.0
     max_host_residual: float = 0.003
+    outline: OutlineOptions = field(default_factory=OutlineOptions)
+    max_disagreement_m: float = 0.003
+    max_disagreement_rad: float = math.radians(1.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.min_desk_tags, int) or self.min_desk_tags < 1:
             raise InvalidValueError("min_desk_tags", self.min_desk_tags, "an integer >= 1")
-        for name in ("max_reprojection_px", "max_host_residual"):
+        for name in (
+            "max_reprojection_px",
+            "max_host_residual",
+            "max_disagreement_m",
+            "max_disagreement_rad",
+        ):
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(name, v, "a finite number > 0")
@@ -66,6 +87,13 @@ class TrackResult:
         focal_estimated: True when the focal length was estimated from this image.
         time: [s] the frame's time, when known.
         seen: the layout's tag ids detected, by role (``desk``, ``robot``, ``sheet``).
+        sheet_source: how the sheet was measured: ``"tags"``, ``"outline"``,
+            ``"tags+outline"``, or None without a sheet pose.
+        sheet_symmetry: what the sheet's heading is known modulo: ``"none"`` (its tags tell
+            its heading), ``"half-turn"`` (a rectangle seen by its outline only; the candidate
+            nearest the prior, or without one with its heading in (-pi/2, pi/2]) or
+            ``"quarter-turn"`` (a square); None without a sheet pose.
+        sheet_outline: the outline fit (its inlier edge points, for drawing), when one ran.
     """
 
     robot: FloatArray | None
@@ -78,6 +106,9 @@ class TrackResult:
     focal_estimated: bool = False
     time: float | None = None
     seen: dict[str, list[int]] = field(default_factory=dict)
+    sheet_source: str | None = None
+    sheet_symmetry: str | None = None
+    sheet_outline: OutlineFit | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of docs/camera.md."""
@@ -91,6 +122,8 @@ class TrackResult:
             "time": self.time,
             "reason": self.reason,
             "seen": self.seen,
+            "sheet_source": self.sheet_source,
+            "sheet_symmetry": self.sheet_symmetry,
         }
         if self.focal_estimated and self.intrinsics is not None:
             out["focal_px_estimated"] = round(self.intrinsics.focal_px, 2)
@@ -109,16 +142,34 @@ class Tracker:
     Args:
         layout: the tags, and the intrinsics unless they are to be estimated per frame.
         options: see :class:`TrackOptions`.
+
+    Attributes:
+        prior_source: a function giving where the sheet probably is now ((3,) [m, m, rad] or
+            None), asked before each outline fit: the closed loop's estimate.
+        previous_sheet: the last sheet pose measured (the next frame's prior otherwise).
     """
 
     def __init__(self, layout: Layout, options: TrackOptions | None = None) -> None:
         self.layout = layout
         self.options = options or TrackOptions()
         self.detector: Detector = make_detector(self.options.detector, layout.family)
+        self.outline: OutlineFitter | None = None
+        if layout.tracks_outline:
+            self.outline = OutlineFitter(
+                layout.scene.sheet_size, self.options.outline, _desk_region(layout)
+            )
+        self.prior_source: Callable[[], FloatArray | None] | None = None
+        self.previous_sheet: FloatArray | None = None
 
-    def track(self, image: np.ndarray, time: float | None = None) -> TrackResult:
-        """Poses from one image (grey or BGR). Raises InvalidValueError for an image whose size
-        is not the layout's camera.size."""
+    def track(
+        self,
+        image: np.ndarray,
+        time: float | None = None,
+        sheet_prior: FloatArray | None = None,
+    ) -> TrackResult:
+        """Poses from one image (grey or BGR). ``sheet_prior``: (3,) [m, m, rad] where the
+        sheet probably is (it picks the outline's symmetric candidate). Raises
+        InvalidValueError for an image whose size is not the layout's camera.size."""
         gray = to_gray(image)
         h, w = gray.shape[:2]
         cam = self.layout.camera
@@ -127,12 +178,21 @@ class Tracker:
                 "image size", [w, h], f"the layout's camera.size {list(cam.size)}"
             )
         markers = tuple(self.detector.detect(gray))
-        return self.solve(markers, (w, h), time)
+        result = self.solve(markers, (w, h), time, gray, sheet_prior)
+        if result.sheet is not None:
+            self.previous_sheet = result.sheet
+        return result
 
     def solve(
-        self, markers: tuple[Detection, ...], size: tuple[int, int], time: float | None = None
+        self,
+        markers: tuple[Detection, ...],
+        size: tuple[int, int],
+        time: float | None = None,
+        gray: np.ndarray | None = None,
+        sheet_prior: FloatArray | None = None,
     ) -> TrackResult:
-        """Poses from detections already made in an image of ``size`` (width, height) [px]."""
+        """Poses from detections already made in an image of ``size`` (width, height) [px];
+        the sheet's outline is fitted only when the grey image is given."""
         layout, opts = self.layout, self.options
         by_id: dict[int, list[Detection]] = {}
         for m in markers:
@@ -203,11 +263,33 @@ class Tracker:
             robot_pose = self._host_pose(
                 intr, pose, [(layout.robot, robot)], layout.robot.height, "robot", reasons
             )
-        sheet_pose = None
-        if not sheet:
-            reasons.append(f"no sheet tag seen (ids {[t.id for t in layout.sheet]})")
-        else:
-            sheet_pose = self._host_pose(intr, pose, sheet, 0.0, "sheet", reasons)
+        sheet_reasons: list[str] = []
+        tags_pose: FloatArray | None = None
+        tags_std: tuple[float, float] | None = None
+        if layout.sheet and not sheet:
+            sheet_reasons.append(f"no sheet tag seen (ids {[t.id for t in layout.sheet]})")
+        elif sheet:
+            tags_pose = self._host_pose(intr, pose, sheet, 0.0, "sheet", sheet_reasons)
+            tags_std = self._tags_std(sheet)
+        sheet_pose, source, symmetry = tags_pose, "tags", "none"
+        fit: OutlineFit | None = None
+        if self.outline is not None and gray is not None:
+            prior = tags_pose if tags_pose is not None else self._prior(sheet_prior)
+            occluders = self._occluders(robot_pose)
+            fit = self.outline.fit(gray, intr, pose, occluders, prior)
+            if fit.pose is None:
+                if fit.reason:
+                    sheet_reasons.append(fit.reason)
+            elif tags_pose is None:
+                sheet_pose, source, symmetry = fit.pose, "outline", fit.symmetry
+            else:
+                sheet_pose, source = self._combine(tags_pose, tags_std, fit, sheet_reasons)
+        elif self.outline is not None:
+            sheet_reasons.append("sheet outline: no image given to fit it in")
+        if sheet_pose is None:
+            reasons.extend(sheet_reasons)
+        elif source == "tags":
+            reasons.extend(r for r in sheet_reasons if "disagrees" in r)
         return TrackResult(
             robot_pose,
             sheet_pose,
@@ -219,7 +301,77 @@ class Tracker:
             estimated,
             time,
             seen,
+            None if sheet_pose is None else source,
+            None if sheet_pose is None else symmetry,
+            fit,
         )
+
+    def _prior(self, given: FloatArray | None) -> FloatArray | None:
+        if given is not None:
+            return np.asarray(given, dtype=float)
+        if self.prior_source is not None:
+            p = self.prior_source()
+            if p is not None:
+                return np.asarray(p, dtype=float)
+        return self.previous_sheet
+
+    def _occluders(self, robot_pose: FloatArray | None) -> tuple[Occluder, ...]:
+        """What hides the desk plane: the robot's plate at its tag's height (when measured)
+        and every desk tag with its white border of one cell."""
+        layout = self.layout
+        cells = layout.family_info.cells
+        out = [
+            Occluder(
+                np.array([*t.center, t.theta]),
+                np.full(2, t.size * (cells + 2) / cells),
+            )
+            for t in layout.desk
+        ]
+        if robot_pose is not None:
+            out.append(Occluder(robot_pose, layout.scene.robot_size, layout.robot.height))
+        return tuple(out)
+
+    def _tags_std(self, tags: list[tuple[TagSpec, Detection]]) -> tuple[float, float]:
+        """Rough standard errors [m], [rad] of a sheet pose from its tags: a corner's error
+        (0.3 mm, about a quarter pixel at 1 m) over the root of the corner count, and over
+        the corners' spread for the heading."""
+        corners = np.concatenate([t.corners_host() for t, _ in tags])
+        spread = float(np.sqrt(np.mean(np.sum((corners - corners.mean(0)) ** 2, axis=1))))
+        sigma = 3e-4 / math.sqrt(len(corners))
+        return sigma, sigma / max(spread, 1e-3)
+
+    def _combine(
+        self,
+        tags: FloatArray,
+        tags_std: tuple[float, float] | None,
+        fit: OutlineFit,
+        reasons: list[str],
+    ) -> tuple[FloatArray, str]:
+        """The sheet from its tags and its outline together (weighted by their standard
+        errors), or from the tags alone when the two disagree."""
+        assert fit.pose is not None and tags_std is not None
+        d = fit.pose - tags
+        dp = float(np.hypot(d[0], d[1]))
+        da = abs(float(se2.wrap_angle(d[2])))
+        o = self.options
+        if dp > o.max_disagreement_m or da > o.max_disagreement_rad:
+            reasons.append(
+                f"sheet outline disagrees with the sheet tags by {dp * 1000:.1f} mm, "
+                f"{math.degrees(da):.2f} deg (the tags' pose kept)"
+            )
+            return tags, "tags"
+        sp = max(fit.std_m or 1e-4, 1e-5)
+        sa = max(fit.std_rad or 1e-3, 1e-6)
+        wp = tags_std[0] ** -2 / (tags_std[0] ** -2 + sp**-2)
+        wa = tags_std[1] ** -2 / (tags_std[1] ** -2 + sa**-2)
+        out = np.array(
+            [
+                tags[0] + (1 - wp) * d[0],
+                tags[1] + (1 - wp) * d[1],
+                tags[2] + (1 - wa) * float(se2.wrap_angle(d[2])),
+            ]
+        )
+        return se2.wrap_pose(out), "tags+outline"
 
     def _host_pose(
         self,
@@ -250,6 +402,17 @@ class Tracker:
 def _on_desk(tag: TagSpec) -> FloatArray:
     c = tag.corners_host()
     return np.column_stack([c, np.zeros(4)])
+
+
+def _desk_region(layout: Layout) -> FloatArray:
+    """(4, 2) [m] the desk's outline: ``scene.desk_size`` from the origin, or the box around
+    the desk tags."""
+    if layout.scene.desk_size is not None:
+        w, d = (float(v) for v in layout.scene.desk_size)
+        return np.array([[0.0, 0.0], [w, 0.0], [w, d], [0.0, d]])
+    corners = np.concatenate([t.corners_host() for t in layout.desk])
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    return np.array([lo, [hi[0], lo[1]], hi, [lo[0], hi[1]]])
 
 
 def track(image: np.ndarray, layout: Layout, options: TrackOptions | None = None) -> TrackResult:
