@@ -21,7 +21,13 @@ SENSING_RULES: dict[str, str] = {
     "angle_noise_rad": "a finite number in [0, 0.5] [rad]",
     "dropout": "a finite number in [0, 1) (fraction of frames lost)",
     "seed": "an integer >= 0",
+    "sheet": "one of 'tags', 'plain', 'text', 'drawing'",
 }
+
+#: What the rendered camera (``run --camera render``) shows on the sheet: ``"tags"`` four tags
+#: near its corners (tracked by them), or no tags and a blank page, a printed letter or a
+#: drawing (tracked by its outline).
+SHEET_LOOKS = ("tags", "plain", "text", "drawing")
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,8 @@ class SensingConfig:
         angle_noise_rad: [rad] standard deviation of the measured heading of each pose.
         dropout: fraction of frames lost (each frame independently).
         seed: seed of the camera's noise and dropout.
+        sheet: what the rendered camera shows on the sheet (:data:`SHEET_LOOKS`); the
+            simulated camera, which adds noise to the true poses, does not look at it.
     """
 
     rate_hz: float = 10.0
@@ -43,6 +51,7 @@ class SensingConfig:
     angle_noise_rad: float = 0.005
     dropout: float = 0.0
     seed: int = 0
+    sheet: str = "tags"
 
     def __post_init__(self) -> None:
         check_sensing_value("rate_hz", self.rate_hz)
@@ -51,8 +60,9 @@ class SensingConfig:
         check_sensing_value("angle_noise_rad", self.angle_noise_rad)
         check_sensing_value("dropout", self.dropout)
         check_sensing_value("seed", self.seed)
+        check_sensing_value("sheet", self.sheet)
         for f in fields(self):
-            if f.name != "seed":
+            if f.name not in ("seed", "sheet"):
                 object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
     @property
@@ -69,6 +79,8 @@ def check_sensing_value(key: str, value: Any) -> None:
     rule = SENSING_RULES[key]
     if key == "seed":
         ok = isinstance(value, int) and not isinstance(value, bool) and value >= 0
+    elif key == "sheet":
+        ok = isinstance(value, str) and value in SHEET_LOOKS
     elif not is_finite_number(value):
         ok = False
     elif key == "rate_hz":

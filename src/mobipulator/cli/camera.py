@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from contextlib import ExitStack
 from pathlib import Path
@@ -57,6 +58,19 @@ def _frames(text: str) -> int:
     return n
 
 
+def _sheet_prior(text: str) -> list[float]:
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected X,Y,THETA, three finite numbers (m, m, rad)"
+        )
+    return values
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "track",
@@ -78,6 +92,13 @@ def register(sub: Any) -> None:
         help="tag detector: OpenCV ArucoDetector (default) or pupil-apriltags",
     )
     p.add_argument("--max-frames", type=_frames, metavar="N", help="stop after N frames")
+    p.add_argument(
+        "--sheet-prior",
+        type=_sheet_prior,
+        metavar="X,Y,THETA",
+        help="where the sheet about is (m, m, rad): of the outline's symmetric headings the "
+        "nearest is reported (a stream: for its first frame, then the previous frame's)",
+    )
     p.set_defaults(handler=cmd_track)
 
     m = sub.add_parser("markers", help="printable tags of a camera layout")
@@ -165,7 +186,7 @@ def cmd_track(args: argparse.Namespace) -> int:
 
 def _track_image(args: argparse.Namespace, layout: Any, tracker: Any, source: Any) -> int:
     frame = next(iter(source))
-    result = tracker.track(frame.image, frame.time)
+    result = tracker.track(frame.image, frame.time, sheet_prior=_prior_arg(args))
     data = result.to_dict()
     if args.output is not None:
         _write_text(args.output, json.dumps(data) + "\n", "-o")
@@ -178,6 +199,14 @@ def _track_image(args: argparse.Namespace, layout: Any, tracker: Any, source: An
     return EXIT_OK if result.robot is not None and result.sheet is not None else EXIT_PROBLEM
 
 
+def _prior_arg(args: argparse.Namespace) -> Any:
+    if args.sheet_prior is None:
+        return None
+    import numpy as np
+
+    return np.array(args.sheet_prior, dtype=float)
+
+
 def _summary(data: dict[str, Any]) -> str:
     def pose(p: list[float] | None) -> str:
         if p is None:
@@ -187,7 +216,12 @@ def _summary(data: dict[str, Any]) -> str:
     reproj = data["reprojection_px"]
     lines = [
         f"robot: {pose(data['robot'])}",
-        f"sheet: {pose(data['sheet'])}",
+        f"sheet: {pose(data['sheet'])}"
+        + (
+            f" (by its {data['sheet_source']}; heading known modulo a {data['sheet_symmetry']})"
+            if data.get("sheet_symmetry") not in (None, "none")
+            else ""
+        ),
         f"tags seen: desk {data['seen'].get('desk', [])}, robot {data['seen'].get('robot', [])}, "
         f"sheet {data['seen'].get('sheet', [])}; "
         f"reprojection {'-' if reproj is None else f'{reproj:.2f} px'}",
@@ -215,8 +249,10 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
             writer = _video_writer(args.overlay, source.fps, source.size)
             stack.callback(writer.release)
         try:
+            prior = _prior_arg(args)
             for frame in source:
-                result = tracker.track(frame.image, frame.time)
+                result = tracker.track(frame.image, frame.time, sheet_prior=prior)
+                prior = None  # then the tracker's own: the previous frame's sheet
                 out.write(json.dumps(result.to_dict()) + "\n")
                 out.flush()
                 frames += 1

@@ -68,7 +68,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                 scenario_layout,
             )
 
-            sensor = RenderedCamera(physics, sc.sensing, scenario_layout(sc), scenario_camera(sc))
+            layout = scenario_layout(sc, sheet=sc.sensing.sheet)
+            sensor = RenderedCamera(physics, sc.sensing, layout, scenario_camera(sc))
         else:
             sensor = SimulatedCamera(physics, sc.sensing)
         result = run_closed_loop(sc, physics, sensor, options)

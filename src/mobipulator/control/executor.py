@@ -487,6 +487,11 @@ class _ClosedLoop:
         self.est = PoseEstimator(
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
+        # A camera that sees the sheet by its outline knows its heading only modulo a half
+        # turn: it takes the candidate nearest the estimate.
+        set_prior = getattr(sensor, "set_sheet_prior", None)
+        if callable(set_prior):
+            set_prior(lambda: self.est.x[SHEET].copy())
         self.rec = _Recorder()
         self.replans = 0
         self.counted_replans = 0

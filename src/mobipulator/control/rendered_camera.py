@@ -11,13 +11,17 @@ measurement's standard deviations are the ``[sensing]`` table's (the tracker's a
 docs/camera.md, is of that order).
 
 :func:`scenario_layout` and :func:`scenario_camera` build a layout (desk tags in the desk's
-corners and edge middles, one tag on the robot's plate, one near each corner of the sheet) and an
-overhead camera 1 m above the desk's centre for any scenario. Needs the ``camera`` extra
-(OpenCV).
+corners and edge middles, one tag on the robot's plate, one near each corner of the sheet, or,
+for the ``[sensing] sheet`` looks ``plain``, ``text`` and ``drawing``, no sheet tags: the sheet
+is then tracked by its outline) and an overhead camera 1 m above the desk's centre for any
+scenario. An outline gives the sheet's heading only modulo a half turn: the tracker picks the
+candidate nearest the executor's estimate (:meth:`RenderedCamera.set_sheet_prior`, which the
+closed loop calls), or the previous frame's. Needs the ``camera`` extra (OpenCV).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -35,8 +39,10 @@ ROBOT_ID = 10
 SHEET_IDS = (20, 21, 22, 23)
 
 
-def scenario_layout(scenario: Scenario, family: str = "tag36h11") -> Any:
-    """A camera layout for the scenario's desk, robot and sheet (see the module docstring)."""
+def scenario_layout(scenario: Scenario, family: str = "tag36h11", sheet: str = "tags") -> Any:
+    """A camera layout for the scenario's desk, robot and sheet (see the module docstring);
+    ``sheet`` is one of :data:`mobipulator.sensing.SHEET_LOOKS` (not ``"tags"``: no sheet
+    tags)."""
     from mobipulator.perception.layout import Layout, SceneSize, TagSpec
 
     W, D = (float(v) for v in scenario.world.desk_size)
@@ -59,7 +65,7 @@ def scenario_layout(scenario: Scenario, family: str = "tag36h11") -> Any:
     hx, hy = (0.5 * float(v) for v in scenario.world.sheet_size)
     st = min(0.035, 0.25 * min(hx, hy))
     m = 0.6 * st + 0.01
-    sheet = tuple(
+    sheet_tags = tuple(
         TagSpec(i, np.array(c, dtype=float), st)
         for i, c in zip(
             SHEET_IDS,
@@ -72,7 +78,7 @@ def scenario_layout(scenario: Scenario, family: str = "tag36h11") -> Any:
         sheet_size=np.asarray(scenario.world.sheet_size, dtype=float),
         robot_size=plate,
     )
-    return Layout(family, desk, robot_tag, sheet, None, scene)
+    return Layout(family, desk, robot_tag, sheet_tags if sheet == "tags" else (), None, scene)
 
 
 def scenario_camera(
@@ -98,7 +104,7 @@ class RenderedCamera(SimulatedCamera):
         layout, camera: the tags and the camera (:func:`scenario_layout`,
             :func:`scenario_camera`); the layout is given the camera's intrinsics.
         render_options: :class:`mobipulator.perception.render.RenderOptions` (default blur and
-            noise).
+            noise, and the print of ``config.sheet``).
         blackout: as for :class:`SimulatedCamera`.
     """
 
@@ -111,14 +117,22 @@ class RenderedCamera(SimulatedCamera):
         render_options: Any = None,
         blackout: tuple[float, float] | None = None,
     ) -> None:
-        from mobipulator.perception.render import SyntheticCamera
+        from mobipulator.perception.render import RenderOptions, SyntheticCamera
         from mobipulator.perception.tracker import Tracker
 
         super().__init__(physics, config, blackout)
         layout = layout.with_camera(camera.intrinsics)
+        if render_options is None:
+            printed = {"text": "text", "drawing": "drawing"}.get(config.sheet, "none")
+            render_options = RenderOptions(sheet_print=printed, texture_seed=config.seed)
         self.renderer = SyntheticCamera(layout, camera, render_options)
         self.tracker = Tracker(layout)
         self.refusals: list[str] = []
+
+    def set_sheet_prior(self, source: Callable[[], FloatArray | None]) -> None:
+        """Where the sheet probably is, asked before each frame's outline fit (the closed
+        loop's estimate): it picks the outline's symmetric candidate."""
+        self.tracker.prior_source = source
 
     def measure(self, now: float, state: State, noise: FloatArray) -> Measurement | None:
         image = self.renderer.render(state, self.rng)

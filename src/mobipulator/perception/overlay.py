@@ -2,7 +2,8 @@
 
 It takes a :class:`TrackResult` and computes nothing but projections: the desk axes (x red, y
 green, 0.1 m), every detected tag's outline (its id at the top-left corner), the robot's top
-plate at its tag's height and the sheet (``layout.scene`` sizes), the desk outline when
+plate at its tag's height and the sheet (``layout.scene`` sizes), the edge points its outline was
+fitted to (yellow) and which symmetry its heading is known modulo, the desk outline when
 ``scene.desk_size`` is given, and the reason when a pose is missing.
 """
 
@@ -22,6 +23,7 @@ _TAG = (255, 160, 0)
 _ROBOT = (0, 140, 255)
 _SHEET = (255, 0, 255)
 _DESK = (200, 200, 200)
+_EDGE = (0, 255, 255)
 
 
 def _rect(T: FloatArray | None, size: FloatArray, height: float) -> FloatArray:
@@ -63,7 +65,18 @@ def draw_overlay(image: np.ndarray, result: TrackResult, layout: Layout) -> np.n
             p1 = (round(float(end[0])), round(float(end[1])))
             cv2.arrowedLine(out, p0, p1, color, 2, cv2.LINE_AA, tipLength=0.15)
         if result.sheet is not None:
-            poly(to_px(_rect(result.sheet, scene.sheet_size, 0.0)), _SHEET)
+            corners = to_px(_rect(result.sheet, scene.sheet_size, 0.0))
+            poly(corners, _SHEET)
+            if result.sheet_symmetry not in (None, "none"):
+                u, v = (round(float(x)) for x in corners.min(axis=0))
+                label = f"sheet outline (heading mod a {result.sheet_symmetry})"
+                cv2.putText(out, label, (u, v - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _SHEET, 1)
+        fit = result.sheet_outline
+        if fit is not None and len(fit.edge_points):
+            # the edge points the outline was fitted to: where the sheet's edge was seen
+            pts = np.column_stack([fit.edge_points, np.zeros(len(fit.edge_points))])
+            for u, v in np.round(to_px(pts)).astype(int):
+                cv2.circle(out, (int(u), int(v)), 1, _EDGE, -1, cv2.LINE_AA)
         if result.robot is not None:
             poly(to_px(_rect(result.robot, scene.robot_size, layout.robot.height)), _ROBOT)
     if result.reason:
