@@ -322,7 +322,33 @@ class SyntheticCamera:
 
 def pixel_rays(camera: Camera) -> FloatArray:
     """(H, W, 3) ray directions in the desk frame through every pixel centre (the distortion
-    undone exactly)."""
+    undone exactly). The last few cameras' rays are kept (undoing the distortion of every pixel
+    is most of the cost of a new :class:`SyntheticCamera`); the array is read-only."""
+    i, p = camera.intrinsics, camera.pose
+    key = (
+        tuple(i.size),
+        i.matrix.tobytes(),
+        np.asarray(i.distortion, dtype=float).tobytes(),
+        p.R_cam_desk.tobytes(),
+        p.t_cam_desk.tobytes(),
+    )
+    return _cached_rays(key, camera)
+
+
+_RAYS: dict[tuple[object, ...], FloatArray] = {}
+
+
+def _cached_rays(key: tuple[object, ...], camera: Camera) -> FloatArray:
+    if key not in _RAYS:
+        if len(_RAYS) >= 4:
+            _RAYS.pop(next(iter(_RAYS)))
+        rays = _pixel_rays(camera)
+        rays.setflags(write=False)
+        _RAYS[key] = rays
+    return _RAYS[key]
+
+
+def _pixel_rays(camera: Camera) -> FloatArray:
     w, h = camera.intrinsics.size
     u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
     pts = np.stack([u.ravel(), v.ravel()], axis=-1)
@@ -428,16 +454,21 @@ def _wood_grain(
     rows: int, cols: int, ppm: float, amplitude: float, rng: np.random.Generator
 ) -> np.ndarray:
     """Wood grain: streaks along the desk's x axis, their phase wandering slowly (rings cut
-    lengthwise), plus fine fibres; values in about [-amplitude, amplitude]."""
-    y = np.arange(rows, dtype=np.float32)[:, None] / ppm
-    x = np.arange(cols, dtype=np.float32)[None, :] / ppm
-    waves = np.zeros((rows, cols), dtype=np.float32)
+    lengthwise), plus fine fibres; values in about [-amplitude, amplitude]. Computed at a
+    quarter of the texture's resolution (rings are millimetres apart) and enlarged."""
+    cv2 = _cv.cv2()
+    q = 4
+    r4, c4 = max(2, rows // q), max(2, cols // q)
+    y = (np.arange(r4, dtype=np.float32)[:, None] + 0.5) * q / ppm
+    x = (np.arange(c4, dtype=np.float32)[None, :] + 0.5) * q / ppm
+    waves = np.zeros((r4, c4), dtype=np.float32)
     for _ in range(3):
         k = rng.uniform(2.0, 6.0)  # wander, 1/m
         a, p = rng.uniform(0.005, 0.02), rng.uniform(0, 2 * math.pi)
         waves += (a * np.sin(2 * math.pi * k * x + p)).astype(np.float32)
     period = rng.uniform(0.006, 0.012)  # m between rings
     grain = np.sin(2 * math.pi * (y + waves) / period) ** 3
+    grain = cv2.resize(grain.astype(np.float32), (cols, rows), interpolation=cv2.INTER_LINEAR)
     fibres = rng.standard_normal((rows, 1)).astype(np.float32) * 0.3
     return (amplitude * (0.8 * grain + fibres)).astype(np.float32)
 

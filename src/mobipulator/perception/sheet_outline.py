@@ -78,7 +78,7 @@ class OutlineOptions:
     mask_margin_m: float = 0.015
     inlier_m: float = 0.0015
     min_coverage: float = 0.3
-    min_inlier_fraction: float = 0.6
+    min_inlier_fraction: float = 0.8
     min_side_points: int = 8
     max_rms_m: float = 0.0008
 
