@@ -45,18 +45,28 @@ def plain() -> Layout:
     return _PLAIN[0]
 
 
-_SYNTHS: dict[tuple[int, float, str], SyntheticCamera] = {}
+_PAINTED: dict[tuple[int, float, str, float], SyntheticCamera] = {}
 
 
-def _synth(layout: Layout, tilt: float, **options: object) -> SyntheticCamera:
-    """A synthetic camera (kept for the module: building one undoes the lens for every pixel)."""
-    key = (id(layout), tilt, repr(sorted(options.items())))
-    if key not in _SYNTHS:
+def _synth(
+    layout: Layout,
+    tilt: float,
+    sheet_print: str = "none",
+    desk_gray: float = 150.0,
+    **blur: float,
+) -> SyntheticCamera:
+    """A synthetic camera; its textures are kept for the module (building a camera undoes
+    the lens for every pixel and paints the desk), only the blur and noise change."""
+    key = (id(layout), tilt, sheet_print, desk_gray)
+    if key not in _PAINTED:
         assert layout.camera is not None
-        opts = RenderOptions(wood_grain=12.0, desk_objects=4, **options)  # type: ignore[arg-type]
+        opts = RenderOptions(
+            wood_grain=12.0, desk_objects=4, sheet_print=sheet_print, desk_gray=desk_gray
+        )
         camera = overhead_camera(layout.camera, DESK / 2, 1.0, tilt=tilt)
-        _SYNTHS[key] = SyntheticCamera(layout, camera, opts)
-    return _SYNTHS[key]
+        _PAINTED[key] = SyntheticCamera(layout, camera, opts)
+    painted = _PAINTED[key]
+    return painted.degraded(replace(painted.options, **blur))  # type: ignore[arg-type]
 
 
 def _heading_error_mod_half_turn(measured: float, truth: float) -> float:

@@ -14,6 +14,7 @@ Nothing here is fitted to the tracker: the geometry is the camera model of
 
 from __future__ import annotations
 
+import copy
 import functools
 import math
 from dataclasses import dataclass
@@ -144,6 +145,34 @@ class SyntheticCamera:
         self._robot_xy = plane_points(camera, self._rays, layout.robot.height)
         self._background = self._sample(self._desk_layer, xy0[..., 0], xy0[..., 1])[..., 0]
         self._background[~np.isfinite(xy0[..., 0])] = self.options.floor_gray
+
+    def degraded(self, options: RenderOptions) -> SyntheticCamera:
+        """The same camera and textures with another degradation (blur, noise, lighting
+        gradient, motion blur): much cheaper than a new camera. Raises InvalidValueError when
+        ``options`` changes what the textures are made of (greys, print, grain, objects)."""
+        painted = (
+            "texture_px_per_m",
+            "desk_gray",
+            "floor_gray",
+            "sheet_gray",
+            "plate_gray",
+            "sheet_print",
+            "ink_gray",
+            "wood_grain",
+            "desk_objects",
+            "texture_seed",
+        )
+        for name in painted:
+            if getattr(options, name) != getattr(self.options, name):
+                raise InvalidValueError(
+                    f"render.{name}",
+                    getattr(options, name),
+                    f"{getattr(self.options, name)!r} "
+                    "(the textures are painted; make a new SyntheticCamera to change them)",
+                )
+        out = copy.copy(self)
+        out.options = options
+        return out
 
     # --- geometry ---------------------------------------------------------------------------
 

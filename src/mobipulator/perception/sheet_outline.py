@@ -469,8 +469,8 @@ class OutlineFitter:
         reach: float,
     ) -> OutlineFit:
         """Profiles around ``start`` reaching ``reach`` [m] either way, a robust fit; again
-        around the fitted pose, reaching half as far, until the pose moves by less than
-        0.2 mm and 0.05 deg (at most three passes)."""
+        around the fitted pose, reaching ``reach_m / 2``, until a pass at that reach moves
+        the pose by less than a quarter of it and 0.02 rad (at most three passes)."""
         opts = self.options
         pose = np.asarray(start, dtype=float)
         fit: OutlineFit | None = None
@@ -489,7 +489,10 @@ class OutlineFitter:
             moved = float(np.hypot(*(new[:2] - pose[:2])))
             turned = abs(float(se2.wrap_angle(new[2] - pose[2])))
             pose = new
-            if moved < 2e-4 and turned < math.radians(0.05):
+            # Where a profile crosses the edge does not matter, as long as the edge is well
+            # inside its reach and the profiles keep clear of the corners: a start a few mm
+            # off measures the same edge points.
+            if reach <= 0.5 * opts.reach_m and moved < 0.25 * reach and turned < 0.02:
                 break
             reach = 0.5 * opts.reach_m
         assert fit is not None
