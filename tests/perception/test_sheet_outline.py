@@ -238,6 +238,13 @@ def test_missing_sheet_size_is_named() -> None:
     assert str(exc.value).startswith("desk.toml: scene.sheet_size")
     layout = layout_from_dict(_layout_data(sheet_size=[0.297, 0.21]))
     assert layout.tracks_outline and layout.sheet == ()
+    from camera_support import ROOT
+
+    from mobipulator.perception.layout import load_layout
+
+    example = load_layout(ROOT / "examples" / "camera-plain.toml")
+    assert example.tracks_outline and example.scene.sheet_size.tolist() == [0.297, 0.21]
+    assert not example_layout().tracks_outline  # tags only, as before
     assert layout.scene.sheet_size.tolist() == [0.297, 0.21]
     tagged = _layout_data(sheet_outline=True)
     tagged["markers"]["sheet"] = [{"id": 20, "center": [0.1, 0.05], "size": 0.03}]  # type: ignore[index]
