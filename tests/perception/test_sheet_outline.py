@@ -170,6 +170,27 @@ def test_text_lines_parallel_to_an_edge_are_not_the_edge(plain: Layout) -> None:
     assert pose_errors(fit.pose, truth)[0] < 0.5
 
 
+def test_corner_out_of_the_image_and_robot_unseen(plain: Layout) -> None:
+    """A camera 0.7 m up sees less than the desk: the sheet's corner is out of the image, and so
+    is part of the robot's tag (not read: its plate is not masked, the robust fit copes)."""
+    assert plain.camera is not None
+    camera = overhead_camera(plain.camera, DESK / 2, 0.7)
+    opts = RenderOptions(wood_grain=12.0, desk_objects=4, sheet_print="text")
+    T_sheet_robot = np.array([-0.13, 0.02, 0.1])
+    T_desk_sheet = np.array([0.2, 0.12, -0.4])
+    state = State(se2.compose(T_desk_sheet, T_sheet_robot), T_sheet_robot)
+    img = SyntheticCamera(plain, camera, opts).render(state, np.random.default_rng(1))
+    corners = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.5 * plain.scene.sheet_size
+    px = camera.project(
+        np.column_stack([corners @ se2.rotation(T_desk_sheet[2]).T + T_desk_sheet[:2], np.zeros(4)])
+    )
+    assert np.sum((px[:, 0] > 1279) | (px[:, 1] > 959) | (px < 0).any(axis=1)) == 1
+    r = Tracker(plain).track(img)
+    assert r.robot is None and r.sheet is not None, r.reason
+    assert pose_errors(r.sheet, T_desk_sheet)[0] < 0.5
+    assert _heading_error_mod_half_turn(r.sheet[2], T_desk_sheet[2]) < 0.2
+
+
 def test_refusals_name_the_reason(plain: Layout) -> None:
     rng = np.random.default_rng(6)
     state = random_state(rng, DESK, plain.scene.sheet_size)
