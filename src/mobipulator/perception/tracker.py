@@ -360,8 +360,10 @@ class Tracker:
                 f"{math.degrees(da):.2f} deg (the tags' pose kept)"
             )
             return tags, "tags"
-        sp = max(fit.std_m or 1e-4, 1e-5)
-        sa = max(fit.std_rad or 1e-3, 1e-6)
+        # the fit's own standard errors count only the edge noise; floors for what it does not
+        # see (the sub-texel placement of the edges, the blur's asymmetry)
+        sp = max(fit.std_m or 1e-4, 5e-5)
+        sa = max(fit.std_rad or 1e-3, 2e-4)
         wp = tags_std[0] ** -2 / (tags_std[0] ** -2 + sp**-2)
         wa = tags_std[1] ** -2 / (tags_std[1] ** -2 + sa**-2)
         out = np.array(
