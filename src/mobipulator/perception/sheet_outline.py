@@ -223,7 +223,13 @@ class OutlineFitter:
             tried.append(fit)
         starts, why = self.coarse_starts(img, intrinsics, camera, occluders)
         for start in starts:
-            fit = self._refine(img, intrinsics, camera, occluders, start, self.options.reach_m)
+            # the coarse rectangle is mostly within a few mm: short profiles first (half the
+            # samples), the full reach only when they fail
+            fit = self._refine(
+                img, intrinsics, camera, occluders, start, 0.5 * self.options.reach_m
+            )
+            if fit.pose is None:
+                fit = self._refine(img, intrinsics, camera, occluders, start, self.options.reach_m)
             if fit.pose is not None:
                 if prior is not None or len(starts) == 1:
                     return self._named(fit, prior_theta)
@@ -707,7 +713,8 @@ class OutlineFitter:
         elif fraction < opts.min_inlier_fraction:
             why = (
                 f"only {fraction:.0%} of the visible edge profiles fit the rectangle (need "
-                f"{opts.min_inlier_fraction:.0%}: another light shape, or a wrong sheet_size)"
+                f"{opts.min_inlier_fraction:.0%}: another light shape, ink or blur along the "
+                "edge, or a wrong sheet_size)"
             )
         elif rms > opts.max_rms_m:
             why = (
