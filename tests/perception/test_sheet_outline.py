@@ -306,3 +306,39 @@ def test_closed_loop_with_a_plain_sheet_reaches_its_goal(
     dp, da = pose_errors(final, sc.sheet_goal)
     assert dp <= 1000 * sc.tolerance[0] and math.radians(da) <= sc.tolerance[1]
     assert doc["goal_error"]["position_m"] <= sc.tolerance[0]
+
+
+def test_track_command_with_a_sheet_prior(
+    plain: Layout, tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    """``track IMAGE --sheet-prior X,Y,THETA`` with examples/camera-plain.toml: the JSON names
+    the symmetry, the prior picks the heading, the overlay is drawn; a bad prior exits 2."""
+    import json
+
+    import cv2
+    from camera_support import ROOT
+
+    from mobipulator.cli import main
+
+    png, overlay = tmp_path / "page.png", tmp_path / "overlay.png"
+    cv2.imwrite(
+        str(png), _synth(plain, 0.0, **MODERATE).render(HALF_TURN, np.random.default_rng(3))
+    )
+    layout = str(ROOT / "examples" / "camera-plain.toml")
+    argv = ["track", str(png), "--layout", layout, "--json"]
+    assert main([*argv, "--sheet-prior", "0.6,0.4,2.4", "--overlay", str(overlay)]) == 0
+    data = json.loads(capfd.readouterr().out)
+    assert data["sheet_source"] == "outline" and data["sheet_symmetry"] == "half-turn"
+    assert data["sheet"][2] == pytest.approx(2.5, abs=0.005)
+    assert main(argv) == 0
+    assert json.loads(capfd.readouterr().out)["sheet"][2] == pytest.approx(2.5 - math.pi, abs=0.005)
+    drawn = cv2.imread(str(overlay))
+    assert drawn is not None and drawn.shape == (960, 1280, 3)
+    # the edge points are drawn in yellow (B 0, G 255, R 255)
+    yellow = (drawn[..., 0] < 80) & (drawn[..., 1] > 200) & (drawn[..., 2] > 200)
+    assert np.count_nonzero(yellow) > 200
+    with pytest.raises(SystemExit) as exc:  # argparse's error: status 2, one line
+        main([*argv, "--sheet-prior", "0.6,0.4"])
+    assert exc.value.code == 2
+    err = capfd.readouterr().err.strip()
+    assert "--sheet-prior" in err and "X,Y,THETA" in err and len(err.splitlines()) == 1
