@@ -12,7 +12,8 @@
 - :mod:`~mobipulator.control.pose_math`: SE(2) on plain floats for the inner loop;
 - :mod:`~mobipulator.control.executor`: :func:`run_closed_loop` and :func:`run_open_loop`,
   returning a :class:`~mobipulator.control.result.RunResult` (:mod:`.result`: also the event
-  kinds).
+  kinds);
+- :mod:`~mobipulator.control.observer`: the listener a run tells as it happens (a live log).
 
 The robot link, the live camera and the virtual Uno's world are the hardware side's
 (:mod:`mobipulator.hardware`).
