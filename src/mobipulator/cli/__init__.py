@@ -88,6 +88,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "markers": ("mobipulator.cli.camera", "printable tags of a camera layout"),
     "camera": ("mobipulator.cli.camera", "camera calibration from ChArUco photos"),
+    "console": (
+        "mobipulator.cli.console",
+        "the browser console: see the desk, drag the goal, plan, Go, Stop",
+    ),
     "log": (
         "mobipulator.cli.log",
         "look into an MCAP run log, convert a JSON-lines log to MCAP, recover a cut-short one",

@@ -72,7 +72,7 @@ def cmd_log_recover(args: argparse.Namespace) -> int:
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "log",
-        help="look into an MCAP run log, convert a JSON-lines log to MCAP",
+        help="look into an MCAP run log, convert a JSON-lines log to MCAP, recover a cut-short one",
         description="Run logs: `info` summarises an MCAP log (also one still being written or "
         "cut short: it reads up to the last complete chunk); `convert` turns the JSON-lines "
         "log of `robot run-closed --log FILE.jsonl` into MCAP; `recover` copies what a log cut "
