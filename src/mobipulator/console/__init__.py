@@ -3,6 +3,7 @@ it, plan, run the task live (in simulation or on the robot) and stop it at any t
 
 :class:`~mobipulator.console.session.Console` holds the state and runs the library's parts;
 :func:`~mobipulator.console.app.create_app` is its Starlette app (the page, the JSON API, the
-WebSocket); :func:`~mobipulator.console.server.serve` runs it on uvicorn. The web stack is the
+WebSocket); :func:`~mobipulator.console.server.serve` runs it on uvicorn; :mod:`.document` is
+the scenario the page edits. The web stack is the
 ``console`` extra (``pip install 'mobipulator[console]'``); docs/console.md documents the API.
 """

@@ -9,7 +9,8 @@ this package never imports them; the first function that needs one does, and rai
 - :mod:`.camera`: pinhole + distortion model, camera placement.
 - :mod:`.detect`: tag detection (OpenCV ArucoDetector, pupil-apriltags), one corner order.
 - :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
-- :mod:`.tracker`: an image to a :class:`TrackResult`.
+- :mod:`.tracker`: an image to a :class:`TrackResult`; :mod:`.sheet_outline`: the sheet by
+  its outline (no tags on it).
 - :mod:`.render`: the synthetic camera.
 - :mod:`.calibrate`: intrinsics from ChArUco photos; :mod:`.markers`: printable tags;
   :mod:`.overlay`: what the tracker found drawn on the frame; :mod:`.sources`: image, video or
