@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -294,7 +295,12 @@ def test_the_live_foxglove_server_advertises_the_topics_on_the_loopback() -> Non
                             topics |= {ch["topic"] for ch in doc["channels"]}
             return topics
 
-        assert "/tf/true" in asyncio.run(advertised())
+        # A thread of its own: another test's Playwright may keep an event loop in this one.
+        found: list[set[str]] = []
+        client = threading.Thread(target=lambda: found.append(asyncio.run(advertised())))
+        client.start()
+        client.join(20)
+        assert found and "/tf/true" in found[0]
         assert live.url.startswith("ws://127.0.0.1:")
         assert frame_transform(0, "desk", "robot", [0, 0, 0]).child_frame_id == "robot"
     finally:
