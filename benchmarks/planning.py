@@ -104,6 +104,9 @@ def evaluate(
         and dth <= sc.tolerance[1]
     )
     m = plan_metrics(plan, np.asarray(sc.robot_start, float), sc.shape_start)
+    kinds = dict.fromkeys(KINDS, 0)
+    for sg in segments:
+        kinds[segment_kind(sg)] += 1
     return {
         "planner": planner,
         "status": status,
@@ -116,8 +119,49 @@ def evaluate(
         "duration": m.duration,
         "switches": m.switches,
         "reversals": m.reversals,
+        "segments": len(segments),
+        "kinds": kinds,
         "ratio": m.sheet_path_length / lower if lower > 1e-9 else float("nan"),
     }
+
+
+#: What a segment moves, from its wheel speeds and mode alone (the same for every planner).
+KINDS = ("carry", "regrasp", "four-wheel", "null-space", "side-drag")
+
+
+def segment_kind(seg: Any) -> str:
+    """``carry`` (hands still), ``regrasp`` (feet still), ``four-wheel`` (both: the sheet moves
+    under and with the robot), ``null-space`` (four equal speeds) or ``side-drag`` (its mode)."""
+    mode = getattr(seg, "mode", "dual")
+    if mode == "side-drag":
+        return "side-drag"
+    w = np.asarray(seg.wheel_speeds, float)
+    if mode == "null-space" or (w[0] != 0.0 and np.all(w == w[0])):
+        return "null-space"
+    hands, feet = bool(np.any(w[:2] != 0.0)), bool(np.any(w[2:] != 0.0))
+    if hands and feet:
+        return "four-wheel"
+    return "carry" if feet else "regrasp"
+
+
+def kinds_table(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[str]) -> str:
+    """Per planner and category: segments of the successful plans by kind (totals)."""
+    out = [
+        "Segments of the successful plans by kind (totals; kinds from the wheel speeds and "
+        "mode: carry = hands still, regrasp = feet still, four-wheel = both):",
+        "",
+        "| planner | category | plans | " + " | ".join(KINDS) + " |",
+        "|" + "---|" * (3 + len(KINDS)),
+    ]
+    for planner in planners:
+        for c in cats:
+            good = [r for r in rows if r["planner"] == planner and r["category"] == c]
+            good = [r for r in good if r["success"]]
+            if not good:
+                continue
+            tot = [sum(r["kinds"][k] for r in good) for k in KINDS]
+            out.append(f"| {planner} | {c} | {len(good)} | " + " | ".join(map(str, tot)) + " |")
+    return "\n".join(out)
 
 
 def _plan(
@@ -155,7 +199,7 @@ def _baseline_plan(
     _SERVER.stdin.flush()
     status, segs, pred, wall, n_exp, module = pickle.load(_SERVER.stdout)
     _baseline_plan.module = module  # type: ignore[attr-defined]
-    segments = [Segment(np.asarray(w, float), d, lab) for w, d, lab in segs]
+    segments = [Segment(np.asarray(w, float), d, lab, mode) for w, d, lab, mode in segs]
     return status, segments, pred, wall, n_exp
 
 
@@ -227,7 +271,10 @@ def baseline_server() -> None:
             return
         sc = scenario_from_plain(plain)
         status, segs, pred, wall, n_exp = _plan("search", sc, budget)
-        plain = [(sg.wheel_speeds.tolist(), float(sg.duration), sg.label) for sg in segs]
+        plain = [
+            (sg.wheel_speeds.tolist(), float(sg.duration), sg.label, getattr(sg, "mode", "dual"))
+            for sg in segs
+        ]
         pickle.dump((status, plain, pred, wall, n_exp, mobipulator.__file__), out)
         out.flush()
 
@@ -257,27 +304,42 @@ def run_job(job: tuple[str, int, float, str | None, float | None]) -> list[dict[
 
 
 def duration_ratios(rows: list[dict[str, Any]], cats: tuple[str, ...], ref_budget: float) -> str:
-    """Per category: the median over tasks both runs solved of the plan duration at the
-    benchmark's budget over the duration of the plan found with the reference budget."""
+    """Per category, over the tasks both runs solved: the median and largest ratio of the plan
+    duration at the benchmark's budget to the duration found with the reference budget, and
+    the medians of reversals, control switches and segments of both."""
     out = [
         f"Plan duration at the budget over the duration found with {ref_budget:g} s "
-        "(tasks both solved):",
+        "(tasks both solved), and medians at the budget / with the reference budget:",
         "",
-        "| category | n | median ratio | max ratio |",
-        "|---|---|---|---|",
+        "| category | n | median ratio | max ratio | reversals | switches | segments |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for c in cats:
-        ref = {r["seed"]: r for r in rows if r["planner"] == REFERENCE and r["category"] == c}
-        ratios = [
-            r["duration"] / ref[r["seed"]]["duration"]
+    for c in (*cats, "all"):
+        ref = {
+            (r["category"], r["seed"]): r
             for r in rows
-            if r["planner"] == "search" and r["category"] == c and r["success"]
-            if r["seed"] in ref and ref[r["seed"]]["success"] and ref[r["seed"]]["duration"] > 0
+            if r["planner"] == REFERENCE and (c == "all" or r["category"] == c)
+        }
+        pairs = [
+            (r, ref[(r["category"], r["seed"])])
+            for r in rows
+            if r["planner"] == "search" and (c == "all" or r["category"] == c) and r["success"]
+            if (r["category"], r["seed"]) in ref
         ]
-        if ratios:
-            out.append(
-                f"| {c} | {len(ratios)} | {statistics.median(ratios):.2f} | {max(ratios):.2f} |"
-            )
+        pairs = [(r, q) for r, q in pairs if q["success"] and q["duration"] > 0]
+        if not pairs:
+            continue
+        ratios = [r["duration"] / q["duration"] for r, q in pairs]
+
+        def both(field: str, ps: list[tuple[dict[str, Any], dict[str, Any]]] = pairs) -> str:
+            a = statistics.median(float(r[field]) for r, _ in ps)
+            b = statistics.median(float(q[field]) for _, q in ps)
+            return f"{a:g} / {b:g}"
+
+        out.append(
+            f"| {c} | {len(ratios)} | {statistics.median(ratios):.2f} | {max(ratios):.2f} "
+            f"| {both('reversals')} | {both('switches')} | {both('segments')} |"
+        )
     return "\n".join(out)
 
 
@@ -306,9 +368,9 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
     head = (
         "| planner | group | n | success | proven infeasible | median time [s] | p95 time [s] "
         "| CPU ms / expansion | median duration [s] | median switches | median reversals "
-        "| median length / RS |"
+        "| median segments | median length / RS |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for planner in planners:
         for key, value in groups:
             sel = [r for r in rows if r["planner"] == planner and (key == "all" or r[key] == value)]
@@ -328,7 +390,7 @@ def summarise(rows: list[dict[str, Any]], cats: tuple[str, ...], planners: list[
                 f"| {planner} | {value} | {len(sel)} | {100 * len(good) / len(sel):.1f} % "
                 f"| {infeasible} | {statistics.median(times):.3f} | {_pct(times, 95):.3f} "
                 f"| {per_exp} | {med('duration')} | {med('switches')} | {med('reversals')} "
-                f"| {med('ratio')} |"
+                f"| {med('segments')} | {med('ratio')} |"
             )
     return "\n".join(lines)
 
@@ -386,7 +448,7 @@ def main(argv: list[str] | None = None) -> int:
         planners.append(REFERENCE)
         ref_note = "\n\n" + duration_ratios(rows, cats, args.reference_budget)
     total = time.perf_counter() - t0
-    table = summarise(rows, cats, planners) + ref_note
+    table = summarise(rows, cats, planners) + ref_note + "\n\n" + kinds_table(rows, cats, planners)
     failures = [
         f"{r['planner']} {r['category']}-{r['seed']} ({r['sheet']}): {r['status']}"
         + ("" if r["sim_ok"] else ", simulator found a violation")

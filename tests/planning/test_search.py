@@ -236,14 +236,20 @@ def test_bad_options_and_budget_are_refused() -> None:
 
 @pytest.mark.parametrize("name", ["a4-corner", "a5-edge", "fig7-sweep"])
 def test_high_reversal_weight_gives_no_more_reversals(name: str) -> None:
+    # The search's weights steer the search (the shortcut pass off: it shortens each plan by
+    # its own weights, from wherever the search left it).
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    base = SearchPlanner().plan(sc, time_budget=5.0)
-    res = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    base = SearchPlanner(shortcut_checks=0).plan(sc, time_budget=5.0)
+    res = SearchPlanner(weights={"reversal": 50.0}, shortcut_checks=0).plan(sc, time_budget=5.0)
     assert base.succeeded and res.succeeded
     assert_valid(sc, res)
     m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
     m = plan_metrics(res.plan, sc.robot_start, sc.shape_start)
     assert m.reversals <= m0.reversals
+    # With the pass on, the high weight keeps it from adding any reversal.
+    short = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    assert_valid(sc, short)
+    assert plan_metrics(short.plan, sc.robot_start, sc.shape_start).reversals <= m.reversals
 
 
 def test_high_rotation_weight_turns_the_robot_less() -> None:

@@ -110,7 +110,7 @@ def test_search_solves_cramped_desk_tasks_with_the_sheet_first_stage() -> None:
     res = SearchPlanner().plan(sc, time_budget=30.0)  # about 1 s on an idle core
     assert res.status is PlanningStatus.EXACT, res.reason
     assert res.stats["direction"] == "sheet-first"
-    assert any(sg.label == LABEL for sg in res.plan.segments)
+    assert any(sg.label.startswith(LABEL) for sg in res.plan.segments)  # or its shortcut
     sim = simulate(sc, res.plan)
     assert sim.ok
     np.testing.assert_allclose(sim.final.T_desk_robot, res.predicted_final.T_desk_robot, atol=1e-6)

@@ -11,7 +11,13 @@ robot on the sheet: any depth, lateral offset and tilt), in the categories of is
 - ``clutter``: 3-6 box obstacles of 4-12 cm placed at random, clear of the start and leaving the
   goal some valid standing of the robot;
 - ``small``: a 0.5 x 0.4 m desk with an A4 or A5 sheet, start and goal anywhere;
-- ``small-witness``: the same desks, but feasible by construction: the goal state is drawn, a
+- ``clutter-narrow``: a 1.1-1.2 x 0.75-0.8 m desk, a carry of 0.4-0.7 m turning by up to 90
+  degrees, 3-6 boxes and triangles of 5-15 cm of which half stand near the straight line from
+  start to goal (narrow passages) and one or two 0.5-2 cm from the sheet's goal, placed until the
+  robot's best standing at the goal has at most 2 cm of room;
+- ``cramped-halfturn``: a desk 2-9 cm deeper and 10-25 cm wider than the A4 sheet's diagonal
+  (A5 on a quarter of them), the sheet turned by 135-180 degrees between start and goal;
+- ``small-witness``: the 0.5 x 0.4 m desks, but feasible by construction: the goal state is drawn, a
   random walk of 6 segments of a move set wider than the planner's (carries of 3-12 cm on arcs of
   radius ``b``, 6 or 10 cm, turns in place by 20-90 degrees, hand pivots, hand slides, null-space
   slides) that moves the sheet by >= 4 cm or >= 30 degrees,
@@ -42,7 +48,16 @@ from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.world import World
 
-HARD_CATEGORIES = ("long", "corner2", "clutter", "small", "small-witness")
+#: New categories are appended: a category's index seeds its tasks.
+HARD_CATEGORIES = (
+    "long",
+    "corner2",
+    "clutter",
+    "small",
+    "small-witness",
+    "clutter-narrow",
+    "cramped-halfturn",
+)
 #: The desk of the small categories [m].
 SMALL_DESK = (0.5, 0.4)
 
@@ -87,6 +102,34 @@ def _box(rng: np.random.Generator, desk: FloatArray) -> FloatArray:
     c = rng.uniform([0.0, 0.0], desk)
     local = np.array([[hw[0], hw[1]], [-hw[0], hw[1]], [-hw[0], -hw[1]], [hw[0], -hw[1]]])
     return se2.apply(np.array([c[0], c[1], rng.uniform(0, math.pi)]), local)
+
+
+def _triangle(rng: np.random.Generator, centre: FloatArray, size: float) -> FloatArray:
+    """A triangle of about ``size`` [m] across (counter-clockwise vertices) about ``centre``."""
+    ang = np.sort(rng.uniform(0.0, 2 * math.pi, 3))
+    while np.max(np.diff(np.r_[ang, ang[0] + 2 * math.pi])) > 0.8 * 2 * math.pi:
+        ang = np.sort(rng.uniform(0.0, 2 * math.pi, 3))  # not a sliver
+    r = 0.5 * size * rng.uniform(0.7, 1.0, 3)
+    return np.c_[centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang)]
+
+
+def _obstacle(rng: np.random.Generator, centre: FloatArray) -> FloatArray:
+    """A box or a triangle of 5-15 cm about ``centre`` [m]."""
+    size = float(rng.uniform(0.05, 0.15))
+    if rng.random() < 0.5:
+        return _triangle(rng, centre, size)
+    hw = 0.5 * size * rng.uniform(0.5, 1.0, 2)
+    local = np.array([[hw[0], hw[1]], [-hw[0], hw[1]], [-hw[0], -hw[1]], [hw[0], -hw[1]]])
+    return se2.apply(np.array([centre[0], centre[1], rng.uniform(0, math.pi)]), local)
+
+
+def goal_room(
+    rng: np.random.Generator, robot: Robot, world: World, P: FloatArray, tries: int = 400
+) -> float:
+    """[m] the largest least clearance over ``tries`` random standings with the sheet at ``P``
+    (negative: none of them is valid)."""
+    S = random_standings(rng, robot, world.sheet_half_extent, tries, world.margins)
+    return float(clearance_matrix(world, robot, se2.compose(P, S), S).min(-1).max())
 
 
 def _scenario(
@@ -157,6 +200,8 @@ def hard_task(seed: int, category: str, robot: Robot = DEFAULT_ROBOT) -> HardTas
     for _ in range(500):
         small = category.startswith("small")
         sheet = str(rng.choice(["A4", "A5"] if small else list(SHEET_PRESETS)))
+        if category == "cramped-halfturn":
+            sheet = "A5" if rng.random() < 0.25 else "A4"
         size = np.array(SHEET_PRESETS[sheet])
         if small:
             desk = np.array(SMALL_DESK)
@@ -180,6 +225,18 @@ def hard_task(seed: int, category: str, robot: Robot = DEFAULT_ROBOT) -> HardTas
                 continue
             sc = _scenario(name, robot, world, (T0, S0), P, desc)
             return HardTask(sc, category, sheet, Plan(robot, reverse(segs), {"planner": "witness"}))
+        if category in ("clutter-narrow", "cramped-halfturn"):
+            made = _new_kind(rng, robot, category, sheet)
+            if made is None:
+                continue
+            world, made_start, P_goal = made
+            desc = (
+                f"hard {category} task (seed {seed}, {sheet}, desk {world.desk_size[0]:.2f} x "
+                f"{world.desk_size[1]:.2f} m)"
+            )
+            return HardTask(
+                _scenario(name, robot, world, made_start, P_goal, desc), category, sheet, None
+            )
         if category == "corner2":
             th = float(rng.integers(4)) * 0.5 * math.pi + rng.uniform(-0.1, 0.1)
             c = rectangle_corners(np.array([0.0, 0.0, th]), size)
@@ -240,3 +297,78 @@ def _clutter(
     if len(boxes) < count:
         return None
     return World(world.desk_size, world.sheet_size, tuple(boxes), world.margins)
+
+
+def _new_kind(
+    rng: np.random.Generator, robot: Robot, category: str, sheet: str
+) -> tuple[World, tuple[FloatArray, FloatArray], FloatArray] | None:
+    """(world, start state, sheet goal) of a ``clutter-narrow`` or ``cramped-halfturn`` task,
+    or None when this draw does not make one."""
+    size = np.array(SHEET_PRESETS[sheet])
+    if category == "cramped-halfturn":
+        diag = float(np.hypot(*SHEET_PRESETS["A4"]))
+        desk = np.array([diag + rng.uniform(0.10, 0.25), diag + rng.uniform(0.02, 0.09)])
+        world = World(desk, size)
+        P_start = sheet_pose(rng, desk, size)
+        turn = float(rng.uniform(0.75 * math.pi, math.pi)) * float(rng.choice([-1.0, 1.0]))
+        P_goal = sheet_pose(rng, desk, size, float(P_start[2]) + turn)
+        start = valid_standing(rng, robot, world, P_start)
+        if start is None or valid_standing(rng, robot, world, P_goal) is None:
+            return None
+        return world, start, P_goal
+    desk = np.array([rng.uniform(1.1, 1.2), rng.uniform(0.75, 0.8)])
+    world = World(desk, size)
+    P_start = sheet_pose(rng, desk, size)
+    turn = float(rng.uniform(-0.5 * math.pi, 0.5 * math.pi))
+    P_goal = sheet_pose(rng, desk, size, float(P_start[2]) + turn)
+    if not 0.4 <= float(np.hypot(*(P_goal[:2] - P_start[:2]))) <= 0.7:
+        return None
+    start = valid_standing(rng, robot, world, P_start)
+    if start is None or valid_standing(rng, robot, world, P_goal) is None:
+        return None
+    T0, S0 = start
+    fp = 2.0 * robot.footprint()[0]
+    count = int(rng.integers(3, 7))
+    n_pinch = 1 + int(rng.random() < 0.5)
+    boxes: list[FloatArray] = []
+    gap_lo = world.margins.obstacles + 0.005
+    for _ in range(300):
+        if len(boxes) >= count:
+            break
+        pinch = len(boxes) < n_pinch
+        if pinch:
+            # Beside the goal: a point off one side of the sheet's goal, 0.5-2 cm from it.
+            edge = rng.uniform(-1.0, 1.0, 2) * 0.5 * size
+            side = int(rng.integers(2))
+            edge[side] = math.copysign(0.5 * size[side], rng.uniform(-1, 1))
+            out = np.zeros(2)
+            out[side] = math.copysign(1.0, edge[side])
+            c_local = edge + out * rng.uniform(0.03, 0.08)
+            centre = se2.apply(P_goal, c_local)
+        elif len(boxes) % 2 == 0:
+            # Near the straight line from start to goal: passages the carry has to thread.
+            t = rng.uniform(0.2, 0.8)
+            mid = (1 - t) * P_start[:2] + t * P_goal[:2]
+            centre = mid + rng.normal(0.0, 0.12, 2)
+        else:
+            centre = rng.uniform([0.0, 0.0], desk)
+        ob = _obstacle(rng, np.asarray(centre))
+        gaps = [
+            float(rectangle_clearance(T0, fp, ob)),
+            float(rectangle_clearance(desk_sheet(T0, S0), size, ob)),
+            float(rectangle_clearance(P_goal, size, ob)),
+        ]
+        if min(gaps) < world.margins.obstacles + 0.01 and not (pinch and min(gaps) >= gap_lo):
+            continue
+        if pinch and gaps[2] > world.margins.obstacles + 0.02:
+            continue
+        trial = World(desk, size, (*boxes, ob), world.margins)
+        if valid_standing(rng, robot, trial, P_goal) is None:
+            continue
+        boxes.append(ob)
+    if len(boxes) < count:
+        return None
+    world = World(desk, size, tuple(boxes), world.margins)
+    if goal_room(rng, robot, world, P_goal) > 0.02:
+        return None
+    return world, start, P_goal

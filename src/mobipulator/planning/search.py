@@ -77,6 +77,7 @@ from mobipulator.planning.primitives import (
 )
 from mobipulator.planning.sheet_search import SheetSearchResult, cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
+from mobipulator.planning.shortcut import shortcut
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
@@ -99,6 +100,9 @@ _SCIPY_IMPORT_SECONDS = 0.45
 #: of the hard suite in a third of the expansions or less and may use all of it; the fine ones
 #: search on where the coarse ones run out of states (a fit tighter than a coarse step).
 _SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 1.0), (0.005, math.radians(2.0), 1.0))
+#: Share of the budget after which the shortcut pass stops (the simulator's check of its plan
+#: and assembling the result fit in the rest).
+_SHORTCUT_END = 0.85
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
@@ -127,6 +131,11 @@ class SearchOptions:
             in expansions, not seconds, so that a run's result does not depend on the machine.
         verify: run the exact simulator on the result before returning it (when at least 10 %
             of the budget is left).
+        shortcut_checks: candidate motions the shortcut pass
+            (:func:`~mobipulator.planning.shortcut.shortcut`) may check on the plan found (runs
+            of segments replaced by cheaper exact junctions, each certified by the validator,
+            the whole plan then run by the exact simulator); 0 turns the pass off. Counted in
+            motions, not seconds, so that the result does not depend on the machine.
     """
 
     weights: CostWeights = field(default_factory=CostWeights)
@@ -140,6 +149,12 @@ class SearchOptions:
     extra_expansions: int = 40
     improve_ratio: float = 1.0
     verify: bool = True
+    shortcut_checks: int = 3000
+
+    def inner(self) -> SearchOptions:
+        """These options for a search inside a run (backward, after sheet moves): its plan is
+        part of the run's, which is simulated and shortened as a whole."""
+        return dataclasses.replace(self, verify=False, shortcut_checks=0)
 
     def __post_init__(self) -> None:
         positive = (
@@ -159,7 +174,7 @@ class SearchOptions:
         f = self.speed_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("expansion_candidates", "extra_expansions"):
+        for name in ("expansion_candidates", "extra_expansions", "shortcut_checks"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise InvalidValueError(name, v, "an integer >= 0")
@@ -665,7 +680,7 @@ class _Run:
             sheet_goal=np.asarray(sc.sheet_start, float),
             robot_goal=np.asarray(sc.robot_start, float),
         )
-        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
         sub.deadline = self.deadline
         # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
         # (its goal links are this run's start links, both from that shape to the grasps).
@@ -800,7 +815,7 @@ class _Run:
             robot_start=se2.wrap_pose(T),
             sheet_start=se2.wrap_pose(desk_sheet(T, S)),
         )
-        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
         sub.sheet_stages_allowed = False
         now = time.perf_counter()
         sub.deadline = min(self.deadline, now + 0.1 * (self.deadline - now) + 0.15)
@@ -1151,7 +1166,51 @@ class _Run:
             stats,
         )
 
+    def polish(self, segs: list[Segment], stats: dict[str, Any]) -> list[Segment]:
+        """``segs`` shortened by the shortcut pass when it makes them cheaper and the exact
+        simulator finds the shortened plan valid; else ``segs``. ``stats["shortcut"]`` says
+        what it did."""
+        if self.o.shortcut_checks <= 0 or len(segs) < 2:
+            return segs
+        end = self.t0 + _SHORTCUT_END * self.budget
+        if time.perf_counter() >= end:
+            return segs
+        from mobipulator.sim import simulate
+
+        before = tuple(s for s in segs if s.duration > 0)
+        r = shortcut(
+            self.robot,
+            self.start.T_desk_robot,
+            self.start.T_sheet_robot,
+            before,
+            self.wheel,
+            self.checker,
+            self.o.weights,
+            max_checks=self.o.shortcut_checks,
+            deadline=end,
+        )
+        info: dict[str, Any] = {
+            "checks": r.checks,
+            "replaced": r.replaced,
+            "segments_before": len(before),
+            "cost_before": r.cost_before,
+            "used": False,
+        }
+        stats["shortcut"] = info
+        if (len(r.segments) == len(before) and r.replaced == 0) or r.cost_after >= r.cost_before:
+            return segs
+        # Certified by the validator run by run; the exact simulator checks the whole plan.
+        sim = simulate(self.sc, Plan(self.robot, r.segments), sample_step=1e9)
+        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, r.segments)
+        T0, S0 = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, before)
+        same_end = float(np.abs(T - T0).max()) < 1e-7 and float(np.abs(S - S0).max()) < 1e-7
+        if not (sim.ok and same_end):
+            return segs
+        info.update(used=True, cost_after=r.cost_after, segments_after=len(r.segments))
+        return list(r.segments)
+
     def finish(self, segs: list[Segment], goal_name: str, stats: dict[str, Any]) -> PlanningResult:
+        segs = self.polish(segs, stats)
         T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
         dpos, dth = self.goal_error(T, S)
         tol_p, tol_a = self.sc.tolerance
@@ -1162,8 +1221,8 @@ class _Run:
             exact = exact and float(rp) <= tol_p and float(ra) <= tol_a
         # The validator is certified; the simulator double-checks when the budget leaves room.
         spare = self.t0 + self.budget - time.perf_counter()
-        stats["verified_by_simulator"] = False
-        if self.o.verify and spare > 0.1 * self.budget:
+        stats["verified_by_simulator"] = bool(stats.get("shortcut", {}).get("used"))
+        if self.o.verify and spare > 0.1 * self.budget and not stats["verified_by_simulator"]:
             from mobipulator.sim import simulate
 
             stats["verified_by_simulator"] = True
