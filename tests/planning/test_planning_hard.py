@@ -146,6 +146,11 @@ def test_planning_benchmark_runs(tmp_path: Path) -> None:
     for planner in ("search", "search@base", "seed", "search@ref"):
         assert f"| {planner} | small-witness | 1 |" in text
     assert "Plan duration at the budget over the duration found with 1 s" in text
+    assert "| category | n | median ratio | max ratio | reversals | switches | segments |" in text
+    assert (
+        "| planner | category | plans | carry | regrasp | four-wheel | null-space | side-drag |"
+        in text
+    )
     bad = subprocess.run([*cmd[:4], "--categories", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "nope" in bad.stderr
 

@@ -162,3 +162,20 @@ def test_new_hard_generators_make_what_they_say() -> None:
         turn = abs(float(se2.wrap_angle(sc.sheet_goal[2] - sc.sheet_start[2])))
         assert turn >= 0.75 * math.pi - 1e-9
         assert not sc.world.obstacles and sc.world.desk_size[1] < 0.364 + 0.1
+
+
+def test_benchmark_counts_segments_by_kind() -> None:
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "planning.py"
+    spec = importlib.util.spec_from_file_location("planning_benchmark", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    kind = bench.segment_kind
+    assert kind(carry(R, "L", 0.03, 0.1, W)) == "carry"
+    assert kind(hand_pivot(R, 0.1, W)) == "regrasp"
+    assert kind(Segment(np.array([1.0, 2.0, 3.0, -1.0]), 1.0)) == "four-wheel"
+    assert kind(Segment(np.full(4, 2.0), 1.0, "", "null-space")) == "null-space"
+    assert kind(Segment(np.array([1.0, 2.0, 1.0, 2.0]), 1.0, "", "side-drag")) == "side-drag"
