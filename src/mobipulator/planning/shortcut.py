@@ -19,13 +19,13 @@ reversals, rotation, together time, counted with the neighbouring segments) and 
 motion validator accepts it. Consecutive segments of the same wheel speeds and mode are merged
 first (exact: a constant twist). The junction ends on the replaced run's end state to 1e-9, so the
 rest of the plan runs as before. Work is counted in candidate motions checked, so that a run's
-result depends on the plan and the limit, not on the machine (a deadline is a guard only).
+result depends on the plan and the limit, not on the machine (a deadline of the planning clock,
+:func:`~mobipulator.planning.budget.now`, is a guard only).
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -33,6 +33,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.kinematics import run_segments, segment_states
+from mobipulator.planning.budget import now
 from mobipulator.planning.metrics import CostWeights, cost_of
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.robot import Robot
@@ -228,9 +229,9 @@ def shortcut(
     """Shorten a valid plan from ``(T0, S0)``: from each state, the longest run of segments (at
     most ``window``) that a cheaper junction of :func:`junctions` replaces, certified by
     ``checker``; up to ``passes`` passes and ``max_checks`` candidate motions checked (the
-    ``deadline`` of :func:`time.perf_counter` is a guard). Every junction runs at wheel speeds
-    no faster than ``wheel`` [rad/s]. The result is as valid as the input (the validator's
-    certificate) and never costlier."""
+    ``deadline`` of the planning clock :func:`~mobipulator.planning.budget.now` is a guard).
+    Every junction runs at wheel speeds no faster than ``wheel`` [rad/s]. The result is as
+    valid as the input (the validator's certificate) and never costlier."""
     segs = merge_repeats(segments)
     before = cost_of(robot, list(segments), weights)
     checks = replaced = 0
@@ -242,7 +243,7 @@ def shortcut(
         changed = False
         while i < n:
             step = 1
-            if checks < max_checks and time.perf_counter() < deadline:
+            if checks < max_checks and now() < deadline:
                 step, new, used = _longest(robot, X, segs, out, i, wheel, checker, weights, window)
                 checks += used
                 if new is not None:
