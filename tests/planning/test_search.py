@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -379,3 +380,28 @@ def test_validator_obstacle_bounds_are_lower_bounds_and_exact_when_close() -> No
     close = exact < 0.02
     assert close.sum() > 100
     np.testing.assert_allclose(bound[close], exact[close], atol=1e-12)
+
+
+def test_stages_run_in_turn_behind_one_interface(monkeypatch: pytest.MonkeyPatch) -> None:
+    from mobipulator.planning import search as search_module
+    from mobipulator.planning.hard_tasks import hard_task
+
+    calls: list[tuple[int, float, float]] = []
+
+    class Probe(search_module.Stage):
+        name = "probe"
+
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.level, run_.deadline, level.step))
+            return None
+
+    stages = (search_module.Forward(0, 0.2), Probe(1, 0.5), Probe(2, 1.0))
+    monkeypatch.setattr(search_module, "_STAGES", stages)
+    sc = hard_task(1, "small-witness").scenario  # the first level runs out of states here
+    res = SearchPlanner().plan(sc, time_budget=2.0)
+    assert res.status is PlanningStatus.APPROXIMATE
+    assert "search stages tried: forward 0, probe 1, probe 2" in res.reason
+    assert [c[0] for c in calls] == [1, 2]
+    assert calls[0][1] < calls[1][1]  # each until its share of the search time
+    o = SearchPlanner().options
+    assert [c[2] for c in calls] == [0.5 * o.step_length, 0.25 * o.step_length]

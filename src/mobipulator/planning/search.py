@@ -254,28 +254,93 @@ _Prepared = tuple[
     GraspGraph, Mapping[int, tuple[Segment, ...]], Mapping[int, tuple[Segment, ...]] | None
 ]
 
-#: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
-#: time). Forward at the options' resolution first, then backward from the goal, then finer;
-#: "sheet-first" moves the sheet to a turning point and turns it there with all four wheels
-#: driving (:mod:`mobipulator.planning.sheet_track`), then searches from where that ended;
-#: "sheet-search" is the best-first search in the sheet's space of
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the search planner: a way of searching, at a resolution level of
+    :func:`_levels`, until ``share`` of the search time (counted from when the stages begin).
+
+    Every stage has the one interface :meth:`run`: given the planning run (its tables, its
+    deadline set to the stage's end) it returns an EXACT plan, another result (TIMEOUT says the
+    time ran out), or None when it found nothing. Subclasses say how they search.
+    """
+
+    level: int
+    share: float
+    #: ``stats["direction"]`` of a plan the stage found
+    name = "stage"
+    #: it moves the sheet with all four wheels (no such stage runs inside another)
+    moves_sheet = False
+    #: its result is the run's fallback: the closest approach, reported when no stage succeeds
+    fallback = False
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        raise NotImplementedError
+
+    def label(self) -> str:
+        """How the reason names it: the name and, for the searches, the level."""
+        return self.name if self.moves_sheet else f"{self.name} {self.level}"
+
+
+class Forward(Stage):
+    """Hybrid A* from the start (:meth:`_Run.search`) at the stage's level."""
+
+    name = "forward"
+    fallback = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        run_.set_level(level)
+        return run_.search()
+
+
+class Backward(Stage):
+    """Hybrid A* from the goal back to the start, its plan reversed (:meth:`_Run.backward`)."""
+
+    name = "backward"
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.backward(level)
+
+
+class SheetFirst(Stage):
+    """Sheet moves to a turning point and a turn there, then a search (:meth:`_Run.sheet_first`)."""
+
+    name = "sheet-first"
+    moves_sheet = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.sheet_first()
+
+
+class SheetSearch(Stage):
+    """The best-first search in the sheet's space (:meth:`_Run.sheet_space_search`)."""
+
+    name = "sheet-search"
+    moves_sheet = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.sheet_space_search()
+
+
+#: The search stages in turn. Forward at the options' resolution first, then backward from the
+#: goal, then finer; "sheet-first" moves the sheet to a turning point and turns it there with
+#: all four wheels driving (:mod:`mobipulator.planning.sheet_track`), then searches from where
+#: that ended; "sheet-search" is the best-first search in the sheet's space of
 #: :mod:`mobipulator.planning.sheet_search`. When the first stage runs out of states (a cramped
-#: desk), these two run next, with the shares of :data:`_CRAMPED`.
-_STAGES: tuple[tuple[str, int, float], ...] = (
-    ("forward", 0, 0.45),
-    ("backward", 0, 0.6),
-    ("forward", 1, 0.7),
-    ("backward", 1, 0.76),
-    ("sheet-first", 1, 0.86),
-    ("sheet-search", 1, 0.96),
-    ("forward", 2, 1.0),
+#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`.
+_STAGES: tuple[Stage, ...] = (
+    Forward(0, 0.45),
+    Backward(0, 0.6),
+    Forward(1, 0.7),
+    Backward(1, 0.76),
+    SheetFirst(1, 0.86),
+    SheetSearch(1, 0.96),
+    Forward(2, 1.0),
 )
 #: ``stats["goal_grasp"]`` of a plan that ends with sheet moves (no grasp of the graph).
 _SHEET_END = "where the sheet moves left it"
 #: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
-#: The stages that move the sheet with all four wheels (not inside one another).
-_SHEET_STAGES = frozenset(_CRAMPED)
 
 
 class _Roadmap:
@@ -625,41 +690,34 @@ class _Run:
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
-        stages = [st for st in _STAGES if self.sheet_stages_allowed or st[0] not in _SHEET_STAGES]
+        stages = [st for st in _STAGES if self.sheet_stages_allowed or not st.moves_sheet]
         i = 0
         while i < len(stages):
-            direction, li, share = stages[i]
+            stage = stages[i]
             i += 1
-            stage_end = begin + share * (final - begin)
+            stage_end = begin + stage.share * (final - begin)
             if stage_end <= now() + 0.01 and last is not None:
                 continue  # the first forward stage always runs (it reports its own timeout)
             self.deadline = stage_end
-            tried.append(f"{direction} {li}" if direction not in _SHEET_STAGES else direction)
-            if direction == "forward":
-                self.set_level(levels[li])
-                res: PlanningResult | None = self.search()
+            tried.append(stage.label())
+            res = stage.run(self, levels[stage.level])
+            if stage.fallback:
                 assert res is not None
                 last = res
-            elif direction == "sheet-first":
-                res = self.sheet_first()
-            elif direction == "sheet-search":
-                res = self.sheet_space_search()
-            else:
-                res = self.backward(levels[li])
             self.deadline = final
             if res is not None and res.status is PlanningStatus.EXACT:
-                res.stats["resolution_level"] = li
-                res.stats["direction"] = direction
+                res.stats["resolution_level"] = stage.level
+                res.stats["direction"] = stage.name
                 return res
             if res is not None and res.status is PlanningStatus.TIMEOUT:
                 timed_out = True
             cramped = i == 1 and res is not None and res.status is PlanningStatus.APPROXIMATE
-            moved = [st for st in stages[i:] if st[0] in _SHEET_STAGES]
+            moved = [st for st in stages[i:] if st.moves_sheet]
             if cramped and moved:
                 # The coarse search ran out of states: the desk is cramped; move the sheet first.
                 for st in moved:
                     stages.remove(st)
-                stages[i:i] = [(d, lv, _CRAMPED[d]) for d, lv, _ in moved]
+                stages[i:i] = [dataclasses.replace(st, share=_CRAMPED[st.name]) for st in moved]
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
