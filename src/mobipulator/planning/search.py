@@ -104,6 +104,11 @@ _SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 1.0), (0.005, math.radians(2.0
 #: Share of the budget after which the shortcut pass stops (the simulator's check of its plan
 #: and assembling the result fit in the rest).
 _SHORTCUT_END = 0.85
+#: ... and by which share of the budget the shortened plan must be ready for the simulator.
+_SIMULATE_BY = 0.95
+#: [s] kept for the exact simulator's run of the shortened plan (measured: 0.02-0.16 s for the
+#: hard suite's plans on a loaded machine; most of it on cluttered desks).
+_SIMULATOR_SECONDS = 0.2
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
@@ -1235,9 +1240,9 @@ class _Run:
         what it did."""
         if self.o.shortcut_checks <= 0 or len(segs) < 2:
             return segs
-        end = self.t0 + _SHORTCUT_END * self.budget
-        if now() >= end:
-            return segs
+        end = self.t0 + _SHORTCUT_END * self.budget - _SIMULATOR_SECONDS
+        if now() >= end - 0.25 * _SIMULATOR_SECONDS:
+            return segs  # too little time to shorten the plan and simulate it
         from mobipulator.sim import simulate
 
         before = tuple(s for s in segs if s.duration > 0)
@@ -1262,6 +1267,8 @@ class _Run:
         stats["shortcut"] = info
         if (len(r.segments) == len(before) and r.replaced == 0) or r.cost_after >= r.cost_before:
             return segs
+        if now() > self.t0 + _SIMULATE_BY * self.budget:
+            return segs  # no time left to simulate the shortened plan: the one found stays
         # Certified by the validator run by run; the exact simulator checks the whole plan.
         sim = simulate(self.sc, Plan(self.robot, r.segments), sample_step=1e9)
         T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, r.segments)

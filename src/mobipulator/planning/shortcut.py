@@ -244,7 +244,9 @@ def shortcut(
         while i < n:
             step = 1
             if checks < max_checks and now() < deadline:
-                step, new, used = _longest(robot, X, segs, out, i, wheel, checker, weights, window)
+                step, new, used = _longest(
+                    robot, X, segs, out, i, wheel, checker, weights, window, deadline
+                )
                 checks += used
                 if new is not None:
                     out.extend(new)
@@ -273,6 +275,7 @@ def _longest(
     checker: MotionChecker,
     weights: CostWeights,
     window: int,
+    deadline: float = math.inf,
 ) -> tuple[int, tuple[Segment, ...] | None, int]:
     """(segments replaced, junction, motions checked) from state ``i``: a far state within
     ``window`` that a cheaper, valid junction reaches; (1, None, checks) when none does.
@@ -288,6 +291,8 @@ def _longest(
 
     def attempt(m: int) -> tuple[Segment, ...] | None:
         nonlocal used
+        if now() >= deadline:
+            return None
         j = i + m
         prev, nxt = done[-1:], segs[j : j + 1]
         old = cost_of(robot, prev + segs[i:j] + nxt, weights)
