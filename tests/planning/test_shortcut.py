@@ -179,3 +179,15 @@ def test_benchmark_counts_segments_by_kind() -> None:
     assert kind(Segment(np.array([1.0, 2.0, 3.0, -1.0]), 1.0)) == "four-wheel"
     assert kind(Segment(np.full(4, 2.0), 1.0, "", "null-space")) == "null-space"
     assert kind(Segment(np.array([1.0, 2.0, 1.0, 2.0]), 1.0, "", "side-drag")) == "side-drag"
+
+
+def test_scalar_run_is_the_exact_model() -> None:
+    from mobipulator.planning.shortcut import run_scalar
+
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        T0 = np.r_[rng.uniform(0, 1, 2), rng.uniform(-3, 3)]
+        S0 = np.r_[rng.uniform(-0.1, 0.1, 2), rng.uniform(-3, 3)]
+        segs = [Segment(rng.uniform(-W, W, 4), float(rng.uniform(0.0, 2.0))) for _ in range(3)]
+        for x, y in zip(run_scalar(R, T0, S0, segs), run_segments(R, T0, S0, segs), strict=True):
+            np.testing.assert_allclose(x, y, atol=1e-12)

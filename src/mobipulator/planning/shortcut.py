@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.kinematics import run_segments, segment_states
+from mobipulator.kinematics import segment_states
 from mobipulator.planning.budget import now
 from mobipulator.planning.metrics import CostWeights, cost_of
 from mobipulator.planning.motion_check import Candidate, MotionChecker
@@ -182,10 +182,44 @@ def junctions(
     for segs in out:
         if not segs:
             continue
-        T, S = run_segments(robot, X0[0], X0[1], segs)
+        T, S = run_scalar(robot, X0[0], X0[1], segs)
         if _same(T, X1[0]) and _same(S, X1[1]):
             exact.append(segs)
     return exact
+
+
+_Pose = tuple[float, float, float]
+
+
+def _exp_step(P: _Pose, u: float, v: float, om: float) -> _Pose:
+    """``P * Exp((u, v, om))`` (a pose times the exponential of a twist over unit time)."""
+    if abs(om) < 1e-6:
+        p, q = 1.0 - om * om / 6.0, om / 2.0 - om**3 / 24.0
+    else:
+        h = math.sin(0.5 * om)
+        p, q = math.sin(om) / om, 2.0 * h * h / om
+    dx, dy = p * u - q * v, q * u + p * v
+    x, y, th = P
+    cs, sn = math.cos(th), math.sin(th)
+    return (x + cs * dx - sn * dy, y + sn * dx + cs * dy, th + om)
+
+
+def run_scalar(
+    robot: Robot, T: FloatArray, S: FloatArray, segs: Sequence[Segment]
+) -> tuple[FloatArray, FloatArray]:
+    """The state after dual-mode ``segs`` from ``(T, S)``: the exact motion of
+    :func:`~mobipulator.kinematics.step` (the SE(2) exponentials of the twists over the desk and
+    over the sheet) in scalar arithmetic, without numpy's per-call cost on single poses."""
+    a, b, c = robot.a, robot.b, robot.c
+    Tp: _Pose = (float(T[0]), float(T[1]), float(T[2]))
+    Sp: _Pose = (float(S[0]), float(S[1]), float(S[2]))
+    for sg in segs:
+        w1, w2, w3, w4 = (float(x) * sg.duration for x in sg.wheel_speeds)
+        om = c / (2 * b) * (w4 - w3)
+        Tp = _exp_step(Tp, 0.5 * c * (w3 + w4), a * om, om)
+        om_s = c / (2 * b) * (w2 - w1)
+        Sp = _exp_step(Sp, 0.5 * c * (w1 + w2), -a * om_s, om_s)
+    return np.array(Tp), np.array(Sp)
 
 
 def merge_repeats(segments: Sequence[Segment]) -> list[Segment]:
