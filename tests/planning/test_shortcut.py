@@ -191,3 +191,11 @@ def test_scalar_run_is_the_exact_model() -> None:
         segs = [Segment(rng.uniform(-W, W, 4), float(rng.uniform(0.0, 2.0))) for _ in range(3)]
         for x, y in zip(run_scalar(R, T0, S0, segs), run_segments(R, T0, S0, segs), strict=True):
             np.testing.assert_allclose(x, y, atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "3"])
+def test_bad_shortcut_checks_are_refused(bad: object) -> None:
+    from mobipulator.errors import InvalidValueError
+
+    with pytest.raises(InvalidValueError, match="shortcut_checks"):
+        SearchPlanner(shortcut_checks=bad)

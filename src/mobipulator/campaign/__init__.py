@@ -10,6 +10,11 @@ number of workers.
     spec = load_spec("spec.toml")
     run_campaign(spec, "results.parquet", make_backend(workers=4))
     table = load("results.parquet")          # a pyarrow.Table
+
+Modules: :mod:`.spec` (spec files), :mod:`.run` (one run as a pure function; the row
+statuses), :mod:`.backends` (serial, process pool, Dask), :mod:`.driver` (the runs a table
+lacks, written as they finish), :mod:`.table` (Parquet or CSV), :mod:`.report` (plots and a
+summary).
 """
 
 from mobipulator.campaign.backends import (
@@ -20,7 +25,14 @@ from mobipulator.campaign.backends import (
     make_backend,
 )
 from mobipulator.campaign.driver import CampaignSummary, Progress, run_campaign
-from mobipulator.campaign.run import STATUSES, WALL_TIME_COLUMNS, RunTask, all_tasks, run_task
+from mobipulator.campaign.run import (
+    STATUSES,
+    WALL_TIME_COLUMNS,
+    RowStatus,
+    RunTask,
+    all_tasks,
+    run_task,
+)
 from mobipulator.campaign.spec import (
     MODES,
     CampaignSpec,
@@ -40,6 +52,7 @@ __all__ = [
     "DaskBackend",
     "PoolBackend",
     "Progress",
+    "RowStatus",
     "RunTask",
     "SerialBackend",
     "all_tasks",
