@@ -11,8 +11,9 @@ survives blur better than any tag's cells. The procedure, all in the desk frame 
    each contour (nearest-side assignment, Huber weights).
 2. Edge profiles: every ``step_m`` along each side of the start rectangle (not within
    ``corner_gap_m`` of a corner, where blur rounds the edge), a profile of desk points across
-   the side, from outside in, is projected through the camera model (distortion included) and
-   sampled bilinearly. A profile is dropped where any of its points is hidden: behind the
+   the side, from outside in, ``reach_m / 2`` either way (``reach_m`` when a coarse start fails
+   at that), is projected through the camera model (distortion included) and sampled
+   bilinearly. A profile is dropped where any of its points is hidden: behind the
    robot's plate (the ray to the point passes through the plate rectangle at its height, grown
    by ``mask_margin_m`` for the wheels), on a desk tag or its white border, or outside the
    image. On each kept profile the edge is the first place, from outside, where the grey level
@@ -22,8 +23,8 @@ survives blur better than any tag's cells. The procedure, all in the desk frame 
    first rise from the desk is the paper's edge, not a line of text further in.
 3. A robust fit: the pose (x, y, theta) minimising the sum of Huber losses of the edge points'
    distances to their side's line, by iteratively reweighted Gauss-Newton (the Huber scale from
-   the points' median absolute deviation); then the profiles are taken again around the fitted
-   rectangle, with a shorter reach, and fitted again.
+   the points' median absolute deviation); then, while the fit still moves the pose, the
+   profiles are taken again around the fitted rectangle and fitted again.
 4. The test that refuses a wrong fit (null sheet and the reason): enough of the outline must be
    seen (inlier edge points over ``min_coverage`` of the perimeter), with inliers on both a long
    and a short side (x, y and theta determined), most of the visible profiles must agree
@@ -57,8 +58,8 @@ class OutlineOptions:
 
     Attributes:
         step_m: spacing of the edge profiles along the outline.
-        reach_m: half-length of a profile across the edge on the first pass (the start pose
-            may be this far off); the second pass reaches ``reach_m / 2``.
+        reach_m: half-length of a profile across the edge when a coarse start is far off
+            (the start may be this far off); otherwise ``reach_m / 2``.
         sample_m: spacing of the samples along a profile.
         corner_gap_m: no profile this close to a corner.
         min_contrast: [grey levels] paper minus desk below which a profile shows no edge.
