@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_numbers, is_finite_number
 from mobipulator.perception import _cv
 from mobipulator.perception.camera import Camera
 from mobipulator.perception.layout import Layout, TagSpec
@@ -80,16 +80,12 @@ class RenderOptions:
             raise InvalidValueError(
                 "render.sheet_print", self.sheet_print, f"one of {SHEET_PRINTS}"
             )
-        if not is_finite_number(self.wood_grain) or self.wood_grain < 0:
-            raise InvalidValueError("render.wood_grain", self.wood_grain, "a finite number >= 0")
         for name in ("desk_objects", "texture_seed"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise InvalidValueError(f"render.{name}", v, "an integer >= 0")
-        for name in ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px"):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(f"render.{name}", v, "a finite number >= 0")
+        blur = ("blur_sigma_px", "noise_sigma", "gradient", "motion_blur_px", "wood_grain")
+        check_numbers(self, blur, prefix="render.")
         if not is_finite_number(self.texture_px_per_m) or self.texture_px_per_m <= 0:
             raise InvalidValueError(
                 "render.texture_px_per_m", self.texture_px_per_m, "a finite number > 0"
