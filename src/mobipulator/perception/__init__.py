@@ -1,4 +1,5 @@
-"""Perception: the overhead camera sees the desk's, the robot's and the sheet's tags.
+"""Perception: the overhead camera sees the desk's and the robot's tags, and the sheet by its
+tags or its outline.
 
 Layers: it uses the state, geometry and robot modules below it and nothing above (control
 consumes its poses). OpenCV and pupil-apriltags are the optional ``[camera]`` extra: importing
@@ -10,6 +11,7 @@ this package never imports them; the first function that needs one does, and rai
 - :mod:`.detect`: tag detection (OpenCV ArucoDetector, pupil-apriltags), one corner order.
 - :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
 - :mod:`.tracker`: an image to a :class:`TrackResult`.
+- :mod:`.sheet_outline`: the sheet's rectangle fitted to its edges (no tags on it).
 - :mod:`.render`: the synthetic camera.
 - :mod:`.calibrate`: intrinsics from ChArUco photos; :mod:`.markers`: printable tags;
   :mod:`.overlay`: what the tracker found drawn on the frame; :mod:`.sources`: image, video or
