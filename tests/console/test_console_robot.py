@@ -5,9 +5,11 @@ the STOP confirmed; a page that goes away mid-run stops it within 0.5 s."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -23,38 +25,50 @@ CORE_DIR = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
 
 
 @pytest.fixture(scope="module")
-def robot(tmp_path_factory: pytest.TempPathFactory, scenario_file: Path):
-    from mobipulator.console.robot import RobotWorld
-    from mobipulator.console.session import Console, ConsoleConfig
-    from mobipulator.hardware.virtual_world import VirtualWorld
+def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     from mobipulator.hardware import firmware
-    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
-    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
-    from mobipulator.scenario import load_scenario
 
     missing = [t for t in ("avr-gcc", "avr-g++", "make", "gcc") if shutil.which(t) is None]
     missing += [str(p) for p in (SIM_HEADER, CORE_DIR) if not p.exists()]
     if missing:
         skip_or_fail(f"missing {', '.join(missing)} (install with `make system-deps`)")
     build = tmp_path_factory.mktemp("firmware")
-    elf = firmware.build(build).elf_path
-    library = firmware.build_simulator_library(build)
+    return firmware.build(build).elf_path, firmware.build_simulator_library(build)
+
+
+@contextmanager
+def console_on_virtual_robot(firmware_files, scenario_file: Path, faults=()):
+    """A console (served in this process) driving the virtual robot: (server, world, stops)."""
+    from mobipulator.console.robot import RobotWorld
+    from mobipulator.console.session import Console, ConsoleConfig
+    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+    from mobipulator.hardware.virtual_world import VirtualWorld
+    from mobipulator.scenario import load_scenario
+
+    elf, library = firmware_files
     servos = ServoModelSettings()
     calibration = model_servo_calibration(servos)
     sc = load_scenario(scenario_file)
-    vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True).start()
+    vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True, faults=faults).start()
     link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
     link.connect()
     world = RobotWorld(link, calibration, vw.feed, port=vw.port, truth=vw.truth)
     data = tomllib.loads(scenario_file.read_text())
-    console = Console(data, str(scenario_file), ConsoleConfig(robot=world))
-    server = InProcessServer(console)
-    stops = tuple(int(x) for x in calibration.stop_pulses_us)
-    yield server, vw, stops
-    server.close()
-    link.close()
-    vw.close()
+    server = InProcessServer(Console(data, str(scenario_file), ConsoleConfig(robot=world)))
+    try:
+        yield server, vw, tuple(int(x) for x in calibration.stop_pulses_us)
+    finally:
+        server.close()
+        link.close()
+        vw.close()
     assert vw.error is None and vw.bridge.error is None
+
+
+@pytest.fixture(scope="module")
+def robot(firmware_files, scenario_file: Path):
+    with console_on_virtual_robot(firmware_files, scenario_file) as made:
+        yield made
 
 
 def start_run(server, vw, client: str) -> None:
@@ -92,6 +106,9 @@ def test_stop_on_the_robot_is_confirmed_within_100_ms_on_the_board_clock(robot) 
     time.sleep(0.2)
     assert not vw.speeds().any()
     assert any("STOP confirmed in" in e["text"] for e in st["log"])
+    code, log, _ = server.request("GET", "/api/run/log.jsonl")
+    kinds = {json.loads(line)["kind"] for line in log.splitlines()}
+    assert code == 200 and {"command", "measurement", "note", "result"} <= kinds
     server.ok("POST", "/api/control", {"action": "release"}, client="robot-page")
 
 
@@ -108,3 +125,19 @@ def test_a_page_that_goes_away_mid_run_stops_the_robot_within_half_a_second(robo
     assert back_at_stop(vw, stops, t_board) <= 0.5
     time.sleep(0.2)
     assert not np.any(vw.speeds())
+
+
+def test_a_board_reset_mid_run_is_a_banner_and_the_robot_ends_stopped(
+    firmware_files, scenario_file
+) -> None:
+    with console_on_virtual_robot(firmware_files, scenario_file, (("reset", 0.6),)) as made:
+        server, vw, stops = made
+        server.ok("POST", "/api/control", {"action": "take"})
+        server.ok("POST", "/api/go", {})
+        st = server.wait_status("stopped", "failed", "done", timeout_s=30)
+        assert st["status"] == "failed"
+        assert st["message"].startswith("the board reset (external reset"), st["message"]
+        assert st["message"].endswith(f"STOP confirmed, pulses {list(stops)} us")
+        time.sleep(0.2)
+        assert not vw.speeds().any()
+        assert server.request("GET", "/api/status")[0] == 200  # the console is still up

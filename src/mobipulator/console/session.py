@@ -687,7 +687,12 @@ class Console:
             self._finish_failed(f"the robot run failed: {exc}")
             return
         result = outcome.result
+        self.run_log = stream.getvalue()
         self._finish(sc, result, [float(v) for v in result.goal_error], None, float(result.time_s))
+        with self.lock:  # however it ended, the robot was stopped and the STOP confirmed
+            pulses = list(outcome.stop_status.pulse_us)
+            self.message = f"{self.message}; STOP confirmed, pulses {pulses} us"
+            self._bump()
 
     def _finish_failed(self, message: str) -> None:
         with self.lock:
