@@ -188,6 +188,10 @@ def test_plan_draw_scrub_go_done_equals_the_library_run(page, server, scenario_f
     plan = Plan.from_dict(doc["plan"])
     assert doc["duration_s"] == pytest.approx(plan.duration)
     page.wait_for_selector("[data-testid=plan-segment]")
+    tube = page.locator("[data-testid=plan-tube]")
+    assert float(tube.get_attribute("stroke-width")) == pytest.approx(
+        2 * ExecutorOptions().tube_position_m
+    )
     assert page.locator("[data-testid=plan-segment]").count() >= 1
     # The plan's last sample is the planner's end: the sheet at its goal.
     end = doc["samples"]["sheet"][-1]

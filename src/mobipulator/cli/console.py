@@ -108,6 +108,13 @@ def _robot_world(
         return None, lambda: None
     if args.sim:
         raise InvalidValueError("--sim", True, "either --sim or --port, not both")
+    if args.open_loop:
+        raise InvalidValueError(
+            "--open-loop",
+            True,
+            "simulation only: on the robot the console runs closed loop through the camera "
+            "(`mobipulator robot run PLAN` streams a plan open loop)",
+        )
     if args.layout is None or args.device is None:
         raise InvalidValueError(
             "--port", args.port, "--layout CAMERA.toml and --device N with it (the camera)"

@@ -386,6 +386,7 @@ class Console:
                 "planner": self.planner_name(),
                 "time_budget": self.time_budget(),
                 "progress": progress,
+                "tube_m": self.executor_options().tube_position_m,
                 "plan_version": self.plan_version,
                 "has_plan": self.plan_doc is not None,
                 "run_version": self.run_version,

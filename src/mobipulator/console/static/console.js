@@ -179,6 +179,9 @@
       $("scrub-time").textContent = ""; return;
     }
     const sm = pl.samples;
+    // The tube around the plan (the executor plans again when the sheet leaves it).
+    el("polyline", { class: "plan-tube", points: pts(sm.sheet), "stroke-width": 2 * st.tube_m,
+      "data-testid": "plan-tube" }, g);
     let start = 0;
     for (let i = 1; i <= sm.t.length; i++) {
       if (i === sm.t.length || sm.segment[i] !== sm.segment[start]) {
