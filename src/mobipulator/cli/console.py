@@ -15,8 +15,9 @@ from typing import Any
 
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
+from mobipulator.cli.robot_common import add_stop_band
+from mobipulator.control.sensor import SENSORS
 from mobipulator.errors import InvalidValueError, MissingDependencyError
-from mobipulator.hardware.driver import DEFAULT_STOP_BAND_US
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
@@ -27,12 +28,6 @@ from mobipulator.scenario import (
 
 #: --speed: world seconds per wall second in simulation.
 SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
-
-
-def _band_arg(text: str) -> tuple[int, int]:
-    from mobipulator.cli.robot import _band_arg as band
-
-    return band(text)
 
 
 def _port_number(text: str) -> int:
@@ -81,6 +76,7 @@ def cmd_console(args: argparse.Namespace) -> int:
         planner=args.planner,
         time_budget=args.time_budget,
         open_loop=args.open_loop,
+        camera=args.camera,
     )
     console = Console(data, source, config)
     try:
@@ -123,16 +119,16 @@ def _robot_world(
         raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
     if not Path(args.layout).is_file():
         raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
-    from mobipulator.cli.robot import _calibration, _connected, _stops
     from mobipulator.cli.robot_closed import open_camera
+    from mobipulator.cli.robot_common import calibration_from_args, connected, stop_pulses
     from mobipulator.console.robot import RobotWorld
 
-    calibration = _calibration(args)
-    _stops(args, calibration)
+    calibration = calibration_from_args(args)
+    stop_pulses(args, calibration)
     scenario = scenario_from_dict(data, source)
     args.detector, args.camera_delay, args.log = "opencv", 0.0, None
     sensor, close_camera = open_camera(args, scenario)
-    connection = _connected(args)
+    connection = connected(args)
     try:
         link = connection.__enter__()
     except BaseException:
@@ -172,7 +168,15 @@ def register(sub: Any) -> None:
         "--physics",
         choices=PHYSICS_MODELS,
         default=None,
-        help="the simulated world (default the scenario's [physics] model)",
+        help="the simulated world (default the scenario's [physics] model): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
+    )
+    p.add_argument(
+        "--camera",
+        choices=SENSORS,
+        default="sim",
+        help="the simulated camera of a closed-loop run (default sim): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
     )
     p.add_argument(
         "--speed",
@@ -220,13 +224,7 @@ def register(sub: Any) -> None:
         metavar="S",
         help="with --port: how long to wait for the board's READY banner, s (default 3)",
     )
-    p.add_argument(
-        "--stop-band",
-        type=_band_arg,
-        default=DEFAULT_STOP_BAND_US,
-        metavar="LOW,HIGH",
-        help="with --port: stop pulses accepted, us (as robot run-closed)",
-    )
+    add_stop_band(p)
     p.add_argument(
         "--host",
         default="127.0.0.1",
