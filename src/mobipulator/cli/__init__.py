@@ -7,7 +7,8 @@ Modules, one per group of commands (:data:`COMMANDS` maps each command to its mo
 imported only when the command runs): :mod:`.core` (validate, simulate, info, demo),
 :mod:`.plan`, :mod:`.run`, :mod:`.view`, :mod:`.campaign`, :mod:`.camera` (track, markers,
 camera), :mod:`.firmware`, :mod:`.robot` (calibrate, robot) with :mod:`.robot_closed` (robot
-run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.common` (what every command
+run-closed) and :mod:`.robot_common` (their shared flags), :mod:`.console` (the browser
+console); :mod:`.common` (what every command
 shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulator.cli``).
 """
 
