@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from console_support import InProcessServer
+from console_support import InProcessServer, wait_js
 from websockets.sync.client import connect
 
 from mobipulator.hardware.simavr import F_CPU_HZ
@@ -92,24 +92,52 @@ def back_at_stop(vw, stops, after_s: float) -> float:
     return latest - after_s
 
 
-def test_stop_on_the_robot_is_confirmed_within_100_ms_on_the_board_clock(robot) -> None:
+def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
+    robot, browser
+) -> None:
     server, vw, stops = robot
-    start_run(server, vw, "robot-page")
-    t_board = vw.uno.time_s
-    server.ok("POST", "/api/stop", {}, client="someone-else")  # Stop needs no control
-    st = server.wait_status("stopped", "failed", "done", timeout_s=20)
-    assert st["status"] == "stopped", st["message"]
-    assert back_at_stop(vw, stops, t_board) <= 0.100
-    stop = st["stop"]
-    assert stop["stop_pulses_us"] == list(stops)
-    assert stop["confirmed_ms"] < 1000.0  # shown on the page; its figure is in BENCHMARKS.md
-    time.sleep(0.2)
-    assert not vw.speeds().any()
-    assert any("STOP confirmed in" in e["text"] for e in st["log"])
-    code, log, _ = server.request("GET", "/api/run/log.jsonl")
-    kinds = {json.loads(line)["kind"] for line in log.splitlines()}
-    assert code == 200 and {"command", "measurement", "note", "result"} <= kinds
-    server.ok("POST", "/api/control", {"action": "release"}, client="robot-page")
+    page = browser.new_page(viewport={"width": 1200, "height": 800})
+    try:
+        page.goto(server.url)
+        page.wait_for_selector("[data-testid=run-status]:text-is('idle')")
+        wait_js(page, "document.querySelector('#control').textContent.startsWith('you')")
+        assert "robot" in page.locator("[data-testid=world]").text_content()
+        page.click("[data-testid=go-button]")
+        server.wait_for(lambda: vw.speeds().any(), 30, "the wheels turning", period_s=0.01)
+        # The page notes when the click reaches the button (wall clock, as time.time()).
+        page.evaluate(
+            "document.querySelector('[data-testid=stop-button]').addEventListener('click',"
+            " () => { window.stopClickedAt = Date.now(); }, {capture: true})"
+        )
+        time.sleep(0.3)
+        wall0, board0 = time.time(), vw.uno.time_s
+        page.click("[data-testid=stop-button]")
+        st = server.wait_status("stopped", "failed", "done", timeout_s=20)
+        wall1, board1 = time.time(), vw.uno.time_s
+        assert st["status"] == "stopped", st["message"]
+        # The board's time of the click, from the wall clock (the simulated Uno is paced to it;
+        # interpolated between two readings, in case it lags under load).
+        clicked = page.evaluate("window.stopClickedAt") / 1000.0
+        t_board = board0 + (clicked - wall0) * (board1 - board0) / (wall1 - wall0)
+        assert board0 <= t_board <= board1
+        assert back_at_stop(vw, stops, t_board) <= 0.100
+        stop = st["stop"]
+        assert stop["stop_pulses_us"] == list(stops)
+        # The confirmation and its time are shown on the page.
+        page.wait_for_selector("[data-testid=result]:has-text('STOP confirmed in')")
+        shown = page.locator("[data-testid=result]").text_content()
+        assert f"STOP confirmed in {stop['confirmed_ms']:.0f} ms" in shown
+        assert (
+            "port" not in shown and vw.port in page.locator("[data-testid=run-info]").text_content()
+        )
+        time.sleep(0.2)
+        assert not vw.speeds().any()
+        code, log, _ = server.request("GET", "/api/run/log.jsonl")
+        kinds = {json.loads(line)["kind"] for line in log.splitlines()}
+        assert code == 200 and {"command", "measurement", "note", "result"} <= kinds
+    finally:
+        page.close()
+    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
 
 
 def test_a_page_that_goes_away_mid_run_stops_the_robot_within_half_a_second(robot) -> None:
