@@ -16,6 +16,7 @@ from typing import Any
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.cli.robot_common import add_stop_band
+from mobipulator.control.sensor import SENSORS
 from mobipulator.errors import InvalidValueError, MissingDependencyError
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
@@ -75,6 +76,7 @@ def cmd_console(args: argparse.Namespace) -> int:
         planner=args.planner,
         time_budget=args.time_budget,
         open_loop=args.open_loop,
+        camera=args.camera,
     )
     console = Console(data, source, config)
     try:
@@ -102,6 +104,13 @@ def _robot_world(
         return None, lambda: None
     if args.sim:
         raise InvalidValueError("--sim", True, "either --sim or --port, not both")
+    if args.open_loop:
+        raise InvalidValueError(
+            "--open-loop",
+            True,
+            "simulation only: on the robot the console runs closed loop through the camera "
+            "(`mobipulator robot run PLAN` streams a plan open loop)",
+        )
     if args.layout is None or args.device is None:
         raise InvalidValueError(
             "--port", args.port, "--layout CAMERA.toml and --device N with it (the camera)"
@@ -159,7 +168,15 @@ def register(sub: Any) -> None:
         "--physics",
         choices=PHYSICS_MODELS,
         default=None,
-        help="the simulated world (default the scenario's [physics] model)",
+        help="the simulated world (default the scenario's [physics] model): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
+    )
+    p.add_argument(
+        "--camera",
+        choices=SENSORS,
+        default="sim",
+        help="the simulated camera of a closed-loop run (default sim): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
     )
     p.add_argument(
         "--speed",
