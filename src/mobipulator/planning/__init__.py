@@ -5,8 +5,8 @@
   :mod:`.budget`: wall-clock or work budgets (the same plan at any load);
 - the search planner: :mod:`.search` (Hybrid A* over carries and regrasps) and its parts:
   :mod:`.primitives`, :mod:`.grasps`, :mod:`.motion_check`, :mod:`.sheet_track`,
-  :mod:`.sheet_search`, :mod:`.metrics` (costs and weights); :mod:`.warm` (warm-started
-  replans);
+  :mod:`.sheet_search`, :mod:`.metrics` (costs and weights); :mod:`.shortcut` (the plan
+  shortcut pass); :mod:`.warm` (warm-started replans);
 - the seed paper's policy: :mod:`.seed_policy`, :mod:`.seed_path`, :mod:`.seed_maneuvers`;
 - shared: :mod:`.feasibility`, :mod:`.reachability` (infeasible at once),
   :mod:`.reeds_shepp`, :mod:`.reeds_shepp_batch`, :mod:`.reeds_shepp_words` (the Reeds-Shepp
