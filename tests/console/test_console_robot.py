@@ -5,14 +5,16 @@ the STOP confirmed; a page that goes away mid-run stops it within 0.5 s."""
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
-from console_support import InProcessServer
+from console_support import InProcessServer, wait_js
 from websockets.sync.client import connect
 
 from mobipulator.hardware.simavr import F_CPU_HZ
@@ -23,38 +25,50 @@ CORE_DIR = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
 
 
 @pytest.fixture(scope="module")
-def robot(tmp_path_factory: pytest.TempPathFactory, scenario_file: Path):
-    from mobipulator.console.robot import RobotWorld
-    from mobipulator.console.session import Console, ConsoleConfig
+def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     from mobipulator.hardware import firmware
-    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
-    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
-    from mobipulator.hardware.virtual_world import VirtualWorld
-    from mobipulator.scenario import load_scenario
 
     missing = [t for t in ("avr-gcc", "avr-g++", "make", "gcc") if shutil.which(t) is None]
     missing += [str(p) for p in (SIM_HEADER, CORE_DIR) if not p.exists()]
     if missing:
         skip_or_fail(f"missing {', '.join(missing)} (install with `make system-deps`)")
     build = tmp_path_factory.mktemp("firmware")
-    elf = firmware.build(build).elf_path
-    library = firmware.build_simulator_library(build)
+    return firmware.build(build).elf_path, firmware.build_simulator_library(build)
+
+
+@contextmanager
+def console_on_virtual_robot(firmware_files, scenario_file: Path, faults=()):
+    """A console (served in this process) driving the virtual robot: (server, world, stops)."""
+    from mobipulator.console.robot import RobotWorld
+    from mobipulator.console.session import Console, ConsoleConfig
+    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+    from mobipulator.hardware.virtual_world import VirtualWorld
+    from mobipulator.scenario import load_scenario
+
+    elf, library = firmware_files
     servos = ServoModelSettings()
     calibration = model_servo_calibration(servos)
     sc = load_scenario(scenario_file)
-    vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True).start()
+    vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True, faults=faults).start()
     link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
     link.connect()
     world = RobotWorld(link, calibration, vw.feed, port=vw.port, truth=vw.truth)
     data = tomllib.loads(scenario_file.read_text())
-    console = Console(data, str(scenario_file), ConsoleConfig(robot=world))
-    server = InProcessServer(console)
-    stops = tuple(int(x) for x in calibration.stop_pulses_us)
-    yield server, vw, stops
-    server.close()
-    link.close()
-    vw.close()
+    server = InProcessServer(Console(data, str(scenario_file), ConsoleConfig(robot=world)))
+    try:
+        yield server, vw, tuple(int(x) for x in calibration.stop_pulses_us)
+    finally:
+        server.close()
+        link.close()
+        vw.close()
     assert vw.error is None and vw.bridge.error is None
+
+
+@pytest.fixture(scope="module")
+def robot(firmware_files, scenario_file: Path):
+    with console_on_virtual_robot(firmware_files, scenario_file) as made:
+        yield made
 
 
 def start_run(server, vw, client: str) -> None:
@@ -78,21 +92,52 @@ def back_at_stop(vw, stops, after_s: float) -> float:
     return latest - after_s
 
 
-def test_stop_on_the_robot_is_confirmed_within_100_ms_on_the_board_clock(robot) -> None:
+def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
+    robot, browser
+) -> None:
     server, vw, stops = robot
-    start_run(server, vw, "robot-page")
-    t_board = vw.uno.time_s
-    server.ok("POST", "/api/stop", {}, client="someone-else")  # Stop needs no control
-    st = server.wait_status("stopped", "failed", "done", timeout_s=20)
-    assert st["status"] == "stopped", st["message"]
-    assert back_at_stop(vw, stops, t_board) <= 0.100
-    stop = st["stop"]
-    assert stop["stop_pulses_us"] == list(stops)
-    assert stop["confirmed_ms"] < 1000.0  # shown on the page; its figure is in BENCHMARKS.md
-    time.sleep(0.2)
-    assert not vw.speeds().any()
-    assert any("STOP confirmed in" in e["text"] for e in st["log"])
-    server.ok("POST", "/api/control", {"action": "release"}, client="robot-page")
+    page = browser.new_page(viewport={"width": 1200, "height": 800})
+    try:
+        page.goto(server.url)
+        page.wait_for_selector("[data-testid=run-status]:text-is('idle')")
+        wait_js(page, "document.querySelector('#control').textContent.startsWith('you')")
+        assert "robot" in page.locator("[data-testid=world]").text_content()
+        page.click("[data-testid=go-button]")
+        server.wait_for(lambda: vw.speeds().any(), 30, "the wheels turning", period_s=0.01)
+        # The page notes when the click reaches the button (wall clock, as time.time()).
+        page.evaluate(
+            "document.querySelector('[data-testid=stop-button]').addEventListener('click',"
+            " () => { window.stopClickedAt = Date.now(); }, {capture: true})"
+        )
+        time.sleep(0.3)
+        wall0, board0 = time.time(), vw.uno.time_s
+        page.click("[data-testid=stop-button]")
+        st = server.wait_status("stopped", "failed", "done", timeout_s=20)
+        wall1, board1 = time.time(), vw.uno.time_s
+        assert st["status"] == "stopped", st["message"]
+        # The board's time of the click, from the wall clock (the simulated Uno is paced to it;
+        # interpolated between two readings, in case it lags under load).
+        clicked = page.evaluate("window.stopClickedAt") / 1000.0
+        t_board = board0 + (clicked - wall0) * (board1 - board0) / (wall1 - wall0)
+        assert board0 <= t_board <= board1
+        assert back_at_stop(vw, stops, t_board) <= 0.100
+        stop = st["stop"]
+        assert stop["stop_pulses_us"] == list(stops)
+        # The confirmation and its time are shown on the page.
+        page.wait_for_selector("[data-testid=result]:has-text('STOP confirmed in')")
+        shown = page.locator("[data-testid=result]").text_content()
+        assert f"STOP confirmed in {stop['confirmed_ms']:.0f} ms" in shown
+        assert (
+            "port" not in shown and vw.port in page.locator("[data-testid=run-info]").text_content()
+        )
+        time.sleep(0.2)
+        assert not vw.speeds().any()
+        code, log, _ = server.request("GET", "/api/run/log.jsonl")
+        kinds = {json.loads(line)["kind"] for line in log.splitlines()}
+        assert code == 200 and {"command", "measurement", "note", "result"} <= kinds
+    finally:
+        page.close()
+    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
 
 
 def test_a_page_that_goes_away_mid_run_stops_the_robot_within_half_a_second(robot) -> None:
@@ -108,3 +153,19 @@ def test_a_page_that_goes_away_mid_run_stops_the_robot_within_half_a_second(robo
     assert back_at_stop(vw, stops, t_board) <= 0.5
     time.sleep(0.2)
     assert not np.any(vw.speeds())
+
+
+def test_a_board_reset_mid_run_is_a_banner_and_the_robot_ends_stopped(
+    firmware_files, scenario_file
+) -> None:
+    with console_on_virtual_robot(firmware_files, scenario_file, (("reset", 0.6),)) as made:
+        server, vw, stops = made
+        server.ok("POST", "/api/control", {"action": "take"})
+        server.ok("POST", "/api/go", {})
+        st = server.wait_status("stopped", "failed", "done", timeout_s=30)
+        assert st["status"] == "failed"
+        assert st["message"].startswith("the board reset (external reset"), st["message"]
+        assert st["message"].endswith(f"STOP confirmed, pulses {list(stops)} us")
+        time.sleep(0.2)
+        assert not vw.speeds().any()
+        assert server.request("GET", "/api/status")[0] == 200  # the console is still up

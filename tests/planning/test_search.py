@@ -10,6 +10,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -238,14 +239,20 @@ def test_bad_options_and_budget_are_refused() -> None:
 
 @pytest.mark.parametrize("name", ["a4-corner", "a5-edge", "fig7-sweep"])
 def test_high_reversal_weight_gives_no_more_reversals(name: str) -> None:
+    # The search's weights steer the search (the shortcut pass off: it shortens each plan by
+    # its own weights, from wherever the search left it).
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    base = SearchPlanner().plan(sc, time_budget=5.0)
-    res = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    base = SearchPlanner(shortcut_checks=0).plan(sc, time_budget=5.0)
+    res = SearchPlanner(weights={"reversal": 50.0}, shortcut_checks=0).plan(sc, time_budget=5.0)
     assert base.succeeded and res.succeeded
     assert_valid(sc, res)
     m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
     m = plan_metrics(res.plan, sc.robot_start, sc.shape_start)
     assert m.reversals <= m0.reversals
+    # With the pass on, the high weight keeps it from adding any reversal.
+    short = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    assert_valid(sc, short)
+    assert plan_metrics(short.plan, sc.robot_start, sc.shape_start).reversals <= m.reversals
 
 
 def test_high_rotation_weight_turns_the_robot_less() -> None:
@@ -373,3 +380,28 @@ def test_validator_obstacle_bounds_are_lower_bounds_and_exact_when_close() -> No
     close = exact < 0.02
     assert close.sum() > 100
     np.testing.assert_allclose(bound[close], exact[close], atol=1e-12)
+
+
+def test_stages_run_in_turn_behind_one_interface(monkeypatch: pytest.MonkeyPatch) -> None:
+    from mobipulator.planning import search as search_module
+    from mobipulator.planning.hard_tasks import hard_task
+
+    calls: list[tuple[int, float, float]] = []
+
+    class Probe(search_module.Stage):
+        name = "probe"
+
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.level, run_.deadline, level.step))
+            return None
+
+    stages = (search_module.Forward(0, 0.2), Probe(1, 0.5), Probe(2, 1.0))
+    monkeypatch.setattr(search_module, "_STAGES", stages)
+    sc = hard_task(1, "small-witness").scenario  # the first level runs out of states here
+    res = SearchPlanner().plan(sc, time_budget=2.0)
+    assert res.status is PlanningStatus.APPROXIMATE
+    assert "search stages tried: forward 0, probe 1, probe 2" in res.reason
+    assert [c[0] for c in calls] == [1, 2]
+    assert calls[0][1] < calls[1][1]  # each until its share of the search time
+    o = SearchPlanner().options
+    assert [c[2] for c in calls] == [0.5 * o.step_length, 0.25 * o.step_length]
