@@ -9,9 +9,10 @@ Measures, in one run:
    against the peer: the bare ``Physics.step`` of the same model on the same actions (the
    floor the environment's own work - constraints, reward, observation - adds to). Goal:
    >= 2,000 env steps/s with the friction physics;
-2. the baseline agents (``mobipulator.gym.agents.PlannerAgent``: the search planner and the seed
-   paper's policy, each followed with the executor's tracking law) over seeded episodes of
-   drawn tasks, both physics: success rate, mean return, violations, episodes without a plan.
+2. the baseline agents (``mobipulator.gym.agents.PlannerAgent``: the search planner with the
+   executor's options, the same without its shortcut pass, and the seed paper's policy, each
+   followed with the executor's tracking law) over seeded episodes of drawn tasks, both
+   physics: success rate, mean return, violations, episodes without a plan.
 """
 
 from __future__ import annotations
@@ -93,16 +94,22 @@ def main(argv: list[str] | None = None) -> int:
         "steps | CPU s |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, n in (("search", args.episodes), ("seed", args.seed_episodes)):
+    agents = (
+        ("search", "search", {}, args.episodes),
+        ("search, no shortcut", "search", {"shortcut_checks": 0}, args.episodes),
+        ("seed", "seed", {}, args.seed_episodes),
+    )
+    for label, planner, options, n in agents:
         if n <= 0:
             continue
         for model in ("ideal", "friction"):
             env = gymnasium.make(ENV_ID, physics=model)
             t0 = time.process_time()
-            ev = evaluate(env, PlannerAgent(name), list(range(n)))
+            agent = PlannerAgent(planner, label=label, **options)
+            ev = evaluate(env, agent, list(range(n)))
             cpu = time.process_time() - t0
             print(
-                f"| {name} | {model} | {ev.episodes} | {100 * ev.success_rate:.0f} % | "
+                f"| {label} | {model} | {ev.episodes} | {100 * ev.success_rate:.0f} % | "
                 f"{ev.mean_return:.1f} | {ev.violations} | {ev.no_plan} | {ev.steps} | "
                 f"{cpu:.1f} |"
             )

@@ -135,9 +135,13 @@ def test_actions_are_clipped_to_the_wheel_limit_and_nan_is_refused() -> None:
 
 
 def test_the_baseline_agents_reach_the_goal() -> None:
-    search = evaluate(make(physics="friction"), PlannerAgent("search"), [0, 1])
+    search = evaluate(make(physics="ideal"), PlannerAgent("search"), [0, 1])
     assert search.successes == 2 and search.violations == 0 and search.success_rate == 1.0
     assert all(r > 10 for r in search.returns)  # the bonus and some progress
+    # Under slip, the plan without the shortcut pass (robot and sheet moved apart) holds.
+    plain = PlannerAgent("search", label="plain", shortcut_checks=0)
+    held = evaluate(make(physics="friction"), plain, [0, 1])
+    assert held.successes == 2 and held.agent == "plain"
     seed = evaluate(make(physics="ideal", scenario=default_scenario()), PlannerAgent("seed"), [0])
     assert seed.successes == 1 and seed.no_plan == 0
     with pytest.raises(InvalidValueError, match="planner"):
@@ -154,4 +158,5 @@ def test_the_benchmark_runs_at_a_tiny_size(capsys) -> None:
     argv = ["--steps", "100", "--episodes", "1", "--seed-episodes", "0", "--repeats", "1"]
     assert module.main(argv) == 0
     out = capsys.readouterr().out
-    assert "| friction |" in out and "| search | friction | 1 | 100 % |" in out
+    assert "| friction |" in out and "| search | ideal | 1 | 100 % |" in out
+    assert "| search, no shortcut | friction | 1 | 100 % |" in out

@@ -53,17 +53,25 @@ class PlannerAgent:
             many seconds, under its wall-clock cap: :func:`~mobipulator.control.executor.
             plan_budget`).
         tracking: correct the plan's speeds from the observation (False: the plan open loop).
-        options: the planner's options; by default the closed-loop executor's
+        label: the agent's name in an :class:`Evaluation` (default the planner's).
+        options: the planner's options, over the closed-loop executor's
             (:func:`~mobipulator.control.executor.planner_options`; for "search": wider carry
-            arcs, which skid less, and a speed margin for the feedback).
+            arcs, which skid less, and a speed margin for the feedback). ``shortcut_checks=0``
+            keeps the search planner's plan unshortened: its shortcuts move robot and sheet
+            together, which the friction model skids on (docs/gym.md).
     """
 
     def __init__(
-        self, planner: str = "search", budget_s: float = 5.0, tracking: bool = True, **options: Any
+        self,
+        planner: str = "search",
+        budget_s: float = 5.0,
+        tracking: bool = True,
+        label: str | None = None,
+        **options: Any,
     ) -> None:
         executor = ExecutorOptions(planner_name=planner)  # refuses an unknown planner
-        self.name = planner
-        self.planner = make_planner(planner, **(options or planner_options(executor)))
+        self.name = label or planner
+        self.planner = make_planner(planner, **{**planner_options(executor), **options})
         # Planned in work units as the executor plans (the same plan at any load).
         self.wall_s, self.work = plan_budget(executor, float(budget_s))
         self.margin_m = executor.plan_margin_m
