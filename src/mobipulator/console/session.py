@@ -83,6 +83,8 @@ class ConsoleConfig:
         planner: a registered planner's name; None: the scenario's [planner] name, else search.
         time_budget: [s] planning budget; None: the scenario's, else 5 s.
         open_loop: stream the plan without feedback (closed loop through the camera otherwise).
+        camera: the simulated camera, a name of the sensor registry
+            (:data:`mobipulator.control.sensor.SENSORS`).
         robot: the robot world (:class:`mobipulator.console.robot.RobotWorld`); None:
             simulation.
     """
@@ -92,6 +94,7 @@ class ConsoleConfig:
     planner: str | None = None
     time_budget: float | None = None
     open_loop: bool = False
+    camera: str = "sim"
     robot: Any = None
 
 
@@ -386,6 +389,7 @@ class Console:
                 "planner": self.planner_name(),
                 "time_budget": self.time_budget(),
                 "progress": progress,
+                "tube_m": self.executor_options().tube_position_m,
                 "plan_version": self.plan_version,
                 "has_plan": self.plan_doc is not None,
                 "run_version": self.run_version,
@@ -641,7 +645,7 @@ class Console:
     def _run_sim(self, sc: Scenario, plan: Any) -> None:
         from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
         from mobipulator.control.result import sheet_goal_error
-        from mobipulator.control.sensor import SimulatedCamera
+        from mobipulator.control.sensor import SENSORS
         from mobipulator.sim import physics_for
 
         options = self.executor_options()
@@ -657,7 +661,8 @@ class Console:
                 except RunStopped:
                     pass  # the open loop has no safe-stop path of its own: the world stood
             else:
-                sensor = SensorTap(SimulatedCamera(world, sc.sensing), self.show_measurement)
+                camera = SENSORS.load(self.config.camera)(sc, world)
+                sensor = SensorTap(camera, self.show_measurement)
                 result = run_closed_loop(sc, world, sensor, options, plan)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
@@ -687,7 +692,12 @@ class Console:
             self._finish_failed(f"the robot run failed: {exc}")
             return
         result = outcome.result
+        self.run_log = stream.getvalue()
         self._finish(sc, result, [float(v) for v in result.goal_error], None, float(result.time_s))
+        with self.lock:  # however it ended, the robot was stopped and the STOP confirmed
+            pulses = list(outcome.stop_status.pulse_us)
+            self.message = f"{self.message}; STOP confirmed, pulses {pulses} us"
+            self._bump()
 
     def _finish_failed(self, message: str) -> None:
         with self.lock:
