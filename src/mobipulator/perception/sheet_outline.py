@@ -437,7 +437,7 @@ class OutlineFitter:
             near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
             if near_side.sum() < 8:
                 break
-            pose, _, _, _ = self._irls(
+            pose, _, _ = self._irls(
                 pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
             )
         return pose
@@ -485,11 +485,10 @@ class OutlineFitter:
             pts, sides, visible = self.edge_points(gray, intrinsics, camera, occluders, pose, reach)
             if len(pts) < 2 * opts.min_side_points:
                 return self._refused(
-                    pose,
                     f"only {len(pts)} of {visible} visible edge profiles show an edge "
                     f"(paper lighter than the desk by {opts.min_contrast:.0f} grey levels)",
                 )
-            new, resid, _, cov = self._irls(pts, sides, pose, iterations=6)
+            new, resid, cov = self._irls(pts, sides, pose, iterations=6)
             fit = self._judge(new, pts, sides, resid, cov, visible)
             if fit.pose is None:
                 return fit
@@ -505,7 +504,7 @@ class OutlineFitter:
         assert fit is not None
         return fit
 
-    def _refused(self, pose: FloatArray, why: str) -> OutlineFit:
+    def _refused(self, why: str) -> OutlineFit:
         return OutlineFit(None, f"sheet outline: {why}", self.symmetry)
 
     def profile_bases(self, pose: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -636,52 +635,39 @@ class OutlineFitter:
         pose: FloatArray,
         iterations: int,
         min_sigma: float = 2e-4,
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Huber-weighted Gauss-Newton of the point-to-side distances; returns the pose, the
-        residuals (N,) [m], the weights (N,) and the (3, 3) covariance of the pose."""
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Huber-weighted Gauss-Newton of the point-to-side distances (the Huber scale 1.345
+        times the residuals' robust standard deviation, at least ``min_sigma`` [m]); returns
+        the pose, the residuals (N,) [m] and the (3, 3) covariance of the pose (from the
+        inliers' scatter)."""
         n0 = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])[sides]
         half = 0.5 * self.size
         h = np.where(sides % 2 == 0, half[0], half[1])
         x = np.asarray(pose, dtype=float).copy()
-        w = np.ones(len(pts))
-        r = np.zeros(len(pts))
-        cov = np.full((3, 3), np.inf)
-        for it in range(iterations + 1):
-            R = se2.rotation(float(x[2]))
-            n = n0 @ R.T
-            d = pts - x[:2]
-            r = np.sum(n * d, axis=1) - h
-            if it == iterations:
-                break
+        r, J = _side_residuals(pts, n0, h, x)
+        for _ in range(iterations):
             mad = float(np.median(np.abs(r - np.median(r))))
-            sigma = max(1.4826 * mad, min_sigma)
-            k = 1.345 * sigma
+            k = 1.345 * max(1.4826 * mad, min_sigma)
             a = np.abs(r)
             w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-            J = np.column_stack([-n[:, 0], -n[:, 1], np.sum(n[:, ::-1] * [-1.0, 1.0] * d, axis=1)])
             JW = J * w[:, None]
-            A = JW.T @ J
             try:
-                step = np.linalg.solve(A + 1e-12 * np.eye(3), -JW.T @ r)
+                step = np.linalg.solve(JW.T @ J + 1e-12 * np.eye(3), -JW.T @ r)
             except np.linalg.LinAlgError:
                 break
             x = x + step
-            if np.abs(step[:2]).max() < 1e-7 and abs(step[2]) < 1e-7:
-                R = se2.rotation(float(x[2]))
-                n = n0 @ R.T
-                d = pts - x[:2]
-                r = np.sum(n * d, axis=1) - h
+            r, J = _side_residuals(pts, n0, h, x)
+            if np.abs(step).max() < 1e-7:
                 break
-        J = np.column_stack([-n[:, 0], -n[:, 1], np.sum(n[:, ::-1] * [-1.0, 1.0] * d, axis=1)])
+        cov = np.full((3, 3), np.inf)
         inl = np.abs(r) <= self.options.inlier_m
         if inl.sum() >= 3:
-            A = J[inl].T @ J[inl]
             s2 = float(np.mean(r[inl] ** 2))
             try:
-                cov = s2 * np.linalg.inv(A)
+                cov = s2 * np.linalg.inv(J[inl].T @ J[inl])
             except np.linalg.LinAlgError:
-                cov = np.full((3, 3), np.inf)
-        return x, r, w, cov
+                pass
+        return x, r, cov
 
     def _judge(
         self,
@@ -731,6 +717,19 @@ class OutlineFitter:
         return OutlineFit(
             None, f"sheet outline: {why}", self.symmetry, rms, None, None, coverage, fraction
         )
+
+
+def _side_residuals(
+    pts: FloatArray, n0: FloatArray, h: FloatArray, pose: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Signed distances (N,) [m] of points to their sides' lines, outward positive, for the
+    rectangle at ``pose``: ``r = (R n0) . (p - c) - h``, with the Jacobian (N, 3) in (x, y,
+    theta): ``dr/dc = -R n0``, ``dr/dtheta = (R n0)_perp . (p - c)``."""
+    n = n0 @ se2.rotation(float(pose[2])).T
+    d = pts - pose[:2]
+    r = np.sum(n * d, axis=1) - h
+    J = np.column_stack([-n[:, 0], -n[:, 1], n[:, 0] * d[:, 1] - n[:, 1] * d[:, 0]])
+    return r, J
 
 
 def _vote(values: FloatArray, bin_m: float = 0.003) -> tuple[float, int] | None:
