@@ -293,7 +293,6 @@ class OutlineFitter:
         den = cv2.blur(desk, (box, box))
         level = num / np.maximum(den, 1e-3)
         binary = ((img > level + 0.75 * opts.min_contrast) & (desk > 0)).astype(np.uint8)
-        self._debug_binary = binary
         # the plate and the desk tags (their white borders) are not the sheet: cut them out
         for occ in occluders:
             corners = _rect_corners(occ, opts.mask_margin_m)
