@@ -284,7 +284,8 @@ class OutlineFitter:
         small = np.ascontiguousarray(light[scale // 2 :: scale, scale // 2 :: scale])
         # The desk's level around each place (a 0.5 m box, wider than the sheet, averaged over
         # the desk only: the floor around it would make the desk's rim look light); what lies
-        # min_contrast above it is light. Dividing out no lighting model: the box follows it.
+        # 0.75 min_contrast above it is light. No lighting model is needed: the local level
+        # follows a lighting gradient.
         m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
         box = int(np.clip(0.5 / m_per_px, 9, max(small.shape)))
         desk = self._desk_mask(small.shape, scale, intrinsics, camera)
@@ -311,24 +312,26 @@ class OutlineFitter:
         min_px = 0.25 * area / (m_per_px * m_per_px)
         found = []
         largest = 0.0
+        sized = 0  # regions of about the sheet's area
         for c in contours:
             # hull areas: the robot's plate cut out of a printed page's light margin leaves a
             # thin open ring, whose own area is small
             if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
                 continue
             px = c.reshape(-1, 2).astype(float) * scale + scale // 2
-            desk = rays_to_plane(intrinsics, camera, px, 0.0)
-            ok = np.all(np.isfinite(desk), axis=1)
+            on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
+            ok = np.all(np.isfinite(on_desk), axis=1)
             if ok.sum() < 8:
                 continue
-            a = float(cv2.contourArea(cv2.convexHull(desk[ok].astype(np.float32))))
+            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
             largest = max(largest, a)
             if not 0.3 * area <= a <= 2.0 * area:
                 continue
-            visible = ok & ~self._hidden(desk, camera, occluders, 1.5 * opts.mask_margin_m)
+            sized += 1
+            visible = ok & ~self._hidden(on_desk, camera, occluders, 1.5 * opts.mask_margin_m)
             edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
             edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
-            pts = desk[visible & edge]
+            pts = on_desk[visible & edge]
             if len(pts) < 8:
                 continue
             start = self._coarse_rectangle(pts)
@@ -339,8 +342,13 @@ class OutlineFitter:
             return [s for _, s in found], ""
         if largest == 0.0:
             why = (
-                f"no region lighter than the desk by {opts.min_contrast:.0f} grey levels "
+                f"no region lighter than the desk by {0.75 * opts.min_contrast:.0f} grey levels "
                 "(no contrast: a light desk, or the sheet not in view)"
+            )
+        elif sized:
+            why = (
+                f"{sized} light region(s) of about the sheet's area, none with straight sides "
+                "that fit its rectangle"
             )
         else:
             why = (
