@@ -32,7 +32,7 @@ def add_log_flags(p: argparse.ArgumentParser, *, log: bool = True, images: bool 
         p.add_argument(
             "--log-images",
             action="store_true",
-            help="with --log FILE.mcap and --camera render: the camera's frames as JPEG",
+            help="with --log FILE.mcap: the camera's frames as JPEG (run: with --camera render)",
         )
     p.add_argument(
         "--foxglove",
@@ -117,13 +117,31 @@ def open_recorder(
     return RunRecorder(sinks, scenario, physics, clock)
 
 
-def record_images(recorder: Any, sensor: Any) -> None:
-    """Log the frames of a rendered camera as JPEG (``--log-images``)."""
+def _jpeg(image: Any) -> bytes | None:
     import cv2
 
+    ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 80])
+    return data.tobytes() if ok else None
+
+
+def record_images(recorder: Any, sensor: Any) -> None:
+    """Log the frames of a rendered camera as JPEG (``--log-images``), at their world time."""
+
     def frame(t: float, image: Any) -> None:
-        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 80])
-        if ok:
-            recorder.image(t, data.tobytes())
+        data = _jpeg(image)
+        if data is not None:
+            recorder.image(t, data)
 
     sensor.on_frame = frame
+
+
+def record_host_images(recorder: Any, feed: Any) -> None:
+    """Log the robot camera's frames as JPEG (``--log-images`` on the robot), stamped with the
+    host's clock when they were taken; called from the camera's thread."""
+
+    def frame(taken_s: float, image: Any) -> None:
+        data = _jpeg(image)
+        if data is not None:
+            recorder.host_image(taken_s, data)
+
+    feed.on_image = frame

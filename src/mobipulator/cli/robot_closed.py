@@ -28,7 +28,12 @@ from mobipulator.cli.common import (
     number_arg,
     scenario_arg,
 )
-from mobipulator.cli.log_flags import add_log_flags, log_format, open_recorder
+from mobipulator.cli.log_flags import (
+    add_log_flags,
+    log_format,
+    open_recorder,
+    record_host_images,
+)
 from mobipulator.cli.robot_common import (
     READY_TIMEOUT,
     add_stop_band,
@@ -112,6 +117,8 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     outcome = None
     log = RunLog.open(args.log) if log_kind == "jsonl" else None
     recorder = open_recorder(args, scenario, None, mode="closed", physics_name="robot", robot=True)
+    if args.log_images and recorder is not None:
+        record_host_images(recorder, sensor)
     try:
         with connected(link_args) as link:
             outcome = run_robot_closed_loop(
@@ -252,5 +259,5 @@ def register_run_closed(rs: Any) -> None:
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     add_stop_band(rc)
-    add_log_flags(rc, log=False, images=False)
+    add_log_flags(rc, log=False)
     rc.set_defaults(handler=cmd_robot_run_closed)

@@ -66,6 +66,8 @@ class TrackerCamera:
                 taken = time.monotonic() - self.delay_s
                 if self._stop.is_set():
                     return
+                if self.feed.on_image is not None:
+                    self.feed.on_image(taken, frame.image)
                 result = self.tracker.track(frame.image, frame.time)
                 self.feed.push(taken, time.monotonic(), result.robot, result.sheet, result.reason)
         except Exception as exc:  # the device went away, a frame of the wrong size, ...

@@ -483,6 +483,9 @@ class ClockedSensor:
         self._failure: str | None = None
         self.log: RunLog | None = None
         self.on_pose: Callable[[FloatArray | None, FloatArray | None], None] | None = None
+        #: Called by the camera's thread with (monotonic time taken [s], image) of every frame
+        #: (a log's images, ``--log-images``).
+        self.on_image: Callable[[float, Any], None] | None = None
         self.frames = 0
         self.last_reason: str | None = None
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
@@ -92,6 +93,10 @@ class HostTime:
     def stamp(self, t: float) -> int:
         now = self._utc0 + time.monotonic_ns() - self._mono0
         return now - msg.ns(max(0.0, self.latest - t))
+
+    def stamp_monotonic(self, mono_s: float) -> int:
+        """The UTC ns of the monotonic time ``mono_s`` [s] (a camera frame's)."""
+        return self._utc0 + msg.ns(mono_s) - self._mono0
 
 
 class Sink(Protocol):
@@ -268,11 +273,14 @@ class RunRecorder:
         self._stepped = False
         self._scene_written = False
         self.counts: dict[str, int] = {}
+        # The robot's camera thread writes images while the executor's thread writes the rest.
+        self._lock = threading.Lock()
 
     def _write(self, topic: str, message: Any, t_ns: int) -> None:
-        self.counts[topic] = self.counts.get(topic, 0) + 1
-        for s in self.sinks:
-            s.write(topic, message, t_ns)
+        with self._lock:
+            self.counts[topic] = self.counts.get(topic, 0) + 1
+            for s in self.sinks:
+                s.write(topic, message, t_ns)
 
     def _scene(self, t_ns: int) -> None:
         if not self._scene_written:
@@ -283,8 +291,9 @@ class RunRecorder:
         wall = time.monotonic()
         if t - self._last_flush_t >= self.chunk_s or wall - self._last_flush_wall >= 1.0:
             if self._last_flush_t > -math.inf:
-                for s in self.sinks:
-                    s.flush()
+                with self._lock:
+                    for s in self.sinks:
+                        s.flush()
             self._last_flush_t, self._last_flush_wall = t, wall
 
     def true_state(self, t: float, true: State) -> None:
@@ -337,6 +346,14 @@ class RunRecorder:
         k = self.clock.stamp(t)
         self._write("/camera/image", msg.compressed_image(k, jpeg), k)
 
+    def host_image(self, mono_s: float, jpeg: bytes) -> None:
+        """A camera frame (JPEG bytes) taken at the host's monotonic time ``mono_s`` [s] (the
+        robot's camera; any thread)."""
+        if not isinstance(self.clock, HostTime):
+            raise TypeError("host_image needs the recorder's clock to be HostTime")
+        k = self.clock.stamp_monotonic(mono_s)
+        self._write("/camera/image", msg.compressed_image(k, jpeg), k)
+
     def event(self, event: RunEvent) -> None:
         k = self.clock.stamp(event.time)
         kind = str(event.kind)
@@ -371,7 +388,8 @@ class RunRecorder:
         self._write("/outcome", msg.outcome(k, json.dumps(doc)), k)
 
     def close(self, result: RunResult | None = None) -> None:
-        """Finish every sink (the MCAP summary; a metadata record of the outcome)."""
+        """Finish every sink (the MCAP summary; a metadata record of the outcome); images that
+        arrive later are dropped."""
         meta = None
         if result is not None:
             e = se2.wrap_pose(result.final.T_desk_sheet)
@@ -380,8 +398,10 @@ class RunRecorder:
                 "reason": result.reason,
                 "final_sheet": json.dumps([float(v) for v in e]),
             }
-        for s in self.sinks:
-            s.close(meta)
+        with self._lock:
+            for s in self.sinks:
+                s.close(meta)
+            self.sinks = []
 
 
 def open_run_log(
