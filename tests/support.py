@@ -7,6 +7,7 @@ running the command line in-process with its exit status, stdout and stderr.
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 from typing import NoReturn
 
@@ -42,3 +43,23 @@ def one_error_line(err: str, command: str) -> str:
     assert lines[0].startswith(f"mobipulator {command}: error: "), err
     assert "Traceback" not in err
     return lines[0]
+
+
+#: The Debian package's browser (``make system-deps``) and the flags every browser test uses.
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def chromium_path() -> str | None:
+    if Path(CHROMIUM).exists():
+        return CHROMIUM
+    return shutil.which("chromium")

@@ -8,11 +8,8 @@ from pathlib import Path
 
 import pytest
 from console_support import (
-    CHROMIUM_ARGS,
     SMALL_SCENARIO,
     ConsoleServer,
-    chromium_path,
-    require_tool,
 )
 
 #: World seconds per wall second: a run of the small task takes about a second.
@@ -33,17 +30,3 @@ def server(scenario_file: Path):
     code, out, err = s.close()
     assert code == 0, err
     assert "console: stopped" in out
-
-
-@pytest.fixture(scope="package")
-def browser():
-    path = chromium_path()
-    require_tool(path is not None, "chromium (Debian package)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        require_tool(False, "the playwright Python package")
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
-        yield b
-        b.close()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from viz_support import CHROMIUM_ARGS, PLANS, chromium_path, obstacle_scenario, require_tool
+from viz_support import PLANS, obstacle_scenario
 
 from mobipulator.scenario import default_scenario
 from mobipulator.schedule import Segment, load_plan
@@ -50,18 +50,3 @@ def friction_result() -> SimResult:
     sc = default_scenario()
     plan = load_plan(PLANS / "carry-and-turn.json")
     return simulate(sc, plan, physics=physics_for(sc, "friction", robot=plan.robot))
-
-
-@pytest.fixture(scope="session")
-def browser():
-    """Headless Chromium (the Debian package) through Playwright."""
-    path = chromium_path()
-    require_tool(path is not None, "chromium (Debian package)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        require_tool(False, "the playwright Python package")
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(executable_path=path, args=CHROMIUM_ARGS)
-        yield b
-        b.close()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import shutil
 import time
 import tomllib
 from pathlib import Path
@@ -12,33 +11,18 @@ import numpy as np
 from mobipulator.scenario import Scenario, scenario_from_dict
 from mobipulator.schedule import Plan, Segment
 from mobipulator.sim import SimResult, simulate
-from support import skip_or_fail
+from support import CHROMIUM_ARGS, chromium_path, skip_or_fail
+
+__all__ = ["CHROMIUM_ARGS", "chromium_path"]
 
 ROOT = Path(__file__).resolve().parents[2]
 PLANS = ROOT / "plans"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 def require_tool(ok: bool, what: str) -> None:
     """Fail when CI is set and a tool the project installs is missing; skip otherwise."""
     if not ok:
         skip_or_fail(f"{what} not available (make system-deps / pip install -e '.[test]')")
-
-
-def chromium_path() -> str | None:
-    if Path(CHROMIUM).exists():
-        return CHROMIUM
-    return shutil.which("chromium")
 
 
 def obstacle_scenario() -> Scenario:
