@@ -63,7 +63,10 @@ def test_run_closed_writes_an_mcap_log_stamped_with_the_host_clock(tmp_path, mon
     assert c.complete and info.run["clock"] == "host" and info.run["physics"] == "robot"
     assert info.outcome is not None and info.outcome["status"] == "exact"
     times = [t for ms in c.messages.values() for t, _ in ms]
-    assert before <= min(times) and max(times) <= after  # UTC, within the command's run
+    # UTC, within the command's run; a world time is stamped "now less how far it lies behind
+    # the latest step", and this fake robot runs faster than real time, so a late measurement
+    # or event may land up to a control window or two before the command's start.
+    assert before - 0.5e9 <= min(times) and max(times) <= after
     est = [t for t, _ in c.messages["/estimate/sheet"]]
     assert all(b > a for a, b in itertools.pairwise(est))  # monotonic
     sheet = [
@@ -79,14 +82,12 @@ def test_run_closed_writes_an_mcap_log_stamped_with_the_host_clock(tmp_path, mon
     assert decoded.shape == image.shape and np.abs(decoded.astype(int) - image).mean() < 3
 
 
-def test_robot_run_refuses_an_mcap_frame_log(tmp_path, capsys) -> None:
-    plan = tmp_path / "p.json"
-    plan.write_text("{}")
-    code = main(
-        ["robot", "run", str(plan), "--port", "/dev/null", "--log", str(tmp_path / "f.mcap")]
-    )
+def test_robot_status_refuses_an_mcap_frame_log(tmp_path, capsys) -> None:
+    # `robot run` and `run-closed` record runs as MCAP; the other commands log frames only.
+    code = main(["robot", "status", "--port", "/dev/null", "--log", str(tmp_path / "f.mcap")])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and len(err) == 1 and "--log" in err[0] and "run-closed" in err[0], err
+    assert code == 2 and len(err) == 1 and "--log" in err[0] and "robot run --log" in err[0], err
+    assert not (tmp_path / "f.mcap").exists()
 
 
 def test_the_tracker_camera_hands_each_frame_to_the_feeds_image_hook() -> None:

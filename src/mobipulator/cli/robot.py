@@ -220,7 +220,16 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
     from mobipulator.hardware.driver import plan_to_wire_segments
     from mobipulator.schedule import load_plan
 
-    check_log(args)
+    # --log FILE.mcap: the run's MCAP log (frames included); any other name: the frame log.
+    mcap = bool(args.log) and Path(args.log).suffix.lower() == ".mcap"
+    if mcap:
+        from mobipulator.cli.log_flags import log_format
+
+        log_format(args)
+    else:
+        check_log(args)
+        if args.scenario is not None:
+            raise InvalidValueError("--scenario", args.scenario, "only with --log FILE.mcap")
     plan = load_plan(args.plan)
     calibration = calibration_from_args(args)
     settings = RunSettings(
@@ -229,25 +238,68 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
     # Refuse an out-of-range plan or stop pulse before opening the port (it resets a real Uno).
     plan_to_wire_segments(plan, calibration)
     stop_pulses(args, calibration)
+    run_log = _open_plan_run_log(args, plan, calibration) if mcap else None
+    link_args = argparse.Namespace(**{**vars(args), "log": None}) if mcap else args
     bar = TextProgressBar() if not args.no_progress else None
+    result = None
     try:
-        with connected(args) as link:
+        with connected(link_args, run_log.frames if run_log else None) as link:
             try:
-                result = run_plan(link, plan, calibration, settings=settings, progress=bar)
+                result = run_plan(
+                    link,
+                    plan,
+                    calibration,
+                    settings=settings,
+                    progress=bar,
+                    on_segment=run_log.on_segment if run_log else None,
+                )
             finally:
                 if bar is not None:
                     bar.close()
     except (HardwareError, ProtocolError) as exc:
+        if run_log is not None:
+            run_log.finish({"status": "failed", "reason": str(exc), "plan": str(args.plan)})
         return _problem("robot run", exc)
+    finally:
+        if run_log is not None and result is None:
+            run_log.close()  # interrupted before the run: the summary, no outcome
     st = result.final_status
     print(
         f"{result.status}: {result.started} of {result.wire_segments} segments run; stopped "
         f"(pulses {', '.join(str(x) for x in st.pulse_us)} us; link frames ok {st.frames_ok}, "
         f"bad {st.frames_bad})"
     )
-    if args.log:
+    if run_log is not None:
+        run_log.finish(
+            {
+                "status": str(result.status),
+                "reason": "every segment ran"
+                if result.status is DriveStatus.COMPLETED
+                else "interrupted; STOP confirmed",
+                "plan": str(args.plan),
+                "wire_segments": result.wire_segments,
+                "started": result.started,
+                "stop_pulses_us": list(st.pulse_us),
+                "frames_ok": st.frames_ok,
+                "frames_bad": st.frames_bad,
+                "firmware_version": result.firmware_version,
+            }
+        )
+        print(f"run log: {args.log}")
+    elif args.log:
         print(f"frame log: {args.log}")
     return EXIT_OK if result.status is DriveStatus.COMPLETED else EXIT_INTERRUPTED
+
+
+def _open_plan_run_log(args: argparse.Namespace, plan: Any, calibration: Any) -> Any:
+    """The MCAP log of ``robot run --log FILE.mcap`` (:mod:`mobipulator.logs.plan_run`)."""
+    from mobipulator.cli.common import scenario_arg
+    from mobipulator.logs.plan_run import PlanRunLog
+    from mobipulator.scenario import check_plan_robot
+
+    scenario = scenario_arg(args.scenario)
+    check_plan_robot(scenario, plan.robot, str(args.plan))
+    return PlanRunLog(args.log, scenario, plan, calibration)
 
 
 def cmd_robot_stop(args: argparse.Namespace) -> int:
@@ -519,7 +571,20 @@ def register(sub: Any) -> None:
     run.add_argument(
         "--calibration", metavar="TOML", help="servo calibration (default: the nominal one)"
     )
-    run.add_argument("--log", metavar="JSONL", help="write every frame to this JSON-lines log")
+    run.add_argument(
+        "--log",
+        metavar="FILE.mcap|JSONL",
+        help="FILE.mcap: record the run as MCAP (every link frame, the commanded wheel speeds, "
+        "the plan, the outcome; host clock: docs/logs.md); any other name: every frame as "
+        "JSON lines",
+    )
+    run.add_argument(
+        "--scenario",
+        metavar="TOML",
+        default=None,
+        help="with --log FILE.mcap: the scenario whose desk and start the plan is drawn from "
+        "(default: the default scenario)",
+    )
     run.add_argument("--window", type=int, default=8, help="segments queued ahead (default 8)")
     run.add_argument(
         "--watchdog-ms",

@@ -29,16 +29,19 @@ def check_log(args: argparse.Namespace) -> None:
             raise InvalidValueError(
                 "--log",
                 args.log,
-                "a JSON-lines frame log (an MCAP log of a run: "
+                "a JSON-lines frame log (an MCAP log of a run: `robot run --log FILE.mcap`, "
                 "`robot run-closed --log FILE.mcap`, docs/logs.md)",
             )
         check_output_file(args.log, "--log")
 
 
 @contextmanager
-def connected(args: argparse.Namespace) -> Iterator[Link]:
+def connected(args: argparse.Namespace, frame_log: FrameLog | None = None) -> Iterator[Link]:
+    """The link on ``--port``, connected; its frames to ``frame_log`` (an MCAP run log's) or
+    else to the JSON lines of ``--log``."""
     check_log(args)
-    log = FrameLog.open(args.log) if getattr(args, "log", None) else None
+    own = frame_log is None and bool(getattr(args, "log", None))
+    log = FrameLog.open(args.log) if own else frame_log
     port = open_serial_port(args.port)
     link = Link(port, settings=LinkSettings(ready_timeout_s=args.ready_timeout), log=log)
     try:
@@ -51,7 +54,7 @@ def connected(args: argparse.Namespace) -> Iterator[Link]:
         yield link
     finally:
         link.close()
-        if log is not None:
+        if own and log is not None:
             log.close()
 
 

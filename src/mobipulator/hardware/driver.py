@@ -303,8 +303,14 @@ def run_plan(
     *,
     settings: RunSettings = RunSettings(),
     progress: Callable[[RunProgress], None] | None = None,
+    on_segment: Callable[[WireSegment | None, float], None] | None = None,
 ) -> RunResult:
     """Run ``plan`` on the robot behind ``link`` (already connected) and stop it at the end.
+
+    ``on_segment(segment, t_s)`` (a run log's hook) is told of each wire segment once a STATUS
+    shows the board started it, with the host's ``time.monotonic()`` [s] it was commanded to
+    start at (START's acknowledgement plus its ``start_ms``); at the plan's end ``(None, t_s)``
+    with the time the last segment ended.
 
     Raises:
         PlanFormatError: a wheel speed is beyond the calibration (nothing was sent).
@@ -334,7 +340,7 @@ def run_plan(
         st = link.status()
         stream = _Stream(link, segments, 0 if st.seq == p.NO_SEQ else (st.seq + 1) % SEQ_MODULUS)
         if segments:
-            _stream_segments(link, stream, plan, window, total_ms, settings, progress)
+            _stream_segments(link, stream, plan, window, total_ms, settings, progress, on_segment)
     except KeyboardInterrupt:
         outcome = DriveStatus.INTERRUPTED
     except BoardResetError as exc:
@@ -384,6 +390,7 @@ def _stream_segments(
     total_ms: int,
     settings: RunSettings,
     progress: Callable[[RunProgress], None] | None,
+    on_segment: Callable[[WireSegment | None, float], None] | None = None,
 ) -> None:
     segments = stream.segments
     stream.top_up(window)
@@ -396,6 +403,9 @@ def _stream_segments(
         if len(link.resets) > resets:  # noticed outside a request (Link.poll)
             raise BoardResetError(link.resets[-1], "STATUS")
         started = stream.started_from(st)
+        if on_segment is not None:
+            for k in range(stream.started, started):
+                on_segment(segments[k], t_start + segments[k].start_ms / 1000.0)
         stream.started = started
         if st.watchdog_tripped:
             raise HardwareError(
@@ -413,6 +423,8 @@ def _stream_segments(
         if progress is not None:
             progress(_progress(stream, plan, running, st, total_ms, done))
         if done:
+            if on_segment is not None:
+                on_segment(None, t_start + total_ms / 1000.0)
             return
         if time.monotonic() > deadline:
             raise HardwareError(

@@ -1,4 +1,4 @@
-"""The messages of a run log: Foxglove's well-known protobuf schemas and four of our own.
+"""The messages of a run log: Foxglove's well-known protobuf schemas and five of our own.
 
 Frames: ``desk`` is the root; ``robot`` and ``sheet`` are the TRUE poses (the simulator's
 state, or on the robot the camera's last measurement), ``robot_estimated`` and
@@ -8,8 +8,9 @@ translation ``(x, y, 0)`` and a rotation of ``theta`` about z.
 Our own schemas (package ``mobipulator``, built from a descriptor here, so no ``protoc``) carry
 what Foxglove has no well-known schema for: ``WheelSlip`` (each wheel's slip speed [m/s] and
 surface, the sheet's slip [m/s]), ``Measurement`` (a camera frame's poses and what the
-estimator did with them), ``Plan`` (a plan in the JSON of docs/plan-format.md and its start)
-and ``Outcome`` (the run's ``--json`` result).
+estimator did with them), ``Plan`` (a plan in the JSON of docs/plan-format.md and its start),
+``Outcome`` (the run's ``--json`` result) and ``LinkFrame`` (a frame of the serial link to the
+robot, docs/PROTOCOL.md: its direction, bytes on the wire and decoded fields).
 """
 
 from __future__ import annotations
@@ -166,7 +167,7 @@ def scene_update(t_ns: int, entities: list[dict[str, Any]]) -> Any:
 
 
 def _custom_classes() -> dict[str, Any]:
-    """Our four message classes, made once from a descriptor (proto3)."""
+    """Our five message classes, made once from a descriptor (proto3)."""
     if _custom:
         return _custom
     from google.protobuf import (
@@ -186,6 +187,7 @@ def _custom_classes() -> dict[str, Any]:
     rep, opt = F.LABEL_REPEATED, F.LABEL_OPTIONAL
     ts = (F.TYPE_MESSAGE, ".google.protobuf.Timestamp")
     dbl, txt = (F.TYPE_DOUBLE, None), (F.TYPE_STRING, None)
+    i64, raw = (F.TYPE_INT64, None), (F.TYPE_BYTES, None)
     layouts = {
         "WheelSlip": [
             ("timestamp", ts, opt),
@@ -207,6 +209,15 @@ def _custom_classes() -> dict[str, Any]:
             ("start_shape", dbl, rep),
         ],
         "Outcome": [("timestamp", ts, opt), ("result_json", txt, opt)],
+        "LinkFrame": [
+            ("timestamp", ts, opt),
+            ("direction", txt, opt),
+            ("raw", raw, opt),
+            ("type", txt, opt),
+            ("tag", i64, opt),
+            ("fields_json", txt, opt),
+            ("error", txt, opt),
+        ],
     }
     for name, fields in layouts.items():
         msg = fdp.message_type.add(name=name)
@@ -265,6 +276,25 @@ def outcome(t_ns: int, result_json: str) -> Any:
     m = _custom_classes()["Outcome"]()
     _stamp(m, t_ns)
     m.result_json = result_json
+    return m
+
+
+def link_frame(
+    t_ns: int,
+    direction: str,
+    raw: bytes,
+    type_name: str = "",
+    tag: int = -1,
+    fields_json: str = "",
+    error: str = "",
+) -> Any:
+    """``mobipulator.LinkFrame``: a frame sent (``tx``) or received (``rx``) on the robot's link;
+    ``type_name``, ``tag`` (-1: none) and ``fields_json`` once decoded, ``error`` for bytes
+    that did not decode."""
+    m = _custom_classes()["LinkFrame"]()
+    _stamp(m, t_ns)
+    m.direction, m.raw, m.type, m.tag = direction, bytes(raw), type_name, int(tag)
+    m.fields_json, m.error = fields_json, error
     return m
 
 

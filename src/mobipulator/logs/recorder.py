@@ -51,6 +51,8 @@ TOPICS = {
     "/scene": "foxglove.SceneUpdate: desk, obstacles, goal, sheet and robot outlines, plans",
     "/plans": "mobipulator.Plan: every plan and the state it starts from",
     "/outcome": "mobipulator.Outcome: the run's result (absent when the run died)",
+    "/wheels/sent": "foxglove.JointStates: the wheel speeds the sent pulse widths give [rad/s]",
+    "/link/frames": "mobipulator.LinkFrame: every frame of the robot's serial link (robot run)",
 }
 
 #: Name of the MCAP metadata record that describes the run.
@@ -282,6 +284,18 @@ class RunRecorder:
             for s in self.sinks:
                 s.write(topic, message, t_ns)
 
+    def write(self, topic: str, message: Any, t_ns: int) -> None:
+        """A message of ``topic`` stamped ``t_ns`` by the caller (the robot's plan streamer,
+        :mod:`mobipulator.logs.plan_run`, which has no world clock); the chunk is closed at
+        least once a second of wall time. Any thread."""
+        self._write(topic, message, t_ns)
+        wall = time.monotonic()
+        if wall - self._last_flush_wall >= 1.0:
+            with self._lock:
+                self._last_flush_wall = wall
+                for s in self.sinks:
+                    s.flush()
+
     def _scene(self, t_ns: int) -> None:
         if not self._scene_written:
             self._scene_written = True
@@ -387,10 +401,12 @@ class RunRecorder:
         doc.update(extra or {})
         self._write("/outcome", msg.outcome(k, json.dumps(doc)), k)
 
-    def close(self, result: RunResult | None = None) -> None:
-        """Finish every sink (the MCAP summary; a metadata record of the outcome); images that
-        arrive later are dropped."""
-        meta = None
+    def close(
+        self, result: RunResult | None = None, metadata: dict[str, str] | None = None
+    ) -> None:
+        """Finish every sink (the MCAP summary; a metadata record of the outcome: ``result``'s,
+        or ``metadata`` as given); images that arrive later are dropped."""
+        meta = metadata
         if result is not None:
             e = se2.wrap_pose(result.final.T_desk_sheet)
             meta = {
