@@ -136,7 +136,7 @@ def test_save_as_toml_and_load_it_back(page, server) -> None:
     assert after["name"] == "short-carry" and after["source"] == "saved.toml"
 
 
-def test_download_the_run_log_and_its_replay_page(page, server) -> None:
+def test_download_the_run_log_and_its_replay_page(page, server, tmp_path) -> None:
     assert server.request("GET", "/api/run/log.jsonl")[0] in (200, 404)
     page.click("[data-testid=go-button]")
     page.wait_for_selector("[data-testid=run-status]:text-is('done')", timeout=60000)
@@ -148,6 +148,23 @@ def test_download_the_run_log_and_its_replay_page(page, server) -> None:
     assert {"note", "estimate", "plan", "event", "result"} <= kinds
     result = next(line for line in lines if line["kind"] == "result")
     assert result["final"] == run["final"] and result["status"] == "exact"
+    # The same run as MCAP (docs/logs.md), written by the run recorder: it reads back whole.
+    import urllib.request
+
+    from mobipulator.logs.messages import pose_of
+    from mobipulator.logs.reader import log_info, read_log
+
+    auth = {"X-Console-Client": "test-script", "Authorization": f"Bearer {server.token}"}
+    req = urllib.request.Request(server.base.rstrip("/") + "/api/run/log.mcap", headers=auth)
+    with urllib.request.urlopen(req, timeout=30) as r:
+        assert "run.mcap" in r.headers["content-disposition"]
+        (tmp_path / "run.mcap").write_bytes(r.read())
+    c = read_log(tmp_path / "run.mcap")
+    assert c.complete and log_info(c).outcome["final"] == run["final"]
+    sheet = [
+        pose_of(m.translation, m.rotation) for m in c.of("/tf/true") if m.child_frame_id == "sheet"
+    ][-1]
+    np.testing.assert_allclose(sheet, run["final"]["sheet"], atol=1e-9)
     code, html, headers = server.request("GET", "/api/run/replay.html")
     assert code == 200 and "attachment" in headers["content-disposition"]
     assert html.startswith("<!DOCTYPE html>") and "mobipulator console run: short-carry" in html

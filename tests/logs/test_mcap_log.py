@@ -372,3 +372,27 @@ def test_log_images_records_each_rendered_frame_as_a_jpeg(tmp_path) -> None:
     # JPEG at quality 80 of the rendered frame: close, not equal.
     diff = np.abs(decoded.astype(float) - frames[0].astype(float)).mean()
     assert diff < 3.0 and m is not None
+
+
+def test_a_finished_run_recorded_afterwards_equals_its_live_log(recorded, tmp_path) -> None:
+    # record_result (the console's MCAP download) writes what the recorder wrote as it ran,
+    # less the slip (the trace has none).
+    from mobipulator.logs.recorder import record_result
+
+    result, _, live = recorded
+    after = tmp_path / "after.mcap"
+    counts = record_result(after, result, default_scenario(), physics_name="ideal")
+    c = read_log(after)
+    assert c.complete and counts == {t: len(ms) for t, ms in c.messages.items()}
+    assert counts == {t: len(ms) for t, ms in live.messages.items() if t != "/slip"}
+    for topic in SCHEMAS.keys() - {"/slip"}:
+        assert c.schemas[topic] == SCHEMAS[topic]
+    ra, _ = run_from_log(live)
+    rb, _ = run_from_log(c)
+    for name in ("times", "true_robot", "true_sheet", "est_robot", "est_sheet", "commands"):
+        np.testing.assert_allclose(getattr(rb.trace, name), getattr(ra.trace, name), atol=1e-12)
+    np.testing.assert_allclose(rb.trace.est_cov_sheet, ra.trace.est_cov_sheet, atol=1e-15)
+    np.testing.assert_array_equal(rb.trace.measurements, ra.trace.measurements)
+    np.testing.assert_array_equal(rb.trace.measurement_fates, ra.trace.measurement_fates)
+    assert rb.status == ra.status == result.status and rb.events == ra.events
+    assert log_info(c).outcome["final"] == result.to_dict()["final"]

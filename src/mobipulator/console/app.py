@@ -327,6 +327,23 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             },
         )
 
+    async def run_log_mcap(request: Request, client: str) -> Response:
+        from mobipulator.logs import require_logs
+
+        require_logs()  # a MissingDependencyError names the extra
+        data = await run_in_threadpool(console.run_log_mcap)
+        if data is None:
+            return _error(404, "no run has ended yet")
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
+        return Response(
+            data,
+            media_type="application/octet-stream",
+            headers={
+                **SECURITY_HEADERS,
+                "content-disposition": f'attachment; filename="{name}-run.mcap"',
+            },
+        )
+
     async def run_replay(request: Request, client: str) -> Response:
         html = await run_in_threadpool(console.replay_html)
         if html is None:
@@ -381,6 +398,7 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/control", route(control), methods=["POST"]),
         Route("/api/run", route(run_result), methods=["GET"]),
         Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
+        Route("/api/run/log.mcap", route(run_log_mcap), methods=["GET"]),
         Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
         WebSocketRoute("/api/live", live),
     ]

@@ -424,6 +424,22 @@ class Console:
             return None
         return run_replay_html(result, sc, title=f"mobipulator console run: {sc.name}")
 
+    def run_log_mcap(self) -> bytes | None:
+        """The last run as an MCAP log (mobipulator.logs.recorder.record_result), or None."""
+        import tempfile
+        from pathlib import Path
+
+        from mobipulator.logs.recorder import record_result
+
+        with self.lock:
+            result, sc = self.result, self.result_scenario
+            physics = "robot" if self.config.robot is not None else self.physics_name()
+        if result is None or sc is None:
+            return None
+        with tempfile.TemporaryDirectory() as tmp:
+            record_result(Path(tmp) / "run.mcap", result, sc, physics_name=physics)
+            return (Path(tmp) / "run.mcap").read_bytes()
+
     def scenario_text(self) -> str:
         with self.lock:
             return scenario_toml(self.data, f"saved by mobipulator console from {self.source}")

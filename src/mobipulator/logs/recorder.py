@@ -437,3 +437,38 @@ def open_run_log(
     if live is not None:
         sinks.append(live)
     return RunRecorder(sinks, scenario, physics, clock)
+
+
+def record_result(
+    path: str | Path, result: RunResult, scenario: Scenario, *, physics_name: str
+) -> dict[str, int]:
+    """Write a run that has ended (a :class:`RunResult` and its trace) as the MCAP log the
+    recorder would have written while it ran (the console's download): poses true and
+    estimated, covariance, commands, measurements, plans, events, outcome; not the slip or the
+    measured wheel speeds (the trace has none). Returns the message count of each topic."""
+    from mobipulator.control.result import MEASUREMENT_FATES
+    from mobipulator.control.sensor import Measurement
+
+    rec = open_run_log(path, scenario, None, mode=result.mode, physics_name=physics_name)
+    try:
+        for (t, plan), start in zip(result.plans, result.plan_starts, strict=False):
+            rec.plan(t, plan, start)
+        tr = result.trace
+        for i, t in enumerate(tr.times):
+            robot, sheet = tr.true_robot[i], tr.true_sheet[i]
+            P = np.zeros((6, 6))
+            P[0:2, 0:2], P[3:5, 3:5] = tr.est_cov_robot[i], tr.est_cov_sheet[i]
+            est = np.concatenate([tr.est_robot[i], tr.est_sheet[i]])
+            true = State(robot, se2.relative(sheet, robot))
+            rec.sample(float(t), true, est, P, tr.commands[i])
+        for j, row in enumerate(tr.measurements):
+            seen = [None if np.isnan(v).any() else v for v in (row[1:4], row[4:7])]
+            fates = tr.measurement_fates[j] if j < len(tr.measurement_fates) else (0, 0)
+            names = (MEASUREMENT_FATES[int(fates[0])], MEASUREMENT_FATES[int(fates[1])])
+            rec.measurement(Measurement(float(row[0]), seen[0], seen[1], 0.0, 0.0), names)
+        for e in result.events:
+            rec.event(e)
+        rec.finish(result, result.time_s, {"scenario": scenario.name})
+    finally:
+        rec.close(result)
+    return dict(rec.counts)
