@@ -169,4 +169,5 @@ def test_download_the_run_log_and_its_replay_page(page, server, tmp_path) -> Non
     assert code == 200 and "attachment" in headers["content-disposition"]
     assert html.startswith("<!DOCTYPE html>") and "mobipulator console run: short-carry" in html
     page.wait_for_selector("[data-testid=run-log]:not([hidden])")
+    page.wait_for_selector("[data-testid=run-log-mcap]:not([hidden])")
     page.wait_for_selector("[data-testid=run-replay]:not([hidden])")

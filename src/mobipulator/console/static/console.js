@@ -343,6 +343,7 @@
     });
     log.scrollTop = log.scrollHeight;
     $("run-log").hidden = st.run_version === 0 || busy;
+    $("run-log-mcap").hidden = st.run_version === 0 || busy;
     $("run-replay").hidden = st.run_version === 0 || busy;
     if (!prev || JSON.stringify(prev.scene) !== JSON.stringify(st.scene)) drawScene();
     else drawStarts();
