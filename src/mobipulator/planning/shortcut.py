@@ -121,13 +121,57 @@ def _travel(robot: Robot, arcs: tuple[tuple[float, float], tuple[float, float]])
 
 
 def _best_biarcs(
-    robot: Robot, A: FloatArray, B: FloatArray
+    robot: Robot, A: FloatArray, B: FloatArray, curvature: float = math.inf
 ) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The cheapest biarcs from ``A`` to ``B`` that turn no tighter than ``curvature`` [1/m]."""
     arcs = biarcs(A, B)
     if not arcs:
         return [((0.0, 0.0), (0.0, 0.0))] if _same(A, B) else []
+    if math.isfinite(curvature):
+        arcs = [
+            ar
+            for ar in arcs
+            if all(abs(turn) <= curvature * abs(length) + 1e-9 for length, turn in ar)
+        ]
     arcs.sort(key=lambda ar: _travel(robot, ar))
     return arcs[:_KEEP]
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What a junction may do that the run it replaces did: turn the feet's unicycle (``Q``
+    over the desk) and the hands' (``H`` over the sheet) no tighter than ``feet`` and ``hands``
+    [1/m] (inf: turns in place allowed), and drive feet and hands at once only with
+    ``together`` -- so a shortcut brings in no sharper turn and no new way of moving (a closed
+    loop widens its carry arcs after a skid, and moving both drives at once slips more)."""
+
+    feet: float = math.inf
+    hands: float = math.inf
+    together: bool = True
+
+    @staticmethod
+    def of(robot: Robot, segs: Sequence[Segment]) -> Limits | None:
+        """The limits of a run; None when it has a segment of another contact mode than dual
+        (its wheels do not drive the two unicycles as above: the run is kept)."""
+        feet = hands = 0.0
+        together = False
+        for sg in segs:
+            if sg.mode != "dual":
+                return None
+            w1, w2, w3, w4 = (float(x) for x in sg.wheel_speeds)
+            kf, kh = _curvature(robot, w3, w4), _curvature(robot, w1, w2)
+            feet, hands = max(feet, kf), max(hands, kh)
+            together = together or (kf >= 0.0 and kh >= 0.0)
+        return Limits(feet, hands, together)
+
+
+def _curvature(robot: Robot, right: float, left: float) -> float:
+    """[1/m] of a unicycle driven by wheel speeds (right, left): inf for a turn in place, -1
+    when it does not move."""
+    u, om = 0.5 * (right + left), (left - right) / (2.0 * robot.b)
+    if u == 0.0 and om == 0.0:
+        return -1.0
+    return math.inf if u == 0.0 else abs(om / u)
 
 
 def _same(A: FloatArray, B: FloatArray) -> bool:
@@ -154,20 +198,30 @@ def _segment(
 
 
 def junctions(
-    robot: Robot, X0: tuple[FloatArray, FloatArray], X1: tuple[FloatArray, FloatArray], wheel: float
+    robot: Robot,
+    X0: tuple[FloatArray, FloatArray],
+    X1: tuple[FloatArray, FloatArray],
+    wheel: float,
+    limits: Limits | None = None,
 ) -> list[tuple[Segment, ...]]:
     """Motions of one to four segments from state ``X0`` to state ``X1`` (each a pair
     ``(T_desk_robot, T_sheet_robot)``): the feet's and the hands' biarcs run together, and run
-    one after the other (hands first: a regrasp, then a carry; and feet first). Each ends on
-    ``X1`` to 1e-9."""
+    one after the other (hands first: a regrasp, then a carry; and feet first), within
+    ``limits`` (none by default). Each ends on ``X1`` to 1e-9."""
+    lim = Limits() if limits is None else limits
     off = np.array([robot.a, 0.0, 0.0])
     Q0, Q1 = se2.compose(X0[0], -off), se2.compose(X1[0], -off)
     H0, H1 = se2.compose(X0[1], off), se2.compose(X1[1], off)
-    feet, hands = _best_biarcs(robot, Q0, Q1), _best_biarcs(robot, H0, H1)
+    # Arc curvatures in the unicycles' own units: ``Q`` and ``H`` move as the wheels' mean.
+    feet = _best_biarcs(robot, Q0, Q1, lim.feet)
+    hands = _best_biarcs(robot, H0, H1, lim.hands)
     none = (0.0, 0.0)
     out: list[tuple[Segment, ...]] = []
 
     def add(pairs: Sequence[tuple[tuple[float, float], tuple[float, float]]]) -> None:
+        both = any(h != none and f != none for h, f in pairs)
+        if both and not lim.together:
+            return
         segs = [_segment(robot, h, f, wheel) for h, f in pairs]
         out.append(tuple(s for s in segs if s is not None))
 
@@ -330,9 +384,12 @@ def _longest(
         j = i + m
         prev, nxt = done[-1:], segs[j : j + 1]
         old = cost_of(robot, prev + segs[i:j] + nxt, weights)
+        lim = Limits.of(robot, segs[i:j])
+        if lim is None:
+            return None
         cands = [
             (c, js)
-            for js in junctions(robot, X[i], X[j], wheel)
+            for js in junctions(robot, X[i], X[j], wheel, lim)
             for c in [cost_of(robot, prev + list(js) + nxt, weights)]
             if c < old - 1e-9
         ]
