@@ -199,3 +199,31 @@ def test_bad_shortcut_checks_are_refused(bad: object) -> None:
 
     with pytest.raises(InvalidValueError, match="shortcut_checks"):
         SearchPlanner(shortcut_checks=bad)
+
+
+def test_junctions_keep_the_limits_of_the_run_they_replace() -> None:
+    from mobipulator.planning.shortcut import Limits
+
+    # A run of carries on arcs of 0.15 m and a hand pivot: junctions turn the feet no tighter
+    # than 0.15 m and never drive feet and hands at once.
+    run = [carry(R, "L", 0.05, 0.15, W), hand_pivot(R, 0.2, W), carry(R, "R", 0.05, 0.15, W)]
+    lim = Limits.of(R, run)
+    assert lim is not None and lim.feet == pytest.approx(1 / 0.15) and not lim.together
+    assert math.isinf(lim.hands)  # the pivot turns the hands in place
+    T0, S0 = np.array([0.4, 0.3, 0.2]), np.array([-0.1, 0.0, 0.1])
+    X1 = run_segments(R, T0, S0, run)
+    js = junctions(R, (T0, S0), X1, W, lim)
+    assert js
+    for segs in js:
+        for sg in segs:
+            w1, w2, w3, w4 = sg.wheel_speeds
+            assert not (abs(w1) + abs(w2) > 0 and abs(w3) + abs(w4) > 0)
+            if abs(w3) + abs(w4) > 0:  # feet: curvature (w4 - w3) / (b (w3 + w4))
+                assert abs(w4 - w3) <= (1 / 0.15) * R.b * abs(w3 + w4) + 1e-9
+    # Unlimited, the same states are also joined by four-wheel junctions.
+    assert any(
+        abs(sg.wheel_speeds[:2]).sum() > 0 and abs(sg.wheel_speeds[2:]).sum() > 0
+        for segs in junctions(R, (T0, S0), X1, W)
+        for sg in segs
+    )
+    assert Limits.of(R, [Segment(np.full(4, 1.0), 1.0, "", "null-space")]) is None
