@@ -7,7 +7,9 @@ Modules, one per group of commands (:data:`COMMANDS` maps each command to its mo
 imported only when the command runs): :mod:`.core` (validate, simulate, info, demo),
 :mod:`.plan`, :mod:`.run`, :mod:`.view`, :mod:`.campaign`, :mod:`.camera` (track, markers,
 camera), :mod:`.firmware`, :mod:`.robot` (calibrate, robot) with :mod:`.robot_closed` (robot
-run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.common` (what every command
+run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.console` (the browser
+console); :mod:`.log` (log info, convert, recover) with :mod:`.log_flags` (``--log``,
+``--log-images``, ``--foxglove`` of run and robot run-closed); :mod:`.common` (what every command
 shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulator.cli``).
 """
 
@@ -38,6 +40,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.run",
     "mobipulator.cli.camera",
     "mobipulator.cli.console",
+    "mobipulator.cli.log",
 ]
 
 
@@ -85,6 +88,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "markers": ("mobipulator.cli.camera", "printable tags of a camera layout"),
     "camera": ("mobipulator.cli.camera", "camera calibration from ChArUco photos"),
+    "console": (
+        "mobipulator.cli.console",
+        "the browser console: see the desk, drag the goal, plan, Go, Stop",
+    ),
+    "log": (
+        "mobipulator.cli.log",
+        "look into an MCAP run log, convert a JSON-lines log to MCAP, recover a cut-short one",
+    ),
 }
 
 

@@ -128,6 +128,8 @@ class RenderedCamera(SimulatedCamera):
         self.renderer = SyntheticCamera(layout, camera, render_options)
         self.tracker = Tracker(layout)
         self.refusals: list[str] = []
+        #: Called with (world time [s], the rendered image) of every frame (a log's images).
+        self.on_frame: Callable[[float, Any], None] | None = None
 
     def set_sheet_prior(self, source: Callable[[], FloatArray | None]) -> None:
         """Where the sheet probably is, asked before each frame's outline fit (the closed
@@ -136,6 +138,8 @@ class RenderedCamera(SimulatedCamera):
 
     def measure(self, now: float, state: State, noise: FloatArray) -> Measurement | None:
         image = self.renderer.render(state, self.rng)
+        if self.on_frame is not None:
+            self.on_frame(now, image)
         result = self.tracker.track(image, time=now)
         if result.reason:
             self.refusals.append(result.reason)
