@@ -227,3 +227,25 @@ def test_junctions_keep_the_limits_of_the_run_they_replace() -> None:
         for sg in segs
     )
     assert Limits.of(R, [Segment(np.full(4, 1.0), 1.0, "", "null-space")]) is None
+
+
+def test_junctions_longer_than_a_plan_segment_may_be_are_left_out() -> None:
+    """A junction with a segment that would outlast MAX_SEGMENT_DURATION (a slow wheel, a long
+    biarc) is no candidate; the others between the same states stay, each ending on X1."""
+    from mobipulator.schedule import MAX_SEGMENT_DURATION
+
+    X0 = (np.array([0.2, 0.2, 0.0]), np.array([0.0, 0.0, 0.3]))
+    X1 = (np.array([0.3, 0.25, 0.4]), np.array([0.02, 0.01, 0.3]))
+    # [rad] the largest wheel turn of one segment, junction by junction
+    turns = sorted(max(sg.duration * W for sg in segs) for segs in junctions(R, X0, X1, W))
+    assert turns[0] < turns[-1]
+    # A wheel speed at which the junctions with the larger turns would outlast the limit:
+    cut = (turns[0] + turns[-1]) / 2.0
+    slow = junctions(R, X0, X1, cut / MAX_SEGMENT_DURATION)
+    assert len(slow) == sum(t <= cut for t in turns)
+    for segs in slow:
+        assert all(sg.duration <= MAX_SEGMENT_DURATION for sg in segs)
+        T, S = run_segments(R, X0[0], X0[1], segs)
+        np.testing.assert_allclose(T, X1[0], atol=1e-9)
+        np.testing.assert_allclose(S, X1[1], atol=1e-9)
+    assert junctions(R, X0, X1, 0.5 * turns[0] / MAX_SEGMENT_DURATION) == []

@@ -37,7 +37,7 @@ from mobipulator.planning.budget import now
 from mobipulator.planning.metrics import CostWeights, cost_of
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.robot import Robot
-from mobipulator.schedule import Segment
+from mobipulator.schedule import MAX_SEGMENT_DURATION, Segment
 from mobipulator.se2 import FloatArray
 
 #: Labels of the junction segments by what moves: the hands only, the feet only, or both.
@@ -181,11 +181,16 @@ def _same(A: FloatArray, B: FloatArray) -> bool:
     )
 
 
+class _TooLong(Exception):
+    """A junction's segment longer than :data:`~mobipulator.schedule.MAX_SEGMENT_DURATION`."""
+
+
 def _segment(
     robot: Robot, hands: tuple[float, float], feet: tuple[float, float], wheel: float
 ) -> Segment | None:
     """One segment running the hands' arc ``(l, phi)`` and the feet's together at the fastest
-    wheel speed ``wheel``; None when neither moves."""
+    wheel speed ``wheel``; None when neither moves. Raises _TooLong for a segment longer than
+    a plan may hold (a near-degenerate biarc: never a shortcut)."""
     b, c = robot.b, robot.c
     (lh, ph), (lf, pf) = hands, feet
     theta = np.array([(lh - b * ph) / c, (lh + b * ph) / c, (lf - b * pf) / c, (lf + b * pf) / c])
@@ -193,6 +198,8 @@ def _segment(
     if top < 1e-12:
         return None
     t = top / wheel
+    if not t <= MAX_SEGMENT_DURATION:
+        raise _TooLong
     moves = (bool(np.any(theta[:2] != 0.0)), bool(np.any(theta[2:] != 0.0)))
     return Segment(theta / t, t, LABELS[moves])
 
@@ -222,7 +229,10 @@ def junctions(
         both = any(h != none and f != none for h, f in pairs)
         if both and not lim.together:
             return
-        segs = [_segment(robot, h, f, wheel) for h, f in pairs]
+        try:
+            segs = [_segment(robot, h, f, wheel) for h, f in pairs]
+        except _TooLong:
+            return
         out.append(tuple(s for s in segs if s is not None))
 
     for f in feet:
