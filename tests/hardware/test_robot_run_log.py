@@ -124,3 +124,37 @@ def test_robot_run_log_of_a_link_that_fails_is_complete_with_the_failure(tmp_pat
     argv = ["robot", "run", str(plan), "--port", missing, "--scenario", "default"]
     assert main(argv) == 2
     assert "--scenario" in capsys.readouterr().err
+
+
+def test_ctrl_c_during_robot_run_leaves_a_log_that_says_so(
+    firmware_build, simulator_library, tmp_path: Path, monkeypatch, capsys
+) -> None:
+    from mobipulator.cli import robot
+
+    class InterruptingBar:  # Ctrl-C on the second status of the run
+        def __init__(self) -> None:
+            self.calls = 0
+
+        def __call__(self, pr) -> None:  # type: ignore[no-untyped-def]
+            self.calls += 1
+            if self.calls == 2:
+                raise KeyboardInterrupt
+
+        def close(self) -> None:
+            pass
+
+    monkeypatch.setattr(robot, "TextProgressBar", InterruptingBar)
+    write_plan(tmp_path / "plan.json", [([1.0, 1.0, 1.0, 1.0], 2.0, "long")])
+    log = tmp_path / "run.mcap"
+    uno = SimulatedUno(firmware_build.elf_path, simulator_library)
+    with PtyBridge(uno) as bridge:
+        argv = ["robot", "run", str(tmp_path / "plan.json"), "--port", bridge.port]
+        assert main([*argv, "--log", str(log)]) == 130
+    uno.close()
+    assert "interrupted: " in capsys.readouterr().out
+    c = read_log(log)
+    info = log_info(c)
+    assert c.complete and info.outcome is not None and info.outcome["status"] == "interrupted"
+    assert [e.name for e in c.of("/events") if e.name != "link"] == ["stop"]
+    speeds = [[j.velocity for j in m.joints] for m in c.of("/wheels/commanded")]
+    assert speeds == [[1.0] * 4, [0.0] * 4]  # the segment, then the confirmed stop
