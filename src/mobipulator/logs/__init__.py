@@ -6,6 +6,7 @@
 - :mod:`~mobipulator.logs.reader`: read a log back (also one still being written or torn).
 - :mod:`~mobipulator.logs.convert`: today's JSON-lines run logs to MCAP.
 - :mod:`~mobipulator.logs.live`: the same messages streamed to the Foxglove app.
+- :mod:`~mobipulator.logs.plan_run`: the log of ``robot run PLAN`` (link frames, commands).
 
 Everything here needs the ``logs`` extra (``pip install 'mobipulator[logs]'``); importing this
 package does not.
