@@ -110,7 +110,7 @@ def test_robot_run_records_an_mcap_log_of_the_plan_it_streams(
 def test_robot_run_log_of_a_link_that_fails_is_complete_with_the_failure(tmp_path, capsys):
     plan = tmp_path / "plan.json"
     write_plan(plan, [([1.0, 1.0, 1.0, 1.0], 0.2, "a")])
-    log = tmp_path / "run.mcap"
+    log = tmp_path / "new" / "run.mcap"  # its folder is made
     missing = str(tmp_path / "no-such-port")
     assert main(["robot", "run", str(plan), "--port", missing, "--log", str(log)]) == 1
     assert "cannot open serial port" in capsys.readouterr().err

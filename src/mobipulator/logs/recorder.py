@@ -119,6 +119,8 @@ class McapSink:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
+        # check_output_file accepts a folder that can be created: create it.
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
         # Chunks are closed by flush(), not by size: 16 MiB only bounds a chunk of images.
         self._writer = Writer(
