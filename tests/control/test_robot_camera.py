@@ -3,6 +3,7 @@ poses out; a stream that ends or fails makes the sensor stop the run, naming the
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Iterator
 
@@ -15,6 +16,7 @@ from mobipulator import se2
 from mobipulator.control.executor import RunStopped
 from mobipulator.hardware.robot_link import ClockedSensor, WorldClock
 from mobipulator.perception.sources import Frame, FrameSource
+from mobipulator.state import State
 
 
 class RenderedStream(FrameSource):
@@ -84,3 +86,75 @@ def test_a_camera_delay_out_of_range_is_refused() -> None:
 
     with pytest.raises(InvalidValueError, match="delay_s"):
         TrackerCamera(RenderedStream([]), None, ClockedSensor(0.001, 0.01), "x", -0.1)  # type: ignore[arg-type]
+
+
+def test_the_executors_estimate_picks_the_outlines_half_turn_candidate() -> None:
+    """A plain sheet (no tags) turned 2.9 rad: alone, the tracker reports its twin (heading in
+    (-pi/2, pi/2], and then the previous frame's); with the feed's prior (the executor's
+    estimate, asked on the polling thread only) the true heading."""
+    _require_opencv()
+    from mobipulator.control.rendered_camera import scenario_camera, scenario_layout
+    from mobipulator.hardware.robot_camera import TrackerCamera
+    from mobipulator.perception.render import SyntheticCamera
+    from mobipulator.perception.tracker import Tracker
+
+    sc = scenario("a4-corner")
+    camera = scenario_camera(sc)
+    layout = scenario_layout(sc, sheet="plain").with_camera(camera.intrinsics)
+    assert layout.sheet == ()  # tracked by its outline
+    start = start_of(sc)
+    sheet = start.T_desk_sheet.copy()
+    sheet[2] = 2.9
+    state = State(se2.compose(sheet, start.T_sheet_robot), start.T_sheet_robot)
+    image = SyntheticCamera(layout, camera).render(state, np.random.default_rng(5))
+
+    def headings(feed: ClockedSensor) -> list[float]:
+        cam = TrackerCamera(RenderedStream([image, image]), Tracker(layout), feed, "cam").start()
+        wait_for(feed)
+        cam.close()
+        frames = feed.take_raw()
+        assert len(frames) == 2
+        out = []
+        for _, _, s in frames:
+            assert s is not None
+            assert float(np.hypot(*(s[:2] - sheet[:2]))) < 0.001
+            out.append(float(s[2]))
+        return out
+
+    assert headings(ClockedSensor(0.0005, 0.005)) == pytest.approx([2.9 - np.pi] * 2, abs=0.005)
+    asked_on: list[threading.Thread] = []
+
+    def estimate() -> np.ndarray:
+        asked_on.append(threading.current_thread())
+        return sheet + np.array([0.004, -0.003, -0.6])  # 0.6 rad off: still the right one
+
+    feed = ClockedSensor(0.0005, 0.005)
+    feed.set_sheet_prior(estimate)
+    assert headings(feed) == pytest.approx([2.9] * 2, abs=0.005)
+    assert asked_on == [threading.main_thread()]  # never on the camera's thread
+
+
+def test_the_sheet_prior_is_asked_at_each_poll_copied_and_expires() -> None:
+    from mobipulator.console.robot import _TappedFeed
+    from mobipulator.errors import InvalidValueError
+
+    feed = ClockedSensor(0.0005, 0.005, prior_max_age_s=0.2)
+    assert feed.sheet_prior() is None
+    pose = np.array([0.3, 0.2, 1.0])
+    seen: list[object] = []
+    # the console's robot mode hands the executor its tapped feed: the prior reaches the feed
+    tapped = _TappedFeed(feed, seen.append)
+    tapped.set_sheet_prior(lambda: pose)
+    first = feed.sheet_prior()
+    assert first is not None and first.tolist() == [0.3, 0.2, 1.0]
+    pose[2] = 1.5  # the estimate moves in place: the camera's copy does not
+    assert first[2] == 1.0 and feed.sheet_prior()[2] == 1.0  # type: ignore[index]
+    assert tapped.poll() == []
+    assert feed.sheet_prior()[2] == 1.5  # type: ignore[index]
+    tapped.set_sheet_prior(lambda: None)  # no estimate: no prior
+    assert feed.sheet_prior() is None
+    tapped.set_sheet_prior(lambda: pose)
+    time.sleep(0.25)  # no poll since (the run ended): the tracker falls back on its own
+    assert feed.sheet_prior() is None
+    with pytest.raises(InvalidValueError, match="prior_max_age_s"):
+        ClockedSensor(0.001, 0.01, prior_max_age_s=float("nan"))

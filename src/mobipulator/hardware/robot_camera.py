@@ -6,7 +6,8 @@
 :class:`~mobipulator.hardware.robot_link.ClockedSensor`, stamped with the monotonic time the frame
 was read less the camera's own delay (taken) and the time its poses were ready (available):
 the executor fuses them at the first and sees them at the second, as with the simulated
-camera's latency.
+camera's latency. The sheet's prior for its outline's half-turn choice is the feed's
+:meth:`~mobipulator.hardware.robot_link.ClockedSensor.sheet_prior` (the executor's estimate).
 
 A stream that ends or fails makes the sensor raise :class:`~mobipulator.control.executor.
 RunStopped` at its next poll (the run stops, naming it); a camera that keeps running but stops
@@ -66,7 +67,10 @@ class TrackerCamera:
                 taken = time.monotonic() - self.delay_s
                 if self._stop.is_set():
                     return
-                result = self.tracker.track(frame.image, frame.time)
+                # The closed loop's estimate (when a run polls the feed) picks the outline's
+                # half-turn candidate; else the tracker uses its previous frame.
+                prior = self.feed.sheet_prior()
+                result = self.tracker.track(frame.image, frame.time, sheet_prior=prior)
                 self.feed.push(taken, time.monotonic(), result.robot, result.sheet, result.reason)
         except Exception as exc:  # the device went away, a frame of the wrong size, ...
             if not self._stop.is_set():

@@ -468,14 +468,32 @@ class ClockedSensor:
     so does a poll ``stall_s`` after the last frame arrived (a camera that stops delivering
     frames at all; frames in which the tracker misses a pose are the executor's business: it
     predicts and stops past its uncertainty bound).
+
+    :meth:`set_sheet_prior` (the executor calls it with its estimate) is asked on the polling
+    thread, when set and at each poll; the producer's thread reads the last answer with
+    :meth:`sheet_prior` (the tracker's prior for the outline's half-turn choice), never the
+    estimate itself. An answer older than ``prior_max_age_s`` (the run has ended) is no prior.
     """
 
-    def __init__(self, position_std_m: float, angle_std_rad: float, stall_s: float = 1.5) -> None:
+    def __init__(
+        self,
+        position_std_m: float,
+        angle_std_rad: float,
+        stall_s: float = 1.5,
+        prior_max_age_s: float = 0.5,
+    ) -> None:
         self.position_std_m = max(float(position_std_m), 1e-5)
         self.angle_std_rad = max(float(angle_std_rad), 1e-4)
         if not is_finite_number(stall_s) or stall_s <= 0:
             raise InvalidValueError("stall_s", stall_s, "a finite number of seconds > 0")
         self.stall_s = float(stall_s)
+        if not is_finite_number(prior_max_age_s) or prior_max_age_s <= 0:
+            raise InvalidValueError(
+                "prior_max_age_s", prior_max_age_s, "a finite number of seconds > 0"
+            )
+        self.prior_max_age_s = float(prior_max_age_s)
+        self._prior_source: Callable[[], FloatArray | None] | None = None
+        self._prior: tuple[float, FloatArray | None] | None = None  # (asked at, answer)
         self._last_push: float | None = None
         self.clock: WorldClock | None = None
         self._lock = threading.Lock()
@@ -505,6 +523,31 @@ class ClockedSensor:
         with self._lock:
             self._failure = reason
 
+    def set_sheet_prior(self, source: Callable[[], FloatArray | None]) -> None:
+        """Where the sheet probably is ((3,) [m, m, rad] on the desk, or None): the closed
+        loop's estimate, asked now and at each :meth:`poll` (on the caller's thread)."""
+        self._prior_source = source
+        self._ask_prior()
+
+    def _ask_prior(self) -> None:
+        source = self._prior_source
+        if source is None:
+            return
+        answer = source()
+        # A copy: the producer's thread must not see the estimate change under it.
+        pose = None if answer is None else np.array(answer, dtype=float)
+        with self._lock:
+            self._prior = (time.monotonic(), pose)
+
+    def sheet_prior(self) -> FloatArray | None:
+        """The last answer of the :meth:`set_sheet_prior` source, if asked within
+        ``prior_max_age_s`` (safe from any thread; the caller must not modify it)."""
+        with self._lock:
+            prior = self._prior
+        if prior is None or time.monotonic() - prior[0] > self.prior_max_age_s:
+            return None
+        return prior[1]
+
     def take_raw(self) -> list[tuple[float, FloatArray | None, FloatArray | None]]:
         """(taken, robot, sheet) of the frames available now (before the run: no clock)."""
         now = time.monotonic()
@@ -522,6 +565,7 @@ class ClockedSensor:
         failure = self.failure()
         if failure is not None:
             raise RunStopped(failure)
+        self._ask_prior()
         with self._lock:
             last = self._last_push
         silent = time.monotonic() - last if last is not None else 0.0
