@@ -65,6 +65,7 @@ def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> 
     wait_for(feed)
     frames = feed.take_raw()
     assert len(frames) == 2
+    assert feed.sheet_look == ("tags", "none")  # the sheet's own tags: its heading is known
     for taken, robot, sheet in frames:
         assert before - delay <= taken <= time.monotonic() - delay
         assert robot is not None and sheet is not None
@@ -132,6 +133,12 @@ def test_the_executors_estimate_picks_the_outlines_half_turn_candidate() -> None
     feed.set_sheet_prior(estimate)
     assert headings(feed) == pytest.approx([2.9] * 2, abs=0.005)
     assert asked_on == [threading.main_thread()]  # never on the camera's thread
+    # the console's robot mode shows how the sheet was seen
+    from mobipulator.console.robot import RobotWorld
+
+    assert feed.sheet_look == ("outline", "half-turn")
+    health = RobotWorld(object(), None, feed).health()  # type: ignore[arg-type]
+    assert health["sheet"] == {"source": "outline", "symmetry": "half-turn"}
 
 
 def test_the_sheet_prior_is_asked_at_each_poll_copied_and_expires() -> None:

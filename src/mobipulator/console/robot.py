@@ -204,6 +204,7 @@ class RobotWorld:
         with self._lock:
             frames = list(self._frames)
         now = time.monotonic()
+        look = getattr(self.sensor, "sheet_look", None)
         fps = None
         if len(frames) >= 2 and now - frames[-1] < 2.0:
             fps = (len(frames) - 1) / max(frames[-1] - frames[0], 1e-6)
@@ -212,5 +213,7 @@ class RobotWorld:
             "resets": len(getattr(self.link, "resets", [])),
             "camera_fps": fps,
             "camera_age_s": None if not frames else now - frames[-1],
+            # how the camera saw the sheet in its last frame (tags or outline, symmetry)
+            "sheet": None if look is None else {"source": look[0], "symmetry": look[1]},
             "error": self.last_error,
         }

@@ -71,7 +71,10 @@ class TrackerCamera:
                 # half-turn candidate; else the tracker uses its previous frame.
                 prior = self.feed.sheet_prior()
                 result = self.tracker.track(frame.image, frame.time, sheet_prior=prior)
-                self.feed.push(taken, time.monotonic(), result.robot, result.sheet, result.reason)
+                source = result.sheet_source
+                look = None if source is None else (source, result.sheet_symmetry or "none")
+                ready = time.monotonic()
+                self.feed.push(taken, ready, result.robot, result.sheet, result.reason, look)
         except Exception as exc:  # the device went away, a frame of the wrong size, ...
             if not self._stop.is_set():
                 self.feed.fail(f"the camera {self.name} failed: {exc}")

@@ -503,6 +503,7 @@ class ClockedSensor:
         self.on_pose: Callable[[FloatArray | None, FloatArray | None], None] | None = None
         self.frames = 0
         self.last_reason: str | None = None
+        self.sheet_look: tuple[str, str] | None = None
 
     def push(
         self,
@@ -511,9 +512,13 @@ class ClockedSensor:
         robot: FloatArray | None,
         sheet: FloatArray | None,
         reason: str | None = None,
+        sheet_look: tuple[str, str] | None = None,
     ) -> None:
+        """``sheet_look``: how the sheet was seen (its source, "tags" or "outline", and its
+        symmetry, as in the tracker's result), kept in :attr:`sheet_look` for display."""
         with self._lock:
             self._pending.append((available, taken, robot, sheet))
+            self.sheet_look = sheet_look
             self._last_push = time.monotonic()
             self.frames += 1
             if reason is not None:

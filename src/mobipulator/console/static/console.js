@@ -325,6 +325,8 @@
       (h ? "; link " + h.port + (h.resets ? ", " + h.resets + " board reset(s)" : "") +
         "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames") +
         (h.camera_age_s != null ? ", last " + (1000 * h.camera_age_s).toFixed(0) + " ms ago" : "") +
+        (h.sheet ? "; sheet by its " + h.sheet.source + (h.sheet.symmetry !== "none" ?
+          ", heading known modulo a " + h.sheet.symmetry : "") : "") +
         (h.error ? "; " + h.error : "") : "");
     if (st.goal_error) {
       $("result").textContent = "goal error " + (1000 * st.goal_error[0]).toFixed(2) + " mm, " +
