@@ -67,6 +67,8 @@ class TrackerCamera:
                 taken = time.monotonic() - self.delay_s
                 if self._stop.is_set():
                     return
+                if self.feed.on_image is not None:
+                    self.feed.on_image(taken, frame.image)
                 # The closed loop's estimate (when a run polls the feed) picks the outline's
                 # half-turn candidate; else the tracker uses its previous frame.
                 prior = self.feed.sheet_prior()
