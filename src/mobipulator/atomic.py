@@ -18,21 +18,29 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import json
+import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
 
 from mobipulator.errors import InvalidValueError
 
 __all__ = [
     "atomic_directory",
     "atomic_path",
+    "atomic_text_stream",
     "atomic_write_bytes",
     "atomic_write_text",
     "check_output_dir",
     "check_output_file",
+    "finite_json",
+    "json_text",
 ]
 
 
@@ -79,6 +87,47 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp.unlink()
         raise
     _fsync_dir(target.parent)
+
+
+@contextlib.contextmanager
+def atomic_text_stream(path: str | Path) -> Iterator[IO[str]]:
+    """A text file to write a stream into (JSON Lines), renamed over ``path`` when it closes.
+
+    What a stream writes goes to a new temporary file: an error before the end (exit 2)
+    leaves the old ``path`` as it was, never truncated. A KeyboardInterrupt caught inside the
+    ``with`` block (a live camera stopped with Ctrl-C) still ends it normally, so the lines
+    written so far are kept.
+    """
+    with atomic_path(path) as tmp, tmp.open("w", encoding="utf-8") as fh:
+        yield fh
+
+
+def finite_json(value: Any) -> Any:
+    """``value`` with every NaN or infinite float (numpy's too) replaced by None (JSON null).
+
+    JSON has no NaN: ``json.dumps`` would write the bare word ``NaN``, which no strict reader
+    accepts. A measurement that is not a finite number is "not measured".
+    """
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return finite_json(value.tolist())
+    if isinstance(value, np.generic):
+        return finite_json(value.item())
+    return value
+
+
+def json_text(value: Any, indent: int | None = None) -> str:
+    """Strict JSON text of ``value`` (non-finite numbers as null; never NaN or Infinity)."""
+    return json.dumps(finite_json(value), indent=indent, allow_nan=False)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:

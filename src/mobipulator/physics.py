@@ -105,21 +105,45 @@ FRICTION_SOLVERS = ("newton", "clarabel")
 GRAVITY = 9.80665
 
 
+#: Largest accepted value of each [physics] number (unit as in :class:`PhysicsParams`): a
+#: friction coefficient of 1e300 or a 1e9 kg robot is a typo, and it would overflow the
+#: friction solver (a RuntimeWarning instead of an answer).
+PHYSICS_LIMITS = {
+    "mu_wheel_desk": 10.0,
+    "mu_wheel_sheet": 10.0,
+    "mu_sheet_desk": 10.0,
+    "robot_mass": 100.0,
+    "sheet_mass": 10.0,
+    "stall_torque": 100.0,
+    "slip_noise": 1.0,
+    "step": 0.1,
+}
+#: Shortest fixed step [s]: shorter steps only cost memory and time (see sim.stepped.MAX_STEPS).
+MIN_STEP = 1e-5
+
+
 def _check_number(name: str, value: object, *, positive: bool = False) -> float:
-    rule = "a finite number" + (" > 0" if positive else " >= 0")
-    if not is_finite_number(value) or value < 0 or (positive and value == 0):
+    high = PHYSICS_LIMITS[name]
+    low = MIN_STEP if name == "step" else 0.0
+    rule = (
+        f"a finite number in [{low:g}, {high:g}]"
+        if name == "step"
+        else "a finite number" + (" > 0" if positive else " >= 0") + f" and <= {high:g}"
+    )
+    if not is_finite_number(value) or value < low or (positive and value == 0) or value > high:
         raise InvalidValueError(f"physics.{name}", value, rule)
     return float(value)
 
 
 def _check_vector(
-    name: str, value: object, what: str, *, positive: bool = False
+    name: str, value: object, what: str, *, positive: bool = False, limit: float = 100.0
 ) -> tuple[float, ...]:
+    """Four finite numbers of magnitude at most ``limit`` (and > 0 if ``positive``)."""
     items = list(value) if isinstance(value, (list, tuple, np.ndarray)) else None
     ok = (
         items is not None
         and len(items) == 4
-        and all(is_finite_number(x) for x in items)
+        and all(is_finite_number(x) and abs(x) <= limit for x in items)
         and (not positive or all(x > 0 for x in items))
     )
     if not ok or items is None:
@@ -194,27 +218,29 @@ class PhysicsParams:
         gains = _check_vector(
             "wheel_speed_gain",
             self.wheel_speed_gain,
-            "4 finite numbers > 0 (wheels 1..4)",
+            "4 finite numbers > 0 and <= 10 (wheels 1..4)",
             positive=True,
+            limit=10.0,
         )
         object.__setattr__(self, "wheel_speed_gain", gains)
         offsets = _check_vector(
-            "wheel_speed_offset", self.wheel_speed_offset, "4 finite numbers (rad/s, wheels 1..4)"
+            "wheel_speed_offset",
+            self.wheel_speed_offset,
+            "4 finite numbers within +/-100 (rad/s, wheels 1..4)",
         )
         object.__setattr__(self, "wheel_speed_offset", offsets)
         if self.wheel_radius is not None:
             radii = _check_vector(
                 "wheel_radius",
                 self.wheel_radius,
-                "4 finite numbers > 0 (m, wheels 1..4)",
+                "4 finite numbers > 0 and <= 1 (m, wheels 1..4)",
                 positive=True,
+                limit=1.0,
             )
             object.__setattr__(self, "wheel_radius", radii)
         grid = self.sheet_grid
         if isinstance(grid, bool) or not isinstance(grid, int) or not 2 <= grid <= 40:
             raise InvalidValueError("physics.sheet_grid", grid, "an integer in [2, 40]")
-        if self.step > 0.1:
-            raise InvalidValueError("physics.step", self.step, "a finite number > 0 and <= 0.1 (s)")
         seed = self.seed
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise InvalidValueError("physics.seed", seed, "an integer >= 0")

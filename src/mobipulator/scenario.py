@@ -70,6 +70,12 @@ TOLERANCE_RANGES = ((1e-6, 1.0), (1e-6, math.pi))
 MARGIN_RANGE = (0.0, 1.0)
 #: Vertices of one obstacle polygon.
 MAX_POLYGON_VERTICES = 4096
+#: Obstacles of a scenario, and their vertices together: what keeps the clearance checks and
+#: the planner's preprocessing within a fraction of a second (``--time-budget`` is kept).
+MAX_OBSTACLES = 1000
+MAX_TOTAL_VERTICES = 4096
+#: Largest scenario file [bytes]: 4,096 vertices with comments are about 150 kB.
+MAX_SCENARIO_BYTES = 1 << 20
 #: [planner] time_budget [s].
 TIME_BUDGET_RANGE = (1e-3, 3600.0)
 
@@ -296,6 +302,21 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     raw_obs = data.get("obstacles", [])
     if not isinstance(raw_obs, list):
         raise r.error("obstacles", raw_obs, "an array of [[obstacles]] tables")
+    if len(raw_obs) > MAX_OBSTACLES:
+        raise r.error(
+            "obstacles", f"{len(raw_obs)} obstacles", f"at most {MAX_OBSTACLES} obstacles"
+        )
+    total_vertices = sum(
+        len(ob["polygon"])
+        for ob in raw_obs
+        if isinstance(ob, Mapping) and isinstance(ob.get("polygon"), list)
+    )
+    if total_vertices > MAX_TOTAL_VERTICES:
+        raise r.error(
+            "obstacles",
+            f"{total_vertices} vertices in {len(raw_obs)} obstacles",
+            f"at most {MAX_TOTAL_VERTICES} vertices in all (simplify the polygons)",
+        )
     for i, ob in enumerate(raw_obs):
         key = f"obstacles[{i}]"
         if not isinstance(ob, Mapping) or set(ob) - {"polygon", "name"}:
@@ -504,7 +525,7 @@ def check_plan_robot(scenario: Scenario, plan_robot: Robot, plan_source: str | N
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file."""
-    data = load_toml(path, SCENARIO_FILE, ScenarioError)
+    data = load_toml(path, SCENARIO_FILE, ScenarioError, max_bytes=MAX_SCENARIO_BYTES)
     return scenario_from_dict(data, source=str(path))
 
 

@@ -106,7 +106,7 @@ def test_track_text_and_missing_poses(tmp_path: Path, capsys: pytest.CaptureFixt
     ("make", "argv_tail", "message"),
     [
         (lambda d: d / "missing.png", [], "input = "),
-        (lambda d: _write(d / "text.png", b"not an image"), [], "an image file OpenCV can decode"),
+        (lambda d: _write(d / "text.png", b"not an image"), [], "expected an image file (PNG"),
         (lambda d: _write(d / "broken.mp4", b"\x00" * 64), [], "a video file OpenCV can read"),
         (None, ["--device", "97"], "'/dev/video97': expected a camera device that opens"),
     ],

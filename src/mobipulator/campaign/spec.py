@@ -29,6 +29,7 @@ from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.inputs import load_toml, parse_toml, read_text
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
+    MAX_SCENARIO_BYTES,
     SCENARIO_FILE,
     default_scenario_text,
     scenario_from_dict,
@@ -58,6 +59,19 @@ DEFAULT_TIME_BUDGET = 10.0
 #: What a spec file is, for error messages.
 SPEC_FILE = "a UTF-8 TOML campaign spec (docs/campaigns.md)"
 DEFAULT_RETRIES = 2
+# Limits on the work a spec implies, checked before any task is built (docs/campaigns.md).
+#: Rows of one campaign (scenarios x runs x modes): a million rows is a 200 MB table.
+MAX_ROWS = 1_000_000
+#: Scenarios of one campaign.
+MAX_SCENARIOS = 1000
+#: Numbers drawn per varied key (``size``), and values of one ``choice``.
+MAX_VARY_SIZE = 1000
+#: Varied keys.
+MAX_VARIED_KEYS = 100
+#: Retries of a run whose worker died.
+MAX_RETRIES = 10
+#: Planning budget of each run [s].
+MAX_TIME_BUDGET = 3600.0
 
 
 class CampaignSpecError(InvalidValueError):
@@ -256,14 +270,22 @@ class _Reader:
     def error(self, key: str, value: Any, accepted: str) -> CampaignSpecError:
         return CampaignSpecError(key, value, accepted, self.source)
 
-    def integer(self, data: Mapping[str, Any], key: str, low: int, default: int | None) -> int:
+    def integer(
+        self,
+        data: Mapping[str, Any],
+        key: str,
+        low: int,
+        default: int | None,
+        high: int = 2**63 - 1,
+    ) -> int:
+        accepted = f"an integer >= {low}" if high >= 2**63 - 1 else f"an integer {low}..{high}"
         if key not in data:
             if default is None:
-                raise self.error(key, None, f"an integer >= {low} (missing)")
+                raise self.error(key, None, f"{accepted} (missing)")
             return default
         v = data[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise self.error(key, v, f"an integer >= {low}")
+        if isinstance(v, bool) or not isinstance(v, int) or not low <= v <= high:
+            raise self.error(key, v, accepted)
         return v
 
 
@@ -294,8 +316,8 @@ def _distribution(r: _Reader, key: str, table: Any) -> Distribution:
         size = table["size"]
         if kind not in ("uniform", "normal"):
             raise r.error(f"{where}.size", size, "no size (only uniform and normal take one)")
-        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-            raise r.error(f"{where}.size", size, "an integer >= 1")
+        if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_VARY_SIZE:
+            raise r.error(f"{where}.size", size, f"an integer 1..{MAX_VARY_SIZE}")
     if kind == "uniform":
         if not (_numbers(args) and len(args) == 2 and args[0] <= args[1]):
             raise r.error(at, args, "[low, high] with finite numbers, low <= high")
@@ -305,10 +327,12 @@ def _distribution(r: _Reader, key: str, table: Any) -> Distribution:
     elif kind == "jitter":
         if is_finite_number(args):
             args = [args]
-        if not (_numbers(args) and len(args) >= 1 and all(x >= 0 for x in args)):
-            raise r.error(at, args, "a standard deviation >= 0, or a list of them")
-    elif not (isinstance(args, list) and len(args) >= 1):
-        raise r.error(at, args, "a non-empty list of values")
+        if not (_numbers(args) and 1 <= len(args) <= MAX_VARY_SIZE and all(x >= 0 for x in args)):
+            raise r.error(
+                at, args, f"a standard deviation >= 0, or a list of 1..{MAX_VARY_SIZE} of them"
+            )
+    elif not (isinstance(args, list) and 1 <= len(args) <= MAX_VARY_SIZE):
+        raise r.error(at, args, f"a list of 1..{MAX_VARY_SIZE} values")
     return Distribution(key, kind, tuple(float(a) if kind != "choice" else a for a in args), size)
 
 
@@ -339,7 +363,7 @@ def _scenarios(r: _Reader, raw: Any, folder: Path) -> tuple[ScenarioSource, ...]
             if label in seen:
                 continue
             try:
-                text = read_text(p, SCENARIO_FILE)
+                text = read_text(p, SCENARIO_FILE, max_bytes=MAX_SCENARIO_BYTES)
             except InvalidValueError as exc:
                 raise r.error(f"scenarios[{i}]", entry, exc.accepted) from None
             seen.add(label)
@@ -366,12 +390,11 @@ def spec_from_dict(
         raise r.error("description", description, "a string")
     if "scenarios" not in data:
         raise r.error("scenarios", None, 'a list of paths, globs or "default" (missing)')
-    scenarios = _scenarios(r, data["scenarios"], folder)
-    runs = r.integer(data, "runs", 1, None)
-    seed = r.integer(data, "seed", 0, 0)
-    retries = r.integer(data, "retries", 0, DEFAULT_RETRIES)
+    runs = r.integer(data, "runs", 1, None, high=MAX_ROWS)
+    seed = r.integer(data, "seed", 0, 0, high=2**63 - 1)
+    retries = r.integer(data, "retries", 0, DEFAULT_RETRIES, high=MAX_RETRIES)
     planner = data.get("planner", "search")
-    if planner not in PLANNERS:
+    if not isinstance(planner, str) or planner not in PLANNERS:
         raise r.error("planner", planner, f"one of {sorted(PLANNERS)}")
     raw_modes = data.get("mode", ["ideal"])
     if isinstance(raw_modes, str):
@@ -379,17 +402,30 @@ def spec_from_dict(
     if not isinstance(raw_modes, list) or not raw_modes:
         raise r.error("mode", raw_modes, f"a non-empty list of {list(MODES)}")
     for m in raw_modes:
-        if m not in MODES:
+        if not isinstance(m, str) or m not in MODES:
             raise r.error("mode", m, f"one of {list(MODES)}")
     if len(set(raw_modes)) != len(raw_modes):
         raise r.error("mode", raw_modes, "each mode at most once")
     modes = tuple(m for m in MODES if m in raw_modes)
     budget = data.get("time_budget", DEFAULT_TIME_BUDGET)
-    if not is_finite_number(budget) or budget <= 0:
-        raise r.error("time_budget", budget, "a finite number of seconds > 0")
+    if not is_finite_number(budget) or not 0 < budget <= MAX_TIME_BUDGET:
+        raise r.error("time_budget", budget, f"a number of seconds > 0 and <= {MAX_TIME_BUDGET:g}")
+    # The rows the spec implies, before a scenario file is read or a task built: the tasks
+    # are built up front, so 10 million runs would be gigabytes before the first run.
+    raw_scenarios = data["scenarios"]
+    entries = len(raw_scenarios) if isinstance(raw_scenarios, list) else 1
+    if entries > MAX_SCENARIOS:
+        raise r.error("scenarios", f"{entries} entries", f"at most {MAX_SCENARIOS} scenarios")
+    _check_rows(r, "runs", runs, entries, len(modes))
+    scenarios = _scenarios(r, raw_scenarios, folder)
+    if len(scenarios) > MAX_SCENARIOS:
+        raise r.error("scenarios", f"{len(scenarios)} files", f"at most {MAX_SCENARIOS} scenarios")
+    _check_rows(r, "runs", runs, len(scenarios), len(modes))
     raw_vary = data.get("vary", {})
     if not isinstance(raw_vary, Mapping):
         raise r.error("vary", raw_vary, "a [vary] table of dotted scenario keys")
+    if len(raw_vary) > MAX_VARIED_KEYS:
+        raise r.error("vary", f"{len(raw_vary)} keys", f"at most {MAX_VARIED_KEYS} varied keys")
     vary = tuple(_distribution(r, k, raw_vary[k]) for k in sorted(raw_vary))
     spec = CampaignSpec(
         name=name,
@@ -406,6 +442,17 @@ def spec_from_dict(
     )
     _try_nominal(spec)
     return spec
+
+
+def _check_rows(r: _Reader, key: str, runs: int, scenarios: int, modes: int) -> None:
+    rows = runs * scenarios * modes
+    if rows > MAX_ROWS:
+        raise r.error(
+            key,
+            runs,
+            f"at most {MAX_ROWS} rows in all (runs x {scenarios} scenarios x {modes} modes "
+            f"= {rows}): at most {MAX_ROWS // (scenarios * modes)} runs",
+        )
 
 
 def _try_nominal(spec: CampaignSpec) -> None:
@@ -437,7 +484,7 @@ def _try_nominal(spec: CampaignSpec) -> None:
 
 def load_spec(path: str | Path) -> CampaignSpec:
     """Read and check a campaign spec file."""
-    data = load_toml(path, SPEC_FILE, CampaignSpecError)
+    data = load_toml(path, SPEC_FILE, CampaignSpecError, max_bytes=MAX_SCENARIO_BYTES)
     return spec_from_dict(data, source=str(path), folder=Path(path).parent)
 
 

@@ -28,6 +28,7 @@ from mobipulator.campaign.run import (
 )
 from mobipulator.campaign.spec import MODES, CampaignSpec
 from mobipulator.errors import InvalidValueError, MobipulatorError
+from mobipulator.inputs import check_input_file, read_bytes
 
 SUFFIXES = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv"}
 
@@ -67,9 +68,17 @@ def schema(spec: CampaignSpec) -> Any:
     return pa.schema(fields, metadata={"campaign": spec.name, "spec_hash": spec.fingerprint()})
 
 
+#: Largest results table read [bytes] (a million rows of Parquet is about 100 MB).
+MAX_TABLE_BYTES = 2 << 30
+
+
 def load(path: str | Path) -> Any:
     """Read a results table (Parquet or CSV by suffix) as a ``pyarrow.Table``.
 
+    The file goes through :func:`mobipulator.inputs.check_input_file` (a regular file of at
+    most :data:`MAX_TABLE_BYTES`: no FIFO, no device) and the table must have the columns of
+    a campaign's results (:func:`check_table`): a PNG named ``.csv`` or a Parquet file of
+    something else is bad input naming the file, never a traceback.
     ``.to_pandas()`` on the result gives a DataFrame when pandas is installed.
     """
     p = Path(path)
@@ -77,22 +86,76 @@ def load(path: str | Path) -> Any:
     pa = _pa()
     if not p.exists():
         raise InvalidValueError("path", str(p), "an existing results file")
+    check_input_file(p, "results table", max_bytes=MAX_TABLE_BYTES, field="path")
+    accepted = f"a campaign results table ({'Parquet' if fmt == 'parquet' else 'CSV'})"
     try:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
-            return pq.read_table(p)
-        import pyarrow.csv as pcsv
+            table = pq.read_table(p)
+        else:
+            import pyarrow.csv as pcsv
 
-        # Text columns are read as text, never guessed as numbers or nulls; numbers are
-        # inferred (a float column that is all null reads as null: cast by the caller).
-        header = p.read_text(encoding="utf-8").split("\n", 1)[0].split(",")
-        text = {n for n, k in (*KEY_COLUMNS, *RESULT_COLUMNS) if k == "text"} | {"spec_hash"}
-        types = {n.strip('"'): pa.string() for n in header if n.strip('"') in text}
-        opts = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False)
-        return pcsv.read_csv(p, convert_options=opts)
-    except (OSError, pa.ArrowInvalid) as exc:
-        raise InvalidValueError("path", str(p), f"a readable results table ({exc})") from None
+            # Text columns are read as text, never guessed as numbers or nulls; numbers are
+            # inferred (a float column that is all null reads as null: cast by the caller).
+            head = read_bytes(p, "results table", max_bytes=MAX_TABLE_BYTES, field="path")
+            first = head.split(b"\n", 1)[0]
+            try:
+                header = first.decode("utf-8-sig").split(",")
+            except UnicodeDecodeError:
+                raise InvalidValueError(
+                    "path", str(p), f"{accepted} (the first line is not UTF-8 text)"
+                ) from None
+            text = {n for n, k in (*KEY_COLUMNS, *RESULT_COLUMNS) if k == "text"} | {"spec_hash"}
+            types = {n.strip('"'): pa.string() for n in header if n.strip('"') in text}
+            opts = pcsv.ConvertOptions(column_types=types, strings_can_be_null=False)
+            table = pcsv.read_csv(p, convert_options=opts)
+    except (OSError, pa.ArrowException) as exc:
+        reason = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise InvalidValueError("path", str(p), f"{accepted} ({reason})") from None
+    check_table(table, str(p))
+    return table
+
+
+def check_table(table: Any, source: str) -> None:
+    """Refuse a table without a campaign's key and result columns, or with cells of the wrong
+    kind (``run = abc``, a mode that is not one of :data:`MODES`), naming the column."""
+    pa = _pa()
+    import pyarrow.compute as pc
+
+    names = set(table.schema.names)
+    missing = [n for n, _ in (*KEY_COLUMNS, *RESULT_COLUMNS) if n not in names]
+    if missing:
+        raise InvalidValueError(
+            "path",
+            source,
+            f"a campaign results table (it has no column {missing[0]!r}"
+            + (f" and {len(missing) - 1} more" if len(missing) > 1 else "")
+            + ")",
+        )
+    for name, kind in (*KEY_COLUMNS, *RESULT_COLUMNS):
+        t = table.schema.field(name).type
+        ok = {
+            "text": pa.types.is_string(t) or pa.types.is_large_string(t) or pa.types.is_null(t),
+            "int": pa.types.is_integer(t) or pa.types.is_null(t),
+            "float": pa.types.is_floating(t) or pa.types.is_integer(t) or pa.types.is_null(t),
+        }[kind]
+        if not ok:
+            raise InvalidValueError(
+                f"{source}: column {name}",
+                str(t),
+                f"{'text' if kind == 'text' else 'numbers'} in every row",
+            )
+    for name in ("scenario_index", "run"):
+        col = table.column(name)
+        if col.null_count or (table.num_rows and pc.min(col).as_py() < 0):
+            raise InvalidValueError(
+                f"{source}: column {name}", "a negative or empty cell", "integers >= 0"
+            )
+    modes = set(table.column("mode").to_pylist())
+    bad = sorted(str(m) for m in modes - set(MODES))
+    if bad:
+        raise InvalidValueError(f"{source}: column mode", bad[0], f"one of {list(MODES)}")
 
 
 class ResultsWriter:
@@ -150,10 +213,38 @@ class ResultsWriter:
             raise InvalidValueError(
                 "-o", str(self.path), "a results table with this spec's columns (use --force)"
             )
-        table = old.cast(self.schema)
-        for row in table.to_pylist():
+        pa = _pa()
+        try:
+            table = old.cast(self.schema)
+        except pa.ArrowException as exc:
+            raise InvalidValueError(
+                "-o", str(self.path), f"a results table of this spec ({exc})"
+            ) from None
+        labels = [sc.label for sc in self.spec.scenarios]
+        for n, row in enumerate(table.to_pylist()):
+            self._check_row(n, row, labels)
             self.rows[(row["scenario_index"], row["run"], row["mode"])] = row
         self.resumed = len(self.rows)
+
+    def _check_row(self, n: int, row: dict[str, Any], labels: list[str]) -> None:
+        """A resumed row must be one of this spec's tasks: a hand-edited ``run = 999999`` or
+        ``mode = bogus`` would be kept as a result and counted ("4/2 rows")."""
+        i, run, mode = row["scenario_index"], row["run"], row["mode"]
+        where = f"{self.path}: row {n + 2 if self.format == 'csv' else n}"
+        if not (isinstance(i, int) and 0 <= i < len(labels)) or row["scenario"] != labels[i]:
+            raise InvalidValueError(
+                f"{where} scenario_index",
+                i,
+                f"0..{len(labels) - 1} with its scenario's label (or --force to start over)",
+            )
+        if not (isinstance(run, int) and 0 <= run < self.spec.runs):
+            raise InvalidValueError(
+                f"{where} run", run, f"0..{self.spec.runs - 1} (or --force to start over)"
+            )
+        if mode not in self.spec.modes:
+            raise InvalidValueError(
+                f"{where} mode", mode, f"one of {list(self.spec.modes)} (or --force)"
+            )
 
     def done(self, scenario_index: int, run: int, mode: str) -> bool:
         return (scenario_index, run, mode) in self.rows

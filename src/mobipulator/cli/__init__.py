@@ -10,7 +10,9 @@ import argparse
 import errno
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from typing import NoReturn
 
@@ -70,8 +72,27 @@ def _silence_stdout() -> None:
         pass
 
 
+def _terminate(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command; returns the exit status (see the module docstring)."""
+    """Run one command; returns the exit status (see the module docstring).
+
+    SIGTERM (``kill``, a batch system's stop) is answered like Ctrl-C: the output being
+    written is dropped (its temporary file removed, the old file intact), status 130.
+    """
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _main(argv)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
         sys.stderr = open(os.devnull, "w")
     try:

@@ -14,15 +14,32 @@ at all); 2 bad input (a missing or unreadable file or device, a malformed layout
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from contextlib import ExitStack
 from pathlib import Path
 from typing import IO, Any
 
-from mobipulator.atomic import atomic_write_text, check_output_file
-from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg
+from mobipulator.atomic import (
+    atomic_path,
+    atomic_text_stream,
+    atomic_write_text,
+    check_output_file,
+    finite_json,
+    json_text,
+)
+from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg
 from mobipulator.errors import InvalidValueError
+from mobipulator.inputs import read_text
+
+#: Most photos of one ``camera calibrate`` (they are read one at a time).
+MAX_CALIBRATION_PHOTOS = 500
+
+
+#: Largest --max-frames (a day at 1000 frames a second).
+MAX_FRAMES = 86_400_000
+#: Highest --dpi of ``markers print``: an A4 page at 1000 dpi is 97 megapixels (390 MB while
+#: it is drawn); the PDF is resolution-free.
+MAX_DPI = 1000.0
 
 
 def _squares(text: str) -> tuple[int, int]:
@@ -42,8 +59,10 @@ def _device(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"{text!r}: expected a device number (0 for /dev/video0)"
         ) from None
-    if n < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a device number >= 0")
+    from mobipulator.perception.sources import MAX_DEVICE
+
+    if not 0 <= n <= MAX_DEVICE:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a device number 0..{MAX_DEVICE}")
     return n
 
 
@@ -52,8 +71,8 @@ def _frames(text: str) -> int:
         n = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected at least 1 frame")
+    if not 1 <= n <= MAX_FRAMES:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected 1..{MAX_FRAMES} frames")
     return n
 
 
@@ -91,7 +110,7 @@ def register(sub: Any) -> None:
     pr.add_argument("--layout", required=True, help="the camera layout file")
     pr.add_argument(
         "--dpi",
-        type=number_arg("a resolution in (50, 2400] dots per inch", 50.0, 2400.0),
+        type=number_arg(f"a resolution in (50, {MAX_DPI:g}] dots per inch", 50.0, MAX_DPI),
         default=600.0,
         help="PNG resolution (default 600)",
     )
@@ -163,16 +182,37 @@ def cmd_track(args: argparse.Namespace) -> int:
         source.close()
 
 
+def _check_outputs(args: argparse.Namespace, stream: bool) -> None:
+    """Refuse, before the first frame is tracked, an output that cannot be written."""
+    if args.output is not None:
+        check_output_file(args.output, "-o")
+    if args.overlay is not None:
+        suffixes = (".mp4", ".avi") if stream else (".png", ".jpg", ".jpeg")
+        if args.overlay.suffix.lower() not in suffixes:
+            what = "a video path (.mp4 or .avi) for a video" if stream else "an image path "
+            what += "" if stream else "(.png, .jpg) for an image"
+            raise InvalidValueError("--overlay", str(args.overlay), what)
+        check_output_file(args.overlay, "--overlay")
+        if args.output is not None and args.output.absolute() == args.overlay.absolute():
+            raise InvalidValueError("--overlay", str(args.overlay), "a file other than -o")
+
+
 def _track_image(args: argparse.Namespace, layout: Any, tracker: Any, source: Any) -> int:
+    _check_outputs(args, stream=False)
     frame = next(iter(source))
     result = tracker.track(frame.image, frame.time)
-    data = result.to_dict()
-    if args.output is not None:
-        _write_text(args.output, json.dumps(data) + "\n", "-o")
+    data = finite_json(result.to_dict())
+    overlay = None
     if args.overlay is not None:
-        _write_overlay_image(args.overlay, frame.image, result, layout)
+        from mobipulator.perception.overlay import draw_overlay
+
+        overlay = draw_overlay(frame.image, result, layout)
+    if args.output is not None:
+        _write_text(args.output, json_text(data) + "\n", "-o")
+    if overlay is not None:
+        _write_overlay_image(args.overlay, overlay)
     if args.json:
-        print(json.dumps(data, indent=2))
+        print(json_text(data, indent=2))
     else:
         print(_summary(data))
     return EXIT_OK if result.robot is not None and result.sheet is not None else EXIT_PROBLEM
@@ -205,19 +245,25 @@ def _summary(data: dict[str, Any]) -> str:
 def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: Any) -> int:
     from mobipulator.perception.overlay import draw_overlay
 
+    _check_outputs(args, stream=True)
     frames = robots = sheets = 0
+    interrupted = False
+    # Both outputs are new temporary files, renamed over -o and --overlay only when the
+    # stream ends (or is stopped with Ctrl-C / SIGTERM: the frames so far, complete files).
+    # An error (exit 2) removes them: an old file of the same name is never truncated.
     with ExitStack() as stack:
         out: IO[str] = sys.stdout
         if args.output is not None:
-            out = stack.enter_context(_open_text(args.output, "-o"))
+            out = stack.enter_context(atomic_text_stream(args.output))
         writer = None
         if args.overlay is not None:
-            writer = _video_writer(args.overlay, source.fps, source.size)
+            tmp = stack.enter_context(atomic_path(args.overlay))
+            writer = _video_writer(tmp, args.overlay, source.fps, source.size)
             stack.callback(writer.release)
         try:
             for frame in source:
                 result = tracker.track(frame.image, frame.time)
-                out.write(json.dumps(result.to_dict()) + "\n")
+                out.write(json_text(result.to_dict()) + "\n")
                 out.flush()
                 frames += 1
                 robots += result.robot is not None
@@ -227,16 +273,14 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
                 if args.max_frames is not None and frames >= args.max_frames:
                     break
         except KeyboardInterrupt:
-            pass  # a live camera runs until Ctrl-C: finish the files cleanly
+            # A live camera runs until Ctrl-C: finish the files cleanly. A video file stopped
+            # half-way keeps the frames tracked so far too, and says it was interrupted.
+            interrupted = args.device is None
     print(f"{frames} frames: robot measured in {robots}, sheet in {sheets}", file=sys.stderr)
+    if interrupted:
+        print("interrupted: the frames tracked so far are written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return EXIT_OK if frames and (robots or sheets) else EXIT_PROBLEM
-
-
-def _open_text(path: Path, flag: str) -> IO[str]:
-    try:
-        return path.open("w", encoding="utf-8")
-    except OSError as exc:
-        raise InvalidValueError(flag, str(path), f"a writable file path ({exc.strerror})") from None
 
 
 def _write_text(path: Path, text: str, flag: str) -> None:
@@ -248,29 +292,28 @@ def _write_text(path: Path, text: str, flag: str) -> None:
         raise InvalidValueError(flag, str(path), f"a writable file path ({exc.strerror})") from None
 
 
-def _write_overlay_image(path: Path, image: Any, result: Any, layout: Any) -> None:
-    from mobipulator.perception import _cv
-    from mobipulator.perception.overlay import draw_overlay
-
-    cv2 = _cv.cv2()
-    if path.suffix.lower() not in (".png", ".jpg", ".jpeg"):
-        raise InvalidValueError("--overlay", str(path), "an image path (.png, .jpg) for an image")
-    try:
-        ok = cv2.imwrite(str(path), draw_overlay(image, result, layout))
-    except cv2.error:
-        ok = False
-    if not ok:
-        raise InvalidValueError("--overlay", str(path), "a writable image path")
-
-
-def _video_writer(path: Path, fps: float, size: tuple[int, int]) -> Any:
+def _write_overlay_image(path: Path, image: Any) -> None:
+    """The overlay image, written atomically (a temporary file with the same suffix)."""
     from mobipulator.perception import _cv
 
     cv2 = _cv.cv2()
-    if path.suffix.lower() not in (".mp4", ".avi"):
-        raise InvalidValueError("--overlay", str(path), "a video path (.mp4 or .avi) for a video")
+    with atomic_path(path) as tmp:
+        try:
+            ok = cv2.imwrite(str(tmp), image)
+        except cv2.error:
+            ok = False
+        if not ok:
+            raise InvalidValueError("--overlay", str(path), "a writable image path")
+
+
+def _video_writer(tmp: Path, path: Path, fps: float, size: tuple[int, int]) -> Any:
+    """An OpenCV video writer into ``tmp`` (the temporary file of ``path``)."""
+    from mobipulator.perception import _cv
+
+    cv2 = _cv.cv2()
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
-    writer = cv2.VideoWriter(str(path), fourcc, fps, size)
+    with _cv.quiet_stderr():
+        writer = cv2.VideoWriter(str(tmp), fourcc, fps, size)
     if not writer.isOpened():
         raise InvalidValueError("--overlay", str(path), "a writable video path")
     return writer
@@ -284,6 +327,7 @@ def cmd_markers_print(args: argparse.Namespace) -> int:
     from mobipulator.perception.markers import write_markers
 
     layout = load_layout(args.layout)
+    check_output_file(args.output, "-o")
     for path in write_markers(layout, args.output, dpi=int(args.dpi)):
         print(f"wrote {path}")
     return EXIT_OK
@@ -298,25 +342,42 @@ def _spec(args: argparse.Namespace) -> Any:
 def cmd_camera_calibrate(args: argparse.Namespace) -> int:
     from mobipulator.perception.calibrate import calibrate
     from mobipulator.perception.io import load_image
-    from mobipulator.perception.layout import camera_toml, replace_camera_section
+    from mobipulator.perception.layout import (
+        CameraIntrinsics,
+        camera_toml,
+        replace_camera_section,
+    )
 
     spec = _spec(args)
-    images = [load_image(p) for p in args.images]
-    result = calibrate(images, spec, fit_k3=args.fit_k3)
     out: Path = args.output
-    if out.is_file():
-        text = replace_camera_section(out.read_text(encoding="utf-8"), result.intrinsics)
+    check_output_file(out, "-o")
+    if len(args.images) > MAX_CALIBRATION_PHOTOS:
+        raise InvalidValueError(
+            "images", f"{len(args.images)} photos", f"at most {MAX_CALIBRATION_PHOTOS} photos"
+        )
+    # The layout is read (and checked) before the fit, so that a file the fit cannot be put
+    # into is refused at once; it is edited as TOML, everything else in it kept.
+    old = None
+    if out.exists():
+        old = read_text(out, "a UTF-8 TOML camera layout", kind="layout file")
+        replace_camera_section(old, CameraIntrinsics.ideal((640, 480), 500.0), str(out))
+    images = (load_image(p) for p in args.images)
+    result = calibrate(images, spec, fit_k3=args.fit_k3)
+    if old is not None:
+        text = replace_camera_section(old, result.intrinsics, str(out))
     else:
         text = camera_toml(result.intrinsics)
     _write_text(out, text, "-o")
     K = result.intrinsics.matrix
     print(
-        f"calibrated from {len(result.used)} of {len(images)} images: RMS "
+        f"calibrated from {len(result.used)} of {len(args.images)} images: RMS "
         f"{result.rms_px:.3f} px, fx {K[0, 0]:.1f} fy {K[1, 1]:.1f} cx {K[0, 2]:.1f} "
         f"cy {K[1, 2]:.1f} px; wrote [camera] to {out}"
     )
     for k in result.skipped:
         print(f"skipped {args.images[k]}: board not found (or fewer than 8 corners)")
+    for k, first in result.duplicates:
+        print(f"skipped {args.images[k]}: the same photo as {args.images[first]}")
     return EXIT_OK
 
 
@@ -325,12 +386,15 @@ def cmd_camera_board(args: argparse.Namespace) -> int:
 
     spec = _spec(args)
     px = round(args.px_per_square)
-    img = spec.image(px_per_square=px)
-    dpi = px / (spec.square / 0.0254)
     if args.output.suffix.lower() != ".png":
         raise InvalidValueError("-o", str(args.output), "a file name ending in .png")
+    check_output_file(args.output, "-o")
+    spec.check_image(px)
+    img = spec.image(px_per_square=px)
+    dpi = px / (spec.square / 0.0254)
     try:
-        Image.fromarray(img).save(args.output, dpi=(dpi, dpi))
+        with atomic_path(args.output) as tmp:
+            Image.fromarray(img).save(tmp, format="PNG", dpi=(dpi, dpi))
     except OSError as exc:
         raise InvalidValueError("-o", str(args.output), f"a writable path ({exc})") from None
     print(

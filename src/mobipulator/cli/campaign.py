@@ -12,6 +12,7 @@ the same command resumes).
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from typing import Any
@@ -20,14 +21,62 @@ from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EX
 from mobipulator.errors import InvalidValueError
 
 
+def max_workers() -> int:
+    """Most worker processes on this machine (--workers, also with --dask local): 4 per CPU.
+
+    Each worker is a Python process of about 55 MB that plans and simulates: more than a few
+    per CPU only costs memory (1,000 of them would be 55 GB).
+    """
+    return 4 * (os.cpu_count() or 1)
+
+
 def _workers(text: str) -> int:
+    most = max_workers()
     try:
         n = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer >= 1")
+        raise argparse.ArgumentTypeError(f"{text!r}: expected an integer 1..{most}") from None
+    if not 1 <= n <= most:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected an integer 1..{most} (4 per CPU of this machine)"
+        )
     return n
+
+
+#: Schemes of a Dask scheduler address.
+DASK_SCHEMES = ("tcp", "tls", "ws", "wss")
+#: [s] to wait for a scheduler's port to answer before the campaign starts.
+DASK_CONNECT_TIMEOUT_S = 3.0
+
+
+def check_dask_address(address: str) -> None:
+    """Refuse, in a few seconds at most, a --dask that is neither ``local`` nor a reachable
+    scheduler: ``[tcp://]host:port``; a port that refuses the connection fails at once."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if address == "local":
+        return
+    accepted = "local, or a scheduler address such as tcp://host:8786"
+    text = address if "://" in address else f"tcp://{address}"
+    try:
+        parts = urlsplit(text)
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        raise InvalidValueError("--dask", address, accepted) from None
+    if parts.scheme not in DASK_SCHEMES or not host or parts.path not in ("", "/"):
+        raise InvalidValueError("--dask", address, accepted)
+    port = 8786 if port is None else port
+    if not 1 <= port <= 65535:
+        raise InvalidValueError("--dask", address, f"{accepted} (port 1..65535)")
+    try:
+        with socket.create_connection((host, port), timeout=DASK_CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        why = exc.strerror or str(exc) or type(exc).__name__
+        raise InvalidValueError(
+            "--dask", address, f"a running Dask scheduler at {host}:{port} ({why})"
+        ) from None
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
@@ -46,6 +95,8 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     spec = load_spec(args.target)
     if args.dask is not None and args.serial:
         raise InvalidValueError("--serial", True, "either --serial or --dask, not both")
+    if args.dask is not None:
+        check_dask_address(args.dask)
     backend = make_backend(args.workers, args.dask, spec.retries, serial=args.serial)
     # A batch system stops a job with SIGTERM: treat it as Ctrl-C, so the rows are written.
     previous = signal.signal(signal.SIGTERM, _interrupt)

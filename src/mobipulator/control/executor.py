@@ -86,6 +86,14 @@ from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 
+#: Accepted control step [s]: a 1 kHz loop at most, one step a second at least.
+CONTROL_STEP_RANGE_S = (1e-3, 1.0)
+#: Longest planning budget [s] of a first plan or a replan.
+MAX_BUDGET_S = 3600.0
+#: Longest world time [s] of one run (``max_time_s``): with the shortest control step, 3.6
+#: million steps.
+MAX_WORLD_TIME_S = 3600.0
+
 
 @dataclass(frozen=True)
 class ExecutorOptions:
@@ -237,6 +245,18 @@ class ExecutorOptions:
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
                 raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        # The work a run implies: world time / control step steps, each one a tracker update
+        # and an estimator step; a 1e-9 s step would never reach the end of a 10 s plan.
+        lo, hi = CONTROL_STEP_RANGE_S
+        if not lo <= self.control_step_s <= hi:
+            raise InvalidValueError(
+                "control_step_s", self.control_step_s, f"a step in [{lo:g}, {hi:g}] s"
+            )
+        for name in ("plan_budget_s", "replan_budget_s"):
+            if getattr(self, name) > MAX_BUDGET_S:
+                raise InvalidValueError(
+                    name, getattr(self, name), f"a finite number > 0 and <= {MAX_BUDGET_S:g} s"
+                )
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
@@ -261,8 +281,10 @@ class ExecutorOptions:
                 "correction_moves", self.correction_moves, " or ".join(CORRECTION_MOVES)
             )
         mt = self.max_time_s
-        if mt is not None and (not is_finite_number(mt) or mt <= 0):
-            raise InvalidValueError("max_time_s", mt, "None or a finite number of seconds > 0")
+        if mt is not None and (not is_finite_number(mt) or not 0 < mt <= MAX_WORLD_TIME_S):
+            raise InvalidValueError(
+                "max_time_s", mt, f"None or a number of seconds > 0 and <= {MAX_WORLD_TIME_S:g}"
+            )
 
 
 #: Carry arcs of 0.25 m radius at the rear axle instead of the planner's 0.10 m: in the friction
@@ -1079,7 +1101,7 @@ class _ClosedLoop:
                 raise _Stop("no plan from the estimated start")
             limit = self.o.max_time_s
             self.deadline = self.physics.time + (
-                limit if limit is not None else 5.0 * ref.duration + 30.0
+                limit if limit is not None else min(5.0 * ref.duration + 30.0, MAX_WORLD_TIME_S)
             )
             while True:
                 why = self.track(ref)

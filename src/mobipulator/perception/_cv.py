@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
+from collections.abc import Iterator
 from types import ModuleType
 
 from mobipulator.errors import MissingDependencyError
@@ -38,3 +41,29 @@ def pupil_apriltags() -> ModuleType:
             f"{_INSTALL}"
         ) from None
     return module
+
+
+@contextlib.contextmanager
+def quiet_stderr() -> Iterator[None]:
+    """Send what native code prints on file descriptor 2 (``libpng error: ...``, FFmpeg's
+    notes) to /dev/null for the duration: the command's own error says it, in one line.
+
+    Python's ``sys.stderr`` is flushed first and keeps working; only the descriptor is
+    swapped, and put back even on an exception.
+    """
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield  # no descriptor 2 to protect
+        return
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, 2)
+        finally:
+            os.close(devnull)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)

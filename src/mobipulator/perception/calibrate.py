@@ -10,7 +10,8 @@ photos it only absorbs noise).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import hashlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,10 +19,19 @@ import numpy as np
 
 from mobipulator.errors import InvalidValueError
 from mobipulator.perception import _cv
+from mobipulator.perception.io import MAX_IMAGE_PIXELS
 from mobipulator.perception.layout import FAMILIES, CameraIntrinsics
 
 MIN_CORNERS = 8
 MIN_VIEWS = 3
+#: A fit is believed only with fx / width and fy / width in this range (a 180-degree fisheye
+#: is about 0.3, a long telephoto lens under 20) and fx / fy within 20 % of 1.
+FOCAL_PER_WIDTH_RANGE = (0.1, 20.0)
+MAX_ASPECT_DEVIATION = 0.2
+#: |k1|, |k2|, |k3| of a believable fit (strong wide-angle lenses stay under 5).
+MAX_FITTED_RADIAL = 20.0
+#: RMS reprojection error [px] of a believable fit.
+MAX_RMS_PX = 5.0
 
 
 @dataclass(frozen=True)
@@ -42,14 +52,42 @@ class CharucoBoardSpec:
 
     def __post_init__(self) -> None:
         cols, rows = self.squares
-        if cols < 3 or rows < 3:
-            raise InvalidValueError("--squares", f"{cols}x{rows}", "at least 3x3 squares")
+        if cols < 3 or rows < 3 or cols > 40 or rows > 40:
+            raise InvalidValueError("--squares", f"{cols}x{rows}", "3x3 to 40x40 squares")
         if not 0 < self.marker < self.square:
             raise InvalidValueError(
                 "--marker", self.marker, f"a size > 0 and < the square ({self.square} m)"
             )
-        if self.dictionary not in FAMILIES:
+        if not isinstance(self.dictionary, str) or self.dictionary not in FAMILIES:
             raise InvalidValueError("--dictionary", self.dictionary, f"one of {sorted(FAMILIES)}")
+        # A ChArUco board puts one marker on every other square, each with its own id:
+        # OpenCV refuses (cv2.error) a board with more markers than the dictionary has ids.
+        count = FAMILIES[self.dictionary].count
+        if self.markers > count:
+            raise InvalidValueError(
+                "--squares",
+                f"{cols}x{rows}",
+                f"a board of at most {count} markers with {self.dictionary} (this one needs "
+                f"{self.markers}: fewer squares, or a dictionary with more ids)",
+            )
+
+    @property
+    def markers(self) -> int:
+        """Markers on the board: one on every other square."""
+        return self.squares[0] * self.squares[1] // 2
+
+    def check_image(self, px_per_square: int, margin_squares: float = 0.5) -> None:
+        """Refuse an :meth:`image` of more than MAX_IMAGE_PIXELS (what ``track`` would read)."""
+        cols, rows = self.squares
+        m = round(margin_squares * px_per_square)
+        w, h = cols * px_per_square + 2 * m, rows * px_per_square + 2 * m
+        if w * h > MAX_IMAGE_PIXELS:
+            raise InvalidValueError(
+                "--px-per-square",
+                px_per_square,
+                f"a board image of at most {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels (this one "
+                f"is {w} x {h})",
+            )
 
     def board(self) -> Any:
         """The ``cv2.aruco.CharucoBoard``."""
@@ -60,6 +98,7 @@ class CharucoBoardSpec:
 
     def image(self, px_per_square: int = 100, margin_squares: float = 0.5) -> np.ndarray:
         """The board as a grey image, ``px_per_square`` pixels a square, with a white margin."""
+        self.check_image(px_per_square, margin_squares)
         cols, rows = self.squares
         m = round(margin_squares * px_per_square)
         size = (cols * px_per_square + 2 * m, rows * px_per_square + 2 * m)
@@ -76,31 +115,48 @@ class CalibrationResult:
         rms_px: [px] RMS reprojection error over every corner used.
         used: indices of the images that gave at least MIN_CORNERS corners.
         skipped: indices of the others (board not found or too little of it).
+        duplicates: (index, index of the first copy) of photos identical to an earlier one
+            (the same photo twice adds no view: it only makes the fit look better than it is).
     """
 
     intrinsics: CameraIntrinsics
     rms_px: float
     used: tuple[int, ...]
     skipped: tuple[int, ...] = field(default_factory=tuple)
+    duplicates: tuple[tuple[int, int], ...] = field(default_factory=tuple)
 
 
 def calibrate(
-    images: Sequence[np.ndarray], spec: CharucoBoardSpec, fit_k3: bool = False
+    images: Iterable[np.ndarray], spec: CharucoBoardSpec, fit_k3: bool = False
 ) -> CalibrationResult:
     """Fit intrinsics to photos (grey or BGR, all the same size) of the board ``spec``.
 
+    The photos are read one at a time (a generator is fine). Identical photos count once. The
+    fit is refused unless it is believable (see :func:`check_fit`): the same scene photographed
+    three times gives fx = 1e11 px, which no lens has.
+
     Raises:
-        InvalidValueError: images of different sizes, or fewer than MIN_VIEWS usable photos.
+        InvalidValueError: images of different sizes, fewer than MIN_VIEWS distinct usable
+            photos, or a fit the photos do not determine.
     """
     cv2 = _cv.cv2()
-    from mobipulator.perception.detect import to_gray
+    from mobipulator.perception.detect import native_image, to_gray
 
     board = spec.board()
     detector = cv2.aruco.CharucoDetector(board)
     obj_points, img_points, used, skipped = [], [], [], []
+    duplicates: list[tuple[int, int]] = []
+    seen: dict[bytes, int] = {}
     size: tuple[int, int] | None = None
+    count = 0
     for k, image in enumerate(images):
-        gray = to_gray(image)
+        count += 1
+        gray = native_image(to_gray(image))
+        digest = hashlib.sha256(gray.tobytes()).digest()
+        if digest in seen:
+            duplicates.append((k, seen[digest]))
+            continue
+        seen[digest] = k
         h, w = gray.shape[:2]
         if size is None:
             size = (w, h)
@@ -119,7 +175,8 @@ def calibrate(
     if len(used) < MIN_VIEWS or size is None:
         raise InvalidValueError(
             "images",
-            f"{len(used)} of {len(images)} with the board found",
+            f"{len(used)} of {count} with the board found"
+            + (f", {len(duplicates)} duplicates" if duplicates else ""),
             f"at least {MIN_VIEWS} photos showing {MIN_CORNERS}+ corners of a "
             f"{spec.squares[0]}x{spec.squares[1]} {spec.dictionary} ChArUco board",
         )
@@ -131,4 +188,54 @@ def calibrate(
     d = np.asarray(dist, dtype=float).ravel()
     dist5[: min(5, d.size)] = d[:5]
     intr = CameraIntrinsics(size, np.asarray(K, dtype=float), dist5)
-    return CalibrationResult(intr, float(rms), tuple(used), tuple(skipped))
+    check_fit(intr, float(rms), len(used))
+    return CalibrationResult(intr, float(rms), tuple(used), tuple(skipped), tuple(duplicates))
+
+
+def check_fit(intr: CameraIntrinsics, rms_px: float, views: int) -> None:
+    """Refuse a fit the photos do not determine, before it is written into a layout.
+
+    Photos of the board from (nearly) one pose leave focal length and distortion free: the
+    solver then returns huge numbers (fx = 1.36e11, k2 = 17520) with a small RMS. A fit is
+    kept when it is finite, believable (:data:`FOCAL_PER_WIDTH_RANGE`,
+    :data:`MAX_ASPECT_DEVIATION`, :data:`MAX_FITTED_RADIAL`, :data:`MAX_RMS_PX`) and a camera
+    table the layout reader accepts.
+    """
+    K, d = intr.matrix, intr.distortion
+    w = intr.size[0]
+    lo, hi = FOCAL_PER_WIDTH_RANGE
+    fx, fy = float(K[0, 0]), float(K[1, 1])
+    believable = (
+        bool(np.all(np.isfinite(K)) and np.all(np.isfinite(d)) and np.isfinite(rms_px))
+        and lo * w <= fx <= hi * w
+        and lo * w <= fy <= hi * w
+        and abs(fx / fy - 1.0) <= MAX_ASPECT_DEVIATION
+        and bool(np.all(np.abs(d[[0, 1, 4]]) <= MAX_FITTED_RADIAL))
+        and rms_px <= MAX_RMS_PX
+    )
+    shown = f"fx {fx:.4g} fy {fy:.4g} px, k1 {d[0]:.4g} k2 {d[1]:.4g}, RMS {rms_px:.3g} px"
+    if not believable:
+        raise InvalidValueError(
+            "images",
+            f"{views} photos giving {shown} for a {w} px wide image",
+            "photos of the board from different angles and distances, filling different "
+            "parts of the image (these do not determine the camera)",
+        )
+    table = {
+        "size": list(intr.size),
+        "matrix": K.tolist(),
+        "distortion": d.tolist(),
+    }
+    _check_loadable(table, shown)
+
+
+def _check_loadable(table: dict[str, Any], shown: str) -> None:
+    """The fitted camera must be one ``load_layout`` reads back."""
+    from mobipulator.perception.layout import _Reader
+
+    try:
+        _Reader("calibration").camera(table)
+    except InvalidValueError as exc:
+        raise InvalidValueError(
+            "images", shown, f"a fit the layout accepts ({exc.field}: {exc.accepted})"
+        ) from None

@@ -100,6 +100,7 @@ class OpenCVDetector:
         self._last_count = 0
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
+        gray = native_image(gray)
         found: list[Detection] | None = None
         if self._fast is not None and self.window_px is not None:
             found = self._run(self._fast, gray)
@@ -170,7 +171,7 @@ class AprilTagDetector:
         )
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
-        found = self._detector.detect(np.ascontiguousarray(gray, dtype=np.uint8))
+        found = self._detector.detect(native_image(gray))
         return [
             Detection(
                 int(d.tag_id),
@@ -194,6 +195,24 @@ def _family(name: str) -> Family:
     if name not in FAMILIES:
         raise InvalidValueError("markers.family", name, f"one of {sorted(FAMILIES)}")
     return FAMILIES[name]
+
+
+def native_image(gray: np.ndarray) -> np.ndarray:
+    """``gray`` as the native detectors require it, or an InvalidValueError.
+
+    pupil-apriltags' C code reads out of bounds (SIGSEGV, no message) on an image with a side
+    of a few pixels, and both libraries want one contiguous uint8 plane: checked here, at the
+    one door to the native code, whatever the frame came from (a file, a video, a device).
+    """
+    from mobipulator.perception.io import check_image_size
+
+    img = np.asarray(gray)
+    if img.ndim != 2:
+        raise InvalidValueError("image", list(img.shape), "a grey image (height, width)")
+    check_image_size(
+        int(img.shape[1]), int(img.shape[0]), "image", f"{img.shape[1]} x {img.shape[0]}"
+    )
+    return np.ascontiguousarray(img, dtype=np.uint8)
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ This module reads and checks the file; it needs neither OpenCV nor an image.
 from __future__ import annotations
 
 import math
+import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from mobipulator import geometry
-from mobipulator.errors import InvalidValueError, is_finite_number
-from mobipulator.inputs import load_toml
+from mobipulator.errors import InvalidValueError, MissingDependencyError, is_finite_number
+from mobipulator.inputs import load_toml, parse_toml
 from mobipulator.robot import DEFAULT_ROBOT
 from mobipulator.se2 import FloatArray, rotation
 
@@ -179,6 +180,10 @@ class Layout:
         return Layout(self.family, self.desk, self.robot, self.sheet, camera, self.scene)
 
 
+#: Largest layout file [bytes]: every id of the largest family with comments is about 300 kB.
+MAX_LAYOUT_BYTES = 4 << 20
+
+
 # --- reading ------------------------------------------------------------------------------------
 
 _TOP_KEYS = {"camera", "markers", "scene"}
@@ -187,6 +192,24 @@ _MARKERS_KEYS = {"family", "desk", "robot", "sheet"}
 _TAG_KEYS = {"id", "center", "size", "theta"}
 _ROBOT_TAG_KEYS = _TAG_KEYS | {"height"}
 _SCENE_KEYS = {"desk_size", "sheet_size", "robot_size"}
+
+# Accepted ranges: a value outside them is a typo, and it would reach OpenCV's solvers as an
+# overflow (fx = 1e-300, a distortion of 1e300, a tag at 1e200 m) and come out as NaN.
+#: |x|, |y| of a tag centre [m] and each side of a scene size [m] (the scenario's desk limit).
+COORDINATE_LIMIT_M = 100.0
+#: Side of a tag [m].
+TAG_SIZE_RANGE_M = (1e-3, 10.0)
+#: Height of the robot's tag above the desk [m].
+MAX_TAG_HEIGHT_M = 10.0
+#: |theta| of a tag [rad].
+MAX_THETA_RAD = 1000.0
+#: Width and height of a camera image [px].
+IMAGE_SIDE_RANGE_PX = (16, 20000)
+#: Focal lengths fx, fy [px].
+FOCAL_RANGE_PX = (1.0, 1e5)
+#: |k1|, |k2|, |k3| and |p1|, |p2| of the distortion.
+MAX_RADIAL = 100.0
+MAX_TANGENTIAL = 1.0
 
 
 class _Reader:
@@ -213,13 +236,14 @@ class _Reader:
         lo: float,
         lo_open: bool = False,
         default: float | None = None,
+        hi: float = math.inf,
     ) -> float:
         if name not in data:
             if default is None:
                 raise self.error(f"{key}.{name}", None, f"{accepted} (required)")
             return default
         v = data[name]
-        if not is_finite_number(v) or v < lo or (lo_open and v == lo):
+        if not is_finite_number(v) or v < lo or (lo_open and v == lo) or v > hi:
             raise self.error(f"{key}.{name}", v, accepted)
         return float(v)
 
@@ -230,11 +254,14 @@ class _Reader:
         n: int,
         accepted: str,
         positive: bool = False,
+        limit: float = COORDINATE_LIMIT_M,
     ) -> FloatArray:
         ok = (
             isinstance(value, list)
             and len(value) == n
-            and all(is_finite_number(x) and (not positive or x > 0) for x in value)
+            and all(
+                is_finite_number(x) and (not positive or x > 0) and abs(x) <= limit for x in value
+            )
         )
         if not ok:
             raise self.error(key, value, accepted)
@@ -253,14 +280,23 @@ class _Reader:
             )
         if "center" not in t:
             raise self.error(f"{key}.center", None, "[x, y] in metres (required)")
-        center = self.vector(t["center"], f"{key}.center", 2, "[x, y] with finite numbers (m)")
-        size = self.number(t, key, "size", "a finite number > 0 (m)", 0.0, lo_open=True)
+        lim = COORDINATE_LIMIT_M
+        center = self.vector(t["center"], f"{key}.center", 2, f"[x, y] within +/-{lim:g} m")
+        s_lo, s_hi = TAG_SIZE_RANGE_M
+        size = self.number(t, key, "size", f"a side in [{s_lo:g}, {s_hi:g}] m", s_lo, hi=s_hi)
         theta = t.get("theta", 0.0)
-        if not is_finite_number(theta):
-            raise self.error(f"{key}.theta", theta, "a finite number (rad)")
+        if not is_finite_number(theta) or abs(theta) > MAX_THETA_RAD:
+            raise self.error(f"{key}.theta", theta, f"a number within +/-{MAX_THETA_RAD:g} rad")
         height = 0.0
         if robot:
-            height = self.number(t, key, "height", "a finite number >= 0 (m)", 0.0)
+            height = self.number(
+                t,
+                key,
+                "height",
+                f"a height in [0, {MAX_TAG_HEIGHT_M:g}] m",
+                0.0,
+                hi=MAX_TAG_HEIGHT_M,
+            )
         return TagSpec(tag_id, center, size, float(theta), height)
 
     def camera(self, data: Any) -> CameraIntrinsics | None:
@@ -272,12 +308,18 @@ class _Reader:
                 )
             return None
         size = c.get("size")
+        side_lo, side_hi = IMAGE_SIDE_RANGE_PX
         if not (
             isinstance(size, list)
             and len(size) == 2
-            and all(isinstance(x, int) and not isinstance(x, bool) and x > 0 for x in size)
+            and all(
+                isinstance(x, int) and not isinstance(x, bool) and side_lo <= x <= side_hi
+                for x in size
+            )
         ):
-            raise self.error("camera.size", size, "[width, height] in pixels, integers > 0")
+            raise self.error(
+                "camera.size", size, f"[width, height] in pixels, integers {side_lo}..{side_hi}"
+            )
         m = c["matrix"]
         rows_ok = (
             isinstance(m, list)
@@ -287,28 +329,50 @@ class _Reader:
                 for r in m
             )
         )
-        accepted = "[[fx, 0, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0 (px)"
+        f_lo, f_hi = FOCAL_RANGE_PX
+        accepted = (
+            f"[[fx, s, cx], [0, fy, cy], [0, 0, 1]] (px) with fx, fy in [{f_lo:g}, {f_hi:g}], "
+            "|s| <= fx and (cx, cy) inside the image"
+        )
         if not rows_ok:
             raise self.error("camera.matrix", m, accepted)
         matrix = np.array(m, dtype=float)
+        w, h = size
         if not (
-            matrix[0, 0] > 0
-            and matrix[1, 1] > 0
+            f_lo <= matrix[0, 0] <= f_hi
+            and f_lo <= matrix[1, 1] <= f_hi
+            and abs(matrix[0, 1]) <= matrix[0, 0]
+            and 0 <= matrix[0, 2] <= w
+            and 0 <= matrix[1, 2] <= h
             and matrix[1, 0] == 0
             and np.array_equal(matrix[2], [0.0, 0.0, 1.0])
         ):
             raise self.error("camera.matrix", m, accepted)
         dist = np.zeros(5)
         if "distortion" in c:
-            dist = self.vector(
-                c["distortion"], "camera.distortion", 5, "[k1, k2, p1, p2, k3], finite numbers"
+            d = c["distortion"]
+            limits = (MAX_RADIAL, MAX_RADIAL, MAX_TANGENTIAL, MAX_TANGENTIAL, MAX_RADIAL)
+            ok = (
+                isinstance(d, list)
+                and len(d) == 5
+                and all(
+                    is_finite_number(x) and abs(x) <= lim for x, lim in zip(d, limits, strict=True)
+                )
             )
+            if not ok:
+                raise self.error(
+                    "camera.distortion",
+                    d,
+                    f"[k1, k2, p1, p2, k3] with |k| <= {MAX_RADIAL:g} and |p| <= "
+                    f"{MAX_TANGENTIAL:g}",
+                )
+            dist = np.array(d, dtype=float)
         return CameraIntrinsics((size[0], size[1]), matrix, dist)
 
     def scene(self, data: Any) -> SceneSize:
         s = self.table(data, "scene", _SCENE_KEYS)
         out = SceneSize()
-        accepted = "[x, y] with finite numbers > 0 (m)"
+        accepted = f"[x, y] with numbers > 0 and <= {COORDINATE_LIMIT_M:g} (m)"
         desk = out.desk_size
         if "desk_size" in s:
             desk = self.vector(s["desk_size"], "scene.desk_size", 2, accepted, positive=True)
@@ -334,7 +398,7 @@ def layout_from_dict(data: Mapping[str, Any], source: str | None = None) -> Layo
         raise r.error("markers", None, "a [markers] table (required)")
     m = r.table(top["markers"], "markers", _MARKERS_KEYS)
     fam_name = m.get("family", "tag36h11")
-    if fam_name not in FAMILIES:
+    if not isinstance(fam_name, str) or fam_name not in FAMILIES:
         raise r.error("markers.family", fam_name, f"one of {sorted(FAMILIES)}")
     family = FAMILIES[fam_name]
 
@@ -384,36 +448,93 @@ def load_layout(path: str | Path) -> Layout:
         InvalidValueError: the file is missing, not TOML, or a key is out of range.
     """
     p = Path(path)
-    data = load_toml(p, "a UTF-8 TOML marker layout", kind="layout file")
+    data = load_toml(
+        p, "a UTF-8 TOML marker layout", kind="layout file", max_bytes=MAX_LAYOUT_BYTES
+    )
     return layout_from_dict(data, str(p))
 
 
 # --- writing ------------------------------------------------------------------------------------
 
 
+def _tomlkit() -> Any:
+    try:
+        import tomlkit
+    except ImportError as exc:
+        raise MissingDependencyError(
+            f"writing a layout needs tomlkit, which is not installed ({exc}): "
+            "pip install 'mobipulator[camera]'"
+        ) from None
+    return tomlkit
+
+
+def _camera_table(camera: CameraIntrinsics) -> Any:
+    tomlkit = _tomlkit()
+    table = tomlkit.table()
+    table["size"] = [int(camera.size[0]), int(camera.size[1])]
+    table["matrix"] = [[round(float(x), 6) for x in row] for row in camera.matrix]
+    dist = tomlkit.item([round(float(x), 8) for x in camera.distortion])
+    dist.comment("k1 k2 p1 p2 k3")
+    table["distortion"] = dist
+    return table
+
+
+def _camera_dict(camera: CameraIntrinsics) -> dict[str, Any]:
+    return {
+        "size": [int(camera.size[0]), int(camera.size[1])],
+        "matrix": [[round(float(x), 6) for x in row] for row in camera.matrix],
+        "distortion": [round(float(x), 8) for x in camera.distortion],
+    }
+
+
 def camera_toml(camera: CameraIntrinsics) -> str:
     """The ``[camera]`` table for ``camera`` (what ``camera calibrate`` writes)."""
-    m = camera.matrix
-    rows = ", ".join("[" + ", ".join(f"{x:.6f}" for x in row) + "]" for row in m)
-    dist = ", ".join(f"{x:.8f}" for x in camera.distortion)
-    return (
-        "[camera]\n"
-        f"size = [{camera.size[0]}, {camera.size[1]}]\n"
-        f"matrix = [{rows}]\n"
-        f"distortion = [{dist}]                  # k1 k2 p1 p2 k3\n"
-    )
+    tomlkit = _tomlkit()
+    doc = tomlkit.document()
+    doc["camera"] = _camera_table(camera)
+    return str(tomlkit.dumps(doc))
 
 
-def replace_camera_section(text: str, camera: CameraIntrinsics) -> str:
-    """``text`` (a layout file) with its ``[camera]`` table replaced by, or preceded by, ours."""
-    lines = text.splitlines(keepends=True)
-    out: list[str] = []
-    skipping = False
-    for line in lines:
-        stripped = line.strip()
-        if stripped.startswith("["):
-            skipping = stripped.split("#")[0].strip() == "[camera]"
-        if not skipping:
-            out.append(line)
-    rest = "".join(out).lstrip("\n")
-    return camera_toml(camera) + ("\n" + rest if rest else "")
+def replace_camera_section(text: str, camera: CameraIntrinsics, source: str = "layout") -> str:
+    """``text`` (a layout file) with its ``[camera]`` table replaced by ours, or ours added.
+
+    The file is edited by a TOML reader and writer (tomlkit), which keeps every other table,
+    key and comment as it was, whatever way the old camera was written (``[ camera ]``, dotted
+    ``camera.size`` keys). The result is read back: it must be the same data with only the
+    camera changed, and, when it has ``[markers]``, a layout that loads; otherwise the file is
+    refused as bad input and left alone (never a file that no longer loads).
+
+    Raises:
+        InvalidValueError: ``text`` is not TOML, has keys a layout does not have, or is a
+            layout with an error (naming the key).
+    """
+    tomlkit = _tomlkit()
+    expected = "a TOML camera layout to put the [camera] table into (docs/camera.md)"
+    data = parse_toml(text, source, expected)
+    r = _Reader(source)
+    r.table(data, "layout", _TOP_KEYS)
+    try:
+        doc = tomlkit.parse(text)
+    except Exception as exc:  # tomlkit's parse errors have no common base with tomllib's
+        raise InvalidValueError("(syntax)", str(exc)[:80], expected, source) from None
+    want = {k: v for k, v in data.items() if k != "camera"}
+    want["camera"] = _camera_dict(camera)
+    out = ""
+    for in_place in (True, False):
+        attempt = tomlkit.parse(text) if not in_place else doc
+        if not in_place and "camera" in attempt:
+            del attempt["camera"]
+        try:
+            attempt["camera"] = _camera_table(camera)
+            out = str(tomlkit.dumps(attempt))
+            if tomllib.loads(out) == want:
+                break
+        except Exception:  # a layout tomlkit cannot edit in place: try appending the table
+            pass
+    else:
+        raise InvalidValueError(
+            "-o", source, "a layout whose [camera] table can be replaced (write it as [camera])"
+        )
+    if "markers" in want:
+        layout_from_dict(want, source)
+    return out

@@ -9,12 +9,14 @@ one check the printer's scaling with a ruler.
 
 from __future__ import annotations
 
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mobipulator.atomic import atomic_path, check_output_file
 from mobipulator.errors import InvalidValueError
 from mobipulator.perception import _cv
 from mobipulator.perception.layout import Layout, TagSpec
@@ -26,6 +28,8 @@ LABEL_MM = 6.0
 BAR_MM = 100.0
 BAR_SPACE_MM = 16.0  # page bottom kept for the scale bar
 SUFFIXES = (".pdf", ".png")
+#: Most pixels of a PNG printout, all pages together (1.5 billion: 42 A4 pages at 600 dpi).
+MAX_PNG_PIXELS = 1_500_000_000
 
 
 @dataclass(frozen=True)
@@ -94,27 +98,55 @@ def write_markers(layout: Layout, path: str | Path, dpi: int = 600) -> list[Path
     if suffix not in SUFFIXES:
         raise InvalidValueError("-o", str(p), f"a file name ending in {' or '.join(SUFFIXES)}")
     pages = place(layout)
-    figures = [_page(plt, layout, page, n + 1, len(pages)) for n, page in enumerate(pages)]
-    written: list[Path] = []
+    if suffix == ".png":
+        check_png_pixels(len(pages), dpi)
+    targets = [p] if suffix == ".pdf" else [_page_path(p, n) for n in range(len(pages))]
+    for target in targets:
+        check_output_file(target, "-o")
     try:
-        if suffix == ".pdf":
-            with PdfPages(p) as pdf:
-                for fig in figures:
-                    pdf.savefig(fig)
-            written.append(p)
-        else:
-            for n, fig in enumerate(figures):
-                target = p if n == 0 else p.with_name(f"{p.stem}-{n + 1}{p.suffix}")
-                fig.savefig(target, dpi=dpi)
-                written.append(target)
+        # Every file is written to a temporary file and renamed only when all are complete:
+        # an error or Ctrl-C half-way leaves the old files as they were (not a PDF of 16 of 27
+        # pages that looks complete). Pages are drawn one at a time (the memory of one page).
+        with ExitStack() as stack:
+            tmps = [stack.enter_context(atomic_path(t)) for t in targets]
+            if suffix == ".pdf":
+                with PdfPages(tmps[0]) as pdf:
+                    for n, page in enumerate(pages):
+                        fig = _page(plt, layout, page, n + 1, len(pages))
+                        try:
+                            pdf.savefig(fig)
+                        finally:
+                            plt.close(fig)
+            else:
+                for n, page in enumerate(pages):
+                    fig = _page(plt, layout, page, n + 1, len(pages))
+                    try:
+                        fig.savefig(tmps[n], dpi=dpi, format="png")
+                    finally:
+                        plt.close(fig)
     except OSError as exc:
         raise InvalidValueError(
             "-o", str(p), f"a writable file path ({exc.strerror or exc})"
         ) from None
-    finally:
-        for fig in figures:
-            plt.close(fig)
-    return written
+    return targets
+
+
+def _page_path(p: Path, n: int) -> Path:
+    return p if n == 0 else p.with_name(f"{p.stem}-{n + 1}{p.suffix}")
+
+
+def check_png_pixels(pages: int, dpi: float) -> None:
+    """Refuse a PNG printout of more than MAX_PNG_PIXELS pixels in all (pages x A4 at dpi)."""
+    w, h = (round(mm / 25.4 * dpi) for mm in A4_MM)
+    total = pages * w * h
+    if total > MAX_PNG_PIXELS:
+        most = max(50, int((MAX_PNG_PIXELS / pages / (A4_MM[0] * A4_MM[1] / 25.4**2)) ** 0.5))
+        raise InvalidValueError(
+            "--dpi",
+            dpi,
+            f"a resolution giving at most {MAX_PNG_PIXELS / 1e9:g} gigapixels in all for "
+            f"{pages} A4 pages (at most {most} dpi; or write a .pdf, which has no resolution)",
+        )
 
 
 def _page(plt: Any, layout: Layout, page: list[Placed], number: int, count: int) -> Any:

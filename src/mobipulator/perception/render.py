@@ -68,6 +68,39 @@ class RenderOptions:
             )
 
 
+#: Most texels of the painted textures together (8 bytes each, grey and alpha): 20 million is
+#: 160 MB, a 2.8 x 2.8 m desk at the default 2500 px/m.
+MAX_TEXTURE_TEXELS = 20_000_000
+
+
+def check_texture_budget(layout: Layout, px_per_m: float) -> None:
+    """Refuse, before anything is allocated, a desk too large for the texture resolution.
+
+    The desk texture covers ``scene.desk_size`` (or the desk tags' extent) at ``px_per_m``: a
+    100 x 100 m desk at 2500 px/m would be 62.5 billion texels (233 GiB).
+    """
+    scene = layout.scene
+    if scene.desk_size is not None:
+        extent = np.asarray(scene.desk_size, dtype=float)
+        field = "scene.desk_size"
+    else:
+        centers = np.array([t.center for t in layout.desk])
+        reach = max(t.size for t in layout.desk)
+        extent = centers.max(axis=0) - centers.min(axis=0) + 4 * reach
+        field = "markers.desk"
+    texels = 0.0
+    for size in (extent, scene.sheet_size, scene.robot_size):
+        texels += float(np.prod(np.asarray(size, dtype=float) * px_per_m + 10.0))
+    if not texels <= MAX_TEXTURE_TEXELS:
+        area = MAX_TEXTURE_TEXELS / px_per_m**2
+        raise InvalidValueError(
+            field,
+            [float(x) for x in extent],
+            f"a desk that fits the synthetic camera's {MAX_TEXTURE_TEXELS / 1e6:.0f} million "
+            f"texels at {px_per_m:g} px/m (at most about {area:.3g} m^2)",
+        )
+
+
 @dataclass
 class _Layer:
     """A texture (grey and alpha) and its placement: texel (col, row) of host point (x, y) is
@@ -93,6 +126,7 @@ class SyntheticCamera:
         self.layout = layout
         self.camera = camera
         self.options = options or RenderOptions()
+        check_texture_budget(layout, self.options.texture_px_per_m)
         w, h = camera.intrinsics.size
         self.size = (w, h)
         self._rays = pixel_rays(camera)

@@ -17,8 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from mobipulator.errors import InvalidValueError
+from mobipulator.inputs import check_input_file
 from mobipulator.perception import _cv
-from mobipulator.perception.io import load_image
+from mobipulator.perception.io import MAX_IMAGE_BYTES, check_image_size, load_image
+
+#: Largest video file [bytes]: videos are read frame by frame, so this only keeps out nonsense.
+MAX_VIDEO_BYTES = 1 << 40
+#: Highest V4L2 device number (the kernel's VIDEO_NUM_DEVICES is 256).
+MAX_DEVICE = 255
 
 #: File suffixes read as still images; anything else is opened as a video.
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
@@ -70,20 +76,26 @@ class CaptureSource(FrameSource):
         level = logging.getLogLevel()
         logging.setLogLevel(logging.LOG_LEVEL_SILENT)  # our error says it once, in one line
         try:
-            if live:
-                cap = cv2.VideoCapture(int(target), cv2.CAP_V4L2)
-            else:
-                cap = cv2.VideoCapture(str(target))
-            ok = cap.isOpened()
-            first = None
-            if ok:
-                ok, first = cap.read()
+            with _cv.quiet_stderr():
+                if live:
+                    cap = cv2.VideoCapture(int(target), cv2.CAP_V4L2)
+                else:
+                    cap = cv2.VideoCapture(str(target))
+                ok = cap.isOpened()
+                first = None
+                if ok:
+                    ok, first = cap.read()
         finally:
             logging.setLogLevel(level)
         if not ok or first is None:
             cap.release()
             accepted = "a camera device that opens" if live else "a video file OpenCV can read"
             raise InvalidValueError(what, shown, accepted)
+        try:
+            check_image_size(int(first.shape[1]), int(first.shape[0]), what, shown)
+        except InvalidValueError:
+            cap.release()
+            raise
         self._cap = cap
         self._live = live
         self._t0 = time.monotonic()
@@ -112,9 +124,12 @@ class CaptureSource(FrameSource):
         self._first = None
         index = 1
         while True:
-            ok, img = self._cap.read()
+            with _cv.quiet_stderr():  # a damaged frame: FFmpeg's notes stay off stderr
+                ok, img = self._cap.read()
             if not ok or img is None:
                 return
+            if (img.shape[1], img.shape[0]) != self.size:
+                return  # a stream whose frame size changes mid-way ends there
             previous = self._stamp(index, previous)
             yield Frame(previous, img)
             index += 1
@@ -126,12 +141,14 @@ class CaptureSource(FrameSource):
 def open_source(path: str | Path | None = None, device: int | None = None) -> FrameSource:
     """An image or video file, or the V4L2 device ``/dev/video<device>``."""
     if device is not None:
+        if isinstance(device, bool) or not 0 <= device <= MAX_DEVICE:
+            raise InvalidValueError("--device", device, f"a device number 0..{MAX_DEVICE}")
         return CaptureSource(device, "--device", f"/dev/video{device}", live=True)
     if path is None:
         raise InvalidValueError("input", None, "an image or video file, or --device N")
     p = Path(path)
-    if not p.is_file():
-        raise InvalidValueError("input", str(p), "an existing image or video file")
     if p.suffix.lower() in IMAGE_SUFFIXES:
+        check_input_file(p, "image or video file", max_bytes=MAX_IMAGE_BYTES, field="input")
         return ImageSource(p)
+    check_input_file(p, "image or video file", max_bytes=MAX_VIDEO_BYTES, field="input")
     return CaptureSource(str(p), "video", str(p), live=False)

@@ -21,6 +21,7 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
+from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import desk_sheet
 from mobipulator.physics import SLIP_KINDS, Physics
 from mobipulator.robot import Robot
@@ -34,6 +35,29 @@ from mobipulator.world import World
 
 #: Steps whose clearances are checked in one batched call.
 CHUNK = 64
+
+
+#: Most steps of one stepped simulation: every step end is kept (about 1 kB), so this bounds the
+#: memory (a few hundred MB) and the time of a run; the default 5 ms step reaches it at 1000 s.
+MAX_STEPS = 200_000
+
+
+def check_step_count(plan: Plan, step: float, field: str = "physics.step") -> int:
+    """The number of steps of ``plan`` at ``step`` [s]; refused (bad input) beyond MAX_STEPS.
+
+    Checked before the first step, so a step of 1e-9 s is an error, not 7 GiB of memory.
+    """
+    if not (math.isfinite(step) and step > 0):
+        raise InvalidValueError(field, step, "a finite number of seconds > 0")
+    n = sum(math.ceil(s.duration / step - 1e-9) for s in plan.segments if s.duration > 0)
+    if n > MAX_STEPS:
+        raise InvalidValueError(
+            field,
+            step,
+            f"a step giving at most {MAX_STEPS} steps over the plan's {plan.duration:.6g} s "
+            f"(>= {plan.duration / MAX_STEPS:.3g} s)",
+        )
+    return n
 
 
 def step_durations(duration: float, step: float) -> FloatArray:
@@ -110,6 +134,7 @@ def simulate_stepped(
     """
     if not isinstance(scenario, Scenario):
         raise TypeError("scenario must be a mobipulator.scenario.Scenario")
+    check_step_count(plan, step)
     robot = scenario.robot  # the scenario's robot is simulated (plans are checked to match)
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
