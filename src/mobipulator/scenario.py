@@ -72,7 +72,7 @@ MARGIN_RANGE = (0.0, 1.0)
 MAX_POLYGON_VERTICES = 4096
 #: Obstacles of a scenario, and their vertices together: what keeps the clearance checks and
 #: the planner's preprocessing within a fraction of a second (``--time-budget`` is kept).
-MAX_OBSTACLES = 1000
+MAX_OBSTACLES = 256
 MAX_TOTAL_VERTICES = 4096
 #: Largest scenario file [bytes]: 4,096 vertices with comments are about 150 kB.
 MAX_SCENARIO_BYTES = 1 << 20

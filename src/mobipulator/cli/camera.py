@@ -27,7 +27,7 @@ from mobipulator.atomic import (
     finite_json,
     json_text,
 )
-from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg
+from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.inputs import read_text
 
@@ -247,10 +247,9 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
 
     _check_outputs(args, stream=True)
     frames = robots = sheets = 0
-    interrupted = False
     # Both outputs are new temporary files, renamed over -o and --overlay only when the
-    # stream ends (or is stopped with Ctrl-C / SIGTERM: the frames so far, complete files).
-    # An error (exit 2) removes them: an old file of the same name is never truncated.
+    # stream ends (a live camera's end is Ctrl-C). An error (exit 2) or an interruption of a
+    # video file removes them: an old file of the same name is never truncated.
     with ExitStack() as stack:
         out: IO[str] = sys.stdout
         if args.output is not None:
@@ -274,12 +273,11 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
                     break
         except KeyboardInterrupt:
             # A live camera runs until Ctrl-C: finish the files cleanly. A video file stopped
-            # half-way keeps the frames tracked so far too, and says it was interrupted.
-            interrupted = args.device is None
+            # half-way (Ctrl-C, SIGTERM) is an interruption like any other command's: the
+            # temporary files are removed, old files of the same names are left as they were.
+            if args.device is None:
+                raise
     print(f"{frames} frames: robot measured in {robots}, sheet in {sheets}", file=sys.stderr)
-    if interrupted:
-        print("interrupted: the frames tracked so far are written", file=sys.stderr)
-        return EXIT_INTERRUPTED
     return EXIT_OK if frames and (robots or sheets) else EXIT_PROBLEM
 
 

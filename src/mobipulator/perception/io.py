@@ -55,21 +55,21 @@ def image_header_size(data: bytes, field: str, shown: str) -> tuple[int, int]:
     """(width, height) from the image header, without decoding the pixels."""
     from PIL import Image
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # pillow's DecompressionBombWarning: we check it below
-        try:
+    # Pillow's own decompression-bomb check (a warning, then an error past 179 MP) is off
+    # while the header is read: the size is checked here, by check_image_size, in one line.
+    limit = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
             with Image.open(io.BytesIO(data)) as img:
                 width, height = img.size
-        except Image.DecompressionBombError as exc:
-            raise InvalidValueError(
-                field,
-                shown,
-                f"an image of at most {MAX_IMAGE_PIXELS / 1e6:.0f} megapixels ({exc})",
-            ) from None
-        except Exception:  # pillow raises many kinds for a file that is not an image
-            raise InvalidValueError(
-                field, shown, "an image file (PNG, JPEG, BMP, TIFF, PGM/PPM, WebP)"
-            ) from None
+    except Exception:  # pillow raises many kinds for a file that is not an image
+        raise InvalidValueError(
+            field, shown, "an image file (PNG, JPEG, BMP, TIFF, PGM/PPM, WebP)"
+        ) from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
     return int(width), int(height)
 
 
