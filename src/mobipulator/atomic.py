@@ -16,6 +16,7 @@ in a traceback.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import errno
 import json
@@ -44,6 +45,52 @@ __all__ = [
 ]
 
 
+#: Set when a stop (SIGINT, SIGTERM) could not be raised where it arrived: Python drops a
+#: KeyboardInterrupt raised inside a finaliser or an import-lock callback ("Exception ignored
+#: in ..."); the command line's hook calls :func:`request_stop` instead, so that no output is
+#: moved into place after it.
+_stop_requested = False
+
+
+def request_stop() -> None:
+    """Note that the process was asked to stop: no :func:`atomic_path` commits after this."""
+    global _stop_requested
+    _stop_requested = True
+
+
+def stop_requested() -> bool:
+    """True once :func:`request_stop` was called (until :func:`clear_stop`)."""
+    return _stop_requested
+
+
+def clear_stop() -> None:
+    """Forget a stop request (the command line, when a command has ended)."""
+    global _stop_requested
+    _stop_requested = False
+
+
+#: Temporary files and staging folders not yet moved into place or removed. A KeyboardInterrupt
+#: can land where no ``except`` of this module sees it (in ``contextlib``'s ``__exit__``, before
+#: the generator resumes): :func:`remove_temporaries` (run by the command line when a command
+#: ends, and at exit) removes what is left, so that no temporary file survives the process.
+_live: set[Path] = set()
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary file and staging folder this process has not committed."""
+    with _critical():
+        for p in list(_live):
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            _live.discard(p)
+
+
+atexit.register(remove_temporaries)
+
+
 def _fsync_dir(folder: Path) -> None:
     """Make a rename in ``folder`` durable (best effort: not every file system allows it)."""
     try:
@@ -58,33 +105,76 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+#: Depth of the critical sections (a temporary file being created, committed or removed) and
+#: whether a stop arrived inside one (see :func:`stop_now`).
+_critical_depth = 0
+_deferred_stop = False
+
+
+def stop_now() -> bool:
+    """For a SIGINT/SIGTERM handler: True to raise KeyboardInterrupt now; False when a
+    temporary file is being created, moved or removed, in which case the stop is raised as
+    soon as that is done (so that no temporary file is left behind by a badly timed Ctrl-C)."""
+    global _deferred_stop
+    if _critical_depth:
+        _deferred_stop = True
+        return False
+    return True
+
+
+@contextlib.contextmanager
+def _critical() -> Iterator[None]:
+    """A critical section: a stop that arrives inside it (through a handler that asks
+    :func:`stop_now`, as the command line's does) is raised when it ends."""
+    global _critical_depth, _deferred_stop
+    _critical_depth += 1
+    try:
+        yield
+    finally:
+        _critical_depth -= 1
+        if _critical_depth == 0 and _deferred_stop:
+            _deferred_stop = False
+            raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success rename it over ``path``.
 
     The temporary file keeps ``path``'s suffix (matplotlib and pillow pick the format from it).
-    Parent folders are created. On an exception the temporary file is removed, ``path`` is left
-    as it was and the exception propagates.
+    Parent folders are created. On an exception (Ctrl-C and SIGTERM included, whenever they
+    arrive) the temporary file is removed, ``path`` is left as it was and the exception
+    propagates.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{target.name[:40]}.", suffix=f".tmp{target.suffix}", dir=target.parent
-    )
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp: Path | None = None
     try:
+        with _critical():
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{target.name[:40]}.", suffix=f".tmp{target.suffix}", dir=target.parent
+            )
+            os.close(fd)
+            tmp = Path(tmp_name)
+            _live.add(tmp)
         yield tmp
+        if _stop_requested:  # a Ctrl-C that Python swallowed: the output is not complete
+            raise KeyboardInterrupt
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         # mkstemp makes the file 0600; an output file gets the usual permissions.
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, target)
+        with _critical():
+            os.replace(tmp, target)
+            _live.discard(tmp)
+            tmp = None
     except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+        if tmp is not None:
+            with _critical(), contextlib.suppress(OSError):
+                tmp.unlink()
+                _live.discard(tmp)
         raise
     _fsync_dir(target.parent)
 
@@ -158,16 +248,24 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".mobipulator-staging.", dir=target))
+    stage: Path | None = None
     try:
+        with _critical():
+            stage = Path(tempfile.mkdtemp(prefix=".mobipulator-staging.", dir=target))
+            _live.add(stage)
         yield stage
+        if _stop_requested:
+            raise KeyboardInterrupt
         for f in sorted(stage.iterdir()):
             with open(f, "rb+") as fh:
                 os.fsync(fh.fileno())
         for f in sorted(stage.iterdir()):
             os.replace(f, target / f.name)
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            with _critical():
+                shutil.rmtree(stage, ignore_errors=True)
+                _live.discard(stage)
     _fsync_dir(target)
 
 

@@ -14,8 +14,15 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
+from mobipulator.atomic import (
+    clear_stop,
+    remove_temporaries,
+    request_stop,
+    stop_now,
+    stop_requested,
+)
 from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
 
@@ -72,24 +79,48 @@ def _silence_stdout() -> None:
         pass
 
 
-def _terminate(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+def _stop(signum: int, frame: object) -> None:
+    if stop_now():  # else raised when the temporary file at hand is created or removed
+        raise KeyboardInterrupt
+
+
+def _quiet_unraisable(unraisable: Any) -> None:
+    """A KeyboardInterrupt that Python could not raise (the signal arrived in a finaliser or
+    an import-lock callback, and Python printed "Exception ignored in ...") is kept as a stop
+    request instead (atomic.request_stop): no output is moved into place after it, and the
+    command ends with "interrupted", status 130."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        request_stop()
+        return
+    sys.__unraisablehook__(unraisable)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one command; returns the exit status (see the module docstring).
 
-    SIGTERM (``kill``, a batch system's stop) is answered like Ctrl-C: the output being
-    written is dropped (its temporary file removed, the old file intact), status 130.
+    SIGINT (Ctrl-C) and SIGTERM (``kill``, a batch system's stop) stop the command: the
+    output being written is dropped (its temporary file removed, the old file intact), one
+    line "interrupted", status 130.
     """
-    previous = None
+    previous: dict[int, Any] = {}
+    hook = sys.unraisablehook
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _stop)
+        sys.unraisablehook = _quiet_unraisable
+    clear_stop()
     try:
-        return _main(argv)
+        code = _main(argv)
+        if stop_requested() and code != EXIT_INTERRUPTED:
+            print("interrupted", file=sys.stderr)
+            code = EXIT_INTERRUPTED
+        return code
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        remove_temporaries()
+        clear_stop()
+        sys.unraisablehook = hook
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def _main(argv: Sequence[str] | None) -> int:
