@@ -11,6 +11,7 @@ photos it only absorbs noise).
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
@@ -79,6 +80,17 @@ class CharucoBoardSpec:
     def check_image(self, px_per_square: int, margin_squares: float = 0.5) -> None:
         """Refuse an :meth:`image` of more than MAX_IMAGE_PIXELS (what ``track`` would read)."""
         cols, rows = self.squares
+        # OpenCV asserts (cv2.error) when a marker has fewer pixels than cells with borders.
+        cells = FAMILIES[self.dictionary].cells
+        least = math.ceil((cells + 2) * self.square / self.marker) + 1
+        if px_per_square < least:
+            raise InvalidValueError(
+                "--px-per-square",
+                px_per_square,
+                f"at least {least} pixels a square ({self.dictionary} markers of "
+                f"{self.marker * 1000:g} mm on {self.square * 1000:g} mm squares need "
+                f"{cells + 2} pixels across)",
+            )
         m = round(margin_squares * px_per_square)
         w, h = cols * px_per_square + 2 * m, rows * px_per_square + 2 * m
         if w * h > MAX_IMAGE_PIXELS:

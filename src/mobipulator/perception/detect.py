@@ -216,14 +216,20 @@ def native_image(gray: np.ndarray) -> np.ndarray:
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
-    """A uint8 grey image from a grey or BGR(A) image."""
+    """A uint8 grey image from a grey or BGR(A) image (other dtypes clipped to 0..255)."""
     img = np.asarray(image)
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):
+        raise InvalidValueError(
+            "image", list(img.shape), "a grey (height, width) or BGR(A) (height, width, 3|4) image"
+        )
+    if img.dtype != np.uint8:  # before cvtColor, which takes only 8-bit, 16-bit or float32
+        img = np.clip(np.nan_to_num(img.astype(float)), 0, 255).astype(np.uint8)
     if img.ndim == 3:
+        if img.shape[2] == 1:
+            return np.ascontiguousarray(img[..., 0])
         cv2 = _cv.cv2()
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)
-    if img.dtype != np.uint8:
-        img = np.clip(img, 0, 255).astype(np.uint8)
     return img
 
 
