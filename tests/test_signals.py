@@ -65,6 +65,22 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _state(pid: int) -> str:
+    """The process state letter of /proc/PID/stat ("T" stopped, "Z" ended), "" when gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
+
+
+def _fresh_signals() -> None:
+    """In the child: SIGINT and SIGTERM as a shell gives them (not blocked, default action),
+    whatever an earlier test left in this process (a blocked mask is inherited by exec)."""
+    signal.pthread_sigmask(signal.SIG_SETMASK, [])
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def _writing(folder: Path) -> bool:
     return any(".tmp" in p.name or ".mobipulator-staging" in p.name for p in _walk(folder))
 
@@ -240,6 +256,7 @@ def _start(
         stdin=subprocess.DEVNULL,
         text=True,
         cwd=folder,
+        preexec_fn=_fresh_signals,
     )
     return job, folder, sig, proc
 
@@ -277,7 +294,16 @@ def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs
                 late.append(folder)  # it finished before it was half-way: too fast a job
                 pending.remove(item)
             elif _writing(folder) or _cpu_seconds(proc.pid) >= job.cpu_s:
-                proc.send_signal(s)
+                # Stopped first, so the signal surely lands while the command is at work: a
+                # job that ended meanwhile counts as "finished before the signal".
+                os.kill(proc.pid, signal.SIGSTOP)
+                while _state(proc.pid) not in ("T", "Z", ""):
+                    time.sleep(0.001)
+                if _state(proc.pid) == "T":
+                    proc.send_signal(s)
+                    os.kill(proc.pid, signal.SIGCONT)
+                else:
+                    late.append(folder)
                 pending.remove(item)
         time.sleep(0.01)
     problems = []

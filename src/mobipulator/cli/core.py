@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -14,6 +13,7 @@ from mobipulator.atomic import (
     atomic_write_text,
     check_output_dir,
     check_output_file,
+    json_text,
 )
 from mobipulator.cli.common import (
     EXIT_OK,
@@ -65,7 +65,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     plan = load_plan(args.plan)
     result = run_simulation(sc, plan, args)
     if args.json:
-        print(json.dumps(result.to_dict(), indent=2))
+        print(json_text(result.to_dict(), indent=2))
     else:
         print_result(result)
     if args.plot:
@@ -126,7 +126,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     try:
         with atomic_directory(out) as stage:
             save_plan(plan, stage / "plan.json")
-            atomic_write_text(stage / "result.json", json.dumps(result.to_dict(), indent=2) + "\n")
+            atomic_write_text(stage / "result.json", json_text(result.to_dict(), indent=2) + "\n")
             staged = write_visuals(result, stage)
     except OSError as exc:
         raise InvalidValueError(

@@ -7,7 +7,6 @@ input (a malformed scenario, a flag out of range).
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from typing import Any
@@ -15,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.atomic import check_output_file
+from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import EXIT_OK, EXIT_PROBLEM, number_arg, scenario_arg
 from mobipulator.errors import InvalidValueError
 from mobipulator.planning.base import PLANNERS, PlanningResult, PlanningStatus, make_planner
@@ -139,7 +138,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
             "segments": len(result.plan.segments),
             "plan_file": str(written) if written else None,
         }
-        print(json.dumps(out, indent=2))
+        print(json_text(out, indent=2))
     else:
         print(f"{sc.source}: planner {args.planner}")
         print(format_rows(summary_rows(result, sc)))

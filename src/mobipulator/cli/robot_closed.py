@@ -14,13 +14,12 @@ confirmed).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mobipulator.atomic import check_output_file
+from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import (
     EXIT_INTERRUPTED,
     EXIT_OK,
@@ -139,7 +138,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
             "stop_confirmed": True,
             "stop_pulses_us": list(st.pulse_us),
         }
-        print(json.dumps(doc, indent=2))
+        print(json_text(doc, indent=2))
     else:
         print_run(result)
         print(

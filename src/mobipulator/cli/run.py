@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 from typing import Any
 
-from mobipulator.atomic import check_output_file
+from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
@@ -95,7 +94,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         doc["scenario"] = sc.name
         doc["physics"] = model
         doc["camera"] = None if args.open_loop else args.camera
-        print(json.dumps(doc, indent=2))
+        print(json_text(doc, indent=2))
     else:
         print_run(result)
     return EXIT_OK if result.status is RunStatus.EXACT else EXIT_PROBLEM
