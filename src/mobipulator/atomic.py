@@ -28,8 +28,6 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-import numpy as np
-
 from mobipulator.errors import InvalidValueError
 
 __all__ = [
@@ -208,10 +206,9 @@ def finite_json(value: Any) -> Any:
         return value
     if isinstance(value, float):
         return value if math.isfinite(value) else None
-    if isinstance(value, np.ndarray):
-        return finite_json(value.tolist())
-    if isinstance(value, np.generic):
-        return finite_json(value.item())
+    tolist = getattr(value, "tolist", None)  # numpy arrays and scalars (numpy not imported)
+    if callable(tolist):
+        return finite_json(tolist())
     return value
 
 

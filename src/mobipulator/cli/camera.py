@@ -14,6 +14,7 @@ at all); 2 bad input (a missing or unreadable file or device, a malformed layout
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from contextlib import ExitStack
 from pathlib import Path
@@ -76,6 +77,19 @@ def _frames(text: str) -> int:
     return n
 
 
+def _sheet_prior(text: str) -> list[float]:
+    parts = text.split(",")
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected X,Y,THETA, three finite numbers (m, m, rad)"
+        )
+    return values
+
+
 def register(sub: Any) -> None:
     p = sub.add_parser(
         "track",
@@ -97,6 +111,13 @@ def register(sub: Any) -> None:
         help="tag detector: OpenCV ArucoDetector (default) or pupil-apriltags",
     )
     p.add_argument("--max-frames", type=_frames, metavar="N", help="stop after N frames")
+    p.add_argument(
+        "--sheet-prior",
+        type=_sheet_prior,
+        metavar="X,Y,THETA",
+        help="where the sheet about is (m, m, rad): of the outline's symmetric headings the "
+        "nearest is reported (a stream: for its first frame, then the previous frame's)",
+    )
     p.set_defaults(handler=cmd_track)
 
     m = sub.add_parser("markers", help="printable tags of a camera layout")
@@ -200,7 +221,7 @@ def _check_outputs(args: argparse.Namespace, stream: bool) -> None:
 def _track_image(args: argparse.Namespace, layout: Any, tracker: Any, source: Any) -> int:
     _check_outputs(args, stream=False)
     frame = next(iter(source))
-    result = tracker.track(frame.image, frame.time)
+    result = tracker.track(frame.image, frame.time, sheet_prior=_prior_arg(args))
     data = finite_json(result.to_dict())
     overlay = None
     if args.overlay is not None:
@@ -218,6 +239,14 @@ def _track_image(args: argparse.Namespace, layout: Any, tracker: Any, source: An
     return EXIT_OK if result.robot is not None and result.sheet is not None else EXIT_PROBLEM
 
 
+def _prior_arg(args: argparse.Namespace) -> Any:
+    if args.sheet_prior is None:
+        return None
+    import numpy as np
+
+    return np.array(args.sheet_prior, dtype=float)
+
+
 def _summary(data: dict[str, Any]) -> str:
     def pose(p: list[float] | None) -> str:
         if p is None:
@@ -227,7 +256,12 @@ def _summary(data: dict[str, Any]) -> str:
     reproj = data["reprojection_px"]
     lines = [
         f"robot: {pose(data['robot'])}",
-        f"sheet: {pose(data['sheet'])}",
+        f"sheet: {pose(data['sheet'])}"
+        + (
+            f" (by its {data['sheet_source']}; heading known modulo a {data['sheet_symmetry']})"
+            if data.get("sheet_symmetry") not in (None, "none")
+            else ""
+        ),
         f"tags seen: desk {data['seen'].get('desk', [])}, robot {data['seen'].get('robot', [])}, "
         f"sheet {data['seen'].get('sheet', [])}; "
         f"reprojection {'-' if reproj is None else f'{reproj:.2f} px'}",
@@ -260,8 +294,10 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
             writer = _video_writer(tmp, args.overlay, source.fps, source.size)
             stack.callback(writer.release)
         try:
+            prior = _prior_arg(args)
             for frame in source:
-                result = tracker.track(frame.image, frame.time)
+                result = tracker.track(frame.image, frame.time, sheet_prior=prior)
+                prior = None  # then the tracker's own: the previous frame's sheet
                 out.write(json_text(result.to_dict()) + "\n")
                 out.flush()
                 frames += 1

@@ -54,8 +54,10 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -70,14 +72,14 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
     sheet_twist_request,
     wheel_speeds_for_sheet_velocity,
 )
-from mobipulator.physics import Physics
+from mobipulator.physics import Physics, physics_model
 from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
 from mobipulator.planning.budget import SECONDS_PER_UNIT
 from mobipulator.planning.search import SearchOptions
@@ -248,20 +250,18 @@ class ExecutorOptions:
             "correction_room_m",
             "slip_tolerance",
         )
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in (
-            "plan_margin_m",
-            "safety_sigmas",
-            "settle_s",
-            "skid_std_fraction",
-            "replan_progress_m",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
+        check_numbers(
+            self,
+            (
+                "plan_margin_m",
+                "safety_sigmas",
+                "settle_s",
+                "skid_std_fraction",
+                "replan_progress_m",
+            ),
+            note=" (SI units)",
+        )
         # The work a run implies: world time / control step steps, each one a tracker update
         # and an estimator step; a 1e-9 s step would never reach the end of a 10 s plan.
         lo, hi = CONTROL_STEP_RANGE_S
@@ -277,10 +277,8 @@ class ExecutorOptions:
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        counts = ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row")
+        check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
@@ -334,16 +332,6 @@ def _timed_out(reason: str) -> bool:
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
-def _world_model(physics: object) -> str | None:
-    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
-    for _ in range(8):
-        model = getattr(physics, "model", None)
-        if model is not None or not hasattr(physics, "inner"):
-            return model if isinstance(model, str) else None
-        physics = physics.inner
-    return None
-
-
 class RunStopped(Exception):
     """The run must stop now; the message is the reason.
 
@@ -357,9 +345,10 @@ _Stop = RunStopped
 
 
 class _Recorder:
-    """The trace and events of a run."""
+    """The trace and events of a run, told to ``observer`` as they are recorded."""
 
-    def __init__(self) -> None:
+    def __init__(self, observer: RunObserver | None = None) -> None:
+        self.observer = observer
         self.times: list[float] = []
         self.true_robot: list[FloatArray] = []
         self.true_sheet: list[FloatArray] = []
@@ -385,6 +374,8 @@ class _Recorder:
         self.cov_robot.append(est_P[0:2, 0:2].copy())
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
+        if self.observer is not None:
+            self.observer.sample(t, true, est_x, est_P, w)
 
     def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
@@ -402,10 +393,21 @@ class _Recorder:
                 return _FATE["reacquired"]
             return _FATE["gated"] if name in gated else _FATE["fused"]
 
-        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
+        fates = (fate("robot", m.robot), fate("sheet", m.sheet))
+        self.fates.append(fates)
+        if self.observer is not None:
+            self.observer.measurement(m, (MEASUREMENT_FATES[fates[0]], MEASUREMENT_FATES[fates[1]]))
 
-    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
-        self.events.append(RunEvent(t, kind, detail, data))
+    def event(self, t: float, kind: EventKind | str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, EventKind(kind), detail, data))
+        if self.observer is not None:
+            self.observer.event(self.events[-1])
+
+    def plan(self, t: float, plan: Plan, start: State) -> None:
+        self.plans.append((t, plan))
+        self.plan_starts.append(start)
+        if self.observer is not None:
+            self.observer.plan(t, plan, start)
 
     def trace(self, sensor: object = None) -> RunTrace:
         """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
@@ -513,7 +515,12 @@ class _ClosedLoop:
     """One closed-loop run (see the module docstring)."""
 
     def __init__(
-        self, scenario: Scenario, physics: Physics, sensor: Sensor, options: ExecutorOptions
+        self,
+        scenario: Scenario,
+        physics: Physics,
+        sensor: Sensor,
+        options: ExecutorOptions,
+        observer: RunObserver | None = None,
     ) -> None:
         self.sc = scenario
         self.robot = scenario.robot
@@ -524,7 +531,7 @@ class _ClosedLoop:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         mode = options.predict_slip
         if mode == "auto":
-            told = (_world_model(physics), scenario.physics.model)
+            told = (physics_model(physics), scenario.physics.model)
             mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
@@ -541,7 +548,12 @@ class _ClosedLoop:
         self.est = PoseEstimator(
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
-        self.rec = _Recorder()
+        # A camera that sees the sheet by its outline knows its heading only modulo a half
+        # turn: it takes the candidate nearest the estimate.
+        set_prior = getattr(sensor, "set_sheet_prior", None)
+        if callable(set_prior):
+            set_prior(lambda: self.est.x[SHEET].copy())
+        self.rec = _Recorder(observer)
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -728,8 +740,7 @@ class _ClosedLoop:
                 start_sheet=[float(v) for v in start.T_desk_sheet],
             )
             return None
-        self.rec.plans.append((now, plan))
-        self.rec.plan_starts.append(start)
+        self.rec.plan(now, plan, start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -1112,8 +1123,7 @@ class _ClosedLoop:
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
-                self.rec.plans.append((now, self.given))
-                self.rec.plan_starts.append(self.est.state)
+                self.rec.plan(now, self.given, self.est.state)
                 self.rec.event(
                     now,
                     "plan",
@@ -1193,15 +1203,17 @@ def run_closed_loop(
     sensor: Sensor,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
     see the module docstring for the procedure. ``plan``: track this plan first (from the
     estimate after the first settle) instead of planning; replans and the corrective phase
-    are as usual.
+    are as usual. ``observer`` is told the run as it happens (samples, measurements, events,
+    plans: :class:`~mobipulator.control.observer.RunObserver`).
     """
-    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions(), observer)
     loop.given = plan
     return loop.run()
 
@@ -1211,10 +1223,12 @@ def run_open_loop(
     physics: Physics,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
-    """Plan from the scenario's start (or take ``plan``) and stream it without feedback."""
+    """Plan from the scenario's start (or take ``plan``) and stream it without feedback;
+    ``observer`` as for :func:`run_closed_loop`."""
     o = options or ExecutorOptions()
-    rec = _Recorder()
+    rec = _Recorder(observer)
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     spent = 0.0
     t_begin = physics.time
@@ -1226,8 +1240,7 @@ def run_open_loop(
         rec.event(physics.time, "stop", stopped)
         ref = None
     else:
-        rec.plans.append((physics.time, plan))
-        rec.plan_starts.append(start)
+        rec.plan(physics.time, plan, start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6

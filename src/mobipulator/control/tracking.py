@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from mobipulator.control import pose_math as pm
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import check_numbers
 from mobipulator.kinematics import segment_states
 from mobipulator.robot import Robot
 from mobipulator.schedule import Plan
@@ -49,10 +49,7 @@ class TrackingGains:
     k_hold: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("kx", "ky", "kth", "k_hold"):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(f"tracking.{name}", v, "a finite number >= 0")
+        check_numbers(self, ("kx", "ky", "kth", "k_hold"), prefix="tracking.")
 
 
 class PlanReference:
@@ -76,6 +73,13 @@ class PlanReference:
     @property
     def final(self) -> State:
         return State(self.T[-1].copy(), self.S[-1].copy())
+
+    def sampled(self, step_s: float) -> list[State]:
+        """The reference at most ``step_s`` [s] apart from the start to the end (both included):
+        the planned path, to draw."""
+        n = max(2, math.ceil(self.duration / step_s) + 1)
+        taus = np.linspace(0.0, self.duration, n)[:-1]
+        return [self.at(float(tau))[0] for tau in taus] + [self.final]
 
     def at(self, tau: float) -> tuple[State, FloatArray]:
         """The reference state at ``tau`` [s] and the plan's wheel speeds there (zero after)."""
