@@ -43,10 +43,11 @@ __all__ = [
 ]
 
 
-#: Set when a stop (SIGINT, SIGTERM) could not be raised where it arrived: Python drops a
-#: KeyboardInterrupt raised inside a finaliser or an import-lock callback ("Exception ignored
-#: in ..."); the command line's hook calls :func:`request_stop` instead, so that no output is
-#: moved into place after it.
+#: Set by the command line's SIGINT/SIGTERM handler. A KeyboardInterrupt can be lost (Python
+#: drops one raised in a finaliser or an import-lock callback, native code may swallow it): no
+#: output is moved into place after a stop was asked for, unless the command handles the stop
+#: on purpose (a live camera's Ctrl-C, a campaign keeping its rows: :func:`clear_stop`, or
+#: ``atomic_path(..., after_stop=True)``).
 _stop_requested = False
 
 
@@ -136,13 +137,14 @@ def _critical() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def atomic_path(path: str | Path, *, after_stop: bool = False) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success rename it over ``path``.
 
     The temporary file keeps ``path``'s suffix (matplotlib and pillow pick the format from it).
     Parent folders are created. On an exception (Ctrl-C and SIGTERM included, whenever they
     arrive) the temporary file is removed, ``path`` is left as it was and the exception
-    propagates.
+    propagates. After a stop request (:func:`request_stop`) nothing is moved into place unless
+    ``after_stop`` (what a campaign's table does: the rows finished before Ctrl-C are kept).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -156,7 +158,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             tmp = Path(tmp_name)
             _live.add(tmp)
         yield tmp
-        if _stop_requested:  # a Ctrl-C that Python swallowed: the output is not complete
+        if _stop_requested and not after_stop:  # a stop asked for: the output is incomplete
             raise KeyboardInterrupt
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())

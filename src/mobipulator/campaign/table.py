@@ -271,7 +271,8 @@ class ResultsWriter:
         if not self._dirty and self.path.exists():
             return
         table = self.table()
-        with atomic_path(self.path) as tmp:
+        # after_stop: on Ctrl-C or SIGTERM the rows finished so far are the campaign's result.
+        with atomic_path(self.path, after_stop=True) as tmp:
             if self.format == "parquet":
                 import pyarrow.parquet as pq
 

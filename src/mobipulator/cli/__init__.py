@@ -16,6 +16,7 @@ shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulat
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import importlib
 import os
@@ -157,17 +158,19 @@ def _silence_stdout() -> None:
 
 
 def _stop(signum: int, frame: object) -> None:
+    # Noted first: native code may swallow the KeyboardInterrupt (matplotlib's C++ calls do,
+    # or turn it into a TypeError); then no output is moved into place after it.
+    request_stop()
     if stop_now():  # else raised when the temporary file at hand is created or removed
         raise KeyboardInterrupt
 
 
 def _quiet_unraisable(unraisable: Any) -> None:
     """A KeyboardInterrupt that Python could not raise (the signal arrived in a finaliser or
-    an import-lock callback, and Python printed "Exception ignored in ...") is kept as a stop
-    request instead (atomic.request_stop): no output is moved into place after it, and the
-    command ends with "interrupted", status 130."""
+    an import-lock callback, and Python printed "Exception ignored in ...") is not printed: the
+    handler has noted the stop (atomic.request_stop), so no output is moved into place after
+    it, and the command ends with "interrupted", status 130."""
     if isinstance(unraisable.exc_value, KeyboardInterrupt):
-        request_stop()
         return
     sys.__unraisablehook__(unraisable)
 
@@ -187,13 +190,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.unraisablehook = _quiet_unraisable
     clear_stop()
     try:
-        code = _main(argv)
+        try:
+            code = _main(argv)
+        except Exception:
+            # A stop that native code turned into another exception (matplotlib's pybind11
+            # calls do): the outputs are atomic, so this is an interruption, not a crash.
+            if not stop_requested():
+                raise
+            print("interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
         if stop_requested() and code != EXIT_INTERRUPTED:
             print("interrupted", file=sys.stderr)
             code = EXIT_INTERRUPTED
         return code
     finally:
-        remove_temporaries()
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C during the clean-up
+            remove_temporaries()
         clear_stop()
         sys.unraisablehook = hook
         for signum, handler in previous.items():

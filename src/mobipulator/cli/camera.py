@@ -25,6 +25,7 @@ from mobipulator.atomic import (
     atomic_text_stream,
     atomic_write_text,
     check_output_file,
+    clear_stop,
     finite_json,
     json_text,
 )
@@ -313,6 +314,7 @@ def _track_stream(args: argparse.Namespace, layout: Any, tracker: Any, source: A
             # temporary files are removed, old files of the same names are left as they were.
             if args.device is None:
                 raise
+            clear_stop()  # handled: the stream's files are finished and moved into place
     print(f"{frames} frames: robot measured in {robots}, sheet in {sheets}", file=sys.stderr)
     return EXIT_OK if frames and (robots or sheets) else EXIT_PROBLEM
 

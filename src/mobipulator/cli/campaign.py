@@ -125,7 +125,11 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
 
 def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+    from mobipulator.atomic import request_stop, stop_now
+
+    request_stop()
+    if stop_now():  # else raised once the temporary file at hand is created or moved
+        raise KeyboardInterrupt
 
 
 def _exists(path: str) -> bool:
