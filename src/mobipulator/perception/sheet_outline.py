@@ -284,7 +284,8 @@ class OutlineFitter:
         small = np.ascontiguousarray(light[scale // 2 :: scale, scale // 2 :: scale])
         # The desk's level around each place (a 0.5 m box, wider than the sheet, averaged over
         # the desk only: the floor around it would make the desk's rim look light); what lies
-        # min_contrast above it is light. Dividing out no lighting model: the box follows it.
+        # 0.75 min_contrast above it is light. No lighting model is needed: the local level
+        # follows a lighting gradient.
         m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
         box = int(np.clip(0.5 / m_per_px, 9, max(small.shape)))
         desk = self._desk_mask(small.shape, scale, intrinsics, camera)
@@ -293,7 +294,6 @@ class OutlineFitter:
         den = cv2.blur(desk, (box, box))
         level = num / np.maximum(den, 1e-3)
         binary = ((img > level + 0.75 * opts.min_contrast) & (desk > 0)).astype(np.uint8)
-        self._debug_binary = binary
         # the plate and the desk tags (their white borders) are not the sheet: cut them out
         for occ in occluders:
             corners = _rect_corners(occ, opts.mask_margin_m)
@@ -312,24 +312,26 @@ class OutlineFitter:
         min_px = 0.25 * area / (m_per_px * m_per_px)
         found = []
         largest = 0.0
+        sized = 0  # regions of about the sheet's area
         for c in contours:
             # hull areas: the robot's plate cut out of a printed page's light margin leaves a
             # thin open ring, whose own area is small
             if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
                 continue
             px = c.reshape(-1, 2).astype(float) * scale + scale // 2
-            desk = rays_to_plane(intrinsics, camera, px, 0.0)
-            ok = np.all(np.isfinite(desk), axis=1)
+            on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
+            ok = np.all(np.isfinite(on_desk), axis=1)
             if ok.sum() < 8:
                 continue
-            a = float(cv2.contourArea(cv2.convexHull(desk[ok].astype(np.float32))))
+            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
             largest = max(largest, a)
             if not 0.3 * area <= a <= 2.0 * area:
                 continue
-            visible = ok & ~self._hidden(desk, camera, occluders, 1.5 * opts.mask_margin_m)
+            sized += 1
+            visible = ok & ~self._hidden(on_desk, camera, occluders, 1.5 * opts.mask_margin_m)
             edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
             edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
-            pts = desk[visible & edge]
+            pts = on_desk[visible & edge]
             if len(pts) < 8:
                 continue
             start = self._coarse_rectangle(pts)
@@ -340,8 +342,13 @@ class OutlineFitter:
             return [s for _, s in found], ""
         if largest == 0.0:
             why = (
-                f"no region lighter than the desk by {opts.min_contrast:.0f} grey levels "
+                f"no region lighter than the desk by {0.75 * opts.min_contrast:.0f} grey levels "
                 "(no contrast: a light desk, or the sheet not in view)"
+            )
+        elif sized:
+            why = (
+                f"{sized} light region(s) of about the sheet's area, none with straight sides "
+                "that fit its rectangle"
             )
         else:
             why = (
@@ -437,7 +444,7 @@ class OutlineFitter:
             near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
             if near_side.sum() < 8:
                 break
-            pose, _, _, _ = self._irls(
+            pose, _, _ = self._irls(
                 pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
             )
         return pose
@@ -485,11 +492,10 @@ class OutlineFitter:
             pts, sides, visible = self.edge_points(gray, intrinsics, camera, occluders, pose, reach)
             if len(pts) < 2 * opts.min_side_points:
                 return self._refused(
-                    pose,
                     f"only {len(pts)} of {visible} visible edge profiles show an edge "
                     f"(paper lighter than the desk by {opts.min_contrast:.0f} grey levels)",
                 )
-            new, resid, _, cov = self._irls(pts, sides, pose, iterations=6)
+            new, resid, cov = self._irls(pts, sides, pose, iterations=6)
             fit = self._judge(new, pts, sides, resid, cov, visible)
             if fit.pose is None:
                 return fit
@@ -505,7 +511,7 @@ class OutlineFitter:
         assert fit is not None
         return fit
 
-    def _refused(self, pose: FloatArray, why: str) -> OutlineFit:
+    def _refused(self, why: str) -> OutlineFit:
         return OutlineFit(None, f"sheet outline: {why}", self.symmetry)
 
     def profile_bases(self, pose: FloatArray) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -636,52 +642,39 @@ class OutlineFitter:
         pose: FloatArray,
         iterations: int,
         min_sigma: float = 2e-4,
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """Huber-weighted Gauss-Newton of the point-to-side distances; returns the pose, the
-        residuals (N,) [m], the weights (N,) and the (3, 3) covariance of the pose."""
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Huber-weighted Gauss-Newton of the point-to-side distances (the Huber scale 1.345
+        times the residuals' robust standard deviation, at least ``min_sigma`` [m]); returns
+        the pose, the residuals (N,) [m] and the (3, 3) covariance of the pose (from the
+        inliers' scatter)."""
         n0 = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])[sides]
         half = 0.5 * self.size
         h = np.where(sides % 2 == 0, half[0], half[1])
         x = np.asarray(pose, dtype=float).copy()
-        w = np.ones(len(pts))
-        r = np.zeros(len(pts))
-        cov = np.full((3, 3), np.inf)
-        for it in range(iterations + 1):
-            R = se2.rotation(float(x[2]))
-            n = n0 @ R.T
-            d = pts - x[:2]
-            r = np.sum(n * d, axis=1) - h
-            if it == iterations:
-                break
+        r, J = _side_residuals(pts, n0, h, x)
+        for _ in range(iterations):
             mad = float(np.median(np.abs(r - np.median(r))))
-            sigma = max(1.4826 * mad, min_sigma)
-            k = 1.345 * sigma
+            k = 1.345 * max(1.4826 * mad, min_sigma)
             a = np.abs(r)
             w = np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
-            J = np.column_stack([-n[:, 0], -n[:, 1], np.sum(n[:, ::-1] * [-1.0, 1.0] * d, axis=1)])
             JW = J * w[:, None]
-            A = JW.T @ J
             try:
-                step = np.linalg.solve(A + 1e-12 * np.eye(3), -JW.T @ r)
+                step = np.linalg.solve(JW.T @ J + 1e-12 * np.eye(3), -JW.T @ r)
             except np.linalg.LinAlgError:
                 break
             x = x + step
-            if np.abs(step[:2]).max() < 1e-7 and abs(step[2]) < 1e-7:
-                R = se2.rotation(float(x[2]))
-                n = n0 @ R.T
-                d = pts - x[:2]
-                r = np.sum(n * d, axis=1) - h
+            r, J = _side_residuals(pts, n0, h, x)
+            if np.abs(step).max() < 1e-7:
                 break
-        J = np.column_stack([-n[:, 0], -n[:, 1], np.sum(n[:, ::-1] * [-1.0, 1.0] * d, axis=1)])
+        cov = np.full((3, 3), np.inf)
         inl = np.abs(r) <= self.options.inlier_m
         if inl.sum() >= 3:
-            A = J[inl].T @ J[inl]
             s2 = float(np.mean(r[inl] ** 2))
             try:
-                cov = s2 * np.linalg.inv(A)
+                cov = s2 * np.linalg.inv(J[inl].T @ J[inl])
             except np.linalg.LinAlgError:
-                cov = np.full((3, 3), np.inf)
-        return x, r, w, cov
+                pass
+        return x, r, cov
 
     def _judge(
         self,
@@ -731,6 +724,19 @@ class OutlineFitter:
         return OutlineFit(
             None, f"sheet outline: {why}", self.symmetry, rms, None, None, coverage, fraction
         )
+
+
+def _side_residuals(
+    pts: FloatArray, n0: FloatArray, h: FloatArray, pose: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Signed distances (N,) [m] of points to their sides' lines, outward positive, for the
+    rectangle at ``pose``: ``r = (R n0) . (p - c) - h``, with the Jacobian (N, 3) in (x, y,
+    theta): ``dr/dc = -R n0``, ``dr/dtheta = (R n0)_perp . (p - c)``."""
+    n = n0 @ se2.rotation(float(pose[2])).T
+    d = pts - pose[:2]
+    r = np.sum(n * d, axis=1) - h
+    J = np.column_stack([-n[:, 0], -n[:, 1], n[:, 0] * d[:, 1] - n[:, 1] * d[:, 0]])
+    return r, J
 
 
 def _vote(values: FloatArray, bin_m: float = 0.003) -> tuple[float, int] | None:
