@@ -887,10 +887,10 @@ def cases() -> list[Case]:
         Case(
             "files",
             "SIGTERM during camera board -o existing.png",
-            ["camera", "board", "-o", "{d}/old.png", "--squares", "9x7", "--px-per-square", "700"],
+            ["camera", "board", "-o", "{d}/old.png", "--squares", "7x5", "--px-per-square", "1000"],
             write("old.png", "old"),
             keep=["old.png"],
-            signal_after=(signal.SIGTERM, 1.2),
+            signal_after=(signal.SIGTERM, 1.5),
         )
     )
     c.append(
@@ -1111,6 +1111,7 @@ def run_case(case: Case) -> tuple[bool, str, float]:
             else [sys.executable, "-m", "mobipulator.cli", *argv]
         )
         t0 = time.monotonic()
+        early = False
         proc = subprocess.Popen(
             cmd,
             stdout=subprocess.PIPE,
@@ -1124,6 +1125,7 @@ def run_case(case: Case) -> tuple[bool, str, float]:
                 sig, after = case.signal_after
                 try:
                     proc.wait(timeout=after)
+                    early = True  # ended before the signal: the case was not tried
                 except subprocess.TimeoutExpired:
                     proc.send_signal(sig)
             _out, err_b = proc.communicate(timeout=DEADLINE_S)
@@ -1140,6 +1142,8 @@ def run_case(case: Case) -> tuple[bool, str, float]:
         torn = _torn(d, case) if case.signal_after else ""
         lines = [ln for ln in err.strip().splitlines() if ln.strip()]
         noisy = any(w in err for w in ("Traceback", "libpng", "RuntimeWarning", "Warning:"))
+        if early:
+            return False, f"exit {code} before the signal was sent (not tried: too fast)", dt
         if code < 0:
             return False, f"killed by signal {-code}", dt
         if changed:
