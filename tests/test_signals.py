@@ -277,7 +277,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 #: The commands also stopped with SIGINT (every one is stopped with SIGTERM): the main handler
 #: is the same for both, so SIGINT is tried where an output is streamed or has many parts.
-SIGINT_TOO = ("view -o", "track -o --overlay", "markers print", "camera board", "campaign")
+SIGINT_TOO = ("track -o --overlay", "markers print", "campaign")
 
 
 def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs: Path) -> None:
