@@ -199,3 +199,53 @@ def test_bad_shortcut_checks_are_refused(bad: object) -> None:
 
     with pytest.raises(InvalidValueError, match="shortcut_checks"):
         SearchPlanner(shortcut_checks=bad)
+
+
+def test_junctions_keep_the_limits_of_the_run_they_replace() -> None:
+    from mobipulator.planning.shortcut import Limits
+
+    # A run of carries on arcs of 0.15 m and a hand pivot: junctions turn the feet no tighter
+    # than 0.15 m and never drive feet and hands at once.
+    run = [carry(R, "L", 0.05, 0.15, W), hand_pivot(R, 0.2, W), carry(R, "R", 0.05, 0.15, W)]
+    lim = Limits.of(R, run)
+    assert lim is not None and lim.feet == pytest.approx(1 / 0.15) and not lim.together
+    assert math.isinf(lim.hands)  # the pivot turns the hands in place
+    T0, S0 = np.array([0.4, 0.3, 0.2]), np.array([-0.1, 0.0, 0.1])
+    X1 = run_segments(R, T0, S0, run)
+    js = junctions(R, (T0, S0), X1, W, lim)
+    assert js
+    for segs in js:
+        for sg in segs:
+            w1, w2, w3, w4 = sg.wheel_speeds
+            assert not (abs(w1) + abs(w2) > 0 and abs(w3) + abs(w4) > 0)
+            if abs(w3) + abs(w4) > 0:  # feet: curvature (w4 - w3) / (b (w3 + w4))
+                assert abs(w4 - w3) <= (1 / 0.15) * R.b * abs(w3 + w4) + 1e-9
+    # Unlimited, the same states are also joined by four-wheel junctions.
+    assert any(
+        abs(sg.wheel_speeds[:2]).sum() > 0 and abs(sg.wheel_speeds[2:]).sum() > 0
+        for segs in junctions(R, (T0, S0), X1, W)
+        for sg in segs
+    )
+    assert Limits.of(R, [Segment(np.full(4, 1.0), 1.0, "", "null-space")]) is None
+
+
+def test_junctions_longer_than_a_plan_segment_may_be_are_left_out() -> None:
+    """A junction with a segment that would outlast MAX_SEGMENT_DURATION (a slow wheel, a long
+    biarc) is no candidate; the others between the same states stay, each ending on X1."""
+    from mobipulator.schedule import MAX_SEGMENT_DURATION
+
+    X0 = (np.array([0.2, 0.2, 0.0]), np.array([0.0, 0.0, 0.3]))
+    X1 = (np.array([0.3, 0.25, 0.4]), np.array([0.02, 0.01, 0.3]))
+    # [rad] the largest wheel turn of one segment, junction by junction
+    turns = sorted(max(sg.duration * W for sg in segs) for segs in junctions(R, X0, X1, W))
+    assert turns[0] < turns[-1]
+    # A wheel speed at which the junctions with the larger turns would outlast the limit:
+    cut = (turns[0] + turns[-1]) / 2.0
+    slow = junctions(R, X0, X1, cut / MAX_SEGMENT_DURATION)
+    assert len(slow) == sum(t <= cut for t in turns)
+    for segs in slow:
+        assert all(sg.duration <= MAX_SEGMENT_DURATION for sg in segs)
+        T, S = run_segments(R, X0[0], X0[1], segs)
+        np.testing.assert_allclose(T, X1[0], atol=1e-9)
+        np.testing.assert_allclose(S, X1[1], atol=1e-9)
+    assert junctions(R, X0, X1, 0.5 * turns[0] / MAX_SEGMENT_DURATION) == []
