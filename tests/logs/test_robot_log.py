@@ -104,8 +104,10 @@ def test_the_tracker_camera_hands_each_frame_to_the_feeds_image_hook() -> None:
         def close(self) -> None:
             pass
 
-    tracked = SimpleNamespace(robot=None, sheet=None, reason="no tags")
-    tracker = SimpleNamespace(track=lambda image, t: tracked)
+    tracked = SimpleNamespace(
+        robot=None, sheet=None, reason="no tags", sheet_source=None, sheet_symmetry=None
+    )
+    tracker = SimpleNamespace(track=lambda image, t, sheet_prior=None: tracked)
     feed = ClockedSensor(0.001, 0.01)
     seen: list[tuple[float, np.ndarray]] = []
     feed.on_image = lambda taken, image: seen.append((taken, image))
