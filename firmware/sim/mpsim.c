@@ -57,6 +57,7 @@ typedef struct mpsim {
   uint8_t level[MPSIM_PINS];
 
   avr_irq_t *uart_in;
+  avr_irq_t *pin_irq[MPSIM_PINS];
   pin_hook_t pin_hooks[MPSIM_PINS];
 } mpsim_t;
 
@@ -197,8 +198,8 @@ mpsim_t *mpsim_create(const char *elf_path, char *err, size_t errlen) {
   for (uint8_t p = 0; p < MPSIM_PINS; ++p) {
     s->pin_hooks[p].sim = s;
     s->pin_hooks[p].pin = p;
-    avr_irq_register_notify(avr_io_getirq(s->avr, AVR_IOCTL_IOPORT_GETIRQ('B'), p), on_pin,
-                            &s->pin_hooks[p]);
+    s->pin_irq[p] = avr_io_getirq(s->avr, AVR_IOCTL_IOPORT_GETIRQ('B'), p);
+    avr_irq_register_notify(s->pin_irq[p], on_pin, &s->pin_hooks[p]);
   }
   return s;
 fail:
@@ -237,10 +238,17 @@ int mpsim_run_until(mpsim_t *s, uint64_t target) {
   return state;
 }
 
-/* External reset (as the DTR line does on a real Uno). */
+/* External reset (as the DTR line does on a real Uno).
+ *
+ * On the chip, reset tri-states every I/O pin at once, so a servo line (pulled low by the servo's
+ * input) falls at the reset: a pulse in progress is cut short. simavr's avr_reset only clears the
+ * port registers and tells no one; the pin would read high until the firmware writes PORTB again
+ * (about 340 us later, in servo_begin), and a pulse cut in its last 340 us would come out up to
+ * 340 us too long. The servo pins are driven low here, at the reset's cycle, instead. */
 void mpsim_reset(mpsim_t *s) {
   avr_reset(s->avr);
   s->xon = 0;
+  for (uint8_t p = 0; p < MPSIM_PINS; ++p) avr_raise_irq(s->pin_irq[p], 0);
 }
 
 /* A reset whose cause the firmware reads from MCUSR: bit 0 power-on, 1 external, 2 brown-out,

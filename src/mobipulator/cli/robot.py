@@ -440,6 +440,7 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
         ),
         servos=servos,
         eeprom_path=args.eeprom,
+        trace_path=args.trace,
     )
     stop = threading.Event()
 
@@ -701,6 +702,13 @@ def register(sub: Any) -> None:
         type=Path,
         default=None,
         help="where to build the firmware and simulator (default ~/.cache/mobipulator/robot-sim)",
+    )
+    sim.add_argument(
+        "--trace",
+        type=Path,
+        metavar="JSONL",
+        help="write every input the board gets (bytes, resets) and every servo pin edge, with "
+        "the simulator's cycle, to this file: the inputs replay the run exactly",
     )
     sim.set_defaults(handler=cmd_robot_sim)
 

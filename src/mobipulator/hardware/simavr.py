@@ -80,6 +80,25 @@ class OutputByte:
 
 EEPROM_BYTES = 1024
 
+#: Kinds of :class:`InputEvent`: everything from outside that changes what the simulated Uno does.
+INPUT_KINDS = ("write", "reset", "drop", "eeprom")
+
+
+@dataclass(frozen=True)
+class InputEvent:
+    """Something the outside world did to the simulated Uno at ``cycle``.
+
+    ``write``: bytes queued for the UART (``data``); ``reset``: a reset with MCUSR cause
+    ``value``; ``drop``: queued UART input dropped; ``eeprom``: ``data`` written at offset
+    ``value``. The simulation is deterministic, so these with their cycles (a *schedule*) replay
+    a run exactly, whatever host thread timing produced it (:meth:`SimulatedUno.replay`).
+    """
+
+    cycle: int
+    kind: str
+    data: bytes = b""
+    value: int = 0
+
 
 def _check_eeprom_range(offset: int, size: int) -> None:
     if not (0 <= offset and 0 < size and offset + size <= EEPROM_BYTES):
@@ -166,6 +185,38 @@ class SimulatedUno:
         self._edge_cycles = (ctypes.c_uint64 * self._BUF)()
         self._edge_pins = (ctypes.c_uint8 * self._BUF)()
         self._edge_levels = (ctypes.c_uint8 * self._BUF)()
+        #: Every input with its cycle (see :class:`InputEvent`), kept while ``record_inputs``.
+        self.inputs: list[InputEvent] = []
+        self.record_inputs = False
+
+    def _record(self, kind: str, data: bytes = b"", value: int = 0) -> None:
+        if self.record_inputs:
+            self.inputs.append(InputEvent(self._cycle, kind, bytes(data), value))
+
+    def replay(self, events: list[InputEvent], until_cycle: int, step_cycles: int = 32_000) -> None:
+        """Feed ``events`` at their cycles and run to ``until_cycle`` (a recorded schedule on a
+        freshly powered Uno reproduces the recorded run, cycle for cycle).
+
+        Raises:
+            HardwareError: an event is dated before the current cycle, or the core stopped.
+        """
+        for event in sorted(events, key=lambda e: e.cycle):
+            if event.cycle < self.cycle:
+                raise HardwareError(f"replay: {event.kind} at cycle {event.cycle} is in the past")
+            while self.cycle < event.cycle:
+                self.run_until(min(event.cycle, self.cycle + step_cycles))
+            if event.kind == "write":
+                self.write(event.data)
+            elif event.kind == "reset":
+                self.reset(event.value)
+            elif event.kind == "drop":
+                self.drop_pending_input()
+            elif event.kind == "eeprom":
+                self.write_eeprom(event.data, event.value)
+            else:
+                raise HardwareError(f"replay: unknown input kind {event.kind!r}")
+        while self.cycle < until_cycle:
+            self.run_until(min(until_cycle, self.cycle + step_cycles))
 
     @classmethod
     def from_sources(cls, output_dir: Path | str) -> SimulatedUno:
@@ -260,8 +311,11 @@ class SimulatedUno:
         the Uno's DTR line does when a port opens; ``RESET_BROWN_OUT`` for a sagging supply)."""
         with self._lock:
             handle = self._handle()
+            self._record("reset", value=cause)
             self._lib.mpsim_reset_with_cause(handle, cause)
             self._cycle = int(self._lib.mpsim_cycle(handle))
+            # The harness drives the servo pins low at the reset (the chip tri-states them).
+            self._drain()
 
     def eeprom(self, offset: int = 0, size: int = 1024) -> bytes:
         """The EEPROM bytes ``offset .. offset + size`` (0xFF where never written)."""
@@ -277,6 +331,7 @@ class SimulatedUno:
         _check_eeprom_range(offset, len(data))
         buf = (ctypes.c_uint8 * len(data)).from_buffer_copy(data)
         with self._lock:
+            self._record("eeprom", data, offset)
             self._lib.mpsim_eeprom(self._handle(), offset, buf, len(data), 1)
 
     # --- UART ---------------------------------------------------------------------------------
@@ -284,6 +339,7 @@ class SimulatedUno:
     def write(self, data: bytes) -> None:
         """Queue bytes for the firmware's UART; they enter as the simulated UART allows."""
         with self._lock:
+            self._record("write", data)
             n = self._lib.mpsim_uart_write(self._handle(), bytes(data), len(data))
         if n != len(data):
             raise HardwareError(f"simulator input queue full: {len(data) - n} bytes refused")
@@ -313,6 +369,7 @@ class SimulatedUno:
 
     def drop_pending_input(self) -> None:
         with self._lock:
+            self._record("drop")
             self._lib.mpsim_uart_drop_pending(self._handle())
 
     @property
@@ -386,6 +443,73 @@ class SimulatedUno:
             raise HardwareError("simulator trace buffers overflowed: run in shorter steps")
 
 
+@dataclass(frozen=True)
+class PulseAnomaly:
+    """A pulse no command explains: its width is more than the tolerance off every width the
+    host commanded for its channel, or it was cut by a reset and is still longer than them all."""
+
+    pulse: Pulse
+    cut_by_reset: bool
+    nearest_commanded_us: float | None
+
+
+def commanded_widths(inputs: list[InputEvent]) -> dict[int, set[int]]:
+    """The pulse widths (us) per channel that the host's frames in ``inputs`` asked for (pulses,
+    stop pulses, queued segments), decoded as the firmware would."""
+    decoder = protocol.MessageDecoder()
+    out: dict[int, set[int]] = {ch: set() for ch in range(SERVO_CHANNELS)}
+    for event in inputs:
+        if event.kind == "reset":
+            decoder = protocol.MessageDecoder()
+        if event.kind != "write":
+            continue
+        for byte in event.data:
+            try:
+                received = decoder.feed(byte)
+            except protocol.ProtocolError:
+                continue
+            if received is not None and isinstance(
+                received.message, protocol.SetPulses | protocol.QueueSegment
+            ):
+                for ch, width in enumerate(received.message.pulse_us):
+                    out[ch].add(int(width))
+    return out
+
+
+def audit_pulses(
+    edges: list[Edge],
+    inputs: list[InputEvent],
+    tolerance_us: float = 3.0,
+    also_us: dict[int, set[int]] | None = None,
+) -> list[PulseAnomaly]:
+    """Every complete pulse in ``edges`` that no commanded width explains (see
+    :class:`PulseAnomaly`). ``also_us``: widths commanded otherwise (stop pulses already in
+    the EEPROM). A pulse cut short by a reset is fine; one a reset made *longer* is not."""
+    widths = commanded_widths(inputs)
+    for ch, extra in (also_us or {}).items():
+        widths[ch] |= extra
+    reset_cycles = {e.cycle for e in inputs if e.kind == "reset"}
+    rise: dict[int, int] = {}
+    out: list[PulseAnomaly] = []
+    for e in edges:
+        if e.level:
+            rise[e.channel] = e.cycle
+            continue
+        if e.channel not in rise:
+            continue
+        pulse = Pulse(e.channel, rise.pop(e.channel), e.cycle)
+        known = widths[e.channel]
+        nearest = min(known, key=lambda w: abs(w - pulse.width_us)) if known else None
+        cut = e.cycle in reset_cycles
+        if cut:
+            ok = bool(known) and pulse.width_us <= max(known) + tolerance_us
+        else:
+            ok = nearest is not None and abs(pulse.width_us - nearest) <= tolerance_us
+        if not ok:
+            out.append(PulseAnomaly(pulse, cut, None if nearest is None else float(nearest)))
+    return out
+
+
 FAULT_KINDS = ("reset", "brownout", "cut-link")
 
 
@@ -448,6 +572,8 @@ class PtyBridge:
         self._sent = len(sim.output)
         #: Called in the bridge thread after every step (a servo model reading the edges).
         self.on_step: Callable[[], None] | None = None
+        #: Called once by :meth:`stop` after the thread has ended (a trace file is closed).
+        self.on_stop: Callable[[], None] | None = None
         #: Called with a line of text for each client open/close and fault.
         self.on_report: Callable[[str], None] | None = None
         #: Drop output bytes once forwarded and all but the latest decoded messages (a long run).
@@ -483,6 +609,8 @@ class PtyBridge:
         if self._thread is not None:
             self._thread.join(timeout=5)
             self._thread = None
+            if self.on_stop is not None:
+                self.on_stop()
         if self._master >= 0:
             os.close(self._master)
             self._master = -1

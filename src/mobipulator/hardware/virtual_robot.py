@@ -21,6 +21,7 @@ brown-out), a cut link (until the client closes the port).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import threading
@@ -36,6 +37,8 @@ from mobipulator.hardware.simavr import (
     EEPROM_BYTES,
     F_CPU_HZ,
     SERVO_CHANNELS,
+    Edge,
+    InputEvent,
     PtyBridge,
     SimulatedUno,
 )
@@ -200,6 +203,8 @@ class VirtualRobotOptions:
         eeprom_path: keep the board's EEPROM in this file between runs (loaded if it exists,
             written at exit); None: a blank chip each time.
         report_interval_s: at most one wheel line per this many seconds.
+        trace_path: write every input (bytes, resets, with their cycles) and every servo pin edge
+            to this JSON-lines file (:func:`load_trace`; the inputs replay the run exactly).
     """
 
     build_dir: Path | None = None
@@ -207,6 +212,60 @@ class VirtualRobotOptions:
     servos: ServoModelSettings = field(default_factory=ServoModelSettings)
     eeprom_path: Path | None = None
     report_interval_s: float = 0.25
+    trace_path: Path | None = None
+
+
+class TraceWriter:
+    """Appends the simulated Uno's new inputs and pin edges to a JSON-lines file.
+
+    Call it in the bridge thread after each step, before anything trims ``sim.edges``: it writes
+    all edges the list holds from its own index on and the inputs recorded since the last call.
+    """
+
+    def __init__(self, sim: SimulatedUno, stream: IO[str]) -> None:
+        self.sim = sim
+        self.stream = stream
+        self.next_edge = 0
+        sim.record_inputs = True
+        stream.write(json.dumps({"kind": "start", "cycle": sim.cycle}) + "\n")
+
+    def __call__(self) -> None:
+        with self.sim._lock:
+            edges = self.sim.edges[self.next_edge :]
+            inputs = list(self.sim.inputs)
+            del self.sim.inputs[:]
+        self.next_edge += len(edges)
+        rows: list[tuple[int, dict[str, object]]] = [
+            (i.cycle, {"kind": i.kind, "cycle": i.cycle, "data": i.data.hex(), "value": i.value})
+            for i in inputs
+        ]
+        rows += [
+            (e.cycle, {"kind": "edge", "cycle": e.cycle, "channel": e.channel, "level": e.level})
+            for e in edges
+        ]
+        for _, row in sorted(rows, key=lambda r: r[0]):
+            self.stream.write(json.dumps(row) + "\n")
+        self.stream.flush()
+
+    def edges_trimmed(self) -> None:
+        """``sim.edges`` was emptied (the servo models consumed it)."""
+        self.next_edge = 0
+
+
+def load_trace(path: Path) -> tuple[list[InputEvent], list[Edge]]:
+    """The inputs and edges of a trace written by :class:`TraceWriter`."""
+    inputs: list[InputEvent] = []
+    edges: list[Edge] = []
+    with open(path, encoding="utf-8") as f:
+        for line in f:
+            row = json.loads(line)
+            if row["kind"] == "edge":
+                edges.append(Edge(row["cycle"], row["channel"], row["level"]))
+            elif row["kind"] != "start":
+                inputs.append(
+                    InputEvent(row["cycle"], row["kind"], bytes.fromhex(row["data"]), row["value"])
+                )
+    return inputs, edges
 
 
 class WheelReporter:
@@ -280,7 +339,22 @@ def start_virtual_robot(
     for kind, after_s in options.faults:
         bridge.schedule_fault(kind, after_s)
     models = ServoModels(sim, options.servos)
-    bridge.on_step = WheelReporter(models, say, options.report_interval_s)
+    reporter = WheelReporter(models, say, options.report_interval_s)
+    bridge.on_step = reporter
+    if options.trace_path is not None:
+        trace = TraceWriter(sim, open(options.trace_path, "w", encoding="utf-8"))
+
+        def step() -> None:
+            trace()
+            reporter()
+            trace.edges_trimmed()
+
+        def close() -> None:
+            trace()
+            trace.stream.close()
+
+        bridge.on_step = step
+        bridge.on_stop = close
     bridge.on_report = say
     return sim, bridge
 
