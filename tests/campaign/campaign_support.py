@@ -51,3 +51,11 @@ def poison_run(task: RunTask) -> list[dict[str, Any]]:
     if task.run_index == 1:
         os._exit(17)
     return run_task(task)
+
+
+def raising_run(task: RunTask) -> list[dict[str, Any]]:
+    """The run function, except that run 1 of every scenario raises (outside run_task's own
+    handling, as a broken run function or an unpicklable result would)."""
+    if task.run_index == 1:
+        raise RuntimeError(f"run {task.key} broke")
+    return run_task(task)

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from campaign_support import comparable, poison_run, require_module, write_spec
+from campaign_support import comparable, poison_run, raising_run, require_module, write_spec
 
 from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
 from mobipulator.campaign.backends import OnRows
@@ -122,3 +122,22 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
         else:
             assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
     assert summary.errors == sum(r["status"] == "error" for r in rows)
+
+
+def test_a_run_function_that_raises_on_dask_is_an_error_row_naming_it(
+    cluster: Any, serial_table: Any, tmp_path: Path
+) -> None:
+    import campaign_support
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(campaign_support)
+    try:
+        spec = load_spec(write_spec(tmp_path, runs=2))
+        out = tmp_path / "raises.parquet"
+        backend = DaskBackend(cluster.scheduler_address, function=raising_run)
+        summary = run_campaign(spec, out, backend, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(campaign_support)
+    assert summary.complete and summary.errors == 4
+    errors = sorted(r["error"] for r in load(out).to_pylist() if r["status"] == "error")
+    assert errors == [f"RuntimeError: run ({i}, 1) broke" for i in (0, 0, 1, 1)]

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from campaign_support import comparable, poison_run, write_spec
+import pytest
+from campaign_support import comparable, poison_run, raising_run, write_spec
 
 from mobipulator.campaign import CampaignSpec, PoolBackend, load, load_spec, run_campaign
 
@@ -81,3 +82,35 @@ def test_a_run_that_raises_or_is_invalid_is_a_row(tmp_path: Path) -> None:
     assert [r["status"] for r in rows] == ["error", "error"]
     assert rows[0]["error"].startswith("InvalidValueError: planner = 'nope'")
     assert rows[0]["wall_time_s"] > 0
+
+
+def test_a_run_function_that_raises_is_an_error_row_naming_the_exception(
+    serial_table: Any, tmp_path: Path
+) -> None:
+    """An exception out of the run function (not a worker's death) is that run's error row,
+    named; the campaign goes on and nothing is re-run for it."""
+    spec = load_spec(write_spec(tmp_path, runs=2))
+    out = tmp_path / "raises.parquet"
+    summary = run_campaign(spec, out, PoolBackend(2, function=raising_run), progress=False)
+    assert summary.complete and summary.errors == 4
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
+    for r in rows:
+        if r["run"] == 1:
+            assert r["status"] == "error"
+            assert r["error"] == f"RuntimeError: run ({r['scenario_index']}, 1) broke"
+        else:
+            assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
+
+
+def test_an_error_row_must_name_what_happened(tmp_path: Path) -> None:
+    from mobipulator.campaign.backends import exception_text
+    from mobipulator.campaign.run import error_rows, make_task
+
+    task = make_task(load_spec(write_spec(tmp_path, runs=1)), 0, 0)
+    for blank in ("", "  ", "NoneType: None"):
+        with pytest.raises(ValueError, match="must name what happened"):
+            error_rows(task, blank)
+    assert exception_text(TimeoutError()) == "TimeoutError"
+    assert exception_text(OSError("port gone")) == "OSError: port gone"

@@ -5,14 +5,19 @@ soon as they arrive, in whatever order they finish. The table does not depend on
 nor on the number of workers (every run is seeded by its own indices).
 
 A worker that dies (killed, out of memory, a crash in native code) loses only the runs it had
-started; they are started again, at most ``retries`` more times each, then recorded as error
-rows. On the process pool the executor breaks as a whole when one of its processes dies, so
-every run then in flight is a suspect: each is re-run alone in a fresh process (where a death
-is its own) up to ``retries`` times, then the pool starts afresh with the rest. On Dask the
-scheduler itself reschedules the tasks of a dead worker, up to its
+started. A run is charged with a death only when it died alone: every run that comes back killed
+or lost while others were in flight is a *suspect*, run again alone (nothing else in flight) on a
+fresh worker, where a death is its own; only a run that dies alone ``retries + 1`` times is an
+error row. On the process pool the executor breaks as a whole when one of its processes dies, so
+every run then in flight is a suspect and each is re-run in a new one-process pool. On Dask the
+scheduler reschedules the tasks of a dead worker up to its
 ``distributed.scheduler.allowed-failures`` (set to ``retries`` for ``--dask local``; a remote
-scheduler's own setting, default 3, applies). The scheduler counts a death against every task it
-had placed on the dead worker, so a healthy run beside a crashing one may become an error row.
+scheduler's own setting, default 3, applies) and charges the death to every task it had placed
+on that worker; each run that comes back killed or lost is re-run alone at the end (the nanny
+has replaced every dead worker by a fresh process by then).
+
+An error row always names what happened: ``worker died while running it (N attempts)``, or the
+exception the run function raised (``TypeName: message``).
 
 Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
 a pool or a local cluster, and re-raises so that the caller writes the rows it has.
@@ -55,6 +60,13 @@ def default_workers() -> int:
 
 def _died_message(attempts: int) -> str:
     return f"worker died while running it ({attempts} attempt{'s' if attempts > 1 else ''})"
+
+
+def exception_text(exc: BaseException) -> str:
+    """An error row's text for an exception the run function raised: ``TypeName: message``
+    (the type alone when the message is empty)."""
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 @dataclass
@@ -115,22 +127,26 @@ class PoolBackend:
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
                 for f in done:
                     t = in_flight.pop(f)
-                    try:
-                        rows = f.result()
-                    except BrokenProcessPool:
+                    if not self._take(f, t, on_rows):
                         suspects.append(t)
-                    else:
-                        on_rows(t, rows)
             for f, t in in_flight.items():
-                if f.done() and f.exception() is None:
-                    on_rows(t, f.result())
-                else:
+                if not (f.done() and self._take(f, t, on_rows)):
                     suspects.append(t)
         except BaseException:
             _stop_pool(ex)
             raise
         ex.shutdown(wait=True, cancel_futures=True)
         return sorted(suspects, key=lambda t: t.key)
+
+    @staticmethod
+    def _take(f: Future[Rows], t: RunTask, on_rows: OnRows) -> bool:
+        """Hand a finished future's rows (or its exception's error rows) to ``on_rows``;
+        False when its process died (the pool broke), the run is then a suspect."""
+        exc = f.exception()
+        if isinstance(exc, BrokenProcessPool):
+            return False
+        on_rows(t, f.result() if exc is None else error_rows(t, exception_text(exc)))
+        return True
 
     def _run_alone(self, t: RunTask, on_rows: OnRows) -> None:
         """Re-run a suspect alone in a fresh process, up to ``retries`` times: a death now is
@@ -139,17 +155,17 @@ class PoolBackend:
         while deaths <= self.retries:
             ex = self._executor(1)
             try:
-                rows = ex.submit(self.function, t).result()
-            except BrokenProcessPool:
-                deaths += 1
-                continue
+                f = ex.submit(self.function, t)
+                wait([f])
+                taken = self._take(f, t, on_rows)
             except BaseException:
                 _stop_pool(ex)
                 raise
             finally:
                 ex.shutdown(wait=True, cancel_futures=True)
-            on_rows(t, rows)
-            return
+            if taken:
+                return
+            deaths += 1
         on_rows(t, error_rows(t, _died_message(deaths)))
 
     @staticmethod
@@ -167,6 +183,12 @@ def _stop_pool(ex: ProcessPoolExecutor) -> None:
             p.terminate()
     for p in procs:
         p.join(timeout=5)
+
+
+#: [s] An outer cap on fetching a finished run's rows (a few kB) from its worker. Its worker may
+#: die between the run's end and the fetch (killed by the next run): the rows are then lost and
+#: the run is a suspect, run again alone.
+RESULT_FETCH_TIMEOUT_S = 20.0
 
 
 @dataclass
@@ -248,7 +270,8 @@ class DaskBackend:
         tag: str,
     ) -> list[RunTask]:
         """Run ``tasks`` with at most ``window`` in flight; the runs whose worker died (or that
-        the scheduler lost) are returned, the others' rows go to ``on_rows``."""
+        the scheduler lost or cancelled) are returned, the others' rows, or their exception's
+        error rows, go to ``on_rows``."""
         pending = deque(tasks)
         futures: dict[Any, RunTask] = {}
         completed = distributed.as_completed()
@@ -267,19 +290,34 @@ class DaskBackend:
             for f in completed:
                 t = futures.pop(f)
                 if f.status == "finished":
-                    on_rows(t, f.result())
+                    rows = self._fetch(f)
+                    if rows is None:
+                        lost.append(t)
+                    else:
+                        on_rows(t, rows)
                 else:
                     exc = f.exception() if f.status == "error" else None
                     if exc is None or isinstance(exc, distributed.KilledWorker):
-                        lost.append(t)  # killed, cancelled or lost by the scheduler
+                        # Killed, cancelled or lost by the scheduler: not the run's own doing
+                        # until it dies alone (an error without an exception names nothing).
+                        lost.append(t)
                     else:
-                        on_rows(t, error_rows(t, f"{type(exc).__name__}: {exc}"))
+                        on_rows(t, error_rows(t, exception_text(exc)))
                 f.release()
                 submit()
         except BaseException:
             client.cancel(list(futures))
             raise
         return lost
+
+    @staticmethod
+    def _fetch(f: Any) -> Rows | None:
+        """A finished run's rows; None when they were lost (the worker holding them died
+        before they were fetched: gathering them would wait for it forever)."""
+        try:
+            return f.result(timeout=RESULT_FETCH_TIMEOUT_S)
+        except Exception:  # timeout, closed connection, a worker lost on the way
+            return None
 
 
 def _worker_version() -> str:

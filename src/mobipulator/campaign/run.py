@@ -205,7 +205,14 @@ def _empty_result() -> dict[str, Any]:
 
 
 def error_rows(task: RunTask, message: str) -> list[dict[str, Any]]:
-    """Rows (without parameter cells) recording that ``task`` could not be run at all."""
+    """Rows (without parameter cells) recording that ``task`` could not be run at all;
+    ``message`` names what happened (a worker's death, an exception).
+
+    Raises:
+        ValueError: ``message`` is empty or names no exception ("NoneType: None").
+    """
+    if not message.strip() or message.startswith("NoneType"):
+        raise ValueError(f"an error row must name what happened, got {message!r}")
     rows = []
     for mode in task.modes:
         row = _bare_key(task, mode)

@@ -436,6 +436,7 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
                 ("reset", args.reset_after),
                 ("cut-link", args.cut_link_after),
                 ("brownout", args.brownout_after),
+                ("garbage", args.garbage_after),
             ]
         ),
         servos=servos,
@@ -679,6 +680,12 @@ def register(sub: Any) -> None:
     )
     sim.add_argument(
         "--brownout-after", type=_seconds, metavar="S", help="reset by a brown-out (MCUSR BORF)"
+    )
+    sim.add_argument(
+        "--garbage-after",
+        type=_seconds,
+        metavar="S",
+        help="line noise: 48 random bytes each way (the protocol must shrug them off)",
     )
     sim.add_argument(
         "--servo-gains",

@@ -16,6 +16,7 @@ import ctypes
 import errno
 import math
 import os
+import random
 import threading
 import time
 import tty
@@ -510,7 +511,9 @@ def audit_pulses(
     return out
 
 
-FAULT_KINDS = ("reset", "brownout", "cut-link")
+FAULT_KINDS = ("reset", "brownout", "cut-link", "garbage")
+#: Bytes of line noise a "garbage" fault sends each way.
+GARBAGE_BYTES = 48
 
 
 @dataclass(frozen=True)
@@ -585,6 +588,8 @@ class PtyBridge:
         self._decoder_in = protocol.MessageDecoder()
         #: Do not run simulated time past this instant (s) while set; see the class docstring.
         self.hold_s: float | None = None
+        #: Draws the bytes of "garbage" faults (seeded: a soak replays).
+        self.garbage_rng = random.Random(0)
 
     def __enter__(self) -> PtyBridge:
         self.start()
@@ -710,13 +715,19 @@ class PtyBridge:
         move (the first START or SET_PULSES since it opened the port); once per opening.
 
         ``kind``: "reset" (the reset button: MCUSR external), "brownout" (the supply sagged:
-        MCUSR brown-out), "cut-link" (the cable pulled until the client closes the port).
+        MCUSR brown-out), "cut-link" (the cable pulled until the client closes the port),
+        "garbage" (line noise: ``GARBAGE_BYTES`` random bytes, zeros among them, each way).
         """
         if kind not in FAULT_KINDS:
             raise InvalidValueError("fault", kind, ", ".join(FAULT_KINDS))
         if not (isinstance(after_s, int | float) and math.isfinite(after_s) and after_s >= 0):
             raise InvalidValueError(f"{kind} after", after_s, "a time >= 0 s")
         self._faults.append((kind, float(after_s)))
+
+    def clear_faults(self) -> None:
+        """Forget the scheduled faults (a soak schedules new ones for each opening)."""
+        self._faults = []
+        self._fired = set()
 
     def _session_opened(self) -> None:
         self._decoder_in = protocol.MessageDecoder()
@@ -753,11 +764,26 @@ class PtyBridge:
             self._fired.add(index)
             if kind == "cut-link":
                 self.cut_link()
+            elif kind == "garbage":
+                self._line_noise()
             else:
                 self.sim.reset(RESET_BROWN_OUT if kind == "brownout" else RESET_EXTERNAL)
             record = FaultRecord(kind, now, time.monotonic())
             self.faults_fired.append(record)
             self._report(f"fault: {kind} at {now - self._motion_at:.3f} s after the first motion")
+
+    def _line_noise(self) -> None:
+        rng = self.garbage_rng
+        to_board = bytes(rng.randrange(256) for _ in range(GARBAGE_BYTES))
+        to_host = bytes(rng.randrange(256) for _ in range(GARBAGE_BYTES))
+        if self._link_up.is_set():
+            self.sim.write(to_board)
+            if self.connected:
+                try:
+                    os.write(self._master, to_host)
+                except OSError as exc:
+                    if exc.errno != errno.EIO:
+                        raise
 
     def _report(self, text: str) -> None:
         if self.on_report is not None:

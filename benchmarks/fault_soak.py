@@ -1,0 +1,372 @@
+"""Fault soak: `robot run` and `robot run-closed` against the virtual robot while faults strike.
+
+Each round powers on a fresh virtual robot (the real firmware in libsimavr behind a pty, model
+servos, an ideal-model desk and a simulated camera: ``control.virtual_world.VirtualWorld``, what
+``robot sim`` runs plus a world the camera watches), starts one command against its port and
+injects one fault at a seeded random time 0.2-1.5 s after the first motion: a board reset, a
+brown-out, the link cut (restored when the port is closed), 48 garbage bytes each way, or (for
+``run-closed``) the camera stalling. ``robot run`` runs as its own process (``python -m
+mobipulator.cli``), as a person starts it; ``run-closed`` runs in this process with the world's
+simulated camera in place of the tracker (the camera is the only thing replaced).
+
+After each round it checks, and counts every miss:
+  - stopped: after the command returned (and the link watchdog's 0.3 s), every servo pin of the
+    board shows only its stop pulse, or no pulse at all (from the pins' recorded edges);
+  - status: the exit status and message the fault calls for (a reset or brown-out named as such,
+    a cut link's unconfirmed STOP and the board's watchdog, a stalled camera named, line noise
+    shrugged off: the run completes);
+  - no hang: the command ends within 60 s; no orphan: no child process left; no port lock: no
+    process holds the pty; threads: back to the count before the round;
+  - memory: this process's resident memory, median of the first tenth of rounds against the last.
+
+Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DIR] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+from mobipulator.hardware import firmware
+from mobipulator.hardware.calibration import save_calibration
+from mobipulator.hardware.link import port_holders
+from mobipulator.hardware.simavr import F_CPU_HZ, Edge, Pulse
+from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+
+ROOT = Path(__file__).resolve().parents[1]
+PLAN = ROOT / "plans" / "carry-and-turn.json"
+SERVOS = ServoModelSettings()
+CALIBRATION = model_servo_calibration(SERVOS)
+STOPS = tuple(int(x) for x in CALIBRATION.stop_pulses_us)
+COMMAND_TIMEOUT_S = 60.0
+WATCHDOG_WAIT_S = 0.6
+
+#: A short carry with a small turn (about 3.5 s of plan), as in the run-closed tests.
+SCENARIO = """
+name = "soak-carry"
+[robot]
+half_length = 0.06
+half_width = 0.045
+wheel_radius = 0.0127
+wheel_width = 0.008
+max_wheel_speed = 4.0
+start = [0.14, 0.20, 0.0]
+[desk]
+size = [0.60, 0.45]
+[sheet]
+preset = "A5"
+start = [0.275, 0.20, 0.0]
+goal = [0.315, 0.21, 0.1]
+tolerance = [0.003, 0.035]
+[margins]
+hands = 0.004
+feet = 0.004
+desk = 0.01
+"""
+
+RUN_FAULTS = ("reset", "brownout", "cut-link", "garbage")
+CLOSED_FAULTS = ("reset", "brownout", "cut-link", "garbage", "camera-stall")
+
+#: (command, fault) -> (exit status, a pattern the output must hold).
+EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
+    ("run", "reset"): (1, r"the board reset \(external reset.*STOP confirmed"),
+    ("run", "brownout"): (1, r"the board reset \(brown-out.*STOP confirmed"),
+    ("run", "cut-link"): (1, r"STOP could not be confirmed.*link watchdog stops every servo"),
+    ("run", "garbage"): (0, r"completed: \d+ of \d+ segments run"),
+    ("run-closed", "reset"): (1, r"board reset \(external reset"),
+    ("run-closed", "brownout"): (1, r"board reset \(brown-out"),
+    ("run-closed", "cut-link"): (1, r"STOP could not be confirmed"),
+    ("run-closed", "garbage"): (0, r"STOP confirmed"),
+    ("run-closed", "camera-stall"): (1, r"camera"),
+}
+
+
+class PinWatch:
+    """Keeps the servo pins' recent pulses (from the edges, before the servo models trim them)."""
+
+    def __init__(self, world: object) -> None:
+        self.world = world
+        self.uno = world.uno  # type: ignore[attr-defined]
+        self._rise: dict[int, int] = {}
+        self.pulses: list[Pulse] = []
+        self._inner: Callable[[], None] = world.bridge.on_step  # type: ignore[attr-defined]
+        world.bridge.on_step = self._step  # type: ignore[attr-defined]
+
+    def _step(self) -> None:
+        # The bridge thread both appends the edges and (in the servo models) empties the list
+        # on every step, so each call sees exactly the edges of the last step.
+        with self.uno._lock:
+            edges: list[Edge] = list(self.uno.edges)
+        self._take(edges)
+        self._inner()
+
+    def _take(self, edges: list[Edge]) -> None:
+        for e in edges:
+            if e.level:
+                self._rise[e.channel] = e.cycle
+            elif e.channel in self._rise:
+                self.pulses.append(Pulse(e.channel, self._rise.pop(e.channel), e.cycle))
+        cut = self.uno.cycle - F_CPU_HZ  # keep one simulated second
+        if self.pulses and self.pulses[0].fall_cycle < cut:
+            self.pulses = [q for q in self.pulses if q.fall_cycle >= cut]
+
+    def stopped_since(self, cycle: int) -> tuple[bool, str]:
+        """Every pulse falling after ``cycle`` is a stop pulse (or there is none)."""
+        late = [q for q in self.pulses if q.fall_cycle >= cycle]
+        bad = [q for q in late if abs(q.width_us - STOPS[q.channel]) > 3.0]
+        if bad:
+            q = bad[0]
+            return False, f"wheel {q.channel + 1} pulse {q.width_us:.1f} us after the end"
+        return True, f"{len(late)} stop pulses"
+
+
+@dataclass
+class Round:
+    command: str
+    fault: str
+    after_s: float
+    code: int | None
+    ok_status: bool
+    stopped: bool
+    hang: bool
+    orphans: int
+    locked: int
+    threads_left: int
+    rss_mb: float
+    detail: str
+
+
+def _rss_mb() -> float:
+    return psutil.Process().memory_info().rss / 1e6
+
+
+def _children() -> list[psutil.Process]:
+    return [c for c in psutil.Process().children(recursive=True) if c.is_running()]
+
+
+def _run_command(port: str, files: dict[str, Path]) -> tuple[int | None, str, bool]:
+    """`robot run` as its own process: (exit status, stderr+stdout, hung)."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
+    argv = [sys.executable, "-m", "mobipulator.cli", "robot", "run", str(PLAN), "--port", port]
+    argv += ["--calibration", str(files["cal"]), "--no-progress"]
+    proc = subprocess.Popen(
+        argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
+    try:
+        out, err = proc.communicate(timeout=COMMAND_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        return None, out + err, True
+    return proc.returncode, err + out, False
+
+
+def _run_closed(world: object, files: dict[str, Path]) -> tuple[int | None, str, bool]:
+    """`robot run-closed` in this process, the world's camera in place of the tracker."""
+    import contextlib
+    import io
+
+    from mobipulator.cli import main, robot_closed
+
+    feed = world.feed  # type: ignore[attr-defined]
+    robot_closed.open_camera = lambda args, scenario: (feed, lambda: None)  # type: ignore[assignment]
+    argv = ["robot", "run-closed", str(files["plan"]), "--scenario", str(files["scenario"])]
+    argv += ["--port", world.port, "--calibration", str(files["cal"])]  # type: ignore[attr-defined]
+    argv += ["--layout", str(files["layout"]), "--device", "0"]
+    text = io.StringIO()
+    box: list[int] = []
+
+    def target() -> None:
+        with contextlib.redirect_stdout(text), contextlib.redirect_stderr(text):
+            box.append(main(argv))
+
+    th = threading.Thread(target=target, name="run-closed", daemon=True)
+    th.start()
+    th.join(COMMAND_TIMEOUT_S)
+    if th.is_alive():
+        return None, text.getvalue(), True
+    return (box[0] if box else None), text.getvalue(), False
+
+
+def _stall_camera_after(world: object, after_s: float, stop: threading.Event) -> None:
+    """Black the camera out ``after_s`` of world time after the wheels first turn."""
+    moved_at: float | None = None
+    while not stop.wait(0.005):
+        now = world.world.time  # type: ignore[attr-defined]
+        if moved_at is None and world.peak_speeds.any():  # type: ignore[attr-defined]
+            moved_at = now
+        if moved_at is not None and now >= moved_at + after_s:
+            world.camera.blackout = (now, now + 3600.0)  # type: ignore[attr-defined]
+            return
+
+
+def soak_round(
+    command: str, fault: str, after_s: float, build: firmware.BuildResult, lib: Path, files: dict
+) -> Round:
+    from mobipulator.control.virtual_world import VirtualWorld
+    from mobipulator.scenario import load_scenario
+
+    scenario = load_scenario(files["scenario"])
+    threads_before = threading.active_count()
+    bridge_fault = () if fault == "camera-stall" else ((fault, after_s),)
+    world = VirtualWorld(build.elf_path, lib, scenario, servos=SERVOS, faults=bridge_fault)
+    pins = PinWatch(world)
+    stop = threading.Event()
+    staller = None
+    with world:
+        if fault == "camera-stall":
+            staller = threading.Thread(target=_stall_camera_after, args=(world, after_s, stop))
+            staller.start()
+        if command == "run":
+            code, text, hang = _run_command(world.port, files)
+        else:
+            code, text, hang = _run_closed(world, files)
+        stop.set()
+        if staller is not None:
+            staller.join()
+        ended = world.uno.cycle
+        t_end = time.monotonic() + WATCHDOG_WAIT_S
+        while time.monotonic() < t_end or world.uno.cycle < ended + WATCHDOG_WAIT_S * F_CPU_HZ:
+            time.sleep(0.02)
+            if time.monotonic() > t_end + 30:
+                break
+        # The board's watchdog (0.3 s) has had its time; judge the last 0.2 s of pins.
+        stopped, why = pins.stopped_since(world.uno.cycle - int(0.2 * F_CPU_HZ))
+        locked = len(port_holders(world.port))
+        error = world.error or world.bridge.error
+    orphans = len(_children())
+    code_want, pattern = EXPECTED[(command, fault)]
+    fired = fault == "camera-stall" or bool(world.bridge.faults_fired)
+    ok_status = (
+        code == code_want and re.search(pattern, text, re.S) is not None and fired and not error
+    )
+    detail = "" if ok_status else f"exit {code}: {text.strip().splitlines()[-1:] or ['']}"
+    if not fired:
+        detail += " (the fault never fired)"
+    if not stopped:
+        detail += f" [{why}]"
+    return Round(
+        command,
+        fault,
+        after_s,
+        code,
+        ok_status,
+        stopped,
+        hang,
+        orphans,
+        locked,
+        threading.active_count() - threads_before,
+        _rss_mb(),
+        detail,
+    )
+
+
+def _files(folder: Path) -> dict[str, Path]:
+    from mobipulator.control.executor import ExecutorOptions
+    from mobipulator.planning.search import SearchPlanner
+    from mobipulator.scenario import load_scenario
+    from mobipulator.schedule import save_plan
+
+    scenario = folder / "soak-carry.toml"
+    scenario.write_text(SCENARIO)
+    cal = folder / "servos.toml"
+    save_calibration(CALIBRATION, cal)
+    layout = folder / "camera.toml"
+    layout.write_text("# not read: the world's simulated camera replaces the tracker\n")
+    found = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
+        load_scenario(scenario), time_budget=10.0
+    )
+    plan = folder / "carry.json"
+    save_plan(found.plan, plan)
+    return {"scenario": scenario, "cal": cal, "layout": layout, "plan": plan}
+
+
+def table(rounds: list[Round], seconds: float) -> str:
+    by = Counter((r.command, r.fault) for r in rounds)
+    lines = [
+        "| command | fault | rounds | right exit + message | wheels stopped on the pins | "
+        "hangs | orphans | port locks | threads left |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (cmd, fault), n in sorted(by.items()):
+        rs = [r for r in rounds if (r.command, r.fault) == (cmd, fault)]
+        lines.append(
+            f"| {cmd} | {fault} | {n} | {sum(r.ok_status for r in rs)} | "
+            f"{sum(r.stopped for r in rs)} | {sum(r.hang for r in rs)} | "
+            f"{sum(r.orphans > 0 for r in rs)} | {sum(r.locked > 0 for r in rs)} | "
+            f"{sum(r.threads_left > 0 for r in rs)} |"
+        )
+    k = max(1, len(rounds) // 10)
+    first = statistics.median(r.rss_mb for r in rounds[:k])
+    last = statistics.median(r.rss_mb for r in rounds[-k:])
+    lines.append(
+        f"| all | {len(by)} kinds | {len(rounds)} | {sum(r.ok_status for r in rounds)} | "
+        f"{sum(r.stopped for r in rounds)} | {sum(r.hang for r in rounds)} | "
+        f"{sum(r.orphans > 0 for r in rounds)} | {sum(r.locked > 0 for r in rounds)} | "
+        f"{sum(r.threads_left > 0 for r in rounds)} |"
+    )
+    lines.append("")
+    lines.append(
+        f"Resident memory of the soak process: median {first:.1f} MB over the first {k} rounds, "
+        f"{last:.1f} MB over the last {k} (growth {last - first:+.1f} MB); {seconds:.0f} s wall."
+    )
+    misses = [r for r in rounds if r.detail]
+    for r in misses[:20]:
+        lines.append(f"- miss: {r.command} / {r.fault} at {r.after_s:.2f} s: {r.detail}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--faults", type=int, default=200, help="rounds, one fault each")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--build-dir", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=None, help="also write the table here")
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        build_dir = args.build_dir or folder / "build"
+        build = firmware.build(build_dir)
+        lib = firmware.build_simulator_library(build_dir)
+        files = _files(folder)
+        rounds: list[Round] = []
+        t0 = time.monotonic()
+        for i in range(args.faults):
+            command = "run" if i % 2 == 0 else "run-closed"
+            kinds = RUN_FAULTS if command == "run" else CLOSED_FAULTS
+            fault = kinds[int(rng.integers(len(kinds)))]
+            after_s = float(rng.uniform(0.2, 1.5))
+            r = soak_round(command, fault, after_s, build, lib, files)
+            rounds.append(r)
+            print(
+                f"{i + 1:4d} {command:10s} {fault:12s} {after_s:5.2f} s exit {r.code} "
+                f"{'ok' if r.ok_status and r.stopped else 'MISS'} {r.detail}",
+                file=sys.stderr,
+                flush=True,
+            )
+        text = table(rounds, time.monotonic() - t0)
+    print(text)
+    if args.out is not None:
+        args.out.write_text(text + "\n")
+    bad = [r for r in rounds if not (r.ok_status and r.stopped) or r.hang or r.orphans or r.locked]
+    return 0 if not bad else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
