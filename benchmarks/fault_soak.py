@@ -337,6 +337,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--build-dir", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the table here")
+    ap.add_argument(
+        "--kinds", default=None, help="only these faults, comma-separated (default: all)"
+    )
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     with tempfile.TemporaryDirectory() as tmp:
@@ -350,6 +353,8 @@ def main(argv: list[str] | None = None) -> int:
         for i in range(args.faults):
             command = "run" if i % 2 == 0 else "run-closed"
             kinds = RUN_FAULTS if command == "run" else CLOSED_FAULTS
+            if args.kinds:
+                kinds = tuple(k for k in kinds if k in args.kinds.split(",")) or kinds
             fault = kinds[int(rng.integers(len(kinds)))]
             after_s = float(rng.uniform(0.2, 1.5))
             r = soak_round(command, fault, after_s, build, lib, files)

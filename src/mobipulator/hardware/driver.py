@@ -149,7 +149,10 @@ class RunSettings:
         status_interval_s: period of STATUS requests (also the heartbeat; <= 0.1 s by protocol).
         watchdog_ms: link watchdog timeout set on the board.
         stop_confirm_timeout_s: how long to wait for STATUS to show the stop after STOP.
-        end_margin_s: how long past the plan's duration the run may take before it is an error.
+        end_margin_s: how long past the plan's duration the run may take before it is an error,
+            on the board's clock (its STATUS ``time_ms``: a simulated board that runs slower
+            than the wall clock under load is not late); the wall clock is only an outer cap
+            at ``WALL_CAP_FACTOR`` times that.
         stop_band_us: stop pulses accepted (lowest, highest), us.
     """
 
@@ -296,6 +299,10 @@ class _Stream:
                 return
 
 
+#: The wall clock's outer cap on a run: this many times the board-time allowance.
+WALL_CAP_FACTOR = 3.0
+
+
 def run_plan(
     link: Link,
     plan: Plan,
@@ -389,10 +396,14 @@ def _stream_segments(
     stream.top_up(window)
     link.ack(p.Start())
     t_start = time.monotonic()
-    deadline = t_start + total_ms / 1000.0 + settings.end_margin_s
+    allowed_s = total_ms / 1000.0 + settings.end_margin_s
+    wall_deadline = t_start + WALL_CAP_FACTOR * allowed_s
+    board_start_ms: int | None = None
     resets = len(link.resets)
     while True:
         st = link.status()
+        if board_start_ms is None:
+            board_start_ms = st.time_ms
         if len(link.resets) > resets:  # noticed outside a request (Link.poll)
             raise BoardResetError(link.resets[-1], "STATUS")
         started = stream.started_from(st)
@@ -414,10 +425,12 @@ def _stream_segments(
             progress(_progress(stream, plan, running, st, total_ms, done))
         if done:
             return
-        if time.monotonic() > deadline:
+        board_s = ((st.time_ms - board_start_ms) & 0xFFFFFFFF) / 1000.0
+        if board_s > allowed_s or time.monotonic() > wall_deadline:
             raise HardwareError(
                 f"the plan ({total_ms / 1000:g} s) has not finished after "
-                f"{time.monotonic() - t_start:.1f} s: segment {running + 1} of {len(segments)}"
+                f"{board_s:.1f} s of board time ({time.monotonic() - t_start:.1f} s wall): "
+                f"segment {running + 1} of {len(segments)}"
             )
         stream.top_up(window)
         time.sleep(settings.status_interval_s)
