@@ -276,7 +276,8 @@ def soak_round(
     )
 
 
-def _files(folder: Path) -> dict[str, Path]:
+def _files(folder: Path, plan_closed: bool) -> dict[str, Path]:
+    """The scenario, calibration, layout and (with ``plan_closed``) run-closed's plan."""
     from mobipulator.control.executor import ExecutorOptions
     from mobipulator.planning.search import SearchPlanner
     from mobipulator.scenario import load_scenario
@@ -288,12 +289,15 @@ def _files(folder: Path) -> dict[str, Path]:
     save_calibration(CALIBRATION, cal)
     layout = folder / "camera.toml"
     layout.write_text("# not read: the world's simulated camera replaces the tracker\n")
+    files = {"scenario": scenario, "cal": cal, "layout": layout}
+    if not plan_closed:
+        return files
     found = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
         load_scenario(scenario), time_budget=10.0
     )
     plan = folder / "carry.json"
     save_plan(found.plan, plan)
-    return {"scenario": scenario, "cal": cal, "layout": layout, "plan": plan}
+    return {**files, "plan": plan}
 
 
 def table(rounds: list[Round], seconds: float) -> str:
@@ -347,7 +351,7 @@ def main(argv: list[str] | None = None) -> int:
         build_dir = args.build_dir or folder / "build"
         build = firmware.build(build_dir)
         lib = firmware.build_simulator_library(build_dir)
-        files = _files(folder)
+        files = _files(folder, plan_closed=args.faults > 1)
         rounds: list[Round] = []
         t0 = time.monotonic()
         for i in range(args.faults):

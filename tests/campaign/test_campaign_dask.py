@@ -13,12 +13,12 @@ import pytest
 from campaign_support import comparable, poison_run, raising_run, require_module, write_spec
 
 from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
-from mobipulator.campaign.backends import OnRows
+from mobipulator.campaign.backends import OnRows, _died_message
 from mobipulator.campaign.run import RunTask
 
 #: Deaths of a worker running a task before the scheduler gives up on the task (the
 #: ``retries`` of ``--dask local``); small, so that the poison test restarts few workers.
-ALLOWED_FAILURES = 1
+ALLOWED_FAILURES = 0
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
     for r in rows:
         if r["run"] == 1:
             assert r["status"] == "error"
-            assert r["error"] == f"worker died while running it ({ALLOWED_FAILURES + 1} attempts)"
+            assert r["error"] == _died_message(ALLOWED_FAILURES + 1)
         else:
             assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
     assert summary.errors == sum(r["status"] == "error" for r in rows)

@@ -221,26 +221,38 @@ def test_event_markers_on_the_slider(pages, long_result, obstacle_result):
         np.testing.assert_array_equal(drawn, [e.point_desk for e in result.events])
 
 
-def test_play_pause_and_speed(pages, long_result):
-    p = pages["long"]
-    p.js("window.mobipulatorReplay.setTime(0)")
-    p.page.select_option("#speed", "4")
-    assert p.js("window.mobipulatorReplay.speed()") == 4
-    p.page.click("#play")
-    p.page.wait_for_timeout(400)
-    p.page.click("#play")
-    st = p.state()
-    assert st["playing"] is False
-    assert 0.3 < st["time"] < 4.0  # about 4 x 0.4 s, with slack for a slow machine
-    _check_state(st, long_result, st["time"])
-    p.js("window.mobipulatorReplay.setSpeed(8)")
-    p.js(f"window.mobipulatorReplay.setTime({long_result.end_time - 0.3})")
-    p.js("window.mobipulatorReplay.play()")
-    p.wait_until("!window.mobipulatorReplay.isPlaying()")
-    assert p.js("window.mobipulatorReplay.time()") == pytest.approx(long_result.end_time)
-    with pytest.raises(Exception, match="speed"):
-        p.js("window.mobipulatorReplay.setSpeed(-1)")
-    p.js("window.mobipulatorReplay.setSpeed(1)")
+def test_play_pause_and_speed(browser, tmp_path, long_result):
+    """Playback speed on the page's own clock (Playwright's fake clock: performance.now and the
+    animation frames advance only when the test says), so a loaded machine changes nothing."""
+    p = Page(browser, save_replay(long_result, tmp_path / "clocked.html"), fake_clock=True)
+    try:
+        p.page.clock.pause_at(p.js("Date.now()") + 1000)  # from here on time moves on request
+        p.js("window.mobipulatorReplay.setTime(0)")
+        p.page.select_option("#speed", "4")
+        assert p.js("window.mobipulatorReplay.speed()") == 4
+        p.page.click("#play")
+        p.page.clock.run_for(400)
+        p.page.click("#play")
+        st = p.state()
+        assert st["playing"] is False
+        # 4 x the page time of the last animation frame in those 0.4 s (frames are 16 ms apart)
+        assert 4 * (0.4 - 0.017) <= st["time"] <= 4 * 0.4 + 1e-9
+        _check_state(st, long_result, st["time"])
+        p.page.clock.run_for(500)  # paused: the page's time does not move
+        assert p.js("window.mobipulatorReplay.time()") == st["time"]
+        p.js("window.mobipulatorReplay.setSpeed(8)")
+        p.js(f"window.mobipulatorReplay.setTime({long_result.end_time - 0.3})")
+        p.js("window.mobipulatorReplay.play()")
+        p.page.clock.run_for(30)  # 8 x 0.03 s < 0.3 s: still playing
+        assert p.js("window.mobipulatorReplay.isPlaying()")
+        p.page.clock.run_for(60)
+        assert not p.js("window.mobipulatorReplay.isPlaying()")
+        assert p.js("window.mobipulatorReplay.time()") == pytest.approx(long_result.end_time)
+        with pytest.raises(Exception, match="speed"):
+            p.js("window.mobipulatorReplay.setSpeed(-1)")
+        assert p.problems == []
+    finally:
+        p.close()
 
 
 def test_zoom_about_the_cursor_and_pan(pages):

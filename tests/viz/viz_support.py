@@ -72,8 +72,10 @@ def state_at(result: SimResult, t: float) -> tuple[np.ndarray, np.ndarray, np.nd
 class Page:
     """A loaded replay page with everything it logged and requested."""
 
-    def __init__(self, browser, path):
+    def __init__(self, browser, path, fake_clock=False):
         self.page = browser.new_page(viewport={"width": 1200, "height": 760})
+        if fake_clock:  # the page's clock (performance.now, animation frames) moves on request
+            self.page.clock.install()
         self.problems: list[str] = []
         self.requests: list[str] = []
         self.page.on("console", self._console)
