@@ -146,8 +146,9 @@ class CampaignSpec:
             ``numpy.random.default_rng([seed, i, j])``.
         planner: a registered planner (``search`` or ``seed``).
         modes: the modes every run is executed in (same sampled parameters for each mode).
-        time_budget: [s] planning budget of each run; planning must finish within it for the
-            results to be the same on every machine, so it is generous.
+        time_budget: [s] planning budget of each run, planned as that many seconds' worth of
+            work units (:mod:`mobipulator.planning.budget`): the same plans, hence the same
+            table, on every machine at any load.
         retries: how many times a run whose worker died is started again before it is
             recorded as an error.
         vary: the varied keys, in sorted key order (the order they are drawn in).
@@ -351,7 +352,7 @@ def spec_from_dict(
     data: Mapping[str, Any], source: str = "<spec>", folder: Path | None = None
 ) -> CampaignSpec:
     """Build and check a spec from parsed TOML; scenario paths are relative to ``folder``."""
-    from mobipulator.planning.base import PLANNERS
+    from mobipulator.planning.registry import PLANNERS
 
     r = _Reader(source)
     folder = Path(".") if folder is None else folder

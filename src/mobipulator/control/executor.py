@@ -54,8 +54,10 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -70,16 +72,17 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
     sheet_twist_request,
     wheel_speeds_for_sheet_velocity,
 )
-from mobipulator.physics import Physics
-from mobipulator.planning.base import PlanningStatus
-from mobipulator.planning.search import SearchOptions, SearchPlanner
+from mobipulator.physics import Physics, physics_model
+from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
+from mobipulator.planning.budget import SECONDS_PER_UNIT
+from mobipulator.planning.search import SearchOptions
 from mobipulator.planning.warm import PreviousPlan, warm_replan
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -93,7 +96,16 @@ class ExecutorOptions:
 
     Attributes:
         control_step_s: [s] one control step.
-        plan_budget_s, replan_budget_s: [s] wall-clock budget of the first plan and of a replan.
+        plan_budget_s, replan_budget_s: [s] budget of the first plan and of a replan: with
+            ``budget_kind`` "work" (default) planned as that many seconds' worth of work units
+            (``budget_s / SECONDS_PER_UNIT``, :mod:`mobipulator.planning.budget`), so a seeded
+            run gives the same plans, hence the same result, at any load; with "time" as
+            wall-clock seconds.
+        budget_kind: "work" or "time", see above.
+        wall_cap_s: [s] with work budgets, the wall-clock safety cap of each plan (at least
+            its budget).
+        planner_name: the registered planner (:data:`~mobipulator.planning.base.PLANNERS`)
+            the first plan and the cold replans use.
         max_replans: replans allowed before the run stops, not counting those after which
             the sheet had come ``replan_progress_m`` closer to its goal (position plus 0.1 m
             per radian) than at the plan before.
@@ -159,8 +171,8 @@ class ExecutorOptions:
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
         tracking: the feedback gains.
         estimator: the estimator's options.
-        planner: options of the search planner (its ``SearchOptions`` fields); by default
-            carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
+        planner: options of the planner (the search planner's ``SearchOptions`` fields); by
+            default carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
     """
 
     control_step_s: float = 0.02
@@ -202,12 +214,19 @@ class ExecutorOptions:
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
+    budget_kind: str = "work"
+    wall_cap_s: float = 120.0
+    planner_name: str = "search"
 
     def __post_init__(self) -> None:
+        if self.budget_kind not in BUDGET_KINDS:
+            raise InvalidValueError("budget_kind", self.budget_kind, " or ".join(BUDGET_KINDS))
+        PLANNERS.entry(self.planner_name)  # refuses an unknown planner, naming the choices
         positive = (
             "control_step_s",
             "plan_budget_s",
             "replan_budget_s",
+            "wall_cap_s",
             "tube_position_m",
             "tube_angle_rad",
             "uncertainty_bound_m",
@@ -223,27 +242,23 @@ class ExecutorOptions:
             "correction_room_m",
             "slip_tolerance",
         )
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in (
-            "plan_margin_m",
-            "safety_sigmas",
-            "settle_s",
-            "skid_std_fraction",
-            "replan_progress_m",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
+        check_numbers(
+            self,
+            (
+                "plan_margin_m",
+                "safety_sigmas",
+                "settle_s",
+                "skid_std_fraction",
+                "replan_progress_m",
+            ),
+            note=" (SI units)",
+        )
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        counts = ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row")
+        check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
@@ -275,6 +290,9 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 #: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
 CORRECTION_MOVES = ("hands", "four-wheel")
 
+#: What bounds the executor's plans (ExecutorOptions.budget_kind).
+BUDGET_KINDS = ("work", "time")
+
 #: How the estimator predicts slip (ExecutorOptions.predict_slip).
 SLIP_MODELS = ("auto", "friction", "none")
 
@@ -292,16 +310,6 @@ def _timed_out(reason: str) -> bool:
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
 
 
-def _world_model(physics: object) -> str | None:
-    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
-    for _ in range(8):
-        model = getattr(physics, "model", None)
-        if model is not None or not hasattr(physics, "inner"):
-            return model if isinstance(model, str) else None
-        physics = physics.inner
-    return None
-
-
 class RunStopped(Exception):
     """The run must stop now; the message is the reason.
 
@@ -315,9 +323,10 @@ _Stop = RunStopped
 
 
 class _Recorder:
-    """The trace and events of a run."""
+    """The trace and events of a run, told to ``observer`` as they are recorded."""
 
-    def __init__(self) -> None:
+    def __init__(self, observer: RunObserver | None = None) -> None:
+        self.observer = observer
         self.times: list[float] = []
         self.true_robot: list[FloatArray] = []
         self.true_sheet: list[FloatArray] = []
@@ -343,6 +352,8 @@ class _Recorder:
         self.cov_robot.append(est_P[0:2, 0:2].copy())
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
+        if self.observer is not None:
+            self.observer.sample(t, true, est_x, est_P, w)
 
     def measurement(self, m: Measurement, out: FusionOutcome) -> None:
         nan3 = [math.nan] * 3
@@ -360,10 +371,21 @@ class _Recorder:
                 return _FATE["reacquired"]
             return _FATE["gated"] if name in gated else _FATE["fused"]
 
-        self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
+        fates = (fate("robot", m.robot), fate("sheet", m.sheet))
+        self.fates.append(fates)
+        if self.observer is not None:
+            self.observer.measurement(m, (MEASUREMENT_FATES[fates[0]], MEASUREMENT_FATES[fates[1]]))
 
-    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
-        self.events.append(RunEvent(t, kind, detail, data))
+    def event(self, t: float, kind: EventKind | str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, EventKind(kind), detail, data))
+        if self.observer is not None:
+            self.observer.event(self.events[-1])
+
+    def plan(self, t: float, plan: Plan, start: State) -> None:
+        self.plans.append((t, plan))
+        self.plan_starts.append(start)
+        if self.observer is not None:
+            self.observer.plan(t, plan, start)
 
     def trace(self, sensor: object = None) -> RunTrace:
         """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
@@ -411,8 +433,18 @@ def planning_scenario(scenario: Scenario, start: State, margin: float) -> Scenar
 
 
 def planner_options(options: ExecutorOptions) -> dict[str, Any]:
-    """The search planner's options the executor plans with."""
+    """The planner's options the executor plans with (the search planner's carry speed is
+    ``speed_fraction``; another planner gets ``options.planner`` as it is)."""
+    if options.planner_name != "search":
+        return dict(options.planner)
     return {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+
+
+def plan_budget(options: ExecutorOptions, budget_s: float) -> tuple[float, int | None]:
+    """(wall-clock seconds, work units or None) of a plan with budget ``budget_s`` [s]."""
+    if options.budget_kind == "time":
+        return budget_s, None
+    return max(options.wall_cap_s, budget_s), max(1, round(budget_s / SECONDS_PER_UNIT))
 
 
 def _plan(
@@ -429,14 +461,16 @@ def _plan(
     ``radius_scale`` multiplies the planner's turning radius."""
     sc = planning_scenario(scenario, start, margin)
     opts = planner_options(options)
-    if radius_scale != 1.0:
+    if radius_scale != 1.0 and options.planner_name == "search":
         base = float(opts.get("turning_radius", SearchOptions.turning_radius))
         opts["turning_radius"] = base * radius_scale
     t0 = wallclock.perf_counter()
+    wall, work = plan_budget(options, budget)
+    name = options.planner_name
     if previous is not None:
-        result = warm_replan(sc, previous, budget, opts)
+        result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
     else:
-        result = SearchPlanner(**opts).plan(sc, time_budget=budget)
+        result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
@@ -459,7 +493,12 @@ class _ClosedLoop:
     """One closed-loop run (see the module docstring)."""
 
     def __init__(
-        self, scenario: Scenario, physics: Physics, sensor: Sensor, options: ExecutorOptions
+        self,
+        scenario: Scenario,
+        physics: Physics,
+        sensor: Sensor,
+        options: ExecutorOptions,
+        observer: RunObserver | None = None,
     ) -> None:
         self.sc = scenario
         self.robot = scenario.robot
@@ -470,7 +509,7 @@ class _ClosedLoop:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         mode = options.predict_slip
         if mode == "auto":
-            told = (_world_model(physics), scenario.physics.model)
+            told = (physics_model(physics), scenario.physics.model)
             mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
@@ -487,7 +526,12 @@ class _ClosedLoop:
         self.est = PoseEstimator(
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
-        self.rec = _Recorder()
+        # A camera that sees the sheet by its outline knows its heading only modulo a half
+        # turn: it takes the candidate nearest the estimate.
+        set_prior = getattr(sensor, "set_sheet_prior", None)
+        if callable(set_prior):
+            set_prior(lambda: self.est.x[SHEET].copy())
+        self.rec = _Recorder(observer)
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -674,8 +718,7 @@ class _ClosedLoop:
                 start_sheet=[float(v) for v in start.T_desk_sheet],
             )
             return None
-        self.rec.plans.append((now, plan))
-        self.rec.plan_starts.append(start)
+        self.rec.plan(now, plan, start)
         self.rec.event(
             now,
             "plan" if not self.rec.plans[:-1] else "replan",
@@ -1058,8 +1101,7 @@ class _ClosedLoop:
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
-                self.rec.plans.append((now, self.given))
-                self.rec.plan_starts.append(self.est.state)
+                self.rec.plan(now, self.given, self.est.state)
                 self.rec.event(
                     now,
                     "plan",
@@ -1139,15 +1181,17 @@ def run_closed_loop(
     sensor: Sensor,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
     """Bring the sheet to ``scenario.sheet_goal`` on ``physics``, seen through ``sensor``.
 
     ``physics`` must hold the scenario's start (its state is the truth the result reports);
     see the module docstring for the procedure. ``plan``: track this plan first (from the
     estimate after the first settle) instead of planning; replans and the corrective phase
-    are as usual.
+    are as usual. ``observer`` is told the run as it happens (samples, measurements, events,
+    plans: :class:`~mobipulator.control.observer.RunObserver`).
     """
-    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions())
+    loop = _ClosedLoop(scenario, physics, sensor, options or ExecutorOptions(), observer)
     loop.given = plan
     return loop.run()
 
@@ -1157,10 +1201,12 @@ def run_open_loop(
     physics: Physics,
     options: ExecutorOptions | None = None,
     plan: Plan | None = None,
+    observer: RunObserver | None = None,
 ) -> RunResult:
-    """Plan from the scenario's start (or take ``plan``) and stream it without feedback."""
+    """Plan from the scenario's start (or take ``plan``) and stream it without feedback;
+    ``observer`` as for :func:`run_closed_loop`."""
     o = options or ExecutorOptions()
-    rec = _Recorder()
+    rec = _Recorder(observer)
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     spent = 0.0
     t_begin = physics.time
@@ -1172,8 +1218,7 @@ def run_open_loop(
         rec.event(physics.time, "stop", stopped)
         ref = None
     else:
-        rec.plans.append((physics.time, plan))
-        rec.plan_starts.append(start)
+        rec.plan(physics.time, plan, start)
         rec.event(physics.time, "plan", "plan from the scenario's start", duration_s=plan.duration)
         ref = PlanReference(plan, start)
         n_state = N_WITH_SERVO if o.estimator.estimate_servo_errors else 6

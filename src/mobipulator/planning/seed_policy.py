@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import time
 from collections import Counter
 from dataclasses import dataclass, fields
 from typing import Any
@@ -34,14 +33,16 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.constraints import Trigger, switch_triggers
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import r_RP_of, run_segments, translation_mode_step
 from mobipulator.planning.base import (
     PlanningResult,
     PlanningStatus,
+    budget_clock,
     check_options,
-    check_planning_arguments,
+    finish_result,
 )
+from mobipulator.planning.budget import describe_budget, now
 from mobipulator.planning.feasibility import check_task
 from mobipulator.planning.metrics import segment_counts
 from mobipulator.planning.seed_maneuvers import (
@@ -106,19 +107,17 @@ class SeedPolicyOptions:
 
     def __post_init__(self) -> None:
         positive = ("step_length", "fast_speed", "slow_speed")
-        for name in positive:
-            _check_number(name, getattr(self, name), "a finite number > 0", lambda v: v > 0)
+        check_numbers(self, positive, positive=True, prefix="seed.")
         for name in ("turning_radius", "length_scale"):
             if getattr(self, name) is not None:
                 _check_number(
                     name, getattr(self, name), "None or a number > 0 [m]", lambda v: v > 0
                 )
-        for name in ("trigger_threshold", "reverse_cost_per_m", "cusp_cost"):
-            _check_number(name, getattr(self, name), "a finite number >= 0", lambda v: v >= 0)
-        for name in ("max_maneuvers", "max_replans", "max_correction_steps", "max_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(f"seed.{name}", v, "an integer >= 0")
+        check_numbers(
+            self, ("trigger_threshold", "reverse_cost_per_m", "cusp_cost"), prefix="seed."
+        )
+        counts = ("max_maneuvers", "max_replans", "max_correction_steps", "max_steps")
+        check_counts(self, counts, prefix="seed.")
 
 
 def _check_number(name: str, value: Any, accepted: str, ok: Any) -> None:
@@ -176,21 +175,21 @@ class _Run:
 
     def time_left(self) -> bool:
         """True while the longest check seen so far still fits before the deadline."""
-        return time.perf_counter() + self.check_cost < self.deadline
+        return now() + self.check_cost < self.deadline
 
     def check_time(self) -> None:
         if not self.time_left():
             raise _Stop(
                 PlanningStatus.TIMEOUT,
-                f"time budget used up after {self.steps} steps with the sheet at "
+                f"{describe_budget(0.0)} used up after {self.steps} steps with the sheet at "
                 f"{_pose_text(self.sheet())}",
             )
 
     def simulate(self, segs: tuple[Segment, ...]) -> SimResult:
-        t = time.perf_counter()
+        t = now()
         plan = Plan(self.robot, segs)
         res = simulate(self.scenario, plan, sample_step=1e9, start=self.state)
-        self.check_cost = max(self.check_cost, time.perf_counter() - t)
+        self.check_cost = max(self.check_cost, now() - t)
         return res
 
     def valid(self, segs: tuple[Segment, ...]) -> bool:
@@ -408,15 +407,23 @@ class SeedPolicy:
         check_options(self.name, options, {f.name for f in fields(SeedPolicyOptions)})
         self.options = SeedPolicyOptions(**options)
 
-    def plan(self, scenario: Scenario, time_budget: float = 10.0) -> PlanningResult:
-        """Plan with the paper's policy within ``time_budget`` [s] of wall-clock time.
+    def plan(
+        self, scenario: Scenario, time_budget: float = 10.0, work_budget: int | None = None
+    ) -> PlanningResult:
+        """Plan with the paper's policy within ``time_budget`` [s] of wall-clock time or, with
+        ``work_budget``, within that many work units (:mod:`~mobipulator.planning.budget`: one
+        per exact check and per step's budget check; ``time_budget`` is then the safety cap).
 
         Returns EXACT (sheet within the tolerance), APPROXIMATE (valid plan, goal not reached),
         STUCK (the next step would break a constraint and no maneuver applies), TIMEOUT or
         INFEASIBLE (:func:`mobipulator.planning.feasibility.check_task`, before any search).
         """
-        time_budget = check_planning_arguments(scenario, time_budget)
-        t0 = time.perf_counter()
+        clock = budget_clock(scenario, time_budget, work_budget)
+        with clock.active():
+            return finish_result(self._plan(scenario, clock.seconds), clock)
+
+    def _plan(self, scenario: Scenario, time_budget: float) -> PlanningResult:
+        t0 = now()
         # Leave room for assembling the result inside the budget.
         run = _Run(scenario, self.options, t0 + 0.97 * time_budget)
         # The feasibility proofs may use half the budget (they give up, claiming nothing, then).
@@ -467,4 +474,4 @@ class SeedPolicy:
             segs,
             {"planner": self.name, "status": status.value, "scenario": scenario.name},
         )
-        return PlanningResult(status, reason, plan, run.state, time.perf_counter() - t0, stats)
+        return PlanningResult(status, reason, plan, run.state, now() - t0, stats)
