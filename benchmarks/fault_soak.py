@@ -1,7 +1,7 @@
 """Fault soak: `robot run` and `robot run-closed` against the virtual robot while faults strike.
 
 Each round powers on a fresh virtual robot (the real firmware in libsimavr behind a pty, model
-servos, an ideal-model desk and a simulated camera: ``control.virtual_world.VirtualWorld``, what
+servos, an ideal-model desk and a simulated camera: ``hardware.virtual_world.VirtualWorld``, what
 ``robot sim`` runs plus a world the camera watches), starts one command against its port and
 injects one fault at a seeded random time 0.2-1.5 s after the first motion: a board reset, a
 brown-out, the link cut (restored when the port is closed), 48 garbage bytes each way, or (for
@@ -39,7 +39,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import psutil
 
 from mobipulator.hardware import firmware
 from mobipulator.hardware.calibration import save_calibration
@@ -151,11 +150,24 @@ class Round:
 
 
 def _rss_mb() -> float:
-    return psutil.Process().memory_info().rss / 1e6
+    """This process's resident memory, MB (Linux /proc)."""
+    pages = int(Path("/proc/self/statm").read_text().split()[1])
+    return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def _children() -> list[psutil.Process]:
-    return [c for c in psutil.Process().children(recursive=True) if c.is_running()]
+def _children() -> list[int]:
+    """Pids of this process's living children (Linux /proc; zombies count: not reaped)."""
+    me = os.getpid()
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        fields = text[text.rindex(")") + 2 :].split()
+        if int(fields[1]) == me:
+            out.append(int(stat.parent.name))
+    return out
 
 
 def _run_command(port: str, files: dict[str, Path]) -> tuple[int | None, str, bool]:
@@ -218,7 +230,7 @@ def _stall_camera_after(world: object, after_s: float, stop: threading.Event) ->
 def soak_round(
     command: str, fault: str, after_s: float, build: firmware.BuildResult, lib: Path, files: dict
 ) -> Round:
-    from mobipulator.control.virtual_world import VirtualWorld
+    from mobipulator.hardware.virtual_world import VirtualWorld
     from mobipulator.scenario import load_scenario
 
     scenario = load_scenario(files["scenario"])
