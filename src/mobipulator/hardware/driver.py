@@ -503,9 +503,9 @@ def jog_wheel(
     band: Sequence[int] = DEFAULT_STOP_BAND_US,
     sleep: Callable[[float], None] = time.sleep,
 ) -> JogResult:
-    """Turn one wheel (1..4) at ``pulse_us`` for ``duration_s``, the others at their stop pulses,
-    then STOP and confirm it (also on Ctrl-C or any error). The link's heartbeat keeps the board's
-    watchdog fed meanwhile; a board reset ends the jog at once.
+    """Turn one wheel (1..4) at ``pulse_us`` for ``duration_s`` of the board's clock, the others
+    at their stop pulses, then STOP and confirm it (also on Ctrl-C or any error). The link's
+    heartbeat keeps the board's watchdog fed meanwhile; a board reset ends the jog at once.
 
     Raises:
         InvalidValueError: wheel, pulse, duration or stop pulses out of range (nothing sent).
@@ -526,10 +526,15 @@ def jog_wheel(
         link.ack(p.SetStopPulses(stops))
         with link.keepalive() as check:
             link.ack(p.SetPulses(tuple(pulses)))  # type: ignore[arg-type]
-            end = time.monotonic() + duration_s
-            while (left := end - time.monotonic()) > 0:
-                sleep(min(left, 0.05))
+            # Timed on the board's clock (STATUS time_ms), as the wheel turns by it; the wall
+            # clock only caps a board whose clock stopped.
+            board_start_ms = link.status().time_ms
+            wall_end = time.monotonic() + WALL_CAP_FACTOR * duration_s + 1.0
+            while time.monotonic() < wall_end:
+                sleep(0.02)
                 check()
+                if ((link.status().time_ms - board_start_ms) & 0xFFFFFFFF) >= duration_s * 1000:
+                    break
     except KeyboardInterrupt:
         interrupted = True
     except MobipulatorError as exc:
