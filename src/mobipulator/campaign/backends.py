@@ -6,8 +6,8 @@ nor on the number of workers (every run is seeded by its own indices).
 
 A worker that dies (killed, out of memory, a crash in native code) loses only the runs it had
 started. A run is charged with a death only when it died alone: every run that comes back killed
-or lost while others were in flight is a *suspect*, run again alone (nothing else in flight) on a
-fresh worker, where a death is its own; only a run that dies alone ``retries + 1`` times is an
+or lost while others were in flight is a *suspect*, run again alone (nothing else in flight),
+where a death is its own; only a run that dies alone ``retries + 1`` times is an
 error row. On the process pool the executor breaks as a whole when one of its processes dies, so
 every run then in flight is a suspect and each is re-run in a new one-process pool. On Dask the
 scheduler reschedules the tasks of a dead worker up to its
