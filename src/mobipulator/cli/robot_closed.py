@@ -14,13 +14,12 @@ confirmed).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from mobipulator.atomic import check_output_file
+from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import (
     EXIT_INTERRUPTED,
     EXIT_OK,
@@ -28,7 +27,12 @@ from mobipulator.cli.common import (
     number_arg,
     scenario_arg,
 )
-from mobipulator.cli.log_flags import add_log_flags, log_format, open_recorder
+from mobipulator.cli.log_flags import (
+    add_log_flags,
+    log_format,
+    open_recorder,
+    record_host_images,
+)
 from mobipulator.cli.robot_common import (
     READY_TIMEOUT,
     add_stop_band,
@@ -112,6 +116,8 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     outcome = None
     log = RunLog.open(args.log) if log_kind == "jsonl" else None
     recorder = open_recorder(args, scenario, None, mode="closed", physics_name="robot", robot=True)
+    if args.log_images and recorder is not None:
+        record_host_images(recorder, sensor)
     try:
         with connected(link_args) as link:
             outcome = run_robot_closed_loop(
@@ -154,7 +160,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
             "stop_confirmed": True,
             "stop_pulses_us": list(st.pulse_us),
         }
-        print(json.dumps(doc, indent=2))
+        print(json_text(doc, indent=2))
     else:
         print_run(result)
         print(
@@ -252,5 +258,5 @@ def register_run_closed(rs: Any) -> None:
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     add_stop_band(rc)
-    add_log_flags(rc, log=False, images=False)
+    add_log_flags(rc, log=False)
     rc.set_defaults(handler=cmd_robot_run_closed)
