@@ -132,3 +132,47 @@ def test_the_recorded_glitch_schedule_gives_a_pulse_cut_at_the_reset(
         assert audit_pulses(uno.edges, inputs) == []
     finally:
         uno.close()
+
+
+def test_robot_sim_trace_holds_every_input_and_edge_and_replays(
+    firmware_build, simulator_library, build_dir: Path, tmp_path: Path
+) -> None:
+    """`robot sim --trace`: the bytes the host sent through the pty and the DTR reset, with
+    their cycles; replayed on a fresh Uno they give the recorded pin edges exactly."""
+    from mobipulator.hardware.link import Link, open_serial_port
+    from mobipulator.hardware.virtual_robot import VirtualRobotOptions, start_virtual_robot
+
+    trace = tmp_path / "deep" / "trace.jsonl"
+    sim, bridge = start_virtual_robot(
+        VirtualRobotOptions(build_dir=build_dir, trace_path=trace), lambda line: None
+    )
+    try:
+        bridge.start()
+        link = Link(open_serial_port(bridge.port))
+        try:
+            link.connect()
+            link.ack(p.SetStopPulses(STOPS))
+            link.ack(p.SetPulses((1494, 1507, 1557, 1497)))
+            link.ack(p.Stop())
+        finally:
+            link.close()
+    finally:
+        bridge.stop()
+        sim.close()
+    inputs, edges = load_trace(trace)
+    assert [e.kind for e in inputs].count("reset") == 1  # the DTR reset of the opening
+    assert len(edges) > 8 and edges == sorted(edges, key=lambda e: e.cycle)
+    again = SimulatedUno(firmware_build.elf_path, simulator_library)
+    try:
+        again.replay(inputs, edges[-1].cycle + 1)
+        assert again.edges == edges
+    finally:
+        again.close()
+
+
+def test_robot_sim_refuses_a_trace_file_it_cannot_write(capsys) -> None:
+    from mobipulator.cli import main
+
+    assert main(["robot", "sim", "--trace", "/proc/mobipulator/trace.jsonl"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--trace" in err[0], err

@@ -381,6 +381,8 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
         run_virtual_robot,
     )
 
+    if args.trace is not None:
+        check_output_file(args.trace, "--trace")
     servos = ServoModelSettings(
         gains=parse_four(args.servo_gains, "--servo-gains"),
         stops_us=parse_four(args.servo_stops, "--servo-stops"),

@@ -342,7 +342,15 @@ def start_virtual_robot(
     reporter = WheelReporter(models, say, options.report_interval_s)
     bridge.on_step = reporter
     if options.trace_path is not None:
-        trace = TraceWriter(sim, open(options.trace_path, "w", encoding="utf-8"))
+        try:
+            options.trace_path.parent.mkdir(parents=True, exist_ok=True)
+            stream = open(options.trace_path, "w", encoding="utf-8")
+        except OSError as exc:
+            sim.close()
+            raise InvalidValueError(
+                "--trace", str(options.trace_path), f"a writable file path ({exc.strerror})"
+            ) from None
+        trace = TraceWriter(sim, stream)
 
         def step() -> None:
             trace()
