@@ -30,9 +30,14 @@ def scenario_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def server(scenario_file: Path):
     s = ConsoleServer(str(scenario_file), "--sim", "--speed", SPEED, "--host", "0.0.0.0")
     yield s
+    # Ctrl-C during a run: the run is stopped first, then the server.
+    s.ok("POST", "/api/control", {"action": "take"})
+    s.ok("POST", "/api/go", {})
+    s.wait_for(lambda: s.status()["robot"] != [0.14, 0.2, 0.0], 30, "the robot moving")
     code, out, err = s.close()
     assert code == 0, err
-    assert "console: stopped" in out
+    assert "console: the run under way was stopped first (stopped: stopped from the console;" in out
+    assert out.rstrip().endswith("console: stopped")
 
 
 @pytest.fixture(scope="package")

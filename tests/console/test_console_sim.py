@@ -145,6 +145,26 @@ def test_press_and_drag_on_the_desk_sets_position_and_heading(page, server) -> N
     assert theta == pytest.approx(math.degrees(st["goal"][2]), abs=0.01)
 
 
+def test_the_robots_start_is_dragged_the_same_way(page, server) -> None:
+    desk = server.status()["scene"]["desk"]
+    k, _, _ = desk_scale(page, desk)
+    start = [0.14, 0.20, 0.0]
+    x, y = to_screen(page, desk, [start[0] - 0.03, start[1]])  # on the robot's body
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x, y - 5, steps=3)
+    page.mouse.move(x, y - 10, steps=3)  # 10 px up: +y on the desk
+    page.mouse.up()
+    st = server.wait_for(
+        lambda: (s := server.status())["robot_start"] != start and s, 5, "the new start"
+    )
+    assert st["robot_start"] == pytest.approx([start[0], start[1] + 10 * k, 0.0], abs=1.5 * k)
+    assert st["valid"] is True
+    # The live view (the world before Go) is at the new start.
+    assert st["robot"] == pytest.approx(st["robot_start"], abs=1e-9)
+    server.ok("POST", "/api/scenario", {"robot_start": start}, client=page.client)
+
+
 def test_an_invalid_goal_shows_the_reason_of_validate_and_go_stays_disabled(
     page, server, scenario_file, tmp_path, capsys
 ) -> None:

@@ -86,8 +86,10 @@ def cmd_console(args: argparse.Namespace) -> int:
         # it again: the normal end of a server.
         pass
     finally:
-        console.shutdown()
+        ended = console.shutdown()
         close_robot()
+    if ended is not None:
+        print(f"console: the run under way was stopped first ({ended})", flush=True)
     print("console: stopped", flush=True)
     return EXIT_OK
 

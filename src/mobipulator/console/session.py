@@ -29,7 +29,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -271,6 +271,7 @@ class Console:
         self.controller: str | None = None
         self.sockets: dict[str, int] = {}
         self.log: list[dict[str, Any]] = []
+        self.ended_at_shutdown: str | None = None
         self.status_version = 0
         self.live = _Live()
         self.live_version = 0
@@ -791,8 +792,9 @@ class Console:
         if world is not None:
             world.stop_now(self)
 
-    def shutdown(self, timeout_s: float = 10.0) -> None:
-        """Stop whatever runs and wait for it (the server is going down)."""
+    def shutdown(self, timeout_s: float = 10.0) -> str | None:
+        """Stop whatever runs and wait for it (the server is going down); how it ended (the
+        status and message), or None when nothing ran."""
         with self.lock:
             busy = self.status in BUSY
         if busy:
@@ -800,14 +802,7 @@ class Console:
         w = self.worker
         if w is not None:
             w.join(timeout_s)
-
-    def wait_idle(self, timeout_s: float) -> bool:
-        """Wait for the worker (tests and scripts); True when it finished."""
-        w = self.worker
-        if w is not None:
-            w.join(timeout_s)
-            return not w.is_alive()
-        return True
-
-    def with_config(self, **changes: Any) -> None:
-        self.config = replace(self.config, **changes)
+        with self.lock:
+            if busy:  # (the server's shutdown and the command's both call this: keep the first)
+                self.ended_at_shutdown = f"{self.status.value}: {self.message}"
+            return self.ended_at_shutdown
