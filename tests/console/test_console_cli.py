@@ -25,6 +25,7 @@ from support import one_error_line, run_cli
             ["--host", "no-such-host.invalid"],
             "--host = 'no-such-host.invalid': expected an address",
         ),
+        (["--fast", "--speed", "2"], "--fast = True: expected either --fast or --speed X"),
         (["missing.toml"], "(file) = 'missing.toml': expected a readable scenario file"),
     ],
 )

@@ -67,6 +67,8 @@ def cmd_console(args: argparse.Namespace) -> int:
     from mobipulator.console.server import serve
     from mobipulator.console.session import Console, ConsoleConfig
 
+    if args.fast and args.speed is not None:
+        raise InvalidValueError("--fast", True, "either --fast or --speed X, not both")
     data, source = scenario_table(args.scenario)
     robot, close_robot = _robot_world(args, data, source)
     config = ConsoleConfig(

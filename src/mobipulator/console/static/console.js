@@ -231,8 +231,9 @@
   }
 
   function drawCharts() {
-    chart($("wheel-chart"), S.history.map((h) => h.w), ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"], "rad/s");
-    chart($("slip-chart"), S.history.map((h) => h.slip || [0, 0, 0, 0]), ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"], "slip m/s");
+    const colours = ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"];
+    chart($("wheel-chart"), S.history.map((h) => h.w), colours, "wheel speeds w1 w2 (hands) w3 w4 (feet), rad/s");
+    chart($("slip-chart"), S.history.map((h) => (h.slip || [0, 0, 0, 0]).map((v) => 1000 * v)), colours, "wheel slip, mm/s");
   }
 
   function chart(canvas, rows, colours, label) {
@@ -252,7 +253,7 @@
       });
       ctx.stroke();
     }
-    ctx.fillStyle = "#666"; ctx.fillText("±" + m.toFixed(2), W - 50, 10);
+    ctx.fillStyle = "#666"; ctx.fillText("±" + m.toFixed(2), W - 40, H - 4);
   }
 
   function requestDraw() {
