@@ -121,7 +121,11 @@ def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
         t_board = board0 + (clicked - wall0) * (board1 - board0) / (wall1 - wall0)
         assert board0 <= t_board <= board1
         assert back_at_stop(vw, stops, t_board) <= 0.100
-        stop = st["stop"]
+        stop = server.wait_for(
+            lambda: (i := server.status()["stop"]) and "confirmed_ms" in i and i,
+            5,
+            "STOP confirmed",
+        )
         assert stop["stop_pulses_us"] == list(stops)
         # The confirmation and its time are shown on the page.
         page.wait_for_selector("[data-testid=result]:has-text('STOP confirmed in')")

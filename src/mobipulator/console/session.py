@@ -790,7 +790,11 @@ class Console:
             self._bump()
             world = self.config.robot if was_running else None
         if world is not None:
-            world.stop_now(self)
+            # STOP goes out from a thread of its own: at once, whoever asked (an HTTP handler,
+            # the event loop when a page closed) and whatever lock the caller holds.
+            threading.Thread(
+                target=world.stop_now, args=(self,), name="console-stop", daemon=True
+            ).start()
 
     def shutdown(self, timeout_s: float = 10.0) -> str | None:
         """Stop whatever runs and wait for it (the server is going down); how it ended (the
