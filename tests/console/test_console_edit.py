@@ -29,7 +29,16 @@ def page(browser, server, scenario_file: Path):
     server.wait_status("idle", "planned", "done", "stopped", "failed")
     pg = browser.new_page(viewport={"width": 1200, "height": 800})
     problems: list[str] = []
-    pg.on("console", lambda m: problems.append(m.text) if m.type in ("error", "warning") else None)
+    # (Chromium logs every refused request, "Failed to load resource: ... 400": the refused
+    # upload below makes one; any other error or warning fails the module.)
+    pg.on(
+        "console",
+        lambda m: (
+            problems.append(m.text)
+            if m.type in ("error", "warning") and "status of 400" not in m.text
+            else None
+        ),
+    )
     pg.on("pageerror", lambda e: problems.append(str(e)))
     pg.goto(server.url)
     pg.client = pg.evaluate("sessionStorage.getItem('mobipulator-console-client')")
@@ -134,6 +143,16 @@ def test_save_as_toml_and_load_it_back(page, server) -> None:
     after = server.status()
     assert after["goal"] == before["goal"] and after["scene"] == before["scene"]
     assert after["name"] == "short-carry" and after["source"] == "saved.toml"
+
+
+def test_a_file_that_is_not_a_scenario_is_refused_on_the_page(page, server) -> None:
+    page.set_input_files(
+        "[data-testid=upload]",
+        files=[{"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}],
+    )
+    page.wait_for_selector("[data-testid=message].error")
+    assert page.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
+    assert server.status()["name"] == "short-carry"
 
 
 def test_download_the_run_log_and_its_replay_page(page, server) -> None:

@@ -136,9 +136,7 @@ def test_malformed_edits_are_400_naming_the_field(idle, body, field, accepted) -
     server.ok("POST", "/api/control", {"action": "release"})
 
 
-def test_uploads_that_are_not_scenarios_or_too_big_are_refused(
-    idle, browser, scenario_file
-) -> None:
+def test_uploads_that_are_not_scenarios_or_too_big_are_refused(idle, scenario_file) -> None:
     server = idle
     server.ok("POST", "/api/control", {"action": "take"})
     big = b"# " + b"x" * 1_000_100 + b"\n"
@@ -150,20 +148,6 @@ def test_uploads_that_are_not_scenarios_or_too_big_are_refused(
     assert code == 400 and "b.toml" in doc["error"]
     assert server.status()["source"] == str(scenario_file)
     server.ok("POST", "/api/control", {"action": "release"})
-    # The page shows the refusal in its message.
-    pg = open_page(browser, server)
-    try:
-        pg.set_input_files(
-            "[data-testid=upload]",
-            files=[
-                {"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}
-            ],
-        )
-        pg.wait_for_selector("[data-testid=message].error")
-        assert pg.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
-    finally:
-        pg.close()
-    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
 
 
 def test_a_flood_is_refused_and_the_server_stays_up(idle) -> None:
