@@ -108,6 +108,9 @@ def test_the_wheel_carries_kernels_firmware_and_page_assets(dist) -> None:
     for needed in (
         "mobipulator/viz/replay.js",
         "mobipulator/viz/replay.html",
+        "mobipulator/console/static/index.html",
+        "mobipulator/console/static/console.js",
+        "mobipulator/console/static/console.css",
         "mobipulator/data/scenarios/a4-carry.toml",
         "mobipulator/py.typed",
         data + "Makefile",
