@@ -234,6 +234,16 @@ def test_plan_draw_scrub_go_done_equals_the_library_run(page, server, scenario_f
     drawn = polygon_points(page.locator("#live-sheet").get_attribute("points"))
     assert np.allclose(drawn, rect_corners(st["sheet"], st["scene"]["sheet_size"]), atol=2e-5)
     assert "goal error" in page.locator("[data-testid=result]").text_content()
+    # The run's estimate: its final sheet and the 2-sigma ellipse of its position, drawn.
+    code, est, _ = server.request("GET", "/api/run/estimate")
+    assert code == 200
+    assert np.allclose(est["final_sheet"], ref.estimate.T_desk_sheet, atol=1e-9, rtol=0)
+    cov = ref.trace.est_cov_sheet[-1]
+    assert sorted(est["ellipse"]["radii"]) == pytest.approx(
+        sorted(2 * np.sqrt(np.linalg.eigvalsh(cov))), rel=1e-9
+    )
+    page.wait_for_selector("[data-testid=estimate-ellipse]")
+    assert page.locator("[data-testid=estimate-path]").count() == 1
 
 
 def test_go_without_a_plan_ends_where_mobipulator_run_ends(server, scenario_file, capsys) -> None:

@@ -314,6 +314,12 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             return _error(404, "no run has ended yet")
         return _ok(result.to_dict())
 
+    async def run_estimate(request: Request, client: str) -> Response:
+        doc = console.estimate_doc
+        if doc is None:
+            return _error(404, "no closed-loop run has ended yet")
+        return _ok(doc)
+
     async def run_log(request: Request, client: str) -> Response:
         if console.result is None:
             return _error(404, "no run has ended yet")
@@ -380,6 +386,7 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/scenario.toml", route(scenario_toml), methods=["GET"]),
         Route("/api/control", route(control), methods=["POST"]),
         Route("/api/run", route(run_result), methods=["GET"]),
+        Route("/api/run/estimate", route(run_estimate), methods=["GET"]),
         Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
         Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
         WebSocketRoute("/api/live", live),

@@ -236,6 +236,31 @@ def _lower_priority() -> None:
         pass
 
 
+def estimate_view(result: Any) -> dict[str, Any] | None:
+    """A closed-loop run's estimate as the page draws it: the estimated robot and sheet paths
+    (at most about 400 points), the final estimate, and the 2-sigma ellipse of the estimated
+    sheet position at the end (radii [m] and the angle of the first axis [rad]). None open loop
+    (the estimate is the plan's prediction)."""
+    if result.mode != "closed" or len(result.trace.times) == 0:
+        return None
+    tr = result.trace
+    k = max(1, len(tr.times) // 400)
+    vals, vecs = np.linalg.eigh(np.asarray(tr.est_cov_sheet[-1], dtype=float))
+    radii = 2.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
+    first = vecs[:, 1]
+    return {
+        "robot": [[float(v) for v in row] for row in tr.est_robot[::k]],
+        "sheet": [[float(v) for v in row] for row in tr.est_sheet[::k]],
+        "final_robot": _pose(result.estimate.T_desk_robot),
+        "final_sheet": _pose(result.estimate.T_desk_sheet),
+        "ellipse": {
+            "center": [float(v) for v in tr.est_sheet[-1][:2]],
+            "radii": [float(r) for r in radii],
+            "angle": float(math.atan2(first[1], first[0])),
+        },
+    }
+
+
 class Console:
     """The console's one state (module docstring).
 
@@ -262,6 +287,7 @@ class Console:
         self.plan_budget = 0.0
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
+        self.estimate_doc: dict[str, Any] | None = None  # its estimate (closed loop)
         self.result_scenario: Scenario | None = None
         self.run_version = 0
         self.goal_error: list[float] | None = None
@@ -394,6 +420,7 @@ class Console:
                 "plan_version": self.plan_version,
                 "has_plan": self.plan_doc is not None,
                 "run_version": self.run_version,
+                "has_estimate": self.estimate_doc is not None,
                 "stop": self.stop_info,
                 "log": self.log[-50:],
                 "health": self.config.robot.health() if self.config.robot is not None else None,
@@ -744,6 +771,7 @@ class Console:
                         {"time": None, "world_time": e.time, "kind": e.kind, "text": e.detail}
                     )
                 del self.log[:-MAX_LOG]
+            self.estimate_doc = estimate_view(result) if result is not None else None
             if result is not None:
                 st = result.final
                 self.show_state(end_time, st, np.zeros(4), None, sc)

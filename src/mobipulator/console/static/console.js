@@ -162,6 +162,18 @@
     drawCharts();
   }
 
+  // The estimate of the last closed-loop run: its sheet path and the 2-sigma ellipse at the end.
+  function drawEstimate(est) {
+    const g = $("estimate-layer");
+    while (g.firstChild) g.removeChild(g.firstChild);
+    if (!est) return;
+    el("polyline", { class: "estimate-path", points: pts(est.sheet), "data-testid": "estimate-path" }, g);
+    const e = est.ellipse, deg = e.angle * 180 / Math.PI;
+    el("ellipse", { class: "estimate-ellipse", cx: 0, cy: 0, rx: Math.max(e.radii[0], 1e-4),
+      ry: Math.max(e.radii[1], 1e-4), "data-testid": "estimate-ellipse",
+      transform: "translate(" + e.center[0] + " " + e.center[1] + ") rotate(" + deg + ")" }, g);
+  }
+
   function segClass(seg) {
     if (seg.mode === "null-space") return "p-null";
     const w = seg.wheel_speeds, hands = w[0] !== 0 || w[1] !== 0, feet = w[2] !== 0 || w[3] !== 0;
@@ -347,6 +359,12 @@
     $("run-replay").hidden = st.run_version === 0 || busy;
     if (!prev || JSON.stringify(prev.scene) !== JSON.stringify(st.scene)) drawScene();
     else drawStarts();
+    if (st.run_version !== S.runVersion) {
+      S.runVersion = st.run_version;
+      if (st.has_estimate) api("GET", "/api/run/estimate").then(drawEstimate).catch(() => {});
+      else drawEstimate(null);
+    }
+    if (["planning", "running"].includes(st.status)) drawEstimate(null);
     if (st.plan_version !== S.planVersion) {
       S.planVersion = st.plan_version;
       if (st.has_plan) fetchPlan();
