@@ -90,7 +90,7 @@ def test_draw_move_and_delete_a_rectangle(page, server) -> None:
     # It stays selected: Delete removes it.
     page.click("[data-testid=delete-obstacle]")
     server.wait_for(lambda: obstacles(server) == [], 5, "the deletion")
-    assert page.locator("[data-testid=obstacle-0]").count() == 0
+    page.wait_for_selector("[data-testid=obstacle-0]", state="detached")
 
 
 def test_draw_a_polygon_by_clicks(page, server) -> None:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import time
+import urllib.error
 import urllib.request
 
 import pytest
@@ -87,6 +88,25 @@ def test_the_websocket_needs_the_token_and_its_own_origin(idle) -> None:
     assert close_code(server, server.token, "http://evil.example") == 4403
     assert close_code(server, server.token, own) is None
     assert close_code(server, server.token, None) is None  # a script sends no Origin
+
+
+def test_another_sites_page_cannot_send_commands(idle) -> None:
+    server = idle
+    code, doc, _ = server.request("POST", "/api/go", {}, headers={"Origin": "http://evil.example"})
+    assert code == 403 and "another site" in doc["error"]
+    req = urllib.request.Request(
+        server.base + "api/go",
+        data=b"{}",
+        method="POST",
+        headers={"Authorization": f"Bearer {server.token}", "Content-Type": "text/plain"},
+    )
+    try:
+        urllib.request.urlopen(req, timeout=10)
+        raise AssertionError("a command without X-Console-Client was accepted")
+    except urllib.error.HTTPError as exc:
+        assert exc.code == 400
+        assert json.loads(exc.read())["error"].startswith("X-Console-Client = (missing)")
+    assert server.status()["status"] == "idle"
 
 
 def test_no_cors_and_only_the_package_files(idle) -> None:

@@ -6,8 +6,10 @@ documents every route. What it enforces at the door:
 - the access token (when the server is not bound to a loopback address): a ``token`` query
   parameter, an ``Authorization: Bearer`` header or the cookie the page gets on its first
   authorised request. Anything else: 401, and a WebSocket is closed (code 4401) at once;
-- a WebSocket's ``Origin``, when the browser sends one, must be the server itself (4403);
-  no CORS headers are ever sent, so another site's page cannot read the API;
+- a WebSocket's ``Origin``, when the browser sends one, must be the server itself (4403), and
+  so must a command's (POST, PUT: 403), which must also carry ``X-Console-Client`` (a header
+  another site's page cannot send without a CORS preflight); no CORS headers are ever sent, so
+  another site's page can neither read the API nor drive the robot, even on loopback;
 - request bodies of at most 1 MB, JSON without NaN, the documented fields only (400, one line
   naming the field, the value and what is accepted); a client sending more than
   :data:`RATE_PER_S` requests a second (burst :data:`RATE_BURST`) gets 400 until it slows down;
@@ -207,6 +209,19 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
     static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
 
     async def guarded(request: Request, handler: Any) -> Response:
+        if request.method in ("POST", "PUT"):
+            # Another site's page may send a simple POST to this machine (a CSRF): refuse a
+            # foreign Origin, and require the client header, which no page can send across
+            # sites without the CORS preflight this server never approves.
+            origin = request.headers.get("origin")
+            if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+                return _error(403, f"refused: a command from another site's page ({origin})")
+            if CLIENT_HEADER not in request.headers:
+                return _error(
+                    400,
+                    "X-Console-Client = (missing): expected the header on every command "
+                    "(1 to 64 letters, digits, '-' or '_': who sends it)",
+                )
         try:
             client = _client(request)
             if not buckets.allow(client):
