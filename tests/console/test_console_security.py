@@ -248,3 +248,47 @@ def test_closing_the_controlling_page_stops_its_run(idle, browser) -> None:
     assert st["status"] == "stopped"
     assert "page closed" in st["stop"]["why"]
     assert st["controlled_by"] is None
+
+
+def test_a_loopback_console_answers_loopback_names_only(scenario_file) -> None:
+    """Without a token (a loopback bind), a request whose Host is another name (a site that
+    rebinds its name to 127.0.0.1) is refused."""
+    import tomllib
+
+    from console_support import InProcessServer
+
+    from mobipulator.console.session import Console
+
+    data = tomllib.loads(scenario_file.read_text())
+    local = InProcessServer(Console(data, str(scenario_file)))
+    try:
+        assert local.request("GET", "/api/status")[0] == 200
+        for host in ("evil.example:8765", "evil.example"):
+            code, doc, _ = local.request("GET", "/api/status", headers={"Host": host})
+            assert code == 421 and "loopback" in doc["error"], host
+        for name in ("localhost", "127.0.0.2", "[::1]"):
+            assert local.request("GET", "/", headers={"Host": f"{name}:{local.port}"})[0] == 200
+        # The live socket, by hand (a client library sends its own Host): closed with 4421.
+        import base64
+        import socket
+
+        with socket.create_connection(("127.0.0.1", local.port), timeout=10) as sock:
+            key = base64.b64encode(b"0123456789abcdef").decode()
+            sock.sendall(
+                (
+                    "GET /api/live HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\n"
+                    f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                    "Sec-WebSocket-Version: 13\r\n\r\n"
+                ).encode()
+            )
+            reply = b""
+            while b"\r\n\r\n" not in reply:
+                reply += sock.recv(4096)
+            head, frame = reply.split(b"\r\n\r\n", 1)
+            assert head.startswith(b"HTTP/1.1 101")
+            while len(frame) < 4:
+                frame += sock.recv(4096)
+            assert frame[0] == 0x88  # a close frame
+            assert int.from_bytes(frame[2:4], "big") == 4421
+    finally:
+        local.close()

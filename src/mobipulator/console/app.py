@@ -3,6 +3,8 @@
 A Starlette ASGI app over one :class:`~mobipulator.console.session.Console`; docs/console.md
 documents every route. What it enforces at the door:
 
+- on a loopback bind (no token), loopback host names only (``Host`` 127.0.0.1, localhost,
+  ::1: 421 otherwise, against DNS rebinding);
 - the access token (when the server is not bound to a loopback address): a ``token`` query
   parameter, an ``Authorization: Bearer`` header or the cookie the page gets on its first
   authorised request. Anything else: 401, and a WebSocket is closed (code 4401) at once;
@@ -24,6 +26,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
+import ipaddress
 import json
 import re
 import time
@@ -131,20 +134,34 @@ class TokenGate:
                 return value, False
         return None, False
 
+    async def _refuse(
+        self, scope: Scope, receive: Receive, send: Send, ws_code: int, status: int, why: str
+    ) -> None:
+        if scope["type"] == "websocket":
+            await receive()  # websocket.connect
+            await send({"type": "websocket.accept"})
+            await send({"type": "websocket.close", "code": ws_code, "reason": why[:100]})
+            return
+        await _error(status, why)(scope, receive, send)
+
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] not in ("http", "websocket") or self.token is None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        if self.token is None:
+            # No token: a loopback bind, reached by a loopback name only (a page on another
+            # site that rebinds its own name to 127.0.0.1 would be same-origin to itself).
+            if not is_loopback(_host_name(scope)):
+                await self._refuse(scope, receive, send, 4421, 421, "not a loopback host name")
+                return
             await self.app(scope, receive, send)
             return
         given, in_url = self._given(scope)
         ok = given is not None and hmac.compare_digest(given.encode(), self.token.encode())
         if not ok:
-            if scope["type"] == "websocket":
-                await receive()  # websocket.connect
-                await send({"type": "websocket.accept"})
-                await send({"type": "websocket.close", "code": 4401, "reason": "unauthorized"})
-                return
-            response = _error(401, "unauthorized: this console needs its access token")
-            await response(scope, receive, send)
+            await self._refuse(
+                scope, receive, send, 4401, 401, "unauthorized: this console needs its access token"
+            )
             return
         if not in_url or scope["type"] != "http":
             await self.app(scope, receive, send)
@@ -160,6 +177,29 @@ class TokenGate:
             await send(message)
 
         await self.app(scope, receive, send_with_cookie)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address, IPv6 with or without brackets) is a loopback
+    one."""
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _host_name(scope: Scope) -> str:
+    """The Host header's name, without the port."""
+    for k, v in scope.get("headers", []):
+        if k == b"host":
+            host = v.decode("latin-1").strip().lower()
+            if host.startswith("["):
+                return host.split("]", 1)[0] + "]"
+            return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    return ""
 
 
 def _client(request: Request | WebSocket) -> str:

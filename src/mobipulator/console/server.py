@@ -10,29 +10,18 @@ runs (on the robot: STOP confirmed) before the process exits.
 
 from __future__ import annotations
 
-import ipaddress
 import secrets
 import socket
 import sys
 from typing import TextIO
 
-from mobipulator.console.app import create_app
+from mobipulator.console.app import create_app, is_loopback
 from mobipulator.console.session import Console
 from mobipulator.errors import InvalidValueError, MissingDependencyError
 
 #: [s] WebSocket keep-alive ping period and how long a pong may take.
 PING_INTERVAL_S = 0.2
 PING_TIMEOUT_S = 0.3
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is a loopback address (or ``localhost``)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 def needs_token(host: str, token: str | None) -> str | None:
