@@ -420,7 +420,7 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         console.connect(client)
         sender = asyncio.create_task(_send_live(ws, console, client))
         try:
-            await _receive(ws)
+            await _receive(ws, console, client)
         finally:
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -497,10 +497,11 @@ async def _send_live(ws: WebSocket, console: Console, client: str) -> None:
         console.watchers.discard(wake)
 
 
-async def _receive(ws: WebSocket) -> None:
-    """Read the client's messages: ``{"type": "ping", "t": ...}`` is answered with a pong
-    carrying the server's time (the page measures its latency with it); anything else is an
-    error message; a flood closes the socket."""
+async def _receive(ws: WebSocket, console: Console, client: str) -> None:
+    """Read the client's messages: ``{"type": "stop"}`` stops what runs (as POST /api/stop);
+    ``{"type": "ping", "t": ...}`` is answered with a pong carrying the server's time (the page
+    measures its latency with it); anything else is an error message; a flood closes the
+    socket."""
     window_start = time.monotonic()
     count = 0
     while True:
@@ -520,9 +521,17 @@ async def _receive(ws: WebSocket) -> None:
             return
         try:
             doc = parse_json_body(text.encode("utf-8"), "the message")
-            if not isinstance(doc, dict) or doc.get("type") != "ping":
+            kind = doc.get("type") if isinstance(doc, dict) else None
+            if kind == "stop":
+                # Stop on the socket already open: no new connection, no thread-pool hop
+                # (Console.stop only sets flags; STOP goes out from a thread of its own).
+                console.stop(client)
+                continue
+            if kind != "ping":
                 raise BadRequest(
-                    "type", doc, 'a {"type": "ping"} message (commands go to the HTTP API)'
+                    "type",
+                    doc,
+                    'a {"type": "ping"} or {"type": "stop"} message (commands go to the HTTP API)',
                 )
             await ws.send_text(
                 json.dumps({"type": "pong", "t": doc.get("t"), "server": time.time()})

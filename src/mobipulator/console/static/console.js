@@ -392,6 +392,7 @@
     let url = proto + "://" + location.host + "/api/live?client=" + encodeURIComponent(client);
     if (token) url += "&token=" + encodeURIComponent(token);
     const ws = new WebSocket(url);
+    S.ws = ws;
     ws.onmessage = (ev) => {
       const doc = JSON.parse(ev.data);
       if (doc.type === "status") applyStatus(doc);
@@ -621,7 +622,11 @@
   // -- commands -----------------------------------------------------------------------------
   $("plan-button").addEventListener("click", () => api("POST", "/api/plan", {}).catch(() => {}));
   $("go-button").addEventListener("click", () => api("POST", "/api/go", {}).catch(() => {}));
-  function stop() { api("POST", "/api/stop", {}).catch(() => {}); }
+  // Stop goes over the live socket when it is open (the fastest way in), else over HTTP.
+  function stop() {
+    if (S.ws && S.ws.readyState === 1) S.ws.send(JSON.stringify({ type: "stop" }));
+    else api("POST", "/api/stop", {}).catch(() => {});
+  }
   $("stop-button").addEventListener("click", stop);
   $("take-control").addEventListener("click", () => {
     const who = S.status && S.status.controlled_by;
