@@ -16,24 +16,78 @@ in a traceback.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import errno
+import json
+import math
 import os
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import IO, Any
 
 from mobipulator.errors import InvalidValueError
 
 __all__ = [
     "atomic_directory",
     "atomic_path",
+    "atomic_text_stream",
     "atomic_write_bytes",
     "atomic_write_text",
     "check_output_dir",
     "check_output_file",
+    "finite_json",
+    "json_text",
 ]
+
+
+#: Set by the command line's SIGINT/SIGTERM handler. A KeyboardInterrupt can be lost (Python
+#: drops one raised in a finaliser or an import-lock callback, native code may swallow it): no
+#: output is moved into place after a stop was asked for, unless the command handles the stop
+#: on purpose (a live camera's Ctrl-C, a campaign keeping its rows: :func:`clear_stop`, or
+#: ``atomic_path(..., after_stop=True)``).
+_stop_requested = False
+
+
+def request_stop() -> None:
+    """Note that the process was asked to stop: no :func:`atomic_path` commits after this."""
+    global _stop_requested
+    _stop_requested = True
+
+
+def stop_requested() -> bool:
+    """True once :func:`request_stop` was called (until :func:`clear_stop`)."""
+    return _stop_requested
+
+
+def clear_stop() -> None:
+    """Forget a stop request (the command line, when a command has ended)."""
+    global _stop_requested
+    _stop_requested = False
+
+
+#: Temporary files and staging folders not yet moved into place or removed. A KeyboardInterrupt
+#: can land where no ``except`` of this module sees it (in ``contextlib``'s ``__exit__``, before
+#: the generator resumes): :func:`remove_temporaries` (run by the command line when a command
+#: ends, and at exit) removes what is left, so that no temporary file survives the process.
+_live: set[Path] = set()
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary file and staging folder this process has not committed."""
+    with _critical():
+        for p in list(_live):
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            _live.discard(p)
+
+
+atexit.register(remove_temporaries)
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -50,35 +104,119 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
+#: Depth of the critical sections (a temporary file being created, committed or removed) and
+#: whether a stop arrived inside one (see :func:`stop_now`).
+_critical_depth = 0
+_deferred_stop = False
+
+
+def stop_now() -> bool:
+    """For a SIGINT/SIGTERM handler: True to raise KeyboardInterrupt now; False when a
+    temporary file is being created, moved or removed, in which case the stop is raised as
+    soon as that is done (so that no temporary file is left behind by a badly timed Ctrl-C)."""
+    global _deferred_stop
+    if _critical_depth:
+        _deferred_stop = True
+        return False
+    return True
+
+
 @contextlib.contextmanager
-def atomic_path(path: str | Path) -> Iterator[Path]:
+def _critical() -> Iterator[None]:
+    """A critical section: a stop that arrives inside it (through a handler that asks
+    :func:`stop_now`, as the command line's does) is raised when it ends."""
+    global _critical_depth, _deferred_stop
+    _critical_depth += 1
+    try:
+        yield
+    finally:
+        _critical_depth -= 1
+        if _critical_depth == 0 and _deferred_stop:
+            _deferred_stop = False
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, *, after_stop: bool = False) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; on success rename it over ``path``.
 
     The temporary file keeps ``path``'s suffix (matplotlib and pillow pick the format from it).
-    Parent folders are created. On an exception the temporary file is removed, ``path`` is left
-    as it was and the exception propagates.
+    Parent folders are created. On an exception (Ctrl-C and SIGTERM included, whenever they
+    arrive) the temporary file is removed, ``path`` is left as it was and the exception
+    propagates. After a stop request (:func:`request_stop`) nothing is moved into place unless
+    ``after_stop`` (what a campaign's table does: the rows finished before Ctrl-C are kept).
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{target.name[:40]}.", suffix=f".tmp{target.suffix}", dir=target.parent
-    )
-    os.close(fd)
-    tmp = Path(tmp_name)
+    tmp: Path | None = None
     try:
+        with _critical():
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{target.name[:40]}.", suffix=f".tmp{target.suffix}", dir=target.parent
+            )
+            os.close(fd)
+            tmp = Path(tmp_name)
+            _live.add(tmp)
         yield tmp
+        if _stop_requested and not after_stop:  # a stop asked for: the output is incomplete
+            raise KeyboardInterrupt
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         # mkstemp makes the file 0600; an output file gets the usual permissions.
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, target)
+        with _critical():
+            os.replace(tmp, target)
+            _live.discard(tmp)
+            tmp = None
     except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
+        if tmp is not None:
+            with _critical(), contextlib.suppress(OSError):
+                tmp.unlink()
+                _live.discard(tmp)
         raise
     _fsync_dir(target.parent)
+
+
+@contextlib.contextmanager
+def atomic_text_stream(path: str | Path) -> Iterator[IO[str]]:
+    """A text file to write a stream into (JSON Lines), renamed over ``path`` when it closes.
+
+    What a stream writes goes to a new temporary file: an error before the end (exit 2)
+    leaves the old ``path`` as it was, never truncated. A KeyboardInterrupt caught inside the
+    ``with`` block (a live camera stopped with Ctrl-C) still ends it normally, so the lines
+    written so far are kept.
+    """
+    with atomic_path(path) as tmp, tmp.open("w", encoding="utf-8") as fh:
+        yield fh
+
+
+def finite_json(value: Any) -> Any:
+    """``value`` with every NaN or infinite float (numpy's too) replaced by None (JSON null).
+
+    JSON has no NaN: ``json.dumps`` would write the bare word ``NaN``, which no strict reader
+    accepts. A measurement that is not a finite number is "not measured".
+    """
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, Mapping):
+        return {str(k): finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, int):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    tolist = getattr(value, "tolist", None)  # numpy arrays and scalars (numpy not imported)
+    if callable(tolist):
+        return finite_json(tolist())
+    return value
+
+
+def json_text(value: Any, indent: int | None = None) -> str:
+    """Strict JSON text of ``value`` (non-finite numbers as null; never NaN or Infinity)."""
+    return json.dumps(finite_json(value), indent=indent, allow_nan=False)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
@@ -109,16 +247,24 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     """
     target = Path(path)
     target.mkdir(parents=True, exist_ok=True)
-    stage = Path(tempfile.mkdtemp(prefix=".mobipulator-staging.", dir=target))
+    stage: Path | None = None
     try:
+        with _critical():
+            stage = Path(tempfile.mkdtemp(prefix=".mobipulator-staging.", dir=target))
+            _live.add(stage)
         yield stage
+        if _stop_requested:
+            raise KeyboardInterrupt
         for f in sorted(stage.iterdir()):
             with open(f, "rb+") as fh:
                 os.fsync(fh.fileno())
         for f in sorted(stage.iterdir()):
             os.replace(f, target / f.name)
     finally:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            with _critical():
+                shutil.rmtree(stage, ignore_errors=True)
+                _live.discard(stage)
     _fsync_dir(target)
 
 
