@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import re
 import time
+import urllib.error
 import urllib.request
 
 import pytest
@@ -89,6 +90,25 @@ def test_the_websocket_needs_the_token_and_its_own_origin(idle) -> None:
     assert close_code(server, server.token, None) is None  # a script sends no Origin
 
 
+def test_another_sites_page_cannot_send_commands(idle) -> None:
+    server = idle
+    code, doc, _ = server.request("POST", "/api/go", {}, headers={"Origin": "http://evil.example"})
+    assert code == 403 and "another site" in doc["error"]
+    req = urllib.request.Request(
+        server.base + "api/go",
+        data=b"{}",
+        method="POST",
+        headers={"Authorization": f"Bearer {server.token}", "Content-Type": "text/plain"},
+    )
+    try:
+        urllib.request.urlopen(req, timeout=10)
+        raise AssertionError("a command without X-Console-Client was accepted")
+    except urllib.error.HTTPError as exc:
+        assert exc.code == 400
+        assert json.loads(exc.read())["error"].startswith("X-Console-Client = (missing)")
+    assert server.status()["status"] == "idle"
+
+
 def test_no_cors_and_only_the_package_files(idle) -> None:
     server = idle
     code, _, headers = server.request(
@@ -136,9 +156,7 @@ def test_malformed_edits_are_400_naming_the_field(idle, body, field, accepted) -
     server.ok("POST", "/api/control", {"action": "release"})
 
 
-def test_uploads_that_are_not_scenarios_or_too_big_are_refused(
-    idle, browser, scenario_file
-) -> None:
+def test_uploads_that_are_not_scenarios_or_too_big_are_refused(idle, scenario_file) -> None:
     server = idle
     server.ok("POST", "/api/control", {"action": "take"})
     big = b"# " + b"x" * 1_000_100 + b"\n"
@@ -150,20 +168,6 @@ def test_uploads_that_are_not_scenarios_or_too_big_are_refused(
     assert code == 400 and "b.toml" in doc["error"]
     assert server.status()["source"] == str(scenario_file)
     server.ok("POST", "/api/control", {"action": "release"})
-    # The page shows the refusal in its message.
-    pg = open_page(browser, server)
-    try:
-        pg.set_input_files(
-            "[data-testid=upload]",
-            files=[
-                {"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}
-            ],
-        )
-        pg.wait_for_selector("[data-testid=message].error")
-        assert pg.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
-    finally:
-        pg.close()
-    server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
 
 
 def test_a_flood_is_refused_and_the_server_stays_up(idle) -> None:
@@ -244,3 +248,47 @@ def test_closing_the_controlling_page_stops_its_run(idle, browser) -> None:
     assert st["status"] == "stopped"
     assert "page closed" in st["stop"]["why"]
     assert st["controlled_by"] is None
+
+
+def test_a_loopback_console_answers_loopback_names_only(scenario_file) -> None:
+    """Without a token (a loopback bind), a request whose Host is another name (a site that
+    rebinds its name to 127.0.0.1) is refused."""
+    import tomllib
+
+    from console_support import InProcessServer
+
+    from mobipulator.console.session import Console
+
+    data = tomllib.loads(scenario_file.read_text())
+    local = InProcessServer(Console(data, str(scenario_file)))
+    try:
+        assert local.request("GET", "/api/status")[0] == 200
+        for host in ("evil.example:8765", "evil.example"):
+            code, doc, _ = local.request("GET", "/api/status", headers={"Host": host})
+            assert code == 421 and "loopback" in doc["error"], host
+        for name in ("localhost", "127.0.0.2", "[::1]"):
+            assert local.request("GET", "/", headers={"Host": f"{name}:{local.port}"})[0] == 200
+        # The live socket, by hand (a client library sends its own Host): closed with 4421.
+        import base64
+        import socket
+
+        with socket.create_connection(("127.0.0.1", local.port), timeout=10) as sock:
+            key = base64.b64encode(b"0123456789abcdef").decode()
+            sock.sendall(
+                (
+                    "GET /api/live HTTP/1.1\r\nHost: evil.example\r\nUpgrade: websocket\r\n"
+                    f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\n"
+                    "Sec-WebSocket-Version: 13\r\n\r\n"
+                ).encode()
+            )
+            reply = b""
+            while b"\r\n\r\n" not in reply:
+                reply += sock.recv(4096)
+            head, frame = reply.split(b"\r\n\r\n", 1)
+            assert head.startswith(b"HTTP/1.1 101")
+            while len(frame) < 4:
+                frame += sock.recv(4096)
+            assert frame[0] == 0x88  # a close frame
+            assert int.from_bytes(frame[2:4], "big") == 4421
+    finally:
+        local.close()

@@ -162,6 +162,18 @@
     drawCharts();
   }
 
+  // The estimate of the last closed-loop run: its sheet path and the 2-sigma ellipse at the end.
+  function drawEstimate(est) {
+    const g = $("estimate-layer");
+    while (g.firstChild) g.removeChild(g.firstChild);
+    if (!est) return;
+    el("polyline", { class: "estimate-path", points: pts(est.sheet), "data-testid": "estimate-path" }, g);
+    const e = est.ellipse, deg = e.angle * 180 / Math.PI;
+    el("ellipse", { class: "estimate-ellipse", cx: 0, cy: 0, rx: Math.max(e.radii[0], 1e-4),
+      ry: Math.max(e.radii[1], 1e-4), "data-testid": "estimate-ellipse",
+      transform: "translate(" + e.center[0] + " " + e.center[1] + ") rotate(" + deg + ")" }, g);
+  }
+
   function segClass(seg) {
     if (seg.mode === "null-space") return "p-null";
     const w = seg.wheel_speeds, hands = w[0] !== 0 || w[1] !== 0, feet = w[2] !== 0 || w[3] !== 0;
@@ -231,8 +243,9 @@
   }
 
   function drawCharts() {
-    chart($("wheel-chart"), S.history.map((h) => h.w), ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"], "rad/s");
-    chart($("slip-chart"), S.history.map((h) => h.slip || [0, 0, 0, 0]), ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"], "slip m/s");
+    const colours = ["#ff7f0e", "#ffbb78", "#1f77b4", "#aec7e8"];
+    chart($("wheel-chart"), S.history.map((h) => h.w), colours, "wheel speeds w1 w2 (hands) w3 w4 (feet), rad/s");
+    chart($("slip-chart"), S.history.map((h) => (h.slip || [0, 0, 0, 0]).map((v) => 1000 * v)), colours, "wheel slip, mm/s");
   }
 
   function chart(canvas, rows, colours, label) {
@@ -252,7 +265,7 @@
       });
       ctx.stroke();
     }
-    ctx.fillStyle = "#666"; ctx.fillText("±" + m.toFixed(2), W - 50, 10);
+    ctx.fillStyle = "#666"; ctx.fillText("±" + m.toFixed(2), W - 40, H - 4);
   }
 
   function requestDraw() {
@@ -348,6 +361,12 @@
     $("run-replay").hidden = st.run_version === 0 || busy;
     if (!prev || JSON.stringify(prev.scene) !== JSON.stringify(st.scene)) drawScene();
     else drawStarts();
+    if (st.run_version !== S.runVersion) {
+      S.runVersion = st.run_version;
+      if (st.has_estimate) api("GET", "/api/run/estimate").then(drawEstimate).catch(() => {});
+      else drawEstimate(null);
+    }
+    if (["planning", "running"].includes(st.status)) drawEstimate(null);
     if (st.plan_version !== S.planVersion) {
       S.planVersion = st.plan_version;
       if (st.has_plan) fetchPlan();
@@ -375,6 +394,7 @@
     let url = proto + "://" + location.host + "/api/live?client=" + encodeURIComponent(client);
     if (token) url += "&token=" + encodeURIComponent(token);
     const ws = new WebSocket(url);
+    S.ws = ws;
     ws.onmessage = (ev) => {
       const doc = JSON.parse(ev.data);
       if (doc.type === "status") applyStatus(doc);
@@ -604,7 +624,11 @@
   // -- commands -----------------------------------------------------------------------------
   $("plan-button").addEventListener("click", () => api("POST", "/api/plan", {}).catch(() => {}));
   $("go-button").addEventListener("click", () => api("POST", "/api/go", {}).catch(() => {}));
-  function stop() { api("POST", "/api/stop", {}).catch(() => {}); }
+  // Stop goes over the live socket when it is open (the fastest way in), else over HTTP.
+  function stop() {
+    if (S.ws && S.ws.readyState === 1) S.ws.send(JSON.stringify({ type: "stop" }));
+    else api("POST", "/api/stop", {}).catch(() => {});
+  }
   $("stop-button").addEventListener("click", stop);
   $("take-control").addEventListener("click", () => {
     const who = S.status && S.status.controlled_by;
