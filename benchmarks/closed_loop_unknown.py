@@ -25,11 +25,9 @@ from __future__ import annotations
 import argparse
 import math
 import platform
-import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,17 +35,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import unknown_world  # noqa: E402
-
-from mobipulator import __version__  # noqa: E402
-from mobipulator.control.executor import (  # noqa: E402
+import unknown_world
+from mobipulator import __version__
+from mobipulator.control.estimator import EstimatorOptions
+from mobipulator.control.executor import (
     ExecutorOptions,
     run_closed_loop,
     run_open_loop,
 )
-from mobipulator.control.result import RunResult, sheet_goal_error  # noqa: E402
-from mobipulator.scenario import Scenario, load_scenario  # noqa: E402
-from mobipulator.state import State  # noqa: E402
+from mobipulator.control.result import RunResult, sheet_goal_error
+from mobipulator.scenario import Scenario, load_scenario
+from mobipulator.state import State
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
@@ -63,7 +61,10 @@ def today_options() -> ExecutorOptions:
 
 
 #: The options that turn the newer measures off (filled in as they land).
-_TODAY: dict[str, Any] = {}
+_TODAY: dict[str, Any] = {
+    "identify_servos": False,
+    "estimator": EstimatorOptions(estimate_sheet_follow=False),
+}
 
 
 def scenario_for(name: str) -> Scenario:
@@ -142,7 +143,10 @@ def summary(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> list[str]:
         ("arrival claimed outside the tolerance", lambda t: share(t, "false_claim")),
         ("ended farther from the goal than it started", lambda t: share(t, "worse")),
         ("median replans", lambda t: f"{pct([r[f'{t}_replans'] for r in rows], 50):.0f}"),
-        ("median wall time per run [s]", lambda t: f"{pct([r[f'{t}_wall_s'] for r in rows], 50):.1f}"),
+        (
+            "median wall time per run [s]",
+            lambda t: f"{pct([r[f'{t}_wall_s'] for r in rows], 50):.1f}",
+        ),
     )
     for label, fn in lines:
         out.append(f"| {label} | " + " | ".join(fn(t) for t in variants) + " |")

@@ -307,7 +307,9 @@ class UnknownCamera:
         self._pending.append((now + law.latency_s, m))
 
 
-def draw_world(seed: int, kind: str = "nominal", desk: tuple[float, float] = (0.8, 0.6)) -> WorldDraw:
+def draw_world(
+    seed: int, kind: str = "nominal", desk: tuple[float, float] = (0.8, 0.6)
+) -> WorldDraw:
     """One world from ``seed``: the issue's ranges ("nominal"), their upper ends ("harsh"),
     or one harsh part with the rest nominal ("servos", "sheet", "camera")."""
     if kind not in SETS:
@@ -360,7 +362,9 @@ def draw_world(seed: int, kind: str = "nominal", desk: tuple[float, float] = (0.
     return WorldDraw(servo, sheet, camera, seed, kind)
 
 
-def make(robot: Robot, start: State, seed: int, kind: str = "nominal") -> tuple[UnknownWorld, UnknownCamera]:
+def make(
+    robot: Robot, start: State, seed: int, kind: str = "nominal"
+) -> tuple[UnknownWorld, UnknownCamera]:
     """A drawn world holding ``start`` and its camera."""
     d = draw_world(seed, kind)
     world = UnknownWorld(robot, start, d)

@@ -53,8 +53,10 @@ SHEET = slice(3, 6)
 GAINS = slice(6, 10)
 OFFSETS = slice(10, 14)
 TURN = slice(14, 16)  # turn efficiency of the hands' drive, of the feet's drive
-N_WITH_SERVO = 16
+FOLLOW = 16  # the share of the hands' motion the sheet makes over the desk (1: no slip)
+N_WITH_SERVO = 17
 _ETA_RANGE = (0.1, 1.5)
+_FOLLOW_RANGE = (0.5, 1.05)
 _ANGLES = (2, 5)
 _TIME_EPS = 1e-9
 
@@ -87,6 +89,13 @@ class EstimatorOptions:
         gate_chi2: Mahalanobis gate of each measured pose (3 dof; 16.27 is 99.9 %).
         reacquire_after: a pose rejected this many times in a row is taken as it is measured.
         history_s: [s] of steps kept to fuse late frames.
+        estimate_sheet_follow: learn the sheet's follow factor ``kappa``: over a step the
+            sheet makes ``kappa`` of the motion over the desk the hands' kinematics gives it
+            (the rest is the hands slipping over a sheet the desk holds back: it lags the
+            hands in a carry, moves less than pushed), along the screw between the two poses.
+        follow_prior_std: standard deviation of ``kappa`` at the start (1 is the mean).
+        follow_random_walk: [1/sqrt(s)] drift of ``kappa`` (the desk holds the sheet more in
+            some places than in others).
         initial_position_std_m, initial_angle_std_rad: uncertainty of the starting poses.
     """
 
@@ -106,6 +115,9 @@ class EstimatorOptions:
     gate_chi2: float = 16.27
     reacquire_after: int = 5
     history_s: float = 1.0
+    estimate_sheet_follow: bool = True
+    follow_prior_std: float = 0.05
+    follow_random_walk: float = 0.01
     initial_position_std_m: float = 0.01
     initial_angle_std_rad: float = 0.05
 
@@ -121,6 +133,8 @@ class EstimatorOptions:
             "offset_random_walk",
             "turn_prior_std",
             "turn_random_walk",
+            "follow_prior_std",
+            "follow_random_walk",
         ):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
@@ -196,6 +210,14 @@ def turn_efficiency(x: FloatArray) -> tuple[float, float]:
     return (1.0, 1.0)
 
 
+def sheet_follow(x: FloatArray) -> float:
+    """The state's sheet follow factor, clipped to a sane range (1 without)."""
+    if x.shape[0] >= N_WITH_SERVO:
+        lo, hi = _FOLLOW_RANGE
+        return min(max(float(x[FOLLOW]), lo), hi)
+    return 1.0
+
+
 def predict_poses(
     robot: Robot, x: FloatArray, u: FloatArray, dt: float, offset: FloatArray | None = None
 ) -> FloatArray:
@@ -221,6 +243,11 @@ def predict_poses(
     T1 = pm.compose(T, pm.exp(xi_t[0] * dt, xi_t[1] * dt, xi_t[2] * dt))
     S1 = pm.compose(S, pm.exp(xi_s[0] * dt, xi_s[1] * dt, xi_s[2] * dt))
     P1 = pm.compose(T1, pm.inverse(S1))
+    kappa = sheet_follow(x)
+    if kappa != 1.0:
+        # The sheet makes kappa of its kinematic motion; the robot's pose on it follows.
+        d = pm.log(pm.compose(pm.inverse(P), P1))
+        P1 = pm.compose(P, pm.exp(kappa * d[0], kappa * d[1], kappa * d[2]))
     out = x.copy()
     out[0:3] = T1
     out[3:6] = P1
@@ -241,7 +268,7 @@ def _jacobians(
     n = x.shape[0]
     F = np.eye(n)
     h = 1e-7
-    for j in range(6) if n < N_WITH_SERVO else (0, 1, 2, 3, 4, 5, 14, 15):
+    for j in range(6) if n < N_WITH_SERVO else (0, 1, 2, 3, 4, 5, 14, 15, FOLLOW):
         xp = x.copy()
         xp[j] += h
         F[:6, j] = (predict_poses(robot, xp, u, dt, offset)[:6] - f0[:6]) / h
@@ -278,6 +305,7 @@ class PoseEstimator:
         if n == N_WITH_SERVO:
             x[GAINS] = 1.0
             x[TURN] = 1.0
+            x[FOLLOW] = 1.0
         self.x = x
         self.P = self._initial_cov()
         self.time = float(time)
@@ -294,6 +322,7 @@ class PoseEstimator:
         if o.estimate_servo_errors:
             d += [o.gain_prior_std**2] * 4 + [o.offset_prior_std**2] * 4
             d += [o.turn_prior_std**2 if o.estimate_turn_efficiency else 0.0] * 2
+            d += [o.follow_prior_std**2 if o.estimate_sheet_follow else 0.0]
         return np.diag(d)
 
     # ------------------------------------------------------------------------------------
@@ -314,6 +343,11 @@ class PoseEstimator:
     def offsets(self) -> FloatArray:
         """(4,) [rad/s] the estimated wheel speed offsets (zeros when not estimated)."""
         return self.x[OFFSETS].copy() if self.x.shape[0] >= N_WITH_SERVO else np.zeros(4)
+
+    @property
+    def follow(self) -> float:
+        """The estimated sheet follow factor (1 when it is not estimated)."""
+        return sheet_follow(self.x)
 
     @property
     def turn(self) -> tuple[float, float]:
@@ -370,6 +404,8 @@ class PoseEstimator:
             Q[np.arange(10, 14), np.arange(10, 14)] += o.offset_random_walk**2 * dt
             if o.estimate_turn_efficiency:
                 Q[np.arange(14, 16), np.arange(14, 16)] += o.turn_random_walk**2 * dt
+            if o.estimate_sheet_follow:
+                Q[FOLLOW, FOLLOW] += o.follow_random_walk**2 * dt
         P1 = F @ P @ F.T + Q
         return x1, 0.5 * (P1 + P1.T)
 
@@ -495,5 +531,6 @@ class PoseEstimator:
             "gains": [float(v) for v in self.gains],
             "offsets": [float(v) for v in self.offsets],
             "turn_efficiency": list(self.turn),
+            "sheet_follow": sheet_follow(self.x),
             "std": [float(math.sqrt(max(v, 0.0))) for v in np.diag(self.P)],
         }

@@ -54,6 +54,11 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.identification import (
+    IdentificationOptions,
+    ServoDynamics,
+    ServoIdentifier,
+)
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
     RunEvent,
@@ -157,6 +162,9 @@ class ExecutorOptions:
             the next one plans from scratch: a carry that skidded once skids again when the
             robot is brought back onto it.
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
+        identify_servos: fit the servos' lag and dead band online from the camera
+            (:mod:`~mobipulator.control.identification`) and predict and command through them.
+        identification: the fit's options.
         tracking: the feedback gains.
         estimator: the estimator's options.
         planner: options of the search planner (its ``SearchOptions`` fields); by default
@@ -199,6 +207,8 @@ class ExecutorOptions:
     warm_start: bool = False
     max_rejoins_in_a_row: int = 1
     max_time_s: float | None = None
+    identify_servos: bool = True
+    identification: IdentificationOptions = field(default_factory=IdentificationOptions)
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
@@ -488,6 +498,9 @@ class _ClosedLoop:
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
         self.rec = _Recorder()
+        # The servos' lag and dead band, as the run's identification says (none until then).
+        self.servo = ServoDynamics()
+        self.ident = ServoIdentifier(self.robot, options.identification)
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -522,8 +535,9 @@ class _ClosedLoop:
         h = 1e-6
         xs = [x[:6] + h * e for e in np.eye(6)]
         xi = x
+        wt = self.servo.target(w)  # through the identified dead band (the lag left out)
         for _ in range(n):
-            xi = predict_mean(self.robot, xi, w, duration / n)
+            xi = predict_mean(self.robot, xi, wt, duration / n)
             xs.append(xi[:6])
         X = np.vstack([x[None, :6], np.stack(xs)])
         T = X[:, 0:3]
@@ -552,13 +566,18 @@ class _ClosedLoop:
             raise _Stop(f"the world-time limit of {self.deadline - self.t_begin:.1f} s was reached")
         w = np.asarray(w, dtype=float)
         self.rec.sample(self.physics.time, self.physics.state, self.est.x, self.est.P, w)
+        t = self.physics.time
         self.physics.step(w, self.dt)
-        self.est.predict(w, self.dt)
+        self.est.predict(self.servo.advance(w, self.dt), self.dt)
         # The estimator's clock follows the world's (they may differ by rounding).
         self.est.time = self.physics.time
+        if self.o.identify_servos:
+            self.ident.command(t, w, self.dt)
         for m in self.sensor.poll():
             out = self.est.fuse(m)
             self.rec.measurement(m, out)
+            if "robot" in out.accepted and m.robot is not None:
+                self.ident.frame(m.time, m.robot)
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -568,6 +587,33 @@ class _ClosedLoop:
             if out.dropped:
                 self.rec.event(m.time, "frame-dropped", out.dropped)
         self.watch_camera()
+        if self.o.identify_servos:
+            self.identify()
+
+    def identify(self) -> None:
+        """Take the servos' newest lag and dead band from the online fit."""
+        before = self.ident.result
+        fit = self.ident.maybe_fit(self.physics.time)
+        if fit is None or fit is before:
+            return
+        changed = (fit.lag_s, fit.dead_band) != (self.servo.lag_s, self.servo.dead_band)
+        self.servo.lag_s, self.servo.dead_band = fit.lag_s, fit.dead_band
+        if changed:
+            self.rec.event(
+                self.physics.time,
+                "identified",
+                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {fit.dead_band:.2f} rad/s",
+                lag_s=fit.lag_s,
+                dead_band=fit.dead_band,
+                residual_rad=fit.residual,
+                plain_residual_rad=fit.plain_residual,
+                intervals=fit.intervals,
+            )
+
+    def invert(self, u: FloatArray) -> FloatArray:
+        """The command that turns the wheels at ``u``: through the estimated gains, offsets
+        and turn efficiencies, then the identified dead band."""
+        return self.servo.compensate(self.est.command_for(u))
 
     def watch_camera(self) -> None:
         now = self.physics.time
@@ -594,7 +640,7 @@ class _ClosedLoop:
 
     def command(self, u: FloatArray) -> FloatArray:
         """The command that turns the wheels at ``u`` under the estimated servo errors."""
-        return limit_speeds(self.est.command_for(u), self.robot.max_wheel_speed)
+        return limit_speeds(self.invert(u), self.robot.max_wheel_speed)
 
     def stand_still(self, duration: float) -> None:
         """Hold the estimated pose for ``duration`` [s]: the servos' offsets make a wheel
@@ -763,7 +809,7 @@ class _ClosedLoop:
                 return why
             ref_state, w_ff = ref.at(tau + self.dt)  # where the plan is after the step
             u = tracking_wheel_speeds(self.robot, self.est.state, ref_state, w_ff, self.o.tracking)
-            raw = self.est.command_for(u)
+            raw = self.invert(u)
             peak = float(np.abs(raw).max())
             scale = min(1.0, limit / peak) if peak > 0 else 1.0
             w = raw * scale
@@ -833,8 +879,9 @@ class _ClosedLoop:
             if float(ahead[:4].min()) < room:
                 return False
             n = max(1, round(duration / self.dt))
+            wt = self.servo.target(w)
             for _ in range(n):
-                x = predict_mean(self.robot, x, w, duration / n)
+                x = predict_mean(self.robot, x, wt, duration / n)
         return True
 
     def hand_candidates(self, delta: FloatArray) -> list[list[FloatArray]]:

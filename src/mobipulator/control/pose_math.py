@@ -38,6 +38,21 @@ def exp(vx: float, vy: float, th: float) -> Pose:
     return (a * vx - b * vy, b * vx + a * vy, th)
 
 
+def log(p: Pose) -> Pose:
+    """The body twist ``(vx, vy, th)`` whose :func:`exp` is ``p`` (``th`` wrapped)."""
+    x, y, th = p[0], p[1], wrap(p[2])
+    if abs(th) < 1e-6:
+        t2 = th * th
+        a = 1.0 - t2 / 6.0
+        b = th / 2.0 - th * t2 / 24.0
+    else:
+        a = math.sin(th) / th
+        h = math.sin(0.5 * th)
+        b = 2.0 * h * h / th
+    det = a * a + b * b  # exp's matrix [[a, -b], [b, a]]
+    return ((a * x + b * y) / det, (-b * x + a * y) / det, th)
+
+
 def step(
     a: float, b: float, c: float, T: Pose, S: Pose, w: tuple[float, ...], t: float
 ) -> tuple[Pose, Pose]:

@@ -1,0 +1,265 @@
+"""Online identification of the servos' lag and dead band from the camera, per run.
+
+The estimator (:mod:`~mobipulator.control.estimator`) learns each wheel's speed gain ``g`` and
+offset ``o`` (a wheel commanded ``w`` turns at ``g w + o``). A real servo also answers late
+(its speed follows the command with a lag) and not at all to a small command (a dead band
+around its neutral pulse); left out of the prediction, every change of command makes the
+estimate run ahead of the camera, the gate refuses the frames and the plan's tube is left.
+
+:class:`ServoDynamics` is the generic servo front the prediction and the commands go through:
+the command through a dead band ``d`` [rad/s] (``|w| <= d`` gives 0, above it ``w - d sign(w)``)
+and then a first-order lag of ``lag_s`` [s] (exactly discretised per control step). Its
+:meth:`~ServoDynamics.compensate` is the command that gives a wanted speed through the dead band.
+
+:class:`ServoIdentifier` fits ``(lag_s, d)`` from what the run did: the commands of every control
+step and the robot's poses the estimator fused. Between two fused frames ``Delta t`` apart the
+feet's unicycle (the rear-axle midpoint on the desk) moved forward by ``D`` and turned by
+``Theta``: the feet's wheels turned by ``phi_3, phi_4`` (KINEMATICS.md §2: ``D = c (phi_3 +
+phi_4) / 2``, ``Theta = c (phi_4 - phi_3) / 2b``). For each ``(lag, d)`` of a grid, the
+commands through :class:`ServoDynamics` give each wheel's turn ``Phi_i`` over the interval, and
+``phi_i = g_i Phi_i + o_i Delta t`` is a linear least-squares fit of ``(g_i, o_i)``; the pair
+with the least residual wins, when it beats the plain model (no lag, no dead band) by
+``min_improvement`` and the run has moved enough. Only the feet are used: the hands' motion on
+the sheet also carries the sheet's slip under them (the estimator's sheet-follow factor). The
+fit assumes only this generic structure (lag, dead band, gain, offset), not any world's model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from mobipulator.control import pose_math as pm
+from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.robot import Robot
+from mobipulator.se2 import FloatArray
+
+#: [s] the lags tried (0 included: no lag).
+LAG_GRID = (0.0, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12, 0.14, 0.17, 0.2)
+#: [rad/s] the dead bands tried (0 included: none).
+DEAD_BAND_GRID = (0.0, 0.04, 0.08, 0.12, 0.16, 0.2, 0.25)
+
+
+class ServoDynamics:
+    """The command through a dead band, then a first-order lag (see the module docstring).
+
+    ``speeds`` (4,) [rad/s] is the lagged command (before the gains and offsets) now."""
+
+    def __init__(self, lag_s: float = 0.0, dead_band: float = 0.0) -> None:
+        self.lag_s = float(lag_s)
+        self.dead_band = float(dead_band)
+        self.speeds = np.zeros(4)
+
+    def target(self, w: ArrayLike) -> FloatArray:
+        """(4,) the command after the dead band."""
+        arr = np.asarray(w, dtype=float)
+        return np.sign(arr) * np.maximum(np.abs(arr) - self.dead_band, 0.0)
+
+    def advance(self, w: ArrayLike, dt: float) -> FloatArray:
+        """Hold the command ``w`` (4,) for ``dt`` [s]; the mean lagged command over the step
+        (what the wheels turn at, before the gains and offsets, on average: the estimator
+        predicts with it)."""
+        tgt = self.target(w)
+        s0 = self.speeds
+        if self.lag_s <= 0 or dt <= 0:
+            self.speeds = tgt.copy() if dt > 0 else s0
+            return tgt
+        k = math.exp(-dt / self.lag_s)
+        self.speeds = tgt + (s0 - tgt) * k
+        # Mean of tgt + (s0 - tgt) exp(-t / lag) over [0, dt].
+        return np.asarray(tgt + (s0 - tgt) * self.lag_s * (1.0 - k) / dt, dtype=float)
+
+    def compensate(self, x: ArrayLike, smooth: float = 0.02) -> FloatArray:
+        """(4,) [rad/s] the command whose dead-banded value is ``x``: ``x + d sign(x)``,
+        ramped in over ``|x| < smooth`` [rad/s] (no chatter about zero)."""
+        arr = np.asarray(x, dtype=float)
+        if self.dead_band <= 0:
+            return arr
+        ramp = np.clip(np.abs(arr) / smooth, 0.0, 1.0)
+        return np.asarray(arr + self.dead_band * np.sign(arr) * ramp, dtype=float)
+
+
+@dataclass(frozen=True)
+class Identified:
+    """The servos' lag and dead band the run's data say, with how sure the fit is.
+
+    Attributes:
+        lag_s: [s].
+        dead_band: [rad/s].
+        residual: [rad] RMS residual of the wheel turns at the fit.
+        plain_residual: [rad] the same with no lag and no dead band.
+        intervals: frame intervals used.
+        time: [s] world time of the fit.
+    """
+
+    lag_s: float
+    dead_band: float
+    residual: float
+    plain_residual: float
+    intervals: int
+    time: float
+
+
+@dataclass(frozen=True)
+class IdentificationOptions:
+    """Options of :class:`ServoIdentifier` (SI units).
+
+    Attributes:
+        window_s: [s] of history fitted (the newest).
+        every_s: [s] of world time between fits.
+        min_intervals: frame intervals needed before a fit is used.
+        min_turn_rad: [rad] the feet's wheels must have turned this much in all (excitation).
+        min_improvement: the fit must beat the plain model's residual by this fraction.
+        interval_s: (shortest, longest) [s] frame interval used.
+    """
+
+    window_s: float = 20.0
+    every_s: float = 1.0
+    min_intervals: int = 12
+    min_turn_rad: float = 6.0
+    min_improvement: float = 0.1
+    interval_s: tuple[float, float] = (0.3, 0.8)
+
+    def __post_init__(self) -> None:
+        for name in ("window_s", "every_s", "min_turn_rad"):
+            v = getattr(self, name)
+            if not is_finite_number(v) or v <= 0:
+                raise InvalidValueError(f"identification.{name}", v, "a finite number > 0")
+        v = self.min_improvement
+        if not is_finite_number(v) or not (0 <= v < 1):
+            raise InvalidValueError("identification.min_improvement", v, "a number in [0, 1)")
+        n = self.min_intervals
+        if isinstance(n, bool) or not isinstance(n, int) or n < 2:
+            raise InvalidValueError("identification.min_intervals", n, "an integer >= 2")
+        lo, hi = self.interval_s
+        if not (is_finite_number(lo) and is_finite_number(hi) and 0 < lo < hi):
+            raise InvalidValueError("identification.interval_s", self.interval_s, "0 < lo < hi")
+
+
+class ServoIdentifier:
+    """Fits the servos' lag and dead band from commands and fused robot poses."""
+
+    def __init__(self, robot: Robot, options: IdentificationOptions | None = None) -> None:
+        self.robot = robot
+        self.o = options or IdentificationOptions()
+        self.t0: float | None = None
+        self.dt: float | None = None
+        self.commands: list[FloatArray] = []  # one per control step from t0
+        self.frames: list[tuple[float, pm.Pose]] = []  # (time, robot pose), fused
+        self.last_fit = -math.inf
+        self.result: Identified | None = None
+
+    def command(self, t: float, w: ArrayLike, dt: float) -> None:
+        """The command ``w`` (4,) held from ``t`` [s] for ``dt`` (one control step)."""
+        if self.t0 is None:
+            self.t0, self.dt = float(t), float(dt)
+        self.commands.append(np.asarray(w, dtype=float).copy())
+
+    def frame(self, t: float, robot_pose: ArrayLike) -> None:
+        """A robot pose the estimator fused, taken at ``t`` [s]."""
+        p = np.asarray(robot_pose, dtype=float)
+        self.frames.append((float(t), (float(p[0]), float(p[1]), float(p[2]))))
+
+    def maybe_fit(self, now: float) -> Identified | None:
+        """Fit again when ``every_s`` has passed; the newest accepted fit (or None)."""
+        if now - self.last_fit < self.o.every_s:
+            return self.result
+        self.last_fit = now
+        fit = self.fit(now)
+        if fit is not None:
+            self.result = fit
+        return self.result
+
+    def _intervals(self, now: float) -> tuple[Any, FloatArray, FloatArray]:
+        """(K, 2) step indices [start, end), (K, 2) measured turns of wheels 3, 4 [rad]."""
+        assert self.t0 is not None and self.dt is not None
+        a, b, c = self.robot.a, self.robot.b, self.robot.c
+        lo, hi = self.o.interval_s
+        frames = [f for f in self.frames if f[0] >= now - self.o.window_s and f[0] >= self.t0]
+        spans, turns, lengths = [], [], []
+        i = 0
+        n_steps = len(self.commands)
+        while i < len(frames) - 1:
+            t_a, T_a = frames[i]
+            j = i + 1
+            while j < len(frames) and frames[j][0] - t_a < lo:
+                j += 1
+            if j >= len(frames):
+                break
+            t_b, T_b = frames[j]
+            if t_b - t_a <= hi:
+                ka = round((t_a - self.t0) / self.dt)
+                kb = round((t_b - self.t0) / self.dt)
+                if 0 <= ka < kb <= n_steps:
+                    Q_a = pm.compose(T_a, (-a, 0.0, 0.0))
+                    Q_b = pm.compose(T_b, (-a, 0.0, 0.0))
+                    rel = pm.compose(pm.inverse(Q_a), Q_b)
+                    th = pm.wrap(rel[2])
+                    # The forward distance of the arc that joins them (the feet's unicycle).
+                    chord = math.hypot(rel[0], rel[1])
+                    arc = chord if abs(th) < 1e-6 else chord * (0.5 * th) / math.sin(0.5 * th)
+                    dist = math.copysign(arc, rel[0])
+                    s_sum = 2 * dist / c  # phi3 + phi4
+                    s_diff = 2 * b * th / c  # phi4 - phi3
+                    spans.append((ka, kb))
+                    turns.append((0.5 * (s_sum - s_diff), 0.5 * (s_sum + s_diff)))
+                    lengths.append((kb - ka) * self.dt)
+            i = j
+        return (
+            np.array(spans, dtype=int).reshape(-1, 2),
+            np.array(turns, dtype=float).reshape(-1, 2),
+            np.array(lengths, dtype=float),
+        )
+
+    def fit(self, now: float) -> Identified | None:
+        """The best (lag, dead band) of the grid over the window, or None when the data do not
+        say (too few intervals, too little motion, or no better than the plain model)."""
+        if self.t0 is None or self.dt is None or len(self.commands) < 2:
+            return None
+        spans, turns, lengths = self._intervals(now)
+        if len(spans) < self.o.min_intervals:
+            return None
+        W = np.stack(self.commands)[:, 2:4]  # the feet's commands
+        first = int(spans[:, 0].min())
+        # Start the servo filter a second before the first interval (its state settles).
+        k0 = max(0, first - round(1.0 / self.dt))
+        W = W[k0:]
+        spans = spans - k0
+        if float(np.abs(turns).sum()) < self.o.min_turn_rad:
+            return None
+        dt = self.dt
+        lags = np.array(LAG_GRID)
+        bands = np.array(DEAD_BAND_GRID)
+        L, B = np.meshgrid(lags, bands, indexing="ij")
+        L, B = L.ravel(), B.ravel()
+        k = np.where(L > 0, np.exp(-dt / np.maximum(L, 1e-12)), 0.0)
+        mean_k = np.where(L > 0, L * (1 - k) / dt, 0.0)
+        n = W.shape[0]
+        tgt = np.sign(W)[None] * np.maximum(np.abs(W)[None] - B[:, None, None], 0.0)  # (G, n, 2)
+        s = np.zeros((len(L), 2))
+        mean = np.empty_like(tgt)
+        for i in range(n):
+            t_i = tgt[:, i]
+            mean[:, i] = t_i + (s - t_i) * mean_k[:, None]
+            s = t_i + (s - t_i) * k[:, None]
+        cum = np.concatenate([np.zeros((len(L), 1, 2)), np.cumsum(mean * dt, axis=1)], axis=1)
+        Phi = cum[:, spans[:, 1]] - cum[:, spans[:, 0]]  # (G, K, 2)
+        res = np.empty(len(L))
+        for g in range(len(L)):
+            total = 0.0
+            for wheel in range(2):
+                A = np.column_stack([Phi[g, :, wheel], lengths])
+                y = turns[:, wheel]
+                coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+                r = y - A @ coef
+                total += float(r @ r)
+            res[g] = math.sqrt(total / (2 * len(spans)))
+        best = int(np.argmin(res))
+        plain = float(res[0])  # lag 0, dead band 0 is the grid's first point
+        if res[best] > (1 - self.o.min_improvement) * plain:
+            return None
+        return Identified(float(L[best]), float(B[best]), float(res[best]), plain, len(spans), now)
