@@ -63,6 +63,8 @@ def today_options() -> ExecutorOptions:
 #: The options that turn the newer measures off (filled in as they land).
 _TODAY: dict[str, Any] = {
     "identify_servos": False,
+    "gate_frames": False,
+    "honest_finish": False,
     "estimator": EstimatorOptions(estimate_sheet_follow=False),
 }
 

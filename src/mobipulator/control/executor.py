@@ -54,6 +54,7 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.gating import FrameGate, GateOptions
 from mobipulator.control.identification import (
     IdentificationOptions,
     ServoDynamics,
@@ -165,6 +166,17 @@ class ExecutorOptions:
         identify_servos: fit the servos' lag and dead band online from the camera
             (:mod:`~mobipulator.control.identification`) and predict and command through them.
         identification: the fit's options.
+        gate_frames: hold back a pose that jumps for one frame and drop it when the next
+            frame says it was an outlier; report a run of them as a camera fault
+            (:mod:`~mobipulator.control.gating`).
+        gate: the frame gate's options.
+        honest_finish: claim arrival only when the estimated sheet AND the median of the
+            sheet poses the camera took since the robot stood still are within the
+            scenario's tolerance by ``finish_sigmas`` standard deviations of the estimate (the
+            poses' capture times cover the camera's latency), from at least
+            ``finish_frames`` such poses; otherwise stand still for more frames, up to
+            ``finish_waits`` times, and end saying that arrival is not confirmed.
+        finish_sigmas, finish_frames, finish_waits: see ``honest_finish``.
         tracking: the feedback gains.
         estimator: the estimator's options.
         planner: options of the search planner (its ``SearchOptions`` fields); by default
@@ -209,6 +221,12 @@ class ExecutorOptions:
     max_time_s: float | None = None
     identify_servos: bool = True
     identification: IdentificationOptions = field(default_factory=IdentificationOptions)
+    gate_frames: bool = True
+    gate: GateOptions = field(default_factory=GateOptions)
+    honest_finish: bool = True
+    finish_sigmas: float = 3.0
+    finish_frames: int = 3
+    finish_waits: int = 3
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
@@ -243,6 +261,7 @@ class ExecutorOptions:
             "settle_s",
             "skid_std_fraction",
             "replan_progress_m",
+            "finish_sigmas",
         ):
             v = getattr(self, name)
             if not is_finite_number(v) or v < 0:
@@ -250,7 +269,14 @@ class ExecutorOptions:
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row"):
+        for name in (
+            "max_replans",
+            "max_corrections",
+            "max_total_replans",
+            "max_rejoins_in_a_row",
+            "finish_frames",
+            "finish_waits",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise InvalidValueError(name, v, "an integer >= 0")
@@ -501,6 +527,7 @@ class _ClosedLoop:
         # The servos' lag and dead band, as the run's identification says (none until then).
         self.servo = ServoDynamics()
         self.ident = ServoIdentifier(self.robot, options.identification)
+        self.gate = FrameGate(options.gate) if options.gate_frames else None
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -513,6 +540,10 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        # The sheet poses fused whose frames were taken since the robot last stood still.
+        self.still_since = math.inf
+        self.still_sheet: list[FloatArray] = []
+        self.arrival = "none"  # "confirmed", "unconfirmed" (RunResult.arrival)
         self.ref: PlanReference | None = None  # the plan being followed, and how far
         self.tau = 0.0
         self.rejoins_in_a_row = 0
@@ -573,11 +604,13 @@ class _ClosedLoop:
         self.est.time = self.physics.time
         if self.o.identify_servos:
             self.ident.command(t, w, self.dt)
-        for m in self.sensor.poll():
+        for m in self.gated(self.sensor.poll()):
             out = self.est.fuse(m)
             self.rec.measurement(m, out)
             if "robot" in out.accepted and m.robot is not None:
                 self.ident.frame(m.time, m.robot)
+            if "sheet" in out.accepted and m.sheet is not None and m.time >= self.still_since:
+                self.still_sheet.append(np.asarray(m.sheet, dtype=float))
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -589,6 +622,31 @@ class _ClosedLoop:
         self.watch_camera()
         if self.o.identify_servos:
             self.identify()
+
+    def gated(self, frames: list[Measurement]) -> list[Measurement]:
+        """The frames through the frame gate (when on), its outliers and faults reported."""
+        if self.gate is None:
+            return frames
+        ready: list[Measurement] = []
+        # How fast a pose can have moved: the peak commanded wheel speed of the last second
+        # (times 1.5 for the servos' errors, plus 1 cm/s of offsets and slip).
+        recent = self.rec.commands[-round(1.0 / self.dt) :]
+        peak = max((float(np.abs(w).max()) for w in recent), default=self.robot.max_wheel_speed)
+        speed = 1.5 * peak * self.robot.c + 0.01
+        rate = speed / self.robot.b
+        for m in frames:
+            g = self.gate.push(m, speed, rate)
+            for t, part in g.outliers:
+                self.rec.event(t, "jump", f"the camera's {part} pose jumped for one frame: dropped")
+            for t, part in g.faults:
+                self.rec.event(
+                    t,
+                    "camera-fault",
+                    f"the camera's {part} poses jumped {self.o.gate.fault_after} frames in a row "
+                    "and disagree with each other: not used until they agree again",
+                )
+            ready.extend(g.ready)
+        return ready
 
     def identify(self) -> None:
         """Take the servos' newest lag and dead band from the online fit."""
@@ -991,6 +1049,33 @@ class _ClosedLoop:
         if why is not None:
             self.rec.event(self.physics.time, "correction-cut", why)
 
+    def sure_of_arrival(self) -> tuple[bool, str]:
+        """Whether the sheet is within the scenario's tolerance by a margin that covers the
+        estimate's uncertainty, on the estimate and on the median of the camera's poses since
+        the robot stood still; and why not."""
+        o = self.o
+        n = len(self.still_sheet)
+        if n < o.finish_frames:
+            return False, f"{n} sheet poses seen standing still (needs {o.finish_frames})"
+        tp, ta = self.sc.tolerance
+        goal = np.asarray(self.sc.sheet_goal, dtype=float)
+        poses = np.stack(self.still_sheet)
+        d = poses - goal
+        d[:, 2] = se2.wrap_angle(d[:, 2])
+        med = np.median(d, axis=0)
+        mp, ma = float(np.hypot(med[0], med[1])), abs(float(med[2]))
+        _, ep, ea = self.estimated_error()
+        k = o.finish_sigmas
+        sp, sa = self.est.position_std(SHEET), self.est.angle_std(SHEET)
+        need_p, need_a = max(ep, mp) + k * sp, max(ea, ma) + k * sa
+        if need_p <= tp and need_a <= ta:
+            return True, ""
+        return False, (
+            f"the estimate or the camera's median ({max(ep, mp) * 1000:.2f} mm, "
+            f"{math.degrees(max(ea, ma)):.2f} deg) plus {k:g} sigma ({sp * 1000:.2f} mm, "
+            f"{math.degrees(sa):.2f} deg) is not within the tolerance"
+        )
+
     def correct(self) -> str | None:
         """The fine corrective phase; the reason to replan, or None when it is over."""
         tol_p, tol_a = _tolerance(self.sc, self.o)
@@ -998,7 +1083,12 @@ class _ClosedLoop:
         asked: tuple[FloatArray, FloatArray] | None = None  # last four-wheel move: before, asked
         gain = 1.0
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
+        waits = 0
+        wait = False
         while True:
+            if not wait:
+                self.still_since, self.still_sheet = self.physics.time, []
+            wait = False
             self.stand_still(self.o.settle_s)
             while self.lost_reported:
                 # No pose fused lately: the estimate cannot judge the end; wait for the camera
@@ -1025,7 +1115,24 @@ class _ClosedLoop:
                 # miss there is the servos' or the camera's, and the feedback takes it.
                 self.hands_slip = True
                 self.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
+            if ep <= tol_p and ea <= tol_a and self.o.honest_finish:
+                sure, why = self.sure_of_arrival()
+                if not sure and waits < self.o.finish_waits:
+                    waits += 1
+                    wait = True  # stand still for more frames, keeping those seen
+                    continue
+                if not sure:
+                    self.arrival = "unconfirmed"
+                    self.rec.event(
+                        now,
+                        "unconfirmed",
+                        f"arrival not confirmed: {why}",
+                        position_m=ep,
+                        angle_rad=ea,
+                    )
+                    return None
             if ep <= tol_p and ea <= tol_a:
+                self.arrival = "confirmed"
                 self.rec.event(
                     now,
                     "done",
@@ -1160,6 +1267,8 @@ class _ClosedLoop:
         summary = (
             f"the sheet ends {err[0] * 1000:.2f} mm, {math.degrees(err[1]):.2f} deg from its goal"
         )
+        if stopped is None and self.arrival == "unconfirmed":
+            reason = f"{reason}, arrival not confirmed by the estimate"
         text = f"{stopped}; {summary}" if stopped else f"{reason}; {summary}"
         return RunResult(
             status=status,
@@ -1177,6 +1286,8 @@ class _ClosedLoop:
             plans=tuple(self.rec.plans),
             trace=self.rec.trace(self.sensor),
             plan_starts=tuple(self.rec.plan_starts),
+            arrival=self.arrival if stopped is None else "none",
+            camera_faults=0 if self.gate is None else self.gate.faults,
         )
 
 

@@ -103,6 +103,11 @@ class RunResult:
         trace: the samples.
         plan_starts: the estimated state each plan of ``plans`` starts from (its planned path
             is the plan's kinematics from there).
+        arrival: what the executor claims: "confirmed" (it judged the sheet within the
+            tolerance by a margin covering its uncertainty), "unconfirmed" (the estimate said
+            within the aim but could not get that sure), "none" (no claim: open loop, stopped,
+            corrections spent).
+        camera_faults: runs of camera poses that jumped and disagreed with each other.
     """
 
     status: RunStatus
@@ -120,6 +125,8 @@ class RunResult:
     plans: tuple[tuple[float, Plan], ...]
     trace: RunTrace
     plan_starts: tuple[State, ...] = ()
+    arrival: str = "none"
+    camera_faults: int = 0
 
     @property
     def reached(self) -> bool:
@@ -143,6 +150,8 @@ class RunResult:
             "corrections": self.corrections,
             "time_s": self.time_s,
             "planning_time_s": self.planning_time_s,
+            "arrival": self.arrival,
+            "camera_faults": self.camera_faults,
             "events": [e.to_dict() for e in self.events],
         }
 
