@@ -369,3 +369,32 @@ def make(
     d = draw_world(seed, kind)
     world = UnknownWorld(robot, start, d)
     return world, UnknownCamera(world, d.camera, seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the drawn laws of a few seeds (what a benchmark run of them meets)."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="The unknown worlds drawn from seeds.")
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--kind", choices=SETS, default="nominal")
+    args = ap.parse_args(argv)
+    print(
+        "| seed | servo law | lag [ms] | dead band [rad/s] | max gain error | max offset "
+        "[rad/s] | sheet law | hold | camera late [s] | dropout |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for seed in args.seeds:
+        d = draw_world(seed, args.kind)
+        s, sh, c = d.servo, d.sheet, d.camera
+        print(
+            f"| {seed} | {s.law} | {s.lag_s * 1000:.0f} | {float(s.dead_band.max()):.2f} | "
+            f"{float(np.abs(s.gain - 1).max()):.2f} | {float(np.abs(s.offset).max()):.2f} | "
+            f"{sh.law} | {sh.hold:.3f} (x{1 + sh.spread:.1f}) | {c.latency_s:.2f} | "
+            f"{c.dropout:.2f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

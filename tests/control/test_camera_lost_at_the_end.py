@@ -19,7 +19,9 @@ def test_no_corrective_move_and_no_done_without_the_camera() -> None:
     world = mismatched_world(sc, GAIN, OFFSET)
     blind = SimulatedCamera(world, sc.sensing, blackout=(end - 0.3, 1e9))
     r = run_closed_loop(sc, world, blind)
-    assert r.status is RunStatus.FAILED
+    # Stopped for the camera (the status is judged on the true sheet, which may be within the
+    # tolerance already), and no arrival claimed.
+    assert r.status is not RunStatus.APPROXIMATE and r.arrival == "none"
     assert "camera stopped delivering frames" in r.reason
     late = [e.kind for e in r.events if e.time > end]
     assert "done" not in late and "correction" not in late
