@@ -177,6 +177,10 @@ class ExecutorOptions:
             ``finish_frames`` such poses; otherwise stand still for more frames, up to
             ``finish_waits`` times, and end saying that arrival is not confirmed.
         finish_sigmas, finish_frames, finish_waits: see ``honest_finish``.
+        retreat: a run that gives up (its replans spent, no plan found) with the estimated
+            sheet farther from its goal than at the start (position plus 0.1 m per radian)
+            plans once back to where the sheet started and follows that plan, so that giving
+            up never leaves the sheet worse off than it was.
         tracking: the feedback gains.
         estimator: the estimator's options.
         planner: options of the search planner (its ``SearchOptions`` fields); by default
@@ -227,6 +231,7 @@ class ExecutorOptions:
     finish_sigmas: float = 3.0
     finish_frames: int = 3
     finish_waits: int = 3
+    retreat: bool = True
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
@@ -544,6 +549,9 @@ class _ClosedLoop:
         self.still_since = math.inf
         self.still_sheet: list[FloatArray] = []
         self.arrival = "none"  # "confirmed", "unconfirmed" (RunResult.arrival)
+        self.start_sheet: FloatArray | None = None  # the estimated sheet after the first settle
+        self.start_distance = math.inf
+        self.can_retreat = False  # the stop is the planner's (the estimate is still good)
         self.ref: PlanReference | None = None  # the plan being followed, and how far
         self.tau = 0.0
         self.rejoins_in_a_row = 0
@@ -803,6 +811,7 @@ class _ClosedLoop:
         distance = ep + 0.1 * ea
         progress = self.replan_distance - distance >= self.o.replan_progress_m
         if self.replans >= self.o.max_total_replans:
+            self.can_retreat = True
             raise _Stop(
                 f"{why}, and the {self.o.max_total_replans} replans allowed in all are spent"
             )
@@ -810,6 +819,7 @@ class _ClosedLoop:
             self.replan_distance = distance
         else:
             if self.counted_replans >= self.o.max_replans:
+                self.can_retreat = True
                 raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
             self.counted_replans += 1
             self.replan_distance = min(self.replan_distance, distance)
@@ -1209,6 +1219,8 @@ class _ClosedLoop:
                 )
             _, ep0, ea0 = self.estimated_error()
             self.replan_distance = ep0 + 0.1 * ea0
+            self.start_distance = self.replan_distance
+            self.start_sheet = self.est.x[SHEET].copy()
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
@@ -1244,14 +1256,57 @@ class _ClosedLoop:
                         break
                 new = self.replan(why)
                 if new is None:
+                    self.can_retreat = True
                     raise _Stop(f"{why}; the planner found no plan from the estimate")
                 ref = new
         except _Stop as exc:
             stopped = str(exc)
             self.rec.event(self.physics.time, "stop", stopped)
+            if self.o.retreat and self.can_retreat:
+                try:
+                    self.retreat_to_start()
+                except _Stop as again:
+                    self.rec.event(self.physics.time, "stop", f"retreat: {again}")
         # Every exit path leaves the wheels still.
         self.physics.step(np.zeros(4), 0.0)
         return self.result(stopped, reason)
+
+    def retreat_to_start(self) -> None:
+        """After giving up farther from the goal than at the start: one plan back to the
+        sheet's start, followed once (see ``ExecutorOptions.retreat``)."""
+        _, ep, ea = self.estimated_error()
+        if self.start_sheet is None or ep + 0.1 * ea <= self.start_distance:
+            return
+        # Back to the start, moved towards the goal by twice the tolerance the plan may miss
+        # by (at most half the way): the sheet ends no farther from the goal than it started.
+        goal = np.asarray(self.sc.sheet_goal, dtype=float)
+        d = goal - self.start_sheet
+        d[2] = float(se2.wrap_angle(d[2]))
+        tp, ta = self.sc.tolerance
+        dist = float(np.hypot(d[0], d[1]))
+        k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(d[2]), 1e-9)))
+        back = replace(self.sc, sheet_goal=self.start_sheet + k * d)
+        start = self.est.state
+        plan, why, spent = _plan(back, start, self.o, self.o.plan_budget_s, self.o.plan_margin_m)
+        self.planning_time += spent
+        now = self.physics.time
+        if plan is None:
+            self.rec.event(now, "retreat-failed", f"no plan back to the start: {why}")
+            return
+        self.rec.plans.append((now, plan))
+        self.rec.plan_starts.append(start)
+        self.rec.event(
+            now,
+            "retreat",
+            "giving up farther from the goal than at the start: back to the start",
+            duration_s=plan.duration,
+            planning_time_s=spent,
+        )
+        self.deadline = max(self.deadline, now + 2.0 * plan.duration + 5.0)
+        cut = self.track(PlanReference(plan, start))
+        if cut is not None:
+            self.rec.event(self.physics.time, "retreat-cut", cut)
+        self.stand_still(self.o.settle_s)
 
     def result(self, stopped: str | None, reason: str) -> RunResult:
         final = self.physics.state

@@ -1,0 +1,54 @@
+"""A run that gives up never leaves the sheet farther from its goal than it started: it plans
+back to the start (ExecutorOptions.retreat)."""
+
+from __future__ import annotations
+
+import numpy as np
+from control_support import scenario, start_of
+from numpy.typing import ArrayLike
+
+from mobipulator.control.executor import ExecutorOptions, run_closed_loop
+from mobipulator.control.result import sheet_goal_error
+from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.physics import PhysicsWrapper
+from mobipulator.sim import KinematicPhysics
+from mobipulator.state import State
+
+
+class Bumped(PhysicsWrapper):
+    """Robot and sheet pushed together by ``push`` [m] (desk axes) at ``at`` [s]."""
+
+    def __init__(self, inner: KinematicPhysics, at: float, push: tuple[float, float]) -> None:
+        super().__init__(inner)
+        self.at, self.push, self.done = at, np.array(push), False
+
+    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
+        if not self.done and self.inner.time >= self.at:
+            self.done = True
+            s = self.inner.state
+            T = np.asarray(s.T_desk_robot, dtype=float).copy()
+            T[:2] += self.push
+            t = self.inner.time
+            self.inner.reset(State(T, s.T_sheet_robot))
+            self.inner._time = t  # type: ignore[attr-defined]  # the bump takes no time
+        return self.inner.step(wheel_speeds, dt)
+
+
+def _run(retreat: bool):  # type: ignore[no-untyped-def]
+    sc = scenario("a5-open")
+    sc = sc.with_goal(np.asarray(sc.sheet_start) + [0.03, 0.0, 0.0])  # a 3 cm push
+    world = Bumped(KinematicPhysics(sc.robot, start_of(sc)), 1.0, (-0.06, 0.02))
+    opts = ExecutorOptions(max_replans=0, max_total_replans=0, retreat=retreat)
+    r = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)
+    start = sheet_goal_error(start_of(sc), sc.sheet_goal)
+    return r, start[0] + 0.1 * start[1], r.goal_error[0] + 0.1 * r.goal_error[1]
+
+
+def test_giving_up_farther_than_the_start_goes_back_to_the_start() -> None:
+    r, start, end = _run(True)
+    kinds = [e.kind for e in r.events]
+    assert "stop" in kinds and "retreat" in kinds
+    assert end <= start
+    plain, start2, end2 = _run(False)
+    assert "retreat" not in [e.kind for e in plain.events]
+    assert end2 > start2  # without it the bumped sheet stays farther off than it started
