@@ -1,6 +1,6 @@
 """``mobipulator robot run-closed``: the closed loop on the real robot, through a real camera.
 
-The executor of ``mobipulator run`` over the robot link (mobipulator.control.robot_link): the
+The executor of ``mobipulator run`` over the robot link (mobipulator.hardware.robot_link): the
 camera (``--device``, tracked with ``--layout``) gives the start and every measurement, the
 servo calibration turns the executor's wheel speeds into pulse widths, sent one window at a time.
 
@@ -28,6 +28,14 @@ from mobipulator.cli.common import (
     number_arg,
     scenario_arg,
 )
+from mobipulator.cli.robot_common import (
+    READY_TIMEOUT,
+    add_stop_band,
+    calibration_from_args,
+    connected,
+    stop_band,
+    stop_pulses,
+)
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
@@ -37,8 +45,8 @@ def open_camera(args: argparse.Namespace, scenario: Scenario) -> tuple[Any, Call
     """The tracker on ``--device`` in its thread, feeding a clocked sensor whose measurement
     noise is the scenario's ``[sensing]`` position and angle noise; and what closes it. (A test
     replaces this function to put the simulated camera of a virtual world in the loop.)"""
-    from mobipulator.control.robot_camera import TrackerCamera
-    from mobipulator.control.robot_link import ClockedSensor
+    from mobipulator.hardware.robot_camera import TrackerCamera
+    from mobipulator.hardware.robot_link import ClockedSensor
     from mobipulator.perception.layout import load_layout
     from mobipulator.perception.sources import open_source
     from mobipulator.perception.tracker import Tracker, TrackOptions
@@ -71,10 +79,9 @@ def _target(args: argparse.Namespace) -> tuple[Scenario, Plan | None]:
 
 
 def cmd_robot_run_closed(args: argparse.Namespace) -> int:
-    from mobipulator.cli.robot import _band, _calibration, _connected, _stops
     from mobipulator.cli.run import print_run
     from mobipulator.control.result import RunStatus
-    from mobipulator.control.robot_link import RunLog, WindowOptions, run_robot_closed_loop
+    from mobipulator.hardware.robot_link import RunLog, WindowOptions, run_robot_closed_loop
 
     # Everything is checked before the camera and the port open (opening resets an Uno).
     if args.log:
@@ -86,11 +93,11 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     if args.device < 0:
         raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
     scenario, plan = _target(args)
-    calibration = _calibration(args)
-    _stops(args, calibration)
+    calibration = calibration_from_args(args)
+    stop_pulses(args, calibration)
     try:
         window = WindowOptions(
-            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=_band(args)
+            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=stop_band(args)
         )
     except InvalidValueError as exc:
         flag = {"control_step_s": "--window-s", "watchdog_ms": "--watchdog-ms"}
@@ -104,7 +111,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     sensor, close_camera = open_camera(args, scenario)
     log = RunLog.open(args.log) if args.log else None
     try:
-        with _connected(link_args) as link:
+        with connected(link_args) as link:
             outcome = run_robot_closed_loop(
                 scenario,
                 link,
@@ -154,8 +161,6 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
 
 def register_run_closed(rs: Any) -> None:
     """Add ``run-closed`` to the ``robot`` sub-commands."""
-    from mobipulator.cli.robot import READY_TIMEOUT, _add_band
-
     rc = rs.add_parser(
         "run-closed",
         help="bring the sheet to its goal on the robot, closed loop through a camera",
@@ -237,5 +242,5 @@ def register_run_closed(rs: Any) -> None:
         "before they are read (default 0; a USB webcam: some tens of ms)",
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
-    _add_band(rc)
+    add_stop_band(rc)
     rc.set_defaults(handler=cmd_robot_run_closed)

@@ -62,6 +62,7 @@ from mobipulator.control.identification import (
 )
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
+    EventKind,
     RunEvent,
     RunResult,
     RunStatus,
@@ -76,16 +77,17 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
     sheet_twist_request,
     wheel_speeds_for_sheet_velocity,
 )
-from mobipulator.physics import Physics
-from mobipulator.planning.base import PlanningStatus
-from mobipulator.planning.search import SearchOptions, SearchPlanner
+from mobipulator.physics import Physics, physics_model
+from mobipulator.planning.base import PLANNERS, PlanningStatus, make_planner
+from mobipulator.planning.budget import SECONDS_PER_UNIT
+from mobipulator.planning.search import SearchOptions
 from mobipulator.planning.warm import PreviousPlan, warm_replan
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
@@ -99,7 +101,16 @@ class ExecutorOptions:
 
     Attributes:
         control_step_s: [s] one control step.
-        plan_budget_s, replan_budget_s: [s] wall-clock budget of the first plan and of a replan.
+        plan_budget_s, replan_budget_s: [s] budget of the first plan and of a replan: with
+            ``budget_kind`` "work" (default) planned as that many seconds' worth of work units
+            (``budget_s / SECONDS_PER_UNIT``, :mod:`mobipulator.planning.budget`), so a seeded
+            run gives the same plans, hence the same result, at any load; with "time" as
+            wall-clock seconds.
+        budget_kind: "work" or "time", see above.
+        wall_cap_s: [s] with work budgets, the wall-clock safety cap of each plan (at least
+            its budget).
+        planner_name: the registered planner (:data:`~mobipulator.planning.base.PLANNERS`)
+            the first plan and the cold replans use.
         max_replans: replans allowed before the run stops, not counting those after which
             the sheet had come ``replan_progress_m`` closer to its goal (position plus 0.1 m
             per radian) than at the plan before.
@@ -183,8 +194,8 @@ class ExecutorOptions:
             up never leaves the sheet worse off than it was.
         tracking: the feedback gains.
         estimator: the estimator's options.
-        planner: options of the search planner (its ``SearchOptions`` fields); by default
-            carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
+        planner: options of the planner (the search planner's ``SearchOptions`` fields); by
+            default carry arcs of 0.25 m radius (:data:`DEFAULT_PLANNER_OPTIONS`).
     """
 
     control_step_s: float = 0.02
@@ -235,12 +246,19 @@ class ExecutorOptions:
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
+    budget_kind: str = "work"
+    wall_cap_s: float = 120.0
+    planner_name: str = "search"
 
     def __post_init__(self) -> None:
+        if self.budget_kind not in BUDGET_KINDS:
+            raise InvalidValueError("budget_kind", self.budget_kind, " or ".join(BUDGET_KINDS))
+        PLANNERS.entry(self.planner_name)  # refuses an unknown planner, naming the choices
         positive = (
             "control_step_s",
             "plan_budget_s",
             "replan_budget_s",
+            "wall_cap_s",
             "tube_position_m",
             "tube_angle_rad",
             "uncertainty_bound_m",
@@ -256,35 +274,31 @@ class ExecutorOptions:
             "correction_room_m",
             "slip_tolerance",
         )
-        for name in positive:
-            v = getattr(self, name)
-            if not is_finite_number(v) or v <= 0:
-                raise InvalidValueError(name, v, "a finite number > 0 (SI units)")
-        for name in (
-            "plan_margin_m",
-            "safety_sigmas",
-            "settle_s",
-            "skid_std_fraction",
-            "replan_progress_m",
-            "finish_sigmas",
-        ):
-            v = getattr(self, name)
-            if not is_finite_number(v) or v < 0:
-                raise InvalidValueError(name, v, "a finite number >= 0 (SI units)")
+        check_numbers(self, positive, positive=True, note=" (SI units)")
+        check_numbers(
+            self,
+            (
+                "plan_margin_m",
+                "safety_sigmas",
+                "settle_s",
+                "skid_std_fraction",
+                "replan_progress_m",
+                "finish_sigmas",
+            ),
+            note=" (SI units)",
+        )
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        for name in (
+        counts = (
             "max_replans",
             "max_corrections",
             "max_total_replans",
             "max_rejoins_in_a_row",
             "finish_frames",
             "finish_waits",
-        ):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise InvalidValueError(name, v, "an integer >= 0")
+        )
+        check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
             raise InvalidValueError("finish_tolerance", ft, "(position_m, angle_rad) > 0")
@@ -316,6 +330,9 @@ DEFAULT_PLANNER_OPTIONS: dict[str, Any] = {"turning_radius": 0.25}
 #: the four-wheel inverse kinematics when no hand-only sequence is safe; or always four wheels.
 CORRECTION_MOVES = ("hands", "four-wheel")
 
+#: What bounds the executor's plans (ExecutorOptions.budget_kind).
+BUDGET_KINDS = ("work", "time")
+
 #: How the estimator predicts slip (ExecutorOptions.predict_slip).
 SLIP_MODELS = ("auto", "friction", "none")
 
@@ -331,16 +348,6 @@ def _timed_out(reason: str) -> bool:
 
 
 _FATE = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
-
-
-def _world_model(physics: object) -> str | None:
-    """The ``model`` a world says it is, through wrappers (their ``inner``), or None."""
-    for _ in range(8):
-        model = getattr(physics, "model", None)
-        if model is not None or not hasattr(physics, "inner"):
-            return model if isinstance(model, str) else None
-        physics = physics.inner
-    return None
 
 
 class RunStopped(Exception):
@@ -403,8 +410,8 @@ class _Recorder:
 
         self.fates.append((fate("robot", m.robot), fate("sheet", m.sheet)))
 
-    def event(self, t: float, kind: str, detail: str, **data: Any) -> None:
-        self.events.append(RunEvent(t, kind, detail, data))
+    def event(self, t: float, kind: EventKind | str, detail: str, **data: Any) -> None:
+        self.events.append(RunEvent(t, EventKind(kind), detail, data))
 
     def trace(self, sensor: object = None) -> RunTrace:
         """The samples; ``sensor``'s ``lost_frame_times`` when it has them."""
@@ -452,8 +459,18 @@ def planning_scenario(scenario: Scenario, start: State, margin: float) -> Scenar
 
 
 def planner_options(options: ExecutorOptions) -> dict[str, Any]:
-    """The search planner's options the executor plans with."""
+    """The planner's options the executor plans with (the search planner's carry speed is
+    ``speed_fraction``; another planner gets ``options.planner`` as it is)."""
+    if options.planner_name != "search":
+        return dict(options.planner)
     return {"speed_fraction": options.speed_fraction, **dict(options.planner)}
+
+
+def plan_budget(options: ExecutorOptions, budget_s: float) -> tuple[float, int | None]:
+    """(wall-clock seconds, work units or None) of a plan with budget ``budget_s`` [s]."""
+    if options.budget_kind == "time":
+        return budget_s, None
+    return max(options.wall_cap_s, budget_s), max(1, round(budget_s / SECONDS_PER_UNIT))
 
 
 def _plan(
@@ -470,14 +487,16 @@ def _plan(
     ``radius_scale`` multiplies the planner's turning radius."""
     sc = planning_scenario(scenario, start, margin)
     opts = planner_options(options)
-    if radius_scale != 1.0:
+    if radius_scale != 1.0 and options.planner_name == "search":
         base = float(opts.get("turning_radius", SearchOptions.turning_radius))
         opts["turning_radius"] = base * radius_scale
     t0 = wallclock.perf_counter()
+    wall, work = plan_budget(options, budget)
+    name = options.planner_name
     if previous is not None:
-        result = warm_replan(sc, previous, budget, opts)
+        result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
     else:
-        result = SearchPlanner(**opts).plan(sc, time_budget=budget)
+        result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
@@ -511,7 +530,7 @@ class _ClosedLoop:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         mode = options.predict_slip
         if mode == "auto":
-            told = (_world_model(physics), scenario.physics.model)
+            told = (physics_model(physics), scenario.physics.model)
             mode = "friction" if "friction" in told else "none"
         self.slip = (
             SlipPredictor(self.robot, scenario.world.sheet_size, scenario.physics)
@@ -528,6 +547,11 @@ class _ClosedLoop:
         self.est = PoseEstimator(
             self.robot, start, options.estimator, time=physics.time, slip_model=model
         )
+        # A camera that sees the sheet by its outline knows its heading only modulo a half
+        # turn: it takes the candidate nearest the estimate.
+        set_prior = getattr(sensor, "set_sheet_prior", None)
+        if callable(set_prior):
+            set_prior(lambda: self.est.x[SHEET].copy())
         self.rec = _Recorder()
         # The servos' lag and dead band, as the run's identification says (none until then).
         self.servo = ServoDynamics()
