@@ -188,6 +188,10 @@ class ExecutorOptions:
             ``finish_frames`` such poses; otherwise stand still for more frames, up to
             ``finish_waits`` times, and end saying that arrival is not confirmed.
         finish_sigmas, finish_frames, finish_waits: see ``honest_finish``.
+        recover_start: when no plan is found because the estimated start breaks a hand or
+            foot constraint by less than 2 cm (the robot slid over a sheet the desk held
+            back), one move of the hands alone first puts them back inside the sheet's edge
+            (the feet outside) by ``correction_room_m``, and the planner is asked again.
         retreat: a run that gives up (its replans spent, no plan found) with the estimated
             sheet farther from its goal than at the start (position plus 0.1 m per radian)
             plans once back to where the sheet started and follows that plan, so that giving
@@ -243,6 +247,7 @@ class ExecutorOptions:
     finish_frames: int = 3
     finish_waits: int = 3
     retreat: bool = True
+    recover_start: bool = True
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
@@ -338,6 +343,7 @@ SLIP_MODELS = ("auto", "friction", "none")
 
 _BLOCKED = "the next step would break"
 _LEFT_TUBE = "left the tube around the plan"
+_BROKEN_START = "the start breaks a constraint"
 _TIMEOUT = PlanningStatus.TIMEOUT.value
 
 
@@ -788,6 +794,13 @@ class _ClosedLoop:
         in it) is made again, cold, with that budget; the robot stands still meanwhile."""
         start = self.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
+        if plan is None and _BROKEN_START in reason and self.o.recover_start and self.recover():
+            # A small hand move put the hands back on the sheet (or the feet off it): plan
+            # from there instead of giving up.
+            start = self.est.state
+            plan, reason, spent2, scale, partial, margin = self.attempt(start, budget, previous)
+            spent += spent2
+            why = f"{why} (after a recovery move)"
         if retry_budget is not None and (plan is None or partial):
             plan2, reason2, spent2, scale2, _, margin2 = self.attempt(start, retry_budget)
             spent += spent2
@@ -826,6 +839,40 @@ class _ClosedLoop:
             radius_scale=scale,
         )
         return PlanReference(plan, start)
+
+    def recover(self) -> bool:
+        """A start that breaks a hand or foot constraint by a little (the robot slid over
+        the sheet): one move of the hands alone along the robot's axis (the feet stand still)
+        that leaves every hand and foot ``correction_room_m`` inside its side of the sheet's
+        edge, the smallest of those tried; False when none does (or nothing is broken)."""
+        now, _, _ = self.clearances(np.zeros(4), self.dt)
+        worst = float(now[:4].min())
+        if worst >= 0 or worst < -0.02 or not np.isfinite(worst):
+            return False
+        room = self.o.correction_room_m
+        for extra in (room, 2 * room):
+            for sign in (1.0, -1.0):
+                moves = [self.paced(self.hand_turns(sign * (extra - worst), 0.0))]
+                w, duration = self.command(moves[0][0]), moves[0][1]
+                x = self.est.x
+                wt = self.servo.target(w)
+                n = max(1, round(duration / self.dt))
+                for _ in range(n):
+                    x = predict_mean(self.robot, x, wt, duration / n)
+                after, _, _ = self.clearances(np.zeros(4), self.dt, start=x)
+                if float(after[:4].min()) < 0.5 * room or float(after[4:].min()) < 0:
+                    continue
+                self.rec.event(
+                    self.physics.time,
+                    "recovery",
+                    f"a hand move of {sign * (extra - worst) * 1000:.1f} mm puts the hands and "
+                    "feet back on their sides of the sheet's edge",
+                    broken_m=worst,
+                )
+                self.run_moves(moves)
+                self.stand_still(self.o.settle_s)
+                return True
+        return False
 
     def replan(self, why: str) -> PlanReference | None:
         # A replan after which the sheet came replan_progress_m closer to its goal than at the

@@ -42,6 +42,7 @@ class EventKind(enum.StrEnum):
     lag and dead band fitted anew; JUMP: a camera pose that jumped for one frame, dropped;
     CAMERA_FAULT: a run of them; UNCONFIRMED: the estimate could not get sure of arrival;
     RETREAT, RETREAT_FAILED, RETREAT_CUT: a run that gave up went back towards its start.
+    RECOVERY: a hand move that put a start breaking a hand or foot constraint right.
     """
 
     PLAN = "plan"
@@ -67,6 +68,7 @@ class EventKind(enum.StrEnum):
     RETREAT = "retreat"
     RETREAT_FAILED = "retreat-failed"
     RETREAT_CUT = "retreat-cut"
+    RECOVERY = "recovery"
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,36 @@
+"""A start that breaks a hand constraint by a little (the hands 3 mm off the sheet's edge, as
+after the robot slid over a sheet the desk held back): one hand move puts them back, and the run
+plans from there instead of giving up (ExecutorOptions.recover_start)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+from control_support import scenario, start_of
+
+from mobipulator.constraints import clearance_matrix
+from mobipulator.control.executor import ExecutorOptions, run_closed_loop
+from mobipulator.control.result import RunStatus
+from mobipulator.control.sensor import SimulatedCamera
+from mobipulator.sim import KinematicPhysics
+
+
+def _run(recover: bool):  # type: ignore[no-untyped-def]
+    sc = scenario("a5-open")
+    sc = replace(sc, sheet_start=np.asarray(sc.sheet_start) + np.array([0.025, 0.0, 0.0]))
+    st = start_of(sc)
+    c = clearance_matrix(sc.world, sc.robot, st.T_desk_robot[None], st.T_sheet_robot[None])[0]
+    assert -0.004 < float(c[:2].min()) < -0.002  # both hands 3 mm behind the sheet's edge
+    world = KinematicPhysics(sc.robot, st)
+    opts = ExecutorOptions(recover_start=recover)
+    return run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)
+
+
+def test_a_start_with_the_hands_off_the_edge_is_recovered() -> None:
+    r = _run(True)
+    kinds = [e.kind for e in r.events]
+    assert kinds.index("recovery") < kinds.index("plan")
+    assert r.status is RunStatus.EXACT and r.arrival == "confirmed"
+    plain = _run(False)
+    assert plain.status is RunStatus.FAILED and "no plan" in plain.reason
