@@ -398,12 +398,15 @@ class _Recorder:
         self.cov_sheet.append(est_P[3:5, 3:5].copy())
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def measurement(self, m: Measurement, out: FusionOutcome) -> None:
+    def measurement(
+        self, m: Measurement, out: FusionOutcome, dropped: tuple[str, ...] = ()
+    ) -> None:
+        """Record ``m`` as the camera gave it; ``dropped``: parts the frame gate refused."""
         nan3 = [math.nan] * 3
         r = nan3 if m.robot is None else [float(v) for v in m.robot]
         s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
         self.measurements.append([m.time, *r, *s])
-        gated = {name for name, _ in out.rejected}
+        gated = {name for name, _ in out.rejected} | set(dropped)
 
         def fate(name: str, pose: FloatArray | None) -> int:
             if pose is None:
@@ -642,9 +645,9 @@ class _ClosedLoop:
         self.est.time = self.physics.time
         if self.o.identify_servos:
             self.ident.command(t, w, self.dt)
-        for m in self.gated(self.sensor.poll()):
+        for m, seen, dropped in self.gated(self.sensor.poll()):
             out = self.est.fuse(m)
-            self.rec.measurement(m, out)
+            self.rec.measurement(seen, out, dropped)
             if "robot" in out.accepted and m.robot is not None:
                 self.ident.frame(m.time, m.robot)
             if "sheet" in out.accepted and m.sheet is not None and m.time >= self.still_since:
@@ -661,11 +664,14 @@ class _ClosedLoop:
         if self.o.identify_servos:
             self.identify()
 
-    def gated(self, frames: list[Measurement]) -> list[Measurement]:
-        """The frames through the frame gate (when on), its outliers and faults reported."""
+    def gated(
+        self, frames: list[Measurement]
+    ) -> list[tuple[Measurement, Measurement, tuple[str, ...]]]:
+        """The frames through the frame gate (when on), its outliers and faults reported:
+        (the measurement to fuse, the one the camera gave, the parts the gate dropped)."""
         if self.gate is None:
-            return frames
-        ready: list[Measurement] = []
+            return [(m, m, ()) for m in frames]
+        ready: list[tuple[Measurement, Measurement, tuple[str, ...]]] = []
         # How fast a pose can have moved: the peak commanded wheel speed of the last second
         # (times 1.5 for the servos' errors, plus 1 cm/s of offsets and slip).
         recent = self.rec.commands[-round(1.0 / self.dt) :]
@@ -675,7 +681,9 @@ class _ClosedLoop:
         for m in frames:
             g = self.gate.push(m, speed, rate)
             for t, part in g.outliers:
-                self.rec.event(t, "jump", f"the camera's {part} pose jumped for one frame: dropped")
+                self.rec.event(
+                    t, "outlier", f"{part} pose jumped for one frame: dropped by the frame gate"
+                )
             for t, part in g.faults:
                 self.rec.event(
                     t,
@@ -683,7 +691,13 @@ class _ClosedLoop:
                     f"the camera's {part} poses jumped {self.o.gate.fault_after} frames in a row "
                     "and disagree with each other: not used until they agree again",
                 )
-            ready.extend(g.ready)
+            for fuse, seen in zip(g.ready, g.originals, strict=True):
+                dropped = tuple(
+                    p
+                    for p in ("robot", "sheet")
+                    if getattr(fuse, p) is None and getattr(seen, p) is not None
+                )
+                ready.append((fuse, seen, dropped))
         return ready
 
     def identify(self) -> None:

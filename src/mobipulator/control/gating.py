@@ -55,11 +55,13 @@ class GateOutcome:
 
     Attributes:
         ready: measurements to fuse now, oldest first (outlier poses set to None).
+        originals: each of ``ready`` as the camera gave it (outliers and all).
         outliers: (time, part) of each pose dropped as a one-frame jump.
         faults: (time, part) where a run of jumps became a camera fault.
     """
 
     ready: tuple[Measurement, ...]
+    originals: tuple[Measurement, ...] = ()
     outliers: tuple[tuple[float, str], ...] = ()
     faults: tuple[tuple[float, str], ...] = ()
 
@@ -94,6 +96,7 @@ class FrameGate:
         self.speed = o.max_speed_m_s if speed_m_s is None else min(speed_m_s, o.max_speed_m_s)
         self.rate = o.max_rate_rad_s if rate_rad_s is None else min(rate_rad_s, o.max_rate_rad_s)
         ready: list[Measurement] = []
+        originals: list[Measurement] = []
         outliers: list[tuple[float, str]] = []
         faults: list[tuple[float, str]] = []
         held = self.held
@@ -133,6 +136,7 @@ class FrameGate:
         if held is not None:
             drop = {p: None for p in PARTS if not keep_held[p]}
             ready.append(replace(held, **drop) if drop else held)  # type: ignore[arg-type]
+            originals.append(held)
         if any(suspect_now.values()):
             # Hold the frame back until the next one says whether its suspects are outliers.
             self.held = m
@@ -141,5 +145,6 @@ class FrameGate:
             self.held = None
             self.suspect = dict.fromkeys(PARTS, False)
             ready.append(m)
+            originals.append(m)
         self.outliers += len(outliers)
-        return GateOutcome(tuple(ready), tuple(outliers), tuple(faults))
+        return GateOutcome(tuple(ready), tuple(originals), tuple(outliers), tuple(faults))

@@ -39,8 +39,9 @@ class EventKind(enum.StrEnum):
     NO_HAND_MOVE: no safe hand-only correction; HANDS_SLIPPED: a hand move missed;
     CORRECTION, CORRECTION_CUT, CORRECTIONS_SPENT: the corrective phase's moves; DONE: the
     sheet within the tolerance; STOP: the run stopped for a reason. IDENTIFIED: the servos'
-    lag and dead band fitted anew; JUMP: a camera pose that jumped for one frame, dropped;
-    CAMERA_FAULT: a run of them; UNCONFIRMED: the estimate could not get sure of arrival;
+    lag and dead band fitted anew (OUTLIER also marks a pose the frame gate dropped as a
+    one-frame jump); CAMERA_FAULT: a run of them; UNCONFIRMED: the estimate could not get
+    sure of arrival;
     RETREAT, RETREAT_FAILED, RETREAT_CUT: a run that gave up went back towards its start.
     RECOVERY: a hand move that put a start breaking a hand or foot constraint right.
     """
@@ -62,7 +63,6 @@ class EventKind(enum.StrEnum):
     DONE = "done"
     STOP = "stop"
     IDENTIFIED = "identified"
-    JUMP = "jump"
     CAMERA_FAULT = "camera-fault"
     UNCONFIRMED = "unconfirmed"
     RETREAT = "retreat"
