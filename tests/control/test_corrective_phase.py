@@ -11,6 +11,7 @@ import pytest
 from control_support import scenario
 
 from mobipulator import se2
+from mobipulator.control.estimator import EstimatorOptions
 from mobipulator.control.executor import ExecutorOptions, _ClosedLoop
 from mobipulator.control.result import sheet_goal_error
 from mobipulator.control.sensor import SimulatedCamera
@@ -64,8 +65,17 @@ OLD = ExecutorOptions(
     correction_moves="four-wheel",
     predict_slip="none",
 )
-#: The four-wheel corrective phase with the skid measures (the default before the hand moves).
-FOUR_WHEEL = ExecutorOptions(correction_moves="four-wheel", predict_slip="none")
+#: The four-wheel corrective phase with the skid measures (the default before the hand moves),
+#: without the later measures (servo identification, the sheet's follow factor, the frame gate,
+#: the honest finish: with them the four-wheel moves also reach fig7-sweep 8's goal).
+FOUR_WHEEL = ExecutorOptions(
+    correction_moves="four-wheel",
+    predict_slip="none",
+    identify_servos=False,
+    estimator=EstimatorOptions(estimate_sheet_follow=False),
+    gate_frames=False,
+    honest_finish=False,
+)
 
 
 def test_a_skidding_correction_now_reaches_the_goal() -> None:

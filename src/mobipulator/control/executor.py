@@ -553,8 +553,14 @@ class _ClosedLoop:
             def model(state: State, u: FloatArray) -> tuple[FloatArray, FloatArray]:
                 return slip.twist_offsets(state.T_sheet_robot, u)
 
+        est_options = options.estimator
+        if model is not None:
+            # The friction model's slip prediction already moves the sheet under the hands; a
+            # learnt follow factor on top takes the feet's skid for the sheet's (fig5-parallel-
+            # park seed 29 of the friction benchmark: 89 mm with it, 0.58 mm without).
+            est_options = replace(est_options, estimate_sheet_follow=False)
         self.est = PoseEstimator(
-            self.robot, start, options.estimator, time=physics.time, slip_model=model
+            self.robot, start, est_options, time=physics.time, slip_model=model
         )
         # A camera that sees the sheet by its outline knows its heading only modulo a half
         # turn: it takes the candidate nearest the estimate.
