@@ -9,6 +9,7 @@ import argparse
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from pathlib import Path
 
 from mobipulator.atomic import check_output_file
 from mobipulator.cli.common import number_arg
@@ -24,6 +25,13 @@ READY_TIMEOUT = number_arg("seconds in (0, 60]", high=60.0)
 def check_log(args: argparse.Namespace) -> None:
     """Refuse an unwritable ``--log`` before the port is opened (opening resets an Uno)."""
     if getattr(args, "log", None):
+        if Path(args.log).suffix.lower() == ".mcap":
+            raise InvalidValueError(
+                "--log",
+                args.log,
+                "a JSON-lines frame log (an MCAP log of a run: "
+                "`robot run-closed --log FILE.mcap`, docs/logs.md)",
+            )
         check_output_file(args.log, "--log")
 
 
