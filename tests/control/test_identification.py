@@ -89,3 +89,16 @@ def test_options_are_checked() -> None:
         IdentificationOptions(window_s=0.0)
     with pytest.raises(InvalidValueError, match="interval_s"):
         IdentificationOptions(interval_s=(0.5, 0.1))
+
+
+def test_a_fit_in_use_is_kept_unless_another_is_clearly_better() -> None:
+    world = _world(0.1, 0.15)
+    ident = _drive(world, 1)
+    best = ident.fit(world.time)
+    assert best is not None
+    # A neighbour of the grid in use is kept (the data cannot tell them apart by 10 %) ...
+    kept = ident.fit(world.time, (0.1, 0.12))
+    assert kept is not None and (kept.lag_s, kept.dead_band) == (0.1, 0.12)
+    # ... a pair far off is not.
+    moved = ident.fit(world.time, (0.0, 0.0))
+    assert moved is not None and (moved.lag_s, moved.dead_band) == (best.lag_s, best.dead_band)

@@ -169,7 +169,8 @@ class ServoIdentifier:
         if now - self.last_fit < self.o.every_s:
             return self.result
         self.last_fit = now
-        fit = self.fit(now)
+        r = self.result
+        fit = self.fit(now, None if r is None else (r.lag_s, r.dead_band))
         if fit is not None:
             self.result = fit
         return self.result
@@ -215,9 +216,12 @@ class ServoIdentifier:
             np.array(lengths, dtype=float),
         )
 
-    def fit(self, now: float) -> Identified | None:
+    def fit(self, now: float, current: tuple[float, float] | None = None) -> Identified | None:
         """The best (lag, dead band) of the grid over the window, or None when the data do not
-        say (too few intervals, too little motion, or no better than the plain model)."""
+        say (too few intervals, too little motion, or no better than the plain model).
+        ``current``: the pair in use, kept unless the best beats it by ``min_improvement``
+        (the fit does not flip between neighbours of the grid that the data cannot tell
+        apart, e.g. the dead band while the feet stand still)."""
         if self.t0 is None or self.dt is None or len(self.commands) < 2:
             return None
         spans, turns, lengths = self._intervals(now)
@@ -262,4 +266,8 @@ class ServoIdentifier:
         plain = float(res[0])  # lag 0, dead band 0 is the grid's first point
         if res[best] > (1 - self.o.min_improvement) * plain:
             return None
+        if current is not None:
+            here = np.flatnonzero(np.isclose(L, current[0]) & np.isclose(B, current[1]))
+            if here.size and res[best] > (1 - self.o.min_improvement) * float(res[here[0]]):
+                best = int(here[0])
         return Identified(float(L[best]), float(B[best]), float(res[best]), plain, len(spans), now)
