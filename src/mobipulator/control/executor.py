@@ -78,7 +78,13 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
+from mobipulator.errors import (
+    InvalidValueError,
+    PlanFormatError,
+    check_counts,
+    check_numbers,
+    is_finite_number,
+)
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
@@ -517,10 +523,15 @@ def _plan(
     t0 = wallclock.perf_counter()
     wall, work = plan_budget(options, budget)
     name = options.planner_name
-    if previous is not None:
-        result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
-    else:
-        result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
+    try:
+        if previous is not None:
+            result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
+        else:
+            result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
+    except PlanFormatError as exc:
+        # A planner that builds a malformed plan (a segment out of range) is a failed plan
+        # with its reason, not the end of the run: the executor stands still and decides.
+        return None, f"the planner's plan is malformed: {exc}", wallclock.perf_counter() - t0
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
