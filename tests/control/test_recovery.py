@@ -34,3 +34,23 @@ def test_a_start_with_the_hands_off_the_edge_is_recovered() -> None:
     assert r.status is RunStatus.EXACT and r.arrival == "confirmed"
     plain = _run(False)
     assert plain.status is RunStatus.FAILED and "no plan" in plain.reason
+
+
+def test_a_start_with_the_feet_off_the_desk_edge_is_recovered() -> None:
+    """Robot and sheet 6.85 cm to the left: both feet 2.5 mm off the desk's edge; a straight
+    move of the feet (carrying the sheet) puts them back, then the run reaches its goal."""
+    sc = scenario("a5-open")
+    left = np.array([0.0685, 0.0, 0.0])
+    sc = replace(
+        sc,
+        robot_start=np.asarray(sc.robot_start) - left,
+        sheet_start=np.asarray(sc.sheet_start) - left,
+    )
+    st = start_of(sc)
+    c = clearance_matrix(sc.world, sc.robot, st.T_desk_robot[None], st.T_sheet_robot[None])[0]
+    assert -0.003 < float(c[6:8].min()) < -0.002 and float(c[:4].min()) > 0
+    world = KinematicPhysics(sc.robot, st)
+    r = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing))
+    recovery = [e for e in r.events if e.kind == "recovery"]
+    assert recovery and "feet move" in recovery[0].detail
+    assert r.status is RunStatus.EXACT

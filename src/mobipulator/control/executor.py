@@ -195,10 +195,11 @@ class ExecutorOptions:
             ``finish_frames`` such poses; otherwise stand still for more frames, up to
             ``finish_waits`` times, and end saying that arrival is not confirmed.
         finish_sigmas, finish_frames, finish_waits: see ``honest_finish``.
-        recover_start: when no plan is found because the estimated start breaks a hand or
-            foot constraint by less than 2 cm (the robot slid over a sheet the desk held
-            back), one move of the hands alone first puts them back inside the sheet's edge
-            (the feet outside) by ``correction_room_m``, and the planner is asked again.
+        recover_start: when no plan is found because the estimated start breaks a hand, foot
+            or wheel-on-desk constraint by less than 2 cm (the robot slid over a sheet the
+            desk held back, a foot skidded to the desk's edge), one short straight move of the
+            hands or of the feet first puts them back (:meth:`_ClosedLoop.recover`), and the
+            planner is asked again.
         retreat: a run that gives up (its replans spent, no plan found) with the estimated
             sheet farther from its goal than at the start (position plus 0.1 m per radian)
             plans once back to where the sheet started and follows that plan, so that giving
@@ -891,37 +892,51 @@ class _ClosedLoop:
         return PlanReference(plan, start)
 
     def recover(self) -> bool:
-        """A start that breaks a hand or foot constraint by a little (the robot slid over
-        the sheet): one move of the hands alone along the robot's axis (the feet stand still)
-        that leaves every hand and foot ``correction_room_m`` inside its side of the sheet's
-        edge, the smallest of those tried; False when none does (or nothing is broken)."""
+        """A start that breaks a contact constraint or a wheel's place on the desk by a little
+        (the robot slid over the sheet, a foot skidded to the desk's edge): one short straight
+        move, of the hands alone (the feet stand still, the sheet slides under the robot) or of
+        the feet alone (the robot carries the sheet), that leaves every hand, foot and wheel
+        2 mm on its side of the edges (the hands and feet ``correction_room_m / 2`` when they
+        were the broken ones); the smallest of those tried. False when none does (or nothing
+        is broken)."""
         now, _, _ = self.clearances(np.zeros(4), self.dt)
-        worst = float(now[:4].min())
+        worst = float(now[:9].min())  # hands, feet, wheels on the desk, the sheet on the desk
         if worst >= 0 or worst < -0.02 or not np.isfinite(worst):
             return False
         room = self.o.correction_room_m
+        contact = float(now[:4].min()) < 0
+        c = self.robot.c
         for extra in (room, 2 * room):
-            for sign in (1.0, -1.0):
-                moves = [self.paced(self.hand_turns(sign * (extra - worst), 0.0))]
-                w, duration = self.command(moves[0][0]), moves[0][1]
-                x = self.est.x
-                wt = self.servo.target(w)
-                n = max(1, round(duration / self.dt))
-                for _ in range(n):
-                    x = predict_mean(self.robot, x, wt, duration / n)
-                after, _, _ = self.clearances(np.zeros(4), self.dt, start=x)
-                if float(after[:4].min()) < 0.5 * room or float(after[4:].min()) < 0:
-                    continue
-                self.rec.event(
-                    self.physics.time,
-                    "recovery",
-                    f"a hand move of {sign * (extra - worst) * 1000:.1f} mm puts the hands and "
-                    "feet back on their sides of the sheet's edge",
-                    broken_m=worst,
-                )
-                self.run_moves(moves)
-                self.stand_still(self.o.settle_s)
-                return True
+            for kind in ("hand", "feet"):
+                for sign in (1.0, -1.0):
+                    f = sign * (extra - worst)
+                    turns = (
+                        self.hand_turns(f, 0.0)
+                        if kind == "hand"
+                        else np.array([0, 0, f / c, f / c])
+                    )
+                    moves = [self.paced(turns)]
+                    w, duration = self.command(moves[0][0]), moves[0][1]
+                    x = self.est.x
+                    wt = self.servo.target(w)
+                    n = max(1, round(duration / self.dt))
+                    for _ in range(n):
+                        x = predict_mean(self.robot, x, wt, duration / n)
+                    after, _, _ = self.clearances(np.zeros(4), self.dt, start=x)
+                    if float(after[:9].min()) < 0.002 or float(after[9:].min()) < 0:
+                        continue
+                    if contact and float(after[:4].min()) < 0.5 * room:
+                        continue
+                    self.rec.event(
+                        self.physics.time,
+                        "recovery",
+                        f"a {kind} move of {f * 1000:.1f} mm puts the wheels back on their "
+                        "sides of the sheet's and the desk's edges",
+                        broken_m=worst,
+                    )
+                    self.run_moves(moves)
+                    self.stand_still(self.o.settle_s)
+                    return True
         return False
 
     def replan(self, why: str) -> PlanReference | None:
