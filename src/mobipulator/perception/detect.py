@@ -100,6 +100,7 @@ class OpenCVDetector:
         self._last_count = 0
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
+        gray = native_image(gray)
         found: list[Detection] | None = None
         if self._fast is not None and self.window_px is not None:
             found = self._run(self._fast, gray)
@@ -170,7 +171,7 @@ class AprilTagDetector:
         )
 
     def detect(self, gray: np.ndarray) -> list[Detection]:
-        found = self._detector.detect(np.ascontiguousarray(gray, dtype=np.uint8))
+        found = self._detector.detect(native_image(gray))
         return [
             Detection(
                 int(d.tag_id),
@@ -196,15 +197,39 @@ def _family(name: str) -> Family:
     return FAMILIES[name]
 
 
+def native_image(gray: np.ndarray) -> np.ndarray:
+    """``gray`` as the native detectors require it, or an InvalidValueError.
+
+    pupil-apriltags' C code reads out of bounds (SIGSEGV, no message) on an image with a side
+    of a few pixels, and both libraries want one contiguous uint8 plane: checked here, at the
+    one door to the native code, whatever the frame came from (a file, a video, a device).
+    """
+    from mobipulator.perception.io import check_image_size
+
+    img = np.asarray(gray)
+    if img.ndim != 2:
+        raise InvalidValueError("image", list(img.shape), "a grey image (height, width)")
+    check_image_size(
+        int(img.shape[1]), int(img.shape[0]), "image", f"{img.shape[1]} x {img.shape[0]}"
+    )
+    return np.ascontiguousarray(img, dtype=np.uint8)
+
+
 def to_gray(image: np.ndarray) -> np.ndarray:
-    """A uint8 grey image from a grey or BGR(A) image."""
+    """A uint8 grey image from a grey or BGR(A) image (other dtypes clipped to 0..255)."""
     img = np.asarray(image)
+    if img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] not in (1, 3, 4)):
+        raise InvalidValueError(
+            "image", list(img.shape), "a grey (height, width) or BGR(A) (height, width, 3|4) image"
+        )
+    if img.dtype != np.uint8:  # before cvtColor, which takes only 8-bit, 16-bit or float32
+        img = np.clip(np.nan_to_num(img.astype(float)), 0, 255).astype(np.uint8)
     if img.ndim == 3:
+        if img.shape[2] == 1:
+            return np.ascontiguousarray(img[..., 0])
         cv2 = _cv.cv2()
         code = cv2.COLOR_BGRA2GRAY if img.shape[2] == 4 else cv2.COLOR_BGR2GRAY
         img = cv2.cvtColor(img, code)
-    if img.dtype != np.uint8:
-        img = np.clip(img, 0, 255).astype(np.uint8)
     return img
 
 
