@@ -18,8 +18,14 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests" / "viz"))
-from viz_support import CHROMIUM_ARGS, chromium_path, require_tool  # noqa: E402
+from support import CHROMIUM_ARGS, chromium_path, skip_or_fail  # noqa: E402
+
+
+def require_tool(ok: bool, what: str) -> None:
+    """Fail when CI is set and a tool the project installs is missing; skip otherwise."""
+    if not ok:
+        skip_or_fail(f"{what} not available (make system-deps / pip install -e '.[test]')")
+
 
 __all__ = ["CHROMIUM_ARGS", "ROOT", "ConsoleServer", "chromium_path", "require_tool"]
 

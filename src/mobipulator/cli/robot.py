@@ -433,6 +433,8 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
         run_virtual_robot,
     )
 
+    if args.trace is not None:
+        check_output_file(args.trace, "--trace")
     servos = ServoModelSettings(
         gains=parse_four(args.servo_gains, "--servo-gains"),
         stops_us=parse_four(args.servo_stops, "--servo-stops"),
@@ -444,10 +446,12 @@ def cmd_robot_sim(args: argparse.Namespace) -> int:
                 ("reset", args.reset_after),
                 ("cut-link", args.cut_link_after),
                 ("brownout", args.brownout_after),
+                ("garbage", args.garbage_after),
             ]
         ),
         servos=servos,
         eeprom_path=args.eeprom,
+        trace_path=args.trace,
     )
     stop = threading.Event()
 
@@ -678,6 +682,12 @@ def register(sub: Any) -> None:
         "--brownout-after", type=_seconds, metavar="S", help="reset by a brown-out (MCUSR BORF)"
     )
     sim.add_argument(
+        "--garbage-after",
+        type=_seconds,
+        metavar="S",
+        help="line noise: 48 random bytes each way (the protocol must shrug them off)",
+    )
+    sim.add_argument(
         "--servo-gains",
         default=",".join(f"{g:g}" for g in DEFAULT_GAINS),
         metavar="G1,G2,G3,G4",
@@ -699,6 +709,13 @@ def register(sub: Any) -> None:
         type=Path,
         default=None,
         help="where to build the firmware and simulator (default ~/.cache/mobipulator/robot-sim)",
+    )
+    sim.add_argument(
+        "--trace",
+        type=Path,
+        metavar="JSONL",
+        help="write every input the board gets (bytes, resets) and every servo pin edge, with "
+        "the simulator's cycle, to this file: the inputs replay the run exactly",
     )
     sim.set_defaults(handler=cmd_robot_sim)
 

@@ -38,7 +38,12 @@ class EventKind(enum.StrEnum):
     no pose fused for a while, and fused again. SLIP_PREDICTED: the slip model refused a move;
     NO_HAND_MOVE: no safe hand-only correction; HANDS_SLIPPED: a hand move missed;
     CORRECTION, CORRECTION_CUT, CORRECTIONS_SPENT: the corrective phase's moves; DONE: the
-    sheet within the tolerance; STOP: the run stopped for a reason.
+    sheet within the tolerance; STOP: the run stopped for a reason. IDENTIFIED: the servos'
+    lag and dead band fitted anew (OUTLIER also marks a pose the frame gate dropped as a
+    one-frame jump); CAMERA_FAULT: a run of them; UNCONFIRMED: the estimate could not get
+    sure of arrival;
+    RETREAT, RETREAT_FAILED, RETREAT_CUT: a run that gave up went back towards its start.
+    RECOVERY: a hand move that put a start breaking a hand or foot constraint right.
     """
 
     PLAN = "plan"
@@ -57,6 +62,13 @@ class EventKind(enum.StrEnum):
     CORRECTIONS_SPENT = "corrections-spent"
     DONE = "done"
     STOP = "stop"
+    IDENTIFIED = "identified"
+    CAMERA_FAULT = "camera-fault"
+    UNCONFIRMED = "unconfirmed"
+    RETREAT = "retreat"
+    RETREAT_FAILED = "retreat-failed"
+    RETREAT_CUT = "retreat-cut"
+    RECOVERY = "recovery"
 
 
 @dataclass(frozen=True)
@@ -137,6 +149,11 @@ class RunResult:
         trace: the samples.
         plan_starts: the estimated state each plan of ``plans`` starts from (its planned path
             is the plan's kinematics from there).
+        arrival: what the executor claims: "confirmed" (it judged the sheet within the
+            tolerance by a margin covering its uncertainty), "unconfirmed" (the estimate said
+            within the aim but could not get that sure), "none" (no claim: open loop, stopped,
+            corrections spent).
+        camera_faults: runs of camera poses that jumped and disagreed with each other.
     """
 
     status: RunStatus
@@ -154,6 +171,8 @@ class RunResult:
     plans: tuple[tuple[float, Plan], ...]
     trace: RunTrace
     plan_starts: tuple[State, ...] = ()
+    arrival: str = "none"
+    camera_faults: int = 0
 
     @property
     def reached(self) -> bool:
@@ -177,6 +196,8 @@ class RunResult:
             "corrections": self.corrections,
             "time_s": self.time_s,
             "planning_time_s": self.planning_time_s,
+            "arrival": self.arrival,
+            "camera_faults": self.camera_faults,
             "events": [e.to_dict() for e in self.events],
         }
 
