@@ -330,9 +330,9 @@ def _write_text(path: Path, text: str, flag: str) -> None:
 
 def _write_overlay_image(path: Path, image: Any) -> None:
     """The overlay image, written atomically (a temporary file with the same suffix)."""
-    from mobipulator.perception import _cv
+    from mobipulator.perception import opencv
 
-    cv2 = _cv.cv2()
+    cv2 = opencv()
     with atomic_path(path) as tmp:
         try:
             ok = cv2.imwrite(str(tmp), image)
@@ -344,11 +344,11 @@ def _write_overlay_image(path: Path, image: Any) -> None:
 
 def _video_writer(tmp: Path, path: Path, fps: float, size: tuple[int, int]) -> Any:
     """An OpenCV video writer into ``tmp`` (the temporary file of ``path``)."""
-    from mobipulator.perception import _cv
+    from mobipulator.perception import opencv, quiet_native_stderr
 
-    cv2 = _cv.cv2()
+    cv2 = opencv()
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
-    with _cv.quiet_stderr():
+    with quiet_native_stderr():
         writer = cv2.VideoWriter(str(tmp), fourcc, fps, size)
     if not writer.isOpened():
         raise InvalidValueError("--overlay", str(path), "a writable video path")

@@ -18,10 +18,11 @@ this package never imports them; the first function that needs one does, and rai
   device frames; :mod:`.io`: image files; :mod:`._cv`: OpenCV imported on first use.
 
 :func:`opencv` is the ``cv2`` module, imported on first use (a MissingDependencyError without
-the extra).
+the extra); :func:`quiet_native_stderr` keeps what native code prints off stderr.
 """
 
 from mobipulator.perception._cv import cv2 as opencv
+from mobipulator.perception._cv import quiet_stderr as quiet_native_stderr
 from mobipulator.perception.camera import Camera, CameraPose, look_at, overhead_camera
 from mobipulator.perception.layout import (
     CameraIntrinsics,
@@ -51,6 +52,7 @@ __all__ = [
     "look_at",
     "opencv",
     "overhead_camera",
+    "quiet_native_stderr",
     "render",
     "track",
 ]

@@ -243,10 +243,10 @@ def check_fit(intr: CameraIntrinsics, rms_px: float, views: int) -> None:
 
 def _check_loadable(table: dict[str, Any], shown: str) -> None:
     """The fitted camera must be one ``load_layout`` reads back."""
-    from mobipulator.perception.layout import _Reader
+    from mobipulator.perception.layout import camera_from_dict
 
     try:
-        _Reader("calibration").camera(table)
+        camera_from_dict(table, "calibration")
     except InvalidValueError as exc:
         raise InvalidValueError(
             "images", shown, f"a fit the layout accepts ({exc.field}: {exc.accepted})"

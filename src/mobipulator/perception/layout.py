@@ -464,6 +464,12 @@ def _check_desk_spread(r: _Reader, desk: tuple[TagSpec, ...]) -> None:
         )
 
 
+def camera_from_dict(data: Mapping[str, Any], source: str | None = None) -> CameraIntrinsics | None:
+    """The ``[camera]`` table ``data`` read as :func:`layout_from_dict` reads it (None when it
+    has no ``matrix``); InvalidValueError naming the key otherwise."""
+    return _Reader(source).camera(data)
+
+
 def load_layout(path: str | Path) -> Layout:
     """Read a layout file (TOML).
 
