@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mobipulator.atomic import clear_stop
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.cli.robot_common import add_stop_band
@@ -85,8 +86,9 @@ def cmd_console(args: argparse.Namespace) -> int:
         serve(console, host=args.host, port=args.http_port, token=args.token)
     except KeyboardInterrupt:
         # uvicorn shuts down on the first Ctrl-C (the console stops what runs), then raises
-        # it again: the normal end of a server.
-        pass
+        # it again: the normal end of a server, not an interrupted command (the console
+        # writes no file that a stop could leave half-done), so exit 0, not 130.
+        clear_stop()
     finally:
         ended = console.shutdown()
         close_robot()
