@@ -346,3 +346,33 @@ def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs
 
 def _leftover(p: Path) -> bool:
     return ".tmp" in p.name or ".mobipulator-staging" in p.name
+
+
+#: Run with ``python -m`` as the test above runs the commands: the parser's imports are replaced
+#: by string-``exec``'d code (what dataclasses and namedtuple run while a module is imported)
+#: in which the SIGTERM lands.
+_STOP_IN_EXEC = """\
+import os, signal, sys
+from mobipulator import cli
+def build_parser(command=None):
+    exec("os.kill(os.getpid(), signal.SIGTERM)\\nfor _ in range(100):\\n    pass")
+    raise AssertionError("the SIGTERM was not raised inside the exec'd code")
+cli.build_parser = build_parser
+sys.exit(cli.main(["plan"]))
+"""
+
+
+def test_a_signal_in_exec_d_code_still_ends_with_status_130(tmp_path: Path) -> None:
+    # CPython marks a KeyboardInterrupt that leaves string-exec'd code as unhandled even when
+    # main catches it, and under ``python -m`` then kills itself with SIGINT (status -2).
+    (tmp_path / "stop_in_exec.py").write_text(_STOP_IN_EXEC)
+    proc = subprocess.run(
+        [sys.executable, "-m", "stop_in_exec"],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        cwd=tmp_path,
+        preexec_fn=_fresh_signals,
+        timeout=60,
+    )
+    assert (proc.returncode, proc.stderr) == (130, "interrupted\n")

@@ -210,6 +210,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.unraisablehook = hook
         for signum, handler in previous.items():
             signal.signal(signum, handler)
+        _forget_handled_interrupts()
+
+
+def _forget_handled_interrupts() -> None:
+    """Clear CPython's "unhandled KeyboardInterrupt" mark: the stop was handled here.
+
+    When a KeyboardInterrupt leaves code run by ``exec``/``eval`` of a string (dataclasses and
+    namedtuple build their methods so; a signal landing there is common while the command's
+    modules are imported), CPython marks it unhandled even though ``main`` catches it; under
+    ``python -m`` the interpreter then ends by killing itself with SIGINT (status -2, 130 in a
+    shell) instead of exiting with ``main``'s status. Running a string through ``exec`` resets
+    that mark (``run_eval_code_obj`` clears it first, CPython 3.11 to 3.13), so the status is
+    ``main``'s own.
+    """
+    exec("")  # an empty string: nothing runs, only the mark is cleared
 
 
 def _main(argv: Sequence[str] | None) -> int:
