@@ -87,6 +87,11 @@ class ConsoleConfig:
             (:data:`mobipulator.control.sensor.SENSORS`).
         robot: the robot world (:class:`mobipulator.console.robot.RobotWorld`); None:
             simulation.
+        world: in simulation, the world of a scenario (a Physics at its start) instead of
+            ``physics_for(scenario, physics)``: a world of a script's or a test's own, such
+            as a servo mismatch.
+        executor: the executor's options over its defaults (names of
+            :class:`~mobipulator.control.executor.ExecutorOptions`).
     """
 
     physics: str | None = None
@@ -96,6 +101,8 @@ class ConsoleConfig:
     open_loop: bool = False
     camera: str = "sim"
     robot: Any = None
+    world: Callable[[Scenario], Any] | None = None
+    executor: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -108,6 +115,7 @@ class _Live:
     slip: list[float] | None = None
     surfaces: list[str] = field(default_factory=list)
     seen: dict[str, Any] | None = None
+    estimate: dict[str, Any] | None = None  # the executor's, closed loop (time, poses, ellipse)
     server_time: float = 0.0
 
 
@@ -236,6 +244,19 @@ def _lower_priority() -> None:
         pass
 
 
+def ellipse_of(center: FloatArray, cov: FloatArray) -> dict[str, Any]:
+    """The 2-sigma ellipse of a position with covariance ``cov`` (2, 2) [m^2] about
+    ``center`` (2,) [m]: radii [m] (largest first) and the angle of the first axis [rad]."""
+    vals, vecs = np.linalg.eigh(np.asarray(cov, dtype=float))
+    radii = 2.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
+    first = vecs[:, 1]
+    return {
+        "center": [float(v) for v in np.asarray(center, dtype=float)[:2]],
+        "radii": [float(r) for r in radii],
+        "angle": float(math.atan2(first[1], first[0])),
+    }
+
+
 def estimate_view(result: Any) -> dict[str, Any] | None:
     """A closed-loop run's estimate as the page draws it: the estimated robot and sheet paths
     (at most about 400 points), the final estimate, and the 2-sigma ellipse of the estimated
@@ -245,20 +266,86 @@ def estimate_view(result: Any) -> dict[str, Any] | None:
         return None
     tr = result.trace
     k = max(1, len(tr.times) // 400)
-    vals, vecs = np.linalg.eigh(np.asarray(tr.est_cov_sheet[-1], dtype=float))
-    radii = 2.0 * np.sqrt(np.maximum(vals[::-1], 0.0))
-    first = vecs[:, 1]
     return {
         "robot": [[float(v) for v in row] for row in tr.est_robot[::k]],
         "sheet": [[float(v) for v in row] for row in tr.est_sheet[::k]],
         "final_robot": _pose(result.estimate.T_desk_robot),
         "final_sheet": _pose(result.estimate.T_desk_sheet),
-        "ellipse": {
-            "center": [float(v) for v in tr.est_sheet[-1][:2]],
-            "radii": [float(r) for r in radii],
-            "angle": float(math.atan2(first[1], first[0])),
-        },
+        "ellipse": ellipse_of(tr.est_sheet[-1], tr.est_cov_sheet[-1]),
     }
+
+
+class _LiveObserver:
+    """The executor's :class:`~mobipulator.control.observer.RunObserver` of a console run:
+    the estimate and its ellipse go into the live state at each step, each event into the
+    console's log as it happens, and each plan made after the first (a replan, or the
+    executor's first plan when the page had none) is drawn when it is made."""
+
+    def __init__(self, console: Console, sc: Scenario, page_plan: bool) -> None:
+        self.console = console
+        self.sc = sc
+        self.page_plan = page_plan  # the page's own plan is the first one: drawn already
+        self.plans = 0
+        self.events = 0
+
+    def sample(
+        self, t: float, true: State, est_x: FloatArray, est_P: FloatArray, w: FloatArray
+    ) -> None:
+        est = {
+            "time": float(t),
+            "robot": _pose(est_x[0:3]),
+            "sheet": _pose(est_x[3:6]),
+            "ellipse": ellipse_of(est_x[3:5], est_P[3:5, 3:5]),
+        }
+        with self.console.lock:
+            self.console.live.estimate = est
+
+    def measurement(self, m: Measurement, fates: tuple[str, str]) -> None:
+        pass  # the camera's poses are shown by the SensorTap (robot mode: the camera's own tap)
+
+    def event(self, event: Any) -> None:
+        c = self.console
+        with c.lock:
+            self.events += 1
+            c.log.append(
+                {
+                    "time": time.time(),
+                    "world_time": float(event.time),
+                    "kind": str(event.kind),
+                    "text": event.detail,
+                }
+            )
+            del c.log[:-MAX_LOG]
+            c._bump()
+        c.wake()
+
+    def plan(self, t: float, plan: Any, start: State) -> None:
+        self.plans += 1
+        if self.plans == 1 and self.page_plan:
+            return
+        replan = self.plans > 1
+        try:  # drawn from the estimate it starts at (the exact simulator, off the lock)
+            doc = plan_view(
+                self.sc,
+                plan,
+                status="replan" if replan else "executor",
+                reason=(
+                    f"replanned at {t:.2f} s from the estimate"
+                    if replan
+                    else "the executor's plan from its estimate"
+                ),
+                planning_time_s=0.0,
+                start=start,
+            )
+        except MobipulatorError:
+            return
+        doc["start_time_s"] = float(t)
+        c = self.console
+        with c.lock:
+            c.plan_doc = doc
+            c.plan_version += 1
+            c._bump()
+        c.wake()
 
 
 class Console:
@@ -298,6 +385,7 @@ class Console:
         self.sockets: dict[str, int] = {}
         self.log: list[dict[str, Any]] = []
         self.ended_at_shutdown: str | None = None
+        self.observer: _LiveObserver | None = None  # the run's, closed loop in simulation
         self.status_version = 0
         self.live = _Live()
         self.live_version = 0
@@ -356,6 +444,11 @@ class Console:
             lv.slip = None if slip is None else [float(v) for v in slip.wheel_slip_speed]
             lv.surfaces = surfaces
             self.live_version += 1
+        self.wake()
+
+    def wake(self) -> None:
+        """Tell the sockets that the status or the live state changed (from any thread)."""
+        with self.lock:
             watchers = list(self.watchers)
         for wake in watchers:
             wake()
@@ -376,6 +469,7 @@ class Console:
                 "slip": lv.slip,
                 "surfaces": lv.surfaces,
                 "seen": lv.seen,
+                "estimate": lv.estimate,
             }
 
     def status_dict(self, client: str | None) -> dict[str, Any]:
@@ -585,7 +679,7 @@ class Console:
         with the console's planner."""
         from mobipulator.control.executor import ExecutorOptions
 
-        return ExecutorOptions(planner_name=self.planner_name())
+        return ExecutorOptions(**{"planner_name": self.planner_name(), **self.config.executor})
 
     def _plan_once(self, sc: Scenario, name: str, budget: float) -> Any:
         """One plan, bounded as the executor bounds its plans (a work budget worth ``budget``
@@ -652,6 +746,8 @@ class Console:
             self.goal_error = None
             self.stop_info = None
             self.result = None
+            self.observer = None
+            self.live.estimate = None
             self._bump()
             target = self._run_robot if self.config.robot is not None else self._run_sim
             self._start(target, sc, plan)
@@ -678,7 +774,8 @@ class Console:
 
         options = self.executor_options()
         try:
-            inner = physics_for(sc, self.physics_name())
+            make = self.config.world
+            inner = make(sc) if make is not None else physics_for(sc, self.physics_name())
             world = LivePhysics(
                 inner, speed=self.config.speed, stop=self.stop_event, publish=self._publish(sc)
             )
@@ -691,7 +788,9 @@ class Console:
             else:
                 camera = SENSORS.load(self.config.camera)(sc, world)
                 sensor = SensorTap(camera, self.show_measurement)
-                result = run_closed_loop(sc, world, sensor, options, plan)
+                observer = _LiveObserver(self, sc, plan is not None)
+                self.observer = observer
+                result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
             return
@@ -765,8 +864,9 @@ class Console:
                 self.status = ConsoleStatus.FAILED
                 self.message = result.reason if result is not None else summary
             self.note("run", f"{self.status.value}: {self.message}")
+            told = self.observer.events if self.observer is not None else 0
             if result is not None:
-                for e in result.events:
+                for e in result.events[told:]:  # those the observer did not log as they came
                     self.log.append(
                         {"time": None, "world_time": e.time, "kind": e.kind, "text": e.detail}
                     )

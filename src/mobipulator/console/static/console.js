@@ -22,7 +22,7 @@
   const S = {
     status: null, live: null, plan: null, planVersion: -1, runVersion: -1,
     drag: null, checkBusy: false, checkNext: null, dragValid: null,
-    history: [], selected: -1, tool: null, polyDraft: [], scrubT: null, playing: false,
+    history: [], estPath: [], selected: -1, tool: null, polyDraft: [], scrubT: null, playing: false,
     drawPending: false,
   };
   // Measurements for the benchmark (benchmarks/console.py reads them).
@@ -159,19 +159,36 @@
     const w = lv.wheel_speeds.map((v) => v.toFixed(2)).join(", ");
     $("live-text").textContent = "t " + lv.t_world.toFixed(2) + " s  wheels [" + w + "] rad/s" +
       (lv.slip ? "  slip max " + (1000 * Math.max(...lv.slip)).toFixed(1) + " mm/s" : "");
+    if (lv.estimate && ["running", "stopping"].includes(st.status)) drawLiveEstimate(lv);
     drawCharts();
   }
 
-  // The estimate of the last closed-loop run: its sheet path and the 2-sigma ellipse at the end.
-  function drawEstimate(est) {
+  // The executor's estimate: its sheet path and the 2-sigma ellipse of the sheet's position;
+  // live (each step of a closed-loop run, with the estimated sheet) or of the run that ended.
+  function drawEstimate(est, live) {
     const g = $("estimate-layer");
     while (g.firstChild) g.removeChild(g.firstChild);
+    g.setAttribute("data-live", live ? "true" : "false");
     if (!est) return;
     el("polyline", { class: "estimate-path", points: pts(est.sheet), "data-testid": "estimate-path" }, g);
+    if (live && est.now && S.status && S.status.scene) {
+      el("polygon", { class: "estimate-sheet", "data-testid": "estimate-sheet",
+        points: pts(rectCorners(est.now, S.status.scene.sheet_size)) }, g);
+    }
     const e = est.ellipse, deg = e.angle * 180 / Math.PI;
     el("ellipse", { class: "estimate-ellipse", cx: 0, cy: 0, rx: Math.max(e.radii[0], 1e-4),
       ry: Math.max(e.radii[1], 1e-4), "data-testid": "estimate-ellipse",
+      "data-estimate": JSON.stringify({ time: est.time, ellipse: e }),
       transform: "translate(" + e.center[0] + " " + e.center[1] + ") rotate(" + deg + ")" }, g);
+  }
+
+  // A step's estimate during a run (the live state's): its sheet's path so far, drawn live.
+  function drawLiveEstimate(lv) {
+    const est = lv.estimate, path = S.estPath;
+    if (!est) return;
+    if (!path.length || path[path.length - 1].t < est.time) path.push({ t: est.time, p: est.sheet });
+    if (path.length > 800) path.splice(0, path.length - 800);
+    drawEstimate({ sheet: path.map((q) => q.p), now: est.sheet, time: est.time, ellipse: est.ellipse }, true);
   }
 
   function segClass(seg) {
@@ -190,6 +207,7 @@
       scrub.disabled = true; play.disabled = true; $("scrub-ghost").setAttribute("hidden", "");
       $("scrub-time").textContent = ""; return;
     }
+    g.setAttribute("data-plan-status", pl.status);
     const sm = pl.samples;
     // The tube around the plan (the executor plans again when the sheet leaves it).
     el("polyline", { class: "plan-tube", points: pts(sm.sheet), "stroke-width": 2 * st.tube_m,
@@ -366,14 +384,15 @@
       if (st.has_estimate) api("GET", "/api/run/estimate").then(drawEstimate).catch(() => {});
       else drawEstimate(null);
     }
-    if (["planning", "running"].includes(st.status)) drawEstimate(null);
+    if (st.status === "planning" || (st.status === "running" && !S.estPath.length)) drawEstimate(null);
     if (st.plan_version !== S.planVersion) {
       S.planVersion = st.plan_version;
       if (st.has_plan) fetchPlan();
       else { S.plan = null; S.scrubT = null; drawPlan(); }
     }
     if (st.status === "running" && (!prev || prev.status !== "running")) {
-      S.history = []; // a new run: fresh charts, no scrubbed ghost over the live robot
+      S.history = []; // a new run: fresh charts and estimate, no scrubbed ghost over the live robot
+      S.estPath = []; drawEstimate(null);
       S.scrubT = null; S.playing = false; drawScrub();
     }
   }
