@@ -121,6 +121,11 @@ def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
         t_board = board0 + (clicked - wall0) * (board1 - board0) / (wall1 - wall0)
         assert board0 <= t_board <= board1
         assert back_at_stop(vw, stops, t_board) <= 0.100
+        # The executor's observer gave the page its estimate step by step: the last one shown
+        # is the trace's last sample.
+        tr, est = server.console.result.trace, server.console.live.estimate
+        assert est is not None and est["time"] == tr.times[-1]
+        np.testing.assert_allclose(est["ellipse"]["center"], tr.est_sheet[-1][:2], atol=1e-9)
         stop = server.wait_for(
             lambda: (i := server.status()["stop"]) and "confirmed_ms" in i and i,
             5,

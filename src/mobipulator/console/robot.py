@@ -155,6 +155,7 @@ class RobotWorld:
                 truth=self.truth,
                 camera_timeout_s=self.camera_timeout_s,
                 log=log,
+                observer=console.live_observer(scenario, plan is not None),
             )
         except Exception as exc:
             self.last_error = str(exc)

@@ -286,6 +286,7 @@ class _LiveObserver:
         self.sc = sc
         self.page_plan = page_plan  # the page's own plan is the first one: drawn already
         self.plans = 0
+        self.drawn = 0  # the number of the plan drawn last
         self.events = 0
 
     def sample(
@@ -323,8 +324,16 @@ class _LiveObserver:
         self.plans += 1
         if self.plans == 1 and self.page_plan:
             return
-        replan = self.plans > 1
-        try:  # drawn from the estimate it starts at (the exact simulator, off the lock)
+        # Drawn (the exact simulator's samples) in a thread of its own: the control loop does
+        # not wait for the page's picture (on the robot the next windows are due).
+        n = self.plans
+        threading.Thread(
+            target=self._draw, args=(n, t, plan, start), name="console-replan", daemon=True
+        ).start()
+
+    def _draw(self, n: int, t: float, plan: Any, start: State) -> None:
+        replan = n > 1
+        try:  # from the estimate it starts at
             doc = plan_view(
                 self.sc,
                 plan,
@@ -342,6 +351,9 @@ class _LiveObserver:
         doc["start_time_s"] = float(t)
         c = self.console
         with c.lock:
+            if n <= self.drawn or c.observer is not self:
+                return  # a later plan is drawn already, or another run began
+            self.drawn = n
             c.plan_doc = doc
             c.plan_version += 1
             c._bump()
@@ -758,6 +770,15 @@ class Console:
 
         return publish
 
+    def live_observer(self, sc: Scenario, page_plan: bool) -> _LiveObserver:
+        """The executor's observer of the run that starts (closed loop, simulation or robot):
+        the page sees its estimate, events and replans as they happen. ``page_plan``: the run
+        tracks the page's plan first (drawn already)."""
+        observer = _LiveObserver(self, sc, page_plan)
+        with self.lock:
+            self.observer = observer
+        return observer
+
     def show_measurement(self, m: Measurement) -> None:
         with self.lock:
             self.live.seen = {
@@ -788,8 +809,7 @@ class Console:
             else:
                 camera = SENSORS.load(self.config.camera)(sc, world)
                 sensor = SensorTap(camera, self.show_measurement)
-                observer = _LiveObserver(self, sc, plan is not None)
-                self.observer = observer
+                observer = self.live_observer(sc, plan is not None)
                 result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
