@@ -9,6 +9,7 @@ Packages (docs/layout.md draws how they depend on each other and what one ``run`
 - :mod:`~mobipulator.hardware`: the real robot and the simulated Uno;
 - :mod:`~mobipulator.campaign`: seeded Monte Carlo campaigns;
 - :mod:`~mobipulator.viz`: plots, animation, replay pages;
+- :mod:`~mobipulator.console`: the browser console;
 - :mod:`~mobipulator.cli`: the ``mobipulator`` command line.
 
 Modules at the top: :mod:`.se2` (rigid motions), :mod:`.geometry` (rectangles, polygons),

@@ -26,10 +26,10 @@ CORE_DIR = Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino")
 def robot(tmp_path_factory: pytest.TempPathFactory, scenario_file: Path):
     from mobipulator.console.robot import RobotWorld
     from mobipulator.console.session import Console, ConsoleConfig
-    from mobipulator.hardware.virtual_world import VirtualWorld
     from mobipulator.hardware import firmware
     from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
     from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+    from mobipulator.hardware.virtual_world import VirtualWorld
     from mobipulator.scenario import load_scenario
 
     missing = [t for t in ("avr-gcc", "avr-g++", "make", "gcc") if shutil.which(t) is None]

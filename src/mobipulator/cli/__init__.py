@@ -6,7 +6,8 @@ Exit status: 0 success, 1 the run found a problem (a constraint violation, a pla
 Modules, one per group of commands (:data:`COMMANDS` maps each command to its module, which is
 imported only when the command runs): :mod:`.core` (validate, simulate, info, demo),
 :mod:`.plan`, :mod:`.run`, :mod:`.view`, :mod:`.campaign`, :mod:`.camera` (track, markers,
-camera), :mod:`.firmware`, :mod:`.robot` (calibrate, robot) with :mod:`.robot_closed` (robot
+camera), :mod:`.console` (the browser console), :mod:`.firmware`, :mod:`.robot` (calibrate,
+robot) with :mod:`.robot_closed` (robot
 run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.common` (what every command
 shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulator.cli``).
 """
@@ -85,6 +86,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "markers": ("mobipulator.cli.camera", "printable tags of a camera layout"),
     "camera": ("mobipulator.cli.camera", "camera calibration from ChArUco photos"),
+    "console": (
+        "mobipulator.cli.console",
+        "the browser console: see the desk, drag the goal, plan, Go, Stop",
+    ),
 }
 
 

@@ -30,9 +30,9 @@ SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
 
 
 def _band_arg(text: str) -> tuple[int, int]:
-    from mobipulator.cli.robot import _band_arg as band
+    from mobipulator.cli.robot_common import stop_band_arg
 
-    return band(text)
+    return stop_band_arg(text)
 
 
 def _port_number(text: str) -> int:
@@ -116,16 +116,16 @@ def _robot_world(
         raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
     if not Path(args.layout).is_file():
         raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
-    from mobipulator.cli.robot import _calibration, _connected, _stops
     from mobipulator.cli.robot_closed import open_camera
+    from mobipulator.cli.robot_common import calibration_from_args, connected, stop_pulses
     from mobipulator.console.robot import RobotWorld
 
-    calibration = _calibration(args)
-    _stops(args, calibration)
+    calibration = calibration_from_args(args)
+    stop_pulses(args, calibration)
     scenario = scenario_from_dict(data, source)
     args.detector, args.camera_delay, args.log = "opencv", 0.0, None
     sensor, close_camera = open_camera(args, scenario)
-    connection = _connected(args)
+    connection = connected(args)
     try:
         link = connection.__enter__()
     except BaseException:

@@ -68,7 +68,8 @@ def stop_pulses(args: argparse.Namespace, calibration: Calibration) -> list[int]
     return list(check_stop_pulses(stops, stop_band(args), source=calibration.source or None))
 
 
-def _band_arg(text: str) -> tuple[int, int]:
+def stop_band_arg(text: str) -> tuple[int, int]:
+    """An argparse type: ``LOW,HIGH`` stop pulses in us, checked like the board checks them."""
     try:
         low, high = (int(v) for v in text.split(","))
     except ValueError:
@@ -83,7 +84,7 @@ def add_stop_band(parser: argparse.ArgumentParser) -> None:
     lo, hi = DEFAULT_STOP_BAND_US
     parser.add_argument(
         "--stop-band",
-        type=_band_arg,
+        type=stop_band_arg,
         default=DEFAULT_STOP_BAND_US,
         metavar="LOW,HIGH",
         help=f"stop pulses accepted, us (default {lo},{hi}; the board also refuses any outside "
