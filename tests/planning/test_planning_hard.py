@@ -108,9 +108,9 @@ def _walled(gap: float) -> object:
 
 def test_wall_across_the_desk_is_infeasible_at_once_whatever_the_budget() -> None:
     sc = _walled(-0.05)
-    t0 = time.perf_counter()
     res = SearchPlanner().plan(sc, time_budget=1e9)  # type: ignore[arg-type]
-    assert time.perf_counter() - t0 < 2.0
+    # At once: counted in work units (about 2 s of an idle core is 4000), not on the wall clock.
+    assert res.budget is not None and res.budget.work_used < 4000
     assert res.status is PlanningStatus.INFEASIBLE
     assert "another free region" in res.reason and res.stats["expansions"] == 0
     # A gap the sheet fits through (its centre needs 2 x 0.11 m) is no proof.
