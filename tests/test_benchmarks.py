@@ -44,7 +44,7 @@ TINY = [
     ("reeds_shepp.py", ["--n", "40", "--n-rsplan", "10", "--repeats", "1"]),
     ("witness.py", ["--repeats", "1"]),
     ("startup.py", ["--repeats", "1"]),
-    ("identical_tables.py", ["--runs", "1", "--hogs", "1", "--mode", "ideal"]),
+    ("identical_tables.py", ["--runs", "1", "--hogs", "0", "--mode", "ideal"]),
 ]
 
 

@@ -4,6 +4,7 @@ imported from another module, one MissingDependencyError, every package names it
 from __future__ import annotations
 
 import ast
+import functools
 import re
 import sys
 from pathlib import Path
@@ -16,6 +17,7 @@ from mobipulator.errors import MissingDependencyError
 SRC = Path(__file__).resolve().parents[1] / "src"
 
 
+@functools.cache
 def _modules() -> dict[str, Path]:
     out = {}
     for p in sorted((SRC / "mobipulator").rglob("*.py")):
@@ -24,6 +26,7 @@ def _modules() -> dict[str, Path]:
     return out
 
 
+@functools.cache
 def _imports(name: str, path: Path) -> list[tuple[str, str]]:
     """(module, imported name) of every ``from X import Y`` / ``import X`` anywhere in the file."""
     pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
