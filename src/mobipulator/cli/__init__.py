@@ -6,9 +6,10 @@ Exit status: 0 success, 1 the run found a problem (a constraint violation, a pla
 Modules, one per group of commands (:data:`COMMANDS` maps each command to its module, which is
 imported only when the command runs): :mod:`.core` (validate, simulate, info, demo),
 :mod:`.plan`, :mod:`.run`, :mod:`.view`, :mod:`.campaign`, :mod:`.camera` (track, markers,
-camera), :mod:`.console` (the browser console), :mod:`.firmware`, :mod:`.robot` (calibrate,
-robot) with :mod:`.robot_closed` (robot
-run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.common` (what every command
+camera), :mod:`.firmware`, :mod:`.robot` (calibrate, robot) with :mod:`.robot_closed` (robot
+run-closed) and :mod:`.robot_common` (their shared flags); :mod:`.console` (the browser
+console); :mod:`.log` (log info, convert, recover) with :mod:`.log_flags` (``--log``,
+``--log-images``, ``--foxglove`` of run and robot run-closed); :mod:`.common` (what every command
 shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulator.cli``).
 """
 
@@ -39,6 +40,7 @@ COMMAND_MODULES = [
     "mobipulator.cli.run",
     "mobipulator.cli.camera",
     "mobipulator.cli.console",
+    "mobipulator.cli.log",
 ]
 
 
@@ -89,6 +91,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "console": (
         "mobipulator.cli.console",
         "the browser console: see the desk, drag the goal, plan, Go, Stop",
+    ),
+    "log": (
+        "mobipulator.cli.log",
+        "look into an MCAP run log, convert a JSON-lines log to MCAP, recover a cut-short one",
     ),
 }
 

@@ -15,8 +15,9 @@ from typing import Any
 
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
+from mobipulator.cli.robot_common import add_stop_band
+from mobipulator.control.sensor import SENSORS
 from mobipulator.errors import InvalidValueError, MissingDependencyError
-from mobipulator.hardware.driver import DEFAULT_STOP_BAND_US
 from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
@@ -27,12 +28,6 @@ from mobipulator.scenario import (
 
 #: --speed: world seconds per wall second in simulation.
 SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
-
-
-def _band_arg(text: str) -> tuple[int, int]:
-    from mobipulator.cli.robot_common import stop_band_arg
-
-    return stop_band_arg(text)
 
 
 def _port_number(text: str) -> int:
@@ -81,6 +76,7 @@ def cmd_console(args: argparse.Namespace) -> int:
         planner=args.planner,
         time_budget=args.time_budget,
         open_loop=args.open_loop,
+        camera=args.camera,
     )
     console = Console(data, source, config)
     try:
@@ -108,6 +104,13 @@ def _robot_world(
         return None, lambda: None
     if args.sim:
         raise InvalidValueError("--sim", True, "either --sim or --port, not both")
+    if args.open_loop:
+        raise InvalidValueError(
+            "--open-loop",
+            True,
+            "simulation only: on the robot the console runs closed loop through the camera "
+            "(`mobipulator robot run PLAN` streams a plan open loop)",
+        )
     if args.layout is None or args.device is None:
         raise InvalidValueError(
             "--port", args.port, "--layout CAMERA.toml and --device N with it (the camera)"
@@ -165,7 +168,15 @@ def register(sub: Any) -> None:
         "--physics",
         choices=PHYSICS_MODELS,
         default=None,
-        help="the simulated world (default the scenario's [physics] model)",
+        help="the simulated world (default the scenario's [physics] model): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
+    )
+    p.add_argument(
+        "--camera",
+        choices=SENSORS,
+        default="sim",
+        help="the simulated camera of a closed-loop run (default sim): "
+        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
     )
     p.add_argument(
         "--speed",
@@ -213,13 +224,7 @@ def register(sub: Any) -> None:
         metavar="S",
         help="with --port: how long to wait for the board's READY banner, s (default 3)",
     )
-    p.add_argument(
-        "--stop-band",
-        type=_band_arg,
-        default=DEFAULT_STOP_BAND_US,
-        metavar="LOW,HIGH",
-        help="with --port: stop pulses accepted, us (as robot run-closed)",
-    )
+    add_stop_band(p)
     p.add_argument(
         "--host",
         default="127.0.0.1",

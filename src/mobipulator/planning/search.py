@@ -78,6 +78,7 @@ from mobipulator.planning.primitives import (
 )
 from mobipulator.planning.sheet_search import SheetSearchResult, cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
+from mobipulator.planning.shortcut import shortcut
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan, Segment
 from mobipulator.se2 import FloatArray
@@ -100,6 +101,14 @@ _SCIPY_IMPORT_SECONDS = 0.45
 #: of the hard suite in a third of the expansions or less and may use all of it; the fine ones
 #: search on where the coarse ones run out of states (a fit tighter than a coarse step).
 _SHEET_SEARCH_STEPS = ((0.015, math.radians(6.0), 1.0), (0.005, math.radians(2.0), 1.0))
+#: Share of the budget after which the shortcut pass stops (the simulator's check of its plan
+#: and assembling the result fit in the rest).
+_SHORTCUT_END = 0.85
+#: ... and by which share of the budget the shortened plan must be ready for the simulator.
+_SIMULATE_BY = 0.95
+#: [s] kept for the exact simulator's run of the shortened plan (measured: 0.02-0.16 s for the
+#: hard suite's plans on a loaded machine; most of it on cluttered desks).
+_SIMULATOR_SECONDS = 0.2
 #: Candidate steps per sheet move of the sheet-first stage.
 _TRACK_CANDIDATES = 120
 #: [rad] the sheet-first stage searches on from where the sheet moves ended only when the
@@ -128,6 +137,11 @@ class SearchOptions:
             in expansions, not seconds, so that a run's result does not depend on the machine.
         verify: run the exact simulator on the result before returning it (when at least 10 %
             of the budget is left).
+        shortcut_checks: candidate motions the shortcut pass
+            (:func:`~mobipulator.planning.shortcut.shortcut`) may check on the plan found (runs
+            of segments replaced by cheaper exact junctions, each certified by the validator,
+            the whole plan then run by the exact simulator); 0 turns the pass off. Counted in
+            motions, not seconds, so that the result does not depend on the machine.
     """
 
     weights: CostWeights = field(default_factory=CostWeights)
@@ -141,6 +155,12 @@ class SearchOptions:
     extra_expansions: int = 40
     improve_ratio: float = 1.0
     verify: bool = True
+    shortcut_checks: int = 3000
+
+    def inner(self) -> SearchOptions:
+        """These options for a search inside a run (backward, after sheet moves): its plan is
+        part of the run's, which is simulated and shortened as a whole."""
+        return dataclasses.replace(self, verify=False, shortcut_checks=0)
 
     def __post_init__(self) -> None:
         positive = (
@@ -157,7 +177,7 @@ class SearchOptions:
         f = self.speed_fraction
         if isinstance(f, bool) or not isinstance(f, (int, float)) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        check_counts(self, ("expansion_candidates", "extra_expansions"))
+        check_counts(self, ("expansion_candidates", "extra_expansions", "shortcut_checks"))
         if self.expansion_candidates < 1:
             raise InvalidValueError("expansion_candidates", self.expansion_candidates, ">= 1")
 
@@ -233,28 +253,93 @@ _Prepared = tuple[
     GraspGraph, Mapping[int, tuple[Segment, ...]], Mapping[int, tuple[Segment, ...]] | None
 ]
 
-#: Search stages: (direction, resolution level of :func:`_levels`, end as a share of the search
-#: time). Forward at the options' resolution first, then backward from the goal, then finer;
-#: "sheet-first" moves the sheet to a turning point and turns it there with all four wheels
-#: driving (:mod:`mobipulator.planning.sheet_track`), then searches from where that ended;
-#: "sheet-search" is the best-first search in the sheet's space of
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of the search planner: a way of searching, at a resolution level of
+    :func:`_levels`, until ``share`` of the search time (counted from when the stages begin).
+
+    Every stage has the one interface :meth:`run`: given the planning run (its tables, its
+    deadline set to the stage's end) it returns an EXACT plan, another result (TIMEOUT says the
+    time ran out), or None when it found nothing. Subclasses say how they search.
+    """
+
+    level: int
+    share: float
+    #: ``stats["direction"]`` of a plan the stage found
+    name = "stage"
+    #: it moves the sheet with all four wheels (no such stage runs inside another)
+    moves_sheet = False
+    #: its result is the run's fallback: the closest approach, reported when no stage succeeds
+    fallback = False
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        raise NotImplementedError
+
+    def label(self) -> str:
+        """How the reason names it: the name and, for the searches, the level."""
+        return self.name if self.moves_sheet else f"{self.name} {self.level}"
+
+
+class Forward(Stage):
+    """Hybrid A* from the start (:meth:`_Run.search`) at the stage's level."""
+
+    name = "forward"
+    fallback = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        run_.set_level(level)
+        return run_.search()
+
+
+class Backward(Stage):
+    """Hybrid A* from the goal back to the start, its plan reversed (:meth:`_Run.backward`)."""
+
+    name = "backward"
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.backward(level)
+
+
+class SheetFirst(Stage):
+    """Sheet moves to a turning point and a turn there, then a search (:meth:`_Run.sheet_first`)."""
+
+    name = "sheet-first"
+    moves_sheet = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.sheet_first()
+
+
+class SheetSearch(Stage):
+    """The best-first search in the sheet's space (:meth:`_Run.sheet_space_search`)."""
+
+    name = "sheet-search"
+    moves_sheet = True
+
+    def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
+        return run_.sheet_space_search()
+
+
+#: The search stages in turn. Forward at the options' resolution first, then backward from the
+#: goal, then finer; "sheet-first" moves the sheet to a turning point and turns it there with
+#: all four wheels driving (:mod:`mobipulator.planning.sheet_track`), then searches from where
+#: that ended; "sheet-search" is the best-first search in the sheet's space of
 #: :mod:`mobipulator.planning.sheet_search`. When the first stage runs out of states (a cramped
-#: desk), these two run next, with the shares of :data:`_CRAMPED`.
-_STAGES: tuple[tuple[str, int, float], ...] = (
-    ("forward", 0, 0.45),
-    ("backward", 0, 0.6),
-    ("forward", 1, 0.7),
-    ("backward", 1, 0.76),
-    ("sheet-first", 1, 0.86),
-    ("sheet-search", 1, 0.96),
-    ("forward", 2, 1.0),
+#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`.
+_STAGES: tuple[Stage, ...] = (
+    Forward(0, 0.45),
+    Backward(0, 0.6),
+    Forward(1, 0.7),
+    Backward(1, 0.76),
+    SheetFirst(1, 0.86),
+    SheetSearch(1, 0.96),
+    Forward(2, 1.0),
 )
 #: ``stats["goal_grasp"]`` of a plan that ends with sheet moves (no grasp of the graph).
 _SHEET_END = "where the sheet moves left it"
 #: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
-#: The stages that move the sheet with all four wheels (not inside one another).
-_SHEET_STAGES = frozenset(_CRAMPED)
 
 
 class _Roadmap:
@@ -604,41 +689,34 @@ class _Run:
         last: PlanningResult | None = None
         timed_out = False
         tried: list[str] = []
-        stages = [st for st in _STAGES if self.sheet_stages_allowed or st[0] not in _SHEET_STAGES]
+        stages = [st for st in _STAGES if self.sheet_stages_allowed or not st.moves_sheet]
         i = 0
         while i < len(stages):
-            direction, li, share = stages[i]
+            stage = stages[i]
             i += 1
-            stage_end = begin + share * (final - begin)
+            stage_end = begin + stage.share * (final - begin)
             if stage_end <= now() + 0.01 and last is not None:
                 continue  # the first forward stage always runs (it reports its own timeout)
             self.deadline = stage_end
-            tried.append(f"{direction} {li}" if direction not in _SHEET_STAGES else direction)
-            if direction == "forward":
-                self.set_level(levels[li])
-                res: PlanningResult | None = self.search()
+            tried.append(stage.label())
+            res = stage.run(self, levels[stage.level])
+            if stage.fallback:
                 assert res is not None
                 last = res
-            elif direction == "sheet-first":
-                res = self.sheet_first()
-            elif direction == "sheet-search":
-                res = self.sheet_space_search()
-            else:
-                res = self.backward(levels[li])
             self.deadline = final
             if res is not None and res.status is PlanningStatus.EXACT:
-                res.stats["resolution_level"] = li
-                res.stats["direction"] = direction
+                res.stats["resolution_level"] = stage.level
+                res.stats["direction"] = stage.name
                 return res
             if res is not None and res.status is PlanningStatus.TIMEOUT:
                 timed_out = True
             cramped = i == 1 and res is not None and res.status is PlanningStatus.APPROXIMATE
-            moved = [st for st in stages[i:] if st[0] in _SHEET_STAGES]
+            moved = [st for st in stages[i:] if st.moves_sheet]
             if cramped and moved:
                 # The coarse search ran out of states: the desk is cramped; move the sheet first.
                 for st in moved:
                     stages.remove(st)
-                stages[i:i] = [(d, lv, _CRAMPED[d]) for d, lv, _ in moved]
+                stages[i:i] = [dataclasses.replace(st, share=_CRAMPED[st.name]) for st in moved]
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
@@ -664,7 +742,7 @@ class _Run:
             sheet_goal=np.asarray(sc.sheet_start, float),
             robot_goal=np.asarray(sc.robot_start, float),
         )
-        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
         sub.deadline = self.deadline
         # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
         # (its goal links are this run's start links, both from that shape to the grasps).
@@ -799,7 +877,7 @@ class _Run:
             robot_start=se2.wrap_pose(T),
             sheet_start=se2.wrap_pose(desk_sheet(T, S)),
         )
-        sub = _Run(dataclasses.replace(self.o, verify=False), rsc, self.budget, self.t0)
+        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
         sub.sheet_stages_allowed = False
         t = now()
         sub.deadline = min(self.deadline, t + 0.1 * (self.deadline - t) + 0.15)
@@ -1150,7 +1228,53 @@ class _Run:
             stats,
         )
 
+    def polish(self, segs: list[Segment], stats: dict[str, Any]) -> list[Segment]:
+        """``segs`` shortened by the shortcut pass when it makes them cheaper and the exact
+        simulator finds the shortened plan valid; else ``segs``. ``stats["shortcut"]`` says
+        what it did."""
+        if self.o.shortcut_checks <= 0 or len(segs) < 2:
+            return segs
+        end = self.t0 + _SHORTCUT_END * self.budget - _SIMULATOR_SECONDS
+        if now() >= end - 0.25 * _SIMULATOR_SECONDS:
+            return segs  # too little time to shorten the plan and simulate it
+        from mobipulator.sim import simulate
+
+        before = tuple(s for s in segs if s.duration > 0)
+        r = shortcut(
+            self.robot,
+            self.start.T_desk_robot,
+            self.start.T_sheet_robot,
+            before,
+            self.wheel,
+            self.checker,
+            self.o.weights,
+            max_checks=self.o.shortcut_checks,
+            deadline=end,
+        )
+        info: dict[str, Any] = {
+            "checks": r.checks,
+            "replaced": r.replaced,
+            "segments_before": len(before),
+            "cost_before": r.cost_before,
+            "used": False,
+        }
+        stats["shortcut"] = info
+        if (len(r.segments) == len(before) and r.replaced == 0) or r.cost_after >= r.cost_before:
+            return segs
+        if now() > self.t0 + _SIMULATE_BY * self.budget:
+            return segs  # no time left to simulate the shortened plan: the one found stays
+        # Certified by the validator run by run; the exact simulator checks the whole plan.
+        sim = simulate(self.sc, Plan(self.robot, r.segments), sample_step=1e9)
+        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, r.segments)
+        T0, S0 = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, before)
+        same_end = float(np.abs(T - T0).max()) < 1e-7 and float(np.abs(S - S0).max()) < 1e-7
+        if not (sim.ok and same_end):
+            return segs
+        info.update(used=True, cost_after=r.cost_after, segments_after=len(r.segments))
+        return list(r.segments)
+
     def finish(self, segs: list[Segment], goal_name: str, stats: dict[str, Any]) -> PlanningResult:
+        segs = self.polish(segs, stats)
         T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, segs)
         dpos, dth = self.goal_error(T, S)
         tol_p, tol_a = self.sc.tolerance
@@ -1161,8 +1285,8 @@ class _Run:
             exact = exact and float(rp) <= tol_p and float(ra) <= tol_a
         # The validator is certified; the simulator double-checks when the budget leaves room.
         spare = self.t0 + self.budget - now()
-        stats["verified_by_simulator"] = False
-        if self.o.verify and spare > 0.1 * self.budget:
+        stats["verified_by_simulator"] = bool(stats.get("shortcut", {}).get("used"))
+        if self.o.verify and spare > 0.1 * self.budget and not stats["verified_by_simulator"]:
             from mobipulator.sim import simulate
 
             stats["verified_by_simulator"] = True
