@@ -20,6 +20,7 @@ docs/images`` also takes the pictures of docs/console.md); a test runs it at a t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -66,6 +67,25 @@ def wait_status(base: str, states: tuple[str, ...], timeout_s: float) -> dict:
     raise SystemExit(f"timed out waiting for {states}")
 
 
+@contextlib.contextmanager
+def _browser(given):
+    """``given``, or headless Debian Chromium launched for the run."""
+    if given is not None:
+        yield given
+        return
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as pw:
+        b = pw.chromium.launch(
+            executable_path="/usr/bin/chromium",
+            args=["--headless", "--no-sandbox", "--disable-gpu"],
+        )
+        try:
+            yield b
+        finally:
+            b.close()
+
+
 def shoot(page, args: argparse.Namespace, name: str) -> None:
     """A screenshot of the page for docs/console.md (with --screenshots)."""
     if args.screenshots is not None:
@@ -81,9 +101,8 @@ def metrics(page) -> dict:
     )
 
 
-def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
-    from playwright.sync_api import sync_playwright
-
+def measure(args: argparse.Namespace, browser=None) -> list[tuple[str, str, str, str]]:
+    """The table's rows; ``browser``: a Playwright browser to use (default: launch one)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
     proc = subprocess.Popen(
         [sys.executable, "-m", "mobipulator.cli", "console", "default", "--http-port", "0",
@@ -98,12 +117,8 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
         c0, t0 = cpu_s(proc.pid), time.monotonic()
         time.sleep(args.idle_s)
         idle_alone = 100 * (cpu_s(proc.pid) - c0) / (time.monotonic() - t0)
-        chromium = "/usr/bin/chromium"
-        with sync_playwright() as pw:
-            browser = pw.chromium.launch(
-                executable_path=chromium, args=["--headless", "--no-sandbox", "--disable-gpu"]
-            )
-            page = browser.new_page(viewport={"width": 1200, "height": 800})
+        with _browser(browser) as b:
+            page = b.new_page(viewport={"width": 1200, "height": 800})
             page.goto(base + "?metrics=1")
             page.wait_for_selector("[data-testid=run-status]:text-is('idle')")
             client = page.evaluate("sessionStorage.getItem('mobipulator-console-client')")
@@ -147,7 +162,7 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
             post(base, "api/scenario", {"goal": [0.70, 0.34, 0.3]}, client)  # off the desk
             page.wait_for_selector("[data-testid=goal-sheet].invalid")
             shoot(page, args, "console-invalid-goal.png")
-            browser.close()
+            page.close()
     finally:
         proc.send_signal(signal.SIGINT)
         proc.wait(30)
@@ -186,7 +201,7 @@ def measure(args: argparse.Namespace) -> list[tuple[str, str, str, str]]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, browser=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
         "--run-s", type=float, default=4.0, help="seconds of the run measured (then Stop)"
@@ -204,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         help="also save screenshots of the page there (docs/images for docs/console.md)",
     )
     args = parser.parse_args(argv)
-    rows = measure(args)
+    rows = measure(args, browser)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     print("| what | measured | target | peer in the same run |")
     print("|---|---|---|---|")

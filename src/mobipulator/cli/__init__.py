@@ -16,13 +16,23 @@ shares), :mod:`.status` (exit statuses), :mod:`.__main__` (``python -m mobipulat
 from __future__ import annotations
 
 import argparse
+import contextlib
 import errno
 import importlib
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
+from mobipulator.atomic import (
+    clear_stop,
+    remove_temporaries,
+    request_stop,
+    stop_now,
+    stop_requested,
+)
 from mobipulator.cli.status import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
 
@@ -147,8 +157,62 @@ def _silence_stdout() -> None:
         pass
 
 
+def _stop(signum: int, frame: object) -> None:
+    # Noted first: native code may swallow the KeyboardInterrupt (matplotlib's C++ calls do,
+    # or turn it into a TypeError); then no output is moved into place after it.
+    request_stop()
+    if stop_now():  # else raised when the temporary file at hand is created or removed
+        raise KeyboardInterrupt
+
+
+def _quiet_unraisable(unraisable: Any) -> None:
+    """A KeyboardInterrupt that Python could not raise (the signal arrived in a finaliser or
+    an import-lock callback, and Python printed "Exception ignored in ...") is not printed: the
+    handler has noted the stop (atomic.request_stop), so no output is moved into place after
+    it, and the command ends with "interrupted", status 130."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        return
+    sys.__unraisablehook__(unraisable)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run one command; returns the exit status (see the module docstring)."""
+    """Run one command; returns the exit status (see the module docstring).
+
+    SIGINT (Ctrl-C) and SIGTERM (``kill``, a batch system's stop) stop the command: the
+    output being written is dropped (its temporary file removed, the old file intact), one
+    line "interrupted", status 130.
+    """
+    previous: dict[int, Any] = {}
+    hook = sys.unraisablehook
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, _stop)
+        sys.unraisablehook = _quiet_unraisable
+    clear_stop()
+    try:
+        try:
+            code = _main(argv)
+        except Exception:
+            # A stop that native code turned into another exception (matplotlib's pybind11
+            # calls do): the outputs are atomic, so this is an interruption, not a crash.
+            if not stop_requested():
+                raise
+            print("interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if stop_requested() and code != EXIT_INTERRUPTED:
+            print("interrupted", file=sys.stderr)
+            code = EXIT_INTERRUPTED
+        return code
+    finally:
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C during the clean-up
+            remove_temporaries()
+        clear_stop()
+        sys.unraisablehook = hook
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _main(argv: Sequence[str] | None) -> int:
     if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
         sys.stderr = open(os.devnull, "w")
     try:

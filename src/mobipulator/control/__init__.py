@@ -8,6 +8,10 @@
   optionally the wheels' speed gains) with latency compensation, outlier gating and camera loss;
 - :mod:`~mobipulator.control.tracking`: the plan as a reference and the feedback law of the two
   differential drives;
+- :mod:`~mobipulator.control.identification`: the servos' lag and dead band fitted online
+  from the camera (and the servo front the estimate and the commands go through);
+- :mod:`~mobipulator.control.gating`: the frame gate (one-frame jumps dropped, a run of them a
+  camera fault);
 - :mod:`~mobipulator.control.slip`: slip prediction with the nominal friction model;
 - :mod:`~mobipulator.control.pose_math`: SE(2) on plain floats for the inner loop;
 - :mod:`~mobipulator.control.executor`: :func:`run_closed_loop` and :func:`run_open_loop`,
