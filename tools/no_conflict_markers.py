@@ -34,7 +34,8 @@ def tracked_files(repo: Path) -> list[Path]:
     names = subprocess.run(
         ["git", "-C", str(repo), "ls-files", "-z"], check=True, capture_output=True
     ).stdout.split(b"\0")
-    return [repo / n.decode() for n in names if n]
+    # A file in conflict is listed once per stage (base, ours, theirs): once here.
+    return [repo / n.decode() for n in sorted(set(names)) if n]
 
 
 def main(argv: list[str]) -> int:
