@@ -32,6 +32,32 @@ def test_markers_in_a_tracked_file_fail_the_check(tmp_path: Path) -> None:
     assert _check(tmp_path).returncode == 0
 
 
+def test_a_file_in_conflict_is_reported_once(tmp_path: Path) -> None:
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q", "-b", "main")
+    git("config", "user.email", "t@example.org")
+    git("config", "user.name", "t")
+    (tmp_path / "f.txt").write_text("base\n")
+    git("add", "f.txt")
+    git("commit", "-qm", "base")
+    git("checkout", "-qb", "other")
+    (tmp_path / "f.txt").write_text("other\n")
+    git("commit", "-qam", "other")
+    git("checkout", "-q", "main")
+    (tmp_path / "f.txt").write_text("main\n")
+    git("commit", "-qam", "main")
+    subprocess.run(["git", "-C", str(tmp_path), "merge", "other"], capture_output=True)
+    done = _check(tmp_path)
+    assert done.returncode == 1
+    assert [line.split(":")[:2] for line in done.stdout.splitlines()] == [
+        ["f.txt", "1"],
+        ["f.txt", "3"],
+        ["f.txt", "5"],
+    ]
+
+
 def test_this_repository_has_none() -> None:
     done = _check(ROOT)
     assert done.returncode == 0, done.stdout

@@ -29,16 +29,19 @@ def check_log(args: argparse.Namespace) -> None:
             raise InvalidValueError(
                 "--log",
                 args.log,
-                "a JSON-lines frame log (an MCAP log of a run: "
+                "a JSON-lines frame log (an MCAP log of a run: `robot run --log FILE.mcap`, "
                 "`robot run-closed --log FILE.mcap`, docs/logs.md)",
             )
         check_output_file(args.log, "--log")
 
 
 @contextmanager
-def connected(args: argparse.Namespace) -> Iterator[Link]:
+def connected(args: argparse.Namespace, frame_log: FrameLog | None = None) -> Iterator[Link]:
+    """The link on ``--port``, connected; its frames to ``frame_log`` (an MCAP run log's) or
+    else to the JSON lines of ``--log``."""
     check_log(args)
-    log = FrameLog.open(args.log) if getattr(args, "log", None) else None
+    own = frame_log is None and bool(getattr(args, "log", None))
+    log = FrameLog.open(args.log) if own else frame_log
     port = open_serial_port(args.port)
     link = Link(port, settings=LinkSettings(ready_timeout_s=args.ready_timeout), log=log)
     try:
@@ -51,7 +54,7 @@ def connected(args: argparse.Namespace) -> Iterator[Link]:
         yield link
     finally:
         link.close()
-        if log is not None:
+        if own and log is not None:
             log.close()
 
 
@@ -76,7 +79,8 @@ def stop_pulses(args: argparse.Namespace, calibration: Calibration) -> list[int]
     return list(check_stop_pulses(stops, stop_band(args), source=calibration.source or None))
 
 
-def _band_arg(text: str) -> tuple[int, int]:
+def stop_band_arg(text: str) -> tuple[int, int]:
+    """An argparse type: ``LOW,HIGH`` stop pulses in us, checked like the board checks them."""
     try:
         low, high = (int(v) for v in text.split(","))
     except ValueError:
@@ -91,7 +95,7 @@ def add_stop_band(parser: argparse.ArgumentParser) -> None:
     lo, hi = DEFAULT_STOP_BAND_US
     parser.add_argument(
         "--stop-band",
-        type=_band_arg,
+        type=stop_band_arg,
         default=DEFAULT_STOP_BAND_US,
         metavar="LOW,HIGH",
         help=f"stop pulses accepted, us (default {lo},{hi}; the board also refuses any outside "
