@@ -95,11 +95,6 @@ def cmd_console(args: argparse.Namespace) -> int:
     if ended is not None:
         print(f"console: the run under way was stopped first ({ended})", flush=True)
     print("console: stopped", flush=True)
-    # Ctrl-C is how a server is ended, not an interruption of its output (it wrote none):
-    # the stop the signal handler noted is cleared, so the command ends with status 0.
-    from mobipulator.atomic import clear_stop
-
-    clear_stop()
     return EXIT_OK
 
 
