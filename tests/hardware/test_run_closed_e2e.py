@@ -224,3 +224,66 @@ def test_a_board_reset_mid_run_stops_the_run_naming_it(world, scenario: Scenario
     # The stop pulses were sent again (the board had forgotten them) and STOP confirmed.
     assert tuple(out.stop_status.pulse_us) == STOPS
     stopped_at_the_stop_pulses(vw, link)
+
+
+class LoseQueueAck:
+    """A port that swallows the board's ACK to the ``nth`` QUEUE_SEGMENT (line noise ate it)."""
+
+    def __init__(self, port, nth: int) -> None:  # type: ignore[no-untyped-def]
+        self.port = port
+        self.nth = nth
+        self.queues = 0
+        self.lose_tag: int | None = None
+        self.lost = 0
+        self.buf = bytearray()
+
+    def write(self, data: bytes) -> int | None:
+        if len(data) > 1:
+            frame = p.decode_frame_body(data[:-1])
+            if frame.type == p.MsgType.QUEUE_SEGMENT:
+                self.queues += 1
+                if self.queues == self.nth:
+                    self.lose_tag = frame.tag
+        return self.port.write(data)
+
+    def read(self, size: int = 1) -> bytes:
+        self.buf += self.port.read(size)
+        out = bytearray()
+        while 0 in self.buf:
+            i = self.buf.index(0)
+            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
+            try:
+                frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
+            except p.FrameError:
+                frame = None
+            if frame is not None and frame.type == p.MsgType.ACK and frame.tag == self.lose_tag:
+                self.lose_tag = None
+                self.lost += 1
+                continue
+            out += chunk
+        return bytes(out)
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def test_a_lost_queue_ack_does_not_run_the_window_twice(world) -> None:
+    # The soak's line noise eats replies; the link re-sends a request whose reply is lost. A
+    # re-sent QUEUE_SEGMENT that had reached the board queued the window again: the wheels ran
+    # a window nobody planned (and the host's clock lost a window against the camera's).
+    vw, link = world(servos=NOMINAL, keep_edges=True)
+    lossy = LoseQueueAck(link.port, nth=2)
+    link.port = lossy
+    phys = RobotLinkPhysics(link, CALIBRATION, State(np.zeros(3), np.zeros(3)))
+    phys.begin()
+    speeds = [np.full(4, w) for w in (1.0, 2.0, 3.0)]
+    for w in speeds:
+        phys.step(w, 0.1)
+    time.sleep(0.35)  # the last window runs out, the board stops
+    assert lossy.lost == 1 and lossy.queues == 3  # not re-sent: the board had it
+    widths = [q.width_us for q in vw.uno.pulses(channel=0)]
+    for w in speeds:
+        want = wheel_speeds_to_pulses(CALIBRATION, w)[0]
+        frames = sum(abs(x - want) <= 3 for x in widths)
+        assert frames == 5, (w[0], want, frames)  # 0.1 s of 20 ms frames, once
+    phys.confirm_stop()

@@ -423,7 +423,16 @@ class RobotLinkPhysics:
         """Queue the window ``seq`` behind the running one (or START it when nothing runs) and
         wait until the board starts it; the monotonic time it started."""
         link = self.link
-        link.ack(p.QueueSegment(seq, ms, pulses))
+
+        def queued() -> p.Status | None:
+            # QUEUE_SEGMENT is not idempotent: a re-send after a lost ACK (line noise eats
+            # replies) would run the window twice, a move nobody planned. Each call returns
+            # only once its window started, so the board's queue is empty when this one is
+            # sent: anything queued, or ``seq`` running (or done), is this window.
+            st = link.status()
+            return st if st.queue_depth > 0 or st.seq == seq else None
+
+        link.ack(p.QueueSegment(seq, ms, pulses), verify=queued)
         st, before = self._status()
         if st.state == p.State.IDLE and st.seq != seq:
             # Nothing runs: the first window, or the host came back after the queue ran empty
