@@ -5,11 +5,11 @@ from __future__ import annotations
 import importlib.util
 import re
 
-from console_support import ROOT, chromium_path, require_tool
+from console_support import ROOT
 
 
-def test_the_console_benchmark_prints_its_table(capsys, tmp_path) -> None:
-    require_tool(chromium_path() is not None, "chromium (Debian package)")
+def test_the_console_benchmark_prints_its_table(capsys, tmp_path, browser) -> None:
+    # The session's browser: Playwright's sync API allows one instance at a time.
     spec = importlib.util.spec_from_file_location(
         "benchmark_console", ROOT / "benchmarks" / "console.py"
     )
@@ -18,7 +18,7 @@ def test_the_console_benchmark_prints_its_table(capsys, tmp_path) -> None:
     spec.loader.exec_module(module)
     argv = ["--run-s", "0.5", "--idle-s", "0.3", "--plan-budget", "0.3", "--settle-s", "0.1"]
     argv += ["--screenshots", str(tmp_path)]
-    assert module.main(argv) == 0
+    assert module.main(argv, browser) == 0
     out = capsys.readouterr().out
     rows = [line for line in out.splitlines() if line.startswith("| ") and "---" not in line][1:]
     names = [r.split(" | ")[0] for r in rows]

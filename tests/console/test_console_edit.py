@@ -29,7 +29,16 @@ def page(browser, server, scenario_file: Path):
     server.wait_status("idle", "planned", "done", "stopped", "failed")
     pg = browser.new_page(viewport={"width": 1200, "height": 800})
     problems: list[str] = []
-    pg.on("console", lambda m: problems.append(m.text) if m.type in ("error", "warning") else None)
+    # (Chromium logs every refused request, "Failed to load resource: ... 400": the refused
+    # upload below makes one; any other error or warning fails the module.)
+    pg.on(
+        "console",
+        lambda m: (
+            problems.append(m.text)
+            if m.type in ("error", "warning") and "status of 400" not in m.text
+            else None
+        ),
+    )
     pg.on("pageerror", lambda e: problems.append(str(e)))
     pg.goto(server.url)
     pg.client = pg.evaluate("sessionStorage.getItem('mobipulator-console-client')")
@@ -81,7 +90,7 @@ def test_draw_move_and_delete_a_rectangle(page, server) -> None:
     # It stays selected: Delete removes it.
     page.click("[data-testid=delete-obstacle]")
     server.wait_for(lambda: obstacles(server) == [], 5, "the deletion")
-    assert page.locator("[data-testid=obstacle-0]").count() == 0
+    page.wait_for_selector("[data-testid=obstacle-0]", state="detached")
 
 
 def test_draw_a_polygon_by_clicks(page, server) -> None:
@@ -136,7 +145,17 @@ def test_save_as_toml_and_load_it_back(page, server) -> None:
     assert after["name"] == "short-carry" and after["source"] == "saved.toml"
 
 
-def test_download_the_run_log_and_its_replay_page(page, server) -> None:
+def test_a_file_that_is_not_a_scenario_is_refused_on_the_page(page, server) -> None:
+    page.set_input_files(
+        "[data-testid=upload]",
+        files=[{"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}],
+    )
+    page.wait_for_selector("[data-testid=message].error")
+    assert page.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
+    assert server.status()["name"] == "short-carry"
+
+
+def test_download_the_run_log_and_its_replay_page(page, server, tmp_path) -> None:
     assert server.request("GET", "/api/run/log.jsonl")[0] in (200, 404)
     page.click("[data-testid=go-button]")
     page.wait_for_selector("[data-testid=run-status]:text-is('done')", timeout=60000)
@@ -148,8 +167,26 @@ def test_download_the_run_log_and_its_replay_page(page, server) -> None:
     assert {"note", "estimate", "plan", "event", "result"} <= kinds
     result = next(line for line in lines if line["kind"] == "result")
     assert result["final"] == run["final"] and result["status"] == "exact"
+    # The same run as MCAP (docs/logs.md), written by the run recorder: it reads back whole.
+    import urllib.request
+
+    from mobipulator.logs.messages import pose_of
+    from mobipulator.logs.reader import log_info, read_log
+
+    auth = {"X-Console-Client": "test-script", "Authorization": f"Bearer {server.token}"}
+    req = urllib.request.Request(server.base.rstrip("/") + "/api/run/log.mcap", headers=auth)
+    with urllib.request.urlopen(req, timeout=30) as r:
+        assert "run.mcap" in r.headers["content-disposition"]
+        (tmp_path / "run.mcap").write_bytes(r.read())
+    c = read_log(tmp_path / "run.mcap")
+    assert c.complete and log_info(c).outcome["final"] == run["final"]
+    sheet = [
+        pose_of(m.translation, m.rotation) for m in c.of("/tf/true") if m.child_frame_id == "sheet"
+    ][-1]
+    np.testing.assert_allclose(sheet, run["final"]["sheet"], atol=1e-9)
     code, html, headers = server.request("GET", "/api/run/replay.html")
     assert code == 200 and "attachment" in headers["content-disposition"]
     assert html.startswith("<!DOCTYPE html>") and "mobipulator console run: short-carry" in html
     page.wait_for_selector("[data-testid=run-log]:not([hidden])")
+    page.wait_for_selector("[data-testid=run-log-mcap]:not([hidden])")
     page.wait_for_selector("[data-testid=run-replay]:not([hidden])")

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from mobipulator.atomic import clear_stop
 from mobipulator.cli.common import EXIT_OK, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.cli.robot_common import add_stop_band
@@ -67,6 +68,8 @@ def cmd_console(args: argparse.Namespace) -> int:
     from mobipulator.console.server import serve
     from mobipulator.console.session import Console, ConsoleConfig
 
+    if args.fast and args.speed is not None:
+        raise InvalidValueError("--fast", True, "either --fast or --speed X, not both")
     data, source = scenario_table(args.scenario)
     robot, close_robot = _robot_world(args, data, source)
     config = ConsoleConfig(
@@ -83,11 +86,14 @@ def cmd_console(args: argparse.Namespace) -> int:
         serve(console, host=args.host, port=args.http_port, token=args.token)
     except KeyboardInterrupt:
         # uvicorn shuts down on the first Ctrl-C (the console stops what runs), then raises
-        # it again: the normal end of a server.
-        pass
+        # it again: the normal end of a server, not an interrupted command (the console
+        # writes no file that a stop could leave half-done), so exit 0, not 130.
+        clear_stop()
     finally:
-        console.shutdown()
+        ended = console.shutdown()
         close_robot()
+    if ended is not None:
+        print(f"console: the run under way was stopped first ({ended})", flush=True)
     print("console: stopped", flush=True)
     return EXIT_OK
 

@@ -3,11 +3,15 @@
 A Starlette ASGI app over one :class:`~mobipulator.console.session.Console`; docs/console.md
 documents every route. What it enforces at the door:
 
+- on a loopback bind (no token), loopback host names only (``Host`` 127.0.0.1, localhost,
+  ::1: 421 otherwise, against DNS rebinding);
 - the access token (when the server is not bound to a loopback address): a ``token`` query
   parameter, an ``Authorization: Bearer`` header or the cookie the page gets on its first
   authorised request. Anything else: 401, and a WebSocket is closed (code 4401) at once;
-- a WebSocket's ``Origin``, when the browser sends one, must be the server itself (4403);
-  no CORS headers are ever sent, so another site's page cannot read the API;
+- a WebSocket's ``Origin``, when the browser sends one, must be the server itself (4403), and
+  so must a command's (POST, PUT: 403), which must also carry ``X-Console-Client`` (a header
+  another site's page cannot send without a CORS preflight); no CORS headers are ever sent, so
+  another site's page can neither read the API nor drive the robot, even on loopback;
 - request bodies of at most 1 MB, JSON without NaN, the documented fields only (400, one line
   naming the field, the value and what is accepted); a client sending more than
   :data:`RATE_PER_S` requests a second (burst :data:`RATE_BURST`) gets 400 until it slows down;
@@ -22,6 +26,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import hmac
+import ipaddress
 import json
 import re
 import time
@@ -129,20 +134,34 @@ class TokenGate:
                 return value, False
         return None, False
 
+    async def _refuse(
+        self, scope: Scope, receive: Receive, send: Send, ws_code: int, status: int, why: str
+    ) -> None:
+        if scope["type"] == "websocket":
+            await receive()  # websocket.connect
+            await send({"type": "websocket.accept"})
+            await send({"type": "websocket.close", "code": ws_code, "reason": why[:100]})
+            return
+        await _error(status, why)(scope, receive, send)
+
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] not in ("http", "websocket") or self.token is None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        if self.token is None:
+            # No token: a loopback bind, reached by a loopback name only (a page on another
+            # site that rebinds its own name to 127.0.0.1 would be same-origin to itself).
+            if not is_loopback(_host_name(scope)):
+                await self._refuse(scope, receive, send, 4421, 421, "not a loopback host name")
+                return
             await self.app(scope, receive, send)
             return
         given, in_url = self._given(scope)
         ok = given is not None and hmac.compare_digest(given.encode(), self.token.encode())
         if not ok:
-            if scope["type"] == "websocket":
-                await receive()  # websocket.connect
-                await send({"type": "websocket.accept"})
-                await send({"type": "websocket.close", "code": 4401, "reason": "unauthorized"})
-                return
-            response = _error(401, "unauthorized: this console needs its access token")
-            await response(scope, receive, send)
+            await self._refuse(
+                scope, receive, send, 4401, 401, "unauthorized: this console needs its access token"
+            )
             return
         if not in_url or scope["type"] != "http":
             await self.app(scope, receive, send)
@@ -158,6 +177,29 @@ class TokenGate:
             await send(message)
 
         await self.app(scope, receive, send_with_cookie)
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (a name or an address, IPv6 with or without brackets) is a loopback
+    one."""
+    host = host.strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _host_name(scope: Scope) -> str:
+    """The Host header's name, without the port."""
+    for k, v in scope.get("headers", []):
+        if k == b"host":
+            host = v.decode("latin-1").strip().lower()
+            if host.startswith("["):
+                return host.split("]", 1)[0] + "]"
+            return host.rsplit(":", 1)[0] if host.count(":") == 1 else host
+    return ""
 
 
 def _client(request: Request | WebSocket) -> str:
@@ -207,6 +249,19 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
     static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
 
     async def guarded(request: Request, handler: Any) -> Response:
+        if request.method in ("POST", "PUT"):
+            # Another site's page may send a simple POST to this machine (a CSRF): refuse a
+            # foreign Origin, and require the client header, which no page can send across
+            # sites without the CORS preflight this server never approves.
+            origin = request.headers.get("origin")
+            if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+                return _error(403, f"refused: a command from another site's page ({origin})")
+            if CLIENT_HEADER not in request.headers:
+                return _error(
+                    400,
+                    "X-Console-Client = (missing): expected the header on every command "
+                    "(1 to 64 letters, digits, '-' or '_': who sends it)",
+                )
         try:
             client = _client(request)
             if not buckets.allow(client):
@@ -314,6 +369,12 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             return _error(404, "no run has ended yet")
         return _ok(result.to_dict())
 
+    async def run_estimate(request: Request, client: str) -> Response:
+        doc = console.estimate_doc
+        if doc is None:
+            return _error(404, "no closed-loop run has ended yet")
+        return _ok(doc)
+
     async def run_log(request: Request, client: str) -> Response:
         if console.result is None:
             return _error(404, "no run has ended yet")
@@ -324,6 +385,23 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             headers={
                 **SECURITY_HEADERS,
                 "content-disposition": f'attachment; filename="{name}-run.jsonl"',
+            },
+        )
+
+    async def run_log_mcap(request: Request, client: str) -> Response:
+        from mobipulator.logs import require_logs
+
+        require_logs()  # a MissingDependencyError names the extra
+        data = await run_in_threadpool(console.run_log_mcap)
+        if data is None:
+            return _error(404, "no run has ended yet")
+        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
+        return Response(
+            data,
+            media_type="application/octet-stream",
+            headers={
+                **SECURITY_HEADERS,
+                "content-disposition": f'attachment; filename="{name}-run.mcap"',
             },
         )
 
@@ -359,7 +437,7 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         console.connect(client)
         sender = asyncio.create_task(_send_live(ws, console, client))
         try:
-            await _receive(ws)
+            await _receive(ws, console, client)
         finally:
             sender.cancel()
             with contextlib.suppress(asyncio.CancelledError, Exception):
@@ -380,7 +458,9 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/scenario.toml", route(scenario_toml), methods=["GET"]),
         Route("/api/control", route(control), methods=["POST"]),
         Route("/api/run", route(run_result), methods=["GET"]),
+        Route("/api/run/estimate", route(run_estimate), methods=["GET"]),
         Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
+        Route("/api/run/log.mcap", route(run_log_mcap), methods=["GET"]),
         Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
         WebSocketRoute("/api/live", live),
     ]
@@ -435,10 +515,11 @@ async def _send_live(ws: WebSocket, console: Console, client: str) -> None:
         console.watchers.discard(wake)
 
 
-async def _receive(ws: WebSocket) -> None:
-    """Read the client's messages: ``{"type": "ping", "t": ...}`` is answered with a pong
-    carrying the server's time (the page measures its latency with it); anything else is an
-    error message; a flood closes the socket."""
+async def _receive(ws: WebSocket, console: Console, client: str) -> None:
+    """Read the client's messages: ``{"type": "stop"}`` stops what runs (as POST /api/stop);
+    ``{"type": "ping", "t": ...}`` is answered with a pong carrying the server's time (the page
+    measures its latency with it); anything else is an error message; a flood closes the
+    socket."""
     window_start = time.monotonic()
     count = 0
     while True:
@@ -458,9 +539,17 @@ async def _receive(ws: WebSocket) -> None:
             return
         try:
             doc = parse_json_body(text.encode("utf-8"), "the message")
-            if not isinstance(doc, dict) or doc.get("type") != "ping":
+            kind = doc.get("type") if isinstance(doc, dict) else None
+            if kind == "stop":
+                # Stop on the socket already open: no new connection, no thread-pool hop
+                # (Console.stop only sets flags; STOP goes out from a thread of its own).
+                console.stop(client)
+                continue
+            if kind != "ping":
                 raise BadRequest(
-                    "type", doc, 'a {"type": "ping"} message (commands go to the HTTP API)'
+                    "type",
+                    doc,
+                    'a {"type": "ping"} or {"type": "stop"} message (commands go to the HTTP API)',
                 )
             await ws.send_text(
                 json.dumps({"type": "pong", "t": doc.get("t"), "server": time.time()})

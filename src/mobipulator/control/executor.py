@@ -54,6 +54,12 @@ from mobipulator.control.estimator import (
     PoseEstimator,
     predict_mean,
 )
+from mobipulator.control.gating import FrameGate, GateOptions
+from mobipulator.control.identification import (
+    IdentificationOptions,
+    ServoDynamics,
+    ServoIdentifier,
+)
 from mobipulator.control.observer import RunObserver
 from mobipulator.control.result import (
     MEASUREMENT_FATES,
@@ -72,7 +78,13 @@ from mobipulator.control.tracking import (
     limit_speeds,
     tracking_wheel_speeds,
 )
-from mobipulator.errors import InvalidValueError, check_counts, check_numbers, is_finite_number
+from mobipulator.errors import (
+    InvalidValueError,
+    PlanFormatError,
+    check_counts,
+    check_numbers,
+    is_finite_number,
+)
 from mobipulator.kinematics import (
     NULL_SPACE,
     r_RP_of,
@@ -177,6 +189,29 @@ class ExecutorOptions:
             the next one plans from scratch: a carry that skidded once skids again when the
             robot is brought back onto it.
         max_time_s: [s] world-time limit; None: 5 times the first plan plus 30 s.
+        identify_servos: fit the servos' lag and dead band online from the camera
+            (:mod:`~mobipulator.control.identification`) and predict and command through them.
+        identification: the fit's options.
+        gate_frames: hold back a pose that jumps for one frame and drop it when the next
+            frame says it was an outlier; report a run of them as a camera fault
+            (:mod:`~mobipulator.control.gating`).
+        gate: the frame gate's options.
+        honest_finish: claim arrival only when the estimated sheet AND the median of the
+            sheet poses the camera took since the robot stood still are within the
+            scenario's tolerance by ``finish_sigmas`` standard deviations of the estimate (the
+            poses' capture times cover the camera's latency), from at least
+            ``finish_frames`` such poses; otherwise stand still for more frames, up to
+            ``finish_waits`` times, and end saying that arrival is not confirmed.
+        finish_sigmas, finish_frames, finish_waits: see ``honest_finish``.
+        recover_start: when no plan is found because the estimated start breaks a hand, foot
+            or wheel-on-desk constraint by less than 2 cm (the robot slid over a sheet the
+            desk held back, a foot skidded to the desk's edge), one short straight move of the
+            hands or of the feet first puts them back (:meth:`_ClosedLoop.recover`), and the
+            planner is asked again.
+        retreat: a run that gives up (its replans spent, no plan found) with the estimated
+            sheet farther from its goal than at the start (position plus 0.1 m per radian)
+            plans once back to where the sheet started and follows that plan, so that giving
+            up never leaves the sheet worse off than it was.
         tracking: the feedback gains.
         estimator: the estimator's options.
         planner: options of the planner (the search planner's ``SearchOptions`` fields); by
@@ -219,6 +254,16 @@ class ExecutorOptions:
     warm_start: bool = False
     max_rejoins_in_a_row: int = 1
     max_time_s: float | None = None
+    identify_servos: bool = True
+    identification: IdentificationOptions = field(default_factory=IdentificationOptions)
+    gate_frames: bool = True
+    gate: GateOptions = field(default_factory=GateOptions)
+    honest_finish: bool = True
+    finish_sigmas: float = 3.0
+    finish_frames: int = 3
+    finish_waits: int = 3
+    retreat: bool = True
+    recover_start: bool = True
     tracking: TrackingGains = field(default_factory=TrackingGains)
     estimator: EstimatorOptions = field(default_factory=EstimatorOptions)
     planner: Mapping[str, Any] = field(default_factory=lambda: dict(DEFAULT_PLANNER_OPTIONS))
@@ -259,6 +304,7 @@ class ExecutorOptions:
                 "settle_s",
                 "skid_std_fraction",
                 "replan_progress_m",
+                "finish_sigmas",
             ),
             note=" (SI units)",
         )
@@ -277,7 +323,14 @@ class ExecutorOptions:
         f = self.speed_fraction
         if not is_finite_number(f) or not (0 < f <= 1):
             raise InvalidValueError("speed_fraction", f, "a number in (0, 1]")
-        counts = ("max_replans", "max_corrections", "max_total_replans", "max_rejoins_in_a_row")
+        counts = (
+            "max_replans",
+            "max_corrections",
+            "max_total_replans",
+            "max_rejoins_in_a_row",
+            "finish_frames",
+            "finish_waits",
+        )
         check_counts(self, counts)
         ft = self.finish_tolerance
         if len(ft) != 2 or not all(is_finite_number(v) and v > 0 for v in ft):
@@ -320,6 +373,7 @@ SLIP_MODELS = ("auto", "friction", "none")
 
 _BLOCKED = "the next step would break"
 _LEFT_TUBE = "left the tube around the plan"
+_BROKEN_START = "the start breaks a constraint"
 _TIMEOUT = PlanningStatus.TIMEOUT.value
 
 
@@ -377,12 +431,15 @@ class _Recorder:
         if self.observer is not None:
             self.observer.sample(t, true, est_x, est_P, w)
 
-    def measurement(self, m: Measurement, out: FusionOutcome) -> None:
+    def measurement(
+        self, m: Measurement, out: FusionOutcome, dropped: tuple[str, ...] = ()
+    ) -> None:
+        """Record ``m`` as the camera gave it; ``dropped``: parts the frame gate refused."""
         nan3 = [math.nan] * 3
         r = nan3 if m.robot is None else [float(v) for v in m.robot]
         s = nan3 if m.sheet is None else [float(v) for v in m.sheet]
         self.measurements.append([m.time, *r, *s])
-        gated = {name for name, _ in out.rejected}
+        gated = {name for name, _ in out.rejected} | set(dropped)
 
         def fate(name: str, pose: FloatArray | None) -> int:
             if pose is None:
@@ -489,10 +546,15 @@ def _plan(
     t0 = wallclock.perf_counter()
     wall, work = plan_budget(options, budget)
     name = options.planner_name
-    if previous is not None:
-        result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
-    else:
-        result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
+    try:
+        if previous is not None:
+            result = warm_replan(sc, previous, wall, opts, planner=name, work_budget=work)
+        else:
+            result = make_planner(name, **opts).plan(sc, time_budget=wall, work_budget=work)
+    except PlanFormatError as exc:
+        # A planner that builds a malformed plan (a segment out of range) is a failed plan
+        # with its reason, not the end of the run: the executor stands still and decides.
+        return None, f"the planner's plan is malformed: {exc}", wallclock.perf_counter() - t0
     spent = wallclock.perf_counter() - t0
     usable = result.status in (
         PlanningStatus.EXACT,
@@ -545,8 +607,14 @@ class _ClosedLoop:
             def model(state: State, u: FloatArray) -> tuple[FloatArray, FloatArray]:
                 return slip.twist_offsets(state.T_sheet_robot, u)
 
+        est_options = options.estimator
+        if model is not None:
+            # The friction model's slip prediction already moves the sheet under the hands; a
+            # learnt follow factor on top takes the feet's skid for the sheet's (fig5-parallel-
+            # park seed 29 of the friction benchmark: 89 mm with it, 0.58 mm without).
+            est_options = replace(est_options, estimate_sheet_follow=False)
         self.est = PoseEstimator(
-            self.robot, start, options.estimator, time=physics.time, slip_model=model
+            self.robot, start, est_options, time=physics.time, slip_model=model
         )
         # A camera that sees the sheet by its outline knows its heading only modulo a half
         # turn: it takes the candidate nearest the estimate.
@@ -554,6 +622,10 @@ class _ClosedLoop:
         if callable(set_prior):
             set_prior(lambda: self.est.x[SHEET].copy())
         self.rec = _Recorder(observer)
+        # The servos' lag and dead band, as the run's identification says (none until then).
+        self.servo = ServoDynamics()
+        self.ident = ServoIdentifier(self.robot, options.identification)
+        self.gate = FrameGate(options.gate) if options.gate_frames else None
         self.replans = 0
         self.counted_replans = 0
         self.radius_scale = 1.0
@@ -566,6 +638,13 @@ class _ClosedLoop:
         self.seen = {"robot": False, "sheet": False}
         self.blocked_in_a_row = 0
         self.hands_slip = False
+        # The sheet poses fused whose frames were taken since the robot last stood still.
+        self.still_since = math.inf
+        self.still_sheet: list[FloatArray] = []
+        self.arrival = "none"  # "confirmed", "unconfirmed" (RunResult.arrival)
+        self.start_sheet: FloatArray | None = None  # the estimated sheet after the first settle
+        self.start_distance = math.inf
+        self.can_retreat = False  # the stop is the planner's (the estimate is still good)
         self.ref: PlanReference | None = None  # the plan being followed, and how far
         self.tau = 0.0
         self.rejoins_in_a_row = 0
@@ -588,8 +667,9 @@ class _ClosedLoop:
         h = 1e-6
         xs = [x[:6] + h * e for e in np.eye(6)]
         xi = x
+        wt = self.servo.target(w)  # through the identified dead band (the lag left out)
         for _ in range(n):
-            xi = predict_mean(self.robot, xi, w, duration / n)
+            xi = predict_mean(self.robot, xi, wt, duration / n)
             xs.append(xi[:6])
         X = np.vstack([x[None, :6], np.stack(xs)])
         T = X[:, 0:3]
@@ -618,13 +698,20 @@ class _ClosedLoop:
             raise _Stop(f"the world-time limit of {self.deadline - self.t_begin:.1f} s was reached")
         w = np.asarray(w, dtype=float)
         self.rec.sample(self.physics.time, self.physics.state, self.est.x, self.est.P, w)
+        t = self.physics.time
         self.physics.step(w, self.dt)
-        self.est.predict(w, self.dt)
+        self.est.predict(self.servo.advance(w, self.dt), self.dt)
         # The estimator's clock follows the world's (they may differ by rounding).
         self.est.time = self.physics.time
-        for m in self.sensor.poll():
+        if self.o.identify_servos:
+            self.ident.command(t, w, self.dt)
+        for m, seen, dropped in self.gated(self.sensor.poll()):
             out = self.est.fuse(m)
-            self.rec.measurement(m, out)
+            self.rec.measurement(seen, out, dropped)
+            if "robot" in out.accepted and m.robot is not None:
+                self.ident.frame(m.time, m.robot)
+            if "sheet" in out.accepted and m.sheet is not None and m.time >= self.still_since:
+                self.still_sheet.append(np.asarray(m.sheet, dtype=float))
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
             for name, d2 in out.rejected:
@@ -634,6 +721,69 @@ class _ClosedLoop:
             if out.dropped:
                 self.rec.event(m.time, "frame-dropped", out.dropped)
         self.watch_camera()
+        if self.o.identify_servos:
+            self.identify()
+
+    def gated(
+        self, frames: list[Measurement]
+    ) -> list[tuple[Measurement, Measurement, tuple[str, ...]]]:
+        """The frames through the frame gate (when on), its outliers and faults reported:
+        (the measurement to fuse, the one the camera gave, the parts the gate dropped)."""
+        if self.gate is None:
+            return [(m, m, ()) for m in frames]
+        ready: list[tuple[Measurement, Measurement, tuple[str, ...]]] = []
+        # How fast a pose can have moved: the peak commanded wheel speed of the last second
+        # (times 1.5 for the servos' errors, plus 1 cm/s of offsets and slip).
+        recent = self.rec.commands[-round(1.0 / self.dt) :]
+        peak = max((float(np.abs(w).max()) for w in recent), default=self.robot.max_wheel_speed)
+        speed = 1.5 * peak * self.robot.c + 0.01
+        rate = speed / self.robot.b
+        for m in frames:
+            g = self.gate.push(m, speed, rate)
+            for t, part in g.outliers:
+                self.rec.event(
+                    t, "outlier", f"{part} pose jumped for one frame: dropped by the frame gate"
+                )
+            for t, part in g.faults:
+                self.rec.event(
+                    t,
+                    "camera-fault",
+                    f"the camera's {part} poses jumped {self.o.gate.fault_after} frames in a row "
+                    "and disagree with each other: not used until they agree again",
+                )
+            for fuse, seen in zip(g.ready, g.originals, strict=True):
+                dropped = tuple(
+                    p
+                    for p in ("robot", "sheet")
+                    if getattr(fuse, p) is None and getattr(seen, p) is not None
+                )
+                ready.append((fuse, seen, dropped))
+        return ready
+
+    def identify(self) -> None:
+        """Take the servos' newest lag and dead band from the online fit."""
+        before = self.ident.result
+        fit = self.ident.maybe_fit(self.physics.time)
+        if fit is None or fit is before:
+            return
+        changed = (fit.lag_s, fit.dead_band) != (self.servo.lag_s, self.servo.dead_band)
+        self.servo.lag_s, self.servo.dead_band = fit.lag_s, fit.dead_band
+        if changed:
+            self.rec.event(
+                self.physics.time,
+                "identified",
+                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {fit.dead_band:.2f} rad/s",
+                lag_s=fit.lag_s,
+                dead_band=fit.dead_band,
+                residual_rad=fit.residual,
+                plain_residual_rad=fit.plain_residual,
+                intervals=fit.intervals,
+            )
+
+    def invert(self, u: FloatArray) -> FloatArray:
+        """The command that turns the wheels at ``u``: through the estimated gains, offsets
+        and turn efficiencies, then the identified dead band."""
+        return self.servo.compensate(self.est.command_for(u))
 
     def watch_camera(self) -> None:
         now = self.physics.time
@@ -660,7 +810,7 @@ class _ClosedLoop:
 
     def command(self, u: FloatArray) -> FloatArray:
         """The command that turns the wheels at ``u`` under the estimated servo errors."""
-        return limit_speeds(self.est.command_for(u), self.robot.max_wheel_speed)
+        return limit_speeds(self.invert(u), self.robot.max_wheel_speed)
 
     def stand_still(self, duration: float) -> None:
         """Hold the estimated pose for ``duration`` [s]: the servos' offsets make a wheel
@@ -718,6 +868,13 @@ class _ClosedLoop:
         in it) is made again, cold, with that budget; the robot stands still meanwhile."""
         start = self.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
+        if plan is None and _BROKEN_START in reason and self.o.recover_start and self.recover():
+            # A small hand move put the hands back on the sheet (or the feet off it): plan
+            # from there instead of giving up.
+            start = self.est.state
+            plan, reason, spent2, scale, partial, margin = self.attempt(start, budget, previous)
+            spent += spent2
+            why = f"{why} (after a recovery move)"
         if retry_budget is not None and (plan is None or partial):
             plan2, reason2, spent2, scale2, _, margin2 = self.attempt(start, retry_budget)
             spent += spent2
@@ -756,6 +913,54 @@ class _ClosedLoop:
         )
         return PlanReference(plan, start)
 
+    def recover(self) -> bool:
+        """A start that breaks a contact constraint or a wheel's place on the desk by a little
+        (the robot slid over the sheet, a foot skidded to the desk's edge): one short straight
+        move, of the hands alone (the feet stand still, the sheet slides under the robot) or of
+        the feet alone (the robot carries the sheet), that leaves every hand, foot and wheel
+        2 mm on its side of the edges (the hands and feet ``correction_room_m / 2`` when they
+        were the broken ones); the smallest of those tried. False when none does (or nothing
+        is broken)."""
+        now, _, _ = self.clearances(np.zeros(4), self.dt)
+        worst = float(now[:9].min())  # hands, feet, wheels on the desk, the sheet on the desk
+        if worst >= 0 or worst < -0.02 or not np.isfinite(worst):
+            return False
+        room = self.o.correction_room_m
+        contact = float(now[:4].min()) < 0
+        c = self.robot.c
+        for extra in (room, 2 * room):
+            for kind in ("hand", "feet"):
+                for sign in (1.0, -1.0):
+                    f = sign * (extra - worst)
+                    turns = (
+                        self.hand_turns(f, 0.0)
+                        if kind == "hand"
+                        else np.array([0, 0, f / c, f / c])
+                    )
+                    moves = [self.paced(turns)]
+                    w, duration = self.command(moves[0][0]), moves[0][1]
+                    x = self.est.x
+                    wt = self.servo.target(w)
+                    n = max(1, round(duration / self.dt))
+                    for _ in range(n):
+                        x = predict_mean(self.robot, x, wt, duration / n)
+                    after, _, _ = self.clearances(np.zeros(4), self.dt, start=x)
+                    if float(after[:9].min()) < 0.002 or float(after[9:].min()) < 0:
+                        continue
+                    if contact and float(after[:4].min()) < 0.5 * room:
+                        continue
+                    self.rec.event(
+                        self.physics.time,
+                        "recovery",
+                        f"a {kind} move of {f * 1000:.1f} mm puts the wheels back on their "
+                        "sides of the sheet's and the desk's edges",
+                        broken_m=worst,
+                    )
+                    self.run_moves(moves)
+                    self.stand_still(self.o.settle_s)
+                    return True
+        return False
+
     def replan(self, why: str) -> PlanReference | None:
         # A replan after which the sheet came replan_progress_m closer to its goal than at the
         # last one is not counted against max_replans (a plan the skid keeps leaving is still
@@ -764,6 +969,7 @@ class _ClosedLoop:
         distance = ep + 0.1 * ea
         progress = self.replan_distance - distance >= self.o.replan_progress_m
         if self.replans >= self.o.max_total_replans:
+            self.can_retreat = True
             raise _Stop(
                 f"{why}, and the {self.o.max_total_replans} replans allowed in all are spent"
             )
@@ -771,6 +977,7 @@ class _ClosedLoop:
             self.replan_distance = distance
         else:
             if self.counted_replans >= self.o.max_replans:
+                self.can_retreat = True
                 raise _Stop(f"{why}, and the {self.o.max_replans} replans allowed are spent")
             self.counted_replans += 1
             self.replan_distance = min(self.replan_distance, distance)
@@ -828,7 +1035,7 @@ class _ClosedLoop:
                 return why
             ref_state, w_ff = ref.at(tau + self.dt)  # where the plan is after the step
             u = tracking_wheel_speeds(self.robot, self.est.state, ref_state, w_ff, self.o.tracking)
-            raw = self.est.command_for(u)
+            raw = self.invert(u)
             peak = float(np.abs(raw).max())
             scale = min(1.0, limit / peak) if peak > 0 else 1.0
             w = raw * scale
@@ -898,8 +1105,9 @@ class _ClosedLoop:
             if float(ahead[:4].min()) < room:
                 return False
             n = max(1, round(duration / self.dt))
+            wt = self.servo.target(w)
             for _ in range(n):
-                x = predict_mean(self.robot, x, w, duration / n)
+                x = predict_mean(self.robot, x, wt, duration / n)
         return True
 
     def hand_candidates(self, delta: FloatArray) -> list[list[FloatArray]]:
@@ -1009,6 +1217,33 @@ class _ClosedLoop:
         if why is not None:
             self.rec.event(self.physics.time, "correction-cut", why)
 
+    def sure_of_arrival(self) -> tuple[bool, str]:
+        """Whether the sheet is within the scenario's tolerance by a margin that covers the
+        estimate's uncertainty, on the estimate and on the median of the camera's poses since
+        the robot stood still; and why not."""
+        o = self.o
+        n = len(self.still_sheet)
+        if n < o.finish_frames:
+            return False, f"{n} sheet poses seen standing still (needs {o.finish_frames})"
+        tp, ta = self.sc.tolerance
+        goal = np.asarray(self.sc.sheet_goal, dtype=float)
+        poses = np.stack(self.still_sheet)
+        d = poses - goal
+        d[:, 2] = se2.wrap_angle(d[:, 2])
+        med = np.median(d, axis=0)
+        mp, ma = float(np.hypot(med[0], med[1])), abs(float(med[2]))
+        _, ep, ea = self.estimated_error()
+        k = o.finish_sigmas
+        sp, sa = self.est.position_std(SHEET), self.est.angle_std(SHEET)
+        need_p, need_a = max(ep, mp) + k * sp, max(ea, ma) + k * sa
+        if need_p <= tp and need_a <= ta:
+            return True, ""
+        return False, (
+            f"the estimate or the camera's median ({max(ep, mp) * 1000:.2f} mm, "
+            f"{math.degrees(max(ea, ma)):.2f} deg) plus {k:g} sigma ({sp * 1000:.2f} mm, "
+            f"{math.degrees(sa):.2f} deg) is not within the tolerance"
+        )
+
     def correct(self) -> str | None:
         """The fine corrective phase; the reason to replan, or None when it is over."""
         tol_p, tol_a = _tolerance(self.sc, self.o)
@@ -1016,7 +1251,12 @@ class _ClosedLoop:
         asked: tuple[FloatArray, FloatArray] | None = None  # last four-wheel move: before, asked
         gain = 1.0
         weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
+        waits = 0
+        wait = False
         while True:
+            if not wait:
+                self.still_since, self.still_sheet = self.physics.time, []
+            wait = False
             self.stand_still(self.o.settle_s)
             while self.lost_reported:
                 # No pose fused lately: the estimate cannot judge the end; wait for the camera
@@ -1043,7 +1283,24 @@ class _ClosedLoop:
                 # miss there is the servos' or the camera's, and the feedback takes it.
                 self.hands_slip = True
                 self.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
+            if ep <= tol_p and ea <= tol_a and self.o.honest_finish:
+                sure, why = self.sure_of_arrival()
+                if not sure and waits < self.o.finish_waits:
+                    waits += 1
+                    wait = True  # stand still for more frames, keeping those seen
+                    continue
+                if not sure:
+                    self.arrival = "unconfirmed"
+                    self.rec.event(
+                        now,
+                        "unconfirmed",
+                        f"arrival not confirmed: {why}",
+                        position_m=ep,
+                        angle_rad=ea,
+                    )
+                    return None
             if ep <= tol_p and ea <= tol_a:
+                self.arrival = "confirmed"
                 self.rec.event(
                     now,
                     "done",
@@ -1120,6 +1377,8 @@ class _ClosedLoop:
                 )
             _, ep0, ea0 = self.estimated_error()
             self.replan_distance = ep0 + 0.1 * ea0
+            self.start_distance = self.replan_distance
+            self.start_sheet = self.est.x[SHEET].copy()
             ref: PlanReference | None
             if self.given is not None:
                 now = self.physics.time
@@ -1154,14 +1413,56 @@ class _ClosedLoop:
                         break
                 new = self.replan(why)
                 if new is None:
+                    self.can_retreat = True
                     raise _Stop(f"{why}; the planner found no plan from the estimate")
                 ref = new
         except _Stop as exc:
             stopped = str(exc)
             self.rec.event(self.physics.time, "stop", stopped)
+            if self.o.retreat and self.can_retreat:
+                try:
+                    self.retreat_to_start()
+                except _Stop as again:
+                    self.rec.event(self.physics.time, "stop", f"retreat: {again}")
         # Every exit path leaves the wheels still.
         self.physics.step(np.zeros(4), 0.0)
         return self.result(stopped, reason)
+
+    def retreat_to_start(self) -> None:
+        """After giving up farther from the goal than at the start: one plan back to the
+        sheet's start, followed once (see ``ExecutorOptions.retreat``)."""
+        _, ep, ea = self.estimated_error()
+        if self.start_sheet is None or ep + 0.1 * ea <= self.start_distance:
+            return
+        # Back to the start, moved towards the goal by twice the tolerance the plan may miss
+        # by (at most half the way): the sheet ends no farther from the goal than it started.
+        goal = np.asarray(self.sc.sheet_goal, dtype=float)
+        d = goal - self.start_sheet
+        d[2] = float(se2.wrap_angle(d[2]))
+        tp, ta = self.sc.tolerance
+        dist = float(np.hypot(d[0], d[1]))
+        k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(d[2]), 1e-9)))
+        back = replace(self.sc, sheet_goal=self.start_sheet + k * d)
+        start = self.est.state
+        plan, why, spent = _plan(back, start, self.o, self.o.plan_budget_s, self.o.plan_margin_m)
+        self.planning_time += spent
+        now = self.physics.time
+        if plan is None:
+            self.rec.event(now, "retreat-failed", f"no plan back to the start: {why}")
+            return
+        self.rec.plan(now, plan, start)
+        self.rec.event(
+            now,
+            "retreat",
+            "giving up farther from the goal than at the start: back to the start",
+            duration_s=plan.duration,
+            planning_time_s=spent,
+        )
+        self.deadline = max(self.deadline, now + 2.0 * plan.duration + 5.0)
+        cut = self.track(PlanReference(plan, start))
+        if cut is not None:
+            self.rec.event(self.physics.time, "retreat-cut", cut)
+        self.stand_still(self.o.settle_s)
 
     def result(self, stopped: str | None, reason: str) -> RunResult:
         final = self.physics.state
@@ -1177,6 +1478,8 @@ class _ClosedLoop:
         summary = (
             f"the sheet ends {err[0] * 1000:.2f} mm, {math.degrees(err[1]):.2f} deg from its goal"
         )
+        if stopped is None and self.arrival == "unconfirmed":
+            reason = f"{reason}, arrival not confirmed by the estimate"
         text = f"{stopped}; {summary}" if stopped else f"{reason}; {summary}"
         return RunResult(
             status=status,
@@ -1194,6 +1497,8 @@ class _ClosedLoop:
             plans=tuple(self.rec.plans),
             trace=self.rec.trace(self.sensor),
             plan_starts=tuple(self.rec.plan_starts),
+            arrival=self.arrival if stopped is None else "none",
+            camera_faults=0 if self.gate is None else self.gate.faults,
         )
 
 

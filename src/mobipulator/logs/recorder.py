@@ -51,6 +51,8 @@ TOPICS = {
     "/scene": "foxglove.SceneUpdate: desk, obstacles, goal, sheet and robot outlines, plans",
     "/plans": "mobipulator.Plan: every plan and the state it starts from",
     "/outcome": "mobipulator.Outcome: the run's result (absent when the run died)",
+    "/wheels/sent": "foxglove.JointStates: the wheel speeds the sent pulse widths give [rad/s]",
+    "/link/frames": "mobipulator.LinkFrame: every frame of the robot's serial link (robot run)",
 }
 
 #: Name of the MCAP metadata record that describes the run.
@@ -117,6 +119,8 @@ class McapSink:
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
+        # check_output_file accepts a folder that can be created: create it.
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
         # Chunks are closed by flush(), not by size: 16 MiB only bounds a chunk of images.
         self._writer = Writer(
@@ -282,6 +286,18 @@ class RunRecorder:
             for s in self.sinks:
                 s.write(topic, message, t_ns)
 
+    def write(self, topic: str, message: Any, t_ns: int) -> None:
+        """A message of ``topic`` stamped ``t_ns`` by the caller (the robot's plan streamer,
+        :mod:`mobipulator.logs.plan_run`, which has no world clock); the chunk is closed at
+        least once a second of wall time. Any thread."""
+        self._write(topic, message, t_ns)
+        wall = time.monotonic()
+        if wall - self._last_flush_wall >= 1.0:
+            with self._lock:
+                self._last_flush_wall = wall
+                for s in self.sinks:
+                    s.flush()
+
     def _scene(self, t_ns: int) -> None:
         if not self._scene_written:
             self._scene_written = True
@@ -387,10 +403,12 @@ class RunRecorder:
         doc.update(extra or {})
         self._write("/outcome", msg.outcome(k, json.dumps(doc)), k)
 
-    def close(self, result: RunResult | None = None) -> None:
-        """Finish every sink (the MCAP summary; a metadata record of the outcome); images that
-        arrive later are dropped."""
-        meta = None
+    def close(
+        self, result: RunResult | None = None, metadata: dict[str, str] | None = None
+    ) -> None:
+        """Finish every sink (the MCAP summary; a metadata record of the outcome: ``result``'s,
+        or ``metadata`` as given); images that arrive later are dropped."""
+        meta = metadata
         if result is not None:
             e = se2.wrap_pose(result.final.T_desk_sheet)
             meta = {
@@ -421,3 +439,38 @@ def open_run_log(
     if live is not None:
         sinks.append(live)
     return RunRecorder(sinks, scenario, physics, clock)
+
+
+def record_result(
+    path: str | Path, result: RunResult, scenario: Scenario, *, physics_name: str
+) -> dict[str, int]:
+    """Write a run that has ended (a :class:`RunResult` and its trace) as the MCAP log the
+    recorder would have written while it ran (the console's download): poses true and
+    estimated, covariance, commands, measurements, plans, events, outcome; not the slip or the
+    measured wheel speeds (the trace has none). Returns the message count of each topic."""
+    from mobipulator.control.result import MEASUREMENT_FATES
+    from mobipulator.control.sensor import Measurement
+
+    rec = open_run_log(path, scenario, None, mode=result.mode, physics_name=physics_name)
+    try:
+        for (t, plan), start in zip(result.plans, result.plan_starts, strict=False):
+            rec.plan(t, plan, start)
+        tr = result.trace
+        for i, t in enumerate(tr.times):
+            robot, sheet = tr.true_robot[i], tr.true_sheet[i]
+            P = np.zeros((6, 6))
+            P[0:2, 0:2], P[3:5, 3:5] = tr.est_cov_robot[i], tr.est_cov_sheet[i]
+            est = np.concatenate([tr.est_robot[i], tr.est_sheet[i]])
+            true = State(robot, se2.relative(sheet, robot))
+            rec.sample(float(t), true, est, P, tr.commands[i])
+        for j, row in enumerate(tr.measurements):
+            seen = [None if np.isnan(v).any() else v for v in (row[1:4], row[4:7])]
+            fates = tr.measurement_fates[j] if j < len(tr.measurement_fates) else (0, 0)
+            names = (MEASUREMENT_FATES[int(fates[0])], MEASUREMENT_FATES[int(fates[1])])
+            rec.measurement(Measurement(float(row[0]), seen[0], seen[1], 0.0, 0.0), names)
+        for e in result.events:
+            rec.event(e)
+        rec.finish(result, result.time_s, {"scenario": scenario.name})
+    finally:
+        rec.close(result)
+    return dict(rec.counts)
