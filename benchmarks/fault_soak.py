@@ -235,6 +235,9 @@ def soak_round(
 
     scenario = load_scenario(files["scenario"])
     threads_before = threading.active_count()
+    # Children that were there before the round (a test runner's browser, a server of another
+    # test) are not this round's orphans.
+    children_before = set(_children())
     bridge_fault = () if fault == "camera-stall" else ((fault, after_s),)
     world = VirtualWorld(build.elf_path, lib, scenario, servos=SERVOS, faults=bridge_fault)
     pins = PinWatch(world)
@@ -261,7 +264,7 @@ def soak_round(
         stopped, why = pins.stopped_since(world.uno.cycle - int(0.2 * F_CPU_HZ))
         locked = len(port_holders(world.port))
         error = world.error or world.bridge.error
-    orphans = len(_children())
+    orphans = len(set(_children()) - children_before)
     code_want, pattern = EXPECTED[(command, fault)]
     fired = fault == "camera-stall" or bool(world.bridge.faults_fired)
     ok_status = (

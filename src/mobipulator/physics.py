@@ -159,9 +159,9 @@ GRAVITY = 9.80665
 #: friction coefficient of 1e300 or a 1e9 kg robot is a typo, and it would overflow the
 #: friction solver (a RuntimeWarning instead of an answer).
 PHYSICS_LIMITS = {
-    "mu_wheel_desk": 10.0,
-    "mu_wheel_sheet": 10.0,
-    "mu_sheet_desk": 10.0,
+    "mu_wheel_desk": 100.0,
+    "mu_wheel_sheet": 100.0,
+    "mu_sheet_desk": 100.0,
     "robot_mass": 100.0,
     "sheet_mass": 10.0,
     "stall_torque": 100.0,
