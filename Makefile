@@ -51,8 +51,10 @@ lint: $(BIN)/.installed
 typecheck: $(BIN)/.installed
 	$(BIN)/mypy
 
+# Both cores: pytest-xdist with one test file per worker at a time (--dist loadfile keeps each
+# file's module fixtures, a simulated board or a browser page, in one process).
 pytest: $(BIN)/.installed
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n 2 --dist loadfile
 
 test: system-deps lint typecheck pytest
 
