@@ -13,6 +13,7 @@ lengthened. This test resets the board inside pulses of every channel at seeded 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -153,6 +154,12 @@ def test_robot_sim_trace_holds_every_input_and_edge_and_replays(
             link.connect()
             link.ack(p.SetStopPulses(STOPS))
             link.ack(p.SetPulses((1494, 1507, 1557, 1497)))
+            # Three 20 ms servo frames on the board's clock before the stop (the host may be
+            # quicker or slower than the simulated board: count the board's cycles).
+            until = sim.cycle + 3 * F_CPU_HZ // 50
+            deadline = time.monotonic() + 30.0
+            while sim.cycle < until and time.monotonic() < deadline:
+                time.sleep(0.002)
             link.ack(p.Stop())
         finally:
             link.close()
