@@ -150,8 +150,10 @@ def test_a_file_that_is_not_a_scenario_is_refused_on_the_page(page, server) -> N
         "[data-testid=upload]",
         files=[{"name": "notes.toml", "mimeType": "text/plain", "buffer": b"[desk]\nsize = 3\n"}],
     )
-    page.wait_for_selector("[data-testid=message].error")
-    assert page.locator("[data-testid=message]").text_content().startswith("notes.toml: ")
+    # The message box may still show an earlier test's error: wait for this upload's.
+    message = "document.querySelector('[data-testid=message]')"
+    assert wait_js(page, f"{message}.textContent.startsWith('notes.toml: ')")
+    assert "error" in (page.locator("[data-testid=message]").get_attribute("class") or "")
     assert server.status()["name"] == "short-carry"
 
 
