@@ -18,6 +18,7 @@ def test_lazy_target_is_imported_on_first_use_and_names_are_sorted() -> None:
 
     assert reg.load("b") is Fraction and reg.load("a") == 42
     assert reg.describe() == [("a", "the answer", "available"), ("b", "a fraction", "available")]
+    assert reg.summary() == "a: the answer; b: a fraction"
 
 
 def test_unknown_duplicate_and_malformed_names_are_refused() -> None:

@@ -107,6 +107,10 @@ class Registry(Generic[T]):
             out.append((name, e.description, state))
         return out
 
+    def summary(self) -> str:
+        """``"name: description; ..."`` of every member (the help of a flag that picks one)."""
+        return "; ".join(f"{name}: {text}" for name, text, _ in self.describe())
+
     def load(self, name: str) -> T:
         """The object registered as ``name`` (imported on first use).
 

@@ -175,14 +175,13 @@ def register(sub: Any) -> None:
         choices=PHYSICS_MODELS,
         default=None,
         help="the simulated world (default the scenario's [physics] model): "
-        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
+        + PHYSICS_MODELS.summary(),
     )
     p.add_argument(
         "--camera",
         choices=SENSORS,
         default="sim",
-        help="the simulated camera of a closed-loop run (default sim): "
-        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
+        help="the simulated camera of a closed-loop run (default sim): " + SENSORS.summary(),
     )
     p.add_argument(
         "--speed",

@@ -159,7 +159,7 @@ def register(sub: Any) -> None:
         choices=sorted(PLANNERS),
         default=None,
         help="the planner (default: the scenario's planner.name, else search): "
-        + "; ".join(f"{name}: {text}" for name, text, _ in PLANNERS.describe()),
+        + PLANNERS.summary(),
     )
     p.add_argument(
         "--time-budget",

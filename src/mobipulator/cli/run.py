@@ -138,14 +138,13 @@ def register(sub: Any) -> None:
         choices=PHYSICS_MODELS,
         default=None,
         help="the simulated world (default the scenario's [physics] model): "
-        + "; ".join(f"{name}: {text}" for name, text, _ in PHYSICS_MODELS.describe()),
+        + PHYSICS_MODELS.summary(),
     )
     p.add_argument(
         "--camera",
         choices=SENSORS,
         default="sim",
-        help="the sensor (default sim): "
-        + "; ".join(f"{name}: {text}" for name, text, _ in SENSORS.describe()),
+        help="the sensor (default sim): " + SENSORS.summary(),
     )
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
     p.add_argument(
