@@ -43,13 +43,22 @@
     try { doc = await r.json(); } catch (e) { doc = null; }
     if (!r.ok) {
       const text = (doc && doc.error) || (r.status + " " + r.statusText);
-      showMessage(text, true);
+      showRefusal(text);
       const err = new Error(text); err.status = r.status; throw err;
     }
+    refusal = null; // the request this page made last was taken
     if (doc && doc.type === "status") applyStatus(doc);
     return doc;
   }
 
+  // A refused request's reason stays on the page for REFUSAL_MS (or until the next request is
+  // taken), so that the live state arriving many times a second does not wipe it at once.
+  const REFUSAL_MS = 8000;
+  let refusal = null;
+  function showRefusal(text) {
+    refusal = { text, at: performance.now() };
+    showMessage(text, true);
+  }
   function showMessage(text, isError) {
     const m = $("message");
     m.textContent = text || "";
@@ -366,7 +375,8 @@
         (st.stop && st.stop.confirmed_ms != null ? "; STOP confirmed in " + st.stop.confirmed_ms.toFixed(0) + " ms" : "");
     } else $("result").textContent = "";
     const banner = st.message || (st.valid ? "" : st.reason);
-    showMessage(banner, st.status === "failed" || (!st.valid && !busy));
+    if (refusal && performance.now() - refusal.at < REFUSAL_MS) showMessage(refusal.text, true);
+    else showMessage(banner, st.status === "failed" || (!st.valid && !busy));
     const log = $("event-log");
     log.textContent = "";
     st.log.slice(-50).forEach((e) => {
@@ -430,7 +440,7 @@
         requestDraw();
       } else if (doc.type === "pong") {
         if (typeof doc.t === "number") M.pings.push(performance.now() - doc.t);
-      } else if (doc.type === "error") showMessage(doc.error, true);
+      } else if (doc.type === "error") showRefusal(doc.error);
     };
     if (metricsOn) { // the socket's round trip, the peer of the update latency
       const timer = setInterval(() => {
@@ -555,7 +565,7 @@
     const shown = [g[0].toFixed(4), g[1].toFixed(4), (g[2] * 180 / Math.PI).toFixed(2)];
     const v = ["goal-x", "goal-y", "goal-theta"].map((id, i) => $(id).value === shown[i] ? null : numberOf(id));
     if (["goal-x", "goal-y", "goal-theta"].some((id, i) => v[i] === null && $(id).value !== shown[i])) {
-      showMessage("the goal needs three numbers", true); return;
+      showRefusal("the goal needs three numbers"); return;
     }
     const goal = [v[0] === null ? g[0] : v[0], v[1] === null ? g[1] : v[1], v[2] === null ? g[2] : v[2] * Math.PI / 180];
     api("POST", "/api/scenario", { goal }).catch(() => {});
@@ -605,7 +615,7 @@
     if (S.tool !== "poly") return;
     const P = S.polyDraft.slice(0, -1); // the double click added its point twice
     setTool(null);
-    if (P.length < 3) { showMessage("a polygon needs at least 3 points", true); return; }
+    if (P.length < 3) { showRefusal("a polygon needs at least 3 points"); return; }
     const list = obstacleList(); list.push(P);
     api("POST", "/api/scenario", { obstacles: list }).catch(() => {});
   });
@@ -635,7 +645,7 @@
   // -- files --------------------------------------------------------------------------------
   $("upload").addEventListener("change", async () => {
     const f = $("upload").files[0]; if (!f) return;
-    if (f.size > 1000000) { showMessage("the file is over 1 MB: not a scenario", true); return; }
+    if (f.size > 1000000) { showRefusal("the file is over 1 MB: not a scenario"); return; }
     const text = await f.text();
     api("PUT", "/api/scenario?name=" + encodeURIComponent(f.name), text, true).catch(() => {});
     $("upload").value = "";
