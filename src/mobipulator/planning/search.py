@@ -31,6 +31,7 @@ over the emitted segments.
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 import heapq
 import itertools
@@ -255,7 +256,7 @@ _Prepared = tuple[
 
 
 @dataclass(frozen=True)
-class Stage:
+class Stage(abc.ABC):
     """One stage of the search planner: a way of searching, at a resolution level of
     :func:`_levels`, until ``share`` of the search time (counted from when the stages begin).
 
@@ -273,8 +274,9 @@ class Stage:
     #: its result is the run's fallback: the closest approach, reported when no stage succeeds
     fallback = False
 
+    @abc.abstractmethod
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        raise NotImplementedError
+        """Search at ``level`` until ``run_.deadline`` (see the class docstring)."""
 
     def label(self) -> str:
         """How the reason names it: the name and, for the searches, the level."""
