@@ -212,3 +212,23 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
         help="do not stop at the first violation; report every one",
     )
     add_sample_step_option(p)
+
+
+def add_world_flags(parser: argparse.ArgumentParser, camera_help: str) -> None:
+    """``--physics`` and ``--camera`` of a simulated run, their choices read from the physics
+    and sensor registries (``run`` and ``console`` share them)."""
+    from mobipulator.control.sensor import SENSORS
+
+    parser.add_argument(
+        "--physics",
+        choices=PHYSICS_MODELS,
+        default=None,
+        help="the simulated world (default the scenario's [physics] model): "
+        + PHYSICS_MODELS.summary(),
+    )
+    parser.add_argument(
+        "--camera",
+        choices=SENSORS,
+        default="sim",
+        help=f"{camera_help} (default sim): " + SENSORS.summary(),
+    )

@@ -14,12 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from mobipulator.atomic import clear_stop
-from mobipulator.cli.common import EXIT_OK, number_arg
+from mobipulator.cli.common import EXIT_OK, add_world_flags, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.cli.robot_common import add_stop_band
-from mobipulator.control.sensor import SENSORS
 from mobipulator.errors import InvalidValueError, MissingDependencyError
-from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
     SCENARIO_FILE,
@@ -170,19 +168,7 @@ def register(sub: Any) -> None:
         action="store_true",
         help="run in simulation (the default): the --physics world seen by the simulated camera",
     )
-    p.add_argument(
-        "--physics",
-        choices=PHYSICS_MODELS,
-        default=None,
-        help="the simulated world (default the scenario's [physics] model): "
-        + PHYSICS_MODELS.summary(),
-    )
-    p.add_argument(
-        "--camera",
-        choices=SENSORS,
-        default="sim",
-        help="the simulated camera of a closed-loop run (default sim): " + SENSORS.summary(),
-    )
+    add_world_flags(p, "the simulated camera of a closed-loop run")
     p.add_argument(
         "--speed",
         type=SPEED,

@@ -11,6 +11,7 @@ from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import (
     EXIT_OK,
     EXIT_PROBLEM,
+    add_world_flags,
     fmt_pose,
     html_path,
     plot_path,
@@ -21,7 +22,6 @@ from mobipulator.control.executor import ExecutorOptions, run_closed_loop, run_o
 from mobipulator.control.result import RunResult, RunStatus
 from mobipulator.control.sensor import SENSORS, Sensor
 from mobipulator.errors import InvalidValueError
-from mobipulator.physics import PHYSICS_MODELS
 from mobipulator.sim import physics_for
 
 
@@ -133,19 +133,7 @@ def register(sub: Any) -> None:
         "2 bad input.",
     )
     p.add_argument("scenario", help="scenario TOML file, or 'default'")
-    p.add_argument(
-        "--physics",
-        choices=PHYSICS_MODELS,
-        default=None,
-        help="the simulated world (default the scenario's [physics] model): "
-        + PHYSICS_MODELS.summary(),
-    )
-    p.add_argument(
-        "--camera",
-        choices=SENSORS,
-        default="sim",
-        help="the sensor (default sim): " + SENSORS.summary(),
-    )
+    add_world_flags(p, "the sensor")
     p.add_argument("--open-loop", action="store_true", help="stream the plan without feedback")
     p.add_argument(
         "--warm-replans",
