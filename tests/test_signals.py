@@ -16,7 +16,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +141,14 @@ def _inputs(d: Path) -> None:
     truth = CameraIntrinsics(
         (640, 480), np.array([[520.0, 0, 322], [0, 520.0, 236], [0, 0, 1]]), np.zeros(5)
     )
-    for k, (h, tilt, az) in enumerate([(0.45, 0.5, 0.0), (0.45, 0.5, 1.2), (0.5, 0.45, 2.5)]):
+    views = [
+        (0.45, 0.5, 0.0),
+        (0.45, 0.5, 1.2),
+        (0.5, 0.45, 2.5),
+        (0.42, 0.35, 3.6),
+        (0.5, 0.3, 4.8),
+    ]
+    for k, (h, tilt, az) in enumerate(views):
         cam = overhead_camera(truth, np.array(size_m) / 2, h, tilt=tilt, azimuth=az)
         photo = render_plane(board, size_m, cam, rng, RenderOptions(blur_sigma_px=0.8))
         for copy in range(2):  # the same views again (noise differs): more work for the fit
@@ -222,7 +229,12 @@ def _jobs(d: Path) -> list[Job]:
             ["camera", "board", "-o", "{d}/o.png", "--squares", "9x7", "--px-per-square", "700"],
             ["o.png"],
         ),
-        Job("camera calibrate", ["camera", "calibrate", *photos, "-o", "{d}/o.toml"], ["o.toml"]),
+        Job(
+            "camera calibrate",
+            ["camera", "calibrate", *photos, "-o", "{d}/o.toml"],
+            ["o.toml"],
+            cpu_s=0.6,
+        ),
         Job(
             "campaign",
             ["campaign", "{i}/spec.toml", "-o", "{d}/r.csv", "--serial", "-q"],
@@ -280,10 +292,10 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 SIGINT_TOO = ("track -o --overlay", "markers print", "campaign")
 
 
-def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs: Path) -> None:
-    jobs = [(j, signal.SIGTERM) for j in _jobs(inputs)]
-    jobs += [(j, signal.SIGINT) for j in _jobs(inputs) if j.name in SIGINT_TOO]
-    running = [_start(j, tmp_path / f"job{k}", inputs, sig) for k, (j, sig) in enumerate(jobs)]
+def _signal_half_way(
+    running: list[tuple[Job, Path, int, subprocess.Popen[str]]],
+) -> list[Path]:
+    """Signal each command once it is at work; the folders of those that ended before."""
     pending = list(running)
     t0 = time.monotonic()
     late = []
@@ -306,42 +318,78 @@ def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs
                     late.append(folder)
                 pending.remove(item)
         time.sleep(0.01)
-    problems = []
-    signalled = time.monotonic()
-    for job, folder, sig, proc in running:
-        name = f"{job.name} ({signal.Signals(sig).name})"
-        try:
-            _out, err = proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
-            problems.append(f"{name}: did not stop")
-            continue
-        if folder in late:
-            problems.append(
-                f"{name}: finished (exit {proc.returncode}) before the signal: {err[-200:]}"
-            )
-            continue
-        if os.environ.get("SIGNAL_TEST_TIMES"):
-            print(f"{name}: ended {time.monotonic() - signalled:.1f} s after the last signal")
-        if proc.returncode != 130:
-            problems.append(f"{name}: exit {proc.returncode}, stderr {err[-300:]!r}")
-        lines = err.strip().splitlines()
-        if (
-            "Traceback" in err
-            or not lines
-            or (lines[-1] not in ("interrupted",) and not (lines[-1].startswith("interrupted:")))
-        ):
-            problems.append(f"{name}: stderr {err[-300:]!r}")
-        for p in _old_files(folder, job):
-            if not p.exists() or p.read_bytes() != OLD:
-                problems.append(f"{name}: {p.name} changed")
-        if job.kept_ok is not None:
-            job.kept_ok(folder)
-        left = [str(p.relative_to(folder)) for p in _walk(folder) if _leftover(p)]
-        if left:
-            problems.append(f"{name}: left {left}")
+    return late
+
+
+#: A command that ended before the signal (a fast machine, or its temporary file lived between
+#: two polls) is started again with a threshold this much earlier, up to ROUNDS times in all.
+EARLIER = 0.6
+ROUNDS = 3
+#: Not earlier than this (CPU s): start-up (imports) takes about 0.3 s.
+FLOOR_S = 0.45
+
+
+def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs: Path) -> None:
+    jobs = [(j, signal.SIGTERM) for j in _jobs(inputs)]
+    jobs += [(j, signal.SIGINT) for j in _jobs(inputs) if j.name in SIGINT_TOO]
+    problems: list[str] = []
+    k = 0
+    for round_ in range(ROUNDS):
+        running = []
+        for j, sig in jobs:
+            running.append(_start(j, tmp_path / f"job{k}", inputs, sig))
+            k += 1
+        late = _signal_half_way(running)
+        signalled = time.monotonic()
+        again = []
+        for job, folder, sig, proc in running:
+            name = f"{job.name} ({signal.Signals(sig).name})"
+            try:
+                _out, err = proc.communicate(timeout=60)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+                problems.append(f"{name}: did not stop")
+                continue
+            if folder in late:
+                if round_ + 1 < ROUNDS and proc.returncode == 0:
+                    again.append((replace(job, cpu_s=max(job.cpu_s * EARLIER, FLOOR_S)), sig))
+                else:
+                    problems.append(
+                        f"{name}: finished (exit {proc.returncode}) before the signal "
+                        f"in {round_ + 1} rounds: {err[-200:]}"
+                    )
+                continue
+            if os.environ.get("SIGNAL_TEST_TIMES"):
+                print(f"{name}: ended {time.monotonic() - signalled:.1f} s after the last signal")
+            problems += _check_stopped(name, job, folder, proc.returncode, err)
+        jobs = again
+        if not jobs:
+            break
     assert not problems, "\n".join(problems)
+
+
+def _check_stopped(name: str, job: Job, folder: Path, code: int, err: str) -> list[str]:
+    """What is wrong with a command that got its signal half-way (empty when nothing)."""
+    problems = []
+    if code != 130:
+        problems.append(f"{name}: exit {code}, stderr {err[-300:]!r}")
+    lines = err.strip().splitlines()
+    if (
+        "Traceback" in err
+        or not lines
+        or (lines[-1] not in ("interrupted",) and not (lines[-1].startswith("interrupted:")))
+    ):
+        problems.append(f"{name}: stderr {err[-300:]!r}")
+    for p in _old_files(folder, job):
+        if not p.exists() or p.read_bytes() != OLD:
+            problems.append(f"{name}: {p.name} changed")
+    if job.kept_ok is not None:
+        job.kept_ok(folder)
+    left = [str(p.relative_to(folder)) for p in _walk(folder) if _leftover(p)]
+    if left:
+        problems.append(f"{name}: left {left}")
+    return problems
 
 
 def _leftover(p: Path) -> bool:
