@@ -3,7 +3,10 @@
 Run: nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py [--runs 30] [--kind nominal]
      [--workers 2] [--write benchmarks/results-closed-loop-unknown.md]
 
-Each run takes one of the project's scenarios (in turn) and draws a world from its seed
+Each run takes one of the project's scenarios (``--tasks scenarios``, the default), one of the
+generated open, edge, corner and rotation tasks (``--tasks generated``:
+:func:`mobipulator.planning.search_tasks.random_task` of the run's seed, the categories in turn)
+or both in turn (``--tasks all``), and draws a world from its seed
 (``unknown_world.draw_world``: servos with a lag, a dead band, gains, offsets and wheel radii
 off; a sheet held viscously to the desk, more in some places; a late camera that drops frames
 and now and then reports a pose 2 cm off). The same world is run three times in one process:
@@ -49,14 +52,18 @@ from mobipulator.state import State
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
+#: The generated task categories the benchmark runs (random_task's, without obstacles).
+GENERATED = ("open", "edge", "corner", "rotate")
+#: What ``--tasks`` picks from.
+TASK_SETS = ("scenarios", "generated", "all")
 GOAL = (0.002, math.radians(1.0))
 VARIANTS = ("open", "today", "closed")
 
 
 def today_options() -> ExecutorOptions:
     """The executor as it was before this benchmark's work: no online identification of the
-    servos' lag and dead band, the finish judged on the estimate alone, no frame gating beyond
-    the Mahalanobis gate."""
+    servos' lag and dead band, no sheet-follow factor, the finish judged on the estimate alone,
+    no frame gating beyond the Mahalanobis gate, no fading of poses the gate refuses."""
     return ExecutorOptions(**_TODAY)
 
 
@@ -65,12 +72,36 @@ _TODAY: dict[str, Any] = {
     "identify_servos": False,
     "gate_frames": False,
     "honest_finish": False,
-    "estimator": EstimatorOptions(estimate_sheet_follow=False),
+    "estimator": EstimatorOptions(estimate_sheet_follow=False, adapt_after=0),
 }
 
 
 def scenario_for(name: str) -> Scenario:
+    """A scenario of scenarios/ by its stem, or a generated task named ``CATEGORY-SEED``
+    (``rotate-7``: :func:`~mobipulator.planning.search_tasks.random_task` (7, "rotate"))."""
+    category, _, seed = name.rpartition("-")
+    if category in GENERATED and seed.isdigit():
+        from mobipulator.planning.search_tasks import random_task
+
+        return random_task(int(seed), category).scenario
     return load_scenario(ROOT / "scenarios" / f"{name}.toml")
+
+
+def job_names(tasks: str, scenarios: list[str], first_seed: int, runs: int) -> list[str]:
+    """The task of each run: the scenarios in turn, the generated categories in turn (each
+    with the run's seed), or both alternating."""
+    names = []
+    for i in range(runs):
+        seed = first_seed + i
+        if tasks == "scenarios":
+            names.append(scenarios[i % len(scenarios)])
+        elif tasks == "generated":
+            names.append(f"{GENERATED[i % len(GENERATED)]}-{seed}")
+        elif i % 2 == 0:
+            names.append(scenarios[(i // 2) % len(scenarios)])
+        else:
+            names.append(f"{GENERATED[(i // 2) % len(GENERATED)]}-{seed}")
+    return names
 
 
 def start_of(sc: Scenario) -> State:
@@ -170,15 +201,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--kind", choices=unknown_world.SETS, default="nominal")
     ap.add_argument("--scenarios", nargs="*", default=SCENARIOS)
+    ap.add_argument("--tasks", choices=TASK_SETS, default="scenarios")
     ap.add_argument("--variants", nargs="*", choices=VARIANTS, default=list(VARIANTS))
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--write", type=Path, help="write the tables to this Markdown file")
     args = ap.parse_args(argv)
     variants = tuple(args.variants)
-    jobs = [
-        (args.scenarios[i % len(args.scenarios)], args.first_seed + i, args.kind, variants)
-        for i in range(args.runs)
-    ]
+    names = job_names(args.tasks, args.scenarios, args.first_seed, args.runs)
+    jobs = [(n, args.first_seed + i, args.kind, variants) for i, n in enumerate(names)]
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
 
@@ -207,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         "worker(s).",
         "",
         f"    nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py --runs {args.runs} "
-        f"--first-seed {args.first_seed} --kind {args.kind} --workers {args.workers}",
+        f"--first-seed {args.first_seed} --kind {args.kind} --tasks {args.tasks} "
+        f"--workers {args.workers}",
         "",
         *summary(rows, variants),
     ]

@@ -99,3 +99,24 @@ def test_the_sheet_lags_a_carry_in_the_viscous_world() -> None:
     carry = 3.0 * Robot().wheel_radius * 1.0
     assert 0.5 * hold / (1 + hold) * carry < S[0] < 2.0 * hold / (1 + hold) * carry
     assert abs(S[1]) < 1e-9
+
+
+def test_generated_tasks_in_turn() -> None:
+    """--tasks generated runs random_task's open, edge, corner and rotation tasks in turn with
+    the run's seed; --tasks all alternates them with the scenarios."""
+    from mobipulator.planning.search_tasks import random_task
+
+    mod = _load()
+    names = mod.job_names("generated", ["a5-open"], 20, 5)
+    assert names == ["open-20", "edge-21", "corner-22", "rotate-23", "open-24"]
+    both = mod.job_names("all", ["a5-open", "a4-carry"], 0, 6)
+    assert both == ["a5-open", "open-1", "a4-carry", "edge-3", "a5-open", "corner-5"]
+    assert mod.job_names("scenarios", ["a5-open", "a4-carry"], 7, 3) == [
+        "a5-open",
+        "a4-carry",
+        "a5-open",
+    ]
+    sc = mod.scenario_for("edge-21")
+    ref = random_task(21, "edge").scenario
+    assert sc.name == "edge-21" and np.allclose(sc.sheet_goal, ref.sheet_goal)
+    assert mod.scenario_for("a5-open").name == "a5-open"

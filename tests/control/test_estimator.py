@@ -165,3 +165,51 @@ def test_the_slip_model_predicts_a_skidding_turn_and_keeps_the_camera() -> None:
     m = _meas(with_slip.time, world.state.T_desk_robot, truth)
     assert with_slip.fuse(m).accepted == ("robot", "sheet")
     assert "sheet" in [name for name, _ in without.fuse(m).rejected]
+
+
+def _settled(opts: EstimatorOptions) -> tuple[PoseEstimator, np.ndarray, np.ndarray]:
+    sc = scenario()
+    est = PoseEstimator(sc.robot, start_of(sc), opts)
+    s = start_of(sc)
+    for _k in range(10):  # settle on good frames
+        est.predict(np.zeros(4), 0.1)
+        est.fuse(_meas(est.time, s.T_desk_robot, s.T_desk_sheet))
+    return est, s.T_desk_robot, s.T_desk_sheet
+
+
+def test_a_pose_off_by_millimetres_frame_after_frame_is_faded_in() -> None:
+    """A sheet that moved 4 mm while the model says it stood still (it lagged the hands and
+    caught up): the first frame is refused, the second is fused with the covariance faded
+    (``adapt_after`` 2), pulling the estimate most of the way; without fading the frames are
+    refused until the pose is taken as measured and the covariance reset."""
+    moved = np.array([0.004, -0.001, 0.0])
+    est, robot, sheet = _settled(EstimatorOptions())
+    outs = []
+    for _ in range(2):
+        est.predict(np.zeros(4), 0.1)
+        outs.append(est.fuse(_meas(est.time, robot, sheet + moved)))
+    assert outs[0].rejected[0][0] == "sheet" and outs[0].adapted == ()
+    assert outs[1].accepted == ("robot", "sheet") and outs[1].adapted == ("sheet",)
+    np.testing.assert_allclose(est.x[SHEET][:2], (sheet + moved)[:2], atol=1e-3)
+    # The correlation of sheet and robot is kept (not reset as by a reacquisition).
+    assert est.position_std(SHEET) < 0.5 * EstimatorOptions().initial_position_std_m
+
+    plain, robot, sheet = _settled(EstimatorOptions(adapt_after=0))
+    fates = []
+    for _ in range(5):
+        plain.predict(np.zeros(4), 0.1)
+        out = plain.fuse(_meas(plain.time, robot, sheet + moved))
+        fates.append("reacquired" if out.reacquired else "sheet" in out.accepted)
+    assert fates == [False, False, False, False, "reacquired"]
+
+
+def test_a_far_jump_is_not_faded_in() -> None:
+    """Fading is bounded (``adapt_max_scale``): a 5 cm jump stays refused until reacquired."""
+    est, robot, sheet = _settled(EstimatorOptions(reacquire_after=4))
+    jumped = sheet + np.array([0.05, 0.0, 0.0])
+    outs = []
+    for _ in range(4):
+        est.predict(np.zeros(4), 0.1)
+        outs.append(est.fuse(_meas(est.time, robot, jumped)))
+    assert [o.adapted for o in outs] == [(), (), (), ()]
+    assert outs[-1].reacquired == ("sheet",)

@@ -27,14 +27,21 @@ already fused, are dropped (counted).
 Each of the two poses in a frame is gated on its own: the Mahalanobis distance of the innovation
 (3 degrees of freedom) must stay below ``gate_chi2``; a pose rejected ``reacquire_after`` times in
 a row is taken as the truth (the estimate was lost, e.g. after a large slip), its covariance reset
-to the initial one.
+to the initial one. Before that, from the ``adapt_after``-th rejection in a row on, the pose's
+covariance is faded (a fading-memory filter): scaled by the least factor from
+``1.5 d2 / gate_chi2`` up in steps of 1.5, at most ``adapt_max_scale``, that brings it inside
+the gate, and fused. A pose that
+disagrees with the prediction frame after frame by a few millimetres is motion the model does
+not have (a sheet that lags the hands and catches up after they stop, feet that skid), not
+an outlier; the frame gate (:mod:`~mobipulator.control.gating`) has already dropped the
+one-frame jumps.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -88,6 +95,10 @@ class EstimatorOptions:
             the wheels stand).
         gate_chi2: Mahalanobis gate of each measured pose (3 dof; 16.27 is 99.9 %).
         reacquire_after: a pose rejected this many times in a row is taken as it is measured.
+        adapt_after: from this many rejections of a pose in a row on (and before
+            ``reacquire_after``), its covariance is faded so that it is fused (see the module
+            docstring); 0: off.
+        adapt_max_scale: the largest factor the fading scales a pose's covariance by.
         history_s: [s] of steps kept to fuse late frames.
         estimate_sheet_follow: learn the sheet's follow factor ``kappa``: over a step the
             sheet makes ``kappa`` of the motion over the desk the hands' kinematics gives it
@@ -114,6 +125,8 @@ class EstimatorOptions:
     turn_random_walk: float = 0.05
     gate_chi2: float = 16.27
     reacquire_after: int = 5
+    adapt_after: int = 2
+    adapt_max_scale: float = 100.0
     history_s: float = 1.0
     estimate_sheet_follow: bool = True
     follow_prior_std: float = 0.05
@@ -143,11 +156,15 @@ class EstimatorOptions:
             "history_s",
             "initial_position_std_m",
             "initial_angle_std_rad",
+            "adapt_max_scale",
         )
         check_numbers(self, positive, positive=True, note=" (SI units)")
         r = self.reacquire_after
         if isinstance(r, bool) or not isinstance(r, int) or r < 1:
             raise InvalidValueError("reacquire_after", r, "an integer >= 1")
+        a = self.adapt_after
+        if isinstance(a, bool) or not isinstance(a, int) or a < 0:
+            raise InvalidValueError("adapt_after", a, "an integer >= 0 (0: off)")
 
 
 @dataclass(frozen=True)
@@ -160,6 +177,8 @@ class FusionOutcome:
         rejected: the parts the gate refused, with their Mahalanobis distance squared.
         reacquired: the parts taken as measured after too many rejections.
         dropped: why the whole frame was not used ("" when it was).
+        adapted: the accepted parts that were fused only after their covariance was faded
+            (``EstimatorOptions.adapt_after``).
     """
 
     time: float
@@ -167,6 +186,7 @@ class FusionOutcome:
     rejected: tuple[tuple[str, float], ...] = ()
     reacquired: tuple[str, ...] = ()
     dropped: str = ""
+    adapted: tuple[str, ...] = ()
 
 
 #: What slip adds to a step's twists: (6,) offsets of the robot's twist over the desk and of
@@ -484,6 +504,7 @@ class PoseEstimator:
         accepted: list[str] = []
         rejected: list[tuple[str, float]] = []
         reacquired: list[str] = []
+        adapted: list[str] = []
         R = np.diag([m.position_std_m**2, m.position_std_m**2, m.angle_std_rad**2])
         for name, part, z in (("robot", ROBOT, m.robot), ("sheet", SHEET, m.sheet)):
             if z is None:
@@ -493,6 +514,26 @@ class PoseEstimator:
             y[2] = float(wrap_angle(y[2]))
             S = P[part, part] + R
             d2 = float(y @ np.linalg.solve(S, y))
+            k = self._rejections[name] + 1  # this rejection's place in a row of them
+            if d2 > o.gate_chi2 and o.adapt_after and o.adapt_after <= k < o.reacquire_after:
+                # Fade the pose's covariance (its correlations with the rest by the square
+                # root, so it stays positive definite) by the least factor, in steps of 1.5,
+                # that brings the pose inside the gate, and fuse it then.
+                lam = 1.5 * d2 / o.gate_chi2
+                while True:
+                    lam = min(lam, o.adapt_max_scale)
+                    root = np.ones(P.shape[0])
+                    root[part] = math.sqrt(lam)
+                    Pf = P * np.outer(root, root)
+                    Sf = Pf[part, part] + R
+                    d2f = float(y @ np.linalg.solve(Sf, y))
+                    if d2f <= o.gate_chi2:
+                        P, S, d2 = Pf, Sf, d2f
+                        adapted.append(name)
+                        break
+                    if lam >= o.adapt_max_scale:
+                        break
+                    lam *= 1.5
             if d2 > o.gate_chi2:
                 self._rejections[name] += 1
                 if self._rejections[name] < o.reacquire_after:
@@ -516,7 +557,8 @@ class PoseEstimator:
             P = IKH @ P @ IKH.T + K @ R @ K.T
             P = 0.5 * (P + P.T)
             accepted.append(name)
-        return x, P, FusionOutcome(m.time, tuple(accepted), tuple(rejected), tuple(reacquired))
+        out = FusionOutcome(m.time, tuple(accepted), tuple(rejected), tuple(reacquired))
+        return x, P, replace(out, adapted=tuple(adapted))
 
     def to_dict(self) -> dict[str, Any]:
         """The estimate as plain lists (robot, sheet, gains, covariance diagonal)."""
