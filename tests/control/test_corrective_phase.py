@@ -67,12 +67,14 @@ OLD = ExecutorOptions(
 )
 #: The four-wheel corrective phase with the skid measures (the default before the hand moves),
 #: without the later measures (servo identification, the sheet's follow factor, the frame gate,
-#: the honest finish: with them the four-wheel moves also reach fig7-sweep 8's goal).
+#: the honest finish: with them the four-wheel moves also reach fig7-sweep 8's goal; the fading
+#: of refused poses: with it a4-long-desk 2 ends 5.5 mm off, the skid's frames faded in while
+#: the moves still ask for more).
 FOUR_WHEEL = ExecutorOptions(
     correction_moves="four-wheel",
     predict_slip="none",
     identify_servos=False,
-    estimator=EstimatorOptions(estimate_sheet_follow=False),
+    estimator=EstimatorOptions(estimate_sheet_follow=False, adapt_after=0),
     gate_frames=False,
     honest_finish=False,
 )

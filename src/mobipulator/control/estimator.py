@@ -516,15 +516,16 @@ class PoseEstimator:
             d2 = float(y @ np.linalg.solve(S, y))
             k = self._rejections[name] + 1  # this rejection's place in a row of them
             if d2 > o.gate_chi2 and o.adapt_after and o.adapt_after <= k < o.reacquire_after:
-                # Fade the pose's covariance (its correlations with the rest by the square
-                # root, so it stays positive definite) by the least factor, in steps of 1.5,
-                # that brings the pose inside the gate, and fuse it then.
+                # Fade the pose's own covariance block by the least factor, in steps of 1.5,
+                # that brings the pose inside the gate, and fuse it then: (lam - 1) times the
+                # block is the process noise of a motion the model did not have; it is added
+                # to that pose alone (the correlations kept as they are), so the other pose
+                # is not dragged along by it.
                 lam = 1.5 * d2 / o.gate_chi2
                 while True:
                     lam = min(lam, o.adapt_max_scale)
-                    root = np.ones(P.shape[0])
-                    root[part] = math.sqrt(lam)
-                    Pf = P * np.outer(root, root)
+                    Pf = P.copy()
+                    Pf[part, part] = lam * P[part, part]
                     Sf = Pf[part, part] + R
                     d2f = float(y @ np.linalg.solve(Sf, y))
                     if d2f <= o.gate_chi2:
