@@ -142,7 +142,7 @@ def whole_runs(duration: float) -> list[tuple[str, float, str]]:
 
 
 def random_contacts(rng: np.random.Generator, sc: Scenario) -> tuple[Any, np.ndarray]:
-    """The same random states as tests/test_friction_physics.py."""
+    """The same random states as tests/sim/test_friction_physics.py."""
     params = PhysicsParams(
         model="friction",
         mu_wheel_desk=float(rng.uniform(0.05, 1.5)),

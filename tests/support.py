@@ -24,6 +24,15 @@ def skip_or_fail(message: str) -> NoReturn:
     pytest.skip(message)
 
 
+def require_module(name: str) -> None:
+    """Skip the test when the Python module NAME cannot be imported; fail instead when CI is set
+    (the test extra installs it)."""
+    import importlib.util
+
+    if importlib.util.find_spec(name) is None:
+        skip_or_fail(f"missing {name} (pip install -e '.[test]')")
+
+
 def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     """``mobipulator ARGV`` in this process: (exit status, stdout, stderr)."""
     from mobipulator.cli import main

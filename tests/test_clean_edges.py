@@ -134,3 +134,93 @@ def test_every_package_names_its_modules() -> None:
                 if not re.search(rf"\b{re.escape(m.rpartition('.')[2])}\b", doc):
                     missing.append(m)
     assert missing == []
+
+
+# Top-level test files that test no single module: the whole command line's answer to bad input,
+# the benchmarks, docs, packaging and the repository's own checks (docs/layout.md, "Tests").
+CROSS_CUTTING = {
+    "test_bad_inputs.py",
+    "test_bad_inputs_camera_campaign.py",
+    "test_benchmarks.py",
+    "test_clean_edges.py",
+    "test_enums.py",
+    "test_examples.py",
+    "test_extending.py",
+    "test_fuzz_camera_campaign.py",
+    "test_fuzz_inputs.py",
+    "test_no_conflict_markers.py",
+    "test_option_validator.py",
+    "test_plan_file.py",
+    "test_readme.py",
+    "test_signals.py",
+    "test_wheel.py",
+    "test_witness.py",
+}
+
+
+def _misplaced_tests(tests: Path, package: Path) -> list[str]:
+    """Why each test file under ``tests`` breaks the mirror of ``package`` (src/mobipulator):
+    tests of package ``mobipulator.a.b`` live in ``tests/a/b/``; at the top only the tests of the
+    top-level modules (``test_<module>*.py``) and the cross-cutting ones; no two test files share
+    a name (pytest's default import mode puts each folder on ``sys.path``: it refuses the second).
+    """
+    packages = {p.parent.relative_to(package).parts for p in package.rglob("__init__.py")}
+    top_names = {p.stem for p in package.glob("*.py") if p.stem != "__init__"}
+    problems = []
+    seen: dict[str, Path] = {}
+    for path in sorted(tests.rglob("test_*.py")):
+        rel = path.relative_to(tests)
+        if path.name in seen:
+            problems.append(f"{rel}: the same name as {seen[path.name].relative_to(tests)}")
+        seen[path.name] = path
+        folder = rel.parent.parts
+        stem = path.stem.removeprefix("test_")
+        if folder:
+            if folder not in packages:
+                problems.append(f"{rel}: mobipulator.{'.'.join(folder)} is not a package")
+            continue
+        owner = next((p[0] for p in sorted(packages) if len(p) == 1 and _starts(stem, p[0])), None)
+        if owner is not None:
+            problems.append(f"{rel}: a test of mobipulator.{owner} belongs in tests/{owner}/")
+        elif path.name not in CROSS_CUTTING and not any(_starts(stem, m) for m in top_names):
+            problems.append(
+                f"{rel}: not named after a top-level module (test_<module>*.py) "
+                "nor listed in CROSS_CUTTING"
+            )
+    return problems
+
+
+def _starts(stem: str, word: str) -> bool:
+    return stem == word or stem.startswith(word + "_")
+
+
+def test_the_mirror_checker_finds_misplaced_tests(tmp_path: Path) -> None:
+    package, tests = tmp_path / "src" / "pkg", tmp_path / "tests"
+    for f in ["__init__.py", "robot.py", "sim/__init__.py", "sim/exact.py"]:
+        (package / f).parent.mkdir(parents=True, exist_ok=True)
+        (package / f).touch()
+    for f in [
+        "test_robot.py",  # a top-level module: fine
+        "test_robot_file.py",  # also fine
+        "test_readme.py",  # cross-cutting: fine
+        "sim/test_exact.py",  # fine
+        "test_sim_exact.py",  # the sim package's test at the top
+        "test_novel.py",  # no module, not cross-cutting
+        "viz/test_plots.py",  # no such package
+        "sim/test_robot.py",  # the same name twice
+    ]:
+        (tests / f).parent.mkdir(parents=True, exist_ok=True)
+        (tests / f).touch()
+    assert _misplaced_tests(tests, package) == [
+        "test_novel.py: not named after a top-level module (test_<module>*.py) "
+        "nor listed in CROSS_CUTTING",
+        "test_robot.py: the same name as sim/test_robot.py",
+        "test_sim_exact.py: a test of mobipulator.sim belongs in tests/sim/",
+        "viz/test_plots.py: mobipulator.viz is not a package",
+    ]
+
+
+def test_tests_mirror_the_package() -> None:
+    tests = Path(__file__).resolve().parent
+    assert _misplaced_tests(tests, SRC / "mobipulator") == []
+    assert all((tests / name).is_file() for name in CROSS_CUTTING), "a stale CROSS_CUTTING entry"

@@ -2,26 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
-import pytest
 from control_support import GAIN, OFFSET, mismatched_world, scenario
 
 from mobipulator import se2
 from mobipulator.sensing import SensingConfig
-
-
-def _require_opencv() -> None:
-    if importlib.util.find_spec("cv2") is None:
-        if os.environ.get("CI"):
-            pytest.fail("missing cv2 (pip install -e '.[test]')")
-        pytest.skip("missing cv2")
+from support import require_module
 
 
 def test_rendered_frames_measure_the_true_poses() -> None:
-    _require_opencv()
+    require_module("cv2")
     from mobipulator.control.rendered_camera import (
         RenderedCamera,
         scenario_camera,

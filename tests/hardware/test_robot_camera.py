@@ -9,14 +9,22 @@ from collections.abc import Iterator
 
 import numpy as np
 import pytest
-from control_support import scenario, start_of
-from test_rendered_camera import _require_opencv
 
 from mobipulator import se2
 from mobipulator.control.executor import RunStopped
 from mobipulator.hardware.robot_link import ClockedSensor, WorldClock
 from mobipulator.perception.sources import Frame, FrameSource
+from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State
+from support import ROOT, require_module
+
+
+def scenario(name: str) -> Scenario:
+    return load_scenario(ROOT / "scenarios" / f"{name}.toml")
+
+
+def start_of(sc: Scenario) -> State:
+    return State(np.asarray(sc.robot_start, float).copy(), sc.shape_start)
 
 
 class RenderedStream(FrameSource):
@@ -45,7 +53,7 @@ def wait_for(feed: ClockedSensor, timeout_s: float = 30.0) -> None:
 
 @pytest.mark.parametrize("error", [None, OSError("device unplugged")])
 def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> None:
-    _require_opencv()
+    require_module("cv2")
     from mobipulator.control.rendered_camera import scenario_camera, scenario_layout
     from mobipulator.hardware.robot_camera import TrackerCamera
     from mobipulator.perception.render import SyntheticCamera
@@ -93,7 +101,7 @@ def test_the_executors_estimate_picks_the_outlines_half_turn_candidate() -> None
     """A plain sheet (no tags) turned 2.9 rad: alone, the tracker reports its twin (heading in
     (-pi/2, pi/2], and then the previous frame's); with the feed's prior (the executor's
     estimate, asked on the polling thread only) the true heading."""
-    _require_opencv()
+    require_module("cv2")
     from mobipulator.control.rendered_camera import scenario_camera, scenario_layout
     from mobipulator.hardware.robot_camera import TrackerCamera
     from mobipulator.perception.render import SyntheticCamera

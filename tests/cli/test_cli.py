@@ -17,10 +17,9 @@ from mobipulator.robot import DEFAULT_ROBOT, Robot
 from mobipulator.scenario import load_scenario
 from mobipulator.schedule import Plan, Segment, load_plan, save_plan
 from mobipulator.sim import simulate
-from support import one_error_line
+from support import ROOT, one_error_line
 from support import run_cli as run
 
-ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = str(ROOT / "scenarios" / "a4-carry.toml")
 PARK = str(ROOT / "plans" / "parallel-park.json")
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
+from support import ROOT
 from support import run_cli as run
 
-ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = str(ROOT / "scenarios" / "a4-carry.toml")
 PARK = str(ROOT / "plans" / "parallel-park.json")
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from support import ROOT
 
 
 def test_physics_benchmark_tiny(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
