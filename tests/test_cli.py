@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -262,6 +263,15 @@ def test_ctrl_c_while_the_command_line_starts_is_one_line(
     assert out == "" and err == "interrupted\n"
 
 
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a running process (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def test_ctrl_c_half_way_through_planning_leaves_no_plan_file(tmp_path: Path) -> None:
     # A real SIGINT to the entry point while the planner works on a task it needs more than its
     # 30 s budget for (hard task small-24: an A4 sheet turned 153 degrees on a 0.5 x 0.4 m desk):
@@ -283,9 +293,15 @@ def test_ctrl_c_half_way_through_planning_leaves_no_plan_file(tmp_path: Path) ->
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(4.0)  # the imports take about a second; the planning runs on for 20 s more
+    # Signalled once it has used 1 s of CPU (the imports take about 0.5 s), stopped first so
+    # that the signal surely lands while the planner works, whatever the machine's load.
+    t0 = time.monotonic()
+    while _cpu_seconds(p.pid) < 1.0 and p.poll() is None and time.monotonic() - t0 < 60:
+        time.sleep(0.01)
+    p.send_signal(signal.SIGSTOP)
     assert p.poll() is None, p.communicate()
     p.send_signal(signal.SIGINT)
+    p.send_signal(signal.SIGCONT)
     stdout, stderr = p.communicate(timeout=60)
     assert (p.returncode, stderr, stdout) == (130, "interrupted\n", "")
     assert not out.exists()
