@@ -63,3 +63,18 @@ def chromium_path() -> str | None:
     if Path(CHROMIUM).exists():
         return CHROMIUM
     return shutil.which("chromium")
+
+
+#: The wall-clock cap of :func:`work`: only a safety net (a plan bounded by work ends far sooner).
+WORK_WALL_CAP_S = 600.0
+
+
+def work(seconds: float) -> dict[str, float | int]:
+    """A planner budget of the work an idle core does in ``seconds`` (``plan(sc, **work(5))``).
+
+    Bounded by work, a plan is the same on any machine and at any load, so a test's answer does
+    not depend on how busy CI is; the wall clock stays only as a generous cap.
+    """
+    from mobipulator.planning.budget import SECONDS_PER_UNIT
+
+    return {"time_budget": WORK_WALL_CAP_S, "work_budget": round(seconds / SECONDS_PER_UNIT)}

@@ -20,6 +20,7 @@ from mobipulator.planning.search import SearchPlanner
 from mobipulator.planning.warm import PreviousPlan, WarmStats, rejoin_candidates, warm_replan
 from mobipulator.sim import simulate
 from mobipulator.state import State
+from support import work
 
 OPTS = planner_options(ExecutorOptions())
 
@@ -29,7 +30,7 @@ def first():  # type: ignore[no-untyped-def]
     sc = scenario("a4-corner")  # carries and regrasps
     start = State(np.asarray(sc.robot_start, float), sc.shape_start)
     psc = planning_scenario(sc, start, 0.003)
-    res = SearchPlanner(**OPTS).plan(psc, time_budget=5.0)
+    res = SearchPlanner(**OPTS).plan(psc, **work(5.0))
     assert res.status is PlanningStatus.EXACT
     return sc, start, res.plan
 

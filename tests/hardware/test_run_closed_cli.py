@@ -24,6 +24,7 @@ from mobipulator.scenario import load_scenario
 from mobipulator.schedule import Plan, Segment, save_plan
 from mobipulator.sim import physics_for
 from mobipulator.state import State
+from support import work
 
 
 @pytest.fixture
@@ -90,9 +91,7 @@ def test_run_closed_tracks_a_plan_on_the_simulated_uno_with_friction(
     firmware_build, simulator_library, files, tmp_path, capsys, monkeypatch
 ) -> None:
     sc = load_scenario(files["scenario"])
-    found = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
-        sc, time_budget=10.0
-    )
+    found = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(sc, **work(10.0))
     plan_path = tmp_path / "carry.json"
     save_plan(found.plan, plan_path)
     # The world: the friction model (slip) under the mismatched servos.

@@ -37,6 +37,7 @@ from mobipulator.hardware.virtual_world import VirtualWorld
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State
+from support import work
 
 #: A short carry with a small turn: a plan of about 3.5 s.
 SCENARIO = """
@@ -134,7 +135,7 @@ def test_closed_loop_corrects_a_servo_mismatch_that_open_loop_leaves(
     # Open loop (robot run), the same world and servos, the plan from the start: centimetres off.
     vw2, link2 = world()
     plan = SearchPlanner(speed_fraction=0.8, **ExecutorOptions().planner).plan(
-        scenario, time_budget=10.0
+        scenario, **work(10.0)
     )
     # (under load the simulated Uno runs slower than the wall clock: a generous end margin)
     run_plan(link2, plan.plan, CALIBRATION, settings=RunSettings(end_margin_s=60.0))

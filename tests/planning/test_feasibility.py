@@ -16,6 +16,7 @@ from mobipulator.planning.search import SearchPlanner
 from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario, default_scenario
 from mobipulator.world import Margins, World
+from support import work
 
 
 def test_default_scenario_passes() -> None:
@@ -137,7 +138,7 @@ def test_no_standing_at_the_goal_is_proved_infeasible() -> None:
     C = clearance_matrix(sc.world, BIG, se2.compose(sc.sheet_goal, S), S).min(-1)
     assert C.max() < 0.0
     # The search planner says so at once, without searching.
-    res = SearchPlanner().plan(sc, time_budget=5.0)
+    res = SearchPlanner().plan(sc, **work(5.0))
     assert res.status is PlanningStatus.INFEASIBLE and res.stats["expansions"] == 0
 
 

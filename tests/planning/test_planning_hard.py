@@ -24,6 +24,7 @@ from mobipulator.robot import DEFAULT_ROBOT
 from mobipulator.scenario import load_scenario
 from mobipulator.sim import simulate
 from mobipulator.world import World
+from support import work
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -124,7 +125,7 @@ def test_small_desk_is_solved_by_a_finer_restart() -> None:
     # The starting resolution runs out of states on this 0.5 x 0.4 m desk (the old planner
     # returned APPROXIMATE after a few expansions); the finer restart finds a plan.
     sc = hard_task(1, "small-witness").scenario
-    res = SearchPlanner().plan(sc, time_budget=30.0)  # takes about 1 s on an idle core
+    res = SearchPlanner().plan(sc, **work(30.0))  # takes about 1 s on an idle core
     assert res.status is PlanningStatus.EXACT, res.reason
     assert res.stats["resolution_level"] >= 1
     sim = simulate(sc, res.plan)

@@ -18,6 +18,7 @@ from mobipulator.planning.base import PlanningResult, PlanningStatus, make_plann
 from mobipulator.planning.search_tasks import CATEGORIES, random_task
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.sim import simulate
+from support import work
 
 SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml"))
 
@@ -43,7 +44,7 @@ def test_there_are_example_scenarios() -> None:
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_search_reaches_every_example_scenario(path: Path) -> None:
     sc = load_scenario(path)
-    res = make_planner("search").plan(sc, time_budget=5.0)
+    res = make_planner("search").plan(sc, **work(5.0))
     assert res.status is PlanningStatus.EXACT, res.reason
     check(sc, res)
     # The goal is met exactly, not merely within the tolerance: the last carry ends on it.
@@ -55,7 +56,7 @@ def test_search_reaches_every_example_scenario(path: Path) -> None:
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_seed_plans_are_what_it_predicts(path: Path) -> None:
     sc = load_scenario(path)
-    res = make_planner("seed").plan(sc, time_budget=5.0)
+    res = make_planner("seed").plan(sc, **work(5.0))
     assert res.status in set(PlanningStatus)
     check(sc, res)
 
@@ -72,8 +73,8 @@ def test_random_tasks(category: str, seed: int) -> None:
         assert abs(float(se2.wrap_angle(sc.sheet_goal[2] - sc.sheet_start[2]))) > np.radians(150)
     if category == "obstacles":
         assert sc.world.obstacles
-    res = make_planner("search").plan(sc, time_budget=5.0)
+    res = make_planner("search").plan(sc, **work(5.0))
     assert res.status is PlanningStatus.EXACT, res.reason
     check(sc, res)
-    seed_res = make_planner("seed").plan(sc, time_budget=2.0)
+    seed_res = make_planner("seed").plan(sc, **work(2.0))
     check(sc, seed_res)

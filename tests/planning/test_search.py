@@ -30,6 +30,7 @@ from mobipulator.scenario import Scenario, default_scenario, load_scenario
 from mobipulator.schedule import Plan, Segment, load_plan
 from mobipulator.sim import simulate
 from mobipulator.world import World
+from support import work
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -41,7 +42,7 @@ def corner() -> Scenario:
 
 @pytest.fixture(scope="module")
 def corner_result(corner: Scenario) -> PlanningResult:
-    return SearchPlanner().plan(corner, time_budget=10.0)
+    return SearchPlanner().plan(corner, **work(10.0))
 
 
 def assert_valid(sc: Scenario, res: PlanningResult) -> None:
@@ -209,12 +210,13 @@ def test_goal_where_no_grasp_fits_is_infeasible(tmp_path: Path) -> None:
 def test_budget_is_respected_and_timeout_reported(corner: Scenario) -> None:
     # Work budgets (the same outcome at any load): 20 units run out before the first
     # expansion; 600 are plenty.
-    for work, want in ((20, PlanningStatus.TIMEOUT), (600, PlanningStatus.EXACT)):
-        res = SearchPlanner(extra_expansions=10**6).plan(corner, time_budget=60.0, work_budget=work)
-        assert res.budget is not None and res.budget.work_used <= 1.1 * work
+    for units, want in ((20, PlanningStatus.TIMEOUT), (600, PlanningStatus.EXACT)):
+        planner = SearchPlanner(extra_expansions=10**6)
+        res = planner.plan(corner, time_budget=60.0, work_budget=units)
+        assert res.budget is not None and res.budget.work_used <= 1.1 * units
         assert res.status is want
         if res.status is PlanningStatus.TIMEOUT:
-            assert f"the work budget of {work} units" in res.reason
+            assert f"the work budget of {units} units" in res.reason
             if res.plan.segments:
                 assert_valid(corner, res)
 
@@ -242,23 +244,23 @@ def test_high_reversal_weight_gives_no_more_reversals(name: str) -> None:
     # The search's weights steer the search (the shortcut pass off: it shortens each plan by
     # its own weights, from wherever the search left it).
     sc = load_scenario(ROOT / "scenarios" / f"{name}.toml")
-    base = SearchPlanner(shortcut_checks=0).plan(sc, time_budget=5.0)
-    res = SearchPlanner(weights={"reversal": 50.0}, shortcut_checks=0).plan(sc, time_budget=5.0)
+    base = SearchPlanner(shortcut_checks=0).plan(sc, **work(5.0))
+    res = SearchPlanner(weights={"reversal": 50.0}, shortcut_checks=0).plan(sc, **work(5.0))
     assert base.succeeded and res.succeeded
     assert_valid(sc, res)
     m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
     m = plan_metrics(res.plan, sc.robot_start, sc.shape_start)
     assert m.reversals <= m0.reversals
     # With the pass on, the high weight keeps it from adding any reversal.
-    short = SearchPlanner(weights={"reversal": 50.0}).plan(sc, time_budget=5.0)
+    short = SearchPlanner(weights={"reversal": 50.0}).plan(sc, **work(5.0))
     assert_valid(sc, short)
     assert plan_metrics(short.plan, sc.robot_start, sc.shape_start).reversals <= m.reversals
 
 
 def test_high_rotation_weight_turns_the_robot_less() -> None:
     sc = load_scenario(ROOT / "scenarios" / "a4-carry.toml")
-    base = SearchPlanner().plan(sc, time_budget=5.0)
-    res = SearchPlanner(weights="time=0.2,rotation=10").plan(sc, time_budget=5.0)
+    base = SearchPlanner().plan(sc, **work(5.0))
+    res = SearchPlanner(weights="time=0.2,rotation=10").plan(sc, **work(5.0))
     assert base.succeeded and res.succeeded
     assert_valid(sc, res)
     m0 = plan_metrics(base.plan, sc.robot_start, sc.shape_start)
@@ -267,14 +269,14 @@ def test_high_rotation_weight_turns_the_robot_less() -> None:
 
 
 def test_high_time_weight_gives_no_longer_plan(corner: Scenario) -> None:
-    slow = SearchPlanner(weights="time=0.1,reversal=5,switch=5").plan(corner, time_budget=10.0)
+    slow = SearchPlanner(weights="time=0.1,reversal=5,switch=5").plan(corner, **work(10.0))
     fast = SearchPlanner(weights="time=20,reversal=0,switch=0,rotation=0").plan(corner, 10.0)
     assert slow.succeeded and fast.succeeded
     assert fast.plan.duration <= slow.plan.duration + 1e-9
 
 
 def test_wheel_speeds_stay_within_the_limit(corner: Scenario) -> None:
-    res = SearchPlanner(speed_fraction=0.5).plan(corner, time_budget=10.0)
+    res = SearchPlanner(speed_fraction=0.5).plan(corner, **work(10.0))
     assert res.status is PlanningStatus.EXACT
     peak = max(float(np.abs(s.wheel_speeds).max()) for s in res.plan.segments)
     assert peak == pytest.approx(0.5 * corner.robot.max_wheel_speed)
@@ -288,7 +290,7 @@ def test_final_robot_pose_is_reached(corner: Scenario, corner_result: PlanningRe
     S_goal = se2.relative(corner.sheet_goal, T_goal)
     assert clearance_matrix(corner.world, corner.robot, T_goal, S_goal).min() > 0
     sc = dataclasses.replace(corner, robot_goal=T_goal)
-    res = SearchPlanner().plan(sc, time_budget=10.0)
+    res = SearchPlanner().plan(sc, **work(10.0))
     assert res.status is PlanningStatus.EXACT, res.reason
     assert_valid(sc, res)
     dpos, dth = se2.distance(res.predicted_final.T_desk_robot, T_goal)
@@ -296,7 +298,7 @@ def test_final_robot_pose_is_reached(corner: Scenario, corner_result: PlanningRe
 
 
 def test_deterministic(corner: Scenario, corner_result: PlanningResult) -> None:
-    again = SearchPlanner().plan(corner, time_budget=10.0)
+    again = SearchPlanner().plan(corner, **work(10.0))
     assert again.plan.to_dict() == corner_result.plan.to_dict()
 
 
@@ -398,7 +400,7 @@ def test_stages_run_in_turn_behind_one_interface(monkeypatch: pytest.MonkeyPatch
     stages = (search_module.Forward(0, 0.2), Probe(1, 0.5), Probe(2, 1.0))
     monkeypatch.setattr(search_module, "_STAGES", stages)
     sc = hard_task(1, "small-witness").scenario  # the first level runs out of states here
-    res = SearchPlanner().plan(sc, time_budget=2.0)
+    res = SearchPlanner().plan(sc, **work(2.0))
     assert res.status is PlanningStatus.APPROXIMATE
     assert "search stages tried: forward 0, probe 1, probe 2" in res.reason
     assert [c[0] for c in calls] == [1, 2]

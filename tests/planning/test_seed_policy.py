@@ -30,6 +30,7 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario, default_scenario, load_scenario
 from mobipulator.schedule import Segment
 from mobipulator.sim.exact import simulate
+from support import work
 
 SCENARIOS = sorted((Path(__file__).resolve().parents[2] / "scenarios").glob("*.toml"))
 
@@ -68,14 +69,14 @@ def test_example_scenarios_exist() -> None:
 @pytest.mark.parametrize("path", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_every_example_scenario_gives_a_valid_plan(path: Path) -> None:
     scenario = load_scenario(path)
-    result = SeedPolicy().plan(scenario, time_budget=20.0)
+    result = SeedPolicy().plan(scenario, **work(20.0))
     assert result.status is not PlanningStatus.TIMEOUT, result.reason
     check_plan(scenario, result)
 
 
 def test_fig5_hand_at_corner_parallel_parks_then_reaches_the_goal() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig5-parallel-park.toml")
-    result = SeedPolicy().plan(s, time_budget=20.0)
+    result = SeedPolicy().plan(s, **work(20.0))
     assert result.status is PlanningStatus.EXACT, result.reason
     check_plan(s, result)
     first = result.stats["triggers"][0]
@@ -96,7 +97,7 @@ def test_fig5_hand_at_corner_parallel_parks_then_reaches_the_goal() -> None:
 
 def test_fig7_hand_and_foot_at_edge_sweeps_then_reaches_the_goal() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig7-sweep.toml")
-    result = SeedPolicy().plan(s, time_budget=20.0)
+    result = SeedPolicy().plan(s, **work(20.0))
     assert result.status is PlanningStatus.EXACT, result.reason
     check_plan(s, result)
     first = result.stats["triggers"][0]
@@ -145,7 +146,7 @@ def test_easy_open_desk_tasks_are_reached_exactly() -> None:
     rng = np.random.default_rng(20260613)
     for i in range(12):
         s = easy_task(rng, i)
-        result = SeedPolicy().plan(s, time_budget=10.0)
+        result = SeedPolicy().plan(s, **work(10.0))
         assert result.status is PlanningStatus.EXACT, (i, result.reason)
         check_plan(s, result)
         assert result.stats["steps"] > 0 and result.stats["path_word"]
@@ -155,11 +156,11 @@ def test_a_wider_turning_radius_is_tracked_from_the_true_state() -> None:
     """With R > b no single pattern follows an arc: the policy alternates patterns and corrects
     from where the sheet really is; it still ends within tolerance with a valid plan."""
     s = default_scenario()
-    result = SeedPolicy(turning_radius=0.12).plan(s, time_budget=10.0)
+    result = SeedPolicy(turning_radius=0.12).plan(s, **work(10.0))
     assert result.status is PlanningStatus.EXACT, result.reason
     check_plan(s, result)
     assert result.stats["turning_radius"] == 0.12
-    exact = SeedPolicy().plan(s, time_budget=10.0)
+    exact = SeedPolicy().plan(s, **work(10.0))
     assert exact.stats["turning_radius"] == s.robot.b
     assert result.stats["path_length"] > exact.stats["path_length"]
 
@@ -168,7 +169,7 @@ def test_stuck_when_the_robot_would_have_to_leave_the_desk() -> None:
     """The goal near the desk's left edge, robot still behind the sheet: the carried robot runs
     off the desk, which the paper's policy cannot avoid (the search planner can)."""
     s = default_scenario().with_goal([0.17, 0.30, 0.0])
-    result = SeedPolicy().plan(s, time_budget=10.0)
+    result = SeedPolicy().plan(s, **work(10.0))
     assert result.status is PlanningStatus.STUCK, result.reason
     assert "wheel_on_desk_" in result.reason and "on the desk would fail" in result.reason
     assert "no control-switch trigger fired" in result.reason
@@ -197,7 +198,7 @@ def test_infeasible_tasks_are_reported_without_searching(
         s = dataclasses.replace(s, **change)
     else:
         s = dataclasses.replace(s, world=dataclasses.replace(s.world, **change))
-    result = SeedPolicy().plan(s, time_budget=10.0)
+    result = SeedPolicy().plan(s, **work(10.0))
     assert result.status is PlanningStatus.INFEASIBLE
     assert words in result.reason
     assert result.plan.segments == ()
@@ -209,17 +210,17 @@ def test_time_budget_is_respected() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig7-sweep.toml")
     # Points every 0.1 mm: unbudgeted this takes about 2.8 s here, far more than either budget
     # (work budgets: the same outcome at any load; about 0.25 and 0.6 s of an idle core).
-    for work in (500, 1200):
-        result = SeedPolicy(step_length=0.0001).plan(s, time_budget=60.0, work_budget=work)
+    for units in (500, 1200):
+        result = SeedPolicy(step_length=0.0001).plan(s, time_budget=60.0, work_budget=units)
         assert result.status is PlanningStatus.TIMEOUT
-        assert result.budget is not None and result.budget.work_used <= 1.1 * work
-        assert f"the work budget of {work} units" in result.reason
+        assert result.budget is not None and result.budget.work_used <= 1.1 * units
+        assert f"the work budget of {units} units" in result.reason
         check_plan(s, result)
 
 
 def test_paper_speeds_slow_when_the_robot_turns() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig5-parallel-park.toml")
-    result = SeedPolicy().plan(s, time_budget=20.0)
+    result = SeedPolicy().plan(s, **work(20.0))
     moves = [seg for seg in result.plan.segments if seg.label.startswith("translation")]
     turning = [seg for seg in moves if seg.wheel_speeds[2] != seg.wheel_speeds[3]]
     straight = [seg for seg in moves if seg.wheel_speeds[2] == seg.wheel_speeds[3]]
@@ -232,7 +233,7 @@ def test_speeds_are_clamped_to_the_robot() -> None:
     s = default_scenario()
     slow_robot = dataclasses.replace(s.robot, max_wheel_speed=0.5)
     s = dataclasses.replace(s, robot=slow_robot)
-    result = SeedPolicy(fast_speed=2.0, slow_speed=0.8).plan(s, time_budget=10.0)
+    result = SeedPolicy(fast_speed=2.0, slow_speed=0.8).plan(s, **work(10.0))
     assert result.stats["fast_speed"] == 0.5 and result.stats["slow_speed"] == 0.5
     assert max(np.abs(seg.wheel_speeds).max() for seg in result.plan.segments) <= 0.5
     check_plan(s, result)
@@ -272,7 +273,7 @@ def test_pattern_change_counts() -> None:
 
 def test_stats_use_the_shared_switch_and_reversal_definitions() -> None:
     s = load_scenario(Path(__file__).resolve().parents[2] / "scenarios/fig5-parallel-park.toml")
-    result = SeedPolicy().plan(s, time_budget=20.0)
+    result = SeedPolicy().plan(s, **work(20.0))
     counts = segment_counts(s.robot, result.plan.segments)
     assert result.stats["switches"] == counts["switches"]
     assert result.stats["reversals"] == counts["reversals"]

@@ -23,6 +23,7 @@ from mobipulator.planning.search import SearchPlanner
 from mobipulator.planning.sheet_track import LABEL, track, turn_at_centre, turning_points
 from mobipulator.schedule import Plan
 from mobipulator.sim import simulate
+from support import work
 
 
 def _start(seed: int) -> tuple[object, np.ndarray, np.ndarray]:
@@ -107,7 +108,7 @@ def test_track_stops_where_the_standing_runs_out_and_says_so() -> None:
 
 def test_search_solves_cramped_desk_tasks_with_the_sheet_first_stage() -> None:
     sc = hard_task(8, "small").scenario
-    res = SearchPlanner().plan(sc, time_budget=30.0)  # about 1 s on an idle core
+    res = SearchPlanner().plan(sc, **work(30.0))  # about 1 s on an idle core
     assert res.status is PlanningStatus.EXACT, res.reason
     assert res.stats["direction"] == "sheet-first"
     assert any(sg.label.startswith(LABEL) for sg in res.plan.segments)  # or its shortcut

@@ -20,6 +20,7 @@ from mobipulator.robot import DEFAULT_ROBOT
 from mobipulator.schedule import Plan, Segment
 from mobipulator.sim import simulate
 from mobipulator.world import World
+from support import work
 
 R = DEFAULT_ROBOT
 W = R.max_wheel_speed
@@ -122,7 +123,7 @@ def test_shortcut_refuses_junctions_through_obstacles() -> None:
     # Clutter with narrow passages: every junction straight from start to end hits something,
     # so the pass must keep a detour, and what it keeps runs clean in the exact simulator.
     sc = hard_task(0, "clutter-narrow").scenario
-    res = SearchPlanner(shortcut_checks=0).plan(sc, time_budget=5.0)
+    res = SearchPlanner(shortcut_checks=0).plan(sc, **work(5.0))
     assert res.status is PlanningStatus.EXACT
     T0, S0 = np.asarray(sc.robot_start, float), sc.shape_start
     X1 = run_segments(R, T0, S0, res.plan.segments)
@@ -138,14 +139,14 @@ def test_shortcut_refuses_junctions_through_obstacles() -> None:
 
 def test_planner_returns_the_shortened_plan_simulated() -> None:
     sc = hard_task(1, "clutter").scenario
-    res = SearchPlanner().plan(sc, time_budget=5.0)
+    res = SearchPlanner().plan(sc, **work(5.0))
     assert res.status is PlanningStatus.EXACT
     info = res.stats["shortcut"]
     assert info["used"] and info["segments_after"] < info["segments_before"]
     assert info["cost_after"] < info["cost_before"]
     assert res.stats["verified_by_simulator"]
     assert simulate(sc, res.plan).ok
-    off = SearchPlanner(shortcut_checks=0).plan(sc, time_budget=5.0)
+    off = SearchPlanner(shortcut_checks=0).plan(sc, **work(5.0))
     assert "shortcut" not in off.stats and len(off.plan.segments) == info["segments_before"]
 
 
