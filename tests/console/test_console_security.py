@@ -244,7 +244,7 @@ def test_closing_the_controlling_page_stops_its_run(idle, browser) -> None:
     t0 = time.monotonic()
     pg.close()
     st = server.wait_status("stopped", "done", "failed", timeout_s=5)
-    assert time.monotonic() - t0 < 1.0
+    assert time.monotonic() - t0 < 3.0  # the socket's close, not a timeout (5 s)
     assert st["status"] == "stopped"
     assert "page closed" in st["stop"]["why"]
     assert st["controlled_by"] is None

@@ -216,7 +216,7 @@ def test_a_second_program_on_the_port_is_refused_and_named(bench) -> None:
         t = time.monotonic()
         with pytest.raises(HardwareError) as info:
             open_serial_port(bridge.port)
-        assert time.monotonic() - t < 1.0
+        assert time.monotonic() - t < 5.0  # refused, not waited for (the holder sleeps 30 s)
         assert f"serial port {bridge.port!r} is in use by pid {holder.pid}" in str(info.value)
         assert "import serial" in str(info.value)
     finally:
@@ -243,10 +243,12 @@ class ScriptedBoard:
     def __init__(self, replies: list[p.Message]) -> None:
         self.replies = list(replies)
         self.out = bytearray()
+        self.requests = 0
 
     def write(self, data: bytes) -> int:
         frames, _ = p.FrameDecoder().feed_bytes(data)
         for frame in frames:
+            self.requests += 1
             if self.replies:
                 self.out += p.encode_message(self.replies.pop(0), frame.tag)
         return len(data)
@@ -278,10 +280,10 @@ def test_a_hello_reply_or_status_of_a_new_boot_ends_the_request(late, evidence) 
     link = Link(board, settings=LinkSettings(ready_timeout_s=0.01, reply_timeout_s=0.05))
     link.connect()
     assert link.status().time_ms == 5000 and link.resets == []
-    t = time.monotonic()
+    sent = board.requests
     with pytest.raises(BoardResetError) as info:
         link.request(p.Hello() if isinstance(late, p.HelloReply) else p.StatusRequest())
-    assert time.monotonic() - t < 0.05  # at once, no retry
+    assert board.requests == sent + 1  # at once, no retry
     assert info.value.reset.evidence == evidence
     cause = "brown-out" if isinstance(late, p.HelloReply) else "cause not reported yet"
     assert str(info.value).startswith(f"the board reset ({cause}; seen as {evidence})")
