@@ -495,6 +495,24 @@ def _add_port(parser: argparse.ArgumentParser, required: bool = True) -> None:
 
 
 def register(sub: Any) -> None:
+    """The commands ``calibrate`` and ``robot ACTION`` (one function below per subcommand)."""
+    _register_calibrate(sub)
+    r = sub.add_parser("robot", help="drive the real robot over its serial link")
+    rs = r.add_subparsers(dest="robot_command", metavar="ACTION")
+    rs.required = True
+    _register_run(rs)
+    _register_stop(rs)
+    _register_status(rs)
+    _register_jog(rs)
+    _register_set_stop(rs)
+    _register_sim(rs)
+    from mobipulator.cli.robot_closed import register_run_closed
+
+    register_run_closed(rs)
+
+
+def _register_calibrate(sub: Any) -> None:
+    """``mobipulator calibrate``: interactive (--port) or offline (--from-csv)."""
     c = sub.add_parser(
         "calibrate",
         help="calibrate the four servos (interactive with --port, or fit --from-csv)",
@@ -562,9 +580,9 @@ def register(sub: Any) -> None:
     add_stop_band(c)
     c.set_defaults(handler=cmd_calibrate)
 
-    r = sub.add_parser("robot", help="drive the real robot over its serial link")
-    rs = r.add_subparsers(dest="robot_command", metavar="ACTION")
-    rs.required = True
+
+def _register_run(rs: Any) -> None:
+    """``robot run PLAN``: stream a plan to the robot."""
     run = rs.add_parser(
         "run",
         help="run a plan JSON on the robot",
@@ -600,6 +618,9 @@ def register(sub: Any) -> None:
     add_stop_band(run)
     run.set_defaults(handler=cmd_robot_run)
 
+
+def _register_stop(rs: Any) -> None:
+    """``robot stop``: stop every servo and confirm it."""
     stop = rs.add_parser("stop", help="stop every servo and confirm it")
     _add_port(stop)
     stop.add_argument("--calibration", metavar="TOML", help="take the stop pulses from here")
@@ -607,11 +628,17 @@ def register(sub: Any) -> None:
     add_stop_band(stop)
     stop.set_defaults(handler=cmd_robot_stop)
 
+
+def _register_status(rs: Any) -> None:
+    """``robot status``: the firmware's version and the board's status."""
     status = rs.add_parser("status", help="print the firmware version and the board's status")
     _add_port(status)
     status.add_argument("--log", metavar="JSONL", help="write every frame to this log")
     status.set_defaults(handler=cmd_robot_status)
 
+
+def _register_jog(rs: Any) -> None:
+    """``robot jog``: turn one wheel for a few seconds."""
     jog = rs.add_parser(
         "jog",
         help="turn one wheel for a few seconds (check wiring and direction)",
@@ -643,6 +670,9 @@ def register(sub: Any) -> None:
     add_stop_band(jog)
     jog.set_defaults(handler=cmd_robot_jog)
 
+
+def _register_set_stop(rs: Any) -> None:
+    """``robot set-stop``: stop pulses kept in the board's EEPROM."""
     ss = rs.add_parser(
         "set-stop",
         help="keep stop pulses in the board's EEPROM (used after every reset)",
@@ -659,6 +689,9 @@ def register(sub: Any) -> None:
     add_stop_band(ss)
     ss.set_defaults(handler=cmd_robot_set_stop)
 
+
+def _register_sim(rs: Any) -> None:
+    """``robot sim``: the firmware in a simulator behind a pseudo-terminal."""
     from mobipulator.hardware.virtual_robot import DEFAULT_GAINS, DEFAULT_STOPS
 
     sim = rs.add_parser(
@@ -718,7 +751,3 @@ def register(sub: Any) -> None:
         "the simulator's cycle, to this file: the inputs replay the run exactly",
     )
     sim.set_defaults(handler=cmd_robot_sim)
-
-    from mobipulator.cli.robot_closed import register_run_closed
-
-    register_run_closed(rs)
