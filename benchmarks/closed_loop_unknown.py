@@ -14,7 +14,15 @@ and now and then reports a pose 2 cm off). The same world is run three times in 
 - ``open``: the plan streamed open loop;
 - ``today``: the closed loop with the options the executor had before online identification,
   honest finish and frame gating (:func:`today_options`);
-- ``closed``: the closed loop with the executor's defaults.
+- ``closed``: the closed loop with the executor's defaults;
+- ``robot`` (only when asked for, ``--variants ... robot``): the robot path, ``robot
+  run-closed``'s :func:`~mobipulator.hardware.robot_link.run_robot_closed_loop` against the
+  real firmware in libsimavr (``robot sim``'s :class:`~mobipulator.hardware.virtual_world.
+  VirtualWorld`) whose model servos' gains are 10 % off the calibration, driving the same
+  drawn world (its servos' lag, dead band, gains and offsets on top) in wall time, seen by the
+  simulated camera with the draw's latency and dropout (no outliers), in windows of 0.1 s.
+  It needs the firmware toolchain (``make system-deps``) and takes the plan's time in wall
+  time.
 
 Reported per variant: the share of runs within 2 mm and 1 deg AND the scenario's tolerance,
 the medians of the true final error, the world time over the plan's duration, the runs that
@@ -57,7 +65,9 @@ GENERATED = ("open", "edge", "corner", "rotate")
 #: What ``--tasks`` picks from.
 TASK_SETS = ("scenarios", "generated", "all")
 GOAL = (0.002, math.radians(1.0))
-VARIANTS = ("open", "today", "closed")
+VARIANTS = ("open", "today", "closed", "robot")
+#: The variants run unless asked otherwise (the robot path needs the firmware toolchain).
+DEFAULT_VARIANTS = ("open", "today", "closed")
 
 
 def today_options() -> ExecutorOptions:
@@ -139,6 +149,8 @@ def one_run(job: tuple[str, int, str, tuple[str, ...]]) -> dict[str, Any]:
         t = time.perf_counter()
         if tag == "open":
             r = run_open_loop(sc, world)
+        elif tag == "robot":
+            r = robot_run(sc, world, seed)
         else:
             opts = today_options() if tag == "today" else ExecutorOptions()
             r = run_closed_loop(sc, world, camera, opts)
@@ -148,6 +160,55 @@ def one_run(job: tuple[str, int, str, tuple[str, ...]]) -> dict[str, Any]:
         row.update(_row_of(tag, r, sc, first))
     row["plan_s"] = plan_s
     return row
+
+
+_FIRMWARE: tuple[Path, Path] | None = None
+
+
+def robot_run(sc: Scenario, world: unknown_world.UnknownWorld, seed: int) -> RunResult:
+    """The robot path in ``world`` (see the module docstring): the firmware in libsimavr, its
+    model servos 10 % off the nominal calibration the host uses, the closed loop of ``robot
+    run-closed``; the result's errors are the world's truth."""
+    import tempfile
+
+    from mobipulator.hardware import firmware
+    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+    from mobipulator.hardware.robot_link import run_robot_closed_loop
+    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+    from mobipulator.hardware.virtual_world import VirtualWorld
+    from mobipulator.sensing import SensingConfig
+
+    global _FIRMWARE
+    if _FIRMWARE is None:
+        out = Path(tempfile.gettempdir()) / "mobipulator-bench-firmware"
+        _FIRMWARE = (firmware.build(out).elf_path, firmware.build_simulator_library(out))
+    nominal = ServoModelSettings()
+    off = (1.1, 0.9, 1.1, 0.9)
+    servos = ServoModelSettings(
+        gains=tuple(g * f for g, f in zip(nominal.gains, off, strict=True))  # type: ignore[arg-type]
+    )
+    law = world.draw.camera
+    sensing = SensingConfig(
+        rate_hz=1.0 / law.period_s,
+        latency_s=law.latency_s,
+        position_noise_m=law.position_noise_m,
+        angle_noise_rad=law.angle_noise_rad,
+        dropout=law.dropout,
+        seed=seed,
+    )
+    vw = VirtualWorld(*_FIRMWARE, sc, servos=servos, physics=world, sensing=sensing)
+    vw.start()
+    try:
+        link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
+        try:
+            link.connect()
+            calibration = model_servo_calibration(nominal)
+            out = run_robot_closed_loop(sc, link, calibration, vw.feed, truth=vw.truth)
+        finally:
+            link.close()
+    finally:
+        vw.close()
+    return out.result
 
 
 def pct(values: list[float], q: float) -> float:
@@ -202,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kind", choices=unknown_world.SETS, default="nominal")
     ap.add_argument("--scenarios", nargs="*", default=SCENARIOS)
     ap.add_argument("--tasks", choices=TASK_SETS, default="scenarios")
-    ap.add_argument("--variants", nargs="*", choices=VARIANTS, default=list(VARIANTS))
+    ap.add_argument("--variants", nargs="*", choices=VARIANTS, default=list(DEFAULT_VARIANTS))
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--write", type=Path, help="write the tables to this Markdown file")
     args = ap.parse_args(argv)
