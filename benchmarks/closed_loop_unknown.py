@@ -180,8 +180,8 @@ def robot_run(sc: Scenario, world: unknown_world.UnknownWorld, seed: int) -> Run
 
     global _FIRMWARE
     if _FIRMWARE is None:
-        out = Path(tempfile.gettempdir()) / "mobipulator-bench-firmware"
-        _FIRMWARE = (firmware.build(out).elf_path, firmware.build_simulator_library(out))
+        build = Path(tempfile.gettempdir()) / "mobipulator-bench-firmware"
+        _FIRMWARE = (firmware.build(build).elf_path, firmware.build_simulator_library(build))
     nominal = ServoModelSettings()
     off = (1.1, 0.9, 1.1, 0.9)
     servos = ServoModelSettings(
