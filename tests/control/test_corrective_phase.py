@@ -51,8 +51,8 @@ def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, fl
     )
     world = physics_for(sc, rng=np.random.default_rng(seed))
     loop = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), options)
-    loop.stand_still(0.4)
-    loop.correct()
+    loop.drive.stand_still(0.4)
+    loop.corrector.correct()
     err = sheet_goal_error(world.state, sc.sheet_goal)
     return float(err[0]), float(err[1])
 

@@ -8,6 +8,7 @@ from typing import Any
 from control_support import scenario, start_of
 
 import mobipulator.control.executor as ex
+import mobipulator.control.replanning as replanning
 from mobipulator.control.result import RunStatus
 from mobipulator.control.sensor import SimulatedCamera
 from mobipulator.errors import PlanFormatError
@@ -20,7 +21,7 @@ class _Broken:
 
 
 def test_a_malformed_plan_is_a_failed_plan(monkeypatch) -> None:  # type: ignore[no-untyped-def]
-    monkeypatch.setattr(ex, "make_planner", lambda name, **opts: _Broken())
+    monkeypatch.setattr(replanning, "make_planner", lambda name, **opts: _Broken())
     sc = scenario("a5-open")
     world = KinematicPhysics(sc.robot, start_of(sc))
     r = ex.run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing))

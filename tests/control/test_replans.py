@@ -7,6 +7,7 @@ import pytest
 from control_support import GAIN, OFFSET, mismatched_world, scenario
 
 from mobipulator.control.executor import ExecutorOptions, RunStopped, _ClosedLoop
+from mobipulator.control.replanning import Replanner
 from mobipulator.control.sensor import SimulatedCamera
 from mobipulator.errors import InvalidValueError
 
@@ -14,11 +15,13 @@ TUBE = "the sheet left the tube around the plan (20.3 mm, 6.0 deg)"
 BLOCKED = "the next step would break sheet_on_desk at the estimate"
 
 
-def loop(**options: object) -> tuple[_ClosedLoop, list[float]]:
-    """A closed loop whose planner is replaced by a recorder of the radius it is asked for."""
+def loop(**options: object) -> tuple[Replanner, list[float]]:
+    """A closed loop's replanner whose planner is replaced by a recorder of the radius it is
+    asked for."""
     sc = scenario()
     world = mismatched_world(sc, GAIN, OFFSET)
-    cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions(**options))
+    opts = ExecutorOptions(**options)
+    cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), opts).replanner
     asked: list[float] = []
 
     def plan(budget: float, why: str, *args: object, **kwargs: object) -> object:
@@ -26,7 +29,7 @@ def loop(**options: object) -> tuple[_ClosedLoop, list[float]]:
         return object()
 
     cl.plan = plan  # type: ignore[method-assign]
-    cl.stand_still = lambda duration: None  # type: ignore[method-assign]
+    cl.drive.stand_still = lambda duration: None  # type: ignore[method-assign]
     return cl, asked
 
 
@@ -45,7 +48,7 @@ def test_a_tube_exit_widens_the_arcs_and_a_refused_command_does_not() -> None:
 
 def test_replans_that_bring_the_sheet_closer_are_not_counted() -> None:
     cl, _ = loop(max_replans=2, max_total_replans=5)
-    _, ep, ea = cl.estimated_error()
+    _, ep, ea = cl.drive.estimated_error()
     here = ep + 0.1 * ea
     cl.replan_distance = 0.0  # the sheet was at its goal: no progress
     cl.replan(TUBE)
@@ -125,13 +128,13 @@ def test_wider_arcs_after_a_skid_reach_the_goal() -> None:
 def test_a_partial_plan_is_planned_again_with_the_longer_budget(monkeypatch) -> None:  # type: ignore[no-untyped-def]
     """A replan whose budget ran out (a partial plan, "timeout") is made again with the first
     plan's budget, and the run keeps the second plan; one replan is recorded."""
-    import mobipulator.control.executor as ex
+    import mobipulator.control.replanning as rp
     from mobipulator.schedule import Plan, Segment
 
     sc = scenario()
     world = mismatched_world(sc, GAIN, OFFSET)
-    cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
-    cl.stand_still = lambda duration: None  # type: ignore[method-assign]
+    cl = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions()).replanner
+    cl.drive.stand_still = lambda duration: None  # type: ignore[method-assign]
     short = Plan(sc.robot, (Segment([0.0, 0.0, 1.0, 1.0], 0.5),))
     full = Plan(sc.robot, (Segment([0.0, 0.0, 1.0, 1.0], 2.0),))
     budgets: list[float] = []
@@ -142,10 +145,10 @@ def test_a_partial_plan_is_planned_again_with_the_longer_budget(monkeypatch) -> 
             return short, "timeout: the time budget of 3 s ran out", 0.01
         return full, "exact: the goal is reached", 0.01
 
-    monkeypatch.setattr(ex, "_plan", fake)
+    monkeypatch.setattr(rp, "plan_once", fake)
     cl.replan_distance = 0.0
     ref = cl.replan(BLOCKED)
     assert ref is not None and ref.duration == 2.0
     assert budgets == [3.0, 10.0]
-    replans = [e for e in cl.rec.events if e.kind in ("plan", "replan")]
+    replans = [e for e in cl.drive.rec.events if e.kind in ("plan", "replan")]
     assert len(replans) == 1 and "(again, with 10 s)" in replans[0].detail

@@ -16,7 +16,17 @@
 - :mod:`~mobipulator.control.pose_math`: SE(2) on plain floats for the inner loop;
 - :mod:`~mobipulator.control.executor`: :func:`run_closed_loop` and :func:`run_open_loop`,
   returning a :class:`~mobipulator.control.result.RunResult` (:mod:`.result`: also the event
-  kinds);
+  kinds); the closed loop coordinates roles with one job each (docs/layout.md):
+  - :mod:`~mobipulator.control.options`: ``ExecutorOptions``, grouped by the role that reads
+    them (budget, replanner, tracker, safety, estimation, corrector, finish);
+  - :mod:`~mobipulator.control.drive`: one control step (the world, the estimate, the frame
+    gate, the servo fit), the safety filter, ``RunStopped``;
+  - :mod:`~mobipulator.control.recorder`: the run's trace, events and plans;
+  - :mod:`~mobipulator.control.tracker`: following a plan inside its tube;
+  - :mod:`~mobipulator.control.replanning`: plans through the planner registry, replans,
+    the recovery move and the retreat;
+  - :mod:`~mobipulator.control.correction`: the corrective moves at the end;
+  - :mod:`~mobipulator.control.arrival`: the honest finish (when arrival may be claimed);
 - :mod:`~mobipulator.control.observer`: the listener a run tells as it happens (a live log).
 
 The robot link, the live camera and the virtual Uno's world are the hardware side's

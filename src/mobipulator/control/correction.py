@@ -1,0 +1,317 @@
+"""The closed loop's corrector: the fine corrective moves at the end of a plan.
+
+:class:`Corrector` stands still, compares the estimated sheet with its goal and, until the
+:class:`~mobipulator.control.arrival.ArrivalJudge` gives its verdict, makes small moves: by the
+hands alone (the feet stand still; a sideways error takes a parallel park of the sheet under
+the robot), checked safe by the safety filter and, with ``slip_check``, reliable in the nominal
+friction model; else one four-wheel move from the inverse kinematics (KINEMATICS.md §8: the
+least-norm solution for the remaining sheet error plus the null-space slide that keeps the
+hands and feet furthest from their limits). An error beyond ``correction_radius_m`` /
+``correction_angle_rad`` is handed back to be planned for.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mobipulator.control.arrival import ArrivalJudge, Verdict, finish_tolerance
+from mobipulator.control.drive import Drive
+from mobipulator.control.options import ExecutorOptions
+from mobipulator.control.tracker import Tracker
+from mobipulator.kinematics import (
+    NULL_SPACE,
+    r_RP_of,
+    sheet_twist_request,
+    wheel_speeds_for_sheet_velocity,
+)
+from mobipulator.robot import Robot
+from mobipulator.scenario import Scenario
+from mobipulator.se2 import FloatArray
+
+#: A move: wheel speeds [rad/s] held for a duration [s].
+Move = tuple[FloatArray, float]
+
+
+def hand_turns(robot: Robot, forward: float, turn: float) -> FloatArray:
+    """Wheel turns [rad] of a move by the hands alone (feet still): the sheet moves by
+    ``forward`` [m] along the robot's axis and turns by ``turn`` [rad] about H, the centre
+    of the hands' axle (the only sheet motions the hands make: nothing sideways at H)."""
+    c, k = robot.c, robot.c / (2 * robot.b)
+    total, diff = -2.0 * forward / c, -turn / k  # w1 + w2, w2 - w1
+    return np.array([(total - diff) / 2, (total + diff) / 2, 0.0, 0.0])
+
+
+def paced(turns: FloatArray, speed: float, min_move_s: float, dt: float) -> Move:
+    """The wheel speeds [rad/s] (what the wheels should turn at, not a command) and the
+    duration that turn the wheels by ``turns`` [rad] at no more than ``speed`` [rad/s], in
+    whole control steps ``dt`` [s] of at least ``min_move_s`` [s]."""
+    peak = float(np.abs(turns).max())
+    duration = max(peak / speed, min_move_s)
+    duration = math.ceil(duration / dt - 1e-9) * dt
+    return turns / duration, duration
+
+
+class Corrector:
+    """The corrective phase of one run (see the module docstring); ``corrections`` counts the
+    moves made."""
+
+    def __init__(
+        self,
+        drive: Drive,
+        tracker: Tracker,
+        judge: ArrivalJudge,
+        scenario: Scenario,
+        options: ExecutorOptions,
+    ) -> None:
+        self.drive, self.tracker, self.judge = drive, tracker, judge
+        self.sc = scenario
+        self.o = options.corrector
+        self.settle_s = options.settle_s
+        self.tolerance = finish_tolerance(scenario, options.finish)
+        self.corrections = 0
+        self.hands_slip = False
+
+    def paced(self, turns: FloatArray) -> Move:
+        """:func:`paced` at ``correction_speed``, ``min_move_s``."""
+        return paced(turns, self.o.correction_speed, self.o.min_move_s, self.drive.dt)
+
+    def correct(self) -> str | None:
+        """The fine corrective phase; the reason to replan, or None when it is over."""
+        d, o = self.drive, self.o
+        tol_p, tol_a = self.tolerance
+        last: tuple[str, float] | None = None  # the last move's kind and the error before it
+        asked: tuple[FloatArray, FloatArray] | None = None  # last four-wheel move: before, asked
+        gain = 1.0
+        weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
+        waits = 0
+        wait = False
+        while True:
+            if not wait:
+                self.judge.stood_still()
+            wait = False
+            d.stand_still(self.settle_s)
+            while d.lost_reported:
+                # No pose fused lately: the estimate cannot judge the end; wait for the camera
+                # (the uncertainty bound or the world-time limit ends a wait that lasts).
+                d.stand_still(self.settle_s)
+            delta, ep, ea = d.estimated_error()
+            now = d.physics.time
+            size = ep / tol_p + ea / tol_a
+            if asked is not None:
+                # The share of the last four-wheel move the sheet made (the feet skid): ask the
+                # next one for that much more, up to correction_gain_max times the error.
+                before, req = asked
+                got = (before - delta) * weight
+                want = req * weight
+                share = float(got @ want) / max(float(want @ want), 1e-18)
+                gmax = o.correction_gain_max
+                gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
+                asked = None
+            missed = last is not None and last[0] == "hands" and size > 0.5 * last[1]
+            if missed and not o.slip_check:
+                # The hands slipped (they cannot turn the sheet when its friction's moment
+                # about H is too large): four wheels for the rest of the run. With the slip
+                # check the friction model has already dropped the sequences that slip; a
+                # miss there is the servos' or the camera's, and the feedback takes it.
+                self.hands_slip = True
+                d.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
+            if ep <= tol_p and ea <= tol_a:
+                if self.judge.judge(ep, ea, waits) is Verdict.WAIT:
+                    waits += 1
+                    wait = True  # stand still for more frames, keeping those seen
+                    continue
+                return None
+            if ep > o.correction_radius_m or ea > o.correction_angle_rad:
+                return (
+                    f"the sheet is {ep * 1000:.1f} mm, {math.degrees(ea):.1f} deg from its goal: "
+                    "too far for a corrective move"
+                )
+            if self.corrections >= o.max_corrections:
+                d.rec.event(
+                    now,
+                    "corrections-spent",
+                    f"{o.max_corrections} corrective moves made",
+                    position_m=ep,
+                    angle_rad=ea,
+                )
+                return None
+            hands = o.correction_moves == "hands" and not self.hands_slip
+            moves = self.hand_moves(delta) if hands else None
+            kind = "hands"
+            if moves is None:
+                move = self.corrective_move(gain * delta)
+                if move is None and gain > 1.0:
+                    gain = 1.0
+                    move = self.corrective_move(delta)
+                if move is None:
+                    return "no corrective move is safe at the estimate"
+                moves, kind = [move], "four-wheel"
+                asked = (delta.copy(), gain * delta)
+            last = (kind, size)
+            self.corrections += 1
+            d.rec.event(
+                now,
+                "correction",
+                f"corrective move {self.corrections} ({kind})",
+                position_m=ep,
+                angle_rad=ea,
+                duration_s=sum(dur for _, dur in moves),
+                moves=len(moves),
+            )
+            if kind == "hands":
+                self.tracker.follow_moves(moves)
+            else:
+                for w, duration in moves:
+                    for _ in range(round(duration / d.dt)):
+                        if d.safety.forbidden(w, d.dt) is not None:
+                            break
+                        d.tick(w)
+            if kind == "four-wheel" and o.skid_std_fraction > 0:
+                # A four-wheel move may have skidded by as much as it was meant to move: let
+                # the camera, not the prediction, say where the sheet went.
+                # At most a quarter of the uncertainty bound, which stops the run.
+                k = o.skid_std_fraction
+                so = d.o.safety
+                d.est.inflate(
+                    min(k * max(ep, tol_p), 0.25 * so.uncertainty_bound_m),
+                    min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
+                )
+
+    def timed(self, turns: FloatArray) -> Move:
+        """The command and duration that turn the wheels by ``turns`` [rad] at no more than
+        ``correction_speed``, in whole control steps of at least ``min_move_s``."""
+        u, duration = self.paced(turns)
+        return self.drive.command(u), duration
+
+    def corrective_move(self, delta: FloatArray) -> Move | None:
+        """Wheel speeds and duration of the safest small four-wheel move that removes ``delta``."""
+        d = self.drive
+        e = d.est.state
+        r_RP = r_RP_of(e.T_sheet_robot)
+        base = wheel_speeds_for_sheet_velocity(d.robot, e.T_desk_robot, r_RP, delta)
+        c = d.robot.c
+        best: tuple[float, FloatArray, float] | None = None
+        for slide in (0.0, 0.005, -0.005, 0.01, -0.01, 0.02, -0.02):
+            turns = base + (slide / c) * NULL_SPACE  # [rad] each wheel turns over the move
+            if float(np.abs(turns).max()) <= 0:
+                continue
+            w, duration = self.timed(turns)
+            if d.safety.forbidden(w, duration) is not None:
+                continue
+            _, ahead, _ = d.safety.clearances(w, duration)
+            score = float(ahead[:4].min())  # room of hands and feet on the sheet
+            if self.o.correction_moves == "hands" and score >= self.o.correction_room_m:
+                # The smallest slide that leaves room: a slide of the robot over the sheet
+                # drags the sheet when a foot skids, so the move is no longer than it must be.
+                return w, duration
+            if best is None or score > best[0] + 1e-4:
+                best = (score, w, duration)
+        return None if best is None else (best[1], best[2])
+
+    def safe_sequence(self, moves: list[Move], room: float) -> bool:
+        """No move of the sequence is refused at the state predicted from the estimate, and
+        the hands keep ``room`` [m] inside the sheet and the feet outside it (a foot near the
+        sheet's edge pins the sheet where the hands must turn it)."""
+        safety = self.drive.safety
+        x = self.drive.est.x
+        for w, duration in moves:
+            if safety.forbidden(w, duration, start=x) is not None:
+                return False
+            _, ahead, _ = safety.clearances(w, duration, start=x)
+            if float(ahead[:4].min()) < room:
+                return False
+            x = safety.predict(w, duration, x)
+        return True
+
+    def hand_candidates(self, delta: FloatArray) -> list[list[FloatArray]]:
+        """Sequences of wheel turns [rad] of hand-only moves that remove ``delta``, best first.
+
+        In robot axes at H the error is (forward, sideways, turn). Forward and turn take one
+        hand move. Sideways takes a parallel park of the sheet under the standing robot: turn it
+        by ``theta`` about H, slide it by ``s`` along the robot's axis, turn it back: every point
+        moves by ``(s cos theta, -s sin theta)``; the last move also takes forward and turn."""
+        robot = self.drive.robot
+        e = self.drive.est.state
+        xi = sheet_twist_request(e.T_desk_robot, r_RP_of(e.T_sheet_robot), delta)
+        forward, turn = float(xi[0]), float(xi[2])
+        side = float(xi[1] + robot.a * xi[2])
+        tol_p, _ = self.tolerance
+        candidates: list[list[FloatArray]] = []
+        if abs(side) <= self.o.hand_side_tolerance * tol_p:
+            candidates.append([hand_turns(robot, forward, turn)])
+        else:
+            # Parks of turns up to hand_max_turn_rad and slides up to hand_max_slide_m, those
+            # that leave the least sideways error first, the gentlest turn among equals (a
+            # partial park: the next move does the rest); then no park (forward and turn).
+            smax = self.o.hand_max_slide_m
+            parks: list[tuple[float, float, float]] = []
+            for mag in (0.05, 0.1, 0.15, 0.2, 0.3):
+                theta_abs = min(mag, self.o.hand_max_turn_rad)
+                for sign in (1.0, -1.0):
+                    theta = sign * theta_abs
+                    full = -side / math.sin(theta)
+                    top = math.copysign(min(abs(full), smax), full)
+                    for frac in (1.0, 0.5, 0.25):
+                        slide = frac * top
+                        left = abs(side + slide * math.sin(theta))
+                        parks.append((round(left / 2e-4), theta, slide))
+            parks.sort(key=lambda p: (p[0], abs(p[1]), abs(p[2])))
+            seen: set[tuple[float, float]] = set()
+            for _, theta, slide in parks:
+                key = (round(theta, 6), round(slide, 6))
+                if key in seen:
+                    continue
+                seen.add(key)
+                candidates.append(
+                    [
+                        hand_turns(robot, 0.0, theta),
+                        hand_turns(robot, slide, 0.0),
+                        hand_turns(robot, 0.0, -theta),
+                        hand_turns(robot, forward - slide * math.cos(theta), turn),
+                    ]
+                )
+            candidates.append([hand_turns(robot, forward, turn)])
+        return [[t for t in c if float(np.abs(t).max()) > 1e-9] for c in candidates]
+
+    def hand_moves(self, delta: FloatArray) -> list[Move] | None:
+        """Moves by the hands alone (the feet stand still, so nothing skids) that remove
+        ``delta`` as (wheel speeds, duration), or None when none is safe (and, with
+        ``slip_check``, reliable in the nominal friction model).
+
+        Safe: no move of the sequence is refused at the state predicted from the estimate,
+        and the hands keep ``correction_room_m`` inside the sheet and the feet outside it.
+        Reliable: in each friction world of :class:`~mobipulator.control.slip.SlipPredictor`
+        the sheet ends within ``slip_tolerance`` of the finish tolerance of where the ideal
+        kinematics puts it (a hand turn can slip, e.g. with a foot on the sheet's edge)."""
+        d = self.drive
+        tol_p, tol_a = self.tolerance
+        k = self.o.slip_tolerance
+        unsafe = 0
+        for turns_list in self.hand_candidates(delta):
+            moves = [self.paced(t) for t in turns_list]
+            if not moves:
+                continue
+            commands = [(d.command(u), dur) for u, dur in moves]
+            if not self.safe_sequence(commands, self.o.correction_room_m):
+                unsafe += 1
+                continue
+            if d.slip is not None and self.o.slip_check:
+                mp, ma = d.slip.miss(d.est.state, moves)
+                if mp > k * tol_p or ma > k * tol_a:
+                    d.rec.event(
+                        d.physics.time,
+                        "slip-predicted",
+                        "a hand sequence would slip in the friction model: not used",
+                        position_m=mp,
+                        angle_rad=ma,
+                    )
+                    continue
+            return moves
+        d.rec.event(
+            d.physics.time,
+            "no-hand-move",
+            f"no hand sequence is safe and reliable ({unsafe} unsafe)",
+        )
+        return None
