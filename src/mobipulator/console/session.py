@@ -722,7 +722,7 @@ class Console:
         task, opts = sc, {}
         if not self.config.open_loop:
             start = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-            task, opts = planning_scenario(sc, start, o.plan_margin_m), planner_options(o)
+            task, opts = planning_scenario(sc, start, o.replanner.plan_margin_m), planner_options(o)
         return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
 
     def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:

@@ -74,7 +74,7 @@ class PlannerAgent:
         self.planner = make_planner(planner, **{**planner_options(executor), **options})
         # Planned in work units as the executor plans (the same plan at any load).
         self.wall_s, self.work = plan_budget(executor, float(budget_s))
-        self.margin_m = executor.plan_margin_m
+        self.margin_m = executor.replanner.plan_margin_m
         self.tracking = tracking
         self.gains = TrackingGains()
         self.ref: PlanReference | None = None
