@@ -414,9 +414,9 @@ def _execute(
 def _closed_loop(
     task: RunTask, scenario: Scenario, start: State, varied: set[str]
 ) -> dict[str, Any]:
-    """One closed-loop row: the executor plans for itself and corrects from the simulated
-    camera; the truth (the Physics' state) is judged, and checked against every constraint
-    at every control step."""
+    """One closed-loop row: the executor plans for itself with the spec's planner and corrects
+    from the simulated camera; the truth (the Physics' state) is judged, and checked against
+    every constraint at every control step."""
     from dataclasses import replace
 
     from mobipulator.control.executor import ExecutorOptions, run_closed_loop
@@ -427,9 +427,9 @@ def _closed_loop(
     sensing = scenario.sensing
     if "sensing.seed" not in varied:
         sensing = replace(sensing, seed=task.seed)
-    result = run_closed_loop(
-        scenario, physics, SimulatedCamera(physics, sensing), ExecutorOptions()
-    )
+    # The spec's planner, from the registry, for the first plan and every replan.
+    options = ExecutorOptions(planner_name=task.planner)
+    result = run_closed_loop(scenario, physics, SimulatedCamera(physics, sensing), options)
     res = _empty_result()
     res["planning_time_s"] = result.planning_time_s
     res.update({f"slip_{k}_m": v for k, v in physics.totals.items()})
