@@ -73,7 +73,8 @@ DEFAULT_VARIANTS = ("open", "today", "closed")
 def today_options() -> ExecutorOptions:
     """The executor as it was before this benchmark's work: no online identification of the
     servos' lag and dead band, no sheet-follow factor, the finish judged on the estimate alone,
-    no frame gating beyond the Mahalanobis gate, no fading of poses the gate refuses."""
+    no frame gating beyond the Mahalanobis gate, no fading of poses the gate refuses, a fixed
+    settle before each corrective move, the camera's first poses awaited for one settle only."""
     return ExecutorOptions(**_TODAY)
 
 
@@ -83,6 +84,8 @@ _TODAY: dict[str, Any] = {
     "gate_frames": False,
     "honest_finish": False,
     "estimator": EstimatorOptions(estimate_sheet_follow=False, adapt_after=0),
+    "still_waits": 0,
+    "first_sight_s": 0.4,
 }
 
 

@@ -77,8 +77,13 @@ def test_flat_options_in_another_process_match_nested_groups_here(tmp_path: Path
     assert name in CASES
 
 
+#: Options added since the grouping (each in one group, with a flat name too).
+ADDED_SINCE = ("first_sight_s", "still_waits", "still_wait_s", "still_share")
+
+
 def test_every_flat_name_belongs_to_one_group() -> None:
-    assert sorted(FLAT_NAMES) == sorted(set(FLAT_BEFORE) - {"control_step_s", "settle_s"})
+    expected = set(FLAT_BEFORE) - {"control_step_s", "settle_s"} | set(ADDED_SINCE)
+    assert sorted(FLAT_NAMES) == sorted(expected)
     pairs = list(FLAT_NAMES.values())
     assert len(set(pairs)) == len(pairs)
     for group, attr in pairs:

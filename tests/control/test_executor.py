@@ -92,6 +92,30 @@ def test_a_robot_never_seen_stops_before_moving() -> None:
     np.testing.assert_allclose(r.final.T_desk_robot, sc.robot_start, atol=1e-3)
 
 
+def test_the_start_waits_for_a_camera_that_shows_nothing_at_first() -> None:
+    """The first 0.9 s of frames are lost: the loop stands still until it has seen robot and
+    sheet (first_sight_s, 2 s), then one settle more; with first_sight_s at one settle it
+    stops, as before, without moving."""
+    from mobipulator.control.drive import RunStopped
+    from mobipulator.control.executor import _ClosedLoop
+
+    sc = scenario("a5-open")
+    world = KinematicPhysics(sc.robot, start_of(sc))
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing, (0.0, 0.9)), ExecutorOptions())
+    loop.first_sight()
+    assert all(loop.drive.seen.values())
+    # The first frame after the blackout arrives after 0.9 s + latency; one settle more.
+    assert 0.9 + 0.4 <= world.time <= 0.9 + sc.sensing.latency_s + 0.4 + 0.4 + 1e-6
+    assert loop.drive.est.position_std(slice(3, 6)) < 0.002
+
+    world = KinematicPhysics(sc.robot, start_of(sc))
+    cam = SimulatedCamera(world, sc.sensing, (0.0, 0.9))
+    loop = _ClosedLoop(sc, world, cam, ExecutorOptions(first_sight_s=0.4))
+    with pytest.raises(RunStopped, match=r"never saw the robot and the sheet in the first 0\.40 s"):
+        loop.first_sight()
+    np.testing.assert_allclose(world.state.T_desk_robot, sc.robot_start, atol=1e-3)
+
+
 def test_lossy_late_camera_still_reaches_the_goal() -> None:
     sc = scenario("a5-open")
     world = mismatched_world(sc, GAIN, OFFSET)

@@ -18,6 +18,7 @@ import numpy as np
 
 from mobipulator.control.arrival import ArrivalJudge, Verdict, finish_tolerance
 from mobipulator.control.drive import Drive
+from mobipulator.control.estimator import SHEET
 from mobipulator.control.options import ExecutorOptions
 from mobipulator.control.tracker import Tracker
 from mobipulator.kinematics import (
@@ -28,7 +29,7 @@ from mobipulator.kinematics import (
 )
 from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
-from mobipulator.se2 import FloatArray
+from mobipulator.se2 import FloatArray, wrap_angle
 
 #: A move: wheel speeds [rad/s] held for a duration [s].
 Move = tuple[FloatArray, float]
@@ -91,11 +92,11 @@ class Corrector:
             if not wait:
                 self.judge.stood_still()
             wait = False
-            d.stand_still(self.settle_s)
+            self.settle()
             while d.lost_reported:
                 # No pose fused lately: the estimate cannot judge the end; wait for the camera
                 # (the uncertainty bound or the world-time limit ends a wait that lasts).
-                d.stand_still(self.settle_s)
+                self.settle()
             delta, ep, ea = d.estimated_error()
             now = d.physics.time
             size = ep / tol_p + ea / tol_a
@@ -178,6 +179,29 @@ class Corrector:
                     min(k * max(ep, tol_p), 0.25 * so.uncertainty_bound_m),
                     min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
                 )
+
+    def settle(self) -> None:
+        """Stand still for a settle, then up to ``still_waits`` times ``still_wait_s`` more
+        while the estimated sheet still moves: a sheet that lagged the hands catches up after
+        they stop, and the camera shows it late, so a move chosen at the end of a fixed
+        settle was chosen on an estimate millimetres from the truth (a4-carry, unknown world
+        seed 200: 1.8 mm estimated, 7.0 mm true)."""
+        d, o = self.drive, self.o
+        d.stand_still(self.settle_s)
+        tol_p, tol_a = self.tolerance
+        for _ in range(o.still_waits):
+            # Not less than one frame's noise: the camera alone moves the estimate by less.
+            noise_p, noise_a = d.est.last_noise
+            still_p = max(3e-4, o.still_share * tol_p, noise_p)
+            still_a = max(o.still_share * tol_a, noise_a)
+            before = d.est.x[SHEET].copy()
+            d.stand_still(o.still_wait_s)
+            moved = d.est.x[SHEET] - before
+            if (
+                math.hypot(moved[0], moved[1]) < still_p
+                and abs(float(wrap_angle(moved[2]))) < still_a
+            ):
+                break
 
     def timed(self, turns: FloatArray) -> Move:
         """The command and duration that turn the wheels by ``turns`` [rad] at no more than

@@ -330,6 +330,8 @@ class PoseEstimator:
         self.last_accepted_time = -math.inf
         self._rejections = {"robot": 0, "sheet": 0}
         self.frames_dropped = 0
+        #: ([m], [rad]) the noise the last measurement fused says it has.
+        self.last_noise = (0.0, 0.0)
 
     def _initial_cov(self) -> FloatArray:
         o = self.options
@@ -506,6 +508,7 @@ class PoseEstimator:
         reacquired: list[str] = []
         adapted: list[str] = []
         R = np.diag([m.position_std_m**2, m.position_std_m**2, m.angle_std_rad**2])
+        self.last_noise = (float(m.position_std_m), float(m.angle_std_rad))
         for name, part, z in (("robot", ROBOT, m.robot), ("sheet", SHEET, m.sheet)):
             if z is None:
                 continue

@@ -153,18 +153,33 @@ class _ClosedLoop:
         )
         return PlanReference(self.given, d.est.state)
 
-    def run(self) -> RunResult:
+    def first_sight(self) -> None:
+        """Stand still for a settle, and longer (up to ``first_sight_s``) until the camera
+        has shown robot and sheet; then one more settle, so the estimate has more than one
+        frame of each. Stops the run when they are still unseen. The longer wait commands
+        the wheels still rather than holding an estimate no frame has confirmed."""
         d, settle = self.drive, self.o.settle_s
+        start = d.physics.time
+        d.stand_still(settle)
+        waited = False
+        while not all(d.seen.values()) and d.physics.time - start < self.o.first_sight_s - 1e-9:
+            d.tick(np.zeros(4))
+            waited = True
+        unseen = [k for k, v in d.seen.items() if not v]
+        if unseen:
+            raise RunStopped(
+                f"the camera never saw the {' and the '.join(unseen)} "
+                f"in the first {d.physics.time - start:.2f} s"
+            )
+        if waited:
+            d.stand_still(settle)
+
+    def run(self) -> RunResult:
+        d = self.drive
         stopped: str | None = None
         reason = ""
         try:
-            d.stand_still(settle)
-            unseen = [k for k, v in d.seen.items() if not v]
-            if unseen:
-                raise RunStopped(
-                    f"the camera never saw the {' and the '.join(unseen)} "
-                    f"in the first {settle:.2f} s"
-                )
+            self.first_sight()
             self.replanner.started()
             ref = self.first_plan()
             if ref is None:

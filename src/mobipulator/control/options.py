@@ -198,15 +198,25 @@ class SafetyOptions:
         uncertainty_bound_m, uncertainty_bound_rad: the run stops when the estimate's standard
             deviation passes them (the camera is lost).
         camera_timeout_s: [s] without a fused pose before "predicting only" is reported.
+        first_sight_s: [s] how long the robot stands still at the start waiting for the
+            camera's first poses of robot and sheet before the run stops (a camera that loses
+            a quarter of its frames, late, shows neither in one settle now and then); at least
+            one settle.
     """
 
     safety_sigmas: float = 2.0
     uncertainty_bound_m: float = 0.02
     uncertainty_bound_rad: float = math.radians(10.0)
     camera_timeout_s: float = 0.5
+    first_sight_s: float = 2.0
 
     def __post_init__(self) -> None:
-        positive = ("uncertainty_bound_m", "uncertainty_bound_rad", "camera_timeout_s")
+        positive = (
+            "uncertainty_bound_m",
+            "uncertainty_bound_rad",
+            "camera_timeout_s",
+            "first_sight_s",
+        )
         check_numbers(self, positive, positive=True, note=_SI)
         check_numbers(self, ("safety_sigmas",), note=_SI)
 
@@ -276,6 +286,13 @@ class CorrectionOptions:
         correction_gain_max: a four-wheel corrective move asks for ``1 / share`` times the
             error, ``share`` the part of the last one the sheet made, at most this (>= 1;
             1: no gain).
+        still_waits: after each settle of the corrective phase, stand still up to this many
+            times ``still_wait_s`` more while the estimated sheet still moves (a sheet that
+            lagged the hands catches up after they stop, and the camera shows it late): by
+            more than ``still_share`` of the finish tolerance (at least 0.3 mm) in position
+            or ``still_share`` of it in angle over one wait, or the noise of one frame when
+            that is more (what the camera's noise alone moves it by is less). 0: off.
+        still_wait_s, still_share: see ``still_waits``.
     """
 
     max_corrections: int = 10
@@ -292,9 +309,14 @@ class CorrectionOptions:
     correction_room_m: float = 0.01
     skid_std_fraction: float = 1.0
     correction_gain_max: float = 3.0
+    still_waits: int = 4
+    still_wait_s: float = 0.2
+    still_share: float = 0.3
 
     def __post_init__(self) -> None:
         positive = (
+            "still_wait_s",
+            "still_share",
             "correction_radius_m",
             "correction_angle_rad",
             "correction_speed",
@@ -307,7 +329,7 @@ class CorrectionOptions:
         )
         check_numbers(self, positive, positive=True, note=_SI)
         check_numbers(self, ("skid_std_fraction",), note=_SI)
-        check_counts(self, ("max_corrections",))
+        check_counts(self, ("max_corrections", "still_waits"))
         g = self.correction_gain_max
         if not is_finite_number(g) or g < 1:
             raise InvalidValueError("correction_gain_max", g, "a finite number >= 1")
