@@ -69,8 +69,9 @@ OLD = ExecutorOptions(
 #: without the later measures (servo identification, the sheet's follow factor, the frame gate,
 #: the honest finish: with them the four-wheel moves also reach fig7-sweep 8's goal; the fading
 #: of refused poses: with it a4-long-desk 2 ends 5.5 mm off, the skid's frames faded in while
-#: the moves still ask for more).
+#: the moves still ask for more; the settle until the sheet stands still).
 FOUR_WHEEL = ExecutorOptions(
+    still_waits=0,
     correction_moves="four-wheel",
     predict_slip="none",
     identify_servos=False,
