@@ -37,7 +37,7 @@ class Bumped(PhysicsWrapper):
 def _run(retreat: bool):  # type: ignore[no-untyped-def]
     sc = scenario("a5-open")
     sc = sc.with_goal(np.asarray(sc.sheet_start) + np.array([0.03, 0.0, 0.0]))  # a 3 cm push
-    world = Bumped(KinematicPhysics(sc.robot, start_of(sc)), 1.0, (-0.06, 0.02))
+    world = Bumped(KinematicPhysics(sc.robot, start_of(sc)), 1.0, (-0.06, 0.05))
     opts = ExecutorOptions(max_replans=0, max_total_replans=0, retreat=retreat)
     r = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)
     start = sheet_goal_error(start_of(sc), sc.sheet_goal)

@@ -92,11 +92,16 @@ class Corrector:
             if not wait:
                 self.judge.stood_still()
             wait = False
-            self.settle()
+            # After a four-wheel move the estimate's covariance is inflated on purpose (the
+            # skid), so it moves as the frames come in whether the sheet does or not: no
+            # waiting for it to stand still then (fig5-parallel-park, friction seed 29 of
+            # test_replans: 5.2 mm instead of 0.58 mm with the waits).
+            still = last is None or last[0] != "four-wheel"
+            self.settle(still)
             while d.lost_reported:
                 # No pose fused lately: the estimate cannot judge the end; wait for the camera
                 # (the uncertainty bound or the world-time limit ends a wait that lasts).
-                self.settle()
+                self.settle(still)
             delta, ep, ea = d.estimated_error()
             now = d.physics.time
             size = ep / tol_p + ea / tol_a
@@ -180,14 +185,16 @@ class Corrector:
                     min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
                 )
 
-    def settle(self) -> None:
-        """Stand still for a settle, then up to ``still_waits`` times ``still_wait_s`` more
-        while the estimated sheet still moves: a sheet that lagged the hands catches up after
-        they stop, and the camera shows it late, so a move chosen at the end of a fixed
-        settle was chosen on an estimate millimetres from the truth (a4-carry, unknown world
-        seed 200: 1.8 mm estimated, 7.0 mm true)."""
+    def settle(self, still: bool = True) -> None:
+        """Stand still for a settle, then (``still``) up to ``still_waits`` times
+        ``still_wait_s`` more while the estimated sheet still moves: a sheet that lagged the
+        hands catches up after they stop, and the camera shows it late, so a move chosen at
+        the end of a fixed settle was chosen on an estimate millimetres from the truth
+        (a4-carry, unknown world seed 200: 1.8 mm estimated, 7.0 mm true)."""
         d, o = self.drive, self.o
         d.stand_still(self.settle_s)
+        if not still:
+            return
         tol_p, tol_a = self.tolerance
         for _ in range(o.still_waits):
             # Not less than one frame's noise: the camera alone moves the estimate by less.
