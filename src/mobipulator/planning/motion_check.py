@@ -58,6 +58,8 @@ except ImportError:
 #: Contact-mode codes of the kernel, by a segment's ``mode`` (the numbering of
 #: mobipulator.kinematics; a segment without one is dual).
 _MODE_CODES = {"dual": 0.0, "side-drag": 1.0, "null-space": 2.0}
+#: Segment sequences whose kernel arrays :meth:`MotionChecker.check_one` keeps.
+_PACKED_LIMIT = 10_000
 
 BACKENDS: tuple[str, ...] = ("c", "numpy") if _kernel is not None else ("numpy",)
 """Backends of :class:`MotionChecker` in this installation, fastest first."""
@@ -147,6 +149,9 @@ class MotionChecker:
         self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
         self._seg_cache: dict[tuple[int, float], tuple[Segment, _SegmentSamples]] = {}
+        self._packed: dict[
+            int, tuple[Sequence[Segment], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+        ] = {}
         # The kernel's world parameters (the order of its P_* indices) and obstacle records
         # (count, then vertex count, bounding centre and radius, vertices).
         m = world.margins
@@ -274,6 +279,44 @@ class MotionChecker:
         if keep.size:
             ok[keep] = self._check([candidates[int(i)] for i in keep], self.resolution, True)
         return ok
+
+    def check_one(
+        self, T_desk_robot: FloatArray, T_sheet_robot: FloatArray, segments: tuple[Segment, ...]
+    ) -> bool:
+        """``check([Candidate(T_desk_robot, T_sheet_robot, segments)])[0]``, the same test,
+        with the kernel's arrays of ``segments`` made once per sequence object (cached by
+        identity): the search checks its few primitive tuples over and over, one popped child
+        at a time, and building those arrays cost more than the check of a short carry."""
+        if self.backend != "c" or not segments:
+            return bool(self.check([Candidate(T_desk_robot, T_sheet_robot, segments)])[0])
+        assert _kernel is not None
+        hit = self._packed.get(id(segments))
+        if hit is None or hit[0] is not segments:
+            m = len(segments)
+            W = np.array([sg.wheel_speeds for sg in segments], dtype=float).reshape(m, 4)
+            dur = np.array([sg.duration for sg in segments], dtype=float)
+            modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in segments])
+            if len(self._packed) > _PACKED_LIMIT:
+                self._packed.clear()
+            hit = self._packed[id(segments)] = (segments, np.zeros(m), W, dur, modes)
+        ok = np.ones(1)
+        self.states_checked += _kernel.check(
+            self._c_world,
+            self._c_obstacles,
+            hit[1],
+            np.ascontiguousarray(T_desk_robot, dtype=float),
+            np.ascontiguousarray(T_sheet_robot, dtype=float),
+            hit[2],
+            hit[3],
+            hit[4],
+            self.resolution,
+            True,
+            0.0,
+            _REFINE_LEVELS,
+            _EPS,
+            ok,
+        )
+        return bool(ok[0] != 0.0)
 
     def _check_c(self, candidates: Sequence[Candidate], refute_first: bool) -> np.ndarray:
         """:meth:`check` in the compiled kernel: one call for every candidate."""

@@ -33,11 +33,29 @@ from mobipulator import se2
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import run_segments
 from mobipulator.robot import Robot
-from mobipulator.schedule import Segment
+from mobipulator.schedule import MAX_SEGMENT_DURATION, MAX_WHEEL_SPEED, Segment
 from mobipulator.se2 import FloatArray
 
 #: Reeds-Shepp segment kinds: left arc, straight, right arc.
 KINDS = ("L", "S", "R")
+
+
+def made_segment(w: FloatArray, duration: float, label: str, mode: str = "dual") -> Segment:
+    """A :class:`~mobipulator.schedule.Segment` of wheel speeds ``w`` (a new float array (4,),
+    [rad/s]) and ``duration`` [s] computed by a builder of this module, without the checks of
+    ``Segment`` for outside input: the search makes them by the ten thousand, and those checks
+    were a sixth of its time. They fit ``mode`` by construction; wheel speeds or a duration out
+    of range (a non-finite or huge argument) go through ``Segment``, which refuses them."""
+    d = float(duration)
+    if not (0.0 <= d <= MAX_SEGMENT_DURATION and max(map(abs, w.tolist())) <= MAX_WHEEL_SPEED):
+        return Segment(w, d, label, mode)
+    seg = object.__new__(Segment)
+    w.setflags(write=False)
+    object.__setattr__(seg, "wheel_speeds", w)
+    object.__setattr__(seg, "duration", d)
+    object.__setattr__(seg, "label", label)
+    object.__setattr__(seg, "mode", mode)
+    return seg
 
 
 def rear_axle_pose(robot: Robot, T_desk_robot: ArrayLike) -> FloatArray:
@@ -69,7 +87,7 @@ def carry(robot: Robot, kind: str, length: float, radius: float, wheel_speed: fl
     b, c = robot.b, robot.c
     w = np.array([0.0, 0.0, (u - b * om) / c, (u + b * om) / c])
     sign = "+" if length >= 0 else "-"
-    return Segment(w, abs(length) / v, f"carry {kind}{sign}")
+    return made_segment(w, abs(length) / v, f"carry {kind}{sign}")
 
 
 def turn_in_place(
@@ -82,7 +100,7 @@ def turn_in_place(
     """
     w = math.copysign(wheel_speed, angle)
     rate = robot.c * wheel_speed / robot.b
-    return Segment(np.array([0.0, 0.0, -w, w]), abs(angle) / rate, label)
+    return made_segment(np.array([0.0, 0.0, -w, w]), abs(angle) / rate, label)
 
 
 def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "regrasp") -> Segment:
@@ -92,7 +110,7 @@ def hand_pivot(robot: Robot, angle: float, wheel_speed: float, label: str = "reg
     """
     w = math.copysign(wheel_speed, angle)
     rate = robot.c * wheel_speed / robot.b
-    return Segment(np.array([-w, w, 0.0, 0.0]), abs(angle) / rate, f"{label}: hand pivot")
+    return made_segment(np.array([-w, w, 0.0, 0.0]), abs(angle) / rate, f"{label}: hand pivot")
 
 
 def single_hand_pivot(
@@ -109,7 +127,7 @@ def single_hand_pivot(
     rate = robot.c * wheel_speed / (2 * robot.b)
     w = np.zeros(4)
     w[2 - hand] = math.copysign(wheel_speed, angle) * (1.0 if hand == 1 else -1.0)
-    return Segment(w, abs(angle) / rate, f"{label}: pivot about hand {hand}")
+    return made_segment(w, abs(angle) / rate, f"{label}: pivot about hand {hand}")
 
 
 def hand_slide(
@@ -117,7 +135,7 @@ def hand_slide(
 ) -> Segment:
     """Move the robot ``distance`` [m] forward over the sheet; the sheet slides under it."""
     w = math.copysign(wheel_speed, distance)
-    return Segment(
+    return made_segment(
         np.array([w, w, 0.0, 0.0]), abs(distance) / (robot.c * wheel_speed), f"{label}: hand slide"
     )
 
@@ -132,7 +150,9 @@ def null_slide(
     sheet during it (mobipulator.schedule.MODES).
     """
     w = math.copysign(wheel_speed, distance)
-    return Segment(w * np.ones(4), abs(distance) / (robot.c * wheel_speed), label, mode)
+    if mode not in ("dual", "null-space"):
+        raise InvalidValueError("mode", mode, "'dual' or 'null-space' for a null-space slide")
+    return made_segment(np.full(4, w), abs(distance) / (robot.c * wheel_speed), label, mode)
 
 
 def side_drag(
@@ -164,7 +184,10 @@ def reverse(segments: Sequence[Segment]) -> tuple[Segment, ...]:
 
     It visits the same states in reverse order, so it is valid exactly when the original is.
     """
-    return tuple(Segment(-s.wheel_speeds, s.duration, s.label, s.mode) for s in reversed(segments))
+    # Negated speeds of a valid segment are valid in its mode: no checks again.
+    return tuple(
+        made_segment(-s.wheel_speeds, s.duration, s.label, s.mode) for s in reversed(segments)
+    )
 
 
 #: State after ``segments`` (the one copy of the exact run: kinematics.run_segments).

@@ -47,6 +47,7 @@ __all__ = [
     "path_lengths",
     "sample",
     "shortest_and_cheapest",
+    "shortest_and_cheapest_words",
     "shortest_path",
 ]
 
@@ -350,15 +351,44 @@ def shortest_and_cheapest(
     r = _check_radius(radius)
     w_rev = _check_weight(reverse_cost_per_m, "reverse_cost_per_m")
     w_cusp = _check_weight(cusp_cost, "cusp_cost")
-    x, y, phi = _local_goal(a, b, r)
-    if BATCH_BACKEND == "c" and _c_kernel is not None:
-        i, p, j, q = _c_kernel.shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r, GEAR_TOL)
-    else:
-        i, p, j, q = _shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r)
+    i, p, j, q = _shortest_and_cheapest_params(a, b, r, w_rev, w_cusp)
     return (
         _make_path(GENERATORS[i].word, p, r, a, w_rev, w_cusp),
         _make_path(GENERATORS[j].word, q, r, a, w_rev, w_cusp),
     )
+
+
+def shortest_and_cheapest_words(
+    q0: ArrayLike, q1: ArrayLike, radius: float, *, cusp_cost: float = 0.0
+) -> tuple[tuple[str, tuple[float, ...]], tuple[str, tuple[float, ...]]]:
+    """``(word, signed lengths [m])`` of both paths of :func:`shortest_and_cheapest` (no
+    reversing weight), without making path objects: the search's analytic expansion asks for
+    them at every node and builds its own segments. The lengths are those of the paths."""
+    a = _check_pose(q0, "q0")
+    b = _check_pose(q1, "q1")
+    r = _check_radius(radius)
+    w_cusp = _check_weight(cusp_cost, "cusp_cost")
+    i, p, j, q = _shortest_and_cheapest_params(a, b, r, 0.0, w_cusp)
+    return (
+        (GENERATORS[i].word, tuple(v * r for v in p)),
+        (GENERATORS[j].word, tuple(v * r for v in q)),
+    )
+
+
+def _shortest_and_cheapest_params(
+    a: tuple[float, float, float],
+    b: tuple[float, float, float],
+    r: float,
+    w_rev: float,
+    w_cusp: float,
+) -> tuple[int, tuple[float, ...], int, tuple[float, ...]]:
+    """Generator indices and parameters (units of r) of both paths, in C where built."""
+    x, y, phi = _local_goal(a, b, r)
+    if BATCH_BACKEND == "c" and _c_kernel is not None:
+        out: tuple[int, tuple[float, ...], int, tuple[float, ...]]
+        out = _c_kernel.shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r, GEAR_TOL)
+        return out
+    return _shortest_and_cheapest(x, y, phi, w_rev, w_cusp / r)
 
 
 def _shortest_and_cheapest(

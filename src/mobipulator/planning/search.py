@@ -234,11 +234,19 @@ class _Node:
     segs: tuple[Segment, ...]  # from the parent
     parent: _Node | None
     h: float = 0.0  # heuristic cost-to-go
-    # A half-length carry to try instead when this (full-length) carry turns out invalid.
-    alt: tuple[FloatArray, Segment] | None = None
+    # A half-length carry to try instead when this (full-length) carry turns out invalid:
+    # its end pose, segment, heuristic and goal-grasp order (computed with its siblings').
+    alt: tuple[FloatArray, Segment, float, np.ndarray] | None = None
     # [m] how far the robot stands ahead of shape node k along its own axis, after null-space
     # slides (robot-only moves: the sheet stays): the shape is shapes[k] * (off, 0, 0).
     off: float = 0.0
+    # its closed-set cell (_Run.key), made once
+    key: tuple[int, int, int, int, int] | None = None
+
+
+#: A child of an expanded node: robot pose, shape node, motion from the parent, the half-length
+#: carry (pose, segment) to try where a full-length one is invalid, or None, and the offset.
+_Kid = tuple[FloatArray, int, tuple[Segment, ...], tuple[FloatArray, Segment] | None, float]
 
 
 @dataclass(frozen=True)
@@ -532,7 +540,16 @@ class _Run:
         v_s = carry_speed(self.robot, "S", self.r, self.wheel)
         self.cusp_cost_m = min(10.0, w.reversal * v_s / max(w.time + w.together, 1e-9))
         if hasattr(self, "all_goals"):
-            self.goals = self.level_goals()
+            self.use_goals(self.level_goals())
+
+    def use_goals(self, goals: list[_GoalGrasp]) -> None:
+        """Search towards ``goals``, with the tables the heuristic reads on every expansion:
+        their rear-axle poses, shape nodes, and which of them each shape stands at."""
+        self.goals = goals
+        self.goal_Q = np.stack([g.Q for g in goals])
+        self.goal_ks = [g.k for g in goals]
+        self._here: dict[tuple[int, int], list[_GoalGrasp]] = {}
+        self._shapes: dict[tuple[int, int], FloatArray] = {}
 
     def level_goals(self) -> list[_GoalGrasp]:
         """The goal grasps of this level: the deep and tilted grasps only at the finer levels
@@ -675,7 +692,7 @@ class _Run:
                 (),
             )
         self.all_goals = goals
-        self.goals = self.level_goals()
+        self.use_goals(self.level_goals())
         return None
 
     def search_stages(self) -> PlanningResult:
@@ -946,18 +963,28 @@ class _Run:
         rm = self.roadmap
         n, m = len(ks), len(self.goals)
         Q = rear_axle_pose(self.robot, Ts)
-        Qg = np.stack([g.Q for g in self.goals])
-        L = reeds_shepp.path_lengths(np.repeat(Q, m, axis=0), np.tile(Qg, (n, 1)), self.r).reshape(
-            n, m
-        )
-        R = rm.hcost[np.asarray(ks)][:, [g.k for g in self.goals]]
+        L = reeds_shepp.path_lengths(
+            np.repeat(Q, m, axis=0), np.tile(self.goal_Q, (n, 1)), self.r
+        ).reshape(n, m)
+        R = rm.hcost[np.asarray(ks)][:, self.goal_ks]
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
 
-    def at_goal_shape(self, T: FloatArray, shape: FloatArray) -> float:
-        """Cost-to-go of a repositioned robot that stands at a goal grasp's shape: the carry
-        alone (no regrasp); inf when it stands at none."""
-        here = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+    def goals_at(self, k: int, off: float) -> list[_GoalGrasp]:
+        """The goal grasps whose shape is shape node ``k`` with the robot ``off`` [m] further
+        along its axis (a multiple of the null-slide step)."""
+        key = (k, round(off / _NULL_STEP))
+        hit = self._here.get(key)
+        if hit is None:
+            shape = self.shape(k, off)
+            hit = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+            self._here[key] = hit
+        return hit
+
+    def at_goal_shape(self, T: FloatArray, k: int, off: float) -> float:
+        """Cost-to-go of a robot repositioned ``off`` [m] from shape node ``k`` that stands at
+        a goal grasp's shape: the carry alone (no regrasp); inf when it stands at none."""
+        here = self.goals_at(k, off)
         if not here:
             return math.inf
         Q = rear_axle_pose(self.robot, T[None])
@@ -974,19 +1001,15 @@ class _Run:
         the shortest does not, or the other way round). Paths that miss the goal are dropped."""
         Q0 = rear_axle_pose(self.robot, T)
         # Both from one evaluation of the candidate words (the C kernel where built).
-        paths = list(
-            reeds_shepp.shortest_and_cheapest(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m)
+        both = reeds_shepp.shortest_and_cheapest_words(
+            Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m
         )
+        paths = both[:1] if both[1] == both[0] else both
         out: list[tuple[Segment, ...]] = []
-        words: set[tuple[tuple[str, float], ...]] = set()
-        for path in paths:
-            parts = tuple(_kind_length(seg) for seg in path.segments)
-            if parts in words:
-                continue
-            words.add(parts)
+        for word, lengths in paths:
             segs = tuple(
                 carry(self.robot, kind, length, self.r, self.wheel)
-                for kind, length in parts
+                for kind, length in zip(word, lengths, strict=True)
                 if abs(length) > 1e-12
             )
             x, y, th = _carry_end(self.robot, T, segs)
@@ -1022,7 +1045,13 @@ class _Run:
     def shape(self, k: int, off: float) -> FloatArray:
         """The shape of node ``k`` with the robot ``off`` [m] further along its axis."""
         S = self.roadmap.shapes[k]
-        return S if off == 0.0 else se2.compose(S, np.array([off, 0.0, 0.0]))
+        if off == 0.0:
+            return S
+        key = (k, round(off / _NULL_STEP))
+        hit = self._shapes.get(key)
+        if hit is None:
+            hit = self._shapes[key] = se2.compose(S, np.array([off, 0.0, 0.0]))
+        return hit
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -1098,25 +1127,25 @@ class _Run:
             f, _, node, order = heapq.heappop(open_)
             if best is not None and (f >= best[0] or after_first >= improve_after):
                 break
-            key = self.key(node.T, node.k, node.off)
+            key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
             if key in closed:
                 continue
             # Lazy validation: a child's motion is checked when it is popped, not when it is
             # made; most children are never popped before the search ends.
             parent = node.parent
             if parent is not None:
-                cand = Candidate(parent.T, self.shape(parent.k, parent.off), node.segs)
-                if not self.checker.check([cand])[0]:
+                if not self.checker.check_one(
+                    parent.T, self.shape(parent.k, parent.off), node.segs
+                ):
                     self.rejected += 1
                     alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
                     if node.alt is not None and alt_key not in closed:
-                        T1, half = node.alt
-                        h1, od1 = self.heuristic(T1[None], [node.k])
-                        if np.isfinite(h1[0]):
+                        T1, half, h1, od1 = node.alt
+                        if math.isfinite(h1):
                             one = half_tuples[id(half)]
                             g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]), None, node.off)
-                            heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
+                            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
+                            heapq.heappush(open_, (g1 + h1, next(counter), short, od1))
                     continue
             closed.add(key)
             self.expansions += 1
@@ -1137,7 +1166,7 @@ class _Run:
             node_shape = self.shape(node.k, node.off)
             here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
             if node.off != 0.0:
-                here = [gg for gg in self.goals if _same_shape(node_shape, rm.shapes[gg.k])]
+                here = self.goals_at(node.k, node.off)
                 tries = here + [t for t in tries if all(t is not h for h in here)]
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
@@ -1166,7 +1195,7 @@ class _Run:
                 timed_out = best is None
                 break
             # Children: carry arcs and regrasps (validated when popped).
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any, float]] = []
+            kids: list[_Kid] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
             for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
@@ -1196,18 +1225,37 @@ class _Run:
                 if abs(off1) <= _NULL_REACH + 1e-12:
                     T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
                     kids.append((T1, node.k, one, None, off1))
-            kids = [kd for kd in kids if self.key(kd[0], kd[1], kd[4]) not in closed]
-            if not kids:
+            keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
+            fresh = [i for i, kk in enumerate(keys) if kk not in closed]
+            if not fresh:
                 continue
-            H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs, alt, off1), h, od in zip(kids, H, orders, strict=True):
+            kids = [kids[i] for i in fresh]
+            # The half-length carries' heuristics in the same batch (used where the full-length
+            # carry turns out invalid, one by one they cost as much as the batch).
+            with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
+            alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
+            H, orders = self.heuristic(
+                np.stack([kd[0] for kd in kids] + alt_T),
+                [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
+            )
+            n_kids = len(kids)
+            alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
+            last = node.segs[-1:]
+            for j, (T1, k1, segs, alt, off1) in enumerate(kids):
+                h = H[j]
                 if off1 != 0.0:
-                    h = min(h, self.at_goal_shape(T1, self.shape(k1, off1)))
+                    h = min(h, self.at_goal_shape(T1, k1, off1))
                 if not np.isfinite(h):
                     continue
-                step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt, off1)
-                heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
+                alt_h = None
+                if alt is not None:
+                    m = alt_of[j]
+                    alt_h = (alt[0], alt[1], float(H[m]), orders[m])
+                step_cost = self.step_cost(last, segs)
+                child = _Node(
+                    T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
+                )
+                heapq.heappush(open_, (child.g + float(h), next(counter), child, orders[j]))
             exp_time = max(exp_time, now() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
@@ -1342,14 +1390,6 @@ def _carry_end(robot: Any, T: FloatArray, segs: Sequence[Segment]) -> tuple[floa
         cs, sn = math.cos(th), math.sin(th)
         x, y, th = x + cs * dx - sn * dy, y + sn * dx + cs * dy, th + om
     return x, y, th
-
-
-def _kind_length(seg: Any) -> tuple[str, float]:
-    """(kind, signed length [m]) of a Reeds-Shepp segment (an object or a pair)."""
-    if hasattr(seg, "kind"):
-        return str(seg.kind), float(seg.length)
-    kind, length = seg
-    return str(kind), float(length)
 
 
 def _is_hand_slide(seg: Segment, feet_too: bool = False) -> bool:
