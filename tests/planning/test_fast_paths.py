@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import require_module
+from mobipulator import se2
 from mobipulator.kinematics import robot_twist, robot_twist_relative_to_sheet, sheet_twist_at_robot
 from mobipulator.planning import reeds_shepp as rs
 from mobipulator.planning.metrics import segment_counts
@@ -151,3 +152,107 @@ def test_shortest_and_cheapest_c_kernel_equals_its_python_twin() -> None:
         assert got[0] == want[0] and got[2] == want[2]
         np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-13)
         np.testing.assert_allclose(got[3], want[3], rtol=0, atol=1e-13)
+
+
+def test_shortest_and_cheapest_words_are_the_paths_words_and_lengths() -> None:
+    rng = np.random.default_rng(14)
+    for _ in range(300):
+        q0, q1 = rng.uniform(-0.5, 0.5, 3), rng.uniform(-0.5, 0.5, 3)
+        w_cusp = float(rng.choice([0.0, 0.05, 0.3]))
+        paths = rs.shortest_and_cheapest(q0, q1, 0.1, cusp_cost=w_cusp)
+        words = rs.shortest_and_cheapest_words(q0, q1, 0.1, cusp_cost=w_cusp)
+        assert words == tuple((p.word, p.lengths) for p in paths)
+
+
+def _builders(robot: Robot) -> list[Segment]:
+    """One segment of every builder of primitives, at assorted signs and sizes."""
+    from mobipulator.planning import primitives as pr
+
+    w = 0.8 * robot.max_wheel_speed
+    out: list[Segment] = []
+    for s in (1.0, -1.0):
+        out += [pr.carry(robot, kind, s * 0.07, r, w) for kind in pr.KINDS for r in (0.04, 0.1)]
+        out += [
+            pr.turn_in_place(robot, s * 0.3, w),
+            pr.hand_pivot(robot, s * 0.2, w),
+            pr.single_hand_pivot(robot, 1, s * 0.2, w),
+            pr.single_hand_pivot(robot, 2, s * 0.2, w),
+            pr.hand_slide(robot, s * 0.01, w),
+            pr.null_slide(robot, s * 0.02, w),
+            pr.null_slide(robot, s * 0.02, w, mode="null-space"),
+        ]
+    return out + list(pr.reverse(out))
+
+
+def test_primitives_make_the_segments_the_checked_constructor_makes() -> None:
+    robot = DEFAULT_ROBOT
+    for sg in _builders(robot):
+        ref = Segment(np.array(sg.wheel_speeds), sg.duration, sg.label, sg.mode)
+        assert sg.wheel_speeds.tobytes() == ref.wheel_speeds.tobytes()
+        assert (sg.duration, sg.label, sg.mode) == (ref.duration, ref.label, ref.mode)
+        assert type(sg.duration) is float and not sg.wheel_speeds.flags.writeable
+        assert np.abs(sg.wheel_speeds).max() <= 0.8 * robot.max_wheel_speed * (1 + 1e-12)
+
+
+@pytest.mark.parametrize("speed", [np.nan, np.inf, 1e5])
+def test_primitives_refuse_what_the_segment_refuses(speed: float) -> None:
+    from mobipulator.planning import primitives as pr
+
+    with pytest.raises(PlanFormatError):
+        pr.hand_pivot(DEFAULT_ROBOT, 0.2, speed)
+    with pytest.raises(PlanFormatError):
+        pr.carry(DEFAULT_ROBOT, "L", np.nan, 0.1, 4.0)
+
+
+def test_check_one_equals_the_batch_check() -> None:
+    from mobipulator.planning.hard_tasks import hard_task
+    from mobipulator.planning.motion_check import Candidate, MotionChecker
+
+    require_module("mobipulator.planning._motion_kernel")
+    sc = hard_task(3, "clutter-narrow").scenario
+    checker = MotionChecker(sc.world, sc.robot, 0.008)
+    assert checker.backend == "c"
+    motions = [(sg,) for sg in _builders(sc.robot)]
+    rng = np.random.default_rng(15)
+    got = []
+    for _ in range(200):
+        segs = motions[int(rng.integers(len(motions)))]
+        # Standings near the sheet's start (some valid, many not).
+        S = np.array([rng.uniform(-0.12, 0.0), rng.uniform(-0.03, 0.03), rng.uniform(-0.3, 0.3)])
+        T = sc.sheet_start + np.r_[rng.uniform(-0.05, 0.05, 2), rng.uniform(-0.5, 0.5)]
+        T = se2.compose(T, S)
+        want = bool(checker.check([Candidate(T, S, segs)])[0])
+        assert checker.check_one(T, S, segs) is want
+        got.append(want)
+    assert 0 < sum(got) < len(got)  # both answers tested
+
+
+def test_search_plans_equal_with_the_checked_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The search's fast paths (unchecked segment building, cached kernel arrays) give the
+    same plan, byte for byte, as the checked constructor and the batch check under a work
+    budget (machine-independent)."""
+    from mobipulator.planning import primitives as pr
+    from mobipulator.planning.hard_tasks import hard_task
+    from mobipulator.planning.motion_check import Candidate, MotionChecker
+    from mobipulator.planning.search import SearchPlanner
+
+    require_module("mobipulator.planning._motion_kernel")
+    sc = hard_task(0, "corner2").scenario
+
+    def plan() -> tuple[str, list[tuple[bytes, float, str, str]], int]:
+        res = SearchPlanner().plan(sc, time_budget=60.0, work_budget=2000)
+        segs = [(s.wheel_speeds.tobytes(), s.duration, s.label, s.mode) for s in res.plan.segments]
+        return res.status.value, segs, int(res.stats["expansions"])
+
+    fast = plan()
+    monkeypatch.setattr(
+        pr, "made_segment", lambda w, d, label, mode="dual": Segment(w, d, label, mode)
+    )
+    monkeypatch.setattr(
+        MotionChecker,
+        "check_one",
+        lambda self, T, S, segs: bool(self.check([Candidate(T, S, segs)])[0]),
+    )
+    checked = plan()
+    assert fast == checked
+    assert fast[0] == "exact" and fast[2] > 20

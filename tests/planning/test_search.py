@@ -405,3 +405,33 @@ def test_stages_run_in_turn_behind_one_interface(monkeypatch: pytest.MonkeyPatch
     assert calls[0][1] < calls[1][1]  # each until its share of the search time
     o = SearchPlanner().options
     assert [c[2] for c in calls] == [0.5 * o.step_length, 0.25 * o.step_length]
+
+
+def test_a_coarse_backward_stage_out_of_states_brings_the_finer_one_forward(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from mobipulator.planning import search as search_module
+    from mobipulator.planning.hard_tasks import hard_task
+
+    calls: list[tuple[str, float]] = []
+
+    class Back(search_module.Backward):
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.label(), run_.deadline))
+            return None  # out of states, as a coarse search from a tight goal is
+
+    class Probe(search_module.Stage):
+        name = "probe"
+
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.label(), run_.deadline))
+            return None
+
+    stages = (search_module.Forward(0, 0.2), Back(0, 0.3), Probe(1, 0.5), Back(1, 0.7))
+    monkeypatch.setattr(search_module, "_STAGES", stages)
+    sc = hard_task(1, "small-witness").scenario
+    res = SearchPlanner().plan(sc, time_budget=2.0)
+    assert "search stages tried: forward 0, backward 0, backward 1, probe 1" in res.reason
+    assert [c[0] for c in calls] == ["backward 0", "backward 1", "probe 1"]
+    # The finer backward stage runs until _TIGHT_SHARE, past the probe's own end.
+    assert calls[1][1] > calls[2][1] > calls[0][1]

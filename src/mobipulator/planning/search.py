@@ -350,6 +350,9 @@ _STAGES: tuple[Stage, ...] = (
 _SHEET_END = "where the sheet moves left it"
 #: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
+#: End (share of the search time) of the finer backward stage when it runs right after the
+#: coarse one, which ran out of states (a tight goal).
+_TIGHT_SHARE = 0.8
 
 
 class _Roadmap:
@@ -736,6 +739,14 @@ class _Run:
                 for st in moved:
                     stages.remove(st)
                 stages[i:i] = [dataclasses.replace(st, share=_CRAMPED[st.name]) for st in moved]
+            if isinstance(stage, Backward) and stage.level == 0 and res is None:
+                # The coarse backward search ran out of states: the goal is tight (a standing
+                # with a centimetre of room); the finer backward search leaves it, so it runs
+                # next, with the time the coarse searches did not use.
+                finer = [st for st in stages[i:] if isinstance(st, Backward) and st.level == 1]
+                for st in finer:
+                    stages.remove(st)
+                stages[i:i] = [dataclasses.replace(st, share=_TIGHT_SHARE) for st in finer]
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
@@ -994,12 +1005,14 @@ class _Run:
         return float(self.carry_cost_per_m * np.min(L))
 
     def carry_options(
-        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
+        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
     ) -> list[tuple[Segment, ...]]:
-        """Reeds-Shepp carries from ``T`` to the rear-axle pose ``Q_goal``: the shortest, and
-        the cheapest under the reversal weight when that is another path (it may collide where
-        the shortest does not, or the other way round). Paths that miss the goal are dropped."""
-        Q0 = rear_axle_pose(self.robot, T)
+        """Reeds-Shepp carries from ``T`` (rear-axle pose ``Q0``, computed when None) to the
+        rear-axle pose ``Q_goal``: the shortest, and the cheapest under the reversal weight when
+        that is another path (it may collide where the shortest does not, or the other way
+        round). Paths that miss the goal are dropped."""
+        if Q0 is None:
+            Q0 = rear_axle_pose(self.robot, T)
         # Both from one evaluation of the candidate words (the C kernel where built).
         both = reeds_shepp.shortest_and_cheapest_words(
             Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m
@@ -1168,13 +1181,16 @@ class _Run:
             if node.off != 0.0:
                 here = self.goals_at(node.k, node.off)
                 tries = here + [t for t in tries if all(t is not h for h in here)]
+            Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
                 at = any(gg is h for h in here)
                 head = () if at else back + rm.path(node.k, gg.k)
                 T_from = node.T if at else T_k
-                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q):
+                if at not in Q_from:
+                    Q_from[at] = rear_axle_pose(robot, T_from)
+                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
                     motions.append((gg, head + tail))
             ok = self.checker.check(
                 [Candidate(node.T, node_shape, segs) for _, segs in motions],
