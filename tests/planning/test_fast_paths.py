@@ -14,6 +14,7 @@ from mobipulator.planning.reachability import separated
 from mobipulator.robot import DEFAULT_ROBOT, Robot
 from mobipulator.schedule import PlanFormatError, Segment
 from mobipulator.world import World
+from support import work
 
 _TINY = 1e-12
 
@@ -240,7 +241,7 @@ def test_search_plans_equal_with_the_checked_paths(monkeypatch: pytest.MonkeyPat
     sc = hard_task(0, "corner2").scenario
 
     def plan() -> tuple[str, list[tuple[bytes, float, str, str]], int]:
-        res = SearchPlanner().plan(sc, time_budget=60.0, work_budget=2000)
+        res = SearchPlanner().plan(sc, **work(1.0))
         segs = [(s.wheel_speeds.tobytes(), s.duration, s.label, s.mode) for s in res.plan.segments]
         return res.status.value, segs, int(res.stats["expansions"])
 

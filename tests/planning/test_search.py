@@ -432,7 +432,7 @@ def test_a_coarse_backward_stage_out_of_states_brings_the_finer_one_forward(
     stages = (search_module.Forward(0, 0.2), Back(0, 0.3), Probe(1, 0.5), Back(1, 0.7))
     monkeypatch.setattr(search_module, "_STAGES", stages)
     sc = hard_task(1, "small-witness").scenario
-    res = SearchPlanner().plan(sc, time_budget=2.0)
+    res = SearchPlanner().plan(sc, **work(2.0))
     assert "search stages tried: forward 0, backward 0, backward 1, probe 1" in res.reason
     assert [c[0] for c in calls] == ["backward 0", "backward 1", "probe 1"]
     # The finer backward stage runs until _TIGHT_SHARE, past the probe's own end.
