@@ -257,3 +257,18 @@ def test_search_plans_equal_with_the_checked_paths(monkeypatch: pytest.MonkeyPat
     checked = plan()
     assert fast == checked
     assert fast[0] == "exact" and fast[2] > 20
+
+
+def test_rear_axle_pose_is_the_composition_to_the_bit() -> None:
+    from mobipulator.planning.primitives import rear_axle_pose
+
+    rng = np.random.default_rng(16)
+    T = rng.uniform(-4, 4, (5000, 3))
+    T[::5] = 0.0
+    T[1::5, 2] = -0.0
+    T[2::5] = -0.0
+    T[3::5, 2] = np.pi
+    offset = np.array([-DEFAULT_ROBOT.a, 0.0, 0.0])
+    assert rear_axle_pose(DEFAULT_ROBOT, T).tobytes() == se2.compose(T, offset).tobytes()
+    for row in T[:20]:
+        assert rear_axle_pose(DEFAULT_ROBOT, row).tobytes() == se2.compose(row, offset).tobytes()

@@ -59,8 +59,20 @@ def made_segment(w: FloatArray, duration: float, label: str, mode: str = "dual")
 
 
 def rear_axle_pose(robot: Robot, T_desk_robot: ArrayLike) -> FloatArray:
-    """Pose of the rear-axle midpoint ``Q`` (the feet's unicycle point) on the desk."""
-    return se2.compose(T_desk_robot, np.array([-robot.a, 0.0, 0.0]))
+    """Pose of the rear-axle midpoint ``Q`` (the feet's unicycle point) on the desk: (3,) or
+    (n, 3) as ``T_desk_robot``.
+
+    ``se2.compose(T, (-a, 0, 0))`` to the bit (its arithmetic, zero terms and signed zeros
+    included), without its broadcasting and stacking: the search asks for it at every node.
+    """
+    T = se2.as_pose(T_desk_robot)
+    th = T[..., 2]
+    c, s = np.cos(th), np.sin(th)
+    out = np.empty(T.shape)
+    out[..., 0] = T[..., 0] + c * -robot.a - s * 0.0
+    out[..., 1] = T[..., 1] + s * -robot.a + c * 0.0
+    out[..., 2] = th + 0.0
+    return out
 
 
 def carry_speed(robot: Robot, kind: str, radius: float, wheel_speed: float) -> float:

@@ -136,6 +136,10 @@ class SearchOptions:
         improve_ratio: after the first solution the search goes on looking for a cheaper one
             for this multiple of the expansions the first one took (within the budget). Counted
             in expansions, not seconds, so that a run's result does not depend on the machine.
+            Measured: on the hard suite's easier categories the search stops sooner anyway
+            (the cheapest open node costs more than the plan, or ``extra_expansions``): the
+            same plans at 0.25 and 1.0; on a tight cluttered goal 1.0 doubles the time of a
+            plan found after a thousand expansions, which the shortcut pass improves anyway.
         verify: run the exact simulator on the result before returning it (when at least 10 %
             of the budget is left).
         shortcut_checks: candidate motions the shortcut pass
@@ -154,7 +158,7 @@ class SearchOptions:
     check_resolution: float = 0.008
     expansion_candidates: int = 3
     extra_expansions: int = 40
-    improve_ratio: float = 1.0
+    improve_ratio: float = 0.25
     verify: bool = True
     shortcut_checks: int = 3000
 
@@ -336,10 +340,13 @@ class SheetSearch(Stage):
 #: all four wheels driving (:mod:`mobipulator.planning.sheet_track`), then searches from where
 #: that ended; "sheet-search" is the best-first search in the sheet's space of
 #: :mod:`mobipulator.planning.sheet_search`. When the first stage runs out of states (a cramped
-#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`.
+#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`; when the coarse
+#: backward stage runs out of states (a tight goal), the finer backward stage runs next, until
+#: :data:`_TIGHT_SHARE`. Measured on held-out seeds of the tight cluttered goals: the forward
+#: stage at 45 % and the finer backward one at 76 % left it 0.2 s, against 1.2-2.3 s needed.
 _STAGES: tuple[Stage, ...] = (
-    Forward(0, 0.45),
-    Backward(0, 0.6),
+    Forward(0, 0.35),
+    Backward(0, 0.5),
     Forward(1, 0.7),
     Backward(1, 0.76),
     SheetFirst(1, 0.86),
@@ -352,7 +359,7 @@ _SHEET_END = "where the sheet moves left it"
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
 #: End (share of the search time) of the finer backward stage when it runs right after the
 #: coarse one, which ran out of states (a tight goal).
-_TIGHT_SHARE = 0.8
+_TIGHT_SHARE = 0.85
 
 
 class _Roadmap:
