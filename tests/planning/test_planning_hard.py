@@ -157,13 +157,13 @@ def test_planning_benchmark_runs(tmp_path: Path) -> None:
 
 
 def test_backward_search_plan_reversed_is_valid_from_the_start() -> None:
-    from mobipulator.planning.search import SearchOptions, _levels, _Run
+    from mobipulator.planning.search import Backward, SearchOptions, _levels, _Run
 
     sc = hard_task(17, "corner2").scenario  # goal 1-2 cm from two desk edges
     t0 = time.perf_counter()
     run_ = _Run(SearchOptions(), sc, 60.0, t0)
     assert run_.prepare() is None
-    res = run_.backward(_levels(run_.o, sc.robot.b)[0])
+    res = Backward(0, 1.0).run(run_, _levels(run_.o, sc.robot.b)[0])
     assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
     sim = simulate(sc, res.plan)  # the forward task, from its own start
     assert sim.ok

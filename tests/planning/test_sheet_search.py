@@ -13,7 +13,13 @@ from mobipulator.kinematics import desk_sheet
 from mobipulator.planning.base import PlanningStatus
 from mobipulator.planning.hard_tasks import hard_task
 from mobipulator.planning.motion_check import MotionChecker
-from mobipulator.planning.search import _SHEET_SEARCH_STEPS, SearchOptions, _Run
+from mobipulator.planning.search import (
+    _SHEET_SEARCH_STEPS,
+    SearchOptions,
+    SheetSearch,
+    _levels,
+    _Run,
+)
 from mobipulator.planning.sheet_search import cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import LABEL
 from mobipulator.schedule import Plan
@@ -158,7 +164,7 @@ def _stage(seed):  # type: ignore[no-untyped-def]
     run_ = _Run(SearchOptions(), sc, 200.0, t0)
     assert run_.prepare() is None
     run_.deadline = t0 + 120.0
-    res = run_.sheet_space_search()
+    res = SheetSearch(1, 1.0).run(run_, _levels(run_.o, sc.robot.b)[1])
     assert res is not None and res.status is PlanningStatus.EXACT, res and res.reason
     return sc, res
 

@@ -307,32 +307,186 @@ class Forward(Stage):
 
 
 class Backward(Stage):
-    """Hybrid A* from the goal back to the start, its plan reversed (:meth:`_Run.backward`)."""
+    """Hybrid A* from the goal back to the start, its plan reversed."""
 
     name = "backward"
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.backward(level)
+        """Search from the goal state of the most promising goal grasp back to the start state
+        (the scenario reversed, with the start as the final robot pose), until the deadline;
+        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
+        sc, rm = run_.sc, run_.roadmap
+        _, order = run_.heuristic(run_.start.T_desk_robot[None], [rm.start])
+        gg = run_.goals[int(order[0][0])]
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (reversed)",
+            robot_start=gg.T,
+            sheet_start=np.asarray(sc.sheet_goal, float),
+            sheet_goal=np.asarray(sc.sheet_start, float),
+            robot_goal=np.asarray(sc.robot_start, float),
+        )
+        sub = _Run(run_.o.inner(), rsc, run_.budget, run_.t0)
+        sub.deadline = run_.deadline
+        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
+        # (its goal links are this run's start links, both from that shape to the grasps).
+        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
+        if gg.k < len(run_.graph.grasps):
+            early = sub.prepare((run_.graph, {gg.k: ()}, run_.start_links))
+        else:
+            early = sub.prepare()
+        if early is None:
+            sub.set_level(level)
+            res = sub.search()
+        else:
+            res = early
+        run_.expansions += sub.expansions
+        run_.rejected += sub.rejected
+        if res.status is not PlanningStatus.EXACT:
+            return res if res.status is PlanningStatus.TIMEOUT else None
+        return run_.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
 
 class SheetFirst(Stage):
-    """Sheet moves to a turning point and a turn there, then a search (:meth:`_Run.sheet_first`)."""
+    """Sheet moves to a turning point and a turn there, then a search."""
 
     name = "sheet-first"
     moves_sheet = True
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.sheet_first()
+        """Move the sheet to a turning point and turn it there with all four wheels driving
+        (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
+        to the goal; restarted until the deadline, turning the sheet at each of
+        :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
+        round. The plan of the first attempt that reaches the goal, else None."""
+        sc = run_.sc
+        P0 = np.asarray(sc.sheet_start, float)
+        points = turning_points(sc.world, P0, sc.sheet_goal)
+        routes = [turn_at_centre(sc.world, P0, sc.sheet_goal, c) for c in points]
+        T0, S0 = run_.start.T_desk_robot, run_.start.T_sheet_robot
+        seed = 0
+        moved = False
+        tol_p, tol_a = sc.tolerance
+        while now() + 0.05 < run_.deadline:
+            ways = routes[seed % len(routes)]
+            tr = track(
+                run_.robot,
+                sc.world,
+                T0,
+                S0,
+                ways,
+                run_.wheel,
+                run_.deadline,
+                run_.checker,
+                seed=seed,
+                candidates=_TRACK_CANDIDATES,
+            )
+            seed += 1
+            run_.expansions += len(tr.segments)
+            moved = moved or bool(tr.segments)
+            if not tr.segments:
+                if seed >= len(routes) and not moved:
+                    return None  # not one step from the start towards any turning point
+                continue
+            dpos, dth = run_.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
+            if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
+                return run_.finish(list(tr.segments), _SHEET_END, {"sheet_moves": len(tr.segments)})
+            if dth > _SEARCH_TURN:
+                continue  # the search would have to turn the sheet on: a new attempt instead
+            # Search on from where the tracking ended, else from where the sheet's turn ended
+            # (the last leg's standing may have run out against an edge).
+            starts = [len(tr.segments)]
+            if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
+                starts.append(tr.passed[len(ways) - 2])
+            for n_segs in starts:
+                stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
+                res = _search_on(run_, list(tr.segments[:n_segs]), stats)
+                if res is not None:
+                    return res
+        return None
 
 
 class SheetSearch(Stage):
-    """The best-first search in the sheet's space (:meth:`_Run.sheet_space_search`)."""
+    """The best-first search in the sheet's space."""
 
     name = "sheet-search"
     moves_sheet = True
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.sheet_space_search()
+        """The best-first search in the sheet's space
+        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
+        coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
+        cost-to-go grid); its plan when it reaches the goal, else the search of
+        :func:`_search_on` from the state closest to it, else None."""
+        sc = run_.sc
+        T0, S0 = run_.start.T_desk_robot, run_.start.T_sheet_robot
+        # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
+        # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
+        need = _GRID_SECONDS
+        if not counts_work() and "scipy.sparse.csgraph" not in sys.modules:
+            need += _SCIPY_IMPORT_SECONDS
+        if run_.deadline - now() < 2.0 * need:
+            return None
+        goal = np.asarray(sc.sheet_goal, float)
+        ctg = cost_to_go(sc.world, goal)
+        # A tenth of the time is kept for the search on from the closest state.
+        stop = run_.deadline - 0.1 * max(run_.deadline - now(), 0.0)
+        expansions = 0
+        best: SheetSearchResult | None = None
+        for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
+            t = now()
+            res = sheet_search(
+                run_.robot,
+                sc.world,
+                T0,
+                S0,
+                goal,
+                sc.tolerance,
+                run_.wheel,
+                t + share * max(stop - t, 0.0),
+                run_.checker,
+                ctg=ctg,
+                step_pos=step_pos,
+                step_ang=step_ang,
+            )
+            expansions += res.expansions
+            if best is None or res.reached or res.closest < best.closest:
+                best = res
+            if res.reached:
+                break
+        assert best is not None
+        res = best
+        run_.expansions += expansions
+        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": expansions}
+        if res.reached and sc.robot_goal is None:
+            return run_.finish(list(res.segments), _SHEET_END, stats)
+        if not res.segments:
+            return None
+        return _search_on(run_, list(res.segments), stats)
+
+
+def _search_on(run_: _Run, head: list[Segment], stats: dict[str, Any]) -> PlanningResult | None:
+    """The plan ``head`` (sheet moves from the start) followed by a search from where it
+    ends to the goal (at most a share of the time left), or None."""
+    sc = run_.sc
+    T, S = run(run_.robot, run_.start.T_desk_robot, run_.start.T_sheet_robot, head)
+    rsc = dataclasses.replace(
+        sc,
+        name=f"{sc.name} (after sheet moves)",
+        robot_start=se2.wrap_pose(T),
+        sheet_start=se2.wrap_pose(desk_sheet(T, S)),
+    )
+    sub = _Run(run_.o.inner(), rsc, run_.budget, run_.t0)
+    sub.sheet_stages_allowed = False
+    t = now()
+    sub.deadline = min(run_.deadline, t + 0.1 * (run_.deadline - t) + 0.15)
+    res = sub.solve()
+    run_.expansions += sub.expansions
+    run_.rejected += sub.rejected
+    if res.status is not PlanningStatus.EXACT:
+        return None
+    segs = head + list(res.plan.segments)
+    return run_.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
 
 
 #: The search stages in turn. Forward at the options' resolution first, then backward from the
@@ -763,168 +917,6 @@ class _Run:
         if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
             why = f"{describe_budget(self.budget)} ran out; {why}"
         return dataclasses.replace(last, status=status, reason=why)
-
-    def backward(self, level: _Level) -> PlanningResult | None:
-        """Search from the goal state of the most promising goal grasp back to the start state
-        (the scenario reversed, with the start as the final robot pose), until the deadline;
-        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
-        sc, rm = self.sc, self.roadmap
-        _, order = self.heuristic(self.start.T_desk_robot[None], [rm.start])
-        gg = self.goals[int(order[0][0])]
-        rsc = dataclasses.replace(
-            sc,
-            name=f"{sc.name} (reversed)",
-            robot_start=gg.T,
-            sheet_start=np.asarray(sc.sheet_goal, float),
-            sheet_goal=np.asarray(sc.sheet_start, float),
-            robot_goal=np.asarray(sc.robot_start, float),
-        )
-        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
-        sub.deadline = self.deadline
-        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
-        # (its goal links are this run's start links, both from that shape to the grasps).
-        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
-        if gg.k < len(self.graph.grasps):
-            early = sub.prepare((self.graph, {gg.k: ()}, self.start_links))
-        else:
-            early = sub.prepare()
-        if early is None:
-            sub.set_level(level)
-            res = sub.search()
-        else:
-            res = early
-        self.expansions += sub.expansions
-        self.rejected += sub.rejected
-        if res.status is not PlanningStatus.EXACT:
-            return res if res.status is PlanningStatus.TIMEOUT else None
-        return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
-
-    def sheet_first(self) -> PlanningResult | None:
-        """Move the sheet to a turning point and turn it there with all four wheels driving
-        (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
-        to the goal; restarted until the deadline, turning the sheet at each of
-        :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
-        round. The plan of the first attempt that reaches the goal, else None."""
-        sc = self.sc
-        P0 = np.asarray(sc.sheet_start, float)
-        points = turning_points(sc.world, P0, sc.sheet_goal)
-        routes = [turn_at_centre(sc.world, P0, sc.sheet_goal, c) for c in points]
-        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
-        seed = 0
-        moved = False
-        tol_p, tol_a = sc.tolerance
-        while now() + 0.05 < self.deadline:
-            ways = routes[seed % len(routes)]
-            tr = track(
-                self.robot,
-                sc.world,
-                T0,
-                S0,
-                ways,
-                self.wheel,
-                self.deadline,
-                self.checker,
-                seed=seed,
-                candidates=_TRACK_CANDIDATES,
-            )
-            seed += 1
-            self.expansions += len(tr.segments)
-            moved = moved or bool(tr.segments)
-            if not tr.segments:
-                if seed >= len(routes) and not moved:
-                    return None  # not one step from the start towards any turning point
-                continue
-            dpos, dth = self.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
-            if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
-                return self.finish(list(tr.segments), _SHEET_END, {"sheet_moves": len(tr.segments)})
-            if dth > _SEARCH_TURN:
-                continue  # the search would have to turn the sheet on: a new attempt instead
-            # Search on from where the tracking ended, else from where the sheet's turn ended
-            # (the last leg's standing may have run out against an edge).
-            starts = [len(tr.segments)]
-            if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
-                starts.append(tr.passed[len(ways) - 2])
-            for n_segs in starts:
-                stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
-                res = self.search_on(list(tr.segments[:n_segs]), stats)
-                if res is not None:
-                    return res
-        return None
-
-    def sheet_space_search(self) -> PlanningResult | None:
-        """The best-first search in the sheet's space
-        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
-        coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
-        cost-to-go grid); its plan when it reaches the goal, else the search of
-        :meth:`search_on` from the state closest to it, else None."""
-        sc = self.sc
-        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
-        # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
-        # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
-        need = _GRID_SECONDS
-        if not counts_work() and "scipy.sparse.csgraph" not in sys.modules:
-            need += _SCIPY_IMPORT_SECONDS
-        if self.deadline - now() < 2.0 * need:
-            return None
-        goal = np.asarray(sc.sheet_goal, float)
-        ctg = cost_to_go(sc.world, goal)
-        # A tenth of the time is kept for the search on from the closest state.
-        stop = self.deadline - 0.1 * max(self.deadline - now(), 0.0)
-        expansions = 0
-        best: SheetSearchResult | None = None
-        for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
-            t = now()
-            res = sheet_search(
-                self.robot,
-                sc.world,
-                T0,
-                S0,
-                goal,
-                sc.tolerance,
-                self.wheel,
-                t + share * max(stop - t, 0.0),
-                self.checker,
-                ctg=ctg,
-                step_pos=step_pos,
-                step_ang=step_ang,
-            )
-            expansions += res.expansions
-            if best is None or res.reached or res.closest < best.closest:
-                best = res
-            if res.reached:
-                break
-        assert best is not None
-        res = best
-        self.expansions += expansions
-        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": expansions}
-        if res.reached and sc.robot_goal is None:
-            return self.finish(list(res.segments), _SHEET_END, stats)
-        if not res.segments:
-            return None
-        return self.search_on(list(res.segments), stats)
-
-    def search_on(self, head: list[Segment], stats: dict[str, Any]) -> PlanningResult | None:
-        """The plan ``head`` (sheet moves from the start) followed by a search from where it
-        ends to the goal (at most a share of the time left), or None."""
-        sc = self.sc
-        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, head)
-        rsc = dataclasses.replace(
-            sc,
-            name=f"{sc.name} (after sheet moves)",
-            robot_start=se2.wrap_pose(T),
-            sheet_start=se2.wrap_pose(desk_sheet(T, S)),
-        )
-        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
-        sub.sheet_stages_allowed = False
-        t = now()
-        sub.deadline = min(self.deadline, t + 0.1 * (self.deadline - t) + 0.15)
-        res = sub.solve()
-        self.expansions += sub.expansions
-        self.rejected += sub.rejected
-        if res.status is not PlanningStatus.EXACT:
-            return None
-        segs = head + list(res.plan.segments)
-        return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
