@@ -437,3 +437,45 @@ def test_a_coarse_backward_stage_out_of_states_brings_the_finer_one_forward(
     assert [c[0] for c in calls] == ["backward 0", "backward 1", "probe 1"]
     # The finer backward stage runs until _TIGHT_SHARE, past the probe's own end.
     assert calls[1][1] > calls[2][1] > calls[0][1]
+
+
+_PLAN_JSON = """
+import json, sys
+from mobipulator.planning.hard_tasks import hard_task
+from mobipulator.planning.search import SearchPlanner
+sc = hard_task(103, "cramped-halfturn").scenario
+res = SearchPlanner().plan(sc, time_budget=600.0, work_budget=int(sys.argv[1]))
+segs = [
+    [s.wheel_speeds.tobytes().hex(), s.duration.hex(), s.label, s.mode] for s in res.plan.segments
+]
+print(json.dumps([res.status.value, res.stats.get("direction"), segs]))
+"""
+
+
+def test_a_seeded_plan_through_the_sheet_stages_equals_an_independent_run() -> None:
+    """A cramped half-turn (the coarse forward stage runs out of states, the sheet-first stage
+    turns the sheet, a sub-run searches on from there) planned here and in a fresh process
+    under the same work budget: the same plan, bit for bit (nothing of the stage objects or of
+    this process's state leaks into it)."""
+    import subprocess
+    import sys
+
+    from mobipulator.planning.hard_tasks import hard_task
+
+    budget = work(5.0)
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    out = subprocess.run(
+        [sys.executable, "-c", _PLAN_JSON, str(budget["work_budget"])],
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": src, "PATH": "/usr/bin:/bin"},
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    res = SearchPlanner().plan(hard_task(103, "cramped-halfturn").scenario, **budget)
+    segs = [
+        [s.wheel_speeds.tobytes().hex(), s.duration.hex(), s.label, s.mode]
+        for s in res.plan.segments
+    ]
+    assert json.loads(out.stdout) == [res.status.value, res.stats.get("direction"), segs]
+    assert res.status is PlanningStatus.EXACT and res.stats["direction"] == "sheet-first"
