@@ -13,7 +13,7 @@ import pytest
 from campaign_support import comparable, poison_run, raising_run, require_module, write_spec
 
 from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
-from mobipulator.campaign.backends import OnRows, _died_message
+from mobipulator.campaign.backends import NoWorkersError, OnRows, _died_message
 from mobipulator.campaign.run import RunTask
 
 #: Deaths of a worker running a task before the scheduler gives up on the task (the
@@ -88,6 +88,26 @@ def test_worker_killed_mid_run(
         assert backend.killed not in c.run(os.getpid).values()
 
 
+# Before the poison test below: it kills workers, which a loaded machine restarts slowly.
+def test_a_run_function_that_raises_on_dask_is_an_error_row_naming_it(
+    cluster: Any, serial_table: Any, tmp_path: Path
+) -> None:
+    import campaign_support
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(campaign_support)
+    try:
+        spec = load_spec(write_spec(tmp_path, runs=2))
+        out = tmp_path / "raises.parquet"
+        backend = DaskBackend(cluster.scheduler_address, function=raising_run)
+        summary = run_campaign(spec, out, backend, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(campaign_support)
+    assert summary.complete and summary.errors == 4
+    errors = sorted(r["error"] for r in load(out).to_pylist() if r["status"] == "error")
+    assert errors == [f"RuntimeError: run ({i}, 1) broke" for i in (0, 0, 1, 1)]
+
+
 def test_a_run_that_kills_every_worker_is_an_error_row(
     cluster: Any, serial_table: Any, tmp_path: Path
 ) -> None:
@@ -124,20 +144,16 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
     assert summary.errors == sum(r["status"] == "error" for r in rows)
 
 
-def test_a_run_function_that_raises_on_dask_is_an_error_row_naming_it(
-    cluster: Any, serial_table: Any, tmp_path: Path
+def test_a_cluster_with_no_worker_ends_the_campaign_with_a_clear_error(
+    small_spec: tuple[Path, CampaignSpec], tmp_path: Path
 ) -> None:
-    import campaign_support
-    import cloudpickle
-
-    cloudpickle.register_pickle_by_value(campaign_support)
-    try:
-        spec = load_spec(write_spec(tmp_path, runs=2))
-        out = tmp_path / "raises.parquet"
-        backend = DaskBackend(cluster.scheduler_address, function=raising_run)
-        summary = run_campaign(spec, out, backend, progress=False)
-    finally:
-        cloudpickle.unregister_pickle_by_value(campaign_support)
-    assert summary.complete and summary.errors == 4
-    errors = sorted(r["error"] for r in load(out).to_pylist() if r["status"] == "error")
-    assert errors == [f"RuntimeError: run ({i}, 1) broke" for i in (0, 0, 1, 1)]
+    """Every worker gone (here: none started) and runs waiting: the scheduler would wait for
+    ever; the campaign ends after ``no_workers_timeout_s`` naming the cluster."""
+    distributed = require_module("distributed")
+    out = tmp_path / "none.parquet"
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as c:
+        backend = DaskBackend(c.scheduler_address, no_workers_timeout_s=1.0)
+        with pytest.raises(NoWorkersError) as info:
+            run_campaign(small_spec[1], out, backend, progress=False)
+    assert f"the Dask cluster at {c.scheduler_address} has had no worker for 1 s" in str(info.value)
+    assert "rows finished so far are kept" in str(info.value)

@@ -27,15 +27,16 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from mobipulator.campaign.run import RunTask, clear_plan_cache, error_rows, run_task
-from mobipulator.errors import InvalidValueError, MissingDependencyError
+from mobipulator.errors import InvalidValueError, MissingDependencyError, MobipulatorError
 
 Rows = list[dict[str, Any]]
 OnRows = Callable[[RunTask, Rows], None]
@@ -189,6 +190,13 @@ def _stop_pool(ex: ProcessPoolExecutor) -> None:
 #: die between the run's end and the fetch (killed by the next run): the rows are then lost and
 #: the run is a suspect, run again alone.
 RESULT_FETCH_TIMEOUT_S = 20.0
+#: [s] how often a campaign waiting on Dask looks for finished runs, and for live workers.
+WORKER_POLL_S = 0.05
+WORKER_CHECK_S = 1.0
+
+
+class NoWorkersError(MobipulatorError):
+    """A Dask cluster has had no worker for too long while runs wait."""
 
 
 @dataclass
@@ -206,6 +214,9 @@ class DaskBackend:
     retries: int = 2
     function: RunFunction = run_task
     name: str = "dask"
+    #: [s] how long runs may wait on a cluster with no worker before the campaign ends
+    #: (:class:`NoWorkersError`).
+    no_workers_timeout_s: float = 120.0
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         distributed = _distributed()
@@ -287,7 +298,7 @@ class DaskBackend:
 
         try:
             submit()
-            for f in completed:
+            for f in self._finished(client, distributed, completed):
                 t = futures.pop(f)
                 if f.status == "finished":
                     rows = self._fetch(f)
@@ -309,6 +320,32 @@ class DaskBackend:
             client.cancel(list(futures))
             raise
         return lost
+
+    def _finished(self, client: Any, distributed: Any, completed: Any) -> Iterator[Any]:
+        """The futures of ``completed`` as they finish; raises :class:`NoWorkersError` once the
+        cluster has had no worker for ``no_workers_timeout_s`` while runs wait (the scheduler
+        would wait for one for ever: every worker died and none came back)."""
+        seen = checked = time.monotonic()
+        while not completed.is_empty():
+            batch = completed.next_batch(block=False)
+            if batch:
+                seen = time.monotonic()
+                yield from batch
+                continue
+            time.sleep(WORKER_POLL_S)
+            now = time.monotonic()
+            if now - checked < WORKER_CHECK_S:
+                continue
+            checked = now
+            if client.scheduler_info().get("workers"):
+                seen = now
+            elif now - seen > self.no_workers_timeout_s:
+                raise NoWorkersError(
+                    f"the Dask cluster at {self.address} has had no worker for "
+                    f"{self.no_workers_timeout_s:g} s with runs waiting (every worker died or "
+                    "left); the rows finished so far are kept: start workers and run the "
+                    "campaign again to resume"
+                )
 
     @staticmethod
     def _fetch(f: Any) -> Rows | None:
