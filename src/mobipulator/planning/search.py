@@ -1003,57 +1003,6 @@ class _Run:
         )
         return float(self.carry_cost_per_m * np.min(L))
 
-    def carry_options(
-        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
-    ) -> list[tuple[Segment, ...]]:
-        """Reeds-Shepp carries from ``T`` (rear-axle pose ``Q0``, computed when None) to the
-        rear-axle pose ``Q_goal``: the shortest, and the cheapest under the reversal weight when
-        that is another path (it may collide where the shortest does not, or the other way
-        round). Paths that miss the goal are dropped."""
-        if Q0 is None:
-            Q0 = rear_axle_pose(self.robot, T)
-        # Both from one evaluation of the candidate words (the C kernel where built).
-        both = reeds_shepp.shortest_and_cheapest_words(
-            Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m
-        )
-        paths = both[:1] if both[1] == both[0] else both
-        out: list[tuple[Segment, ...]] = []
-        for word, lengths in paths:
-            segs = tuple(
-                carry(self.robot, kind, length, self.r, self.wheel)
-                for kind, length in zip(word, lengths, strict=True)
-                if abs(length) > 1e-12
-            )
-            x, y, th = _carry_end(self.robot, T, segs)
-            a = self.robot.a
-            dx = x - a * math.cos(th) - float(Q_goal[0])
-            dy = y - a * math.sin(th) - float(Q_goal[1])
-            dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
-            if math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7:
-                out.append(segs)
-        return out
-
-    def step_cost(self, before: tuple[Segment, ...], segs: tuple[Segment, ...]) -> float:
-        """Cost of ``segs`` run after ``before`` (its last segment sets switches and reversals).
-
-        Cached by identity: the primitives and regrasp paths are shared objects.
-        """
-        key = (id(before[-1]) if before else 0, id(segs))
-        hit = self._step_cache.get(key)
-        if hit is not None:
-            return hit[0]
-        w = self.o.weights
-        c = cost_of(self.robot, list(before) + list(segs), w) - cost_of(self.robot, before, w)
-        self._step_cache[key] = (c, before, segs)  # keeps the keyed objects alive
-        return c
-
-    def key(self, T: FloatArray, k: int, off: float = 0.0) -> tuple[int, int, int, int, int]:
-        lv = self.level
-        n_h = max(1, round(2 * math.pi / lv.heading))
-        x, y, th = T.tolist()  # scalar arithmetic: numpy's per-call cost on one pose is most of it
-        h = round(math.remainder(th, 2 * math.pi) / (2 * math.pi) * n_h) % n_h
-        return (round(x / lv.xy), round(y / lv.xy), h, k, round(off / _NULL_STEP))
-
     def shape(self, k: int, off: float) -> FloatArray:
         """The shape of node ``k`` with the robot ``off`` [m] further along its axis."""
         S = self.roadmap.shapes[k]
@@ -1065,233 +1014,9 @@ class _Run:
             hit = self._shapes[key] = se2.compose(S, np.array([off, 0.0, 0.0]))
         return hit
 
-    def chain(self, node: _Node) -> list[Segment]:
-        parts: list[tuple[Segment, ...]] = []
-        n: _Node | None = node
-        while n is not None:
-            parts.append(n.segs)
-            n = n.parent
-        return [s for p in reversed(parts) for s in p]
-
-    def carry_primitives(self) -> tuple[list[Segment], list[Segment | None]]:
-        """The carries of this level and their half-length versions (None: no half version).
-
-        Arcs of the level's radius and straight lines, forwards and backwards; single-wheel
-        sweeps (arcs of radius ``b``, one foot still) and turns in place by the heading cell.
-        """
-        lv, robot, wheel = self.level, self.robot, self.wheel
-        full: list[Segment] = []
-        half: list[Segment | None] = []
-        for sgn in (1.0, -1.0):
-            for kd in KINDS:
-                full.append(carry(robot, kd, sgn * lv.step, lv.radius, wheel))
-                half.append(carry(robot, kd, 0.5 * sgn * lv.step, lv.radius, wheel))
-            if not lv.rich:
-                continue
-            if lv.radius > robot.b + 1e-9:
-                for kd in ("L", "R"):
-                    full.append(carry(robot, kd, sgn * lv.step, robot.b, wheel))
-                    half.append(carry(robot, kd, 0.5 * sgn * lv.step, robot.b, wheel))
-            full.append(turn_in_place(robot, sgn * lv.heading, wheel))
-            half.append(None)
-        return full, half
-
     def search(self) -> PlanningResult:
-        o, rm, robot = self.o, self.roadmap, self.robot
-        w = o.weights
-        counter = itertools.count()
-        T0 = self.start.T_desk_robot
-        h0, order0 = self.heuristic(T0[None], [rm.start])
-        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
-        open_: list[tuple[float, int, _Node, np.ndarray]] = [
-            (float(h0[0]), next(counter), root, order0[0])
-        ]
-        closed: set[tuple[int, int, int, int, int]] = set()
-        nulls = {
-            d: (null_slide(robot, d, self.wheel, "reposition: null slide"),)
-            for d in (-_NULL_STEP, _NULL_STEP)
-        }
-        best: tuple[float, list[Segment], str] | None = None
-        best_partial: tuple[float, _Node] = (float(h0[0]), root)
-        after_first = 0
-        timed_out = False
-        carry_segs, half_segs = self.carry_primitives()
-        # One tuple per primitive, shared by every child: step_cost caches by identity.
-        carry_tuples = [(sg,) for sg in carry_segs]
-        half_tuples = {id(sg): (sg,) for sg in half_segs if sg is not None}
-        # The robot's pose change over each carry primitive, in its own frame at the start.
-        carry_moves = np.stack(
-            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
-        )
-        half_moves = np.stack(
-            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in half_segs if sg is not None]
-        )
-        half_index = np.cumsum([sg is not None for sg in half_segs]) - 1
-        improve_after = 0  # expansions after the first solution the search goes on for
-        # Longest expansion so far [s]: the next one must fit before the deadline. The first
-        # (with the analytic expansion to every goal grasp) takes about this long.
-        exp_time = 0.01
-        while open_:
-            t_exp = now()
-            if t_exp + exp_time > self.deadline:
-                timed_out = True
-                break
-            f, _, node, order = heapq.heappop(open_)
-            if best is not None and (f >= best[0] or after_first >= improve_after):
-                break
-            key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
-            if key in closed:
-                continue
-            # Lazy validation: a child's motion is checked when it is popped, not when it is
-            # made; most children are never popped before the search ends.
-            parent = node.parent
-            if parent is not None:
-                if not self.checker.check_one(
-                    parent.T, self.shape(parent.k, parent.off), node.segs
-                ):
-                    self.rejected += 1
-                    alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
-                    if node.alt is not None and alt_key not in closed:
-                        T1, half, h1, od1 = node.alt
-                        if math.isfinite(h1):
-                            one = half_tuples[id(half)]
-                            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
-                            heapq.heappush(open_, (g1 + h1, next(counter), short, od1))
-                    continue
-            closed.add(key)
-            self.expansions += 1
-            if node.h < best_partial[0]:
-                best_partial = (node.h, node)
-            if best is not None:
-                after_first += 1
-            # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
-            prefix = self.chain(node)
-            tries = [self.goals[int(i)] for i in order[: o.expansion_candidates]]
-            motions = []
-            # From a repositioned robot: back onto shape node k first (the sheet stays).
-            back: tuple[Segment, ...] = ()
-            T_k = node.T
-            if node.off != 0.0:
-                back = (null_slide(robot, -node.off, self.wheel, "reposition: null slide"),)
-                T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
-            node_shape = self.shape(node.k, node.off)
-            here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
-            if node.off != 0.0:
-                here = self.goals_at(node.k, node.off)
-                tries = here + [t for t in tries if all(t is not h for h in here)]
-            Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
-            for gg in tries:
-                if not np.isfinite(rm.cost[node.k, gg.k]):
-                    continue
-                at = any(gg is h for h in here)
-                head = () if at else back + rm.path(node.k, gg.k)
-                T_from = node.T if at else T_k
-                if at not in Q_from:
-                    Q_from[at] = rear_axle_pose(robot, T_from)
-                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
-                    motions.append((gg, head + tail))
-            ok = self.checker.check(
-                [Candidate(node.T, node_shape, segs) for _, segs in motions],
-                refute_first=True,
-            )
-            for (gg, segs), good in zip(motions, ok, strict=True):
-                if not good:
-                    continue
-                full = prefix + list(segs)
-                c = cost_of(robot, full, w)
-                if best is None:
-                    improve_after = max(
-                        o.extra_expansions, math.ceil(o.improve_ratio * self.expansions)
-                    )
-                if best is None or c < best[0]:
-                    best = (c, full, rm.names[gg.k])
-            if now() > self.deadline:
-                timed_out = best is None
-                break
-            # Children: carry arcs and regrasps (validated when popped).
-            kids: list[_Kid] = []
-            T_carry = se2.compose(node.T, carry_moves)
-            T_half = se2.compose(node.T, half_moves) if self.level.rich else None
-            for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
-                half_seg = half_segs[i]
-                alt = None
-                if T_half is not None and half_seg is not None:
-                    alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, one, alt, node.off))
-            rich = self.level.moves
-            if node.off == 0.0:
-                for j in rm.neighbours[node.k]:
-                    if rm.rich_only[j] and not rich:
-                        continue
-                    kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
-                    null = rm.null_links.get((node.k, j)) if rich else None
-                    if null is not None:
-                        T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
-                        kids.append((T1, j, null[0], None, 0.0))
-                for j in rm.null_only[node.k] if rich else ():
-                    segs_j, advance = rm.null_links[(node.k, j)]
-                    T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
-                    kids.append((T1, j, segs_j, None, 0.0))
-            # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
-            # stays), up to _NULL_REACH from the shape node.
-            for d, one in nulls.items() if rich else ():
-                off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
-                if abs(off1) <= _NULL_REACH + 1e-12:
-                    T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
-                    kids.append((T1, node.k, one, None, off1))
-            keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
-            fresh = [i for i, kk in enumerate(keys) if kk not in closed]
-            if not fresh:
-                continue
-            kids = [kids[i] for i in fresh]
-            # The half-length carries' heuristics in the same batch (used where the full-length
-            # carry turns out invalid, one by one they cost as much as the batch).
-            with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
-            alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
-            H, orders = self.heuristic(
-                np.stack([kd[0] for kd in kids] + alt_T),
-                [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
-            )
-            n_kids = len(kids)
-            alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
-            last = node.segs[-1:]
-            for j, (T1, k1, segs, alt, off1) in enumerate(kids):
-                h = H[j]
-                if off1 != 0.0:
-                    h = min(h, self.at_goal_shape(T1, k1, off1))
-                if not np.isfinite(h):
-                    continue
-                alt_h = None
-                if alt is not None:
-                    m = alt_of[j]
-                    alt_h = (alt[0], alt[1], float(H[m]), orders[m])
-                step_cost = self.step_cost(last, segs)
-                child = _Node(
-                    T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
-                )
-                heapq.heappush(open_, (child.g + float(h), next(counter), child, orders[j]))
-            exp_time = max(exp_time, now() - t_exp)
-        stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
-        if best is not None:
-            return self.finish(best[1], best[2], stats)
-        partial = self.chain(best_partial[1])
-        if timed_out:
-            return self.result(
-                PlanningStatus.TIMEOUT,
-                f"{describe_budget(self.budget)} ran out after {self.expansions} "
-                "expansions without reaching the goal; the plan ends at the explored state "
-                "closest to it",
-                partial,
-                stats,
-            )
-        return self.result(
-            PlanningStatus.APPROXIMATE,
-            f"the search ran out of states to expand after {self.expansions} expansions; the "
-            "plan ends at the explored state closest to the goal",
-            partial,
-            stats,
-        )
+        """Hybrid A* from the start at the current level (:class:`_HybridAStar`)."""
+        return _HybridAStar(self).search()
 
     def polish(self, segs: list[Segment], stats: dict[str, Any]) -> list[Segment]:
         """``segs`` shortened by the shortcut pass when it makes them cheaper and the exact
@@ -1381,6 +1106,306 @@ class _Run:
             f"the plan ends {dpos * 1000:.1f} mm, {math.degrees(dth):.2f} deg from the goal, "
             "outside the tolerance",
             segs,
+            stats,
+        )
+
+
+class _HybridAStar:
+    """The Hybrid A* search of one planning run at the run's level (module docstring, steps
+    3-4): the open and closed sets over (robot pose, shape node, offset), the children (carry
+    primitives, regrasps, robot-only moves), the analytic expansion and the cheapest plan found.
+
+    The run keeps what every stage shares: the roadmap, the goal grasps and the heuristic over
+    them, the validator, the counters and the deadline, and assembles the result.
+    """
+
+    def __init__(self, run_: _Run) -> None:
+        self.run = run_
+
+    def carry_options(
+        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
+    ) -> list[tuple[Segment, ...]]:
+        """Reeds-Shepp carries from ``T`` (rear-axle pose ``Q0``, computed when None) to the
+        rear-axle pose ``Q_goal``: the shortest, and the cheapest under the reversal weight when
+        that is another path (it may collide where the shortest does not, or the other way
+        round). Paths that miss the goal are dropped."""
+        run_ = self.run
+        if Q0 is None:
+            Q0 = rear_axle_pose(run_.robot, T)
+        # Both from one evaluation of the candidate words (the C kernel where built).
+        both = reeds_shepp.shortest_and_cheapest_words(
+            Q0, Q_goal, run_.r, cusp_cost=run_.cusp_cost_m
+        )
+        paths = both[:1] if both[1] == both[0] else both
+        out: list[tuple[Segment, ...]] = []
+        for word, lengths in paths:
+            segs = tuple(
+                carry(run_.robot, kind, length, run_.r, run_.wheel)
+                for kind, length in zip(word, lengths, strict=True)
+                if abs(length) > 1e-12
+            )
+            x, y, th = _carry_end(run_.robot, T, segs)
+            a = run_.robot.a
+            dx = x - a * math.cos(th) - float(Q_goal[0])
+            dy = y - a * math.sin(th) - float(Q_goal[1])
+            dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
+            if math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7:
+                out.append(segs)
+        return out
+
+    def step_cost(self, before: tuple[Segment, ...], segs: tuple[Segment, ...]) -> float:
+        """Cost of ``segs`` run after ``before`` (its last segment sets switches and reversals).
+
+        Cached by identity: the primitives and regrasp paths are shared objects.
+        """
+        run_ = self.run
+        key = (id(before[-1]) if before else 0, id(segs))
+        hit = run_._step_cache.get(key)
+        if hit is not None:
+            return hit[0]
+        w = run_.o.weights
+        c = cost_of(run_.robot, list(before) + list(segs), w) - cost_of(run_.robot, before, w)
+        run_._step_cache[key] = (c, before, segs)  # keeps the keyed objects alive
+        return c
+
+    def key(self, T: FloatArray, k: int, off: float = 0.0) -> tuple[int, int, int, int, int]:
+        run_ = self.run
+        lv = run_.level
+        n_h = max(1, round(2 * math.pi / lv.heading))
+        x, y, th = T.tolist()  # scalar arithmetic: numpy's per-call cost on one pose is most of it
+        h = round(math.remainder(th, 2 * math.pi) / (2 * math.pi) * n_h) % n_h
+        return (round(x / lv.xy), round(y / lv.xy), h, k, round(off / _NULL_STEP))
+
+    def chain(self, node: _Node) -> list[Segment]:
+        parts: list[tuple[Segment, ...]] = []
+        n: _Node | None = node
+        while n is not None:
+            parts.append(n.segs)
+            n = n.parent
+        return [s for p in reversed(parts) for s in p]
+
+    def carry_primitives(self) -> tuple[list[Segment], list[Segment | None]]:
+        """The carries of this level and their half-length versions (None: no half version).
+
+        Arcs of the level's radius and straight lines, forwards and backwards; single-wheel
+        sweeps (arcs of radius ``b``, one foot still) and turns in place by the heading cell.
+        """
+        run_ = self.run
+        lv, robot, wheel = run_.level, run_.robot, run_.wheel
+        full: list[Segment] = []
+        half: list[Segment | None] = []
+        for sgn in (1.0, -1.0):
+            for kd in KINDS:
+                full.append(carry(robot, kd, sgn * lv.step, lv.radius, wheel))
+                half.append(carry(robot, kd, 0.5 * sgn * lv.step, lv.radius, wheel))
+            if not lv.rich:
+                continue
+            if lv.radius > robot.b + 1e-9:
+                for kd in ("L", "R"):
+                    full.append(carry(robot, kd, sgn * lv.step, robot.b, wheel))
+                    half.append(carry(robot, kd, 0.5 * sgn * lv.step, robot.b, wheel))
+            full.append(turn_in_place(robot, sgn * lv.heading, wheel))
+            half.append(None)
+        return full, half
+
+    def search(self) -> PlanningResult:
+        """Search until a plan is found and the improvement phase ends, the open list is
+        empty or the run's deadline passes: the run's EXACT result (assembled and shortened by
+        :meth:`_Run.finish`), else its closest approach (APPROXIMATE or TIMEOUT)."""
+        run_ = self.run
+        o, rm, robot = run_.o, run_.roadmap, run_.robot
+        w = o.weights
+        counter = itertools.count()
+        T0 = run_.start.T_desk_robot
+        h0, order0 = run_.heuristic(T0[None], [rm.start])
+        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
+        open_: list[tuple[float, int, _Node, np.ndarray]] = [
+            (float(h0[0]), next(counter), root, order0[0])
+        ]
+        closed: set[tuple[int, int, int, int, int]] = set()
+        nulls = {
+            d: (null_slide(robot, d, run_.wheel, "reposition: null slide"),)
+            for d in (-_NULL_STEP, _NULL_STEP)
+        }
+        best: tuple[float, list[Segment], str] | None = None
+        best_partial: tuple[float, _Node] = (float(h0[0]), root)
+        after_first = 0
+        timed_out = False
+        carry_segs, half_segs = self.carry_primitives()
+        # One tuple per primitive, shared by every child: step_cost caches by identity.
+        carry_tuples = [(sg,) for sg in carry_segs]
+        half_tuples = {id(sg): (sg,) for sg in half_segs if sg is not None}
+        # The robot's pose change over each carry primitive, in its own frame at the start.
+        carry_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
+        )
+        half_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in half_segs if sg is not None]
+        )
+        half_index = np.cumsum([sg is not None for sg in half_segs]) - 1
+        improve_after = 0  # expansions after the first solution the search goes on for
+        # Longest expansion so far [s]: the next one must fit before the deadline. The first
+        # (with the analytic expansion to every goal grasp) takes about this long.
+        exp_time = 0.01
+        while open_:
+            t_exp = now()
+            if t_exp + exp_time > run_.deadline:
+                timed_out = True
+                break
+            f, _, node, order = heapq.heappop(open_)
+            if best is not None and (f >= best[0] or after_first >= improve_after):
+                break
+            key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
+            if key in closed:
+                continue
+            # Lazy validation: a child's motion is checked when it is popped, not when it is
+            # made; most children are never popped before the search ends.
+            parent = node.parent
+            if parent is not None:
+                if not run_.checker.check_one(
+                    parent.T, run_.shape(parent.k, parent.off), node.segs
+                ):
+                    run_.rejected += 1
+                    alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
+                    if node.alt is not None and alt_key not in closed:
+                        T1, half, h1, od1 = node.alt
+                        if math.isfinite(h1):
+                            one = half_tuples[id(half)]
+                            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
+                            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
+                            heapq.heappush(open_, (g1 + h1, next(counter), short, od1))
+                    continue
+            closed.add(key)
+            run_.expansions += 1
+            if node.h < best_partial[0]:
+                best_partial = (node.h, node)
+            if best is not None:
+                after_first += 1
+            # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
+            prefix = self.chain(node)
+            tries = [run_.goals[int(i)] for i in order[: o.expansion_candidates]]
+            motions = []
+            # From a repositioned robot: back onto shape node k first (the sheet stays).
+            back: tuple[Segment, ...] = ()
+            T_k = node.T
+            if node.off != 0.0:
+                back = (null_slide(robot, -node.off, run_.wheel, "reposition: null slide"),)
+                T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
+            node_shape = run_.shape(node.k, node.off)
+            here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
+            if node.off != 0.0:
+                here = run_.goals_at(node.k, node.off)
+                tries = here + [t for t in tries if all(t is not h for h in here)]
+            Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
+            for gg in tries:
+                if not np.isfinite(rm.cost[node.k, gg.k]):
+                    continue
+                at = any(gg is h for h in here)
+                head = () if at else back + rm.path(node.k, gg.k)
+                T_from = node.T if at else T_k
+                if at not in Q_from:
+                    Q_from[at] = rear_axle_pose(robot, T_from)
+                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
+                    motions.append((gg, head + tail))
+            ok = run_.checker.check(
+                [Candidate(node.T, node_shape, segs) for _, segs in motions],
+                refute_first=True,
+            )
+            for (gg, segs), good in zip(motions, ok, strict=True):
+                if not good:
+                    continue
+                full = prefix + list(segs)
+                c = cost_of(robot, full, w)
+                if best is None:
+                    improve_after = max(
+                        o.extra_expansions, math.ceil(o.improve_ratio * run_.expansions)
+                    )
+                if best is None or c < best[0]:
+                    best = (c, full, rm.names[gg.k])
+            if now() > run_.deadline:
+                timed_out = best is None
+                break
+            # Children: carry arcs and regrasps (validated when popped).
+            kids: list[_Kid] = []
+            T_carry = se2.compose(node.T, carry_moves)
+            T_half = se2.compose(node.T, half_moves) if run_.level.rich else None
+            for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
+                half_seg = half_segs[i]
+                alt = None
+                if T_half is not None and half_seg is not None:
+                    alt = (T_half[half_index[i]], half_seg)
+                kids.append((T1, node.k, one, alt, node.off))
+            rich = run_.level.moves
+            if node.off == 0.0:
+                for j in rm.neighbours[node.k]:
+                    if rm.rich_only[j] and not rich:
+                        continue
+                    kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
+                    null = rm.null_links.get((node.k, j)) if rich else None
+                    if null is not None:
+                        T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
+                        kids.append((T1, j, null[0], None, 0.0))
+                for j in rm.null_only[node.k] if rich else ():
+                    segs_j, advance = rm.null_links[(node.k, j)]
+                    T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
+                    kids.append((T1, j, segs_j, None, 0.0))
+            # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
+            # stays), up to _NULL_REACH from the shape node.
+            for d, one in nulls.items() if rich else ():
+                off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
+                if abs(off1) <= _NULL_REACH + 1e-12:
+                    T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
+                    kids.append((T1, node.k, one, None, off1))
+            keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
+            fresh = [i for i, kk in enumerate(keys) if kk not in closed]
+            if not fresh:
+                continue
+            kids = [kids[i] for i in fresh]
+            # The half-length carries' heuristics in the same batch (used where the full-length
+            # carry turns out invalid, one by one they cost as much as the batch).
+            with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
+            alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
+            H, orders = run_.heuristic(
+                np.stack([kd[0] for kd in kids] + alt_T),
+                [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
+            )
+            n_kids = len(kids)
+            alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
+            last = node.segs[-1:]
+            for j, (T1, k1, segs, alt, off1) in enumerate(kids):
+                h = H[j]
+                if off1 != 0.0:
+                    h = min(h, run_.at_goal_shape(T1, k1, off1))
+                if not np.isfinite(h):
+                    continue
+                alt_h = None
+                if alt is not None:
+                    m = alt_of[j]
+                    alt_h = (alt[0], alt[1], float(H[m]), orders[m])
+                step_cost = self.step_cost(last, segs)
+                child = _Node(
+                    T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
+                )
+                heapq.heappush(open_, (child.g + float(h), next(counter), child, orders[j]))
+            exp_time = max(exp_time, now() - t_exp)
+        stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
+        if best is not None:
+            return run_.finish(best[1], best[2], stats)
+        partial = self.chain(best_partial[1])
+        if timed_out:
+            return run_.result(
+                PlanningStatus.TIMEOUT,
+                f"{describe_budget(run_.budget)} ran out after {run_.expansions} "
+                "expansions without reaching the goal; the plan ends at the explored state "
+                "closest to it",
+                partial,
+                stats,
+            )
+        return run_.result(
+            PlanningStatus.APPROXIMATE,
+            f"the search ran out of states to expand after {run_.expansions} expansions; the "
+            "plan ends at the explored state closest to the goal",
+            partial,
             stats,
         )
 
