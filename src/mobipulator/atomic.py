@@ -19,11 +19,8 @@ from __future__ import annotations
 import atexit
 import contextlib
 import errno
-import json
 import math
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -80,6 +77,8 @@ def remove_temporaries() -> None:
     with _critical():
         for p in list(_live):
             if p.is_dir():
+                import shutil
+
                 shutil.rmtree(p, ignore_errors=True)
             else:
                 with contextlib.suppress(OSError):
@@ -146,6 +145,8 @@ def atomic_path(path: str | Path, *, after_stop: bool = False) -> Iterator[Path]
     propagates. After a stop request (:func:`request_stop`) nothing is moved into place unless
     ``after_stop`` (what a campaign's table does: the rows finished before Ctrl-C are kept).
     """
+    import tempfile  # here, not at the top: every start of the command line imports this module
+
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     tmp: Path | None = None
@@ -216,6 +217,8 @@ def finite_json(value: Any) -> Any:
 
 def json_text(value: Any, indent: int | None = None) -> str:
     """Strict JSON text of ``value`` (non-finite numbers as null; never NaN or Infinity)."""
+    import json  # here: every start of the command line imports this module
+
     return json.dumps(finite_json(value), indent=indent, allow_nan=False)
 
 
@@ -245,6 +248,8 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
     staging folder and leaves ``path`` as it was. Other files in ``path`` are never touched, so
     ``-o .`` is safe.
     """
+    import tempfile
+
     target = Path(path)
     target.mkdir(parents=True, exist_ok=True)
     stage: Path | None = None
@@ -262,6 +267,8 @@ def atomic_directory(path: str | Path) -> Iterator[Path]:
             os.replace(f, target / f.name)
     finally:
         if stage is not None:
+            import shutil
+
             with _critical():
                 shutil.rmtree(stage, ignore_errors=True)
                 _live.discard(stage)
@@ -277,6 +284,8 @@ def _nearest_existing(p: Path) -> Path:
 
 def _probe(folder: Path) -> None:
     """Create and remove a file in ``folder``: the one test every file system answers truly."""
+    import tempfile
+
     fd, name = tempfile.mkstemp(prefix=".mobipulator-probe.", dir=folder)
     os.close(fd)
     os.unlink(name)

@@ -8,7 +8,6 @@ caller names) that says which file and which format was expected, never a traceb
 
 from __future__ import annotations
 
-import json
 import os
 import stat
 import tomllib
@@ -141,6 +140,8 @@ def parse_json(
     text: str, source: str, expected: str, error: type[InvalidValueError] = InvalidValueError
 ) -> Any:
     """Parse JSON text; syntax errors, huge integers and deep nesting become ``error``."""
+    import json  # here: the command line's start imports this module, a JSON input is rarer
+
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:

@@ -10,7 +10,6 @@ import math
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -530,11 +529,11 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def default_scenario_text() -> str:
     """The embedded default scenario's TOML text."""
-    return (
-        resources.files("mobipulator")
-        .joinpath(f"data/scenarios/{DEFAULT_SCENARIO_NAME}.toml")
-        .read_text(encoding="utf-8")
-    )
+    # The package's data beside its modules (installed as files, as hardware.firmware assumes
+    # too), not importlib.resources: that import, with zipfile and tempfile under it, was a
+    # tenth of ``mobipulator info``'s start.
+    path = Path(__file__).parent / "data" / "scenarios" / f"{DEFAULT_SCENARIO_NAME}.toml"
+    return path.read_text(encoding="utf-8")
 
 
 def default_scenario() -> Scenario:

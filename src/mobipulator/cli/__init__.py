@@ -112,10 +112,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser of the sub-commands (sub-parsers are :class:`OneLineParser` too).
 
-    Without ``command`` every command module is imported (the whole parser). With it, only
-    the module of ``command`` (and the modules :data:`COMMANDS` does not list); the other
-    commands are there by name and help, enough for ``mobipulator --help`` and for the error
-    of a mistyped command. ``command`` "" imports none."""
+    Without ``command`` every command module is imported (the whole parser). With a command
+    of :data:`COMMANDS`, only its module (and the modules :data:`COMMANDS` does not list), and
+    the parser holds only their commands: nothing else is parsed. With ``""`` (``--help``,
+    ``--version``) or a mistyped command, none: every command is there by name and help,
+    enough for ``mobipulator --help`` and for the error naming the choices."""
     parser = OneLineParser(
         prog="mobipulator",
         description="Model, plan, simulate, see and drive a robot that moves a sheet of paper.",
@@ -128,9 +129,12 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     for name in COMMAND_MODULES:
         if command is None or name == wanted or name not in tabled:
             importlib.import_module(name).register(sub)
-    for name, (_, text) in COMMANDS.items():
-        if name not in sub.choices:
-            sub.add_parser(name, help=text, add_help=False)
+    if command not in COMMANDS:
+        # Only listed, never parsed: a parser each costs argparse's translation look-ups, a
+        # sixth of a known command's start when they were built for it too.
+        for name, (_, text) in COMMANDS.items():
+            if name not in sub.choices:
+                sub.add_parser(name, help=text, add_help=False)
     return parser
 
 

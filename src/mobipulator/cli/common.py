@@ -26,9 +26,9 @@ from mobipulator.scenario import (
     default_scenario,
     load_scenario,
 )
-from mobipulator.schedule import Plan
 
 if TYPE_CHECKING:
+    from mobipulator.schedule import Plan
     from mobipulator.sim.result import Event
 
 from mobipulator.cli.status import EXIT_BAD_INPUT as EXIT_BAD_INPUT
@@ -217,7 +217,7 @@ def add_simulation_options(p: argparse.ArgumentParser) -> None:
 def add_world_flags(parser: argparse.ArgumentParser, camera_help: str) -> None:
     """``--physics`` and ``--camera`` of a simulated run, their choices read from the physics
     and sensor registries (``run`` and ``console`` share them)."""
-    from mobipulator.control.sensor import SENSORS
+    from mobipulator.control.registry import SENSORS
 
     parser.add_argument(
         "--physics",

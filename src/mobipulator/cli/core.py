@@ -33,7 +33,6 @@ from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import PATTERNS, sheet_twist_at_robot
 from mobipulator.scenario import default_scenario
-from mobipulator.schedule import load_plan
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
@@ -52,6 +51,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
     worst = int(np.argmin(M))
     print(f"  smallest start clearance: {CONSTRAINTS[worst].name} {M[worst] * 1000:.1f} mm")
     if args.plan:
+        from mobipulator.schedule import load_plan  # the plan format only when there is a plan
+
         plan = load_plan(args.plan)
         check_plan_for_scenario(sc, plan, args.plan)
         print(f"{args.plan}: ok — {len(plan.segments)} segments, {plan.duration:.3f} s")
@@ -62,6 +63,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         check_output_file(args.plot, "--plot")
     sc = scenario_arg(args.scenario)
+    from mobipulator.schedule import load_plan
+
     plan = load_plan(args.plan)
     result = run_simulation(sc, plan, args)
     if args.json:
@@ -109,7 +112,7 @@ def cmd_info(args: argparse.Namespace) -> int:
 def print_registries() -> None:
     """The registered planners, physics models, friction solvers and sensors, each with its
     state: available, or unavailable with the install hint."""
-    from mobipulator.control.sensor import SENSORS
+    from mobipulator.control.registry import SENSORS
     from mobipulator.physics import FRICTION_SOLVERS, PHYSICS_MODELS
     from mobipulator.planning.registry import PLANNERS
 

@@ -1,7 +1,9 @@
 """The executor: open or closed loop over any Physics and Sensor, and the pose estimator.
 
-- :mod:`~mobipulator.control.sensor`: the Sensor interface (``poll() -> [Measurement]``), the
-  simulated pose camera of the scenario's ``[sensing]`` table, and the sensor registry;
+- :mod:`~mobipulator.control.sensor`: the Sensor interface (``poll() -> [Measurement]``) and the
+  simulated pose camera of the scenario's ``[sensing]`` table;
+- :mod:`~mobipulator.control.registry`: the sensor registry (``SENSORS``; names and
+  descriptions without importing a sensor);
 - :mod:`~mobipulator.control.rendered_camera`: the whole camera chain in the loop (rendered
   frames, the real tracker);
 - :mod:`~mobipulator.control.estimator`: an EKF on SE(2) x SE(2) (robot and sheet on the desk,

@@ -7,9 +7,10 @@ a :class:`~mobipulator.physics.Physics` when a frame is due, adds seeded Gaussia
 frames at the configured rate and delivers each ``latency_s`` later: the estimator must fuse it at
 its capture time and re-predict to now.
 
-:data:`SENSORS` names the sensors of a simulated run (``mobipulator run --camera NAME``): each is
-a factory ``(scenario, physics) -> Sensor``. A new one is one module with its class and factory
-and one ``SENSORS.register`` call (docs/extending.md).
+:data:`SENSORS` (declared in :mod:`mobipulator.control.registry`, re-exported here) names the
+sensors of a simulated run (``mobipulator run --camera NAME``): each is a factory
+``(scenario, physics) -> Sensor``. A new one is one module with its class and factory and one
+``SENSORS.register`` call (docs/extending.md).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from mobipulator.control.registry import SENSORS as SENSORS
 from mobipulator.physics import Physics
-from mobipulator.registry import Registry
 from mobipulator.se2 import FloatArray
 from mobipulator.sensing import SensingConfig
 from mobipulator.state import State
@@ -135,18 +136,3 @@ def simulated_camera(scenario: Any, physics: Physics) -> SimulatedCamera:
     """The ``sim`` sensor of :data:`SENSORS`: the scenario's ``[sensing]`` camera over
     ``physics``."""
     return SimulatedCamera(physics, scenario.sensing)
-
-
-#: The sensors of a simulated run: name -> ``(scenario, physics) -> Sensor``.
-SENSORS: Registry[Any] = Registry("sensor")
-SENSORS.register(
-    "sim", simulated_camera, "true poses with the [sensing] table's noise, latency and dropout"
-)
-SENSORS.register(
-    "render",
-    "mobipulator.control.rendered_camera:rendered_camera",
-    "frames rendered from the true state and tracked by the real tracker (the whole chain, "
-    "slower), with the [sensing] table's rate, latency and dropout",
-    requires=("cv2",),
-    extra="camera",
-)
