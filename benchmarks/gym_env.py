@@ -1,6 +1,7 @@
 """Benchmark of the Gymnasium environment ``mobipulator/SheetToGoal-v0``: step rate and baselines.
 
 Run: .venv/bin/python benchmarks/gym_env.py [--steps N] [--episodes N] [--seed-episodes N]
+[--before OTHER/src]
 
 Measures, in one run:
 1. env steps per second (CPU time of this process) with the friction physics and with the
@@ -8,7 +9,9 @@ Measures, in one run:
    (carry, sheet turn under the robot, pivot, null-space slide; reset when an episode ends),
    against the peer: the bare ``Physics.step`` of the same model on the same actions (the
    floor the environment's own work - constraints, reward, observation - adds to). Goal:
-   >= 2,000 env steps/s with the friction physics;
+   >= 2,000 env steps/s with the friction physics. With ``--before``, the environment of
+   another source tree too (in a child process, interleaved with the others), so its rate
+   and ratio to the peer come from the same run;
 2. the baseline agents (``mobipulator.gym.agents.PlannerAgent``: the search planner with the
    executor's options, the same without its shortcut pass, and the seed paper's policy, each
    followed with the executor's tracking law) over seeded episodes of drawn tasks, both
@@ -18,8 +21,11 @@ Measures, in one run:
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -62,6 +68,20 @@ def env_rate(model: str, acts: np.ndarray) -> tuple[float, int]:
     return len(acts) / (time.process_time() - t0), resets
 
 
+def env_rate_of(src: Path, model: str, steps: int) -> float:
+    """Env steps per CPU second of the environment in another source tree ``src`` (a child
+    process running this script's ``--rate-only``: only its stepping loop is timed)."""
+    env = dict(os.environ, PYTHONPATH=str(src))
+    done = subprocess.run(
+        [sys.executable, __file__, "--rate-only", model, "--steps", str(steps)],
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return float(done.stdout.split()[-1])
+
+
 def physics_rate(model: str, acts: np.ndarray, dt: float = 0.05) -> float:
     """Bare ``Physics.step`` per CPU second over ``acts`` (the peer)."""
     physics = physics_for(default_scenario(), model)
@@ -77,17 +97,32 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=20, help="search planner episodes")
     ap.add_argument("--seed-episodes", type=int, default=10, help="seed policy episodes")
     ap.add_argument("--repeats", type=int, default=3, help="rate measurements (median)")
+    ap.add_argument(
+        "--before", type=Path, default=None, help="another tree's src/: its env's rate too"
+    )
+    ap.add_argument("--rate-only", metavar="MODEL", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     acts = actions(args.steps)
+    if args.rate_only is not None:  # the child of env_rate_of
+        print(env_rate(args.rate_only, acts)[0])
+        return 0
     print(
         "| model | env steps/s (CPU, median) | bare Physics.step/s (peer) | env / peer | resets |"
     )
     print("|---|---|---|---|---|")
     for model in ("friction", "ideal"):
-        runs = [env_rate(model, acts) for _ in range(args.repeats)]
+        runs, bare_runs, before_runs = [], [], []
+        for _ in range(args.repeats):  # interleaved: a change of load hits all alike
+            runs.append(env_rate(model, acts))
+            bare_runs.append(physics_rate(model, acts))
+            if args.before is not None:
+                before_runs.append(env_rate_of(args.before, model, args.steps))
         env = float(np.median([r for r, _ in runs]))
-        bare = float(np.median([physics_rate(model, acts) for _ in range(args.repeats)]))
+        bare = float(np.median(bare_runs))
         print(f"| {model} | {env:,.0f} | {bare:,.0f} | {env / bare:.2f} | {runs[0][1]} |")
+        if before_runs:
+            old = float(np.median(before_runs))
+            print(f"| {model}, before | {old:,.0f} | {bare:,.0f} | {old / bare:.2f} | |")
     print()
     print(
         "| agent | physics | episodes | success | mean return | violations | no plan | "

@@ -19,6 +19,7 @@ import mobipulator.gym
 from mobipulator import geometry, se2
 from mobipulator.errors import InvalidValueError
 from mobipulator.gym.agents import PlannerAgent, evaluate, state_from_observation
+from mobipulator.gym.env import desk_sheet
 from mobipulator.scenario import default_scenario
 
 ENV = mobipulator.gym.ENV_ID
@@ -80,6 +81,25 @@ def test_the_observation_is_the_poses_in_the_goals_frame_and_the_wheels_surfaces
     assert list(obs[8:]) == [1, 1, 0, 0]  # hands on the sheet, feet on the desk
     back = state_from_observation(obs, goal)
     np.testing.assert_allclose(back.T_desk_sheet, state.T_desk_sheet, atol=1e-5)
+
+
+def test_the_steps_scalar_sheet_pose_is_the_states() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        T = rng.uniform([-2, -2, -10], [2, 2, 10])
+        S = rng.uniform([-0.3, -0.3, -10], [0.3, 0.3, 10])
+        np.testing.assert_allclose(
+            desk_sheet(list(T), list(S)), se2.compose(T, se2.inverse(S)), atol=1e-12
+        )
+    env = make(physics="friction", scenario=default_scenario())
+    env.reset(seed=3)
+    goal = np.asarray(default_scenario().sheet_goal, float)
+    for _ in range(20):
+        info = env.step(rng.uniform(-2, 2, 4).astype(np.float32))[4]
+        P = env.unwrapped.state().T_desk_sheet
+        assert info["goal_error_m"] == pytest.approx(math.hypot(*(P[:2] - goal[:2])), abs=1e-12)
+        angle = abs(math.remainder(P[2] - goal[2], math.tau))
+        assert info["goal_error_rad"] == pytest.approx(angle, abs=1e-12)
 
 
 def test_the_return_is_the_documented_reward_and_the_goal_ends_the_episode() -> None:
@@ -156,7 +176,8 @@ def test_the_benchmark_runs_at_a_tiny_size(capsys) -> None:
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
     argv = ["--steps", "100", "--episodes", "1", "--seed-episodes", "0", "--repeats", "1"]
-    assert module.main(argv) == 0
+    assert module.main([*argv, "--before", str(ROOT / "src")]) == 0
     out = capsys.readouterr().out
     assert "| friction |" in out and "| search | ideal | 1 | 100 % |" in out
+    assert "| friction, before |" in out and "| ideal, before |" in out
     assert "| search, no shortcut | friction | 1 | 100 % |" in out

@@ -38,6 +38,7 @@ environment's generator, so the same seed gives the same task and (friction) the
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -55,6 +56,8 @@ from mobipulator.sim import physics_for
 from mobipulator.state import State
 
 OBSERVATION_SIZE = 12
+#: A pose (x [m], y [m], theta [rad]) as Python floats (the step's scalar arithmetic).
+Pose = Sequence[float]
 #: [m] bound of the positions in the observation (a desk is at most a few metres).
 POSITION_BOUND_M = 10.0
 
@@ -149,26 +152,31 @@ class SheetToGoalEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self._goal = np.asarray(task.sheet_goal, dtype=float)
         self._goal_cos, self._goal_sin = math.cos(self._goal[2]), math.sin(self._goal[2])
         self._tol = task.tolerance
-        self._wheels = task.robot.wheel_positions()
-        self._half = task.world.sheet_half_extent
+        self._wheels = [(float(x), float(y)) for x, y in task.robot.wheel_positions()]
+        hx, hy = task.world.sheet_half_extent
+        self._half = (float(hx), float(hy))
         # The compiled clearance kernel where it is built (numpy otherwise): clearance_matrix.
         self._checker = MotionChecker(task.world, task.robot)
         st = self.world.state
-        ep, ea = self._goal_error(st.T_desk_sheet)
+        T, S = st.T_desk_robot.tolist(), st.T_sheet_robot.tolist()
+        P = desk_sheet(T, S)
+        ep, ea = self._goal_error(P)
         self._distance = ep + self.w["angle_weight_m"] * ea
-        return self._observation(st.T_desk_robot, st.T_sheet_robot, st.T_desk_sheet), self._info(st)
+        return self._observation(T, S, P), self._info(ep, ea)
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.world is None or self.task is None:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (4,) or not np.all(np.isfinite(a)):
+        if a.shape != (4,) or not np.isfinite(a).all():
             raise InvalidValueError("action", action, "four finite wheel speeds [rad/s]")
-        a = np.clip(a, -self.max_wheel_speed, self.max_wheel_speed)
-        state = self.world.step(a, self.dt)
-        T, S, P = state.T_desk_robot, state.T_sheet_robot, state.T_desk_sheet
-        M = self._checker.clearances(T, S)[0]
-        broken = int(np.argmin(M)) if M.min() < 0.0 else None
+        m = self.max_wheel_speed
+        state = self.world.step(np.minimum(np.maximum(a, -m), m), self.dt)
+        M = self._checker.clearances(state.T_desk_robot, state.T_sheet_robot)[0]
+        worst = int(M.argmin())
+        broken = worst if M[worst] < 0.0 else None
+        T, S = state.T_desk_robot.tolist(), state.T_sheet_robot.tolist()
+        P = desk_sheet(T, S)
         ep, ea = self._goal_error(P)
         d = ep + self.w["angle_weight_m"] * ea
         reached = bool(ep <= self._tol[0] and ea <= self._tol[1])
@@ -192,16 +200,17 @@ class SheetToGoalEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return self._observation(T, S, P), float(reward), terminated, truncated, info
 
     # ------------------------------------------------------------------------------------
-    # Scalar pose arithmetic, written out: this runs every step, and se2's array functions
-    # cost more than the friction solve on one pose (tests hold it against se2).
+    # Scalar pose arithmetic on Python floats, written out: this runs every step, and se2's
+    # array functions on one pose (the State's T_desk_sheet: 50 us) or numpy on four wheels
+    # cost as much as the rest of the environment's step (tests hold it against se2).
 
-    def _goal_error(self, T_desk_sheet: np.ndarray) -> tuple[float, float]:
+    def _goal_error(self, T_desk_sheet: Pose) -> tuple[float, float]:
         """(position [m], |angle| [rad]) of the sheet from its goal."""
         g = self._goal
         ep = math.hypot(T_desk_sheet[0] - g[0], T_desk_sheet[1] - g[1])
         return ep, abs(math.remainder(T_desk_sheet[2] - g[2], math.tau))
 
-    def _in_goal(self, T: np.ndarray) -> tuple[float, float, float]:
+    def _in_goal(self, T: Pose) -> tuple[float, float, float]:
         """``T_goal_x`` of a desk pose ``T_desk_x``."""
         g, c, s = self._goal, self._goal_cos, self._goal_sin
         dx, dy = T[0] - g[0], T[1] - g[1]
@@ -210,21 +219,22 @@ class SheetToGoalEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         y = min(max(-s * dx + c * dy, -b), b)
         return x, y, T[2] - g[2]
 
-    def _observation(self, T: np.ndarray, S: np.ndarray, P: np.ndarray) -> np.ndarray:
+    def _observation(self, T: Pose, S: Pose, P: Pose) -> np.ndarray:
         rx, ry, rt = self._in_goal(T)
         sx, sy, st = self._in_goal(P)
         c, s = math.cos(S[2]), math.sin(S[2])
-        wx, wy = self._wheels[:, 0], self._wheels[:, 1]
-        on_sheet = (np.abs(c * wx - s * wy + S[0]) < self._half[0]) & (
-            np.abs(s * wx + c * wy + S[1]) < self._half[1]
+        hx, hy = self._half
+        # Each wheel's contact point in the sheet frame, inside the sheet's rectangle or not.
+        on_sheet = [
+            float(abs(c * wx - s * wy + S[0]) < hx and abs(s * wx + c * wy + S[1]) < hy)
+            for wx, wy in self._wheels
+        ]
+        return np.array(
+            [rx, ry, math.cos(rt), math.sin(rt), sx, sy, math.cos(st), math.sin(st), *on_sheet],
+            dtype=np.float32,
         )
-        out = np.empty(OBSERVATION_SIZE, dtype=np.float32)
-        out[:8] = (rx, ry, math.cos(rt), math.sin(rt), sx, sy, math.cos(st), math.sin(st))
-        out[8:] = on_sheet
-        return out
 
-    def _info(self, state: State) -> dict[str, Any]:
-        ep, ea = self._goal_error(state.T_desk_sheet)
+    def _info(self, ep: float, ea: float) -> dict[str, Any]:
         return {
             "time_s": self.world.time if self.world is not None else 0.0,
             "goal_error_m": ep,
@@ -239,3 +249,12 @@ class SheetToGoalEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         if self.world is None:
             raise gymnasium.error.ResetNeeded("call reset() first")
         return self.world.state
+
+
+def desk_sheet(T_desk_robot: Pose, T_sheet_robot: Pose) -> tuple[float, float, float]:
+    """The sheet's pose on the desk, ``T_desk_robot · inverse(T_sheet_robot)``
+    (:func:`mobipulator.kinematics.desk_sheet` on Python floats)."""
+    th = T_desk_robot[2] - T_sheet_robot[2]
+    c, s = math.cos(th), math.sin(th)
+    x, y = T_sheet_robot[0], T_sheet_robot[1]
+    return (T_desk_robot[0] - (c * x - s * y), T_desk_robot[1] - (s * x + c * y), th)
