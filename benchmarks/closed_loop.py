@@ -26,6 +26,7 @@ import platform
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -136,7 +137,52 @@ def within_goal(mm: float, deg: float) -> bool:
 
 
 def pct(values: list[float], q: float) -> float:
-    return float(np.percentile(values, q)) if values else math.nan
+    """The ``q`` th percentile of the values that are numbers (NaN without any)."""
+    vals = [v for v in values if not math.isnan(v)]
+    return float(np.percentile(vals, q)) if vals else math.nan
+
+
+def share_text(n: int, total: int) -> str:
+    """``"n / total (x %)"`` of a table cell."""
+    return f"{n} / {total} ({100 * n / total:.1f} %)"
+
+
+def run_all(
+    one: Callable[[Any], dict[str, Any]],
+    jobs: list[Any],
+    workers: int,
+    progress: Callable[[dict[str, Any]], str],
+) -> tuple[list[dict[str, Any]], float]:
+    """(the rows of ``one(job)`` for every job, in the order they end; the wall time [s]),
+    on ``workers`` processes; ``progress(row)`` is printed to stderr as each ends."""
+    t0 = time.perf_counter()
+    rows: list[dict[str, Any]] = []
+
+    def done(row: dict[str, Any]) -> None:
+        rows.append(row)
+        print(f"[{len(rows)}/{len(jobs)}] {progress(row)}", file=sys.stderr, flush=True)
+
+    if workers > 1:
+        with ProcessPoolExecutor(workers) as pool:
+            for row in pool.map(one, jobs):
+                done(row)
+    else:
+        for j in jobs:
+            done(one(j))
+    return rows, time.perf_counter() - t0
+
+
+def header(title: str, runs: int, wall_s: float, workers: int, command: str) -> list[str]:
+    """The first lines of a results file: the title, the versions, the runs and the command."""
+    return [
+        f"# {title}",
+        "",
+        f"mobipulator {__version__}, Python {platform.python_version()}, "
+        f"{platform.machine()}; {runs} runs in {wall_s:.0f} s wall with {workers} "
+        "worker(s).",
+        "",
+        f"    {command}",
+    ]
 
 
 def summary(rows: list[dict[str, Any]]) -> list[str]:
@@ -146,7 +192,7 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
     ]
     for label, fn in (
         ("runs within 2 mm and 1 deg", lambda t: _share(rows, t)),
-        ("runs within the scenario's tolerance", lambda t: _status_share(rows, t)),
+        ("runs within the scenario's tolerance", lambda t: status_share(rows, t)),
         ("median position error [mm]", lambda t: f"{pct([r[f'{t}_mm'] for r in rows], 50):.2f}"),
         (
             "95th percentile position error [mm]",
@@ -179,13 +225,12 @@ def summary(rows: list[dict[str, Any]]) -> list[str]:
 
 
 def _share(rows: list[dict[str, Any]], tag: str) -> str:
-    n = sum(within_goal(r[f"{tag}_mm"], r[f"{tag}_deg"]) for r in rows)
-    return f"{n} / {len(rows)} ({100 * n / len(rows):.1f} %)"
+    return share_text(sum(within_goal(r[f"{tag}_mm"], r[f"{tag}_deg"]) for r in rows), len(rows))
 
 
-def _status_share(rows: list[dict[str, Any]], tag: str) -> str:
-    n = sum(r[f"{tag}_status"] == "exact" for r in rows)
-    return f"{n} / {len(rows)} ({100 * n / len(rows):.1f} %)"
+def status_share(rows: list[dict[str, Any]], tag: str) -> str:
+    """The runs of ``tag`` that ended within the scenario's tolerance (status exact)."""
+    return share_text(sum(r[f"{tag}_status"] == "exact" for r in rows), len(rows))
 
 
 def per_scenario(rows: list[dict[str, Any]]) -> list[str]:
@@ -263,35 +308,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {p}")
         return 0
     jobs = [(args.scenarios[i % len(args.scenarios)], i, args.physics) for i in range(args.runs)]
-    t0 = time.perf_counter()
-    rows: list[dict[str, Any]] = []
-
-    def done(row: dict[str, Any]) -> None:
-        rows.append(row)
-        print(
-            f"[{len(rows)}/{len(jobs)}] {row['scenario']} seed {row['seed']}: open "
-            f"{row['open_mm']:.1f} mm, closed {row['closed_mm']:.2f} mm {row['closed_status']}",
-            file=sys.stderr,
-            flush=True,
-        )
-
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
-            for row in pool.map(one_run, jobs):
-                done(row)
-    else:
-        for j in jobs:
-            done(one_run(j))
-    wall = time.perf_counter() - t0
+    rows, wall = run_all(
+        one_run,
+        jobs,
+        args.workers,
+        lambda row: (
+            f"{row['scenario']} seed {row['seed']}: open {row['open_mm']:.1f} mm, "
+            f"closed {row['closed_mm']:.2f} mm {row['closed_status']}"
+        ),
+    )
     lines = [
-        f"# Closed loop against open loop ({args.physics})",
-        "",
-        f"mobipulator {__version__}, Python {platform.python_version()}, "
-        f"{platform.machine()}; {len(rows)} runs in {wall:.0f} s wall with {args.workers} "
-        "worker(s).",
-        "",
-        f"    .venv/bin/python benchmarks/closed_loop.py --runs {args.runs} --physics "
-        f"{args.physics} --workers {args.workers}",
+        *header(
+            f"Closed loop against open loop ({args.physics})",
+            len(rows),
+            wall,
+            args.workers,
+            f".venv/bin/python benchmarks/closed_loop.py --runs {args.runs} --physics "
+            f"{args.physics} --workers {args.workers}",
+        ),
         "",
         *summary(rows),
         "",

@@ -24,10 +24,8 @@ from __future__ import annotations
 
 import argparse
 import math
-import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +34,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import unknown_world
-from mobipulator import __version__
+from closed_loop import GOAL, ROOT, SCENARIOS, header, pct, run_all, share_text, status_share
 from mobipulator.control.estimator import EstimatorOptions
 from mobipulator.control.executor import (
     ExecutorOptions,
@@ -47,9 +45,6 @@ from mobipulator.control.result import RunResult, sheet_goal_error
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIOS = sorted(p.stem for p in (ROOT / "scenarios").glob("*.toml"))
-GOAL = (0.002, math.radians(1.0))
 VARIANTS = ("open", "today", "closed")
 
 
@@ -119,21 +114,15 @@ def one_run(job: tuple[str, int, str, tuple[str, ...]]) -> dict[str, Any]:
     return row
 
 
-def pct(values: list[float], q: float) -> float:
-    vals = [v for v in values if not math.isnan(v)]
-    return float(np.percentile(vals, q)) if vals else math.nan
-
-
 def summary(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> list[str]:
     out = ["| | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
 
     def share(tag: str, key: str) -> str:
-        n = sum(bool(r[f"{tag}_{key}"]) for r in rows)
-        return f"{n} / {len(rows)} ({100 * n / len(rows):.1f} %)"
+        return share_text(sum(bool(r[f"{tag}_{key}"]) for r in rows), len(rows))
 
     lines = (
         ("within 2 mm / 1 deg and the tolerance", lambda t: share(t, "ok")),
-        ("within the scenario's tolerance", lambda t: _exact(rows, t)),
+        ("within the scenario's tolerance", lambda t: status_share(rows, t)),
         ("median position error [mm]", lambda t: f"{pct([r[f'{t}_mm'] for r in rows], 50):.2f}"),
         ("max position error [mm]", lambda t: f"{max(r[f'{t}_mm'] for r in rows):.2f}"),
         ("median angle error [deg]", lambda t: f"{pct([r[f'{t}_deg'] for r in rows], 50):.2f}"),
@@ -159,11 +148,6 @@ def summary(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> list[str]:
     return out
 
 
-def _exact(rows: list[dict[str, Any]], tag: str) -> str:
-    n = sum(r[f"{tag}_status"] == "exact" for r in rows)
-    return f"{n} / {len(rows)} ({100 * n / len(rows):.1f} %)"
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30)
@@ -179,35 +163,21 @@ def main(argv: list[str] | None = None) -> int:
         (args.scenarios[i % len(args.scenarios)], args.first_seed + i, args.kind, variants)
         for i in range(args.runs)
     ]
-    t0 = time.perf_counter()
-    rows: list[dict[str, Any]] = []
 
-    def done(row: dict[str, Any]) -> None:
-        rows.append(row)
+    def progress(row: dict[str, Any]) -> str:
         parts = [f"{t} {row[f'{t}_mm']:.2f} mm {row[f'{t}_deg']:.2f} deg" for t in variants]
-        print(
-            f"[{len(rows)}/{len(jobs)}] {row['scenario']} seed {row['seed']}: " + ", ".join(parts),
-            file=sys.stderr,
-            flush=True,
-        )
+        return f"{row['scenario']} seed {row['seed']}: " + ", ".join(parts)
 
-    if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
-            for row in pool.map(one_run, jobs):
-                done(row)
-    else:
-        for j in jobs:
-            done(one_run(j))
-    wall = time.perf_counter() - t0
+    rows, wall = run_all(one_run, jobs, args.workers, progress)
     lines = [
-        f"# Closed loop in unknown worlds ({args.kind})",
-        "",
-        f"mobipulator {__version__}, Python {platform.python_version()}, "
-        f"{platform.machine()}; {len(rows)} runs in {wall:.0f} s wall with {args.workers} "
-        "worker(s).",
-        "",
-        f"    nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py --runs {args.runs} "
-        f"--first-seed {args.first_seed} --kind {args.kind} --workers {args.workers}",
+        *header(
+            f"Closed loop in unknown worlds ({args.kind})",
+            len(rows),
+            wall,
+            args.workers,
+            f"nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py --runs {args.runs} "
+            f"--first-seed {args.first_seed} --kind {args.kind} --workers {args.workers}",
+        ),
         "",
         *summary(rows, variants),
     ]

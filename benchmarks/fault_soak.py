@@ -54,28 +54,8 @@ STOPS = tuple(int(x) for x in CALIBRATION.stop_pulses_us)
 COMMAND_TIMEOUT_S = 60.0
 WATCHDOG_WAIT_S = 0.6
 
-#: A short carry with a small turn (about 3.5 s of plan), as in the run-closed tests.
-SCENARIO = """
-name = "soak-carry"
-[robot]
-half_length = 0.06
-half_width = 0.045
-wheel_radius = 0.0127
-wheel_width = 0.008
-max_wheel_speed = 4.0
-start = [0.14, 0.20, 0.0]
-[desk]
-size = [0.60, 0.45]
-[sheet]
-preset = "A5"
-start = [0.275, 0.20, 0.0]
-goal = [0.315, 0.21, 0.1]
-tolerance = [0.003, 0.035]
-[margins]
-hands = 0.004
-feet = 0.004
-desk = 0.01
-"""
+#: A short carry with a small turn (about 3.5 s of plan): the run-closed tests' scenario.
+SCENARIO = (ROOT / "tests" / "data" / "short-carry.toml").read_text(encoding="utf-8")
 
 RUN_FAULTS = ("reset", "brownout", "cut-link", "garbage")
 CLOSED_FAULTS = ("reset", "brownout", "cut-link", "garbage", "camera-stall")

@@ -14,6 +14,9 @@ from typing import NoReturn
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+#: A short carry with a small turn (a plan of about 3.5 s) of the console, run-closed and
+#: fault-soak runs.
+SHORT_CARRY = ROOT / "tests" / "data" / "short-carry.toml"
 
 
 def skip_or_fail(message: str) -> NoReturn:

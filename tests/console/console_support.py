@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-from support import CHROMIUM_ARGS, chromium_path, skip_or_fail  # noqa: E402
+from support import CHROMIUM_ARGS, SHORT_CARRY, chromium_path, skip_or_fail  # noqa: E402
 
 
 def require_tool(ok: bool, what: str) -> None:
@@ -30,32 +30,7 @@ def require_tool(ok: bool, what: str) -> None:
 __all__ = ["CHROMIUM_ARGS", "ROOT", "ConsoleServer", "chromium_path", "require_tool"]
 
 #: A small task: an A5 sheet carried 4 cm and turned 0.1 rad on a 60 x 45 cm desk.
-SMALL_SCENARIO = """
-name = "short-carry"
-description = "Carry an A5 sheet 4 cm forward, 1 cm aside, turning it 0.1 rad"
-
-[robot]
-half_length = 0.06
-half_width = 0.045
-wheel_radius = 0.0127
-wheel_width = 0.008
-max_wheel_speed = 4.0
-start = [0.14, 0.20, 0.0]
-
-[desk]
-size = [0.60, 0.45]
-
-[sheet]
-preset = "A5"
-start = [0.275, 0.20, 0.0]
-goal = [0.315, 0.21, 0.1]
-tolerance = [0.003, 0.035]
-
-[margins]
-hands = 0.004
-feet = 0.004
-desk = 0.01
-"""
+SMALL_SCENARIO = SHORT_CARRY.read_text(encoding="utf-8")
 
 
 class ConsoleServer:

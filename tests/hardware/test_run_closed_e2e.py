@@ -37,35 +37,10 @@ from mobipulator.hardware.virtual_world import VirtualWorld
 from mobipulator.planning.search import SearchPlanner
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State
-from support import work
+from support import SHORT_CARRY, work
 
 #: A short carry with a small turn: a plan of about 3.5 s.
-SCENARIO = """
-name = "short-carry"
-description = "Carry an A5 sheet 4 cm forward, 1 cm aside, turning it 0.1 rad"
-
-[robot]
-half_length = 0.06
-half_width = 0.045
-wheel_radius = 0.0127
-wheel_width = 0.008
-max_wheel_speed = 4.0
-start = [0.14, 0.20, 0.0]
-
-[desk]
-size = [0.60, 0.45]
-
-[sheet]
-preset = "A5"
-start = [0.275, 0.20, 0.0]
-goal = [0.315, 0.21, 0.1]
-tolerance = [0.003, 0.035]
-
-[margins]
-hands = 0.004
-feet = 0.004
-desk = 0.01
-"""
+SCENARIO = SHORT_CARRY.read_text(encoding="utf-8")
 
 NOMINAL = ServoModelSettings()
 #: The world's servos: 10 % faster or slower than the calibration says.
