@@ -17,10 +17,11 @@ SOURCES := pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c \
 
 # The demo needs the package and its core dependencies only (numpy, matplotlib, scipy): no
 # extras, no pip upgrade, no .pyc precompilation of the dependencies (Python compiles what it
-# imports). The test set-up below installs everything and counts as this one too.
+# imports), the C kernels at -O1 (setup.py: the planners are as fast, the build 5x quicker).
+# The test set-up below installs everything, the kernels at -O3, and counts as this one too.
 $(BIN)/.core: $(SOURCES)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install -q --no-compile --disable-pip-version-check -e .
+	MOBIPULATOR_KERNEL_OPT=1 $(BIN)/pip install -q --no-compile --disable-pip-version-check -e .
 	touch $@
 
 # pupil-apriltags 1.0.4 (the [camera] extra) builds from source with CMake; CMake 4 accepts its
