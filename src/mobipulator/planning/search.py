@@ -136,6 +136,10 @@ class SearchOptions:
         improve_ratio: after the first solution the search goes on looking for a cheaper one
             for this multiple of the expansions the first one took (within the budget). Counted
             in expansions, not seconds, so that a run's result does not depend on the machine.
+            Measured: on the hard suite's easier categories the search stops sooner anyway
+            (the cheapest open node costs more than the plan, or ``extra_expansions``): the
+            same plans at 0.25 and 1.0; on a tight cluttered goal 1.0 doubles the time of a
+            plan found after a thousand expansions, which the shortcut pass improves anyway.
         verify: run the exact simulator on the result before returning it (when at least 10 %
             of the budget is left).
         shortcut_checks: candidate motions the shortcut pass
@@ -154,7 +158,7 @@ class SearchOptions:
     check_resolution: float = 0.008
     expansion_candidates: int = 3
     extra_expansions: int = 40
-    improve_ratio: float = 1.0
+    improve_ratio: float = 0.25
     verify: bool = True
     shortcut_checks: int = 3000
 
@@ -234,11 +238,19 @@ class _Node:
     segs: tuple[Segment, ...]  # from the parent
     parent: _Node | None
     h: float = 0.0  # heuristic cost-to-go
-    # A half-length carry to try instead when this (full-length) carry turns out invalid.
-    alt: tuple[FloatArray, Segment] | None = None
+    # A half-length carry to try instead when this (full-length) carry turns out invalid:
+    # its end pose, segment, heuristic and goal-grasp order (computed with its siblings').
+    alt: tuple[FloatArray, Segment, float, np.ndarray] | None = None
     # [m] how far the robot stands ahead of shape node k along its own axis, after null-space
     # slides (robot-only moves: the sheet stays): the shape is shapes[k] * (off, 0, 0).
     off: float = 0.0
+    # its closed-set cell (_Run.key), made once
+    key: tuple[int, int, int, int, int] | None = None
+
+
+#: A child of an expanded node: robot pose, shape node, motion from the parent, the half-length
+#: carry (pose, segment) to try where a full-length one is invalid, or None, and the offset.
+_Kid = tuple[FloatArray, int, tuple[Segment, ...], tuple[FloatArray, Segment] | None, float]
 
 
 @dataclass(frozen=True)
@@ -295,32 +307,186 @@ class Forward(Stage):
 
 
 class Backward(Stage):
-    """Hybrid A* from the goal back to the start, its plan reversed (:meth:`_Run.backward`)."""
+    """Hybrid A* from the goal back to the start, its plan reversed."""
 
     name = "backward"
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.backward(level)
+        """Search from the goal state of the most promising goal grasp back to the start state
+        (the scenario reversed, with the start as the final robot pose), until the deadline;
+        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
+        sc, rm = run_.sc, run_.roadmap
+        _, order = run_.heuristic(run_.start.T_desk_robot[None], [rm.start])
+        gg = run_.goals[int(order[0][0])]
+        rsc = dataclasses.replace(
+            sc,
+            name=f"{sc.name} (reversed)",
+            robot_start=gg.T,
+            sheet_start=np.asarray(sc.sheet_goal, float),
+            sheet_goal=np.asarray(sc.sheet_start, float),
+            robot_goal=np.asarray(sc.robot_start, float),
+        )
+        sub = _Run(run_.o.inner(), rsc, run_.budget, run_.t0)
+        sub.deadline = run_.deadline
+        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
+        # (its goal links are this run's start links, both from that shape to the grasps).
+        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
+        if gg.k < len(run_.graph.grasps):
+            early = sub.prepare((run_.graph, {gg.k: ()}, run_.start_links))
+        else:
+            early = sub.prepare()
+        if early is None:
+            sub.set_level(level)
+            res = sub.search()
+        else:
+            res = early
+        run_.expansions += sub.expansions
+        run_.rejected += sub.rejected
+        if res.status is not PlanningStatus.EXACT:
+            return res if res.status is PlanningStatus.TIMEOUT else None
+        return run_.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
 
 
 class SheetFirst(Stage):
-    """Sheet moves to a turning point and a turn there, then a search (:meth:`_Run.sheet_first`)."""
+    """Sheet moves to a turning point and a turn there, then a search."""
 
     name = "sheet-first"
     moves_sheet = True
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.sheet_first()
+        """Move the sheet to a turning point and turn it there with all four wheels driving
+        (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
+        to the goal; restarted until the deadline, turning the sheet at each of
+        :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
+        round. The plan of the first attempt that reaches the goal, else None."""
+        sc = run_.sc
+        P0 = np.asarray(sc.sheet_start, float)
+        points = turning_points(sc.world, P0, sc.sheet_goal)
+        routes = [turn_at_centre(sc.world, P0, sc.sheet_goal, c) for c in points]
+        T0, S0 = run_.start.T_desk_robot, run_.start.T_sheet_robot
+        seed = 0
+        moved = False
+        tol_p, tol_a = sc.tolerance
+        while now() + 0.05 < run_.deadline:
+            ways = routes[seed % len(routes)]
+            tr = track(
+                run_.robot,
+                sc.world,
+                T0,
+                S0,
+                ways,
+                run_.wheel,
+                run_.deadline,
+                run_.checker,
+                seed=seed,
+                candidates=_TRACK_CANDIDATES,
+            )
+            seed += 1
+            run_.expansions += len(tr.segments)
+            moved = moved or bool(tr.segments)
+            if not tr.segments:
+                if seed >= len(routes) and not moved:
+                    return None  # not one step from the start towards any turning point
+                continue
+            dpos, dth = run_.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
+            if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
+                return run_.finish(list(tr.segments), _SHEET_END, {"sheet_moves": len(tr.segments)})
+            if dth > _SEARCH_TURN:
+                continue  # the search would have to turn the sheet on: a new attempt instead
+            # Search on from where the tracking ended, else from where the sheet's turn ended
+            # (the last leg's standing may have run out against an edge).
+            starts = [len(tr.segments)]
+            if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
+                starts.append(tr.passed[len(ways) - 2])
+            for n_segs in starts:
+                stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
+                res = _search_on(run_, list(tr.segments[:n_segs]), stats)
+                if res is not None:
+                    return res
+        return None
 
 
 class SheetSearch(Stage):
-    """The best-first search in the sheet's space (:meth:`_Run.sheet_space_search`)."""
+    """The best-first search in the sheet's space."""
 
     name = "sheet-search"
     moves_sheet = True
 
     def run(self, run_: _Run, level: _Level) -> PlanningResult | None:
-        return run_.sheet_space_search()
+        """The best-first search in the sheet's space
+        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
+        coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
+        cost-to-go grid); its plan when it reaches the goal, else the search of
+        :func:`_search_on` from the state closest to it, else None."""
+        sc = run_.sc
+        T0, S0 = run_.start.T_desk_robot, run_.start.T_sheet_robot
+        # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
+        # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
+        need = _GRID_SECONDS
+        if not counts_work() and "scipy.sparse.csgraph" not in sys.modules:
+            need += _SCIPY_IMPORT_SECONDS
+        if run_.deadline - now() < 2.0 * need:
+            return None
+        goal = np.asarray(sc.sheet_goal, float)
+        ctg = cost_to_go(sc.world, goal)
+        # A tenth of the time is kept for the search on from the closest state.
+        stop = run_.deadline - 0.1 * max(run_.deadline - now(), 0.0)
+        expansions = 0
+        best: SheetSearchResult | None = None
+        for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
+            t = now()
+            res = sheet_search(
+                run_.robot,
+                sc.world,
+                T0,
+                S0,
+                goal,
+                sc.tolerance,
+                run_.wheel,
+                t + share * max(stop - t, 0.0),
+                run_.checker,
+                ctg=ctg,
+                step_pos=step_pos,
+                step_ang=step_ang,
+            )
+            expansions += res.expansions
+            if best is None or res.reached or res.closest < best.closest:
+                best = res
+            if res.reached:
+                break
+        assert best is not None
+        res = best
+        run_.expansions += expansions
+        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": expansions}
+        if res.reached and sc.robot_goal is None:
+            return run_.finish(list(res.segments), _SHEET_END, stats)
+        if not res.segments:
+            return None
+        return _search_on(run_, list(res.segments), stats)
+
+
+def _search_on(run_: _Run, head: list[Segment], stats: dict[str, Any]) -> PlanningResult | None:
+    """The plan ``head`` (sheet moves from the start) followed by a search from where it
+    ends to the goal (at most a share of the time left), or None."""
+    sc = run_.sc
+    T, S = run(run_.robot, run_.start.T_desk_robot, run_.start.T_sheet_robot, head)
+    rsc = dataclasses.replace(
+        sc,
+        name=f"{sc.name} (after sheet moves)",
+        robot_start=se2.wrap_pose(T),
+        sheet_start=se2.wrap_pose(desk_sheet(T, S)),
+    )
+    sub = _Run(run_.o.inner(), rsc, run_.budget, run_.t0)
+    sub.sheet_stages_allowed = False
+    t = now()
+    sub.deadline = min(run_.deadline, t + 0.1 * (run_.deadline - t) + 0.15)
+    res = sub.solve()
+    run_.expansions += sub.expansions
+    run_.rejected += sub.rejected
+    if res.status is not PlanningStatus.EXACT:
+        return None
+    segs = head + list(res.plan.segments)
+    return run_.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
 
 
 #: The search stages in turn. Forward at the options' resolution first, then backward from the
@@ -328,10 +494,13 @@ class SheetSearch(Stage):
 #: all four wheels driving (:mod:`mobipulator.planning.sheet_track`), then searches from where
 #: that ended; "sheet-search" is the best-first search in the sheet's space of
 #: :mod:`mobipulator.planning.sheet_search`. When the first stage runs out of states (a cramped
-#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`.
+#: desk), the sheet stages run next, with the shares of :data:`_CRAMPED`; when the coarse
+#: backward stage runs out of states (a tight goal), the finer backward stage runs next, until
+#: :data:`_TIGHT_SHARE`. Measured on held-out seeds of the tight cluttered goals: the forward
+#: stage at 45 % and the finer backward one at 76 % left it 0.2 s, against 1.2-2.3 s needed.
 _STAGES: tuple[Stage, ...] = (
-    Forward(0, 0.45),
-    Backward(0, 0.6),
+    Forward(0, 0.35),
+    Backward(0, 0.5),
     Forward(1, 0.7),
     Backward(1, 0.76),
     SheetFirst(1, 0.86),
@@ -342,6 +511,9 @@ _STAGES: tuple[Stage, ...] = (
 _SHEET_END = "where the sheet moves left it"
 #: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
 _CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
+#: End (share of the search time) of the finer backward stage when it runs right after the
+#: coarse one, which ran out of states (a tight goal).
+_TIGHT_SHARE = 0.85
 
 
 class _Roadmap:
@@ -532,7 +704,16 @@ class _Run:
         v_s = carry_speed(self.robot, "S", self.r, self.wheel)
         self.cusp_cost_m = min(10.0, w.reversal * v_s / max(w.time + w.together, 1e-9))
         if hasattr(self, "all_goals"):
-            self.goals = self.level_goals()
+            self.use_goals(self.level_goals())
+
+    def use_goals(self, goals: list[_GoalGrasp]) -> None:
+        """Search towards ``goals``, with the tables the heuristic reads on every expansion:
+        their rear-axle poses, shape nodes, and which of them each shape stands at."""
+        self.goals = goals
+        self.goal_Q = np.stack([g.Q for g in goals])
+        self.goal_ks = [g.k for g in goals]
+        self._here: dict[tuple[int, int], list[_GoalGrasp]] = {}
+        self._shapes: dict[tuple[int, int], FloatArray] = {}
 
     def level_goals(self) -> list[_GoalGrasp]:
         """The goal grasps of this level: the deep and tilted grasps only at the finer levels
@@ -675,7 +856,7 @@ class _Run:
                 (),
             )
         self.all_goals = goals
-        self.goals = self.level_goals()
+        self.use_goals(self.level_goals())
         return None
 
     def search_stages(self) -> PlanningResult:
@@ -719,6 +900,14 @@ class _Run:
                 for st in moved:
                     stages.remove(st)
                 stages[i:i] = [dataclasses.replace(st, share=_CRAMPED[st.name]) for st in moved]
+            if isinstance(stage, Backward) and stage.level == 0 and res is None:
+                # The coarse backward search ran out of states: the goal is tight (a standing
+                # with a centimetre of room); the finer backward search leaves it, so it runs
+                # next, with the time the coarse searches did not use.
+                finer = [st for st in stages[i:] if isinstance(st, Backward) and st.level == 1]
+                for st in finer:
+                    stages.remove(st)
+                stages[i:i] = [dataclasses.replace(st, share=_TIGHT_SHARE) for st in finer]
         assert last is not None
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
@@ -728,168 +917,6 @@ class _Run:
         if status is PlanningStatus.TIMEOUT and last.status is not PlanningStatus.TIMEOUT:
             why = f"{describe_budget(self.budget)} ran out; {why}"
         return dataclasses.replace(last, status=status, reason=why)
-
-    def backward(self, level: _Level) -> PlanningResult | None:
-        """Search from the goal state of the most promising goal grasp back to the start state
-        (the scenario reversed, with the start as the final robot pose), until the deadline;
-        its plan reversed when it reaches it, else None (a TIMEOUT result when time ran out)."""
-        sc, rm = self.sc, self.roadmap
-        _, order = self.heuristic(self.start.T_desk_robot[None], [rm.start])
-        gg = self.goals[int(order[0][0])]
-        rsc = dataclasses.replace(
-            sc,
-            name=f"{sc.name} (reversed)",
-            robot_start=gg.T,
-            sheet_start=np.asarray(sc.sheet_goal, float),
-            sheet_goal=np.asarray(sc.sheet_start, float),
-            robot_goal=np.asarray(sc.robot_start, float),
-        )
-        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
-        sub.deadline = self.deadline
-        # Reversed: the sub-run starts at graph grasp gg.k and ends at this run's start shape
-        # (its goal links are this run's start links, both from that shape to the grasps).
-        # With a final robot pose here, gg is that pose's shape node, not a graph grasp.
-        if gg.k < len(self.graph.grasps):
-            early = sub.prepare((self.graph, {gg.k: ()}, self.start_links))
-        else:
-            early = sub.prepare()
-        if early is None:
-            sub.set_level(level)
-            res = sub.search()
-        else:
-            res = early
-        self.expansions += sub.expansions
-        self.rejected += sub.rejected
-        if res.status is not PlanningStatus.EXACT:
-            return res if res.status is PlanningStatus.TIMEOUT else None
-        return self.finish(list(reverse(res.plan.segments)), rm.names[gg.k], {})
-
-    def sheet_first(self) -> PlanningResult | None:
-        """Move the sheet to a turning point and turn it there with all four wheels driving
-        (:func:`~mobipulator.planning.sheet_track.track`), then search from where that ended
-        to the goal; restarted until the deadline, turning the sheet at each of
-        :func:`~mobipulator.planning.sheet_track.turning_points` in turn, with a new seed each
-        round. The plan of the first attempt that reaches the goal, else None."""
-        sc = self.sc
-        P0 = np.asarray(sc.sheet_start, float)
-        points = turning_points(sc.world, P0, sc.sheet_goal)
-        routes = [turn_at_centre(sc.world, P0, sc.sheet_goal, c) for c in points]
-        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
-        seed = 0
-        moved = False
-        tol_p, tol_a = sc.tolerance
-        while now() + 0.05 < self.deadline:
-            ways = routes[seed % len(routes)]
-            tr = track(
-                self.robot,
-                sc.world,
-                T0,
-                S0,
-                ways,
-                self.wheel,
-                self.deadline,
-                self.checker,
-                seed=seed,
-                candidates=_TRACK_CANDIDATES,
-            )
-            seed += 1
-            self.expansions += len(tr.segments)
-            moved = moved or bool(tr.segments)
-            if not tr.segments:
-                if seed >= len(routes) and not moved:
-                    return None  # not one step from the start towards any turning point
-                continue
-            dpos, dth = self.goal_error(tr.T_desk_robot, tr.T_sheet_robot)
-            if dpos <= tol_p and dth <= tol_a and sc.robot_goal is None:
-                return self.finish(list(tr.segments), _SHEET_END, {"sheet_moves": len(tr.segments)})
-            if dth > _SEARCH_TURN:
-                continue  # the search would have to turn the sheet on: a new attempt instead
-            # Search on from where the tracking ended, else from where the sheet's turn ended
-            # (the last leg's standing may have run out against an edge).
-            starts = [len(tr.segments)]
-            if len(tr.passed) >= len(ways) - 1 and tr.passed[len(ways) - 2] < starts[0]:
-                starts.append(tr.passed[len(ways) - 2])
-            for n_segs in starts:
-                stats = {"sheet_moves": n_segs, "sheet_first_attempts": seed}
-                res = self.search_on(list(tr.segments[:n_segs]), stats)
-                if res is not None:
-                    return res
-        return None
-
-    def sheet_space_search(self) -> PlanningResult | None:
-        """The best-first search in the sheet's space
-        (:func:`~mobipulator.planning.sheet_search.sheet_search`) until the deadline, with the
-        coarse steps of :data:`_SHEET_SEARCH_STEPS` first and the fine ones next (over one
-        cost-to-go grid); its plan when it reaches the goal, else the search of
-        :meth:`search_on` from the state closest to it, else None."""
-        sc = self.sc
-        T0, S0 = self.start.T_desk_robot, self.start.T_sheet_robot
-        # The cost-to-go is one uninterruptible computation (about 0.1 CPU s on a 0.5 x 0.4 m
-        # desk, 0.25 s at its largest, and scipy's import the first time): only with time for it.
-        need = _GRID_SECONDS
-        if not counts_work() and "scipy.sparse.csgraph" not in sys.modules:
-            need += _SCIPY_IMPORT_SECONDS
-        if self.deadline - now() < 2.0 * need:
-            return None
-        goal = np.asarray(sc.sheet_goal, float)
-        ctg = cost_to_go(sc.world, goal)
-        # A tenth of the time is kept for the search on from the closest state.
-        stop = self.deadline - 0.1 * max(self.deadline - now(), 0.0)
-        expansions = 0
-        best: SheetSearchResult | None = None
-        for step_pos, step_ang, share in _SHEET_SEARCH_STEPS:
-            t = now()
-            res = sheet_search(
-                self.robot,
-                sc.world,
-                T0,
-                S0,
-                goal,
-                sc.tolerance,
-                self.wheel,
-                t + share * max(stop - t, 0.0),
-                self.checker,
-                ctg=ctg,
-                step_pos=step_pos,
-                step_ang=step_ang,
-            )
-            expansions += res.expansions
-            if best is None or res.reached or res.closest < best.closest:
-                best = res
-            if res.reached:
-                break
-        assert best is not None
-        res = best
-        self.expansions += expansions
-        stats = {"sheet_moves": len(res.segments), "sheet_search_expansions": expansions}
-        if res.reached and sc.robot_goal is None:
-            return self.finish(list(res.segments), _SHEET_END, stats)
-        if not res.segments:
-            return None
-        return self.search_on(list(res.segments), stats)
-
-    def search_on(self, head: list[Segment], stats: dict[str, Any]) -> PlanningResult | None:
-        """The plan ``head`` (sheet moves from the start) followed by a search from where it
-        ends to the goal (at most a share of the time left), or None."""
-        sc = self.sc
-        T, S = run(self.robot, self.start.T_desk_robot, self.start.T_sheet_robot, head)
-        rsc = dataclasses.replace(
-            sc,
-            name=f"{sc.name} (after sheet moves)",
-            robot_start=se2.wrap_pose(T),
-            sheet_start=se2.wrap_pose(desk_sheet(T, S)),
-        )
-        sub = _Run(self.o.inner(), rsc, self.budget, self.t0)
-        sub.sheet_stages_allowed = False
-        t = now()
-        sub.deadline = min(self.deadline, t + 0.1 * (self.deadline - t) + 0.15)
-        res = sub.solve()
-        self.expansions += sub.expansions
-        self.rejected += sub.rejected
-        if res.status is not PlanningStatus.EXACT:
-            return None
-        segs = head + list(res.plan.segments)
-        return self.finish(segs, str(res.stats.get("goal_grasp", "?")), stats)
 
     def goal_standings(self, graph: GraspGraph, count: int = 4) -> tuple[GraspGraph, int]:
         """``graph`` with up to ``count`` extra grasps that fit with the sheet at its goal,
@@ -946,18 +973,28 @@ class _Run:
         rm = self.roadmap
         n, m = len(ks), len(self.goals)
         Q = rear_axle_pose(self.robot, Ts)
-        Qg = np.stack([g.Q for g in self.goals])
-        L = reeds_shepp.path_lengths(np.repeat(Q, m, axis=0), np.tile(Qg, (n, 1)), self.r).reshape(
-            n, m
-        )
-        R = rm.hcost[np.asarray(ks)][:, [g.k for g in self.goals]]
+        L = reeds_shepp.path_lengths(
+            np.repeat(Q, m, axis=0), np.tile(self.goal_Q, (n, 1)), self.r
+        ).reshape(n, m)
+        R = rm.hcost[np.asarray(ks)][:, self.goal_ks]
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
 
-    def at_goal_shape(self, T: FloatArray, shape: FloatArray) -> float:
-        """Cost-to-go of a repositioned robot that stands at a goal grasp's shape: the carry
-        alone (no regrasp); inf when it stands at none."""
-        here = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+    def goals_at(self, k: int, off: float) -> list[_GoalGrasp]:
+        """The goal grasps whose shape is shape node ``k`` with the robot ``off`` [m] further
+        along its axis (a multiple of the null-slide step)."""
+        key = (k, round(off / _NULL_STEP))
+        hit = self._here.get(key)
+        if hit is None:
+            shape = self.shape(k, off)
+            hit = [g for g in self.goals if _same_shape(shape, self.roadmap.shapes[g.k])]
+            self._here[key] = hit
+        return hit
+
+    def at_goal_shape(self, T: FloatArray, k: int, off: float) -> float:
+        """Cost-to-go of a robot repositioned ``off`` [m] from shape node ``k`` that stands at
+        a goal grasp's shape: the carry alone (no regrasp); inf when it stands at none."""
+        here = self.goals_at(k, off)
         if not here:
             return math.inf
         Q = rear_axle_pose(self.robot, T[None])
@@ -967,26 +1004,24 @@ class _Run:
         return float(self.carry_cost_per_m * np.min(L))
 
     def carry_options(
-        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray
+        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
     ) -> list[tuple[Segment, ...]]:
-        """Reeds-Shepp carries from ``T`` to the rear-axle pose ``Q_goal``: the shortest, and
-        the cheapest under the reversal weight when that is another path (it may collide where
-        the shortest does not, or the other way round). Paths that miss the goal are dropped."""
-        Q0 = rear_axle_pose(self.robot, T)
+        """Reeds-Shepp carries from ``T`` (rear-axle pose ``Q0``, computed when None) to the
+        rear-axle pose ``Q_goal``: the shortest, and the cheapest under the reversal weight when
+        that is another path (it may collide where the shortest does not, or the other way
+        round). Paths that miss the goal are dropped."""
+        if Q0 is None:
+            Q0 = rear_axle_pose(self.robot, T)
         # Both from one evaluation of the candidate words (the C kernel where built).
-        paths = list(
-            reeds_shepp.shortest_and_cheapest(Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m)
+        both = reeds_shepp.shortest_and_cheapest_words(
+            Q0, Q_goal, self.r, cusp_cost=self.cusp_cost_m
         )
+        paths = both[:1] if both[1] == both[0] else both
         out: list[tuple[Segment, ...]] = []
-        words: set[tuple[tuple[str, float], ...]] = set()
-        for path in paths:
-            parts = tuple(_kind_length(seg) for seg in path.segments)
-            if parts in words:
-                continue
-            words.add(parts)
+        for word, lengths in paths:
             segs = tuple(
                 carry(self.robot, kind, length, self.r, self.wheel)
-                for kind, length in parts
+                for kind, length in zip(word, lengths, strict=True)
                 if abs(length) > 1e-12
             )
             x, y, th = _carry_end(self.robot, T, segs)
@@ -1022,7 +1057,13 @@ class _Run:
     def shape(self, k: int, off: float) -> FloatArray:
         """The shape of node ``k`` with the robot ``off`` [m] further along its axis."""
         S = self.roadmap.shapes[k]
-        return S if off == 0.0 else se2.compose(S, np.array([off, 0.0, 0.0]))
+        if off == 0.0:
+            return S
+        key = (k, round(off / _NULL_STEP))
+        hit = self._shapes.get(key)
+        if hit is None:
+            hit = self._shapes[key] = se2.compose(S, np.array([off, 0.0, 0.0]))
+        return hit
 
     def chain(self, node: _Node) -> list[Segment]:
         parts: list[tuple[Segment, ...]] = []
@@ -1098,25 +1139,25 @@ class _Run:
             f, _, node, order = heapq.heappop(open_)
             if best is not None and (f >= best[0] or after_first >= improve_after):
                 break
-            key = self.key(node.T, node.k, node.off)
+            key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
             if key in closed:
                 continue
             # Lazy validation: a child's motion is checked when it is popped, not when it is
             # made; most children are never popped before the search ends.
             parent = node.parent
             if parent is not None:
-                cand = Candidate(parent.T, self.shape(parent.k, parent.off), node.segs)
-                if not self.checker.check([cand])[0]:
+                if not self.checker.check_one(
+                    parent.T, self.shape(parent.k, parent.off), node.segs
+                ):
                     self.rejected += 1
                     alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
                     if node.alt is not None and alt_key not in closed:
-                        T1, half = node.alt
-                        h1, od1 = self.heuristic(T1[None], [node.k])
-                        if np.isfinite(h1[0]):
+                        T1, half, h1, od1 = node.alt
+                        if math.isfinite(h1):
                             one = half_tuples[id(half)]
                             g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, float(h1[0]), None, node.off)
-                            heapq.heappush(open_, (g1 + float(h1[0]), next(counter), short, od1[0]))
+                            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
+                            heapq.heappush(open_, (g1 + h1, next(counter), short, od1))
                     continue
             closed.add(key)
             self.expansions += 1
@@ -1137,15 +1178,18 @@ class _Run:
             node_shape = self.shape(node.k, node.off)
             here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
             if node.off != 0.0:
-                here = [gg for gg in self.goals if _same_shape(node_shape, rm.shapes[gg.k])]
+                here = self.goals_at(node.k, node.off)
                 tries = here + [t for t in tries if all(t is not h for h in here)]
+            Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
             for gg in tries:
                 if not np.isfinite(rm.cost[node.k, gg.k]):
                     continue
                 at = any(gg is h for h in here)
                 head = () if at else back + rm.path(node.k, gg.k)
                 T_from = node.T if at else T_k
-                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q):
+                if at not in Q_from:
+                    Q_from[at] = rear_axle_pose(robot, T_from)
+                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
                     motions.append((gg, head + tail))
             ok = self.checker.check(
                 [Candidate(node.T, node_shape, segs) for _, segs in motions],
@@ -1166,7 +1210,7 @@ class _Run:
                 timed_out = best is None
                 break
             # Children: carry arcs and regrasps (validated when popped).
-            kids: list[tuple[FloatArray, int, tuple[Segment, ...], Any, float]] = []
+            kids: list[_Kid] = []
             T_carry = se2.compose(node.T, carry_moves)
             T_half = se2.compose(node.T, half_moves) if self.level.rich else None
             for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
@@ -1196,18 +1240,37 @@ class _Run:
                 if abs(off1) <= _NULL_REACH + 1e-12:
                     T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
                     kids.append((T1, node.k, one, None, off1))
-            kids = [kd for kd in kids if self.key(kd[0], kd[1], kd[4]) not in closed]
-            if not kids:
+            keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
+            fresh = [i for i, kk in enumerate(keys) if kk not in closed]
+            if not fresh:
                 continue
-            H, orders = self.heuristic(np.stack([kd[0] for kd in kids]), [kd[1] for kd in kids])
-            for (T1, k1, segs, alt, off1), h, od in zip(kids, H, orders, strict=True):
+            kids = [kids[i] for i in fresh]
+            # The half-length carries' heuristics in the same batch (used where the full-length
+            # carry turns out invalid, one by one they cost as much as the batch).
+            with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
+            alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
+            H, orders = self.heuristic(
+                np.stack([kd[0] for kd in kids] + alt_T),
+                [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
+            )
+            n_kids = len(kids)
+            alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
+            last = node.segs[-1:]
+            for j, (T1, k1, segs, alt, off1) in enumerate(kids):
+                h = H[j]
                 if off1 != 0.0:
-                    h = min(h, self.at_goal_shape(T1, self.shape(k1, off1)))
+                    h = min(h, self.at_goal_shape(T1, k1, off1))
                 if not np.isfinite(h):
                     continue
-                step_cost = self.step_cost(node.segs[-1:], segs)
-                child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt, off1)
-                heapq.heappush(open_, (child.g + float(h), next(counter), child, od))
+                alt_h = None
+                if alt is not None:
+                    m = alt_of[j]
+                    alt_h = (alt[0], alt[1], float(H[m]), orders[m])
+                step_cost = self.step_cost(last, segs)
+                child = _Node(
+                    T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
+                )
+                heapq.heappush(open_, (child.g + float(h), next(counter), child, orders[j]))
             exp_time = max(exp_time, now() - t_exp)
         stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
         if best is not None:
@@ -1342,14 +1405,6 @@ def _carry_end(robot: Any, T: FloatArray, segs: Sequence[Segment]) -> tuple[floa
         cs, sn = math.cos(th), math.sin(th)
         x, y, th = x + cs * dx - sn * dy, y + sn * dx + cs * dy, th + om
     return x, y, th
-
-
-def _kind_length(seg: Any) -> tuple[str, float]:
-    """(kind, signed length [m]) of a Reeds-Shepp segment (an object or a pair)."""
-    if hasattr(seg, "kind"):
-        return str(seg.kind), float(seg.length)
-    kind, length = seg
-    return str(kind), float(length)
 
 
 def _is_hand_slide(seg: Segment, feet_too: bool = False) -> bool:
