@@ -384,6 +384,8 @@ class Console:
         self.plan_version = 0
         self.plan_started: float | None = None
         self.plan_budget = 0.0
+        #: The budget report of the last plan Stop cancelled (ended_by "cancelled"), or None.
+        self.plan_cancelled: Any = None
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
         self.estimate_doc: dict[str, Any] | None = None  # its estimate (closed loop)
@@ -522,6 +524,9 @@ class Console:
                 "planner": self.planner_name(),
                 "time_budget": self.time_budget(),
                 "progress": progress,
+                "plan_cancelled": (
+                    None if self.plan_cancelled is None else self.plan_cancelled.to_dict()
+                ),
                 "tube_m": self.executor_options().tube_position_m,
                 "plan_version": self.plan_version,
                 "has_plan": self.plan_doc is not None,
@@ -693,6 +698,7 @@ class Console:
             self.message = ""
             self.plan_started = time.monotonic()
             self.plan_budget = self.time_budget()
+            self.plan_cancelled = None
             self.goal_error = None
             self.stop_info = None
             self._bump()
@@ -726,9 +732,13 @@ class Console:
         return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
 
     def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
+        from mobipulator.planning.budget import PlanningCancelled, cancellable
+
         _lower_priority()
         try:
-            result = self._plan_once(sc, name, budget)
+            # Stop sets the event: the planner ends at its next budget check.
+            with cancellable(self.stop_event):
+                result = self._plan_once(sc, name, budget)
             doc = None
             if result.plan.segments:
                 doc = plan_view(
@@ -740,6 +750,13 @@ class Console:
                 )
             if doc is not None:
                 doc["planner"] = name
+        except PlanningCancelled as exc:
+            with self.lock:
+                self.status = ConsoleStatus.STOPPED
+                self.message = f"planning stopped: {exc}; no plan, nothing runs"
+                self.plan_cancelled = exc.report
+                self.note("plan", self.message)
+            return
         except Exception as exc:  # a planner failure is a banner, never a dead console
             with self.lock:
                 self.status = ConsoleStatus.FAILED

@@ -21,19 +21,27 @@ is no longer machine-independent, and says so).
 
 A wall-clock budget counts the work units too (``BudgetReport.work_used``), which tells how
 large a work budget matches a time budget on this machine.
+
+**Cancellation.** A plan started inside :func:`cancellable` (``with cancellable(event):``)
+ends at its next budget check once ``event`` is set: that read of the clock raises
+:class:`PlanningCancelled` (its ``report`` says ``ended_by`` CANCELLED, with the work units and
+wall seconds used), out of the planner's ``plan``. A budget check is one work unit, so the
+bound is the longest stretch of planner code between two reads of the clock (a node's
+expansion), not the budget. The console's Stop cancels a plan this way.
 """
 
 from __future__ import annotations
 
 import contextlib
 import enum
+import threading
 import time
 from collections.abc import Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass
 from typing import Any
 
-from mobipulator.errors import InvalidValueError, is_finite_number
+from mobipulator.errors import InvalidValueError, MobipulatorError, is_finite_number
 
 #: Virtual seconds per work unit: a work budget of N units is planned as N * SECONDS_PER_UNIT
 #: seconds of the planner's clock (about the seconds an idle 2020s laptop core needs for it).
@@ -58,11 +66,13 @@ class EndedBy(enum.Enum):
     WORK: the work budget ran out (the answer is machine-independent).
     WALL: the wall clock ran out: the time budget, or the safety cap of a work budget (then the
         answer depends on the machine's speed and load).
+    CANCELLED: the plan was cancelled (:func:`cancellable`): no plan, :class:`PlanningCancelled`.
     """
 
     FINISHED = "finished"
     WORK = "work"
     WALL = "wall"
+    CANCELLED = "cancelled"
 
 
 @dataclass(frozen=True)
@@ -110,18 +120,42 @@ def check_work_budget(work_budget: Any) -> int | None:
     return int(work_budget)
 
 
+class PlanningCancelled(MobipulatorError):
+    """A plan was cancelled (:func:`cancellable`) and ended at its budget check.
+
+    Attributes:
+        report: the budget used until then (``ended_by`` CANCELLED).
+        checks: the number of the budget check that ended it (every read of the clock, also
+            those :func:`uncounted` does not count as work).
+    """
+
+    def __init__(self, report: BudgetReport, checks: int) -> None:
+        self.report = report
+        self.checks = checks
+        super().__init__(
+            f"planning cancelled at its budget check {checks} (after {report.wall_s:.2f} s, "
+            f"{report.work_used} work units)"
+        )
+
+
 class Clock:
     """The clock of one planning run: wall seconds (``work_units`` None) or counted work.
 
     Args:
         wall_s: [s] the time budget (TIME) or the wall-clock safety cap (WORK), > 0.
         work_units: the work budget, or None for a wall-clock budget.
+        cancel: when set, the next :meth:`now` raises :class:`PlanningCancelled`; default: the
+            event of the enclosing :func:`cancellable`, if any.
     """
 
-    def __init__(self, wall_s: float, work_units: int | None = None) -> None:
+    def __init__(
+        self, wall_s: float, work_units: int | None = None, cancel: threading.Event | None = None
+    ) -> None:
         self.wall_s = float(wall_s)
         self.work_units = work_units
+        self.cancel = cancel if cancel is not None else _CANCEL.get()
         self.count = 0
+        self.checks = 0  # every read, counted or not (the cancellation's unit)
         self.capped = False
         self._frozen = 0
         self._wall_t0 = time.perf_counter()
@@ -139,7 +173,11 @@ class Clock:
         return self.work_units * SECONDS_PER_UNIT
 
     def now(self) -> float:
-        """[s] this clock's time (one work unit counted)."""
+        """[s] this clock's time (one work unit counted); :class:`PlanningCancelled` once the
+        clock's cancel event is set."""
+        self.checks += 1
+        if self.cancel is not None and self.cancel.is_set():
+            raise PlanningCancelled(self._report(EndedBy.CANCELLED), self.checks)
         if self.work_units is None:
             self.count += 1
             return time.perf_counter()
@@ -179,6 +217,10 @@ class Clock:
             limit = float(self.work_units)
         return BudgetReport(self.kind, limit, self.wall_s, self.count, wall, ended)
 
+    def _report(self, ended: EndedBy) -> BudgetReport:
+        limit = self.wall_s if self.work_units is None else float(self.work_units)
+        return BudgetReport(self.kind, limit, self.wall_s, self.count, self.wall_elapsed(), ended)
+
     @contextlib.contextmanager
     def active(self) -> Iterator[Clock]:
         """Make this the clock :func:`now` reads (in this thread / context) while inside."""
@@ -190,6 +232,20 @@ class Clock:
 
 
 _ACTIVE: ContextVar[Clock | None] = ContextVar("mobipulator_planning_clock", default=None)
+_CANCEL: ContextVar[threading.Event | None] = ContextVar(
+    "mobipulator_planning_cancel", default=None
+)
+
+
+@contextlib.contextmanager
+def cancellable(event: threading.Event) -> Iterator[threading.Event]:
+    """Plans started inside (in this thread / context) end at their next budget check once
+    ``event`` is set, raising :class:`PlanningCancelled` (see the module docstring)."""
+    token = _CANCEL.set(event)
+    try:
+        yield event
+    finally:
+        _CANCEL.reset(token)
 
 
 def now() -> float:
@@ -239,7 +295,9 @@ __all__ = [
     "BudgetReport",
     "Clock",
     "EndedBy",
+    "PlanningCancelled",
     "active_clock",
+    "cancellable",
     "check_work_budget",
     "counts_work",
     "describe_budget",
