@@ -118,6 +118,18 @@ class ConsoleServer:
         except json.JSONDecodeError:
             return code, text, hdrs
 
+    def get_bytes(self, path: str) -> tuple[int, bytes, dict[str, str]]:
+        """(HTTP status, body, headers) of a GET whose body is not text (an image)."""
+        h = {"X-Console-Client": "test-script"}
+        if self.token:
+            h["Authorization"] = f"Bearer {self.token}"
+        req = urllib.request.Request(self.base.rstrip("/") + path, headers=h)
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return r.status, r.read(), {k.lower(): v for k, v in r.headers.items()}
+        except urllib.error.HTTPError as exc:
+            return exc.code, exc.read(), {k.lower(): v for k, v in exc.headers.items()}
+
     def status(self, client: str = "test-script") -> dict[str, Any] | None:
         try:
             code, doc, _ = self.request("GET", "/api/status", client=client)

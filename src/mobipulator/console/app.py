@@ -420,6 +420,24 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             },
         )
 
+    async def camera(request: Request, client: str) -> Response:
+        doc = await run_in_threadpool(console.camera.summary)
+        if doc is None:
+            return _error(404, "no camera frame yet (a closed-loop run with a camera of images)")
+        return _ok(doc)
+
+    async def camera_frame(request: Request, client: str) -> Response:
+        desk = console.desk_size()
+        got = None if desk is None else await run_in_threadpool(console.camera.jpeg, desk)
+        if got is None:
+            return _error(404, "no camera frame placed on the desk yet")
+        n, t, data = got
+        return Response(
+            data,
+            media_type="image/jpeg",
+            headers={**SECURITY_HEADERS, "x-camera-frame": str(n), "x-camera-time": repr(t)},
+        )
+
     async def live(ws: WebSocket) -> None:
         origin = ws.headers.get("origin")
         host = ws.headers.get("host", "")
@@ -462,6 +480,8 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
         Route("/api/run/log.mcap", route(run_log_mcap), methods=["GET"]),
         Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
+        Route("/api/camera", route(camera), methods=["GET"]),
+        Route("/api/camera/frame.jpg", route(camera_frame), methods=["GET"]),
         WebSocketRoute("/api/live", live),
     ]
 

@@ -133,6 +133,13 @@ class RobotWorld:
         self._lock = threading.Lock()
         self.last_error = ""
 
+    def attach_camera(self, hook: Callable[[Any], None]) -> None:
+        """Hand every tracked frame of the camera (its feed's ``on_tracked``: image, camera
+        pose, latency), between runs too, to ``hook``; a feed without images (the virtual
+        world's poses) has nothing to hand."""
+        if hasattr(self.sensor, "on_tracked"):
+            self.sensor.on_tracked = hook
+
     def run(
         self, console: Console, scenario: Scenario, plan: Any, log: RunLog | None = None
     ) -> RobotRunOutcome:

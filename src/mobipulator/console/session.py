@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.console.camera_view import CameraView
 from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
 from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap, wheel_surfaces
 from mobipulator.control.sensor import Measurement
@@ -405,6 +406,11 @@ class Console:
         self.live_version = 0
         #: Called (from any thread) after the live state changed: the sockets' wake-ups.
         self.watchers: set[Callable[[], None]] = set()
+        #: The camera's latest frame (a closed-loop camera that renders or reads images: the
+        #: robot's, or the simulated ``render`` camera).
+        self.camera = CameraView(changed=self._camera_changed)
+        if self.config.robot is not None:
+            self.config.robot.attach_camera(self.camera.offer)
         self._reset_live()
 
     # -- reading ----------------------------------------------------------------------------
@@ -460,6 +466,19 @@ class Console:
             self.live_version += 1
         self.wake()
 
+    def _camera_changed(self) -> None:
+        with self.lock:
+            self.live_version += 1
+        self.wake()
+
+    def desk_size(self) -> tuple[float, float] | None:
+        """[m] the desk of the scenario (or of the table the reader refused), or None."""
+        sc = self.scenario
+        if sc is not None:
+            return (float(sc.world.desk_size[0]), float(sc.world.desk_size[1]))
+        scene = _scene_from_data(self.data)
+        return None if scene is None else (float(scene["desk"][0]), float(scene["desk"][1]))
+
     def wake(self) -> None:
         """Tell the sockets that the status or the live state changed (from any thread)."""
         with self.lock:
@@ -469,6 +488,7 @@ class Console:
 
     def live_dict(self) -> dict[str, Any]:
         """The live state message (``type`` "state")."""
+        camera = self.camera.summary()
         with self.lock:
             lv = self.live
             st = lv.state
@@ -484,6 +504,7 @@ class Console:
                 "surfaces": lv.surfaces,
                 "seen": lv.seen,
                 "estimate": lv.estimate,
+                "camera": camera,
             }
 
     def status_dict(self, client: str | None) -> dict[str, Any]:
@@ -841,6 +862,8 @@ class Console:
                     pass  # the open loop has no safe-stop path of its own: the world stood
             else:
                 camera = SENSORS.load(self.config.camera)(sc, world)
+                if hasattr(camera, "on_tracked"):  # a camera of images (render): shown
+                    camera.on_tracked = self.camera.offer
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
                 result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)

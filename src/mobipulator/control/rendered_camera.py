@@ -130,6 +130,10 @@ class RenderedCamera(SimulatedCamera):
         self.refusals: list[str] = []
         #: Called with (world time [s], the rendered image) of every frame (a log's images).
         self.on_frame: Callable[[float, Any], None] | None = None
+        #: Called with each tracked frame (a :class:`~mobipulator.perception.tracker.
+        #: TrackedFrame`: image, fitted camera pose, the ``[sensing]`` latency), as the robot's
+        #: camera feed's hook of the same name (a live view: the console's).
+        self.on_tracked: Callable[[Any], None] | None = None
 
     def set_sheet_prior(self, source: Callable[[], FloatArray | None]) -> None:
         """Where the sheet probably is, asked before each frame's outline fit (the closed
@@ -143,6 +147,11 @@ class RenderedCamera(SimulatedCamera):
         result = self.tracker.track(image, time=now)
         if result.reason:
             self.refusals.append(result.reason)
+        if self.on_tracked is not None:
+            from mobipulator.perception.tracker import TrackedFrame
+
+            frame = TrackedFrame(now, image, result, self.tracker.layout, self.config.latency_s)
+            self.on_tracked(frame)
         if result.robot is None and result.sheet is None:
             return None
         cfg = self.config

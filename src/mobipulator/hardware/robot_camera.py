@@ -6,7 +6,9 @@
 :class:`~mobipulator.hardware.robot_link.ClockedSensor`, stamped with the monotonic time the frame
 was read less the camera's own delay (taken) and the time its poses were ready (available):
 the executor fuses them at the first and sees them at the second, as with the simulated
-camera's latency. The sheet's prior for its outline's half-turn choice is the feed's
+camera's latency. Each tracked frame (image, fitted camera pose, latency) then goes to the
+feed's ``on_tracked`` hook, when one is set (the console draws it under the desk). The sheet's
+prior for its outline's half-turn choice is the feed's
 :meth:`~mobipulator.hardware.robot_link.ClockedSensor.sheet_prior` (the executor's estimate).
 
 A stream that ends or fails makes the sensor raise :class:`~mobipulator.control.executor.
@@ -23,7 +25,7 @@ import time
 from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.hardware.robot_link import ClockedSensor
 from mobipulator.perception.sources import FrameSource
-from mobipulator.perception.tracker import Tracker
+from mobipulator.perception.tracker import TrackedFrame, Tracker
 
 
 class TrackerCamera:
@@ -77,6 +79,10 @@ class TrackerCamera:
                 look = None if source is None else (source, result.sheet_symmetry or "none")
                 ready = time.monotonic()
                 self.feed.push(taken, ready, result.robot, result.sheet, result.reason, look)
+                hook = self.feed.on_tracked
+                if hook is not None:  # after the poses: a view never delays the loop's poses
+                    layout = self.tracker.layout
+                    hook(TrackedFrame(taken, frame.image, result, layout, ready - taken))
         except Exception as exc:  # the device went away, a frame of the wrong size, ...
             if not self._stop.is_set():
                 self.feed.fail(f"the camera {self.name} failed: {exc}")

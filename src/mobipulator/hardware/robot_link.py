@@ -513,6 +513,10 @@ class ClockedSensor:
         #: Called by the camera's thread with (monotonic time taken [s], image) of every frame
         #: (a log's images, ``--log-images``).
         self.on_image: Callable[[float, Any], None] | None = None
+        #: Called by the camera's thread with each tracked frame (a
+        #: :class:`~mobipulator.perception.tracker.TrackedFrame`: image, camera pose, latency)
+        #: after its poses were pushed (a live view of the camera: the console's).
+        self.on_tracked: Callable[[Any], None] | None = None
         self.frames = 0
         self.last_reason: str | None = None
         self.sheet_look: tuple[str, str] | None = None

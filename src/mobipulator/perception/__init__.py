@@ -12,7 +12,8 @@ this package never imports them; the first function that needs one does, and rai
 - :mod:`.poses`: camera pose, focal estimate, ray-plane intersection, planar least squares.
 - :mod:`.tracker`: an image to a :class:`TrackResult`.
 - :mod:`.sheet_outline`: the sheet's rectangle fitted to its edges (no tags on it).
-- :mod:`.render`: the synthetic camera.
+- :mod:`.render`: the synthetic camera; :mod:`.desk_view`: a frame rectified onto the
+  desk.
 - :mod:`.calibrate`: intrinsics from ChArUco photos; :mod:`.markers`: printable tags;
   :mod:`.overlay`: what the tracker found drawn on the frame; :mod:`.sources`: image, video or
   device frames; :mod:`.io`: image files; :mod:`._cv`: OpenCV imported on first use.

@@ -123,6 +123,30 @@ class TrackResult:
         return out
 
 
+@dataclass(frozen=True)
+class TrackedFrame:
+    """One camera frame and what the tracker made of it: what a live view of the camera needs
+    (the console draws it under the desk, :mod:`mobipulator.perception.desk_view`). The cameras
+    of the closed loop hand one to their ``on_tracked`` hook after each frame.
+
+    Attributes:
+        time: [s] when the frame was taken, on the camera's clock (monotonic seconds on the
+            robot, world seconds in simulation).
+        image: the frame as tracked (grey or BGR); not copied: the hook must not change it.
+        result: the tracker's result (its ``camera_pose`` and ``intrinsics`` place the frame
+            on the desk).
+        layout: the tracker's layout (the robot tag's height, the sheet's size).
+        latency_s: [s] from the exposure to the moment the poses were available (measured on
+            the robot; the ``[sensing]`` latency in simulation).
+    """
+
+    time: float
+    image: Any
+    result: TrackResult
+    layout: Layout
+    latency_s: float
+
+
 def _pose_list(T: FloatArray | None) -> list[float] | None:
     if T is None:
         return None

@@ -23,7 +23,7 @@
     status: null, live: null, plan: null, planVersion: -1, runVersion: -1,
     drag: null, checkBusy: false, checkNext: null, dragValid: null,
     history: [], estPath: [], selected: -1, tool: null, polyDraft: [], scrubT: null, playing: false,
-    drawPending: false,
+    drawPending: false, cameraWanted: null, cameraLoading: false, cameraUrl: null,
   };
   // Measurements for the benchmark (benchmarks/console.py reads them).
   const M = { updates: 0, latencies: [], frames: [], lastFrame: null, pings: [] };
@@ -169,7 +169,62 @@
     $("live-text").textContent = "t " + lv.t_world.toFixed(2) + " s  wheels [" + w + "] rad/s" +
       (lv.slip ? "  slip max " + (1000 * Math.max(...lv.slip)).toFixed(1) + " mm/s" : "");
     if (lv.estimate && ["running", "stopping"].includes(st.status)) drawLiveEstimate(lv);
+    drawCamera(lv.camera);
     drawCharts();
+  }
+
+  // The camera's latest frame, rectified onto the desk by the server (GET /api/camera/frame.jpg
+  // covers the desk rectangle exactly, its top row along the desk's far edge), under the
+  // drawing; the tags the tracker found and the sheet's edge points over it (desk metres).
+  function drawCamera(cam) {
+    const img = $("camera-frame"), g = $("camera-layer"), st = S.status, svg = $("desk");
+    if (!cam || !st || !st.scene) {
+      img.setAttribute("hidden", ""); svg.classList.remove("has-camera");
+      while (g.firstChild) g.removeChild(g.firstChild);
+      $("camera-info").textContent = "";
+      return;
+    }
+    const D = st.scene.desk[1];
+    img.setAttribute("x", 0); img.setAttribute("y", 0);
+    img.setAttribute("width", st.scene.desk[0]); img.setAttribute("height", D);
+    img.setAttribute("transform", "matrix(1 0 0 -1 0 " + D + ")"); // image rows run down: y = D first
+    if (cam.placed && cam.frame !== S.cameraWanted) fetchCameraFrame(cam.frame);
+    if (g.getAttribute("data-frame") !== String(cam.frame)) {
+      while (g.firstChild) g.removeChild(g.firstChild);
+      g.setAttribute("data-frame", cam.frame);
+      cam.tags.forEach((t) => el("polygon", { class: "cam-tag " + t.role, points: pts(t.corners),
+        "data-tag": t.id }, g));
+      cam.outline.forEach((p) => el("circle", { class: "cam-edge", cx: p[0], cy: p[1], r: 0.0012 }, g));
+    }
+    $("camera-info").textContent = "camera: " + (cam.fps ? cam.fps.toFixed(1) + " fps" : "-- fps") +
+      (cam.latency_s != null ? ", latency " + (1000 * cam.latency_s).toFixed(0) + " ms" : "") +
+      ", frame " + cam.frame + (cam.reason ? "; " + cam.reason : "");
+  }
+
+  // One request at a time; the frame asked for last wins (frames are throttled by the server).
+  async function fetchCameraFrame(n) {
+    S.cameraWanted = n;
+    if (S.cameraLoading) return;
+    S.cameraLoading = true;
+    try {
+      while (true) {
+        const want = S.cameraWanted;
+        const headers = token ? { Authorization: "Bearer " + token } : {};
+        const r = await fetch("/api/camera/frame.jpg?frame=" + want + "&client=" + encodeURIComponent(client), { headers });
+        if (r.ok) {
+          const url = URL.createObjectURL(await r.blob());
+          const img = $("camera-frame"), old = S.cameraUrl;
+          img.setAttribute("href", url);
+          img.setAttribute("data-frame", r.headers.get("X-Camera-Frame"));
+          img.removeAttribute("hidden");
+          $("desk").classList.add("has-camera");
+          S.cameraUrl = url;
+          if (old) URL.revokeObjectURL(old);
+        }
+        if (S.cameraWanted === want) break;
+      }
+    } catch (e) { /* the next frame tries again */ }
+    S.cameraLoading = false;
   }
 
   // The executor's estimate: its sheet path and the 2-sigma ellipse of the sheet's position;
