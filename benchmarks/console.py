@@ -14,7 +14,8 @@ update it draws and the WebSocket's round trip). It measures
   core), against the same server with no page open.
 
 Run: ``nice -n 10 .venv/bin/python benchmarks/console.py`` (about 30 s; ``--screenshots
-docs/images`` also takes the pictures of docs/console.md); a test runs it at a tiny size.
+docs/images`` also takes the pictures of docs/console.md, and ``--camera-shot`` the camera's,
+with the rendered camera); a test runs it at a tiny size.
 """
 
 from __future__ import annotations
@@ -99,6 +100,35 @@ def metrics(page) -> dict:
         ".slice(), frames: window.__consoleMetrics.frames.slice(), pings: "
         "window.__consoleMetrics.pings.slice()})"
     )
+
+
+def camera_shot(args: argparse.Namespace, browser=None) -> None:
+    """The picture of the camera's frame under the drawing (docs/console.md): a console with
+    the rendered camera (``--camera render``), a run's fourth frame shown."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mobipulator.cli", "console", "default", "--http-port", "0",
+         "--camera", "render", "--speed", "2"],
+        stdout=subprocess.PIPE, text=True, env=env,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    base = proc.stdout.readline().split(" ", 1)[1].strip()
+    try:
+        with _browser(browser) as b:
+            page = b.new_page(viewport={"width": 1200, "height": 800})
+            page.goto(base)
+            page.wait_for_selector("[data-testid=run-status]:text-is('idle')")
+            page.click("[data-testid=go-button]")
+            frame = "+document.querySelector('#camera-frame').getAttribute('data-frame')"
+            end = time.monotonic() + 60
+            while page.evaluate(frame) < 4 and time.monotonic() < end:
+                page.wait_for_timeout(50)
+            page.wait_for_timeout(100)  # (the frame's blob decoded and painted)
+            shoot(page, args, "console-camera.png")
+            page.close()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(30)
 
 
 def measure(args: argparse.Namespace, browser=None) -> list[tuple[str, str, str, str]]:
@@ -218,8 +248,16 @@ def main(argv: list[str] | None = None, browser=None) -> int:
         metavar="DIR",
         help="also save screenshots of the page there (docs/images for docs/console.md)",
     )
+    parser.add_argument(
+        "--camera-shot",
+        action="store_true",
+        help="with --screenshots, also the camera's frame under the drawing (a second console "
+        "with the rendered camera: about 10 s more)",
+    )
     args = parser.parse_args(argv)
     rows = measure(args, browser)
+    if args.screenshots is not None and args.camera_shot:
+        camera_shot(args, browser)
     print(f"load average at the end: {os.getloadavg()[0]:.1f} ({os.cpu_count()} cores)")
     print("| what | measured | target | peer in the same run |")
     print("|---|---|---|---|")

@@ -170,6 +170,9 @@ def test_the_frame_is_drawn_under_the_desk_and_is_where_the_desk_is(rendered, br
                 img: box(img), desk: box(desk),
                 href: img.getAttribute('href'),
                 tags: q('#camera-layer').querySelectorAll('polygon.cam-tag').length,
+                // outlines only: the frame's tags stay visible under them
+                fills: [...document.querySelectorAll('polygon.cam-tag')]
+                  .map((e) => getComputedStyle(e).fill),
                 info: q('[data-testid=camera-info]').textContent,
               };
             }"""
@@ -186,7 +189,7 @@ def test_the_frame_is_drawn_under_the_desk_and_is_where_the_desk_is(rendered, br
     assert layout["href"].startswith("blob:")
     # The image covers the desk rectangle exactly on the screen.
     np.testing.assert_allclose(layout["img"], layout["desk"], atol=1.0)
-    assert layout["tags"] >= 6
+    assert layout["tags"] >= 6 and set(layout["fills"]) == {"none"}
     # The frame rate on the world's clock ([sensing] 10 Hz, frames at the first control step
     # at or after each 0.1 s: a few frames' mean is near it) and the [sensing] latency, 80 ms.
     info = re.fullmatch(r"camera: ([0-9.]+) fps, latency 80 ms, frame (\d+)", layout["info"])

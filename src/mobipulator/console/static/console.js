@@ -192,7 +192,7 @@
     if (g.getAttribute("data-frame") !== String(cam.frame)) {
       while (g.firstChild) g.removeChild(g.firstChild);
       g.setAttribute("data-frame", cam.frame);
-      cam.tags.forEach((t) => el("polygon", { class: "cam-tag " + t.role, points: pts(t.corners),
+      cam.tags.forEach((t) => el("polygon", { class: "cam-tag role-" + t.role, points: pts(t.corners),
         "data-tag": t.id }, g));
       cam.outline.forEach((p) => el("circle", { class: "cam-edge", cx: p[0], cy: p[1], r: 0.0012 }, g));
     }
