@@ -67,12 +67,23 @@ def test_tracked_poses_arrive_timed_and_the_streams_end_stops_the_run(error) -> 
     images = [SyntheticCamera(layout, camera).render(state, rng) for _ in range(2)]
     source = RenderedStream(images, error)
     feed = ClockedSensor(0.0005, 0.005)
+    tracked: list = []  # what a live view gets (the console's: the frame under the drawing)
+    feed.on_tracked = lambda f: tracked.append((f, time.monotonic()))
     before = time.monotonic()
     delay = 0.05  # the camera's own exposure-to-frame delay
     cam = TrackerCamera(source, Tracker(layout), feed, "/dev/video7", delay).start()
     wait_for(feed)
     frames = feed.take_raw()
     assert len(frames) == 2
+    assert [f.time for f, _ in tracked] == [taken for taken, _, _ in frames]
+    for k, (f, seen) in enumerate(tracked):
+        assert f.image is images[k] and f.layout is layout
+        # the fitted camera pose and the intrinsics place the frame on the desk
+        assert f.result.camera_pose is not None and f.result.intrinsics is not None
+        centre = f.result.camera_pose.center_desk
+        assert np.linalg.norm(centre - camera.pose.center_desk) < 0.01
+        # from the exposure (read less the delay) to the poses: at least the delay
+        assert delay <= f.latency_s <= seen - f.time
     assert feed.sheet_look == ("tags", "none")  # the sheet's own tags: its heading is known
     for taken, robot, sheet in frames:
         assert before - delay <= taken <= time.monotonic() - delay
