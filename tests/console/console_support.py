@@ -92,14 +92,14 @@ class ConsoleServer:
         path: str,
         body: Any = None,
         *,
-        client: str = "test-script",
+        client: str | None = "test-script",
         raw: bytes | None = None,
         token: str | None = "default",
         headers: dict[str, str] | None = None,
     ) -> tuple[int, Any, dict[str, str]]:
         """(HTTP status, JSON or text, headers) of one request."""
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        h = {"X-Console-Client": client, **(headers or {})}
+        h = {**({} if client is None else {"X-Console-Client": client}), **(headers or {})}
         tok = self.token if token == "default" else token
         if tok:
             h["Authorization"] = f"Bearer {tok}"

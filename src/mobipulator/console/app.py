@@ -237,6 +237,15 @@ async def _body(request: Request) -> bytes:
     return b"".join(chunks)
 
 
+async def _no_fields(request: Request, command: str, note: str = "") -> None:
+    """The body of a command that takes no fields: empty, or the JSON object ``{}``."""
+    body = await _body(request)
+    if body.strip():
+        doc = parse_json_body(body)
+        if doc != {}:
+            raise BadRequest("(body)", doc, f"no body or {{}} ({command} takes no fields{note})")
+
+
 def _package_file(name: str) -> bytes:
     return resources.files("mobipulator.console").joinpath("static", name).read_bytes()
 
@@ -306,16 +315,17 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         return _ok(doc)
 
     async def post_plan(request: Request, client: str) -> Response:
-        await _body(request)
+        await _no_fields(request, "POST /api/plan", ": --planner and --time-budget choose")
         console.start_plan(client)
         return _ok(console.status_dict(client), 202)
 
     async def go(request: Request, client: str) -> Response:
-        await _body(request)
+        await _no_fields(request, "POST /api/go")
         console.start_run(client)
         return _ok(console.status_dict(client), 202)
 
     async def stop(request: Request, client: str) -> Response:
+        # Whatever the body says (a safety stop is never refused for its form).
         await run_in_threadpool(console.stop, client)
         return _ok(console.status_dict(client))
 
@@ -490,7 +500,23 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         yield
         await run_in_threadpool(console.shutdown)
 
-    app = Starlette(routes=routes, lifespan=lifespan)
+    methods: dict[str, list[str]] = {}
+    for r in routes:
+        if isinstance(r, Route):
+            methods.setdefault(r.path, []).extend(sorted((r.methods or set()) - {"HEAD"}))
+
+    async def not_found(request: Request, exc: Exception) -> Response:
+        # One line naming the request and what is accepted (not Starlette's bare "Not Found").
+        path = request.url.path
+        if path in methods:
+            allowed = ", ".join(sorted(set(methods[path])))
+            what = f"{request.method} {path}"
+            return _error(405, f"{what}: expected one of the methods {allowed} (docs/console.md)")
+        api = ", ".join(sorted(p for p in methods if p.startswith("/api/")))
+        return _error(404, f"{request.method} {path}: no such route; the API: {api}, WS /api/live")
+
+    handlers = {404: not_found, 405: not_found}
+    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers=handlers)
     return TokenGate(app, token)
 
 
