@@ -9,6 +9,7 @@ import tomllib
 
 import pytest
 from console_support import SMALL_SCENARIO, InProcessServer
+from websockets.sync.client import connect
 
 GOAL = [0.315, 0.21, 0.1]
 BIG = b'{"name": "' + b"x" * 2_000_000 + b'"}'
@@ -142,3 +143,32 @@ def test_stop_before_go_go_twice_and_a_goal_off_the_desk(console_server) -> None
     assert got == 409 and doc["error"] == "cannot edit the scenario while running"
     server.ok("POST", "/api/stop", {})
     assert server.wait_status("stopped", "done", "failed", timeout_s=60)["run_version"] == 1
+
+
+#: Careless live-socket messages: (what is sent, the start of the error, what it must hold).
+WS_CASES = [
+    ('{"type": "stop"', "the message = \"Expecting ',' delimiter\"", "valid JSON (line 1"),
+    ('{"type": "ping", "t": NaN}', "the message = 'NaN'", "no NaN or Infinity"),
+    ('{"type": "go"}', "type = {'type': 'go'}", 'a {"type": "ping"} or {"type": "stop"}'),
+    ('["stop"]', "type = ['stop']", "(commands go to the HTTP API)"),
+    (b"\x00\x01stop", "the message = '6 bytes, binary'", "a text message of JSON"),
+]
+
+
+def test_careless_socket_messages_get_an_error_and_the_socket_stays(console_server) -> None:
+    server = console_server
+    before = server.status()
+    url = f"ws://127.0.0.1:{server.port}/api/live?client=careless"
+    with connect(url, open_timeout=10) as ws:
+        for sent, start, holds in WS_CASES:
+            ws.send(sent)
+            while (doc := json.loads(ws.recv(timeout=10)))["type"] != "error":
+                pass  # (status and state messages)
+            line = doc["error"]
+            assert "\n" not in line and line.startswith(start) and holds in line, (sent, line)
+        ws.send('{"type": "ping", "t": 7}')  # still open, still answering
+        while (doc := json.loads(ws.recv(timeout=10)))["type"] != "pong":
+            pass
+        assert doc["t"] == 7
+    after = server.status()
+    assert (after["status"], after["run_version"]) == (before["status"], before["run_version"])

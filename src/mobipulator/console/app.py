@@ -570,9 +570,12 @@ async def _receive(ws: WebSocket, console: Console, client: str) -> None:
     count = 0
     while True:
         try:
-            text = await ws.receive_text()
-        except (WebSocketDisconnect, RuntimeError, KeyError):
+            message = await ws.receive()
+        except (WebSocketDisconnect, RuntimeError):
             return
+        if message["type"] == "websocket.disconnect":
+            return
+        text = message.get("text")
         now = time.monotonic()
         if now - window_start >= 1.0:
             window_start, count = now, 0
@@ -584,6 +587,9 @@ async def _receive(ws: WebSocket, console: Console, client: str) -> None:
             await ws.close(code=1008, reason="flood")
             return
         try:
+            if text is None:  # a binary frame: told, not dropped (the page would stop its run)
+                size = len(message.get("bytes") or b"")
+                raise BadRequest("the message", f"{size} bytes, binary", "a text message of JSON")
             doc = parse_json_body(text.encode("utf-8"), "the message")
             kind = doc.get("type") if isinstance(doc, dict) else None
             if kind == "stop":
