@@ -222,3 +222,38 @@ def test_the_frame_is_drawn_under_the_desk_and_is_where_the_desk_is(rendered, br
     # At most 5 frames a wall second were kept, of the camera's 10 a world second.
     view = server.console.camera
     assert view.offered >= view.frame_id
+
+
+def test_on_the_robot_the_cameras_feed_hands_its_frames_to_the_console(scenario_file) -> None:
+    """The robot's camera thread (TrackerCamera) calls its feed's ``on_tracked``
+    (tests/hardware/test_robot_camera.py); the console hooks its view there, between runs
+    too: a tracked frame given to the feed is the console's latest, served on the desk."""
+    from mobipulator.console.robot import RobotWorld
+    from mobipulator.console.session import Console, ConsoleConfig
+    from mobipulator.control.rendered_camera import scenario_camera, scenario_layout
+    from mobipulator.hardware.robot_link import ClockedSensor
+    from mobipulator.perception.render import SyntheticCamera
+    from mobipulator.perception.tracker import Tracker
+    from mobipulator.state import State
+
+    data = tomllib.loads(scenario_file.read_text())
+    feed = ClockedSensor(0.0005, 0.005)
+    world = RobotWorld(None, None, feed, port="/dev/ttyACM9")  # type: ignore[arg-type]
+    console = Console(data, str(scenario_file), ConsoleConfig(robot=world))
+    assert feed.on_tracked == console.camera.offer
+    sc = console.scenario
+    camera = scenario_camera(sc, size=(640, 480))
+    layout = scenario_layout(sc).with_camera(camera.intrinsics)
+    state = State(np.asarray(sc.robot_start, float), sc.shape_start)
+    image = SyntheticCamera(layout, camera).render(state, np.random.default_rng(1))
+    result = Tracker(layout).track(image, 12.5)
+    assert feed.on_tracked is not None
+    feed.on_tracked(TrackedFrame(12.5, image, result, layout, 0.045))
+    doc = console.live_dict()["camera"]
+    assert doc["frame"] == 1 and doc["time"] == 12.5 and doc["latency_s"] == 0.045
+    desk = {d["id"]: np.array(d["corners"]) for d in doc["tags"] if d["role"] == "desk"}
+    assert set(desk) == {t.id for t in layout.desk}
+    for tag in layout.desk:
+        np.testing.assert_allclose(desk[tag.id], tag.corners_host(), atol=0.003)
+    got = console.camera.jpeg(console.desk_size())
+    assert got is not None and got[:2] == (1, 12.5) and got[2][:2] == b"\xff\xd8"  # a JPEG
