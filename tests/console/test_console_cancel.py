@@ -90,3 +90,43 @@ def test_stop_while_planning_ends_the_plan_and_starts_no_run() -> None:
     assert status["plan_cancelled"]["work_used"] > 0
     assert status["has_plan"] is False and console.planning is None
     assert status["run_version"] == 0 and console.result is None
+
+
+def test_stop_while_the_executor_plans_ends_the_run_at_once() -> None:
+    """Go without Plan: the executor plans first (10 s worth of work on a task whose search
+    uses all of it); Stop then ends that plan at its next budget check and the run stops, the
+    world where it stood."""
+    import math
+
+    from mobipulator.console.session import Console, ConsoleConfig, ConsoleStatus
+    from mobipulator.scenario import default_scenario_text
+
+    data = tomllib.loads(default_scenario_text())
+    data["sheet"]["goal"] = [0.45, 0.30, 3.0]  # the sheet turned round (benchmarks/console.py)
+    console = Console(data, "turned.toml", ConsoleConfig(speed=math.inf))
+    assert console.validity.ok, console.validity.reason
+    console.start_run("tester")
+    end = time.monotonic() + 30
+    # Past the executor's first settle (0.4 s of world time, no pacing): it plans now.
+    while console.live.time_s < 0.4 and time.monotonic() < end:
+        time.sleep(0.01)
+    time.sleep(0.3)
+    assert console.status is ConsoleStatus.RUNNING and console.observer is not None
+    assert console.observer.plans == 0  # (no plan made yet)
+    before = console.live_dict()  # (the world does not step while the executor plans)
+    t0 = time.monotonic()
+    console.stop("tester")
+    assert console.worker is not None
+    console.worker.join(10.0)
+    took = time.monotonic() - t0
+    assert not console.worker.is_alive() and took < 5.0, took
+    status = console.status_dict("tester")
+    assert status["status"] == "stopped", status["message"]
+    assert any(
+        e["kind"] == "plan" and "planning cancelled at its budget check" in e["text"]
+        for e in status["log"]
+    )
+    assert console.result is None and console.observer.plans == 0
+    live = console.live_dict()
+    assert live["robot"] == before["robot"] and live["sheet"] == before["sheet"]
+    assert live["t_world"] == before["t_world"]

@@ -845,6 +845,7 @@ class Console:
         from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
         from mobipulator.control.result import sheet_goal_error
         from mobipulator.control.sensor import SENSORS
+        from mobipulator.planning.budget import PlanningCancelled, cancellable
         from mobipulator.sim import physics_for
 
         options = self.executor_options()
@@ -866,7 +867,15 @@ class Console:
                     camera.on_tracked = self.camera.offer
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
-                result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
+                try:
+                    # Stop while the executor plans ends its plan at the next budget check.
+                    with cancellable(self.stop_event):
+                        result = run_closed_loop(
+                            sc, world, sensor, options, plan, observer=observer
+                        )
+                except PlanningCancelled as exc:
+                    result = None  # the world stood still while the executor planned
+                    self.note("plan", f"the executor's plan: {exc}")
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
             return
@@ -886,12 +895,24 @@ class Console:
         self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
+        from mobipulator.control.result import sheet_goal_error
         from mobipulator.hardware.robot_link import RunLog
+        from mobipulator.planning.budget import PlanningCancelled, cancellable
 
         stream = io.StringIO()
         try:
-            outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
+            with cancellable(self.stop_event):  # Stop while the executor plans: no wait
+                outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
         except Exception as exc:
+            if isinstance(exc.__cause__, PlanningCancelled) and self.stop_event.is_set():
+                # The robot link confirmed its STOP on the way out (the wheels stood still).
+                self.note("plan", f"the executor's plan: {exc.__cause__}")
+                self.run_log = stream.getvalue()
+                with self.lock:
+                    state = self.live.state
+                err = [0.0, 0.0] if state is None else sheet_goal_error(state, sc.sheet_goal)
+                self._finish(sc, None, [float(err[0]), float(err[1])], None, self.live.time_s)
+                return
             self._finish_failed(f"the robot run failed: {exc}")
             return
         result = outcome.result
