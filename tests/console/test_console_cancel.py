@@ -95,7 +95,8 @@ def test_stop_while_planning_ends_the_plan_and_starts_no_run() -> None:
 def test_stop_while_the_executor_plans_ends_the_run_at_once() -> None:
     """Go without Plan: the executor plans first (10 s worth of work on a task whose search
     uses all of it); Stop then ends that plan at its next budget check and the run stops, the
-    world where it stood."""
+    world where it stood. (Later plans of a run are not cancelled: the executor's safe stop
+    keeps the run's result; tests/console/test_console_robot.py stops a run under way.)"""
     import math
 
     from mobipulator.console.session import Console, ConsoleConfig, ConsoleStatus

@@ -361,6 +361,21 @@ class _LiveObserver:
         c.wake()
 
 
+class _StopBeforeMoving:
+    """The cancel signal of a run's planning: Stop, while the executor makes its first plan
+    (Go without Plan: the world has not moved, nothing of the run is lost by ending it there).
+    Once the run has a plan, Stop takes the executor's own safe-stop path at the world's next
+    step (a replan under way finishes first), which keeps the run's result and log."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+
+    def is_set(self) -> bool:
+        c = self.console
+        observer = c.observer
+        return c.stop_event.is_set() and observer is not None and observer.plans == 0
+
+
 class Console:
     """The console's one state (module docstring).
 
@@ -868,8 +883,8 @@ class Console:
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
                 try:
-                    # Stop while the executor plans ends its plan at the next budget check.
-                    with cancellable(self.stop_event):
+                    # Stop while the executor makes its first plan: ended at its next check.
+                    with cancellable(_StopBeforeMoving(self)):
                         result = run_closed_loop(
                             sc, world, sensor, options, plan, observer=observer
                         )
@@ -901,7 +916,7 @@ class Console:
 
         stream = io.StringIO()
         try:
-            with cancellable(self.stop_event):  # Stop while the executor plans: no wait
+            with cancellable(_StopBeforeMoving(self)):  # Stop in the first plan: no wait
                 outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
         except Exception as exc:
             if isinstance(exc.__cause__, PlanningCancelled) and self.stop_event.is_set():

@@ -34,12 +34,11 @@ from __future__ import annotations
 
 import contextlib
 import enum
-import threading
 import time
 from collections.abc import Iterator
 from contextvars import ContextVar
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from mobipulator.errors import InvalidValueError, MobipulatorError, is_finite_number
 
@@ -120,6 +119,12 @@ def check_work_budget(work_budget: Any) -> int | None:
     return int(work_budget)
 
 
+class CancelSignal(Protocol):
+    """What cancels a plan: a :class:`threading.Event`, or anything with its ``is_set``."""
+
+    def is_set(self) -> bool: ...
+
+
 class PlanningCancelled(MobipulatorError):
     """A plan was cancelled (:func:`cancellable`) and ended at its budget check.
 
@@ -149,7 +154,7 @@ class Clock:
     """
 
     def __init__(
-        self, wall_s: float, work_units: int | None = None, cancel: threading.Event | None = None
+        self, wall_s: float, work_units: int | None = None, cancel: CancelSignal | None = None
     ) -> None:
         self.wall_s = float(wall_s)
         self.work_units = work_units
@@ -232,13 +237,11 @@ class Clock:
 
 
 _ACTIVE: ContextVar[Clock | None] = ContextVar("mobipulator_planning_clock", default=None)
-_CANCEL: ContextVar[threading.Event | None] = ContextVar(
-    "mobipulator_planning_cancel", default=None
-)
+_CANCEL: ContextVar[CancelSignal | None] = ContextVar("mobipulator_planning_cancel", default=None)
 
 
 @contextlib.contextmanager
-def cancellable(event: threading.Event) -> Iterator[threading.Event]:
+def cancellable(event: CancelSignal) -> Iterator[CancelSignal]:
     """Plans started inside (in this thread / context) end at their next budget check once
     ``event`` is set, raising :class:`PlanningCancelled` (see the module docstring)."""
     token = _CANCEL.set(event)
@@ -293,6 +296,7 @@ __all__ = [
     "SECONDS_PER_UNIT",
     "BudgetKind",
     "BudgetReport",
+    "CancelSignal",
     "Clock",
     "EndedBy",
     "PlanningCancelled",
