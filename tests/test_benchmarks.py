@@ -45,6 +45,7 @@ TINY = [
     ("witness.py", ["--repeats", "1"]),
     ("startup.py", ["--repeats", "1"]),
     ("identical_tables.py", ["--runs", "1", "--hogs", "0", "--mode", "ideal"]),
+    ("camera_view.py", ["--frames", "1"]),
 ]
 
 

@@ -57,7 +57,7 @@ def to_desk(uv: np.ndarray, size_px: tuple[int, int]) -> np.ndarray:
 
 @pytest.mark.parametrize("distortion", [[0, 0, 0, 0, 0], [-0.14, 0.04, 0.001, -0.001, 0.0]])
 def test_rectified_tags_are_where_the_layout_puts_them(camera_stack: None, distortion) -> None:
-    from mobipulator.perception.desk_view import DeskRaster, desk_homography, rectify_to_desk
+    from mobipulator.perception.desk_view import DeskRaster, rectify_to_desk
     from mobipulator.perception.render import RenderOptions, SyntheticCamera
 
     intr = CameraIntrinsics(
@@ -88,13 +88,24 @@ def test_rectified_tags_are_where_the_layout_puts_them(camera_stack: None, disto
         err = np.linalg.norm(to_desk(found[i], (800, 500)) - xy)
         errors[i] = err
     assert max(errors.values()) < 0.0015, errors
-    # The homography of the pose maps desk points to the undistorted pixels of the projection.
-    H = desk_homography(cam.intrinsics, cam.pose)
-    p = H @ np.array([0.3, 0.2, 1.0])
-    ideal = CameraIntrinsics(intr.size, intr.matrix, np.zeros(5))
-    assert np.allclose(
-        p[:2] / p[2], project(ideal, cam.pose.to_cam([[0.3, 0.2, 0.0]]))[0], atol=1e-9
+    # The map itself: a frame whose values are their own column (row) index, rectified, gives
+    # where each raster pixel was sampled; against every pixel centre projected exactly.
+    w, h = intr.size
+    cols = np.tile(np.arange(w, dtype=np.float32), (h, 1))
+    rows = np.tile(np.arange(h, dtype=np.float32)[:, None], (1, w))
+    got = np.stack(
+        [rectify_to_desk(c, cam.intrinsics, cam.pose, raster, -1) for c in (cols, rows)], -1
     )
+    W, D = DESK
+    x = (np.arange(800) + 0.5) * W / 800
+    y = D - (np.arange(500) + 0.5) * D / 500
+    X, Y = np.meshgrid(x, y)
+    exact = project(intr, cam.pose.to_cam(np.stack([X, Y, 0 * X], -1).reshape(-1, 3)))
+    exact = exact.reshape(500, 800, 2)
+    inside = (exact[..., 0] >= 1) & (exact[..., 0] <= w - 2) & (exact[..., 1] >= 1)
+    inside &= exact[..., 1] <= h - 2
+    assert inside.mean() > 0.5
+    assert np.abs(got - exact)[inside].max() < 0.05  # px: the nodes' interpolation
 
 
 def test_raster_refuses_bad_sizes() -> None:

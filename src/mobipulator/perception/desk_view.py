@@ -3,9 +3,10 @@
 :func:`rectify_to_desk` resamples a frame onto a raster of the desk rectangle (:class:`DeskRaster`)
 with the fitted camera pose and the intrinsics: each raster pixel's centre, a point of the plane
 z = 0, is projected into the frame with the lens distortion (:func:`mobipulator.perception.camera.
-project`, OpenCV's model) and the frame is sampled there (``cv2.remap``, bilinear). That is the
-desk -> image homography ``K [r1 r2 t]`` of the pose, with the distortion applied exactly rather
-than by undistorting the whole frame first (one resampling, not two). Points above the desk (the
+project`, OpenCV's model; exactly on a grid of nodes, bilinear between them) and the frame is
+sampled there (``cv2.remap``, bilinear). That is the desk -> image homography ``K [r1 r2 t]`` of
+the pose with the distortion applied, rather than undistorting the whole frame first (one
+resampling, not two). Points above the desk (the
 robot's plate) are drawn where their ray meets the desk, as in any top view from one camera.
 
 The raster covers the desk exactly: its pixel (column c, row r) is the square whose centre is
@@ -17,6 +18,7 @@ far edge y = D, as a map is drawn: x to the right, y up). A detector's sub-pixel
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -55,20 +57,22 @@ class DeskRaster:
         scale = max_px / max(W, D)
         return cls((W, D), max(1, round(W * scale)), max(1, round(D * scale)))
 
-    def desk_points(self) -> FloatArray:
-        """(height, width, 3) [m] the desk point (z = 0) at each pixel's centre."""
-        W, D = self.desk_size
-        x = (np.arange(self.width) + 0.5) * (W / self.width)
-        y = D - (np.arange(self.height) + 0.5) * (D / self.height)
-        X, Y = np.meshgrid(x, y)
-        return np.stack([X, Y, np.zeros_like(X)], axis=-1)
+
+#: [raster px] between two nodes of the grid on which the exact projection is computed; the
+#: map between them is bilinear (the projection is smooth: well under 0.05 px off at this step
+#: for a camera over a desk, tests/perception/test_desk_view.py).
+NODE_STEP_PX = 8
 
 
-def desk_homography(intrinsics: CameraIntrinsics, pose: CameraPose) -> FloatArray:
-    """(3, 3) the homography from desk points (x, y, 1) [m] on z = 0 to undistorted pixels."""
-    R, t = pose.R_cam_desk, pose.t_cam_desk
-    H: FloatArray = intrinsics.matrix @ np.column_stack([R[:, 0], R[:, 1], t])
-    return H
+@functools.lru_cache(maxsize=8)
+def _node_coords(width: int, height: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """(height, width) float32 arrays: each raster pixel's position in node units."""
+    u = np.arange(width, dtype=np.float32) / step
+    v = np.arange(height, dtype=np.float32) / step
+    U, V = np.meshgrid(u, v)
+    U.setflags(write=False)
+    V.setflags(write=False)
+    return U, V
 
 
 def rectify_to_desk(
@@ -79,21 +83,34 @@ def rectify_to_desk(
     background: int = 0,
 ) -> np.ndarray:
     """``image`` (grey or BGR, the camera's frame) resampled onto ``raster`` (module
-    docstring); desk points the camera does not see, or sees behind it, are ``background``."""
+    docstring); desk points the camera does not see, or sees behind it, are ``background``.
+
+    The exact projection (with the distortion) is computed on a grid of nodes every
+    :data:`NODE_STEP_PX` raster pixels and interpolated between them (``cv2.remap`` of the
+    node map), then the frame is sampled (``cv2.remap``, bilinear): a few milliseconds for a
+    640 px raster, where projecting every pixel took tens."""
     cv2 = _cv.cv2()
-    points = raster.desk_points().reshape(-1, 3)
+    step = NODE_STEP_PX
+    W, D = raster.desk_size
+    nx = -(-(raster.width - 1) // step) + 1  # nodes 0, step, ... up to the last pixel or past it
+    ny = -(-(raster.height - 1) // step) + 1
+    x = (np.arange(nx) * step + 0.5) * (W / raster.width)
+    y = D - (np.arange(ny) * step + 0.5) * (D / raster.height)
+    X, Y = np.meshgrid(x, y)
+    points = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], axis=-1)
     cam = pose.to_cam(points)
     in_front = cam[:, 2] > 1e-9
     cam[~in_front, 2] = 1.0  # (projected, then discarded)
     px = project(intrinsics, cam)
     px[~in_front] = -1e6
+    nodes = px.reshape(ny, nx, 2).astype(np.float32)
+    U, V = _node_coords(raster.width, raster.height, step)
+    fine = cv2.remap(nodes, U, V, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     # remap samples at integer pixel centres: the detector's pixel (u, v) is at (u, v) here.
-    map_x = px[:, 0].reshape(raster.height, raster.width).astype(np.float32)
-    map_y = px[:, 1].reshape(raster.height, raster.width).astype(np.float32)
     out: np.ndarray = cv2.remap(
         image,
-        map_x,
-        map_y,
+        np.ascontiguousarray(fine[..., 0]),
+        np.ascontiguousarray(fine[..., 1]),
         cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=background,
@@ -125,4 +142,4 @@ def encode_jpeg(image: np.ndarray, quality: int = 80) -> bytes:
     return bytes(buf.tobytes())
 
 
-__all__ = ["DeskRaster", "desk_homography", "encode_jpeg", "image_to_desk", "rectify_to_desk"]
+__all__ = ["NODE_STEP_PX", "DeskRaster", "encode_jpeg", "image_to_desk", "rectify_to_desk"]
