@@ -361,21 +361,6 @@ class _LiveObserver:
         c.wake()
 
 
-class _StopBeforeMoving:
-    """The cancel signal of a run's planning: Stop, while the executor makes its first plan
-    (Go without Plan: the world has not moved, nothing of the run is lost by ending it there).
-    Once the run has a plan, Stop takes the executor's own safe-stop path at the world's next
-    step (a replan under way finishes first), which keeps the run's result and log."""
-
-    def __init__(self, console: Console) -> None:
-        self.console = console
-
-    def is_set(self) -> bool:
-        c = self.console
-        observer = c.observer
-        return c.stop_event.is_set() and observer is not None and observer.plans == 0
-
-
 class Console:
     """The console's one state (module docstring).
 
@@ -860,7 +845,6 @@ class Console:
         from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
         from mobipulator.control.result import sheet_goal_error
         from mobipulator.control.sensor import SENSORS
-        from mobipulator.planning.budget import PlanningCancelled, cancellable
         from mobipulator.sim import physics_for
 
         options = self.executor_options()
@@ -882,15 +866,7 @@ class Console:
                     camera.on_tracked = self.camera.offer
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
-                try:
-                    # Stop while the executor makes its first plan: ended at its next check.
-                    with cancellable(_StopBeforeMoving(self)):
-                        result = run_closed_loop(
-                            sc, world, sensor, options, plan, observer=observer
-                        )
-                except PlanningCancelled as exc:
-                    result = None  # the world stood still while the executor planned
-                    self.note("plan", f"the executor's plan: {exc}")
+                result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
             return
@@ -910,24 +886,12 @@ class Console:
         self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
-        from mobipulator.control.result import sheet_goal_error
         from mobipulator.hardware.robot_link import RunLog
-        from mobipulator.planning.budget import PlanningCancelled, cancellable
 
         stream = io.StringIO()
         try:
-            with cancellable(_StopBeforeMoving(self)):  # Stop in the first plan: no wait
-                outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
+            outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
         except Exception as exc:
-            if isinstance(exc.__cause__, PlanningCancelled) and self.stop_event.is_set():
-                # The robot link confirmed its STOP on the way out (the wheels stood still).
-                self.note("plan", f"the executor's plan: {exc.__cause__}")
-                self.run_log = stream.getvalue()
-                with self.lock:
-                    state = self.live.state
-                err = [0.0, 0.0] if state is None else sheet_goal_error(state, sc.sheet_goal)
-                self._finish(sc, None, [float(err[0]), float(err[1])], None, self.live.time_s)
-                return
             self._finish_failed(f"the robot run failed: {exc}")
             return
         result = outcome.result
