@@ -67,14 +67,14 @@ class ConsoleServer:
         path: str,
         body: Any = None,
         *,
-        client: str = "test-script",
+        client: str | None = "test-script",
         raw: bytes | None = None,
         token: str | None = "default",
         headers: dict[str, str] | None = None,
     ) -> tuple[int, Any, dict[str, str]]:
         """(HTTP status, JSON or text, headers) of one request."""
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        h = {"X-Console-Client": client, **(headers or {})}
+        h = {**({} if client is None else {"X-Console-Client": client}), **(headers or {})}
         tok = self.token if token == "default" else token
         if tok:
             h["Authorization"] = f"Bearer {tok}"
@@ -92,6 +92,18 @@ class ConsoleServer:
             return code, json.loads(text), hdrs
         except json.JSONDecodeError:
             return code, text, hdrs
+
+    def get_bytes(self, path: str) -> tuple[int, bytes, dict[str, str]]:
+        """(HTTP status, body, headers) of a GET whose body is not text (an image)."""
+        h = {"X-Console-Client": "test-script"}
+        if self.token:
+            h["Authorization"] = f"Bearer {self.token}"
+        req = urllib.request.Request(self.base.rstrip("/") + path, headers=h)
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return r.status, r.read(), {k.lower(): v for k, v in r.headers.items()}
+        except urllib.error.HTTPError as exc:
+            return exc.code, exc.read(), {k.lower(): v for k, v in exc.headers.items()}
 
     def status(self, client: str = "test-script") -> dict[str, Any] | None:
         try:
