@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -114,3 +115,26 @@ def test_an_error_row_must_name_what_happened(tmp_path: Path) -> None:
             error_rows(task, blank)
     assert exception_text(TimeoutError()) == "TimeoutError"
     assert exception_text(OSError("port gone")) == "OSError: port gone"
+
+
+def test_make_backend_caps_the_workers_as_the_command_line_does() -> None:
+    """1,000 workers would be 55 GB of processes: the library refuses what --workers refuses."""
+    from mobipulator.campaign import DaskBackend, SerialBackend
+    from mobipulator.campaign.backends import make_backend, max_workers
+    from mobipulator.errors import InvalidValueError
+
+    most = max_workers()
+    assert most == 4 * (os.cpu_count() or 1)
+    for bad in (most + 1, 1000, -1, 2.5, True):
+        for make in (
+            lambda n: make_backend(workers=n),
+            lambda n: make_backend(workers=n, dask="local"),
+            PoolBackend,
+            lambda n: DaskBackend("local", n),
+        ):
+            with pytest.raises(InvalidValueError, match=rf"workers.*{bad!r}.*1\.\.{most}"):
+                make(bad)
+    pool = make_backend(workers=most)
+    assert isinstance(pool, PoolBackend) and pool.workers == most
+    assert isinstance(make_backend(workers=0), SerialBackend)
+    assert isinstance(make_backend(), PoolBackend)

@@ -84,6 +84,11 @@ def test_argparse_refuses_a_flag_out_of_range(files, capsys) -> None:
         main([*argv, "0", "--camera-delay", "2"])
     assert ex.value.code == 2
     assert "--camera-delay" in capsys.readouterr().err
+    for bad in ("0", "-5", "nan", "1e9"):
+        with pytest.raises(SystemExit) as ex:
+            main([*argv, "0", "--time-limit", bad])
+        assert ex.value.code == 2
+        assert "--time-limit" in capsys.readouterr().err
 
 
 def test_run_closed_tracks_a_plan_on_the_simulated_uno_with_friction(

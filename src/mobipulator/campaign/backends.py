@@ -58,6 +58,29 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def max_workers() -> int:
+    """Most worker processes on this machine: 4 per CPU.
+
+    Each worker is a Python process of about 55 MB that plans and simulates: more than a few
+    per CPU only costs memory (1,000 of them would be 55 GB).
+    """
+    return 4 * (os.cpu_count() or 1)
+
+
+def check_workers(workers: object) -> int:
+    """``workers`` if it is an integer 1..:func:`max_workers`.
+
+    Raises:
+        InvalidValueError: names ``workers``, the value and the range.
+    """
+    most = max_workers()
+    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= most:
+        raise InvalidValueError(
+            "workers", workers, f"an integer 1..{most} (4 per CPU of this machine)"
+        )
+    return workers
+
+
 def _died_message(attempts: int) -> str:
     return f"worker died while running it ({attempts} attempt{'s' if attempts > 1 else ''})"
 
@@ -103,8 +126,7 @@ class PoolBackend:
     name: str = "pool"
 
     def __post_init__(self) -> None:
-        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
-            raise InvalidValueError("--workers", self.workers, "an integer >= 1")
+        check_workers(self.workers)
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         pending = deque(tasks)
@@ -206,6 +228,10 @@ class DaskBackend:
     retries: int = 2
     function: RunFunction = run_task
     name: str = "dask"
+
+    def __post_init__(self) -> None:
+        if self.workers is not None:
+            check_workers(self.workers)
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         distributed = _distributed()
@@ -356,7 +382,14 @@ def make_backend(
 ) -> Backend:
     """The backend the command line asks for: Dask when ``dask`` is given, else a pool of
     ``workers`` processes (default: the CPU count); ``serial`` or ``workers == 0`` runs in this
-    process."""
+    process.
+
+    Raises:
+        InvalidValueError: ``workers`` is not 0 (serial), None or an integer 1..max_workers()
+            (4 per CPU), or ``dask`` is empty.
+    """
+    if workers is not None and not (type(workers) is int and workers == 0):
+        check_workers(workers)
     if dask is not None:
         if not dask:
             raise InvalidValueError(

@@ -12,7 +12,6 @@ the same command resumes).
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 from typing import Any
@@ -21,16 +20,9 @@ from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EX
 from mobipulator.errors import InvalidValueError
 
 
-def max_workers() -> int:
-    """Most worker processes on this machine (--workers, also with --dask local): 4 per CPU.
-
-    Each worker is a Python process of about 55 MB that plans and simulates: more than a few
-    per CPU only costs memory (1,000 of them would be 55 GB).
-    """
-    return 4 * (os.cpu_count() or 1)
-
-
 def _workers(text: str) -> int:
+    from mobipulator.campaign.backends import max_workers
+
     most = max_workers()
     try:
         n = int(text)

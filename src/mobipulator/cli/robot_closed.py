@@ -131,6 +131,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
                 log=log,
                 goal_from_plan=plan is not None,
                 observer=recorder,
+                time_limit_s=args.time_limit,
             )
     except KeyboardInterrupt:
         print("mobipulator robot run-closed: interrupted; STOP confirmed", file=sys.stderr)
@@ -255,6 +256,15 @@ def register_run_closed(rs: Any) -> None:
         metavar="S",
         help="the camera's own delay from exposure to frame, s: frames are stamped that much "
         "before they are read (default 0; a USB webcam: some tens of ms)",
+    )
+    rc.add_argument(
+        "--time-limit",
+        type=number_arg("seconds in (0, 86400]", high=86400.0),
+        default=None,
+        metavar="S",
+        help="real-time limit of the whole run, s: past it the run is called off and STOP "
+        "confirmed, exit 1 (default 600, or 3x the executor's world-time limit plus a minute "
+        "if that is longer)",
     )
     rc.add_argument("--json", action="store_true", help="print the result as JSON")
     add_stop_band(rc)

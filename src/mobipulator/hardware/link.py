@@ -215,11 +215,15 @@ class LinkSettings:
             on open and its bootloader takes 0.5-2 s).
         reply_timeout_s: how long to wait for the reply to one request.
         attempts: how many times a request is sent before the link gives up.
+        busy_timeout_s: how long a request waits for another thread's request to end (one
+            request, its retries and their checks take a few seconds at most: a link held
+            longer is stuck, and the waiting request fails instead of waiting with it).
     """
 
     ready_timeout_s: float = 3.0
     reply_timeout_s: float = 0.25
     attempts: int = 4
+    busy_timeout_s: float = 30.0
 
 
 class Link:
@@ -360,56 +364,71 @@ class Link:
             ProtocolError: the board refused the request with a NACK not in ``allow_nack``.
             HardwareError: no reply after ``settings.attempts`` attempts, or the port failed.
         """
-        with self._lock:
-            resets_before = len(self.resets)
-            last_problem = "no reply"
-            for attempt in range(self.settings.attempts):
-                if attempt > 0 and verify is not None:
-                    done = verify()
-                    if done is not None:
-                        if self.log:
-                            self.log.note(f"{message.TYPE.name} had reached the board")
-                        return done
-                tag = self.next_tag()
-                self._write(p.encode_message(message, tag), p.Received(tag, message))
-                framing_nacks = 0
-                deadline = time.monotonic() + self.settings.reply_timeout_s
-                while time.monotonic() < deadline:
-                    got = self._dispatch(self._read_messages())
-                    if len(self.resets) > resets_before:
-                        raise BoardResetError(self.resets[-1], message.TYPE.name)
-                    for m in got:
-                        reply = m.message
-                        if isinstance(reply, p.Nack) and m.tag == 0:
-                            code = reply.error_code
-                            if code in FRAMING_ERRORS:
-                                framing_nacks += 1
-                                last_problem = f"framing NACK {code.name if code else reply.error}"
-                                # Wait a little for our own reply (the NACK may be for noise),
-                                # then re-send.
-                                deadline = min(deadline, time.monotonic() + 0.05)
-                            continue
-                        if m.tag != tag:
-                            continue  # a late reply to an earlier attempt
-                        if isinstance(reply, p.Nack):
-                            code = reply.error_code
-                            if code in allow_nack:
-                                return reply
-                            raise ProtocolError(
-                                f"{message.TYPE.name} refused: NACK "
-                                f"{code.name if code else reply.error} (detail {reply.detail})"
-                            )
-                        if isinstance(reply, p.Ack | p.HelloReply | p.Status):
-                            return reply
-                if self.log:
-                    self.log.note(
-                        f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
-                        f"{'retrying' if attempt + 1 < self.settings.attempts else 'giving up'}"
-                    )
+        if not self._lock.acquire(timeout=self.settings.busy_timeout_s):
             raise HardwareError(
-                f"{message.TYPE.name}: {last_problem} after {self.settings.attempts} attempts "
-                f"({self.settings.reply_timeout_s:g} s each)"
+                f"{message.TYPE.name}: the link has been busy with another request for more "
+                f"than {self.settings.busy_timeout_s:g} s"
             )
+        try:
+            return self._request(message, verify, allow_nack)
+        finally:
+            self._lock.release()
+
+    def _request(
+        self,
+        message: p.Message,
+        verify: Callable[[], p.Status | None] | None,
+        allow_nack: frozenset[p.ErrorCode],
+    ) -> p.Ack | p.Nack | p.HelloReply | p.Status:
+        resets_before = len(self.resets)
+        last_problem = "no reply"
+        for attempt in range(self.settings.attempts):
+            if attempt > 0 and verify is not None:
+                done = verify()
+                if done is not None:
+                    if self.log:
+                        self.log.note(f"{message.TYPE.name} had reached the board")
+                    return done
+            tag = self.next_tag()
+            self._write(p.encode_message(message, tag), p.Received(tag, message))
+            framing_nacks = 0
+            deadline = time.monotonic() + self.settings.reply_timeout_s
+            while time.monotonic() < deadline:
+                got = self._dispatch(self._read_messages())
+                if len(self.resets) > resets_before:
+                    raise BoardResetError(self.resets[-1], message.TYPE.name)
+                for m in got:
+                    reply = m.message
+                    if isinstance(reply, p.Nack) and m.tag == 0:
+                        code = reply.error_code
+                        if code in FRAMING_ERRORS:
+                            framing_nacks += 1
+                            last_problem = f"framing NACK {code.name if code else reply.error}"
+                            # Wait a little for our own reply (the NACK may be for noise),
+                            # then re-send.
+                            deadline = min(deadline, time.monotonic() + 0.05)
+                        continue
+                    if m.tag != tag:
+                        continue  # a late reply to an earlier attempt
+                    if isinstance(reply, p.Nack):
+                        code = reply.error_code
+                        if code in allow_nack:
+                            return reply
+                        raise ProtocolError(
+                            f"{message.TYPE.name} refused: NACK "
+                            f"{code.name if code else reply.error} (detail {reply.detail})"
+                        )
+                    if isinstance(reply, p.Ack | p.HelloReply | p.Status):
+                        return reply
+            if self.log:
+                self.log.note(
+                    f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
+                    f"{'retrying' if attempt + 1 < self.settings.attempts else 'giving up'}"
+                )
+        raise HardwareError(
+            f"{message.TYPE.name}: {last_problem} after {self.settings.attempts} attempts "
+            f"({self.settings.reply_timeout_s:g} s each)"
+        )
 
     def ack(self, message: p.Message, **kw: Any) -> p.Ack | p.Nack | p.Status:
         """Send a request answered by ``ACK`` (or a NACK in ``allow_nack``, or a verify status)."""
@@ -497,8 +516,12 @@ class Link:
                 self.log.note("port closed")
 
     @contextmanager
-    def keepalive(self, interval_s: float = 0.1) -> Iterator[Callable[[], None]]:
-        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block.
+    def keepalive(
+        self, interval_s: float = 0.1, until: Callable[[], bool] | None = None
+    ) -> Iterator[Callable[[], None]]:
+        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block
+        (and only while ``until()``, if given, is false: a run called off stops feeding the
+        board's watchdog at once, whatever its own thread is doing).
 
         Yields a function that raises the heartbeat thread's error, if it had one (call it from
         the main thread to notice a dead link).
@@ -508,6 +531,8 @@ class Link:
 
         def beat() -> None:
             while not stop.wait(interval_s):
+                if until is not None and until():
+                    return
                 try:
                     self.ack(p.Heartbeat())
                 except Exception as exc:

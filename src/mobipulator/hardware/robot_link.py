@@ -279,6 +279,11 @@ class RobotLinkPhysics:
         self.saturated = 0
         self.windows = 0
         self.heartbeat_check: Callable[[], None] = lambda: None
+        # Why the run was called off (the real-time limit, Ctrl-C), or None; once set, no
+        # window is queued or started any more. ``_gate`` is held while one is, so a STOP sent
+        # under it comes after every window the run sent.
+        self._cancelled: str | None = None
+        self._gate = threading.Lock()
 
     # -- the Physics protocol -----------------------------------------------------------------
 
@@ -344,6 +349,28 @@ class RobotLinkPhysics:
         self._running_until = None
         return stop_and_confirm(self.link, self.stop_pulses, self.o.stop_confirm_timeout_s)
 
+    @property
+    def cancelled(self) -> str | None:
+        """Why the run was called off (:meth:`cancel`), or None."""
+        return self._cancelled
+
+    def cancel(self, reason: str) -> None:
+        """Call the run off from any thread: from now on every request of the run raises
+        :class:`RunStopped` with ``reason`` and no window is queued or started."""
+        if self._cancelled is None:
+            self._cancelled = reason
+
+    def stop_from_outside(self, wait_s: float) -> p.Status:
+        """:meth:`confirm_stop` from a thread other than the run's, after :meth:`cancel`: it
+        waits up to ``wait_s`` for a window being sent to be sent (so the STOP comes after it),
+        then stops anyway."""
+        got = self._gate.acquire(timeout=wait_s)
+        try:
+            return self.confirm_stop()
+        finally:
+            if got:
+                self._gate.release()
+
     # -- one window ---------------------------------------------------------------------------
 
     def _fail(self, exc: BaseException) -> RunStopped:
@@ -353,6 +380,8 @@ class RobotLinkPhysics:
         return RunStopped(f"the robot link failed: {exc}")
 
     def _check(self) -> None:
+        if self._cancelled is not None:
+            raise RunStopped(self._cancelled)
         if len(self.link.resets) > self._resets:
             reset = self.link.resets[-1]
             raise RunStopped(f"{reset.describe()} during the run, after {self.windows} windows")
@@ -383,14 +412,16 @@ class RobotLinkPhysics:
             raise InvalidValueError("dt", dt, "at least 1 ms on the robot")
         self._check()
         sent, pulses = self.pulses_for(w)
-        seq = self._seq
-        self._seq = (seq + 1) % SEQ_MODULUS
-        try:
-            start = self._send(seq, ms, pulses)
-        except RunStopped:
-            raise
-        except (MobipulatorError, OSError) as exc:
-            raise self._fail(exc) from exc
+        with self._gate:
+            self._check()  # called off while this thread waited for the gate
+            seq = self._seq
+            self._seq = (seq + 1) % SEQ_MODULUS
+            try:
+                start = self._send(seq, ms, pulses)
+            except RunStopped:
+                raise
+            except (MobipulatorError, OSError) as exc:
+                raise self._fail(exc) from exc
         length = ms / 1000.0
         self.clock.add(start, self._world, length)
         if self.log is not None:
@@ -606,10 +637,17 @@ class ClockedSensor:
         return out
 
 
-def first_poses(sensor: ClockedSensor, timeout_s: float) -> tuple[FloatArray, FloatArray]:
+def first_poses(
+    sensor: ClockedSensor,
+    timeout_s: float,
+    cancelled: Callable[[], str | None] = lambda: None,
+) -> tuple[FloatArray, FloatArray]:
     """The robot's and the sheet's poses from the first frame that shows both.
 
+    ``cancelled``: asked while waiting; a reason ends the wait (:class:`RunStopped`).
+
     Raises:
+        RunStopped: the run was called off meanwhile.
         HardwareError: none within ``timeout_s`` (names what the camera missed: the tracker's
             last reason, or that no frame came at all).
     """
@@ -624,6 +662,9 @@ def first_poses(sensor: ClockedSensor, timeout_s: float) -> tuple[FloatArray, Fl
         failure = sensor.failure()
         if failure is not None:
             raise HardwareError(f"the camera failed before the run: {failure}")
+        why_off = cancelled()
+        if why_off is not None:
+            raise RunStopped(why_off)
         if time.monotonic() > deadline:
             if sensor.frames == 0:
                 why = "no frame arrived"
@@ -694,6 +735,7 @@ def run_robot_closed_loop(
     log: RunLog | None = None,
     goal_from_plan: bool = False,
     observer: RunObserver | None = None,
+    time_limit_s: float | None = None,
 ) -> RobotRunOutcome:
     """Run the closed loop on the robot behind ``link`` (connected), seen through ``sensor``.
 
@@ -703,51 +745,76 @@ def run_robot_closed_loop(
     that start. ``STOP`` is sent and confirmed however the run ends; Ctrl-C is re-raised after it.
     ``observer`` is told the run as it happens (:mod:`mobipulator.control.observer`).
 
+    The loop runs on its own thread while this one keeps the time: ``time_limit_s`` [s] of the
+    wall clock from the call (default :func:`default_time_limit`) ends the run however it is
+    spent (a slow board, a planner or an observer that does not come back, a link that keeps
+    failing and retrying): the run is called off (its next request refuses, no window is queued
+    after it), given ``CANCEL_GRACE_S`` to end by its own path, and STOP is confirmed from this
+    thread, whether the loop came back or not.
+
     Raises:
         HardwareError: the camera never showed both poses (nothing moved), the board refused the
-            set-up, or STOP could not be confirmed (the message says so; the board's watchdog
+            set-up, the real-time limit was reached (naming where the loop was if it did not come
+            back), or STOP could not be confirmed (the message says so; the board's watchdog
             then stops the servos).
+        InvalidValueError: ``time_limit_s`` is not a number of seconds > 0.
         KeyboardInterrupt: after STOP was confirmed (or could not be: see above).
     """
     w_opts = window or WindowOptions()
+    limit = default_time_limit(options) if time_limit_s is None else time_limit_s
+    if not is_finite_number(limit) or limit <= 0:
+        raise InvalidValueError("time_limit_s", limit, "a finite number of seconds > 0")
     physics = RobotLinkPhysics(
         link, calibration, State(np.zeros(3), np.zeros(3)), w_opts, truth, log
     )
-    result: RunResult | None = None
-    failure: BaseException | None = None
-    interrupted: KeyboardInterrupt | None = None
-    try:
-        physics.begin()
-        with link.keepalive(w_opts.heartbeat_s) as check:
-            physics.heartbeat_check = check
-            robot, sheet = first_poses(sensor, camera_timeout_s)
-            start = State(robot, se2.relative(sheet, robot))
-            physics.reset(start)
-            sensor.clock = physics.clock
-            sensor.log = log
-            sensor.on_pose = physics.observe
-            sc = scenario_for_robot(scenario, calibration, start)
-            if plan is not None and goal_from_plan:
-                sc = sc.with_goal(PlanReference(plan, start).final.T_desk_sheet)
-            if log is not None:
-                log.write(
-                    "note",
-                    0.0,
-                    text="start from the camera",
-                    robot=_pose(robot),
-                    sheet=_pose(sheet),
-                )
-            result = run_closed_loop(
-                sc, physics, sensor, robot_executor_options(w_opts, options), plan, observer
+    box: dict[str, Any] = {}
+
+    def body() -> None:
+        try:
+            box["result"] = _drive_closed_loop(
+                physics,
+                scenario,
+                sensor,
+                w_opts,
+                options,
+                plan,
+                camera_timeout_s,
+                log,
+                goal_from_plan,
+                observer,
             )
+        except BaseException as exc:  # a crash in the loop must still stop the robot
+            box["failure"] = exc
+
+    worker = threading.Thread(target=body, name="mobipulator-closed-loop", daemon=True)
+    deadline = time.monotonic() + limit
+    interrupted: KeyboardInterrupt | None = None
+    stuck = ""
+    worker.start()
+    try:
+        while worker.is_alive() and (left := deadline - time.monotonic()) > 0:
+            worker.join(min(left, 0.5))
+        if worker.is_alive():
+            physics.cancel(
+                f"the run did not end within its real-time limit of {limit:g} s "
+                f"({physics.time:.1f} s of world time, {physics.windows} windows)"
+            )
+            worker.join(CANCEL_GRACE_S)
     except KeyboardInterrupt as exc:
         interrupted = exc
-    except BaseException as exc:  # a crash in the loop must still stop the robot
-        failure = exc
+        physics.cancel("interrupted")
+        worker.join(CANCEL_GRACE_S)
+    if worker.is_alive():
+        stuck = f"; the loop did not come back within {CANCEL_GRACE_S:g} s ({_where(worker)})"
+    failure: BaseException | None = box.get("failure")
+    if isinstance(failure, KeyboardInterrupt):
+        interrupted, failure = failure, None
+    overrun = physics.cancelled if physics.cancelled != "interrupted" else None
     try:
-        final = physics.confirm_stop()
+        final = physics.stop_from_outside(START_TIMEOUT_S)
     except (MobipulatorError, OSError) as stop_exc:
-        what = f"{failure}; " if failure is not None else ("interrupted; " if interrupted else "")
+        what = overrun or (str(failure) if failure is not None else None)
+        what = f"{what}{stuck}; " if what else ("interrupted; " if interrupted else "")
         raise HardwareError(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
             f"every servo {w_opts.watchdog_ms} ms after the last frame it received"
@@ -756,14 +823,90 @@ def run_robot_closed_loop(
         log.write("note", physics.time, text="STOP confirmed", pulse_us=list(final.pulse_us))
     if interrupted is not None:
         raise interrupted
+    result: RunResult | None = box.get("result")
+    if result is not None and log is not None:
+        write_result_log(log, result)
+    if overrun is not None:
+        raise HardwareError(f"{overrun}{stuck}; STOP confirmed") from failure
     if failure is not None:
         if isinstance(failure, MobipulatorError):
             raise HardwareError(f"{failure}; STOP confirmed") from failure
         raise failure
-    assert result is not None
-    if log is not None:
-        write_result_log(log, result)
+    if result is None:  # pragma: no cover - the loop either returns or raises
+        raise HardwareError("the closed loop ended without a result; STOP confirmed")
     return RobotRunOutcome(result, final, physics.windows, physics.restarts, physics.saturated)
+
+
+#: [s] how long a run called off (real-time limit, Ctrl-C) has to end by its own path.
+CANCEL_GRACE_S = 5.0
+#: [s] the real-time limit of a closed-loop run on the robot unless said otherwise.
+DEFAULT_TIME_LIMIT_S = 600.0
+#: The real-time limit against a world-time limit (``ExecutorOptions.max_time_s``): a
+#: simulated board runs up to about 3x slower than the wall clock under load, and the robot
+#: stands while the host plans.
+TIME_LIMIT_FACTOR = 3.0
+
+
+def default_time_limit(options: ExecutorOptions | None = None) -> float:
+    """[s] :data:`DEFAULT_TIME_LIMIT_S`, or more when the executor's world-time limit asks
+    for longer (``TIME_LIMIT_FACTOR`` times it, plus a minute for planning)."""
+    mt = options.max_time_s if options is not None else None
+    return max(DEFAULT_TIME_LIMIT_S, TIME_LIMIT_FACTOR * mt + 60.0 if mt is not None else 0.0)
+
+
+def _where(thread: threading.Thread) -> str:
+    """Where ``thread`` is now: its innermost frame outside the standard library."""
+    import sys
+    import sysconfig
+    import traceback
+
+    frame = sys._current_frames().get(thread.ident or -1)
+    if frame is None:
+        return "its stack is not available"
+    stdlib = sysconfig.get_paths()["stdlib"]
+    stack = traceback.extract_stack(frame)
+    ours = [f for f in stack if not f.filename.startswith(stdlib)] or stack
+    f = ours[-1]
+    return f"stuck in {Path(f.filename).name}:{f.lineno} {f.name}"
+
+
+def _drive_closed_loop(
+    physics: RobotLinkPhysics,
+    scenario: Scenario,
+    sensor: ClockedSensor,
+    w_opts: WindowOptions,
+    options: ExecutorOptions | None,
+    plan: Plan | None,
+    camera_timeout_s: float,
+    log: RunLog | None,
+    goal_from_plan: bool,
+    observer: RunObserver | None,
+) -> RunResult:
+    """The run's thread: set-up, the camera's first poses, the executor (no STOP: the caller)."""
+    physics.begin()
+    link = physics.link
+    with link.keepalive(w_opts.heartbeat_s, until=lambda: physics.cancelled is not None) as check:
+        physics.heartbeat_check = check
+        robot, sheet = first_poses(sensor, camera_timeout_s, lambda: physics.cancelled)
+        start = State(robot, se2.relative(sheet, robot))
+        physics.reset(start)
+        sensor.clock = physics.clock
+        sensor.log = log
+        sensor.on_pose = physics.observe
+        sc = scenario_for_robot(scenario, physics.calibration, start)
+        if plan is not None and goal_from_plan:
+            sc = sc.with_goal(PlanReference(plan, start).final.T_desk_sheet)
+        if log is not None:
+            log.write(
+                "note",
+                0.0,
+                text="start from the camera",
+                robot=_pose(robot),
+                sheet=_pose(sheet),
+            )
+        return run_closed_loop(
+            sc, physics, sensor, robot_executor_options(w_opts, options), plan, observer
+        )
 
 
 def write_result_log(log: RunLog, result: RunResult) -> None:
