@@ -1,17 +1,27 @@
-"""Every wait of the link is bounded: a port nobody drains, a link another thread holds."""
+"""Every wait of the link is bounded (a port nobody drains, a link another thread holds), and a
+wait never starves the board's link watchdog (a lost reply during ``robot run``)."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
 import tty
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from mobipulator.errors import HardwareError
+from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
+from mobipulator.hardware.driver import run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
+from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+from mobipulator.robot import Robot
+from mobipulator.schedule import Plan, Segment
 
 
 def test_a_write_to_a_port_nobody_reads_fails_within_the_write_timeout() -> None:
@@ -73,3 +83,78 @@ def test_a_request_does_not_wait_for_good_behind_another_thread_holding_the_link
         port.close()
         os.close(master)
         os.close(slave)
+
+
+class LoseStatusReply:
+    """A port that swallows the board's reply to the ``nth`` STATUS (line noise ate it)."""
+
+    def __init__(self, port, nth: int) -> None:  # type: ignore[no-untyped-def]
+        self.port = port
+        self.nth = nth
+        self.statuses = 0
+        self.lose_tag: int | None = None
+        self.lost = 0
+        self.buf = bytearray()
+
+    def write(self, data: bytes) -> int | None:
+        if len(data) > 1 and p.decode_frame_body(data[:-1]).type == p.MsgType.STATUS:
+            self.statuses += 1
+            if self.statuses == self.nth:
+                self.lose_tag = p.decode_frame_body(data[:-1]).tag
+        return self.port.write(data)
+
+    def read(self, size: int = 1) -> bytes:
+        self.buf += self.port.read(size)
+        out = bytearray()
+        while 0 in self.buf:
+            i = self.buf.index(0)
+            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
+            frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
+            if frame is not None and frame.tag == self.lose_tag:
+                self.lose_tag = None
+                self.lost += 1
+                continue
+            out += chunk
+        return bytes(out)
+
+    def close(self) -> None:
+        self.port.close()
+
+
+def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
+    firmware_build: firmware.BuildResult, simulator_library: Path
+) -> None:
+    # A request whose reply is lost waits its whole reply timeout before it is sent again; the
+    # link sent nothing meanwhile, so with the default 0.25 s the board saw 250 ms without a
+    # frame: its 250 ms watchdog's own period (the soak's "watchdog stopped the servos" after
+    # line noise). A 1 s reply timeout makes the old gap certain: the watchdog stopped the run
+    # 252 ms after the last frame. Now the waiting link sends HEARTBEATs.
+    cal = model_servo_calibration(ServoModelSettings())
+    w = np.array([1.0, -1.0, 1.5, -1.5])
+    plan = Plan(Robot(), (Segment(w, 0.6, "a"), Segment(-w, 0.6, "b")))
+    uno = SimulatedUno(firmware_build.elf_path, simulator_library)
+    bridge = PtyBridge(uno)
+    bridge.start()
+    link = Link(
+        open_serial_port(bridge.port),
+        settings=LinkSettings(ready_timeout_s=2.0, reply_timeout_s=1.0),
+    )
+    try:
+        link.connect()
+        lossy = LoseStatusReply(link.port, nth=8)
+        link.port = lossy
+        uno.record_inputs = True
+        out = run_plan(link, plan, cal)
+        assert out.started == out.wire_segments == 2
+        assert lossy.lost == 1 and link.feeds >= 1
+        st = link.status()
+        assert not st.watchdog_tripped
+        # On the board's clock: never as long as its watchdog without a frame from the host.
+        writes = [e.cycle for e in uno.inputs if e.kind == "write"]
+        silence_s = max(b - a for a, b in itertools.pairwise(writes)) / F_CPU_HZ
+        assert silence_s < 0.250, silence_s
+    finally:
+        link.close()
+        bridge.stop()
+        uno.close()
+    assert bridge.error is None

@@ -12,6 +12,12 @@ reset button, a watchdog reset, a second program opening the port): a ``READY`` 
 request in progress then raises
 ``BoardResetError`` at once, without waiting for its reply or retrying.
 
+Feeding the watchdog: the board stops every servo when no good frame has arrived for its
+watchdog timeout (250 ms by default, or what ``SET_WATCHDOG`` set), and a request whose reply was
+lost waits ``reply_timeout_s`` (0.25 s) before it is sent again. So while a request waits, the link
+sends a ``HEARTBEAT`` whenever it has written nothing for ``FEED_SHARE`` of the watchdog timeout
+(its ACK is ignored): a lost reply never leaves the board without a frame for longer than that.
+
 Retries: a request whose reply does not come within ``reply_timeout_s``, or that is answered by a
 framing ``NACK`` (the firmware saw a damaged frame: BAD_COBS, TOO_SHORT, BAD_CRC, OVERSIZE), is sent
 again, up to ``attempts`` times. ``QUEUE_SEGMENT`` is the one request that is not idempotent: before
@@ -36,6 +42,12 @@ from mobipulator.errors import HardwareError, ProtocolError
 from mobipulator.hardware import protocol as p
 
 BAUD_RATE = 115_200
+#: The board's link watchdog after a reset, ms (the firmware's MP_WATCHDOG_DEFAULT_MS).
+BOARD_WATCHDOG_DEFAULT_MS = 250
+#: While a request waits for its reply, a HEARTBEAT goes out once the link has been silent for
+#: this share of the board's watchdog timeout: a lost reply (line noise) makes the host wait
+#: its whole reply timeout, 0.25 s, which is the watchdog's default period itself.
+FEED_SHARE = 0.4
 FRAMING_ERRORS = frozenset(
     {p.ErrorCode.BAD_COBS, p.ErrorCode.TOO_SHORT, p.ErrorCode.BAD_CRC, p.ErrorCode.OVERSIZE}
 )
@@ -256,6 +268,12 @@ class Link:
         #: The latest board time seen (ms since its boot), from any reply or event.
         self.board_time_ms: int | None = None
         self._watch_resets = False
+        #: [s] the longest the link stays silent while a request waits (see the module
+        #: docstring); follows SET_WATCHDOG, never longer than for the board's default.
+        self.feed_s = FEED_SHARE * BOARD_WATCHDOG_DEFAULT_MS / 1000.0
+        #: HEARTBEATs sent while a request waited.
+        self.feeds = 0
+        self._last_tx = time.monotonic()
 
     # -- bytes --------------------------------------------------------------------------------
 
@@ -294,6 +312,15 @@ class Link:
             self.port.write(data)
         except Exception as exc:
             raise HardwareError(f"serial port write failed: {exc}") from exc
+        self._last_tx = time.monotonic()
+
+    def _feed(self) -> None:
+        """A HEARTBEAT if the link has been silent for ``feed_s`` (a request is waiting)."""
+        if time.monotonic() - self._last_tx >= self.feed_s:
+            beat = p.Heartbeat()
+            tag = self.next_tag()
+            self._write(p.encode_message(beat, tag), p.Received(tag, beat))
+            self.feeds += 1
 
     def _note_reset(self, evidence: str, cause: int | None) -> None:
         reset = BoardReset(evidence, cause, time.monotonic())
@@ -394,6 +421,7 @@ class Link:
             framing_nacks = 0
             deadline = time.monotonic() + self.settings.reply_timeout_s
             while time.monotonic() < deadline:
+                self._feed()
                 got = self._dispatch(self._read_messages())
                 if len(self.resets) > resets_before:
                     raise BoardResetError(self.resets[-1], message.TYPE.name)
@@ -419,6 +447,9 @@ class Link:
                             f"{code.name if code else reply.error} (detail {reply.detail})"
                         )
                     if isinstance(reply, p.Ack | p.HelloReply | p.Status):
+                        if isinstance(message, p.SetWatchdog) and isinstance(reply, p.Ack):
+                            ms = min(message.timeout_ms, BOARD_WATCHDOG_DEFAULT_MS)
+                            self.feed_s = FEED_SHARE * ms / 1000.0
                         return reply
             if self.log:
                 self.log.note(
