@@ -181,6 +181,20 @@ CASES: list[tuple[str, Callable[[Path], None], list[str], str, str]] = [
         "(4 per CPU of this machine)",
     ),
     (
+        "--time-limit 0",
+        _files(s__toml=_spec()),
+        ["campaign", "{d}/s.toml", "-o", "{d}/r.csv", "--time-limit", "0"],
+        "campaign",
+        "--time-limit: '0': expected seconds in (0, 86400]",
+    ),
+    (
+        "time_limit = -1",
+        _files(s__toml=_spec("time_limit = -1")),
+        ["campaign", "{d}/s.toml", "-o", "{d}/r.csv", "--serial", "-q"],
+        "campaign",
+        "time_limit = -1: expected a number of seconds > 0 and <= 86400",
+    ),
+    (
         "--dask nonsense://x",
         _files(s__toml=_spec()),
         ["campaign", "{d}/s.toml", "-o", "{d}/r.csv", "--dask", "nonsense://x"],

@@ -19,5 +19,13 @@ def test_event_kinds() -> None:
 
 
 def test_row_statuses() -> None:
-    assert STATUSES == ("reached", "missed", "violated", "plan-failed", "invalid", "error")
+    assert STATUSES == (
+        "reached",
+        "missed",
+        "violated",
+        "plan-failed",
+        "invalid",
+        "error",
+        "timeout",
+    )
     assert tuple(RowStatus) == STATUSES and RowStatus("plan-failed") is RowStatus.PLAN_FAILED

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import time
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -59,3 +60,29 @@ def raising_run(task: RunTask) -> list[dict[str, Any]]:
     if task.run_index == 1:
         raise RuntimeError(f"run {task.key} broke")
     return run_task(task)
+
+
+#: [s] how long ``sleeping_run``'s run 1 sleeps: far past the time limit of the tests.
+SLEEP_S = 60.0
+
+
+def sleeping_run(task: RunTask) -> list[dict[str, Any]]:
+    """The run function, except that run 1 of every scenario sleeps ``SLEEP_S`` (a stuck run)."""
+    if task.run_index == 1:
+        time.sleep(SLEEP_S)
+    return run_task(task)
+
+
+def check_timeout_rows(
+    rows: list[dict[str, Any]], ref: list[dict[str, Any]], limit_s: float
+) -> None:
+    """Run 1 of every scenario is a ``timeout`` row naming the limit; every other row is the
+    serial table's (``rows`` and ``ref`` without their wall-clock columns)."""
+    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
+    assert {r["run"] for r in rows} == {0, 1}
+    for r in rows:
+        if r["run"] == 1:
+            assert r["status"] == "timeout"
+            assert r["error"] == f"time limit: the run did not finish within {limit_s:g} s"
+        else:
+            assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]

@@ -10,7 +10,16 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from campaign_support import comparable, poison_run, raising_run, require_module, write_spec
+from campaign_support import (
+    SLEEP_S,
+    check_timeout_rows,
+    comparable,
+    poison_run,
+    raising_run,
+    require_module,
+    sleeping_run,
+    write_spec,
+)
 
 from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
 from mobipulator.campaign.backends import OnRows, _died_message
@@ -141,3 +150,24 @@ def test_a_run_function_that_raises_on_dask_is_an_error_row_naming_it(
     assert summary.complete and summary.errors == 4
     errors = sorted(r["error"] for r in load(out).to_pylist() if r["status"] == "error")
     assert errors == [f"RuntimeError: run ({i}, 1) broke" for i in (0, 0, 1, 1)]
+
+
+def test_a_run_past_its_time_limit_on_dask_is_a_timeout_row(
+    cluster: Any, serial_table: Any, tmp_path: Path
+) -> None:
+    import campaign_support
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(campaign_support)
+    try:
+        spec = load_spec(write_spec(tmp_path, runs=2))
+        out = tmp_path / "timeout.parquet"
+        backend = DaskBackend(cluster.scheduler_address, function=sleeping_run, time_limit_s=1.5)
+        summary = run_campaign(spec, out, backend, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(campaign_support)
+    assert summary.complete and summary.errors == 4
+    assert summary.elapsed < SLEEP_S / 2
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    check_timeout_rows(rows, ref, 1.5)

@@ -7,7 +7,15 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from campaign_support import comparable, poison_run, raising_run, write_spec
+from campaign_support import (
+    SLEEP_S,
+    check_timeout_rows,
+    comparable,
+    poison_run,
+    raising_run,
+    sleeping_run,
+    write_spec,
+)
 
 from mobipulator.campaign import CampaignSpec, PoolBackend, load, load_spec, run_campaign
 
@@ -138,3 +146,22 @@ def test_make_backend_caps_the_workers_as_the_command_line_does() -> None:
     assert isinstance(pool, PoolBackend) and pool.workers == most
     assert isinstance(make_backend(workers=0), SerialBackend)
     assert isinstance(make_backend(), PoolBackend)
+
+
+def test_a_run_past_its_time_limit_is_a_timeout_row_and_frees_its_worker(
+    serial_table: Any, tmp_path: Path
+) -> None:
+    """A stuck run (it sleeps a minute) is a ``timeout`` row after the spec's time_limit;
+    the other runs, on the same two workers, get their own rows; nothing waits for it."""
+    path = write_spec(tmp_path, runs=2)
+    path.write_text("time_limit = 1.5\n" + path.read_text())
+    spec = load_spec(path)
+    assert spec.time_limit == 1.5
+    out = tmp_path / "timeout.parquet"
+    backend = PoolBackend(2, function=sleeping_run, time_limit_s=spec.time_limit)
+    summary = run_campaign(spec, out, backend, progress=False)
+    assert summary.complete and summary.errors == 4  # run 1 of 2 scenarios, 2 modes
+    assert summary.elapsed < SLEEP_S / 2  # no worker waited for a sleeper
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    check_timeout_rows(rows, ref, 1.5)

@@ -19,14 +19,26 @@ has replaced every dead worker by a fresh process by then).
 An error row always names what happened: ``worker died while running it (N attempts)``, or the
 exception the run function raised (``TypeName: message``).
 
+Time limit: with ``time_limit_s`` each run executes on a thread of its worker while the worker's
+own thread keeps the time; a run still going at the limit is a ``timeout`` row (``time limit:
+the run did not finish within S s``) and the worker goes on with the next run. Python cannot end
+a thread: the late run is asked to stop (an exception raised in it at its next Python line) and
+left behind. A run stuck in native code that holds the interpreter past the limit plus
+``HARD_GRACE_S`` would keep its worker from answering at all: on a pool or a Dask worker,
+``faulthandler`` then ends the worker process (dumping every thread's stack to its stderr), which
+is a worker death as above.
+
 Ctrl-C (KeyboardInterrupt) stops submitting, cancels what has not started, stops the workers of
 a pool or a local cluster, and re-raises so that the caller writes the rows it has.
 """
 
 from __future__ import annotations
 
+import ctypes
+import faulthandler
 import os
 import signal
+import threading
 from collections import deque
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -34,8 +46,14 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from mobipulator.campaign.run import RunTask, clear_plan_cache, error_rows, run_task
-from mobipulator.errors import InvalidValueError, MissingDependencyError
+from mobipulator.campaign.run import (
+    RunTask,
+    clear_plan_cache,
+    error_rows,
+    run_task,
+    timeout_rows,
+)
+from mobipulator.errors import InvalidValueError, MissingDependencyError, is_finite_number
 
 Rows = list[dict[str, Any]]
 OnRows = Callable[[RunTask, Rows], None]
@@ -81,6 +99,75 @@ def check_workers(workers: object) -> int:
     return workers
 
 
+#: [s] after its time limit, how long a run may hold its worker's interpreter (native code)
+#: before ``faulthandler`` ends the worker process.
+HARD_GRACE_S = 30.0
+#: [s] the longest per-run time limit (a day).
+MAX_TIME_LIMIT_S = 86400.0
+
+
+def check_time_limit(limit_s: object) -> float | None:
+    """``limit_s`` [s] if it is None or a number of seconds in (0, a day].
+
+    Raises:
+        InvalidValueError: names ``time_limit``, the value and the range.
+    """
+    if limit_s is None:
+        return None
+    if not is_finite_number(limit_s) or not 0 < limit_s <= MAX_TIME_LIMIT_S:
+        raise InvalidValueError(
+            "time_limit", limit_s, f"a number of seconds > 0 and <= {MAX_TIME_LIMIT_S:g}"
+        )
+    return float(limit_s)
+
+
+@dataclass(frozen=True)
+class TimeLimited:
+    """``function`` with a wall-clock limit of ``limit_s`` [s] per run (module docstring):
+    picklable, so it travels to a pool's or Dask's workers as the function itself would.
+    ``hard``: arm ``faulthandler``'s exit for a run that holds the interpreter (only in a
+    worker process: it ends the whole process)."""
+
+    function: RunFunction
+    limit_s: float
+    hard: bool = False
+
+    def __call__(self, task: RunTask) -> Rows:
+        box: dict[str, Any] = {}
+
+        def target() -> None:
+            try:
+                box["rows"] = self.function(task)
+            except BaseException as exc:  # handed to the worker's thread below
+                box["exc"] = exc
+
+        runner = threading.Thread(target=target, name=f"mobipulator-run-{task.key}", daemon=True)
+        if self.hard:
+            faulthandler.dump_traceback_later(self.limit_s + HARD_GRACE_S, exit=True)
+        try:
+            runner.start()
+            runner.join(self.limit_s)
+        finally:
+            if self.hard:
+                faulthandler.cancel_dump_traceback_later()
+        if runner.is_alive():
+            _ask_to_stop(runner)
+            return timeout_rows(task, self.limit_s)
+        if "exc" in box:
+            raise box["exc"]
+        rows: Rows = box["rows"]
+        return rows
+
+
+def _ask_to_stop(thread: threading.Thread) -> None:
+    """Raise ``TimeoutError`` in ``thread`` at its next Python line (CPython's async
+    exception; a thread in native code or a sleep gets it when that returns)."""
+    if thread.ident is not None:
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(
+            ctypes.c_ulong(thread.ident), ctypes.py_object(TimeoutError)
+        )
+
+
 def _died_message(attempts: int) -> str:
     return f"worker died while running it ({attempts} attempt{'s' if attempts > 1 else ''})"
 
@@ -98,10 +185,16 @@ class SerialBackend:
 
     function: RunFunction = run_task
     name: str = "serial"
+    time_limit_s: float | None = None
+
+    def __post_init__(self) -> None:
+        self.time_limit_s = check_time_limit(self.time_limit_s)
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
+        limit = self.time_limit_s
+        function = self.function if limit is None else TimeLimited(self.function, limit)
         for t in tasks:
-            on_rows(t, self.function(t))
+            on_rows(t, function(t))
 
 
 def _worker_init() -> None:
@@ -124,9 +217,15 @@ class PoolBackend:
     retries: int = 2
     function: RunFunction = run_task
     name: str = "pool"
+    time_limit_s: float | None = None
 
     def __post_init__(self) -> None:
         check_workers(self.workers)
+        self.time_limit_s = check_time_limit(self.time_limit_s)
+
+    def _function(self) -> RunFunction:
+        limit = self.time_limit_s
+        return self.function if limit is None else TimeLimited(self.function, limit, hard=True)
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         pending = deque(tasks)
@@ -145,7 +244,7 @@ class PoolBackend:
             while (pending or in_flight) and not suspects:
                 while pending and len(in_flight) < 2 * self.workers:
                     t = pending.popleft()
-                    in_flight[ex.submit(self.function, t)] = t
+                    in_flight[ex.submit(self._function(), t)] = t
                 done, _ = wait(in_flight, return_when=FIRST_COMPLETED)
                 for f in done:
                     t = in_flight.pop(f)
@@ -177,7 +276,7 @@ class PoolBackend:
         while deaths <= self.retries:
             ex = self._executor(1)
             try:
-                f = ex.submit(self.function, t)
+                f = ex.submit(self._function(), t)
                 wait([f])
                 taken = self._take(f, t, on_rows)
             except BaseException:
@@ -228,10 +327,12 @@ class DaskBackend:
     retries: int = 2
     function: RunFunction = run_task
     name: str = "dask"
+    time_limit_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.workers is not None:
             check_workers(self.workers)
+        self.time_limit_s = check_time_limit(self.time_limit_s)
 
     def run(self, tasks: Sequence[RunTask], on_rows: OnRows) -> None:
         distributed = _distributed()
@@ -301,13 +402,15 @@ class DaskBackend:
         pending = deque(tasks)
         futures: dict[Any, RunTask] = {}
         completed = distributed.as_completed()
+        limit = self.time_limit_s
+        function = self.function if limit is None else TimeLimited(self.function, limit, hard=True)
         lost: list[RunTask] = []
 
         def submit() -> None:
             while pending and len(futures) < window:
                 t = pending.popleft()
                 key = f"mobipulator-run-{t.key[0]}-{t.key[1]}-{tag}"
-                f = client.submit(self.function, t, key=key, pure=False)
+                f = client.submit(function, t, key=key, pure=False)
                 futures[f] = t
                 completed.add(f)
 
@@ -378,15 +481,19 @@ def _distributed() -> Any:
 
 
 def make_backend(
-    workers: int | None = None, dask: str | None = None, retries: int = 2, serial: bool = False
+    workers: int | None = None,
+    dask: str | None = None,
+    retries: int = 2,
+    serial: bool = False,
+    time_limit_s: float | None = None,
 ) -> Backend:
     """The backend the command line asks for: Dask when ``dask`` is given, else a pool of
     ``workers`` processes (default: the CPU count); ``serial`` or ``workers == 0`` runs in this
-    process.
+    process. ``time_limit_s``: each run's wall-clock limit [s] (None: none).
 
     Raises:
         InvalidValueError: ``workers`` is not 0 (serial), None or an integer 1..max_workers()
-            (4 per CPU), or ``dask`` is empty.
+            (4 per CPU), ``dask`` is empty, or ``time_limit_s`` is not in (0, a day].
     """
     if workers is not None and not (type(workers) is int and workers == 0):
         check_workers(workers)
@@ -395,7 +502,7 @@ def make_backend(
             raise InvalidValueError(
                 "--dask", dask, "a scheduler address (tcp://host:8786) or local"
             )
-        return DaskBackend(dask, workers, retries)
+        return DaskBackend(dask, workers, retries, time_limit_s=time_limit_s)
     if serial or workers == 0:
-        return SerialBackend()
-    return PoolBackend(workers or default_workers(), retries)
+        return SerialBackend(time_limit_s=time_limit_s)
+    return PoolBackend(workers or default_workers(), retries, time_limit_s=time_limit_s)

@@ -13,6 +13,9 @@ from mobipulator.campaign.run import RowStatus, RunTask, all_tasks, task_rows
 from mobipulator.campaign.spec import CampaignSpec
 from mobipulator.campaign.table import ResultsWriter
 
+#: Row statuses that count as errors of the campaign (exit status 1).
+PROBLEMS = (RowStatus.ERROR.value, RowStatus.TIMEOUT.value)
+
 
 @dataclass(frozen=True)
 class CampaignSummary:
@@ -24,7 +27,7 @@ class CampaignSummary:
         resumed: rows already in the file when it started.
         executed: rows produced by this call.
         reached: rows with status ``reached`` in the whole table.
-        errors: rows with status ``error`` in the whole table.
+        errors: rows with status ``error`` or ``timeout`` in the whole table.
         elapsed: [s] wall-clock time of this call.
     """
 
@@ -89,7 +92,7 @@ class Progress:
 
     def update(self, rows: Rows) -> None:
         self.count += len(rows)
-        self.errors += sum(1 for r in rows if r.get("status") == RowStatus.ERROR)
+        self.errors += sum(1 for r in rows if r.get("status") in PROBLEMS)
         now = time.monotonic()
         if self.enabled and now - self._last >= self.interval:
             self._last = now
@@ -162,6 +165,6 @@ def run_campaign(
         resumed=writer.resumed,
         executed=executed,
         reached=statuses.count(RowStatus.REACHED),
-        errors=statuses.count(RowStatus.ERROR),
+        errors=statuses.count(RowStatus.ERROR) + statuses.count(RowStatus.TIMEOUT),
         elapsed=time.monotonic() - t0,
     )

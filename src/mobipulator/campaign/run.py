@@ -47,7 +47,8 @@ from mobipulator.state import State
 #:   violated: a constraint broke (the run stops there);
 #:   plan-failed: the planner returned no plan (infeasible, timeout, stuck with nothing);
 #:   invalid: the sampled parameters made the scenario invalid (start off the sheet, mu < 0);
-#:   error: the run raised, or its worker died more often than the retries allow.
+#:   error: the run raised, or its worker died more often than the retries allow;
+#:   timeout: the run did not finish within the campaign's per-run time limit.
 class RowStatus(enum.StrEnum):
     """The status of a row (see above); stored in the table as its text."""
 
@@ -57,6 +58,7 @@ class RowStatus(enum.StrEnum):
     PLAN_FAILED = "plan-failed"
     INVALID = "invalid"
     ERROR = "error"
+    TIMEOUT = "timeout"
 
 
 STATUSES = tuple(s.value for s in RowStatus)
@@ -235,6 +237,16 @@ def error_rows(task: RunTask, message: str) -> list[dict[str, Any]]:
         row.update(_empty_result())
         row["error"] = message
         rows.append(row)
+    return rows
+
+
+def timeout_rows(task: RunTask, limit_s: float) -> list[dict[str, Any]]:
+    """Rows (without parameter cells) recording that ``task`` did not finish within its
+    time limit ``limit_s`` [s] of wall clock (status ``timeout``)."""
+    rows = error_rows(task, f"time limit: the run did not finish within {limit_s:g} s")
+    for row in rows:
+        row["status"] = RowStatus.TIMEOUT.value
+        row["wall_time_s"] = float(limit_s)
     return rows
 
 

@@ -53,6 +53,7 @@ _TOP_KEYS = {
     "mode",
     "time_budget",
     "retries",
+    "time_limit",
     "vary",
 }
 DEFAULT_TIME_BUDGET = 10.0
@@ -72,6 +73,11 @@ MAX_VARIED_KEYS = 100
 MAX_RETRIES = 10
 #: Planning budget of each run [s].
 MAX_TIME_BUDGET = 3600.0
+#: [s] wall-clock limit of one run (all its modes) unless the spec says otherwise: a run takes
+#: seconds; one that is stuck (a native loop, a deadlock) must not hold its worker for good.
+DEFAULT_TIME_LIMIT = 600.0
+#: [s] the longest per-run time limit a spec may ask for.
+MAX_TIME_LIMIT = 86400.0
 
 
 class CampaignSpecError(InvalidValueError):
@@ -165,6 +171,9 @@ class CampaignSpec:
             table, on every machine at any load.
         retries: how many times a run whose worker died is started again before it is
             recorded as an error.
+        time_limit: [s] wall-clock limit of one run (all its modes): past it the run is a
+            ``timeout`` row (like ``retries``, not part of the fingerprint: it changes no
+            finished run's row).
         vary: the varied keys, in sorted key order (the order they are drawn in).
         description: free text.
         source: the spec file.
@@ -178,6 +187,7 @@ class CampaignSpec:
     modes: tuple[str, ...]
     time_budget: float = DEFAULT_TIME_BUDGET
     retries: int = DEFAULT_RETRIES
+    time_limit: float = DEFAULT_TIME_LIMIT
     vary: tuple[Distribution, ...] = ()
     description: str = ""
     source: str = "<spec>"
@@ -411,6 +421,9 @@ def spec_from_dict(
     budget = data.get("time_budget", DEFAULT_TIME_BUDGET)
     if not is_finite_number(budget) or not 0 < budget <= MAX_TIME_BUDGET:
         raise r.error("time_budget", budget, f"a number of seconds > 0 and <= {MAX_TIME_BUDGET:g}")
+    limit = data.get("time_limit", DEFAULT_TIME_LIMIT)
+    if not is_finite_number(limit) or not 0 < limit <= MAX_TIME_LIMIT:
+        raise r.error("time_limit", limit, f"a number of seconds > 0 and <= {MAX_TIME_LIMIT:g}")
     # The rows the spec implies, before a scenario file is read or a task built: the tasks
     # are built up front, so 10 million runs would be gigabytes before the first run.
     raw_scenarios = data["scenarios"]
@@ -437,6 +450,7 @@ def spec_from_dict(
         modes=modes,
         time_budget=float(budget),
         retries=retries,
+        time_limit=float(limit),
         vary=vary,
         description=description,
         source=source,

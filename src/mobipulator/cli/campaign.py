@@ -16,7 +16,13 @@ import signal
 import sys
 from typing import Any
 
-from mobipulator.cli.common import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
+from mobipulator.cli.common import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_PROBLEM,
+    number_arg,
+)
 from mobipulator.errors import InvalidValueError
 
 
@@ -89,7 +95,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         raise InvalidValueError("--serial", True, "either --serial or --dask, not both")
     if args.dask is not None:
         check_dask_address(args.dask)
-    backend = make_backend(args.workers, args.dask, spec.retries, serial=args.serial)
+    limit = spec.time_limit if args.time_limit is None else args.time_limit
+    backend = make_backend(
+        args.workers, args.dask, spec.retries, serial=args.serial, time_limit_s=limit
+    )
     # A batch system stops a job with SIGTERM: treat it as Ctrl-C, so the rows are written.
     previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
@@ -163,6 +172,14 @@ def register(sub: Any) -> None:
         help="worker processes (default: the CPU count); with --dask local, its workers",
     )
     p.add_argument("--serial", action="store_true", help="run everything in this process")
+    p.add_argument(
+        "--time-limit",
+        type=number_arg("seconds in (0, 86400]", high=86400.0),
+        default=None,
+        metavar="S",
+        help="wall-clock limit of each run, s: a run still going is a 'timeout' row "
+        "(default: the spec's time_limit, 600 s unless it says otherwise)",
+    )
     p.add_argument(
         "--dask",
         metavar="ADDRESS|local",
