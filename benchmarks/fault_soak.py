@@ -17,7 +17,8 @@ After each round it checks, and counts every miss:
     shrugged off: the run completes);
   - no hang: the command ends within 60 s; no orphan: no child process left; no port lock: no
     process holds the pty; threads: back to the count before the round;
-  - memory: this process's resident memory, median of the first tenth of rounds against the last.
+  - memory: this process's resident memory and Python's allocated blocks, median of the first
+    tenth of rounds against the last.
 
 Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DIR] [--out FILE]
 """
@@ -52,6 +53,9 @@ SERVOS = ServoModelSettings()
 CALIBRATION = model_servo_calibration(SERVOS)
 STOPS = tuple(int(x) for x in CALIBRATION.stop_pulses_us)
 COMMAND_TIMEOUT_S = 60.0
+#: [s] run-closed's own real-time limit (--time-limit): it ends, STOP confirmed, before the
+#: soak's hang cap (its 5 s grace included) however slow the loaded machine makes the board.
+CLOSED_TIME_LIMIT_S = 50.0
 WATCHDOG_WAIT_S = 0.6
 
 #: A short carry with a small turn (about 3.5 s of plan), as in the run-closed tests.
@@ -146,6 +150,7 @@ class Round:
     locked: int
     threads_left: int
     rss_mb: float
+    blocks: int
     detail: str
 
 
@@ -200,6 +205,7 @@ def _run_closed(world: object, files: dict[str, Path]) -> tuple[int | None, str,
     argv = ["robot", "run-closed", str(files["plan"]), "--scenario", str(files["scenario"])]
     argv += ["--port", world.port, "--calibration", str(files["cal"])]  # type: ignore[attr-defined]
     argv += ["--layout", str(files["layout"]), "--device", "0"]
+    argv += ["--time-limit", f"{CLOSED_TIME_LIMIT_S:g}"]
     text = io.StringIO()
     box: list[int] = []
 
@@ -287,6 +293,7 @@ def soak_round(
         locked,
         threading.active_count() - threads_before,
         _rss_mb(),
+        sys.getallocatedblocks(),
         detail,
     )
 
@@ -340,9 +347,12 @@ def table(rounds: list[Round], seconds: float) -> str:
         f"{sum(r.threads_left > 0 for r in rounds)} |"
     )
     lines.append("")
+    b_first = statistics.median(r.blocks for r in rounds[:k])
+    b_last = statistics.median(r.blocks for r in rounds[-k:])
     lines.append(
         f"Resident memory of the soak process: median {first:.1f} MB over the first {k} rounds, "
-        f"{last:.1f} MB over the last {k} (growth {last - first:+.1f} MB); {seconds:.0f} s wall."
+        f"{last:.1f} MB over the last {k} (growth {last - first:+.1f} MB); Python's allocated "
+        f"blocks {b_first:.0f} -> {b_last:.0f} ({b_last - b_first:+.0f}); {seconds:.0f} s wall."
     )
     misses = [r for r in rounds if r.detail]
     for r in misses[:20]:

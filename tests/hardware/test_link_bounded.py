@@ -158,3 +158,51 @@ def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
         bridge.stop()
         uno.close()
     assert bridge.error is None
+
+
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
+    firmware_build: firmware.BuildResult, simulator_library: Path
+) -> None:
+    # The fault soak's memory grew over its rounds; what a round leaves must not: threads,
+    # descriptors (the pty, the port) and Python memory back to where they were, round after
+    # round (the first round warms caches up: the bound is on rounds 2..N against round 1).
+    import gc
+    import tracemalloc
+
+    cal = model_servo_calibration(ServoModelSettings())
+    plan = Plan(Robot(), (Segment(np.array([1.0, -1.0, 1.5, -1.5]), 0.3, "a"),))
+
+    def one_round() -> None:
+        uno = SimulatedUno(firmware_build.elf_path, simulator_library)
+        bridge = PtyBridge(uno)
+        bridge.start()
+        link = Link(open_serial_port(bridge.port), settings=LinkSettings(ready_timeout_s=2.0))
+        try:
+            link.connect()
+            with link.keepalive():
+                out = run_plan(link, plan, cal)
+            assert out.started == 1
+        finally:
+            link.close()
+            bridge.stop()
+            uno.close()
+
+    threads, fds = threading.active_count(), _open_fds()
+    tracemalloc.start()
+    try:
+        one_round()
+        gc.collect()
+        after_first = tracemalloc.get_traced_memory()[0]
+        for _ in range(3):
+            one_round()
+        gc.collect()
+        growth = tracemalloc.get_traced_memory()[0] - after_first
+    finally:
+        tracemalloc.stop()
+    assert threading.active_count() == threads
+    assert _open_fds() == fds
+    assert growth < 100_000, f"{growth} bytes more after 3 more rounds"
