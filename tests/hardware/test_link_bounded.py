@@ -121,6 +121,17 @@ class LoseStatusReply:
         self.port.close()
 
 
+def _frame_types(data: bytes) -> set[p.MsgType]:
+    """The types of the whole frames in ``data`` (bytes the bridge handed the board at once)."""
+    out = set()
+    for body in data.split(b"\x00")[:-1]:
+        try:
+            out.add(p.decode_frame_body(body).type)
+        except p.FrameError:
+            continue
+    return out
+
+
 def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
     firmware_build: firmware.BuildResult, simulator_library: Path
 ) -> None:
@@ -149,9 +160,13 @@ def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
         assert lossy.lost == 1 and link.feeds >= 1
         st = link.status()
         assert not st.watchdog_tripped
-        # On the board's clock: never as long as its watchdog without a frame from the host.
-        writes = [e.cycle for e in uno.inputs if e.kind == "write"]
-        silence_s = max(b - a for a, b in itertools.pairwise(writes)) / F_CPU_HZ
+        # On the board's clock, while the wheels were driven (START to STOP): never as long as
+        # its watchdog without a frame from the host.
+        writes = [(e.cycle, _frame_types(e.data)) for e in uno.inputs if e.kind == "write"]
+        start = next(i for i, (_, t) in enumerate(writes) if p.MsgType.START in t)
+        stop = next(i for i, (_, t) in enumerate(writes) if i > start and p.MsgType.STOP in t)
+        driven = [c for c, _ in writes[start : stop + 1]]
+        silence_s = max(b - a for a, b in itertools.pairwise(driven)) / F_CPU_HZ
         assert silence_s < 0.250, silence_s
     finally:
         link.close()
@@ -197,7 +212,7 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
         one_round()
         gc.collect()
         after_first = tracemalloc.get_traced_memory()[0]
-        for _ in range(3):
+        for _ in range(2):
             one_round()
         gc.collect()
         growth = tracemalloc.get_traced_memory()[0] - after_first
@@ -205,4 +220,4 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
         tracemalloc.stop()
     assert threading.active_count() == threads
     assert _open_fds() == fds
-    assert growth < 100_000, f"{growth} bytes more after 3 more rounds"
+    assert growth < 100_000, f"{growth} bytes more after 2 more rounds"

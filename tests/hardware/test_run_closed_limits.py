@@ -121,13 +121,13 @@ def test_a_run_past_its_real_time_limit_ends_with_stop_confirmed_even_if_stuck(
     t0 = time.monotonic()
     with pytest.raises(HardwareError) as err:
         run_robot_closed_loop(
-            scenario, link, CALIBRATION, vw.feed, plan=plan.plan, truth=vw.truth, time_limit_s=2.0
+            scenario, link, CALIBRATION, vw.feed, plan=plan.plan, truth=vw.truth, time_limit_s=1.5
         )
     took = time.monotonic() - t0
     text = str(err.value)
-    assert "did not end within its real-time limit of 2 s" in text, text
+    assert "did not end within its real-time limit of 1.5 s" in text, text
     assert text.endswith("; STOP confirmed") and "did not come back" not in text
-    assert 2.0 <= took < 2.0 + robot_link.CANCEL_GRACE_S
+    assert 1.5 <= took < 1.5 + robot_link.CANCEL_GRACE_S
     stopped(vw, link)
 
     # 2. A loop that never comes back (its observer is stuck while the wheels turn): the
