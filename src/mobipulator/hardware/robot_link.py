@@ -803,7 +803,10 @@ def run_robot_closed_loop(
     except KeyboardInterrupt as exc:
         interrupted = exc
         physics.cancel("interrupted")
-        worker.join(CANCEL_GRACE_S)
+        try:
+            worker.join(CANCEL_GRACE_S)
+        except KeyboardInterrupt:
+            pass  # a second Ctrl-C: stop the robot now, without waiting for the loop
     if worker.is_alive():
         stuck = f"; the loop did not come back within {CANCEL_GRACE_S:g} s ({_where(worker)})"
     failure: BaseException | None = box.get("failure")
