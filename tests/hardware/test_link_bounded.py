@@ -175,8 +175,16 @@ def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
     assert bridge.error is None
 
 
-def _open_fds() -> int:
-    return len(os.listdir("/proc/self/fd"))
+def _open_ptys() -> int:
+    """This process's descriptors of pseudo-terminals (a bridge's master, a link's port)."""
+    n = 0
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            continue
+        n += target == "/dev/ptmx" or target.startswith("/dev/pts/")
+    return n
 
 
 def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
@@ -206,7 +214,9 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
             bridge.stop()
             uno.close()
 
-    threads, fds = threading.active_count(), _open_fds()
+    # (Other tests of this process may still be ending threads or closing ports: a leak is
+    # more of them, never fewer.)
+    threads, ptys = threading.active_count(), _open_ptys()
     tracemalloc.start()
     try:
         one_round()
@@ -218,6 +228,44 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
         growth = tracemalloc.get_traced_memory()[0] - after_first
     finally:
         tracemalloc.stop()
-    assert threading.active_count() == threads
-    assert _open_fds() == fds
+    assert threading.active_count() <= threads
+    assert _open_ptys() <= ptys
     assert growth < 100_000, f"{growth} bytes more after 2 more rounds"
+
+
+class LateBoard:
+    """A port whose board answers each STATUS ``delay_s`` late (a loaded machine: the reply
+    comes after the host's reply timeout), and only the first one."""
+
+    def __init__(self, delay_s: float) -> None:
+        self.delay_s = delay_s
+        self.due: list[tuple[float, bytes]] = []
+        self.requests = 0
+
+    def write(self, data: bytes) -> int | None:
+        frame = p.decode_frame_body(data[:-1]) if len(data) > 1 else None
+        if frame is not None and frame.type == p.MsgType.STATUS:
+            self.requests += 1
+            if self.requests == 1:
+                st = p.Status(0, 0, 0, 16, 7, 1234, (1500,) * 4, 1, 0, 0, 250)
+                self.due.append((time.monotonic() + self.delay_s, p.encode_message(st, frame.tag)))
+        return len(data)
+
+    def read(self, size: int = 1) -> bytes:
+        time.sleep(0.005)
+        now = time.monotonic()
+        out = b"".join(d for t, d in self.due if t <= now)
+        self.due = [(t, d) for t, d in self.due if t > now]
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+def test_a_late_reply_to_an_earlier_attempt_is_the_answer() -> None:
+    # The first STATUS is answered after its 0.1 s timeout, the re-sends never: the late
+    # reply (an earlier attempt's tag) was dropped and the request failed after 4 attempts.
+    link = Link(LateBoard(0.15), settings=LinkSettings(reply_timeout_s=0.1))
+    st = link.status()
+    assert st.seq == 7 and st.time_ms == 1234
+    assert link.port.requests == 2  # answered during the second attempt

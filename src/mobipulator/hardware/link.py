@@ -409,6 +409,7 @@ class Link:
     ) -> p.Ack | p.Nack | p.HelloReply | p.Status:
         resets_before = len(self.resets)
         last_problem = "no reply"
+        tags: set[int] = set()  # of this request's attempts
         for attempt in range(self.settings.attempts):
             if attempt > 0 and verify is not None:
                 done = verify()
@@ -417,10 +418,13 @@ class Link:
                         self.log.note(f"{message.TYPE.name} had reached the board")
                     return done
             tag = self.next_tag()
+            tags.add(tag)
             self._write(p.encode_message(message, tag), p.Received(tag, message))
             framing_nacks = 0
             deadline = time.monotonic() + self.settings.reply_timeout_s
-            while time.monotonic() < deadline:
+            # At least one read after the deadline: a reply that came while this thread was
+            # not scheduled (a loaded machine) is read, not taken for a lost one.
+            while True:
                 self._feed()
                 got = self._dispatch(self._read_messages())
                 if len(self.resets) > resets_before:
@@ -436,8 +440,10 @@ class Link:
                             # then re-send.
                             deadline = min(deadline, time.monotonic() + 0.05)
                         continue
-                    if m.tag != tag:
-                        continue  # a late reply to an earlier attempt
+                    if m.tag not in tags:
+                        continue  # a reply to an earlier request that gave up
+                    # (A late reply to an earlier attempt of this one is its answer too: the
+                    # board did what was asked; QUEUE_SEGMENT's re-send is verified first.)
                     if isinstance(reply, p.Nack):
                         code = reply.error_code
                         if code in allow_nack:
@@ -451,6 +457,8 @@ class Link:
                             ms = min(message.timeout_ms, BOARD_WATCHDOG_DEFAULT_MS)
                             self.feed_s = FEED_SHARE * ms / 1000.0
                         return reply
+                if time.monotonic() >= deadline:
+                    break
             if self.log:
                 self.log.note(
                     f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
