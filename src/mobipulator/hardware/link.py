@@ -20,9 +20,11 @@ sends a ``HEARTBEAT`` whenever it has written nothing for ``FEED_SHARE`` of the 
 
 Retries: a request whose reply does not come within ``reply_timeout_s``, or that is answered by a
 framing ``NACK`` (the firmware saw a damaged frame: BAD_COBS, TOO_SHORT, BAD_CRC, OVERSIZE), is sent
-again, up to ``attempts`` times. ``QUEUE_SEGMENT`` is the one request that is not idempotent: before
-it is re-sent, the caller's ``verify`` hook (see ``driver``) asks the board whether it already took
-the segment.
+again, up to ``attempts`` times. A reply that comes late, during a later attempt, is the answer
+too (the board did what was asked), and every attempt reads once more after its deadline (a
+loaded host may not have been scheduled while the reply arrived). ``QUEUE_SEGMENT`` is the one
+request that is not idempotent: before it is re-sent, the caller's ``verify`` hook (see
+``driver``) asks the board whether it already took the segment.
 """
 
 from __future__ import annotations
