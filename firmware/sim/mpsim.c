@@ -215,6 +215,15 @@ void mpsim_destroy(mpsim_t *s) {
     if (g_sims[i] == s) g_sims[i] = NULL;
   }
   avr_terminate(s->avr);
+  /* avr_terminate frees the core's flash and data but neither the core itself (malloc'ed by
+   * avr_core_allocate) nor the firmware image elf_read_firmware read into s->fw (its flash,
+   * EEPROM, fuse and lock bytes): about 33 kB a simulated Uno, which a soak of hundreds of
+   * power-ons saw as resident memory that only grew. */
+  free(s->avr);
+  free(s->fw.flash);
+  free(s->fw.eeprom);
+  free(s->fw.fuse);
+  free(s->fw.lockbits);
   free(s->in_buf);
   free(s->edges);
   free(s);

@@ -269,3 +269,24 @@ def test_a_late_reply_to_an_earlier_attempt_is_the_answer() -> None:
     st = link.status()
     assert st.seq == 7 and st.time_ms == 1234
     assert link.port.requests == 2  # answered during the second attempt
+
+
+def _rss_bytes() -> int:
+    return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def test_powering_simulated_unos_on_and_off_does_not_grow_native_memory(
+    firmware_build: firmware.BuildResult, simulator_library: Path
+) -> None:
+    # The harness freed neither the simavr core nor the firmware image it had read: about
+    # 33 kB of native memory per simulated Uno (1.3 MB per 40 here), which Python's own
+    # accounting never sees; the fault soak powers one on per round.
+    def power_cycles(n: int) -> None:
+        for _ in range(n):
+            SimulatedUno(firmware_build.elf_path, simulator_library).close()
+
+    power_cycles(5)  # the library, the allocator's first arenas
+    before = _rss_bytes()
+    power_cycles(40)
+    growth = _rss_bytes() - before
+    assert growth < 600_000, f"{growth / 1e6:.2f} MB more after 40 simulated Unos"
