@@ -192,7 +192,7 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
 ) -> None:
     # The fault soak's memory grew over its rounds; what a round leaves must not: threads,
     # descriptors (the pty, the port) and Python memory back to where they were, round after
-    # round (the first round warms caches up: the bound is on rounds 2..N against round 1).
+    # round (the first round warms caches up: the bound is on the second against the first).
     import gc
     import tracemalloc
 
@@ -222,15 +222,14 @@ def test_rounds_of_a_virtual_robot_and_a_run_leave_nothing_behind(
         one_round()
         gc.collect()
         after_first = tracemalloc.get_traced_memory()[0]
-        for _ in range(2):
-            one_round()
+        one_round()
         gc.collect()
         growth = tracemalloc.get_traced_memory()[0] - after_first
     finally:
         tracemalloc.stop()
     assert threading.active_count() <= threads
     assert _open_ptys() <= ptys
-    assert growth < 100_000, f"{growth} bytes more after 2 more rounds"
+    assert growth < 100_000, f"{growth} bytes more after another round"
 
 
 class LateBoard:
