@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import pytest
-from campaign_support import comparable, poison_run, raising_run, write_spec
+from campaign_support import (
+    SLEEP_S,
+    check_timeout_rows,
+    comparable,
+    poison_run,
+    raising_run,
+    sleeping_run,
+    write_spec,
+)
 
 from mobipulator.campaign import CampaignSpec, PoolBackend, load, load_spec, run_campaign
 
@@ -114,3 +123,45 @@ def test_an_error_row_must_name_what_happened(tmp_path: Path) -> None:
             error_rows(task, blank)
     assert exception_text(TimeoutError()) == "TimeoutError"
     assert exception_text(OSError("port gone")) == "OSError: port gone"
+
+
+def test_make_backend_caps_the_workers_as_the_command_line_does() -> None:
+    """1,000 workers would be 55 GB of processes: the library refuses what --workers refuses."""
+    from mobipulator.campaign import DaskBackend, SerialBackend
+    from mobipulator.campaign.backends import make_backend, max_workers
+    from mobipulator.errors import InvalidValueError
+
+    most = max_workers()
+    assert most == 4 * (os.cpu_count() or 1)
+    for bad in (most + 1, 1000, -1, 2.5, True):
+        for make in (
+            lambda n: make_backend(workers=n),
+            lambda n: make_backend(workers=n, dask="local"),
+            PoolBackend,
+            lambda n: DaskBackend("local", n),
+        ):
+            with pytest.raises(InvalidValueError, match=rf"workers.*{bad!r}.*1\.\.{most}"):
+                make(bad)
+    pool = make_backend(workers=most)
+    assert isinstance(pool, PoolBackend) and pool.workers == most
+    assert isinstance(make_backend(workers=0), SerialBackend)
+    assert isinstance(make_backend(), PoolBackend)
+
+
+def test_a_run_past_its_time_limit_is_a_timeout_row_and_frees_its_worker(
+    serial_table: Any, tmp_path: Path
+) -> None:
+    """A stuck run (it sleeps a minute) is a ``timeout`` row after the spec's time_limit;
+    the other runs, on the same two workers, get their own rows; nothing waits for it."""
+    path = write_spec(tmp_path, runs=2)
+    path.write_text("time_limit = 1.5\n" + path.read_text())
+    spec = load_spec(path)
+    assert spec.time_limit == 1.5
+    out = tmp_path / "timeout.parquet"
+    backend = PoolBackend(2, function=sleeping_run, time_limit_s=spec.time_limit)
+    summary = run_campaign(spec, out, backend, progress=False)
+    assert summary.complete and summary.errors == 4  # run 1 of 2 scenarios, 2 modes
+    assert summary.elapsed < SLEEP_S / 2  # no worker waited for a sleeper
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    check_timeout_rows(rows, ref, 1.5)
