@@ -3,7 +3,10 @@
 Run: nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py [--runs 30] [--kind nominal]
      [--workers 2] [--write benchmarks/results-closed-loop-unknown.md]
 
-Each run takes one of the project's scenarios (in turn) and draws a world from its seed
+Each run takes one of the project's scenarios (``--tasks scenarios``, the default), one of the
+generated open, edge, corner and rotation tasks (``--tasks generated``:
+:func:`mobipulator.planning.search_tasks.random_task` of the run's seed, the categories in turn)
+or both in turn (``--tasks all``), and draws a world from its seed
 (``unknown_world.draw_world``: servos with a lag, a dead band, gains, offsets and wheel radii
 off; a sheet held viscously to the desk, more in some places; a late camera that drops frames
 and now and then reports a pose 2 cm off). The same world is run three times in one process:
@@ -11,7 +14,15 @@ and now and then reports a pose 2 cm off). The same world is run three times in 
 - ``open``: the plan streamed open loop;
 - ``today``: the closed loop with the options the executor had before online identification,
   honest finish and frame gating (:func:`today_options`);
-- ``closed``: the closed loop with the executor's defaults.
+- ``closed``: the closed loop with the executor's defaults;
+- ``robot`` (only when asked for, ``--variants ... robot``): the robot path, ``robot
+  run-closed``'s :func:`~mobipulator.hardware.robot_link.run_robot_closed_loop` against the
+  real firmware in libsimavr (``robot sim``'s :class:`~mobipulator.hardware.virtual_world.
+  VirtualWorld`) whose model servos' gains are 10 % off the calibration, driving the same
+  drawn world (its servos' lag, dead band, gains and offsets on top) in wall time, seen by the
+  simulated camera with the draw's latency and dropout (no outliers), in windows of 0.1 s.
+  It needs the firmware toolchain (``make system-deps``) and takes the plan's time in wall
+  time.
 
 Reported per variant: the share of runs within 2 mm and 1 deg AND the scenario's tolerance,
 the medians of the true final error, the world time over the plan's duration, the runs that
@@ -45,13 +56,20 @@ from mobipulator.control.result import RunResult, sheet_goal_error
 from mobipulator.scenario import Scenario, load_scenario
 from mobipulator.state import State
 
-VARIANTS = ("open", "today", "closed")
+#: The generated task categories the benchmark runs (random_task's, without obstacles).
+GENERATED = ("open", "edge", "corner", "rotate")
+#: What ``--tasks`` picks from.
+TASK_SETS = ("scenarios", "generated", "all")
+VARIANTS = ("open", "today", "closed", "robot")
+#: The variants run unless asked otherwise (the robot path needs the firmware toolchain).
+DEFAULT_VARIANTS = ("open", "today", "closed")
 
 
 def today_options() -> ExecutorOptions:
     """The executor as it was before this benchmark's work: no online identification of the
-    servos' lag and dead band, the finish judged on the estimate alone, no frame gating beyond
-    the Mahalanobis gate."""
+    servos' lag and dead band, no sheet-follow factor, the finish judged on the estimate alone,
+    no frame gating beyond the Mahalanobis gate, no fading of poses the gate refuses, a fixed
+    settle before each corrective move, the camera's first poses awaited for one settle only."""
     return ExecutorOptions(**_TODAY)
 
 
@@ -60,12 +78,38 @@ _TODAY: dict[str, Any] = {
     "identify_servos": False,
     "gate_frames": False,
     "honest_finish": False,
-    "estimator": EstimatorOptions(estimate_sheet_follow=False),
+    "estimator": EstimatorOptions(estimate_sheet_follow=False, adapt_after=0),
+    "still_waits": 0,
+    "first_sight_s": 0.4,
 }
 
 
 def scenario_for(name: str) -> Scenario:
+    """A scenario of scenarios/ by its stem, or a generated task named ``CATEGORY-SEED``
+    (``rotate-7``: :func:`~mobipulator.planning.search_tasks.random_task` (7, "rotate"))."""
+    category, _, seed = name.rpartition("-")
+    if category in GENERATED and seed.isdigit():
+        from mobipulator.planning.search_tasks import random_task
+
+        return random_task(int(seed), category).scenario
     return load_scenario(ROOT / "scenarios" / f"{name}.toml")
+
+
+def job_names(tasks: str, scenarios: list[str], first_seed: int, runs: int) -> list[str]:
+    """The task of each run: the scenarios in turn, the generated categories in turn (each
+    with the run's seed), or both alternating."""
+    names = []
+    for i in range(runs):
+        seed = first_seed + i
+        if tasks == "scenarios":
+            names.append(scenarios[i % len(scenarios)])
+        elif tasks == "generated":
+            names.append(f"{GENERATED[i % len(GENERATED)]}-{seed}")
+        elif i % 2 == 0:
+            names.append(scenarios[(i // 2) % len(scenarios)])
+        else:
+            names.append(f"{GENERATED[(i // 2) % len(GENERATED)]}-{seed}")
+    return names
 
 
 def start_of(sc: Scenario) -> State:
@@ -103,6 +147,8 @@ def one_run(job: tuple[str, int, str, tuple[str, ...]]) -> dict[str, Any]:
         t = time.perf_counter()
         if tag == "open":
             r = run_open_loop(sc, world)
+        elif tag == "robot":
+            r = robot_run(sc, world, seed)
         else:
             opts = today_options() if tag == "today" else ExecutorOptions()
             r = run_closed_loop(sc, world, camera, opts)
@@ -112,6 +158,55 @@ def one_run(job: tuple[str, int, str, tuple[str, ...]]) -> dict[str, Any]:
         row.update(_row_of(tag, r, sc, first))
     row["plan_s"] = plan_s
     return row
+
+
+_FIRMWARE: tuple[Path, Path] | None = None
+
+
+def robot_run(sc: Scenario, world: unknown_world.UnknownWorld, seed: int) -> RunResult:
+    """The robot path in ``world`` (see the module docstring): the firmware in libsimavr, its
+    model servos 10 % off the nominal calibration the host uses, the closed loop of ``robot
+    run-closed``; the result's errors are the world's truth."""
+    import tempfile
+
+    from mobipulator.hardware import firmware
+    from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+    from mobipulator.hardware.robot_link import run_robot_closed_loop
+    from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+    from mobipulator.hardware.virtual_world import VirtualWorld
+    from mobipulator.sensing import SensingConfig
+
+    global _FIRMWARE
+    if _FIRMWARE is None:
+        build = Path(tempfile.gettempdir()) / "mobipulator-bench-firmware"
+        _FIRMWARE = (firmware.build(build).elf_path, firmware.build_simulator_library(build))
+    nominal = ServoModelSettings()
+    off = (1.1, 0.9, 1.1, 0.9)
+    servos = ServoModelSettings(
+        gains=tuple(g * f for g, f in zip(nominal.gains, off, strict=True))  # type: ignore[arg-type]
+    )
+    law = world.draw.camera
+    sensing = SensingConfig(
+        rate_hz=1.0 / law.period_s,
+        latency_s=law.latency_s,
+        position_noise_m=law.position_noise_m,
+        angle_noise_rad=law.angle_noise_rad,
+        dropout=law.dropout,
+        seed=seed,
+    )
+    vw = VirtualWorld(*_FIRMWARE, sc, servos=servos, physics=world, sensing=sensing)
+    vw.start()
+    try:
+        link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
+        try:
+            link.connect()
+            calibration = model_servo_calibration(nominal)
+            out = run_robot_closed_loop(sc, link, calibration, vw.feed, truth=vw.truth)
+        finally:
+            link.close()
+    finally:
+        vw.close()
+    return out.result
 
 
 def summary(rows: list[dict[str, Any]], variants: tuple[str, ...]) -> list[str]:
@@ -154,15 +249,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--kind", choices=unknown_world.SETS, default="nominal")
     ap.add_argument("--scenarios", nargs="*", default=SCENARIOS)
-    ap.add_argument("--variants", nargs="*", choices=VARIANTS, default=list(VARIANTS))
+    ap.add_argument("--tasks", choices=TASK_SETS, default="scenarios")
+    ap.add_argument("--variants", nargs="*", choices=VARIANTS, default=list(DEFAULT_VARIANTS))
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--write", type=Path, help="write the tables to this Markdown file")
     args = ap.parse_args(argv)
     variants = tuple(args.variants)
-    jobs = [
-        (args.scenarios[i % len(args.scenarios)], args.first_seed + i, args.kind, variants)
-        for i in range(args.runs)
-    ]
+    names = job_names(args.tasks, args.scenarios, args.first_seed, args.runs)
+    jobs = [(n, args.first_seed + i, args.kind, variants) for i, n in enumerate(names)]
 
     def progress(row: dict[str, Any]) -> str:
         parts = [f"{t} {row[f'{t}_mm']:.2f} mm {row[f'{t}_deg']:.2f} deg" for t in variants]
@@ -176,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
             wall,
             args.workers,
             f"nice -n 10 .venv/bin/python benchmarks/closed_loop_unknown.py --runs {args.runs} "
-            f"--first-seed {args.first_seed} --kind {args.kind} --workers {args.workers}",
+            f"--first-seed {args.first_seed} --kind {args.kind} --tasks {args.tasks} "
+            f"--workers {args.workers}",
         ),
         "",
         *summary(rows, variants),
