@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-from support import CHROMIUM_ARGS, chromium_path, skip_or_fail  # noqa: E402
+from support import CHROMIUM_ARGS, SHORT_CARRY, chromium_path, skip_or_fail  # noqa: E402
 
 
 def require_tool(ok: bool, what: str) -> None:
@@ -30,32 +30,7 @@ def require_tool(ok: bool, what: str) -> None:
 __all__ = ["CHROMIUM_ARGS", "ROOT", "ConsoleServer", "chromium_path", "require_tool"]
 
 #: A small task: an A5 sheet carried 4 cm and turned 0.1 rad on a 60 x 45 cm desk.
-SMALL_SCENARIO = """
-name = "short-carry"
-description = "Carry an A5 sheet 4 cm forward, 1 cm aside, turning it 0.1 rad"
-
-[robot]
-half_length = 0.06
-half_width = 0.045
-wheel_radius = 0.0127
-wheel_width = 0.008
-max_wheel_speed = 4.0
-start = [0.14, 0.20, 0.0]
-
-[desk]
-size = [0.60, 0.45]
-
-[sheet]
-preset = "A5"
-start = [0.275, 0.20, 0.0]
-goal = [0.315, 0.21, 0.1]
-tolerance = [0.003, 0.035]
-
-[margins]
-hands = 0.004
-feet = 0.004
-desk = 0.01
-"""
+SMALL_SCENARIO = SHORT_CARRY.read_text(encoding="utf-8")
 
 
 class ConsoleServer:
@@ -92,14 +67,14 @@ class ConsoleServer:
         path: str,
         body: Any = None,
         *,
-        client: str = "test-script",
+        client: str | None = "test-script",
         raw: bytes | None = None,
         token: str | None = "default",
         headers: dict[str, str] | None = None,
     ) -> tuple[int, Any, dict[str, str]]:
         """(HTTP status, JSON or text, headers) of one request."""
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
-        h = {"X-Console-Client": client, **(headers or {})}
+        h = {**({} if client is None else {"X-Console-Client": client}), **(headers or {})}
         tok = self.token if token == "default" else token
         if tok:
             h["Authorization"] = f"Bearer {tok}"
@@ -117,6 +92,18 @@ class ConsoleServer:
             return code, json.loads(text), hdrs
         except json.JSONDecodeError:
             return code, text, hdrs
+
+    def get_bytes(self, path: str) -> tuple[int, bytes, dict[str, str]]:
+        """(HTTP status, body, headers) of a GET whose body is not text (an image)."""
+        h = {"X-Console-Client": "test-script"}
+        if self.token:
+            h["Authorization"] = f"Bearer {self.token}"
+        req = urllib.request.Request(self.base.rstrip("/") + path, headers=h)
+        try:
+            with urllib.request.urlopen(req, timeout=30) as r:
+                return r.status, r.read(), {k.lower(): v for k, v in r.headers.items()}
+        except urllib.error.HTTPError as exc:
+            return exc.code, exc.read(), {k.lower(): v for k, v in exc.headers.items()}
 
     def status(self, client: str = "test-script") -> dict[str, Any] | None:
         try:

@@ -237,6 +237,15 @@ async def _body(request: Request) -> bytes:
     return b"".join(chunks)
 
 
+async def _no_fields(request: Request, command: str, note: str = "") -> None:
+    """The body of a command that takes no fields: empty, or the JSON object ``{}``."""
+    body = await _body(request)
+    if body.strip():
+        doc = parse_json_body(body)
+        if doc != {}:
+            raise BadRequest("(body)", doc, f"no body or {{}} ({command} takes no fields{note})")
+
+
 def _package_file(name: str) -> bytes:
     return resources.files("mobipulator.console").joinpath("static", name).read_bytes()
 
@@ -306,16 +315,17 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         return _ok(doc)
 
     async def post_plan(request: Request, client: str) -> Response:
-        await _body(request)
+        await _no_fields(request, "POST /api/plan", ": --planner and --time-budget choose")
         console.start_plan(client)
         return _ok(console.status_dict(client), 202)
 
     async def go(request: Request, client: str) -> Response:
-        await _body(request)
+        await _no_fields(request, "POST /api/go")
         console.start_run(client)
         return _ok(console.status_dict(client), 202)
 
     async def stop(request: Request, client: str) -> Response:
+        # Whatever the body says (a safety stop is never refused for its form).
         await run_in_threadpool(console.stop, client)
         return _ok(console.status_dict(client))
 
@@ -420,6 +430,24 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             },
         )
 
+    async def camera(request: Request, client: str) -> Response:
+        doc = await run_in_threadpool(console.camera.summary)
+        if doc is None:
+            return _error(404, "no camera frame yet (a closed-loop run with a camera of images)")
+        return _ok(doc)
+
+    async def camera_frame(request: Request, client: str) -> Response:
+        desk = console.desk_size()
+        got = None if desk is None else await run_in_threadpool(console.camera.jpeg, desk)
+        if got is None:
+            return _error(404, "no camera frame placed on the desk yet")
+        n, t, data = got
+        return Response(
+            data,
+            media_type="image/jpeg",
+            headers={**SECURITY_HEADERS, "x-camera-frame": str(n), "x-camera-time": repr(t)},
+        )
+
     async def live(ws: WebSocket) -> None:
         origin = ws.headers.get("origin")
         host = ws.headers.get("host", "")
@@ -462,6 +490,8 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
         Route("/api/run/log.mcap", route(run_log_mcap), methods=["GET"]),
         Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
+        Route("/api/camera", route(camera), methods=["GET"]),
+        Route("/api/camera/frame.jpg", route(camera_frame), methods=["GET"]),
         WebSocketRoute("/api/live", live),
     ]
 
@@ -470,7 +500,23 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
         yield
         await run_in_threadpool(console.shutdown)
 
-    app = Starlette(routes=routes, lifespan=lifespan)
+    methods: dict[str, list[str]] = {}
+    for r in routes:
+        if isinstance(r, Route):
+            methods.setdefault(r.path, []).extend(sorted((r.methods or set()) - {"HEAD"}))
+
+    async def not_found(request: Request, exc: Exception) -> Response:
+        # One line naming the request and what is accepted (not Starlette's bare "Not Found").
+        path = request.url.path
+        if path in methods:
+            allowed = ", ".join(sorted(set(methods[path])))
+            what = f"{request.method} {path}"
+            return _error(405, f"{what}: expected one of the methods {allowed} (docs/console.md)")
+        api = ", ".join(sorted(p for p in methods if p.startswith("/api/")))
+        return _error(404, f"{request.method} {path}: no such route; the API: {api}, WS /api/live")
+
+    handlers = {404: not_found, 405: not_found}
+    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers=handlers)
     return TokenGate(app, token)
 
 
@@ -524,9 +570,12 @@ async def _receive(ws: WebSocket, console: Console, client: str) -> None:
     count = 0
     while True:
         try:
-            text = await ws.receive_text()
-        except (WebSocketDisconnect, RuntimeError, KeyError):
+            message = await ws.receive()
+        except (WebSocketDisconnect, RuntimeError):
             return
+        if message["type"] == "websocket.disconnect":
+            return
+        text = message.get("text")
         now = time.monotonic()
         if now - window_start >= 1.0:
             window_start, count = now, 0
@@ -538,6 +587,9 @@ async def _receive(ws: WebSocket, console: Console, client: str) -> None:
             await ws.close(code=1008, reason="flood")
             return
         try:
+            if text is None:  # a binary frame: told, not dropped (the page would stop its run)
+                size = len(message.get("bytes") or b"")
+                raise BadRequest("the message", f"{size} bytes, binary", "a text message of JSON")
             doc = parse_json_body(text.encode("utf-8"), "the message")
             kind = doc.get("type") if isinstance(doc, dict) else None
             if kind == "stop":

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.console.camera_view import CameraView
 from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
 from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap, wheel_surfaces
 from mobipulator.control.sensor import Measurement
@@ -384,6 +385,8 @@ class Console:
         self.plan_version = 0
         self.plan_started: float | None = None
         self.plan_budget = 0.0
+        #: The budget report of the last plan Stop cancelled (ended_by "cancelled"), or None.
+        self.plan_cancelled: Any = None
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
         self.estimate_doc: dict[str, Any] | None = None  # its estimate (closed loop)
@@ -403,6 +406,11 @@ class Console:
         self.live_version = 0
         #: Called (from any thread) after the live state changed: the sockets' wake-ups.
         self.watchers: set[Callable[[], None]] = set()
+        #: The camera's latest frame (a closed-loop camera that renders or reads images: the
+        #: robot's, or the simulated ``render`` camera).
+        self.camera = CameraView(changed=self._camera_changed)
+        if self.config.robot is not None:
+            self.config.robot.attach_camera(self.camera.offer)
         self._reset_live()
 
     # -- reading ----------------------------------------------------------------------------
@@ -458,6 +466,19 @@ class Console:
             self.live_version += 1
         self.wake()
 
+    def _camera_changed(self) -> None:
+        with self.lock:
+            self.live_version += 1
+        self.wake()
+
+    def desk_size(self) -> tuple[float, float] | None:
+        """[m] the desk of the scenario (or of the table the reader refused), or None."""
+        sc = self.scenario
+        if sc is not None:
+            return (float(sc.world.desk_size[0]), float(sc.world.desk_size[1]))
+        scene = _scene_from_data(self.data)
+        return None if scene is None else (float(scene["desk"][0]), float(scene["desk"][1]))
+
     def wake(self) -> None:
         """Tell the sockets that the status or the live state changed (from any thread)."""
         with self.lock:
@@ -467,6 +488,7 @@ class Console:
 
     def live_dict(self) -> dict[str, Any]:
         """The live state message (``type`` "state")."""
+        camera = self.camera.summary()
         with self.lock:
             lv = self.live
             st = lv.state
@@ -482,6 +504,7 @@ class Console:
                 "surfaces": lv.surfaces,
                 "seen": lv.seen,
                 "estimate": lv.estimate,
+                "camera": camera,
             }
 
     def status_dict(self, client: str | None) -> dict[str, Any]:
@@ -522,6 +545,9 @@ class Console:
                 "planner": self.planner_name(),
                 "time_budget": self.time_budget(),
                 "progress": progress,
+                "plan_cancelled": (
+                    None if self.plan_cancelled is None else self.plan_cancelled.to_dict()
+                ),
                 "tube_m": self.executor_options().tube_position_m,
                 "plan_version": self.plan_version,
                 "has_plan": self.plan_doc is not None,
@@ -693,6 +719,7 @@ class Console:
             self.message = ""
             self.plan_started = time.monotonic()
             self.plan_budget = self.time_budget()
+            self.plan_cancelled = None
             self.goal_error = None
             self.stop_info = None
             self._bump()
@@ -726,9 +753,13 @@ class Console:
         return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
 
     def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
+        from mobipulator.planning.budget import PlanningCancelled, cancellable
+
         _lower_priority()
         try:
-            result = self._plan_once(sc, name, budget)
+            # Stop sets the event: the planner ends at its next budget check.
+            with cancellable(self.stop_event):
+                result = self._plan_once(sc, name, budget)
             doc = None
             if result.plan.segments:
                 doc = plan_view(
@@ -740,6 +771,13 @@ class Console:
                 )
             if doc is not None:
                 doc["planner"] = name
+        except PlanningCancelled as exc:
+            with self.lock:
+                self.status = ConsoleStatus.STOPPED
+                self.message = f"planning stopped: {exc}; no plan, nothing runs"
+                self.plan_cancelled = exc.report
+                self.note("plan", self.message)
+            return
         except Exception as exc:  # a planner failure is a banner, never a dead console
             with self.lock:
                 self.status = ConsoleStatus.FAILED
@@ -824,6 +862,8 @@ class Console:
                     pass  # the open loop has no safe-stop path of its own: the world stood
             else:
                 camera = SENSORS.load(self.config.camera)(sc, world)
+                if hasattr(camera, "on_tracked"):  # a camera of images (render): shown
+                    camera.on_tracked = self.camera.offer
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
                 result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)

@@ -12,11 +12,19 @@ reset button, a watchdog reset, a second program opening the port): a ``READY`` 
 request in progress then raises
 ``BoardResetError`` at once, without waiting for its reply or retrying.
 
+Feeding the watchdog: the board stops every servo when no good frame has arrived for its
+watchdog timeout (250 ms by default, or what ``SET_WATCHDOG`` set), and a request whose reply was
+lost waits ``reply_timeout_s`` (0.25 s) before it is sent again. So while a request waits, the link
+sends a ``HEARTBEAT`` whenever it has written nothing for ``FEED_SHARE`` of the watchdog timeout
+(its ACK is ignored): a lost reply never leaves the board without a frame for longer than that.
+
 Retries: a request whose reply does not come within ``reply_timeout_s``, or that is answered by a
 framing ``NACK`` (the firmware saw a damaged frame: BAD_COBS, TOO_SHORT, BAD_CRC, OVERSIZE), is sent
-again, up to ``attempts`` times. ``QUEUE_SEGMENT`` is the one request that is not idempotent: before
-it is re-sent, the caller's ``verify`` hook (see ``driver``) asks the board whether it already took
-the segment.
+again, up to ``attempts`` times. A reply that comes late, during a later attempt, is the answer
+too (the board did what was asked), and every attempt reads once more after its deadline (a
+loaded host may not have been scheduled while the reply arrived). ``QUEUE_SEGMENT`` is the one
+request that is not idempotent: before it is re-sent, the caller's ``verify`` hook (see
+``driver``) asks the board whether it already took the segment.
 """
 
 from __future__ import annotations
@@ -36,6 +44,12 @@ from mobipulator.errors import HardwareError, ProtocolError
 from mobipulator.hardware import protocol as p
 
 BAUD_RATE = 115_200
+#: The board's link watchdog after a reset, ms (the firmware's MP_WATCHDOG_DEFAULT_MS).
+BOARD_WATCHDOG_DEFAULT_MS = 250
+#: While a request waits for its reply, a HEARTBEAT goes out once the link has been silent for
+#: this share of the board's watchdog timeout: a lost reply (line noise) makes the host wait
+#: its whole reply timeout, 0.25 s, which is the watchdog's default period itself.
+FEED_SHARE = 0.4
 FRAMING_ERRORS = frozenset(
     {p.ErrorCode.BAD_COBS, p.ErrorCode.TOO_SHORT, p.ErrorCode.BAD_CRC, p.ErrorCode.OVERSIZE}
 )
@@ -215,11 +229,15 @@ class LinkSettings:
             on open and its bootloader takes 0.5-2 s).
         reply_timeout_s: how long to wait for the reply to one request.
         attempts: how many times a request is sent before the link gives up.
+        busy_timeout_s: how long a request waits for another thread's request to end (one
+            request, its retries and their checks take a few seconds at most: a link held
+            longer is stuck, and the waiting request fails instead of waiting with it).
     """
 
     ready_timeout_s: float = 3.0
     reply_timeout_s: float = 0.25
     attempts: int = 4
+    busy_timeout_s: float = 30.0
 
 
 class Link:
@@ -252,6 +270,12 @@ class Link:
         #: The latest board time seen (ms since its boot), from any reply or event.
         self.board_time_ms: int | None = None
         self._watch_resets = False
+        #: [s] the longest the link stays silent while a request waits (see the module
+        #: docstring); follows SET_WATCHDOG, never longer than for the board's default.
+        self.feed_s = FEED_SHARE * BOARD_WATCHDOG_DEFAULT_MS / 1000.0
+        #: HEARTBEATs sent while a request waited.
+        self.feeds = 0
+        self._last_tx = time.monotonic()
 
     # -- bytes --------------------------------------------------------------------------------
 
@@ -290,6 +314,15 @@ class Link:
             self.port.write(data)
         except Exception as exc:
             raise HardwareError(f"serial port write failed: {exc}") from exc
+        self._last_tx = time.monotonic()
+
+    def _feed(self) -> None:
+        """A HEARTBEAT if the link has been silent for ``feed_s`` (a request is waiting)."""
+        if time.monotonic() - self._last_tx >= self.feed_s:
+            beat = p.Heartbeat()
+            tag = self.next_tag()
+            self._write(p.encode_message(beat, tag), p.Received(tag, beat))
+            self.feeds += 1
 
     def _note_reset(self, evidence: str, cause: int | None) -> None:
         reset = BoardReset(evidence, cause, time.monotonic())
@@ -360,56 +393,83 @@ class Link:
             ProtocolError: the board refused the request with a NACK not in ``allow_nack``.
             HardwareError: no reply after ``settings.attempts`` attempts, or the port failed.
         """
-        with self._lock:
-            resets_before = len(self.resets)
-            last_problem = "no reply"
-            for attempt in range(self.settings.attempts):
-                if attempt > 0 and verify is not None:
-                    done = verify()
-                    if done is not None:
-                        if self.log:
-                            self.log.note(f"{message.TYPE.name} had reached the board")
-                        return done
-                tag = self.next_tag()
-                self._write(p.encode_message(message, tag), p.Received(tag, message))
-                framing_nacks = 0
-                deadline = time.monotonic() + self.settings.reply_timeout_s
-                while time.monotonic() < deadline:
-                    got = self._dispatch(self._read_messages())
-                    if len(self.resets) > resets_before:
-                        raise BoardResetError(self.resets[-1], message.TYPE.name)
-                    for m in got:
-                        reply = m.message
-                        if isinstance(reply, p.Nack) and m.tag == 0:
-                            code = reply.error_code
-                            if code in FRAMING_ERRORS:
-                                framing_nacks += 1
-                                last_problem = f"framing NACK {code.name if code else reply.error}"
-                                # Wait a little for our own reply (the NACK may be for noise),
-                                # then re-send.
-                                deadline = min(deadline, time.monotonic() + 0.05)
-                            continue
-                        if m.tag != tag:
-                            continue  # a late reply to an earlier attempt
-                        if isinstance(reply, p.Nack):
-                            code = reply.error_code
-                            if code in allow_nack:
-                                return reply
-                            raise ProtocolError(
-                                f"{message.TYPE.name} refused: NACK "
-                                f"{code.name if code else reply.error} (detail {reply.detail})"
-                            )
-                        if isinstance(reply, p.Ack | p.HelloReply | p.Status):
-                            return reply
-                if self.log:
-                    self.log.note(
-                        f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
-                        f"{'retrying' if attempt + 1 < self.settings.attempts else 'giving up'}"
-                    )
+        if not self._lock.acquire(timeout=self.settings.busy_timeout_s):
             raise HardwareError(
-                f"{message.TYPE.name}: {last_problem} after {self.settings.attempts} attempts "
-                f"({self.settings.reply_timeout_s:g} s each)"
+                f"{message.TYPE.name}: the link has been busy with another request for more "
+                f"than {self.settings.busy_timeout_s:g} s"
             )
+        try:
+            return self._request(message, verify, allow_nack)
+        finally:
+            self._lock.release()
+
+    def _request(
+        self,
+        message: p.Message,
+        verify: Callable[[], p.Status | None] | None,
+        allow_nack: frozenset[p.ErrorCode],
+    ) -> p.Ack | p.Nack | p.HelloReply | p.Status:
+        resets_before = len(self.resets)
+        last_problem = "no reply"
+        tags: set[int] = set()  # of this request's attempts
+        for attempt in range(self.settings.attempts):
+            if attempt > 0 and verify is not None:
+                done = verify()
+                if done is not None:
+                    if self.log:
+                        self.log.note(f"{message.TYPE.name} had reached the board")
+                    return done
+            tag = self.next_tag()
+            tags.add(tag)
+            self._write(p.encode_message(message, tag), p.Received(tag, message))
+            framing_nacks = 0
+            deadline = time.monotonic() + self.settings.reply_timeout_s
+            # At least one read after the deadline: a reply that came while this thread was
+            # not scheduled (a loaded machine) is read, not taken for a lost one.
+            while True:
+                self._feed()
+                got = self._dispatch(self._read_messages())
+                if len(self.resets) > resets_before:
+                    raise BoardResetError(self.resets[-1], message.TYPE.name)
+                for m in got:
+                    reply = m.message
+                    if isinstance(reply, p.Nack) and m.tag == 0:
+                        code = reply.error_code
+                        if code in FRAMING_ERRORS:
+                            framing_nacks += 1
+                            last_problem = f"framing NACK {code.name if code else reply.error}"
+                            # Wait a little for our own reply (the NACK may be for noise),
+                            # then re-send.
+                            deadline = min(deadline, time.monotonic() + 0.05)
+                        continue
+                    if m.tag not in tags:
+                        continue  # a reply to an earlier request that gave up
+                    # (A late reply to an earlier attempt of this one is its answer too: the
+                    # board did what was asked; QUEUE_SEGMENT's re-send is verified first.)
+                    if isinstance(reply, p.Nack):
+                        code = reply.error_code
+                        if code in allow_nack:
+                            return reply
+                        raise ProtocolError(
+                            f"{message.TYPE.name} refused: NACK "
+                            f"{code.name if code else reply.error} (detail {reply.detail})"
+                        )
+                    if isinstance(reply, p.Ack | p.HelloReply | p.Status):
+                        if isinstance(message, p.SetWatchdog) and isinstance(reply, p.Ack):
+                            ms = min(message.timeout_ms, BOARD_WATCHDOG_DEFAULT_MS)
+                            self.feed_s = FEED_SHARE * ms / 1000.0
+                        return reply
+                if time.monotonic() >= deadline:
+                    break
+            if self.log:
+                self.log.note(
+                    f"{message.TYPE.name} attempt {attempt + 1}: {last_problem}; "
+                    f"{'retrying' if attempt + 1 < self.settings.attempts else 'giving up'}"
+                )
+        raise HardwareError(
+            f"{message.TYPE.name}: {last_problem} after {self.settings.attempts} attempts "
+            f"({self.settings.reply_timeout_s:g} s each)"
+        )
 
     def ack(self, message: p.Message, **kw: Any) -> p.Ack | p.Nack | p.Status:
         """Send a request answered by ``ACK`` (or a NACK in ``allow_nack``, or a verify status)."""
@@ -497,8 +557,12 @@ class Link:
                 self.log.note("port closed")
 
     @contextmanager
-    def keepalive(self, interval_s: float = 0.1) -> Iterator[Callable[[], None]]:
-        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block.
+    def keepalive(
+        self, interval_s: float = 0.1, until: Callable[[], bool] | None = None
+    ) -> Iterator[Callable[[], None]]:
+        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block
+        (and only while ``until()``, if given, is false: a run called off stops feeding the
+        board's watchdog at once, whatever its own thread is doing).
 
         Yields a function that raises the heartbeat thread's error, if it had one (call it from
         the main thread to notice a dead link).
@@ -508,6 +572,8 @@ class Link:
 
         def beat() -> None:
             while not stop.wait(interval_s):
+                if until is not None and until():
+                    return
                 try:
                     self.ack(p.Heartbeat())
                 except Exception as exc:
