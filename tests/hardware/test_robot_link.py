@@ -53,6 +53,31 @@ def test_the_world_clock_maps_windows_and_the_gaps_between() -> None:
     assert clock.world_of(200.0) == pytest.approx(0.3)
 
 
+def test_the_world_clock_counts_time_inside_a_window_on_the_boards_clock() -> None:
+    # A simulated board on a loaded machine at a quarter of real time: a 0.1 s window lasts
+    # 0.4 s of the wall. A frame taken half-way through it is half-way into it (without the
+    # board's clock it was mapped to the window's end: the estimator fused it 0.05 s late).
+    clock = WorldClock(origin=0.0)
+    for i in range(4):
+        clock.sync(0.4 * i, 5.0 + 0.1 * i)  # STATUS: (monotonic, board time) at each start
+        clock.add(0.4 * i, 0.1 * i, 0.1)
+    clock.sync(1.55, 5.3875)  # a poll near the last window's end
+    assert clock.world_of(0.2) == pytest.approx(0.05)
+    assert clock.world_of(0.5) == pytest.approx(0.125)
+    assert clock.world_of(1.5) == pytest.approx(0.3 + 0.075)
+    assert clock.world_of(1.7) == pytest.approx(0.4)  # past the last pair: at most its end
+    # A board keeping the wall's pace maps as without the pairs.
+    real = WorldClock(origin=0.0)
+    for i in range(3):
+        real.sync(0.1 * i + 0.001, 7.0 + 0.1 * i)
+        real.add(0.1 * i, 0.1 * i, 0.1)
+    assert real.world_of(0.05) == pytest.approx(0.05)
+    assert real.world_of(0.17) == pytest.approx(0.17)
+    # The board's clock going back (a reset) starts the pairs again.
+    real.sync(0.5, 0.002)
+    assert real.world_of(0.25) == pytest.approx(0.25)
+
+
 @pytest.mark.parametrize(
     ("kw", "field"),
     [

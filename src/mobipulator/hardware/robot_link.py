@@ -17,8 +17,8 @@ Uno). The executor's loop is the same as in simulation; only its clock is the wa
 - ``time`` is the *world clock*: it advances by ``dt`` at each step, never while the host is away
   (planning), so the estimator predicts exactly the windows the wheels turned for.
   :class:`WorldClock` maps the monotonic time of a camera frame into it: a frame taken during a
-  window maps into that window, one taken between windows (the wheels stood) to the end of the
-  previous one.
+  window maps into that window (as far into it as the board's clock went, from STATUS), one
+  taken between windows (the wheels stood) to the end of the previous one.
 - ``state`` is the best truth there is: on the real robot the camera's last poses (a callable
   given by the caller); with the simulated Uno, the simulated world's true state.
 - Every request checks for a board reset (the link's detection: ``READY`` or the board time going
@@ -133,6 +133,13 @@ class WorldClock:
 
     Window ``k`` ran on the board from monotonic time ``wall[k]`` for ``length[k]`` s and is world
     time ``world[k]`` .. ``world[k] + length[k]``. Windows of the last ``keep_s`` are kept.
+
+    The board times the windows, so time inside a window is the board's: :meth:`sync` is given
+    (monotonic time, board time) pairs (each STATUS), and a moment ``t`` s of monotonic time into
+    a window is as far into it as the board's clock went meanwhile, interpolated between the
+    pairs (without pairs, or past the last one, one second is one second). A real board keeps
+    the wall's pace and nothing changes; a simulated one on a loaded machine may run at a
+    quarter of it, and a frame taken mid-window is then mid-window, not at its end.
     """
 
     def __init__(self, origin: float, keep_s: float = 10.0) -> None:
@@ -141,6 +148,8 @@ class WorldClock:
         self._wall: list[float] = []
         self._world: list[float] = []
         self._length: list[float] = []
+        self._sync_wall: list[float] = []
+        self._sync_board: list[float] = []
         self._lock = threading.Lock()
 
     def add(self, wall: float, world: float, length: float) -> None:
@@ -151,14 +160,44 @@ class WorldClock:
             while len(self._wall) > 2 and self._wall[0] < wall - self.keep_s:
                 del self._wall[0], self._world[0], self._length[0]
 
+    def sync(self, wall: float, board_s: float) -> None:
+        """The board's clock read ``board_s`` [s] at monotonic time ``wall`` [s]."""
+        with self._lock:
+            if self._sync_wall and (wall <= self._sync_wall[-1] or board_s < self._sync_board[-1]):
+                if board_s < self._sync_board[-1]:  # the board reset: its clock began again
+                    self._sync_wall.clear()
+                    self._sync_board.clear()
+                else:
+                    return
+            self._sync_wall.append(wall)
+            self._sync_board.append(board_s)
+            while len(self._sync_wall) > 2 and self._sync_wall[0] < wall - self.keep_s:
+                del self._sync_wall[0], self._sync_board[0]
+
+    def _board(self, wall: float) -> float:
+        """The board's time at monotonic ``wall`` (lock held): interpolated between the sync
+        pairs, a second a second outside them."""
+        ts, bs = self._sync_wall, self._sync_board
+        if not ts:
+            return wall
+        i = bisect.bisect_right(ts, wall)
+        if i == 0:
+            return bs[0] - (ts[0] - wall)
+        if i == len(ts):
+            return bs[-1] + (wall - ts[-1])
+        f = (wall - ts[i - 1]) / (ts[i] - ts[i - 1])
+        return bs[i - 1] + f * (bs[i] - bs[i - 1])
+
     def world_of(self, wall: float) -> float:
-        """World time of the monotonic time ``wall``: inside a window, its point; between
-        windows (the wheels stood), the end of the one before; before the first, 0."""
+        """World time of the monotonic time ``wall``: inside a window, its point (on the
+        board's clock); between windows (the wheels stood), the end of the one before; before
+        the first, 0."""
         with self._lock:
             k = bisect.bisect_right(self._wall, wall) - 1
             if k < 0:
                 return self._world[0] if self._world else 0.0
-            return self._world[k] + min(wall - self._wall[k], self._length[k])
+            into = self._board(wall) - self._board(self._wall[k])
+            return self._world[k] + min(max(into, 0.0), self._length[k])
 
 
 class RunLog:
@@ -443,6 +482,7 @@ class RobotLinkPhysics:
         made it (its reply takes about 3 ms on the wire)."""
         st = self.link.status()
         made = time.monotonic() - STATUS_WIRE_S
+        self.clock.sync(made, st.time_ms / 1000.0)
         self._check()
         if st.watchdog_tripped:
             raise RunStopped(
