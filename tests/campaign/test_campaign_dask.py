@@ -22,7 +22,7 @@ from campaign_support import (
 )
 
 from mobipulator.campaign import CampaignSpec, DaskBackend, load, load_spec, run_campaign
-from mobipulator.campaign.backends import OnRows, _died_message
+from mobipulator.campaign.backends import NoWorkersError, OnRows, _died_message
 from mobipulator.campaign.run import RunTask
 
 #: Deaths of a worker running a task before the scheduler gives up on the task (the
@@ -97,42 +97,7 @@ def test_worker_killed_mid_run(
         assert backend.killed not in c.run(os.getpid).values()
 
 
-def test_a_run_that_kills_every_worker_is_an_error_row(
-    cluster: Any, serial_table: Any, tmp_path: Path
-) -> None:
-    """The scheduler retries a task whose worker died, then gives up (KilledWorker): an error
-    row; the campaign goes on and the other runs are the serial table's."""
-    import campaign_support
-    import cloudpickle
-
-    # The workers do not have the tests on their path: send the function by value.
-    cloudpickle.register_pickle_by_value(campaign_support)
-    try:
-        spec = load_spec(write_spec(tmp_path, runs=2))
-        out = tmp_path / "poison.parquet"
-        backend = DaskBackend(
-            cluster.scheduler_address, retries=ALLOWED_FAILURES, function=poison_run
-        )
-        summary = run_campaign(spec, out, backend, progress=False)
-    finally:
-        cloudpickle.unregister_pickle_by_value(campaign_support)
-    # Exactly the poisoned runs are error rows. Dask charges a worker's death to every task the
-    # scheduler had placed on it; the backend runs each such run again alone, so a healthy run
-    # placed beside a poisoned one is not charged with its death.
-    assert summary.complete and summary.errors == 4
-    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
-    assert len(rows) == 8
-    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
-    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
-    for r in rows:
-        if r["run"] == 1:
-            assert r["status"] == "error"
-            assert r["error"] == _died_message(ALLOWED_FAILURES + 1)
-        else:
-            assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
-    assert summary.errors == sum(r["status"] == "error" for r in rows)
-
-
+# Before the poison test below: it kills workers, which a loaded machine restarts slowly.
 def test_a_run_function_that_raises_on_dask_is_an_error_row_naming_it(
     cluster: Any, serial_table: Any, tmp_path: Path
 ) -> None:
@@ -171,3 +136,54 @@ def test_a_run_past_its_time_limit_on_dask_is_a_timeout_row(
     rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
     ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
     check_timeout_rows(rows, ref, 1.5)
+
+
+def test_a_run_that_kills_every_worker_is_an_error_row(
+    cluster: Any, serial_table: Any, tmp_path: Path
+) -> None:
+    """The scheduler retries a task whose worker died, then gives up (KilledWorker): an error
+    row; the campaign goes on and the other runs are the serial table's."""
+    import campaign_support
+    import cloudpickle
+
+    # The workers do not have the tests on their path: send the function by value.
+    cloudpickle.register_pickle_by_value(campaign_support)
+    try:
+        spec = load_spec(write_spec(tmp_path, runs=2))
+        out = tmp_path / "poison.parquet"
+        backend = DaskBackend(
+            cluster.scheduler_address, retries=ALLOWED_FAILURES, function=poison_run
+        )
+        summary = run_campaign(spec, out, backend, progress=False)
+    finally:
+        cloudpickle.unregister_pickle_by_value(campaign_support)
+    # Exactly the poisoned runs are error rows. Dask charges a worker's death to every task the
+    # scheduler had placed on it; the backend runs each such run again alone, so a healthy run
+    # placed beside a poisoned one is not charged with its death.
+    assert summary.complete and summary.errors == 4
+    rows = comparable(load(out)).drop_columns(["spec_hash"]).to_pylist()
+    assert len(rows) == 8
+    ref = comparable(serial_table).drop_columns(["spec_hash"]).to_pylist()
+    ref_rows = {(r["scenario_index"], r["run"], r["mode"]): r for r in ref}
+    for r in rows:
+        if r["run"] == 1:
+            assert r["status"] == "error"
+            assert r["error"] == _died_message(ALLOWED_FAILURES + 1)
+        else:
+            assert r == ref_rows[(r["scenario_index"], 0, r["mode"])]
+    assert summary.errors == sum(r["status"] == "error" for r in rows)
+
+
+def test_a_cluster_with_no_worker_ends_the_campaign_with_a_clear_error(
+    small_spec: tuple[Path, CampaignSpec], tmp_path: Path
+) -> None:
+    """Every worker gone (here: none started) and runs waiting: the scheduler would wait for
+    ever; the campaign ends after ``no_workers_timeout_s`` naming the cluster."""
+    distributed = require_module("distributed")
+    out = tmp_path / "none.parquet"
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as c:
+        backend = DaskBackend(c.scheduler_address, no_workers_timeout_s=1.0)
+        with pytest.raises(NoWorkersError) as info:
+            run_campaign(small_spec[1], out, backend, progress=False)
+    assert f"the Dask cluster at {c.scheduler_address} has had no worker for 1 s" in str(info.value)
+    assert "rows finished so far are kept" in str(info.value)

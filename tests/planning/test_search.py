@@ -407,3 +407,75 @@ def test_stages_run_in_turn_behind_one_interface(monkeypatch: pytest.MonkeyPatch
     assert calls[0][1] < calls[1][1]  # each until its share of the search time
     o = SearchPlanner().options
     assert [c[2] for c in calls] == [0.5 * o.step_length, 0.25 * o.step_length]
+
+
+def test_a_coarse_backward_stage_out_of_states_brings_the_finer_one_forward(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from mobipulator.planning import search as search_module
+    from mobipulator.planning.hard_tasks import hard_task
+
+    calls: list[tuple[str, float]] = []
+
+    class Back(search_module.Backward):
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.label(), run_.deadline))
+            return None  # out of states, as a coarse search from a tight goal is
+
+    class Probe(search_module.Stage):
+        name = "probe"
+
+        def run(self, run_: Any, level: Any) -> None:
+            calls.append((self.label(), run_.deadline))
+            return None
+
+    stages = (search_module.Forward(0, 0.2), Back(0, 0.3), Probe(1, 0.5), Back(1, 0.7))
+    monkeypatch.setattr(search_module, "_STAGES", stages)
+    sc = hard_task(1, "small-witness").scenario
+    res = SearchPlanner().plan(sc, **work(2.0))
+    assert "search stages tried: forward 0, backward 0, backward 1, probe 1" in res.reason
+    assert [c[0] for c in calls] == ["backward 0", "backward 1", "probe 1"]
+    # The finer backward stage runs until _TIGHT_SHARE, past the probe's own end.
+    assert calls[1][1] > calls[2][1] > calls[0][1]
+
+
+_PLAN_JSON = """
+import json, sys
+from mobipulator.planning.hard_tasks import hard_task
+from mobipulator.planning.search import SearchPlanner
+sc = hard_task(103, "cramped-halfturn").scenario
+res = SearchPlanner().plan(sc, time_budget=600.0, work_budget=int(sys.argv[1]))
+segs = [
+    [s.wheel_speeds.tobytes().hex(), s.duration.hex(), s.label, s.mode] for s in res.plan.segments
+]
+print(json.dumps([res.status.value, res.stats.get("direction"), segs]))
+"""
+
+
+def test_a_seeded_plan_through_the_sheet_stages_equals_an_independent_run() -> None:
+    """A cramped half-turn (the coarse forward stage runs out of states, the sheet-first stage
+    turns the sheet, a sub-run searches on from there) planned here and in a fresh process
+    under the same work budget: the same plan, bit for bit (nothing of the stage objects or of
+    this process's state leaks into it)."""
+    import subprocess
+    import sys
+
+    from mobipulator.planning.hard_tasks import hard_task
+
+    budget = work(5.0)
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    out = subprocess.run(
+        [sys.executable, "-c", _PLAN_JSON, str(budget["work_budget"])],
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": src, "PATH": "/usr/bin:/bin"},
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr
+    res = SearchPlanner().plan(hard_task(103, "cramped-halfturn").scenario, **budget)
+    segs = [
+        [s.wheel_speeds.tobytes().hex(), s.duration.hex(), s.label, s.mode]
+        for s in res.plan.segments
+    ]
+    assert json.loads(out.stdout) == [res.status.value, res.stats.get("direction"), segs]
+    assert res.status is PlanningStatus.EXACT and res.stats["direction"] == "sheet-first"
