@@ -90,3 +90,47 @@ def test_stop_while_planning_ends_the_plan_and_starts_no_run() -> None:
     assert status["plan_cancelled"]["work_used"] > 0
     assert status["has_plan"] is False and console.planning is None
     assert status["run_version"] == 0 and console.result is None
+
+
+def test_stop_while_the_executor_plans_inside_a_run_keeps_the_run() -> None:
+    import math
+
+    from mobipulator.console.session import Console, ConsoleConfig, ConsoleStatus
+
+    # Go without a plan: the executor plans the hard task itself, with a wall budget of 60 s
+    # (the scenario's margins: the widened ones make the start infeasible at once).
+    executor = {"plan_budget_s": 60.0, "budget_kind": "time", "plan_margin_m": 0.0}
+    config = ConsoleConfig(speed=math.inf, executor=executor)
+    console = Console(tomllib.loads(HARD), "hard.toml", config)
+    console.start_run("tester")
+    # The world stands while the executor plans: wait until its time has stood for 0.3 s.
+    end = time.monotonic() + 30
+    seen, since = -1.0, time.monotonic()
+    while console.status is ConsoleStatus.RUNNING and time.monotonic() < end:
+        t = console.live.time_s
+        if t != seen:
+            seen, since = t, time.monotonic()
+        elif t > 0 and time.monotonic() - since > 0.3:
+            break
+        time.sleep(0.01)
+    assert console.status is ConsoleStatus.RUNNING
+    t0 = time.monotonic()
+    console.stop("tester")
+    assert console.worker is not None
+    console.worker.join(10.0)
+    took = time.monotonic() - t0
+    assert not console.worker.is_alive()
+    assert took < 5.0, took  # generous wall bound; the budget-check bound: tests/control
+    status = console.status_dict("tester")
+    assert status["status"] == "stopped"
+    # The run's result, events and log are kept, and they say the plan was cancelled.
+    result = console.result
+    assert result is not None and status["run_version"] == 1
+    stop = result.events[-1]
+    assert stop.kind == "stop"
+    assert stop.detail.startswith("planning stopped: planning cancelled at its budget check ")
+    assert result.reason.startswith(stop.detail) and result.plans == ()
+    assert 0.3 < result.planning_time_s < 60.0
+    assert result.time_s == pytest.approx(seen)  # nothing moved after the planning began
+    assert stop.detail in console.run_log
+    assert any(e["kind"] == "stop" and e["text"] == stop.detail for e in console.log)

@@ -35,10 +35,36 @@ def test_bad_flags_are_one_line(capsys, args, says) -> None:
     assert says in one_error_line(err, "console")
 
 
-@pytest.mark.parametrize(("flag", "value"), [("--speed", "0"), ("--http-port", "70000")])
+@pytest.mark.parametrize(
+    ("flag", "value"),
+    [
+        ("--speed", "0"),
+        ("--http-port", "70000"),
+        ("--rate-limit", "0.5"),
+        ("--rate-limit", "nan"),
+        ("--rate-limit", "10001"),
+        ("--rate-limit", "inf"),
+    ],
+)
 def test_out_of_range_numbers(capsys, flag, value) -> None:
     code, _, err = run_cli(capsys, "console", flag, value)
     assert code == 2 and f"argument {flag}: '{value}': expected" in err
+    if flag == "--rate-limit":
+        assert "expected requests a second per client in [1, 10000]" in err
+
+
+def test_the_rate_limit_of_the_api_is_checked_too() -> None:
+    import tomllib
+
+    from mobipulator.console.app import create_app
+    from mobipulator.console.session import Console
+    from mobipulator.errors import InvalidValueError
+    from mobipulator.scenario import default_scenario_text
+
+    console = Console(tomllib.loads(default_scenario_text()), "default")
+    for bad in (0.0, float("nan"), 2e4, True):
+        with pytest.raises(InvalidValueError, match=r"--rate-limit = .*: expected requests a"):
+            create_app(console, None, bad)  # type: ignore[arg-type]
 
 
 def test_a_port_in_use_is_bad_input(capsys) -> None:

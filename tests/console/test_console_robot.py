@@ -109,18 +109,34 @@ def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
             "document.querySelector('[data-testid=stop-button]').addEventListener('click',"
             " () => { window.stopClickedAt = Date.now(); }, {capture: true})"
         )
+        # The board's time when the Stop reaches the console (read from the simulated Uno at
+        # that moment, whatever its pace under load), and the wall time then.
+        console = server.console
+        received: list[tuple[float, float]] = []
+        ask = console.stop
+
+        def stop_noted(client: str | None) -> None:
+            received.append((vw.uno.time_s, time.time()))
+            ask(client)
+
+        console.stop = stop_noted
         time.sleep(0.3)
-        wall0, board0 = time.time(), vw.uno.time_s
-        page.click("[data-testid=stop-button]")
-        st = server.wait_status("stopped", "failed", "done", timeout_s=20)
-        wall1, board1 = time.time(), vw.uno.time_s
+        try:
+            page.click("[data-testid=stop-button]")
+            st = server.wait_status("stopped", "failed", "done", timeout_s=20)
+        finally:
+            del console.stop
         assert st["status"] == "stopped", st["message"]
-        # The board's time of the click, from the wall clock (the simulated Uno is paced to it;
-        # interpolated between two readings, in case it lags under load).
+        assert len(received) == 1
+        board_at_server, wall_at_server = received[0]
+        # Click to pulses back at stop: from the console on, on the board's clock; the hop from
+        # the click to the console (the page, the socket) has only the wall clock, counted in
+        # full (the simulated Uno is paced to the wall clock and never runs ahead of it, so
+        # this can only overstate the board's time).
         clicked = page.evaluate("window.stopClickedAt") / 1000.0
-        t_board = board0 + (clicked - wall0) * (board1 - board0) / (wall1 - wall0)
-        assert board0 <= t_board <= board1
-        assert back_at_stop(vw, stops, t_board) <= 0.100
+        hop = wall_at_server - clicked
+        assert 0.0 <= hop < 0.100, hop
+        assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
         # The executor's observer gave the page its estimate step by step: the last one shown
         # is the trace's last sample.
         tr, est = server.console.result.trace, server.console.live.estimate

@@ -170,22 +170,58 @@ def test_uploads_that_are_not_scenarios_or_too_big_are_refused(idle, scenario_fi
     server.ok("POST", "/api/control", {"action": "release"})
 
 
-def test_a_flood_is_refused_and_the_server_stays_up(idle) -> None:
-    server = idle
+def test_the_token_buckets_arithmetic() -> None:
+    from mobipulator.console.app import _Buckets
+
+    now = [100.0]
+    b = _Buckets(rate=5.0, burst=10.0, clock=lambda: now[0])
+    # A new client starts full: 10 at once, the 11th refused (and refusals take nothing).
+    assert [b.allow("a") for _ in range(12)] == [True] * 10 + [False] * 2
+    assert b.allow("b")  # each client has its own bucket
+    now[0] += 0.199  # 0.995 tokens: not yet one
+    assert not b.allow("a")
+    now[0] += 0.002  # 1.005
+    assert b.allow("a") and not b.allow("a")
+    now[0] += 1.0  # 5 (+0.005) tokens: five requests, not six
+    assert [b.allow("a") for _ in range(6)] == [True] * 5 + [False]
+    now[0] += 3600.0  # idle for long: full again, never more than the burst
+    assert [b.allow("a") for _ in range(11)] == [True] * 10 + [False]
+    assert b.state["a"][0] == pytest.approx(0.0, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def limited(scenario_file):
+    """A console of its own with ``--rate-limit 5`` (bursts of 10): any loaded machine serves
+    more than that, so a flood surely meets the limit."""
+    from console_support import ConsoleServer
+
+    s = ConsoleServer(str(scenario_file), "--sim", "--rate-limit", "5")
+    yield s
+    code, _, err = s.close()
+    assert code == 0, err
+
+
+def test_a_flood_is_refused_and_the_server_stays_up(limited) -> None:
+    server = limited
     from concurrent.futures import ThreadPoolExecutor
 
     def hit(_: int) -> tuple[int, str]:
         code, doc, _ = server.request("GET", "/api/status", client="flooder")
         return code, doc.get("error", "") if isinstance(doc, dict) else ""
 
+    t0 = time.monotonic()
     with ThreadPoolExecutor(8) as pool:
-        answers = list(pool.map(hit, range(500)))
+        answers = list(pool.map(hit, range(120)))
+    took = time.monotonic() - t0
     refused = [e for c, e in answers if c == 400]
-    assert refused and all(c in (200, 400) for c, _ in answers)
-    assert refused[0].startswith("(requests) = 'more than 60 a second from flooder'")
+    served = sum(1 for c, _ in answers if c == 200)
+    assert refused and served + len(refused) == len(answers)
+    assert refused[0].startswith("(requests) = 'more than 5 a second from flooder'")
+    # The bucket's bound: the burst, and 5 a second over the flood, no more.
+    assert 10 <= served <= 10 + 5.0 * took + 1, (served, took)
     # Other clients are served meanwhile, and the flooder again once it slows down.
     assert server.request("GET", "/api/status", client="calm")[0] == 200
-    time.sleep(1.0)
+    time.sleep(0.5)
     assert server.request("GET", "/api/status", client="flooder")[0] == 200
     # A flood of socket messages: told once, then the socket is closed.
     with connect(ws_url(server, server.token), open_timeout=10) as ws:

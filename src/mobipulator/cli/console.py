@@ -17,6 +17,7 @@ from mobipulator.atomic import clear_stop
 from mobipulator.cli.common import EXIT_OK, add_world_flags, number_arg
 from mobipulator.cli.plan import TIME_BUDGET
 from mobipulator.cli.robot_common import add_stop_band
+from mobipulator.console import BURST_SECONDS, RATE_LIMIT_RANGE, RATE_PER_S
 from mobipulator.errors import InvalidValueError, MissingDependencyError
 from mobipulator.scenario import (
     DEFAULT_SCENARIO_NAME,
@@ -27,6 +28,12 @@ from mobipulator.scenario import (
 
 #: --speed: world seconds per wall second in simulation.
 SPEED = number_arg("a speed-up in (0, 1000] (1: real time)", high=1000.0)
+#: --rate-limit: requests a second per client.
+RATE_LIMIT = number_arg(
+    f"requests a second per client in [{RATE_LIMIT_RANGE[0]:g}, {RATE_LIMIT_RANGE[1]:g}]",
+    low=RATE_LIMIT_RANGE[0] * (1 - 1e-12),
+    high=RATE_LIMIT_RANGE[1],
+)
 
 
 def _port_number(text: str) -> int:
@@ -81,7 +88,13 @@ def cmd_console(args: argparse.Namespace) -> int:
     )
     console = Console(data, source, config)
     try:
-        serve(console, host=args.host, port=args.http_port, token=args.token)
+        serve(
+            console,
+            host=args.host,
+            port=args.http_port,
+            token=args.token,
+            rate_per_s=args.rate_limit,
+        )
     except KeyboardInterrupt:
         # uvicorn shuts down on the first Ctrl-C (the console stops what runs), then raises
         # it again: the normal end of a server, not an interrupted command (the console
@@ -227,6 +240,14 @@ def register(sub: Any) -> None:
         default=8765,
         metavar="PORT",
         help="TCP port (default 8765; 0: a free one, printed in the URL)",
+    )
+    p.add_argument(
+        "--rate-limit",
+        type=RATE_LIMIT,
+        default=RATE_PER_S,
+        metavar="N",
+        help=f"requests a second one client may send, in bursts of {BURST_SECONDS:g} s' worth "
+        f"(default {RATE_PER_S:g}; more get 400 until it slows down)",
     )
     p.add_argument(
         "--token",

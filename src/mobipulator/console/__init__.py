@@ -11,3 +11,11 @@ watched), :mod:`.robot` (the robot as the console's world, with a Stop that acts
 web stack is the ``console`` extra (``pip install 'mobipulator[console]'``); docs/console.md
 documents the API.
 """
+
+#: Requests a second one client may send (the default of ``--rate-limit``), and the burst it
+#: may send at once, in seconds' worth of that rate (here, not in :mod:`.app`, so that the
+#: command line reads them without the web stack).
+RATE_PER_S = 60.0
+BURST_SECONDS = 2.0
+#: The ``--rate-limit`` values accepted [requests/s].
+RATE_LIMIT_RANGE = (1.0, 10_000.0)

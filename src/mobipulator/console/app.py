@@ -14,7 +14,8 @@ documents every route. What it enforces at the door:
   another site's page can neither read the API nor drive the robot, even on loopback;
 - request bodies of at most 1 MB, JSON without NaN, the documented fields only (400, one line
   naming the field, the value and what is accepted); a client sending more than
-  :data:`RATE_PER_S` requests a second (burst :data:`RATE_BURST`) gets 400 until it slows down;
+  :data:`RATE_PER_S` requests a second (``--rate-limit``; a burst of :data:`BURST_SECONDS`
+  seconds' worth) gets 400 until it slows down;
 - static files come from a fixed list of the package's own files; no path is ever opened.
 
 Long work (validity checks with the planners' proofs, planning, running) never runs on the
@@ -30,7 +31,7 @@ import ipaddress
 import json
 import re
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from importlib import resources
 from typing import Any
 
@@ -42,6 +43,7 @@ from starlette.routing import Route, WebSocketRoute
 from starlette.types import ASGIApp, Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from mobipulator.console import BURST_SECONDS, RATE_LIMIT_RANGE, RATE_PER_S
 from mobipulator.console.document import (
     MAX_BODY_BYTES,
     BadRequest,
@@ -49,7 +51,7 @@ from mobipulator.console.document import (
     parse_scenario_text,
 )
 from mobipulator.console.session import Console, ConsoleConflict, ConsoleStatus
-from mobipulator.errors import InvalidValueError, MobipulatorError
+from mobipulator.errors import InvalidValueError, MobipulatorError, is_finite_number
 
 #: The package files the server may send: URL name -> (file in mobipulator/console/static,
 #: content type).
@@ -60,9 +62,8 @@ STATIC_FILES = {
 TOKEN_COOKIE = "mobipulator_console_token"
 CLIENT_HEADER = "x-console-client"
 _CLIENT_ID = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-#: Requests a second one client may send, and the burst it may send at once.
-RATE_PER_S = 60.0
-RATE_BURST = 120.0
+#: The default burst [requests] (RATE_PER_S, BURST_SECONDS, RATE_LIMIT_RANGE: the package's).
+RATE_BURST = BURST_SECONDS * RATE_PER_S
 #: [s] between two live messages of a socket at least (the page is sent the latest state).
 LIVE_PERIOD_S = 0.02
 #: [s] how often a socket looks for a changed status when the world is still.
@@ -90,14 +91,20 @@ def _ok(doc: Any, status: int = 200) -> JSONResponse:
 
 
 class _Buckets:
-    """Token buckets per client (requests a second)."""
+    """Token buckets per client: each holds up to ``burst`` tokens, gains ``rate`` a second
+    [1/s] of ``clock`` (seconds; default the monotonic clock) and a request takes one; a new
+    client starts full."""
 
-    def __init__(self, rate: float, burst: float) -> None:
+    def __init__(
+        self, rate: float, burst: float, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.rate, self.burst = rate, burst
+        self.clock = clock
         self.state: dict[str, tuple[float, float]] = {}
 
     def allow(self, key: str) -> bool:
-        now = time.monotonic()
+        """Whether ``key`` may send a request now (a token taken if so)."""
+        now = self.clock()
         level, last = self.state.get(key, (self.burst, now))
         level = min(self.burst, level + (now - last) * self.rate)
         if level < 1.0:
@@ -250,10 +257,25 @@ def _package_file(name: str) -> bytes:
     return resources.files("mobipulator.console").joinpath("static", name).read_bytes()
 
 
-def create_app(console: Console, token: str | None = None) -> ASGIApp:
+def check_rate_limit(rate_per_s: float) -> float:
+    """``rate_per_s`` [requests/s] when within :data:`RATE_LIMIT_RANGE`, else
+    :class:`InvalidValueError` naming ``--rate-limit``."""
+    low, high = RATE_LIMIT_RANGE
+    if not is_finite_number(rate_per_s) or not low <= rate_per_s <= high:
+        raise InvalidValueError(
+            "--rate-limit", rate_per_s, f"requests a second per client in [{low:g}, {high:g}]"
+        )
+    return float(rate_per_s)
+
+
+def create_app(
+    console: Console, token: str | None = None, rate_per_s: float = RATE_PER_S
+) -> ASGIApp:
     """The ASGI app of ``console``; ``token``: the access token every request must carry
-    (None: none needed, for a loopback bind)."""
-    buckets = _Buckets(RATE_PER_S, RATE_BURST)
+    (None: none needed, for a loopback bind); ``rate_per_s``: the requests a second a client
+    may send (a burst of :data:`BURST_SECONDS` seconds' worth)."""
+    rate_per_s = check_rate_limit(rate_per_s)
+    buckets = _Buckets(rate_per_s, BURST_SECONDS * rate_per_s)
     page = _package_file("index.html")
     static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
 
@@ -276,7 +298,7 @@ def create_app(console: Console, token: str | None = None) -> ASGIApp:
             if not buckets.allow(client):
                 raise BadRequest(
                     "(requests)",
-                    f"more than {RATE_PER_S:g} a second from {client}",
+                    f"more than {rate_per_s:g} a second from {client}",
                     "fewer requests (slow down and retry)",
                 )
             return await handler(request, client)

@@ -15,6 +15,7 @@ import socket
 import sys
 from typing import TextIO
 
+from mobipulator.console import RATE_PER_S
 from mobipulator.console.app import create_app, is_loopback
 from mobipulator.console.session import Console
 from mobipulator.errors import InvalidValueError, MissingDependencyError
@@ -69,8 +70,10 @@ def serve(
     port: int = 8765,
     token: str | None = None,
     out: TextIO | None = None,
+    rate_per_s: float = RATE_PER_S,
 ) -> None:
-    """Serve ``console`` until interrupted (see the module docstring)."""
+    """Serve ``console`` until interrupted (see the module docstring); ``rate_per_s``: the
+    requests a second one client may send (``--rate-limit``)."""
     try:
         import uvicorn
     except ImportError:
@@ -82,7 +85,7 @@ def serve(
     out = out or sys.stdout
     print(f"console: {url_of(sock, host, token)}", file=out, flush=True)
     config = uvicorn.Config(
-        create_app(console, token),
+        create_app(console, token, rate_per_s),
         log_level="warning",
         ws_ping_interval=PING_INTERVAL_S,
         ws_ping_timeout=PING_TIMEOUT_S,

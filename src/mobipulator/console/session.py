@@ -845,6 +845,7 @@ class Console:
         from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
         from mobipulator.control.result import sheet_goal_error
         from mobipulator.control.sensor import SENSORS
+        from mobipulator.planning.budget import cancellable
         from mobipulator.sim import physics_for
 
         options = self.executor_options()
@@ -857,7 +858,8 @@ class Console:
             result = None
             if self.config.open_loop:
                 try:
-                    result = run_open_loop(sc, world, options, plan)
+                    with cancellable(self.stop_event):
+                        result = run_open_loop(sc, world, options, plan)
                 except RunStopped:
                     pass  # the open loop has no safe-stop path of its own: the world stood
             else:
@@ -866,7 +868,10 @@ class Console:
                     camera.on_tracked = self.camera.offer
                 sensor = SensorTap(camera, self.show_measurement)
                 observer = self.live_observer(sc, plan is not None)
-                result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
+                # Stop sets the event: a plan or replan of the executor ends at its next
+                # budget check, and the executor stops safely (result and log kept).
+                with cancellable(self.stop_event):
+                    result = run_closed_loop(sc, world, sensor, options, plan, observer=observer)
         except Exception as exc:
             self._finish_failed(f"the run failed: {exc}")
             return
@@ -887,10 +892,14 @@ class Console:
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
         from mobipulator.hardware.robot_link import RunLog
+        from mobipulator.planning.budget import cancellable
 
         stream = io.StringIO()
         try:
-            outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
+            # Stop: STOP goes out at once (stop_now), and the executor's plan ends at its next
+            # budget check instead of being waited for.
+            with cancellable(self.stop_event):
+                outcome = self.config.robot.run(self, sc, plan, RunLog(stream))
         except Exception as exc:
             self._finish_failed(f"the robot run failed: {exc}")
             return

@@ -82,6 +82,7 @@ from mobipulator.control.sensor import Sensor
 from mobipulator.control.tracker import Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.physics import Physics
+from mobipulator.planning.budget import PlanningCancelled
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -208,6 +209,16 @@ class _ClosedLoop:
                     self.replanner.retreat()
                 except RunStopped as again:
                     d.rec.event(d.physics.time, "stop", f"retreat: {again}")
+                except PlanningCancelled as again:
+                    self.replanner.planning_time += again.report.wall_s
+                    d.rec.event(d.physics.time, "stop", f"retreat: {again}", checks=again.checks)
+        except PlanningCancelled as exc:
+            # The one who started the run cancelled its plans (planning.budget.cancellable):
+            # the same safe stop, at the plan's next budget check, without waiting for the
+            # planner. No retreat: it would plan, and whoever cancelled wants the wheels still.
+            stopped = f"planning stopped: {exc}"
+            self.replanner.planning_time += exc.report.wall_s
+            d.rec.event(d.physics.time, "stop", stopped, checks=exc.checks)
         # Every exit path leaves the wheels still.
         d.physics.step(np.zeros(4), 0.0)
         return self.result(stopped, reason)
@@ -287,10 +298,17 @@ def run_open_loop(
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     spent = 0.0
     t_begin = physics.time
-    if plan is None:
-        plan, why, spent = plan_once(scenario, start, o, o.budget.plan_budget_s, 0.0)
     stopped: str | None = None
     if plan is None:
+        try:
+            plan, why, spent = plan_once(scenario, start, o, o.budget.plan_budget_s, 0.0)
+        except PlanningCancelled as exc:  # (cancellable: nothing moved yet)
+            plan, spent = None, exc.report.wall_s
+            stopped = f"planning stopped: {exc}"
+    if stopped is not None:
+        rec.event(physics.time, "stop", stopped)
+        ref = None
+    elif plan is None:
         stopped = f"no plan from the start ({why})"
         rec.event(physics.time, "stop", stopped)
         ref = None

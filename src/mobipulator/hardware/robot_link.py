@@ -36,6 +36,7 @@ while the host plans is noticed too.
 from __future__ import annotations
 
 import bisect
+import contextvars
 import json
 import math
 import threading
@@ -790,7 +791,12 @@ def run_robot_closed_loop(
         except BaseException as exc:  # a crash in the loop must still stop the robot
             box["failure"] = exc
 
-    worker = threading.Thread(target=body, name="mobipulator-closed-loop", daemon=True)
+    # The loop's thread runs in a copy of the caller's context: plans it makes keep the
+    # caller's planning.budget.cancellable (the console's Stop ends them at a budget check).
+    context = contextvars.copy_context()
+    worker = threading.Thread(
+        target=context.run, args=(body,), name="mobipulator-closed-loop", daemon=True
+    )
     deadline = time.monotonic() + limit
     interrupted: KeyboardInterrupt | None = None
     stuck = ""
