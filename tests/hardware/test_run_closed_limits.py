@@ -181,3 +181,35 @@ def test_a_time_limit_that_is_no_number_of_seconds_is_refused_before_anything_mo
     assert default_time_limit() == robot_link.DEFAULT_TIME_LIMIT_S
     long = ExecutorOptions(max_time_s=1000.0)
     assert default_time_limit(long) == robot_link.TIME_LIMIT_FACTOR * 1000.0 + 60.0
+
+
+class _CancelAfter(threading.Event):
+    """Reads as set from its ``k``-th look on (the ``k``-th budget check of the run's plans)."""
+
+    def __init__(self, k: int) -> None:
+        super().__init__()
+        self.k, self.looks = k, 0
+
+    def is_set(self) -> bool:
+        self.looks += 1
+        return self.looks >= self.k
+
+
+def test_a_cancelled_plan_on_the_robot_is_a_safe_stop_with_its_result(
+    world, scenario: Scenario
+) -> None:
+    from mobipulator.control.result import RunStatus
+    from mobipulator.planning.budget import cancellable
+
+    vw, link = world
+    # The loop runs on a thread of its own: the caller's cancellation reaches its plans.
+    event = _CancelAfter(5)
+    with cancellable(event):
+        out = run_robot_closed_loop(scenario, link, CALIBRATION, vw.feed, truth=vw.truth)
+    assert event.looks == 5
+    r = out.result
+    assert r.status is RunStatus.FAILED and not r.plans
+    assert r.events[-1].kind == "stop" and r.events[-1].data["checks"] == 5
+    assert r.reason.startswith("planning stopped: planning cancelled at its budget check 5 ")
+    assert tuple(out.stop_status.pulse_us) == STOPS
+    stopped(vw, link)

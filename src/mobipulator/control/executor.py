@@ -37,8 +37,11 @@ planner registry, recovery, retreat), the :class:`~mobipulator.control.correctio
 finish). Their options are grouped the same way (:mod:`~mobipulator.control.options`).
 
 The planner runs while the robot stands still; its wall-clock time is reported apart from the
-world time. The result's status is judged on the TRUE final state of the world
-(:class:`~mobipulator.control.result.RunStatus`).
+world time. A plan cancelled by the caller (inside
+:func:`~mobipulator.planning.budget.cancellable`: the console's Stop) ends at its next budget
+check and the run stops as on any :class:`RunStopped`, without the retreat: the wheels still,
+the result, events and trace kept. The result's status is judged on the TRUE final state of
+the world (:class:`~mobipulator.control.result.RunStatus`).
 """
 
 from __future__ import annotations

@@ -755,7 +755,9 @@ def run_robot_closed_loop(
     spent (a slow board, a planner or an observer that does not come back, a link that keeps
     failing and retrying): the run is called off (its next request refuses, no window is queued
     after it), given ``CANCEL_GRACE_S`` to end by its own path, and STOP is confirmed from this
-    thread, whether the loop came back or not.
+    thread, whether the loop came back or not. The loop's thread runs in a copy of the caller's
+    context: a :func:`~mobipulator.planning.budget.cancellable` around the call reaches its
+    plans (the run then stops safely at the plan's next budget check, with its result).
 
     Raises:
         HardwareError: the camera never showed both poses (nothing moved), the board refused the
