@@ -123,6 +123,8 @@ def test_stop_while_the_executor_plans_inside_a_run_keeps_the_run() -> None:
     assert took < 5.0, took  # generous wall bound; the budget-check bound: tests/control
     status = console.status_dict("tester")
     assert status["status"] == "stopped"
+    # The world stood from the request on (it does not step while the executor plans).
+    assert status["stop"]["stopped_at_s"] == status["stop"]["requested_at_s"] == seen
     # The run's result, events and log are kept, and they say the plan was cancelled.
     result = console.result
     assert result is not None and status["run_version"] == 1

@@ -888,7 +888,12 @@ class Console:
             log.write("note", 0.0, text=f"console run of {sc.name} ({self.physics_name()})")
             write_result_log(log, result)
             self.run_log = stream.getvalue()
-        self._finish(sc, result, [float(err[0]), float(err[1])], world.stopped_at, world.time)
+        stopped_at = world.stopped_at
+        if stopped_at is None and self.stop_event.is_set():
+            # Stopped while the executor planned (its plan cancelled): the world had not stepped
+            # since the request, so it stood from the request's world time on.
+            stopped_at = world.time
+        self._finish(sc, result, [float(err[0]), float(err[1])], stopped_at, world.time)
 
     def _run_robot(self, sc: Scenario, plan: Any) -> None:
         from mobipulator.hardware.robot_link import RunLog
