@@ -37,8 +37,11 @@ planner registry, recovery, retreat), the :class:`~mobipulator.control.correctio
 finish). Their options are grouped the same way (:mod:`~mobipulator.control.options`).
 
 The planner runs while the robot stands still; its wall-clock time is reported apart from the
-world time. The result's status is judged on the TRUE final state of the world
-(:class:`~mobipulator.control.result.RunStatus`).
+world time. A plan cancelled by the caller (inside
+:func:`~mobipulator.planning.budget.cancellable`: the console's Stop) ends at its next budget
+check and the run stops as on any :class:`RunStopped`, without the retreat: the wheels still,
+the result, events and trace kept. The result's status is judged on the TRUE final state of
+the world (:class:`~mobipulator.control.result.RunStatus`).
 """
 
 from __future__ import annotations
@@ -82,6 +85,7 @@ from mobipulator.control.sensor import Sensor
 from mobipulator.control.tracker import Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.physics import Physics
+from mobipulator.planning.budget import PlanningCancelled
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.state import State
@@ -208,6 +212,16 @@ class _ClosedLoop:
                     self.replanner.retreat()
                 except RunStopped as again:
                     d.rec.event(d.physics.time, "stop", f"retreat: {again}")
+                except PlanningCancelled as again:
+                    self.replanner.planning_time += again.report.wall_s
+                    d.rec.event(d.physics.time, "stop", f"retreat: {again}", checks=again.checks)
+        except PlanningCancelled as exc:
+            # The one who started the run cancelled its plans (planning.budget.cancellable):
+            # the same safe stop, at the plan's next budget check, without waiting for the
+            # planner. No retreat: it would plan, and whoever cancelled wants the wheels still.
+            stopped = f"planning stopped: {exc}"
+            self.replanner.planning_time += exc.report.wall_s
+            d.rec.event(d.physics.time, "stop", stopped, checks=exc.checks)
         # Every exit path leaves the wheels still.
         d.physics.step(np.zeros(4), 0.0)
         return self.result(stopped, reason)
@@ -287,10 +301,17 @@ def run_open_loop(
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     spent = 0.0
     t_begin = physics.time
-    if plan is None:
-        plan, why, spent = plan_once(scenario, start, o, o.budget.plan_budget_s, 0.0)
     stopped: str | None = None
     if plan is None:
+        try:
+            plan, why, spent = plan_once(scenario, start, o, o.budget.plan_budget_s, 0.0)
+        except PlanningCancelled as exc:  # (cancellable: nothing moved yet)
+            plan, spent = None, exc.report.wall_s
+            stopped = f"planning stopped: {exc}"
+    if stopped is not None:
+        rec.event(physics.time, "stop", stopped)
+        ref = None
+    elif plan is None:
         stopped = f"no plan from the start ({why})"
         rec.event(physics.time, "stop", stopped)
         ref = None

@@ -36,6 +36,7 @@ while the host plans is noticed too.
 from __future__ import annotations
 
 import bisect
+import contextvars
 import json
 import math
 import threading
@@ -794,7 +795,9 @@ def run_robot_closed_loop(
     spent (a slow board, a planner or an observer that does not come back, a link that keeps
     failing and retrying): the run is called off (its next request refuses, no window is queued
     after it), given ``CANCEL_GRACE_S`` to end by its own path, and STOP is confirmed from this
-    thread, whether the loop came back or not.
+    thread, whether the loop came back or not. The loop's thread runs in a copy of the caller's
+    context: a :func:`~mobipulator.planning.budget.cancellable` around the call reaches its
+    plans (the run then stops safely at the plan's next budget check, with its result).
 
     Raises:
         HardwareError: the camera never showed both poses (nothing moved), the board refused the
@@ -830,7 +833,12 @@ def run_robot_closed_loop(
         except BaseException as exc:  # a crash in the loop must still stop the robot
             box["failure"] = exc
 
-    worker = threading.Thread(target=body, name="mobipulator-closed-loop", daemon=True)
+    # The loop's thread runs in a copy of the caller's context: plans it makes keep the
+    # caller's planning.budget.cancellable (the console's Stop ends them at a budget check).
+    context = contextvars.copy_context()
+    worker = threading.Thread(
+        target=context.run, args=(body,), name="mobipulator-closed-loop", daemon=True
+    )
     deadline = time.monotonic() + limit
     interrupted: KeyboardInterrupt | None = None
     stuck = ""
