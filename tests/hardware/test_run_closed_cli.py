@@ -5,12 +5,11 @@ camera in place of the tracker on a device)."""
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_run_closed_e2e import CALIBRATION, MISMATCH, SCENARIO, STOPS
+from test_run_closed_e2e import CALIBRATION, MISMATCH, SCENARIO, STOPS, board_sleep
 
 from mobipulator.cli import main, robot_closed
 from mobipulator.control.executor import ExecutorOptions
@@ -188,7 +187,7 @@ def test_ctrl_c_mid_run_confirms_stop_and_exits_130(
             ]
         )
         err = capsys.readouterr().err
-        time.sleep(0.1)
+        board_sleep(vw, 0.1)
         assert vw.peak_speeds.any()  # it had moved
         assert not vw.speeds().any()  # and every wheel stands
         last = vw.uno.messages[-1][1].message

@@ -5,7 +5,8 @@ the firmware outputs and moves an ideal-model world with their speeds; a simulat
 that world. The host calibration is exact for the nominal servos; the world's servos are 10 %
 off it, so an open-loop run misses the goal. Assertions are on the world's TRUE state.
 
-Wall-time tests on a loaded machine: every timing bound is generous.
+Wall-time tests on a loaded machine: every timing bound is generous, and waits are on the
+board's clock (the simulated Uno's time; a starved simulator runs slow, it never races).
 """
 
 from __future__ import annotations
@@ -80,9 +81,20 @@ def world(
         assert vw.error is None and vw.bridge.error is None
 
 
+def board_sleep(vw: VirtualWorld, seconds: float) -> None:
+    """Wait until ``seconds`` of the simulated board's time have passed (a loaded machine slows
+    the board: its time, not the wall's, is what its windows and servos run on)."""
+    until = vw.uno.time_s + seconds
+    deadline = time.monotonic() + 30.0 + 20.0 * seconds
+    while vw.uno.time_s < until:
+        if time.monotonic() > deadline:
+            raise AssertionError(f"the simulated board did not run {seconds} s")
+        time.sleep(0.005)
+
+
 def settled(vw: VirtualWorld) -> np.ndarray:
     """The model wheels' speeds once the last pulses have had time to arrive."""
-    time.sleep(0.1)
+    board_sleep(vw, 0.1)
     return vw.speeds()
 
 
@@ -133,7 +145,7 @@ def test_a_new_command_takes_over_within_one_window_and_a_silent_host_stops(
     t_call = vw.uno.time_s
     phys.step(b, 0.1)  # returns when its window started
     t_back = vw.uno.time_s
-    time.sleep(0.35)  # the host says nothing more: the window runs out
+    board_sleep(vw, 0.35)  # the host says nothing more: the window runs out
     pa = wheel_speeds_to_pulses(CALIBRATION, a)
     pb = wheel_speeds_to_pulses(CALIBRATION, b)
     rises = [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=0)]
@@ -255,7 +267,7 @@ def test_a_lost_queue_ack_does_not_run_the_window_twice(world) -> None:
     speeds = [np.full(4, w) for w in (1.0, 2.0, 3.0)]
     for w in speeds:
         phys.step(w, 0.1)
-    time.sleep(0.35)  # the last window runs out, the board stops
+    board_sleep(vw, 0.35)  # the last window runs out, the board stops
     assert lossy.lost == 1 and lossy.queues == 3  # not re-sent: the board had it
     widths = [q.width_us for q in vw.uno.pulses(channel=0)]
     for w in speeds:

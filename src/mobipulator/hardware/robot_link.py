@@ -548,7 +548,10 @@ class ClockedSensor:
     one). :meth:`fail` makes the next poll raise :class:`RunStopped` (the camera is gone), and
     so does a poll ``stall_s`` after the last frame arrived (a camera that stops delivering
     frames at all; frames in which the tracker misses a pose are the executor's business: it
-    predicts and stops past its uncertainty bound).
+    predicts and stops past its uncertainty bound). The silence is measured on :attr:`stall_clock`,
+    the camera's own clock: the monotonic clock for a real camera; for a simulated camera that
+    watches a simulated board's world, the board's clock (a board slowed by a loaded machine
+    slows its camera with it: frames 1.6 s of wall time apart can be 0.4 s of its time apart).
 
     :meth:`set_sheet_prior` (the executor calls it with its estimate) is asked on the polling
     thread, when set and at each poll; the producer's thread reads the last answer with
@@ -576,6 +579,8 @@ class ClockedSensor:
         self._prior_source: Callable[[], FloatArray | None] | None = None
         self._prior: tuple[float, FloatArray | None] | None = None  # (asked at, answer)
         self._last_push: float | None = None
+        #: [s] the clock the camera's silence is measured on (``stall_s``); see the class doc.
+        self.stall_clock: Callable[[], float] = time.monotonic
         self.clock: WorldClock | None = None
         self._lock = threading.Lock()
         self._pending: list[tuple[float, float, FloatArray | None, FloatArray | None]] = []
@@ -607,7 +612,7 @@ class ClockedSensor:
         with self._lock:
             self._pending.append((available, taken, robot, sheet))
             self.sheet_look = sheet_look
-            self._last_push = time.monotonic()
+            self._last_push = self.stall_clock()
             self.frames += 1
             if reason is not None:
                 self.last_reason = reason
@@ -661,7 +666,7 @@ class ClockedSensor:
         self._ask_prior()
         with self._lock:
             last = self._last_push
-        silent = time.monotonic() - last if last is not None else 0.0
+        silent = self.stall_clock() - last if last is not None else 0.0
         if silent > self.stall_s:
             raise RunStopped(
                 f"the camera stopped delivering frames: none for {silent:.1f} s "

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
-from mobipulator.errors import HardwareError, InvalidValueError
+from mobipulator.errors import HardwareError, InvalidValueError, is_finite_number
 from mobipulator.hardware import protocol
 
 F_CPU_HZ = 16_000_000
@@ -542,6 +542,14 @@ class PtyBridge:
     cleared, while bytes keep arriving (they are read by the firmware after the hold): a test's
     simulated person "presses a key" at an exact simulated instant however late its thread runs.
     After a hold the pacing starts again from the held instant.
+
+    ``max_lag_s`` (None: no limit) bounds how far simulated time may fall behind its pace before
+    the lag is given up: a bridge thread starved of CPU (a loaded machine) then resumes at
+    ``speed`` from where it is instead of running flat out to catch up. A real board's clock
+    never runs faster than the wall clock, and a host that times its requests by the wall clock
+    is right to count on that: with catch-up, a 0.1 s window could pass in 30 ms of wall time
+    after a stall, and the host's next window arrived "late" on a board that had raced.
+    Without catch-up a starved simulator is a board that ran slow, as ``speed`` < 1 is.
     """
 
     def __init__(
@@ -552,7 +560,11 @@ class PtyBridge:
         boot_delay_s: float = 0.05,
         speed: float = 1.0,
         step_s: float = 0.002,
+        max_lag_s: float | None = None,
     ) -> None:
+        if max_lag_s is not None and not (is_finite_number(max_lag_s) and max_lag_s > 0):
+            raise InvalidValueError("max_lag_s", max_lag_s, "None or a number of seconds > 0")
+        self.max_lag_s = max_lag_s
         self.sim = sim
         self.reset_on_open = reset_on_open
         self.boot_delay_s = boot_delay_s
@@ -686,6 +698,11 @@ class PtyBridge:
                 held = False
                 wall0, sim0 = time.monotonic(), now_s
                 target_s = now_s
+            elif self.max_lag_s is not None and target_s - now_s > self.max_lag_s * self.speed:
+                # Starved: give the lag up (see the class docstring), keep one lag's worth.
+                wall0 = time.monotonic() - self.max_lag_s
+                sim0 = now_s
+                target_s = now_s + self.max_lag_s * self.speed
             if now_s < target_s:
                 sim.run_for(min(self.step_s, target_s - now_s))
             elif reached:

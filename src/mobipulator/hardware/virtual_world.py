@@ -56,6 +56,8 @@ class VirtualWorld:
         world_step_s: [s] the world is stepped when this much simulated time has passed (with
             the wheel speeds of that moment: the servos change speed at most once a 20 ms servo
             frame); the friction model costs about 0.03 s of CPU per second at 5 ms.
+        max_lag_s: the bridge's (``PtyBridge.max_lag_s``): a simulator starved of CPU runs
+            slow, it never races to catch up (a real board's clock never outpaces the wall's).
     """
 
     def __init__(
@@ -72,6 +74,7 @@ class VirtualWorld:
         faults: tuple[tuple[str, float], ...] = (),
         keep_edges: bool = False,
         world_step_s: float = 0.005,
+        max_lag_s: float | None = 0.02,
     ) -> None:
         start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
         self.world: Physics = physics or KinematicPhysics(scenario.robot, start)
@@ -80,7 +83,9 @@ class VirtualWorld:
         self.feed = ClockedSensor(self.sensing.position_noise_m, self.sensing.angle_noise_rad)
         self.hide_robot = hide_robot
         self.uno = SimulatedUno(elf_path, library_path)
-        self.bridge = PtyBridge(self.uno)
+        self.bridge = PtyBridge(self.uno, max_lag_s=max_lag_s)
+        # The simulated camera runs on the board's clock: so is its silence measured.
+        self.feed.stall_clock = lambda: self.uno.time_s
         for kind, after in faults:
             self.bridge.schedule_fault(kind, after)
         self.models = ServoModels(self.uno, servos or ServoModelSettings(), trim=not keep_edges)
