@@ -15,7 +15,10 @@ from support import one_error_line, run_cli
         (["--calibration", "x.toml"], "--calibration = 'x.toml': expected only with --port"),
         (["--port", "/dev/ttyX"], "--port = '/dev/ttyX': expected --layout CAMERA.toml"),
         (["--port", "/dev/ttyX", "--sim"], "--sim = True: expected either --sim or --port"),
-        (["--port", "/dev/ttyX", "--open-loop"], "--open-loop = True: expected simulation only"),
+        (
+            ["--port", "/dev/ttyX", "--open-loop", "--device", "0"],
+            "--port = '/dev/ttyX': expected --layout CAMERA.toml and --device N together",
+        ),
         (
             ["--port", "/dev/ttyX", "--layout", "no.toml", "--device", "0"],
             "--layout = 'no.toml': expected an existing camera layout TOML",

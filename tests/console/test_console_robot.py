@@ -37,8 +37,11 @@ def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
 
 
 @contextmanager
-def console_on_virtual_robot(firmware_files, scenario_file: Path, faults=()):
-    """A console (served in this process) driving the virtual robot: (server, world, stops)."""
+def console_on_virtual_robot(
+    firmware_files, scenario_file: Path, faults=(), *, open_loop: bool = False, camera: bool = True
+):
+    """A console (served in this process) driving the virtual robot: (server, world, stops);
+    ``open_loop``: as ``--open-loop``; ``camera`` False: no camera (as without ``--layout``)."""
     from mobipulator.console.robot import RobotWorld
     from mobipulator.console.session import Console, ConsoleConfig
     from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
@@ -53,9 +56,10 @@ def console_on_virtual_robot(firmware_files, scenario_file: Path, faults=()):
     vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True, faults=faults).start()
     link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
     link.connect()
-    world = RobotWorld(link, calibration, vw.feed, port=vw.port, truth=vw.truth)
+    world = RobotWorld(link, calibration, vw.feed if camera else None, port=vw.port, truth=vw.truth)
     data = tomllib.loads(scenario_file.read_text())
-    server = InProcessServer(Console(data, str(scenario_file), ConsoleConfig(robot=world)))
+    config = ConsoleConfig(robot=world, open_loop=open_loop)
+    server = InProcessServer(Console(data, str(scenario_file), config))
     try:
         yield server, vw, tuple(int(x) for x in calibration.stop_pulses_us)
     finally:
@@ -194,3 +198,150 @@ def test_a_board_reset_mid_run_is_a_banner_and_the_robot_ends_stopped(
         time.sleep(0.2)
         assert not vw.speeds().any()
         assert server.request("GET", "/api/status")[0] == 200  # the console is still up
+
+
+def moving_spans(vw, stops, after_s: float) -> list[tuple[float, int]]:
+    """(board time [s], the four pulse widths [us]) at each pulse of channel 0 after
+    ``after_s``, the other channels' latest widths then (their pulses share the frame)."""
+    trains = [
+        [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=ch)]
+        for ch in range(len(stops))
+    ]
+    out = []
+    for t, _ in trains[0]:
+        if t < after_s:
+            continue
+        widths = []
+        for train in trains:
+            before = [w for tt, w in train if tt <= t + 0.005]
+            widths.append(before[-1] if before else 0)
+        out.append((t, tuple(widths)))
+    return out
+
+
+def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
+    firmware_files, scenario_file, browser
+) -> None:
+    from mobipulator.hardware.driver import plan_to_wire_segments
+
+    with console_on_virtual_robot(firmware_files, scenario_file, open_loop=True, camera=False) as (
+        server,
+        vw,
+        stops,
+    ):
+        server.ok("POST", "/api/control", {"action": "take"})
+        code, text, _ = server.request("POST", "/api/go", {})
+        assert code == 409 and "press Plan first" in text["error"], text
+        server.ok("POST", "/api/plan", {})
+        assert server.wait_status("planned", "failed", timeout_s=20)["status"] == "planned"
+        console = server.console
+        plan = console.planning.plan
+        wire = plan_to_wire_segments(plan, console.config.robot.calibration)
+        samples = console.plan_doc["samples"]
+        page = browser.new_page(viewport={"width": 1200, "height": 800})
+        try:
+            errors: list[str] = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(server.url)
+            page.wait_for_selector("[data-testid=run-status]:text-is('planned')")
+            t_board = vw.uno.time_s
+            server.ok("POST", "/api/go", {})
+            seen: list[dict] = []
+
+            def running() -> bool:
+                st = server.status()
+                d = st["drive"]
+                if st["status"] == "running" and d and d["board"]["state"] == "running":
+                    seen.append({"drive": d, "robot": st["robot"]})
+                return st["status"] != "running"
+
+            server.wait_for(running, 20, "the open-loop run to end", period_s=0.05)
+            page.wait_for_selector("[data-testid=drive-info]:has-text('planned, not measured')")
+            assert errors == []
+            assert "open loop" in page.locator("[data-testid=world]").text_content()
+        finally:
+            page.close()
+        st = server.status()
+        assert st["status"] == "done", st["message"]
+        assert "not measured" in st["message"] and st["goal_error"] is None
+        # The driver's own count: every wire segment of the plan queued and started.
+        res = st["drive_result"]
+        assert res["status"] == "completed" and res["started"] == res["wire_segments"] == len(wire)
+        assert res["stop_pulses_us"] == list(stops)
+        # Live: each STATUS shown carries the running segment's pulses, and the robot drawn is
+        # the plan's own pose near the plan's time (no camera: planned, not measured).
+        assert len(seen) >= 10
+        by_segment = {w.index: w.pulse_us for w in wire}
+        for s in seen:
+            d = s["drive"]
+            assert d["poses"] == "planned"
+            assert tuple(d["board"]["pulse_us"]) == by_segment[d["segment"]]
+            k = max(i for i, t in enumerate(samples["t"]) if t <= d["elapsed_s"] + 0.2)
+            near = [samples["robot"][i] for i in range(max(k - 8, 0), k + 1)]
+            assert any(np.allclose(s["robot"], r, atol=1e-9) for r in near), s
+        # The board executed the plan: from its first non-stop frame, each wire segment's
+        # pulses at its middle (board clock), back at the stop pulses after the plan's end.
+        frames = moving_spans(vw, stops, t_board)
+        start = next(
+            t for t, w in frames if any(abs(a - b) > 3 for a, b in zip(w, stops, strict=True))
+        )
+        for seg in wire:
+            mid = start + (seg.start_ms + seg.duration_ms / 2) / 1000.0
+            at = [w for t, w in frames if t <= mid][-1]
+            assert all(abs(a - b) <= 3 for a, b in zip(at, seg.pulse_us, strict=True)), (seg, at)
+        end = start + (wire[-1].start_ms + wire[-1].duration_ms) / 1000.0
+        after = [w for t, w in frames if t > end + 0.045]
+        assert after and all(abs(a - b) <= 3 for w in after for a, b in zip(w, stops, strict=True))
+        assert not vw.speeds().any()
+
+
+def test_open_loop_stop_half_way_is_confirmed_within_100_ms_on_the_board_clock(
+    firmware_files, scenario_file
+) -> None:
+    with console_on_virtual_robot(firmware_files, scenario_file, open_loop=True) as made:
+        server, vw, stops = made
+        server.ok("POST", "/api/control", {"action": "take"})
+        server.ok("POST", "/api/plan", {})
+        assert server.wait_status("planned", "failed", timeout_s=20)["status"] == "planned"
+        console = server.console
+        server.ok("POST", "/api/go", {})
+        half = server.wait_for(
+            lambda: (d := server.status()["drive"]) and d["fraction"] >= 0.4 and d,
+            20,
+            "the plan half-way",
+            period_s=0.01,
+        )
+        assert half["poses"] == "camera"
+        received: list[tuple[float, float]] = []
+        ask = console.stop
+
+        def stop_noted(client: str | None) -> None:
+            received.append((vw.uno.time_s, time.time()))
+            ask(client)
+
+        console.stop = stop_noted
+        try:
+            asked = time.time()
+            server.ok("POST", "/api/stop", {})
+            st = server.wait_status("stopped", "failed", "done", timeout_s=10)
+        finally:
+            del console.stop
+        assert st["status"] == "stopped", st["message"]
+        board_at_server, wall_at_server = received[0]
+        hop = wall_at_server - asked
+        assert 0.0 <= hop < 0.100, hop
+        assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
+        res = st["drive_result"]
+        assert res["status"] == "interrupted" and 0 < res["started"] < res["wire_segments"]
+        stop = server.wait_for(
+            lambda: (i := server.status()["stop"]) and "confirmed_ms" in i and i, 5, "STOP"
+        )
+        assert stop["stop_pulses_us"] == list(stops)
+        # With the camera, the poses shown are the camera's (its measurement of the true world).
+        seen = console.live.seen
+        truth = vw.truth()
+        assert seen is not None
+        np.testing.assert_allclose(seen["robot"][:2], truth.T_desk_robot[:2], atol=0.01)
+        assert "the camera sees the sheet" in st["message"]
+        time.sleep(0.2)
+        assert not vw.speeds().any()

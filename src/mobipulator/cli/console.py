@@ -121,37 +121,50 @@ def _robot_world(
         return None, lambda: None
     if args.sim:
         raise InvalidValueError("--sim", True, "either --sim or --port, not both")
-    if args.open_loop:
+    camera = args.layout is not None or args.device is not None
+    if camera and (args.layout is None or args.device is None):
         raise InvalidValueError(
-            "--open-loop",
-            True,
-            "simulation only: on the robot the console runs closed loop through the camera "
-            "(`mobipulator robot run PLAN` streams a plan open loop)",
+            "--port", args.port, "--layout CAMERA.toml and --device N together (the camera)"
         )
-    if args.layout is None or args.device is None:
+    if not camera and not args.open_loop:
         raise InvalidValueError(
-            "--port", args.port, "--layout CAMERA.toml and --device N with it (the camera)"
+            "--port",
+            args.port,
+            "--layout CAMERA.toml and --device N with it (the camera of a closed-loop run; "
+            "--open-loop runs without one)",
         )
-    if args.device < 0:
+    if camera and args.device < 0:
         raise InvalidValueError("--device", args.device, "a V4L2 device number >= 0")
-    if not Path(args.layout).is_file():
+    if camera and not Path(args.layout).is_file():
         raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
     from mobipulator.cli.robot_closed import open_camera
-    from mobipulator.cli.robot_common import calibration_from_args, connected, stop_pulses
+    from mobipulator.cli.robot_common import (
+        calibration_from_args,
+        connected,
+        stop_band,
+        stop_pulses,
+    )
     from mobipulator.console.robot import RobotWorld
+    from mobipulator.hardware.driver import RunSettings
 
     calibration = calibration_from_args(args)
     stop_pulses(args, calibration)
     scenario = scenario_from_dict(data, source)
     args.detector, args.camera_delay, args.log = "opencv", 0.0, None
-    sensor, close_camera = open_camera(args, scenario)
+    sensor, close_camera = open_camera(args, scenario) if camera else (None, lambda: None)
     connection = connected(args)
     try:
         link = connection.__enter__()
     except BaseException:
         close_camera()
         raise
-    world = RobotWorld(link, calibration, sensor, port=args.port)
+    world = RobotWorld(
+        link,
+        calibration,
+        sensor,
+        port=args.port,
+        drive=RunSettings(stop_band_us=stop_band(args)),
+    )
 
     def close() -> None:
         close_camera()
@@ -210,7 +223,8 @@ def register(sub: Any) -> None:
     p.add_argument(
         "--open-loop",
         action="store_true",
-        help="stream the plan without feedback (default: closed loop through the camera)",
+        help="stream the plan without feedback (default: closed loop through the camera); on "
+        "the robot through `robot run`'s driver, the camera (--layout, --device) optional",
     )
     p.add_argument(
         "--port",

@@ -15,6 +15,13 @@ two additions that a page needs:
   shown on the page.
 - **Live poses.** The camera's measurements are shown as the executor receives them.
 
+Open loop (``--open-loop``), :meth:`RobotWorld.run_open` streams the page's plan through
+:func:`~mobipulator.hardware.driver.run_plan` (``robot run``'s driver) over the same
+:class:`GuardedLink`, told of the Stop (``stop_requested``) so that the refused window or the
+board idle at the STOP ends the run INTERRUPTED, STOP confirmed. The page sees the plan's
+progress and each STATUS (board time, pulses, queue); the camera is optional: with one its
+poses are shown as they arrive, without one the planned poses along the plan, marked as such.
+
 The link (the board's watchdog stops the servos 250 ms after the last frame) and the run's own
 STOP confirmation on every exit path are the robot link's, unchanged.
 """
@@ -36,6 +43,7 @@ from mobipulator.hardware.link import Link
 if TYPE_CHECKING:
     from mobipulator.console.session import Console
     from mobipulator.hardware.calibration import Calibration
+    from mobipulator.hardware.driver import RunProgress, RunResult, RunSettings
     from mobipulator.hardware.robot_link import (
         ClockedSensor,
         RobotRunOutcome,
@@ -53,6 +61,13 @@ class GuardedLink:
         self._link = link
         self._lock = threading.Lock()
         self.stopped = False
+        #: The board's latest STATUS (asked by whoever drives: shown on the page).
+        self.last_status: p.Status | None = None
+
+    def status(self, **kw: Any) -> p.Status:
+        st: p.Status = self._link.status(**kw)
+        self.last_status = st
+        return st
 
     def ack(self, message: p.Message, **kw: Any) -> Any:
         if isinstance(message, (p.QueueSegment, p.Start)):
@@ -100,25 +115,28 @@ class RobotWorld:
     Args:
         link: the connected link (kept open for the console's life).
         calibration: the servo calibration.
-        sensor: the camera's clocked feed (the tracker's, or a virtual world's).
+        sensor: the camera's clocked feed (the tracker's, or a virtual world's); None: no
+            camera (open loop only).
         port: the port's name (shown on the page).
         window: the robot link's windows.
         truth: the true state when known (the virtual world); else the camera's last poses.
         camera_timeout_s: [s] how long to wait for the first frame showing robot and sheet.
         stop_timeout_s: [s] how long Stop waits for STATUS to show the stop.
+        drive: how an open-loop run streams the plan (``robot run``'s settings).
     """
 
     def __init__(
         self,
         link: Link,
         calibration: Calibration,
-        sensor: ClockedSensor,
+        sensor: ClockedSensor | None,
         *,
         port: str = "",
         window: WindowOptions | None = None,
         truth: Callable[[], State] | None = None,
         camera_timeout_s: float = 3.0,
         stop_timeout_s: float = 1.0,
+        drive: RunSettings | None = None,
     ) -> None:
         self.link = link
         self.calibration = calibration
@@ -128,6 +146,7 @@ class RobotWorld:
         self.truth = truth
         self.camera_timeout_s = camera_timeout_s
         self.stop_timeout_s = stop_timeout_s
+        self.drive = drive
         self.guard: GuardedLink | None = None
         self._frames: list[float] = []  # monotonic arrival of the last frames
         self._lock = threading.Lock()
@@ -136,8 +155,8 @@ class RobotWorld:
     def attach_camera(self, hook: Callable[[Any], None]) -> None:
         """Hand every tracked frame of the camera (its feed's ``on_tracked``: image, camera
         pose, latency), between runs too, to ``hook``; a feed without images (the virtual
-        world's poses) has nothing to hand."""
-        if hasattr(self.sensor, "on_tracked"):
+        world's poses), and without a camera there is none."""
+        if self.sensor is not None and hasattr(self.sensor, "on_tracked"):
             self.sensor.on_tracked = hook
 
     def run(
@@ -145,8 +164,11 @@ class RobotWorld:
     ) -> RobotRunOutcome:
         """One closed-loop run of ``scenario`` (tracking ``plan`` first when given), written
         to ``log``."""
+        from mobipulator.errors import InvalidValueError
         from mobipulator.hardware.robot_link import run_robot_closed_loop
 
+        if self.sensor is None:
+            raise InvalidValueError("--layout", None, "a camera for a closed-loop run")
         guard = GuardedLink(self.link)
         self.guard = guard
         feed = _TappedFeed(self.sensor, lambda m: self._show(console, scenario, m))
@@ -163,6 +185,58 @@ class RobotWorld:
                 camera_timeout_s=self.camera_timeout_s,
                 log=log,
                 observer=console.live_observer(scenario, plan is not None),
+            )
+        except Exception as exc:
+            self.last_error = str(exc)
+            raise
+
+    def run_open(
+        self,
+        console: Console,
+        plan: Any,
+        show: Callable[[RunProgress, p.Status | None, bool], None],
+        log: RunLog | None = None,
+    ) -> RunResult:
+        """Stream ``plan`` open loop (``robot run``'s :func:`run_plan`) over a guarded link;
+        ``show(progress, status, measured)`` after every STATUS, with the camera's new poses
+        shown first when there is a camera (``measured``)."""
+        from mobipulator.hardware.driver import RunSettings, run_plan
+
+        guard = GuardedLink(self.link)
+        self.guard = guard
+        sc = console.scenario
+        sensor = self.sensor
+
+        def progress(pr: RunProgress) -> None:
+            if sensor is not None and sc is not None:
+                for _taken, robot, sheet in sensor.take_raw():
+                    m = Measurement(
+                        pr.elapsed_s, robot, sheet, sensor.position_std_m, sensor.angle_std_rad
+                    )
+                    self._show(console, sc, m)
+                    if log is not None:
+                        log.write("measurement", pr.elapsed_s, robot=robot, sheet=sheet)
+            show(pr, guard.last_status, sensor is not None)
+
+        def on_segment(seg: Any, t_s: float) -> None:
+            if log is not None:
+                log.write(
+                    "command",
+                    t_s - t0,
+                    segment=None if seg is None else seg.index,
+                    pulse_us=None if seg is None else list(seg.pulse_us),
+                )
+
+        t0 = time.monotonic()
+        try:
+            return run_plan(
+                cast(Link, guard),
+                plan,
+                self.calibration,
+                settings=self.drive or RunSettings(),
+                progress=progress,
+                on_segment=on_segment,
+                stop_requested=lambda: guard.stopped,
             )
         except Exception as exc:
             self.last_error = str(exc)

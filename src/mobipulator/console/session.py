@@ -117,6 +117,7 @@ class _Live:
     surfaces: list[str] = field(default_factory=list)
     seen: dict[str, Any] | None = None
     estimate: dict[str, Any] | None = None  # the executor's, closed loop (time, poses, ellipse)
+    drive: dict[str, Any] | None = None  # open loop on the robot: the plan's progress, STATUS
     server_time: float = 0.0
 
 
@@ -234,6 +235,16 @@ def plan_view(
         "marks": marks,
         "plan": plan.to_dict(),
     }
+
+
+def board_state(code: int) -> str:
+    """A STATUS ``state`` as the page shows it ("idle", "running", ...; else the number)."""
+    from mobipulator.hardware import protocol as p
+
+    try:
+        return p.State(code).name.lower()
+    except ValueError:
+        return str(code)
 
 
 def _lower_priority() -> None:
@@ -389,6 +400,8 @@ class Console:
         self.plan_cancelled: Any = None
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
+        #: How the last open-loop run on the robot ended (segments run, the confirming STATUS).
+        self.drive_result: dict[str, Any] | None = None
         self.estimate_doc: dict[str, Any] | None = None  # its estimate (closed loop)
         self.result_scenario: Scenario | None = None
         self.run_version = 0
@@ -504,6 +517,7 @@ class Console:
                 "surfaces": lv.surfaces,
                 "seen": lv.seen,
                 "estimate": lv.estimate,
+                "drive": lv.drive,
                 "camera": camera,
             }
 
@@ -554,6 +568,8 @@ class Console:
                 "run_version": self.run_version,
                 "has_estimate": self.estimate_doc is not None,
                 "stop": self.stop_info,
+                "drive": self.live.drive,
+                "drive_result": self.drive_result,
                 "log": self.log[-50:],
                 "health": self.config.robot.health() if self.config.robot is not None else None,
             }
@@ -806,6 +822,12 @@ class Console:
             self._require_control(client, "start a run")
             sc = self._require_valid("start a run")
             plan = self.planning.plan if self.planning is not None else None
+            robot_open = self.config.robot is not None and self.config.open_loop
+            if robot_open and (plan is None or self.plan_doc is None):
+                raise ConsoleConflict(
+                    "cannot start a run: open loop on the robot streams the page's plan "
+                    "(press Plan first)"
+                )
             self.stop_event.clear()
             self.status = ConsoleStatus.RUNNING
             self.message = "" if plan is not None else "no plan yet: the executor plans first"
@@ -814,8 +836,12 @@ class Console:
             self.result = None
             self.observer = None
             self.live.estimate = None
+            self.live.drive = None
+            self.drive_result = None
             self._bump()
-            target = self._run_robot if self.config.robot is not None else self._run_sim
+            target = self._run_sim
+            if self.config.robot is not None:
+                target = self._run_robot_open if self.config.open_loop else self._run_robot
             self._start(target, sc, plan)
 
     def _publish(self, sc: Scenario) -> Callable[[float, State, FloatArray, StepSlip | None], None]:
@@ -915,6 +941,98 @@ class Console:
             pulses = list(outcome.stop_status.pulse_us)
             self.message = f"{self.message}; STOP confirmed, pulses {pulses} us"
             self._bump()
+
+    def _run_robot_open(self, sc: Scenario, plan: Any) -> None:
+        """Go open loop on the robot: the page's plan through ``robot run``'s driver."""
+        from mobipulator.hardware.driver import DriveStatus
+        from mobipulator.hardware.robot_link import RunLog
+
+        with self.lock:
+            samples = dict(self.plan_doc["samples"]) if self.plan_doc is not None else None
+        assert samples is not None  # start_run refuses an open-loop Go without the page's plan
+        times = np.asarray(samples["t"], dtype=float)
+        robots = np.asarray(samples["robot"], dtype=float)
+        sheets = np.asarray(samples["sheet"], dtype=float)
+        speeds = [np.asarray(s.wheel_speeds, dtype=float) for s in plan.segments]
+
+        def show(pr: Any, st: Any, measured: bool) -> None:
+            k = max(pr.segment, 0)
+            w = speeds[k] if pr.segment >= 0 and not pr.fraction >= 1.0 else np.zeros(4)
+            drive = {
+                "segment": pr.segment,
+                "segments": pr.segments,
+                "label": pr.label,
+                "elapsed_s": pr.elapsed_s,
+                "total_s": pr.total_s,
+                "fraction": pr.fraction,
+                "poses": "camera" if measured else "planned",
+                "board": None
+                if st is None
+                else {
+                    "time_ms": st.time_ms,
+                    "state": board_state(st.state),
+                    "pulse_us": list(st.pulse_us),
+                    "queue_depth": st.queue_depth,
+                },
+            }
+            with self.lock:
+                self.live.drive = drive
+            if measured:  # the camera's poses were shown as they came; the commanded speeds
+                with self.lock:
+                    self.live.wheel_speeds = [float(v) for v in w]
+                    self.live_version += 1
+                self.wake()
+                return
+            # No camera: the planned poses at the plan's time (the last sample not after it).
+            i = max(int(np.searchsorted(times, pr.elapsed_s, side="right")) - 1, 0)
+            state = State(robots[i], se2.relative(sheets[i], robots[i]))
+            self.show_state(pr.elapsed_s, state, w, None, sc)
+
+        stream = io.StringIO()
+        log = RunLog(stream)
+        log.write("note", 0.0, text=f"console open-loop run of {sc.name} on the robot")
+        try:
+            out = self.config.robot.run_open(self, plan, show, log)
+        except Exception as exc:
+            self.run_log = stream.getvalue()
+            self._finish_failed(f"the robot run failed: {exc}")
+            return
+        st = out.final_status
+        summary = {
+            "status": str(out.status),
+            "wire_segments": out.wire_segments,
+            "started": out.started,
+            "stop_pulses_us": list(st.pulse_us),
+            "frames_ok": st.frames_ok,
+            "frames_bad": st.frames_bad,
+        }
+        log.write("result", self.live.time_s, **summary)
+        self.run_log = stream.getvalue()
+        with self.lock:
+            self.drive_result = summary
+            ran = f"{out.started} of {out.wire_segments} segments ran open loop"
+            seen = self.live.seen
+            if self.config.robot.sensor is not None and seen and seen.get("sheet") is not None:
+                dp, da = se2.distance(np.asarray(seen["sheet"], dtype=float), sc.sheet_goal)
+                err = [float(dp), float(da)]
+                self.goal_error = err
+                where = (
+                    f"the camera sees the sheet {err[0] * 1000:.2f} mm, "
+                    f"{math.degrees(err[1]):.2f} deg from its goal"
+                )
+            else:
+                where = "no camera: the sheet's pose is not measured"
+            if self.stop_event.is_set() or out.status is DriveStatus.INTERRUPTED:
+                self.status = ConsoleStatus.STOPPED
+                info = dict(self.stop_info or {})
+                info.update(stopped_at_s=self.live.time_s, end_time_s=self.live.time_s)
+                self.stop_info = info
+                self.message = f"{STOP_REASON}; {ran}; {where}"
+            else:
+                self.status = ConsoleStatus.DONE
+                self.message = f"every segment ran ({ran}); {where}"
+            self.message += f"; STOP confirmed, pulses {list(st.pulse_us)} us"
+            self.note("run", f"{self.status.value}: {self.message}")
 
     def _finish_failed(self, message: str) -> None:
         with self.lock:

@@ -299,6 +299,10 @@ class _Stream:
                 return
 
 
+class _StopRequested(Exception):
+    """``run_plan``'s caller asked for the stop (its ``stop_requested``)."""
+
+
 #: The wall clock's outer cap on a run: this many times the board-time allowance.
 WALL_CAP_FACTOR = 3.0
 
@@ -311,8 +315,14 @@ def run_plan(
     settings: RunSettings = RunSettings(),
     progress: Callable[[RunProgress], None] | None = None,
     on_segment: Callable[[WireSegment | None, float], None] | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Run ``plan`` on the robot behind ``link`` (already connected) and stop it at the end.
+
+    ``stop_requested()`` (a caller that stops the run from another thread, as the console's
+    Stop does: it sends STOP itself) is asked after every STATUS: once true the run ends
+    INTERRUPTED (STOP confirmed as for Ctrl-C), and whatever the stream met after the request
+    (a window the caller refused, the board idle at its STOP) is the stop's doing, not a fault.
 
     ``on_segment(segment, t_s)`` (a run log's hook) is told of each wire segment once a STATUS
     shows the board started it, with the host's ``time.monotonic()`` [s] it was commanded to
@@ -347,26 +357,16 @@ def run_plan(
         st = link.status()
         stream = _Stream(link, segments, 0 if st.seq == p.NO_SEQ else (st.seq + 1) % SEQ_MODULUS)
         if segments:
-            _stream_segments(link, stream, plan, window, total_ms, settings, progress, on_segment)
+            _stream_segments(
+                link, stream, plan, window, total_ms, settings, progress, on_segment, stop_requested
+            )
     except KeyboardInterrupt:
         outcome = DriveStatus.INTERRUPTED
-    except BoardResetError as exc:
-        started = stream.started if stream is not None else 0
-        reset = exc.reset
-        if reset.reset_cause is None:  # noticed from the board time: ask the board why
-            try:
-                reset = dataclasses.replace(reset, reset_cause=link.query_hello().reset_cause)
-            except MobipulatorError:
-                pass
-        failure = HardwareError(
-            f"{reset.describe()} during the run: {started} of {len(segments)} segments had "
-            "started (the last one cut short)"
-        )
-        failure.__cause__ = exc
-    except MobipulatorError as exc:
-        failure = exc
-    except Exception as exc:  # a crash in the loop must still stop the robot
-        failure = exc
+    except Exception as exc:
+        if stop_requested is not None and stop_requested():
+            outcome = DriveStatus.INTERRUPTED  # the caller's STOP (docstring)
+        else:
+            failure = _failure(link, stream, segments, exc)
     try:
         final = stop_and_confirm(link, stop_pulses, settings.stop_confirm_timeout_s)
     except (MobipulatorError, OSError) as stop_exc:
@@ -389,6 +389,28 @@ def run_plan(
     return RunResult(outcome, len(segments), started, final, hello.firmware_version)
 
 
+def _failure(
+    link: Link, stream: _Stream | None, segments: list[WireSegment], exc: Exception
+) -> BaseException:
+    """What a run that ``exc`` ended reports (any exception: a crash in the loop must still
+    stop the robot, which the caller does next)."""
+    if not isinstance(exc, BoardResetError):
+        return exc
+    started = stream.started if stream is not None else 0
+    reset = exc.reset
+    if reset.reset_cause is None:  # noticed from the board time: ask the board why
+        try:
+            reset = dataclasses.replace(reset, reset_cause=link.query_hello().reset_cause)
+        except MobipulatorError:
+            pass
+    failure = HardwareError(
+        f"{reset.describe()} during the run: {started} of {len(segments)} segments had "
+        "started (the last one cut short)"
+    )
+    failure.__cause__ = exc
+    return failure
+
+
 def _stream_segments(
     link: Link,
     stream: _Stream,
@@ -398,6 +420,7 @@ def _stream_segments(
     settings: RunSettings,
     progress: Callable[[RunProgress], None] | None,
     on_segment: Callable[[WireSegment | None, float], None] | None = None,
+    stop_requested: Callable[[], bool] | None = None,
 ) -> None:
     segments = stream.segments
     stream.top_up(window)
@@ -409,6 +432,8 @@ def _stream_segments(
     resets = len(link.resets)
     while True:
         st = link.status()
+        if stop_requested is not None and stop_requested():
+            raise _StopRequested  # run_plan: INTERRUPTED, STOP confirmed
         if board_start_ms is None:
             board_start_ms = st.time_ms
         if len(link.resets) > resets:  # noticed outside a request (Link.poll)

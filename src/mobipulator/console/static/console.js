@@ -169,8 +169,23 @@
     $("live-text").textContent = "t " + lv.t_world.toFixed(2) + " s  wheels [" + w + "] rad/s" +
       (lv.slip ? "  slip max " + (1000 * Math.max(...lv.slip)).toFixed(1) + " mm/s" : "");
     if (lv.estimate && ["running", "stopping"].includes(st.status)) drawLiveEstimate(lv);
+    drawDrive(lv.drive);
     drawCamera(lv.camera);
     drawCharts();
+  }
+
+  // Open loop on the robot: the plan's progress, the board's STATUS, and whose poses are drawn
+  // (without a camera the planned ones: the drawing is then not a measurement).
+  function drawDrive(d) {
+    const box = $("drive-info"), svg = $("desk");
+    svg.classList.toggle("planned-poses", !!d && d.poses === "planned");
+    if (!d) { box.textContent = ""; return; }
+    const b = d.board;
+    box.textContent = "plan: segment " + (d.segment + 1) + " of " + d.segments +
+      (d.label ? " (" + d.label + ")" : "") + ", " + d.elapsed_s.toFixed(2) + " of " + d.total_s.toFixed(2) + " s" +
+      (b ? "; board: " + b.state + ", t " + (b.time_ms / 1000).toFixed(2) + " s, pulses [" + b.pulse_us.join(", ") +
+        "] us, queue " + b.queue_depth : "") +
+      (d.poses === "planned" ? "; poses drawn: planned, not measured (no camera)" : "; poses drawn: the camera's");
   }
 
   // The camera's latest frame, rectified onto the desk by the server (GET /api/camera/frame.jpg
