@@ -227,6 +227,8 @@ class RobotWorld:
                     pulse_us=None if seg is None else list(seg.pulse_us),
                 )
 
+        if sensor is not None:
+            sensor.take_raw()  # frames from before this run (nobody polls between runs)
         t0 = time.monotonic()
         try:
             return run_plan(
