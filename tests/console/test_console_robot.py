@@ -259,6 +259,7 @@ def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
             page.wait_for_selector("[data-testid=drive-info]:has-text('planned, not measured')")
             assert errors == []
             assert "open loop" in page.locator("[data-testid=world]").text_content()
+            assert "; no camera" in page.locator("[data-testid=run-info]").text_content()
         finally:
             page.close()
         st = server.status()

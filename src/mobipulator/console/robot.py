@@ -294,6 +294,7 @@ class RobotWorld:
             fps = (len(frames) - 1) / max(frames[-1] - frames[0], 1e-6)
         return {
             "port": self.port,
+            "camera": self.sensor is not None,
             "resets": len(getattr(self.link, "resets", [])),
             "camera_fps": fps,
             "camera_age_s": None if not frames else now - frames[-1],

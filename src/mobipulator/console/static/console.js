@@ -433,7 +433,8 @@
     $("run-info").textContent = "planner " + st.planner + ", budget " + st.time_budget + " s" +
       (st.progress ? "; planning " + st.progress.elapsed_s.toFixed(1) + " s" : "") +
       (h ? "; link " + h.port + (h.resets ? ", " + h.resets + " board reset(s)" : "") +
-        "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames") +
+        (h.camera === false ? "; no camera" :
+          "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames")) +
         (h.camera_age_s != null ? ", last " + (1000 * h.camera_age_s).toFixed(0) + " ms ago" : "") +
         (h.sheet ? "; sheet by its " + h.sheet.source + (h.sheet.symmetry !== "none" ?
           ", heading known modulo a " + h.sheet.symmetry : "") : "") +
