@@ -219,17 +219,34 @@ def moving_spans(vw, stops, after_s: float) -> list[tuple[float, int]]:
     return out
 
 
+@pytest.fixture(scope="module")
+def open_robot(firmware_files, scenario_file: Path):
+    """A console open loop (as ``--port --open-loop``) on the virtual robot, with its camera."""
+    with console_on_virtual_robot(firmware_files, scenario_file, open_loop=True) as made:
+        yield made
+
+
+@contextmanager
+def without_camera(server):
+    """The robot world without its camera (as without ``--layout/--device``)."""
+    world = server.console.config.robot
+    world.sensor, kept = None, world.sensor
+    try:
+        yield
+    finally:
+        world.sensor = kept
+
+
 def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
-    firmware_files, scenario_file, browser
+    open_robot, browser
 ) -> None:
     from mobipulator.hardware.driver import plan_to_wire_segments
 
-    with console_on_virtual_robot(firmware_files, scenario_file, open_loop=True, camera=False) as (
-        server,
-        vw,
-        stops,
-    ):
+    server, vw, stops = open_robot
+    with without_camera(server):
         server.ok("POST", "/api/control", {"action": "take"})
+        # A shorter carry (a plan of 4 segments, 1.5 s), the board runs it in real time.
+        server.ok("POST", "/api/scenario", {"goal": [0.295, 0.205, 0.05]})
         code, text, _ = server.request("POST", "/api/go", {})
         assert code == 409 and "press Plan first" in text["error"], text
         server.ok("POST", "/api/plan", {})
@@ -297,52 +314,91 @@ def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
 
 
 def test_open_loop_stop_half_way_is_confirmed_within_100_ms_on_the_board_clock(
+    open_robot,
+) -> None:
+    server, vw, stops = open_robot
+    server.ok("POST", "/api/control", {"action": "take"})
+    server.ok("POST", "/api/plan", {})
+    assert server.wait_status("planned", "failed", timeout_s=20)["status"] == "planned"
+    console = server.console
+    server.ok("POST", "/api/go", {})
+    half = server.wait_for(
+        lambda: (d := server.status()["drive"]) and d["fraction"] >= 0.4 and d,
+        20,
+        "the plan half-way",
+        period_s=0.01,
+    )
+    assert half["poses"] == "camera"
+    received: list[tuple[float, float]] = []
+    ask = console.stop
+
+    def stop_noted(client: str | None) -> None:
+        received.append((vw.uno.time_s, time.time()))
+        ask(client)
+
+    console.stop = stop_noted
+    try:
+        asked = time.time()
+        server.ok("POST", "/api/stop", {})
+        st = server.wait_status("stopped", "failed", "done", timeout_s=10)
+    finally:
+        del console.stop
+    assert st["status"] == "stopped", st["message"]
+    board_at_server, wall_at_server = received[0]
+    hop = wall_at_server - asked
+    assert 0.0 <= hop < 0.100, hop
+    assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
+    res = st["drive_result"]
+    assert res["status"] == "interrupted" and 0 < res["started"] < res["wire_segments"]
+    stop = server.wait_for(
+        lambda: (i := server.status()["stop"]) and "confirmed_ms" in i and i, 5, "STOP"
+    )
+    assert stop["stop_pulses_us"] == list(stops)
+    # With the camera, the poses shown are the camera's (its measurement of the true world).
+    seen = console.live.seen
+    truth = vw.truth()
+    assert seen is not None
+    np.testing.assert_allclose(seen["robot"][:2], truth.T_desk_robot[:2], atol=0.01)
+    assert "the camera sees the sheet" in st["message"]
+    time.sleep(0.2)
+    assert not vw.speeds().any()
+
+
+def test_the_command_line_opens_the_robot_open_loop_without_a_camera(
     firmware_files, scenario_file
 ) -> None:
-    with console_on_virtual_robot(firmware_files, scenario_file, open_loop=True) as made:
-        server, vw, stops = made
-        server.ok("POST", "/api/control", {"action": "take"})
-        server.ok("POST", "/api/plan", {})
-        assert server.wait_status("planned", "failed", timeout_s=20)["status"] == "planned"
-        console = server.console
-        server.ok("POST", "/api/go", {})
-        half = server.wait_for(
-            lambda: (d := server.status()["drive"]) and d["fraction"] >= 0.4 and d,
-            20,
-            "the plan half-way",
-            period_s=0.01,
+    from mobipulator.cli import build_parser
+    from mobipulator.cli.console import _robot_world, scenario_table
+    from mobipulator.hardware.simavr import PtyBridge, SimulatedUno
+
+    elf, library = firmware_files
+    uno = SimulatedUno(elf, library)
+    bridge = PtyBridge(uno)
+    bridge.start()
+    try:
+        args = build_parser().parse_args(
+            [
+                "console",
+                str(scenario_file),
+                "--port",
+                bridge.port,
+                "--open-loop",
+                "--stop-band",
+                "1400,1600",
+                "--ready-timeout",
+                "2",
+            ]
         )
-        assert half["poses"] == "camera"
-        received: list[tuple[float, float]] = []
-        ask = console.stop
-
-        def stop_noted(client: str | None) -> None:
-            received.append((vw.uno.time_s, time.time()))
-            ask(client)
-
-        console.stop = stop_noted
+        data, source = scenario_table(args.scenario)
+        world, close = _robot_world(args, data, source)
         try:
-            asked = time.time()
-            server.ok("POST", "/api/stop", {})
-            st = server.wait_status("stopped", "failed", "done", timeout_s=10)
+            # No camera; `robot run`'s settings with the --stop-band given; the board answered.
+            assert world.sensor is None and world.health()["camera"] is False
+            assert world.drive.stop_band_us == (1400, 1600)
+            assert world.link.hello is not None and world.link.hello.queue_capacity > 0
         finally:
-            del console.stop
-        assert st["status"] == "stopped", st["message"]
-        board_at_server, wall_at_server = received[0]
-        hop = wall_at_server - asked
-        assert 0.0 <= hop < 0.100, hop
-        assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
-        res = st["drive_result"]
-        assert res["status"] == "interrupted" and 0 < res["started"] < res["wire_segments"]
-        stop = server.wait_for(
-            lambda: (i := server.status()["stop"]) and "confirmed_ms" in i and i, 5, "STOP"
-        )
-        assert stop["stop_pulses_us"] == list(stops)
-        # With the camera, the poses shown are the camera's (its measurement of the true world).
-        seen = console.live.seen
-        truth = vw.truth()
-        assert seen is not None
-        np.testing.assert_allclose(seen["robot"][:2], truth.T_desk_robot[:2], atol=0.01)
-        assert "the camera sees the sheet" in st["message"]
-        time.sleep(0.2)
-        assert not vw.speeds().any()
+            close()
+    finally:
+        bridge.stop()
+        uno.close()
+    assert bridge.error is None
