@@ -169,8 +169,23 @@
     $("live-text").textContent = "t " + lv.t_world.toFixed(2) + " s  wheels [" + w + "] rad/s" +
       (lv.slip ? "  slip max " + (1000 * Math.max(...lv.slip)).toFixed(1) + " mm/s" : "");
     if (lv.estimate && ["running", "stopping"].includes(st.status)) drawLiveEstimate(lv);
+    drawDrive(lv.drive);
     drawCamera(lv.camera);
     drawCharts();
+  }
+
+  // Open loop on the robot: the plan's progress, the board's STATUS, and whose poses are drawn
+  // (without a camera the planned ones: the drawing is then not a measurement).
+  function drawDrive(d) {
+    const box = $("drive-info"), svg = $("desk");
+    svg.classList.toggle("planned-poses", !!d && d.poses === "planned");
+    if (!d) { box.textContent = ""; return; }
+    const b = d.board;
+    box.textContent = "plan: segment " + (d.segment + 1) + " of " + d.segments +
+      (d.label ? " (" + d.label + ")" : "") + ", " + d.elapsed_s.toFixed(2) + " of " + d.total_s.toFixed(2) + " s" +
+      (b ? "; board: " + b.state + ", t " + (b.time_ms / 1000).toFixed(2) + " s, pulses [" + b.pulse_us.join(", ") +
+        "] us, queue " + b.queue_depth : "") +
+      (d.poses === "planned" ? "; poses drawn: planned, not measured (no camera)" : "; poses drawn: the camera's");
   }
 
   // The camera's latest frame, rectified onto the desk by the server (GET /api/camera/frame.jpg
@@ -418,7 +433,8 @@
     $("run-info").textContent = "planner " + st.planner + ", budget " + st.time_budget + " s" +
       (st.progress ? "; planning " + st.progress.elapsed_s.toFixed(1) + " s" : "") +
       (h ? "; link " + h.port + (h.resets ? ", " + h.resets + " board reset(s)" : "") +
-        "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames") +
+        (h.camera === false ? "; no camera" :
+          "; camera " + (h.camera_fps ? h.camera_fps.toFixed(1) + " fps" : "no frames")) +
         (h.camera_age_s != null ? ", last " + (1000 * h.camera_age_s).toFixed(0) + " ms ago" : "") +
         (h.sheet ? "; sheet by its " + h.sheet.source + (h.sheet.symmetry !== "none" ?
           ", heading known modulo a " + h.sheet.symmetry : "") : "") +
