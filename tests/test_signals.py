@@ -151,7 +151,7 @@ def _inputs(d: Path) -> None:
     for k, (h, tilt, az) in enumerate(views):
         cam = overhead_camera(truth, np.array(size_m) / 2, h, tilt=tilt, azimuth=az)
         photo = render_plane(board, size_m, cam, rng, RenderOptions(blur_sigma_px=0.8))
-        for copy in range(2):  # the same views again (noise differs): more work for the fit
+        for copy in range(4):  # the same views again (noise differs): more work for the fit
             noisy = np.clip(photo + rng.normal(0, 2.0, photo.shape), 0, 255).astype(np.uint8)
             cv2.imwrite(str(d / f"charuco-{k}-{copy}.png"), noisy)
     (d / "tags.toml").write_text(_many_tags_layout())
@@ -351,8 +351,8 @@ def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs
                 proc.communicate()
                 problems.append(f"{name}: did not stop")
                 continue
-            if folder in late:
-                if round_ + 1 < ROUNDS and proc.returncode == 0:
+            if folder in late or _done_before(job, folder, sig, proc.returncode):
+                if round_ + 1 < ROUNDS and proc.returncode in (0, -sig):
                     again.append((replace(job, cpu_s=max(job.cpu_s * EARLIER, FLOOR_S)), sig))
                 else:
                     problems.append(
@@ -367,6 +367,17 @@ def test_a_signal_half_way_leaves_every_old_output_intact(tmp_path: Path, inputs
         if not jobs:
             break
     assert not problems, "\n".join(problems)
+
+
+def _done_before(job: Job, folder: Path, sig: int, code: int) -> bool:
+    """The signal landed after the command had finished its work: killed by the signal's
+    default action (``main`` had returned and put the previous handlers back, the interpreter
+    was shutting down) with every output written anew and no temporary file left."""
+    if code != -sig:
+        return False
+    olds = _old_files(folder, job)
+    new = all(p.exists() and p.read_bytes() != OLD for p in olds if p.name != "summary.md")
+    return bool(olds) and new and not any(_leftover(p) for p in _walk(folder))
 
 
 def _check_stopped(name: str, job: Job, folder: Path, code: int, err: str) -> list[str]:
