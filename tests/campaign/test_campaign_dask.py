@@ -151,8 +151,13 @@ def test_a_run_that_kills_every_worker_is_an_error_row(
     try:
         spec = load_spec(write_spec(tmp_path, runs=2))
         out = tmp_path / "poison.parquet"
+        # Every poisoned run kills its worker and the nanny starts a new one: on a loaded
+        # machine a restart can take minutes, so the no-worker watchdog waits longer here.
         backend = DaskBackend(
-            cluster.scheduler_address, retries=ALLOWED_FAILURES, function=poison_run
+            cluster.scheduler_address,
+            retries=ALLOWED_FAILURES,
+            function=poison_run,
+            no_workers_timeout_s=400.0,
         )
         summary = run_campaign(spec, out, backend, progress=False)
     finally:
