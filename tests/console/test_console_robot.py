@@ -237,8 +237,60 @@ def without_camera(server):
         world.sensor = kept
 
 
+def check_plan_run_log(server, plan, wire, res, tmp_path: Path) -> None:
+    """The console's MCAP download of an open-loop robot run holds what ``robot run --log
+    FILE.mcap`` writes (tests/hardware/test_robot_run_log.py), counted against the driver's
+    report ``res`` and the ``wire`` segments."""
+    import io
+
+    from mcap.reader import make_reader
+
+    code, data, headers = server.get_bytes("/api/run/log.mcap")
+    assert code == 200 and headers["content-type"].startswith("application/"), (code, headers)
+    reader = make_reader(io.BytesIO(data))
+    summary = reader.get_summary()
+    assert summary is not None  # a closed file (its summary written)
+    counts = {
+        ch.topic: summary.statistics.channel_message_counts.get(cid, 0)
+        for cid, ch in summary.channels.items()
+    }
+    # robot run's topics but /events: the run completed and the console keeps its port open
+    # (robot run's log has "port closed" there).
+    assert set(counts) == {
+        "/link/frames",
+        "/plans",
+        "/scene",
+        "/wheels/commanded",
+        "/wheels/sent",
+        "/tf/estimate",
+        "/outcome",
+    }, counts
+    # Each started segment commanded, then zeros at the plan's end and at the confirmed stop;
+    # a predicted robot and sheet at each; one plan, one outcome.
+    assert counts["/wheels/commanded"] == counts["/wheels/sent"] == res["started"] + 2
+    assert counts["/tf/estimate"] == 2 * (res["started"] + 1)
+    assert counts["/plans"] == counts["/outcome"] == 1
+    # Decoded with the file's own schemas, by the library's reader (as `log info` does).
+    from mobipulator.logs.reader import log_info, read_log
+
+    path = tmp_path / "console-open-run.mcap"
+    path.write_bytes(data)
+    c = read_log(path)
+    assert c.complete and c.run["mode"] == "open" and c.run["physics"] == "robot"
+    queued = [f for f in c.of("/link/frames") if f.direction == "tx" and f.type == "QUEUE_SEGMENT"]
+    assert [tuple(json.loads(f.fields_json)["pulse_us"]) for f in queued] == [
+        w.pulse_us for w in wire
+    ]
+    speeds = np.array([[j.velocity for j in m.joints] for m in c.of("/wheels/commanded")])
+    np.testing.assert_array_equal(speeds, np.vstack([plan.wheel_speed_array(), np.zeros((2, 4))]))
+    outcome = log_info(c).outcome
+    assert outcome is not None
+    for key in ("status", "wire_segments", "started", "stop_pulses_us"):
+        assert outcome[key] == res[key], key
+
+
 def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
-    open_robot, browser
+    open_robot, browser, tmp_path: Path
 ) -> None:
     from mobipulator.hardware.driver import plan_to_wire_segments
 
@@ -286,6 +338,9 @@ def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
         res = st["drive_result"]
         assert res["status"] == "completed" and res["started"] == res["wire_segments"] == len(wire)
         assert res["stop_pulses_us"] == list(stops)
+        # Its MCAP log is robot run --log FILE.mcap's (logs.plan_run): read back with the mcap
+        # reader, its topics and counts are what the driver reported.
+        check_plan_run_log(server, plan, wire, res, tmp_path)
         # Live: each STATUS shown carries the running segment's pulses, and the robot drawn is
         # the plan's own pose near the plan's time (no camera: planned, not measured).
         assert len(seen) >= 10

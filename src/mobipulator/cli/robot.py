@@ -270,21 +270,7 @@ def cmd_robot_run(args: argparse.Namespace) -> int:
         f"bad {st.frames_bad})"
     )
     if run_log is not None:
-        run_log.finish(
-            {
-                "status": str(result.status),
-                "reason": "every segment ran"
-                if result.status is DriveStatus.COMPLETED
-                else "interrupted; STOP confirmed",
-                "plan": str(args.plan),
-                "wire_segments": result.wire_segments,
-                "started": result.started,
-                "stop_pulses_us": list(st.pulse_us),
-                "frames_ok": st.frames_ok,
-                "frames_bad": st.frames_bad,
-                "firmware_version": result.firmware_version,
-            }
-        )
+        run_log.finish_run(result, str(args.plan))
         print(f"run log: {args.log}")
     elif args.log:
         print(f"frame log: {args.log}")

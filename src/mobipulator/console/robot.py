@@ -50,6 +50,7 @@ if TYPE_CHECKING:
         RunLog,
         WindowOptions,
     )
+    from mobipulator.logs.plan_run import PlanRunLog
     from mobipulator.scenario import Scenario
     from mobipulator.state import State
 
@@ -196,10 +197,12 @@ class RobotWorld:
         plan: Any,
         show: Callable[[RunProgress, p.Status | None, bool], None],
         log: RunLog | None = None,
+        record: PlanRunLog | None = None,
     ) -> RunResult:
         """Stream ``plan`` open loop (``robot run``'s :func:`run_plan`) over a guarded link;
         ``show(progress, status, measured)`` after every STATUS, with the camera's new poses
-        shown first when there is a camera (``measured``)."""
+        shown first when there is a camera (``measured``); the link's frames and the segments
+        also to ``record`` (``robot run --log FILE.mcap``'s log) when given."""
         from mobipulator.hardware.driver import RunSettings, run_plan
 
         guard = GuardedLink(self.link)
@@ -219,6 +222,8 @@ class RobotWorld:
             show(pr, guard.last_status, sensor is not None)
 
         def on_segment(seg: Any, t_s: float) -> None:
+            if record is not None:
+                record.on_segment(seg, t_s)
             if log is not None:
                 log.write(
                     "command",
@@ -230,6 +235,9 @@ class RobotWorld:
         if sensor is not None:
             sensor.take_raw()  # frames from before this run (nobody polls between runs)
         t0 = time.monotonic()
+        link_log = getattr(self.link, "log", None)
+        if record is not None:  # the run's frames to its MCAP log, as robot run's link does
+            self.link.log = record.frames
         try:
             return run_plan(
                 cast(Link, guard),
@@ -243,6 +251,9 @@ class RobotWorld:
         except Exception as exc:
             self.last_error = str(exc)
             raise
+        finally:
+            if record is not None:
+                self.link.log = link_log
 
     def _show(self, console: Console, scenario: Scenario, m: Measurement) -> None:
         import numpy as np

@@ -400,6 +400,8 @@ class Console:
         self.plan_cancelled: Any = None
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
+        #: An open-loop robot run's MCAP log, as ``robot run --log FILE.mcap`` writes it.
+        self.plan_run_mcap: bytes | None = None
         #: How the last open-loop run on the robot ended (segments run, the confirming STATUS).
         self.drive_result: dict[str, Any] | None = None
         self.estimate_doc: dict[str, Any] | None = None  # its estimate (closed loop)
@@ -610,6 +612,8 @@ class Console:
         with self.lock:
             result, sc = self.result, self.result_scenario
             physics = "robot" if self.config.robot is not None else self.physics_name()
+            if self.plan_run_mcap is not None:  # open loop on the robot: robot run's log
+                return self.plan_run_mcap
         if result is None or sc is None:
             return None
         with tempfile.TemporaryDirectory() as tmp:
@@ -838,6 +842,7 @@ class Console:
             self.live.estimate = None
             self.live.drive = None
             self.drive_result = None
+            self.plan_run_mcap = None
             self._bump()
             target = self._run_sim
             if self.config.robot is not None:
@@ -944,8 +949,12 @@ class Console:
 
     def _run_robot_open(self, sc: Scenario, plan: Any) -> None:
         """Go open loop on the robot: the page's plan through ``robot run``'s driver."""
+        import tempfile
+        from pathlib import Path
+
         from mobipulator.hardware.driver import DriveStatus
         from mobipulator.hardware.robot_link import RunLog
+        from mobipulator.logs.plan_run import PlanRunLog
 
         with self.lock:
             samples = dict(self.plan_doc["samples"]) if self.plan_doc is not None else None
@@ -991,12 +1000,19 @@ class Console:
         stream = io.StringIO()
         log = RunLog(stream)
         log.write("note", 0.0, text=f"console open-loop run of {sc.name} on the robot")
-        try:
-            out = self.config.robot.run_open(self, plan, show, log)
-        except Exception as exc:
-            self.run_log = stream.getvalue()
-            self._finish_failed(f"the robot run failed: {exc}")
-            return
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "run.mcap"
+            record = PlanRunLog(path, sc, plan, self.config.robot.calibration)
+            try:
+                out = self.config.robot.run_open(self, plan, show, log, record)
+            except Exception as exc:
+                record.finish({"status": "failed", "reason": str(exc), "plan": sc.name}, str(exc))
+                self.plan_run_mcap = path.read_bytes()
+                self.run_log = stream.getvalue()
+                self._finish_failed(f"the robot run failed: {exc}")
+                return
+            record.finish_run(out, sc.name)
+            self.plan_run_mcap = path.read_bytes()
         st = out.final_status
         summary = {
             "status": str(out.status),

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from mobipulator.hardware.calibration import Calibration, pulses_to_wheel_speeds
-from mobipulator.hardware.driver import WireSegment
+from mobipulator.hardware.driver import DriveStatus, RunResult, WireSegment
 from mobipulator.hardware.link import FrameLog
 from mobipulator.logs import messages as msg
 from mobipulator.logs.recorder import HostTime, McapSink, RunRecorder, run_metadata
@@ -125,6 +125,25 @@ class PlanRunLog:
             self.recorder.write("/events", msg.log_message(k, kind, text, level), k)
         self.recorder.write("/outcome", msg.outcome(k, json.dumps(doc)), k)
         self.close({"status": status, "reason": str(doc.get("reason", ""))})
+
+    def finish_run(self, result: RunResult, plan: str) -> None:
+        """:meth:`finish` with the outcome of ``run_plan``'s ``result`` (``plan``: its name)."""
+        st = result.final_status
+        self.finish(
+            {
+                "status": str(result.status),
+                "reason": "every segment ran"
+                if result.status is DriveStatus.COMPLETED
+                else "interrupted; STOP confirmed",
+                "plan": plan,
+                "wire_segments": result.wire_segments,
+                "started": result.started,
+                "stop_pulses_us": list(st.pulse_us),
+                "frames_ok": st.frames_ok,
+                "frames_bad": st.frames_bad,
+                "firmware_version": result.firmware_version,
+            }
+        )
 
     def close(self, metadata: dict[str, str] | None = None) -> None:
         """Close the file (its summary); idempotent."""
