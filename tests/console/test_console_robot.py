@@ -287,6 +287,35 @@ def check_plan_run_log(server, plan, wire, res, tmp_path: Path) -> None:
     assert outcome is not None
     for key in ("status", "wire_segments", "started", "stop_pulses_us"):
         assert outcome[key] == res[key], key
+    # The replay page is that log read back (logs.reader.run_from_log, as view --log): the
+    # plan's segments, the commanded speeds, the plan's prediction (nothing measured it).
+    import re
+
+    from mobipulator.control.tracking import PlanReference
+    from mobipulator.state import State
+
+    code, html, _ = server.request("GET", "/api/run/replay.html")
+    assert code == 200, (code, html)
+    found = re.search(
+        r'<script type="application/json" id="replay-data">(.*?)</script>', html, re.S
+    )
+    assert found is not None
+    doc = json.loads(found.group(1))
+    assert doc["run"]["mode"] == "open" and "nothing measured" in doc["run"]["reason"]
+    path0 = doc["run"]["plans"][0]
+    assert path0["segments"] == len(plan.segments)
+    assert abs(path0["duration"] - plan.duration) < 1e-9
+    sc = server.console.scenario
+    ref = PlanReference(plan, State(sc.robot_start, sc.shape_start))
+    assert len(doc["samples"]["t"]) > plan.duration / 0.05  # drawn between segments too
+    for t, robot in zip(doc["samples"]["t"], doc["samples"]["robot"], strict=True):
+        np.testing.assert_allclose(robot, ref.at(t)[0].T_desk_robot, atol=1e-9)
+    commanded = np.array(doc["run"]["commands"])
+    assert {tuple(w) for w in commanded} == {
+        *(tuple(sg.wheel_speeds) for sg in plan.segments),
+        (0.0, 0.0, 0.0, 0.0),
+    }
+    assert doc["end_time"] >= plan.duration - 0.01
 
 
 def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(

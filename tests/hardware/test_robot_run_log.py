@@ -105,6 +105,13 @@ def test_robot_run_records_an_mcap_log_of_the_plan_it_streams(
     assert info.outcome["started"] == info.outcome["wire_segments"] == len(wire)
     assert main(["log", "info", str(log)]) == 0
     assert "/link/frames" in capsys.readouterr().out
+    # view --log draws it: the plan's prediction along the commanded segments (nothing measured).
+    code = main(["view", "--log", str(log), "-o", str(tmp_path / "view")])
+    assert code == 1  # approximate: this plan is not aimed at the scenario's goal
+    out = capsys.readouterr().out
+    assert "every segment ran; open loop: the poses are the plan's prediction" in out, out
+    html = (tmp_path / "view" / "replay.html").read_text()
+    assert '"mode": "open"' in html or '"mode":"open"' in html
 
 
 def test_robot_run_log_of_a_link_that_fails_is_complete_with_the_failure(tmp_path, capsys):

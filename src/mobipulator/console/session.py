@@ -598,6 +598,17 @@ class Console:
 
         with self.lock:
             result, sc = self.result, self.result_scenario
+            recorded = self.plan_run_mcap
+        if recorded is not None:  # open loop on the robot: its log read back, as view --log
+            import tempfile
+            from pathlib import Path
+
+            from mobipulator.logs.reader import read_log, run_from_log
+
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "run.mcap"
+                path.write_bytes(recorded)
+                result, sc = run_from_log(read_log(path))
         if result is None or sc is None:
             return None
         return run_replay_html(result, sc, title=f"mobipulator console run: {sc.name}")

@@ -301,14 +301,96 @@ def _unwrap(poses: np.ndarray) -> np.ndarray:
     return poses
 
 
+#: [s] the sample step of a plan-streamer log's run (the prediction drawn between segments).
+PLAN_RUN_STEP_S = 0.02
+
+
+def _plan_run_from_log(contents: LogContents, sc: Scenario) -> RunResult:
+    """The run of an open-loop plan-streamer log: times from the first commanded segment (the
+    board's START) to the last command (the plan's end or the confirmed stop), the robot and
+    the sheet at the logged plan's prediction there (as ``true`` and ``estimate``: nothing
+    measured them, and the reason says so), the commanded wheel speeds; the status from the
+    outcome's (completed: judged on the predicted sheet; otherwise FAILED)."""
+    from mobipulator.control.tracking import PlanReference
+
+    m = contents.of("/plans")[0]
+    plan = Plan.from_dict(json.loads(m.plan_json), "log")
+    start = State(np.array(list(m.start_robot)), np.array(list(m.start_shape)))
+    ref = PlanReference(plan, start)
+    commanded = [
+        (msg.time_of(c), [j.velocity for j in c.joints]) for c in contents.of("/wheels/commanded")
+    ]
+    t0, t_end = commanded[0][0], commanded[-1][0]
+    span = max(t_end - t0, 0.0)
+    times = np.linspace(0.0, span, max(2, math.ceil(span / PLAN_RUN_STEP_S) + 1))
+    states = [ref.at(float(t))[0] for t in times]
+    robot = _unwrap(np.array([s.T_desk_robot for s in states], float))
+    sheet = _unwrap(np.array([s.T_desk_sheet for s in states], float))
+    ts = np.array([t - t0 for t, _ in commanded], float)
+    idx = np.clip(np.searchsorted(ts, times + 1e-12, side="right") - 1, 0, len(ts) - 1)
+    commands = np.array([w for _, w in commanded], float).reshape(-1, 4)[idx]
+    zeros = np.zeros((len(times), 2, 2))
+    trace = RunTrace(
+        times=times,
+        true_robot=robot,
+        true_sheet=sheet,
+        est_robot=robot.copy(),
+        est_sheet=sheet.copy(),
+        est_cov_robot=zeros,
+        est_cov_sheet=zeros.copy(),
+        commands=commands,
+        measurements=np.zeros((0, 7)),
+        measurement_fates=np.zeros((0, 2), dtype=int),
+    )
+    final = states[-1]
+    error = sheet_goal_error(final, sc.sheet_goal)
+    doc = log_info(contents).outcome or {}
+    driven = str(doc.get("status", ""))
+    if driven == "completed":
+        within = error[0] <= sc.tolerance[0] and error[1] <= sc.tolerance[1]
+        status = RunStatus.EXACT if within else RunStatus.APPROXIMATE
+    else:
+        status = RunStatus.FAILED
+    told = str(doc.get("reason", "")) or f"the log ends at {span:.2f} s without the run's outcome"
+    kinds = {k.value for k in EventKind}
+    events = tuple(
+        RunEvent(msg.time_of(e) - t0, EventKind(e.name), e.message)
+        for e in contents.of("/events")
+        if e.name in kinds
+    )
+    return RunResult(
+        status=status,
+        reason=f"{told}; open loop: the poses are the plan's prediction, nothing measured them",
+        mode="open",
+        final=final,
+        estimate=final,
+        goal_error=error,
+        tolerance=sc.tolerance,
+        replans=0,
+        corrections=0,
+        time_s=span,
+        planning_time_s=0.0,
+        events=events,
+        plans=((0.0, plan),),
+        trace=trace,
+        plan_starts=(start,),
+    )
+
+
 def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
     """The run and its scenario, rebuilt from the log's messages (and its outcome when the run
-    finished; otherwise the last logged true state with status FAILED, "the log ends ...")."""
+    finished; otherwise the last logged true state with status FAILED, "the log ends ...").
+
+    A log of the open-loop plan streamer (``robot run --log FILE.mcap``, the console's open
+    loop on the robot: :mod:`mobipulator.logs.plan_run`) has no measured pose: its run is the
+    plan's prediction along the commanded segments (:func:`_plan_run_from_log`)."""
     sc = scenario_of(contents)
     true = _transforms(contents, "/tf/true")
     robot_t = true.get("robot", [])
     sheet_t = true.get("sheet", [])
     n = min(len(robot_t), len(sheet_t))
+    if n == 0 and contents.of("/wheels/commanded") and contents.of("/plans"):
+        return _plan_run_from_log(contents, sc), sc
     if n == 0:
         raise InvalidValueError(str(contents.path), "/tf/true", "a log with at least one true pose")
     odo_r = contents.of("/estimate/robot")
