@@ -316,6 +316,7 @@ def check_plan_run_log(server, plan, wire, res, tmp_path: Path) -> None:
         (0.0, 0.0, 0.0, 0.0),
     }
     assert doc["end_time"] >= plan.duration - 0.01
+    assert [b["label"] for b in doc["bands"]][-1] == "plan 1"  # the streamed plan's band
 
 
 def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(

@@ -353,11 +353,13 @@ def _plan_run_from_log(contents: LogContents, sc: Scenario) -> RunResult:
         status = RunStatus.FAILED
     told = str(doc.get("reason", "")) or f"the log ends at {span:.2f} s without the run's outcome"
     kinds = {k.value for k in EventKind}
-    events = tuple(
+    streamed = RunEvent(0.0, EventKind.PLAN, f"the plan streamed ({len(plan.segments)} segments)")
+    logged = [
         RunEvent(msg.time_of(e) - t0, EventKind(e.name), e.message)
         for e in contents.of("/events")
         if e.name in kinds
-    )
+    ]
+    events = (streamed, *logged)
     return RunResult(
         status=status,
         reason=f"{told}; open loop: the poses are the plan's prediction, nothing measured them",
