@@ -326,7 +326,7 @@ def run_plan(
 
     ``on_segment(segment, t_s)`` (a run log's hook) is told of each wire segment once a STATUS
     shows the board started it, with the host's ``time.monotonic()`` [s] it was commanded to
-    start at (START's acknowledgement plus its ``start_ms``); at the plan's end ``(None, t_s)``
+    start at (when START was sent, plus its ``start_ms``); at the plan's end ``(None, t_s)``
     with the time the last segment ended.
 
     Raises:
@@ -424,6 +424,10 @@ def _stream_segments(
 ) -> None:
     segments = stream.segments
     stream.top_up(window)
+    # The log's clock starts when START is sent: the board starts on receiving it, so a stamp
+    # of START + an offset is never later than the board's own moment (the acknowledgement's
+    # return trip would put every stamp that much in the future).
+    t_sent = time.monotonic()
     link.ack(p.Start())
     t_start = time.monotonic()
     allowed_s = total_ms / 1000.0 + settings.end_margin_s
@@ -441,7 +445,7 @@ def _stream_segments(
         started = stream.started_from(st)
         if on_segment is not None:
             for k in range(stream.started, started):
-                on_segment(segments[k], t_start + segments[k].start_ms / 1000.0)
+                on_segment(segments[k], t_sent + segments[k].start_ms / 1000.0)
         stream.started = started
         if st.watchdog_tripped:
             raise HardwareError(
@@ -460,7 +464,7 @@ def _stream_segments(
             progress(_progress(stream, plan, running, st, total_ms, done))
         if done:
             if on_segment is not None:
-                on_segment(None, t_start + total_ms / 1000.0)
+                on_segment(None, t_sent + total_ms / 1000.0)
             return
         board_s = ((st.time_ms - board_start_ms) & 0xFFFFFFFF) / 1000.0
         if board_s > allowed_s or time.monotonic() > wall_deadline:
