@@ -304,3 +304,21 @@ def test_ctrl_c_half_way_through_planning_leaves_no_plan_file(tmp_path: Path) ->
     stdout, stderr = p.communicate(timeout=60)
     assert (p.returncode, stderr, stdout) == (130, "interrupted\n", "")
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("code", "finalised"), [(130, False), (0, True), (2, True)])
+def test_the_command_ends_without_finalisation_only_after_an_interruption(
+    code: int, finalised: bool
+) -> None:
+    # ``run`` (the ``mobipulator`` command, ``python -m mobipulator.cli``) ends an interrupted
+    # command at once: a signal that landed in native code cannot crash the finalisation then.
+    script = (
+        "import atexit, sys\n"
+        "from mobipulator import cli\n"
+        "atexit.register(lambda: print('finalised', file=sys.stderr, flush=True))\n"
+        f"cli.main = lambda: (print('interrupted', file=sys.stderr), {code})[1]\n"
+        "sys.exit(cli.run())\n"
+    )
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert p.returncode == code
+    assert p.stderr.splitlines() == ["interrupted", *(["finalised"] if finalised else [])]

@@ -36,7 +36,15 @@ from mobipulator.atomic import (
 from mobipulator.cli.status import EXIT_BAD_INPUT, EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM
 from mobipulator.errors import MobipulatorError
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_PROBLEM", "build_parser", "main"]
+__all__ = [
+    "EXIT_BAD_INPUT",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_PROBLEM",
+    "build_parser",
+    "main",
+    "run",
+]
 
 # Each module defines ``register(subparsers)`` adding its sub-commands; a sub-command's handler
 # takes the parsed arguments and returns an exit status.
@@ -215,6 +223,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
         _forget_handled_interrupts()
+
+
+def run() -> int:
+    """The ``mobipulator`` command (and ``python -m mobipulator.cli``): :func:`main`, and after an
+    interruption the process ends at once with status 130.
+
+    An interrupted command has removed its temporary files and left every old output as it was;
+    nothing is left to do. A signal that landed inside native code (matplotlib's C++, OpenCV)
+    can leave that library's state half-way, and the interpreter's finalisation then calls into
+    it: seen once as "Fatal Python error: PyThreadState_Get" and status -6 after "interrupted".
+    So an interrupted run flushes its output streams and ends without finalisation.
+    """
+    code = main()
+    if code == EXIT_INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
+    return code
 
 
 def _forget_handled_interrupts() -> None:

@@ -2,6 +2,6 @@
 
 import sys
 
-from mobipulator.cli import main
+from mobipulator.cli import run
 
-sys.exit(main())
+sys.exit(run())
