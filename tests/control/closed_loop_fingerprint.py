@@ -24,7 +24,14 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parents[1] / "benchmarks"))
 
-from control_support import GAIN, OFFSET, mismatched_world, scenario, start_of  # noqa: E402
+from control_support import (  # noqa: E402
+    GAIN,
+    OFFSET,
+    benchmark_friction_config,
+    mismatched_world,
+    scenario,
+    start_of,
+)
 
 from mobipulator.control.executor import ExecutorOptions, run_closed_loop  # noqa: E402
 from mobipulator.control.sensor import SimulatedCamera  # noqa: E402
@@ -95,19 +102,7 @@ def _friction(name: str, seed: int, **options: Any) -> Callable[[], Any]:
 
         sc = scenario(name)
         sc = replace(sc, sensing=replace(sc.sensing, seed=seed))
-        rng = np.random.default_rng(seed)
-        gain, offset = rng.uniform(0.9, 1.1, 4), rng.uniform(-0.2, 0.2, 4)
-        mu = rng.uniform(0.75, 1.25, 3)
-        p = sc.physics.with_model("friction")
-        p = replace(
-            p,
-            mu_wheel_desk=p.mu_wheel_desk * mu[0],
-            mu_wheel_sheet=p.mu_wheel_sheet * mu[1],
-            mu_sheet_desk=p.mu_sheet_desk * mu[2],
-            wheel_speed_gain=tuple(float(v) for v in gain),
-            wheel_speed_offset=tuple(float(v) for v in offset),
-            seed=seed,
-        )
+        p = benchmark_friction_config(sc, seed)
         world = physics_for(replace(sc, physics=p), rng=np.random.default_rng(seed))
         opts = ExecutorOptions(**options)
         return run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)

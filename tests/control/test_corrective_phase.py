@@ -8,7 +8,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from control_support import scenario
+from control_support import benchmark_friction_config, scenario
 
 from mobipulator import se2
 from mobipulator.control.estimator import EstimatorOptions
@@ -33,19 +33,7 @@ def corrected(name: str, seed: int, options: ExecutorOptions) -> tuple[float, fl
     """The TRUE sheet error after the corrective phase alone from the case's state."""
     robot, shape = (np.array(v) for v in CASES[(name, seed)])
     sc = scenario(name)
-    rng = np.random.default_rng(seed)  # the benchmark's draw
-    gain, offset = rng.uniform(0.9, 1.1, 4), rng.uniform(-0.2, 0.2, 4)
-    mu = rng.uniform(0.75, 1.25, 3)
-    p = sc.physics.with_model("friction")
-    p = replace(
-        p,
-        mu_wheel_desk=p.mu_wheel_desk * mu[0],
-        mu_wheel_sheet=p.mu_wheel_sheet * mu[1],
-        mu_sheet_desk=p.mu_sheet_desk * mu[2],
-        wheel_speed_gain=tuple(float(v) for v in gain),
-        wheel_speed_offset=tuple(float(v) for v in offset),
-        seed=seed,
-    )
+    p = benchmark_friction_config(sc, seed)  # the benchmark's draw
     sc = replace(
         sc, robot_start=robot, sheet_start=se2.compose(robot, se2.inverse(shape)), physics=p
     )

@@ -4,7 +4,7 @@ planner's carry arcs."""
 from __future__ import annotations
 
 import pytest
-from control_support import GAIN, OFFSET, mismatched_world, scenario
+from control_support import GAIN, OFFSET, benchmark_friction_config, mismatched_world, scenario
 
 from mobipulator.control.executor import ExecutorOptions, RunStopped, _ClosedLoop
 from mobipulator.control.replanning import Replanner
@@ -85,22 +85,7 @@ def benchmark_world(name: str, seed: int) -> tuple[object, object]:
 
     sc = scenario(name)
     sc = replace(sc, sensing=replace(sc.sensing, seed=seed))
-    rng = np.random.default_rng(seed)
-    gain, offset, mu = (
-        rng.uniform(0.9, 1.1, 4),
-        rng.uniform(-0.2, 0.2, 4),
-        rng.uniform(0.75, 1.25, 3),
-    )
-    p = sc.physics.with_model("friction")
-    p = replace(
-        p,
-        mu_wheel_desk=p.mu_wheel_desk * mu[0],
-        mu_wheel_sheet=p.mu_wheel_sheet * mu[1],
-        mu_sheet_desk=p.mu_sheet_desk * mu[2],
-        wheel_speed_gain=tuple(float(v) for v in gain),
-        wheel_speed_offset=tuple(float(v) for v in offset),
-        seed=seed,
-    )
+    p = benchmark_friction_config(sc, seed)
     return sc, physics_for(replace(sc, physics=p), rng=np.random.default_rng(seed))
 
 
