@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -27,39 +26,12 @@ from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import nominal_calibration
 from mobipulator.hardware.driver import run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.port_filter import dropping
 from mobipulator.hardware.simavr import PtyBridge, SimulatedUno
 from mobipulator.schedule import load_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "plans" / "carry-and-turn.json"
-
-
-class DropReady:
-    """A port that swallows every READY frame."""
-
-    def __init__(self, port: Any) -> None:
-        self.port = port
-        self.buf = bytearray()
-
-    def read(self, size: int = 1) -> bytes:
-        self.buf += self.port.read(size)
-        out = bytearray()
-        while 0 in self.buf:
-            i = self.buf.index(0)
-            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
-            try:
-                frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
-            except p.FrameError:
-                frame = None
-            if frame is None or frame.type != p.MsgType.READY:
-                out += chunk
-        return bytes(out)
-
-    def write(self, data: bytes) -> int | None:
-        return self.port.write(data)  # type: ignore[no-any-return]
-
-    def close(self) -> None:
-        self.port.close()
 
 
 def one_reset(
@@ -71,7 +43,7 @@ def one_reset(
         bridge.schedule_fault(kind, after_s)
         port = open_serial_port(bridge.port)
         link = Link(
-            DropReady(port) if lose_ready else port,
+            dropping(port, p.MsgType.READY) if lose_ready else port,
             settings=LinkSettings(ready_timeout_s=0.5 if lose_ready else 2.0, reply_timeout_s=0.15),
         )
         link.connect()

@@ -30,6 +30,7 @@ from mobipulator.hardware.calibration import (
 from mobipulator.hardware.calibration_fit import fit_calibration
 from mobipulator.hardware.driver import RunProgress, plan_to_wire_segments, run_plan
 from mobipulator.hardware.link import FrameLog, Link, LinkSettings, open_serial_port
+from mobipulator.hardware.port_filter import FilteredPort
 from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
 from mobipulator.schedule import Plan, load_plan
 
@@ -238,50 +239,34 @@ def test_ctrl_c_sends_stop_and_confirms_it(rig, calibration, tmp_path) -> None:
     assert all(matches(w, stops) for t, w in observed if t > running[-1])
 
 
-class FlakyPort:
+class FlakyPort(FilteredPort):
     """A pyserial port that damages chosen frames: corrupts the n-th QUEUE_SEGMENT written and
     swallows the ACK of the m-th QUEUE_SEGMENT read (so the host must not queue it twice)."""
 
     def __init__(self, port, corrupt_queue_write: int, drop_queue_ack: int) -> None:
-        self.port = port
+        super().__init__(port, drop_rx=self._drop, on_tx=self._corrupt)
         self.corrupt_n = corrupt_queue_write
         self.drop_m = drop_queue_ack
         self.writes = 0
         self.acks = 0
-        self.buf = bytearray()
         self.dropped = 0
         self.corrupted = 0
 
-    def write(self, data: bytes):
-        if data and data[-1] == 0 and len(data) > 1:
-            frame = p.decode_frame_body(data[:-1])
-            if frame.type == p.MsgType.QUEUE_SEGMENT:
-                self.writes += 1
-                if self.writes == self.corrupt_n:
-                    data = bytes([data[0], data[1] ^ 0x40]) + data[2:]
-                    self.corrupted += 1
-        return self.port.write(data)
+    def _corrupt(self, frame: p.Frame | None, data: bytes) -> bytes:
+        if frame is not None and frame.type == p.MsgType.QUEUE_SEGMENT:
+            self.writes += 1
+            if self.writes == self.corrupt_n:
+                self.corrupted += 1
+                return bytes([data[0], data[1] ^ 0x40]) + data[2:]
+        return data
 
-    def read(self, size: int = 1) -> bytes:
-        self.buf += self.port.read(size)
-        out = bytearray()
-        while 0 in self.buf:
-            i = self.buf.index(0)
-            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
-            try:
-                frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
-            except p.FrameError:
-                frame = None
-            if frame is not None and frame.type == p.MsgType.ACK and frame.payload[0] == 0x03:
-                self.acks += 1
-                if self.acks == self.drop_m:
-                    self.dropped += 1
-                    continue
-            out += chunk
-        return bytes(out)
-
-    def close(self) -> None:
-        self.port.close()
+    def _drop(self, frame: p.Frame | None, data: bytes) -> bool:
+        if frame is not None and frame.type == p.MsgType.ACK and frame.payload[0] == 0x03:
+            self.acks += 1
+            if self.acks == self.drop_m:
+                self.dropped += 1
+                return True
+        return False
 
 
 def test_retries_after_a_damaged_frame_and_a_lost_ack_queue_each_segment_once(

@@ -39,6 +39,7 @@ from mobipulator.hardware.link import (
     LinkSettings,
     open_serial_port,
 )
+from mobipulator.hardware.port_filter import dropping
 from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
 from mobipulator.schedule import load_plan
 
@@ -67,34 +68,6 @@ def bench(
     assert bridge.error is None
 
 
-class DropReady:
-    """A port that swallows every READY frame (a banner lost to line noise)."""
-
-    def __init__(self, port) -> None:  # type: ignore[no-untyped-def]
-        self.port = port
-        self.buf = bytearray()
-
-    def read(self, size: int = 1) -> bytes:
-        self.buf += self.port.read(size)
-        out = bytearray()
-        while 0 in self.buf:
-            i = self.buf.index(0)
-            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
-            try:
-                frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
-            except p.FrameError:
-                frame = None
-            if frame is None or frame.type != p.MsgType.READY:
-                out += chunk
-        return bytes(out)
-
-    def write(self, data: bytes) -> int | None:
-        return self.port.write(data)
-
-    def close(self) -> None:
-        self.port.close()
-
-
 @pytest.mark.parametrize(
     ("fault", "lose_ready", "cause", "evidence"),
     [
@@ -111,7 +84,7 @@ def test_a_reset_during_a_run_is_noticed_and_the_robot_stopped(
     bridge.schedule_fault(fault, 1.0)
     port = open_serial_port(bridge.port)
     link = Link(
-        DropReady(port) if lose_ready else port,
+        dropping(port, p.MsgType.READY) if lose_ready else port,
         settings=LinkSettings(ready_timeout_s=0.5 if lose_ready else 2.0, reply_timeout_s=0.15),
     )
     link.connect()

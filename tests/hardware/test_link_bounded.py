@@ -18,6 +18,7 @@ from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.driver import run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.port_filter import LoseReply
 from mobipulator.hardware.simavr import F_CPU_HZ, PtyBridge, SimulatedUno
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
 from mobipulator.robot import Robot
@@ -85,42 +86,6 @@ def test_a_request_does_not_wait_for_good_behind_another_thread_holding_the_link
         os.close(slave)
 
 
-class LoseStatusReply:
-    """A port that swallows the board's reply to the ``nth`` STATUS (line noise ate it)."""
-
-    def __init__(self, port, nth: int) -> None:  # type: ignore[no-untyped-def]
-        self.port = port
-        self.nth = nth
-        self.statuses = 0
-        self.lose_tag: int | None = None
-        self.lost = 0
-        self.buf = bytearray()
-
-    def write(self, data: bytes) -> int | None:
-        if len(data) > 1 and p.decode_frame_body(data[:-1]).type == p.MsgType.STATUS:
-            self.statuses += 1
-            if self.statuses == self.nth:
-                self.lose_tag = p.decode_frame_body(data[:-1]).tag
-        return self.port.write(data)
-
-    def read(self, size: int = 1) -> bytes:
-        self.buf += self.port.read(size)
-        out = bytearray()
-        while 0 in self.buf:
-            i = self.buf.index(0)
-            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
-            frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
-            if frame is not None and frame.tag == self.lose_tag:
-                self.lose_tag = None
-                self.lost += 1
-                continue
-            out += chunk
-        return bytes(out)
-
-    def close(self) -> None:
-        self.port.close()
-
-
 def _frame_types(data: bytes) -> set[p.MsgType]:
     """The types of the whole frames in ``data`` (bytes the bridge handed the board at once)."""
     out = set()
@@ -152,7 +117,7 @@ def test_a_lost_reply_during_robot_run_does_not_starve_the_board_watchdog(
     )
     try:
         link.connect()
-        lossy = LoseStatusReply(link.port, nth=8)
+        lossy = LoseReply(link.port, p.MsgType.STATUS, nth=8)
         link.port = lossy
         uno.record_inputs = True
         out = run_plan(link, plan, cal)

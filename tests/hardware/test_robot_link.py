@@ -87,12 +87,27 @@ def test_the_world_clock_counts_time_inside_a_window_on_the_boards_clock() -> No
         ({"watchdog_ms": 100}, "watchdog_ms"),
         ({"watchdog_ms": 5}, "watchdog_ms"),
         ({"heartbeat_s": 0.5}, "heartbeat_s"),
+        ({"queue_ahead": 3}, "queue_ahead"),
+        ({"queue_ahead": 0}, "queue_ahead"),
+        ({"queue_ahead": True}, "queue_ahead"),
+        ({"queue_ahead": "two"}, "queue_ahead"),
     ],
 )
 def test_window_options_out_of_range_name_the_field(kw, field) -> None:
     with pytest.raises(InvalidValueError) as err:
         WindowOptions(**kw)
     assert err.value.field == field
+
+
+def test_the_world_clock_maps_board_time_back_to_the_monotonic_clock() -> None:
+    clock = WorldClock(origin=0.0)
+    assert clock.wall_time(3.0) == 3.0  # no pairs: a second a second
+    for t, b in ((1.0, 5.0), (1.4, 5.1), (2.0, 5.4)):  # a board at a quarter, then half pace
+        clock.sync(t, b)
+    for wall in (0.5, 1.0, 1.2, 1.7, 2.0, 2.5):
+        assert clock.wall_time(clock.board_time(wall)) == pytest.approx(wall)
+    assert clock.wall_time(5.05) == pytest.approx(1.2)
+    assert clock.wall_time(5.6) == pytest.approx(2.2)  # past the last pair: its pace is 1
 
 
 def test_the_clocked_sensor_delivers_what_arrived_on_the_world_clock() -> None:

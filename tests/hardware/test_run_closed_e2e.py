@@ -26,6 +26,7 @@ from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
 from mobipulator.hardware.driver import RunSettings, run_plan
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
+from mobipulator.hardware.port_filter import LoseReply
 from mobipulator.hardware.robot_link import (
     RobotLinkPhysics,
     RunLog,
@@ -131,38 +132,74 @@ def test_closed_loop_corrects_a_servo_mismatch_that_open_loop_leaves(
     assert open_err[0] > 3 * true_err[0]
 
 
-def test_a_new_command_takes_over_within_one_window_and_a_silent_host_stops(
-    world, scenario: Scenario
+@pytest.mark.parametrize("ahead", [1, 2])
+def test_a_new_command_takes_over_within_the_windows_queued_and_a_silent_host_stops(
+    world, scenario: Scenario, ahead: int
 ) -> None:
     vw, link = world(servos=NOMINAL, keep_edges=True)
     start = State(np.asarray(scenario.robot_start, float), scenario.shape_start)
-    window = WindowOptions(control_step_s=0.1)
+    window = WindowOptions(control_step_s=0.1, queue_ahead=ahead)
     phys = RobotLinkPhysics(link, CALIBRATION, start, window)
     phys.begin()
     a, b = np.array([1.0, 1.0, 2.0, 2.0]), np.array([-1.0, 0.5, -2.0, 1.0])
     for _ in range(3):
         phys.step(a, 0.1)
     t_call = vw.uno.time_s
-    phys.step(b, 0.1)  # returns when its window started
+    phys.step(b, 0.1)  # returns when the window queued ahead - 1 before b's started
     t_back = vw.uno.time_s
-    board_sleep(vw, 0.35)  # the host says nothing more: the window runs out
+    board_sleep(vw, 0.35)  # the host says nothing more: the windows run out
     pa = wheel_speeds_to_pulses(CALIBRATION, a)
     pb = wheel_speeds_to_pulses(CALIBRATION, b)
     rises = [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=0)]
     first_b = min(t for t, w in rises if t >= t_call - 0.5 and abs(w - pb[0]) <= 3)
     last_a = max(t for t, w in rises if t < first_b and abs(w - pa[0]) <= 3)
     first_stop = min(t for t, w in rises if t > first_b and abs(w - STOPS[0]) <= 3)
-    # b took over from a at a window's end: within one window (and a frame) of the call.
-    assert first_b - t_call <= 0.1 + 0.02 + 0.02
+    # b took over from a at a window's end: within the windows queued ahead (and a frame) of
+    # the call.
+    assert first_b - t_call <= ahead * 0.1 + 0.02 + 0.02
     assert first_b - last_a <= 0.021
-    # The step returned when b's window started (the host learns it by STATUS polls every
-    # 10 ms; measured 12-23 ms at load 8), well within the window.
-    assert -0.01 <= t_back - first_b <= 0.1
-    # Without another command, b ran one window, then the board stopped every wheel.
+    # The step returned when the window (ahead - 1) before b's started (the host learns it by
+    # STATUS polls every 10 ms; measured 12-23 ms at load 8), well within that window.
+    assert -0.01 <= t_back - (first_b - (ahead - 1) * 0.1) <= 0.1
+    # Without another command, b ran one window, then the board stopped every wheel: at most
+    # the windows queued ahead after the host's last step returned.
     assert 0.08 <= first_stop - first_b <= 0.1 + 0.021
+    assert first_stop - t_back <= ahead * 0.1 + 0.021
     assert not settled(vw).any()
     assert phys.restarts == 0 and phys.windows == 4
+    assert phys.deep_windows == (3 if ahead == 2 else 0)
     phys.confirm_stop()
+
+
+def late_host(vw: VirtualWorld, link: Link, ahead: int | str) -> RobotLinkPhysics:
+    """16 windows of 0.1 s from a host that comes back 0.105 s of the board's clock after every
+    fourth step returned: after the window it waited for had ended."""
+    phys = RobotLinkPhysics(
+        link, CALIBRATION, State(np.zeros(3), np.zeros(3)), WindowOptions(queue_ahead=ahead)
+    )
+    phys.begin()
+    for k in range(16):
+        phys.step(np.array([1.0, 1.0, 2.0, 2.0]), 0.1)
+        if k % 4 == 3:
+            board_sleep(vw, 0.105)  # the host computes (or its machine stalls) for too long
+    phys.confirm_stop()
+    return phys
+
+
+def test_a_late_host_keeps_two_windows_queued_and_the_board_running(world) -> None:
+    # A host late now and then (a loaded machine: it noticed a window begin 20-110 ms late
+    # and queued the next 40-90 ms after) found the queue empty each time: the board stood
+    # and the run restarted the queue (4-6 times in a closed-loop run beside two CPU hogs,
+    # where at most 3-5 are allowed). One window queued ahead: the three late returns that
+    # have a step after them each restart the queue.
+    vw, link = world(servos=NOMINAL)
+    one = late_host(vw, link, 1)
+    assert one.restarts == 3 and one.deep_windows == 0 and one.late_steps == 3
+    # "auto": the first late return restarts it; from then on two windows are kept queued
+    # (for DEEP_WINDOWS) and the later ones are absorbed: the board never stood again.
+    auto = late_host(vw, link, "auto")
+    assert auto.restarts == 1 and auto.late_steps >= 3
+    assert auto.deep_windows >= 10 and auto.windows == 16
 
 
 def stopped_at_the_stop_pulses(vw: VirtualWorld, link: Link) -> None:
@@ -214,53 +251,12 @@ def test_a_board_reset_mid_run_stops_the_run_naming_it(world, scenario: Scenario
     stopped_at_the_stop_pulses(vw, link)
 
 
-class LoseQueueAck:
-    """A port that swallows the board's ACK to the ``nth`` QUEUE_SEGMENT (line noise ate it)."""
-
-    def __init__(self, port, nth: int) -> None:  # type: ignore[no-untyped-def]
-        self.port = port
-        self.nth = nth
-        self.queues = 0
-        self.lose_tag: int | None = None
-        self.lost = 0
-        self.buf = bytearray()
-
-    def write(self, data: bytes) -> int | None:
-        if len(data) > 1:
-            frame = p.decode_frame_body(data[:-1])
-            if frame.type == p.MsgType.QUEUE_SEGMENT:
-                self.queues += 1
-                if self.queues == self.nth:
-                    self.lose_tag = frame.tag
-        return self.port.write(data)
-
-    def read(self, size: int = 1) -> bytes:
-        self.buf += self.port.read(size)
-        out = bytearray()
-        while 0 in self.buf:
-            i = self.buf.index(0)
-            chunk, self.buf = bytes(self.buf[: i + 1]), self.buf[i + 1 :]
-            try:
-                frame = p.decode_frame_body(chunk[:-1]) if len(chunk) > 1 else None
-            except p.FrameError:
-                frame = None
-            if frame is not None and frame.type == p.MsgType.ACK and frame.tag == self.lose_tag:
-                self.lose_tag = None
-                self.lost += 1
-                continue
-            out += chunk
-        return bytes(out)
-
-    def close(self) -> None:
-        self.port.close()
-
-
 def test_a_lost_queue_ack_does_not_run_the_window_twice(world) -> None:
     # The soak's line noise eats replies; the link re-sends a request whose reply is lost. A
     # re-sent QUEUE_SEGMENT that had reached the board queued the window again: the wheels ran
     # a window nobody planned (and the host's clock lost a window against the camera's).
     vw, link = world(servos=NOMINAL, keep_edges=True)
-    lossy = LoseQueueAck(link.port, nth=2)
+    lossy = LoseReply(link.port, p.MsgType.QUEUE_SEGMENT, nth=2)
     link.port = lossy
     phys = RobotLinkPhysics(link, CALIBRATION, State(np.zeros(3), np.zeros(3)))
     phys.begin()
@@ -268,7 +264,7 @@ def test_a_lost_queue_ack_does_not_run_the_window_twice(world) -> None:
     for w in speeds:
         phys.step(w, 0.1)
     board_sleep(vw, 0.35)  # the last window runs out, the board stops
-    assert lossy.lost == 1 and lossy.queues == 3  # not re-sent: the board had it
+    assert lossy.lost == 1 and lossy.sent == 3  # not re-sent: the board had it
     widths = [q.width_us for q in vw.uno.pulses(channel=0)]
     for w in speeds:
         want = wheel_speeds_to_pulses(CALIBRATION, w)[0]

@@ -157,6 +157,7 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
             "windows": outcome.windows,
             "restarts": outcome.restarts,
             "saturated": outcome.saturated,
+            "two_deep": outcome.deep_windows,
             "window_s": window.control_step_s,
             "stop_confirmed": True,
             "stop_pulses_us": list(st.pulse_us),

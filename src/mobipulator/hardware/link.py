@@ -560,9 +560,10 @@ class Link:
     def keepalive(
         self, interval_s: float = 0.1, until: Callable[[], bool] | None = None
     ) -> Iterator[Callable[[], None]]:
-        """Send HEARTBEAT every ``interval_s`` from a background thread inside the ``with`` block
-        (and only while ``until()``, if given, is false: a run called off stops feeding the
-        board's watchdog at once, whatever its own thread is doing).
+        """Send HEARTBEAT from a background thread inside the ``with`` block whenever the link
+        has sent nothing for ``interval_s`` (and only while ``until()``, if given, is false: a
+        run called off stops feeding the board's watchdog at once, whatever its own thread is
+        doing).
 
         Yields a function that raises the heartbeat thread's error, if it had one (call it from
         the main thread to notice a dead link).
@@ -571,9 +572,17 @@ class Link:
         failure: list[BaseException] = []
 
         def beat() -> None:
-            while not stop.wait(interval_s):
+            wait = interval_s
+            while not stop.wait(wait):
                 if until is not None and until():
                     return
+                # Any frame feeds the board's watchdog: while the caller's own requests keep
+                # the link busy a HEARTBEAT would only make them wait for its reply.
+                quiet = time.monotonic() - self._last_tx
+                if quiet < interval_s:
+                    wait = interval_s - quiet
+                    continue
+                wait = interval_s
                 try:
                     self.ack(p.Heartbeat())
                 except Exception as exc:

@@ -14,6 +14,15 @@ Uno). The executor's loop is the same as in simulation; only its clock is the wa
   planning, or the machine stalled) the queue runs empty and the board puts every output at its
   stop pulse by itself: the pulses of a command last one window, which is also the safety bound.
   The next step then starts the queue again (``START``).
+- A host that is *late* (a loaded machine, slow round trips: from the start of the window it
+  waited for to its next ``QUEUE_SEGMENT`` reaching the board took more than ``LATE_SHARE`` of
+  a window, on the board's clock) keeps two windows queued for the next ``DEEP_WINDOWS``
+  (``WindowOptions.queue_ahead="auto"``): a step then returns when the window *before* its own
+  starts, so the host has two windows to come back in; the price is a command acting one
+  window later, and a host that says nothing more has the wheels stopped two windows after its
+  last step returned instead of one (0.2 s with the default windows, still within the link
+  watchdog's 250 ms if the host is gone altogether). The estimator predicts through both
+  windows (it knows every command queued), so nothing else changes.
 - ``time`` is the *world clock*: it advances by ``dt`` at each step, never while the host is away
   (planning), so the estimator predicts exactly the windows the wheels turned for.
   :class:`WorldClock` maps the monotonic time of a camera frame into it: a frame taken during a
@@ -83,6 +92,15 @@ STATUS_WIRE_S = 0.003
 #: [s] a window the board has not started this long after the last one should have ended is a
 #: failure of the link (generous: the simulated Uno runs slower than the wall clock under load).
 START_TIMEOUT_S = 2.0
+#: A host is late when its cycle (from the start of the window its last step waited for to its
+#: next QUEUE_SEGMENT reaching the board, on the board's clock) is more than this share of a
+#: window: one window queued ahead leaves it too little to spare.
+LATE_SHARE = 0.75
+#: A cycle longer than this many windows is an absence (the host planned), not lateness: two
+#: windows queued ahead would not have bridged it either.
+ABSENT_WINDOWS = 2.0
+#: ``queue_ahead="auto"``: windows kept two deep after the host was last late.
+DEEP_WINDOWS = 50
 
 
 @dataclass(frozen=True)
@@ -98,6 +116,12 @@ class WindowOptions:
         stop_confirm_timeout_s: [s] how long to wait for STATUS to show the stop.
         stop_band_us: stop pulses accepted (lowest, highest), us.
         heartbeat_s: [s] period of the link's heartbeat thread.
+        queue_ahead: how many windows a step leaves queued on the board when it returns: 1
+            (a command acts one window after the call, and a host that says nothing more has
+            the wheels stopped one window after its last step returned), 2 (a window later
+            each, but the host has two windows instead of one to come back in), or "auto":
+            1, and 2 for the next ``DEEP_WINDOWS`` windows whenever the host was late (see
+            :class:`RobotLinkPhysics`).
     """
 
     control_step_s: float = 0.1
@@ -106,6 +130,7 @@ class WindowOptions:
     stop_confirm_timeout_s: float = 1.0
     stop_band_us: tuple[int, int] = DEFAULT_STOP_BAND_US
     heartbeat_s: float = 0.1
+    queue_ahead: int | str = "auto"
 
     def __post_init__(self) -> None:
         s = self.control_step_s
@@ -127,6 +152,8 @@ class WindowOptions:
         h = self.heartbeat_s
         if not is_finite_number(h) or not 0.01 <= h <= 0.1:
             raise InvalidValueError("heartbeat_s", h, "0.01..0.1 s")
+        if self.queue_ahead not in ("auto", 1, 2) or isinstance(self.queue_ahead, bool):
+            raise InvalidValueError("queue_ahead", self.queue_ahead, '1, 2 or "auto"')
 
 
 class WorldClock:
@@ -188,6 +215,26 @@ class WorldClock:
             return bs[-1] + (wall - ts[-1])
         f = (wall - ts[i - 1]) / (ts[i] - ts[i - 1])
         return bs[i - 1] + f * (bs[i] - bs[i - 1])
+
+    def board_time(self, wall: float) -> float:
+        """[s] the board's clock at monotonic ``wall`` [s] (as far as the STATUS pairs tell)."""
+        with self._lock:
+            return self._board(wall)
+
+    def wall_time(self, board_s: float) -> float:
+        """[s] the monotonic time the board's clock reads ``board_s`` [s]: the inverse of
+        :meth:`board_time` (a second a second outside the pairs)."""
+        with self._lock:
+            ts, bs = self._sync_wall, self._sync_board
+            if not ts:
+                return board_s
+            i = bisect.bisect_right(bs, board_s)
+            if i == 0:
+                return ts[0] - (bs[0] - board_s)
+            if i == len(bs):
+                return ts[-1] + (board_s - bs[-1])
+            f = (board_s - bs[i - 1]) / (bs[i] - bs[i - 1])
+            return ts[i - 1] + f * (ts[i] - ts[i - 1])
 
     def world_of(self, wall: float) -> float:
         """World time of the monotonic time ``wall``: inside a window, its point (on the
@@ -309,7 +356,16 @@ class RobotLinkPhysics:
         self._seen = start
         self._world = 0.0
         self.clock = WorldClock(time.monotonic())
-        self._running_until: float | None = None  # monotonic end of the last window sent
+        self._running_until: float | None = None  # monotonic end of the last window seen started
+        self._running_end_board = 0.0  # [s] its end on the board's clock
+        # Windows queued whose start no STATUS has shown yet: (seq, world start [s], length [s]).
+        self._pending: list[tuple[int, float, float]] = []
+        self._waited_start: float | None = None  # monotonic start of the last window waited for
+        # Monotonic times the last STATUS and the one before it were made (a window first seen
+        # running in the last one started between the two).
+        self._status_before = 0.0
+        self._status_made = 0.0
+        self._deep_until = 0  # ``queue_ahead="auto"``: two deep while ``windows`` is below
         self._seq = 0
         self._resets = 0
         self.stop_pulses: tuple[int, int, int, int] = (1500, 1500, 1500, 1500)
@@ -318,6 +374,9 @@ class RobotLinkPhysics:
         #: Windows whose speeds the calibration could not give (scaled down to its range).
         self.saturated = 0
         self.windows = 0
+        #: Steps that found the host late (``LATE_SHARE``), and windows sent two deep.
+        self.late_steps = 0
+        self.deep_windows = 0
         self.heartbeat_check: Callable[[], None] = lambda: None
         # Why the run was called off (the real-time limit, Ctrl-C), or None; once set, no
         # window is queued or started any more. ``_gate`` is held while one is, so a STOP sent
@@ -372,13 +431,13 @@ class RobotLinkPhysics:
         self.link.ack(p.SetWatchdog(self.o.watchdog_ms))
         st = self.link.status()
         self._seq = 0 if st.seq == p.NO_SEQ else (st.seq + 1) % SEQ_MODULUS
-        self._running_until = None
+        self._forget_windows()
         self._world = 0.0
         self.clock = WorldClock(time.monotonic())
 
     def halt(self) -> None:
         """STOP now (errors are left to the caller's confirmation)."""
-        self._running_until = None
+        self._forget_windows()
         try:
             self.link.ack(p.Stop())
         except (MobipulatorError, OSError):
@@ -386,8 +445,14 @@ class RobotLinkPhysics:
 
     def confirm_stop(self) -> p.Status:
         """SET_STOP_PULSES, STOP and STATUS until the board shows the stop."""
-        self._running_until = None
+        self._forget_windows()
         return stop_and_confirm(self.link, self.stop_pulses, self.o.stop_confirm_timeout_s)
+
+    def _forget_windows(self) -> None:
+        """The board's queue is dropped (STOP) or new: no window runs or waits."""
+        self._running_until = None
+        self._waited_start = None
+        self._pending = []
 
     @property
     def cancelled(self) -> str | None:
@@ -457,13 +522,12 @@ class RobotLinkPhysics:
             seq = self._seq
             self._seq = (seq + 1) % SEQ_MODULUS
             try:
-                start = self._send(seq, ms, pulses)
+                self._send(seq, ms, pulses)
             except RunStopped:
                 raise
             except (MobipulatorError, OSError) as exc:
                 raise self._fail(exc) from exc
         length = ms / 1000.0
-        self.clock.add(start, self._world, length)
         if self.log is not None:
             self.log.write(
                 "command",
@@ -475,7 +539,6 @@ class RobotLinkPhysics:
             )
         self._world += length
         self.windows += 1
-        self._running_until = start + length
         return self.state
 
     def _status(self) -> tuple[p.Status, float]:
@@ -483,6 +546,7 @@ class RobotLinkPhysics:
         made it (its reply takes about 3 ms on the wire)."""
         st = self.link.status()
         made = time.monotonic() - STATUS_WIRE_S
+        self._status_before, self._status_made = self._status_made, made
         self.clock.sync(made, st.time_ms / 1000.0)
         self._check()
         if st.watchdog_tripped:
@@ -491,52 +555,127 @@ class RobotLinkPhysics:
             )
         return st, made
 
-    def _send(self, seq: int, ms: int, pulses: tuple[int, int, int, int]) -> float:
-        """Queue the window ``seq`` behind the running one (or START it when nothing runs) and
-        wait until the board starts it; the monotonic time it started."""
+    def queue_ahead(self) -> int:
+        """Windows a step leaves queued when it returns (``WindowOptions.queue_ahead``)."""
+        ahead = self.o.queue_ahead
+        if ahead == "auto":
+            return 2 if self.windows < self._deep_until else 1
+        return int(ahead)
+
+    def _send(self, seq: int, ms: int, pulses: tuple[int, int, int, int]) -> None:
+        """Queue the window ``seq`` behind the running one (or START it when nothing runs), then
+        wait until the window :meth:`queue_ahead` - 1 before it started: ``seq`` itself, or with
+        two queued ahead the one before (the host then has two windows to come back in)."""
         link = self.link
+        ahead_of_it = [s for s, _, _ in self._pending]
 
         def queued() -> p.Status | None:
             # QUEUE_SEGMENT is not idempotent: a re-send after a lost ACK (line noise eats
-            # replies) would run the window twice, a move nobody planned. Each call returns
-            # only once its window started, so the board's queue is empty when this one is
-            # sent: anything queued, or ``seq`` running (or done), is this window.
+            # replies) would run the window twice, a move nobody planned. The board's queue
+            # holds, besides this window, only the windows sent before it that have not
+            # started: one more than those, or ``seq`` running (or done), is this window.
             st = link.status()
-            return st if st.queue_depth > 0 or st.seq == seq else None
+            waiting = sum(not _started(s, st.seq) for s in ahead_of_it)
+            return st if st.queue_depth > waiting or st.seq == seq else None
 
+        sent = time.monotonic()
         link.ack(p.QueueSegment(seq, ms, pulses), verify=queued)
-        st, before = self._status()
-        if st.state == p.State.IDLE and st.seq != seq:
+        self._note_lateness(0.5 * (sent + time.monotonic()))
+        self._pending.append((seq, self._world, ms / 1000.0))
+        st, _ = self._status()
+        self._see(st)
+        target = seq
+        if st.state == p.State.IDLE and not _started(seq, st.seq):
             # Nothing runs: the first window, or the host came back after the queue ran empty
-            # (it was planning, or late): the board stood meanwhile.
-            link.ack(p.Start())
-            before = time.monotonic() - STATUS_WIRE_S
-            if self._running_until is not None:
-                self.restarts += 1
-        elif self._running_until is not None:
-            # Sleep through most of the running window, then watch for ours to start.
+            # (it was planning, or late): the board stood meanwhile. Wait for this one.
+            self._start_queue()
+        elif self.queue_ahead() == 2:
+            # The window before this one (if it has started already: at once).
+            target = (seq - 1) % SEQ_MODULUS
+            self.deep_windows += 1
+        self._wait_started(target, ms / 1000.0)
+
+    def _note_lateness(self, queued: float) -> None:
+        """Judge the host's cycle that ended with a QUEUE_SEGMENT reaching the board at about
+        monotonic ``queued`` [s] (``LATE_SHARE``, ``ABSENT_WINDOWS``)."""
+        if self._waited_start is None:
+            return
+        board = self.clock.board_time
+        cycle = board(queued) - board(self._waited_start)
+        window = self.o.control_step_s
+        if LATE_SHARE * window < cycle <= ABSENT_WINDOWS * window:
+            self.late_steps += 1
+            self._deep_until = self.windows + DEEP_WINDOWS
+
+    def _start_queue(self) -> None:
+        """START the board's queue (it had run empty, or nothing ran yet): its first window
+        begins at the board's next servo frame after START arrives, so START's ACK is its start
+        (within half a round trip and half a frame; a STATUS more would cost a round trip)."""
+        sent = time.monotonic()
+        self.link.ack(p.Start())
+        start = 0.5 * (sent + time.monotonic()) + 0.5 * SERVO_FRAME_S
+        if self._running_until is not None:
+            self.restarts += 1
+        self._record_start(start)
+
+    def _record_start(self, start: float) -> None:
+        """The oldest queued window started at monotonic ``start`` [s]: into the world clock."""
+        _, world, length = self._pending.pop(0)
+        self.clock.add(start, world, length)
+        self._running_until = start + length
+        self._running_end_board = self.clock.board_time(start) + length
+        self._waited_start = start
+
+    def _see(self, st: p.Status) -> None:
+        """Take the windows the last STATUS ``st`` shows started into the world clock."""
+        while self._pending and _started(self._pending[0][0], st.seq):
+            # It started between the STATUS before and this one; queued behind the window
+            # before, it began at that one's end on the board's clock (the board times them).
+            before, made = self._status_before, self._status_made
+            if self._running_until is None:
+                self._record_start(0.5 * (before + made))
+            else:
+                chained = self.clock.wall_time(self._running_end_board)
+                self._record_start(min(max(chained, before), made))
+
+    def _wait_started(self, target: int, length: float) -> None:
+        """Poll STATUS until the window ``target`` has started (restarting a queue that ran
+        empty meanwhile)."""
+        if not any(s == target for s, _, _ in self._pending):
+            return
+        if self._running_until is not None:
+            # Sleep through most of the running window, then watch for the next one to start.
             wake = self._running_until - 2.0 * self.o.poll_s
             while (left := wake - time.monotonic()) > 0:
                 time.sleep(min(left, 0.05))
-        deadline = time.monotonic() + ms / 1000.0 + START_TIMEOUT_S
+        deadline = time.monotonic() + length + START_TIMEOUT_S
         while True:
             st, made = self._status()
-            if st.seq == seq:
-                return 0.5 * (before + made)
+            self._see(st)
+            if not any(s == target for s, _, _ in self._pending):
+                return
             if st.state == p.State.IDLE and st.queue_depth == 0:
                 raise RunStopped(
                     f"the board dropped window {self.windows} (idle, nothing queued, seq {st.seq})"
                 )
             if st.state == p.State.IDLE:
-                link.ack(p.Start())  # the queue ran empty between our QUEUE and its STATUS
-                self.restarts += 1
-            before = made
+                self._start_queue()  # the queue ran empty between our QUEUE and its STATUS
+                if not any(s == target for s, _, _ in self._pending):
+                    return
             if made > deadline:
                 raise RunStopped(
                     f"the board did not start window {self.windows} within "
                     f"{START_TIMEOUT_S:g} s of the last one's end"
                 )
             time.sleep(self.o.poll_s)
+
+
+def _started(seq: int, running: int) -> bool:
+    """Whether the window ``seq`` has started when STATUS shows ``running`` (the running or last
+    segment; ``NO_SEQ`` before any): seq numbers count up modulo ``SEQ_MODULUS``."""
+    if running == p.NO_SEQ:
+        return False
+    return (running - seq) % SEQ_MODULUS < SEQ_MODULUS // 2
 
 
 class ClockedSensor:
@@ -739,7 +878,8 @@ class RobotRunOutcome:
             reports it: the camera's last poses on the real robot).
         stop_status: the STATUS that confirmed the stop.
         windows: windows sent; restarts: of them, sent after the queue had run empty;
-        saturated: windows scaled into the calibration's range.
+        saturated: windows scaled into the calibration's range; deep_windows: sent while two
+        were kept queued (the host had been late: ``WindowOptions.queue_ahead``).
     """
 
     result: RunResult
@@ -747,6 +887,7 @@ class RobotRunOutcome:
     windows: int
     restarts: int
     saturated: int
+    deep_windows: int = 0
 
 
 def robot_executor_options(
@@ -894,7 +1035,9 @@ def run_robot_closed_loop(
         raise failure
     if result is None:  # pragma: no cover - the loop either returns or raises
         raise HardwareError("the closed loop ended without a result; STOP confirmed")
-    return RobotRunOutcome(result, final, physics.windows, physics.restarts, physics.saturated)
+    return RobotRunOutcome(
+        result, final, physics.windows, physics.restarts, physics.saturated, physics.deep_windows
+    )
 
 
 #: [s] how long a run called off (real-time limit, Ctrl-C) has to end by its own path.
