@@ -16,8 +16,9 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from mobipulator.atomic import check_output_file, json_text
 from mobipulator.cli.common import (
@@ -44,6 +45,10 @@ from mobipulator.cli.robot_common import (
 from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
+
+if TYPE_CHECKING:
+    from mobipulator.hardware.calibration import Calibration
+    from mobipulator.hardware.robot_link import RobotRunOutcome, WindowOptions
 
 
 def open_camera(args: argparse.Namespace, scenario: Scenario) -> tuple[Any, Callable[[], None]]:
@@ -83,12 +88,37 @@ def _target(args: argparse.Namespace) -> tuple[Scenario, Plan | None]:
     return scenario_arg(args.target), None
 
 
-def cmd_robot_run_closed(args: argparse.Namespace) -> int:
-    from mobipulator.cli.run import print_run
-    from mobipulator.control.result import RunStatus
-    from mobipulator.hardware.robot_link import RunLog, WindowOptions, run_robot_closed_loop
+@dataclass(frozen=True)
+class _RunInputs:
+    """What ``robot run-closed`` runs, checked before the camera and the port open (opening
+    resets an Uno): the run log's format (``log_format``), the link's arguments (its frame log
+    is ``--frame-log``), the scenario, the plan to track first (or None), the servo calibration
+    and the windows."""
 
-    # Everything is checked before the camera and the port open (opening resets an Uno).
+    log_kind: str | None
+    link_args: argparse.Namespace
+    scenario: Scenario
+    plan: Plan | None
+    calibration: Calibration
+    window: WindowOptions
+
+
+def _window_options(args: argparse.Namespace) -> WindowOptions:
+    """The windows of ``--window-s`` and ``--watchdog-ms`` (a value out of range names its
+    flag)."""
+    from mobipulator.hardware.robot_link import WindowOptions
+
+    try:
+        return WindowOptions(
+            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=stop_band(args)
+        )
+    except InvalidValueError as exc:
+        flag = {"control_step_s": "--window-s", "watchdog_ms": "--watchdog-ms"}
+        raise InvalidValueError(flag.get(exc.field, exc.field), exc.value, exc.accepted) from None
+
+
+def _checked_inputs(args: argparse.Namespace) -> _RunInputs:
+    """Every flag and file checked, nothing opened yet (:class:`InvalidValueError`: exit 2)."""
     log_kind = log_format(args)
     # The link's frame log is --frame-log here (--log is the run's).
     link_args = argparse.Namespace(**{**vars(args), "log": args.frame_log})
@@ -99,33 +129,35 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
     scenario, plan = _target(args)
     calibration = calibration_from_args(args)
     stop_pulses(args, calibration)
-    try:
-        window = WindowOptions(
-            control_step_s=args.window_s, watchdog_ms=args.watchdog_ms, stop_band_us=stop_band(args)
-        )
-    except InvalidValueError as exc:
-        flag = {"control_step_s": "--window-s", "watchdog_ms": "--watchdog-ms"}
-        raise InvalidValueError(flag.get(exc.field, exc.field), exc.value, exc.accepted) from None
+    window = _window_options(args)
     if plan is not None:
         from mobipulator.hardware.driver import plan_to_wire_segments
 
         plan_to_wire_segments(plan, calibration)  # a speed beyond the calibration: exit 2
     if not Path(args.layout).is_file():
         raise InvalidValueError("--layout", args.layout, "an existing camera layout TOML")
+    return _RunInputs(log_kind, link_args, scenario, plan, calibration, window)
+
+
+def cmd_robot_run_closed(args: argparse.Namespace) -> int:
+    from mobipulator.hardware.robot_link import RunLog, run_robot_closed_loop
+
+    run = _checked_inputs(args)
+    scenario, plan = run.scenario, run.plan
     sensor, close_camera = open_camera(args, scenario)
     outcome = None
-    log = RunLog.open(args.log) if log_kind == "jsonl" else None
+    log = RunLog.open(args.log) if run.log_kind == "jsonl" else None
     recorder = open_recorder(args, scenario, None, mode="closed", physics_name="robot", robot=True)
     if args.log_images and recorder is not None:
         record_host_images(recorder, sensor)
     try:
-        with connected(link_args) as link:
+        with connected(run.link_args) as link:
             outcome = run_robot_closed_loop(
                 scenario,
                 link,
-                calibration,
+                run.calibration,
                 sensor,
-                window=window,
+                window=run.window,
                 plan=plan,
                 camera_timeout_s=args.camera_wait,
                 log=log,
@@ -145,10 +177,20 @@ def cmd_robot_run_closed(args: argparse.Namespace) -> int:
             log.close()
         if recorder is not None and outcome is None:
             recorder.close()
-    result = outcome.result
     if recorder is not None:
-        recorder.finish(result, result.time_s, {"scenario": scenario.name})
-        recorder.close(result)
+        recorder.finish(outcome.result, outcome.result.time_s, {"scenario": scenario.name})
+        recorder.close(outcome.result)
+    return _report(args, outcome, scenario, run.window)
+
+
+def _report(
+    args: argparse.Namespace, outcome: RobotRunOutcome, scenario: Scenario, window: WindowOptions
+) -> int:
+    """Print the run's result (``--json``: as JSON) and return the exit status."""
+    from mobipulator.cli.run import print_run
+    from mobipulator.control.result import RunStatus
+
+    result = outcome.result
     st = outcome.stop_status
     if args.json:
         doc = result.to_dict()
@@ -189,6 +231,17 @@ def register_run_closed(rs: Any) -> None:
         "tolerance as the camera sees it, 1 otherwise or on a failure, 2 bad input, 130 "
         "interrupted.",
     )
+    _add_run_arguments(rc)
+    _add_record_arguments(rc)
+    _add_timing_arguments(rc)
+    rc.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_stop_band(rc)
+    add_log_flags(rc, log=False)
+    rc.set_defaults(handler=cmd_robot_run_closed)
+
+
+def _add_run_arguments(rc: argparse.ArgumentParser) -> None:
+    """What runs, on which robot, and the camera that watches it."""
     rc.add_argument(
         "target",
         metavar="plan-or-scenario",
@@ -223,6 +276,10 @@ def register_run_closed(rs: Any) -> None:
         help="with a plan JSON: the scenario whose desk, obstacles and tolerance apply "
         "(default: the default scenario)",
     )
+
+
+def _add_record_arguments(rc: argparse.ArgumentParser) -> None:
+    """The run's log and the link's frame log."""
     rc.add_argument(
         "--log",
         metavar="FILE.mcap|FILE.jsonl",
@@ -230,6 +287,10 @@ def register_run_closed(rs: Any) -> None:
         "(docs/logs.md); .jsonl the JSON-lines log of commands, measurements, estimates, events",
     )
     rc.add_argument("--frame-log", dest="frame_log", metavar="JSONL", help="log every link frame")
+
+
+def _add_timing_arguments(rc: argparse.ArgumentParser) -> None:
+    """The windows, the board's watchdog, the camera's waits and the real-time limit."""
     rc.add_argument(
         "--window-s",
         type=number_arg("seconds in [0.02, 1]", low=0.0, high=1.0),
@@ -267,7 +328,3 @@ def register_run_closed(rs: Any) -> None:
         "confirmed, exit 1 (default 600, or 3x the executor's world-time limit plus a minute "
         "if that is longer)",
     )
-    rc.add_argument("--json", action="store_true", help="print the result as JSON")
-    add_stop_band(rc)
-    add_log_flags(rc, log=False)
-    rc.set_defaults(handler=cmd_robot_run_closed)

@@ -960,54 +960,88 @@ def run_robot_closed_loop(
     physics = RobotLinkPhysics(
         link, calibration, State(np.zeros(3), np.zeros(3)), w_opts, truth, log
     )
-    box: dict[str, Any] = {}
-
-    def body() -> None:
-        try:
-            box["result"] = _drive_closed_loop(
-                physics,
-                scenario,
-                sensor,
-                w_opts,
-                options,
-                plan,
-                camera_timeout_s,
-                log,
-                goal_from_plan,
-                observer,
-            )
-        except BaseException as exc:  # a crash in the loop must still stop the robot
-            box["failure"] = exc
-
-    # The loop's thread runs in a copy of the caller's context: plans it makes keep the
-    # caller's planning.budget.cancellable (the console's Stop ends them at a budget check).
-    context = contextvars.copy_context()
-    worker = threading.Thread(
-        target=context.run, args=(body,), name="mobipulator-closed-loop", daemon=True
+    loop = _LoopThread(
+        lambda: _drive_closed_loop(
+            physics,
+            scenario,
+            sensor,
+            w_opts,
+            options,
+            plan,
+            camera_timeout_s,
+            log,
+            goal_from_plan,
+            observer,
+        )
     )
-    deadline = time.monotonic() + limit
-    interrupted: KeyboardInterrupt | None = None
-    stuck = ""
-    worker.start()
-    try:
-        while worker.is_alive() and (left := deadline - time.monotonic()) > 0:
-            worker.join(min(left, 0.5))
-        if worker.is_alive():
-            physics.cancel(
-                f"the run did not end within its real-time limit of {limit:g} s "
-                f"({physics.time:.1f} s of world time, {physics.windows} windows)"
-            )
-            worker.join(CANCEL_GRACE_S)
-    except KeyboardInterrupt as exc:
-        interrupted = exc
-        physics.cancel("interrupted")
+    interrupted = loop.run(physics, limit)
+    return _end_run(physics, loop, interrupted, log)
+
+
+class _LoopThread:
+    """The closed loop on its own thread, and what it left: its result or the exception that
+    ended it (a crash in the loop must still stop the robot: the caller's thread does).
+
+    The thread runs in a copy of the caller's context: plans it makes keep the caller's
+    planning.budget.cancellable (the console's Stop ends them at a budget check).
+    """
+
+    def __init__(self, loop: Callable[[], RunResult]) -> None:
+        self.result: RunResult | None = None
+        self.failure: BaseException | None = None
+        self._loop = loop
+        context = contextvars.copy_context()
+        self.thread = threading.Thread(
+            target=context.run, args=(self._body,), name="mobipulator-closed-loop", daemon=True
+        )
+
+    def _body(self) -> None:
         try:
-            worker.join(CANCEL_GRACE_S)
-        except KeyboardInterrupt:
-            pass  # a second Ctrl-C: stop the robot now, without waiting for the loop
-    if worker.is_alive():
-        stuck = f"; the loop did not come back within {CANCEL_GRACE_S:g} s ({_where(worker)})"
-    failure: BaseException | None = box.get("failure")
+            self.result = self._loop()
+        except BaseException as exc:  # a crash in the loop must still stop the robot
+            self.failure = exc
+
+    def run(self, physics: RobotLinkPhysics, limit: float) -> KeyboardInterrupt | None:
+        """Start the loop and wait for it, at most ``limit`` [s] of the wall clock: past it the
+        run is called off and given ``CANCEL_GRACE_S`` to end; so is it on Ctrl-C, which is
+        returned (a second Ctrl-C stops waiting)."""
+        deadline = time.monotonic() + limit
+        self.thread.start()
+        try:
+            while self.thread.is_alive() and (left := deadline - time.monotonic()) > 0:
+                self.thread.join(min(left, 0.5))
+            if self.thread.is_alive():
+                physics.cancel(
+                    f"the run did not end within its real-time limit of {limit:g} s "
+                    f"({physics.time:.1f} s of world time, {physics.windows} windows)"
+                )
+                self.thread.join(CANCEL_GRACE_S)
+        except KeyboardInterrupt as exc:
+            physics.cancel("interrupted")
+            try:
+                self.thread.join(CANCEL_GRACE_S)
+            except KeyboardInterrupt:
+                pass  # a second Ctrl-C: stop the robot now, without waiting for the loop
+            return exc
+        return None
+
+    def stuck(self) -> str:
+        """What to add to the message when the loop did not come back (else "")."""
+        if not self.thread.is_alive():
+            return ""
+        return f"; the loop did not come back within {CANCEL_GRACE_S:g} s ({_where(self.thread)})"
+
+
+def _end_run(
+    physics: RobotLinkPhysics,
+    loop: _LoopThread,
+    interrupted: KeyboardInterrupt | None,
+    log: RunLog | None,
+) -> RobotRunOutcome:
+    """Confirm STOP from this thread however the loop ended, then its outcome, or the error
+    (:func:`run_robot_closed_loop`'s)."""
+    stuck = loop.stuck()
+    failure = loop.failure
     if isinstance(failure, KeyboardInterrupt):
         interrupted, failure = failure, None
     overrun = physics.cancelled if physics.cancelled != "interrupted" else None
@@ -1018,13 +1052,13 @@ def run_robot_closed_loop(
         what = f"{what}{stuck}; " if what else ("interrupted; " if interrupted else "")
         raise HardwareError(
             f"{what}STOP could not be confirmed ({stop_exc}); the board's link watchdog stops "
-            f"every servo {w_opts.watchdog_ms} ms after the last frame it received"
+            f"every servo {physics.o.watchdog_ms} ms after the last frame it received"
         ) from (failure or stop_exc)
     if log is not None:
         log.write("note", physics.time, text="STOP confirmed", pulse_us=list(final.pulse_us))
     if interrupted is not None:
         raise interrupted
-    result: RunResult | None = box.get("result")
+    result = loop.result
     if result is not None and log is not None:
         write_result_log(log, result)
     if overrun is not None:
