@@ -226,7 +226,8 @@ def register_run_closed(rs: Any) -> None:
         "(--device, tracked with --layout) gives the start and the measurements; the wheel "
         "speeds go out through the servo calibration in windows of --window-s, each queued "
         "behind the running one, so a correction acts within one window and a silent host "
-        "stops the wheels within one. STOP is confirmed however the run ends (end, error, "
+        "stops the wheels within one (two of each once the host was late: two windows are "
+        "then kept queued). STOP is confirmed however the run ends (end, error, "
         "camera lost, board reset, Ctrl-C). Exit 0 when the sheet ends within the scenario's "
         "tolerance as the camera sees it, 1 otherwise or on a failure, 2 bad input, 130 "
         "interrupted.",
