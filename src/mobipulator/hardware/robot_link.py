@@ -95,12 +95,12 @@ START_TIMEOUT_S = 2.0
 #: A host is late when its cycle (from the start of the window its last step waited for to its
 #: next QUEUE_SEGMENT reaching the board, on the board's clock) is more than this share of a
 #: window: one window queued ahead leaves it too little to spare.
-LATE_SHARE = 0.75
+LATE_SHARE = 0.6
 #: A cycle longer than this many windows is an absence (the host planned), not lateness: two
 #: windows queued ahead would not have bridged it either.
 ABSENT_WINDOWS = 2.0
 #: ``queue_ahead="auto"``: windows kept two deep after the host was last late.
-DEEP_WINDOWS = 50
+DEEP_WINDOWS = 200
 
 
 @dataclass(frozen=True)
