@@ -205,16 +205,7 @@ class WorldClock:
     def _board(self, wall: float) -> float:
         """The board's time at monotonic ``wall`` (lock held): interpolated between the sync
         pairs, a second a second outside them."""
-        ts, bs = self._sync_wall, self._sync_board
-        if not ts:
-            return wall
-        i = bisect.bisect_right(ts, wall)
-        if i == 0:
-            return bs[0] - (ts[0] - wall)
-        if i == len(ts):
-            return bs[-1] + (wall - ts[-1])
-        f = (wall - ts[i - 1]) / (ts[i] - ts[i - 1])
-        return bs[i - 1] + f * (bs[i] - bs[i - 1])
+        return _paced(self._sync_wall, self._sync_board, wall)
 
     def board_time(self, wall: float) -> float:
         """[s] the board's clock at monotonic ``wall`` [s] (as far as the STATUS pairs tell)."""
@@ -225,16 +216,7 @@ class WorldClock:
         """[s] the monotonic time the board's clock reads ``board_s`` [s]: the inverse of
         :meth:`board_time` (a second a second outside the pairs)."""
         with self._lock:
-            ts, bs = self._sync_wall, self._sync_board
-            if not ts:
-                return board_s
-            i = bisect.bisect_right(bs, board_s)
-            if i == 0:
-                return ts[0] - (bs[0] - board_s)
-            if i == len(bs):
-                return ts[-1] + (board_s - bs[-1])
-            f = (board_s - bs[i - 1]) / (bs[i] - bs[i - 1])
-            return ts[i - 1] + f * (ts[i] - ts[i - 1])
+            return _paced(self._sync_board, self._sync_wall, board_s)
 
     def world_of(self, wall: float) -> float:
         """World time of the monotonic time ``wall``: inside a window, its point (on the
@@ -246,6 +228,20 @@ class WorldClock:
                 return self._world[0] if self._world else 0.0
             into = self._board(wall) - self._board(self._wall[k])
             return self._world[k] + min(max(into, 0.0), self._length[k])
+
+
+def _paced(xs: list[float], ys: list[float], x: float) -> float:
+    """``y`` at ``x`` from the pairs ``(xs, ys)`` (both non-decreasing, ``xs`` strictly):
+    interpolated between them, a second a second outside them (or without any)."""
+    if not xs:
+        return x
+    i = bisect.bisect_right(xs, x)
+    if i == 0:
+        return ys[0] - (xs[0] - x)
+    if i == len(xs):
+        return ys[-1] + (x - xs[-1])
+    f = (x - xs[i - 1]) / (xs[i] - xs[i - 1])
+    return ys[i - 1] + f * (ys[i] - ys[i - 1])
 
 
 class RunLog:
