@@ -21,6 +21,7 @@ After each round it checks, and counts every miss:
     tenth of rounds against the last.
 
 Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DIR] [--out FILE]
+       [--kinds reset,garbage,...] [--frame-logs DIR]
 """
 
 from __future__ import annotations
@@ -155,12 +156,17 @@ def _children() -> list[int]:
     return out
 
 
-def _run_command(port: str, files: dict[str, Path]) -> tuple[int | None, str, bool]:
-    """`robot run` as its own process: (exit status, stderr+stdout, hung)."""
+def _run_command(
+    port: str, files: dict[str, Path], frame_log: Path | None = None
+) -> tuple[int | None, str, bool]:
+    """`robot run` as its own process: (exit status, stderr+stdout, hung); ``frame_log``: its
+    ``--log`` (every frame of the link)."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), env.get("PYTHONPATH", "")])
     argv = [sys.executable, "-m", "mobipulator.cli", "robot", "run", str(PLAN), "--port", port]
     argv += ["--calibration", str(files["cal"]), "--no-progress"]
+    if frame_log is not None:
+        argv += ["--log", str(frame_log)]
     proc = subprocess.Popen(
         argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
     )
@@ -214,8 +220,16 @@ def _stall_camera_after(world: object, after_s: float, stop: threading.Event) ->
 
 
 def soak_round(
-    command: str, fault: str, after_s: float, build: firmware.BuildResult, lib: Path, files: dict
+    command: str,
+    fault: str,
+    after_s: float,
+    build: firmware.BuildResult,
+    lib: Path,
+    files: dict,
+    frame_log: Path | None = None,
 ) -> Round:
+    """One round (module docstring); ``frame_log``: where `robot run` logs every frame of its
+    link, kept only if the round missed (its path is then in the detail)."""
     from mobipulator.hardware.virtual_world import VirtualWorld
     from mobipulator.scenario import load_scenario
 
@@ -234,7 +248,7 @@ def soak_round(
             staller = threading.Thread(target=_stall_camera_after, args=(world, after_s, stop))
             staller.start()
         if command == "run":
-            code, text, hang = _run_command(world.port, files)
+            code, text, hang = _run_command(world.port, files, frame_log)
         else:
             code, text, hang = _run_closed(world, files)
         stop.set()
@@ -261,6 +275,11 @@ def soak_round(
         detail += " (the fault never fired)"
     if not stopped:
         detail += f" [{why}]"
+    if frame_log is not None and frame_log.exists():
+        if ok_status and stopped and not hang:
+            frame_log.unlink()
+        else:
+            detail += f" (frame log {frame_log})"
     return Round(
         command,
         fault,
@@ -349,7 +368,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--kinds", default=None, help="only these faults, comma-separated (default: all)"
     )
+    ap.add_argument(
+        "--frame-logs",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="keep the frame log of every `robot run` round that missed here",
+    )
     args = ap.parse_args(argv)
+    if args.frame_logs is not None:
+        args.frame_logs.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -366,7 +394,10 @@ def main(argv: list[str] | None = None) -> int:
                 kinds = tuple(k for k in kinds if k in args.kinds.split(",")) or kinds
             fault = kinds[int(rng.integers(len(kinds)))]
             after_s = float(rng.uniform(0.2, 1.5))
-            r = soak_round(command, fault, after_s, build, lib, files)
+            log = None
+            if args.frame_logs is not None and command == "run":
+                log = args.frame_logs / f"round-{i + 1}.jsonl"
+            r = soak_round(command, fault, after_s, build, lib, files, log)
             rounds.append(r)
             print(
                 f"{i + 1:4d} {command:10s} {fault:12s} {after_s:5.2f} s exit {r.code} "
