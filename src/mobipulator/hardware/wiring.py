@@ -8,6 +8,7 @@ the firmware use (wheel 1..4 on D8..D11).
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import escape
 
@@ -83,18 +84,23 @@ class _Svg:
         )
 
 
-def wiring_svg() -> str:
-    """The wiring diagram as SVG text (the same bytes every time)."""
-    s = _Svg()
-    s.text(
-        WIDTH / 2,
-        28,
-        "mobipulator wiring: Arduino Uno, four continuous-rotation servos",
-        17,
-        "middle",
-        True,
-    )
-    # The Uno.
+@dataclass(frozen=True)
+class _UnoPins:
+    """Where the Uno's pins sit in the drawing [px].
+
+    Attributes:
+        x: the x of its right edge, where every wire leaves.
+        y: the y of each servo's signal pin (D8..D11).
+        gnd_y: the y of its GND pin.
+    """
+
+    x: int
+    y: dict[str, int]
+    gnd_y: int
+
+
+def _draw_uno(s: _Svg) -> _UnoPins:
+    """The Uno with its signal and GND pins and its USB cable; returns where the pins are."""
     ux, uy, uw, uh = 60, 90, 250, 330
     s.rect(ux, uy, uw, uh, "#dfeee0")
     s.text(ux + uw / 2, uy + 24, "Arduino Uno (ATmega328P)", 14, "middle", True)
@@ -111,59 +117,95 @@ def wiring_svg() -> str:
     s.text(ux + 12, uy + uh - 45, "(serial link + the Uno's power)", 11)
     s.wire([(ux + 20, uy + uh), (ux + 20, uy + uh + 60)], USB, 4)
     s.text(ux + 30, uy + uh + 55, "USB cable (115200 baud)", 12)
+    return _UnoPins(pin_x, pin_y, gnd_y)
 
-    # Pull-down resistors from each signal line to a ground symbol just below it.
+
+def _draw_pull_downs(s: _Svg, uno: _UnoPins) -> None:
+    """A pull-down resistor from each signal line to a ground symbol just below it."""
     for k, (_w, _p, pin) in enumerate(SERVOS):
-        x = pin_x + 70 + 50 * k
-        y = pin_y[pin]
+        x = uno.x + 70 + 50 * k
+        y = uno.y[pin]
         s.dot(x, y, SIGNAL)
         s.resistor(x, y, y + 28, "10k")
         s.ground(x, y + 28)
-    s.text(pin_x + 40, 500, "pull-downs 10 kOhm, D8-D11 to GND: the servo lines", 11)
-    s.text(pin_x + 40, 514, "stay low while the bootloader runs (no stray pulse)", 11)
-    bus_gnd_y = 470
+    s.text(uno.x + 40, 500, "pull-downs 10 kOhm, D8-D11 to GND: the servo lines", 11)
+    s.text(uno.x + 40, 514, "stay low while the bootloader runs (no stray pulse)", 11)
 
-    # The servos.
+
+def _draw_servos(s: _Svg, uno: _UnoPins) -> tuple[float, float]:
+    """The four servos wired to their pins, and their power and ground rails on the right;
+    returns the rails' x [px] (power, ground)."""
     sx, sw, sh = 560, 230, 38
     for wheel, pos, pin in SERVOS:
-        y = pin_y[pin]
+        y = uno.y[pin]
         top = y - 14
         s.rect(sx, top, sw, sh, "#eeeeff")
         s.text(sx + 10, top + 16, f"servo {wheel}: {pos}", 12, bold=True)
         s.text(sx + 10, top + 31, "S3004-class, modified for 360", 10)
-        s.wire([(pin_x, y), (sx, y)], SIGNAL)
-    # Servo power and ground rails on the right.
+        s.wire([(uno.x, y), (sx, y)], SIGNAL)
     rail_p, rail_g = sx + sw + 30, sx + sw + 55
-    top_y, bottom_y = pin_y["D8"], pin_y["D11"]
-    for pin in pin_y:
-        y = pin_y[pin]
+    top_y, bottom_y = uno.y["D8"], uno.y["D11"]
+    for pin in uno.y:
+        y = uno.y[pin]
         s.wire([(sx + sw, y - 6), (rail_p, y - 6)], POWER)
         s.wire([(sx + sw, y + 6), (rail_g, y + 6)], GROUND)
         s.dot(rail_p, y - 6, POWER)
         s.dot(rail_g, y + 6, GROUND)
     s.wire([(rail_p, top_y - 6), (rail_p, 400)], POWER)
     s.wire([(rail_g, top_y + 6), (rail_g, bottom_y + 6), (rail_g, 430)], GROUND)
-    # The servo supply.
+    return rail_p, rail_g
+
+
+def _draw_supply(s: _Svg, uno: _UnoPins, rail_p: float, rail_g: float) -> None:
+    """The servo supply on the rails, and the common ground from its minus to the Uno's GND
+    (and the pull-downs)."""
     bx, by, bw, bh = 560, 380, 230, 62
+    bus_gnd_y = 470  # the ground bus below the pull-downs
     s.rect(bx, by, bw, bh, "#fff1dd")
     s.text(bx + 10, by + 20, "servo supply 4.8-6 V, >= 2 A", 12, bold=True)
     s.text(bx + 10, by + 36, "4 x AA NiMH, or a 5-6 V BEC", 11)
     s.text(bx + 10, by + 51, "+ 470 uF across it, near the servos", 11)
     s.wire([(rail_p, 400), (bx + bw, 400)], POWER)
     s.wire([(rail_g, 430), (bx + bw, 430)], GROUND)
-    # Common ground: supply minus to the Uno's GND (and the pull-downs).
     s.wire(
         [
             (bx, 430),
             (bx - 40, 430),
             (bx - 40, bus_gnd_y),
-            (pin_x + 30, bus_gnd_y),
-            (pin_x + 30, gnd_y),
-            (pin_x, gnd_y),
+            (uno.x + 30, bus_gnd_y),
+            (uno.x + 30, uno.gnd_y),
+            (uno.x, uno.gnd_y),
         ],
         GROUND,
     )
     s.text(bx - 36, bus_gnd_y - 6, "common ground", 11)
+
+
+def _draw_legend(s: _Svg) -> None:
+    """The wire colours' legend under the title."""
+    for k, (name, color) in enumerate(
+        (("signal", SIGNAL), ("servo +", POWER), ("ground", GROUND), ("USB", USB))
+    ):
+        x = 330 + 110 * k
+        s.wire([(x, 60), (x + 30, 60)], color, 4)
+        s.text(x + 36, 64, name, 12)
+
+
+def wiring_svg() -> str:
+    """The wiring diagram as SVG text (the same bytes every time)."""
+    s = _Svg()
+    s.text(
+        WIDTH / 2,
+        28,
+        "mobipulator wiring: Arduino Uno, four continuous-rotation servos",
+        17,
+        "middle",
+        True,
+    )
+    uno = _draw_uno(s)
+    _draw_pull_downs(s, uno)
+    rail_p, rail_g = _draw_servos(s, uno)
+    _draw_supply(s, uno, rail_p, rail_g)
     s.text(
         WIDTH / 2,
         HEIGHT - 12,
@@ -171,13 +213,7 @@ def wiring_svg() -> str:
         12,
         "middle",
     )
-    # Legend.
-    for k, (name, color) in enumerate(
-        (("signal", SIGNAL), ("servo +", POWER), ("ground", GROUND), ("USB", USB))
-    ):
-        x = 330 + 110 * k
-        s.wire([(x, 60), (x + 30, 60)], color, 4)
-        s.text(x + 36, 64, name, 12)
+    _draw_legend(s)
     return s.svg()
 
 

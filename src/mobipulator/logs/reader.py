@@ -379,6 +379,135 @@ def _plan_run_from_log(contents: LogContents, sc: Scenario) -> RunResult:
     )
 
 
+def _odometry(ms: list[Any], k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The first ``k`` estimate messages' poses (k x 3: x [m], y [m], theta [rad]) and the
+    covariances of their positions (k x 2 x 2 [m^2])."""
+    poses = np.array([msg.pose_of(m.pose.position, m.pose.orientation) for m in ms[:k]])
+    cov = np.array([np.reshape(list(m.pose_covariance), (6, 6))[:2, :2] for m in ms[:k]])
+    return poses.reshape(-1, 3), cov.reshape(-1, 2, 2)
+
+
+def _at_times(stamped: list[tuple[float, Any]], times: np.ndarray, width: int) -> np.ndarray:
+    """The latest value at or before each sample time [s] (the first before it begins;
+    NaN when nothing was logged), len(times) x width."""
+    if not stamped:
+        return np.full((len(times), width), math.nan)
+    ts = np.array([t for t, _ in stamped], float)
+    values = np.array([v for _, v in stamped], float).reshape(-1, width)
+    idx = np.clip(np.searchsorted(ts, times + 1e-12, side="right") - 1, 0, len(ts) - 1)
+    return values[idx]
+
+
+def _measurements(contents: LogContents) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's measurements (n x 7: time [s], robot and sheet poses, NaN where a body was
+    not seen) and their fates (n x 2: indices into MEASUREMENT_FATES, robot and sheet)."""
+    meas_msgs = contents.of("/camera/measurement")
+    nan3 = [math.nan] * 3
+    meas = np.array(
+        [[msg.time_of(m), *(list(m.robot) or nan3), *(list(m.sheet) or nan3)] for m in meas_msgs],
+        float,
+    ).reshape(-1, 7)
+    fate_index = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
+    fates = np.array(
+        [[fate_index.get(m.robot_fate, 0), fate_index.get(m.sheet_fate, 0)] for m in meas_msgs],
+        int,
+    ).reshape(-1, 2)
+    return meas, fates
+
+
+def _trace_of(
+    contents: LogContents,
+    robot_t: list[tuple[float, Any]],
+    sheet_t: list[tuple[float, Any]],
+) -> RunTrace:
+    """The run's samples at the estimator's times: the true poses held from ``robot_t`` and
+    ``sheet_t`` (time [s], pose), the estimates with their covariances, the commanded wheel
+    speeds [rad/s] (0 before the first) and the camera's measurements."""
+    odo_r = contents.of("/estimate/robot")
+    odo_s = contents.of("/estimate/sheet")
+    k = min(len(odo_r), len(odo_s))
+    times = np.array([msg.time_of(m) for m in odo_r[:k]], float)
+    est_r, cov_r = _odometry(odo_r, k)
+    est_s, cov_s = _odometry(odo_s, k)
+    commands = [
+        (msg.time_of(m), [j.velocity for j in m.joints]) for m in contents.of("/wheels/commanded")
+    ]
+    meas, fates = _measurements(contents)
+    return RunTrace(
+        times=times,
+        true_robot=_unwrap(_at_times(robot_t, times, 3)),
+        true_sheet=_unwrap(_at_times(sheet_t, times, 3)),
+        est_robot=_unwrap(est_r),
+        est_sheet=_unwrap(est_s),
+        est_cov_robot=cov_r,
+        est_cov_sheet=cov_s,
+        commands=np.nan_to_num(_at_times(commands, times, 4)),
+        measurements=meas,
+        measurement_fates=fates,
+    )
+
+
+def _last_estimate(contents: LogContents, final: State) -> State:
+    """The last estimated state the log's ``/tf/estimate`` holds (``final`` without one)."""
+    est_tf = _transforms(contents, "/tf/estimate")
+    if est_tf.get("robot_estimated") and est_tf.get("sheet_estimated"):
+        er = np.array(est_tf["robot_estimated"][-1][1])
+        es = np.array(est_tf["sheet_estimated"][-1][1])
+        return State(er, se2.relative(es, er))
+    return final
+
+
+def _plans_of(contents: LogContents) -> tuple[list[tuple[float, Plan]], list[State]]:
+    """The plans the run followed, each with its log time [s], and the states they start from."""
+    plans: list[tuple[float, Plan]] = []
+    starts: list[State] = []
+    for m in contents.of("/plans"):
+        plans.append((msg.time_of(m), Plan.from_dict(json.loads(m.plan_json), "log")))
+        starts.append(State(np.array(list(m.start_robot)), np.array(list(m.start_shape))))
+    return plans, starts
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """How a logged run ended: its ``/outcome`` message, or what a log cut short implies.
+
+    Attributes:
+        status, reason, mode: as in RunResult.
+        replans, corrections: counts.
+        planning_time_s: [s] time spent planning.
+    """
+
+    status: RunStatus
+    reason: str
+    replans: int
+    corrections: int
+    planning_time_s: float
+    mode: str
+
+
+def _outcome_of(contents: LogContents, plans: int, duration_s: float) -> _Outcome:
+    """The run's outcome; a log without one (``plans`` plans over ``duration_s`` [s] of true
+    poses) is a FAILED run that "ends without the run's outcome"."""
+    doc = log_info(contents).outcome
+    if doc is not None:
+        return _Outcome(
+            status=RunStatus(doc["status"]),
+            reason=str(doc["reason"]),
+            replans=int(doc["replans"]),
+            corrections=int(doc["corrections"]),
+            planning_time_s=float(doc["planning_time_s"]),
+            mode=str(doc["mode"]),
+        )
+    return _Outcome(
+        status=RunStatus.FAILED,
+        reason=f"the log ends at {duration_s:.2f} s without the run's outcome",
+        replans=max(0, plans - 1),
+        corrections=0,
+        planning_time_s=0.0,
+        mode=contents.run.get("mode", "closed"),
+    )
+
+
 def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
     """The run and its scenario, rebuilt from the log's messages (and its outcome when the run
     finished; otherwise the last logged true state with status FAILED, "the log ends ...").
@@ -395,68 +524,12 @@ def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
         return _plan_run_from_log(contents, sc), sc
     if n == 0:
         raise InvalidValueError(str(contents.path), "/tf/true", "a log with at least one true pose")
-    odo_r = contents.of("/estimate/robot")
-    odo_s = contents.of("/estimate/sheet")
-    k = min(len(odo_r), len(odo_s))
-    times = np.array([msg.time_of(m) for m in odo_r[:k]], float)
-
-    def odo(ms: list[Any]) -> tuple[np.ndarray, np.ndarray]:
-        poses = np.array([msg.pose_of(m.pose.position, m.pose.orientation) for m in ms[:k]])
-        cov = np.array([np.reshape(list(m.pose_covariance), (6, 6))[:2, :2] for m in ms[:k]])
-        return poses.reshape(-1, 3), cov.reshape(-1, 2, 2)
-
-    def at_times(stamped: list[tuple[float, Any]], width: int) -> np.ndarray:
-        """The latest value at or before each sample time (the first before it begins)."""
-        if not stamped:
-            return np.full((k, width), math.nan)
-        ts = np.array([t for t, _ in stamped], float)
-        values = np.array([v for _, v in stamped], float).reshape(-1, width)
-        idx = np.clip(np.searchsorted(ts, times + 1e-12, side="right") - 1, 0, len(ts) - 1)
-        return values[idx]
-
-    est_r, cov_r = odo(odo_r)
-    est_s, cov_s = odo(odo_s)
-    commands = [
-        (msg.time_of(m), [j.velocity for j in m.joints]) for m in contents.of("/wheels/commanded")
-    ]
-    meas_msgs = contents.of("/camera/measurement")
-    nan3 = [math.nan] * 3
-    meas = np.array(
-        [[msg.time_of(m), *(list(m.robot) or nan3), *(list(m.sheet) or nan3)] for m in meas_msgs],
-        float,
-    ).reshape(-1, 7)
-    fate_index = {name: i for i, name in enumerate(MEASUREMENT_FATES)}
-    fates = np.array(
-        [[fate_index.get(m.robot_fate, 0), fate_index.get(m.sheet_fate, 0)] for m in meas_msgs],
-        int,
-    ).reshape(-1, 2)
-    trace = RunTrace(
-        times=times,
-        true_robot=_unwrap(at_times(robot_t, 3)),
-        true_sheet=_unwrap(at_times(sheet_t, 3)),
-        est_robot=_unwrap(est_r),
-        est_sheet=_unwrap(est_s),
-        est_cov_robot=cov_r,
-        est_cov_sheet=cov_s,
-        commands=np.nan_to_num(at_times(commands, 4)),
-        measurements=meas,
-        measurement_fates=fates,
-    )
+    trace = _trace_of(contents, robot_t, sheet_t)
     final_robot = np.array(robot_t[n - 1][1])
     final_sheet = np.array(sheet_t[n - 1][1])
     final = State(final_robot, se2.relative(final_sheet, final_robot))
-    est_tf = _transforms(contents, "/tf/estimate")
-    if est_tf.get("robot_estimated") and est_tf.get("sheet_estimated"):
-        er = np.array(est_tf["robot_estimated"][-1][1])
-        es = np.array(est_tf["sheet_estimated"][-1][1])
-        estimate = State(er, se2.relative(es, er))
-    else:
-        estimate = final
-    plans: list[tuple[float, Plan]] = []
-    starts: list[State] = []
-    for m in contents.of("/plans"):
-        plans.append((msg.time_of(m), Plan.from_dict(json.loads(m.plan_json), "log")))
-        starts.append(State(np.array(list(m.start_robot)), np.array(list(m.start_shape))))
+    estimate = _last_estimate(contents, final)
+    plans, starts = _plans_of(contents)
     # The executor's events (a converted log's notes and sent plans are not of its kinds).
     kinds = {k.value for k in EventKind}
     events = tuple(
@@ -464,39 +537,24 @@ def run_from_log(contents: LogContents) -> tuple[RunResult, Scenario]:
         for m in contents.of("/events")
         if m.name in kinds
     )
-    info = log_info(contents)
-    doc = info.outcome
     t0 = robot_t[0][0]
     t_end = robot_t[n - 1][0]
-    if doc is not None:
-        status = RunStatus(doc["status"])
-        reason = str(doc["reason"])
-        replans, corrections = int(doc["replans"]), int(doc["corrections"])
-        planning = float(doc["planning_time_s"])
-        mode = str(doc["mode"])
-    else:
-        status = RunStatus.FAILED
-        reason = f"the log ends at {t_end - t0:.2f} s without the run's outcome"
-        replans = max(0, len(plans) - 1)
-        corrections, planning = 0, 0.0
-        mode = contents.run.get("mode", "closed")
-    return (
-        RunResult(
-            status=status,
-            reason=reason,
-            mode=mode,
-            final=final,
-            estimate=estimate,
-            goal_error=sheet_goal_error(final, sc.sheet_goal),
-            tolerance=sc.tolerance,
-            replans=replans,
-            corrections=corrections,
-            time_s=t_end - t0,
-            planning_time_s=planning,
-            events=events,
-            plans=tuple(plans),
-            trace=trace,
-            plan_starts=tuple(starts),
-        ),
-        sc,
+    outcome = _outcome_of(contents, len(plans), t_end - t0)
+    result = RunResult(
+        status=outcome.status,
+        reason=outcome.reason,
+        mode=outcome.mode,
+        final=final,
+        estimate=estimate,
+        goal_error=sheet_goal_error(final, sc.sheet_goal),
+        tolerance=sc.tolerance,
+        replans=outcome.replans,
+        corrections=outcome.corrections,
+        time_s=t_end - t0,
+        planning_time_s=outcome.planning_time_s,
+        events=events,
+        plans=tuple(plans),
+        trace=trace,
+        plan_starts=tuple(starts),
     )
+    return result, sc
