@@ -8,7 +8,7 @@ OUT     ?= out/demo
 # Firmware toolchain + AVR simulator (TOOLCHAIN-NOTES.md), the browser for the replay tests, and
 # ffmpeg for the MP4 animation test (optional for users: GIF needs only pillow).
 APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev libsimavr2 \
-                chromium chromium-driver ffmpeg
+                chromium chromium-driver ffmpeg valgrind
 
 .PHONY: demo test lint typecheck pytest system-deps venv clean
 

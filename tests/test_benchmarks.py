@@ -9,11 +9,15 @@ from __future__ import annotations
 
 import importlib.util
 import inspect
+import os
+import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
 
 import pytest
+
+from support import skip_or_fail
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTS = sorted((ROOT / "benchmarks").glob("*.py"))
@@ -60,3 +64,14 @@ def test_benchmark_runs_at_a_tiny_size(
     code = module.main(argv) if takes_argv else module.main()
     assert code in (0, None)
     assert "|" in capsys.readouterr().out  # printed its table
+
+
+def test_startup_counts_instructions_under_valgrind() -> None:
+    if shutil.which("valgrind") is None:
+        skip_or_fail("valgrind not installed (make system-deps)")
+    startup = load(ROOT / "benchmarks" / "startup.py")
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
+    # One count (valgrind is slow to start): the bare interpreter's start is about 40 million
+    # instructions here (benchmarks/results-startup.md); a misread count is far outside.
+    bare = startup.instructions_once(["-c", "pass"], env)
+    assert 10e6 < bare < 200e6

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import ast
+import os
+import shutil
 import subprocess
 import sys
+
+import pytest
 
 import mobipulator.cli as cli
 
@@ -80,9 +85,72 @@ def test_info_imports_its_module_and_the_registries_declarations_only() -> None:
     assert {m for m in mods if m.startswith("mobipulator")} == INFO_MODULES
     # Not the sensors, planners, solvers or the simulator the registries name, and none of
     # the standard library a start does not need (importlib.resources brings zipfile and
-    # tempfile; the writers' json, tempfile and shutil are imported when they write).
+    # tempfile; the writers' json, tempfile and shutil are imported when they write; argparse's
+    # help formatter would bring shutil, bz2 and lzma for the terminal's width).
     heavy = {"matplotlib", "scipy", "cv2", "json", "tempfile", "zipfile", "importlib.resources"}
     assert not heavy & mods
+    assert not {"shutil", "bz2", "lzma"} & mods
+
+
+def _threads_after(code: str, **env: str) -> tuple[dict[str, str | None], int]:
+    """The BLAS thread variables and the process's thread count after ``code`` ran in a fresh
+    interpreter whose environment has ``env`` and none of the variables otherwise."""
+    base = {k: v for k, v in os.environ.items() if k not in cli.MATH_THREAD_VARIABLES}
+    code += (
+        "\nimport os\n"
+        f"print([os.environ.get(k) for k in {cli.MATH_THREAD_VARIABLES!r}])\n"
+        "print(len(os.listdir('/proc/self/task')))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**base, **env},
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    values, threads = done.stdout.splitlines()[-2:]
+    return dict(zip(cli.MATH_THREAD_VARIABLES, ast.literal_eval(values), strict=True)), int(threads)
+
+
+RUN_INFO = (
+    "import contextlib, io\nfrom mobipulator.cli import main\n"
+    "with contextlib.redirect_stdout(io.StringIO()):\n    assert main(['info']) == 0"
+)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="counts threads in /proc")
+def test_the_command_line_runs_numpys_blas_on_one_thread() -> None:
+    # Nothing set: every variable 1, and numpy imported without OpenBLAS's thread per core.
+    values, threads = _threads_after(RUN_INFO)
+    assert values == dict.fromkeys(cli.MATH_THREAD_VARIABLES, "1")
+    assert threads == 1
+    # The same import outside the command line starts one a core (OpenBLAS).
+    _, plain = _threads_after("import numpy")
+    if (os.cpu_count() or 1) > 1:
+        assert plain > 1
+    # A choice of the user's is theirs: nothing is set beside it.
+    values, _ = _threads_after(RUN_INFO, OMP_NUM_THREADS="3")
+    assert values == {"OPENBLAS_NUM_THREADS": None, "OMP_NUM_THREADS": "3", "MKL_NUM_THREADS": None}
+    # Called from a program that imported numpy already: too late to matter, nothing changed.
+    values, _ = _threads_after("import numpy\n" + RUN_INFO)
+    assert values == dict.fromkeys(cli.MATH_THREAD_VARIABLES)
+
+
+@pytest.mark.parametrize("columns", [None, "", "0", "-5", "wide", "37", "200"])
+def test_help_is_formatted_at_the_width_shutil_gives(columns, monkeypatch) -> None:
+    if columns is None:
+        monkeypatch.delenv("COLUMNS", raising=False)
+    else:
+        monkeypatch.setenv("COLUMNS", columns)
+    assert cli._terminal_columns() == shutil.get_terminal_size().columns
+
+    def help_of(cls: type[argparse.ArgumentParser]) -> str:
+        p = cls(prog="mobipulator x", description="A description that wraps. " * 6)
+        p.add_argument("--flag", metavar="N", help="a help text that wraps as well " * 4)
+        return p.format_help()
+
+    # The same text as argparse's own formatter at the width it finds (through shutil).
+    assert help_of(cli.OneLineParser) == help_of(argparse.ArgumentParser)
 
 
 def test_info_lists_every_registered_choice() -> None:

@@ -62,8 +62,66 @@ COMMAND_MODULES = [
 ]
 
 
+#: The thread-count variables of the BLAS and OpenMP runtimes numpy may be built with.
+MATH_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def default_math_threads() -> bool:
+    """Run numpy's BLAS on one thread unless the user chose otherwise; True when it was set.
+
+    The package's matrices are tiny (3x3 poses, a dozen constraints, a friction solve per
+    step): the BLAS never splits them across threads, but OpenBLAS starts one thread per core
+    when numpy is imported, which costs a start-up a third more CPU and, on a busy machine,
+    waits for those threads to be scheduled; and every worker of a process pool (campaigns,
+    benchmarks) would start as many again. So when none of :data:`MATH_THREAD_VARIABLES` is
+    set, each is set to 1 (inherited by the command's worker processes). A variable set by
+    the user is left as it is, and so is everything once numpy has been imported (a program
+    calling :func:`main`): the setting only takes effect before that import."""
+    if "numpy" in sys.modules or any(name in os.environ for name in MATH_THREAD_VARIABLES):
+        return False
+    for name in MATH_THREAD_VARIABLES:
+        os.environ[name] = "1"
+    return True
+
+
+def _terminal_columns() -> int:
+    """``shutil.get_terminal_size().columns``, the width argparse formats help for, without
+    importing shutil (and bz2, lzma and fnmatch with it: argparse builds a help formatter for
+    every ``add_argument``, a twentieth of ``mobipulator info``'s own start-up)."""
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns > 0:
+        return columns
+    try:
+        columns = os.get_terminal_size(sys.__stdout__.fileno()).columns  # type: ignore[union-attr]
+    except (AttributeError, ValueError, OSError):
+        columns = 0
+    return columns or 80
+
+
+class _HelpFormatter(argparse.HelpFormatter):
+    """argparse's help formatter at the terminal's width found by :func:`_terminal_columns`."""
+
+    def __init__(
+        self,
+        prog: str,
+        indent_increment: int = 2,
+        max_help_position: int = 24,
+        width: int | None = None,
+    ) -> None:
+        if width is None:
+            width = _terminal_columns() - 2  # as argparse: two columns of margin
+        super().__init__(prog, indent_increment, max_help_position, width)
+
+
 class OneLineParser(argparse.ArgumentParser):
     """An argument parser whose errors are one line (argparse prints the usage first)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
@@ -259,6 +317,7 @@ def _forget_handled_interrupts() -> None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
+    default_math_threads()
     if sys.stderr is None:  # started with stderr closed (``2>&-``): messages go nowhere
         sys.stderr = open(os.devnull, "w")
     try:
