@@ -1,7 +1,8 @@
 """How fast the command line starts: `mobipulator --help` and `mobipulator info` against Python.
 
 Run: .venv/bin/python benchmarks/startup.py [--repeats 15] [--before OTHER/src] [--instructions]
-[--write benchmarks/results-startup.md]
+[--write FILE] (FILE is replaced by the table: benchmarks/results-startup.md keeps the history,
+so a new table goes in there by hand, above the older ones)
 
 Each command runs ``--repeats`` times as a fresh process, interleaved with its peers (so load
 changes hit all alike), started as the installed ``mobipulator`` script starts it
