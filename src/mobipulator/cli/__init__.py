@@ -69,14 +69,15 @@ MATH_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THR
 def default_math_threads() -> bool:
     """Run numpy's BLAS on one thread unless the user chose otherwise; True when it was set.
 
-    The package's matrices are tiny (3x3 poses, a dozen constraints, a friction solve per
-    step): the BLAS never splits them across threads, but OpenBLAS starts one thread per core
-    when numpy is imported, which costs a start-up a third more CPU and, on a busy machine,
-    waits for those threads to be scheduled; and every worker of a process pool (campaigns,
-    benchmarks) would start as many again. So when none of :data:`MATH_THREAD_VARIABLES` is
-    set, each is set to 1 (inherited by the command's worker processes). A variable set by
-    the user is left as it is, and so is everything once numpy has been imported (a program
-    calling :func:`main`): the setting only takes effect before that import."""
+    The package's matrices are small (3x3 poses, a dozen constraints, a friction solve per
+    step) and gain nothing from threads, but OpenBLAS starts one thread per core when numpy is
+    imported, which spins for a while: on an idle 2-core machine ``import numpy`` took 0.14 s
+    of CPU with them and 0.07 s without, a busy machine makes the start wait for them, and
+    every worker of a process pool (a campaign's) would start as many again. So when none of
+    :data:`MATH_THREAD_VARIABLES` is set, each is set to 1 (inherited by the processes the
+    command starts). A variable set by the user is left as it is, and so is everything once
+    numpy has been imported (a program calling :func:`main`): the setting only takes effect
+    before that import."""
     if "numpy" in sys.modules or any(name in os.environ for name in MATH_THREAD_VARIABLES):
         return False
     for name in MATH_THREAD_VARIABLES:
@@ -87,7 +88,8 @@ def default_math_threads() -> bool:
 def _terminal_columns() -> int:
     """``shutil.get_terminal_size().columns``, the width argparse formats help for, without
     importing shutil (and bz2, lzma and fnmatch with it: argparse builds a help formatter for
-    every ``add_argument``, a twentieth of ``mobipulator info``'s own start-up)."""
+    every ``add_argument``, and shutil was a twentieth of what ``mobipulator info`` adds to
+    numpy's import)."""
     try:
         columns = int(os.environ["COLUMNS"])
     except (KeyError, ValueError):
