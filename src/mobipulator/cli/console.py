@@ -174,8 +174,7 @@ def _robot_world(
 
 
 def register(sub: Any) -> None:
-    from mobipulator.planning.base import PLANNERS
-
+    """Add ``mobipulator console`` to ``sub``: the task, the robot and the server flags."""
     p = sub.add_parser(
         "console",
         help="the browser console: see the desk, drag the goal, plan, Go, Stop",
@@ -194,6 +193,16 @@ def register(sub: Any) -> None:
         action="store_true",
         help="run in simulation (the default): the --physics world seen by the simulated camera",
     )
+    _add_task_flags(p)
+    _add_robot_flags(p)
+    _add_server_flags(p)
+    p.set_defaults(handler=cmd_console)
+
+
+def _add_task_flags(p: argparse.ArgumentParser) -> None:
+    """The simulated world and its pace, the planner of the Plan button, open or closed loop."""
+    from mobipulator.planning.base import PLANNERS
+
     add_world_flags(p, "the simulated camera of a closed-loop run")
     p.add_argument(
         "--speed",
@@ -226,6 +235,10 @@ def register(sub: Any) -> None:
         help="stream the plan without feedback (default: closed loop through the camera); on "
         "the robot through `robot run`'s driver, the camera (--layout, --device) optional",
     )
+
+
+def _add_robot_flags(p: argparse.ArgumentParser) -> None:
+    """The real robot instead of the simulation: its port, calibration and camera."""
     p.add_argument(
         "--port",
         default=None,
@@ -243,6 +256,10 @@ def register(sub: Any) -> None:
         help="with --port: how long to wait for the board's READY banner, s (default 3)",
     )
     add_stop_band(p)
+
+
+def _add_server_flags(p: argparse.ArgumentParser) -> None:
+    """Where the server listens, how often a client may ask, and the access token."""
     p.add_argument(
         "--host",
         default="127.0.0.1",
@@ -268,4 +285,3 @@ def register(sub: Any) -> None:
         default=None,
         help="the access token (default: generated when --host is not a loopback address)",
     )
-    p.set_defaults(handler=cmd_console)
