@@ -25,7 +25,7 @@ import numpy as np
 from mobipulator import __version__, se2
 from mobipulator.atomic import atomic_write_text
 from mobipulator.constraints import CONSTRAINTS
-from mobipulator.sim.result import SimResult
+from mobipulator.sim.result import Event, SimResult
 from mobipulator.viz import scene
 from mobipulator.viz.plot import covered_points, event_point
 from mobipulator.viz.timeline import segment_bands, segment_starts
@@ -70,6 +70,21 @@ def scene_fields(sc: Any, robot: Any, box: Any) -> dict[str, Any]:
     }
 
 
+def scene_colours() -> dict[str, str]:
+    """The colours the page draws the scene with (the pictures' own, :mod:`~.scene`)."""
+    return {
+        "hand": scene.HAND_COLOUR,
+        "foot": scene.FOOT_COLOUR,
+        "robot": scene.ROBOT_COLOUR,
+        "sheet_edge": scene.SHEET_EDGE,
+        "goal": scene.GOAL_COLOUR,
+        "event": scene.EVENT_COLOUR,
+        "desk": scene.DESK_FACE,
+        "obstacle": scene.OBSTACLE_FACE,
+        "ideal": scene.IDEAL_GHOST_COLOUR,
+    }
+
+
 def replay_data(result: SimResult) -> dict[str, Any]:
     """Everything the page draws, as JSON-ready values (SI units; +inf clearances as None).
 
@@ -79,8 +94,6 @@ def replay_data(result: SimResult) -> dict[str, Any]:
     sc = result.scenario
     world = sc.world
     traj = result.trajectory
-    robot = result.plan.robot
-    starts = segment_starts(result)
     W, D = (float(v) for v in world.desk_size)
     box = scene.motion_bounds(
         covered_points(result), 0.03, (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D)
@@ -95,85 +108,99 @@ def replay_data(result: SimResult) -> dict[str, Any]:
         "end_time": float(result.end_time),
         "plan_duration": float(result.plan.duration),
         "checked": bool(result.checked),
-        **scene_fields(sc, robot, box),
-        "samples": {
-            "t": [float(v) for v in traj.times],
-            "robot": _poses(traj.T_desk_robot),
-            "shape": _poses(traj.T_sheet_robot),
-            "sheet": _poses(traj.T_desk_sheet),
-            "segment": [int(k) for k in traj.segment],
-            "clearances": [[_finite_or_none(v) for v in row] for row in traj.clearances],
-        },
+        **scene_fields(sc, result.plan.robot, box),
+        "samples": _samples(result),
         "constraints": [
             {"name": c.name, "wheel": c.wheel, "description": c.description}
             for c in CONSTRAINTS[: traj.clearances.shape[1]]
         ],
-        "segments": [
-            {
-                "start": float(starts[i]),
-                "duration": s.duration,
-                "label": s.label,
-                "wheel_speeds": [float(v) for v in s.wheel_speeds],
-                "mode": s.mode,
-            }
-            for i, s in enumerate(result.plan.segments)
-        ],
+        "segments": _segments(result),
         "bands": [
             {"start": b.start, "end": b.end, "label": b.label, "first": b.first, "last": b.last}
             for b in segment_bands(result)
         ],
-        "events": [
-            {
-                "time": e.time,
-                "segment": e.segment,
-                "constraint": e.constraint,
-                "wheel": e.wheel,
-                "description": e.description,
-                "robot": [float(v) for v in e.T_desk_robot],
-                "sheet": [float(v) for v in se2.as_pose(e.T_desk_sheet)],
-                "point_desk": list(event_point(e)),
-                "boundary_desk": None
-                if e.boundary_desk is None
-                else [float(v) for v in e.boundary_desk],
-                "obstacle": e.obstacle,
-                "corner": e.corner,
-                "clearance": e.clearance,
-            }
-            for e in result.events
-        ],
+        "events": [_event(e) for e in result.events],
         "goal_error": {"position_m": dpos, "angle_rad": dth},
         # A run of another model than the ideal one: the ideal ghost and the wheels' slip.
         "physics": result.physics,
-        "ideal": None
-        if result.ideal is None
-        else {
-            "t": [float(v) for v in result.ideal.times],
-            "robot": _poses(result.ideal.T_desk_robot),
-            "sheet": _poses(result.ideal.T_desk_sheet),
-        },
-        "slip": None
-        if traj.slip_speed is None
-        else {
-            "speed": _poses(traj.slip_speed),
-            "marks": _poses(scene.slip_marks(robot, traj.T_desk_robot, traj.slip_speed)),
-            # the time of each mark (row-major over samples and wheels, as slip_marks)
-            "times": [
-                float(traj.times[i])
-                for i in np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]
-            ],
-            "max": scene.SLIP_MARK_MAX,
-        },
-        "colours": {
-            "hand": scene.HAND_COLOUR,
-            "foot": scene.FOOT_COLOUR,
-            "robot": scene.ROBOT_COLOUR,
-            "sheet_edge": scene.SHEET_EDGE,
-            "goal": scene.GOAL_COLOUR,
-            "event": scene.EVENT_COLOUR,
-            "desk": scene.DESK_FACE,
-            "obstacle": scene.OBSTACLE_FACE,
-            "ideal": scene.IDEAL_GHOST_COLOUR,
-        },
+        "ideal": _ideal(result),
+        "slip": _slip(result),
+        "colours": scene_colours(),
+    }
+
+
+def _samples(result: SimResult) -> dict[str, Any]:
+    """The simulator's samples: time [s], the three poses, segment and clearances [m]."""
+    traj = result.trajectory
+    return {
+        "t": [float(v) for v in traj.times],
+        "robot": _poses(traj.T_desk_robot),
+        "shape": _poses(traj.T_sheet_robot),
+        "sheet": _poses(traj.T_desk_sheet),
+        "segment": [int(k) for k in traj.segment],
+        "clearances": [[_finite_or_none(v) for v in row] for row in traj.clearances],
+    }
+
+
+def _segments(result: SimResult) -> list[dict[str, Any]]:
+    """The plan's segments: start and duration [s], label, wheel speeds [rad/s], mode."""
+    starts = segment_starts(result)
+    return [
+        {
+            "start": float(starts[i]),
+            "duration": s.duration,
+            "label": s.label,
+            "wheel_speeds": [float(v) for v in s.wheel_speeds],
+            "mode": s.mode,
+        }
+        for i, s in enumerate(result.plan.segments)
+    ]
+
+
+def _event(e: Event) -> dict[str, Any]:
+    """One constraint violation: where (desk frame [m]), what, and by how much [m]."""
+    return {
+        "time": e.time,
+        "segment": e.segment,
+        "constraint": e.constraint,
+        "wheel": e.wheel,
+        "description": e.description,
+        "robot": [float(v) for v in e.T_desk_robot],
+        "sheet": [float(v) for v in se2.as_pose(e.T_desk_sheet)],
+        "point_desk": list(event_point(e)),
+        "boundary_desk": None if e.boundary_desk is None else [float(v) for v in e.boundary_desk],
+        "obstacle": e.obstacle,
+        "corner": e.corner,
+        "clearance": e.clearance,
+    }
+
+
+def _ideal(result: SimResult) -> dict[str, Any] | None:
+    """The ideal model's run of the same plan (the ghost), or None."""
+    if result.ideal is None:
+        return None
+    return {
+        "t": [float(v) for v in result.ideal.times],
+        "robot": _poses(result.ideal.T_desk_robot),
+        "sheet": _poses(result.ideal.T_desk_sheet),
+    }
+
+
+def _slip(result: SimResult) -> dict[str, Any] | None:
+    """The wheels' slip speeds [m/s] and marks on the desk (with their times [s]), or None."""
+    traj = result.trajectory
+    if traj.slip_speed is None:
+        return None
+    robot = result.plan.robot
+    return {
+        "speed": _poses(traj.slip_speed),
+        "marks": _poses(scene.slip_marks(robot, traj.T_desk_robot, traj.slip_speed)),
+        # the time of each mark (row-major over samples and wheels, as slip_marks)
+        "times": [
+            float(traj.times[i])
+            for i in np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]
+        ],
+        "max": scene.SLIP_MARK_MAX,
     }
 
 
