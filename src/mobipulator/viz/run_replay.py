@@ -26,7 +26,13 @@ from mobipulator.control.result import MEASUREMENT_FATES, RunResult
 from mobipulator.control.tracking import PlanReference
 from mobipulator.scenario import Scenario
 from mobipulator.viz import scene
-from mobipulator.viz.replay import REPLAY_FORMAT, REPLAY_VERSION, page_html, scene_fields
+from mobipulator.viz.replay import (
+    REPLAY_FORMAT,
+    REPLAY_VERSION,
+    page_html,
+    scene_colours,
+    scene_fields,
+)
 
 #: [s] spacing of the points of a plan's predicted path.
 PLAN_PATH_STEP_S = 0.05
@@ -118,8 +124,6 @@ def _plan_path(result: RunResult, i: int) -> dict[str, Any]:
 def run_replay_data(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     """Everything the page draws for ``result`` (a run of ``scenario``), JSON-ready (SI units)."""
     sc = scenario
-    world = sc.world
-    robot = sc.robot
     tr = result.trace
     if len(tr.times) == 0:
         raise ValueError("the run has no samples to replay")
@@ -127,38 +131,12 @@ def run_replay_data(result: RunResult, scenario: Scenario) -> dict[str, Any]:
     T = np.asarray(tr.true_robot, dtype=float)
     P = np.asarray(tr.true_sheet, dtype=float)
     shape = se2.compose(se2.inverse(P), T)  # T_sheet_robot
-    clear = clearance_matrix(world, robot, T, shape)
+    clear = clearance_matrix(sc.world, sc.robot, T, shape)
     end = float(times[-1])
     phases = _phases(result, end)
     starts = np.array([p["start"] for p in phases])
     seg_of = np.clip(np.searchsorted(starts, times, side="right") - 1, 0, len(phases) - 1)
-    W, D = (float(v) for v in world.desk_size)
-    size = world.sheet_size
-    covered = [
-        scene.sheet_outline(size, np.vstack([P, tr.est_sheet, np.asarray(sc.sheet_goal)[None]])),
-        se2.apply(T[:, None, :], robot.footprint()),
-    ]
-    box = scene.motion_bounds(
-        np.concatenate([c.reshape(-1, 2) for c in covered]),
-        0.03,
-        (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D),
-    )
-    m = np.asarray(tr.measurements, dtype=float).reshape(-1, 7)
-    fates = np.asarray(tr.measurement_fates, dtype=int).reshape(-1, 2)
-    if len(fates) != len(m):  # a trace made without fates: every seen pose counts as fused
-        fates = np.where(np.isnan(m[:, [1, 4]]), 0, 1)
-    replans = replans_of(result)
-    for r in replans:
-        k = min(int(np.searchsorted(times, r["time"] - 1e-12)), len(times) - 1)
-        if r["plan"] is not None and r["plan"] < len(result.plan_starts):
-            st = result.plan_starts[r["plan"]]
-            r["robot"] = [float(v) for v in st.T_desk_robot]
-            r["sheet"] = [float(v) for v in st.T_desk_sheet]
-        else:
-            r["robot"] = [float(v) for v in tr.est_robot[k]]
-            r["sheet"] = [float(v) for v in tr.est_sheet[k]]
     ep, ea = result.goal_error
-    plans = [_plan_path(result, i) for i in range(min(len(result.plans), len(result.plan_starts)))]
     return {
         "format": REPLAY_FORMAT,
         "version": REPLAY_VERSION,
@@ -168,7 +146,7 @@ def run_replay_data(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "end_time": end,
         "plan_duration": float(result.plans[0][1].duration) if result.plans else 0.0,
         "checked": True,
-        **scene_fields(sc, robot, box),
+        **scene_fields(sc, sc.robot, _view_box(result, sc)),
         "samples": {
             "t": [float(v) for v in times],
             "robot": _rows(T),
@@ -200,53 +178,102 @@ def run_replay_data(result: RunResult, scenario: Scenario) -> dict[str, Any]:
         "ideal": None,
         "slip": None,
         "colours": {
-            "hand": scene.HAND_COLOUR,
-            "foot": scene.FOOT_COLOUR,
-            "robot": scene.ROBOT_COLOUR,
-            "sheet_edge": scene.SHEET_EDGE,
-            "goal": scene.GOAL_COLOUR,
-            "event": scene.EVENT_COLOUR,
-            "desk": scene.DESK_FACE,
-            "obstacle": scene.OBSTACLE_FACE,
-            "ideal": scene.IDEAL_GHOST_COLOUR,
+            **scene_colours(),
             "estimate": ESTIMATE_COLOUR,
             "plan": PLAN_COLOUR,
             "replan": REPLAN_COLOUR,
             "fates": FATE_COLOURS,
         },
-        "run": {
-            "mode": result.mode,
-            "reason": result.reason,
-            "replans": result.replans,
-            "corrections": result.corrections,
-            "time_s": result.time_s,
-            "planning_time_s": result.planning_time_s,
-            "tolerance": [float(v) for v in result.tolerance],
-            "estimate": {
-                "robot": _rows(tr.est_robot),
-                "sheet": _rows(tr.est_sheet),
-                # [m^2] (xx, xy, yy) of each sample's position covariance
-                "cov_robot": _rows(np.asarray(tr.est_cov_robot)[:, [0, 0, 1], [0, 1, 1]]),
-                "cov_sheet": _rows(np.asarray(tr.est_cov_sheet)[:, [0, 0, 1], [0, 1, 1]]),
-            },
-            "commands": _rows(tr.commands),
-            "measurements": {
-                "t": [float(v) for v in m[:, 0]],
-                "robot": [None if math.isnan(r[1]) else [float(v) for v in r[1:4]] for r in m],
-                "sheet": [None if math.isnan(r[4]) else [float(v) for v in r[4:7]] for r in m],
-                "fate_robot": [MEASUREMENT_FATES[int(f)] for f in fates[:, 0]],
-                "fate_sheet": [MEASUREMENT_FATES[int(f)] for f in fates[:, 1]],
-            },
-            "lost_frames": [float(v) for v in np.asarray(tr.lost_frames, dtype=float)],
-            "plans": plans,
-            "replan_list": replans,
-            "events": [
-                {"time": float(e.time), "kind": e.kind, "detail": e.detail} for e in result.events
-            ],
-            "sigmas": 2.0,
-            "ellipse_scale": 10.0,
-        },
+        "run": _run_fields(result),
     }
+
+
+def _view_box(result: RunResult, sc: Scenario) -> Any:
+    """(x0, x1, y0, y1) [m] of the page's view: what the true and estimated sheet, the goal and
+    the robot's footprint cover, and a margin of the desk."""
+    tr = result.trace
+    W, D = (float(v) for v in sc.world.desk_size)
+    P = np.asarray(tr.true_sheet, dtype=float)
+    T = np.asarray(tr.true_robot, dtype=float)
+    covered = [
+        scene.sheet_outline(
+            sc.world.sheet_size, np.vstack([P, tr.est_sheet, np.asarray(sc.sheet_goal)[None]])
+        ),
+        se2.apply(T[:, None, :], sc.robot.footprint()),
+    ]
+    return scene.motion_bounds(
+        np.concatenate([c.reshape(-1, 2) for c in covered]),
+        0.03,
+        (-0.02 * W, 1.02 * W, -0.02 * D, 1.02 * D),
+    )
+
+
+def _run_fields(result: RunResult) -> dict[str, Any]:
+    """What only a run has: its figures, the estimate with its covariances [m^2], the commands,
+    the camera's measurements with their fates, the plans and the replans."""
+    tr = result.trace
+    plans = [_plan_path(result, i) for i in range(min(len(result.plans), len(result.plan_starts)))]
+    return {
+        "mode": result.mode,
+        "reason": result.reason,
+        "replans": result.replans,
+        "corrections": result.corrections,
+        "time_s": result.time_s,
+        "planning_time_s": result.planning_time_s,
+        "tolerance": [float(v) for v in result.tolerance],
+        "estimate": {
+            "robot": _rows(tr.est_robot),
+            "sheet": _rows(tr.est_sheet),
+            # [m^2] (xx, xy, yy) of each sample's position covariance
+            "cov_robot": _rows(np.asarray(tr.est_cov_robot)[:, [0, 0, 1], [0, 1, 1]]),
+            "cov_sheet": _rows(np.asarray(tr.est_cov_sheet)[:, [0, 0, 1], [0, 1, 1]]),
+        },
+        "commands": _rows(tr.commands),
+        "measurements": _measurements(result),
+        "lost_frames": [float(v) for v in np.asarray(tr.lost_frames, dtype=float)],
+        "plans": plans,
+        "replan_list": _placed_replans(result),
+        "events": [
+            {"time": float(e.time), "kind": e.kind, "detail": e.detail} for e in result.events
+        ],
+        "sigmas": 2.0,
+        "ellipse_scale": 10.0,
+    }
+
+
+def _measurements(result: RunResult) -> dict[str, Any]:
+    """The camera's measurements: time [s], robot and sheet poses (None: not seen) and what
+    the estimator did with each (:data:`MEASUREMENT_FATES`)."""
+    tr = result.trace
+    m = np.asarray(tr.measurements, dtype=float).reshape(-1, 7)
+    fates = np.asarray(tr.measurement_fates, dtype=int).reshape(-1, 2)
+    if len(fates) != len(m):  # a trace made without fates: every seen pose counts as fused
+        fates = np.where(np.isnan(m[:, [1, 4]]), 0, 1)
+    return {
+        "t": [float(v) for v in m[:, 0]],
+        "robot": [None if math.isnan(r[1]) else [float(v) for v in r[1:4]] for r in m],
+        "sheet": [None if math.isnan(r[4]) else [float(v) for v in r[4:7]] for r in m],
+        "fate_robot": [MEASUREMENT_FATES[int(f)] for f in fates[:, 0]],
+        "fate_sheet": [MEASUREMENT_FATES[int(f)] for f in fates[:, 1]],
+    }
+
+
+def _placed_replans(result: RunResult) -> list[dict[str, Any]]:
+    """:func:`replans_of` with where each replan planned from: the start of the plan it made,
+    else the estimate at its time."""
+    tr = result.trace
+    times = np.asarray(tr.times, dtype=float)
+    replans = replans_of(result)
+    for r in replans:
+        k = min(int(np.searchsorted(times, r["time"] - 1e-12)), len(times) - 1)
+        if r["plan"] is not None and r["plan"] < len(result.plan_starts):
+            st = result.plan_starts[r["plan"]]
+            r["robot"] = [float(v) for v in st.T_desk_robot]
+            r["sheet"] = [float(v) for v in st.T_desk_sheet]
+        else:
+            r["robot"] = [float(v) for v in tr.est_robot[k]]
+            r["sheet"] = [float(v) for v in tr.est_sheet[k]]
+    return replans
 
 
 def run_replay_html(result: RunResult, scenario: Scenario, *, title: str | None = None) -> str:
