@@ -166,87 +166,13 @@ class FrameRenderer:
     """
 
     def __init__(self, result: SimResult, spec: AnimationSpec) -> None:
-        plt = pyplot()
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-
         self.result = result
         self.spec = spec
-        w, h = spec.size
-        dpi = 100.0
-        self.fig = plt.figure(figsize=(w / dpi, h / dpi), dpi=dpi)
-        self.canvas = FigureCanvasAgg(self.fig)
-        self.caption_px = max(12, min(16, h // 36))
-        top = 1.0 - 1.9 * self.caption_px / h
-        bottom = (4.6 * self.caption_px + 5) / h + 0.06
-        ax = self.fig.add_axes((0.1, bottom, 0.86, top - bottom))
-        self.ax = ax
-        sc = result.scenario
-        traj = result.trajectory
-        draw_world(ax, result)
-        ax.plot(
-            traj.T_desk_sheet[:, 0], traj.T_desk_sheet[:, 1], color=SHEET_EDGE, lw=0.6, alpha=0.3
-        )
-        ax.plot(
-            traj.T_desk_robot[:, 0], traj.T_desk_robot[:, 1], color=ROBOT_COLOUR, lw=0.6, alpha=0.3
-        )
-        set_view(ax, result, spec.view)
-        ax.tick_params(labelsize=8)
-        ax.xaxis.label.set_size(8)
-        ax.yaxis.label.set_size(8)
-        self.sheet = SheetArtists(ax, sc.world.sheet_size, traj.T_desk_sheet[0])
-        (self.sheet_trace,) = ax.plot([], [], color=SHEET_EDGE, lw=1.3)
-        (self.robot_trace,) = ax.plot([], [], color=ROBOT_COLOUR, lw=1.0, ls="-.")
-        self.robot = RobotArtists(ax, result.plan.robot, traj.T_desk_robot[0], label=False)
-        # Crosses at the events' witness points, drawn over the robot's (translucent) body but
-        # under its wheels: a witness is often a wheel's contact point, and the wheel standing
-        # there stays visible.
-        self.events = [
-            ax.scatter(*([v] for v in event_point(e)), marker="X", s=90, c=EVENT_COLOUR, zorder=4.5)
-            for e in result.events
-        ]
-        # A run of another model than the ideal one: the ideal ghost (sheet and footprint) and
-        # the wheels' slip marks so far, coloured by slip speed.
-        self.ghost: list[Any] = []
-        ideal = result.ideal
-        if ideal is not None and len(ideal.times):
-            from matplotlib.patches import Polygon
-
-            ax.plot(
-                ideal.T_desk_sheet[:, 0],
-                ideal.T_desk_sheet[:, 1],
-                color=scene.IDEAL_GHOST_COLOUR,
-                lw=0.8,
-                ls="--",
-                alpha=0.6,
-            )
-            size = sc.world.sheet_size
-            outline = scene.sheet_outline(size, ideal.T_desk_sheet[0])
-            footprint = scene.robot_outline(result.plan.robot, ideal.T_desk_robot[0]).footprint
-            ghost_colour = scene.IDEAL_GHOST_COLOUR
-            self.ghost = [
-                ax.add_patch(
-                    Polygon(outline, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls="--")
-                ),
-                ax.add_patch(
-                    Polygon(footprint, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls=":")
-                ),
-            ]
-        self.marks = scene.slip_marks(result.plan.robot, traj.T_desk_robot, traj.slip_speed)
-        self.mark_times = (
-            traj.times[np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]]
-            if traj.slip_speed is not None
-            else np.zeros(0)
-        )
-        self.slip_art = ax.scatter(
-            self.marks[:, 0],
-            self.marks[:, 1],
-            c=self.marks[:, 2],
-            s=8,
-            cmap="plasma",
-            vmin=0.0,
-            vmax=scene.SLIP_MARK_MAX,
-            zorder=4.4,
-        )
+        self.ax = self._new_figure()
+        self._draw_still()
+        self._add_moving()
+        self.ghost = self._add_ideal_ghost()
+        self._add_slip_marks()
         # Drawn in this order (draw_artist ignores zorder).
         self.dynamic = [
             *self.sheet.artists,
@@ -263,13 +189,119 @@ class FrameRenderer:
             a.set_animated(True)
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
+        self._prepare_captions()
+
+    def _new_figure(self) -> Any:
+        """The figure of ``spec.size`` pixels on an Agg canvas, and the scene's axes between
+        the caption lines above and below it (``caption_px`` [pixels] high)."""
+        plt = pyplot()
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+        w, h = self.spec.size
+        dpi = 100.0
+        self.fig = plt.figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+        self.canvas = FigureCanvasAgg(self.fig)
+        self.caption_px = max(12, min(16, h // 36))
+        top = 1.0 - 1.9 * self.caption_px / h
+        bottom = (4.6 * self.caption_px + 5) / h + 0.06
+        return self.fig.add_axes((0.1, bottom, 0.86, top - bottom))
+
+    def _draw_still(self) -> None:
+        """The background: the world, the whole paths faint, the view and its tick labels."""
+        ax, result = self.ax, self.result
+        traj = result.trajectory
+        draw_world(ax, result)
+        ax.plot(
+            traj.T_desk_sheet[:, 0], traj.T_desk_sheet[:, 1], color=SHEET_EDGE, lw=0.6, alpha=0.3
+        )
+        ax.plot(
+            traj.T_desk_robot[:, 0], traj.T_desk_robot[:, 1], color=ROBOT_COLOUR, lw=0.6, alpha=0.3
+        )
+        set_view(ax, result, self.spec.view)
+        ax.tick_params(labelsize=8)
+        ax.xaxis.label.set_size(8)
+        ax.yaxis.label.set_size(8)
+
+    def _add_moving(self) -> None:
+        """The sheet, the traces so far, the robot and the events' crosses (hidden until
+        their time)."""
+        ax, result = self.ax, self.result
+        traj = result.trajectory
+        self.sheet = SheetArtists(ax, result.scenario.world.sheet_size, traj.T_desk_sheet[0])
+        (self.sheet_trace,) = ax.plot([], [], color=SHEET_EDGE, lw=1.3)
+        (self.robot_trace,) = ax.plot([], [], color=ROBOT_COLOUR, lw=1.0, ls="-.")
+        self.robot = RobotArtists(ax, result.plan.robot, traj.T_desk_robot[0], label=False)
+        # Crosses at the events' witness points, drawn over the robot's (translucent) body but
+        # under its wheels: a witness is often a wheel's contact point, and the wheel standing
+        # there stays visible.
+        self.events = [
+            ax.scatter(*([v] for v in event_point(e)), marker="X", s=90, c=EVENT_COLOUR, zorder=4.5)
+            for e in result.events
+        ]
+
+    def _add_ideal_ghost(self) -> list[Any]:
+        """A run of another model than the ideal one: the ideal sheet's path (still) and the
+        ideal sheet and footprint (moving outlines); none otherwise."""
+        ax, result = self.ax, self.result
+        ideal = result.ideal
+        if ideal is None or not len(ideal.times):
+            return []
+        from matplotlib.patches import Polygon
+
+        ax.plot(
+            ideal.T_desk_sheet[:, 0],
+            ideal.T_desk_sheet[:, 1],
+            color=scene.IDEAL_GHOST_COLOUR,
+            lw=0.8,
+            ls="--",
+            alpha=0.6,
+        )
+        size = result.scenario.world.sheet_size
+        outline = scene.sheet_outline(size, ideal.T_desk_sheet[0])
+        footprint = scene.robot_outline(result.plan.robot, ideal.T_desk_robot[0]).footprint
+        ghost_colour = scene.IDEAL_GHOST_COLOUR
+        return [
+            ax.add_patch(
+                Polygon(outline, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls="--")
+            ),
+            ax.add_patch(
+                Polygon(footprint, closed=True, fill=False, ec=ghost_colour, lw=1.1, ls=":")
+            ),
+        ]
+
+    def _add_slip_marks(self) -> None:
+        """The wheels' slip marks (coloured by slip speed [m/s]) with their times [s]: a frame
+        shows those so far."""
+        result = self.result
+        traj = result.trajectory
+        self.marks = scene.slip_marks(result.plan.robot, traj.T_desk_robot, traj.slip_speed)
+        self.mark_times = (
+            traj.times[np.nonzero(traj.slip_speed[:, :4] > scene.SLIP_MARK_MIN)[0]]
+            if traj.slip_speed is not None
+            else np.zeros(0)
+        )
+        self.slip_art = self.ax.scatter(
+            self.marks[:, 0],
+            self.marks[:, 1],
+            c=self.marks[:, 2],
+            s=8,
+            cmap="plasma",
+            vmin=0.0,
+            vmax=scene.SLIP_MARK_MAX,
+            zorder=4.4,
+        )
+
+    def _prepare_captions(self) -> None:
+        """The segments' start times [s], the fonts, the title and the clock's decimals."""
+        result = self.result
+        traj = result.trajectory
         self.starts = np.concatenate([[0.0], np.cumsum(result.plan.durations())])[:-1]
         self.font = _font("DejaVu Sans", self.caption_px)
         self.mono = _font("DejaVu Sans Mono", self.caption_px - 2)
-        self.title = f"{sc.name}: {result.status}"
+        self.title = f"{result.scenario.name}: {result.status}"
         # Enough decimals on the clock that consecutive frames never print the same time: pillow
         # merges identical consecutive GIF frames, which would change the frame count.
-        step = float(traj.times[-1]) / max(spec.frames - 1, 1)
+        step = float(traj.times[-1]) / max(self.spec.frames - 1, 1)
         self.decimals = 2 if step <= 0 else min(6, max(2, math.ceil(-math.log10(step))))
 
     def close(self) -> None:
