@@ -372,6 +372,59 @@ class _LiveObserver:
         c.wake()
 
 
+class _DriveFailed(Exception):
+    """The robot's driver failed (its error is the ``__cause__``); the run is reported failed."""
+
+
+class _OpenLoopView:
+    """What the page sees of an open-loop robot run, called with the driver's progress: the
+    drive (segment, times [s], the board's state), the commanded wheel speeds [rad/s] and,
+    without a camera, the planned poses at the plan's time (the camera's are shown as they
+    come)."""
+
+    def __init__(self, console: Console, sc: Scenario, plan: Any, samples: dict[str, Any]) -> None:
+        self.console = console
+        self.sc = sc
+        self.times = np.asarray(samples["t"], dtype=float)
+        self.robots = np.asarray(samples["robot"], dtype=float)
+        self.sheets = np.asarray(samples["sheet"], dtype=float)
+        self.speeds = [np.asarray(s.wheel_speeds, dtype=float) for s in plan.segments]
+
+    def __call__(self, pr: Any, st: Any, measured: bool) -> None:
+        console = self.console
+        k = max(pr.segment, 0)
+        w = self.speeds[k] if pr.segment >= 0 and not pr.fraction >= 1.0 else np.zeros(4)
+        drive = {
+            "segment": pr.segment,
+            "segments": pr.segments,
+            "label": pr.label,
+            "elapsed_s": pr.elapsed_s,
+            "total_s": pr.total_s,
+            "fraction": pr.fraction,
+            "poses": "camera" if measured else "planned",
+            "board": None
+            if st is None
+            else {
+                "time_ms": st.time_ms,
+                "state": board_state(st.state),
+                "pulse_us": list(st.pulse_us),
+                "queue_depth": st.queue_depth,
+            },
+        }
+        with console.lock:
+            console.live.drive = drive
+        if measured:  # the camera's poses were shown as they came; the commanded speeds
+            with console.lock:
+                console.live.wheel_speeds = [float(v) for v in w]
+                console.live_version += 1
+            console.wake()
+            return
+        # No camera: the planned poses at the plan's time (the last sample not after it).
+        i = max(int(np.searchsorted(self.times, pr.elapsed_s, side="right")) - 1, 0)
+        state = State(self.robots[i], se2.relative(self.sheets[i], self.robots[i]))
+        console.show_state(pr.elapsed_s, state, w, None, self.sc)
+
+
 class Console:
     """The console's one state (module docstring).
 
@@ -960,70 +1013,20 @@ class Console:
 
     def _run_robot_open(self, sc: Scenario, plan: Any) -> None:
         """Go open loop on the robot: the page's plan through ``robot run``'s driver."""
-        import tempfile
-        from pathlib import Path
-
-        from mobipulator.hardware.driver import DriveStatus
         from mobipulator.hardware.robot_link import RunLog
-        from mobipulator.logs.plan_run import PlanRunLog
 
         with self.lock:
             samples = dict(self.plan_doc["samples"]) if self.plan_doc is not None else None
         assert samples is not None  # start_run refuses an open-loop Go without the page's plan
-        times = np.asarray(samples["t"], dtype=float)
-        robots = np.asarray(samples["robot"], dtype=float)
-        sheets = np.asarray(samples["sheet"], dtype=float)
-        speeds = [np.asarray(s.wheel_speeds, dtype=float) for s in plan.segments]
-
-        def show(pr: Any, st: Any, measured: bool) -> None:
-            k = max(pr.segment, 0)
-            w = speeds[k] if pr.segment >= 0 and not pr.fraction >= 1.0 else np.zeros(4)
-            drive = {
-                "segment": pr.segment,
-                "segments": pr.segments,
-                "label": pr.label,
-                "elapsed_s": pr.elapsed_s,
-                "total_s": pr.total_s,
-                "fraction": pr.fraction,
-                "poses": "camera" if measured else "planned",
-                "board": None
-                if st is None
-                else {
-                    "time_ms": st.time_ms,
-                    "state": board_state(st.state),
-                    "pulse_us": list(st.pulse_us),
-                    "queue_depth": st.queue_depth,
-                },
-            }
-            with self.lock:
-                self.live.drive = drive
-            if measured:  # the camera's poses were shown as they came; the commanded speeds
-                with self.lock:
-                    self.live.wheel_speeds = [float(v) for v in w]
-                    self.live_version += 1
-                self.wake()
-                return
-            # No camera: the planned poses at the plan's time (the last sample not after it).
-            i = max(int(np.searchsorted(times, pr.elapsed_s, side="right")) - 1, 0)
-            state = State(robots[i], se2.relative(sheets[i], robots[i]))
-            self.show_state(pr.elapsed_s, state, w, None, sc)
-
         stream = io.StringIO()
         log = RunLog(stream)
         log.write("note", 0.0, text=f"console open-loop run of {sc.name} on the robot")
-        with tempfile.TemporaryDirectory() as tmp:
-            path = Path(tmp) / "run.mcap"
-            record = PlanRunLog(path, sc, plan, self.config.robot.calibration)
-            try:
-                out = self.config.robot.run_open(self, plan, show, log, record)
-            except Exception as exc:
-                record.finish({"status": "failed", "reason": str(exc), "plan": sc.name}, str(exc))
-                self.plan_run_mcap = path.read_bytes()
-                self.run_log = stream.getvalue()
-                self._finish_failed(f"the robot run failed: {exc}")
-                return
-            record.finish_run(out, sc.name)
-            self.plan_run_mcap = path.read_bytes()
+        try:
+            out = self._drive_open_recorded(sc, plan, _OpenLoopView(self, sc, plan, samples), log)
+        except _DriveFailed as failed:
+            self.run_log = stream.getvalue()
+            self._finish_failed(f"the robot run failed: {failed.__cause__}")
+            return
         st = out.final_status
         summary = {
             "status": str(out.status),
@@ -1035,6 +1038,36 @@ class Console:
         }
         log.write("result", self.live.time_s, **summary)
         self.run_log = stream.getvalue()
+        self._finish_open(sc, out, summary)
+
+    def _drive_open_recorded(self, sc: Scenario, plan: Any, show: _OpenLoopView, log: Any) -> Any:
+        """The robot's open-loop run of ``plan`` (its driver's outcome), recorded as ``robot run
+        --log`` records it and kept for the MCAP download (a failed run's record too);
+        :class:`_DriveFailed` from the driver's error."""
+        import tempfile
+        from pathlib import Path
+
+        from mobipulator.logs.plan_run import PlanRunLog
+
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "run.mcap"
+            record = PlanRunLog(path, sc, plan, self.config.robot.calibration)
+            try:
+                out = self.config.robot.run_open(self, plan, show, log, record)
+            except Exception as exc:
+                record.finish({"status": "failed", "reason": str(exc), "plan": sc.name}, str(exc))
+                self.plan_run_mcap = path.read_bytes()
+                raise _DriveFailed from exc
+            record.finish_run(out, sc.name)
+            self.plan_run_mcap = path.read_bytes()
+        return out
+
+    def _finish_open(self, sc: Scenario, out: Any, summary: dict[str, Any]) -> None:
+        """The end of an open-loop robot run: done or stopped, how many segments ran, where the
+        camera (if any) last saw the sheet [mm, deg from its goal] and the confirmed STOP."""
+        from mobipulator.hardware.driver import DriveStatus
+
+        st = out.final_status
         with self.lock:
             self.drive_result = summary
             ran = f"{out.started} of {out.wire_segments} segments ran open loop"
