@@ -31,15 +31,15 @@ import ipaddress
 import json
 import re
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from importlib import resources
 from typing import Any
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
-from starlette.responses import JSONResponse, PlainTextResponse, Response
-from starlette.routing import Route, WebSocketRoute
+from starlette.responses import JSONResponse, Response
+from starlette.routing import BaseRoute, Route, WebSocketRoute
 from starlette.types import ASGIApp, Receive, Scope, Send
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
@@ -274,31 +274,83 @@ def create_app(
     """The ASGI app of ``console``; ``token``: the access token every request must carry
     (None: none needed, for a loopback bind); ``rate_per_s``: the requests a second a client
     may send (a burst of :data:`BURST_SECONDS` seconds' worth)."""
-    rate_per_s = check_rate_limit(rate_per_s)
-    buckets = _Buckets(rate_per_s, BURST_SECONDS * rate_per_s)
-    page = _package_file("index.html")
-    static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
+    door = _Door(check_rate_limit(rate_per_s))
+    routes = _routes(console, door)
 
-    async def guarded(request: Request, handler: Any) -> Response:
+    @contextlib.asynccontextmanager
+    async def lifespan(app: Starlette) -> AsyncIterator[None]:
+        yield
+        await run_in_threadpool(console.shutdown)
+
+    not_found = _NotFound(routes)
+    handlers = {404: not_found, 405: not_found}
+    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers=handlers)
+    return TokenGate(app, token)
+
+
+#: An API handler: (request, the client's id) -> response.
+Handler = Callable[[Request, str], Awaitable[Response]]
+
+
+def _routes(console: Console, door: _Door) -> list[BaseRoute]:
+    """The page, its files, the JSON API (each handler behind ``door``) and the live socket."""
+    pages = _Pages()
+    commands = _Commands(console)
+    products = _Products(console)
+    route = door.route
+    return [
+        Route("/", pages.index),
+        Route("/static/{name}", pages.static_file),
+        Route("/api/status", route(commands.status)),
+        Route("/api/plan", route(commands.get_plan), methods=["GET"]),
+        Route("/api/plan", route(commands.post_plan), methods=["POST"]),
+        Route("/api/go", route(commands.go), methods=["POST"]),
+        Route("/api/stop", route(commands.stop), methods=["POST"]),
+        Route("/api/check", route(commands.check), methods=["POST"]),
+        Route("/api/scenario", route(commands.edit), methods=["POST"]),
+        Route("/api/scenario", route(commands.upload), methods=["PUT"]),
+        Route("/api/scenario.toml", route(products.scenario_toml), methods=["GET"]),
+        Route("/api/control", route(commands.control), methods=["POST"]),
+        Route("/api/run", route(products.run_result), methods=["GET"]),
+        Route("/api/run/estimate", route(products.run_estimate), methods=["GET"]),
+        Route("/api/run/log.jsonl", route(products.run_log), methods=["GET"]),
+        Route("/api/run/log.mcap", route(products.run_log_mcap), methods=["GET"]),
+        Route("/api/run/replay.html", route(products.run_replay), methods=["GET"]),
+        Route("/api/camera", route(products.camera), methods=["GET"]),
+        Route("/api/camera/frame.jpg", route(products.camera_frame), methods=["GET"]),
+        WebSocketRoute("/api/live", _LiveSocket(console).serve),
+    ]
+
+
+class _Door:
+    """What every API request passes before its handler (module docstring): a command's
+    origin and client header, the client's id and its rate [requests/s]; the refusals of the
+    handler (bad input, a conflict) as one-line JSON errors."""
+
+    def __init__(self, rate_per_s: float) -> None:
+        self.rate_per_s = rate_per_s
+        self.buckets = _Buckets(rate_per_s, BURST_SECONDS * rate_per_s)
+
+    def route(self, handler: Handler) -> Callable[[Request], Awaitable[Response]]:
+        """The endpoint of ``handler``: the request through this door first."""
+
+        async def endpoint(request: Request) -> Response:
+            return await self.guarded(request, handler)
+
+        return endpoint
+
+    async def guarded(self, request: Request, handler: Handler) -> Response:
+        """``handler``'s response to ``request``, or the refusal (403, 400, 409)."""
         if request.method in ("POST", "PUT"):
-            # Another site's page may send a simple POST to this machine (a CSRF): refuse a
-            # foreign Origin, and require the client header, which no page can send across
-            # sites without the CORS preflight this server never approves.
-            origin = request.headers.get("origin")
-            if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
-                return _error(403, f"refused: a command from another site's page ({origin})")
-            if CLIENT_HEADER not in request.headers:
-                return _error(
-                    400,
-                    "X-Console-Client = (missing): expected the header on every command "
-                    "(1 to 64 letters, digits, '-' or '_': who sends it)",
-                )
+            refused = self._refused_command(request)
+            if refused is not None:
+                return refused
         try:
             client = _client(request)
-            if not buckets.allow(client):
+            if not self.buckets.allow(client):
                 raise BadRequest(
                     "(requests)",
-                    f"more than {rate_per_s:g} a second from {client}",
+                    f"more than {self.rate_per_s:g} a second from {client}",
                     "fewer requests (slow down and retry)",
                 )
             return await handler(request, client)
@@ -311,57 +363,83 @@ def create_app(
         except MobipulatorError as exc:
             return _error(400, str(exc))
 
-    def route(handler: Any) -> Any:
-        async def endpoint(request: Request) -> Response:
-            return await guarded(request, handler)
+    @staticmethod
+    def _refused_command(request: Request) -> Response | None:
+        """Another site's page may send a simple POST to this machine (a CSRF): refuse a
+        foreign Origin, and require the client header, which no page can send across sites
+        without the CORS preflight this server never approves."""
+        origin = request.headers.get("origin")
+        if origin is not None and origin.split("://", 1)[-1] != request.headers.get("host"):
+            return _error(403, f"refused: a command from another site's page ({origin})")
+        if CLIENT_HEADER not in request.headers:
+            return _error(
+                400,
+                "X-Console-Client = (missing): expected the header on every command "
+                "(1 to 64 letters, digits, '-' or '_': who sends it)",
+            )
+        return None
 
-        return endpoint
 
-    async def index(request: Request) -> Response:
-        return Response(page, media_type="text/html; charset=utf-8", headers=SECURITY_HEADERS)
+class _Pages:
+    """The page and its files: from the package, read once; no path is ever opened."""
 
-    async def static_file(request: Request) -> Response:
+    def __init__(self) -> None:
+        self.page = _package_file("index.html")
+        self.static = {name: (_package_file(f), kind) for name, (f, kind) in STATIC_FILES.items()}
+
+    async def index(self, request: Request) -> Response:
+        return Response(self.page, media_type="text/html; charset=utf-8", headers=SECURITY_HEADERS)
+
+    async def static_file(self, request: Request) -> Response:
         name = request.path_params["name"]
-        if name not in static:
+        if name not in self.static:
             return _error(404, f"no such file: {name}")
-        body, kind = static[name]
+        body, kind = self.static[name]
         return Response(body, media_type=kind, headers=SECURITY_HEADERS)
 
-    async def status(request: Request, client: str) -> Response:
-        return _ok(console.status_dict(client))
 
-    async def get_plan(request: Request, client: str) -> Response:
-        doc = console.plan_doc
+class _Commands:
+    """The status and what changes the console: plan, go, stop, check and edit the scenario,
+    upload one, take or release control. Long work goes to a thread (module docstring)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+
+    async def status(self, request: Request, client: str) -> Response:
+        return _ok(self.console.status_dict(client))
+
+    async def get_plan(self, request: Request, client: str) -> Response:
+        doc = self.console.plan_doc
         if doc is None:
             return _error(404, "no plan: press Plan (POST /api/plan) first")
         return _ok(doc)
 
-    async def post_plan(request: Request, client: str) -> Response:
+    async def post_plan(self, request: Request, client: str) -> Response:
         await _no_fields(request, "POST /api/plan", ": --planner and --time-budget choose")
-        console.start_plan(client)
-        return _ok(console.status_dict(client), 202)
+        self.console.start_plan(client)
+        return _ok(self.console.status_dict(client), 202)
 
-    async def go(request: Request, client: str) -> Response:
+    async def go(self, request: Request, client: str) -> Response:
         await _no_fields(request, "POST /api/go")
-        console.start_run(client)
-        return _ok(console.status_dict(client), 202)
+        self.console.start_run(client)
+        return _ok(self.console.status_dict(client), 202)
 
-    async def stop(request: Request, client: str) -> Response:
+    async def stop(self, request: Request, client: str) -> Response:
         # Whatever the body says (a safety stop is never refused for its form).
-        await run_in_threadpool(console.stop, client)
-        return _ok(console.status_dict(client))
+        await run_in_threadpool(self.console.stop, client)
+        return _ok(self.console.status_dict(client))
 
-    async def check(request: Request, client: str) -> Response:
+    async def check(self, request: Request, client: str) -> Response:
         edit = parse_json_body(await _body(request))
-        validity = await run_in_threadpool(console.check_edit, edit)
+        validity = await run_in_threadpool(self.console.check_edit, edit)
         return _ok(validity.to_dict())
 
-    async def edit(request: Request, client: str) -> Response:
+    async def edit(self, request: Request, client: str) -> Response:
         edit = parse_json_body(await _body(request))
-        await run_in_threadpool(console.edit, client, edit)
-        return _ok(console.status_dict(client))
+        await run_in_threadpool(self.console.edit, client, edit)
+        return _ok(self.console.status_dict(client))
 
-    async def upload(request: Request, client: str) -> Response:
+    async def upload(self, request: Request, client: str) -> Response:
         body = await _body(request)
         name = request.query_params.get("name", "upload.toml")[:100]
         try:
@@ -369,98 +447,90 @@ def create_app(
         except UnicodeDecodeError:
             raise BadRequest("(file)", name, "a UTF-8 TOML scenario") from None
         data = await run_in_threadpool(parse_scenario_text, text, name)
-        await run_in_threadpool(console.load, client, data, name)
-        return _ok(console.status_dict(client))
+        await run_in_threadpool(self.console.load, client, data, name)
+        return _ok(self.console.status_dict(client))
 
-    async def scenario_toml(request: Request, client: str) -> Response:
-        name = str(console.data.get("name", "scenario"))
-        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "scenario"
-        return PlainTextResponse(
-            console.scenario_text(),
-            media_type="application/toml; charset=utf-8",
-            headers={
-                **SECURITY_HEADERS,
-                "content-disposition": f'attachment; filename="{safe}.toml"',
-            },
-        )
-
-    async def control(request: Request, client: str) -> Response:
+    async def control(self, request: Request, client: str) -> Response:
         doc = parse_json_body(await _body(request))
         action = doc.get("action") if isinstance(doc, dict) else None
         if not isinstance(doc, dict) or set(doc) != {"action"} or action not in ("take", "release"):
             raise BadRequest("action", doc, '{"action": "take"} or {"action": "release"}')
         if action == "take":
-            console.take_control(client)
+            self.console.take_control(client)
         else:
-            console.release_control(client)
-        return _ok(console.status_dict(client))
+            self.console.release_control(client)
+        return _ok(self.console.status_dict(client))
 
-    async def run_result(request: Request, client: str) -> Response:
-        result = console.result
+
+def _download(content: str | bytes, media_type: str, filename: str) -> Response:
+    """``content`` as an attachment named ``filename`` (never shown as a page here)."""
+    return Response(
+        content,
+        media_type=media_type,
+        headers={**SECURITY_HEADERS, "content-disposition": f'attachment; filename="{filename}"'},
+    )
+
+
+class _Products:
+    """What the console made, to read or download: the scenario as TOML, the last run's result,
+    estimate, logs and replay page, and the camera's latest frame (404 until there is one)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+
+    def _name(self, default: str) -> str:
+        """The scenario's name as a file name (other characters as ``_``)."""
+        return re.sub(r"[^A-Za-z0-9_.-]", "_", str(self.console.data.get("name", default)))
+
+    async def scenario_toml(self, request: Request, client: str) -> Response:
+        safe = self._name("scenario") or "scenario"
+        media = "application/toml; charset=utf-8"
+        return _download(self.console.scenario_text(), media, f"{safe}.toml")
+
+    async def run_result(self, request: Request, client: str) -> Response:
+        result = self.console.result
         if result is None:
             return _error(404, "no run has ended yet")
         return _ok(result.to_dict())
 
-    async def run_estimate(request: Request, client: str) -> Response:
-        doc = console.estimate_doc
+    async def run_estimate(self, request: Request, client: str) -> Response:
+        doc = self.console.estimate_doc
         if doc is None:
             return _error(404, "no closed-loop run has ended yet")
         return _ok(doc)
 
-    async def run_log(request: Request, client: str) -> Response:
-        if console.result is None:
+    async def run_log(self, request: Request, client: str) -> Response:
+        if self.console.result is None:
             return _error(404, "no run has ended yet")
-        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
-        return PlainTextResponse(
-            console.run_log,
-            media_type="application/x-ndjson; charset=utf-8",
-            headers={
-                **SECURITY_HEADERS,
-                "content-disposition": f'attachment; filename="{name}-run.jsonl"',
-            },
-        )
+        media = "application/x-ndjson; charset=utf-8"
+        return _download(self.console.run_log, media, f"{self._name('run')}-run.jsonl")
 
-    async def run_log_mcap(request: Request, client: str) -> Response:
+    async def run_log_mcap(self, request: Request, client: str) -> Response:
         from mobipulator.logs import require_logs
 
         require_logs()  # a MissingDependencyError names the extra
-        data = await run_in_threadpool(console.run_log_mcap)
+        data = await run_in_threadpool(self.console.run_log_mcap)
         if data is None:
             return _error(404, "no run has ended yet")
-        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
-        return Response(
-            data,
-            media_type="application/octet-stream",
-            headers={
-                **SECURITY_HEADERS,
-                "content-disposition": f'attachment; filename="{name}-run.mcap"',
-            },
-        )
+        return _download(data, "application/octet-stream", f"{self._name('run')}-run.mcap")
 
-    async def run_replay(request: Request, client: str) -> Response:
-        html = await run_in_threadpool(console.replay_html)
+    async def run_replay(self, request: Request, client: str) -> Response:
+        html = await run_in_threadpool(self.console.replay_html)
         if html is None:
             return _error(404, "no run has ended yet")
-        name = re.sub(r"[^A-Za-z0-9_.-]", "_", str(console.data.get("name", "run")))
         # The replay page is a download (its own inline script), never served as a page here.
-        return Response(
-            html.encode("utf-8"),
-            media_type="text/html; charset=utf-8",
-            headers={
-                **SECURITY_HEADERS,
-                "content-disposition": f'attachment; filename="{name}-replay.html"',
-            },
-        )
+        media = "text/html; charset=utf-8"
+        return _download(html.encode("utf-8"), media, f"{self._name('run')}-replay.html")
 
-    async def camera(request: Request, client: str) -> Response:
-        doc = await run_in_threadpool(console.camera.summary)
+    async def camera(self, request: Request, client: str) -> Response:
+        doc = await run_in_threadpool(self.console.camera.summary)
         if doc is None:
             return _error(404, "no camera frame yet (a closed-loop run with a camera of images)")
         return _ok(doc)
 
-    async def camera_frame(request: Request, client: str) -> Response:
-        desk = console.desk_size()
-        got = None if desk is None else await run_in_threadpool(console.camera.jpeg, desk)
+    async def camera_frame(self, request: Request, client: str) -> Response:
+        desk = self.console.desk_size()
+        got = None if desk is None else await run_in_threadpool(self.console.camera.jpeg, desk)
         if got is None:
             return _error(404, "no camera frame placed on the desk yet")
         n, t, data = got
@@ -470,7 +540,17 @@ def create_app(
             headers={**SECURITY_HEADERS, "x-camera-frame": str(n), "x-camera-time": repr(t)},
         )
 
-    async def live(ws: WebSocket) -> None:
+
+class _LiveSocket:
+    """``WS /api/live``: its origin and client id checked, then the live state sent
+    (:func:`_send_live`) while the client's messages are read (:func:`_receive`)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console = console
+
+    async def serve(self, ws: WebSocket) -> None:
+        """One socket, from its opening to its close (a method: Starlette treats any other
+        callable as a bare ASGI app)."""
         origin = ws.headers.get("origin")
         host = ws.headers.get("host", "")
         if origin is not None and origin.split("://", 1)[-1] != host:
@@ -484,6 +564,7 @@ def create_app(
             await ws.close(code=4400, reason="bad client id")
             return
         await ws.accept()
+        console = self.console
         console.connect(client)
         sender = asyncio.create_task(_send_live(ws, console, client))
         try:
@@ -494,41 +575,19 @@ def create_app(
                 await sender
             console.disconnect(client)
 
-    routes = [
-        Route("/", index),
-        Route("/static/{name}", static_file),
-        Route("/api/status", route(status)),
-        Route("/api/plan", route(get_plan), methods=["GET"]),
-        Route("/api/plan", route(post_plan), methods=["POST"]),
-        Route("/api/go", route(go), methods=["POST"]),
-        Route("/api/stop", route(stop), methods=["POST"]),
-        Route("/api/check", route(check), methods=["POST"]),
-        Route("/api/scenario", route(edit), methods=["POST"]),
-        Route("/api/scenario", route(upload), methods=["PUT"]),
-        Route("/api/scenario.toml", route(scenario_toml), methods=["GET"]),
-        Route("/api/control", route(control), methods=["POST"]),
-        Route("/api/run", route(run_result), methods=["GET"]),
-        Route("/api/run/estimate", route(run_estimate), methods=["GET"]),
-        Route("/api/run/log.jsonl", route(run_log), methods=["GET"]),
-        Route("/api/run/log.mcap", route(run_log_mcap), methods=["GET"]),
-        Route("/api/run/replay.html", route(run_replay), methods=["GET"]),
-        Route("/api/camera", route(camera), methods=["GET"]),
-        Route("/api/camera/frame.jpg", route(camera_frame), methods=["GET"]),
-        WebSocketRoute("/api/live", live),
-    ]
 
-    @contextlib.asynccontextmanager
-    async def lifespan(app: Starlette) -> AsyncIterator[None]:
-        yield
-        await run_in_threadpool(console.shutdown)
+class _NotFound:
+    """The 404 and 405 answer: one line naming the request and what is accepted (not
+    Starlette's bare "Not Found")."""
 
-    methods: dict[str, list[str]] = {}
-    for r in routes:
-        if isinstance(r, Route):
-            methods.setdefault(r.path, []).extend(sorted((r.methods or set()) - {"HEAD"}))
+    def __init__(self, routes: list[BaseRoute]) -> None:
+        self.methods: dict[str, list[str]] = {}
+        for r in routes:
+            if isinstance(r, Route):
+                self.methods.setdefault(r.path, []).extend(sorted((r.methods or set()) - {"HEAD"}))
 
-    async def not_found(request: Request, exc: Exception) -> Response:
-        # One line naming the request and what is accepted (not Starlette's bare "Not Found").
+    async def __call__(self, request: Request, exc: Exception) -> Response:
+        methods = self.methods
         path = request.url.path
         if path in methods:
             allowed = ", ".join(sorted(set(methods[path])))
@@ -536,10 +595,6 @@ def create_app(
             return _error(405, f"{what}: expected one of the methods {allowed} (docs/console.md)")
         api = ", ".join(sorted(p for p in methods if p.startswith("/api/")))
         return _error(404, f"{request.method} {path}: no such route; the API: {api}, WS /api/live")
-
-    handlers = {404: not_found, 405: not_found}
-    app = Starlette(routes=routes, lifespan=lifespan, exception_handlers=handlers)
-    return TokenGate(app, token)
 
 
 async def _send_live(ws: WebSocket, console: Console, client: str) -> None:
