@@ -41,6 +41,7 @@ from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap, wheel_
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import MobipulatorError
 from mobipulator.physics import StepSlip
+from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
@@ -125,6 +126,19 @@ def _pose(T: Any) -> list[float]:
     return [float(v) for v in se2.wrap_pose(np.asarray(T, dtype=float))]
 
 
+def _robot_doc(r: Robot) -> dict[str, Any]:
+    """The robot's geometry as the page draws it: half length and width, wheel radius and
+    width [m], the footprint's corners and the wheels' centres [m] (robot frame)."""
+    return {
+        "half_length": r.a,
+        "half_width": r.b,
+        "wheel_radius": r.c,
+        "wheel_width": r.wheel_width,
+        "footprint": [[float(x), float(y)] for x, y in r.footprint()],
+        "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
+    }
+
+
 def scene_of(sc: Scenario) -> dict[str, Any]:
     """The still scene a page draws: desk, sheet size, obstacles, the robot's geometry."""
     r = sc.robot
@@ -132,14 +146,7 @@ def scene_of(sc: Scenario) -> dict[str, Any]:
         "desk": [float(v) for v in sc.world.desk_size],
         "sheet_size": [float(v) for v in sc.world.sheet_size],
         "obstacles": [[[float(x), float(y)] for x, y in ob] for ob in sc.world.obstacles],
-        "robot": {
-            "half_length": r.a,
-            "half_width": r.b,
-            "wheel_radius": r.c,
-            "wheel_width": r.wheel_width,
-            "footprint": [[float(x), float(y)] for x, y in r.footprint()],
-            "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
-        },
+        "robot": _robot_doc(r),
         "tolerance": [float(v) for v in sc.tolerance],
     }
 
@@ -147,7 +154,6 @@ def scene_of(sc: Scenario) -> dict[str, Any]:
 def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
     """What can be drawn of a scenario table the reader refused (desk, sheet size, obstacles)."""
     from mobipulator.geometry import SHEET_PRESETS
-    from mobipulator.robot import Robot
 
     try:
         desk = [float(v) for v in data["desk"]["size"]]
@@ -161,14 +167,7 @@ def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
         "desk": desk,
         "sheet_size": [float(v) for v in size],
         "obstacles": obstacles,
-        "robot": {
-            "half_length": r.a,
-            "half_width": r.b,
-            "wheel_radius": r.c,
-            "wheel_width": r.wheel_width,
-            "footprint": [[float(x), float(y)] for x, y in r.footprint()],
-            "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
-        },
+        "robot": _robot_doc(r),
         "tolerance": [0.005, math.radians(2.0)],
     }
 
