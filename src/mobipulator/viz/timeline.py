@@ -234,53 +234,43 @@ def plot_clearances(
         )
         ax.set_ylim(-10, 10)
     else:
-        _draw_clearance_curves(ax, t, C, yscale)
+        shown = []
+        infinite = []
+        for i, name in enumerate(CONSTRAINT_NAMES[: C.shape[1]]):
+            col = C[:, i]
+            if not np.isfinite(col).any():
+                infinite.append(name)
+                continue
+            ax.plot(t, col * 1000.0, label=name, **_clearance_style(name))
+            shown.append(col[np.isfinite(col)])
+        if infinite:
+            ax.plot([], [], " ", label=f"no obstacles: {len(infinite)} constraint(s) at +inf")
+        finite = np.concatenate(shown) * 1000.0 if shown else np.zeros(1)
+        lo = min(float(finite.min()), -1.0)
+        hi = max(float(finite.max()), 1.0)
+        if yscale == "symlog":
+            ax.set_yscale("symlog", linthresh=10.0, linscale=1.0)
+            ax.set_ylim(lo * (1.3 if lo < -10 else 1.0) - 2.0, hi * 1.5)
+        else:
+            pad = 0.05 * (hi - lo)
+            ax.set_ylim(lo - pad, hi + pad)
     if events:
         _mark_events(ax, result, legend)
         for e in result.events:
             ax.plot([e.time], [0.0], marker="X", ms=8, color=EVENT_COLOUR, mec="white", zorder=6)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("clearance [mm]")
-    ax.set_title(_clearances_title(result))
+    worst = min(result.min_clearance.items(), key=lambda kv: kv[1][0], default=None)
+    if worst is not None:
+        name, (value, when) = worst
+        # Rounded before printing, so that -5e-11 m shows as 0.0 mm rather than -0.0 mm.
+        shown_mm = round(value * 1000, 1) + 0.0
+        ax.set_title(f"clearances: smallest {name} {shown_mm:.1f} mm at {when:.2f} s")
+    else:
+        ax.set_title("clearances")
     if legend and ax.get_legend_handles_labels()[1]:
         ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7.5, frameon=False)
     return ax
-
-
-def _draw_clearance_curves(ax: Any, t: Any, C: Any, yscale: str) -> None:
-    """One curve [mm] per constraint with a finite clearance (``C`` [m], a column each), the
-    always-infinite ones named in one legend entry, and the y range to fit on ``yscale``."""
-    shown = []
-    infinite = []
-    for i, name in enumerate(CONSTRAINT_NAMES[: C.shape[1]]):
-        col = C[:, i]
-        if not np.isfinite(col).any():
-            infinite.append(name)
-            continue
-        ax.plot(t, col * 1000.0, label=name, **_clearance_style(name))
-        shown.append(col[np.isfinite(col)])
-    if infinite:
-        ax.plot([], [], " ", label=f"no obstacles: {len(infinite)} constraint(s) at +inf")
-    finite = np.concatenate(shown) * 1000.0 if shown else np.zeros(1)
-    lo = min(float(finite.min()), -1.0)
-    hi = max(float(finite.max()), 1.0)
-    if yscale == "symlog":
-        ax.set_yscale("symlog", linthresh=10.0, linscale=1.0)
-        ax.set_ylim(lo * (1.3 if lo < -10 else 1.0) - 2.0, hi * 1.5)
-    else:
-        pad = 0.05 * (hi - lo)
-        ax.set_ylim(lo - pad, hi + pad)
-
-
-def _clearances_title(result: SimResult) -> str:
-    """The title: the smallest clearance [mm], of which constraint and when [s]."""
-    worst = min(result.min_clearance.items(), key=lambda kv: kv[1][0], default=None)
-    if worst is None:
-        return "clearances"
-    name, (value, when) = worst
-    # Rounded before printing, so that -5e-11 m shows as 0.0 mm rather than -0.0 mm.
-    shown_mm = round(value * 1000, 1) + 0.0
-    return f"clearances: smallest {name} {shown_mm:.1f} mm at {when:.2f} s"
 
 
 def plot_timeline(result: SimResult, ax: Any = None, *, yscale: str = "symlog") -> Any:
