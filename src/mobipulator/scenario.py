@@ -208,9 +208,62 @@ class _Reader:
         return v
 
 
+#: What a pose in a scenario file is, for error messages, and the range of each element.
+_POSE_TEXT = f"[x, y, theta] with finite numbers (m, m, rad), each within +/-{COORDINATE_LIMIT:g}"
+_POSE_RANGES = [(-COORDINATE_LIMIT, COORDINATE_LIMIT)] * 3
+
+
+@dataclass(frozen=True)
+class _SheetTable:
+    """The [sheet] table read: side lengths [m], start and goal poses on the desk
+    (x [m], y [m], theta [rad]), goal tolerance (position [m], angle [rad])."""
+
+    size: FloatArray
+    start: FloatArray
+    goal: FloatArray
+    tolerance: tuple[float, float]
+
+
 def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> Scenario:
-    """Build and validate a scenario from parsed TOML."""
+    """Build and validate a scenario from parsed TOML.
+
+    The tables are read in a fixed order (top level, robot, desk, sheet, margins, obstacles,
+    planner, physics, sensing), so a file with several mistakes is refused for the first one;
+    then the task itself is checked (:func:`check_scenario`).
+    """
     r = _Reader(source)
+    name, description = _header(r, data, source)
+    robot, robot_start, robot_goal = _robot_table(r, data)
+    desk_size = _desk_table(r, data)
+    sheet = _sheet_table(r, data)
+    margins = _margins_table(r, data)
+    obstacles = _obstacles(r, data)
+    planner = _planner_table(r, data)
+    physics = _physics(r, data, robot)
+    sensing = _sensing(r, data)
+    world = World(desk_size=desk_size, sheet_size=sheet.size, obstacles=obstacles, margins=margins)
+    scenario = Scenario(
+        name=name,
+        robot=robot,
+        world=world,
+        robot_start=robot_start,
+        sheet_start=sheet.start,
+        sheet_goal=sheet.goal,
+        tolerance=sheet.tolerance,
+        robot_goal=robot_goal,
+        planner=dict(planner),
+        physics=physics,
+        sensing=sensing,
+        description=description,
+        source=source,
+    )
+    check_scenario(scenario)
+    return scenario
+
+
+def _header(r: _Reader, data: Mapping[str, Any], source: str) -> tuple[str, str]:
+    """The top level: a table of known keys; its ``name`` (default the file's stem) and
+    ``description``."""
     if not isinstance(data, Mapping):
         raise r.error("(top level)", type(data).__name__, "a table of scenario keys")
     unknown = sorted(set(data) - _TOP_KEYS)
@@ -224,7 +277,14 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
     description = data.get("description", "")
     if not isinstance(description, str):
         raise r.error("description", description, "a string")
+    return name, description
 
+
+def _robot_table(
+    r: _Reader, data: Mapping[str, Any]
+) -> tuple[Robot, FloatArray, FloatArray | None]:
+    """The [robot] table: the dimensions [m] (defaults :class:`Robot`'s), the start pose and
+    the optional final pose of the robot on the desk (x [m], y [m], theta [rad])."""
     rt = r.table(data, "robot", _ROBOT_KEYS)
     defaults = Robot()
     robot_args = {
@@ -239,18 +299,23 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         for f in fields(Robot)
     }
     robot = Robot(**robot_args)
-    lim = COORDINATE_LIMIT
-    pose = f"[x, y, theta] with finite numbers (m, m, rad), each within +/-{lim:g}"
-    pose_ranges = [(-lim, lim)] * 3
-    robot_start = r.vector(rt, "robot.start", 3, pose, pose_ranges)
-    robot_goal = r.maybe_vector(rt, "robot.goal", 3, pose, pose_ranges)
+    robot_start = r.vector(rt, "robot.start", 3, _POSE_TEXT, _POSE_RANGES)
+    robot_goal = r.maybe_vector(rt, "robot.goal", 3, _POSE_TEXT, _POSE_RANGES)
+    return robot, robot_start, robot_goal
 
+
+def _desk_table(r: _Reader, data: Mapping[str, Any]) -> FloatArray:
+    """The [desk] table: its ``size`` (width, depth) [m]."""
     dt = r.table(data, "desk", _DESK_KEYS)
     lo, hi = DESK_SIZE_RANGE
-    desk_size = r.vector(
+    return r.vector(
         dt, "desk.size", 2, f"[width, depth] with numbers in [{lo:g}, {hi:g}] m", [(lo, hi)] * 2
     )
 
+
+def _sheet_table(r: _Reader, data: Mapping[str, Any]) -> _SheetTable:
+    """The [sheet] table: ``size`` [m] or a ``preset`` name, ``start``, ``goal`` and the
+    optional ``tolerance`` (default 5 mm, 2 deg)."""
     st = r.table(data, "sheet", _SHEET_KEYS)
     if "preset" in st:
         preset = st["preset"]
@@ -258,18 +323,18 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
             raise r.error("sheet.preset", preset, f"one of {sorted(geometry.SHEET_PRESETS)}")
         if "size" in st:
             raise r.error("sheet.size", st["size"], "either sheet.size or sheet.preset, not both")
-        sheet_size = np.array(geometry.SHEET_PRESETS[preset], dtype=float)
+        size = np.array(geometry.SHEET_PRESETS[preset], dtype=float)
     else:
         lo, hi = SHEET_SIZE_RANGE
-        sheet_size = r.vector(
+        size = r.vector(
             st,
             "sheet.size",
             2,
             f"[length_x, length_y] with numbers in [{lo:g}, {hi:g}] m, or sheet.preset",
             [(lo, hi)] * 2,
         )
-    sheet_start = r.vector(st, "sheet.start", 3, pose, pose_ranges)
-    sheet_goal = r.vector(st, "sheet.goal", 3, pose, pose_ranges)
+    start = r.vector(st, "sheet.start", 3, _POSE_TEXT, _POSE_RANGES)
+    goal = r.vector(st, "sheet.goal", 3, _POSE_TEXT, _POSE_RANGES)
     (p_lo, p_hi), (a_lo, a_hi) = TOLERANCE_RANGES
     tol = r.maybe_vector(
         st,
@@ -280,11 +345,15 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         TOLERANCE_RANGES,
     )
     tolerance = (0.005, math.radians(2.0)) if tol is None else (float(tol[0]), float(tol[1]))
+    return _SheetTable(size, start, goal, tolerance)
 
+
+def _margins_table(r: _Reader, data: Mapping[str, Any]) -> Margins:
+    """The optional [margins] table: each clearance margin [m] (defaults :class:`Margins`')."""
     mt = r.table(data, "margins", {f.name for f in fields(Margins)}, required=False)
     md = Margins()
     m_lo, m_hi = MARGIN_RANGE
-    margins = Margins(
+    return Margins(
         **{
             f.name: r.number(
                 mt,
@@ -298,7 +367,11 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
         }
     )
 
-    obstacles: list[FloatArray] = []
+
+def _obstacles(r: _Reader, data: Mapping[str, Any]) -> tuple[FloatArray, ...]:
+    """The [[obstacles]] array: each a simple polygon, (P, 2) [m] on the desk; their count and
+    their vertices together are bounded first (:data:`MAX_OBSTACLES`,
+    :data:`MAX_TOTAL_VERTICES`)."""
     raw_obs = data.get("obstacles", [])
     if not isinstance(raw_obs, list):
         raise r.error("obstacles", raw_obs, "an array of [[obstacles]] tables")
@@ -317,61 +390,46 @@ def scenario_from_dict(data: Mapping[str, Any], source: str = "<scenario>") -> S
             f"{total_vertices} vertices in {len(raw_obs)} obstacles",
             f"at most {MAX_TOTAL_VERTICES} vertices in all (simplify the polygons)",
         )
-    for i, ob in enumerate(raw_obs):
-        key = f"obstacles[{i}]"
-        if not isinstance(ob, Mapping) or set(ob) - {"polygon", "name"}:
-            raise r.error(key, ob, "a table with polygon = [[x, y], ...] (and an optional name)")
-        if not isinstance(ob.get("name", ""), str):
-            raise r.error(f"{key}.name", ob["name"], "a string")
-        poly = ob.get("polygon")
-        ok = (
-            isinstance(poly, list)
-            and 3 <= len(poly) <= MAX_POLYGON_VERTICES
-            and all(isinstance(p, list) and len(p) == 2 for p in poly)
-            and all(is_finite_number(x) and abs(x) <= lim for p in poly for x in p)
+    return tuple(_obstacle(r, f"obstacles[{i}]", ob) for i, ob in enumerate(raw_obs))
+
+
+def _obstacle(r: _Reader, key: str, ob: Any) -> FloatArray:
+    """One [[obstacles]] table at ``key``: its ``polygon`` (P, 2) [m], 3 to
+    :data:`MAX_POLYGON_VERTICES` points within :data:`COORDINATE_LIMIT`, simple; an optional
+    ``name``."""
+    if not isinstance(ob, Mapping) or set(ob) - {"polygon", "name"}:
+        raise r.error(key, ob, "a table with polygon = [[x, y], ...] (and an optional name)")
+    if not isinstance(ob.get("name", ""), str):
+        raise r.error(f"{key}.name", ob["name"], "a string")
+    poly = ob.get("polygon")
+    lim = COORDINATE_LIMIT
+    ok = (
+        isinstance(poly, list)
+        and 3 <= len(poly) <= MAX_POLYGON_VERTICES
+        and all(isinstance(p, list) and len(p) == 2 for p in poly)
+        and all(is_finite_number(x) and abs(x) <= lim for p in poly for x in p)
+    )
+    if not ok:
+        raise r.error(
+            f"{key}.polygon",
+            poly,
+            f"a list of 3 to {MAX_POLYGON_VERTICES} [x, y] points (m, each within +/-{lim:g})",
         )
-        if not ok:
-            raise r.error(
-                f"{key}.polygon",
-                poly,
-                f"a list of 3 to {MAX_POLYGON_VERTICES} [x, y] points (m, each within +/-{lim:g})",
-            )
-        arr = np.array(poly, dtype=float)
-        if not geometry.is_simple_polygon(arr):
-            raise r.error(f"{key}.polygon", poly, "a simple polygon (no crossing edges, area > 0)")
-        obstacles.append(arr)
+    arr = np.array(poly, dtype=float)
+    if not geometry.is_simple_polygon(arr):
+        raise r.error(f"{key}.polygon", poly, "a simple polygon (no crossing edges, area > 0)")
+    return arr
 
-    planner = _planner_table(r, data)
 
-    physics = _physics(r, data, robot)
+def _sensing(r: _Reader, data: Mapping[str, Any]) -> SensingConfig:
+    """The optional [sensing] table (the closed loop's simulated camera)."""
     sensing_table = data.get("sensing", {})
     if not isinstance(sensing_table, Mapping):
         raise r.error("sensing", sensing_table, "a [sensing] table")
     try:
-        sensing = sensing_from_table(sensing_table)
+        return sensing_from_table(sensing_table)
     except InvalidValueError as exc:
         raise r.error(exc.field, exc.value, exc.accepted) from None
-
-    world = World(
-        desk_size=desk_size, sheet_size=sheet_size, obstacles=tuple(obstacles), margins=margins
-    )
-    scenario = Scenario(
-        name=name,
-        robot=robot,
-        world=world,
-        robot_start=robot_start,
-        sheet_start=sheet_start,
-        sheet_goal=sheet_goal,
-        tolerance=tolerance,
-        robot_goal=robot_goal,
-        planner=dict(planner),
-        physics=physics,
-        sensing=sensing,
-        description=description,
-        source=source,
-    )
-    check_scenario(scenario)
-    return scenario
 
 
 def _planner_table(r: _Reader, data: Mapping[str, Any]) -> dict[str, Any]:
