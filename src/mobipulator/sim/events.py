@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from mobipulator import geometry
-from mobipulator.constraints import constraint_info, witness
+from mobipulator.constraints import CONSTRAINT_NAMES, constraint_info, witness
 from mobipulator.kinematics import desk_sheet
 from mobipulator.robot import Robot
 from mobipulator.se2 import FloatArray
@@ -45,3 +45,15 @@ def constraint_event(
         obstacle=int(w.obstacle) if w.obstacle >= 0 else None,
         corner=geometry.CORNER_NAMES[int(w.corner)] if w.corner >= 0 else None,
     )
+
+
+def min_clearances(clearances: FloatArray, times: FloatArray) -> dict[str, tuple[float, float]]:
+    """Each constraint's smallest clearance [m] over ``clearances`` (N, C) and the time [s] of
+    ``times`` (N,) it was reached (the first when it is reached more than once); empty for an
+    unchecked run (C = 0)."""
+    out: dict[str, tuple[float, float]] = {}
+    if clearances.size:
+        for i, name in enumerate(CONSTRAINT_NAMES):
+            j = int(np.argmin(clearances[:, i]))
+            out[name] = (float(clearances[j, i]), float(times[j]))
+    return out

@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
+from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidValueError
 from mobipulator.kinematics import desk_sheet
 from mobipulator.physics import SLIP_KINDS, Physics, physics_model
@@ -29,7 +30,7 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.events import TIME_TOLERANCE, constraint_event
+from mobipulator.sim.events import TIME_TOLERANCE, constraint_event, min_clearances
 from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
@@ -140,78 +141,79 @@ def simulate_stepped(
     if not isinstance(scenario, Scenario):
         raise TypeError("scenario must be a mobipulator.scenario.Scenario")
     check_step_count(plan, step)
-    robot = scenario.robot  # the scenario's robot is simulated (plans are checked to match)
-    world = scenario.world
+    # The scenario's robot is simulated (plans are checked to match).
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     physics.reset(st)
     model = physics_model(physics)
-    # Mode code per segment: a step end is checked with the contact constraints of the segment
-    # the step belongs to (the start with the first segment's).
-    seg_modes = plan.mode_codes() if plan.segments else np.zeros(1, dtype=int)
+    log = _StepLog(st)
+    watch = _EventWatch(scenario, plan, log, check_constraints, stop_on_violation)
+    watch.check_start(st)
+    if watch.stopped_at is None and not _run_steps(plan, physics, step, log, watch):
+        watch.check_pending()
+    rows = _result_rows(log, watch)
+    keep = _sample_rows(rows.times, rows.segment, sample_step)
+    traj = Trajectory(
+        rows.times[keep],
+        rows.T_desk_robot[keep],
+        rows.T_sheet_robot[keep],
+        desk_sheet(rows.T_desk_robot[keep], rows.T_sheet_robot[keep]),
+        rows.segment[keep],
+        rows.clearances[keep],
+        slip_speed=rows.slip_speed[keep],
+    )
+    end_time = float(rows.times[-1])
+    ideal = None
+    if model != "ideal" and ideal_motion is not None:
+        ideal = _ideal_ghost(ideal_motion(scenario, plan, st, sample_step), end_time)
+    return SimResult(
+        SimStatus.VIOLATED if watch.events else SimStatus.OK,
+        tuple(watch.events),
+        traj,
+        State(rows.T_desk_robot[-1], rows.T_sheet_robot[-1]),
+        min_clearances(rows.clearances, rows.times) if check_constraints else {},
+        end_time,
+        check_constraints,
+        scenario,
+        plan,
+        physics=model,
+        slip=rows.slip_total,
+        ideal=ideal,
+    )
 
-    # Every step end: time, segment, poses, slip speeds (4 wheels, the sheet's largest).
-    times = [0.0]
-    segs = [0]
-    Ts = [np.asarray(st.T_desk_robot, float)]
-    Ss = [np.asarray(st.T_sheet_robot, float)]
-    slip_rows = [np.zeros(5)]
-    step_slip: list[dict[str, float]] = [dict.fromkeys(SLIP_KINDS, 0.0)]
-    dts = [0.0]
-    ws = [np.zeros(4)]
-    events: list[Event] = []
-    C_all: list[FloatArray] = []
-    stopped_at: tuple[int, float, FloatArray, FloatArray] | None = None
 
-    if check_constraints:
-        C0 = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
-        C_all.append(C0[None])
-        if C0.min() < 0:
-            i = int(np.argmin(C0))
-            events.append(
-                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
-            )
-            if stop_on_violation:
-                stopped_at = (0, 0.0, Ts[0], Ss[0])
-    checked = 1  # step ends [0, checked) have been checked
+class _StepLog:
+    """Every step end of a stepped run so far, in time order (index 0 is the start).
 
-    def check_pending() -> bool:
-        """Check the step ends not yet checked; True when the run must stop."""
-        nonlocal checked, stopped_at
-        if not check_constraints or checked >= len(times):
-            return False
-        rows = seg_modes[np.array(segs[checked:])]
-        T_w, S_w = np.array(Ts[checked - 1 :]), np.array(Ss[checked - 1 :])
-        C = clearance_matrix(world, robot, T_w, S_w, np.concatenate([rows[:1], rows]))
-        C_all.append(C[1:])
-        # Each step's interval in its own segment's mode: its start in that mode too.
-        C_prev = clearance_matrix(world, robot, T_w[:-1], S_w[:-1], rows)
-        entered = (C_prev >= 0) & (C[1:] < 0)
-        switched = (C_prev < 0) & (C[:-1] >= 0) & (C[1:] < 0)  # broken at a mode switch
-        entered |= switched
-        for row in np.flatnonzero(entered.any(-1)).tolist():
-            i = checked + row  # the step that ended at index i
-            found: list[tuple[float, int, FloatArray, FloatArray]] = []
-            for ci in np.flatnonzero(entered[row]).tolist():
-                m = int(seg_modes[segs[i]])
-                tau, T_e, S_e = _crossing(
-                    world, robot, Ts[i - 1], Ss[i - 1], Ts[i], Ss[i], dts[i], ci, m
-                )
-                found.append((tau, ci, T_e, S_e))
-            found.sort(key=lambda h: h[0])
-            for tau, ci, T_e, S_e in found:
-                t_e = times[i - 1] + tau
-                events.append(constraint_event(world, robot, t_e, segs[i], ci, T_e, S_e, m))
-                if stop_on_violation:
-                    stopped_at = (i, tau, T_e, S_e)
-                    return True
-        checked = len(times)
-        return False
+    Attributes:
+        times: [s] of each step end.
+        segments: the plan segment each step belongs to (0 for the start).
+        T_desk_robot, T_sheet_robot: (3,) [m, m, rad] poses at each step end.
+        slip_speed: (5,) [m/s] of the step that ended there: each wheel's slip speed (wheels
+            1..4), then the sheet's largest on the desk.
+        slip_distance: [m] by slip kind (:data:`~mobipulator.physics.SLIP_KINDS`) of that step.
+        dts: [s] that step's length (0 for the start).
+    """
 
+    def __init__(self, start: State) -> None:
+        self.times = [0.0]
+        self.segments = [0]
+        self.T_desk_robot = [np.asarray(start.T_desk_robot, float)]
+        self.T_sheet_robot = [np.asarray(start.T_sheet_robot, float)]
+        self.slip_speed = [np.zeros(5)]
+        self.slip_distance: list[dict[str, float]] = [dict.fromkeys(SLIP_KINDS, 0.0)]
+        self.dts = [0.0]
+
+
+def _run_steps(
+    plan: Plan, physics: Physics, step: float, log: _StepLog, watch: _EventWatch
+) -> bool:
+    """Step ``physics`` through every segment of ``plan`` at ``step`` [s], logging each step
+    end and checking them every :data:`CHUNK` steps; True when a check stopped the run."""
+    # Local names: this loop runs once per physics step.
+    times, segs, Ts, Ss = log.times, log.segments, log.T_desk_robot, log.T_sheet_robot
+    slip_rows, step_slip, dts = log.slip_speed, log.slip_distance, log.dts
     t = 0.0
-    done = stopped_at is not None
     for k, seg in enumerate(plan.segments):
-        if done:
-            break
         w = np.asarray(seg.wheel_speeds, float)
         # A physics that takes the contact mode is told it; one that finds contacts from the
         # geometry (FrictionPhysics) does not need it.
@@ -230,77 +232,178 @@ def simulate_stepped(
             slip_rows.append(np.append(s.wheel_slip_speed, s.sheet_slip_speed))
             step_slip.append(s.distance)
             dts.append(float(dt))
-            ws.append(w)
-            if len(times) - checked >= CHUNK and check_pending():
-                done = True
-                break
-    if not done:
-        check_pending()
+            if len(times) - watch.checked >= CHUNK and watch.check_pending():
+                return True
+    return False
 
+
+class _EventWatch:
+    """The constraint checks of a stepped run: which step ends broke a constraint, and when.
+
+    A step end is checked with the contact constraints of the segment its step belongs to (the
+    start with the first segment's); a clearance that goes from >= 0 to < 0 over a step, or is
+    broken at a segment's mode switch, is an event located within the step by
+    :func:`_crossing`.
+
+    Attributes:
+        events: every event found, in time order.
+        clearances: (n, C) [m] blocks of the clearances at the step ends checked so far.
+        stopped_at: (step index, time into that step [s], T_desk_robot, T_sheet_robot) of the
+            event the run stops at, or None.
+        checked: step ends [0, checked) have been checked.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        plan: Plan,
+        log: _StepLog,
+        enabled: bool,
+        stop_on_violation: bool,
+    ) -> None:
+        self.world = scenario.world
+        self.robot = scenario.robot
+        self.log = log
+        self.enabled = enabled
+        self.stop_on_violation = stop_on_violation
+        #: Mode code per segment.
+        self.seg_modes = plan.mode_codes() if plan.segments else np.zeros(1, dtype=int)
+        self.events: list[Event] = []
+        self.clearances: list[FloatArray] = []
+        self.stopped_at: tuple[int, float, FloatArray, FloatArray] | None = None
+        self.checked = 1
+
+    def check_start(self, st: State) -> None:
+        """Check the start state ``st`` (in dual mode): broken there is an event at 0 s."""
+        if not self.enabled:
+            return
+        world, robot = self.world, self.robot
+        C0 = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
+        self.clearances.append(C0[None])
+        if C0.min() < 0:
+            i = int(np.argmin(C0))
+            self.events.append(
+                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
+            )
+            if self.stop_on_violation:
+                self.stopped_at = (0, 0.0, self.log.T_desk_robot[0], self.log.T_sheet_robot[0])
+
+    def check_pending(self) -> bool:
+        """Check the step ends not yet checked, in one batched call; True when the run must
+        stop (an event and ``stop_on_violation``)."""
+        log, checked = self.log, self.checked
+        if not self.enabled or checked >= len(log.times):
+            return False
+        world, robot = self.world, self.robot
+        rows = self.seg_modes[np.array(log.segments[checked:])]
+        T_w, S_w = (
+            np.array(log.T_desk_robot[checked - 1 :]),
+            np.array(log.T_sheet_robot[checked - 1 :]),
+        )
+        C = clearance_matrix(world, robot, T_w, S_w, np.concatenate([rows[:1], rows]))
+        self.clearances.append(C[1:])
+        # Each step's interval in its own segment's mode: its start in that mode too.
+        C_prev = clearance_matrix(world, robot, T_w[:-1], S_w[:-1], rows)
+        entered = (C_prev >= 0) & (C[1:] < 0)
+        switched = (C_prev < 0) & (C[:-1] >= 0) & (C[1:] < 0)  # broken at a mode switch
+        entered |= switched
+        for row in np.flatnonzero(entered.any(-1)).tolist():
+            if self._step_events(checked + row, np.flatnonzero(entered[row]).tolist()):
+                return True
+        self.checked = len(log.times)
+        return False
+
+    def _step_events(self, i: int, columns: list[int]) -> bool:
+        """Locate the events of the step that ended at index ``i``, where the constraints
+        ``columns`` entered a violation, and record them in time order; True when the run
+        stops at the first."""
+        log = self.log
+        m = int(self.seg_modes[log.segments[i]])
+        found: list[tuple[float, int, FloatArray, FloatArray]] = []
+        for ci in columns:
+            tau, T_e, S_e = _crossing(
+                self.world,
+                self.robot,
+                log.T_desk_robot[i - 1],
+                log.T_sheet_robot[i - 1],
+                log.T_desk_robot[i],
+                log.T_sheet_robot[i],
+                log.dts[i],
+                ci,
+                m,
+            )
+            found.append((tau, ci, T_e, S_e))
+        found.sort(key=lambda h: h[0])
+        for tau, ci, T_e, S_e in found:
+            t_e = log.times[i - 1] + tau
+            self.events.append(
+                constraint_event(self.world, self.robot, t_e, log.segments[i], ci, T_e, S_e, m)
+            )
+            if self.stop_on_violation:
+                self.stopped_at = (i, tau, T_e, S_e)
+                return True
+        return False
+
+
+@dataclass(frozen=True)
+class _ResultRows:
+    """The step ends that belong to the result, as arrays; when the run stopped within a step,
+    its event's state is the last row.
+
+    Attributes:
+        times: (N,) [s].
+        T_desk_robot, T_sheet_robot: (N, 3) [m, m, rad].
+        segment: (N,) the segment of each row.
+        slip_speed: (N, 5) [m/s] (see :class:`_StepLog`).
+        clearances: (N, C) [m], (N, 0) unchecked.
+        slip_total: [m] by slip kind over the result (the stopped step's prorated).
+    """
+
+    times: FloatArray
+    T_desk_robot: FloatArray
+    T_sheet_robot: FloatArray
+    segment: np.ndarray
+    slip_speed: FloatArray
+    clearances: FloatArray
+    slip_total: dict[str, float]
+
+
+def _result_rows(log: _StepLog, watch: _EventWatch) -> _ResultRows:
+    """The rows of ``log`` up to the event ``watch`` stopped at (all of them without one)."""
     slip_total = dict.fromkeys(SLIP_KINDS, 0.0)
-    n_end = len(times)  # step ends that belong to the result
+    n_end = len(log.times)  # step ends that belong to the result
     extra: tuple[float, FloatArray, FloatArray, int, FloatArray] | None = None
-    if stopped_at is not None:
-        i_stop, tau, T_e, S_e = stopped_at
+    if watch.stopped_at is not None:
+        i_stop, tau, T_e, S_e = watch.stopped_at
         n_end = max(1, i_stop)
         if i_stop > 0:
-            frac = tau / dts[i_stop] if dts[i_stop] > 0 else 0.0
+            dt = log.dts[i_stop]
+            frac = tau / dt if dt > 0 else 0.0
             for kind in SLIP_KINDS:
-                slip_total[kind] += frac * step_slip[i_stop].get(kind, 0.0)
-            extra = (times[i_stop - 1] + tau, T_e, S_e, segs[i_stop], slip_rows[i_stop])
-    for d in step_slip[1:n_end]:
+                slip_total[kind] += frac * log.slip_distance[i_stop].get(kind, 0.0)
+            t_e = log.times[i_stop - 1] + tau
+            extra = (t_e, T_e, S_e, log.segments[i_stop], log.slip_speed[i_stop])
+    for d in log.slip_distance[1:n_end]:
         for kind in SLIP_KINDS:
             slip_total[kind] += d.get(kind, 0.0)
-
-    times_a = np.array(times[:n_end])
-    T_a = np.array(Ts[:n_end])
-    S_a = np.array(Ss[:n_end])
-    seg_a = np.array(segs[:n_end], dtype=int)
-    slip_a = np.array(slip_rows[:n_end])
-    C_full = np.concatenate(C_all)[:n_end] if check_constraints else np.zeros((n_end, 0))
+    times = np.array(log.times[:n_end])
+    T = np.array(log.T_desk_robot[:n_end])
+    S = np.array(log.T_sheet_robot[:n_end])
+    seg = np.array(log.segments[:n_end], dtype=int)
+    slip = np.array(log.slip_speed[:n_end])
+    enabled = watch.enabled
+    C = np.concatenate(watch.clearances)[:n_end] if enabled else np.zeros((n_end, 0))
     if extra is not None:
         t_e, T_e, S_e, k_e, slip_e = extra
-        times_a = np.append(times_a, t_e)
-        T_a = np.vstack([T_a, T_e])
-        S_a = np.vstack([S_a, S_e])
-        seg_a = np.append(seg_a, k_e)
-        slip_a = np.vstack([slip_a, slip_e])
-        if check_constraints:
-            C_full = np.vstack([C_full, clearance_matrix(world, robot, T_e, S_e, seg_modes[k_e])])
-    end_time = float(times_a[-1])
-    final = State(T_a[-1], S_a[-1])
-    keep = _sample_rows(times_a, seg_a, sample_step)
-    min_clearance: dict[str, tuple[float, float]] = {}
-    if check_constraints and C_full.size:
-        for i, name in enumerate(CONSTRAINT_NAMES):
-            j = int(np.argmin(C_full[:, i]))
-            min_clearance[name] = (float(C_full[j, i]), float(times_a[j]))
-    traj = Trajectory(
-        times_a[keep],
-        T_a[keep],
-        S_a[keep],
-        desk_sheet(T_a[keep], S_a[keep]),
-        seg_a[keep],
-        C_full[keep],
-        slip_speed=slip_a[keep],
-    )
-    ideal = None
-    if model != "ideal" and ideal_motion is not None:
-        ideal = _ideal_ghost(ideal_motion(scenario, plan, st, sample_step), end_time)
-    return SimResult(
-        SimStatus.VIOLATED if events else SimStatus.OK,
-        tuple(events),
-        traj,
-        final,
-        min_clearance,
-        float(end_time),
-        check_constraints,
-        scenario,
-        plan,
-        physics=model,
-        slip=slip_total,
-        ideal=ideal,
-    )
+        times = np.append(times, t_e)
+        T = np.vstack([T, T_e])
+        S = np.vstack([S, S_e])
+        seg = np.append(seg, k_e)
+        slip = np.vstack([slip, slip_e])
+        if enabled:
+            C_e = clearance_matrix(watch.world, watch.robot, T_e, S_e, watch.seg_modes[k_e])
+            C = np.vstack([C, C_e])
+    return _ResultRows(times, T, S, seg, slip, C, slip_total)
 
 
 def _ideal_ghost(traj: SimResult, end_time: float) -> Trajectory:
