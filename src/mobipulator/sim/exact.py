@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
+from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.kinematics import SIDE_DRAG_MODE, desk_sheet, mode_twists
 from mobipulator.physics import Physics
@@ -26,7 +26,7 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario, check_plan_robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.events import TIME_TOLERANCE, constraint_event
+from mobipulator.sim.events import TIME_TOLERANCE, constraint_event, min_clearances
 from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
@@ -250,16 +250,8 @@ def simulate(
         A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit
         (with ``physics``, given the same seed).
     """
-    if not isinstance(scenario, Scenario):
-        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
-    if not isinstance(plan, Plan):
-        raise InvalidTypeError("plan", plan, "a mobipulator.schedule.Plan")
-    if not (is_finite_number(sample_step) and sample_step > 0):
-        raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    scenario = _checked_arguments(scenario, plan, sample_step, start)
     sample_step = float(sample_step)
-    if start is not None and not isinstance(start, State):
-        raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
-    check_plan_robot(scenario, plan.robot)
     if physics is not None:
         from mobipulator.sim.stepped import simulate_stepped
 
@@ -282,97 +274,115 @@ def simulate(
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     n = len(plan.segments)
     seg = _prepare(robot, world, plan, st)
-    events: list[Event] = []
-    end_time = float(seg.t0[-1] + seg.dur[-1]) if n else 0.0
-    end_k, end_tau = (n - 1, float(seg.dur[-1])) if n else (0, 0.0)
-
-    if check_constraints:
-        c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
-        if c_start.min() < 0:
-            i = int(np.argmin(c_start))
-            events.append(
-                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
-            )
-        if n and (not events or not stop_on_violation):
-            counts = _grid_counts(seg)
-            if int(counts.sum()) > MAX_GRID_POINTS:
-                raise InvalidValueError(
-                    "plan",
-                    f"{end_time:g} s",
-                    f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
-                    f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
-                )
-            # A segment that switches mode starts with the new mode's contact constraints: one
-            # already broken there is an event at its start (the scan below sees sign changes).
-            switch = _mode_switch_events(world, robot, seg, counts)
-            for k, ci in switch:
-                events.append(
-                    constraint_event(
-                        world,
-                        robot,
-                        float(seg.t0[k]),
-                        k,
-                        ci,
-                        seg.T0[k],
-                        seg.S0[k],
-                        int(seg.mode[k]),
-                    )
-                )
-                if stop_on_violation:
-                    break
-            for k_grid, tau_grid in _check_grid_chunks(seg, counts):
-                if switch and stop_on_violation and k_grid[0] >= switch[0][0]:
-                    break
-                T_g, S_g = _states_at(seg, k_grid, tau_grid)
-                C = clearance_matrix(world, robot, T_g, S_g, seg.mode[k_grid])
-                found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
-                for k, tau, ci in found:
-                    T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
-                    events.append(
-                        constraint_event(
-                            world,
-                            robot,
-                            float(seg.t0[k] + tau),
-                            k,
-                            ci,
-                            T_e[0],
-                            S_e[0],
-                            int(seg.mode[k]),
-                        )
-                    )
-                if found and stop_on_violation:
-                    break
-            events.sort(key=lambda e: e.time)
-            if stop_on_violation:
-                del events[1:]
-        if events and stop_on_violation:
-            end_time = events[0].time
-            end_k = events[0].segment
-            end_tau = end_time - float(seg.t0[end_k]) if n else 0.0
-
+    events = _events(world, robot, seg, st, stop_on_violation) if check_constraints else []
+    end_time, end_k, end_tau = _run_end(seg, events if stop_on_violation else [])
     traj = _sample(world, robot, seg, n, st, sample_step, end_time, check_constraints)
     if n:
         T_end, S_end = _states_at(seg, np.array([end_k]), np.array([end_tau]))
         final = State(T_end[0], S_end[0])
     else:
         final = st
-    min_clearance: dict[str, tuple[float, float]] = {}
-    if check_constraints and traj.clearances.size:
-        for i, name in enumerate(CONSTRAINT_NAMES):
-            j = int(np.argmin(traj.clearances[:, i]))
-            min_clearance[name] = (float(traj.clearances[j, i]), float(traj.times[j]))
-    status = SimStatus.VIOLATED if events else SimStatus.OK
     return SimResult(
-        status,
+        SimStatus.VIOLATED if events else SimStatus.OK,
         tuple(events),
         traj,
         final,
-        min_clearance,
+        min_clearances(traj.clearances, traj.times) if check_constraints else {},
         end_time,
         check_constraints,
         scenario,
         plan,
     )
+
+
+def _checked_arguments(
+    scenario: object, plan: object, sample_step: float, start: object
+) -> Scenario:
+    """``scenario`` once it, ``plan``, ``sample_step`` [s] and ``start`` are what
+    :func:`simulate` takes, and the plan was made for the scenario's robot; else the error."""
+    if not isinstance(scenario, Scenario):
+        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
+    if not isinstance(plan, Plan):
+        raise InvalidTypeError("plan", plan, "a mobipulator.schedule.Plan")
+    if not (is_finite_number(sample_step) and sample_step > 0):
+        raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    if start is not None and not isinstance(start, State):
+        raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
+    check_plan_robot(scenario, plan.robot)
+    return scenario
+
+
+def _run_end(seg: _Segments, stop_events: list[Event]) -> tuple[float, int, float]:
+    """Where the run ends: (time [s], segment, time into it [s]); at the first of
+    ``stop_events`` when there is one, else at the plan's end."""
+    n = len(seg.dur)
+    end_time = float(seg.t0[-1] + seg.dur[-1]) if n else 0.0
+    end_k, end_tau = (n - 1, float(seg.dur[-1])) if n else (0, 0.0)
+    if stop_events:
+        end_time = stop_events[0].time
+        end_k = stop_events[0].segment
+        end_tau = end_time - float(seg.t0[end_k]) if n else 0.0
+    return end_time, end_k, end_tau
+
+
+def _events(world: World, robot: Robot, seg: _Segments, st: State, stop_first: bool) -> list[Event]:
+    """The constraint events of the motion ``seg`` from ``st``, in time order (only the first
+    with ``stop_first``): broken at the start, at a segment's mode switch, or entered within a
+    segment (found on the grid of :func:`_grid_counts` and refined to 1e-9 s)."""
+    events: list[Event] = []
+    c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
+    if c_start.min() < 0:
+        i = int(np.argmin(c_start))
+        events.append(constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+    n = len(seg.dur)
+    if n and (not events or not stop_first):
+        counts = _grid_counts(seg)
+        if int(counts.sum()) > MAX_GRID_POINTS:
+            raise InvalidValueError(
+                "plan",
+                f"{float(seg.t0[-1] + seg.dur[-1]):g} s",
+                f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
+                f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
+            )
+        events.extend(_segment_events(world, robot, seg, counts, stop_first))
+        events.sort(key=lambda e: e.time)
+        if stop_first:
+            del events[1:]
+    return events
+
+
+def _segment_events(
+    world: World, robot: Robot, seg: _Segments, counts: np.ndarray, stop_first: bool
+) -> list[Event]:
+    """The events within the segments: at mode switches (:func:`_mode_switch_events`), then
+    on the grid of ``counts`` intervals per segment, chunk by chunk (:func:`_scan`); with
+    ``stop_first`` the search ends at the first chunk that holds one."""
+    events: list[Event] = []
+    # A segment that switches mode starts with the new mode's contact constraints: one
+    # already broken there is an event at its start (the scan below sees sign changes).
+    switch = _mode_switch_events(world, robot, seg, counts)
+    for k, ci in switch:
+        mode = int(seg.mode[k])
+        events.append(
+            constraint_event(world, robot, float(seg.t0[k]), k, ci, seg.T0[k], seg.S0[k], mode)
+        )
+        if stop_first:
+            break
+    for k_grid, tau_grid in _check_grid_chunks(seg, counts):
+        if switch and stop_first and k_grid[0] >= switch[0][0]:
+            break
+        T_g, S_g = _states_at(seg, k_grid, tau_grid)
+        C = clearance_matrix(world, robot, T_g, S_g, seg.mode[k_grid])
+        found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_first)
+        for k, tau, ci in found:
+            T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
+            t_e = float(seg.t0[k] + tau)
+            events.append(
+                constraint_event(world, robot, t_e, k, ci, T_e[0], S_e[0], int(seg.mode[k]))
+            )
+        if found and stop_first:
+            break
+    return events
 
 
 def _mode_switch_events(
