@@ -209,25 +209,17 @@ class Tracker:
         sheet_prior: FloatArray | None = None,
     ) -> TrackResult:
         """Poses from detections already made in an image of ``size`` (width, height) [px];
-        the sheet's outline is fitted only when the grey image is given."""
-        layout, opts = self.layout, self.options
-        by_id: dict[int, list[Detection]] = {}
-        for m in markers:
-            by_id.setdefault(m.id, []).append(m)
-        reasons: list[str] = []
-        dup = sorted(i for i, ms in by_id.items() if len(ms) > 1 and layout.role_of(i))
-        if dup:
-            reasons.append(f"tags {dup} seen more than once (dropped)")
-        unique = {i: ms[0] for i, ms in by_id.items() if len(ms) == 1}
+        the sheet's outline is fitted only when the grey image is given.
 
-        desk = [(t, unique[t.id]) for t in layout.desk if t.id in unique]
-        robot = unique.get(layout.robot.id)
-        sheet = [(t, unique[t.id]) for t in layout.sheet if t.id in unique]
-        seen = {
-            "desk": [t.id for t, _ in desk],
-            "robot": [layout.robot.id] if robot else [],
-            "sheet": [t.id for t, _ in sheet],
-        }
+        Steps: the layout's tags by role (:func:`_sort_tags`); the camera from the desk tags,
+        or everything refused; the robot from its tag (:meth:`_robot_pose`); the sheet from
+        its tags and its outline (:meth:`_sheet_pose`). Every missing pose says why.
+        """
+        layout, opts = self.layout, self.options
+        tags = _sort_tags(layout, markers)
+        reasons: list[str] = []
+        if tags.duplicates:
+            reasons.append(f"tags {tags.duplicates} seen more than once (dropped)")
 
         def refuse(reason: str, **kw: Any) -> TrackResult:
             return TrackResult(
@@ -240,24 +232,16 @@ class Tracker:
                 kw.get("intr"),
                 kw.get("est", False),
                 time,
-                seen,
+                tags.seen,
             )
 
-        if len(desk) < opts.min_desk_tags:
-            missing = [t.id for t in layout.desk if t.id not in unique]
+        if len(tags.desk) < opts.min_desk_tags:
             return refuse(
-                f"{len(desk)} of {len(layout.desk)} desk tags seen, need {opts.min_desk_tags} "
-                f"(missing ids {missing})"
+                f"{len(tags.desk)} of {len(layout.desk)} desk tags seen, need "
+                f"{opts.min_desk_tags} (missing ids {tags.missing_desk})"
             )
-        points_desk = np.concatenate([_on_desk(t) for t, _ in desk])
-        pixels = np.concatenate([d.corners_px for _, d in desk])
         estimated = layout.camera is None
-        focal_known = True
-        if layout.camera is not None:
-            intr = layout.camera
-            pose, rms = poses.camera_pose(intr, points_desk, pixels)
-        else:
-            intr, pose, rms, focal_known = poses.estimate_focal(size, points_desk, pixels)
+        intr, pose, rms, focal_known = self._camera_pose(tags.desk, size)
         if rms > opts.max_reprojection_px:
             return refuse(
                 f"desk tags disagree with the layout: reprojection error {rms:.2f} px > "
@@ -267,27 +251,90 @@ class Tracker:
                 intr=intr,
                 est=estimated,
             )
+        robot_pose = self._robot_pose(intr, pose, tags.robot, focal_known, reasons)
+        sheet_pose, source, symmetry, fit = self._sheet_pose(
+            intr, pose, tags.sheet, robot_pose, gray, sheet_prior, reasons
+        )
+        return TrackResult(
+            robot_pose,
+            sheet_pose,
+            markers,
+            rms,
+            "; ".join(reasons) or None,
+            pose,
+            intr,
+            estimated,
+            time,
+            tags.seen,
+            None if sheet_pose is None else source,
+            None if sheet_pose is None else symmetry,
+            fit,
+        )
 
-        robot_pose = None
+    def _camera_pose(
+        self, desk: list[tuple[TagSpec, Detection]], size: tuple[int, int]
+    ) -> tuple[CameraIntrinsics, CameraPose, float, bool]:
+        """The camera from the desk tags' corners in an image of ``size`` (width, height) [px]:
+        (intrinsics, pose, RMS reprojection error [px], whether the focal length is known).
+        With the layout's intrinsics the focal length is known; without, it is estimated
+        (:func:`mobipulator.perception.poses.estimate_focal`) and a face-on view leaves it
+        undetermined."""
+        points_desk = np.concatenate([_on_desk(t) for t, _ in desk])
+        pixels = np.concatenate([d.corners_px for _, d in desk])
+        if self.layout.camera is not None:
+            intr = self.layout.camera
+            pose, rms = poses.camera_pose(intr, points_desk, pixels)
+            return intr, pose, rms, True
+        return poses.estimate_focal(size, points_desk, pixels)
+
+    def _robot_pose(
+        self,
+        intr: CameraIntrinsics,
+        pose: CameraPose,
+        robot: Detection | None,
+        focal_known: bool,
+        reasons: list[str],
+    ) -> FloatArray | None:
+        """(3,) [m, m, rad] T_desk_robot from the robot's tag ``robot`` at its height, or None
+        with the reason added to ``reasons`` (not seen, the focal length undetermined, the
+        tag's rays or its fit refused)."""
+        layout = self.layout
         if robot is None:
             reasons.append(f"robot tag {layout.robot.id} not seen")
-        elif not focal_known:
+            return None
+        if not focal_known:
             reasons.append(
                 "robot: the focal length is not determined by a face-on view of the desk "
                 "(the raised tag's parallax needs it); add [camera] matrix (camera calibrate)"
             )
-        else:
-            robot_pose = self._host_pose(
-                intr, pose, [(layout.robot, robot)], layout.robot.height, "robot", reasons
-            )
+            return None
+        return self._host_pose(
+            intr, pose, [(layout.robot, robot)], layout.robot.height, "robot", reasons
+        )
+
+    def _sheet_pose(
+        self,
+        intr: CameraIntrinsics,
+        pose: CameraPose,
+        tags: list[tuple[TagSpec, Detection]],
+        robot_pose: FloatArray | None,
+        gray: np.ndarray | None,
+        sheet_prior: FloatArray | None,
+        reasons: list[str],
+    ) -> tuple[FloatArray | None, str, str, OutlineFit | None]:
+        """The sheet from its ``tags`` and, for a layout that tracks it, its outline in
+        ``gray`` (with the robot at ``robot_pose`` masked): (T_desk_sheet (3,) [m, m, rad] or
+        None, source, symmetry, the outline fit or None). The sheet's reasons are added to
+        ``reasons`` when it has no pose, and only a disagreement when the tags alone gave it."""
+        layout = self.layout
         sheet_reasons: list[str] = []
         tags_pose: FloatArray | None = None
         tags_std: tuple[float, float] | None = None
-        if layout.sheet and not sheet:
+        if layout.sheet and not tags:
             sheet_reasons.append(f"no sheet tag seen (ids {[t.id for t in layout.sheet]})")
-        elif sheet:
-            tags_pose = self._host_pose(intr, pose, sheet, 0.0, "sheet", sheet_reasons)
-            tags_std = self._tags_std(sheet)
+        elif tags:
+            tags_pose = self._host_pose(intr, pose, tags, 0.0, "sheet", sheet_reasons)
+            tags_std = self._tags_std(tags)
         sheet_pose, source, symmetry = tags_pose, "tags", "none"
         fit: OutlineFit | None = None
         if self.outline is not None and gray is not None:
@@ -307,21 +354,7 @@ class Tracker:
             reasons.extend(sheet_reasons)
         elif source == "tags":
             reasons.extend(r for r in sheet_reasons if "disagrees" in r)
-        return TrackResult(
-            robot_pose,
-            sheet_pose,
-            markers,
-            rms,
-            "; ".join(reasons) or None,
-            pose,
-            intr,
-            estimated,
-            time,
-            seen,
-            None if sheet_pose is None else source,
-            None if sheet_pose is None else symmetry,
-            fit,
-        )
+        return sheet_pose, source, symmetry, fit
 
     def _prior(self, given: FloatArray | None) -> FloatArray | None:
         if given is not None:
@@ -416,6 +449,46 @@ class Tracker:
             )
             return None
         return se2.wrap_pose(T)
+
+
+@dataclass(frozen=True)
+class _SortedTags:
+    """The layout's tags among one image's detections, by role; an id detected more than once
+    is dropped (which one is real is not known).
+
+    Attributes:
+        desk, sheet: (layout tag, detection) of each desk and sheet tag seen, in layout order.
+        robot: the robot tag's detection, or None.
+        seen: the ids seen by role (``desk``, ``robot``, ``sheet``): :attr:`TrackResult.seen`.
+        duplicates: the layout's ids detected more than once.
+        missing_desk: the desk tags' ids not seen (once).
+    """
+
+    desk: list[tuple[TagSpec, Detection]]
+    robot: Detection | None
+    sheet: list[tuple[TagSpec, Detection]]
+    seen: dict[str, list[int]]
+    duplicates: list[int]
+    missing_desk: list[int]
+
+
+def _sort_tags(layout: Layout, markers: tuple[Detection, ...]) -> _SortedTags:
+    """``markers`` sorted by their role in ``layout`` (see :class:`_SortedTags`)."""
+    by_id: dict[int, list[Detection]] = {}
+    for m in markers:
+        by_id.setdefault(m.id, []).append(m)
+    dup = sorted(i for i, ms in by_id.items() if len(ms) > 1 and layout.role_of(i))
+    unique = {i: ms[0] for i, ms in by_id.items() if len(ms) == 1}
+    desk = [(t, unique[t.id]) for t in layout.desk if t.id in unique]
+    robot = unique.get(layout.robot.id)
+    sheet = [(t, unique[t.id]) for t in layout.sheet if t.id in unique]
+    seen = {
+        "desk": [t.id for t, _ in desk],
+        "robot": [layout.robot.id] if robot else [],
+        "sheet": [t.id for t, _ in sheet],
+    }
+    missing = [t.id for t in layout.desk if t.id not in unique]
+    return _SortedTags(desk, robot, sheet, seen, dup, missing)
 
 
 def _on_desk(tag: TagSpec) -> FloatArray:
