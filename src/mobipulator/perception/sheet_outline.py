@@ -271,13 +271,54 @@ class OutlineFitter:
         occluders: tuple[Occluder, ...] = (),
     ) -> tuple[list[FloatArray], str]:
         """Start poses from the light regions of the sheet's area (largest first), and what
-        was found when there is none."""
-        from mobipulator.perception.poses import rays_to_plane
+        was found when there is none.
 
+        The light regions are found at a quarter of the resolution (:meth:`_light_mask`);
+        each outer contour is mapped onto the desk plane; those whose hull covers 0.3 to 2
+        times the sheet's area give a start (:meth:`_region_start`). A start is
+        (3,) [m, m, rad] T_desk_sheet.
+        """
+        cv2 = _cv.cv2()
+        scale = _COARSE_SCALE
+        m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
+        binary = self._light_mask(gray, intrinsics, camera, occluders, m_per_px)
+        area = float(self.size[0] * self.size[1])
+        min_px = 0.25 * area / (m_per_px * m_per_px)
+        found = []
+        largest = 0.0
+        sized = 0  # regions of about the sheet's area
+        for c in _outer_contours(binary):
+            region = _contour_on_desk(c, intrinsics, camera, min_px)
+            if region is None:
+                continue
+            px, on_desk, ok = region
+            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
+            largest = max(largest, a)
+            if not 0.3 * area <= a <= 2.0 * area:
+                continue
+            sized += 1
+            start = self._region_start(px, on_desk, ok, gray.shape, camera, occluders)
+            if start is not None:
+                found.append((a, start))
+        found.sort(key=lambda t: -t[0])
+        if found:
+            return [s for _, s in found], ""
+        return [], self._no_start_reason(largest, sized, area)
+
+    def _light_mask(
+        self,
+        gray: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+        m_per_px: float,
+    ) -> np.ndarray:
+        """(h / 4, w / 4) uint8 1 where the image, reduced :data:`_COARSE_SCALE` times, is
+        lighter than the desk around it by 0.75 ``min_contrast``, with the ``occluders`` cut
+        out; ``m_per_px`` [m] is a reduced pixel's size on the desk."""
         cv2 = _cv.cv2()
         opts = self.options
-        h, w = gray.shape[:2]
-        scale = 4
+        scale = _COARSE_SCALE
         # the brightest pixel of every 4 x 4 block: white paper between lines of print, or in a
         # thin margin, keeps a printed page light at a quarter of the resolution
         light = cv2.dilate(gray, np.ones((scale, scale), np.uint8))
@@ -286,7 +327,6 @@ class OutlineFitter:
         # the desk only: the floor around it would make the desk's rim look light); what lies
         # 0.75 min_contrast above it is light. No lighting model is needed: the local level
         # follows a lighting gradient.
-        m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
         box = int(np.clip(0.5 / m_per_px, 9, max(small.shape)))
         desk = self._desk_mask(small.shape, scale, intrinsics, camera)
         img = small.astype(np.float32)
@@ -301,61 +341,49 @@ class OutlineFitter:
             if np.all(cam[:, 2] > 0):
                 px = (project(intrinsics, cam) - scale // 2) / scale
                 cv2.fillConvexPoly(binary, np.round(px).astype(np.int32), 0)
-        # every component's outer boundary, also of those lying in another's hole (the sheet
-        # inside the light rim of a desk seen against a dark floor)
-        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-        if hierarchy is None:
-            contours = ()
-        else:
-            contours = tuple(c for c, hh in zip(contours, hierarchy[0], strict=True) if hh[3] < 0)
-        area = float(self.size[0] * self.size[1])
-        min_px = 0.25 * area / (m_per_px * m_per_px)
-        found = []
-        largest = 0.0
-        sized = 0  # regions of about the sheet's area
-        for c in contours:
-            # hull areas: the robot's plate cut out of a printed page's light margin leaves a
-            # thin open ring, whose own area is small
-            if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
-                continue
-            px = c.reshape(-1, 2).astype(float) * scale + scale // 2
-            on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
-            ok = np.all(np.isfinite(on_desk), axis=1)
-            if ok.sum() < 8:
-                continue
-            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
-            largest = max(largest, a)
-            if not 0.3 * area <= a <= 2.0 * area:
-                continue
-            sized += 1
-            visible = ok & ~self._hidden(on_desk, camera, occluders, 1.5 * opts.mask_margin_m)
-            edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
-            edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
-            pts = on_desk[visible & edge]
-            if len(pts) < 8:
-                continue
-            start = self._coarse_rectangle(pts)
-            if start is not None:
-                found.append((a, start))
-        found.sort(key=lambda t: -t[0])
-        if found:
-            return [s for _, s in found], ""
+        return binary
+
+    def _region_start(
+        self,
+        px: FloatArray,
+        on_desk: FloatArray,
+        ok: np.ndarray,
+        shape: tuple[int, ...],
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+    ) -> FloatArray | None:
+        """The sheet's rectangle (:meth:`_coarse_rectangle`) fitted to a light region's
+        contour: ``px`` (N, 2) [px] in an image of ``shape``, ``on_desk`` (N, 2) [m] on the
+        desk plane (``ok`` where finite); only the points neither hidden by an occluder nor
+        near the image's border count. None when fewer than 8 remain or the fit fails."""
+        h, w = shape[:2]
+        scale = _COARSE_SCALE
+        margin = 1.5 * self.options.mask_margin_m
+        visible = ok & ~self._hidden(on_desk, camera, occluders, margin)
+        edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
+        edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
+        pts = on_desk[visible & edge]
+        if len(pts) < 8:
+            return None
+        return self._coarse_rectangle(pts)
+
+    def _no_start_reason(self, largest: float, sized: int, area: float) -> str:
+        """Why no start was found: the ``largest`` light region's area [m^2] on the desk,
+        the count of those of about the sheet's ``area`` [m^2] (``sized``)."""
         if largest == 0.0:
-            why = (
-                f"no region lighter than the desk by {0.75 * opts.min_contrast:.0f} grey levels "
-                "(no contrast: a light desk, or the sheet not in view)"
+            return (
+                f"no region lighter than the desk by {0.75 * self.options.min_contrast:.0f} "
+                "grey levels (no contrast: a light desk, or the sheet not in view)"
             )
-        elif sized:
-            why = (
+        if sized:
+            return (
                 f"{sized} light region(s) of about the sheet's area, none with straight sides "
                 "that fit its rectangle"
             )
-        else:
-            why = (
-                f"no light region of the sheet's area {area * 1e4:.0f} cm^2 (largest "
-                f"{largest * 1e4:.0f} cm^2)"
-            )
-        return [], why
+        return (
+            f"no light region of the sheet's area {area * 1e4:.0f} cm^2 (largest "
+            f"{largest * 1e4:.0f} cm^2)"
+        )
 
     def _desk_mask(
         self,
@@ -724,6 +752,43 @@ class OutlineFitter:
         return OutlineFit(
             None, f"sheet outline: {why}", self.symmetry, rms, None, None, coverage, fraction
         )
+
+
+#: The coarse detection works on the image reduced this many times (the brightest pixel of each
+#: block kept).
+_COARSE_SCALE = 4
+
+
+def _outer_contours(binary: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every component's outer boundary in ``binary``, also of those lying in another's hole
+    (the sheet inside the light rim of a desk seen against a dark floor)."""
+    cv2 = _cv.cv2()
+    contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return ()
+    return tuple(c for c, hh in zip(contours, hierarchy[0], strict=True) if hh[3] < 0)
+
+
+def _contour_on_desk(
+    contour: np.ndarray, intrinsics: CameraIntrinsics, camera: CameraPose, min_px: float
+) -> tuple[FloatArray, FloatArray, np.ndarray] | None:
+    """A contour of the reduced image in full-image pixels (N, 2) [px] and on the desk plane
+    (N, 2) [m], with where the latter is finite; None for a contour too small to be the sheet
+    (under 8 points, a hull under ``min_px`` reduced pixels, under 8 points on the plane)."""
+    from mobipulator.perception.poses import rays_to_plane
+
+    cv2 = _cv.cv2()
+    scale = _COARSE_SCALE
+    # hull areas: the robot's plate cut out of a printed page's light margin leaves a thin open
+    # ring, whose own area is small
+    if len(contour) < 8 or cv2.contourArea(cv2.convexHull(contour)) < min_px:
+        return None
+    px = contour.reshape(-1, 2).astype(float) * scale + scale // 2
+    on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
+    ok = np.all(np.isfinite(on_desk), axis=1)
+    if ok.sum() < 8:
+        return None
+    return px, on_desk, ok
 
 
 def _side_residuals(
