@@ -250,9 +250,55 @@ def refine_edges(
     """
     if not detections:
         return []
-    cv2 = _cv.cv2()
-    step = 0.25
     c = np.stack([d.corners_px for d in detections])  # (T, 4, 2)
+    prof, profiles = _side_profiles(gray, c, cells, samples)
+    off, ok = _edge_offsets(prof, profiles)
+    # edge points and a total-least-squares line per side (weights: the clear profiles)
+    p = profiles.base + off[..., None] * profiles.normal[:, :, None, :]  # (T, 4, S, 2)
+    centre, u, count = _side_lines(p, ok)
+    corners, det = _side_intersections(centre, u)
+    out = []
+    for i, det_i in enumerate(detections):
+        good = (
+            np.all(count[i] >= 4)
+            and np.all(np.abs(det[i]) > 1e-6)
+            and np.all(np.isfinite(corners[i]))
+            and np.max(np.linalg.norm(corners[i] - c[i], axis=1)) <= 3.0
+        )
+        out.append(Detection(det_i.id, corners[i]) if good else det_i)
+    return out
+
+
+#: Spacing [px] of the samples along an edge profile at its longest reach (5 px).
+_PROFILE_STEP_PX = 0.25
+
+
+@dataclass(frozen=True)
+class _Profiles:
+    """Where :func:`refine_edges` samples across the sides of T tags, S places a side.
+
+    Attributes:
+        base: (T, 4, S, 2) [px] the profiles' centres on each side (side i from corner i to
+            corner i + 1).
+        normal: (T, 4, 2) unit vector across each side.
+        unit: (K,) [px] the sample offsets along a profile for a reach of 5 px.
+        scale: (T,) each tag's reach over 5 px (the offsets of tag t are ``unit * scale[t]``).
+    """
+
+    base: FloatArray
+    normal: FloatArray
+    unit: np.ndarray
+    scale: FloatArray
+
+
+def _side_profiles(
+    gray: np.ndarray, c: FloatArray, cells: int, samples: int
+) -> tuple[FloatArray, _Profiles]:
+    """Grey levels (T * 4 * S, K) along profiles across each side of the tags whose corners
+    are ``c`` (T, 4, 2) [px], sampled bicubically, reaching half a cell (1.5 to 5 px) either
+    way; and where they were taken."""
+    cv2 = _cv.cv2()
+    step = _PROFILE_STEP_PX
     ends = np.roll(c, -1, axis=1)
     side = np.linalg.norm(ends - c, axis=2)  # (T, 4)
     d = (ends - c) / side[..., None]
@@ -265,7 +311,7 @@ def refine_edges(
     t = np.linspace(0.2, 0.8, samples)
     base = c[:, :, None, :] + t[None, None, :, None] * (ends - c)[:, :, None, :]  # (T, 4, S, 2)
     pts = base[:, :, :, None, :] + offsets[:, None, None, :, None] * n[:, :, None, None, :]
-    T = len(detections)
+    T = len(c)
     flat = pts.reshape(T * 4 * samples, len(unit), 2).astype(np.float32)
     prof = cv2.remap(
         np.asarray(gray, dtype=np.float32),
@@ -274,6 +320,15 @@ def refine_edges(
         cv2.INTER_CUBIC,
         borderMode=cv2.BORDER_REPLICATE,
     ).astype(float)
+    return prof, _Profiles(base, n, unit, scale)
+
+
+def _edge_offsets(prof: FloatArray, profiles: _Profiles) -> tuple[FloatArray, np.ndarray]:
+    """Where each profile of ``prof`` (T * 4 * S, K) first passes half-way between its darkest
+    and lightest sample: the offset (T, 4, S) [px] from the side along its normal (linear
+    between samples), and whether the profile is clear (a rise of more than 20 grey levels)."""
+    unit, scale = profiles.unit, profiles.scale
+    T, _, samples, _ = profiles.base.shape
     lo, hi = prof.min(axis=1), prof.max(axis=1)
     mid = 0.5 * (lo + hi)
     # dark (the tag) at one end, light (the quiet zone) at the other: first crossing of mid
@@ -285,12 +340,16 @@ def refine_edges(
     p0, p1 = prof[rows, k - 1], prof[rows, k]
     with np.errstate(divide="ignore", invalid="ignore"):
         frac = np.where(p1 != p0, (mid - p0) / (p1 - p0), 0.5)
-    step_t = np.repeat(step * scale, 4 * samples)
+    step_t = np.repeat(_PROFILE_STEP_PX * scale, 4 * samples)
     off = unit[k - 1] * np.repeat(scale, 4 * samples) + step_t * np.clip(frac, 0.0, 1.0)
     ok = (first > 0) & (hi - lo > 20.0) & (rising != 0)
-    off, ok = off.reshape(T, 4, samples), ok.reshape(T, 4, samples)
-    # edge points and a total-least-squares line per side (weights: the clear profiles)
-    p = base + off[..., None] * n[:, :, None, :]  # (T, 4, S, 2)
+    return off.reshape(T, 4, samples), ok.reshape(T, 4, samples)
+
+
+def _side_lines(p: FloatArray, ok: np.ndarray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A total-least-squares line through each side's edge points ``p`` (T, 4, S, 2) [px],
+    those where ``ok`` only: its centroid (T, 4, 2) [px], its unit direction (T, 4, 2) and
+    the points it was fitted to (T, 4)."""
     w = ok.astype(float)
     count = w.sum(axis=2)  # (T, 4)
     centre = (p * w[..., None]).sum(axis=2) / np.maximum(count, 1.0)[..., None]
@@ -298,20 +357,16 @@ def refine_edges(
     cov = np.einsum("tesi,tesj->teij", q, q)
     _, vecs = np.linalg.eigh(cov)
     u = vecs[..., :, 1]  # (T, 4, 2) direction of each side (largest eigenvalue)
-    # corner i: side i-1 meets side i
+    return centre, u, count
+
+
+def _side_intersections(centre: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Corner i (T, 4, 2) [px] where the line of side i - 1 meets that of side i (lines through
+    ``centre`` along ``u``, both (T, 4, 2)), and the determinant (T, 4) of each pair's
+    directions (near 0: parallel, no corner)."""
     p_prev, u_prev = np.roll(centre, 1, axis=1), np.roll(u, 1, axis=1)
     det = u_prev[..., 0] * (-u[..., 1]) - (-u[..., 0]) * u_prev[..., 1]
     rhs = centre - p_prev
     with np.errstate(divide="ignore", invalid="ignore"):
         s_prev = (rhs[..., 0] * (-u[..., 1]) - (-u[..., 0]) * rhs[..., 1]) / det
-    corners = p_prev + s_prev[..., None] * u_prev
-    out = []
-    for i, det_i in enumerate(detections):
-        good = (
-            np.all(count[i] >= 4)
-            and np.all(np.abs(det[i]) > 1e-6)
-            and np.all(np.isfinite(corners[i]))
-            and np.max(np.linalg.norm(corners[i] - c[i], axis=1)) <= 3.0
-        )
-        out.append(Detection(det_i.id, corners[i]) if good else det_i)
-    return out
+    return p_prev + s_prev[..., None] * u_prev, det
