@@ -488,22 +488,37 @@ def task_problem(s: Scenario) -> TaskProblem | None:
     the desk (with ``margins.sheet``); it is within ``margins.obstacles`` of an obstacle; the
     optional final robot pose breaks a constraint with the sheet at its goal.
     """
+    for check in (_start_problem, _sheet_goal_problem, _robot_goal_problem):
+        problem = check(s)
+        if problem is not None:
+            return problem
+    return None
+
+
+def _start_problem(s: Scenario) -> TaskProblem | None:
+    """The start (robot and sheet poses) breaks a constraint."""
+    M = clearance_matrix(s.world, s.robot, s.robot_start, s.shape_start)
+    c, v = worst_constraint(M)
+    if not v < 0:  # (a NaN clearance is no certain reason)
+        return None
+    # Name the key the constraint depends on: the sheet's own constraints are fixed by moving
+    # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
+    on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
+    key, pose = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
+    why = violation_text(c, v)
+    return TaskProblem(
+        key,
+        pose.tolist(),
+        f"a start that satisfies every constraint ({why})",
+        f"the start breaks a constraint: {why}",
+    )
+
+
+def _sheet_goal_problem(s: Scenario) -> TaskProblem | None:
+    """The sheet at its goal is not wholly on the desk (``margins.sheet`` [m] inside its
+    edges) or is within ``margins.obstacles`` [m] of an obstacle."""
     world = s.world
     m = world.margins
-    M = clearance_matrix(world, s.robot, s.robot_start, s.shape_start)
-    c, v = worst_constraint(M)
-    if v < 0:
-        # Name the key the constraint depends on: the sheet's own constraints are fixed by moving
-        # the sheet, the robot's by moving the robot (hands/feet depend on both: name the robot).
-        on_sheet = c.name in ("sheet_on_desk", "sheet_clear_of_obstacles")
-        key, pose = ("sheet.start", s.sheet_start) if on_sheet else ("robot.start", s.robot_start)
-        why = violation_text(c, v)
-        return TaskProblem(
-            key,
-            pose.tolist(),
-            f"a start that satisfies every constraint ({why})",
-            f"the start breaks a constraint: {why}",
-        )
     goal = np.asarray(s.sheet_goal, dtype=float)
     corners = geometry.rectangle_corners(goal, world.sheet_size)
     on_desk = geometry.inside_desk(corners, world.desk_size) - m.sheet
@@ -532,19 +547,24 @@ def task_problem(s: Scenario) -> TaskProblem | None:
                 f"an obstacle is on the goal: the sheet at its goal is {gap:+.4f} m from "
                 f"obstacles[{i}] (at least the obstacle margin {m.obstacles:.3f} m is needed)",
             )
-    if s.robot_goal is not None:
-        S_goal = se2.relative(goal, s.robot_goal)
-        c, v = worst_constraint(clearance_matrix(world, s.robot, s.robot_goal, S_goal))
-        if v < 0:
-            why = violation_text(c, v)
-            return TaskProblem(
-                "robot.goal",
-                s.robot_goal.tolist(),
-                f"a final robot pose that satisfies every constraint with the sheet at its goal "
-                f"({why})",
-                f"the final robot pose breaks a constraint with the sheet at its goal: {why}",
-            )
     return None
+
+
+def _robot_goal_problem(s: Scenario) -> TaskProblem | None:
+    """The optional final robot pose breaks a constraint with the sheet at its goal."""
+    if s.robot_goal is None:
+        return None
+    S_goal = se2.relative(np.asarray(s.sheet_goal, dtype=float), s.robot_goal)
+    c, v = worst_constraint(clearance_matrix(s.world, s.robot, s.robot_goal, S_goal))
+    if not v < 0:
+        return None
+    why = violation_text(c, v)
+    return TaskProblem(
+        "robot.goal",
+        s.robot_goal.tolist(),
+        f"a final robot pose that satisfies every constraint with the sheet at its goal ({why})",
+        f"the final robot pose breaks a constraint with the sheet at its goal: {why}",
+    )
 
 
 def check_scenario(s: Scenario) -> None:
