@@ -428,19 +428,26 @@ class OutlineFitter:
         pts, t, length = pts[ok], t[ok], length[ok]
         if len(pts) < 8:
             return None
-        ang = np.mod(np.arctan2(t[:, 1], t[:, 0]), math.pi / 2)
-        hist, edges = np.histogram(ang, bins=45, range=(0.0, math.pi / 2), weights=length)
-        hist = hist + np.roll(hist, 1) + np.roll(hist, -1)  # a direction on a bin's border
-        k = int(np.argmax(hist))
-        peak = 0.5 * (edges[k] + edges[k + 1])
-        near = np.abs(np.mod(ang - peak + math.pi / 4, math.pi / 2) - math.pi / 4) < 0.07
-        w = length[near]
-        theta0 = (
-            math.atan2(
-                float(np.sum(w * np.sin(4 * ang[near]))), float(np.sum(w * np.cos(4 * ang[near])))
+        pose = self._voted_rectangle(pts, t, length, _main_direction(t, length))
+        if pose is None:
+            return None
+        for _ in range(3):
+            sides = self._nearest_side(pts, pose)
+            near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
+            if near_side.sum() < 8:
+                break
+            pose, _, _ = self._irls(
+                pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
             )
-            / 4
-        )
+        return pose
+
+    def _voted_rectangle(
+        self, pts: FloatArray, t: FloatArray, length: FloatArray, theta0: float
+    ) -> FloatArray | None:
+        """The sheet's pose (3,) [m, m, rad] by voting (see :meth:`_coarse_rectangle`): the
+        outline points ``pts`` (N, 2) [m] with their tangents ``t`` (N, 2) of ``length`` (N,)
+        [m], the main direction ``theta0`` [rad]; None when neither way of laying the sheet
+        along it gets votes on both pairs of sides."""
         # the inside is to the left of the tangent on a counter-clockwise outline
         x, y = pts[:, 0], pts[:, 1]
         ccw = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0
@@ -464,18 +471,7 @@ class OutlineFitter:
             score = cv_[1] + cu_[1]
             if best is None or score > best[0]:
                 best = (score, np.array([*(cu_[0] * u + cv_[0] * v), theta]))
-        if best is None:
-            return None
-        pose = best[1]
-        for _ in range(3):
-            sides = self._nearest_side(pts, pose)
-            near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
-            if near_side.sum() < 8:
-                break
-            pose, _, _ = self._irls(
-                pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
-            )
-        return pose
+        return None if best is None else best[1]
 
     def _side_distance(self, pts: FloatArray, pose: FloatArray, sides: np.ndarray) -> FloatArray:
         local = _to_local(pose, pts)
@@ -757,6 +753,25 @@ class OutlineFitter:
 #: The coarse detection works on the image reduced this many times (the brightest pixel of each
 #: block kept).
 _COARSE_SCALE = 4
+
+
+def _main_direction(t: FloatArray, length: FloatArray) -> float:
+    """An outline's main direction [rad] modulo a quarter turn, from its tangents ``t`` (N, 2)
+    of ``length`` (N,) [m]: the length-weighted circular mean of the tangents' directions
+    within 0.07 rad of their histogram's peak."""
+    ang = np.mod(np.arctan2(t[:, 1], t[:, 0]), math.pi / 2)
+    hist, edges = np.histogram(ang, bins=45, range=(0.0, math.pi / 2), weights=length)
+    hist = hist + np.roll(hist, 1) + np.roll(hist, -1)  # a direction on a bin's border
+    k = int(np.argmax(hist))
+    peak = 0.5 * (edges[k] + edges[k + 1])
+    near = np.abs(np.mod(ang - peak + math.pi / 4, math.pi / 2) - math.pi / 4) < 0.07
+    w = length[near]
+    return (
+        math.atan2(
+            float(np.sum(w * np.sin(4 * ang[near]))), float(np.sum(w * np.cos(4 * ang[near])))
+        )
+        / 4
+    )
 
 
 def _outer_contours(binary: np.ndarray) -> tuple[np.ndarray, ...]:
