@@ -46,6 +46,7 @@ from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.perception import _cv
 from mobipulator.perception.camera import CameraPose, project
 from mobipulator.perception.layout import CameraIntrinsics
+from mobipulator.perception.poses import rays_to_plane
 from mobipulator.se2 import FloatArray
 
 #: The symmetry field's values: what one image cannot tell apart.
@@ -288,7 +289,11 @@ class OutlineFitter:
         largest = 0.0
         sized = 0  # regions of about the sheet's area
         for c in _outer_contours(binary):
-            region = _contour_on_desk(c, intrinsics, camera, min_px)
+            # hull areas: the robot's plate cut out of a printed page's light margin leaves a
+            # thin open ring, whose own area is small
+            if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
+                continue
+            region = _contour_on_desk(c, intrinsics, camera)
             if region is None:
                 continue
             px, on_desk, ok = region
@@ -785,19 +790,12 @@ def _outer_contours(binary: np.ndarray) -> tuple[np.ndarray, ...]:
 
 
 def _contour_on_desk(
-    contour: np.ndarray, intrinsics: CameraIntrinsics, camera: CameraPose, min_px: float
+    contour: np.ndarray, intrinsics: CameraIntrinsics, camera: CameraPose
 ) -> tuple[FloatArray, FloatArray, np.ndarray] | None:
     """A contour of the reduced image in full-image pixels (N, 2) [px] and on the desk plane
-    (N, 2) [m], with where the latter is finite; None for a contour too small to be the sheet
-    (under 8 points, a hull under ``min_px`` reduced pixels, under 8 points on the plane)."""
-    from mobipulator.perception.poses import rays_to_plane
-
-    cv2 = _cv.cv2()
+    (N, 2) [m], with where the latter is finite; None when fewer than 8 of its points reach
+    the plane."""
     scale = _COARSE_SCALE
-    # hull areas: the robot's plate cut out of a printed page's light margin leaves a thin open
-    # ring, whose own area is small
-    if len(contour) < 8 or cv2.contourArea(cv2.convexHull(contour)) < min_px:
-        return None
     px = contour.reshape(-1, 2).astype(float) * scale + scale // 2
     on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
     ok = np.all(np.isfinite(on_desk), axis=1)
