@@ -309,6 +309,9 @@ class _Reader:
         return TagSpec(tag_id, center, size, float(theta), height)
 
     def camera(self, data: Any) -> CameraIntrinsics | None:
+        """The [camera] table: image ``size`` [px], ``matrix`` [px] and ``distortion``
+        (OpenCV's k1, k2, p1, p2, k3); None without a matrix (the focal length is then
+        estimated per frame)."""
         c = self.table(data, "camera", _CAMERA_KEYS)
         if "matrix" not in c:
             if "distortion" in c:
@@ -316,7 +319,13 @@ class _Reader:
                     "camera.distortion", c["distortion"], "no distortion without camera.matrix"
                 )
             return None
-        size = c.get("size")
+        size = self._camera_size(c.get("size"))
+        matrix = self._camera_matrix(c["matrix"], size)
+        dist = self._camera_distortion(c["distortion"]) if "distortion" in c else np.zeros(5)
+        return CameraIntrinsics((size[0], size[1]), matrix, dist)
+
+    def _camera_size(self, size: Any) -> list[int]:
+        """``camera.size``: [width, height] [px], integers in :data:`IMAGE_SIDE_RANGE_PX`."""
         side_lo, side_hi = IMAGE_SIDE_RANGE_PX
         if not (
             isinstance(size, list)
@@ -329,7 +338,12 @@ class _Reader:
             raise self.error(
                 "camera.size", size, f"[width, height] in pixels, integers {side_lo}..{side_hi}"
             )
-        m = c["matrix"]
+        return size
+
+    def _camera_matrix(self, m: Any, size: list[int]) -> FloatArray:
+        """``camera.matrix``: (3, 3) [px] upper triangular with fx, fy in
+        :data:`FOCAL_RANGE_PX`, ``|skew| <= fx`` and the principal point inside an image of
+        ``size`` (width, height) [px]."""
         rows_ok = (
             isinstance(m, list)
             and len(m) == 3
@@ -357,26 +371,24 @@ class _Reader:
             and np.array_equal(matrix[2], [0.0, 0.0, 1.0])
         ):
             raise self.error("camera.matrix", m, accepted)
-        dist = np.zeros(5)
-        if "distortion" in c:
-            d = c["distortion"]
-            limits = (MAX_RADIAL, MAX_RADIAL, MAX_TANGENTIAL, MAX_TANGENTIAL, MAX_RADIAL)
-            ok = (
-                isinstance(d, list)
-                and len(d) == 5
-                and all(
-                    is_finite_number(x) and abs(x) <= lim for x, lim in zip(d, limits, strict=True)
-                )
+        return matrix
+
+    def _camera_distortion(self, d: Any) -> FloatArray:
+        """``camera.distortion``: (5,) k1, k2, p1, p2, k3 within :data:`MAX_RADIAL` (k) and
+        :data:`MAX_TANGENTIAL` (p)."""
+        limits = (MAX_RADIAL, MAX_RADIAL, MAX_TANGENTIAL, MAX_TANGENTIAL, MAX_RADIAL)
+        ok = (
+            isinstance(d, list)
+            and len(d) == 5
+            and all(is_finite_number(x) and abs(x) <= lim for x, lim in zip(d, limits, strict=True))
+        )
+        if not ok:
+            raise self.error(
+                "camera.distortion",
+                d,
+                f"[k1, k2, p1, p2, k3] with |k| <= {MAX_RADIAL:g} and |p| <= {MAX_TANGENTIAL:g}",
             )
-            if not ok:
-                raise self.error(
-                    "camera.distortion",
-                    d,
-                    f"[k1, k2, p1, p2, k3] with |k| <= {MAX_RADIAL:g} and |p| <= "
-                    f"{MAX_TANGENTIAL:g}",
-                )
-            dist = np.array(d, dtype=float)
-        return CameraIntrinsics((size[0], size[1]), matrix, dist)
+        return np.array(d, dtype=float)
 
     def scene(self, data: Any) -> SceneSize:
         s = self.table(data, "scene", _SCENE_KEYS)
