@@ -580,16 +580,46 @@ class OutlineFitter:
         reach: float,
     ) -> tuple[FloatArray, np.ndarray, int]:
         """The edge points (N, 2) [m] found on the profiles across the rectangle of ``pose``,
-        their side indices (N,), and how many profiles were visible (not hidden, in the image)."""
-        cv2 = _cv.cv2()
+        their side indices (N,), and how many profiles were visible (not hidden, in the image).
+
+        Each profile runs ``reach`` [m] either way across its side (:meth:`profile_bases`);
+        the visible ones (:meth:`_visible_profiles`) are sampled (:func:`_sample_profiles`)
+        and the edge located on each (:meth:`_edges_on_profiles`)."""
         opts = self.options
         base, normal, side = self.profile_bases(pose)
         k = round(2 * reach / opts.sample_m) + 1
         offsets = np.linspace(reach, -reach, k)  # outside (desk) first
+        px, ok_profile = self._visible_profiles(
+            gray.shape, intrinsics, camera, occluders, base, normal, offsets
+        )
+        visible = int(ok_profile.sum())
+        if visible == 0:
+            return np.zeros((0, 2)), np.zeros(0, dtype=int), 0
+        prof = _sample_profiles(gray, px)  # (V, K), from the desk into the sheet
+        s, good = self._edges_on_profiles(prof, offsets)
+        b, n = base[ok_profile], normal[ok_profile]
+        edge = b + s[:, None] * n
+        return edge[good], side[ok_profile][good], visible
+
+    def _visible_profiles(
+        self,
+        shape: tuple[int, ...],
+        intrinsics: CameraIntrinsics,
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+        base: FloatArray,
+        normal: FloatArray,
+        offsets: FloatArray,
+    ) -> tuple[FloatArray, np.ndarray]:
+        """The profiles through ``base`` (M, 2) [m] along ``normal`` (M, 2) at ``offsets``
+        (K,) [m] that lie wholly in an image of ``shape`` and are hidden nowhere: their pixels
+        (V, K, 2) [px] and which of the M they are (M,) bool."""
+        opts = self.options
+        k = len(offsets)
         pts = base[:, None, :] + offsets[None, :, None] * normal[:, None, :]  # (M, K, 2)
         flat = pts.reshape(-1, 2)
         px = project(intrinsics, camera.to_cam(np.column_stack([flat, np.zeros(len(flat))])))
-        h, w = gray.shape[:2]
+        h, w = shape[:2]
         inside = (px[:, 0] >= 1) & (px[:, 0] <= w - 2) & (px[:, 1] >= 1) & (px[:, 1] <= h - 2)
         inside &= np.all(np.isfinite(px), axis=1)
         # hidden profiles: every 2 mm along them is enough (the masks are grown by more)
@@ -598,18 +628,17 @@ class OutlineFitter:
         hidden = self._hidden(coarse, camera, occluders, opts.mask_margin_m)
         ok_profile = np.all(inside.reshape(-1, k), axis=1)
         ok_profile &= ~np.any(hidden.reshape(len(pts), -1), axis=1)
-        visible = int(ok_profile.sum())
-        if visible == 0:
-            return np.zeros((0, 2)), np.zeros(0, dtype=int), 0
-        px = px.reshape(-1, k, 2)[ok_profile]
-        # sample a float copy of only the region the profiles cover
-        lo = np.floor(px.reshape(-1, 2).min(axis=0)).astype(int)
-        hi = np.ceil(px.reshape(-1, 2).max(axis=0)).astype(int) + 1
-        roi = np.asarray(gray[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1], dtype=np.float32)
-        map_x = np.ascontiguousarray((px[..., 0] - lo[0]).astype(np.float32))
-        map_y = np.ascontiguousarray((px[..., 1] - lo[1]).astype(np.float32))
-        prof = cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        prof = np.asarray(prof, dtype=float)  # (V, K), from the desk into the sheet
+        return px.reshape(-1, k, 2)[ok_profile], ok_profile
+
+    def _edges_on_profiles(
+        self, prof: FloatArray, offsets: FloatArray
+    ) -> tuple[FloatArray, np.ndarray]:
+        """Where each profile of ``prof`` (V, K) (grey levels at ``offsets`` (K,) [m], from
+        the desk in) first rises past half-way between the desk's level and the paper's:
+        the edge's outward offset (V,) [m] (linear between samples), and whether the profile
+        shows an edge (a contrast of ``min_contrast`` and a rise after its first sample)."""
+        opts = self.options
+        k = len(offsets)
         quarter = max(2, k // 4)
         outer = np.median(prof[:, :quarter], axis=1)
         half = prof[:, k // 2 :]
@@ -630,10 +659,7 @@ class OutlineFitter:
         p0, p1 = prof[rows, i - 1], prof[rows, i]
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.clip(np.where(p1 > p0, (mid - p0) / (p1 - p0), 0.5), 0.0, 1.0)
-        s = offsets[i - 1] + frac * (offsets[1] - offsets[0])  # outward offset of the edge
-        b, n = base[ok_profile], normal[ok_profile]
-        edge = b + s[:, None] * n
-        return edge[good], side[ok_profile][good], visible
+        return offsets[i - 1] + frac * (offsets[1] - offsets[0]), good
 
     def _hidden(
         self,
@@ -758,6 +784,19 @@ class OutlineFitter:
 #: The coarse detection works on the image reduced this many times (the brightest pixel of each
 #: block kept).
 _COARSE_SCALE = 4
+
+
+def _sample_profiles(gray: np.ndarray, px: FloatArray) -> FloatArray:
+    """Grey levels (V, K) of ``gray`` at the pixels ``px`` (V, K, 2) [px], bilinearly; only
+    the region the profiles cover is copied to float."""
+    cv2 = _cv.cv2()
+    lo = np.floor(px.reshape(-1, 2).min(axis=0)).astype(int)
+    hi = np.ceil(px.reshape(-1, 2).max(axis=0)).astype(int) + 1
+    roi = np.asarray(gray[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1], dtype=np.float32)
+    map_x = np.ascontiguousarray((px[..., 0] - lo[0]).astype(np.float32))
+    map_y = np.ascontiguousarray((px[..., 1] - lo[1]).astype(np.float32))
+    prof = cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.asarray(prof, dtype=float)
 
 
 def _main_direction(t: FloatArray, length: FloatArray) -> float:
