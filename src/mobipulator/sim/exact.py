@@ -61,29 +61,51 @@ def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
 
 
 def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
+    """Each segment of ``plan`` from ``start``, vectorised: its start time [s] and states, the
+    robot's twists over the desk and over the sheet (robot axes, per second) and the bounds on
+    the clearances' rates (:func:`_rate_bounds`)."""
     W = plan.wheel_speed_array()
     dur = plan.durations()
     modes = plan.mode_codes()
     xi, xr = mode_twists(robot, W, modes)
     T0 = _chain(np.asarray(start.T_desk_robot, float), se2.exp(xi * dur[:, None]))
     S0 = _chain(np.asarray(start.T_sheet_robot, float), se2.exp(xr * dur[:, None]))
+    speed = _rate_bounds(robot, world, xi, xr, modes, dur, S0)
+    t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
+    return _Segments(t0, dur, xi, xr, T0, S0, speed, modes)
 
-    # A rigid body moving with a constant body twist moves each of its points at a constant
-    # speed |(vx - om y, vy + om x)|: exact rate bounds for the wheel and footprint clearances.
-    def point_speeds(xi_: FloatArray, pts: FloatArray) -> FloatArray:
-        vx = xi_[:, None, 0] - xi_[:, None, 2] * pts[None, :, 1]
-        vy = xi_[:, None, 1] + xi_[:, None, 2] * pts[None, :, 0]
-        return np.asarray(np.hypot(vx, vy), dtype=float)
 
+def _point_speeds(xi: FloatArray, pts: FloatArray) -> FloatArray:
+    """Speeds (n, P) [m/s] of the body points ``pts`` (P, 2) [m] under each body twist ``xi``
+    (n, 3): a rigid body moving with a constant body twist moves each of its points at a
+    constant speed |(vx - om y, vy + om x)|."""
+    vx = xi[:, None, 0] - xi[:, None, 2] * pts[None, :, 1]
+    vy = xi[:, None, 1] + xi[:, None, 2] * pts[None, :, 0]
+    return np.asarray(np.hypot(vx, vy), dtype=float)
+
+
+def _rate_bounds(
+    robot: Robot,
+    world: World,
+    xi: FloatArray,
+    xr: FloatArray,
+    modes: np.ndarray,
+    dur: FloatArray,
+    S0: FloatArray,
+) -> FloatArray:
+    """(n, len(CONSTRAINTS)) [m/s] a bound on each clearance's rate in each segment: exact for
+    the wheels and the footprint (their points' speeds under the twists ``xi`` over the desk
+    and ``xr`` over the sheet), a bound for the sheet's corners (``S0`` (n + 1, 3) the shape
+    at each segment start, ``dur`` (n,) [s] the durations)."""
     wheels = robot.wheel_positions()
-    over_sheet = point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
+    over_sheet = _point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
     # The contact columns of a side-drag segment are wheels 2, 4 (on) and 1, 3 (off).
     over_sheet = np.where(
         (modes == SIDE_DRAG_MODE)[:, None], over_sheet[:, [1, 3, 0, 2]], over_sheet
     )
-    over_desk = point_speeds(xi, wheels)  # (n, 4) wheels over the desk
+    over_desk = _point_speeds(xi, wheels)  # (n, 4) wheels over the desk
     # The footprint is convex and point speed is convex in position: the fastest is a corner.
-    footprint = point_speeds(xi, robot.footprint()).max(-1)
+    footprint = _point_speeds(xi, robot.footprint()).max(-1)
     lin = np.hypot(xi[:, 0], xi[:, 1])
     lin_r = np.hypot(xr[:, 0], xr[:, 1])
     om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
@@ -97,12 +119,12 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     sheet_r = np.hypot(S0[:-1, 0], S0[:-1, 1]) + drift + 0.5 * float(np.hypot(*world.sheet_size))
     sheet = lin + om * sheet_r + lin_r + om_r * sheet_r  # sheet points over the desk
     # One bound per constraint, in the order of CONSTRAINTS.
-    speed = np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
-    t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
-    return _Segments(t0, dur, xi, xr, T0, S0, speed, modes)
+    return np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
 
 
 def _states_at(seg: _Segments, k: np.ndarray, tau: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """T_desk_robot and T_sheet_robot (N, 3) [m, m, rad] at ``tau`` (N,) [s] into segments
+    ``k`` (N,)."""
     T = se2.compose(seg.T0[k], se2.exp(seg.xi[k] * tau[:, None]))
     S = se2.compose(seg.S0[k], se2.exp(seg.xr[k] * tau[:, None]))
     return T, S
@@ -116,6 +138,7 @@ SPLIT = 16
 def _clear_batch(
     world: World, robot: Robot, seg: _Segments, k: int, taus: FloatArray
 ) -> FloatArray:
+    """The clearances (N, C) [m] at ``taus`` (N,) [s] into segment ``k``, in its mode."""
     T, S = _states_at(seg, np.full(taus.shape, k), taus)
     return clearance_matrix(world, robot, T, S, seg.mode[k])
 
@@ -453,6 +476,9 @@ def _sample(
     end_time: float,
     check: bool,
 ) -> Trajectory:
+    """The trajectory of the ``n`` segments ``seg`` from ``st`` up to ``end_time`` [s]: every
+    multiple of ``step`` [s], every segment start and the end (with the clearances when
+    ``check``); refused when it would keep more than :data:`MAX_SAMPLES` samples."""
     if n == 0:
         T = np.asarray(st.T_desk_robot, float)[None]
         S = np.asarray(st.T_sheet_robot, float)[None]
