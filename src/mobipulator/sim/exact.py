@@ -276,21 +276,9 @@ def simulate(
     scenario = _checked_arguments(scenario, plan, sample_step, start)
     sample_step = float(sample_step)
     if physics is not None:
-        from mobipulator.sim.stepped import simulate_stepped
-
-        h = scenario.physics.step if step is None else step
-        if not (is_finite_number(h) and 0 < h <= 0.1):
-            raise InvalidValueError("step", step, "a finite time step > 0 and <= 0.1 [s]")
-        return simulate_stepped(
-            scenario,
-            plan,
-            physics,
-            step=float(h),
-            sample_step=sample_step,
-            check_constraints=check_constraints,
-            stop_on_violation=stop_on_violation,
-            start=start,
-            ideal_motion=ideal_motion,
+        h = _checked_step(scenario, step)
+        return _stepped(
+            scenario, plan, physics, h, sample_step, check_constraints, stop_on_violation, start
         )
     robot = scenario.robot
     world = scenario.world
@@ -333,6 +321,42 @@ def _checked_arguments(
         raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
     check_plan_robot(scenario, plan.robot)
     return scenario
+
+
+def _checked_step(scenario: Scenario, step: float | None) -> float:
+    """The fixed step [s] of a run with a Physics: ``step``, or the scenario's
+    ``physics.step``; at most 0.1 s."""
+    h = scenario.physics.step if step is None else step
+    if not (is_finite_number(h) and 0 < h <= 0.1):
+        raise InvalidValueError("step", step, "a finite time step > 0 and <= 0.1 [s]")
+    return float(h)
+
+
+def _stepped(
+    scenario: Scenario,
+    plan: Plan,
+    physics: Physics,
+    step: float,
+    sample_step: float,
+    check_constraints: bool,
+    stop_on_violation: bool,
+    start: State | None,
+) -> SimResult:
+    """:func:`mobipulator.sim.stepped.simulate_stepped` with the exact ideal motion as the
+    ghost of a run with slip."""
+    from mobipulator.sim.stepped import simulate_stepped
+
+    return simulate_stepped(
+        scenario,
+        plan,
+        physics,
+        step=step,
+        sample_step=sample_step,
+        check_constraints=check_constraints,
+        stop_on_violation=stop_on_violation,
+        start=start,
+        ideal_motion=ideal_motion,
+    )
 
 
 def _run_end(seg: _Segments, stop_events: list[Event]) -> tuple[float, int, float]:
