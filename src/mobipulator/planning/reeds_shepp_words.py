@@ -376,6 +376,144 @@ def _point(xi: float, eta: float) -> tuple[float, float, float]:
     return _atan2(eta, xi), _sqrt(r2), r2
 
 
+#: The best word so far: length in units of r, generator index, its (t, u, v).
+_Best = tuple[float, int, Params]
+#: The four symmetric evaluations of a formula point: (angle, radius or squared radius,
+#: heading) for the pose, its time flip, its reflection and the reflection's time flip.
+_Points = tuple[tuple[float, float, float], ...]
+
+
+def _four(th: float, rho: float, th_r: float, rho_r: float, phi: float) -> _Points:
+    """The four symmetric evaluations of a formula point of angle ``th`` and radius ``rho``
+    whose reflection has ``th_r`` and ``rho_r``: the time flip negates xi (angle pi - th) and
+    the heading; the reflection negates the heading."""
+    nph = -phi
+    return ((th, rho, phi), (_flip(th), rho, nph), (th_r, rho_r, nph), (_flip(th_r), rho_r, phi))
+
+
+def _csc_lsl(m4: _Points, best: _Best) -> _Best:
+    """8.1 L+S+L+, generators 0-3."""
+    for i, (th, rho, ph) in enumerate(m4):
+        if rho < best[0]:
+            r = _lsl(th, rho, ph)
+            if r is not None:
+                length = abs(r[0]) + r[1] + abs(r[2])
+                if length < best[0]:
+                    best = (length, i, r)
+    return best
+
+
+def _csc_lsr(p4: _Points, best: _Best) -> _Best:
+    """8.2 L+S+R+, generators 4-7 (``p4`` with squared radii)."""
+    for i, (th, r2, ph) in enumerate(p4, 4):
+        if r2 >= 4.0:
+            u = _sqrt(r2 - 4.0)
+            if u < best[0]:
+                r = _lsr(th, u, _atan2(2.0, u), ph)
+                if r is not None:
+                    length = abs(r[0]) + u + abs(r[2])
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _ccc(m8: _Points, best: _Best) -> _Best:
+    """8.3 L+R-L, forward then backwards, generators 8-15."""
+    for i, (th, rho, ph) in enumerate(m8, 8):
+        if rho <= 4.0:
+            u = -2.0 * _asin(0.25 * rho if rho < 4.0 else 1.0)
+            if -u < best[0]:
+                r = _lrl(th, u, ph)
+                if r is not None:
+                    length = abs(r[0]) - u + abs(r[2])
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _cccc_a(p4: _Points, best: _Best) -> _Best:
+    """8.7 L+R+u L-u R-, generators 16-19 (``p4`` with squared radii)."""
+    for i, (th, r2, ph) in enumerate(p4, 16):
+        rho_ = 0.25 * (2.0 + _sqrt(r2))
+        if rho_ <= 1.0:
+            cu = rho_
+            u = _acos(cu)
+            if 2.0 * u < best[0]:
+                su = _sqrt(1.0 - cu * cu)
+                c2u = 2.0 * cu * cu - 1.0
+                a = su - 2.0 * su * cu
+                b = cu - c2u - 1.0
+                alpha = _atan2(-b, a)
+                if 2.0 * (c2u - 2.0 * cu) + 3.0 < 0.0:
+                    alpha += _PI
+                r = _lrlr_a(th, u, alpha, ph)
+                if r is not None:
+                    length = abs(r[0]) + 2.0 * u + abs(r[2])
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _cccc_b(p4: _Points, best: _Best) -> _Best:
+    """8.8 L+R-u L-u R+, generators 20-23 (``p4`` with squared radii)."""
+    for i, (th, r2, ph) in enumerate(p4, 20):
+        rho_ = (20.0 - r2) / 16.0
+        if 0.0 <= rho_ <= 1.0:
+            cu = rho_
+            u = -_acos(cu)
+            if -2.0 * u < best[0]:
+                su = -_sqrt(1.0 - cu * cu)
+                r = _lrlr_b(th, u, _atan2(2.0 - cu, su), ph)
+                if r is not None:
+                    length = abs(r[0]) - 2.0 * u + abs(r[2])
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _ccsc_l(m8: _Points, best: _Best) -> _Best:
+    """8.9 L+R-(pi/2)S-L-, forward then backwards, generators 24-31."""
+    for i, (th, rho, ph) in enumerate(m8, 24):
+        if rho >= 2.0 - TOL:
+            r_ = _sqrt(rho * rho - 4.0) if rho > 2.0 else 0.0
+            u = 2.0 - r_
+            if _HALF_PI - u < best[0]:
+                r = _lrsl(th, u, _atan2(r_, -2.0), ph)
+                if r is not None:
+                    length = abs(r[0]) + abs(u) + abs(r[2]) + _HALF_PI
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _ccsc_r(p8: _Points, best: _Best) -> _Best:
+    """8.10 L+R-(pi/2)S-R-, forward then backwards, generators 32-39 (``p8`` with radii)."""
+    for i, (th, rho, ph) in enumerate(p8, 32):
+        if rho >= 2.0 - TOL:
+            u = 2.0 - rho
+            if _HALF_PI - u < best[0]:
+                r = _lrsr(th, u, ph)
+                if r is not None:
+                    length = abs(r[0]) + abs(u) + abs(r[2]) + _HALF_PI
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
+def _ccscc(p4: _Points, best: _Best) -> _Best:
+    """8.11 L+R-(pi/2)S-L-(pi/2)R+, generators 40-43 (``p4`` with squared radii)."""
+    for i, (th, r2, ph) in enumerate(p4, 40):
+        if r2 >= 4.0:
+            u = 4.0 - _sqrt(r2 - 4.0)
+            if u <= TOL and _PI - u < best[0]:
+                r = _lsr(th, u, _atan2(4.0 - u, -2.0), ph)
+                if r is not None:
+                    length = abs(r[0]) - u + abs(r[2]) + _PI
+                    if length < best[0]:
+                        best = (length, i, r)
+    return best
+
+
 def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[float, ...]]:
     """The shortest word for the goal (x, y, phi) in units of r, phi in [-pi, pi].
 
@@ -391,10 +529,6 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
     c = _cos(phi)
     xb = x * c + y * s
     yb = x * s - y * c
-    best = math.inf
-    best_i = -1
-    best_p: Params = (0.0, 0.0, 0.0)
-    nph = -phi
     # The formula points: "m" for xi = x - sin, eta = y - 1 + cos (8.1, 8.3, 8.9), "p" for
     # xi = x + sin, eta = y - 1 - cos (8.2, 8.7, 8.8, 8.10, 8.11); suffix r = reflected pose,
     # b = backwards pose. Each serves the pose and its time flip.
@@ -402,143 +536,26 @@ def best_candidate(x: float, y: float, phi: float) -> tuple[float, int, tuple[fl
     thmr, rhomr, _ = _point(x + s, -y - 1.0 + c)
     thp, rhop, r2p = _point(x + s, y - 1.0 - c)
     thpr, rhopr, r2pr = _point(x - s, -y - 1.0 - c)
-    # (th, radius, heading) of the four symmetric evaluations of an "m" or "p" point.
-    m4 = ((thm, rhom, phi), (_flip(thm), rhom, nph), (thmr, rhomr, nph), (_flip(thmr), rhomr, phi))
-    p4 = (
-        (thp, r2p, phi),
-        (_flip(thp), r2p, nph),
-        (thpr, r2pr, nph),
-        (_flip(thpr), r2pr, phi),
-    )
-
-    # 8.1 L+S+L+, generators 0-3.
-    i = 0
-    for th, rho, ph in m4:
-        if rho < best:
-            r = _lsl(th, rho, ph)
-            if r is not None:
-                length = abs(r[0]) + r[1] + abs(r[2])
-                if length < best:
-                    best, best_i, best_p = length, i, r
-        i += 1
-    # 8.2 L+S+R+, generators 4-7.
-    for th, r2, ph in p4:
-        if r2 >= 4.0:
-            u = _sqrt(r2 - 4.0)
-            if u < best:
-                r = _lsr(th, u, _atan2(2.0, u), ph)
-                if r is not None:
-                    length = abs(r[0]) + u + abs(r[2])
-                    if length < best:
-                        best, best_i, best_p = length, i, r
-        i += 1
-    # 8.3 L+R-L, forward then backwards, generators 8-15.
+    m4 = _four(thm, rhom, thmr, rhomr, phi)
+    p4 = _four(thp, r2p, thpr, r2pr, phi)
+    best: _Best = (math.inf, -1, (0.0, 0.0, 0.0))
+    best = _csc_lsl(m4, best)
+    best = _csc_lsr(p4, best)
     thmb, rhomb, _ = _point(xb - s, yb - 1.0 + c)
     thmbr, rhombr, _ = _point(xb + s, -yb - 1.0 + c)
-    mb4 = (
-        (thmb, rhomb, phi),
-        (_flip(thmb), rhomb, nph),
-        (thmbr, rhombr, nph),
-        (_flip(thmbr), rhombr, phi),
-    )
-    for pts in (m4, mb4):
-        for th, rho, ph in pts:
-            if rho <= 4.0:
-                u = -2.0 * _asin(0.25 * rho if rho < 4.0 else 1.0)
-                if -u < best:
-                    r = _lrl(th, u, ph)
-                    if r is not None:
-                        length = abs(r[0]) - u + abs(r[2])
-                        if length < best:
-                            best, best_i, best_p = length, i, r
-            i += 1
-    # 8.7 L+R+u L-u R-, generators 16-19.
-    for th, r2, ph in p4:
-        rho_ = 0.25 * (2.0 + _sqrt(r2))
-        if rho_ <= 1.0:
-            cu = rho_
-            u = _acos(cu)
-            if 2.0 * u < best:
-                su = _sqrt(1.0 - cu * cu)
-                c2u = 2.0 * cu * cu - 1.0
-                a = su - 2.0 * su * cu
-                b = cu - c2u - 1.0
-                alpha = _atan2(-b, a)
-                if 2.0 * (c2u - 2.0 * cu) + 3.0 < 0.0:
-                    alpha += _PI
-                r = _lrlr_a(th, u, alpha, ph)
-                if r is not None:
-                    length = abs(r[0]) + 2.0 * u + abs(r[2])
-                    if length < best:
-                        best, best_i, best_p = length, i, r
-        i += 1
-    # 8.8 L+R-u L-u R+, generators 20-23.
-    for th, r2, ph in p4:
-        rho_ = (20.0 - r2) / 16.0
-        if 0.0 <= rho_ <= 1.0:
-            cu = rho_
-            u = -_acos(cu)
-            if -2.0 * u < best:
-                su = -_sqrt(1.0 - cu * cu)
-                r = _lrlr_b(th, u, _atan2(2.0 - cu, su), ph)
-                if r is not None:
-                    length = abs(r[0]) - 2.0 * u + abs(r[2])
-                    if length < best:
-                        best, best_i, best_p = length, i, r
-        i += 1
+    m8 = m4 + _four(thmb, rhomb, thmbr, rhombr, phi)
+    best = _ccc(m8, best)
+    best = _cccc_a(p4, best)
+    best = _cccc_b(p4, best)
     # CCSC: a fixed quarter arc, so nothing shorter than pi/2 can come from here.
-    if best > _HALF_PI:
-        # 8.9 L+R-(pi/2)S-L-, forward then backwards, generators 24-31.
-        for pts in (m4, mb4):
-            for th, rho, ph in pts:
-                if rho >= 2.0 - TOL:
-                    r_ = _sqrt(rho * rho - 4.0) if rho > 2.0 else 0.0
-                    u = 2.0 - r_
-                    if _HALF_PI - u < best:
-                        r = _lrsl(th, u, _atan2(r_, -2.0), ph)
-                        if r is not None:
-                            length = abs(r[0]) + abs(u) + abs(r[2]) + _HALF_PI
-                            if length < best:
-                                best, best_i, best_p = length, i, r
-                i += 1
-        # 8.10 L+R-(pi/2)S-R-, forward then backwards, generators 32-39.
+    if best[0] > _HALF_PI:
+        best = _ccsc_l(m8, best)
         thpb, rhopb, _ = _point(xb + s, yb - 1.0 - c)
         thpbr, rhopbr, _ = _point(xb - s, -yb - 1.0 - c)
-        pb4 = (
-            (thpb, rhopb, phi),
-            (_flip(thpb), rhopb, nph),
-            (thpbr, rhopbr, nph),
-            (_flip(thpbr), rhopbr, phi),
-        )
-        p4r = (
-            (thp, rhop, phi),
-            (_flip(thp), rhop, nph),
-            (thpr, rhopr, nph),
-            (_flip(thpr), rhopr, phi),
-        )
-        for pts in (p4r, pb4):
-            for th, rho, ph in pts:
-                if rho >= 2.0 - TOL:
-                    u = 2.0 - rho
-                    if _HALF_PI - u < best:
-                        r = _lrsr(th, u, ph)
-                        if r is not None:
-                            length = abs(r[0]) + abs(u) + abs(r[2]) + _HALF_PI
-                            if length < best:
-                                best, best_i, best_p = length, i, r
-                i += 1
-    else:
-        i += 16
-    # 8.11 L+R-(pi/2)S-L-(pi/2)R+, generators 40-43: two fixed quarter arcs.
-    if best > _PI:
-        for th, r2, ph in p4:
-            if r2 >= 4.0:
-                u = 4.0 - _sqrt(r2 - 4.0)
-                if u <= TOL and _PI - u < best:
-                    r = _lsr(th, u, _atan2(4.0 - u, -2.0), ph)
-                    if r is not None:
-                        length = abs(r[0]) - u + abs(r[2]) + _PI
-                        if length < best:
-                            best, best_i, best_p = length, i, r
-            i += 1
-    return best, best_i, expand(GENERATORS[best_i], *best_p)
+        p8 = _four(thp, rhop, thpr, rhopr, phi) + _four(thpb, rhopb, thpbr, rhopbr, phi)
+        best = _ccsc_r(p8, best)
+    # Two fixed quarter arcs.
+    if best[0] > _PI:
+        best = _ccscc(p4, best)
+    length, index, params = best
+    return length, index, expand(GENERATORS[index], *params)

@@ -544,19 +544,7 @@ class _Roadmap:
         # Grasps of the deep layer and the tilted ones: children only at the finer (rich)
         # levels, so that the first level explores the small graph it always did.
         self.rich_only = [":deep" in nm or ":tilt" in nm for nm in names]
-        links: dict[tuple[int, int], tuple[Segment, ...]] = dict(graph.links)
-        for i, segs in start_links.items():
-            links[(self.start, i)] = segs
-            links[(i, self.start)] = reverse(segs)
-        if goal_links is not None and self.goal is not None:
-            for i, segs in goal_links.items():  # goal shape -> grasp i
-                links[(i, self.goal)] = reverse(segs)
-                links[(self.goal, i)] = segs
-        if goal_shape is not None and self.goal is not None:
-            if np.allclose(goal_shape, start_shape, atol=1e-12):
-                links[(self.start, self.goal)] = ()
-                links[(self.goal, self.start)] = ()
-        self.links = links
+        self.links = links = self.regrasp_links(graph, start_links, goal_links, goal_shape)
         # The same regrasps with the robot moving instead of the sheet where it can: each hand
         # slide run as a null-space slide (all wheels equal; the sheet stays), with how far the
         # robot then moves along its axis on the desk (hand pivots leave it where it is).
@@ -569,13 +557,54 @@ class _Roadmap:
         self.neighbours: list[list[int]] = [[] for _ in range(n)]
         for i, j in links:
             self.neighbours[i].append(j)
-        # All-pairs cheapest regrasp paths (Floyd-Warshall on a graph of a dozen nodes).
+        self.cost, self._next = self.cheapest_regrasps(robot, weights)
+        self.add_axial_slides(robot, wheel)
+        # Null-space links between nodes that no regrasp joins (children of their own).
+        self.null_only: list[list[int]] = [[] for _ in range(n)]
+        for i, j in self.null_links:
+            if (i, j) not in links:
+                self.null_only[i].append(j)
+        # The heuristic's regrasp costs: through the sheet-still links too.
+        hcost = self.cost.copy()
+        for (i, j), (segs, _) in self.null_links.items():
+            hcost[i, j] = min(hcost[i, j], _memo_cost(robot, segs, weights) + weights.switch)
+        for m in range(n):
+            hcost = np.minimum(hcost, hcost[:, m : m + 1] + hcost[m : m + 1, :])
+        self.hcost = hcost
+
+    def regrasp_links(
+        self,
+        graph: GraspGraph,
+        start_links: Mapping[int, tuple[Segment, ...]],
+        goal_links: Mapping[int, tuple[Segment, ...]] | None,
+        goal_shape: FloatArray | None,
+    ) -> dict[tuple[int, int], tuple[Segment, ...]]:
+        """The regrasp paths between shape nodes: the graph's, to and from the start shape and
+        the goal shape, and none at all from the start to an equal goal shape."""
+        links: dict[tuple[int, int], tuple[Segment, ...]] = dict(graph.links)
+        for i, segs in start_links.items():
+            links[(self.start, i)] = segs
+            links[(i, self.start)] = reverse(segs)
+        if goal_links is not None and self.goal is not None:
+            for i, segs in goal_links.items():  # goal shape -> grasp i
+                links[(i, self.goal)] = reverse(segs)
+                links[(self.goal, i)] = segs
+        if goal_shape is not None and self.goal is not None:
+            if np.allclose(goal_shape, self.shapes[self.start], atol=1e-12):
+                links[(self.start, self.goal)] = ()
+                links[(self.goal, self.start)] = ()
+        return links
+
+    def cheapest_regrasps(self, robot: Any, weights: CostWeights) -> tuple[FloatArray, np.ndarray]:
+        """All-pairs cheapest regrasp costs over the links (a switch counted per link) and the
+        next node on each cheapest path (Floyd-Warshall on a graph of a dozen nodes)."""
+        n = len(self.shapes)
         cost = np.full((n, n), np.inf)
         nxt = -np.ones((n, n), dtype=int)
         for i in range(n):
             cost[i, i] = 0.0
             nxt[i, i] = i
-        for (i, j), segs in links.items():
+        for (i, j), segs in self.links.items():
             c = _memo_cost(robot, segs, weights) + weights.switch * (1 if segs else 0)
             if c < cost[i, j]:
                 cost[i, j] = c
@@ -585,12 +614,13 @@ class _Roadmap:
             better = via < cost
             cost = np.where(better, via, cost)
             nxt = np.where(better, nxt[:, m : m + 1], nxt)
-        self.cost = cost
-        self._next = nxt
-        # Shape nodes one null-space slide apart (the same shape further along the robot's
-        # axis: start and goal shapes, the deep layer): joined by that slide, the robot moving
-        # and the sheet still.
-        Sh = np.stack(shapes)
+        return cost, nxt
+
+    def add_axial_slides(self, robot: Any, wheel: float) -> None:
+        """Join shape nodes one null-space slide apart (the same shape further along the
+        robot's axis, by at most ``_NULL_LINK_REACH``: start and goal shapes, the deep layer)
+        by that slide, the robot moving and the sheet still, where no null link joins them."""
+        Sh = np.stack(self.shapes)
         rel = se2.relative(Sh[:, None, :], Sh[None, :, :])  # (n, n, 3)
         axial = (
             (np.abs(rel[..., 1]) < 1e-9)
@@ -603,18 +633,6 @@ class _Roadmap:
             if ij not in self.null_links:
                 step = float(rel[i, j, 0])
                 self.null_links[ij] = (_memo_slide(robot, step, wheel), step)
-        # Null-space links between nodes that no regrasp joins (children of their own).
-        self.null_only: list[list[int]] = [[] for _ in range(n)]
-        for i, j in self.null_links:
-            if (i, j) not in links:
-                self.null_only[i].append(j)
-        # The heuristic's regrasp costs: through the sheet-still links too.
-        hcost = cost.copy()
-        for (i, j), (segs, _) in self.null_links.items():
-            hcost[i, j] = min(hcost[i, j], _memo_cost(robot, segs, weights) + weights.switch)
-        for m in range(n):
-            hcost = np.minimum(hcost, hcost[:, m : m + 1] + hcost[m : m + 1, :])
-        self.hcost = hcost
 
     def path(self, i: int, j: int) -> tuple[Segment, ...]:
         """Segments of the cheapest regrasp from shape node i to j (empty when i == j)."""
@@ -760,47 +778,20 @@ class _Run:
     def prepare(self, given: _Prepared | None = None) -> PlanningResult | None:
         """Checks, regrasp graph, roadmap and goal grasps; a result when planning ends here.
 
-        ``given`` (the backward search of :meth:`backward`): the graph and the links to the
+        ``given`` (the backward stage, :class:`Backward`): the graph and the links to the
         start and goal shapes are already known, and the task was checked in the other
         direction (the same conditions), so they are not computed again.
         """
         sc = self.sc
-        goal_shape: FloatArray | None = None
-        goal_links = None
-        if given is not None:
-            graph, start_links, goal_links = given
-            if sc.robot_goal is not None:
-                goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
-        else:
-            reason = check_task(sc, self.deadline)
-            if reason is not None:
-                return self.result(PlanningStatus.INFEASIBLE, reason, ())
-            try:
-                graph = deep_grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
-            except BudgetExceeded:
-                return self.timeout("building the regrasp graph")
-            try:
-                start_links = connect(
-                    self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
-                )
-                if sc.robot_goal is not None:
-                    goal_shape = se2.relative(sc.sheet_goal, sc.robot_goal)
-                    goal_links = connect(
-                        self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
-                    )
-            except BudgetExceeded:
-                return self.timeout("connecting the start to the regrasp graph")
+        goal_shape = None if sc.robot_goal is None else se2.relative(sc.sheet_goal, sc.robot_goal)
+        if given is None:
+            built = self.build_graph(goal_shape)
+            if isinstance(built, PlanningResult):
+                return built
+            given = built
+        graph, start_links, goal_links = given
         self.graph, self.start_links, self.goal_links = graph, start_links, goal_links
-        self.roadmap = rm = _Roadmap(
-            graph,
-            start_links,
-            goal_links,
-            sc.shape_start,
-            goal_shape,
-            self.robot,
-            self.o.weights,
-            self.wheel,
-        )
+        self.roadmap = self.make_roadmap(graph, goal_links, goal_shape)
         goals = self.goal_grasps()
         fitting = 0  # sampled standings that fit at the goal
         if not goals and start_links and sc.robot_goal is None:
@@ -811,53 +802,86 @@ class _Run:
             except BudgetExceeded:
                 return self.timeout("looking for grasps that fit at the goal")
             self.graph = graph
-            self.roadmap = rm = _Roadmap(
-                graph,
-                start_links,
-                None,
-                sc.shape_start,
-                None,
-                self.robot,
-                self.o.weights,
-                self.wheel,
-            )
+            self.roadmap = self.make_roadmap(graph, None, None)
             goals = self.goal_grasps()
-        if not goals and not start_links:
-            # Not a proof (the joining moves are a finite set): no INFEASIBLE claim.
-            return self.result(
-                PlanningStatus.APPROXIMATE,
-                "the robot's start on the sheet could not be joined to the regrasp graph by "
-                "the hand moves tried (turning square, sliding, pivots about either hand), and "
-                "that standing does not fit at the goal; no plan was searched for",
-                (),
-            )
-        if not goals and sc.robot_goal is not None:
-            return self.result(
-                PlanningStatus.APPROXIMATE,
-                "the final robot pose could not be joined to the regrasp graph by the hand "
-                "moves tried; no plan was searched for",
-                (),
-            )
-        if not goals and fitting:
-            return self.result(
-                PlanningStatus.APPROXIMATE,
-                f"{fitting} sampled standings of the robot fit with the sheet at its goal, but "
-                "none could be joined to the regrasp graph by the hand moves tried",
-                (),
-            )
         if not goals:
-            # check_task found no proof that no standing fits (it would have said INFEASIBLE):
-            # the grasps and samples tried are no proof either.
-            return self.result(
-                PlanningStatus.APPROXIMATE,
-                "no grasp of the sheet tried puts the robot on the desk and clear of obstacles "
-                f"with the sheet at its goal ({len(rm.shapes)} grasps and 400 sampled standings "
-                "tried; not a proof that none does); no plan was searched for",
-                (),
-            )
+            return self.no_goal_grasp(bool(start_links), fitting)
         self.all_goals = goals
         self.use_goals(self.level_goals())
         return None
+
+    def build_graph(self, goal_shape: FloatArray | None) -> _Prepared | PlanningResult:
+        """The task checked, the regrasp graph and the links from the start shape (and from
+        ``goal_shape``, the final robot pose's, when there is one) to its grasps; a result
+        when the task is infeasible or the time runs out first."""
+        sc = self.sc
+        reason = check_task(sc, self.deadline)
+        if reason is not None:
+            return self.result(PlanningStatus.INFEASIBLE, reason, ())
+        try:
+            graph = deep_grasp_graph(self.robot, sc.world, self.wheel, self.deadline)
+        except BudgetExceeded:
+            return self.timeout("building the regrasp graph")
+        goal_links = None
+        try:
+            start_links = connect(
+                self.robot, sc.world, sc.shape_start, graph, self.wheel, self.deadline
+            )
+            if goal_shape is not None:
+                goal_links = connect(
+                    self.robot, sc.world, goal_shape, graph, self.wheel, self.deadline
+                )
+        except BudgetExceeded:
+            return self.timeout("connecting the start to the regrasp graph")
+        return graph, start_links, goal_links
+
+    def make_roadmap(
+        self,
+        graph: GraspGraph,
+        goal_links: Mapping[int, tuple[Segment, ...]] | None,
+        goal_shape: FloatArray | None,
+    ) -> _Roadmap:
+        """The roadmap of ``graph`` with this run's start links (and the goal's, if any)."""
+        return _Roadmap(
+            graph,
+            self.start_links,
+            goal_links,
+            self.sc.shape_start,
+            goal_shape,
+            self.robot,
+            self.o.weights,
+            self.wheel,
+        )
+
+    def no_goal_grasp(self, joined: bool, fitting: int) -> PlanningResult:
+        """The result when no goal grasp was found: why (``joined``: the start joins the
+        regrasp graph; ``fitting``: sampled standings that fit at the goal). APPROXIMATE, never
+        INFEASIBLE: the joining moves and the samples are finite sets, not a proof."""
+        if not joined:
+            why = (
+                "the robot's start on the sheet could not be joined to the regrasp graph by "
+                "the hand moves tried (turning square, sliding, pivots about either hand), and "
+                "that standing does not fit at the goal; no plan was searched for"
+            )
+        elif self.sc.robot_goal is not None:
+            why = (
+                "the final robot pose could not be joined to the regrasp graph by the hand "
+                "moves tried; no plan was searched for"
+            )
+        elif fitting:
+            why = (
+                f"{fitting} sampled standings of the robot fit with the sheet at its goal, but "
+                "none could be joined to the regrasp graph by the hand moves tried"
+            )
+        else:
+            # check_task found no proof that no standing fits (it would have said INFEASIBLE):
+            # the grasps and samples tried are no proof either.
+            why = (
+                "no grasp of the sheet tried puts the robot on the desk and clear of obstacles "
+                f"with the sheet at its goal ({len(self.roadmap.shapes)} grasps and 400 sampled "
+                "standings tried; not a proof that none does); no plan was searched for"
+            )
+        return self.result(PlanningStatus.APPROXIMATE, why, ())
 
     def search_stages(self) -> PlanningResult:
         """Use the whole budget before giving up: the stages of :data:`_STAGES` in turn, each
@@ -1121,6 +1145,7 @@ class _HybridAStar:
 
     def __init__(self, run_: _Run) -> None:
         self.run = run_
+        self.begin()
 
     def carry_options(
         self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
@@ -1213,186 +1238,262 @@ class _HybridAStar:
         empty or the run's deadline passes: the run's EXACT result (assembled and shortened by
         :meth:`_Run.finish`), else its closest approach (APPROXIMATE or TIMEOUT)."""
         run_ = self.run
-        o, rm, robot = run_.o, run_.roadmap, run_.robot
-        w = o.weights
-        counter = itertools.count()
-        T0 = run_.start.T_desk_robot
-        h0, order0 = run_.heuristic(T0[None], [rm.start])
-        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
-        open_: list[tuple[float, int, _Node, np.ndarray]] = [
-            (float(h0[0]), next(counter), root, order0[0])
-        ]
-        closed: set[tuple[int, int, int, int, int]] = set()
-        nulls = {
-            d: (null_slide(robot, d, run_.wheel, "reposition: null slide"),)
-            for d in (-_NULL_STEP, _NULL_STEP)
-        }
-        best: tuple[float, list[Segment], str] | None = None
-        best_partial: tuple[float, _Node] = (float(h0[0]), root)
-        after_first = 0
-        timed_out = False
-        carry_segs, half_segs = self.carry_primitives()
-        # One tuple per primitive, shared by every child: step_cost caches by identity.
-        carry_tuples = [(sg,) for sg in carry_segs]
-        half_tuples = {id(sg): (sg,) for sg in half_segs if sg is not None}
-        # The robot's pose change over each carry primitive, in its own frame at the start.
-        carry_moves = np.stack(
-            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in carry_segs]
-        )
-        half_moves = np.stack(
-            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in half_segs if sg is not None]
-        )
-        half_index = np.cumsum([sg is not None for sg in half_segs]) - 1
-        improve_after = 0  # expansions after the first solution the search goes on for
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
         exp_time = 0.01
-        while open_:
+        while self.open:
             t_exp = now()
             if t_exp + exp_time > run_.deadline:
-                timed_out = True
+                self.timed_out = True
                 break
-            f, _, node, order = heapq.heappop(open_)
-            if best is not None and (f >= best[0] or after_first >= improve_after):
+            f, _, node, order = heapq.heappop(self.open)
+            best = self.best
+            if best is not None and (f >= best[0] or self.after_first >= self.improve_after):
                 break
-            key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
-            if key in closed:
+            if not self.admit(node):
                 continue
-            # Lazy validation: a child's motion is checked when it is popped, not when it is
-            # made; most children are never popped before the search ends.
-            parent = node.parent
-            if parent is not None:
-                if not run_.checker.check_one(
-                    parent.T, run_.shape(parent.k, parent.off), node.segs
-                ):
-                    run_.rejected += 1
-                    alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
-                    if node.alt is not None and alt_key not in closed:
-                        T1, half, h1, od1 = node.alt
-                        if math.isfinite(h1):
-                            one = half_tuples[id(half)]
-                            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
-                            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
-                            heapq.heappush(open_, (g1 + h1, next(counter), short, od1))
-                    continue
-            closed.add(key)
-            run_.expansions += 1
-            if node.h < best_partial[0]:
-                best_partial = (node.h, node)
-            if best is not None:
-                after_first += 1
-            # Analytic expansion: regrasp to a goal grasp here, then carry straight to the goal.
-            prefix = self.chain(node)
-            tries = [run_.goals[int(i)] for i in order[: o.expansion_candidates]]
-            motions = []
-            # From a repositioned robot: back onto shape node k first (the sheet stays).
-            back: tuple[Segment, ...] = ()
-            T_k = node.T
-            if node.off != 0.0:
-                back = (null_slide(robot, -node.off, run_.wheel, "reposition: null slide"),)
-                T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
-            node_shape = run_.shape(node.k, node.off)
-            here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
-            if node.off != 0.0:
-                here = run_.goals_at(node.k, node.off)
-                tries = here + [t for t in tries if all(t is not h for h in here)]
-            Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
-            for gg in tries:
-                if not np.isfinite(rm.cost[node.k, gg.k]):
-                    continue
-                at = any(gg is h for h in here)
-                head = () if at else back + rm.path(node.k, gg.k)
-                T_from = node.T if at else T_k
-                if at not in Q_from:
-                    Q_from[at] = rear_axle_pose(robot, T_from)
-                for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
-                    motions.append((gg, head + tail))
-            ok = run_.checker.check(
-                [Candidate(node.T, node_shape, segs) for _, segs in motions],
-                refute_first=True,
-            )
-            for (gg, segs), good in zip(motions, ok, strict=True):
-                if not good:
-                    continue
-                full = prefix + list(segs)
-                c = cost_of(robot, full, w)
-                if best is None:
-                    improve_after = max(
-                        o.extra_expansions, math.ceil(o.improve_ratio * run_.expansions)
-                    )
-                if best is None or c < best[0]:
-                    best = (c, full, rm.names[gg.k])
+            self.analytic_expansion(node, order)
             if now() > run_.deadline:
-                timed_out = best is None
+                self.timed_out = self.best is None
                 break
-            # Children: carry arcs and regrasps (validated when popped).
-            kids: list[_Kid] = []
-            T_carry = se2.compose(node.T, carry_moves)
-            T_half = se2.compose(node.T, half_moves) if run_.level.rich else None
-            for i, (one, T1) in enumerate(zip(carry_tuples, T_carry, strict=True)):
-                half_seg = half_segs[i]
-                alt = None
-                if T_half is not None and half_seg is not None:
-                    alt = (T_half[half_index[i]], half_seg)
-                kids.append((T1, node.k, one, alt, node.off))
-            rich = run_.level.moves
-            if node.off == 0.0:
-                for j in rm.neighbours[node.k]:
-                    if rm.rich_only[j] and not rich:
-                        continue
-                    kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
-                    null = rm.null_links.get((node.k, j)) if rich else None
-                    if null is not None:
-                        T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
-                        kids.append((T1, j, null[0], None, 0.0))
-                for j in rm.null_only[node.k] if rich else ():
-                    segs_j, advance = rm.null_links[(node.k, j)]
-                    T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
-                    kids.append((T1, j, segs_j, None, 0.0))
-            # Robot-only repositioning: a null-space slide along the robot's axis (the sheet
-            # stays), up to _NULL_REACH from the shape node.
-            for d, one in nulls.items() if rich else ():
-                off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
-                if abs(off1) <= _NULL_REACH + 1e-12:
-                    T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
-                    kids.append((T1, node.k, one, None, off1))
-            keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
-            fresh = [i for i, kk in enumerate(keys) if kk not in closed]
-            if not fresh:
+            if self.push_children(node, self.children(node)):
+                exp_time = max(exp_time, now() - t_exp)
+        return self.outcome()
+
+    def begin(self) -> None:
+        """The open list with the start node alone, an empty closed set, and this level's
+        children tables (the carry primitives, their pose changes, the null slides)."""
+        run_ = self.run
+        rm, robot = run_.roadmap, run_.robot
+        self.counter = itertools.count()
+        T0 = run_.start.T_desk_robot
+        h0, order0 = run_.heuristic(T0[None], [rm.start])
+        root = _Node(T0, rm.start, 0.0, (), None, float(h0[0]))
+        self.open: list[tuple[float, int, _Node, np.ndarray]] = [
+            (float(h0[0]), next(self.counter), root, order0[0])
+        ]
+        self.closed: set[tuple[int, int, int, int, int]] = set()
+        #: cost, segments and goal grasp name of the cheapest plan found
+        self.best: tuple[float, list[Segment], str] | None = None
+        #: the expanded node of least heuristic (the closest approach) and its heuristic
+        self.best_partial: tuple[float, _Node] = (float(h0[0]), root)
+        self.after_first = 0  # expansions since the first plan was found
+        self.improve_after = 0  # ... and how many the search goes on for
+        self.timed_out = False
+        self.nulls = {
+            d: (null_slide(robot, d, run_.wheel, "reposition: null slide"),)
+            for d in (-_NULL_STEP, _NULL_STEP)
+        }
+        self.carry_segs, self.half_segs = self.carry_primitives()
+        # One tuple per primitive, shared by every child: step_cost caches by identity.
+        self.carry_tuples = [(sg,) for sg in self.carry_segs]
+        self.half_tuples = {id(sg): (sg,) for sg in self.half_segs if sg is not None}
+        # The robot's pose change over each carry primitive, in its own frame at the start.
+        self.carry_moves = np.stack(
+            [run(robot, np.zeros(3), np.zeros(3), (sg,))[0] for sg in self.carry_segs]
+        )
+        self.half_moves = np.stack(
+            [
+                run(robot, np.zeros(3), np.zeros(3), (sg,))[0]
+                for sg in self.half_segs
+                if sg is not None
+            ]
+        )
+        self.half_index = np.cumsum([sg is not None for sg in self.half_segs]) - 1
+
+    def admit(self, node: _Node) -> bool:
+        """Close a popped node and count its expansion, when its cell is not closed yet and its
+        motion from the parent is valid (lazy validation: a child's motion is checked when it
+        is popped, not when it is made; most children are never popped before the search
+        ends). An invalid full-length carry queues its half-length version instead."""
+        run_ = self.run
+        key = node.key if node.key is not None else self.key(node.T, node.k, node.off)
+        if key in self.closed:
+            return False
+        parent = node.parent
+        if parent is not None and not run_.checker.check_one(
+            parent.T, run_.shape(parent.k, parent.off), node.segs
+        ):
+            run_.rejected += 1
+            self.queue_half_carry(node, parent)
+            return False
+        self.closed.add(key)
+        run_.expansions += 1
+        if node.h < self.best_partial[0]:
+            self.best_partial = (node.h, node)
+        if self.best is not None:
+            self.after_first += 1
+        return True
+
+    def queue_half_carry(self, node: _Node, parent: _Node) -> None:
+        """Queue the half-length carry of ``node`` (whose full-length carry from ``parent`` is
+        invalid), when it has one that leads somewhere and its cell is open."""
+        alt_key = None if node.alt is None else self.key(node.alt[0], node.k, node.off)
+        if node.alt is None or alt_key in self.closed:
+            return
+        T1, half, h1, od1 = node.alt
+        if math.isfinite(h1):
+            one = self.half_tuples[id(half)]
+            g1 = parent.g + self.step_cost(parent.segs[-1:], one)
+            short = _Node(T1, node.k, g1, one, parent, h1, None, node.off, alt_key)
+            heapq.heappush(self.open, (g1 + h1, next(self.counter), short, od1))
+
+    def analytic_expansion(self, node: _Node, order: np.ndarray) -> None:
+        """Regrasp to a goal grasp at ``node``, then carry straight to the goal: keep the
+        cheapest valid such plan (``order``: the goal grasps by the node's heuristic)."""
+        run_ = self.run
+        o, rm, robot = run_.o, run_.roadmap, run_.robot
+        motions = self.goal_motions(node, order)
+        ok = run_.checker.check(
+            [Candidate(node.T, run_.shape(node.k, node.off), segs) for _, segs in motions],
+            refute_first=True,
+        )
+        prefix = self.chain(node)
+        for (gg, segs), good in zip(motions, ok, strict=True):
+            if not good:
                 continue
-            kids = [kids[i] for i in fresh]
-            # The half-length carries' heuristics in the same batch (used where the full-length
-            # carry turns out invalid, one by one they cost as much as the batch).
-            with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
-            alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
-            H, orders = run_.heuristic(
-                np.stack([kd[0] for kd in kids] + alt_T),
-                [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
-            )
-            n_kids = len(kids)
-            alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
-            last = node.segs[-1:]
-            for j, (T1, k1, segs, alt, off1) in enumerate(kids):
-                h = H[j]
-                if off1 != 0.0:
-                    h = min(h, run_.at_goal_shape(T1, k1, off1))
-                if not np.isfinite(h):
-                    continue
-                alt_h = None
-                if alt is not None:
-                    m = alt_of[j]
-                    alt_h = (alt[0], alt[1], float(H[m]), orders[m])
-                step_cost = self.step_cost(last, segs)
-                child = _Node(
-                    T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
+            full = prefix + list(segs)
+            c = cost_of(robot, full, o.weights)
+            if self.best is None:
+                self.improve_after = max(
+                    o.extra_expansions, math.ceil(o.improve_ratio * run_.expansions)
                 )
-                heapq.heappush(open_, (child.g + float(h), next(counter), child, orders[j]))
-            exp_time = max(exp_time, now() - t_exp)
-        stats: dict[str, Any] = {"open": len(open_), "closed": len(closed)}
-        if best is not None:
-            return run_.finish(best[1], best[2], stats)
-        partial = self.chain(best_partial[1])
-        if timed_out:
+            if self.best is None or c < self.best[0]:
+                self.best = (c, full, rm.names[gg.k])
+
+    def goal_motions(
+        self, node: _Node, order: np.ndarray
+    ) -> list[tuple[_GoalGrasp, tuple[Segment, ...]]]:
+        """The analytic expansion's candidate motions from ``node``: to each of the best
+        ``expansion_candidates`` goal grasps (and first those a repositioned robot already
+        stands at), the regrasp there and a Reeds-Shepp carry to the goal."""
+        run_ = self.run
+        rm, robot = run_.roadmap, run_.robot
+        tries = [run_.goals[int(i)] for i in order[: run_.o.expansion_candidates]]
+        # From a repositioned robot: back onto shape node k first (the sheet stays).
+        back: tuple[Segment, ...] = ()
+        T_k = node.T
+        if node.off != 0.0:
+            back = (null_slide(robot, -node.off, run_.wheel, "reposition: null slide"),)
+            T_k = se2.compose(node.T, np.array([-node.off, 0.0, 0.0]))
+        here: list[_GoalGrasp] = []  # goal grasps the repositioned robot already stands at
+        if node.off != 0.0:
+            here = run_.goals_at(node.k, node.off)
+            tries = here + [t for t in tries if all(t is not h for h in here)]
+        Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
+        motions = []
+        for gg in tries:
+            if not np.isfinite(rm.cost[node.k, gg.k]):
+                continue
+            at = any(gg is h for h in here)
+            head = () if at else back + rm.path(node.k, gg.k)
+            T_from = node.T if at else T_k
+            if at not in Q_from:
+                Q_from[at] = rear_axle_pose(robot, T_from)
+            for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
+                motions.append((gg, head + tail))
+        return motions
+
+    def children(self, node: _Node) -> list[_Kid]:
+        """The children of ``node`` (validated when popped): carries, regrasps along the
+        roadmap and robot-only repositioning."""
+        return self.carry_kids(node) + self.regrasp_kids(node) + self.reposition_kids(node)
+
+    def carry_kids(self, node: _Node) -> list[_Kid]:
+        """Each carry primitive from ``node``, with its half-length version at rich levels."""
+        run_ = self.run
+        kids: list[_Kid] = []
+        T_carry = se2.compose(node.T, self.carry_moves)
+        T_half = se2.compose(node.T, self.half_moves) if run_.level.rich else None
+        for i, (one, T1) in enumerate(zip(self.carry_tuples, T_carry, strict=True)):
+            half_seg = self.half_segs[i]
+            alt = None
+            if T_half is not None and half_seg is not None:
+                alt = (T_half[self.half_index[i]], half_seg)
+            kids.append((T1, node.k, one, alt, node.off))
+        return kids
+
+    def regrasp_kids(self, node: _Node) -> list[_Kid]:
+        """Regrasps from ``node``'s shape node to its roadmap neighbours (the deep and tilted
+        grasps and the sheet-still variants only at the levels with the wider move set); none
+        from a repositioned robot."""
+        run_ = self.run
+        rm = run_.roadmap
+        kids: list[_Kid] = []
+        if node.off != 0.0:
+            return kids
+        rich = run_.level.moves
+        for j in rm.neighbours[node.k]:
+            if rm.rich_only[j] and not rich:
+                continue
+            kids.append((node.T, j, rm.links[(node.k, j)], None, 0.0))
+            null = rm.null_links.get((node.k, j)) if rich else None
+            if null is not None:
+                T1 = se2.compose(node.T, np.array([null[1], 0.0, 0.0]))
+                kids.append((T1, j, null[0], None, 0.0))
+        for j in rm.null_only[node.k] if rich else ():
+            segs_j, advance = rm.null_links[(node.k, j)]
+            T1 = se2.compose(node.T, np.array([advance, 0.0, 0.0]))
+            kids.append((T1, j, segs_j, None, 0.0))
+        return kids
+
+    def reposition_kids(self, node: _Node) -> list[_Kid]:
+        """Robot-only repositioning (levels with the wider move set): a null-space slide along
+        the robot's axis (the sheet stays), up to ``_NULL_REACH`` [m] from the shape node."""
+        kids: list[_Kid] = []
+        for d, one in self.nulls.items() if self.run.level.moves else ():
+            off1 = round((node.off + d) / _NULL_STEP) * _NULL_STEP
+            if abs(off1) <= _NULL_REACH + 1e-12:
+                T1 = se2.compose(node.T, np.array([d, 0.0, 0.0]))
+                kids.append((T1, node.k, one, None, off1))
+        return kids
+
+    def push_children(self, node: _Node, kids: list[_Kid]) -> bool:
+        """Queue the ``kids`` of ``node`` whose cells are open and whose heuristic is finite;
+        False when every cell was closed already."""
+        run_ = self.run
+        keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
+        fresh = [i for i, kk in enumerate(keys) if kk not in self.closed]
+        if not fresh:
+            return False
+        kids = [kids[i] for i in fresh]
+        # The half-length carries' heuristics in the same batch (used where the full-length
+        # carry turns out invalid, one by one they cost as much as the batch).
+        with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
+        alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
+        H, orders = run_.heuristic(
+            np.stack([kd[0] for kd in kids] + alt_T),
+            [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
+        )
+        n_kids = len(kids)
+        alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
+        last = node.segs[-1:]
+        for j, (T1, k1, segs, alt, off1) in enumerate(kids):
+            h = H[j]
+            if off1 != 0.0:
+                h = min(h, run_.at_goal_shape(T1, k1, off1))
+            if not np.isfinite(h):
+                continue
+            alt_h = None
+            if alt is not None:
+                m = alt_of[j]
+                alt_h = (alt[0], alt[1], float(H[m]), orders[m])
+            step_cost = self.step_cost(last, segs)
+            child = _Node(
+                T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
+            )
+            heapq.heappush(self.open, (child.g + float(h), next(self.counter), child, orders[j]))
+        return True
+
+    def outcome(self) -> PlanningResult:
+        """The run's result: the cheapest plan found (EXACT, assembled by :meth:`_Run.finish`),
+        else the closest approach, TIMEOUT or APPROXIMATE (the open list ran empty)."""
+        run_ = self.run
+        stats: dict[str, Any] = {"open": len(self.open), "closed": len(self.closed)}
+        if self.best is not None:
+            return run_.finish(self.best[1], self.best[2], stats)
+        partial = self.chain(self.best_partial[1])
+        if self.timed_out:
             return run_.result(
                 PlanningStatus.TIMEOUT,
                 f"{describe_budget(run_.budget)} ran out after {run_.expansions} "

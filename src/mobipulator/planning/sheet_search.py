@@ -168,6 +168,115 @@ class SheetSearchResult:
     closest: float = math.inf
 
 
+class _SheetTree:
+    """The nodes of one :func:`sheet_search`, by index: state, sheet pose, cost-to-go [m],
+    closed-set key, cost so far [s], parent index (-1 at the root) and segment from it."""
+
+    def __init__(self) -> None:
+        #: closed-set cell: sheet pose (1 cm, 5 degrees), standing (1 cm, 10 degrees)
+        self.cell = np.array([0.01, 0.01, math.radians(5.0), 0.01, 0.01, math.radians(10.0)])
+        self.Ts: list[FloatArray] = []
+        self.Ss: list[FloatArray] = []
+        self.Ps: list[FloatArray] = []
+        self.hs: list[float] = []
+        self.ks: list[tuple[int, ...]] = []
+        self.gs: list[float] = []
+        self.parent: list[int] = []
+        self.seg: list[Segment | None] = []
+
+    def keys(self, Ss: FloatArray, Ps: FloatArray) -> list[tuple[int, ...]]:
+        """Closed-set keys of the standings ``Ss`` on sheets at poses ``Ps`` (n, 3); the two
+        fix the robot's pose."""
+        Z = np.concatenate([Ps, Ss], -1)
+        Z[:, 2] = np.mod(Z[:, 2], 2 * math.pi)
+        Z[:, 5] = np.mod(Z[:, 5], 2 * math.pi)
+        return [tuple(r) for r in np.round(Z / self.cell).astype(np.int64).tolist()]
+
+    def add(
+        self,
+        T: FloatArray,
+        S: FloatArray,
+        P: FloatArray,
+        h: float,
+        key: tuple[int, ...],
+        g: float,
+        parent: int,
+        seg: Segment | None,
+    ) -> int:
+        """Add a node; its index."""
+        self.Ts.append(T)
+        self.Ss.append(S)
+        self.Ps.append(P)
+        self.hs.append(h)
+        self.ks.append(key)
+        self.gs.append(g)
+        self.parent.append(parent)
+        self.seg.append(seg)
+        return len(self.Ts) - 1
+
+    def motion_ok(self, n: int, checker: MotionChecker) -> bool:
+        """Node ``n``'s segment from its parent is valid (True at the root)."""
+        sg, p = self.seg[n], self.parent[n]
+        return sg is None or bool(checker.check([Candidate(self.Ts[p], self.Ss[p], (sg,))])[0])
+
+    def path(self, end: int) -> tuple[Segment, ...]:
+        """The segments from the root to node ``end``."""
+        path: list[Segment] = []
+        j = end
+        while self.parent[j] >= 0:
+            s_j = self.seg[j]
+            assert s_j is not None
+            path.append(s_j)
+            j = self.parent[j]
+        return tuple(reversed(path))
+
+
+def _axis_steps(step_pos: float, step_ang: float) -> FloatArray:
+    """The six sheet steps along the axes (x, y, theta; each way), (6, 3) [m], [rad]."""
+    axes = np.zeros((6, 3))
+    for ax in range(3):
+        axes[2 * ax, ax] = step_pos if ax < 2 else step_ang
+        axes[2 * ax + 1, ax] = -axes[2 * ax, ax]
+    return axes
+
+
+def _step_directions(
+    h: CostToGo, P: FloatArray, goal: FloatArray, axes: FloatArray, step_pos: float, step_ang: float
+) -> FloatArray:
+    """The sheet steps tried from pose ``P``: the heuristic's descent direction scaled to one
+    step (where it has one), the six axis steps, and the step straight to the goal (whole when
+    it is within one step: the goal region)."""
+    Hn = h(P[None] + axes)
+    with np.errstate(invalid="ignore"):
+        desc = -(Hn[0::2] - Hn[1::2])
+    rows = [axes, scaled_step(goal - P, step_pos, step_ang, whole=True)[None]]
+    if np.all(np.isfinite(desc)) and np.any(desc != 0):
+        rows.insert(0, scaled_step(desc, step_pos, step_ang)[None])
+    return np.vstack(rows)
+
+
+def _sheet_children(
+    robot: Robot,
+    checker: MotionChecker,
+    T: FloatArray,
+    S: FloatArray,
+    dirs: FloatArray,
+    lams: FloatArray,
+    wheel: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
+    """The sheet moves from ``(T, S)`` by each step of ``dirs`` with each null-space speed of
+    ``lams`` whose end state is clear: wheel speeds, durations [s], end states and sheet poses;
+    None when no end state is clear (the motions are checked when popped)."""
+    V = np.repeat(dirs, len(lams), 0)
+    lam = np.tile(lams, len(dirs))
+    W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
+    ok = np.flatnonzero(checker.clearances(T1, S1).min(-1) >= 0.0)
+    if ok.size == 0:
+        return None
+    T1, S1, W, dur = T1[ok], S1[ok], W[ok], dur[ok]
+    return W, dur, T1, S1, desk_sheet(T1, S1)
+
+
 def sheet_search(
     robot: Robot,
     world: World,
@@ -195,32 +304,14 @@ def sheet_search(
     h = cost_to_go(world, goal) if ctg is None else ctg
     goal = np.asarray(goal, float)
     tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
-    axes = np.zeros((6, 3))
-    for ax in range(3):
-        axes[2 * ax, ax] = step_pos if ax < 2 else step_ang
-        axes[2 * ax + 1, ax] = -axes[2 * ax, ax]
+    axes = _axis_steps(step_pos, step_ang)
     lams = np.array(null_speeds) * wheel
-    cell = np.array([0.01, 0.01, math.radians(5.0), 0.01, 0.01, math.radians(10.0)])
-
-    def keys(Ts: FloatArray, Ss: FloatArray, Ps: FloatArray) -> list[tuple[int, ...]]:
-        Z = np.concatenate([Ps, Ss], -1)
-        Z[:, 2] = np.mod(Z[:, 2], 2 * math.pi)
-        Z[:, 5] = np.mod(Z[:, 5], 2 * math.pi)
-        return [tuple(r) for r in np.round(Z / cell).astype(np.int64).tolist()]
-
+    tree = _SheetTree()
     T = np.asarray(T, float)
     S = np.asarray(S, float)
     P0 = desk_sheet(T, S)
     h0 = float(h(P0)[0])
-    # Nodes: state, sheet pose, cost-to-go, closed-set key, cost so far, parent, segment.
-    Ts: list[FloatArray] = [T]
-    Ss: list[FloatArray] = [S]
-    Ps: list[FloatArray] = [P0]
-    hs = [h0]
-    ks = keys(T[None], S[None], P0[None])
-    gs = [0.0]
-    parent = [-1]
-    seg: list[Segment | None] = [None]
+    tree.add(T, S, P0, h0, tree.keys(S[None], P0[None])[0], 0.0, -1, None)
     count = itertools.count()
     open_: list[tuple[float, int, int]] = [(weight * h0 / speed, next(count), 0)]
     closed: set[tuple[int, ...]] = set()
@@ -232,66 +323,37 @@ def sheet_search(
         if now() > deadline:
             break
         _, _, n = heapq.heappop(open_)
-        if ks[n] in closed:
+        if tree.ks[n] in closed:
             continue
-        T, S, P = Ts[n], Ss[n], Ps[n]
-        sg = seg[n]
-        if (
-            sg is not None
-            and not checker.check([Candidate(Ts[parent[n]], Ss[parent[n]], (sg,))])[0]
-        ):
+        T, S, P = tree.Ts[n], tree.Ss[n], tree.Ps[n]
+        if not tree.motion_ok(n, checker):
             continue  # checked when popped: most children never are
-        closed.add(ks[n])
+        closed.add(tree.ks[n])
         expansions += 1
         dpos, dth = se2.distance(P, goal)
         if float(dpos) <= tol_p and float(dth) <= tol_a:
             found = n
             why = "reached the goal"
             break
-        if hs[n] < closest[0]:
-            closest = (hs[n], n)
-        # The heuristic's descent direction, scaled to one step, the six axis steps, and the
-        # step straight to the goal (whole when it is within one step: the goal region).
-        Hn = h(P[None] + axes)
-        with np.errstate(invalid="ignore"):
-            desc = -(Hn[0::2] - Hn[1::2])
-        rows = [axes, scaled_step(goal - P, step_pos, step_ang, whole=True)[None]]
-        if np.all(np.isfinite(desc)) and np.any(desc != 0):
-            rows.insert(0, scaled_step(desc, step_pos, step_ang)[None])
-        dirs = np.vstack(rows)
-        V = np.repeat(dirs, len(lams), 0)
-        lam = np.tile(lams, len(dirs))
-        W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
-        ok = np.flatnonzero(checker.clearances(T1, S1).min(-1) >= 0.0)
-        if ok.size == 0:
+        if tree.hs[n] < closest[0]:
+            closest = (tree.hs[n], n)
+        dirs = _step_directions(h, P, goal, axes, step_pos, step_ang)
+        kids = _sheet_children(robot, checker, T, S, dirs, lams, wheel)
+        if kids is None:
             continue
-        T1, S1, W, dur = T1[ok], S1[ok], W[ok], dur[ok]
-        P1 = desk_sheet(T1, S1)
+        W, dur, T1, S1, P1 = kids
         H = h(P1)
-        g0 = gs[n]
-        for i, k1 in enumerate(keys(T1, S1, P1)):
+        g0 = tree.gs[n]
+        for i, k1 in enumerate(tree.keys(S1, P1)):
             if k1 in closed or not np.isfinite(H[i]):
                 continue
-            m = len(Ts)
-            Ts.append(T1[i])
-            Ss.append(S1[i])
-            Ps.append(P1[i])
-            hs.append(float(H[i]))
-            ks.append(k1)
-            gs.append(g0 + float(dur[i]))
-            parent.append(n)
-            seg.append(Segment(W[i], float(dur[i]), LABEL))
-            heapq.heappush(open_, (gs[m] + weight * hs[m] / speed, next(count), m))
+            g1 = g0 + float(dur[i])
+            seg = Segment(W[i], float(dur[i]), LABEL)
+            m = tree.add(T1[i], S1[i], P1[i], float(H[i]), k1, g1, n, seg)
+            heapq.heappush(open_, (g1 + weight * tree.hs[m] / speed, next(count), m))
     else:
         why = "ran out of states"
     end = found if found >= 0 else closest[1]
-    path: list[Segment] = []
-    j = end
-    while parent[j] >= 0:
-        s_j = seg[j]
-        assert s_j is not None
-        path.append(s_j)
-        j = parent[j]
     return SheetSearchResult(
-        tuple(reversed(path)), Ts[end], Ss[end], found >= 0, expansions, why, hs[end]
+        tree.path(end), tree.Ts[end], tree.Ss[end], found >= 0, expansions, why, tree.hs[end]
     )

@@ -156,6 +156,71 @@ def _distance(P: FloatArray, goal: FloatArray, pos: float, ang: float) -> FloatA
     return np.hypot(d[..., 0], d[..., 1]) / pos + np.abs(se2.wrap_angle(d[..., 2])) / ang
 
 
+@dataclass(frozen=True)
+class _Steps:
+    """How :func:`track` draws and scores its candidate steps."""
+
+    step_pos: float  # [m]
+    step_ang: float  # [rad]
+    candidates: int
+    comfort: float  # [m]
+    wheel: float  # [rad/s]
+
+    def draw(
+        self, rng: np.random.Generator, P: FloatArray, goal: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Candidate sheet displacements (n, 3) from pose ``P`` towards ``goal`` and their
+        null-space speeds (n,): the step to the goal with a grid of null-space speeds, then
+        random perturbations of it with random speeds."""
+        n_grid = self.candidates // 3
+        wheel = self.wheel
+        V = np.tile(
+            scaled_step(goal - P, self.step_pos, self.step_ang, whole=True), (self.candidates, 1)
+        )
+        lam = np.empty(self.candidates)
+        lam[:n_grid] = np.linspace(-2.0 * wheel, 2.0 * wheel, n_grid)
+        m = self.candidates - n_grid
+        V[n_grid:] *= rng.uniform(-0.5, 1.0, (m, 1))
+        V[n_grid:, :2] += rng.normal(0.0, 0.6 * self.step_pos, (m, 2))
+        V[n_grid:, 2] += rng.normal(0.0, 0.5 * self.step_ang, m)
+        lam[n_grid:] = rng.uniform(-2.0 * wheel, 2.0 * wheel, m)
+        return V, lam
+
+    def options(
+        self,
+        robot: Robot,
+        checker: MotionChecker,
+        T: FloatArray,
+        S: FloatArray,
+        V: FloatArray,
+        lam: FloatArray,
+        goal: FloatArray,
+        last_u: float,
+        last_ur: float,
+    ) -> list[tuple[float, tuple[Segment, ...], FloatArray, FloatArray]]:
+        """The ten best-scored steps from ``(T, S)`` by displacements ``V`` and null-space speeds
+        ``lam``: (score, segments, end state), best first. The score is the distance left to
+        ``goal`` in steps, plus a penalty for clearance under ``comfort`` and for reversing the
+        robot's forward speed over the desk (``last_u``: its last sign) or over the sheet
+        (``last_ur``); steps that end in a violation are dropped."""
+        W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, self.wheel)
+        C = checker.clearances(T1, S1).min(-1)
+        score = _distance(desk_sheet(T1, S1), goal, self.step_pos, self.step_ang)
+        score = score + 6.0 * np.clip(self.comfort - C, 0.0, None) / self.comfort
+        # Keep the robot's forward speed over the desk and over the sheet of one sign where
+        # that costs little: every sign change is a reversal of the plan.
+        u, ur = W[:, 2] + W[:, 3], W[:, 0] + W[:, 1]
+        score = score + _REVERSAL * ((u * last_u < 0) + (ur * last_ur < 0))
+        score[C < 0.0] = np.inf
+        options: list[tuple[float, tuple[Segment, ...], FloatArray, FloatArray]] = [
+            (float(score[i]), (Segment(W[i], float(dur[i]), LABEL),), T1[i], S1[i])
+            for i in range(len(score))
+            if np.isfinite(score[i])
+        ]
+        options.sort(key=lambda o: o[0])
+        return options[:10]
+
+
 def track(
     robot: Robot,
     world: World,
@@ -181,13 +246,12 @@ def track(
     Seeded (``seed``): the same call gives the same segments.
     """
     rng = np.random.default_rng(seed)
+    steps = _Steps(step_pos, step_ang, candidates, comfort, wheel)
     T = np.asarray(T, float)
     S = np.asarray(S, float)
     segs: list[Segment] = []
     passed: list[int] = []
     wi = 0
-    n_grid = candidates // 3
-    lam_grid = np.linspace(-2.0 * wheel, 2.0 * wheel, n_grid)
     why = "reached the last waypoint"
     last_u = last_ur = 0.0
     since = 0  # steps since the last waypoint was passed
@@ -212,30 +276,8 @@ def track(
             passed.append(len(segs))
             since = 0
             continue
-        V = np.tile(scaled_step(goal - P, step_pos, step_ang, whole=True), (candidates, 1))
-        lam = np.empty(candidates)
-        lam[:n_grid] = lam_grid
-        m = candidates - n_grid
-        V[n_grid:] *= rng.uniform(-0.5, 1.0, (m, 1))
-        V[n_grid:, :2] += rng.normal(0.0, 0.6 * step_pos, (m, 2))
-        V[n_grid:, 2] += rng.normal(0.0, 0.5 * step_ang, m)
-        lam[n_grid:] = rng.uniform(-2.0 * wheel, 2.0 * wheel, m)
-        W, dur, T1, S1 = sheet_steps(robot, T, S, V, lam, wheel)
-        C = checker.clearances(T1, S1).min(-1)
-        score = _distance(desk_sheet(T1, S1), goal, step_pos, step_ang)
-        score = score + 6.0 * np.clip(comfort - C, 0.0, None) / comfort
-        # Keep the robot's forward speed over the desk and over the sheet of one sign where
-        # that costs little: every sign change is a reversal of the plan.
-        u, ur = W[:, 2] + W[:, 3], W[:, 0] + W[:, 1]
-        score = score + _REVERSAL * ((u * last_u < 0) + (ur * last_ur < 0))
-        score[C < 0.0] = np.inf
-        options: list[tuple[float, tuple[Segment, ...], FloatArray, FloatArray]] = [
-            (float(score[i]), (Segment(W[i], float(dur[i]), LABEL),), T1[i], S1[i])
-            for i in range(len(score))
-            if np.isfinite(score[i])
-        ]
-        options.sort(key=lambda o: o[0])
-        options = options[:10]
+        V, lam = steps.draw(rng, P, goal)
+        options = steps.options(robot, checker, T, S, V, lam, goal, last_u, last_ur)
         good = np.flatnonzero(checker.check([Candidate(T, S, o[1]) for o in options]))
         if good.size == 0:
             why = "no step keeps the robot's standing valid"
