@@ -111,6 +111,26 @@ def test_kernel_check_agrees_with_numpy_checker(kernel: object, refute_first: bo
     assert fast.states_checked > 0
 
 
+@pytest.mark.parametrize("task", ["cluttered", "clutter-narrow-3"])
+def test_kernel_capped_obstacle_columns_decide_as_exact_ones(kernel: object, task: str) -> None:
+    # The kernel computes an obstacle's clearance only below a cap just above the sample step;
+    # every answer and the count of states must equal those of the exact columns.
+    sc = cluttered() if task == "cluttered" else hard_task(3, "clutter-narrow").scenario
+    cands = random_candidates(sc, 400, 17)
+    for refute_first in (False, True):
+        capped = MotionChecker(sc.world, sc.robot, backend="c")
+        exact = MotionChecker(sc.world, sc.robot, backend="c")
+        exact._exact_obstacles = True
+        a = capped.check(cands, refute_first=refute_first)
+        b = exact.check(cands, refute_first=refute_first)
+        assert np.array_equal(a, b)
+        assert capped.states_checked == exact.states_checked > 0
+        assert a.sum() >= 20 and (~a).sum() >= 20
+    one = [capped.check_one(c.T_desk_robot, c.T_sheet_robot, c.segments) for c in cands]
+    ref = [exact.check_one(c.T_desk_robot, c.T_sheet_robot, c.segments) for c in cands]
+    assert one == ref and capped.states_checked == exact.states_checked
+
+
 def test_kernel_check_never_accepts_what_the_simulator_refuses(kernel: object) -> None:
     sc = cluttered()
     cands = [c for c in random_candidates(sc, 70, 5) if c.segments]

@@ -11,12 +11,14 @@
  * consecutive samples, else bisection, at most `levels` times). It is exact where the numpy
  * checker uses a broad-phase lower bound: the obstacle columns are the exact minimum over the
  * obstacles, an obstacle skipped only when the rectangle is clear of its bounding circle by no
- * less than the minimum found so far.
+ * less than the minimum found so far. In check, a column is exact only where it is below a cap
+ * a little above the segment's sample step V dt (check_segment says why that changes no answer):
+ * obstacles farther than that are not computed.
  *
  * Python interface (no numpy C API: plain buffers of C doubles, as in _rs_kernel.c):
  *     clearances(world, obstacles, T, S, out) -> None
  *     check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse,
- *           levels, eps, ok) -> int (states evaluated)
+ *           levels, eps, ok, exact=False) -> int (states evaluated)
  * world: the WORLD_LEN doubles laid out as the P_* indices below. obstacles: [count, then per
  * obstacle: vertex count K, centre x, centre y, bounding radius, K vertices (x, y)]. T, S: n
  * poses (x, y, theta) of the robot over the desk and over the sheet; out: n * 11 doubles (the
@@ -246,8 +248,10 @@ static double rectangle_clearance(Pose T, double hx, double hy, const double *re
     return depth > 0 ? -depth : gap;
 }
 
-/* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact. */
-static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
+/* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact where it is
+ * below `cap`, else `cap` or more: an obstacle is skipped when its bounding circle proves its
+ * clearance is no less than the minimum found so far or than `cap` (cap = INFINITY: exact). */
+static double obstacles_clearance(const World *w, Pose T, double hx, double hy, double cap)
 {
     double best = INFINITY;
     double c = cos(T.th), s = sin(T.th);
@@ -259,7 +263,7 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
          * are disjoint and the clearance (their distance) is at least that gap. (Where they
          * overlap the clearance is a penetration depth that no such bound holds for.) */
         double lb = -inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy) - rec[3];
-        if (lb > 0.0 && lb >= best) {
+        if (lb > 0.0 && lb >= (best < cap ? best : cap)) {
             continue;
         }
         double v = rectangle_clearance(T, hx, hy, rec);
@@ -273,8 +277,10 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
 /* One row of clearance_matrix at the robot pose T (desk) and S (sheet) in contact mode `mode`
  * (0 dual, 1 side-drag, 2 null-space: the codes of mobipulator.kinematics); returns its
  * minimum. The mode sets the first four (contact) columns: dual, hands 1, 2 on the sheet and
- * feet 3, 4 off it; side drag, wheels 2, 4 on and 1, 3 off; null space, none (+inf). */
-static double clearance_row(const World *w, Pose T, Pose S, int mode, double *out)
+ * feet 3, 4 off it; side drag, wheels 2, 4 on and 1, 3 off; null space, none (+inf). The two
+ * obstacle columns are exact below `cap` [m] and `cap` or more elsewhere (obstacles_clearance;
+ * INFINITY: exact). */
+static double clearance_row(const World *w, Pose T, Pose S, int mode, double cap, double *out)
 {
     const double *p = w->p;
     double a = p[P_A], b = p[P_B], hw = p[P_HALF_WIDTH];
@@ -333,8 +339,9 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double *ou
     }
     out[8] = corner_min - p[P_M_SHEET];
     if (w->n_obs > 0) {
-        out[9] = obstacles_clearance(w, T, p[P_FP_HX], p[P_FP_HY]) - p[P_M_OBSTACLES];
-        out[10] = obstacles_clearance(w, D, hx, hy) - p[P_M_OBSTACLES];
+        double m_obs = p[P_M_OBSTACLES], cap_obs = cap + m_obs;
+        out[9] = obstacles_clearance(w, T, p[P_FP_HX], p[P_FP_HY], cap_obs) - m_obs;
+        out[10] = obstacles_clearance(w, D, hx, hy, cap_obs) - m_obs;
     } else {
         out[9] = INFINITY;
         out[10] = INFINITY;
@@ -354,6 +361,8 @@ typedef struct {
     int mode;
     int ncol;
     int levels;
+    int exact; /* obstacle columns exact (cap INFINITY), not capped per segment */
+    double cap;
     long long states;
 } Segment;
 
@@ -362,7 +371,7 @@ static double row_at(Segment *g, double t, double *row)
     Pose T = compose(g->T0, se2_exp(g->xi, t));
     Pose S = compose(g->S0, se2_exp(g->xr, t));
     g->states++;
-    return clearance_row(g->w, T, S, g->mode, row);
+    return clearance_row(g->w, T, S, g->mode, g->cap, row);
 }
 
 /* True when some column has c0 + c1 < lim. */
@@ -442,6 +451,12 @@ static int check_segment(Segment *g, double dur, double resolution, int certify)
     long long n = nd > 1.0 ? (long long)nd : 1;
     long long i;
     double t_prev = 0.0;
+    /* The decisions read a clearance only through "< 0" and "c0 + c1 < V dt + eps" with dt no
+     * more than a sample step (bisection halves it), on rows with no negative column. So a
+     * column of cap or more, with cap above every such limit, decides as its exact value
+     * does: an obstacle column is computed exactly only below cap (nearby obstacles), which
+     * leaves every answer, and the states counted, as they are with exact columns. */
+    g->cap = g->exact ? INFINITY : 1.01 * (g->V * dur / (double)n) + 2.0 * g->eps + 1e-9;
     if (row_at(g, 0.0, prev) < 0.0) {
         return 0;
     }
@@ -468,12 +483,13 @@ static int check_segment(Segment *g, double dur, double resolution, int certify)
 static long long check_pass(const World *w, const double *owner, const double *T0,
                             const double *S0, const double *W, const double *dur,
                             const double *modes, Py_ssize_t m, double resolution, int certify,
-                            int levels, double eps, double *ok)
+                            int levels, double eps, int exact, double *ok)
 {
     Segment g;
     Py_ssize_t j;
     Py_ssize_t last = -1;
     g.w = w;
+    g.exact = exact;
     g.eps = eps;
     g.levels = levels;
     g.ncol = w->p[P_SHAPE_ONLY] != 0.0 ? 4 : NCOL;
@@ -618,7 +634,7 @@ static PyObject *py_clearances(PyObject *self, PyObject *args)
         for (i = 0; i < nT / 3; i++) {
             Pose t = {T[3 * i], T[3 * i + 1], T[3 * i + 2]};
             Pose s = {S[3 * i], S[3 * i + 1], S[3 * i + 2]};
-            clearance_row(&w, t, s, 0, out + NCOL * i);
+            clearance_row(&w, t, s, 0, INFINITY, out + NCOL * i);
         }
         Py_END_ALLOW_THREADS
         free((void *)w.ob);
@@ -640,12 +656,12 @@ static PyObject *py_check(PyObject *self, PyObject *args)
     Py_buffer buf[9];
     Py_ssize_t len[9];
     double resolution, coarse, eps;
-    int certify, levels, i, got = 0;
+    int certify, levels, i, got = 0, exact = 0;
     World w;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOdpdidO:check", &obj[0], &obj[1], &obj[2], &obj[3],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOdpdidO|p:check", &obj[0], &obj[1], &obj[2], &obj[3],
                           &obj[4], &obj[5], &obj[6], &obj[7], &resolution, &certify, &coarse,
-                          &levels, &eps, &obj[8])) {
+                          &levels, &eps, &obj[8], &exact)) {
         return NULL;
     }
     for (i = 0; i < 9; i++) {
@@ -687,10 +703,10 @@ static PyObject *py_check(PyObject *self, PyObject *args)
             if (coarse > 0.0) {
                 /* Coarse, uncertified pass first: a bad sample is a proof. */
                 states += check_pass(&w, owner, T0, S0, W, dur, modes, m,
-                                     coarse * resolution, 0, levels, eps, ok);
+                                     coarse * resolution, 0, levels, eps, exact, ok);
             }
             states += check_pass(&w, owner, T0, S0, W, dur, modes, m, resolution, certify,
-                                 levels, eps, ok);
+                                 levels, eps, exact, ok);
             Py_END_ALLOW_THREADS
             free((void *)w.ob);
             result = PyLong_FromLongLong(states);
@@ -708,9 +724,10 @@ static PyMethodDef methods[] = {
      "Rows of constraints.clearance_matrix (11 columns) at n states into out (n * 11 float64)."},
     {"check", py_check, METH_VARARGS,
      "check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse, "
-     "levels, eps, ok) -> int\n\n"
+     "levels, eps, ok, exact=False) -> int\n\n"
      "Certified validity of candidate motions (see the module source); clears ok[i] for the\n"
-     "refused ones and returns the number of states evaluated."},
+     "refused ones and returns the number of states evaluated. exact: every obstacle\n"
+     "clearance computed exactly (the same answers, slower; for tests)."},
     {NULL, NULL, 0, NULL},
 };
 

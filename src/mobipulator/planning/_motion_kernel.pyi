@@ -25,7 +25,9 @@ def check(
     levels: int,
     eps: float,
     ok: object,
+    exact: bool = False,
     /,
 ) -> int:
     """Certified validity of candidate motions: clears ok[i] for refused candidates and returns
-    the number of states evaluated (see the C source)."""
+    the number of states evaluated (see the C source). ``exact``: every obstacle clearance
+    computed exactly (the same answers and counts, slower; for tests)."""

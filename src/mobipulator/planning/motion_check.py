@@ -148,6 +148,9 @@ class MotionChecker:
         self._fp_size = 2.0 * robot.footprint()[0]
         self._sheet_size = np.asarray(world.sheet_size, float)
         self.states_checked = 0
+        # The kernel computes an obstacle clearance only where it can decide (near the robot
+        # or the sheet); True computes every one (the same answers: the tests compare the two).
+        self._exact_obstacles = False
         self._seg_cache: dict[tuple[int, float], tuple[Segment, _SegmentSamples]] = {}
         self._packed: dict[
             int, tuple[Sequence[Segment], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -315,6 +318,7 @@ class MotionChecker:
             _REFINE_LEVELS,
             _EPS,
             ok,
+            self._exact_obstacles,
         )
         return bool(ok[0] != 0.0)
 
@@ -349,6 +353,7 @@ class MotionChecker:
                 _REFINE_LEVELS,
                 _EPS,
                 ok,
+                self._exact_obstacles,
             )
             return ok != 0.0
         ok = np.ones(n)
@@ -382,6 +387,7 @@ class MotionChecker:
                 _REFINE_LEVELS,
                 _EPS,
                 ok,
+                self._exact_obstacles,
             )
         return ok != 0.0
 
