@@ -272,3 +272,89 @@ def test_rear_axle_pose_is_the_composition_to_the_bit() -> None:
     assert rear_axle_pose(DEFAULT_ROBOT, T).tobytes() == se2.compose(T, offset).tobytes()
     for row in T[:20]:
         assert rear_axle_pose(DEFAULT_ROBOT, row).tobytes() == se2.compose(row, offset).tobytes()
+
+
+def test_analytic_carries_in_the_kernel_equal_the_python_reference() -> None:
+    """MotionChecker.check_carries (segments made and checked in C) against the search's
+    Python path (segments from primitives.carry, the end test, the batch check), motion by
+    motion: the same kept motions, the same answers, the same states counted; carries that
+    miss their goal and motions with no segment included."""
+    from mobipulator.planning.hard_tasks import hard_task
+    from mobipulator.planning.motion_check import Candidate, MotionChecker
+    from mobipulator.planning.primitives import carry, hand_pivot, rear_axle_pose
+    from mobipulator.planning.search import _carry_end
+
+    require_module("mobipulator.planning._motion_kernel")
+    sc = hard_task(3, "clutter-narrow").scenario
+    robot, r, wheel = sc.robot, 0.1, 5.0
+    fast = MotionChecker(sc.world, robot, 0.008)
+    ref = MotionChecker(sc.world, robot, 0.008)
+    rng = np.random.default_rng(21)
+    kept_all, ok_all = [], []
+    for trial in range(60):
+        # From the start state (valid), and from standings near it (many not).
+        S = np.asarray(sc.shape_start, float)
+        if trial % 2:
+            S = S + np.r_[rng.uniform(-0.02, 0.02, 2), rng.uniform(-0.2, 0.2)]
+        T = se2.compose(sc.sheet_start, S)
+        heads, froms, goals, words = [], [], [], []
+        for j in range(4):
+            head = () if j == 0 else (hand_pivot(robot, float(rng.uniform(-0.3, 0.3)), wheel),)
+            Q0 = rear_axle_pose(robot, T)
+            Qg = se2.compose(Q0, np.r_[rng.uniform(-0.05, 0.1, 2), rng.uniform(-0.8, 0.8)])
+            if trial % 10 == 0 and j == 0:
+                Qg = Q0.copy()  # no carry at all: a motion of no segment
+            word = rs.shortest_and_cheapest_words(Q0, Qg, r)[j % 2]
+            if j == 3:
+                Qg = Qg + np.array([0.0, 1e-5, 0.0])  # a carry that misses its goal
+            heads.append(head)
+            froms.append(T)
+            goals.append(Qg)
+            words.append(word)
+        got = fast.check_carries(T, S, heads, np.array(froms), np.array(goals), words, r, wheel)
+        assert got is not None
+        kept, ok = got
+        want_kept, motions = [], []
+        for head, Tf, Qg, word in zip(heads, froms, goals, words, strict=True):
+            tail = tuple(
+                carry(robot, k, v, r, wheel) for k, v in zip(*word, strict=True) if abs(v) > 1e-12
+            )
+            end = se2.compose(Tf, np.zeros(3))
+            for sg in tail:  # the scalar carry end of the search
+                end = np.array(_carry_end(robot, end, (sg,)))
+            Q_end = rear_axle_pose(robot, end)
+            miss = float(np.hypot(*(Q_end[:2] - Qg[:2])))
+            good_end = miss <= 1e-7 and abs(float(se2.wrap_angle(Q_end[2] - Qg[2]))) <= 1e-7
+            want_kept.append(good_end)
+            if good_end:
+                motions.append(Candidate(T, S, head + tail))
+        want_ok = ref.check(motions, refute_first=True)
+        assert kept.tolist() == want_kept
+        assert ok[kept].tolist() == want_ok.tolist() and not ok[~kept].any()
+        assert fast.states_checked == ref.states_checked
+        kept_all += kept.tolist()
+        ok_all += ok[kept].tolist()
+    assert 0 < sum(ok_all) < len(ok_all) and 0 < sum(kept_all) < len(kept_all)
+
+
+def test_search_plans_equal_with_the_python_analytic_expansion(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The analytic expansion made and checked in the kernel gives the same plan, byte for
+    byte, and the same counts as its Python reference, under a work budget."""
+    from mobipulator.planning import search
+    from mobipulator.planning.hard_tasks import hard_task
+
+    require_module("mobipulator.planning._motion_kernel")
+
+    def plan(category: str, seed: int) -> tuple[object, ...]:
+        res = search.SearchPlanner().plan(hard_task(seed, category).scenario, **work(1.0))
+        segs = [(s.wheel_speeds.tobytes(), s.duration, s.label, s.mode) for s in res.plan.segments]
+        st = res.stats
+        return res.status.value, segs, st["expansions"], st["states_checked"], st["cost"]
+
+    tasks = [("clutter-narrow", 0), ("corner2", 1)]
+    fast = [plan(*t) for t in tasks]
+    monkeypatch.setattr(search, "_ANALYTIC_KERNEL", False)
+    assert [plan(*t) for t in tasks] == fast
+    assert all(p[0] == "exact" and int(p[2]) > 20 for p in fast)

@@ -518,6 +518,173 @@ static long long check_pass(const World *w, const double *owner, const double *T
 }
 
 /* ----------------------------------------------------------------------------------------- */
+/* The search's analytic expansion: Reeds-Shepp carries to goal grasps, made and checked here. */
+
+/* se2.wrap_angle: numpy's floor modulo (fmod, then the divisor added to a negative rest, +0
+ * for a zero one), -pi mapped to pi. */
+static double wrap_angle(double th)
+{
+    double two_pi = 2.0 * M_PI;
+    double m = fmod(th + M_PI, two_pi);
+    if (m != 0.0) {
+        if (m < 0.0) {
+            m += two_pi;
+        }
+    } else {
+        m = 0.0;
+    }
+    double w = m - M_PI;
+    return w == -M_PI ? M_PI : w;
+}
+
+/* primitives.carry: the feet's wheel speeds (w3, w4) and the duration of a carry of `kind`
+ * (0 L, 1 S, 2 R) over `length` [m] (< 0 backwards) on an arc of `radius` at `wheel`. */
+static void carry_wheels(const double *p, int kind, double length, double radius, double wheel,
+                         double *w3, double *w4, double *dur)
+{
+    double b = p[P_B], c = p[P_C];
+    double v = kind == 1 ? c * wheel : c * wheel / (1.0 + b / radius);
+    double u = copysign(v, length);
+    double om = kind == 0 ? u / radius : (kind == 1 ? 0.0 : -u / radius);
+    *w3 = (u - b * om) / c;
+    *w4 = (u + b * om) / c;
+    *dur = fabs(length) / v;
+}
+
+/* search._carry_end: the robot pose after a carry with feet (w3, w4) for dur, in the same
+ * scalar arithmetic. */
+static Pose carry_end(const double *p, Pose T, double w3, double w4, double t)
+{
+    double a = p[P_A], b = p[P_B], c = p[P_C];
+    double u = 0.5 * c * (w3 + w4) * t, om = c / (2 * b) * (w4 - w3) * t;
+    double v = a * om;
+    double pp, q;
+    if (fabs(om) < 1e-6) {
+        pp = 1.0 - om * om / 6.0;
+        q = om / 2.0 - pow(om, 3.0) / 24.0; /* Python's om**3 */
+    } else {
+        double h = sin(0.5 * om);
+        pp = sin(om) / om;
+        q = 2.0 * h * h / om;
+    }
+    double dx = pp * u - q * v, dy = q * u + pp * v;
+    double cs = cos(T.th), sn = sin(T.th);
+    Pose r;
+    r.x = T.x + cs * dx - sn * dy;
+    r.y = T.y + sn * dx + cs * dy;
+    r.th = T.th + om;
+    return r;
+}
+
+/*
+ * The analytic expansion's motions from one node: motion i is its head (hn[i] segments of
+ * hW, hdur, hmodes in turn: the regrasp to a goal grasp) then a Reeds-Shepp carry from the
+ * pose Tf[i] (pieces pn[i] of kinds pk, signed lengths pl [m], pieces of |length| <= 1e-12
+ * skipped) meant to end with the rear axle at Qg[i]. A motion whose carry misses Qg[i] by more
+ * than 1e-7 (m, rad) is dropped (keep[i] = 0); the others are checked as MotionChecker.check
+ * does with refute_first (a coarse pass first), every one from (T0, S0). keep[i] = 1 and
+ * ok[i] = 1 or 0 for them. Returns the states evaluated, or -1 when out of memory.
+ */
+static long long analytic(const World *w, Pose T0, Pose S0, Py_ssize_t n, const double *hn,
+                          const double *hW, const double *hdur, const double *hmodes,
+                          const double *Tf, const double *Qg, const double *pn,
+                          const double *pk, const double *pl, double radius, double wheel,
+                          double resolution, double coarse, int levels, double eps, int exact,
+                          double *keep, double *ok)
+{
+    const double *p = w->p;
+    Py_ssize_t total = 0, i, j, h = 0, q = 0, m = 0, kept = 0;
+    for (i = 0; i < n; i++) {
+        total += (Py_ssize_t)hn[i] + (Py_ssize_t)pn[i];
+    }
+    size_t cells = (size_t)(total > 0 ? total : 1);
+    double *owner = (double *)malloc(sizeof(double) * cells);
+    double *W = (double *)malloc(sizeof(double) * 4 * cells);
+    double *dur = (double *)malloc(sizeof(double) * cells);
+    double *modes = (double *)malloc(sizeof(double) * cells);
+    double *T0s = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
+    double *S0s = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
+    double *oks = (double *)malloc(sizeof(double) * (size_t)(n > 0 ? n : 1));
+    Py_ssize_t *index = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(n > 0 ? n : 1));
+    long long states = -1, states_still = 0;
+    if (!owner || !W || !dur || !modes || !T0s || !S0s || !oks || !index) {
+        goto done;
+    }
+    for (i = 0; i < n; i++) {
+        Py_ssize_t nh = (Py_ssize_t)hn[i], np_ = (Py_ssize_t)pn[i], start = m;
+        for (j = 0; j < nh; j++, h++, m++) {
+            owner[m] = (double)kept;
+            memcpy(W + 4 * m, hW + 4 * h, 4 * sizeof(double));
+            dur[m] = hdur[h];
+            modes[m] = hmodes[h];
+        }
+        Pose T = {Tf[3 * i], Tf[3 * i + 1], Tf[3 * i + 2]};
+        for (j = 0; j < np_; j++, q++) {
+            double w3, w4, d;
+            if (fabs(pl[q]) <= 1e-12) {
+                continue;
+            }
+            carry_wheels(p, (int)pk[q], pl[q], radius, wheel, &w3, &w4, &d);
+            T = carry_end(p, T, w3, w4, d);
+            owner[m] = (double)kept;
+            W[4 * m] = 0.0;
+            W[4 * m + 1] = 0.0;
+            W[4 * m + 2] = w3;
+            W[4 * m + 3] = w4;
+            dur[m] = d;
+            modes[m] = 0.0;
+            m++;
+        }
+        double a = p[P_A];
+        double dx = T.x - a * cos(T.th) - Qg[3 * i];
+        double dy = T.y - a * sin(T.th) - Qg[3 * i + 1];
+        double dth = fabs(wrap_angle(T.th - Qg[3 * i + 2]));
+        keep[i] = hypot(dx, dy) <= 1e-7 && dth <= 1e-7 ? 1.0 : 0.0;
+        ok[i] = 0.0;
+        if (keep[i] == 0.0) {
+            m = start; /* dropped: its segments are overwritten by the next motion's */
+            continue;
+        }
+        if (m == start) {
+            /* No segment: checked at its start only (as MotionChecker.check does). */
+            double row[NCOL];
+            ok[i] = clearance_row(w, T0, S0, 0, INFINITY, row) >= 0.0 ? 1.0 : 0.0;
+            states_still++;
+            continue;
+        }
+        T0s[3 * kept] = T0.x;
+        T0s[3 * kept + 1] = T0.y;
+        T0s[3 * kept + 2] = T0.th;
+        S0s[3 * kept] = S0.x;
+        S0s[3 * kept + 1] = S0.y;
+        S0s[3 * kept + 2] = S0.th;
+        oks[kept] = 1.0;
+        index[kept] = i;
+        kept++;
+    }
+    states = states_still;
+    if (coarse > 0.0) {
+        states += check_pass(w, owner, T0s, S0s, W, dur, modes, m, coarse * resolution, 0,
+                             levels, eps, exact, oks);
+    }
+    states += check_pass(w, owner, T0s, S0s, W, dur, modes, m, resolution, 1, levels, eps,
+                         exact, oks);
+    for (j = 0; j < kept; j++) {
+        ok[index[j]] = oks[j];
+    }
+done:
+    free(owner);
+    free(W);
+    free(dur);
+    free(modes);
+    free(T0s);
+    free(S0s);
+    free(oks);
+    free(index);
+    return states;
+}
+
+/* ----------------------------------------------------------------------------------------- */
 /* Python glue */
 
 /* A C-contiguous buffer of doubles; its length in doubles in *n. */
@@ -718,6 +885,83 @@ static PyObject *py_check(PyObject *self, PyObject *args)
     return result;
 }
 
+static PyObject *py_analytic(PyObject *self, PyObject *args)
+{
+    enum { NB = 14 };
+    PyObject *obj[NB];
+    const char *names[NB] = {"world", "obstacles", "T0", "S0", "hn", "hW", "hdur", "hmodes",
+                             "Tf", "Qg", "pn", "pk", "pl", "out"};
+    Py_buffer buf[NB];
+    Py_ssize_t len[NB];
+    double radius, wheel, resolution, coarse, eps;
+    int levels, exact, i, got = 0;
+    World w;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOddddidpO:analytic", &obj[0], &obj[1], &obj[2],
+                          &obj[3], &obj[4], &obj[5], &obj[6], &obj[7], &obj[8], &obj[9],
+                          &obj[10], &obj[11], &obj[12], &radius, &wheel, &resolution, &coarse,
+                          &levels, &eps, &exact, &obj[13])) {
+        return NULL;
+    }
+    for (i = 0; i < NB; i++) {
+        if (get_doubles(obj[i], &buf[i], i == NB - 1, names[i], &len[i]) != 0) {
+            break;
+        }
+        got++;
+    }
+    PyObject *result = NULL;
+    if (got == NB) {
+        Py_ssize_t n = len[4], j, nh = 0, np_ = 0;
+        const double *hn = (const double *)buf[4].buf, *pn = (const double *)buf[10].buf;
+        const double *pk = (const double *)buf[11].buf, *hm = (const double *)buf[7].buf;
+        int bad = len[2] != 3 || len[3] != 3 || len[10] != n || len[8] != 3 * n ||
+                  len[9] != 3 * n || len[13] != 2 * n || !(radius > 0.0) || !(wheel > 0.0) ||
+                  !(resolution > 0.0) || !(coarse >= 0.0) || levels < 0 ||
+                  levels > MAX_LEVELS || !(eps >= 0.0);
+        for (j = 0; j < n && !bad; j++) {
+            bad = !(hn[j] >= 0.0) || hn[j] != floor(hn[j]) || !(pn[j] >= 0.0) ||
+                  pn[j] != floor(pn[j]);
+            nh += bad ? 0 : (Py_ssize_t)hn[j];
+            np_ += bad ? 0 : (Py_ssize_t)pn[j];
+        }
+        bad = bad || len[5] != 4 * nh || len[6] != nh || len[7] != nh || len[11] != np_ ||
+              len[12] != np_;
+        for (j = 0; j < nh && !bad; j++) {
+            bad = !(hm[j] == 0.0 || hm[j] == 1.0 || hm[j] == 2.0);
+        }
+        for (j = 0; j < np_ && !bad; j++) {
+            bad = !(pk[j] == 0.0 || pk[j] == 1.0 || pk[j] == 2.0);
+        }
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError,
+                            "analytic: expected T0, S0 of 3 doubles; n head counts hn and piece "
+                            "counts pn (whole numbers >= 0); hW, hdur, hmodes (codes 0, 1, 2) of "
+                            "sum(hn) segments; Tf, Qg of n poses; pk (0 L, 1 S, 2 R) and pl of "
+                            "sum(pn) pieces; out of 2 n doubles; radius, wheel, resolution > 0, "
+                            "coarse >= 0, 0 <= levels <= 32, eps >= 0");
+        } else if (make_world((const double *)buf[0].buf, len[0], (const double *)buf[1].buf,
+                              len[1], &w) == 0) {
+            const double *t0 = (const double *)buf[2].buf, *s0 = (const double *)buf[3].buf;
+            Pose T0 = {t0[0], t0[1], t0[2]}, S0 = {s0[0], s0[1], s0[2]};
+            double *out = (double *)buf[13].buf;
+            long long states;
+            Py_BEGIN_ALLOW_THREADS
+            states = analytic(&w, T0, S0, n, hn, (const double *)buf[5].buf,
+                              (const double *)buf[6].buf, hm, (const double *)buf[8].buf,
+                              (const double *)buf[9].buf, pn, pk, (const double *)buf[12].buf,
+                              radius, wheel, resolution, coarse, levels, eps, exact, out,
+                              out + n);
+            Py_END_ALLOW_THREADS
+            free((void *)w.ob);
+            result = states < 0 ? PyErr_NoMemory() : PyLong_FromLongLong(states);
+        }
+    }
+    for (i = 0; i < got; i++) {
+        PyBuffer_Release(&buf[i]);
+    }
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"clearances", py_clearances, METH_VARARGS,
      "clearances(world, obstacles, T, S, out) -> None\n\n"
@@ -728,6 +972,12 @@ static PyMethodDef methods[] = {
      "Certified validity of candidate motions (see the module source); clears ok[i] for the\n"
      "refused ones and returns the number of states evaluated. exact: every obstacle\n"
      "clearance computed exactly (the same answers, slower; for tests)."},
+    {"analytic", py_analytic, METH_VARARGS,
+     "analytic(world, obstacles, T0, S0, hn, hW, hdur, hmodes, Tf, Qg, pn, pk, pl, radius, "
+     "wheel, resolution, coarse, levels, eps, exact, out) -> int\n\n"
+     "The search's analytic-expansion motions (regrasp heads, then Reeds-Shepp carries made\n"
+     "here) kept where the carry ends on its goal (out[:n]) and checked (out[n:]); returns\n"
+     "the number of states evaluated."},
     {NULL, NULL, 0, NULL},
 };
 

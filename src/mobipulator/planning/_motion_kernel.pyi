@@ -31,3 +31,31 @@ def check(
     """Certified validity of candidate motions: clears ok[i] for refused candidates and returns
     the number of states evaluated (see the C source). ``exact``: every obstacle clearance
     computed exactly (the same answers and counts, slower; for tests)."""
+
+def analytic(
+    world: object,
+    obstacles: object,
+    T0: object,
+    S0: object,
+    hn: object,
+    hW: object,
+    hdur: object,
+    hmodes: object,
+    Tf: object,
+    Qg: object,
+    pn: object,
+    pk: object,
+    pl: object,
+    radius: float,
+    wheel: float,
+    resolution: float,
+    coarse: float,
+    levels: int,
+    eps: float,
+    exact: bool,
+    out: object,
+    /,
+) -> int:
+    """The search's analytic-expansion motions (regrasp heads, then Reeds-Shepp carries made in
+    the kernel): out[:n] 1 where the carry ends on its goal, out[n:] 1 where the kept motion is
+    valid; returns the number of states evaluated (see the C source)."""

@@ -58,6 +58,8 @@ except ImportError:
 #: Contact-mode codes of the kernel, by a segment's ``mode`` (the numbering of
 #: mobipulator.kinematics; a segment without one is dual).
 _MODE_CODES = {"dual": 0.0, "side-drag": 1.0, "null-space": 2.0}
+#: The kernel's codes of the Reeds-Shepp segment kinds (left arc, straight, right arc).
+_KIND_CODES = {"L": 0, "S": 1, "R": 2}
 #: Segment sequences whose kernel arrays :meth:`MotionChecker.check_one` keeps.
 _PACKED_LIMIT = 10_000
 
@@ -321,6 +323,63 @@ class MotionChecker:
             self._exact_obstacles,
         )
         return bool(ok[0] != 0.0)
+
+    def check_carries(
+        self,
+        T_desk_robot: FloatArray,
+        T_sheet_robot: FloatArray,
+        heads: Sequence[tuple[Segment, ...]],
+        T_from: FloatArray,
+        Q_goal: FloatArray,
+        words: Sequence[tuple[str, tuple[float, ...]]],
+        radius: float,
+        wheel_speed: float,
+    ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The search's analytic-expansion motions from one state, made and checked in the
+        kernel: motion i is ``heads[i]`` then the carry of Reeds-Shepp word ``words[i]`` (kinds
+        and signed lengths [m] of the rear axle, on arcs of ``radius`` [m], the fastest wheel
+        at ``wheel_speed`` [rad/s]: :func:`~mobipulator.planning.primitives.carry`, pieces of
+        no length skipped) from the robot pose ``T_from[i]``, meant to end with the rear axle at
+        ``Q_goal[i]``. Returns (kept: the carry ends within 1e-7 m, rad of its goal; valid:
+        ``check(..., refute_first=True)`` of the kept motions from the state), bool (n,) each,
+        or None where the kernel is not used (the numpy backend, or a kernel built before
+        this call existed): the caller then makes the segments and checks them itself."""
+        if self.backend != "c" or _kernel is None or not hasattr(_kernel, "analytic"):
+            return None
+        n = len(heads)
+        hn = np.array([len(h) for h in heads], dtype=float)
+        every = [sg for h in heads for sg in h]
+        hW = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
+        hdur = np.array([sg.duration for sg in every], dtype=float)
+        hmodes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
+        pn = np.array([len(wd[0]) for wd in words], dtype=float)
+        pk = np.array([_KIND_CODES[k] for wd in words for k in wd[0]], dtype=float)
+        pl = np.array([v for wd in words for v in wd[1]], dtype=float)
+        out = np.empty(2 * n)
+        self.states_checked += _kernel.analytic(
+            self._c_world,
+            self._c_obstacles,
+            np.ascontiguousarray(T_desk_robot, dtype=float),
+            np.ascontiguousarray(T_sheet_robot, dtype=float),
+            hn,
+            hW,
+            hdur,
+            hmodes,
+            np.ascontiguousarray(T_from, dtype=float).reshape(n, 3),
+            np.ascontiguousarray(Q_goal, dtype=float).reshape(n, 3),
+            pn,
+            pk,
+            pl,
+            float(radius),
+            float(wheel_speed),
+            self.resolution,
+            _COARSE,
+            _REFINE_LEVELS,
+            _EPS,
+            self._exact_obstacles,
+            out,
+        )
+        return out[:n] != 0.0, out[n:] != 0.0
 
     def _check_c(self, candidates: Sequence[Candidate], refute_first: bool) -> np.ndarray:
         """:meth:`check` in the compiled kernel: one call for every candidate."""

@@ -260,6 +260,23 @@ class _GoalGrasp:
     Q: FloatArray  # its rear-axle midpoint
 
 
+@dataclass(frozen=True)
+class _GoalCarry:
+    """One motion of the analytic expansion: the regrasp ``head`` to goal grasp ``goal``, then
+    the carry of Reeds-Shepp ``word`` (kinds, signed lengths [m]) from the robot pose
+    ``T_from`` (where the head leaves it) to the goal."""
+
+    goal: _GoalGrasp
+    head: tuple[Segment, ...]
+    T_from: FloatArray
+    word: tuple[str, tuple[float, ...]]
+
+
+#: The analytic expansion's motions made and checked in the motion kernel where it is built
+#: (MotionChecker.check_carries); False: made and checked in Python, the reference (tests).
+_ANALYTIC_KERNEL = True
+
+
 #: What :meth:`_Run.prepare` may be given: the regrasp graph, the links from the start shape
 #: and from the goal shape (or None) to its grasps.
 _Prepared = tuple[
@@ -1147,36 +1164,38 @@ class _HybridAStar:
         self.run = run_
         self.begin()
 
-    def carry_options(
-        self, T: FloatArray, S: FloatArray, Q_goal: FloatArray, Q0: FloatArray | None = None
-    ) -> list[tuple[Segment, ...]]:
-        """Reeds-Shepp carries from ``T`` (rear-axle pose ``Q0``, computed when None) to the
-        rear-axle pose ``Q_goal``: the shortest, and the cheapest under the reversal weight when
-        that is another path (it may collide where the shortest does not, or the other way
-        round). Paths that miss the goal are dropped."""
+    def carry_words(
+        self, Q0: FloatArray, Q_goal: FloatArray
+    ) -> list[tuple[str, tuple[float, ...]]]:
+        """Reeds-Shepp words (kinds and signed lengths [m]) from the rear-axle pose ``Q0`` to
+        ``Q_goal``: the shortest, and the cheapest under the reversal weight when that is
+        another path (it may collide where the shortest does not, or the other way round)."""
         run_ = self.run
-        if Q0 is None:
-            Q0 = rear_axle_pose(run_.robot, T)
         # Both from one evaluation of the candidate words (the C kernel where built).
         both = reeds_shepp.shortest_and_cheapest_words(
             Q0, Q_goal, run_.r, cusp_cost=run_.cusp_cost_m
         )
-        paths = both[:1] if both[1] == both[0] else both
-        out: list[tuple[Segment, ...]] = []
-        for word, lengths in paths:
-            segs = tuple(
-                carry(run_.robot, kind, length, run_.r, run_.wheel)
-                for kind, length in zip(word, lengths, strict=True)
-                if abs(length) > 1e-12
-            )
-            x, y, th = _carry_end(run_.robot, T, segs)
-            a = run_.robot.a
-            dx = x - a * math.cos(th) - float(Q_goal[0])
-            dy = y - a * math.sin(th) - float(Q_goal[1])
-            dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
-            if math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7:
-                out.append(segs)
-        return out
+        return list(both[:1] if both[1] == both[0] else both)
+
+    def carry_segments(self, word: tuple[str, tuple[float, ...]]) -> tuple[Segment, ...]:
+        """The carry segments of a Reeds-Shepp word at this level (pieces of no length
+        skipped)."""
+        run_ = self.run
+        return tuple(
+            carry(run_.robot, kind, length, run_.r, run_.wheel)
+            for kind, length in zip(word[0], word[1], strict=True)
+            if abs(length) > 1e-12
+        )
+
+    def ends_at(self, T: FloatArray, segs: Sequence[Segment], Q_goal: FloatArray) -> bool:
+        """The carry ``segs`` from ``T`` ends with the rear axle at ``Q_goal`` (1e-7 m, rad):
+        false for a path that misses its goal (rounding of a degenerate word)."""
+        x, y, th = _carry_end(self.run.robot, T, segs)
+        a = self.run.robot.a
+        dx = x - a * math.cos(th) - float(Q_goal[0])
+        dy = y - a * math.sin(th) - float(Q_goal[1])
+        dth = abs(float(se2.wrap_angle(th - float(Q_goal[2]))))
+        return math.hypot(dx, dy) <= 1e-7 and dth <= 1e-7
 
     def step_cost(self, before: tuple[Segment, ...], segs: tuple[Segment, ...]) -> float:
         """Cost of ``segs`` run after ``before`` (its last segment sets switches and reversals).
@@ -1343,15 +1362,8 @@ class _HybridAStar:
         cheapest valid such plan (``order``: the goal grasps by the node's heuristic)."""
         run_ = self.run
         o, rm, robot = run_.o, run_.roadmap, run_.robot
-        motions = self.goal_motions(node, order)
-        ok = run_.checker.check(
-            [Candidate(node.T, run_.shape(node.k, node.off), segs) for _, segs in motions],
-            refute_first=True,
-        )
         prefix = self.chain(node)
-        for (gg, segs), good in zip(motions, ok, strict=True):
-            if not good:
-                continue
+        for gg, segs in self.valid_goal_motions(node, order):
             full = prefix + list(segs)
             c = cost_of(robot, full, o.weights)
             if self.best is None:
@@ -1361,12 +1373,52 @@ class _HybridAStar:
             if self.best is None or c < self.best[0]:
                 self.best = (c, full, rm.names[gg.k])
 
-    def goal_motions(
+    def valid_goal_motions(
         self, node: _Node, order: np.ndarray
     ) -> list[tuple[_GoalGrasp, tuple[Segment, ...]]]:
+        """The analytic expansion's valid motions from ``node`` (:meth:`goal_carries`), in
+        order: made and checked in one call of the motion kernel where it is built, else (the
+        reference the kernel is tested against) segments made here, carries that miss their
+        goal dropped, and the rest checked by the validator (a coarse pass first)."""
+        run_ = self.run
+        specs = self.goal_carries(node, order)
+        if not specs:
+            return []
+        shape = run_.shape(node.k, node.off)
+        got = None
+        if _ANALYTIC_KERNEL:
+            got = run_.checker.check_carries(
+                node.T,
+                shape,
+                [sp.head for sp in specs],
+                np.array([sp.T_from for sp in specs]),
+                np.array([sp.goal.Q for sp in specs]),
+                [sp.word for sp in specs],
+                run_.r,
+                run_.wheel,
+            )
+        if got is not None:
+            kept, ok = got
+            return [
+                (sp.goal, sp.head + self.carry_segments(sp.word))
+                for sp, k, good in zip(specs, kept, ok, strict=True)
+                if k and good
+            ]
+        motions = []
+        for sp in specs:
+            tail = self.carry_segments(sp.word)
+            if self.ends_at(sp.T_from, tail, sp.goal.Q):
+                motions.append((sp.goal, sp.head + tail))
+        ok = run_.checker.check(
+            [Candidate(node.T, shape, segs) for _, segs in motions], refute_first=True
+        )
+        return [m for m, good in zip(motions, ok, strict=True) if good]
+
+    def goal_carries(self, node: _Node, order: np.ndarray) -> list[_GoalCarry]:
         """The analytic expansion's candidate motions from ``node``: to each of the best
         ``expansion_candidates`` goal grasps (and first those a repositioned robot already
-        stands at), the regrasp there and a Reeds-Shepp carry to the goal."""
+        stands at), the regrasp there and the Reeds-Shepp carries of :meth:`carry_words` to
+        the goal."""
         run_ = self.run
         rm, robot = run_.roadmap, run_.robot
         tries = [run_.goals[int(i)] for i in order[: run_.o.expansion_candidates]]
@@ -1381,7 +1433,7 @@ class _HybridAStar:
             here = run_.goals_at(node.k, node.off)
             tries = here + [t for t in tries if all(t is not h for h in here)]
         Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
-        motions = []
+        specs = []
         for gg in tries:
             if not np.isfinite(rm.cost[node.k, gg.k]):
                 continue
@@ -1390,9 +1442,9 @@ class _HybridAStar:
             T_from = node.T if at else T_k
             if at not in Q_from:
                 Q_from[at] = rear_axle_pose(robot, T_from)
-            for tail in self.carry_options(T_from, rm.shapes[gg.k], gg.Q, Q_from[at]):
-                motions.append((gg, head + tail))
-        return motions
+            for word in self.carry_words(Q_from[at], gg.Q):
+                specs.append(_GoalCarry(gg, head, T_from, word))
+        return specs
 
     def children(self, node: _Node) -> list[_Kid]:
         """The children of ``node`` (validated when popped): carries, regrasps along the
