@@ -89,10 +89,9 @@ static double inside_box(double px, double py, double hx, double hy)
     return -(outside + inside);
 }
 
-/* se2.compose. */
-static Pose compose(Pose a, Pose b)
+/* se2.compose with c = cos(a.th), s = sin(a.th) known (the same values, computed once). */
+static Pose compose_cs(Pose a, double c, double s, Pose b)
 {
-    double c = cos(a.th), s = sin(a.th);
     Pose r;
     r.x = a.x + c * b.x - s * b.y;
     r.y = a.y + s * b.x + c * b.y;
@@ -100,10 +99,9 @@ static Pose compose(Pose a, Pose b)
     return r;
 }
 
-/* se2.inverse. */
-static Pose inverse(Pose a)
+/* se2.inverse with c = cos(a.th), s = sin(a.th) known. */
+static Pose inverse_cs(Pose a, double c, double s)
 {
-    double c = cos(a.th), s = sin(a.th);
     Pose r;
     r.x = -(c * a.x + s * a.y);
     r.y = -(-s * a.x + c * a.y);
@@ -140,14 +138,14 @@ static double orient(double px, double py, double qx, double qy, double rx, doub
 
 /*
  * geometry.rectangle_clearance of the rectangle of half extents (hx, hy) at pose T against
- * one obstacle record (K, cx, cy, r, vertices).
+ * one obstacle record (K, cx, cy, r, vertices); c, s: cos and sin of T.th.
  */
-static double rectangle_clearance(Pose T, double hx, double hy, const double *rec)
+static double rectangle_clearance(Pose T, double c, double s, double hx, double hy,
+                                  const double *rec)
 {
     Py_ssize_t K = (Py_ssize_t)rec[0];
     double cbx = rec[1], cby = rec[2], rb = rec[3];
     const double *V = rec + 4;
-    double c = cos(T.th), s = sin(T.th);
     double lx[4] = {hx, -hx, -hx, hx};
     double ly[4] = {hy, hy, -hy, -hy};
     double ax[4], ay[4], dA[4];
@@ -250,11 +248,12 @@ static double rectangle_clearance(Pose T, double hx, double hy, const double *re
 
 /* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact where it is
  * below `cap`, else `cap` or more: an obstacle is skipped when its bounding circle proves its
- * clearance is no less than the minimum found so far or than `cap` (cap = INFINITY: exact). */
-static double obstacles_clearance(const World *w, Pose T, double hx, double hy, double cap)
+ * clearance is no less than the minimum found so far or than `cap` (cap = INFINITY: exact);
+ * c, s: cos and sin of T.th. */
+static double obstacles_clearance(const World *w, Pose T, double c, double s, double hx,
+                                  double hy, double cap)
 {
     double best = INFINITY;
-    double c = cos(T.th), s = sin(T.th);
     Py_ssize_t j;
     for (j = 0; j < w->n_obs; j++) {
         const double *rec = w->ob[j];
@@ -266,7 +265,7 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy, 
         if (lb > 0.0 && lb >= (best < cap ? best : cap)) {
             continue;
         }
-        double v = rectangle_clearance(T, hx, hy, rec);
+        double v = rectangle_clearance(T, c, s, hx, hy, rec);
         if (v < best) {
             best = v;
         }
@@ -325,7 +324,7 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double cap
         double uy = T.y + st * wx[i] + ct * wy[i];
         out[4 + i] = inside_box(ux - hdx, uy - hdy, hdx, hdy) - hw - p[P_M_DESK];
     }
-    Pose D = compose(T, inverse(S));
+    Pose D = compose_cs(T, ct, st, inverse_cs(S, cs, ss));
     double cd = cos(D.th), sd_ = sin(D.th);
     double hx = p[P_SHEET_HX], hy = p[P_SHEET_HY];
     double lx[4] = {hx, -hx, -hx, hx};
@@ -340,8 +339,8 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double cap
     out[8] = corner_min - p[P_M_SHEET];
     if (w->n_obs > 0) {
         double m_obs = p[P_M_OBSTACLES], cap_obs = cap + m_obs;
-        out[9] = obstacles_clearance(w, T, p[P_FP_HX], p[P_FP_HY], cap_obs) - m_obs;
-        out[10] = obstacles_clearance(w, D, hx, hy, cap_obs) - m_obs;
+        out[9] = obstacles_clearance(w, T, ct, st, p[P_FP_HX], p[P_FP_HY], cap_obs) - m_obs;
+        out[10] = obstacles_clearance(w, D, cd, sd_, hx, hy, cap_obs) - m_obs;
     } else {
         out[9] = INFINITY;
         out[10] = INFINITY;
@@ -355,6 +354,7 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double cap
 typedef struct {
     const World *w;
     Pose T0, S0;
+    double cT0, sT0, cS0, sS0; /* cos and sin of T0.th and S0.th */
     double xi[3], xr[3];
     double V;
     double eps;
@@ -368,8 +368,8 @@ typedef struct {
 
 static double row_at(Segment *g, double t, double *row)
 {
-    Pose T = compose(g->T0, se2_exp(g->xi, t));
-    Pose S = compose(g->S0, se2_exp(g->xr, t));
+    Pose T = compose_cs(g->T0, g->cT0, g->sT0, se2_exp(g->xi, t));
+    Pose S = compose_cs(g->S0, g->cS0, g->sS0, se2_exp(g->xr, t));
     g->states++;
     return clearance_row(g->w, T, S, g->mode, g->cap, row);
 }
@@ -507,12 +507,16 @@ static long long check_pass(const World *w, const double *owner, const double *T
         }
         g.mode = (int)modes[j];
         twists(w->p, W + 4 * j, g.mode, g.xi, g.xr, &g.V);
+        g.cT0 = cos(g.T0.th);
+        g.sT0 = sin(g.T0.th);
+        g.cS0 = cos(g.S0.th);
+        g.sS0 = sin(g.S0.th);
         if (ok[o] != 0.0 && !check_segment(&g, dur[j], resolution, certify)) {
             ok[o] = 0.0;
         }
         /* The next segment of the same candidate starts where this one ends. */
-        g.T0 = compose(g.T0, se2_exp(g.xi, dur[j]));
-        g.S0 = compose(g.S0, se2_exp(g.xr, dur[j]));
+        g.T0 = compose_cs(g.T0, g.cT0, g.sT0, se2_exp(g.xi, dur[j]));
+        g.S0 = compose_cs(g.S0, g.cS0, g.sS0, se2_exp(g.xr, dur[j]));
     }
     return g.states;
 }
