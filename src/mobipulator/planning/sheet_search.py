@@ -170,7 +170,9 @@ class SheetSearchResult:
 
 class _SheetTree:
     """The nodes of one :func:`sheet_search`, by index: state, sheet pose, cost-to-go [m],
-    closed-set key, cost so far [s], parent index (-1 at the root) and segment from it."""
+    closed-set key, cost so far [s], parent index (-1 at the root) and the motion from it:
+    wheel speeds [rad/s] and duration [s], made a segment only when it is needed (most nodes
+    are never popped, and a segment costs more to make than the rest of a node)."""
 
     def __init__(self) -> None:
         #: closed-set cell: sheet pose (1 cm, 5 degrees), standing (1 cm, 10 degrees)
@@ -182,7 +184,7 @@ class _SheetTree:
         self.ks: list[tuple[int, ...]] = []
         self.gs: list[float] = []
         self.parent: list[int] = []
-        self.seg: list[Segment | None] = []
+        self.motion: list[tuple[FloatArray, float] | Segment | None] = []
 
     def keys(self, Ss: FloatArray, Ps: FloatArray) -> list[tuple[int, ...]]:
         """Closed-set keys of the standings ``Ss`` on sheets at poses ``Ps`` (n, 3); the two
@@ -201,7 +203,7 @@ class _SheetTree:
         key: tuple[int, ...],
         g: float,
         parent: int,
-        seg: Segment | None,
+        motion: tuple[FloatArray, float] | None,
     ) -> int:
         """Add a node; its index."""
         self.Ts.append(T)
@@ -211,22 +213,32 @@ class _SheetTree:
         self.ks.append(key)
         self.gs.append(g)
         self.parent.append(parent)
-        self.seg.append(seg)
+        self.motion.append(motion)
         return len(self.Ts) - 1
+
+    def segment(self, n: int) -> Segment:
+        """The segment from node ``n``'s parent (not the root's), made once."""
+        m = self.motion[n]
+        assert m is not None
+        if isinstance(m, Segment):
+            return m
+        sg = self.motion[n] = Segment(m[0], m[1], LABEL)
+        return sg
 
     def motion_ok(self, n: int, checker: MotionChecker) -> bool:
         """Node ``n``'s segment from its parent is valid (True at the root)."""
-        sg, p = self.seg[n], self.parent[n]
-        return sg is None or bool(checker.check([Candidate(self.Ts[p], self.Ss[p], (sg,))])[0])
+        if self.parent[n] < 0:
+            return True
+        p = self.parent[n]
+        cand = Candidate(self.Ts[p], self.Ss[p], (self.segment(n),))
+        return bool(checker.check([cand])[0])
 
     def path(self, end: int) -> tuple[Segment, ...]:
         """The segments from the root to node ``end``."""
         path: list[Segment] = []
         j = end
         while self.parent[j] >= 0:
-            s_j = self.seg[j]
-            assert s_j is not None
-            path.append(s_j)
+            path.append(self.segment(j))
             j = self.parent[j]
         return tuple(reversed(path))
 
@@ -348,8 +360,7 @@ def sheet_search(
             if k1 in closed or not np.isfinite(H[i]):
                 continue
             g1 = g0 + float(dur[i])
-            seg = Segment(W[i], float(dur[i]), LABEL)
-            m = tree.add(T1[i], S1[i], P1[i], float(H[i]), k1, g1, n, seg)
+            m = tree.add(T1[i], S1[i], P1[i], float(H[i]), k1, g1, n, (W[i], float(dur[i])))
             heapq.heappush(open_, (g1 + weight * tree.hs[m] / speed, next(count), m))
     else:
         why = "ran out of states"
