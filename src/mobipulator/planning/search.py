@@ -747,6 +747,8 @@ class _Run:
         self.goals = goals
         self.goal_Q = np.stack([g.Q for g in goals])
         self.goal_ks = [g.k for g in goals]
+        # The regrasp costs from every shape node to these goals' (a column per goal).
+        self.goal_hcost = self.roadmap.hcost[:, self.goal_ks]
         self._here: dict[tuple[int, int], list[_GoalGrasp]] = {}
         self._shapes: dict[tuple[int, int], FloatArray] = {}
 
@@ -1011,13 +1013,12 @@ class _Run:
     # ------------------------------------------------------------------------------------
     def heuristic(self, Ts: FloatArray, ks: Sequence[int]) -> tuple[FloatArray, np.ndarray]:
         """Cost-to-go estimates (n,) and the best goal grasp index per state."""
-        rm = self.roadmap
         n, m = len(ks), len(self.goals)
         Q = rear_axle_pose(self.robot, Ts)
         L = reeds_shepp.path_lengths(
             np.repeat(Q, m, axis=0), np.tile(self.goal_Q, (n, 1)), self.r
         ).reshape(n, m)
-        R = rm.hcost[np.asarray(ks)][:, self.goal_ks]
+        R = self.goal_hcost[np.asarray(ks)]
         H = R + self.carry_cost_per_m * L
         return H.min(-1), H.argsort(-1)
 
