@@ -305,7 +305,7 @@ class MotionChecker:
                 self._packed.clear()
             hit = self._packed[id(segments)] = (segments, np.zeros(m), W, dur, modes)
         ok = np.ones(1)
-        self.states_checked += _kernel.check(
+        self.states_checked += self._kernel_check(
             self._c_world,
             self._c_obstacles,
             hit[1],
@@ -320,7 +320,6 @@ class MotionChecker:
             _REFINE_LEVELS,
             _EPS,
             ok,
-            self._exact_obstacles,
         )
         return bool(ok[0] != 0.0)
 
@@ -381,6 +380,14 @@ class MotionChecker:
         )
         return out[:n] != 0.0, out[n:] != 0.0
 
+    def _kernel_check(self, *args: object) -> int:
+        """``_kernel.check(*args)``, with ``exact`` passed only when it is set (a kernel built
+        before that argument existed still serves every other call)."""
+        assert _kernel is not None
+        if self._exact_obstacles:
+            return _kernel.check(*args, True)
+        return _kernel.check(*args)
+
     def _check_c(self, candidates: Sequence[Candidate], refute_first: bool) -> np.ndarray:
         """:meth:`check` in the compiled kernel: one call for every candidate."""
         assert _kernel is not None
@@ -397,7 +404,7 @@ class MotionChecker:
                 W = np.array([sg.wheel_speeds for sg in segs], dtype=float)
                 dur = np.array([sg.duration for sg in segs], dtype=float)
             modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in segs])
-            self.states_checked += _kernel.check(
+            self.states_checked += self._kernel_check(
                 self._c_world,
                 self._c_obstacles,
                 np.zeros(len(segs)),
@@ -412,7 +419,6 @@ class MotionChecker:
                 _REFINE_LEVELS,
                 _EPS,
                 ok,
-                self._exact_obstacles,
             )
             return ok != 0.0
         ok = np.ones(n)
@@ -431,7 +437,7 @@ class MotionChecker:
             W = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
             dur = np.array([sg.duration for sg in every], dtype=float)
             modes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
-            self.states_checked += _kernel.check(
+            self.states_checked += self._kernel_check(
                 self._c_world,
                 self._c_obstacles,
                 owner,
@@ -446,7 +452,6 @@ class MotionChecker:
                 _REFINE_LEVELS,
                 _EPS,
                 ok,
-                self._exact_obstacles,
             )
         return ok != 0.0
 
