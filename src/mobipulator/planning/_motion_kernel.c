@@ -11,12 +11,14 @@
  * consecutive samples, else bisection, at most `levels` times). It is exact where the numpy
  * checker uses a broad-phase lower bound: the obstacle columns are the exact minimum over the
  * obstacles, an obstacle skipped only when the rectangle is clear of its bounding circle by no
- * less than the minimum found so far.
+ * less than the minimum found so far. In check, a column is exact only where it is below a cap
+ * a little above the segment's sample step V dt (check_segment says why that changes no answer):
+ * obstacles farther than that are not computed.
  *
  * Python interface (no numpy C API: plain buffers of C doubles, as in _rs_kernel.c):
  *     clearances(world, obstacles, T, S, out) -> None
  *     check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse,
- *           levels, eps, ok) -> int (states evaluated)
+ *           levels, eps, ok, exact=False) -> int (states evaluated)
  * world: the WORLD_LEN doubles laid out as the P_* indices below. obstacles: [count, then per
  * obstacle: vertex count K, centre x, centre y, bounding radius, K vertices (x, y)]. T, S: n
  * poses (x, y, theta) of the robot over the desk and over the sheet; out: n * 11 doubles (the
@@ -87,10 +89,9 @@ static double inside_box(double px, double py, double hx, double hy)
     return -(outside + inside);
 }
 
-/* se2.compose. */
-static Pose compose(Pose a, Pose b)
+/* se2.compose with c = cos(a.th), s = sin(a.th) known (the same values, computed once). */
+static Pose compose_cs(Pose a, double c, double s, Pose b)
 {
-    double c = cos(a.th), s = sin(a.th);
     Pose r;
     r.x = a.x + c * b.x - s * b.y;
     r.y = a.y + s * b.x + c * b.y;
@@ -98,10 +99,9 @@ static Pose compose(Pose a, Pose b)
     return r;
 }
 
-/* se2.inverse. */
-static Pose inverse(Pose a)
+/* se2.inverse with c = cos(a.th), s = sin(a.th) known. */
+static Pose inverse_cs(Pose a, double c, double s)
 {
-    double c = cos(a.th), s = sin(a.th);
     Pose r;
     r.x = -(c * a.x + s * a.y);
     r.y = -(-s * a.x + c * a.y);
@@ -138,14 +138,14 @@ static double orient(double px, double py, double qx, double qy, double rx, doub
 
 /*
  * geometry.rectangle_clearance of the rectangle of half extents (hx, hy) at pose T against
- * one obstacle record (K, cx, cy, r, vertices).
+ * one obstacle record (K, cx, cy, r, vertices); c, s: cos and sin of T.th.
  */
-static double rectangle_clearance(Pose T, double hx, double hy, const double *rec)
+static double rectangle_clearance(Pose T, double c, double s, double hx, double hy,
+                                  const double *rec)
 {
     Py_ssize_t K = (Py_ssize_t)rec[0];
     double cbx = rec[1], cby = rec[2], rb = rec[3];
     const double *V = rec + 4;
-    double c = cos(T.th), s = sin(T.th);
     double lx[4] = {hx, -hx, -hx, hx};
     double ly[4] = {hy, hy, -hy, -hy};
     double ax[4], ay[4], dA[4];
@@ -246,11 +246,14 @@ static double rectangle_clearance(Pose T, double hx, double hy, const double *re
     return depth > 0 ? -depth : gap;
 }
 
-/* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact. */
-static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
+/* The smallest clearance of the rectangle (hx, hy) at T over every obstacle, exact where it is
+ * below `cap`, else `cap` or more: an obstacle is skipped when its bounding circle proves its
+ * clearance is no less than the minimum found so far or than `cap` (cap = INFINITY: exact);
+ * c, s: cos and sin of T.th. */
+static double obstacles_clearance(const World *w, Pose T, double c, double s, double hx,
+                                  double hy, double cap)
 {
     double best = INFINITY;
-    double c = cos(T.th), s = sin(T.th);
     Py_ssize_t j;
     for (j = 0; j < w->n_obs; j++) {
         const double *rec = w->ob[j];
@@ -259,10 +262,10 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
          * are disjoint and the clearance (their distance) is at least that gap. (Where they
          * overlap the clearance is a penetration depth that no such bound holds for.) */
         double lb = -inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy) - rec[3];
-        if (lb > 0.0 && lb >= best) {
+        if (lb > 0.0 && lb >= (best < cap ? best : cap)) {
             continue;
         }
-        double v = rectangle_clearance(T, hx, hy, rec);
+        double v = rectangle_clearance(T, c, s, hx, hy, rec);
         if (v < best) {
             best = v;
         }
@@ -273,8 +276,10 @@ static double obstacles_clearance(const World *w, Pose T, double hx, double hy)
 /* One row of clearance_matrix at the robot pose T (desk) and S (sheet) in contact mode `mode`
  * (0 dual, 1 side-drag, 2 null-space: the codes of mobipulator.kinematics); returns its
  * minimum. The mode sets the first four (contact) columns: dual, hands 1, 2 on the sheet and
- * feet 3, 4 off it; side drag, wheels 2, 4 on and 1, 3 off; null space, none (+inf). */
-static double clearance_row(const World *w, Pose T, Pose S, int mode, double *out)
+ * feet 3, 4 off it; side drag, wheels 2, 4 on and 1, 3 off; null space, none (+inf). The two
+ * obstacle columns are exact below `cap` [m] and `cap` or more elsewhere (obstacles_clearance;
+ * INFINITY: exact). */
+static double clearance_row(const World *w, Pose T, Pose S, int mode, double cap, double *out)
 {
     const double *p = w->p;
     double a = p[P_A], b = p[P_B], hw = p[P_HALF_WIDTH];
@@ -319,7 +324,7 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double *ou
         double uy = T.y + st * wx[i] + ct * wy[i];
         out[4 + i] = inside_box(ux - hdx, uy - hdy, hdx, hdy) - hw - p[P_M_DESK];
     }
-    Pose D = compose(T, inverse(S));
+    Pose D = compose_cs(T, ct, st, inverse_cs(S, cs, ss));
     double cd = cos(D.th), sd_ = sin(D.th);
     double hx = p[P_SHEET_HX], hy = p[P_SHEET_HY];
     double lx[4] = {hx, -hx, -hx, hx};
@@ -333,8 +338,9 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double *ou
     }
     out[8] = corner_min - p[P_M_SHEET];
     if (w->n_obs > 0) {
-        out[9] = obstacles_clearance(w, T, p[P_FP_HX], p[P_FP_HY]) - p[P_M_OBSTACLES];
-        out[10] = obstacles_clearance(w, D, hx, hy) - p[P_M_OBSTACLES];
+        double m_obs = p[P_M_OBSTACLES], cap_obs = cap + m_obs;
+        out[9] = obstacles_clearance(w, T, ct, st, p[P_FP_HX], p[P_FP_HY], cap_obs) - m_obs;
+        out[10] = obstacles_clearance(w, D, cd, sd_, hx, hy, cap_obs) - m_obs;
     } else {
         out[9] = INFINITY;
         out[10] = INFINITY;
@@ -348,21 +354,24 @@ static double clearance_row(const World *w, Pose T, Pose S, int mode, double *ou
 typedef struct {
     const World *w;
     Pose T0, S0;
+    double cT0, sT0, cS0, sS0; /* cos and sin of T0.th and S0.th */
     double xi[3], xr[3];
     double V;
     double eps;
     int mode;
     int ncol;
     int levels;
+    int exact; /* obstacle columns exact (cap INFINITY), not capped per segment */
+    double cap;
     long long states;
 } Segment;
 
 static double row_at(Segment *g, double t, double *row)
 {
-    Pose T = compose(g->T0, se2_exp(g->xi, t));
-    Pose S = compose(g->S0, se2_exp(g->xr, t));
+    Pose T = compose_cs(g->T0, g->cT0, g->sT0, se2_exp(g->xi, t));
+    Pose S = compose_cs(g->S0, g->cS0, g->sS0, se2_exp(g->xr, t));
     g->states++;
-    return clearance_row(g->w, T, S, g->mode, row);
+    return clearance_row(g->w, T, S, g->mode, g->cap, row);
 }
 
 /* True when some column has c0 + c1 < lim. */
@@ -442,6 +451,12 @@ static int check_segment(Segment *g, double dur, double resolution, int certify)
     long long n = nd > 1.0 ? (long long)nd : 1;
     long long i;
     double t_prev = 0.0;
+    /* The decisions read a clearance only through "< 0" and "c0 + c1 < V dt + eps" with dt no
+     * more than a sample step (bisection halves it), on rows with no negative column. So a
+     * column of cap or more, with cap above every such limit, decides as its exact value
+     * does: an obstacle column is computed exactly only below cap (nearby obstacles), which
+     * leaves every answer, and the states counted, as they are with exact columns. */
+    g->cap = g->exact ? INFINITY : 1.01 * (g->V * dur / (double)n) + 2.0 * g->eps + 1e-9;
     if (row_at(g, 0.0, prev) < 0.0) {
         return 0;
     }
@@ -468,12 +483,13 @@ static int check_segment(Segment *g, double dur, double resolution, int certify)
 static long long check_pass(const World *w, const double *owner, const double *T0,
                             const double *S0, const double *W, const double *dur,
                             const double *modes, Py_ssize_t m, double resolution, int certify,
-                            int levels, double eps, double *ok)
+                            int levels, double eps, int exact, double *ok)
 {
     Segment g;
     Py_ssize_t j;
     Py_ssize_t last = -1;
     g.w = w;
+    g.exact = exact;
     g.eps = eps;
     g.levels = levels;
     g.ncol = w->p[P_SHAPE_ONLY] != 0.0 ? 4 : NCOL;
@@ -491,14 +507,185 @@ static long long check_pass(const World *w, const double *owner, const double *T
         }
         g.mode = (int)modes[j];
         twists(w->p, W + 4 * j, g.mode, g.xi, g.xr, &g.V);
+        g.cT0 = cos(g.T0.th);
+        g.sT0 = sin(g.T0.th);
+        g.cS0 = cos(g.S0.th);
+        g.sS0 = sin(g.S0.th);
         if (ok[o] != 0.0 && !check_segment(&g, dur[j], resolution, certify)) {
             ok[o] = 0.0;
         }
         /* The next segment of the same candidate starts where this one ends. */
-        g.T0 = compose(g.T0, se2_exp(g.xi, dur[j]));
-        g.S0 = compose(g.S0, se2_exp(g.xr, dur[j]));
+        g.T0 = compose_cs(g.T0, g.cT0, g.sT0, se2_exp(g.xi, dur[j]));
+        g.S0 = compose_cs(g.S0, g.cS0, g.sS0, se2_exp(g.xr, dur[j]));
     }
     return g.states;
+}
+
+/* ----------------------------------------------------------------------------------------- */
+/* The search's analytic expansion: Reeds-Shepp carries to goal grasps, made and checked here. */
+
+/* se2.wrap_angle: numpy's floor modulo (fmod, then the divisor added to a negative rest, +0
+ * for a zero one), -pi mapped to pi. */
+static double wrap_angle(double th)
+{
+    double two_pi = 2.0 * M_PI;
+    double m = fmod(th + M_PI, two_pi);
+    if (m != 0.0) {
+        if (m < 0.0) {
+            m += two_pi;
+        }
+    } else {
+        m = 0.0;
+    }
+    double w = m - M_PI;
+    return w == -M_PI ? M_PI : w;
+}
+
+/* primitives.carry: the feet's wheel speeds (w3, w4) and the duration of a carry of `kind`
+ * (0 L, 1 S, 2 R) over `length` [m] (< 0 backwards) on an arc of `radius` at `wheel`. */
+static void carry_wheels(const double *p, int kind, double length, double radius, double wheel,
+                         double *w3, double *w4, double *dur)
+{
+    double b = p[P_B], c = p[P_C];
+    double v = kind == 1 ? c * wheel : c * wheel / (1.0 + b / radius);
+    double u = copysign(v, length);
+    double om = kind == 0 ? u / radius : (kind == 1 ? 0.0 : -u / radius);
+    *w3 = (u - b * om) / c;
+    *w4 = (u + b * om) / c;
+    *dur = fabs(length) / v;
+}
+
+/* search._carry_end: the robot pose after a carry with feet (w3, w4) for dur, in the same
+ * scalar arithmetic. */
+static Pose carry_end(const double *p, Pose T, double w3, double w4, double t)
+{
+    double a = p[P_A], b = p[P_B], c = p[P_C];
+    double u = 0.5 * c * (w3 + w4) * t, om = c / (2 * b) * (w4 - w3) * t;
+    double v = a * om;
+    double pp, q;
+    if (fabs(om) < 1e-6) {
+        pp = 1.0 - om * om / 6.0;
+        q = om / 2.0 - pow(om, 3.0) / 24.0; /* Python's om**3 */
+    } else {
+        double h = sin(0.5 * om);
+        pp = sin(om) / om;
+        q = 2.0 * h * h / om;
+    }
+    double dx = pp * u - q * v, dy = q * u + pp * v;
+    double cs = cos(T.th), sn = sin(T.th);
+    Pose r;
+    r.x = T.x + cs * dx - sn * dy;
+    r.y = T.y + sn * dx + cs * dy;
+    r.th = T.th + om;
+    return r;
+}
+
+/*
+ * The analytic expansion's motions from one node: motion i is its head (hn[i] segments of
+ * hW, hdur, hmodes in turn: the regrasp to a goal grasp) then a Reeds-Shepp carry from the
+ * pose Tf[i] (pieces pn[i] of kinds pk, signed lengths pl [m], pieces of |length| <= 1e-12
+ * skipped) meant to end with the rear axle at Qg[i]. A motion whose carry misses Qg[i] by more
+ * than 1e-7 (m, rad) is dropped (keep[i] = 0); the others are checked as MotionChecker.check
+ * does with refute_first (a coarse pass first), every one from (T0, S0). keep[i] = 1 and
+ * ok[i] = 1 or 0 for them. Returns the states evaluated, or -1 when out of memory.
+ */
+static long long analytic(const World *w, Pose T0, Pose S0, Py_ssize_t n, const double *hn,
+                          const double *hW, const double *hdur, const double *hmodes,
+                          const double *Tf, const double *Qg, const double *pn,
+                          const double *pk, const double *pl, double radius, double wheel,
+                          double resolution, double coarse, int levels, double eps, int exact,
+                          double *keep, double *ok)
+{
+    const double *p = w->p;
+    Py_ssize_t total = 0, i, j, h = 0, q = 0, m = 0, kept = 0;
+    for (i = 0; i < n; i++) {
+        total += (Py_ssize_t)hn[i] + (Py_ssize_t)pn[i];
+    }
+    size_t cells = (size_t)(total > 0 ? total : 1);
+    double *owner = (double *)malloc(sizeof(double) * cells);
+    double *W = (double *)malloc(sizeof(double) * 4 * cells);
+    double *dur = (double *)malloc(sizeof(double) * cells);
+    double *modes = (double *)malloc(sizeof(double) * cells);
+    double *T0s = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
+    double *S0s = (double *)malloc(sizeof(double) * 3 * (size_t)(n > 0 ? n : 1));
+    double *oks = (double *)malloc(sizeof(double) * (size_t)(n > 0 ? n : 1));
+    Py_ssize_t *index = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(n > 0 ? n : 1));
+    long long states = -1, states_still = 0;
+    if (!owner || !W || !dur || !modes || !T0s || !S0s || !oks || !index) {
+        goto done;
+    }
+    for (i = 0; i < n; i++) {
+        Py_ssize_t nh = (Py_ssize_t)hn[i], np_ = (Py_ssize_t)pn[i], start = m;
+        for (j = 0; j < nh; j++, h++, m++) {
+            owner[m] = (double)kept;
+            memcpy(W + 4 * m, hW + 4 * h, 4 * sizeof(double));
+            dur[m] = hdur[h];
+            modes[m] = hmodes[h];
+        }
+        Pose T = {Tf[3 * i], Tf[3 * i + 1], Tf[3 * i + 2]};
+        for (j = 0; j < np_; j++, q++) {
+            double w3, w4, d;
+            if (fabs(pl[q]) <= 1e-12) {
+                continue;
+            }
+            carry_wheels(p, (int)pk[q], pl[q], radius, wheel, &w3, &w4, &d);
+            T = carry_end(p, T, w3, w4, d);
+            owner[m] = (double)kept;
+            W[4 * m] = 0.0;
+            W[4 * m + 1] = 0.0;
+            W[4 * m + 2] = w3;
+            W[4 * m + 3] = w4;
+            dur[m] = d;
+            modes[m] = 0.0;
+            m++;
+        }
+        double a = p[P_A];
+        double dx = T.x - a * cos(T.th) - Qg[3 * i];
+        double dy = T.y - a * sin(T.th) - Qg[3 * i + 1];
+        double dth = fabs(wrap_angle(T.th - Qg[3 * i + 2]));
+        keep[i] = hypot(dx, dy) <= 1e-7 && dth <= 1e-7 ? 1.0 : 0.0;
+        ok[i] = 0.0;
+        if (keep[i] == 0.0) {
+            m = start; /* dropped: its segments are overwritten by the next motion's */
+            continue;
+        }
+        if (m == start) {
+            /* No segment: checked at its start only (as MotionChecker.check does). */
+            double row[NCOL];
+            ok[i] = clearance_row(w, T0, S0, 0, INFINITY, row) >= 0.0 ? 1.0 : 0.0;
+            states_still++;
+            continue;
+        }
+        T0s[3 * kept] = T0.x;
+        T0s[3 * kept + 1] = T0.y;
+        T0s[3 * kept + 2] = T0.th;
+        S0s[3 * kept] = S0.x;
+        S0s[3 * kept + 1] = S0.y;
+        S0s[3 * kept + 2] = S0.th;
+        oks[kept] = 1.0;
+        index[kept] = i;
+        kept++;
+    }
+    states = states_still;
+    if (coarse > 0.0) {
+        states += check_pass(w, owner, T0s, S0s, W, dur, modes, m, coarse * resolution, 0,
+                             levels, eps, exact, oks);
+    }
+    states += check_pass(w, owner, T0s, S0s, W, dur, modes, m, resolution, 1, levels, eps,
+                         exact, oks);
+    for (j = 0; j < kept; j++) {
+        ok[index[j]] = oks[j];
+    }
+done:
+    free(owner);
+    free(W);
+    free(dur);
+    free(modes);
+    free(T0s);
+    free(S0s);
+    free(oks);
+    free(index);
+    return states;
 }
 
 /* ----------------------------------------------------------------------------------------- */
@@ -618,7 +805,7 @@ static PyObject *py_clearances(PyObject *self, PyObject *args)
         for (i = 0; i < nT / 3; i++) {
             Pose t = {T[3 * i], T[3 * i + 1], T[3 * i + 2]};
             Pose s = {S[3 * i], S[3 * i + 1], S[3 * i + 2]};
-            clearance_row(&w, t, s, 0, out + NCOL * i);
+            clearance_row(&w, t, s, 0, INFINITY, out + NCOL * i);
         }
         Py_END_ALLOW_THREADS
         free((void *)w.ob);
@@ -640,12 +827,12 @@ static PyObject *py_check(PyObject *self, PyObject *args)
     Py_buffer buf[9];
     Py_ssize_t len[9];
     double resolution, coarse, eps;
-    int certify, levels, i, got = 0;
+    int certify, levels, i, got = 0, exact = 0;
     World w;
     (void)self;
-    if (!PyArg_ParseTuple(args, "OOOOOOOOdpdidO:check", &obj[0], &obj[1], &obj[2], &obj[3],
+    if (!PyArg_ParseTuple(args, "OOOOOOOOdpdidO|p:check", &obj[0], &obj[1], &obj[2], &obj[3],
                           &obj[4], &obj[5], &obj[6], &obj[7], &resolution, &certify, &coarse,
-                          &levels, &eps, &obj[8])) {
+                          &levels, &eps, &obj[8], &exact)) {
         return NULL;
     }
     for (i = 0; i < 9; i++) {
@@ -687,13 +874,90 @@ static PyObject *py_check(PyObject *self, PyObject *args)
             if (coarse > 0.0) {
                 /* Coarse, uncertified pass first: a bad sample is a proof. */
                 states += check_pass(&w, owner, T0, S0, W, dur, modes, m,
-                                     coarse * resolution, 0, levels, eps, ok);
+                                     coarse * resolution, 0, levels, eps, exact, ok);
             }
             states += check_pass(&w, owner, T0, S0, W, dur, modes, m, resolution, certify,
-                                 levels, eps, ok);
+                                 levels, eps, exact, ok);
             Py_END_ALLOW_THREADS
             free((void *)w.ob);
             result = PyLong_FromLongLong(states);
+        }
+    }
+    for (i = 0; i < got; i++) {
+        PyBuffer_Release(&buf[i]);
+    }
+    return result;
+}
+
+static PyObject *py_analytic(PyObject *self, PyObject *args)
+{
+    enum { NB = 14 };
+    PyObject *obj[NB];
+    const char *names[NB] = {"world", "obstacles", "T0", "S0", "hn", "hW", "hdur", "hmodes",
+                             "Tf", "Qg", "pn", "pk", "pl", "out"};
+    Py_buffer buf[NB];
+    Py_ssize_t len[NB];
+    double radius, wheel, resolution, coarse, eps;
+    int levels, exact, i, got = 0;
+    World w;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOOOddddidpO:analytic", &obj[0], &obj[1], &obj[2],
+                          &obj[3], &obj[4], &obj[5], &obj[6], &obj[7], &obj[8], &obj[9],
+                          &obj[10], &obj[11], &obj[12], &radius, &wheel, &resolution, &coarse,
+                          &levels, &eps, &exact, &obj[13])) {
+        return NULL;
+    }
+    for (i = 0; i < NB; i++) {
+        if (get_doubles(obj[i], &buf[i], i == NB - 1, names[i], &len[i]) != 0) {
+            break;
+        }
+        got++;
+    }
+    PyObject *result = NULL;
+    if (got == NB) {
+        Py_ssize_t n = len[4], j, nh = 0, np_ = 0;
+        const double *hn = (const double *)buf[4].buf, *pn = (const double *)buf[10].buf;
+        const double *pk = (const double *)buf[11].buf, *hm = (const double *)buf[7].buf;
+        int bad = len[2] != 3 || len[3] != 3 || len[10] != n || len[8] != 3 * n ||
+                  len[9] != 3 * n || len[13] != 2 * n || !(radius > 0.0) || !(wheel > 0.0) ||
+                  !(resolution > 0.0) || !(coarse >= 0.0) || levels < 0 ||
+                  levels > MAX_LEVELS || !(eps >= 0.0);
+        for (j = 0; j < n && !bad; j++) {
+            bad = !(hn[j] >= 0.0) || hn[j] != floor(hn[j]) || !(pn[j] >= 0.0) ||
+                  pn[j] != floor(pn[j]);
+            nh += bad ? 0 : (Py_ssize_t)hn[j];
+            np_ += bad ? 0 : (Py_ssize_t)pn[j];
+        }
+        bad = bad || len[5] != 4 * nh || len[6] != nh || len[7] != nh || len[11] != np_ ||
+              len[12] != np_;
+        for (j = 0; j < nh && !bad; j++) {
+            bad = !(hm[j] == 0.0 || hm[j] == 1.0 || hm[j] == 2.0);
+        }
+        for (j = 0; j < np_ && !bad; j++) {
+            bad = !(pk[j] == 0.0 || pk[j] == 1.0 || pk[j] == 2.0);
+        }
+        if (bad) {
+            PyErr_SetString(PyExc_ValueError,
+                            "analytic: expected T0, S0 of 3 doubles; n head counts hn and piece "
+                            "counts pn (whole numbers >= 0); hW, hdur, hmodes (codes 0, 1, 2) of "
+                            "sum(hn) segments; Tf, Qg of n poses; pk (0 L, 1 S, 2 R) and pl of "
+                            "sum(pn) pieces; out of 2 n doubles; radius, wheel, resolution > 0, "
+                            "coarse >= 0, 0 <= levels <= 32, eps >= 0");
+        } else if (make_world((const double *)buf[0].buf, len[0], (const double *)buf[1].buf,
+                              len[1], &w) == 0) {
+            const double *t0 = (const double *)buf[2].buf, *s0 = (const double *)buf[3].buf;
+            Pose T0 = {t0[0], t0[1], t0[2]}, S0 = {s0[0], s0[1], s0[2]};
+            double *out = (double *)buf[13].buf;
+            long long states;
+            Py_BEGIN_ALLOW_THREADS
+            states = analytic(&w, T0, S0, n, hn, (const double *)buf[5].buf,
+                              (const double *)buf[6].buf, hm, (const double *)buf[8].buf,
+                              (const double *)buf[9].buf, pn, pk, (const double *)buf[12].buf,
+                              radius, wheel, resolution, coarse, levels, eps, exact, out,
+                              out + n);
+            Py_END_ALLOW_THREADS
+            free((void *)w.ob);
+            result = states < 0 ? PyErr_NoMemory() : PyLong_FromLongLong(states);
         }
     }
     for (i = 0; i < got; i++) {
@@ -708,9 +972,16 @@ static PyMethodDef methods[] = {
      "Rows of constraints.clearance_matrix (11 columns) at n states into out (n * 11 float64)."},
     {"check", py_check, METH_VARARGS,
      "check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse, "
-     "levels, eps, ok) -> int\n\n"
+     "levels, eps, ok, exact=False) -> int\n\n"
      "Certified validity of candidate motions (see the module source); clears ok[i] for the\n"
-     "refused ones and returns the number of states evaluated."},
+     "refused ones and returns the number of states evaluated. exact: every obstacle\n"
+     "clearance computed exactly (the same answers, slower; for tests)."},
+    {"analytic", py_analytic, METH_VARARGS,
+     "analytic(world, obstacles, T0, S0, hn, hW, hdur, hmodes, Tf, Qg, pn, pk, pl, radius, "
+     "wheel, resolution, coarse, levels, eps, exact, out) -> int\n\n"
+     "The search's analytic-expansion motions (regrasp heads, then Reeds-Shepp carries made\n"
+     "here) kept where the carry ends on its goal (out[:n]) and checked (out[n:]); returns\n"
+     "the number of states evaluated."},
     {NULL, NULL, 0, NULL},
 };
 
