@@ -152,56 +152,85 @@ def calibrate(
             photos, or a fit the photos do not determine.
     """
     cv2 = _cv.cv2()
-    from mobipulator.perception.detect import native_image, to_gray
-
     board = spec.board()
-    detector = cv2.aruco.CharucoDetector(board)
-    obj_points, img_points, used, skipped = [], [], [], []
-    duplicates: list[tuple[int, int]] = []
-    seen: dict[bytes, int] = {}
-    size: tuple[int, int] | None = None
-    count = 0
-    for k, image in enumerate(images):
-        count += 1
-        gray = native_image(to_gray(image))
-        digest = hashlib.sha256(gray.tobytes()).digest()
-        if digest in seen:
-            duplicates.append((k, seen[digest]))
-            continue
-        seen[digest] = k
-        h, w = gray.shape[:2]
-        if size is None:
-            size = (w, h)
-        elif size != (w, h):
-            raise InvalidValueError(
-                f"image {k} size", [w, h], f"the size of the first image {list(size)}"
-            )
-        corners, ids, _mc, _mi = detector.detectBoard(gray)
-        if ids is None or len(ids) < MIN_CORNERS:
-            skipped.append(k)
-            continue
-        obj, img = board.matchImagePoints(corners, ids)
-        obj_points.append(np.asarray(obj, dtype=np.float32).reshape(-1, 1, 3))
-        img_points.append(np.asarray(img, dtype=np.float32).reshape(-1, 1, 2))
-        used.append(k)
-    if len(used) < MIN_VIEWS or size is None:
+    views = _board_views(images, board)
+    if len(views.used) < MIN_VIEWS or views.size is None:
         raise InvalidValueError(
             "images",
-            f"{len(used)} of {count} with the board found"
-            + (f", {len(duplicates)} duplicates" if duplicates else ""),
+            f"{len(views.used)} of {views.count} with the board found"
+            + (f", {len(views.duplicates)} duplicates" if views.duplicates else ""),
             f"at least {MIN_VIEWS} photos showing {MIN_CORNERS}+ corners of a "
             f"{spec.squares[0]}x{spec.squares[1]} {spec.dictionary} ChArUco board",
         )
     flags = 0 if fit_k3 else cv2.CALIB_FIX_K3
     rms, K, dist, _r, _t = cv2.calibrateCamera(
-        obj_points, img_points, size, None, None, flags=flags
+        views.obj_points, views.img_points, views.size, None, None, flags=flags
     )
     dist5 = np.zeros(5)
     d = np.asarray(dist, dtype=float).ravel()
     dist5[: min(5, d.size)] = d[:5]
-    intr = CameraIntrinsics(size, np.asarray(K, dtype=float), dist5)
-    check_fit(intr, float(rms), len(used))
-    return CalibrationResult(intr, float(rms), tuple(used), tuple(skipped), tuple(duplicates))
+    intr = CameraIntrinsics(views.size, np.asarray(K, dtype=float), dist5)
+    check_fit(intr, float(rms), len(views.used))
+    return CalibrationResult(
+        intr, float(rms), tuple(views.used), tuple(views.skipped), tuple(views.duplicates)
+    )
+
+
+@dataclass
+class _BoardViews:
+    """The board's corners found in a stream of photos.
+
+    Attributes:
+        obj_points, img_points: per used photo, the corners on the board (M, 1, 3) [m] and in
+            the image (M, 1, 2) [px], float32 as OpenCV's calibration takes them.
+        used, skipped: indices of the photos with at least MIN_CORNERS corners, and without.
+        duplicates: (index, index of the identical photo seen first).
+        size: (width, height) [px] of the photos, None before the first.
+        count: photos read.
+    """
+
+    obj_points: list[np.ndarray] = field(default_factory=list)
+    img_points: list[np.ndarray] = field(default_factory=list)
+    used: list[int] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    duplicates: list[tuple[int, int]] = field(default_factory=list)
+    size: tuple[int, int] | None = None
+    count: int = 0
+
+
+def _board_views(images: Iterable[np.ndarray], board: Any) -> _BoardViews:
+    """The corners of the OpenCV ChArUco ``board`` in each of ``images``, read one at a time;
+    an identical photo counts once, a photo of another size than the first is refused."""
+    from mobipulator.perception.detect import native_image, to_gray
+
+    cv2 = _cv.cv2()
+    detector = cv2.aruco.CharucoDetector(board)
+    views = _BoardViews()
+    seen: dict[bytes, int] = {}
+    for k, image in enumerate(images):
+        views.count += 1
+        gray = native_image(to_gray(image))
+        digest = hashlib.sha256(gray.tobytes()).digest()
+        if digest in seen:
+            views.duplicates.append((k, seen[digest]))
+            continue
+        seen[digest] = k
+        h, w = gray.shape[:2]
+        if views.size is None:
+            views.size = (w, h)
+        elif views.size != (w, h):
+            raise InvalidValueError(
+                f"image {k} size", [w, h], f"the size of the first image {list(views.size)}"
+            )
+        corners, ids, _mc, _mi = detector.detectBoard(gray)
+        if ids is None or len(ids) < MIN_CORNERS:
+            views.skipped.append(k)
+            continue
+        obj, img = board.matchImagePoints(corners, ids)
+        views.obj_points.append(np.asarray(obj, dtype=np.float32).reshape(-1, 1, 3))
+        views.img_points.append(np.asarray(img, dtype=np.float32).reshape(-1, 1, 2))
+        views.used.append(k)
+    return views
 
 
 def check_fit(intr: CameraIntrinsics, rms_px: float, views: int) -> None:
