@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.constraints import CONSTRAINT_NAMES, clearance_matrix
+from mobipulator.constraints import clearance_matrix
 from mobipulator.errors import InvalidTypeError, InvalidValueError, is_finite_number
 from mobipulator.kinematics import SIDE_DRAG_MODE, desk_sheet, mode_twists
 from mobipulator.physics import Physics
@@ -26,7 +26,7 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario, check_plan_robot
 from mobipulator.schedule import Plan
 from mobipulator.se2 import FloatArray
-from mobipulator.sim.events import TIME_TOLERANCE, constraint_event
+from mobipulator.sim.events import TIME_TOLERANCE, constraint_event, min_clearances
 from mobipulator.sim.result import Event, SimResult, SimStatus, Trajectory
 from mobipulator.state import State
 from mobipulator.world import World
@@ -61,29 +61,51 @@ def _chain(X0: FloatArray, incr: FloatArray) -> FloatArray:
 
 
 def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
+    """Each segment of ``plan`` from ``start``, vectorised: its start time [s] and states, the
+    robot's twists over the desk and over the sheet (robot axes, per second) and the bounds on
+    the clearances' rates (:func:`_rate_bounds`)."""
     W = plan.wheel_speed_array()
     dur = plan.durations()
     modes = plan.mode_codes()
     xi, xr = mode_twists(robot, W, modes)
     T0 = _chain(np.asarray(start.T_desk_robot, float), se2.exp(xi * dur[:, None]))
     S0 = _chain(np.asarray(start.T_sheet_robot, float), se2.exp(xr * dur[:, None]))
+    speed = _rate_bounds(robot, world, xi, xr, modes, dur, S0)
+    t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
+    return _Segments(t0, dur, xi, xr, T0, S0, speed, modes)
 
-    # A rigid body moving with a constant body twist moves each of its points at a constant
-    # speed |(vx - om y, vy + om x)|: exact rate bounds for the wheel and footprint clearances.
-    def point_speeds(xi_: FloatArray, pts: FloatArray) -> FloatArray:
-        vx = xi_[:, None, 0] - xi_[:, None, 2] * pts[None, :, 1]
-        vy = xi_[:, None, 1] + xi_[:, None, 2] * pts[None, :, 0]
-        return np.asarray(np.hypot(vx, vy), dtype=float)
 
+def _point_speeds(xi: FloatArray, pts: FloatArray) -> FloatArray:
+    """Speeds (n, P) [m/s] of the body points ``pts`` (P, 2) [m] under each body twist ``xi``
+    (n, 3): a rigid body moving with a constant body twist moves each of its points at a
+    constant speed |(vx - om y, vy + om x)|."""
+    vx = xi[:, None, 0] - xi[:, None, 2] * pts[None, :, 1]
+    vy = xi[:, None, 1] + xi[:, None, 2] * pts[None, :, 0]
+    return np.asarray(np.hypot(vx, vy), dtype=float)
+
+
+def _rate_bounds(
+    robot: Robot,
+    world: World,
+    xi: FloatArray,
+    xr: FloatArray,
+    modes: np.ndarray,
+    dur: FloatArray,
+    S0: FloatArray,
+) -> FloatArray:
+    """(n, len(CONSTRAINTS)) [m/s] a bound on each clearance's rate in each segment: exact for
+    the wheels and the footprint (their points' speeds under the twists ``xi`` over the desk
+    and ``xr`` over the sheet), a bound for the sheet's corners (``S0`` (n + 1, 3) the shape
+    at each segment start, ``dur`` (n,) [s] the durations)."""
     wheels = robot.wheel_positions()
-    over_sheet = point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
+    over_sheet = _point_speeds(xr, wheels)  # (n, 4) wheels relative to the sheet
     # The contact columns of a side-drag segment are wheels 2, 4 (on) and 1, 3 (off).
     over_sheet = np.where(
         (modes == SIDE_DRAG_MODE)[:, None], over_sheet[:, [1, 3, 0, 2]], over_sheet
     )
-    over_desk = point_speeds(xi, wheels)  # (n, 4) wheels over the desk
+    over_desk = _point_speeds(xi, wheels)  # (n, 4) wheels over the desk
     # The footprint is convex and point speed is convex in position: the fastest is a corner.
-    footprint = point_speeds(xi, robot.footprint()).max(-1)
+    footprint = _point_speeds(xi, robot.footprint()).max(-1)
     lin = np.hypot(xi[:, 0], xi[:, 1])
     lin_r = np.hypot(xr[:, 0], xr[:, 1])
     om, om_r = np.abs(xi[:, 2]), np.abs(xr[:, 2])
@@ -97,12 +119,12 @@ def _prepare(robot: Robot, world: World, plan: Plan, start: State) -> _Segments:
     sheet_r = np.hypot(S0[:-1, 0], S0[:-1, 1]) + drift + 0.5 * float(np.hypot(*world.sheet_size))
     sheet = lin + om * sheet_r + lin_r + om_r * sheet_r  # sheet points over the desk
     # One bound per constraint, in the order of CONSTRAINTS.
-    speed = np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
-    t0 = np.concatenate([[0.0], np.cumsum(dur)])[:-1]
-    return _Segments(t0, dur, xi, xr, T0, S0, speed, modes)
+    return np.column_stack([over_sheet, over_desk, sheet, footprint, sheet])
 
 
 def _states_at(seg: _Segments, k: np.ndarray, tau: np.ndarray) -> tuple[FloatArray, FloatArray]:
+    """T_desk_robot and T_sheet_robot (N, 3) [m, m, rad] at ``tau`` (N,) [s] into segments
+    ``k`` (N,)."""
     T = se2.compose(seg.T0[k], se2.exp(seg.xi[k] * tau[:, None]))
     S = se2.compose(seg.S0[k], se2.exp(seg.xr[k] * tau[:, None]))
     return T, S
@@ -116,6 +138,7 @@ SPLIT = 16
 def _clear_batch(
     world: World, robot: Robot, seg: _Segments, k: int, taus: FloatArray
 ) -> FloatArray:
+    """The clearances (N, C) [m] at ``taus`` (N,) [s] into segment ``k``, in its mode."""
     T, S = _states_at(seg, np.full(taus.shape, k), taus)
     return clearance_matrix(world, robot, T, S, seg.mode[k])
 
@@ -250,129 +273,163 @@ def simulate(
         A :class:`SimResult`. Deterministic: the same inputs give the same result, bit for bit
         (with ``physics``, given the same seed).
     """
-    if not isinstance(scenario, Scenario):
-        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
-    if not isinstance(plan, Plan):
-        raise InvalidTypeError("plan", plan, "a mobipulator.schedule.Plan")
-    if not (is_finite_number(sample_step) and sample_step > 0):
-        raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    scenario = _checked_arguments(scenario, plan, sample_step, start)
     sample_step = float(sample_step)
-    if start is not None and not isinstance(start, State):
-        raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
-    check_plan_robot(scenario, plan.robot)
     if physics is not None:
-        from mobipulator.sim.stepped import simulate_stepped
-
-        h = scenario.physics.step if step is None else step
-        if not (is_finite_number(h) and 0 < h <= 0.1):
-            raise InvalidValueError("step", step, "a finite time step > 0 and <= 0.1 [s]")
-        return simulate_stepped(
-            scenario,
-            plan,
-            physics,
-            step=float(h),
-            sample_step=sample_step,
-            check_constraints=check_constraints,
-            stop_on_violation=stop_on_violation,
-            start=start,
-            ideal_motion=ideal_motion,
+        h = _checked_step(scenario, step)
+        return _stepped(
+            scenario, plan, physics, h, sample_step, check_constraints, stop_on_violation, start
         )
     robot = scenario.robot
     world = scenario.world
     st = start or State(np.asarray(scenario.robot_start, float), scenario.shape_start)
     n = len(plan.segments)
     seg = _prepare(robot, world, plan, st)
-    events: list[Event] = []
-    end_time = float(seg.t0[-1] + seg.dur[-1]) if n else 0.0
-    end_k, end_tau = (n - 1, float(seg.dur[-1])) if n else (0, 0.0)
-
-    if check_constraints:
-        c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
-        if c_start.min() < 0:
-            i = int(np.argmin(c_start))
-            events.append(
-                constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot)
-            )
-        if n and (not events or not stop_on_violation):
-            counts = _grid_counts(seg)
-            if int(counts.sum()) > MAX_GRID_POINTS:
-                raise InvalidValueError(
-                    "plan",
-                    f"{end_time:g} s",
-                    f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
-                    f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
-                )
-            # A segment that switches mode starts with the new mode's contact constraints: one
-            # already broken there is an event at its start (the scan below sees sign changes).
-            switch = _mode_switch_events(world, robot, seg, counts)
-            for k, ci in switch:
-                events.append(
-                    constraint_event(
-                        world,
-                        robot,
-                        float(seg.t0[k]),
-                        k,
-                        ci,
-                        seg.T0[k],
-                        seg.S0[k],
-                        int(seg.mode[k]),
-                    )
-                )
-                if stop_on_violation:
-                    break
-            for k_grid, tau_grid in _check_grid_chunks(seg, counts):
-                if switch and stop_on_violation and k_grid[0] >= switch[0][0]:
-                    break
-                T_g, S_g = _states_at(seg, k_grid, tau_grid)
-                C = clearance_matrix(world, robot, T_g, S_g, seg.mode[k_grid])
-                found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_on_violation)
-                for k, tau, ci in found:
-                    T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
-                    events.append(
-                        constraint_event(
-                            world,
-                            robot,
-                            float(seg.t0[k] + tau),
-                            k,
-                            ci,
-                            T_e[0],
-                            S_e[0],
-                            int(seg.mode[k]),
-                        )
-                    )
-                if found and stop_on_violation:
-                    break
-            events.sort(key=lambda e: e.time)
-            if stop_on_violation:
-                del events[1:]
-        if events and stop_on_violation:
-            end_time = events[0].time
-            end_k = events[0].segment
-            end_tau = end_time - float(seg.t0[end_k]) if n else 0.0
-
+    events = _events(world, robot, seg, st, stop_on_violation) if check_constraints else []
+    end_time, end_k, end_tau = _run_end(seg, events if stop_on_violation else [])
     traj = _sample(world, robot, seg, n, st, sample_step, end_time, check_constraints)
     if n:
         T_end, S_end = _states_at(seg, np.array([end_k]), np.array([end_tau]))
         final = State(T_end[0], S_end[0])
     else:
         final = st
-    min_clearance: dict[str, tuple[float, float]] = {}
-    if check_constraints and traj.clearances.size:
-        for i, name in enumerate(CONSTRAINT_NAMES):
-            j = int(np.argmin(traj.clearances[:, i]))
-            min_clearance[name] = (float(traj.clearances[j, i]), float(traj.times[j]))
-    status = SimStatus.VIOLATED if events else SimStatus.OK
     return SimResult(
-        status,
+        SimStatus.VIOLATED if events else SimStatus.OK,
         tuple(events),
         traj,
         final,
-        min_clearance,
+        min_clearances(traj.clearances, traj.times) if check_constraints else {},
         end_time,
         check_constraints,
         scenario,
         plan,
     )
+
+
+def _checked_arguments(
+    scenario: object, plan: object, sample_step: float, start: object
+) -> Scenario:
+    """``scenario`` once it, ``plan``, ``sample_step`` [s] and ``start`` are what
+    :func:`simulate` takes, and the plan was made for the scenario's robot; else the error."""
+    if not isinstance(scenario, Scenario):
+        raise InvalidTypeError("scenario", scenario, "a mobipulator.scenario.Scenario")
+    if not isinstance(plan, Plan):
+        raise InvalidTypeError("plan", plan, "a mobipulator.schedule.Plan")
+    if not (is_finite_number(sample_step) and sample_step > 0):
+        raise InvalidValueError("sample_step", sample_step, "a finite time step > 0 [s]")
+    if start is not None and not isinstance(start, State):
+        raise InvalidTypeError("start", start, "a mobipulator.state.State or None")
+    check_plan_robot(scenario, plan.robot)
+    return scenario
+
+
+def _checked_step(scenario: Scenario, step: float | None) -> float:
+    """The fixed step [s] of a run with a Physics: ``step``, or the scenario's
+    ``physics.step``; at most 0.1 s."""
+    h = scenario.physics.step if step is None else step
+    if not (is_finite_number(h) and 0 < h <= 0.1):
+        raise InvalidValueError("step", step, "a finite time step > 0 and <= 0.1 [s]")
+    return float(h)
+
+
+def _stepped(
+    scenario: Scenario,
+    plan: Plan,
+    physics: Physics,
+    step: float,
+    sample_step: float,
+    check_constraints: bool,
+    stop_on_violation: bool,
+    start: State | None,
+) -> SimResult:
+    """:func:`mobipulator.sim.stepped.simulate_stepped` with the exact ideal motion as the
+    ghost of a run with slip."""
+    from mobipulator.sim.stepped import simulate_stepped
+
+    return simulate_stepped(
+        scenario,
+        plan,
+        physics,
+        step=step,
+        sample_step=sample_step,
+        check_constraints=check_constraints,
+        stop_on_violation=stop_on_violation,
+        start=start,
+        ideal_motion=ideal_motion,
+    )
+
+
+def _run_end(seg: _Segments, stop_events: list[Event]) -> tuple[float, int, float]:
+    """Where the run ends: (time [s], segment, time into it [s]); at the first of
+    ``stop_events`` when there is one, else at the plan's end."""
+    n = len(seg.dur)
+    end_time = float(seg.t0[-1] + seg.dur[-1]) if n else 0.0
+    end_k, end_tau = (n - 1, float(seg.dur[-1])) if n else (0, 0.0)
+    if stop_events:
+        end_time = stop_events[0].time
+        end_k = stop_events[0].segment
+        end_tau = end_time - float(seg.t0[end_k]) if n else 0.0
+    return end_time, end_k, end_tau
+
+
+def _events(world: World, robot: Robot, seg: _Segments, st: State, stop_first: bool) -> list[Event]:
+    """The constraint events of the motion ``seg`` from ``st``, in time order (only the first
+    with ``stop_first``): broken at the start, at a segment's mode switch, or entered within a
+    segment (found on the grid of :func:`_grid_counts` and refined to 1e-9 s)."""
+    events: list[Event] = []
+    c_start = clearance_matrix(world, robot, st.T_desk_robot, st.T_sheet_robot)
+    if c_start.min() < 0:
+        i = int(np.argmin(c_start))
+        events.append(constraint_event(world, robot, 0.0, 0, i, st.T_desk_robot, st.T_sheet_robot))
+    n = len(seg.dur)
+    if n and (not events or not stop_first):
+        counts = _grid_counts(seg)
+        if int(counts.sum()) > MAX_GRID_POINTS:
+            raise InvalidValueError(
+                "plan",
+                f"{float(seg.t0[-1] + seg.dur[-1]):g} s",
+                f"a plan the event search can check in at most {MAX_GRID_POINTS:.0e} points "
+                f"(this one needs {float(counts.sum()):.2g}: shorter or slower segments)",
+            )
+        events.extend(_segment_events(world, robot, seg, counts, stop_first))
+        events.sort(key=lambda e: e.time)
+        if stop_first:
+            del events[1:]
+    return events
+
+
+def _segment_events(
+    world: World, robot: Robot, seg: _Segments, counts: np.ndarray, stop_first: bool
+) -> list[Event]:
+    """The events within the segments: at mode switches (:func:`_mode_switch_events`), then
+    on the grid of ``counts`` intervals per segment, chunk by chunk (:func:`_scan`); with
+    ``stop_first`` the search ends at the first chunk that holds one."""
+    events: list[Event] = []
+    # A segment that switches mode starts with the new mode's contact constraints: one
+    # already broken there is an event at its start (the scan below sees sign changes).
+    switch = _mode_switch_events(world, robot, seg, counts)
+    for k, ci in switch:
+        mode = int(seg.mode[k])
+        events.append(
+            constraint_event(world, robot, float(seg.t0[k]), k, ci, seg.T0[k], seg.S0[k], mode)
+        )
+        if stop_first:
+            break
+    for k_grid, tau_grid in _check_grid_chunks(seg, counts):
+        if switch and stop_first and k_grid[0] >= switch[0][0]:
+            break
+        T_g, S_g = _states_at(seg, k_grid, tau_grid)
+        C = clearance_matrix(world, robot, T_g, S_g, seg.mode[k_grid])
+        found = _scan(world, robot, seg, k_grid, tau_grid, C, stop_first)
+        for k, tau, ci in found:
+            T_e, S_e = _states_at(seg, np.array([k]), np.array([tau]))
+            t_e = float(seg.t0[k] + tau)
+            events.append(
+                constraint_event(world, robot, t_e, k, ci, T_e[0], S_e[0], int(seg.mode[k]))
+            )
+        if found and stop_first:
+            break
+    return events
 
 
 def _mode_switch_events(
@@ -443,6 +500,9 @@ def _sample(
     end_time: float,
     check: bool,
 ) -> Trajectory:
+    """The trajectory of the ``n`` segments ``seg`` from ``st`` up to ``end_time`` [s]: every
+    multiple of ``step`` [s], every segment start and the end (with the clearances when
+    ``check``); refused when it would keep more than :data:`MAX_SAMPLES` samples."""
     if n == 0:
         T = np.asarray(st.T_desk_robot, float)[None]
         S = np.asarray(st.T_sheet_robot, float)[None]
