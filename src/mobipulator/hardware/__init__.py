@@ -14,5 +14,7 @@
   (``RobotLinkPhysics``, ``ClockedSensor``, ``run_robot_closed_loop``);
 - :mod:`~mobipulator.hardware.robot_camera`: the tracker on a live camera as a Sensor;
 - :mod:`~mobipulator.hardware.virtual_world`: the simulated Uno's pulses moving a simulated desk;
+- :mod:`~mobipulator.hardware.port_filter`: a serial port that drops or damages chosen frames (link
+  faults on purpose, for tests and the fault benchmarks);
 - :mod:`~mobipulator.hardware.wiring`: the wiring diagram.
 """
