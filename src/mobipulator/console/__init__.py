@@ -2,7 +2,8 @@
 it, plan, run the task live (in simulation or on the robot) and stop it at any time.
 
 Modules: :mod:`.session` (:class:`~mobipulator.console.session.Console`, the one state: the
-scenario edited, its plan, the run, who drives, the live view), :mod:`.document` (the scenario
+scenario edited, its plan, the run, who drives), :mod:`.live_view` (what the pages see live,
+and their sockets' wake-ups), :mod:`.document` (the scenario
 table, its edits, validity and TOML), :mod:`.live` (the simulated world paced, stoppable and
 watched), :mod:`.robot` (the robot as the console's world, with a Stop that acts at once),
 :mod:`.camera_view` (the camera's latest frame, throttled and rectified onto the desk),

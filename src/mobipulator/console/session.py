@@ -37,7 +37,8 @@ import numpy as np
 from mobipulator import se2
 from mobipulator.console.camera_view import CameraView
 from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
-from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap, wheel_surfaces
+from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap
+from mobipulator.console.live_view import LiveState, LiveView, pose_list
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import MobipulatorError
 from mobipulator.physics import StepSlip
@@ -105,25 +106,6 @@ class ConsoleConfig:
     robot: Any = None
     world: Callable[[Scenario], Any] | None = None
     executor: Mapping[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class _Live:
-    """The latest state of the world the page shows."""
-
-    time_s: float = 0.0
-    state: State | None = None
-    wheel_speeds: list[float] = field(default_factory=lambda: [0.0] * 4)
-    slip: list[float] | None = None
-    surfaces: list[str] = field(default_factory=list)
-    seen: dict[str, Any] | None = None
-    estimate: dict[str, Any] | None = None  # the executor's, closed loop (time, poses, ellipse)
-    drive: dict[str, Any] | None = None  # open loop on the robot: the plan's progress, STATUS
-    server_time: float = 0.0
-
-
-def _pose(T: Any) -> list[float]:
-    return [float(v) for v in se2.wrap_pose(np.asarray(T, dtype=float))]
 
 
 def _robot_doc(r: Robot) -> dict[str, Any]:
@@ -280,8 +262,8 @@ def estimate_view(result: Any) -> dict[str, Any] | None:
     return {
         "robot": [[float(v) for v in row] for row in tr.est_robot[::k]],
         "sheet": [[float(v) for v in row] for row in tr.est_sheet[::k]],
-        "final_robot": _pose(result.estimate.T_desk_robot),
-        "final_sheet": _pose(result.estimate.T_desk_sheet),
+        "final_robot": pose_list(result.estimate.T_desk_robot),
+        "final_sheet": pose_list(result.estimate.T_desk_sheet),
         "ellipse": ellipse_of(tr.est_sheet[-1], tr.est_cov_sheet[-1]),
     }
 
@@ -305,12 +287,11 @@ class _LiveObserver:
     ) -> None:
         est = {
             "time": float(t),
-            "robot": _pose(est_x[0:3]),
-            "sheet": _pose(est_x[3:6]),
+            "robot": pose_list(est_x[0:3]),
+            "sheet": pose_list(est_x[3:6]),
             "ellipse": ellipse_of(est_x[3:5], est_P[3:5, 3:5]),
         }
-        with self.console.lock:
-            self.console.live.estimate = est
+        self.console.view.show_estimate(est)
 
     def measurement(self, m: Measurement, fates: tuple[str, str]) -> None:
         pass  # the camera's poses are shown by the SensorTap (robot mode: the camera's own tap)
@@ -410,13 +391,9 @@ class _OpenLoopView:
                 "queue_depth": st.queue_depth,
             },
         }
-        with console.lock:
-            console.live.drive = drive
+        console.view.show_drive(drive)
         if measured:  # the camera's poses were shown as they came; the commanded speeds
-            with console.lock:
-                console.live.wheel_speeds = [float(v) for v in w]
-                console.live_version += 1
-            console.wake()
+            console.view.show_wheel_speeds(w)
             return
         # No camera: the planned poses at the plan's time (the last sample not after it).
         i = max(int(np.searchsorted(self.times, pr.elapsed_s, side="right")) - 1, 0)
@@ -469,13 +446,8 @@ class Console:
         self.ended_at_shutdown: str | None = None
         self.observer: _LiveObserver | None = None  # the run's, closed loop in simulation
         self.status_version = 0
-        self.live = _Live()
-        self.live_version = 0
-        #: Called (from any thread) after the live state changed: the sockets' wake-ups.
-        self.watchers: set[Callable[[], None]] = set()
-        #: The camera's latest frame (a closed-loop camera that renders or reads images: the
-        #: robot's, or the simulated ``render`` camera).
-        self.camera = CameraView(changed=self._camera_changed)
+        #: What the pages see live, and their sockets' wake-ups.
+        self.view = LiveView(self.lock)
         if self.config.robot is not None:
             self.config.robot.attach_camera(self.camera.offer)
         self._reset_live()
@@ -485,6 +457,24 @@ class Console:
     @property
     def scenario(self) -> Scenario | None:
         return self.validity.scenario
+
+    @property
+    def live(self) -> LiveState:
+        """The latest state of the world the page shows (:class:`LiveView`'s)."""
+        return self.view.state
+
+    @property
+    def live_version(self) -> int:
+        return self.view.version
+
+    @property
+    def watchers(self) -> set[Callable[[], None]]:
+        return self.view.watchers
+
+    @property
+    def camera(self) -> CameraView:
+        """The camera's latest frame (:class:`~mobipulator.console.camera_view.CameraView`)."""
+        return self.view.camera
 
     def _bump(self) -> None:
         self.status_version += 1
@@ -518,25 +508,9 @@ class Console:
         slip: StepSlip | None,
         sc: Scenario | None = None,
     ) -> None:
-        sc = sc or self.scenario
-        surfaces = (
-            wheel_surfaces(sc.robot, state, sc.world.sheet_size, sc.world.desk_size)
-            if sc is not None
-            else []
-        )
-        with self.lock:
-            lv = self.live
-            lv.time_s, lv.state, lv.server_time = float(t), state, time.time()
-            lv.wheel_speeds = [float(v) for v in w]
-            lv.slip = None if slip is None else [float(v) for v in slip.wheel_slip_speed]
-            lv.surfaces = surfaces
-            self.live_version += 1
-        self.wake()
-
-    def _camera_changed(self) -> None:
-        with self.lock:
-            self.live_version += 1
-        self.wake()
+        """The world at world time ``t`` [s] (see :meth:`LiveView.show_state`), on the desk of
+        ``sc`` (default the scenario edited)."""
+        self.view.show_state(t, state, w, slip, sc or self.scenario)
 
     def desk_size(self) -> tuple[float, float] | None:
         """[m] the desk of the scenario (or of the table the reader refused), or None."""
@@ -548,32 +522,11 @@ class Console:
 
     def wake(self) -> None:
         """Tell the sockets that the status or the live state changed (from any thread)."""
-        with self.lock:
-            watchers = list(self.watchers)
-        for wake in watchers:
-            wake()
+        self.view.wake()
 
     def live_dict(self) -> dict[str, Any]:
         """The live state message (``type`` "state")."""
-        camera = self.camera.summary()
-        with self.lock:
-            lv = self.live
-            st = lv.state
-            return {
-                "type": "state",
-                "version": self.live_version,
-                "t_world": lv.time_s,
-                "t_server": lv.server_time,
-                "robot": None if st is None else _pose(st.T_desk_robot),
-                "sheet": None if st is None else _pose(st.T_desk_sheet),
-                "wheel_speeds": lv.wheel_speeds,
-                "slip": lv.slip,
-                "surfaces": lv.surfaces,
-                "seen": lv.seen,
-                "estimate": lv.estimate,
-                "drive": lv.drive,
-                "camera": camera,
-            }
+        return self.view.to_dict()
 
     def status_dict(self, client: str | None) -> dict[str, Any]:
         """``GET /api/status``: everything a page shows but the live state and the plan."""
@@ -596,8 +549,8 @@ class Console:
                 "goal": goal,
                 "robot_start": data.get("robot", {}).get("start"),
                 "sheet_start": data.get("sheet", {}).get("start"),
-                "sheet": None if st is None else _pose(st.T_desk_sheet),
-                "robot": None if st is None else _pose(st.T_desk_robot),
+                "sheet": None if st is None else pose_list(st.T_desk_sheet),
+                "robot": None if st is None else pose_list(st.T_desk_robot),
                 "goal_error": self.goal_error,
                 "controller": client is not None and client == self.controller,
                 "controlled_by": self.controller,
@@ -928,12 +881,7 @@ class Console:
         return observer
 
     def show_measurement(self, m: Measurement) -> None:
-        with self.lock:
-            self.live.seen = {
-                "time": m.time,
-                "robot": None if m.robot is None else _pose(m.robot),
-                "sheet": None if m.sheet is None else _pose(m.sheet),
-            }
+        self.view.show_measurement(m)
 
     def _run_sim(self, sc: Scenario, plan: Any) -> None:
         from mobipulator.control.executor import RunStopped, run_closed_loop, run_open_loop
