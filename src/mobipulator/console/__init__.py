@@ -3,7 +3,8 @@ it, plan, run the task live (in simulation or on the robot) and stop it at any t
 
 Modules: :mod:`.session` (:class:`~mobipulator.console.session.Console`, the one state: the
 scenario edited, its plan, the run, who drives), :mod:`.live_view` (what the pages see live,
-and their sockets' wake-ups), :mod:`.document` (the scenario
+and their sockets' wake-ups), :mod:`.clients` (who watches and who drives), :mod:`.status`
+(what the console is doing, and its refusal of a command now), :mod:`.document` (the scenario
 table, its edits, validity and TOML), :mod:`.live` (the simulated world paced, stoppable and
 watched), :mod:`.robot` (the robot as the console's world, with a Stop that acts at once),
 :mod:`.camera_view` (the camera's latest frame, throttled and rectified onto the desk),

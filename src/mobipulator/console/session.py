@@ -22,7 +22,6 @@ as the message).
 
 from __future__ import annotations
 
-import enum
 import io
 import math
 import os
@@ -36,9 +35,11 @@ import numpy as np
 
 from mobipulator import se2
 from mobipulator.console.camera_view import CameraView
+from mobipulator.console.clients import Clients
 from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
 from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap
 from mobipulator.console.live_view import LiveState, LiveView, pose_list
+from mobipulator.console.status import BUSY, ConsoleConflict, ConsoleStatus
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import MobipulatorError
 from mobipulator.physics import StepSlip
@@ -53,27 +54,6 @@ DEFAULT_TIME_BUDGET = 5.0
 PLAN_SAMPLE_S = 0.05
 #: Most events kept in the console's log.
 MAX_LOG = 500
-
-
-class ConsoleStatus(enum.Enum):
-    """What the console is doing (the page's ``run-status``)."""
-
-    IDLE = "idle"
-    PLANNING = "planning"
-    PLANNED = "planned"
-    RUNNING = "running"
-    STOPPING = "stopping"
-    STOPPED = "stopped"
-    DONE = "done"
-    FAILED = "failed"
-
-
-BUSY = (ConsoleStatus.PLANNING, ConsoleStatus.RUNNING, ConsoleStatus.STOPPING)
-
-
-class ConsoleConflict(MobipulatorError):
-    """A command that cannot be done now: another client drives, or a plan or run is under way
-    (HTTP 409)."""
 
 
 @dataclass(frozen=True)
@@ -440,8 +420,8 @@ class Console:
         self.stop_event = threading.Event()
         self.stop_info: dict[str, Any] | None = None
         self.worker: threading.Thread | None = None
-        self.controller: str | None = None
-        self.sockets: dict[str, int] = {}
+        #: Who watches and who drives.
+        self.clients = Clients(self.lock, self._bump, self.note, self._controller_left)
         self.log: list[dict[str, Any]] = []
         self.ended_at_shutdown: str | None = None
         self.observer: _LiveObserver | None = None  # the run's, closed loop in simulation
@@ -552,9 +532,9 @@ class Console:
                 "sheet": None if st is None else pose_list(st.T_desk_sheet),
                 "robot": None if st is None else pose_list(st.T_desk_robot),
                 "goal_error": self.goal_error,
-                "controller": client is not None and client == self.controller,
-                "controlled_by": self.controller,
-                "clients": sum(self.sockets.values()),
+                "controller": client is not None and client == self.clients.controller,
+                "controlled_by": self.clients.controller,
+                "clients": self.clients.count(),
                 **self.validity.to_dict(),
                 "scene": scene_of(sc) if sc is not None else _scene_from_data(data),
                 "name": data.get("name", ""),
@@ -644,52 +624,26 @@ class Console:
 
     def connect(self, client: str) -> None:
         """A page's live socket opened: it takes control when nobody holds it."""
-        with self.lock:
-            self.sockets[client] = self.sockets.get(client, 0) + 1
-            if self.controller is None:
-                self.controller = client
-            self._bump()
+        self.clients.connect(client)
 
     def disconnect(self, client: str) -> None:
         """A page's live socket closed: the controller's last page gone frees control and stops
         a run under way."""
-        with self.lock:
-            n = self.sockets.get(client, 0) - 1
-            if n > 0:
-                self.sockets[client] = n
-            else:
-                self.sockets.pop(client, None)
-                if self.controller == client:
-                    self.controller = None
-                    if self.status in (ConsoleStatus.RUNNING, ConsoleStatus.PLANNING):
-                        self.note("stop", "the controlling page closed: stopping the run")
-                        self._request_stop("the controlling page closed")
-            self._bump()
+        self.clients.disconnect(client)
+
+    def _controller_left(self) -> None:
+        if self.status in (ConsoleStatus.RUNNING, ConsoleStatus.PLANNING):
+            self.note("stop", "the controlling page closed: stopping the run")
+            self._request_stop("the controlling page closed")
 
     def take_control(self, client: str) -> None:
-        with self.lock:
-            if self.controller != client:
-                previous = self.controller
-                self.controller = client
-                self.note(
-                    "control", f"{client} took control" + (f" from {previous}" if previous else "")
-                )
-            self._bump()
+        self.clients.take(client)
 
     def release_control(self, client: str) -> None:
-        with self.lock:
-            if self.controller == client:
-                self.controller = None
-                self._bump()
+        self.clients.release(client)
 
     def _require_control(self, client: str, what: str) -> None:
-        if self.controller is None:
-            self.controller = client  # nobody drives: the first to ask does
-            self._bump()
-        elif self.controller != client:
-            raise ConsoleConflict(
-                f"cannot {what}: {self.controller} holds control (take control first)"
-            )
+        self.clients.require(client, what)
         if self.status in BUSY:
             raise ConsoleConflict(f"cannot {what} while {self.status.value}")
 

@@ -1,0 +1,33 @@
+"""What the console is doing (the page's ``run-status``) and its refusal of a command now.
+
+Shared by the console's parts (:mod:`.session` and the parts it coordinates), so that none of
+them imports the coordinator.
+"""
+
+from __future__ import annotations
+
+import enum
+
+from mobipulator.errors import MobipulatorError
+
+
+class ConsoleStatus(enum.Enum):
+    """What the console is doing (the page's ``run-status``)."""
+
+    IDLE = "idle"
+    PLANNING = "planning"
+    PLANNED = "planned"
+    RUNNING = "running"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
+    DONE = "done"
+    FAILED = "failed"
+
+
+#: The statuses with a worker under way: no edit, plan or run starts.
+BUSY = (ConsoleStatus.PLANNING, ConsoleStatus.RUNNING, ConsoleStatus.STOPPING)
+
+
+class ConsoleConflict(MobipulatorError):
+    """A command that cannot be done now: another client drives, or a plan or run is under way
+    (HTTP 409)."""
