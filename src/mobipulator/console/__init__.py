@@ -1,11 +1,12 @@
 """The browser console: a local web application to see the desk, put the goal where you want
 it, plan, run the task live (in simulation or on the robot) and stop it at any time.
 
-Modules: :mod:`.session` (:class:`~mobipulator.console.session.Console`, the one state: the
-scenario edited, its plan, the run, who drives), :mod:`.live_view` (what the pages see live,
-and their sockets' wake-ups), :mod:`.clients` (who watches and who drives), :mod:`.status`
-(what the console is doing, and its refusal of a command now), :mod:`.document` (the scenario
-table, its edits, validity and TOML), :mod:`.live` (the simulated world paced, stoppable and
+Modules: :mod:`.session` (:class:`~mobipulator.console.session.Console`, the coordinator: its
+status machine over the parts below, one lock, at most one worker), :mod:`.status` (what the
+console is doing, and its refusal of a command now), :mod:`.clients` (who watches and who
+drives), :mod:`.planning` (the page's plan, made in a worker and drawn), :mod:`.live_view`
+(what the pages see live, and their sockets' wake-ups), :mod:`.document` (the scenario table,
+its edits, validity and TOML), :mod:`.live` (the simulated world paced, stoppable and
 watched), :mod:`.robot` (the robot as the console's world, with a Stop that acts at once),
 :mod:`.camera_view` (the camera's latest frame, throttled and rectified onto the desk),
 :mod:`.app` (the Starlette app: the page, the JSON API, the WebSocket) and :mod:`.server`

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -39,6 +38,7 @@ from mobipulator.console.clients import Clients
 from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
 from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap
 from mobipulator.console.live_view import LiveState, LiveView, pose_list
+from mobipulator.console.planning import Planning, plan_view
 from mobipulator.console.status import BUSY, ConsoleConflict, ConsoleStatus
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import MobipulatorError
@@ -50,8 +50,6 @@ from mobipulator.state import State
 
 #: Default planning budget [s] when neither the console nor the scenario gives one.
 DEFAULT_TIME_BUDGET = 5.0
-#: [s] between two samples of a drawn plan.
-PLAN_SAMPLE_S = 0.05
 #: Most events kept in the console's log.
 MAX_LOG = 500
 
@@ -134,70 +132,6 @@ def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
     }
 
 
-def plan_view(
-    sc: Scenario,
-    plan: Any,
-    *,
-    status: str,
-    reason: str,
-    planning_time_s: float,
-    start: State | None = None,
-) -> dict[str, Any]:
-    """A plan as the page draws it: the exact simulator's samples of the robot and the sheet
-    from ``start`` (default the scenario's), the segments (label, contact mode, wheel speeds,
-    start time) and the instants of control switches (the moving axle changes) and reversals
-    (the robot's forward speed changes sign)."""
-    from mobipulator.kinematics import robot_twist
-    from mobipulator.sim import simulate
-
-    sim = simulate(sc, plan, sample_step=PLAN_SAMPLE_S, check_constraints=False, start=start)
-    tr = sim.trajectory
-    segments = []
-    marks = []
-    t = 0.0
-    prev_axles: tuple[bool, bool] | None = None
-    prev_dir = 0.0
-    for i, s in enumerate(plan.segments):
-        w = np.asarray(s.wheel_speeds, dtype=float)
-        axles = (bool(np.any(w[:2] != 0)), bool(np.any(w[2:] != 0)))
-        u = float(robot_twist(plan.robot, w)[0])
-        direction = math.copysign(1.0, u) if abs(u) > 1e-9 else 0.0
-        if prev_axles is not None and any(axles) and axles != prev_axles:
-            marks.append({"time": t, "kind": "switch", "segment": i})
-        if direction and prev_dir and direction != prev_dir:
-            marks.append({"time": t, "kind": "reversal", "segment": i})
-        if any(axles):
-            prev_axles = axles
-        if direction:
-            prev_dir = direction
-        segments.append(
-            {
-                "start": t,
-                "duration": s.duration,
-                "label": s.label,
-                "mode": s.mode,
-                "wheel_speeds": [float(v) for v in w],
-            }
-        )
-        t += s.duration
-    return {
-        "planner": None,
-        "status": status,
-        "reason": reason,
-        "planning_time_s": planning_time_s,
-        "duration_s": plan.duration,
-        "samples": {
-            "t": [float(v) for v in tr.times],
-            "robot": [[float(v) for v in row] for row in tr.T_desk_robot],
-            "sheet": [[float(v) for v in row] for row in tr.T_desk_sheet],
-            "segment": [int(k) for k in tr.segment],
-        },
-        "segments": segments,
-        "marks": marks,
-        "plan": plan.to_dict(),
-    }
-
-
 def board_state(code: int) -> str:
     """A STATUS ``state`` as the page shows it ("idle", "running", ...; else the number)."""
     from mobipulator.hardware import protocol as p
@@ -206,15 +140,6 @@ def board_state(code: int) -> str:
         return p.State(code).name.lower()
     except ValueError:
         return str(code)
-
-
-def _lower_priority() -> None:
-    """Lower this thread's CPU priority (Linux: per thread): the pages and the server's event
-    loop stay responsive while a plan computes. The plan is the same (its budget is work)."""
-    try:
-        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), 10)
-    except (AttributeError, OSError):  # another system, or not allowed: plan at normal priority
-        pass
 
 
 def ellipse_of(center: FloatArray, cov: FloatArray) -> dict[str, Any]:
@@ -326,8 +251,7 @@ class _LiveObserver:
             if n <= self.drawn or c.observer is not self:
                 return  # a later plan is drawn already, or another run began
             self.drawn = n
-            c.plan_doc = doc
-            c.plan_version += 1
+            c.plans.show(doc)
             c._bump()
         c.wake()
 
@@ -400,13 +324,8 @@ class Console:
         self.validity: Validity = check(self.data, source)
         self.status = ConsoleStatus.IDLE
         self.message = ""
-        self.planning: Any = None  # the PlanningResult of the last Plan
-        self.plan_doc: dict[str, Any] | None = None
-        self.plan_version = 0
-        self.plan_started: float | None = None
-        self.plan_budget = 0.0
-        #: The budget report of the last plan Stop cancelled (ended_by "cancelled"), or None.
-        self.plan_cancelled: Any = None
+        #: The page's plan, and its worker.
+        self.plans = Planning(self)
         self.result: Any = None  # the RunResult of the last run
         self.run_log = ""  # its JSON-lines log (mobipulator.hardware.robot_link.RunLog)
         #: An open-loop robot run's MCAP log, as ``robot run --log FILE.mcap`` writes it.
@@ -437,6 +356,28 @@ class Console:
     @property
     def scenario(self) -> Scenario | None:
         return self.validity.scenario
+
+    @property
+    def planning(self) -> Any:
+        """The PlanningResult of the last Plan (:class:`Planning`'s), or None."""
+        return self.plans.result
+
+    @property
+    def plan_doc(self) -> dict[str, Any] | None:
+        """The page's plan as drawn (:func:`plan_view`), or None."""
+        return self.plans.doc
+
+    @property
+    def plan_version(self) -> int:
+        return self.plans.version
+
+    @property
+    def plan_started(self) -> float | None:
+        return self.plans.started
+
+    @property
+    def plan_cancelled(self) -> Any:
+        return self.plans.cancelled
 
     @property
     def live(self) -> LiveState:
@@ -515,12 +456,7 @@ class Console:
             data = self.data
             st = self.live.state
             goal = data.get("sheet", {}).get("goal")
-            progress = None
-            if self.status is ConsoleStatus.PLANNING and self.plan_started is not None:
-                progress = {
-                    "elapsed_s": time.monotonic() - self.plan_started,
-                    "budget_s": self.plan_budget,
-                }
+            progress = self.plans.progress() if self.status is ConsoleStatus.PLANNING else None
             return {
                 "type": "status",
                 "version": self.status_version,
@@ -547,7 +483,7 @@ class Console:
                 "time_budget": self.time_budget(),
                 "progress": progress,
                 "plan_cancelled": (
-                    None if self.plan_cancelled is None else self.plan_cancelled.to_dict()
+                    None if self.plans.cancelled is None else self.plans.cancelled.to_dict()
                 ),
                 "tube_m": self.executor_options().tube_position_m,
                 "plan_version": self.plan_version,
@@ -683,9 +619,7 @@ class Console:
             self.note("scenario", f"loaded {source}")
 
     def _forget_plan(self) -> None:
-        self.planning = None
-        self.plan_doc = None
-        self.plan_version += 1
+        self.plans.forget()
         self.goal_error = None
         self.stop_info = None
         self.status = ConsoleStatus.IDLE
@@ -707,13 +641,11 @@ class Console:
             self.stop_event.clear()
             self.status = ConsoleStatus.PLANNING
             self.message = ""
-            self.plan_started = time.monotonic()
-            self.plan_budget = self.time_budget()
-            self.plan_cancelled = None
+            self.plans.begin(self.time_budget())
             self.goal_error = None
             self.stop_info = None
             self._bump()
-            self._start(self._plan_worker, sc, self.planner_name(), self.plan_budget)
+            self._start(self.plans.work, sc, self.planner_name(), self.plans.budget)
 
     def _start(self, target: Callable[..., None], *args: Any) -> None:
         self.worker = threading.Thread(target=target, args=args, name="console-worker", daemon=True)
@@ -725,68 +657,6 @@ class Console:
         from mobipulator.control.executor import ExecutorOptions
 
         return ExecutorOptions(**{"planner_name": self.planner_name(), **self.config.executor})
-
-    def _plan_once(self, sc: Scenario, name: str, budget: float) -> Any:
-        """One plan, bounded as the executor bounds its plans (a work budget worth ``budget``
-        seconds by default: the same plan at any load). Closed loop, it plans as the executor
-        does (its planner options and widened margins), so that the plan drawn is one the
-        executor can track."""
-        from mobipulator.control.executor import plan_budget, planner_options, planning_scenario
-        from mobipulator.planning.base import make_planner
-
-        o = self.executor_options()
-        wall, work = plan_budget(o, budget)
-        task, opts = sc, {}
-        if not self.config.open_loop:
-            start = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-            task, opts = planning_scenario(sc, start, o.replanner.plan_margin_m), planner_options(o)
-        return make_planner(name, **opts).plan(task, time_budget=wall, work_budget=work)
-
-    def _plan_worker(self, sc: Scenario, name: str, budget: float) -> None:
-        from mobipulator.planning.budget import PlanningCancelled, cancellable
-
-        _lower_priority()
-        try:
-            # Stop sets the event: the planner ends at its next budget check.
-            with cancellable(self.stop_event):
-                result = self._plan_once(sc, name, budget)
-            doc = None
-            if result.plan.segments:
-                doc = plan_view(
-                    sc,
-                    result.plan,
-                    status=result.status.value,
-                    reason=result.reason,
-                    planning_time_s=result.planning_time,
-                )
-            if doc is not None:
-                doc["planner"] = name
-        except PlanningCancelled as exc:
-            with self.lock:
-                self.status = ConsoleStatus.STOPPED
-                self.message = f"planning stopped: {exc}; no plan, nothing runs"
-                self.plan_cancelled = exc.report
-                self.note("plan", self.message)
-            return
-        except Exception as exc:  # a planner failure is a banner, never a dead console
-            with self.lock:
-                self.status = ConsoleStatus.FAILED
-                self.message = f"planning failed: {exc}"
-                self.note("error", self.message)
-            return
-        with self.lock:
-            if self.stop_event.is_set():
-                self.status = ConsoleStatus.STOPPED
-                self.message = "planning stopped; its plan was dropped"
-                self._bump()
-                return
-            usable = result.plan.segments and result.status.value != "infeasible"
-            self.planning = result if usable else None
-            self.plan_doc = doc if usable else None
-            self.plan_version += 1
-            self.status = ConsoleStatus.PLANNED if usable else ConsoleStatus.FAILED
-            self.message = f"{name} planner: {result.status.value}: {result.reason}"
-            self.note("plan", self.message)
 
     # -- running ------------------------------------------------------------------------------
 
@@ -1060,8 +930,7 @@ class Console:
             )
         except MobipulatorError:
             return
-        self.plan_doc = doc
-        self.plan_version += 1
+        self.plans.show(doc)
 
     # -- stopping -----------------------------------------------------------------------------
 
