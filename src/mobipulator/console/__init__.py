@@ -4,7 +4,8 @@ it, plan, run the task live (in simulation or on the robot) and stop it at any t
 Modules: :mod:`.session` (:class:`~mobipulator.console.session.Console`, the coordinator: its
 status machine over the parts below, one lock, at most one worker), :mod:`.status` (what the
 console is doing, and its refusal of a command now), :mod:`.clients` (who watches and who
-drives), :mod:`.planning` (the page's plan, made in a worker and drawn), :mod:`.live_view`
+drives), :mod:`.planning` (the page's plan, made in a worker and drawn), :mod:`.runs` (a task
+run in its world, simulated or on the robot, how it ends and what it leaves), :mod:`.live_view`
 (what the pages see live, and their sockets' wake-ups), :mod:`.document` (the scenario table,
 its edits, validity and TOML), :mod:`.live` (the simulated world paced, stoppable and
 watched), :mod:`.robot` (the robot as the console's world, with a Stop that acts at once),

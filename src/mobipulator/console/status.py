@@ -24,6 +24,9 @@ class ConsoleStatus(enum.Enum):
     FAILED = "failed"
 
 
+#: Most events kept in the console's log.
+MAX_LOG = 500
+
 #: The statuses with a worker under way: no edit, plan or run starts.
 BUSY = (ConsoleStatus.PLANNING, ConsoleStatus.RUNNING, ConsoleStatus.STOPPING)
 
