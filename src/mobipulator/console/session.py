@@ -184,25 +184,13 @@ class Console:
         return self.plans.doc
 
     @property
-    def plan_version(self) -> int:
-        return self.plans.version
-
-    @property
     def plan_started(self) -> float | None:
         return self.plans.started
-
-    @property
-    def plan_cancelled(self) -> Any:
-        return self.plans.cancelled
 
     @property
     def result(self) -> Any:
         """The RunResult of the last run (:class:`Runs`'s), or None."""
         return self.runs.result
-
-    @property
-    def result_scenario(self) -> Scenario | None:
-        return self.runs.result_scenario
 
     @property
     def run_log(self) -> str:
@@ -221,14 +209,6 @@ class Console:
     @property
     def estimate_doc(self) -> dict[str, Any] | None:
         return self.runs.estimate_doc
-
-    @property
-    def run_version(self) -> int:
-        return self.runs.version
-
-    @property
-    def observer(self) -> LiveObserver | None:
-        return self.runs.observer
 
     @property
     def live(self) -> LiveState:
@@ -337,7 +317,7 @@ class Console:
                     None if self.plans.cancelled is None else self.plans.cancelled.to_dict()
                 ),
                 "tube_m": self.executor_options().tube_position_m,
-                "plan_version": self.plan_version,
+                "plan_version": self.plans.version,
                 "has_plan": self.plan_doc is not None,
                 "run_version": self.runs.version,
                 "has_estimate": self.runs.estimate_doc is not None,
