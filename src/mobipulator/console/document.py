@@ -23,8 +23,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from mobipulator.errors import InvalidValueError, ScenarioError, is_finite_number
+import numpy as np
+
+from mobipulator import se2
+from mobipulator.console.status import ConsoleConflict
+from mobipulator.errors import (
+    InvalidValueError,
+    MobipulatorError,
+    ScenarioError,
+    is_finite_number,
+)
+from mobipulator.geometry import SHEET_PRESETS
 from mobipulator.inputs import parse_toml
+from mobipulator.robot import Robot
 from mobipulator.scenario import (
     COORDINATE_LIMIT,
     MAX_POLYGON_VERTICES,
@@ -32,6 +43,7 @@ from mobipulator.scenario import (
     Scenario,
     scenario_from_dict,
 )
+from mobipulator.state import State
 
 #: Largest request body or uploaded scenario [bytes].
 MAX_BODY_BYTES = 1_000_000
@@ -271,3 +283,116 @@ def scenario_toml(data: Mapping[str, Any], comment: str = "") -> str:
         lines += ["", "[[obstacles]]"]
         lines += [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in ob.items()]
     return "\n".join(lines) + "\n"
+
+
+def robot_doc(r: Robot) -> dict[str, Any]:
+    """The robot's geometry as the page draws it: half length and width, wheel radius and
+    width [m], the footprint's corners and the wheels' centres [m] (robot frame)."""
+    return {
+        "half_length": r.a,
+        "half_width": r.b,
+        "wheel_radius": r.c,
+        "wheel_width": r.wheel_width,
+        "footprint": [[float(x), float(y)] for x, y in r.footprint()],
+        "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
+    }
+
+
+def scene_of(sc: Scenario) -> dict[str, Any]:
+    """The still scene a page draws: desk, sheet size, obstacles, the robot's geometry."""
+    r = sc.robot
+    return {
+        "desk": [float(v) for v in sc.world.desk_size],
+        "sheet_size": [float(v) for v in sc.world.sheet_size],
+        "obstacles": [[[float(x), float(y)] for x, y in ob] for ob in sc.world.obstacles],
+        "robot": robot_doc(r),
+        "tolerance": [float(v) for v in sc.tolerance],
+    }
+
+
+def scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
+    """What can be drawn of a scenario table the reader refused (desk, sheet size, obstacles)."""
+    try:
+        desk = [float(v) for v in data["desk"]["size"]]
+        sheet = data.get("sheet", {})
+        size = SHEET_PRESETS[sheet["preset"]] if "preset" in sheet else sheet["size"]
+        obstacles = [ob["polygon"] for ob in data.get("obstacles", [])]
+        r = Robot(**{k: v for k, v in data.get("robot", {}).items() if k != "start"})
+    except (KeyError, TypeError, ValueError, MobipulatorError):
+        return None
+    return {
+        "desk": desk,
+        "sheet_size": [float(v) for v in size],
+        "obstacles": obstacles,
+        "robot": robot_doc(r),
+        "tolerance": [0.005, math.radians(2.0)],
+    }
+
+
+class Document:
+    """The scenario the console edits: its table, where it came from and its validity.
+
+    It holds no lock: the console reads and replaces it under its own.
+
+    Args:
+        data: the scenario table (parsed TOML).
+        source: where it came from (shown, and in error messages).
+    """
+
+    def __init__(self, data: Mapping[str, Any], source: str) -> None:
+        self.data: dict[str, Any] = dict(data)
+        self.source = source
+        self.validity: Validity = check(self.data, source)
+
+    def with_edit(self, changes: Mapping[str, Any]) -> dict[str, Any]:
+        """The table with ``changes`` (of :func:`parse_edit`) applied (this one unchanged)."""
+        return apply_edit(self.data, changes)
+
+    def check(self, data: Mapping[str, Any]) -> Validity:
+        """The validity of ``data`` read as from this document's source."""
+        return check(data, self.source)
+
+    def replace(self, data: dict[str, Any], validity: Validity, source: str | None = None) -> None:
+        """The table becomes ``data`` (checked: ``validity``), from ``source`` if given."""
+        self.data, self.validity = data, validity
+        if source is not None:
+            self.source = source
+
+    def require_valid(self, what: str) -> Scenario:
+        """The scenario, or :class:`~mobipulator.console.status.ConsoleConflict` naming why
+        one cannot ``what`` from it."""
+        sc = self.validity.scenario
+        if not self.validity.ok or sc is None:
+            raise ConsoleConflict(f"cannot {what}: {self.validity.reason}")
+        return sc
+
+    def start_state(self) -> State | None:
+        """The state at the start: the scenario's, or the table's when the reader refused it
+        (None when even the table has no robot and sheet start)."""
+        sc = self.validity.scenario
+        if sc is not None:
+            return State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
+        try:
+            robot = np.array(self.data["robot"]["start"], dtype=float).reshape(3)
+            sheet = np.array(self.data["sheet"]["start"], dtype=float).reshape(3)
+        except (KeyError, TypeError, ValueError):
+            return None
+        return State(robot, se2.relative(sheet, robot))
+
+    def scene(self) -> dict[str, Any] | None:
+        """The still scene a page draws (:func:`scene_of`; what can be drawn of a table the
+        reader refused: :func:`scene_from_data`)."""
+        sc = self.validity.scenario
+        return scene_of(sc) if sc is not None else scene_from_data(self.data)
+
+    def desk_size(self) -> tuple[float, float] | None:
+        """[m] the desk of the scenario (or of the table the reader refused), or None."""
+        sc = self.validity.scenario
+        if sc is not None:
+            return (float(sc.world.desk_size[0]), float(sc.world.desk_size[1]))
+        scene = scene_from_data(self.data)
+        return None if scene is None else (float(scene["desk"][0]), float(scene["desk"][1]))
+
+    def text(self) -> str:
+        """The scenario as a TOML file, saying where it came from."""
+        return scenario_toml(self.data, f"saved by mobipulator console from {self.source}")

@@ -31,18 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from mobipulator import se2
 from mobipulator.console.camera_view import CameraView
 from mobipulator.console.clients import Clients
-from mobipulator.console.document import Validity, apply_edit, check, parse_edit, scenario_toml
+from mobipulator.console.document import Document, Validity, check, parse_edit
 from mobipulator.console.live_view import LiveState, LiveView, pose_list
 from mobipulator.console.planning import Planning
 from mobipulator.console.runs import LiveObserver, Runs
 from mobipulator.console.status import BUSY, MAX_LOG, ConsoleConflict, ConsoleStatus
 from mobipulator.control.sensor import Measurement
-from mobipulator.errors import MobipulatorError
 from mobipulator.physics import StepSlip
-from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
@@ -83,52 +80,6 @@ class ConsoleConfig:
     executor: Mapping[str, Any] = field(default_factory=dict)
 
 
-def _robot_doc(r: Robot) -> dict[str, Any]:
-    """The robot's geometry as the page draws it: half length and width, wheel radius and
-    width [m], the footprint's corners and the wheels' centres [m] (robot frame)."""
-    return {
-        "half_length": r.a,
-        "half_width": r.b,
-        "wheel_radius": r.c,
-        "wheel_width": r.wheel_width,
-        "footprint": [[float(x), float(y)] for x, y in r.footprint()],
-        "wheels": [[float(x), float(y)] for x, y in r.wheel_positions()],
-    }
-
-
-def scene_of(sc: Scenario) -> dict[str, Any]:
-    """The still scene a page draws: desk, sheet size, obstacles, the robot's geometry."""
-    r = sc.robot
-    return {
-        "desk": [float(v) for v in sc.world.desk_size],
-        "sheet_size": [float(v) for v in sc.world.sheet_size],
-        "obstacles": [[[float(x), float(y)] for x, y in ob] for ob in sc.world.obstacles],
-        "robot": _robot_doc(r),
-        "tolerance": [float(v) for v in sc.tolerance],
-    }
-
-
-def _scene_from_data(data: Mapping[str, Any]) -> dict[str, Any] | None:
-    """What can be drawn of a scenario table the reader refused (desk, sheet size, obstacles)."""
-    from mobipulator.geometry import SHEET_PRESETS
-
-    try:
-        desk = [float(v) for v in data["desk"]["size"]]
-        sheet = data.get("sheet", {})
-        size = SHEET_PRESETS[sheet["preset"]] if "preset" in sheet else sheet["size"]
-        obstacles = [ob["polygon"] for ob in data.get("obstacles", [])]
-        r = Robot(**{k: v for k, v in data.get("robot", {}).items() if k != "start"})
-    except (KeyError, TypeError, ValueError, MobipulatorError):
-        return None
-    return {
-        "desk": desk,
-        "sheet_size": [float(v) for v in size],
-        "obstacles": obstacles,
-        "robot": _robot_doc(r),
-        "tolerance": [0.005, math.radians(2.0)],
-    }
-
-
 class Console:
     """The console's one state (module docstring).
 
@@ -143,9 +94,8 @@ class Console:
     ) -> None:
         self.config = config or ConsoleConfig()
         self.lock = threading.RLock()
-        self.data: dict[str, Any] = dict(data)
-        self.source = source
-        self.validity: Validity = check(self.data, source)
+        #: The scenario edited, where it came from, and its validity.
+        self.document = Document(data, source)
         self.status = ConsoleStatus.IDLE
         self.message = ""
         #: The page's plan, and its worker.
@@ -171,7 +121,20 @@ class Console:
 
     @property
     def scenario(self) -> Scenario | None:
-        return self.validity.scenario
+        return self.document.validity.scenario
+
+    @property
+    def data(self) -> dict[str, Any]:
+        """The scenario table edited (:class:`Document`'s)."""
+        return self.document.data
+
+    @property
+    def source(self) -> str:
+        return self.document.source
+
+    @property
+    def validity(self) -> Validity:
+        return self.document.validity
 
     @property
     def planning(self) -> Any:
@@ -240,17 +203,9 @@ class Console:
 
     def _reset_live(self) -> None:
         """The live view back at the start (the table's, when the reader refused it)."""
-        sc = self.scenario
-        if sc is not None:
-            state = State(np.asarray(sc.robot_start, dtype=float), sc.shape_start)
-        else:
-            try:
-                robot = np.array(self.data["robot"]["start"], dtype=float).reshape(3)
-                sheet = np.array(self.data["sheet"]["start"], dtype=float).reshape(3)
-            except (KeyError, TypeError, ValueError):
-                return
-            state = State(robot, se2.relative(sheet, robot))
-        self.show_state(0.0, state, np.zeros(4), None, sc)
+        state = self.document.start_state()
+        if state is not None:
+            self.show_state(0.0, state, np.zeros(4), None, self.scenario)
 
     def show_state(
         self,
@@ -266,11 +221,7 @@ class Console:
 
     def desk_size(self) -> tuple[float, float] | None:
         """[m] the desk of the scenario (or of the table the reader refused), or None."""
-        sc = self.scenario
-        if sc is not None:
-            return (float(sc.world.desk_size[0]), float(sc.world.desk_size[1]))
-        scene = _scene_from_data(self.data)
-        return None if scene is None else (float(scene["desk"][0]), float(scene["desk"][1]))
+        return self.document.desk_size()
 
     def wake(self) -> None:
         """Tell the sockets that the status or the live state changed (from any thread)."""
@@ -283,7 +234,6 @@ class Console:
     def status_dict(self, client: str | None) -> dict[str, Any]:
         """``GET /api/status``: everything a page shows but the live state and the plan."""
         with self.lock:
-            sc = self.scenario
             data = self.data
             st = self.live.state
             goal = data.get("sheet", {}).get("goal")
@@ -303,7 +253,7 @@ class Console:
                 "controlled_by": self.clients.controller,
                 "clients": self.clients.count(),
                 **self.validity.to_dict(),
-                "scene": scene_of(sc) if sc is not None else _scene_from_data(data),
+                "scene": self.document.scene(),
                 "name": data.get("name", ""),
                 "source": self.source,
                 "world": "robot" if self.config.robot is not None else "sim",
@@ -354,7 +304,7 @@ class Console:
 
     def scenario_text(self) -> str:
         with self.lock:
-            return scenario_toml(self.data, f"saved by mobipulator console from {self.source}")
+            return self.document.text()
 
     # -- control ------------------------------------------------------------------------------
 
@@ -389,8 +339,8 @@ class Console:
         """The validity the scenario would have with ``edit`` (nothing changes)."""
         changes = parse_edit(edit)
         with self.lock:
-            data = apply_edit(self.data, changes)
-        return check(data, self.source)
+            data = self.document.with_edit(changes)
+        return self.document.check(data)
 
     def edit(self, client: str, edit: Any) -> None:
         """Apply ``edit`` (see :func:`~mobipulator.console.document.parse_edit`); the plan, made
@@ -398,12 +348,12 @@ class Console:
         changes = parse_edit(edit)
         with self.lock:
             self._require_control(client, "edit the scenario")
-            data = apply_edit(self.data, changes)
-        validity = check(data, self.source)
+            data = self.document.with_edit(changes)
+        validity = self.document.check(data)
         with self.lock:
             if self.status in BUSY:
                 raise ConsoleConflict(f"cannot edit the scenario while {self.status.value}")
-            self.data, self.validity = data, validity
+            self.document.replace(data, validity)
             self._forget_plan()
             self._reset_live()
             self._bump()
@@ -413,7 +363,7 @@ class Console:
         validity = check(data, source)
         with self.lock:
             self._require_control(client, "load a scenario")
-            self.data, self.source, self.validity = dict(data), source, validity
+            self.document.replace(dict(data), validity, source)
             self._forget_plan()
             self._reset_live()
             self.note("scenario", f"loaded {source}")
@@ -427,17 +377,11 @@ class Console:
 
     # -- planning -----------------------------------------------------------------------------
 
-    def _require_valid(self, what: str) -> Scenario:
-        sc = self.validity.scenario
-        if not self.validity.ok or sc is None:
-            raise ConsoleConflict(f"cannot {what}: {self.validity.reason}")
-        return sc
-
     def start_plan(self, client: str) -> None:
         """Plan in a worker thread with the chosen planner and budget."""
         with self.lock:
             self._require_control(client, "plan")
-            sc = self._require_valid("plan")
+            sc = self.document.require_valid("plan")
             self.stop_event.clear()
             self.status = ConsoleStatus.PLANNING
             self.message = ""
@@ -464,7 +408,7 @@ class Console:
         """Go: run the plan (or, without one, let the executor plan) in the chosen world."""
         with self.lock:
             self._require_control(client, "start a run")
-            sc = self._require_valid("start a run")
+            sc = self.document.require_valid("start a run")
             plan = self.planning.plan if self.planning is not None else None
             robot_open = self.config.robot is not None and self.config.open_loop
             if robot_open and (plan is None or self.plan_doc is None):
