@@ -13,16 +13,13 @@ import math
 import os
 import threading
 import time
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from mobipulator.console.status import ConsoleStatus
+from mobipulator.console.status import ConsoleRef, ConsoleStatus
 from mobipulator.scenario import Scenario
 from mobipulator.state import State
-
-if TYPE_CHECKING:
-    from mobipulator.console.session import Console
 
 #: [s] between two samples of a drawn plan.
 PLAN_SAMPLE_S = 0.05
@@ -114,7 +111,7 @@ class Planning:
             "cancelled"), or None.
     """
 
-    def __init__(self, console: Console) -> None:
+    def __init__(self, console: ConsoleRef) -> None:
         self.console = console
         self.result: Any = None
         self.doc: dict[str, Any] | None = None

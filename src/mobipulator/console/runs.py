@@ -16,7 +16,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -24,16 +24,13 @@ from mobipulator import se2
 from mobipulator.console.live import STOP_REASON, LivePhysics, SensorTap
 from mobipulator.console.live_view import pose_list
 from mobipulator.console.planning import plan_view
-from mobipulator.console.status import MAX_LOG, ConsoleStatus
+from mobipulator.console.status import MAX_LOG, ConsoleRef, ConsoleStatus
 from mobipulator.control.sensor import Measurement
 from mobipulator.errors import MobipulatorError
 from mobipulator.physics import StepSlip
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray
 from mobipulator.state import State
-
-if TYPE_CHECKING:
-    from mobipulator.console.session import Console
 
 
 def board_state(code: int) -> str:
@@ -83,7 +80,7 @@ class LiveObserver:
     console's log as it happens, and each plan made after the first (a replan, or the
     executor's first plan when the page had none) is drawn when it is made."""
 
-    def __init__(self, console: Console, sc: Scenario, page_plan: bool) -> None:
+    def __init__(self, console: ConsoleRef, sc: Scenario, page_plan: bool) -> None:
         self.console = console
         self.sc = sc
         self.page_plan = page_plan  # the page's own plan is the first one: drawn already
@@ -170,7 +167,9 @@ class OpenLoopView:
     without a camera, the planned poses at the plan's time (the camera's are shown as they
     come)."""
 
-    def __init__(self, console: Console, sc: Scenario, plan: Any, samples: dict[str, Any]) -> None:
+    def __init__(
+        self, console: ConsoleRef, sc: Scenario, plan: Any, samples: dict[str, Any]
+    ) -> None:
         self.console = console
         self.sc = sc
         self.times = np.asarray(samples["t"], dtype=float)
@@ -225,7 +224,7 @@ class Runs:
         observer: the executor's observer of the run under way (closed loop), or None.
     """
 
-    def __init__(self, console: Console) -> None:
+    def __init__(self, console: ConsoleRef) -> None:
         self.console = console
         self.result: Any = None
         self.result_scenario: Scenario | None = None

@@ -7,6 +7,7 @@ them imports the coordinator.
 from __future__ import annotations
 
 import enum
+from typing import Any
 
 from mobipulator.errors import MobipulatorError
 
@@ -34,3 +35,8 @@ BUSY = (ConsoleStatus.PLANNING, ConsoleStatus.RUNNING, ConsoleStatus.STOPPING)
 class ConsoleConflict(MobipulatorError):
     """A command that cannot be done now: another client drives, or a plan or run is under way
     (HTTP 409)."""
+
+
+#: The console (:class:`mobipulator.console.session.Console`) a part works for, typed loosely:
+#: the console imports its parts, and an import back (even for the type) would be a cycle.
+ConsoleRef = Any
