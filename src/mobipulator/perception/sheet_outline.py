@@ -46,6 +46,7 @@ from mobipulator.errors import InvalidValueError, is_finite_number
 from mobipulator.perception import _cv
 from mobipulator.perception.camera import CameraPose, project
 from mobipulator.perception.layout import CameraIntrinsics
+from mobipulator.perception.poses import rays_to_plane
 from mobipulator.se2 import FloatArray
 
 #: The symmetry field's values: what one image cannot tell apart.
@@ -271,13 +272,58 @@ class OutlineFitter:
         occluders: tuple[Occluder, ...] = (),
     ) -> tuple[list[FloatArray], str]:
         """Start poses from the light regions of the sheet's area (largest first), and what
-        was found when there is none."""
-        from mobipulator.perception.poses import rays_to_plane
+        was found when there is none.
 
+        The light regions are found at a quarter of the resolution (:meth:`_light_mask`);
+        each outer contour is mapped onto the desk plane; those whose hull covers 0.3 to 2
+        times the sheet's area give a start (:meth:`_region_start`). A start is
+        (3,) [m, m, rad] T_desk_sheet.
+        """
+        cv2 = _cv.cv2()
+        scale = _COARSE_SCALE
+        m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
+        binary = self._light_mask(gray, intrinsics, camera, occluders, m_per_px)
+        area = float(self.size[0] * self.size[1])
+        min_px = 0.25 * area / (m_per_px * m_per_px)
+        found = []
+        largest = 0.0
+        sized = 0  # regions of about the sheet's area
+        for c in _outer_contours(binary):
+            # hull areas: the robot's plate cut out of a printed page's light margin leaves a
+            # thin open ring, whose own area is small
+            if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
+                continue
+            region = _contour_on_desk(c, intrinsics, camera)
+            if region is None:
+                continue
+            px, on_desk, ok = region
+            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
+            largest = max(largest, a)
+            if not 0.3 * area <= a <= 2.0 * area:
+                continue
+            sized += 1
+            start = self._region_start(px, on_desk, ok, gray.shape, camera, occluders)
+            if start is not None:
+                found.append((a, start))
+        found.sort(key=lambda t: -t[0])
+        if found:
+            return [s for _, s in found], ""
+        return [], self._no_start_reason(largest, sized, area)
+
+    def _light_mask(
+        self,
+        gray: np.ndarray,
+        intrinsics: CameraIntrinsics,
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+        m_per_px: float,
+    ) -> np.ndarray:
+        """(h / 4, w / 4) uint8 1 where the image, reduced :data:`_COARSE_SCALE` times, is
+        lighter than the desk around it by 0.75 ``min_contrast``, with the ``occluders`` cut
+        out; ``m_per_px`` [m] is a reduced pixel's size on the desk."""
         cv2 = _cv.cv2()
         opts = self.options
-        h, w = gray.shape[:2]
-        scale = 4
+        scale = _COARSE_SCALE
         # the brightest pixel of every 4 x 4 block: white paper between lines of print, or in a
         # thin margin, keeps a printed page light at a quarter of the resolution
         light = cv2.dilate(gray, np.ones((scale, scale), np.uint8))
@@ -286,7 +332,6 @@ class OutlineFitter:
         # the desk only: the floor around it would make the desk's rim look light); what lies
         # 0.75 min_contrast above it is light. No lighting model is needed: the local level
         # follows a lighting gradient.
-        m_per_px = abs(float(camera.center_desk[2])) / intrinsics.focal_px * scale
         box = int(np.clip(0.5 / m_per_px, 9, max(small.shape)))
         desk = self._desk_mask(small.shape, scale, intrinsics, camera)
         img = small.astype(np.float32)
@@ -301,61 +346,49 @@ class OutlineFitter:
             if np.all(cam[:, 2] > 0):
                 px = (project(intrinsics, cam) - scale // 2) / scale
                 cv2.fillConvexPoly(binary, np.round(px).astype(np.int32), 0)
-        # every component's outer boundary, also of those lying in another's hole (the sheet
-        # inside the light rim of a desk seen against a dark floor)
-        contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
-        if hierarchy is None:
-            contours = ()
-        else:
-            contours = tuple(c for c, hh in zip(contours, hierarchy[0], strict=True) if hh[3] < 0)
-        area = float(self.size[0] * self.size[1])
-        min_px = 0.25 * area / (m_per_px * m_per_px)
-        found = []
-        largest = 0.0
-        sized = 0  # regions of about the sheet's area
-        for c in contours:
-            # hull areas: the robot's plate cut out of a printed page's light margin leaves a
-            # thin open ring, whose own area is small
-            if len(c) < 8 or cv2.contourArea(cv2.convexHull(c)) < min_px:
-                continue
-            px = c.reshape(-1, 2).astype(float) * scale + scale // 2
-            on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
-            ok = np.all(np.isfinite(on_desk), axis=1)
-            if ok.sum() < 8:
-                continue
-            a = float(cv2.contourArea(cv2.convexHull(on_desk[ok].astype(np.float32))))
-            largest = max(largest, a)
-            if not 0.3 * area <= a <= 2.0 * area:
-                continue
-            sized += 1
-            visible = ok & ~self._hidden(on_desk, camera, occluders, 1.5 * opts.mask_margin_m)
-            edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
-            edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
-            pts = on_desk[visible & edge]
-            if len(pts) < 8:
-                continue
-            start = self._coarse_rectangle(pts)
-            if start is not None:
-                found.append((a, start))
-        found.sort(key=lambda t: -t[0])
-        if found:
-            return [s for _, s in found], ""
+        return binary
+
+    def _region_start(
+        self,
+        px: FloatArray,
+        on_desk: FloatArray,
+        ok: np.ndarray,
+        shape: tuple[int, ...],
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+    ) -> FloatArray | None:
+        """The sheet's rectangle (:meth:`_coarse_rectangle`) fitted to a light region's
+        contour: ``px`` (N, 2) [px] in an image of ``shape``, ``on_desk`` (N, 2) [m] on the
+        desk plane (``ok`` where finite); only the points neither hidden by an occluder nor
+        near the image's border count. None when fewer than 8 remain or the fit fails."""
+        h, w = shape[:2]
+        scale = _COARSE_SCALE
+        margin = 1.5 * self.options.mask_margin_m
+        visible = ok & ~self._hidden(on_desk, camera, occluders, margin)
+        edge = (px[:, 0] > 2 * scale) & (px[:, 0] < w - 2 * scale)
+        edge &= (px[:, 1] > 2 * scale) & (px[:, 1] < h - 2 * scale)
+        pts = on_desk[visible & edge]
+        if len(pts) < 8:
+            return None
+        return self._coarse_rectangle(pts)
+
+    def _no_start_reason(self, largest: float, sized: int, area: float) -> str:
+        """Why no start was found: the ``largest`` light region's area [m^2] on the desk,
+        the count of those of about the sheet's ``area`` [m^2] (``sized``)."""
         if largest == 0.0:
-            why = (
-                f"no region lighter than the desk by {0.75 * opts.min_contrast:.0f} grey levels "
-                "(no contrast: a light desk, or the sheet not in view)"
+            return (
+                f"no region lighter than the desk by {0.75 * self.options.min_contrast:.0f} "
+                "grey levels (no contrast: a light desk, or the sheet not in view)"
             )
-        elif sized:
-            why = (
+        if sized:
+            return (
                 f"{sized} light region(s) of about the sheet's area, none with straight sides "
                 "that fit its rectangle"
             )
-        else:
-            why = (
-                f"no light region of the sheet's area {area * 1e4:.0f} cm^2 (largest "
-                f"{largest * 1e4:.0f} cm^2)"
-            )
-        return [], why
+        return (
+            f"no light region of the sheet's area {area * 1e4:.0f} cm^2 (largest "
+            f"{largest * 1e4:.0f} cm^2)"
+        )
 
     def _desk_mask(
         self,
@@ -400,19 +433,26 @@ class OutlineFitter:
         pts, t, length = pts[ok], t[ok], length[ok]
         if len(pts) < 8:
             return None
-        ang = np.mod(np.arctan2(t[:, 1], t[:, 0]), math.pi / 2)
-        hist, edges = np.histogram(ang, bins=45, range=(0.0, math.pi / 2), weights=length)
-        hist = hist + np.roll(hist, 1) + np.roll(hist, -1)  # a direction on a bin's border
-        k = int(np.argmax(hist))
-        peak = 0.5 * (edges[k] + edges[k + 1])
-        near = np.abs(np.mod(ang - peak + math.pi / 4, math.pi / 2) - math.pi / 4) < 0.07
-        w = length[near]
-        theta0 = (
-            math.atan2(
-                float(np.sum(w * np.sin(4 * ang[near]))), float(np.sum(w * np.cos(4 * ang[near])))
+        pose = self._voted_rectangle(pts, t, length, _main_direction(t, length))
+        if pose is None:
+            return None
+        for _ in range(3):
+            sides = self._nearest_side(pts, pose)
+            near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
+            if near_side.sum() < 8:
+                break
+            pose, _, _ = self._irls(
+                pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
             )
-            / 4
-        )
+        return pose
+
+    def _voted_rectangle(
+        self, pts: FloatArray, t: FloatArray, length: FloatArray, theta0: float
+    ) -> FloatArray | None:
+        """The sheet's pose (3,) [m, m, rad] by voting (see :meth:`_coarse_rectangle`): the
+        outline points ``pts`` (N, 2) [m] with their tangents ``t`` (N, 2) of ``length`` (N,)
+        [m], the main direction ``theta0`` [rad]; None when neither way of laying the sheet
+        along it gets votes on both pairs of sides."""
         # the inside is to the left of the tangent on a counter-clockwise outline
         x, y = pts[:, 0], pts[:, 1]
         ccw = float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)) > 0
@@ -436,18 +476,7 @@ class OutlineFitter:
             score = cv_[1] + cu_[1]
             if best is None or score > best[0]:
                 best = (score, np.array([*(cu_[0] * u + cv_[0] * v), theta]))
-        if best is None:
-            return None
-        pose = best[1]
-        for _ in range(3):
-            sides = self._nearest_side(pts, pose)
-            near_side = np.abs(self._side_distance(pts, pose, sides)) < 0.01
-            if near_side.sum() < 8:
-                break
-            pose, _, _ = self._irls(
-                pts[near_side], sides[near_side], pose, iterations=3, min_sigma=0.003
-            )
-        return pose
+        return None if best is None else best[1]
 
     def _side_distance(self, pts: FloatArray, pose: FloatArray, sides: np.ndarray) -> FloatArray:
         local = _to_local(pose, pts)
@@ -551,16 +580,46 @@ class OutlineFitter:
         reach: float,
     ) -> tuple[FloatArray, np.ndarray, int]:
         """The edge points (N, 2) [m] found on the profiles across the rectangle of ``pose``,
-        their side indices (N,), and how many profiles were visible (not hidden, in the image)."""
-        cv2 = _cv.cv2()
+        their side indices (N,), and how many profiles were visible (not hidden, in the image).
+
+        Each profile runs ``reach`` [m] either way across its side (:meth:`profile_bases`);
+        the visible ones (:meth:`_visible_profiles`) are sampled (:func:`_sample_profiles`)
+        and the edge located on each (:meth:`_edges_on_profiles`)."""
         opts = self.options
         base, normal, side = self.profile_bases(pose)
         k = round(2 * reach / opts.sample_m) + 1
         offsets = np.linspace(reach, -reach, k)  # outside (desk) first
+        px, ok_profile = self._visible_profiles(
+            gray.shape, intrinsics, camera, occluders, base, normal, offsets
+        )
+        visible = int(ok_profile.sum())
+        if visible == 0:
+            return np.zeros((0, 2)), np.zeros(0, dtype=int), 0
+        prof = _sample_profiles(gray, px)  # (V, K), from the desk into the sheet
+        s, good = self._edges_on_profiles(prof, offsets)
+        b, n = base[ok_profile], normal[ok_profile]
+        edge = b + s[:, None] * n
+        return edge[good], side[ok_profile][good], visible
+
+    def _visible_profiles(
+        self,
+        shape: tuple[int, ...],
+        intrinsics: CameraIntrinsics,
+        camera: CameraPose,
+        occluders: tuple[Occluder, ...],
+        base: FloatArray,
+        normal: FloatArray,
+        offsets: FloatArray,
+    ) -> tuple[FloatArray, np.ndarray]:
+        """The profiles through ``base`` (M, 2) [m] along ``normal`` (M, 2) at ``offsets``
+        (K,) [m] that lie wholly in an image of ``shape`` and are hidden nowhere: their pixels
+        (V, K, 2) [px] and which of the M they are (M,) bool."""
+        opts = self.options
+        k = len(offsets)
         pts = base[:, None, :] + offsets[None, :, None] * normal[:, None, :]  # (M, K, 2)
         flat = pts.reshape(-1, 2)
         px = project(intrinsics, camera.to_cam(np.column_stack([flat, np.zeros(len(flat))])))
-        h, w = gray.shape[:2]
+        h, w = shape[:2]
         inside = (px[:, 0] >= 1) & (px[:, 0] <= w - 2) & (px[:, 1] >= 1) & (px[:, 1] <= h - 2)
         inside &= np.all(np.isfinite(px), axis=1)
         # hidden profiles: every 2 mm along them is enough (the masks are grown by more)
@@ -569,18 +628,17 @@ class OutlineFitter:
         hidden = self._hidden(coarse, camera, occluders, opts.mask_margin_m)
         ok_profile = np.all(inside.reshape(-1, k), axis=1)
         ok_profile &= ~np.any(hidden.reshape(len(pts), -1), axis=1)
-        visible = int(ok_profile.sum())
-        if visible == 0:
-            return np.zeros((0, 2)), np.zeros(0, dtype=int), 0
-        px = px.reshape(-1, k, 2)[ok_profile]
-        # sample a float copy of only the region the profiles cover
-        lo = np.floor(px.reshape(-1, 2).min(axis=0)).astype(int)
-        hi = np.ceil(px.reshape(-1, 2).max(axis=0)).astype(int) + 1
-        roi = np.asarray(gray[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1], dtype=np.float32)
-        map_x = np.ascontiguousarray((px[..., 0] - lo[0]).astype(np.float32))
-        map_y = np.ascontiguousarray((px[..., 1] - lo[1]).astype(np.float32))
-        prof = cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        prof = np.asarray(prof, dtype=float)  # (V, K), from the desk into the sheet
+        return px.reshape(-1, k, 2)[ok_profile], ok_profile
+
+    def _edges_on_profiles(
+        self, prof: FloatArray, offsets: FloatArray
+    ) -> tuple[FloatArray, np.ndarray]:
+        """Where each profile of ``prof`` (V, K) (grey levels at ``offsets`` (K,) [m], from
+        the desk in) first rises past half-way between the desk's level and the paper's:
+        the edge's outward offset (V,) [m] (linear between samples), and whether the profile
+        shows an edge (a contrast of ``min_contrast`` and a rise after its first sample)."""
+        opts = self.options
+        k = len(offsets)
         quarter = max(2, k // 4)
         outer = np.median(prof[:, :quarter], axis=1)
         half = prof[:, k // 2 :]
@@ -601,10 +659,7 @@ class OutlineFitter:
         p0, p1 = prof[rows, i - 1], prof[rows, i]
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.clip(np.where(p1 > p0, (mid - p0) / (p1 - p0), 0.5), 0.0, 1.0)
-        s = offsets[i - 1] + frac * (offsets[1] - offsets[0])  # outward offset of the edge
-        b, n = base[ok_profile], normal[ok_profile]
-        edge = b + s[:, None] * n
-        return edge[good], side[ok_profile][good], visible
+        return offsets[i - 1] + frac * (offsets[1] - offsets[0]), good
 
     def _hidden(
         self,
@@ -724,6 +779,68 @@ class OutlineFitter:
         return OutlineFit(
             None, f"sheet outline: {why}", self.symmetry, rms, None, None, coverage, fraction
         )
+
+
+#: The coarse detection works on the image reduced this many times (the brightest pixel of each
+#: block kept).
+_COARSE_SCALE = 4
+
+
+def _sample_profiles(gray: np.ndarray, px: FloatArray) -> FloatArray:
+    """Grey levels (V, K) of ``gray`` at the pixels ``px`` (V, K, 2) [px], bilinearly; only
+    the region the profiles cover is copied to float."""
+    cv2 = _cv.cv2()
+    lo = np.floor(px.reshape(-1, 2).min(axis=0)).astype(int)
+    hi = np.ceil(px.reshape(-1, 2).max(axis=0)).astype(int) + 1
+    roi = np.asarray(gray[lo[1] : hi[1] + 1, lo[0] : hi[0] + 1], dtype=np.float32)
+    map_x = np.ascontiguousarray((px[..., 0] - lo[0]).astype(np.float32))
+    map_y = np.ascontiguousarray((px[..., 1] - lo[1]).astype(np.float32))
+    prof = cv2.remap(roi, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return np.asarray(prof, dtype=float)
+
+
+def _main_direction(t: FloatArray, length: FloatArray) -> float:
+    """An outline's main direction [rad] modulo a quarter turn, from its tangents ``t`` (N, 2)
+    of ``length`` (N,) [m]: the length-weighted circular mean of the tangents' directions
+    within 0.07 rad of their histogram's peak."""
+    ang = np.mod(np.arctan2(t[:, 1], t[:, 0]), math.pi / 2)
+    hist, edges = np.histogram(ang, bins=45, range=(0.0, math.pi / 2), weights=length)
+    hist = hist + np.roll(hist, 1) + np.roll(hist, -1)  # a direction on a bin's border
+    k = int(np.argmax(hist))
+    peak = 0.5 * (edges[k] + edges[k + 1])
+    near = np.abs(np.mod(ang - peak + math.pi / 4, math.pi / 2) - math.pi / 4) < 0.07
+    w = length[near]
+    return (
+        math.atan2(
+            float(np.sum(w * np.sin(4 * ang[near]))), float(np.sum(w * np.cos(4 * ang[near])))
+        )
+        / 4
+    )
+
+
+def _outer_contours(binary: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Every component's outer boundary in ``binary``, also of those lying in another's hole
+    (the sheet inside the light rim of a desk seen against a dark floor)."""
+    cv2 = _cv.cv2()
+    contours, hierarchy = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_NONE)
+    if hierarchy is None:
+        return ()
+    return tuple(c for c, hh in zip(contours, hierarchy[0], strict=True) if hh[3] < 0)
+
+
+def _contour_on_desk(
+    contour: np.ndarray, intrinsics: CameraIntrinsics, camera: CameraPose
+) -> tuple[FloatArray, FloatArray, np.ndarray] | None:
+    """A contour of the reduced image in full-image pixels (N, 2) [px] and on the desk plane
+    (N, 2) [m], with where the latter is finite; None when fewer than 8 of its points reach
+    the plane."""
+    scale = _COARSE_SCALE
+    px = contour.reshape(-1, 2).astype(float) * scale + scale // 2
+    on_desk = rays_to_plane(intrinsics, camera, px, 0.0)
+    ok = np.all(np.isfinite(on_desk), axis=1)
+    if ok.sum() < 8:
+        return None
+    return px, on_desk, ok
 
 
 def _side_residuals(
