@@ -1,4 +1,4 @@
-"""The console's state: the scenario being edited, its plan, the run, who drives, the live view.
+"""The console's coordinator: the scenario edited, its plan, the run, who drives, the live view.
 
 One :class:`Console` serves every page and script. It is the only place that starts work, and
 it starts at most one thing at a time (a plan or a run, in a worker thread, never on the web
@@ -8,6 +8,14 @@ library's: the scenario reader and the planners' checks for validity
 (:func:`mobipulator.planning.base.make_planner`), the exact simulator to draw a plan
 (:func:`mobipulator.sim.simulate`), the executor (:mod:`mobipulator.control.executor`) over the
 world of :func:`mobipulator.sim.physics_for` and the simulated camera, or over the robot link.
+
+:class:`Console` coordinates; each part has one job and shares its lock:
+:class:`~mobipulator.console.clients.Clients` (who watches, who drives),
+:class:`~mobipulator.console.document.Document` (the scenario edited and its validity),
+:class:`~mobipulator.console.planning.Planning` (the page's plan and its worker),
+:class:`~mobipulator.console.runs.Runs` (a run in its world, its ending, its products) and
+:class:`~mobipulator.console.live_view.LiveView` (the live state, the sockets' wake-ups). The
+console keeps the status machine: the status, its message, the stop, the log.
 
 Control: any number of clients watch; one (the *controller*) may edit, plan and run. A client
 that asks while nobody holds control gets it; another can take it over (the page asks first).
