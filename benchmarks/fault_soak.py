@@ -17,8 +17,13 @@ After each round it checks, and counts every miss:
     shrugged off: the run completes);
   - no hang: the command ends within 60 s; no orphan: no child process left; no port lock: no
     process holds the pty; threads: back to the count before the round;
-  - memory: this process's resident memory and Python's allocated blocks, median of the first
-    tenth of rounds against the last.
+  - memory: after a full garbage collection (cyclic garbage waiting for the collector is not
+    kept memory), this process's resident memory, Python's allocated blocks, live objects and
+    open file descriptors. Judged after a warm-up (:data:`WARMUP_ROUNDS`: the first replans
+    import the planner and fill its per-process caches, the allocator's arenas grow to their
+    working size): growth per round between the medians of the first and last tenth of the
+    rounds after it, against :data:`RSS_BOUND_KB_PER_ROUND` and :data:`OBJECTS_BOUND_PER_ROUND`,
+    and no descriptor more at the end than after the warm-up.
 
 Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DIR] [--out FILE]
        [--kinds reset,garbage,...] [--frame-logs DIR]
@@ -27,6 +32,7 @@ Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DI
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import statistics
@@ -58,6 +64,14 @@ COMMAND_TIMEOUT_S = 60.0
 #: soak's hang cap (its 5 s grace included) however slow the loaded machine makes the board.
 CLOSED_TIME_LIMIT_S = 50.0
 WATCHDOG_WAIT_S = 0.6
+#: Rounds not judged for memory: the first replans import the planner's modules and kernels and
+#: build its per-process caches (grasp graph, memos), the allocator's arenas reach their size.
+WARMUP_ROUNDS = 10
+#: [kB per round] the most the resident memory may grow per round after the warm-up (a leaked
+#: simulated Uno, its traces or a round's world is hundreds of kB to MB per round).
+RSS_BOUND_KB_PER_ROUND = 20.0
+#: [objects per round] the most Python's live objects may grow per round after the warm-up.
+OBJECTS_BOUND_PER_ROUND = 10.0
 
 #: A short carry with a small turn (about 3.5 s of plan): the run-closed tests' scenario.
 SCENARIO = (ROOT / "tests" / "data" / "short-carry.toml").read_text(encoding="utf-8")
@@ -132,6 +146,8 @@ class Round:
     threads_left: int
     rss_mb: float
     blocks: int
+    objects: int
+    fds: int
     detail: str
 
 
@@ -139,6 +155,66 @@ def _rss_mb() -> float:
     """This process's resident memory, MB (Linux /proc)."""
     pages = int(Path("/proc/self/statm").read_text().split()[1])
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def _memory() -> tuple[float, int, int, int]:
+    """(resident MB, Python's allocated blocks, live objects, open fds) after a full collection
+    (cycles a round left are the collector's to free, at its own time: not kept memory)."""
+    gc.collect()
+    fds = len(os.listdir("/proc/self/fd"))
+    return _rss_mb(), sys.getallocatedblocks(), len(gc.get_objects()), fds
+
+
+@dataclass(frozen=True)
+class MemoryTrend:
+    """The soak process's memory after the warm-up: medians of the first and last ``k`` judged
+    rounds and the growth per round between them (the medians' centres ``span`` rounds apart)."""
+
+    warmup: int
+    k: int
+    span: int
+    rss_mb: tuple[float, float]
+    blocks: tuple[float, float]
+    objects: tuple[float, float]
+    fds: tuple[int, int]
+
+    @property
+    def rss_kb_per_round(self) -> float:
+        return (self.rss_mb[1] - self.rss_mb[0]) * 1e3 / self.span
+
+    @property
+    def objects_per_round(self) -> float:
+        return (self.objects[1] - self.objects[0]) / self.span
+
+    @property
+    def flat(self) -> bool:
+        return (
+            self.rss_kb_per_round <= RSS_BOUND_KB_PER_ROUND
+            and self.objects_per_round <= OBJECTS_BOUND_PER_ROUND
+            and self.fds[1] <= self.fds[0]
+        )
+
+
+def memory_trend(rounds: list[Round], warmup: int = WARMUP_ROUNDS) -> MemoryTrend | None:
+    """Memory growth after ``warmup`` rounds (None: fewer than 4 rounds after it)."""
+    judged = rounds[warmup:]
+    if len(judged) < 4:
+        return None
+    k = max(2, len(judged) // 10)
+    first, last = judged[:k], judged[-k:]
+
+    def medians(values: Callable[[Round], float]) -> tuple[float, float]:
+        return statistics.median(map(values, first)), statistics.median(map(values, last))
+
+    return MemoryTrend(
+        warmup,
+        k,
+        len(judged) - k,
+        medians(lambda r: r.rss_mb),
+        medians(lambda r: r.blocks),
+        medians(lambda r: r.objects),
+        (first[0].fds, max(r.fds for r in judged)),
+    )
 
 
 def _children() -> list[int]:
@@ -291,8 +367,7 @@ def soak_round(
         orphans,
         locked,
         threading.active_count() - threads_before,
-        _rss_mb(),
-        sys.getallocatedblocks(),
+        *_memory(),
         detail,
     )
 
@@ -321,6 +396,31 @@ def _files(folder: Path, plan_closed: bool) -> dict[str, Path]:
     return {**files, "plan": plan}
 
 
+def _memory_line(rounds: list[Round], seconds: float) -> str:
+    """The memory verdict (module docstring), with the first round's figures for the warm-up."""
+    r0 = rounds[0]
+    head = (
+        f"Memory of the soak process (after a full collection): round 1 {r0.rss_mb:.1f} MB, "
+        f"{r0.blocks} blocks, {r0.objects} objects, {r0.fds} fds; "
+    )
+    m = memory_trend(rounds)
+    if m is None:
+        return (
+            head
+            + f"too few rounds to judge after a {WARMUP_ROUNDS}-round warm-up; "
+            + f"{seconds:.0f} s wall."
+        )
+    return head + (
+        f"after a {m.warmup}-round warm-up, medians of {m.k} rounds, {m.span} rounds apart: "
+        f"resident {m.rss_mb[0]:.1f} -> {m.rss_mb[1]:.1f} MB ({m.rss_kb_per_round:+.1f} kB per "
+        f"round, bound {RSS_BOUND_KB_PER_ROUND:g}), Python's blocks {m.blocks[0]:.0f} -> "
+        f"{m.blocks[1]:.0f}, live objects {m.objects[0]:.0f} -> {m.objects[1]:.0f} "
+        f"({m.objects_per_round:+.1f} per round, bound {OBJECTS_BOUND_PER_ROUND:g}), open fds "
+        f"{m.fds[0]} -> at most {m.fds[1]}: {'flat' if m.flat else 'GROWING'}; "
+        f"{seconds:.0f} s wall."
+    )
+
+
 def table(rounds: list[Round], seconds: float) -> str:
     by = Counter((r.command, r.fault) for r in rounds)
     lines = [
@@ -336,23 +436,13 @@ def table(rounds: list[Round], seconds: float) -> str:
             f"{sum(r.orphans > 0 for r in rs)} | {sum(r.locked > 0 for r in rs)} | "
             f"{sum(r.threads_left > 0 for r in rs)} |"
         )
-    k = max(1, len(rounds) // 10)
-    first = statistics.median(r.rss_mb for r in rounds[:k])
-    last = statistics.median(r.rss_mb for r in rounds[-k:])
     lines.append(
         f"| all | {len(by)} kinds | {len(rounds)} | {sum(r.ok_status for r in rounds)} | "
         f"{sum(r.stopped for r in rounds)} | {sum(r.hang for r in rounds)} | "
         f"{sum(r.orphans > 0 for r in rounds)} | {sum(r.locked > 0 for r in rounds)} | "
         f"{sum(r.threads_left > 0 for r in rounds)} |"
     )
-    lines.append("")
-    b_first = statistics.median(r.blocks for r in rounds[:k])
-    b_last = statistics.median(r.blocks for r in rounds[-k:])
-    lines.append(
-        f"Resident memory of the soak process: median {first:.1f} MB over the first {k} rounds, "
-        f"{last:.1f} MB over the last {k} (growth {last - first:+.1f} MB); Python's allocated "
-        f"blocks {b_first:.0f} -> {b_last:.0f} ({b_last - b_first:+.0f}); {seconds:.0f} s wall."
-    )
+    lines += ["", _memory_line(rounds, seconds)]
     misses = [r for r in rounds if r.detail]
     for r in misses[:20]:
         lines.append(f"- miss: {r.command} / {r.fault} at {r.after_s:.2f} s: {r.detail}")
@@ -410,7 +500,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         args.out.write_text(text + "\n")
     bad = [r for r in rounds if not (r.ok_status and r.stopped) or r.hang or r.orphans or r.locked]
-    return 0 if not bad else 1
+    trend = memory_trend(rounds)
+    return 0 if not bad and (trend is None or trend.flat) else 1
 
 
 if __name__ == "__main__":

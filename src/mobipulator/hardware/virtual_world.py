@@ -84,8 +84,10 @@ class VirtualWorld:
         self.hide_robot = hide_robot
         self.uno = SimulatedUno(elf_path, library_path)
         self.bridge = PtyBridge(self.uno, max_lag_s=max_lag_s)
-        # The simulated camera runs on the board's clock: so is its silence measured.
-        self.feed.stall_clock = lambda: self.uno.time_s
+        # The simulated camera runs on the board's clock: so is its silence measured. (The Uno,
+        # not self, in the closure: no reference cycle through the world.)
+        uno = self.uno
+        self.feed.stall_clock = lambda: uno.time_s
         for kind, after in faults:
             self.bridge.schedule_fault(kind, after)
         self.models = ServoModels(self.uno, servos or ServoModelSettings(), trim=not keep_edges)
@@ -146,8 +148,21 @@ class VirtualWorld:
         return self
 
     def close(self) -> None:
+        """Stop the bridge, power the Uno off and drop the bridge's hook into this world.
+
+        The hook (``bridge.on_step``, this world's bound method or a wrapper of it) is the one
+        reference cycle of a world: left in place, a closed world with everything its Uno
+        recorded (every UART byte, message and edge of the run) waits for the garbage collector's
+        next full pass, and a long-lived process (a soak, a test session) piles them up.
+        The feed keeps its clock, read off the powered-off Uno (it no longer moves): the feed
+        lives on in the caller's objects (a run's tracker hooks, themselves in cycles), and the
+        Uno's records must not live on with it.
+        """
         self.bridge.stop()
+        self.bridge.on_step = None
         self.uno.close()
+        stopped_s = self.uno.time_s
+        self.feed.stall_clock = lambda: stopped_s
 
     def __enter__(self) -> VirtualWorld:
         return self.start()
