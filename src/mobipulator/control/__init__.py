@@ -26,7 +26,9 @@
   - :mod:`~mobipulator.control.recorder`: the run's trace, events and plans;
   - :mod:`~mobipulator.control.tracker`: following a plan inside its tube;
   - :mod:`~mobipulator.control.replanning`: plans through the planner registry, replans,
-    the recovery move and the retreat;
+    the retreat;
+  - :mod:`~mobipulator.control.recovery`: the recovery move (a small move back inside the
+    constraints, at the start or mid-plan, certified by the planner's motion validator);
   - :mod:`~mobipulator.control.correction`: the corrective moves at the end;
   - :mod:`~mobipulator.control.arrival`: the honest finish (when arrival may be claimed);
 - :mod:`~mobipulator.control.observer`: the listener a run tells as it happens (a live log).

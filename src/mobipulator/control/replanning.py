@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.control.correction import hand_turns, paced
 from mobipulator.control.drive import Drive, RunStopped
 from mobipulator.control.estimator import SHEET
 from mobipulator.control.options import ExecutorOptions
+from mobipulator.control.recovery import find_recovery
 from mobipulator.control.tracker import BLOCKED, LEFT_TUBE, Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.errors import PlanFormatError
@@ -252,50 +252,26 @@ class Replanner:
         return PlanReference(plan, start)
 
     def recover(self) -> bool:
-        """A start that breaks a contact constraint or a wheel's place on the desk by a little
-        (the robot slid over the sheet, a foot skidded to the desk's edge): one short straight
-        move, of the hands alone (the feet stand still, the sheet slides under the robot) or of
-        the feet alone (the robot carries the sheet), that leaves every hand, foot and wheel
-        2 mm on its side of the edges (the hands and feet ``correction_room_m / 2`` when they
-        were the broken ones); the smallest of those tried. False when none does (or nothing
-        is broken)."""
+        """An estimate that breaks a contact constraint or a wheel's place on the desk by a
+        little (the robot slid over the sheet, a foot skidded to the desk's edge, at the start
+        or in the middle of a plan): the smallest recovery move of
+        :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
+        slide, a small park; certified by the planner's motion validator), followed, then a
+        settle. False when none passes (or nothing is broken)."""
         d = self.drive
-        co = self.options.corrector
-        now, _, _ = d.safety.clearances(np.zeros(4), d.dt)
-        worst = float(now[:9].min())  # hands, feet, wheels on the desk, the sheet on the desk
-        if worst >= 0 or worst < -0.02 or not np.isfinite(worst):
+        move = find_recovery(d, self.options.corrector)
+        if move is None:
             return False
-        room = co.correction_room_m
-        contact = float(now[:4].min()) < 0
-        c = d.robot.c
-        for extra in (room, 2 * room):
-            for kind in ("hand", "feet"):
-                for sign in (1.0, -1.0):
-                    f = sign * (extra - worst)
-                    turns = (
-                        hand_turns(d.robot, f, 0.0)
-                        if kind == "hand"
-                        else np.array([0, 0, f / c, f / c])
-                    )
-                    moves = [paced(turns, co.correction_speed, co.min_move_s, d.dt)]
-                    w, duration = d.command(moves[0][0]), moves[0][1]
-                    x = d.safety.predict(w, duration)
-                    after, _, _ = d.safety.clearances(np.zeros(4), d.dt, start=x)
-                    if float(after[:9].min()) < 0.002 or float(after[9:].min()) < 0:
-                        continue
-                    if contact and float(after[:4].min()) < 0.5 * room:
-                        continue
-                    d.rec.event(
-                        d.physics.time,
-                        "recovery",
-                        f"a {kind} move of {f * 1000:.1f} mm puts the wheels back on their "
-                        "sides of the sheet's and the desk's edges",
-                        broken_m=worst,
-                    )
-                    self.tracker.follow_moves(moves)
-                    d.stand_still(self.settle_s)
-                    return True
-        return False
+        d.rec.event(
+            d.physics.time,
+            "recovery",
+            f"a {move.kind} move of {move.size * 1000:.1f} mm puts the wheels back on their "
+            "sides of the sheet's and the desk's edges",
+            broken_m=move.broken_m,
+        )
+        self.tracker.follow_moves(list(move.moves))
+        d.stand_still(self.settle_s)
+        return True
 
     def replan(self, why: str) -> PlanReference | None:
         """Plan again after ``why`` (a tube exit, a refused command, an error too large to
