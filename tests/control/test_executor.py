@@ -129,3 +129,20 @@ def test_bad_options_are_refused() -> None:
         ExecutorOptions(control_step_s=0.0)
     with pytest.raises(InvalidValueError, match="speed_fraction"):
         ExecutorOptions(speed_fraction=1.5)
+
+
+def test_the_start_waits_for_three_poses_of_each() -> None:
+    """A 5 Hz camera 0.25 s late has delivered one pose of each part by the end of the first
+    settle (0.4 s): the start waits until it has FIRST_POSES (3) of each, then one settle
+    more, so a single outlier cannot set the estimate the first plan starts from."""
+    from mobipulator.control.executor import FIRST_POSES, _ClosedLoop
+
+    sc = scenario("a5-open")
+    world = KinematicPhysics(sc.robot, start_of(sc))
+    cfg = SensingConfig(rate_hz=5, latency_s=0.25, seed=3)
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, cfg), ExecutorOptions())
+    loop.first_sight()
+    assert FIRST_POSES == 3
+    assert min(loop.drive.poses.values()) >= 3
+    # The third frame (taken at 0.4 s) arrives at 0.65 s; then one settle more.
+    assert 0.65 + 0.4 - 1e-6 <= world.time <= 0.65 + 0.4 + 0.05

@@ -183,6 +183,9 @@ class Drive:
         self.t_begin = physics.time
         self.lost_reported = False
         self.seen = {"robot": False, "sheet": False}
+        # Poses of each part fused or taken so far (the start waits for a few: one 2 cm
+        # outlier alone drags the first estimate).
+        self.poses = {"robot": 0, "sheet": 0}
         self.on_sheet_pose: Callable[[float, FloatArray], None] | None = None
 
     def tick(self, w: FloatArray) -> None:
@@ -210,6 +213,7 @@ class Drive:
                 self.on_sheet_pose(m.time, np.asarray(m.sheet, dtype=float))
             for name in out.accepted + out.reacquired:
                 self.seen[name] = True
+                self.poses[name] += 1
             for name, d2 in out.rejected:
                 self.rec.event(m.time, "outlier", f"{name} pose rejected by the gate", d2=d2)
             for name in out.reacquired:

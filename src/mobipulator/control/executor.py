@@ -115,6 +115,14 @@ __all__ = [
 ]
 
 
+#: Poses of robot and sheet each the start waits for (within ``first_sight_s``): a camera
+#: that loses a quarter of its frames, late, may show one pose of each in the first settle,
+#: and when that one is a 2 cm outlier the estimate starts there, confidently wrong
+#: (fig5-parallel-park, harsh unknown world 107: one frame, the robot 18 mm off, and the
+#: planner refused the start, hand 1 "7 mm" off the sheet).
+FIRST_POSES = 3
+
+
 class _ClosedLoop:
     """One closed-loop run (see the module docstring): builds the roles and runs the task
     through them."""
@@ -159,14 +167,17 @@ class _ClosedLoop:
 
     def first_sight(self) -> None:
         """Stand still for a settle, and longer (up to ``first_sight_s``) until the camera
-        has shown robot and sheet; then one more settle, so the estimate has more than one
-        frame of each. Stops the run when they are still unseen. The longer wait commands
-        the wheels still rather than holding an estimate no frame has confirmed."""
+        has shown robot and sheet, :data:`FIRST_POSES` poses of each; then one more settle
+        when it had to wait. Stops the run when they are still unseen. The longer wait
+        commands the wheels still rather than holding an estimate no frame has confirmed."""
         d, settle = self.drive, self.o.settle_s
         start = d.physics.time
         d.stand_still(settle)
         waited = False
-        while not all(d.seen.values()) and d.physics.time - start < self.o.first_sight_s - 1e-9:
+        while (
+            min(d.poses.values()) < FIRST_POSES
+            and d.physics.time - start < self.o.first_sight_s - 1e-9
+        ):
             d.tick(np.zeros(4))
             waited = True
         unseen = [k for k, v in d.seen.items() if not v]
