@@ -13,6 +13,7 @@ hands and feet furthest from their limits). An error beyond ``correction_radius_
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -54,6 +55,24 @@ def paced(turns: FloatArray, speed: float, min_move_s: float, dt: float) -> Move
     return turns / duration, duration
 
 
+#: [m/rad] how the share of a four-wheel move is weighed: an angle counts as a 0.1 m lever.
+_WEIGHT = np.array([1.0, 1.0, 0.1])
+
+
+@dataclass
+class _Phase:
+    """What one corrective phase carries from move to move: the last move's kind and the
+    error before it (in tolerances), the last four-wheel move's error before it and what it
+    asked for, the gain of the next four-wheel move, the judge's waits so far and whether
+    the last look asked for more frames."""
+
+    last: tuple[str, float] | None = None
+    asked: tuple[FloatArray, FloatArray] | None = None
+    gain: float = 1.0
+    waits: int = 0
+    wait: bool = False
+
+
 class Corrector:
     """The corrective phase of one run (see the module docstring); ``corrections`` counts the
     moves made."""
@@ -79,54 +98,24 @@ class Corrector:
         return paced(turns, self.o.correction_speed, self.o.min_move_s, self.drive.dt)
 
     def correct(self) -> str | None:
-        """The fine corrective phase; the reason to replan, or None when it is over."""
-        d, o = self.drive, self.o
+        """The fine corrective phase; the reason to replan, or None when it is over: look at
+        the still sheet (:meth:`look`), learn from the last move (:meth:`learn_share`,
+        :meth:`note_hand_miss`), let the judge decide inside the finish tolerance, hand an
+        error too large back, else choose a move (:meth:`choose`) and make it (:meth:`make`),
+        at most ``max_corrections`` times."""
+        o = self.o
         tol_p, tol_a = self.tolerance
-        last: tuple[str, float] | None = None  # the last move's kind and the error before it
-        asked: tuple[FloatArray, FloatArray] | None = None  # last four-wheel move: before, asked
-        gain = 1.0
-        weight = np.array([1.0, 1.0, 0.1])  # [m/rad]: an angle counts as a 0.1 m lever
-        waits = 0
-        wait = False
+        phase = _Phase()
         while True:
-            if not wait:
-                self.judge.stood_still()
-            wait = False
-            # After a four-wheel move the estimate's covariance is inflated on purpose (the
-            # skid), so it moves as the frames come in whether the sheet does or not: no
-            # waiting for it to stand still then (fig5-parallel-park, friction seed 29 of
-            # test_replans: 5.2 mm instead of 0.58 mm with the waits).
-            still = last is None or last[0] != "four-wheel"
-            self.settle(still)
-            while d.lost_reported:
-                # No pose fused lately: the estimate cannot judge the end; wait for the camera
-                # (the uncertainty bound or the world-time limit ends a wait that lasts).
-                self.settle(still)
-            delta, ep, ea = d.estimated_error()
-            now = d.physics.time
+            delta, ep, ea = self.look(phase)
+            now = self.drive.physics.time
             size = ep / tol_p + ea / tol_a
-            if asked is not None:
-                # The share of the last four-wheel move the sheet made (the feet skid): ask the
-                # next one for that much more, up to correction_gain_max times the error.
-                before, req = asked
-                got = (before - delta) * weight
-                want = req * weight
-                share = float(got @ want) / max(float(want @ want), 1e-18)
-                gmax = o.correction_gain_max
-                gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
-                asked = None
-            missed = last is not None and last[0] == "hands" and size > 0.5 * last[1]
-            if missed and not o.slip_check:
-                # The hands slipped (they cannot turn the sheet when its friction's moment
-                # about H is too large): four wheels for the rest of the run. With the slip
-                # check the friction model has already dropped the sequences that slip; a
-                # miss there is the servos' or the camera's, and the feedback takes it.
-                self.hands_slip = True
-                d.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
+            self.learn_share(phase, delta)
+            self.note_hand_miss(phase, size, now)
             if ep <= tol_p and ea <= tol_a:
-                if self.judge.judge(ep, ea, waits) is Verdict.WAIT:
-                    waits += 1
-                    wait = True  # stand still for more frames, keeping those seen
+                if self.judge.judge(ep, ea, phase.waits) is Verdict.WAIT:
+                    phase.waits += 1
+                    phase.wait = True  # stand still for more frames, keeping those seen
                     continue
                 return None
             if ep > o.correction_radius_m or ea > o.correction_angle_rad:
@@ -135,7 +124,7 @@ class Corrector:
                     "too far for a corrective move"
                 )
             if self.corrections >= o.max_corrections:
-                d.rec.event(
+                self.drive.rec.event(
                     now,
                     "corrections-spent",
                     f"{o.max_corrections} corrective moves made",
@@ -143,47 +132,112 @@ class Corrector:
                     angle_rad=ea,
                 )
                 return None
-            hands = o.correction_moves == "hands" and not self.hands_slip
-            moves = self.hand_moves(delta) if hands else None
-            kind = "hands"
-            if moves is None:
-                move = self.corrective_move(gain * delta)
-                if move is None and gain > 1.0:
-                    gain = 1.0
-                    move = self.corrective_move(delta)
-                if move is None:
-                    return "no corrective move is safe at the estimate"
-                moves, kind = [move], "four-wheel"
-                asked = (delta.copy(), gain * delta)
-            last = (kind, size)
-            self.corrections += 1
-            d.rec.event(
-                now,
-                "correction",
-                f"corrective move {self.corrections} ({kind})",
-                position_m=ep,
-                angle_rad=ea,
-                duration_s=sum(dur for _, dur in moves),
-                moves=len(moves),
+            chosen = self.choose(phase, delta)
+            if chosen is None:
+                return "no corrective move is safe at the estimate"
+            moves, kind = chosen
+            phase.last = (kind, size)
+            self.make(moves, kind, ep, ea, now)
+
+    def look(self, phase: _Phase) -> tuple[FloatArray, float, float]:
+        """Stand still until the estimate can judge the sheet; its error to the goal (as
+        :meth:`~mobipulator.control.drive.Drive.estimated_error`). The judge starts a new
+        count of still poses unless the last look asked it to wait for more."""
+        d = self.drive
+        if not phase.wait:
+            self.judge.stood_still()
+        phase.wait = False
+        # After a four-wheel move the estimate's covariance is inflated on purpose (the
+        # skid), so it moves as the frames come in whether the sheet does or not: no
+        # waiting for it to stand still then (fig5-parallel-park, friction seed 29 of
+        # test_replans: 5.2 mm instead of 0.58 mm with the waits).
+        still = phase.last is None or phase.last[0] != "four-wheel"
+        self.settle(still)
+        while d.lost_reported:
+            # No pose fused lately: the estimate cannot judge the end; wait for the camera
+            # (the uncertainty bound or the world-time limit ends a wait that lasts).
+            self.settle(still)
+        return d.estimated_error()
+
+    def learn_share(self, phase: _Phase, delta: FloatArray) -> None:
+        """After a four-wheel move: the share of it the sheet made (the feet skid), from the
+        error ``delta`` now; the next one asks for that much more, up to
+        ``correction_gain_max`` times the error (``phase.gain``)."""
+        if phase.asked is None:
+            return
+        before, req = phase.asked
+        got = (before - delta) * _WEIGHT
+        want = req * _WEIGHT
+        share = float(got @ want) / max(float(want @ want), 1e-18)
+        gmax = self.o.correction_gain_max
+        phase.gain = min(max(1.0 / max(share, 1.0 / gmax), 1.0), gmax)
+        phase.asked = None
+
+    def note_hand_miss(self, phase: _Phase, size: float, now: float) -> None:
+        """A hand move that left more than half its error (``size``, in tolerances) without
+        the slip check: the hands slipped (they cannot turn the sheet when its friction's
+        moment about H is too large), so four wheels for the rest of the run. With the slip
+        check the friction model has already dropped the sequences that slip; a miss there is
+        the servos' or the camera's, and the feedback takes it."""
+        last = phase.last
+        missed = last is not None and last[0] == "hands" and size > 0.5 * last[1]
+        if missed and not self.o.slip_check:
+            self.hands_slip = True
+            self.drive.rec.event(now, "hands-slipped", "a hand move missed: four-wheel moves now")
+
+    def choose(self, phase: _Phase, delta: FloatArray) -> tuple[list[Move], str] | None:
+        """The next move for the error ``delta``: hand moves when allowed and safe, else one
+        four-wheel move asking ``phase.gain`` times the error (the plain error when that is
+        not safe); with its kind, "hands" or "four-wheel". None when no move is safe."""
+        o = self.o
+        hands = o.correction_moves == "hands" and not self.hands_slip
+        moves = self.hand_moves(delta) if hands else None
+        if moves is not None:
+            return moves, "hands"
+        move = self.corrective_move(phase.gain * delta)
+        if move is None and phase.gain > 1.0:
+            phase.gain = 1.0
+            move = self.corrective_move(delta)
+        if move is None:
+            return None
+        phase.asked = (delta.copy(), phase.gain * delta)
+        return [move], "four-wheel"
+
+    def make(self, moves: list[Move], kind: str, ep: float, ea: float, now: float) -> None:
+        """Make the chosen move (counted, its event at ``now`` with the error ``ep`` [m],
+        ``ea`` [rad] it is to remove): hand moves followed with the tracking feedback, a
+        four-wheel move streamed while the safety filter allows it, then the estimate's
+        poses widened by the error it was to remove (``skid_std_fraction``)."""
+        d, o = self.drive, self.o
+        tol_p, tol_a = self.tolerance
+        self.corrections += 1
+        d.rec.event(
+            now,
+            "correction",
+            f"corrective move {self.corrections} ({kind})",
+            position_m=ep,
+            angle_rad=ea,
+            duration_s=sum(dur for _, dur in moves),
+            moves=len(moves),
+        )
+        if kind == "hands":
+            self.tracker.follow_moves(moves)
+        else:
+            for w, duration in moves:
+                for _ in range(round(duration / d.dt)):
+                    if d.safety.forbidden(w, d.dt) is not None:
+                        break
+                    d.tick(w)
+        if kind == "four-wheel" and o.skid_std_fraction > 0:
+            # A four-wheel move may have skidded by as much as it was meant to move: let
+            # the camera, not the prediction, say where the sheet went.
+            # At most a quarter of the uncertainty bound, which stops the run.
+            k = o.skid_std_fraction
+            so = d.o.safety
+            d.est.inflate(
+                min(k * max(ep, tol_p), 0.25 * so.uncertainty_bound_m),
+                min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
             )
-            if kind == "hands":
-                self.tracker.follow_moves(moves)
-            else:
-                for w, duration in moves:
-                    for _ in range(round(duration / d.dt)):
-                        if d.safety.forbidden(w, d.dt) is not None:
-                            break
-                        d.tick(w)
-            if kind == "four-wheel" and o.skid_std_fraction > 0:
-                # A four-wheel move may have skidded by as much as it was meant to move: let
-                # the camera, not the prediction, say where the sheet went.
-                # At most a quarter of the uncertainty bound, which stops the run.
-                k = o.skid_std_fraction
-                so = d.o.safety
-                d.est.inflate(
-                    min(k * max(ep, tol_p), 0.25 * so.uncertainty_bound_m),
-                    min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
-                )
 
     def settle(self, still: bool = True) -> None:
         """Stand still for a settle, then (``still``) up to ``still_waits`` times
