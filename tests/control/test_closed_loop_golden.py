@@ -78,7 +78,13 @@ def test_flat_options_in_another_process_match_nested_groups_here(tmp_path: Path
 
 
 #: Options added since the grouping (each in one group, with a flat name too).
-ADDED_SINCE = ("first_sight_s", "still_waits", "still_wait_s", "still_share")
+ADDED_SINCE = (
+    "first_sight_s",
+    "still_waits",
+    "still_wait_s",
+    "still_share",
+    "recover_step",
+)
 
 
 def test_every_flat_name_belongs_to_one_group() -> None:

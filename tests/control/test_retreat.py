@@ -52,3 +52,35 @@ def test_giving_up_farther_than_the_start_goes_back_to_the_start() -> None:
     plain, start2, end2 = _run(False)
     assert "retreat" not in [e.kind for e in plain.events]
     assert end2 > start2  # without it the bumped sheet stays farther off than it started
+
+
+class BumpedOffTheEdge(Bumped):
+    """As :class:`Bumped`, and the sheet slid 2.2 cm sideways under the robot at the bump: hand
+    1 ends 1 mm past the sheet's side edge."""
+
+    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
+        if not self.done and self.inner.time >= self.at:
+            super().step(np.zeros(4), 0.0)
+            s = self.inner.state
+            S = np.asarray(s.T_sheet_robot, dtype=float) + np.array([0.0, 0.022, 0.0])
+            t = self.inner.time
+            self.inner.reset(State(np.asarray(s.T_desk_robot, dtype=float), S))
+            self.inner._time = t  # type: ignore[attr-defined]
+        return self.inner.step(wheel_speeds, dt)
+
+
+def test_the_retreat_recovers_a_hand_past_the_edge_first() -> None:
+    """The bump also leaves hand 1 past the sheet's side edge: the plan back to the start is
+    refused ("the start breaks a constraint"), so the retreat first makes the recovery move
+    (a hand turn), then plans back and ends no farther than the start (before: retreat-failed,
+    the sheet left 8 cm off)."""
+    sc = scenario("a5-open")
+    sc = sc.with_goal(np.asarray(sc.sheet_start) + np.array([0.03, 0.0, 0.0]))
+    world = BumpedOffTheEdge(KinematicPhysics(sc.robot, start_of(sc)), 1.0, (-0.06, 0.05))
+    opts = ExecutorOptions(max_replans=0, max_total_replans=0)
+    r = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)
+    kinds = [e.kind for e in r.events]
+    assert "stop" in kinds and "retreat-failed" not in kinds
+    assert kinds.index("stop") < kinds.index("recovery") < kinds.index("retreat")
+    start = sheet_goal_error(start_of(sc), sc.sheet_goal)
+    assert r.goal_error[0] + 0.1 * r.goal_error[1] <= start[0] + 0.1 * start[1]

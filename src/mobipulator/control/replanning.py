@@ -40,6 +40,10 @@ from mobipulator.state import State
 #: Part of the planner's reason when the start breaks a constraint.
 BROKEN_START = "the start breaks a constraint"
 _TIMEOUT = PlanningStatus.TIMEOUT.value
+#: Recovery moves tried in a row before a plan is given up: the first one is chosen on an
+#: estimate that may still be a millimetre or two off (just after a reacquisition), and the
+#: planner may refuse its end by a fraction of a millimetre.
+RECOVERIES = 2
 
 
 def timed_out(reason: str) -> bool:
@@ -204,13 +208,18 @@ class Replanner:
         d = self.drive
         start = d.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
-        if plan is None and BROKEN_START in reason and self.o.recover_start and self.recover():
-            # A small hand move put the hands back on the sheet (or the feet off it): plan
-            # from there instead of giving up.
+        for _ in range(RECOVERIES):
+            if plan is not None or BROKEN_START not in reason or not self.o.recover_start:
+                break
+            if not self.recover():
+                break
+            # A small move put the hands back on the sheet (or the feet off it): plan from
+            # there instead of giving up.
             start = d.est.state
             plan, reason, spent2, scale, partial, margin = self.attempt(start, budget, previous)
             spent += spent2
-            why = f"{why} (after a recovery move)"
+            if not why.endswith("(after a recovery move)"):
+                why = f"{why} (after a recovery move)"
         if retry_budget is not None and (plan is None or partial):
             plan2, reason2, spent2, scale2, _, margin2 = self.attempt(start, retry_budget)
             spent += spent2
@@ -251,23 +260,31 @@ class Replanner:
         )
         return PlanReference(plan, start)
 
-    def recover(self) -> bool:
+    def recover(self, need: float = 0.0) -> bool:
         """An estimate that breaks a contact constraint or a wheel's place on the desk by a
         little (the robot slid over the sheet, a foot skidded to the desk's edge, at the start
         or in the middle of a plan): the smallest recovery move of
         :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
         slide, a small park; certified by the planner's motion validator), followed, then a
-        settle. False when none passes (or nothing is broken)."""
+        settle. With ``need`` [m], the move gives the wheels that much room beyond the
+        constraints (after a refused step: the planner's margin). False when none passes (or
+        nothing is short)."""
         d = self.drive
-        move = find_recovery(d, self.options.corrector)
+        move = find_recovery(d, self.options.corrector, need)
         if move is None:
             return False
+        what = (
+            f"gives the wheels {need * 1000:.1f} mm of room from"
+            if need > 0
+            else "puts the wheels back on their sides of"
+        )
         d.rec.event(
             d.physics.time,
             "recovery",
-            f"a {move.kind} move of {move.size * 1000:.1f} mm puts the wheels back on their "
-            "sides of the sheet's and the desk's edges",
+            f"a {move.kind} move of {move.size * 1000:.1f} mm {what} the sheet's and the "
+            "desk's edges",
             broken_m=move.broken_m,
+            need_m=need,
         )
         self.tracker.follow_moves(list(move.moves))
         d.stand_still(self.settle_s)
@@ -304,6 +321,12 @@ class Replanner:
             # carry on wider arcs (a skid sets in above a curvature), up to radius_scale_max.
             self.radius_scale = min(self.radius_scale * o.radius_growth, o.radius_scale_max)
         self.drive.stand_still(self.settle_s)
+        if o.recover_step and why.startswith(BLOCKED):
+            # A step refused near an edge: the plan from here would start inside the band the
+            # estimate cannot resolve and be refused again a moment later (fig5-parallel-park,
+            # harsh unknown world 218: six carries refused on hand 1 in 3 s, each plan
+            # starting 1 mm from the margin). A small move first gives the planner its margin.
+            self.recover(need=o.plan_margin_m)
         previous = None
         warm = o.warm_start and self.rejoins_in_a_row < o.max_rejoins_in_a_row
         r = self.tracker.ref
@@ -322,6 +345,19 @@ class Replanner:
         self.rejoins_in_a_row = self.rejoins_in_a_row + 1 if rejoined else 0
         return ref
 
+    def plan_back(self, back: Scenario, start: State) -> tuple[Plan | None, str, float]:
+        """The retreat's plan from ``start`` (the plan, the planner's reason, the wall time
+        [s] spent), with the
+        margins widened by ``plan_margin_m`` or, when that finds nothing, the scenario's (as
+        :meth:`attempt`: a recovery move leaves the wheels only 2 mm inside)."""
+        budget = self.options.budget.plan_budget_s
+        plan, why, spent = plan_once(back, start, self.options, budget, self.o.plan_margin_m)
+        if plan is None and self.o.plan_margin_m > 0:
+            plan, why, again = plan_once(back, start, self.options, budget, 0.0)
+            spent += again
+        self.planning_time += spent
+        return plan, why, spent
+
     def retreat(self) -> None:
         """After giving up farther from the goal than at the start: one plan back to the
         sheet's start, followed once (see ``ReplanOptions.retreat``)."""
@@ -339,9 +375,16 @@ class Replanner:
         k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(delta[2]), 1e-9)))
         back = replace(self.sc, sheet_goal=self.start_sheet + k * delta)
         start = d.est.state
-        budget = self.options.budget.plan_budget_s
-        plan, why, spent = plan_once(back, start, self.options, budget, self.o.plan_margin_m)
-        self.planning_time += spent
+        plan, why, spent = self.plan_back(back, start)
+        for _ in range(RECOVERIES):
+            if plan is not None or BROKEN_START not in why or not self.o.recover_start:
+                break
+            if not self.recover():
+                break
+            # The run often gives up because the estimate broke a constraint (a hand past the
+            # sheet's edge): the same small move that saves a replan lets the retreat plan.
+            start = d.est.state
+            plan, why, spent = self.plan_back(back, start)
         now = d.physics.time
         if plan is None:
             d.rec.event(now, "retreat-failed", f"no plan back to the start: {why}")
