@@ -100,3 +100,29 @@ def test_bad_corrective_options_are_refused() -> None:
         ExecutorOptions(predict_slip="always")
     with pytest.raises(InvalidValueError, match="skid_std_fraction"):
         ExecutorOptions(skid_std_fraction=-1.0)
+
+
+def test_a_mostly_sideways_error_gets_no_move_that_leaves_it() -> None:
+    """The hand candidates for an error that is mostly sideways at H are parks only: a move of
+    forward and turn alone leaves the sideways part as it is (a5-edge, unknown world 216: ten
+    such moves, where no park was safe, took the sheet from 5.6 to 6.9 mm; without one, the
+    four-wheel move is made). A mostly forward error still gets the plain move last."""
+    from mobipulator.control.correction import SIDE_SHARE
+    from mobipulator.kinematics import r_RP_of, sheet_twist_request
+
+    sc = scenario("a5-open")
+    world = physics_for(sc, rng=np.random.default_rng(0))
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
+    corrector, robot = loop.corrector, loop.drive.robot
+    e = loop.drive.est.state
+    heading = float(e.T_desk_robot[2])
+    for along, across, plain in ((0.001, 0.004, False), (0.004, 0.001, True)):
+        # An error of ``along`` / ``across`` [m] in the robot's axes, as a sheet delta on the desk.
+        c, s = math.cos(heading), math.sin(heading)
+        delta = np.array([c * along - s * across, s * along + c * across, 0.0])
+        xi = sheet_twist_request(e.T_desk_robot, r_RP_of(e.T_sheet_robot), delta)
+        side = float(xi[1] + robot.a * xi[2])
+        assert (abs(side) <= SIDE_SHARE * math.hypot(float(xi[0]), side)) is plain
+        candidates = corrector.hand_candidates(delta)
+        assert all(len(cand) == 4 for cand in candidates[:-1])
+        assert (len(candidates[-1]) == 1) is plain

@@ -32,6 +32,10 @@ from mobipulator.robot import Robot
 from mobipulator.scenario import Scenario
 from mobipulator.se2 import FloatArray, wrap_angle
 
+#: The share of the position error at H that may be sideways for a hand move without a park
+#: (forward and turn only) to be tried: it leaves the sideways part as it is.
+SIDE_SHARE = 0.5
+
 #: A move: wheel speeds [rad/s] held for a duration [s].
 Move = tuple[FloatArray, float]
 
@@ -357,7 +361,12 @@ class Corrector:
                         hand_turns(robot, forward - slide * math.cos(theta), turn),
                     ]
                 )
-            candidates.append([hand_turns(robot, forward, turn)])
+            if abs(side) <= SIDE_SHARE * math.hypot(forward, side):
+                # No park: forward and turn alone, unless the error is mostly sideways, which
+                # they leave as it is (a5-edge, unknown world 216: ten such moves at the desk's
+                # edge, where no park was safe, took the sheet from 5.6 mm to 6.9 mm; a
+                # four-wheel move can move it sideways).
+                candidates.append([hand_turns(robot, forward, turn)])
         return [[t for t in c if float(np.abs(t).max()) > 1e-9] for c in candidates]
 
     def hand_moves(self, delta: FloatArray) -> list[Move] | None:
