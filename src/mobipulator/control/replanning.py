@@ -209,9 +209,7 @@ class Replanner:
         start = d.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
         for _ in range(RECOVERIES):
-            if plan is not None or BROKEN_START not in reason or not self.o.recover_start:
-                break
-            if not self.recover():
+            if not self.recovered(plan, reason):
                 break
             # A small move put the hands back on the sheet (or the feet off it): plan from
             # there instead of giving up.
@@ -259,6 +257,14 @@ class Replanner:
             radius_scale=scale,
         )
         return PlanReference(plan, start)
+
+    def recovered(self, plan: Plan | None, reason: str) -> bool:
+        """Whether a recovery move was made for a planning attempt that found no ``plan``
+        because its start breaks a constraint (``reason``, the planner's), with
+        ``recover_start`` on."""
+        if plan is not None or BROKEN_START not in reason or not self.o.recover_start:
+            return False
+        return self.recover()
 
     def recover(self, need: float = 0.0) -> bool:
         """An estimate that breaks a contact constraint or a wheel's place on the desk by a
@@ -377,9 +383,7 @@ class Replanner:
         start = d.est.state
         plan, why, spent = self.plan_back(back, start)
         for _ in range(RECOVERIES):
-            if plan is not None or BROKEN_START not in why or not self.o.recover_start:
-                break
-            if not self.recover():
+            if not self.recovered(plan, why):
                 break
             # The run often gives up because the estimate broke a constraint (a hand past the
             # sheet's edge): the same small move that saves a replan lets the retreat plan.
