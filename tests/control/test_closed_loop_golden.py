@@ -83,7 +83,6 @@ ADDED_SINCE = (
     "still_waits",
     "still_wait_s",
     "still_share",
-    "recover_step",
 )
 
 

@@ -138,10 +138,6 @@ class ReplanOptions:
             back (:meth:`~mobipulator.control.replanning.Replanner.recover`,
             :mod:`~mobipulator.control.recovery`), and the planner is asked again; at the start,
             mid-plan and before the retreat.
-        recover_step: after a step the safety filter refused, before the replan, the same
-            kind of small move gives every hand, foot and wheel ``plan_margin_m`` of room
-            beyond the constraints when it has less (the plan from there would start inside
-            the band the estimate cannot resolve and be refused again).
         retreat: a run that gives up (its replans spent, no plan found) with the estimated
             sheet farther from its goal than at the start (position plus 0.1 m per radian)
             plans once back to where the sheet started and follows that plan, so that giving
@@ -160,7 +156,6 @@ class ReplanOptions:
     warm_start: bool = False
     max_rejoins_in_a_row: int = 1
     recover_start: bool = True
-    recover_step: bool = True
     retreat: bool = True
 
     def __post_init__(self) -> None:

@@ -120,22 +120,16 @@ def _rolled(robot: Robot, seq: list[FloatArray]) -> float:
     return robot.c * float(np.sum(np.abs(np.array(seq)), axis=0).max())
 
 
-def find_recovery(
-    drive: Drive, options: CorrectionOptions, need: float = 0.0
-) -> RecoveryMove | None:
-    """The smallest recovery move from the estimate (see the module docstring) that leaves
-    every hand, foot and wheel ``need`` [m] more than the constraints ask (the planner's
-    margin, after a refused step), or None when nothing is short of that, the shortfall is
-    more than :data:`MAX_BROKEN_M`, or no move passes."""
+def find_recovery(drive: Drive, options: CorrectionOptions) -> RecoveryMove | None:
+    """The smallest recovery move from the estimate (see the module docstring), or None when
+    nothing is broken, the break is more than :data:`MAX_BROKEN_M`, or no move passes."""
     d = drive
     now, _, _ = d.safety.clearances(np.zeros(4), d.dt)
-    # Hands, feet, wheels on the desk, the sheet on the desk, short of ``need``.
-    short = now[:9] - need
-    worst = float(short.min())
+    worst = float(now[:9].min())  # hands, feet, wheels on the desk, the sheet on the desk
     if worst >= 0 or worst < -MAX_BROKEN_M or not np.isfinite(worst):
         return None
     room = options.correction_room_m
-    contact = float(short[:4].min()) < 0
+    contact = float(now[:4].min()) < 0
     checker = MotionChecker(relaxed_world(d.sc.world, now), d.robot)
     start = d.est.state
     for kind, turns_list in candidate_turns(d.robot, worst, room):
@@ -151,9 +145,9 @@ def find_recovery(
         if refused:
             continue
         after, _, _ = d.safety.clearances(np.zeros(4), d.dt, start=x)
-        if float(after[:9].min()) - need < MIN_ROOM_M or float(after[9:].min()) < 0:
+        if float(after[:9].min()) < MIN_ROOM_M or float(after[9:].min()) < 0:
             continue
-        if contact and kind in ("hand", "feet") and float(after[:4].min()) - need < 0.5 * room:
+        if contact and kind in ("hand", "feet") and float(after[:4].min()) < 0.5 * room:
             continue
         segments = tuple(Segment(u, duration, "recovery") for u, duration in moves)
         if not checker.check_one(start.T_desk_robot, start.T_sheet_robot, segments):

@@ -266,31 +266,23 @@ class Replanner:
             return False
         return self.recover()
 
-    def recover(self, need: float = 0.0) -> bool:
+    def recover(self) -> bool:
         """An estimate that breaks a contact constraint or a wheel's place on the desk by a
         little (the robot slid over the sheet, a foot skidded to the desk's edge, at the start
         or in the middle of a plan): the smallest recovery move of
         :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
         slide, a small park; certified by the planner's motion validator), followed, then a
-        settle. With ``need`` [m], the move gives the wheels that much room beyond the
-        constraints (after a refused step: the planner's margin). False when none passes (or
-        nothing is short)."""
+        settle. False when none passes (or nothing is broken)."""
         d = self.drive
-        move = find_recovery(d, self.options.corrector, need)
+        move = find_recovery(d, self.options.corrector)
         if move is None:
             return False
-        what = (
-            f"gives the wheels {need * 1000:.1f} mm of room from"
-            if need > 0
-            else "puts the wheels back on their sides of"
-        )
         d.rec.event(
             d.physics.time,
             "recovery",
-            f"a {move.kind} move of {move.size * 1000:.1f} mm {what} the sheet's and the "
-            "desk's edges",
+            f"a {move.kind} move of {move.size * 1000:.1f} mm puts the wheels back on their "
+            "sides of the sheet's and the desk's edges",
             broken_m=move.broken_m,
-            need_m=need,
         )
         self.tracker.follow_moves(list(move.moves))
         d.stand_still(self.settle_s)
@@ -327,12 +319,6 @@ class Replanner:
             # carry on wider arcs (a skid sets in above a curvature), up to radius_scale_max.
             self.radius_scale = min(self.radius_scale * o.radius_growth, o.radius_scale_max)
         self.drive.stand_still(self.settle_s)
-        if o.recover_step and why.startswith(BLOCKED):
-            # A step refused near an edge: the plan from here would start inside the band the
-            # estimate cannot resolve and be refused again a moment later (fig5-parallel-park,
-            # harsh unknown world 218: six carries refused on hand 1 in 3 s, each plan
-            # starting 1 mm from the margin). A small move first gives the planner its margin.
-            self.recover(need=o.plan_margin_m)
         previous = None
         warm = o.warm_start and self.rejoins_in_a_row < o.max_rejoins_in_a_row
         r = self.tracker.ref
