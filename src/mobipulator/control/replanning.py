@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
-from mobipulator.control.correction import hand_turns, paced
 from mobipulator.control.drive import Drive, RunStopped
 from mobipulator.control.estimator import SHEET
 from mobipulator.control.options import ExecutorOptions
+from mobipulator.control.recovery import find_recovery
 from mobipulator.control.tracker import BLOCKED, LEFT_TUBE, Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.errors import PlanFormatError
@@ -40,6 +40,10 @@ from mobipulator.state import State
 #: Part of the planner's reason when the start breaks a constraint.
 BROKEN_START = "the start breaks a constraint"
 _TIMEOUT = PlanningStatus.TIMEOUT.value
+#: Recovery moves tried in a row before a plan is given up: the first one is chosen on an
+#: estimate that may still be a millimetre or two off (just after a reacquisition), and the
+#: planner may refuse its end by a fraction of a millimetre.
+RECOVERIES = 2
 
 
 def timed_out(reason: str) -> bool:
@@ -204,13 +208,16 @@ class Replanner:
         d = self.drive
         start = d.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
-        if plan is None and BROKEN_START in reason and self.o.recover_start and self.recover():
-            # A small hand move put the hands back on the sheet (or the feet off it): plan
-            # from there instead of giving up.
+        for _ in range(RECOVERIES):
+            if not self.recovered(plan, reason):
+                break
+            # A small move put the hands back on the sheet (or the feet off it): plan from
+            # there instead of giving up.
             start = d.est.state
             plan, reason, spent2, scale, partial, margin = self.attempt(start, budget, previous)
             spent += spent2
-            why = f"{why} (after a recovery move)"
+            if not why.endswith("(after a recovery move)"):
+                why = f"{why} (after a recovery move)"
         if retry_budget is not None and (plan is None or partial):
             plan2, reason2, spent2, scale2, _, margin2 = self.attempt(start, retry_budget)
             spent += spent2
@@ -251,51 +258,35 @@ class Replanner:
         )
         return PlanReference(plan, start)
 
-    def recover(self) -> bool:
-        """A start that breaks a contact constraint or a wheel's place on the desk by a little
-        (the robot slid over the sheet, a foot skidded to the desk's edge): one short straight
-        move, of the hands alone (the feet stand still, the sheet slides under the robot) or of
-        the feet alone (the robot carries the sheet), that leaves every hand, foot and wheel
-        2 mm on its side of the edges (the hands and feet ``correction_room_m / 2`` when they
-        were the broken ones); the smallest of those tried. False when none does (or nothing
-        is broken)."""
-        d = self.drive
-        co = self.options.corrector
-        now, _, _ = d.safety.clearances(np.zeros(4), d.dt)
-        worst = float(now[:9].min())  # hands, feet, wheels on the desk, the sheet on the desk
-        if worst >= 0 or worst < -0.02 or not np.isfinite(worst):
+    def recovered(self, plan: Plan | None, reason: str) -> bool:
+        """Whether a recovery move was made for a planning attempt that found no ``plan``
+        because its start breaks a constraint (``reason``, the planner's), with
+        ``recover_start`` on."""
+        if plan is not None or BROKEN_START not in reason or not self.o.recover_start:
             return False
-        room = co.correction_room_m
-        contact = float(now[:4].min()) < 0
-        c = d.robot.c
-        for extra in (room, 2 * room):
-            for kind in ("hand", "feet"):
-                for sign in (1.0, -1.0):
-                    f = sign * (extra - worst)
-                    turns = (
-                        hand_turns(d.robot, f, 0.0)
-                        if kind == "hand"
-                        else np.array([0, 0, f / c, f / c])
-                    )
-                    moves = [paced(turns, co.correction_speed, co.min_move_s, d.dt)]
-                    w, duration = d.command(moves[0][0]), moves[0][1]
-                    x = d.safety.predict(w, duration)
-                    after, _, _ = d.safety.clearances(np.zeros(4), d.dt, start=x)
-                    if float(after[:9].min()) < 0.002 or float(after[9:].min()) < 0:
-                        continue
-                    if contact and float(after[:4].min()) < 0.5 * room:
-                        continue
-                    d.rec.event(
-                        d.physics.time,
-                        "recovery",
-                        f"a {kind} move of {f * 1000:.1f} mm puts the wheels back on their "
-                        "sides of the sheet's and the desk's edges",
-                        broken_m=worst,
-                    )
-                    self.tracker.follow_moves(moves)
-                    d.stand_still(self.settle_s)
-                    return True
-        return False
+        return self.recover()
+
+    def recover(self) -> bool:
+        """An estimate that breaks a contact constraint or a wheel's place on the desk by a
+        little (the robot slid over the sheet, a foot skidded to the desk's edge, at the start
+        or in the middle of a plan): the smallest recovery move of
+        :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
+        slide, a small park; certified by the planner's motion validator), followed, then a
+        settle. False when none passes (or nothing is broken)."""
+        d = self.drive
+        move = find_recovery(d, self.options.corrector)
+        if move is None:
+            return False
+        d.rec.event(
+            d.physics.time,
+            "recovery",
+            f"a {move.kind} move of {move.size * 1000:.1f} mm puts the wheels back on their "
+            "sides of the sheet's and the desk's edges",
+            broken_m=move.broken_m,
+        )
+        self.tracker.follow_moves(list(move.moves))
+        d.stand_still(self.settle_s)
+        return True
 
     def replan(self, why: str) -> PlanReference | None:
         """Plan again after ``why`` (a tube exit, a refused command, an error too large to
@@ -346,6 +337,19 @@ class Replanner:
         self.rejoins_in_a_row = self.rejoins_in_a_row + 1 if rejoined else 0
         return ref
 
+    def plan_back(self, back: Scenario, start: State) -> tuple[Plan | None, str, float]:
+        """The retreat's plan from ``start`` (the plan, the planner's reason, the wall time
+        [s] spent), with the
+        margins widened by ``plan_margin_m`` or, when that finds nothing, the scenario's (as
+        :meth:`attempt`: a recovery move leaves the wheels only 2 mm inside)."""
+        budget = self.options.budget.plan_budget_s
+        plan, why, spent = plan_once(back, start, self.options, budget, self.o.plan_margin_m)
+        if plan is None and self.o.plan_margin_m > 0:
+            plan, why, again = plan_once(back, start, self.options, budget, 0.0)
+            spent += again
+        self.planning_time += spent
+        return plan, why, spent
+
     def retreat(self) -> None:
         """After giving up farther from the goal than at the start: one plan back to the
         sheet's start, followed once (see ``ReplanOptions.retreat``)."""
@@ -363,9 +367,14 @@ class Replanner:
         k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(delta[2]), 1e-9)))
         back = replace(self.sc, sheet_goal=self.start_sheet + k * delta)
         start = d.est.state
-        budget = self.options.budget.plan_budget_s
-        plan, why, spent = plan_once(back, start, self.options, budget, self.o.plan_margin_m)
-        self.planning_time += spent
+        plan, why, spent = self.plan_back(back, start)
+        for _ in range(RECOVERIES):
+            if not self.recovered(plan, why):
+                break
+            # The run often gives up because the estimate broke a constraint (a hand past the
+            # sheet's edge): the same small move that saves a replan lets the retreat plan.
+            start = d.est.state
+            plan, why, spent = self.plan_back(back, start)
         now = d.physics.time
         if plan is None:
             d.rec.event(now, "retreat-failed", f"no plan back to the start: {why}")
