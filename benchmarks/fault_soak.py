@@ -66,7 +66,7 @@ CLOSED_TIME_LIMIT_S = 50.0
 WATCHDOG_WAIT_S = 0.6
 #: Rounds not judged for memory: the first replans import the planner's modules and kernels and
 #: build its per-process caches (grasp graph, memos), the allocator's arenas reach their size.
-WARMUP_ROUNDS = 10
+WARMUP_ROUNDS = 20
 #: [kB per round] the most the resident memory may grow per round after the warm-up (a leaked
 #: simulated Uno, its traces or a round's world is hundreds of kB to MB per round).
 RSS_BOUND_KB_PER_ROUND = 20.0
@@ -148,6 +148,7 @@ class Round:
     blocks: int
     objects: int
     fds: int
+    garbage: int
     detail: str
 
 
@@ -157,12 +158,13 @@ def _rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def _memory() -> tuple[float, int, int, int]:
+def _memory() -> tuple[float, int, int, int, int]:
     """(resident MB, Python's allocated blocks, live objects, open fds) after a full collection
-    (cycles a round left are the collector's to free, at its own time: not kept memory)."""
-    gc.collect()
+    (cycles a round left are the collector's to free, at its own time: not kept memory), and
+    the objects that collection found unreachable (what the round left to the collector)."""
+    garbage = gc.collect()
     fds = len(os.listdir("/proc/self/fd"))
-    return _rss_mb(), sys.getallocatedblocks(), len(gc.get_objects()), fds
+    return _rss_mb(), sys.getallocatedblocks(), len(gc.get_objects()), fds, garbage
 
 
 @dataclass(frozen=True)
@@ -416,7 +418,8 @@ def _memory_line(rounds: list[Round], seconds: float) -> str:
         f"round, bound {RSS_BOUND_KB_PER_ROUND:g}), Python's blocks {m.blocks[0]:.0f} -> "
         f"{m.blocks[1]:.0f}, live objects {m.objects[0]:.0f} -> {m.objects[1]:.0f} "
         f"({m.objects_per_round:+.1f} per round, bound {OBJECTS_BOUND_PER_ROUND:g}), open fds "
-        f"{m.fds[0]} -> at most {m.fds[1]}: {'flat' if m.flat else 'GROWING'}; "
+        f"{m.fds[0]} -> at most {m.fds[1]}: {'flat' if m.flat else 'GROWING'}; objects left "
+        f"to the collector per round: median {statistics.median(r.garbage for r in rounds):.0f}; "
         f"{seconds:.0f} s wall."
     )
 

@@ -28,7 +28,7 @@ def _soak_module() -> ModuleType:
 
 def _rounds(module: ModuleType, rss_mb: list[float], objects: list[int], fds: list[int]) -> list:
     return [
-        module.Round("run", "reset", 0.5, 1, True, True, False, 0, 0, 0, m, 150_000, o, f, "")
+        module.Round("run", "reset", 0.5, 1, True, True, False, 0, 0, 0, m, 150_000, o, f, 9, "")
         for m, o, f in zip(rss_mb, objects, fds, strict=True)
     ]
 
@@ -36,7 +36,7 @@ def _rounds(module: ModuleType, rss_mb: list[float], objects: list[int], fds: li
 def test_the_soak_judges_memory_after_its_warm_up_per_round() -> None:
     soak = _soak_module()
     rng = np.random.default_rng(7)
-    n, w = 60, soak.WARMUP_ROUNDS
+    n, w = 70, soak.WARMUP_ROUNDS
     # A warm-up that imports and caches (+15 MB, +20k objects), then flat with noise: flat.
     warm = np.r_[np.linspace(50.0, 65.0, w), np.full(n - w, 65.0)] + rng.normal(0, 0.05, n)
     objs = np.r_[np.linspace(30_000, 50_000, w), np.full(n - w, 50_000)]
