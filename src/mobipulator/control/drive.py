@@ -261,18 +261,27 @@ class Drive:
         return ready
 
     def identify(self) -> None:
-        """Take the servos' newest lag and dead band from the online fit."""
+        """Take the servos' newest lag, dead band and slew rate from the online fit."""
         before = self.ident.result
         fit = self.ident.maybe_fit(self.physics.time)
         if fit is None or fit is before:
             return
-        changed = (fit.lag_s, fit.dead_band) != (self.servo.lag_s, self.servo.dead_band)
-        self.servo.lag_s, self.servo.dead_band = fit.lag_s, fit.dead_band
+        sv = self.servo
+        changed = (fit.lag_s, fit.dead_band, fit.slew_rad_s2) != (
+            sv.lag_s,
+            sv.dead_band,
+            sv.slew_rad_s2,
+        )
+        sv.lag_s, sv.dead_band, sv.slew_rad_s2 = fit.lag_s, fit.dead_band, fit.slew_rad_s2
         if changed:
+            # The slew rate is named (and recorded) only when one is seen.
+            slew = math.isfinite(fit.slew_rad_s2)
             self.rec.event(
                 self.physics.time,
                 "identified",
-                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {fit.dead_band:.2f} rad/s",
+                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {fit.dead_band:.2f} rad/s"
+                + (f", slew {fit.slew_rad_s2:.0f} rad/s^2" if slew else ""),
+                **({"slew_rad_s2": fit.slew_rad_s2} if slew else {}),
                 lag_s=fit.lag_s,
                 dead_band=fit.dead_band,
                 residual_rad=fit.residual,

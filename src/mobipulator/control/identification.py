@@ -1,14 +1,16 @@
-"""Online identification of the servos' lag and dead band from the camera, per run.
+"""Online identification of the servos' lag, slew rate and dead band from the camera, per run.
 
 The estimator (:mod:`~mobipulator.control.estimator`) learns each wheel's speed gain ``g`` and
 offset ``o`` (a wheel commanded ``w`` turns at ``g w + o``). A real servo also answers late
 (its speed follows the command with a lag) and not at all to a small command (a dead band
-around its neutral pulse); left out of the prediction, every change of command makes the
+around its neutral pulse), and some cannot change speed faster than a slew rate (an
+acceleration limit); left out of the prediction, every change of command makes the
 estimate run ahead of the camera, the gate refuses the frames and the plan's tube is left.
 
 :class:`ServoDynamics` is the generic servo front the prediction and the commands go through:
 the command through a dead band ``d`` [rad/s] (``|w| <= d`` gives 0, above it ``w - d sign(w)``)
-and then a first-order lag of ``lag_s`` [s] (exactly discretised per control step). Its
+and then a first-order lag of ``lag_s`` [s] (exactly discretised per control step) whose change
+of speed is at most ``slew_rad_s2`` [rad/s^2] (``inf``: no limit) per second. Its
 :meth:`~ServoDynamics.compensate` is the command that gives a wanted speed through the dead band.
 
 :class:`ServoIdentifier` fits ``(lag_s, d)`` from what the run did: the commands of every control
@@ -19,9 +21,14 @@ phi_4) / 2``, ``Theta = c (phi_4 - phi_3) / 2b``). For each ``(lag, d)`` of a gr
 commands through :class:`ServoDynamics` give each wheel's turn ``Phi_i`` over the interval, and
 ``phi_i = g_i Phi_i + o_i Delta t`` is a linear least-squares fit of ``(g_i, o_i)``; the pair
 with the least residual wins, when it beats the plain model (no lag, no dead band) by
-``min_improvement`` and the run has moved enough. Only the feet are used: the hands' motion on
-the sheet also carries the sheet's slip under them (the estimator's sheet-follow factor). The
-fit assumes only this generic structure (lag, dead band, gain, offset), not any world's model.
+``min_improvement`` and the run has moved enough. The grid's triples are ``(lag, d, slew)``; a
+finite slew rate is taken only when it beats the best unlimited fit by ``min_improvement`` too
+(a world without one reads ``inf``, the lag and dead band fitted exactly as without the term).
+A slew limit left out reads as a shorter lag and a smaller dead band. Only the feet are used:
+the hands' motion on the sheet also carries the sheet's slip under them (the estimator's
+sheet-follow factor). The
+fit assumes only this generic structure (lag, slew rate, dead band, gain, offset), not any
+world's model.
 """
 
 from __future__ import annotations
@@ -42,16 +49,34 @@ from mobipulator.se2 import FloatArray
 LAG_GRID = (0.0, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12, 0.14, 0.17, 0.2)
 #: [rad/s] the dead bands tried (0 included: none).
 DEAD_BAND_GRID = (0.0, 0.04, 0.08, 0.12, 0.16, 0.2, 0.25)
+#: [rad/s^2] the slew-rate limits tried (inf first: no limit).
+SLEW_GRID = (math.inf, 60.0, 40.0, 30.0, 22.0, 16.0, 11.0)
+
+
+def _slew_limited(
+    s0: FloatArray, new: FloatArray, mean: FloatArray, limit: Any, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """The speed after one step of ``dt`` [s] and its mean over the step, with the change of
+    speed ``new - s0`` held to ``limit`` [rad/s^2] (broadcast; ``inf``: unchanged). A clipped
+    step is a ramp at the limit, whose mean is its midpoint."""
+    lim = limit * dt
+    step = np.clip(new - s0, -lim, lim)
+    clipped = step != new - s0
+    return s0 + step, np.where(clipped, s0 + 0.5 * step, mean)
 
 
 class ServoDynamics:
-    """The command through a dead band, then a first-order lag (see the module docstring).
+    """The command through a dead band, then a first-order lag whose change of speed is held to
+    a slew rate (see the module docstring).
 
     ``speeds`` (4,) [rad/s] is the lagged command (before the gains and offsets) now."""
 
-    def __init__(self, lag_s: float = 0.0, dead_band: float = 0.0) -> None:
+    def __init__(
+        self, lag_s: float = 0.0, dead_band: float = 0.0, slew_rad_s2: float = math.inf
+    ) -> None:
         self.lag_s = float(lag_s)
         self.dead_band = float(dead_band)
+        self.slew_rad_s2 = float(slew_rad_s2)
         self.speeds = np.zeros(4)
 
     def target(self, w: ArrayLike) -> FloatArray:
@@ -65,13 +90,19 @@ class ServoDynamics:
         predicts with it)."""
         tgt = self.target(w)
         s0 = self.speeds
-        if self.lag_s <= 0 or dt <= 0:
-            self.speeds = tgt.copy() if dt > 0 else s0
+        if dt <= 0:
             return tgt
-        k = math.exp(-dt / self.lag_s)
-        self.speeds = tgt + (s0 - tgt) * k
-        # Mean of tgt + (s0 - tgt) exp(-t / lag) over [0, dt].
-        return np.asarray(tgt + (s0 - tgt) * self.lag_s * (1.0 - k) / dt, dtype=float)
+        if self.lag_s <= 0:
+            new, mean = tgt.copy(), tgt
+        else:
+            k = math.exp(-dt / self.lag_s)
+            new = tgt + (s0 - tgt) * k
+            # Mean of tgt + (s0 - tgt) exp(-t / lag) over [0, dt].
+            mean = np.asarray(tgt + (s0 - tgt) * self.lag_s * (1.0 - k) / dt, dtype=float)
+        if math.isfinite(self.slew_rad_s2):
+            new, mean = _slew_limited(s0, new, mean, self.slew_rad_s2, dt)
+        self.speeds = new
+        return np.asarray(mean, dtype=float)
 
     def compensate(self, x: ArrayLike, smooth: float = 0.02) -> FloatArray:
         """(4,) [rad/s] the command whose dead-banded value is ``x``: ``x + d sign(x)``,
@@ -85,11 +116,12 @@ class ServoDynamics:
 
 @dataclass(frozen=True)
 class Identified:
-    """The servos' lag and dead band the run's data say, with how sure the fit is.
+    """The servos' lag, dead band and slew rate the run's data say, with how sure the fit is.
 
     Attributes:
         lag_s: [s].
         dead_band: [rad/s].
+        slew_rad_s2: [rad/s^2] the largest change of speed per second (``inf``: none seen).
         residual: [rad] RMS residual of the wheel turns at the fit.
         plain_residual: [rad] the same with no lag and no dead band.
         intervals: frame intervals used.
@@ -102,6 +134,7 @@ class Identified:
     plain_residual: float
     intervals: int
     time: float
+    slew_rad_s2: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -170,7 +203,7 @@ class ServoIdentifier:
             return self.result
         self.last_fit = now
         r = self.result
-        fit = self.fit(now, None if r is None else (r.lag_s, r.dead_band))
+        fit = self.fit(now, None if r is None else (r.lag_s, r.dead_band, r.slew_rad_s2))
         if fit is not None:
             self.result = fit
         return self.result
@@ -216,12 +249,14 @@ class ServoIdentifier:
             np.array(lengths, dtype=float),
         )
 
-    def fit(self, now: float, current: tuple[float, float] | None = None) -> Identified | None:
-        """The best (lag, dead band) of the grid over the window, or None when the data do not
-        say (too few intervals, too little motion, or no better than the plain model).
-        ``current``: the pair in use, kept unless the best beats it by ``min_improvement``
-        (the fit does not flip between neighbours of the grid that the data cannot tell
-        apart, e.g. the dead band while the feet stand still)."""
+    def fit(
+        self, now: float, current: tuple[float, float, float] | None = None
+    ) -> Identified | None:
+        """The best (lag, dead band, slew rate) of the grid over the window, or None when the
+        data do not say (too few intervals, too little motion, or no better than the plain
+        model). ``current``: the triple in use, kept unless the best beats it by
+        ``min_improvement`` (the fit does not flip between neighbours of the grid that the data
+        cannot tell apart, e.g. the dead band while the feet stand still)."""
         if self.t0 is None or self.dt is None or len(self.commands) < 2:
             return None
         spans, turns, lengths = self._intervals(now)
@@ -235,21 +270,41 @@ class ServoIdentifier:
         spans = spans - k0
         if float(np.abs(turns).sum()) < self.o.min_turn_rad:
             return None
+        L, B, S = (
+            g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, SLEW_GRID, indexing="ij")
+        )
+        res = self._residuals(W, spans, turns, lengths, L, B, S)
+        return self._choose(res, L, B, S, current, len(spans), now)
+
+    def _residuals(
+        self,
+        W: FloatArray,
+        spans: Any,
+        turns: FloatArray,
+        lengths: FloatArray,
+        L: FloatArray,
+        B: FloatArray,
+        S: FloatArray,
+    ) -> FloatArray:
+        """(G,) [rad] RMS residual of the feet's wheel turns for each grid triple ``(L, B, S)``
+        (lag [s], dead band [rad/s], slew rate [rad/s^2]) with the commands ``W`` (n, 2)."""
+        assert self.dt is not None
         dt = self.dt
-        lags = np.array(LAG_GRID)
-        bands = np.array(DEAD_BAND_GRID)
-        L, B = np.meshgrid(lags, bands, indexing="ij")
-        L, B = L.ravel(), B.ravel()
         k = np.where(L > 0, np.exp(-dt / np.maximum(L, 1e-12)), 0.0)
         mean_k = np.where(L > 0, L * (1 - k) / dt, 0.0)
+        limited = np.isfinite(S)[:, None]
         n = W.shape[0]
         tgt = np.sign(W)[None] * np.maximum(np.abs(W)[None] - B[:, None, None], 0.0)  # (G, n, 2)
         s = np.zeros((len(L), 2))
         mean = np.empty_like(tgt)
         for i in range(n):
             t_i = tgt[:, i]
-            mean[:, i] = t_i + (s - t_i) * mean_k[:, None]
-            s = t_i + (s - t_i) * k[:, None]
+            m_i = t_i + (s - t_i) * mean_k[:, None]
+            s_i = t_i + (s - t_i) * k[:, None]
+            # The unlimited rows are left exactly as the lag alone gives them.
+            s_c, m_c = _slew_limited(s, s_i, m_i, S[:, None], dt)
+            mean[:, i] = np.where(limited, m_c, m_i)
+            s = np.where(limited, s_c, s_i)
         cum = np.concatenate([np.zeros((len(L), 1, 2)), np.cumsum(mean * dt, axis=1)], axis=1)
         Phi = cum[:, spans[:, 1]] - cum[:, spans[:, 0]]  # (G, K, 2)
         res = np.empty(len(L))
@@ -262,12 +317,42 @@ class ServoIdentifier:
                 r = y - A @ coef
                 total += float(r @ r)
             res[g] = math.sqrt(total / (2 * len(spans)))
-        best = int(np.argmin(res))
-        plain = float(res[0])  # lag 0, dead band 0 is the grid's first point
-        if res[best] > (1 - self.o.min_improvement) * plain:
+        return res
+
+    def _choose(
+        self,
+        res: FloatArray,
+        L: FloatArray,
+        B: FloatArray,
+        S: FloatArray,
+        current: tuple[float, float, float] | None,
+        intervals: int,
+        now: float,
+    ) -> Identified | None:
+        """The grid point to use: the best without a slew limit, replaced by the best with one
+        only when that beats it by ``min_improvement``; None when no better than the plain
+        model; the ``current`` triple kept unless beaten by ``min_improvement``."""
+        keep = 1 - self.o.min_improvement
+        unlimited = np.flatnonzero(~np.isfinite(S))
+        best = int(unlimited[np.argmin(res[unlimited])])
+        best_any = int(np.argmin(res))
+        if math.isfinite(S[best_any]) and res[best_any] < keep * res[best]:
+            best = best_any
+        plain = float(res[0])  # lag 0, dead band 0, no slew limit is the grid's first point
+        if res[best] > keep * plain:
             return None
         if current is not None:
-            here = np.flatnonzero(np.isclose(L, current[0]) & np.isclose(B, current[1]))
-            if here.size and res[best] > (1 - self.o.min_improvement) * float(res[here[0]]):
+            here = np.flatnonzero(
+                np.isclose(L, current[0]) & np.isclose(B, current[1]) & (S == current[2])
+            )
+            if here.size and res[best] > keep * float(res[here[0]]):
                 best = int(here[0])
-        return Identified(float(L[best]), float(B[best]), float(res[best]), plain, len(spans), now)
+        return Identified(
+            float(L[best]),
+            float(B[best]),
+            float(res[best]),
+            plain,
+            intervals,
+            now,
+            float(S[best]),
+        )
