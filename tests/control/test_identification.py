@@ -56,7 +56,8 @@ def _drive(world: unknown_world.UnknownWorld, seed: int, noise: float = 5e-4) ->
 
 @pytest.mark.parametrize(
     ("lag", "dead", "law", "dead_tol"),
-    # The slew law's dead band reads high (the limit hides part of a small command's answer).
+    # Without ``fit_slew`` a slew-rate limit shows partly as dead band (and as lag: the "slew"
+    # law's own lag is 0.3 lag_s).
     [(0.1, 0.15, "lag", 0.03), (0.06, 0.1, "slew", 0.07)],
 )
 def test_fit_finds_the_lag_and_the_dead_band(
@@ -65,14 +66,20 @@ def test_fit_finds_the_lag_and_the_dead_band(
     world = _world(lag, dead, law)
     fit = _drive(world, 1).fit(world.time)
     assert fit is not None
-    # The "slew" law's own lag is 0.3 lag_s (benchmarks/unknown_world.py), then its limit.
-    assert abs(fit.lag_s - (lag if law == "lag" else 0.3 * lag)) <= 0.021
+    assert abs(fit.lag_s - lag) <= 0.021
     assert abs(fit.dead_band - dead) <= dead_tol
+    assert fit.residual < 0.7 * fit.plain_residual
+
+
+def test_with_fit_slew_the_slew_law_reads_as_a_slew_limit() -> None:
+    world = _world(0.06, 0.1, "slew")
+    ident = _drive(world, 1)
+    ident.o = IdentificationOptions(fit_slew=True)
+    fit = ident.fit(world.time)
+    assert fit is not None
+    assert abs(fit.lag_s - 0.3 * 0.06) <= 0.021  # the law's own lag, not 60 ms
     slew = world.draw.servo.slew_rad_s2
-    if law == "lag":
-        assert fit.slew_rad_s2 == math.inf
-    else:
-        assert slew / 1.3 <= fit.slew_rad_s2 <= slew * 1.3
+    assert slew / 1.3 <= fit.slew_rad_s2 <= slew * 1.3
     assert fit.residual < 0.7 * fit.plain_residual
 
 
@@ -97,6 +104,8 @@ def test_options_are_checked() -> None:
         IdentificationOptions(window_s=0.0)
     with pytest.raises(InvalidValueError, match="interval_s"):
         IdentificationOptions(interval_s=(0.5, 0.1))
+    with pytest.raises(InvalidValueError, match="fit_slew"):
+        IdentificationOptions(fit_slew=1)  # type: ignore[arg-type]
 
 
 def test_a_fit_in_use_is_kept_unless_another_is_clearly_better() -> None:
@@ -139,7 +148,7 @@ def _drive_servos(servos: _Servos, seed: int) -> tuple[ServoIdentifier, float]:
     a, b, c = robot.a, robot.b, robot.c
     rng = np.random.default_rng(seed)
     q = np.array([0.3, 0.3, 0.0])  # the rear-axle midpoint on the desk
-    ident = ServoIdentifier(robot)
+    ident = ServoIdentifier(robot, IdentificationOptions(fit_slew=True))
     dt, h, t = 0.02, 0.001, 0.0
     w = np.zeros(4)
     for k in range(600):

@@ -21,9 +21,10 @@ phi_4) / 2``, ``Theta = c (phi_4 - phi_3) / 2b``). For each ``(lag, d)`` of a gr
 commands through :class:`ServoDynamics` give each wheel's turn ``Phi_i`` over the interval, and
 ``phi_i = g_i Phi_i + o_i Delta t`` is a linear least-squares fit of ``(g_i, o_i)``; the pair
 with the least residual wins, when it beats the plain model (no lag, no dead band) by
-``min_improvement`` and the run has moved enough. The grid's triples are ``(lag, d, slew)``; a
-finite slew rate is taken only when it beats the best unlimited fit by ``min_improvement`` too
-(a world without one reads ``inf``, the lag and dead band fitted exactly as without the term).
+``min_improvement`` and the run has moved enough. With ``fit_slew`` the grid's triples are
+``(lag, d, slew)``; a finite slew rate is taken only when it beats the best unlimited fit by
+``min_improvement`` too (a world without one reads ``inf``, the lag and dead band fitted
+exactly as without the term).
 A slew limit left out reads as a shorter lag and a smaller dead band. Only the feet are used:
 the hands' motion on the sheet also carries the sheet's slip under them (the estimator's
 sheet-follow factor). The
@@ -148,6 +149,10 @@ class IdentificationOptions:
         min_turn_rad: [rad] the feet's wheels must have turned this much in all (excitation).
         min_improvement: the fit must beat the plain model's residual by this fraction.
         interval_s: (shortest, longest) [s] frame interval used.
+        fit_slew: also fit a slew-rate limit (``SLEW_GRID``). Off by default: in the closed
+            loop's unknown worlds (benchmarks/unknown_world.py, tuning seeds 200-210) the camera's
+            noise leaves a slew limit only 2-4 % better than none, and the runs where it was
+            taken ended no closer (docs/closed-loop.md).
     """
 
     window_s: float = 20.0
@@ -156,8 +161,11 @@ class IdentificationOptions:
     min_turn_rad: float = 6.0
     min_improvement: float = 0.1
     interval_s: tuple[float, float] = (0.3, 0.8)
+    fit_slew: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.fit_slew, bool):
+            raise InvalidValueError("identification.fit_slew", self.fit_slew, "true or false")
         for name in ("window_s", "every_s", "min_turn_rad"):
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
@@ -270,9 +278,8 @@ class ServoIdentifier:
         spans = spans - k0
         if float(np.abs(turns).sum()) < self.o.min_turn_rad:
             return None
-        L, B, S = (
-            g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, SLEW_GRID, indexing="ij")
-        )
+        slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
+        L, B, S = (g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, slews, indexing="ij"))
         res = self._residuals(W, spans, turns, lengths, L, B, S)
         return self._choose(res, L, B, S, current, len(spans), now)
 
