@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,17 +34,25 @@ def _world(lag: float, dead: float, law: str = "lag") -> unknown_world.UnknownWo
     return unknown_world.UnknownWorld(robot, State(np.array([0.3, 0.3, 0.0]), np.zeros(3)), d)
 
 
-def _drive(world: unknown_world.UnknownWorld, seed: int, noise: float = 5e-4) -> ServoIdentifier:
-    """Piecewise-constant feet commands for 12 s, a 10 Hz camera with ``noise`` [m]."""
-    rng = np.random.default_rng(seed)
-    ident = ServoIdentifier(world.robot)
-    dt = 0.02
+def _feet_commands(rng: np.random.Generator) -> Iterator[tuple[int, np.ndarray]]:
+    """(step, command (4,) [rad/s]) for 600 steps of 0.02 s: the feet's commands held 0.5 s
+    each, random in +-3 rad/s or (three times in ten) slow, about the dead band. Drawn lazily
+    from ``rng`` (the caller draws its camera noise from it between steps)."""
     w = np.zeros(4)
     for k in range(600):
         if k % 25 == 0:
             w = np.array([0.0, 0.0, *rng.uniform(-3, 3, 2)])
             if rng.random() < 0.3:
                 w[2:] = rng.uniform(-0.3, 0.3, 2)  # slow: inside and about the dead band
+        yield k, w
+
+
+def _drive(world: unknown_world.UnknownWorld, seed: int, noise: float = 5e-4) -> ServoIdentifier:
+    """Piecewise-constant feet commands for 12 s, a 10 Hz camera with ``noise`` [m]."""
+    rng = np.random.default_rng(seed)
+    ident = ServoIdentifier(world.robot)
+    dt = 0.02
+    for k, w in _feet_commands(rng):
         ident.command(world.time, w, dt)
         world.step(w, dt)
         if k % 5 == 4:
@@ -150,12 +159,7 @@ def _drive_servos(servos: _Servos, seed: int) -> tuple[ServoIdentifier, float]:
     q = np.array([0.3, 0.3, 0.0])  # the rear-axle midpoint on the desk
     ident = ServoIdentifier(robot, IdentificationOptions(fit_slew=True))
     dt, h, t = 0.02, 0.001, 0.0
-    w = np.zeros(4)
-    for k in range(600):
-        if k % 25 == 0:
-            w = np.array([0.0, 0.0, *rng.uniform(-3, 3, 2)])
-            if rng.random() < 0.3:
-                w[2:] = rng.uniform(-0.3, 0.3, 2)  # slow: inside and about the dead band
+    for k, w in _feet_commands(rng):
         ident.command(t, w, dt)
         for _ in range(20):
             servos.step(w[2:], h)
