@@ -393,6 +393,18 @@ def _obstacles(r: _Reader, data: Mapping[str, Any]) -> tuple[FloatArray, ...]:
     return tuple(_obstacle(r, f"obstacles[{i}]", ob) for i, ob in enumerate(raw_obs))
 
 
+def is_polygon_points(poly: Any) -> bool:
+    """Whether ``poly`` is a list of 3 to :data:`MAX_POLYGON_VERTICES` ``[x, y]`` lists of finite
+    numbers [m] within :data:`COORDINATE_LIMIT` (an obstacle's polygon, before its geometry is
+    checked); the scenario reader and the console's edits use it."""
+    return (
+        isinstance(poly, list)
+        and 3 <= len(poly) <= MAX_POLYGON_VERTICES
+        and all(isinstance(p, list) and len(p) == 2 for p in poly)
+        and all(is_finite_number(x) and abs(x) <= COORDINATE_LIMIT for p in poly for x in p)
+    )
+
+
 def _obstacle(r: _Reader, key: str, ob: Any) -> FloatArray:
     """One [[obstacles]] table at ``key``: its ``polygon`` (P, 2) [m], 3 to
     :data:`MAX_POLYGON_VERTICES` points within :data:`COORDINATE_LIMIT`, simple; an optional
@@ -403,13 +415,7 @@ def _obstacle(r: _Reader, key: str, ob: Any) -> FloatArray:
         raise r.error(f"{key}.name", ob["name"], "a string")
     poly = ob.get("polygon")
     lim = COORDINATE_LIMIT
-    ok = (
-        isinstance(poly, list)
-        and 3 <= len(poly) <= MAX_POLYGON_VERTICES
-        and all(isinstance(p, list) and len(p) == 2 for p in poly)
-        and all(is_finite_number(x) and abs(x) <= lim for p in poly for x in p)
-    )
-    if not ok:
+    if not is_polygon_points(poly):
         raise r.error(
             f"{key}.polygon",
             poly,

@@ -41,6 +41,7 @@ from mobipulator.scenario import (
     MAX_POLYGON_VERTICES,
     SCENARIO_FILE,
     Scenario,
+    is_polygon_points,
     scenario_from_dict,
 )
 from mobipulator.state import State
@@ -145,13 +146,7 @@ def parse_edit(edit: Any) -> dict[str, Any]:
                 if set(ob) - {"polygon", "name"} or not isinstance(ob.get("name", ""), str):
                     raise BadRequest(f"obstacles[{i}]", ob, "{polygon: [[x, y], ...], name: str}")
                 name, ob = ob.get("name"), ob.get("polygon")
-            ok = (
-                isinstance(ob, list)
-                and 3 <= len(ob) <= MAX_POLYGON_VERTICES
-                and all(isinstance(p, list) and len(p) == 2 for p in ob)
-                and all(is_finite_number(v) and abs(v) <= lim for p in ob for v in p)
-            )
-            if not ok:
+            if not is_polygon_points(ob):
                 raise BadRequest(
                     f"obstacles[{i}]",
                     ob,
