@@ -536,3 +536,29 @@ def test_calibrate_command_fits_the_example_csv(tmp_path: Path, capsys) -> None:
         main(["calibrate", "--from-csv", str(example), "-o", str(out_toml), "--mounting", "1,1,1"])
         == 2
     )
+
+
+def test_calibrate_interrupted_while_plotting_leaves_both_old_outputs(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The calibration and its plot are one set of outputs: a Ctrl-C (or SIGTERM) while the
+    plot renders leaves the old calibration as well as the old plot, and no temporary file."""
+    import mobipulator.viz.calibration_plot as calibration_plot
+    from mobipulator.cli import main
+
+    def interrupted(*_args: object, **_kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(calibration_plot, "plot_calibration", interrupted)
+    example = Path(__file__).parents[2] / "examples" / "servo-measurements.csv"
+    out_toml, png = tmp_path / "servos.toml", tmp_path / "curves.png"
+    out_toml.write_text("old calibration\n")
+    png.write_bytes(b"old plot")
+    argv = ["calibrate", "--from-csv", str(example), "-o", str(out_toml), "--plot", str(png)]
+    try:
+        code = main(argv)
+    except KeyboardInterrupt:
+        code = 130
+    assert code == 130
+    assert out_toml.read_text() == "old calibration\n" and png.read_bytes() == b"old plot"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["curves.png", "servos.toml"]

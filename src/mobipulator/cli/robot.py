@@ -8,6 +8,7 @@ Exit status: 0 success; 1 the robot or link failed (the message says whether STO
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 import time
@@ -15,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
-from mobipulator.atomic import check_output_file
+from mobipulator.atomic import atomic_path, check_output_file
 from mobipulator.cli.common import EXIT_INTERRUPTED, EXIT_OK, EXIT_PROBLEM, number_arg, plot_path
 from mobipulator.cli.robot_common import (
     READY_TIMEOUT,
@@ -202,13 +203,21 @@ def cmd_calibrate(
             return EXIT_PROBLEM
         fit = result.fit
     _print_fit(fit, print)
-    save_calibration(fit.calibration, args.output)
+    # The calibration and its plot are moved into place together, after the plot (the slow
+    # part) is complete: a Ctrl-C or SIGTERM while it renders leaves both old files as they were.
+    with contextlib.ExitStack() as outputs:
+        save_calibration(fit.calibration, outputs.enter_context(atomic_path(args.output)))
+        if args.plot:
+            from mobipulator.viz.calibration_plot import plot_calibration
+
+            measured = (
+                read_measurements_csv(args.from_csv) if args.from_csv else result.measurements
+            )
+            plot_calibration(
+                fit.calibration, measured, outputs.enter_context(atomic_path(args.plot))
+            )
     print(f"calibration written to {args.output}")
     if args.plot:
-        from mobipulator.viz.calibration_plot import plot_calibration
-
-        measured = read_measurements_csv(args.from_csv) if args.from_csv else result.measurements
-        plot_calibration(fit.calibration, measured, args.plot)
         print(f"curves plotted to {args.plot}")
     return EXIT_OK
 
