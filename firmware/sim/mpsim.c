@@ -209,6 +209,40 @@ fail:
   return NULL;
 }
 
+/* What avr_terminate (simavr 1.6) leaves behind of a core's IRQs: the I/O-register IRQ arrays
+ * avr_iomem_getirq malloc'ed on demand (9 per register; the port B pins' among them), the
+ * names and notify hooks of the IRQs embedded in the core's own structures (interrupt vectors),
+ * and the pool's pointer array. About 4 kB a simulated Uno. Must run before the core is freed
+ * (the embedded IRQs live in it). */
+static void free_irqs(avr_t *avr) {
+  for (int a = 0; a < MAX_IOs; ++a) {
+    if (avr->io[a].irq) {
+      avr_free_irq(avr->io[a].irq, 9);
+      avr->io[a].irq = NULL;
+    }
+  }
+  avr_irq_pool_t *pool = &avr->irq_pool;
+  for (int i = 0; i < pool->count; ++i) {
+    avr_irq_t *irq = pool->irq[i];
+    if (!irq) continue;
+    /* Only the head of a malloc'ed array may be passed to free(): what is still here is
+     * embedded in the core (the malloc'ed arrays were freed above or by avr_terminate). */
+    irq->flags &= ~IRQ_FLAG_ALLOC;
+    avr_free_irq(irq, 1); /* its name and hooks; takes it out of the pool */
+  }
+  free(pool->irq);
+  pool->irq = NULL;
+  pool->count = 0;
+}
+
+/* The symbol table elf_read_firmware read (one malloc per symbol, and the array). */
+static void free_firmware_symbols(elf_firmware_t *fw) {
+  for (uint32_t i = 0; i < fw->symbolcount; ++i) free(fw->symbol[i]);
+  free(fw->symbol);
+  fw->symbol = NULL;
+  fw->symbolcount = 0;
+}
+
 void mpsim_destroy(mpsim_t *s) {
   if (!s) return;
   for (int i = 0; i < MAX_SIMS; ++i) {
@@ -219,7 +253,9 @@ void mpsim_destroy(mpsim_t *s) {
    * avr_core_allocate) nor the firmware image elf_read_firmware read into s->fw (its flash,
    * EEPROM, fuse and lock bytes): about 33 kB a simulated Uno, which a soak of hundreds of
    * power-ons saw as resident memory that only grew. */
+  free_irqs(s->avr);
   free(s->avr);
+  free_firmware_symbols(&s->fw);
   free(s->fw.flash);
   free(s->fw.eeprom);
   free(s->fw.fuse);
