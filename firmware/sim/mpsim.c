@@ -147,6 +147,8 @@ static void on_pin(struct avr_irq_t *irq, uint32_t value, void *param) {
   s->edge_len++;
 }
 
+static void release(mpsim_t *s);
+
 mpsim_t *mpsim_create(const char *elf_path, char *err, size_t errlen) {
   avr_global_logger_set(quiet_logger);
   mpsim_t *s = calloc(1, sizeof *s);
@@ -203,9 +205,7 @@ mpsim_t *mpsim_create(const char *elf_path, char *err, size_t errlen) {
   }
   return s;
 fail:
-  free(s->in_buf);
-  free(s->edges);
-  free(s);
+  release(s);
   return NULL;
 }
 
@@ -243,18 +243,17 @@ static void free_firmware_symbols(elf_firmware_t *fw) {
   fw->symbolcount = 0;
 }
 
-void mpsim_destroy(mpsim_t *s) {
-  if (!s) return;
-  for (int i = 0; i < MAX_SIMS; ++i) {
-    if (g_sims[i] == s) g_sims[i] = NULL;
+/* Everything a simulator holds, whatever point mpsim_create reached (calloc'ed: NULL is free). */
+static void release(mpsim_t *s) {
+  if (s->avr) {
+    avr_terminate(s->avr);
+    /* avr_terminate frees the core's flash and data but neither the core itself (malloc'ed by
+     * avr_core_allocate) nor the firmware image elf_read_firmware read into s->fw (its flash,
+     * EEPROM, fuse and lock bytes): about 33 kB a simulated Uno, which a soak of hundreds of
+     * power-ons saw as resident memory that only grew. */
+    free_irqs(s->avr);
+    free(s->avr);
   }
-  avr_terminate(s->avr);
-  /* avr_terminate frees the core's flash and data but neither the core itself (malloc'ed by
-   * avr_core_allocate) nor the firmware image elf_read_firmware read into s->fw (its flash,
-   * EEPROM, fuse and lock bytes): about 33 kB a simulated Uno, which a soak of hundreds of
-   * power-ons saw as resident memory that only grew. */
-  free_irqs(s->avr);
-  free(s->avr);
   free_firmware_symbols(&s->fw);
   free(s->fw.flash);
   free(s->fw.eeprom);
@@ -263,6 +262,14 @@ void mpsim_destroy(mpsim_t *s) {
   free(s->in_buf);
   free(s->edges);
   free(s);
+}
+
+void mpsim_destroy(mpsim_t *s) {
+  if (!s) return;
+  for (int i = 0; i < MAX_SIMS; ++i) {
+    if (g_sims[i] == s) g_sims[i] = NULL;
+  }
+  release(s);
 }
 
 uint64_t mpsim_cycle(const mpsim_t *s) { return s->avr->cycle; }
