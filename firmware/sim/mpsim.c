@@ -212,8 +212,9 @@ fail:
 /* What avr_terminate (simavr 1.6) leaves behind of a core's IRQs: the I/O-register IRQ arrays
  * avr_iomem_getirq malloc'ed on demand (9 per register; the port B pins' among them), the
  * names and notify hooks of the IRQs embedded in the core's own structures (interrupt vectors),
- * and the pool's pointer array. About 4 kB a simulated Uno. Must run before the core is freed
- * (the embedded IRQs live in it). */
+ * and the pool's pointer array: 5 kB a simulated Uno (the symbol table 3 kB more; with malloc's
+ * headers on some 200 blocks, 11.4 kB in all were kept per power-on). Must run before the core
+ * is freed (the embedded IRQs live in it). */
 static void free_irqs(avr_t *avr) {
   for (int a = 0; a < MAX_IOs; ++a) {
     if (avr->io[a].irq) {
