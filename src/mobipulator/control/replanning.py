@@ -21,10 +21,11 @@ from typing import Any
 import numpy as np
 
 from mobipulator import se2
+from mobipulator.constraints import CONSTRAINTS
 from mobipulator.control.drive import Drive, RunStopped
 from mobipulator.control.estimator import SHEET
 from mobipulator.control.options import ExecutorOptions
-from mobipulator.control.recovery import find_recovery
+from mobipulator.control.recovery import find_recovery, follow
 from mobipulator.control.tracker import BLOCKED, LEFT_TUBE, Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.errors import PlanFormatError
@@ -44,6 +45,11 @@ _TIMEOUT = PlanningStatus.TIMEOUT.value
 #: estimate that may still be a millimetre or two off (just after a reacquisition), and the
 #: planner may refuse its end by a fraction of a millimetre.
 RECOVERIES = 2
+#: Refused commands in a row on a hand or a foot after which the replan first makes room
+#: (:meth:`Replanner.reposition`): one refusal may be the estimate's noise.
+REPOSITION_AFTER = 2
+#: The contact constraints (hands on the sheet, feet off it).
+CONTACT_NAMES = tuple(c.name for c in CONSTRAINTS[:4])
 
 
 def timed_out(reason: str) -> bool:
@@ -266,27 +272,48 @@ class Replanner:
             return False
         return self.recover()
 
-    def recover(self) -> bool:
+    def recover(self, need: float = 0.0) -> bool:
         """An estimate that breaks a contact constraint or a wheel's place on the desk by a
         little (the robot slid over the sheet, a foot skidded to the desk's edge, at the start
-        or in the middle of a plan): the smallest recovery move of
+        or in the middle of a plan), or, with ``need`` [m], that leaves a hand, a foot or a
+        wheel less room than that: the smallest recovery move of
         :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
-        slide, a small park; certified by the planner's motion validator), followed, then a
-        settle. False when none passes (or nothing is broken)."""
-        d = self.drive
-        move = find_recovery(d, self.options.corrector)
+        slide, a small park, a hand walk; certified by the planner's motion validator), made
+        as certified (:func:`~mobipulator.control.recovery.follow`), then a settle. False when
+        none passes (or nothing is short)."""
+        d = drive = self.drive
+        move = find_recovery(drive, self.options.corrector, need)
         if move is None:
             return False
+        what = (
+            f"gives every wheel {need * 1000:.0f} mm of room from the sheet's and the desk's edges"
+            if need > 0
+            else "puts the wheels back on their sides of the sheet's and the desk's edges"
+        )
         d.rec.event(
             d.physics.time,
             "recovery",
-            f"a {move.kind} move of {move.size * 1000:.1f} mm puts the wheels back on their "
-            "sides of the sheet's and the desk's edges",
+            f"a {move.kind} move of {move.size * 1000:.1f} mm {what}",
             broken_m=move.broken_m,
+            need_m=need,
         )
-        self.tracker.follow_moves(list(move.moves))
+        cut = follow(d, move)
+        if cut is not None:
+            d.rec.event(d.physics.time, "recovery-cut", cut)
         d.stand_still(self.settle_s)
         return True
+
+    def reposition(self, why: str) -> None:
+        """Before the replan after a second refused command in a row on a hand or a foot
+        (``why``): when a hand or foot is nearer its edge than the margin the replan widens
+        to, a recovery move that gives it that room first (a hand at a sheet corner: the plans
+        from there start pinned by two edges, and each is refused again within a second
+        where the sheet lags the hands)."""
+        if not self.o.recover_start or self.blocked_in_a_row < REPOSITION_AFTER:
+            return
+        if not any(f"{BLOCKED} {name} " in why for name in CONTACT_NAMES):
+            return
+        self.recover(self.o.plan_margin_m * (1 + min(self.blocked_in_a_row, 3)))
 
     def replan(self, why: str) -> PlanReference | None:
         """Plan again after ``why`` (a tube exit, a refused command, an error too large to
@@ -319,6 +346,7 @@ class Replanner:
             # carry on wider arcs (a skid sets in above a curvature), up to radius_scale_max.
             self.radius_scale = min(self.radius_scale * o.radius_growth, o.radius_scale_max)
         self.drive.stand_still(self.settle_s)
+        self.reposition(why)
         previous = None
         warm = o.warm_start and self.rejoins_in_a_row < o.max_rejoins_in_a_row
         r = self.tracker.ref

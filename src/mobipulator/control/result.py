@@ -43,7 +43,8 @@ class EventKind(enum.StrEnum):
     one-frame jump); CAMERA_FAULT: a run of them; UNCONFIRMED: the estimate could not get
     sure of arrival;
     RETREAT, RETREAT_FAILED, RETREAT_CUT: a run that gave up went back towards its start.
-    RECOVERY: a hand move that put a start breaking a hand or foot constraint right.
+    RECOVERY: a hand move that put a start breaking a hand or foot constraint right (or
+    gave a hand or foot pinned at an edge room before a replan); RECOVERY_CUT: one cut short.
     """
 
     PLAN = "plan"
@@ -69,6 +70,7 @@ class EventKind(enum.StrEnum):
     RETREAT_FAILED = "retreat-failed"
     RETREAT_CUT = "retreat-cut"
     RECOVERY = "recovery"
+    RECOVERY_CUT = "recovery-cut"
 
 
 @dataclass(frozen=True)
