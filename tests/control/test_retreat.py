@@ -84,3 +84,39 @@ def test_the_retreat_recovers_a_hand_past_the_edge_first() -> None:
     assert kinds.index("stop") < kinds.index("recovery") < kinds.index("retreat")
     start = sheet_goal_error(start_of(sc), sc.sheet_goal)
     assert r.goal_error[0] + 0.1 * r.goal_error[1] <= start[0] + 0.1 * start[1]
+
+
+class BumpedTwice(PhysicsWrapper):
+    """Robot and sheet pushed together by each ``(at [s], push [m] in desk axes)`` in turn."""
+
+    def __init__(self, inner: KinematicPhysics, bumps: list[tuple[float, tuple[float, float]]]):
+        super().__init__(inner)
+        self.bumps = list(bumps)
+
+    def step(self, wheel_speeds: ArrayLike, dt: float) -> State:
+        if self.bumps and self.inner.time >= self.bumps[0][0]:
+            _, push = self.bumps.pop(0)
+            s = self.inner.state
+            T = np.asarray(s.T_desk_robot, dtype=float).copy()
+            T[:2] += push
+            t = self.inner.time
+            self.inner.reset(State(T, s.T_sheet_robot))
+            self.inner._time = t  # type: ignore[attr-defined]
+        return self.inner.step(wheel_speeds, dt)
+
+
+def test_giving_up_goes_back_to_the_best_state_seen() -> None:
+    """A first bump brings robot and sheet 2.5 cm towards the goal 5 cm off (the replan from
+    there keeps that state as the best seen), a second 8 cm away, with no replan left: the
+    retreat plans back to the best state, not to the start, and the sheet ends about 2.3 cm
+    from the goal (before: back to the start, moved 4 mm towards the goal: 4.6 cm)."""
+    sc = scenario("a5-open")
+    sc = sc.with_goal(np.asarray(sc.sheet_start) + np.array([0.05, 0.0, 0.0]))
+    bumps = [(0.6, (0.025, 0.0)), (2.0, (-0.06, 0.05))]
+    world = BumpedTwice(KinematicPhysics(sc.robot, start_of(sc)), bumps)
+    opts = ExecutorOptions(max_replans=0, max_total_replans=2)
+    r = run_closed_loop(sc, world, SimulatedCamera(world, sc.sensing), opts)
+    retreat = [e for e in r.events if e.kind == "retreat"]
+    assert retreat and retreat[0].detail.endswith("back to the best state seen")
+    start = sheet_goal_error(start_of(sc), sc.sheet_goal)
+    assert r.goal_error[0] + 0.1 * r.goal_error[1] < 0.6 * (start[0] + 0.1 * start[1])

@@ -166,6 +166,8 @@ class Replanner:
         self.rejoins_in_a_row = 0
         self.start_sheet: FloatArray | None = None  # the estimated sheet after the first settle
         self.start_distance = math.inf
+        self.best_sheet: FloatArray | None = None  # the estimated sheet nearest its goal
+        self.best_distance = math.inf
         self.can_retreat = False  # the stop is the planner's (the estimate is still good)
 
     def started(self) -> None:
@@ -174,6 +176,7 @@ class Replanner:
         self.replan_distance = ep0 + 0.1 * ea0
         self.start_distance = self.replan_distance
         self.start_sheet = self.drive.est.x[SHEET].copy()
+        self.note_best()
 
     def attempt(self, start: State, budget: float, previous: PreviousPlan | None = None) -> Attempt:
         """One planning attempt from ``start``: with the carry arcs widened by
@@ -212,6 +215,7 @@ class Replanner:
         nothing or only a partial plan (the budget ran out: a loaded machine expands few nodes
         in it) is made again, cold, with that budget; the robot stands still meanwhile."""
         d = self.drive
+        self.note_best()
         start = d.est.state
         plan, reason, spent, scale, partial, margin = self.attempt(start, budget, previous)
         for _ in range(RECOVERIES):
@@ -379,30 +383,27 @@ class Replanner:
         return plan, why, spent
 
     def retreat(self) -> None:
-        """After giving up farther from the goal than at the start: one plan back to the
-        sheet's start, followed once (see ``ReplanOptions.retreat``)."""
+        """After giving up farther from the goal than at the start: one plan back to the best
+        state seen, or to the sheet's start, followed once (see ``ReplanOptions.retreat``)."""
         d = self.drive
         _, ep, ea = d.estimated_error()
         if self.start_sheet is None or ep + 0.1 * ea <= self.start_distance:
             return
-        # Back to the start, moved towards the goal by twice the tolerance the plan may miss
-        # by (at most half the way): the sheet ends no farther from the goal than it started.
-        goal = np.asarray(self.sc.sheet_goal, dtype=float)
-        delta = goal - self.start_sheet
-        delta[2] = float(se2.wrap_angle(delta[2]))
-        tp, ta = self.sc.tolerance
-        dist = float(np.hypot(delta[0], delta[1]))
-        k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(delta[2]), 1e-9)))
-        back = replace(self.sc, sheet_goal=self.start_sheet + k * delta)
         start = d.est.state
-        plan, why, spent = self.plan_back(back, start)
-        for _ in range(RECOVERIES):
-            if not self.recovered(plan, why):
-                break
-            # The run often gives up because the estimate broke a constraint (a hand past the
-            # sheet's edge): the same small move that saves a replan lets the retreat plan.
-            start = d.est.state
+        plan, why, spent, to = None, "", 0.0, ""
+        for label, back in self.retreat_targets():
+            to = label
             plan, why, spent = self.plan_back(back, start)
+            for _ in range(RECOVERIES):
+                if not self.recovered(plan, why):
+                    break
+                # The run often gives up because the estimate broke a constraint (a hand past
+                # the sheet's edge): the same small move that saves a replan lets the retreat
+                # plan.
+                start = d.est.state
+                plan, why, spent = self.plan_back(back, start)
+            if plan is not None:
+                break
         now = d.physics.time
         if plan is None:
             d.rec.event(now, "retreat-failed", f"no plan back to the start: {why}")
@@ -411,7 +412,7 @@ class Replanner:
         d.rec.event(
             now,
             "retreat",
-            "giving up farther from the goal than at the start: back to the start",
+            f"giving up farther from the goal than at the start: back to {to}",
             duration_s=plan.duration,
             planning_time_s=spent,
         )
@@ -420,3 +421,30 @@ class Replanner:
         if cut is not None:
             d.rec.event(d.physics.time, "retreat-cut", cut)
         d.stand_still(self.settle_s)
+
+    def retreat_targets(self) -> list[tuple[str, Scenario]]:
+        """The tasks the retreat plans, in turn: back to the best state seen when it is
+        nearer the goal than the start by more than the tolerance the plan may miss by, then
+        back to the start, moved towards the goal by twice that tolerance (at most half the
+        way): either way the sheet ends no farther from the goal than it started."""
+        assert self.start_sheet is not None
+        goal = np.asarray(self.sc.sheet_goal, dtype=float)
+        delta = goal - self.start_sheet
+        delta[2] = float(se2.wrap_angle(delta[2]))
+        tp, ta = self.sc.tolerance
+        dist = float(np.hypot(delta[0], delta[1]))
+        k = min(0.5, max(2 * tp / dist if dist > 0 else 0.0, 2 * ta / max(abs(delta[2]), 1e-9)))
+        out = []
+        if self.best_sheet is not None and self.best_distance + tp + 0.1 * ta < self.start_distance:
+            out.append(("the best state seen", replace(self.sc, sheet_goal=self.best_sheet)))
+        out.append(("the start", replace(self.sc, sheet_goal=self.start_sheet + k * delta)))
+        return out
+
+    def note_best(self) -> None:
+        """Keep the estimated sheet when it is the nearest its goal so far (position plus
+        0.1 m per radian), for the retreat: called where the estimate has settled (the start,
+        every plan)."""
+        _, ep, ea = self.drive.estimated_error()
+        if ep + 0.1 * ea < self.best_distance:
+            self.best_distance = ep + 0.1 * ea
+            self.best_sheet = self.drive.est.x[SHEET].copy()
