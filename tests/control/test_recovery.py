@@ -180,3 +180,40 @@ def test_a_second_refused_step_at_a_corner_makes_room_before_the_replan() -> Non
     assert ref is not None
     assert float(_clearances(sc, State(ref.T[0], ref.S[0]))[:9].min()) >= 0.009
     assert float(_clearances(sc, world.state)[:4].min()) >= 0.008
+
+
+def test_a_recovery_move_is_made_as_certified() -> None:
+    """Hand 1 3.45 mm past the sheet's y+ edge, the robot turned 0.0765 rad on the sheet: a
+    pivot about hand 2 that swings hand 1 off the edge takes it 0.26 mm deeper first, as
+    certified (0.5 mm allowed). ``follow`` makes it in full (hand 1 ends 4.4 mm inside), where
+    the tracker (its feedback, any step deeper refused) cuts it at the first step and leaves
+    hand 1 past the edge. Turned 0.15 rad the same pivot would take hand 1 1 mm deeper first:
+    ``follow`` stops it within the 0.5 mm."""
+    from mobipulator.control.correction import paced
+    from mobipulator.control.recovery import RecoveryMove, follow, pivot_turns
+
+    def setup(y: float, phi: float) -> tuple[Scenario, _ClosedLoop, RecoveryMove]:
+        sc = scenario("a5-open")
+        T = np.asarray(sc.robot_start, dtype=float)
+        sc = replace(sc, sheet_start=se2.compose(T, se2.inverse(np.array([-0.09, y, phi]))))
+        world = KinematicPhysics(sc.robot, start_of(sc))
+        loop = _ClosedLoop(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
+        loop.first_sight()
+        o, dt = loop.o.corrector, loop.drive.dt
+        turns = pivot_turns(sc.robot, 2, -0.5)
+        move = paced(turns, o.correction_speed, o.min_move_s, dt)
+        return sc, loop, RecoveryMove("hand walk", 0.0, (move,), -0.0035)
+
+    sc, loop, move = setup(0.02, 0.0765)
+    assert -0.0035 < _clearances(sc, loop.drive.physics.state)[0] < -0.0034
+    assert follow(loop.drive, move) is None
+    assert _clearances(sc, loop.drive.physics.state)[0] > 0.004
+    sc, loop, move = setup(0.02, 0.0765)
+    loop.tracker.follow_moves(list(move.moves))
+    assert [e.kind for e in loop.drive.rec.events] == ["correction-cut"]
+    assert _clearances(sc, loop.drive.physics.state)[0] < 0
+    sc, loop, move = setup(0.016, 0.15)
+    start = _clearances(sc, loop.drive.physics.state)[0]
+    cut = follow(loop.drive, move)
+    assert cut is not None and "hand_on_sheet_1" in cut
+    assert start - 0.0005 - 1e-4 < _clearances(sc, loop.drive.physics.state)[0] < start
