@@ -15,7 +15,11 @@ The moves tried, smallest first within each family:
 - **turn and slide**: a turn, then a straight hand move: H itself moves sideways on the sheet
   by ``s sin(phi + theta)``, which no straight move does (a hand at a sheet corner, broken on
   the side edge: fig5-parallel-park);
-- **park**: turn, slide, turn back (the corrective phase's parallel park, a small one).
+- **park**: turn, slide, turn back (the corrective phase's parallel park, a small one);
+- **hand walk** (last): a pivot about one hand, then about the other. A hand pinned at a
+  sheet corner by two edges goes deeper past one of them first in every move above; held still
+  while the robot turns about it, then swung about the other hand, it leaves both
+  (fig5-parallel-park in the unknown worlds).
 
 A move is taken when every hand, foot and wheel ends 2 mm on its side of the edges (the broken
 hand or foot half of ``correction_room_m``), no obstacle is touched, no command of it is
@@ -23,7 +27,9 @@ refused by the safety filter at the predicted states, and the motion validator o
 (:class:`~mobipulator.planning.motion_check.MotionChecker`, certified between samples) accepts
 its kinematic motion from the estimate in the scenario's world with the broken constraints'
 margins lowered just enough to admit the start: the move never goes deeper past any edge than
-the start already is, nor breaks another constraint on the way.
+the start already is, nor breaks another constraint on the way. With ``need`` (before a
+replan at a corner, :meth:`~mobipulator.control.replanning.Replanner.reposition`) the same
+search gives every wheel that room instead. :func:`follow` makes the move as certified.
 """
 
 from __future__ import annotations
