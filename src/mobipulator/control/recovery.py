@@ -58,6 +58,8 @@ MAX_BROKEN_M = 0.04
 MIN_ROOM_M = 0.002
 #: [rad] the turns of the turn, turn-and-slide and park moves.
 TURNS_RAD = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5)
+#: The family name of the hand walks.
+WALK = "hand walk"
 #: [rad] the pivots of the hand walks (a sheet that lags the hands turns by less than them).
 WALK_TURNS_RAD = (0.05, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8)
 #: [m] the slides of the turn-and-slide and park moves.
@@ -159,7 +161,7 @@ def walks(robot: Robot) -> Iterator[tuple[str, list[FloatArray]]]:
                         out.append((_rolled(robot, seq), seq))
     out.sort(key=lambda s: s[0])
     for _, seq in out:
-        yield "hand walk", seq
+        yield WALK, seq
 
 
 def _rolled(robot: Robot, seq: list[FloatArray]) -> float:

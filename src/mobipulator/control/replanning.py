@@ -25,7 +25,7 @@ from mobipulator.constraints import CONSTRAINTS
 from mobipulator.control.drive import Drive, RunStopped
 from mobipulator.control.estimator import SHEET
 from mobipulator.control.options import ExecutorOptions
-from mobipulator.control.recovery import find_recovery, follow
+from mobipulator.control.recovery import WALK, find_recovery, follow
 from mobipulator.control.tracker import BLOCKED, LEFT_TUBE, Tracker
 from mobipulator.control.tracking import PlanReference
 from mobipulator.errors import PlanFormatError
@@ -282,9 +282,10 @@ class Replanner:
         or in the middle of a plan), or, with ``need`` [m], that leaves a hand, a foot or a
         wheel less room than that: the smallest recovery move of
         :func:`~mobipulator.control.recovery.find_recovery` (straight, a hand turn, a turn and
-        slide, a small park, a hand walk; certified by the planner's motion validator), made
-        as certified (:func:`~mobipulator.control.recovery.follow`), then a settle. False when
-        none passes (or nothing is short)."""
+        slide, a small park, a hand walk; certified by the planner's motion validator),
+        followed (a walk, or a move for room, as certified:
+        :func:`~mobipulator.control.recovery.follow`), then a settle. False when none passes
+        (or nothing is short)."""
         d = drive = self.drive
         move = find_recovery(drive, self.options.corrector, need)
         if move is None:
@@ -294,16 +295,24 @@ class Replanner:
             if need > 0
             else "puts the wheels back on their sides of the sheet's and the desk's edges"
         )
+        room = {"need_m": need} if need > 0 else {}
         d.rec.event(
             d.physics.time,
             "recovery",
             f"a {move.kind} move of {move.size * 1000:.1f} mm {what}",
             broken_m=move.broken_m,
-            need_m=need,
+            **room,
         )
-        cut = follow(d, move)
-        if cut is not None:
-            d.rec.event(d.physics.time, "recovery-cut", cut)
+        if move.kind == WALK or need > 0:
+            # A walk pivots about a pinned hand, and the room before a replan is made for a
+            # hand or foot inside the band the estimate cannot resolve: the tracker's feedback
+            # nudges that hand deeper at the first step and its check cuts the move there.
+            # Made as certified instead; the other moves as before, with the feedback.
+            cut = follow(d, move)
+            if cut is not None:
+                d.rec.event(d.physics.time, "recovery-cut", cut)
+        else:
+            self.tracker.follow_moves(list(move.moves))
         d.stand_still(self.settle_s)
         return True
 
