@@ -19,6 +19,8 @@
  *     clearances(world, obstacles, T, S, out) -> None
  *     check(world, obstacles, owner, T0, S0, W, dur, modes, resolution, certify, coarse,
  *           levels, eps, ok, exact=False) -> int (states evaluated)
+ *     analytic(...) -> int, compose(T, B, out) -> None, cells(T, xy, n_heading, out) -> None
+ *           (the search's analytic expansion, children's poses and closed-set cells)
  * world: the WORLD_LEN doubles laid out as the P_* indices below. obstacles: [count, then per
  * obstacle: vertex count K, centre x, centre y, bounding radius, K vertices (x, y)]. T, S: n
  * poses (x, y, theta) of the robot over the desk and over the sheet; out: n * 11 doubles (the
@@ -136,6 +138,14 @@ static double orient(double px, double py, double qx, double qy, double rx, doub
     return (qx - px) * (ry - py) - (qy - py) * (rx - px);
 }
 
+/* A number below hypot(m, n) for every n, m >= 0: hypot is within an ulp of the true value,
+ * which is at least m, and m * (1 - 1e-15) is below m less an ulp (1e-15 > 4 * 2^-52). The
+ * tests against it skip hypot calls whose outcome it already decides, never another one. */
+static inline double below_hypot(double m)
+{
+    return m > 0.0 ? m * (1.0 - 1e-15) : m;
+}
+
 /*
  * geometry.rectangle_clearance of the rectangle of half extents (hx, hy) at pose T against
  * one obstacle record (K, cx, cy, r, vertices); c, s: cos and sin of T.th.
@@ -187,7 +197,15 @@ static double rectangle_clearance(Pose T, double c, double s, double hx, double 
     }
     for (k = 0; k < K; k++) {
         double dx = V[2 * k] - T.x, dy = V[2 * k + 1] - T.y;
-        double sd = inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy);
+        double px = c * dx + s * dy, py = -s * dx + c * dy;
+        /* A vertex outside the rectangle by at least the gap on one axis changes neither gap
+         * (its distance, a hypot, is no less than either axis' excess: below_hypot) nor
+         * sd_max (it is negative): skip the hypot. */
+        double qx = fabs(px) - hx, qy = fabs(py) - hy;
+        if (below_hypot(qx > qy ? qx : qy) >= gap) {
+            continue;
+        }
+        double sd = inside_box(px, py, hx, hy);
         if (fabs(sd) < gap) {
             gap = fabs(sd);
         }
@@ -196,7 +214,10 @@ static double rectangle_clearance(Pose T, double c, double s, double hx, double 
         }
     }
     double depth = 0.0;
-    if (hypot(T.x - cbx, T.y - cby) <= hypot(hx, hy) + rb) {
+    double reach = hypot(hx, hy) + rb;
+    /* Beyond reach on one axis is beyond it (below_hypot). */
+    if (below_hypot(fabs(T.x - cbx)) <= reach && below_hypot(fabs(T.y - cby)) <= reach &&
+        hypot(T.x - cbx, T.y - cby) <= reach) {
         /* Corners inside the obstacle (even-odd rule of point_in_polygon). */
         for (i = 0; i < 4; i++) {
             int hits = 0;
@@ -261,8 +282,18 @@ static double obstacles_clearance(const World *w, Pose T, double c, double s, do
         /* The gap between the rectangle and the bounding circle: where it is positive the two
          * are disjoint and the clearance (their distance) is at least that gap. (Where they
          * overlap the clearance is a penetration depth that no such bound holds for.) */
-        double lb = -inside_box(c * dx + s * dy, -s * dx + c * dy, hx, hy) - rec[3];
-        if (lb > 0.0 && lb >= (best < cap ? best : cap)) {
+        double px = c * dx + s * dy, py = -s * dx + c * dy;
+        double thr = best < cap ? best : cap;
+        /* Outside the rectangle, -inside_box is hypot(qx+, qy+), above the larger excess
+         * (below_hypot; subtraction and comparisons are monotone): where that excess alone
+         * skips the obstacle the exact bound would too. */
+        double qx = fabs(px) - hx, qy = fabs(py) - hy;
+        double lb0 = below_hypot(qx > qy ? qx : qy) - rec[3];
+        if (lb0 > 0.0 && lb0 >= thr) {
+            continue;
+        }
+        double lb = -inside_box(px, py, hx, hy) - rec[3];
+        if (lb > 0.0 && lb >= thr) {
             continue;
         }
         double v = rectangle_clearance(T, c, s, hx, hy, rec);
@@ -966,6 +997,123 @@ static PyObject *py_analytic(PyObject *self, PyObject *args)
     return result;
 }
 
+/* ----------------------------------------------------------------------------------------- */
+/* The search's children: their poses and closed-set cells (search._HybridAStar). */
+
+/* A C-contiguous buffer of 8-byte integers (numpy's int64); its length in items in *n. */
+static int get_int64(PyObject *obj, Py_buffer *view, const char *name, Py_ssize_t *n)
+{
+    if (PyObject_GetBuffer(obj, view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) != 0) {
+        return -1;
+    }
+    const char *f = view->format != NULL ? view->format : "B";
+    if (f[0] == '<' || f[0] == '@' || f[0] == '=') {
+        f++;
+    }
+    if (view->itemsize != 8 || !(strcmp(f, "l") == 0 || strcmp(f, "q") == 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a writable contiguous buffer of int64, got "
+                     "format '%s' with item size %zd", name, view->format, view->itemsize);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / 8;
+    return 0;
+}
+
+/* compose(T, B, out): out[i] = se2.compose(T, B[i]) for the n poses of B (its arithmetic:
+ * x + c * bx - s * by, y + s * bx + c * by, th + bth, with the C library's cos and sin, which
+ * numpy's equal on the machines tested: tests/planning/test_search_kernels.py). */
+static PyObject *py_compose(PyObject *self, PyObject *args)
+{
+    PyObject *oT, *oB, *oout;
+    Py_buffer bT, bB, bout;
+    Py_ssize_t nT, nB, nout, i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOO:compose", &oT, &oB, &oout)) {
+        return NULL;
+    }
+    if (get_doubles(oT, &bT, 0, "T", &nT) != 0) {
+        return NULL;
+    }
+    if (get_doubles(oB, &bB, 0, "B", &nB) != 0) {
+        PyBuffer_Release(&bT);
+        return NULL;
+    }
+    if (get_doubles(oout, &bout, 1, "out", &nout) != 0) {
+        PyBuffer_Release(&bT);
+        PyBuffer_Release(&bB);
+        return NULL;
+    }
+    PyObject *ret = Py_None;
+    if (nT != 3 || nB % 3 != 0 || nout != nB) {
+        PyErr_Format(PyExc_ValueError, "compose: T must hold 3 doubles and out as many as B "
+                     "(3 per pose; got %zd, %zd, %zd)", nT, nB, nout);
+        ret = NULL;
+    } else {
+        const double *t = bT.buf, *b = bB.buf;
+        double *o = bout.buf;
+        Pose a = {t[0], t[1], t[2]};
+        double c = cos(a.th), s = sin(a.th);
+        for (i = 0; i < nB / 3; i++) {
+            Pose q = {b[3 * i], b[3 * i + 1], b[3 * i + 2]};
+            Pose r = compose_cs(a, c, s, q);
+            o[3 * i] = r.x;
+            o[3 * i + 1] = r.y;
+            o[3 * i + 2] = r.th;
+        }
+        Py_INCREF(ret);
+    }
+    PyBuffer_Release(&bT);
+    PyBuffer_Release(&bB);
+    PyBuffer_Release(&bout);
+    return ret;
+}
+
+/* cells(T, xy, n_heading, out): the closed-set cell of each pose (search._HybridAStar.key):
+ * round(x / xy), round(y / xy) and round(remainder(th, 2 pi) / (2 pi) * n_heading) modulo
+ * n_heading (Python's round: halves to even, as nearbyint in the default rounding mode; its
+ * modulo: the sign of the divisor). */
+static PyObject *py_cells(PyObject *self, PyObject *args)
+{
+    PyObject *oT, *oout;
+    double xy;
+    long long nh;
+    Py_buffer bT, bout;
+    Py_ssize_t nT, nout, i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OdLO:cells", &oT, &xy, &nh, &oout)) {
+        return NULL;
+    }
+    if (get_doubles(oT, &bT, 0, "T", &nT) != 0) {
+        return NULL;
+    }
+    if (get_int64(oout, &bout, "out", &nout) != 0) {
+        PyBuffer_Release(&bT);
+        return NULL;
+    }
+    PyObject *ret = Py_None;
+    if (nT % 3 != 0 || nout != nT || !(xy > 0.0) || nh < 1) {
+        PyErr_Format(PyExc_ValueError, "cells: out must hold as many items as T (3 per pose), "
+                     "xy > 0 and n_heading >= 1 (got %zd, %zd, %g, %lld)", nT, nout, xy, nh);
+        ret = NULL;
+    } else {
+        const double *t = bT.buf;
+        long long *o = bout.buf;
+        const double two_pi = 2.0 * M_PI;
+        for (i = 0; i < nT / 3; i++) {
+            long long h = (long long)nearbyint(remainder(t[3 * i + 2], two_pi) / two_pi *
+                                               (double)nh);
+            o[3 * i] = (long long)nearbyint(t[3 * i] / xy);
+            o[3 * i + 1] = (long long)nearbyint(t[3 * i + 1] / xy);
+            o[3 * i + 2] = ((h % nh) + nh) % nh;
+        }
+        Py_INCREF(ret);
+    }
+    PyBuffer_Release(&bT);
+    PyBuffer_Release(&bout);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"clearances", py_clearances, METH_VARARGS,
      "clearances(world, obstacles, T, S, out) -> None\n\n"
@@ -982,6 +1130,13 @@ static PyMethodDef methods[] = {
      "The search's analytic-expansion motions (regrasp heads, then Reeds-Shepp carries made\n"
      "here) kept where the carry ends on its goal (out[:n]) and checked (out[n:]); returns\n"
      "the number of states evaluated."},
+    {"compose", py_compose, METH_VARARGS,
+     "compose(T, B, out) -> None\n\n"
+     "out[i] = se2.compose(T, B[i]) for one pose T (3 float64) and n poses B (3 * n float64)."},
+    {"cells", py_cells, METH_VARARGS,
+     "cells(T, xy, n_heading, out) -> None\n\n"
+     "Closed-set cells of the search (x, y and heading indices) of n poses T into out (3 * n\n"
+     "int64): cells of xy m and n_heading headings per turn."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -59,3 +59,10 @@ def analytic(
     """The search's analytic-expansion motions (regrasp heads, then Reeds-Shepp carries made in
     the kernel): out[:n] 1 where the carry ends on its goal, out[n:] 1 where the kept motion is
     valid; returns the number of states evaluated (see the C source)."""
+
+def compose(T: object, B: object, out: object, /) -> None:
+    """out[i] = se2.compose(T, B[i]): T 3 float64, B and out 3 * n float64."""
+
+def cells(T: object, xy: float, n_heading: int, out: object, /) -> None:
+    """Closed-set cells of the search (search._HybridAStar.key's x, y and heading indices) of
+    n poses T (3 * n float64) into out (3 * n int64): cells of xy m, n_heading per turn."""

@@ -632,17 +632,12 @@ static PyObject *params_tuple(const double *p, int m)
  * params): the first candidate of least length and the first of least cost (length +
  * reverse_weight * reversing length + cusp_weight * cusps, a cusp a change of gear between
  * segments longer than gear_tol), all in units of r. */
-static PyObject *py_shortest_and_cheapest(PyObject *self, PyObject *args)
+static void best_two(double x, double y, double phi, double w_rev, double w_cusp,
+                     double gear_tol, double seg[N_GEN][5], int n[N_GEN], int *best_out,
+                     int *cheap_out)
 {
-    double x, y, phi, w_rev, w_cusp, gear_tol;
-    double seg[N_GEN][5];
-    int n[N_GEN], i, k, best_i = -1, cheap_i = -1;
+    int i, k, best_i = -1, cheap_i = -1;
     double best = INFINITY, cheap = INFINITY;
-    (void)self;
-    if (!PyArg_ParseTuple(args, "dddddd:shortest_and_cheapest", &x, &y, &phi, &w_rev, &w_cusp,
-                          &gear_tol)) {
-        return NULL;
-    }
     all_candidates(x, y, phi, seg, n);
     for (i = 0; i < N_GEN; i++) {
         double len = 0.0, rev = 0.0, last = 0.0;
@@ -673,12 +668,70 @@ static PyObject *py_shortest_and_cheapest(PyObject *self, PyObject *args)
             cheap_i = i;
         }
     }
+    *best_out = best_i;
+    *cheap_out = cheap_i;
+}
+
+static PyObject *py_shortest_and_cheapest(PyObject *self, PyObject *args)
+{
+    double x, y, phi, w_rev, w_cusp, gear_tol;
+    double seg[N_GEN][5];
+    int n[N_GEN], best_i, cheap_i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "dddddd:shortest_and_cheapest", &x, &y, &phi, &w_rev, &w_cusp,
+                          &gear_tol)) {
+        return NULL;
+    }
+    best_two(x, y, phi, w_rev, w_cusp, gear_tol, seg, n, &best_i, &cheap_i);
     if (best_i < 0) {
         PyErr_SetString(PyExc_ValueError, "shortest_and_cheapest: no word reaches the goal");
         return NULL;
     }
     PyObject *a = params_tuple(seg[best_i], n[best_i]);
     PyObject *b = a == NULL ? NULL : params_tuple(seg[cheap_i], n[cheap_i]);
+    if (b == NULL) {
+        Py_XDECREF(a);
+        return NULL;
+    }
+    return Py_BuildValue("(iNiN)", best_i, a, cheap_i, b);
+}
+
+/* Parameters in units of r scaled to m (v * r, as reeds_shepp.shortest_and_cheapest_words). */
+static PyObject *metres_tuple(const double *p, int m, double r)
+{
+    double v[5];
+    int k;
+    for (k = 0; k < m; k++) {
+        v[k] = p[k] * r;
+    }
+    return params_tuple(v, m);
+}
+
+/* words(x0, y0, th0, x1, y1, th1, radius, cusp_cost, gear_tol) -> (i, lengths, j, lengths):
+ * reeds_shepp.shortest_and_cheapest_words from rear-axle pose 0 to pose 1 (m, m, rad) with no
+ * reversing weight: the local goal of reeds_shepp._local_goal (the C library's cos, sin and
+ * remainder, as Python's math module), then shortest_and_cheapest's candidates with the cusp
+ * weight cusp_cost / radius; the signed lengths in m. The caller checks its inputs. */
+static PyObject *py_words(PyObject *self, PyObject *args)
+{
+    double x0, y0, th0, x1, y1, th1, r, cusp, gear_tol;
+    double seg[N_GEN][5];
+    int n[N_GEN], best_i, cheap_i;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "ddddddddd:words", &x0, &y0, &th0, &x1, &y1, &th1, &r, &cusp,
+                          &gear_tol)) {
+        return NULL;
+    }
+    double dx = x1 - x0, dy = y1 - y0, c = cos(th0), s = sin(th0);
+    double x = (c * dx + s * dy) / r, y = (c * dy - s * dx) / r;
+    best_two(x, y, remainder(th1 - th0, TWO_PI), 0.0, cusp / r, gear_tol, seg, n, &best_i,
+             &cheap_i);
+    if (best_i < 0) {
+        PyErr_SetString(PyExc_ValueError, "words: no word reaches the goal");
+        return NULL;
+    }
+    PyObject *a = metres_tuple(seg[best_i], n[best_i], r);
+    PyObject *b = a == NULL ? NULL : metres_tuple(seg[cheap_i], n[cheap_i], r);
     if (b == NULL) {
         Py_XDECREF(a);
         return NULL;
@@ -754,6 +807,156 @@ static PyObject *py_path_lengths(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* A C-contiguous buffer of 8-byte integers (numpy's intp on 64-bit machines); its length in
+ * items in *n. */
+static int get_intp(PyObject *obj, Py_buffer *view, int writable, const char *name,
+                    Py_ssize_t *n)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, view, flags) != 0) {
+        return -1;
+    }
+    const char *f = view->format != NULL ? view->format : "B";
+    if (f[0] == '<' || f[0] == '@' || f[0] == '=') {
+        f++;
+    }
+    if (view->itemsize != 8 || !(strcmp(f, "l") == 0 || strcmp(f, "q") == 0 ||
+                                 strcmp(f, "n") == 0)) {
+        PyErr_Format(PyExc_TypeError, "%s: expected a contiguous buffer of int64, got format "
+                     "'%s' with item size %zd", name, view->format, view->itemsize);
+        PyBuffer_Release(view);
+        return -1;
+    }
+    *n = view->len / 8;
+    return 0;
+}
+
+/*
+ * The search's heuristic (search._Run.heuristic) for n states and m goal grasps: the rear-axle
+ * pose of each robot pose (primitives.rear_axle_pose's arithmetic: x + c * -a - s * 0.0, ...),
+ * the Reeds-Shepp lengths to every goal's rear-axle pose (the same path_lengths as above, on the
+ * same n * m pairs in the same order), H[i, j] = hcost[ks[i], j] + cost_per_m * L[i, j], its row
+ * minimum and each row's indices sorted by H, stably (numpy's argsort(kind="stable")). L is
+ * scratch of n * m doubles, Q of 6 * n * m.
+ */
+static void heuristic(const double *T, const Py_ssize_t *ks, Py_ssize_t n, double a,
+                      const double *G, Py_ssize_t m, const double *hc, double r, double cpm,
+                      double *hmin, Py_ssize_t *order, double *L, double *Q)
+{
+    Py_ssize_t i, j, p;
+    double *Q0 = Q, *Q1 = Q + 3 * n * m;
+    for (i = 0; i < n; i++) {
+        double c = cos(T[3 * i + 2]), s = sin(T[3 * i + 2]);
+        double qx = T[3 * i] + c * -a - s * 0.0;
+        double qy = T[3 * i + 1] + s * -a + c * 0.0;
+        double qt = T[3 * i + 2] + 0.0;
+        for (j = 0; j < m; j++) {
+            double *q0 = Q0 + 3 * (i * m + j), *q1 = Q1 + 3 * (i * m + j);
+            q0[0] = qx;
+            q0[1] = qy;
+            q0[2] = qt;
+            q1[0] = G[3 * j];
+            q1[1] = G[3 * j + 1];
+            q1[2] = G[3 * j + 2];
+        }
+    }
+    path_lengths(Q0, 3, Q1, 3, r, L, n * m);
+    for (i = 0; i < n; i++) {
+        double *h = L + i * m;
+        Py_ssize_t *o = order + i * m;
+        const double *row = hc + ks[i] * m;
+        double lo = INFINITY;
+        for (j = 0; j < m; j++) {
+            h[j] = row[j] + cpm * h[j];
+            if (isnan(h[j])) {
+                lo = NAN; /* numpy's min propagates NaN (none arise: hcost is finite or inf) */
+            } else if (h[j] < lo) {
+                lo = h[j];
+            }
+        }
+        hmin[i] = lo;
+        /* Insertion sort: stable, and m is a handful of goal grasps. */
+        for (j = 0; j < m; j++) {
+            for (p = j; p > 0 && h[o[p - 1]] > h[j]; p--) {
+                o[p] = o[p - 1];
+            }
+            o[p] = j;
+        }
+    }
+}
+
+/* heuristic(T, ks, a, goal_q, hcost, radius, cost_per_m, hmin, order) -> None */
+static PyObject *py_heuristic(PyObject *self, PyObject *args)
+{
+    PyObject *oT, *oks, *oG, *ohc, *ohmin, *oorder;
+    double a, r, cpm;
+    Py_buffer bT, bks, bG, bhc, bhmin, border;
+    Py_ssize_t nT, nks, nG, nhc, nhmin, norder, i;
+    PyObject *ret = NULL;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "OOdOOddOO:heuristic", &oT, &oks, &a, &oG, &ohc, &r, &cpm,
+                          &ohmin, &oorder)) {
+        return NULL;
+    }
+    if (get_doubles(oT, &bT, 0, "T", &nT) != 0) {
+        return NULL;
+    }
+    if (get_intp(oks, &bks, 0, "ks", &nks) != 0) {
+        goto release_T;
+    }
+    if (get_doubles(oG, &bG, 0, "goal_q", &nG) != 0) {
+        goto release_ks;
+    }
+    if (get_doubles(ohc, &bhc, 0, "hcost", &nhc) != 0) {
+        goto release_G;
+    }
+    if (get_doubles(ohmin, &bhmin, 1, "hmin", &nhmin) != 0) {
+        goto release_hc;
+    }
+    if (get_intp(oorder, &border, 1, "order", &norder) != 0) {
+        goto release_hmin;
+    }
+    Py_ssize_t n = nks, m = nG / 3;
+    int ok = nT == 3 * n && nG % 3 == 0 && m > 0 && nhmin == n && norder == n * m &&
+             nhc % m == 0 && r > 0.0;
+    for (i = 0; ok && i < n; i++) {
+        Py_ssize_t k = ((const Py_ssize_t *)bks.buf)[i];
+        ok = k >= 0 && k < nhc / m;
+    }
+    if (!ok) {
+        PyErr_Format(PyExc_ValueError,
+                     "heuristic: T must hold 3 doubles per entry of ks (%zd), goal_q 3 per goal, "
+                     "hcost a row of one double per goal for every shape node named in ks, hmin "
+                     "n and order n * m items, radius > 0 (got %zd, %zd, %zd, %zd, %zd; r = %g)",
+                     n, nT, nG, nhc, nhmin, norder, r);
+        goto release_all;
+    }
+    double *scratch = PyMem_Malloc(sizeof(double) * (7 * (size_t)n * (size_t)m + 1));
+    if (scratch == NULL) {
+        PyErr_NoMemory();
+        goto release_all;
+    }
+    heuristic((const double *)bT.buf, (const Py_ssize_t *)bks.buf, n, a, (const double *)bG.buf,
+              m, (const double *)bhc.buf, r, cpm, (double *)bhmin.buf,
+              (Py_ssize_t *)border.buf, scratch, scratch + n * m);
+    PyMem_Free(scratch);
+    Py_INCREF(Py_None);
+    ret = Py_None;
+release_all:
+    PyBuffer_Release(&border);
+release_hmin:
+    PyBuffer_Release(&bhmin);
+release_hc:
+    PyBuffer_Release(&bhc);
+release_G:
+    PyBuffer_Release(&bG);
+release_ks:
+    PyBuffer_Release(&bks);
+release_T:
+    PyBuffer_Release(&bT);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
     {"path_lengths", py_path_lengths, METH_VARARGS,
      "path_lengths(q0, q1, radius, out) -> None\n\n"
@@ -764,6 +967,17 @@ static PyMethodDef methods[] = {
      "shortest_and_cheapest(x, y, phi, reverse_weight, cusp_weight, gear_tol) -> tuple\n\n"
      "For the goal (x, y, phi) in the start frame in units of r: (index, parameters) of the\n"
      "first shortest candidate word and of the first cheapest one under the weights."},
+    {"words", py_words, METH_VARARGS,
+     "words(x0, y0, th0, x1, y1, th1, radius, cusp_cost, gear_tol) -> tuple\n\n"
+     "(index, signed lengths in m) of the first shortest and the first cheapest candidate word\n"
+     "from pose 0 to pose 1 (m, m, rad), the cheapest under cusp_cost m per cusp."},
+    {"heuristic", py_heuristic, METH_VARARGS,
+     "heuristic(T, ks, a, goal_q, hcost, radius, cost_per_m, hmin, order) -> None\n\n"
+     "The search planner's cost-to-go for n robot poses T (3 * n float64) on shape nodes ks\n"
+     "(n int64): rear-axle poses (axle a m behind), Reeds-Shepp lengths to the m goal rear-axle\n"
+     "poses goal_q, H = hcost[ks] + cost_per_m * lengths (hcost: rows of m float64 per shape\n"
+     "node); writes each row's minimum into hmin (n float64) and its stable argsort into order\n"
+     "(n * m int64)."},
     {NULL, NULL, 0, NULL},
 };
 

@@ -77,6 +77,7 @@ from mobipulator.planning.primitives import (
     run,
     turn_in_place,
 )
+from mobipulator.planning.reeds_shepp_words import GENERATORS
 from mobipulator.planning.sheet_search import SheetSearchResult, cost_to_go, sheet_search
 from mobipulator.planning.sheet_track import track, turn_at_centre, turning_points
 from mobipulator.planning.shortcut import shortcut
@@ -275,6 +276,28 @@ class _GoalCarry:
 #: The analytic expansion's motions made and checked in the motion kernel where it is built
 #: (MotionChecker.check_carries); False: made and checked in Python, the reference (tests).
 _ANALYTIC_KERNEL = True
+#: The heuristic (:meth:`_Run.heuristic`) and the analytic expansion's Reeds-Shepp words
+#: (:meth:`_HybridAStar.carry_words`) in the Reeds-Shepp kernel where it is built and is the
+#: batch backend; False: numpy and the public Reeds-Shepp functions, the reference (tests).
+_HEURISTIC_KERNEL = True
+#: The children's poses and closed-set cells in the motion kernel where it is built
+#: (:meth:`_HybridAStar.compose`, :meth:`_HybridAStar.keys`); False: se2.compose and
+#: :meth:`_HybridAStar.key`, the reference (tests).
+_CHILD_KERNEL = True
+_rs_c: Any
+_mk: Any
+try:  # the kernels' search entries are newer than the kernels: an older build has none
+    from mobipulator.planning import _rs_kernel as _rs_c
+except ImportError:
+    _rs_c = None
+if _rs_c is not None and not (hasattr(_rs_c, "heuristic") and hasattr(_rs_c, "words")):
+    _rs_c = None
+try:
+    from mobipulator.planning import _motion_kernel as _mk
+except ImportError:
+    _mk = None
+if _mk is not None and not hasattr(_mk, "cells"):
+    _mk = None
 
 
 #: What :meth:`_Run.prepare` may be given: the regrasp graph, the links from the start shape
@@ -745,10 +768,10 @@ class _Run:
         """Search towards ``goals``, with the tables the heuristic reads on every expansion:
         their rear-axle poses, shape nodes, and which of them each shape stands at."""
         self.goals = goals
-        self.goal_Q = np.stack([g.Q for g in goals])
+        self.goal_Q = np.ascontiguousarray(np.stack([g.Q for g in goals]), dtype=float)
         self.goal_ks = [g.k for g in goals]
         # The regrasp costs from every shape node to these goals' (a column per goal).
-        self.goal_hcost = self.roadmap.hcost[:, self.goal_ks]
+        self.goal_hcost = np.ascontiguousarray(self.roadmap.hcost[:, self.goal_ks], dtype=float)
         self._here: dict[tuple[int, int], list[_GoalGrasp]] = {}
         self._shapes: dict[tuple[int, int], FloatArray] = {}
 
@@ -1012,15 +1035,35 @@ class _Run:
 
     # ------------------------------------------------------------------------------------
     def heuristic(self, Ts: FloatArray, ks: Sequence[int]) -> tuple[FloatArray, np.ndarray]:
-        """Cost-to-go estimates (n,) and the best goal grasp index per state."""
+        """Cost-to-go estimates (n,) of the robot poses ``Ts`` (n, 3) on shape nodes ``ks``
+        and each state's goal grasps, best first (n, m): the regrasp cost to each goal grasp
+        plus ``carry_cost_per_m`` times the Reeds-Shepp length to its rear-axle pose. In one
+        call of the Reeds-Shepp kernel where it is built (``_HEURISTIC_KERNEL``), else in
+        numpy (the reference it is tested against, bit for bit)."""
         n, m = len(ks), len(self.goals)
+        if _HEURISTIC_KERNEL and _rs_c is not None and reeds_shepp.BATCH_BACKEND == "c":
+            hmin = np.empty(n)
+            order = np.empty((n, m), dtype=np.int64)
+            _rs_c.heuristic(
+                np.ascontiguousarray(Ts, dtype=float),
+                np.asarray(ks, dtype=np.int64),
+                float(self.robot.a),
+                self.goal_Q,
+                self.goal_hcost,
+                self.r,
+                self.carry_cost_per_m,
+                hmin,
+                order,
+            )
+            return hmin, order
         Q = rear_axle_pose(self.robot, Ts)
         L = reeds_shepp.path_lengths(
             np.repeat(Q, m, axis=0), np.tile(self.goal_Q, (n, 1)), self.r
         ).reshape(n, m)
         R = self.goal_hcost[np.asarray(ks)]
         H = R + self.carry_cost_per_m * L
-        return H.min(-1), H.argsort(-1)
+        # Stable: numpy's default sort orders ties by the machine's SIMD sort.
+        return H.min(-1), H.argsort(-1, kind="stable")
 
     def goals_at(self, k: int, off: float) -> list[_GoalGrasp]:
         """The goal grasps whose shape is shape node ``k`` with the robot ``off`` [m] further
@@ -1172,10 +1215,21 @@ class _HybridAStar:
         ``Q_goal``: the shortest, and the cheapest under the reversal weight when that is
         another path (it may collide where the shortest does not, or the other way round)."""
         run_ = self.run
-        # Both from one evaluation of the candidate words (the C kernel where built).
-        both = reeds_shepp.shortest_and_cheapest_words(
-            Q0, Q_goal, run_.r, cusp_cost=run_.cusp_cost_m
-        )
+        # Both from one evaluation of the candidate words: in the C kernel where it is built
+        # (the frame change there too, without the public function's checks of its input),
+        # else the public function (the reference, the same words and lengths bit for bit).
+        both: tuple[tuple[str, tuple[float, ...]], ...]
+        if _HEURISTIC_KERNEL and _rs_c is not None and reeds_shepp.BATCH_BACKEND == "c":
+            x0, y0, th0 = Q0.tolist()
+            x1, y1, th1 = Q_goal.tolist()
+            i, p, j, q = _rs_c.words(
+                x0, y0, th0, x1, y1, th1, run_.r, run_.cusp_cost_m, reeds_shepp.GEAR_TOL
+            )
+            both = ((GENERATORS[i].word, p), (GENERATORS[j].word, q))
+        else:
+            both = reeds_shepp.shortest_and_cheapest_words(
+                Q0, Q_goal, run_.r, cusp_cost=run_.cusp_cost_m
+            )
         return list(both[:1] if both[1] == both[0] else both)
 
     def carry_segments(self, word: tuple[str, tuple[float, ...]]) -> tuple[Segment, ...]:
@@ -1320,6 +1374,8 @@ class _HybridAStar:
             ]
         )
         self.half_index = np.cumsum([sg is not None for sg in self.half_segs]) - 1
+        # The carries' and the half carries' pose changes in one table: one compose a node.
+        self.all_moves = np.concatenate([self.carry_moves, self.half_moves])
 
     def admit(self, node: _Node) -> bool:
         """Close a popped node and count its expansion, when its cell is not closed yet and its
@@ -1454,17 +1510,40 @@ class _HybridAStar:
 
     def carry_kids(self, node: _Node) -> list[_Kid]:
         """Each carry primitive from ``node``, with its half-length version at rich levels."""
-        run_ = self.run
+        rich = self.run.level.rich
+        p = len(self.carry_tuples)
+        T_all = self.compose(node.T, self.all_moves if rich else self.carry_moves)
         kids: list[_Kid] = []
-        T_carry = se2.compose(node.T, self.carry_moves)
-        T_half = se2.compose(node.T, self.half_moves) if run_.level.rich else None
-        for i, (one, T1) in enumerate(zip(self.carry_tuples, T_carry, strict=True)):
+        for i, one in enumerate(self.carry_tuples):
             half_seg = self.half_segs[i]
             alt = None
-            if T_half is not None and half_seg is not None:
-                alt = (T_half[self.half_index[i]], half_seg)
-            kids.append((T1, node.k, one, alt, node.off))
+            if rich and half_seg is not None:
+                alt = (T_all[p + self.half_index[i]], half_seg)
+            kids.append((T_all[i], node.k, one, alt, node.off))
         return kids
+
+    def compose(self, T: FloatArray, moves: FloatArray) -> FloatArray:
+        """``se2.compose(T, moves)`` for one pose and (n, 3) moves: in the motion kernel where
+        it is built (``_CHILD_KERNEL``), bit for bit."""
+        if not (_CHILD_KERNEL and _mk is not None):
+            return se2.compose(T, moves)
+        out = np.empty(moves.shape)
+        _mk.compose(np.ascontiguousarray(T, dtype=float), moves, out)
+        return out
+
+    def keys(self, Ts: FloatArray, kids: Sequence[_Kid]) -> list[tuple[int, int, int, int, int]]:
+        """The closed-set cells (:meth:`key`) of the ``kids`` at the poses ``Ts`` (n, 3): in
+        the motion kernel where it is built (``_CHILD_KERNEL``), else one by one."""
+        if not (_CHILD_KERNEL and _mk is not None):
+            return [self.key(kd[0], kd[1], kd[4]) for kd in kids]
+        lv = self.run.level
+        n_h = max(1, round(2 * math.pi / lv.heading))
+        out = np.empty((len(kids), 3), dtype=np.int64)
+        _mk.cells(Ts, lv.xy, n_h, out)
+        return [
+            (x, y, h, kd[1], round(kd[4] / _NULL_STEP))
+            for (x, y, h), kd in zip(out.tolist(), kids, strict=True)
+        ]
 
     def regrasp_kids(self, node: _Node) -> list[_Kid]:
         """Regrasps from ``node``'s shape node to its roadmap neighbours (the deep and tilted
@@ -1505,23 +1584,22 @@ class _HybridAStar:
         """Queue the ``kids`` of ``node`` whose cells are open and whose heuristic is finite;
         False when every cell was closed already."""
         run_ = self.run
-        keys = [self.key(kd[0], kd[1], kd[4]) for kd in kids]
-        fresh = [i for i, kk in enumerate(keys) if kk not in self.closed]
+        # The half-length carries' poses and heuristics in the same batch (used where the
+        # full-length carry turns out invalid, one by one they cost as much as the batch); the
+        # heuristic of a state depends on nothing else in the batch, so closed kids' rows cost
+        # a little work and change nothing.
+        with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
+        n_kids = len(kids)
+        Ts = np.stack([kd[0] for kd in kids] + [kids[j][3][0] for j in with_alt])  # type: ignore[index]
+        keys = self.keys(Ts[:n_kids], kids)
+        fresh = [j for j, kk in enumerate(keys) if kk not in self.closed]
         if not fresh:
             return False
-        kids = [kids[i] for i in fresh]
-        # The half-length carries' heuristics in the same batch (used where the full-length
-        # carry turns out invalid, one by one they cost as much as the batch).
-        with_alt = [j for j, kd in enumerate(kids) if kd[3] is not None]
-        alt_T = [kd[3][0] for kd in kids if kd[3] is not None]
-        H, orders = run_.heuristic(
-            np.stack([kd[0] for kd in kids] + alt_T),
-            [kd[1] for kd in kids] + [kids[j][1] for j in with_alt],
-        )
-        n_kids = len(kids)
+        H, orders = run_.heuristic(Ts, [kd[1] for kd in kids] + [kids[j][1] for j in with_alt])
         alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
         last = node.segs[-1:]
-        for j, (T1, k1, segs, alt, off1) in enumerate(kids):
+        for j in fresh:
+            T1, k1, segs, alt, off1 = kids[j]
             h = H[j]
             if off1 != 0.0:
                 h = min(h, run_.at_goal_shape(T1, k1, off1))
@@ -1532,9 +1610,7 @@ class _HybridAStar:
                 m = alt_of[j]
                 alt_h = (alt[0], alt[1], float(H[m]), orders[m])
             step_cost = self.step_cost(last, segs)
-            child = _Node(
-                T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[fresh[j]]
-            )
+            child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[j])
             heapq.heappush(self.open, (child.g + float(h), next(self.counter), child, orders[j]))
         return True
 
