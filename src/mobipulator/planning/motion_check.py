@@ -157,6 +157,10 @@ class MotionChecker:
         self._packed: dict[
             int, tuple[Sequence[Segment], np.ndarray, np.ndarray, np.ndarray, np.ndarray]
         ] = {}
+        self._packed_heads: dict[
+            tuple[int, ...],
+            tuple[tuple[Sequence[Segment], ...], np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        ] = {}
         # The kernel's world parameters (the order of its P_* indices) and obstacle records
         # (count, then vertex count, bounding centre and radius, vertices).
         m = world.margins
@@ -346,11 +350,20 @@ class MotionChecker:
         if self.backend != "c" or _kernel is None or not hasattr(_kernel, "analytic"):
             return None
         n = len(heads)
-        hn = np.array([len(h) for h in heads], dtype=float)
-        every = [sg for h in heads for sg in h]
-        hW = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
-        hdur = np.array([sg.duration for sg in every], dtype=float)
-        hmodes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
+        # The heads' arrays, cached by the identities of the heads: the search passes its
+        # roadmap's shared regrasp paths, in the same few combinations over and over.
+        key = tuple(id(h) for h in heads)
+        hit = self._packed_heads.get(key)
+        if hit is None or any(a is not b for a, b in zip(hit[0], heads, strict=True)):
+            hn = np.array([len(h) for h in heads], dtype=float)
+            every = [sg for h in heads for sg in h]
+            hW = np.array([sg.wheel_speeds for sg in every], dtype=float).reshape(len(every), 4)
+            hdur = np.array([sg.duration for sg in every], dtype=float)
+            hmodes = np.array([_MODE_CODES[getattr(sg, "mode", "dual")] for sg in every])
+            if len(self._packed_heads) > _PACKED_LIMIT:
+                self._packed_heads.clear()
+            hit = self._packed_heads[key] = (tuple(heads), hn, hW, hdur, hmodes)
+        _, hn, hW, hdur, hmodes = hit
         pn = np.array([len(wd[0]) for wd in words], dtype=float)
         pk = np.array([_KIND_CODES[k] for wd in words for k in wd[0]], dtype=float)
         pl = np.array([v for wd in words for v in wd[1]], dtype=float)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
+import gc
 import heapq
 import itertools
 import math
@@ -598,6 +599,8 @@ class _Roadmap:
         for i, j in links:
             self.neighbours[i].append(j)
         self.cost, self._next = self.cheapest_regrasps(robot, weights)
+        #: joined[i][j]: some regrasp path leads from shape node i to j (a finite cost)
+        self.joined: list[list[bool]] = np.isfinite(self.cost).tolist()
         self.add_axial_slides(robot, wheel)
         # Null-space links between nodes that no regrasp joins (children of their own).
         self.null_only: list[list[int]] = [[] for _ in range(n)]
@@ -1311,6 +1314,20 @@ class _HybridAStar:
         """Search until a plan is found and the improvement phase ends, the open list is
         empty or the run's deadline passes: the run's EXACT result (assembled and shortened by
         :meth:`_Run.finish`), else its closest approach (APPROXIMATE or TIMEOUT)."""
+        # The loop makes and drops nodes, tuples and arrays by the hundred thousand, none of them
+        # in a reference cycle (a node points to its parent only): the cyclic collector would
+        # only walk the growing open list over and over (measured: about 5 % of the loop).
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            self.loop()
+        finally:
+            if collecting:
+                gc.enable()
+        return self.outcome()
+
+    def loop(self) -> None:
+        """:meth:`search`'s loop: pop, admit, expand analytically, push the children."""
         run_ = self.run
         # Longest expansion so far [s]: the next one must fit before the deadline. The first
         # (with the analytic expansion to every goal grasp) takes about this long.
@@ -1332,7 +1349,6 @@ class _HybridAStar:
                 break
             if self.push_children(node, self.children(node)):
                 exp_time = max(exp_time, now() - t_exp)
-        return self.outcome()
 
     def begin(self) -> None:
         """The open list with the start node alone, an empty closed set, and this level's
@@ -1376,6 +1392,7 @@ class _HybridAStar:
         self.half_index = np.cumsum([sg is not None for sg in self.half_segs]) - 1
         # The carries' and the half carries' pose changes in one table: one compose a node.
         self.all_moves = np.concatenate([self.carry_moves, self.half_moves])
+        self.rear_move = np.array([[-robot.a, 0.0, 0.0]])
 
     def admit(self, node: _Node) -> bool:
         """Close a popped node and count its expansion, when its cell is not closed yet and its
@@ -1491,14 +1508,15 @@ class _HybridAStar:
             tries = here + [t for t in tries if all(t is not h for h in here)]
         Q_from: dict[bool, FloatArray] = {}  # rear-axle poses of node.T and T_k, made once
         specs = []
+        joined = rm.joined[node.k]
         for gg in tries:
-            if not np.isfinite(rm.cost[node.k, gg.k]):
+            if not joined[gg.k]:
                 continue
             at = any(gg is h for h in here)
             head = () if at else back + rm.path(node.k, gg.k)
             T_from = node.T if at else T_k
             if at not in Q_from:
-                Q_from[at] = rear_axle_pose(robot, T_from)
+                Q_from[at] = self.rear_axle(T_from)
             for word in self.carry_words(Q_from[at], gg.Q):
                 specs.append(_GoalCarry(gg, head, T_from, word))
         return specs
@@ -1530,6 +1548,13 @@ class _HybridAStar:
         out = np.empty(moves.shape)
         _mk.compose(np.ascontiguousarray(T, dtype=float), moves, out)
         return out
+
+    def rear_axle(self, T: FloatArray) -> FloatArray:
+        """``rear_axle_pose(robot, T)`` of one pose (``se2.compose(T, (-a, 0, 0))`` to the bit):
+        in the motion kernel where it is built (``_CHILD_KERNEL``)."""
+        if not (_CHILD_KERNEL and _mk is not None):
+            return rear_axle_pose(self.run.robot, T)
+        return self.compose(T, self.rear_move)[0]
 
     def keys(self, Ts: FloatArray, kids: Sequence[_Kid]) -> list[tuple[int, int, int, int, int]]:
         """The closed-set cells (:meth:`key`) of the ``kids`` at the poses ``Ts`` (n, 3): in
