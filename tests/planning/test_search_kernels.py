@@ -149,3 +149,20 @@ def test_plans_equal_with_every_reference_path(
     assert [plan(*t) for t in tasks] == fast
     assert [p[0] for p in fast] == ["exact", "exact", "timeout"]
     assert all(int(p[2]) > 20 for p in fast)
+
+
+def test_the_search_loop_restores_the_cyclic_collector() -> None:
+    """The collector paused for the search loop is running again after a plan, and one paused
+    by the caller stays paused."""
+    import gc
+
+    sc = hard_task(0, "corner2").scenario
+    assert gc.isenabled()
+    res = search.SearchPlanner().plan(sc, **work(0.2))
+    assert gc.isenabled() and res.stats["expansions"] > 0
+    gc.disable()
+    try:
+        search.SearchPlanner().plan(sc, **work(0.2))
+        assert not gc.isenabled()
+    finally:
+        gc.enable()

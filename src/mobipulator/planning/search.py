@@ -232,7 +232,7 @@ def _levels(o: SearchOptions, b: float) -> list[_Level]:
     ]
 
 
-@dataclass
+@dataclass(slots=True)
 class _Node:
     T: FloatArray  # robot pose on the desk
     k: int  # shape node index
@@ -1623,20 +1623,21 @@ class _HybridAStar:
         H, orders = run_.heuristic(Ts, [kd[1] for kd in kids] + [kids[j][1] for j in with_alt])
         alt_of = {j: n_kids + m for m, j in enumerate(with_alt)}
         last = node.segs[-1:]
+        H_list = H.tolist()  # Python floats: the same values, without numpy scalars
         for j in fresh:
             T1, k1, segs, alt, off1 = kids[j]
-            h = H[j]
+            h = H_list[j]
             if off1 != 0.0:
                 h = min(h, run_.at_goal_shape(T1, k1, off1))
-            if not np.isfinite(h):
+            if not math.isfinite(h):
                 continue
             alt_h = None
             if alt is not None:
                 m = alt_of[j]
-                alt_h = (alt[0], alt[1], float(H[m]), orders[m])
+                alt_h = (alt[0], alt[1], H_list[m], orders[m])
             step_cost = self.step_cost(last, segs)
-            child = _Node(T1, k1, node.g + step_cost, segs, node, float(h), alt_h, off1, keys[j])
-            heapq.heappush(self.open, (child.g + float(h), next(self.counter), child, orders[j]))
+            child = _Node(T1, k1, node.g + step_cost, segs, node, h, alt_h, off1, keys[j])
+            heapq.heappush(self.open, (child.g + h, next(self.counter), child, orders[j]))
         return True
 
     def outcome(self) -> PlanningResult:
