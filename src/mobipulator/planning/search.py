@@ -1316,15 +1316,21 @@ class _HybridAStar:
         :meth:`_Run.finish`), else its closest approach (APPROXIMATE or TIMEOUT)."""
         # The loop makes and drops nodes, tuples and arrays by the hundred thousand, none of them
         # in a reference cycle (a node points to its parent only): the cyclic collector would
-        # only walk the growing open list over and over (measured: about 5 % of the loop).
+        # only walk the growing open list over and over (measured: 5-20 % of a search). The
+        # open and closed sets are emptied before it resumes: freed by reference counting,
+        # their objects leave its allocation count where it was, so resuming starts no
+        # collection over them either.
         collecting = gc.isenabled()
         gc.disable()
         try:
             self.loop()
+            result = self.outcome()
+            self.open.clear()
+            self.closed.clear()
         finally:
             if collecting:
                 gc.enable()
-        return self.outcome()
+        return result
 
     def loop(self) -> None:
         """:meth:`search`'s loop: pop, admit, expand analytically, push the children."""
