@@ -1,12 +1,21 @@
 """The console driving the virtual robot: the real firmware in libsimavr behind a pseudo-terminal
 (as `mobipulator robot sim`), its model servos moving a simulated desk that a simulated camera
-watches. Stop puts every servo back at its stop pulse within 100 ms on the board's clock, with
-the STOP confirmed; a page that goes away mid-run stops it within 0.5 s."""
+watches.
+
+A Stop (the page's button on its socket, POST /api/stop, a page that goes away) is judged in
+order and on the board's clock, never on the host's: the thread that receives it writes STOP
+before it returns, even while another thread's request waits for its reply (the tests hold one
+such request on purpose), and it is the first frame written after the request; nothing that
+starts the wheels is written after it; from the first servo frame that begins after the STOP
+reached the board, every servo is at its stop pulse (one frame, 20 ms of board time, whatever
+the host's load); the run ends stopped with the STOP confirmed. The wall-clock latency of a
+click is benchmarks/console_stop.py's."""
 
 from __future__ import annotations
 
 import json
 import shutil
+import threading
 import time
 import tomllib
 from contextlib import contextmanager
@@ -17,6 +26,8 @@ import pytest
 from console_support import InProcessServer, wait_js
 from websockets.sync.client import connect
 
+from mobipulator.hardware import protocol as p
+from mobipulator.hardware.port_filter import FilteredPort
 from mobipulator.hardware.simavr import F_CPU_HZ
 from support import skip_or_fail
 
@@ -34,6 +45,147 @@ def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
         skip_or_fail(f"missing {', '.join(missing)} (install with `make system-deps`)")
     build = tmp_path_factory.mktemp("firmware")
     return firmware.build(build).elf_path, firmware.build_simulator_library(build)
+
+
+#: [s] the firmware's servo frame: widths are latched at each frame's start.
+SERVO_FRAME_S = 0.020
+#: [s] a STOP frame's bytes entering the simulated UART (about 10 bytes at 115200 baud) and the
+#: firmware's loop reading it, on top of the frame it may have just missed.
+STOP_ENTRY_S = 0.001
+#: [s] a cap on holding a request, should a test fail before it lets go (never reached).
+HOLD_CAP_S = 10.0
+STARTERS = frozenset({p.MsgType.QUEUE_SEGMENT, p.MsgType.START, p.MsgType.SET_PULSES})
+
+
+class WatchedPort(FilteredPort):
+    """The console's link port: every frame the host writes is kept as (board time [s], frame
+    type, tag, writing thread's id); :meth:`hold_next` makes the thread that writes the next
+    frame wait in its next read (its request waiting for its reply, with the link's request
+    lock held) until :meth:`release`."""
+
+    def __init__(self, port, vw) -> None:
+        super().__init__(port, on_tx=self._sent)
+        self.vw = vw
+        self.sent: list[tuple[float, int, int, int]] = []
+        self._armed = False
+        self._held: int | None = None
+        self.holding = threading.Event()
+        self._go = threading.Event()
+
+    def _sent(self, frame, data: bytes) -> bytes:
+        if frame is not None:
+            me = threading.get_ident()
+            self.sent.append((self.vw.uno.time_s, frame.type, frame.tag, me))
+            if self._armed:
+                self._armed, self._held = False, me
+        return data
+
+    def hold_next(self) -> None:
+        self._go.clear()
+        self.holding.clear()
+        self._armed = True
+
+    def release(self) -> None:
+        self._go.set()
+
+    def read(self, size: int = 1) -> bytes:
+        if self._held is not None and self._held == threading.get_ident():
+            self.holding.set()
+            self._go.wait(HOLD_CAP_S)
+            self._held = None
+        return super().read(size)
+
+
+def arrival_s(vw, tag: int, kind: p.MsgType) -> float:
+    """[s] board time at which the host's frame (``kind``, ``tag``) reached the simulated UART
+    (the last such frame in the board's record of its inputs)."""
+    decoder = p.FrameDecoder()
+    found = None
+    for event in list(vw.uno.inputs):
+        if event.kind == "reset":
+            decoder = p.FrameDecoder()
+        if event.kind != "write":
+            continue
+        for byte in event.data:
+            try:
+                frame = decoder.feed(byte)
+            except p.ProtocolError:
+                continue
+            if frame is not None and frame.type == kind and frame.tag == tag:
+                found = event.cycle / F_CPU_HZ
+    assert found is not None, (kind, tag)
+    return found
+
+
+def stopped_from(vw, stops, after_s: float) -> float:
+    """[s] board time of the first servo frame after ``after_s`` from which every channel's
+    every pulse is its stop pulse (channel 0's rise: the frame's start)."""
+    trains = [
+        [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=ch)]
+        for ch in range(len(stops))
+    ]
+    starts = [t for t, _ in trains[0] if t >= after_s]
+    for t0 in starts:
+        if all(
+            abs(w - stop) <= 3
+            for train, stop in zip(trains, stops, strict=True)
+            for t, w in train
+            if t >= t0
+        ):
+            return t0
+    raise AssertionError(f"the servos were not all at their stop pulses after {after_s:.3f} s")
+
+
+class StopSeen:
+    """What the link wrote around one Stop the console received through ``name`` (``stop``:
+    a page's button or POST /api/stop; ``_request_stop``: a page that went away): the frames
+    written before it came, while the receiving thread was in it, and (after the run) since.
+    The request held by :meth:`WatchedPort.hold_next` is let go once the call has returned."""
+
+    def __init__(self, server, name: str) -> None:
+        self.console = server.console
+        self.port: WatchedPort = self.console.config.robot.link.port
+        self.name = name
+        self.calls: list[tuple[float, int, int]] = []  # (board time [s], frames before, after)
+        self.ask = getattr(self.console, name)
+
+    def __enter__(self) -> StopSeen:
+        def noted(*args):
+            before = len(self.port.sent)
+            board = self.port.vw.uno.time_s
+            try:
+                self.ask(*args)
+            finally:
+                self.calls.append((board, before, len(self.port.sent)))
+                self.port.release()
+
+        setattr(self.console, self.name, noted)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        delattr(self.console, self.name)
+        self.port.release()
+
+    def hold_a_request(self) -> None:
+        """Hold the next request written on the link (whoever writes it) until the Stop."""
+        self.port.hold_next()
+        assert self.port.holding.wait(HOLD_CAP_S), "no request on the link"
+
+    def check(self, vw, stops) -> None:
+        """The Stop came once; its thread wrote STOP and nothing else before it returned,
+        although a request was held waiting for its reply; nothing starting the wheels was
+        written after it; every servo at its stop pulse from the first servo frame after
+        the STOP reached the board."""
+        assert len(self.calls) == 1, self.calls
+        _, before, after = self.calls[0]
+        written = self.port.sent[before:after]
+        assert [kind for _, kind, _, _ in written] == [p.MsgType.STOP], written
+        later = self.port.sent[after:]
+        assert not [f for f in later if f[1] in STARTERS], later
+        tag = written[0][2]
+        arrived = arrival_s(vw, tag, p.MsgType.STOP)
+        assert arrived >= written[0][0]
+        assert stopped_from(vw, stops, arrived) - arrived <= SERVO_FRAME_S + STOP_ENTRY_S
 
 
 @contextmanager
@@ -54,7 +206,9 @@ def console_on_virtual_robot(
     calibration = model_servo_calibration(servos)
     sc = load_scenario(scenario_file)
     vw = VirtualWorld(elf, library, sc, servos=servos, keep_edges=True, faults=faults).start()
-    link = Link(open_serial_port(vw.port), settings=LinkSettings(ready_timeout_s=2.0))
+    vw.uno.record_inputs = True  # the host's frames with the board's cycle they arrived at
+    port = WatchedPort(open_serial_port(vw.port), vw)
+    link = Link(port, settings=LinkSettings(ready_timeout_s=2.0))
     link.connect()
     world = RobotWorld(link, calibration, vw.feed if camera else None, port=vw.port, truth=vw.truth)
     data = tomllib.loads(scenario_file.read_text())
@@ -83,20 +237,7 @@ def start_run(server, vw, client: str) -> None:
     time.sleep(0.3)
 
 
-def back_at_stop(vw, stops, after_s: float) -> float:
-    """[s] of board time from ``after_s`` until every servo's pulses are at its stop pulse for
-    good (each channel's first stop pulse after which no other width follows)."""
-    latest = after_s
-    for ch, stop in enumerate(stops):
-        rises = [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=ch)]
-        later = [(t, w) for t, w in rises if t >= after_s]
-        moving = [t for t, w in later if abs(w - stop) > 3]
-        first_stop = min(t for t, w in later if abs(w - stop) <= 3 and t > max(moving, default=-1))
-        latest = max(latest, first_stop)
-    return latest - after_s
-
-
-def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
+def test_stop_clicked_on_the_page_goes_out_at_once_and_stops_within_a_servo_frame(
     robot, browser
 ) -> None:
     server, vw, stops = robot
@@ -108,39 +249,14 @@ def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
         assert "robot" in page.locator("[data-testid=world]").text_content()
         page.click("[data-testid=go-button]")
         server.wait_for(lambda: vw.speeds().any(), 30, "the wheels turning", period_s=0.01)
-        # The page notes when the click reaches the button (wall clock, as time.time()).
-        page.evaluate(
-            "document.querySelector('[data-testid=stop-button]').addEventListener('click',"
-            " () => { window.stopClickedAt = Date.now(); }, {capture: true})"
-        )
-        # The board's time when the Stop reaches the console (read from the simulated Uno at
-        # that moment, whatever its pace under load), and the wall time then.
-        console = server.console
-        received: list[tuple[float, float]] = []
-        ask = console.stop
-
-        def stop_noted(client: str | None) -> None:
-            received.append((vw.uno.time_s, time.time()))
-            ask(client)
-
-        console.stop = stop_noted
         time.sleep(0.3)
-        try:
+        # The click comes on the page's socket while a request of the run waits for its reply.
+        with StopSeen(server, "stop") as seen:
+            seen.hold_a_request()
             page.click("[data-testid=stop-button]")
             st = server.wait_status("stopped", "failed", "done", timeout_s=20)
-        finally:
-            del console.stop
         assert st["status"] == "stopped", st["message"]
-        assert len(received) == 1
-        board_at_server, wall_at_server = received[0]
-        # Click to pulses back at stop: from the console on, on the board's clock; the hop from
-        # the click to the console (the page, the socket) has only the wall clock, counted in
-        # full (the simulated Uno is paced to the wall clock and never runs ahead of it, so
-        # this can only overstate the board's time).
-        clicked = page.evaluate("window.stopClickedAt") / 1000.0
-        hop = wall_at_server - clicked
-        assert 0.0 <= hop < 0.100, hop
-        assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
+        seen.check(vw, stops)
         # The executor's observer gave the page its estimate step by step: the last one shown
         # is the trace's last sample.
         tr, est = server.console.result.trace, server.console.live.estimate
@@ -169,17 +285,18 @@ def test_stop_clicked_on_the_page_is_confirmed_within_100_ms_on_the_board_clock(
     server.wait_for(lambda: server.status()["controlled_by"] is None, 5, "the page gone")
 
 
-def test_a_page_that_goes_away_mid_run_stops_the_robot_within_half_a_second(robot) -> None:
+def test_a_page_that_goes_away_mid_run_stops_the_robot_as_its_socket_closes(robot) -> None:
     server, vw, stops = robot
     url = f"ws://127.0.0.1:{server.port}/api/live?client=robot-page-2"
-    with connect(url, open_timeout=10) as ws:
-        ws.recv(timeout=10)
-        start_run(server, vw, "robot-page-2")
-        t_board = vw.uno.time_s
-    st = server.wait_status("stopped", "failed", "done", timeout_s=20)
+    with StopSeen(server, "_request_stop") as seen:
+        with connect(url, open_timeout=10) as ws:
+            ws.recv(timeout=10)
+            start_run(server, vw, "robot-page-2")
+            seen.hold_a_request()
+        st = server.wait_status("stopped", "failed", "done", timeout_s=20)
     assert st["status"] == "stopped", st["message"]
     assert "page closed" in st["stop"]["why"]
-    assert back_at_stop(vw, stops, t_board) <= 0.5
+    seen.check(vw, stops)
     time.sleep(0.2)
     assert not np.any(vw.speeds())
 
@@ -398,7 +515,7 @@ def test_open_loop_go_runs_the_plan_through_the_driver_without_a_camera(
         assert not vw.speeds().any()
 
 
-def test_open_loop_stop_half_way_is_confirmed_within_100_ms_on_the_board_clock(
+def test_open_loop_stop_half_way_goes_out_at_once_and_stops_within_a_servo_frame(
     open_robot,
 ) -> None:
     server, vw, stops = open_robot
@@ -414,25 +531,13 @@ def test_open_loop_stop_half_way_is_confirmed_within_100_ms_on_the_board_clock(
         period_s=0.01,
     )
     assert half["poses"] == "camera"
-    received: list[tuple[float, float]] = []
-    ask = console.stop
-
-    def stop_noted(client: str | None) -> None:
-        received.append((vw.uno.time_s, time.time()))
-        ask(client)
-
-    console.stop = stop_noted
-    try:
-        asked = time.time()
+    # POST /api/stop while the driver's STATUS waits for its reply.
+    with StopSeen(server, "stop") as seen:
+        seen.hold_a_request()
         server.ok("POST", "/api/stop", {})
         st = server.wait_status("stopped", "failed", "done", timeout_s=10)
-    finally:
-        del console.stop
     assert st["status"] == "stopped", st["message"]
-    board_at_server, wall_at_server = received[0]
-    hop = wall_at_server - asked
-    assert 0.0 <= hop < 0.100, hop
-    assert hop + back_at_stop(vw, stops, board_at_server) <= 0.100
+    seen.check(vw, stops)
     res = st["drive_result"]
     assert res["status"] == "interrupted" and 0 < res["started"] < res["wire_segments"]
     stop = server.wait_for(

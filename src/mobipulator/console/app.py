@@ -425,8 +425,10 @@ class _Commands:
         return _ok(self.console.status_dict(client), 202)
 
     async def stop(self, request: Request, client: str) -> Response:
-        # Whatever the body says (a safety stop is never refused for its form).
-        await run_in_threadpool(self.console.stop, client)
+        # Whatever the body says (a safety stop is never refused for its form). On the event
+        # loop, as the socket's Stop: no thread-pool hop before the STOP is written (the
+        # console takes its lock and writes one frame; the confirmation has its own thread).
+        self.console.stop(client)
         return _ok(self.console.status_dict(client))
 
     async def check(self, request: Request, client: str) -> Response:
@@ -671,7 +673,8 @@ async def _receive(ws: WebSocket, console: Console, client: str) -> None:
             kind = doc.get("type") if isinstance(doc, dict) else None
             if kind == "stop":
                 # Stop on the socket already open: no new connection, no thread-pool hop
-                # (Console.stop only sets flags; STOP goes out from a thread of its own).
+                # (Console.stop sets flags and writes the STOP frame; its confirmation has a
+                # thread of its own).
                 console.stop(client)
                 continue
             if kind != "ping":

@@ -7,12 +7,15 @@ two additions that a page needs:
 
 - **Stop acts now.** The executor only looks at the world between two windows (0.1 s on the
   robot), and by then it may have queued the next one. :class:`GuardedLink` sits between the
-  executor and the link: once Stop is asked for it refuses every QUEUE_SEGMENT and START (the
-  executor gets :class:`~mobipulator.control.executor.RunStopped`, its own safe-stop path), and
-  the thread that asked sends STOP itself, then confirms it from STATUS
-  (:func:`~mobipulator.hardware.driver.stop_and_confirm`). The check and the STOP are under one
-  lock, so no window can start after the STOP. The time from the request to the confirmation is
-  shown on the page.
+  executor and the link: once the console's stop event is set it refuses every QUEUE_SEGMENT,
+  START and SET_PULSES (the executor gets :class:`~mobipulator.control.executor.RunStopped`,
+  its own safe-stop path), and the thread that received the Stop writes STOP itself at once
+  (:meth:`~mobipulator.hardware.link.Link.send_now`: not after the reply another thread's
+  request waits for, nor at the drive's next poll), then a thread of its own confirms it from
+  STATUS (:func:`~mobipulator.hardware.driver.stop_and_confirm`). The refusal is the link's
+  write gate, under the lock every frame is written with, so no frame that starts the wheels
+  can follow the STOP on the wire in that run. The time from the request to the confirmation
+  is shown on the page.
 - **Live poses.** The camera's measurements are shown as the executor receives them.
 
 Open loop (``--open-loop``), :meth:`RobotWorld.run_open` streams the page's plan through
@@ -55,35 +58,52 @@ if TYPE_CHECKING:
     from mobipulator.state import State
 
 
-class GuardedLink:
-    """``link``, refusing to start wheels once :meth:`stop` was called (module docstring)."""
+#: The frames that set wheels turning: refused once Stop was asked for (by type code:
+#: SET_STOP_PULSES is a subclass of SET_PULSES's message, and it must pass).
+WHEEL_STARTERS = frozenset({p.MsgType.QUEUE_SEGMENT, p.MsgType.START, p.MsgType.SET_PULSES})
 
-    def __init__(self, link: Link) -> None:
+
+class GuardedLink:
+    """``link`` for one run, refusing to start wheels once ``stop`` is set (module docstring).
+
+    The refusal is installed as the link's write gate until :meth:`close`: it holds for every
+    thread that writes on the link, and is decided under the lock the STOP is written with.
+    """
+
+    def __init__(self, link: Link, stop: threading.Event) -> None:
         self._link = link
-        self._lock = threading.Lock()
-        self.stopped = False
+        self._stop = stop
+        link.gate = self._gate
         #: The board's latest STATUS (asked by whoever drives: shown on the page).
         self.last_status: p.Status | None = None
+
+    @property
+    def stopped(self) -> bool:
+        """Stop was asked for: no window starts any more."""
+        return self._stop.is_set()
+
+    def _gate(self, message: p.Message) -> None:
+        if message.TYPE in WHEEL_STARTERS and self._stop.is_set():
+            raise RunStopped(STOP_REASON)
 
     def status(self, **kw: Any) -> p.Status:
         st: p.Status = self._link.status(**kw)
         self.last_status = st
         return st
 
-    def ack(self, message: p.Message, **kw: Any) -> Any:
-        if isinstance(message, (p.QueueSegment, p.Start)):
-            with self._lock:
-                if self.stopped:
-                    raise RunStopped(STOP_REASON)
-                return self._link.ack(message, **kw)
-        return self._link.ack(message, **kw)
+    def halt(self) -> int:
+        """STOP on the wire now, from the calling thread, whatever request another thread waits
+        for (the stop event is set already); its tag. Unconfirmed: see :meth:`confirm`."""
+        return self._link.send_now(p.Stop())
 
-    def stop(self, stop_pulses_us: tuple[int, ...], timeout_s: float) -> p.Status:
-        """Refuse every further window, STOP, and confirm it; the confirming STATUS."""
-        with self._lock:
-            self.stopped = True
-            self._link.ack(p.Stop())
+    def confirm(self, stop_pulses_us: tuple[int, ...], timeout_s: float) -> p.Status:
+        """Stop pulses, STOP again (the first could be lost), and the STATUS that shows them."""
         return stop_and_confirm(self._link, stop_pulses_us, timeout_s)
+
+    def close(self) -> None:
+        """The run is over: the link's gate is taken away."""
+        if self._link.gate == self._gate:
+            self._link.gate = None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._link, name)
@@ -170,8 +190,7 @@ class RobotWorld:
 
         if self.sensor is None:
             raise InvalidValueError("--layout", None, "a camera for a closed-loop run")
-        guard = GuardedLink(self.link)
-        self.guard = guard
+        guard = self._guard(console)
         feed = _TappedFeed(self.sensor, lambda m: self._show(console, scenario, m))
         try:
             return run_robot_closed_loop(
@@ -190,6 +209,19 @@ class RobotWorld:
         except Exception as exc:
             self.last_error = str(exc)
             raise
+        finally:
+            self._unguard(guard)
+
+    def _guard(self, console: Console) -> GuardedLink:
+        """The guarded link of the run that begins (a Stop asked for before it is kept)."""
+        guard = GuardedLink(self.link, console.stop_event)
+        self.guard = guard
+        return guard
+
+    def _unguard(self, guard: GuardedLink) -> None:
+        guard.close()
+        if self.guard is guard:
+            self.guard = None
 
     def run_open(
         self,
@@ -205,8 +237,7 @@ class RobotWorld:
         also to ``record`` (``robot run --log FILE.mcap``'s log) when given."""
         from mobipulator.hardware.driver import RunSettings, run_plan
 
-        guard = GuardedLink(self.link)
-        self.guard = guard
+        guard = self._guard(console)
         sc = console.scenario
         sensor = self.sensor
 
@@ -252,6 +283,7 @@ class RobotWorld:
             self.last_error = str(exc)
             raise
         finally:
+            self._unguard(guard)
             if record is not None:
                 self.link.log = link_log
 
@@ -272,14 +304,29 @@ class RobotWorld:
             console.show_state(m.time, state, np.zeros(4), None, scenario)
 
     def stop_now(self, console: Console) -> None:
-        """Stop (from the thread that asked): no window starts after this; STOP confirmed."""
+        """Stop (from the thread that received the Stop, its stop event set): STOP is written
+        before this returns, whatever another thread waits for on the link; a thread of its
+        own confirms it (:meth:`_confirm`). Without a run under way there is nothing to stop
+        (a run that begins sees the event: its first window is refused)."""
         guard = self.guard
         if guard is None:
             return
         t0 = time.monotonic()
+        try:
+            guard.halt()
+        except Exception as exc:  # the port failed: the confirmation says how it ends
+            with console.lock:
+                console.note("stop", f"STOP could not be written ({exc}); confirming")
+        threading.Thread(
+            target=self._confirm, args=(console, guard, t0), name="console-stop", daemon=True
+        ).start()
+
+    def _confirm(self, console: Console, guard: GuardedLink, t0: float) -> None:
+        """Confirm the STOP from STATUS (stop pulses and STOP again first); its time from the
+        request (``t0``, monotonic [s]) and the pulses to the page."""
         stops = tuple(int(x) for x in self.calibration.stop_pulses_us)
         try:
-            status = guard.stop(stops, self.stop_timeout_s)
+            status = guard.confirm(stops, self.stop_timeout_s)
         except Exception as exc:  # the link is gone: the board's watchdog stops the servos
             with console.lock:
                 console.stop_info = {**(console.stop_info or {}), "confirm_error": str(exc)}

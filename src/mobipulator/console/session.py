@@ -466,11 +466,10 @@ class Console:
             self._bump()
             world = self.config.robot if was_running else None
         if world is not None:
-            # STOP goes out from a thread of its own: at once, whoever asked (an HTTP handler,
-            # the event loop when a page closed) and whatever lock the caller holds.
-            threading.Thread(
-                target=world.stop_now, args=(self,), name="console-stop", daemon=True
-            ).start()
+            # STOP is written from this thread (an HTTP handler, the event loop: a page's Stop
+            # on its socket or its page closed), before the request returns; only its
+            # confirmation, which waits for the link, has a thread of its own.
+            world.stop_now(self)
 
     def shutdown(self, timeout_s: float = 10.0) -> str | None:
         """Stop whatever runs and wait for it (the server is going down); how it ended (the

@@ -25,6 +25,14 @@ too (the board did what was asked), and every attempt reads once more after its 
 loaded host may not have been scheduled while the reply arrived). ``QUEUE_SEGMENT`` is the one
 request that is not idempotent: before it is re-sent, the caller's ``verify`` hook (see
 ``driver``) asks the board whether it already took the segment.
+
+Threads: one request at a time (a second thread's request waits for the first one's reply), but
+:meth:`Link.send_now` writes a frame at once from any thread, between the frames of a request
+under way: a STOP asked for while another thread waits for its reply reaches the board without
+waiting for that reply (whose thread still reads it; the STOP's own ACK is dropped as a reply
+nobody waits for). Every frame is written whole under one write lock, after :attr:`Link.gate`
+had its say: a caller that STOPs from one thread refuses, in the gate, every frame that would
+start the wheels, so none can follow its STOP on the wire (the console's Stop does this).
 """
 
 from __future__ import annotations
@@ -264,6 +272,11 @@ class Link:
         self._raw = bytearray()
         self._tag = 0
         self._lock = threading.RLock()
+        # Held while a frame is given a tag or written (see send_now): frames never interleave.
+        self._tx_lock = threading.RLock()
+        #: Called with each message under the write lock just before its frame is written; it
+        #: may raise to refuse the frame (nothing is written, the request raises its error).
+        self.gate: Callable[[p.Message], None] | None = None
         self.framing_errors = 0
         #: Resets noticed since ``connect`` (oldest first).
         self.resets: list[BoardReset] = []
@@ -308,13 +321,16 @@ class Link:
         return out
 
     def _write(self, data: bytes, received: p.Received | None) -> None:
-        if self.log:
-            self.log.frame("tx", data, received)
-        try:
-            self.port.write(data)
-        except Exception as exc:
-            raise HardwareError(f"serial port write failed: {exc}") from exc
-        self._last_tx = time.monotonic()
+        with self._tx_lock:
+            if received is not None and self.gate is not None:
+                self.gate(received.message)
+            if self.log:
+                self.log.frame("tx", data, received)
+            try:
+                self.port.write(data)
+            except Exception as exc:
+                raise HardwareError(f"serial port write failed: {exc}") from exc
+            self._last_tx = time.monotonic()
 
     def _feed(self) -> None:
         """A HEARTBEAT if the link has been silent for ``feed_s`` (a request is waiting)."""
@@ -369,8 +385,23 @@ class Link:
             self._dispatch(self._read_messages())
 
     def next_tag(self) -> int:
-        self._tag = self._tag % 255 + 1
-        return self._tag
+        with self._tx_lock:
+            self._tag = self._tag % 255 + 1
+            return self._tag
+
+    def send_now(self, message: p.Message) -> int:
+        """Write ``message`` at once from any thread, without waiting for a request under way
+        (it goes out between that request's frames; see the module docstring) and without
+        waiting for a reply; its tag. For STOP: a request that waits for its reply must not
+        hold the wheels' stop back by a round trip. The sender confirms it by a request of
+        its own (``driver.stop_and_confirm``): this frame could be lost to line noise.
+
+        Raises:
+            HardwareError: the port failed; or what :attr:`gate` raised for ``message``.
+        """
+        tag = self.next_tag()
+        self._write(p.encode_message(message, tag), p.Received(tag, message))
+        return tag
 
     # -- requests -----------------------------------------------------------------------------
 
