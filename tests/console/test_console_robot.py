@@ -27,6 +27,7 @@ from console_support import InProcessServer, wait_js
 from websockets.sync.client import connect
 
 from mobipulator.hardware import protocol as p
+from mobipulator.hardware.board_clock import SERVO_FRAME_S, frame_arrival_s, stopped_from_s
 from mobipulator.hardware.port_filter import FilteredPort
 from mobipulator.hardware.simavr import F_CPU_HZ
 from support import skip_or_fail
@@ -47,8 +48,6 @@ def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
     return firmware.build(build).elf_path, firmware.build_simulator_library(build)
 
 
-#: [s] the firmware's servo frame: widths are latched at each frame's start.
-SERVO_FRAME_S = 0.020
 #: [s] a STOP frame's bytes entering the simulated UART (about 10 bytes at 115200 baud) and the
 #: firmware's loop reading it, on top of the frame it may have just missed.
 STOP_ENTRY_S = 0.001
@@ -58,15 +57,16 @@ STARTERS = frozenset({p.MsgType.QUEUE_SEGMENT, p.MsgType.START, p.MsgType.SET_PU
 
 
 class WatchedPort(FilteredPort):
-    """The console's link port: every frame the host writes is kept as (board time [s], frame
-    type, tag, writing thread's id); :meth:`hold_next` makes the thread that writes the next
+    """The console's link port: every frame the host writes is kept in ``frames`` as (wall time
+    [s], board time [s], frame type, tag, writing thread's id) (as the Stop benchmark keeps
+    them); :meth:`hold_next` makes the thread that writes the next
     frame wait in its next read (its request waiting for its reply, with the link's request
     lock held) until :meth:`release`."""
 
     def __init__(self, port, vw) -> None:
         super().__init__(port, on_tx=self._sent)
         self.vw = vw
-        self.sent: list[tuple[float, int, int, int]] = []
+        self.frames: list[tuple[float, float, int, int, int]] = []
         self._armed = False
         self._held: int | None = None
         self.holding = threading.Event()
@@ -75,7 +75,7 @@ class WatchedPort(FilteredPort):
     def _sent(self, frame, data: bytes) -> bytes:
         if frame is not None:
             me = threading.get_ident()
-            self.sent.append((self.vw.uno.time_s, frame.type, frame.tag, me))
+            self.frames.append((time.time(), self.vw.uno.time_s, frame.type, frame.tag, me))
             if self._armed:
                 self._armed, self._held = False, me
         return data
@@ -96,46 +96,6 @@ class WatchedPort(FilteredPort):
         return super().read(size)
 
 
-def arrival_s(vw, tag: int, kind: p.MsgType) -> float:
-    """[s] board time at which the host's frame (``kind``, ``tag``) reached the simulated UART
-    (the last such frame in the board's record of its inputs)."""
-    decoder = p.FrameDecoder()
-    found = None
-    for event in list(vw.uno.inputs):
-        if event.kind == "reset":
-            decoder = p.FrameDecoder()
-        if event.kind != "write":
-            continue
-        for byte in event.data:
-            try:
-                frame = decoder.feed(byte)
-            except p.ProtocolError:
-                continue
-            if frame is not None and frame.type == kind and frame.tag == tag:
-                found = event.cycle / F_CPU_HZ
-    assert found is not None, (kind, tag)
-    return found
-
-
-def stopped_from(vw, stops, after_s: float) -> float:
-    """[s] board time of the first servo frame after ``after_s`` from which every channel's
-    every pulse is its stop pulse (channel 0's rise: the frame's start)."""
-    trains = [
-        [(q.rise_cycle / F_CPU_HZ, q.width_us) for q in vw.uno.pulses(channel=ch)]
-        for ch in range(len(stops))
-    ]
-    starts = [t for t, _ in trains[0] if t >= after_s]
-    for t0 in starts:
-        if all(
-            abs(w - stop) <= 3
-            for train, stop in zip(trains, stops, strict=True)
-            for t, w in train
-            if t >= t0
-        ):
-            return t0
-    raise AssertionError(f"the servos were not all at their stop pulses after {after_s:.3f} s")
-
-
 class StopSeen:
     """What the link wrote around one Stop the console received through ``name`` (``stop``:
     a page's button or POST /api/stop; ``_request_stop``: a page that went away): the frames
@@ -151,12 +111,12 @@ class StopSeen:
 
     def __enter__(self) -> StopSeen:
         def noted(*args):
-            before = len(self.port.sent)
+            before = len(self.port.frames)
             board = self.port.vw.uno.time_s
             try:
                 self.ask(*args)
             finally:
-                self.calls.append((board, before, len(self.port.sent)))
+                self.calls.append((board, before, len(self.port.frames)))
                 self.port.release()
 
         setattr(self.console, self.name, noted)
@@ -178,14 +138,13 @@ class StopSeen:
         the STOP reached the board."""
         assert len(self.calls) == 1, self.calls
         _, before, after = self.calls[0]
-        written = self.port.sent[before:after]
-        assert [kind for _, kind, _, _ in written] == [p.MsgType.STOP], written
-        later = self.port.sent[after:]
-        assert not [f for f in later if f[1] in STARTERS], later
-        tag = written[0][2]
-        arrived = arrival_s(vw, tag, p.MsgType.STOP)
-        assert arrived >= written[0][0]
-        assert stopped_from(vw, stops, arrived) - arrived <= SERVO_FRAME_S + STOP_ENTRY_S
+        written = self.port.frames[before:after]
+        assert [f[2] for f in written] == [p.MsgType.STOP], written
+        later = self.port.frames[after:]
+        assert not [f for f in later if f[2] in STARTERS], later
+        arrived = frame_arrival_s(vw.uno, p.MsgType.STOP, written[0][3])
+        assert arrived >= written[0][1]
+        assert stopped_from_s(vw.uno, stops, arrived) - arrived <= SERVO_FRAME_S + STOP_ENTRY_S
 
 
 @contextmanager
@@ -592,3 +551,28 @@ def test_the_command_line_opens_the_robot_open_loop_without_a_camera(
         bridge.stop()
         uno.close()
     assert bridge.error is None
+
+
+def test_the_stop_benchmark_prints_its_table(robot, browser, capsys) -> None:
+    import importlib.util
+
+    from console_support import ROOT
+
+    path = ROOT / "benchmarks" / "console_stop.py"
+    spec = importlib.util.spec_from_file_location("benchmark_console_stop", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    # One click on this module's console, with the session's browser (Playwright's sync API:
+    # one instance at a time).
+    server, vw, _ = robot
+    made = (server.console, server.url, vw, server.console.config.robot.link.port)
+    argv = ["--clicks", "1", "--rounds", "1", "--hogs", "0"]
+    assert module.main(argv, browser, made) == 0
+    rows = [r for r in capsys.readouterr().out.splitlines() if r.startswith("| idle |")]
+    assert len(rows) == 1, rows
+    cells = [c.strip() for c in rows[0].strip("|").split("|")]
+    # Stopped, its STOP written in the call that received it, the board's part within a frame.
+    assert cells[:5] == ["idle", "this code", "1", "1", "1"], cells
+    board_ms = float(cells[7].split()[0])
+    assert 0 <= board_ms <= 1000 * (SERVO_FRAME_S + STOP_ENTRY_S), cells
