@@ -47,25 +47,6 @@ FIELDS = ("hop", "host", "board", "total")
 BUSY = ("planning", "running", "stopping")
 
 
-@contextlib.contextmanager
-def _browser(given: Any):
-    """``given``, or headless Debian Chromium launched for the run."""
-    if given is not None:
-        yield given
-        return
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(
-            executable_path="/usr/bin/chromium",
-            args=["--headless", "--no-sandbox", "--disable-gpu"],
-        )
-        try:
-            yield b
-        finally:
-            b.close()
-
-
 class _Sent:
     """Every frame the host writes, in :attr:`frames`: (wall time [s], board time [s], type, tag)
     (a test's own record may be used instead: tuples that begin with those four)."""
@@ -137,11 +118,28 @@ def _wait(cond: Any, timeout_s: float, what: str) -> Any:
     raise SystemExit(f"timed out waiting for {what}")
 
 
+def _load(path: Path) -> Any:
+    """The module of this tree's file ``path``, whatever code the process imports otherwise."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(f"console_stop_{path.stem}", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _board_clock() -> Any:
+    """This tree's ``mobipulator.hardware.board_clock``, read from its file: the same measure
+    whichever code is measured (a peer checkout may not have it)."""
+    return _load(ROOT / "src" / "mobipulator" / "hardware" / "board_clock.py")
+
+
 def _click(page: Any, console: Any, vw: Any, sent: _Sent, delay_s: float) -> dict[str, Any]:
     """One run started and stopped from the page; its figures (module docstring)."""
     from mobipulator.hardware import protocol as p
-    from mobipulator.hardware.board_clock import frame_arrival_s, stopped_from_s
 
+    clock = _board_clock()
     page.click("[data-testid=go-button]")
     _wait(lambda: vw.speeds().any(), 60, "the wheels turning")
     time.sleep(delay_s)
@@ -163,9 +161,9 @@ def _click(page: Any, console: Any, vw: Any, sent: _Sent, delay_s: float) -> dic
     clicked = page.evaluate("window.stopClickedAt") / 1000.0
     wall, board_at, before, after = calls[0]
     stop = next(f for f in sent.frames[before:] if f[2] == p.MsgType.STOP)
-    arrived = frame_arrival_s(vw.uno, p.MsgType.STOP, stop[3])
+    arrived = clock.frame_arrival_s(vw.uno, p.MsgType.STOP, stop[3])
     stops = tuple(int(x) for x in console.config.robot.calibration.stop_pulses_us)
-    stopped = stopped_from_s(vw.uno, stops, arrived)
+    stopped = clock.stopped_from_s(vw.uno, stops, arrived)
     hop = wall - clicked
     return {
         "status": console.status.value,
@@ -189,14 +187,14 @@ def worker(
         if made is None:
             made = stack.enter_context(_console(SCENARIO))
         console, url, vw, sent = made
-        b = stack.enter_context(_browser(browser))
+        # benchmarks/console.py's: the given browser, or headless Debian Chromium for the run.
+        b = stack.enter_context(_load(ROOT / "benchmarks" / "console.py")._browser(browser))
         page = b.new_page(viewport={"width": 1200, "height": 800})
         try:
             page.goto(url)
             _wait(lambda: console.status.value not in BUSY, 30, "the console at rest")
-            page.wait_for_function(
-                "document.querySelector('#control').textContent.startsWith('you')"
-            )
+            mine = "document.querySelector('#control').textContent.startsWith('you')"
+            _wait(lambda: page.evaluate(mine), 30, "the page in control")
             page.evaluate(
                 "document.querySelector('[data-testid=stop-button]').addEventListener('click',"
                 " () => { window.stopClickedAt = Date.now(); }, {capture: true})"

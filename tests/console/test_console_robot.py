@@ -27,7 +27,12 @@ from console_support import InProcessServer, wait_js
 from websockets.sync.client import connect
 
 from mobipulator.hardware import protocol as p
-from mobipulator.hardware.board_clock import SERVO_FRAME_S, frame_arrival_s, stopped_from_s
+from mobipulator.hardware.board_clock import (
+    SERVO_FRAME_S,
+    board_sleep,
+    frame_arrival_s,
+    stopped_from_s,
+)
 from mobipulator.hardware.port_filter import FilteredPort
 from mobipulator.hardware.simavr import F_CPU_HZ
 from support import skip_or_fail
@@ -234,7 +239,7 @@ def test_stop_clicked_on_the_page_goes_out_at_once_and_stops_within_a_servo_fram
         assert (
             "port" not in shown and vw.port in page.locator("[data-testid=run-info]").text_content()
         )
-        time.sleep(0.2)
+        board_sleep(vw.uno, 0.2)  # the model servos move on the board's clock
         assert not vw.speeds().any()
         code, log, _ = server.request("GET", "/api/run/log.jsonl")
         kinds = {json.loads(line)["kind"] for line in log.splitlines()}
@@ -256,7 +261,7 @@ def test_a_page_that_goes_away_mid_run_stops_the_robot_as_its_socket_closes(robo
     assert st["status"] == "stopped", st["message"]
     assert "page closed" in st["stop"]["why"]
     seen.check(vw, stops)
-    time.sleep(0.2)
+    board_sleep(vw.uno, 0.2)  # the model servos move on the board's clock
     assert not np.any(vw.speeds())
 
 
@@ -271,7 +276,7 @@ def test_a_board_reset_mid_run_is_a_banner_and_the_robot_ends_stopped(
         assert st["status"] == "failed"
         assert st["message"].startswith("the board reset (external reset"), st["message"]
         assert st["message"].endswith(f"STOP confirmed, pulses {list(stops)} us")
-        time.sleep(0.2)
+        board_sleep(vw.uno, 0.2)  # the model servos move on the board's clock
         assert not vw.speeds().any()
         assert server.request("GET", "/api/status")[0] == 200  # the console is still up
 
@@ -509,7 +514,7 @@ def test_open_loop_stop_half_way_goes_out_at_once_and_stops_within_a_servo_frame
     assert seen is not None
     np.testing.assert_allclose(seen["robot"][:2], truth.T_desk_robot[:2], atol=0.01)
     assert "the camera sees the sheet" in st["message"]
-    time.sleep(0.2)
+    board_sleep(vw.uno, 0.2)  # the model servos move on the board's clock
     assert not vw.speeds().any()
 
 

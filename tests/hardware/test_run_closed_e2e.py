@@ -11,7 +11,6 @@ board's clock (the simulated Uno's time; a starved simulator runs slow, it never
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import pytest
 from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.result import RunStatus, sheet_goal_error
 from mobipulator.errors import HardwareError
-from mobipulator.hardware import firmware
+from mobipulator.hardware import board_clock, firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
 from mobipulator.hardware.driver import RunSettings, run_plan
@@ -85,12 +84,7 @@ def world(
 def board_sleep(vw: VirtualWorld, seconds: float) -> None:
     """Wait until ``seconds`` of the simulated board's time have passed (a loaded machine slows
     the board: its time, not the wall's, is what its windows and servos run on)."""
-    until = vw.uno.time_s + seconds
-    deadline = time.monotonic() + 30.0 + 20.0 * seconds
-    while vw.uno.time_s < until:
-        if time.monotonic() > deadline:
-            raise AssertionError(f"the simulated board did not run {seconds} s")
-        time.sleep(0.005)
+    board_clock.board_sleep(vw.uno, seconds)
 
 
 def settled(vw: VirtualWorld) -> np.ndarray:

@@ -21,6 +21,7 @@ from mobipulator.control.executor import ExecutorOptions
 from mobipulator.errors import HardwareError, InvalidValueError
 from mobipulator.hardware import firmware, robot_link
 from mobipulator.hardware import protocol as p
+from mobipulator.hardware.board_clock import board_sleep
 from mobipulator.hardware.link import Link, LinkSettings, open_serial_port
 from mobipulator.hardware.robot_link import default_time_limit, run_robot_closed_loop
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
@@ -105,7 +106,7 @@ def stopped(vw: VirtualWorld, link: Link) -> None:
     """Idle at the stop pulses, and every model wheel still once the last pulses arrived."""
     st = link.status()
     assert st.state == p.State.IDLE and tuple(st.pulse_us) == STOPS, st
-    time.sleep(0.1)
+    board_sleep(vw.uno, 0.1)  # the model servos move on the board's clock, not the host's
     assert not vw.speeds().any()
 
 

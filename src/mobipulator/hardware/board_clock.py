@@ -4,11 +4,14 @@ A host on a loaded machine is slow, the board is not: what the firmware does wit
 once it has it (a STOP: every servo at its stop pulse from its next servo frame) is timed on
 the board's cycle count, whatever the host's load. These read a :class:`SimulatedUno`'s
 records (its inputs, kept while ``record_inputs`` is set, and its pin edges) so that a test or
-a benchmark can time the board's part of a stop apart from the host's.
+a benchmark can time the board's part of a stop apart from the host's, and wait on the
+board's clock (:func:`board_sleep`) where a wall-clock sleep would say nothing of how far the
+board got.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 
 from mobipulator.errors import HardwareError
@@ -71,3 +74,19 @@ def stopped_from_s(uno: SimulatedUno, stop_pulses_us: Sequence[int], after_s: fl
         if t0 >= after_s and t0 > last:
             return t0
     raise HardwareError(f"the servos are not all at their stop pulses after {after_s:.3f} s")
+
+
+def board_sleep(uno: SimulatedUno, seconds: float, cap_s: float = 30.0) -> None:
+    """Wait until ``seconds`` [s] of the board's time have passed (a loaded machine slows the
+    simulated board: its time, not the wall's, is what its windows and servos run on).
+
+    Raises:
+        HardwareError: the board did not run that long within ``cap_s`` + 20 x ``seconds`` of
+            wall time (the simulator stopped).
+    """
+    until = uno.time_s + seconds
+    deadline = time.monotonic() + cap_s + 20.0 * seconds
+    while uno.time_s < until:
+        if time.monotonic() > deadline:
+            raise HardwareError(f"the simulated board did not run {seconds} s")
+        time.sleep(0.005)
