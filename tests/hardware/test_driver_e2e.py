@@ -21,6 +21,7 @@ from synthetic_servos import synthetic_measurements
 from mobipulator.errors import HardwareError, PlanFormatError
 from mobipulator.hardware import firmware
 from mobipulator.hardware import protocol as p
+from mobipulator.hardware.board_clock import board_sleep
 from mobipulator.hardware.calibration import (
     Calibration,
     nominal_calibration,
@@ -350,16 +351,6 @@ def test_a_silent_port_gives_a_clear_error_within_the_timeouts() -> None:
     assert "firmware flash" in str(info.value)
 
 
-def wait_board_time(uno: SimulatedUno, seconds: float, cap_s: float = 60.0) -> None:
-    """Wait until the board's own clock has run ``seconds`` (a loaded machine runs the
-    simulated board slower than the wall clock: a wall-clock sleep would be too short)."""
-    until = uno.time_s + seconds
-    cap = time.monotonic() + cap_s
-    while uno.time_s < until:
-        assert time.monotonic() < cap, "the simulated board stopped"
-        time.sleep(0.005)
-
-
 def test_the_keepalive_holds_off_the_watchdog_while_nothing_else_is_sent(rig) -> None:
     uno, _bridge, link, _log_path = rig
     link.connect()
@@ -367,11 +358,11 @@ def test_the_keepalive_holds_off_the_watchdog_while_nothing_else_is_sent(rig) ->
     pulses = (1600, 1400, 1550, 1450)
     with link.keepalive(0.08) as check:
         link.ack(p.SetPulses(pulses))
-        wait_board_time(uno, 0.8)  # a person watching the wheel: over three watchdog periods
+        board_sleep(uno, 0.8)  # a person watching the wheel: over three watchdog periods
         check()
         st = link.status()
     assert tuple(st.pulse_us) == pulses and not st.watchdog_tripped
-    wait_board_time(uno, 0.45)  # no more heartbeats: the watchdog stops the servo
+    board_sleep(uno, 0.45)  # no more heartbeats: the watchdog stops the servo
     assert not threading.current_thread().daemon
     st = link.status()
     assert st.watchdog_tripped and tuple(st.pulse_us) == (1500,) * 4
