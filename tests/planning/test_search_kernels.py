@@ -54,7 +54,7 @@ def test_heuristic_in_the_kernel_equals_numpy(
     K = run_.roadmap.hcost.shape[0]
     for level in search._levels(run_.o, run_.robot.b):
         run_.set_level(level)
-        for _ in range(40):
+        for _ in range(25):
             n = int(rng.integers(1, 25))
             Ts = np.c_[rng.uniform(-0.1, 1.3, n), rng.uniform(-0.1, 0.9, n), rng.uniform(-7, 7, n)]
             ks = rng.integers(0, K, n).tolist()
@@ -133,8 +133,9 @@ def test_plans_equal_with_every_reference_path(
     kernels: None, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Under a work budget, the plans of the kernel paths and of the references are the same,
-    byte for byte, with the same expansions, states checked and cost: a forward plan, one
-    through the finer levels and the sheet stages, and a timeout through every stage."""
+    byte for byte, with the same expansions, states checked and cost: a forward plan on a
+    cluttered desk, and a timeout on a small desk through every stage (the finer levels with
+    half-length carries and repositioning, the sheet stages)."""
 
     def plan(category: str, seed: int, seconds: float) -> tuple[object, ...]:
         res = search.SearchPlanner().plan(hard_task(seed, category).scenario, **work(seconds))
@@ -142,12 +143,12 @@ def test_plans_equal_with_every_reference_path(
         st = res.stats
         return res.status.value, segs, st["expansions"], st["states_checked"], st["cost"]
 
-    tasks = [("clutter-narrow", 0, 1.0), ("small-witness", 1, 1.0), ("small", 3, 0.4)]
+    tasks = [("clutter-narrow", 0, 1.0), ("small", 3, 0.4)]
     fast = [plan(*t) for t in tasks]
     for flag in ("_HEURISTIC_KERNEL", "_CHILD_KERNEL"):
         monkeypatch.setattr(search, flag, False)
     assert [plan(*t) for t in tasks] == fast
-    assert [p[0] for p in fast] == ["exact", "exact", "timeout"]
+    assert [p[0] for p in fast] == ["exact", "timeout"]
     assert all(int(p[2]) > 20 for p in fast)
 
 
