@@ -16,5 +16,7 @@
 - :mod:`~mobipulator.hardware.virtual_world`: the simulated Uno's pulses moving a simulated desk;
 - :mod:`~mobipulator.hardware.port_filter`: a serial port that drops or damages chosen frames (link
   faults on purpose, for tests and the fault benchmarks);
+- :mod:`~mobipulator.hardware.board_clock`: a simulated Uno's own clock (when a host frame
+  arrived, when the servos stopped), for tests and benchmarks that must not read the host's;
 - :mod:`~mobipulator.hardware.wiring`: the wiring diagram.
 """
