@@ -13,7 +13,7 @@ APT_PACKAGES := gcc-avr binutils-avr avr-libc arduino-core-avr libsimavr-dev lib
 .PHONY: demo test lint typecheck pytest system-deps venv clean
 
 SOURCES := pyproject.toml setup.py src/mobipulator/planning/_rs_kernel.c \
-           src/mobipulator/planning/_motion_kernel.c
+           src/mobipulator/planning/_motion_kernel.c src/mobipulator/planning/_sheet_kernel.c
 
 # The demo needs the package and its core dependencies only (numpy, matplotlib, scipy): no
 # extras, no pip upgrade, no .pyc precompilation of the dependencies (Python compiles what it

@@ -1,10 +1,11 @@
 """Build of the optional C kernel; all project metadata lives in pyproject.toml.
 
-pyproject.toml cannot declare C extensions, so this file adds them: the Reeds-Shepp batch kernel
-and the motion checker's kernel. Both are optional: where no C compiler or Python headers are
-present, ``pip install`` still succeeds without them, and
-``mobipulator.planning.reeds_shepp.path_lengths`` and
-``mobipulator.planning.motion_check.MotionChecker`` use their numpy implementations.
+pyproject.toml cannot declare C extensions, so this file adds them: the Reeds-Shepp batch kernel,
+the motion checker's kernel and the sheet-space search's kernel. All are optional: where no C
+compiler or Python headers are present, ``pip install`` still succeeds without them, and
+``mobipulator.planning.reeds_shepp.path_lengths``,
+``mobipulator.planning.motion_check.MotionChecker`` and
+``mobipulator.planning.sheet_search`` use their numpy implementations.
 
 Flags: -ffp-contract=off, no fused multiply-adds (GCC contracts by default where the target has
 them, e.g. aarch64), so the kernel rounds the way its source says; -fno-math-errno and
@@ -27,7 +28,7 @@ from setuptools import Extension, setup
 
 
 def kernel_flags(environ: Mapping[str, str]) -> list[str]:
-    """The C compiler's flags of both kernels (MOBIPULATOR_KERNEL_OPT read from ``environ``)."""
+    """The C compiler's flags of the kernels (MOBIPULATOR_KERNEL_OPT read from ``environ``)."""
     level = environ.get("MOBIPULATOR_KERNEL_OPT", "3")
     if level not in ("0", "1", "2", "3"):
         raise SystemExit(f"MOBIPULATOR_KERNEL_OPT={level!r}: expected 0, 1, 2 or 3")
@@ -47,6 +48,12 @@ if __name__ == "__main__":  # pip's build backend and `python setup.py` run it s
             Extension(
                 "mobipulator.planning._motion_kernel",
                 ["src/mobipulator/planning/_motion_kernel.c"],
+                optional=True,
+                extra_compile_args=flags,
+            ),
+            Extension(
+                "mobipulator.planning._sheet_kernel",
+                ["src/mobipulator/planning/_sheet_kernel.c"],
                 optional=True,
                 extra_compile_args=flags,
             ),

@@ -10,6 +10,7 @@
 - the seed paper's policy: :mod:`.seed_policy`, :mod:`.seed_path`, :mod:`.seed_maneuvers`;
 - shared: :mod:`.feasibility`, :mod:`.reachability` (infeasible at once),
   :mod:`.reeds_shepp`, :mod:`.reeds_shepp_batch`, :mod:`.reeds_shepp_words` (the Reeds-Shepp
-  space; the compiled kernels ``_rs_kernel`` and ``_motion_kernel`` are optional);
+  space; the compiled kernels ``_rs_kernel``, ``_motion_kernel`` and ``_sheet_kernel`` are
+  optional);
 - task generators for tests and benchmarks: :mod:`.search_tasks`, :mod:`.hard_tasks`.
 """

@@ -24,6 +24,7 @@ import heapq
 import itertools
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -34,7 +35,8 @@ from mobipulator.kinematics import (
 )
 from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import Candidate, MotionChecker
-from mobipulator.planning.sheet_track import LABEL, scaled_step, sheet_steps
+from mobipulator.planning.sheet_track import LABEL, kernel_robot, scaled_step, sheet_steps
+from mobipulator.planning.sheet_track import _kernel as _sheet_kernel
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
@@ -311,10 +313,36 @@ def sheet_search(
     ``weight`` inflates the heuristic (cost-to-go over ``speed`` [m/s], against the plan's
     seconds); every segment runs its fastest wheel at ``wheel`` [rad/s] and moves the sheet by at
     most ``step_pos`` [m] and ``step_ang`` [rad]; ``null_speeds`` (in units of ``wheel``) are the
-    null-space speeds tried with each sheet step. Deterministic.
+    null-space speeds tried with each sheet step. Deterministic. The node work runs in the
+    compiled kernel where it is built (:func:`_kernel_search`), else in numpy
+    (:func:`_numpy_search`, the reference it equals to the bit).
     """
     h = cost_to_go(world, goal) if ctg is None else ctg
-    goal = np.asarray(goal, float)
+    args = (robot, T, S, np.asarray(goal, float), tolerance, wheel, deadline, checker, h)
+    steps = (weight, step_pos, step_ang, speed, null_speeds)
+    r = kernel_robot(robot)
+    if r is not None and len(null_speeds) <= _MAX_LAMS:
+        return _kernel_search(r, *args, *steps)[0]
+    return _numpy_search(*args, *steps)[0]
+
+
+def _numpy_search(
+    robot: Robot,
+    T: FloatArray,
+    S: FloatArray,
+    goal: FloatArray,
+    tolerance: tuple[float, float],
+    wheel: float,
+    deadline: float,
+    checker: MotionChecker,
+    h: CostToGo,
+    weight: float,
+    step_pos: float,
+    step_ang: float,
+    speed: float,
+    null_speeds: tuple[float, ...],
+) -> tuple[SheetSearchResult, _SheetTree]:
+    """:func:`sheet_search` in numpy (the reference), and its tree."""
     tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
     axes = _axis_steps(step_pos, step_ang)
     lams = np.array(null_speeds) * wheel
@@ -365,6 +393,90 @@ def sheet_search(
     else:
         why = "ran out of states"
     end = found if found >= 0 else closest[1]
-    return SheetSearchResult(
+    res = SheetSearchResult(
         tree.path(end), tree.Ts[end], tree.Ss[end], found >= 0, expansions, why, tree.hs[end]
     )
+    return res, tree
+
+
+#: The most null-space speeds the kernel takes.
+_MAX_LAMS = 16 if _sheet_kernel is None else int(_sheet_kernel.MAX_LAMS)
+
+
+def _kernel_params(
+    r: FloatArray,
+    goal: FloatArray,
+    tolerance: tuple[float, float],
+    wheel: float,
+    h: CostToGo,
+    weight: float,
+    step_pos: float,
+    step_ang: float,
+    speed: float,
+) -> FloatArray:
+    """The kernel's search parameters (the Q_* layout of ``_sheet_kernel.c``)."""
+    q = [*r, wheel, step_pos, step_ang, weight, speed, 0.98 * tolerance[0], 0.98 * tolerance[1]]
+    q += [*goal, h.dxy, h.dth, *_SheetTree().cell]
+    return np.array(q, dtype=float)
+
+
+def _kernel_search(
+    r: FloatArray,
+    robot: Robot,
+    T: FloatArray,
+    S: FloatArray,
+    goal: FloatArray,
+    tolerance: tuple[float, float],
+    wheel: float,
+    deadline: float,
+    checker: MotionChecker,
+    h: CostToGo,
+    weight: float,
+    step_pos: float,
+    step_ang: float,
+    speed: float,
+    null_speeds: tuple[float, ...],
+) -> tuple[SheetSearchResult, Any]:
+    """:func:`sheet_search` with the node work in the compiled kernel (its ``Tree``: node
+    table, closed set, open list, children and their cost-to-go), and the tree. The loop, the
+    clock reads (one per pop, as in :func:`_numpy_search`) and the motion checks stay here."""
+    assert _sheet_kernel is not None
+    q = _kernel_params(r, goal, tolerance, wheel, h, weight, step_pos, step_ang, speed)
+    lams = np.array(null_speeds) * wheel
+    table = np.ascontiguousarray(h.table, dtype=float)
+    tree = _sheet_kernel.Tree(q, lams, table, *table.shape)
+    tree.root(np.asarray(T, float), np.asarray(S, float))
+    kids = int(_sheet_kernel.MAX_KIDS)
+    T1, S1 = np.empty((kids, 3)), np.empty((kids, 3))
+    motion = np.empty(11)
+    why = "the time ran out"
+    found = -1
+    while True:
+        if now() > deadline:
+            break
+        n = tree.pop()
+        if n == -1:
+            why = "ran out of states"
+            break
+        if n == -2:
+            continue  # closed
+        p = tree.motion(n, motion)
+        if p >= 0:
+            seg = Segment(motion[6:10].copy(), float(motion[10]), LABEL)
+            if not checker.check([Candidate(motion[0:3].copy(), motion[3:6].copy(), (seg,))])[0]:
+                continue  # checked when popped: most children never are
+        m = tree.expand(n, T1, S1)
+        if m == -1:
+            found = n
+            why = "reached the goal"
+            break
+        if m > 0:
+            tree.push(checker.clearances(T1[:m], S1[:m]))
+    end = found if found >= 0 else tree.closest
+    segs = tuple(Segment(np.array(w[:4]), w[4], LABEL) for w in tree.path(end))
+    state = np.empty(6)
+    h_end = tree.state(end, state)
+    res = SheetSearchResult(
+        segs, state[:3].copy(), state[3:].copy(), found >= 0, tree.expansions, why, h_end
+    )
+    return res, tree

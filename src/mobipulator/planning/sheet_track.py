@@ -22,9 +22,11 @@ the deadline; the search planner finishes from where it stopped
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 
@@ -32,6 +34,7 @@ from mobipulator import se2
 from mobipulator.kinematics import (
     desk_sheet,
     least_norm_wheel_speeds,
+    pinv_at_robot,
     r_RP_of,
     sheet_twist_request,
     step,
@@ -42,6 +45,14 @@ from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.world import World
+
+# The compiled twin of sheet_steps and of the sheet-space search's node work, registered by
+# try-import: setup.py builds it where a C compiler is present (optional).
+_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _sheet_kernel as _kernel
+except ImportError:
+    _kernel = None
 
 #: Label of the segments of this module (dual mode, all four wheels driving).
 LABEL = "sheet move"
@@ -125,8 +136,40 @@ def sheet_steps(
     Each is the least-norm wheel speeds for ``V`` done in unit time plus the null-space speed
     ``lam`` (n,), scaled so that the fastest wheel runs at ``wheel`` [rad/s] (the duration
     scaled the other way); all-zero rows are dropped. Returns the wheel speeds (m, 4), the
-    durations (m,) and the exact end states (m, 3), (m, 3).
+    durations (m,) and the exact end states (m, 3), (m, 3). In the compiled kernel where it
+    gives the same bits (:func:`kernel_robot`), else in numpy (:func:`numpy_sheet_steps`).
     """
+    V = np.ascontiguousarray(V, dtype=float)
+    r = kernel_robot(robot) if len(V) >= 2 else None
+    if r is None:
+        return numpy_sheet_steps(robot, T, S, V, lam, wheel)
+    assert _kernel is not None
+    n = len(V)
+    W, dur, T1, S1 = np.empty((n, 4)), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+    m = _kernel.steps(
+        r,
+        np.ascontiguousarray(T, dtype=float),
+        np.ascontiguousarray(S, dtype=float),
+        V,
+        np.ascontiguousarray(np.broadcast_to(lam, (n,)), dtype=float),
+        float(wheel),
+        W,
+        dur,
+        T1,
+        S1,
+    )
+    return W[:m], dur[:m], T1[:m], S1[:m]
+
+
+def numpy_sheet_steps(
+    robot: Robot,
+    T: FloatArray,
+    S: FloatArray,
+    V: FloatArray,
+    lam: FloatArray,
+    wheel: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`sheet_steps` in numpy: the reference the kernel is held to."""
     W = least_norm_wheel_speeds(robot, sheet_twist_request(T, r_RP_of(S), V), lam)
     top = np.abs(W).max(-1)
     keep = top > 1e-12
@@ -136,6 +179,50 @@ def sheet_steps(
     dur = 1.0 / f
     T1, S1 = step(robot, T, S, W, dur)
     return W, dur, T1, S1
+
+
+#: Use the compiled kernel where it is built (False: numpy throughout, the reference).
+KERNEL = True
+
+
+def kernel_robot(robot: Robot) -> FloatArray | None:
+    """The kernel's constants of ``robot`` (the twist factors of
+    :func:`~mobipulator.kinematics.robot_twist` and
+    :func:`~mobipulator.kinematics.robot_twist_relative_to_sheet`, then
+    :func:`~mobipulator.kinematics.pinv_at_robot`), or None where the kernel is not used: not
+    built, switched off (:data:`KERNEL`), or not the same to the bit as numpy here."""
+    if not KERNEL or _kernel is None:
+        return None
+    return _robot_block(robot)
+
+
+@functools.cache
+def _robot_block(robot: Robot) -> FloatArray | None:
+    a, b, c = robot.a, robot.b, robot.c
+    r = np.array([0.5 * c, a * c / (2 * b), c / (2 * b), -a * c / (2 * b)])
+    r = np.concatenate([r, pinv_at_robot(robot).reshape(-1)])
+    return r if _agrees(robot, r) else None
+
+
+def _agrees(robot: Robot, r: FloatArray) -> bool:
+    """Whether the kernel's steps equal numpy's to the bit on seeded random moves of ``robot``.
+    numpy hands the least-norm product to BLAS, whose rounding depends on the machine's kernel
+    (the C kernel sums the fused chain of the usual x86-64 one): where they differ, numpy
+    stays the reference and the kernel is not used."""
+    assert _kernel is not None
+    rng = np.random.default_rng(20261225)
+    for n in (2, 7, 32, 35, 40):
+        T = rng.uniform(-1.0, 1.0, 3)
+        S = rng.uniform(-0.2, 0.2, 3)
+        V = rng.normal(0.0, 0.01, (n, 3))
+        lam = rng.normal(0.0, 2.0, n)
+        want = numpy_sheet_steps(robot, T, S, V, lam, 2.0)
+        out = np.empty((n, 4)), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        m = _kernel.steps(r, T, S, V, lam, 2.0, *out)
+        got = [x[:m] for x in out]
+        if not all(np.array_equal(g, w) for g, w in zip(got, want, strict=True)):
+            return False
+    return True
 
 
 def scaled_step(d: FloatArray, step_pos: float, step_ang: float, whole: bool = False) -> FloatArray:
