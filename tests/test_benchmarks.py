@@ -50,6 +50,7 @@ TINY = [
     ("startup.py", ["--repeats", "1"]),
     ("identical_tables.py", ["--runs", "1", "--hogs", "0", "--mode", "ideal"]),
     ("camera_view.py", ["--frames", "1"]),
+    ("sheet_search.py", ["--seeds", "0", "--units", "60", "--repeats", "1"]),
 ]
 
 

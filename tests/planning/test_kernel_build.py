@@ -32,13 +32,14 @@ def test_the_flags_and_their_level() -> None:
         flags({"MOBIPULATOR_KERNEL_OPT": "-O2"})
 
 
-#: Reeds-Shepp lengths and costs, clearances and one search plan; printed as their bytes' hash.
+#: Reeds-Shepp lengths and costs, clearances, sheet steps and one search plan; printed as their
+#: bytes' hash.
 #: With an argument (a folder of built kernels), those kernels are loaded in place of the
 #: installed ones first.
 PROBE = """
 import glob, hashlib, importlib.machinery, importlib.util, sys
 if len(sys.argv) > 1:
-    for name in ("_rs_kernel", "_motion_kernel"):
+    for name in ("_rs_kernel", "_motion_kernel", "_sheet_kernel"):
         full = "mobipulator.planning." + name
         (path,) = glob.glob(f"{sys.argv[1]}/mobipulator/planning/{name}*.so")
         loader = importlib.machinery.ExtensionFileLoader(full, path)
@@ -61,6 +62,10 @@ h.update(reeds_shepp.path_lengths(q0, q1, 0.05, backend="c").tobytes())
 T = np.column_stack([rng.uniform(0, 0.6, n), rng.uniform(0, 0.4, n), rng.uniform(-4, 4, n)])
 S = np.column_stack([rng.uniform(-0.2, 0.2, n), rng.uniform(-0.2, 0.2, n), rng.uniform(-4, 4, n)])
 h.update(motion_check.MotionChecker(sc.world, sc.robot).clearances(T, S).tobytes())
+from mobipulator.planning import sheet_track
+assert sheet_track.kernel_robot(sc.robot) is not None
+V, lam = rng.normal(0.0, 0.01, (40, 3)), rng.normal(0.0, 2.0, 40)
+h.update(b"".join(a.tobytes() for a in sheet_track.sheet_steps(sc.robot, T[0], S[0], V, lam, 2.0)))
 plan = make_planner("search").plan(sc, work_budget=3000).plan
 h.update(repr([(s.wheel_speeds, s.duration) for s in plan.segments]).encode())
 print(h.hexdigest())
@@ -78,7 +83,7 @@ def test_kernels_built_at_O1_give_the_installed_kernels_bits(tmp_path: Path) -> 
     out = tmp_path / "mobipulator" / "planning"
     out.mkdir(parents=True)
     suffix = str(sysconfig.get_config_var("EXT_SUFFIX"))
-    for name in ("_rs_kernel", "_motion_kernel"):
+    for name in ("_rs_kernel", "_motion_kernel", "_sheet_kernel"):
         source = ROOT / "src" / "mobipulator" / "planning" / f"{name}.c"
         cmd = ["gcc", *cflags, "-fPIC", *include, *flags, "-shared", str(source)]
         subprocess.run([*cmd, "-o", str(out / f"{name}{suffix}")], check=True, capture_output=True)
