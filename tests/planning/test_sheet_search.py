@@ -216,3 +216,36 @@ def test_cramped_desk_keeps_the_budget() -> None:
         assert res.budget is not None
         assert res.budget.work_used <= 1.1 * work, (work, res.budget.work_used)
         assert res.status in (PlanningStatus.EXACT, PlanningStatus.TIMEOUT), res.reason
+
+
+def test_pivot_turns_keep_the_standing_or_the_robot_still() -> None:
+    # The sheet turned about the rear axle's midpoint is a carry turning in place (hands still:
+    # the standing stays); about the front axle's midpoint the feet stay (the robot stays put on
+    # the desk and the hands turn the sheet).
+    from mobipulator.planning.sheet_search import _axis_steps, _step_directions
+    from mobipulator.planning.sheet_track import numpy_sheet_steps
+
+    sc = hard_task(0, "cramped-halfturn").scenario
+    robot = sc.robot
+    T = np.asarray(sc.robot_start, float)
+    S = np.asarray(sc.shape_start, float)
+    P = desk_sheet(T, S)
+    ctg = cost_to_go(sc.world, np.asarray(sc.sheet_goal, float))
+    step_pos, step_ang = 0.015, math.radians(6.0)
+    axes = _axis_steps(step_pos, step_ang)
+    pivots = np.array([-robot.a, robot.a])
+    goal = np.asarray(sc.sheet_goal, float)
+    dirs = _step_directions(ctg, T, P, goal, axes, pivots, step_pos, step_ang)
+    turns = dirs[-5:-1]  # rear +, rear -, front +, front - (the goal step last)
+    W, _, T1, S1 = numpy_sheet_steps(robot, T, S, turns, np.zeros(4), robot.max_wheel_speed)
+    assert len(W) == 4
+    np.testing.assert_allclose(W[:2, :2], 0.0, atol=1e-12)  # rear: hands still
+    np.testing.assert_allclose(S1[:2], [S, S], atol=1e-12)
+    np.testing.assert_allclose(W[2:, 2:], 0.0, atol=1e-12)  # front: feet still
+    np.testing.assert_allclose(T1[2:], [T, T], atol=1e-12)
+    # Each turns the sheet one step each way: step_ang, or less where the sheet's origin would
+    # move more than step_pos (a pivot far from it).
+    turned = se2.wrap_angle(desk_sheet(T1, S1)[:, 2] - P[2])
+    reach = np.hypot(*(P[:2] - se2.apply(T, np.column_stack([pivots, [0.0, 0.0]]))).T)
+    want = np.minimum(step_ang, step_pos / reach)
+    np.testing.assert_allclose(turned, np.repeat(want, 2) * [1, -1, 1, -1], atol=1e-12)

@@ -53,13 +53,16 @@ enum {
     Q_DXY = Q_GOAL + 3,
     Q_DTH,
     Q_CELL,                 /* 6: the closed-set cell */
-    Q_LEN = Q_CELL + 6
+    Q_N_PIVOTS = Q_CELL + 6, /* how many of the pivots below are used (0 to MAX_PIVOTS) */
+    Q_PIVOTS,               /* MAX_PIVOTS: points (x, 0) of the robot's axis [m], robot frame */
+    Q_LEN = Q_PIVOTS + 4
 };
 
 #define NCOL 11             /* columns of a clearance row (motion_check.clearances) */
 #define SMALL_ANGLE 1e-6    /* se2._SMALL_ANGLE */
 #define MAX_LAMS 16
-#define MAX_DIRS 8
+#define MAX_PIVOTS 4
+#define MAX_DIRS (8 + 2 * MAX_PIVOTS)
 #define MAX_KIDS (MAX_DIRS * MAX_LAMS)
 #define KEY_LEN 6
 
@@ -259,8 +262,8 @@ static void scaled_step(double *d, double step_pos, double step_ang, int whole)
     d[2] = d[2] * k;
 }
 
-/* sheet_search._step_directions from sheet pose P into dirs; their number. */
-static int step_directions(const Tree *t, const double *P, double dirs[MAX_DIRS][3])
+/* sheet_search._step_directions from robot pose T and sheet pose P into dirs; their number. */
+static int step_directions(const Tree *t, Pose T, const double *P, double dirs[MAX_DIRS][3])
 {
     const double *q = t->q;
     double sp = q[Q_STEP_POS], sa = q[Q_STEP_ANG];
@@ -287,6 +290,21 @@ static int step_directions(const Tree *t, const double *P, double dirs[MAX_DIRS]
     }
     for (a = 0; a < 6; a++) {
         memcpy(dirs[nd++], axes[a], sizeof(axes[a]));
+    }
+    /* Turns of the sheet about points of the robot's axis, each way (se2.apply of the pivot). */
+    double cT = cos(T.th), sT = sin(T.th);
+    int np_ = (int)q[Q_N_PIVOTS];
+    for (a = 0; a < np_; a++) {
+        double xc = q[Q_PIVOTS + a];
+        double cx = T.x + cT * xc - sT * 0.0, cy = T.y + sT * xc + cT * 0.0;
+        int k;
+        for (k = 0; k < 2; k++) {
+            double sign = k == 0 ? 1.0 : -1.0;
+            dirs[nd][0] = -(P[1] - cy) * sign;
+            dirs[nd][1] = (P[0] - cx) * sign;
+            dirs[nd][2] = 1.0 * sign;
+            scaled_step(dirs[nd++], sp, sa, 0);
+        }
     }
     const double *g = q + Q_GOAL;
     dirs[nd][0] = g[0] - P[0];
@@ -525,8 +543,8 @@ static int tree_expand(Tree *t, Py_ssize_t n, double *T1, double *S1)
         t->closest = n;
     }
     double dirs[MAX_DIRS][3];
-    int nd = step_directions(t, P, dirs), i, j, m = 0;
     Pose T = pose_at(t->T + 3 * n), S = pose_at(t->S + 3 * n);
+    int nd = step_directions(t, T, P, dirs), i, j, m = 0;
     double cT = cos(T.th), sT = sin(T.th), cS = cos(S.th), sS = sin(S.th);
     Pose r = inverse(S);
     for (i = 0; i < nd; i++) {
@@ -722,6 +740,11 @@ static int Tree_init(Tree *t, PyObject *args, PyObject *kwds)
         return -1;
     }
     memcpy(t->q, buf[0].buf, sizeof(double) * Q_LEN);
+    if (!(t->q[Q_N_PIVOTS] >= 0.0 && t->q[Q_N_PIVOTS] <= MAX_PIVOTS)) {
+        release_all(buf, 3);
+        PyErr_Format(PyExc_ValueError, "Tree: expected 0 to %d pivots", MAX_PIVOTS);
+        return -1;
+    }
     memcpy(t->lams, buf[1].buf, sizeof(double) * (size_t)len[1]);
     t->n_lams = (int)len[1];
     t->table = (double *)malloc(sizeof(double) * (size_t)len[2]);
@@ -1017,6 +1040,7 @@ PyMODINIT_FUNC PyInit__sheet_kernel(void)
         PyModule_AddIntConstant(m, "PARAMS_LEN", Q_LEN) != 0 ||
         PyModule_AddIntConstant(m, "MAX_LAMS", MAX_LAMS) != 0 ||
         PyModule_AddIntConstant(m, "MAX_KIDS", MAX_KIDS) != 0 ||
+        PyModule_AddIntConstant(m, "MAX_PIVOTS", MAX_PIVOTS) != 0 ||
         PyModule_AddIntConstant(m, "NODE_LEN", NODE_LEN) != 0) {
         Py_DECREF(&TreeType);
         Py_DECREF(m);

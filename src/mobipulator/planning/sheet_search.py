@@ -255,15 +255,29 @@ def _axis_steps(step_pos: float, step_ang: float) -> FloatArray:
 
 
 def _step_directions(
-    h: CostToGo, P: FloatArray, goal: FloatArray, axes: FloatArray, step_pos: float, step_ang: float
+    h: CostToGo,
+    T: FloatArray,
+    P: FloatArray,
+    goal: FloatArray,
+    axes: FloatArray,
+    pivots: FloatArray,
+    step_pos: float,
+    step_ang: float,
 ) -> FloatArray:
-    """The sheet steps tried from pose ``P``: the heuristic's descent direction scaled to one
-    step (where it has one), the six axis steps, and the step straight to the goal (whole when
-    it is within one step: the goal region)."""
+    """The sheet steps tried from pose ``P`` with the robot at ``T``: the heuristic's descent
+    direction scaled to one step (where it has one), the six axis steps, a turn each way about
+    each of the ``pivots`` (points ``(x, 0)`` of the robot's axis [m]), and the step straight to
+    the goal (whole when it is within one step: the goal region)."""
     Hn = h(P[None] + axes)
     with np.errstate(invalid="ignore"):
         desc = -(Hn[0::2] - Hn[1::2])
-    rows = [axes, scaled_step(goal - P, step_pos, step_ang, whole=True)[None]]
+    rows = [axes]
+    for x in pivots:
+        c = se2.apply(T, np.array([x, 0.0]))
+        # The sheet origin's velocity when the sheet turns at unit rate about the pivot.
+        turn = np.array([-(P[1] - c[1]), P[0] - c[0], 1.0])
+        rows += [scaled_step(turn * sign, step_pos, step_ang)[None] for sign in (1.0, -1.0)]
+    rows.append(scaled_step(goal - P, step_pos, step_ang, whole=True)[None])
     if np.all(np.isfinite(desc)) and np.any(desc != 0):
         rows.insert(0, scaled_step(desc, step_pos, step_ang)[None])
     return np.vstack(rows)
@@ -302,26 +316,32 @@ def sheet_search(
     deadline: float,
     checker: MotionChecker,
     ctg: CostToGo | None = None,
-    weight: float = 3.0,
+    weight: float = 8.0,
     step_pos: float = 0.005,
     step_ang: float = math.radians(2.0),
     speed: float = 0.02,
     null_speeds: tuple[float, ...] = (-1.5, -0.5, 0.0, 0.5, 1.5),
+    pivots: tuple[float, ...] = (-1.0, 1.0),
 ) -> SheetSearchResult:
     """Search from ``(T, S)`` until the sheet is within ``tolerance`` (m, rad) of ``goal``.
 
     ``weight`` inflates the heuristic (cost-to-go over ``speed`` [m/s], against the plan's
     seconds); every segment runs its fastest wheel at ``wheel`` [rad/s] and moves the sheet by at
     most ``step_pos`` [m] and ``step_ang`` [rad]; ``null_speeds`` (in units of ``wheel``) are the
-    null-space speeds tried with each sheet step. Deterministic. The node work runs in the
+    null-space speeds tried with each sheet step; ``pivots`` (in units of the robot's half
+    length ``a``: -1 the rear axle's midpoint, 1 the front one's) are the points of the robot's
+    axis the sheet is also turned about, a step each way: about the rear axle the standing
+    stays (a carry turning in place), about the front one the robot stays (the hands turn the
+    sheet), so the search can steer where the robot stands as the sheet turns, which decides
+    the turns of cramped desks. Deterministic. The node work runs in the
     compiled kernel where it is built (:func:`_kernel_search`), else in numpy
     (:func:`_numpy_search`, the reference it equals to the bit).
     """
     h = cost_to_go(world, goal) if ctg is None else ctg
     args = (robot, T, S, np.asarray(goal, float), tolerance, wheel, deadline, checker, h)
-    steps = (weight, step_pos, step_ang, speed, null_speeds)
+    steps = (weight, step_pos, step_ang, speed, null_speeds, tuple(p * robot.a for p in pivots))
     r = kernel_robot(robot)
-    if r is not None and len(null_speeds) <= _MAX_LAMS:
+    if r is not None and len(null_speeds) <= _MAX_LAMS and len(pivots) <= _MAX_PIVOTS:
         return _kernel_search(r, *args, *steps)[0]
     return _numpy_search(*args, *steps)[0]
 
@@ -341,10 +361,12 @@ def _numpy_search(
     step_ang: float,
     speed: float,
     null_speeds: tuple[float, ...],
+    pivots: tuple[float, ...],
 ) -> tuple[SheetSearchResult, _SheetTree]:
-    """:func:`sheet_search` in numpy (the reference), and its tree."""
+    """:func:`sheet_search` in numpy (the reference), and its tree (``pivots`` in metres)."""
     tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
     axes = _axis_steps(step_pos, step_ang)
+    pivot_x = np.array(pivots, dtype=float)
     lams = np.array(null_speeds) * wheel
     tree = _SheetTree()
     T = np.asarray(T, float)
@@ -377,7 +399,7 @@ def _numpy_search(
             break
         if tree.hs[n] < closest[0]:
             closest = (tree.hs[n], n)
-        dirs = _step_directions(h, P, goal, axes, step_pos, step_ang)
+        dirs = _step_directions(h, T, P, goal, axes, pivot_x, step_pos, step_ang)
         kids = _sheet_children(robot, checker, T, S, dirs, lams, wheel)
         if kids is None:
             continue
@@ -399,8 +421,9 @@ def _numpy_search(
     return res, tree
 
 
-#: The most null-space speeds the kernel takes.
+#: The most null-space speeds and pivots the kernel takes.
 _MAX_LAMS = 16 if _sheet_kernel is None else int(_sheet_kernel.MAX_LAMS)
+_MAX_PIVOTS = 4 if _sheet_kernel is None else int(_sheet_kernel.MAX_PIVOTS)
 
 
 def _kernel_params(
@@ -413,10 +436,12 @@ def _kernel_params(
     step_pos: float,
     step_ang: float,
     speed: float,
+    pivots: tuple[float, ...],
 ) -> FloatArray:
     """The kernel's search parameters (the Q_* layout of ``_sheet_kernel.c``)."""
     q = [*r, wheel, step_pos, step_ang, weight, speed, 0.98 * tolerance[0], 0.98 * tolerance[1]]
     q += [*goal, h.dxy, h.dth, *_SheetTree().cell]
+    q += [len(pivots), *pivots, *[0.0] * (_MAX_PIVOTS - len(pivots))]
     return np.array(q, dtype=float)
 
 
@@ -436,12 +461,13 @@ def _kernel_search(
     step_ang: float,
     speed: float,
     null_speeds: tuple[float, ...],
+    pivots: tuple[float, ...],
 ) -> tuple[SheetSearchResult, Any]:
     """:func:`sheet_search` with the node work in the compiled kernel (its ``Tree``: node
     table, closed set, open list, children and their cost-to-go), and the tree. The loop, the
     clock reads (one per pop, as in :func:`_numpy_search`) and the motion checks stay here."""
     assert _sheet_kernel is not None
-    q = _kernel_params(r, goal, tolerance, wheel, h, weight, step_pos, step_ang, speed)
+    q = _kernel_params(r, goal, tolerance, wheel, h, weight, step_pos, step_ang, speed, pivots)
     lams = np.array(null_speeds) * wheel
     table = np.ascontiguousarray(h.table, dtype=float)
     tree = _sheet_kernel.Tree(q, lams, table, *table.shape)
