@@ -6,6 +6,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 
 from mobipulator import se2
 from mobipulator.constraints import clearance_matrix
@@ -106,7 +107,14 @@ def test_track_stops_where_the_standing_runs_out_and_says_so() -> None:
     assert late.segments == () and late.why == "the time ran out"
 
 
-def test_search_solves_cramped_desk_tasks_with_the_sheet_first_stage() -> None:
+def test_search_solves_cramped_desk_tasks_with_the_sheet_first_stage(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import mobipulator.planning.search as search_module
+
+    # The sheet-space search runs first on cramped desks and solves this one too: the tracker
+    # first here (as it ran before), so that this is its test.
+    monkeypatch.setattr(search_module, "_CRAMPED", {"sheet-first": 0.25, "sheet-search": 0.95})
     sc = hard_task(8, "small").scenario
     res = SearchPlanner().plan(sc, **work(30.0))  # about 1 s on an idle core
     assert res.status is PlanningStatus.EXACT, res.reason

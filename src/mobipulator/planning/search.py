@@ -526,8 +526,10 @@ _STAGES: tuple[Stage, ...] = (
 )
 #: ``stats["goal_grasp"]`` of a plan that ends with sheet moves (no grasp of the graph).
 _SHEET_END = "where the sheet moves left it"
-#: Ends (shares of the search time) of the sheet stages when they run second (cramped desks).
-_CRAMPED = {"sheet-first": 0.25, "sheet-search": 0.95}
+#: Ends (shares of the search time) of the sheet stages when they run second (cramped desks),
+#: in the order they run then: the sheet-space search first (with its compiled kernel it
+#: reaches held-out cramped half-turns in 0.1-0.8 CPU s; the tracker first cost 0.9 s each).
+_CRAMPED = {"sheet-search": 0.75, "sheet-first": 0.95}
 #: End (share of the search time) of the finer backward stage when it runs right after the
 #: coarse one, which ran out of states (a tight goal).
 _TIGHT_SHARE = 0.85
@@ -937,7 +939,10 @@ class _Run:
             if res is not None and res.status is PlanningStatus.TIMEOUT:
                 timed_out = True
             cramped = i == 1 and res is not None and res.status is PlanningStatus.APPROXIMATE
-            moved = [st for st in stages[i:] if st.moves_sheet]
+            moved = sorted(
+                (st for st in stages[i:] if st.moves_sheet),
+                key=lambda st: list(_CRAMPED).index(st.name),
+            )
             if cramped and moved:
                 # The coarse search ran out of states: the desk is cramped; move the sheet first.
                 for st in moved:
@@ -952,6 +957,9 @@ class _Run:
                     stages.remove(st)
                 stages[i:i] = [dataclasses.replace(st, share=_TIGHT_SHARE) for st in finer]
         assert last is not None
+        # The stages used the whole search time (a sheet stage stops at its deadline without a
+        # status of its own): a timeout, not a search that ran out of states.
+        timed_out = timed_out or now() + 0.05 >= final
         why = (
             f"{last.reason} (search stages tried: {', '.join(tried)}; the plan is the forward "
             "search's closest approach)"
