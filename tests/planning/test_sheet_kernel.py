@@ -65,13 +65,24 @@ def _search(category: str, seed: int, units: int, fine: bool, kernel: bool):  # 
     assert r is not None
     clock = Clock(600.0, units)
     with clock.active():
-        args = (sc.robot, T, sc.shape_start, goal, sc.tolerance, wheel)
-        args += (now() + units * SECONDS_PER_UNIT, checker, ctg, 8.0, step_pos, step_ang, 0.02)
-        more = ((-1.5, -0.5, 0.0, 0.5, 1.5), (-sc.robot.a, sc.robot.a))
-        if kernel:
-            res, tree = ss._kernel_search(r, *args, *more)
-        else:
-            res, tree = ss._numpy_search(*args, *more)
+        pb = ss._Problem(
+            sc.robot,
+            T,
+            np.asarray(sc.shape_start, float),
+            goal,
+            sc.tolerance,
+            wheel,
+            now() + units * SECONDS_PER_UNIT,
+            checker,
+            ctg,
+            8.0,
+            step_pos,
+            step_ang,
+            0.02,
+            (-1.5, -0.5, 0.0, 0.5, 1.5),
+            (-sc.robot.a, sc.robot.a),
+        )
+        res, tree = ss._kernel_search(r, pb) if kernel else ss._numpy_search(pb)
     return sc, res, tree, checker.states_checked, clock.count
 
 

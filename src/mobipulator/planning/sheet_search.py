@@ -337,40 +337,60 @@ def sheet_search(
     compiled kernel where it is built (:func:`_kernel_search`), else in numpy
     (:func:`_numpy_search`, the reference it equals to the bit).
     """
-    h = cost_to_go(world, goal) if ctg is None else ctg
-    args = (robot, T, S, np.asarray(goal, float), tolerance, wheel, deadline, checker, h)
-    steps = (weight, step_pos, step_ang, speed, null_speeds, tuple(p * robot.a for p in pivots))
+    pb = _Problem(
+        robot,
+        np.asarray(T, float),
+        np.asarray(S, float),
+        np.asarray(goal, float),
+        tolerance,
+        wheel,
+        deadline,
+        checker,
+        cost_to_go(world, goal) if ctg is None else ctg,
+        weight,
+        step_pos,
+        step_ang,
+        speed,
+        null_speeds,
+        tuple(p * robot.a for p in pivots),
+    )
     r = kernel_robot(robot)
     if r is not None and len(null_speeds) <= _MAX_LAMS and len(pivots) <= _MAX_PIVOTS:
-        return _kernel_search(r, *args, *steps)[0]
-    return _numpy_search(*args, *steps)[0]
+        return _kernel_search(r, pb)[0]
+    return _numpy_search(pb)[0]
 
 
-def _numpy_search(
-    robot: Robot,
-    T: FloatArray,
-    S: FloatArray,
-    goal: FloatArray,
-    tolerance: tuple[float, float],
-    wheel: float,
-    deadline: float,
-    checker: MotionChecker,
-    h: CostToGo,
-    weight: float,
-    step_pos: float,
-    step_ang: float,
-    speed: float,
-    null_speeds: tuple[float, ...],
-    pivots: tuple[float, ...],
-) -> tuple[SheetSearchResult, _SheetTree]:
-    """:func:`sheet_search` in numpy (the reference), and its tree (``pivots`` in metres)."""
-    tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
+@dataclass(frozen=True)
+class _Problem:
+    """One :func:`sheet_search`'s arguments (``pivots`` in metres, the cost-to-go made)."""
+
+    robot: Robot
+    T: FloatArray
+    S: FloatArray
+    goal: FloatArray
+    tolerance: tuple[float, float]
+    wheel: float
+    deadline: float
+    checker: MotionChecker
+    h: CostToGo
+    weight: float
+    step_pos: float
+    step_ang: float
+    speed: float
+    null_speeds: tuple[float, ...]
+    pivots: tuple[float, ...]
+
+
+def _numpy_search(pb: _Problem) -> tuple[SheetSearchResult, _SheetTree]:
+    """:func:`sheet_search` in numpy (the reference), and its tree."""
+    robot, goal, wheel, checker, h = pb.robot, pb.goal, pb.wheel, pb.checker, pb.h
+    weight, step_pos, step_ang, speed = pb.weight, pb.step_pos, pb.step_ang, pb.speed
+    tol_p, tol_a = 0.98 * pb.tolerance[0], 0.98 * pb.tolerance[1]
     axes = _axis_steps(step_pos, step_ang)
-    pivot_x = np.array(pivots, dtype=float)
-    lams = np.array(null_speeds) * wheel
+    pivot_x = np.array(pb.pivots, dtype=float)
+    lams = np.array(pb.null_speeds) * wheel
     tree = _SheetTree()
-    T = np.asarray(T, float)
-    S = np.asarray(S, float)
+    T, S = pb.T, pb.S
     P0 = desk_sheet(T, S)
     h0 = float(h(P0)[0])
     tree.add(T, S, P0, h0, tree.keys(S[None], P0[None])[0], 0.0, -1, None)
@@ -382,7 +402,7 @@ def _numpy_search(
     why = "the time ran out"
     found = -1
     while open_:
-        if now() > deadline:
+        if now() > pb.deadline:
             break
         _, _, n = heapq.heappop(open_)
         if tree.ks[n] in closed:
@@ -426,59 +446,33 @@ _MAX_LAMS = 16 if _sheet_kernel is None else int(_sheet_kernel.MAX_LAMS)
 _MAX_PIVOTS = 4 if _sheet_kernel is None else int(_sheet_kernel.MAX_PIVOTS)
 
 
-def _kernel_params(
-    r: FloatArray,
-    goal: FloatArray,
-    tolerance: tuple[float, float],
-    wheel: float,
-    h: CostToGo,
-    weight: float,
-    step_pos: float,
-    step_ang: float,
-    speed: float,
-    pivots: tuple[float, ...],
-) -> FloatArray:
-    """The kernel's search parameters (the Q_* layout of ``_sheet_kernel.c``)."""
-    q = [*r, wheel, step_pos, step_ang, weight, speed, 0.98 * tolerance[0], 0.98 * tolerance[1]]
-    q += [*goal, h.dxy, h.dth, *_SheetTree().cell]
-    q += [len(pivots), *pivots, *[0.0] * (_MAX_PIVOTS - len(pivots))]
+def _kernel_params(r: FloatArray, pb: _Problem) -> FloatArray:
+    """The kernel's search parameters (the Q_* layout of ``_sheet_kernel.c``): the robot block
+    ``r`` (:func:`~mobipulator.planning.sheet_track.kernel_robot`), then the search's."""
+    q = [*r, pb.wheel, pb.step_pos, pb.step_ang, pb.weight, pb.speed]
+    q += [0.98 * pb.tolerance[0], 0.98 * pb.tolerance[1], *pb.goal, pb.h.dxy, pb.h.dth]
+    q += [*_SheetTree().cell, len(pb.pivots), *pb.pivots, *[0.0] * (_MAX_PIVOTS - len(pb.pivots))]
     return np.array(q, dtype=float)
 
 
-def _kernel_search(
-    r: FloatArray,
-    robot: Robot,
-    T: FloatArray,
-    S: FloatArray,
-    goal: FloatArray,
-    tolerance: tuple[float, float],
-    wheel: float,
-    deadline: float,
-    checker: MotionChecker,
-    h: CostToGo,
-    weight: float,
-    step_pos: float,
-    step_ang: float,
-    speed: float,
-    null_speeds: tuple[float, ...],
-    pivots: tuple[float, ...],
-) -> tuple[SheetSearchResult, Any]:
+def _kernel_search(r: FloatArray, pb: _Problem) -> tuple[SheetSearchResult, Any]:
     """:func:`sheet_search` with the node work in the compiled kernel (its ``Tree``: node
     table, closed set, open list, children and their cost-to-go), and the tree. The loop, the
     clock reads (one per pop, as in :func:`_numpy_search`) and the motion checks stay here."""
     assert _sheet_kernel is not None
-    q = _kernel_params(r, goal, tolerance, wheel, h, weight, step_pos, step_ang, speed, pivots)
-    lams = np.array(null_speeds) * wheel
-    table = np.ascontiguousarray(h.table, dtype=float)
+    checker = pb.checker
+    q = _kernel_params(r, pb)
+    lams = np.array(pb.null_speeds) * pb.wheel
+    table = np.ascontiguousarray(pb.h.table, dtype=float)
     tree = _sheet_kernel.Tree(q, lams, table, *table.shape)
-    tree.root(np.asarray(T, float), np.asarray(S, float))
+    tree.root(pb.T, pb.S)
     kids = int(_sheet_kernel.MAX_KIDS)
     T1, S1 = np.empty((kids, 3)), np.empty((kids, 3))
     motion = np.empty(11)
     why = "the time ran out"
     found = -1
     while True:
-        if now() > deadline:
+        if now() > pb.deadline:
             break
         n = tree.pop()
         if n == -1:
