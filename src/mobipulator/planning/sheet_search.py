@@ -24,6 +24,7 @@ import heapq
 import itertools
 import math
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -36,11 +37,17 @@ from mobipulator.kinematics import (
 from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import Candidate, MotionChecker
 from mobipulator.planning.sheet_track import LABEL, kernel_robot, scaled_step, sheet_steps
-from mobipulator.planning.sheet_track import _kernel as _sheet_kernel
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.world import World
+
+# The compiled node work (setup.py builds it where a C compiler is present; optional).
+_sheet_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _sheet_kernel
+except ImportError:
+    _sheet_kernel = None
 
 
 @dataclass(frozen=True)
