@@ -24,6 +24,8 @@ import heapq
 import itertools
 import math
 from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 
@@ -34,11 +36,18 @@ from mobipulator.kinematics import (
 )
 from mobipulator.planning.budget import now
 from mobipulator.planning.motion_check import Candidate, MotionChecker
-from mobipulator.planning.sheet_track import LABEL, scaled_step, sheet_steps
+from mobipulator.planning.sheet_track import LABEL, kernel_robot, scaled_step, sheet_steps
 from mobipulator.robot import Robot
 from mobipulator.schedule import Segment
 from mobipulator.se2 import FloatArray
 from mobipulator.world import World
+
+# The compiled node work (setup.py builds it where a C compiler is present; optional).
+_sheet_kernel: ModuleType | None
+try:
+    from mobipulator.planning import _sheet_kernel
+except ImportError:
+    _sheet_kernel = None
 
 
 @dataclass(frozen=True)
@@ -253,15 +262,29 @@ def _axis_steps(step_pos: float, step_ang: float) -> FloatArray:
 
 
 def _step_directions(
-    h: CostToGo, P: FloatArray, goal: FloatArray, axes: FloatArray, step_pos: float, step_ang: float
+    h: CostToGo,
+    T: FloatArray,
+    P: FloatArray,
+    goal: FloatArray,
+    axes: FloatArray,
+    pivots: FloatArray,
+    step_pos: float,
+    step_ang: float,
 ) -> FloatArray:
-    """The sheet steps tried from pose ``P``: the heuristic's descent direction scaled to one
-    step (where it has one), the six axis steps, and the step straight to the goal (whole when
-    it is within one step: the goal region)."""
+    """The sheet steps tried from pose ``P`` with the robot at ``T``: the heuristic's descent
+    direction scaled to one step (where it has one), the six axis steps, a turn each way about
+    each of the ``pivots`` (points ``(x, 0)`` of the robot's axis [m]), and the step straight to
+    the goal (whole when it is within one step: the goal region)."""
     Hn = h(P[None] + axes)
     with np.errstate(invalid="ignore"):
         desc = -(Hn[0::2] - Hn[1::2])
-    rows = [axes, scaled_step(goal - P, step_pos, step_ang, whole=True)[None]]
+    rows = [axes]
+    for x in pivots:
+        c = se2.apply(T, np.array([x, 0.0]))
+        # The sheet origin's velocity when the sheet turns at unit rate about the pivot.
+        turn = np.array([-(P[1] - c[1]), P[0] - c[0], 1.0])
+        rows += [scaled_step(turn * sign, step_pos, step_ang)[None] for sign in (1.0, -1.0)]
+    rows.append(scaled_step(goal - P, step_pos, step_ang, whole=True)[None])
     if np.all(np.isfinite(desc)) and np.any(desc != 0):
         rows.insert(0, scaled_step(desc, step_pos, step_ang)[None])
     return np.vstack(rows)
@@ -300,27 +323,81 @@ def sheet_search(
     deadline: float,
     checker: MotionChecker,
     ctg: CostToGo | None = None,
-    weight: float = 3.0,
+    weight: float = 8.0,
     step_pos: float = 0.005,
     step_ang: float = math.radians(2.0),
     speed: float = 0.02,
     null_speeds: tuple[float, ...] = (-1.5, -0.5, 0.0, 0.5, 1.5),
+    pivots: tuple[float, ...] = (-1.0, 1.0),
 ) -> SheetSearchResult:
     """Search from ``(T, S)`` until the sheet is within ``tolerance`` (m, rad) of ``goal``.
 
     ``weight`` inflates the heuristic (cost-to-go over ``speed`` [m/s], against the plan's
     seconds); every segment runs its fastest wheel at ``wheel`` [rad/s] and moves the sheet by at
     most ``step_pos`` [m] and ``step_ang`` [rad]; ``null_speeds`` (in units of ``wheel``) are the
-    null-space speeds tried with each sheet step. Deterministic.
+    null-space speeds tried with each sheet step; ``pivots`` (in units of the robot's half
+    length ``a``: -1 the rear axle's midpoint, 1 the front one's) are the points of the robot's
+    axis the sheet is also turned about, a step each way: about the rear axle the standing
+    stays (a carry turning in place), about the front one the robot stays (the hands turn the
+    sheet), so the search can steer where the robot stands as the sheet turns, which decides
+    the turns of cramped desks. Deterministic. The node work runs in the
+    compiled kernel where it is built (:func:`_kernel_search`), else in numpy
+    (:func:`_numpy_search`, the reference it equals to the bit).
     """
-    h = cost_to_go(world, goal) if ctg is None else ctg
-    goal = np.asarray(goal, float)
-    tol_p, tol_a = 0.98 * tolerance[0], 0.98 * tolerance[1]
+    pb = _Problem(
+        robot,
+        np.asarray(T, float),
+        np.asarray(S, float),
+        np.asarray(goal, float),
+        tolerance,
+        wheel,
+        deadline,
+        checker,
+        cost_to_go(world, goal) if ctg is None else ctg,
+        weight,
+        step_pos,
+        step_ang,
+        speed,
+        null_speeds,
+        tuple(p * robot.a for p in pivots),
+    )
+    r = kernel_robot(robot)
+    if r is not None and len(null_speeds) <= _MAX_LAMS and len(pivots) <= _MAX_PIVOTS:
+        return _kernel_search(r, pb)[0]
+    return _numpy_search(pb)[0]
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """One :func:`sheet_search`'s arguments (``pivots`` in metres, the cost-to-go made)."""
+
+    robot: Robot
+    T: FloatArray
+    S: FloatArray
+    goal: FloatArray
+    tolerance: tuple[float, float]
+    wheel: float
+    deadline: float
+    checker: MotionChecker
+    h: CostToGo
+    weight: float
+    step_pos: float
+    step_ang: float
+    speed: float
+    null_speeds: tuple[float, ...]
+    pivots: tuple[float, ...]
+
+
+def _numpy_search(pb: _Problem) -> tuple[SheetSearchResult, _SheetTree]:
+    """:func:`sheet_search` in numpy (the reference), and its tree."""
+    robot, goal, wheel, checker, h = pb.robot, pb.goal, pb.wheel, pb.checker, pb.h
+    weight, step_pos, step_ang, speed = pb.weight, pb.step_pos, pb.step_ang, pb.speed
+    tol_p, tol_a = 0.98 * pb.tolerance[0], 0.98 * pb.tolerance[1]
     axes = _axis_steps(step_pos, step_ang)
-    lams = np.array(null_speeds) * wheel
+    pivot_x = np.array(pb.pivots, dtype=float)
+    lams = np.array(pb.null_speeds) * wheel
     tree = _SheetTree()
-    T = np.asarray(T, float)
-    S = np.asarray(S, float)
+    T, S = pb.T, pb.S
     P0 = desk_sheet(T, S)
     h0 = float(h(P0)[0])
     tree.add(T, S, P0, h0, tree.keys(S[None], P0[None])[0], 0.0, -1, None)
@@ -332,7 +409,7 @@ def sheet_search(
     why = "the time ran out"
     found = -1
     while open_:
-        if now() > deadline:
+        if now() > pb.deadline:
             break
         _, _, n = heapq.heappop(open_)
         if tree.ks[n] in closed:
@@ -349,7 +426,7 @@ def sheet_search(
             break
         if tree.hs[n] < closest[0]:
             closest = (tree.hs[n], n)
-        dirs = _step_directions(h, P, goal, axes, step_pos, step_ang)
+        dirs = _step_directions(h, T, P, goal, axes, pivot_x, step_pos, step_ang)
         kids = _sheet_children(robot, checker, T, S, dirs, lams, wheel)
         if kids is None:
             continue
@@ -365,6 +442,68 @@ def sheet_search(
     else:
         why = "ran out of states"
     end = found if found >= 0 else closest[1]
-    return SheetSearchResult(
+    res = SheetSearchResult(
         tree.path(end), tree.Ts[end], tree.Ss[end], found >= 0, expansions, why, tree.hs[end]
     )
+    return res, tree
+
+
+#: The most null-space speeds and pivots the kernel takes.
+_MAX_LAMS = 16 if _sheet_kernel is None else int(_sheet_kernel.MAX_LAMS)
+_MAX_PIVOTS = 4 if _sheet_kernel is None else int(_sheet_kernel.MAX_PIVOTS)
+
+
+def _kernel_params(r: FloatArray, pb: _Problem) -> FloatArray:
+    """The kernel's search parameters (the Q_* layout of ``_sheet_kernel.c``): the robot block
+    ``r`` (:func:`~mobipulator.planning.sheet_track.kernel_robot`), then the search's."""
+    q = [*r, pb.wheel, pb.step_pos, pb.step_ang, pb.weight, pb.speed]
+    q += [0.98 * pb.tolerance[0], 0.98 * pb.tolerance[1], *pb.goal, pb.h.dxy, pb.h.dth]
+    q += [*_SheetTree().cell, len(pb.pivots), *pb.pivots, *[0.0] * (_MAX_PIVOTS - len(pb.pivots))]
+    return np.array(q, dtype=float)
+
+
+def _kernel_search(r: FloatArray, pb: _Problem) -> tuple[SheetSearchResult, Any]:
+    """:func:`sheet_search` with the node work in the compiled kernel (its ``Tree``: node
+    table, closed set, open list, children and their cost-to-go), and the tree. The loop, the
+    clock reads (one per pop, as in :func:`_numpy_search`) and the motion checks stay here."""
+    assert _sheet_kernel is not None
+    checker = pb.checker
+    q = _kernel_params(r, pb)
+    lams = np.array(pb.null_speeds) * pb.wheel
+    table = np.ascontiguousarray(pb.h.table, dtype=float)
+    tree = _sheet_kernel.Tree(q, lams, table, *table.shape)
+    tree.root(pb.T, pb.S)
+    kids = int(_sheet_kernel.MAX_KIDS)
+    T1, S1 = np.empty((kids, 3)), np.empty((kids, 3))
+    motion = np.empty(11)
+    why = "the time ran out"
+    found = -1
+    while True:
+        if now() > pb.deadline:
+            break
+        n = tree.pop()
+        if n == -1:
+            why = "ran out of states"
+            break
+        if n == -2:
+            continue  # closed
+        p = tree.motion(n, motion)
+        if p >= 0:
+            seg = Segment(motion[6:10].copy(), float(motion[10]), LABEL)
+            if not checker.check([Candidate(motion[0:3].copy(), motion[3:6].copy(), (seg,))])[0]:
+                continue  # checked when popped: most children never are
+        m = tree.expand(n, T1, S1)
+        if m == -1:
+            found = n
+            why = "reached the goal"
+            break
+        if m > 0:
+            tree.push(checker.clearances(T1[:m], S1[:m]))
+    end = found if found >= 0 else tree.closest
+    segs = tuple(Segment(np.array(w[:4]), w[4], LABEL) for w in tree.path(end))
+    state = np.empty(6)
+    h_end = tree.state(end, state)
+    res = SheetSearchResult(
+        segs, state[:3].copy(), state[3:].copy(), found >= 0, tree.expansions, why, h_end
+    )
+    return res, tree
