@@ -185,15 +185,20 @@ def test_a_late_host_keeps_two_windows_queued_and_the_board_running(world) -> No
     # and queued the next 40-90 ms after) found the queue empty each time: the board stood
     # and the run restarted the queue (4-6 times in a closed-loop run beside two CPU hogs,
     # where at most 3-5 are allowed). One window queued ahead: the three late returns that
-    # have a step after them each restart the queue. (A loaded test machine can only add late
-    # steps of its own, measured as such: hence the lower bounds.)
+    # have a step after them each restart the queue. A loaded test machine stretches the
+    # injected 0.105 s (to 0.13-0.33 s seen) and adds late steps of its own; a cycle over two
+    # windows is an absence, which no queue depth bridges: the counts below are judged on
+    # the board's clock against what the host's cycles were, not against a fixed machine.
     vw, link = world(servos=NOMINAL)
     one = late_host(vw, link, 1)
-    assert one.restarts >= 3 and one.deep_windows == 0 and one.late_steps >= 3
+    assert one.restarts >= 3 and one.deep_windows == 0
+    assert one.late_steps + one.absences >= 3
     # "auto": the first late return restarts it; from then on two windows are kept queued
-    # (for DEEP_WINDOWS) and the later ones are absorbed: the board never stood again.
+    # (for DEEP_WINDOWS) and the later late returns are absorbed: the board stood again only
+    # after an absence.
     auto = late_host(vw, link, "auto")
-    assert auto.restarts <= 1 and auto.late_steps >= 3
+    assert auto.restarts <= 1 + auto.absences
+    assert auto.late_steps >= 1 and auto.late_steps + auto.absences >= 3
     assert auto.deep_windows >= 10 and auto.windows == 16
 
 

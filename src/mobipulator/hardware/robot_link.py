@@ -372,6 +372,9 @@ class RobotLinkPhysics:
         self.windows = 0
         #: Steps that found the host late (``LATE_SHARE``), and windows sent two deep.
         self.late_steps = 0
+        #: Host cycles longer than ``ABSENT_WINDOWS`` (planning, or a stalled machine): no queue
+        #: depth bridges those, so each may restart the queue whatever ``queue_ahead`` is.
+        self.absences = 0
         self.deep_windows = 0
         self.heartbeat_check: Callable[[], None] = lambda: None
         # Why the run was called off (the real-time limit, Ctrl-C), or None; once set, no
@@ -602,6 +605,8 @@ class RobotLinkPhysics:
         if LATE_SHARE * window < cycle <= ABSENT_WINDOWS * window:
             self.late_steps += 1
             self._deep_until = self.windows + DEEP_WINDOWS
+        elif cycle > ABSENT_WINDOWS * window:
+            self.absences += 1
 
     def _start_queue(self) -> None:
         """START the board's queue (it had run empty, or nothing ran yet): its first window
