@@ -11,7 +11,6 @@ board's clock (the simulated Uno's time; a starved simulator runs slow, it never
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -21,7 +20,7 @@ import pytest
 from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.result import RunStatus, sheet_goal_error
 from mobipulator.errors import HardwareError
-from mobipulator.hardware import firmware
+from mobipulator.hardware import board_clock, firmware
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import wheel_speeds_to_pulses
 from mobipulator.hardware.driver import RunSettings, run_plan
@@ -85,12 +84,7 @@ def world(
 def board_sleep(vw: VirtualWorld, seconds: float) -> None:
     """Wait until ``seconds`` of the simulated board's time have passed (a loaded machine slows
     the board: its time, not the wall's, is what its windows and servos run on)."""
-    until = vw.uno.time_s + seconds
-    deadline = time.monotonic() + 30.0 + 20.0 * seconds
-    while vw.uno.time_s < until:
-        if time.monotonic() > deadline:
-            raise AssertionError(f"the simulated board did not run {seconds} s")
-        time.sleep(0.005)
+    board_clock.board_sleep(vw.uno, seconds)
 
 
 def settled(vw: VirtualWorld) -> np.ndarray:
@@ -191,15 +185,20 @@ def test_a_late_host_keeps_two_windows_queued_and_the_board_running(world) -> No
     # and queued the next 40-90 ms after) found the queue empty each time: the board stood
     # and the run restarted the queue (4-6 times in a closed-loop run beside two CPU hogs,
     # where at most 3-5 are allowed). One window queued ahead: the three late returns that
-    # have a step after them each restart the queue. (A loaded test machine can only add late
-    # steps of its own, measured as such: hence the lower bounds.)
+    # have a step after them each restart the queue. A loaded test machine stretches the
+    # injected 0.105 s (to 0.13-0.33 s seen) and adds late steps of its own; a cycle over two
+    # windows is an absence, which no queue depth bridges: the counts below are judged on
+    # the board's clock against what the host's cycles were, not against a fixed machine.
     vw, link = world(servos=NOMINAL)
     one = late_host(vw, link, 1)
-    assert one.restarts >= 3 and one.deep_windows == 0 and one.late_steps >= 3
+    assert one.restarts >= 3 and one.deep_windows == 0
+    assert one.late_steps + one.absences >= 3
     # "auto": the first late return restarts it; from then on two windows are kept queued
-    # (for DEEP_WINDOWS) and the later ones are absorbed: the board never stood again.
+    # (for DEEP_WINDOWS) and the later late returns are absorbed: the board stood again only
+    # after an absence.
     auto = late_host(vw, link, "auto")
-    assert auto.restarts <= 1 and auto.late_steps >= 3
+    assert auto.restarts <= 1 + auto.absences
+    assert auto.late_steps >= 1 and auto.late_steps + auto.absences >= 3
     assert auto.deep_windows >= 10 and auto.windows == 16
 
 
