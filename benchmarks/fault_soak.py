@@ -18,20 +18,32 @@ After each round it checks, and counts every miss:
   - no hang: the command ends within 60 s; no orphan: no child process left; no port lock: no
     process holds the pty; threads: back to the count before the round;
   - memory: after a full garbage collection (cyclic garbage waiting for the collector is not
-    kept memory), this process's resident memory, Python's allocated blocks, live objects and
-    open file descriptors. Judged after a warm-up (:data:`WARMUP_ROUNDS`: the first replans
-    import the planner and fill its per-process caches, the allocator's arenas grow to their
-    working size): growth per round between the medians of the first and last tenth of the
-    rounds after it, against :data:`RSS_BOUND_KB_PER_ROUND` and :data:`OBJECTS_BOUND_PER_ROUND`,
-    and no descriptor more at the end than after the warm-up.
+    kept memory), this process's C heap in use (glibc's ``mallinfo2``: every malloc arena plus
+    the chunks mapped on their own), Python's allocated blocks, live objects and open file
+    descriptors. Judged after a warm-up (``--warmup``, :data:`WARMUP_ROUNDS`: the first replans
+    import the planner and fill its per-process caches): growth per round between the medians
+    of the first and last tenth of the rounds after it, against
+    :data:`NATIVE_BOUND_KB_PER_ROUND`, :data:`BLOCKS_BOUND_PER_ROUND` and
+    :data:`OBJECTS_BOUND_PER_ROUND`, and no descriptor more at the end than after the warm-up.
+    Resident memory and what the malloc arenas hold from the system are reported beside it,
+    not judged (without glibc resident memory is judged): resident memory also counts memory
+    the allocators keep free after a round. glibc's per-thread arenas (the pty bridge's, the
+    in-process run-closed's and the camera staller's threads allocate in them) keep the pages
+    they have touched, and Python keeps each 1 MB object arena while any object in it lives,
+    so resident memory ratchets up to the highest peak a round has reached (the longest rounds:
+    run-closed under line noise on a loaded machine) while the memory in use stays flat; see
+    BENCHMARKS.md and benchmarks/results-fault-soak.md for the 200-round measurement.
+    ``--inject-leak-kb KB`` keeps that much C heap per round on purpose: the verdict must then
+    say GROWING (exit status 1).
 
 Usage: python benchmarks/fault_soak.py [--faults 200] [--seed 1] [--build-dir DIR] [--out FILE]
-       [--kinds reset,garbage,...] [--frame-logs DIR]
+       [--kinds reset,garbage,...] [--frame-logs DIR] [--warmup N] [--inject-leak-kb KB]
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import gc
 import os
 import re
@@ -45,6 +57,7 @@ from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -53,6 +66,9 @@ from mobipulator.hardware.calibration import save_calibration
 from mobipulator.hardware.link import port_holders
 from mobipulator.hardware.simavr import F_CPU_HZ, Edge, Pulse
 from mobipulator.hardware.virtual_robot import ServoModelSettings, model_servo_calibration
+
+if TYPE_CHECKING:
+    from mobipulator.hardware.virtual_world import VirtualWorld
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAN = ROOT / "plans" / "carry-and-turn.json"
@@ -67,9 +83,13 @@ WATCHDOG_WAIT_S = 0.6
 #: Rounds not judged for memory: the first replans import the planner's modules and kernels and
 #: build its per-process caches (grasp graph, memos), the allocator's arenas reach their size.
 WARMUP_ROUNDS = 20
-#: [kB per round] the most the resident memory may grow per round after the warm-up (a leaked
-#: simulated Uno, its traces or a round's world is hundreds of kB to MB per round).
-RSS_BOUND_KB_PER_ROUND = 20.0
+#: [kB per round] the most the C heap in use (resident memory where that is not measured) may
+#: grow per round after the warm-up (a leaked simulated Uno is 11 kB, its traces or a round's
+#: world hundreds of kB to MB per round).
+NATIVE_BOUND_KB_PER_ROUND = 20.0
+#: [blocks per round] the most Python's allocated blocks may grow per round after the warm-up
+#: (strings and numbers are blocks but not tracked objects; at most ~100 B each here).
+BLOCKS_BOUND_PER_ROUND = 100.0
 #: [objects per round] the most Python's live objects may grow per round after the warm-up.
 OBJECTS_BOUND_PER_ROUND = 10.0
 
@@ -96,13 +116,13 @@ EXPECTED: dict[tuple[str, str], tuple[int, str]] = {
 class PinWatch:
     """Keeps the servo pins' recent pulses (from the edges, before the servo models trim them)."""
 
-    def __init__(self, world: object) -> None:
+    def __init__(self, world: VirtualWorld) -> None:
         self.world = world
-        self.uno = world.uno  # type: ignore[attr-defined]
+        self.uno = world.uno
         self._rise: dict[int, int] = {}
         self.pulses: list[Pulse] = []
-        self._inner: Callable[[], None] = world.bridge.on_step  # type: ignore[attr-defined]
-        world.bridge.on_step = self._step  # type: ignore[attr-defined]
+        self._inner: Callable[[], None] | None = world.bridge.on_step
+        world.bridge.on_step = self._step
 
     def _step(self) -> None:
         # The bridge thread both appends the edges and (in the servo models) empties the list
@@ -110,7 +130,8 @@ class PinWatch:
         with self.uno._lock:
             edges: list[Edge] = list(self.uno.edges)
         self._take(edges)
-        self._inner()
+        if self._inner is not None:
+            self._inner()
 
     def _take(self, edges: list[Edge]) -> None:
         for e in edges:
@@ -132,6 +153,28 @@ class PinWatch:
         return True, f"{len(late)} stop pulses"
 
 
+@dataclass(frozen=True)
+class MemorySample:
+    """The soak process's memory after a round and a full collection.
+
+    ``heap_kb`` is what the C heap has in use, over every glibc malloc arena (the main one and
+    the per-thread ones) plus the chunks malloc mapped on their own (``mallinfo2``: uordblks +
+    hblkhd): numpy's buffers, the simulated Uno's harness and simavr, ctypes buffers, Python's
+    objects over 512 bytes. ``heap_system_kb`` is what those arenas hold from the system, in use
+    or free. ``rss_mb`` also counts the free pages the arenas keep (touched once, never given
+    back unless trimmed), the code pages of the libraries as they are first run and Python's
+    own 1 MB object arenas. Both heap figures are None off glibc.
+    """
+
+    rss_mb: float
+    heap_kb: float | None
+    heap_system_kb: float | None
+    blocks: int
+    objects: int
+    fds: int
+    garbage: int
+
+
 @dataclass
 class Round:
     command: str
@@ -144,11 +187,7 @@ class Round:
     orphans: int
     locked: int
     threads_left: int
-    rss_mb: float
-    blocks: int
-    objects: int
-    fds: int
-    garbage: int
+    memory: MemorySample
     detail: str
 
 
@@ -158,40 +197,105 @@ def _rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 1e6
 
 
-def _memory() -> tuple[float, int, int, int, int]:
-    """(resident MB, Python's allocated blocks, live objects, open fds) after a full collection
-    (cycles a round left are the collector's to free, at its own time: not kept memory), and
-    the objects that collection found unreachable (what the round left to the collector)."""
+class _MallInfo2(ctypes.Structure):
+    _fields_ = [
+        (name, ctypes.c_size_t)
+        for name in (
+            "arena ordblks smblks hblks hblkhd usmblks fsmblks uordblks fordblks keepcost".split()
+        )
+    ]
+
+
+def _heap_kb() -> tuple[float, float] | None:
+    """(C heap in use, kB; what the malloc arenas hold from the system, kB) over every arena
+    (glibc's ``mallinfo2`` sums them; mmapped chunks counted in both); None without glibc 2.33+."""
+    try:
+        mallinfo2 = ctypes.CDLL(None).mallinfo2
+    except (OSError, AttributeError):
+        return None
+    mallinfo2.restype = _MallInfo2
+    m = mallinfo2()
+    return (m.uordblks + m.hblkhd) / 1e3, (m.arena + m.hblkhd) / 1e3
+
+
+def _memory() -> MemorySample:
+    """The process's memory after a full collection (cycles a round left are the collector's to
+    free, at its own time: not kept memory), with the number of objects that collection found
+    unreachable (what the round left to the collector)."""
     garbage = gc.collect()
     fds = len(os.listdir("/proc/self/fd"))
-    return _rss_mb(), sys.getallocatedblocks(), len(gc.get_objects()), fds, garbage
+    heap = _heap_kb()
+    return MemorySample(
+        _rss_mb(),
+        None if heap is None else heap[0],
+        None if heap is None else heap[1],
+        sys.getallocatedblocks(),
+        len(gc.get_objects()),
+        fds,
+        garbage,
+    )
+
+
+#: What ``--inject-leak-kb`` keeps (a deliberate leak: the verdict must call it GROWING).
+_KEPT: list[bytearray] = []
+
+
+def _inject_leak(kb: float) -> None:
+    """Keep ``kb`` kB of the C heap for good (a bytearray: malloc'ed and written)."""
+    if kb > 0:
+        _KEPT.append(bytearray(b"\x01" * int(kb * 1e3)))
 
 
 @dataclass(frozen=True)
 class MemoryTrend:
     """The soak process's memory after the warm-up: medians of the first and last ``k`` judged
-    rounds and the growth per round between them (the medians' centres ``span`` rounds apart)."""
+    rounds and the growth per round between them (the medians' centres ``span`` rounds apart).
+
+    Judged (:attr:`flat`): the C heap in use, Python's allocated blocks and live objects, open
+    fds. Resident memory is reported, not judged, where the heap figure exists: it grows while
+    the allocator's arenas touch more of the free memory they keep (see the module docstring).
+    """
 
     warmup: int
     k: int
     span: int
     rss_mb: tuple[float, float]
+    heap_kb: tuple[float, float] | None
+    heap_system_kb: tuple[float, float] | None
     blocks: tuple[float, float]
     objects: tuple[float, float]
     fds: tuple[int, int]
 
+    def _per_round(self, pair: tuple[float, float]) -> float:
+        return (pair[1] - pair[0]) / self.span
+
     @property
     def rss_kb_per_round(self) -> float:
-        return (self.rss_mb[1] - self.rss_mb[0]) * 1e3 / self.span
+        return self._per_round(self.rss_mb) * 1e3
+
+    @property
+    def heap_kb_per_round(self) -> float | None:
+        return None if self.heap_kb is None else self._per_round(self.heap_kb)
+
+    @property
+    def blocks_per_round(self) -> float:
+        return self._per_round(self.blocks)
 
     @property
     def objects_per_round(self) -> float:
-        return (self.objects[1] - self.objects[0]) / self.span
+        return self._per_round(self.objects)
+
+    @property
+    def native_kb_per_round(self) -> float:
+        """The judged native growth: the C heap in use, or resident memory without it."""
+        heap = self.heap_kb_per_round
+        return self.rss_kb_per_round if heap is None else heap
 
     @property
     def flat(self) -> bool:
         return (
-            self.rss_kb_per_round <= RSS_BOUND_KB_PER_ROUND
+            self.native_kb_per_round <= NATIVE_BOUND_KB_PER_ROUND
+            and self.blocks_per_round <= BLOCKS_BOUND_PER_ROUND
             and self.objects_per_round <= OBJECTS_BOUND_PER_ROUND
             and self.fds[1] <= self.fds[0]
         )
@@ -199,23 +303,26 @@ class MemoryTrend:
 
 def memory_trend(rounds: list[Round], warmup: int = WARMUP_ROUNDS) -> MemoryTrend | None:
     """Memory growth after ``warmup`` rounds (None: fewer than 4 rounds after it)."""
-    judged = rounds[warmup:]
+    judged = [r.memory for r in rounds[warmup:]]
     if len(judged) < 4:
         return None
     k = max(2, len(judged) // 10)
     first, last = judged[:k], judged[-k:]
 
-    def medians(values: Callable[[Round], float]) -> tuple[float, float]:
+    def medians(values: Callable[[MemorySample], float]) -> tuple[float, float]:
         return statistics.median(map(values, first)), statistics.median(map(values, last))
 
+    glibc = all(m.heap_kb is not None and m.heap_system_kb is not None for m in judged)
     return MemoryTrend(
         warmup,
         k,
         len(judged) - k,
-        medians(lambda r: r.rss_mb),
-        medians(lambda r: r.blocks),
-        medians(lambda r: r.objects),
-        (first[0].fds, max(r.fds for r in judged)),
+        medians(lambda m: m.rss_mb),
+        medians(lambda m: m.heap_kb or 0.0) if glibc else None,  # (all measured when glibc)
+        medians(lambda m: m.heap_system_kb or 0.0) if glibc else None,
+        medians(lambda m: m.blocks),
+        medians(lambda m: m.objects),
+        (first[0].fds, max(m.fds for m in judged)),
     )
 
 
@@ -257,17 +364,19 @@ def _run_command(
     return proc.returncode, err + out, False
 
 
-def _run_closed(world: object, files: dict[str, Path]) -> tuple[int | None, str, bool]:
+def _run_closed(world: VirtualWorld, files: dict[str, Path]) -> tuple[int | None, str, bool]:
     """`robot run-closed` in this process, the world's camera in place of the tracker."""
     import contextlib
     import io
 
     from mobipulator.cli import main, robot_closed
 
-    feed = world.feed  # type: ignore[attr-defined]
-    robot_closed.open_camera = lambda args, scenario: (feed, lambda: None)  # type: ignore[assignment]
+    feed = world.feed
+    # Put back afterwards: the stand-in would keep this round's feed (its frames) alive.
+    real_open_camera = robot_closed.open_camera
+    robot_closed.open_camera = lambda args, scenario: (feed, lambda: None)
     argv = ["robot", "run-closed", str(files["plan"]), "--scenario", str(files["scenario"])]
-    argv += ["--port", world.port, "--calibration", str(files["cal"])]  # type: ignore[attr-defined]
+    argv += ["--port", world.port, "--calibration", str(files["cal"])]
     argv += ["--layout", str(files["layout"]), "--device", "0"]
     argv += ["--time-limit", f"{CLOSED_TIME_LIMIT_S:g}"]
     text = io.StringIO()
@@ -280,20 +389,21 @@ def _run_closed(world: object, files: dict[str, Path]) -> tuple[int | None, str,
     th = threading.Thread(target=target, name="run-closed", daemon=True)
     th.start()
     th.join(COMMAND_TIMEOUT_S)
+    robot_closed.open_camera = real_open_camera  # (a hung run has opened its camera long ago)
     if th.is_alive():
         return None, text.getvalue(), True
     return (box[0] if box else None), text.getvalue(), False
 
 
-def _stall_camera_after(world: object, after_s: float, stop: threading.Event) -> None:
+def _stall_camera_after(world: VirtualWorld, after_s: float, stop: threading.Event) -> None:
     """Black the camera out ``after_s`` of world time after the wheels first turn."""
     moved_at: float | None = None
     while not stop.wait(0.005):
-        now = world.world.time  # type: ignore[attr-defined]
-        if moved_at is None and world.peak_speeds.any():  # type: ignore[attr-defined]
+        now = world.world.time
+        if moved_at is None and world.peak_speeds.any():
             moved_at = now
         if moved_at is not None and now >= moved_at + after_s:
-            world.camera.blackout = (now, now + 3600.0)  # type: ignore[attr-defined]
+            world.camera.blackout = (now, now + 3600.0)
             return
 
 
@@ -369,7 +479,7 @@ def soak_round(
         orphans,
         locked,
         threading.active_count() - threads_before,
-        *_memory(),
+        _memory(),
         detail,
     )
 
@@ -398,33 +508,48 @@ def _files(folder: Path, plan_closed: bool) -> dict[str, Path]:
     return {**files, "plan": plan}
 
 
-def _memory_line(rounds: list[Round], seconds: float) -> str:
+def _memory_line(rounds: list[Round], seconds: float, warmup: int = WARMUP_ROUNDS) -> str:
     """The memory verdict (module docstring), with the first round's figures for the warm-up."""
-    r0 = rounds[0]
+    r0 = rounds[0].memory
+    heap0 = "" if r0.heap_kb is None else f"C heap in use {r0.heap_kb:.0f} kB, "
     head = (
-        f"Memory of the soak process (after a full collection): round 1 {r0.rss_mb:.1f} MB, "
-        f"{r0.blocks} blocks, {r0.objects} objects, {r0.fds} fds; "
+        f"Memory of the soak process (after a full collection): round 1 {heap0}resident "
+        f"{r0.rss_mb:.1f} MB, {r0.blocks} blocks, {r0.objects} objects, {r0.fds} fds; "
     )
-    m = memory_trend(rounds)
+    m = memory_trend(rounds, warmup)
     if m is None:
         return (
-            head
-            + f"too few rounds to judge after a {WARMUP_ROUNDS}-round warm-up; "
-            + f"{seconds:.0f} s wall."
+            head + f"too few rounds to judge after a {warmup}-round warm-up; {seconds:.0f} s wall."
         )
+    resident = (
+        f"resident {m.rss_mb[0]:.1f} -> {m.rss_mb[1]:.1f} MB ({m.rss_kb_per_round:+.1f} kB per "
+        "round"
+    )
+    if m.heap_kb is None or m.heap_system_kb is None:
+        native = f"{resident}, bound {NATIVE_BOUND_KB_PER_ROUND:g}; no glibc: RSS judged)"
+        kept = ""
+    else:
+        native = (
+            f"C heap in use {m.heap_kb[0]:.0f} -> {m.heap_kb[1]:.0f} kB "
+            f"({m.heap_kb_per_round:+.1f} kB per round, bound {NATIVE_BOUND_KB_PER_ROUND:g})"
+        )
+        kept = (
+            f"; not judged: {resident}; the malloc arenas hold {m.heap_system_kb[0] / 1e3:.1f} "
+            f"-> {m.heap_system_kb[1] / 1e3:.1f} MB from the system, in use or free)"
+        )
+    garbage = statistics.median(r.memory.garbage for r in rounds)
     return head + (
         f"after a {m.warmup}-round warm-up, medians of {m.k} rounds, {m.span} rounds apart: "
-        f"resident {m.rss_mb[0]:.1f} -> {m.rss_mb[1]:.1f} MB ({m.rss_kb_per_round:+.1f} kB per "
-        f"round, bound {RSS_BOUND_KB_PER_ROUND:g}), Python's blocks {m.blocks[0]:.0f} -> "
-        f"{m.blocks[1]:.0f}, live objects {m.objects[0]:.0f} -> {m.objects[1]:.0f} "
-        f"({m.objects_per_round:+.1f} per round, bound {OBJECTS_BOUND_PER_ROUND:g}), open fds "
-        f"{m.fds[0]} -> at most {m.fds[1]}: {'flat' if m.flat else 'GROWING'}; objects left "
-        f"to the collector per round: median {statistics.median(r.garbage for r in rounds):.0f}; "
-        f"{seconds:.0f} s wall."
+        f"{native}, Python's blocks {m.blocks[0]:.0f} -> {m.blocks[1]:.0f} "
+        f"({m.blocks_per_round:+.1f} per round, bound {BLOCKS_BOUND_PER_ROUND:g}), live objects "
+        f"{m.objects[0]:.0f} -> {m.objects[1]:.0f} ({m.objects_per_round:+.1f} per round, bound "
+        f"{OBJECTS_BOUND_PER_ROUND:g}), open fds {m.fds[0]} -> at most {m.fds[1]}: "
+        f"{'flat' if m.flat else 'GROWING'}{kept}; objects left to the collector per round: "
+        f"median {garbage:.0f}; {seconds:.0f} s wall."
     )
 
 
-def table(rounds: list[Round], seconds: float) -> str:
+def table(rounds: list[Round], seconds: float, warmup: int = WARMUP_ROUNDS) -> str:
     by = Counter((r.command, r.fault) for r in rounds)
     lines = [
         "| command | fault | rounds | right exit + message | wheels stopped on the pins | "
@@ -445,16 +570,27 @@ def table(rounds: list[Round], seconds: float) -> str:
         f"{sum(r.orphans > 0 for r in rounds)} | {sum(r.locked > 0 for r in rounds)} | "
         f"{sum(r.threads_left > 0 for r in rounds)} |"
     )
-    lines += ["", _memory_line(rounds, seconds)]
+    lines += ["", _memory_line(rounds, seconds, warmup)]
     misses = [r for r in rounds if r.detail]
     for r in misses[:20]:
         lines.append(f"- miss: {r.command} / {r.fault} at {r.after_s:.2f} s: {r.detail}")
     return "\n".join(lines)
 
 
+def _count(text: str) -> int:
+    """A whole number >= 0 (argparse type)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 0")
+    return value
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--faults", type=int, default=200, help="rounds, one fault each")
+    ap.add_argument("--faults", type=_count, default=200, help="rounds, one fault each")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--build-dir", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None, help="also write the table here")
@@ -468,7 +604,23 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="keep the frame log of every `robot run` round that missed here",
     )
+    ap.add_argument(
+        "--warmup",
+        type=_count,
+        default=WARMUP_ROUNDS,
+        metavar="N",
+        help=f"rounds not judged for memory (default {WARMUP_ROUNDS})",
+    )
+    ap.add_argument(
+        "--inject-leak-kb",
+        type=float,
+        default=0.0,
+        metavar="KB",
+        help="keep this much C heap per round on purpose (shows the memory verdict failing)",
+    )
     args = ap.parse_args(argv)
+    if not args.inject_leak_kb >= 0.0 or args.inject_leak_kb > 1e5:
+        ap.error(f"--inject-leak-kb: {args.inject_leak_kb:g} is not in [0, 100000] kB")
     if args.frame_logs is not None:
         args.frame_logs.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(args.seed)
@@ -482,7 +634,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.monotonic()
         for i in range(args.faults):
             command = "run" if i % 2 == 0 else "run-closed"
-            kinds = RUN_FAULTS if command == "run" else CLOSED_FAULTS
+            kinds: tuple[str, ...] = RUN_FAULTS if command == "run" else CLOSED_FAULTS
             if args.kinds:
                 kinds = tuple(k for k in kinds if k in args.kinds.split(",")) or kinds
             fault = kinds[int(rng.integers(len(kinds)))]
@@ -490,20 +642,23 @@ def main(argv: list[str] | None = None) -> int:
             log = None
             if args.frame_logs is not None and command == "run":
                 log = args.frame_logs / f"round-{i + 1}.jsonl"
+            _inject_leak(args.inject_leak_kb)
             r = soak_round(command, fault, after_s, build, lib, files, log)
             rounds.append(r)
+            heap = "" if r.memory.heap_kb is None else f"heap {r.memory.heap_kb:.0f} kB "
             print(
                 f"{i + 1:4d} {command:10s} {fault:12s} {after_s:5.2f} s exit {r.code} "
+                f"{heap}rss {r.memory.rss_mb:.1f} MB "
                 f"{'ok' if r.ok_status and r.stopped else 'MISS'} {r.detail}",
                 file=sys.stderr,
                 flush=True,
             )
-        text = table(rounds, time.monotonic() - t0)
+        text = table(rounds, time.monotonic() - t0, args.warmup)
     print(text)
     if args.out is not None:
         args.out.write_text(text + "\n")
     bad = [r for r in rounds if not (r.ok_status and r.stopped) or r.hang or r.orphans or r.locked]
-    trend = memory_trend(rounds)
+    trend = memory_trend(rounds, args.warmup)
     return 0 if not bad and (trend is None or trend.flat) else 1
 
 

@@ -5,6 +5,7 @@ soak (200 faults, every kind) is in BENCHMARKS.md."""
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -26,10 +27,33 @@ def _soak_module() -> ModuleType:
     return module
 
 
-def _rounds(module: ModuleType, rss_mb: list[float], objects: list[int], fds: list[int]) -> list:
+def _rounds(
+    module: ModuleType,
+    rss_mb: list[float],
+    objects: list[int],
+    fds: list[int],
+    heap_kb: list[float] | None = None,
+    blocks: list[int] | None = None,
+) -> list:
+    n = len(rss_mb)
+    heaps: list[float | None] = [None] * n if heap_kb is None else list(heap_kb)
+    counts = blocks or [150_000] * n
     return [
-        module.Round("run", "reset", 0.5, 1, True, True, False, 0, 0, 0, m, 150_000, o, f, 9, "")
-        for m, o, f in zip(rss_mb, objects, fds, strict=True)
+        module.Round(
+            "run",
+            "reset",
+            0.5,
+            1,
+            True,
+            True,
+            False,
+            0,
+            0,
+            0,
+            module.MemorySample(m, h, None if h is None else 22_000.0, b, o, f, 9),
+            "",
+        )
+        for m, h, b, o, f in zip(rss_mb, heaps, counts, objects, fds, strict=True)
     ]
 
 
@@ -41,22 +65,71 @@ def test_the_soak_judges_memory_after_its_warm_up_per_round() -> None:
     warm = np.r_[np.linspace(50.0, 65.0, w), np.full(n - w, 65.0)] + rng.normal(0, 0.05, n)
     objs = np.r_[np.linspace(30_000, 50_000, w), np.full(n - w, 50_000)]
     objs = (objs + rng.integers(-2_000, 2_000, n)).astype(int).tolist()
-    flat = soak.memory_trend(_rounds(soak, warm.tolist(), objs, [6] * n))
+    heap = (
+        np.r_[np.linspace(6_000, 8_000, w), np.full(n - w, 8_000)] + rng.normal(0, 30, n)
+    ).tolist()
+    flat = soak.memory_trend(_rounds(soak, warm.tolist(), objs, [6] * n, heap))
     assert flat is not None and flat.flat, flat
     assert flat.warmup == w and flat.k == 5 and flat.span == n - w - 5
-    assert abs(flat.rss_kb_per_round) < 10.0
-    # The same plus a world kept per round (200 kB, 50 objects): growing, by about that much.
-    kept = warm + 0.2 * np.arange(n)
-    leak = soak.memory_trend(_rounds(soak, kept.tolist(), objs, [6] * n))
-    assert leak is not None and not leak.flat
-    assert leak.rss_kb_per_round == pytest.approx(200.0, abs=15.0)
+    assert abs(flat.rss_kb_per_round) < 10.0 and abs(flat.native_kb_per_round) < 10.0
+    # The allocator touching more of the free memory it keeps (resident +46 kB per round, the
+    # C heap in use flat): reported, not judged.
+    kept = warm + 0.046 * np.arange(n)
+    retained = soak.memory_trend(_rounds(soak, kept.tolist(), objs, [6] * n, heap))
+    assert retained is not None and retained.flat, retained
+    assert retained.rss_kb_per_round == pytest.approx(46.0, abs=5.0)
+    # A world kept per round (200 kB of C heap, resident too): growing, by about that much.
+    leaked = (np.asarray(heap) + 200.0 * np.arange(n)).tolist()
+    grow = soak.memory_trend(
+        _rounds(soak, (warm + 0.2 * np.arange(n)).tolist(), objs, [6] * n, leaked)
+    )
+    assert grow is not None and not grow.flat
+    assert grow.native_kb_per_round == pytest.approx(200.0, abs=15.0)
+    # No glibc (no heap figure): resident memory is judged instead.
+    no_heap = soak.memory_trend(_rounds(soak, kept.tolist(), objs, [6] * n))
+    assert no_heap is not None and no_heap.heap_kb is None and not no_heap.flat
+    assert no_heap.native_kb_per_round == pytest.approx(46.0, abs=5.0)
     more = [o + 50 * i for i, o in enumerate(objs)]
-    assert not soak.memory_trend(_rounds(soak, warm.tolist(), more, [6] * n)).flat
+    assert not soak.memory_trend(_rounds(soak, warm.tolist(), more, [6] * n, heap)).flat
+    # Strings and numbers are blocks, not tracked objects: 500 more blocks per round grows.
+    blocks = [150_000 + 500 * i for i in range(n)]
+    assert not soak.memory_trend(_rounds(soak, warm.tolist(), objs, [6] * n, heap, blocks)).flat
     # One descriptor (a pty) left open per round after the warm-up: growing.
     fds = [6 + max(0, i - w) for i in range(n)]
-    assert not soak.memory_trend(_rounds(soak, warm.tolist(), objs, fds)).flat
+    assert not soak.memory_trend(_rounds(soak, warm.tolist(), objs, fds, heap)).flat
     # Too few rounds after the warm-up to judge.
     assert soak.memory_trend(_rounds(soak, [50.0] * (w + 3), [1] * (w + 3), [6] * (w + 3))) is None
+
+
+def test_the_memory_verdict_flags_a_leak_kept_in_this_process() -> None:
+    """The soak's own readings (a full collection, the C heap over every malloc arena, Python's
+    blocks and objects) over 6 rounds with nothing else happening: flat; with the soak's
+    deliberate leak (``--inject-leak-kb 50``) before each reading: growing, by 50 kB a round."""
+    soak = _soak_module()
+    if soak._heap_kb() is None:
+        pytest.skip("no glibc mallinfo2: the soak judges resident memory there")
+
+    def rounds(leak_kb: float) -> list:
+        out = []
+        for _ in range(6):
+            soak._inject_leak(leak_kb)
+            out.append(
+                soak.Round("run", "reset", 0.5, 1, True, True, False, 0, 0, 0, soak._memory(), "")
+            )
+        return out
+
+    try:
+        quiet = soak.memory_trend(rounds(0.0), warmup=1)
+        leaky = soak.memory_trend(rounds(50.0), warmup=1)
+    finally:
+        soak._KEPT.clear()
+    assert quiet is not None and quiet.flat, quiet
+    assert abs(quiet.native_kb_per_round) < 5.0, quiet
+    assert leaky is not None and not leaky.flat, leaky
+    assert leaky.native_kb_per_round == pytest.approx(50.0, abs=5.0), leaky
+    with pytest.raises(SystemExit) as bad:  # the flag's value checked before anything runs
+        soak.main(["--inject-leak-kb", "-1"])
+    assert bad.value.code == 2
 
 
 def test_the_fault_soak_runs_and_every_round_ends_stopped(
@@ -73,5 +146,6 @@ def test_the_fault_soak_runs_and_every_round_ends_stopped(
     out = capsys.readouterr().out
     assert "| run | reset | 1 | 1 | 1 | 0 | 0 | 0 | 0 |" in out, out
     assert "too few rounds to judge" in out, out
+    assert re.search(r"round 1 C heap in use \d+ kB, resident [\d.]+ MB", out), out
     assert code == 0
     assert logs.is_dir() and not any(logs.iterdir())  # a round that did not miss keeps no log
