@@ -468,6 +468,9 @@ def soak_round(
             frame_log.unlink()
         else:
             detail += f" (frame log {frame_log})"
+    # The round's own world (its board's records, the pins' pulses) is not memory kept after
+    # the round: measured once it is gone.
+    del world, pins
     return Round(
         command,
         fault,
