@@ -511,6 +511,35 @@ def _files(folder: Path, plan_closed: bool) -> dict[str, Path]:
     return {**files, "plan": plan}
 
 
+def _record_cost(n: int = 200) -> tuple[float, float]:
+    """(Python's blocks, live objects) one round's record (a :class:`Round` and its
+    :class:`MemorySample`) keeps, measured on ``n`` made-up ones: the soak keeps every round's
+    record, so they are in the growth it reads (and judged with it: the bounds leave room)."""
+    gc.collect()
+    blocks, objects = sys.getallocatedblocks(), len(gc.get_objects())
+    kept = [
+        Round(
+            "run",
+            "reset",
+            0.5 + i * 1e-3,
+            1,
+            True,
+            True,
+            False,
+            0,
+            0,
+            0,
+            MemorySample(50.0 + i * 1e-3, 9e3 + i, 2e4 + i, 150_000 + i, 32_000 + i, 6, 600 + i),
+            "",
+        )
+        for i in range(n)
+    ]
+    gc.collect()
+    blocks, objects = sys.getallocatedblocks() - blocks, len(gc.get_objects()) - objects
+    del kept
+    return blocks / n, objects / n
+
+
 def _memory_line(rounds: list[Round], seconds: float, warmup: int = WARMUP_ROUNDS) -> str:
     """The memory verdict (module docstring), with the first round's figures for the warm-up."""
     r0 = rounds[0].memory
@@ -541,12 +570,15 @@ def _memory_line(rounds: list[Round], seconds: float, warmup: int = WARMUP_ROUND
             f"-> {m.heap_system_kb[1] / 1e3:.1f} MB from the system, in use or free)"
         )
     garbage = statistics.median(r.memory.garbage for r in rounds)
+    own_blocks, own_objects = _record_cost()
     return head + (
         f"after a {m.warmup}-round warm-up, medians of {m.k} rounds, {m.span} rounds apart: "
         f"{native}, Python's blocks {m.blocks[0]:.0f} -> {m.blocks[1]:.0f} "
-        f"({m.blocks_per_round:+.1f} per round, bound {BLOCKS_BOUND_PER_ROUND:g}), live objects "
-        f"{m.objects[0]:.0f} -> {m.objects[1]:.0f} ({m.objects_per_round:+.1f} per round, bound "
-        f"{OBJECTS_BOUND_PER_ROUND:g}), open fds {m.fds[0]} -> at most {m.fds[1]}: "
+        f"({m.blocks_per_round:+.1f} per round, of them {own_blocks:.0f} the soak's own record "
+        f"of the round; bound {BLOCKS_BOUND_PER_ROUND:g}), live objects {m.objects[0]:.0f} -> "
+        f"{m.objects[1]:.0f} ({m.objects_per_round:+.1f} per round, of them {own_objects:.0f} "
+        f"the record; bound {OBJECTS_BOUND_PER_ROUND:g}), open fds {m.fds[0]} -> at most "
+        f"{m.fds[1]}: "
         f"{'flat' if m.flat else 'GROWING'}{kept}; objects left to the collector per round: "
         f"median {garbage:.0f}; {seconds:.0f} s wall."
     )
