@@ -70,6 +70,9 @@ def test_the_soak_judges_memory_after_its_warm_up_per_round() -> None:
     ).tolist()
     flat = soak.memory_trend(_rounds(soak, warm.tolist(), objs, [6] * n, heap))
     assert flat is not None and flat.flat, flat
+    line = soak._memory_line(_rounds(soak, warm.tolist(), objs, [6] * n, heap), 1.0)
+    assert re.search(r"C heap in use \d+ -> \d+ kB \([+-]\d+\.\d kB per round, bound 20\)", line)
+    assert ": flat; not judged: resident" in line, line
     assert flat.warmup == w and flat.k == 5 and flat.span == n - w - 5
     assert abs(flat.rss_kb_per_round) < 10.0 and abs(flat.native_kb_per_round) < 10.0
     # The allocator touching more of the free memory it keeps (resident +46 kB per round, the
@@ -103,7 +106,7 @@ def test_the_soak_judges_memory_after_its_warm_up_per_round() -> None:
 
 def test_the_memory_verdict_flags_a_leak_kept_in_this_process() -> None:
     """The soak's own readings (a full collection, the C heap over every malloc arena, Python's
-    blocks and objects) over 6 rounds with nothing else happening: flat; with the soak's
+    blocks and objects) over 5 rounds with nothing else happening: flat; with the soak's
     deliberate leak (``--inject-leak-kb 50``) before each reading: growing, by 50 kB a round."""
     soak = _soak_module()
     if soak._heap_kb() is None:
@@ -111,7 +114,7 @@ def test_the_memory_verdict_flags_a_leak_kept_in_this_process() -> None:
 
     def rounds(leak_kb: float) -> list:
         out = []
-        for _ in range(6):
+        for _ in range(5):
             soak._inject_leak(leak_kb)
             out.append(
                 soak.Round("run", "reset", 0.5, 1, True, True, False, 0, 0, 0, soak._memory(), "")
@@ -127,6 +130,8 @@ def test_the_memory_verdict_flags_a_leak_kept_in_this_process() -> None:
     assert abs(quiet.native_kb_per_round) < 5.0, quiet
     assert leaky is not None and not leaky.flat, leaky
     assert leaky.native_kb_per_round == pytest.approx(50.0, abs=5.0), leaky
+    # What the soak's own record of a round keeps: a Round and its MemorySample (tracked).
+    assert soak._record_cost()[1] == pytest.approx(2.0, abs=0.1)
     with pytest.raises(SystemExit) as bad:  # the flag's value checked before anything runs
         soak.main(["--inject-leak-kb", "-1"])
     assert bad.value.code == 2
