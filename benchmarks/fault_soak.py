@@ -30,8 +30,9 @@ After each round it checks, and counts every miss:
     the allocators keep free after a round. glibc's per-thread arenas (the pty bridge's, the
     in-process run-closed's and the camera staller's threads allocate in them) keep the pages
     they have touched, and Python keeps each 1 MB object arena while any object in it lives,
-    so resident memory ratchets up to the highest peak a round has reached (the longest rounds:
-    run-closed under line noise on a loaded machine) while the memory in use stays flat; see
+    so resident memory ratchets up to the highest peak a round has reached (run-closed under
+    line noise, the one kind that runs its whole plan in this process, the longer the more
+    loaded the machine) while the memory in use stays flat; see
     BENCHMARKS.md and benchmarks/results-fault-soak.md for the 200-round measurement.
     ``--inject-leak-kb KB`` keeps that much C heap per round on purpose: the verdict must then
     say GROWING (exit status 1).
