@@ -21,7 +21,7 @@ from mobipulator import se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.control.estimator import ROBOT, SHEET, PoseEstimator, predict_mean
 from mobipulator.control.gating import FrameGate
-from mobipulator.control.identification import ServoDynamics, ServoIdentifier
+from mobipulator.control.identification import Identified, ServoDynamics, ServoIdentifier
 from mobipulator.control.observer import RunObserver
 from mobipulator.control.options import ExecutorOptions
 from mobipulator.control.recorder import Recorder
@@ -208,7 +208,8 @@ class Drive:
             out = self.est.fuse(m)
             self.rec.measurement(seen, out, dropped)
             if "robot" in out.accepted and m.robot is not None:
-                self.ident.frame(m.time, m.robot)
+                both = "sheet" in out.accepted and m.sheet is not None
+                self.ident.frame(m.time, m.robot, m.sheet if both else None)
             if "sheet" in out.accepted and m.sheet is not None and self.on_sheet_pose is not None:
                 self.on_sheet_pose(m.time, np.asarray(m.sheet, dtype=float))
             for name in out.accepted + out.reacquired:
@@ -261,9 +262,12 @@ class Drive:
         return ready
 
     def identify(self) -> None:
-        """Take the servos' newest lag, dead band and slew rate from the online fit."""
-        before = self.ident.result
+        """Take the servos' newest lag, dead band and slew rate from the online fit, and the
+        hands' own dead band from theirs."""
+        before, hands = self.ident.result, self.ident.hands
         fit = self.ident.maybe_fit(self.physics.time)
+        if self.ident.hands is not hands:
+            self.hands_identified(self.ident.hands)
         if fit is None or fit is before:
             return
         sv = self.servo
@@ -288,6 +292,21 @@ class Drive:
                 plain_residual_rad=fit.plain_residual,
                 intervals=fit.intervals,
             )
+
+    def hands_identified(self, fit: Identified | None) -> None:
+        """Use the hands' fitted dead band (an event when it changes)."""
+        if fit is None or fit.dead_band == self.servo.hand_dead_band:
+            return
+        self.servo.hand_dead_band = fit.dead_band
+        self.rec.event(
+            self.physics.time,
+            "identified",
+            f"hands' dead band {fit.dead_band:.2f} rad/s",
+            hand_dead_band=fit.dead_band,
+            residual_rad=fit.residual,
+            plain_residual_rad=fit.plain_residual,
+            intervals=fit.intervals,
+        )
 
     def watch_camera(self) -> None:
         """Report the camera lost or back; stop when the estimate's uncertainty passes its

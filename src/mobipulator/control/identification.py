@@ -73,17 +73,30 @@ class ServoDynamics:
     ``speeds`` (4,) [rad/s] is the lagged command (before the gains and offsets) now."""
 
     def __init__(
-        self, lag_s: float = 0.0, dead_band: float = 0.0, slew_rad_s2: float = math.inf
+        self,
+        lag_s: float = 0.0,
+        dead_band: float = 0.0,
+        slew_rad_s2: float = math.inf,
+        hand_dead_band: float | None = None,
     ) -> None:
         self.lag_s = float(lag_s)
         self.dead_band = float(dead_band)
         self.slew_rad_s2 = float(slew_rad_s2)
+        #: [rad/s] the hands' (wheels 1, 2) own dead band; None: ``dead_band`` for all four.
+        self.hand_dead_band = None if hand_dead_band is None else float(hand_dead_band)
         self.speeds = np.zeros(4)
+
+    def bands(self) -> FloatArray | float:
+        """[rad/s] the dead band of each wheel: (4,), or one number for all four."""
+        if self.hand_dead_band is None:
+            return self.dead_band
+        h, f = self.hand_dead_band, self.dead_band
+        return np.array([h, h, f, f])
 
     def target(self, w: ArrayLike) -> FloatArray:
         """(4,) the command after the dead band."""
         arr = np.asarray(w, dtype=float)
-        return np.sign(arr) * np.maximum(np.abs(arr) - self.dead_band, 0.0)
+        return np.sign(arr) * np.maximum(np.abs(arr) - self.bands(), 0.0)
 
     def advance(self, w: ArrayLike, dt: float) -> FloatArray:
         """Hold the command ``w`` (4,) for ``dt`` [s]; the mean lagged command over the step
@@ -109,10 +122,11 @@ class ServoDynamics:
         """(4,) [rad/s] the command whose dead-banded value is ``x``: ``x + d sign(x)``,
         ramped in over ``|x| < smooth`` [rad/s] (no chatter about zero)."""
         arr = np.asarray(x, dtype=float)
-        if self.dead_band <= 0:
+        bands = self.bands()
+        if float(np.max(bands)) <= 0:
             return arr
         ramp = np.clip(np.abs(arr) / smooth, 0.0, 1.0)
-        return np.asarray(arr + self.dead_band * np.sign(arr) * ramp, dtype=float)
+        return np.asarray(arr + bands * np.sign(arr) * ramp, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -153,6 +167,11 @@ class IdentificationOptions:
             loop's unknown worlds (benchmarks/unknown_world.py, tuning seeds 200-210) the camera's
             noise leaves a slew limit only 2-4 % better than none, and the runs where it was
             taken ended no closer (docs/closed-loop.md).
+        fit_hands: fit the hands' dead band too, from the robot's poses on the sheet (the
+            feet mostly turn one way, where a dead band reads as an offset, while the hands
+            hold the sheet still and turn it both ways in the corrective moves).
+        feet_still_rad: [rad] the hands' fit uses the frame intervals in which each foot
+            turned less than this (a carry drags the sheet under the standing hands).
     """
 
     window_s: float = 20.0
@@ -162,11 +181,16 @@ class IdentificationOptions:
     min_improvement: float = 0.1
     interval_s: tuple[float, float] = (0.3, 0.8)
     fit_slew: bool = False
+    fit_hands: bool = True
+    feet_still_rad: float = 0.5
 
     def __post_init__(self) -> None:
-        if not isinstance(self.fit_slew, bool):
-            raise InvalidValueError("identification.fit_slew", self.fit_slew, "true or false")
-        for name in ("window_s", "every_s", "min_turn_rad"):
+        for flag in ("fit_slew", "fit_hands"):
+            if not isinstance(getattr(self, flag), bool):
+                raise InvalidValueError(
+                    f"identification.{flag}", getattr(self, flag), "true or false"
+                )
+        for name in ("window_s", "every_s", "min_turn_rad", "feet_still_rad"):
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(f"identification.{name}", v, "a finite number > 0")
@@ -191,8 +215,13 @@ class ServoIdentifier:
         self.dt: float | None = None
         self.commands: list[FloatArray] = []  # one per control step from t0
         self.frames: list[tuple[float, pm.Pose]] = []  # (time, robot pose), fused
+        # (time, the robot's pose on the sheet) of frames whose two poses were both fused.
+        self.shapes: list[tuple[float, pm.Pose, pm.Pose]] = []  # (time, on the sheet, on the desk)
         self.last_fit = -math.inf
         self.result: Identified | None = None
+        #: The hands' own fit (``fit_hands``): their dead band is what the feet's data
+        #: rarely show (the feet mostly turn one way, where a dead band reads as an offset).
+        self.hands: Identified | None = None
 
     def command(self, t: float, w: ArrayLike, dt: float) -> None:
         """The command ``w`` (4,) held from ``t`` [s] for ``dt`` (one control step)."""
@@ -200,10 +229,16 @@ class ServoIdentifier:
             self.t0, self.dt = float(t), float(dt)
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def frame(self, t: float, robot_pose: ArrayLike) -> None:
-        """A robot pose the estimator fused, taken at ``t`` [s]."""
+    def frame(self, t: float, robot_pose: ArrayLike, sheet_pose: ArrayLike | None = None) -> None:
+        """A robot pose the estimator fused, taken at ``t`` [s], and the sheet pose of the same
+        frame when that was fused too."""
         p = np.asarray(robot_pose, dtype=float)
-        self.frames.append((float(t), (float(p[0]), float(p[1]), float(p[2]))))
+        T = (float(p[0]), float(p[1]), float(p[2]))
+        self.frames.append((float(t), T))
+        if sheet_pose is not None:
+            q = np.asarray(sheet_pose, dtype=float)
+            P = (float(q[0]), float(q[1]), float(q[2]))
+            self.shapes.append((float(t), pm.compose(pm.inverse(P), T), T))
 
     def maybe_fit(self, now: float) -> Identified | None:
         """Fit again when ``every_s`` has passed; the newest accepted fit (or None)."""
@@ -214,48 +249,73 @@ class ServoIdentifier:
         fit = self.fit(now, None if r is None else (r.lag_s, r.dead_band, r.slew_rad_s2))
         if fit is not None:
             self.result = fit
+        if self.o.fit_hands:
+            h = self.hands
+            hands = self.fit_hands(now, None if h is None else (h.lag_s, h.dead_band, math.inf))
+            if hands is not None:
+                self.hands = hands
         return self.result
 
-    def _intervals(self, now: float) -> tuple[Any, FloatArray, FloatArray]:
-        """(K, 2) step indices [start, end), (K, 2) measured turns of wheels 3, 4 [rad]."""
+    def _intervals(self, now: float, hands: bool = False) -> tuple[Any, FloatArray, FloatArray]:
+        """(K, 2) step indices [start, end), (K, 2) measured turns of the axle's two wheels
+        [rad]: 3, 4 from the robot's poses on the desk (the feet's axle at ``x = -a``), or
+        (``hands``) 1, 2 from its poses on the sheet (the hands' axle at ``x = +a``), only over
+        intervals in which the feet turned less than ``feet_still_rad`` (a carry drags the
+        sheet under the hands, which the hands' commands do not explain)."""
         assert self.t0 is not None and self.dt is not None
-        a, b, c = self.robot.a, self.robot.b, self.robot.c
         lo, hi = self.o.interval_s
-        frames = [f for f in self.frames if f[0] >= now - self.o.window_s and f[0] >= self.t0]
+        frames = [
+            f
+            for f in (self.shapes if hands else self.frames)
+            if f[0] >= now - self.o.window_s and f[0] >= self.t0
+        ]
         spans, turns, lengths = [], [], []
         i = 0
         n_steps = len(self.commands)
         while i < len(frames) - 1:
-            t_a, T_a = frames[i]
+            t_a = frames[i][0]
             j = i + 1
             while j < len(frames) and frames[j][0] - t_a < lo:
                 j += 1
             if j >= len(frames):
                 break
-            t_b, T_b = frames[j]
+            t_b = frames[j][0]
             if t_b - t_a <= hi:
                 ka = round((t_a - self.t0) / self.dt)
                 kb = round((t_b - self.t0) / self.dt)
                 if 0 <= ka < kb <= n_steps:
-                    Q_a = pm.compose(T_a, (-a, 0.0, 0.0))
-                    Q_b = pm.compose(T_b, (-a, 0.0, 0.0))
-                    rel = pm.compose(pm.inverse(Q_a), Q_b)
-                    th = pm.wrap(rel[2])
-                    # The forward distance of the arc that joins them (the feet's unicycle).
-                    chord = math.hypot(rel[0], rel[1])
-                    arc = chord if abs(th) < 1e-6 else chord * (0.5 * th) / math.sin(0.5 * th)
-                    dist = math.copysign(arc, rel[0])
-                    s_sum = 2 * dist / c  # phi3 + phi4
-                    s_diff = 2 * b * th / c  # phi4 - phi3
-                    spans.append((ka, kb))
-                    turns.append((0.5 * (s_sum - s_diff), 0.5 * (s_sum + s_diff)))
-                    lengths.append((kb - ka) * self.dt)
+                    feet = self._axle_turns(frames[i][-1], frames[j][-1], -self.robot.a)
+                    if not hands:
+                        spans.append((ka, kb))
+                        turns.append(feet)
+                        lengths.append((kb - ka) * self.dt)
+                    elif max(abs(feet[0]), abs(feet[1])) < self.o.feet_still_rad:
+                        spans.append((ka, kb))
+                        turns.append(self._axle_turns(frames[i][1], frames[j][1], self.robot.a))
+                        lengths.append((kb - ka) * self.dt)
             i = j
         return (
             np.array(spans, dtype=int).reshape(-1, 2),
             np.array(turns, dtype=float).reshape(-1, 2),
             np.array(lengths, dtype=float),
         )
+
+    def _axle_turns(self, T_a: pm.Pose, T_b: pm.Pose, axle: float) -> tuple[float, float]:
+        """[rad] the turns of an axle's two wheels (left, right) between two poses of the
+        robot (on the desk for the feet, on the sheet for the hands), the axle at ``x =
+        axle`` [m] in robot axes: the axle's midpoint is a unicycle (KINEMATICS.md §2)."""
+        b, c = self.robot.b, self.robot.c
+        Q_a = pm.compose(T_a, (axle, 0.0, 0.0))
+        Q_b = pm.compose(T_b, (axle, 0.0, 0.0))
+        rel = pm.compose(pm.inverse(Q_a), Q_b)
+        th = pm.wrap(rel[2])
+        # The forward distance of the arc that joins them.
+        chord = math.hypot(rel[0], rel[1])
+        arc = chord if abs(th) < 1e-6 else chord * (0.5 * th) / math.sin(0.5 * th)
+        dist = math.copysign(arc, rel[0])
+        s_sum = 2 * dist / c  # phi3 + phi4 (phi1 + phi2)
+        s_diff = 2 * b * th / c  # phi4 - phi3 (phi2 - phi1)
+        return (0.5 * (s_sum - s_diff), 0.5 * (s_sum + s_diff))
 
     def fit(
         self, now: float, current: tuple[float, float, float] | None = None
@@ -265,12 +325,33 @@ class ServoIdentifier:
         model). ``current``: the triple in use, kept unless the best beats it by
         ``min_improvement`` (the fit does not flip between neighbours of the grid that the data
         cannot tell apart, e.g. the dead band while the feet stand still)."""
+        slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
+        return self._fit(now, False, slews, current)
+
+    def fit_hands(
+        self, now: float, current: tuple[float, float, float] | None = None
+    ) -> Identified | None:
+        """As :meth:`fit`, for the hands (wheels 1, 2) from the robot's poses on the sheet
+        (frames whose two poses were fused), without a slew axis. Their motion on the sheet
+        also carries the sheet's slip under them (it lags the hands or makes a share of their
+        motion), which reads as a lag and a gain: only the dead band is used."""
+        return self._fit(now, True, SLEW_GRID[:1], current)
+
+    def _fit(
+        self,
+        now: float,
+        hands: bool,
+        slews: tuple[float, ...],
+        current: tuple[float, float, float] | None,
+    ) -> Identified | None:
+        """The fit of one axle (the feet, or the ``hands``) over the grid with the slew rates
+        ``slews``."""
         if self.t0 is None or self.dt is None or len(self.commands) < 2:
             return None
-        spans, turns, lengths = self._intervals(now)
+        spans, turns, lengths = self._intervals(now, hands)
         if len(spans) < self.o.min_intervals:
             return None
-        W = np.stack(self.commands)[:, 2:4]  # the feet's commands
+        W = np.stack(self.commands)[:, 0:2] if hands else np.stack(self.commands)[:, 2:4]
         first = int(spans[:, 0].min())
         # Start the servo filter a second before the first interval (its state settles).
         k0 = max(0, first - round(1.0 / self.dt))
@@ -278,7 +359,6 @@ class ServoIdentifier:
         spans = spans - k0
         if float(np.abs(turns).sum()) < self.o.min_turn_rad:
             return None
-        slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
         L, B, S = (g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, slews, indexing="ij"))
         res = self._residuals(W, spans, turns, lengths, L, B, S)
         return self._choose(res, L, B, S, current, len(spans), now)
