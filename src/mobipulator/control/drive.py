@@ -21,7 +21,7 @@ from mobipulator import se2
 from mobipulator.constraints import CONSTRAINTS, clearance_matrix
 from mobipulator.control.estimator import ROBOT, SHEET, PoseEstimator, predict_mean
 from mobipulator.control.gating import FrameGate
-from mobipulator.control.identification import Identified, ServoDynamics, ServoIdentifier
+from mobipulator.control.identification import ServoDynamics, ServoIdentifier
 from mobipulator.control.observer import RunObserver
 from mobipulator.control.options import ExecutorOptions
 from mobipulator.control.recorder import Recorder
@@ -262,12 +262,9 @@ class Drive:
         return ready
 
     def identify(self) -> None:
-        """Take the servos' newest lag, dead band and slew rate from the online fit, and the
-        hands' own dead band from theirs."""
-        before, hands = self.ident.result, self.ident.hands
+        """Take the servos' newest lag, dead band and slew rate from the online fit."""
+        before = self.ident.result
         fit = self.ident.maybe_fit(self.physics.time)
-        if self.ident.hands is not hands:
-            self.hands_identified(self.ident.hands)
         if fit is None or fit is before:
             return
         sv = self.servo
@@ -292,21 +289,6 @@ class Drive:
                 plain_residual_rad=fit.plain_residual,
                 intervals=fit.intervals,
             )
-
-    def hands_identified(self, fit: Identified | None) -> None:
-        """Use the hands' fitted dead band (an event when it changes)."""
-        if fit is None or fit.dead_band == self.servo.hand_dead_band:
-            return
-        self.servo.hand_dead_band = fit.dead_band
-        self.rec.event(
-            self.physics.time,
-            "identified",
-            f"hands' dead band {fit.dead_band:.2f} rad/s",
-            hand_dead_band=fit.dead_band,
-            residual_rad=fit.residual,
-            plain_residual_rad=fit.plain_residual,
-            intervals=fit.intervals,
-        )
 
     def watch_camera(self) -> None:
         """Report the camera lost or back; stop when the estimate's uncertainty passes its

@@ -35,7 +35,7 @@ world's model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -73,30 +73,17 @@ class ServoDynamics:
     ``speeds`` (4,) [rad/s] is the lagged command (before the gains and offsets) now."""
 
     def __init__(
-        self,
-        lag_s: float = 0.0,
-        dead_band: float = 0.0,
-        slew_rad_s2: float = math.inf,
-        hand_dead_band: float | None = None,
+        self, lag_s: float = 0.0, dead_band: float = 0.0, slew_rad_s2: float = math.inf
     ) -> None:
         self.lag_s = float(lag_s)
         self.dead_band = float(dead_band)
         self.slew_rad_s2 = float(slew_rad_s2)
-        #: [rad/s] the hands' (wheels 1, 2) own dead band; None: ``dead_band`` for all four.
-        self.hand_dead_band = None if hand_dead_band is None else float(hand_dead_band)
         self.speeds = np.zeros(4)
-
-    def bands(self) -> FloatArray | float:
-        """[rad/s] the dead band of each wheel: (4,), or one number for all four."""
-        if self.hand_dead_band is None:
-            return self.dead_band
-        h, f = self.hand_dead_band, self.dead_band
-        return np.array([h, h, f, f])
 
     def target(self, w: ArrayLike) -> FloatArray:
         """(4,) the command after the dead band."""
         arr = np.asarray(w, dtype=float)
-        return np.sign(arr) * np.maximum(np.abs(arr) - self.bands(), 0.0)
+        return np.sign(arr) * np.maximum(np.abs(arr) - self.dead_band, 0.0)
 
     def advance(self, w: ArrayLike, dt: float) -> FloatArray:
         """Hold the command ``w`` (4,) for ``dt`` [s]; the mean lagged command over the step
@@ -122,11 +109,10 @@ class ServoDynamics:
         """(4,) [rad/s] the command whose dead-banded value is ``x``: ``x + d sign(x)``,
         ramped in over ``|x| < smooth`` [rad/s] (no chatter about zero)."""
         arr = np.asarray(x, dtype=float)
-        bands = self.bands()
-        if float(np.max(bands)) <= 0:
+        if self.dead_band <= 0:
             return arr
         ramp = np.clip(np.abs(arr) / smooth, 0.0, 1.0)
-        return np.asarray(arr + bands * np.sign(arr) * ramp, dtype=float)
+        return np.asarray(arr + self.dead_band * np.sign(arr) * ramp, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -139,8 +125,9 @@ class Identified:
         slew_rad_s2: [rad/s^2] the largest change of speed per second (``inf``: none seen).
         residual: [rad] RMS residual of the wheel turns at the fit.
         plain_residual: [rad] the same with no lag and no dead band.
-        intervals: frame intervals used.
+        intervals: frame intervals of the feet used.
         time: [s] world time of the fit.
+        hand_intervals: frame intervals of the hands used (``fit_hands``; 0: none).
     """
 
     lag_s: float
@@ -150,6 +137,7 @@ class Identified:
     intervals: int
     time: float
     slew_rad_s2: float = math.inf
+    hand_intervals: int = 0
 
 
 @dataclass(frozen=True)
@@ -167,9 +155,10 @@ class IdentificationOptions:
             loop's unknown worlds (benchmarks/unknown_world.py, tuning seeds 200-210) the camera's
             noise leaves a slew limit only 2-4 % better than none, and the runs where it was
             taken ended no closer (docs/closed-loop.md).
-        fit_hands: fit the hands' dead band too, from the robot's poses on the sheet (the
-            feet mostly turn one way, where a dead band reads as an offset, while the hands
-            hold the sheet still and turn it both ways in the corrective moves).
+        fit_hands: fit the dead band from the hands' motion too (the robot's poses on the
+            sheet), one dead band for all four servos: the feet mostly turn one way, where a
+            dead band reads as an offset, while the hands hold the sheet still and turn it
+            both ways in the corrective moves.
         feet_still_rad: [rad] the hands' fit uses the frame intervals in which each foot
             turned less than this (a carry drags the sheet under the standing hands).
     """
@@ -219,9 +208,6 @@ class ServoIdentifier:
         self.shapes: list[tuple[float, pm.Pose, pm.Pose]] = []  # (time, on the sheet, on the desk)
         self.last_fit = -math.inf
         self.result: Identified | None = None
-        #: The hands' own fit (``fit_hands``): their dead band is what the feet's data
-        #: rarely show (the feet mostly turn one way, where a dead band reads as an offset).
-        self.hands: Identified | None = None
 
     def command(self, t: float, w: ArrayLike, dt: float) -> None:
         """The command ``w`` (4,) held from ``t`` [s] for ``dt`` (one control step)."""
@@ -249,11 +235,6 @@ class ServoIdentifier:
         fit = self.fit(now, None if r is None else (r.lag_s, r.dead_band, r.slew_rad_s2))
         if fit is not None:
             self.result = fit
-        if self.o.fit_hands:
-            h = self.hands
-            hands = self.fit_hands(now, None if h is None else (h.lag_s, h.dead_band, math.inf))
-            if hands is not None:
-                self.hands = hands
         return self.result
 
     def _intervals(self, now: float, hands: bool = False) -> tuple[Any, FloatArray, FloatArray]:
@@ -326,26 +307,38 @@ class ServoIdentifier:
         ``min_improvement`` (the fit does not flip between neighbours of the grid that the data
         cannot tell apart, e.g. the dead band while the feet stand still)."""
         slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
-        return self._fit(now, False, slews, current)
+        feet = self._grid(now, False, slews)
+        if feet is None:
+            return None
+        res, L, B, S, n = feet
+        plain = float(res[0])  # lag 0, dead band 0, no slew limit is the grid's first point
+        hands = self._grid(now, True, SLEW_GRID[:1]) if self.o.fit_hands else None
+        if hands is not None:
+            # One dead band for all four servos: the hands' residual at each dead band (at
+            # their own best lag: the sheet's slip under them reads as a lag) is added to the
+            # feet's, weighed by the intervals of each.
+            res_h, _, _, _, n_h = hands
+            by_band = res_h.reshape(len(LAG_GRID), len(DEAD_BAND_GRID)).min(axis=0)
+            grid = np.broadcast_to(
+                by_band[None, :, None], (len(LAG_GRID), len(DEAD_BAND_GRID), len(slews))
+            )
+            res = np.sqrt((n * res**2 + n_h * grid.ravel() ** 2) / (n + n_h))
+            plain = math.sqrt((n * plain**2 + n_h * float(res_h[0]) ** 2) / (n + n_h))
+            if self.result is not None and self.result.hand_intervals == 0:
+                # The fit in use saw the feet alone (their dead band often reads as an
+                # offset): the first fit with the hands chooses afresh.
+                current = None
+        fit = self._choose(res, L, B, S, current, n, now, plain)
+        if fit is None or hands is None:
+            return fit
+        return replace(fit, hand_intervals=hands[4])
 
-    def fit_hands(
-        self, now: float, current: tuple[float, float, float] | None = None
-    ) -> Identified | None:
-        """As :meth:`fit`, for the hands (wheels 1, 2) from the robot's poses on the sheet
-        (frames whose two poses were fused), without a slew axis. Their motion on the sheet
-        also carries the sheet's slip under them (it lags the hands or makes a share of their
-        motion), which reads as a lag and a gain: only the dead band is used."""
-        return self._fit(now, True, SLEW_GRID[:1], current)
-
-    def _fit(
-        self,
-        now: float,
-        hands: bool,
-        slews: tuple[float, ...],
-        current: tuple[float, float, float] | None,
-    ) -> Identified | None:
-        """The fit of one axle (the feet, or the ``hands``) over the grid with the slew rates
-        ``slews``."""
+    def _grid(
+        self, now: float, hands: bool, slews: tuple[float, ...]
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, int] | None:
+        """The residuals of one axle (the feet, or the ``hands``) over the grid with the slew
+        rates ``slews``, the grid's (lag, dead band, slew) and the intervals used; None when
+        the axle's data do not say (too few intervals, too little motion)."""
         if self.t0 is None or self.dt is None or len(self.commands) < 2:
             return None
         spans, turns, lengths = self._intervals(now, hands)
@@ -361,7 +354,7 @@ class ServoIdentifier:
             return None
         L, B, S = (g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, slews, indexing="ij"))
         res = self._residuals(W, spans, turns, lengths, L, B, S)
-        return self._choose(res, L, B, S, current, len(spans), now)
+        return res, L, B, S, len(spans)
 
     def _residuals(
         self,
@@ -415,17 +408,17 @@ class ServoIdentifier:
         current: tuple[float, float, float] | None,
         intervals: int,
         now: float,
+        plain: float,
     ) -> Identified | None:
         """The grid point to use: the best without a slew limit, replaced by the best with one
-        only when that beats it by ``min_improvement``; None when no better than the plain
-        model; the ``current`` triple kept unless beaten by ``min_improvement``."""
+        only when that beats it by ``min_improvement``; None when no better than the ``plain``
+        model's residual; the ``current`` triple kept unless beaten by ``min_improvement``."""
         keep = 1 - self.o.min_improvement
         unlimited = np.flatnonzero(~np.isfinite(S))
         best = int(unlimited[np.argmin(res[unlimited])])
         best_any = int(np.argmin(res))
         if math.isfinite(S[best_any]) and res[best_any] < keep * res[best]:
             best = best_any
-        plain = float(res[0])  # lag 0, dead band 0, no slew limit is the grid's first point
         if res[best] > keep * plain:
             return None
         if current is not None:
