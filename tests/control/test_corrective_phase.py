@@ -126,3 +126,30 @@ def test_a_mostly_sideways_error_gets_no_move_that_leaves_it() -> None:
         candidates = corrector.hand_candidates(delta)
         assert all(len(cand) == 4 for cand in candidates[:-1])
         assert (len(candidates[-1]) == 1) is plain
+
+
+@pytest.mark.parametrize(("inside_m", "found"), [(0.007, True), (0.004, False)])
+def test_a_hand_near_the_edge_gets_a_hand_move_with_half_the_room(
+    inside_m: float, found: bool
+) -> None:
+    """Hand 1 ``inside_m`` from the sheet's side edge, under the 1 cm of room the hand moves
+    keep: the candidates are tried again with half of it before a four-wheel move, which
+    skids (a4-long-desk, unknown world 113: a foot 9 mm off the sheet's edge, ten four-wheel
+    moves, 3.1 mm off at the end; with the hand moves 0.53 mm). Never deeper than that."""
+    from mobipulator.constraints import clearance_matrix
+    from mobipulator.sim import KinematicPhysics
+    from mobipulator.state import State
+
+    sc = scenario("a5-open")
+    shape = np.asarray(sc.shape_start, dtype=float) + np.array([0.0, 0.021 - inside_m, 0.0])
+    robot = np.asarray(sc.robot_start, dtype=float)
+    sc = replace(sc, sheet_start=se2.compose(robot, se2.inverse(shape)))
+    hand = clearance_matrix(sc.world, sc.robot, robot[None], shape[None])[0, 0]
+    assert hand == pytest.approx(inside_m, abs=1e-6)
+    world = KinematicPhysics(sc.robot, State(robot, shape))
+    sensing = replace(sc.sensing, position_noise_m=0.0, angle_noise_rad=0.0)
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, sensing), ExecutorOptions())
+    loop.drive.stand_still(0.4)
+    # 2 mm forward along the robot's axis and 0.3 deg.
+    moves = loop.corrector.hand_moves(np.array([0.002, 0.0, math.radians(0.3)]))
+    assert (moves is not None) is found

@@ -383,13 +383,19 @@ class Corrector:
         tol_p, tol_a = self.tolerance
         k = self.o.slip_tolerance
         unsafe = 0
-        for turns_list in self.hand_candidates(delta):
+        candidates = [c for c in self.hand_candidates(delta) if c]
+        # Those without the room are tried again with half of it (never deeper than the
+        # safety filter allows) before a four-wheel move, which skids: a foot 9 mm off the
+        # sheet's edge left a4-long-desk (unknown world 113) to ten four-wheel moves, 3.1 mm off.
+        tries = [(c, self.o.correction_room_m) for c in candidates]
+        while tries:
+            turns_list, room = tries.pop(0)
             moves = [self.paced(t) for t in turns_list]
-            if not moves:
-                continue
             commands = [(d.command(u), dur) for u, dur in moves]
-            if not self.safe_sequence(commands, self.o.correction_room_m):
-                unsafe += 1
+            if not self.safe_sequence(commands, room):
+                if room == self.o.correction_room_m:
+                    unsafe += 1
+                    tries.append((turns_list, 0.5 * room))
                 continue
             if d.slip is not None and self.o.slip_check:
                 mp, ma = d.slip.miss(d.est.state, moves)
