@@ -204,8 +204,9 @@ class ServoIdentifier:
         self.dt: float | None = None
         self.commands: list[FloatArray] = []  # one per control step from t0
         self.frames: list[tuple[float, pm.Pose]] = []  # (time, robot pose), fused
-        # (time, the robot's pose on the sheet) of frames whose two poses were both fused.
-        self.shapes: list[tuple[float, pm.Pose, pm.Pose]] = []  # (time, on the sheet, on the desk)
+        # (time, the robot's pose on the sheet, on the desk) of frames whose two poses were
+        # both fused (the hands' data, fit_hands).
+        self.shapes: list[tuple[float, pm.Pose, pm.Pose]] = []
         self.last_fit = -math.inf
         self.result: Identified | None = None
 
