@@ -35,6 +35,12 @@ from mobipulator.se2 import FloatArray
 from mobipulator.state import State
 from mobipulator.world import World
 
+#: The share of a dead band fitted with the hands' data that the commands and the prediction
+#: use: an over-read dead band makes every small command overshoot (a4-obstacle-course,
+#: unknown world 203: 0.25 rad/s read for 0.14-0.18, hand moves 8-16 mm off), an under-read
+#: one only leaves part of the creep.
+HANDS_SHARE = 0.5
+
 
 class RunStopped(Exception):
     """The run must stop now; the message is the reason.
@@ -268,23 +274,26 @@ class Drive:
         if fit is None or fit is before:
             return
         sv = self.servo
-        changed = (fit.lag_s, fit.dead_band, fit.slew_rad_s2) != (
-            sv.lag_s,
-            sv.dead_band,
-            sv.slew_rad_s2,
-        )
-        sv.lag_s, sv.dead_band, sv.slew_rad_s2 = fit.lag_s, fit.dead_band, fit.slew_rad_s2
+        band = fit.dead_band * (HANDS_SHARE if fit.hand_intervals else 1.0)
+        changed = (fit.lag_s, band, fit.slew_rad_s2) != (sv.lag_s, sv.dead_band, sv.slew_rad_s2)
+        moved = abs(band - sv.dead_band)
+        sv.lag_s, sv.dead_band, sv.slew_rad_s2 = fit.lag_s, band, fit.slew_rad_s2
+        if moved > 0:
+            # The offsets learnt so far took in part of the old dead band (a wheel turned one
+            # way reads one as an offset): let the frames learn them again, or the new dead
+            # band is compensated twice (a4-carry, unknown world 200: hand moves 7-9 mm off).
+            self.est.widen_offsets(self.est.gains * moved)
         if changed:
             # The slew rate is named (and recorded) only when one is seen.
             slew = math.isfinite(fit.slew_rad_s2)
             self.rec.event(
                 self.physics.time,
                 "identified",
-                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {fit.dead_band:.2f} rad/s"
+                f"servo lag {fit.lag_s * 1000:.0f} ms, dead band {band:.2f} rad/s"
                 + (f", slew {fit.slew_rad_s2:.0f} rad/s^2" if slew else ""),
                 **({"slew_rad_s2": fit.slew_rad_s2} if slew else {}),
                 lag_s=fit.lag_s,
-                dead_band=fit.dead_band,
+                dead_band=band,
                 residual_rad=fit.residual,
                 plain_residual_rad=fit.plain_residual,
                 intervals=fit.intervals,

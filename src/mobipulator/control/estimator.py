@@ -455,6 +455,20 @@ class PoseEstimator:
             step.P0 = step.P0.copy()
             step.P0[idx] += add
 
+    def widen_offsets(self, std: ArrayLike) -> None:
+        """Add ``std`` (4,) [rad/s] of standard deviation to each wheel's estimated offset, now
+        and in the buffered steps (as :meth:`inflate`), so the next frames learn the offsets
+        again (after the servo model in front of them changed); nothing without servo errors
+        in the state."""
+        if self.x.shape[0] < N_WITH_SERVO:
+            return
+        add = np.asarray(std, dtype=float) ** 2
+        idx = (np.arange(OFFSETS.start, OFFSETS.stop),) * 2
+        self.P[idx] += add
+        for step in self.history:
+            step.P0 = step.P0.copy()
+            step.P0[idx] += add
+
     # ------------------------------------------------------------------------------------
     def fuse(self, m: Measurement) -> FusionOutcome:
         """Fuse a frame at the time it was taken and predict again up to now."""
