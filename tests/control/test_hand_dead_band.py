@@ -15,13 +15,20 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
+from control_support import scenario, start_of
 
+from mobipulator.control.drive import HANDS_SHARE, Drive
+from mobipulator.control.estimator import OFFSETS
+from mobipulator.control.executor import ExecutorOptions
 from mobipulator.control.identification import (
     IdentificationOptions,
     Identified,
     ServoIdentifier,
 )
+from mobipulator.control.sensor import SimulatedCamera
 from mobipulator.robot import Robot
+from mobipulator.sim import KinematicPhysics
 from mobipulator.state import State
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
@@ -29,12 +36,12 @@ import unknown_world
 
 DEAD = 0.18  # [rad/s] every wheel's dead band
 #: [rad/s] offsets after the dead band: a foot stands still only when commanded about +0.33.
-OFFSETS = np.array([-0.15, 0.16, -0.15, -0.15])
+WORLD_OFFSETS = np.array([-0.15, 0.16, -0.15, -0.15])
 
 
 def _world(robot: Robot, start: State) -> unknown_world.UnknownWorld:
     d = unknown_world.draw_world(4)
-    servo = replace(d.servo, law="lag", lag_s=0.1, dead_band=np.full(4, DEAD), offset=OFFSETS)
+    servo = replace(d.servo, law="lag", lag_s=0.1, dead_band=np.full(4, DEAD), offset=WORLD_OFFSETS)
     sheet = replace(d.sheet, law="viscous", hold=0.0, spread=0.0)
     camera = replace(d.camera, outlier_rate=0.0)
     draw = replace(d, servo=servo, sheet=sheet, camera=camera)
@@ -49,7 +56,7 @@ def _commands(
     feet commanded what holds them still (about +0.33 rad/s). The feet are never commanded
     inside their dead band or backwards, as in a carry: their dead band reads as an offset."""
     gain = world.draw.servo.gain
-    hold = DEAD - OFFSETS[2:] / gain[2:]
+    hold = DEAD - WORLD_OFFSETS[2:] / gain[2:]
     out, w = [], np.zeros(4)
     for k in range(steps):
         if k % 25 == 0:
@@ -93,3 +100,38 @@ def test_the_hands_motion_on_the_sheet_gives_the_dead_band() -> None:
     assert feet.hand_intervals == 0
     # The hands' intervals: those in which the feet turned less than feet_still_rad each.
     assert 12 <= both.hand_intervals < both.intervals
+
+
+def test_the_loop_uses_half_a_dead_band_fitted_with_the_hands_and_learns_the_offsets_again() -> (
+    None
+):
+    """Drive.identify: a dead band fitted with the hands' data is used at ``HANDS_SHARE``
+    (an over-read one makes every small command overshoot), one from the feet alone in full;
+    each change widens the wheels' offsets by the gain times the change, now and in the
+    filter's buffered steps (they took in part of the old dead band)."""
+    sc = scenario("a5-open")
+    world = KinematicPhysics(sc.robot, start_of(sc))
+    drive = Drive(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
+    for _ in range(10):
+        drive.tick(np.zeros(4))
+    idx = (np.arange(OFFSETS.start, OFFSETS.stop),) * 2
+    fits = iter(
+        [
+            Identified(0.1, 0.16, 0.02, 0.05, 20, 1.0, hand_intervals=15),
+            Identified(0.1, 0.12, 0.02, 0.05, 20, 2.0),
+        ]
+    )
+    drive.ident.maybe_fit = lambda now: next(fits)  # type: ignore[method-assign]
+    for band, moved in ((HANDS_SHARE * 0.16, HANDS_SHARE * 0.16), (0.12, 0.12 - 0.08)):
+        before = drive.est.P[idx].copy()
+        history = drive.est.history[0].P0[idx].copy()
+        drive.identify()
+        assert drive.servo.dead_band == pytest.approx(band)
+        want = (drive.est.gains * moved) ** 2
+        np.testing.assert_allclose(drive.est.P[idx] - before, want, rtol=1e-9)
+        np.testing.assert_allclose(drive.est.history[0].P0[idx] - history, want, rtol=1e-9)
+    events = [e.detail for e in drive.rec.events if e.kind == "identified"]
+    assert events == [
+        "servo lag 100 ms, dead band 0.08 rad/s",
+        "servo lag 100 ms, dead band 0.12 rad/s",
+    ]
