@@ -111,7 +111,8 @@ def test_the_loop_uses_half_a_dead_band_fitted_with_the_hands_and_learns_the_off
     filter's buffered steps (they took in part of the old dead band)."""
     sc = scenario("a5-open")
     world = KinematicPhysics(sc.robot, start_of(sc))
-    drive = Drive(sc, world, SimulatedCamera(world, sc.sensing), ExecutorOptions())
+    options = ExecutorOptions(identification=IdentificationOptions(fit_hands=True))
+    drive = Drive(sc, world, SimulatedCamera(world, sc.sensing), options)
     for _ in range(10):
         drive.tick(np.zeros(4))
     idx = (np.arange(OFFSETS.start, OFFSETS.stop),) * 2

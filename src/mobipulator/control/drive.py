@@ -278,10 +278,11 @@ class Drive:
         changed = (fit.lag_s, band, fit.slew_rad_s2) != (sv.lag_s, sv.dead_band, sv.slew_rad_s2)
         moved = abs(band - sv.dead_band)
         sv.lag_s, sv.dead_band, sv.slew_rad_s2 = fit.lag_s, band, fit.slew_rad_s2
-        if moved > 0:
+        if moved > 0 and self.ident.o.fit_hands:
             # The offsets learnt so far took in part of the old dead band (a wheel turned one
             # way reads one as an offset): let the frames learn them again, or the new dead
-            # band is compensated twice (a4-carry, unknown world 200: hand moves 7-9 mm off).
+            # band is compensated twice (a4-carry, unknown world 200 with the hands' fit: hand
+            # moves 7-9 mm off). Only with fit_hands, the dead band's late change it serves.
             self.est.widen_offsets(self.est.gains * moved)
         if changed:
             # The slew rate is named (and recorded) only when one is seen.

@@ -158,7 +158,11 @@ class IdentificationOptions:
         fit_hands: fit the dead band from the hands' motion too (the robot's poses on the
             sheet), one dead band for all four servos: the feet mostly turn one way, where a
             dead band reads as an offset, while the hands hold the sheet still and turn it
-            both ways in the corrective moves.
+            both ways in the corrective moves. Off by default: it finished the two harsh
+            unknown worlds whose heading was left over a degree off (a4-carry 111,
+            letter-obstacles 120), but the hands' data over-read the dead band under some
+            sheet laws (a4-obstacle-course 203: 0.25 rad/s for 0.14-0.18) and the held-out
+            harsh a4-corner 101 failed with it (docs/closed-loop.md).
         feet_still_rad: [rad] the hands' fit uses the frame intervals in which each foot
             turned less than this (a carry drags the sheet under the standing hands).
     """
@@ -170,7 +174,7 @@ class IdentificationOptions:
     min_improvement: float = 0.1
     interval_s: tuple[float, float] = (0.3, 0.8)
     fit_slew: bool = False
-    fit_hands: bool = True
+    fit_hands: bool = False
     feet_still_rad: float = 0.5
 
     def __post_init__(self) -> None:
