@@ -35,7 +35,7 @@ world's model.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -125,8 +125,9 @@ class Identified:
         slew_rad_s2: [rad/s^2] the largest change of speed per second (``inf``: none seen).
         residual: [rad] RMS residual of the wheel turns at the fit.
         plain_residual: [rad] the same with no lag and no dead band.
-        intervals: frame intervals used.
+        intervals: frame intervals of the feet used.
         time: [s] world time of the fit.
+        hand_intervals: frame intervals of the hands used (``fit_hands``; 0: none).
     """
 
     lag_s: float
@@ -136,6 +137,7 @@ class Identified:
     intervals: int
     time: float
     slew_rad_s2: float = math.inf
+    hand_intervals: int = 0
 
 
 @dataclass(frozen=True)
@@ -153,6 +155,16 @@ class IdentificationOptions:
             loop's unknown worlds (benchmarks/unknown_world.py, tuning seeds 200-210) the camera's
             noise leaves a slew limit only 2-4 % better than none, and the runs where it was
             taken ended no closer (docs/closed-loop.md).
+        fit_hands: fit the dead band from the hands' motion too (the robot's poses on the
+            sheet), one dead band for all four servos: the feet mostly turn one way, where a
+            dead band reads as an offset, while the hands hold the sheet still and turn it
+            both ways in the corrective moves. Off by default: it finished the two harsh
+            unknown worlds whose heading was left over a degree off (a4-carry 111,
+            letter-obstacles 120), but the hands' data over-read the dead band under some
+            sheet laws (a4-obstacle-course 203: 0.25 rad/s for 0.14-0.18) and the held-out
+            harsh a4-corner 101 failed with it (docs/closed-loop.md).
+        feet_still_rad: [rad] the hands' fit uses the frame intervals in which each foot
+            turned less than this (a carry drags the sheet under the standing hands).
     """
 
     window_s: float = 20.0
@@ -162,11 +174,16 @@ class IdentificationOptions:
     min_improvement: float = 0.1
     interval_s: tuple[float, float] = (0.3, 0.8)
     fit_slew: bool = False
+    fit_hands: bool = False
+    feet_still_rad: float = 0.5
 
     def __post_init__(self) -> None:
-        if not isinstance(self.fit_slew, bool):
-            raise InvalidValueError("identification.fit_slew", self.fit_slew, "true or false")
-        for name in ("window_s", "every_s", "min_turn_rad"):
+        for flag in ("fit_slew", "fit_hands"):
+            if not isinstance(getattr(self, flag), bool):
+                raise InvalidValueError(
+                    f"identification.{flag}", getattr(self, flag), "true or false"
+                )
+        for name in ("window_s", "every_s", "min_turn_rad", "feet_still_rad"):
             v = getattr(self, name)
             if not is_finite_number(v) or v <= 0:
                 raise InvalidValueError(f"identification.{name}", v, "a finite number > 0")
@@ -191,6 +208,9 @@ class ServoIdentifier:
         self.dt: float | None = None
         self.commands: list[FloatArray] = []  # one per control step from t0
         self.frames: list[tuple[float, pm.Pose]] = []  # (time, robot pose), fused
+        # (time, the robot's pose on the sheet, on the desk) of frames whose two poses were
+        # both fused (the hands' data, fit_hands).
+        self.shapes: list[tuple[float, pm.Pose, pm.Pose]] = []
         self.last_fit = -math.inf
         self.result: Identified | None = None
 
@@ -200,10 +220,16 @@ class ServoIdentifier:
             self.t0, self.dt = float(t), float(dt)
         self.commands.append(np.asarray(w, dtype=float).copy())
 
-    def frame(self, t: float, robot_pose: ArrayLike) -> None:
-        """A robot pose the estimator fused, taken at ``t`` [s]."""
+    def frame(self, t: float, robot_pose: ArrayLike, sheet_pose: ArrayLike | None = None) -> None:
+        """A robot pose the estimator fused, taken at ``t`` [s], and the sheet pose of the same
+        frame when that was fused too."""
         p = np.asarray(robot_pose, dtype=float)
-        self.frames.append((float(t), (float(p[0]), float(p[1]), float(p[2]))))
+        T = (float(p[0]), float(p[1]), float(p[2]))
+        self.frames.append((float(t), T))
+        if sheet_pose is not None:
+            q = np.asarray(sheet_pose, dtype=float)
+            P = (float(q[0]), float(q[1]), float(q[2]))
+            self.shapes.append((float(t), pm.compose(pm.inverse(P), T), T))
 
     def maybe_fit(self, now: float) -> Identified | None:
         """Fit again when ``every_s`` has passed; the newest accepted fit (or None)."""
@@ -216,46 +242,66 @@ class ServoIdentifier:
             self.result = fit
         return self.result
 
-    def _intervals(self, now: float) -> tuple[Any, FloatArray, FloatArray]:
-        """(K, 2) step indices [start, end), (K, 2) measured turns of wheels 3, 4 [rad]."""
+    def _intervals(self, now: float, hands: bool = False) -> tuple[Any, FloatArray, FloatArray]:
+        """(K, 2) step indices [start, end), (K, 2) measured turns of the axle's two wheels
+        [rad]: 3, 4 from the robot's poses on the desk (the feet's axle at ``x = -a``), or
+        (``hands``) 1, 2 from its poses on the sheet (the hands' axle at ``x = +a``), only over
+        intervals in which the feet turned less than ``feet_still_rad`` (a carry drags the
+        sheet under the hands, which the hands' commands do not explain)."""
         assert self.t0 is not None and self.dt is not None
-        a, b, c = self.robot.a, self.robot.b, self.robot.c
         lo, hi = self.o.interval_s
-        frames = [f for f in self.frames if f[0] >= now - self.o.window_s and f[0] >= self.t0]
+        frames = [
+            f
+            for f in (self.shapes if hands else self.frames)
+            if f[0] >= now - self.o.window_s and f[0] >= self.t0
+        ]
         spans, turns, lengths = [], [], []
         i = 0
         n_steps = len(self.commands)
         while i < len(frames) - 1:
-            t_a, T_a = frames[i]
+            t_a = frames[i][0]
             j = i + 1
             while j < len(frames) and frames[j][0] - t_a < lo:
                 j += 1
             if j >= len(frames):
                 break
-            t_b, T_b = frames[j]
+            t_b = frames[j][0]
             if t_b - t_a <= hi:
                 ka = round((t_a - self.t0) / self.dt)
                 kb = round((t_b - self.t0) / self.dt)
                 if 0 <= ka < kb <= n_steps:
-                    Q_a = pm.compose(T_a, (-a, 0.0, 0.0))
-                    Q_b = pm.compose(T_b, (-a, 0.0, 0.0))
-                    rel = pm.compose(pm.inverse(Q_a), Q_b)
-                    th = pm.wrap(rel[2])
-                    # The forward distance of the arc that joins them (the feet's unicycle).
-                    chord = math.hypot(rel[0], rel[1])
-                    arc = chord if abs(th) < 1e-6 else chord * (0.5 * th) / math.sin(0.5 * th)
-                    dist = math.copysign(arc, rel[0])
-                    s_sum = 2 * dist / c  # phi3 + phi4
-                    s_diff = 2 * b * th / c  # phi4 - phi3
-                    spans.append((ka, kb))
-                    turns.append((0.5 * (s_sum - s_diff), 0.5 * (s_sum + s_diff)))
-                    lengths.append((kb - ka) * self.dt)
+                    feet = self._axle_turns(frames[i][-1], frames[j][-1], -self.robot.a)
+                    if not hands:
+                        spans.append((ka, kb))
+                        turns.append(feet)
+                        lengths.append((kb - ka) * self.dt)
+                    elif max(abs(feet[0]), abs(feet[1])) < self.o.feet_still_rad:
+                        spans.append((ka, kb))
+                        turns.append(self._axle_turns(frames[i][1], frames[j][1], self.robot.a))
+                        lengths.append((kb - ka) * self.dt)
             i = j
         return (
             np.array(spans, dtype=int).reshape(-1, 2),
             np.array(turns, dtype=float).reshape(-1, 2),
             np.array(lengths, dtype=float),
         )
+
+    def _axle_turns(self, T_a: pm.Pose, T_b: pm.Pose, axle: float) -> tuple[float, float]:
+        """[rad] the turns of an axle's two wheels (left, right) between two poses of the
+        robot (on the desk for the feet, on the sheet for the hands), the axle at ``x =
+        axle`` [m] in robot axes: the axle's midpoint is a unicycle (KINEMATICS.md §2)."""
+        b, c = self.robot.b, self.robot.c
+        Q_a = pm.compose(T_a, (axle, 0.0, 0.0))
+        Q_b = pm.compose(T_b, (axle, 0.0, 0.0))
+        rel = pm.compose(pm.inverse(Q_a), Q_b)
+        th = pm.wrap(rel[2])
+        # The forward distance of the arc that joins them.
+        chord = math.hypot(rel[0], rel[1])
+        arc = chord if abs(th) < 1e-6 else chord * (0.5 * th) / math.sin(0.5 * th)
+        dist = math.copysign(arc, rel[0])
+        s_sum = 2 * dist / c  # phi3 + phi4 (phi1 + phi2)
+        s_diff = 2 * b * th / c  # phi4 - phi3 (phi2 - phi1)
+        return (0.5 * (s_sum - s_diff), 0.5 * (s_sum + s_diff))
 
     def fit(
         self, now: float, current: tuple[float, float, float] | None = None
@@ -265,12 +311,45 @@ class ServoIdentifier:
         model). ``current``: the triple in use, kept unless the best beats it by
         ``min_improvement`` (the fit does not flip between neighbours of the grid that the data
         cannot tell apart, e.g. the dead band while the feet stand still)."""
+        slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
+        feet = self._grid(now, False, slews)
+        if feet is None:
+            return None
+        res, L, B, S, n = feet
+        plain = float(res[0])  # lag 0, dead band 0, no slew limit is the grid's first point
+        hands = self._grid(now, True, SLEW_GRID[:1]) if self.o.fit_hands else None
+        if hands is not None:
+            # One dead band for all four servos: the hands' residual at each dead band (at
+            # their own best lag: the sheet's slip under them reads as a lag) is added to the
+            # feet's, weighed by the intervals of each.
+            res_h, _, _, _, n_h = hands
+            by_band = res_h.reshape(len(LAG_GRID), len(DEAD_BAND_GRID)).min(axis=0)
+            grid = np.broadcast_to(
+                by_band[None, :, None], (len(LAG_GRID), len(DEAD_BAND_GRID), len(slews))
+            )
+            res = np.sqrt((n * res**2 + n_h * grid.ravel() ** 2) / (n + n_h))
+            plain = math.sqrt((n * plain**2 + n_h * float(res_h[0]) ** 2) / (n + n_h))
+            if self.result is not None and self.result.hand_intervals == 0:
+                # The fit in use saw the feet alone (their dead band often reads as an
+                # offset): the first fit with the hands chooses afresh.
+                current = None
+        fit = self._choose(res, L, B, S, current, n, now, plain)
+        if fit is None or hands is None:
+            return fit
+        return replace(fit, hand_intervals=hands[4])
+
+    def _grid(
+        self, now: float, hands: bool, slews: tuple[float, ...]
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, int] | None:
+        """The residuals of one axle (the feet, or the ``hands``) over the grid with the slew
+        rates ``slews``, the grid's (lag, dead band, slew) and the intervals used; None when
+        the axle's data do not say (too few intervals, too little motion)."""
         if self.t0 is None or self.dt is None or len(self.commands) < 2:
             return None
-        spans, turns, lengths = self._intervals(now)
+        spans, turns, lengths = self._intervals(now, hands)
         if len(spans) < self.o.min_intervals:
             return None
-        W = np.stack(self.commands)[:, 2:4]  # the feet's commands
+        W = np.stack(self.commands)[:, 0:2] if hands else np.stack(self.commands)[:, 2:4]
         first = int(spans[:, 0].min())
         # Start the servo filter a second before the first interval (its state settles).
         k0 = max(0, first - round(1.0 / self.dt))
@@ -278,10 +357,9 @@ class ServoIdentifier:
         spans = spans - k0
         if float(np.abs(turns).sum()) < self.o.min_turn_rad:
             return None
-        slews = SLEW_GRID if self.o.fit_slew else SLEW_GRID[:1]
         L, B, S = (g.ravel() for g in np.meshgrid(LAG_GRID, DEAD_BAND_GRID, slews, indexing="ij"))
         res = self._residuals(W, spans, turns, lengths, L, B, S)
-        return self._choose(res, L, B, S, current, len(spans), now)
+        return res, L, B, S, len(spans)
 
     def _residuals(
         self,
@@ -335,17 +413,17 @@ class ServoIdentifier:
         current: tuple[float, float, float] | None,
         intervals: int,
         now: float,
+        plain: float,
     ) -> Identified | None:
         """The grid point to use: the best without a slew limit, replaced by the best with one
-        only when that beats it by ``min_improvement``; None when no better than the plain
-        model; the ``current`` triple kept unless beaten by ``min_improvement``."""
+        only when that beats it by ``min_improvement``; None when no better than the ``plain``
+        model's residual; the ``current`` triple kept unless beaten by ``min_improvement``."""
         keep = 1 - self.o.min_improvement
         unlimited = np.flatnonzero(~np.isfinite(S))
         best = int(unlimited[np.argmin(res[unlimited])])
         best_any = int(np.argmin(res))
         if math.isfinite(S[best_any]) and res[best_any] < keep * res[best]:
             best = best_any
-        plain = float(res[0])  # lag 0, dead band 0, no slew limit is the grid's first point
         if res[best] > keep * plain:
             return None
         if current is not None:
