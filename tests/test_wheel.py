@@ -118,7 +118,9 @@ def test_the_wheel_carries_kernels_firmware_and_page_assets(dist) -> None:
         data + "src/protocol.c",
     ):
         assert needed in names, needed
-    assert sum(n.endswith(".so") for n in names) == 2  # both C kernels
+    kernels = sorted(n for n in names if n.endswith(".so"))
+    expected = ("_motion_kernel", "_rs_kernel", "_sheet_kernel")  # every C kernel of setup.py
+    assert [n.split("/")[-1].split(".")[0] for n in kernels] == list(expected), kernels
     plain = zipfile.ZipFile(dist["plain"]).namelist()
     assert not any(n.endswith(".so") for n in plain)  # no compiler: no kernel, still a wheel
     assert set(names) - set(plain) == {n for n in names if n.endswith(".so")}
