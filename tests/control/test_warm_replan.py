@@ -53,7 +53,9 @@ def test_a_rigid_skid_is_rejoined(first) -> None:  # type: ignore[no-untyped-def
     est = State(T, here.T_sheet_robot)
     psc = planning_scenario(sc, est, 0.003)
     stats = WarmStats()
-    res = warm_replan(psc, PreviousPlan(plan, start, tau), 3.0, OPTS, stats=stats)
+    res = warm_replan(
+        psc, PreviousPlan(plan, start, tau), 60.0, OPTS, stats=stats, work_budget=6000
+    )
     assert res.stats["warm_start"] == "rejoin" and stats.rejoined == 1 and stats.cold == 0
     assert res.stats["rejoin_at_s"] >= tau
     # the previous plan's own segments from tau on (the first one cut there), with a bridge
@@ -88,7 +90,8 @@ def test_a_wrong_shape_is_planned_cold(first) -> None:  # type: ignore[no-untype
     prev = PreviousPlan(plan, start, tau)
     assert rejoin_candidates(psc, prev, SearchPlanner(**OPTS).options) == []
     stats = WarmStats()
-    res = warm_replan(psc, prev, 3.0, OPTS, stats=stats)
+    # 3 s of work on any machine (a wall-clock budget ran out on a loaded one); 60 s: the cap
+    res = warm_replan(psc, prev, 60.0, OPTS, stats=stats, work_budget=6000)
     assert res.stats["warm_start"] == "cold" and stats.cold == 1
     assert res.status is PlanningStatus.EXACT
     _exactly_valid(psc, res.plan)
