@@ -152,7 +152,11 @@ def test_every_robot_command_against_the_virtual_robot_and_a_reset(
     line = sim.wait_for(r"wheels rad/s \+0\.00 \+0\.00 \+(?!0\.00)\d\.\d\d \+0\.00")
     speed = float(line.split("rad/s")[1].split()[2])
     # The model servo: 0.03 rad/s per us past its 4 us dead band around its stop (1500 us).
-    assert speed == pytest.approx(0.03 * (int(done.group(1)) - 1500 - 4), abs=0.011)
+    # The pulse is within one Timer1 tick (0.5 us) of the command (docs/PROTOCOL.md: measured
+    # within 0.50 us; a clean clone beside two CPU hogs read 1556.5 us for 1557, 1.57 rad/s),
+    # and the line prints two decimals: a glitch of 50-120 us (1.5-3.6 rad/s) is far outside.
+    tick = 0.03 * 0.5 + 0.005
+    assert speed == pytest.approx(0.03 * (int(done.group(1)) - 1500 - 4), abs=tick + 1e-9)
 
     # The run: reset 1 s after START, noticed, named, stopped. Half a second in, `robot status`
     # tries the port: refused, naming the holder; the run is not disturbed.

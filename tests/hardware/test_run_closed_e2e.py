@@ -166,16 +166,20 @@ def test_a_new_command_takes_over_within_the_windows_queued_and_a_silent_host_st
 
 
 def late_host(vw: VirtualWorld, link: Link, ahead: int | str) -> RobotLinkPhysics:
-    """16 windows of 0.1 s from a host that comes back 0.105 s of the board's clock after every
-    fourth step returned: after the window it waited for had ended."""
+    """16 windows of 0.2 s from a host that comes back 0.21 s of the board's clock after every
+    fourth step returned: after the window it waited for had ended (late: a cycle over 0.12 s;
+    an absence: over 0.4 s, so a loaded machine has 0.19 s to stretch it by)."""
     phys = RobotLinkPhysics(
-        link, CALIBRATION, State(np.zeros(3), np.zeros(3)), WindowOptions(queue_ahead=ahead)
+        link,
+        CALIBRATION,
+        State(np.zeros(3), np.zeros(3)),
+        WindowOptions(control_step_s=0.2, queue_ahead=ahead),
     )
     phys.begin()
     for k in range(16):
-        phys.step(np.array([1.0, 1.0, 2.0, 2.0]), 0.1)
+        phys.step(np.array([1.0, 1.0, 2.0, 2.0]), 0.2)
         if k % 4 == 3:
-            board_sleep(vw, 0.105)  # the host computes (or its machine stalls) for too long
+            board_sleep(vw, 0.21)  # the host computes (or its machine stalls) for too long
     phys.confirm_stop()
     return phys
 
@@ -186,20 +190,21 @@ def test_a_late_host_keeps_two_windows_queued_and_the_board_running(world) -> No
     # and the run restarted the queue (4-6 times in a closed-loop run beside two CPU hogs,
     # where at most 3-5 are allowed). One window queued ahead: the three late returns that
     # have a step after them each restart the queue. A loaded test machine stretches the
-    # injected 0.105 s (to 0.13-0.33 s seen) and adds late steps of its own; a cycle over two
-    # windows is an absence, which no queue depth bridges: the counts below are judged on
-    # the board's clock against what the host's cycles were, not against a fixed machine.
+    # injected lateness (0.105 s of 0.1 s windows read 0.13-0.33 s) and adds late steps of its
+    # own; a cycle over two windows is an absence, which no queue depth bridges: the counts
+    # are judged against what the host's cycles were on the board's clock.
     vw, link = world(servos=NOMINAL)
     one = late_host(vw, link, 1)
     assert one.restarts >= 3 and one.deep_windows == 0
     assert one.late_steps + one.absences >= 3
-    # "auto": the first late return restarts it; from then on two windows are kept queued
+    # "auto": the first late return restarts it; from then on every window is sent two deep
     # (for DEEP_WINDOWS) and the later late returns are absorbed: the board stood again only
     # after an absence.
     auto = late_host(vw, link, "auto")
     assert auto.restarts <= 1 + auto.absences
-    assert auto.late_steps >= 1 and auto.late_steps + auto.absences >= 3
-    assert auto.deep_windows >= 10 and auto.windows == 16
+    assert auto.late_steps + auto.absences >= 3 and auto.windows == 16
+    assert auto.first_late_window is not None
+    assert auto.deep_windows >= auto.windows - auto.first_late_window - auto.restarts
 
 
 def stopped_at_the_stop_pulses(vw: VirtualWorld, link: Link) -> None:

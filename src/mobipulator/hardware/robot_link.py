@@ -375,6 +375,9 @@ class RobotLinkPhysics:
         #: Host cycles longer than ``ABSENT_WINDOWS`` (planning, or a stalled machine): no queue
         #: depth bridges those, so each may restart the queue whatever ``queue_ahead`` is.
         self.absences = 0
+        #: The window whose cycle first found the host late (None: never): ``auto`` keeps the
+        #: windows two deep from there on.
+        self.first_late_window: int | None = None
         self.deep_windows = 0
         self.heartbeat_check: Callable[[], None] = lambda: None
         # Why the run was called off (the real-time limit, Ctrl-C), or None; once set, no
@@ -605,6 +608,8 @@ class RobotLinkPhysics:
         if LATE_SHARE * window < cycle <= ABSENT_WINDOWS * window:
             self.late_steps += 1
             self._deep_until = self.windows + DEEP_WINDOWS
+            if self.first_late_window is None:
+                self.first_late_window = self.windows
         elif cycle > ABSENT_WINDOWS * window:
             self.absences += 1
 
