@@ -153,3 +153,53 @@ def test_a_hand_near_the_edge_gets_a_hand_move_with_half_the_room(
     # 2 mm forward along the robot's axis and 0.3 deg.
     moves = loop.corrector.hand_moves(np.array([0.002, 0.0, math.radians(0.3)]))
     assert (moves is not None) is found
+
+
+def test_a_cut_hand_move_with_half_the_room_is_followed_by_another_move() -> None:
+    """Half the room is for single hand moves only, not a park (whose first turn, made alone
+    when the rest is cut, leaves the sheet turned: a5-edge, unknown world 116 harsh, 0.56 mm
+    / 0.95 deg -> 3.4 mm / 4.1 deg); and a move cut midway (here after half of it, as a tube
+    exit or the safety filter cuts it) is not counted among the ``max_corrections``: the
+    phase looks again and makes another move (fig7-sweep, unknown world 119 nominal: the
+    tenth move cut, the run ended there, 8.7 mm / 9.2 deg off)."""
+    from mobipulator.control.options import CorrectionOptions
+    from mobipulator.sim import KinematicPhysics
+    from mobipulator.state import State
+
+    sc = scenario("a5-open")
+    # Hand 1 7 mm inside the sheet's side edge (the test above: only half the room is
+    # safe), the sheet 2 mm behind its goal along the robot's axis and 0.3 deg off.
+    shape = np.asarray(sc.shape_start, dtype=float) + np.array([0.0, 0.014, 0.0])
+    goal = np.asarray(sc.sheet_goal, dtype=float)
+    robot = se2.compose(goal, shape)
+    c, s = math.cos(robot[2]), math.sin(robot[2])
+    sheet = goal - np.array([0.002 * c, 0.002 * s, math.radians(0.3)])
+    sc = replace(sc, robot_start=se2.compose(sheet, shape), sheet_start=sheet)
+    world = KinematicPhysics(sc.robot, State(sc.robot_start, shape))
+    sensing = replace(sc.sensing, position_noise_m=0.0, angle_noise_rad=0.0)
+    options = ExecutorOptions(corrector=CorrectionOptions(max_corrections=1))
+    loop = _ClosedLoop(sc, world, SimulatedCamera(world, sensing), options)
+    loop.drive.stand_still(0.4)
+    corrector, tracker = loop.corrector, loop.tracker
+    full = options.corrector.correction_room_m
+    made: list[tuple[int, bool]] = []
+
+    def cut_first(moves: list[tuple[np.ndarray, float]]) -> str | None:
+        commands = [(loop.drive.command(u), dur) for u, dur in moves]
+        made.append((len(moves), corrector.safe_sequence(commands, full)))
+        if len(made) > 1:
+            return tracker.follow_moves(moves)
+        (u, duration), *_ = moves
+        tracker.follow_moves([(u, 0.5 * duration)])
+        return "cut midway"
+
+    corrector.tracker = type("Cutting", (), {"follow_moves": staticmethod(cut_first)})()
+    corrector.correct()
+    events = [(e.kind.value, e.detail) for e in loop.drive.rec.events if e.kind != "outlier"]
+    # Two single hand moves (no park) with half the room only: the first cut, the second
+    # made though the budget was one move; then the judge's end, within the tolerance.
+    assert made == [(1, False), (1, False)]
+    assert [k for k, _ in events] == ["correction", "correction", "done"]
+    assert corrector.cuts == 1 and corrector.corrections == 2
+    err = sheet_goal_error(world.state, sc.sheet_goal)
+    assert err[0] <= corrector.tolerance[0] and err[1] <= corrector.tolerance[1]

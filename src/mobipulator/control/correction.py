@@ -95,6 +95,7 @@ class Corrector:
         self.settle_s = options.settle_s
         self.tolerance = finish_tolerance(scenario, options.finish)
         self.corrections = 0
+        self.cuts = 0
         self.hands_slip = False
 
     def paced(self, turns: FloatArray) -> Move:
@@ -106,7 +107,7 @@ class Corrector:
         the still sheet (:meth:`look`), learn from the last move (:meth:`learn_share`,
         :meth:`note_hand_miss`), let the judge decide inside the finish tolerance, hand an
         error too large back, else choose a move (:meth:`choose`) and make it (:meth:`make`),
-        at most ``max_corrections`` times."""
+        at most ``max_corrections`` times, not counting up to as many moves cut short."""
         o = self.o
         tol_p, tol_a = self.tolerance
         phase = _Phase()
@@ -127,7 +128,7 @@ class Corrector:
                     f"the sheet is {ep * 1000:.1f} mm, {math.degrees(ea):.1f} deg from its goal: "
                     "too far for a corrective move"
                 )
-            if self.corrections >= o.max_corrections:
+            if self.corrections - min(self.cuts, o.max_corrections) >= o.max_corrections:
                 self.drive.rec.event(
                     now,
                     "corrections-spent",
@@ -141,7 +142,12 @@ class Corrector:
                 return "no corrective move is safe at the estimate"
             moves, kind = chosen
             phase.last = (kind, size)
-            self.make(moves, kind, ep, ea, now)
+            if self.make(moves, kind, ep, ea, now) is not None:
+                # Cut midway (a tube exit, the safety filter at the estimate): the sheet is
+                # left where no move meant it, so a fresh look and another move follow, not
+                # the end of the phase (fig7-sweep, unknown world 119: the tenth move, cut
+                # after the first turn of a park, left the sheet 8.7 mm / 9.2 deg off).
+                self.cuts += 1
 
     def look(self, phase: _Phase) -> tuple[FloatArray, float, float]:
         """Stand still until the estimate can judge the sheet; its error to the goal (as
@@ -207,11 +213,12 @@ class Corrector:
         phase.asked = (delta.copy(), phase.gain * delta)
         return [move], "four-wheel"
 
-    def make(self, moves: list[Move], kind: str, ep: float, ea: float, now: float) -> None:
+    def make(self, moves: list[Move], kind: str, ep: float, ea: float, now: float) -> str | None:
         """Make the chosen move (counted, its event at ``now`` with the error ``ep`` [m],
         ``ea`` [rad] it is to remove): hand moves followed with the tracking feedback, a
         four-wheel move streamed while the safety filter allows it, then the estimate's
-        poses widened by the error it was to remove (``skid_std_fraction``)."""
+        poses widened by the error it was to remove (``skid_std_fraction``). Why the move
+        was cut short, or None when it was made in full."""
         d, o = self.drive, self.o
         tol_p, tol_a = self.tolerance
         self.corrections += 1
@@ -224,12 +231,14 @@ class Corrector:
             duration_s=sum(dur for _, dur in moves),
             moves=len(moves),
         )
+        cut: str | None = None
         if kind == "hands":
-            self.tracker.follow_moves(moves)
+            cut = self.tracker.follow_moves(moves)
         else:
             for w, duration in moves:
                 for _ in range(round(duration / d.dt)):
-                    if d.safety.forbidden(w, d.dt) is not None:
+                    cut = d.safety.forbidden(w, d.dt)
+                    if cut is not None:
                         break
                     d.tick(w)
         if kind == "four-wheel" and o.skid_std_fraction > 0:
@@ -242,6 +251,7 @@ class Corrector:
                 min(k * max(ep, tol_p), 0.25 * so.uncertainty_bound_m),
                 min(k * max(ea, tol_a), 0.25 * so.uncertainty_bound_rad),
             )
+        return cut
 
     def settle(self, still: bool = True) -> None:
         """Stand still for a settle, then (``still``) up to ``still_waits`` times
@@ -375,7 +385,8 @@ class Corrector:
         ``slip_check``, reliable in the nominal friction model).
 
         Safe: no move of the sequence is refused at the state predicted from the estimate,
-        and the hands keep ``correction_room_m`` inside the sheet and the feet outside it.
+        and the hands keep ``correction_room_m`` inside the sheet and the feet outside it
+        (when no candidate does, a single move may keep half of it: not a park).
         Reliable: in each friction world of :class:`~mobipulator.control.slip.SlipPredictor`
         the sheet ends within ``slip_tolerance`` of the finish tolerance of where the ideal
         kinematics puts it (a hand turn can slip, e.g. with a foot on the sheet's edge)."""
@@ -384,9 +395,12 @@ class Corrector:
         k = self.o.slip_tolerance
         unsafe = 0
         candidates = [c for c in self.hand_candidates(delta) if c]
-        # Those without the room are tried again with half of it (never deeper than the
-        # safety filter allows) before a four-wheel move, which skids: a foot 9 mm off the
+        # Single moves without the room are tried again with half of it (never deeper than
+        # the safety filter allows) before a four-wheel move, which skids: a foot 9 mm off the
         # sheet's edge left a4-long-desk (unknown world 113) to ten four-wheel moves, 3.1 mm off.
+        # Not a park: its first turn, made alone when the rest is cut (a tube exit, the safety
+        # filter), leaves the sheet turned (a5-edge, unknown world 116 harsh: a half-room
+        # park cut after its first turn, 0.56 mm / 0.95 deg -> 3.4 mm / 4.1 deg).
         tries = [(c, self.o.correction_room_m) for c in candidates]
         while tries:
             turns_list, room = tries.pop(0)
@@ -395,7 +409,8 @@ class Corrector:
             if not self.safe_sequence(commands, room):
                 if room == self.o.correction_room_m:
                     unsafe += 1
-                    tries.append((turns_list, 0.5 * room))
+                    if len(turns_list) == 1:
+                        tries.append((turns_list, 0.5 * room))
                 continue
             if d.slip is not None and self.o.slip_check:
                 mp, ma = d.slip.miss(d.est.state, moves)

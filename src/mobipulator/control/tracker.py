@@ -80,13 +80,14 @@ class Tracker:
             self.tau = tau
         return None
 
-    def follow_moves(self, moves: list[tuple[FloatArray, float]]) -> None:
+    def follow_moves(self, moves: list[tuple[FloatArray, float]]) -> str | None:
         """Follow ``moves`` (wheel speeds, duration) as a small plan, with the tracking
         feedback (the servos' errors, the feet held where they stand); a refused command or a
-        tube exit ends it early."""
+        tube exit ends it early: why (recorded as a ``correction-cut``), else None."""
         d = self.drive
         segments = [Segment(u, dur, "corrective hand move") for u, dur in moves]
         ref = PlanReference(Plan(d.robot, tuple(segments)), d.est.state)
         why = self.track(ref)
         if why is not None:
             d.rec.event(d.physics.time, "correction-cut", why)
+        return why
