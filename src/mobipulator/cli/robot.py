@@ -12,7 +12,7 @@ import contextlib
 import math
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -31,12 +31,14 @@ from mobipulator.errors import HardwareError, InvalidValueError, ProtocolError
 from mobipulator.hardware import protocol as p
 from mobipulator.hardware.calibration import (
     WHEELS,
+    Calibration,
     load_calibration,
     nominal_calibration,
     save_calibration,
 )
 from mobipulator.hardware.calibration_fit import (
     CalibrationFit,
+    Measurement,
     fit_calibration,
     read_measurements_csv,
     write_measurements_csv,
@@ -154,19 +156,12 @@ def cmd_calibrate(
         check_output_file(args.save_measurements, "--save-measurements")
     check_log(args)
     if args.from_csv:
-        measurements = read_measurements_csv(args.from_csv)
+        measurements: Sequence[Measurement] = read_measurements_csv(args.from_csv)
         fit = fit_calibration(
             measurements, mounting_signs=mounting, source=f"fit of {args.from_csv}"
         )
     else:
-        low, high = _int_list(args.search_range_us, "--search-range-us", 2)
-        settings = ProcedureSettings(
-            search_low_us=low,
-            search_high_us=high,
-            offsets_us=_float_list(args.offsets_us, "--offsets-us"),
-            angles_deg=_float_list(args.angles_deg, "--angles-deg"),
-            repeats=args.repeats,
-        )
+        settings = _procedure_settings(args)
         say(
             "Lift the robot so that no wheel touches anything. Put a mark on each wheel and a "
             "pointer on the chassis.\nAnswer s (still), f (forward: the top of the wheel moves "
@@ -202,24 +197,41 @@ def cmd_calibrate(
         if result.fit is None:  # pragma: no cover - all four wheels are required above
             return EXIT_PROBLEM
         fit = result.fit
+        measurements = result.measurements
     _print_fit(fit, print)
-    # The calibration and its plot are moved into place together, after the plot (the slow
-    # part) is complete: a Ctrl-C or SIGTERM while it renders leaves both old files as they were.
+    _write_calibration(args, fit.calibration, measurements)
+    return EXIT_OK
+
+
+def _procedure_settings(args: argparse.Namespace) -> ProcedureSettings:
+    """The dialog's settings from ``calibrate``'s flags (each checked, named on error)."""
+    low, high = _int_list(args.search_range_us, "--search-range-us", 2)
+    return ProcedureSettings(
+        search_low_us=low,
+        search_high_us=high,
+        offsets_us=_float_list(args.offsets_us, "--offsets-us"),
+        angles_deg=_float_list(args.angles_deg, "--angles-deg"),
+        repeats=args.repeats,
+    )
+
+
+def _write_calibration(
+    args: argparse.Namespace, calibration: Calibration, measured: Sequence[Measurement]
+) -> None:
+    """Write ``--output`` (and ``--plot`` of ``measured``) and say so.
+
+    The calibration and its plot are moved into place together, after the plot (the slow
+    part) is complete: a Ctrl-C or SIGTERM while it renders leaves both old files as they were.
+    """
     with contextlib.ExitStack() as outputs:
-        save_calibration(fit.calibration, outputs.enter_context(atomic_path(args.output)))
+        save_calibration(calibration, outputs.enter_context(atomic_path(args.output)))
         if args.plot:
             from mobipulator.viz.calibration_plot import plot_calibration
 
-            measured = (
-                read_measurements_csv(args.from_csv) if args.from_csv else result.measurements
-            )
-            plot_calibration(
-                fit.calibration, measured, outputs.enter_context(atomic_path(args.plot))
-            )
+            plot_calibration(calibration, measured, outputs.enter_context(atomic_path(args.plot)))
     print(f"calibration written to {args.output}")
     if args.plot:
         print(f"curves plotted to {args.plot}")
-    return EXIT_OK
 
 
 # --------------------------------------------------------------------------- robot
