@@ -8,8 +8,9 @@ the wheels turn. Measured per click, in ms:
 - ``hop`` (wall): the click reaching the button (the page's ``Date.now()``) to the console
   receiving it (``Console.stop`` called: the page's socket, the event loop);
 - ``host`` (wall): the console receiving it to the STOP frame written on the port;
-- ``board`` (the board's clock): the STOP frame reaching the board to the first servo frame from
-  which every servo is at its stop pulse (at most a servo frame, 20 ms, whatever the host's load);
+- ``board`` (the board's clock): the STOP frame's last byte in the board's UART (after any bytes
+  queued before it) to the first servo frame from which every servo is at its stop pulse (at
+  most a servo frame, 20 ms, whatever the host's load);
 - ``total``: ``hop`` plus the board's time from the console receiving the click to that frame
   (what the console's old test bounded by 100 ms);
 - ``in call``: the clicks whose STOP was written before ``Console.stop`` returned.
@@ -161,7 +162,10 @@ def _click(page: Any, console: Any, vw: Any, sent: _Sent, delay_s: float) -> dic
     clicked = page.evaluate("window.stopClickedAt") / 1000.0
     wall, board_at, before, after = calls[0]
     stop = next(f for f in sent.frames[before:] if f[2] == p.MsgType.STOP)
-    arrived = clock.frame_arrival_s(vw.uno, p.MsgType.STOP, stop[3])
+    # The board's part from the STOP's last byte in the UART (bytes queued before it enter
+    # first); a peer without that reading: from its hand-over.
+    entered = getattr(clock, "frame_entered_s", clock.frame_arrival_s)
+    arrived = entered(vw.uno, p.MsgType.STOP, stop[3])
     stops = tuple(int(x) for x in console.config.robot.calibration.stop_pulses_us)
     stopped = clock.stopped_from_s(vw.uno, stops, arrived)
     hop = wall - clicked

@@ -31,6 +31,7 @@ from mobipulator.hardware.board_clock import (
     SERVO_FRAME_S,
     board_sleep,
     frame_arrival_s,
+    frame_entered_s,
     stopped_from_s,
 )
 from mobipulator.hardware.port_filter import FilteredPort
@@ -53,8 +54,8 @@ def firmware_files(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
     return firmware.build(build).elf_path, firmware.build_simulator_library(build)
 
 
-#: [s] a STOP frame's bytes entering the simulated UART (about 10 bytes at 115200 baud) and the
-#: firmware's loop reading it, on top of the frame it may have just missed.
+#: [s] the firmware's loop reading a STOP frame once its bytes are in, on top of the frame it
+#: may have just missed.
 STOP_ENTRY_S = 0.001
 #: [s] a cap on holding a request, should a test fail before it lets go (never reached).
 HOLD_CAP_S = 10.0
@@ -147,9 +148,12 @@ class StopSeen:
         assert [f[2] for f in written] == [p.MsgType.STOP], written
         later = self.port.frames[after:]
         assert not [f for f in later if f[2] in STARTERS], later
-        arrived = frame_arrival_s(vw.uno, p.MsgType.STOP, written[0][3])
-        assert arrived >= written[0][1]
-        assert stopped_from_s(vw.uno, stops, arrived) - arrived <= SERVO_FRAME_S + STOP_ENTRY_S
+        assert frame_arrival_s(vw.uno, p.MsgType.STOP, written[0][3]) >= written[0][1]
+        # From its last byte's entry: bytes another thread wrote just before (a heartbeat, a
+        # status poll) enter the UART first (a clean clone beside two CPU hogs read 22.2 ms
+        # from the STOP's hand-over).
+        entered = frame_entered_s(vw.uno, p.MsgType.STOP, written[0][3])
+        assert stopped_from_s(vw.uno, stops, entered) - entered <= SERVO_FRAME_S + STOP_ENTRY_S
 
 
 @contextmanager

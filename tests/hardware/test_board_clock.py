@@ -7,8 +7,8 @@ import pytest
 
 from mobipulator.errors import HardwareError
 from mobipulator.hardware import protocol as p
-from mobipulator.hardware.board_clock import frame_arrival_s, stopped_from_s
-from mobipulator.hardware.simavr import F_CPU_HZ, InputEvent, Pulse
+from mobipulator.hardware.board_clock import frame_arrival_s, frame_entered_s, stopped_from_s
+from mobipulator.hardware.simavr import BYTE_TIME_S, F_CPU_HZ, InputEvent, Pulse
 
 STOPS = (1500, 1490, 1510, 1505)
 US = F_CPU_HZ // 1_000_000  # cycles per microsecond
@@ -45,6 +45,33 @@ def test_a_frames_arrival_is_the_write_that_completed_it() -> None:
     assert frame_arrival_s(rec, p.MsgType.STOP, 8) == 100 / F_CPU_HZ
     with pytest.raises(HardwareError, match="no STOP frame with tag 7"):
         frame_arrival_s(rec, p.MsgType.STOP, 7)
+
+
+def test_a_frame_enters_after_the_bytes_queued_before_it_one_byte_time_each() -> None:
+    stop = p.encode_message(p.Stop(), 9)
+    status = p.encode_message(p.StatusRequest(), 5)
+    n = len(status)
+    inputs = [
+        InputEvent(100, "write", status),  # still entering when the STOP is handed over
+        InputEvent(101, "write", stop),
+    ]
+    rec = Records(inputs, [])
+    assert frame_entered_s(rec, p.MsgType.STOP, 9) == pytest.approx(
+        100 / F_CPU_HZ + (n + len(stop)) * BYTE_TIME_S
+    )
+    # An idle queue: from the time it was handed; a drop empties what was queued before.
+    late = 100 + int(F_CPU_HZ)  # a second later
+    rec = Records([*inputs, InputEvent(late, "write", stop)], [])
+    assert frame_entered_s(rec, p.MsgType.STOP, 9) == pytest.approx(
+        late / F_CPU_HZ + len(stop) * BYTE_TIME_S
+    )
+    dropped = [InputEvent(100, "write", status * 50), InputEvent(200, "drop"), inputs[1]]
+    rec = Records(dropped, [])
+    assert frame_entered_s(rec, p.MsgType.STOP, 9) == pytest.approx(
+        200 / F_CPU_HZ + len(stop) * BYTE_TIME_S
+    )
+    with pytest.raises(HardwareError, match="no STOP frame with tag 7"):
+        frame_entered_s(rec, p.MsgType.STOP, 7)
 
 
 def test_stopped_from_is_the_frame_after_the_last_moving_pulse_of_any_channel() -> None:

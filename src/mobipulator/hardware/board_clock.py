@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from mobipulator.errors import HardwareError
 from mobipulator.hardware import protocol as p
-from mobipulator.hardware.simavr import F_CPU_HZ, SimulatedUno
+from mobipulator.hardware.simavr import BYTE_TIME_S, F_CPU_HZ, SimulatedUno
 
 #: [s] the firmware's servo frame (widths are latched at each frame's start).
 SERVO_FRAME_S = 0.020
@@ -46,6 +46,41 @@ def frame_arrival_s(uno: SimulatedUno, kind: p.MsgType, tag: int) -> float:
                 continue
             if frame is not None and frame.type == kind and frame.tag == tag:
                 found = event.cycle / F_CPU_HZ
+    if found is None:
+        raise HardwareError(f"no {kind.name} frame with tag {tag} among the board's inputs")
+    return found
+
+
+def frame_entered_s(uno: SimulatedUno, kind: p.MsgType, tag: int) -> float:
+    """[s] board time by which the last byte of the host's last frame of type ``kind`` with
+    ``tag`` had entered the simulated UART: the bytes handed to it before (another thread's
+    frame, a heartbeat) enter first, one every ``BYTE_TIME_S``, from the time each was handed
+    (a drop or a reset empties the queue). Flow control can only make it later, so the
+    firmware's part of what follows (reading the frame, acting on it) is timed from here.
+
+    Raises:
+        HardwareError: no such frame in the Uno's inputs.
+    """
+    decoder = p.FrameDecoder()
+    found: float | None = None
+    free = 0.0  # [s] when the queue has let its last byte in
+    for event in list(uno.inputs):
+        at = event.cycle / F_CPU_HZ
+        if event.kind in ("reset", "drop"):
+            free = at
+            if event.kind == "reset":
+                decoder = p.FrameDecoder()
+        if event.kind != "write":
+            continue
+        free = max(free, at)
+        for byte in event.data:
+            free += BYTE_TIME_S
+            try:
+                frame = decoder.feed(byte)
+            except p.ProtocolError:
+                continue
+            if frame is not None and frame.type == kind and frame.tag == tag:
+                found = free
     if found is None:
         raise HardwareError(f"no {kind.name} frame with tag {tag} among the board's inputs")
     return found
